@@ -1,0 +1,13 @@
+"""The typer application object; command modules register themselves on it."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="covis",
+    help="Collaborative UWB/VIO localization and scene reconstruction for UGV + MAV teams.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)

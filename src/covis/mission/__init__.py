@@ -1,0 +1,1 @@
+"""covis.mission."""

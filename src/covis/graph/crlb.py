@@ -1,0 +1,109 @@
+"""Fisher information of range-only localization and the Cramer-Rao bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from covis.errors import GraphError
+from covis.graph._validate import FloatArray, check_edges, check_positions, check_sigmas
+from covis.graph.rigidity import expected_rank, rigidity_gram
+
+__all__ = ["crlb_anchor_free", "crlb_gauge_fixed", "fisher_information", "gauge_frame"]
+
+_RANK_RTOL = 1e-12
+
+
+def fisher_information(
+    positions: npt.ArrayLike, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike
+) -> FloatArray:
+    """Dense (d*N, d*N) Fisher information ``R_u^T diag(1/sigma^2) R_u`` (unit rows).
+
+    For ranges ``r_k = |p_i - p_j| + n_k`` with independent Gaussian ``n_k ~ N(0, sigma_k^2)``.
+    ``sigmas_m`` is (E,) or a scalar.
+    """
+    p = check_positions(positions)
+    e = check_edges(p.shape[0], edges)
+    s = check_sigmas(sigmas_m, e.shape[0])
+    fim: FloatArray = rigidity_gram(p, e, weights=1.0 / s**2, unit=True).toarray()
+    return fim
+
+
+def _per_node_rmse(cov: FloatArray, n: int, d: int) -> FloatArray:
+    var = np.diagonal(cov).reshape(n, d).sum(axis=1)
+    out: FloatArray = np.sqrt(np.maximum(var, 0.0))
+    return out
+
+
+def crlb_anchor_free(
+    positions: npt.ArrayLike, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike
+) -> FloatArray:
+    """(N,) per-node RMSE bound (m) of anchor-free localization: blocks of ``pinv(F)``.
+
+    The bound holds for the error left after the best rigid alignment to the truth;
+    ``sum(result**2)`` is ``trace(pinv(F))``. All entries are ``inf`` when the framework is
+    not infinitesimally rigid (some non-trivial motion is unobservable).
+    """
+    p = check_positions(positions)
+    n, d = p.shape
+    fim = fisher_information(p, edges, sigmas_m)
+    n_trivial = d * n - expected_rank(n, d)
+    vals, vecs = np.linalg.eigh(fim)
+    if vals.size == 0:
+        return np.zeros(n)
+    top = max(float(vals[-1]), 0.0)
+    if n_trivial >= vals.size or vals[n_trivial] <= _RANK_RTOL * top:
+        return np.full(n, np.inf)
+    v = vecs[:, n_trivial:]
+    cov: FloatArray = (v / vals[n_trivial:]) @ v.T
+    return _per_node_rmse(cov, n, d)
+
+
+def gauge_frame(positions: npt.ArrayLike, origin: int, axis: int) -> FloatArray:
+    """Positions moved so node ``origin`` is at (0, 0) and node ``axis`` on the +x axis (2D)."""
+    p = check_positions(positions)
+    n, d = p.shape
+    if d != 2:
+        raise GraphError(f"the gauge (origin, +x axis) is defined in the plane, got dim {d}")
+    for name, idx in (("origin", origin), ("axis", axis)):
+        if not 0 <= idx < n:
+            raise GraphError(f"{name} node index {idx} outside 0..{n - 1}")
+    if origin == axis:
+        raise GraphError("origin and axis nodes must differ")
+    q = p - p[origin]
+    ang = np.arctan2(q[axis, 1], q[axis, 0])
+    if np.hypot(q[axis, 0], q[axis, 1]) == 0.0:
+        raise GraphError("origin and axis nodes coincide: the +x axis is undefined")
+    c, s = np.cos(-ang), np.sin(-ang)
+    rot = np.array([[c, -s], [s, c]])
+    out: FloatArray = q @ rot.T
+    return out
+
+
+def crlb_gauge_fixed(
+    positions: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    sigmas_m: npt.ArrayLike,
+    origin: int,
+    axis: int,
+) -> FloatArray:
+    """(N,) per-node RMSE bound (m) in the gauge frame: ``origin`` at (0,0), ``axis`` on +x.
+
+    The gauge fixes x and y of ``origin`` and y of ``axis``; those columns of the Fisher
+    information (evaluated in the gauge frame) are removed and the rest is inverted. The
+    ``origin`` node's bound is 0 and the ``axis`` node's is its x-error bound. ``inf`` when
+    the reduced information is singular (not infinitesimally rigid).
+    """
+    q = gauge_frame(positions, origin, axis)
+    n = q.shape[0]
+    fim = fisher_information(q, edges, sigmas_m)
+    fixed = np.array([2 * origin, 2 * origin + 1, 2 * axis + 1])
+    free = np.setdiff1d(np.arange(2 * n), fixed)
+    sub = fim[np.ix_(free, free)]
+    vals = np.linalg.eigvalsh(sub) if sub.size else np.zeros(0)
+    if vals.size and vals[0] <= _RANK_RTOL * max(float(vals[-1]), 0.0):
+        return np.full(n, np.inf)
+    cov = np.zeros((2 * n, 2 * n))
+    if sub.size:
+        cov[np.ix_(free, free)] = np.linalg.inv(sub)
+    return _per_node_rmse(cov, n, 2)

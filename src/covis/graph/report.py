@@ -1,0 +1,103 @@
+"""One typed summary of a framework's connectivity, rigidity and CRLB (used by the CLI)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from covis.errors import GraphError
+from covis.graph._validate import check_edges, check_positions, check_sigmas
+from covis.graph.crlb import crlb_anchor_free
+from covis.graph.laplacian import algebraic_connectivity, is_connected
+from covis.graph.pebble import globally_rigid, is_three_connected, pebble_game
+from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, rigidity_rank
+
+__all__ = ["FrameworkReport", "analyze_framework"]
+
+
+@dataclass(frozen=True)
+class FrameworkReport:
+    """Connectivity and rigidity of a framework (positions + edges).
+
+    Combinatorial fields (``generically_rigid`` ... ``rigid_components``) are for the plane
+    and are None for 3D frameworks. ``crlb_rmse_m`` is the anchor-free per-node bound (m)
+    when sigmas were given, else None; ``inf`` entries mean an unobservable motion.
+    ``rigidity_eigenvalue`` uses W = I and rows p_i - p_j; None for fewer than 2 nodes.
+    """
+
+    nodes: tuple[str, ...]
+    dim: int
+    n_nodes: int
+    n_edges: int
+    connected: bool
+    algebraic_connectivity: float
+    rank: int
+    expected_rank: int
+    infinitesimally_rigid: bool
+    rigidity_eigenvalue: float | None
+    generically_rigid: bool | None
+    redundantly_rigid: bool | None
+    globally_rigid: bool | None
+    three_connected: bool | None
+    rigid_components: tuple[tuple[int, ...], ...] | None
+    crlb_rmse_m: npt.NDArray[np.float64] | None
+
+    def rigid_component_ids(self) -> list[list[str]] | None:
+        if self.rigid_components is None:
+            return None
+        return [[self.nodes[i] for i in comp] for comp in self.rigid_components]
+
+
+def analyze_framework(
+    positions: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    *,
+    sigmas_m: npt.ArrayLike | None = None,
+    nodes: Sequence[str] | None = None,
+) -> FrameworkReport:
+    """Compute every quantity of :class:`FrameworkReport` for one framework."""
+    p = check_positions(positions)
+    n, d = p.shape
+    e = check_edges(n, edges)
+    node_ids = tuple(nodes) if nodes is not None else tuple(str(i) for i in range(n))
+    if len(node_ids) != n:
+        raise GraphError(f"{len(node_ids)} node ids for {n} positions")
+    rank = rigidity_rank(p, e)
+    exp = expected_rank(n, d)
+    generic: bool | None = None
+    redundant: bool | None = None
+    global_: bool | None = None
+    three: bool | None = None
+    comps: tuple[tuple[int, ...], ...] | None = None
+    if d == 2:
+        game = pebble_game(n, e, components=True)
+        assert game.components is not None
+        generic = game.generically_rigid
+        redundant = game.redundantly_rigid
+        global_ = globally_rigid(n, e)
+        three = is_three_connected(n, e)
+        comps = tuple(tuple(c) for c in game.components)
+    crlb = None
+    if sigmas_m is not None:
+        crlb = crlb_anchor_free(p, e, check_sigmas(sigmas_m, e.shape[0]))
+    return FrameworkReport(
+        nodes=node_ids,
+        dim=d,
+        n_nodes=n,
+        n_edges=int(e.shape[0]),
+        connected=is_connected(n, e),
+        algebraic_connectivity=algebraic_connectivity(n, e),
+        rank=rank,
+        expected_rank=exp,
+        infinitesimally_rigid=(n <= 1 or rank == exp),
+        rigidity_eigenvalue=rigidity_eigenvalue(p, e) if n >= 2 else None,
+        generically_rigid=generic,
+        redundantly_rigid=redundant,
+        globally_rigid=global_,
+        three_connected=three,
+        rigid_components=comps,
+        crlb_rmse_m=crlb,
+    )

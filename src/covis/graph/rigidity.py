@@ -1,0 +1,191 @@
+"""Rigidity matrix, infinitesimal rigidity (rank test) and the rigidity eigenvalue."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from covis.errors import GraphError
+from covis.graph._sparse_eig import orthonormal_basis, smallest_nontrivial_eigenvalue
+from covis.graph._validate import FloatArray, check_edges, check_positions, check_weights
+
+__all__ = [
+    "DENSE_MAX_NODES",
+    "expected_rank",
+    "is_infinitesimally_rigid",
+    "rigidity_eigenvalue",
+    "rigidity_gram",
+    "rigidity_matrix",
+    "rigidity_rank",
+    "trivial_motions",
+]
+
+DENSE_MAX_NODES = 100
+"""Frameworks up to this many nodes use dense ``eigvalsh``; larger ones the sparse solver."""
+
+
+def _edge_vectors(p: FloatArray, e: npt.NDArray[np.int64], unit: bool) -> FloatArray:
+    diff: FloatArray = p[e[:, 0]] - p[e[:, 1]]
+    if unit:
+        length = np.linalg.norm(diff, axis=1)
+        zero = length == 0.0
+        if zero.any():
+            k = int(np.flatnonzero(zero)[0])
+            raise GraphError(
+                f"edge {k} ({e[k, 0]}, {e[k, 1]}) joins coincident positions: "
+                "its unit row is undefined"
+            )
+        diff = diff / length[:, None]
+    return diff
+
+
+def rigidity_matrix(
+    positions: npt.ArrayLike, edges: npt.ArrayLike, *, unit: bool = False
+) -> sp.csr_array:
+    """(E, d*N) rigidity matrix: row k has p_i - p_j on node i's columns, p_j - p_i on j's.
+
+    With ``unit=True`` each row is divided by the edge length (direction cosines), which is
+    the Jacobian of the ranges ``|p_i - p_j|``; the default rows are half the Jacobian of
+    the squared ranges.
+    """
+    p = check_positions(positions)
+    n, d = p.shape
+    e = check_edges(n, edges)
+    diff = _edge_vectors(p, e, unit)
+    n_e = e.shape[0]
+    rows = np.repeat(np.arange(n_e), 2 * d)
+    dims = np.arange(d)
+    cols = np.concatenate([d * e[:, :1] + dims, d * e[:, 1:] + dims], axis=1).reshape(-1)
+    vals = np.concatenate([diff, -diff], axis=1).reshape(-1)
+    return sp.csr_array((vals, (rows, cols)), shape=(n_e, d * n))
+
+
+def rigidity_gram(
+    positions: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    *,
+    weights: npt.ArrayLike | None = None,
+    unit: bool = False,
+) -> sp.csr_array:
+    """The symmetric (d*N, d*N) matrix ``R^T W R`` with ``W = diag(weights)`` (I by default)."""
+    p = check_positions(positions)
+    e = check_edges(p.shape[0], edges)
+    w = check_weights(weights, e.shape[0])
+    r = rigidity_matrix(p, e, unit=unit)
+    gram = r.T @ (r * w[:, None])
+    return sp.csr_array(gram)
+
+
+def expected_rank(n_nodes: int, dim: int) -> int:
+    """Rank of the rigidity matrix of an infinitesimally rigid framework of N nodes in R^d.
+
+    ``d*N - d(d+1)/2`` when N >= d + 1; for N <= d the complete graph on points in general
+    position has rank N(N-1)/2 (all its edges are independent).
+    """
+    if dim not in (2, 3):
+        raise GraphError(f"dim must be 2 or 3, got {dim}")
+    if n_nodes < 0:
+        raise GraphError(f"n_nodes must be >= 0, got {n_nodes}")
+    if n_nodes >= dim + 1:
+        return dim * n_nodes - dim * (dim + 1) // 2
+    return n_nodes * (n_nodes - 1) // 2
+
+
+def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
+    """Numerical rank of the rigidity matrix, with a tolerance independent of the scale of p.
+
+    Rows are normalised to unit length (scaling a row keeps the rank, and unit rows do not
+    change when p is scaled or moved); the rank counts singular values above
+    ``s_max * max(E, d*N) * eps``. Zero-length edges give zero rows.
+    """
+    p = check_positions(positions)
+    n, d = p.shape
+    e = check_edges(n, edges)
+    if e.shape[0] == 0 or n == 0:
+        return 0
+    diff = p[e[:, 0]] - p[e[:, 1]]
+    length = np.linalg.norm(diff, axis=1)
+    keep = length > 0.0
+    if not keep.any():
+        return 0
+    unit_diff = diff[keep] / length[keep, None]
+    ek = e[keep]
+    dense = np.zeros((ek.shape[0], d * n))
+    rows = np.arange(ek.shape[0])
+    for c in range(d):
+        dense[rows, d * ek[:, 0] + c] = unit_diff[:, c]
+        dense[rows, d * ek[:, 1] + c] = -unit_diff[:, c]
+    s = np.linalg.svd(dense, compute_uv=False)
+    tol = s[0] * max(dense.shape) * np.finfo(np.float64).eps
+    return int(np.count_nonzero(s > tol))
+
+
+def is_infinitesimally_rigid(positions: npt.ArrayLike, edges: npt.ArrayLike) -> bool:
+    """True iff rank R(p) equals :func:`expected_rank` (a single node is rigid)."""
+    p = check_positions(positions)
+    n, d = p.shape
+    if n <= 1:
+        return True
+    return rigidity_rank(p, edges) == expected_rank(n, d)
+
+
+def trivial_motions(positions: npt.ArrayLike) -> FloatArray:
+    """(d*N, d(d+1)/2) translations and infinitesimal rotations about the centroid.
+
+    They lie in the null space of ``R(p)`` for every framework; columns are not normalised
+    and may be dependent for degenerate (e.g. collinear) positions.
+    """
+    p = check_positions(positions)
+    n, d = p.shape
+    c = p - p.mean(axis=0)
+    cols: list[FloatArray] = []
+    for axis in range(d):
+        t = np.zeros((n, d))
+        t[:, axis] = 1.0
+        cols.append(t.reshape(-1))
+    if d == 2:
+        cols.append(np.stack([-c[:, 1], c[:, 0]], axis=1).reshape(-1))
+    else:
+        for axis in range(3):
+            omega = np.zeros(3)
+            omega[axis] = 1.0
+            cols.append(np.cross(omega, c).reshape(-1))
+    return np.stack(cols, axis=1)
+
+
+def rigidity_eigenvalue(
+    positions: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    *,
+    weights: npt.ArrayLike | None = None,
+    unit: bool = False,
+    method: str = "auto",
+) -> float:
+    """The (d(d+1)/2 + 1)-th smallest eigenvalue of ``R^T W R`` (lambda_4 in the plane).
+
+    It is > 0 iff the framework is infinitesimally rigid. For N <= d (fewer nodes than a
+    simplex) the trivial motions number d*N - N(N-1)/2 and the eigenvalue after them is
+    returned. ``weights`` is the diagonal of W (e.g. 1/sigma^2), ``unit`` selects unit rows.
+    ``method`` "dense" uses ``numpy.linalg.eigvalsh``; "sparse" deflates the trivial motions
+    and runs Lanczos on the exact pseudo-inverse (sparse LU); "auto" picks by size.
+    """
+    if method not in ("auto", "dense", "sparse"):
+        raise ValueError(f"method must be auto, dense or sparse, got {method!r}")
+    p = check_positions(positions)
+    n, d = p.shape
+    if n < 2:
+        raise GraphError(f"the rigidity eigenvalue needs at least 2 nodes, got {n}")
+    e = check_edges(n, edges)
+    gram = rigidity_gram(p, e, weights=weights, unit=unit)
+    n_trivial = d * n - expected_rank(n, d)
+    use_dense = method == "dense" or (method == "auto" and n <= DENSE_MAX_NODES)
+    if use_dense or n <= d + 1:
+        vals = np.linalg.eigvalsh(gram.toarray())
+        return max(float(vals[n_trivial]), 0.0)
+    basis = orthonormal_basis(trivial_motions(p))
+    if basis.shape[1] < n_trivial:
+        # Positions do not span R^d (e.g. collinear in the plane): with N >= d + 1 such a
+        # framework is never infinitesimally rigid, so the eigenvalue is exactly zero.
+        return 0.0
+    return smallest_nontrivial_eigenvalue(gram, basis)

@@ -1,0 +1,322 @@
+"""Simulated scenarios: world, robots, static UWB nodes and every sensor's noise model.
+
+All noise defaults live in the sensor models and are overridable per scenario (YAML or
+keyword arguments):
+
+===================  ==========================================================
+UWB                  sigma 0.10 m, NLOS bias U(0.3, 1.0) m when the pair's line of
+                     sight is blocked by a box, outliers U(1, 3) m with prob. 0.2%
+                     (LoS) / 2% (NLOS), 5% packet loss, 10 Hz, 40 m max range
+Lidar (Livox)        81.7 x 25.1 deg, range noise 2 cm, 0.5..90 m, 24k points / 0.1 s
+Depth (D435)         87 x 58 deg, 424x240, sigma = 0.002 z^2 m, 0.2..10 m
+VIO                  1% of distance travelled, 0.5 deg/min yaw drift
+Range finder         sigma 2 cm, 2% dropouts, 12 m max
+===================  ==========================================================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from covis.errors import InputError
+from covis.sim.camera import DepthCameraD435
+from covis.sim.lidar import LivoxHorizon
+from covis.sim.rangefinder import RangeFinder
+from covis.sim.robots import Ugv
+from covis.sim.uwb import UwbModel
+from covis.sim.vio import VioModel
+from covis.sim.world import Box, World, stacked_boxes_room
+
+__all__ = [
+    "BoxSpec",
+    "MavSpec",
+    "SimScenario",
+    "StaticNodeSpec",
+    "UgvSpec",
+    "default_scenario",
+    "large_scenario",
+    "load_scenario",
+    "scenario_by_name",
+]
+
+_FROZEN = ConfigDict(frozen=True, extra="forbid")
+
+
+class BoxSpec(BaseModel):
+    """An axis-aligned obstacle ``{min: [x,y,z], max: [x,y,z]}`` (world frame, m)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
+
+    min_xyz: tuple[float, float, float] = Field(alias="min")
+    max_xyz: tuple[float, float, float] = Field(alias="max")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxSpec:
+        if not all(h > lo for lo, h in zip(self.min_xyz, self.max_xyz, strict=True)):
+            raise ValueError(f"box max {self.max_xyz} must exceed min {self.min_xyz}")
+        return self
+
+    def box(self) -> Box:
+        return Box(np.array(self.min_xyz), np.array(self.max_xyz))
+
+
+class UgvSpec(BaseModel):
+    """A UGV's start pose and parameters."""
+
+    model_config = _FROZEN
+
+    id: str
+    x: float = 0.0
+    y: float = 0.0
+    yaw_rad: float = 0.0
+    lidar_height_m: float = Field(default=0.4, gt=0)
+    uwb_height_m: float = Field(default=0.0, ge=0)
+    max_yaw_rate_rad_s: float = Field(default=0.8, gt=0)
+    max_speed_mps: float = Field(default=0.5, gt=0)
+
+    def ugv(self) -> Ugv:
+        return Ugv(self.id, self.x, self.y, self.yaw_rad, self.lidar_height_m,
+                   self.uwb_height_m, self.max_yaw_rate_rad_s)
+
+
+class MavSpec(BaseModel):
+    """A MAV's start (on the ground) and flight parameters."""
+
+    model_config = _FROZEN
+
+    id: str
+    x: float = 0.0
+    y: float = 0.0
+    z: float = Field(default=0.0, ge=0)
+    yaw_rad: float = 0.0
+    hover_height_m: float = Field(default=1.0, gt=0, description="take-off height")
+    body_radius_m: float = Field(default=0.2, gt=0)
+    camera_pitch_down_deg: float = 36.0
+    max_speed_mps: float = Field(default=1.0, gt=0)
+    max_accel_mps2: float = Field(default=1.0, gt=0)
+
+    @property
+    def start_xyz(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.z])
+
+
+class StaticNodeSpec(BaseModel):
+    """A static UWB node (a graph vertex with a fixed position)."""
+
+    model_config = _FROZEN
+
+    id: str
+    x: float
+    y: float
+    z: float = 0.0
+
+    @property
+    def position_xyz(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.z])
+
+
+class SimScenario(BaseModel):
+    """A complete simulated run: world, robots, static nodes and sensor models."""
+
+    model_config = _FROZEN
+
+    name: str = "custom"
+    seed: int = 0
+    boxes: tuple[BoxSpec, ...] = ()
+    ground_z: float = 0.0
+    room_half_size_m: tuple[float, float] | None = None
+    room_center_xy: tuple[float, float] = (0.0, 0.0)
+    wall_height_m: float = Field(default=3.0, gt=0)
+    ugvs: tuple[UgvSpec, ...] = Field(min_length=1)
+    mavs: tuple[MavSpec, ...] = ()
+    static_nodes: tuple[StaticNodeSpec, ...] = ()
+    uwb: UwbModel = UwbModel()
+    lidar: LivoxHorizon = LivoxHorizon()
+    camera: DepthCameraD435 = DepthCameraD435()
+    vio: VioModel = VioModel()
+    rangefinder: RangeFinder = RangeFinder()
+    duration_s: float = Field(default=120.0, gt=0, description="mission time budget")
+
+    @model_validator(mode="after")
+    def _unique_ids(self) -> SimScenario:
+        ids = self.node_ids
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"duplicate node ids: {dup}")
+        return self
+
+    @property
+    def node_ids(self) -> list[str]:
+        """UGVs, then MAVs, then static nodes: every UWB graph vertex."""
+        return ([u.id for u in self.ugvs] + [m.id for m in self.mavs]
+                + [s.id for s in self.static_nodes])
+
+    def world(self) -> World:
+        return World(
+            boxes=tuple(b.box() for b in self.boxes),
+            ground_z=self.ground_z,
+            room_half_size_m=self.room_half_size_m,
+            room_center_xy=self.room_center_xy,
+            wall_height_m=self.wall_height_m,
+        )
+
+    def initial_positions_xyz(self) -> dict[str, np.ndarray]:
+        """True UWB antenna positions at the start (UGVs, MAVs on the ground, static nodes)."""
+        out: dict[str, np.ndarray] = {}
+        for u in self.ugvs:
+            out[u.id] = u.ugv().position_xyz
+        for m in self.mavs:
+            out[m.id] = m.start_xyz
+        for s in self.static_nodes:
+            out[s.id] = s.position_xyz
+        return out
+
+    def planning_obstacles(self) -> list[dict[str, list[float]]]:
+        """Obstacle boxes in the planning scenario's ``{min, max}`` form (walls excluded)."""
+        return [{"min": list(b.min_xyz), "max": list(b.max_xyz)} for b in self.boxes]
+
+
+def _box_specs(world: World) -> tuple[BoxSpec, ...]:
+    return tuple(BoxSpec(min=tuple(b.min_xyz), max=tuple(b.max_xyz)) for b in world.boxes)
+
+
+def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
+    """The design's experiment: 1 UGV, 2 MAVs in its FoV, 2 ground UWB nodes, stacked boxes.
+
+    The UGV is at the origin facing +x with its lidar 0.4 m up; the box stack (jittered by
+    the seed) stands 5.5 m ahead so it casts lidar shadows; the room is 16 x 12 m.
+    """
+    rng = np.random.default_rng(seed)
+    world = stacked_boxes_room(rng, center_xy=(5.5, 0.0), room_half_size_m=(8.0, 6.0),
+                               room_center_xy=(4.5, 0.0))
+    fields: dict[str, Any] = dict(
+        name="default",
+        seed=seed,
+        boxes=_box_specs(world),
+        room_half_size_m=world.room_half_size_m,
+        room_center_xy=world.room_center_xy,
+        wall_height_m=world.wall_height_m,
+        ugvs=(UgvSpec(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
+        mavs=(
+            MavSpec(id="mav0", x=3.5, y=1.2, yaw_rad=0.0),
+            MavSpec(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0),
+        ),
+        static_nodes=(
+            StaticNodeSpec(id="uwb0", x=1.0, y=3.5),
+            StaticNodeSpec(id="uwb1", x=1.5, y=-3.5),
+        ),
+        duration_s=120.0,
+    )
+    fields.update(overrides)
+    return SimScenario(**fields)
+
+
+def _random_stacks(rng: np.random.Generator, n: int, x_range: tuple[float, float],
+                   y_range: tuple[float, float], keep_clear_xy: np.ndarray,
+                   clearance_m: float) -> list[Box]:
+    """``n`` non-overlapping box stacks (1 or 2 levels) by rejection sampling."""
+    boxes: list[Box] = []
+    footprints: list[tuple[np.ndarray, np.ndarray]] = []
+    tries = 0
+    while len(footprints) < n and tries < 2000:
+        tries += 1
+        c = np.array([rng.uniform(*x_range), rng.uniform(*y_range)])
+        size = rng.uniform(0.8, 1.6, size=2)
+        lo, hi = c - size / 2, c + size / 2
+        if np.any(np.linalg.norm(keep_clear_xy - c, axis=1) < clearance_m + size.max()):
+            continue
+        if any(np.all(lo < h + 1.5) and np.all(hi > lo2 - 1.5) for lo2, h in footprints):
+            continue
+        footprints.append((lo, hi))
+        h0 = rng.uniform(0.6, 1.2)
+        boxes.append(Box(np.array([lo[0], lo[1], 0.0]), np.array([hi[0], hi[1], h0])))
+        if rng.random() < 0.5:
+            shrink = size * rng.uniform(0.25, 0.4)
+            top_lo = np.array([lo[0] + shrink[0], lo[1] + shrink[1], h0])
+            top_hi = np.array([hi[0] - shrink[0], hi[1] - shrink[1], h0 + rng.uniform(0.4, 0.8)])
+            boxes.append(Box(top_lo, top_hi))
+    return boxes
+
+
+def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
+    """Scaling scenario: 3 UGVs, 12 MAVs (4 in front of each UGV), 4 ground nodes, 32 x 24 m room."""
+    rng = np.random.default_rng(seed)
+    ugvs = (
+        UgvSpec(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),
+        UgvSpec(id="ugv1", x=1.0, y=7.0, yaw_rad=-0.3),
+        UgvSpec(id="ugv2", x=1.0, y=-7.0, yaw_rad=0.3),
+    )
+    mavs: list[MavSpec] = []
+    for u in ugvs:
+        c, s = np.cos(u.yaw_rad), np.sin(u.yaw_rad)
+        for k, lateral in enumerate((-1.8, -0.6, 0.6, 1.8)):
+            fwd = 3.5 + 0.3 * (k % 2)
+            mavs.append(MavSpec(id=f"mav{len(mavs)}", x=u.x + c * fwd - s * lateral,
+                                y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad))
+    static = (
+        StaticNodeSpec(id="uwb0", x=-1.5, y=3.5),
+        StaticNodeSpec(id="uwb1", x=-1.5, y=-3.5),
+        StaticNodeSpec(id="uwb2", x=2.5, y=11.0),
+        StaticNodeSpec(id="uwb3", x=2.5, y=-11.0),
+    )
+    keep = np.array([[u.x, u.y] for u in ugvs] + [[m.x, m.y] for m in mavs]
+                    + [[s.x, s.y] for s in static])
+    boxes = _random_stacks(rng, 9, (8.0, 26.0), (-10.0, 10.0), keep, 1.0)
+    fields: dict[str, Any] = dict(
+        name="large",
+        seed=seed,
+        boxes=tuple(BoxSpec(min=tuple(b.min_xyz), max=tuple(b.max_xyz)) for b in boxes),
+        room_half_size_m=(16.0, 12.0),
+        room_center_xy=(13.0, 0.0),
+        ugvs=ugvs,
+        mavs=tuple(mavs),
+        static_nodes=static,
+        duration_s=300.0,
+    )
+    fields.update(overrides)
+    return SimScenario(**fields)
+
+
+_BUILDERS = {"default": default_scenario, "large": large_scenario}
+
+
+def scenario_by_name(name: str, seed: int = 0) -> SimScenario:
+    """``default`` or ``large``; InputError naming the choices otherwise."""
+    try:
+        return _BUILDERS[name](seed)
+    except KeyError:
+        raise InputError(f"unknown scenario {name!r}; choose one of {sorted(_BUILDERS)}",
+                         field="scenario") from None
+
+
+def load_scenario(path: Path) -> SimScenario:
+    """A scenario from YAML: either a full SimScenario, or ``base: default|large`` plus
+    overrides of top-level fields (e.g. ``uwb: {sigma_m: 0.2}``)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise InputError(f"cannot read scenario: {exc}", source=str(path)) from None
+    if not isinstance(data, dict):
+        raise InputError("scenario must be a mapping", source=str(path))
+    try:
+        base = data.pop("base", None)
+        if base is None:
+            return SimScenario.model_validate(data)
+        seed = int(data.pop("seed", 0))
+        start = scenario_by_name(str(base), seed).model_dump(by_alias=True)
+        for key, value in data.items():
+            if isinstance(value, dict) and isinstance(start.get(key), dict):
+                start[key] = {**start[key], **value}
+            else:
+                start[key] = value
+        return SimScenario.model_validate(start)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"])
+        raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
+                         field=loc or None) from None

@@ -1,0 +1,110 @@
+"""Merging, registration refinement (small_gicp and the ICP fallback), metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from covis.errors import ReconstructionError
+from covis.reconstruction import (
+    Neighborhood,
+    alignment_error,
+    alignment_rmse,
+    blind_spot_coverage,
+    invert_transform,
+    make_transform,
+    merge_clouds,
+    register,
+    transform_error,
+    transform_points,
+    voxel_downsample,
+)
+
+
+def _room_corner(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Floor, two walls and a box: a structured scene that fixes all six DoF."""
+    k = n // 5
+    floor = np.column_stack((rng.uniform(0, 4, k), rng.uniform(0, 4, k), np.zeros(k)))
+    wall_x = np.column_stack((np.zeros(k), rng.uniform(0, 4, k), rng.uniform(0, 2, k)))
+    wall_y = np.column_stack((rng.uniform(0, 4, k), np.zeros(k), rng.uniform(0, 2, k)))
+    top = np.column_stack((rng.uniform(1, 2, k), rng.uniform(1.5, 2.5, k), np.full(k, 0.8)))
+    side = np.column_stack((np.full(k, 2.0), rng.uniform(1.5, 2.5, k), rng.uniform(0, 0.8, k)))
+    pts = np.vstack((floor, wall_x, wall_y, top, side))
+    return pts + rng.normal(0.0, 0.003, pts.shape)
+
+
+def test_merge_clouds_recovers_the_world_cloud() -> None:
+    rng = np.random.default_rng(4)
+    world = rng.uniform(-2, 2, size=(2000, 3))
+    T1 = make_transform(Rotation.from_euler("z", 30, degrees=True).as_matrix(), [1.0, 2.0, 0.5])
+    T2 = make_transform(Rotation.from_euler("xyz", [5, -10, 80], degrees=True).as_matrix(),
+                        [-1.0, 0.0, 2.0])
+    clouds = [(transform_points(invert_transform(T1), world[:1200]), T1),
+              (transform_points(invert_transform(T2), world[1200:]), T2)]
+    np.testing.assert_allclose(merge_clouds(clouds), world, atol=1e-12)
+    np.testing.assert_allclose(merge_clouds(clouds, voxel_m=0.5), voxel_downsample(world, 0.5),
+                               atol=1e-12)
+    assert merge_clouds([]).shape == (0, 3)
+
+
+@pytest.mark.parametrize("method", ["small_gicp", "icp"])
+def test_registration_recovers_a_known_perturbation(method: str) -> None:
+    rng = np.random.default_rng(5)
+    target = _room_corner(rng, 30000)
+    # Independent samples of the same scene, seen from a perturbed pose.
+    T_true = make_transform(Rotation.from_rotvec(np.deg2rad(3.0) * np.array([0.3, -0.5, 0.8])
+                                                 / np.linalg.norm([0.3, -0.5, 0.8])).as_matrix(),
+                            [0.12, -0.08, 0.10])
+    source = transform_points(invert_transform(T_true), _room_corner(rng, 30000))
+    rot0, trans0 = transform_error(np.eye(4), T_true)
+    res = register(source, target, method=method, voxel_m=0.05, max_correspondence_m=0.5)
+    rot, trans = transform_error(res.T_target_source, T_true)
+    assert res.method == method
+    assert (rot0, trans0) == (pytest.approx(np.deg2rad(3.0)), pytest.approx(np.linalg.norm(
+        [0.12, -0.08, 0.10])))
+    assert trans < 0.01, f"{method}: {trans0:.3f} m -> {trans:.4f} m"
+    assert np.rad2deg(rot) < 0.2, f"{method}: {np.rad2deg(rot0):.2f} deg -> {np.rad2deg(rot):.3f}"
+    # The inlier residual drops against the unrefined pose (same metric, same clouds).
+    before = register(source, target, method=method, voxel_m=0.05, max_iterations=0)
+    assert res.inlier_rmse_m < 0.8 * before.inlier_rmse_m
+
+
+def test_registration_input_checks() -> None:
+    with pytest.raises(ReconstructionError):
+        register(np.zeros((3, 3)), np.zeros((10, 3)))
+    with pytest.raises(ReconstructionError):
+        register(np.zeros((10, 3)), np.zeros((10, 3)), method="bogus")  # type: ignore[arg-type]
+
+
+def test_alignment_rmse_closed_forms() -> None:
+    rng = np.random.default_rng(6)
+    pts = rng.normal(size=(300, 3))
+    t = np.array([0.03, -0.04, 0.0])
+    assert alignment_rmse(pts + t, pts) == pytest.approx(0.05)
+    # Symmetric nearest-neighbour RMSE of a grid against the same grid shifted by a small
+    # offset (smaller than half the spacing) is the offset's length.
+    g = np.arange(10.0)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    assert alignment_rmse(grid + np.array([0.1, 0.2, 0.0]), grid[::-1], paired=False) == pytest.approx(
+        np.hypot(0.1, 0.2))
+    with pytest.raises(ReconstructionError):
+        alignment_rmse(pts[:10], pts)
+    # alignment_error: a pose off by a pure translation moves every point by it.
+    T = make_transform(Rotation.from_euler("z", 40, degrees=True).as_matrix(), [1, 2, 3])
+    T_off = T.copy()
+    T_off[:3, 3] += t
+    assert alignment_error(pts, T_off, T) == pytest.approx(0.05)
+
+
+def test_blind_spot_coverage_counts_cells() -> None:
+    cells = np.array([[0.05, 0.05], [0.15, 0.05], [0.25, 0.05], [0.35, 0.05]])
+    nb = Neighborhood(x=0.2, y=0.05, radius=0.25, area_m2=0.04, n_cells=4, cells_xy=cells,
+                      cell_m=0.1)
+    # Points in the first two cells only (plus one far away, one on top of cell 3 at 2 m).
+    pts = np.array([[0.01, 0.02, 0.0], [0.12, 0.08, 0.0], [0.11, 0.01, 0.0], [5.0, 5.0, 0.0]])
+    assert blind_spot_coverage([nb], pts) == pytest.approx(0.5)
+    assert blind_spot_coverage([nb], np.vstack((pts, [[0.26, 0.04, 2.0]]))) == pytest.approx(0.75)
+    assert blind_spot_coverage([nb], pts, min_points=2) == pytest.approx(0.25)
+    assert blind_spot_coverage([], pts) == 1.0
+    assert blind_spot_coverage([nb], np.zeros((0, 3))) == 0.0

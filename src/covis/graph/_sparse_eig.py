@@ -12,8 +12,6 @@ non-trivial eigenvalue is zero) the factorisation fails or ``mu`` is huge, givin
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
@@ -46,11 +44,13 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     _, _, piv = scipy.linalg.qr(null_basis.T, mode="economic", pivoting=True)
     pinned = np.sort(piv[:k])
     free = np.setdiff1d(np.arange(n), pinned, assume_unique=True)
-    block = sp.csc_matrix(matrix)[free][:, free]
+    csc = sp.csc_matrix(matrix)
+    block = csc[:, free][free, :]
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", sp.SparseEfficiencyWarning)
-            lu = spla.splu(block, permc_spec="MMD_AT_PLUS_A")
+        # Symmetric mode (minimum degree on A + A^T, diagonal pivots): the block is SPD
+        # when the smallest non-trivial eigenvalue is positive.
+        lu = spla.splu(block, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
     except RuntimeError:  # exactly singular: a non-trivial zero mode
         return 0.0
 
@@ -72,7 +72,7 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     else:
         op = spla.LinearOperator((n, n), matvec=apply_pinv, dtype=np.float64)
         ncv = min(n - 1, 24)
-        vals = spla.eigsh(op, k=1, which="LA", ncv=ncv, tol=1e-12, return_eigenvectors=False,
+        vals = spla.eigsh(op, k=1, which="LA", ncv=ncv, tol=1e-10, return_eigenvectors=False,
                           v0=project(np.random.default_rng(0).standard_normal(n)))
         mu = float(vals[0])
     if not np.isfinite(mu) or mu <= 0:

@@ -121,6 +121,9 @@ class _Game:
     def can_free_pebble(self, w: int, u: int, v: int, floppy: list[bool],
                         rigid: list[bool]) -> bool:
         """Can a free pebble (not on pinned ``u``, ``v``) reach ``w``? Caches the answer."""
+        if self.pebbles[w] > 0:
+            floppy[w] = True
+            return True
         self.stamp += 1
         stamp, seen, parent, out, pebbles = self.stamp, self.seen, self.parent, self.out, self.pebbles
         seen[w] = stamp

@@ -70,11 +70,25 @@ def _safe_inverse(d: np.ndarray) -> np.ndarray:
 def _slab(
     o: np.ndarray, inv: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Entry and exit parameters (n, B) of each ray against each box."""
-    t1 = (lo[None, :, :] - o[:, None, :]) * inv[:, None, :]
-    t2 = (hi[None, :, :] - o[:, None, :]) * inv[:, None, :]
-    t_near = np.minimum(t1, t2).max(axis=2)
-    t_far = np.maximum(t1, t2).min(axis=2)
+    """Entry and exit parameters (n, B) of each ray against each box.
+
+    One axis at a time on contiguous (n, B) arrays: reducing over a trailing axis of
+    length 3 is several times slower in numpy.
+    """
+    t_near = t_far = None
+    for k in range(3):
+        ok = o[:, k : k + 1]
+        ik = inv[:, k : k + 1]
+        t1 = (lo[None, :, k] - ok) * ik
+        t2 = (hi[None, :, k] - ok) * ik
+        lo_k = np.minimum(t1, t2)
+        hi_k = np.maximum(t1, t2, out=t1)
+        if t_near is None or t_far is None:
+            t_near, t_far = lo_k, hi_k
+        else:
+            np.maximum(t_near, lo_k, out=t_near)
+            np.minimum(t_far, hi_k, out=t_far)
+    assert t_near is not None and t_far is not None
     return t_near, t_far
 
 
@@ -115,18 +129,20 @@ def raycast_hits(
     kind = np.full(n, HIT_NONE, dtype=np.int64)
     index = np.full(n, -1, dtype=np.int64)
     lo, hi = world.box_bounds
+    shared_origin = n > 0 and bool(np.all(o == o[0]))  # a sensor: one origin for all rays
     for start in range(0, n, _CHUNK):
         sl = slice(start, min(start + _CHUNK, n))
         oc, dc = o[sl], d[sl]
-        best = np.full(len(oc), np.inf)
-        bkind = np.full(len(oc), HIT_NONE, dtype=np.int64)
-        bidx = np.full(len(oc), -1, dtype=np.int64)
+        m = len(oc)
+        best = np.full(m, np.inf)
+        bkind = np.full(m, HIT_NONE, dtype=np.int64)
+        bidx = np.full(m, -1, dtype=np.int64)
         if len(lo):
-            t_near, t_far = _slab(oc, _safe_inverse(dc), lo, hi)
+            t_near, t_far = _slab(oc[:1] if shared_origin else oc, _safe_inverse(dc), lo, hi)
             hit = (t_near <= t_far) & (t_far > 0)
-            t_box = np.where(hit, np.maximum(t_near, 0.0), np.inf)
+            t_box = np.where(hit, np.maximum(t_near, 0.0, out=t_near), np.inf)
             j = np.argmin(t_box, axis=1)
-            tb = t_box[np.arange(len(oc)), j]
+            tb = t_box[np.arange(m), j]
             better = tb < best
             best = np.where(better, tb, best)
             bkind = np.where(better, HIT_BOX, bkind)
@@ -140,7 +156,7 @@ def raycast_hits(
             bkind = np.where(better, HIT_GROUND, bkind)
             bidx = np.where(better, -1, bidx)
         if extra_spheres:
-            ts, si = _sphere_hits(oc, dc, extra_spheres)
+            ts, si = _sphere_hits(np.ascontiguousarray(oc), dc, extra_spheres)
             better = ts < best
             best = np.where(better, ts, best)
             bkind = np.where(better, HIT_SPHERE, bkind)

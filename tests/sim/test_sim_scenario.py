@@ -97,6 +97,27 @@ def test_same_seed_same_run_different_seed_different() -> None:
         assert x.shape != z.shape or not np.array_equal(x, z, equal_nan=True)
 
 
+def test_large_scenario_boxes_follow_the_seed() -> None:
+    def mins(seed: int) -> np.ndarray:
+        return np.array([b.min_xyz for b in large_scenario(seed).world().boxes])
+
+    np.testing.assert_array_equal(mins(5), mins(5))
+    a, b = mins(5), mins(6)
+    assert a.shape != b.shape or not np.array_equal(a, b)
+
+
+def test_world_heights_and_free_space() -> None:
+    sc = default_scenario(1)
+    world = sc.world()
+    stack = world.boxes[1]  # the top box of the stack
+    c = stack.center_xyz
+    assert world.height_at(c[None, :2])[0] == pytest.approx(stack.max_xyz[2])
+    assert world.height_at(np.array([[0.0, 0.0]]))[0] == 0.0
+    assert not world.in_free_space(c[None])[0]
+    assert world.in_free_space(np.array([[0.0, 0.0, 1.0]]))[0]
+    assert not world.inside_room(np.array([[100.0, 0.0, 0.0]]))[0]
+
+
 def test_mav_trajectory_linear_interpolation_and_hold() -> None:
     samples = np.array([[0.0, 0, 0, 1, 3.0], [2.0, 2, 4, 1, -3.0], [4.0, 2, 4, 3, -3.0]])
     traj = MavTrajectory(samples)

@@ -1,0 +1,36 @@
+# TIERS UWB dataset, case 4 test 1: 8 DWM1001 UWB nodes, 7 TurtleBots under OptiTrack.
+# Node -> robot mapping derived from the data (docs/tiers-uwb-case4.md,
+# covis.localization.calibration.derive_node_mapping): node k rides on turtlebot k for
+# k = 1..7; node 8 is on no tracked robot (it sits ~0.3 m from node 5).
+# Truth topics are read for evaluation only; the estimator never sees them.
+ranges:
+  topic_pattern: "/uwb/tof/n_{a}/n_{b}/distance"
+  offset_m: 0.0          # no external calibration: the bias is self-calibrated (below)
+  stamp: bag             # header stamps of this recording are on another clock
+  unmatched_topics: skip
+  max_range_m: 30.0
+nodes:
+  "1": {truth: /vrpn_client_node/turtlebot1/pose, role: static}
+  "2": {truth: /vrpn_client_node/turtlebot2/pose, role: static}
+  "3": {truth: /vrpn_client_node/turtlebot3/pose, role: static}
+  "4": {truth: /vrpn_client_node/turtlebot4/pose, role: static}
+  "5": {truth: /vrpn_client_node/turtlebot5/pose, role: static}
+  "6": {truth: /vrpn_client_node/turtlebot6/pose, role: static}
+  "7": {truth: /vrpn_client_node/turtlebot7/pose, role: static}
+  "8": {}
+origin: "1"
+axis: "2"
+epoch_s: 0.1
+localizer:
+  smoothing:
+    range_sigma_m: 0.05
+    process_sigma_m_per_sqrt_s: 0.005   # robots parked, no VIO in the bag: slow random walk
+    gate_sigma: 3.0
+    gate_min_m: 0.10
+    reinit_after: 10
+  bias:
+    mode: common
+    calibration_s: 5.0
+    snapshots: 1
+  realization:
+    huber_m: 0.10

@@ -1,0 +1,414 @@
+"""Replay a ROS 2 bag of UWB ranges through the collaborative localizer (``covis localize``).
+
+Streams: ``positions.csv`` and ``rigidity.csv`` are flushed epoch by epoch, so what was
+written stays valid if a later message is bad; ``metrics.json``, the TUM trajectories and
+``config.resolved.yaml`` are written atomically.  Ground-truth topics are read only for the
+evaluation, never passed to the estimator.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import re
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from covis.errors import CovisError, InputError
+from covis.graph import RangeMeasurement
+from covis.io.atomic import write_atomic
+from covis.io.bag import bag_info, iter_messages
+from covis.io.tum import format_tum
+from covis.localization import (
+    CollaborativeLocalizer,
+    LocalizationEpoch,
+    LocalizationResult,
+    LocalizerConfig,
+    LocalizerState,
+)
+from covis.localization.evaluation import align_2d, error_stats
+
+__all__ = ["LocalizeRunConfig", "ReplaySummary", "load_run_config", "replay_bag"]
+
+log = logging.getLogger(__name__)
+
+RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
+                   "rigidity_eigenvalue", "infinitesimally_rigid", "state"]
+
+
+class RangesConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="allow")
+    topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
+    offset_m: float = 0.0
+    stamp: Literal["bag", "header"] = "bag"
+    unmatched_topics: Literal["skip", "error"] = "skip"
+    max_range_m: float = Field(default=100.0, gt=0)
+
+    @field_validator("topic_pattern")
+    @classmethod
+    def _has_ab(cls, v: str) -> str:
+        if "{a}" not in v or "{b}" not in v:
+            raise ValueError("must contain {a} and {b}")
+        return v
+
+
+class NodeConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="allow")
+    truth: str | None = None
+    role: Literal["ugv", "mav", "static"] = "static"
+    height_m: float = 0.0
+
+
+class LocalizeRunConfig(BaseModel):
+    """The YAML of ``covis localize`` (extra fields allowed and kept)."""
+
+    model_config = ConfigDict(frozen=True, extra="allow")
+    ranges: RangesConfig = RangesConfig()
+    nodes: dict[str, NodeConfig]
+    origin: str
+    axis: str
+    epoch_s: float = Field(default=0.1, gt=0)
+    localizer: LocalizerConfig = LocalizerConfig()
+
+    @field_validator("nodes", mode="before")
+    @classmethod
+    def _nodes(cls, v: Any) -> Any:
+        if isinstance(v, dict):
+            return {str(k): ({} if x is None else x) for k, x in v.items()}
+        return v
+
+    @field_validator("origin", "axis", mode="before")
+    @classmethod
+    def _str(cls, v: Any) -> Any:
+        return str(v) if isinstance(v, int) else v
+
+
+def load_run_config(path: Path) -> LocalizeRunConfig:
+    """Read and validate the YAML; InputError naming the file and field on failure."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError("config file not found", source=str(path)) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "parse error"
+        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
+    if not isinstance(raw, dict):
+        raise InputError("expected a mapping at the top level", source=str(path))
+    try:
+        cfg = LocalizeRunConfig.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"]) or "(root)"
+        raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
+                         field=loc) from None
+    for name in ("origin", "axis"):
+        if getattr(cfg, name) not in cfg.nodes:
+            raise InputError(f"node {getattr(cfg, name)!r} is not in nodes", source=str(path),
+                             field=name)
+    if cfg.origin == cfg.axis:
+        raise InputError("origin and axis must differ", source=str(path), field="axis")
+    return cfg
+
+
+def _pattern_regex(pattern: str) -> re.Pattern[str]:
+    rx = re.escape(pattern).replace(r"\{a\}", "(?P<a>[^/]+)").replace(r"\{b\}", "(?P<b>[^/]+)")
+    return re.compile(f"^{rx}$")
+
+
+def _stamp_s(msg: object) -> float | None:
+    h = getattr(msg, "header", None)
+    st = getattr(h, "stamp", None)
+    if st is None:
+        return None
+    return float(st.sec) + 1e-9 * float(st.nanosec)
+
+
+def _position(msg: object) -> np.ndarray | None:
+    pose = getattr(msg, "pose", None)
+    if pose is not None and hasattr(pose, "pose"):
+        pose = pose.pose
+    pos = getattr(pose, "position", None)
+    if pos is None:
+        return None
+    return np.array([pos.x, pos.y, pos.z], dtype=float)
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay produced (the CLI prints it; tests read it)."""
+
+    out_dir: Path
+    epochs: int
+    localized_epochs: int
+    states: dict[str, int]
+    rejected_ranges: dict[str, int]
+    metrics: dict[str, Any]
+    missing_nodes: list[str] = field(default_factory=list)
+    complete: bool = True
+    error: str | None = None
+
+
+class _Writers:
+    def __init__(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.pos_f = (out / "positions.csv").open("w", newline="")
+        self.rig_f = (out / "rigidity.csv").open("w", newline="")
+        self.pos = csv.writer(self.pos_f)
+        self.rig = csv.writer(self.rig_f)
+        self.pos.writerow(["t", "node", "x", "y"])
+        self.rig.writerow(RIGIDITY_HEADER)
+        self.pos_f.flush()
+        self.rig_f.flush()
+
+    def write(self, res: LocalizationResult) -> None:
+        h = res.health
+        self.rig.writerow([f"{res.t_s:.6f}", h.n_nodes, h.n_edges, int(h.connected),
+                           f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
+                           int(h.infinitesimally_rigid), h.state.value])
+        for node, p in res.positions_xy.items():
+            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}"])
+        self.pos_f.flush()
+        self.rig_f.flush()
+
+    def close(self) -> None:
+        self.pos_f.close()
+        self.rig_f.close()
+
+
+def replay_bag(
+    bag: Path, cfg: LocalizeRunConfig, out_dir: Path, *,
+    progress: Callable[[float], None] | None = None, max_duration_s: float | None = None,
+) -> ReplaySummary:
+    """Run the localizer over a bag, write the outputs, return the summary.
+
+    ``progress`` is called with the fraction of the bag's time span processed;
+    ``max_duration_s`` replays only the first seconds (a slice).
+    """
+    bag, out_dir = Path(bag), Path(out_dir)
+    info = bag_info(bag)
+    if info.message_count == 0:
+        raise InputError("the bag holds no messages", source=str(bag))
+    rx = _pattern_regex(cfg.ranges.topic_pattern)
+    range_topics: dict[str, tuple[str, str]] = {}
+    rejected: Counter[str] = Counter()
+    unmatched: list[str] = []
+    for topic, typ in info.topics.items():
+        m = rx.match(topic)
+        if m and typ == "sensor_msgs/msg/Range":
+            range_topics[topic] = (m["a"], m["b"])
+        elif typ == "sensor_msgs/msg/Range" or m:
+            unmatched.append(topic)
+    if unmatched and cfg.ranges.unmatched_topics == "error":
+        raise InputError(f"range topic {unmatched[0]!r} does not match the pattern "
+                         f"{cfg.ranges.topic_pattern!r} (or is not sensor_msgs/msg/Range)",
+                         source=str(bag), field="ranges.topic_pattern")
+    if not range_topics:
+        raise InputError(f"no sensor_msgs/msg/Range topic matches {cfg.ranges.topic_pattern!r}",
+                         source=str(bag), field="ranges.topic_pattern")
+    seen_nodes = {n for ab in range_topics.values() for n in ab}
+    missing = [n for n in cfg.nodes if n not in seen_nodes]
+    for name in ("origin", "axis"):
+        if getattr(cfg, name) in missing:
+            raise InputError(f"node {getattr(cfg, name)!r} never appears in a range topic",
+                             source=str(bag), field=name)
+    truth_topics = {n: c.truth for n, c in cfg.nodes.items() if c.truth and n not in missing}
+    for n, topic in truth_topics.items():
+        if topic not in info.topics:
+            raise InputError(f"truth topic {topic!r} is not in the bag", source=str(bag),
+                             field=f"nodes.{n}.truth")
+    for n in missing:
+        log.warning("node %s is in the config but never appears in a range topic", n)
+    nodes = [n for n in cfg.nodes if n not in missing]
+    loc_cfg = cfg.localizer.model_copy(update={
+        "range_offset_m": cfg.localizer.range_offset_m + cfg.ranges.offset_m,
+        "smoothing": cfg.localizer.smoothing.model_copy(
+            update={"max_range_m": cfg.ranges.max_range_m}),
+        "static_heights_m": {**{n: c.height_m for n, c in cfg.nodes.items()},
+                             **cfg.localizer.static_heights_m},
+    })
+    localizer = CollaborativeLocalizer(
+        nodes, cfg.origin, cfg.axis, config=loc_cfg,
+        ugvs=[n for n in nodes if cfg.nodes[n].role == "ugv"],
+        mavs=[n for n in nodes if cfg.nodes[n].role == "mav"])
+    write_atomic(out_dir / "config.resolved.yaml",
+                 yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+    writers = _Writers(out_dir)
+    truth: dict[str, list[tuple[float, np.ndarray]]] = defaultdict(list)
+    truth_by_topic = {topic: n for n, topic in truth_topics.items()}
+    results: list[LocalizationResult] = []
+    states: Counter[str] = Counter()
+    t0 = info.start_ns * 1e-9
+    span = max((info.end_ns - info.start_ns) * 1e-9, 1e-9)
+    epoch_end = t0 + cfg.epoch_s
+    pending: list[RangeMeasurement] = []
+    last_key: set[tuple[str, str, float, float]] = set()
+    last_stamp: dict[str, float] = {}
+    error: str | None = None
+
+    def flush_epoch(t_epoch: float) -> None:
+        res = localizer.step(LocalizationEpoch(t_s=t_epoch, ranges=tuple(pending)))
+        pending.clear()
+        writers.write(res)
+        states[res.state.value] += 1
+        results.append(res)
+
+    try:
+        for bm in iter_messages(bag, set(range_topics) | set(truth_by_topic)):
+            t_bag = bm.t_ns * 1e-9
+            if max_duration_s is not None and t_bag - t0 > max_duration_s:
+                break
+            while t_bag >= epoch_end:
+                flush_epoch(epoch_end)
+                epoch_end += cfg.epoch_s
+                if progress is not None:
+                    progress(min((epoch_end - t0) / span, 1.0))
+            if bm.msg is None:
+                rejected["undecodable"] += 1
+                continue
+            if bm.topic in truth_by_topic:
+                p = _position(bm.msg)
+                if p is not None and np.all(np.isfinite(p)):
+                    truth[truth_by_topic[bm.topic]].append((t_bag, p))
+                continue
+            a, b = range_topics[bm.topic]
+            stamp = _stamp_s(bm.msg)
+            r = float(getattr(bm.msg, "range", math.nan))
+            t_meas = t_bag if cfg.ranges.stamp == "bag" or stamp is None else stamp
+            if stamp is not None:
+                if stamp < last_stamp.get(bm.topic, -math.inf):
+                    rejected["out_of_order"] += 1
+                    continue
+                key = (min(a, b), max(a, b), stamp, r)
+                if key in last_key:   # same measurement again (or the reverse-direction topic)
+                    rejected["duplicate"] += 1
+                    continue
+                last_key.add(key)
+                if len(last_key) > 4096:
+                    last_key = {k for k in last_key if k[2] >= stamp - 5.0}
+                last_stamp[bm.topic] = stamp
+            if cfg.ranges.stamp == "header" and t_meas < epoch_end - cfg.epoch_s:
+                rejected["out_of_order"] += 1
+                continue
+            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas))
+        if pending:
+            flush_epoch(epoch_end)
+    except CovisError as exc:
+        error = str(exc)
+    finally:
+        writers.close()
+    summary = _finish(out_dir, cfg, results, truth, states, rejected, missing, nodes)
+    summary.complete = error is None
+    summary.error = error
+    if error is not None:
+        raise InputError(f"{error} (outputs up to t={results[-1].t_s if results else t0:.3f} "
+                         f"written to {out_dir})")
+    return summary
+
+
+def _truth_at(samples: list[tuple[float, np.ndarray]], t: float, max_gap_s: float = 0.5
+              ) -> np.ndarray | None:
+    if not samples:
+        return None
+    ts = np.array([s[0] for s in samples])
+    k = int(np.searchsorted(ts, t))
+    if k == 0 or k == len(ts):
+        j = 0 if k == 0 else len(ts) - 1
+        return samples[j][1] if abs(ts[j] - t) <= max_gap_s else None
+    t1, t2 = ts[k - 1], ts[k]
+    if t2 - t1 > 2 * max_gap_s:
+        return None
+    w = (t - t1) / (t2 - t1) if t2 > t1 else 0.0
+    return np.asarray((1 - w) * samples[k - 1][1] + w * samples[k][1])
+
+
+def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationResult],
+            truth: dict[str, list[tuple[float, np.ndarray]]], states: Counter[str],
+            rejected: Counter[str], missing: list[str], nodes: list[str]) -> ReplaySummary:
+    last = results[-1] if results else None
+    rej = Counter(rejected)
+    if last is not None:
+        rej.update(last.rejected_ranges)
+    # trajectories (TUM: x, y, fused height; identity orientation until poses exist)
+    traj: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = defaultdict(list)
+    for res in results:
+        for n, p in res.positions_xy.items():
+            pose = res.poses.get(n)
+            if pose is not None:
+                traj[n].append((res.t_s, pose.position_xyz, pose.orientation_wxyz))
+            else:
+                h = res.altitude[n].height_m if n in res.altitude else 0.0
+                traj[n].append((res.t_s, np.array([p[0], p[1], h]), np.array([1.0, 0, 0, 0])))
+    for n, rows in traj.items():
+        write_atomic(out_dir / "trajectories" / f"{n}.tum",
+                     format_tum(np.array([r[0] for r in rows]), np.stack([r[1] for r in rows]),
+                                np.stack([r[2] for r in rows])))
+    # evaluation against truth
+    errs: list[float] = []
+    per_node: dict[str, list[float]] = defaultdict(list)
+    crlb_sq: list[float] = []
+    eval_epochs = 0
+    for res in results:
+        if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
+            continue
+        names = [n for n in res.positions_xy if n in truth]
+        tp = {n: _truth_at(truth[n], res.t_s) for n in names}
+        names = [n for n in names if tp[n] is not None]
+        if len(names) < 3:
+            continue
+        est = np.stack([res.positions_xy[n] for n in names])
+        tru = np.stack([np.asarray(tp[n])[:2] for n in names])
+        al = align_2d(est, tru, allow_reflection=res.orientation_rad is None)
+        eval_epochs += 1
+        for n, e in zip(names, al.errors_m, strict=True):
+            errs.append(float(e))
+            per_node[n].append(float(e))
+        cr = [res.crlb_m[n] for n in names if n in res.crlb_m]
+        if len(cr) == len(names):
+            crlb_sq.append(float(np.mean(np.square(cr))))
+    metrics: dict[str, Any] = {
+        "epochs": len(results),
+        "evaluated_epochs": eval_epochs,
+        "localized_epochs": sum(1 for r in results if r.positions_xy),
+        "states": dict(states),
+        "rejected_ranges": dict(sorted(rej.items())),
+        "missing_nodes": missing,
+        "nodes": nodes,
+    }
+    if errs:
+        st = error_stats(np.array(errs))
+        metrics.update(rmse_m=st.rmse_m, median_m=st.median_m, p90_m=st.p90_m)
+        metrics["per_node_rmse_m"] = {n: float(np.sqrt(np.mean(np.square(v))))
+                                      for n, v in sorted(per_node.items())}
+    if crlb_sq:
+        metrics["crlb_rmse_m"] = float(np.sqrt(np.mean(crlb_sq)))
+        if errs:
+            metrics["rmse_over_crlb"] = metrics["rmse_m"] / metrics["crlb_rmse_m"]
+    if last is not None:
+        metrics["sigma_measured_m"] = last.sigma_measured_m
+        metrics["range_bias_common_m"] = last.range_bias_common_m
+        metrics["range_bias_per_node_m"] = dict(last.range_bias_per_node_m)
+        metrics["bias_calibrated"] = last.bias_calibrated
+    write_atomic(out_dir / "metrics.json", json.dumps(_finite(metrics), indent=2) + "\n")
+    return ReplaySummary(out_dir, len(results), metrics["localized_epochs"], dict(states),
+                         dict(rej), metrics, missing)
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj

@@ -1,0 +1,341 @@
+"""Realization: planar positions that best explain the ranges, in the origin/axis gauge.
+
+Objective (both solvers): sum_k rho_c((||p_i - p_j|| - r_k) / sigma_k), rho_c the Huber
+loss with threshold c = huber_m / median(sigma).  Gauge: node ``origin`` fixed at (0, 0),
+node ``axis`` on the +x axis (its y fixed to 0), so 2N - 3 unknowns.
+
+- :func:`classical_mds` gives a cold start (missing distances filled by shortest paths).
+- :func:`realize_scipy` is the cold solve: ``scipy.optimize.least_squares`` (TRF) with
+  the analytic sparse Jacobian.
+- :func:`realize` is the warm epoch update: Levenberg-Marquardt on the iteratively
+  reweighted (Huber) normal equations, dense for small problems and sparse (SuperLU)
+  for large ones, started from the previous epoch.
+- :func:`calibrate_biases` estimates constant range offsets jointly with the positions
+  of several epochs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+from scipy.sparse.csgraph import shortest_path
+from scipy.sparse.linalg import spsolve
+
+from covis.errors import LocalizationError
+
+__all__ = [
+    "BiasCalibration",
+    "Realization",
+    "apply_gauge",
+    "calibrate_biases",
+    "classical_mds",
+    "realize",
+    "realize_scipy",
+]
+
+
+@dataclass(frozen=True)
+class Realization:
+    positions_xy: np.ndarray   # (N, 2) in the gauge frame
+    residuals_m: np.ndarray    # (E,) ||p_i - p_j|| - r
+    iterations: int
+    converged: bool
+    sigma_hat_m: float | None  # sqrt(sum res^2 / (E - (2N - 3))) when E > 2N - 3
+
+
+@dataclass(frozen=True)
+class BiasCalibration:
+    common_m: float              # offset in every range
+    per_node_m: np.ndarray       # (N,) extra offsets, range_ij = d_ij + common + b_i + b_j
+    positions_xy: np.ndarray     # (K, N, 2) per snapshot
+    sigma_hat_m: float | None
+
+
+def classical_mds(n_nodes: int, edges: np.ndarray, distances_m: np.ndarray, dim: int = 2
+                  ) -> np.ndarray:
+    """Classical (Torgerson) MDS; missing pairs get graph shortest-path distances."""
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    w = np.maximum(np.asarray(distances_m, dtype=float), 1e-9)
+    g = sp.csr_array((w, (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes))
+    dist = shortest_path(g, directed=False)
+    if not np.all(np.isfinite(dist)):
+        raise LocalizationError("MDS needs a connected ranging graph")
+    j = np.eye(n_nodes) - 1.0 / n_nodes
+    b = -0.5 * j @ (dist**2) @ j
+    vals, vecs = np.linalg.eigh(b)
+    idx = np.argsort(vals)[::-1][:dim]
+    return np.asarray(vecs[:, idx] * np.sqrt(np.maximum(vals[idx], 0.0)))
+
+
+def apply_gauge(positions_xy: np.ndarray, origin: int, axis: int) -> np.ndarray:
+    """Translate ``origin`` to (0, 0) and rotate ``axis`` onto +x (no mirroring)."""
+    p = np.asarray(positions_xy, dtype=float) - positions_xy[origin]
+    ang = np.arctan2(p[axis, 1], p[axis, 0])
+    c, s = np.cos(-ang), np.sin(-ang)
+    out = p @ np.array([[c, -s], [s, c]]).T
+    out[origin] = 0.0
+    out[axis, 1] = 0.0
+    return np.asarray(out)
+
+
+class _Problem:
+    """Index bookkeeping shared by the solvers: which coordinates are free."""
+
+    def __init__(self, n_nodes: int, edges: np.ndarray, origin: int, axis: int) -> None:
+        if origin == axis:
+            raise LocalizationError("origin and axis nodes must differ")
+        self.n = n_nodes
+        self.edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        col = np.full((n_nodes, 2), -1, dtype=np.int64)
+        free = np.ones((n_nodes, 2), dtype=bool)
+        free[origin] = False
+        free[axis, 1] = False
+        col[free] = np.arange(int(free.sum()))
+        self.col = col
+        self.n_vars = int(free.sum())
+        self.free = free
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        e = len(self.edges)
+        # Jacobian entries: row k, for (i, x), (i, y), (j, x), (j, y)
+        cols = np.stack([col[i, 0], col[i, 1], col[j, 0], col[j, 1]], axis=1)
+        rows = np.repeat(np.arange(e), 4).reshape(e, 4)
+        self.mask = cols >= 0
+        self.rows = rows[self.mask]
+        self.cols = cols[self.mask]
+
+    def pack(self, p: np.ndarray) -> np.ndarray:
+        return np.asarray(p[self.free], dtype=float)
+
+    def unpack(self, x: np.ndarray) -> np.ndarray:
+        p = np.zeros((self.n, 2))
+        p[self.free] = x
+        return p
+
+    def geometry(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.unpack(x)
+        diff = p[self.edges[:, 0]] - p[self.edges[:, 1]]
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        u = diff / np.maximum(d, 1e-12)[:, None]
+        return d, u
+
+    def jac_values(self, u: np.ndarray, inv_sigma: np.ndarray) -> np.ndarray:
+        v = np.concatenate([u, -u], axis=1) * inv_sigma[:, None]
+        return np.asarray(v[self.mask])
+
+    def jac_sparse(self, u: np.ndarray, inv_sigma: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((self.jac_values(u, inv_sigma), (self.rows, self.cols)),
+                             shape=(len(self.edges), self.n_vars))
+
+
+def _huber_weights(e: np.ndarray, c: float) -> np.ndarray:
+    a = np.abs(e)
+    return np.where(a <= c, 1.0, c / np.maximum(a, 1e-300))
+
+
+def _huber_cost(e: np.ndarray, c: float) -> float:
+    a = np.abs(e)
+    return float(np.sum(np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c)))
+
+
+def _sigma_hat(res: np.ndarray, n_nodes: int) -> float | None:
+    dof = len(res) - (2 * n_nodes - 3)
+    return float(np.sqrt(np.sum(res**2) / dof)) if dof > 0 else None
+
+
+def _inputs(edges: np.ndarray, ranges_m: np.ndarray, sigmas_m: np.ndarray | float | None,
+            huber_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    if len(r) != len(np.asarray(edges).reshape(-1, 2)):
+        raise LocalizationError("ranges and edges differ in length")
+    s = np.broadcast_to(np.asarray(1.0 if sigmas_m is None else sigmas_m, dtype=float),
+                        r.shape).copy()
+    if np.any(~np.isfinite(r)) or np.any(s <= 0):
+        raise LocalizationError("ranges must be finite and sigmas positive")
+    c = huber_m / float(np.median(s))
+    return r, 1.0 / s, c
+
+
+def realize_scipy(
+    n_nodes: int, edges: np.ndarray, ranges_m: np.ndarray, sigmas_m: np.ndarray | float | None,
+    origin: int, axis: int, *, init_xy: np.ndarray | None = None, huber_m: float = 0.2,
+    max_nfev: int | None = None, tolerance: float = 1e-10,
+) -> Realization:
+    """Cold solve with scipy's TRF (Huber loss, analytic sparse Jacobian); MDS init."""
+    prob = _Problem(n_nodes, edges, origin, axis)
+    r, inv_s, c = _inputs(prob.edges, ranges_m, sigmas_m, huber_m)
+    if init_xy is None:
+        init_xy = classical_mds(n_nodes, prob.edges, r)
+    x0 = prob.pack(apply_gauge(init_xy, origin, axis))
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        d, _ = prob.geometry(x)
+        return np.asarray((d - r) * inv_s)
+
+    dense = prob.n_vars <= 250
+
+    def jac(x: np.ndarray) -> sp.csr_matrix | np.ndarray:
+        _, u = prob.geometry(x)
+        js = prob.jac_sparse(u, inv_s)
+        return js.toarray() if dense else js
+
+    sol = least_squares(fun, x0, jac=jac, loss="huber", f_scale=c, method="trf",
+                        tr_solver="exact" if dense else "lsmr",
+                        x_scale="jac", ftol=tolerance, xtol=tolerance, gtol=tolerance,
+                        max_nfev=max_nfev)
+    p = prob.unpack(sol.x)
+    res = sol.fun / inv_s
+    return Realization(p, res, int(sol.nfev), bool(sol.success), _sigma_hat(res, n_nodes))
+
+
+def realize(
+    n_nodes: int, edges: np.ndarray, ranges_m: np.ndarray, sigmas_m: np.ndarray | float | None,
+    origin: int, axis: int, *, init_xy: np.ndarray | None = None, huber_m: float = 0.2,
+    max_iterations: int = 20, tolerance_m: float = 1e-4,
+) -> Realization:
+    """Warm update: Huber-IRLS Levenberg-Marquardt from ``init_xy`` (MDS if None)."""
+    prob = _Problem(n_nodes, edges, origin, axis)
+    r, inv_s, c = _inputs(prob.edges, ranges_m, sigmas_m, huber_m)
+    if init_xy is None:
+        init_xy = classical_mds(n_nodes, prob.edges, r)
+    x = prob.pack(apply_gauge(init_xy, origin, axis))
+    dense = prob.n_vars <= 250
+    d, u = prob.geometry(x)
+    e = (d - r) * inv_s
+    cost = _huber_cost(e, c)
+    lam = 1e-4
+    prev_cost = cost
+    converged = False
+    it = 0
+    for it in range(1, max_iterations + 1):
+        w = _huber_weights(e, c)
+        if dense:
+            jm = np.zeros((len(r), prob.n_vars))
+            jm[prob.rows, prob.cols] = prob.jac_values(u, inv_s)
+            jw = jm * w[:, None]
+            h = jw.T @ jm
+            g = jw.T @ e
+            diag = np.diag(h).copy()
+        else:
+            js = prob.jac_sparse(u, inv_s)
+            jw = sp.diags(w) @ js
+            h = (js.T @ jw).tocsc()
+            g = jw.T @ e
+            diag = h.diagonal()
+        improved = False
+        for _ in range(10):
+            damp = lam * np.maximum(diag, 1e-12)
+            if dense:
+                try:
+                    dx = -np.linalg.solve(h + np.diag(damp), g)
+                except np.linalg.LinAlgError:
+                    lam *= 10.0
+                    continue
+            else:
+                dx = -spsolve(h + sp.diags(damp, format="csc"), g)
+            xn = x + dx
+            dn, un = prob.geometry(xn)
+            en = (dn - r) * inv_s
+            cn = _huber_cost(en, c)
+            if cn <= cost:
+                x, d, u, e, cost = xn, dn, un, en, cn
+                lam = max(lam / 3.0, 1e-9)
+                improved = True
+                break
+            lam *= 4.0
+        step = float(np.max(np.abs(dx), initial=0.0))
+        if not improved or step < tolerance_m or (step < 1e3 * tolerance_m and it > 1
+                                                   and prev_cost - cost <= 1e-10 * cost):
+            converged = True
+            break
+        prev_cost = cost
+    p = prob.unpack(x)
+    res = d - r
+    return Realization(p, res, it, converged, _sigma_hat(res, n_nodes))
+
+
+def calibrate_biases(
+    n_nodes: int, edges: np.ndarray, ranges_m: np.ndarray, sigmas_m: np.ndarray | float | None,
+    origin: int, axis: int, *, init_xy: np.ndarray, mode: str = "common",
+    prior_sigma_m: float = 0.05, huber_m: float = 0.2,
+) -> BiasCalibration:
+    """Joint positions (K snapshots) + range offsets from the ranges alone.
+
+    ``ranges_m`` is (K, E) with NaN where an edge has no range in a snapshot;
+    ``init_xy`` (K, N, 2).  Model: r_ij = ||p_i - p_j|| + common + b_i + b_j, with
+    b = 0 (``common``) or b ~ N(0, prior_sigma_m^2) (``per_node``).  A common offset is
+    observable because it does not scale with distance; it needs ranges of varied
+    length (and more edges than 2N - 2).
+    """
+    prob = _Problem(n_nodes, edges, origin, axis)
+    rr = np.atleast_2d(np.asarray(ranges_m, dtype=float))
+    k_snap, e_n = rr.shape
+    ss = np.broadcast_to(np.asarray(1.0 if sigmas_m is None else sigmas_m, dtype=float),
+                         rr.shape)
+    ok = np.isfinite(rr)
+    c = huber_m / float(np.median(ss[ok]))
+    nv = prob.n_vars
+    n_b = n_nodes if mode == "per_node" else 0
+    init = np.asarray(init_xy, dtype=float).reshape(k_snap, n_nodes, 2)
+    x0 = np.concatenate([*(prob.pack(apply_gauge(init[k], origin, axis)) for k in range(k_snap)),
+                         np.zeros(1 + n_b)])
+    kk, ee = np.nonzero(ok)
+    r_obs, inv_s = rr[ok], 1.0 / ss[ok]
+    ei, ej = prob.edges[ee, 0], prob.edges[ee, 1]
+    m = len(r_obs)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        out = np.empty(m + n_b)
+        com = x[k_snap * nv]
+        b = x[k_snap * nv + 1:]
+        for k in range(k_snap):
+            sel = kk == k
+            d, _ = prob.geometry(x[k * nv:(k + 1) * nv])
+            pred = d[ee[sel]] + com
+            if n_b:
+                pred = pred + b[ei[sel]] + b[ej[sel]]
+            out[:m][sel] = (pred - r_obs[sel]) * inv_s[sel]
+        if n_b:
+            out[m:] = b / prior_sigma_m * c  # prior stays quadratic (inside the Huber core)
+        return out
+
+    def jac(x: np.ndarray) -> sp.csr_matrix:
+        rows_l, cols_l, vals_l = [], [], []
+        for k in range(k_snap):
+            sel = np.nonzero(kk == k)[0]
+            _, u = prob.geometry(x[k * nv:(k + 1) * nv])
+            vals = np.concatenate([u[ee[sel]], -u[ee[sel]]], axis=1) * inv_s[sel][:, None]
+            cols = np.stack([prob.col[ei[sel], 0], prob.col[ei[sel], 1],
+                             prob.col[ej[sel], 0], prob.col[ej[sel], 1]], axis=1)
+            msk = cols >= 0
+            rows_l.append(np.repeat(sel, 4).reshape(-1, 4)[msk])
+            cols_l.append(cols[msk] + k * nv)
+            vals_l.append(vals[msk])
+        rows_l.append(np.arange(m))
+        cols_l.append(np.full(m, k_snap * nv))
+        vals_l.append(inv_s)
+        if n_b:
+            for end in (ei, ej):
+                rows_l.append(np.arange(m))
+                cols_l.append(k_snap * nv + 1 + end)
+                vals_l.append(inv_s)
+            rows_l.append(m + np.arange(n_b))
+            cols_l.append(k_snap * nv + 1 + np.arange(n_b))
+            vals_l.append(np.full(n_b, c / prior_sigma_m))
+        return sp.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
+                              np.concatenate(cols_l))), shape=(m + n_b, len(x0)))
+
+    del e_n
+    sol = least_squares(fun, x0, jac=jac, loss="huber", f_scale=c, method="trf",
+                        x_scale="jac", ftol=1e-10, xtol=1e-10, gtol=1e-10)
+    x = sol.x
+    pos = np.stack([prob.unpack(x[k * nv:(k + 1) * nv]) for k in range(k_snap)])
+    b = x[k_snap * nv + 1:] if n_b else np.zeros(n_nodes)
+    res = sol.fun[:m] / inv_s
+    dof = m - k_snap * nv - 1 - n_b
+    sig = float(np.sqrt(np.sum(res**2) / dof)) if dof > 0 else None
+    return BiasCalibration(float(x[k_snap * nv]), np.asarray(b, dtype=float), pos, sig)
+
+

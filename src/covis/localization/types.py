@@ -1,0 +1,97 @@
+"""Messages in and out of the collaborative localizer (one epoch in, one result out)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from covis.graph import RangeMeasurement
+from covis.localization.altitude import AltitudeEstimate
+
+__all__ = [
+    "HealthRecord",
+    "LidarScan",
+    "LocalizationEpoch",
+    "LocalizationResult",
+    "LocalizerState",
+    "Pose",
+    "VioSample",
+]
+
+
+class LocalizerState(StrEnum):
+    WAIT_CONNECTED = "WAIT_CONNECTED"
+    WAIT_RIGID = "WAIT_RIGID"
+    LOCALIZED = "LOCALIZED"
+    ORIENTED = "ORIENTED"
+    TRACKING = "TRACKING"
+    DEGRADED = "DEGRADED"
+
+
+@dataclass(frozen=True)
+class VioSample:
+    """A robot's own VIO pose in its own odometry frame (drifts)."""
+
+    t_s: float
+    position_xyz: np.ndarray
+    orientation_wxyz: np.ndarray
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """One UGV lidar scan, points in the UGV body frame (x forward, z up)."""
+
+    ugv: str
+    t_s: float
+    points_xyz: np.ndarray
+    visible_mavs: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LocalizationEpoch:
+    t_s: float
+    ranges: tuple[RangeMeasurement, ...]
+    vio: Mapping[str, VioSample] = field(default_factory=dict)
+    rangefinder_m: Mapping[str, float | None] = field(default_factory=dict)
+    lidar: tuple[LidarScan, ...] = ()
+
+
+@dataclass(frozen=True)
+class HealthRecord:
+    t_s: float
+    n_nodes: int
+    n_edges: int
+    connected: bool
+    algebraic_connectivity: float
+    rigidity_eigenvalue: float
+    infinitesimally_rigid: bool
+    state: LocalizerState
+    crlb_rmse_m: float | None
+
+
+@dataclass(frozen=True)
+class Pose:
+    position_xyz: np.ndarray
+    orientation_wxyz: np.ndarray
+
+
+@dataclass(frozen=True)
+class LocalizationResult:
+    t_s: float
+    state: LocalizerState
+    health: HealthRecord
+    positions_xy: Mapping[str, np.ndarray]   # gauge frame until ORIENTED, then the common frame
+    poses: Mapping[str, Pose]                # once ORIENTED (robots with VIO)
+    orientation_rad: float | None
+    mirrored: bool | None
+    # additions beyond the contract
+    altitude: Mapping[str, AltitudeEstimate] = field(default_factory=dict)
+    rejected_ranges: Mapping[str, int] = field(default_factory=dict)   # cumulative, by reason
+    sigma_measured_m: float | None = None    # range sigma measured from the residuals
+    crlb_m: Mapping[str, float] = field(default_factory=dict)          # per-node bound
+    range_bias_common_m: float = 0.0
+    range_bias_per_node_m: Mapping[str, float] = field(default_factory=dict)
+    bias_calibrated: bool = False

@@ -1,0 +1,143 @@
+"""`covis rigidity FILE.json`: happy paths and every bad-input case (exit 2, one line)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from covis.cli import app
+from covis.graph import crlb_anchor_free
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples" / "rigidity"
+KEYS = {
+    "n_nodes", "n_edges", "connected", "algebraic_connectivity", "rank", "expected_rank",
+    "infinitesimally_rigid", "rigidity_eigenvalue", "generically_rigid", "redundantly_rigid",
+    "globally_rigid", "rigid_components", "crlb_rmse_m",
+}
+
+K4 = {
+    "dim": 2,
+    "positions": {"a": [0.0, 0.0], "b": [3.0, 0.2], "c": [2.5, 4.0], "d": [-0.5, 2.5]},
+    "edges": [["a", "b"], ["a", "c"], ["a", "d"], ["b", "c"], ["b", "d"], ["c", "d"]],
+}
+
+
+def run(tmp_path: Path, doc: object | str, name: str = "in.json") -> tuple[int, str, str]:
+    path = tmp_path / name
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    res = CliRunner().invoke(app, ["rigidity", str(path)])
+    return res.exit_code, res.stdout, res.stderr
+
+
+def test_k4_with_sigma(tmp_path: Path) -> None:
+    code, out, err = run(tmp_path, {**K4, "sigma_m": 0.1})
+    assert code == 0, err
+    got = json.loads(out)
+    assert KEYS <= set(got)
+    assert got["n_nodes"] == 4 and got["n_edges"] == 6 and got["connected"] is True
+    assert got["algebraic_connectivity"] == pytest.approx(4.0)  # K_n: n
+    assert got["rank"] == got["expected_rank"] == 5 and got["infinitesimally_rigid"] is True
+    assert got["generically_rigid"] and got["redundantly_rigid"] and got["globally_rigid"]
+    assert got["rigid_components"] == [["a", "b", "c", "d"]]
+    p = np.array(list(K4["positions"].values()))
+    e = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    ref = crlb_anchor_free(p, e, 0.1)
+    assert list(got["crlb_rmse_m"]) == ["a", "b", "c", "d"]
+    np.testing.assert_allclose(list(got["crlb_rmse_m"].values()), ref, rtol=1e-12)
+    r = np.zeros((6, 8))
+    for k, (i, j) in enumerate(e):
+        r[k, 2 * i : 2 * i + 2] = p[i] - p[j]
+        r[k, 2 * j : 2 * j + 2] = p[j] - p[i]
+    assert got["rigidity_eigenvalue"] == pytest.approx(np.linalg.eigvalsh(r.T @ r)[3], rel=1e-9)
+
+
+def test_no_sigma_gives_null_crlb_and_per_edge_sigmas(tmp_path: Path) -> None:
+    code, out, _ = run(tmp_path, K4)
+    assert code == 0 and json.loads(out)["crlb_rmse_m"] is None
+    code, out, _ = run(tmp_path, {**K4, "sigmas_m": [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]})
+    same = json.loads(out)["crlb_rmse_m"]
+    code2, out2, _ = run(tmp_path, {**K4, "sigma_m": 0.1})
+    assert code == code2 == 0 and same == json.loads(out2)["crlb_rmse_m"]
+
+
+def test_dim3_has_null_combinatorial_fields(tmp_path: Path) -> None:
+    doc = {
+        "dim": 3,
+        "positions": {"a": [0, 0, 0], "b": [1, 0, 0], "c": [0, 1, 0], "d": [0, 0, 1]},
+        "edges": [["a", "b"], ["a", "c"], ["a", "d"], ["b", "c"], ["b", "d"], ["c", "d"]],
+        "sigma_m": 0.05,
+    }
+    code, out, err = run(tmp_path, doc)
+    assert code == 0, err
+    got = json.loads(out)
+    assert got["rank"] == got["expected_rank"] == 6 and got["infinitesimally_rigid"]
+    for key in ("generically_rigid", "redundantly_rigid", "globally_rigid", "rigid_components"):
+        assert got[key] is None
+    assert all(v > 0 for v in got["crlb_rmse_m"].values())
+
+
+@pytest.mark.parametrize("example", sorted(EXAMPLES.glob("*.json")), ids=lambda p: p.name)
+def test_examples_run(example: Path) -> None:
+    res = CliRunner().invoke(app, ["rigidity", str(example)])
+    assert res.exit_code == 0, res.stderr
+    assert KEYS <= set(json.loads(res.stdout))
+
+
+BAD = [
+    ("unknown node", {**K4, "edges": [["a", "z"]]}, "edges[0]", "'z'"),
+    ("self-loop", {**K4, "edges": [["a", "a"]]}, "edges[0]", "self-loop"),
+    ("duplicate", {**K4, "edges": [["a", "b"], ["b", "a"]]}, "edges[1]", "duplicate"),
+    ("nan", {**K4, "positions": {**K4["positions"], "c": [float("nan"), 1.0]}}, "positions.c", "nan"),
+    ("inf", '{"dim": 2, "positions": {"a": [0, 1e999], "b": [1, 1]}, "edges": []}', "positions.a", "inf"),
+    ("wrong dimension", {**K4, "positions": {**K4["positions"], "b": [1.0, 2.0, 3.0]}}, "positions.b", "2 numbers"),
+    ("dim 4", {**K4, "dim": 4}, "dim", "4"),
+    ("dim missing", {k: v for k, v in K4.items() if k != "dim"}, "dim", "missing"),
+    ("sigmas length", {**K4, "sigmas_m": [0.1, 0.2]}, "sigmas_m", "2 entries for 6 edges"),
+    ("sigma zero", {**K4, "sigma_m": 0}, "sigma_m", "> 0"),
+    ("sigma negative", {**K4, "sigmas_m": [0.1, 0.1, -0.1, 0.1, 0.1, 0.1]}, "sigmas_m[2]", "-0.1"),
+    ("invalid json", '{"dim": 2, "positions": ', "invalid JSON", "line 1"),
+    ("not an object", "[1, 2]", "top level", "list"),
+    ("string coordinate", {**K4, "positions": {"a": ["0", 1], "b": [1, 1]}}, "positions.a", "'0'"),
+    ("edge not a pair", {**K4, "edges": [["a", "b", "c"]]}, "edges[0]", "pair"),
+    ("empty positions", {"dim": 2, "positions": {}, "edges": []}, "positions", "non-empty"),
+]
+
+
+@pytest.mark.parametrize(("case", "doc", "field", "value"), BAD, ids=[b[0] for b in BAD])
+def test_bad_input_one_line_exit_2(tmp_path: Path, case: str, doc: object, field: str,
+                                   value: str) -> None:
+    code, out, err = run(tmp_path, doc)
+    assert code == 2, (case, out, err)
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert "in.json" in lines[0] and field in lines[0] and value in lines[0], lines[0]
+
+
+def test_missing_file_and_directory(tmp_path: Path) -> None:
+    for target in (tmp_path / "nope.json", tmp_path):
+        res = CliRunner().invoke(app, ["rigidity", str(target)])
+        assert res.exit_code == 2
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and str(target) in lines[0] and "Traceback" not in res.stderr
+
+
+def test_console_script_subprocess(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**K4, "edges": [["a", "q"]]}))
+    covis = Path(sys.executable).parent / "covis"
+    proc = subprocess.run([str(covis), "rigidity", str(bad)], capture_output=True, text=True,
+                          check=False)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "'q'" in proc.stderr and "Traceback" not in proc.stderr
+    good = subprocess.run([str(covis), "rigidity", str(EXAMPLES / "team_wheel.json")],
+                          capture_output=True, text=True, check=False)
+    assert good.returncode == 0 and json.loads(good.stdout)["globally_rigid"] is True

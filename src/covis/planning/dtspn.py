@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 _TWO_PI = 2.0 * math.pi
 # Visit points are put at radius * (1 - _INSET) so that rounding never lands outside.
 _INSET = 1e-12
+JUMPS = 3
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,84 @@ def _dp_vector(v0: np.ndarray, inner: np.ndarray,
     return best, choice
 
 
+def _dp_layers(prob: _Problem, layers: list[np.ndarray]) -> tuple[float, list[int]]:
+    """Exact layered shortest path with layers of different sizes (configs ``(m_k, 3)``).
+
+    For a closed tour without a fixed start, layer 0 must hold a single configuration.
+    """
+    n = len(layers)
+    sizes = [q.shape[0] for q in layers]
+    a_parts = [np.repeat(layers[k], sizes[k + 1], axis=0) for k in range(n - 1)]
+    b_parts = [np.tile(layers[k + 1], (sizes[k], 1)) for k in range(n - 1)]
+    src = prob.start
+    if src is not None:
+        a_parts.insert(0, np.broadcast_to(src, (sizes[0], 3)))
+        b_parts.insert(0, layers[0])
+    sink = src if src is not None else (layers[0][0] if prob.closed else None)
+    if prob.closed and sink is not None:
+        a_parts.append(layers[-1])
+        b_parts.append(np.broadcast_to(sink, (sizes[-1], 3)))
+    costs = dubins_lengths(np.vstack(a_parts), np.vstack(b_parts), prob.rho)[0]
+    pos = 0
+    if src is not None:
+        v = costs[:sizes[0]]
+        pos = sizes[0]
+    else:
+        v = np.zeros(sizes[0])
+    args: list[np.ndarray] = []
+    for k in range(n - 1):
+        c = costs[pos:pos + sizes[k] * sizes[k + 1]].reshape(sizes[k], sizes[k + 1])
+        pos += sizes[k] * sizes[k + 1]
+        tot = v[:, None] + c
+        arg = np.argmin(tot, axis=0)
+        v = tot[arg, np.arange(sizes[k + 1])]
+        args.append(arg)
+    if prob.closed and sink is not None:
+        v = v + costs[pos:pos + sizes[-1]]
+    j = int(np.argmin(v))
+    best = float(v[j])
+    choice = [0] * n
+    choice[n - 1] = j
+    for k in range(n - 2, -1, -1):
+        j = int(args[k][j])
+        choice[k] = j
+    return best, choice
+
+
+def _local_reopt(prob: _Problem, state: _State, affected: np.ndarray, window: float,
+                 grid_size: int) -> _State:
+    """Re-choose the configurations of the ``affected`` positions (bool mask) by DP."""
+    n = state.order.shape[0]
+    grid = np.linspace(-1.0, 1.0, grid_size)
+    gp, gt = (g.reshape(-1) for g in np.meshgrid(grid, grid, indexing="ij"))
+    shift = 0
+    if prob.start is None and prob.closed:
+        fixed = np.flatnonzero(~affected)
+        if fixed.size == 0:
+            return _refine(prob, state, window=window, min_window=window, grid_size=grid_size,
+                           deadline=math.inf)
+        shift = int(fixed[0])
+    idx = np.roll(np.arange(n), -shift)
+    phis: list[np.ndarray] = []
+    thetas: list[np.ndarray] = []
+    for k in idx:
+        if affected[k]:
+            phis.append(state.phi[k] + window * gp)
+            thetas.append(state.theta[k] + window * gt)
+        else:
+            phis.append(state.phi[k:k + 1])
+            thetas.append(state.theta[k:k + 1])
+    layers = [prob.configs(np.full(p.shape[0], state.order[k]), p, t)
+              for k, p, t in zip(idx, phis, thetas, strict=True)]
+    length, choice = _dp_layers(prob, layers)
+    new = state.copy()
+    for pos_k, (k, c) in enumerate(zip(idx, choice, strict=True)):
+        new.phi[k] = np.mod(phis[pos_k][c], _TWO_PI)
+        new.theta[k] = np.mod(thetas[pos_k][c], _TWO_PI)
+    new.length = length
+    return new
+
+
 def _uniform_candidates(state: _State, n_phi: int, n_theta: int,
                         rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Uniform grid of boundary angles x headings per layer (random offset), plus the current."""
@@ -269,13 +348,19 @@ def _apply_choice(state: _State, phi: np.ndarray, theta: np.ndarray,
 
 
 def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
-            grid_size: int, deadline: float) -> _State:
+            grid_size: int, deadline: float, jumps: int = 0,
+            rng: np.random.Generator | None = None) -> _State:
     """Iterated DP over shrinking windows around the current configurations."""
     grid = np.linspace(-1.0, 1.0, grid_size)
     w = window
     best = state.copy()
     while w >= min_window and time.perf_counter() < deadline:
         phi, theta = _window_candidates(best, w, w, grid)
+        if jumps and rng is not None:
+            # a few random global candidates per region let the DP leave a poor basin
+            jp, jt = _uniform_candidates(best, jumps, jumps, rng)
+            phi = np.concatenate([phi, jp[:, 1:]], axis=1)
+            theta = np.concatenate([theta, jt[:, 1:]], axis=1)
         length, choice = _dp(prob, best.order, phi, theta)
         if length < best.length - 1e-12:
             _apply_choice(best, phi, theta, choice)
@@ -294,7 +379,8 @@ def _sequence(prob: _Problem, state: _State) -> np.ndarray:
     return prob.configs(state.order, state.phi, state.theta)
 
 
-def _try_two_opt(prob: _Problem, state: _State) -> _State | None:
+def _try_two_opt(prob: _Problem, state: _State, deadline: float,
+                 top_k: int = 3) -> _State | None:
     """Best segment reversal (headings flipped by pi) with all configurations kept."""
     n = state.order.shape[0]
     if n < 3:
@@ -329,16 +415,18 @@ def _try_two_opt(prob: _Problem, state: _State) -> _State | None:
         gain[mask] += old[(j_idx[mask] + off) % old.shape[0]]
     del has_pred
     delta = new_in - gain
-    k = int(np.argmin(delta))
-    if delta[k] >= -1e-9:
-        return None
-    i, j = int(i_idx[k]), int(j_idx[k])
-    new = state.copy()
-    new.order[i:j + 1] = state.order[i:j + 1][::-1]
-    new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
-    new.theta[i:j + 1] = np.mod(state.theta[i:j + 1][::-1] + math.pi, _TWO_PI)
-    new.length = _length(prob, new.order, new.phi, new.theta)
-    return new if new.length < state.length - 1e-9 else None
+    for k in np.argsort(delta)[:top_k]:
+        if time.perf_counter() >= deadline:
+            return None
+        i, j = int(i_idx[k]), int(j_idx[k])
+        new = state.copy()
+        new.order[i:j + 1] = state.order[i:j + 1][::-1]
+        new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
+        new.theta[i:j + 1] = np.mod(state.theta[i:j + 1][::-1] + math.pi, _TWO_PI)
+        found = _evaluate_move(prob, state, new, (i, j))
+        if found is not None:
+            return found
+    return None
 
 
 def _pred_configs(prob: _Problem, q: np.ndarray,
@@ -374,79 +462,80 @@ def _succ_configs(prob: _Problem, q: np.ndarray,
     return mask, nxt[mask]
 
 
+def _evaluate_move(prob: _Problem, state: _State, new: _State,
+                   touched: Sequence[int]) -> _State | None:
+    """Re-optimize the configurations near the changed positions; keep if shorter."""
+    n = new.order.shape[0]
+    affected = np.zeros(n, dtype=bool)
+    for k in touched:
+        for d in (-1, 0, 1):
+            kk = k + d
+            if prob.closed and prob.start is None:
+                kk %= n
+            if 0 <= kk < n:
+                affected[kk] = True
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    for window in (math.pi / 8, math.pi / 24):
+        cand = _local_reopt(prob, new, affected, window, 5)
+        if cand.length <= new.length:
+            new = cand
+    return new if new.length < state.length - 1e-9 else None
+
+
 def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
-                rng: np.random.Generator) -> _State | None:
-    """Move one region to its best insertion point with its best candidate configuration."""
+                rng: np.random.Generator, deadline: float, top_k: int = 2) -> _State | None:
+    """Move one region to one of its best insertion points (first improvement)."""
     n = state.order.shape[0]
     if n < 3:
         return None
     gp, gt = cand
     m = gp.shape[0]
     q = _sequence(prob, state)
-    legs = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
-    total = float(legs.sum())
-    best_state: _State | None = None
-    best_len = state.length - 1e-9
     for pos in rng.permutation(n):
+        if time.perf_counter() >= deadline:
+            return None
         pos = int(pos)
         region = int(state.order[pos])
         rest = np.delete(np.arange(n), pos)
         q_rest = q[rest]
-        # length of the tour without this region
         seq = q_rest if prob.start is None else np.vstack([prob.start[None, :], q_rest])
         legs_rest = tour_legs(q_rest, prob.rho, closed=prob.closed, start=prob.start)
-        base = float(legs_rest.sum())
-        if base >= total:
-            continue
-        # insertion slots: between seq[k] and seq[k+1] (and wrap / end)
         n_seq = seq.shape[0]
-        slots_a: list[int] = list(range(n_seq - 1))
-        slots_b: list[int] = list(range(1, n_seq))
+        a_idx = np.arange(n_seq - 1)
+        b_idx = np.arange(1, n_seq)
         if prob.closed:
-            slots_a.append(n_seq - 1)
-            slots_b.append(0)
-        a_idx = np.array(slots_a, dtype=np.int64)
-        b_idx = np.array(slots_b, dtype=np.int64)
+            a_idx = np.r_[a_idx, n_seq - 1]
+            b_idx = np.r_[b_idx, 0]
         qc = prob.configs(np.full(m, region), gp + state.phi[pos], gt + state.theta[pos])
         ns = a_idx.shape[0]
         into = dubins_lengths(np.repeat(seq[a_idx], m, axis=0), np.tile(qc, (ns, 1)), prob.rho)[0]
         out = dubins_lengths(np.tile(qc, (ns, 1)), np.repeat(seq[b_idx], m, axis=0), prob.rho)[0]
         cost = (into + out).reshape(ns, m) - legs_rest[a_idx][:, None]
-        ends: list[np.ndarray] = []
+        # (insert position in the new order, candidate index, cost)
+        options: list[tuple[int, int, float]] = []
+        shift = 0 if prob.start is not None else 1
+        for slot in range(ns):
+            c = int(np.argmin(cost[slot]))
+            options.append((int(a_idx[slot]) + shift, c, float(cost[slot, c])))
         if not prob.closed:
-            # append after the last element
-            ends.append(dubins_lengths(np.broadcast_to(seq[-1], (m, 3)), qc, prob.rho)[0])
+            e = dubins_lengths(np.broadcast_to(seq[-1], (m, 3)), qc, prob.rho)[0]
+            options.append((n - 1, int(np.argmin(e)), float(e.min())))
             if prob.start is None:
-                ends.append(dubins_lengths(qc, np.broadcast_to(seq[0], (m, 3)), prob.rho)[0])
-        k_flat = int(np.argmin(cost))
-        best_cost = float(cost.flat[k_flat])
-        kind = "slot"
-        end_c = 0
-        for e_i, e in enumerate(ends):
-            if float(e.min()) < best_cost:
-                best_cost = float(e.min())
-                kind = "end" if e_i == 0 else "front"
-                end_c = int(np.argmin(e))
-        if base + best_cost >= best_len:
-            continue
-        if kind == "slot":
-            slot, c = divmod(k_flat, m)
-            insert_at = int(a_idx[slot]) + (0 if prob.start is not None else 1)
-        elif kind == "end":
-            c = end_c
-            insert_at = n - 1
-        else:
-            c = end_c
-            insert_at = 0
-        order = np.insert(state.order[rest], insert_at, region)
-        phi = np.insert(state.phi[rest], insert_at, gp[c] + state.phi[pos])
-        theta = np.insert(state.theta[rest], insert_at, gt[c] + state.theta[pos])
-        length = _length(prob, order, phi, theta)
-        if length < best_len:
-            best_len = length
-            best_state = _State(order, np.mod(phi, _TWO_PI), np.mod(theta, _TWO_PI), length)
-            break  # first improvement
-    return best_state
+                e = dubins_lengths(qc, np.broadcast_to(seq[0], (m, 3)), prob.rho)[0]
+                options.append((0, int(np.argmin(e)), float(e.min())))
+        options.sort(key=lambda o: o[2])
+        for insert_at, c, _ in options[:top_k]:
+            if insert_at == pos:
+                continue
+            order = np.insert(state.order[rest], insert_at, region)
+            phi = np.insert(state.phi[rest], insert_at, gp[c] + state.phi[pos])
+            theta = np.insert(state.theta[rest], insert_at, gt[c] + state.theta[pos])
+            new = _State(order, np.mod(phi, _TWO_PI), np.mod(theta, _TWO_PI), math.inf)
+            removed_at = pos if pos < insert_at else pos + 1  # junction left by the removal
+            found = _evaluate_move(prob, state, new, (insert_at, removed_at - 1, removed_at))
+            if found is not None:
+                return found
+    return None
 
 
 # --------------------------------------------------------------------------------------
@@ -528,8 +617,14 @@ def _validate(centers_xy: np.ndarray, radii_m: np.ndarray, rho: float,
 
 
 def _common_point(centers: np.ndarray, radii: np.ndarray) -> np.ndarray | None:
-    """A point inside every disk, if the disks have one in common (exact candidate test)."""
-    cands = [centers - np.c_[radii, np.zeros_like(radii)] * (1.0 - 1e-9)]
+    """A point inside every disk, if the disks have one in common.
+
+    The intersection of disks, when not empty, contains its leftmost point, which is
+    the leftmost point of one disk or an intersection point of two circles. The disks
+    are shrunk slightly so that the point found lies strictly inside the originals.
+    """
+    radii = radii * (1.0 - 1e-9)
+    cands = [centers - np.c_[radii, np.zeros_like(radii)]]
     n = centers.shape[0]
     if n > 1:
         i, j = np.triu_indices(n, k=1)
@@ -546,7 +641,7 @@ def _common_point(centers: np.ndarray, radii: np.ndarray) -> np.ndarray | None:
         cands.append(centers)
     pts = np.vstack(cands)
     dist = np.hypot(pts[:, None, 0] - centers[None, :, 0], pts[:, None, 1] - centers[None, :, 1])
-    inside = np.all(dist <= radii[None, :] * (1.0 - 1e-12), axis=1)
+    inside = np.all(dist <= radii[None, :] * (1.0 + 1e-12), axis=1)
     if np.any(inside):
         return np.asarray(pts[int(np.argmax(inside))])
     return None
@@ -575,7 +670,7 @@ def solve_dtspn(
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
-    deadline = t0 + float(time_limit_s)
+    deadline = t0 + 0.97 * float(time_limit_s)  # margin for the last pass and the output
     n_all = centers.shape[0]
 
     # regions that contain the fixed start are visited right there
@@ -617,36 +712,37 @@ def _finish(rho: float, start: np.ndarray | None, closed: bool, at_start: Sequen
 def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             max_rounds: int | None) -> _State:
     n = prob.centers.shape[0]
-    t_now = time.perf_counter()
-    budget = max(deadline - t_now, 1e-3)
+    budget = max(deadline - time.perf_counter(), 1e-3)
+    polish = 0.08 * budget
+    main_deadline = deadline - polish
     # 1. initial order
-    order = _initial_order(prob, 4, 4, 0.25 * budget, rng)
+    order = _initial_order(prob, 4, 4, 0.2 * budget, rng)
     order = _orient_open(prob, order)
     state = _State(order, np.zeros(n), np.zeros(n), math.inf)
-    # 2. coarse uniform sampling then windowed refinement
+    # 2. coarse uniform sampling, then windowed refinement
     phi, theta = _uniform_candidates(state, 8, 8, rng)
     state.length, choice = _dp(prob, state.order, phi, theta)
     _apply_choice(state, phi, theta, choice)
-    state = _refine(prob, state, window=math.pi / 8, min_window=1e-2, grid_size=5,
-                    deadline=deadline)
+    state = _refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=5,
+                    deadline=main_deadline, jumps=JUMPS, rng=rng)
     best = state.copy()
-    # or-opt candidates: coarse uniform set relative to the current config
+    # or-opt candidates: uniform set relative to the current configuration
     gp = np.repeat(np.arange(8) * (_TWO_PI / 8), 8)
     gt = np.tile(np.arange(8) * (_TWO_PI / 8), 8)
     cand = (gp, gt)
     rounds = 0
-    while time.perf_counter() < deadline:
-        # 3. local search on the order
-        improved = True
-        while improved and time.perf_counter() < deadline:
-            improved = False
-            for move in ("2opt", "oropt"):
-                new = (_try_two_opt(prob, state) if move == "2opt"
-                       else _try_or_opt(prob, state, cand, rng))
-                if new is not None:
-                    state = _refine(prob, new, window=math.pi / 16, min_window=1e-2,
-                                    grid_size=5, deadline=deadline)
-                    improved = True
+    while time.perf_counter() < main_deadline:
+        # 3. local search on the order: moves with fixed configurations, short re-optimization
+        while time.perf_counter() < main_deadline:
+            new = _try_two_opt(prob, state, main_deadline)
+            if new is None:
+                new = _try_or_opt(prob, state, cand, rng, main_deadline)
+            if new is None:
+                break
+            state = _refine(prob, new, window=math.pi / 16, min_window=math.pi / 64,
+                            grid_size=5, deadline=main_deadline)
+        state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=5,
+                        deadline=main_deadline, jumps=JUMPS, rng=rng)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1
@@ -654,13 +750,12 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-        state = _refine(prob, state, window=math.pi / 8, min_window=1e-2, grid_size=5,
-                        deadline=deadline)
+        state = _refine(prob, state, window=math.pi / 8, min_window=math.pi / 64, grid_size=5,
+                        deadline=main_deadline, jumps=JUMPS, rng=rng)
+    log.debug("DTSPN search: %d rounds, length %.6f before polish", rounds, best.length)
     # final polish of the best solution
-    polish_deadline = max(deadline, time.perf_counter()) + 0.0
-    best = _refine(prob, best, window=0.05, min_window=1e-6, grid_size=5,
-                   deadline=polish_deadline + 0.1 * budget)
-    return best
+    return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5,
+                   deadline=max(deadline, time.perf_counter() + 0.01))
 
 
 def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:

@@ -1,0 +1,164 @@
+"""DTSPN solver: valid tours on the shared benchmark, gap to the best known lengths, seeds."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from covis.errors import InputError, PlanningError
+from covis.planning.dtspn import DtspnTour, parse_disk_instance, solve_dtspn, tour_legs
+from covis.planning.dubins import dubins_lengths
+
+
+def _instance(shared_data: Path, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    path = shared_data / "dtspn-behdani" / "instances" / f"{name}.txt"
+    centers, radii = parse_disk_instance(path.read_text(), source=str(path))
+    rho = int(name.split("-")[3]) / 100.0
+    return centers, radii, rho
+
+
+def _best_known(shared_data: Path, name: str) -> float:
+    _, n, number, delta, v = name.split("-")
+    kind = "Uniform" if v == "1" else "Variable"
+    with (shared_data / "dtspn-behdani" / "summary.csv").open() as fh:
+        for row in csv.DictReader(fh):
+            if (row["Type"] == kind and int(row["n"]) == int(n) and int(row["Number"]) == int(number)
+                    and round(float(row["delta"]) * 100) == int(delta)):
+                return float(row["UB"])
+    raise AssertionError(f"{name} not in summary.csv")
+
+
+def _assert_valid(tour: DtspnTour, centers: np.ndarray, radii: np.ndarray, rho: float) -> None:
+    n = centers.shape[0]
+    assert sorted(tour.order) == list(range(n)), "every region exactly once"
+    q = tour.configs
+    assert q.shape == (n, 3)
+    dist = np.hypot(*(q[:, :2] - centers[tour.order]).T)
+    assert np.all(dist <= radii[tour.order]), "every visit point inside its disk"
+    # the length is the sum of the shortest Dubins paths, closing back to the first
+    legs, _ = dubins_lengths(q, np.roll(q, -1, axis=0), rho)
+    assert tour.length == pytest.approx(float(legs.sum()), rel=1e-12)
+    assert tour.closed
+
+
+@pytest.mark.parametrize("name", ["dtspn-06-01-025-0", "dtspn-10-04-050-1", "dtspn-20-07-100-0",
+                                  "dtspn-30-02-025-1"])
+def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None:
+    centers, radii, rho = _instance(shared_data, name)
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.4, rng=np.random.default_rng(0))
+    _assert_valid(tour, centers, radii, rho)
+    # any closed curve touching every disk is at least the Euclidean TSPN length, which is
+    # at least the Euclidean TSP of the centres minus two radii per region
+    assert tour.length >= 0.0
+    assert tour.length <= 1.1 * _best_known(shared_data, name) + 1e-9
+
+
+@pytest.mark.parametrize("name", ["dtspn-06-03-025-1", "dtspn-06-05-100-0", "dtspn-08-02-050-0",
+                                  "dtspn-08-09-100-1"])
+def test_gap_to_best_known_on_small_instances(shared_data: Path, name: str) -> None:
+    centers, radii, rho = _instance(shared_data, name)
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.5, rng=np.random.default_rng(1))
+    _assert_valid(tour, centers, radii, rho)
+    ub = _best_known(shared_data, name)
+    assert tour.length <= 1.05 * ub
+    # the reference is a proven branch-and-bound result: we cannot be far below it
+    assert tour.length >= 0.99 * ub
+
+
+def test_point_like_regions_approach_euclidean_tour() -> None:
+    """Tiny disks and a tiny turning radius: the tour tends to the square's perimeter."""
+    centers = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [5.0, -0.5]])
+    radii = np.full(5, 1e-3)
+    rho = 1e-3
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.5, rng=np.random.default_rng(0))
+    _assert_valid(tour, centers, radii, rho)
+    perimeter = 20.0 + 10.0 + 2 * math.hypot(5.0, 0.5)
+    assert perimeter - 10 * 1e-3 <= tour.length <= perimeter + 4 * 2 * math.pi * rho
+
+
+def test_common_point_gives_zero_length() -> None:
+    centers = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]])
+    radii = np.array([0.7, 0.7, 0.7])
+    tour = solve_dtspn(centers, radii, 0.5, time_limit_s=0.2, rng=np.random.default_rng(0))
+    _assert_valid(tour, centers, radii, 0.5)
+    assert tour.length == 0.0
+
+
+def test_same_seed_same_tour(shared_data: Path) -> None:
+    centers, radii, rho = _instance(shared_data, "dtspn-10-03-050-0")
+    runs = [solve_dtspn(centers, radii, rho, time_limit_s=30.0, max_rounds=1,
+                        rng=np.random.default_rng(42)) for _ in range(2)]
+    assert runs[0].order == runs[1].order
+    np.testing.assert_array_equal(runs[0].configs, runs[1].configs)
+    assert runs[0].length == runs[1].length
+
+
+def test_open_path_from_fixed_start(shared_data: Path) -> None:
+    centers, radii, rho = _instance(shared_data, "dtspn-08-04-050-1")
+    start = np.array([-1.0, -1.0, 0.3])
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.4, rng=np.random.default_rng(0),
+                       start=start, closed=False)
+    assert not tour.closed
+    assert sorted(tour.order) == list(range(centers.shape[0]))
+    np.testing.assert_array_equal(tour.start, start)
+    seq = np.vstack([start, tour.configs])
+    legs, _ = dubins_lengths(seq[:-1], seq[1:], rho)
+    assert tour.length == pytest.approx(float(legs.sum()), rel=1e-12)
+    dist = np.hypot(*(tour.configs[:, :2] - centers[tour.order]).T)
+    assert np.all(dist <= radii[tour.order])
+    # an open path is never longer than the best closed tour through the same start
+    closed = solve_dtspn(centers, radii, rho, time_limit_s=0.4, rng=np.random.default_rng(0),
+                         start=start, closed=True)
+    assert closed.closed
+    assert closed.length == pytest.approx(
+        float(tour_legs(closed.configs, rho, closed=True, start=start).sum()), rel=1e-12)
+    assert tour.length <= closed.length + 1e-9
+
+
+def test_start_inside_a_region_visits_it_at_the_start() -> None:
+    centers = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]])
+    radii = np.array([1.0, 0.5, 0.5])
+    start = np.array([0.2, 0.1, 0.0])
+    tour = solve_dtspn(centers, radii, 1.0, time_limit_s=0.3, rng=np.random.default_rng(0),
+                       start=start, closed=False)
+    assert tour.order[0] == 0
+    np.testing.assert_array_equal(tour.configs[0], start)
+
+
+@pytest.mark.parametrize(("centers", "radii", "rho"), [
+    (np.zeros((0, 2)), np.zeros(0), 1.0),
+    (np.zeros((2, 2)), np.array([1.0, -1.0]), 1.0),
+    (np.zeros((2, 2)), np.array([1.0, 0.0]), 1.0),
+    (np.array([[0.0, math.nan], [1.0, 1.0]]), np.ones(2), 1.0),
+    (np.zeros((2, 2)), np.ones(2), 0.0),
+    (np.zeros((2, 2)), np.ones(2), -2.0),
+])
+def test_bad_problems_raise(centers: np.ndarray, radii: np.ndarray, rho: float) -> None:
+    with pytest.raises(PlanningError):
+        solve_dtspn(centers, radii, rho, rng=np.random.default_rng(0))
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    ("1 2 3\n4 5\n", "line 2"),
+    ("1 2 3\n\n4 five 6\n", "line 3"),
+    ("1 2 -3\n", "radius must be positive"),
+    ("1 2 0\n", "radius must be positive"),
+    ("1 nan 1\n", "non-finite"),
+    ("inf 2 1\n", "non-finite"),
+    ("# only a comment\n\n", "no regions"),
+])
+def test_parse_rejects_bad_lines(text: str, fragment: str) -> None:
+    with pytest.raises(InputError, match=fragment):
+        parse_disk_instance(text, source="x.txt")
+
+
+def test_parse_reads_shared_format(shared_data: Path) -> None:
+    path = shared_data / "dtspn-behdani" / "instances" / "dtspn-06-01-025-0.txt"
+    centers, radii = parse_disk_instance(path.read_text())
+    raw = np.loadtxt(path)
+    np.testing.assert_array_equal(centers, raw[:, :2])
+    np.testing.assert_array_equal(radii, raw[:, 2])

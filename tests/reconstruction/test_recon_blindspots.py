@@ -154,7 +154,8 @@ def test_outside_the_fov_sweep_is_blind() -> None:
     emap = elevation_map(pts, cell_m=CELL, bounds_xy=bounds)
     view = SensorView(origin_xyz=np.array([0.0, 0.0, 0.5]), fov_h_rad=np.pi / 2)
     r_ex = 1.0
-    nbs = find_blind_spots(emap, [view], exclude_radius_m=r_ex, max_radius_m=None)
+    nbs = find_blind_spots(emap, [view], exclude_radius_m=r_ex, max_radius_m=None,
+                           within_observed_hull=False)
     # Outside the sector: the square minus the triangle |y| <= x, minus 3/4 of the disc.
     area_true = 64.0 - 16.0 - 0.75 * np.pi * r_ex**2
     assert len(nbs) == 1
@@ -169,14 +170,18 @@ def test_outside_the_fov_sweep_is_blind() -> None:
     # A full sweep would have seen those cells: unobserved there means sparse sampling.
     swept = SensorView(origin_xyz=view.origin_xyz, yaw_min_rad=-np.pi, yaw_max_rad=np.pi,
                        fov_h_rad=np.pi / 2)
-    assert find_blind_spots(emap, [swept], exclude_radius_m=r_ex) == []
+    assert find_blind_spots(emap, [swept], exclude_radius_m=r_ex,
+                            within_observed_hull=False) == []
     # A 180 deg sweep from -90 to +90 deg yaw covers everything but |bearing| > 135 deg.
     half = SensorView(origin_xyz=view.origin_xyz, yaw_min_rad=-np.pi / 2, yaw_max_rad=np.pi / 2,
                       fov_h_rad=np.pi / 2)
-    mask = blind_spot_mask(emap, [half], exclude_radius_m=r_ex)
+    mask = blind_spot_mask(emap, [half], exclude_radius_m=r_ex, within_observed_hull=False)
     Xc, Yc = emap.cell_centers()
     expected = ((np.abs(np.arctan2(Yc, Xc)) > 3 * np.pi / 4) & (np.hypot(Xc, Yc) > r_ex))
     assert np.count_nonzero(mask != expected) <= 0.03 * np.count_nonzero(expected)
+    # By default only the surveyed area (hull of the observed ground) is a target: the
+    # triangle seen by the sensor leaves nothing outside the sector.
+    assert find_blind_spots(emap, [view], exclude_radius_m=r_ex) == []
 
 
 def test_vertical_fov_near_field_ring() -> None:
@@ -186,12 +191,49 @@ def test_vertical_fov_near_field_ring() -> None:
     # Nothing observed: beyond the hole the ground is expected visible (sparse sampling),
     # inside it the vertical FoV misses the ground.
     emap = elevation_map(np.array([[10.0, 10.0, 0.0]]), cell_m=CELL, bounds_xy=(-4, -4, 4, 4))
-    nbs = find_blind_spots(emap, [view], exclude_radius_m=1.0, max_radius_m=None)
+    nbs = find_blind_spots(emap, [view], exclude_radius_m=1.0, max_radius_m=None,
+                           within_observed_hull=False)
     assert len(nbs) == 1
     assert nbs[0].area_m2 == pytest.approx(np.pi * (r_hole**2 - 1.0), rel=0.05)
     assert np.hypot(nbs[0].x, nbs[0].y) < CELL
     # By default the exclusion disc (hole + 0.5 m) removes that ring: targets stay off the UGV.
-    assert find_blind_spots(emap, [view]) == []
+    assert find_blind_spots(emap, [view], within_observed_hull=False) == []
+
+
+def test_walled_room_box_interior_and_space_behind_walls() -> None:
+    # A closed room (walls 2 m high, interior 6 x 4 m) seen from inside, a hollow box whose
+    # four faces are seen but not its interior, and map bounds reaching beyond the walls.
+    xs = np.arange(-0.9875, 6.0, 0.025)
+    ys = np.arange(-1.9875, 2.0, 0.025)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    ground = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    in_box = (ground[:, 0] > 3.0) & (ground[:, 0] < 4.0) & (np.abs(ground[:, 1]) < 0.5)
+    h = np.linspace(0.0, 2.0, 20)
+    walls = np.vstack([np.column_stack((np.full(h.size, x), np.full(h.size, y), h))
+                       for x in np.arange(-1.05, 6.1, 0.05) for y in (-2.05, 2.05)]
+                      + [np.column_stack((np.full(h.size, x), np.full(h.size, y), h))
+                         for y in np.arange(-2.05, 2.1, 0.05) for x in (-1.05, 6.05)])
+    g = np.arange(3.0, 4.0, 0.02)
+    faces = np.vstack([np.column_stack((g, np.full(g.size, y), np.full(g.size, 0.6)))
+                       for y in (-0.49, 0.49)]
+                      + [np.column_stack((np.full(g.size, x), g - 3.5, np.full(g.size, 0.6)))
+                         for x in (3.01, 3.99)])
+    pts = np.vstack((ground[~in_box], walls, faces))
+    emap = elevation_map(pts, cell_m=CELL, bounds_xy=(-2.0, -3.0, 7.0, 3.0))
+    # Omnidirectional sensor above the box top: it sees all the ground except the box.
+    sensors = np.array([[0.0, 0.0, 3.0]])
+    assert find_blind_spots(emap, sensors) == []
+    # Without the small-hole filling the box interior (1 m2) is blind; without the hull
+    # limit the space behind the walls is blind too.
+    interior = find_blind_spots(emap, sensors, fill_obstacles=False, max_radius_m=None)
+    assert len(interior) == 1
+    assert interior[0].area_m2 == pytest.approx(0.64, abs=0.3)     # cells strictly inside
+    assert np.hypot(interior[0].x - 3.5, interior[0].y) < CELL
+    outside = find_blind_spots(emap, sensors, within_observed_hull=False, max_radius_m=None)
+    assert outside
+    for nb in outside:      # a ring of cells behind the walls, none inside the room
+        c = nb.cells_xy
+        assert np.all((c[:, 0] < -1.0) | (c[:, 0] > 6.0) | (np.abs(c[:, 1]) > 2.0))
 
 
 def test_bad_inputs() -> None:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from covis.errors import ReconstructionError
 from covis.reconstruction.elevation import ElevationMap
@@ -51,33 +52,66 @@ def _as_sensors(sensors: Sequence[SensorView] | np.ndarray) -> list[SensorView]:
     return out
 
 
+def _fill_small_holes(emap: ElevationMap, max_area_m2: float) -> np.ndarray:
+    """Obstacle cells plus unobserved regions they enclose up to ``max_area_m2`` (box
+    interiors); large enclosed regions (a walled room) stay free."""
+    occupied = emap.occupied
+    holes = ndimage.binary_fill_holes(occupied) & ~occupied
+    labels, n = ndimage.label(holes)
+    if n == 0:
+        return occupied.copy()
+    sizes = np.bincount(labels.ravel(), minlength=n + 1) * emap.cell_m**2
+    small = (sizes <= max_area_m2) & (np.arange(n + 1) > 0)
+    return np.asarray(occupied | (small[labels] & ~emap.ground_observed), dtype=bool)
+
+
+def _observed_hull_mask(emap: ElevationMap) -> np.ndarray:
+    """Cells inside the convex hull of the ground-observed cells (the surveyed area)."""
+    X, Y = emap.cell_centers()
+    seen = np.column_stack((X[emap.ground_observed], Y[emap.ground_observed]))
+    if seen.shape[0] < 3:
+        return np.zeros(emap.shape, dtype=bool)
+    try:
+        hull = ConvexHull(seen)
+    except QhullError:       # collinear observations: no area
+        return np.zeros(emap.shape, dtype=bool)
+    centres = np.column_stack((X.ravel(), Y.ravel()))
+    side = centres @ hull.equations[:, :2].T + hull.equations[:, 2]
+    return np.asarray(np.all(side <= 0.5 * emap.cell_m, axis=1).reshape(emap.shape), dtype=bool)
+
+
 def blind_spot_mask(
     emap: ElevationMap,
     sensors: Sequence[SensorView] | np.ndarray,
     *,
     exclude_radius_m: float | None = None,
     region_mask: np.ndarray | None = None,
+    within_observed_hull: bool = True,
     fill_obstacles: bool = True,
+    max_fill_area_m2: float = 4.0,
 ) -> np.ndarray:
     """Boolean map of blind ground cells (see the module docstring).
 
     ``exclude_radius_m``: radius of the disc around each sensor that is never blind;
     None = the sensor's vertical-FoV near-field hole plus 0.5 m, at least 1 m.
-    ``fill_obstacles``: treat unobserved cells enclosed by obstacle cells (box
-    interiors) as obstacle.
+    ``region_mask``: optional area of interest (bool, map shape).
+    ``within_observed_hull``: only cells inside the convex hull of the observed ground
+    count (drops the space behind the room walls and behind the UGVs' sweep).
+    ``fill_obstacles``: unobserved regions enclosed by obstacle cells and no larger than
+    ``max_fill_area_m2`` (box interiors) count as obstacle.
     """
     views = _as_sensors(sensors)
     if not views:
         raise ReconstructionError("at least one sensor is needed to find blind spots")
-    obstacle = emap.occupied
-    if fill_obstacles:
-        obstacle = ndimage.binary_fill_holes(obstacle)
+    obstacle = _fill_small_holes(emap, max_fill_area_m2) if fill_obstacles else emap.occupied
     blind = ~obstacle & ~emap.observed & ~expected_visibility(emap, views)
     if region_mask is not None:
         region = np.asarray(region_mask, dtype=bool)
         if region.shape != emap.shape:
             raise ReconstructionError(f"region_mask shape {region.shape} != map {emap.shape}")
         blind &= region
+    if within_observed_hull:
+        blind &= _observed_hull_mask(emap)
     X, Y = emap.cell_centers()
     for view in views:
         r = exclude_radius_m
@@ -96,23 +130,24 @@ def _disc(cells_xy: np.ndarray, cell_m: float) -> tuple[np.ndarray, float]:
 
 def _kmeans(cells_xy: np.ndarray, k: int, n_iter: int = 30) -> np.ndarray:
     """Deterministic k-means labels (farthest-point initialisation, Lloyd iterations)."""
-    centres = [cells_xy[np.argmax(np.linalg.norm(cells_xy - cells_xy.mean(axis=0), axis=1))]]
-    d = np.linalg.norm(cells_xy - centres[0], axis=1)
+    first = int(np.argmax(np.linalg.norm(cells_xy - cells_xy.mean(axis=0), axis=1)))
+    chosen = [first]
+    d = np.linalg.norm(cells_xy - cells_xy[first], axis=1)
     for _ in range(1, k):
-        centres.append(cells_xy[np.argmax(d)])
-        d = np.minimum(d, np.linalg.norm(cells_xy - centres[-1], axis=1))
-    C = np.array(centres)
-    labels = np.zeros(cells_xy.shape[0], dtype=np.int64)
+        chosen.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(cells_xy - cells_xy[chosen[-1]], axis=1))
+    C = cells_xy[chosen].copy()
+    labels = np.full(cells_xy.shape[0], -1, dtype=np.int64)
     for _ in range(n_iter):
-        d2 = ((cells_xy[:, None, :] - C[None, :, :]) ** 2).sum(axis=2)
-        new = np.argmin(d2, axis=1)
-        if _ > 0 and np.array_equal(new, labels):
+        _, new = cKDTree(C).query(cells_xy, k=1)
+        if np.array_equal(new, labels):
             break
-        labels = new
-        for j in range(k):
-            members = cells_xy[labels == j]
-            if members.size:
-                C[j] = members.mean(axis=0)
+        labels = np.asarray(new, dtype=np.int64)
+        counts = np.bincount(labels, minlength=k)
+        filled = counts > 0
+        for axis in range(2):
+            sums = np.bincount(labels, weights=cells_xy[:, axis], minlength=k)
+            C[filled, axis] = sums[filled] / counts[filled]
     return labels
 
 
@@ -128,7 +163,7 @@ def _split(cells_xy: np.ndarray, cell_m: float, max_radius_m: float) -> list[np.
         parts = [cells_xy[labels == j] for j in range(k) if np.any(labels == j)]
         if all(_disc(p, cell_m)[1] <= max_radius_m for p in parts):
             return parts
-        k += 1
+        k += max(1, k // 8)
     return [cells_xy[i : i + 1] for i in range(cells_xy.shape[0])]
 
 
@@ -172,15 +207,19 @@ def find_blind_spots(
     max_radius_m: float | None = 1.0,
     exclude_radius_m: float | None = None,
     region_mask: np.ndarray | None = None,
+    within_observed_hull: bool = True,
     fill_obstacles: bool = True,
+    max_fill_area_m2: float = 4.0,
 ) -> list[Neighborhood]:
     """Blind spots of the lidar(s) on ``emap`` as neighbourhoods (largest first).
 
     ``sensors``: the lidar poses with their swept FoV (``SensorView``), or an (k, 3)
-    array of origins for omnidirectional sensors (shadows only).
+    array of origins for omnidirectional sensors (shadows only). The other keywords are
+    those of :func:`blind_spot_mask` and :func:`neighborhoods_from_mask`.
     """
     mask = blind_spot_mask(
         emap, sensors, exclude_radius_m=exclude_radius_m, region_mask=region_mask,
-        fill_obstacles=fill_obstacles,
+        within_observed_hull=within_observed_hull, fill_obstacles=fill_obstacles,
+        max_fill_area_m2=max_fill_area_m2,
     )
     return neighborhoods_from_mask(emap, mask, min_area_m2=min_area_m2, max_radius_m=max_radius_m)

@@ -1,0 +1,149 @@
+"""Mission configuration: the team description and the tunables of each phase.
+
+The team description is what an operator knows before the run (robot ids, which
+nodes fix the gauge, how sensors are mounted, which UGV each MAV takes off in front
+of); nothing in here is ground truth of a run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = [
+    "CameraMount",
+    "MavSpec",
+    "MissionConfig",
+    "TeamSpec",
+    "UgvSpec",
+]
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class UgvSpec(_Frozen):
+    id: str
+    lidar_height_m: float = Field(default=0.4, gt=0.0)
+    max_yaw_rate_rad_s: float = Field(default=0.6, gt=0.0)
+
+
+class MavSpec(_Frozen):
+    id: str
+    start_in_view_of: str | None = None
+    """UGV whose lidar sees this MAV after take-off (the launch layout), used for orientation."""
+
+
+class CameraMount(_Frozen):
+    """Depth camera on the MAV body (x forward, y left, z up), pitched down."""
+
+    pitch_down_rad: float = Field(default=math.radians(36.0), ge=0.0, le=math.pi / 2)
+    offset_xyz_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
+
+    def T_body_cam(self) -> np.ndarray:
+        """4x4 transform mapping camera points (OpenCV: x right, y down, z forward) to body."""
+        # Level camera: z_cam = +x_body, x_cam = -y_body, y_cam = -z_body.
+        R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+        c, s = math.cos(self.pitch_down_rad), math.sin(self.pitch_down_rad)
+        R_pitch = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # nose down about +y
+        T = np.eye(4)
+        T[:3, :3] = R_pitch @ R_level
+        T[:3, 3] = self.offset_xyz_m
+        return T
+
+
+class TeamSpec(_Frozen):
+    """Robots of the team and the gauge of the realization."""
+
+    ugvs: tuple[UgvSpec, ...]
+    mavs: tuple[MavSpec, ...]
+    static_nodes: tuple[str, ...] = ()
+    origin: str
+    axis: str
+    camera: CameraMount = CameraMount()
+    fov_h_rad: float = Field(default=math.radians(81.7), gt=0.0, lt=2 * math.pi)
+    fov_v_rad: float = Field(default=math.radians(25.1), gt=0.0, lt=math.pi)
+    lidar_max_range_m: float = Field(default=40.0, gt=0.0)
+    launch_yaw_rad: dict[str, float] = Field(default_factory=dict)
+    """Heading of each robot's odometry (VIO) frame in the common frame at launch, where
+    the launch layout fixes it (robots placed facing a known direction). Robots not
+    listed get it estimated by the localizer from their motion."""
+
+    @model_validator(mode="after")
+    def _check(self) -> TeamSpec:
+        ids = [u.id for u in self.ugvs] + [m.id for m in self.mavs] + list(self.static_nodes)
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot/node ids must be unique, got {ids}")
+        if not self.ugvs or not self.mavs:
+            raise ValueError("the team needs at least one UGV and one MAV")
+        for name in ("origin", "axis"):
+            if getattr(self, name) not in ids:
+                raise ValueError(f"{name} {getattr(self, name)!r} is not a node of the team")
+        unknown = sorted(set(self.launch_yaw_rad) - set(ids))
+        if unknown:
+            raise ValueError(f"launch_yaw_rad names unknown robots {unknown}")
+        if self.origin == self.axis:
+            raise ValueError("origin and axis must be different nodes")
+        ugv_ids = {u.id for u in self.ugvs}
+        for m in self.mavs:
+            if m.start_in_view_of is not None and m.start_in_view_of not in ugv_ids:
+                raise ValueError(f"MAV {m.id}: start_in_view_of {m.start_in_view_of!r} is not a UGV")
+        return self
+
+    @property
+    def nodes(self) -> tuple[str, ...]:
+        return tuple(u.id for u in self.ugvs) + tuple(m.id for m in self.mavs) + self.static_nodes
+
+    @property
+    def ugv_ids(self) -> tuple[str, ...]:
+        return tuple(u.id for u in self.ugvs)
+
+    @property
+    def mav_ids(self) -> tuple[str, ...]:
+        return tuple(m.id for m in self.mavs)
+
+    def ugv(self, ugv_id: str) -> UgvSpec:
+        return next(u for u in self.ugvs if u.id == ugv_id)
+
+
+class MissionConfig(_Frozen):
+    """Tunables of the mission phases (defaults: the design's experiment)."""
+
+    localize_settle_s: float = Field(default=1.0, ge=0.0)
+    """Time the realization keeps refining after LOCALIZED before the MAVs take off."""
+    takeoff_altitude_m: float = Field(default=1.0, gt=0.0)
+    takeoff_tolerance_m: float = Field(default=0.15, gt=0.0)
+    orient_timeout_s: float = Field(default=20.0, gt=0.0)
+    scan_yaw_rate_rad_s: float = Field(default=0.5, gt=0.0)
+    scan_sweep_rad: float = Field(default=2 * math.pi, gt=0.0, le=2 * math.pi + 1e-9)
+    mav_exclusion_radius_m: float = Field(default=0.6, ge=0.0)
+    """UGV lidar points this close to an estimated MAV position are the MAV, not the scene."""
+    map_cell_m: float = Field(default=0.1, gt=0.0)
+    map_margin_m: float = Field(default=0.5, ge=0.0)
+    obstacle_height_m: float = Field(default=0.3, gt=0.0)
+    blind_min_area_m2: float = Field(default=0.25, gt=0.0)
+    blind_max_radius_m: float = Field(default=1.5, gt=0.0)
+    wall_gap_cells: int = Field(default=2, ge=0)
+    """Occupied cells are dilated by this much before the reachable region is flood-filled
+    from the UGVs (closes sparse gaps in walls seen at long range)."""
+    fill_obstacle_max_m: float = Field(default=3.0, gt=0.0)
+    """Unobserved cells enclosed by an obstacle smaller than this are its interior."""
+    max_neighborhoods: int | None = Field(default=None, gt=0)
+    flight_altitude_m: float | None = Field(default=None, gt=0.0)
+    """Start altitude given to the planner (None: the take-off altitude)."""
+    max_speed_m_s: float = Field(default=1.0, gt=0.0)
+    max_accel_m_s2: float = Field(default=0.5, gt=0.0)
+    turning_radius_m: float = Field(default=0.5, gt=0.0)
+    min_altitude_m: float = Field(default=0.5, gt=0.0)
+    max_altitude_m: float = Field(default=4.0, gt=0.0)
+    plan_dt_s: float = Field(default=0.05, gt=0.0)
+    hover_after_plan_s: float = Field(default=1.0, ge=0.0)
+    depth_max_m: float = Field(default=6.0, gt=0.0)
+    depth_voxel_m: float = Field(default=0.03, gt=0.0)
+    merge_voxel_m: float = Field(default=0.05, gt=0.0)
+    refine: bool = True
+    refine_max_correction_m: float = Field(default=0.3, gt=0.0)
+    refine_max_correction_rad: float = Field(default=math.radians(5.0), gt=0.0)

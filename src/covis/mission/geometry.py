@@ -1,0 +1,153 @@
+"""Small geometric helpers of the mission: poses to matrices, obstacles from the map."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from covis.reconstruction.elevation import ElevationMap
+
+__all__ = [
+    "ObstacleBox",
+    "T_from_pose",
+    "T_from_xy_yaw",
+    "fill_small_obstacles",
+    "obstacles_from_map",
+    "quat_wxyz_to_R",
+    "reachable_region",
+    "yaw_from_wxyz",
+    "yaw_to_wxyz",
+]
+
+
+def quat_wxyz_to_R(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a (not necessarily unit) quaternion (w, x, y, z)."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64).reshape(4) / np.linalg.norm(q_wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def yaw_from_wxyz(q_wxyz: np.ndarray) -> float:
+    """Heading (rotation of the body x axis about world z), rad."""
+    R = quat_wxyz_to_R(q_wxyz)
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def yaw_to_wxyz(yaw_rad: float) -> np.ndarray:
+    return np.array([math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)])
+
+
+def T_from_pose(position_xyz: np.ndarray, orientation_wxyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = quat_wxyz_to_R(orientation_wxyz)
+    T[:3, 3] = np.asarray(position_xyz, dtype=np.float64).reshape(3)
+    return T
+
+
+def T_from_xy_yaw(x: float, y: float, z: float, yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+@dataclass(frozen=True)
+class ObstacleBox:
+    """An axis-aligned obstacle box (the planning scenario's ``{min, max}``)."""
+
+    min_xyz: tuple[float, float, float]
+    max_xyz: tuple[float, float, float]
+
+    def to_contract(self) -> dict[str, list[float]]:
+        return {"min": list(self.min_xyz), "max": list(self.max_xyz)}
+
+
+def obstacles_from_map(emap: ElevationMap, *, min_cells: int = 2) -> list[ObstacleBox]:
+    """Cover the occupied cells of an elevation map with few axis-aligned boxes.
+
+    Greedy rectangle cover: each row's runs of occupied cells are extended over the
+    following rows while the same run stays fully occupied. Every occupied cell ends in
+    exactly one box (isolated specks of fewer than ``min_cells`` cells are dropped as
+    noise); a box reaches from the ground to the highest point of its cells.
+    """
+    occ = np.asarray(emap.occupied, dtype=bool).copy()
+    height = np.nan_to_num(np.asarray(emap.height_m, dtype=np.float64), nan=emap.ground_z)
+    nx, _ny = occ.shape
+    used = np.zeros_like(occ)
+    boxes: list[ObstacleBox] = []
+    x0, y0 = (float(v) for v in emap.origin_xy)
+    c = emap.cell_m
+    for ix in range(nx):
+        row = occ[ix] & ~used[ix]
+        if not row.any():
+            continue
+        # Runs [a, b) of free-to-take occupied cells in this row.
+        padded = np.concatenate(([False], row, [False]))
+        edges = np.flatnonzero(padded[1:] != padded[:-1])
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            jx = ix + 1
+            while jx < nx and np.all(occ[jx, a:b] & ~used[jx, a:b]):
+                jx += 1
+            used[ix:jx, a:b] = True
+            if (jx - ix) * (b - a) < min_cells:
+                continue
+            top = float(np.max(height[ix:jx, a:b]))
+            boxes.append(
+                ObstacleBox(
+                    min_xyz=(x0 + ix * c, y0 + a * c, float(emap.ground_z)),
+                    max_xyz=(x0 + jx * c, y0 + b * c, top),
+                )
+            )
+    return boxes
+
+
+def reachable_region(
+    emap: ElevationMap, seeds_xy: list[np.ndarray], *, wall_gap_cells: int = 2
+) -> np.ndarray:
+    """Cells connected to the robots through free space (the room the team is in).
+
+    The occupied cells, dilated by ``wall_gap_cells`` to close the gaps of sparsely
+    sampled far walls, are barriers; the region is flood-filled from the seed cells.
+    Cells behind a closed wall (outside the room) are not reachable.
+    """
+    barrier = np.asarray(emap.occupied, dtype=bool)
+    if wall_gap_cells > 0:
+        barrier = ndimage.binary_dilation(barrier, iterations=wall_gap_cells)
+    labels, _ = ndimage.label(~barrier)
+    ix, iy, inside = emap.cell_index(np.asarray(seeds_xy, dtype=np.float64).reshape(-1, 2))
+    keep = {int(labels[i, j]) for i, j, ok in zip(ix, iy, inside, strict=True) if ok}
+    keep.discard(0)
+    region = np.isin(labels, list(keep))
+    # Give back the cells the dilation took next to obstacles (still on the free side).
+    if wall_gap_cells > 0:
+        grown = ndimage.binary_dilation(region, iterations=wall_gap_cells)
+        region = grown & ~np.asarray(emap.occupied, dtype=bool)
+    return np.asarray(region, dtype=bool)
+
+
+def fill_small_obstacles(emap: ElevationMap, *, max_extent_m: float) -> np.ndarray:
+    """Occupied cells plus the holes of each obstacle smaller than ``max_extent_m``.
+
+    A closed room wall is one big component whose "hole" is the whole room, so holes
+    are filled per component and only for components that fit in a ``max_extent_m``
+    square (a box's interior, not the room).
+    """
+    occ = np.asarray(emap.occupied, dtype=bool)
+    labels, _n = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+    out = occ.copy()
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        ext = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * emap.cell_m
+        if ext <= max_extent_m:
+            out[sl] |= ndimage.binary_fill_holes(labels[sl] == k)
+    return out

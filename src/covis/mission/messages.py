@@ -1,0 +1,128 @@
+"""What goes into the mission each epoch and what comes out.
+
+In: a :class:`MissionEpoch` — the localization epoch (UWB ranges, VIO, range finder,
+UGV lidar scans) plus any MAV depth frames received since the last epoch. Out: a
+:class:`MissionOutput` — the phase, the localization result, a command per robot, the
+plan once it exists, and which heavy sensors the mission wants next epoch. A simulator,
+a bag replay or a live node produce the former and act on the latter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from covis.localization import LocalizationEpoch, LocalizationResult
+
+if TYPE_CHECKING:
+    from covis.planning.mission import ConstraintReport, MissionPlan
+
+__all__ = [
+    "DepthFrame",
+    "MavCommand",
+    "MavMode",
+    "MissionEpoch",
+    "MissionOutput",
+    "MissionPhase",
+    "PlanOutcome",
+    "SensorRequest",
+    "UgvCommand",
+]
+
+
+class MissionPhase(StrEnum):
+    WAIT_CONNECTED = "wait_connected"
+    WAIT_RIGID = "wait_rigid"
+    LOCALIZE = "localize"
+    TAKE_OFF = "take_off"
+    ORIENT = "orient"
+    UGV_SCAN = "ugv_scan"
+    BLIND_SPOTS = "blind_spots"
+    PLAN = "plan"
+    FLY = "fly"
+    MERGE = "merge"
+    DONE = "done"
+
+
+PHASE_ORDER: tuple[MissionPhase, ...] = tuple(MissionPhase)
+
+
+@dataclass(frozen=True, eq=False)
+class DepthFrame:
+    """One depth image of a MAV camera (metres, 0 = no return) with its pinhole intrinsics."""
+
+    mav: str
+    t_s: float
+    depth_m: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+@dataclass(frozen=True, eq=False)
+class MissionEpoch:
+    localization: LocalizationEpoch
+    depth: tuple[DepthFrame, ...] = ()
+
+    @property
+    def t_s(self) -> float:
+        return float(self.localization.t_s)
+
+
+class MavMode(StrEnum):
+    GROUND = "ground"  # motors off, stay where it is
+    TAKE_OFF = "take_off"  # climb vertically to ``altitude_m``
+    HOLD = "hold"  # hover in place
+    TRACK = "track"  # go to ``position_xyz`` / ``yaw_rad`` (common frame)
+
+
+@dataclass(frozen=True, eq=False)
+class MavCommand:
+    mode: MavMode
+    altitude_m: float | None = None
+    position_xyz: np.ndarray | None = None
+    yaw_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class UgvCommand:
+    """Yaw setpoint (common frame) or a yaw rate; both None = hold the current heading."""
+
+    yaw_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+
+@dataclass(frozen=True)
+class SensorRequest:
+    lidar: bool = False
+    depth: bool = False
+    lidar_points: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class PlanOutcome:
+    """Algorithm 2's planning result: our LoS-FoV plan and the unconstrained baseline."""
+
+    ours: MissionPlan
+    baseline: MissionPlan
+    ours_report: ConstraintReport
+    baseline_report: ConstraintReport
+    skipped: tuple[str, ...] = ()
+    t_start_s: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class MissionOutput:
+    t_s: float
+    phase: MissionPhase
+    localization: LocalizationResult
+    mav_commands: Mapping[str, MavCommand]
+    ugv_commands: Mapping[str, UgvCommand]
+    request: SensorRequest
+    plan: PlanOutcome | None = None
+    events: tuple[str, ...] = field(default=())

@@ -1,0 +1,173 @@
+"""One self-contained ``report.html``: base64 PNG figures, an inline plotly 3D view.
+
+The page opens offline (plotly.js is embedded); the 3D view shows the merged cloud
+downsampled to at most ``max_points_3d`` points.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from covis.report import figures
+from covis.report.metrics import DemoMetrics
+from covis.sim.mission_driver import SimRun
+
+__all__ = ["cloud_3d_div", "render_report"]
+
+log = logging.getLogger(__name__)
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1300px;
+margin:2em auto;padding:0 1em;color:#222}
+h1{margin-bottom:0}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
+img{max-width:100%;border:1px solid #eee}
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:.3em .7em;
+text-align:left;font-size:.92em}th{background:#f4f4f4}
+.ok{color:#0a7a25;font-weight:600}.bad{color:#b00020;font-weight:600}
+.note{color:#555;font-size:.9em}
+"""
+
+
+def _img(png: bytes, alt: str) -> str:
+    b64 = base64.b64encode(png).decode("ascii")
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
+
+
+def cloud_3d_div(points_xyz: np.ndarray, *, max_points: int = 30000, div_id: str = "cloud3d",
+                 rng: np.random.Generator | None = None) -> str:
+    """An interactive plotly scatter3d of a cloud as an HTML div with plotly.js inline."""
+    import plotly.graph_objects as go
+
+    pts = np.asarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] > max_points:
+        gen = rng if rng is not None else np.random.default_rng(0)
+        pts = pts[np.sort(gen.choice(pts.shape[0], max_points, replace=False))]
+    pts = np.round(pts, 3)
+    fig = go.Figure(
+        data=[go.Scatter3d(
+            x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], mode="markers",
+            marker={"size": 1.5, "color": pts[:, 2], "colorscale": "Viridis",
+                    "colorbar": {"title": "z (m)"}},
+        )],
+        layout={"scene": {"aspectmode": "data", "xaxis_title": "x (m)", "yaxis_title": "y (m)",
+                          "zaxis_title": "z (m)"},
+                "margin": {"l": 0, "r": 0, "t": 30, "b": 0}, "height": 650,
+                "title": f"Merged cloud ({pts.shape[0]} points shown)"},
+    )
+    return str(fig.to_html(full_html=False, include_plotlyjs=True, div_id=div_id))
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if not math.isfinite(v) else f"{v:.4g}"
+    if isinstance(v, list | dict):
+        return html.escape(json.dumps(v))
+    return html.escape(str(v))
+
+
+def _targets_table(metrics: DemoMetrics) -> str:
+    rows = []
+    for r in metrics.target_rows():
+        cls = "ok" if r["met"] else ("bad" if r["met"] is False else "")
+        verdict = {True: "met", False: "NOT met", None: "n/a"}[r["met"]]
+        rows.append(
+            f"<tr><td>{html.escape(r['metric'])}</td><td>{_fmt(r['value'])}</td>"
+            f"<td>{html.escape(r['target'])}</td><td class='{cls}'>{verdict}</td></tr>"
+        )
+    return ("<table><tr><th>metric</th><th>value</th><th>target</th><th></th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _metrics_table(metrics: DemoMetrics) -> str:
+    rows = []
+    for group, vals in metrics.as_dict().items():
+        if isinstance(vals, dict):
+            for k, v in vals.items():
+                rows.append(f"<tr><td>{html.escape(group)}.{html.escape(k)}</td>"
+                            f"<td>{_fmt(v)}</td></tr>")
+        else:
+            rows.append(f"<tr><td>{html.escape(group)}</td><td>{_fmt(vals)}</td></tr>")
+    return "<table><tr><th>metric</th><th>value</th></tr>" + "".join(rows) + "</table>"
+
+
+def _planning_figures(run: SimRun) -> list[tuple[str, bytes]]:
+    """Paths, profiles and separation: the planning package's figures when available."""
+    plan = run.result.plan
+    scenario = run.result.scenario
+    if plan is None:
+        return []
+    try:
+        from covis.report import planning_figures as pf  # type: ignore[attr-defined]
+
+        return [
+            ("MAV paths: ours vs baseline", pf.paths_png(plan.ours, plan.baseline, scenario)),
+            ("Speed and acceleration profiles", pf.profiles_png(plan.ours, plan.baseline,
+                                                                scenario)),
+            ("Angular separation seen from the tracker",
+             pf.separation_png(plan.ours, plan.baseline, scenario)),
+        ]
+    except (ImportError, AttributeError, TypeError) as exc:
+        log.info("planning_figures not usable (%s); using the report's own figures", exc)
+    return [
+        ("MAV paths: ours vs baseline", figures.fig_paths(run)),
+        ("Speed and acceleration profiles", figures.fig_profiles(run)),
+        ("Angular separation seen from the tracker", figures.fig_separation(run)),
+    ]
+
+
+def _section(title: str, body: str, note: str = "") -> str:
+    n = f"<p class='note'>{html.escape(note)}</p>" if note else ""
+    return f"<section><h2>{html.escape(title)}</h2>{n}{body}</section>"
+
+
+def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 30000) -> str:
+    """The whole report as one HTML string."""
+    def safe(make: Callable[[], bytes], alt: str) -> str:
+        try:
+            return _img(make(), alt)
+        except Exception as exc:  # a figure failing must not lose the report
+            log.warning("figure %r failed: %s", alt, exc)
+            return f"<p class='bad'>figure {html.escape(alt)} failed: {html.escape(str(exc))}</p>"
+
+    m = metrics.as_dict()
+    scn = m.get("scenario", {})
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        f"<title>covis demo: {html.escape(str(scn.get('name')))}</title>",
+        f"<style>{_CSS}</style></head><body>",
+        "<h1>covis demo report</h1>",
+        f"<p>Scenario <b>{html.escape(str(scn.get('name')))}</b>, seed {scn.get('seed')}: "
+        f"{scn.get('ugvs')} UGV, {scn.get('mavs')} MAV, {scn.get('static_nodes')} static UWB "
+        f"nodes; {scn.get('simulated_s', 0.0):.1f} s simulated in "
+        f"{m.get('runtime_s', 0.0):.1f} s.</p>",
+        _section("Targets", _targets_table(metrics),
+                 "All numbers are computed against the simulator's ground truth, which the "
+                 "mission never reads."),
+        _section("Scene and neighbourhoods", safe(lambda: figures.fig_scene(run), "scene"),
+                 "Blind spots are found in the elevation map of the UGV lidar sweep; each "
+                 "neighbourhood is a disc the MAVs must visit."),
+    ]
+    for title, png in _planning_figures(run):
+        parts.append(_section(title, _img(png, title)))
+    parts += [
+        _section("Estimated MAV trajectory vs truth",
+                 safe(lambda: figures.fig_estimate_vs_truth(run, metrics), "trajectory")),
+        _section("Rigidity eigenvalue over time", safe(lambda: figures.fig_rigidity(run),
+                                                       "rigidity")),
+        _section("Merged cloud: top view", safe(lambda: figures.fig_merged_top(run), "merged")),
+        _section("Merged cloud: interactive 3D",
+                 cloud_3d_div(run.result.merged_cloud, max_points=max_points_3d)),
+        _section("All metrics", _metrics_table(metrics)),
+        "</body></html>",
+    ]
+    return "\n".join(parts)

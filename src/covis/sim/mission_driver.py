@@ -1,0 +1,343 @@
+"""The simulator as a message source for :class:`covis.mission.Mission`.
+
+Steps the simulated world at the UWB rate (10 Hz), produces UWB ranges, VIO, range
+finder, lidar scans and depth frames from the ``covis.sim`` sensor models, feeds them
+to the mission, and moves the simulated robots by the commands the mission returns.
+The pipeline itself lives in ``covis.mission``; this module only simulates and records
+the ground truth next to the estimates (for evaluation, never given to the mission).
+
+Actuation model: a MAV in TRACK mode reaches its setpoint by the next epoch (the plan
+is smooth and time-parameterized within the speed and acceleration limits); take-off
+climbs vertically at ``climb_speed_m_s``; a UGV turns with its yaw-rate limit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from covis.errors import SimulationError
+from covis.localization import HealthRecord, LidarScan, LocalizationEpoch, VioSample
+from covis.mission import (
+    CameraMount,
+    DepthFrame,
+    MavMode,
+    Mission,
+    MissionConfig,
+    MissionEpoch,
+    MissionOutput,
+    MissionPhase,
+    MissionResult,
+    TeamSpec,
+)
+from covis.mission import MavSpec as TeamMav
+from covis.mission import UgvSpec as TeamUgv
+from covis.mission.geometry import T_from_xy_yaw, yaw_from_wxyz
+from covis.mission.planner import Planner
+from covis.reconstruction import transform_points
+from covis.sim.robots import Ugv, mav_sphere, step_yaw, wrap_angle
+from covis.sim.scenario import SimScenario
+from covis.sim.vio import VioTrack
+from covis.sim.world import World
+
+__all__ = ["DriverConfig", "SimRun", "mission_config_for", "run_mission", "team_for"]
+
+log = logging.getLogger(__name__)
+
+
+class DriverConfig(BaseModel):
+    """How much the simulator simulates (sensor rates and sizes)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    dt_s: float = Field(default=0.1, gt=0.0)
+    max_time_s: float | None = Field(default=None, gt=0.0, description="None: the scenario's duration")
+    lidar_points: int | None = Field(default=None, gt=0, description="points per scan (None: sensor)")
+    depth_rate_hz: float = Field(default=2.0, gt=0.0)
+    depth_width: int | None = Field(default=None, gt=1)
+    depth_height: int | None = Field(default=None, gt=1)
+    climb_speed_m_s: float = Field(default=0.5, gt=0.0)
+    log_scan_every: int = Field(default=5, ge=1, description="keep every n-th lidar scan for the MCAP")
+    log_scan_points: int = Field(default=4000, gt=0)
+
+
+@dataclass(frozen=True, eq=False)
+class SimRun:
+    """One simulated mission: per-epoch truth and estimates plus the mission's products."""
+
+    scenario: SimScenario
+    world: World
+    team: TeamSpec
+    mission_config: MissionConfig
+    t_s: np.ndarray
+    phases: tuple[str, ...]
+    states: tuple[str, ...]
+    health: tuple[HealthRecord, ...]
+    true_xyz: dict[str, np.ndarray]
+    true_yaw: dict[str, np.ndarray]
+    est_xyz: dict[str, np.ndarray]  # nan before the estimate exists in the common frame
+    est_wxyz: dict[str, np.ndarray]
+    T_world_cam_true: dict[tuple[str, float], np.ndarray]
+    lidar_log: tuple[tuple[float, str, np.ndarray], ...]  # (t, ugv, world points, estimated)
+    result: MissionResult
+    wall_s: float
+    phase_wall_s: dict[str, float]
+
+
+def team_for(scn: SimScenario) -> TeamSpec:
+    """The operator's description of the team: ids, gauge, mounts, launch layout."""
+    fov_h = scn.lidar.fov_h_rad
+    mavs = []
+    for m in scn.mavs:
+        # Which UGV has this MAV in front of its lidar at launch (the launch layout).
+        best, best_d = None, math.inf
+        for u in scn.ugvs:
+            dx, dy = m.x - u.x, m.y - u.y
+            bearing = abs(float(wrap_angle(math.atan2(dy, dx) - u.yaw_rad)))
+            d = math.hypot(dx, dy)
+            if bearing <= fov_h / 2 and d < best_d:
+                best, best_d = u.id, d
+        mavs.append(TeamMav(id=m.id, start_in_view_of=best))
+    axis = scn.static_nodes[0].id if scn.static_nodes else scn.mavs[0].id
+    pitch = {m.camera_pitch_down_deg for m in scn.mavs} or {36.0}
+    return TeamSpec(
+        ugvs=tuple(
+            TeamUgv(id=u.id, lidar_height_m=u.lidar_height_m,
+                    max_yaw_rate_rad_s=u.max_yaw_rate_rad_s)
+            for u in scn.ugvs
+        ),
+        mavs=tuple(mavs),
+        static_nodes=tuple(s.id for s in scn.static_nodes),
+        origin=scn.ugvs[0].id,
+        axis=axis,
+        camera=CameraMount(pitch_down_rad=math.radians(pitch.pop())),
+        fov_h_rad=fov_h,
+        fov_v_rad=scn.lidar.fov_v_rad,
+        lidar_max_range_m=min(scn.lidar.max_range_m, 40.0),
+        # The launch layout: every robot placed facing its scenario heading. The origin
+        # UGV's odometry frame is the common frame; the others' headings at launch are
+        # part of the setup (a real team would survey them).
+        launch_yaw_rad={rid: float(wrap_angle(yaw - scn.ugvs[0].yaw_rad))
+                        for rid, yaw in [(u.id, u.yaw_rad) for u in scn.ugvs]
+                        + [(m.id, m.yaw_rad) for m in scn.mavs] if rid != scn.ugvs[0].id},
+    )
+
+
+def mission_config_for(scn: SimScenario, **overrides: object) -> MissionConfig:
+    """Mission tunables matching the scenario's robots (take-off height, MAV limits)."""
+    base: dict[str, object] = {}
+    if scn.mavs:
+        base["takeoff_altitude_m"] = min(m.hover_height_m for m in scn.mavs)
+        base["max_speed_m_s"] = min(m.max_speed_mps for m in scn.mavs)
+        base["max_accel_m_s2"] = min(0.5, min(m.max_accel_mps2 for m in scn.mavs))
+    base.update(overrides)
+    return MissionConfig.model_validate(base)
+
+
+class _Robots:
+    """True state of every robot; moved only by :meth:`apply`."""
+
+    def __init__(self, scn: SimScenario) -> None:
+        self.ugvs: dict[str, Ugv] = {u.id: u.ugv() for u in scn.ugvs}
+        self.mav_xyz: dict[str, np.ndarray] = {m.id: m.start_xyz.astype(float) for m in scn.mavs}
+        self.mav_yaw: dict[str, float] = {m.id: float(m.yaw_rad) for m in scn.mavs}
+        self.mav_radius = {m.id: m.body_radius_m for m in scn.mavs}
+        self.static_xyz = {s.id: s.position_xyz for s in scn.static_nodes}
+
+    def uwb_positions(self) -> dict[str, np.ndarray]:
+        out = {u: ugv.position_xyz for u, ugv in self.ugvs.items()}
+        out.update({m: p.copy() for m, p in self.mav_xyz.items()})
+        out.update(self.static_xyz)
+        return out
+
+    def pose(self, robot: str) -> tuple[np.ndarray, float]:
+        if robot in self.ugvs:
+            u = self.ugvs[robot]
+            return np.array([u.x, u.y, 0.0]), float(u.yaw_rad)
+        return self.mav_xyz[robot].copy(), self.mav_yaw[robot]
+
+    def apply(self, out: MissionOutput, dt: float, climb_speed: float) -> None:
+        for m, cmd in out.mav_commands.items():
+            p = self.mav_xyz[m]
+            if cmd.mode is MavMode.TAKE_OFF and cmd.altitude_m is not None:
+                dz = cmd.altitude_m - p[2]
+                p[2] += float(np.clip(dz, -climb_speed * dt, climb_speed * dt))
+            elif cmd.mode is MavMode.TRACK and cmd.position_xyz is not None:
+                self.mav_xyz[m] = np.asarray(cmd.position_xyz, dtype=np.float64).copy()
+                if cmd.yaw_rad is not None:
+                    self.mav_yaw[m] = float(cmd.yaw_rad)
+        for u, ucmd in out.ugv_commands.items():
+            ugv = self.ugvs[u]
+            if ucmd.yaw_rad is not None:
+                self.ugvs[u] = ugv.turned_toward(ucmd.yaw_rad, dt)
+            elif ucmd.yaw_rate_rad_s is not None:
+                rate = float(np.clip(ucmd.yaw_rate_rad_s, -ugv.max_yaw_rate_rad_s,
+                                     ugv.max_yaw_rate_rad_s))
+                target = ugv.yaw_rad + rate * dt
+                new_yaw = step_yaw(ugv.yaw_rad, target, dt, ugv.max_yaw_rate_rad_s)
+                self.ugvs[u] = ugv.moved_to(ugv.x, ugv.y, new_yaw)
+
+
+def run_mission(
+    scn: SimScenario,
+    *,
+    rng: np.random.Generator,
+    mission_config: MissionConfig | None = None,
+    driver: DriverConfig | None = None,
+    progress: Callable[[MissionOutput], None] | None = None,
+    planner: Planner | None = None,
+) -> SimRun:
+    """Simulate the scenario and run the whole mission on its sensor messages."""
+    wall0 = time.perf_counter()
+    drv = driver or DriverConfig()
+    team = team_for(scn)
+    mcfg = mission_config or mission_config_for(scn)
+    world = scn.world()
+    camera = scn.camera
+    if drv.depth_width is not None or drv.depth_height is not None:
+        camera = camera.model_copy(update={
+            k: v for k, v in (("width", drv.depth_width), ("height", drv.depth_height))
+            if v is not None
+        })
+    rng_uwb, rng_vio, rng_rf, rng_lidar, rng_cam, rng_mission = rng.spawn(6)
+    mission = Mission(team, config=mcfg, rng=rng_mission, planner=planner)
+    robots = _Robots(scn)
+    T_body_cam = team.camera.T_body_cam()
+    vio: dict[str, VioTrack] = {}
+    for rid in list(robots.ugvs) + list(robots.mav_xyz):
+        p, yaw = robots.pose(rid)
+        vio[rid] = scn.vio.start(0.0, p, yaw, rng_vio)
+    robots_ids = list(robots.ugvs) + list(robots.mav_xyz)
+    all_ids = robots_ids + list(robots.static_xyz)
+    t_log: list[float] = []
+    phases: list[str] = []
+    states: list[str] = []
+    health: list[HealthRecord] = []
+    true_xyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
+    true_yaw: dict[str, list[float]] = {r: [] for r in all_ids}
+    est_xyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
+    est_wxyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
+    cams_true: dict[tuple[str, float], np.ndarray] = {}
+    lidar_log: list[tuple[float, str, np.ndarray]] = []
+    depth_period = 1.0 / drv.depth_rate_hz
+    next_depth_t = 0.0
+    max_time = drv.max_time_s or scn.duration_s
+    request_lidar = request_depth = False
+    n_scan = 0
+    k = 0
+    nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+    while True:
+        t = round(k * drv.dt_s, 9)
+        if t > max_time:
+            raise SimulationError(
+                f"mission did not finish within {max_time:.0f} s of simulated time "
+                f"(stuck in phase {mission.phase.value})"
+            )
+        # 1. Sensors at the current true state.
+        ranges = scn.uwb.measure(world, robots.uwb_positions(), t, rng_uwb)
+        vio_samples = {}
+        for rid in robots_ids:
+            p, yaw = robots.pose(rid)
+            r = vio[rid].update(t, p, yaw, rng_vio)
+            vio_samples[rid] = VioSample(t_s=t, position_xyz=r.position_xyz,
+                                         orientation_wxyz=r.orientation_wxyz)
+        mav_ids = list(robots.mav_xyz)
+        heights = scn.rangefinder.measure_many(
+            world, np.array([robots.mav_xyz[m] for m in mav_ids]).reshape(-1, 3), rng_rf
+        ) if mav_ids else np.zeros(0)
+        rangefinder = {m: (None if np.isnan(h) else float(h))
+                       for m, h in zip(mav_ids, heights, strict=True)}
+        spheres = [mav_sphere(robots.mav_xyz[m], robots.mav_radius[m], m) for m in mav_ids
+                   if robots.mav_xyz[m][2] > robots.mav_radius[m]]
+        scans: list[LidarScan] = []
+        if request_lidar:
+            for uid, ugv in robots.ugvs.items():
+                pts = scn.lidar.scan(world, ugv.T_world_lidar, t, drv.lidar_points, rng_lidar,
+                                     spheres)
+                pts_body = pts + np.array([0.0, 0.0, ugv.lidar_height_m])
+                scans.append(LidarScan(ugv=uid, t_s=t, points_xyz=pts_body, visible_mavs=()))
+        frames: list[DepthFrame] = []
+        if request_depth and t + 1e-9 >= next_depth_t:
+            next_depth_t = t + depth_period
+            for m in mav_ids:
+                p, yaw = robots.pose(m)
+                T_wb = np.eye(4)
+                c, s = math.cos(yaw), math.sin(yaw)
+                T_wb[:2, :2] = [[c, -s], [s, c]]
+                T_wb[:3, 3] = p
+                T_wc = T_wb @ T_body_cam
+                others = [sp for sp in spheres if sp.label != m]
+                depth = camera.capture(world, T_wc, rng_cam, others)
+                frames.append(DepthFrame(mav=m, t_s=t, depth_m=depth, fx=camera.fx,
+                                         fy=camera.fy, cx=camera.cx, cy=camera.cy))
+                cams_true[(m, t)] = T_wc
+        epoch = MissionEpoch(
+            localization=LocalizationEpoch(t_s=t, ranges=tuple(ranges), vio=vio_samples,
+                                           rangefinder_m=rangefinder, lidar=tuple(scans)),
+            depth=tuple(frames),
+        )
+        # 2. The mission.
+        out = mission.step(epoch)
+        # 3. Record truth and estimates.
+        t_log.append(t)
+        phases.append(out.phase.value)
+        states.append(str(out.localization.state))
+        health.append(out.localization.health)
+        for rid in all_ids:
+            if rid in robots.static_xyz:
+                p, yaw = robots.static_xyz[rid], 0.0
+            else:
+                p, yaw = robots.pose(rid)
+                if rid in robots.ugvs:
+                    p = robots.ugvs[rid].position_xyz
+            true_xyz[rid].append(np.asarray(p, dtype=np.float64))
+            true_yaw[rid].append(float(yaw))
+            pose = out.localization.poses.get(rid) if out.localization.poses else None
+            if pose is None:
+                est_xyz[rid].append(nan3)
+                est_wxyz[rid].append(nan4)
+            else:
+                est_xyz[rid].append(np.asarray(pose.position_xyz, dtype=np.float64))
+                est_wxyz[rid].append(np.asarray(pose.orientation_wxyz, dtype=np.float64))
+        for scan in scans:
+            n_scan += 1
+            pose = out.localization.poses.get(scan.ugv) if out.localization.poses else None
+            if pose is not None and n_scan % drv.log_scan_every == 0:
+                T = T_from_xy_yaw(float(pose.position_xyz[0]), float(pose.position_xyz[1]), 0.0,
+                                  yaw_from_wxyz(pose.orientation_wxyz))
+                sub = scan.points_xyz[:: max(1, len(scan.points_xyz) // drv.log_scan_points)]
+                lidar_log.append((t, scan.ugv, transform_points(T, sub)))
+        if progress is not None:
+            progress(out)
+        if out.phase is MissionPhase.DONE:
+            break
+        # 4. Act on the commands until the next epoch.
+        robots.apply(out, drv.dt_s, drv.climb_speed_m_s)
+        request_lidar, request_depth = out.request.lidar, out.request.depth
+        k += 1
+    res = mission.result()
+    return SimRun(
+        scenario=scn,
+        world=world,
+        team=team,
+        mission_config=mcfg,
+        t_s=np.asarray(t_log),
+        phases=tuple(phases),
+        states=tuple(states),
+        health=tuple(health),
+        true_xyz={r: np.array(v).reshape(-1, 3) for r, v in true_xyz.items()},
+        true_yaw={r: np.asarray(v) for r, v in true_yaw.items()},
+        est_xyz={r: np.array(v).reshape(-1, 3) for r, v in est_xyz.items()},
+        est_wxyz={r: np.array(v).reshape(-1, 4) for r, v in est_wxyz.items()},
+        T_world_cam_true=cams_true,
+        lidar_log=tuple(lidar_log),
+        result=res,
+        wall_s=time.perf_counter() - wall0,
+        phase_wall_s=dict(res.phase_wall_s),
+    )

@@ -1,0 +1,72 @@
+"""Mission helpers: obstacle boxes from an elevation map, camera mount, quaternions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from covis.mission import CameraMount, obstacles_from_map
+from covis.mission.geometry import T_from_pose, quat_wxyz_to_R, yaw_from_wxyz, yaw_to_wxyz
+from covis.reconstruction import elevation_map
+from covis.sim.camera import T_body_cam
+
+
+def _box_points(lo: np.ndarray, hi: np.ndarray, step: float = 0.05) -> np.ndarray:
+    xs = np.arange(lo[0] + step / 2, hi[0], step)
+    ys = np.arange(lo[1] + step / 2, hi[1], step)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    return np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, hi[2])])
+
+
+def test_obstacles_cover_exactly_the_occupied_cells() -> None:
+    # An L-shaped wall plus a box: the bounding box of the L would swallow the free
+    # corner, the rectangle cover must not.
+    walls = [
+        (np.array([0.0, 0.0, 0.0]), np.array([4.0, 0.2, 2.0])),
+        (np.array([0.0, 0.0, 0.0]), np.array([0.2, 3.0, 2.0])),
+        (np.array([2.0, 1.5, 0.0]), np.array([2.6, 2.1, 1.1])),
+    ]
+    pts = np.concatenate([_box_points(lo, hi) for lo, hi in walls])
+    ground = np.column_stack([np.random.default_rng(0).uniform(0, 4, (4000, 2)), np.zeros(4000)])
+    emap = elevation_map(np.concatenate([pts, ground]), cell_m=0.1, bounds_xy=(-0.5, -0.5, 4.5, 3.5))
+    boxes = obstacles_from_map(emap, min_cells=1)
+    covered = np.zeros(emap.shape, dtype=int)
+    for b in boxes:
+        i0 = round((b.min_xyz[0] - emap.origin_xy[0]) / emap.cell_m)
+        i1 = round((b.max_xyz[0] - emap.origin_xy[0]) / emap.cell_m)
+        j0 = round((b.min_xyz[1] - emap.origin_xy[1]) / emap.cell_m)
+        j1 = round((b.max_xyz[1] - emap.origin_xy[1]) / emap.cell_m)
+        covered[i0:i1, j0:j1] += 1
+    assert np.array_equal(covered > 0, emap.occupied)  # no free cell covered, none missed
+    assert covered.max() == 1  # disjoint
+    assert len(boxes) <= 6
+    # The free corner (1, 1) is not inside any box; the small box keeps its height.
+    assert not any(b.min_xyz[0] <= 1.0 <= b.max_xyz[0] and b.min_xyz[1] <= 1.0 <= b.max_xyz[1]
+                   for b in boxes)
+    small = [b for b in boxes if b.min_xyz[0] >= 1.9 and b.max_xyz[0] <= 2.7]
+    assert small and all(math.isclose(b.max_xyz[2], 1.1) for b in small)
+
+
+def test_camera_mount_matches_the_simulated_mount() -> None:
+    for pitch in (0.0, math.radians(36.0), math.radians(60.0)):
+        np.testing.assert_allclose(CameraMount(pitch_down_rad=pitch).T_body_cam(),
+                                   T_body_cam(pitch), atol=1e-12)
+    # Pitched down: the optical axis points forward and down.
+    z_cam_in_body = CameraMount().T_body_cam()[:3, 2]
+    assert z_cam_in_body[0] > 0 and z_cam_in_body[2] < 0
+    assert math.isclose(math.atan2(-z_cam_in_body[2], z_cam_in_body[0]), math.radians(36.0))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-math.pi + 1e-6, math.pi - 1e-6))
+def test_yaw_quaternion_roundtrip(yaw: float) -> None:
+    q = yaw_to_wxyz(yaw)
+    assert math.isclose(yaw_from_wxyz(q), yaw, abs_tol=1e-9)
+    R = quat_wxyz_to_R(q)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    T = T_from_pose(np.array([1.0, 2.0, 3.0]), q)
+    np.testing.assert_allclose(T[:3, :3] @ np.array([1.0, 0, 0]),
+                               [math.cos(yaw), math.sin(yaw), 0.0], atol=1e-12)

@@ -229,3 +229,27 @@ def test_invalid_positions_and_edges() -> None:
         rigidity_matrix(p, np.array([[0, 3]]))
     with pytest.raises(GraphError, match="coincident"):
         rigidity_matrix(p, np.array([[0, 1]]), unit=True)
+
+
+@pytest.mark.parametrize("k", [4, 5])
+def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: int) -> None:
+    """Random k-NN graphs: rigid ones and ones with one or a few flexes (regression: a
+    numerically singular block with a negative tiny pivot must still read zero)."""
+    n = 300
+    seen_rigid = seen_single_flex = False
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        p = rng.uniform(0, np.sqrt(n), size=(n, 2))
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        nn = np.argsort(d, axis=1)[:, :k]
+        edges = np.array(sorted({(min(i, int(j)), max(i, int(j))) for i in range(n) for j in nn[i]}))
+        deficit = 2 * n - 3 - pebble_game(n, edges, components=False).rank
+        sparse = rigidity_eigenvalue(p, edges, method="sparse")
+        dense = rigidity_eigenvalue(p, edges, method="dense")
+        assert sparse == pytest.approx(dense, rel=1e-6, abs=1e-12)
+        assert (sparse > 1e-10) == (deficit == 0)
+        seen_rigid |= deficit == 0
+        seen_single_flex |= deficit == 1
+    if k == 5:
+        assert seen_rigid and seen_single_flex

@@ -72,9 +72,11 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     else:
         op = spla.LinearOperator((n, n), matvec=apply_pinv, dtype=np.float64)
         ncv = min(n - 1, 24)
-        vals = spla.eigsh(op, k=1, which="LA", ncv=ncv, tol=1e-10, return_eigenvectors=False,
+        # Largest *magnitude*: a numerically singular block can have a tiny negative pivot,
+        # which shows up as a huge negative eigenvalue of the inverse.
+        vals = spla.eigsh(op, k=1, which="LM", ncv=ncv, tol=1e-10, return_eigenvectors=False,
                           v0=project(np.random.default_rng(0).standard_normal(n)))
         mu = float(vals[0])
-    if not np.isfinite(mu) or mu <= 0:
+    if not np.isfinite(mu) or mu <= 0:  # singular (zero mode): the eigenvalue is zero
         return 0.0
     return max(1.0 / mu, 0.0)

@@ -157,10 +157,12 @@ def _play(n: int, e: npt.NDArray[np.int64]) -> tuple[_Game, npt.NDArray[np.bool_
     independent = np.zeros(n_e, dtype=np.bool_)
     in_circuit = np.zeros(n_e, dtype=np.bool_)
     edge_id: dict[tuple[int, int], int] = {}
-    # label[x]: id of the last tight set found to contain x; two ends with the same label
-    # lie in one rigid set, so the edge is dependent and its circuit is already marked.
+    # label[x]: a tight set known to contain x (members[label] lists it). Two ends with the
+    # same label lie in one tight set, so the edge is dependent and every independent edge
+    # of that set is already marked as lying on a circuit. Tight sets sharing two nodes
+    # are merged: their union is tight and has no independent edge outside the two.
     label = [-1] * n
-    n_labels = 0
+    members: list[list[int]] = []
     for k in range(n_e):
         u, v = int(e[k, 0]), int(e[k, 1])
         edge_id[(min(u, v), max(u, v))] = k
@@ -175,11 +177,36 @@ def _play(n: int, e: npt.NDArray[np.int64]) -> tuple[_Game, npt.NDArray[np.bool_
         in_circuit[k] = True
         tight = game.reach((u, v))
         for x in tight:
-            label[x] = n_labels
             for y in game.out[x]:
                 in_circuit[edge_id[(min(x, y), max(x, y))]] = True
-        n_labels += 1
+        _merge_tight(tight, label, members)
     return game, independent, in_circuit
+
+
+def _merge_tight(tight: list[int], label: list[int], members: list[list[int]]) -> None:
+    """Record the tight set ``tight``, merged with known tight sets sharing >= 2 of its nodes."""
+    count: dict[int, int] = {}
+    for x in tight:
+        if label[x] != -1:
+            count[label[x]] = count.get(label[x], 0) + 1
+    overlapping = [lab for lab, c in count.items() if c >= 2]
+    if overlapping:
+        target = max(overlapping, key=lambda lab: len(members[lab]))
+    else:
+        target = len(members)
+        members.append([])
+    group = members[target]
+    for lab in overlapping:
+        if lab != target:
+            for x in members[lab]:
+                if label[x] != target:
+                    label[x] = target
+                    group.append(x)
+            members[lab] = []
+    for x in tight:
+        if label[x] != target:
+            label[x] = target
+            group.append(x)
 
 
 def _components(game: _Game, n: int, e: npt.NDArray[np.int64],

@@ -253,3 +253,15 @@ def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: in
         seen_single_flex |= deficit == 1
     if k == 5:
         assert seen_rigid and seen_single_flex
+
+
+def test_sparse_solver_is_deterministic() -> None:
+    rng = np.random.default_rng(21)
+    n = 200
+    edges = henneberg_laman(n, rng)
+    extra = np.array([(i, i + 2) for i in range(0, n - 2, 3)])
+    edges = np.unique(np.vstack([edges, extra]), axis=0)
+    p = rng.normal(size=(n, 2))
+    first = rigidity_eigenvalue(p, edges, method="sparse")
+    assert first > 0
+    assert all(rigidity_eigenvalue(p, edges, method="sparse") == first for _ in range(3))

@@ -25,7 +25,7 @@ class RangeMeasurement:
     t_s: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RangingGraph:
     """Undirected simple graph of range measurements.
 

@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PebbleGameResult:
     """Outcome of the (2,3) pebble game on a graph with ``n_nodes`` nodes.
 

@@ -18,7 +18,7 @@ from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, rigidity_ra
 __all__ = ["FrameworkReport", "analyze_framework"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FrameworkReport:
     """Connectivity and rigidity of a framework (positions + edges).
 

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from covis.mission.fusion import FusionConfig
+
 __all__ = [
     "CameraMount",
     "MavSpec",
@@ -141,9 +143,16 @@ class MissionConfig(_Frozen):
     max_altitude_m: float = Field(default=4.0, gt=0.0)
     plan_dt_s: float = Field(default=0.05, gt=0.0)
     hover_after_plan_s: float = Field(default=1.0, ge=0.0)
-    depth_max_m: float = Field(default=6.0, gt=0.0)
+    depth_max_m: float = Field(default=8.0, gt=0.0)
     depth_voxel_m: float = Field(default=0.03, gt=0.0)
     merge_voxel_m: float = Field(default=0.05, gt=0.0)
     refine: bool = True
     refine_max_correction_m: float = Field(default=0.3, gt=0.0)
     refine_max_correction_rad: float = Field(default=math.radians(5.0), gt=0.0)
+    refine_margin_m: float = Field(default=1.0, gt=0.0)
+    """The UGV cloud is cropped to each frame's bounding box plus this margin."""
+    refine_window_frames: int = Field(default=4, ge=1)
+    refine_max_gap_s: float = Field(default=10.0, gt=0.0)
+    """A window that cannot be registered borrows corrections from windows this close."""
+    refine_min_inlier_fraction: float = Field(default=0.3, gt=0.0, le=1.0)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)

@@ -121,6 +121,9 @@ class MissionOutput:
     t_s: float
     phase: MissionPhase
     localization: LocalizationResult
+    """The localizer's result with the VIO-aided poses the mission acts on."""
+    localization_raw: LocalizationResult
+    """The localizer's result as it came out (its own poses)."""
     mav_commands: Mapping[str, MavCommand]
     ugv_commands: Mapping[str, UgvCommand]
     request: SensorRequest

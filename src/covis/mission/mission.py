@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from covis.errors import PlanningError
+from covis.errors import PlanningError, ReconstructionError
 from covis.localization import (
     CollaborativeLocalizer,
     LidarScan,
@@ -29,6 +29,7 @@ from covis.localization import (
     LocalizerState,
 )
 from covis.mission.config import MissionConfig, TeamSpec
+from covis.mission.fusion import VioPoseTracker
 from covis.mission.geometry import (
     ObstacleBox,
     T_from_pose,
@@ -59,7 +60,7 @@ from covis.reconstruction import (
     elevation_map,
     merge_clouds,
     neighborhoods_from_mask,
-    refine_alignment,
+    register,
     transform_points,
     voxel_downsample,
 )
@@ -137,6 +138,7 @@ class Mission:
             vio_yaw_offsets_rad=dict(team.launch_yaw_rad) or None,
         )
         self.planner: Planner = planner or DmtspnPlanner()
+        self._fusion = VioPoseTracker(team.ugv_ids + team.mav_ids, self.config.fusion)
         self.phase = MissionPhase.WAIT_CONNECTED
         self._phase_t0 = 0.0
         self._phase_starts: dict[str, float] = {}
@@ -167,7 +169,9 @@ class Mission:
         events: list[str] = []
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
-        loc = self.localizer.step(self._localization_input(epoch.localization))
+        raw = self.localizer.step(self._localization_input(epoch.localization))
+        #    VIO-aided tracking of the poses (the localizer's positions + VIO motion).
+        loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio))
         self._last = loc
         new_plan: PlanOutcome | None = None
         # 2. Phase logic.
@@ -191,6 +195,7 @@ class Mission:
             t_s=t,
             phase=self.phase,
             localization=loc,
+            localization_raw=raw,
             mav_commands=self._mav_commands(loc),
             ugv_commands=self._ugv_commands(loc),
             request=self._request(),
@@ -275,8 +280,27 @@ class Mission:
                 return False
         return True
 
+    def _terrain_rangefinder(self, loc_epoch: LocalizationEpoch) -> LocalizationEpoch:
+        """Range finder readings over a mapped obstacle measure the height above its top:
+        once the elevation map exists, add the mapped surface height under the MAV's
+        current estimate so the localizer gets the height above the ground plane."""
+        emap, last = self._emap, self._last
+        if emap is None or last is None or not last.poses:
+            return loc_epoch
+        fixed = dict(loc_epoch.rangefinder_m)
+        for mav, h in loc_epoch.rangefinder_m.items():
+            pose = last.poses.get(mav)
+            if h is None or pose is None:
+                continue
+            ix, iy, inside = emap.cell_index(np.asarray(pose.position_xyz[:2]).reshape(1, 2))
+            if inside[0] and emap.occupied[ix[0], iy[0]]:
+                fixed[mav] = float(h) + float(emap.height_m[ix[0], iy[0]]) - emap.ground_z
+        return replace(loc_epoch, rangefinder_m=fixed)
+
     def _localization_input(self, loc_epoch: LocalizationEpoch) -> LocalizationEpoch:
-        """Strip lidar before take-off; tell the localizer which MAVs each UGV has in view."""
+        """Strip lidar before take-off; tell the localizer which MAVs each UGV has in view;
+        range finder heights relative to the mapped terrain."""
+        loc_epoch = self._terrain_rangefinder(loc_epoch)
         if self.phase not in (MissionPhase.ORIENT,) and not self._oriented():
             return replace(loc_epoch, lidar=())
         scans = []
@@ -438,36 +462,68 @@ class Mission:
             self._frames.append(FrameRecord(f.mav, f.t_s, pts, T))
 
     def _merge(self) -> None:
-        """Merge the MAV depth clouds with the UGV cloud; optional per-frame refinement."""
+        """Merge the MAV depth clouds with the UGV cloud; optional refinement.
+
+        Refinement works on short windows of consecutive frames of one MAV: within a
+        window the VIO-aided poses are consistent to a few centimetres, and the union of
+        the frames holds enough structure (walls, box faces, ground) to be registered
+        onto the UGV cloud; the window's correction is applied to each of its frames.
+        """
         cfg = self.config
         frames = list(self._frames)
         if cfg.refine and frames and self._ugv_cloud.shape[0] > 0:
             target = voxel_downsample(self._ugv_cloud, cfg.merge_voxel_m)
-            refined = []
-            for f in frames:
-                src_world = transform_points(f.T_world_cam_est, f.points_cam)
-                try:
-                    dT = np.asarray(refine_alignment(src_world, target), dtype=np.float64)
-                except Exception as exc:  # a registration failure keeps the estimate
-                    log.debug("refinement failed for %s at %.2f: %s", f.mav, f.t_s, exc)
-                    dT = np.eye(4)
-                ok = (
-                    np.all(np.isfinite(dT))
-                    and np.linalg.norm(dT[:3, 3]) <= cfg.refine_max_correction_m
-                    and _rot_angle(dT[:3, :3]) <= cfg.refine_max_correction_rad
-                )
-                if ok and not np.allclose(dT, np.eye(4)):
-                    self._refined += 1
-                    refined.append(replace(f, T_world_cam_refined=dT @ f.T_world_cam_est))
-                else:
-                    refined.append(replace(f, T_world_cam_refined=f.T_world_cam_est))
-            frames = refined
+            out: list[FrameRecord] = []
+            for mav in self.team.mav_ids:
+                mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_s)
+                windows = [mine[k : k + cfg.refine_window_frames]
+                           for k in range(0, len(mine), cfg.refine_window_frames)]
+                corrections = [self._refine(w, target) for w in windows]
+                out += _apply_corrections(windows, corrections, cfg.refine_max_gap_s)
+            frames = sorted(out, key=lambda f: (f.t_s, f.mav))
+            self._refined = sum(
+                f.T_world_cam_refined is not None
+                and not np.array_equal(f.T_world_cam_refined, f.T_world_cam_est) for f in frames
+            )
             self._frames = frames
         clouds: list[tuple[np.ndarray, np.ndarray]] = [(self._ugv_cloud, np.eye(4))]
         for f in frames:
             T = f.T_world_cam_refined if f.T_world_cam_refined is not None else f.T_world_cam_est
             clouds.append((f.points_cam, T))
         self._merged = merge_clouds(clouds, cfg.merge_voxel_m)
+
+    def _refine(self, window: list[FrameRecord], target: np.ndarray) -> np.ndarray | None:
+        """Correction (4x4, world frame) registering a window of frames onto the UGV cloud.
+
+        None unless the registration converged on enough overlap and the correction
+        stays within the bounds a localization error can explain.
+        """
+        cfg = self.config
+        keep = None
+        src = voxel_downsample(
+            np.concatenate([transform_points(f.T_world_cam_est, f.points_cam) for f in window]),
+            cfg.merge_voxel_m,
+        )
+        lo = src.min(axis=0) - cfg.refine_margin_m
+        hi = src.max(axis=0) + cfg.refine_margin_m
+        tgt = target[np.all((target >= lo) & (target <= hi), axis=1)]
+        if tgt.shape[0] < 50 or src.shape[0] < 50:
+            return keep
+        try:
+            reg = register(src, tgt, voxel_m=cfg.merge_voxel_m,
+                           max_correspondence_m=cfg.refine_max_correction_m)
+        except ReconstructionError as exc:
+            log.debug("refinement failed for %s at %.2f: %s", window[0].mav, window[0].t_s, exc)
+            return keep
+        dT = np.asarray(reg.T_target_source, dtype=np.float64)
+        ok = (
+            reg.converged
+            and reg.n_inliers >= cfg.refine_min_inlier_fraction * src.shape[0]
+            and bool(np.all(np.isfinite(dT)))
+            and float(np.linalg.norm(dT[:3, 3])) <= cfg.refine_max_correction_m
+            and _rot_angle(dT[:3, :3]) <= cfg.refine_max_correction_rad
+        )
+        return dT if ok else None
 
     # -- commands ------------------------------------------------------------------------
     def _mav_commands(self, loc: LocalizationResult) -> dict[str, MavCommand]:
@@ -515,6 +571,50 @@ class Mission:
         if self.phase is P.FLY:
             return SensorRequest(lidar=False, depth=True)
         return SensorRequest()
+
+
+def _window_centre(w: list[FrameRecord]) -> np.ndarray:
+    return np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0)
+
+
+def _apply_corrections(
+    windows: list[list[FrameRecord]], corrections: list[np.ndarray | None], max_gap_s: float
+) -> list[FrameRecord]:
+    """Apply each window's correction; windows without one (too little structure to
+    register) borrow the corrections of the nearest registered windows before and after
+    (within ``max_gap_s``): expressed about each window's centre, the translations are
+    interpolated in time and the rotation is the nearer window's."""
+    t_mid = [0.5 * (w[0].t_s + w[-1].t_s) for w in windows]
+    centres = [_window_centre(w) for w in windows]
+    local: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for i, c in enumerate(corrections):
+        if c is not None:
+            R = c[:3, :3]
+            local[i] = (R, R @ centres[i] + c[:3, 3] - centres[i])
+    out: list[FrameRecord] = []
+    for i, w in enumerate(windows):
+        Rt: tuple[np.ndarray, np.ndarray] | None = local.get(i)
+        if Rt is None and local:
+            before = [j for j in local if j < i]
+            after = [j for j in local if j > i]
+            cands = [j for j in (before[-1:] + after[:1]) if abs(t_mid[j] - t_mid[i]) <= max_gap_s]
+            if len(cands) == 2:
+                a, b = cands
+                wgt = (t_mid[i] - t_mid[a]) / max(t_mid[b] - t_mid[a], 1e-9)
+                Rt = (local[a][0] if wgt < 0.5 else local[b][0],
+                      (1 - wgt) * local[a][1] + wgt * local[b][1])
+            elif len(cands) == 1:
+                Rt = local[cands[0]]
+        dT = None
+        if Rt is not None:
+            R, t_loc = Rt
+            dT = np.eye(4)
+            dT[:3, :3] = R
+            dT[:3, 3] = centres[i] + t_loc - R @ centres[i]
+        for f in w:
+            T = f.T_world_cam_est if dT is None else dT @ f.T_world_cam_est
+            out.append(replace(f, T_world_cam_refined=T))
+    return out
 
 
 def _rot_angle(R: np.ndarray) -> float:

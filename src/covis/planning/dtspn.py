@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from covis.errors import InputError, PlanningError
-from covis.planning.dubins import dubins_lengths
+from covis.planning.dubins import dubins_lengths, dubins_path, dubins_sample_many
 from covis.planning.gtsp import solve_atsp, solve_gtsp
 
 __all__ = ["DtspnTour", "parse_disk_instance", "solve_dtspn", "tour_legs"]
@@ -44,6 +44,10 @@ _TWO_PI = 2.0 * math.pi
 # Visit points are put at radius * (1 - _INSET) so that rounding never lands outside.
 _INSET = 1e-12
 JUMPS = 3
+GTSP_GRID = (4, 4)
+GTSP_MAX_NODES = 160
+GLOBAL_FIRST = 8
+EVAL_GLOBAL = 8
 
 
 @dataclass(frozen=True)
@@ -237,24 +241,27 @@ def _dp_vector(v0: np.ndarray, inner: np.ndarray,
     return best, choice
 
 
-def _dp_layers(prob: _Problem, layers: list[np.ndarray]) -> tuple[float, list[int]]:
-    """Exact layered shortest path with layers of different sizes (configs ``(m_k, 3)``).
+def _dp_chain(prob: _Problem, layers: list[np.ndarray], src: np.ndarray | None,
+              sink: np.ndarray | None) -> tuple[float, list[int]]:
+    """Exact layered shortest path through layers of configurations ``(m_k, 3)``.
 
-    For a closed tour without a fixed start, layer 0 must hold a single configuration.
+    ``src`` / ``sink`` are fixed configurations before the first / after the last
+    layer (``None``: free end). One vectorized Dubins call for all the arcs.
     """
     n = len(layers)
     sizes = [q.shape[0] for q in layers]
     a_parts = [np.repeat(layers[k], sizes[k + 1], axis=0) for k in range(n - 1)]
     b_parts = [np.tile(layers[k + 1], (sizes[k], 1)) for k in range(n - 1)]
-    src = prob.start
     if src is not None:
         a_parts.insert(0, np.broadcast_to(src, (sizes[0], 3)))
         b_parts.insert(0, layers[0])
-    sink = src if src is not None else (layers[0][0] if prob.closed else None)
-    if prob.closed and sink is not None:
+    if sink is not None:
         a_parts.append(layers[-1])
         b_parts.append(np.broadcast_to(sink, (sizes[-1], 3)))
-    costs = dubins_lengths(np.vstack(a_parts), np.vstack(b_parts), prob.rho)[0]
+    if a_parts:
+        costs = dubins_lengths(np.vstack(a_parts), np.vstack(b_parts), prob.rho)[0]
+    else:
+        costs = np.zeros(0)
     pos = 0
     if src is not None:
         v = costs[:sizes[0]]
@@ -269,7 +276,7 @@ def _dp_layers(prob: _Problem, layers: list[np.ndarray]) -> tuple[float, list[in
         arg = np.argmin(tot, axis=0)
         v = tot[arg, np.arange(sizes[k + 1])]
         args.append(arg)
-    if prob.closed and sink is not None:
+    if sink is not None:
         v = v + costs[pos:pos + sizes[-1]]
     j = int(np.argmin(v))
     best = float(v[j])
@@ -281,37 +288,97 @@ def _dp_layers(prob: _Problem, layers: list[np.ndarray]) -> tuple[float, list[in
     return best, choice
 
 
+def _runs(mask: np.ndarray, cyclic: bool) -> list[list[int]]:
+    """Maximal runs of True positions (wrapping around when ``cyclic``)."""
+    n = mask.shape[0]
+    if not mask.any():
+        return []
+    if cyclic and mask.all():
+        return [list(range(n))]
+    first = 0
+    if cyclic:
+        first = int(np.flatnonzero(~mask)[0])  # start scanning at a fixed position
+    runs: list[list[int]] = []
+    cur: list[int] = []
+    for off in range(n):
+        k = (first + off) % n
+        if mask[k]:
+            cur.append(k)
+        elif cur:
+            runs.append(cur)
+            cur = []
+    if cur:
+        runs.append(cur)
+    return runs
+
+
 def _local_reopt(prob: _Problem, state: _State, affected: np.ndarray, window: float,
-                 grid_size: int) -> _State:
-    """Re-choose the configurations of the ``affected`` positions (bool mask) by DP."""
+                 grid_size: int, global_n: int = 0) -> _State:
+    """Re-choose the configurations of the ``affected`` positions (bool mask) by DP.
+
+    Runs of affected positions between fixed configurations are independent: each is
+    a small chain DP from the fixed configuration before it to the one after it.
+    """
     n = state.order.shape[0]
+    cyclic = prob.closed and prob.start is None
+    if cyclic and affected.all():
+        grid = np.linspace(-1.0, 1.0, grid_size)
+        phi, theta = _window_candidates(state, window, window, grid)
+        length, choice = _dp(prob, state.order, phi, theta)
+        new = state.copy()
+        if length < state.length:
+            _apply_choice(new, phi, theta, choice)
+            new.length = length
+        return new
     grid = np.linspace(-1.0, 1.0, grid_size)
-    gp, gt = (g.reshape(-1) for g in np.meshgrid(grid, grid, indexing="ij"))
-    shift = 0
-    if prob.start is None and prob.closed:
-        fixed = np.flatnonzero(~affected)
-        if fixed.size == 0:
-            return _refine(prob, state, window=window, min_window=window, grid_size=grid_size,
-                           deadline=math.inf)
-        shift = int(fixed[0])
-    idx = np.roll(np.arange(n), -shift)
-    phis: list[np.ndarray] = []
-    thetas: list[np.ndarray] = []
-    for k in idx:
-        if affected[k]:
-            phis.append(state.phi[k] + window * gp)
-            thetas.append(state.theta[k] + window * gt)
-        else:
-            phis.append(state.phi[k:k + 1])
-            thetas.append(state.theta[k:k + 1])
-    layers = [prob.configs(np.full(p.shape[0], state.order[k]), p, t)
-              for k, p, t in zip(idx, phis, thetas, strict=True)]
-    length, choice = _dp_layers(prob, layers)
+    gp, gt = (g.reshape(-1) * window for g in np.meshgrid(grid, grid, indexing="ij"))
+    if global_n:
+        # offsets to a full uniform grid, relative to the current configuration
+        ug = np.arange(1, global_n) * (_TWO_PI / global_n)
+        up, ut = (g.reshape(-1) for g in np.meshgrid(np.r_[0.0, ug], np.r_[0.0, ug],
+                                                     indexing="ij"))
+        gp, gt = np.r_[gp, up[1:]], np.r_[gt, ut[1:]]
+    window = 1.0
+    q = prob.configs(state.order, state.phi, state.theta)
+    legs = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
+    off = 1 if prob.start is not None else 0
     new = state.copy()
-    for pos_k, (k, c) in enumerate(zip(idx, choice, strict=True)):
-        new.phi[k] = np.mod(phis[pos_k][c], _TWO_PI)
-        new.theta[k] = np.mod(thetas[pos_k][c], _TWO_PI)
-    new.length = length
+    total = float(legs.sum())
+    for run in _runs(affected, cyclic):
+        i, j = run[0], run[-1]
+        # fixed neighbours and the legs the run replaces
+        src: np.ndarray | None
+        sink: np.ndarray | None
+        old = 0.0
+        if i > 0 or cyclic:
+            src = q[(i - 1) % n]
+            old += legs[(i - 1) % n] if not off else legs[i]
+        elif prob.start is not None:
+            src = prob.start
+            old += legs[0]
+        else:
+            src = None
+        if j < n - 1 or cyclic:
+            sink = q[(j + 1) % n]
+        elif prob.closed and prob.start is not None:
+            sink = prob.start
+        else:
+            sink = None
+        for k in run:
+            has_out = (k < n - 1) or prob.closed
+            if has_out and (sink is not None or k != j):
+                old += legs[k + off] if off else legs[k]
+        phis = [state.phi[k] + window * gp for k in run]
+        thetas = [state.theta[k] + window * gt for k in run]
+        layers = [prob.configs(np.full(gp.shape[0], state.order[k]), p, t)
+                  for k, p, t in zip(run, phis, thetas, strict=True)]
+        cost, picks = _dp_chain(prob, layers, src, sink)
+        if cost < old:
+            for k, p, t, c in zip(run, phis, thetas, picks, strict=True):
+                new.phi[k] = np.mod(p[c], _TWO_PI)
+                new.theta[k] = np.mod(t[c], _TWO_PI)
+            total += cost - old
+    new.length = total
     return new
 
 
@@ -347,21 +414,87 @@ def _apply_choice(state: _State, phi: np.ndarray, theta: np.ndarray,
     state.theta = np.mod(theta[idx, choice], _TWO_PI)
 
 
+def _coordinate_sweep(prob: _Problem, state: _State, n_phi: int = 16,
+                      n_theta: int = 16) -> _State:
+    """Re-choose each configuration over a full uniform grid, its neighbours fixed.
+
+    Positions that are not adjacent are independent given their neighbours, so every
+    other position is updated at once (even, then odd, then the last of an odd cycle).
+    Removes loops that the windowed refinement cannot undo (a heading off by ~pi).
+    """
+    n = state.order.shape[0]
+    cyclic = prob.closed and prob.start is None
+    if n < 2 or (cyclic and n < 3):
+        return state
+    gp = np.repeat(np.arange(n_phi) * (_TWO_PI / n_phi), n_theta)
+    gt = np.tile(np.arange(n_theta) * (_TWO_PI / n_theta), n_phi)
+    idx = np.arange(n)
+    groups = [idx[(idx % 2 == 0) & ~(cyclic & (n % 2 == 1) & (idx == n - 1))], idx[idx % 2 == 1]]
+    if cyclic and n % 2 == 1:
+        groups.append(np.array([n - 1]))
+    new = state.copy()
+    for grp in groups:
+        if grp.size == 0:
+            continue
+        q = prob.configs(new.order, new.phi, new.theta)
+        m = gp.shape[0] + 1
+        cand_phi = np.concatenate([new.phi[grp][:, None], np.broadcast_to(gp, (grp.size, m - 1))],
+                                  axis=1)
+        cand_theta = np.concatenate(
+            [new.theta[grp][:, None], np.broadcast_to(gt, (grp.size, m - 1))], axis=1)
+        cand = prob.configs(new.order[grp][:, None], cand_phi, cand_theta)  # (g, m, 3)
+        cost = np.zeros((grp.size, m))
+        # incoming leg
+        has_pred = (grp > 0) | cyclic | (prob.start is not None)
+        pred = np.empty((grp.size, 3))
+        pred[grp > 0] = q[grp[grp > 0] - 1]
+        first = grp == 0
+        if cyclic:
+            pred[first] = q[n - 1]
+        elif prob.start is not None:
+            pred[first] = prob.start
+        has_succ = (grp < n - 1) | prob.closed
+        succ = np.empty((grp.size, 3))
+        succ[grp < n - 1] = q[grp[grp < n - 1] + 1]
+        last = grp == n - 1
+        if prob.closed:
+            succ[last] = q[0] if cyclic else prob.start
+        a = np.vstack([np.repeat(pred, m, axis=0), cand.reshape(-1, 3)])
+        b = np.vstack([cand.reshape(-1, 3), np.repeat(succ, m, axis=0)])
+        legs = dubins_lengths(a, b, prob.rho)[0]
+        half = grp.size * m
+        cost += legs[:half].reshape(grp.size, m) * has_pred[:, None]
+        cost += legs[half:].reshape(grp.size, m) * has_succ[:, None]
+        best = np.argmin(cost, axis=1)
+        new.phi[grp] = np.mod(cand_phi[np.arange(grp.size), best], _TWO_PI)
+        new.theta[grp] = np.mod(cand_theta[np.arange(grp.size), best], _TWO_PI)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length < state.length else state
+
+
 def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             grid_size: int, deadline: float, jumps: int = 0,
-            rng: np.random.Generator | None = None) -> _State:
+            rng: np.random.Generator | None = None, sweep: bool = True,
+            global_first: int = 0) -> _State:
     """Iterated DP over shrinking windows around the current configurations."""
     grid = np.linspace(-1.0, 1.0, grid_size)
     w = window
-    best = state.copy()
+    best = _coordinate_sweep(prob, state) if sweep else state.copy()
+    first = True
     while w >= min_window and time.perf_counter() < deadline:
         phi, theta = _window_candidates(best, w, w, grid)
-        if jumps and rng is not None:
+        if first and global_first and rng is not None:
+            # one pass over a full uniform grid per region: escapes loops and poor basins
+            jp, jt = _uniform_candidates(best, global_first, global_first, rng)
+            phi = np.concatenate([phi, jp[:, 1:]], axis=1)
+            theta = np.concatenate([theta, jt[:, 1:]], axis=1)
+        elif jumps and rng is not None:
             # a few random global candidates per region let the DP leave a poor basin
             jp, jt = _uniform_candidates(best, jumps, jumps, rng)
             phi = np.concatenate([phi, jp[:, 1:]], axis=1)
             theta = np.concatenate([theta, jt[:, 1:]], axis=1)
         length, choice = _dp(prob, best.order, phi, theta)
+        first = False
         if length < best.length - 1e-12:
             _apply_choice(best, phi, theta, choice)
             best.length = length
@@ -462,10 +595,8 @@ def _succ_configs(prob: _Problem, q: np.ndarray,
     return mask, nxt[mask]
 
 
-def _evaluate_move(prob: _Problem, state: _State, new: _State,
-                   touched: Sequence[int]) -> _State | None:
-    """Re-optimize the configurations near the changed positions; keep if shorter."""
-    n = new.order.shape[0]
+def _neighbourhood(prob: _Problem, n: int, touched: Sequence[int]) -> np.ndarray:
+    """Mask of the touched positions and their direct neighbours."""
     affected = np.zeros(n, dtype=bool)
     for k in touched:
         for d in (-1, 0, 1):
@@ -474,68 +605,286 @@ def _evaluate_move(prob: _Problem, state: _State, new: _State,
                 kk %= n
             if 0 <= kk < n:
                 affected[kk] = True
+    return affected
+
+
+def _evaluate_move(prob: _Problem, state: _State, new: _State,
+                   touched: Sequence[int]) -> _State | None:
+    """Re-optimize the configurations near the changed positions; keep if shorter."""
+    affected = _neighbourhood(prob, new.order.shape[0], touched)
     new.length = _length(prob, new.order, new.phi, new.theta)
-    for window in (math.pi / 8, math.pi / 24):
-        cand = _local_reopt(prob, new, affected, window, 5)
+    for window, global_n in ((math.pi / 8, EVAL_GLOBAL), (math.pi / 24, 0)):
+        cand = _local_reopt(prob, new, affected, window, 5, global_n)
         if cand.length <= new.length:
             new = cand
     return new if new.length < state.length - 1e-9 else None
 
 
+def _chains_batch(prob: _Problem, layers: list[np.ndarray], src: np.ndarray, src_on: np.ndarray,
+                  sink: np.ndarray, sink_on: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Many independent chain DPs with the same layer sizes, in one Dubins call.
+
+    ``layers[k]`` is ``(B, m_k, 3)``; ``src`` / ``sink`` ``(B, 3)`` fixed ends, used where
+    ``src_on`` / ``sink_on``. Returns the best cost ``(B,)`` and choices ``(B, L)``.
+    """
+    n_b = layers[0].shape[0]
+    sizes = [q.shape[1] for q in layers]
+    big_l = len(layers)
+    a_parts = [np.repeat(src[:, None, :], sizes[0], axis=1).reshape(-1, 3)]
+    b_parts = [layers[0].reshape(-1, 3)]
+    for k in range(big_l - 1):
+        a_parts.append(np.repeat(layers[k], sizes[k + 1], axis=1).reshape(-1, 3))
+        b_parts.append(np.tile(layers[k + 1], (1, sizes[k], 1)).reshape(-1, 3))
+    a_parts.append(layers[-1].reshape(-1, 3))
+    b_parts.append(np.repeat(sink[:, None, :], sizes[-1], axis=1).reshape(-1, 3))
+    costs = dubins_lengths(np.vstack(a_parts), np.vstack(b_parts), prob.rho)[0]
+    pos = n_b * sizes[0]
+    v = costs[:pos].reshape(n_b, sizes[0]) * src_on[:, None]
+    args: list[np.ndarray] = []
+    for k in range(big_l - 1):
+        cnt = n_b * sizes[k] * sizes[k + 1]
+        c = costs[pos:pos + cnt].reshape(n_b, sizes[k], sizes[k + 1])
+        pos += cnt
+        tot = v[:, :, None] + c
+        arg = np.argmin(tot, axis=1)  # (B, m_{k+1})
+        v = np.take_along_axis(tot, arg[:, None, :], axis=1)[:, 0, :]
+        args.append(arg)
+    v = v + costs[pos:].reshape(n_b, sizes[-1]) * sink_on[:, None]
+    j = np.argmin(v, axis=1)
+    best = v[np.arange(n_b), j]
+    choice = np.empty((n_b, big_l), dtype=np.int64)
+    choice[:, -1] = j
+    for k in range(big_l - 2, -1, -1):
+        j = args[k][np.arange(n_b), j]
+        choice[:, k] = j
+    return best, choice
+
+
+def _window_layer(prob: _Problem, red: _State, e_cfg: np.ndarray, e_pos: np.ndarray,
+                  idx: np.ndarray, wp: np.ndarray, wt: np.ndarray) -> np.ndarray:
+    """Window candidates ``(len(idx), m, 3)`` of sequence entries; fixed entries repeated."""
+    fixed = e_pos[idx] < 0
+    rp = np.where(fixed, 0, e_pos[idx])
+    lay = prob.configs(red.order[rp][:, None], red.phi[rp][:, None] + wp[None, :],
+                       red.theta[rp][:, None] + wt[None, :])
+    lay[fixed] = e_cfg[idx[fixed]][:, None, :]
+    return lay
+
+
 def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
-                rng: np.random.Generator, deadline: float, top_k: int = 2) -> _State | None:
-    """Move one region to one of its best insertion points (first improvement)."""
+                rng: np.random.Generator, deadline: float, top_k: int = 2,
+                max_slots: int = 6) -> _State | None:
+    """Move one region elsewhere (first improvement over regions in random order).
+
+    The region is removed and the junction it leaves re-optimized; then every slot is
+    scored at once by a chain DP over (slot tail, region, slot head) with the tail and
+    head free in a small window and the region over a full set of boundary samples.
+    """
     n = state.order.shape[0]
     if n < 3:
         return None
     gp, gt = cand
-    m = gp.shape[0]
-    q = _sequence(prob, state)
+    win = np.linspace(-1.0, 1.0, 3) * (math.pi / 16)
+    wp, wt = (g.reshape(-1) for g in np.meshgrid(win, win, indexing="ij"))
+    cyclic = prob.closed and prob.start is None
+    slack_m = 0.25 * prob.rho  # a neighbour re-optimization may still close this gap
     for pos in rng.permutation(n):
         if time.perf_counter() >= deadline:
             return None
         pos = int(pos)
         region = int(state.order[pos])
-        rest = np.delete(np.arange(n), pos)
-        q_rest = q[rest]
-        seq = q_rest if prob.start is None else np.vstack([prob.start[None, :], q_rest])
-        legs_rest = tour_legs(q_rest, prob.rho, closed=prob.closed, start=prob.start)
-        n_seq = seq.shape[0]
-        a_idx = np.arange(n_seq - 1)
-        b_idx = np.arange(1, n_seq)
-        if prob.closed:
-            a_idx = np.r_[a_idx, n_seq - 1]
-            b_idx = np.r_[b_idx, 0]
-        qc = prob.configs(np.full(m, region), gp + state.phi[pos], gt + state.theta[pos])
-        ns = a_idx.shape[0]
-        into = dubins_lengths(np.repeat(seq[a_idx], m, axis=0), np.tile(qc, (ns, 1)), prob.rho)[0]
-        out = dubins_lengths(np.tile(qc, (ns, 1)), np.repeat(seq[b_idx], m, axis=0), prob.rho)[0]
-        cost = (into + out).reshape(ns, m) - legs_rest[a_idx][:, None]
-        # (insert position in the new order, candidate index, cost)
-        options: list[tuple[int, int, float]] = []
-        shift = 0 if prob.start is not None else 1
-        for slot in range(ns):
-            c = int(np.argmin(cost[slot]))
-            options.append((int(a_idx[slot]) + shift, c, float(cost[slot, c])))
-        if not prob.closed:
-            e = dubins_lengths(np.broadcast_to(seq[-1], (m, 3)), qc, prob.rho)[0]
-            options.append((n - 1, int(np.argmin(e)), float(e.min())))
-            if prob.start is None:
-                e = dubins_lengths(qc, np.broadcast_to(seq[0], (m, 3)), prob.rho)[0]
-                options.append((0, int(np.argmin(e)), float(e.min())))
-        options.sort(key=lambda o: o[2])
-        for insert_at, c, _ in options[:top_k]:
-            if insert_at == pos:
-                continue
-            order = np.insert(state.order[rest], insert_at, region)
-            phi = np.insert(state.phi[rest], insert_at, gp[c] + state.phi[pos])
-            theta = np.insert(state.theta[rest], insert_at, gt[c] + state.theta[pos])
-            new = _State(order, np.mod(phi, _TWO_PI), np.mod(theta, _TWO_PI), math.inf)
-            removed_at = pos if pos < insert_at else pos + 1  # junction left by the removal
-            found = _evaluate_move(prob, state, new, (insert_at, removed_at - 1, removed_at))
+        red = _State(np.delete(state.order, pos), np.delete(state.phi, pos),
+                     np.delete(state.theta, pos), math.inf)
+        n1 = n - 1
+        red.length = _length(prob, red.order, red.phi, red.theta)
+        junction = np.zeros(n1, dtype=bool)
+        for k in (pos - 1, pos):
+            if cyclic:
+                junction[k % n1] = True
+            elif 0 <= k < n1:
+                junction[k] = True
+        red = _local_reopt(prob, red, junction, math.pi / 16, 5)
+        q_red = prob.configs(red.order, red.phi, red.theta)
+        # extended sequence E with fixed entries (the start) and the slots between entries
+        if cyclic:
+            e_cfg, e_pos = q_red, np.arange(n1)
+            ks = np.arange(n1)
+            a_i, b_i = ks, (ks + 1) % n1
+            src_i, sink_i = (ks - 1) % n1, (ks + 2) % n1
+            src_on = np.ones(n1, dtype=bool)
+            sink_on = np.ones(n1, dtype=bool)
+            insert_at = ks + 1
+        else:
+            parts = [q_red]
+            e_pos_l = [np.arange(n1)]
+            if prob.start is not None:
+                parts.insert(0, prob.start[None, :])
+                e_pos_l.insert(0, np.array([-1]))
+                if prob.closed:
+                    parts.append(prob.start[None, :])
+                    e_pos_l.append(np.array([-1]))
+            e_cfg, e_pos = np.vstack(parts), np.concatenate(e_pos_l)
+            n_e = e_cfg.shape[0]
+            ks = np.arange(n_e - 1)
+            a_i, b_i = ks, ks + 1
+            src_on = ks - 1 >= 0
+            sink_on = ks + 2 < n_e
+            src_i = np.where(src_on, ks - 1, 0)
+            sink_i = np.where(sink_on, ks + 2, 0)
+            insert_at = ks + (0 if prob.start is not None else 1)
+        # keep the slots that are cheapest for a point at the centre (Euclidean detour)
+        c_r = prob.centers[region]
+        pa, pb = e_cfg[a_i, :2], e_cfg[b_i, :2]
+        detour = (np.hypot(*(pa - c_r).T) + np.hypot(*(pb - c_r).T) - np.hypot(*(pa - pb).T))
+        keep = np.argsort(detour, kind="stable")[:max_slots]
+        a_i, b_i, src_i, sink_i = a_i[keep], b_i[keep], src_i[keep], sink_i[keep]
+        src_on, sink_on, insert_at = src_on[keep], sink_on[keep], insert_at[keep]
+        n_b = a_i.shape[0]
+
+        lay_r = prob.configs(np.full((n_b, gp.shape[0]), region),
+                             np.broadcast_to(gp + state.phi[pos], (n_b, gp.shape[0])),
+                             np.broadcast_to(gt + state.theta[pos], (n_b, gp.shape[0])))
+        layers = [_window_layer(prob, red, e_cfg, e_pos, a_i, wp, wt), lay_r,
+                  _window_layer(prob, red, e_cfg, e_pos, b_i, wp, wt)]
+        cost, choice = _chains_batch(prob, layers, e_cfg[src_i], src_on, e_cfg[sink_i], sink_on)
+        old_a = e_cfg[np.r_[src_i, a_i, b_i]]
+        old_b = e_cfg[np.r_[a_i, b_i, sink_i]]
+        old = dubins_lengths(old_a, old_b, prob.rho)[0].reshape(3, n_b)
+        old_sum = old[0] * src_on + old[1] + old[2] * sink_on
+        delta = cost - old_sum
+        options = [(float(delta[b]), "slot", b) for b in range(n_b)]
+        if not prob.closed and prob.start is None:
+            # the region becomes the new first or last element of the open path
+            e_end = dubins_lengths(np.broadcast_to(q_red[-1], (gp.shape[0], 3)), lay_r[0],
+                                   prob.rho)[0]
+            e_front = dubins_lengths(lay_r[0], np.broadcast_to(q_red[0], (gp.shape[0], 3)),
+                                     prob.rho)[0]
+            options.append((float(e_end.min()), "end", int(np.argmin(e_end))))
+            options.append((float(e_front.min()), "front", int(np.argmin(e_front))))
+        options.sort(key=lambda o: o[0])
+        for est, kind, b in options[:top_k]:
+            if red.length + est >= state.length + slack_m:
+                break
+            new = red.copy()
+            if kind == "slot":
+                for layer_k, e_idx in ((0, a_i[b]), (2, b_i[b])):
+                    rp = int(e_pos[e_idx])
+                    if rp >= 0:
+                        c = int(choice[b, layer_k])
+                        new.phi[rp] = np.mod(red.phi[rp] + wp[c], _TWO_PI)
+                        new.theta[rp] = np.mod(red.theta[rp] + wt[c], _TWO_PI)
+                c = int(choice[b, 1])
+                at = int(insert_at[b])
+            else:
+                c = b
+                at = n1 if kind == "end" else 0
+            order = np.insert(new.order, at, region)
+            phi = np.insert(new.phi, at, np.mod(gp[c] + state.phi[pos], _TWO_PI))
+            theta = np.insert(new.theta, at, np.mod(gt[c] + state.theta[pos], _TWO_PI))
+            cand_state = _State(order, phi, theta, math.inf)
+            junction_new = [k + (1 if k >= at else 0) for k in (pos - 1, pos) if 0 <= k < n1]
+            found = _evaluate_move(prob, state, cand_state, (at, *junction_new))
             if found is not None:
                 return found
     return None
+
+
+def _leg_ends(prob: _Problem, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end configurations of every leg, in the order of :func:`tour_legs`."""
+    seq = q if prob.start is None else np.vstack([prob.start[None, :], q])
+    a, b = seq[:-1], seq[1:]
+    if prob.closed:
+        a = np.vstack([a, seq[-1:]])
+        b = np.vstack([b, seq[:1]])
+    return a, b
+
+
+def _try_cover(prob: _Problem, state: _State) -> _State | None:
+    """Drop a visit whose disk the rest of the tour already crosses.
+
+    Without region ``r`` the tour is shorter; if one of its legs enters disk ``r``,
+    ``r`` is visited where that leg crosses the disk boundary. A sub-path of a shortest
+    Dubins path is a shortest path, so the split leg keeps its length: the new tour is
+    as long as the tour without ``r``.
+    """
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    q = prob.configs(state.order, state.phi, state.theta)
+    legs = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
+    leg_a, leg_b = _leg_ends(prob, q)
+    n_legs = legs.shape[0]
+    off = 1 if prob.start is not None else 0
+    cyclic = prob.closed and prob.start is None
+    pos = np.arange(n)
+    inc = (pos - 1) % n if cyclic else pos - 1 + off
+    out = pos + off
+    ok = (inc >= 0) & (out < n_legs)
+    pos, inc, out = pos[ok], inc[ok], out[ok]
+    if pos.size == 0:
+        return None
+    skip_a, skip_b = leg_a[inc], leg_b[out]
+    step = 0.5 * float(prob.radii.min())
+    k = int(min(400, max(16, math.ceil(float(max(legs.max(), 1e-9)) / step) + 1)))
+    samples, s_m = dubins_sample_many(np.vstack([leg_a, skip_a]), np.vstack([leg_b, skip_b]),
+                                      prob.rho, k)
+    skip_len = s_m[n_legs:, -1]
+    gain = legs[inc] + legs[out] - skip_len
+    best: tuple[float, int, int] | None = None  # (gain, index into pos, leg index)
+    for t in np.argsort(-gain):
+        if gain[t] <= 1e-9:
+            break
+        r = int(state.order[pos[t]])
+        d = np.hypot(samples[..., 0] - prob.centers[r, 0], samples[..., 1] - prob.centers[r, 1])
+        inside = d <= prob.radii[r]
+        inside[inc[t]] = False
+        inside[out[t]] = False
+        inside[n_legs:] = False
+        inside[n_legs + t] = d[n_legs + t] <= prob.radii[r]
+        hit = np.flatnonzero(inside.any(axis=1) & ~inside.all(axis=1))
+        if hit.size:
+            leg = n_legs + t if (n_legs + t) in hit else int(hit[0])
+            best = (float(gain[t]), int(t), leg)
+            break
+    if best is None:
+        return None
+    _, t, leg = best
+    p = int(pos[t])
+    r = int(state.order[p])
+    a_cfg = np.vstack([leg_a, skip_a])[leg]
+    b_cfg = np.vstack([leg_b, skip_b])[leg]
+    inside = np.hypot(samples[leg, :, 0] - prob.centers[r, 0],
+                      samples[leg, :, 1] - prob.centers[r, 1]) <= prob.radii[r]
+    change = np.flatnonzero(inside[1:] != inside[:-1])
+    j = int(change[0])
+    lo, hi = float(s_m[leg, j]), float(s_m[leg, j + 1])
+    path = dubins_path(a_cfg, b_cfg, prob.rho)
+    lo_in = bool(inside[j])
+    for _ in range(4):  # bracket the boundary crossing: 4 rounds of 65 points
+        grid = np.linspace(lo, hi, 65)
+        cfg = path.config_at(grid)
+        now_in = np.hypot(cfg[:, 0] - prob.centers[r, 0],
+                          cfg[:, 1] - prob.centers[r, 1]) <= prob.radii[r]
+        flip = np.flatnonzero(now_in != lo_in)
+        if flip.size == 0:
+            break
+        lo, hi = float(grid[flip[0] - 1]), float(grid[flip[0]])
+    # the inside end of the final bracket (within ~1e-9 of the boundary)
+    cross = path.config_at(np.array([hi if not lo_in else lo]))[0]
+    phi_r = math.atan2(cross[1] - prob.centers[r, 1], cross[0] - prob.centers[r, 0])
+    theta_r = float(np.mod(cross[2], _TWO_PI))
+    new = state.copy()
+    if leg >= n_legs:  # the shortcut itself crosses the disk: same place in the order
+        new.phi[p], new.theta[p] = phi_r % _TWO_PI, theta_r
+    else:
+        at = leg if prob.start is not None else leg + 1
+        order = np.insert(state.order, at, r)
+        phi = np.insert(state.phi, at, phi_r % _TWO_PI)
+        theta = np.insert(state.theta, at, theta_r)
+        drop = p if p < at else p + 1
+        new = _State(np.delete(order, drop), np.delete(phi, drop), np.delete(theta, drop), 0.0)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length < state.length - 1e-9 else None
 
 
 # --------------------------------------------------------------------------------------
@@ -550,7 +899,7 @@ def _initial_order(prob: _Problem, n_phi: int, n_theta: int, time_budget_s: floa
         return np.arange(n)
     seed = int(rng.integers(1, 2**31 - 1))
     nodes = n * n_phi * n_theta
-    if nodes <= 160:
+    if nodes <= GTSP_MAX_NODES:
         # generalized TSP over sampled boundary configurations
         regions = np.repeat(np.arange(n), n_phi * n_theta)
         ph = np.tile(np.repeat(np.arange(n_phi) * (_TWO_PI / n_phi), n_theta), n)
@@ -716,15 +1065,15 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     polish = 0.08 * budget
     main_deadline = deadline - polish
     # 1. initial order
-    order = _initial_order(prob, 4, 4, 0.2 * budget, rng)
+    order = _initial_order(prob, *GTSP_GRID, 0.2 * budget, rng)
     order = _orient_open(prob, order)
     state = _State(order, np.zeros(n), np.zeros(n), math.inf)
     # 2. coarse uniform sampling, then windowed refinement
     phi, theta = _uniform_candidates(state, 8, 8, rng)
     state.length, choice = _dp(prob, state.order, phi, theta)
     _apply_choice(state, phi, theta, choice)
-    state = _refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=5,
-                    deadline=main_deadline, jumps=JUMPS, rng=rng)
+    state = _refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=3,
+                    deadline=main_deadline, jumps=2, rng=rng)
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
     gp = np.repeat(np.arange(8) * (_TWO_PI / 8), 8)
@@ -732,17 +1081,10 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     cand = (gp, gt)
     rounds = 0
     while time.perf_counter() < main_deadline:
-        # 3. local search on the order: moves with fixed configurations, short re-optimization
-        while time.perf_counter() < main_deadline:
-            new = _try_two_opt(prob, state, main_deadline)
-            if new is None:
-                new = _try_or_opt(prob, state, cand, rng, main_deadline)
-            if new is None:
-                break
-            state = _refine(prob, new, window=math.pi / 16, min_window=math.pi / 64,
-                            grid_size=5, deadline=main_deadline)
-        state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=5,
-                        deadline=main_deadline, jumps=JUMPS, rng=rng)
+        # 3. local search on the order; each move re-optimizes the configurations near it
+        state = _local_search(prob, state, cand, rng, main_deadline)
+        state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
+                        deadline=main_deadline, jumps=2, rng=rng, global_first=GLOBAL_FIRST)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1
@@ -750,15 +1092,29 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-        state = _refine(prob, state, window=math.pi / 8, min_window=math.pi / 64, grid_size=5,
-                        deadline=main_deadline, jumps=JUMPS, rng=rng)
     log.debug("DTSPN search: %d rounds, length %.6f before polish", rounds, best.length)
     # final polish of the best solution
     return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5,
                    deadline=max(deadline, time.perf_counter() + 0.01))
 
 
+def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
+                  rng: np.random.Generator, deadline: float) -> _State:
+    """2-opt and or-opt moves (first improvement) until none improves."""
+    while time.perf_counter() < deadline:
+        new = _try_cover(prob, state)
+        if new is None:
+            new = _try_two_opt(prob, state, deadline)
+        if new is None:
+            new = _try_or_opt(prob, state, cand, rng, deadline)
+        if new is None:
+            break
+        state = new
+    return state
+
+
 def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
+    """Random segment reversal or double bridge, then re-optimize around the junctions."""
     n = state.order.shape[0]
     new = state.copy()
     if n < 4:
@@ -768,9 +1124,14 @@ def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
         new.order[i:j + 1] = state.order[i:j + 1][::-1]
         new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
         new.theta[i:j + 1] = np.mod(state.theta[i:j + 1][::-1] + math.pi, _TWO_PI)
+        touched = [i, j]
     else:
         a, b, c = sorted(rng.choice(np.arange(1, n), size=3, replace=False).tolist())
         idx = np.r_[0:a, b:c, a:b, c:n]
         new.order, new.phi, new.theta = state.order[idx], state.phi[idx], state.theta[idx]
+        touched = [0, a - 1, a, a + c - b - 1, a + c - b, c - 1, c % n, n - 1]
     new.length = _length(prob, new.order, new.phi, new.theta)
+    affected = _neighbourhood(prob, n, touched)
+    for window in (math.pi / 8, math.pi / 24):
+        new = _local_reopt(prob, new, affected, window, 5)
     return new

@@ -25,6 +25,7 @@ __all__ = [
     "DubinsPath",
     "dubins_lengths",
     "dubins_path",
+    "dubins_sample_many",
     "dubins_segments",
 ]
 
@@ -331,3 +332,53 @@ def dubins_path(q0: np.ndarray, q1: np.ndarray, rho: float) -> DubinsPath:
         segment_lengths=seg,
         length=float(seg.sum()),
     )
+
+
+# turn direction of each segment of each word: +1 left, -1 right, 0 straight
+_TURNS = np.array([[1, 0, 1], [-1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 1, -1], [1, -1, 1]],
+                  dtype=np.float64)
+
+
+def dubins_sample_many(q0: np.ndarray, q1: np.ndarray, rho: float,
+                       n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Configurations at ``n_samples`` evenly spaced arc lengths along many shortest paths.
+
+    Returns ``(configs (n, n_samples, 3), s_m (n, n_samples))``; the first and last samples
+    of each path are its end configurations (headings not wrapped).
+    """
+    if n_samples < 2:
+        raise PlanningError(f"n_samples must be at least 2, got {n_samples}")
+    segs, words = dubins_segments(q0, q1, rho)
+    a = np.broadcast_arrays(_as_configs(q0, "q0"), _as_configs(q1, "q1"))[0]
+    turns = _TURNS[words]  # (n, 3)
+    total = segs.sum(axis=1)
+    s = total[:, None] * np.linspace(0.0, 1.0, n_samples)[None, :]
+    out = np.empty((a.shape[0], n_samples, 3))
+    x, y, th = a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
+    seg_start = np.zeros(a.shape[0])
+    for k in range(3):
+        seg_len = segs[:, k]
+        u = np.clip(s - seg_start[:, None], 0.0, seg_len[:, None])
+        sel = s >= seg_start[:, None] if k == 0 else s > seg_start[:, None]
+        cfg = _advance_many(x, y, th, turns[:, k], u, rho)
+        out[sel] = cfg[sel]
+        end = _advance_many(x, y, th, turns[:, k], seg_len[:, None], rho)[:, 0]
+        x, y, th = end[:, 0], end[:, 1], end[:, 2]
+        seg_start = seg_start + seg_len
+    return out, s
+
+
+def _advance_many(x: np.ndarray, y: np.ndarray, th: np.ndarray, turn: np.ndarray,
+                  u: np.ndarray, rho: float) -> np.ndarray:
+    """Configurations ``(n, k, 3)`` after arc length ``u (n, k)`` on one segment per path."""
+    sg = turn[:, None]
+    xs, ys, ts = x[:, None], y[:, None], th[:, None]
+    phi = ts + sg * u / rho
+    cx = xs - sg * rho * np.sin(ts)
+    cy = ys + sg * rho * np.cos(ts)
+    out = np.empty((*u.shape, 3))
+    straight = sg == 0.0
+    out[..., 0] = np.where(straight, xs + u * np.cos(ts), cx + sg * rho * np.sin(phi))
+    out[..., 1] = np.where(straight, ys + u * np.sin(ts), cy - sg * rho * np.cos(phi))
+    out[..., 2] = phi
+    return out

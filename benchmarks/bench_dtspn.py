@@ -1,0 +1,121 @@
+"""DTSPN on the 600 shared Behdani instances against the best known tour lengths.
+
+Protocol: every instance of ``dtspn-behdani/instances`` (n = 6..30 regions, delta in
+{0.25, 0.5, 1.0}, uniform (V=1) or variable (V=0) radii), rho = delta as in
+``summary.csv``; ``solve_dtspn`` with a 1 s time limit and seed 0, one process, one
+core, instances run one after the other. The gap is ``length / UB - 1`` with UB the
+best known length of the branch-and-bound reference (one hour per instance); a
+negative gap means a shorter tour than the reference. Every tour is checked: each
+region exactly once, every point in its disk, the length equal to the sum of the
+shortest Dubins legs. ``COVIS_BENCH_QUICK=1`` runs a stratified subset (instance
+number 1 of each n / delta / V stratum: 60 instances).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks._common import SHARED_DATA, BenchResult
+from covis.planning.dtspn import parse_disk_instance, solve_dtspn
+from covis.planning.dubins import dubins_lengths
+
+TIME_LIMIT_S = 1.0
+SEED = 0
+
+
+def _references(folder: Path) -> dict[tuple[int, int, int, int], dict[str, float]]:
+    refs: dict[tuple[int, int, int, int], dict[str, float]] = {}
+    with (folder / "summary.csv").open() as fh:
+        for row in csv.DictReader(fh):
+            v = 1 if row["Type"] == "Uniform" else 0
+            key = (int(row["n"]), int(row["Number"]), round(float(row["delta"]) * 100), v)
+            refs[key] = {"ub": float(row["UB"]), "lb": float(row["LB"]), "rho": float(row["rho"])}
+    return refs
+
+
+def _check(tour_len: float, order: list[int], q: np.ndarray, centers: np.ndarray,
+           radii: np.ndarray, rho: float) -> None:
+    if sorted(order) != list(range(centers.shape[0])):
+        raise AssertionError("a region is missing or repeated")
+    if np.any(np.hypot(*(q[:, :2] - centers[order]).T) > radii[order]):
+        raise AssertionError("a visit point lies outside its disk")
+    legs, _ = dubins_lengths(q, np.roll(q, -1, axis=0), rho)
+    if abs(float(legs.sum()) - tour_len) > 1e-9 * max(1.0, tour_len):
+        raise AssertionError("reported length differs from the sum of Dubins legs")
+
+
+def run() -> BenchResult:
+    folder = SHARED_DATA / "dtspn-behdani"
+    refs = _references(folder)
+    quick = os.environ.get("COVIS_BENCH_QUICK", "") not in ("", "0")
+    files = sorted((folder / "instances").glob("dtspn-*.txt"))
+    records: list[dict[str, Any]] = []
+    for path in files:
+        _, n_s, num_s, delta_s, v_s = path.stem.split("-")
+        key = (int(n_s), int(num_s), int(delta_s), int(v_s))
+        if quick and key[1] != 1:
+            continue
+        ref = refs[key]
+        centers, radii = parse_disk_instance(path.read_text(), source=str(path))
+        t0 = time.perf_counter()
+        tour = solve_dtspn(centers, radii, ref["rho"], time_limit_s=TIME_LIMIT_S,
+                           rng=np.random.default_rng(SEED))
+        elapsed = time.perf_counter() - t0
+        _check(tour.length, tour.order, tour.configs, centers, radii, ref["rho"])
+        records.append({"instance": path.stem, "n": key[0], "delta": key[2] / 100, "V": key[3],
+                        "length": tour.length, "ub": ref["ub"], "lb": ref["lb"],
+                        "gap_pct": 100.0 * (tour.length / ref["ub"] - 1.0), "time_s": elapsed})
+
+    groups: dict[tuple[int, float, int], list[dict[str, Any]]] = defaultdict(list)
+    for r in records:
+        groups[(r["n"], r["delta"], r["V"])].append(r)
+    rows = []
+    for (n, delta, v), rs in sorted(groups.items()):
+        gaps = np.array([r["gap_pct"] for r in rs])
+        times = np.array([r["time_s"] for r in rs])
+        rows.append({"n": n, "delta": delta, "V": v, "count": len(rs),
+                     "mean_gap_pct": float(gaps.mean()), "worst_gap_pct": float(gaps.max()),
+                     "best_gap_pct": float(gaps.min()), "mean_time_s": float(times.mean()),
+                     "max_time_s": float(times.max())})
+    by_n = []
+    for n in sorted({r["n"] for r in records}):
+        gaps = np.array([r["gap_pct"] for r in records if r["n"] == n])
+        by_n.append({"n": n, "mean_gap_pct": float(gaps.mean()), "worst_gap_pct": float(gaps.max())})
+    by_delta = []
+    for d in sorted({r["delta"] for r in records}):
+        gaps = np.array([r["gap_pct"] for r in records if r["delta"] == d])
+        by_delta.append({"delta": d, "mean_gap_pct": float(gaps.mean()),
+                         "worst_gap_pct": float(gaps.max())})
+    all_gaps = np.array([r["gap_pct"] for r in records])
+    all_times = np.array([r["time_s"] for r in records])
+    worst = max(records, key=lambda r: r["gap_pct"])
+    return BenchResult(
+        name="dtspn_quick" if quick else "dtspn",
+        columns=["n", "delta", "V", "count", "mean_gap_pct", "worst_gap_pct", "best_gap_pct",
+                 "mean_time_s", "max_time_s"],
+        rows=rows,
+        summary={
+            "instances": len(records),
+            "time_limit_s": TIME_LIMIT_S,
+            "mean_gap_pct": float(all_gaps.mean()),
+            "median_gap_pct": float(np.median(all_gaps)),
+            "worst_gap_pct": float(all_gaps.max()),
+            "worst_instance": worst["instance"],
+            "instances_below_ub": int(np.sum(all_gaps < 0)),
+            "fraction_gap_below_1pct": float(np.mean(all_gaps < 1.0)),
+            "mean_time_s": float(all_times.mean()),
+            "max_time_s": float(all_times.max()),
+            "target_mean_gap_below_1pct": bool(all_gaps.mean() < 1.0),
+            "by_n": by_n,
+            "by_delta": by_delta,
+            "per_instance": records,
+        },
+        protocol=__doc__ or "",
+    )

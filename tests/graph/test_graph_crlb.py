@@ -129,3 +129,30 @@ def test_bad_arguments() -> None:
         crlb_gauge_fixed(POSITIONS, EDGES, 0.1, 1, 1)
     with pytest.raises(GraphError, match="plane"):
         crlb_gauge_fixed(np.zeros((4, 3)), EDGES[:3], 0.1, 0, 1)
+
+
+def _knn(n: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    p = rng.uniform(0, np.sqrt(n) * 3.0, size=(n, 2))
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    nn = np.argsort(d, axis=1)[:, :k]
+    edges = np.array(sorted({(min(i, int(j)), max(i, int(j))) for i in range(n) for j in nn[i]}))
+    return p, edges
+
+
+def test_sparse_crlb_matches_dense() -> None:
+    rng = np.random.default_rng(8)
+    p, edges = _knn(220, 6, rng)
+    sig = rng.uniform(0.05, 0.2, len(edges))
+    dense = crlb_anchor_free(p, edges, sig, method="dense")
+    assert np.isfinite(dense).all()
+    np.testing.assert_allclose(crlb_anchor_free(p, edges, sig, method="sparse"), dense, rtol=1e-7)
+    gd = crlb_gauge_fixed(p, edges, sig, 3, 17, method="dense")
+    np.testing.assert_allclose(crlb_gauge_fixed(p, edges, sig, 3, 17, method="sparse"), gd,
+                               rtol=1e-7, atol=1e-12)
+    # A dangling node makes both bounds unbounded on the sparse path too.
+    p2 = np.vstack([p, p[0] + 1.0])
+    e2 = np.vstack([edges, [[0, 220]]])
+    s2 = np.append(sig, 0.1)
+    assert np.isinf(crlb_anchor_free(p2, e2, s2, method="sparse")).all()
+    assert np.isinf(crlb_gauge_fixed(p2, e2, s2, 0, 1, method="sparse")).all()

@@ -265,3 +265,19 @@ def test_sparse_solver_is_deterministic() -> None:
     first = rigidity_eigenvalue(p, edges, method="sparse")
     assert first > 0
     assert all(rigidity_eigenvalue(p, edges, method="sparse") == first for _ in range(3))
+
+
+def test_large_framework_rank_certificate_and_fallback() -> None:
+    rng = np.random.default_rng(31)
+    n = 160  # above the dense limit: the sparse full-rank certificate is tried first
+    edges = henneberg_laman(n, rng)
+    edges = np.unique(np.vstack([edges, [(i, i + 1) for i in range(0, n - 1, 2)]]), axis=0)
+    p = rng.uniform(-5, 5, size=(n, 2))
+    for scale in (1e-3, 1.0, 1e3):
+        assert rigidity_rank(scale * p, edges) == 2 * n - 3
+    # Laman minus one edge: no certificate, the dense SVD counts 2N - 4.
+    lam = henneberg_laman(n, rng)
+    assert rigidity_rank(p, lam[1:]) == 2 * n - 4
+    assert not is_infinitesimally_rigid(p, lam[1:])
+    t = rng.uniform(0, 1, n)
+    assert rigidity_rank(np.stack([t, 3 * t], axis=1), edges) == n - 1

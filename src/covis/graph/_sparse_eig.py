@@ -30,6 +30,27 @@ def orthonormal_basis(vectors: FloatArray, rel_tol: float = 1e-10) -> FloatArray
     return np.ascontiguousarray(u[:, keep])
 
 
+def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
+    """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned."""
+    k = null_basis.shape[1]
+    if k == 0:
+        return np.zeros(0, dtype=np.intp)
+    _, _, piv = scipy.linalg.qr(null_basis.T, mode="economic", pivoting=True)
+    return np.sort(piv[:k]).astype(np.intp)
+
+
+def factor_block(matrix: sp.csr_array, free: npt.NDArray[np.intp]) -> spla.SuperLU | None:
+    """Sparse LU of the principal block ``matrix[free][:, free]``; None if exactly singular."""
+    block = sp.csc_matrix(matrix)[:, free][free, :]
+    try:
+        # Symmetric mode (minimum degree on A + A^T, diagonal pivots): the block is SPD
+        # whenever the matrix is positive definite on the complement of the pinned motions.
+        return spla.splu(block, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                         options={"SymmetricMode": True})
+    except RuntimeError:
+        return None
+
+
 def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray) -> float:
     """Smallest eigenvalue of PSD ``matrix`` restricted to the complement of ``null_basis``.
 
@@ -40,18 +61,10 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     m = n - k
     if m <= 0:
         raise ValueError("no non-trivial eigenvalue: null space fills the space")
-    # Pin k coordinates where the trivial motions are best conditioned.
-    _, _, piv = scipy.linalg.qr(null_basis.T, mode="economic", pivoting=True)
-    pinned = np.sort(piv[:k])
+    pinned = pinned_coordinates(null_basis)
     free = np.setdiff1d(np.arange(n), pinned, assume_unique=True)
-    csc = sp.csc_matrix(matrix)
-    block = csc[:, free][free, :]
-    try:
-        # Symmetric mode (minimum degree on A + A^T, diagonal pivots): the block is SPD
-        # when the smallest non-trivial eigenvalue is positive.
-        lu = spla.splu(block, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-    except RuntimeError:  # exactly singular: a non-trivial zero mode
+    lu = factor_block(matrix, free)
+    if lu is None:  # exactly singular: a non-trivial zero mode
         return 0.0
 
     def project(x: FloatArray) -> FloatArray:
@@ -80,3 +93,65 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     if not np.isfinite(mu) or mu <= 0:  # singular (zero mode): the eigenvalue is zero
         return 0.0
     return max(1.0 / mu, 0.0)
+
+
+def largest_eigenvalue(matrix: sp.csr_array) -> float:
+    """Largest eigenvalue of a symmetric sparse matrix (Lanczos; dense for tiny sizes)."""
+    n = matrix.shape[0]
+    if n <= 3:
+        return float(np.linalg.eigvalsh(matrix.toarray())[-1]) if n else 0.0
+    vals = spla.eigsh(matrix, k=1, which="LA", tol=1e-8, return_eigenvectors=False,
+                      v0=np.random.default_rng(0).standard_normal(n))
+    return float(vals[0])
+
+
+def _inverse_diagonal(lu: spla.SuperLU, m: int, chunk: int = 256) -> FloatArray:
+    """Diagonal of the inverse of the factored (m, m) matrix, ``chunk`` columns at a time."""
+    diag = np.zeros(m)
+    for start in range(0, m, chunk):
+        stop = min(start + chunk, m)
+        rhs = np.zeros((m, stop - start))
+        rhs[np.arange(start, stop), np.arange(stop - start)] = 1.0
+        cols = lu.solve(rhs)
+        diag[start:stop] = cols[np.arange(start, stop), np.arange(stop - start)]
+    return diag
+
+
+def grounded_inverse_diagonal(
+    matrix: sp.csr_array, pinned: npt.NDArray[np.intp]
+) -> FloatArray | None:
+    """Diagonal of the inverse of ``matrix`` with the ``pinned`` rows/columns removed.
+
+    Entries at pinned coordinates are 0. None if the reduced matrix is exactly singular.
+    """
+    n = matrix.shape[0]
+    free = np.setdiff1d(np.arange(n), pinned, assume_unique=True)
+    lu = factor_block(matrix, free)
+    if lu is None:
+        return None
+    out = np.zeros(n)
+    out[free] = _inverse_diagonal(lu, free.size)
+    return out
+
+
+def pinv_diagonal(matrix: sp.csr_array, null_basis: FloatArray) -> FloatArray | None:
+    """Diagonal of the pseudo-inverse of PSD ``matrix`` whose null space is exactly
+    ``span(null_basis)`` (orthonormal columns); None if the grounded block is singular.
+
+    With ``G`` the grounded inverse (pinned coordinates zero) and ``P = I - T T^T``, the
+    pseudo-inverse is ``P G P``, whose diagonal needs ``diag(G)``, ``G T`` and ``T^T G T``.
+    """
+    n = matrix.shape[0]
+    t = null_basis
+    pinned = pinned_coordinates(t)
+    free = np.setdiff1d(np.arange(n), pinned, assume_unique=True)
+    lu = factor_block(matrix, free)
+    if lu is None:
+        return None
+    diag_g = np.zeros(n)
+    diag_g[free] = _inverse_diagonal(lu, free.size)
+    gt = np.zeros_like(t)
+    gt[free] = lu.solve(np.ascontiguousarray(t[free]))
+    s = t.T @ gt
+    out: FloatArray = diag_g - 2.0 * np.sum(t * gt, axis=1) + np.einsum("aj,jl,al->a", t, s, t)
+    return out

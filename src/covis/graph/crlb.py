@@ -4,14 +4,50 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse as sp
 
 from covis.errors import GraphError
+from covis.graph._sparse_eig import (
+    grounded_inverse_diagonal,
+    largest_eigenvalue,
+    orthonormal_basis,
+    pinv_diagonal,
+    smallest_nontrivial_eigenvalue,
+)
 from covis.graph._validate import FloatArray, check_edges, check_positions, check_sigmas
-from covis.graph.rigidity import expected_rank, rigidity_gram
+from covis.graph.rigidity import expected_rank, rigidity_gram, trivial_motions
 
 __all__ = ["crlb_anchor_free", "crlb_gauge_fixed", "fisher_information", "gauge_frame"]
 
 _RANK_RTOL = 1e-12
+"""Fisher information is singular when its first non-trivial eigenvalue is below this
+fraction of its largest (the bound is then reported as ``inf``)."""
+
+DENSE_MAX_NODES = 150
+"""Frameworks up to this many nodes use dense eigen-decompositions; larger ones sparse LU."""
+
+
+def _check_method(method: str) -> None:
+    if method not in ("auto", "dense", "sparse"):
+        raise ValueError(f"method must be auto, dense or sparse, got {method!r}")
+
+
+def _sparse_fim(p: FloatArray, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike) -> sp.csr_array:
+    e = check_edges(p.shape[0], edges)
+    s = check_sigmas(sigmas_m, e.shape[0])
+    return rigidity_gram(p, e, weights=1.0 / s**2, unit=True)
+
+
+def _sparse_observable(fim: sp.csr_array, p: FloatArray) -> FloatArray | None:
+    """Orthonormal trivial motions if the information is positive definite beyond them."""
+    n, d = p.shape
+    basis = orthonormal_basis(trivial_motions(p))
+    if basis.shape[1] < d * n - expected_rank(n, d):
+        return None
+    lam = smallest_nontrivial_eigenvalue(fim, basis)
+    if lam <= _RANK_RTOL * largest_eigenvalue(fim):
+        return None
+    return basis
 
 
 def fisher_information(
@@ -36,18 +72,34 @@ def _per_node_rmse(cov: FloatArray, n: int, d: int) -> FloatArray:
 
 
 def crlb_anchor_free(
-    positions: npt.ArrayLike, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike
+    positions: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    sigmas_m: npt.ArrayLike,
+    *,
+    method: str = "auto",
 ) -> FloatArray:
     """(N,) per-node RMSE bound (m) of anchor-free localization: blocks of ``pinv(F)``.
 
     The bound holds for the error left after the best rigid alignment to the truth;
     ``sum(result**2)`` is ``trace(pinv(F))``. All entries are ``inf`` when the framework is
-    not infinitesimally rigid (some non-trivial motion is unobservable).
+    not infinitesimally rigid (some non-trivial motion is unobservable). ``method``: "dense"
+    (eigendecomposition), "sparse" (grounded sparse LU, only the diagonal of the
+    pseudo-inverse is formed) or "auto" (by size).
     """
+    _check_method(method)
     p = check_positions(positions)
     n, d = p.shape
-    fim = fisher_information(p, edges, sigmas_m)
     n_trivial = d * n - expected_rank(n, d)
+    if method == "sparse" or (method == "auto" and n > DENSE_MAX_NODES):
+        if n > d + 1:
+            fim_s = _sparse_fim(p, edges, sigmas_m)
+            basis = _sparse_observable(fim_s, p)
+            diag = None if basis is None else pinv_diagonal(fim_s, basis)
+            if diag is None:
+                return np.full(n, np.inf)
+            out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
+            return out
+    fim = fisher_information(p, edges, sigmas_m)
     vals, vecs = np.linalg.eigh(fim)
     if vals.size == 0:
         return np.zeros(n)
@@ -86,18 +138,31 @@ def crlb_gauge_fixed(
     sigmas_m: npt.ArrayLike,
     origin: int,
     axis: int,
+    *,
+    method: str = "auto",
 ) -> FloatArray:
     """(N,) per-node RMSE bound (m) in the gauge frame: ``origin`` at (0,0), ``axis`` on +x.
 
     The gauge fixes x and y of ``origin`` and y of ``axis``; those columns of the Fisher
     information (evaluated in the gauge frame) are removed and the rest is inverted. The
     ``origin`` node's bound is 0 and the ``axis`` node's is its x-error bound. ``inf`` when
-    the reduced information is singular (not infinitesimally rigid).
+    the reduced information is singular (not infinitesimally rigid). ``method`` as in
+    :func:`crlb_anchor_free`.
     """
+    _check_method(method)
     q = gauge_frame(positions, origin, axis)
     n = q.shape[0]
-    fim = fisher_information(q, edges, sigmas_m)
     fixed = np.array([2 * origin, 2 * origin + 1, 2 * axis + 1])
+    if (method == "sparse" or (method == "auto" and n > DENSE_MAX_NODES)) and n > 3:
+        fim_s = _sparse_fim(q, edges, sigmas_m)
+        diag = None
+        if _sparse_observable(fim_s, q) is not None:
+            diag = grounded_inverse_diagonal(fim_s, fixed.astype(np.intp))
+        if diag is None:
+            return np.full(n, np.inf)
+        out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, 2).sum(axis=1), 0.0))
+        return out
+    fim = fisher_information(q, edges, sigmas_m)
     free = np.setdiff1d(np.arange(2 * n), fixed)
     sub = fim[np.ix_(free, free)]
     vals = np.linalg.eigvalsh(sub) if sub.size else np.zeros(0)

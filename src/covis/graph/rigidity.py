@@ -7,7 +7,11 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from covis.errors import GraphError
-from covis.graph._sparse_eig import orthonormal_basis, smallest_nontrivial_eigenvalue
+from covis.graph._sparse_eig import (
+    largest_eigenvalue,
+    orthonormal_basis,
+    smallest_nontrivial_eigenvalue,
+)
 from covis.graph._validate import FloatArray, check_edges, check_positions, check_weights
 
 __all__ = [
@@ -97,7 +101,9 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
 
     Rows are normalised to unit length (scaling a row keeps the rank, and unit rows do not
     change when p is scaled or moved); the rank counts singular values above
-    ``s_max * max(E, d*N) * eps``. Zero-length edges give zero rows.
+    ``s_max * max(E, d*N) * eps``. Zero-length edges give zero rows. Large frameworks first
+    try a sparse certificate of full rank (first non-trivial eigenvalue of the unit-row
+    Gram matrix > 1e-8 of its largest) and fall back to the dense SVD.
     """
     p = check_positions(positions)
     n, d = p.shape
@@ -109,6 +115,8 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
     keep = length > 0.0
     if not keep.any():
         return 0
+    if n > DENSE_MAX_NODES and keep.all() and _certified_full_rank(p, e):
+        return expected_rank(n, d)
     unit_diff = diff[keep] / length[keep, None]
     ek = e[keep]
     dense = np.zeros((ek.shape[0], d * n))
@@ -119,6 +127,26 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
     s = np.linalg.svd(dense, compute_uv=False)
     tol = s[0] * max(dense.shape) * np.finfo(np.float64).eps
     return int(np.count_nonzero(s > tol))
+
+
+_CERTIFY_RTOL = 1e-8
+
+
+def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
+    """Fast sufficient test for rank = expected rank on large frameworks.
+
+    With unit rows, ``sigma_min^2 / sigma_max^2`` of the non-trivial part is the ratio of
+    the first non-trivial to the largest eigenvalue of ``R_u^T R_u`` (sparse solvers). A
+    ratio above 1e-8 is far above the SVD tolerance (~(max(E, dN) eps)^2) and the
+    solvers' error, so the dense SVD would count the full rank. Otherwise: no certificate.
+    """
+    n, d = p.shape
+    basis = orthonormal_basis(trivial_motions(p))
+    if basis.shape[1] < d * n - expected_rank(n, d):
+        return False
+    gram = rigidity_gram(p, e, unit=True)
+    lam = smallest_nontrivial_eigenvalue(gram, basis)
+    return lam > _CERTIFY_RTOL * largest_eigenvalue(gram)
 
 
 def is_infinitesimally_rigid(positions: npt.ArrayLike, edges: npt.ArrayLike) -> bool:

@@ -71,16 +71,26 @@ class ObstacleBox:
         return {"min": list(self.min_xyz), "max": list(self.max_xyz)}
 
 
-def obstacles_from_map(emap: ElevationMap, *, min_cells: int = 2) -> list[ObstacleBox]:
+def obstacles_from_map(
+    emap: ElevationMap,
+    *,
+    min_cells: int = 2,
+    occupied: np.ndarray | None = None,
+    height_m: np.ndarray | None = None,
+) -> list[ObstacleBox]:
     """Cover the occupied cells of an elevation map with few axis-aligned boxes.
 
     Greedy rectangle cover: each row's runs of occupied cells are extended over the
     following rows while the same run stays fully occupied. Every occupied cell ends in
     exactly one box (isolated specks of fewer than ``min_cells`` cells are dropped as
     noise); a box reaches from the ground to the highest point of its cells.
+    ``occupied`` / ``height_m`` override the map's own (e.g. closed footprints).
     """
-    occ = np.asarray(emap.occupied, dtype=bool).copy()
-    height = np.nan_to_num(np.asarray(emap.height_m, dtype=np.float64), nan=emap.ground_z)
+    occ = np.asarray(emap.occupied if occupied is None else occupied, dtype=bool).copy()
+    height = np.nan_to_num(
+        np.asarray(emap.height_m if height_m is None else height_m, dtype=np.float64),
+        nan=emap.ground_z,
+    )
     nx, _ny = occ.shape
     used = np.zeros_like(occ)
     boxes: list[ObstacleBox] = []
@@ -134,14 +144,19 @@ def reachable_region(
     return np.asarray(region, dtype=bool)
 
 
-def fill_small_obstacles(emap: ElevationMap, *, max_extent_m: float) -> np.ndarray:
-    """Occupied cells plus the holes of each obstacle smaller than ``max_extent_m``.
+def fill_small_obstacles(
+    emap: ElevationMap, *, max_extent_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle footprint: occupied cells plus the bounding box of each small obstacle.
 
-    A closed room wall is one big component whose "hole" is the whole room, so holes
-    are filled per component and only for components that fit in a ``max_extent_m``
-    square (a box's interior, not the room).
+    A lidar at one side of a box sees its front and side faces, never its back or its
+    inside; the bounding box of the faces seen is the box's footprint. Only components
+    that fit in a ``max_extent_m`` square are closed this way (a box, not the room's
+    walls). Returns (footprint mask, height map with each filled cell at its
+    component's highest point).
     """
     occ = np.asarray(emap.occupied, dtype=bool)
+    height = np.where(occ, np.nan_to_num(emap.height_m, nan=emap.ground_z), emap.ground_z)
     labels, _n = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
     out = occ.copy()
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
@@ -149,5 +164,7 @@ def fill_small_obstacles(emap: ElevationMap, *, max_extent_m: float) -> np.ndarr
             continue
         ext = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * emap.cell_m
         if ext <= max_extent_m:
-            out[sl] |= ndimage.binary_fill_holes(labels[sl] == k)
-    return out
+            top = float(np.max(height[sl][labels[sl] == k]))
+            out[sl] = True
+            height[sl] = np.maximum(height[sl], top)
+    return out, height

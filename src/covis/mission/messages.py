@@ -109,11 +109,13 @@ class PlanOutcome:
     """Algorithm 2's planning result: our LoS-FoV plan and the unconstrained baseline."""
 
     ours: MissionPlan
-    baseline: MissionPlan
+    baseline: MissionPlan | None
     ours_report: ConstraintReport
-    baseline_report: ConstraintReport
+    baseline_report: ConstraintReport | None
     skipped: tuple[str, ...] = ()
     t_start_s: float = 0.0
+    baseline_error: str | None = None
+    """Why there is no baseline (None when there is one)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -392,15 +392,18 @@ class Mission:
             )
         region = reachable_region(self._emap, [v.origin_xyz[:2] for v in sensors],
                                   wall_gap_cells=cfg.wall_gap_cells)
-        small = fill_small_obstacles(self._emap, max_extent_m=cfg.fill_obstacle_max_m)
-        mask = blind_spot_mask(self._emap, sensors, region_mask=region & ~small,
+        footprint, heights = fill_small_obstacles(self._emap,
+                                                  max_extent_m=cfg.fill_obstacle_max_m)
+        mask = blind_spot_mask(self._emap, sensors, region_mask=region & ~footprint,
                                fill_obstacles=False)
         hoods = neighborhoods_from_mask(self._emap, mask, min_area_m2=cfg.blind_min_area_m2,
                                         max_radius_m=cfg.blind_max_radius_m)
         if cfg.max_neighborhoods is not None:
             hoods = hoods[: cfg.max_neighborhoods]
         self._neighborhoods = tuple(hoods)
-        self._obstacles = tuple(obstacles_from_map(self._emap))
+        self._obstacles = tuple(
+            obstacles_from_map(self._emap, occupied=footprint, height_m=heights)
+        )
         log.info(
             "blind spots: %d neighbourhoods, %d obstacle boxes from %d points",
             len(hoods), len(self._obstacles), cloud.shape[0],
@@ -574,7 +577,7 @@ class Mission:
 
 
 def _window_centre(w: list[FrameRecord]) -> np.ndarray:
-    return np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0)
+    return np.asarray(np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0), dtype=np.float64)
 
 
 def _apply_corrections(

@@ -6,11 +6,32 @@ solved together with its unconstrained baseline and both checked by ``check_plan
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Protocol
 
 import numpy as np
 
+from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
+from covis.planning.mission import (
+    check_plan,
+    mav_state_at,
+    plan_both,
+    plan_mission,
+    ugv_yaw_at,
+)
+from covis.planning.scenario import PlanningScenario
+
+log = logging.getLogger(__name__)
+
+
+def _skipped(items: Any) -> tuple[str, ...]:
+    """'region i: reason' for each neighbourhood the planner had to skip."""
+    out = []
+    for s in items or ():
+        idx, reason = getattr(s, "index", None), getattr(s, "reason", None)
+        out.append(f"region {idx}: {reason}" if idx is not None else str(s))
+    return tuple(out)
 
 __all__ = ["DmtspnPlanner", "Planner"]
 
@@ -34,28 +55,34 @@ class DmtspnPlanner:
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
-        from covis.planning.mission import check_plan, plan_both
-        from covis.planning.scenario import PlanningScenario
 
         scn = PlanningScenario.model_validate(scenario)
-        pair = plan_both(scn, rng=rng)
+        rng_pair, rng_ours = rng.spawn(2)
+        try:
+            pair = plan_both(scn, rng=rng_pair)
+        except PlanningError as exc:
+            # The baseline is only a comparison: if it cannot be timed, fly ours alone
+            # (the mission must not fail on the comparison) and say why.
+            log.warning("plan_both failed (%s); planning ours alone", exc)
+            ours = plan_mission(scn, rng=rng_ours, constrained=True)
+            return scn, PlanOutcome(
+                ours=ours, baseline=None, ours_report=check_plan(ours, scn),
+                baseline_report=None, skipped=_skipped(ours.skipped), t_start_s=t_start_s,
+                baseline_error=str(exc),
+            )
         outcome = PlanOutcome(
             ours=pair.ours,
             baseline=pair.baseline,
             ours_report=check_plan(pair.ours, scn),
             baseline_report=check_plan(pair.baseline, scn),
-            skipped=tuple(str(s) for s in (getattr(pair, "skipped", ()) or ())),
+            skipped=_skipped(pair.skipped),
             t_start_s=t_start_s,
         )
         return scn, outcome
 
     def mav_state(self, plan: Any, mav: str, t_s: float) -> tuple[float, float, float, float]:
-        from covis.planning.mission import mav_state_at
-
         x, y, z, yaw = mav_state_at(plan, mav, t_s)
         return float(x), float(y), float(z), float(yaw)
 
     def ugv_yaw(self, plan: Any, ugv: str, t_s: float) -> float:
-        from covis.planning.mission import ugv_yaw_at
-
         return float(ugv_yaw_at(plan, ugv, t_s))

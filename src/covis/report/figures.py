@@ -187,8 +187,9 @@ def fig_separation(run: SimRun) -> bytes:
     data, labels = [], []
     if plan is not None:
         for name, p in (("ours", plan.ours), ("baseline", plan.baseline)):
-            data.append(np.degrees(mav_bearings_separation(p)))
-            labels.append(name)
+            if p is not None:
+                data.append(np.degrees(mav_bearings_separation(p)))
+                labels.append(name)
     if data and all(d.size for d in data):
         ax.boxplot(data, tick_labels=labels)
     ax.axhline(math.degrees(run.team.fov_h_rad), color="r", ls="--",

@@ -101,28 +101,50 @@ def _metrics_table(metrics: DemoMetrics) -> str:
 
 
 def _planning_figures(run: SimRun) -> list[tuple[str, bytes]]:
-    """Paths, profiles and separation: the planning package's figures when available."""
+    """Paths, profiles and separation: the planning package's own figures when both plans
+    exist (rendered into a temporary folder and embedded), the report's otherwise."""
     plan = run.result.plan
     scenario = run.result.scenario
     if plan is None:
         return []
-    try:
-        from covis.report import planning_figures as pf  # type: ignore[attr-defined]
-
-        return [
-            ("MAV paths: ours vs baseline", pf.paths_png(plan.ours, plan.baseline, scenario)),
-            ("Speed and acceleration profiles", pf.profiles_png(plan.ours, plan.baseline,
-                                                                scenario)),
-            ("Angular separation seen from the tracker",
-             pf.separation_png(plan.ours, plan.baseline, scenario)),
-        ]
-    except (ImportError, AttributeError, TypeError) as exc:
-        log.info("planning_figures not usable (%s); using the report's own figures", exc)
+    if plan.baseline is not None and plan.baseline_report is not None:
+        try:
+            return _planning_package_figures(run)
+        except Exception as exc:  # the report falls back to its own figures
+            log.warning("planning figures failed (%s); using the report's own", exc)
+    del scenario
     return [
         ("MAV paths: ours vs baseline", figures.fig_paths(run)),
         ("Speed and acceleration profiles", figures.fig_profiles(run)),
         ("Angular separation seen from the tracker", figures.fig_separation(run)),
     ]
+
+
+def _planning_package_figures(run: SimRun) -> list[tuple[str, bytes]]:
+    import tempfile
+    from pathlib import Path
+
+    from covis.planning.mission import PlanPair
+    from covis.report import planning_figures as pf
+
+    plan = run.result.plan
+    assert plan is not None and plan.baseline is not None and plan.baseline_report is not None
+    pair = PlanPair(plan.ours, plan.baseline, plan.ours.skipped)
+    scenario = run.result.scenario
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        pf.plot_paths(pair, scenario, d / "paths.png")
+        pf.plot_profiles(plan.ours, scenario, d / "profiles_ours.png")
+        pf.plot_profiles(plan.baseline, scenario, d / "profiles_baseline.png")
+        pf.plot_separation(plan.ours_report, plan.baseline_report, run.team.fov_h_rad,
+                           d / "separation.png")
+        return [
+            ("MAV paths: ours vs baseline", (d / "paths.png").read_bytes()),
+            ("Speed and acceleration profiles (ours)", (d / "profiles_ours.png").read_bytes()),
+            ("Speed and acceleration profiles (baseline)",
+             (d / "profiles_baseline.png").read_bytes()),
+            ("Angular separation seen from the tracker", (d / "separation.png").read_bytes()),
+        ]
 
 
 def _section(title: str, body: str, note: str = "") -> str:

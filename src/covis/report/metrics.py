@@ -14,9 +14,10 @@ truth meet. Definitions (what each number in ``metrics.json`` means):
   true ones, at the first oriented epoch; ``..._max_deg`` over the run.
 - ``rigidity.min_eigenvalue``: minimum rigidity eigenvalue from LOCALIZED to the end.
 - ``planning.*``: ``check_plan`` on our plan and on the baseline (same scenario).
-- ``reconstruction.alignment_rmse_m``: pointwise RMSE of every MAV depth point placed with
-  the estimated camera pose against the same point placed with the true pose (before
-  refinement); ``alignment_rmse_refined_m`` after the optional refinement.
+- ``reconstruction.alignment_rmse_m``: pointwise RMSE of every MAV depth point as placed in
+  the merged cloud (estimated camera pose, after the optional refinement) against the same
+  point placed with the true pose; ``alignment_rmse_before_refinement_m`` the same with the
+  estimated poses alone (equal when refinement is off).
 - ``reconstruction.blind_spot_coverage``: fraction of the blind-spot cells with at least
   one MAV depth point, the points placed with the true poses (what was really observed);
   ``blind_spot_coverage_estimated`` with the estimated poses.
@@ -165,20 +166,31 @@ def _planning(run: SimRun) -> dict[str, Any]:
     if plan is None:
         return {"planned": False}
     ours, base = plan.ours_report, plan.baseline_report
-    return {
+    out: dict[str, Any] = {
         "planned": True,
         "n_neighborhoods": len(run.result.neighborhoods),
         "skipped": list(plan.skipped),
         "fov_violation_fraction": float(ours.fov_violation_fraction),
         "los_violation_fraction": float(ours.los_violation_fraction),
-        "baseline_fov_violation_fraction": float(base.fov_violation_fraction),
-        "baseline_los_violation_fraction": float(base.los_violation_fraction),
+        "any_violation_fraction": float(ours.any_violation_fraction),
         "max_angular_separation_rad": float(ours.max_angular_separation_rad),
-        "baseline_max_angular_separation_rad": float(base.max_angular_separation_rad),
         "fov_h_rad": float(run.team.fov_h_rad),
         "makespan_s": float(plan.ours.makespan_s),
-        "baseline_makespan_s": float(plan.baseline.makespan_s),
+        "baseline_fov_violation_fraction": None,
+        "baseline_los_violation_fraction": None,
+        "baseline_max_angular_separation_rad": None,
+        "baseline_makespan_s": None,
     }
+    if base is not None and plan.baseline is not None:
+        out.update({
+            "baseline_fov_violation_fraction": float(base.fov_violation_fraction),
+            "baseline_los_violation_fraction": float(base.los_violation_fraction),
+            "baseline_max_angular_separation_rad": float(base.max_angular_separation_rad),
+            "baseline_makespan_s": float(plan.baseline.makespan_s),
+        })
+    else:
+        out["baseline_error"] = plan.baseline_error
+    return out
 
 
 def _reconstruction(run: SimRun) -> dict[str, Any]:
@@ -201,10 +213,10 @@ def _reconstruction(run: SimRun) -> dict[str, Any]:
         ref.append(transform_points(T_ref, f.points_cam))
     if est:
         P_est, P_true, P_ref = np.concatenate(est), np.concatenate(true), np.concatenate(ref)
-        out["alignment_rmse_m"] = float(np.sqrt(np.mean(np.sum((P_est - P_true) ** 2, axis=1))))
-        out["alignment_rmse_refined_m"] = float(
-            np.sqrt(np.mean(np.sum((P_ref - P_true) ** 2, axis=1)))
+        out["alignment_rmse_before_refinement_m"] = float(
+            np.sqrt(np.mean(np.sum((P_est - P_true) ** 2, axis=1)))
         )
+        out["alignment_rmse_m"] = float(np.sqrt(np.mean(np.sum((P_ref - P_true) ** 2, axis=1))))
         out["mav_points"] = int(P_true.shape[0])
         if res.neighborhoods:
             out["blind_spot_coverage"] = blind_spot_coverage(res.neighborhoods, P_true)

@@ -46,11 +46,15 @@ def _plan_json(run: SimRun) -> dict[str, Any] | None:
     plan = run.result.plan
     if plan is None:
         return None
-    return {
+    out: dict[str, Any] = {
         "fov_h_rad": float(run.team.fov_h_rad),
         "ours": plan.ours.to_contract(),
-        "baseline": plan.baseline.to_contract(),
+        "baseline": None if plan.baseline is None else plan.baseline.to_contract(),
+        "skipped": list(plan.skipped),
     }
+    if plan.baseline is None:
+        out["baseline_error"] = plan.baseline_error
+    return out
 
 
 def write_mcap(run: SimRun, path: Path) -> dict[str, int]:
@@ -84,6 +88,8 @@ def write_mcap(run: SimRun, path: Path) -> dict[str, int]:
         if res.plan is not None:
             t0 = float(res.plan.t_start_s)
             for name, plan in (("plan", res.plan.ours), ("baseline_plan", res.plan.baseline)):
+                if plan is None:
+                    continue
                 for m in plan.mavs:
                     s = np.asarray(m.samples, dtype=float)
                     s = s[:: max(1, len(s) // 2000)]

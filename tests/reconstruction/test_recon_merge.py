@@ -9,12 +9,14 @@ from scipy.spatial.transform import Rotation
 from covis.errors import ReconstructionError
 from covis.reconstruction import (
     Neighborhood,
+    RegistrationTarget,
     alignment_error,
     alignment_rmse,
     blind_spot_coverage,
     invert_transform,
     make_transform,
     merge_clouds,
+    refine_alignment,
     register,
     transform_error,
     transform_points,
@@ -65,9 +67,38 @@ def test_registration_recovers_a_known_perturbation(method: str) -> None:
         [0.12, -0.08, 0.10])))
     assert trans < 0.01, f"{method}: {trans0:.3f} m -> {trans:.4f} m"
     assert np.rad2deg(rot) < 0.2, f"{method}: {np.rad2deg(rot0):.2f} deg -> {np.rad2deg(rot):.3f}"
+    # A target prepared once gives the same result and can be reused for other frames.
+    prepared = RegistrationTarget(target, voxel_m=0.05)
+    for _ in range(2):
+        again = register(source, prepared, method=method, max_correspondence_m=0.5)
+        np.testing.assert_allclose(again.T_target_source, res.T_target_source, atol=1e-9)
     # The inlier residual drops against the unrefined pose (same metric, same clouds).
     before = register(source, target, method=method, voxel_m=0.05, max_iterations=0)
     assert res.inlier_rmse_m < 0.8 * before.inlier_rmse_m
+
+
+@pytest.mark.parametrize("method", ["small_gicp", "icp"])
+def test_degenerate_plane_is_flagged_and_unconverged_refinement_is_refused(method: str) -> None:
+    rng = np.random.default_rng(8)
+
+    def plane() -> np.ndarray:
+        return np.column_stack((rng.uniform(0, 4, 20000), rng.uniform(0, 4, 20000),
+                                rng.normal(0.0, 0.002, 20000)))
+
+    # A plane fixes z, roll and pitch only: the in-plane translations are unconstrained.
+    flat = register(plane() + np.array([0.05, 0.03, 0.02]), plane(), method=method, max_iterations=15)
+    room = register(_room_corner(rng, 20000), _room_corner(rng, 20000), method=method)
+    assert flat.translation_condition < 0.01 < 0.1 < room.translation_condition
+    assert abs(flat.T_target_source[2, 3] + 0.02) < 0.005        # the normal offset is found
+    # One iteration from 20 cm away does not converge: the initial pose is kept.
+    target = _room_corner(rng, 20000)
+    source = _room_corner(rng, 20000) + np.array([0.2, 0.0, 0.0])
+    kept = refine_alignment(source, target, method=method, max_iterations=1,
+                            max_correspondence_m=0.5)
+    np.testing.assert_array_equal(kept, np.eye(4))
+    moved = refine_alignment(source, target, method=method, max_iterations=1,
+                             max_correspondence_m=0.5, accept_unconverged=True)
+    assert not np.allclose(moved, np.eye(4))
 
 
 def test_registration_input_checks() -> None:

@@ -21,6 +21,7 @@ from covis.reconstruction.geometry import (
 )
 from covis.reconstruction.merge import (
     RegistrationResult,
+    RegistrationTarget,
     alignment_error,
     alignment_rmse,
     blind_spot_coverage,
@@ -40,6 +41,7 @@ __all__ = [
     "ElevationMap",
     "Neighborhood",
     "RegistrationResult",
+    "RegistrationTarget",
     "SensorView",
     "alignment_error",
     "alignment_rmse",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,6 +27,7 @@ from covis.reconstruction.geometry import (
 
 __all__ = [
     "RegistrationResult",
+    "RegistrationTarget",
     "alignment_error",
     "alignment_rmse",
     "blind_spot_coverage",
@@ -51,6 +52,8 @@ class RegistrationResult:
     iterations: int
     n_inliers: int
     inlier_rmse_m: float        # NN RMSE of inliers, both clouds voxel-downsampled at voxel_m
+    translation_condition: float  # min/max eigenvalue of the translation block of the
+                                  # Gauss-Newton Hessian; ~0 = a direction unconstrained
 
 
 def merge_clouds(
@@ -114,6 +117,12 @@ def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
     return np.asarray(vecs[:, :, 0])
 
 
+def _condition(block: np.ndarray) -> float:
+    """Smallest over largest eigenvalue of a symmetric PSD block (0 when degenerate)."""
+    ev = np.linalg.eigvalsh(0.5 * (block + block.T))
+    return float(max(ev[0], 0.0) / ev[-1]) if ev[-1] > 0 else 0.0
+
+
 def _inliers(T: np.ndarray, source: np.ndarray, tree: cKDTree, gate_m: float) -> tuple[int, float]:
     """Number and point-to-point RMSE of source points within ``gate_m`` of the target."""
     d, _ = tree.query(transform_points(T, source), k=1, distance_upper_bound=gate_m)
@@ -122,19 +131,53 @@ def _inliers(T: np.ndarray, source: np.ndarray, tree: cKDTree, gate_m: float) ->
                                        else float("nan"))
 
 
+class RegistrationTarget:
+    """A target cloud prepared once for many registrations.
+
+    Holds the cloud voxel-downsampled at ``voxel_m`` and its k-d tree; the normals (ICP
+    fallback) and small_gicp's covariances and tree are built on first use and reused,
+    so registering many frames against one map pays the preprocessing once.
+    """
+
+    def __init__(self, points: np.ndarray, voxel_m: float = 0.05) -> None:
+        pts = as_points(points, "target")
+        if pts.shape[0] < 6:
+            raise ReconstructionError("registration needs at least 6 target points")
+        self.voxel_m = float(voxel_m)
+        self.points = voxel_downsample(pts, self.voxel_m)
+        self.tree = cKDTree(self.points)
+        self._normals: np.ndarray | None = None
+        self._gicp: tuple[Any, Any] | None = None
+
+    @property
+    def normals(self) -> np.ndarray:
+        if self._normals is None:
+            self._normals = _normals(self.points, self.tree)
+        return self._normals
+
+    def gicp(self) -> tuple[Any, Any]:
+        """(small_gicp.PointCloud with covariances, small_gicp.KdTree)."""
+        if self._gicp is None:
+            import small_gicp  # optional dependency, imported only when used
+
+            self._gicp = small_gicp.preprocess_points(
+                self.points, downsampling_resolution=self.voxel_m)
+        return self._gicp
+
+
 def _icp_point_to_plane(
     source: np.ndarray,
-    target: np.ndarray,
+    target: RegistrationTarget,
     T_init: np.ndarray,
     max_correspondence_m: float,
     max_iterations: int,
 ) -> RegistrationResult:
     """Gauss-Newton point-to-plane ICP (left-multiplied small-angle updates)."""
-    tree = cKDTree(target)
-    normals = _normals(target, tree)
+    tree, normals, tgt = target.tree, target.normals, target.points
     T = T_init.copy()
     converged = False
     it = 0
+    JtJ = np.zeros((6, 6))
     while it < max_iterations:
         it += 1
         # Correspondences: nearest target point within the gate.
@@ -143,11 +186,14 @@ def _icp_point_to_plane(
         ok = np.isfinite(d)
         if np.count_nonzero(ok) < 6:
             raise ReconstructionError("ICP found fewer than 6 correspondences; check the initial pose")
-        p, q, n = p[ok], target[j[ok]], normals[j[ok]]
+        p, q, n = p[ok], tgt[j[ok]], normals[j[ok]]
         # Linearized residual n.(p + w x p + t - q): Jacobian [p x n, n].
         r = np.einsum("ij,ij->i", n, p - q)
         J = np.hstack((np.cross(p, n), n))
-        delta = np.linalg.lstsq(J, -r, rcond=None)[0]
+        JtJ = J.T @ J
+        # Normal equations with a tiny damping so a degenerate direction stays put.
+        damping = 1e-9 * np.trace(JtJ) * np.eye(6)
+        delta = np.linalg.solve(JtJ + damping, -(J.T @ r))
         dT = np.eye(4)
         dT[:3, :3] = Rotation.from_rotvec(delta[:3]).as_matrix()
         dT[:3, 3] = delta[3:]
@@ -156,81 +202,93 @@ def _icp_point_to_plane(
             converged = True
             break
     n_in, rmse = _inliers(T, source, tree, max_correspondence_m)
-    return RegistrationResult(T, "icp", converged, it, n_in, rmse)
+    return RegistrationResult(T, "icp", converged, it, n_in, rmse, _condition(JtJ[3:, 3:]))
 
 
 def _small_gicp(
     source: np.ndarray,
-    target: np.ndarray,
+    target: RegistrationTarget,
     T_init: np.ndarray,
-    voxel_m: float,
     max_correspondence_m: float,
     max_iterations: int,
 ) -> RegistrationResult:
     import small_gicp  # optional dependency, imported only when used
 
+    target_pc, target_tree = target.gicp()
+    source_pc, _ = small_gicp.preprocess_points(source, downsampling_resolution=target.voxel_m)
     res = small_gicp.align(
-        target, source, init_T_target_source=T_init, registration_type="GICP",
-        downsampling_resolution=voxel_m, max_correspondence_distance=max_correspondence_m,
+        target_pc, source_pc, target_tree, init_T_target_source=T_init,
+        registration_type="GICP", max_correspondence_distance=max_correspondence_m,
         max_iterations=max_iterations,
     )
     T = np.asarray(res.T_target_source, dtype=np.float64)
-    _, rmse = _inliers(T, voxel_downsample(source, voxel_m),
-                       cKDTree(voxel_downsample(target, voxel_m)), max_correspondence_m)
+    _, rmse = _inliers(T, voxel_downsample(source, target.voxel_m), target.tree,
+                       max_correspondence_m)
+    H = np.asarray(res.H, dtype=np.float64)     # small_gicp order: rotation, translation
     return RegistrationResult(T, "small_gicp", bool(res.converged), int(res.iterations),
-                              int(res.num_inliers), rmse)
+                              int(res.num_inliers), rmse, _condition(H[3:, 3:]))
 
 
 def register(
     source: np.ndarray,
-    target: np.ndarray,
+    target: np.ndarray | RegistrationTarget,
     *,
     init_T_target_source: np.ndarray | None = None,
     method: Method = "auto",
     voxel_m: float = 0.05,
-    max_correspondence_m: float = 0.5,
+    max_correspondence_m: float = 0.2,
     max_iterations: int = 50,
 ) -> RegistrationResult:
     """Rigidly align ``source`` onto ``target`` starting from ``init_T_target_source``.
 
-    ``method="auto"`` uses small_gicp (GICP) when importable, else point-to-plane ICP on
-    clouds voxel-downsampled at ``voxel_m``.
+    ``method="auto"`` uses small_gicp (GICP) when importable, else point-to-plane ICP;
+    both work on clouds voxel-downsampled at ``voxel_m``. ``target`` may be a
+    :class:`RegistrationTarget` prepared once (its own ``voxel_m`` is then used).
     """
     src = as_points(source, "source")
-    tgt = as_points(target, "target")
-    if src.shape[0] < 6 or tgt.shape[0] < 6:
+    if src.shape[0] < 6:
         raise ReconstructionError("registration needs at least 6 points in each cloud")
-    T0 = np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
     if method not in ("auto", "small_gicp", "icp"):
         raise ReconstructionError(f"unknown registration method {method!r}")
+    tgt = target if isinstance(target, RegistrationTarget) else RegistrationTarget(target, voxel_m)
+    T0 = np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
     if method in ("auto", "small_gicp"):
         try:
-            return _small_gicp(src, tgt, T0, voxel_m, max_correspondence_m, max_iterations)
+            return _small_gicp(src, tgt, T0, max_correspondence_m, max_iterations)
         except ImportError:
             if method == "small_gicp":
                 raise ReconstructionError("small_gicp is not installed (pip install small-gicp)") from None
             log.info("small_gicp not importable; using the point-to-plane ICP fallback")
-    return _icp_point_to_plane(
-        voxel_downsample(src, voxel_m), voxel_downsample(tgt, voxel_m), T0,
-        max_correspondence_m, max_iterations,
-    )
+    return _icp_point_to_plane(voxel_downsample(src, tgt.voxel_m), tgt, T0,
+                               max_correspondence_m, max_iterations)
 
 
 def refine_alignment(
     source: np.ndarray,
-    target: np.ndarray,
+    target: np.ndarray | RegistrationTarget,
     *,
     init_T_target_source: np.ndarray | None = None,
     method: Method = "auto",
     voxel_m: float = 0.05,
-    max_correspondence_m: float = 0.5,
+    max_correspondence_m: float = 0.2,
     max_iterations: int = 50,
+    accept_unconverged: bool = False,
 ) -> np.ndarray:
-    """``T_target_source`` (4x4) refined by :func:`register` (same arguments)."""
-    return register(
+    """``T_target_source`` (4x4) refined by :func:`register` (same arguments).
+
+    A registration that did not converge within ``max_iterations`` is not trusted: the
+    initial transform (identity by default) is returned unless ``accept_unconverged``.
+    The 0.2 m gate keeps frames that barely overlap the target from sliding away.
+    """
+    res = register(
         source, target, init_T_target_source=init_T_target_source, method=method,
         voxel_m=voxel_m, max_correspondence_m=max_correspondence_m, max_iterations=max_iterations,
-    ).T_target_source
+    )
+    if res.converged or accept_unconverged:
+        return res.T_target_source
+    log.debug("registration did not converge in %d iterations; keeping the initial pose",
+              res.iterations)
+    return np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
 
 
 def _disc_cells(nb: Neighborhood, cell_m: float) -> np.ndarray:

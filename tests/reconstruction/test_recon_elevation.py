@@ -56,6 +56,30 @@ def test_points_outside_bounds_are_ignored_and_index_lookup() -> None:
     assert (ix[0], iy[0], inside[0], inside[1]) == (0, 0, True, False)
 
 
+def test_floating_points_over_seen_ground_are_not_obstacles() -> None:
+    rng = np.random.default_rng(9)
+    ground = np.column_stack((rng.uniform(0, 2, 8000), rng.uniform(0, 2, 8000), np.zeros(8000)))
+    # A hovering MAV: a 0.2 m sphere of points centred 1 m above (0.5, 0.5).
+    d = rng.normal(size=(500, 3))
+    mav = np.array([0.5, 0.5, 1.0]) + 0.2 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    # A box seen only from above (its top at 0.8 m, no ground under it) at x, y in [1.4, 1.8).
+    top = np.column_stack((rng.uniform(1.4, 1.8, 800), rng.uniform(1.4, 1.8, 800),
+                           np.full(800, 0.8)))
+    ground = ground[~((ground[:, 0] >= 1.4) & (ground[:, 0] < 1.8) & (ground[:, 1] >= 1.4)
+                      & (ground[:, 1] < 1.8))]
+    pts = np.vstack((ground, mav, top))
+    emap = elevation_map(pts, cell_m=0.1, bounds_xy=(0, 0, 2, 2))
+    X, Y = emap.cell_centers()
+    under_mav = np.hypot(X - 0.5, Y - 0.5) < 0.15
+    box = (X > 1.4) & (X < 1.8) & (Y > 1.4) & (Y < 1.8)
+    assert emap.floating is not None and np.all(emap.floating[under_mav])
+    assert not np.any(emap.occupied[under_mav])
+    np.testing.assert_array_equal(emap.occupied, box)
+    assert np.all(emap.height_m[under_mav] > 1.0)             # the height is still recorded
+    strict = elevation_map(pts, cell_m=0.1, bounds_xy=(0, 0, 2, 2), overhang_clearance_m=None)
+    assert np.all(strict.occupied[under_mav]) and np.all(strict.occupied[box])
+
+
 def test_bad_arguments_raise() -> None:
     with pytest.raises(ReconstructionError):
         elevation_map(np.zeros((3, 3)), cell_m=0.0, bounds_xy=(0, 0, 1, 1))

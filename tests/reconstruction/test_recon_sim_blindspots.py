@@ -19,7 +19,7 @@ from covis.reconstruction import (
     find_blind_spots,
     merge_clouds,
 )
-from covis.sim import default_scenario, pose_matrix, segment_blocked
+from covis.sim import default_scenario, mav_sphere, pose_matrix, segment_blocked
 
 
 @pytest.fixture(scope="module")
@@ -89,3 +89,24 @@ def test_neighbourhoods_lie_behind_the_boxes_and_away_from_the_ugv(sweep) -> Non
     # Same input, same output (no hidden randomness).
     again = find_blind_spots(emap, [view], min_area_m2=0.25, max_radius_m=1.0)
     assert [(n.x, n.y, n.radius) for n in again] == [(n.x, n.y, n.radius) for n in nbs]
+
+
+def test_hovering_mavs_in_the_scan_are_not_obstacles() -> None:
+    scn = default_scenario(0)
+    world = scn.world()
+    rng = np.random.default_rng(1)
+    origin = np.array([0.0, 0.0, 0.4])
+    mavs = [np.array([3.5, 1.2, 1.0]), np.array([3.5, -1.2, 1.0])]    # take-off altitude
+    spheres = [mav_sphere(p, 0.2, f"mav{i}") for i, p in enumerate(mavs)]
+    yaws = np.linspace(-0.6, 0.6, 4)
+    cloud = merge_clouds([(scn.lidar.scan(world, pose_matrix(origin, y), 0.1 * k, 16000, rng,
+                                          spheres), pose_matrix(origin, y))
+                          for k, y in enumerate(yaws)])
+    on_mavs = [np.linalg.norm(cloud - p, axis=1) < 0.25 for p in mavs]
+    assert all(m.sum() > 20 for m in on_mavs)          # the lidar does see both MAVs
+    emap = elevation_map(cloud, cell_m=0.1, bounds_xy=(-1.0, -6.0, 12.5, 6.0))
+    X, Y = emap.cell_centers()
+    for p in mavs:
+        near = np.hypot(X - p[0], Y - p[1]) < 0.3
+        assert not np.any(emap.occupied[near])
+        assert emap.floating is not None and np.any(emap.floating[near])

@@ -24,7 +24,10 @@ class ElevationMap:
 
     ``height_m``: highest point per cell (nan = no point). ``count``: points per cell.
     ``ground_observed``: a return within ``ground_tol_m`` of the ground plane fell in it.
-    ``occupied``: the highest point is more than ``obstacle_height_m`` above the ground.
+    ``occupied``: the highest point is more than ``obstacle_height_m`` above the ground,
+    unless the cell is ``floating``: its ground was observed and nothing lies in the band
+    between ``ground_tol_m`` and ``overhang_clearance_m`` above it (a hovering MAV seen
+    by the lidar, a branch): the ground under it is visible, so it blocks nothing below.
     """
 
     origin_xy: np.ndarray
@@ -37,6 +40,7 @@ class ElevationMap:
     ground_z: float = 0.0
     obstacle_height_m: float = 0.3
     ground_tol_m: float = 0.1
+    floating: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def observed(self) -> np.ndarray:
@@ -85,11 +89,13 @@ def elevation_map(
     ground_z: float = 0.0,
     obstacle_height_m: float = 0.3,
     ground_tol_m: float = 0.1,
+    overhang_clearance_m: float | None = 0.5,
 ) -> ElevationMap:
     """Bin world points (z up) into an elevation occupancy grid over ``bounds_xy``.
 
     ``bounds_xy = (xmin, ymin, xmax, ymax)``; points outside are ignored. The grid has
     ``ceil(extent / cell_m)`` cells per axis starting at (xmin, ymin).
+    ``overhang_clearance_m=None`` disables the floating-cell rule (see ElevationMap).
     """
     if not cell_m > 0:
         raise ReconstructionError(f"cell_m must be positive, got {cell_m}")
@@ -113,6 +119,13 @@ def elevation_map(
     ground[flat[np.abs(z - ground_z) <= ground_tol_m]] = True
     occupied = np.zeros(n_cells, dtype=bool)
     occupied[count > 0] = height[count > 0] > ground_z + obstacle_height_m
+    floating = np.zeros(n_cells, dtype=bool)
+    if overhang_clearance_m is not None:
+        low = np.zeros(n_cells, dtype=bool)
+        dz = z - ground_z
+        low[flat[(dz > ground_tol_m) & (dz <= overhang_clearance_m)]] = True
+        floating = occupied & ground & ~low
+        occupied &= ~floating
     return ElevationMap(
         origin_xy=origin,
         cell_m=float(cell_m),
@@ -124,4 +137,5 @@ def elevation_map(
         ground_z=float(ground_z),
         obstacle_height_m=float(obstacle_height_m),
         ground_tol_m=float(ground_tol_m),
+        floating=floating.reshape(shape),
     )

@@ -15,12 +15,14 @@ dense Laplacian and on the dense ``R^T R`` (2N x 2N). Median of ``repeats`` runs
 dense baseline is skipped at N = 5000 (a 10000 x 10000 eigvalsh, minutes on this machine);
 its time there is an n^3 extrapolation from N = 1000, marked as such. The values must agree
 to rel 1e-6 (abs 1e-12). Also timed: the (2,3) pebble game alone and with rigid
-components (pure Python). Sparse solvers (SuperLU, ARPACK) run on one core; the dense
-baseline may use the BLAS threads available (which only favours the baseline).
+components (pure Python). Sparse solvers (SuperLU, ARPACK) run on one core. Run with
+``OPENBLAS_NUM_THREADS=1`` for the one-core target (the summary records the setting); with
+more BLAS threads on a loaded machine the dense baseline can get slower, not faster.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -142,6 +144,7 @@ def run() -> BenchResult:
         "target_ms_measured": target_row["fast_ms"],
         "target_met": bool(target_row["fast_ms"] < TARGET_MS),
         "all_agree": all(r["agree"] in (True, "n/a") for r in rows),
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
     }
     return BenchResult(
         name="graph",

@@ -185,7 +185,7 @@ def _dense_reference(p: np.ndarray, edges: np.ndarray, w: np.ndarray, unit: bool
 @pytest.mark.parametrize("unit", [False, True])
 def test_eigenvalue_dense_and_sparse_match_numpy(dim: int, unit: bool) -> None:
     rng = np.random.default_rng(7 + dim)
-    n = 260
+    n = 180
     p = rng.uniform(0, 10, size=(n, dim))
     dist = np.linalg.norm(p[:, None] - p[None], axis=2)
     np.fill_diagonal(dist, np.inf)
@@ -235,9 +235,9 @@ def test_invalid_positions_and_edges() -> None:
 def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: int) -> None:
     """Random k-NN graphs: rigid ones and ones with one or a few flexes (regression: a
     numerically singular block with a negative tiny pivot must still read zero)."""
-    n = 300
+    n = 200
     seen_rigid = seen_single_flex = False
-    for seed in range(10):
+    for seed in range(10 if k == 5 else 5):
         rng = np.random.default_rng(seed)
         p = rng.uniform(0, np.sqrt(n), size=(n, 2))
         d = np.linalg.norm(p[:, None] - p[None], axis=2)

@@ -106,6 +106,7 @@ BAD = [
     ("not an object", "[1, 2]", "top level", "list"),
     ("string coordinate", {**K4, "positions": {"a": ["0", 1], "b": [1, 1]}}, "positions.a", "'0'"),
     ("edge not a pair", {**K4, "edges": [["a", "b", "c"]]}, "edges[0]", "pair"),
+    ("duplicate node id", '{"dim": 2, "positions": {"a": [0, 0], "a": [1, 1]}, "edges": []}', "in.json", "'a' appears twice"),
     ("empty positions", {"dim": 2, "positions": {}, "edges": []}, "positions", "non-empty"),
 ]
 

@@ -37,6 +37,19 @@ def _positive(value: Any, src: str, fld: str) -> float:
     return float(value)
 
 
+class _DuplicateKey(Exception):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
 def load_framework(path: Path) -> FrameworkFile:
     """Read and validate a framework JSON file; InputError names file, field and value."""
     src = str(path)
@@ -49,7 +62,9 @@ def load_framework(path: Path) -> FrameworkFile:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read: {exc}", source=src) from None
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise InputError(f"key {exc.args[0]!r} appears twice in one object", source=src) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
                          source=src) from None

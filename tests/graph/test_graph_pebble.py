@@ -131,15 +131,44 @@ def test_known_graphs() -> None:
     assert not is_three_connected(6, laman) and not globally_rigid(6, laman)
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_three_connectivity_matches_networkx(seed: int) -> None:
-    rng = np.random.default_rng(200 + seed)
-    n = int(rng.integers(5, 14))
-    edges = random_graph(n, float(rng.uniform(0.3, 0.8)), rng)
+def _min_degree_3_graph(n: int, rng: np.random.Generator) -> nx.Graph:
     g = nx.Graph()
     g.add_nodes_from(range(n))
-    g.add_edges_from(edges.tolist())
+    g.add_edges_from(random_graph(n, float(rng.uniform(1.0 / n, 4.0 / n)), rng).tolist())
+    for v in range(n):  # raise every degree to 3 so the degree shortcut never decides
+        while g.degree(v) < 3:
+            g.add_edge(v, int(rng.choice([w for w in range(n) if w != v])))
+    return g
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_three_connectivity_matches_networkx(seed: int) -> None:
+    rng = np.random.default_rng(200 + seed)
+    g = _min_degree_3_graph(int(rng.integers(5, 20)), rng)
+    if seed % 2:  # glue a second graph on 1 or 2 shared nodes: a cut vertex or pair
+        h = _min_degree_3_graph(int(rng.integers(5, 15)), rng)
+        shared = 1 + seed % 4 // 2
+        offset = g.number_of_nodes() - shared
+        g.add_edges_from((a + offset if a >= shared else a, b + offset if b >= shared else b)
+                         for a, b in h.edges())
+    n = g.number_of_nodes()
+    edges = np.array(sorted(tuple(sorted(e)) for e in g.edges()))
     assert is_three_connected(n, edges) == (nx.node_connectivity(g) >= 3)
+
+
+def test_three_connectivity_known_graphs() -> None:
+    k33 = np.array([(i, j) for i in range(3) for j in range(3, 6)])
+    prism = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [0, 3], [1, 4], [2, 5]])
+    assert is_three_connected(6, k33) and is_three_connected(6, prism)
+    assert is_three_connected(4, np.array(complete(4)))
+    assert not is_three_connected(3, np.array(complete(3)))
+    # Two K4 sharing one node: min degree 3 but a cut vertex.
+    bowtie = np.array(complete(4) + complete(4, offset=3))
+    assert not is_three_connected(7, bowtie)
+    # A cube is 3-connected; removing one edge leaves degree-2 nodes.
+    cube = nx.convert_node_labels_to_integers(nx.hypercube_graph(3))
+    cube_edges = np.array(list(cube.edges()))
+    assert is_three_connected(8, cube_edges) and not is_three_connected(8, cube_edges[1:])
 
 
 def _knn_edges(p: np.ndarray, k: int) -> np.ndarray:

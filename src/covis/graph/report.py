@@ -12,7 +12,7 @@ from covis.errors import GraphError
 from covis.graph._validate import check_edges, check_positions, check_sigmas
 from covis.graph.crlb import crlb_anchor_free
 from covis.graph.laplacian import algebraic_connectivity, is_connected
-from covis.graph.pebble import globally_rigid, is_three_connected, pebble_game
+from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
 from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, rigidity_rank
 
 __all__ = ["FrameworkReport", "analyze_framework"]
@@ -77,8 +77,8 @@ def analyze_framework(
         assert game.components is not None
         generic = game.generically_rigid
         redundant = game.redundantly_rigid
-        global_ = globally_rigid(n, e)
         three = is_three_connected(n, e)
+        global_ = globally_rigid_from(n, int(e.shape[0]), redundant, three)
         comps = tuple(tuple(c) for c in game.components)
     crlb = None
     if sigmas_m is not None:

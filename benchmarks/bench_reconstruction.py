@@ -21,7 +21,9 @@ vectorized calls, one run for the slow baselines; all seeds fixed):
    Then the mission's case: 45 simulated D435 frames (random MAV poses 2-2.5 m up in the
    default scenario) placed with a pose error of 0.5 deg / 5 cm, 1 deg / 10 cm or
    2 deg / 15 cm, refined with ``refine_alignment`` (default 0.2 m gate) against the UGV
-   sweep cloud; pointwise error against the true pose before and after.
+   sweep cloud prepared once (``RegistrationTarget``), source downsampled at 5 or 10 cm;
+   pointwise error against the true pose before and after; plus the per-call cost when
+   the target array is passed (and so re-prepared) every time.
 4. Redwood (shared data, 5 PrimeSense frames, stride 2, depth <= 4 m): median
    nearest-neighbour distance between consecutive frames in the world with the given
    poses, without poses (camera frame), and with one pose perturbed by 10 deg / 20 cm.
@@ -271,7 +273,11 @@ def _bench_mav_frames(rows: list[dict[str, Any]], summary: dict[str, Any]) -> No
     target.gicp()
     t_prepare = time.perf_counter() - t0
     cam = scn.camera
-    before, after, times = [], [], []
+    variants = {"source 5 cm": 0.05, "source 10 cm": 0.10}
+    before: list[float] = []
+    after: dict[str, list[float]] = {k: [] for k in variants}
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    t_unprepared: list[float] = []
     for trial in range(45):
         pos = np.array([rng.uniform(2, 11), rng.uniform(-5, 5), rng.uniform(2, 2.5)])
         T_true = MavState(0.0, pos, rng.uniform(-np.pi, np.pi), np.zeros(3)).T_world_cam()
@@ -286,24 +292,41 @@ def _bench_mav_frames(rows: list[dict[str, Any]], summary: dict[str, Any]) -> No
         dT = make_transform(Rotation.from_rotvec(np.deg2rad(ang) * axis / np.linalg.norm(axis)
                                                  ).as_matrix(), t * tr / np.linalg.norm(t))
         T_est = dT @ T_true
-        t0 = time.perf_counter()
-        corr = refine_alignment(transform_points(T_est, pts), target)
-        times.append(time.perf_counter() - t0)
+        src = transform_points(T_est, pts)
         before.append(alignment_error(pts, T_est, T_true))
-        after.append(alignment_error(pts, corr @ T_est, T_true))
-    b, a = np.array(before), np.array(after)
-    worse = int(np.sum(a > b + 0.005))
+        for name, sv in variants.items():
+            t0 = time.perf_counter()
+            corr = refine_alignment(src, target, source_voxel_m=sv)
+            times[name].append(time.perf_counter() - t0)
+            after[name].append(alignment_error(pts, corr @ T_est, T_true))
+        if trial < 5:       # the cost of re-preparing the target on every call
+            t0 = time.perf_counter()
+            refine_alignment(src, target.points)
+            t_unprepared.append(time.perf_counter() - t0)
+    b = np.array(before)
+    t_ref = float(np.median(times["source 5 cm"]))
+    for name in variants:
+        a = np.array(after[name])
+        worse = int(np.sum(a > b + 0.005))
+        rows.append({"case": f"D435 frame vs UGV cloud ({len(b)} frames)",
+                     "method": f"refine_alignment, prepared target, {name}",
+                     "n": len(target.points), "time_s": float(np.median(times[name])),
+                     "ratio_vs_ours": float(np.median(times[name])) / t_ref,
+                     "error": f"mean {100 * b.mean():.1f} -> {100 * a.mean():.1f} cm, median "
+                              f"{100 * np.median(b):.1f} -> {100 * np.median(a):.1f} cm",
+                     "note": f"{worse} frames worse by > 5 mm"})
+        key = name.replace(" ", "_")
+        summary[f"mav_frames_{key}_rmse_after_mean_m"] = float(a.mean())
+        summary[f"mav_frames_{key}_rmse_after_median_m"] = float(np.median(a))
+        summary[f"mav_frames_{key}_worse"] = worse
+        summary[f"mav_frames_{key}_median_time_s"] = float(np.median(times[name]))
+    t_unp = float(np.median(t_unprepared))
     rows.append({"case": f"D435 frame vs UGV cloud ({len(b)} frames)",
-                 "method": "refine_alignment (small_gicp)", "n": len(target.points),
-                 "time_s": float(np.median(times)), "ratio_vs_ours": 1.0,
-                 "error": f"mean {100 * b.mean():.1f} -> {100 * a.mean():.1f} cm, median "
-                          f"{100 * np.median(b):.1f} -> {100 * np.median(a):.1f} cm",
-                 "note": f"{worse} frames worse by > 5 mm; target prepared once in "
-                         f"{t_prepare:.2f} s"})
+                 "method": "refine_alignment, target array (re-prepared each call)",
+                 "n": len(target.points), "time_s": t_unp, "ratio_vs_ours": t_unp / t_ref,
+                 "error": "same as source 5 cm", "note": f"preparing once: {t_prepare:.2f} s"})
     summary.update({"mav_frames": len(b), "mav_frames_rmse_before_mean_m": float(b.mean()),
-                    "mav_frames_rmse_after_mean_m": float(a.mean()),
-                    "mav_frames_rmse_after_median_m": float(np.median(a)),
-                    "mav_frames_worse": worse})
+                    "mav_frames_rmse_before_median_m": float(np.median(b))})
 
 
 def _bench_redwood(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:

@@ -72,6 +72,11 @@ def test_registration_recovers_a_known_perturbation(method: str) -> None:
     for _ in range(2):
         again = register(source, prepared, method=method, max_correspondence_m=0.5)
         np.testing.assert_allclose(again.T_target_source, res.T_target_source, atol=1e-9)
+    # A coarser source (10 cm) still recovers the pose.
+    coarse = register(source, prepared, method=method, max_correspondence_m=0.5,
+                      source_voxel_m=0.1)
+    rot_c, trans_c = transform_error(coarse.T_target_source, T_true)
+    assert trans_c < 0.01 and np.rad2deg(rot_c) < 0.2
     # The inlier residual drops against the unrefined pose (same metric, same clouds).
     before = register(source, target, method=method, voxel_m=0.05, max_iterations=0)
     assert res.inlier_rmse_m < 0.8 * before.inlier_rmse_m

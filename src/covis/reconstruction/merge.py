@@ -211,18 +211,19 @@ def _small_gicp(
     T_init: np.ndarray,
     max_correspondence_m: float,
     max_iterations: int,
+    source_voxel_m: float,
 ) -> RegistrationResult:
     import small_gicp  # optional dependency, imported only when used
 
     target_pc, target_tree = target.gicp()
-    source_pc, _ = small_gicp.preprocess_points(source, downsampling_resolution=target.voxel_m)
+    source_pc, _ = small_gicp.preprocess_points(source, downsampling_resolution=source_voxel_m)
     res = small_gicp.align(
         target_pc, source_pc, target_tree, init_T_target_source=T_init,
         registration_type="GICP", max_correspondence_distance=max_correspondence_m,
         max_iterations=max_iterations,
     )
     T = np.asarray(res.T_target_source, dtype=np.float64)
-    _, rmse = _inliers(T, voxel_downsample(source, target.voxel_m), target.tree,
+    _, rmse = _inliers(T, voxel_downsample(source, source_voxel_m), target.tree,
                        max_correspondence_m)
     H = np.asarray(res.H, dtype=np.float64)     # small_gicp order: rotation, translation
     return RegistrationResult(T, "small_gicp", bool(res.converged), int(res.iterations),
@@ -238,12 +239,15 @@ def register(
     voxel_m: float = 0.05,
     max_correspondence_m: float = 0.2,
     max_iterations: int = 50,
+    source_voxel_m: float | None = None,
 ) -> RegistrationResult:
     """Rigidly align ``source`` onto ``target`` starting from ``init_T_target_source``.
 
     ``method="auto"`` uses small_gicp (GICP) when importable, else point-to-plane ICP;
     both work on clouds voxel-downsampled at ``voxel_m``. ``target`` may be a
     :class:`RegistrationTarget` prepared once (its own ``voxel_m`` is then used).
+    ``source_voxel_m`` (default: the target's) sets the source downsampling; a coarser
+    source (e.g. 2x) makes each registration several times faster.
     """
     src = as_points(source, "source")
     if src.shape[0] < 6:
@@ -252,14 +256,17 @@ def register(
         raise ReconstructionError(f"unknown registration method {method!r}")
     tgt = target if isinstance(target, RegistrationTarget) else RegistrationTarget(target, voxel_m)
     T0 = np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
+    src_voxel = tgt.voxel_m if source_voxel_m is None else float(source_voxel_m)
+    if not src_voxel > 0:
+        raise ReconstructionError(f"source_voxel_m must be positive, got {source_voxel_m}")
     if method in ("auto", "small_gicp"):
         try:
-            return _small_gicp(src, tgt, T0, max_correspondence_m, max_iterations)
+            return _small_gicp(src, tgt, T0, max_correspondence_m, max_iterations, src_voxel)
         except ImportError:
             if method == "small_gicp":
                 raise ReconstructionError("small_gicp is not installed (pip install small-gicp)") from None
             log.info("small_gicp not importable; using the point-to-plane ICP fallback")
-    return _icp_point_to_plane(voxel_downsample(src, tgt.voxel_m), tgt, T0,
+    return _icp_point_to_plane(voxel_downsample(src, src_voxel), tgt, T0,
                                max_correspondence_m, max_iterations)
 
 
@@ -272,6 +279,7 @@ def refine_alignment(
     voxel_m: float = 0.05,
     max_correspondence_m: float = 0.2,
     max_iterations: int = 50,
+    source_voxel_m: float | None = None,
     accept_unconverged: bool = False,
 ) -> np.ndarray:
     """``T_target_source`` (4x4) refined by :func:`register` (same arguments).
@@ -283,6 +291,7 @@ def refine_alignment(
     res = register(
         source, target, init_T_target_source=init_T_target_source, method=method,
         voxel_m=voxel_m, max_correspondence_m=max_correspondence_m, max_iterations=max_iterations,
+        source_voxel_m=source_voxel_m,
     )
     if res.converged or accept_unconverged:
         return res.T_target_source

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from covis.errors import InputError
 from covis.io.pointcloud import read_pcd, read_ply, write_pcd, write_ply
@@ -185,3 +189,25 @@ def test_writer_rejects_bad_arrays(tmp_path: Path) -> None:
     with pytest.raises(InputError):
         write_pcd(tmp_path / "x.pcd", np.zeros((3, 3)), np.full((3, 3), 300))
     assert not any(tmp_path.iterdir())
+
+
+@settings(max_examples=40, deadline=None)
+@given(pts=arrays(np.float32, st.tuples(st.integers(0, 50), st.just(3)),
+                  elements=st.floats(width=32, allow_nan=True, allow_infinity=True)),
+       seed=st.integers(0, 2**32 - 1), with_rgb=st.booleans())
+def test_roundtrip_property_any_float32(pts: np.ndarray, seed: int, with_rgb: bool) -> None:
+    rgb = (np.random.default_rng(seed).integers(0, 256, size=pts.shape).astype(np.uint8)
+           if with_rgb else None)
+    with tempfile.TemporaryDirectory() as tmp:
+        for write, read, name in ((write_ply, read_ply, "c.ply"), (write_pcd, read_pcd, "c.pcd")):
+            path = Path(tmp) / name
+            write(path, pts, rgb)
+            back = read(path)
+            # Exact values, signed zeros, infinities and NaN positions included.
+            np.testing.assert_array_equal(back.points_xyz, pts.astype(np.float64))
+            np.testing.assert_array_equal(np.signbit(back.points_xyz), np.signbit(pts))
+            if rgb is None:
+                assert back.colors_rgb is None
+            else:
+                assert back.colors_rgb is not None
+                np.testing.assert_array_equal(back.colors_rgb, rgb)

@@ -8,8 +8,9 @@ that a solver might find cheaply.
 
 Timed task ("health"): ``is_connected`` + ``algebraic_connectivity`` + ``rigidity_eigenvalue``
 (W = I, rows p_i - p_j), from positions and edges. Fast path: the library's ``auto``
-method (dense eigvalsh up to 100-120 nodes, above that the exact pseudo-inverse Lanczos
-solver on the grounded matrix, sparse LU). Baseline, same run, same inputs: the same
+method (dense eigvalsh up to 130 nodes for the rigidity eigenvalue and 250 for lambda_2,
+the measured crossovers; above that the exact pseudo-inverse Lanczos solver on the
+grounded matrix, sparse LU). Baseline, same run, same inputs: the same
 combinatorial check and the same sparse assembly, then ``numpy.linalg.eigvalsh`` on the
 dense Laplacian and on the dense ``R^T R`` (2N x 2N). Median of ``repeats`` runs each. The
 dense baseline is skipped at N = 5000 (a 10000 x 10000 eigvalsh, minutes on this machine);

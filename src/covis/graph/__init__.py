@@ -1,7 +1,7 @@
 """covis.graph: the ranging graph, its Laplacian, rigidity and Cramer-Rao bounds."""
 
+from covis.graph.connectivity import algebraic_connectivity, is_connected, laplacian
 from covis.graph.crlb import crlb_anchor_free, crlb_gauge_fixed, fisher_information, gauge_frame
-from covis.graph.laplacian import algebraic_connectivity, is_connected, laplacian
 from covis.graph.measurements import RangeMeasurement, RangingGraph
 from covis.graph.pebble import (
     PebbleGameResult,

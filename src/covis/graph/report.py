@@ -10,8 +10,8 @@ import numpy.typing as npt
 
 from covis.errors import GraphError
 from covis.graph._validate import check_edges, check_positions, check_sigmas
+from covis.graph.connectivity import algebraic_connectivity, is_connected
 from covis.graph.crlb import crlb_anchor_free
-from covis.graph.laplacian import algebraic_connectivity, is_connected
 from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
 from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, rigidity_rank
 

@@ -25,7 +25,7 @@ __all__ = [
     "trivial_motions",
 ]
 
-DENSE_MAX_NODES = 100
+DENSE_MAX_NODES = 130
 """Frameworks up to this many nodes use dense ``eigvalsh``; larger ones the sparse solver."""
 
 

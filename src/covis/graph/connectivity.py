@@ -12,7 +12,7 @@ from covis.graph._validate import check_edges, check_weights
 
 __all__ = ["DENSE_MAX_NODES", "algebraic_connectivity", "is_connected", "laplacian"]
 
-DENSE_MAX_NODES = 120
+DENSE_MAX_NODES = 250
 """Graphs up to this many nodes use dense ``eigvalsh``; larger ones the sparse solver."""
 
 

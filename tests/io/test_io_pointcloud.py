@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from covis.errors import InputError
-from covis.io.pointcloud import read_pcd, read_ply, write_pcd, write_ply
+from covis.io.pointcloud import lzf_decompress, read_pcd, read_ply, write_pcd, write_ply
 
 
 def _cloud(n: int = 1000) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +156,7 @@ _PCD_HEAD = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
 PCD_BAD = {
     "FIELDS": "VERSION 0.7\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n",
     "TYPE": "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n",
-    "DATA": _PCD_HEAD + "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary_compressed\n",
+    "DATA": _PCD_HEAD + "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary_zipped\n",
     "POINTS": _PCD_HEAD + "WIDTH 2\nHEIGHT 1\nPOINTS 3\nDATA ascii\n1 2 3\n4 5 6\n",
     "WIDTH": _PCD_HEAD + "WIDTH -1\nHEIGHT 1\nDATA ascii\n",
     "z": _PCD_HEAD + "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 abc\n",
@@ -211,3 +211,45 @@ def test_roundtrip_property_any_float32(pts: np.ndarray, seed: int, with_rgb: bo
             else:
                 assert back.colors_rgb is not None
                 np.testing.assert_array_equal(back.colors_rgb, rgb)
+
+
+def test_lzf_decompress_hand_assembled_stream() -> None:
+    # Literal "abcd"; back reference of 6 bytes from 4 back (overlapping copy); a long
+    # back reference (7 + 3 + 2 = 12 bytes) repeating the last byte (offset 1).
+    blob = bytes([3]) + b"abcd" + bytes([(4 << 5) | 0, 3]) + bytes([7 << 5, 3, 0])
+    assert lzf_decompress(blob, 22) == b"abcdabcdab" + b"b" * 12
+    with pytest.raises(ValueError):
+        lzf_decompress(blob, 30)                       # shorter than announced
+    with pytest.raises(ValueError):
+        lzf_decompress(bytes([0x20, 9]), 3)              # reference before the start
+
+
+def _lzf_literals(raw: bytes) -> bytes:
+    """A valid LZF stream made of literal runs only (at most 32 bytes each)."""
+    out = bytearray()
+    for k in range(0, len(raw), 32):
+        chunk = raw[k : k + 32]
+        out += bytes([len(chunk) - 1]) + chunk
+    return bytes(out)
+
+
+def test_pcd_binary_compressed_field_major(tmp_path: Path) -> None:
+    pts = np.array([[1.0, 2.0, 3.0], [-4.0, 5.5, 6.25], [7.0, -8.0, 0.5]], dtype=np.float32)
+    rgb = np.array([[255, 0, 0], [0, 255, 0], [1, 2, 3]], dtype=np.uint8)
+    packed = ((rgb[:, 0].astype(np.uint32) << 16) | (rgb[:, 1].astype(np.uint32) << 8)
+              | rgb[:, 2]).astype("<u4")
+    raw = pts[:, 0].tobytes() + pts[:, 1].tobytes() + pts[:, 2].tobytes() + packed.tobytes()
+    comp = _lzf_literals(raw)
+    header = ("VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\n"
+              "WIDTH 3\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 3\nDATA binary_compressed\n")
+    path = tmp_path / "c.pcd"
+    path.write_bytes(header.encode() + np.array([len(comp), len(raw)], "<u4").tobytes() + comp)
+    cloud = read_pcd(path)
+    np.testing.assert_array_equal(cloud.points_xyz, pts)
+    assert cloud.colors_rgb is not None
+    np.testing.assert_array_equal(cloud.colors_rgb, rgb)
+    # A corrupt stream is an input error naming the DATA section.
+    path.write_bytes(header.encode() + np.array([2, len(raw)], "<u4").tobytes() + bytes([0x20, 9]))
+    with pytest.raises(InputError) as err:
+        read_pcd(path)
+    assert err.value.field == "DATA"

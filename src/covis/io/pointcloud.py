@@ -17,7 +17,7 @@ import numpy as np
 from covis.errors import InputError
 from covis.io.atomic import write_atomic
 
-__all__ = ["PointCloudData", "read_pcd", "read_ply", "write_pcd", "write_ply"]
+__all__ = ["PointCloudData", "lzf_decompress", "read_pcd", "read_ply", "write_pcd", "write_ply"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +256,7 @@ def _pcd_int(value: str, source: str, key: str) -> int:
 
 
 def read_pcd(path: Path | str) -> PointCloudData:
-    """Read a PCD file (``DATA ascii`` or ``binary``; ``binary_compressed`` is refused)."""
+    """Read a PCD file (``DATA ascii``, ``binary`` or PCL's LZF ``binary_compressed``)."""
     path = Path(path)
     source = str(path)
     try:
@@ -303,9 +303,10 @@ def read_pcd(path: Path | str) -> PointCloudData:
         cols = {name: rec[name] for name in names}
     elif mode == "ascii":
         cols = _read_pcd_ascii(data[body:], dtypes, n, source)
+    elif mode == "binary_compressed":
+        cols = _read_pcd_compressed(data, body, dtypes, n, source)
     else:
-        raise InputError(f"unsupported DATA mode {mode!r} (use ascii or binary)", source=source,
-                         field="DATA")
+        raise InputError(f"unsupported DATA mode {mode!r}", source=source, field="DATA")
     pts = np.column_stack([np.asarray(cols[a], dtype=np.float64).reshape(n) for a in "xyz"])
     colors = None
     for key in ("rgb", "rgba"):
@@ -315,6 +316,74 @@ def read_pcd(path: Path | str) -> PointCloudData:
                                      ).astype(np.uint8)
             break
     return PointCloudData(points_xyz=pts.reshape(-1, 3), colors_rgb=colors)
+
+
+def lzf_decompress(blob: bytes, size: int) -> bytes:
+    """Decompress an LZF stream (liblzf format, as used by PCL) to exactly ``size`` bytes.
+
+    Control byte ``c < 32``: copy the next ``c + 1`` literal bytes. Otherwise a back
+    reference: length ``(c >> 5) + 2`` (``7`` means: add the next byte), offset
+    ``((c & 31) << 8) + next byte + 1`` back from the end of the output.
+    """
+    out = bytearray(size)
+    i = o = 0
+    n = len(blob)
+    while i < n:
+        c = blob[i]
+        i += 1
+        if c < 32:
+            length = c + 1
+            if i + length > n or o + length > size:
+                raise ValueError("literal run past the end")
+            out[o : o + length] = blob[i : i + length]
+            i += length
+            o += length
+            continue
+        length = c >> 5
+        if length == 7:
+            if i >= n:
+                raise ValueError("truncated length byte")
+            length += blob[i]
+            i += 1
+        if i >= n:
+            raise ValueError("truncated offset byte")
+        ref = o - ((c & 31) << 8) - blob[i] - 1
+        i += 1
+        length += 2
+        if ref < 0 or o + length > size:
+            raise ValueError("back reference outside the output")
+        for k in range(length):          # may overlap itself: copy byte by byte
+            out[o + k] = out[ref + k]
+        o += length
+    if o != size:
+        raise ValueError(f"decompressed {o} bytes, header says {size}")
+    return bytes(out)
+
+
+def _read_pcd_compressed(data: bytes, body: int, dtypes: list[tuple[str, str, tuple[int, ...]]],
+                         n: int, source: str) -> dict[str, np.ndarray]:
+    """PCL ``binary_compressed``: sizes (2 x uint32) then LZF of the field-major arrays."""
+    if len(data) - body < 8:
+        raise InputError("truncated: missing compressed sizes", source=source, field="DATA")
+    csize, usize = (int(v) for v in np.frombuffer(data, "<u4", count=2, offset=body))
+    dt = np.dtype(dtypes)
+    if usize != n * dt.itemsize:
+        raise InputError(f"uncompressed size {usize} != {n} points x {dt.itemsize} bytes",
+                         source=source, field="DATA")
+    blob = data[body + 8 : body + 8 + csize]
+    if len(blob) < csize:
+        raise InputError("truncated compressed data", source=source, field="DATA")
+    try:
+        raw = lzf_decompress(blob, usize)
+    except ValueError as exc:
+        raise InputError(f"corrupt LZF data: {exc}", source=source, field="DATA") from None
+    cols: dict[str, np.ndarray] = {}
+    offset = 0
+    for name, t, shape in dtypes:        # field-major: all values of a field together
+        count = n * (int(np.prod(shape)) if shape else 1)
+        cols[name] = np.frombuffer(raw, dtype=t, count=count, offset=offset)
+        offset += count * np.dtype(t).itemsize
+    return cols
 
 
 def _read_pcd_ascii(body: bytes, dtypes: list[tuple[str, str, tuple[int, ...]]], n: int,

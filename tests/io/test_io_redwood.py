@@ -72,6 +72,11 @@ def test_consecutive_frames_agree_in_the_world(redwood) -> None:  # type: ignore
     raw = np.median(nearest_neighbor_distances(_cloud(redwood, 4, np.eye(4)),
                                                _cloud(redwood, 0, np.eye(4))))
     assert posed < AGREE_M < raw
+    # The log holds camera-to-world poses: reading them as world-to-camera disagrees.
+    inverse = np.median(nearest_neighbor_distances(
+        _cloud(redwood, 4, np.linalg.inv(redwood.T_world_cam[4])),
+        _cloud(redwood, 0, np.linalg.inv(redwood.T_world_cam[0]))))
+    assert inverse > 2 * AGREE_M
     # Merging all frames with a 1 cm voxel keeps one point per voxel of the overlap.
     K = redwood.intrinsics
     merged = merge_clouds([(backproject_depth(d, K.fx, K.fy, K.cx, K.cy, max_depth_m=4.0,

@@ -43,10 +43,17 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
     assert m.get("planning.fov_violation_fraction") == 0.0
     assert m.get("planning.los_violation_fraction") == 0.0
     assert m.get("planning.max_angular_separation_rad") <= m.get("planning.fov_h_rad") + 1e-9
-    assert m.get("planning.baseline_fov_violation_fraction") >= 0.0
+    base = m.get("planning.baseline_fov_violation_fraction")
+    if base is None:  # the baseline could not be timed: the reason is reported instead
+        assert m.get("planning.baseline_error")
+    else:
+        assert 0.0 <= base <= 1.0
     assert m.get("planning.makespan_s") > 0.0
-    # Alignment is pointwise (estimated vs true pose of the same points): full target.
+    # Alignment is pointwise (estimated vs true pose of the same points): full target,
+    # and the refinement must not make it worse.
     assert m.get("reconstruction.alignment_rmse_m") < 0.05
+    assert (m.get("reconstruction.alignment_rmse_m")
+            <= m.get("reconstruction.alignment_rmse_before_refinement_m"))
     # Coverage: a quarter of the image resolution and half the frame rate leave gaps
     # between the footprints of successive frames; 0.7 instead of 0.8 at this size.
     assert m.get("reconstruction.blind_spot_coverage") > 0.7
@@ -66,6 +73,9 @@ def test_demo_writes_every_output(demo: tuple[DemoOutcome, Path]) -> None:
                        ("planning", "max_angular_separation_rad"), ("planning", "makespan_s"),
                        ("reconstruction", "alignment_rmse_m"),
                        ("reconstruction", "blind_spot_coverage")):
+        if key.startswith("baseline") and metrics["planning"].get("baseline_error"):
+            assert metrics[group][key] is None
+            continue
         assert isinstance(metrics[group][key], float), (group, key)
     assert metrics["runtime_s"] > 0
     assert metrics["localization"]["rmse_m"] == outcome.metrics.get("localization.rmse_m")
@@ -73,6 +83,9 @@ def test_demo_writes_every_output(demo: tuple[DemoOutcome, Path]) -> None:
     assert set(plan) >= {"fov_h_rad", "ours", "baseline"}
     for which in ("ours", "baseline"):
         p = plan[which]
+        if p is None:
+            assert which == "baseline" and plan["baseline_error"]
+            continue
         assert p["makespan_s"] > 0 and p["mavs"] and p["ugvs"]
         grids = [np.asarray(r["samples"])[:, 0] for r in p["mavs"] + p["ugvs"]]
         assert all(np.array_equal(g, grids[0]) for g in grids)  # one time grid
@@ -145,7 +158,8 @@ def test_mcap_reads_back(demo: tuple[DemoOutcome, Path]) -> None:
     mav = run.team.mav_ids[0]
     assert counts[f"/{mav}/pose/true"] == run.t_s.size
     assert counts[f"/{mav}/pose/estimated"] == int(np.all(np.isfinite(run.est_xyz[mav]), axis=1).sum())
-    assert counts[f"/{mav}/plan"] == 1 and counts[f"/{mav}/baseline_plan"] == 1
+    assert counts[f"/{mav}/plan"] == 1
+    assert counts.get(f"/{mav}/baseline_plan", 0) == int(run.result.plan.baseline is not None)
     assert any(t.endswith("/lidar/points") for t in counts)
     assert merged is not None
     assert [f.name for f in merged.fields] == ["x", "y", "z"]

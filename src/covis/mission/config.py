@@ -95,6 +95,9 @@ class TeamSpec(_Frozen):
                 raise ValueError(f"MAV {m.id}: start_in_view_of {m.start_in_view_of!r} is not a UGV")
         return self
 
+    def mav_index(self, mav_id: str) -> int:
+        return self.mav_ids.index(mav_id)
+
     @property
     def nodes(self) -> tuple[str, ...]:
         return tuple(u.id for u in self.ugvs) + tuple(m.id for m in self.mavs) + self.static_nodes
@@ -116,11 +119,16 @@ class MissionConfig(_Frozen):
 
     localize_settle_s: float = Field(default=1.0, ge=0.0)
     """Time the realization keeps refining after LOCALIZED before the MAVs take off."""
-    takeoff_altitude_m: float = Field(default=1.0, gt=0.0)
+    takeoff_altitude_m: float = Field(default=0.6, gt=0.0)
+    takeoff_stagger_m: float = Field(default=0.5, ge=0.0)
+    """Every second MAV (team order) takes off this much higher. Two MAVs placed
+    symmetrically about the UGV's axis look the same to the lidar in both mirror
+    images of the realization; at different heights they do not."""
     takeoff_tolerance_m: float = Field(default=0.15, gt=0.0)
     orient_timeout_s: float = Field(default=20.0, gt=0.0)
     scan_yaw_rate_rad_s: float = Field(default=0.5, gt=0.0)
     scan_sweep_rad: float = Field(default=2 * math.pi, gt=0.0, le=2 * math.pi + 1e-9)
+    scan_return_tolerance_rad: float = Field(default=math.radians(3.0), gt=0.0)
     mav_exclusion_radius_m: float = Field(default=0.6, ge=0.0)
     """UGV lidar points this close to an estimated MAV position are the MAV, not the scene."""
     map_cell_m: float = Field(default=0.1, gt=0.0)
@@ -134,8 +142,6 @@ class MissionConfig(_Frozen):
     fill_obstacle_max_m: float = Field(default=3.0, gt=0.0)
     """Unobserved cells enclosed by an obstacle smaller than this are its interior."""
     max_neighborhoods: int | None = Field(default=None, gt=0)
-    flight_altitude_m: float | None = Field(default=None, gt=0.0)
-    """Start altitude given to the planner (None: the take-off altitude)."""
     max_speed_m_s: float = Field(default=1.0, gt=0.0)
     max_accel_m_s2: float = Field(default=0.5, gt=0.0)
     turning_radius_m: float = Field(default=0.5, gt=0.0)
@@ -147,6 +153,10 @@ class MissionConfig(_Frozen):
     depth_voxel_m: float = Field(default=0.03, gt=0.0)
     merge_voxel_m: float = Field(default=0.05, gt=0.0)
     refine: bool = True
+
+    def takeoff_altitude_for(self, index: int) -> float:
+        """Take-off altitude of the MAV at ``index`` in the team order."""
+        return self.takeoff_altitude_m + self.takeoff_stagger_m * (index % 2)
     refine_max_correction_m: float = Field(default=0.3, gt=0.0)
     refine_max_correction_rad: float = Field(default=math.radians(5.0), gt=0.0)
     refine_margin_m: float = Field(default=1.0, gt=0.0)

@@ -112,6 +112,8 @@ class _Scan:
     yaw_last: dict[str, float] = field(default_factory=dict)
     swept: dict[str, float] = field(default_factory=dict)
     origins: dict[str, np.ndarray] = field(default_factory=dict)
+    swept_arc: set[str] = field(default_factory=set)  # UGVs that completed their arc
+    arc: dict[str, tuple[float, float]] = field(default_factory=dict)  # (min, max) swept
 
 
 def _wrap(a: float) -> float:
@@ -274,9 +276,9 @@ class Mission:
     def _airborne(self, epoch: MissionEpoch) -> bool:
         cfg = self.config
         heights = epoch.localization.rangefinder_m
-        for mav in self.team.mav_ids:
+        for k, mav in enumerate(self.team.mav_ids):
             h = heights.get(mav)
-            if h is None or h < cfg.takeoff_altitude_m - cfg.takeoff_tolerance_m:
+            if h is None or h < cfg.takeoff_altitude_for(k) - cfg.takeoff_tolerance_m:
                 return False
         return True
 
@@ -350,14 +352,26 @@ class Mission:
                 s.swept[scan.ugv] = 0.0
             s.swept[scan.ugv] += _wrap(yaw - s.yaw_last[scan.ugv])
             s.yaw_last[scan.ugv] = yaw
+            lo, hi = s.arc.get(scan.ugv, (0.0, 0.0))
+            s.arc[scan.ugv] = (min(lo, s.swept[scan.ugv]), max(hi, s.swept[scan.ugv]))
             height = self.team.ugv(scan.ugv).lidar_height_m
             s.origins[scan.ugv] = np.array([T[0, 3], T[1, 3], height])
 
-    def _sweep_done(self) -> bool:
+    def _swept(self, ugv: str) -> bool:
+        """The UGV completed its arc (latched: turning back does not undo it)."""
         s = self._scan
-        need = self.config.scan_sweep_rad
+        if abs(s.swept.get(ugv, 0.0)) >= self.config.scan_sweep_rad - 1e-6:
+            s.swept_arc.add(ugv)
+        return ugv in s.swept_arc
+
+    def _sweep_done(self) -> bool:
+        """Every UGV swept its arc and turned back to its start heading (where its MAVs
+        are, in its FoV, as the planner requires)."""
+        s = self._scan
+        tol = self.config.scan_return_tolerance_rad
         return bool(s.swept) and all(
-            abs(s.swept.get(u, 0.0)) >= need - 1e-6 for u in self.team.ugv_ids
+            self._swept(u) and abs(_wrap(s.yaw_last[u] - s.yaw_start[u])) <= tol
+            for u in self.team.ugv_ids
         )
 
     def _find_blind_spots(self) -> None:
@@ -379,12 +393,12 @@ class Mission:
             if u not in self._scan.origins:
                 continue
             y0 = self._scan.yaw_start[u]
-            sw = self._scan.swept[u]
+            lo, hi = self._scan.arc[u]
             sensors.append(
                 SensorView(
                     origin_xyz=self._scan.origins[u],
-                    yaw_min_rad=min(y0, y0 + sw),
-                    yaw_max_rad=max(y0, y0 + sw),
+                    yaw_min_rad=y0 + lo,
+                    yaw_max_rad=y0 + hi,
                     fov_h_rad=self.team.fov_h_rad,
                     fov_v_rad=self.team.fov_v_rad,
                     max_range_m=self.team.lidar_max_range_m,
@@ -412,7 +426,6 @@ class Mission:
     # -- planning ------------------------------------------------------------------------
     def _plan_mission(self, loc: LocalizationResult, t: float) -> PlanOutcome:
         cfg = self.config
-        altitude = cfg.flight_altitude_m or cfg.takeoff_altitude_m
         ugvs = []
         for u in self.team.ugvs:
             T, yaw = self._ugv_pose_T(loc, u.id)
@@ -424,9 +437,10 @@ class Mission:
                 }
             )
         mavs = []
-        for m in self.team.mav_ids:
+        for k, m in enumerate(self.team.mav_ids):
             p = np.asarray(loc.poses[m].position_xyz, dtype=np.float64)
-            mavs.append({"id": m, "x": float(p[0]), "y": float(p[1]), "altitude_m": altitude})
+            mavs.append({"id": m, "x": float(p[0]), "y": float(p[1]),
+                         "altitude_m": cfg.takeoff_altitude_for(k)})
         scenario_dict = (
             {
                 "fov_h_rad": self.team.fov_h_rad,
@@ -536,8 +550,8 @@ class Mission:
             return {m: MavCommand(MavMode.GROUND) for m in self.team.mav_ids}
         if self.phase is P.TAKE_OFF:
             return {
-                m: MavCommand(MavMode.TAKE_OFF, altitude_m=cfg.takeoff_altitude_m)
-                for m in self.team.mav_ids
+                m: MavCommand(MavMode.TAKE_OFF, altitude_m=cfg.takeoff_altitude_for(k))
+                for k, m in enumerate(self.team.mav_ids)
             }
         if self.phase is P.FLY and self._plan is not None:
             out = {}
@@ -555,10 +569,10 @@ class Mission:
             rate = self.config.scan_yaw_rate_rad_s
             out = {}
             for u in self.team.ugvs:
-                swept = abs(self._scan.swept.get(u.id, 0.0))
-                remaining = self.config.scan_sweep_rad - swept
-                out[u.id] = UgvCommand(yaw_rate_rad_s=min(rate, u.max_yaw_rate_rad_s)
-                                       if remaining > 1e-6 else 0.0)
+                if u.id in self._scan.swept and self._swept(u.id):
+                    out[u.id] = UgvCommand(yaw_rad=self._scan.yaw_start[u.id])  # turn back
+                else:
+                    out[u.id] = UgvCommand(yaw_rate_rad_s=min(rate, u.max_yaw_rate_rad_s))
             return out
         if self.phase is P.FLY and self._plan is not None:
             return {

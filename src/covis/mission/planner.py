@@ -14,6 +14,7 @@ import numpy as np
 from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
 from covis.planning.mission import (
+    MissionPlan,
     check_plan,
     mav_state_at,
     plan_both,
@@ -42,6 +43,19 @@ class Planner(Protocol):
         """(validated planning scenario, plans) for a scenario in the YAML schema."""
         ...
 
+    def _ours_with_retries(self, scn: PlanningScenario, rng: np.random.Generator) -> MissionPlan:
+        """Our plan; the planner is randomized, so a failed attempt is retried with fresh
+        streams (``attempts`` in all) before the failure is reported."""
+        last: PlanningError | None = None
+        for child in rng.spawn(self.attempts):
+            try:
+                return plan_mission(scn, rng=child, constrained=True)
+            except PlanningError as exc:
+                log.warning("planning attempt failed: %s", exc)
+                last = exc
+        assert last is not None
+        raise last
+
     def mav_state(self, plan: Any, mav: str, t_s: float) -> tuple[float, float, float, float]:
         """(x, y, z, yaw) of ``mav`` at plan time ``t_s``."""
         ...
@@ -52,6 +66,9 @@ class Planner(Protocol):
 
 class DmtspnPlanner:
     """Our plan and the baseline from ``covis.planning.mission``."""
+
+    def __init__(self, attempts: int = 3) -> None:
+        self.attempts = attempts
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
@@ -64,7 +81,7 @@ class DmtspnPlanner:
             # The baseline is only a comparison: if it cannot be timed, fly ours alone
             # (the mission must not fail on the comparison) and say why.
             log.warning("plan_both failed (%s); planning ours alone", exc)
-            ours = plan_mission(scn, rng=rng_ours, constrained=True)
+            ours = self._ours_with_retries(scn, rng_ours)
             return scn, PlanOutcome(
                 ours=ours, baseline=None, ours_report=check_plan(ours, scn),
                 baseline_report=None, skipped=_skipped(ours.skipped), t_start_s=t_start_s,
@@ -79,6 +96,19 @@ class DmtspnPlanner:
             t_start_s=t_start_s,
         )
         return scn, outcome
+
+    def _ours_with_retries(self, scn: PlanningScenario, rng: np.random.Generator) -> MissionPlan:
+        """Our plan; the planner is randomized, so a failed attempt is retried with fresh
+        streams (``attempts`` in all) before the failure is reported."""
+        last: PlanningError | None = None
+        for child in rng.spawn(self.attempts):
+            try:
+                return plan_mission(scn, rng=child, constrained=True)
+            except PlanningError as exc:
+                log.warning("planning attempt failed: %s", exc)
+                last = exc
+        assert last is not None
+        raise last
 
     def mav_state(self, plan: Any, mav: str, t_s: float) -> tuple[float, float, float, float]:
         x, y, z, yaw = mav_state_at(plan, mav, t_s)

@@ -117,7 +117,8 @@ def fig_paths(run: SimRun) -> bytes:
         ax.set_title(f"{title}, makespan {p.makespan_s:.1f} s" if p is not None else title)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     axes[0].set_ylabel("y (m)")
     return _png(fig)
 

@@ -83,6 +83,7 @@ class SimRun:
     true_yaw: dict[str, np.ndarray]
     est_xyz: dict[str, np.ndarray]  # nan before the estimate exists in the common frame
     est_wxyz: dict[str, np.ndarray]
+    est_raw_xyz: dict[str, np.ndarray]  # the localizer's own poses (before VIO-aided tracking)
     T_world_cam_true: dict[tuple[str, float], np.ndarray]
     lidar_log: tuple[tuple[float, str, np.ndarray], ...]  # (t, ugv, world points, estimated)
     result: MissionResult
@@ -133,7 +134,6 @@ def mission_config_for(scn: SimScenario, **overrides: object) -> MissionConfig:
     """Mission tunables matching the scenario's robots (take-off height, MAV limits)."""
     base: dict[str, object] = {}
     if scn.mavs:
-        base["takeoff_altitude_m"] = min(m.hover_height_m for m in scn.mavs)
         base["max_speed_m_s"] = min(m.max_speed_mps for m in scn.mavs)
         base["max_accel_m_s2"] = min(0.5, min(m.max_accel_mps2 for m in scn.mavs))
     base.update(overrides)
@@ -223,6 +223,7 @@ def run_mission(
     true_yaw: dict[str, list[float]] = {r: [] for r in all_ids}
     est_xyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
     est_wxyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
+    est_raw: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
     cams_true: dict[tuple[str, float], np.ndarray] = {}
     lidar_log: list[tuple[float, str, np.ndarray]] = []
     depth_period = 1.0 / drv.depth_rate_hz
@@ -298,6 +299,9 @@ def run_mission(
                     p = robots.ugvs[rid].position_xyz
             true_xyz[rid].append(np.asarray(p, dtype=np.float64))
             true_yaw[rid].append(float(yaw))
+            raw = out.localization_raw.poses.get(rid) if out.localization_raw.poses else None
+            est_raw[rid].append(nan3 if raw is None
+                                else np.asarray(raw.position_xyz, dtype=np.float64))
             pose = out.localization.poses.get(rid) if out.localization.poses else None
             if pose is None:
                 est_xyz[rid].append(nan3)
@@ -335,6 +339,7 @@ def run_mission(
         true_yaw={r: np.asarray(v) for r, v in true_yaw.items()},
         est_xyz={r: np.array(v).reshape(-1, 3) for r, v in est_xyz.items()},
         est_wxyz={r: np.array(v).reshape(-1, 4) for r, v in est_wxyz.items()},
+        est_raw_xyz={r: np.array(v).reshape(-1, 3) for r, v in est_raw.items()},
         T_world_cam_true=cams_true,
         lidar_log=tuple(lidar_log),
         result=res,

@@ -23,6 +23,8 @@ from covis.planning.mission import (
 )
 from covis.planning.scenario import PlanningScenario
 
+__all__ = ["DmtspnPlanner", "Planner"]
+
 log = logging.getLogger(__name__)
 
 
@@ -34,7 +36,6 @@ def _skipped(items: Any) -> tuple[str, ...]:
         out.append(f"region {idx}: {reason}" if idx is not None else str(s))
     return tuple(out)
 
-__all__ = ["DmtspnPlanner", "Planner"]
 
 
 class Planner(Protocol):
@@ -42,19 +43,6 @@ class Planner(Protocol):
              t_start_s: float) -> tuple[Any, PlanOutcome]:
         """(validated planning scenario, plans) for a scenario in the YAML schema."""
         ...
-
-    def _ours_with_retries(self, scn: PlanningScenario, rng: np.random.Generator) -> MissionPlan:
-        """Our plan; the planner is randomized, so a failed attempt is retried with fresh
-        streams (``attempts`` in all) before the failure is reported."""
-        last: PlanningError | None = None
-        for child in rng.spawn(self.attempts):
-            try:
-                return plan_mission(scn, rng=child, constrained=True)
-            except PlanningError as exc:
-                log.warning("planning attempt failed: %s", exc)
-                last = exc
-        assert last is not None
-        raise last
 
     def mav_state(self, plan: Any, mav: str, t_s: float) -> tuple[float, float, float, float]:
         """(x, y, z, yaw) of ``mav`` at plan time ``t_s``."""

@@ -16,7 +16,8 @@ dense Laplacian and on the dense ``R^T R`` (2N x 2N). Median of ``repeats`` runs
 dense baseline is skipped at N = 5000 (a 10000 x 10000 eigvalsh, minutes on this machine);
 its time there is an n^3 extrapolation from N = 1000, marked as such. The values must agree
 to rel 1e-6 (abs 1e-12). Also timed: the (2,3) pebble game alone and with rigid
-components (pure Python). Sparse solvers (SuperLU, ARPACK) run on one core. Run with
+components (pure Python). Wall time and process CPU time are both reported: on a shared
+machine the CPU time is the one-core cost; the 1-minute load average is recorded. Sparse solvers (SuperLU, ARPACK) run on one core. Run with
 ``OPENBLAS_NUM_THREADS=1`` for the one-core target (the summary records the setting); with
 more BLAS threads on a loaded machine the dense baseline can get slower, not faster.
 """
@@ -67,6 +68,7 @@ def rigid_instance(n: int) -> tuple[int, np.ndarray, np.ndarray]:
 
 
 def _median_ms(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    """Median wall-clock time (ms) and the last result."""
     times = []
     out = None
     for _ in range(repeats):
@@ -74,6 +76,16 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
         out = fn()
         times.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(times), out
+
+
+def _median_cpu_ms(fn: Callable[[], Any], repeats: int) -> float:
+    """Median process CPU time (ms): the one-core cost, robust to other load."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return 1e3 * statistics.median(times)
 
 
 def fast_health(p: np.ndarray, e: np.ndarray) -> tuple[bool, float, float]:
@@ -101,6 +113,7 @@ def run() -> BenchResult:
         repeats = 15 if n <= 200 else (7 if n <= 1000 else 5)
         fast_health(p, e)  # warm-up (imports, first-call overheads)
         fast_ms, (conn, lam2, lam4) = _median_ms(lambda p=p, e=e: fast_health(p, e), repeats)
+        fast_cpu_ms = _median_cpu_ms(lambda p=p, e=e: fast_health(p, e), repeats)
         conn_ms, _ = _median_ms(
             lambda p=p, e=e: (is_connected(len(p), e), algebraic_connectivity(len(p), e)), repeats
         )
@@ -114,6 +127,7 @@ def run() -> BenchResult:
             "mean_degree": round(2 * len(e) / n, 2),
             "seed": seed,
             "fast_ms": fast_ms,
+            "fast_cpu_ms": fast_cpu_ms,
             "conn_ms": conn_ms,
             "lambda4_ms": rig_ms,
             "lambda2": lam2,
@@ -127,7 +141,10 @@ def run() -> BenchResult:
                 lambda p=p, e=e: dense_health(p, e), 3 if n >= 1000 else repeats
             )
             row["dense_ms"] = dense_ms
+            row["dense_cpu_ms"] = _median_cpu_ms(lambda p=p, e=e: dense_health(p, e),
+                                                 3 if n >= 1000 else repeats)
             row["ratio"] = dense_ms / fast_ms
+            row["cpu_ratio"] = row["dense_cpu_ms"] / fast_cpu_ms
             row["agree"] = bool(conn == dconn and _agree(lam2, dlam2) and _agree(lam4, dlam4))
             row["max_rel_diff"] = max(abs(lam2 - dlam2) / dlam2, abs(lam4 - dlam4) / dlam4)
             if n == 1000:
@@ -142,15 +159,18 @@ def run() -> BenchResult:
     target_row = next(r for r in rows if r["N"] == TARGET_N)
     summary = {
         "target": f"N={TARGET_N} connectivity + rigidity eigenvalue < {TARGET_MS:.0f} ms",
-        "target_ms_measured": target_row["fast_ms"],
-        "target_met": bool(target_row["fast_ms"] < TARGET_MS),
+        "target_wall_ms": target_row["fast_ms"],
+        "target_cpu_ms": target_row["fast_cpu_ms"],
+        "target_met_wall": bool(target_row["fast_ms"] < TARGET_MS),
+        "target_met_cpu": bool(target_row["fast_cpu_ms"] < TARGET_MS),
+        "load_average_1min": round(os.getloadavg()[0], 2),
         "all_agree": all(r["agree"] in (True, "n/a") for r in rows),
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
     }
     return BenchResult(
         name="graph",
-        columns=["N", "edges", "seed", "fast_ms", "lambda4_ms", "dense_ms", "ratio", "agree",
-                 "lambda4", "pebble_ms", "pebble+comp_ms"],
+        columns=["N", "edges", "seed", "fast_ms", "fast_cpu_ms", "dense_ms", "ratio",
+                 "cpu_ratio", "agree", "lambda4", "pebble_ms", "pebble+comp_ms"],
         rows=rows,
         summary=summary,
         protocol=__doc__ or "",

@@ -84,7 +84,7 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
         mu = float(v @ apply_pinv(v)) / float(v @ v) if float(v @ v) > 0 else 0.0
     else:
         op = spla.LinearOperator((n, n), matvec=apply_pinv, dtype=np.float64)
-        ncv = min(n - 1, 24)
+        ncv = min(n - 1, 12)
         # Largest *magnitude*: a numerically singular block can have a tiny negative pivot,
         # which shows up as a huge negative eigenvalue of the inverse.
         vals = spla.eigsh(op, k=1, which="LM", ncv=ncv, tol=1e-10, return_eigenvectors=False,

@@ -56,7 +56,12 @@ from covis.planning.paths import (
     observable_subdisk,
     tube_along,
 )
-from covis.planning.scenario import PlanningScenario, mav_in_fov, validate_scenario
+from covis.planning.scenario import (
+    NeighborhoodSpec,
+    PlanningScenario,
+    mav_in_fov,
+    validate_scenario,
+)
 from covis.planning.timing import PathProfile, admissible_speed, advance_jointly, turn_caps
 from covis.planning.visibility import (
     bearing_rad,
@@ -387,11 +392,11 @@ def _bounds(scenario: PlanningScenario) -> tuple[float, float, float, float]:
     return float(x0), float(y0), float(x1), float(y1)
 
 
-def _tube(scenario: PlanningScenario, ugv_index: int | None, altitude_m: float = 0.0) -> Tube:
+def _tube(scenario: PlanningScenario, ugv_index: int | None) -> Tube:
     lo, hi = scenario.boxes()
     opt = scenario.planner
-    if ugv_index is None:  # baseline: constant altitude, boxes only
-        return Tube(None, None, lo, hi, np.array([altitude_m]), opt.clearance_m, 0.0, min_cells=1)
+    if ugv_index is None:  # baseline: boxes only (it keeps its start altitude where it can)
+        return Tube(None, None, lo, hi, _z_grid(scenario), opt.clearance_m, 0.0, min_cells=1)
     u = scenario.ugvs[ugv_index]
     return Tube(np.array([u.x, u.y, u.lidar_height_m]),
                 scenario.fov_v_rad / 2.0 - opt.fov_margin_rad, lo, hi, _z_grid(scenario),
@@ -479,8 +484,15 @@ def _prepare(scenario: PlanningScenario) -> _Prepared:
     region_tracker: dict[int, int] = {}
     skipped: list[SkippedRegion] = []
     min_r = max(cell, 0.1)
+    home_rel = {u: _rel_bearing(scenario, u, mav_xy[tracker_of == u]) for u in grids}
     for i, nb in enumerate(scenario.neighborhoods):
-        order = sorted(grids, key=lambda u: float(np.hypot(nb.x - ugv_xy[u, 0], nb.y - ugv_xy[u, 1])))
+        def rank(u: int, _nb: NeighborhoodSpec = nb) -> tuple[float, float]:
+            # a tracker whose MAVs' starts all lie within the window of the region first
+            b = float(_rel_bearing(scenario, u, np.array([[_nb.x, _nb.y]]))[0])
+            excess = max(0.0, float(np.max(np.abs(b - home_rel[u]))) - window)
+            return excess, float(np.hypot(_nb.x - ugv_xy[u, 0], _nb.y - ugv_xy[u, 1]))
+
+        order = sorted(grids, key=rank)
         for u in order:
             sub = observable_subdisk(grids[u], nb.x, nb.y, nb.radius, min_r)
             if sub is not None:
@@ -501,11 +513,10 @@ def _prepare(scenario: PlanningScenario) -> _Prepared:
         sectors_r = (_sectors(scenario, u, t_mavs, regs, disks) if regs
                      else tuple(() for _ in t_mavs))
         trackers.append(_Tracker(u, t_mavs, tubes[u], grids[u], regs, sectors_r))
-    free_tubes: dict[float, Tube] = {}
-    free_grids: dict[float, FreeGrid] = {}
-    for alt in sorted({mv.altitude_m for mv in scenario.mavs}):
-        free_tubes[alt] = _tube(scenario, None, alt)
-        free_grids[alt] = build_free_grid(free_tubes[alt], bounds, cell, mav_xy)
+    free_tube = _tube(scenario, None)
+    free_grid = build_free_grid(free_tube, bounds, cell, mav_xy)
+    free_tubes = {mv.altitude_m: free_tube for mv in scenario.mavs}
+    free_grids = {mv.altitude_m: free_grid for mv in scenario.mavs}
     return _Prepared(tuple(trackers), tracker_of, disks, tuple(skipped), free_tubes, free_grids)
 
 
@@ -562,7 +573,7 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
     pieces = [start[None, :2]]
     q_prev = start
     for q in configs:
-        pts, _ = leg_xy(q_prev, q, lim.turning_radius_m, _PATH_STEP_M, grid)
+        pts, _ = leg_xy(q_prev, q, lim.turning_radius_m, _PATH_STEP_M, grid, tube, _TUBE_STEP_M)
         pieces.append(pts[1:])
         q_prev = q
     xy = np.vstack(pieces)
@@ -580,7 +591,7 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
     if not np.all(np.isfinite(lo)):
         k = int(np.argmax(~np.isfinite(lo)))
         raise PlanningError(f"path leaves the admissible space at ({xy[k, 0]:.2f}, {xy[k, 1]:.2f})")
-    z = altitude_profile(h, lo, hi, z0) if h.size > 1 else np.array([z0])
+    z = _altitudes(h, lo, hi, z0)
     xyz = np.column_stack([xy, z])
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
     a_tot = _ACCEL_MARGIN * lim.max_accel_m_s2
@@ -600,6 +611,20 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
 
 
 _Cand = list[tuple[list[int], np.ndarray]]
+
+
+def _altitudes(h: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float) -> np.ndarray:
+    """Altitude profile, allowing steeper climbs only where gentle ones cannot fit."""
+    if h.size == 1:
+        return np.array([z0])
+    err: PlanningError | None = None
+    for slope in (0.3, 0.8, 2.0):
+        try:
+            return altitude_profile(h, lo, hi, z0, slope=slope)
+        except PlanningError as exc:
+            err = exc
+    assert err is not None
+    raise err
 
 
 def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,

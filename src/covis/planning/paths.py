@@ -189,8 +189,9 @@ def observable_subdisk(grid: FreeGrid, cx: float, cy: float, radius: float,
     k = int(np.argmax(r))
     if r[k] < min_radius_m:
         return None
-    if r_free[int(np.argmin(d[inside]))] >= radius:
-        return (cx, cy, radius)
+    c0 = int(np.argmin(d[inside]))
+    if d[inside][c0] <= 0.75 * grid.cell_m and r_free[c0] >= radius:
+        return (cx, cy, radius)  # the centre's cell is free with room for the whole disk
     return (float(c[inside][k, 0]), float(c[inside][k, 1]), float(r[k]))
 
 
@@ -235,18 +236,29 @@ def resample_polyline(pts: np.ndarray, step_m: float) -> np.ndarray:
     return np.column_stack([np.interp(q, s, pts[:, k]) for k in range(pts.shape[1])])
 
 
-def leg_xy(q0: np.ndarray, q1: np.ndarray, rho: float, step_m: float,
-           grid: FreeGrid) -> tuple[np.ndarray, bool]:
-    """One leg's xy points: the Dubins path if free, else a detour. Returns (pts, detoured)."""
+def leg_xy(q0: np.ndarray, q1: np.ndarray, rho: float, step_m: float, grid: FreeGrid,
+           tube: Tube, tube_step_m: float) -> tuple[np.ndarray, bool]:
+    """One leg's xy points: the Dubins path if every point has an admissible altitude
+    (checked like the final path, every ``tube_step_m``), else a grid detour."""
     path = dubins_path(q0, q1, rho)
     pts = path.sample(step_m)[:, :2] if path.length > 0 else q0[None, :2].copy()
-    if np.all(grid.free_at(pts[1:])):
+    if _admissible(pts, tube, tube_step_m):
         return pts, False
     poly = grid.detour(q0[:2], q1[:2])
-    if poly is None:
-        raise PlanningError(
-            f"no free path from ({q0[0]:.2f}, {q0[1]:.2f}) to ({q1[0]:.2f}, {q1[1]:.2f})")
-    return resample_polyline(poly, step_m), True
+    if poly is not None:
+        pts = resample_polyline(poly, step_m)
+        if _admissible(pts, tube, tube_step_m):
+            return pts, True
+    raise PlanningError(
+        f"no admissible path from ({q0[0]:.2f}, {q0[1]:.2f}) to ({q1[0]:.2f}, {q1[1]:.2f})")
+
+
+def _admissible(pts: np.ndarray, tube: Tube, tube_step_m: float) -> bool:
+    if pts.shape[0] == 1:
+        return bool(np.isfinite(tube.bounds(pts)[0][0]))
+    h = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+    lo, _ = tube_along(tube, pts, h, tube_step_m)
+    return bool(np.all(np.isfinite(lo)))
 
 
 def tube_along(tube: Tube, xy: np.ndarray, h_m: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -295,7 +307,8 @@ def altitude_profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float,
         z[i] = cur
     w = max(round(window_m / 2.0 / ds), 1)
     zs = ndimage.uniform_filter1d(ndimage.uniform_filter1d(z, w, mode="nearest"), w, mode="nearest")
-    zs[0] = z0
+    # start exactly at z0: fade the offset out linearly over one window
+    zs = zs + (z0 - zs[0]) * np.clip(1.0 - (h_m - h_m[0]) / window_m, 0.0, 1.0)
     if np.all((zs >= lo - 1e-9) & (zs <= hi + 1e-9)):
         return np.asarray(zs, dtype=np.float64)
     if np.all((z >= lo - 1e-9) & (z <= hi + 1e-9)):

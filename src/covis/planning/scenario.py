@@ -290,3 +290,70 @@ def validate_scenario(scenario: PlanningScenario, *, source: str | None = None) 
             raise InputError(
                 f"MAV {m.id!r} starts inside (or within {c:g} m of) obstacles[{int(np.argmax(inside))}]",
                 source=source, field=f"mavs[{j}]")
+
+
+def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_regions: int,
+                    n_boxes: int, span_rad: float = 1.0, max_tries: int = 200) -> PlanningScenario:
+    """A random valid scenario: UGVs facing +x, MAVs near their UGV inside its FoV,
+    boxes in front, neighbourhoods beyond the UGVs and observable from one of them
+    (some altitude in LoS inside the vertical FoV at the disk centre).
+
+    ``span_rad`` is the half-width of the bearing sector (from a UGV's heading) in which
+    neighbourhoods are drawn. Used by the benchmark and the tests.
+    """
+    from covis.planning.visibility import altitude_table
+
+    fov_h, fov_v = math.pi / 2, 0.438
+    limits = Limits(max_speed_m_s=1.0, max_accel_m_s2=0.5, turning_radius_m=0.5,
+                    min_altitude_m=0.5, max_altitude_m=4.0)
+    opts = PlannerOptions(dtspn_time_limit_s=0.1, max_iterations=10)
+    ugvs = [UgvSpec(id="ugv1", x=0.0, y=0.0, yaw=0.0)]
+    if n_ugvs >= 2:
+        side = float(rng.choice([-1.0, 1.0]))
+        ugvs.append(UgvSpec(id="ugv2", x=float(rng.uniform(-1.0, 1.0)),
+                            y=side * float(rng.uniform(7.0, 10.0)), yaw=0.0))
+    owners = [k % len(ugvs) for k in range(n_mavs)]
+    z_grid = np.arange(limits.min_altitude_m, limits.max_altitude_m + 1e-9, 0.05)
+    for _ in range(max_tries):
+        boxes = []
+        for _b in range(n_boxes):
+            u = ugvs[int(rng.integers(len(ugvs)))]
+            cx = u.x + float(rng.uniform(3.5, 9.0))
+            cy = u.y + float(rng.uniform(-5.0, 5.0))
+            sx, sy = rng.uniform(0.4, 1.2, 2)
+            h = float(rng.uniform(0.4, 1.6))
+            boxes.append(BoxObstacle.model_validate(
+                {"min": [cx - sx / 2, cy - sy / 2, 0.0], "max": [cx + sx / 2, cy + sy / 2, h]}))
+        lo = np.array([b.min_xyz for b in boxes]).reshape(-1, 3)
+        hi = np.array([b.max_xyz for b in boxes]).reshape(-1, 3)
+        mavs = []
+        for k, o in enumerate(owners):
+            u = ugvs[o]
+            b = float(rng.uniform(-0.3, 0.3))
+            d = float(rng.uniform(2.0, 3.0))
+            mavs.append(MavSpec(id=f"mav{k + 1}", x=u.x + d * math.cos(b), y=u.y + d * math.sin(b),
+                                altitude_m=0.8))
+        regions: list[NeighborhoodSpec] = []
+        attempts = 0
+        while len(regions) < n_regions and attempts < 50 * n_regions:
+            attempts += 1
+            u = ugvs[int(rng.integers(len(ugvs)))]
+            b = float(rng.uniform(-span_rad, span_rad))
+            d = float(rng.uniform(3.5, 10.0))
+            x, y = u.x + d * math.cos(b), u.y + d * math.sin(b)
+            table = altitude_table(np.array([u.x, u.y, u.lidar_height_m]), np.array([[x, y]]),
+                                   z_grid, lo, hi, half_fov_v_rad=fov_v / 2 - 0.05,
+                                   clearance_m=0.4, los_margin_m=0.2)
+            if table.sum() >= 5:
+                regions.append(NeighborhoodSpec(x=x, y=y, radius=float(rng.uniform(0.3, 0.7))))
+        if len(regions) < n_regions:
+            continue
+        scenario = PlanningScenario(fov_h_rad=fov_h, fov_v_rad=fov_v, ugvs=tuple(ugvs),
+                                    mavs=tuple(mavs), limits=limits, obstacles=tuple(boxes),
+                                    neighborhoods=tuple(regions), planner=opts)
+        try:
+            validate_scenario(scenario)
+        except InputError:
+            continue
+        return scenario
+    raise InputError("could not draw a valid random scenario")

@@ -57,33 +57,44 @@ class JointMotion:
 
 
 def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: float,
-              v_max_m_s: float, n_levels: int = 40) -> np.ndarray:
-    """Speed cap per point from the path's turning within about one time step.
-
-    The finite-difference acceleration across samples ``v dt`` apart is about
-    ``v * Theta / dt`` where ``Theta`` is the turning within ``+-(v dt / 2 + step)``.
-    The cap is the largest speed level whose turning keeps that below ``a_lat``.
+              v_max_m_s: float, n_levels: int = 80) -> np.ndarray:
+    """Speed cap per point: the finite-difference acceleration of the path flown at a
+    constant speed ``v``, ``|P(s + v dt) - 2 P(s) + P(s - v dt)| / dt^2``, stays below
+    ``a_lat``. On a circle of radius R this is ``v^2 / R``; at a kink of angle theta
+    about ``v theta / dt`` (a corner is crossed almost at rest). The stencil is also
+    centred half-way between vertices, and the cap is the largest speed level below which
+    every level passes.
     """
     n = xyz.shape[0]
     if n < 3:
         return np.full(n, v_max_m_s)
-    seg = np.diff(xyz, axis=0)
-    nrm = np.linalg.norm(seg, axis=1)
-    u = seg / np.maximum(nrm, 1e-12)[:, None]
-    cosang = np.clip(np.sum(u[:-1] * u[1:], axis=1), -1.0, 1.0)
-    theta = np.zeros(n)
-    theta[1:-1] = np.arccos(cosang)
-    cum = np.cumsum(theta)
-    step = float(np.max(nrm)) if nrm.size else 0.0
+    step = float(np.max(np.diff(s_m)))
     levels = np.geomspace(1e-3, v_max_m_s, n_levels)
     cap = np.full(n, levels[0])
-    for v in levels:  # increasing speeds: feasibility decreases monotonically
-        h = 0.5 * v * dt_s + step
-        hi = np.searchsorted(s_m, s_m + h, side="right") - 1
-        lo = np.searchsorted(s_m, s_m - h, side="left") - 1
-        turning = cum[hi] - np.where(lo >= 0, cum[np.maximum(lo, 0)], 0.0)
-        ok = v * turning / dt_s <= a_lat_m_s2
-        cap = np.where(ok, v, cap)
+    alive = np.ones(n, dtype=bool)
+
+    t0 = (xyz[1] - xyz[0]) / max(s_m[1] - s_m[0], 1e-12)
+    t1 = (xyz[-1] - xyz[-2]) / max(s_m[-1] - s_m[-2], 1e-12)
+
+    def at(q: np.ndarray) -> np.ndarray:
+        # straight extensions beyond both ends (the MAV is at rest there anyway)
+        out = np.column_stack([np.interp(q, s_m, xyz[:, k]) for k in range(3)])
+        before = q < s_m[0]
+        after = q > s_m[-1]
+        out[before] = xyz[0] + (q[before] - s_m[0])[:, None] * t0
+        out[after] = xyz[-1] + (q[after] - s_m[-1])[:, None] * t1
+        return out
+
+    mids = np.r_[s_m[0], 0.5 * (s_m[:-1] + s_m[1:]), s_m[-1]]
+    for v in levels:  # increasing speeds
+        h = v * dt_s
+        fd_c = np.linalg.norm(at(s_m + h) - 2.0 * xyz + at(s_m - h), axis=1)
+        pm = at(mids)
+        fd_m = np.linalg.norm(at(mids + h) - 2.0 * pm + at(mids - h), axis=1)
+        # a sample between two vertices: the worse of the vertex and both half-way points
+        acc = np.maximum(fd_c, np.maximum(fd_m[:-1], fd_m[1:])) / (dt_s * dt_s)
+        alive &= acc <= a_lat_m_s2
+        cap = np.where(alive, v, cap)
     return cap
 
 
@@ -186,6 +197,7 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                 continue
             look = s[j] + v[j] * dt_s + 0.5 * a * dt_s * dt_s
             vt = float(np.interp(look, p.s_m, p.speed_m_s)) if look < lengths[j] else 0.0
+            vt = min(vt, float(np.interp(s[j], p.s_m, p.speed_m_s)))  # still at s this step
             a_go = float(np.clip((vt - v[j]) / dt_s, -a, a))
             rem = lengths[j] - s[j]
             if a_go < 0.0 and v[j] > 0.0 and rem < _TERMINAL_M:

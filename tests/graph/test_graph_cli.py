@@ -67,6 +67,16 @@ def test_no_sigma_gives_null_crlb_and_per_edge_sigmas(tmp_path: Path) -> None:
     assert code == code2 == 0 and same == json.loads(out2)["crlb_rmse_m"]
 
 
+def test_coincident_nodes_without_sigma_are_fine(tmp_path: Path) -> None:
+    code, out, err = run(tmp_path, {**K4, "positions": {**K4["positions"], "b": [0.0, 0.0]}})
+    assert code == 0, err
+    got = json.loads(out)
+    # The zero-length bar a-b gives a zero row; K4 minus a-b is still infinitesimally rigid
+    # at these positions (a and b are each held by two non-parallel bars to c and d).
+    assert got["rank"] == got["expected_rank"] == 5 and got["infinitesimally_rigid"]
+    assert got["crlb_rmse_m"] is None
+
+
 def test_dim3_has_null_combinatorial_fields(tmp_path: Path) -> None:
     doc = {
         "dim": 3,
@@ -107,6 +117,7 @@ BAD = [
     ("string coordinate", {**K4, "positions": {"a": ["0", 1], "b": [1, 1]}}, "positions.a", "'0'"),
     ("edge not a pair", {**K4, "edges": [["a", "b", "c"]]}, "edges[0]", "pair"),
     ("duplicate node id", '{"dim": 2, "positions": {"a": [0, 0], "a": [1, 1]}, "edges": []}', "in.json", "'a' appears twice"),
+    ("coincident with sigma", {**K4, "positions": {**K4["positions"], "b": [0.0, 0.0]}, "sigma_m": 0.1}, "edges[0]", "share one position"),
     ("empty positions", {"dim": 2, "positions": {}, "edges": []}, "positions", "non-empty"),
 ]
 

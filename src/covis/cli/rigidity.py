@@ -135,6 +135,14 @@ def load_framework(path: Path) -> FrameworkFile:
             raise InputError(f"has {len(raw)} entries for {len(edges)} edges", source=src,
                              field="sigmas_m")
         sigmas = np.array([_positive(s, src, f"sigmas_m[{k}]") for k, s in enumerate(raw)])
+    if sigmas is not None and len(edges):
+        same = np.flatnonzero(np.all(positions[edges[:, 0]] == positions[edges[:, 1]], axis=1))
+        if same.size:
+            k = int(same[0])
+            a, b = raw_edges[k]
+            raise InputError(f"nodes {a!r} and {b!r} share one position, so the range direction "
+                             "and the Cramer-Rao bound are undefined", source=src,
+                             field=f"edges[{k}]")
     return FrameworkFile(nodes=nodes, positions=positions, edges=edges, sigmas_m=sigmas)
 
 

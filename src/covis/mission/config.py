@@ -124,6 +124,9 @@ class MissionConfig(_Frozen):
     """Every second MAV (team order) takes off this much higher. Two MAVs placed
     symmetrically about the UGV's axis look the same to the lidar in both mirror
     images of the realization; at different heights they do not."""
+    plan_start_altitude_m: float = Field(default=0.7, gt=0.0)
+    """Common altitude the MAVs move to once oriented (during the UGV sweep); the plan
+    starts there (inside the tracker's vertical FoV with the planner's margins)."""
     takeoff_tolerance_m: float = Field(default=0.15, gt=0.0)
     orient_timeout_s: float = Field(default=20.0, gt=0.0)
     scan_yaw_rate_rad_s: float = Field(default=0.5, gt=0.0)

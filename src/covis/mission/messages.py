@@ -77,6 +77,7 @@ class MissionEpoch:
 class MavMode(StrEnum):
     GROUND = "ground"  # motors off, stay where it is
     TAKE_OFF = "take_off"  # climb vertically to ``altitude_m``
+    ALTITUDE = "altitude"  # climb or descend vertically to ``altitude_m`` (hold x, y)
     HOLD = "hold"  # hover in place
     TRACK = "track"  # go to ``position_xyz`` / ``yaw_rad`` (common frame)
 

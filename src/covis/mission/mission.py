@@ -255,7 +255,7 @@ class Mission:
             self._enter(P.LOCALIZE, t)
         if self.phase is P.LOCALIZE and t - self._phase_t0 >= cfg.localize_settle_s:
             self._enter(P.TAKE_OFF, t)
-        if self.phase is P.TAKE_OFF and self._airborne(epoch):
+        if self.phase is P.TAKE_OFF and self._at_altitude(epoch, "take_off"):
             self._enter(P.ORIENT, t)
         if self.phase is P.ORIENT:
             if loc.state in _ORIENTED:
@@ -268,17 +268,20 @@ class Mission:
         if self.phase is P.UGV_SCAN:
             # The epoch's scans were taken at the pose commanded by the previous output.
             self._accumulate_scans(loc, epoch.localization.lidar)
-            if self._sweep_done():
+            if self._sweep_done() and self._at_altitude(epoch, None):
                 self._enter(P.BLIND_SPOTS, t)
                 self._find_blind_spots()
                 self._enter(P.PLAN, t)
 
-    def _airborne(self, epoch: MissionEpoch) -> bool:
+    def _at_altitude(self, epoch: MissionEpoch, which: str | None) -> bool:
+        """Every MAV's range finder within tolerance of its take-off ("take_off") or
+        plan-start (None) altitude."""
         cfg = self.config
         heights = epoch.localization.rangefinder_m
         for k, mav in enumerate(self.team.mav_ids):
             h = heights.get(mav)
-            if h is None or h < cfg.takeoff_altitude_for(k) - cfg.takeoff_tolerance_m:
+            target = cfg.takeoff_altitude_for(k) if which else cfg.plan_start_altitude_m
+            if h is None or abs(h - target) > cfg.takeoff_tolerance_m:
                 return False
         return True
 
@@ -437,10 +440,10 @@ class Mission:
                 }
             )
         mavs = []
-        for k, m in enumerate(self.team.mav_ids):
+        for m in self.team.mav_ids:
             p = np.asarray(loc.poses[m].position_xyz, dtype=np.float64)
             mavs.append({"id": m, "x": float(p[0]), "y": float(p[1]),
-                         "altitude_m": cfg.takeoff_altitude_for(k)})
+                         "altitude_m": cfg.plan_start_altitude_m})
         scenario_dict = (
             {
                 "fov_h_rad": self.team.fov_h_rad,
@@ -553,6 +556,9 @@ class Mission:
                 m: MavCommand(MavMode.TAKE_OFF, altitude_m=cfg.takeoff_altitude_for(k))
                 for k, m in enumerate(self.team.mav_ids)
             }
+        if self.phase is P.UGV_SCAN:
+            return {m: MavCommand(MavMode.ALTITUDE, altitude_m=cfg.plan_start_altitude_m)
+                    for m in self.team.mav_ids}
         if self.phase is P.FLY and self._plan is not None:
             out = {}
             for m in self.team.mav_ids:

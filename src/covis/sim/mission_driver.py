@@ -65,6 +65,8 @@ class DriverConfig(BaseModel):
     climb_speed_m_s: float = Field(default=0.5, gt=0.0)
     log_scan_every: int = Field(default=5, ge=1, description="keep every n-th lidar scan for the MCAP")
     log_scan_points: int = Field(default=4000, gt=0)
+    stop_at_phase: MissionPhase | None = Field(
+        default=None, description="end the run when the mission enters this phase")
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,7 +167,7 @@ class _Robots:
     def apply(self, out: MissionOutput, dt: float, climb_speed: float) -> None:
         for m, cmd in out.mav_commands.items():
             p = self.mav_xyz[m]
-            if cmd.mode is MavMode.TAKE_OFF and cmd.altitude_m is not None:
+            if cmd.mode in (MavMode.TAKE_OFF, MavMode.ALTITUDE) and cmd.altitude_m is not None:
                 dz = cmd.altitude_m - p[2]
                 p[2] += float(np.clip(dz, -climb_speed * dt, climb_speed * dt))
             elif cmd.mode is MavMode.TRACK and cmd.position_xyz is not None:
@@ -319,7 +321,7 @@ def run_mission(
                 lidar_log.append((t, scan.ugv, transform_points(T, sub)))
         if progress is not None:
             progress(out)
-        if out.phase is MissionPhase.DONE:
+        if out.phase is MissionPhase.DONE or out.phase is drv.stop_at_phase:
             break
         # 4. Act on the commands until the next epoch.
         robots.apply(out, drv.dt_s, drv.climb_speed_m_s)

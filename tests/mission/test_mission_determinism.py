@@ -1,0 +1,43 @@
+"""Same seed, same mission: the simulator and the whole pipeline take explicit generators.
+
+The run stops when the MAVs start flying the plan, so it covers localization,
+orientation, the UGV sweep, blind spots and the (randomized) planner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covis.mission import MissionPhase
+from covis.report.demo import QUICK_DRIVER
+from covis.sim.mission_driver import SimRun, run_mission
+from covis.sim.scenario import default_scenario
+
+DRIVER = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.FLY})
+
+
+def _run(seed: int, stop: MissionPhase = MissionPhase.FLY) -> SimRun:
+    driver = DRIVER.model_copy(update={"stop_at_phase": stop})
+    return run_mission(default_scenario(seed), rng=np.random.default_rng(seed), driver=driver)
+
+
+def _same(a: SimRun, b: SimRun) -> None:
+    assert a.phases == b.phases
+    for r in a.est_xyz:
+        np.testing.assert_array_equal(a.est_xyz[r], b.est_xyz[r])
+    np.testing.assert_array_equal(a.result.ugv_cloud_world, b.result.ugv_cloud_world)
+    assert [(n.x, n.y, n.radius) for n in a.result.neighborhoods] == [
+        (n.x, n.y, n.radius) for n in b.result.neighborhoods]
+    assert a.result.plan is not None and b.result.plan is not None
+    for ma, mb in zip(a.result.plan.ours.mavs, b.result.plan.ours.mavs, strict=True):
+        np.testing.assert_array_equal(ma.samples, mb.samples)
+
+
+def test_same_seed_same_mission_other_seed_differs() -> None:
+    a, b = _run(5), _run(5)
+    assert a.phases[-1] == MissionPhase.FLY.value
+    _same(a, b)
+    c = _run(6, MissionPhase.UGV_SCAN)  # another seed: other noise from the first epoch
+    mav = a.team.mav_ids[0]
+    n = min(len(a.t_s), len(c.t_s))
+    assert not np.allclose(a.est_xyz[mav][:n], c.est_xyz[mav][:n], equal_nan=True)

@@ -179,13 +179,32 @@ def _knn_edges(p: np.ndarray, k: int) -> np.ndarray:
     return np.array(sorted({(min(i, int(j)), max(i, int(j))) for i in range(n) for j in nn[i]}))
 
 
+def _dense_numerical_rank(p: np.ndarray, edges: np.ndarray) -> int:
+    """Reference: numpy's SVD rank of the dense unit-row rigidity matrix."""
+    r = np.zeros((len(edges), 2 * len(p)))
+    for k, (i, j) in enumerate(edges):
+        u = (p[i] - p[j]) / np.linalg.norm(p[i] - p[j])
+        r[k, 2 * i : 2 * i + 2] = u
+        r[k, 2 * j : 2 * j + 2] = -u
+    return int(np.linalg.matrix_rank(r))
+
+
 def test_geometric_graph_rank_matches_numerical_rank() -> None:
     rng = np.random.default_rng(12)
     p = rng.uniform(0, 1, size=(250, 2))
     for k in (3, 4, 5):
         edges = _knn_edges(p, k)
-        # The generic rank equals the numerical rank at the (generic) random positions.
-        assert pebble_game(250, edges, components=False).rank == rigidity_rank(p, edges)
+        # The generic rank equals the numerical rank at the (generic) random positions;
+        # rigidity_rank (sparse certificate above 130 nodes) agrees with a dense SVD.
+        truth = _dense_numerical_rank(p, edges)
+        assert pebble_game(250, edges, components=False).rank == truth
+        assert rigidity_rank(p, edges) == truth
+    # Non-generic: 60 of the nodes on one line. The certificate must not claim the
+    # generic rank; the result still equals the dense SVD.
+    q = p.copy()
+    q[:60, 1] = 0.5
+    edges = _knn_edges(q, 5)
+    assert rigidity_rank(q, edges) == _dense_numerical_rank(q, edges)
 
 
 def test_large_geometric_graph_components_partition_edges() -> None:

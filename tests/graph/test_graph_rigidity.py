@@ -275,7 +275,7 @@ def test_large_framework_rank_certificate_and_fallback() -> None:
     p = rng.uniform(-5, 5, size=(n, 2))
     for scale in (1e-3, 1.0, 1e3):
         assert rigidity_rank(scale * p, edges) == 2 * n - 3
-    # Laman minus one edge: no certificate, the dense SVD counts 2N - 4.
+    # Laman minus one edge: the pebble-game certificate (or the SVD) gives 2N - 4.
     lam = henneberg_laman(n, rng)
     assert rigidity_rank(p, lam[1:]) == 2 * n - 4
     assert not is_infinitesimally_rigid(p, lam[1:])

@@ -13,6 +13,7 @@ from covis.graph._sparse_eig import (
     smallest_nontrivial_eigenvalue,
 )
 from covis.graph._validate import FloatArray, check_edges, check_positions, check_weights
+from covis.graph.pebble import pebble_game
 
 __all__ = [
     "DENSE_MAX_NODES",
@@ -102,8 +103,9 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
     Rows are normalised to unit length (scaling a row keeps the rank, and unit rows do not
     change when p is scaled or moved); the rank counts singular values above
     ``s_max * max(E, d*N) * eps``. Zero-length edges give zero rows. Large frameworks first
-    try a sparse certificate of full rank (first non-trivial eigenvalue of the unit-row
-    Gram matrix > 1e-8 of its largest) and fall back to the dense SVD.
+    try a sparse certificate (plane: the pebble-game basis rows are well independent at p;
+    3D: full rank, first non-trivial eigenvalue of the unit-row Gram matrix > 1e-8 of its
+    largest) and fall back to the dense SVD when it does not apply.
     """
     p = check_positions(positions)
     n, d = p.shape
@@ -115,8 +117,10 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
     keep = length > 0.0
     if not keep.any():
         return 0
-    if n > DENSE_MAX_NODES and keep.all() and _certified_full_rank(p, e):
-        return expected_rank(n, d)
+    if n > DENSE_MAX_NODES and keep.all():
+        certified = _certified_generic_rank(p, e) if d == 2 else _certified_full_rank(p, e)
+        if certified is not None:
+            return certified
     unit_diff = diff[keep] / length[keep, None]
     ek = e[keep]
     dense = np.zeros((ek.shape[0], d * n))
@@ -132,21 +136,43 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
 _CERTIFY_RTOL = 1e-8
 
 
-def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
-    """Fast sufficient test for rank = expected rank on large frameworks.
+def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | None:
+    """Fast sufficient test for rank = expected rank on large frameworks (any dim).
 
     With unit rows, ``sigma_min^2 / sigma_max^2`` of the non-trivial part is the ratio of
     the first non-trivial to the largest eigenvalue of ``R_u^T R_u`` (sparse solvers). A
     ratio above 1e-8 is far above the SVD tolerance (~(max(E, dN) eps)^2) and the
-    solvers' error, so the dense SVD would count the full rank. Otherwise: no certificate.
+    solvers' error, so the dense SVD would count the full rank. Otherwise: None.
     """
     n, d = p.shape
     basis = orthonormal_basis(trivial_motions(p))
     if basis.shape[1] < d * n - expected_rank(n, d):
-        return False
+        return None
     gram = rigidity_gram(p, e, unit=True)
     lam = smallest_nontrivial_eigenvalue(gram, basis)
-    return lam > _CERTIFY_RTOL * largest_eigenvalue(gram)
+    if lam > _CERTIFY_RTOL * largest_eigenvalue(gram):
+        return expected_rank(n, d)
+    return None
+
+
+def _certified_generic_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | None:
+    """Fast sufficient rank test in the plane: the pebble-game rank, if p realises it.
+
+    The rank at any p is at most the generic rank r (pebble game), and at least the rank
+    of the r rows of a pebble-game basis; those rows are independent iff their (sparse,
+    r x r) row Gram matrix is positive definite, certified when its smallest eigenvalue
+    exceeds 1e-8 of its largest (unit rows, as in :func:`_certified_full_rank`).
+    """
+    n = p.shape[0]
+    game = pebble_game(n, e, components=False)
+    if game.rank == 0:
+        return 0
+    rows = rigidity_matrix(p, e[game.independent], unit=True)
+    row_gram = sp.csr_array(rows @ rows.T)
+    lam = smallest_nontrivial_eigenvalue(row_gram, np.zeros((game.rank, 0)))
+    if lam > _CERTIFY_RTOL * largest_eigenvalue(row_gram):
+        return game.rank
+    return None
 
 
 def is_infinitesimally_rigid(positions: npt.ArrayLike, edges: npt.ArrayLike) -> bool:

@@ -23,11 +23,13 @@ lint: $(STAMP)
 types: $(STAMP)
 	$(BIN)/mypy
 
+# One BLAS thread per process: pytest runs two workers on two cores.
 unit: $(STAMP)
-	$(BIN)/pytest -q -n 2
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/pytest -q -n 2
 
+# Benchmarks state their targets "on one core".
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m benchmarks
 
 # Regenerate the pinned constraints from the current environment.
 lock: $(STAMP)

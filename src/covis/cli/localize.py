@@ -1,12 +1,44 @@
-"""`covis localize` (being written)."""
+"""`covis localize BAG --config FILE.yaml --out DIR`: replay a ROS 2 bag of UWB ranges."""
 
 from __future__ import annotations
 
+import logging
+from pathlib import Path
+
+import typer
+
 from covis.cli._app import app
-from covis.cli._common import fail
+from covis.cli._common import print_json, user_errors
 
 
 @app.command("localize")
-def localize_command() -> None:
-    """Not available yet."""
-    raise fail("covis localize is not available in this build yet")
+@user_errors
+def localize_command(
+    bag: Path = typer.Argument(..., help="ROS 2 bag: directory (sqlite3/MCAP) or .mcap/.db3 file"),
+    config: Path = typer.Option(..., "--config", "-c", help="localize YAML (see configs/)"),
+    out: Path = typer.Option(..., "--out", "-o", help="output directory"),
+    max_duration_s: float | None = typer.Option(
+        None, "--max-duration-s", help="replay only the first seconds of the bag"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+) -> None:
+    """Collaborative localization from a bag: positions, rigidity health, metrics vs truth."""
+    from rich.console import Console
+    from rich.logging import RichHandler
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from covis.io.uwb_replay import load_run_config, replay_bag
+
+    console = Console(stderr=True)
+    logging.basicConfig(level=logging.WARNING, format="%(message)s",
+                        handlers=[RichHandler(console=console, show_path=False)])
+    cfg = load_run_config(config)
+    with Progress(TextColumn("localize"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console, disable=quiet, transient=True) as prog:
+        task = prog.add_task("replay", total=1.0)
+        summary = replay_bag(bag, cfg, out, max_duration_s=max_duration_s,
+                             progress=lambda f: prog.update(task, completed=f))
+    m = summary.metrics
+    keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",
+            "rmse_over_crlb", "sigma_measured_m", "range_bias_common_m", "rejected_ranges",
+            "missing_nodes")
+    print_json({"out": str(out), **{k: m[k] for k in keys if k in m}})

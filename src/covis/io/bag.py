@@ -17,7 +17,7 @@ from pathlib import Path
 
 from covis.errors import InputError
 
-__all__ = ["BagInfo", "BagMessage", "bag_info", "iter_messages"]
+__all__ = ["BagInfo", "BagMessage", "BagReader", "bag_info", "iter_messages"]
 
 log = logging.getLogger(__name__)
 
@@ -70,55 +70,72 @@ def _open_error(path: Path, exc: BaseException) -> InputError:
     return InputError(f"cannot read bag (empty or corrupted?): {detail}", source=str(path))
 
 
-def bag_info(path: Path) -> BagInfo:
-    """Open the bag, return its topics and counts; InputError if it cannot be read."""
-    path = Path(path)
-    reader = _reader(path)
-    try:
-        with reader as r:
+class BagReader:
+    """An open bag: ``info`` and ``messages()``; use as a context manager (opened once)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._reader = _reader(self.path)
+        self._open = False
+
+    def __enter__(self) -> BagReader:
+        try:
+            self._reader.open()
+        except InputError:
+            raise
+        except Exception as exc:  # rosbags raises many error types for broken storage
+            raise _open_error(self.path, exc) from None
+        self._open = True
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._open:
+            self._reader.close()
+            self._open = False
+
+    @property
+    def info(self) -> BagInfo:
+        r = self._reader
+        try:
             topics = {c.topic: c.msgtype for c in r.connections}
             counts: dict[str, int] = {}
             for c in r.connections:
                 counts[c.topic] = counts.get(c.topic, 0) + int(c.msgcount)
-            return BagInfo(
-                path=path,
-                topics=topics,
-                counts=counts,
-                start_ns=int(r.start_time) if r.message_count else 0,
-                end_ns=int(r.end_time) if r.message_count else 0,
-                message_count=int(r.message_count),
-            )
-    except InputError:
-        raise
-    except Exception as exc:  # rosbags raises many error types for broken storage
-        raise _open_error(path, exc) from None
+            n = int(r.message_count)
+            return BagInfo(self.path, topics, counts, int(r.start_time) if n else 0,
+                           int(r.end_time) if n else 0, n)
+        except Exception as exc:
+            raise _open_error(self.path, exc) from None
 
-
-def iter_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[BagMessage]:
-    """Yield the bag's messages (optionally only ``topics``) in bag-time order."""
-    path = Path(path)
-    reader = _reader(path)
-    try:
-        reader.open()
-    except Exception as exc:
-        raise _open_error(path, exc) from None
-    try:
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[BagMessage]:
+        """Messages (optionally only ``topics``) in bag-time order."""
+        r = self._reader
+        conns = [c for c in r.connections if topics is None or c.topic in topics]
         if not conns:
             return
-        it = reader.messages(connections=conns)
+        it = r.messages(connections=conns)
         while True:
             try:
                 conn, t_ns, raw = next(it)
             except StopIteration:
                 return
             except Exception as exc:
-                raise _open_error(path, exc) from None
+                raise _open_error(self.path, exc) from None
             try:
-                msg: object | None = reader.deserialize(raw, conn.msgtype)
+                msg: object | None = r.deserialize(raw, conn.msgtype)
                 err = None
             except Exception as exc:
                 msg, err = None, f"{type(exc).__name__}: {exc}"
             yield BagMessage(conn.topic, conn.msgtype, int(t_ns), msg, err)
-    finally:
-        reader.close()
+
+
+def bag_info(path: Path) -> BagInfo:
+    """Open the bag, return its topics and counts; InputError if it cannot be read."""
+    with BagReader(path) as br:
+        return br.info
+
+
+def iter_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[BagMessage]:
+    """Yield the bag's messages (optionally only ``topics``) in bag-time order."""
+    with BagReader(path) as br:
+        yield from br.messages(topics)

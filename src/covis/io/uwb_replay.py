@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from covis.errors import CovisError, InputError
 from covis.graph import RangeMeasurement
 from covis.io.atomic import write_atomic
-from covis.io.bag import bag_info, iter_messages
+from covis.io.bag import BagReader
 from covis.io.tum import format_tum
 from covis.localization import (
     CollaborativeLocalizer,
@@ -52,6 +52,7 @@ class RangesConfig(BaseModel):
     stamp: Literal["bag", "header"] = "bag"
     unmatched_topics: Literal["skip", "error"] = "skip"
     max_range_m: float = Field(default=100.0, gt=0)
+    duplicate_window_s: float = Field(default=0.005, ge=0)
 
     @field_validator("topic_pattern")
     @classmethod
@@ -126,12 +127,12 @@ def _pattern_regex(pattern: str) -> re.Pattern[str]:
     return re.compile(f"^{rx}$")
 
 
-def _stamp_s(msg: object) -> float | None:
+def _stamp_ns(msg: object) -> int | None:
     h = getattr(msg, "header", None)
     st = getattr(h, "stamp", None)
     if st is None:
         return None
-    return float(st.sec) + 1e-9 * float(st.nanosec)
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
 def _position(msg: object) -> np.ndarray | None:
@@ -196,7 +197,14 @@ def replay_bag(
     ``max_duration_s`` replays only the first seconds (a slice).
     """
     bag, out_dir = Path(bag), Path(out_dir)
-    info = bag_info(bag)
+    with BagReader(bag) as reader:
+        return _replay(reader, bag, cfg, out_dir, progress, max_duration_s)
+
+
+def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
+            progress: Callable[[float], None] | None, max_duration_s: float | None
+            ) -> ReplaySummary:
+    info = reader.info
     if info.message_count == 0:
         raise InputError("the bag holds no messages", source=str(bag))
     rx = _pattern_regex(cfg.ranges.topic_pattern)
@@ -252,8 +260,8 @@ def replay_bag(
     span = max((info.end_ns - info.start_ns) * 1e-9, 1e-9)
     epoch_end = t0 + cfg.epoch_s
     pending: list[RangeMeasurement] = []
-    last_key: set[tuple[str, str, float, float]] = set()
-    last_stamp: dict[str, float] = {}
+    last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
+    last_stamp: dict[str, int] = {}
     error: str | None = None
 
     def flush_epoch(t_epoch: float) -> None:
@@ -264,7 +272,7 @@ def replay_bag(
         results.append(res)
 
     try:
-        for bm in iter_messages(bag, set(range_topics) | set(truth_by_topic)):
+        for bm in reader.messages(set(range_topics) | set(truth_by_topic)):
             t_bag = bm.t_ns * 1e-9
             if max_duration_s is not None and t_bag - t0 > max_duration_s:
                 break
@@ -282,21 +290,25 @@ def replay_bag(
                     truth[truth_by_topic[bm.topic]].append((t_bag, p))
                 continue
             a, b = range_topics[bm.topic]
-            stamp = _stamp_s(bm.msg)
+            stamp = _stamp_ns(bm.msg)
             r = float(getattr(bm.msg, "range", math.nan))
-            t_meas = t_bag if cfg.ranges.stamp == "bag" or stamp is None else stamp
+            t_meas = t_bag if cfg.ranges.stamp == "bag" or stamp is None else stamp * 1e-9
             if stamp is not None:
-                if stamp < last_stamp.get(bm.topic, -math.inf):
+                if stamp < last_stamp.get(bm.topic, -1):
                     rejected["out_of_order"] += 1
                     continue
-                key = (min(a, b), max(a, b), stamp, r)
-                if key in last_key:   # same measurement again (or the reverse-direction topic)
+                if stamp == last_stamp.get(bm.topic):
                     rejected["duplicate"] += 1
                     continue
-                last_key.add(key)
-                if len(last_key) > 4096:
-                    last_key = {k for k in last_key if k[2] >= stamp - 5.0}
                 last_stamp[bm.topic] = stamp
+                pair = (min(a, b), max(a, b))
+                prev = last_pair.get(pair)
+                # the same two-way ranging result published on both n_a/n_b and n_b/n_a
+                if (prev is not None and prev[2] != bm.topic and prev[1] == r
+                        and abs(prev[0] - stamp) <= cfg.ranges.duplicate_window_s * 1e9):
+                    rejected["duplicate"] += 1
+                    continue
+                last_pair[pair] = (stamp, r, bm.topic)
             if cfg.ranges.stamp == "header" and t_meas < epoch_end - cfg.epoch_s:
                 rejected["out_of_order"] += 1
                 continue

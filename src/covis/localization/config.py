@@ -67,10 +67,13 @@ class BiasConfig(_Frozen):
 class RealizationConfig(_Frozen):
     """Robust (Huber) nonlinear least squares with the origin/axis gauge."""
 
-    huber_m: float = Field(default=0.10, gt=0, description="Huber threshold on range residuals")
+    huber_m: float = Field(default=0.20, gt=0, description="Huber threshold on range residuals")
     max_iterations: int = Field(default=20, ge=1)
     tolerance_m: float = Field(default=1e-4, gt=0)
     rigidity_threshold: float = Field(default=1e-6, ge=0, description="lambda_4 below this = not rigid")
+    cold_solver: Literal["scipy", "lm"] = Field(
+        default="scipy", description="first solve: scipy least_squares (TRF) or the LM solver")
+    cold_max_nfev: int = Field(default=200, ge=1)
     sigma_ema: float = Field(default=0.1, gt=0, le=1, description="smoothing of the measured sigma")
 
 
@@ -81,6 +84,7 @@ class OrientationConfig(_Frozen):
     coarse_steps: int = Field(default=72, ge=4)
     tolerance_rad: float = Field(default=1e-3, gt=0)
     refine_candidates: int = Field(default=3, ge=1)
+    min_visible: int = Field(default=2, ge=1, description="one MAV cannot fix the mirror")
     min_score: float = Field(default=0.3, ge=0, description="per visible MAV, below = no orientation")
     ugv_body_height_m: float = Field(default=0.0, description="height of the UGV body frame origin")
 

@@ -346,8 +346,12 @@ class CollaborativeLocalizer:
                 init = np.stack([self._positions[k] for k in active])
                 res = realize(n, edges, ranges, sigmas, o, a, init_xy=init, huber_m=cfg.huber_m,
                               max_iterations=cfg.max_iterations, tolerance_m=cfg.tolerance_m)
+            elif cfg.cold_solver == "scipy":
+                res = realize_scipy(n, edges, ranges, sigmas, o, a, huber_m=cfg.huber_m,
+                                    max_nfev=cfg.cold_max_nfev)
             else:
-                res = realize_scipy(n, edges, ranges, sigmas, o, a, huber_m=cfg.huber_m)
+                res = realize(n, edges, ranges, sigmas, o, a, huber_m=cfg.huber_m,
+                              max_iterations=cfg.cold_max_nfev, tolerance_m=cfg.tolerance_m)
         except LocalizationError:
             return None
         p = res.positions_xy
@@ -437,7 +441,7 @@ class CollaborativeLocalizer:
             yaw = yaw_off + (_quat_yaw(np.asarray(vio.orientation_wxyz)) if vio else 0.0)
             mavs = [m for m in scan.visible_mavs if m in self._idx
                     and self._idx[m] in self._positions]
-            if not mavs or len(scan.points_xyz) == 0:
+            if len(mavs) < max(cfg.min_visible, 1) or len(scan.points_xyz) == 0:
                 continue
             rel = np.stack([self._positions[self._idx[m]] - self._positions[u] for m in mavs])
             z = np.array([self._heights.get(m, 0.0) - cfg.ugv_body_height_m for m in mavs])

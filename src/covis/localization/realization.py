@@ -4,7 +4,8 @@ Objective (both solvers): sum_k rho_c((||p_i - p_j|| - r_k) / sigma_k), rho_c th
 loss with threshold c = huber_m / median(sigma).  Gauge: node ``origin`` fixed at (0, 0),
 node ``axis`` on the +x axis (its y fixed to 0), so 2N - 3 unknowns.
 
-- :func:`classical_mds` gives a cold start (missing distances filled by shortest paths).
+- :func:`cold_start`: classical MDS (missing distances filled by shortest paths), then
+  SMACOF stress majorization on the measured pairs (optionally with random restarts).
 - :func:`realize_scipy` is the cold solve: ``scipy.optimize.least_squares`` (TRF) with
   the analytic sparse Jacobian.
 - :func:`realize` is the warm epoch update: Levenberg-Marquardt on the iteratively
@@ -32,8 +33,10 @@ __all__ = [
     "apply_gauge",
     "calibrate_biases",
     "classical_mds",
+    "cold_start",
     "realize",
     "realize_scipy",
+    "smacof",
 ]
 
 
@@ -68,6 +71,63 @@ def classical_mds(n_nodes: int, edges: np.ndarray, distances_m: np.ndarray, dim:
     vals, vecs = np.linalg.eigh(b)
     idx = np.argsort(vals)[::-1][:dim]
     return np.asarray(vecs[:, idx] * np.sqrt(np.maximum(vals[idx], 0.0)))
+
+
+def smacof(n_nodes: int, edges: np.ndarray, distances_m: np.ndarray, init_xy: np.ndarray,
+           *, weights: np.ndarray | None = None, iterations: int = 300, tol: float = 1e-7
+           ) -> np.ndarray:
+    """Stress majorization (SMACOF) on the measured pairs only, from ``init_xy``.
+
+    Minimizes sum_k w_k (||p_i - p_j|| - d_k)^2 by Guttman transforms; each step cannot
+    increase the stress, and it untangles the fold-overs a shortest-path MDS start often
+    has on sparse graphs.
+    """
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    d = np.asarray(distances_m, dtype=float)
+    w = np.ones(len(e)) if weights is None else np.asarray(weights, dtype=float)
+    i, j = e[:, 0], e[:, 1]
+    v = sp.csr_array((np.concatenate([-w, -w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+                     shape=(n_nodes, n_nodes)).toarray()
+    v[np.diag_indices(n_nodes)] = -v.sum(axis=1)
+    v_pinv = np.linalg.pinv(v + 1.0 / n_nodes) - 1.0 / n_nodes   # V^+ (V has the 1-vector null)
+    x = np.asarray(init_xy, dtype=float).copy()
+    prev = np.inf
+    for _ in range(iterations):
+        diff = x[i] - x[j]
+        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        stress = float(np.sum(w * (dist - d) ** 2))
+        if prev - stress <= tol * max(prev, 1e-300):
+            break
+        prev = stress
+        ratio = w * d / np.maximum(dist, 1e-12)
+        b = sp.csr_array((np.concatenate([-ratio, -ratio]),
+                          (np.concatenate([i, j]), np.concatenate([j, i]))),
+                         shape=(n_nodes, n_nodes)).toarray()
+        b[np.diag_indices(n_nodes)] = -b.sum(axis=1)
+        x = v_pinv @ (b @ x)
+    return np.asarray(x)
+
+
+def cold_start(n_nodes: int, edges: np.ndarray, distances_m: np.ndarray, *,
+               rng: np.random.Generator | None = None, restarts: int = 0) -> np.ndarray:
+    """Initial positions: classical MDS (shortest-path fill), then SMACOF; with ``rng``,
+    ``restarts`` extra random SMACOF starts, the lowest stress kept."""
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    d = np.asarray(distances_m, dtype=float)
+    best = smacof(n_nodes, e, d, classical_mds(n_nodes, e, d))
+
+    def stress(x: np.ndarray) -> float:
+        return float(np.sum((np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) - d) ** 2))
+
+    best_s = stress(best)
+    if rng is not None:
+        scale = float(np.max(d)) if len(d) else 1.0
+        for _ in range(restarts):
+            x = smacof(n_nodes, e, d, rng.uniform(-scale, scale, (n_nodes, 2)))
+            s = stress(x)
+            if s < best_s:
+                best, best_s = x, s
+    return best
 
 
 def apply_gauge(positions_xy: np.ndarray, origin: int, axis: int) -> np.ndarray:
@@ -167,7 +227,7 @@ def realize_scipy(
     prob = _Problem(n_nodes, edges, origin, axis)
     r, inv_s, c = _inputs(prob.edges, ranges_m, sigmas_m, huber_m)
     if init_xy is None:
-        init_xy = classical_mds(n_nodes, prob.edges, r)
+        init_xy = cold_start(n_nodes, prob.edges, r)
     x0 = prob.pack(apply_gauge(init_xy, origin, axis))
 
     def fun(x: np.ndarray) -> np.ndarray:
@@ -199,30 +259,37 @@ def realize(
     prob = _Problem(n_nodes, edges, origin, axis)
     r, inv_s, c = _inputs(prob.edges, ranges_m, sigmas_m, huber_m)
     if init_xy is None:
-        init_xy = classical_mds(n_nodes, prob.edges, r)
+        init_xy = cold_start(n_nodes, prob.edges, r)
     x = prob.pack(apply_gauge(init_xy, origin, axis))
     dense = prob.n_vars <= 250
     d, u = prob.geometry(x)
     e = (d - r) * inv_s
     cost = _huber_cost(e, c)
     lam = 1e-4
+    newton = False
     prev_cost = cost
     converged = False
     it = 0
     for it in range(1, max_iterations + 1):
-        w = _huber_weights(e, c)
+        # Newton weights of the Huber loss: rho'' = 1 inside, ~0 outside (kept slightly
+        # positive for conditioning); gradient psi(e) = clip(e, -c, c)
+        # (IRLS weights c/|e| outside while far from the optimum: a majorizer, robust
+        # from poor starts; Newton weights near it: fast final convergence)
+        inside = np.abs(e) <= c
+        w = np.where(inside, 1.0, (1e-3 if newton else 1.0) * _huber_weights(e, c))
+        psi = np.clip(e, -c, c)
         if dense:
             jm = np.zeros((len(r), prob.n_vars))
             jm[prob.rows, prob.cols] = prob.jac_values(u, inv_s)
             jw = jm * w[:, None]
             h = jw.T @ jm
-            g = jw.T @ e
+            g = jm.T @ psi
             diag = np.diag(h).copy()
         else:
             js = prob.jac_sparse(u, inv_s)
             jw = sp.diags(w) @ js
             h = (js.T @ jw).tocsc()
-            g = jw.T @ e
+            g = js.T @ psi
             diag = h.diagonal()
         improved = False
         for _ in range(10):
@@ -246,10 +313,15 @@ def realize(
                 break
             lam *= 4.0
         step = float(np.max(np.abs(dx), initial=0.0))
+        if not improved and newton:
+            newton, lam = False, 1e-4    # retry with the IRLS majorizer before giving up
+            continue
         if not improved or step < tolerance_m or (step < 1e3 * tolerance_m and it > 1
                                                    and prev_cost - cost <= 1e-10 * cost):
             converged = True
             break
+        if prev_cost - cost <= 0.01 * cost:   # IRLS slowing down: go Newton
+            newton = True
         prev_cost = cost
     p = prob.unpack(x)
     res = d - r
@@ -298,7 +370,7 @@ def calibrate_biases(
                 pred = pred + b[ei[sel]] + b[ej[sel]]
             out[:m][sel] = (pred - r_obs[sel]) * inv_s[sel]
         if n_b:
-            out[m:] = b / prior_sigma_m * c  # prior stays quadratic (inside the Huber core)
+            out[m:] = b / prior_sigma_m   # in sigma units like the ranges (Huber core)
         return out
 
     def jac(x: np.ndarray) -> sp.csr_matrix:
@@ -323,7 +395,7 @@ def calibrate_biases(
                 vals_l.append(inv_s)
             rows_l.append(m + np.arange(n_b))
             cols_l.append(k_snap * nv + 1 + np.arange(n_b))
-            vals_l.append(np.full(n_b, c / prior_sigma_m))
+            vals_l.append(np.full(n_b, 1.0 / prior_sigma_m))
         return sp.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
                               np.concatenate(cols_l))), shape=(m + n_b, len(x0)))
 

@@ -1,0 +1,129 @@
+"""Realization: exact recovery, gauge, agreement of the solvers, bias calibration, CRLB."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import pdist, squareform
+
+from covis.graph import crlb_anchor_free, globally_rigid, is_infinitesimally_rigid
+from covis.localization import (
+    apply_gauge,
+    calibrate_biases,
+    classical_mds,
+    realize,
+    realize_scipy,
+)
+from covis.localization.evaluation import align_2d
+
+
+def _geometry(rng: np.random.Generator, n: int, side: float = 20.0, deg: int = 6
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Random globally rigid disk-type graph (each node linked to >= its deg nearest)."""
+    while True:
+        p = rng.uniform(0, side, (n, 2))
+        d = squareform(pdist(p))
+        r = np.sort(d, axis=1)[:, min(deg, n - 1)].max()
+        iu = np.triu_indices(n, 1)
+        m = d[iu] <= r
+        e = np.stack([iu[0][m], iu[1][m]], 1).astype(np.int64)
+        if globally_rigid(n, e) and is_infinitesimally_rigid(p, e):
+            return p, e
+
+
+def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+
+
+@pytest.mark.parametrize("n", [4, 7, 15, 40])
+def test_noise_free_exact_recovery_and_gauge(n: int) -> None:
+    rng = np.random.default_rng(n)
+    p, e = _geometry(rng, n)
+    truth = apply_gauge(p, 0, 1)
+    for solver in (realize, realize_scipy):
+        est = solver(n, e, _dist(p, e), 0.1, 0, 1).positions_xy
+        assert np.all(est[0] == 0.0) and est[1, 1] == 0.0 and est[1, 0] > 0   # the gauge
+        err = min(np.abs(est - truth).max(), np.abs(est - truth * [1, -1]).max())
+        assert err < 1e-6, solver.__name__
+
+
+def test_mds_exact_on_complete_graph() -> None:
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(9, 2)) * 5
+    iu = np.triu_indices(9, 1)
+    e = np.stack(iu, 1)
+    x = classical_mds(9, e, _dist(p, e))
+    assert align_2d(x, p).errors_m.max() < 1e-9
+
+
+def test_warm_lm_matches_scipy_optimum_with_noise_and_outliers() -> None:
+    rng = np.random.default_rng(1)
+    p, e = _geometry(rng, 20)
+    z = _dist(p, e) + rng.normal(0, 0.1, len(e))
+    z[:3] += 1.5   # NLOS-like outliers: the Huber loss bounds their pull
+    a = realize_scipy(20, e, z, 0.1, 0, 1, huber_m=0.2)
+    b = realize(20, e, z, 0.1, 0, 1, huber_m=0.2, init_xy=apply_gauge(p, 0, 1))
+    assert np.abs(a.positions_xy - b.positions_xy).max() < 1e-4
+    # with 10% NLOS-like outliers the Huber loss beats plain least squares (on average)
+    rms_h, rms_ls = [], []
+    for _ in range(5):
+        p, e = _geometry(rng, 20, deg=10)
+        z = _dist(p, e) + rng.normal(0, 0.1, len(e))
+        z[rng.random(len(e)) < 0.1] += 1.5
+        for huber, acc in ((0.2, rms_h), (1e6, rms_ls)):
+            est = realize(20, e, z, 0.1, 0, 1, huber_m=huber, init_xy=apply_gauge(p, 0, 1))
+            acc.append(np.sqrt(np.mean(align_2d(est.positions_xy, p).errors_m ** 2)))
+    assert np.mean(rms_h) < 0.7 * np.mean(rms_ls)
+
+
+def test_common_bias_self_calibration() -> None:
+    rng = np.random.default_rng(2)
+    p, e = _geometry(rng, 10, deg=8)
+    z = _dist(p, e) + 0.35 + rng.normal(0, 0.01, len(e))
+    init = realize(10, e, z - 0.2, 0.01, 0, 1).positions_xy
+    cal = calibrate_biases(10, e, z[None], 0.01, 0, 1, init_xy=init[None], mode="common")
+    assert cal.common_m == pytest.approx(0.35, abs=0.02)
+    assert align_2d(cal.positions_xy[0], p).errors_m.max() < 0.05
+    # per-node offsets on top of the common one: observable from several epochs of a
+    # moving team (the offsets stay, the geometry changes)
+    n, k_snap = 6, 4
+    e = np.stack(np.triu_indices(n, 1), 1)
+    b = rng.uniform(-0.05, 0.05, n)
+    ps = rng.uniform(0, 10, (k_snap, n, 2))
+    zz = np.stack([_dist(q, e) + 0.3 + b[e[:, 0]] + b[e[:, 1]] + rng.normal(0, 0.002, len(e))
+                   for q in ps])
+    init = np.stack([realize(n, e, z - 0.3, 0.01, 0, 1).positions_xy for z in zz])
+    cal2 = calibrate_biases(n, e, zz, 0.002, 0, 1, init_xy=init, mode="per_node",
+                            prior_sigma_m=0.1)
+    est = cal2.common_m + cal2.per_node_m[e[:, 0]] + cal2.per_node_m[e[:, 1]]
+    assert np.abs(est - (0.3 + b[e[:, 0]] + b[e[:, 1]])).max() < 0.01
+
+
+def test_single_epoch_rmse_reaches_crlb() -> None:
+    """Monte Carlo: sigma 0.1 m Gaussian ranges, rmse after rigid alignment ~ CRLB.
+
+    (A smaller instance set than the benchmark, which runs N = 4..50.)"""
+    rng = np.random.default_rng(7)
+    sq_err, sq_crlb = [], []
+    for n in (4, 8, 16):
+        for _ in range(3):
+            p, e = _geometry(rng, n)
+            d = _dist(p, e)
+            sq_crlb.append(np.mean(crlb_anchor_free(p, e, np.full(len(e), 0.1)) ** 2))
+            errs = []
+            for _ in range(40):
+                est = realize(n, e, d + rng.normal(0, 0.1, len(e)), 0.1, 0, 1, huber_m=0.3,
+                              max_iterations=100)
+                errs.append(np.mean(align_2d(est.positions_xy, p).errors_m ** 2))
+            sq_err.append(np.mean(errs))
+    ratio = np.sqrt(np.mean(sq_err) / np.mean(sq_crlb))
+    assert 0.85 < ratio < 1.1
+
+
+def test_same_result_from_same_inputs() -> None:
+    rng = np.random.default_rng(3)
+    p, e = _geometry(rng, 12)
+    z = _dist(p, e) + rng.normal(0, 0.1, len(e))
+    a = realize(12, e, z, 0.1, 0, 1).positions_xy
+    b = realize(12, e, z, 0.1, 0, 1).positions_xy
+    assert np.array_equal(a, b)

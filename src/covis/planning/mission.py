@@ -618,7 +618,7 @@ def _altitudes(h: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float) -> np.n
     if h.size == 1:
         return np.array([z0])
     err: PlanningError | None = None
-    for slope in (0.3, 0.8, 2.0):
+    for slope in (0.3, 0.8, 2.0, 8.0):
         try:
             return altitude_profile(h, lo, hi, z0, slope=slope)
         except PlanningError as exc:

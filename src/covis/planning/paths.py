@@ -284,12 +284,9 @@ def altitude_profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float,
     if n == 1:
         return np.array([z0])
     ds = float(h_m[1] - h_m[0])
-    delta = slope * window_m / 2.0
+    # shrink the tube by what the smoothing may move the profile (at most a quarter)
+    delta = np.minimum(slope * window_m / 2.0, 0.25 * (hi - lo))
     inner_lo, inner_hi = lo + delta, hi - delta
-    tight = inner_lo > inner_hi
-    mid = 0.5 * (lo + hi)
-    inner_lo = np.where(tight, mid, inner_lo)
-    inner_hi = np.where(tight, mid, inner_hi)
     g = slope * ds
     lo_env = inner_lo.copy()
     hi_env = inner_hi.copy()

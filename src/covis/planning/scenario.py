@@ -333,6 +333,15 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
             d = float(rng.uniform(2.0, 3.0))
             mavs.append(MavSpec(id=f"mav{k + 1}", x=u.x + d * math.cos(b), y=u.y + d * math.sin(b),
                                 altitude_m=0.8))
+        start_ok = True
+        for mv, o in zip(mavs, owners, strict=True):
+            u = ugvs[o]
+            ztab = altitude_table(np.array([u.x, u.y, u.lidar_height_m]), np.array([[mv.x, mv.y]]),
+                                  np.array([mv.altitude_m]), lo, hi, half_fov_v_rad=fov_v / 2 - 0.05,
+                                  clearance_m=0.4, los_margin_m=0.2)
+            start_ok &= bool(ztab[0, 0])
+        if not start_ok:
+            continue
         regions: list[NeighborhoodSpec] = []
         attempts = 0
         while len(regions) < n_regions and attempts < 50 * n_regions:

@@ -11,7 +11,9 @@ the MAV almost to a stop), and, for the constrained plan, the bearing-rate cap
 every step each MAV may *go* (accelerate as far as ``V`` allows), *hold* its speed or
 *brake*; among the combinations it keeps the one with the most weighted progress
 whose *braking stretches* (the path each MAV would cover if it braked fully from the
-new state) all fit together inside an angular window ``window_rad``. Braking from an
+new state) fit pairwise (any two different MAVs) inside an angular window
+``window_rad``, and from which the MAVs could still finish one at a time (the others
+waiting), so that no choice leads to a dead end. Braking from an
 admissible state keeps the stretches nested, so "everyone brakes" is always
 admissible: the joint state never leaves the window (MAVs wait for each other) and
 the tracker yaw, set to the middle of the MAVs' bearings, moves no faster than the
@@ -23,6 +25,7 @@ Tangential and lateral budgets split the acceleration so that
 
 from __future__ import annotations
 
+import bisect
 import itertools
 from dataclasses import dataclass
 
@@ -68,7 +71,7 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     n = xyz.shape[0]
     if n < 3:
         return np.full(n, v_max_m_s)
-    step = float(np.max(np.diff(s_m)))
+    float(np.max(np.diff(s_m)))
     levels = np.geomspace(1e-3, v_max_m_s, n_levels)
     cap = np.full(n, levels[0])
     alive = np.ones(n, dtype=bool)
@@ -110,6 +113,7 @@ def admissible_speed(s_m: np.ndarray, caps: np.ndarray, *, decel_m_s2: float) ->
     return v
 
 
+_MAX_TRIES = 4     # combinations checked per step before the always-valid fallback
 _TERMINAL_M = 0.3  # within this distance of the end a braking MAV stops exactly there
 
 
@@ -131,27 +135,94 @@ def _completion_exists(wait_lo: np.ndarray, wait_hi: np.ndarray, sweep_lo: np.nd
                        perms: list[tuple[int, ...]]) -> bool:
     """Whether the MAVs can finish one at a time inside the window.
 
-    MAV j, while waiting, occupies the bearings ``[wait_lo[j], wait_hi[j]]`` (its braking
-    stretch: wherever it stops); flying the rest of its path it covers
-    ``[sweep_lo[j], sweep_hi[j]]``; once done it sits at ``ends[j]``. Braking shrinks
-    both intervals, so a state that passes keeps passing while everyone brakes.
+    MAV j, while waiting, is somewhere in the bearings ``[wait_lo[j], wait_hi[j]]`` (its
+    braking stretch: wherever it stops); flying the rest of its path it covers
+    ``[sweep_lo[j], sweep_hi[j]]``; once done it sits at ``ends[j]``. A phase is
+    admissible when every pair of *different* MAVs fits in the window (a MAV's own
+    range never has to). Braking shrinks every interval, so a state that passes keeps
+    passing while everyone brakes. ``perms`` is tried in order and the one that worked
+    moves to the front.
     """
-    k = ends.shape[0]
-    for perm in perms:
-        lo_w = wait_lo.astype(np.float64).copy()
-        hi_w = wait_hi.astype(np.float64).copy()
+    wl, wh = wait_lo.tolist(), wait_hi.tolist()
+    sl, sh, en = sweep_lo.tolist(), sweep_hi.tolist(), ends.tolist()
+    k = len(en)
+    for n_p, perm in enumerate(perms):
+        lo_w, hi_w = list(wl), list(wh)
         ok = True
         for j in perm:
-            others = np.arange(k) != j
-            lo_j = min(float(sweep_lo[j]), float(lo_w[others].min(initial=np.inf)))
-            hi_j = max(float(sweep_hi[j]), float(hi_w[others].max(initial=-np.inf)))
-            if hi_j - lo_j > window:
-                ok = False
+            # pairs among the waiting/finished MAVs, and the flying one against each
+            for q in range(k):
+                if q == j:
+                    continue
+                if sh[j] - lo_w[q] > window or hi_w[q] - sl[j] > window:
+                    ok = False
+                    break
+                for r in range(q + 1, k):
+                    if r != j and (hi_w[q] - lo_w[r] > window or hi_w[r] - lo_w[q] > window):
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
                 break
-            lo_w[j] = hi_w[j] = ends[j]
+            lo_w[j] = hi_w[j] = en[j]
         if ok:
+            if n_p:
+                perms.insert(0, perms.pop(n_p))
             return True
     return False
+
+
+def _pairwise_fit(lo: np.ndarray, hi: np.ndarray, window: float) -> np.ndarray:
+    """Per row of ``(C, K)`` intervals: every pair of different MAVs fits in the window."""
+    k = lo.shape[1]
+    if k < 2:
+        return np.ones(lo.shape[0], dtype=bool)
+    diff = hi[:, :, None] - lo[:, None, :]          # (C, K, K): hi_j - lo_q
+    diff[:, np.arange(k), np.arange(k)] = -np.inf
+    return np.asarray(diff.max(axis=(1, 2)) <= window)
+
+
+class _Track:
+    """Plain-Python view of one path for the per-step loop (bisect, block min/max)."""
+
+    block = 8
+
+    def __init__(self, p: PathProfile) -> None:
+        self.s = p.s_m.tolist()
+        self.v = p.speed_m_s.tolist()
+        self.length = float(p.s_m[-1])
+        b = p.bearing_rad
+        n_blk = -(-b.shape[0] // self.block)
+        pad = np.full(n_blk * self.block, np.nan)
+        pad[:b.shape[0]] = b
+        blocks = pad.reshape(n_blk, self.block)
+        self.bmin = np.nanmin(blocks, axis=1).tolist()
+        self.bmax = np.nanmax(blocks, axis=1).tolist()
+        self.suf_lo = np.minimum.accumulate(b[::-1])[::-1].tolist()
+        self.suf_hi = np.maximum.accumulate(b[::-1])[::-1].tolist()
+        self.start = float(b[0])
+        self.end = float(b[-1])
+
+    def speed(self, q: float) -> float:
+        if q >= self.length:
+            return 0.0
+        i = bisect.bisect_right(self.s, q) - 1
+        if i < 0:
+            return self.v[0]
+        s0, s1 = self.s[i], self.s[i + 1]
+        w = (q - s0) / (s1 - s0) if s1 > s0 else 0.0
+        return self.v[i] + w * (self.v[i + 1] - self.v[i])
+
+    def index(self, q: float) -> int:
+        return max(bisect.bisect_right(self.s, q) - 1, 0)
+
+    def stretch(self, q0: float, q1: float) -> tuple[float, float]:
+        """Bearing bounds over [q0, q1] (whole blocks: conservative)."""
+        i0 = self.index(q0)
+        i1 = min(bisect.bisect_left(self.s, q1), len(self.s) - 1)
+        b0, b1 = i0 // self.block, i1 // self.block + 1
+        return min(self.bmin[b0:b1]), max(self.bmax[b0:b1])
 
 
 def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
@@ -160,45 +231,44 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
     """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc).
 
     ``hold_steps`` leading steps keep every MAV at rest (the tracker turns first).
-    Raises ``PlanningError`` if the MAVs block each other for good (no admissible
-    progress) or the step limit is reached.
+    Raises ``PlanningError`` if the MAVs cannot finish one at a time from the start
+    (no admissible progress) or the step limit is reached.
     """
     k = len(paths)
     a = float(accel_m_s2)
-    lengths = np.array([p.length_m for p in paths])
-    s = np.zeros(k)
-    v = np.zeros(k)
-    hist_s = [s.copy() for _ in range(hold_steps + 1)]
-    hist_v = [v.copy() for _ in range(hold_steps + 1)]
+    tracks = [_Track(p) for p in paths]
+    lengths = [t.length for t in tracks]
+    s = [0.0] * k
+    v = [0.0] * k
+    hist_s = [list(s) for _ in range(hold_steps + 1)]
+    hist_v = [list(v) for _ in range(hold_steps + 1)]
     combos = np.array(list(itertools.product(range(3), repeat=k)), dtype=np.int64)
     rows = np.arange(k)
-    stuck = 0
-    # suffix bearing bounds: what is left to fly from each path point on
-    suf_lo = [np.minimum.accumulate(p.bearing_rad[::-1])[::-1] for p in paths]
-    suf_hi = [np.maximum.accumulate(p.bearing_rad[::-1])[::-1] for p in paths]
-    ends = np.array([p.bearing_rad[-1] for p in paths])
-    bear = [p.bearing_rad for p in paths]
+    ends = np.array([t.end for t in tracks])
     perms = list(itertools.permutations(range(k)))
-    if window_rad is not None and not _completion_exists(
-            np.array([b[0] for b in bear]), np.array([b[0] for b in bear]),
-            np.array([x[0] for x in suf_lo]), np.array([x[0] for x in suf_hi]), ends,
-            window_rad, perms):
-        raise PlanningError("no order in which the MAVs, one at a time, stay inside the FoV window")
+    if window_rad is not None:
+        b0 = np.array([t.start for t in tracks])
+        if not _completion_exists(b0, b0, np.array([t.suf_lo[0] for t in tracks]),
+                                  np.array([t.suf_hi[0] for t in tracks]), ends, window_rad, perms):
+            raise PlanningError("no order in which the MAVs, one at a time, stay inside the FoV window")
+    opt_s = np.empty((k, 3))
+    opt_v = np.empty((k, 3))
+    lo = np.empty((k, 3))
+    hi = np.empty((k, 3))
+    sl = np.empty((k, 3))
+    sh = np.empty((k, 3))
     for _ in range(max_steps):
-        done = (s >= lengths) & (v == 0.0)
-        if np.all(done):
+        done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
+        if all(done):
             return JointMotion(np.array(hist_s), np.array(hist_v), True)
-        opt_s = np.empty((k, 3))
-        opt_v = np.empty((k, 3))
-        for j, p in enumerate(paths):
+        for j, t in enumerate(tracks):
             if done[j]:
                 opt_s[j] = lengths[j]
                 opt_v[j] = 0.0
                 continue
             look = s[j] + v[j] * dt_s + 0.5 * a * dt_s * dt_s
-            vt = float(np.interp(look, p.s_m, p.speed_m_s)) if look < lengths[j] else 0.0
-            vt = min(vt, float(np.interp(s[j], p.s_m, p.speed_m_s)))  # still at s this step
-            a_go = float(np.clip((vt - v[j]) / dt_s, -a, a))
+            vt = min(t.speed(look), t.speed(s[j]))  # still at s during this step
+            a_go = min(max((vt - v[j]) / dt_s, -a), a)
             rem = lengths[j] - s[j]
             if a_go < 0.0 and v[j] > 0.0 and rem < _TERMINAL_M:
                 a_go = -min(a, v[j] * v[j] / (2.0 * rem))  # stop exactly at the end
@@ -207,46 +277,36 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
         if window_rad is None:
             choice = np.zeros(k, dtype=np.int64)
         else:
-            lo = np.empty((k, 3))
-            hi = np.empty((k, 3))
-            stop_idx = np.empty((k, 3), dtype=np.int64)
-            for j, p in enumerate(paths):
+            for j, t in enumerate(tracks):
                 for o in range(3):
-                    stop = opt_s[j, o] + opt_v[j, o] ** 2 / (2.0 * a) + opt_v[j, o] * dt_s
-                    i0 = max(int(np.searchsorted(p.s_m, opt_s[j, o], side="right")) - 1, 0)
-                    i1 = int(np.searchsorted(p.s_m, stop, side="left")) + 1
-                    seg = p.bearing_rad[i0:i1]
-                    lo[j, o] = seg.min()
-                    hi[j, o] = seg.max()
-                    stop_idx[j, o] = i0  # the rest of the path from the new position
+                    q, w = float(opt_s[j, o]), float(opt_v[j, o])
+                    lo[j, o], hi[j, o] = t.stretch(q, q + w * w / (2.0 * a) + w * dt_s)
+                    i0 = t.index(q)  # the rest of the path from the new position
+                    sl[j, o], sh[j, o] = t.suf_lo[i0], t.suf_hi[i0]
             lo_c = lo[rows, combos]
             hi_c = hi[rows, combos]
-            safe = hi_c.max(axis=1) - lo_c.min(axis=1) <= window_rad
-            remaining = np.maximum(lengths - s, 0.0) + 1e-3
-            score = ((opt_s[rows, combos] - s) * remaining).sum(axis=1)
+            safe = _pairwise_fit(lo_c, hi_c, window_rad)
+            remaining = np.maximum(np.asarray(lengths) - np.asarray(s), 0.0) + 1e-3
+            score = ((opt_s[rows, combos] - np.asarray(s)) * remaining).sum(axis=1)
             choice = None
-            for c in np.argsort(-np.where(safe, score, -np.inf), kind="stable"):
-                if not safe[c]:
+            for n_try, c in enumerate(np.argsort(-np.where(safe, score, -np.inf), kind="stable")):
+                if not safe[c] or n_try >= _MAX_TRIES:
                     break
-                idx = stop_idx[rows, combos[c]]
-                if _completion_exists(lo_c[c], hi_c[c], np.array([suf_lo[j][idx[j]] for j in rows]),
-                                      np.array([suf_hi[j][idx[j]] for j in rows]), ends,
+                cc = combos[c]
+                if _completion_exists(lo_c[c], hi_c[c], sl[rows, cc], sh[rows, cc], ends,
                                       window_rad, perms):
-                    choice = combos[c]
+                    choice = cc
                     break
             if choice is None:
-                raise PlanningError("MAVs of one tracker cannot all finish inside the FoV window "
-                                    "from their positions (no admissible ordering)")
-        s_next = opt_s[rows, choice]
-        v_next = opt_v[rows, choice]
-        if np.all(s_next == s) and np.all(v_next == 0.0) and np.all(v == 0.0):
-            stuck += 1
-            if stuck > 2:
-                raise PlanningError("MAVs of one tracker block each other: no admissible progress")
-        else:
-            stuck = 0
-        s, v = s_next, v_next
-        hist_s.append(s.copy())
-        hist_v.append(v.copy())
-    done = (s >= lengths) & (v == 0.0)
-    return JointMotion(np.array(hist_s), np.array(hist_v), bool(np.all(done)))
+                # the order that validated the current state stays valid if its first
+                # unfinished MAV goes on and the others brake
+                lead = next((j for j in perms[0] if not done[j]), None)
+                choice = np.full(k, 2, dtype=np.int64)
+                if lead is not None:
+                    choice[lead] = 0
+        s = opt_s[rows, choice].tolist()
+        v = opt_v[rows, choice].tolist()
+        hist_s.append(s)
+        hist_v.append(v)
+    done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
+    return JointMotion(np.array(hist_s), np.array(hist_v), all(done))

@@ -140,15 +140,18 @@ def largest_run(table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n, nz = table.shape
     first = np.full(n, -1, dtype=np.int64)
     last = np.full(n, -1, dtype=np.int64)
-    if nz == 0:
+    if nz == 0 or n == 0:
         return first, last
-    t = table.astype(np.int8)
     padded = np.zeros((n, nz + 2), dtype=np.int8)
-    padded[:, 1:-1] = t
+    padded[:, 1:-1] = table
     diff = np.diff(padded, axis=1)
-    for i in np.flatnonzero(t.any(axis=1)):
-        starts = np.flatnonzero(diff[i] == 1)
-        ends = np.flatnonzero(diff[i] == -1) - 1
-        k = int(np.argmax(ends - starts))
-        first[i], last[i] = starts[k], ends[k]
+    sr, sc = np.nonzero(diff == 1)   # row-major: starts and ends pair up in order
+    _, ec = np.nonzero(diff == -1)
+    if sr.size == 0:
+        return first, last
+    length = ec - sc
+    order = np.lexsort((-length, sr))
+    rows, pick = np.unique(sr[order], return_index=True)
+    first[rows] = sc[order][pick]
+    last[rows] = ec[order][pick] - 1
     return first, last

@@ -17,7 +17,7 @@ obstacles:                    # axis-aligned boxes
 neighborhoods:                # regions to survey
   - {x: 6.0, y: 0.5, radius: 0.6}
   - {x: 5.0, y: 3.0, radius: 0.5}
-  - {x: 7.0, y: -3.0, radius: 0.5}
+  - {x: 7.5, y: -5.8, radius: 0.5}
   - {x: 4.0, y: -4.0, radius: 0.5}
   - {x: 8.0, y: 4.0, radius: 0.7}
   - {x: 3.0, y: 5.0, radius: 0.5}

@@ -189,18 +189,18 @@ class _Track:
     block = 8
 
     def __init__(self, p: PathProfile) -> None:
-        self.s = p.s_m.tolist()
-        self.v = p.speed_m_s.tolist()
+        self.s: list[float] = p.s_m.tolist()
+        self.v: list[float] = p.speed_m_s.tolist()
         self.length = float(p.s_m[-1])
         b = p.bearing_rad
         n_blk = -(-b.shape[0] // self.block)
         pad = np.full(n_blk * self.block, np.nan)
         pad[:b.shape[0]] = b
         blocks = pad.reshape(n_blk, self.block)
-        self.bmin = np.nanmin(blocks, axis=1).tolist()
-        self.bmax = np.nanmax(blocks, axis=1).tolist()
-        self.suf_lo = np.minimum.accumulate(b[::-1])[::-1].tolist()
-        self.suf_hi = np.maximum.accumulate(b[::-1])[::-1].tolist()
+        self.bmin: list[float] = np.nanmin(blocks, axis=1).tolist()
+        self.bmax: list[float] = np.nanmax(blocks, axis=1).tolist()
+        self.suf_lo: list[float] = np.minimum.accumulate(b[::-1])[::-1].tolist()
+        self.suf_hi: list[float] = np.maximum.accumulate(b[::-1])[::-1].tolist()
         self.start = float(b[0])
         self.end = float(b[-1])
 

@@ -52,14 +52,22 @@ def test_vio_prediction_tracks_motion_without_gating() -> None:
 
 
 def test_restart_after_consecutive_gated_ranges() -> None:
-    sm = RangeSmoother(SmoothingConfig(range_sigma_m=0.02, process_sigma_m_per_sqrt_s=0.0,
-                                       reinit_after=5, gate_min_m=0.05))
+    """A real jump is followed after a run of gated ranges; a longer run is needed for
+    longer ranges (NLOS only lengthens a range)."""
+    cfg = SmoothingConfig(range_sigma_m=0.02, process_sigma_m_per_sqrt_s=0.0, reinit_after=5,
+                          reinit_after_up=12, gate_min_m=0.05, max_age_s=10.0)
+    sm = RangeSmoother(cfg)
     for k in range(20):
         sm.update((0, 1), 0.1 * k, 3.0)
-    for k in range(20, 25):
-        assert sm.update((0, 1), 0.1 * k, 4.0) is RejectReason.INNOVATION_GATE
-    assert sm.estimates(2.5)[(0, 1)].range_m == pytest.approx(4.0)
-    assert sm.update((0, 1), 2.6, 4.0) is None
+    for k in range(20, 25):      # shorter: restart after 5
+        assert sm.update((0, 1), 0.1 * k, 2.0) is RejectReason.INNOVATION_GATE
+    assert sm.estimates(2.5)[(0, 1)].range_m == pytest.approx(2.0)
+    assert sm.update((0, 1), 2.6, 2.0) is None
+    for k in range(27, 38):      # longer: 11 gated ranges are not enough
+        assert sm.update((0, 1), 0.1 * k, 3.0) is RejectReason.INNOVATION_GATE
+    assert sm.estimates(3.8)[(0, 1)].range_m == pytest.approx(2.0)
+    sm.update((0, 1), 3.8, 3.0)  # the 12th
+    assert sm.estimates(3.8)[(0, 1)].range_m == pytest.approx(3.0)
 
 
 def test_duplicate_out_of_order_and_age() -> None:

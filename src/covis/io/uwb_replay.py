@@ -49,6 +49,7 @@ class RangesConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="allow")
     topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
     offset_m: float = 0.0
+    scale: float = Field(default=1.0, gt=0)
     stamp: Literal["bag", "header"] = "bag"
     unmatched_topics: Literal["skip", "error"] = "skip"
     max_range_m: float = Field(default=100.0, gt=0)
@@ -240,6 +241,7 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
     nodes = [n for n in cfg.nodes if n not in missing]
     loc_cfg = cfg.localizer.model_copy(update={
         "range_offset_m": cfg.localizer.range_offset_m + cfg.ranges.offset_m,
+        "range_scale": cfg.localizer.range_scale * cfg.ranges.scale,
         "smoothing": cfg.localizer.smoothing.model_copy(
             update={"max_range_m": cfg.ranges.max_range_m}),
         "static_heights_m": {**{n: c.height_m for n, c in cfg.nodes.items()},

@@ -44,6 +44,7 @@ class SmoothingConfig(_Frozen):
     gate_sigma: float = Field(default=3.0, gt=0)
     gate_min_m: float = Field(default=0.10, ge=0)
     reinit_after: int = Field(default=10, ge=1, description="consecutive gated ranges that restart a filter")
+    reinit_after_up: int = Field(default=30, ge=1, description="the same, for longer ranges (NLOS)")
     max_range_m: float = Field(default=100.0, gt=0)
     max_age_s: float = Field(default=1.0, gt=0, description="an edge older than this leaves the graph")
 
@@ -99,6 +100,9 @@ class LocalizerConfig(_Frozen):
     realization: RealizationConfig = RealizationConfig()
     orientation: OrientationConfig = OrientationConfig()
     range_offset_m: float = Field(default=0.0, description="constant subtracted from every range")
+    range_scale: float = Field(default=1.0, gt=0, description="corrected = (raw - offset) / scale; "
+                               "from a separate calibration recording (not observable from "
+                               "ranges alone: a scaled realization fits them equally well)")
     static_heights_m: dict[str, float] = Field(
         default_factory=dict, description="UWB antenna height of nodes without altitude sensing"
     )

@@ -219,7 +219,8 @@ class CollaborativeLocalizer:
 
     # ----------------------------------------------------------------- ranges
     def _correct(self, range_m: float, i: int, j: int) -> float:
-        return float(range_m - self.config.range_offset_m - self._bias_common
+        return float((range_m - self.config.range_offset_m) / self.config.range_scale
+                     - self._bias_common
                      - self._bias_node[i] - self._bias_node[j])
 
     def _predict_edges(self, t: float, deltas: Mapping[str, tuple[np.ndarray, bool]]) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 from scipy.sparse.csgraph import shortest_path
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from covis.errors import LocalizationError
 
@@ -165,6 +165,23 @@ class _Problem:
         self.mask = cols >= 0
         self.rows = rows[self.mask]
         self.cols = cols[self.mask]
+        # normal-equation pattern: the 4 x 4 block of each edge (free columns only)
+        pa, pb = np.meshgrid(np.arange(4), np.arange(4), indexing="ij")
+        self._pa, self._pb = pa.ravel(), pb.ravel()
+        self.h_mask = self.mask[:, self._pa] & self.mask[:, self._pb]
+        self.h_rows = cols[:, self._pa][self.h_mask]
+        self.h_cols = cols[:, self._pb][self.h_mask]
+        self.cols4 = cols
+
+    def normal_equations(self, u: np.ndarray, inv_sigma: np.ndarray, w: np.ndarray,
+                         psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Entries of H = J^T diag(w) J (on the fixed pattern h_rows, h_cols), g = J^T psi."""
+        v = np.concatenate([u, -u], axis=1) * inv_sigma[:, None]          # (E, 4)
+        hv = (v[:, self._pa] * v[:, self._pb] * w[:, None])[self.h_mask]
+        g = np.bincount(self.cols, weights=(v * psi[:, None])[self.mask], minlength=self.n_vars)
+        diag = np.bincount(self.cols, weights=(v * v * w[:, None])[self.mask],
+                           minlength=self.n_vars)
+        return hv, g, diag
 
     def pack(self, p: np.ndarray) -> np.ndarray:
         return np.asarray(p[self.free], dtype=float)
@@ -278,30 +295,26 @@ def realize(
         inside = np.abs(e) <= c
         w = np.where(inside, 1.0, (1e-3 if newton else 1.0) * _huber_weights(e, c))
         psi = np.clip(e, -c, c)
+        hv, g, diag = prob.normal_equations(u, inv_s, w, psi)
         if dense:
-            jm = np.zeros((len(r), prob.n_vars))
-            jm[prob.rows, prob.cols] = prob.jac_values(u, inv_s)
-            jw = jm * w[:, None]
-            h = jw.T @ jm
-            g = jm.T @ psi
-            diag = np.diag(h).copy()
+            h = np.bincount(prob.h_rows * prob.n_vars + prob.h_cols, weights=hv,
+                            minlength=prob.n_vars**2).reshape(prob.n_vars, prob.n_vars)
         else:
-            js = prob.jac_sparse(u, inv_s)
-            jw = sp.diags(w) @ js
-            h = (js.T @ jw).tocsc()
-            g = js.T @ psi
-            diag = h.diagonal()
+            hs = sp.csc_matrix((hv, (prob.h_rows, prob.h_cols)),
+                               shape=(prob.n_vars, prob.n_vars))
         improved = False
         for _ in range(10):
             damp = lam * np.maximum(diag, 1e-12)
-            if dense:
-                try:
+            try:
+                if dense:
                     dx = -np.linalg.solve(h + np.diag(damp), g)
-                except np.linalg.LinAlgError:
-                    lam *= 10.0
-                    continue
-            else:
-                dx = -spsolve(h + sp.diags(damp, format="csc"), g)
+                else:   # SPD: symmetric mode, minimum-degree ordering on A^T + A
+                    lu = splu(hs + sp.diags(damp, format="csc"), permc_spec="MMD_AT_PLUS_A",
+                              diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+                    dx = -lu.solve(g)
+            except (np.linalg.LinAlgError, RuntimeError):
+                lam *= 10.0
+                continue
             xn = x + dx
             dn, un = prob.geometry(xn)
             en = (dn - r) * inv_s

@@ -4,7 +4,8 @@ Each undirected edge carries a scalar Kalman filter on its planar range.  Predic
 r <- r + dr_vio (the range change implied by both robots' VIO translations), P <- P +
 q dt + var(dr_vio).  Correct with the UWB range z unless the innovation fails the gate
 |z - r| > max(k sqrt(P + R), gate_min); gated ranges (NLOS, multipath, outliers) are
-counted.  After ``reinit_after`` consecutive gated ranges the filter restarts at their
+counted.  After ``reinit_after`` consecutive gated ranges (``reinit_after_up`` when they
+are longer than the estimate: NLOS only lengthens ranges) the filter restarts at their
 median, so a genuine jump (a missed motion) is followed instead of rejected forever.
 """
 
@@ -105,7 +106,10 @@ class RangeSmoother:
         nu = z_m - f.r_m
         if abs(nu) > max(c.gate_sigma * math.sqrt(s), c.gate_min_m):
             f.gated.append(z_m)
-            if len(f.gated) >= c.reinit_after:
+            # NLOS and multipath only lengthen a range: restarting on longer ranges needs
+            # a longer run of consistent evidence than restarting on shorter ones
+            need = c.reinit_after_up if np.median(f.gated) > f.r_m else c.reinit_after
+            if len(f.gated) >= need:
                 f.r_m, f.var_m2 = float(np.median(f.gated)), r_var
                 f.last_meas_t_s, f.n_updates = t_s, 1
                 f.gated.clear()

@@ -1,0 +1,196 @@
+"""Collaborative localization: accuracy on the real TIERS recording, CRLB efficiency on
+simulated ranges, and the speed of the warm epoch update and of the orientation search.
+
+Protocol.
+1. TIERS UWB case 4 test 1 (``../shared/data``): ``covis localize`` with
+   configs/tiers-uwb-case4.yaml (node mapping derived from the data, common range offset
+   self-calibrated from the first 5 s of ranges, never from the truth).  Per epoch the
+   estimate is rigidly aligned (rotation + translation, mirror allowed before orientation)
+   to the OptiTrack positions of the 7 tracked nodes.  The CRLB uses the range sigma
+   measured from the realization residuals (DOF-corrected, smoothed over epochs), no truth.
+   Targets: per-node RMSE < 0.10 m; RMSE / CRLB < 1.5.
+2. Monte Carlo: N = 4, 6, 10, 20, 35, 50 nodes uniform in a 20 m square; edges: all pairs
+   within the radius that gives every node >= 6 neighbours; only globally rigid and
+   infinitesimally rigid draws are kept (5 geometries per N, seed 0).  40 trials of
+   Gaussian ranges (sigma 0.1 m) per geometry; single-epoch estimator = MDS + SMACOF start,
+   Huber (0.3 m) Levenberg-Marquardt, no prior; error after rigid alignment; bound =
+   anchor-free CRLB (trace of pinv(Fisher)), consistent with that alignment.
+   Target: sqrt(mean err^2) / sqrt(mean CRLB^2) < 1.1 for every N.
+3. Speed (one BLAS thread; wall time medians): warm epoch update = ``realize`` started
+   from the previous epoch after the robots moved up to 5 cm and with fresh sigma 0.1 m
+   noise, N = 20 fully connected (190 edges) and N = 200 with the 10 nearest neighbours
+   (~1300 edges).  Baseline in the same run: a cold ``realize_scipy`` (MDS + SMACOF +
+   scipy least_squares TRF, Huber, analytic sparse Jacobian) on the same input; also
+   reported: scipy started from the same warm start (``warm_scipy_*`` in the summary).
+   Targets: 2 ms and 50 ms.  Orientation: 100k-point cloud (ground, wall, two 0.15 m MAV
+   spheres), coarse-to-fine search vs an exhaustive 1 mrad sweep of both mirrors on the
+   uncropped cloud; target 100 ms.  Also reported: one full ``CollaborativeLocalizer.step``
+   on the TIERS bag (filter, graph health, CRLB, solve).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist, squareform
+
+from benchmarks._common import ROOT, SHARED_DATA, BenchResult
+from covis.graph import crlb_anchor_free, globally_rigid, is_infinitesimally_rigid
+from covis.localization import (
+    exhaustive_orientation,
+    realize,
+    realize_scipy,
+    search_orientation,
+)
+from covis.localization.evaluation import align_2d
+
+SIGMA = 0.1
+
+
+def _rigid_geometry(rng: np.random.Generator, n: int, side: float = 20.0, deg: int = 6
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    while True:
+        p = rng.uniform(0, side, (n, 2))
+        d = squareform(pdist(p))
+        r = np.sort(d, axis=1)[:, min(deg, n - 1)].max()
+        iu = np.triu_indices(n, 1)
+        m = d[iu] <= r
+        e = np.stack([iu[0][m], iu[1][m]], 1).astype(np.int64)
+        if globally_rigid(n, e) and is_infinitesimally_rigid(p, e):
+            return p, e
+
+
+def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+
+
+def _median_ms(fn: Any, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(ts)
+
+
+def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    from covis.io.uwb_replay import load_run_config, replay_bag
+
+    bag = SHARED_DATA / "tiers-uwb-case4-test1"
+    cfg = load_run_config(ROOT / "configs" / "tiers-uwb-case4.yaml")
+    out = ROOT / "out" / "bench" / "localization-tiers"
+    t = time.perf_counter()
+    s = replay_bag(bag, cfg, out)
+    wall = time.perf_counter() - t
+    m = s.metrics
+    for node, v in m["per_node_rmse_m"].items():
+        rows.append({"task": f"tiers node {node}", "value": v, "unit": "m RMSE",
+                     "target": "< 0.10", "pass": v < 0.10})
+    ratio = m["rmse_m"] / m["crlb_rmse_m"]
+    rows.append({"task": "tiers all nodes", "value": m["rmse_m"], "unit": "m RMSE",
+                 "baseline": m["crlb_rmse_m"], "ratio": ratio, "target": "ratio < 1.5",
+                 "pass": ratio < 1.5})
+    summary.update(tiers_rmse_m=m["rmse_m"], tiers_median_m=m["median_m"],
+                   tiers_p90_m=m["p90_m"], tiers_crlb_rmse_m=m["crlb_rmse_m"],
+                   tiers_rmse_over_crlb=ratio, tiers_sigma_measured_m=m["sigma_measured_m"],
+                   tiers_range_bias_m=m["range_bias_common_m"],
+                   tiers_rejected=m["rejected_ranges"], tiers_epochs=m["epochs"],
+                   tiers_replay_s=wall, tiers_step_ms=1e3 * wall / max(m["epochs"], 1))
+
+
+def bench_crlb(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for n in (4, 6, 10, 20, 35, 50):
+        se, sc = [], []
+        for _ in range(5):
+            p, e = _rigid_geometry(rng, n)
+            d = _dist(p, e)
+            sc.append(float(np.mean(crlb_anchor_free(p, e, np.full(len(e), SIGMA)) ** 2)))
+            errs = []
+            for _ in range(40):
+                est = realize(n, e, d + rng.normal(0, SIGMA, len(e)), SIGMA, 0, 1, huber_m=0.3,
+                              max_iterations=100)
+                errs.append(float(np.mean(align_2d(est.positions_xy, p).errors_m ** 2)))
+            se.append(float(np.mean(errs)))
+        rmse, crlb = float(np.sqrt(np.mean(se))), float(np.sqrt(np.mean(sc)))
+        worst = max(worst, rmse / crlb)
+        rows.append({"task": f"MC N={n}", "value": rmse, "unit": "m RMSE", "baseline": crlb,
+                     "ratio": rmse / crlb, "target": "ratio < 1.1", "pass": rmse / crlb < 1.1})
+    summary["mc_worst_rmse_over_crlb"] = worst
+
+
+def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    rng = np.random.default_rng(1)
+    for n, target_ms, complete in ((20, 2.0, True), (200, 50.0, False)):
+        p = rng.uniform(0, np.sqrt(n) * 3, (n, 2))
+        if complete:
+            e = np.stack(np.triu_indices(n, 1), 1).astype(np.int64)
+        else:
+            _, nb = cKDTree(p).query(p, 11)
+            pairs = np.stack([np.repeat(np.arange(n), 10), nb[:, 1:].reshape(-1)], 1)
+            e = np.unique(np.sort(pairs, axis=1), axis=0).astype(np.int64)
+        prev = realize(n, e, _dist(p, e), SIGMA, 0, 1).positions_xy
+        moved = p + rng.uniform(-0.05, 0.05, p.shape)
+        z = _dist(moved, e) + rng.normal(0, SIGMA, len(e))
+        args = (n, e, z, SIGMA, 0, 1)
+        warm = _median_ms(partial(realize, *args, init_xy=prev), 200 if n == 20 else 20)
+        cold = _median_ms(partial(realize_scipy, *args), 10 if n == 20 else 2)
+        warm_scipy = _median_ms(partial(realize_scipy, *args, init_xy=prev), 20 if n == 20 else 2)
+        a = realize(n, e, z, SIGMA, 0, 1, init_xy=prev).positions_xy
+        b = realize_scipy(n, e, z, SIGMA, 0, 1).positions_xy
+        agree = float(min(np.abs(a - b).max(), np.abs(a - b * [1, -1]).max()))
+        rows.append({"task": f"warm update N={n} E={len(e)}", "value": warm, "unit": "ms",
+                     "baseline": cold, "ratio": cold / warm, "target": f"< {target_ms} ms",
+                     "pass": warm < target_ms})
+        summary[f"warm_N{n}_ms"] = warm
+        summary[f"cold_scipy_N{n}_ms"] = cold
+        summary[f"warm_scipy_N{n}_ms"] = warm_scipy   # scipy from the same warm start
+        summary[f"warm_vs_scipy_N{n}_max_diff_m"] = agree
+    # orientation on 100k points
+    n = 50_000
+    mav = np.array([[6.0, 2.0, 1.5], [9.0, -3.0, 2.2]])
+    parts = [np.c_[rng.uniform(0, 20, n), rng.uniform(-10, 10, n), rng.normal(0, 0.01, n)],
+             np.c_[np.full(n - 300, 14.0), rng.uniform(-10, 10, n - 300),
+                   rng.uniform(0, 3, n - 300)]]
+    for c in mav:
+        v = rng.normal(size=(150, 3))
+        parts.append(c + 0.15 * v / np.linalg.norm(v, axis=1)[:, None])
+    cloud = np.vstack(parts)
+    theta = 2.2
+    cth, sth = np.cos(-theta), np.sin(-theta)
+    gauge = (mav[:, :2] @ np.array([[cth, -sth], [sth, cth]]).T) * [1, -1]
+    fast = _median_ms(lambda: search_orientation(cloud, gauge, mav[:, 2]), 10)
+    slow = _median_ms(lambda: exhaustive_orientation(cloud, gauge, mav[:, 2]), 2)
+    res = search_orientation(cloud, gauge, mav[:, 2])
+    err = abs(float(np.angle(np.exp(1j * (res.theta_rad - theta)))))
+    rows.append({"task": f"orientation {len(cloud)} pts", "value": fast, "unit": "ms",
+                 "baseline": slow, "ratio": slow / fast, "target": "< 100 ms",
+                 "pass": fast < 100 and res.mirrored and err < 0.01})
+    summary.update(orientation_ms=fast, orientation_exhaustive_ms=slow,
+                   orientation_theta_error_rad=err)
+
+
+def run() -> BenchResult:
+    rows: list[dict[str, Any]] = []
+    summary: dict[str, Any] = {
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
+        "load_avg_1min": os.getloadavg()[0],
+    }
+    if (SHARED_DATA / "tiers-uwb-case4-test1").is_dir():
+        bench_tiers(rows, summary)
+    else:
+        summary["tiers"] = f"skipped: no data at {Path(SHARED_DATA)}"
+    bench_crlb(rows, summary)
+    bench_speed(rows, summary)
+    return BenchResult(
+        name="localization",
+        columns=["task", "value", "unit", "baseline", "ratio", "target", "pass"],
+        rows=rows, summary=summary, protocol=__doc__ or "")

@@ -47,7 +47,12 @@ JUMPS = 3
 GTSP_GRID = (4, 4)
 GTSP_MAX_NODES = 160
 GLOBAL_FIRST = 8
-EVAL_GLOBAL = 8
+EVAL_GLOBAL = 0
+USE_LKH_REORDER = True
+ETSPN_SAMPLES = 4
+CENTRE_ORDER = True
+EVAL_GRID = 3
+EVAL_WINDOWS = (math.pi / 8, math.pi / 24)
 
 
 @dataclass(frozen=True)
@@ -479,7 +484,7 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
     """Iterated DP over shrinking windows around the current configurations."""
     grid = np.linspace(-1.0, 1.0, grid_size)
     w = window
-    best = _coordinate_sweep(prob, state) if sweep else state.copy()
+    best = _coordinate_sweep(prob, state) if sweep and time.perf_counter() < deadline else state.copy()
     first = True
     while w >= min_window and time.perf_counter() < deadline:
         phi, theta = _window_candidates(best, w, w, grid)
@@ -613,8 +618,8 @@ def _evaluate_move(prob: _Problem, state: _State, new: _State,
     """Re-optimize the configurations near the changed positions; keep if shorter."""
     affected = _neighbourhood(prob, new.order.shape[0], touched)
     new.length = _length(prob, new.order, new.phi, new.theta)
-    for window, global_n in ((math.pi / 8, EVAL_GLOBAL), (math.pi / 24, 0)):
-        cand = _local_reopt(prob, new, affected, window, 5, global_n)
+    for window, global_n in zip(EVAL_WINDOWS, (EVAL_GLOBAL, 0, 0, 0), strict=False):
+        cand = _local_reopt(prob, new, affected, window, EVAL_GRID, global_n)
         if cand.length <= new.length:
             new = cand
     return new if new.length < state.length - 1e-9 else None
@@ -673,7 +678,7 @@ def _window_layer(prob: _Problem, red: _State, e_cfg: np.ndarray, e_pos: np.ndar
 
 def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
                 rng: np.random.Generator, deadline: float, top_k: int = 2,
-                max_slots: int = 6) -> _State | None:
+                max_slots: int = 6, active: set[int] | None = None) -> _State | None:
     """Move one region elsewhere (first improvement over regions in random order).
 
     The region is removed and the junction it leaves re-optimized; then every slot is
@@ -693,6 +698,10 @@ def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarra
             return None
         pos = int(pos)
         region = int(state.order[pos])
+        if active is not None:
+            if region not in active:
+                continue
+            active.discard(region)  # re-activated when a move changes its surroundings
         red = _State(np.delete(state.order, pos), np.delete(state.phi, pos),
                      np.delete(state.theta, pos), math.inf)
         n1 = n - 1
@@ -785,6 +794,10 @@ def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarra
             junction_new = [k + (1 if k >= at else 0) for k in (pos - 1, pos) if 0 <= k < n1]
             found = _evaluate_move(prob, state, cand_state, (at, *junction_new))
             if found is not None:
+                if active is not None:
+                    for k in (at, *junction_new):
+                        for d in (-2, -1, 0, 1, 2):
+                            active.add(int(found.order[(k + d) % n]))
                 return found
     return None
 
@@ -892,26 +905,48 @@ def _try_cover(prob: _Problem, state: _State) -> _State | None:
 # --------------------------------------------------------------------------------------
 
 
-def _initial_order(prob: _Problem, n_phi: int, n_theta: int, time_budget_s: float,
-                   rng: np.random.Generator) -> np.ndarray:
+def _initial_orders(prob: _Problem, time_budget_s: float,
+                    rng: np.random.Generator) -> list[np.ndarray]:
+    """Candidate visiting orders, each from a TSP solved by LKH.
+
+    * the Euclidean TSP with neighbourhoods (boundary points, generalized TSP): right
+      when the turning radius is small against the distances;
+    * the Euclidean TSP of the centres;
+    * for small instances, the generalized TSP over sampled Dubins configurations.
+    """
     n = prob.centers.shape[0]
     if n <= 3:
-        return np.arange(n)
+        return [np.arange(n)]
+    orders: list[np.ndarray] = []
+    # Euclidean TSP with neighbourhoods over boundary points
+    k = ETSPN_SAMPLES
+    ang = np.arange(k) * (_TWO_PI / k)
+    pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
+           * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
+    regions = np.repeat(np.arange(n), k)
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
     seed = int(rng.integers(1, 2**31 - 1))
+    tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_budget_s)
+    orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+    if CENTRE_ORDER:
+        # Euclidean TSP of the centres
+        d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
+        seed = int(rng.integers(1, 2**31 - 1))
+        orders.append(np.asarray(solve_atsp(d, seed=seed, time_limit_s=0.25 * time_budget_s)))
+    n_phi, n_theta = GTSP_GRID
     nodes = n * n_phi * n_theta
     if nodes <= GTSP_MAX_NODES:
-        # generalized TSP over sampled boundary configurations
+        # generalized TSP over sampled boundary configurations with Dubins costs
         regions = np.repeat(np.arange(n), n_phi * n_theta)
         ph = np.tile(np.repeat(np.arange(n_phi) * (_TWO_PI / n_phi), n_theta), n)
         th = np.tile(np.tile(np.arange(n_theta) * (_TWO_PI / n_theta), n_phi), n)
         q = prob.configs(regions, ph, th)
         cost = dubins_lengths(np.repeat(q, nodes, axis=0), np.tile(q, (nodes, 1)), prob.rho)[0]
-        cost = cost.reshape(nodes, nodes)
-        tour = solve_gtsp(cost, regions, seed=seed, time_limit_s=time_budget_s)
-        return np.asarray(regions[np.asarray(tour)], dtype=np.int64)
-    # Euclidean TSP of the centres
-    d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
-    return np.asarray(solve_atsp(d, seed=seed, time_limit_s=time_budget_s))
+        seed = int(rng.integers(1, 2**31 - 1))
+        tour = solve_gtsp(cost.reshape(nodes, nodes), regions, seed=seed,
+                          time_limit_s=0.25 * time_budget_s)
+        orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+    return orders
 
 
 def _orient_open(prob: _Problem, order: np.ndarray) -> np.ndarray:
@@ -1019,7 +1054,7 @@ def solve_dtspn(
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
-    deadline = t0 + 0.97 * float(time_limit_s)  # margin for the last pass and the output
+    deadline = t0 + 0.95 * float(time_limit_s)  # margin for the last pass and the output
     n_all = centers.shape[0]
 
     # regions that contain the fixed start are visited right there
@@ -1058,33 +1093,100 @@ def _finish(rho: float, start: np.ndarray | None, closed: bool, at_start: Sequen
                      leg_lengths_m=legs)
 
 
+def _lkh_reorder(prob: _Problem, state: _State, rng: np.random.Generator,
+                 time_limit_s: float) -> _State:
+    """Best order for the current configurations (each also allowed reversed) by LKH.
+
+    A generalized TSP with two nodes per region, its configuration and the same point
+    with the opposite heading (a reversed stretch of tour); a fixed start or a free end
+    is one more single-node cluster. The current tour is feasible, so LKH's answer is
+    usually no worse; it is kept only if the exact length is shorter.
+    """
+    n = state.order.shape[0]
+    if n < 3:
+        return state
+    q = prob.configs(state.order, state.phi, state.theta)
+    flipped = q.copy()
+    flipped[:, 2] = np.mod(q[:, 2] + math.pi, _TWO_PI)
+    nodes = np.vstack([q, flipped])  # node k < n: position k; node n + k: reversed
+    clusters = np.r_[np.arange(n), np.arange(n)]
+    m = nodes.shape[0]
+    cost = dubins_lengths(np.repeat(nodes, m, axis=0), np.tile(nodes, (m, 1)), prob.rho)[0]
+    cost = cost.reshape(m, m)
+    extra = prob.start is not None or not prob.closed
+    if extra:
+        to_x = np.zeros(m)
+        from_x = np.zeros(m)
+        if prob.start is not None:
+            from_x = dubins_lengths(np.broadcast_to(prob.start, (m, 3)), nodes, prob.rho)[0]
+            if prob.closed:
+                to_x = dubins_lengths(nodes, np.broadcast_to(prob.start, (m, 3)), prob.rho)[0]
+        full = np.zeros((m + 1, m + 1))
+        full[:m, :m] = cost
+        full[m, :m] = from_x
+        full[:m, m] = to_x
+        cost = full
+        clusters = np.r_[clusters, n]
+    seed = int(rng.integers(1, 2**31 - 1))
+    try:
+        tour = solve_gtsp(cost, clusters, seed=seed, time_limit_s=time_limit_s)
+    except PlanningError:
+        return state
+    if extra:
+        k = tour.index(m)
+        tour = tour[k + 1:] + tour[:k]
+    pos = np.array([t % n for t in tour])
+    rev = np.array([t >= n for t in tour])
+    theta = np.mod(state.theta[pos] + np.where(rev, math.pi, 0.0), _TWO_PI)
+    new = _State(state.order[pos].copy(), state.phi[pos].copy(), theta, math.inf)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length < state.length - 1e-9 else state
+
+
 def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             max_rounds: int | None) -> _State:
     n = prob.centers.shape[0]
     budget = max(deadline - time.perf_counter(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
-    # 1. initial order
-    order = _initial_order(prob, *GTSP_GRID, 0.2 * budget, rng)
-    order = _orient_open(prob, order)
-    state = _State(order, np.zeros(n), np.zeros(n), math.inf)
-    # 2. coarse uniform sampling, then windowed refinement
-    phi, theta = _uniform_candidates(state, 8, 8, rng)
-    state.length, choice = _dp(prob, state.order, phi, theta)
-    _apply_choice(state, phi, theta, choice)
-    state = _refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=3,
-                    deadline=main_deadline, jumps=2, rng=rng)
+    # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
+    starts: list[_State] = []
+    for order in _initial_orders(prob, 0.2 * budget, rng):
+        state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
+        phi, theta = _uniform_candidates(state, 8, 8, rng)
+        state.length, choice = _dp(prob, state.order, phi, theta)
+        _apply_choice(state, phi, theta, choice)
+        starts.append(_refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=3,
+                              deadline=main_deadline, jumps=2, rng=rng))
+    # 3-4. improve each start in an equal share of the remaining time; keep the best
+    best = min(starts, key=lambda st: st.length)
+    for k, state in enumerate(starts):
+        now = time.perf_counter()
+        share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
+        found = _improve(prob, state, share, rng, max_rounds, budget)
+        if found.length < best.length:
+            best = found
+    # final polish of the best solution
+    return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5,
+                   deadline=max(deadline, time.perf_counter() + 0.01))
+
+
+def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Generator,
+             max_rounds: int | None, budget: float) -> _State:
+    """Iterated local search from one start until the deadline (or ``max_rounds``)."""
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
     gp = np.repeat(np.arange(8) * (_TWO_PI / 8), 8)
     gt = np.tile(np.arange(8) * (_TWO_PI / 8), 8)
     cand = (gp, gt)
     rounds = 0
-    while time.perf_counter() < main_deadline:
-        # 3. local search on the order; each move re-optimizes the configurations near it
-        state = _local_search(prob, state, cand, rng, main_deadline)
+    while time.perf_counter() < deadline:
+        # 3. reorder the current configurations (LKH), then local search on the order
+        if USE_LKH_REORDER:
+            state = _lkh_reorder(prob, state, rng, 0.05 * budget)
+        state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
-                        deadline=main_deadline, jumps=2, rng=rng, global_first=GLOBAL_FIRST)
+                        deadline=deadline, jumps=2, rng=rng, global_first=GLOBAL_FIRST)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1
@@ -1092,21 +1194,26 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-    log.debug("DTSPN search: %d rounds, length %.6f before polish", rounds, best.length)
-    # final polish of the best solution
-    return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5,
-                   deadline=max(deadline, time.perf_counter() + 0.01))
+    log.debug("DTSPN start: %d rounds, length %.6f", rounds, best.length)
+    return best
 
 
 def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
                   rng: np.random.Generator, deadline: float) -> _State:
-    """2-opt and or-opt moves (first improvement) until none improves."""
+    """Covered-region, or-opt and 2-opt moves (first improvement) until none improves.
+
+    Or-opt keeps "don't look" marks: a region is tried again only after a move changed
+    the tour near it.
+    """
+    active = {int(r) for r in state.order}
     while time.perf_counter() < deadline:
         new = _try_cover(prob, state)
         if new is None:
-            new = _try_two_opt(prob, state, deadline)
+            new = _try_or_opt(prob, state, cand, rng, deadline, active=active)
         if new is None:
-            new = _try_or_opt(prob, state, cand, rng, deadline)
+            new = _try_two_opt(prob, state, deadline)
+            if new is not None:
+                active = {int(r) for r in new.order}
         if new is None:
             break
         state = new

@@ -253,3 +253,20 @@ def test_sampling_straight_line_is_evenly_spaced() -> None:
     np.testing.assert_allclose(pts[:, 0], [0, 0.25, 0.5, 0.75, 1.0], atol=1e-12)
     with pytest.raises(PlanningError):
         path.sample(0.0)
+
+
+def test_batch_sampling_matches_single_paths() -> None:
+    from covis.planning.dubins import dubins_sample_many
+
+    rng = np.random.default_rng(21)
+    q0, q1 = _random_pairs(rng, 80, 3.0)
+    rho = 0.9
+    configs, s_m = dubins_sample_many(q0, q1, rho, 13)
+    for i in range(q0.shape[0]):
+        path = dubins_path(q0[i], q1[i], rho)
+        assert s_m[i, -1] == pytest.approx(path.length)
+        ref = path.config_at(s_m[i])
+        np.testing.assert_allclose(configs[i, :, :2], ref[:, :2], atol=1e-9)
+        dth = (configs[i, :, 2] - ref[:, 2] + math.pi) % TWO_PI - math.pi
+        np.testing.assert_allclose(dth, 0.0, atol=1e-9)
+    np.testing.assert_allclose(configs[:, -1, :2], q1[:, :2], atol=1e-9)

@@ -32,6 +32,7 @@ class NodeMapping:
     runner_up: dict[str, str | None]
     runner_up_rms_m: float
     n_candidates: int
+    ranked_rms_m: tuple[float, ...] = ()   # RMS of the 10 best assignments, best first
 
     @property
     def margin(self) -> float:
@@ -110,4 +111,5 @@ def derive_node_mapping(
 
     best, second = order[0], order[1] if len(order) > 1 else order[0]
     return NodeMapping(as_dict(cands[best]), float(np.sqrt(cost[best])), float(c[best]),
-                       as_dict(cands[second]), float(np.sqrt(cost[second])), len(cands))
+                       as_dict(cands[second]), float(np.sqrt(cost[second])), len(cands),
+                       tuple(float(np.sqrt(cost[k])) for k in order[:10]))

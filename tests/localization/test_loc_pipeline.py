@@ -25,8 +25,10 @@ STATIC = {"u1": (0.0, 0.0, 0.0), "u2": (6.0, 1.0, 0.0), "s1": (2.0, 6.0, 0.0),
 VIO_YAW = {"m1": 0.7, "m2": -1.1}     # odometry frames of the MAVs vs the world (unknown)
 
 
-def _world(t: float) -> dict[str, np.ndarray]:
+def _world(t: float, ugv_speed: float = 0.0) -> dict[str, np.ndarray]:
     p = {k: np.array(v) for k, v in STATIC.items()}
+    p["u1"] = p["u1"] + np.array([ugv_speed * t, 0.0, 0.0])     # the origin UGV drives on
+    p["u2"] = p["u2"] + np.array([0.0, ugv_speed * t, 0.0])
     p["m1"] = np.array([3 + 2 * math.cos(0.2 * t), 3 + 2 * math.sin(0.2 * t), 2.0])
     p["m2"] = np.array([5 + 1.5 * math.cos(-0.15 * t), 3 + 1.5 * math.sin(-0.15 * t), 1.5])
     return p
@@ -37,7 +39,7 @@ def _vio(name: str, t: float, p: np.ndarray, p0: np.ndarray) -> VioSample:
     a = -VIO_YAW.get(name, 0.0)
     d = p - p0
     c, s = math.cos(a), math.sin(a)
-    q = np.array([math.cos(-a / 2), 0.0, 0.0, math.sin(-a / 2)])   # yaw of the body in odom
+    q = np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)])   # body world yaw 0, in odom: a
     return VioSample(t, np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], p[2]]), q)
 
 
@@ -48,13 +50,13 @@ def _cloud(rng: np.random.Generator, p: dict[str, np.ndarray]) -> np.ndarray:
     for m in ("m1", "m2"):
         v = rng.normal(size=(150, 3))
         parts.append(p[m] + 0.15 * v / np.linalg.norm(v, axis=1)[:, None])
-    return np.vstack(parts)
+    return np.vstack(parts) - p["u1"] * np.array([1.0, 1.0, 0.0])   # u1 body frame, yaw 0
 
 
 def _epoch(rng: np.random.Generator, t: float, *, pairs: list[tuple[str, str]] | None = None,
            sigma: float = 0.03, bias: float = 0.0, lidar: bool = False,
-           p0: dict[str, np.ndarray] | None = None) -> LocalizationEpoch:
-    p = _world(t)
+           p0: dict[str, np.ndarray] | None = None, ugv_speed: float = 0.0) -> LocalizationEpoch:
+    p = _world(t, ugv_speed)
     if pairs is None:
         pairs = [(a, b) for i, a in enumerate(NODES) for b in NODES[i + 1:]]
     ranges = tuple(RangeMeasurement(a, b, float(np.linalg.norm(p[a] - p[b]) + bias
@@ -120,6 +122,44 @@ def test_state_machine_full_cycle_with_degraded_and_recovery() -> None:
     r = loc.step(_epoch(rng, t))
     assert r.state is S.TRACKING and r.health.infinitesimally_rigid
     assert r.orientation_rad is not None
+
+
+def test_vio_frames_are_aligned_and_poses_come_out_in_the_common_frame() -> None:
+    """The MAVs' odometry frames are rotated by unknown yaws; after orientation the
+    localizer estimates them from VIO vs UWB displacements and the pose yaw (true 0 in
+    the world) comes out right; tracking stays accurate with the VIO-predicted ranges."""
+    rng = np.random.default_rng(4)
+    loc = _localizer()
+    t, errs = 0.0, []
+    for k in range(220):
+        r = loc.step(_epoch(rng, t, lidar=(k == 5)))
+        if k > 10:
+            truth = _world(t)
+            errs.extend(np.linalg.norm(r.positions_xy[n] - truth[n][:2]) for n in NODES)
+        t += 0.1
+    assert r.state is S.TRACKING
+    assert np.sqrt(np.mean(np.square(errs))) < 0.1
+    for m in ("m1", "m2"):
+        q = r.poses[m].orientation_wxyz
+        yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+        assert abs(yaw) < 0.05, (m, yaw)
+    assert r.poses["u1"].orientation_wxyz == pytest.approx([1, 0, 0, 0])
+
+
+def test_common_frame_holds_while_origin_and_axis_ugvs_drive() -> None:
+    """The gauge follows the origin/axis UGVs; the common frame (u1 at start) must not."""
+    rng = np.random.default_rng(8)
+    loc = _localizer()
+    t, errs = 0.0, []
+    for k in range(120):
+        r = loc.step(_epoch(rng, t, lidar=(k == 20), ugv_speed=0.2))
+        if k > 21:
+            truth = _world(t, 0.2)
+            errs.extend(np.linalg.norm(r.positions_xy[n] - truth[n][:2]) for n in NODES)
+        t += 0.1
+    assert r.state is S.TRACKING
+    assert np.sqrt(np.mean(np.square(errs))) < 0.1
+    assert r.positions_xy["u1"][0] == pytest.approx(0.2 * (t - 0.1), abs=0.1)
 
 
 def test_altitude_source_switches_when_rangefinder_disagrees() -> None:

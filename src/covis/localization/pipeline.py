@@ -33,7 +33,7 @@ from covis.localization.altitude import (
     uwb_height_m,
 )
 from covis.localization.config import LocalizerConfig
-from covis.localization.orientation import apply_orientation, search_orientation
+from covis.localization.orientation import search_orientation
 from covis.localization.projection import project_ranges
 from covis.localization.realization import calibrate_biases, realize, realize_scipy
 from covis.localization.smoothing import EdgeEstimate, RangeSmoother, RejectReason, validate_range
@@ -103,6 +103,9 @@ class CollaborativeLocalizer:
         self._oriented = False
         self._theta: float | None = None
         self._mirrored: bool | None = None
+        self._rot = np.eye(2)          # common = _rot @ gauge + _shift once ORIENTED
+        self._shift = np.zeros(2)
+        self._prev_common: dict[int, np.ndarray] = {}
         self._state = _S.WAIT_CONNECTED
         self._sigma_meas: float | None = None
         self._last_t: float | None = None
@@ -144,6 +147,10 @@ class CollaborativeLocalizer:
         if state in (_S.LOCALIZED, _S.TRACKING) and not self._oriented and epoch.lidar:
             if self._orient(epoch.lidar):                 # 5. orientation from the lidar
                 state = _S.ORIENTED
+        elif self._oriented and state is _S.TRACKING:
+            self._track_frame(deltas)                     # keep the gauge -> common map
+        if self._oriented:
+            self._prev_common = {k: self._common(p) for k, p in self._positions.items()}
         self._update_yaw_offsets()
         self._maybe_calibrate(t)
         self._state = state
@@ -427,9 +434,42 @@ class CollaborativeLocalizer:
 
     # ----------------------------------------------------------------- orientation
     def _common(self, p_gauge: np.ndarray) -> np.ndarray:
-        if not self._oriented or self._theta is None:
+        if not self._oriented:
             return p_gauge
-        return np.asarray(apply_orientation(p_gauge[None], self._theta, bool(self._mirrored))[0])
+        return np.asarray(self._rot @ p_gauge + self._shift)
+
+    def _track_frame(self, deltas: Mapping[str, tuple[np.ndarray, bool]]) -> None:
+        """The gauge frame follows the origin and axis nodes as they move; the common frame
+        does not.  Re-fit common = Rot(phi) M gauge + t each epoch on the nodes whose motion
+        in the common frame is known: static nodes (zero) and robots whose VIO displacement
+        is in the common frame (weighted 2D Kabsch, mirror M kept)."""
+        m = np.diag([1.0, -1.0 if self._mirrored else 1.0])
+        h, c = [], []
+        for k, p in self._positions.items():
+            prev = self._prev_common.get(k)
+            if prev is None:
+                continue
+            name = self.nodes[k]
+            if name not in self.ugvs and name not in self.mavs:
+                d = np.zeros(2)
+            elif name in deltas and deltas[name][1]:
+                d = deltas[name][0]
+            else:
+                continue
+            h.append(m @ p)
+            c.append(prev + d)
+        if not h:
+            return
+        ha, ca = np.array(h), np.array(c)
+        rot = self._rot @ m          # current Rot(phi)
+        if len(ha) >= 2 and float(np.ptp(ha, axis=0).max()) > 1e-6:
+            mh, mc = ha.mean(axis=0), ca.mean(axis=0)
+            cov = (ha - mh).T @ (ca - mc)
+            phi = math.atan2(cov[0, 1] - cov[1, 0], cov[0, 0] + cov[1, 1])
+            rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+        self._rot = rot @ m
+        self._shift = np.asarray(np.mean(ca - ha @ rot.T, axis=0))
+        self._theta = math.atan2(rot[1, 0], rot[0, 0])
 
     def _orient(self, scans: Sequence[LidarScan]) -> bool:
         cfg = self.config.orientation
@@ -452,6 +492,14 @@ class CollaborativeLocalizer:
                                      refine_candidates=cfg.refine_candidates)
             if res.score >= cfg.min_score * len(mavs):
                 self._theta, self._mirrored, self._oriented = res.theta_rad, res.mirrored, True
+                c, sn = math.cos(res.theta_rad), math.sin(res.theta_rad)
+                self._rot = np.array([[c, -sn], [sn, c]]) @ np.diag(
+                    [1.0, -1.0 if res.mirrored else 1.0])
+                # the origin UGV's odometry frame is the common frame: its VIO position
+                # places the gauge origin (it may have moved since the start)
+                ov = self._vio_prev.get(self.origin)
+                self._shift = (np.asarray(ov.position_xyz, dtype=float)[:2]
+                               if ov is not None and self.origin in self.ugvs else np.zeros(2))
                 log.info("oriented: theta %.4f rad, mirrored %s, score %.3f (other %.3f)",
                          res.theta_rad, res.mirrored, res.score, res.other_mirror_score)
                 return True

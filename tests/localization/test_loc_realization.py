@@ -99,6 +99,22 @@ def test_common_bias_self_calibration() -> None:
     assert np.abs(est - (0.3 + b[e[:, 0]] + b[e[:, 1]])).max() < 0.01
 
 
+def test_per_edge_bias_calibration_from_a_moving_team() -> None:
+    rng = np.random.default_rng(9)
+    n, k_snap = 6, 8
+    e = np.stack(np.triu_indices(n, 1), 1)
+    b = rng.uniform(-0.08, 0.08, len(e))
+    ps = rng.uniform(0, 10, (k_snap, n, 2))
+    zz = np.stack([_dist(q, e) + 0.25 + b + rng.normal(0, 0.002, len(e)) for q in ps])
+    init = np.stack([realize(n, e, z - 0.25, 0.01, 0, 1).positions_xy for z in zz])
+    cal = calibrate_biases(n, e, zz, 0.002, 0, 1, init_xy=init, mode="per_edge",
+                           prior_sigma_m=0.2)
+    assert cal.per_edge_m is not None
+    assert np.abs(cal.common_m + cal.per_edge_m - (0.25 + b)).max() < 0.01
+    for k in range(k_snap):
+        assert align_2d(cal.positions_xy[k], ps[k]).errors_m.max() < 0.02
+
+
 def test_single_epoch_rmse_reaches_crlb() -> None:
     """Monte Carlo: sigma 0.1 m Gaussian ranges, rmse after rigid alignment ~ CRLB.
 

@@ -54,11 +54,12 @@ class BiasConfig(_Frozen):
 
     ``mode``: ``none`` (only the fixed values), ``common`` (one offset for every range,
     estimated jointly with the positions), ``per_node`` (a common offset plus per-node
-    deviations with a Gaussian prior of ``prior_sigma_m``).  ``per_node_m`` holds values
+    deviations with a Gaussian prior of ``prior_sigma_m``), ``per_edge`` (a common offset
+    plus per-edge deviations, same prior; needs a moving team).  ``per_node_m`` holds values
     from a separate calibration recording (subtracted as b_i + b_j).
     """
 
-    mode: Literal["none", "common", "per_node"] = "common"
+    mode: Literal["none", "common", "per_node", "per_edge"] = "common"
     calibration_s: float = Field(default=3.0, ge=0, description="ranges averaged before calibrating")
     snapshots: int = Field(default=5, ge=1, description="epochs of the window used jointly")
     prior_sigma_m: float = Field(default=0.05, gt=0)

@@ -123,6 +123,7 @@ class CollaborativeLocalizer:
         b = self.config.bias
         self._bias_node = np.array([b.per_node_m.get(n, 0.0) for n in self.nodes], dtype=float)
         self._bias_common = 0.0
+        self._bias_edge: dict[tuple[int, int], float] = {}
         self._calibrated = b.mode == "none"
         self._calib_t0: float | None = None
         self._snapshots: list[tuple[dict[tuple[int, int], float], dict[int, np.ndarray]]] = []
@@ -227,8 +228,8 @@ class CollaborativeLocalizer:
     # ----------------------------------------------------------------- ranges
     def _correct(self, range_m: float, i: int, j: int) -> float:
         return float((range_m - self.config.range_offset_m) / self.config.range_scale
-                     - self._bias_common
-                     - self._bias_node[i] - self._bias_node[j])
+                     - self._bias_common - self._bias_node[i] - self._bias_node[j]
+                     - self._bias_edge.get((min(i, j), max(i, j)), 0.0))
 
     def _predict_edges(self, t: float, deltas: Mapping[str, tuple[np.ndarray, bool]]) -> None:
         vs = self.config.smoothing.vio_sigma_m
@@ -416,8 +417,14 @@ class CollaborativeLocalizer:
             return
         per_node = np.zeros(len(self.nodes))
         per_node[nodes] = cal.per_node_m
+        per_edge: dict[tuple[int, int], float] = {}
+        if cal.per_edge_m is not None:
+            per_edge = {e: float(v) for e, v in zip(keys, cal.per_edge_m, strict=True)}
         for i, j in self._smoother.keys():   # move the filters onto the new bias
-            self._smoother.shift((i, j), -(cal.common_m + per_node[i] + per_node[j]))
+            self._smoother.shift((i, j), -(cal.common_m + per_node[i] + per_node[j]
+                                           + per_edge.get((i, j), 0.0)))
+        for e, v in per_edge.items():
+            self._bias_edge[e] = self._bias_edge.get(e, 0.0) + v
         self._bias_common += cal.common_m
         self._bias_node = self._bias_node + per_node
         last = cal.positions_xy[-1]

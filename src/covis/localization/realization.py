@@ -55,6 +55,7 @@ class BiasCalibration:
     per_node_m: np.ndarray       # (N,) extra offsets, range_ij = d_ij + common + b_i + b_j
     positions_xy: np.ndarray     # (K, N, 2) per snapshot
     sigma_hat_m: float | None
+    per_edge_m: np.ndarray | None = None   # (E,) extra per-edge offsets (mode per_edge)
 
 
 def classical_mds(n_nodes: int, edges: np.ndarray, distances_m: np.ndarray, dim: int = 2
@@ -350,9 +351,12 @@ def calibrate_biases(
 
     ``ranges_m`` is (K, E) with NaN where an edge has no range in a snapshot;
     ``init_xy`` (K, N, 2).  Model: r_ij = ||p_i - p_j|| + common + b_i + b_j, with
-    b = 0 (``common``) or b ~ N(0, prior_sigma_m^2) (``per_node``).  A common offset is
+    b = 0 (``common``) or b ~ N(0, prior_sigma_m^2) (``per_node``); or
+    r_ij = ||p_i - p_j|| + common + b_ij (``per_edge``, same prior).  A common offset is
     observable because it does not scale with distance; it needs ranges of varied
-    length (and more edges than 2N - 2).
+    length (and more edges than 2N - 2).  Per-node and per-edge offsets need several
+    snapshots of a moving team to be well determined (on one static geometry a node's
+    offset trades against a radial shift of the node).
     """
     prob = _Problem(n_nodes, edges, origin, axis)
     rr = np.atleast_2d(np.asarray(ranges_m, dtype=float))
@@ -362,7 +366,9 @@ def calibrate_biases(
     ok = np.isfinite(rr)
     c = huber_m / float(np.median(ss[ok]))
     nv = prob.n_vars
-    n_b = n_nodes if mode == "per_node" else 0
+    if mode not in ("common", "per_node", "per_edge"):
+        raise LocalizationError(f"unknown bias mode {mode!r}")
+    n_b = {"per_node": n_nodes, "per_edge": e_n}.get(mode, 0)
     init = np.asarray(init_xy, dtype=float).reshape(k_snap, n_nodes, 2)
     x0 = np.concatenate([*(prob.pack(apply_gauge(init[k], origin, axis)) for k in range(k_snap)),
                          np.zeros(1 + n_b)])
@@ -379,8 +385,10 @@ def calibrate_biases(
             sel = kk == k
             d, _ = prob.geometry(x[k * nv:(k + 1) * nv])
             pred = d[ee[sel]] + com
-            if n_b:
+            if mode == "per_node":
                 pred = pred + b[ei[sel]] + b[ej[sel]]
+            elif mode == "per_edge":
+                pred = pred + b[ee[sel]]
             out[:m][sel] = (pred - r_obs[sel]) * inv_s[sel]
         if n_b:
             out[m:] = b / prior_sigma_m   # in sigma units like the ranges (Huber core)
@@ -402,7 +410,7 @@ def calibrate_biases(
         cols_l.append(np.full(m, k_snap * nv))
         vals_l.append(inv_s)
         if n_b:
-            for end in (ei, ej):
+            for end in ((ei, ej) if mode == "per_node" else (ee,)):
                 rows_l.append(np.arange(m))
                 cols_l.append(k_snap * nv + 1 + end)
                 vals_l.append(inv_s)
@@ -412,15 +420,16 @@ def calibrate_biases(
         return sp.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
                               np.concatenate(cols_l))), shape=(m + n_b, len(x0)))
 
-    del e_n
     sol = least_squares(fun, x0, jac=jac, loss="huber", f_scale=c, method="trf",
                         x_scale="jac", ftol=1e-10, xtol=1e-10, gtol=1e-10)
     x = sol.x
     pos = np.stack([prob.unpack(x[k * nv:(k + 1) * nv]) for k in range(k_snap)])
-    b = x[k_snap * nv + 1:] if n_b else np.zeros(n_nodes)
+    b = np.asarray(x[k_snap * nv + 1:], dtype=float)
     res = sol.fun[:m] / inv_s
     dof = m - k_snap * nv - 1 - n_b
     sig = float(np.sqrt(np.sum(res**2) / dof)) if dof > 0 else None
-    return BiasCalibration(float(x[k_snap * nv]), np.asarray(b, dtype=float), pos, sig)
+    per_node = b if mode == "per_node" else np.zeros(n_nodes)
+    per_edge = b if mode == "per_edge" else None
+    return BiasCalibration(float(x[k_snap * nv]), per_node, pos, sig, per_edge)
 
 

@@ -8,7 +8,8 @@ Protocol.
    estimate is rigidly aligned (rotation + translation, mirror allowed before orientation)
    to the OptiTrack positions of the 7 tracked nodes.  The CRLB uses the range sigma
    measured from the realization residuals (DOF-corrected, smoothed over epochs), no truth.
-   Targets: per-node RMSE < 0.10 m; RMSE / CRLB < 1.5.
+   Targets: per-node RMSE < 0.10 m; RMSE / CRLB < 1.5.  Reported over all epochs and over
+   the epochs after the bias calibration (the first 5 s use uncalibrated ranges).
 2. Monte Carlo: N = 4, 6, 10, 20, 35, 50 nodes uniform in a 20 m square; edges: all pairs
    within the radius that gives every node >= 6 neighbours; only globally rigid and
    infinitesimally rigid draws are kept (5 geometries per N, seed 0).  40 trials of
@@ -93,6 +94,17 @@ def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     for node, v in m["per_node_rmse_m"].items():
         rows.append({"task": f"tiers node {node}", "value": v, "unit": "m RMSE",
                      "target": "< 0.10", "pass": v < 0.10})
+    cal = m.get("after_bias_calibration") or {}
+    for node, v in cal.get("per_node_rmse_m", {}).items():
+        rows.append({"task": f"tiers node {node} after calib.", "value": v, "unit": "m RMSE",
+                     "target": "< 0.10", "pass": v < 0.10})
+    if cal.get("crlb_rmse_m"):
+        r_cal = cal["rmse_m"] / cal["crlb_rmse_m"]
+        rows.append({"task": "tiers all after calib.", "value": cal["rmse_m"], "unit": "m RMSE",
+                     "baseline": cal["crlb_rmse_m"], "ratio": r_cal, "target": "ratio < 1.5",
+                     "pass": r_cal < 1.5})
+        summary.update(tiers_after_calibration_rmse_m=cal["rmse_m"],
+                       tiers_after_calibration_rmse_over_crlb=r_cal)
     ratio = m["rmse_m"] / m["crlb_rmse_m"]
     rows.append({"task": "tiers all nodes", "value": m["rmse_m"], "unit": "m RMSE",
                  "baseline": m["crlb_rmse_m"], "ratio": ratio, "target": "ratio < 1.5",

@@ -79,6 +79,8 @@ def test_localize_tiers_end_to_end(tiers: Path, tmp_path: Path) -> None:
     assert m["bias_calibrated"] and 0.1 < m["range_bias_common_m"] < 0.5
     # measured on this recording: rmse ~0.17 m (target 0.10 not reached, see docs)
     assert m["rmse_m"] < 0.25 and m["p90_m"] < 0.35
+    cal = m["after_bias_calibration"]
+    assert 250 < cal["epochs"] < m["epochs"] and cal["rmse_m"] < m["rmse_m"]
     assert m["crlb_rmse_m"] > 0 and m["sigma_measured_m"] > 0
     assert m["rejected_ranges"]["innovation_gate"] > 50   # the multipath edge n_2/n_4
     assert m["rejected_ranges"]["duplicate"] > 7000       # n_a/n_b and n_b/n_a copies

@@ -39,6 +39,7 @@ def localize_command(
                              progress=lambda f: prog.update(task, completed=f))
     m = summary.metrics
     keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",
-            "rmse_over_crlb", "sigma_measured_m", "range_bias_common_m", "rejected_ranges",
+            "rmse_over_crlb", "after_bias_calibration", "sigma_measured_m",
+            "range_bias_common_m", "rejected_ranges",
             "missing_nodes")
     print_json({"out": str(out), **{k: m[k] for k in keys if k in m}})

@@ -369,6 +369,9 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
                                 np.stack([r[2] for r in rows])))
     # evaluation against truth
     errs: list[float] = []
+    errs_cal: list[float] = []
+    crlb_cal: list[float] = []
+    per_node_cal: dict[str, list[float]] = defaultdict(list)
     per_node: dict[str, list[float]] = defaultdict(list)
     crlb_sq: list[float] = []
     eval_epochs = 0
@@ -387,9 +390,14 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
         for n, e in zip(names, al.errors_m, strict=True):
             errs.append(float(e))
             per_node[n].append(float(e))
+            if res.bias_calibrated:
+                errs_cal.append(float(e))
+                per_node_cal[n].append(float(e))
         cr = [res.crlb_m[n] for n in names if n in res.crlb_m]
         if len(cr) == len(names):
             crlb_sq.append(float(np.mean(np.square(cr))))
+            if res.bias_calibrated:
+                crlb_cal.append(crlb_sq[-1])
     metrics: dict[str, Any] = {
         "epochs": len(results),
         "evaluated_epochs": eval_epochs,
@@ -404,6 +412,14 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
         metrics.update(rmse_m=st.rmse_m, median_m=st.median_m, p90_m=st.p90_m)
         metrics["per_node_rmse_m"] = {n: float(np.sqrt(np.mean(np.square(v))))
                                       for n, v in sorted(per_node.items())}
+    if errs_cal:   # the epochs after the range-bias self-calibration
+        metrics["after_bias_calibration"] = {
+            "epochs": len(crlb_cal) or None,
+            "rmse_m": error_stats(np.array(errs_cal)).rmse_m,
+            "per_node_rmse_m": {n: float(np.sqrt(np.mean(np.square(v))))
+                                for n, v in sorted(per_node_cal.items())},
+            "crlb_rmse_m": float(np.sqrt(np.mean(crlb_cal))) if crlb_cal else None,
+        }
     if crlb_sq:
         metrics["crlb_rmse_m"] = float(np.sqrt(np.mean(crlb_sq)))
         if errs:

@@ -123,6 +123,19 @@ def test_localize_cli_exact_square(tmp_path: Path, storage: str) -> None:
     assert (out / "trajectories" / "3.tum").exists() and (out / "config.resolved.yaml").exists()
 
 
+def test_bag_as_single_file_and_slice(tmp_path: Path) -> None:
+    bag = _write_bag(tmp_path / "bag", _square_ranges(3.0), _truth(), storage="mcap")
+    mcap = next(bag.glob("*.mcap"))
+    (bag / "metadata.yaml").unlink()                 # a bare .mcap file, no metadata
+    assert bag_info(mcap).message_count == bag_info(bag).message_count
+    res = CliRunner().invoke(app, ["localize", str(mcap), "--config", str(_config(tmp_path)),
+                                   "--out", str(tmp_path / "out"), "--quiet",
+                                   "--max-duration-s", "1.0"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert 9 <= m["epochs"] <= 11 and m["rmse_m"] < 1e-6
+
+
 def _run(tmp_path: Path, bag: Path, cfg: Path):  # type: ignore[no-untyped-def]
     return CliRunner().invoke(app, ["localize", str(bag), "--config", str(cfg),
                                     "--out", str(tmp_path / "out"), "--quiet"])

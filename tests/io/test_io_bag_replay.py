@@ -136,6 +136,71 @@ def test_bag_as_single_file_and_slice(tmp_path: Path) -> None:
     assert 9 <= m["epochs"] <= 11 and m["rmse_m"] < 1e-6
 
 
+def _write_mav_bag(path: Path) -> Path:
+    """Nodes 1-4 static on the ground, node 5 a MAV circling at 1.5 m with VIO + range finder."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    t0 = 1_000_000_000_000_000_000
+    names = [*sorted(POS), "5"]
+    with Writer(path, version=8) as w:
+        conns: dict[str, object] = {}
+
+        def put(topic: str, typ: str, t_ns: int, msg: object) -> None:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typ, typestore=ts)
+            c = conns[topic]
+            w.write(c, t_ns, ts.serialize_cdr(msg, typ))  # type: ignore[arg-type]
+
+        for k in range(60):
+            t_ns = t0 + k * 100_000_000
+            ang = 0.05 * k
+            mav = np.array([2.5 + 1.5 * np.cos(ang), 2.0 + 1.5 * np.sin(ang), 1.5])
+            pos = {n: np.array([*POS[n], 0.0]) for n in POS} | {"5": mav}
+            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+                sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="")
+            for i, a in enumerate(names):
+                for b in names[i + 1:]:
+                    d = float(np.linalg.norm(pos[a] - pos[b]))
+                    put(PATTERN.format(a=a, b=b), "sensor_msgs/msg/Range", t_ns + i,
+                        T["sensor_msgs/msg/Range"](header=hdr, radiation_type=2,
+                                                   field_of_view=0.0, min_range=0.0,
+                                                   max_range=100.0, range=d))
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=mav[0], y=mav[1], z=mav[2]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1))
+            ps = T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose)
+            put("/mav/odom", "geometry_msgs/msg/PoseStamped", t_ns + 50, ps)
+            put("/mav/truth", "geometry_msgs/msg/PoseStamped", t_ns + 51, ps)
+            put("/mav/tfmini", "sensor_msgs/msg/Range", t_ns + 52,
+                T["sensor_msgs/msg/Range"](header=hdr, radiation_type=1, field_of_view=0.0,
+                                           min_range=0.0, max_range=12.0, range=1.5))
+            for n in POS:
+                put(f"/truth/r{n}", "geometry_msgs/msg/PoseStamped", t_ns + 60, T[
+                    "geometry_msgs/msg/PoseStamped"](header=hdr, pose=T["geometry_msgs/msg/Pose"](
+                        position=T["geometry_msgs/msg/Point"](x=POS[n][0], y=POS[n][1], z=0.0),
+                        orientation=T["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1))))
+    return path
+
+
+def test_replay_feeds_vio_and_rangefinder(tmp_path: Path) -> None:
+    bag = _write_mav_bag(tmp_path / "bag")
+    base = {n: {"truth": f"/truth/r{n}"} for n in POS}
+    mav = {"truth": "/mav/truth", "role": "mav", "vio": "/mav/odom", "rangefinder": "/mav/tfmini"}
+    res = _run(tmp_path, bag, _config(tmp_path, nodes=base | {"5": mav}))
+    assert res.exit_code == 0, res.output
+    with_alt = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    res = _run(tmp_path, bag, _config(tmp_path, nodes=base | {"5": {"truth": "/mav/truth"}}))
+    assert res.exit_code == 0, res.output
+    flat = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert with_alt["rmse_m"] < 0.05 < flat["rmse_m"]    # the 1.5 m height gap is projected out
+    mav_bad = mav | {"vio": "/nope"}
+    res = _run(tmp_path, bag, _config(tmp_path, nodes=base | {"5": mav_bad}))
+    assert res.exit_code == 2 and "nodes.5.vio" in res.output
+
+
 def _run(tmp_path: Path, bag: Path, cfg: Path):  # type: ignore[no-untyped-def]
     return CliRunner().invoke(app, ["localize", str(bag), "--config", str(cfg),
                                     "--out", str(tmp_path / "out"), "--quiet"])

@@ -34,6 +34,7 @@ from covis.localization import (
     LocalizationResult,
     LocalizerConfig,
     LocalizerState,
+    VioSample,
 )
 from covis.localization.evaluation import align_2d, error_stats
 
@@ -65,7 +66,9 @@ class RangesConfig(BaseModel):
 
 class NodeConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="allow")
-    truth: str | None = None
+    truth: str | None = None        # evaluation only (PoseStamped / Odometry)
+    vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
+    rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
     role: Literal["ugv", "mav", "static"] = "static"
     height_m: float = 0.0
 
@@ -134,6 +137,17 @@ def _stamp_ns(msg: object) -> int | None:
     if st is None:
         return None
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def _pose(msg: object) -> tuple[np.ndarray, np.ndarray] | None:
+    pose = getattr(msg, "pose", None)
+    if pose is not None and hasattr(pose, "pose"):
+        pose = pose.pose
+    pos, q = getattr(pose, "position", None), getattr(pose, "orientation", None)
+    if pos is None or q is None:
+        return None
+    return (np.array([pos.x, pos.y, pos.z], dtype=float),
+            np.array([q.w, q.x, q.y, q.z], dtype=float))
 
 
 def _position(msg: object) -> np.ndarray | None:
@@ -236,6 +250,15 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
         if topic not in info.topics:
             raise InputError(f"truth topic {topic!r} is not in the bag", source=str(bag),
                              field=f"nodes.{n}.truth")
+    sensor_topics: dict[str, tuple[str, str]] = {}   # topic -> (node, "vio" | "rangefinder")
+    for n, c in cfg.nodes.items():
+        for kind in ("vio", "rangefinder"):
+            topic = getattr(c, kind)
+            if topic and n not in missing:
+                if topic not in info.topics:
+                    raise InputError(f"{kind} topic {topic!r} is not in the bag",
+                                     source=str(bag), field=f"nodes.{n}.{kind}")
+                sensor_topics[topic] = (n, kind)
     for n in missing:
         log.warning("node %s is in the config but never appears in a range topic", n)
     nodes = [n for n in cfg.nodes if n not in missing]
@@ -262,19 +285,27 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
     span = max((info.end_ns - info.start_ns) * 1e-9, 1e-9)
     epoch_end = t0 + cfg.epoch_s
     pending: list[RangeMeasurement] = []
+    vio_new: dict[str, VioSample] = {}
+    rf_new: dict[str, float | None] = {}
     last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
     last_stamp: dict[str, int] = {}
     error: str | None = None
 
+    mav_ids = [n for n in nodes if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
+
     def flush_epoch(t_epoch: float) -> None:
-        res = localizer.step(LocalizationEpoch(t_s=t_epoch, ranges=tuple(pending)))
+        rf = {m: rf_new.get(m) for m in mav_ids}     # None: no reading this epoch (dropout)
+        res = localizer.step(LocalizationEpoch(t_s=t_epoch, ranges=tuple(pending),
+                                               vio=dict(vio_new), rangefinder_m=rf))
         pending.clear()
+        vio_new.clear()
+        rf_new.clear()
         writers.write(res)
         states[res.state.value] += 1
         results.append(res)
 
     try:
-        for bm in reader.messages(set(range_topics) | set(truth_by_topic)):
+        for bm in reader.messages(set(range_topics) | set(truth_by_topic) | set(sensor_topics)):
             t_bag = bm.t_ns * 1e-9
             if max_duration_s is not None and t_bag - t0 > max_duration_s:
                 break
@@ -290,6 +321,19 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
                 p = _position(bm.msg)
                 if p is not None and np.all(np.isfinite(p)):
                     truth[truth_by_topic[bm.topic]].append((t_bag, p))
+                continue
+            if bm.topic in sensor_topics:
+                node, kind = sensor_topics[bm.topic]
+                if kind == "rangefinder":
+                    h = float(getattr(bm.msg, "range", math.nan))
+                    rf_new[node] = h if math.isfinite(h) and h > 0 else None
+                    continue
+                pose = _pose(bm.msg)
+                if pose is None or not (np.all(np.isfinite(pose[0]))
+                                        and np.all(np.isfinite(pose[1]))):
+                    rejected["vio_invalid"] += 1
+                    continue
+                vio_new[node] = VioSample(t_bag, pose[0], pose[1])
                 continue
             a, b = range_topics[bm.topic]
             stamp = _stamp_ns(bm.msg)

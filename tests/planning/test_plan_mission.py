@@ -160,7 +160,7 @@ def test_single_path_timing_against_the_trapezoid() -> None:
     xyz = np.column_stack([s, np.zeros_like(s), np.ones_like(s)])
     a, b = 0.4, 0.2
     v = admissible_speed(s, np.full(s.size, 1.0), decel_m_s2=b)
-    prof = PathProfile(s, xyz, v, np.zeros_like(s))
+    prof = PathProfile(s, xyz, v, np.zeros_like(s), np.full(s.size, 1.0), b)
     mo = advance_jointly([prof], dt_s=0.05, accel_m_s2=a, window_rad=None, max_steps=10_000)
     assert mo.finished and mo.s_m[-1, 0] == pytest.approx(20.0)
     t_exact = 1.0 / a + 1.0 / b + (20.0 - 1.0 / (2 * a) - 1.0 / (2 * b))  # accel, decel, cruise
@@ -169,3 +169,27 @@ def test_single_path_timing_against_the_trapezoid() -> None:
     assert np.max(mo.v_m_s) <= 1.0 + 1e-12
     acc = np.diff(mo.v_m_s[:, 0]) / 0.05
     assert np.all(acc <= a + 1e-9) and np.all(acc >= -a - 1e-9)
+
+
+@pytest.mark.parametrize("corner_rad", [0.7, 1.5, 2.5])
+@pytest.mark.parametrize("tail_m", [0.05, 0.2, 2.0])
+def test_a_corner_is_crossed_within_the_acceleration_limit(corner_rad: float, tail_m: float) -> None:
+    # 2 m straight, a kink of corner_rad, then tail_m to the end (corners near the end
+    # must not be rushed by the exact-stop rule); finite differences of the samples
+    from covis.planning.paths import resample_polyline
+    from covis.planning.timing import turn_caps
+
+    poly = np.array([[0.0, 0.0], [2.0, 0.0],
+                     [2.0 + tail_m * math.cos(corner_rad), tail_m * math.sin(corner_rad)]])
+    xy = resample_polyline(poly, 0.01)
+    xyz = np.column_stack([xy, np.ones(len(xy))])
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
+    a_lat, a_t, b = 0.285, 0.38, 0.19
+    caps = turn_caps(xyz, s, dt_s=0.05, a_lat_m_s2=a_lat, v_max_m_s=0.98)
+    prof = PathProfile(s, xyz, admissible_speed(s, caps, decel_m_s2=b), np.zeros_like(s),
+                       admissible_speed(s, caps, decel_m_s2=b, stop_at_end=False), b)
+    mo = advance_jointly([prof], dt_s=0.05, accel_m_s2=a_t, window_rad=None, max_steps=20_000)
+    assert mo.finished
+    p = np.column_stack([np.interp(mo.s_m[:, 0], s, xyz[:, k]) for k in range(3)])
+    acc = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=1) / 0.05**2
+    assert acc.max() <= math.hypot(a_t, a_lat) + 1e-9

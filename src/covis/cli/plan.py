@@ -72,7 +72,7 @@ def plan_command(
         "ours": {"makespan_s": pair.ours.makespan_s, "visits": {m.id: list(m.visits) for m in pair.ours.mavs},
                  **_compact(rep_ours.summary())},
         "baseline": {"makespan_s": pair.baseline.makespan_s, **_compact(rep_base.summary())},
-        "makespan_ratio": pair.ours.makespan_s / max(pair.baseline.makespan_s, 1e-9),
+        "makespan_ratio": round(pair.ours.makespan_s / max(pair.baseline.makespan_s, 1e-9), 4),
     }
     write_atomic(out / "report.json", json.dumps(summary, indent=2, allow_nan=False))
     if figures:

@@ -95,13 +95,13 @@ _TOL = 1e-9
 
 
 # --------------------------------------------------------------------------- results
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class UgvTrajectory:
     id: str
     samples: np.ndarray  # (T, 4): t, x, y, yaw
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class MavTrajectory:
     id: str
     tracker: str
@@ -115,7 +115,7 @@ class SkippedRegion:
     reason: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class MissionPlan:
     """A timed plan for all robots on one time grid."""
 
@@ -135,14 +135,14 @@ class MissionPlan:
     def to_contract(self) -> dict[str, Any]:
         """The PLAN object of issue 4's plan.json."""
         return {
-            "makespan_s": float(self.makespan_s),
+            "makespan_s": round(float(self.makespan_s), 6),
             "ugvs": [{"id": u.id, "samples": np.round(u.samples, 6).tolist()} for u in self.ugvs],
             "mavs": [{"id": m.id, "tracker": m.tracker, "visits": [int(v) for v in m.visits],
                       "samples": np.round(m.samples, 6).tolist()} for m in self.mavs],
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class PlanPair:
     ours: MissionPlan
     baseline: MissionPlan
@@ -157,7 +157,7 @@ class PlanPair:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class ConstraintReport:
     """Per-sample evaluation of a plan (fractions over all MAV samples)."""
 
@@ -352,7 +352,7 @@ def ugv_yaw_at(plan: MissionPlan, ugv_id: str, t_s: float) -> float:
 
 
 # ------------------------------------------------------------------- preparation
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class _Tracker:
     index: int                     # UGV index
     mavs: tuple[int, ...]          # MAV indices
@@ -362,7 +362,7 @@ class _Tracker:
     sectors: tuple[tuple[int, ...], ...]  # regions per MAV (aligned with mavs)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class _Prepared:
     trackers: tuple[_Tracker, ...]
     tracker_of: np.ndarray         # UGV index per MAV
@@ -558,7 +558,7 @@ def _skip_reason(scenario: PlanningScenario, tubes: dict[int, Tube], x: float, y
 
 
 # --------------------------------------------------------------------- solving
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class _Built:
     profile: PathProfile
     heading: np.ndarray  # (n,) unwrapped heading along the path
@@ -603,11 +603,13 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
         # bearing-rate cap: the tracker's yaw must be able to follow every MAV
         dbeta = np.abs(np.gradient(rel, s))
         caps = np.minimum(caps, _YAW_RATE_MARGIN * yaw_rate_rad_s / np.maximum(dbeta, 1e-9))
-    speed = admissible_speed(s, caps, decel_m_s2=0.5 * 0.8 * a_tot)
+    decel = 0.5 * 0.8 * a_tot
+    speed = admissible_speed(s, caps, decel_m_s2=decel)
+    free = admissible_speed(s, caps, decel_m_s2=decel, stop_at_end=False)
     d = np.diff(xy, axis=0)
     head = np.arctan2(d[:, 1], d[:, 0]) if d.size else np.array([start[2]])
     head = np.unwrap(np.r_[head, head[-1]]) if d.size else np.array([start[2]])
-    return _Built(PathProfile(s, xyz, speed, rel), head, tuple(order))
+    return _Built(PathProfile(s, xyz, speed, rel, free, decel), head, tuple(order))
 
 
 _Cand = list[tuple[list[int], np.ndarray]]
@@ -685,7 +687,7 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
     return [("shortest", best)]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class _TrackerMotion:
     tracker: _Tracker
     built: list[_Built]
@@ -810,7 +812,7 @@ def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator
                                        np.full(t_n, _start_config(scenario, m, u)[2]),
                                        np.zeros(t_n)])
             mavs[m] = MavTrajectory(mspec.id, scenario.ugvs[u].id, (), samples)
-    return MissionPlan(float(t[-1]), dt_s, constrained, tuple(ugvs),
+    return MissionPlan(round(float(t[-1]), 9), dt_s, constrained, tuple(ugvs),
                        tuple(mavs[m] for m in range(len(scenario.mavs))), dict(prep.disks),
                        prep.skipped)
 

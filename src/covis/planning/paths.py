@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class Tube:
     """How to compute admissible altitudes for one MAV (constrained or not)."""
 
@@ -66,7 +66,7 @@ class Tube:
         return lo, hi
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class FreeGrid:
     origin_xy: np.ndarray  # centre of cell (0, 0)
     cell_m: float

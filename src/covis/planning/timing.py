@@ -36,7 +36,7 @@ from covis.errors import PlanningError
 __all__ = ["JointMotion", "PathProfile", "admissible_speed", "advance_jointly", "turn_caps"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class PathProfile:
     """A path ready for timing: arc length, points, admissible speed, tracker bearing."""
 
@@ -44,13 +44,15 @@ class PathProfile:
     xyz: np.ndarray          # (n, 3)
     speed_m_s: np.ndarray    # (n,) admissible speed V(s) (0 at the end)
     bearing_rad: np.ndarray  # (n,) unwrapped bearing of each point seen from the tracker
+    free_speed_m_s: np.ndarray  # (n,) V(s) without stopping at the end (corners only)
+    decel_m_s2: float           # deceleration used by the backward passes
 
     @property
     def length_m(self) -> float:
         return float(self.s_m[-1])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
 class JointMotion:
     """Arc-length and speed histories of a tracker's MAVs on a common grid."""
 
@@ -101,10 +103,13 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     return cap
 
 
-def admissible_speed(s_m: np.ndarray, caps: np.ndarray, *, decel_m_s2: float) -> np.ndarray:
-    """Backward pass: ``V(s) = min(cap(s), sqrt(V(s+)^2 + 2 b ds))`` with ``V(end) = 0``."""
+def admissible_speed(s_m: np.ndarray, caps: np.ndarray, *, decel_m_s2: float,
+                     stop_at_end: bool = True) -> np.ndarray:
+    """Backward pass: ``V(s) = min(cap(s), sqrt(V(s+)^2 + 2 b ds))``, ``V(end) = 0``
+    (or the cap there, without ``stop_at_end``)."""
     v = np.asarray(caps, dtype=np.float64).copy()
-    v[-1] = 0.0
+    if stop_at_end:
+        v[-1] = 0.0
     ds = np.diff(s_m)
     for i in range(v.shape[0] - 2, -1, -1):
         lim = np.sqrt(v[i + 1] ** 2 + 2.0 * decel_m_s2 * ds[i])
@@ -191,6 +196,8 @@ class _Track:
     def __init__(self, p: PathProfile) -> None:
         self.s: list[float] = p.s_m.tolist()
         self.v: list[float] = p.speed_m_s.tolist()
+        self.vf: list[float] = p.free_speed_m_s.tolist()
+        self.decel = p.decel_m_s2
         self.length = float(p.s_m[-1])
         b = p.bearing_rad
         n_blk = -(-b.shape[0] // self.block)
@@ -205,14 +212,18 @@ class _Track:
         self.end = float(b[-1])
 
     def speed(self, q: float) -> float:
-        if q >= self.length:
-            return 0.0
+        return 0.0 if q >= self.length else self._interp(self.v, q)
+
+    def speed_free(self, q: float) -> float:
+        return self.vf[-1] if q >= self.length else self._interp(self.vf, q)
+
+    def _interp(self, vals: list[float], q: float) -> float:
         i = bisect.bisect_right(self.s, q) - 1
         if i < 0:
-            return self.v[0]
+            return vals[0]
         s0, s1 = self.s[i], self.s[i + 1]
         w = (q - s0) / (s1 - s0) if s1 > s0 else 0.0
-        return self.v[i] + w * (self.v[i + 1] - self.v[i])
+        return vals[i] + w * (vals[i + 1] - vals[i])
 
     def index(self, q: float) -> int:
         return max(bisect.bisect_right(self.s, q) - 1, 0)
@@ -270,10 +281,19 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
             vt = min(t.speed(look), t.speed(s[j]))  # still at s during this step
             a_go = min(max((vt - v[j]) / dt_s, -a), a)
             rem = lengths[j] - s[j]
-            if a_go < 0.0 and v[j] > 0.0 and rem < _TERMINAL_M:
-                a_go = -min(a, v[j] * v[j] / (2.0 * rem))  # stop exactly at the end
+            if rem < _TERMINAL_M:
+                if v[j] == 0.0 and rem <= 0.5 * a * dt_s * dt_s:
+                    a_go = 2.0 * rem / (dt_s * dt_s)  # the last sliver in one step (|a| <= a/2)
+                elif v[j] > 0.0 and v[j] * v[j] >= 0.9 * 2.0 * t.decel * rem:
+                    # on the braking curve: stop exactly at the end (constant deceleration),
+                    # or slow down more where the caps ask for it (a corner before the end)
+                    vf = min(t.speed_free(look), t.speed_free(s[j]))
+                    a_free = min(max((vf - v[j]) / dt_s, -a), a)
+                    a_go = max(-a, min(a_free, -v[j] * v[j] / (2.0 * rem)))
             for o, acc in enumerate((a_go, min(0.0, a_go), -a)):
                 opt_s[j, o], opt_v[j, o] = _step(s[j], v[j], acc, dt_s, lengths[j])
+            if v[j] == 0.0 and rem <= 0.5 * a * dt_s * dt_s:
+                opt_s[j, 0], opt_v[j, 0] = lengths[j], 0.0
         if window_rad is None:
             choice = np.zeros(k, dtype=np.int64)
         else:

@@ -108,6 +108,7 @@ class CollaborativeLocalizer:
         self._prev_common: dict[int, np.ndarray] = {}
         self._state = _S.WAIT_CONNECTED
         self._sigma_meas: float | None = None
+        self._crlb_nodes: dict[str, float] = {}
         self._last_t: float | None = None
         # VIO / altitude
         self._vio_prev: dict[str, VioSample] = {}
@@ -558,7 +559,7 @@ class CollaborativeLocalizer:
             mirrored=self._mirrored if self._oriented else None,
             altitude=dict(self._altitude), rejected_ranges=dict(rejected),
             sigma_measured_m=self._sigma_meas,
-            crlb_m=dict(getattr(self, "_crlb_nodes", {})),
+            crlb_m=dict(self._crlb_nodes),
             range_bias_common_m=self._bias_common + self.config.range_offset_m,
             range_bias_per_node_m={n: float(b) for n, b in zip(self.nodes, self._bias_node,
                                                                strict=True)},

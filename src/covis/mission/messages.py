@@ -117,6 +117,9 @@ class PlanOutcome:
     t_start_s: float = 0.0
     baseline_error: str | None = None
     """Why there is no baseline (None when there is one)."""
+    region_index: tuple[int, ...] = ()
+    """Index in the mission's neighbourhood list of each region of the planned scenario
+    (the plans' ``visits`` refer to the planned scenario)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -7,6 +7,9 @@ solved together with its unconstrained baseline and both checked by ``check_plan
 from __future__ import annotations
 
 import logging
+import math
+import re
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -24,6 +27,29 @@ from covis.planning.mission import (
 from covis.planning.scenario import PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
+
+_POINT = re.compile(r"to \((-?\d+(?:\.\d*)?), (-?\d+(?:\.\d*)?)\)")
+
+
+def _blamed_region(message: str, hoods: list[dict[str, float]]) -> int | None:
+    """The neighbourhood nearest to the first target point a planner error names."""
+    m = _POINT.search(message)
+    if m is None or not hoods:
+        return None
+    x, y = float(m.group(1)), float(m.group(2))
+    gap = [math.hypot(h["x"] - x, h["y"] - y) - h["radius"] for h in hoods]
+    return int(np.argmin(gap))
+
+
+def _rename(skip: str, index: list[int]) -> str:
+    """'region i: ...' of the reduced list -> the mission's region index."""
+    head, sep, rest = skip.partition(":")
+    parts = head.split()
+    if sep and len(parts) == 2 and parts[0] == "region" and parts[1].isdigit():
+        k = int(parts[1])
+        if 0 <= k < len(index):
+            return f"region {index[k]}:{rest}"
+    return skip
 
 log = logging.getLogger(__name__)
 
@@ -55,13 +81,39 @@ class Planner(Protocol):
 class DmtspnPlanner:
     """Our plan and the baseline from ``covis.planning.mission``."""
 
-    def __init__(self, attempts: int = 3) -> None:
+    def __init__(self, attempts: int = 2, max_drops: int = 4) -> None:
         self.attempts = attempts
+        self.max_drops = max_drops
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
+        """Plan; a neighbourhood the planner cannot reach (its error names the point) is
+        dropped, reported as skipped, and the rest re-planned (at most ``max_drops``)."""
+        hoods = list(enumerate(scenario.get("neighborhoods", [])))
+        dropped: list[str] = []
+        n_mavs = len(scenario.get("mavs", []))
+        while True:
+            scn = PlanningScenario.model_validate(
+                {**scenario, "neighborhoods": [h for _, h in hoods]})
+            try:
+                outcome = self._plan_scenario(scn, rng, t_start_s)
+            except PlanningError as exc:
+                k = _blamed_region(str(exc), [h for _, h in hoods])
+                if k is None or len(dropped) >= self.max_drops or len(hoods) <= n_mavs:
+                    raise
+                log.warning("dropping neighbourhood %d: %s", hoods[k][0], exc)
+                dropped.append(f"region {hoods[k][0]}: dropped, the planner could not "
+                               f"reach it ({exc})")
+                del hoods[k]
+                continue
+            # Report skipped regions by their index in the mission's list.
+            index = [i for i, _ in hoods]
+            renamed = tuple(_rename(s, index) for s in outcome.skipped)
+            return scn, replace(outcome, skipped=tuple(dropped) + renamed,
+                                region_index=tuple(index))
 
-        scn = PlanningScenario.model_validate(scenario)
+    def _plan_scenario(self, scn: PlanningScenario, rng: np.random.Generator,
+                       t_start_s: float) -> PlanOutcome:
         rng_pair, rng_ours = rng.spawn(2)
         try:
             pair = plan_both(scn, rng=rng_pair)
@@ -70,12 +122,12 @@ class DmtspnPlanner:
             # (the mission must not fail on the comparison) and say why.
             log.warning("plan_both failed (%s); planning ours alone", exc)
             ours = self._ours_with_retries(scn, rng_ours)
-            return scn, PlanOutcome(
+            return PlanOutcome(
                 ours=ours, baseline=None, ours_report=check_plan(ours, scn),
                 baseline_report=None, skipped=_skipped(ours.skipped), t_start_s=t_start_s,
                 baseline_error=str(exc),
             )
-        outcome = PlanOutcome(
+        return PlanOutcome(
             ours=pair.ours,
             baseline=pair.baseline,
             ours_report=check_plan(pair.ours, scn),
@@ -83,7 +135,6 @@ class DmtspnPlanner:
             skipped=_skipped(pair.skipped),
             t_start_s=t_start_s,
         )
-        return scn, outcome
 
     def _ours_with_retries(self, scn: PlanningScenario, rng: np.random.Generator) -> MissionPlan:
         """Our plan; the planner is randomized, so a failed attempt is retried with fresh

@@ -42,6 +42,9 @@ class FusionConfig(BaseModel):
     init_sigma_m: float = 0.3
     relock_epochs: int = 10
     """After this many consecutive gated epochs the filter re-opens to the measurement."""
+    relock_epochs_z: int = 60
+    """The same for the height: a range finder crossing an unmapped obstacle edge gives
+    wrong heights for a while, and VIO keeps the height well meanwhile."""
 
 
 @dataclass
@@ -49,7 +52,7 @@ class _Track:
     p: np.ndarray  # (3,) common frame
     P: np.ndarray  # (3,) per-axis variance
     vio_prev: np.ndarray
-    n_gated: int = 0
+    n_gated: np.ndarray | None = None  # consecutive gated epochs per axis
 
 
 class VioPoseTracker:
@@ -99,15 +102,17 @@ class VioPoseTracker:
                 K = np.where(ok, tr.P / S, 0.0)
                 tr.p = tr.p + K * y
                 tr.P = (1.0 - K) * tr.P
+                if tr.n_gated is None:
+                    tr.n_gated = np.zeros(3, dtype=np.int64)
                 if not ok.all():
                     self.rejected += 1
-                    tr.n_gated += 1
-                    if tr.n_gated >= cfg.relock_epochs:
-                        # A persistent disagreement (the realization moved) must not
-                        # lock the filter out: re-open to the measurement.
-                        tr.P = np.where(ok, tr.P, tr.P + y**2)
-                        tr.n_gated = 0
-                else:
-                    tr.n_gated = 0
+                tr.n_gated = np.where(ok, 0, tr.n_gated + 1)
+                # A persistent disagreement (the realization moved) must not lock the
+                # filter out: after a while, re-open that axis to the measurement.
+                limit = np.array([cfg.relock_epochs, cfg.relock_epochs, cfg.relock_epochs_z])
+                relock = tr.n_gated >= limit
+                if relock.any():
+                    tr.P = np.where(relock, tr.P + y**2, tr.P)
+                    tr.n_gated = np.where(relock, 0, tr.n_gated)
             out[r] = Pose(tr.p.copy(), np.asarray(pose.orientation_wxyz, dtype=np.float64))
         return out

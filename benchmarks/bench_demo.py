@@ -1,8 +1,8 @@
 """The end-to-end demo: per-phase wall time and every target metric, default and large.
 
 Protocol: ``covis demo`` as a library call (``run_demo``) at full size on the default
-scenario (seed 0) and, unless ``COVIS_BENCH_DEMO_LARGE=0``, on the large scenario
-(seed 0). Baselines measured in the same run: the unconstrained DMTSPN baseline
+scenario (seed 0) and, with ``COVIS_BENCH_DEMO_LARGE=1``, on the large scenario
+(seed 0; about ten minutes on a loaded 2-core machine). Baselines measured in the same run: the unconstrained DMTSPN baseline
 (makespan ratio ours / baseline), the localizer's own poses against the VIO-aided ones
 (RMSE ratio), and the cloud alignment before against after refinement.
 """
@@ -40,7 +40,7 @@ def run() -> BenchResult:
     rows: list[dict[str, Any]] = []
     summary: dict[str, Any] = {}
     wanted = list(SCENARIOS)
-    if os.environ.get("COVIS_BENCH_DEMO_LARGE", "1") == "0":
+    if os.environ.get("COVIS_BENCH_DEMO_LARGE", "0") != "1":
         wanted.remove("large")
     for name in wanted:
         out = OUT_DIR / f"demo-{name}"

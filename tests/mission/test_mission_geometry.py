@@ -15,10 +15,12 @@ from covis.sim.camera import T_body_cam
 
 
 def _box_points(lo: np.ndarray, hi: np.ndarray, step: float = 0.05) -> np.ndarray:
+    """A solid box sampled on a grid from the ground to its top."""
     xs = np.arange(lo[0] + step / 2, hi[0], step)
     ys = np.arange(lo[1] + step / 2, hi[1], step)
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    return np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, hi[2])])
+    zs = np.arange(step / 2, hi[2], step)
+    X, Y, Z = np.meshgrid(xs, ys, np.append(zs, hi[2]), indexing="ij")
+    return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
 
 
 def test_obstacles_cover_exactly_the_occupied_cells() -> None:
@@ -31,6 +33,10 @@ def test_obstacles_cover_exactly_the_occupied_cells() -> None:
     ]
     pts = np.concatenate([_box_points(lo, hi) for lo, hi in walls])
     ground = np.column_stack([np.random.default_rng(0).uniform(0, 4, (4000, 2)), np.zeros(4000)])
+    inside = np.zeros(len(ground), dtype=bool)
+    for lo, hi in walls:  # no ground return under a box
+        inside |= np.all((ground[:, :2] >= lo[:2]) & (ground[:, :2] <= hi[:2]), axis=1)
+    ground = ground[~inside]
     emap = elevation_map(np.concatenate([pts, ground]), cell_m=0.1, bounds_xy=(-0.5, -0.5, 4.5, 3.5))
     boxes = obstacles_from_map(emap, min_cells=1)
     covered = np.zeros(emap.shape, dtype=int)

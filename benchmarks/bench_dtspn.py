@@ -14,6 +14,7 @@ number 1 of each n / delta / V stratum: 60 instances).
 from __future__ import annotations
 
 import csv
+import json
 import os
 import time
 from collections import defaultdict
@@ -22,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._common import SHARED_DATA, BenchResult
+from benchmarks._common import OUT_DIR, SHARED_DATA, BenchResult
+from covis.io.atomic import write_atomic
 from covis.planning.dtspn import parse_disk_instance, solve_dtspn
 from covis.planning.dubins import dubins_lengths
 
@@ -87,17 +89,21 @@ def run() -> BenchResult:
     by_n = []
     for n in sorted({r["n"] for r in records}):
         gaps = np.array([r["gap_pct"] for r in records if r["n"] == n])
-        by_n.append({"n": n, "mean_gap_pct": float(gaps.mean()), "worst_gap_pct": float(gaps.max())})
+        by_n.append({"n": n, "mean_gap_pct": round(float(gaps.mean()), 3),
+                     "worst_gap_pct": round(float(gaps.max()), 3)})
     by_delta = []
     for d in sorted({r["delta"] for r in records}):
         gaps = np.array([r["gap_pct"] for r in records if r["delta"] == d])
-        by_delta.append({"delta": d, "mean_gap_pct": float(gaps.mean()),
-                         "worst_gap_pct": float(gaps.max())})
+        by_delta.append({"delta": d, "mean_gap_pct": round(float(gaps.mean()), 3),
+                         "worst_gap_pct": round(float(gaps.max()), 3)})
+    name = "dtspn_quick" if quick else "dtspn"
+    per_instance_path = OUT_DIR / f"{name}_instances.json"
+    write_atomic(per_instance_path, json.dumps(records, indent=1))
     all_gaps = np.array([r["gap_pct"] for r in records])
     all_times = np.array([r["time_s"] for r in records])
     worst = max(records, key=lambda r: r["gap_pct"])
     return BenchResult(
-        name="dtspn_quick" if quick else "dtspn",
+        name=name,
         columns=["n", "delta", "V", "count", "mean_gap_pct", "worst_gap_pct", "best_gap_pct",
                  "mean_time_s", "max_time_s"],
         rows=rows,
@@ -115,7 +121,7 @@ def run() -> BenchResult:
             "target_mean_gap_below_1pct": bool(all_gaps.mean() < 1.0),
             "by_n": by_n,
             "by_delta": by_delta,
-            "per_instance": records,
+            "per_instance_file": str(per_instance_path),
         },
         protocol=__doc__ or "",
     )

@@ -8,16 +8,19 @@ the heading ``theta``.
 
 Steps of :func:`solve_dtspn`:
 
-1. initial visiting order: generalized TSP over sampled boundary configurations
-   (Noon-Bean transform, LKH through ``elkai``), or the Euclidean TSP of the centres
-   for large instances;
+1. starting orders, each from LKH (through ``elkai``, integer-scaled costs): the
+   Euclidean TSP with neighbourhoods (generalized TSP over boundary points, Noon-Bean
+   transform), the Euclidean TSP of the centres, and for small instances the
+   generalized TSP over sampled Dubins configurations;
 2. for a fixed order, choose one sampled configuration per region by dynamic
    programming over the layered graph (exact over the samples, vectorized Dubins
    cost tensors), then resample around the choice in shrinking windows and repeat;
-3. improve the order with or-opt (move one region to its best insertion with its
-   best sample) and 2-opt (reverse a segment, flipping its headings, which keeps the
-   inner legs' lengths) moves, each followed by step 2;
-4. perturb (random segment reversal / double bridge) and repeat 2-3 while time is left.
+3. improve the order: drop a visit whose disk the rest of the tour already crosses,
+   or-opt (batched chain DP screening of every slot), 2-opt (reverse a segment,
+   flipping its headings, which keeps the inner legs' lengths), and LKH over the
+   current configurations; every move re-optimizes the configurations next to it;
+4. perturb (random segment reversal / double bridge) and repeat 2-3 while time is
+   left; the starts share the time, the best tour is polished.
 
 The reported length is recomputed as the exact sum of the shortest Dubins paths.
 """
@@ -43,16 +46,20 @@ log = logging.getLogger(__name__)
 _TWO_PI = 2.0 * math.pi
 # Visit points are put at radius * (1 - _INSET) so that rounding never lands outside.
 _INSET = 1e-12
-JUMPS = 3
-GTSP_GRID = (4, 4)
-GTSP_MAX_NODES = 160
-GLOBAL_FIRST = 8
-EVAL_GLOBAL = 0
-USE_LKH_REORDER = True
-ETSPN_SAMPLES = 4
-CENTRE_ORDER = True
-EVAL_GRID = 3
-EVAL_WINDOWS = (math.pi / 8, math.pi / 24)
+# Search settings (fixed; chosen on the shared benchmark, see benchmarks/bench_dtspn.py)
+_JUMPS = 3  # random global candidates per dimension in windowed DP passes
+_GTSP_GRID = (4, 4)  # boundary angles x headings per region for the Dubins GTSP start
+_GTSP_MAX_NODES = 160  # ... used only while it stays this small (n <= 10)
+_GLOBAL_FIRST = 8  # full uniform grid per dimension in the first pass after local search
+_EVAL_GLOBAL = 0  # uniform grid added when re-optimizing around a move (0: windows only)
+_USE_LKH_REORDER = True  # LKH over the current configurations at each round
+_ETSPN_SAMPLES = 4  # boundary points per disk for the Euclidean TSPN start
+_ETSPN_ORDER = True
+_CENTRE_ORDER = True
+_INFORMED = True  # chord-based candidates in every DP pass
+_START_MIN_WINDOW = 0.05  # refinement depth of each start before local search
+_EVAL_GRID = 3  # window grid (per dimension) when re-optimizing around a move
+_EVAL_WINDOWS = (math.pi / 8, math.pi / 24)
 
 
 @dataclass(frozen=True)
@@ -477,6 +484,40 @@ def _coordinate_sweep(prob: _Problem, state: _State, n_phi: int = 16,
     return new if new.length < state.length else state
 
 
+def _informed_candidates(prob: _Problem, state: _State) -> tuple[np.ndarray, np.ndarray]:
+    """Per position, boundary points on or nearest the chord from the previous to the next
+    configuration, heading along the chord: lets the tour run straight through a cluster.
+
+    Returns ``(n, 3)`` boundary angles and headings (entry, exit, nearest point).
+    """
+    q = prob.configs(state.order, state.phi, state.theta)
+    cyclic = prob.closed and prob.start is None
+    prev = np.roll(q, 1, axis=0)
+    nxt = np.roll(q, -1, axis=0)
+    if not cyclic:
+        prev[0] = prob.start if prob.start is not None else q[0]
+        nxt[-1] = prob.start if (prob.start is not None and prob.closed) else q[-1]
+    c = prob.centers[state.order]
+    r = prob.radii[state.order]
+    d = nxt[:, :2] - prev[:, :2]
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.maximum(length, 1e-12)[:, None]
+    heading = np.arctan2(u[:, 1], u[:, 0])
+    # line through prev along u: foot of the perpendicular from the centre
+    t = np.einsum("ij,ij->i", c - prev[:, :2], u)
+    foot = prev[:, :2] + t[:, None] * u
+    off = foot - c
+    dist = np.hypot(off[:, 0], off[:, 1])
+    half = np.sqrt(np.maximum(r**2 - dist**2, 0.0))
+    entry = foot - half[:, None] * u
+    exit_ = foot + half[:, None] * u
+    near = c + off / np.maximum(dist, 1e-12)[:, None] * np.minimum(dist, r)[:, None]
+    pts = np.stack([entry, exit_, near], axis=1)  # (n, 3, 2)
+    phi = np.arctan2(pts[..., 1] - c[:, None, 1], pts[..., 0] - c[:, None, 0])
+    theta = np.repeat(heading[:, None], 3, axis=1)
+    return phi, theta
+
+
 def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             grid_size: int, deadline: float, jumps: int = 0,
             rng: np.random.Generator | None = None, sweep: bool = True,
@@ -493,7 +534,11 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             jp, jt = _uniform_candidates(best, global_first, global_first, rng)
             phi = np.concatenate([phi, jp[:, 1:]], axis=1)
             theta = np.concatenate([theta, jt[:, 1:]], axis=1)
-        elif jumps and rng is not None:
+        if _INFORMED:
+            ip, it = _informed_candidates(prob, best)
+            phi = np.concatenate([phi, ip], axis=1)
+            theta = np.concatenate([theta, it], axis=1)
+        if jumps and rng is not None and not (first and global_first):
             # a few random global candidates per region let the DP leave a poor basin
             jp, jt = _uniform_candidates(best, jumps, jumps, rng)
             phi = np.concatenate([phi, jp[:, 1:]], axis=1)
@@ -540,7 +585,6 @@ def _try_two_opt(prob: _Problem, state: _State, deadline: float,
     succ = _succ_configs(prob, q, j_idx)
     gain = np.zeros(i_idx.shape[0])
     new_in = np.zeros(i_idx.shape[0])
-    has_pred = pred is not None
     if pred is not None:
         mask, pq = pred
         li = dubins_lengths(pq, flipped[j_idx[mask]], prob.rho)[0]
@@ -551,7 +595,6 @@ def _try_two_opt(prob: _Problem, state: _State, deadline: float,
         lj = dubins_lengths(flipped[i_idx[mask]], sq, prob.rho)[0]
         new_in[mask] += lj
         gain[mask] += old[(j_idx[mask] + off) % old.shape[0]]
-    del has_pred
     delta = new_in - gain
     for k in np.argsort(delta)[:top_k]:
         if time.perf_counter() >= deadline:
@@ -618,8 +661,8 @@ def _evaluate_move(prob: _Problem, state: _State, new: _State,
     """Re-optimize the configurations near the changed positions; keep if shorter."""
     affected = _neighbourhood(prob, new.order.shape[0], touched)
     new.length = _length(prob, new.order, new.phi, new.theta)
-    for window, global_n in zip(EVAL_WINDOWS, (EVAL_GLOBAL, 0, 0, 0), strict=False):
-        cand = _local_reopt(prob, new, affected, window, EVAL_GRID, global_n)
+    for window, global_n in zip(_EVAL_WINDOWS, (_EVAL_GLOBAL, 0, 0, 0), strict=False):
+        cand = _local_reopt(prob, new, affected, window, _EVAL_GRID, global_n)
         if cand.length <= new.length:
             new = cand
     return new if new.length < state.length - 1e-9 else None
@@ -919,23 +962,24 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
         return [np.arange(n)]
     orders: list[np.ndarray] = []
     # Euclidean TSP with neighbourhoods over boundary points
-    k = ETSPN_SAMPLES
-    ang = np.arange(k) * (_TWO_PI / k)
-    pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
-           * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
-    regions = np.repeat(np.arange(n), k)
-    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    k = _ETSPN_SAMPLES if _ETSPN_ORDER else 0
     seed = int(rng.integers(1, 2**31 - 1))
-    tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_budget_s)
-    orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
-    if CENTRE_ORDER:
+    if k:
+        ang = np.arange(k) * (_TWO_PI / k)
+        pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
+               * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
+        regions = np.repeat(np.arange(n), k)
+        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_budget_s)
+        orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+    if _CENTRE_ORDER or not orders:
         # Euclidean TSP of the centres
         d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
         seed = int(rng.integers(1, 2**31 - 1))
         orders.append(np.asarray(solve_atsp(d, seed=seed, time_limit_s=0.25 * time_budget_s)))
-    n_phi, n_theta = GTSP_GRID
+    n_phi, n_theta = _GTSP_GRID
     nodes = n * n_phi * n_theta
-    if nodes <= GTSP_MAX_NODES:
+    if nodes <= _GTSP_MAX_NODES:
         # generalized TSP over sampled boundary configurations with Dubins costs
         regions = np.repeat(np.arange(n), n_phi * n_theta)
         ph = np.tile(np.repeat(np.arange(n_phi) * (_TWO_PI / n_phi), n_theta), n)
@@ -1054,7 +1098,7 @@ def solve_dtspn(
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
-    deadline = t0 + 0.95 * float(time_limit_s)  # margin for the last pass and the output
+    deadline = t0 + 0.93 * float(time_limit_s)  # margin for the last pass and the output
     n_all = centers.shape[0]
 
     # regions that contain the fixed start are visited right there
@@ -1156,8 +1200,8 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         phi, theta = _uniform_candidates(state, 8, 8, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
         _apply_choice(state, phi, theta, choice)
-        starts.append(_refine(prob, state, window=math.pi / 8, min_window=0.02, grid_size=3,
-                              deadline=main_deadline, jumps=2, rng=rng))
+        starts.append(_refine(prob, state, window=math.pi / 8, min_window=_START_MIN_WINDOW,
+                              grid_size=3, deadline=main_deadline, jumps=2, rng=rng))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
@@ -1167,8 +1211,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         if found.length < best.length:
             best = found
     # final polish of the best solution
-    return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5,
-                   deadline=max(deadline, time.perf_counter() + 0.01))
+    return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5, deadline=deadline)
 
 
 def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Generator,
@@ -1182,11 +1225,11 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     rounds = 0
     while time.perf_counter() < deadline:
         # 3. reorder the current configurations (LKH), then local search on the order
-        if USE_LKH_REORDER:
+        if _USE_LKH_REORDER:
             state = _lkh_reorder(prob, state, rng, 0.05 * budget)
         state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
-                        deadline=deadline, jumps=2, rng=rng, global_first=GLOBAL_FIRST)
+                        deadline=deadline, jumps=2, rng=rng, global_first=_GLOBAL_FIRST)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1

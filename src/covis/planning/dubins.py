@@ -56,9 +56,9 @@ def _as_configs(q: np.ndarray, name: str) -> np.ndarray:
 
 def _mod2pi(x: np.ndarray) -> np.ndarray:
     """Wrap angles into [0, 2*pi); values within _ANGLE_SNAP of 2*pi become 0."""
-    y = x - _TWO_PI * np.floor(x * (1.0 / _TWO_PI))
-    y[y >= _TWO_PI - _ANGLE_SNAP] = 0.0
-    y[y < 0.0] = 0.0
+    k = np.floor((x + _ANGLE_SNAP) * (1.0 / _TWO_PI))
+    y = x - _TWO_PI * k  # in [-snap, 2 pi - snap)
+    np.maximum(y, 0.0, out=y)
     return y
 
 

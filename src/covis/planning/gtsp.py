@@ -31,6 +31,9 @@ def _lkh(weights: np.ndarray, *, seed: int, time_limit_s: float, runs: int = 1) 
     params = (
         f"RUNS = {runs}\nPROBLEM_FILE = :stdin:\nSEED = {seed}\n"
         f"MAX_TRIALS = {max(10, n)}\nTIME_LIMIT = {max(time_limit_s, 0.01):.3f}\n"
+        # no subgradient ascent: candidate sets from the plain costs, half the time at
+        # these sizes (tens to a few hundred nodes) for the same tours in our tests
+        "SUBGRADIENT = NO\n"
     )
     header = (
         f"TYPE : {'TSP' if symmetric else 'ATSP'}\nDIMENSION : {n}\n"

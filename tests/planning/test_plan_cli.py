@@ -87,6 +87,10 @@ BAD = {
     "inside_hull_two_ugvs": (_edit(lambda d: (d["ugvs"].append(
         {"id": "ugv2", "x": 0.0, "y": 6.0, "yaw": 0.0}), d["neighborhoods"].append(
         {"x": 0.0, "y": 3.0, "radius": 0.2}))), "neighborhoods[3]"),
+    "inside_hull_three_ugvs": (_edit(lambda d: (d["ugvs"].extend(
+        [{"id": "ugv2", "x": 0.0, "y": 6.0, "yaw": 0.0}, {"id": "ugv3", "x": -4.0, "y": 3.0,
+                                                        "yaw": 0.0}]), d["neighborhoods"].append(
+        {"x": -1.0, "y": 3.0, "radius": 0.3}))), "convex hull of the UGVs"),
     "too_few_regions": (_edit(lambda d: d.update(neighborhoods=d["neighborhoods"][:1])),
                         "1 neighbourhood(s) for 2 MAVs"),
     "mav_outside_fov": (_edit(lambda d: d["mavs"][1].update(x=-2.0, y=0.0)), "mavs[1]"),

@@ -246,11 +246,14 @@ class Mission:
     def _advance(self, loc: LocalizationResult, epoch: MissionEpoch, t: float) -> None:
         cfg = self.config
         P = MissionPhase
-        if self.phase is P.WAIT_CONNECTED and loc.health.connected:
+        # The whole team must be in the graph (the localizer realizes what it has heard).
+        everyone = loc.health.n_nodes >= len(self.team.nodes)
+        if self.phase is P.WAIT_CONNECTED and loc.health.connected and everyone:
             self._enter(P.WAIT_RIGID, t)
-        if self.phase is P.WAIT_RIGID and loc.state not in (
-            LocalizerState.WAIT_CONNECTED,
-            LocalizerState.WAIT_RIGID,
+        if (
+            self.phase is P.WAIT_RIGID
+            and loc.state not in (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID)
+            and set(self.team.nodes) <= set(loc.positions_xy)
         ):
             self._enter(P.LOCALIZE, t)
         if self.phase is P.LOCALIZE and t - self._phase_t0 >= cfg.localize_settle_s:

@@ -1,0 +1,80 @@
+"""The mission driven by a hand-made message source (no simulator): phases and commands."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from covis.graph import RangeMeasurement
+from covis.localization import LocalizationEpoch, VioSample
+from covis.mission import (
+    MavMode,
+    MavSpec,
+    Mission,
+    MissionConfig,
+    MissionEpoch,
+    MissionPhase,
+    TeamSpec,
+    UgvSpec,
+)
+
+POS = {"ugv0": (0.0, 0.0, 0.0), "mav0": (3.5, 1.2, 0.0), "mav1": (3.5, -1.2, 0.0),
+       "uwb0": (1.0, 3.5, 0.0), "uwb1": (1.5, -3.5, 0.0)}
+TEAM = TeamSpec(ugvs=(UgvSpec(id="ugv0"),),
+                mavs=(MavSpec(id="mav0", start_in_view_of="ugv0"),
+                      MavSpec(id="mav1", start_in_view_of="ugv0")),
+                static_nodes=("uwb0", "uwb1"), origin="ugv0", axis="uwb0")
+
+
+def _epoch(t: float, rng: np.random.Generator, *, pairs_without: str | None = None,
+           heights: dict[str, float] | None = None) -> MissionEpoch:
+    ranges = []
+    for a, b in itertools.combinations(POS, 2):
+        if pairs_without in (a, b):
+            continue
+        d = math.dist(POS[a], POS[b])
+        ranges.append(RangeMeasurement(a, b, d + float(rng.normal(0, 0.05)), 0.05, t))
+    vio = {r: VioSample(t, np.zeros(3), np.array([1.0, 0, 0, 0])) for r in ("ugv0", "mav0", "mav1")}
+    h = heights or {"mav0": 0.0, "mav1": 0.0}
+    return MissionEpoch(LocalizationEpoch(t_s=t, ranges=tuple(ranges), vio=vio,
+                                          rangefinder_m=dict(h)))
+
+
+def test_phases_follow_the_messages_and_commands_follow_the_phases() -> None:
+    rng = np.random.default_rng(0)
+    cfg = MissionConfig(localize_settle_s=0.5)
+    mission = Mission(TEAM, config=cfg, rng=np.random.default_rng(1))
+    # mav1 unheard: the graph is not connected, the MAVs stay on the ground.
+    out = mission.step(_epoch(0.0, rng, pairs_without="mav1"))
+    assert out.phase is MissionPhase.WAIT_CONNECTED
+    assert all(c.mode is MavMode.GROUND for c in out.mav_commands.values())
+    assert not out.request.lidar and not out.request.depth
+    # Every pair heard: connected and rigid -> localize, still on the ground.
+    out = mission.step(_epoch(0.1, rng))
+    assert out.phase is MissionPhase.LOCALIZE
+    assert all(c.mode is MavMode.GROUND for c in out.mav_commands.values())
+    # After the settle time: take off, every second MAV higher.
+    t = 0.2
+    while out.phase is MissionPhase.LOCALIZE:
+        out = mission.step(_epoch(t, rng))
+        t += 0.1
+        assert t < 2.0
+    assert out.phase is MissionPhase.TAKE_OFF
+    alts = {m: c.altitude_m for m, c in out.mav_commands.items()}
+    assert alts == {"mav0": cfg.takeoff_altitude_for(0), "mav1": cfg.takeoff_altitude_for(1)}
+    assert math.isclose(alts["mav1"] - alts["mav0"], cfg.takeoff_stagger_m)
+    # One MAV still low: keep taking off.
+    out = mission.step(_epoch(t, rng, heights={"mav0": alts["mav0"], "mav1": 0.3}))
+    assert out.phase is MissionPhase.TAKE_OFF
+    # Both at altitude: orientation, and the mission asks for lidar scans.
+    out = mission.step(_epoch(t + 0.1, rng, heights={m: float(a) for m, a in alts.items()
+                                                     if a is not None}))
+    assert out.phase is MissionPhase.ORIENT
+    assert out.request.lidar
+    # The localization result is the localizer's, estimates in the gauge frame.
+    assert set(out.localization.positions_xy) == set(POS)
+    res = mission.result()
+    assert list(res.phase_starts_s) == ["wait_connected", "wait_rigid", "localize", "take_off",
+                                        "orient"]

@@ -17,14 +17,17 @@ Steps of ``plan_mission`` (one named call each):
    from the MAVs' starts; none -> the neighbourhood is skipped with the reason.
 4. ``sector_assignment``: contiguous bearing sectors per MAV, improved while the
    estimated makespan improves.
-5. Tours per MAV: the DTSPN path (``solve_dtspn``, open from the MAV's start) and the
-   two bearing sweeps (all MAVs counter-clockwise / clockwise); legs are Dubins paths,
+5. Tours per MAV: the DTSPN path (``solve_dtspn``, open from the MAV's start), the
+   bearing sweeps (all MAVs counter-clockwise / clockwise / converging to the middle)
+   and, as an alternative to the sectors, radial bands swept by all MAVs in the same
+   direction (they then move through the bearings together); legs are Dubins paths,
    replaced by grid detours where they would cross a box or a LoS shadow; altitude is
    chosen inside the admissible tube along the path.
 6. ``advance_jointly``: all MAVs of a tracker are timed together (MAVs wait for each
    other so their bearings fit in fov_h - 2 margin); the tracker first turns to the
    middle of its MAVs' bearings, then follows it. The candidate with the smallest
-   makespan is kept.
+   makespan is kept. Closed tours (back to each MAV's start) are tried only when no
+   open candidate can be timed: waiting MAVs then wait near the tracker's heading.
 7. ``check_plan`` evaluates every sample independently; a constrained plan with any
    violation raises ``PlanningError`` (never a plan that silently violates).
 
@@ -675,7 +678,7 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
                                                             start[0] - conf[-1, 0])])
             out[f"{key}+return"].append((order, np.vstack([conf, home])))
     if constrained:
-        return list(out.items())
+        return _ring_candidates(scenario, prep, tr) + list(out.items())
     # baseline: the shortest open path of each MAV, flown independently
     best = []
     for k in range(len(tr.mavs)):
@@ -685,6 +688,32 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
                    for c in cands]
         best.append(cands[int(np.argmin(lengths))])
     return [("shortest", best)]
+
+
+def _ring_candidates(scenario: PlanningScenario, prep: _Prepared,
+                     tr: _Tracker) -> list[tuple[str, _Cand]]:
+    """Radial bands instead of bearing sectors: the tracker's regions sorted by range and
+    split into one band per MAV, every MAV sweeping its band in the same direction, so
+    that the MAVs move through the bearings together (tried alongside the sectors)."""
+    regs = [r for sec in tr.sectors for r in sec]
+    k = len(tr.mavs)
+    if k < 2 or len(regs) < k:
+        return []
+    ugv = scenario.ugvs[tr.index]
+    rng_m = np.array([math.hypot(prep.disks[r][0] - ugv.x, prep.disks[r][1] - ugv.y) for r in regs])
+    bands = [tuple(regs[i] for i in idx) for idx in np.array_split(np.argsort(rng_m, kind="stable"), k)]
+    starts = {m: _start_config(scenario, m, tr.index) for m in tr.mavs}
+    mav_order = sorted(tr.mavs, key=lambda m: math.hypot(starts[m][0] - ugv.x, starts[m][1] - ugv.y))
+    band_of = dict(zip(mav_order, bands, strict=True))
+    out: list[tuple[str, _Cand]] = []
+    for key, ccw in (("rings-ccw", True), ("rings-cw", False)):
+        cand: _Cand = []
+        for m in tr.mavs:
+            order = _sweep_order(scenario, tr.index, band_of[m], prep.disks, ccw)
+            conf = fixed_order_configs(starts[m][:2], np.array([_aim(prep.disks[r]) for r in order]))
+            cand.append((order, conf))
+        out.append((key, cand))
+    return out
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity equality

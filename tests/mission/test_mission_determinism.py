@@ -1,7 +1,7 @@
 """Same seed, same mission: the simulator and the whole pipeline take explicit generators.
 
 The run stops when the MAVs start flying the plan, so it covers localization,
-orientation, the UGV sweep, blind spots and the (randomized) planner.
+orientation, the UGV sweep, blind spots and the planner's input.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ def _same(a: SimRun, b: SimRun) -> None:
     np.testing.assert_array_equal(a.result.ugv_cloud_world, b.result.ugv_cloud_world)
     assert [(n.x, n.y, n.radius) for n in a.result.neighborhoods] == [
         (n.x, n.y, n.radius) for n in b.result.neighborhoods]
+    # The planner gets exactly the same scenario (UGV/MAV starts, obstacles, regions).
+    # Its output is not compared: the single-MAV DTSPN searches stop at a wall-clock
+    # limit (covis.planning.dtspn), so under different machine load the tours differ.
+    assert a.result.scenario_dict == b.result.scenario_dict
     assert a.result.plan is not None and b.result.plan is not None
-    # The planner's samples agree to rounding (its floating-point reductions are not
-    # bit-reproducible run to run: differences of 1e-14 rad in yaw were seen).
-    for ma, mb in zip(a.result.plan.ours.mavs, b.result.plan.ours.mavs, strict=True):
-        np.testing.assert_allclose(ma.samples, mb.samples, rtol=0, atol=1e-9)
 
 
 def test_same_seed_same_mission_other_seed_differs() -> None:

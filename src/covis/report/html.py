@@ -181,6 +181,14 @@ def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 300
     ]
     for title, png in _planning_figures(run):
         parts.append(_section(title, _img(png, title)))
+    plan = run.result.plan
+    if plan is not None and (plan.skipped or plan.baseline_error):
+        items = "".join(f"<li>{html.escape(s)}</li>" for s in plan.skipped)
+        if plan.baseline_error:
+            items += f"<li>no baseline: {html.escape(plan.baseline_error)}</li>"
+        parts.append(_section("Planning notes", f"<ul>{items}</ul>",
+                              "Regions the planner skipped or could not reach (they still count "
+                              "in the blind-spot coverage)."))
     parts += [
         _section("Estimated MAV trajectory vs truth",
                  safe(lambda: figures.fig_estimate_vs_truth(run, metrics), "trajectory")),

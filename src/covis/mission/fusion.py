@@ -43,8 +43,10 @@ class FusionConfig(BaseModel):
     relock_epochs: int = 10
     """After this many consecutive gated epochs the filter re-opens to the measurement."""
     relock_epochs_z: int = 60
-    """The same for the height: a range finder crossing an unmapped obstacle edge gives
-    wrong heights for a while, and VIO keeps the height well meanwhile."""
+    relock_distance_z_m: float = 3.0
+    """The height re-opens only after ``relock_epochs_z`` gated epochs *and* this much
+    travel: a range finder over an unmapped obstacle gives wrong heights for as long as
+    the MAV stays there, while VIO keeps the height (its drift grows with distance)."""
 
 
 @dataclass
@@ -53,6 +55,7 @@ class _Track:
     P: np.ndarray  # (3,) per-axis variance
     vio_prev: np.ndarray
     n_gated: np.ndarray | None = None  # consecutive gated epochs per axis
+    gated_travel_m: float = 0.0  # distance travelled while the height is gated
 
 
 class VioPoseTracker:
@@ -107,12 +110,16 @@ class VioPoseTracker:
                 if not ok.all():
                     self.rejected += 1
                 tr.n_gated = np.where(ok, 0, tr.n_gated + 1)
+                tr.gated_travel_m = 0.0 if ok[2] else tr.gated_travel_m + step
                 # A persistent disagreement (the realization moved) must not lock the
                 # filter out: after a while, re-open that axis to the measurement.
                 limit = np.array([cfg.relock_epochs, cfg.relock_epochs, cfg.relock_epochs_z])
                 relock = tr.n_gated >= limit
+                relock[2] &= tr.gated_travel_m >= cfg.relock_distance_z_m
                 if relock.any():
                     tr.P = np.where(relock, tr.P + y**2, tr.P)
                     tr.n_gated = np.where(relock, 0, tr.n_gated)
+                    if relock[2]:
+                        tr.gated_travel_m = 0.0
             out[r] = Pose(tr.p.copy(), np.asarray(pose.orientation_wxyz, dtype=np.float64))
         return out

@@ -100,9 +100,10 @@ class UgvCommand:
 
 @dataclass(frozen=True)
 class SensorRequest:
+    """Which heavy sensors the mission needs next epoch (a source may send them anyway)."""
+
     lidar: bool = False
     depth: bool = False
-    lidar_points: int = 0
 
 
 @dataclass(frozen=True, eq=False)

@@ -160,7 +160,7 @@ class Mission:
         self._merged = np.zeros((0, 3))
         self._refined = 0
         self._T_body_cam = team.camera.T_body_cam()
-        self._hold_yaw: dict[str, float] = {}
+        self._t_prev: float | None = None
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -227,8 +227,8 @@ class Mission:
 
     # -- phase machine -------------------------------------------------------------------
     def _dt(self, t: float) -> float:
-        prev = getattr(self, "_t_prev", t)
-        return max(t - prev, 0.0)
+        """Time since the previous epoch (0 for the first)."""
+        return 0.0 if self._t_prev is None else max(t - self._t_prev, 0.0)
 
     def _enter(self, phase: MissionPhase, t: float) -> None:
         now = time.perf_counter()

@@ -713,6 +713,12 @@ def _ring_candidates(scenario: PlanningScenario, prep: _Prepared,
             conf = fixed_order_configs(starts[m][:2], np.array([_aim(prep.disks[r]) for r in order]))
             cand.append((order, conf))
         out.append((key, cand))
+        # finished MAVs parked at the far end of the sweep block the others; coming
+        # back to the start lets them finish one at a time if need be
+        out.append((f"{key}-home", [
+            (order, np.vstack([conf, [starts[m][0], starts[m][1], math.atan2(
+                starts[m][1] - conf[-1, 1], starts[m][0] - conf[-1, 0])]]))
+            for m, (order, conf) in zip(tr.mavs, cand, strict=True)]))
     return out
 
 

@@ -49,7 +49,9 @@ def _assert_valid(tour: DtspnTour, centers: np.ndarray, radii: np.ndarray, rho: 
                                   "dtspn-30-02-025-1"])
 def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None:
     centers, radii, rho = _instance(shared_data, name)
-    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.4, rng=np.random.default_rng(0))
+    # a round budget, not a wall-clock limit: the result must not depend on machine load
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=60.0, max_rounds=1,
+                       rng=np.random.default_rng(0))
     _assert_valid(tour, centers, radii, rho)
     # any closed curve touching every disk is at least the Euclidean TSPN length, which is
     # at least the Euclidean TSP of the centres minus two radii per region
@@ -61,7 +63,8 @@ def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None
                                   "dtspn-08-09-100-1"])
 def test_gap_to_best_known_on_small_instances(shared_data: Path, name: str) -> None:
     centers, radii, rho = _instance(shared_data, name)
-    tour = solve_dtspn(centers, radii, rho, time_limit_s=0.5, rng=np.random.default_rng(1))
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=60.0, max_rounds=1,
+                       rng=np.random.default_rng(1))
     _assert_valid(tour, centers, radii, rho)
     ub = _best_known(shared_data, name)
     assert tour.length <= 1.05 * ub

@@ -117,3 +117,7 @@ def test_missing_file_and_bad_dt(tmp_path: Path) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "nope.yaml" in err
     code, _, err = _run([str(EXAMPLE), "--out", str(tmp_path), "--dt", "0.1"])
     assert code == 2 and "--dt" in err
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = _run([str(EXAMPLE), "--out", str(blocker)])
+    assert code == 2 and "--out" in err and len(err.strip().splitlines()) == 1

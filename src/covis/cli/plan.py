@@ -40,6 +40,8 @@ def plan_command(
     name = str(scenario)
     if not math.isfinite(dt) or not 0.0 < dt <= 0.05:
         raise InputError(f"must be in (0, 0.05] s, got {dt!r}", field="--dt")
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a folder", source=str(out), field="--out")
     try:
         text = scenario.read_text(encoding="utf-8")
     except UnicodeDecodeError:

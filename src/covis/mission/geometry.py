@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from covis.reconstruction.elevation import ElevationMap
 
@@ -14,6 +15,7 @@ __all__ = [
     "ObstacleBox",
     "T_from_pose",
     "T_from_xy_yaw",
+    "constrained_translation",
     "fill_small_obstacles",
     "obstacles_from_map",
     "quat_wxyz_to_R",
@@ -168,3 +170,51 @@ def fill_small_obstacles(
             out[sl] = True
             height[sl] = np.maximum(height[sl], top)
     return out, height
+
+
+def constrained_translation(
+    source: np.ndarray,
+    target: np.ndarray,
+    t_xyz: np.ndarray,
+    *,
+    max_pair_m: float,
+    k: int = 10,
+    min_pairs: float = 50.0,
+    significance: float = 25.0,
+) -> np.ndarray | None:
+    """The part of a translation correction the target's surfaces actually constrain.
+
+    A registration onto a ground plane and one wall can slide freely along them; the
+    slide is noise, not a correction. With the target's surface normals at the closest
+    pairs, the directions of ``sum n n^T`` with less than ``min_pairs`` (effective pairs)
+    are removed from ``t_xyz`` (degeneracy-aware correction). The result is kept only if
+    it lowers the point-to-plane cost of those pairs significantly: by at least
+    ``significance`` times the residual variance per kept direction (a likelihood-ratio
+    test; else None: the estimate is already as good as the data can tell).
+    """
+    src = np.asarray(source, dtype=np.float64).reshape(-1, 3)
+    tgt = np.asarray(target, dtype=np.float64).reshape(-1, 3)
+    if src.shape[0] < 30 or tgt.shape[0] < k:
+        return None
+    tree = cKDTree(tgt)
+    d, j = tree.query(src, k=1, distance_upper_bound=max_pair_m)
+    ok = np.isfinite(d)
+    if int(ok.sum()) < 30:
+        return None
+    p, q = src[ok], tgt[j[ok]]
+    _, nb = tree.query(q, k=k)
+    C = tgt[nb] - tgt[nb].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("mki,mkj->mij", C, C))
+    n = vecs[:, :, 0]  # normal: direction of least spread
+    ew, ev = np.linalg.eigh(n.T @ n)
+    basis = ev[:, ew >= min_pairs]
+    if basis.shape[1] == 0:
+        return None
+    t = basis @ (basis.T @ np.asarray(t_xyz, dtype=np.float64).reshape(3))
+    r0 = np.einsum("mi,mi->m", n, p - q)
+    r1 = np.einsum("mi,mi->m", n, p + t - q)
+    sigma = 1.4826 * float(np.median(np.abs(r1 - np.median(r1)))) + 1e-4
+    gain = (float(np.sum(r0**2)) - float(np.sum(r1**2))) / sigma**2
+    if gain < significance * basis.shape[1]:
+        return None
+    return np.asarray(t, dtype=np.float64)

@@ -34,6 +34,7 @@ from covis.mission.geometry import (
     ObstacleBox,
     T_from_pose,
     T_from_xy_yaw,
+    constrained_translation,
     fill_small_obstacles,
     obstacles_from_map,
     reachable_region,
@@ -516,10 +517,11 @@ class Mission:
         self._merged = merge_clouds(clouds, cfg.merge_voxel_m)
 
     def _refine(self, window: list[FrameRecord], target: np.ndarray) -> np.ndarray | None:
-        """Correction (4x4, world frame) registering a window of frames onto the UGV cloud.
+        """Translation correction (4x4) registering a window of frames onto the UGV cloud.
 
-        None unless the registration converged on enough overlap and the correction
-        stays within the bounds a localization error can explain.
+        None unless the registration converged on enough overlap, the correction stays
+        within the bounds a localization error can explain, and its well-constrained
+        part improves the fit (see ``constrained_translation``).
         """
         cfg = self.config
         keep = None
@@ -539,14 +541,25 @@ class Mission:
             log.debug("refinement failed for %s at %.2f: %s", window[0].mav, window[0].t_s, exc)
             return keep
         dT = np.asarray(reg.T_target_source, dtype=np.float64)
+        c = src.mean(axis=0)
+        t_local = dT[:3, :3] @ c + dT[:3, 3] - c  # how the window's centre moves
         ok = (
             reg.converged
             and reg.n_inliers >= cfg.refine_min_inlier_fraction * src.shape[0]
             and bool(np.all(np.isfinite(dT)))
-            and float(np.linalg.norm(dT[:3, 3])) <= cfg.refine_max_correction_m
+            and float(np.linalg.norm(t_local)) <= cfg.refine_max_correction_m
             and _rot_angle(dT[:3, :3]) <= cfg.refine_max_correction_rad
         )
-        return dT if ok else None
+        if not ok:
+            return None
+        # Keep only what the surfaces constrain, and only if it improves the fit; the
+        # rotation (VIO heading, tenths of a degree) is not corrected.
+        t = constrained_translation(src, tgt, t_local, max_pair_m=cfg.refine_max_correction_m)
+        if t is None:
+            return None
+        out = np.eye(4)
+        out[:3, 3] = t
+        return out
 
     # -- commands ------------------------------------------------------------------------
     def _mav_commands(self, loc: LocalizationResult) -> dict[str, MavCommand]:

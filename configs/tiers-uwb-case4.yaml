@@ -34,3 +34,9 @@ localizer:
     snapshots: 1
   realization:
     huber_m: 0.10
+evaluation:
+  # evaluation only (docs/tiers-uwb-case4.md, "Antenna lever arm"): also report the error
+  # against the UWB antenna position p + R(yaw) l, with one body-frame lever arm l fitted
+  # jointly with the alignments (metrics.json antenna_frame_truth).  The headline rmse_m
+  # keeps the mocap body origin as truth; the estimator never sees any of it.
+  lever_arm: fit

@@ -40,6 +40,6 @@ def localize_command(
     m = summary.metrics
     keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",
             "rmse_over_crlb", "after_bias_calibration", "sigma_measured_m",
-            "range_bias_common_m", "rejected_ranges",
+            "range_bias_common_m", "antenna_frame_truth", "rejected_ranges",
             "missing_nodes")
     print_json({"out": str(out), **{k: m[k] for k in keys if k in m}})

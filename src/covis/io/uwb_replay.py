@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from covis.errors import CovisError, InputError
+from covis.errors import CovisError, InputError, LocalizationError
 from covis.graph import RangeMeasurement
 from covis.io.atomic import write_atomic
 from covis.io.bag import BagReader
@@ -36,7 +36,7 @@ from covis.localization import (
     LocalizerState,
     VioSample,
 )
-from covis.localization.evaluation import align_2d, error_stats
+from covis.localization.evaluation import align_2d, error_stats, fit_lever_arm_alignment
 
 __all__ = ["LocalizeRunConfig", "ReplaySummary", "load_run_config", "replay_bag"]
 
@@ -73,6 +73,16 @@ class NodeConfig(BaseModel):
     height_m: float = 0.0
 
 
+class EvaluationConfig(BaseModel):
+    """Evaluation-only options (never change the estimate)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    # "fit": also report accuracy against the antenna-frame truth p + R(yaw) l with one
+    # body-frame lever arm l fitted jointly with the alignments (metrics.json
+    # ``antenna_frame_truth``); the headline ``rmse_m`` stays the body-origin truth.
+    lever_arm: Literal["none", "fit"] = "none"
+
+
 class LocalizeRunConfig(BaseModel):
     """The YAML of ``covis localize`` (extra fields allowed and kept)."""
 
@@ -83,6 +93,7 @@ class LocalizeRunConfig(BaseModel):
     axis: str
     epoch_s: float = Field(default=0.1, gt=0)
     localizer: LocalizerConfig = LocalizerConfig()
+    evaluation: EvaluationConfig = EvaluationConfig()
 
     @field_validator("nodes", mode="before")
     @classmethod
@@ -151,13 +162,20 @@ def _pose(msg: object) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def _position(msg: object) -> np.ndarray | None:
+    """Truth sample [x, y, z, cos yaw, sin yaw] (yaw NaN when there is no orientation)."""
     pose = getattr(msg, "pose", None)
     if pose is not None and hasattr(pose, "pose"):
         pose = pose.pose
     pos = getattr(pose, "position", None)
     if pos is None:
         return None
-    return np.array([pos.x, pos.y, pos.z], dtype=float)
+    q = getattr(pose, "orientation", None)
+    yaw = math.nan
+    if q is not None:
+        w, x, y, z = (float(getattr(q, k, math.nan)) for k in ("w", "x", "y", "z"))
+        if math.isfinite(w + x + y + z) and w * w + x * x + y * y + z * z > 1e-12:
+            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([pos.x, pos.y, pos.z, math.cos(yaw), math.sin(yaw)], dtype=float)
 
 
 @dataclass
@@ -319,7 +337,7 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
                 continue
             if bm.topic in truth_by_topic:
                 p = _position(bm.msg)
-                if p is not None and np.all(np.isfinite(p)):
+                if p is not None and np.all(np.isfinite(p[:3])):
                     truth[truth_by_topic[bm.topic]].append((t_bag, p))
                 continue
             if bm.topic in sensor_topics:
@@ -419,6 +437,8 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
     per_node: dict[str, list[float]] = defaultdict(list)
     crlb_sq: list[float] = []
     eval_epochs = 0
+    truth_nodes = [n for n in nodes if n in truth]
+    lever_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]] = []
     for res in results:
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
             continue
@@ -431,6 +451,17 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
         tru = np.stack([np.asarray(tp[n])[:2] for n in names])
         al = align_2d(est, tru, allow_reflection=res.orientation_rad is None)
         eval_epochs += 1
+        if cfg.evaluation.lever_arm == "fit":
+            e_row = np.full((len(truth_nodes), 2), np.nan)
+            t_row = np.full((len(truth_nodes), 2), np.nan)
+            y_row = np.full(len(truth_nodes), np.nan)
+            for n, pe in zip(names, est, strict=True):
+                j = truth_nodes.index(n)
+                tpn = np.asarray(tp[n])
+                e_row[j], t_row[j] = pe, tpn[:2]
+                y_row[j] = math.atan2(tpn[4], tpn[3])
+            lever_rows.append((e_row, t_row, y_row, res.orientation_rad is None,
+                               res.bias_calibrated))
         for n, e in zip(names, al.errors_m, strict=True):
             errs.append(float(e))
             per_node[n].append(float(e))
@@ -468,6 +499,9 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
         metrics["crlb_rmse_m"] = float(np.sqrt(np.mean(crlb_sq)))
         if errs:
             metrics["rmse_over_crlb"] = metrics["rmse_m"] / metrics["crlb_rmse_m"]
+    if lever_rows:
+        metrics["antenna_frame_truth"] = _antenna_frame_block(lever_rows, truth_nodes,
+                                                              crlb_sq, crlb_cal)
     if last is not None:
         metrics["sigma_measured_m"] = last.sigma_measured_m
         metrics["range_bias_common_m"] = last.range_bias_common_m
@@ -476,6 +510,53 @@ def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationRes
     write_atomic(out_dir / "metrics.json", json.dumps(_finite(metrics), indent=2) + "\n")
     return ReplaySummary(out_dir, len(results), metrics["localized_epochs"], dict(states),
                          dict(rej), metrics, missing)
+
+
+def _antenna_frame_block(rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]],
+                         truth_nodes: list[str], crlb_sq: list[float], crlb_cal: list[float]
+                         ) -> dict[str, Any]:
+    """metrics.json ``antenna_frame_truth``: evaluation against p + R(yaw) l, l fitted.
+
+    Evaluation only (the estimate is not touched); the headline ``rmse_m`` stays the
+    body-origin truth.  l is fitted over all evaluated epochs; the after-calibration
+    numbers use the same l.
+    """
+    try:
+        ev = fit_lever_arm_alignment(
+            np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]),
+            np.stack([r[2] for r in rows]), truth_nodes,
+            allow_reflection=np.array([r[3] for r in rows]))
+    except LocalizationError as exc:   # e.g. all yaws equal: l is not observable
+        log.warning("antenna_frame_truth: %s", exc)
+        return {"error": str(exc)}
+    crlb = float(np.sqrt(np.mean(crlb_sq))) if crlb_sq else None
+    block: dict[str, Any] = {
+        "note": "evaluation only: truth = mocap origin + R(yaw) lever_arm_m, one body-frame "
+                "lever arm fitted jointly with the per-epoch rigid alignments; never fed to "
+                "the estimator; the headline rmse_m uses the body-origin truth",
+        "lever_arm_m": [float(v) for v in ev.lever_arm_m],
+        "rmse_m": ev.rmse_m,
+        "per_node_rmse_m": ev.per_node_rmse_m,
+        "crlb_rmse_m": crlb,
+        "rmse_over_crlb": ev.rmse_m / crlb if crlb else None,
+        "heldout_rmse_m": ev.heldout_rmse_m,
+        "heldout_lever_arm_m": {n: [float(v) for v in l_m]
+                                for n, l_m in ev.heldout_lever_arm_m.items()},
+    }
+    cal = np.array([r[4] for r in rows])
+    if np.any(cal):
+        e = ev.errors_m[cal]
+        c_cal = float(np.sqrt(np.mean(crlb_cal))) if crlb_cal else None
+        r_cal = float(np.sqrt(np.nanmean(e**2)))
+        block["after_bias_calibration"] = {
+            "rmse_m": r_cal,
+            "per_node_rmse_m": {n: float(np.sqrt(np.nanmean(e[:, j] ** 2)))
+                                for j, n in enumerate(truth_nodes)
+                                if np.any(np.isfinite(e[:, j]))},
+            "crlb_rmse_m": c_cal,
+            "rmse_over_crlb": r_cal / c_cal if c_cal else None,
+        }
+    return block
 
 
 def _finite(obj: Any) -> Any:

@@ -1,14 +1,24 @@
-"""Evaluation against ground truth: 2D rigid alignment and error statistics."""
+"""Evaluation against ground truth: 2D rigid alignment and error statistics.
+
+Also an evaluation-only antenna lever arm (``fit_lever_arm_alignment``): the truth of a
+node is its mocap body origin, but the UWB antenna may sit at a body-frame offset
+``l`` from it.  Fitting ``l`` (common to all nodes, like a sensor-to-body extrinsic)
+jointly with the per-epoch rigid alignments changes only what "truth" means in the
+evaluation; nothing here is ever fed to the estimator.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from covis.errors import LocalizationError
 
-__all__ = ["Alignment2D", "ErrorStats", "align_2d", "error_stats"]
+__all__ = ["Alignment2D", "ErrorStats", "LeverArmEvaluation", "align_2d", "error_stats",
+           "fit_lever_arm_alignment"]
 
 
 @dataclass(frozen=True)
@@ -63,3 +73,152 @@ def error_stats(errors_m: np.ndarray) -> ErrorStats:
         return ErrorStats(float("nan"), float("nan"), float("nan"), 0)
     return ErrorStats(float(np.sqrt(np.mean(e**2))), float(np.median(e)),
                       float(np.percentile(e, 90)), len(e))
+
+
+def _rot(theta: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def _align_batch(a: np.ndarray, b: np.ndarray, w: np.ndarray, allow_reflection: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-epoch weighted rigid alignment a -> b, vectorized over epochs.
+
+    a, b: (T, N, 2); w: (T, N) 0/1; allow_reflection: (T,) bool.
+    Returns the residual vectors (T, N, 2) (zero where w == 0) and the reflected flags (T,).
+    """
+    sw = w.sum(axis=1)[:, None]
+    ma = (w[..., None] * a).sum(axis=1) / sw
+    mb = (w[..., None] * b).sum(axis=1) / sw
+    bc = b - mb[:, None]
+    best_res: np.ndarray | None = None
+    best_sse = np.full(len(a), np.inf)
+    reflected = np.zeros(len(a), dtype=bool)
+    for mirror in (False, True):
+        ac = (a - ma[:, None]) * (np.array([1.0, -1.0]) if mirror else 1.0)
+        s = np.sum(w * (ac[..., 0] * bc[..., 1] - ac[..., 1] * bc[..., 0]), axis=1)
+        c = np.sum(w * (ac[..., 0] * bc[..., 0] + ac[..., 1] * bc[..., 1]), axis=1)
+        r = _rot(np.arctan2(s, c))
+        res = (np.einsum("tij,tnj->tni", r, ac) - bc) * w[..., None]
+        sse = np.sum(res**2, axis=(1, 2))
+        take = sse < best_sse if mirror else np.ones(len(a), dtype=bool)
+        if mirror:
+            take &= allow_reflection
+        if best_res is None:
+            best_res = res
+        else:
+            best_res = np.where(take[:, None, None], res, best_res)
+        best_sse = np.where(take, sse, best_sse)
+        reflected = np.where(take, mirror, reflected)
+    assert best_res is not None
+    return best_res, reflected
+
+
+@dataclass(frozen=True)
+class LeverArmEvaluation:
+    """Accuracy against the antenna-frame truth p + R(yaw) l, l fitted (evaluation only).
+
+    ``errors_m`` is (T, N) with NaN where a node has no truth at an epoch;
+    ``heldout_rmse_m[n]``: node n's RMSE when l is fitted without node n (leave-one-out)
+    and then used for all nodes in the same per-epoch alignment; ``heldout_lever_arm_m[n]``
+    is that l.
+    """
+
+    lever_arm_m: np.ndarray                       # (2,) body frame (x forward, y left)
+    nodes: tuple[str, ...]
+    errors_m: np.ndarray                          # (T, N)
+    reflected: np.ndarray                         # (T,) per-epoch mirror used
+    rmse_m: float
+    per_node_rmse_m: dict[str, float]
+    body_rmse_m: float                            # same epochs/alignment, l = 0
+    heldout_rmse_m: dict[str, float]
+    heldout_lever_arm_m: dict[str, np.ndarray]
+
+
+def _lever_fit(est: np.ndarray, pos: np.ndarray, yaw: np.ndarray, w: np.ndarray,
+               refl: np.ndarray) -> np.ndarray:
+    cy, sy = np.cos(yaw), np.sin(yaw)
+
+    def residual(l_m: np.ndarray) -> np.ndarray:
+        ant = pos + np.stack([cy * l_m[0] - sy * l_m[1], sy * l_m[0] + cy * l_m[1]], -1)
+        return _align_batch(est, ant, w, refl)[0].reshape(-1)
+
+    # observability: the Jacobian of the antenna positions wrt l after removing each
+    # epoch's mean (a common R l is a translation, absorbed by the alignment)
+    jac = np.stack([np.stack([cy, sy], -1), np.stack([-sy, cy], -1)], -1)  # (T, N, 2, 2)
+    sw = w.sum(axis=1)[:, None, None, None]
+    jc = (jac - (w[..., None, None] * jac).sum(axis=1, keepdims=True) / sw) * w[..., None, None]
+    info = np.einsum("tnki,tnkj->ij", jc, jc)
+    if np.linalg.eigvalsh(info)[0] < 1e-6 * max(float(w.sum()), 1.0):
+        raise LocalizationError("lever arm not observable: the nodes' yaws do not differ "
+                                "enough at the evaluated epochs")
+    sol = least_squares(residual, np.zeros(2), method="lm", x_scale=0.1)
+    return np.asarray(sol.x, dtype=float)
+
+
+def fit_lever_arm_alignment(
+    est_xy: np.ndarray, truth_xy: np.ndarray, truth_yaw_rad: np.ndarray,
+    nodes: Sequence[str], *, valid: np.ndarray | None = None,
+    allow_reflection: bool | np.ndarray = True, heldout: bool = True,
+) -> LeverArmEvaluation:
+    """Fit one body-frame lever arm l (shared by all nodes) with per-epoch rigid alignments.
+
+    Minimizes sum_t sum_n |A_t est_tn + b_t - (p_tn + R(yaw_tn) l)|^2 over l and the
+    per-epoch rigid (A_t, b_t) (a hand-eye style evaluation alignment: 2 parameters for
+    the whole recording, like evo's alignment options): variable projection, each
+    alignment in closed form, l by Levenberg-Marquardt.  est_xy, truth_xy: (T, N, 2);
+    truth_yaw_rad: (T, N); valid: (T, N) bool (default: all finite).  ``allow_reflection``
+    per epoch or for all.  Evaluation only: the estimate is not changed.
+    """
+    est = np.asarray(est_xy, dtype=float)
+    pos = np.asarray(truth_xy, dtype=float)
+    yaw = np.asarray(truth_yaw_rad, dtype=float)
+    names = tuple(str(n) for n in nodes)
+    if est.ndim != 3 or est.shape[2] != 2 or pos.shape != est.shape or yaw.shape != est.shape[:2]:
+        raise LocalizationError("lever arm fit needs est/truth (T, N, 2) and yaw (T, N)")
+    if len(names) != est.shape[1]:
+        raise LocalizationError("lever arm fit: one name per node column")
+    ok = np.all(np.isfinite(est), -1) & np.all(np.isfinite(pos), -1) & np.isfinite(yaw)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    keep = ok.sum(axis=1) >= 3
+    if not np.any(keep):
+        raise LocalizationError("lever arm fit needs epochs with >= 3 nodes with truth")
+    refl = np.broadcast_to(np.asarray(allow_reflection, dtype=bool), (len(est),))[keep]
+    est, pos, yaw, ok = (np.where(ok[..., None], est, 0.0)[keep],
+                         np.where(ok[..., None], pos, 0.0)[keep],
+                         np.where(ok, yaw, 0.0)[keep], ok[keep])
+    w = ok.astype(float)
+
+    def errors(l_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = _rot(yaw) @ l_m
+        res, mirrored = _align_batch(est, pos + r, w, refl)
+        return np.where(ok, np.linalg.norm(res, axis=-1), np.nan), mirrored
+
+    def rms(e: np.ndarray) -> float:
+        return float(np.sqrt(np.nanmean(e**2)))
+
+    lever = _lever_fit(est, pos, yaw, w, refl)
+    err, mirrored = errors(lever)
+    err_body, _ = errors(np.zeros(2))
+    held: dict[str, float] = {}
+    held_l: dict[str, np.ndarray] = {}
+    if heldout:
+        for j, n in enumerate(names):
+            w_j = w.copy()
+            w_j[:, j] = 0.0
+            use = w_j.sum(axis=1) >= 3
+            if not np.any(ok[:, j]) or not np.any(use):
+                continue
+            l_j = _lever_fit(est[use], pos[use], yaw[use], w_j[use], refl[use])
+            held_l[n] = l_j
+            held[n] = rms(errors(l_j)[0][:, j])
+    full_err = np.full(np.asarray(est_xy).shape[:2], np.nan)
+    full_err[keep] = err
+    full_refl = np.zeros(len(keep), dtype=bool)
+    full_refl[keep] = mirrored
+    return LeverArmEvaluation(
+        lever_arm_m=lever, nodes=names, errors_m=full_err, reflected=full_refl,
+        rmse_m=rms(err),
+        per_node_rmse_m={n: rms(err[:, j]) for j, n in enumerate(names) if np.any(ok[:, j])},
+        body_rmse_m=rms(err_body), heldout_rmse_m=held, heldout_lever_arm_m=held_l)

@@ -9,7 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from covis.mission import CameraMount, obstacles_from_map
-from covis.mission.geometry import T_from_pose, quat_wxyz_to_R, yaw_from_wxyz, yaw_to_wxyz
+from covis.mission.geometry import (
+    T_from_pose,
+    constrained_translation,
+    quat_wxyz_to_R,
+    yaw_from_wxyz,
+    yaw_to_wxyz,
+)
 from covis.reconstruction import elevation_map
 from covis.sim.camera import T_body_cam
 
@@ -76,3 +82,30 @@ def test_yaw_quaternion_roundtrip(yaw: float) -> None:
     T = T_from_pose(np.array([1.0, 2.0, 3.0]), q)
     np.testing.assert_allclose(T[:3, :3] @ np.array([1.0, 0, 0]),
                                [math.cos(yaw), math.sin(yaw), 0.0], atol=1e-12)
+
+
+def _ground_and_wall(rng: np.random.Generator) -> np.ndarray:
+    ground = np.column_stack([rng.uniform(0, 4, 3000), rng.uniform(-2, 2, 3000), np.zeros(3000)])
+    wall = np.column_stack([np.full(1500, 4.0), rng.uniform(-2, 2, 1500), rng.uniform(0, 2, 1500)])
+    return np.concatenate([ground, wall])
+
+
+def test_constrained_translation_drops_the_sliding_direction() -> None:
+    rng = np.random.default_rng(4)
+    target = _ground_and_wall(rng)
+    offset = np.array([0.08, 0.1, -0.05])  # source placed off by this
+    source = _ground_and_wall(rng) + offset + rng.normal(0, 0.005, (4500, 3))
+    proposal = -offset + np.array([0.0, 0.2, 0.0])  # a registration that also slid along y
+    t = constrained_translation(source, target, proposal, max_pair_m=0.3)
+    assert t is not None
+    # x, z kept; y (a slide) gone (to the precision of the PCA normals of noisy points)
+    np.testing.assert_allclose(t, [-0.08, 0.0, 0.05], atol=2e-3)
+
+
+def test_constrained_translation_rejects_an_insignificant_correction() -> None:
+    rng = np.random.default_rng(5)
+    target = _ground_and_wall(rng)
+    source = _ground_and_wall(rng) + rng.normal(0, 0.005, (4500, 3))  # already aligned
+    assert constrained_translation(source, target, np.array([0.0, 0.3, 0.0]), max_pair_m=0.3) is None
+    assert constrained_translation(source, target, np.array([0.002, 0.0, 0.0]),
+                                   max_pair_m=0.3) is None

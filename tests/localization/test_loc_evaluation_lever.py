@@ -18,7 +18,7 @@ import yaml
 
 from covis.errors import InputError, LocalizationError
 from covis.io.uwb_replay import load_run_config, replay_bag
-from covis.localization.evaluation import align_2d, fit_lever_arm_alignment
+from covis.localization.evaluation import align_2d, fit_lever_arm_alignment, fit_range_model
 
 N_NODES = 7
 NAMES = [str(k + 1) for k in range(N_NODES)]
@@ -123,6 +123,32 @@ def test_unobservable_when_all_yaws_equal() -> None:
         fit_lever_arm_alignment(est, truth, np.full(truth.shape[:2], 0.7), NAMES)
     with pytest.raises(LocalizationError):
         fit_lever_arm_alignment(est[:, :2], truth[:, :2], np.zeros((len(est), 2)), NAMES[:2])
+
+
+def test_range_model_lever_arm_removes_apparent_scale() -> None:
+    # robots facing inward with the antenna behind the origin: the antenna constellation
+    # is a scaled-up copy, so a lever-free fit sees a scale > 1
+    rng = np.random.default_rng(7)
+    ang = np.linspace(0, 2 * math.pi, N_NODES, endpoint=False)
+    body = 3.0 * np.c_[np.cos(ang), np.sin(ang)] + rng.normal(0, 0.5, (N_NODES, 2))
+    yaw = ang + math.pi + rng.normal(0, 0.3, N_NODES)
+    lever = np.array([-0.13, 0.02])
+    ant = body + np.stack([_rot(y) @ lever for y in yaw])
+    pairs = np.array([(i, j) for i in range(N_NODES) for j in range(i + 1, N_NODES)])
+    pairs = np.repeat(pairs, 20, axis=0)
+    r = np.linalg.norm(ant[pairs[:, 0]] - ant[pairs[:, 1]], axis=1) + 0.3
+    r += rng.normal(0, 0.01, len(r))
+    scale_only = fit_range_model(r, pairs, body, yaw, NAMES, lever_arm=False, scale=True)
+    assert scale_only.scale > 1.02 and scale_only.residual_rms_m > 0.02
+    both = fit_range_model(r, pairs, body, yaw, NAMES, lever_arm=True, scale=True)
+    assert both.scale == pytest.approx(1.0, abs=0.003)
+    lever_only = fit_range_model(r, pairs, body, yaw, NAMES)
+    assert np.abs(lever_only.lever_arm_m - lever).max() < 0.005
+    assert lever_only.offset_m == pytest.approx(0.3, abs=0.003)
+    assert lever_only.residual_rms_m == pytest.approx(0.01, rel=0.15)
+    assert max(lever_only.heldout_residual_rms_m.values()) < 0.02
+    none = fit_range_model(r, pairs, body, yaw, NAMES, lever_arm=False, heldout=False)
+    assert none.scale == 1.0 and not none.lever_arm_m.any() and none.heldout_residual_rms_m == {}
 
 
 # --- `covis localize` on a synthetic bag: antennas off the mocap origin -----------------

@@ -17,8 +17,8 @@ from scipy.optimize import least_squares
 
 from covis.errors import LocalizationError
 
-__all__ = ["Alignment2D", "ErrorStats", "LeverArmEvaluation", "align_2d", "error_stats",
-           "fit_lever_arm_alignment"]
+__all__ = ["Alignment2D", "ErrorStats", "LeverArmEvaluation", "RangeModelFit", "align_2d",
+           "error_stats", "fit_lever_arm_alignment", "fit_range_model"]
 
 
 @dataclass(frozen=True)
@@ -222,3 +222,63 @@ def fit_lever_arm_alignment(
         rmse_m=rms(err),
         per_node_rmse_m={n: rms(err[:, j]) for j, n in enumerate(names) if np.any(ok[:, j])},
         body_rmse_m=rms(err_body), heldout_rmse_m=held, heldout_lever_arm_m=held_l)
+
+
+@dataclass(frozen=True)
+class RangeModelFit:
+    """r_ab = s |(p_a + R(yaw_a) l) - (p_b + R(yaw_b) l)| + c, least squares (diagnostic)."""
+
+    lever_arm_m: np.ndarray          # (2,) body frame; zeros when not fitted
+    scale: float                     # 1.0 when not fitted
+    offset_m: float
+    residual_rms_m: float
+    n_ranges: int
+    # node -> RMS residual of the ranges touching the node when the model is fitted
+    # without them (leave-one-node-out)
+    heldout_residual_rms_m: dict[str, float]
+
+
+def fit_range_model(ranges_m: np.ndarray, pairs: np.ndarray, body_xy: np.ndarray,
+                    yaw_rad: np.ndarray, nodes: Sequence[str], *, lever_arm: bool = True,
+                    scale: bool = False, heldout: bool = True) -> RangeModelFit:
+    """Fit ranges against truth distances of static nodes (evaluation diagnostic only).
+
+    ranges_m: (E,) ranges between node indices pairs (E, 2); body_xy (N, 2), yaw_rad (N,)
+    the truth poses of the N nodes.  Free parameters: the offset c, optionally the lever
+    arm l (shared by all nodes) and a scale s.
+    """
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    p = np.asarray(body_xy, dtype=float).reshape(-1, 2)
+    y = np.asarray(yaw_rad, dtype=float).reshape(-1)
+    names = tuple(str(n) for n in nodes)
+    if len(r) != len(e) or len(y) != len(p) or len(names) != len(p):
+        raise LocalizationError("range model fit: inconsistent array sizes")
+    rot = _rot(y)
+
+    def unpack(th: np.ndarray) -> tuple[np.ndarray, float, float]:
+        l_m = th[:2] if lever_arm else np.zeros(2)
+        return l_m, float(th[2 * lever_arm]) if scale else 1.0, float(th[-1])
+
+    def solve(use: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x0 = np.array([0.0, 0.0] * lever_arm + [1.0] * scale + [0.0])
+        if int(use.sum()) < len(x0):
+            raise LocalizationError("range model fit: too few ranges for its parameters")
+        sol = least_squares(lambda th: resid(*unpack(th))[use], x0, method="lm")
+        return unpack(np.asarray(sol.x, dtype=float))
+
+    def resid(l_m: np.ndarray, s: float, c: float) -> np.ndarray:
+        ant = p + rot @ l_m
+        return np.asarray(s * np.linalg.norm(ant[e[:, 0]] - ant[e[:, 1]], axis=1) + c - r)
+
+    everything = np.ones(len(r), dtype=bool)
+    l_m, s, c = solve(everything)
+    held: dict[str, float] = {}
+    if heldout:
+        for k, n in enumerate(names):
+            touch = (e[:, 0] == k) | (e[:, 1] == k)
+            if not touch.any():
+                continue
+            held[n] = float(np.sqrt(np.mean(resid(*solve(~touch))[touch] ** 2)))
+    return RangeModelFit(l_m, s, c, float(np.sqrt(np.mean(resid(l_m, s, c) ** 2))), len(r),
+                         held)

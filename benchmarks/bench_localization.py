@@ -10,6 +10,12 @@ Protocol.
    measured from the realization residuals (DOF-corrected, smoothed over epochs), no truth.
    Targets: per-node RMSE < 0.10 m; RMSE / CRLB < 1.5.  Reported over all epochs and over
    the epochs after the bias calibration (the first 5 s use uncalibrated ranges).
+   Antenna lever arm (evaluation only, ``evaluation.lever_arm: fit``): the same error
+   against the antenna-frame truth p + R(yaw) l, one body-frame lever arm l for all
+   robots fitted jointly with the per-epoch alignments; leave-one-robot-out: l fitted
+   without robot k, robot k's RMSE.  Range diagnostic: per-pair median ranges vs mocap
+   distances, r = s |(p_a + R_a l) - (p_b + R_b l)| + c, with/without l and s.  The
+   headline rows keep the mocap body origin as truth.
 2. Monte Carlo: N = 4, 6, 10, 20, 35, 50 nodes uniform in a 20 m square; edges: all pairs
    within the radius that gives every node >= 6 neighbours; only globally rigid and
    infinitesimally rigid draws are kept (5 geometries per N, seed 0).  40 trials of
@@ -50,7 +56,7 @@ from covis.localization import (
     realize_scipy,
     search_orientation,
 )
-from covis.localization.evaluation import align_2d
+from covis.localization.evaluation import align_2d, fit_range_model
 
 SIGMA = 0.1
 
@@ -105,6 +111,27 @@ def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                      "pass": r_cal < 1.5})
         summary.update(tiers_after_calibration_rmse_m=cal["rmse_m"],
                        tiers_after_calibration_rmse_over_crlb=r_cal)
+    ant = m.get("antenna_frame_truth")
+    if ant and "rmse_m" in ant:
+        rows.append({"task": "tiers antenna frame (l fitted, eval only)", "value": ant["rmse_m"],
+                     "unit": "m RMSE", "baseline": ant["crlb_rmse_m"],
+                     "ratio": ant["rmse_over_crlb"], "target": "ratio < 1.5",
+                     "pass": ant["rmse_over_crlb"] < 1.5})
+        ac = ant.get("after_bias_calibration") or {}
+        if ac.get("rmse_over_crlb"):
+            rows.append({"task": "tiers antenna frame after calib.", "value": ac["rmse_m"],
+                         "unit": "m RMSE", "baseline": ac["crlb_rmse_m"],
+                         "ratio": ac["rmse_over_crlb"], "target": "ratio < 1.5",
+                         "pass": ac["rmse_over_crlb"] < 1.5})
+        for node, v in ant["heldout_rmse_m"].items():
+            rows.append({"task": f"tiers node {node} antenna frame, l held out", "value": v,
+                         "unit": "m RMSE", "target": "< 0.10", "pass": v < 0.10})
+        summary.update(tiers_lever_arm_m=ant["lever_arm_m"],
+                       tiers_antenna_rmse_m=ant["rmse_m"],
+                       tiers_antenna_rmse_over_crlb=ant["rmse_over_crlb"],
+                       tiers_antenna_after_calibration_rmse_m=ac.get("rmse_m"),
+                       tiers_antenna_heldout_rmse_m=ant["heldout_rmse_m"])
+        summary["tiers_range_fits"] = _tiers_range_fits(bag, cfg)
     ratio = m["rmse_m"] / m["crlb_rmse_m"]
     rows.append({"task": "tiers all nodes", "value": m["rmse_m"], "unit": "m RMSE",
                  "baseline": m["crlb_rmse_m"], "ratio": ratio, "target": "ratio < 1.5",
@@ -115,6 +142,45 @@ def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                    tiers_range_bias_m=m["range_bias_common_m"],
                    tiers_rejected=m["rejected_ranges"], tiers_epochs=m["epochs"],
                    tiers_replay_s=wall, tiers_step_ms=1e3 * wall / max(m["epochs"], 1))
+
+
+def _tiers_range_fits(bag: Path, cfg: Any) -> dict[str, Any]:
+    """Raw per-pair median ranges vs the mocap poses: offset, +scale, +lever arm, both."""
+    import re
+
+    from covis.io.bag import iter_messages
+
+    node_of = {c.truth: n for n, c in cfg.nodes.items() if c.truth}
+    ranges: dict[tuple[str, str], list[float]] = {}
+    pose: dict[str, list[list[float]]] = {}
+    for msg in iter_messages(bag):
+        body: Any = msg.msg
+        if (g := re.match(r"/uwb/tof/n_(\w+)/n_(\w+)/distance$", msg.topic)):
+            if g[1] in node_of.values() and g[2] in node_of.values():
+                ranges.setdefault((min(g[1], g[2]), max(g[1], g[2])), []).append(
+                    float(body.range))
+        elif msg.topic in node_of:
+            ps = body.pose
+            q = ps.orientation
+            pose.setdefault(node_of[msg.topic], []).append(
+                [ps.position.x, ps.position.y,
+                 float(np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2)))])
+    names = sorted(pose)
+    mean = {n: np.mean(pose[n], axis=0) for n in names}   # parked robots
+    pairs = sorted(ranges)
+    e = np.array([[names.index(a), names.index(b)] for a, b in pairs])
+    r = np.array([np.median(ranges[p]) for p in pairs])
+    xy = np.stack([mean[n][:2] for n in names])
+    yaw = np.array([mean[n][2] for n in names])
+    out: dict[str, Any] = {}
+    for label, lever, scale in (("offset", False, False), ("offset+scale", False, True),
+                                ("offset+lever", True, False),
+                                ("offset+scale+lever", True, True)):
+        f = fit_range_model(r, e, xy, yaw, names, lever_arm=lever, scale=scale)
+        out[label] = {"lever_arm_m": f.lever_arm_m.tolist(), "scale": f.scale,
+                      "offset_m": f.offset_m, "residual_rms_m": f.residual_rms_m,
+                      "heldout_residual_rms_m": f.heldout_residual_rms_m}
+    return out
 
 
 def bench_crlb(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:

@@ -28,11 +28,19 @@ def _same(a: SimRun, b: SimRun) -> None:
     np.testing.assert_array_equal(a.result.ugv_cloud_world, b.result.ugv_cloud_world)
     assert [(n.x, n.y, n.radius) for n in a.result.neighborhoods] == [
         (n.x, n.y, n.radius) for n in b.result.neighborhoods]
-    # The planner gets exactly the same scenario (UGV/MAV starts, obstacles, regions).
-    # Its output is not compared: the single-MAV DTSPN searches stop at a wall-clock
-    # limit (covis.planning.dtspn), so under different machine load the tours differ.
+    # The planner gets exactly the same scenario (UGV/MAV starts, obstacles, regions)
+    # and, its DTSPN solves ending on a round budget, returns the same plan.
     assert a.result.scenario_dict == b.result.scenario_dict
     assert a.result.plan is not None and b.result.plan is not None
+    for pa, pb in ((a.result.plan.ours, b.result.plan.ours),
+                   (a.result.plan.baseline, b.result.plan.baseline)):
+        if pa is None or pb is None:
+            assert pa is None and pb is None
+            continue
+        assert pa.makespan_s == pb.makespan_s
+        for ma, mb in zip(pa.mavs, pb.mavs, strict=True):
+            assert ma.visits == mb.visits
+            np.testing.assert_allclose(ma.samples, mb.samples, rtol=0, atol=1e-9)
 
 
 def test_same_seed_same_mission_other_seed_differs() -> None:

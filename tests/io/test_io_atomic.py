@@ -27,8 +27,6 @@ def test_writes_text_and_bytes_with_umask_permissions(tmp_path: Path) -> None:
 def test_failed_write_leaves_old_file_and_no_temp(tmp_path: Path) -> None:
     target = tmp_path / "x.txt"
     write_atomic(target, "old")
-
-
     with pytest.raises(TypeError):
         write_atomic(target, 123)  # type: ignore[arg-type]
     assert target.read_text() == "old"

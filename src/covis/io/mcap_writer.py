@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import numpy as np
+
+from covis.io.atomic import temp_beside
 
 __all__ = ["HEALTH_MSGDEF", "McapRunWriter", "stamp_ns"]
 
@@ -85,11 +86,7 @@ class McapRunWriter:
         from rosbags.typesys import Stores, get_typestore
 
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(
-            dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp"
-        )
-        self._tmp = Path(tmp)
+        fd, self._tmp = temp_beside(self.path)
         self._fh = os.fdopen(fd, "wb")
         self._writer: Any = Writer(self._fh)
         self._closed = False

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from covis.io.atomic import temp_beside
+from covis.rotations import yaw_to_wxyz
 
 __all__ = ["HEALTH_MSGDEF", "McapRunWriter", "stamp_ns"]
 
@@ -71,11 +72,6 @@ def _pose(position_xyz: np.ndarray, orientation_wxyz: np.ndarray) -> dict[str, A
         "position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
         "orientation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]), "w": float(q[0])},
     }
-
-
-def yaw_to_wxyz(yaw_rad: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about +z."""
-    return np.array([math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)])
 
 
 class McapRunWriter:

@@ -46,28 +46,13 @@ from covis.localization.types import (
     Pose,
     VioSample,
 )
+from covis.rotations import quat_mul_wxyz, wxyz_to_yaw, yaw_to_wxyz
 
 __all__ = ["CollaborativeLocalizer"]
 
 log = logging.getLogger(__name__)
 
 _S = LocalizerState
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _quat_yaw(q: np.ndarray) -> float:
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 class CollaborativeLocalizer:
@@ -487,7 +472,7 @@ class CollaborativeLocalizer:
             vio = self._vio_prev.get(scan.ugv)
             if u is None or u not in self._positions or yaw_off is None:
                 continue
-            yaw = yaw_off + (_quat_yaw(np.asarray(vio.orientation_wxyz)) if vio else 0.0)
+            yaw = yaw_off + (wxyz_to_yaw(np.asarray(vio.orientation_wxyz)) if vio else 0.0)
             mavs = [m for m in scan.visible_mavs if m in self._idx
                     and self._idx[m] in self._positions]
             if len(mavs) < max(cfg.min_visible, 1) or len(scan.points_xyz) == 0:
@@ -550,7 +535,7 @@ class CollaborativeLocalizer:
                 if vio is None:
                     continue
                 q = np.asarray(vio.orientation_wxyz, dtype=float)
-                q = _quat_mul(_yaw_quat(self._yaw_off.get(name, 0.0)), q)
+                q = quat_mul_wxyz(yaw_to_wxyz(self._yaw_off.get(name, 0.0)), q)
                 poses[name] = Pose(np.array([p[0], p[1], self._heights.get(name, 0.0)]), q)
         rejected = Counter(self._rejected)
         return LocalizationResult(

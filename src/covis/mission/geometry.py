@@ -10,6 +10,9 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from covis.reconstruction.elevation import ElevationMap
+from covis.rotations import wxyz_to_matrix as quat_wxyz_to_R
+from covis.rotations import wxyz_to_yaw as yaw_from_wxyz
+from covis.rotations import yaw_to_wxyz
 
 __all__ = [
     "ObstacleBox",
@@ -23,28 +26,6 @@ __all__ = [
     "yaw_from_wxyz",
     "yaw_to_wxyz",
 ]
-
-
-def quat_wxyz_to_R(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a (not necessarily unit) quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64).reshape(4) / np.linalg.norm(q_wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def yaw_from_wxyz(q_wxyz: np.ndarray) -> float:
-    """Heading (rotation of the body x axis about world z), rad."""
-    R = quat_wxyz_to_R(q_wxyz)
-    return math.atan2(R[1, 0], R[0, 0])
-
-
-def yaw_to_wxyz(yaw_rad: float) -> np.ndarray:
-    return np.array([math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)])
 
 
 def T_from_pose(position_xyz: np.ndarray, orientation_wxyz: np.ndarray) -> np.ndarray:

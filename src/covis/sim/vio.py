@@ -23,13 +23,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.errors import SimulationError
+from covis.rotations import yaw_to_wxyz as yaw_quaternion_wxyz
 
 __all__ = ["VioModel", "VioReading", "VioTrack", "yaw_quaternion_wxyz"]
-
-
-def yaw_quaternion_wxyz(yaw_rad: float) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about z."""
-    return np.array([np.cos(yaw_rad / 2.0), 0.0, 0.0, np.sin(yaw_rad / 2.0)])
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -46,10 +46,9 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import pdist, squareform
 
 from benchmarks._common import ROOT, SHARED_DATA, BenchResult
-from covis.graph import crlb_anchor_free, globally_rigid, is_infinitesimally_rigid
+from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
     exhaustive_orientation,
     realize,
@@ -59,19 +58,6 @@ from covis.localization import (
 from covis.localization.evaluation import align_2d, fit_range_model
 
 SIGMA = 0.1
-
-
-def _rigid_geometry(rng: np.random.Generator, n: int, side: float = 20.0, deg: int = 6
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    while True:
-        p = rng.uniform(0, side, (n, 2))
-        d = squareform(pdist(p))
-        r = np.sort(d, axis=1)[:, min(deg, n - 1)].max()
-        iu = np.triu_indices(n, 1)
-        m = d[iu] <= r
-        e = np.stack([iu[0][m], iu[1][m]], 1).astype(np.int64)
-        if globally_rigid(n, e) and is_infinitesimally_rigid(p, e):
-            return p, e
 
 
 def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -189,7 +175,7 @@ def bench_crlb(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     for n in (4, 6, 10, 20, 35, 50):
         se, sc = [], []
         for _ in range(5):
-            p, e = _rigid_geometry(rng, n)
+            p, e = random_disk_framework(rng, n)
             d = _dist(p, e)
             sc.append(float(np.mean(crlb_anchor_free(p, e, np.full(len(e), SIGMA)) ** 2)))
             errs = []

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.distance import pdist, squareform
 
-from covis.graph import crlb_anchor_free, globally_rigid, is_infinitesimally_rigid
+from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
     apply_gauge,
     calibrate_biases,
@@ -17,20 +16,6 @@ from covis.localization import (
 from covis.localization.evaluation import align_2d
 
 
-def _geometry(rng: np.random.Generator, n: int, side: float = 20.0, deg: int = 6
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """Random globally rigid disk-type graph (each node linked to >= its deg nearest)."""
-    while True:
-        p = rng.uniform(0, side, (n, 2))
-        d = squareform(pdist(p))
-        r = np.sort(d, axis=1)[:, min(deg, n - 1)].max()
-        iu = np.triu_indices(n, 1)
-        m = d[iu] <= r
-        e = np.stack([iu[0][m], iu[1][m]], 1).astype(np.int64)
-        if globally_rigid(n, e) and is_infinitesimally_rigid(p, e):
-            return p, e
-
-
 def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
 
@@ -38,7 +23,7 @@ def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("n", [4, 7, 15, 40])
 def test_noise_free_exact_recovery_and_gauge(n: int) -> None:
     rng = np.random.default_rng(n)
-    p, e = _geometry(rng, n)
+    p, e = random_disk_framework(rng, n)
     truth = apply_gauge(p, 0, 1)
     for solver in (realize, realize_scipy):
         est = solver(n, e, _dist(p, e), 0.1, 0, 1).positions_xy
@@ -58,7 +43,7 @@ def test_mds_exact_on_complete_graph() -> None:
 
 def test_warm_lm_matches_scipy_optimum_with_noise_and_outliers() -> None:
     rng = np.random.default_rng(1)
-    p, e = _geometry(rng, 20)
+    p, e = random_disk_framework(rng, 20)
     z = _dist(p, e) + rng.normal(0, 0.1, len(e))
     z[:3] += 1.5   # NLOS-like outliers: the Huber loss bounds their pull
     a = realize_scipy(20, e, z, 0.1, 0, 1, huber_m=0.2)
@@ -67,7 +52,7 @@ def test_warm_lm_matches_scipy_optimum_with_noise_and_outliers() -> None:
     # with 10% NLOS-like outliers the Huber loss beats plain least squares (on average)
     rms_h, rms_ls = [], []
     for _ in range(5):
-        p, e = _geometry(rng, 20, deg=10)
+        p, e = random_disk_framework(rng, 20, degree=10)
         z = _dist(p, e) + rng.normal(0, 0.1, len(e))
         z[rng.random(len(e)) < 0.1] += 1.5
         for huber, acc in ((0.2, rms_h), (1e6, rms_ls)):
@@ -78,7 +63,7 @@ def test_warm_lm_matches_scipy_optimum_with_noise_and_outliers() -> None:
 
 def test_common_bias_self_calibration() -> None:
     rng = np.random.default_rng(2)
-    p, e = _geometry(rng, 10, deg=8)
+    p, e = random_disk_framework(rng, 10, degree=8)
     z = _dist(p, e) + 0.35 + rng.normal(0, 0.01, len(e))
     init = realize(10, e, z - 0.2, 0.01, 0, 1).positions_xy
     cal = calibrate_biases(10, e, z[None], 0.01, 0, 1, init_xy=init[None], mode="common")
@@ -123,7 +108,7 @@ def test_single_epoch_rmse_reaches_crlb() -> None:
     sq_err, sq_crlb = [], []
     for n in (4, 8, 16):
         for _ in range(3):
-            p, e = _geometry(rng, n)
+            p, e = random_disk_framework(rng, n)
             d = _dist(p, e)
             sq_crlb.append(np.mean(crlb_anchor_free(p, e, np.full(len(e), 0.1)) ** 2))
             errs = []
@@ -138,7 +123,7 @@ def test_single_epoch_rmse_reaches_crlb() -> None:
 
 def test_same_result_from_same_inputs() -> None:
     rng = np.random.default_rng(3)
-    p, e = _geometry(rng, 12)
+    p, e = random_disk_framework(rng, 12)
     z = _dist(p, e) + rng.normal(0, 0.1, len(e))
     a = realize(12, e, z, 0.1, 0, 1).positions_xy
     b = realize(12, e, z, 0.1, 0, 1).positions_xy

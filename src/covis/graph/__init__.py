@@ -2,6 +2,7 @@
 
 from covis.graph.connectivity import algebraic_connectivity, is_connected, laplacian
 from covis.graph.crlb import crlb_anchor_free, crlb_gauge_fixed, fisher_information, gauge_frame
+from covis.graph.generators import random_disk_framework
 from covis.graph.measurements import RangeMeasurement, RangingGraph
 from covis.graph.pebble import (
     PebbleGameResult,
@@ -42,6 +43,7 @@ __all__ = [
     "is_three_connected",
     "laplacian",
     "pebble_game",
+    "random_disk_framework",
     "redundantly_rigid",
     "rigid_components",
     "rigidity_eigenvalue",

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,27 @@ class BenchResult:
     rows: list[dict[str, Any]]
     summary: dict[str, Any] = field(default_factory=dict)
     protocol: str = ""
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Times of repeated calls of one function (seconds) and the last call's result."""
+
+    best_s: float
+    median_s: float
+    result: Any
+
+
+def time_calls(fn: Callable[[], Any], repeats: int,
+               clock: Callable[[], float] = time.perf_counter) -> Timing:
+    """Call ``fn`` ``repeats`` times; wall-clock by default, ``time.process_time`` for CPU."""
+    times: list[float] = []
+    result: Any = None
+    for _ in range(max(int(repeats), 1)):
+        t0 = clock()
+        result = fn()
+        times.append(clock() - t0)
+    return Timing(min(times), statistics.median(times), result)
 
 
 def machine_info() -> dict[str, Any]:

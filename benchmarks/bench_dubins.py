@@ -12,12 +12,11 @@ Also the pairs/s inside DTSPN-sized cost matrices (64 x 64 per region pair).
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 
 import numpy as np
 
-from benchmarks._common import BenchResult
+from benchmarks._common import BenchResult, time_calls
 from covis.planning.dubins import dubins_lengths
 
 REPEATS = 3
@@ -27,12 +26,7 @@ TWO_PI = 2.0 * math.pi
 
 
 def _best(fn: Callable[[], object], repeats: int = REPEATS) -> float:
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return time_calls(fn, repeats).best_s
 
 
 def _mod(a: float) -> float:

@@ -25,7 +25,6 @@ more BLAS threads on a loaded machine the dense baseline can get slower, not fas
 from __future__ import annotations
 
 import os
-import statistics
 import time
 from collections.abc import Callable
 from typing import Any
@@ -33,7 +32,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from benchmarks._common import BenchResult
+from benchmarks._common import BenchResult, time_calls
 from covis.graph import (
     algebraic_connectivity,
     is_connected,
@@ -69,23 +68,13 @@ def rigid_instance(n: int) -> tuple[int, np.ndarray, np.ndarray]:
 
 def _median_ms(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     """Median wall-clock time (ms) and the last result."""
-    times = []
-    out = None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times), out
+    t = time_calls(fn, repeats)
+    return 1e3 * t.median_s, t.result
 
 
 def _median_cpu_ms(fn: Callable[[], Any], repeats: int) -> float:
     """Median process CPU time (ms): the one-core cost, robust to other load."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * time_calls(fn, repeats, clock=time.process_time).median_s
 
 
 def fast_health(p: np.ndarray, e: np.ndarray) -> tuple[bool, float, float]:

@@ -38,7 +38,6 @@ Protocol.
 from __future__ import annotations
 
 import os
-import statistics
 import time
 from functools import partial
 from pathlib import Path
@@ -47,7 +46,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from benchmarks._common import ROOT, SHARED_DATA, BenchResult
+from benchmarks._common import ROOT, SHARED_DATA, BenchResult, time_calls
 from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
     exhaustive_orientation,
@@ -65,12 +64,7 @@ def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def _median_ms(fn: Any, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(ts)
+    return 1e3 * time_calls(fn, repeats).median_s
 
 
 def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:

@@ -40,7 +40,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
-from benchmarks._common import SHARED_DATA, BenchResult
+from benchmarks._common import SHARED_DATA, BenchResult, time_calls
 from covis.io.redwood import read_redwood
 from covis.reconstruction import (
     RegistrationTarget,
@@ -65,13 +65,8 @@ from covis.reconstruction.geometry import voxel_keys
 
 
 def _best(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
-    best = np.inf
-    out = None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return float(best), out
+    t = time_calls(fn, repeat)
+    return t.best_s, t.result
 
 
 def _voxel_naive(points: np.ndarray, voxel_m: float) -> np.ndarray:

@@ -12,12 +12,11 @@ and large scenarios.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 
 import numpy as np
 
-from benchmarks._common import BenchResult
+from benchmarks._common import BenchResult, time_calls
 from covis.sim import (
     MavState,
     World,
@@ -32,12 +31,7 @@ BASELINE_RAYS = 2000
 
 
 def _best(fn: Callable[[], object], repeats: int = REPEATS) -> float:
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return time_calls(fn, repeats).best_s
 
 
 def _python_raycast(world: World, o: np.ndarray, d: np.ndarray, max_range_m: float) -> np.ndarray:

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks._common import OUT_DIR, BenchResult
-from covis.report.demo import run_demo
-from covis.report.metrics import TARGETS
+from covis.evaluation.demo import TARGETS
+from covis.runs.demo import run_demo
 
 SCENARIOS = ("default", "large")
 

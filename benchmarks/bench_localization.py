@@ -47,6 +47,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from benchmarks._common import ROOT, SHARED_DATA, BenchResult, time_calls
+from covis.evaluation import align_2d, fit_range_model
 from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
     exhaustive_orientation,
@@ -54,7 +55,6 @@ from covis.localization import (
     realize_scipy,
     search_orientation,
 )
-from covis.localization.evaluation import align_2d, fit_range_model
 
 SIGMA = 0.1
 
@@ -68,13 +68,14 @@ def _median_ms(fn: Any, repeats: int) -> float:
 
 
 def bench_tiers(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
-    from covis.io.uwb_replay import load_run_config, replay_bag
+    from covis.io.localize_config import load_run_config
+    from covis.runs.localize import run_localize
 
     bag = SHARED_DATA / "tiers-uwb-case4-test1"
     cfg = load_run_config(ROOT / "configs" / "tiers-uwb-case4.yaml")
     out = ROOT / "out" / "bench" / "localization-tiers"
     t = time.perf_counter()
-    s = replay_bag(bag, cfg, out)
+    s = run_localize(bag, cfg, out)
     wall = time.perf_counter() - t
     m = s.metrics
     for node, v in m["per_node_rmse_m"].items():

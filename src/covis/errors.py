@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __all__ = [
     "CovisError",
+    "EvaluationError",
     "GraphError",
     "InputError",
     "LocalizationError",
@@ -33,6 +34,10 @@ class InputError(CovisError):
         parts = [p for p in (source, field) if p]
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class EvaluationError(CovisError):
+    """Scoring against ground truth cannot be done with the given estimates and truth."""
 
 
 class GraphError(CovisError):

@@ -192,7 +192,7 @@ def test_self_calibrates_a_common_range_bias() -> None:
     for k in range(40):
         r_raw = raw.step(_epoch(np.random.default_rng(2), 0.1 * k, bias=0.3))
     truth = _world(r.t_s)
-    from covis.localization.evaluation import align_2d
+    from covis.evaluation import align_2d
     names = list(NODES)
     e_cal = align_2d(np.stack([r.positions_xy[n] for n in names]),
                      np.stack([truth[n][:2] for n in names])).errors_m

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from covis.evaluation import align_2d
 from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
     apply_gauge,
@@ -13,7 +14,6 @@ from covis.localization import (
     realize,
     realize_scipy,
 )
-from covis.localization.evaluation import align_2d
 
 
 def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:

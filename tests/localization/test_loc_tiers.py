@@ -12,8 +12,8 @@ import yaml
 from typer.testing import CliRunner
 
 from covis.cli import app
+from covis.evaluation.node_mapping import derive_node_mapping
 from covis.io.bag import iter_messages
-from covis.localization.calibration import derive_node_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "tiers-uwb-case4.yaml"

@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from covis.io.pointcloud import read_ply
 from covis.io.tum import read_tum
-from covis.report.demo import QUICK_DRIVER, DemoOutcome, run_demo
+from covis.runs.demo import QUICK_DRIVER, DemoOutcome, run_demo
 
 SEED = 7
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from covis.mission import MissionPhase
-from covis.report.demo import QUICK_DRIVER
+from covis.runs.demo import QUICK_DRIVER
 from covis.sim.mission_driver import SimRun, run_mission
 from covis.sim.scenario import default_scenario
 

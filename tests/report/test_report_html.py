@@ -9,9 +9,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from covis.evaluation.alignment import kabsch_angle_rad
+from covis.evaluation.demo import DemoMetrics
 from covis.report.figures import mav_bearings_separation
 from covis.report.html import _img, cloud_3d_div
-from covis.report.metrics import DemoMetrics, kabsch_angle_rad
 
 
 class _Tags(HTMLParser):

@@ -23,7 +23,7 @@ def demo_command(
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from covis.mission import PHASE_ORDER, MissionOutput
-    from covis.report.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
+    from covis.runs.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
     from covis.sim.scenario import scenario_by_name
 
     seed_n = parse_seed(seed)

@@ -26,7 +26,8 @@ def localize_command(
     from rich.logging import RichHandler
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from covis.io.uwb_replay import load_run_config, replay_bag
+    from covis.io.localize_config import load_run_config
+    from covis.runs.localize import run_localize
 
     console = Console(stderr=True)
     logging.basicConfig(level=logging.WARNING, format="%(message)s",
@@ -35,7 +36,7 @@ def localize_command(
     with Progress(TextColumn("localize"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, disable=quiet, transient=True) as prog:
         task = prog.add_task("replay", total=1.0)
-        summary = replay_bag(bag, cfg, out, max_duration_s=max_duration_s,
+        summary = run_localize(bag, cfg, out, max_duration_s=max_duration_s,
                              progress=lambda f: prog.update(task, completed=f))
     m = summary.metrics
     keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",

@@ -1,140 +1,67 @@
 """Replay a ROS 2 bag of UWB ranges through the collaborative localizer (``covis localize``).
 
-Streams: ``positions.csv`` and ``rigidity.csv`` are flushed epoch by epoch, so what was
-written stays valid if a later message is bad; ``metrics.json``, the TUM trajectories and
-``config.resolved.yaml`` are written atomically.  Ground-truth topics are read only for the
-evaluation, never passed to the estimator.
+Reads the range, VIO and range-finder topics the config names and feeds them epoch by
+epoch to :class:`CollaborativeLocalizer`; streams ``positions.csv`` / ``rigidity.csv``
+and writes the TUM trajectories and ``config.resolved.yaml``.  Ground-truth topics are
+read and returned beside the estimates (``ReplayRun.truth``) for the evaluation
+(``covis.evaluation.localize``), never passed to the estimator.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import math
 import re
 from collections import Counter, defaultdict
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from covis.errors import CovisError, InputError, LocalizationError
+from covis.errors import CovisError, InputError
 from covis.graph import RangeMeasurement
 from covis.io.atomic import write_atomic
 from covis.io.bag import BagReader
-from covis.io.tum import format_tum
+from covis.io.localize_config import LocalizeRunConfig
+from covis.io.localize_outputs import EpochWriters, write_trajectories
 from covis.localization import (
     CollaborativeLocalizer,
     LocalizationEpoch,
     LocalizationResult,
-    LocalizerConfig,
-    LocalizerState,
     VioSample,
 )
-from covis.localization.evaluation import align_2d, error_stats, fit_lever_arm_alignment
 
-__all__ = ["LocalizeRunConfig", "ReplaySummary", "load_run_config", "replay_bag"]
+__all__ = ["ReplayRun", "TruthSamples", "replay_bag"]
 
 log = logging.getLogger(__name__)
 
-RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
-                   "rigidity_eigenvalue", "infinitesimally_rigid", "state"]
+TruthSamples = Mapping[str, list[tuple[float, np.ndarray]]]
+"""node -> [(t_s, [x, y, z, cos yaw, sin yaw])] in bag-time order (yaw NaN if unknown)."""
 
 
-class RangesConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
-    topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
-    offset_m: float = 0.0
-    scale: float = Field(default=1.0, gt=0)
-    stamp: Literal["bag", "header"] = "bag"
-    unmatched_topics: Literal["skip", "error"] = "skip"
-    max_range_m: float = Field(default=100.0, gt=0)
-    duplicate_window_s: float = Field(default=0.005, ge=0)
+@dataclass(frozen=True, eq=False)
+class ReplayRun:
+    """What a replay produced: the estimates, and the truth read beside them.
 
-    @field_validator("topic_pattern")
-    @classmethod
-    def _has_ab(cls, v: str) -> str:
-        if "{a}" not in v or "{b}" not in v:
-            raise ValueError("must contain {a} and {b}")
-        return v
+    ``error`` is set (and ``complete`` False) when a message stopped the replay; the
+    results and the streamed files up to that point stay valid.
+    """
 
+    out_dir: Path
+    results: tuple[LocalizationResult, ...]
+    truth: TruthSamples
+    states: dict[str, int]
+    rejected_ranges: dict[str, int]   # rejected before the localizer (decoding, order, copies)
+    missing_nodes: list[str]
+    nodes: list[str]
+    t0_s: float
+    error: str | None = None
 
-class NodeConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
-    truth: str | None = None        # evaluation only (PoseStamped / Odometry)
-    vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
-    rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
-    role: Literal["ugv", "mav", "static"] = "static"
-    height_m: float = 0.0
-
-
-class EvaluationConfig(BaseModel):
-    """Evaluation-only options (never change the estimate)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    # "fit": also report accuracy against the antenna-frame truth p + R(yaw) l with one
-    # body-frame lever arm l fitted jointly with the alignments (metrics.json
-    # ``antenna_frame_truth``); the headline ``rmse_m`` stays the body-origin truth.
-    lever_arm: Literal["none", "fit"] = "none"
-
-
-class LocalizeRunConfig(BaseModel):
-    """The YAML of ``covis localize`` (extra fields allowed and kept)."""
-
-    model_config = ConfigDict(frozen=True, extra="allow")
-    ranges: RangesConfig = RangesConfig()
-    nodes: dict[str, NodeConfig]
-    origin: str
-    axis: str
-    epoch_s: float = Field(default=0.1, gt=0)
-    localizer: LocalizerConfig = LocalizerConfig()
-    evaluation: EvaluationConfig = EvaluationConfig()
-
-    @field_validator("nodes", mode="before")
-    @classmethod
-    def _nodes(cls, v: Any) -> Any:
-        if isinstance(v, dict):
-            return {str(k): ({} if x is None else x) for k, x in v.items()}
-        return v
-
-    @field_validator("origin", "axis", mode="before")
-    @classmethod
-    def _str(cls, v: Any) -> Any:
-        return str(v) if isinstance(v, int) else v
-
-
-def load_run_config(path: Path) -> LocalizeRunConfig:
-    """Read and validate the YAML; InputError naming the file and field on failure."""
-    path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError("config file not found", source=str(path)) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "parse error"
-        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
-    if not isinstance(raw, dict):
-        raise InputError("expected a mapping at the top level", source=str(path))
-    try:
-        cfg = LocalizeRunConfig.model_validate(raw)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(x) for x in err["loc"]) or "(root)"
-        raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
-                         field=loc) from None
-    for name in ("origin", "axis"):
-        if getattr(cfg, name) not in cfg.nodes:
-            raise InputError(f"node {getattr(cfg, name)!r} is not in nodes", source=str(path),
-                             field=name)
-    if cfg.origin == cfg.axis:
-        raise InputError("origin and axis must differ", source=str(path), field="axis")
-    return cfg
+    @property
+    def complete(self) -> bool:
+        return self.error is None
 
 
 def _pattern_regex(pattern: str) -> re.Pattern[str]:
@@ -178,56 +105,15 @@ def _position(msg: object) -> np.ndarray | None:
     return np.array([pos.x, pos.y, pos.z, math.cos(yaw), math.sin(yaw)], dtype=float)
 
 
-@dataclass
-class ReplaySummary:
-    """What a replay produced (the CLI prints it; tests read it)."""
-
-    out_dir: Path
-    epochs: int
-    localized_epochs: int
-    states: dict[str, int]
-    rejected_ranges: dict[str, int]
-    metrics: dict[str, Any]
-    missing_nodes: list[str] = field(default_factory=list)
-    complete: bool = True
-    error: str | None = None
-
-
-class _Writers:
-    def __init__(self, out: Path) -> None:
-        out.mkdir(parents=True, exist_ok=True)
-        self.pos_f = (out / "positions.csv").open("w", newline="")
-        self.rig_f = (out / "rigidity.csv").open("w", newline="")
-        self.pos = csv.writer(self.pos_f)
-        self.rig = csv.writer(self.rig_f)
-        self.pos.writerow(["t", "node", "x", "y"])
-        self.rig.writerow(RIGIDITY_HEADER)
-        self.pos_f.flush()
-        self.rig_f.flush()
-
-    def write(self, res: LocalizationResult) -> None:
-        h = res.health
-        self.rig.writerow([f"{res.t_s:.6f}", h.n_nodes, h.n_edges, int(h.connected),
-                           f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
-                           int(h.infinitesimally_rigid), h.state.value])
-        for node, p in res.positions_xy.items():
-            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}"])
-        self.pos_f.flush()
-        self.rig_f.flush()
-
-    def close(self) -> None:
-        self.pos_f.close()
-        self.rig_f.close()
-
-
 def replay_bag(
     bag: Path, cfg: LocalizeRunConfig, out_dir: Path, *,
     progress: Callable[[float], None] | None = None, max_duration_s: float | None = None,
-) -> ReplaySummary:
-    """Run the localizer over a bag, write the outputs, return the summary.
+) -> ReplayRun:
+    """Run the localizer over a bag, write the estimate outputs, return the run.
 
     ``progress`` is called with the fraction of the bag's time span processed;
-    ``max_duration_s`` replays only the first seconds (a slice).
+    ``max_duration_s`` replays only the first seconds (a slice).  A bad message ends the
+    replay with ``ReplayRun.error`` set (the outputs so far stay valid).
     """
     bag, out_dir = Path(bag), Path(out_dir)
     with BagReader(bag) as reader:
@@ -236,7 +122,7 @@ def replay_bag(
 
 def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
             progress: Callable[[float], None] | None, max_duration_s: float | None
-            ) -> ReplaySummary:
+            ) -> ReplayRun:
     info = reader.info
     if info.message_count == 0:
         raise InputError("the bag holds no messages", source=str(bag))
@@ -294,7 +180,7 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
         mavs=[n for n in nodes if cfg.nodes[n].role == "mav"])
     write_atomic(out_dir / "config.resolved.yaml",
                  yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
-    writers = _Writers(out_dir)
+    writers = EpochWriters(out_dir)
     truth: dict[str, list[tuple[float, np.ndarray]]] = defaultdict(list)
     truth_by_topic = {topic: n for n, topic in truth_topics.items()}
     results: list[LocalizationResult] = []
@@ -383,187 +269,7 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
         error = str(exc)
     finally:
         writers.close()
-    summary = _finish(out_dir, cfg, results, truth, states, rejected, missing, nodes)
-    summary.complete = error is None
-    summary.error = error
-    if error is not None:
-        raise InputError(f"{error} (outputs up to t={results[-1].t_s if results else t0:.3f} "
-                         f"written to {out_dir})")
-    return summary
-
-
-def _truth_at(samples: list[tuple[float, np.ndarray]], t: float, max_gap_s: float = 0.5
-              ) -> np.ndarray | None:
-    if not samples:
-        return None
-    ts = np.array([s[0] for s in samples])
-    k = int(np.searchsorted(ts, t))
-    if k == 0 or k == len(ts):
-        j = 0 if k == 0 else len(ts) - 1
-        return samples[j][1] if abs(ts[j] - t) <= max_gap_s else None
-    t1, t2 = ts[k - 1], ts[k]
-    if t2 - t1 > 2 * max_gap_s:
-        return None
-    w = (t - t1) / (t2 - t1) if t2 > t1 else 0.0
-    return np.asarray((1 - w) * samples[k - 1][1] + w * samples[k][1])
-
-
-def _finish(out_dir: Path, cfg: LocalizeRunConfig, results: list[LocalizationResult],
-            truth: dict[str, list[tuple[float, np.ndarray]]], states: Counter[str],
-            rejected: Counter[str], missing: list[str], nodes: list[str]) -> ReplaySummary:
-    last = results[-1] if results else None
-    rej = Counter(rejected)
-    if last is not None:
-        rej.update(last.rejected_ranges)
-    # trajectories (TUM: x, y, fused height; identity orientation until poses exist)
-    traj: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = defaultdict(list)
-    for res in results:
-        for n, p in res.positions_xy.items():
-            pose = res.poses.get(n)
-            if pose is not None:
-                traj[n].append((res.t_s, pose.position_xyz, pose.orientation_wxyz))
-            else:
-                h = res.altitude[n].height_m if n in res.altitude else 0.0
-                traj[n].append((res.t_s, np.array([p[0], p[1], h]), np.array([1.0, 0, 0, 0])))
-    for n, rows in traj.items():
-        write_atomic(out_dir / "trajectories" / f"{n}.tum",
-                     format_tum(np.array([r[0] for r in rows]), np.stack([r[1] for r in rows]),
-                                np.stack([r[2] for r in rows])))
-    # evaluation against truth
-    errs: list[float] = []
-    errs_cal: list[float] = []
-    crlb_cal: list[float] = []
-    per_node_cal: dict[str, list[float]] = defaultdict(list)
-    per_node: dict[str, list[float]] = defaultdict(list)
-    crlb_sq: list[float] = []
-    eval_epochs = 0
-    truth_nodes = [n for n in nodes if n in truth]
-    lever_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]] = []
-    for res in results:
-        if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
-            continue
-        names = [n for n in res.positions_xy if n in truth]
-        tp = {n: _truth_at(truth[n], res.t_s) for n in names}
-        names = [n for n in names if tp[n] is not None]
-        if len(names) < 3:
-            continue
-        est = np.stack([res.positions_xy[n] for n in names])
-        tru = np.stack([np.asarray(tp[n])[:2] for n in names])
-        al = align_2d(est, tru, allow_reflection=res.orientation_rad is None)
-        eval_epochs += 1
-        if cfg.evaluation.lever_arm == "fit":
-            e_row = np.full((len(truth_nodes), 2), np.nan)
-            t_row = np.full((len(truth_nodes), 2), np.nan)
-            y_row = np.full(len(truth_nodes), np.nan)
-            for n, pe in zip(names, est, strict=True):
-                j = truth_nodes.index(n)
-                tpn = np.asarray(tp[n])
-                e_row[j], t_row[j] = pe, tpn[:2]
-                y_row[j] = math.atan2(tpn[4], tpn[3])
-            lever_rows.append((e_row, t_row, y_row, res.orientation_rad is None,
-                               res.bias_calibrated))
-        for n, e in zip(names, al.errors_m, strict=True):
-            errs.append(float(e))
-            per_node[n].append(float(e))
-            if res.bias_calibrated:
-                errs_cal.append(float(e))
-                per_node_cal[n].append(float(e))
-        cr = [res.crlb_m[n] for n in names if n in res.crlb_m]
-        if len(cr) == len(names):
-            crlb_sq.append(float(np.mean(np.square(cr))))
-            if res.bias_calibrated:
-                crlb_cal.append(crlb_sq[-1])
-    metrics: dict[str, Any] = {
-        "epochs": len(results),
-        "evaluated_epochs": eval_epochs,
-        "localized_epochs": sum(1 for r in results if r.positions_xy),
-        "states": dict(states),
-        "rejected_ranges": dict(sorted(rej.items())),
-        "missing_nodes": missing,
-        "nodes": nodes,
-    }
-    if errs:
-        st = error_stats(np.array(errs))
-        metrics.update(rmse_m=st.rmse_m, median_m=st.median_m, p90_m=st.p90_m)
-        metrics["per_node_rmse_m"] = {n: float(np.sqrt(np.mean(np.square(v))))
-                                      for n, v in sorted(per_node.items())}
-    if errs_cal:   # the epochs after the range-bias self-calibration
-        metrics["after_bias_calibration"] = {
-            "epochs": len(crlb_cal) or None,
-            "rmse_m": error_stats(np.array(errs_cal)).rmse_m,
-            "per_node_rmse_m": {n: float(np.sqrt(np.mean(np.square(v))))
-                                for n, v in sorted(per_node_cal.items())},
-            "crlb_rmse_m": float(np.sqrt(np.mean(crlb_cal))) if crlb_cal else None,
-        }
-    if crlb_sq:
-        metrics["crlb_rmse_m"] = float(np.sqrt(np.mean(crlb_sq)))
-        if errs:
-            metrics["rmse_over_crlb"] = metrics["rmse_m"] / metrics["crlb_rmse_m"]
-    if lever_rows:
-        metrics["antenna_frame_truth"] = _antenna_frame_block(lever_rows, truth_nodes,
-                                                              crlb_sq, crlb_cal)
-    if last is not None:
-        metrics["sigma_measured_m"] = last.sigma_measured_m
-        metrics["range_bias_common_m"] = last.range_bias_common_m
-        metrics["range_bias_per_node_m"] = dict(last.range_bias_per_node_m)
-        metrics["bias_calibrated"] = last.bias_calibrated
-    write_atomic(out_dir / "metrics.json", json.dumps(_finite(metrics), indent=2) + "\n")
-    return ReplaySummary(out_dir, len(results), metrics["localized_epochs"], dict(states),
-                         dict(rej), metrics, missing)
-
-
-def _antenna_frame_block(rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]],
-                         truth_nodes: list[str], crlb_sq: list[float], crlb_cal: list[float]
-                         ) -> dict[str, Any]:
-    """metrics.json ``antenna_frame_truth``: evaluation against p + R(yaw) l, l fitted.
-
-    Evaluation only (the estimate is not touched); the headline ``rmse_m`` stays the
-    body-origin truth.  l is fitted over all evaluated epochs; the after-calibration
-    numbers use the same l.
-    """
-    try:
-        ev = fit_lever_arm_alignment(
-            np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]),
-            np.stack([r[2] for r in rows]), truth_nodes,
-            allow_reflection=np.array([r[3] for r in rows]))
-    except LocalizationError as exc:   # e.g. all yaws equal: l is not observable
-        log.warning("antenna_frame_truth: %s", exc)
-        return {"error": str(exc)}
-    crlb = float(np.sqrt(np.mean(crlb_sq))) if crlb_sq else None
-    block: dict[str, Any] = {
-        "note": "evaluation only: truth = mocap origin + R(yaw) lever_arm_m, one body-frame "
-                "lever arm fitted jointly with the per-epoch rigid alignments; never fed to "
-                "the estimator; the headline rmse_m uses the body-origin truth",
-        "lever_arm_m": [float(v) for v in ev.lever_arm_m],
-        "rmse_m": ev.rmse_m,
-        "per_node_rmse_m": ev.per_node_rmse_m,
-        "crlb_rmse_m": crlb,
-        "rmse_over_crlb": ev.rmse_m / crlb if crlb else None,
-        "heldout_rmse_m": ev.heldout_rmse_m,
-        "heldout_lever_arm_m": {n: [float(v) for v in l_m]
-                                for n, l_m in ev.heldout_lever_arm_m.items()},
-    }
-    cal = np.array([r[4] for r in rows])
-    if np.any(cal):
-        e = ev.errors_m[cal]
-        c_cal = float(np.sqrt(np.mean(crlb_cal))) if crlb_cal else None
-        r_cal = float(np.sqrt(np.nanmean(e**2)))
-        block["after_bias_calibration"] = {
-            "rmse_m": r_cal,
-            "per_node_rmse_m": {n: float(np.sqrt(np.nanmean(e[:, j] ** 2)))
-                                for j, n in enumerate(truth_nodes)
-                                if np.any(np.isfinite(e[:, j]))},
-            "crlb_rmse_m": c_cal,
-            "rmse_over_crlb": r_cal / c_cal if c_cal else None,
-        }
-    return block
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    return obj
+    write_trajectories(out_dir, results)
+    return ReplayRun(out_dir=out_dir, results=tuple(results), truth=dict(truth),
+                     states=dict(states), rejected_ranges=dict(rejected), missing_nodes=missing,
+                     nodes=nodes, t0_s=t0, error=error)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from covis.report.metrics import DemoMetrics
+from covis.evaluation.demo import DemoMetrics
 from covis.sim.mission_driver import SimRun
 
 __all__ = [

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from covis.evaluation.demo import DemoMetrics
 from covis.report import figures
-from covis.report.metrics import DemoMetrics
 from covis.sim.mission_driver import SimRun
 
 __all__ = ["cloud_3d_div", "render_report"]

@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from covis.evaluation.demo import DemoMetrics
 from covis.io.atomic import write_atomic
 from covis.io.mcap_writer import McapRunWriter
 from covis.io.pointcloud import write_ply
 from covis.io.tum import write_tum
 from covis.report.html import render_report
-from covis.report.metrics import DemoMetrics
 from covis.rotations import yaw_to_wxyz
 from covis.sim.mission_driver import SimRun
 

@@ -31,10 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from covis.evaluation.alignment import kabsch_angle_rad
 from covis.reconstruction import blind_spot_coverage, transform_points
 from covis.sim.mission_driver import SimRun
 
-__all__ = ["TARGETS", "DemoMetrics", "compute_metrics", "kabsch_angle_rad"]
+__all__ = ["TARGETS", "DemoMetrics", "compute_metrics"]
 
 # (metric path, comparison, threshold) — the issue's targets for the default noise.
 TARGETS: tuple[tuple[str, str, float], ...] = (
@@ -44,23 +45,6 @@ TARGETS: tuple[tuple[str, str, float], ...] = (
     ("reconstruction.alignment_rmse_m", "<", 0.05),
     ("reconstruction.blind_spot_coverage", ">", 0.80),
 )
-
-
-def kabsch_angle_rad(est_xy: np.ndarray, true_xy: np.ndarray) -> tuple[float, bool]:
-    """(|angle| of the best proper 2D rotation est -> true, whether a mirror fits better)."""
-    a = est_xy - est_xy.mean(axis=0)
-    b = true_xy - true_xy.mean(axis=0)
-    H = a.T @ b
-    angle = math.atan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])
-    # residual of the best rotation vs the best reflection
-    c, s = math.cos(angle), math.sin(angle)
-    R = np.array([[c, -s], [s, c]])
-    res_rot = float(np.sum((a @ R.T - b) ** 2))
-    U, _, Vt = np.linalg.svd(H)
-    R_any = Vt.T @ U.T
-    res_any = float(np.sum((a @ R_any.T - b) ** 2))
-    mirrored = bool(np.linalg.det(R_any) < 0 and res_any < 0.5 * res_rot)
-    return abs(angle), mirrored
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,9 @@
-"""Evaluation against ground truth: 2D rigid alignment and error statistics.
+"""Evaluation-only antenna lever arm and range model (fitted against ground truth).
 
-Also an evaluation-only antenna lever arm (``fit_lever_arm_alignment``): the truth of a
-node is its mocap body origin, but the UWB antenna may sit at a body-frame offset
-``l`` from it.  Fitting ``l`` (common to all nodes, like a sensor-to-body extrinsic)
-jointly with the per-epoch rigid alignments changes only what "truth" means in the
-evaluation; nothing here is ever fed to the estimator.
+The truth of a node is its mocap body origin, but the UWB antenna may sit at a body-frame
+offset ``l`` from it.  Fitting ``l`` (common to all nodes, like a sensor-to-body
+extrinsic) jointly with the per-epoch rigid alignments changes only what "truth" means in
+the evaluation; nothing here is ever fed to the estimator.
 """
 
 from __future__ import annotations
@@ -15,64 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from covis.errors import LocalizationError
+from covis.errors import EvaluationError
 
-__all__ = ["Alignment2D", "ErrorStats", "LeverArmEvaluation", "RangeModelFit", "align_2d",
-           "error_stats", "fit_lever_arm_alignment", "fit_range_model"]
-
-
-@dataclass(frozen=True)
-class Alignment2D:
-    rotation: np.ndarray     # (2, 2) orthogonal (det -1 when reflected)
-    translation: np.ndarray  # (2,)
-    reflected: bool
-    errors_m: np.ndarray     # (n,) per-point error after alignment
-
-    def apply(self, p: np.ndarray) -> np.ndarray:
-        return np.asarray(np.asarray(p, dtype=float) @ self.rotation.T + self.translation)
-
-
-def align_2d(est_xy: np.ndarray, true_xy: np.ndarray, *, allow_reflection: bool = True
-             ) -> Alignment2D:
-    """Least-squares rigid alignment est -> true (Kabsch / Umeyama without scale).
-
-    With ``allow_reflection`` the best of the proper and the mirrored alignment is kept
-    (a realization in the origin/axis gauge is defined only up to a mirror).
-    """
-    a = np.asarray(est_xy, dtype=float).reshape(-1, 2)
-    b = np.asarray(true_xy, dtype=float).reshape(-1, 2)
-    if len(a) != len(b) or len(a) < 2:
-        raise LocalizationError("alignment needs >= 2 matching points")
-    ma, mb = a.mean(axis=0), b.mean(axis=0)
-    h = (a - ma).T @ (b - mb)
-    u, _, vt = np.linalg.svd(h)
-    best: Alignment2D | None = None
-    for det in ((1.0, -1.0) if allow_reflection else (1.0,)):
-        d = np.diag([1.0, det * np.sign(np.linalg.det(vt.T @ u.T)) or 1.0])
-        r = vt.T @ d @ u.T
-        t = mb - ma @ r.T
-        err = np.linalg.norm(a @ r.T + t - b, axis=1)
-        cand = Alignment2D(r, t, bool(np.linalg.det(r) < 0), err)
-        if best is None or float(np.sum(err**2)) < float(np.sum(best.errors_m**2)):
-            best = cand
-    assert best is not None
-    return best
-
-
-@dataclass(frozen=True)
-class ErrorStats:
-    rmse_m: float
-    median_m: float
-    p90_m: float
-    n: int
-
-
-def error_stats(errors_m: np.ndarray) -> ErrorStats:
-    e = np.asarray(errors_m, dtype=float).reshape(-1)
-    if len(e) == 0:
-        return ErrorStats(float("nan"), float("nan"), float("nan"), 0)
-    return ErrorStats(float(np.sqrt(np.mean(e**2))), float(np.median(e)),
-                      float(np.percentile(e, 90)), len(e))
+__all__ = ["LeverArmEvaluation", "RangeModelFit", "fit_lever_arm_alignment", "fit_range_model"]
 
 
 def _rot(theta: np.ndarray) -> np.ndarray:
@@ -150,7 +94,7 @@ def _lever_fit(est: np.ndarray, pos: np.ndarray, yaw: np.ndarray, w: np.ndarray,
     jc = (jac - (w[..., None, None] * jac).sum(axis=1, keepdims=True) / sw) * w[..., None, None]
     info = np.einsum("tnki,tnkj->ij", jc, jc)
     if np.linalg.eigvalsh(info)[0] < 1e-6 * max(float(w.sum()), 1.0):
-        raise LocalizationError("lever arm not observable: the nodes' yaws do not differ "
+        raise EvaluationError("lever arm not observable: the nodes' yaws do not differ "
                                 "enough at the evaluated epochs")
     sol = least_squares(residual, np.zeros(2), method="lm", x_scale=0.1)
     return np.asarray(sol.x, dtype=float)
@@ -175,15 +119,15 @@ def fit_lever_arm_alignment(
     yaw = np.asarray(truth_yaw_rad, dtype=float)
     names = tuple(str(n) for n in nodes)
     if est.ndim != 3 or est.shape[2] != 2 or pos.shape != est.shape or yaw.shape != est.shape[:2]:
-        raise LocalizationError("lever arm fit needs est/truth (T, N, 2) and yaw (T, N)")
+        raise EvaluationError("lever arm fit needs est/truth (T, N, 2) and yaw (T, N)")
     if len(names) != est.shape[1]:
-        raise LocalizationError("lever arm fit: one name per node column")
+        raise EvaluationError("lever arm fit: one name per node column")
     ok = np.all(np.isfinite(est), -1) & np.all(np.isfinite(pos), -1) & np.isfinite(yaw)
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
     keep = ok.sum(axis=1) >= 3
     if not np.any(keep):
-        raise LocalizationError("lever arm fit needs epochs with >= 3 nodes with truth")
+        raise EvaluationError("lever arm fit needs epochs with >= 3 nodes with truth")
     refl = np.broadcast_to(np.asarray(allow_reflection, dtype=bool), (len(est),))[keep]
     est, pos, yaw, ok = (np.where(ok[..., None], est, 0.0)[keep],
                          np.where(ok[..., None], pos, 0.0)[keep],
@@ -253,7 +197,7 @@ def fit_range_model(ranges_m: np.ndarray, pairs: np.ndarray, body_xy: np.ndarray
     y = np.asarray(yaw_rad, dtype=float).reshape(-1)
     names = tuple(str(n) for n in nodes)
     if len(r) != len(e) or len(y) != len(p) or len(names) != len(p):
-        raise LocalizationError("range model fit: inconsistent array sizes")
+        raise EvaluationError("range model fit: inconsistent array sizes")
     rot = _rot(y)
 
     def unpack(th: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -263,7 +207,7 @@ def fit_range_model(ranges_m: np.ndarray, pairs: np.ndarray, body_xy: np.ndarray
     def solve(use: np.ndarray) -> tuple[np.ndarray, float, float]:
         x0 = np.array([0.0, 0.0] * lever_arm + [1.0] * scale + [0.0])
         if int(use.sum()) < len(x0):
-            raise LocalizationError("range model fit: too few ranges for its parameters")
+            raise EvaluationError("range model fit: too few ranges for its parameters")
         sol = least_squares(lambda th: resid(*unpack(th))[use], x0, method="lm")
         return unpack(np.asarray(sol.x, dtype=float))
 

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 import yaml
 
-from covis.errors import InputError, LocalizationError
-from covis.io.uwb_replay import load_run_config, replay_bag
-from covis.localization.evaluation import align_2d, fit_lever_arm_alignment, fit_range_model
+from covis.errors import EvaluationError, InputError
+from covis.evaluation import align_2d, fit_lever_arm_alignment, fit_range_model
+from covis.io.localize_config import load_run_config
+from covis.runs.localize import run_localize
 
 N_NODES = 7
 NAMES = [str(k + 1) for k in range(N_NODES)]
@@ -119,9 +120,9 @@ def test_missing_truth_and_reflection_flag() -> None:
 
 def test_unobservable_when_all_yaws_equal() -> None:
     truth, _, est = _scene(np.random.default_rng(5), np.array([-0.1, 0.0]))
-    with pytest.raises(LocalizationError, match="not observable"):
+    with pytest.raises(EvaluationError, match="not observable"):
         fit_lever_arm_alignment(est, truth, np.full(truth.shape[:2], 0.7), NAMES)
-    with pytest.raises(LocalizationError):
+    with pytest.raises(EvaluationError):
         fit_lever_arm_alignment(est[:, :2], truth[:, :2], np.zeros((len(est), 2)), NAMES[:2])
 
 
@@ -217,10 +218,10 @@ def test_replay_emits_antenna_frame_block_only_when_asked(tmp_path: Path) -> Non
     lever = np.array([-0.14, 0.04])
     bag = tmp_path / "bag"
     _write_bag(bag, body, yaw, lever, rng)
-    s_off = replay_bag(bag, load_run_config(_cfg(tmp_path, 6, None)), tmp_path / "off")
+    s_off = run_localize(bag, load_run_config(_cfg(tmp_path, 6, None)), tmp_path / "off")
     assert "antenna_frame_truth" not in s_off.metrics
     out = tmp_path / "on"
-    s_on = replay_bag(bag, load_run_config(_cfg(tmp_path, 6, {"lever_arm": "fit"})), out)
+    s_on = run_localize(bag, load_run_config(_cfg(tmp_path, 6, {"lever_arm": "fit"})), out)
     m = json.loads((out / "metrics.json").read_text())
     # the headline stays the body-origin truth, identical with or without the option
     assert m["rmse_m"] == pytest.approx(s_off.metrics["rmse_m"], abs=1e-12)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covis.errors import LocalizationError
+from covis.errors import EvaluationError
 
 __all__ = ["NodeMapping", "derive_node_mapping"]
 
@@ -60,9 +60,9 @@ def derive_node_mapping(
     robots = sorted(truth)
     nn, nr = len(node_ids), len(robots)
     if nn < 2 or nr < 2:
-        raise LocalizationError("node mapping needs >= 2 nodes and >= 2 robots")
+        raise EvaluationError("node mapping needs >= 2 nodes and >= 2 robots")
     if math.perm(max(nn, nr + (nn > nr)), nn) > 5_000_000:
-        raise LocalizationError("too many nodes/robots for the exhaustive node mapping")
+        raise EvaluationError("too many nodes/robots for the exhaustive node mapping")
     ni = {n: k for k, n in enumerate(node_ids)}
     m_arr = np.full((nn, nn, nr, nr), np.nan)
     v_arr = np.full((nn, nn, nr, nr), np.nan)

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from covis.errors import InputError
+from covis.evaluation.demo import DemoMetrics, compute_metrics
 from covis.mission import MissionOutput
-from covis.report.metrics import DemoMetrics, compute_metrics
 from covis.report.outputs import write_outputs
 from covis.sim.mission_driver import DriverConfig, SimRun, mission_config_for, run_mission
 from covis.sim.scenario import SimScenario, scenario_by_name

@@ -1,0 +1,110 @@
+"""The YAML of ``covis localize``: which topics carry which sensor of which node.
+
+Ground-truth topics (``nodes.<id>.truth``) are named here so the replay can hand them to
+the evaluation; the estimator never sees them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from covis.errors import InputError
+from covis.localization import LocalizerConfig
+
+__all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig",
+           "load_run_config"]
+
+
+class RangesConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="allow")
+    topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
+    offset_m: float = 0.0
+    scale: float = Field(default=1.0, gt=0)
+    stamp: Literal["bag", "header"] = "bag"
+    unmatched_topics: Literal["skip", "error"] = "skip"
+    max_range_m: float = Field(default=100.0, gt=0)
+    duplicate_window_s: float = Field(default=0.005, ge=0)
+
+    @field_validator("topic_pattern")
+    @classmethod
+    def _has_ab(cls, v: str) -> str:
+        if "{a}" not in v or "{b}" not in v:
+            raise ValueError("must contain {a} and {b}")
+        return v
+
+
+class NodeConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="allow")
+    truth: str | None = None        # evaluation only (PoseStamped / Odometry)
+    vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
+    rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
+    role: Literal["ugv", "mav", "static"] = "static"
+    height_m: float = 0.0
+
+
+class EvaluationConfig(BaseModel):
+    """Evaluation-only options (never change the estimate)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    # "fit": also report accuracy against the antenna-frame truth p + R(yaw) l with one
+    # body-frame lever arm l fitted jointly with the alignments (metrics.json
+    # ``antenna_frame_truth``); the headline ``rmse_m`` stays the body-origin truth.
+    lever_arm: Literal["none", "fit"] = "none"
+
+
+class LocalizeRunConfig(BaseModel):
+    """The YAML of ``covis localize`` (extra fields allowed and kept)."""
+
+    model_config = ConfigDict(frozen=True, extra="allow")
+    ranges: RangesConfig = RangesConfig()
+    nodes: dict[str, NodeConfig]
+    origin: str
+    axis: str
+    epoch_s: float = Field(default=0.1, gt=0)
+    localizer: LocalizerConfig = LocalizerConfig()
+    evaluation: EvaluationConfig = EvaluationConfig()
+
+    @field_validator("nodes", mode="before")
+    @classmethod
+    def _nodes(cls, v: Any) -> Any:
+        if isinstance(v, dict):
+            return {str(k): ({} if x is None else x) for k, x in v.items()}
+        return v
+
+    @field_validator("origin", "axis", mode="before")
+    @classmethod
+    def _str(cls, v: Any) -> Any:
+        return str(v) if isinstance(v, int) else v
+
+
+def load_run_config(path: Path) -> LocalizeRunConfig:
+    """Read and validate the YAML; InputError naming the file and field on failure."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError("config file not found", source=str(path)) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "parse error"
+        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
+    if not isinstance(raw, dict):
+        raise InputError("expected a mapping at the top level", source=str(path))
+    try:
+        cfg = LocalizeRunConfig.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"]) or "(root)"
+        raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
+                         field=loc) from None
+    for name in ("origin", "axis"):
+        if getattr(cfg, name) not in cfg.nodes:
+            raise InputError(f"node {getattr(cfg, name)!r} is not in nodes", source=str(path),
+                             field=name)
+    if cfg.origin == cfg.axis:
+        raise InputError("origin and axis must differ", source=str(path), field="axis")
+    return cfg

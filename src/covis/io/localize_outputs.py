@@ -1,0 +1,70 @@
+"""The files ``covis localize`` writes from the estimates (no truth in here).
+
+``positions.csv`` and ``rigidity.csv`` are streamed and flushed epoch by epoch, so what
+was written stays valid if a later message is bad; the TUM trajectories are written
+atomically at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from covis.io.atomic import write_atomic
+from covis.io.tum import format_tum
+from covis.localization import LocalizationResult
+
+__all__ = ["RIGIDITY_HEADER", "EpochWriters", "write_trajectories"]
+
+RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
+                   "rigidity_eigenvalue", "infinitesimally_rigid", "state"]
+
+
+class EpochWriters:
+    """positions.csv (t, node, x, y) and rigidity.csv, one row block per epoch."""
+
+    def __init__(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.pos_f = (out / "positions.csv").open("w", newline="")
+        self.rig_f = (out / "rigidity.csv").open("w", newline="")
+        self.pos = csv.writer(self.pos_f)
+        self.rig = csv.writer(self.rig_f)
+        self.pos.writerow(["t", "node", "x", "y"])
+        self.rig.writerow(RIGIDITY_HEADER)
+        self.pos_f.flush()
+        self.rig_f.flush()
+
+    def write(self, res: LocalizationResult) -> None:
+        h = res.health
+        self.rig.writerow([f"{res.t_s:.6f}", h.n_nodes, h.n_edges, int(h.connected),
+                           f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
+                           int(h.infinitesimally_rigid), h.state.value])
+        for node, p in res.positions_xy.items():
+            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}"])
+        self.pos_f.flush()
+        self.rig_f.flush()
+
+    def close(self) -> None:
+        self.pos_f.close()
+        self.rig_f.close()
+
+
+def write_trajectories(out_dir: Path, results: Sequence[LocalizationResult]) -> None:
+    """``trajectories/<node>.tum``: x, y, fused height; identity orientation until poses exist."""
+    traj: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = defaultdict(list)
+    for res in results:
+        for n, p in res.positions_xy.items():
+            pose = res.poses.get(n)
+            if pose is not None:
+                traj[n].append((res.t_s, pose.position_xyz, pose.orientation_wxyz))
+            else:
+                h = res.altitude[n].height_m if n in res.altitude else 0.0
+                traj[n].append((res.t_s, np.array([p[0], p[1], h]), np.array([1.0, 0, 0, 0])))
+    for n, rows in traj.items():
+        write_atomic(out_dir / "trajectories" / f"{n}.tum",
+                     format_tum(np.array([r[0] for r in rows]), np.stack([r[1] for r in rows]),
+                                np.stack([r[2] for r in rows])))

@@ -42,7 +42,7 @@ class NodeConfig(BaseModel):
     truth: str | None = None        # evaluation only (PoseStamped / Odometry)
     vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
     rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
-    role: Literal["ugv", "mav", "static"] = "static"
+    role: Literal["ugv", "mav", "static", "anchor"] = "static"   # anchor = static
     height_m: float = 0.0
 
 

@@ -20,6 +20,7 @@ from covis.mission.messages import (
     UgvCommand,
 )
 from covis.mission.mission import FrameRecord, Mission, MissionResult
+from covis.mission.sources import MessageSource, drive
 
 __all__ = [
     "PHASE_ORDER",
@@ -29,6 +30,7 @@ __all__ = [
     "MavCommand",
     "MavMode",
     "MavSpec",
+    "MessageSource",
     "Mission",
     "MissionConfig",
     "MissionEpoch",
@@ -41,5 +43,6 @@ __all__ = [
     "TeamSpec",
     "UgvCommand",
     "UgvSpec",
+    "drive",
     "obstacles_from_map",
 ]

@@ -8,6 +8,7 @@ of); nothing in here is ground truth of a run.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -58,7 +59,12 @@ class CameraMount(_Frozen):
 
 
 class TeamSpec(_Frozen):
-    """Robots of the team and the gauge of the realization."""
+    """Robots of the team and the gauge of the realization.
+
+    The one operator-side team description for every source: UGVs, MAVs and static
+    nodes (anchors).  Any mix is a valid team for localization (static nodes only, as in
+    a parked fleet); the full mission also needs at least one UGV and one MAV.
+    """
 
     ugvs: tuple[UgvSpec, ...]
     mavs: tuple[MavSpec, ...]
@@ -79,8 +85,6 @@ class TeamSpec(_Frozen):
         ids = [u.id for u in self.ugvs] + [m.id for m in self.mavs] + list(self.static_nodes)
         if len(set(ids)) != len(ids):
             raise ValueError(f"robot/node ids must be unique, got {ids}")
-        if not self.ugvs or not self.mavs:
-            raise ValueError("the team needs at least one UGV and one MAV")
         for name in ("origin", "axis"):
             if getattr(self, name) not in ids:
                 raise ValueError(f"{name} {getattr(self, name)!r} is not a node of the team")
@@ -115,7 +119,14 @@ class TeamSpec(_Frozen):
 
 
 class MissionConfig(_Frozen):
-    """Tunables of the mission phases (defaults: the design's experiment)."""
+    """Tunables of the mission phases (defaults: the design's experiment).
+
+    ``mode``: ``"full"`` runs Algorithm 1 then Algorithm 2 (take-off, orientation, scan,
+    plan, flight, merge); ``"localize"`` runs Algorithm 1 only (ranges, VIO/odometry and
+    range finder in; no lidar, planning or flight: the phase stops at LOCALIZE).
+    """
+
+    mode: Literal["full", "localize"] = "full"
 
     localize_settle_s: float = Field(default=1.0, ge=0.0)
     """Time the realization keeps refining after LOCALIZED before the MAVs take off."""

@@ -68,6 +68,8 @@ class DepthFrame:
 class MissionEpoch:
     localization: LocalizationEpoch
     depth: tuple[DepthFrame, ...] = ()
+    t_ns: int | None = None
+    """The epoch's stamp on the source's clock, integer nanoseconds (None: only ``t_s``)."""
 
     @property
     def t_s(self) -> float:

@@ -135,6 +135,9 @@ class Mission:
     ) -> None:
         self.team = team
         self.config = config or MissionConfig()
+        if self.config.mode == "full" and (not team.ugvs or not team.mavs):
+            raise PlanningError("the full mission needs at least one UGV and one MAV "
+                                "(a team of other nodes runs in mode 'localize')")
         self._rng = rng
         self.localizer = localizer or CollaborativeLocalizer(
             team.nodes, team.origin, team.axis, ugvs=team.ugv_ids, mavs=team.mav_ids,
@@ -257,6 +260,8 @@ class Mission:
             and set(self.team.nodes) <= set(loc.positions_xy)
         ):
             self._enter(P.LOCALIZE, t)
+        if cfg.mode == "localize":   # Algorithm 1 only: no take-off, lidar or planning
+            return
         if self.phase is P.LOCALIZE and t - self._phase_t0 >= cfg.localize_settle_s:
             self._enter(P.TAKE_OFF, t)
         if self.phase is P.TAKE_OFF and self._at_altitude(epoch, "take_off"):
@@ -310,7 +315,8 @@ class Mission:
         """Strip lidar before take-off; tell the localizer which MAVs each UGV has in view;
         range finder heights relative to the mapped terrain."""
         loc_epoch = self._terrain_rangefinder(loc_epoch)
-        if self.phase not in (MissionPhase.ORIENT,) and not self._oriented():
+        if self.config.mode == "localize" or (
+                self.phase not in (MissionPhase.ORIENT,) and not self._oriented()):
             return replace(loc_epoch, lidar=())
         scans = []
         for scan in loc_epoch.lidar:

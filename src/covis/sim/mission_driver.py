@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +35,7 @@ from covis.mission import (
     MissionPhase,
     MissionResult,
     TeamSpec,
+    drive,
 )
 from covis.mission import MavSpec as TeamMav
 from covis.mission import UgvSpec as TeamUgv
@@ -46,7 +47,8 @@ from covis.sim.scenario import SimScenario
 from covis.sim.vio import VioTrack
 from covis.sim.world import World
 
-__all__ = ["DriverConfig", "SimRun", "mission_config_for", "run_mission", "team_for"]
+__all__ = ["DriverConfig", "SimRun", "SimSource", "mission_config_for", "run_mission",
+           "team_for"]
 
 log = logging.getLogger(__name__)
 
@@ -186,6 +188,167 @@ class _Robots:
                 self.ugvs[u] = ugv.moved_to(ugv.x, ugv.y, new_yaw)
 
 
+class SimSource:
+    """The simulated team as a :class:`covis.mission.MessageSource` (closed loop).
+
+    ``epochs()`` steps the world at ``driver.dt_s`` and yields each epoch's sensor
+    messages; ``act()`` records the truth beside the mission's estimates and moves the
+    robots by the commands before the next epoch.  The stream ends when the mission is
+    DONE (or reaches ``driver.stop_at_phase``).  The truth stays in here.
+    """
+
+    def __init__(self, scn: SimScenario, team: TeamSpec, *, rng_uwb: np.random.Generator,
+                 rng_vio: np.random.Generator, rng_rf: np.random.Generator,
+                 rng_lidar: np.random.Generator, rng_cam: np.random.Generator,
+                 driver: DriverConfig | None = None) -> None:
+        self.scn, self.team = scn, team
+        self.drv = drv = driver or DriverConfig()
+        self.world = scn.world()
+        camera = scn.camera
+        if drv.depth_width is not None or drv.depth_height is not None:
+            camera = camera.model_copy(update={
+                k: v for k, v in (("width", drv.depth_width), ("height", drv.depth_height))
+                if v is not None
+            })
+        self.camera = camera
+        self._rng_uwb, self._rng_vio, self._rng_rf = rng_uwb, rng_vio, rng_rf
+        self._rng_lidar, self._rng_cam = rng_lidar, rng_cam
+        self.robots = robots = _Robots(scn)
+        self._T_body_cam = team.camera.T_body_cam()
+        self._vio: dict[str, VioTrack] = {}
+        for rid in list(robots.ugvs) + list(robots.mav_xyz):
+            p, yaw = robots.pose(rid)
+            self._vio[rid] = scn.vio.start(0.0, p, yaw, rng_vio)
+        self._robot_ids = list(robots.ugvs) + list(robots.mav_xyz)
+        self.all_ids = self._robot_ids + list(robots.static_xyz)
+        self.t_log: list[float] = []
+        self.phases: list[str] = []
+        self.states: list[str] = []
+        self.health: list[HealthRecord] = []
+        self.true_xyz: dict[str, list[np.ndarray]] = {r: [] for r in self.all_ids}
+        self.true_yaw: dict[str, list[float]] = {r: [] for r in self.all_ids}
+        self.est_xyz: dict[str, list[np.ndarray]] = {r: [] for r in self.all_ids}
+        self.est_wxyz: dict[str, list[np.ndarray]] = {r: [] for r in self.all_ids}
+        self.est_raw: dict[str, list[np.ndarray]] = {r: [] for r in self.all_ids}
+        self.cams_true: dict[tuple[str, float], np.ndarray] = {}
+        self.lidar_log: list[tuple[float, str, np.ndarray]] = []
+        self._scans: list[LidarScan] = []
+        self._n_scan = 0
+        self._last: MissionOutput | None = None
+        self.last_phase: MissionPhase = MissionPhase.WAIT_CONNECTED
+
+    def epochs(self) -> Iterator[MissionEpoch]:
+        drv, scn, world, robots = self.drv, self.scn, self.world, self.robots
+        camera, T_body_cam = self.camera, self._T_body_cam
+        depth_period = 1.0 / drv.depth_rate_hz
+        next_depth_t = 0.0
+        max_time = drv.max_time_s or scn.duration_s
+        request_lidar = request_depth = False
+        k = 0
+        while True:
+            t = round(k * drv.dt_s, 9)
+            if t > max_time:
+                raise SimulationError(
+                    f"mission did not finish within {max_time:.0f} s of simulated time "
+                    f"(stuck in phase {self.last_phase.value})"
+                )
+            # 1. Sensors at the current true state.
+            ranges = scn.uwb.measure(world, robots.uwb_positions(), t, self._rng_uwb)
+            vio_samples = {}
+            for rid in self._robot_ids:
+                p, yaw = robots.pose(rid)
+                r = self._vio[rid].update(t, p, yaw, self._rng_vio)
+                vio_samples[rid] = VioSample(t_s=t, position_xyz=r.position_xyz,
+                                             orientation_wxyz=r.orientation_wxyz)
+            mav_ids = list(robots.mav_xyz)
+            heights = scn.rangefinder.measure_many(
+                world, np.array([robots.mav_xyz[m] for m in mav_ids]).reshape(-1, 3),
+                self._rng_rf
+            ) if mav_ids else np.zeros(0)
+            rangefinder = {m: (None if np.isnan(h) else float(h))
+                           for m, h in zip(mav_ids, heights, strict=True)}
+            spheres = [mav_sphere(robots.mav_xyz[m], robots.mav_radius[m], m) for m in mav_ids
+                       if robots.mav_xyz[m][2] > robots.mav_radius[m]]
+            scans: list[LidarScan] = []
+            if request_lidar:
+                for uid, ugv in robots.ugvs.items():
+                    pts = scn.lidar.scan(world, ugv.T_world_lidar, t, drv.lidar_points,
+                                         self._rng_lidar, spheres)
+                    pts_body = pts + np.array([0.0, 0.0, ugv.lidar_height_m])
+                    scans.append(LidarScan(ugv=uid, t_s=t, points_xyz=pts_body,
+                                           visible_mavs=()))
+            frames: list[DepthFrame] = []
+            if request_depth and t + 1e-9 >= next_depth_t:
+                next_depth_t = t + depth_period
+                for m in mav_ids:
+                    p, yaw = robots.pose(m)
+                    T_wb = np.eye(4)
+                    c, s = math.cos(yaw), math.sin(yaw)
+                    T_wb[:2, :2] = [[c, -s], [s, c]]
+                    T_wb[:3, 3] = p
+                    T_wc = T_wb @ T_body_cam
+                    others = [sp for sp in spheres if sp.label != m]
+                    depth = camera.capture(world, T_wc, self._rng_cam, others)
+                    frames.append(DepthFrame(mav=m, t_s=t, depth_m=depth, fx=camera.fx,
+                                             fy=camera.fy, cx=camera.cx, cy=camera.cy))
+                    self.cams_true[(m, t)] = T_wc
+            self._scans = scans
+            # 2. The mission (the consumer steps it and calls act()).
+            yield MissionEpoch(
+                localization=LocalizationEpoch(t_s=t, ranges=tuple(ranges), vio=vio_samples,
+                                               rangefinder_m=rangefinder, lidar=tuple(scans)),
+                depth=tuple(frames), t_ns=k * round(drv.dt_s * 1e9),
+            )
+            out = self._last
+            if out is None:
+                raise SimulationError("the mission's output was not given back (act())")
+            if out.phase is MissionPhase.DONE or out.phase is drv.stop_at_phase:
+                return
+            # 4. Act on the commands until the next epoch.
+            robots.apply(out, drv.dt_s, drv.climb_speed_m_s)
+            request_lidar, request_depth = out.request.lidar, out.request.depth
+            self._last = None
+            k += 1
+
+    def act(self, output: MissionOutput) -> None:
+        """3. Record truth and estimates of the epoch just stepped."""
+        out, robots, drv = output, self.robots, self.drv
+        nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+        self._last = out
+        self.last_phase = out.phase
+        self.t_log.append(out.t_s)
+        self.phases.append(out.phase.value)
+        self.states.append(str(out.localization.state))
+        self.health.append(out.localization.health)
+        for rid in self.all_ids:
+            if rid in robots.static_xyz:
+                p, yaw = robots.static_xyz[rid], 0.0
+            else:
+                p, yaw = robots.pose(rid)
+                if rid in robots.ugvs:
+                    p = robots.ugvs[rid].position_xyz
+            self.true_xyz[rid].append(np.asarray(p, dtype=np.float64))
+            self.true_yaw[rid].append(float(yaw))
+            raw = out.localization_raw.poses.get(rid) if out.localization_raw.poses else None
+            self.est_raw[rid].append(nan3 if raw is None
+                                     else np.asarray(raw.position_xyz, dtype=np.float64))
+            pose = out.localization.poses.get(rid) if out.localization.poses else None
+            if pose is None:
+                self.est_xyz[rid].append(nan3)
+                self.est_wxyz[rid].append(nan4)
+            else:
+                self.est_xyz[rid].append(np.asarray(pose.position_xyz, dtype=np.float64))
+                self.est_wxyz[rid].append(np.asarray(pose.orientation_wxyz, dtype=np.float64))
+        for scan in self._scans:
+            self._n_scan += 1
+            pose = out.localization.poses.get(scan.ugv) if out.localization.poses else None
+            if pose is not None and self._n_scan % drv.log_scan_every == 0:
+                T = T_from_xy_yaw(float(pose.position_xyz[0]), float(pose.position_xyz[1]), 0.0,
+                                  yaw_from_wxyz(pose.orientation_wxyz))
+                sub = scan.points_xyz[:: max(1, len(scan.points_xyz) // drv.log_scan_points)]
+                self.lidar_log.append((out.t_s, scan.ugv, transform_points(T, sub)))
+
+
 def run_mission(
     scn: SimScenario,
     *,
@@ -197,153 +360,32 @@ def run_mission(
 ) -> SimRun:
     """Simulate the scenario and run the whole mission on its sensor messages."""
     wall0 = time.perf_counter()
-    drv = driver or DriverConfig()
     team = team_for(scn)
     mcfg = mission_config or mission_config_for(scn)
-    world = scn.world()
-    camera = scn.camera
-    if drv.depth_width is not None or drv.depth_height is not None:
-        camera = camera.model_copy(update={
-            k: v for k, v in (("width", drv.depth_width), ("height", drv.depth_height))
-            if v is not None
-        })
     rng_uwb, rng_vio, rng_rf, rng_lidar, rng_cam, rng_mission = rng.spawn(6)
     mission = Mission(team, config=mcfg, rng=rng_mission, planner=planner)
-    robots = _Robots(scn)
-    T_body_cam = team.camera.T_body_cam()
-    vio: dict[str, VioTrack] = {}
-    for rid in list(robots.ugvs) + list(robots.mav_xyz):
-        p, yaw = robots.pose(rid)
-        vio[rid] = scn.vio.start(0.0, p, yaw, rng_vio)
-    robots_ids = list(robots.ugvs) + list(robots.mav_xyz)
-    all_ids = robots_ids + list(robots.static_xyz)
-    t_log: list[float] = []
-    phases: list[str] = []
-    states: list[str] = []
-    health: list[HealthRecord] = []
-    true_xyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
-    true_yaw: dict[str, list[float]] = {r: [] for r in all_ids}
-    est_xyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
-    est_wxyz: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
-    est_raw: dict[str, list[np.ndarray]] = {r: [] for r in all_ids}
-    cams_true: dict[tuple[str, float], np.ndarray] = {}
-    lidar_log: list[tuple[float, str, np.ndarray]] = []
-    depth_period = 1.0 / drv.depth_rate_hz
-    next_depth_t = 0.0
-    max_time = drv.max_time_s or scn.duration_s
-    request_lidar = request_depth = False
-    n_scan = 0
-    k = 0
-    nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
-    while True:
-        t = round(k * drv.dt_s, 9)
-        if t > max_time:
-            raise SimulationError(
-                f"mission did not finish within {max_time:.0f} s of simulated time "
-                f"(stuck in phase {mission.phase.value})"
-            )
-        # 1. Sensors at the current true state.
-        ranges = scn.uwb.measure(world, robots.uwb_positions(), t, rng_uwb)
-        vio_samples = {}
-        for rid in robots_ids:
-            p, yaw = robots.pose(rid)
-            r = vio[rid].update(t, p, yaw, rng_vio)
-            vio_samples[rid] = VioSample(t_s=t, position_xyz=r.position_xyz,
-                                         orientation_wxyz=r.orientation_wxyz)
-        mav_ids = list(robots.mav_xyz)
-        heights = scn.rangefinder.measure_many(
-            world, np.array([robots.mav_xyz[m] for m in mav_ids]).reshape(-1, 3), rng_rf
-        ) if mav_ids else np.zeros(0)
-        rangefinder = {m: (None if np.isnan(h) else float(h))
-                       for m, h in zip(mav_ids, heights, strict=True)}
-        spheres = [mav_sphere(robots.mav_xyz[m], robots.mav_radius[m], m) for m in mav_ids
-                   if robots.mav_xyz[m][2] > robots.mav_radius[m]]
-        scans: list[LidarScan] = []
-        if request_lidar:
-            for uid, ugv in robots.ugvs.items():
-                pts = scn.lidar.scan(world, ugv.T_world_lidar, t, drv.lidar_points, rng_lidar,
-                                     spheres)
-                pts_body = pts + np.array([0.0, 0.0, ugv.lidar_height_m])
-                scans.append(LidarScan(ugv=uid, t_s=t, points_xyz=pts_body, visible_mavs=()))
-        frames: list[DepthFrame] = []
-        if request_depth and t + 1e-9 >= next_depth_t:
-            next_depth_t = t + depth_period
-            for m in mav_ids:
-                p, yaw = robots.pose(m)
-                T_wb = np.eye(4)
-                c, s = math.cos(yaw), math.sin(yaw)
-                T_wb[:2, :2] = [[c, -s], [s, c]]
-                T_wb[:3, 3] = p
-                T_wc = T_wb @ T_body_cam
-                others = [sp for sp in spheres if sp.label != m]
-                depth = camera.capture(world, T_wc, rng_cam, others)
-                frames.append(DepthFrame(mav=m, t_s=t, depth_m=depth, fx=camera.fx,
-                                         fy=camera.fy, cx=camera.cx, cy=camera.cy))
-                cams_true[(m, t)] = T_wc
-        epoch = MissionEpoch(
-            localization=LocalizationEpoch(t_s=t, ranges=tuple(ranges), vio=vio_samples,
-                                           rangefinder_m=rangefinder, lidar=tuple(scans)),
-            depth=tuple(frames),
-        )
-        # 2. The mission.
-        out = mission.step(epoch)
-        # 3. Record truth and estimates.
-        t_log.append(t)
-        phases.append(out.phase.value)
-        states.append(str(out.localization.state))
-        health.append(out.localization.health)
-        for rid in all_ids:
-            if rid in robots.static_xyz:
-                p, yaw = robots.static_xyz[rid], 0.0
-            else:
-                p, yaw = robots.pose(rid)
-                if rid in robots.ugvs:
-                    p = robots.ugvs[rid].position_xyz
-            true_xyz[rid].append(np.asarray(p, dtype=np.float64))
-            true_yaw[rid].append(float(yaw))
-            raw = out.localization_raw.poses.get(rid) if out.localization_raw.poses else None
-            est_raw[rid].append(nan3 if raw is None
-                                else np.asarray(raw.position_xyz, dtype=np.float64))
-            pose = out.localization.poses.get(rid) if out.localization.poses else None
-            if pose is None:
-                est_xyz[rid].append(nan3)
-                est_wxyz[rid].append(nan4)
-            else:
-                est_xyz[rid].append(np.asarray(pose.position_xyz, dtype=np.float64))
-                est_wxyz[rid].append(np.asarray(pose.orientation_wxyz, dtype=np.float64))
-        for scan in scans:
-            n_scan += 1
-            pose = out.localization.poses.get(scan.ugv) if out.localization.poses else None
-            if pose is not None and n_scan % drv.log_scan_every == 0:
-                T = T_from_xy_yaw(float(pose.position_xyz[0]), float(pose.position_xyz[1]), 0.0,
-                                  yaw_from_wxyz(pose.orientation_wxyz))
-                sub = scan.points_xyz[:: max(1, len(scan.points_xyz) // drv.log_scan_points)]
-                lidar_log.append((t, scan.ugv, transform_points(T, sub)))
-        if progress is not None:
-            progress(out)
-        if out.phase is MissionPhase.DONE or out.phase is drv.stop_at_phase:
-            break
-        # 4. Act on the commands until the next epoch.
-        robots.apply(out, drv.dt_s, drv.climb_speed_m_s)
-        request_lidar, request_depth = out.request.lidar, out.request.depth
-        k += 1
+    source = SimSource(scn, team, rng_uwb=rng_uwb, rng_vio=rng_vio, rng_rf=rng_rf,
+                       rng_lidar=rng_lidar, rng_cam=rng_cam, driver=driver)
+    for _ in drive(mission, source, on_output=progress):
+        pass
     res = mission.result()
+    src = source
     return SimRun(
         scenario=scn,
-        world=world,
+        world=src.world,
         team=team,
         mission_config=mcfg,
-        t_s=np.asarray(t_log),
-        phases=tuple(phases),
-        states=tuple(states),
-        health=tuple(health),
-        true_xyz={r: np.array(v).reshape(-1, 3) for r, v in true_xyz.items()},
-        true_yaw={r: np.asarray(v) for r, v in true_yaw.items()},
-        est_xyz={r: np.array(v).reshape(-1, 3) for r, v in est_xyz.items()},
-        est_wxyz={r: np.array(v).reshape(-1, 4) for r, v in est_wxyz.items()},
-        est_raw_xyz={r: np.array(v).reshape(-1, 3) for r, v in est_raw.items()},
-        T_world_cam_true=cams_true,
-        lidar_log=tuple(lidar_log),
+        t_s=np.asarray(src.t_log),
+        phases=tuple(src.phases),
+        states=tuple(src.states),
+        health=tuple(src.health),
+        true_xyz={r: np.array(v).reshape(-1, 3) for r, v in src.true_xyz.items()},
+        true_yaw={r: np.asarray(v) for r, v in src.true_yaw.items()},
+        est_xyz={r: np.array(v).reshape(-1, 3) for r, v in src.est_xyz.items()},
+        est_wxyz={r: np.array(v).reshape(-1, 4) for r, v in src.est_wxyz.items()},
+        est_raw_xyz={r: np.array(v).reshape(-1, 3) for r, v in src.est_raw.items()},
+        T_world_cam_true=src.cams_true,
+        lidar_log=tuple(src.lidar_log),
         result=res,
         wall_s=time.perf_counter() - wall0,
         phase_wall_s=dict(res.phase_wall_s),

@@ -1,0 +1,230 @@
+"""A rosbag2 / MCAP recording as a message source for :class:`covis.mission.Mission`.
+
+Reads the topics the ``covis localize`` config names: UWB ranges (``sensor_msgs/Range``,
+one topic per pair), odometry/VIO (``nav_msgs/Odometry`` or ``PoseStamped``) and the
+downward range finder (``sensor_msgs/Range``), and groups them into epochs of
+``epoch_s`` on the recording clock.  Message stamps stay integer nanoseconds; the epoch
+boundaries are still accumulated in float seconds (``t0 + epoch_s + epoch_s + ...``) as
+the replay always did, which keeps every result of existing recordings identical (an
+exact integer grid moves messages that sit within a microsecond of a boundary to the
+neighbouring epoch).  Ground-truth topics are read into ``truth`` beside the stream (for
+the evaluation); they never enter a ``MissionEpoch``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from covis.errors import InputError
+from covis.graph import RangeMeasurement
+from covis.io.bag import BagReader
+from covis.io.localize_config import LocalizeRunConfig
+from covis.localization import LocalizationEpoch, VioSample
+from covis.mission import MissionEpoch, MissionOutput
+from covis.rotations import wxyz_to_yaw
+
+__all__ = ["RecordingSource"]
+
+log = logging.getLogger(__name__)
+
+
+class RecordingSource:
+    """Epochs of a recording (a :class:`covis.mission.MessageSource`; ignores commands).
+
+    Construction checks the topics against the config (``InputError`` naming the bag and
+    the field); ``nodes`` are the configured nodes that appear in a range topic,
+    ``missing_nodes`` the others.  While ``epochs()`` runs, ``rejected`` counts the
+    messages dropped before the mission (undecodable, out of order, duplicates) and
+    ``truth`` collects node -> [(t_s, [x, y, z, cos yaw, sin yaw])].
+    """
+
+    def __init__(self, reader: BagReader, cfg: LocalizeRunConfig, *, source: str,
+                 max_duration_s: float | None = None,
+                 progress: Callable[[float], None] | None = None) -> None:
+        self._reader, self._cfg, self._progress = reader, cfg, progress
+        self._max_duration_s = max_duration_s
+        info = reader.info
+        if info.message_count == 0:
+            raise InputError("the bag holds no messages", source=source)
+        rx = _pattern_regex(cfg.ranges.topic_pattern)
+        self._range_topics: dict[str, tuple[str, str]] = {}
+        unmatched: list[str] = []
+        for topic, typ in info.topics.items():
+            m = rx.match(topic)
+            if m and typ == "sensor_msgs/msg/Range":
+                self._range_topics[topic] = (m["a"], m["b"])
+            elif typ == "sensor_msgs/msg/Range" or m:
+                unmatched.append(topic)
+        if unmatched and cfg.ranges.unmatched_topics == "error":
+            raise InputError(f"range topic {unmatched[0]!r} does not match the pattern "
+                             f"{cfg.ranges.topic_pattern!r} (or is not sensor_msgs/msg/Range)",
+                             source=source, field="ranges.topic_pattern")
+        if not self._range_topics:
+            raise InputError(
+                f"no sensor_msgs/msg/Range topic matches {cfg.ranges.topic_pattern!r}",
+                source=source, field="ranges.topic_pattern")
+        seen_nodes = {n for ab in self._range_topics.values() for n in ab}
+        missing = [n for n in cfg.nodes if n not in seen_nodes]
+        for name in ("origin", "axis"):
+            if getattr(cfg, name) in missing:
+                raise InputError(f"node {getattr(cfg, name)!r} never appears in a range topic",
+                                 source=source, field=name)
+        truth_topics = {n: c.truth for n, c in cfg.nodes.items() if c.truth and n not in missing}
+        for n, topic in truth_topics.items():
+            if topic not in info.topics:
+                raise InputError(f"truth topic {topic!r} is not in the bag", source=source,
+                                 field=f"nodes.{n}.truth")
+        self._truth_by_topic = {topic: n for n, topic in truth_topics.items()}
+        # topic -> (node, "vio" | "rangefinder")
+        self._sensor_topics: dict[str, tuple[str, str]] = {}
+        for n, c in cfg.nodes.items():
+            for kind in ("vio", "rangefinder"):
+                topic = getattr(c, kind)
+                if topic and n not in missing:
+                    if topic not in info.topics:
+                        raise InputError(f"{kind} topic {topic!r} is not in the bag",
+                                         source=source, field=f"nodes.{n}.{kind}")
+                    self._sensor_topics[topic] = (n, kind)
+        for n in missing:
+            log.warning("node %s is in the config but never appears in a range topic", n)
+        self.missing_nodes = missing
+        self.nodes = [n for n in cfg.nodes if n not in missing]
+        self.start_ns, self.end_ns = int(info.start_ns), int(info.end_ns)
+        self.rejected: Counter[str] = Counter()
+        self.truth: dict[str, list[tuple[float, np.ndarray]]] = defaultdict(list)
+
+    @property
+    def t0_s(self) -> float:
+        return self.start_ns * 1e-9
+
+    def act(self, output: MissionOutput) -> None:
+        """A recording does not move: the commands are not acted on."""
+
+    def epochs(self) -> Iterator[MissionEpoch]:
+        cfg = self._cfg
+        t0_ns = self.start_ns
+        t0_s = t0_ns * 1e-9
+        span_s = max((self.end_ns - self.start_ns) * 1e-9, 1e-9)
+        epoch_end = t0_s + cfg.epoch_s
+        pending: list[RangeMeasurement] = []
+        vio_new: dict[str, VioSample] = {}
+        rf_new: dict[str, float | None] = {}
+        last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
+        last_stamp: dict[str, int] = {}
+        mav_ids = [n for n in self.nodes
+                   if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
+        rejected, truth = self.rejected, self.truth
+
+        def epoch(end_s: float) -> MissionEpoch:
+            rf = {m: rf_new.get(m) for m in mav_ids}   # None: no reading this epoch (dropout)
+            loc = LocalizationEpoch(t_s=end_s, ranges=tuple(pending), vio=dict(vio_new),
+                                    rangefinder_m=rf)
+            pending.clear()
+            vio_new.clear()
+            rf_new.clear()
+            return MissionEpoch(localization=loc, t_ns=round(end_s * 1e9))
+
+        topics = set(self._range_topics) | set(self._truth_by_topic) | set(self._sensor_topics)
+        for bm in self._reader.messages(topics):
+            t_bag = bm.t_ns * 1e-9
+            if self._max_duration_s is not None and t_bag - t0_s > self._max_duration_s:
+                break
+            while t_bag >= epoch_end:
+                yield epoch(epoch_end)
+                epoch_end += cfg.epoch_s
+                if self._progress is not None:
+                    self._progress(min((epoch_end - t0_s) / span_s, 1.0))
+            if bm.msg is None:
+                rejected["undecodable"] += 1
+                continue
+            if bm.topic in self._truth_by_topic:
+                p = _position(bm.msg)
+                if p is not None and np.all(np.isfinite(p[:3])):
+                    truth[self._truth_by_topic[bm.topic]].append((t_bag, p))
+                continue
+            if bm.topic in self._sensor_topics:
+                node, kind = self._sensor_topics[bm.topic]
+                if kind == "rangefinder":
+                    h = float(getattr(bm.msg, "range", math.nan))
+                    rf_new[node] = h if math.isfinite(h) and h > 0 else None
+                    continue
+                pose = _pose(bm.msg)
+                if pose is None or not (np.all(np.isfinite(pose[0]))
+                                        and np.all(np.isfinite(pose[1]))):
+                    rejected["vio_invalid"] += 1
+                    continue
+                vio_new[node] = VioSample(t_bag, pose[0], pose[1])
+                continue
+            a, b = self._range_topics[bm.topic]
+            stamp = _stamp_ns(bm.msg)
+            r = float(getattr(bm.msg, "range", math.nan))
+            t_meas_ns = bm.t_ns if cfg.ranges.stamp == "bag" or stamp is None else stamp
+            if stamp is not None:
+                if stamp < last_stamp.get(bm.topic, -1):
+                    rejected["out_of_order"] += 1
+                    continue
+                if stamp == last_stamp.get(bm.topic):
+                    rejected["duplicate"] += 1
+                    continue
+                last_stamp[bm.topic] = stamp
+                pair = (min(a, b), max(a, b))
+                prev = last_pair.get(pair)
+                # the same two-way ranging result published on both n_a/n_b and n_b/n_a
+                if (prev is not None and prev[2] != bm.topic and prev[1] == r
+                        and abs(prev[0] - stamp) <= cfg.ranges.duplicate_window_s * 1e9):
+                    rejected["duplicate"] += 1
+                    continue
+                last_pair[pair] = (stamp, r, bm.topic)
+            if cfg.ranges.stamp == "header" and t_meas_ns * 1e-9 < epoch_end - cfg.epoch_s:
+                rejected["out_of_order"] += 1
+                continue
+            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas_ns * 1e-9))
+        if pending:
+            yield epoch(epoch_end)
+
+
+def _pattern_regex(pattern: str) -> re.Pattern[str]:
+    rx = re.escape(pattern).replace(r"\{a\}", "(?P<a>[^/]+)").replace(r"\{b\}", "(?P<b>[^/]+)")
+    return re.compile(f"^{rx}$")
+
+
+def _stamp_ns(msg: object) -> int | None:
+    h = getattr(msg, "header", None)
+    st = getattr(h, "stamp", None)
+    if st is None:
+        return None
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def _pose(msg: object) -> tuple[np.ndarray, np.ndarray] | None:
+    pose = getattr(msg, "pose", None)
+    if pose is not None and hasattr(pose, "pose"):
+        pose = pose.pose
+    pos, q = getattr(pose, "position", None), getattr(pose, "orientation", None)
+    if pos is None or q is None:
+        return None
+    return (np.array([pos.x, pos.y, pos.z], dtype=float),
+            np.array([q.w, q.x, q.y, q.z], dtype=float))
+
+
+def _position(msg: object) -> np.ndarray | None:
+    """Truth sample [x, y, z, cos yaw, sin yaw] (yaw NaN when there is no orientation)."""
+    pose = getattr(msg, "pose", None)
+    if pose is not None and hasattr(pose, "pose"):
+        pose = pose.pose
+    pos = getattr(pose, "position", None)
+    if pos is None:
+        return None
+    q = getattr(pose, "orientation", None)
+    yaw = math.nan
+    if q is not None:
+        w, x, y, z = (float(getattr(q, k, math.nan)) for k in ("w", "x", "y", "z"))
+        if math.isfinite(w + x + y + z) and w * w + x * x + y * y + z * z > 1e-12:
+            yaw = wxyz_to_yaw(np.array([w, x, y, z]))
+    return np.array([pos.x, pos.y, pos.z, math.cos(yaw), math.sin(yaw)], dtype=float)

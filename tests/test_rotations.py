@@ -29,3 +29,23 @@ def test_product_composes_rotations() -> None:
         np.testing.assert_allclose(wxyz_to_matrix(quat_mul_wxyz(a, b)),
                                    wxyz_to_matrix(a) @ wxyz_to_matrix(b), atol=1e-12)
     assert wxyz_to_yaw(quat_mul_wxyz(yaw_to_wxyz(0.3), yaw_to_wxyz(0.5))) == pytest.approx(0.8)
+
+
+def test_wrap_angle_matches_repeated_turns_and_keeps_the_type() -> None:
+    from covis.rotations import wrap_angle
+
+    rng = np.random.default_rng(3)
+    for a in rng.uniform(-40.0, 40.0, 200):
+        b = float(a)
+        while b >= math.pi:        # the brute-force definition: whole turns off
+            b -= 2 * math.pi
+        while b < -math.pi:
+            b += 2 * math.pi
+        w = wrap_angle(float(a))
+        assert isinstance(w, float) and -math.pi <= w < math.pi
+        assert abs(w - b) < 1e-12
+    arr = rng.uniform(-40.0, 40.0, 50)
+    out = wrap_angle(arr)
+    assert isinstance(out, np.ndarray) and out.shape == arr.shape
+    np.testing.assert_allclose(out, [wrap_angle(float(x)) for x in arr], atol=0, rtol=0)
+    assert wrap_angle(math.pi) == -math.pi and wrap_angle(-math.pi) == -math.pi

@@ -6,10 +6,11 @@ One implementation for the estimators, the simulator, the mission and the writer
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
 
-__all__ = ["quat_mul_wxyz", "wxyz_to_matrix", "wxyz_to_yaw", "yaw_to_wxyz"]
+__all__ = ["quat_mul_wxyz", "wrap_angle", "wxyz_to_matrix", "wxyz_to_yaw", "yaw_to_wxyz"]
 
 
 def yaw_to_wxyz(yaw_rad: float) -> np.ndarray:
@@ -42,3 +43,14 @@ def wxyz_to_yaw(q_wxyz: np.ndarray) -> float:
     """Heading of the rotated body x axis about world +z, rad (scale-free in q)."""
     R = wxyz_to_matrix(q_wxyz)
     return math.atan2(R[1, 0], R[0, 0])
+
+
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: np.ndarray) -> np.ndarray: ...
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
+    """Angle(s) wrapped to ``[-pi, pi)``: ``(a + pi) mod 2 pi - pi`` (a float stays a float)."""
+    if isinstance(a, np.ndarray):
+        return np.asarray((a.astype(np.float64) + np.pi) % (2.0 * np.pi) - np.pi)
+    return (float(a) + math.pi) % (2.0 * math.pi) - math.pi

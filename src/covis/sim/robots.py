@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from covis.errors import SimulationError
+from covis.rotations import wrap_angle
 from covis.sim.camera import T_body_cam, pose_matrix
 from covis.sim.world import Sphere
 
@@ -28,11 +29,6 @@ __all__ = [
     "takeoff_samples",
     "wrap_angle",
 ]
-
-
-def wrap_angle(a: float | np.ndarray) -> np.ndarray:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return np.asarray((np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def step_yaw(yaw_rad: float, target_yaw_rad: float, dt_s: float, max_yaw_rate_rad_s: float) -> float:

@@ -1,0 +1,198 @@
+"""Algorithm 2, last step: the MAV depth frames placed with the estimated poses, refined
+against the UGV cloud and merged with it.
+
+``DepthMerge.record`` back-projects each depth frame and places it with the MAV's
+VIO-aided pose; ``merge`` optionally refines windows of frames by registering them onto
+the UGV cloud (translation only, within what a localization error explains) and merges
+everything into one voxel-downsampled cloud.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from covis.errors import ReconstructionError
+from covis.localization import LocalizationResult
+from covis.mission.config import MissionConfig, TeamSpec
+from covis.mission.geometry import T_from_pose, constrained_translation
+from covis.mission.messages import DepthFrame
+from covis.reconstruction import (
+    backproject_depth,
+    merge_clouds,
+    register,
+    transform_points,
+    voxel_downsample,
+)
+
+__all__ = ["DepthMerge", "FrameRecord"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class FrameRecord:
+    """One MAV depth frame as the mission used it (camera-frame points + estimated pose)."""
+
+    mav: str
+    t_s: float
+    points_cam: np.ndarray
+    T_world_cam_est: np.ndarray
+    T_world_cam_refined: np.ndarray | None = None
+
+
+@dataclass
+class DepthMerge:
+    """The depth frames recorded during the flight and, after ``merge``, the merged cloud."""
+
+    team: TeamSpec
+    config: MissionConfig
+    frames: list[FrameRecord] = field(default_factory=list)
+    merged: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    refined: int = 0
+    T_body_cam: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.T_body_cam = self.team.camera.T_body_cam()
+
+    def record(self, loc: LocalizationResult, frames: tuple[DepthFrame, ...]) -> None:
+        """Back-project this epoch's depth frames; place them with the estimated poses."""
+        cfg = self.config
+        for f in frames:
+            pose = loc.poses.get(f.mav)
+            if pose is None:
+                continue
+            pts = backproject_depth(f.depth_m, f.fx, f.fy, f.cx, f.cy, max_depth_m=cfg.depth_max_m)
+            if pts.shape[0] == 0:
+                continue
+            pts = voxel_downsample(pts, cfg.depth_voxel_m)
+            T = T_from_pose(pose.position_xyz, pose.orientation_wxyz) @ self.T_body_cam
+            self.frames.append(FrameRecord(f.mav, f.t_s, pts, T))
+
+    def merge(self, ugv_cloud: np.ndarray) -> None:
+        """Merge the MAV depth clouds with the UGV cloud; optional refinement.
+
+        Refinement works on short windows of consecutive frames of one MAV: within a
+        window the VIO-aided poses are consistent to a few centimetres, and the union of
+        the frames holds enough structure (walls, box faces, ground) to be registered
+        onto the UGV cloud; the window's correction is applied to each of its frames.
+        """
+        cfg = self.config
+        frames = list(self.frames)
+        if cfg.refine and frames and ugv_cloud.shape[0] > 0:
+            target = voxel_downsample(ugv_cloud, cfg.merge_voxel_m)
+            out: list[FrameRecord] = []
+            for mav in self.team.mav_ids:
+                mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_s)
+                windows = [mine[k : k + cfg.refine_window_frames]
+                           for k in range(0, len(mine), cfg.refine_window_frames)]
+                corrections = [self._refine(w, target) for w in windows]
+                out += _apply_corrections(windows, corrections, cfg.refine_max_gap_s)
+            frames = sorted(out, key=lambda f: (f.t_s, f.mav))
+            self.refined = sum(
+                f.T_world_cam_refined is not None
+                and not np.array_equal(f.T_world_cam_refined, f.T_world_cam_est) for f in frames
+            )
+            self.frames = frames
+        clouds: list[tuple[np.ndarray, np.ndarray]] = [(ugv_cloud, np.eye(4))]
+        for f in frames:
+            T = f.T_world_cam_refined if f.T_world_cam_refined is not None else f.T_world_cam_est
+            clouds.append((f.points_cam, T))
+        self.merged = merge_clouds(clouds, cfg.merge_voxel_m)
+
+    def _refine(self, window: list[FrameRecord], target: np.ndarray) -> np.ndarray | None:
+        """Translation correction (4x4) registering a window of frames onto the UGV cloud.
+
+        None unless the registration converged on enough overlap, the correction stays
+        within the bounds a localization error can explain, and its well-constrained
+        part improves the fit (see ``constrained_translation``).
+        """
+        cfg = self.config
+        keep = None
+        src = voxel_downsample(
+            np.concatenate([transform_points(f.T_world_cam_est, f.points_cam) for f in window]),
+            cfg.merge_voxel_m,
+        )
+        lo = src.min(axis=0) - cfg.refine_margin_m
+        hi = src.max(axis=0) + cfg.refine_margin_m
+        tgt = target[np.all((target >= lo) & (target <= hi), axis=1)]
+        if tgt.shape[0] < 50 or src.shape[0] < 50:
+            return keep
+        try:
+            reg = register(src, tgt, voxel_m=cfg.merge_voxel_m,
+                           max_correspondence_m=cfg.refine_max_correction_m)
+        except ReconstructionError as exc:
+            log.debug("refinement failed for %s at %.2f: %s", window[0].mav, window[0].t_s, exc)
+            return keep
+        dT = np.asarray(reg.T_target_source, dtype=np.float64)
+        c = src.mean(axis=0)
+        t_local = dT[:3, :3] @ c + dT[:3, 3] - c  # how the window's centre moves
+        ok = (
+            reg.converged
+            and reg.n_inliers >= cfg.refine_min_inlier_fraction * src.shape[0]
+            and bool(np.all(np.isfinite(dT)))
+            and float(np.linalg.norm(t_local)) <= cfg.refine_max_correction_m
+            and _rot_angle(dT[:3, :3]) <= cfg.refine_max_correction_rad
+        )
+        if not ok:
+            return None
+        # Keep only what the surfaces constrain, and only if it improves the fit; the
+        # rotation (VIO heading, tenths of a degree) is not corrected.
+        t = constrained_translation(src, tgt, t_local, max_pair_m=cfg.refine_max_correction_m)
+        if t is None:
+            return None
+        out = np.eye(4)
+        out[:3, 3] = t
+        return out
+
+
+def _window_centre(w: list[FrameRecord]) -> np.ndarray:
+    return np.asarray(np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0), dtype=np.float64)
+
+
+def _apply_corrections(
+    windows: list[list[FrameRecord]], corrections: list[np.ndarray | None], max_gap_s: float
+) -> list[FrameRecord]:
+    """Apply each window's correction; windows without one (too little structure to
+    register) borrow the corrections of the nearest registered windows before and after
+    (within ``max_gap_s``): expressed about each window's centre, the translations are
+    interpolated in time and the rotation is the nearer window's."""
+    t_mid = [0.5 * (w[0].t_s + w[-1].t_s) for w in windows]
+    centres = [_window_centre(w) for w in windows]
+    local: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for i, c in enumerate(corrections):
+        if c is not None:
+            R = c[:3, :3]
+            local[i] = (R, R @ centres[i] + c[:3, 3] - centres[i])
+    out: list[FrameRecord] = []
+    for i, w in enumerate(windows):
+        Rt: tuple[np.ndarray, np.ndarray] | None = local.get(i)
+        if Rt is None and local:
+            before = [j for j in local if j < i]
+            after = [j for j in local if j > i]
+            cands = [j for j in (before[-1:] + after[:1]) if abs(t_mid[j] - t_mid[i]) <= max_gap_s]
+            if len(cands) == 2:
+                a, b = cands
+                wgt = (t_mid[i] - t_mid[a]) / max(t_mid[b] - t_mid[a], 1e-9)
+                Rt = (local[a][0] if wgt < 0.5 else local[b][0],
+                      (1 - wgt) * local[a][1] + wgt * local[b][1])
+            elif len(cands) == 1:
+                Rt = local[cands[0]]
+        dT = None
+        if Rt is not None:
+            R, t_loc = Rt
+            dT = np.eye(4)
+            dT[:3, :3] = R
+            dT[:3, 3] = centres[i] + t_loc - R @ centres[i]
+        for f in w:
+            T = f.T_world_cam_est if dT is None else dT @ f.T_world_cam_est
+            out.append(replace(f, T_world_cam_refined=T))
+    return out
+
+
+def _rot_angle(R: np.ndarray) -> float:
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, c)))

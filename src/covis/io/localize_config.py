@@ -10,7 +10,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from covis.errors import InputError
 from covis.localization import LocalizerConfig
@@ -42,8 +49,21 @@ class NodeConfig(BaseModel):
     truth: str | None = None        # evaluation only (PoseStamped / Odometry)
     vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
     rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
+    lidar: str | None = None        # UGV lidar (sensor_msgs/msg/PointCloud2, body frame)
+    depth: str | None = None        # MAV depth camera (sensor_msgs/msg/Image 16UC1 / 32FC1)
+    camera_info: str | None = None  # its intrinsics (sensor_msgs/msg/CameraInfo)
     role: Literal["ugv", "mav", "static", "anchor"] = "static"   # anchor = static
     height_m: float = 0.0
+
+    @model_validator(mode="after")
+    def _sensors_fit_the_role(self) -> NodeConfig:
+        if self.lidar is not None and self.role != "ugv":
+            raise ValueError("a lidar topic needs role ugv")
+        if self.depth is not None and self.role != "mav":
+            raise ValueError("a depth topic needs role mav")
+        if (self.depth is None) != (self.camera_info is None):
+            raise ValueError("depth and camera_info go together")
+        return self
 
 
 class EvaluationConfig(BaseModel):

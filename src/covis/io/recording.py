@@ -1,8 +1,9 @@
 """A rosbag2 / MCAP recording as a message source for :class:`covis.mission.Mission`.
 
 Reads the topics the ``covis localize`` config names: UWB ranges (``sensor_msgs/Range``,
-one topic per pair), odometry/VIO (``nav_msgs/Odometry`` or ``PoseStamped``) and the
-downward range finder (``sensor_msgs/Range``), and groups them into epochs of
+one topic per pair), odometry/VIO (``nav_msgs/Odometry`` or ``PoseStamped``), the
+downward range finder (``sensor_msgs/Range``), UGV lidar (``PointCloud2``) and MAV depth
+images (``Image`` 16UC1/32FC1 with ``CameraInfo``), and groups them into epochs of
 ``epoch_s`` on the recording clock.  Message stamps stay integer nanoseconds; the epoch
 boundaries are still accumulated in float seconds (``t0 + epoch_s + epoch_s + ...``) as
 the replay always did, which keeps every result of existing recordings identical (an
@@ -25,8 +26,15 @@ from covis.errors import InputError
 from covis.graph import RangeMeasurement
 from covis.io.bag import BagReader
 from covis.io.localize_config import LocalizeRunConfig
-from covis.localization import LocalizationEpoch, VioSample
-from covis.mission import MissionEpoch, MissionOutput
+from covis.io.ros_msgs import (
+    camera_intrinsics,
+    depth_image_m,
+    pointcloud2_xyz,
+    pose_of,
+    stamp_ns_of,
+)
+from covis.localization import LidarScan, LocalizationEpoch, VioSample
+from covis.mission import DepthFrame, MissionEpoch, MissionOutput
 from covis.rotations import wxyz_to_yaw
 
 __all__ = ["RecordingSource"]
@@ -81,10 +89,11 @@ class RecordingSource:
                 raise InputError(f"truth topic {topic!r} is not in the bag", source=source,
                                  field=f"nodes.{n}.truth")
         self._truth_by_topic = {topic: n for n, topic in truth_topics.items()}
-        # topic -> (node, "vio" | "rangefinder")
+        self._source = source
+        # topic -> (node, "vio" | "rangefinder" | "lidar" | "depth" | "camera_info")
         self._sensor_topics: dict[str, tuple[str, str]] = {}
         for n, c in cfg.nodes.items():
-            for kind in ("vio", "rangefinder"):
+            for kind in ("vio", "rangefinder", "lidar", "depth", "camera_info"):
                 topic = getattr(c, kind)
                 if topic and n not in missing:
                     if topic not in info.topics:
@@ -115,6 +124,9 @@ class RecordingSource:
         pending: list[RangeMeasurement] = []
         vio_new: dict[str, VioSample] = {}
         rf_new: dict[str, float | None] = {}
+        scans: list[LidarScan] = []
+        frames: list[DepthFrame] = []
+        intrinsics: dict[str, tuple[float, float, float, float]] = {}
         last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
         last_stamp: dict[str, int] = {}
         mav_ids = [n for n in self.nodes
@@ -124,11 +136,14 @@ class RecordingSource:
         def epoch(end_s: float) -> MissionEpoch:
             rf = {m: rf_new.get(m) for m in mav_ids}   # None: no reading this epoch (dropout)
             loc = LocalizationEpoch(t_s=end_s, ranges=tuple(pending), vio=dict(vio_new),
-                                    rangefinder_m=rf)
+                                    rangefinder_m=rf, lidar=tuple(scans))
+            out = MissionEpoch(localization=loc, depth=tuple(frames), t_ns=round(end_s * 1e9))
             pending.clear()
             vio_new.clear()
             rf_new.clear()
-            return MissionEpoch(localization=loc, t_ns=round(end_s * 1e9))
+            scans.clear()
+            frames.clear()
+            return out
 
         topics = set(self._range_topics) | set(self._truth_by_topic) | set(self._sensor_topics)
         for bm in self._reader.messages(topics):
@@ -154,7 +169,27 @@ class RecordingSource:
                     h = float(getattr(bm.msg, "range", math.nan))
                     rf_new[node] = h if math.isfinite(h) and h > 0 else None
                     continue
-                pose = _pose(bm.msg)
+                if kind in ("lidar", "depth", "camera_info"):
+                    try:
+                        where = f"{self._source}: {bm.topic}"
+                        if kind == "lidar":
+                            scans.append(LidarScan(ugv=node, t_s=t_bag, visible_mavs=(),
+                                                   points_xyz=pointcloud2_xyz(bm.msg,
+                                                                              source=where)))
+                        elif kind == "camera_info":
+                            intrinsics[node] = camera_intrinsics(bm.msg, source=where)
+                        elif node not in intrinsics:
+                            rejected["depth_before_camera_info"] += 1
+                        else:
+                            fx, fy, cx, cy = intrinsics[node]
+                            frames.append(DepthFrame(mav=node, t_s=t_bag, fx=fx, fy=fy,
+                                                     cx=cx, cy=cy, depth_m=depth_image_m(
+                                                         bm.msg, source=where)))
+                    except InputError as exc:
+                        log.warning("%s", exc)
+                        rejected[f"{kind}_invalid"] += 1
+                    continue
+                pose = pose_of(bm.msg)
                 if pose is None or not (np.all(np.isfinite(pose[0]))
                                         and np.all(np.isfinite(pose[1]))):
                     rejected["vio_invalid"] += 1
@@ -162,7 +197,7 @@ class RecordingSource:
                 vio_new[node] = VioSample(t_bag, pose[0], pose[1])
                 continue
             a, b = self._range_topics[bm.topic]
-            stamp = _stamp_ns(bm.msg)
+            stamp = stamp_ns_of(bm.msg)
             r = float(getattr(bm.msg, "range", math.nan))
             t_meas_ns = bm.t_ns if cfg.ranges.stamp == "bag" or stamp is None else stamp
             if stamp is not None:
@@ -192,25 +227,6 @@ class RecordingSource:
 def _pattern_regex(pattern: str) -> re.Pattern[str]:
     rx = re.escape(pattern).replace(r"\{a\}", "(?P<a>[^/]+)").replace(r"\{b\}", "(?P<b>[^/]+)")
     return re.compile(f"^{rx}$")
-
-
-def _stamp_ns(msg: object) -> int | None:
-    h = getattr(msg, "header", None)
-    st = getattr(h, "stamp", None)
-    if st is None:
-        return None
-    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
-
-
-def _pose(msg: object) -> tuple[np.ndarray, np.ndarray] | None:
-    pose = getattr(msg, "pose", None)
-    if pose is not None and hasattr(pose, "pose"):
-        pose = pose.pose
-    pos, q = getattr(pose, "position", None), getattr(pose, "orientation", None)
-    if pos is None or q is None:
-        return None
-    return (np.array([pos.x, pos.y, pos.z], dtype=float),
-            np.array([q.w, q.x, q.y, q.z], dtype=float))
 
 
 def _position(msg: object) -> np.ndarray | None:

@@ -11,20 +11,20 @@ from covis.graph import RangeMeasurement
 from covis.localization import LocalizationEpoch, VioSample
 from covis.mission import (
     MavMode,
-    MavSpec,
     Mission,
     MissionConfig,
     MissionEpoch,
     MissionPhase,
+    TeamMav,
     TeamSpec,
-    UgvSpec,
+    TeamUgv,
 )
 
 POS = {"ugv0": (0.0, 0.0, 0.0), "mav0": (3.5, 1.2, 0.0), "mav1": (3.5, -1.2, 0.0),
        "uwb0": (1.0, 3.5, 0.0), "uwb1": (1.5, -3.5, 0.0)}
-TEAM = TeamSpec(ugvs=(UgvSpec(id="ugv0"),),
-                mavs=(MavSpec(id="mav0", start_in_view_of="ugv0"),
-                      MavSpec(id="mav1", start_in_view_of="ugv0")),
+TEAM = TeamSpec(ugvs=(TeamUgv(id="ugv0"),),
+                mavs=(TeamMav(id="mav0", start_in_view_of="ugv0"),
+                      TeamMav(id="mav1", start_in_view_of="ugv0")),
                 static_nodes=("uwb0", "uwb1"), origin="ugv0", axis="uwb0")
 
 

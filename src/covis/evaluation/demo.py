@@ -33,6 +33,7 @@ import numpy as np
 
 from covis.evaluation.alignment import kabsch_angle_rad
 from covis.reconstruction import blind_spot_coverage, transform_points
+from covis.rotations import wrap_angle, wxyz_to_yaw
 from covis.sim.mission_driver import SimRun
 
 __all__ = ["TARGETS", "DemoMetrics", "compute_metrics"]
@@ -124,9 +125,8 @@ def _localization(
         yaw_err = []
         for m in mavs:
             q = run.est_wxyz[m][idx]
-            yaw_est = np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]),
-                                 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
-            d = np.angle(np.exp(1j * (yaw_est - run.true_yaw[m][idx])))
+            yaw_est = np.array([wxyz_to_yaw(qk) for qk in q])
+            d = wrap_angle(yaw_est - run.true_yaw[m][idx])
             yaw_err.append(d)
         loc["mav_yaw_rmse_deg"] = math.degrees(float(np.sqrt(np.mean(np.square(yaw_err)))))
         err_series = {m: e3[k] for k, m in enumerate(mavs)}

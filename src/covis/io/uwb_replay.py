@@ -25,8 +25,7 @@ from covis.io.localize_config import LocalizeRunConfig
 from covis.io.localize_outputs import EpochWriters, write_trajectories
 from covis.io.recording import RecordingSource
 from covis.localization import CollaborativeLocalizer, LocalizationResult
-from covis.mission import MavSpec as TeamMav
-from covis.mission import Mission, MissionConfig, TeamSpec, UgvSpec, drive
+from covis.mission import Mission, MissionConfig, TeamMav, TeamSpec, TeamUgv, drive
 
 __all__ = ["ReplayRun", "TruthSamples", "replay_bag", "team_from_config"]
 
@@ -39,7 +38,7 @@ TruthSamples = Mapping[str, list[tuple[float, np.ndarray]]]
 def team_from_config(cfg: LocalizeRunConfig, nodes: list[str]) -> TeamSpec:
     """The operator-side team of a localize config: roles ugv, mav, static/anchor."""
     roles = {n: cfg.nodes[n].role for n in nodes}
-    return TeamSpec(ugvs=tuple(UgvSpec(id=n) for n in nodes if roles[n] == "ugv"),
+    return TeamSpec(ugvs=tuple(TeamUgv(id=n) for n in nodes if roles[n] == "ugv"),
                     mavs=tuple(TeamMav(id=n) for n in nodes if roles[n] == "mav"),
                     static_nodes=tuple(n for n in nodes if roles[n] in ("static", "anchor")),
                     origin=cfg.origin, axis=cfg.axis)

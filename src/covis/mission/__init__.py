@@ -5,7 +5,7 @@ and robot commands out. Any message source drives it (``covis.sim.mission_driver
 a bag replay, a live node); it never sees ground truth.
 """
 
-from covis.mission.config import CameraMount, MavSpec, MissionConfig, TeamSpec, UgvSpec
+from covis.mission.config import CameraMount, MissionConfig, TeamMav, TeamSpec, TeamUgv
 from covis.mission.geometry import ObstacleBox, obstacles_from_map
 from covis.mission.messages import (
     PHASE_ORDER,
@@ -29,7 +29,6 @@ __all__ = [
     "FrameRecord",
     "MavCommand",
     "MavMode",
-    "MavSpec",
     "MessageSource",
     "Mission",
     "MissionConfig",
@@ -40,9 +39,10 @@ __all__ = [
     "ObstacleBox",
     "PlanOutcome",
     "SensorRequest",
+    "TeamMav",
     "TeamSpec",
+    "TeamUgv",
     "UgvCommand",
-    "UgvSpec",
     "drive",
     "obstacles_from_map",
 ]

@@ -17,10 +17,10 @@ from covis.mission.fusion import FusionConfig
 
 __all__ = [
     "CameraMount",
-    "MavSpec",
     "MissionConfig",
+    "TeamMav",
     "TeamSpec",
-    "UgvSpec",
+    "TeamUgv",
 ]
 
 
@@ -28,13 +28,21 @@ class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-class UgvSpec(_Frozen):
+class TeamUgv(_Frozen):
+    """A UGV as the operator knows it (id, sensor mount, limits); never its pose.
+
+    Not to be confused with ``covis.sim.scenario.SimUgv`` (the simulated robot's true
+    pose, simulator only) or the planner's start state (``covis.planning.scenario``).
+    """
+
     id: str
     lidar_height_m: float = Field(default=0.4, gt=0.0)
     max_yaw_rate_rad_s: float = Field(default=0.6, gt=0.0)
 
 
-class MavSpec(_Frozen):
+class TeamMav(_Frozen):
+    """A MAV as the operator knows it (id, launch layout); never its pose."""
+
     id: str
     start_in_view_of: str | None = None
     """UGV whose lidar sees this MAV after take-off (the launch layout), used for orientation."""
@@ -66,8 +74,8 @@ class TeamSpec(_Frozen):
     a parked fleet); the full mission also needs at least one UGV and one MAV.
     """
 
-    ugvs: tuple[UgvSpec, ...]
-    mavs: tuple[MavSpec, ...]
+    ugvs: tuple[TeamUgv, ...]
+    mavs: tuple[TeamMav, ...]
     static_nodes: tuple[str, ...] = ()
     origin: str
     axis: str
@@ -114,7 +122,7 @@ class TeamSpec(_Frozen):
     def mav_ids(self) -> tuple[str, ...]:
         return tuple(m.id for m in self.mavs)
 
-    def ugv(self, ugv_id: str) -> UgvSpec:
+    def ugv(self, ugv_id: str) -> TeamUgv:
         return next(u for u in self.ugvs if u.id == ugv_id)
 
 

@@ -34,11 +34,11 @@ from covis.mission import (
     MissionOutput,
     MissionPhase,
     MissionResult,
+    TeamMav,
     TeamSpec,
+    TeamUgv,
     drive,
 )
-from covis.mission import MavSpec as TeamMav
-from covis.mission import UgvSpec as TeamUgv
 from covis.mission.geometry import T_from_xy_yaw, yaw_from_wxyz
 from covis.mission.planner import Planner
 from covis.reconstruction import transform_points

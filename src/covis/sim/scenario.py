@@ -34,10 +34,10 @@ from covis.sim.world import Box, World, stacked_boxes_room
 
 __all__ = [
     "BoxSpec",
-    "MavSpec",
+    "SimMav",
     "SimScenario",
+    "SimUgv",
     "StaticNodeSpec",
-    "UgvSpec",
     "default_scenario",
     "large_scenario",
     "load_scenario",
@@ -65,8 +65,8 @@ class BoxSpec(BaseModel):
         return Box(np.array(self.min_xyz), np.array(self.max_xyz))
 
 
-class UgvSpec(BaseModel):
-    """A UGV's start pose and parameters."""
+class SimUgv(BaseModel):
+    """A simulated UGV's true start pose and parameters (ground truth: simulator only)."""
 
     model_config = _FROZEN
 
@@ -84,8 +84,8 @@ class UgvSpec(BaseModel):
                    self.uwb_height_m, self.max_yaw_rate_rad_s)
 
 
-class MavSpec(BaseModel):
-    """A MAV's start (on the ground) and flight parameters."""
+class SimMav(BaseModel):
+    """A simulated MAV's true start (on the ground) and flight parameters (simulator only)."""
 
     model_config = _FROZEN
 
@@ -132,8 +132,8 @@ class SimScenario(BaseModel):
     room_half_size_m: tuple[float, float] | None = None
     room_center_xy: tuple[float, float] = (0.0, 0.0)
     wall_height_m: float = Field(default=3.0, gt=0)
-    ugvs: tuple[UgvSpec, ...] = Field(min_length=1)
-    mavs: tuple[MavSpec, ...] = ()
+    ugvs: tuple[SimUgv, ...] = Field(min_length=1)
+    mavs: tuple[SimMav, ...] = ()
     static_nodes: tuple[StaticNodeSpec, ...] = ()
     uwb: UwbModel = UwbModel()
     lidar: LivoxHorizon = LivoxHorizon()
@@ -201,10 +201,10 @@ def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
         room_half_size_m=world.room_half_size_m,
         room_center_xy=world.room_center_xy,
         wall_height_m=world.wall_height_m,
-        ugvs=(UgvSpec(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
+        ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
         mavs=(
-            MavSpec(id="mav0", x=3.5, y=1.2, yaw_rad=0.0),
-            MavSpec(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0),
+            SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0),
+            SimMav(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0),
         ),
         static_nodes=(
             StaticNodeSpec(id="uwb0", x=1.0, y=3.5),
@@ -247,16 +247,16 @@ def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
     """Scaling scenario: 3 UGVs, 12 MAVs (4 in front of each UGV), 4 ground nodes, 32 x 24 m room."""
     rng = np.random.default_rng(seed)
     ugvs = (
-        UgvSpec(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),
-        UgvSpec(id="ugv1", x=1.0, y=7.0, yaw_rad=-0.3),
-        UgvSpec(id="ugv2", x=1.0, y=-7.0, yaw_rad=0.3),
+        SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),
+        SimUgv(id="ugv1", x=1.0, y=7.0, yaw_rad=-0.3),
+        SimUgv(id="ugv2", x=1.0, y=-7.0, yaw_rad=0.3),
     )
-    mavs: list[MavSpec] = []
+    mavs: list[SimMav] = []
     for u in ugvs:
         c, s = np.cos(u.yaw_rad), np.sin(u.yaw_rad)
         for k, lateral in enumerate((-1.8, -0.6, 0.6, 1.8)):
             fwd = 3.5 + 0.3 * (k % 2)
-            mavs.append(MavSpec(id=f"mav{len(mavs)}", x=u.x + c * fwd - s * lateral,
+            mavs.append(SimMav(id=f"mav{len(mavs)}", x=u.x + c * fwd - s * lateral,
                                 y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad))
     static = (
         StaticNodeSpec(id="uwb0", x=-1.5, y=3.5),

@@ -85,6 +85,10 @@ class LocalizeRunConfig(BaseModel):
     origin: str
     axis: str
     epoch_s: float = Field(default=0.1, gt=0)
+    epoch_topic: str | None = None
+    """Epoch markers (``std_msgs/Header``, stamp = the epoch's time) as written by
+    ``covis.io.sensor_log``: epochs follow the markers and every time is the header stamp,
+    converted exactly; None: fixed ``epoch_s`` epochs on the bag clock."""
     localizer: LocalizerConfig = LocalizerConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
 

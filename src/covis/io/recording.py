@@ -19,6 +19,7 @@ import math
 import re
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 
 import numpy as np
 
@@ -90,6 +91,9 @@ class RecordingSource:
                                  field=f"nodes.{n}.truth")
         self._truth_by_topic = {topic: n for n, topic in truth_topics.items()}
         self._source = source
+        if cfg.epoch_topic is not None and cfg.epoch_topic not in info.topics:
+            raise InputError(f"epoch topic {cfg.epoch_topic!r} is not in the bag",
+                             source=source, field="epoch_topic")
         # topic -> (node, "vio" | "rangefinder" | "lidar" | "depth" | "camera_info")
         self._sensor_topics: dict[str, tuple[str, str]] = {}
         for n, c in cfg.nodes.items():
@@ -146,11 +150,31 @@ class RecordingSource:
             return out
 
         topics = set(self._range_topics) | set(self._truth_by_topic) | set(self._sensor_topics)
+        markers = cfg.epoch_topic
+        if markers is not None:
+            topics.add(markers)
         for bm in self._reader.messages(topics):
             t_bag = bm.t_ns * 1e-9
             if self._max_duration_s is not None and t_bag - t0_s > self._max_duration_s:
                 break
-            while t_bag >= epoch_end:
+            if markers is not None:
+                # marker mode: the header stamps are the times (int ns / 1e9 is exact)
+                if bm.topic == markers:    # a std_msgs/Header: its own stamp
+                    st = getattr(bm.msg, "stamp", None)
+                    stamp_ns = (None if st is None
+                                else int(st.sec) * 1_000_000_000 + int(st.nanosec))
+                else:
+                    stamp_ns = stamp_ns_of(bm.msg) if bm.msg is not None else None
+                if stamp_ns is not None:
+                    t_bag = stamp_ns / 1e9
+                if bm.topic == markers:
+                    if stamp_ns is not None:
+                        out = epoch(t_bag)
+                        yield replace(out, t_ns=stamp_ns)
+                        if self._progress is not None:
+                            self._progress(min((bm.t_ns - t0_ns) * 1e-9 / span_s, 1.0))
+                    continue
+            while markers is None and t_bag >= epoch_end:
                 yield epoch(epoch_end)
                 epoch_end += cfg.epoch_s
                 if self._progress is not None:
@@ -166,8 +190,7 @@ class RecordingSource:
             if bm.topic in self._sensor_topics:
                 node, kind = self._sensor_topics[bm.topic]
                 if kind == "rangefinder":
-                    h = float(getattr(bm.msg, "range", math.nan))
-                    rf_new[node] = h if math.isfinite(h) and h > 0 else None
+                    rf_new[node] = _rangefinder_m(bm.msg)
                     continue
                 if kind in ("lidar", "depth", "camera_info"):
                     try:
@@ -200,6 +223,7 @@ class RecordingSource:
             stamp = stamp_ns_of(bm.msg)
             r = float(getattr(bm.msg, "range", math.nan))
             t_meas_ns = bm.t_ns if cfg.ranges.stamp == "bag" or stamp is None else stamp
+            t_meas = t_bag if markers is not None else t_meas_ns * 1e-9
             if stamp is not None:
                 if stamp < last_stamp.get(bm.topic, -1):
                     rejected["out_of_order"] += 1
@@ -216,11 +240,12 @@ class RecordingSource:
                     rejected["duplicate"] += 1
                     continue
                 last_pair[pair] = (stamp, r, bm.topic)
-            if cfg.ranges.stamp == "header" and t_meas_ns * 1e-9 < epoch_end - cfg.epoch_s:
+            if (markers is None and cfg.ranges.stamp == "header"
+                    and t_meas_ns * 1e-9 < epoch_end - cfg.epoch_s):
                 rejected["out_of_order"] += 1
                 continue
-            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas_ns * 1e-9))
-        if pending:
+            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas))
+        if pending and markers is None:
             yield epoch(epoch_end)
 
 
@@ -244,3 +269,15 @@ def _position(msg: object) -> np.ndarray | None:
         if math.isfinite(w + x + y + z) and w * w + x * x + y * y + z * z > 1e-12:
             yaw = wxyz_to_yaw(np.array([w, x, y, z]))
     return np.array([pos.x, pos.y, pos.z, math.cos(yaw), math.sin(yaw)], dtype=float)
+
+
+def _rangefinder_m(msg: object) -> float | None:
+    """A range-finder reading in metres, None outside [min_range, max_range] or not finite
+    (a zero reading is valid when the sensor's min_range is 0: the MAV on the ground)."""
+    h = float(getattr(msg, "range", math.nan))
+    lo = float(getattr(msg, "min_range", 0.0))
+    hi = float(getattr(msg, "max_range", math.inf))
+    lo = max(lo, 0.0) if math.isfinite(lo) else 0.0
+    if not math.isfinite(h) or h < lo or (math.isfinite(hi) and hi > 0 and h > hi):
+        return None
+    return h

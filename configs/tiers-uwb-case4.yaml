@@ -1,6 +1,6 @@
 # TIERS UWB dataset, case 4 test 1: 8 DWM1001 UWB nodes, 7 TurtleBots under OptiTrack.
 # Node -> robot mapping derived from the data (docs/tiers-uwb-case4.md,
-# covis.localization.calibration.derive_node_mapping): node k rides on turtlebot k for
+# covis.evaluation.derive_node_mapping): node k rides on turtlebot k for
 # k = 1..7; node 8 is on no tracked robot (it sits ~0.3 m from node 5).
 # Truth topics are read for evaluation only; the estimator never sees them.
 ranges:

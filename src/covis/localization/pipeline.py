@@ -32,10 +32,11 @@ from covis.localization.altitude import (
     fuse_altitude,
     uwb_height_m,
 )
+from covis.localization.bias import RangeBiases
 from covis.localization.config import LocalizerConfig
 from covis.localization.orientation import search_orientation
 from covis.localization.projection import project_ranges
-from covis.localization.realization import calibrate_biases, realize, realize_scipy
+from covis.localization.realization import realize, realize_scipy
 from covis.localization.smoothing import EdgeEstimate, RangeSmoother, RejectReason, validate_range
 from covis.localization.types import (
     HealthRecord,
@@ -106,13 +107,7 @@ class CollaborativeLocalizer:
         self._motion: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._motion_ref: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         # biases
-        b = self.config.bias
-        self._bias_node = np.array([b.per_node_m.get(n, 0.0) for n in self.nodes], dtype=float)
-        self._bias_common = 0.0
-        self._bias_edge: dict[tuple[int, int], float] = {}
-        self._calibrated = b.mode == "none"
-        self._calib_t0: float | None = None
-        self._snapshots: list[tuple[dict[tuple[int, int], float], dict[int, np.ndarray]]] = []
+        self._bias = RangeBiases(self.config.bias, self.nodes)
 
     # ----------------------------------------------------------------- public API
     @property
@@ -213,9 +208,8 @@ class CollaborativeLocalizer:
 
     # ----------------------------------------------------------------- ranges
     def _correct(self, range_m: float, i: int, j: int) -> float:
-        return float((range_m - self.config.range_offset_m) / self.config.range_scale
-                     - self._bias_common - self._bias_node[i] - self._bias_node[j]
-                     - self._bias_edge.get((min(i, j), max(i, j)), 0.0))
+        return self._bias.correct(
+            (range_m - self.config.range_offset_m) / self.config.range_scale, i, j)
 
     def _predict_edges(self, t: float, deltas: Mapping[str, tuple[np.ndarray, bool]]) -> None:
         vs = self.config.smoothing.vio_sigma_m
@@ -310,9 +304,7 @@ class CollaborativeLocalizer:
         if rigid and pos is not None and not held:
             self._positions = {k: pos[r] for r, k in enumerate(active)}
             self._localized = True
-            if self._calib_t0 is None:
-                self._calib_t0 = t
-            self._take_snapshot(t, keys, ranges)
+            self._bias.localized(t, keys, ranges, self._positions)
             state = _S.TRACKING if self._oriented else _S.LOCALIZED
         elif self._localized:
             state = _S.DEGRADED
@@ -370,56 +362,28 @@ class CollaborativeLocalizer:
         return p
 
     # ----------------------------------------------------------------- biases
-    def _take_snapshot(self, t: float, keys: list[tuple[int, int]], ranges: np.ndarray) -> None:
-        if self._calibrated or self._calib_t0 is None:
-            return
-        b = self.config.bias
-        due = self._calib_t0 + b.calibration_s * (len(self._snapshots) + 1) / b.snapshots
-        if t + 1e-9 >= due and len(self._snapshots) < b.snapshots:
-            self._snapshots.append((dict(zip(keys, ranges.tolist(), strict=True)),
-                                    dict(self._positions)))
-
     def _maybe_calibrate(self, t: float) -> None:
-        b = self.config.bias
-        if self._calibrated or len(self._snapshots) < b.snapshots:
+        """Once the snapshots are in: solve the biases, move the range filters and the
+        estimate onto them (the mirror of the current estimate kept)."""
+        if not self._bias.ready():
             return
-        self._calibrated = True
-        nodes = sorted(set().union(*(s[1].keys() for s in self._snapshots)))
-        sub = {k: r for r, k in enumerate(nodes)}
-        keys = sorted(set().union(*(s[0].keys() for s in self._snapshots)))
-        keys = [e for e in keys if e[0] in sub and e[1] in sub]
-        edges = np.array([[sub[i], sub[j]] for i, j in keys], dtype=np.int64)
-        rr = np.array([[s[0].get(e, np.nan) for e in keys] for s in self._snapshots])
-        init = np.stack([np.stack([s[1].get(k, np.zeros(2)) for k in nodes])
-                         for s in self._snapshots])
-        sig = np.array([self._sigma_xy.get(e, self.config.smoothing.range_sigma_m) for e in keys])
-        o, a = sub[self._idx[self.origin]], sub[self._idx[self.axis]]
         try:
-            cal = calibrate_biases(len(nodes), edges, rr, sig, o, a, init_xy=init, mode=b.mode,
-                                   prior_sigma_m=b.prior_sigma_m,
-                                   huber_m=self.config.realization.huber_m)
+            up = self._bias.calibrate(
+                lambda e: self._sigma_xy.get(e, self.config.smoothing.range_sigma_m),
+                self._idx[self.origin], self._idx[self.axis],
+                huber_m=self.config.realization.huber_m)
         except (LocalizationError, ValueError) as exc:
             log.warning("range bias calibration failed: %s", exc)
             return
-        per_node = np.zeros(len(self.nodes))
-        per_node[nodes] = cal.per_node_m
-        per_edge: dict[tuple[int, int], float] = {}
-        if cal.per_edge_m is not None:
-            per_edge = {e: float(v) for e, v in zip(keys, cal.per_edge_m, strict=True)}
-        for i, j in self._smoother.keys():   # move the filters onto the new bias
-            self._smoother.shift((i, j), -(cal.common_m + per_node[i] + per_node[j]
-                                           + per_edge.get((i, j), 0.0)))
-        for e, v in per_edge.items():
-            self._bias_edge[e] = self._bias_edge.get(e, 0.0) + v
-        self._bias_common += cal.common_m
-        self._bias_node = self._bias_node + per_node
-        last = cal.positions_xy[-1]
-        if self._mirror_of(last, nodes):
+        for e in self._smoother.keys():   # move the filters onto the new bias
+            self._smoother.shift(e, -up.shift_m(e))
+        last = up.positions_xy
+        if self._mirror_of(last, up.nodes):
             last = last * np.array([1.0, -1.0])
-        self._positions = {k: last[r] for r, k in enumerate(nodes)}
+        self._positions = {k: last[r] for r, k in enumerate(up.nodes)}
         self._sigma_meas = None  # re-measure on the calibrated ranges
-        log.info("range biases calibrated: common %.3f m, per node %s", cal.common_m,
-                 np.round(per_node, 3).tolist())
+        log.info("range biases calibrated: common %.3f m, per node %s", up.common_m,
+                 np.round(up.per_node_m, 3).tolist())
 
     def _mirror_of(self, p: np.ndarray, nodes: list[int]) -> bool:
         prev = np.stack([self._positions[k] for k in nodes])
@@ -545,8 +509,8 @@ class CollaborativeLocalizer:
             altitude=dict(self._altitude), rejected_ranges=dict(rejected),
             sigma_measured_m=self._sigma_meas,
             crlb_m=dict(self._crlb_nodes),
-            range_bias_common_m=self._bias_common + self.config.range_offset_m,
-            range_bias_per_node_m={n: float(b) for n, b in zip(self.nodes, self._bias_node,
+            range_bias_common_m=self._bias.common_m + self.config.range_offset_m,
+            range_bias_per_node_m={n: float(b) for n, b in zip(self.nodes, self._bias.node_m,
                                                                strict=True)},
-            bias_calibrated=self._calibrated and self.config.bias.mode != "none",
+            bias_calibrated=self._bias.calibrated and self.config.bias.mode != "none",
         )

@@ -1,13 +1,18 @@
-"""Run benchmarks: ``python -m benchmarks`` runs all, ``python -m benchmarks graph`` one."""
+"""Run benchmarks: ``python -m benchmarks`` runs all, ``python -m benchmarks graph`` one.
+
+Kernel threads are pinned to one (``COVIS_BENCH_THREADS`` to change) before any
+benchmark module is imported; the kernels and their thread counts are printed.
+"""
 
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
 import sys
 from pathlib import Path
 
-from benchmarks._common import emit
+from benchmarks._common import emit, kernel_summary, load_avg, pin_threads
 
 
 def main(argv: list[str]) -> int:
@@ -20,6 +25,8 @@ def main(argv: list[str]) -> int:
         print(f"unknown benchmark(s): {', '.join(unknown)}; available: {', '.join(names)}",
               file=sys.stderr)
         return 2
+    kernels = pin_threads(int(os.environ.get("COVIS_BENCH_THREADS", "1")))
+    print(f"kernels: {kernel_summary(kernels)}; load {load_avg()}")
     for name in wanted:
         module = importlib.import_module(f"benchmarks.bench_{name}")
         emit(module.run())

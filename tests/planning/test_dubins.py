@@ -270,3 +270,50 @@ def test_batch_sampling_matches_single_paths() -> None:
         dth = (configs[i, :, 2] - ref[:, 2] + math.pi) % TWO_PI - math.pi
         np.testing.assert_allclose(dth, 0.0, atol=1e-9)
     np.testing.assert_allclose(configs[:, -1, :2], q1[:, :2], atol=1e-9)
+
+
+def _hard_pairs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Random pairs plus the cases where words tie or change: short distances (CCC
+    words), coincident points, collinear and antiparallel headings, 0 / 2 pi wraps."""
+    q0 = np.c_[rng.uniform(-3, 3, (n, 2)), rng.uniform(-7, 7, n)]
+    q1 = np.c_[rng.uniform(-3, 3, (n, 2)), rng.uniform(-7, 7, n)]
+    k = n // 8
+    q1[:k, :2] = q0[:k, :2] + rng.uniform(-0.5, 0.5, (k, 2))          # CCC territory
+    q1[k:2 * k] = q0[k:2 * k]                                          # same configuration
+    q1[2 * k:3 * k, :2] = q0[2 * k:3 * k, :2]                          # turn on the spot
+    q0[3 * k:4 * k, 2] = 0.0                                           # on the x axis,
+    q1[3 * k:4 * k, 1] = q0[3 * k:4 * k, 1]                            # heading along it
+    q1[3 * k:4 * k, 2] = rng.choice([0.0, np.pi, TWO_PI, -np.pi], k)
+    q0[4 * k:5 * k, 2] = np.round(q0[4 * k:5 * k, 2] / (np.pi / 2)) * (np.pi / 2)
+    q1[4 * k:5 * k, 2] = np.round(q1[4 * k:5 * k, 2] / (np.pi / 2)) * (np.pi / 2)
+    return q0, q1
+
+
+@pytest.mark.parametrize("rho", [0.3, 1.0, 2.5])
+def test_compiled_kernel_matches_numpy_kernel(rho: float) -> None:
+    from covis.planning.dubins import dubins_lengths_numpy
+
+    q0, q1 = _hard_pairs(np.random.default_rng(7), 40_000)
+    got, got_w = dubins_lengths(q0, q1, rho)
+    ref, ref_w = dubins_lengths_numpy(q0, q1, rho)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+    # the word may differ only where two words have the same length (a tie)
+    seg_ref, _ = dubins_segments(q0, q1, rho)
+    differ = got_w != ref_w
+    assert differ.mean() < 0.02
+    if differ.any():
+        alt, _ = dubins_segments(q0[differ], q1[differ], rho)
+        np.testing.assert_allclose(alt.sum(axis=1), seg_ref[differ].sum(axis=1), atol=1e-9)
+
+
+def test_compiled_kernel_broadcasts_one_configuration() -> None:
+    rng = np.random.default_rng(3)
+    q = np.c_[rng.uniform(-5, 5, (50, 2)), rng.uniform(0, TWO_PI, 50)]
+    s = np.array([0.5, -1.0, 2.0])
+    from_s, _ = dubins_lengths(s, q, 1.2)
+    to_s, _ = dubins_lengths(q, s, 1.2)
+    for k in range(len(q)):
+        assert from_s[k] == pytest.approx(_reference(s, q[k], 1.2)[0], abs=1e-9)
+        assert to_s[k] == pytest.approx(_reference(q[k], s, 1.2)[0], abs=1e-9)
+    with pytest.raises(PlanningError):
+        dubins_lengths(q[:3], q[:4], 1.0)

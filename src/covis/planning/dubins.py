@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,7 @@ __all__ = [
     "WORDS",
     "DubinsPath",
     "dubins_lengths",
+    "dubins_lengths_numpy",
     "dubins_path",
     "dubins_sample_many",
     "dubins_segments",
@@ -212,12 +214,35 @@ def _lengths_kernel(d: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> tuple
     return length, word
 
 
+def _jit_kernel() -> Any:
+    """The compiled kernel (imported on first use: numba is slow to import)."""
+    from covis.planning._dubins_jit import lengths_kernel
+
+    return lengths_kernel
+
+
 def dubins_lengths(q0: np.ndarray, q1: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
     """Shortest Dubins path lengths (metres) and word indices into :data:`WORDS`.
 
     ``q0`` and ``q1`` are ``(n, 3)`` or ``(3,)`` configurations (broadcast against each
-    other); returns ``(lengths (n,), word_index (n,))``.
+    other); returns ``(lengths (n,), word_index (n,))``. Compiled kernel (numba), one pair
+    at a time with a lower-bound shortcut; same formulas as :func:`dubins_lengths_numpy`.
     """
+    rho = _check_rho(rho)
+    a = np.ascontiguousarray(_as_configs(q0, "q0"))
+    b = np.ascontiguousarray(_as_configs(q1, "q1"))
+    if a.shape[0] != b.shape[0] and 1 not in (a.shape[0], b.shape[0]):
+        raise PlanningError(f"q0 and q1 do not broadcast: {a.shape} and {b.shape}")
+    n = max(a.shape[0], b.shape[0]) if min(a.shape[0], b.shape[0]) else 0
+    lengths = np.empty(n)
+    words = np.empty(n, dtype=np.int64)
+    _jit_kernel()(a, b, rho, lengths, words)
+    return lengths, words
+
+
+def dubins_lengths_numpy(q0: np.ndarray, q1: np.ndarray, rho: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`dubins_lengths` in vectorized numpy (all six words of every pair, chunked)."""
     rho = _check_rho(rho)
     a = _as_configs(q0, "q0")
     b = _as_configs(q1, "q1")

@@ -157,3 +157,40 @@ def test_bad_ray_shapes_and_bad_boxes_raise() -> None:
         raycast(world, np.zeros((3, 2)), np.zeros((3, 2)), 1.0)
     with pytest.raises(SimulationError):
         Box(np.array([0.0, 0, 0]), np.array([1.0, -1, 1]))
+
+
+def test_compiled_kernel_gives_the_numpy_hits_exactly() -> None:
+    """Same hits, kinds, indices and distances (bit for bit) as the vectorized slab test,
+    on a sensor scan (one origin) and on random rays: inside boxes, below the ground,
+    axis-aligned directions, spheres in front of boxes, rays out of range."""
+    from covis.sim.raycast import raycast_hits_numpy
+
+    rng = np.random.default_rng(5)
+    boxes = tuple(_box(lo, lo + rng.uniform(0.3, 3.0, 3))
+                  for lo in rng.uniform([-8, -8, -0.5], [8, 8, 2], (12, 3)))
+    world = World(boxes=boxes)
+    spheres = [Sphere(c, r, f"s{k}") for k, (c, r) in
+               enumerate(zip(rng.uniform([-6, -6, 0], [6, 6, 3], (4, 3)),
+                             rng.uniform(0.1, 0.6, 4), strict=True))]
+    n = 20_000
+    dirs = _unit(rng.normal(size=(n, 3)))
+    axis = rng.integers(0, 3, n // 4)
+    dirs[: n // 4] = 0.0
+    dirs[np.arange(n // 4), axis] = rng.choice([-1.0, 1.0], n // 4)   # exact axis rays
+    dirs[n // 4: n // 2, 2] = 0.0                                     # horizontal rays
+    dirs = _unit(dirs)
+    origins = rng.uniform([-9, -9, -1], [9, 9, 4], (n, 3))
+    origins[:500] = boxes[0].min_xyz + 0.5 * (boxes[0].max_xyz - boxes[0].min_xyz)
+    cases = [(origins, dirs), (np.broadcast_to(np.array([0.1, -0.2, 0.8]), dirs.shape), dirs)]
+    for o, d in cases:
+        for sph in ([], spheres):
+            for ground in (True, False):
+                for max_range in (4.0, 90.0):
+                    got = raycast_hits(world, o, d, max_range, sph, include_ground=ground)
+                    ref = raycast_hits_numpy(world, o, d, max_range, sph, include_ground=ground)
+                    np.testing.assert_array_equal(got.kind, ref.kind)
+                    np.testing.assert_array_equal(got.index, ref.index)
+                    np.testing.assert_array_equal(got.distance_m, ref.distance_m)
+    hits = raycast_hits(world, origins, dirs, 90.0, spheres)
+    assert {HIT_NONE, HIT_GROUND, HIT_BOX, HIT_SPHERE} <= set(hits.kind.tolist())
+    assert np.all(hits.distance_m[:500] == 0.0)   # buried sensor

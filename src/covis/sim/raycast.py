@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,7 @@ __all__ = [
     "RayHits",
     "raycast",
     "raycast_hits",
+    "raycast_hits_numpy",
     "segment_blocked",
 ]
 
@@ -122,7 +124,47 @@ def raycast_hits(
     *,
     include_ground: bool = True,
 ) -> RayHits:
-    """Nearest hit of each ray (unit ``directions``) with boxes, ground and spheres."""
+    """Nearest hit of each ray (unit ``directions``) with boxes, ground and spheres.
+
+    Compiled kernel (numba), one ray at a time; the same tests in the same floating-point
+    order as :func:`raycast_hits_numpy`, so the hits are identical.
+    """
+    o, d = _check_rays(origins, directions)
+    n = len(o)
+    if n > 1 and o.strides[0] == 0:   # a sensor: one origin broadcast to all rays
+        o = o[:1]
+    o = np.ascontiguousarray(o, dtype=np.float64)
+    d = np.ascontiguousarray(d, dtype=np.float64)
+    lo, hi = world.box_bounds
+    centers = np.array([s.center_xyz for s in extra_spheres], dtype=np.float64).reshape(-1, 3)
+    radii_sq = np.array([s.radius_m**2 for s in extra_spheres], dtype=np.float64)
+    dist = np.empty(n)
+    kind = np.empty(n, dtype=np.int64)
+    index = np.empty(n, dtype=np.int64)
+    _jit_kernel()(o, d, np.ascontiguousarray(lo, dtype=np.float64).reshape(-1, 3),
+                  np.ascontiguousarray(hi, dtype=np.float64).reshape(-1, 3),
+                  float(world.ground_z), bool(include_ground), centers, radii_sq,
+                  float(max_range_m), dist, kind, index)
+    return RayHits(distance_m=dist, kind=kind, index=index)
+
+
+def _jit_kernel() -> Any:
+    """The compiled kernel (imported on first use: numba is slow to import)."""
+    from covis.sim._raycast_jit import hits_kernel
+
+    return hits_kernel
+
+
+def raycast_hits_numpy(
+    world: World,
+    origins: np.ndarray,
+    directions: np.ndarray,
+    max_range_m: float,
+    extra_spheres: Sequence[Sphere] = (),
+    *,
+    include_ground: bool = True,
+) -> RayHits:
+    """:func:`raycast_hits` vectorized in numpy: all boxes of a chunk of rays at once."""
     o, d = _check_rays(origins, directions)
     n = len(o)
     dist = np.full(n, np.inf)

@@ -101,3 +101,24 @@ def test_voxel_downsample_negative_coordinates_use_floor() -> None:
     assert voxel_downsample(np.zeros((0, 3)), 0.1).shape == (0, 3)
     with pytest.raises(ReconstructionError):
         voxel_downsample(pts, 0.0)
+
+
+def _voxel_unique_reference(pts: np.ndarray, voxel: float) -> np.ndarray:
+    """The sort-based implementation: np.unique rows, sums by bincount, in input order."""
+    keys = np.floor(pts / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.column_stack([np.bincount(inverse, weights=pts[:, a]) for a in range(3)])
+    return sums / counts[:, None]
+
+
+@pytest.mark.parametrize("layout", ["dense", "sparse"])
+def test_voxel_downsample_equals_sort_based_reference_bit_for_bit(layout: str) -> None:
+    # dense: the bounding grid is small (table path); sparse: two far clusters (sort path)
+    rng = np.random.default_rng(4)
+    pts = rng.uniform([-2, -1, 0], [3, 2, 1], size=(60_000, 3))
+    if layout == "sparse":
+        pts[::2] += np.array([400.0, -250.0, 30.0])
+    out = voxel_downsample(pts, 0.05)
+    ref = _voxel_unique_reference(pts, 0.05)
+    np.testing.assert_array_equal(out, ref)   # same voxels, same order, same sums

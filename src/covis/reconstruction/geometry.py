@@ -124,25 +124,43 @@ def voxel_keys(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return np.floor(as_points(points) / voxel_m).astype(np.int64)
 
 
-def _packed_keys(keys: np.ndarray) -> np.ndarray:
-    """One int64 per voxel index row, a bijection on the occupied index range."""
+def _packed_keys(keys: np.ndarray) -> tuple[np.ndarray, int]:
+    """One int64 per voxel index row (a bijection on the occupied index range, increasing
+    with the lexicographic order of the rows) and the size of that range."""
     lo = keys.min(axis=0)
     span = keys.max(axis=0) - lo + 1
     if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
         raise ReconstructionError("voxel grid too large for the cloud extent; use a larger voxel")
     k = keys - lo
-    return np.asarray((k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2], dtype=np.int64)
+    packed = np.asarray((k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2], dtype=np.int64)
+    return packed, int(span[0]) * int(span[1]) * int(span[2])
+
+
+# Dense voxel table (one bin per cell of the bounding grid) while the grid has at most
+# this many cells per point plus a constant; sort-based (np.unique) beyond.
+_DENSE_CELLS_PER_POINT = 4
+_DENSE_CELLS_MIN = 1 << 16
 
 
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel: the centroid of the points that fall in it.
 
     Voxels are ``floor(p / voxel_m)`` cells; output rows are sorted by voxel index.
+    Per-voxel sums are accumulated in input order (``np.bincount``), on a dense table of
+    the bounding grid when it is small enough (no sort), else on ``np.unique`` labels.
     """
     pts = as_points(points)
     if pts.shape[0] == 0:
         return pts.copy()
-    packed = _packed_keys(voxel_keys(pts, voxel_m))
+    packed, n_cells = _packed_keys(voxel_keys(pts, voxel_m))
+    if n_cells <= _DENSE_CELLS_PER_POINT * pts.shape[0] + _DENSE_CELLS_MIN:
+        counts_all = np.bincount(packed, minlength=n_cells)
+        occupied = np.flatnonzero(counts_all)
+        counts = counts_all[occupied]
+        out = np.empty((occupied.size, 3))
+        for axis in range(3):
+            out[:, axis] = np.bincount(packed, weights=pts[:, axis], minlength=n_cells)[occupied]
+        return np.asarray(out / counts[:, None], dtype=np.float64)
     uniq, inverse, counts = np.unique(packed, return_inverse=True, return_counts=True)
     out = np.empty((uniq.size, 3))
     for axis in range(3):

@@ -167,7 +167,7 @@ def _fmt(v: Any) -> str:
 
 def emit(result: BenchResult, console: Console | None = None) -> Path:
     """Print the table and write ``OUT_DIR/<name>.json``; return the JSON path."""
-    console = console or Console()
+    console = console or Console(width=200)
     table = Table(title=result.name)
     for c in result.columns:
         table.add_column(c)

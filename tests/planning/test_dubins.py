@@ -291,19 +291,23 @@ def _hard_pairs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarra
 
 @pytest.mark.parametrize("rho", [0.3, 1.0, 2.5])
 def test_compiled_kernel_matches_numpy_kernel(rho: float) -> None:
-    from covis.planning.dubins import dubins_lengths_numpy
+    from covis.planning.dubins import _normalize, _words_kernel, dubins_lengths_numpy
 
     q0, q1 = _hard_pairs(np.random.default_rng(7), 40_000)
     got, got_w = dubins_lengths(q0, q1, rho)
     ref, ref_w = dubins_lengths_numpy(q0, q1, rho)
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
-    # the word may differ only where two words have the same length (a tie)
-    seg_ref, _ = dubins_segments(q0, q1, rho)
-    differ = got_w != ref_w
-    assert differ.mean() < 0.02
-    if differ.any():
-        alt, _ = dubins_segments(q0[differ], q1[differ], rho)
-        np.testing.assert_allclose(alt.sum(axis=1), seg_ref[differ].sum(axis=1), atol=1e-9)
+    apart = np.hypot(q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]) > 0
+    np.testing.assert_allclose(got[apart], ref[apart], rtol=0, atol=1e-10)
+    # a different word only where two words have the same length (a tie)
+    d, alpha, beta = _normalize(q0, q1, rho)
+    totals = _words_kernel(d, alpha, beta).sum(axis=2) * rho          # (6, n)
+    k = np.flatnonzero(apart & (got_w != ref_w))
+    np.testing.assert_allclose(totals[got_w[k], k], got[k], rtol=0, atol=1e-9)
+    # coincident positions: the numpy kernel's atan2(0, 0) can add a full turn; the
+    # compiled kernel must match the independent construction
+    for j in np.flatnonzero(~apart)[::7]:
+        assert got[j] == pytest.approx(_reference(q0[j], q1[j], rho)[0], abs=1e-9)
+    assert np.all(got <= ref + 1e-10)
 
 
 def test_compiled_kernel_broadcasts_one_configuration() -> None:

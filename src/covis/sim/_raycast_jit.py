@@ -29,10 +29,20 @@ def hits_kernel(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     n_boxes = lo.shape[0]
     n_spheres = centers.shape[0]
     so = 1 if o.shape[0] > 1 else 0
+    rel_lo = np.empty((n_boxes, 3))   # box corners relative to the ray origin
+    rel_hi = np.empty((n_boxes, 3))
     for r in range(d.shape[0]):
         ox = o[r * so, 0]
         oy = o[r * so, 1]
         oz = o[r * so, 2]
+        if r == 0 or so == 1:   # one origin for all rays: once
+            for j in range(n_boxes):
+                rel_lo[j, 0] = lo[j, 0] - ox
+                rel_lo[j, 1] = lo[j, 1] - oy
+                rel_lo[j, 2] = lo[j, 2] - oz
+                rel_hi[j, 0] = hi[j, 0] - ox
+                rel_hi[j, 1] = hi[j, 1] - oy
+                rel_hi[j, 2] = hi[j, 2] - oz
         dx = d[r, 0]
         dy = d[r, 1]
         dz = d[r, 2]
@@ -44,16 +54,18 @@ def hits_kernel(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         bkind = -1
         bidx = -1
         for j in range(n_boxes):
-            t1 = (lo[j, 0] - ox) * ix
-            t2 = (hi[j, 0] - ox) * ix
+            t1 = rel_lo[j, 0] * ix
+            t2 = rel_hi[j, 0] * ix
             t_near = min(t1, t2)
             t_far = max(t1, t2)
-            t1 = (lo[j, 1] - oy) * iy
-            t2 = (hi[j, 1] - oy) * iy
+            t1 = rel_lo[j, 1] * iy
+            t2 = rel_hi[j, 1] * iy
             t_near = max(t_near, min(t1, t2))
             t_far = min(t_far, max(t1, t2))
-            t1 = (lo[j, 2] - oz) * iz
-            t2 = (hi[j, 2] - oz) * iz
+            if t_near >= best or t_far <= 0.0 or t_near > t_far:
+                continue   # cannot be nearer (the ties keep the first box anyway)
+            t1 = rel_lo[j, 2] * iz
+            t2 = rel_hi[j, 2] * iz
             t_near = max(t_near, min(t1, t2))
             t_far = min(t_far, max(t1, t2))
             if t_near <= t_far and t_far > 0.0:

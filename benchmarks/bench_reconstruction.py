@@ -4,10 +4,11 @@ Protocol (one process, wall-clock ``time.perf_counter``, best of 3 runs for the 
 vectorized calls, one run for the slow baselines; all seeds fixed):
 
 1. ``voxel_downsample`` of 1,000,000 uniform points in a 10 x 10 x 2 m box at 10 cm
-   (200k voxels, about 5 points each),
-   against (a) ``np.unique(axis=0)`` on the integer keys (a plain numpy baseline) and
-   (b) a pure-Python dict of per-voxel sums on a 100,000-point subset, extrapolated
-   linearly to 1M. Both baselines must produce the same voxel count as ours.
+   (200k voxels, about 5 points each), one kernel thread, timed interleaved (9 rounds,
+   median, min-max, paired ratio) against the peer, small_gicp's ``voxelgrid_sampling``
+   (one thread; its voxels come in hash order and are sorted by voxel index to compare,
+   1e-6 m), and ``np.unique(axis=0)`` on the integer keys (must be identical); extra row:
+   a pure-Python dict of per-voxel sums on a 100,000-point subset, extrapolated to 1M.
 2. Elevation map (10 cm cells) + blind spots on a simulated Livox Horizon sweep of the
    default scenario (9 yaw steps from -90 to +90 deg, about 100k points). Baseline for
    the shadow test: a per-cell Python loop marching the same ray samples, on 500 cells,
@@ -40,7 +41,14 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
-from benchmarks._common import SHARED_DATA, BenchResult, time_calls
+from benchmarks._common import (
+    SHARED_DATA,
+    BenchResult,
+    load_avg,
+    paired_ratio,
+    time_calls,
+    time_interleaved,
+)
 from covis.io.redwood import read_redwood
 from covis.reconstruction import (
     RegistrationTarget,
@@ -62,6 +70,8 @@ from covis.reconstruction import (
     voxel_downsample,
 )
 from covis.reconstruction.geometry import voxel_keys
+
+VOXEL_ROUNDS = 9
 
 
 def _best(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
@@ -92,29 +102,55 @@ def _voxel_unique_axis0(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return out / counts[:, None]
 
 
+def _small_gicp_voxels(points: np.ndarray, voxel_m: float) -> np.ndarray | None:
+    try:
+        from small_gicp import voxelgrid_sampling
+    except ImportError:
+        return None
+    cloud = voxelgrid_sampling(points, voxel_m, num_threads=1)
+    return np.asarray(cloud.points())[:, :3]
+
+
 def _bench_voxel(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     rng = np.random.default_rng(0)
     pts = rng.uniform([0, 0, 0], [10, 10, 2], size=(1_000_000, 3))
     voxel = 0.1
-    t_ours, ours = _best(lambda: voxel_downsample(pts, voxel))
-    t_uniq, uniq = _best(lambda: _voxel_unique_axis0(pts, voxel), repeat=1)
+    fns: dict[str, Callable[[], Any]] = {"covis": lambda: voxel_downsample(pts, voxel),
+                                         "unique": lambda: _voxel_unique_axis0(pts, voxel)}
+    if _small_gicp_voxels(pts[:10], voxel) is not None:
+        fns["small_gicp"] = lambda: _small_gicp_voxels(pts, voxel)
+    ser = time_interleaved(fns, VOXEL_ROUNDS)
+    ours = ser["covis"].result
+    uniq = ser["unique"].result
     sub = pts[:100_000]
     t0 = time.perf_counter()
     naive_sub = _voxel_naive(sub, voxel)
     t_naive = (time.perf_counter() - t0) * len(pts) / len(sub)
-    if len(uniq) != len(ours) or len(naive_sub) != len(voxel_downsample(sub, voxel)):
+    if not np.array_equal(uniq, ours) or len(naive_sub) != len(voxel_downsample(sub, voxel)):
         raise AssertionError("voxel baselines disagree with voxel_downsample")
-    rows.append({"case": "voxel 1M pts @10cm", "method": "voxel_downsample (packed keys)",
-                 "n": len(pts), "time_s": t_ours, "ratio_vs_ours": 1.0, "error": "",
-                 "note": f"{len(ours)} voxels"})
-    rows.append({"case": "voxel 1M pts @10cm", "method": "np.unique(axis=0) baseline",
-                 "n": len(pts), "time_s": t_uniq, "ratio_vs_ours": t_uniq / t_ours, "error": "",
-                 "note": "same voxel count"})
+    notes = {"covis": f"{len(ours)} voxels", "unique": "identical output"}
+    if "small_gicp" in ser:
+        sg = ser["small_gicp"].result
+        # small_gicp returns its voxels in hash order: sort them by voxel index
+        order = np.lexsort(np.floor(sg / voxel).T[::-1])
+        same = len(sg) == len(ours) and float(np.max(np.abs(sg[order] - ours))) < 1e-6
+        notes["small_gicp"] = (f"same voxels, max diff {np.max(np.abs(sg[order] - ours)):.1e} m"
+                               if same else f"DIFFERENT: {len(sg)} voxels")
+        summary["voxel_small_gicp_agrees_1e-6"] = same
+        summary["voxel_speedup_vs_small_gicp"] = paired_ratio(ser["small_gicp"], ser["covis"])
+        summary["goal_voxel_le_small_gicp_met"] = bool(summary["voxel_speedup_vs_small_gicp"] >= 1)
+    label = {"covis": "voxel_downsample (dense table)", "unique": "np.unique(axis=0) + bincount",
+             "small_gicp": "small_gicp voxelgrid_sampling, 1 thread (peer)"}
+    for k, srs in ser.items():
+        rows.append({"case": "voxel 1M pts @10cm", "method": label[k], "n": len(pts),
+                     "time_s": srs.median_s, "ratio_vs_ours": paired_ratio(srs, ser["covis"]),
+                     "error": "", "note": f"{notes[k]}; {srs.spread()}"})
     rows.append({"case": "voxel 1M pts @10cm", "method": "Python dict loop (100k, x10)",
-                 "n": len(pts), "time_s": t_naive, "ratio_vs_ours": t_naive / t_ours,
+                 "n": len(pts), "time_s": t_naive, "ratio_vs_ours": t_naive / ser["covis"].median_s,
                  "error": "", "note": "extrapolated"})
-    summary["voxel_speedup_vs_unique_axis0"] = t_uniq / t_ours
-    summary["voxel_speedup_vs_python_loop"] = t_naive / t_ours
+    summary["voxel_ms"] = 1e3 * ser["covis"].median_s
+    summary["voxel_speedup_vs_unique_axis0"] = paired_ratio(ser["unique"], ser["covis"])
+    summary["voxel_speedup_vs_python_loop"] = t_naive / ser["covis"].median_s
 
 
 def _shadow_naive(emap: Any, origin: np.ndarray, cells: np.ndarray, step_cells: float = 0.5
@@ -365,6 +401,7 @@ def run() -> BenchResult:
     _bench_registration(rows, summary)
     _bench_mav_frames(rows, summary)
     _bench_redwood(rows, summary)
+    summary["load_avg"] = load_avg()
     return BenchResult(
         name="reconstruction",
         columns=["case", "method", "n", "time_s", "ratio_vs_ours", "error", "note"],

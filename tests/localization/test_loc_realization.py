@@ -128,3 +128,54 @@ def test_same_result_from_same_inputs() -> None:
     a = realize(12, e, z, 0.1, 0, 1).positions_xy
     b = realize(12, e, z, 0.1, 0, 1).positions_xy
     assert np.array_equal(a, b)
+
+
+def _knn_graph(rng: np.random.Generator, n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.spatial import cKDTree
+
+    p = rng.uniform(0, np.sqrt(n) * 3, (n, 2))
+    _, nb = cKDTree(p).query(p, k + 1)
+    pairs = np.stack([np.repeat(np.arange(n), k), nb[:, 1:].reshape(-1)], 1)
+    return p, np.unique(np.sort(pairs, axis=1), axis=0).astype(np.int64)
+
+
+def test_banded_warm_update_recovers_exact_positions_and_finds_the_optimum() -> None:
+    """N = 200 (the banded solve): noise-free ranges give the true positions in the gauge;
+    with noise and outliers the result is a stationary point and a local minimum of the
+    Huber objective (gradient written out here; random perturbations cost more)."""
+    from covis.localization.realization import apply_gauge
+
+    rng = np.random.default_rng(11)
+    p, e = _knn_graph(rng, 200, 10)
+    d = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+    start = p + rng.uniform(-0.05, 0.05, p.shape)
+    exact = realize(200, e, d, 0.1, 0, 1, init_xy=start, tolerance_m=1e-10,
+                    max_iterations=50)
+    np.testing.assert_allclose(exact.positions_xy, apply_gauge(p, 0, 1), atol=1e-6)
+    z = d + rng.normal(0, 0.1, len(e))
+    z[::37] += 1.0   # outliers beyond the Huber threshold
+    ours = realize(200, e, z, 0.1, 0, 1, init_xy=start, tolerance_m=1e-9, max_iterations=50)
+    assert ours.converged
+    c = 0.2 / 0.1
+
+    def cost(x: np.ndarray) -> float:
+        r = (np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) - z) / 0.1
+        a = np.abs(r)
+        return float(np.sum(np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c)))
+
+    x = ours.positions_xy
+    diff = x[e[:, 0]] - x[e[:, 1]]
+    dist = np.linalg.norm(diff, axis=1)
+    psi = np.clip((dist - z) / 0.1, -c, c) / 0.1
+    grad = np.zeros_like(x)
+    np.add.at(grad, e[:, 0], psi[:, None] * diff / dist[:, None])
+    np.add.at(grad, e[:, 1], -psi[:, None] * diff / dist[:, None])
+    grad[0] = 0.0          # gauge: origin fixed,
+    grad[1, 1] = 0.0       # axis node's y fixed
+    assert np.max(np.abs(grad)) < 1e-3   # per metre; single terms are up to 200
+    base = cost(x)
+    for _ in range(5):
+        step = rng.normal(0, 1e-3, x.shape)
+        step[0] = 0.0
+        step[1, 1] = 0.0
+        assert cost(x + step) > base

@@ -9,8 +9,10 @@ node ``axis`` on the +x axis (its y fixed to 0), so 2N - 3 unknowns.
 - :func:`realize_scipy` is the cold solve: ``scipy.optimize.least_squares`` (TRF) with
   the analytic sparse Jacobian.
 - :func:`realize` is the warm epoch update: Levenberg-Marquardt on the iteratively
-  reweighted (Huber) normal equations, dense for small problems and sparse (SuperLU)
-  for large ones, started from the previous epoch.
+  reweighted (Huber) normal equations, dense for small problems; for large ones the
+  unknowns are renumbered once per call (reverse Cuthill-McKee: a ranging graph is
+  local, so the normal matrix becomes a narrow band) and each step is a banded Cholesky
+  solve (LAPACK ``pbsv``), started from the previous epoch.
 - :func:`calibrate_biases` estimates constant range offsets jointly with the positions
   of several epochs.
 """
@@ -21,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import solveh_banded
 from scipy.optimize import least_squares
-from scipy.sparse.csgraph import shortest_path
-from scipy.sparse.linalg import splu
+from scipy.sparse.csgraph import reverse_cuthill_mckee, shortest_path
 
 from covis.errors import LocalizationError
 
@@ -174,6 +176,26 @@ class _Problem:
         self.h_cols = cols[:, self._pb][self.h_mask]
         self.cols4 = cols
 
+    def band(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Banded layout of H after a reverse Cuthill-McKee renumbering of the unknowns.
+
+        Returns ``(perm, keep, flat, b)``: unknown ``perm[k]`` is the k-th in the band
+        order; the normal-equation entries ``keep`` (upper triangle in that order) go to
+        position ``flat`` of the ``(b + 1, n_vars)`` upper band storage of
+        ``scipy.linalg.solveh_banded``; ``b`` is the bandwidth.
+        """
+        nv = self.n_vars
+        pattern = sp.csr_matrix((np.ones(len(self.h_rows)), (self.h_rows, self.h_cols)),
+                                shape=(nv, nv))
+        perm = np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.int64)
+        rank = np.empty(nv, dtype=np.int64)
+        rank[perm] = np.arange(nv)
+        r, c = rank[self.h_rows], rank[self.h_cols]
+        keep = r <= c
+        b = int(np.max(c[keep] - r[keep], initial=0))
+        flat = (b + r[keep] - c[keep]) * nv + c[keep]
+        return perm, np.flatnonzero(keep), flat, b
+
     def normal_equations(self, u: np.ndarray, inv_sigma: np.ndarray, w: np.ndarray,
                          psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Entries of H = J^T diag(w) J (on the fixed pattern h_rows, h_cols), g = J^T psi."""
@@ -280,6 +302,9 @@ def realize(
         init_xy = cold_start(n_nodes, prob.edges, r)
     x = prob.pack(apply_gauge(init_xy, origin, axis))
     dense = prob.n_vars <= 250
+    if not dense:
+        perm, keep, flat, bw = prob.band()
+        dense = 4 * (bw + 1) > prob.n_vars   # a wide band: the dense solve is cheaper
     d, u = prob.geometry(x)
     e = (d - r) * inv_s
     cost = _huber_cost(e, c)
@@ -301,18 +326,22 @@ def realize(
             h = np.bincount(prob.h_rows * prob.n_vars + prob.h_cols, weights=hv,
                             minlength=prob.n_vars**2).reshape(prob.n_vars, prob.n_vars)
         else:
-            hs = sp.csc_matrix((hv, (prob.h_rows, prob.h_cols)),
-                               shape=(prob.n_vars, prob.n_vars))
+            ab = np.bincount(flat, weights=hv[keep],
+                             minlength=(bw + 1) * prob.n_vars).reshape(bw + 1, prob.n_vars)
+            g_band = g[perm]
+            diag_band = diag[perm]
         improved = False
         for _ in range(10):
-            damp = lam * np.maximum(diag, 1e-12)
             try:
                 if dense:
+                    damp = lam * np.maximum(diag, 1e-12)
                     dx = -np.linalg.solve(h + np.diag(damp), g)
-                else:   # SPD: symmetric mode, minimum-degree ordering on A^T + A
-                    lu = splu(hs + sp.diags(damp, format="csc"), permc_spec="MMD_AT_PLUS_A",
-                              diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-                    dx = -lu.solve(g)
+                else:   # SPD band: Cholesky (LAPACK pbsv) in the band order
+                    damped = ab.copy()
+                    damped[bw] += lam * np.maximum(diag_band, 1e-12)
+                    dx = np.empty(prob.n_vars)
+                    dx[perm] = -solveh_banded(damped, g_band, overwrite_ab=True,
+                                              check_finite=False)
             except (np.linalg.LinAlgError, RuntimeError):
                 lam *= 10.0
                 continue

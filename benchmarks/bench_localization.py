@@ -46,7 +46,15 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from benchmarks._common import ROOT, SHARED_DATA, BenchResult, time_calls
+from benchmarks._common import (
+    ROOT,
+    SHARED_DATA,
+    BenchResult,
+    load_avg,
+    paired_ratio,
+    time_calls,
+    time_interleaved,
+)
 from covis.evaluation import align_2d, fit_range_model
 from covis.graph import crlb_anchor_free, random_disk_framework
 from covis.localization import (
@@ -57,6 +65,7 @@ from covis.localization import (
 )
 
 SIGMA = 0.1
+GTSAM_TOLS = (1e-5, 1e-8, 1e-10)
 
 
 def _dist(p: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -186,8 +195,48 @@ def bench_crlb(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     summary["mc_worst_rmse_over_crlb"] = worst
 
 
+def _gtsam_realize() -> Any:
+    """GTSAM peer: RangeFactor2 + Huber + Levenberg-Marquardt, graph build included.
+
+    Gauge as covis's: a tight prior fixes the origin node, a prior tight in y only fixes
+    the axis node's y (its x prior has sigma 1 km, i.e. free). Huber threshold in
+    whitened units = huber_m / sigma, as in covis.
+    """
+    try:
+        import gtsam
+    except ImportError:
+        return None
+    from covis.localization.realization import apply_gauge
+
+    def solve(n: int, e: np.ndarray, z: np.ndarray, sigma: float, init_xy: np.ndarray,
+              rel_tol: float, huber_m: float = 0.2) -> np.ndarray:
+        graph = gtsam.NonlinearFactorGraph()
+        rob = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(huber_m / sigma),
+            gtsam.noiseModel.Isotropic.Sigma(1, sigma))
+        for (i, j), r in zip(e.tolist(), z.tolist(), strict=True):
+            graph.add(gtsam.RangeFactor2(i, j, r, rob))
+        init = apply_gauge(init_xy, 0, 1)
+        graph.add(gtsam.PriorFactorPoint2(0, np.zeros(2),
+                                          gtsam.noiseModel.Isotropic.Sigma(2, 1e-6)))
+        graph.add(gtsam.PriorFactorPoint2(1, np.array([init[1, 0], 0.0]),
+                                          gtsam.noiseModel.Diagonal.Sigmas(np.array([1e3, 1e-6]))))
+        values = gtsam.Values()
+        for k in range(n):
+            values.insert(k, init[k])
+        params = gtsam.LevenbergMarquardtParams()
+        params.setRelativeErrorTol(rel_tol)
+        params.setAbsoluteErrorTol(0.0)
+        params.setMaxIterations(100)
+        res = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        return np.array([res.atPoint2(k) for k in range(n)])
+
+    return solve
+
+
 def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     rng = np.random.default_rng(1)
+    gt = _gtsam_realize()
     for n, target_ms, complete in ((20, 2.0, True), (200, 50.0, False)):
         p = rng.uniform(0, np.sqrt(n) * 3, (n, 2))
         if complete:
@@ -200,19 +249,52 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
         moved = p + rng.uniform(-0.05, 0.05, p.shape)
         z = _dist(moved, e) + rng.normal(0, SIGMA, len(e))
         args = (n, e, z, SIGMA, 0, 1)
-        warm = _median_ms(partial(realize, *args, init_xy=prev), 200 if n == 20 else 20)
+        fns: dict[str, Any] = {"covis": partial(realize, *args, init_xy=prev)}
+        if gt is not None:
+            for tol in GTSAM_TOLS:
+                fns[f"gtsam {tol:g}"] = partial(gt, n, e, z, SIGMA, prev, tol)
+        ser = time_interleaved(fns, 40 if n == 20 else 15)
+        warm = 1e3 * ser["covis"].median_s
         cold = _median_ms(partial(realize_scipy, *args), 10 if n == 20 else 2)
         warm_scipy = _median_ms(partial(realize_scipy, *args, init_xy=prev), 20 if n == 20 else 2)
-        a = realize(n, e, z, SIGMA, 0, 1, init_xy=prev).positions_xy
+        a = ser["covis"].result.positions_xy
         b = realize_scipy(n, e, z, SIGMA, 0, 1).positions_xy
         agree = float(min(np.abs(a - b).max(), np.abs(a - b * [1, -1]).max()))
+        # the optimum: GTSAM run to a relative error change of 1e-14 (independent of covis)
+        optimum = gt(n, e, z, SIGMA, prev, 1e-14) if gt is not None else None
         rows.append({"task": f"warm update N={n} E={len(e)}", "value": warm, "unit": "ms",
                      "baseline": cold, "ratio": cold / warm, "target": f"< {target_ms} ms",
                      "pass": warm < target_ms})
         summary[f"warm_N{n}_ms"] = warm
+        summary[f"warm_N{n}_spread"] = ser["covis"].spread()
         summary[f"cold_scipy_N{n}_ms"] = cold
         summary[f"warm_scipy_N{n}_ms"] = warm_scipy   # scipy from the same warm start
         summary[f"warm_vs_scipy_N{n}_max_diff_m"] = agree
+        if optimum is not None:
+            err = float(np.abs(a - optimum).max())
+            summary[f"warm_N{n}_max_err_vs_optimum_m"] = err
+            equal = None
+            for tol in GTSAM_TOLS:
+                srs = ser[f"gtsam {tol:g}"]
+                g_err = float(np.abs(srs.result - optimum).max())
+                ratio = paired_ratio(srs, ser["covis"])
+                rows.append({"task": f"  GTSAM LM rel tol {tol:g}, N={n} (peer)",
+                             "value": 1e3 * srs.median_s, "unit": "ms",
+                             "baseline": g_err, "ratio": ratio,
+                             "target": "max err vs optimum (m) | covis speedup",
+                             "pass": ""})
+                summary[f"gtsam_N{n}_tol{tol:g}_ms"] = 1e3 * srs.median_s
+                summary[f"gtsam_N{n}_tol{tol:g}_max_err_vs_optimum_m"] = g_err
+                summary[f"speedup_vs_gtsam_N{n}_tol{tol:g}"] = ratio
+                if equal is None and g_err <= max(err, 1e-6):
+                    equal = (tol, ratio)
+            rows.append({"task": f"  covis error vs optimum N={n}", "value": err, "unit": "m",
+                         "baseline": "", "ratio": "", "target": "", "pass": ""})
+            if n == 200:
+                # the loosest GTSAM tolerance that is at least as accurate as covis
+                summary["gtsam_equal_accuracy_tol"] = equal[0] if equal else "none tried"
+                summary["goal_warm_N200_le_gtsam_met"] = bool(equal is not None
+                                                              and equal[1] >= 1.0)
     # orientation on 100k points
     n = 50_000
     mav = np.array([[6.0, 2.0, 1.5], [9.0, -3.0, 2.2]])
@@ -226,13 +308,25 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     theta = 2.2
     cth, sth = np.cos(-theta), np.sin(-theta)
     gauge = (mav[:, :2] @ np.array([[cth, -sth], [sth, cth]]).T) * [1, -1]
-    fast = _median_ms(lambda: search_orientation(cloud, gauge, mav[:, 2]), 10)
+    ser = time_interleaved(
+        {"covis": lambda: search_orientation(cloud, gauge, mav[:, 2]),
+         "cropped": lambda: exhaustive_orientation(cloud, gauge, mav[:, 2], crop=True)}, 11)
+    fast = 1e3 * ser["covis"].median_s
     slow = _median_ms(lambda: exhaustive_orientation(cloud, gauge, mav[:, 2]), 2)
-    res = search_orientation(cloud, gauge, mav[:, 2])
+    res = ser["covis"].result
+    peer = ser["cropped"].result
+    summary["orientation_sweep_cropped_ms"] = 1e3 * ser["cropped"].median_s
+    summary["orientation_speedup_vs_cropped_sweep"] = paired_ratio(ser["cropped"], ser["covis"])
+    summary["orientation_vs_cropped_sweep_theta_diff_rad"] = abs(float(np.angle(
+        np.exp(1j * (res.theta_rad - peer.theta_rad)))))
     err = abs(float(np.angle(np.exp(1j * (res.theta_rad - theta)))))
     rows.append({"task": f"orientation {len(cloud)} pts", "value": fast, "unit": "ms",
                  "baseline": slow, "ratio": slow / fast, "target": "< 100 ms",
                  "pass": fast < 100 and res.mirrored and err < 0.01})
+    rows.append({"task": "  1 mrad sweep on the cropped cloud (peer)",
+                 "value": 1e3 * ser["cropped"].median_s, "unit": "ms", "baseline": "",
+                 "ratio": summary["orientation_speedup_vs_cropped_sweep"],
+                 "target": "covis speedup", "pass": peer.mirrored == res.mirrored})
     summary.update(orientation_ms=fast, orientation_exhaustive_ms=slow,
                    orientation_theta_error_rad=err)
 
@@ -243,12 +337,19 @@ def run() -> BenchResult:
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
         "load_avg_1min": os.getloadavg()[0],
     }
+    if os.environ.get("COVIS_BENCH_SPEED_ONLY"):
+        bench_speed(rows, summary)
+        summary["load_avg"] = load_avg()
+        return BenchResult(name="localization_speed",
+                           columns=["task", "value", "unit", "baseline", "ratio", "target",
+                                    "pass"], rows=rows, summary=summary, protocol=__doc__ or "")
     if (SHARED_DATA / "tiers-uwb-case4-test1").is_dir():
         bench_tiers(rows, summary)
     else:
         summary["tiers"] = f"skipped: no data at {Path(SHARED_DATA)}"
     bench_crlb(rows, summary)
     bench_speed(rows, summary)
+    summary["load_avg"] = load_avg()
     return BenchResult(
         name="localization",
         columns=["task", "value", "unit", "baseline", "ratio", "target", "pass"],

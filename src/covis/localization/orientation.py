@@ -154,10 +154,12 @@ def _plateau_center(scorer: _Scorer, theta: float, mirrored: bool, score: float,
 def exhaustive_orientation(
     cloud_xyz: np.ndarray, mav_rel_xy: np.ndarray, mav_z_m: np.ndarray, *,
     ugv_yaw_rad: float = 0.0, r_mav_m: float = 0.25, resolution_rad: float = 1e-3,
+    crop: bool = False,
 ) -> OrientationResult:
-    """Baseline: full cloud, every theta on a ``resolution_rad`` grid, both mirrors."""
+    """Baseline: every theta on a ``resolution_rad`` grid, both mirrors; the full cloud,
+    or with ``crop`` the same exact crop as :func:`search_orientation`."""
     cloud, rel, z = _inputs(cloud_xyz, mav_rel_xy, mav_z_m)
-    scorer = _Scorer(cloud, rel, z, ugv_yaw_rad, r_mav_m, crop=False)
+    scorer = _Scorer(cloud, rel, z, ugv_yaw_rad, r_mav_m, crop=crop)
     grid = np.arange(0.0, 2 * np.pi, resolution_rad)
     s = {m: scorer(grid, m) for m in (False, True)}
     mirrored = bool(s[True].max() > s[False].max())

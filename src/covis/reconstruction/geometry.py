@@ -146,21 +146,24 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel: the centroid of the points that fall in it.
 
     Voxels are ``floor(p / voxel_m)`` cells; output rows are sorted by voxel index.
-    Per-voxel sums are accumulated in input order (``np.bincount``), on a dense table of
-    the bounding grid when it is small enough (no sort), else on ``np.unique`` labels.
+    Per-voxel sums are accumulated in input order: by a compiled kernel (numba) on a
+    dense table of the bounding grid when it is small enough (no sort), else on
+    ``np.unique`` labels with ``np.bincount``; both give the same bits.
     """
     pts = as_points(points)
     if pts.shape[0] == 0:
         return pts.copy()
-    packed, n_cells = _packed_keys(voxel_keys(pts, voxel_m))
+    if not voxel_m > 0:
+        raise ReconstructionError(f"voxel size must be positive, got {voxel_m}")
+    from covis.reconstruction._voxel_jit import dense_centroids, key_bounds
+
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    lo, hi = key_bounds(pts, float(voxel_m))
+    span = hi - lo + 1
+    n_cells = float(span[0]) * float(span[1]) * float(span[2])
     if n_cells <= _DENSE_CELLS_PER_POINT * pts.shape[0] + _DENSE_CELLS_MIN:
-        counts_all = np.bincount(packed, minlength=n_cells)
-        occupied = np.flatnonzero(counts_all)
-        counts = counts_all[occupied]
-        out = np.empty((occupied.size, 3))
-        for axis in range(3):
-            out[:, axis] = np.bincount(packed, weights=pts[:, axis], minlength=n_cells)[occupied]
-        return np.asarray(out / counts[:, None], dtype=np.float64)
+        return np.asarray(dense_centroids(pts, float(voxel_m), lo, span))
+    packed, _ = _packed_keys(voxel_keys(pts, voxel_m))
     uniq, inverse, counts = np.unique(packed, return_inverse=True, return_counts=True)
     out = np.empty((uniq.size, 3))
     for axis in range(3):

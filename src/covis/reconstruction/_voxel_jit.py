@@ -21,12 +21,12 @@ def key_bounds(pts: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]
     lo = np.empty(3, dtype=np.int64)
     hi = np.empty(3, dtype=np.int64)
     for a in range(3):
-        k = int(math.floor(pts[0, a] / voxel_m))
+        k = math.floor(pts[0, a] / voxel_m)
         lo[a] = k
         hi[a] = k
     for i in range(1, pts.shape[0]):
         for a in range(3):
-            k = int(math.floor(pts[i, a] / voxel_m))
+            k = math.floor(pts[i, a] / voxel_m)
             if k < lo[a]:
                 lo[a] = k
             elif k > hi[a]:
@@ -45,9 +45,9 @@ def dense_centroids(pts: np.ndarray, voxel_m: float, lo: np.ndarray,
         x = pts[i, 0]
         y = pts[i, 1]
         z = pts[i, 2]
-        kx = int(math.floor(x / voxel_m)) - lo[0]
-        ky = int(math.floor(y / voxel_m)) - lo[1]
-        kz = int(math.floor(z / voxel_m)) - lo[2]
+        kx = math.floor(x / voxel_m) - lo[0]
+        ky = math.floor(y / voxel_m) - lo[1]
+        kz = math.floor(z / voxel_m) - lo[2]
         c = (kx * span[1] + ky) * span[2] + kz
         sums[c, 0] += x
         sums[c, 1] += y

@@ -29,9 +29,16 @@ Protocol.
    (~1300 edges).  Baseline in the same run: a cold ``realize_scipy`` (MDS + SMACOF +
    scipy least_squares TRF, Huber, analytic sparse Jacobian) on the same input; also
    reported: scipy started from the same warm start (``warm_scipy_*`` in the summary).
-   Targets: 2 ms and 50 ms.  Orientation: 100k-point cloud (ground, wall, two 0.15 m MAV
+   Targets: 2 ms and 50 ms.  Peer (interleaved with the warm update, 15-40 rounds, one
+   thread): GTSAM, a RangeFactor2 per range with a Huber (huber_m / sigma) robust model,
+   priors fixing the same gauge, Levenberg-Marquardt at relative error tolerances 1e-5,
+   1e-8 and 1e-10, graph and Values built inside the timed call; each result's max
+   distance to the optimum (GTSAM at 1e-14) is reported, and the goal (issue 15) is met
+   if covis is faster than the loosest GTSAM tolerance at least as accurate as covis.
+   ``COVIS_BENCH_SPEED_ONLY=1`` runs only this part.  Orientation: 100k-point cloud (ground, wall, two 0.15 m MAV
    spheres), coarse-to-fine search vs an exhaustive 1 mrad sweep of both mirrors on the
-   uncropped cloud; target 100 ms.  Also reported: one full ``CollaborativeLocalizer.step``
+   uncropped cloud; target 100 ms; peer: the same 1 mrad sweep on the cropped cloud
+   (``exhaustive_orientation(..., crop=True)``), interleaved.  Also reported: one full ``CollaborativeLocalizer.step``
    on the TIERS bag (filter, graph health, CRLB, solve).
 """
 

@@ -11,10 +11,12 @@ pair at a time, arranged to call few transcendental functions:
   the first because first + last = ``beta - alpha`` modulo 2 pi for CSC words;
 - lower bounds: a CSC word is at least its straight part plus ``mod(beta - alpha)``
   (LSL), ``mod(alpha - beta)`` (RSR) or the smaller of the two (LSR, RSL); a CCC word is
-  at least its middle arc (>= pi). Words are evaluated in increasing order of the bound
-  and skipped once the bound is not below the best total.
+  at least its middle arc (>= pi) and at least d. LSL and RSR are evaluated first (their
+  totals rarely need an ``atan2``), then every other word whose bound is below the best
+  total so far.
 
-Ties go to the first word of :data:`covis.planning.dubins.WORDS`, as ``numpy.argmin``.
+Words are tried in the order of :data:`covis.planning.dubins.WORDS` and replaced only by
+a strictly shorter one, so ties go to the first word, as with ``numpy.argmin``.
 The lengths agree with the numpy kernel to rounding (1e-12 m at rho = 1 m).
 Imported lazily (numba takes a few hundred milliseconds to import); compiled on first
 import and cached next to this file.
@@ -165,34 +167,21 @@ def lengths_kernel(q0: np.ndarray, q1: np.ndarray, rho: float, lengths: np.ndarr
         b1 = _bound(p1, dba)
         b2 = _bound(p2, near)
         b3 = _bound(p3, near)
-        # the word of the smallest bound first, then the others while they can win
-        first = 0
-        bf = b0
-        if b1 < bf:
-            first, bf = 1, b1
-        if b2 < bf:
-            first, bf = 2, b2
-        if b3 < bf:
-            first, bf = 3, b3
+        # LSL and RSR first (their totals rarely need an atan2), then LSR and RSL
+        # while their bounds can win
         best = math.inf
         word = 0
-        if bf < math.inf:
-            ps = p0 if first == 0 else (p1 if first == 1 else (p2 if first == 2 else p3))
-            best = _csc(first, ps, d, sa, ca, sb, cb, dab, dba)
-            word = first
-        if first != 0 and b0 - _SLACK < best:
-            total = _csc(0, p0, d, sa, ca, sb, cb, dab, dba)
-            if total <= best:
-                best, word = total, 0
-        if first != 1 and b1 - _SLACK < best:
+        if b0 < math.inf:
+            best = _csc(0, p0, d, sa, ca, sb, cb, dab, dba)
+        if b1 - _SLACK < best:
             total = _csc(1, p1, d, sa, ca, sb, cb, dab, dba)
-            if total < best or (total == best and word > 1):
+            if total < best:
                 best, word = total, 1
-        if first != 2 and b2 - _SLACK < best:
+        if b2 - _SLACK < best:
             total = _csc(2, p2, d, sa, ca, sb, cb, dab, dba)
-            if total < best or (total == best and word > 2):
+            if total < best:
                 best, word = total, 2
-        if first != 3 and b3 - _SLACK < best:
+        if b3 - _SLACK < best:
             total = _csc(3, p3, d, sa, ca, sb, cb, dab, dba)
             if total < best:
                 best, word = total, 3

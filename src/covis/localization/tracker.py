@@ -1,0 +1,746 @@
+"""Range tracker: an extended Kalman filter over asynchronous UWB ranges of moving robots.
+
+The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estimate`):
+
+1. **Collect, then place.**  Ranges are collected until every node can be placed
+   (:mod:`covis.localization.tracker_init`: multilateration against the anchors, or MDS +
+   Huber least squares on the pair medians when there are fewer than three anchors).
+2. **Predict** every node to the newest range stamp of a short slice (``slice_s``):
+   a parked node is a slow random walk, a driving node has constant velocity with a white
+   acceleration (``accel_sigma_m_per_s2_sqrt_hz``); the mode switches per node (below).
+   Anchors are states too (their survey is a prior of ``position_sigma_m``), so a survey
+   error is absorbed and reported, not forced on the tags.
+3. **Each range at its own stamp.**  A range stamped ``t_k`` in a slice ending at ``t``
+   is predicted from the antenna positions at ``t_k`` (p + v (t_k - t), exact under the
+   motion model), so no range is binned to an epoch.  With a known heading the antenna is
+   at p + R(yaw) l and the state is the body origin.
+4. **Gate, then weigh.**  Innovations beyond ``gate_sigma`` are gated (counted; positive
+   ones as NLOS), those beyond ``huber_sigma`` are down-weighted (Huber); a node whose
+   ranges are all gated ``reacquire_after`` times in a row is re-acquired (its position
+   covariance inflated) so a wrong lock cannot last.
+5. **Update** the state with the accepted ranges of the slice jointly; the range bias
+   (antenna delay: one common offset, or one per node) is a state, calibrated from the
+   ranges being processed.
+6. **Switch motion mode** per node: a parked node whose gated fraction over
+   ``motion_window_s`` exceeds ``move_fraction`` starts moving (velocity covariance
+   opened); a moving node slower than ``stop_speed_m_s`` for ``stop_after_s`` parks.
+7. **Report health** (:mod:`covis.localization.tracker_health`): LOCALIZED only when the
+   window's graph (anchor pairs joined) is globally rigid and every node's innovations
+   pass the median-NIS chi-square test; otherwise WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS
+   (with the nodes that can flip) or INCONSISTENT (with the nodes that fail).
+
+The range noise sigma is re-estimated from the innovations (median of nu^2 minus the
+predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_min_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from covis.errors import LocalizationError
+from covis.graph import is_connected
+from covis.localization.tracker_health import median_nis_limit, window_graph_state
+from covis.localization.tracker_init import initial_positions
+
+__all__ = [
+    "RangeSample",
+    "RangeTracker",
+    "TrackerConfig",
+    "TrackerEstimate",
+    "TrackerNode",
+    "TrackerState",
+    "track",
+]
+
+NS = 1_000_000_000
+
+
+class TrackerState(StrEnum):
+    WAIT_CONNECTED = "WAIT_CONNECTED"
+    WAIT_RIGID = "WAIT_RIGID"
+    AMBIGUOUS = "AMBIGUOUS"
+    INCONSISTENT = "INCONSISTENT"
+    LOCALIZED = "LOCALIZED"
+
+
+class TrackerConfig(BaseModel):
+    """Tuning of the range tracker (one config serves parked and driving robots)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    range_sigma_m: float = Field(default=0.10, gt=0, description="initial range noise")
+    range_sigma_min_m: float = Field(default=0.03, gt=0, description="floor of the adapted sigma")
+    adapt_sigma: bool = True
+    motion: Literal["adaptive", "moving", "static"] = "adaptive"
+    accel_sigma_m_per_s2_sqrt_hz: float = Field(default=0.5, gt=0)
+    static_sigma_m_per_sqrt_s: float = Field(default=0.002, ge=0)
+    move_fraction: float = Field(default=0.3, gt=0, le=1)
+    motion_window_s: float = Field(default=0.5, gt=0)
+    stop_speed_m_s: float = Field(default=0.04, ge=0)
+    stop_after_s: float = Field(default=2.0, ge=0)
+    bias: Literal["common", "per_node", "per_pair", "none"] = "common"
+    bias_prior_m: float = 0.0
+    bias_prior_sigma_m: float = Field(default=0.5, gt=0)
+    bias_walk_m_per_sqrt_s: float = Field(default=0.0005, ge=0)
+    gate_sigma: float = Field(default=4.0, gt=0)
+    huber_sigma: float = Field(default=2.0, gt=0)
+    reacquire_after: int = Field(default=12, ge=1)
+    init_s: float = Field(default=1.0, ge=0, description="ranges collected before placing")
+    slice_s: float = Field(default=0.05, gt=0)
+    window_s: float = Field(default=2.0, gt=0, description="health window")
+    chi2_alpha: float = Field(default=1e-3, gt=0, lt=1)
+    init_position_sigma_m: float = Field(default=0.3, gt=0)
+
+
+@dataclass(frozen=True)
+class TrackerNode:
+    """One UWB node: an anchor when ``position_xyz`` is set (its survey, sigma per axis)."""
+
+    name: str
+    position_xyz: tuple[float, float, float] | None = None
+    position_sigma_m: float = 0.05
+    height_m: float = 0.0
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def is_anchor(self) -> bool:
+        return self.position_xyz is not None
+
+
+@dataclass(frozen=True)
+class RangeSample:
+    """One two-way range between nodes ``a`` and ``b`` at its own stamp (integer ns)."""
+
+    t_ns: int
+    a: str
+    b: str
+    range_m: float
+
+
+@dataclass(frozen=True)
+class TrackerEstimate:
+    """The tracker's output at one epoch: positions with 1-sigma, state and why."""
+
+    t_ns: int
+    state: TrackerState
+    positions_xy: dict[str, np.ndarray]
+    sigma_xy_m: dict[str, np.ndarray]
+    frame: dict[str, Literal["antenna", "body"]]
+    moving: dict[str, bool]
+    ambiguous_nodes: tuple[str, ...] = ()
+    inconsistent_nodes: tuple[str, ...] = ()
+    range_bias_m: dict[str, float] = field(default_factory=dict)
+    range_sigma_m: float = math.nan
+    anchor_residual_sigma: dict[str, float] = field(default_factory=dict)
+    nlos_rejected: int = 0
+    short_rejected: int = 0
+    reacquired: int = 0
+    window_pairs: int = 0
+
+
+@dataclass
+class _RangeLog:
+    """Innovations of the recent ranges (for mode switching and the health test)."""
+
+    t_ns: list[np.ndarray] = field(default_factory=list)
+    ia: list[np.ndarray] = field(default_factory=list)
+    ib: list[np.ndarray] = field(default_factory=list)
+    nis: list[np.ndarray] = field(default_factory=list)
+    gated: list[np.ndarray] = field(default_factory=list)
+    z: list[np.ndarray] = field(default_factory=list)
+
+    def append(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, nis: np.ndarray,
+               gated: np.ndarray, z: np.ndarray) -> None:
+        for name, v in (("t_ns", t), ("ia", ia), ("ib", ib), ("nis", nis), ("gated", gated),
+                        ("z", z)):
+            getattr(self, name).append(v)
+
+    def since(self, t0_ns: int) -> tuple[np.ndarray, ...]:
+        """Concatenated (t, ia, ib, nis, gated) from ``t0_ns`` on (older chunks dropped)."""
+        while self.t_ns and self.t_ns[0][-1] < t0_ns:
+            for name in ("t_ns", "ia", "ib", "nis", "gated", "z"):
+                getattr(self, name).pop(0)
+        if not self.t_ns:
+            z = np.zeros(0)
+            return z.astype(np.int64), z.astype(np.int64), z.astype(np.int64), z, z > 0, z
+        cols = [np.concatenate(getattr(self, k))
+                for k in ("t_ns", "ia", "ib", "nis", "gated", "z")]
+        keep = cols[0] >= t0_ns
+        return tuple(c[keep] for c in cols)
+
+
+class RangeTracker:
+    """EKF over asynchronous ranges; see the module docstring for the steps."""
+
+    def __init__(self, nodes: Sequence[TrackerNode], config: TrackerConfig | None = None
+                 ) -> None:
+        if len(nodes) < 2:
+            raise LocalizationError("the tracker needs at least two nodes")
+        names = [n.name for n in nodes]
+        if len(set(names)) != len(names):
+            raise LocalizationError("tracker node names must be unique")
+        self.cfg = config or TrackerConfig()
+        self.nodes = list(nodes)
+        self.index = {n: k for k, n in enumerate(names)}
+        self.anchor = np.array([n.is_anchor for n in nodes])
+        self.z_m = np.array([n.position_xyz[2] if n.position_xyz is not None else n.height_m
+                             for n in nodes])
+        self.lever_xy = np.array([n.antenna_m[:2] for n in nodes], dtype=float)
+        self.lever_z = np.array([n.antenna_m[2] for n in nodes], dtype=float)
+        # state layout: node blocks (x, y[, vx, vy]), then the bias states
+        self.pos_idx = np.zeros((len(nodes), 2), dtype=np.int64)
+        self.vel_idx = np.full((len(nodes), 2), -1, dtype=np.int64)
+        k = 0
+        for i, n in enumerate(nodes):
+            self.pos_idx[i] = (k, k + 1)
+            k += 2
+            if not n.is_anchor:
+                self.vel_idx[i] = (k, k + 1)
+                k += 2
+        nn = len(nodes)
+        n_bias = {"common": 1, "per_node": nn, "per_pair": nn * (nn - 1) // 2,
+                  "none": 0}[self.cfg.bias]
+        self.bias_idx = np.arange(k, k + n_bias)
+        self.dim = k + n_bias
+        self.x = np.zeros(self.dim)
+        self.P = np.eye(self.dim) * 1e-6
+        self.t_ns: int | None = None
+        self.placed = np.zeros(len(nodes), dtype=bool)
+        # a node is driving until it is seen parked (a parked node in the driving model is
+        # only noisier; a driving node in the parked model can lock onto a wrong place)
+        self.moving = ~self.anchor & (self.cfg.motion != "static")
+        self.yaw_rad = np.full(len(nodes), np.nan)
+        self.sigma_m = self.cfg.range_sigma_m
+        self._sigma_nu2: deque[np.ndarray] = deque(maxlen=40)
+        self._sigma_hph: deque[np.ndarray] = deque(maxlen=40)
+        self._since_sigma = 0
+        self._log = _RangeLog()
+        self._gated_run = np.zeros(len(nodes), dtype=np.int64)
+        self._slow_since_ns: list[int | None] = [None] * len(nodes)
+        self._graph_cache: dict[bytes, tuple[str, list[int]]] = {}
+        self._pairs_seen: dict[tuple[int, int], deque[int]] = {}
+        self._collected: dict[tuple[int, int], list[float]] = {}
+        self._collected_counts: dict[tuple[int, int], list[float]] = {}
+        self._t_first: int | None = None
+        self.nlos_rejected = 0
+        self.short_rejected = 0
+        self.reacquired = 0
+        for i, n in enumerate(nodes):
+            if n.position_xyz is not None:
+                p = self.pos_idx[i]
+                self.x[p] = n.position_xyz[:2]
+                self.P[p, p] = n.position_sigma_m**2
+                self.placed[i] = True
+        b0 = self.cfg.bias_prior_m / (2.0 if self.cfg.bias == "per_node" else 1.0)
+        self.x[self.bias_idx] = b0
+        self.P[self.bias_idx, self.bias_idx] = self.cfg.bias_prior_sigma_m**2
+
+    # ---- inputs -------------------------------------------------------------------
+    def set_heading(self, node: str, yaw_rad: float) -> None:
+        """The node's heading (from its odometry/VIO/IMU); the state becomes its body origin."""
+        self.yaw_rad[self.index[node]] = yaw_rad
+
+    def frame_of(self, i: int) -> Literal["antenna", "body"]:
+        return "body" if math.isfinite(self.yaw_rad[i]) else "antenna"
+
+    def add_ranges(self, ranges: Sequence[RangeSample]) -> None:
+        """Process ranges (in stamp order) in slices of ``slice_s``."""
+        slice_ns = int(self.cfg.slice_s * NS)
+        batch: list[tuple[int, int, int, float]] = []
+        for r in ranges:
+            ia, ib = self.index.get(r.a), self.index.get(r.b)
+            if ia is None or ib is None or ia == ib or not (r.range_m > 0.0):
+                continue
+            if not math.isfinite(r.range_m):
+                continue
+            if self._t_first is None:
+                self._t_first = r.t_ns
+            key = (min(ia, ib), max(ia, ib))
+            self._pairs_seen.setdefault(key, deque()).append(r.t_ns)
+            if batch and r.t_ns - batch[0][0] > slice_ns:
+                self._process(batch)
+                batch = []
+            batch.append((r.t_ns, key[0], key[1], r.range_m))
+        if batch:
+            self._process(batch)
+
+    # ---- steps --------------------------------------------------------------------
+    def _process(self, batch: list[tuple[int, int, int, float]]) -> None:
+        if not self.placed.all():
+            for _, i, j, r in batch:
+                self._collected.setdefault((i, j), []).append(r)
+            self._try_place(batch[-1][0])
+        t_ref = max(b[0] for b in batch)
+        if self.t_ns is None:
+            return
+        self._predict(max(t_ref, self.t_ns))
+        use = [b for b in batch if self.placed[b[1]] and self.placed[b[2]]]
+        if use:
+            self._update(use)
+
+    def _try_place(self, t_ns: int) -> None:
+        """Step 1: place the nodes once enough ranges are collected."""
+        assert self._t_first is not None
+        if (t_ns - self._t_first) < self.cfg.init_s * NS and self.t_ns is None:
+            return
+        n = len(self.nodes)
+        pairs = np.array(sorted(self._collected), dtype=np.int64).reshape(-1, 2)
+        if len(pairs) == 0:
+            return
+        bias = self._bias_of(pairs[:, 0], pairs[:, 1])
+        med = np.array([np.median(self._collected[(int(i), int(j))]) for i, j in pairs]) - bias
+        dz = self._antenna_z(pairs[:, 0]) - self._antenna_z(pairs[:, 1])
+        horiz = np.sqrt(np.maximum(med**2 - dz**2, 1e-6))
+        anchors = {i: self.x[self.pos_idx[i]] for i in range(n) if self.placed[i]}
+        if self.t_ns is None:
+            n_anchor = int(self.anchor.sum())
+            if n_anchor < 3:
+                aug = pairs
+                if not is_connected(n, aug):
+                    return
+                state, _ = window_graph_state(n, aug, list(np.flatnonzero(self.anchor)), True)
+                if state not in ("UNIQUE", "UNIQUE_RELATIVE"):
+                    return
+            try:
+                pos = initial_positions(n, pairs, horiz, anchors)
+            except LocalizationError:
+                return
+        else:
+            keep = self.placed[pairs[:, 0]] | self.placed[pairs[:, 1]]
+            pos = initial_positions(n, pairs[keep], horiz[keep],
+                                    {i: self.x[self.pos_idx[i]] for i in range(n)
+                                     if self.placed[i]}) if len(anchors) >= 3 else {}
+        new = [i for i in pos if not self.placed[i]]
+        if not new and self.t_ns is not None:
+            return
+        self._collected_counts = {k: list(v) for k, v in self._collected.items()}
+        s0 = self.cfg.init_position_sigma_m
+        for i in new:
+            p, v = self.pos_idx[i], self.vel_idx[i]
+            self.x[p] = pos[i] - self._lever_world(i)
+            self.P[p, :] = 0.0
+            self.P[:, p] = 0.0
+            self.P[p, p] = s0**2
+            if v[0] >= 0:
+                self.P[v, :] = 0.0
+                self.P[:, v] = 0.0
+                self.P[v, v] = 0.3**2 if self.moving[i] else 1e-6
+            self.placed[i] = True
+            for key in list(self._collected):
+                if i in key and self.placed[key[0]] and self.placed[key[1]]:
+                    del self._collected[key]
+        if self.t_ns is None:
+            self._initial_covariance(pairs, np.array([len(self._collected_counts[(int(i), int(j))])
+                                                      for i, j in pairs]))
+            self.t_ns = t_ns
+
+    def _initial_covariance(self, pairs: np.ndarray, counts: np.ndarray) -> None:
+        """Covariance of the first placement: the information of the pair medians.
+
+        Each pair median carries ``count / (1.57 sigma^2)`` (the median's efficiency), the
+        bias its prior, the anchors their surveys; a weak isotropic prior of
+        ``init_position_sigma_m`` bounds the gauge directions.  Inflated x4 (linearization
+        at a median fit).
+        """
+        n = len(self.nodes)
+        ok = self.placed[pairs[:, 0]] & self.placed[pairs[:, 1]]
+        pairs, counts = pairs[ok], counts[ok]
+        ia, ib = pairs[:, 0], pairs[:, 1]
+        pa, pb = self.x[self.pos_idx[ia]], self.x[self.pos_idx[ib]]
+        dxy = pa - pb
+        dz = self._antenna_z(ia) - self._antenna_z(ib)
+        d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
+        u = dxy / d[:, None]
+        cols = np.concatenate([self.pos_idx.ravel(), self.bias_idx])
+        where = {int(c): k for k, c in enumerate(cols)}
+        J = np.zeros((len(pairs), len(cols)))
+        rows = np.arange(len(pairs))
+        for idx, sgn in ((ia, 1.0), (ib, -1.0)):
+            for c in range(2):
+                J[rows, [where[int(v)] for v in self.pos_idx[idx, c]]] += sgn * u[:, c]
+        if self.cfg.bias == "common":
+            J[:, -1] = 1.0
+        elif self.cfg.bias == "per_node":
+            J[rows, [where[int(v)] for v in self.bias_idx[ia]]] += 1.0
+            J[rows, [where[int(v)] for v in self.bias_idx[ib]]] += 1.0
+        elif self.cfg.bias == "per_pair":
+            J[rows, [where[int(v)] for v in self._pair_bias_idx(ia, ib)]] = 1.0
+        w = counts / (1.57 * self.sigma_m**2)
+        info = (J * w[:, None]).T @ J
+        prior = np.full(len(cols), 1.0 / self.cfg.init_position_sigma_m**2)
+        prior[2 * n:] = 1.0 / self.cfg.bias_prior_sigma_m**2
+        for i in np.flatnonzero(self.anchor):
+            prior[[where[int(v)] for v in self.pos_idx[i]]] = 1.0 / self.nodes[i].position_sigma_m**2
+        cov = 4.0 * np.linalg.inv(info + np.diag(prior))
+        self.P[np.ix_(cols, cols)] = cov
+
+    def _predict(self, t_ns: int) -> None:
+        """Step 2: motion models up to ``t_ns`` (parked: random walk; driving: CV)."""
+        assert self.t_ns is not None
+        dt = (t_ns - self.t_ns) / NS
+        if dt <= 0.0:
+            return
+        mov = np.flatnonzero(self.moving & ~self.anchor & self.placed)
+        if len(mov):
+            pi, vi = self.pos_idx[mov].ravel(), self.vel_idx[mov].ravel()
+            self.x[pi] += dt * self.x[vi]
+            self.P[pi, :] += dt * self.P[vi, :]
+            self.P[:, pi] += dt * self.P[:, vi]
+            q = self.cfg.accel_sigma_m_per_s2_sqrt_hz**2
+            self.P[pi, pi] += q * dt**3 / 3.0
+            self.P[pi, vi] += q * dt**2 / 2.0
+            self.P[vi, pi] += q * dt**2 / 2.0
+            self.P[vi, vi] += q * dt
+        sta = np.flatnonzero(~self.moving & ~self.anchor & self.placed)
+        if len(sta):
+            pi = self.pos_idx[sta].ravel()
+            self.P[pi, pi] += self.cfg.static_sigma_m_per_sqrt_s**2 * dt
+        if len(self.bias_idx):
+            self.P[self.bias_idx, self.bias_idx] += self.cfg.bias_walk_m_per_sqrt_s**2 * dt
+        self.t_ns = t_ns
+
+    def _lever_world(self, i: int) -> np.ndarray:
+        yaw = self.yaw_rad[i]
+        if not math.isfinite(yaw):
+            return np.zeros(2)
+        c, s = math.cos(yaw), math.sin(yaw)
+        lx, ly = self.lever_xy[i]
+        return np.array([c * lx - s * ly, s * lx + c * ly])
+
+    def _antenna_z(self, idx: np.ndarray) -> np.ndarray:
+        return np.asarray(self.z_m[idx] + self.lever_z[idx])
+
+    def _pair_bias_idx(self, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+        """State index of each pair's bias (i < j, row-major upper triangle)."""
+        n = len(self.nodes)
+        i, j = np.minimum(ia, ib), np.maximum(ia, ib)
+        return np.asarray(self.bias_idx[0] + i * n - i * (i + 1) // 2 + (j - i - 1))
+
+    def _bias_of(self, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+        if self.cfg.bias == "none":
+            return np.full(len(ia), self.cfg.bias_prior_m)
+        if self.cfg.bias == "common":
+            return np.full(len(ia), self.x[self.bias_idx[0]])
+        if self.cfg.bias == "per_pair":
+            return np.asarray(self.x[self._pair_bias_idx(ia, ib)])
+        return np.asarray(self.x[self.bias_idx[ia]] + self.x[self.bias_idx[ib]])
+
+    def _antenna_xy(self, i: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
+        p = self.x[self.pos_idx[i]]
+        vel = np.where((self.vel_idx[i] >= 0)[:, :1], 1.0, 0.0)
+        v = self.x[np.maximum(self.vel_idx[i], 0)] * vel
+        lever = np.stack([self._lever_world(int(k)) for k in i])
+        return np.asarray(p + v * tau_s[:, None] + lever)
+
+    def _update(self, batch: list[tuple[int, int, int, float]]) -> None:
+        """Steps 3-5: predicted ranges at their own stamps, gating, Huber, joint update."""
+        assert self.t_ns is not None
+        t = np.array([b[0] for b in batch], dtype=np.int64)
+        ia = np.array([b[1] for b in batch], dtype=np.int64)
+        ib = np.array([b[2] for b in batch], dtype=np.int64)
+        z = np.array([b[3] for b in batch])
+        tau = (t - self.t_ns) / NS
+        pa, pb = self._antenna_xy(ia, tau), self._antenna_xy(ib, tau)
+        dxy = pa - pb
+        dz = self._antenna_z(ia) - self._antenna_z(ib)
+        d = np.sqrt(np.sum(dxy**2, axis=1) + dz**2)
+        d = np.maximum(d, 1e-6)
+        u = dxy / d[:, None]
+        m = len(batch)
+        H = np.zeros((m, self.dim))
+        rows = np.arange(m)
+        for side, idx, sgn in ((0, ia, 1.0), (1, ib, -1.0)):
+            del side
+            H[rows[:, None], self.pos_idx[idx]] += sgn * u
+            has_v = self.vel_idx[idx, 0] >= 0
+            if np.any(has_v):
+                r2 = rows[has_v]
+                H[r2[:, None], self.vel_idx[idx[has_v]]] += sgn * u[has_v] * tau[has_v, None]
+        if self.cfg.bias == "common":
+            H[:, self.bias_idx[0]] = 1.0
+        elif self.cfg.bias == "per_node":
+            H[rows, self.bias_idx[ia]] += 1.0
+            H[rows, self.bias_idx[ib]] += 1.0
+        elif self.cfg.bias == "per_pair":
+            H[rows, self._pair_bias_idx(ia, ib)] = 1.0
+        nu = z - (d + self._bias_of(ia, ib))
+        PHt = self.P @ H.T
+        hph = np.einsum("ij,ji->i", H, PHt)
+        R = np.full(m, self.sigma_m**2)
+        s_diag = hph + R
+        e = nu / np.sqrt(s_diag)
+        gated = np.abs(e) > self.cfg.gate_sigma
+        self._bookkeep(t, ia, ib, e, gated, nu, hph, z)
+        ok = ~gated
+        if not np.any(ok):
+            return
+        big = ok & (np.abs(e) > self.cfg.huber_sigma)
+        R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
+        Hk, PHk, nuk = H[ok], PHt[:, ok], nu[ok]
+        S = Hk @ PHk + np.diag(R[ok])
+        try:
+            K = np.linalg.solve(S, PHk.T).T
+        except np.linalg.LinAlgError:
+            return
+        self.x += K @ nuk
+        self.P -= K @ PHk.T
+        self.P = 0.5 * (self.P + self.P.T)
+
+    def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
+                  gated: np.ndarray, nu: np.ndarray, hph: np.ndarray, z: np.ndarray) -> None:
+        """Counters, innovation log, noise re-estimation, re-acquisition."""
+        self.nlos_rejected += int(np.sum(gated & (e > 0)))
+        self.short_rejected += int(np.sum(gated & (e < 0)))
+        self._log.append(t, ia, ib, e**2, gated, z)
+        n = len(self.nodes)
+        n_ok = np.bincount(ia[~gated], minlength=n) + np.bincount(ib[~gated], minlength=n)
+        n_bad = np.bincount(ia[gated], minlength=n) + np.bincount(ib[gated], minlength=n)
+        self._gated_run = np.where(n_ok > 0, 0, self._gated_run + n_bad)
+        self._sigma_nu2.append(nu**2)
+        self._sigma_hph.append(hph)
+        self._since_sigma += len(t)
+        if self.cfg.adapt_sigma and self._since_sigma >= 50:
+            self._since_sigma = 0
+            # median(nu^2) of a Gaussian is 0.455 var; remove the state's share
+            var = (float(np.median(np.concatenate(self._sigma_nu2))) / 0.4549
+                   - float(np.median(np.concatenate(self._sigma_hph))))
+            self.sigma_m = max(math.sqrt(max(var, 0.0)), self.cfg.range_sigma_min_m)
+        for i in np.flatnonzero(self._gated_run >= self.cfg.reacquire_after):
+            if self.anchor[i]:
+                continue
+            p = self.pos_idx[i]
+            self.P[p, p] += 1.0
+            if self.vel_idx[i, 0] >= 0 and self.cfg.motion != "static":
+                self.moving[i] = True
+                v = self.vel_idx[i]
+                self.P[v, v] += 0.3**2
+            self._gated_run[i] = 0
+            self.reacquired += 1
+
+    def _switch_modes(self) -> None:
+        """Step 6: parked <-> driving per node (only with ``motion: adaptive``)."""
+        if self.cfg.motion != "adaptive" or self.t_ns is None:
+            return
+        now = self.t_ns
+        n = len(self.nodes)
+        t_all, ia, ib, _, gated, z = self._log.since(now - int(self.cfg.window_s * NS))
+        recent = t_all >= now - int(self.cfg.motion_window_s * NS)
+        t_all, ia, ib, gated, z = t_all[recent], ia[recent], ib[recent], gated[recent], z[recent]
+        cnt = np.bincount(ia, minlength=n) + np.bincount(ib, minlength=n)
+        bad = np.bincount(ia[gated], minlength=n) + np.bincount(ib[gated], minlength=n)
+        for i in range(n):
+            if self.anchor[i] or not self.placed[i]:
+                continue
+            if not self.moving[i]:
+                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or \
+                        self._displaced(i, t_all, ia, ib, z):
+                    self.moving[i] = True
+                    v = self.vel_idx[i]
+                    self.P[v, v] += 0.3**2
+                    self._slow_since_ns[i] = None
+                continue
+            v = self.vel_idx[i]
+            speed = float(np.hypot(*self.x[v]))
+            sigma_v = math.sqrt(max(0.5 * float(self.P[v[0], v[0]] + self.P[v[1], v[1]]), 0.0))
+            if speed < max(self.cfg.stop_speed_m_s, 2.0 * sigma_v):
+                since = self._slow_since_ns[i]
+                if since is None:
+                    self._slow_since_ns[i] = now
+                elif now - since >= self.cfg.stop_after_s * NS:
+                    self.moving[i] = False
+                    self.x[v] = 0.0
+                    self.P[v, :] = 0.0
+                    self.P[:, v] = 0.0
+                    self.P[v, v] = 1e-6
+            else:
+                self._slow_since_ns[i] = None
+
+    def _displaced(self, i: int, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
+                   z: np.ndarray) -> bool:
+        """Has parked node ``i`` moved?  Its position re-solved from its recent ranges alone.
+
+        The others are held at their estimates (at each range's stamp); a Huber
+        Gauss-Newton fit of node i gives the displacement delta and its information
+        J^T J / sigma^2 with the configured (not the adapted) range sigma; moved when the
+        chi-square(2) test at 1e-3 fails and delta exceeds ``2 range_sigma_m``.
+        """
+        k = np.flatnonzero((ia == i) | (ib == i))
+        if len(k) < 4:
+            return False
+        other = np.where(ia[k] == i, ib[k], ia[k])
+        assert self.t_ns is not None
+        tau = (t[k] - self.t_ns) / NS
+        q = self._antenna_xy(other, tau)
+        dz = self._antenna_z(np.full(len(k), i)) - self._antenna_z(other)
+        r = z[k] - self._bias_of(np.full(len(k), i), other)
+        p0 = self._antenna_xy(np.array([i]), np.zeros(1))[0]
+        p = p0.copy()
+        sigma = self.cfg.range_sigma_m
+        info = np.zeros((2, 2))
+        for _ in range(4):
+            dxy = p - q
+            d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
+            J = dxy / d[:, None]
+            res = r - d
+            w = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12))
+            info = (J * w[:, None]).T @ J / sigma**2
+            try:
+                step = np.linalg.solve(info + 1e-9 * np.eye(2), (J * w[:, None]).T @ res / sigma**2)
+            except np.linalg.LinAlgError:
+                return False
+            p = p + step
+        delta = p - p0
+        return bool(delta @ info @ delta > 13.8 and np.linalg.norm(delta) > 2.0 * sigma)
+
+    # ---- output -------------------------------------------------------------------
+    def estimate(self, t_ns: int) -> TrackerEstimate:
+        """Positions at ``t_ns`` (predicted), their 1-sigma, and the health state."""
+        if self.t_ns is not None:
+            self._predict(t_ns)
+            self._switch_modes()
+        names = [n.name for n in self.nodes]
+        horizon = t_ns - int(self.cfg.window_s * NS)
+        for q in self._pairs_seen.values():
+            while q and q[0] < horizon:
+                q.popleft()
+        pairs = np.array([k for k, q in self._pairs_seen.items() if q], dtype=np.int64
+                         ).reshape(-1, 2)
+        n = len(names)
+        common = dict(frame={names[i]: self.frame_of(i) for i in range(n)},
+                      moving={names[i]: bool(self.moving[i]) for i in range(n)},
+                      range_bias_m=self._bias_report(), range_sigma_m=self.sigma_m,
+                      nlos_rejected=self.nlos_rejected, short_rejected=self.short_rejected,
+                      reacquired=self.reacquired, window_pairs=len(pairs))
+        if self.t_ns is None or not self.placed.all():
+            state = (TrackerState.WAIT_RIGID if len(pairs) and is_connected(n, pairs)
+                     else TrackerState.WAIT_CONNECTED)
+            return TrackerEstimate(t_ns, state, {}, {}, **common)  # type: ignore[arg-type]
+        pos = {names[i]: self.x[self.pos_idx[i]].copy() for i in range(n)}
+        sig = self._sigmas()
+        sigma = {names[i]: sig[i] for i in range(n)}
+        anchors = [int(i) for i in np.flatnonzero(self.anchor)]
+        a_xy = np.array([self.nodes[i].position_xyz[:2] for i in anchors  # type: ignore[index]
+                         ]).reshape(-1, 2)
+        collinear = len(anchors) < 3 or bool(
+            np.linalg.svd(a_xy - a_xy.mean(axis=0), compute_uv=False)[1] < 0.05)
+        key = np.sort(pairs[:, 0] * n + pairs[:, 1]).tobytes()
+        if key not in self._graph_cache:
+            if len(self._graph_cache) > 256:
+                self._graph_cache.clear()
+            self._graph_cache[key] = window_graph_state(n, pairs, anchors, collinear)
+        graph_state, flip = self._graph_cache[key]
+        bad = self._inconsistent(horizon)
+        residual = {names[i]: float(np.linalg.norm(
+            (self.x[self.pos_idx[i]] - np.asarray(self.nodes[i].position_xyz[:2]))  # type: ignore[index]
+            / self.nodes[i].position_sigma_m) / math.sqrt(2.0)) for i in anchors}
+        if graph_state == "NOT_RIGID":
+            state = TrackerState.WAIT_RIGID
+        elif graph_state == "AMBIGUOUS":
+            state = TrackerState.AMBIGUOUS
+        elif bad:
+            state = TrackerState.INCONSISTENT
+        else:
+            state = TrackerState.LOCALIZED
+        return TrackerEstimate(t_ns, state, pos, sigma,
+                               ambiguous_nodes=tuple(names[i] for i in flip),
+                               inconsistent_nodes=tuple(names[i] for i in bad),
+                               anchor_residual_sigma=residual,
+                               **common)  # type: ignore[arg-type]
+
+    def _bias_report(self) -> dict[str, float]:
+        if self.cfg.bias == "common":
+            return {"common": float(self.x[self.bias_idx[0]])}
+        if self.cfg.bias == "per_node":
+            return {n.name: float(self.x[k]) for n, k in zip(self.nodes, self.bias_idx,
+                                                              strict=True)}
+        if self.cfg.bias == "per_pair":
+            seen = [k for k, q in self._pairs_seen.items()]
+            return {f"{self.nodes[i].name}-{self.nodes[j].name}":
+                    float(self.x[self._pair_bias_idx(np.array([i]), np.array([j]))[0]])
+                    for i, j in sorted(seen)}
+        return {}
+
+    def _sigmas(self) -> list[np.ndarray]:
+        """Per-node (sigma_x, sigma_y); without anchors the gauge (rigid motion) is removed."""
+        n = len(self.nodes)
+        pi = self.pos_idx.ravel()
+        Pp = self.P[np.ix_(pi, pi)]
+        if not self.anchor.any():
+            xy = self.x[self.pos_idx]
+            c = xy - xy.mean(axis=0)
+            T = np.zeros((2 * n, 3))
+            T[0::2, 0] = 1.0
+            T[1::2, 1] = 1.0
+            T[0::2, 2] = -c[:, 1]
+            T[1::2, 2] = c[:, 0]
+            Q, _ = np.linalg.qr(T)
+            Pi = np.eye(2 * n) - Q @ Q.T
+            Pp = Pi @ Pp @ Pi
+        d = np.sqrt(np.maximum(np.diag(Pp), 0.0)).reshape(n, 2)
+        return [d[i].copy() for i in range(n)]
+
+    def _inconsistent(self, horizon_ns: int) -> list[int]:
+        """Step 7's chi-square test: nodes whose median window NIS is too large."""
+        _, ia, ib, nis, _, _ = self._log.since(horizon_ns)
+        node = np.concatenate([ia, ib])
+        val = np.concatenate([nis, nis])
+        order = np.argsort(node, kind="stable")
+        node, val = node[order], val[order]
+        bounds = np.searchsorted(node, np.arange(len(self.nodes) + 1))
+        bad: list[int] = []
+        for i in range(len(self.nodes)):
+            v = val[bounds[i]:bounds[i + 1]]
+            if len(v) >= 5 and float(np.median(v)) > median_nis_limit(len(v),
+                                                                      self.cfg.chi2_alpha):
+                bad.append(i)
+        return bad
+
+
+def track(nodes: Sequence[TrackerNode], ranges: Iterable[RangeSample], epoch_ns: int, *,
+          config: TrackerConfig | None = None,
+          headings: Mapping[str, Sequence[tuple[int, float]]] | None = None,
+          t_start_ns: int | None = None) -> list[TrackerEstimate]:
+    """Run the tracker over time-ordered ranges; one estimate every ``epoch_ns``.
+
+    ``headings``: node -> [(t_ns, yaw_rad)] in time order (the latest one not after a
+    range is used).  Epochs start at ``t_start_ns`` (default: the first range) + epoch.
+    """
+    if epoch_ns <= 0:
+        raise LocalizationError("epoch_ns must be positive")
+    tr = RangeTracker(nodes, config)
+    out: list[TrackerEstimate] = []
+    hd = {k: list(v) for k, v in (headings or {}).items()}
+    hpos = dict.fromkeys(hd, 0)
+    pending: list[RangeSample] = []
+    next_epoch: int | None = None if t_start_ns is None else t_start_ns + epoch_ns
+
+    def flush(until_ns: int) -> None:
+        for name, seq in hd.items():
+            k = hpos[name]
+            while k < len(seq) and seq[k][0] <= until_ns:
+                tr.set_heading(name, seq[k][1])
+                k += 1
+            hpos[name] = k
+        tr.add_ranges(pending)
+        pending.clear()
+
+    for r in ranges:
+        if next_epoch is None:
+            next_epoch = r.t_ns + epoch_ns
+        while r.t_ns >= next_epoch:
+            flush(next_epoch)
+            out.append(tr.estimate(next_epoch))
+            next_epoch += epoch_ns
+        pending.append(r)
+    if pending and next_epoch is not None:
+        flush(next_epoch)
+        out.append(tr.estimate(next_epoch))
+    return out

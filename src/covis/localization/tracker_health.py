@@ -1,0 +1,113 @@
+"""Health of the range tracker: is every node uniquely determined, and do the ranges agree?
+
+Two questions per output epoch, answered on the ranges of the last ``window_s``:
+
+1. **Unique?**  The graph of pairs measured within the window, with every pair of
+   anchors joined (surveyed positions fix their distances), must be globally rigid in
+   the plane (3-connected and redundantly rigid, :func:`covis.graph.globally_rigid`),
+   and the gauge must be pinned: either no anchor (positions up to a rigid motion) or
+   at least three non-collinear anchors.  A rigid but not globally rigid graph is
+   AMBIGUOUS: :func:`flippable_nodes` names the nodes that can flip (the small side of a
+   2-vertex separator, or the nodes moved by the flex left when a non-redundant pair is
+   dropped).
+2. **Consistent?**  Each node's median normalized innovation squared (NIS) of its
+   window ranges (accepted or gated) must stay below the chi-square(1) quantile
+   ``chi2_quantile`` scaled for a median: a node that sits in the wrong place keeps large
+   innovations on most of its pairs (the median ignores a few NLOS ranges).
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy.sparse import coo_array
+from scipy.sparse.csgraph import connected_components
+from scipy.stats import beta, chi2
+
+from covis.graph import generically_rigid, globally_rigid, rigid_components
+
+__all__ = ["flippable_nodes", "median_nis_limit", "window_graph_state"]
+
+#: beyond this many nodes the 2-separator search is skipped (O(N^2) component searches)
+MAX_SEPARATOR_NODES = 60
+
+
+@functools.lru_cache(maxsize=4096)
+def median_nis_limit(n_samples: int, alpha: float = 1e-3) -> float:
+    """Upper limit of the sample median of ``n_samples`` chi-square(1) values at level alpha.
+
+    The k-th smallest of n uniforms is Beta(k, n + 1 - k) (k = ceil(n / 2)); its upper
+    ``alpha`` quantile, mapped through the chi-square(1) quantile function, bounds the
+    median NIS of a consistent node.
+    """
+    n = max(int(n_samples), 1)
+    k = (n + 1) // 2
+    return float(chi2.ppf(beta.ppf(1.0 - alpha, k, n + 1 - k), 1))
+
+
+def _components_without(n: int, edges: npt.NDArray[np.int64], removed: Sequence[int]
+                        ) -> npt.NDArray[np.int64]:
+    keep = np.ones(n, dtype=bool)
+    keep[list(removed)] = False
+    m = keep[edges[:, 0]] & keep[edges[:, 1]]
+    e = edges[m]
+    adj = coo_array((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    out: npt.NDArray[np.int64] = np.asarray(labels, dtype=np.int64)
+    out[~keep] = -1
+    return out
+
+
+def flippable_nodes(n_nodes: int, edges: npt.ArrayLike, fixed: Sequence[int] = ()) -> list[int]:
+    """Nodes whose position is not unique in a rigid, not globally rigid graph.
+
+    A 2-vertex separator {u, w} lets the smaller side reflect about the line u-w; a pair
+    whose removal leaves the graph flexible lets the smaller rigid components move
+    (and come back in another realization).  ``fixed`` nodes (anchors) are never listed.
+    """
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    out: set[int] = set()
+    if n_nodes <= MAX_SEPARATOR_NODES:
+        for u, w in itertools.combinations(range(n_nodes), 2):
+            labels = _components_without(n_nodes, e, (u, w))
+            comps = [np.flatnonzero(labels == c) for c in np.unique(labels[labels >= 0])]
+            if len(comps) > 1:
+                comps.sort(key=len)
+                for c in comps[:-1]:
+                    out.update(int(v) for v in c)
+    if not out:
+        for k in range(len(e)):
+            rest = np.delete(e, k, axis=0)
+            if not generically_rigid(n_nodes, rest):
+                rigid = sorted(rigid_components(n_nodes, rest), key=len)
+                for members in rigid[:-1]:
+                    out.update(int(v) for v in members)
+    out.difference_update(int(v) for v in fixed)
+    return sorted(out)
+
+
+def window_graph_state(n_nodes: int, edges: npt.ArrayLike, anchors: Sequence[int],
+                       anchors_collinear: bool) -> tuple[str, list[int]]:
+    """('UNIQUE' | 'AMBIGUOUS' | 'NOT_RIGID', flippable nodes) of the window's graph.
+
+    Anchor pairs are joined; with one or two anchors (or collinear ones) the gauge is not
+    pinned, so the state is judged on the anchor-free graph (positions up to a motion).
+    """
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    a = sorted(set(int(v) for v in anchors))
+    if len(a) >= 2:
+        extra = np.array(list(itertools.combinations(a, 2)), dtype=np.int64)
+        e = np.unique(np.sort(np.vstack([e, extra]), axis=1), axis=0)
+    if len(e) == 0 or not generically_rigid(n_nodes, e):
+        return "NOT_RIGID", []
+    if globally_rigid(n_nodes, e):
+        if 0 < len(a) < 3 or (len(a) >= 3 and anchors_collinear):
+            # gauge from the anchors is incomplete: a reflection (and with one anchor a
+            # rotation) is left; the relative layout is still unique
+            return "UNIQUE_RELATIVE", []
+        return "UNIQUE", []
+    return "AMBIGUOUS", flippable_nodes(n_nodes, e, fixed=a)

@@ -1,0 +1,512 @@
+"""Range tracker (covis.localization.tracker) against plain per-epoch solvers, same run.
+
+Protocol.
+1. TIERS case 2 (``../shared/data/tiers-uwb-case2``, both recordings), configs
+   configs/tiers-uwb-case2-{outside,inside}.yaml: platforms are anchors (surveyed from
+   the first 3 s of their mocap, written in the config), the two tags tracked; error =
+   horizontal distance to the tag's mocap position in the mocap frame (no alignment),
+   every epoch after the first 2 s.  Baseline: per-epoch multilateration (latest range
+   of each pair within 0.2 s, Gauss-Newton) with the same survey, the known carrier
+   height and a fixed 0.4 m offset.  Targets: RMSE < 0.10 m outside, < 0.12 m inside, and
+   <= 0.7x the baseline; localized fraction >= 0.9.
+2. TIERS case 4 test 1 (parked robots) with configs/tiers-uwb-case4.yaml unchanged:
+   antenna-frame evaluation (one lever arm fitted jointly with per-epoch alignments,
+   leave-one-robot-out figures; evaluation only), epochs after the first 5 s.  Baseline:
+   per-epoch classical MDS + Huber least squares on the latest range of each pair within
+   0.2 s, one common offset calibrated from the ranges of the first 5 s
+   (``calibrate_biases``).  Target: LORO RMSE < 0.06 m.
+3. Synthetic driving team (covis.sim.uwb_bag.driving_team, seeds 0-2, written as a TIERS
+   bag and read back): case-4 layout, five robots driving 0.30-0.40 m/s circles after 5 s,
+   14 cm lever arm, noise measured on case 4; the case-4 config unchanged; per-epoch
+   aligned RMSE against the antenna truth after the first 5 s.  Target: below the same
+   baseline.
+4. Synthetic static layouts: seeds 0..23, N = 6 + seed % 7 nodes in a 10 m square, all
+   pairs at 7 Hz staggered, sigma 0.1 m, 20 s, with and without 5 % NLOS
+   (+0.75-2.25 m).  Per-epoch aligned RMSE after the first 1 s over the single-epoch
+   anchor-free CRLB (all pairs, sigma 0.1).  Targets: every layout <= 0.5x (clean), <= 1.0x
+   (NLOS); no LOCALIZED epoch with RMSE > 5x CRLB; localized fraction after 2 s >= 0.9.
+   Baseline: the per-epoch MDS + Huber solver (offset 0) on the same epochs.
+5. Speed (CPU time, one BLAS thread): 60 s of a 20-node all-pairs team at 7 Hz (target
+   < 10 s); 200 nodes with their 10 nearest neighbours at 10 Hz, 3 s of ranges (target:
+   processing time <= recording time).  Baseline: the per-epoch solver on the same
+   ranges.  Load average reported with the numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from scipy.spatial import cKDTree
+
+from benchmarks._common import ROOT, SHARED_DATA, BenchResult
+from covis.graph import crlb_anchor_free
+from covis.localization.evaluation import align_2d, fit_lever_arm_alignment
+from covis.localization.realization import calibrate_biases, classical_mds, realize
+from covis.localization.tracker import (
+    RangeSample,
+    TrackerConfig,
+    TrackerEstimate,
+    TrackerNode,
+    TrackerState,
+    track,
+)
+from covis.localization.tracker_init import multilaterate
+from covis.sim.uwb_bag import SyntheticTeam, driving_team, static_layout, write_tiers_bag
+
+NS = 1_000_000_000
+EPOCH_NS = NS // 10
+
+
+# ---- inputs -------------------------------------------------------------------------
+def read_bag(bag: Path, pattern: str = r"/uwb/tof/n_(\w+)/n_(\w+)/distance$",
+             truth_topics: Sequence[str] = ()) -> tuple[list[RangeSample],
+                                                        dict[str, np.ndarray]]:
+    """Ranges at their bag receive time (the duplicate n_b/n_a copy dropped) and truth.
+
+    Truth: topic -> (T, 5) rows (t_ns, x, y, z, yaw).
+    """
+    from covis.io.bag import iter_messages
+
+    rx = re.compile(pattern)
+    ranges: list[RangeSample] = []
+    last: dict[tuple[str, str], tuple[int, float]] = {}
+    truth: dict[str, list[tuple[float, ...]]] = {t: [] for t in truth_topics}
+    for m in iter_messages(bag):
+        g = rx.match(m.topic)
+        msg: Any = m.msg
+        if g and msg is not None:
+            a, b = sorted((g[1], g[2]))
+            r = float(msg.range)
+            prev = last.get((a, b))
+            if prev is not None and prev[1] == r and m.t_ns - prev[0] < 5_000_000:
+                continue
+            last[(a, b)] = (m.t_ns, r)
+            ranges.append(RangeSample(m.t_ns, a, b, r))
+        elif m.topic in truth and msg is not None:
+            p, q = msg.pose.position, msg.pose.orientation
+            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2))
+            truth[m.topic].append((m.t_ns, p.x, p.y, p.z, yaw))
+    return ranges, {k: np.array(v) for k, v in truth.items()}
+
+
+def load_tracker_setup(path: Path) -> tuple[list[TrackerNode], TrackerConfig,
+                                            dict[str, str], dict[str, Any]]:
+    """Nodes, tracker config and truth topics from a ``covis localize`` YAML.
+
+    Node keys used: ``position``, ``position_sigma_m``, ``antenna_m``, ``height_m``,
+    ``truth``; tracker tuning under ``localizer.tracker`` (unknown keys are errors).
+    """
+    raw = yaml.safe_load(Path(path).read_text())
+    nodes: list[TrackerNode] = []
+    truth: dict[str, str] = {}
+    for name, spec in raw["nodes"].items():
+        spec = spec or {}
+        pos = spec.get("position")
+        nodes.append(TrackerNode(
+            str(name), tuple(float(v) for v in pos) if pos is not None else None,  # type: ignore[arg-type]
+            float(spec.get("position_sigma_m", 0.05)), float(spec.get("height_m", 0.0)),
+            tuple(float(v) for v in spec.get("antenna_m", (0.0, 0.0, 0.0)))))  # type: ignore[arg-type]
+        if spec.get("truth"):
+            truth[str(name)] = spec["truth"]
+    cfg = TrackerConfig(**((raw.get("localizer") or {}).get("tracker") or {}))
+    return nodes, cfg, truth, raw
+
+
+def _interp_truth(tr: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    """(len(t), 3) x, y, yaw of truth rows (t_ns, x, y, z, yaw); NaN outside its span."""
+    out = np.stack([np.interp(t_ns, tr[:, 0], tr[:, 1]), np.interp(t_ns, tr[:, 0], tr[:, 2]),
+                    np.interp(t_ns, tr[:, 0], np.unwrap(tr[:, 4]))], axis=1)
+    out[(t_ns < tr[0, 0]) | (t_ns > tr[-1, 0])] = np.nan
+    return out
+
+
+# ---- baselines ----------------------------------------------------------------------
+def _latest_per_epoch(ranges: Sequence[RangeSample], window_ns: int
+                      ) -> list[tuple[int, dict[tuple[str, str], float]]]:
+    """(epoch end, {pair: latest range within the window}) every EPOCH_NS."""
+    out: list[tuple[int, dict[tuple[str, str], float]]] = []
+    latest: dict[tuple[str, str], tuple[int, float]] = {}
+    t = ranges[0].t_ns + EPOCH_NS
+    k = 0
+    while k < len(ranges):
+        while k < len(ranges) and ranges[k].t_ns < t:
+            r = ranges[k]
+            latest[(r.a, r.b)] = (r.t_ns, r.range_m)
+            k += 1
+        out.append((t, {p: v[1] for p, v in latest.items() if t - v[0] <= window_ns}))
+        t += EPOCH_NS
+    return out
+
+
+def baseline_multilateration(ranges: Sequence[RangeSample], nodes: Sequence[TrackerNode],
+                             offset_m: float = 0.4) -> list[tuple[int, dict[str, np.ndarray]]]:
+    """Per epoch: each free node multilaterated from its anchors (survey, fixed offset)."""
+    anchors = {n.name: n for n in nodes if n.position_xyz is not None}
+    free = [n for n in nodes if n.position_xyz is None]
+    out = []
+    for t, latest in _latest_per_epoch(ranges, NS // 5):
+        est = {}
+        for f in free:
+            ref, rr = [], []
+            for a, an in anchors.items():
+                r = latest.get((min(a, f.name), max(a, f.name)))
+                if r is None:
+                    continue
+                assert an.position_xyz is not None
+                dz = f.height_m - an.position_xyz[2]
+                rc = r - offset_m
+                ref.append(an.position_xyz[:2])
+                rr.append(math.sqrt(max(rc * rc - dz * dz, 1e-6)))
+            if len(ref) >= 3:
+                p = multilaterate(np.array(ref), np.array(rr))
+                if p is not None:
+                    est[f.name] = p
+        out.append((t, est))
+    return out
+
+
+def baseline_mds(ranges: Sequence[RangeSample], names: Sequence[str], *,
+                 calibration_s: float = 5.0, estimate_offset: bool = True
+                 ) -> tuple[list[tuple[int, dict[str, np.ndarray]]], float]:
+    """Per epoch: classical MDS + Huber LS on the latest range per pair (0.2 s window).
+
+    One common offset, calibrated from the ranges of the first ``calibration_s``
+    (``calibrate_biases``, snapshots every 0.5 s), subtracted from every range.
+    """
+    idx = {n: i for i, n in enumerate(names)}
+    n = len(names)
+    epochs = _latest_per_epoch(ranges, NS // 5)
+
+    def arrays(latest: dict[tuple[str, str], float]) -> tuple[np.ndarray, np.ndarray]:
+        keys = sorted(latest)
+        e = np.array([[idx[a], idx[b]] for a, b in keys], dtype=np.int64).reshape(-1, 2)
+        return e, np.array([latest[k] for k in keys])
+
+    offset = 0.0
+    if estimate_offset:
+        t0 = epochs[0][0]
+        snaps = [lt for t, lt in epochs if t - t0 <= calibration_s * NS][4::5]
+        full = [s for s in snaps if len(s) == n * (n - 1) // 2]
+        if full:
+            e, _ = arrays(full[0])
+            rr = np.stack([arrays(s)[1] for s in full])
+            init = np.stack([realize(n, e, r, None, 0, 1, huber_m=0.2).positions_xy for r in rr])
+            offset = calibrate_biases(n, e, rr, None, 0, 1, init_xy=init).common_m
+    out = []
+    for t, latest in epochs:
+        e, r = arrays(latest)
+        if len(e) < 2 * n - 3:
+            out.append((t, {}))
+            continue
+        try:
+            real = realize(n, e, r - offset, None, 0, 1, huber_m=0.2,
+                           init_xy=classical_mds(n, e, r - offset))
+        except Exception:   # noqa: BLE001 - a failed epoch is a missing estimate
+            out.append((t, {}))
+            continue
+        out.append((t, {names[i]: real.positions_xy[i] for i in range(n)}))
+    return out, offset
+
+
+# ---- evaluation helpers -------------------------------------------------------------
+def _rms(v: Sequence[float] | np.ndarray) -> float:
+    a = np.asarray(v, dtype=float)
+    return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
+
+
+def _localized_fraction(est: Sequence[TrackerEstimate], t0_ns: int, after_s: float) -> float:
+    use = [e for e in est if e.t_ns - t0_ns >= after_s * NS]
+    return sum(e.state is TrackerState.LOCALIZED for e in use) / max(len(use), 1)
+
+
+def _aligned_rmse(rows: Sequence[tuple[int, dict[str, np.ndarray]]], truth_of: Any,
+                  names: Sequence[str], t_min_ns: int) -> float:
+    errs: list[float] = []
+    for t, est in rows:
+        if t < t_min_ns or not all(n in est for n in names):
+            continue
+        tru = np.stack([truth_of(n, t) for n in names])
+        if not np.all(np.isfinite(tru)):
+            continue
+        errs.extend(align_2d(np.stack([est[n] for n in names]), tru[:, :2]).errors_m.tolist())
+    return _rms(errs)
+
+
+def _est_rows(est: Sequence[TrackerEstimate]) -> list[tuple[int, dict[str, np.ndarray]]]:
+    return [(e.t_ns, e.positions_xy) for e in est if e.positions_xy]
+
+
+# ---- 1. case 2 -----------------------------------------------------------------------
+def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    for folder, layout, target in (("outside-line_2", "outside", 0.10),
+                                   ("inside-over_parallel_2", "inside", 0.12)):
+        bag = SHARED_DATA / "tiers-uwb-case2" / folder
+        nodes, cfg, truth_topics, _ = load_tracker_setup(
+            ROOT / "configs" / f"tiers-uwb-case2-{layout}.yaml")
+        ranges, truth = read_bag(bag, truth_topics=list(truth_topics.values()))
+        t0 = ranges[0].t_ns
+        tic = time.process_time()
+        est = track(nodes, ranges, EPOCH_NS, config=cfg)
+        cpu = time.process_time() - tic
+        base = baseline_multilateration(ranges, nodes, 0.4)
+
+        def errors(rows_: Sequence[tuple[int, dict[str, np.ndarray]]]) -> list[float]:
+            out = []
+            for t, e in rows_:
+                if t - t0 < 2 * NS:
+                    continue
+                for n, topic in truth_topics.items():
+                    if n in e:
+                        tp = _interp_truth(truth[topic], np.array([t]))[0]
+                        if np.all(np.isfinite(tp)):
+                            out.append(float(np.hypot(*(e[n] - tp[:2]))))
+            return out
+
+        r_tr, r_base = _rms(errors(_est_rows(est))), _rms(errors(base))
+        loc = [(e.t_ns, e.positions_xy) for e in est if e.state is TrackerState.LOCALIZED]
+        frac = _localized_fraction(est, t0, 2.0)
+        ratio = r_tr / r_base
+        rows.append({"task": f"case2 {layout} tracker", "value": r_tr, "unit": "m RMSE",
+                     "baseline": r_base, "ratio": ratio,
+                     "target": f"< {target} and ratio <= 0.7",
+                     "pass": r_tr < target and ratio <= 0.7})
+        rows.append({"task": f"case2 {layout} localized fraction", "value": frac,
+                     "unit": "", "target": ">= 0.9", "pass": frac >= 0.9})
+        last = est[-1]
+        summary[f"case2_{layout}"] = {
+            "rmse_m": r_tr, "baseline_multilateration_rmse_m": r_base,
+            "rmse_localized_epochs_m": _rms(errors(loc)), "localized_fraction": frac,
+            "states": {s.value: sum(e.state is s for e in est) for s in TrackerState},
+            "nlos_rejected": last.nlos_rejected, "range_sigma_m": last.range_sigma_m,
+            "anchor_residual_sigma": last.anchor_residual_sigma, "cpu_s": cpu,
+            "ranges": len(ranges),
+            "baseline_quoted_m": 0.21 if layout == "outside" else 0.18,
+        }
+
+
+# ---- 2. case 4 static ---------------------------------------------------------------
+def _lever_eval(rows_: Sequence[tuple[int, dict[str, np.ndarray]]],
+                truth_of: Any, names: Sequence[str], t_min_ns: int) -> dict[str, Any]:
+    est, pos, yaw = [], [], []
+    for t, e in rows_:
+        if t < t_min_ns or not all(n in e for n in names):
+            continue
+        tr = np.stack([truth_of(n, t) for n in names])
+        if not np.all(np.isfinite(tr)):
+            continue
+        est.append(np.stack([e[n] for n in names]))
+        pos.append(tr[:, :2])
+        yaw.append(tr[:, 2])
+    ev = fit_lever_arm_alignment(np.stack(est), np.stack(pos), np.stack(yaw), list(names))
+    loro = _rms(list(ev.heldout_rmse_m.values()))
+    return {"rmse_m": ev.rmse_m, "loro_rmse_m": loro, "lever_arm_m": ev.lever_arm_m.tolist(),
+            "heldout_rmse_m": ev.heldout_rmse_m, "epochs": len(est)}
+
+
+def bench_case4(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    bag = SHARED_DATA / "tiers-uwb-case4-test1"
+    nodes, cfg, truth_topics, _ = load_tracker_setup(ROOT / "configs" / "tiers-uwb-case4.yaml")
+    ranges, truth = read_bag(bag, truth_topics=list(truth_topics.values()))
+    t0 = ranges[0].t_ns
+    tic = time.process_time()
+    est = track(nodes, ranges, EPOCH_NS, config=cfg)
+    cpu = time.process_time() - tic
+    names = [n.name for n in nodes]
+    base, offset = baseline_mds(ranges, names)
+
+    def truth_of(n: str, t: int) -> np.ndarray:
+        return _interp_truth(truth[truth_topics[n]], np.array([t]))[0]
+
+    evaluated = sorted(truth_topics)
+    tr_ev = _lever_eval(_est_rows(est), truth_of, evaluated, t0 + 5 * NS)
+    b_ev = _lever_eval(base, truth_of, evaluated, t0 + 5 * NS)
+    body_tr = _aligned_rmse(_est_rows(est), truth_of, evaluated, t0 + 5 * NS)
+    body_b = _aligned_rmse(base, truth_of, evaluated, t0 + 5 * NS)
+    frac = _localized_fraction(est, t0, 2.0)
+    rows.append({"task": "case4 static LORO antenna frame", "value": tr_ev["loro_rmse_m"],
+                 "unit": "m RMSE", "baseline": b_ev["loro_rmse_m"],
+                 "ratio": tr_ev["loro_rmse_m"] / b_ev["loro_rmse_m"], "target": "< 0.06",
+                 "pass": tr_ev["loro_rmse_m"] < 0.06})
+    rows.append({"task": "case4 static antenna frame (l fitted)", "value": tr_ev["rmse_m"],
+                 "unit": "m RMSE", "baseline": b_ev["rmse_m"],
+                 "ratio": tr_ev["rmse_m"] / b_ev["rmse_m"], "target": "(quoted base 0.071)",
+                 "pass": ""})
+    rows.append({"task": "case4 static body frame", "value": body_tr, "unit": "m RMSE",
+                 "baseline": body_b, "ratio": body_tr / body_b, "target": "report",
+                 "pass": ""})
+    rows.append({"task": "case4 static localized fraction", "value": frac, "unit": "",
+                 "target": ">= 0.9", "pass": frac >= 0.9})
+    summary["case4_static"] = {"tracker": tr_ev, "baseline": b_ev, "baseline_offset_m": offset,
+                               "body_rmse_m": body_tr, "baseline_body_rmse_m": body_b,
+                               "localized_fraction": frac, "cpu_s": cpu,
+                               "range_bias_m": est[-1].range_bias_m,
+                               "range_sigma_m": est[-1].range_sigma_m,
+                               "nlos_rejected": est[-1].nlos_rejected,
+                               "states": {s.value: sum(e.state is s for e in est)
+                                          for s in TrackerState}}
+
+
+# ---- 3. synthetic driving -----------------------------------------------------------
+def bench_driving(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    nodes, cfg, truth_topics, _ = load_tracker_setup(ROOT / "configs" / "tiers-uwb-case4.yaml")
+    names = [n.name for n in nodes]
+    out: list[dict[str, float]] = []
+    for seed in range(3):
+        team = driving_team(np.random.default_rng(seed))
+        with tempfile.TemporaryDirectory() as tmp:
+            bag = write_tiers_bag(team, Path(tmp) / "drive")
+            ranges, _ = read_bag(bag)
+        t0 = ranges[0].t_ns
+        est = track(nodes, ranges, EPOCH_NS, config=cfg)
+        base, _ = baseline_mds(ranges, names)
+        ant = {k: team.antenna_xy(k) for k in truth_topics}
+        tt = team.truth_t_ns
+        bag_t0 = 1_700_000_000 * NS
+
+        def truth_of(n: str, t: int, ant: dict[str, np.ndarray] = ant,
+                     tt: np.ndarray = tt) -> np.ndarray:
+            s = t - bag_t0
+            return np.array([np.interp(s, tt, ant[n][:, 0]), np.interp(s, tt, ant[n][:, 1])])
+
+        evaluated = sorted(truth_topics)
+        r_tr = _aligned_rmse(_est_rows(est), truth_of, evaluated, t0 + 5 * NS)
+        r_b = _aligned_rmse(base, truth_of, evaluated, t0 + 5 * NS)
+        out.append({"seed": seed, "rmse_m": r_tr, "baseline_rmse_m": r_b,
+                    "localized_fraction": _localized_fraction(est, t0, 2.0),
+                    "nlos_rejected": est[-1].nlos_rejected,
+                    "nlos_in_data": int(team.nlos.sum())})
+    r_tr = _rms([o["rmse_m"] for o in out])
+    r_b = _rms([o["baseline_rmse_m"] for o in out])
+    frac = min(o["localized_fraction"] for o in out)
+    rows.append({"task": "synthetic driving (case-4 config)", "value": r_tr, "unit": "m RMSE",
+                 "baseline": r_b, "ratio": r_tr / r_b, "target": "ratio < 1",
+                 "pass": r_tr < r_b})
+    rows.append({"task": "synthetic driving localized fraction (min)", "value": frac,
+                 "unit": "", "target": ">= 0.9", "pass": frac >= 0.9})
+    summary["synthetic_driving"] = out
+
+
+# ---- 4. synthetic static ------------------------------------------------------------
+def _static_run(team: SyntheticTeam, n: int) -> dict[str, float]:
+    names = [str(i) for i in range(n)]
+    nodes = [TrackerNode(k) for k in names]
+    ranges = [RangeSample(*r) for r in team.ranges]
+    est = track(nodes, ranges, EPOCH_NS, t_start_ns=0)
+    base, _ = baseline_mds(ranges, names, estimate_offset=False)
+    p = np.stack([team.truth_xy_yaw[k][0, :2] for k in names])
+    e = np.array(np.triu_indices(n, 1)).T
+    crlb = _rms(crlb_anchor_free(p, e, np.full(len(e), team.sigma_m)))
+    sq, sq_b, over = [], [], 0
+    for es in est:
+        if es.t_ns < NS or not es.positions_xy:
+            continue
+        err = _rms(align_2d(np.stack([es.positions_xy[k] for k in names]), p).errors_m)
+        sq.append(err)
+        if es.state is TrackerState.LOCALIZED and err > 5 * crlb:
+            over += 1
+    for t, b in base:
+        if t >= NS and b:
+            sq_b.append(_rms(align_2d(np.stack([b[k] for k in names]), p).errors_m))
+    return {"n": n, "ratio": _rms(sq) / crlb, "baseline_ratio": _rms(sq_b) / crlb,
+            "over_5x": over, "localized_fraction": _localized_fraction(est, 0, 2.0),
+            "crlb_m": crlb}
+
+
+def bench_static(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    for nlos, target in ((0.0, 0.5), (0.05, 1.0)):
+        runs = []
+        for seed in range(24):
+            n = 6 + seed % 7
+            team = static_layout(np.random.default_rng(seed), n, nlos_rate=nlos)
+            runs.append({"seed": seed, **_static_run(team, n)})
+        worst = max(r["ratio"] for r in runs)
+        worst_b = max(r["baseline_ratio"] for r in runs)
+        over = sum(r["over_5x"] for r in runs)
+        frac = min(r["localized_fraction"] for r in runs)
+        tag = "NLOS 5%" if nlos else "clean"
+        rows.append({"task": f"static 24 layouts {tag}: worst RMSE/CRLB", "value": worst,
+                     "unit": "x CRLB", "baseline": worst_b, "ratio": worst / worst_b,
+                     "target": f"<= {target}", "pass": worst <= target})
+        rows.append({"task": f"static {tag}: LOCALIZED epochs > 5x CRLB", "value": over,
+                     "unit": "epochs", "target": "0", "pass": over == 0})
+        rows.append({"task": f"static {tag}: localized fraction (min)", "value": frac,
+                     "unit": "", "target": ">= 0.9", "pass": frac >= 0.9})
+        summary[f"static_{tag.replace(' ', '_').replace('%', 'pct')}"] = runs
+
+
+# ---- 5. speed -----------------------------------------------------------------------
+def _knn_ranges(rng: np.random.Generator, n: int, k: int, rate_hz: float, duration_s: float
+                ) -> list[RangeSample]:
+    p = rng.uniform(0, math.sqrt(n) * 3, (n, 2))
+    _, nb = cKDTree(p).query(p, k + 1)
+    pairs = np.unique(np.sort(np.stack([np.repeat(np.arange(n), k), nb[:, 1:].ravel()], 1),
+                              axis=1), axis=0)
+    rows = []
+    for a, b in pairs:
+        ts = np.arange(rng.uniform(0, 1 / rate_hz), duration_s, 1 / rate_hz)
+        d = np.linalg.norm(p[a] - p[b]) + rng.normal(0, 0.1, len(ts))
+        rows += [(int(t * NS), str(a), str(b), float(v)) for t, v in zip(ts, d, strict=True)]
+    rows.sort()
+    return [RangeSample(*r) for r in rows]
+
+
+def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    rng = np.random.default_rng(7)
+    team = static_layout(rng, 20, duration_s=60.0)
+    names = [str(i) for i in range(20)]
+    ranges = [RangeSample(*r) for r in team.ranges]
+    nodes = [TrackerNode(k) for k in names]
+    times_t, times_b = [], []
+    for _ in range(2):   # interleaved
+        tic = time.process_time()
+        track(nodes, ranges, EPOCH_NS)
+        times_t.append(time.process_time() - tic)
+        tic = time.process_time()
+        baseline_mds(ranges, names, estimate_offset=False)
+        times_b.append(time.process_time() - tic)
+    t_tr, t_b = float(np.median(times_t)), float(np.median(times_b))
+    rows.append({"task": f"speed 20 nodes 60 s all pairs ({len(ranges)} ranges)",
+                 "value": t_tr, "unit": "s CPU", "baseline": t_b, "ratio": t_tr / t_b,
+                 "target": "< 10", "pass": t_tr < 10})
+    duration = 3.0
+    big = _knn_ranges(rng, 200, 10, 10.0, duration)
+    nodes200 = [TrackerNode(str(i)) for i in range(200)]
+    tic = time.process_time()
+    track(nodes200, big, EPOCH_NS, config=TrackerConfig(init_s=0.5))
+    t200 = time.process_time() - tic
+    rows.append({"task": f"speed 200 nodes kNN10 10 Hz, {duration:.0f} s ({len(big)} ranges)",
+                 "value": t200 / duration, "unit": "x real time", "target": "<= 1",
+                 "pass": t200 / duration <= 1})
+    summary.update(speed_20_cpu_s=t_tr, speed_20_baseline_cpu_s=t_b,
+                   speed_200_cpu_s=t200, speed_200_duration_s=duration)
+
+
+def run() -> BenchResult:
+    rows: list[dict[str, Any]] = []
+    summary: dict[str, Any] = {
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
+        "load_avg_1min_start": os.getloadavg()[0],
+    }
+    only = set(filter(None, os.environ.get("COVIS_BENCH_TRACKER_ONLY", "").split(",")))
+    parts = {"case2": bench_case2, "case4": bench_case4, "driving": bench_driving,
+             "static": bench_static, "speed": bench_speed}
+    for name, fn in parts.items():
+        if only and name not in only:
+            continue
+        if name in ("case2", "case4") and not SHARED_DATA.is_dir():
+            summary[name] = f"skipped: no data at {SHARED_DATA}"
+            continue
+        fn(rows, summary)
+    summary["load_avg_1min_end"] = os.getloadavg()[0]
+    return BenchResult(name="tracker",
+                       columns=["task", "value", "unit", "baseline", "ratio", "target", "pass"],
+                       rows=rows, summary=summary, protocol=__doc__ or "")

@@ -1,0 +1,216 @@
+"""Range tracker on synthetic data with known truth (closed forms, generator truth)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from covis.errors import LocalizationError
+from covis.localization.evaluation import align_2d
+from covis.localization.tracker import (
+    RangeSample,
+    RangeTracker,
+    TrackerConfig,
+    TrackerNode,
+    TrackerState,
+    track,
+)
+from covis.localization.tracker_health import (
+    flippable_nodes,
+    median_nis_limit,
+    window_graph_state,
+)
+from covis.localization.tracker_init import multilaterate
+from covis.sim.uwb_bag import static_layout
+
+NS = 1_000_000_000
+
+
+def _ranges(positions: dict[str, np.ndarray], pairs: list[tuple[str, str]], t_s: np.ndarray,
+            noise: np.ndarray | None = None, lever: dict[str, np.ndarray] | None = None,
+            yaw: dict[str, np.ndarray] | None = None) -> list[RangeSample]:
+    """Exact ranges between antenna points at every stamp (one pair per stamp, cycling)."""
+    out = []
+    for k, t in enumerate(t_s):
+        a, b = pairs[k % len(pairs)]
+        pa, pb = positions[a][k].copy(), positions[b][k].copy()
+        for n, p in ((a, pa), (b, pb)):
+            if lever is not None and n in lever:
+                c, s = math.cos(yaw[n][k]), math.sin(yaw[n][k])  # type: ignore[index]
+                p += np.array([c * lever[n][0] - s * lever[n][1],
+                               s * lever[n][0] + c * lever[n][1]])
+        r = float(np.linalg.norm(pa - pb)) + (0.0 if noise is None else float(noise[k]))
+        out.append(RangeSample(int(round(t * NS)), a, b, r))
+    return out
+
+
+def test_exact_recovery_noise_free_static() -> None:
+    """Noise-free all-pairs ranges: the layout is recovered to < 1 mm (up to a motion)."""
+    rng = np.random.default_rng(0)
+    team = static_layout(rng, 7, duration_s=6.0, sigma_m=0.0)
+    names = [str(i) for i in range(7)]
+    cfg = TrackerConfig(range_sigma_m=0.01, range_sigma_min_m=0.005, bias="none")
+    est = track([TrackerNode(n) for n in names], [RangeSample(*r) for r in team.ranges],
+                NS // 10, config=cfg)
+    last = est[-1]
+    assert last.state is TrackerState.LOCALIZED
+    p = np.stack([team.truth_xy_yaw[n][0, :2] for n in names])
+    err = align_2d(np.stack([last.positions_xy[n] for n in names]), p).errors_m
+    assert err.max() < 1e-3
+    assert all(last.frame[n] == "antenna" for n in names)
+
+
+def test_anchored_tag_moving_exact_in_anchor_frame() -> None:
+    """Three anchors, one tag driving a straight line at 0.35 m/s: exact ranges give the
+    tag's truth in the anchor frame (no alignment), each range at its own stamp."""
+    anchors = {"A": (0.0, 0.0, 0.0), "B": (8.0, 0.0, 0.0), "C": (0.0, 8.0, 0.0)}
+    t = np.arange(0.0, 20.0, 1.0 / 60.0)          # one range every 1/60 s, pairs cycling
+    tag = np.stack([2.0 + 0.35 * t, 3.0 + 0.1 * t], axis=1)
+    pos = {k: np.tile(np.array(v[:2]), (len(t), 1)) for k, v in anchors.items()}
+    pos["T"] = tag
+    ranges = _ranges(pos, [("A", "T"), ("B", "T"), ("C", "T")], t)
+    nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [TrackerNode("T")]
+    est = track(nodes, ranges, NS // 10, config=TrackerConfig(bias="none",
+                                                             range_sigma_min_m=0.005,
+                                                             range_sigma_m=0.01))
+    errs = [float(np.linalg.norm(e.positions_xy["T"] - [2.0 + 0.35 * e.t_ns / NS,
+                                                          3.0 + 0.1 * e.t_ns / NS]))
+            for e in est if e.positions_xy and e.t_ns > 5 * NS]
+    assert max(errs) < 0.01
+    assert est[-1].moving["T"]
+    assert est[-1].state is TrackerState.LOCALIZED
+
+
+def test_known_lever_arm_with_heading_outputs_body_origin() -> None:
+    """A turning robot with a 0.14 m lever arm and a known heading: the state is the body
+    origin (frame 'body'), within 1 cm of the truth on exact ranges."""
+    anchors = {"A": (0.0, 0.0, 0.0), "B": (6.0, 0.0, 0.0), "C": (0.0, 6.0, 0.0),
+               "D": (6.0, 6.0, 0.0)}
+    t = np.arange(0.0, 30.0, 1.0 / 80.0)
+    w, radius = 0.3, 1.2
+    yaw = w * t
+    body = np.stack([3.0 + radius * np.sin(yaw), 3.0 - radius * np.cos(yaw)], axis=1)
+    pos = {k: np.tile(np.array(v[:2]), (len(t), 1)) for k, v in anchors.items()}
+    pos["R"] = body
+    lever = {"R": np.array([-0.14, 0.0])}
+    ranges = _ranges(pos, [(a, "R") for a in anchors], t, lever=lever, yaw={"R": yaw})
+    nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [
+        TrackerNode("R", antenna_m=(-0.14, 0.0, 0.0))]
+    headings = {"R": [(int(round(tt * NS)), float(y)) for tt, y in zip(t, yaw, strict=True)]}
+    est = track(nodes, ranges, NS // 20, headings=headings,
+                config=TrackerConfig(bias="none", range_sigma_m=0.01, range_sigma_min_m=0.005))
+    late = [e for e in est if e.t_ns > 10 * NS]
+    errs = []
+    for e in late:
+        tt = e.t_ns / NS
+        truth = [3.0 + radius * math.sin(w * tt), 3.0 - radius * math.cos(w * tt)]
+        errs.append(float(np.linalg.norm(e.positions_xy["R"] - truth)))
+    assert late[-1].frame["R"] == "body"
+    assert np.sqrt(np.mean(np.square(errs))) < 0.01
+    # without the heading the output is the antenna, 0.14 m from the body origin
+    est2 = track(nodes, ranges, NS // 20,
+                 config=TrackerConfig(bias="none", range_sigma_m=0.01, range_sigma_min_m=0.005))
+    e2 = est2[-1]
+    tt = e2.t_ns / NS
+    y = w * tt
+    ant = np.array([3.0 + radius * math.sin(y) - 0.14 * math.cos(y),
+                    3.0 - radius * math.cos(y) - 0.14 * math.sin(y)])
+    assert e2.frame["R"] == "antenna"
+    assert np.linalg.norm(e2.positions_xy["R"] - ant) < 0.03
+
+
+def test_common_bias_calibrated_from_ranges() -> None:
+    """A 0.3 m antenna delay on every range of a static all-pairs layout is estimated."""
+    rng = np.random.default_rng(3)
+    team = static_layout(rng, 8, duration_s=10.0, sigma_m=0.05)
+    ranges = [RangeSample(t, a, b, r + 0.3) for t, a, b, r in team.ranges]
+    est = track([TrackerNode(str(i)) for i in range(8)], ranges, NS // 10)
+    assert est[-1].range_bias_m["common"] == pytest.approx(0.3, abs=0.02)
+
+
+def test_nlos_gated_and_counted() -> None:
+    rng = np.random.default_rng(4)
+    team = static_layout(rng, 8, duration_s=10.0, nlos_rate=0.05)
+    est = track([TrackerNode(str(i)) for i in range(8)], [RangeSample(*r) for r in team.ranges],
+                NS // 10)
+    n_nlos = int(team.nlos.sum())
+    assert 0.5 * n_nlos <= est[-1].nlos_rejected <= 1.5 * n_nlos
+    p = np.stack([team.truth_xy_yaw[str(i)][0, :2] for i in range(8)])
+    err = align_2d(np.stack([est[-1].positions_xy[str(i)] for i in range(8)]), p).errors_m
+    assert np.sqrt(np.mean(err**2)) < 0.06
+
+
+def test_ambiguous_flip_detected() -> None:
+    """A node ranged by only two others can reflect about their line: never LOCALIZED,
+    AMBIGUOUS naming that node."""
+    rng = np.random.default_rng(5)
+    p = {"0": (0.0, 0.0), "1": (5.0, 0.0), "2": (0.0, 5.0), "3": (5.0, 5.0), "4": (2.0, 8.0)}
+    pairs = [(a, b) for a in "0123" for b in "0123" if a < b] + [("2", "4"), ("3", "4")]
+    t = np.arange(0.0, 8.0, 1.0 / 100.0)
+    pos = {k: np.tile(np.array(v), (len(t), 1)) for k, v in p.items()}
+    ranges = _ranges(pos, pairs, t, noise=rng.normal(0, 0.02, len(t)))
+    est = track([TrackerNode(k) for k in p], ranges, NS // 10)
+    placed = [e for e in est if e.positions_xy]
+    assert all(e.state is not TrackerState.LOCALIZED for e in est)
+    assert all(e.state in (TrackerState.AMBIGUOUS, TrackerState.WAIT_RIGID) for e in est)
+    assert not placed   # no made-up positions: the flip is never resolved
+    state, flip = window_graph_state(5, np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3],
+                                                  [2, 3], [2, 4], [3, 4]]), [], True)
+    assert state == "AMBIGUOUS" and flip == [4]
+
+
+def test_flippable_nodes_two_separator() -> None:
+    # two K4s sharing an edge (nodes 2, 3): either side can reflect about that edge
+    e = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3], [2, 4], [2, 5], [3, 4],
+                  [3, 5], [4, 5]])
+    assert flippable_nodes(6, e) in ([0, 1], [4, 5])
+
+
+def test_k24_with_anchors_is_unique() -> None:
+    """Case 2's graph: two tags ranged to four platforms, not rigid alone, unique once the
+    platforms are anchors."""
+    e = np.array([[a, t] for a in range(4) for t in (4, 5)])
+    assert window_graph_state(6, e, [], True)[0] == "NOT_RIGID"
+    assert window_graph_state(6, e, [0, 1, 2, 3], False)[0] == "UNIQUE"
+
+
+def test_median_nis_limit_matches_simulation() -> None:
+    """The median-NIS limit holds its level on chi-square(1) draws (Monte Carlo)."""
+    rng = np.random.default_rng(6)
+    n = 41
+    lim = median_nis_limit(n, 0.01)
+    med = np.median(rng.chisquare(1, size=(20000, n)), axis=1)
+    assert np.mean(med > lim) == pytest.approx(0.01, abs=0.004)
+
+
+def test_wrong_anchor_survey_reported() -> None:
+    """An anchor surveyed 0.5 m off (sigma 0.02) is flagged by its residual (> 5 sigma)."""
+    truth = {"A": (0.0, 0.0), "B": (8.0, 0.0), "C": (0.0, 8.0), "D": (8.0, 8.0)}
+    t = np.arange(0.0, 10.0, 1.0 / 100.0)
+    pos = {k: np.tile(np.array(v), (len(t), 1)) for k, v in truth.items()}
+    pos["T"] = np.tile(np.array([3.0, 4.0]), (len(t), 1))
+    pos["U"] = np.tile(np.array([5.0, 2.0]), (len(t), 1))
+    pairs = [(a, b) for a in truth for b in ("T", "U")] + [("T", "U")]
+    ranges = _ranges(pos, pairs, t)
+    nodes = [TrackerNode(k, (v[0] + (0.5 if k == "D" else 0.0), v[1], 0.0), 0.02)
+             for k, v in truth.items()] + [TrackerNode("T"), TrackerNode("U")]
+    est = track(nodes, ranges, NS // 10, config=TrackerConfig(bias="none"))
+    res = est[-1].anchor_residual_sigma
+    assert res["D"] > 5.0
+    assert max(res[k] for k in "ABC") < res["D"]
+
+
+def test_seeded_runs_repeat_and_bad_input() -> None:
+    team = static_layout(np.random.default_rng(9), 6, duration_s=4.0)
+    nodes = [TrackerNode(str(i)) for i in range(6)]
+    a = track(nodes, [RangeSample(*r) for r in team.ranges], NS // 10)
+    b = track(nodes, [RangeSample(*r) for r in team.ranges], NS // 10)
+    assert np.array_equal(a[-1].positions_xy["3"], b[-1].positions_xy["3"])
+    with pytest.raises(LocalizationError):
+        RangeTracker([TrackerNode("x")])
+    with pytest.raises(LocalizationError):
+        RangeTracker([TrackerNode("x"), TrackerNode("x")])
+    assert multilaterate(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
+                         np.array([1.0, 1.0, 1.0])) is None    # collinear references

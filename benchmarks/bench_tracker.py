@@ -64,6 +64,7 @@ from covis.sim.uwb_bag import SyntheticTeam, driving_team, static_layout, write_
 
 NS = 1_000_000_000
 EPOCH_NS = NS // 10
+BAG_T0_NS = 1_700_000_000 * NS    # write_tiers_bag's default start stamp
 
 
 # ---- inputs -------------------------------------------------------------------------
@@ -210,7 +211,7 @@ def baseline_mds(ranges: Sequence[RangeSample], names: Sequence[str], *,
         try:
             real = realize(n, e, r - offset, None, 0, 1, huber_m=0.2,
                            init_xy=classical_mds(n, e, r - offset))
-        except Exception:   # noqa: BLE001 - a failed epoch is a missing estimate
+        except Exception:
             out.append((t, {}))
             continue
         out.append((t, {names[i]: real.positions_xy[i] for i in range(n)}))
@@ -259,7 +260,9 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
         cpu = time.process_time() - tic
         base = baseline_multilateration(ranges, nodes, 0.4)
 
-        def errors(rows_: Sequence[tuple[int, dict[str, np.ndarray]]]) -> list[float]:
+        def errors(rows_: Sequence[tuple[int, dict[str, np.ndarray]]], t0: int = t0,
+                   truth_topics: dict[str, str] = truth_topics,
+                   truth: dict[str, np.ndarray] = truth) -> list[float]:
             out = []
             for t, e in rows_:
                 if t - t0 < 2 * NS:
@@ -370,11 +373,10 @@ def bench_driving(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
         base, _ = baseline_mds(ranges, names)
         ant = {k: team.antenna_xy(k) for k in truth_topics}
         tt = team.truth_t_ns
-        bag_t0 = 1_700_000_000 * NS
 
         def truth_of(n: str, t: int, ant: dict[str, np.ndarray] = ant,
                      tt: np.ndarray = tt) -> np.ndarray:
-            s = t - bag_t0
+            s = t - BAG_T0_NS
             return np.array([np.interp(s, tt, ant[n][:, 0]), np.interp(s, tt, ant[n][:, 1])])
 
         evaluated = sorted(truth_topics)

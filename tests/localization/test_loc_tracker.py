@@ -42,7 +42,7 @@ def _ranges(positions: dict[str, np.ndarray], pairs: list[tuple[str, str]], t_s:
                 p += np.array([c * lever[n][0] - s * lever[n][1],
                                s * lever[n][0] + c * lever[n][1]])
         r = float(np.linalg.norm(pa - pb)) + (0.0 if noise is None else float(noise[k]))
-        out.append(RangeSample(int(round(t * NS)), a, b, r))
+        out.append(RangeSample(round(t * NS), a, b, r))
     return out
 
 
@@ -98,7 +98,7 @@ def test_known_lever_arm_with_heading_outputs_body_origin() -> None:
     ranges = _ranges(pos, [(a, "R") for a in anchors], t, lever=lever, yaw={"R": yaw})
     nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [
         TrackerNode("R", antenna_m=(-0.14, 0.0, 0.0))]
-    headings = {"R": [(int(round(tt * NS)), float(y)) for tt, y in zip(t, yaw, strict=True)]}
+    headings = {"R": [(round(tt * NS), float(y)) for tt, y in zip(t, yaw, strict=True)]}
     est = track(nodes, ranges, NS // 20, headings=headings,
                 config=TrackerConfig(bias="none", range_sigma_m=0.01, range_sigma_min_m=0.005))
     late = [e for e in est if e.t_ns > 10 * NS]

@@ -22,11 +22,13 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    (antenna delay: one common offset, or one per node) is a state, calibrated from the
    ranges being processed.
 6. **Switch motion mode** per node: a parked node whose gated fraction over
-   ``motion_window_s`` exceeds ``move_fraction`` starts moving (velocity covariance
-   opened); a moving node slower than ``stop_speed_m_s`` for ``stop_after_s`` parks.
+   ``motion_window_s`` exceeds ``move_fraction``, or whose position re-solved from its
+   recent ranges alone has moved, starts moving (velocity covariance opened); a moving
+   node that moved less than ``stop_speed_m_s * stop_after_s`` (+ 3 sigma) over the last
+   ``stop_after_s`` parks.
 7. **Report health** (:mod:`covis.localization.tracker_health`): LOCALIZED only when the
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
-   pass the median-NIS chi-square test; otherwise WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS
+   pass the median-NIS chi-square test (limit scaled by ``nis_factor``); otherwise WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS
    (with the nodes that can flip) or INCONSISTENT (with the nodes that fail).
 
 The range noise sigma is re-estimated from the innovations (median of nu^2 minus the
@@ -97,6 +99,10 @@ class TrackerConfig(BaseModel):
     slice_s: float = Field(default=0.05, gt=0)
     window_s: float = Field(default=2.0, gt=0, description="health window")
     chi2_alpha: float = Field(default=1e-3, gt=0, lt=1)
+    nis_factor: float = Field(default=4.0, ge=1, description=(
+        "a node is inconsistent when its median NIS exceeds this many times the chi-square "
+        "limit: real ranges carry per-pair offsets of about the noise sigma, so a node "
+        "must be off by about twice the team's typical residual to fail"))
     init_position_sigma_m: float = Field(default=0.3, gt=0)
 
 
@@ -224,7 +230,7 @@ class RangeTracker:
         self._since_sigma = 0
         self._log = _RangeLog()
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
-        self._slow_since_ns: list[int | None] = [None] * len(nodes)
+        self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
         self._graph_cache: dict[bytes, tuple[str, list[int]]] = {}
         self._pairs_seen: dict[tuple[int, int], deque[int]] = {}
         self._collected: dict[tuple[int, int], list[float]] = {}
@@ -545,23 +551,29 @@ class RangeTracker:
                     self.moving[i] = True
                     v = self.vel_idx[i]
                     self.P[v, v] += 0.3**2
-                    self._slow_since_ns[i] = None
+                    self._history[i].clear()
                 continue
-            v = self.vel_idx[i]
-            speed = float(np.hypot(*self.x[v]))
-            sigma_v = math.sqrt(max(0.5 * float(self.P[v[0], v[0]] + self.P[v[1], v[1]]), 0.0))
-            if speed < max(self.cfg.stop_speed_m_s, 2.0 * sigma_v):
-                since = self._slow_since_ns[i]
-                if since is None:
-                    self._slow_since_ns[i] = now
-                elif now - since >= self.cfg.stop_after_s * NS:
-                    self.moving[i] = False
-                    self.x[v] = 0.0
-                    self.P[v, :] = 0.0
-                    self.P[:, v] = 0.0
-                    self.P[v, v] = 1e-6
-            else:
-                self._slow_since_ns[i] = None
+            # parked when the position moved less than stop_speed * T + 3 sigma over the
+            # last T = stop_after_s (a displacement test: the velocity state of the
+            # driving model is too noisy to say "stopped")
+            hist = self._history[i]
+            hist.append((now, self.x[self.pos_idx[i]].copy()))
+            horizon_park = now - int(self.cfg.stop_after_s * NS)
+            while len(hist) > 1 and hist[1][0] <= horizon_park:
+                hist.popleft()
+            if hist[0][0] > horizon_park or now - hist[0][0] < self.cfg.stop_after_s * NS:
+                continue
+            # (the state covariance includes the gauge drift of an anchor-free team, so
+            # the jitter allowance is the range sigma, not the node's covariance)
+            moved = float(np.linalg.norm(hist[-1][1] - hist[0][1]))
+            if moved < self.cfg.stop_speed_m_s * self.cfg.stop_after_s + 2.0 * self.sigma_m:
+                v = self.vel_idx[i]
+                self.moving[i] = False
+                self.x[v] = 0.0
+                self.P[v, :] = 0.0
+                self.P[:, v] = 0.0
+                self.P[v, v] = 1e-6
+                hist.clear()
 
     def _displaced(self, i: int, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
                    z: np.ndarray) -> bool:
@@ -698,8 +710,8 @@ class RangeTracker:
         bad: list[int] = []
         for i in range(len(self.nodes)):
             v = val[bounds[i]:bounds[i + 1]]
-            if len(v) >= 5 and float(np.median(v)) > median_nis_limit(len(v),
-                                                                      self.cfg.chi2_alpha):
+            limit = self.cfg.nis_factor * median_nis_limit(len(v), self.cfg.chi2_alpha)
+            if len(v) >= 5 and float(np.median(v)) > limit:
                 bad.append(i)
         return bad
 

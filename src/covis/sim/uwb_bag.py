@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ def _pair_ranges(rng: np.random.Generator, t_s: np.ndarray, xy: dict[str, np.nda
             extra = rng.uniform(nlos_min_m, nlos_max_m, len(ts))
             z = np.maximum(d + offsets.get((a, b), 0.0) + noise + np.where(bad, extra, 0.0),
                            0.0)
-            rows += [(int(round(t * NS)), a, b, float(v), bool(f))
+            rows += [(round(t * NS), a, b, float(v), bool(f))
                      for t, v, f in zip(ts, z, bad, strict=True)]
     rows.sort(key=lambda r: r[0])
     return [r[:4] for r in rows], np.array([r[4] for r in rows], dtype=bool)
@@ -170,7 +171,7 @@ def write_tiers_bag(team: SyntheticTeam, path: Path, *, t0_ns: int = 1_700_000_0
         raise SimulationError(f"{path}: already exists")
     msgs: list[tuple[int, str, str, object]] = []
 
-    def header(t_ns: int) -> object:
+    def header(t_ns: int) -> Any:
         return Header(stamp=Time(sec=t_ns // NS, nanosec=t_ns % NS), frame_id="")
 
     for t, a, b, r in team.ranges:

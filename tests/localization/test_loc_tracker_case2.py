@@ -1,0 +1,56 @@
+"""TIERS case 2: which UWB node is which body (docs/tiers-uwb-case2.md), and the configs."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from covis.localization.calibration import derive_node_mapping
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT.parent / "shared" / "data" / "tiers-uwb-case2"
+RECORDINGS = {"outside": "outside-line_2", "inside": "inside-over_parallel_2"}
+
+
+def _load(folder: str) -> tuple[dict[tuple[str, str], tuple[np.ndarray, np.ndarray]],
+                                 dict[str, tuple[np.ndarray, np.ndarray]]]:
+    from covis.io.bag import iter_messages
+
+    ranges: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    truth: dict[str, list[tuple[float, float, float, float]]] = {}
+    for m in iter_messages(DATA / folder):
+        msg = m.msg
+        g = re.match(r"/uwb/tof/n_(\w+)/n_(\w+)/distance$", m.topic)
+        if g and msg is not None:
+            key = (min(g[1], g[2]), max(g[1], g[2]))
+            ranges.setdefault(key, []).append((m.t_ns * 1e-9, float(msg.range)))  # type: ignore[attr-defined]
+        elif (m.topic.startswith("/platform") or m.topic.startswith("/vrpn")) and msg is not None:
+            p = msg.pose.position  # type: ignore[attr-defined]
+            truth.setdefault(m.topic, []).append((m.t_ns * 1e-9, p.x, p.y, p.z))
+    rr = {k: (np.array(v)[:, 0], np.array(v)[:, 1]) for k, v in ranges.items()}
+    tr = {k: (np.array(v)[:, 0], np.array(v)[:, 1:]) for k, v in truth.items()}
+    return rr, tr
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="shared TIERS case-2 data not available")
+@pytest.mark.parametrize("layout", ["outside", "inside"])
+def test_node_mapping_matches_config(layout: str) -> None:
+    """The exhaustive ranges-vs-mocap assignment (common offset) equals the config's."""
+    ranges, truth = _load(RECORDINGS[layout])
+    mp = derive_node_mapping(ranges, truth)
+    cfg = yaml.safe_load((ROOT / "configs" / f"tiers-uwb-case2-{layout}.yaml").read_text())
+    # the modules: the config's truth topics
+    for node in ("5", "6"):
+        assert mp.assignment[node] == cfg["nodes"][node]["truth"]
+    # the platforms: the config's surveyed positions are those platforms' mocap positions
+    for node in ("1", "2", "3", "4"):
+        body = mp.assignment[node]
+        assert body is not None and body.startswith("/platform_0")
+        xyz = truth[body][1][:90].mean(axis=0)
+        assert np.allclose(cfg["nodes"][node]["position"], xyz, atol=0.006)
+    assert mp.margin > 1.0
+    assert 0.3 < mp.offset_m < 0.5     # raw ranges read a few tens of cm long

@@ -37,6 +37,7 @@ predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
@@ -63,6 +64,11 @@ __all__ = [
 ]
 
 NS = 1_000_000_000
+
+log = logging.getLogger(__name__)
+
+#: period of the parked nodes' displacement test (s)
+DISPLACEMENT_CHECK_S = 0.4
 
 
 class TrackerState(StrEnum):
@@ -224,6 +230,7 @@ class RangeTracker:
         # only noisier; a driving node in the parked model can lock onto a wrong place)
         self.moving = ~self.anchor & (self.cfg.motion != "static")
         self.yaw_rad = np.full(len(nodes), np.nan)
+        self._lever_w = np.zeros((len(nodes), 2))   # R(yaw) l per node (0 without heading)
         self.sigma_m = self.cfg.range_sigma_m
         self._sigma_nu2: deque[np.ndarray] = deque(maxlen=40)
         self._sigma_hph: deque[np.ndarray] = deque(maxlen=40)
@@ -232,6 +239,8 @@ class RangeTracker:
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
         self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
         self._graph_cache: dict[bytes, tuple[str, list[int]]] = {}
+        self._warned: set[int] = set()
+        self._last_check_ns = -(2**62)
         self._pairs_seen: dict[tuple[int, int], deque[int]] = {}
         self._collected: dict[tuple[int, int], list[float]] = {}
         self._collected_counts: dict[tuple[int, int], list[float]] = {}
@@ -252,7 +261,9 @@ class RangeTracker:
     # ---- inputs -------------------------------------------------------------------
     def set_heading(self, node: str, yaw_rad: float) -> None:
         """The node's heading (from its odometry/VIO/IMU); the state becomes its body origin."""
-        self.yaw_rad[self.index[node]] = yaw_rad
+        i = self.index[node]
+        self.yaw_rad[i] = yaw_rad
+        self._lever_w[i] = self._lever_world(i)
 
     def frame_of(self, i: int) -> Literal["antenna", "body"]:
         return "body" if math.isfinite(self.yaw_rad[i]) else "antenna"
@@ -443,8 +454,7 @@ class RangeTracker:
         p = self.x[self.pos_idx[i]]
         vel = np.where((self.vel_idx[i] >= 0)[:, :1], 1.0, 0.0)
         v = self.x[np.maximum(self.vel_idx[i], 0)] * vel
-        lever = np.stack([self._lever_world(int(k)) for k in i])
-        return np.asarray(p + v * tau_s[:, None] + lever)
+        return np.asarray(p + v * tau_s[:, None] + self._lever_w[i])
 
     def _update(self, batch: list[tuple[int, int, int, float]]) -> None:
         """Steps 3-5: predicted ranges at their own stamps, gating, Huber, joint update."""
@@ -542,12 +552,16 @@ class RangeTracker:
         t_all, ia, ib, gated, z = t_all[recent], ia[recent], ib[recent], gated[recent], z[recent]
         cnt = np.bincount(ia, minlength=n) + np.bincount(ib, minlength=n)
         bad = np.bincount(ia[gated], minlength=n) + np.bincount(ib[gated], minlength=n)
+        # the re-solve test runs every DISPLACEMENT_CHECK_S (it costs a small fit per node)
+        check = now - self._last_check_ns >= DISPLACEMENT_CHECK_S * NS
+        if check:
+            self._last_check_ns = now
         for i in range(n):
             if self.anchor[i] or not self.placed[i]:
                 continue
             if not self.moving[i]:
-                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or \
-                        self._displaced(i, t_all, ia, ib, z):
+                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or (
+                        check and self._displaced(i, t_all, ia, ib, z)):
                     self.moving[i] = True
                     v = self.vel_idx[i]
                     self.P[v, v] += 0.3**2
@@ -597,7 +611,7 @@ class RangeTracker:
         p = p0.copy()
         sigma = self.cfg.range_sigma_m
         info = np.zeros((2, 2))
-        for _ in range(4):
+        for _ in range(2):   # from the current estimate: two Gauss-Newton steps suffice
             dxy = p - q
             d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
             J = dxy / d[:, None]
@@ -618,6 +632,7 @@ class RangeTracker:
         if self.t_ns is not None:
             self._predict(t_ns)
             self._switch_modes()
+            self._warn_lever_without_heading()
         names = [n.name for n in self.nodes]
         horizon = t_ns - int(self.cfg.window_s * NS)
         for q in self._pairs_seen.values():
@@ -666,6 +681,15 @@ class RangeTracker:
                                inconsistent_nodes=tuple(names[i] for i in bad),
                                anchor_residual_sigma=residual,
                                **common)  # type: ignore[arg-type]
+
+    def _warn_lever_without_heading(self) -> None:
+        """Once per node: an antenna lever arm without a heading source is not applied."""
+        for i, n in enumerate(self.nodes):
+            if (i not in self._warned and any(v != 0.0 for v in n.antenna_m[:2])
+                    and not math.isfinite(self.yaw_rad[i])):
+                log.warning("node %s has antenna_m but no heading: its output is the antenna "
+                            "position (frame 'antenna')", n.name)
+                self._warned.add(i)
 
     def _bias_report(self) -> dict[str, float]:
         if self.cfg.bias == "common":

@@ -323,7 +323,8 @@ class RangeTracker:
                 aug = pairs
                 if not is_connected(n, aug):
                     return
-                state, _ = window_graph_state(n, aug, list(np.flatnonzero(self.anchor)), True)
+                state, _ = window_graph_state(n, aug, [int(i) for i in np.flatnonzero(self.anchor)],
+                                              True, list_flips=False)
                 if state not in ("UNIQUE", "UNIQUE_RELATIVE"):
                     return
             try:

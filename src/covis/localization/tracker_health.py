@@ -68,6 +68,8 @@ def flippable_nodes(n_nodes: int, edges: npt.ArrayLike, fixed: Sequence[int] = (
     A 2-vertex separator {u, w} lets the smaller side reflect about the line u-w; a pair
     whose removal leaves the graph flexible lets the smaller rigid components move
     (and come back in another realization).  ``fixed`` nodes (anchors) are never listed.
+    Beyond ``MAX_SEPARATOR_NODES`` nodes only nodes with fewer than three pairs are listed
+    (the exhaustive searches would cost seconds per epoch).
     """
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     out: set[int] = set()
@@ -79,7 +81,10 @@ def flippable_nodes(n_nodes: int, edges: npt.ArrayLike, fixed: Sequence[int] = (
                 comps.sort(key=len)
                 for c in comps[:-1]:
                     out.update(int(v) for v in c)
-    if not out:
+    else:   # large graphs: only the commonest cause, nodes with fewer than 3 pairs
+        deg = np.bincount(e.ravel(), minlength=n_nodes)
+        out.update(int(v) for v in np.flatnonzero(deg < 3))
+    if not out and n_nodes <= MAX_SEPARATOR_NODES:
         for k in range(len(e)):
             rest = np.delete(e, k, axis=0)
             if not generically_rigid(n_nodes, rest):
@@ -91,11 +96,13 @@ def flippable_nodes(n_nodes: int, edges: npt.ArrayLike, fixed: Sequence[int] = (
 
 
 def window_graph_state(n_nodes: int, edges: npt.ArrayLike, anchors: Sequence[int],
-                       anchors_collinear: bool) -> tuple[str, list[int]]:
+                       anchors_collinear: bool, *, list_flips: bool = True
+                       ) -> tuple[str, list[int]]:
     """('UNIQUE' | 'AMBIGUOUS' | 'NOT_RIGID', flippable nodes) of the window's graph.
 
     Anchor pairs are joined; with one or two anchors (or collinear ones) the gauge is not
     pinned, so the state is judged on the anchor-free graph (positions up to a motion).
+    ``list_flips=False`` skips the search for the flippable nodes (state only).
     """
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     a = sorted(set(int(v) for v in anchors))
@@ -110,4 +117,4 @@ def window_graph_state(n_nodes: int, edges: npt.ArrayLike, anchors: Sequence[int
             # rotation) is left; the relative layout is still unique
             return "UNIQUE_RELATIVE", []
         return "UNIQUE", []
-    return "AMBIGUOUS", flippable_nodes(n_nodes, e, fixed=a)
+    return "AMBIGUOUS", (flippable_nodes(n_nodes, e, fixed=a) if list_flips else [])

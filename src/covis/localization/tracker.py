@@ -93,7 +93,7 @@ class TrackerConfig(BaseModel):
     move_fraction: float = Field(default=0.3, gt=0, le=1)
     motion_window_s: float = Field(default=0.5, gt=0)
     stop_speed_m_s: float = Field(default=0.04, ge=0)
-    stop_after_s: float = Field(default=2.0, ge=0)
+    stop_after_s: float = Field(default=1.5, ge=0)
     bias: Literal["common", "per_node", "per_pair", "none"] = "common"
     bias_prior_m: float = 0.0
     bias_prior_sigma_m: float = Field(default=0.5, gt=0)

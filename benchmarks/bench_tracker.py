@@ -48,8 +48,8 @@ import yaml
 from scipy.spatial import cKDTree
 
 from benchmarks._common import ROOT, SHARED_DATA, BenchResult
+from covis.evaluation import align_2d, fit_lever_arm_alignment
 from covis.graph import crlb_anchor_free
-from covis.localization.evaluation import align_2d, fit_lever_arm_alignment
 from covis.localization.realization import calibrate_biases, classical_mds, realize
 from covis.localization.tracker import (
     RangeSample,

@@ -1,6 +1,6 @@
 # TIERS UWB dataset, case 2, inside responders (shared recording: inside_responders/over_parallel_2).
 # Four fixed platforms are anchors; the two UWB modules on one carrier are tracked.
-# Node -> body mapping derived from the data (docs/tiers-uwb-case2.md): nodes 1-4 are the
+# Node -> body mapping derived from the data (docs/tiers-uwb-case2.md, covis.evaluation.derive_node_mapping): nodes 1-4 are the
 # platforms (1 = /platform_01, 2 = /platform_02, 3 = /platform_03, 4 = /platform_04), node 5 is
 # module uwb_01 and node 6 module uwb_02.
 # Survey: each platform's position is the mean of its first 3 s of motion capture

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from covis.errors import LocalizationError
-from covis.localization.evaluation import align_2d
+from covis.evaluation import align_2d
 from covis.localization.tracker import (
     RangeSample,
     RangeTracker,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from covis.localization.calibration import derive_node_mapping
+from covis.evaluation import derive_node_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "data" / "tiers-uwb-case2"

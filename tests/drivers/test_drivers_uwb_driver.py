@@ -1,0 +1,239 @@
+"""The UWB driver against a DWM1001 emulator on a pseudo-terminal (bounded waits).
+
+Truth is the emulator's anchor table: every recorded distance must equal the distance the
+emulator encoded (to the protocol's resolution), under the node ids of the address map.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from dwm_emulator import Dwm1001Emulator
+
+from covis.drivers.errors import UwbNoDataError
+from covis.drivers.uwb.driver import RangeSample, UwbDriver, UwbSessionConfig
+from covis.drivers.uwb.link import ReopeningSerial
+
+pytest.importorskip("serial")
+
+ANCHORS = {"5C19": (5.0, 8.0, 2.25, 6.44), "0CA8": (0.0, 8.0, 2.25, 3.19),
+           "111C": (5.0, 0.0, 2.25, 1.07)}
+TRUTH = {a: v[3] for a, v in ANCHORS.items()}
+ADDRESSES = {"5C19": "3", "0CA8": "4"}         # 111C deliberately unmapped
+
+
+class _Collect:
+    def __init__(self) -> None:
+        self.samples: list[RangeSample] = []
+
+    def write_range(self, sample: RangeSample) -> None:
+        self.samples.append(sample)
+
+
+def _driver(link: Path, protocol: str, **session: object) -> tuple[UwbDriver, _Collect]:
+    sink = _Collect()
+    cfg = UwbSessionConfig(protocol=protocol, **session)  # type: ignore[arg-type]
+    serial_link = ReopeningSerial(str(link), 115200, read_timeout_s=0.02,
+                                  backoff_initial_s=0.05, backoff_max_s=0.2)
+    drv = UwbDriver(serial_link, cfg, node="7", addresses=ADDRESSES, sinks=[sink])
+    return drv, sink
+
+
+def _run_until(drv: UwbDriver, cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+    t_end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < t_end, f"condition not met within {timeout_s} s"
+        drv.step()
+
+
+def _expected_peer(addr: str) -> str:
+    return ADDRESSES.get(addr, addr)
+
+
+def _check_values(samples: list[RangeSample], tol_m: float) -> None:
+    by_peer = {_expected_peer(a): d for a, d in TRUTH.items()}
+    assert samples
+    for s in samples:
+        assert s.node == "7"
+        assert s.distance_m == pytest.approx(by_peer[s.peer], abs=tol_m)
+        assert s.topic == f"/uwb/tof/n_7/n_{s.peer}/distance"
+
+
+def test_shell_mode_enters_shell_starts_lec_and_records_truth(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20,
+                          garbage_every=3, split_frames=True).start()
+    try:
+        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.2)
+        t0 = time.time()
+        drv.start()
+        _run_until(drv, lambda: len(sink.samples) >= 30, 5.0)
+        t1 = time.time()
+    finally:
+        drv.link.close()
+        emu.stop()
+    assert b"\r\r" in emu.received and b"lec\r" in emu.received
+    assert emu.received.index(b"\r\r") < emu.received.index(b"lec\r")
+    _check_values(sink.samples, tol_m=0.005)
+    assert {s.peer for s in sink.samples} == {"3", "4", "111C"}
+    assert all(t0 <= s.t_receive_s <= t1 for s in sink.samples)
+    assert drv.diagnostics().garbage_bytes + drv.diagnostics().rejected > 0
+
+
+def test_shell_module_already_streaming_is_not_toggled_off(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20).start()
+    try:
+        emu.state, emu.streaming = "shell", True          # left streaming by a previous run
+        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.3)
+        drv.start()
+        _run_until(drv, lambda: len(sink.samples) >= 15, 3.0)
+    finally:
+        drv.link.close()
+        emu.stop()
+    assert b"lec" not in emu.received
+
+
+def test_tlv_mode_polls_loc_get_and_records_millimetre_distances(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv", garbage_every=2,
+                          split_frames=True).start()
+    try:
+        drv, sink = _driver(emu.link, "dwm1001-tlv", poll_period_s=0.02)
+        drv.start()
+        _run_until(drv, lambda: len(sink.samples) >= 30, 5.0)
+    finally:
+        drv.link.close()
+        emu.stop()
+    assert emu.received.startswith(b"\x0c\x00")
+    _check_values(sink.samples, tol_m=0.0005)
+    assert {s.quality for s in sink.samples} == {87}
+
+
+def test_line_pattern_for_a_peer_to_peer_firmware(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="line", rate_hz=20).start()
+    try:
+        drv, sink = _driver(
+            emu.link, "line",
+            line_pattern=r"RANGE (?P<node>\w+) -> (?P<peer>\w+) : (?P<distance>\d+) mm",
+            distance_scale_to_m=0.001)
+        drv.addresses["1A2B"] = "7"
+        drv.start()
+        _run_until(drv, lambda: len(sink.samples) >= 9, 3.0)
+    finally:
+        drv.link.close()
+        emu.stop()
+    _check_values(sink.samples, tol_m=0.0005)
+
+
+def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20).start()
+    try:
+        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.1)
+        drv.start()
+        _run_until(drv, lambda: len(sink.samples) >= 6, 3.0)
+        emu.unplug()
+        t_unplug = time.time()
+        _run_until(drv, lambda: not drv.link.connected, 2.0)
+        t_end = time.monotonic() + 0.6                    # stay unplugged ~0.6 s
+        while time.monotonic() < t_end:
+            drv.step()
+        assert not drv.link.connected
+        n_before = len(sink.samples)
+        emu.replug()                                      # new pty, same symlink, TLV mode
+        t_replug = time.time()
+        _run_until(drv, lambda: len(sink.samples) >= n_before + 6, 5.0)
+    finally:
+        drv.link.close()
+        emu.stop()
+    d = drv.diagnostics()
+    assert d.opens == 2 and len(d.gaps) == 1
+    gap = d.gaps[0]
+    assert t_unplug - 0.5 <= gap.lost_s <= t_replug
+    assert gap.back_s >= t_replug and gap.duration_s >= 0.5
+    assert gap.attempts >= 2                               # backed off, retried
+    assert "gaps" in d.as_dict() and d.as_dict()["gaps"][0]["duration_s"] >= 0.5
+    _check_values(sink.samples[n_before:], tol_m=0.005)    # re-entered the shell, lec again
+
+
+def test_no_valid_frame_gives_a_clear_message(tmp_path: Path) -> None:
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv").start()
+    emu.mute = True
+    try:
+        drv, _ = _driver(emu.link, "dwm1001-shell", no_frame_timeout_s=1.0, shell_probe_s=0.1)
+        drv.start()
+        t0 = time.monotonic()
+        with pytest.raises(UwbNoDataError, match="check the baud rate") as exc:
+            _run_until(drv, lambda: False, 4.0)
+        elapsed = time.monotonic() - t0
+    finally:
+        drv.link.close()
+        emu.stop()
+    assert 1.0 <= elapsed < 2.0
+    assert "dwm1001-shell" in str(exc.value) and str(emu.link) in str(exc.value)
+
+
+def _covis(*args: str, cwd: Path) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-c", "from covis.cli import main; main()", *args]
+    return subprocess.Popen(cmd, cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path) -> None:
+    from covis.io.bag import iter_messages
+
+    cfg = tmp_path / "hw.yaml"
+    cfg.write_text("uwb:\n  shell_probe_s: 0.2\n  addresses: {5c19: 3, 0CA8: 4}\n")
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20).start()
+    out = tmp_path / "ranges.mcap"
+    try:
+        t0 = time.time()
+        proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-shell",
+                      "--id", "7", "--record", str(out), "--config", str(cfg), "-q", cwd=tmp_path)
+        t_end = time.monotonic() + 10.0
+        while emu.frames_sent < 20 and time.monotonic() < t_end:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=10)
+        t1 = time.time()
+    finally:
+        emu.stop()
+    assert proc.returncode == 130, stderr
+    assert out.exists() and not list(tmp_path.glob(".ranges.mcap.*"))
+    msgs = [m for m in iter_messages(out)]
+    assert len(msgs) >= 15
+    peers = set()
+    for m in msgs:
+        assert m.msgtype == "sensor_msgs/msg/Range"
+        peer = m.topic.split("/")[4].removeprefix("n_")
+        peers.add(peer)
+        assert m.topic.startswith("/uwb/tof/n_7/n_")
+        truth = {"3": 6.44, "4": 3.19, "111C": 1.07}[peer]
+        assert float(m.msg.range) == pytest.approx(truth, abs=1e-5)   # type: ignore[union-attr]
+        st = m.msg.header.stamp                                        # type: ignore[union-attr]
+        assert st.sec * 1_000_000_000 + st.nanosec == m.t_ns            # header = receive time
+        assert t0 * 1e9 <= m.t_ns <= t1 * 1e9
+    assert peers == {"3", "4", "111C"}
+    assert '"diagnostics"' in stdout
+
+
+def test_cli_no_data_is_one_line_exit_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "hw.yaml"
+    cfg.write_text("uwb:\n  no_frame_timeout_s: 1.0\n")
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv").start()
+    emu.mute = True
+    try:
+        proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-tlv",
+                      "--id", "7", "--config", str(cfg), "--record", str(tmp_path / "x.mcap"),
+                      "-q", cwd=tmp_path)
+        _, stderr = proc.communicate(timeout=15)
+    finally:
+        emu.stop()
+    assert proc.returncode == 2
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("covis: error: ")
+    assert "check the baud rate" in lines[0] and "Traceback" not in stderr

@@ -102,3 +102,93 @@ def uwb_command(
                       "record": str(record) if record is not None else None}), flush=True)
     if interrupted:
         raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@driver_app.command("px4")
+@user_errors
+def px4_command(
+    namespace: str | None = typer.Option(None, "--namespace",
+                                         help="PX4 uXRCE-DDS namespace, e.g. /fmu or "
+                                         "/px4_1/fmu (default: from the config)"),
+    config: Path | None = typer.Option(None, "--config", "-c",
+                                       help="hardware team YAML (limits, geofence, frames)"),
+    robot: str | None = typer.Option(None, "--robot",
+                                     help="use robots.ROBOT.px4 of the config"),
+    allow_arm: bool = typer.Option(False, "--allow-arm",
+                                   help="arm the vehicle (never without this flag)"),
+    setpoints: Path | None = typer.Option(None, "--setpoints",
+                                          help="CSV t_s,x_m,y_m,z_m,yaw_rad (team ENU) to "
+                                          "fly after engaging; default: hold position"),
+    record: Path | None = typer.Option(None, "--record", help="write odometry to this MCAP"),
+    domain_id: int | None = typer.Option(None, "--domain-id",
+                                         help="DDS domain (default: config, ROS_DOMAIN_ID, 0)"),
+    loopback: bool = typer.Option(False, "--loopback",
+                                  help="loopback-only DDS (agent on this computer)"),
+    duration_s: float | None = typer.Option(None, "--duration-s",
+                                            help="stop after this many seconds engaged"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress lines"),
+) -> None:
+    """Offboard control of a PX4 MAV: stream setpoints, switch to offboard, odometry out."""
+    import os
+    import time
+
+    from covis.drivers.config import load_hardware_config
+    from covis.drivers.px4.dds import LOOPBACK_CONFIG
+    from covis.drivers.px4.offboard import Px4Odometry, Px4Offboard
+    from covis.drivers.px4.setpoints import load_setpoints_csv
+    from covis.drivers.record import McapRecorder
+
+    _logging(quiet)
+    hw = load_hardware_config(config)
+    cfg = hw.px4_for(robot)
+    if namespace is not None:
+        cfg = cfg.model_copy(update={"namespace": "/" + namespace.strip("/")})
+    if domain_id is None:
+        env = os.environ.get("ROS_DOMAIN_ID")
+        domain_id = cfg.ros_domain_id if cfg.ros_domain_id is not None else int(env or 0)
+    script = load_setpoints_csv(setpoints) if setpoints is not None else None
+    odom_topic = f"/{robot or 'mav'}/odom"
+    recorder: McapRecorder | None = None
+
+    def on_odometry(o: Px4Odometry) -> None:
+        if recorder is not None:
+            recorder.write_odometry(odom_topic, o.t_receive_s, frame_id="map",
+                                    child_frame_id=f"{robot or 'mav'}/base_link",
+                                    position_xyz=o.position_m, orientation_wxyz=o.orientation_wxyz,
+                                    velocity_xyz=o.velocity_mps)
+
+    link = Px4Offboard(cfg, allow_arm=allow_arm, domain_id=domain_id,
+                       dds_config=LOOPBACK_CONFIG if loopback else None, on_odometry=on_odometry)
+    _sigterm_as_interrupt()
+    interrupted = False
+    try:
+        if record is not None:
+            recorder = McapRecorder(record)
+        link.start()
+        link.engage()
+        if not quiet:
+            print(f"covis: px4 {cfg.namespace}: offboard engaged"
+                  f"{', armed' if allow_arm else ' (not armed: no --allow-arm)'}",
+                  file=sys.stderr, flush=True)
+        t0 = time.monotonic()
+        while duration_s is None or time.monotonic() - t0 < duration_s:
+            link.check()
+            if script is not None:
+                sp = script.setpoint_at(time.monotonic() - t0)
+                if sp is not None:
+                    link.set_setpoint(sp)
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        link.stop()      # stream stops; PX4's offboard-loss failsafe takes over (no disarm)
+        if recorder is not None:
+            recorder.close()
+    print(json.dumps({"namespace": cfg.namespace, "domain_id": domain_id,
+                      "offboard_modes_sent": link.stats.offboard_modes_sent,
+                      "setpoints_sent": link.stats.setpoints_sent,
+                      "commands_sent": [c for _, c, _ in link.stats.commands_sent],
+                      "odometry_received": link.stats.odometry_received,
+                      "record": str(record) if record is not None else None}), flush=True)
+    if interrupted:
+        raise typer.Exit(EXIT_INTERRUPTED)

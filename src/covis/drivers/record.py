@@ -79,7 +79,7 @@ class McapRecorder:
         q = np.asarray(orientation_wxyz, dtype=np.float64).reshape(4)
         v = (np.zeros(3) if velocity_xyz is None
              else np.nan_to_num(np.asarray(velocity_xyz, dtype=np.float64).reshape(3)))
-        cov = np.zeros(36)
+        cov = [0.0] * 36
         self._write(topic, "nav_msgs/msg/Odometry", t_s, {
             "header": {"stamp": _time_msg(t_s), "frame_id": frame_id},
             "child_frame_id": child_frame_id,

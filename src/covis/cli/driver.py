@@ -192,3 +192,35 @@ def px4_command(
                       "record": str(record) if record is not None else None}), flush=True)
     if interrupted:
         raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@driver_app.command("topics")
+@user_errors
+def topics_command(
+    config: Path = typer.Option(..., "--config", "-c", help="hardware team YAML"),
+    localize_out: Path | None = typer.Option(None, "--localize-config",
+                                             help="write the covis localize YAML of a "
+                                             "recording of this team here"),
+    origin: str | None = typer.Option(None, "--origin", help="robot fixing the frame origin"),
+    axis: str | None = typer.Option(None, "--axis", help="robot fixing the frame's x axis"),
+) -> None:
+    """The team's sensor topics (type, extrinsics) and, optionally, its localize config."""
+    import yaml
+
+    from covis.cli._common import print_json
+    from covis.drivers.config import load_hardware_config
+    from covis.drivers.topics import localize_config, topic_bindings
+    from covis.io.atomic import write_atomic
+
+    hw = load_hardware_config(config)
+    result: dict[str, object] = {
+        "topics": [b.as_dict() for b in topic_bindings(hw)],
+        "uwb_addresses": hw.address_map(),
+    }
+    if localize_out is not None:
+        if origin is None or axis is None:
+            raise fail("--localize-config needs --origin ROBOT and --axis ROBOT")
+        cfg = localize_config(hw, origin=origin, axis=axis)
+        write_atomic(localize_out, yaml.safe_dump(cfg, sort_keys=False))
+        result["localize_config"] = str(localize_out)
+    print_json(result)

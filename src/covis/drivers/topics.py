@@ -1,0 +1,99 @@
+"""The team's sensor topics from the hardware config, and the ``covis localize`` config of a
+recording made with them.
+
+:func:`topic_bindings` lists, per robot, every stream covis consumes from an existing ROS 2
+driver (Livox lidar, RealSense depth + camera info, VIO odometry, range finder) with its
+message type and extrinsic ``T_base_sensor`` - what a bus subscriber subscribes to, and the
+topics ``covis record`` should capture.  :func:`localize_config` turns the same file into the
+YAML ``covis localize`` replays a recording of those topics with (UWB ranges on the TIERS layout
+written by ``covis driver uwb``; each robot's odometry and range finder by node id).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from covis.drivers.config import HardwareConfig, Transform
+from covis.drivers.uwb.driver import RANGE_TOPIC
+from covis.errors import InputError
+
+__all__ = ["TopicBinding", "localize_config", "topic_bindings"]
+
+_ROLE = {"ugv": "ugv", "mav": "mav", "anchor": "static"}
+
+
+@dataclass(frozen=True)
+class TopicBinding:
+    robot: str
+    kind: str            # lidar | depth_image | camera_info | odometry | rangefinder
+    topic: str
+    msgtype: str
+    T_base_sensor: Transform
+
+    def as_dict(self) -> dict[str, object]:
+        return {"robot": self.robot, "kind": self.kind, "topic": self.topic,
+                "type": self.msgtype, "T_base_sensor": {
+                    "xyz_m": list(self.T_base_sensor.xyz_m),
+                    "rpy_rad": list(self.T_base_sensor.rpy_rad)}}
+
+
+def topic_bindings(hw: HardwareConfig) -> list[TopicBinding]:
+    """Every sensor stream of every robot, in config order."""
+    out: list[TopicBinding] = []
+    for name, r in hw.robots.items():
+        if r.lidar is not None:
+            out.append(TopicBinding(name, "lidar", r.lidar.topic, r.lidar.type,
+                                    r.lidar.T_base_sensor))
+        if r.camera is not None:
+            out.append(TopicBinding(name, "depth_image", r.camera.image_topic,
+                                    "sensor_msgs/msg/Image", r.camera.T_base_sensor))
+            out.append(TopicBinding(name, "camera_info", r.camera.info_topic,
+                                    "sensor_msgs/msg/CameraInfo", r.camera.T_base_sensor))
+        if r.odometry is not None:
+            out.append(TopicBinding(name, "odometry", r.odometry.topic, r.odometry.type,
+                                    r.odometry.T_base_sensor))
+        if r.rangefinder is not None:
+            out.append(TopicBinding(name, "rangefinder", r.rangefinder.topic,
+                                    "sensor_msgs/msg/Range", r.rangefinder.T_base_sensor))
+    return out
+
+
+def _node_of(hw: HardwareConfig, robot: str, field: str) -> str:
+    r = hw.robots.get(robot)
+    if r is None:
+        raise InputError(f"no robot {robot!r} in robots", field=field)
+    if r.uwb is None:
+        raise InputError(f"robot {robot!r} carries no UWB node", field=field)
+    return r.uwb.node
+
+
+def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, object]:
+    """The ``covis localize`` YAML (as a mapping) for a recording of this team.
+
+    ``origin`` / ``axis``: the robots whose UWB nodes fix the estimate's frame.  Ranges are
+    stamped with the receive time in both header and bag time (``stamp: header``); a UGV's
+    or anchor's antenna height above the ground comes from ``T_base_antenna``.
+    """
+    nodes: dict[str, dict[str, object]] = {}
+    for r in hw.robots.values():
+        if r.uwb is None:
+            continue
+        entry: dict[str, object] = {"role": _ROLE[r.role]}
+        if r.odometry is not None:
+            entry["vio"] = r.odometry.topic
+        if r.rangefinder is not None and r.role == "mav":
+            entry["rangefinder"] = r.rangefinder.topic
+        if r.role != "mav":
+            entry["height_m"] = float(r.uwb.T_base_antenna.xyz_m[2])
+        nodes[r.uwb.node] = entry
+    o, a = _node_of(hw, origin, "origin"), _node_of(hw, axis, "axis")
+    if o == a:
+        raise InputError("origin and axis must be different robots", field="axis")
+    pattern = RANGE_TOPIC.replace("{node}", "{a}").replace("{peer}", "{b}")
+    return {
+        "ranges": {"topic_pattern": pattern, "stamp": "header", "unmatched_topics": "skip",
+                   "max_range_m": float(hw.uwb.max_range_m)},
+        "nodes": nodes,
+        "origin": o,
+        "axis": a,
+    }

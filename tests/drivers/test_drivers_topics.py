@@ -1,0 +1,103 @@
+"""Hardware config: validation, topic bindings, and a driver recording replayed by covis localize."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from covis.drivers.config import load_hardware_config
+from covis.drivers.record import McapRecorder
+from covis.drivers.topics import localize_config, topic_bindings
+from covis.drivers.uwb.driver import RangeSample
+from covis.errors import InputError
+from covis.io.uwb_replay import load_run_config, replay_bag
+
+ROOT = Path(__file__).resolve().parents[2]
+TEAM = ROOT / "configs" / "hardware" / "team-2ugv-3mav.yaml"
+
+
+def test_example_team_config_loads_and_maps_every_stream() -> None:
+    hw = load_hardware_config(TEAM)
+    assert {r.role for r in hw.robots.values()} == {"ugv", "mav"}
+    assert sum(r.role == "ugv" for r in hw.robots.values()) == 2
+    assert sum(r.role == "mav" for r in hw.robots.values()) == 3
+    kinds = {(b.robot, b.kind) for b in topic_bindings(hw)}
+    for mav in ("mav1", "mav2", "mav3"):
+        assert {(mav, k) for k in ("depth_image", "camera_info", "odometry", "rangefinder")} <= kinds
+        assert hw.robots[mav].px4 is not None and hw.robots[mav].px4.geofence is not None
+    assert {("ugv1", "lidar"), ("ugv2", "lidar")} <= kinds
+    assert len(set(hw.address_map().values())) == 5
+    # the camera is pitched 15 degrees down: its optical x axis points forward and down
+    T = hw.robots["mav1"].camera.T_base_sensor.matrix()  # type: ignore[union-attr]
+    np.testing.assert_allclose(T[:3, 0], [math.cos(0.2618), 0.0, -math.sin(0.2618)], atol=1e-9)
+
+
+@pytest.mark.parametrize(("text", "field"), [
+    ("uwb: {baudrate: 9600}\n", "uwb.baudrate"),
+    ("robots: {a: {role: ugv, lidar: {topic: /x, type: sensor_msgs/msg/Image}}}\n",
+     "robots.a.lidar.type"),
+    ("px4: {geofence: {min: [0, 0, 0], max: [1, -1, 1]}}\n", "px4.geofence"),
+    ("px4: {setpoint_rate_hz: 2}\n", "px4.setpoint_rate_hz"),
+    ("robots: {a: {role: ugv, px4: {}}}\n", "robots.a"),
+    ("uwb: {addresses: {5C19: '1'}}\nrobots: {a: {role: ugv, uwb: {node: '2', address: 5c19}}}\n",
+     "(root)"),
+])
+def test_bad_config_names_file_and_field(tmp_path: Path, text: str, field: str) -> None:
+    p = tmp_path / "hw.yaml"
+    p.write_text(text)
+    with pytest.raises(InputError) as exc:
+        load_hardware_config(p)
+    assert str(exc.value).startswith(f"{p}: {field}")
+
+
+def test_a_driver_recording_replays_through_covis_localize(tmp_path: Path) -> None:
+    """Four static modules ranging each other, recorded the way `covis driver uwb` records,
+    replayed with the localize config generated from the hardware config: the estimated
+    inter-node distances equal the true ones (the realization is exact for exact ranges)."""
+    truth = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.5, 3.0), "4": (-0.5, 3.5)}
+    hw_yaml = tmp_path / "hw.yaml"
+    hw_yaml.write_text(yaml.safe_dump({"robots": {
+        f"a{n}": {"role": "anchor", "uwb": {"node": n, "T_base_antenna": {"xyz_m": [0, 0, 1.0]}}}
+        for n in truth}}))
+    hw = load_hardware_config(hw_yaml)
+    cfg_path = tmp_path / "localize.yaml"
+    cfg_path.write_text(yaml.safe_dump(localize_config(hw, origin="a1", axis="a2")))
+    cfg = load_run_config(cfg_path)
+    bag = tmp_path / "ranges.mcap"
+    rec = McapRecorder(bag)
+    t0 = 1_700_000_000.0
+    for k in range(60):                                     # 6 s at 10 Hz, every ordered pair
+        for a, b in itertools.permutations(truth, 2):
+            d = math.dist(truth[a], truth[b])
+            rec.write_range(RangeSample(node=a, peer=b, distance_m=d,
+                                        t_receive_s=t0 + 0.1 * k + 0.001 * int(a)))
+    rec.close()
+    summary = replay_bag(bag, cfg, tmp_path / "out")
+    assert summary.localized_epochs > 20
+    rows = (tmp_path / "out" / "positions.csv").read_text().splitlines()[1:]
+    last_t = rows[-1].split(",")[0]
+    est = {r.split(",")[1]: (float(r.split(",")[2]), float(r.split(",")[3]))
+           for r in rows if r.split(",")[0] == last_t}
+    assert set(est) == set(truth)
+    for a, b in itertools.combinations(truth, 2):
+        assert math.dist(est[a], est[b]) == pytest.approx(math.dist(truth[a], truth[b]), abs=0.03)
+
+
+def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
+    out = tmp_path / "loc.yaml"
+    proc = subprocess.run(
+        [sys.executable, "-c", "from covis.cli import main; main()", "driver", "topics",
+         "--config", str(TEAM), "--localize-config", str(out), "--origin", "ugv1",
+         "--axis", "ugv2"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    cfg = load_run_config(out)
+    assert (cfg.origin, cfg.axis) == ("1", "2")
+    assert cfg.nodes["3"].rangefinder == "/mav1/rangefinder"
+    assert cfg.nodes["1"].vio == "/ugv1/odom" and cfg.nodes["1"].height_m == pytest.approx(0.62)

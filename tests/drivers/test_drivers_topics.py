@@ -101,3 +101,31 @@ def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
     assert (cfg.origin, cfg.axis) == ("1", "2")
     assert cfg.nodes["3"].rangefinder == "/mav1/rangefinder"
     assert cfg.nodes["1"].vio == "/ugv1/odom" and cfg.nodes["1"].height_m == pytest.approx(0.62)
+
+
+def test_merge_of_per_module_recordings(tmp_path: Path) -> None:
+    """Two modules recorded separately, merged: every message once, in time order."""
+    from covis.drivers.record import merge_mcaps
+    from covis.io.bag import iter_messages
+
+    files = []
+    for node, offset in (("1", 0.0), ("2", 0.05)):
+        rec = McapRecorder(tmp_path / f"n{node}.mcap")
+        for k in range(20):
+            rec.write_range(RangeSample(node=node, peer="9", distance_m=1.0 + k,
+                                        t_receive_s=100.0 + 0.1 * k + offset))
+        files.append(rec.close())
+    counts = merge_mcaps(files, tmp_path / "all.mcap")
+    assert counts == {"/uwb/tof/n_1/n_9/distance": 20, "/uwb/tof/n_2/n_9/distance": 20}
+    msgs = list(iter_messages(tmp_path / "all.mcap"))
+    assert len(msgs) == 40
+    t = [m.t_ns for m in msgs]
+    assert t == sorted(t)
+    got = sorted((m.topic, round(float(m.msg.range), 6)) for m in msgs)  # type: ignore[union-attr]
+    want = sorted((f"/uwb/tof/n_{n}/n_9/distance", 1.0 + k) for n in "12" for k in range(20))
+    assert got == want
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap")
+    with pytest.raises(InputError, match="not a readable MCAP"):
+        merge_mcaps([bad], tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists()

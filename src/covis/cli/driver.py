@@ -224,3 +224,17 @@ def topics_command(
         write_atomic(localize_out, yaml.safe_dump(cfg, sort_keys=False))
         result["localize_config"] = str(localize_out)
     print_json(result)
+
+
+@driver_app.command("merge")
+@user_errors
+def merge_command(
+    inputs: list[Path] = typer.Argument(..., help="MCAP recordings (one per module / robot)"),
+    out: Path = typer.Option(..., "--out", "-o", help="merged MCAP"),
+) -> None:
+    """Merge driver recordings into one MCAP (log-time order) for covis localize."""
+    from covis.cli._common import print_json
+    from covis.drivers.record import merge_mcaps
+
+    counts = merge_mcaps(list(inputs), out)
+    print_json({"out": str(out), "messages": sum(counts.values()), "topics": counts})

@@ -21,7 +21,7 @@ import numpy as np
 from covis.drivers.uwb.driver import RangeSample
 from covis.io.atomic import temp_beside
 
-__all__ = ["RANGE_RADIATION_TYPE_UWB", "McapRecorder"]
+__all__ = ["RANGE_RADIATION_TYPE_UWB", "McapRecorder", "merge_mcaps"]
 
 RANGE_RADIATION_TYPE_UWB = 2
 
@@ -112,3 +112,76 @@ class McapRecorder:
                 self._fh.close()
             finally:
                 self._tmp.unlink(missing_ok=True)
+
+
+def _keyed(it: Any, k: int) -> Any:
+    """(log_time, input index, schema, channel, message) per message of one input."""
+    for schema, channel, msg in it:
+        yield msg.log_time, k, schema, channel, msg
+
+
+def merge_mcaps(inputs: list[Path], output: Path) -> dict[str, int]:
+    """One MCAP of several (one per module / per robot computer), messages in log-time order.
+
+    Schemas and channels are copied as they are (any message type); a topic recorded in two
+    inputs must carry the same type.  Receive-time stamps from different computers are only
+    comparable when their clocks are synchronised (chrony / PTP).  Returns messages per topic.
+    """
+    import heapq
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from covis.errors import InputError
+
+    if not inputs:
+        raise InputError("nothing to merge", field="inputs")
+    handles = []
+    try:
+        streams: list[Any] = []
+        for p in inputs:
+            fh = Path(p).open("rb")
+            handles.append(fh)
+            try:
+                reader = make_reader(fh)
+                reader.get_summary()
+            except Exception as exc:  # mcap raises several types for a bad file
+                raise InputError(f"not a readable MCAP: {exc}", source=str(p)) from None
+            streams.append(_keyed(reader.iter_messages(), len(streams)))
+        fd, tmp = temp_beside(Path(output))
+        counts: dict[str, int] = {}
+        try:
+            with os.fdopen(fd, "wb") as out:
+                w: Any = Writer(out)
+                w.start(profile="ros2")
+                schema_ids: dict[tuple[str, bytes], int] = {}
+                channels: dict[str, tuple[int, str]] = {}
+                for _, _k, schema, channel, msg in heapq.merge(*streams,
+                                                               key=lambda x: (x[0], x[1])):
+                    sname = schema.name if schema is not None else ""
+                    if channel.topic not in channels:
+                        key = (sname, schema.data if schema is not None else b"")
+                        if key not in schema_ids:
+                            schema_ids[key] = w.register_schema(
+                                sname, schema.encoding if schema is not None else "", key[1])
+                        cid = w.register_channel(channel.topic, channel.message_encoding,
+                                                 schema_ids[key])
+                        channels[channel.topic] = (cid, sname)
+                    cid, known = channels[channel.topic]
+                    if known != sname:
+                        raise InputError(f"topic {channel.topic} is {known} in one input and "
+                                         f"{sname} in another", field="inputs")
+                    seq = counts.get(channel.topic, 0)
+                    w.add_message(cid, msg.log_time, msg.data, msg.publish_time, sequence=seq)
+                    counts[channel.topic] = seq + 1
+                w.finish()
+                out.flush()
+                os.fsync(out.fileno())
+            os.replace(tmp, output)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return counts
+    finally:
+        for fh in handles:
+            fh.close()

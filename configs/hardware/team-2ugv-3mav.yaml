@@ -19,7 +19,7 @@ px4:                       # defaults; each MAV's robots.<id>.px4 block is what 
   setpoint_rate_hz: 10.0
   pre_offboard_s: 1.0
   limits: {max_speed_xy_mps: 1.5, max_speed_z_mps: 0.7, max_yawspeed_radps: 0.6}
-  geofence: {min: [-20.0, -20.0, 0.3], max: [20.0, 20.0, 8.0]}
+  geofence: {min: [-20.0, -20.0, 0.0], max: [20.0, 20.0, 8.0]}
 
 robots:
   ugv1:
@@ -52,7 +52,7 @@ robots:
       namespace: /px4_1/fmu
       system_id: 2
       limits: {max_speed_xy_mps: 1.5, max_speed_z_mps: 0.7, max_yawspeed_radps: 0.6}
-      geofence: {min: [-20.0, -20.0, 0.3], max: [20.0, 20.0, 8.0]}
+      geofence: {min: [-20.0, -20.0, 0.0], max: [20.0, 20.0, 8.0]}
       local_frame: {origin_m: [2.0, 0.0, 0.0], north_yaw_rad: 1.5708}
   mav2:
     role: mav
@@ -66,7 +66,7 @@ robots:
     px4:
       namespace: /px4_2/fmu
       system_id: 3
-      geofence: {min: [-20.0, -20.0, 0.3], max: [20.0, 20.0, 8.0]}
+      geofence: {min: [-20.0, -20.0, 0.0], max: [20.0, 20.0, 8.0]}
       local_frame: {origin_m: [4.0, 0.0, 0.0], north_yaw_rad: 1.5708}
   mav3:
     role: mav
@@ -80,5 +80,5 @@ robots:
     px4:
       namespace: /px4_3/fmu
       system_id: 4
-      geofence: {min: [-20.0, -20.0, 0.3], max: [20.0, 20.0, 8.0]}
+      geofence: {min: [-20.0, -20.0, 0.0], max: [20.0, 20.0, 8.0]}
       local_frame: {origin_m: [6.0, 0.0, 0.0], north_yaw_rad: 1.5708}

@@ -165,6 +165,21 @@ def test_refuses_to_engage_outside_the_geofence(dds: tuple[int, str]) -> None:
     assert not fake.commands
 
 
+def test_on_the_pad_just_below_the_floor_engages_and_holds_on_the_floor(
+        dds: tuple[int, str]) -> None:
+    domain, ns = dds
+    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(1.0, 2.0, 0.2)).start()  # z = -0.2
+    drv = Px4Offboard(_cfg(ns), domain_id=domain, dds_config=LOOPBACK_CONFIG)
+    try:
+        drv.start()
+        drv.engage(timeout_s=8.0)
+        _wait(lambda: len(fake.setpoints) > 0, 2.0)
+    finally:
+        drv.stop()
+        fake.stop()
+    np.testing.assert_allclose(fake.setpoints[-1][1].position, [1.0, 2.0, 0.0], atol=1e-6)
+
+
 def test_no_geofence_no_driver() -> None:
     with pytest.raises(Px4Error, match="geofence"):
         Px4Offboard(Px4Config(), domain_id=0)

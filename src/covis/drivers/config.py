@@ -199,6 +199,7 @@ class Px4Config(_Frozen):
     odometry: Literal["vehicle_odometry", "vehicle_local_position"] = "vehicle_odometry"
     limits: Px4Limits = Px4Limits()
     geofence: Geofence | None = None
+    engage_tolerance_m: float = Field(default=0.3, ge=0)   # may engage this far outside
     local_frame: Px4LocalFrame = Px4LocalFrame()
     ros_domain_id: int | None = Field(default=None, ge=0, le=232)
 

@@ -303,7 +303,9 @@ class Px4Offboard:
                    "the namespace and ROS_DOMAIN_ID right?)")
         odo = self.odometry
         assert odo is not None
-        lo, hi = np.asarray(self.limits.fence_min_m), np.asarray(self.limits.fence_max_m)
+        tol = self.cfg.engage_tolerance_m        # e.g. a MAV on its pad just below z min
+        lo = np.asarray(self.limits.fence_min_m) - tol
+        hi = np.asarray(self.limits.fence_max_m) + tol
         if np.any(odo.position_m < lo) or np.any(odo.position_m > hi):
             raise Px4Error(f"{self.cfg.namespace}: vehicle at {np.round(odo.position_m, 2)} "
                            "(team frame) is outside the geofence: not engaging offboard")

@@ -128,6 +128,29 @@ def test_setpoints_reach_px4_clipped_and_in_ned(dds: tuple[int, str]) -> None:
         assert np.all(team <= np.array([5, 5, 3]) + 1e-6)
 
 
+def test_velocity_setpoint_switches_the_control_mode_and_is_clipped_in_ned(
+        dds: tuple[int, str]) -> None:
+    domain, ns = dds
+    fake = FakePx4(ns, domain, LOOPBACK_CONFIG).start()
+    cfg = _cfg(ns, local_frame={"origin_m": [0.0, 0.0, 0.0], "north_yaw_rad": 0.0})
+    drv = Px4Offboard(cfg, domain_id=domain, dds_config=LOOPBACK_CONFIG)
+    try:
+        drv.start()
+        drv.engage(timeout_s=8.0)
+        n0 = len(fake.ocm)
+        drv.set_setpoint(TeamSetpoint(velocity_mps=(3.0, 4.0, -2.0), yaw_rad=0.0))
+        _wait(lambda: any(m.velocity for _, m in fake.ocm[n0:]), 3.0)
+        time.sleep(0.3)
+    finally:
+        drv.stop()
+        fake.stop()
+    ocm = fake.ocm[-1][1]
+    assert ocm.velocity and not ocm.position
+    last = fake.setpoints[-1][1]
+    np.testing.assert_allclose(last.velocity, [0.6, -0.8, 0.5], atol=1e-6)  # |v_xy| 1, vz 0.5
+    assert all(math.isnan(v) for v in last.position)
+
+
 def test_odometry_in_the_team_frame(dds: tuple[int, str]) -> None:
     domain, ns = dds
     fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(1.0, 2.0, -3.0),

@@ -1,8 +1,9 @@
 """Recording driver output as a rosbag2-compatible MCAP (``covis localize`` and rosbags read it).
 
 - ``sensor_msgs/msg/Range`` on ``/uwb/tof/n_{node}/n_{peer}/distance``: header stamp = log
-  time = receive time; ``frame_id`` ``uwb_n_{node}``; ``radiation_type`` 2 (neither of Range's
-  ultrasound/infrared constants fits radio ToF); ``min_range`` 0, ``max_range`` as configured.
+  time = receive time; ``frame_id`` ``n_{node}``; ``radiation_type`` 0 (Range has no radio
+  constant; the TIERS recordings and the covis bus both write 0); ``min_range`` 0,
+  ``max_range`` as configured.
 - ``nav_msgs/msg/Odometry`` for a vehicle's odometry (PX4 driver), in the team's ENU frame.
 
 The file is written under a temporary name and moved into place by :meth:`close`, so a reader
@@ -23,7 +24,7 @@ from covis.io.atomic import temp_beside
 
 __all__ = ["RANGE_RADIATION_TYPE_UWB", "McapRecorder", "merge_mcaps"]
 
-RANGE_RADIATION_TYPE_UWB = 2
+RANGE_RADIATION_TYPE_UWB = 0
 
 
 def _time_msg(t_s: float) -> dict[str, int]:
@@ -62,7 +63,7 @@ class McapRecorder:
 
     def write_range(self, sample: RangeSample) -> None:
         self._write(sample.topic, "sensor_msgs/msg/Range", sample.t_receive_s, {
-            "header": {"stamp": _time_msg(sample.t_receive_s), "frame_id": f"uwb_n_{sample.node}"},
+            "header": {"stamp": _time_msg(sample.t_receive_s), "frame_id": f"n_{sample.node}"},
             "radiation_type": RANGE_RADIATION_TYPE_UWB,
             "field_of_view": 0.0,
             "min_range": 0.0,

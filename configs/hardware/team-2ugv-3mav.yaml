@@ -2,6 +2,8 @@
 # UGVs: Livox Horizon (livox_ros2_driver, PointCloud2) + wheel/VIO odometry + DWM1001 on a mast.
 # MAVs: PX4 v1.16 over uXRCE-DDS (namespaces /px4_N/fmu), RealSense D435 depth, VIO odometry,
 #       downward range finder, DWM1001 under the frame.
+# UWB node ids are the robot ids (the bus convention: ranges on /uwb/tof/n_ugv1/n_mav2/distance);
+# give robots.<id>.uwb.node to use another id (e.g. the TIERS-style numbers).
 # Team frame: ENU-like, x/y horizontal, z up; its heading is fixed by the UWB origin/axis nodes,
 # so each MAV's px4.local_frame says where its EKF2 origin is and where north points in it
 # (measure at set-up: bring-up checklist step 4).
@@ -24,7 +26,7 @@ px4:                       # defaults; each MAV's robots.<id>.px4 block is what 
 robots:
   ugv1:
     role: ugv
-    uwb: {node: "1", address: "5C19", T_base_antenna: {xyz_m: [0.0, 0.0, 0.62]}}
+    uwb: {address: "5C19", T_base_antenna: {xyz_m: [0.0, 0.0, 0.62]}}
     lidar:
       topic: /ugv1/livox/lidar
       type: sensor_msgs/msg/PointCloud2       # livox_ros2_driver xfer_format 0
@@ -32,7 +34,7 @@ robots:
     odometry: {topic: /ugv1/odom, type: nav_msgs/msg/Odometry}
   ugv2:
     role: ugv
-    uwb: {node: "2", address: "0CA8", T_base_antenna: {xyz_m: [0.0, 0.0, 0.62]}}
+    uwb: {address: "0CA8", T_base_antenna: {xyz_m: [0.0, 0.0, 0.62]}}
     lidar:
       topic: /ugv2/livox/lidar
       type: livox_interfaces/msg/CustomMsg    # livox_ros2_driver xfer_format 1
@@ -40,7 +42,7 @@ robots:
     odometry: {topic: /ugv2/odom, type: nav_msgs/msg/Odometry}
   mav1:
     role: mav
-    uwb: {node: "3", address: "111C", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
+    uwb: {address: "111C", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
     camera:
       image_topic: /mav1/camera/depth/image_rect_raw
       info_topic: /mav1/camera/depth/camera_info
@@ -56,7 +58,7 @@ robots:
       local_frame: {origin_m: [2.0, 0.0, 0.0], north_yaw_rad: 1.5708}
   mav2:
     role: mav
-    uwb: {node: "4", address: "1150", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
+    uwb: {address: "1150", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
     camera:
       image_topic: /mav2/camera/depth/image_rect_raw
       info_topic: /mav2/camera/depth/camera_info
@@ -70,7 +72,7 @@ robots:
       local_frame: {origin_m: [4.0, 0.0, 0.0], north_yaw_rad: 1.5708}
   mav3:
     role: mav
-    uwb: {node: "5", address: "4B2D", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
+    uwb: {address: "4B2D", T_base_antenna: {xyz_m: [0.0, 0.0, -0.06]}}
     camera:
       image_topic: /mav3/camera/depth/image_rect_raw
       info_topic: /mav3/camera/depth/camera_info

@@ -33,7 +33,8 @@ def test_example_team_config_loads_and_maps_every_stream() -> None:
         assert {(mav, k) for k in ("depth_image", "camera_info", "odometry", "rangefinder")} <= kinds
         assert hw.robots[mav].px4 is not None and hw.robots[mav].px4.geofence is not None
     assert {("ugv1", "lidar"), ("ugv2", "lidar")} <= kinds
-    assert len(set(hw.address_map().values())) == 5
+    assert hw.address_map() == {"5C19": "ugv1", "0CA8": "ugv2", "111C": "mav1",
+                                "1150": "mav2", "4B2D": "mav3"}
     # the camera is pitched 15 degrees down: its optical x axis points forward and down
     T = hw.robots["mav1"].camera.T_base_sensor.matrix()  # type: ignore[union-attr]
     np.testing.assert_allclose(T[:3, 0], [math.cos(0.2618), 0.0, -math.sin(0.2618)], atol=1e-9)
@@ -98,9 +99,10 @@ def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
          "--axis", "ugv2"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     cfg = load_run_config(out)
-    assert (cfg.origin, cfg.axis) == ("1", "2")
-    assert cfg.nodes["3"].rangefinder == "/mav1/rangefinder"
-    assert cfg.nodes["1"].vio == "/ugv1/odom" and cfg.nodes["1"].height_m == pytest.approx(0.62)
+    assert (cfg.origin, cfg.axis) == ("ugv1", "ugv2")
+    assert cfg.nodes["mav1"].rangefinder == "/mav1/rangefinder"
+    assert cfg.nodes["ugv1"].vio == "/ugv1/odom"
+    assert cfg.nodes["ugv1"].height_m == pytest.approx(0.62)
 
 
 def test_merge_of_per_module_recordings(tmp_path: Path) -> None:

@@ -112,7 +112,10 @@ class UwbConfig(_Frozen):
 
 
 class UwbAntenna(_Frozen):
-    node: str
+    """The robot's UWB module: node id (default: the robot id, the bus convention), short
+    address as the module prints it, antenna lever arm in the base frame."""
+
+    node: str | None = None
     address: str | None = None
     T_base_antenna: Transform = Transform()
 
@@ -241,10 +244,15 @@ class HardwareConfig(_Frozen):
     @model_validator(mode="after")
     def _consistent(self) -> HardwareConfig:
         self.address_map()
-        nodes = [r.uwb.node for r in self.robots.values() if r.uwb is not None]
+        nodes = [self.node_of(name) for name, r in self.robots.items() if r.uwb is not None]
         if len(nodes) != len(set(nodes)):
             raise ValueError("two robots carry the same UWB node id")
         return self
+
+    def node_of(self, robot: str) -> str:
+        """UWB node id of ``robot``: its ``uwb.node``, else the robot id itself."""
+        r = self.robots[robot]
+        return r.uwb.node if r.uwb is not None and r.uwb.node is not None else robot
 
     def address_map(self) -> dict[str, str]:
         """Short address -> node id from ``uwb.addresses`` and every robot's ``uwb``."""
@@ -253,10 +261,11 @@ class HardwareConfig(_Frozen):
             if robot.uwb is None or robot.uwb.address is None:
                 continue
             addr = normalize_address(robot.uwb.address)
-            if out.get(addr, robot.uwb.node) != robot.uwb.node:
+            node = self.node_of(name)
+            if out.get(addr, node) != node:
                 raise ValueError(f"robots.{name}.uwb.address {addr} is mapped to node "
-                                 f"{out[addr]} in uwb.addresses, not {robot.uwb.node}")
-            out[addr] = robot.uwb.node
+                                 f"{out[addr]} in uwb.addresses, not {node}")
+            out[addr] = node
         return out
 
     def px4_for(self, robot: str | None) -> Px4Config:

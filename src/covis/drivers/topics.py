@@ -64,7 +64,7 @@ def _node_of(hw: HardwareConfig, robot: str, field: str) -> str:
         raise InputError(f"no robot {robot!r} in robots", field=field)
     if r.uwb is None:
         raise InputError(f"robot {robot!r} carries no UWB node", field=field)
-    return r.uwb.node
+    return hw.node_of(robot)
 
 
 def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, object]:
@@ -75,7 +75,7 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
     or anchor's antenna height above the ground comes from ``T_base_antenna``.
     """
     nodes: dict[str, dict[str, object]] = {}
-    for r in hw.robots.values():
+    for name, r in hw.robots.items():
         if r.uwb is None:
             continue
         entry: dict[str, object] = {"role": _ROLE[r.role]}
@@ -85,7 +85,7 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
             entry["rangefinder"] = r.rangefinder.topic
         if r.role != "mav":
             entry["height_m"] = float(r.uwb.T_base_antenna.xyz_m[2])
-        nodes[r.uwb.node] = entry
+        nodes[hw.node_of(name)] = entry
     o, a = _node_of(hw, origin, "origin"), _node_of(hw, axis, "axis")
     if o == a:
         raise InputError("origin and axis must be different robots", field="axis")

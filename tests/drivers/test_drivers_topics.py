@@ -46,6 +46,7 @@ def test_example_team_config_loads_and_maps_every_stream() -> None:
      "robots.a.lidar.type"),
     ("px4: {geofence: {min: [0, 0, 0], max: [1, -1, 1]}}\n", "px4.geofence"),
     ("px4: {setpoint_rate_hz: 2}\n", "px4.setpoint_rate_hz"),
+    ("robots: {a: {role: ugv, uwb: {node: ugv-1}}}\n", "robots.a.uwb.node"),
     ("robots: {a: {role: ugv, px4: {}}}\n", "robots.a"),
     ("uwb: {addresses: {5C19: '1'}}\nrobots: {a: {role: ugv, uwb: {node: '2', address: 5c19}}}\n",
      "(root)"),

@@ -19,6 +19,7 @@ frame by ``px4.local_frame`` (origin and the team-frame yaw of PX4's north axis)
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal
 
@@ -47,6 +48,13 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
+_TOKEN = re.compile(r"[A-Za-z0-9_]+")
+
+
+def _token(v: str) -> str:
+    if not _TOKEN.fullmatch(v):
+        raise ValueError(f"{v!r}: a node id is a ROS name token (letters, digits, _)")
+    return v
 
 
 class _Frozen(BaseModel):
@@ -107,7 +115,7 @@ class UwbConfig(_Frozen):
     @classmethod
     def _addresses(cls, v: Any) -> Any:
         if isinstance(v, dict):
-            return {normalize_address(str(k)): str(x) for k, x in v.items()}
+            return {normalize_address(str(k)): _token(str(x)) for k, x in v.items()}
         return v
 
 
@@ -123,6 +131,11 @@ class UwbAntenna(_Frozen):
     @classmethod
     def _str(cls, v: Any) -> Any:
         return str(v) if isinstance(v, int) else v
+
+    @field_validator("node")
+    @classmethod
+    def _node_token(cls, v: str | None) -> str | None:
+        return None if v is None else _token(v)
 
 
 class LidarConfig(_Frozen):
@@ -239,7 +252,7 @@ class HardwareConfig(_Frozen):
     @field_validator("robots", mode="before")
     @classmethod
     def _robot_keys(cls, v: Any) -> Any:
-        return {str(k): x for k, x in v.items()} if isinstance(v, dict) else v
+        return {_token(str(k)): x for k, x in v.items()} if isinstance(v, dict) else v
 
     @model_validator(mode="after")
     def _consistent(self) -> HardwareConfig:

@@ -18,6 +18,7 @@ or mode wrong); an unplugged port is reopened with backoff and the outage is kep
 from __future__ import annotations
 
 import logging
+import re
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
@@ -49,6 +50,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 RANGE_TOPIC = "/uwb/tof/n_{node}/n_{peer}/distance"
+_ROS_TOKEN = re.compile(r"[A-Za-z0-9_]+")
 
 
 def range_topic(node: str, peer: str) -> str:
@@ -154,6 +156,8 @@ class UwbDriver:
         self.link = link
         self.cfg = cfg
         self.node = str(node)
+        if not _ROS_TOKEN.fullmatch(self.node):
+            raise UwbError(f"--id: {self.node!r} is not a ROS name token (letters, digits, _)")
         self.addresses = {normalize_address(k): str(v) for k, v in (addresses or {}).items()}
         self.sinks = list(sinks)
         self.parser = make_parser(cfg)
@@ -245,7 +249,8 @@ class UwbDriver:
     def _sample(self, node_addr: str | None, peer_addr: str, distance_m: float,
                 quality: int | None, t_rx: float) -> RangeSample | None:
         node = self.addresses.get(node_addr, node_addr) if node_addr else self.node
-        peer = self.addresses.get(peer_addr, peer_addr)
+        node = re.sub(r"[^A-Za-z0-9_]", "_", node)
+        peer = re.sub(r"[^A-Za-z0-9_]", "_", self.addresses.get(peer_addr, peer_addr))
         if peer == node:
             self.self_pairs += 1
             return None

@@ -8,6 +8,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 import typer
 
@@ -50,9 +51,13 @@ def uwb_command(
                                        help="hardware team YAML (configs/hardware/)"),
     duration_s: float | None = typer.Option(None, "--duration-s",
                                             help="stop after this many seconds"),
+    publish: bool = typer.Option(False, "--publish",
+                                 help="publish the ranges on the covis DDS bus"),
+    bus_network: str = typer.Option("default", "--bus-network",
+                                    help="default | loopback (the bus' network)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no periodic diagnostics"),
 ) -> None:
-    """Read a UWB module; record each distance as sensor_msgs/Range until Ctrl-C (exit 130)."""
+    """Read a UWB module; record / publish each distance as sensor_msgs/Range until Ctrl-C."""
     from covis.drivers.config import load_hardware_config
     from covis.drivers.record import McapRecorder
     from covis.drivers.uwb.driver import UwbDiagnostics, UwbDriver, UwbSessionConfig
@@ -87,6 +92,11 @@ def uwb_command(
     recorder: McapRecorder | None = None
     try:
         driver.start()      # a port that cannot be opened is an error before any file exists
+        if publish:
+            from covis.drivers.bus import BusRangePublisher, open_bus
+
+            bus = open_bus(bus_network)
+            driver.sinks.append(BusRangePublisher(bus, max_range_m=u.max_range_m))
         if record is not None:
             recorder = McapRecorder(record, max_range_m=u.max_range_m)
             driver.sinks.append(recorder)
@@ -126,6 +136,12 @@ def px4_command(
                                   help="loopback-only DDS (agent on this computer)"),
     duration_s: float | None = typer.Option(None, "--duration-s",
                                             help="stop after this many seconds engaged"),
+    publish: bool = typer.Option(False, "--publish",
+                                 help="publish odometry on the bus as /ROBOT/odom"),
+    cmd_from_bus: bool = typer.Option(False, "--cmd-from-bus",
+                                      help="fly the team's /ROBOT/cmd setpoints (bus)"),
+    bus_network: str = typer.Option("default", "--bus-network",
+                                    help="default | loopback (the bus' network)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress lines"),
 ) -> None:
     """Offboard control of a PX4 MAV: stream setpoints, switch to offboard, odometry out."""
@@ -146,11 +162,25 @@ def px4_command(
     if domain_id is None:
         env = os.environ.get("ROS_DOMAIN_ID")
         domain_id = cfg.ros_domain_id if cfg.ros_domain_id is not None else int(env or 0)
-    script = load_setpoints_csv(setpoints) if setpoints is not None else None
+    if (publish or cmd_from_bus) and robot is None:
+        raise fail("--publish / --cmd-from-bus need --robot (the bus topics are /ROBOT/...)")
+    if cmd_from_bus and setpoints is not None:
+        raise fail("--setpoints and --cmd-from-bus: choose one source of setpoints")
+    script: Any = load_setpoints_csv(setpoints) if setpoints is not None else None
     odom_topic = f"/{robot or 'mav'}/odom"
     recorder: McapRecorder | None = None
+    bus_odom: Any = None
+    if publish or cmd_from_bus:
+        from covis.drivers.bus import BusOdometryPublisher, BusSetpointSource, open_bus
+
+        bus = open_bus(bus_network, domain_id=domain_id)
+        bus_odom = BusOdometryPublisher(bus, str(robot)) if publish else None
+        if cmd_from_bus:
+            script = BusSetpointSource(bus, str(robot))
 
     def on_odometry(o: Px4Odometry) -> None:
+        if bus_odom is not None:
+            bus_odom(o)
         if recorder is not None:
             recorder.write_odometry(odom_topic, o.t_receive_s, frame_id="map",
                                     child_frame_id=f"{robot or 'mav'}/base_link",

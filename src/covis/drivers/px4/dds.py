@@ -55,7 +55,14 @@ def participant(domain_id: int, config_xml: str | None = None) -> Any:
     time this process uses it (None: Cyclone's default, or ``CYCLONEDDS_URI``)."""
     d = _dds()
     if config_xml is not None and domain_id not in _domains:
-        _domains[domain_id] = d.Domain(domain_id, config_xml)
+        from cyclonedds.core import DDSException
+
+        try:
+            _domains[domain_id] = d.Domain(domain_id, config_xml)
+        except DDSException as exc:
+            # Already configured in this process (e.g. by the covis bus): join it as it is.
+            if exc.code != DDSException.DDS_RETCODE_PRECONDITION_NOT_MET:
+                raise Px4Error(f"DDS domain {domain_id}: cannot configure: {exc}") from None
     return d.DomainParticipant(domain_id)
 
 

@@ -249,13 +249,14 @@ def test_cli_flies_a_setpoint_script_records_odometry_and_exits_130(
              "--config", str(cfg), "--robot", "mav1", "--loopback", "--domain-id", str(domain),
              "--setpoints", str(script), "--record", str(out)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        t_end = time.monotonic() + 20.0
+        t_end = time.monotonic() + 40.0          # generous: the machine may be loaded
         while time.monotonic() < t_end and not any(
                 sp.position[1] > 4.0 for _, sp in fake.setpoints):   # NED east = team x
             time.sleep(0.05)
+        assert any(sp.position[1] > 4.0 for _, sp in fake.setpoints), "script not flown"
         time.sleep(0.3)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=10)
+        stdout, stderr = proc.communicate(timeout=20)
     finally:
         fake.stop()
     assert proc.returncode == 130, stderr

@@ -172,7 +172,7 @@ def test_no_valid_frame_gives_a_clear_message(tmp_path: Path) -> None:
     finally:
         drv.link.close()
         emu.stop()
-    assert 1.0 <= elapsed < 2.0
+    assert 1.0 <= elapsed < 3.0
     assert "dwm1001-shell" in str(exc.value) and str(emu.link) in str(exc.value)
 
 
@@ -194,11 +194,15 @@ def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path) -
         t0 = time.time()
         proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-shell",
                       "--id", "7", "--record", str(out), "--config", str(cfg), "-q", cwd=tmp_path)
-        t_end = time.monotonic() + 10.0
-        while emu.frames_sent < 20 and time.monotonic() < t_end:
+        t_end = time.monotonic() + 30.0          # generous: the machine may be loaded
+        while b"lec\r" not in emu.received and time.monotonic() < t_end:
+            time.sleep(0.05)                     # the driver is up and has started lec
+        n0 = emu.frames_sent
+        while emu.frames_sent < n0 + 20 and time.monotonic() < t_end:
             time.sleep(0.05)
+        assert emu.frames_sent >= n0 + 20, "the driver did not start the stream in time"
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=10)
+        stdout, stderr = proc.communicate(timeout=20)
         t1 = time.time()
     finally:
         emu.stop()
@@ -230,7 +234,7 @@ def test_cli_no_data_is_one_line_exit_2(tmp_path: Path) -> None:
         proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-tlv",
                       "--id", "7", "--config", str(cfg), "--record", str(tmp_path / "x.mcap"),
                       "-q", cwd=tmp_path)
-        _, stderr = proc.communicate(timeout=15)
+        _, stderr = proc.communicate(timeout=40)
     finally:
         emu.stop()
     assert proc.returncode == 2

@@ -4,7 +4,8 @@ QoS as PX4's uXRCE-DDS bridge uses it: PX4 publishes ``fmu/out/*`` best effort +
 local (so our readers are best effort; a transient-local reader also gets the last status at
 match time); PX4 subscribes ``fmu/in/*`` best effort + volatile, which a reliable writer (as
 ROS 2 nodes use by default) and a best-effort writer both match - covis writes reliable,
-keep-last 1, so a stalled link drops old setpoints instead of queueing them.
+keep-last 1, so a stalled link drops old setpoints instead of queueing them.  Every reader
+and writer restricts the data representation to XCDR1 (plain CDR), as ROS 2 / Fast DDS use.
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ def _qos(reliable: bool, transient_local: bool, depth: int) -> Any:
 
     rel = Policy.Reliability.Reliable(0) if reliable else Policy.Reliability.BestEffort
     dur = Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile
-    return Qos(rel, dur, Policy.History.KeepLast(depth))
+    # XCDR1 (plain CDR) on the wire, what the agent's Fast DDS and ROS 2 nodes exchange.
+    return Qos(rel, dur, Policy.History.KeepLast(depth),
+               Policy.DataRepresentation(use_cdrv0_representation=True))
 
 
 def in_writer_qos() -> Any:

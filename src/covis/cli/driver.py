@@ -268,3 +268,47 @@ def merge_command(
 
     counts = merge_mcaps(list(inputs), out)
     print_json({"out": str(out), "messages": sum(counts.values()), "topics": counts})
+
+
+@driver_app.command("relay")
+@user_errors
+def relay_command(
+    config: Path = typer.Option(..., "--config", "-c", help="hardware team YAML"),
+    robot: str = typer.Option(..., "--robot", help="the robot whose sensors this host relays"),
+    bus_network: str = typer.Option("default", "--bus-network",
+                                    help="default | loopback (the bus' network)"),
+    duration_s: float | None = typer.Option(None, "--duration-s",
+                                            help="stop after this many seconds"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no periodic counts"),
+) -> None:
+    """Relay a robot's sensor topics (lidar, depth, odometry, range finder) onto the bus."""
+    import time
+
+    from covis.drivers.bus import open_bus
+    from covis.drivers.config import load_hardware_config
+    from covis.drivers.relay import SensorRelay
+
+    _logging(quiet)
+    hw = load_hardware_config(config)
+    bus = open_bus(bus_network)
+    relay = SensorRelay(bus, hw, robot)
+    _sigterm_as_interrupt()
+    interrupted = False
+    t0 = next_tick = time.monotonic()
+    try:
+        while duration_s is None or time.monotonic() - t0 < duration_s:
+            if relay.step() == 0:
+                time.sleep(0.005)
+            if not quiet and time.monotonic() >= next_tick + 5.0:
+                next_tick = time.monotonic()
+                counts = ", ".join(f"{r.kind} {r.relayed}" for r in relay.routes)
+                print(f"covis: relay {robot}: {counts}; dropped {dict(relay.dropped)}",
+                      file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bus.close()
+    print(json.dumps({"robot": robot, "relayed": {r.kind: r.relayed for r in relay.routes},
+                      "dropped": dict(relay.dropped)}), flush=True)
+    if interrupted:
+        raise typer.Exit(EXIT_INTERRUPTED)

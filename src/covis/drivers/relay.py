@@ -1,0 +1,126 @@
+"""Existing ROS 2 sensor drivers -> the covis bus layout (``covis driver relay``).
+
+Each robot's drivers publish on their own topics (``/ugv1/livox/lidar``,
+``/mav1/camera/depth/image_rect_raw``...); the team reads ``/{robot}/lidar/points``,
+``/{robot}/depth/image``, ``/{robot}/depth/camera_info``, ``/{robot}/odom``,
+``/{robot}/rangefinder`` (``docs/runtime.md``).  The relay subscribes to the topics of the
+hardware config and republishes:
+
+- lidar: ``PointCloud2`` or Livox ``CustomMsg`` (livox_ros2_driver's ``livox_interfaces`` or
+  livox_ros_driver2's) -> ``PointCloud2`` of x, y, z in the robot's base frame (the config's
+  ``T_base_sensor`` applied), frame ``{robot}/base_link``, same stamp;
+- depth image, camera info, range finder, odometry (``nav_msgs/Odometry``): unchanged;
+  odometry given as ``PoseStamped`` becomes ``Odometry``.
+
+Messages that cannot be used are counted per reason and dropped, never a crash.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from covis.drivers.config import HardwareConfig
+from covis.drivers.errors import DriverError
+from covis.drivers.topics import topic_bindings
+
+__all__ = ["SensorRelay", "livox_points_xyz", "transform_points"]
+
+_TARGET = {"lidar": "lidar/points", "depth_image": "depth/image",
+           "camera_info": "depth/camera_info", "odometry": "odom", "rangefinder": "rangefinder"}
+
+
+def transform_points(T_base_sensor: np.ndarray, points_xyz: np.ndarray) -> np.ndarray:
+    """Points from the sensor frame to the base frame: p_base = R p_sensor + t."""
+    pts = np.asarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(T_base_sensor, dtype=np.float64)
+    out: np.ndarray = pts @ T[:3, :3].T + T[:3, 3]
+    return out
+
+
+def livox_points_xyz(msg: Any) -> np.ndarray:
+    """(N, 3) x, y, z of a Livox ``CustomMsg`` (its ``points[i].x/y/z``, metres); finite only."""
+    pts = np.array([[p.x, p.y, p.z] for p in msg.points], dtype=np.float64).reshape(-1, 3)
+    return pts[np.all(np.isfinite(pts), axis=1)]
+
+
+@dataclass
+class _Route:
+    robot: str
+    kind: str
+    src_type: str
+    reader: Any
+    writer: Any
+    T: np.ndarray
+    relayed: int = 0
+
+
+@dataclass
+class SensorRelay:
+    """One relay per robot computer; :meth:`step` moves what arrived."""
+
+    bus: Any
+    hw: HardwareConfig
+    robot: str
+    dropped: Counter[str] = field(default_factory=Counter)
+
+    def __post_init__(self) -> None:
+        try:
+            from covis.runtime import convert, msgs, qos
+        except ImportError:
+            raise DriverError("the relay needs the covis DDS runtime (covis.runtime)") from None
+        if self.robot not in self.hw.robots:
+            raise DriverError(f"--robot: no robot {self.robot!r} in the config")
+        self._convert, self._msgs = convert, msgs
+        import importlib
+
+        livox = importlib.import_module("covis.drivers.livox_msgs").TYPES
+        sensor = qos.QosProfile.SENSOR
+        self.routes: list[_Route] = []
+        self.direct: list[str] = []
+        for b in topic_bindings(self.hw):
+            if b.robot != self.robot:
+                continue
+            src_cls = livox.get(b.msgtype) or msgs.MESSAGE_TYPES[b.msgtype]
+            dst_cls = (msgs.PointCloud2 if b.kind == "lidar" else
+                       msgs.Odometry if b.kind == "odometry" else src_cls)
+            target = f"/{self.robot}/{_TARGET[b.kind]}"
+            if target == b.topic and dst_cls is src_cls:
+                self.direct.append(b.topic)          # already on the bus as the team reads it
+                continue
+            if target == b.topic:
+                raise DriverError(f"robots.{self.robot}.{b.kind}: topic {b.topic} is the bus "
+                                  "topic but needs conversion: give the driver another topic")
+            self.routes.append(_Route(
+                self.robot, b.kind, b.msgtype, self.bus.reader(b.topic, src_cls, sensor),
+                self.bus.writer(target, dst_cls, sensor), b.T_base_sensor.matrix()))
+
+    def step(self) -> int:
+        """Relay everything that arrived since the last call; returns how many."""
+        n = 0
+        for r in self.routes:
+            for rec in r.reader.take():
+                try:
+                    out = self._convert_one(r, rec.msg)
+                except self._convert.MessageError as exc:
+                    self.dropped[f"{r.kind}:{exc.reason}"] += 1
+                    continue
+                r.writer.write(out)
+                r.relayed += 1
+                n += 1
+        return n
+
+    def _convert_one(self, r: _Route, msg: Any) -> Any:
+        c, m = self._convert, self._msgs
+        if r.kind == "lidar":
+            pts = (livox_points_xyz(msg) if r.src_type.endswith("CustomMsg")
+                   else c.points_from_cloud(msg))
+            stamp = m.ns_from_time(msg.header.stamp)
+            return c.cloud_msg(transform_points(r.T, pts), stamp, f"{self.robot}/base_link")
+        if r.kind == "odometry" and r.src_type == "geometry_msgs/msg/PoseStamped":
+            p, q = c.pose_from_odom(msg)
+            return c.odom_msg(self.robot, m.ns_from_time(msg.header.stamp), p, q)
+        return msg

@@ -1,0 +1,139 @@
+"""Sensor relay: existing drivers' topics -> the bus layout (bus parts need covis.runtime)."""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import math
+import os
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from covis.drivers.config import HardwareConfig
+from covis.drivers.relay import livox_points_xyz, transform_points
+
+HAS_BUS = importlib.util.find_spec("covis.runtime.bus") is not None
+_n = itertools.count()
+
+T_LIDAR = {"xyz_m": [0.18, 0.0, 0.41], "rpy_rad": [0.0, 0.0, math.pi / 2]}
+
+
+def test_transform_points_by_hand() -> None:
+    hw = HardwareConfig.model_validate({"robots": {"ugv1": {"role": "ugv", "lidar": {
+        "topic": "/ugv1/livox/lidar", "T_base_sensor": T_LIDAR}}}})
+    T = hw.robots["ugv1"].lidar.T_base_sensor.matrix()  # type: ignore[union-attr]
+    got = transform_points(T, np.array([[1.0, 0.0, 0.0], [0.0, 2.0, -1.0]]))
+    np.testing.assert_allclose(got, [[0.18, 1.0, 0.41], [0.18 - 2.0, 0.0, -0.59]], atol=1e-12)
+
+
+def test_livox_points_drop_non_finite() -> None:
+    msg = SimpleNamespace(points=[SimpleNamespace(x=1.0, y=2.0, z=3.0),
+                                  SimpleNamespace(x=math.nan, y=0.0, z=0.0)])
+    np.testing.assert_array_equal(livox_points_xyz(msg), [[1.0, 2.0, 3.0]])
+
+
+LIVOX_MSG = {
+    "livox_ros_driver2/msg/CustomPoint": """
+uint32 offset_time
+float32 x
+float32 y
+float32 z
+uint8 reflectivity
+uint8 tag
+uint8 line
+""",
+    "livox_ros_driver2/msg/CustomMsg": """
+std_msgs/Header header
+uint64 timebase
+uint32 point_num
+uint8 lidar_id
+uint8[3] rsvd
+livox_ros_driver2/CustomPoint[] points
+""",
+}
+
+
+@pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")
+def test_livox_idl_bytes_equal_rosbags_cdr() -> None:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from covis.drivers.livox_msgs import TYPES
+    from covis.runtime import msgs
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    for name, text in LIVOX_MSG.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    Pt, Msg = store.types["livox_ros_driver2/msg/CustomPoint"], \
+        store.types["livox_ros_driver2/msg/CustomMsg"]
+    Hdr, Tm = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    pts = [(7, 1.5, -2.25, 0.5, 200, 16, 3), (9, 0.0, 4.0, -1.0, 1, 0, 5)]
+    ref = store.serialize_cdr(Msg(
+        header=Hdr(stamp=Tm(sec=12, nanosec=34), frame_id="livox_frame"), timebase=99,
+        point_num=2, lidar_id=1, rsvd=np.array([0, 0, 0], dtype=np.uint8),
+        points=[Pt(*p) for p in pts]), "livox_ros_driver2/msg/CustomMsg")
+    cls, pcls = TYPES["livox_ros_driver2/msg/CustomMsg"], TYPES["livox_ros_driver2/msg/CustomPoint"]
+    ours = cls(header=msgs.Header(stamp=msgs.Time(sec=12, nanosec=34), frame_id="livox_frame"),
+               timebase=99, point_num=2, lidar_id=1, rsvd=[0, 0, 0],
+               points=[pcls(*p) for p in pts]).serialize()
+    assert bytes(ours) == bytes(ref)
+
+
+@pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")
+def test_relay_livox_cloud_to_base_frame_and_pose_to_odometry() -> None:
+    from covis.drivers.bus import open_bus
+    from covis.drivers.livox_msgs import TYPES
+    from covis.drivers.relay import SensorRelay
+    from covis.runtime import convert, msgs, qos
+
+    hw = HardwareConfig.model_validate({"robots": {"ugv1": {
+        "role": "ugv",
+        "lidar": {"topic": "/ugv1/livox/lidar", "type": "livox_ros_driver2/msg/CustomMsg",
+                  "T_base_sensor": T_LIDAR},
+        "odometry": {"topic": "/ugv1/slam/pose", "type": "geometry_msgs/msg/PoseStamped"},
+    }}})
+    domain = 100 + (os.getpid() + next(_n)) % 100
+    part = f"relay{os.getpid()}_{next(_n)}"
+    drivers, team = (open_bus("loopback", domain_id=domain, partition=part) for _ in range(2))
+    relay_bus = open_bus("loopback", domain_id=domain, partition=part)
+    try:
+        relay = SensorRelay(relay_bus, hw, "ugv1")
+        sensor = qos.QosProfile.SENSOR
+        w_lidar = drivers.writer("/ugv1/livox/lidar", TYPES["livox_ros_driver2/msg/CustomMsg"],
+                                 sensor)
+        w_pose = drivers.writer("/ugv1/slam/pose", msgs.PoseStamped, sensor)
+        r_cloud = team.reader("/ugv1/lidar/points", msgs.PointCloud2, sensor)
+        r_odom = team.reader("/ugv1/odom", msgs.Odometry, sensor)
+        P = TYPES["livox_ros_driver2/msg/CustomPoint"]
+        cloud = TYPES["livox_ros_driver2/msg/CustomMsg"](
+            header=msgs.header(5_000_000_123, "livox_frame"), timebase=0, point_num=2,
+            lidar_id=0, rsvd=[0, 0, 0], points=[P(0, 1.0, 0.0, 0.0, 0, 0, 0),
+                                                P(0, 0.0, 2.0, -1.0, 0, 0, 0)])
+        pose = msgs.PoseStamped(header=msgs.header(6_000_000_000, "map"), pose=msgs.Pose(
+            position=msgs.Point(x=1.0, y=2.0, z=0.0),
+            orientation=msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))
+        clouds, odoms = [], []
+        t_end = time.monotonic() + 10.0
+        while (not clouds or not odoms) and time.monotonic() < t_end:
+            w_lidar.write(cloud)
+            w_pose.write(pose)
+            time.sleep(0.05)
+            relay.step()
+            clouds += r_cloud.take()
+            odoms += r_odom.take()
+        assert clouds and odoms
+        c = clouds[0].msg
+        assert c.header.frame_id == "ugv1/base_link"
+        assert msgs.ns_from_time(c.header.stamp) == 5_000_000_123
+        np.testing.assert_allclose(convert.points_from_cloud(c),
+                                   [[0.18, 1.0, 0.41], [-1.82, 0.0, -0.59]], atol=1e-6)
+        p, _q = convert.pose_from_odom(odoms[0].msg)
+        np.testing.assert_allclose(p, [1.0, 2.0, 0.0])
+        assert not relay.dropped
+    finally:
+        for b in (drivers, team, relay_bus):
+            b.close()

@@ -173,7 +173,7 @@ def px4_command(
     if publish or cmd_from_bus:
         from covis.drivers.bus import BusOdometryPublisher, BusSetpointSource, open_bus
 
-        bus = open_bus(bus_network, domain_id=domain_id)
+        bus = open_bus("loopback" if loopback else bus_network, domain_id=domain_id)
         bus_odom = BusOdometryPublisher(bus, str(robot)) if publish else None
         if cmd_from_bus:
             script = BusSetpointSource(bus, str(robot))

@@ -73,3 +73,52 @@ def test_uwb_ranges_and_px4_setpoints_over_the_bus(tmp_path: Path) -> None:
         emu.stop()
         pub_bus.close()
         sub_bus.close()
+
+
+@pytest.mark.skipif(not HAS_BUS, reason="covis.runtime.bus is not in this build")
+def test_px4_flies_the_teams_cmd_and_publishes_odometry(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    import numpy as np
+    from fake_px4 import FakePx4
+
+    from covis.drivers.bus import open_bus
+    from covis.drivers.px4.dds import LOOPBACK_CONFIG
+    from covis.runtime import msgs, qos
+
+    domain = 100 + (os.getpid() + next(_n)) % 100
+    ns = f"/b{os.getpid()}_{next(_n)}/fmu"
+    cfg = tmp_path / "team.yaml"
+    cfg.write_text("robots:\n  mav1:\n    role: mav\n    px4:\n"
+                   f"      namespace: {ns}\n"
+                   "      geofence: {min: [-5, -5, 0], max: [5, 5, 3]}\n")
+    team = open_bus("loopback", domain_id=domain)      # first: it configures the domain
+    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(0.0, 0.0, -1.0)).start()
+    try:
+        w_cmd = team.writer("/mav1/cmd", msgs.PoseStamped, qos.QosProfile.RELIABLE)
+        r_odom = team.reader("/mav1/odom", msgs.Odometry, qos.QosProfile.SENSOR)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", "from covis.cli import main; main()", "driver", "px4",
+             "--config", str(cfg), "--robot", "mav1", "--loopback", "--domain-id", str(domain),
+             "--cmd-from-bus", "--publish", "-q"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cmd = msgs.PoseStamped(header=msgs.header(1, "common"), pose=msgs.Pose(
+            position=msgs.Point(x=2.0, y=1.0, z=2.5),
+            orientation=msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))
+        odoms = []
+        t_end = time.monotonic() + 40.0
+        while time.monotonic() < t_end and not (
+                odoms and any(sp.position[0] > 0.5 for _, sp in fake.setpoints)):
+            w_cmd.write(cmd)
+            odoms += r_odom.take()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        fake.stop()
+        team.close()
+    assert proc.returncode == 130, stderr
+    np.testing.assert_allclose(fake.setpoints[-1][1].position, [1.0, 2.0, -2.5], atol=1e-6)
+    assert odoms and odoms[-1].msg.child_frame_id == "mav1/base_link"

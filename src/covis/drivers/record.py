@@ -7,8 +7,8 @@
 - ``nav_msgs/msg/Odometry`` for a vehicle's odometry (PX4 driver), in the team's ENU frame.
 
 The file is written under a temporary name and moved into place by :meth:`close`, so a reader
-never sees a half-written MCAP; on Ctrl-C the drivers call ``close`` (what was recorded is
-kept), on an internal error ``abort``.
+never sees a half-written MCAP; the drivers ``close`` it on every way out (Ctrl-C, SIGTERM,
+an error), so what was recorded is kept; ``abort`` drops it.
 """
 
 from __future__ import annotations

@@ -76,9 +76,9 @@ def test_uwb_ranges_and_px4_setpoints_over_the_bus(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not HAS_BUS, reason="covis.runtime.bus is not in this build")
-def test_px4_flies_the_teams_cmd_and_publishes_odometry(tmp_path: Path) -> None:
+def test_px4_flies_the_teams_cmd_and_publishes_odometry(
+        tmp_path: Path, spawn) -> None:  # type: ignore[no-untyped-def]
     import signal
-    import subprocess
     import sys
 
     import numpy as np
@@ -99,11 +99,10 @@ def test_px4_flies_the_teams_cmd_and_publishes_odometry(tmp_path: Path) -> None:
     try:
         w_cmd = team.writer("/mav1/cmd", msgs.PoseStamped, qos.QosProfile.RELIABLE)
         r_odom = team.reader("/mav1/odom", msgs.Odometry, qos.QosProfile.SENSOR)
-        proc = subprocess.Popen(
+        proc = spawn(
             [sys.executable, "-c", "from covis.cli import main; main()", "driver", "px4",
              "--config", str(cfg), "--robot", "mav1", "--loopback", "--domain-id", str(domain),
-             "--cmd-from-bus", "--publish", "-q"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             "--cmd-from-bus", "--publish", "-q"])
         cmd = msgs.PoseStamped(header=msgs.header(1, "common"), pose=msgs.Pose(
             position=msgs.Point(x=2.0, y=1.0, z=2.5),
             orientation=msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))

@@ -224,9 +224,8 @@ def test_stream_loss_leaves_offboard_at_the_fake(dds: tuple[int, str]) -> None:
 
 
 def test_cli_flies_a_setpoint_script_records_odometry_and_exits_130(
-        dds: tuple[int, str], tmp_path) -> None:  # type: ignore[no-untyped-def]
+        dds: tuple[int, str], tmp_path, spawn) -> None:  # type: ignore[no-untyped-def]
     import signal
-    import subprocess
     import sys
 
     from covis.io.bag import iter_messages
@@ -244,11 +243,10 @@ def test_cli_flies_a_setpoint_script_records_odometry_and_exits_130(
     out = tmp_path / "odom.mcap"
     fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(0.0, 0.0, -1.0)).start()
     try:
-        proc = subprocess.Popen(
+        proc = spawn(
             [sys.executable, "-c", "from covis.cli import main; main()", "driver", "px4",
              "--config", str(cfg), "--robot", "mav1", "--loopback", "--domain-id", str(domain),
-             "--setpoints", str(script), "--record", str(out)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             "--setpoints", str(script), "--record", str(out)])
         t_end = time.monotonic() + 40.0          # generous: the machine may be loaded
         while time.monotonic() < t_end and not any(
                 sp.position[1] > 4.0 for _, sp in fake.setpoints):   # NED east = team x

@@ -176,14 +176,14 @@ def test_no_valid_frame_gives_a_clear_message(tmp_path: Path) -> None:
     assert "dwm1001-shell" in str(exc.value) and str(emu.link) in str(exc.value)
 
 
-def _covis(*args: str, cwd: Path) -> subprocess.Popen[str]:
+def _covis(spawn, *args: str, cwd: Path) -> subprocess.Popen[str]:  # type: ignore[no-untyped-def]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-c", "from covis.cli import main; main()", *args]
-    return subprocess.Popen(cmd, cwd=cwd,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return spawn(cmd, cwd=cwd, env=env)
 
 
-def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path) -> None:
+def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path,
+                                                               spawn) -> None:  # type: ignore[no-untyped-def]
     from covis.io.bag import iter_messages
 
     cfg = tmp_path / "hw.yaml"
@@ -192,7 +192,7 @@ def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path) -
     out = tmp_path / "ranges.mcap"
     try:
         t0 = time.time()
-        proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-shell",
+        proc = _covis(spawn, "driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-shell",
                       "--id", "7", "--record", str(out), "--config", str(cfg), "-q", cwd=tmp_path)
         t_end = time.monotonic() + 30.0          # generous: the machine may be loaded
         while b"lec\r" not in emu.received and time.monotonic() < t_end:
@@ -225,13 +225,13 @@ def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path) -
     assert '"diagnostics"' in stdout
 
 
-def test_cli_no_data_is_one_line_exit_2(tmp_path: Path) -> None:
+def test_cli_no_data_is_one_line_exit_2(tmp_path: Path, spawn) -> None:  # type: ignore[no-untyped-def]
     cfg = tmp_path / "hw.yaml"
     cfg.write_text("uwb:\n  no_frame_timeout_s: 1.0\n")
     emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv").start()
     emu.mute = True
     try:
-        proc = _covis("driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-tlv",
+        proc = _covis(spawn, "driver", "uwb", "--port", str(emu.link), "--protocol", "dwm1001-tlv",
                       "--id", "7", "--config", str(cfg), "--record", str(tmp_path / "x.mcap"),
                       "-q", cwd=tmp_path)
         _, stderr = proc.communicate(timeout=40)

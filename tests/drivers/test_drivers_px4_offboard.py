@@ -33,7 +33,9 @@ def dds() -> tuple[int, str]:
     """(domain id, namespace) unique to this test in this process."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
     n = next(_counter)
-    domain = 150 + (int(worker or 0) * 37 + os.getpid() + n) % 70
+    # 20..94: below the 100..229 the runtime's bus tests draw from, because this process
+    # keeps the domains it configures and the bus cannot reconfigure one.
+    domain = 20 + (int(worker or 0) * 37 + os.getpid() + n) % 75
     return domain, f"/t{os.getpid()}_{n}/fmu"
 
 

@@ -17,7 +17,8 @@ from covis.drivers.record import McapRecorder
 from covis.drivers.topics import localize_config, topic_bindings
 from covis.drivers.uwb.driver import RangeSample
 from covis.errors import InputError
-from covis.io.uwb_replay import load_run_config, replay_bag
+from covis.io.localize_config import load_run_config
+from covis.io.uwb_replay import replay_bag
 
 ROOT = Path(__file__).resolve().parents[2]
 TEAM = ROOT / "configs" / "hardware" / "team-2ugv-3mav.yaml"
@@ -81,15 +82,14 @@ def test_a_driver_recording_replays_through_covis_localize(tmp_path: Path) -> No
             rec.write_range(RangeSample(node=a, peer=b, distance_m=d,
                                         t_receive_s=t0 + 0.1 * k + 0.001 * int(a)))
     rec.close()
-    summary = replay_bag(bag, cfg, tmp_path / "out")
-    assert summary.localized_epochs > 20
-    rows = (tmp_path / "out" / "positions.csv").read_text().splitlines()[1:]
-    last_t = rows[-1].split(",")[0]
-    est = {r.split(",")[1]: (float(r.split(",")[2]), float(r.split(",")[3]))
-           for r in rows if r.split(",")[0] == last_t}
-    assert set(est) == set(truth)
+    run = replay_bag(bag, cfg, tmp_path / "out")
+    assert run.complete and not run.missing_nodes
+    localized = [r for r in run.results if set(r.positions_xy) == set(truth)]
+    assert len(localized) > 20
+    est = {n: tuple(p) for n, p in localized[-1].positions_xy.items()}
     for a, b in itertools.combinations(truth, 2):
         assert math.dist(est[a], est[b]) == pytest.approx(math.dist(truth[a], truth[b]), abs=0.03)
+    assert (tmp_path / "out" / "positions.csv").exists()
 
 
 def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
@@ -104,6 +104,10 @@ def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
     assert cfg.nodes["mav1"].rangefinder == "/mav1/rangefinder"
     assert cfg.nodes["ugv1"].vio == "/ugv1/odom"
     assert cfg.nodes["ugv1"].height_m == pytest.approx(0.62)
+    # lidar: the relay's body-frame cloud (the Horizon sits 0.41 m up, 0.18 m forward)
+    assert cfg.nodes["ugv1"].lidar == "/ugv1/lidar/points"
+    assert cfg.nodes["mav1"].depth == "/mav1/camera/depth/image_rect_raw"
+    assert cfg.nodes["mav1"].camera_info == "/mav1/camera/depth/camera_info"
 
 
 def test_merge_of_per_module_recordings(tmp_path: Path) -> None:

@@ -13,13 +13,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from covis.drivers.config import HardwareConfig, Transform
+from covis.drivers.config import HardwareConfig, LidarConfig, Transform
 from covis.drivers.uwb.driver import RANGE_TOPIC
 from covis.errors import InputError
 
 __all__ = ["TopicBinding", "localize_config", "topic_bindings"]
 
-_ROLE = {"ugv": "ugv", "mav": "mav", "anchor": "static"}
+_ROLE = {"ugv": "ugv", "mav": "mav", "anchor": "anchor"}
+
+
+def _lidar_topic(robot: str, lidar: LidarConfig) -> str:
+    """The body-frame PointCloud2 a replay reads: the driver's own topic when it already is
+    one (PointCloud2 with an identity ``T_base_sensor``), else the relay's
+    ``/{robot}/lidar/points`` (record with ``covis driver relay`` running)."""
+    identity = lidar.T_base_sensor == Transform()
+    if lidar.type == "sensor_msgs/msg/PointCloud2" and identity:
+        return lidar.topic
+    return f"/{robot}/lidar/points"
 
 
 @dataclass(frozen=True)
@@ -72,7 +82,9 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
 
     ``origin`` / ``axis``: the robots whose UWB nodes fix the estimate's frame.  Ranges are
     stamped with the receive time in both header and bag time (``stamp: header``); a UGV's
-    or anchor's antenna height above the ground comes from ``T_base_antenna``.
+    or anchor's antenna height above the ground comes from ``T_base_antenna``.  Each node
+    gets its odometry (``vio``), and by role its range finder, lidar (body frame) and depth
+    camera topics, so the same file serves the localization-only replay and the mission's.
     """
     nodes: dict[str, dict[str, object]] = {}
     for name, r in hw.robots.items():
@@ -83,6 +95,11 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
             entry["vio"] = r.odometry.topic
         if r.rangefinder is not None and r.role == "mav":
             entry["rangefinder"] = r.rangefinder.topic
+        if r.lidar is not None and r.role == "ugv":
+            entry["lidar"] = _lidar_topic(name, r.lidar)
+        if r.camera is not None and r.role == "mav":
+            entry["depth"] = r.camera.image_topic
+            entry["camera_info"] = r.camera.info_topic
         if r.role != "mav":
             entry["height_m"] = float(r.uwb.T_base_antenna.xyz_m[2])
         nodes[hw.node_of(name)] = entry

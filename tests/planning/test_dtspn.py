@@ -45,6 +45,43 @@ def _assert_valid(tour: DtspnTour, centers: np.ndarray, radii: np.ndarray, rho: 
     assert tour.closed
 
 
+def _centre_tsp_lower_bound(centers: np.ndarray) -> float:
+    """Exact Euclidean TSP of the centres (Held-Karp) for n <= 11; beyond, the minimum
+    spanning tree (a lower bound of every closed tour), computed independently."""
+    d = np.hypot(*(centers[:, None, :] - centers[None, :, :]).transpose(2, 0, 1))
+    n = centers.shape[0]
+    if n > 11:
+        from scipy.sparse.csgraph import minimum_spanning_tree
+
+        return float(minimum_spanning_tree(d).sum())
+    # Held-Karp: best[S][j] = shortest path from 0 through set S (bits over 1..n-1) ending at j
+    full = 1 << (n - 1)
+    best = np.full((full, n), np.inf)
+    for j in range(1, n):
+        best[1 << (j - 1), j] = d[0, j]
+    for s in range(1, full):
+        for j in range(1, n):
+            if not s >> (j - 1) & 1 or not np.isfinite(best[s, j]):
+                continue
+            for k in range(1, n):
+                if s >> (k - 1) & 1:
+                    continue
+                t = s | 1 << (k - 1)
+                best[t, k] = min(best[t, k], best[s, j] + d[j, k])
+    return float(min(best[full - 1, j] + d[j, 0] for j in range(1, n)))
+
+
+def test_centre_tsp_lower_bound_matches_brute_force() -> None:
+    import itertools
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(0.0, 10.0, (7, 2))
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    brute = min(d[0, p[0]] + sum(d[a, b] for a, b in itertools.pairwise(p)) + d[p[-1], 0]
+                for p in itertools.permutations(range(1, 7)))
+    assert _centre_tsp_lower_bound(pts) == pytest.approx(brute, rel=1e-12)
+
+
 @pytest.mark.parametrize("name", ["dtspn-06-01-025-0", "dtspn-10-04-050-1", "dtspn-20-07-100-0",
                                   "dtspn-30-02-025-1"])
 def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None:
@@ -53,9 +90,9 @@ def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None
     tour = solve_dtspn(centers, radii, rho, time_limit_s=60.0, max_rounds=1,
                        rng=np.random.default_rng(0))
     _assert_valid(tour, centers, radii, rho)
-    # any closed curve touching every disk is at least the Euclidean TSPN length, which is
-    # at least the Euclidean TSP of the centres minus two radii per region
-    assert tour.length >= 0.0
+    # any closed curve touching every disk is at least the Euclidean TSP of its visit
+    # points, which is at least the Euclidean TSP of the centres minus two radii per region
+    assert tour.length >= _centre_tsp_lower_bound(centers) - 2.0 * float(radii.sum()) - 1e-9
     assert tour.length <= 1.1 * _best_known(shared_data, name) + 1e-9
 
 

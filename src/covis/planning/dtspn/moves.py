@@ -1,0 +1,424 @@
+"""Step 3-4: moves on the order (drop a covered visit, or-opt, 2-opt) and the
+perturbation, each re-optimizing the configurations next to what it changed."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from covis.planning.dtspn.candidates import _local_reopt
+from covis.planning.dtspn.instance import tour_legs
+from covis.planning.dtspn.problem import _TWO_PI, _length, _Problem, _State
+from covis.planning.dubins import dubins_lengths, dubins_path, dubins_sample_many
+
+
+def _sequence(prob: _Problem, state: _State) -> np.ndarray:
+    return prob.configs(state.order, state.phi, state.theta)
+
+
+def _try_two_opt(prob: _Problem, state: _State, deadline: float,
+                 top_k: int = 3) -> _State | None:
+    """Best segment reversal (headings flipped by pi) with all configurations kept."""
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    q = _sequence(prob, state)
+    flipped = q.copy()
+    flipped[:, 2] = np.mod(q[:, 2] + math.pi, _TWO_PI)
+    # sequence with optional fixed start as index -1 handled by padding
+    i_idx, j_idx = np.triu_indices(n, k=1)
+    if prob.closed and prob.start is None:
+        keep = ~((i_idx == 0) & (j_idx == n - 1))
+        i_idx, j_idx = i_idx[keep], j_idx[keep]
+    if i_idx.size == 0:
+        return None
+    old = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
+    # leg k (with start) goes into position k; without start leg k goes k -> k+1
+    off = 1 if prob.start is not None else 0
+    pred = _pred_configs(prob, q, i_idx)
+    succ = _succ_configs(prob, q, j_idx)
+    gain = np.zeros(i_idx.shape[0])
+    new_in = np.zeros(i_idx.shape[0])
+    if pred is not None:
+        mask, pq = pred
+        li = dubins_lengths(pq, flipped[j_idx[mask]], prob.rho)[0]
+        new_in[mask] += li
+        gain[mask] += old[(i_idx[mask] - 1 + off) % old.shape[0]]
+    if succ is not None:
+        mask, sq = succ
+        lj = dubins_lengths(flipped[i_idx[mask]], sq, prob.rho)[0]
+        new_in[mask] += lj
+        gain[mask] += old[(j_idx[mask] + off) % old.shape[0]]
+    delta = new_in - gain
+    for k in np.argsort(delta)[:top_k]:
+        if time.perf_counter() >= deadline:
+            return None
+        i, j = int(i_idx[k]), int(j_idx[k])
+        new = state.copy()
+        new.order[i:j + 1] = state.order[i:j + 1][::-1]
+        new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
+        new.theta[i:j + 1] = np.mod(state.theta[i:j + 1][::-1] + math.pi, _TWO_PI)
+        found = _evaluate_move(prob, state, new, (i, j))
+        if found is not None:
+            return found
+    return None
+
+
+def _pred_configs(prob: _Problem, q: np.ndarray,
+                  i_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Configuration before position i (start, previous, or wrap-around), where one exists."""
+    n = q.shape[0]
+    prev = np.empty((i_idx.shape[0], 3))
+    mask = np.ones(i_idx.shape[0], dtype=bool)
+    inner = i_idx > 0
+    prev[inner] = q[i_idx[inner] - 1]
+    first = ~inner
+    if prob.start is not None:
+        prev[first] = prob.start
+    elif prob.closed:
+        prev[first] = q[n - 1]
+    else:
+        mask[first] = False
+    return mask, prev[mask]
+
+
+def _succ_configs(prob: _Problem, q: np.ndarray,
+                  j_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    n = q.shape[0]
+    nxt = np.empty((j_idx.shape[0], 3))
+    mask = np.ones(j_idx.shape[0], dtype=bool)
+    inner = j_idx < n - 1
+    nxt[inner] = q[j_idx[inner] + 1]
+    last = ~inner
+    if prob.closed:
+        nxt[last] = prob.start if prob.start is not None else q[0]
+    else:
+        mask[last] = False
+    return mask, nxt[mask]
+
+
+def _neighbourhood(prob: _Problem, n: int, touched: Sequence[int]) -> np.ndarray:
+    """Mask of the touched positions and their direct neighbours."""
+    affected = np.zeros(n, dtype=bool)
+    for k in touched:
+        for d in (-1, 0, 1):
+            kk = k + d
+            if prob.closed and prob.start is None:
+                kk %= n
+            if 0 <= kk < n:
+                affected[kk] = True
+    return affected
+
+
+def _evaluate_move(prob: _Problem, state: _State, new: _State,
+                   touched: Sequence[int]) -> _State | None:
+    """Re-optimize the configurations near the changed positions; keep if shorter."""
+    affected = _neighbourhood(prob, new.order.shape[0], touched)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    for window, global_n in zip(prob.settings.eval_windows, (prob.settings.eval_global, 0, 0, 0), strict=False):
+        cand = _local_reopt(prob, new, affected, window, prob.settings.eval_grid, global_n)
+        if cand.length <= new.length:
+            new = cand
+    return new if new.length < state.length - 1e-9 else None
+
+
+def _chains_batch(prob: _Problem, layers: list[np.ndarray], src: np.ndarray, src_on: np.ndarray,
+                  sink: np.ndarray, sink_on: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Many independent chain DPs with the same layer sizes, in one Dubins call.
+
+    ``layers[k]`` is ``(B, m_k, 3)``; ``src`` / ``sink`` ``(B, 3)`` fixed ends, used where
+    ``src_on`` / ``sink_on``. Returns the best cost ``(B,)`` and choices ``(B, L)``.
+    """
+    n_b = layers[0].shape[0]
+    sizes = [q.shape[1] for q in layers]
+    big_l = len(layers)
+    a_parts = [np.repeat(src[:, None, :], sizes[0], axis=1).reshape(-1, 3)]
+    b_parts = [layers[0].reshape(-1, 3)]
+    for k in range(big_l - 1):
+        a_parts.append(np.repeat(layers[k], sizes[k + 1], axis=1).reshape(-1, 3))
+        b_parts.append(np.tile(layers[k + 1], (1, sizes[k], 1)).reshape(-1, 3))
+    a_parts.append(layers[-1].reshape(-1, 3))
+    b_parts.append(np.repeat(sink[:, None, :], sizes[-1], axis=1).reshape(-1, 3))
+    costs = dubins_lengths(np.vstack(a_parts), np.vstack(b_parts), prob.rho)[0]
+    pos = n_b * sizes[0]
+    v = costs[:pos].reshape(n_b, sizes[0]) * src_on[:, None]
+    args: list[np.ndarray] = []
+    for k in range(big_l - 1):
+        cnt = n_b * sizes[k] * sizes[k + 1]
+        c = costs[pos:pos + cnt].reshape(n_b, sizes[k], sizes[k + 1])
+        pos += cnt
+        tot = v[:, :, None] + c
+        arg = np.argmin(tot, axis=1)  # (B, m_{k+1})
+        v = np.take_along_axis(tot, arg[:, None, :], axis=1)[:, 0, :]
+        args.append(arg)
+    v = v + costs[pos:].reshape(n_b, sizes[-1]) * sink_on[:, None]
+    j = np.argmin(v, axis=1)
+    best = v[np.arange(n_b), j]
+    choice = np.empty((n_b, big_l), dtype=np.int64)
+    choice[:, -1] = j
+    for k in range(big_l - 2, -1, -1):
+        j = args[k][np.arange(n_b), j]
+        choice[:, k] = j
+    return best, choice
+
+
+def _window_layer(prob: _Problem, red: _State, e_cfg: np.ndarray, e_pos: np.ndarray,
+                  idx: np.ndarray, wp: np.ndarray, wt: np.ndarray) -> np.ndarray:
+    """Window candidates ``(len(idx), m, 3)`` of sequence entries; fixed entries repeated."""
+    fixed = e_pos[idx] < 0
+    rp = np.where(fixed, 0, e_pos[idx])
+    lay = prob.configs(red.order[rp][:, None], red.phi[rp][:, None] + wp[None, :],
+                       red.theta[rp][:, None] + wt[None, :])
+    lay[fixed] = e_cfg[idx[fixed]][:, None, :]
+    return lay
+
+
+def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
+                rng: np.random.Generator, deadline: float, top_k: int = 2,
+                max_slots: int = 6, active: set[int] | None = None) -> _State | None:
+    """Move one region elsewhere (first improvement over regions in random order).
+
+    The region is removed and the junction it leaves re-optimized; then every slot is
+    scored at once by a chain DP over (slot tail, region, slot head) with the tail and
+    head free in a small window and the region over a full set of boundary samples.
+    """
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    gp, gt = cand
+    win = np.linspace(-1.0, 1.0, 3) * (math.pi / 16)
+    wp, wt = (g.reshape(-1) for g in np.meshgrid(win, win, indexing="ij"))
+    cyclic = prob.closed and prob.start is None
+    slack_m = 0.25 * prob.rho  # a neighbour re-optimization may still close this gap
+    for pos in rng.permutation(n):
+        if time.perf_counter() >= deadline:
+            return None
+        pos = int(pos)
+        region = int(state.order[pos])
+        if active is not None:
+            if region not in active:
+                continue
+            active.discard(region)  # re-activated when a move changes its surroundings
+        red = _State(np.delete(state.order, pos), np.delete(state.phi, pos),
+                     np.delete(state.theta, pos), math.inf)
+        n1 = n - 1
+        red.length = _length(prob, red.order, red.phi, red.theta)
+        junction = np.zeros(n1, dtype=bool)
+        for k in (pos - 1, pos):
+            if cyclic:
+                junction[k % n1] = True
+            elif 0 <= k < n1:
+                junction[k] = True
+        red = _local_reopt(prob, red, junction, math.pi / 16, 5)
+        q_red = prob.configs(red.order, red.phi, red.theta)
+        # extended sequence E with fixed entries (the start) and the slots between entries
+        if cyclic:
+            e_cfg, e_pos = q_red, np.arange(n1)
+            ks = np.arange(n1)
+            a_i, b_i = ks, (ks + 1) % n1
+            src_i, sink_i = (ks - 1) % n1, (ks + 2) % n1
+            src_on = np.ones(n1, dtype=bool)
+            sink_on = np.ones(n1, dtype=bool)
+            insert_at = ks + 1
+        else:
+            parts = [q_red]
+            e_pos_l = [np.arange(n1)]
+            if prob.start is not None:
+                parts.insert(0, prob.start[None, :])
+                e_pos_l.insert(0, np.array([-1]))
+                if prob.closed:
+                    parts.append(prob.start[None, :])
+                    e_pos_l.append(np.array([-1]))
+            e_cfg, e_pos = np.vstack(parts), np.concatenate(e_pos_l)
+            n_e = e_cfg.shape[0]
+            ks = np.arange(n_e - 1)
+            a_i, b_i = ks, ks + 1
+            src_on = ks - 1 >= 0
+            sink_on = ks + 2 < n_e
+            src_i = np.where(src_on, ks - 1, 0)
+            sink_i = np.where(sink_on, ks + 2, 0)
+            insert_at = ks + (0 if prob.start is not None else 1)
+        # keep the slots that are cheapest for a point at the centre (Euclidean detour)
+        c_r = prob.centers[region]
+        pa, pb = e_cfg[a_i, :2], e_cfg[b_i, :2]
+        detour = (np.hypot(*(pa - c_r).T) + np.hypot(*(pb - c_r).T) - np.hypot(*(pa - pb).T))
+        keep = np.argsort(detour, kind="stable")[:max_slots]
+        a_i, b_i, src_i, sink_i = a_i[keep], b_i[keep], src_i[keep], sink_i[keep]
+        src_on, sink_on, insert_at = src_on[keep], sink_on[keep], insert_at[keep]
+        n_b = a_i.shape[0]
+
+        lay_r = prob.configs(np.full((n_b, gp.shape[0]), region),
+                             np.broadcast_to(gp + state.phi[pos], (n_b, gp.shape[0])),
+                             np.broadcast_to(gt + state.theta[pos], (n_b, gp.shape[0])))
+        layers = [_window_layer(prob, red, e_cfg, e_pos, a_i, wp, wt), lay_r,
+                  _window_layer(prob, red, e_cfg, e_pos, b_i, wp, wt)]
+        cost, choice = _chains_batch(prob, layers, e_cfg[src_i], src_on, e_cfg[sink_i], sink_on)
+        old_a = e_cfg[np.r_[src_i, a_i, b_i]]
+        old_b = e_cfg[np.r_[a_i, b_i, sink_i]]
+        old = dubins_lengths(old_a, old_b, prob.rho)[0].reshape(3, n_b)
+        old_sum = old[0] * src_on + old[1] + old[2] * sink_on
+        delta = cost - old_sum
+        options = [(float(delta[b]), "slot", b) for b in range(n_b)]
+        if not prob.closed and prob.start is None:
+            # the region becomes the new first or last element of the open path
+            e_end = dubins_lengths(np.broadcast_to(q_red[-1], (gp.shape[0], 3)), lay_r[0],
+                                   prob.rho)[0]
+            e_front = dubins_lengths(lay_r[0], np.broadcast_to(q_red[0], (gp.shape[0], 3)),
+                                     prob.rho)[0]
+            options.append((float(e_end.min()), "end", int(np.argmin(e_end))))
+            options.append((float(e_front.min()), "front", int(np.argmin(e_front))))
+        options.sort(key=lambda o: o[0])
+        for est, kind, b in options[:top_k]:
+            if red.length + est >= state.length + slack_m:
+                break
+            new = red.copy()
+            if kind == "slot":
+                for layer_k, e_idx in ((0, a_i[b]), (2, b_i[b])):
+                    rp = int(e_pos[e_idx])
+                    if rp >= 0:
+                        c = int(choice[b, layer_k])
+                        new.phi[rp] = np.mod(red.phi[rp] + wp[c], _TWO_PI)
+                        new.theta[rp] = np.mod(red.theta[rp] + wt[c], _TWO_PI)
+                c = int(choice[b, 1])
+                at = int(insert_at[b])
+            else:
+                c = b
+                at = n1 if kind == "end" else 0
+            order = np.insert(new.order, at, region)
+            phi = np.insert(new.phi, at, np.mod(gp[c] + state.phi[pos], _TWO_PI))
+            theta = np.insert(new.theta, at, np.mod(gt[c] + state.theta[pos], _TWO_PI))
+            cand_state = _State(order, phi, theta, math.inf)
+            junction_new = [k + (1 if k >= at else 0) for k in (pos - 1, pos) if 0 <= k < n1]
+            found = _evaluate_move(prob, state, cand_state, (at, *junction_new))
+            if found is not None:
+                if active is not None:
+                    for k in (at, *junction_new):
+                        for d in (-2, -1, 0, 1, 2):
+                            active.add(int(found.order[(k + d) % n]))
+                return found
+    return None
+
+
+def _leg_ends(prob: _Problem, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end configurations of every leg, in the order of :func:`tour_legs`."""
+    seq = q if prob.start is None else np.vstack([prob.start[None, :], q])
+    a, b = seq[:-1], seq[1:]
+    if prob.closed:
+        a = np.vstack([a, seq[-1:]])
+        b = np.vstack([b, seq[:1]])
+    return a, b
+
+
+def _try_cover(prob: _Problem, state: _State) -> _State | None:
+    """Drop a visit whose disk the rest of the tour already crosses.
+
+    Without region ``r`` the tour is shorter; if one of its legs enters disk ``r``,
+    ``r`` is visited where that leg crosses the disk boundary. A sub-path of a shortest
+    Dubins path is a shortest path, so the split leg keeps its length: the new tour is
+    as long as the tour without ``r``.
+    """
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    q = prob.configs(state.order, state.phi, state.theta)
+    legs = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
+    leg_a, leg_b = _leg_ends(prob, q)
+    n_legs = legs.shape[0]
+    off = 1 if prob.start is not None else 0
+    cyclic = prob.closed and prob.start is None
+    pos = np.arange(n)
+    inc = (pos - 1) % n if cyclic else pos - 1 + off
+    out = pos + off
+    ok = (inc >= 0) & (out < n_legs)
+    pos, inc, out = pos[ok], inc[ok], out[ok]
+    if pos.size == 0:
+        return None
+    skip_a, skip_b = leg_a[inc], leg_b[out]
+    step = 0.5 * float(prob.radii.min())
+    k = int(min(400, max(16, math.ceil(float(max(legs.max(), 1e-9)) / step) + 1)))
+    samples, s_m = dubins_sample_many(np.vstack([leg_a, skip_a]), np.vstack([leg_b, skip_b]),
+                                      prob.rho, k)
+    skip_len = s_m[n_legs:, -1]
+    gain = legs[inc] + legs[out] - skip_len
+    best: tuple[float, int, int] | None = None  # (gain, index into pos, leg index)
+    for t in np.argsort(-gain):
+        if gain[t] <= 1e-9:
+            break
+        r = int(state.order[pos[t]])
+        d = np.hypot(samples[..., 0] - prob.centers[r, 0], samples[..., 1] - prob.centers[r, 1])
+        inside = d <= prob.radii[r]
+        inside[inc[t]] = False
+        inside[out[t]] = False
+        inside[n_legs:] = False
+        inside[n_legs + t] = d[n_legs + t] <= prob.radii[r]
+        hit = np.flatnonzero(inside.any(axis=1) & ~inside.all(axis=1))
+        if hit.size:
+            leg = n_legs + t if (n_legs + t) in hit else int(hit[0])
+            best = (float(gain[t]), int(t), leg)
+            break
+    if best is None:
+        return None
+    _, t, leg = best
+    p = int(pos[t])
+    r = int(state.order[p])
+    a_cfg = np.vstack([leg_a, skip_a])[leg]
+    b_cfg = np.vstack([leg_b, skip_b])[leg]
+    inside = np.hypot(samples[leg, :, 0] - prob.centers[r, 0],
+                      samples[leg, :, 1] - prob.centers[r, 1]) <= prob.radii[r]
+    change = np.flatnonzero(inside[1:] != inside[:-1])
+    j = int(change[0])
+    lo, hi = float(s_m[leg, j]), float(s_m[leg, j + 1])
+    path = dubins_path(a_cfg, b_cfg, prob.rho)
+    lo_in = bool(inside[j])
+    for _ in range(4):  # bracket the boundary crossing: 4 rounds of 65 points
+        grid = np.linspace(lo, hi, 65)
+        cfg = path.config_at(grid)
+        now_in = np.hypot(cfg[:, 0] - prob.centers[r, 0],
+                          cfg[:, 1] - prob.centers[r, 1]) <= prob.radii[r]
+        flip = np.flatnonzero(now_in != lo_in)
+        if flip.size == 0:
+            break
+        lo, hi = float(grid[flip[0] - 1]), float(grid[flip[0]])
+    # the inside end of the final bracket (within ~1e-9 of the boundary)
+    cross = path.config_at(np.array([hi if not lo_in else lo]))[0]
+    phi_r = math.atan2(cross[1] - prob.centers[r, 1], cross[0] - prob.centers[r, 0])
+    theta_r = float(np.mod(cross[2], _TWO_PI))
+    new = state.copy()
+    if leg >= n_legs:  # the shortcut itself crosses the disk: same place in the order
+        new.phi[p], new.theta[p] = phi_r % _TWO_PI, theta_r
+    else:
+        at = leg if prob.start is not None else leg + 1
+        order = np.insert(state.order, at, r)
+        phi = np.insert(state.phi, at, phi_r % _TWO_PI)
+        theta = np.insert(state.theta, at, theta_r)
+        drop = p if p < at else p + 1
+        new = _State(np.delete(order, drop), np.delete(phi, drop), np.delete(theta, drop), 0.0)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length < state.length - 1e-9 else None
+
+
+def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
+    """Random segment reversal or double bridge, then re-optimize around the junctions."""
+    n = state.order.shape[0]
+    new = state.copy()
+    if n < 4:
+        return new
+    if rng.random() < 0.5:
+        i, j = sorted(rng.choice(n, size=2, replace=False).tolist())
+        new.order[i:j + 1] = state.order[i:j + 1][::-1]
+        new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
+        new.theta[i:j + 1] = np.mod(state.theta[i:j + 1][::-1] + math.pi, _TWO_PI)
+        touched = [i, j]
+    else:
+        a, b, c = sorted(rng.choice(np.arange(1, n), size=3, replace=False).tolist())
+        idx = np.r_[0:a, b:c, a:b, c:n]
+        new.order, new.phi, new.theta = state.order[idx], state.phi[idx], state.theta[idx]
+        touched = [0, a - 1, a, a + c - b - 1, a + c - b, c - 1, c % n, n - 1]
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    affected = _neighbourhood(prob, n, touched)
+    for window in (math.pi / 8, math.pi / 24):
+        new = _local_reopt(prob, new, affected, window, 5)
+    return new

@@ -1,0 +1,41 @@
+"""Search settings of the DTSPN solver, one frozen object (no module-level flags)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["DtspnSettings"]
+
+
+@dataclass(frozen=True)
+class DtspnSettings:
+    """Knobs of :func:`covis.planning.dtspn.solve_dtspn` (defaults: the documented search).
+
+    Chosen on the tuning half of the shared benchmark (``benchmarks/bench_dtspn.py``).
+    """
+
+    gtsp_grid: tuple[int, int] = (4, 4)
+    """Boundary angles x headings per region for the Dubins GTSP start ..."""
+    gtsp_max_nodes: int = 160
+    """... used only while it has at most this many nodes (n <= 10 with the default grid)."""
+    global_first: int = 8
+    """Full uniform grid per dimension in the first DP pass after each local search."""
+    eval_global: int = 0
+    """Uniform grid added when re-optimizing around a move (0: windows only)."""
+    lkh_reorder: bool = True
+    """LKH over the current configurations at each round."""
+    etspn_samples: int = 4
+    """Boundary points per disk for the Euclidean-TSPN start."""
+    etspn_order: bool = True
+    """Start from the Euclidean TSP with neighbourhoods."""
+    centre_order: bool = True
+    """Start from the Euclidean TSP of the centres."""
+    informed: bool = True
+    """Chord-based candidates in every DP pass."""
+    start_min_window: float = 0.05
+    """Refinement depth (rad) of each start before the local search."""
+    eval_grid: int = 3
+    """Window grid (per dimension) when re-optimizing around a move."""
+    eval_windows: tuple[float, ...] = (math.pi / 8, math.pi / 24)
+    """Window half-widths (rad) of those re-optimizations, widest first."""

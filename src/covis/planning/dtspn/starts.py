@@ -1,0 +1,74 @@
+"""Step 1: starting orders, each from a TSP solved by LKH."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covis.planning.dtspn.problem import _TWO_PI, _Problem
+from covis.planning.dubins import dubins_lengths
+from covis.planning.gtsp import solve_atsp, solve_gtsp
+
+
+def _initial_orders(prob: _Problem, time_budget_s: float,
+                    rng: np.random.Generator) -> list[np.ndarray]:
+    """Candidate visiting orders, each from a TSP solved by LKH.
+
+    * the Euclidean TSP with neighbourhoods (boundary points, generalized TSP): right
+      when the turning radius is small against the distances;
+    * the Euclidean TSP of the centres;
+    * for small instances, the generalized TSP over sampled Dubins configurations.
+    """
+    n = prob.centers.shape[0]
+    if n <= 3:
+        return [np.arange(n)]
+    orders: list[np.ndarray] = []
+    # Euclidean TSP with neighbourhoods over boundary points
+    k = prob.settings.etspn_samples if prob.settings.etspn_order else 0
+    seed = int(rng.integers(1, 2**31 - 1))
+    if k:
+        ang = np.arange(k) * (_TWO_PI / k)
+        pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
+               * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
+        regions = np.repeat(np.arange(n), k)
+        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_budget_s)
+        orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+    if prob.settings.centre_order or not orders:
+        # Euclidean TSP of the centres
+        d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
+        seed = int(rng.integers(1, 2**31 - 1))
+        orders.append(np.asarray(solve_atsp(d, seed=seed, time_limit_s=0.25 * time_budget_s)))
+    n_phi, n_theta = prob.settings.gtsp_grid
+    nodes = n * n_phi * n_theta
+    if nodes <= prob.settings.gtsp_max_nodes:
+        # generalized TSP over sampled boundary configurations with Dubins costs
+        regions = np.repeat(np.arange(n), n_phi * n_theta)
+        ph = np.tile(np.repeat(np.arange(n_phi) * (_TWO_PI / n_phi), n_theta), n)
+        th = np.tile(np.tile(np.arange(n_theta) * (_TWO_PI / n_theta), n_phi), n)
+        q = prob.configs(regions, ph, th)
+        cost = dubins_lengths(np.repeat(q, nodes, axis=0), np.tile(q, (nodes, 1)), prob.rho)[0]
+        seed = int(rng.integers(1, 2**31 - 1))
+        tour = solve_gtsp(cost.reshape(nodes, nodes), regions, seed=seed,
+                          time_limit_s=0.25 * time_budget_s)
+        orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+    return orders
+
+
+def _orient_open(prob: _Problem, order: np.ndarray) -> np.ndarray:
+    """Rotate a cyclic order for an open path: start nearest the fixed start, or cut the longest edge."""
+    n = order.shape[0]
+    if prob.closed or n < 2:
+        return order
+    c = prob.centers[order]
+    if prob.start is not None:
+        d0 = np.hypot(c[:, 0] - prob.start[0], c[:, 1] - prob.start[1])
+        k = int(np.argmin(d0))
+        fwd = np.roll(order, -k)
+        bwd = np.roll(order[::-1], -(n - 1 - k))
+        def path_len(o: np.ndarray) -> float:
+            cc = prob.centers[o]
+            return float(np.hypot(*np.diff(cc, axis=0).T).sum())
+        return fwd if path_len(fwd) <= path_len(bwd) else bwd
+    edges = np.hypot(*(np.roll(c, -1, axis=0) - c).T)
+    k = int(np.argmax(edges))
+    return np.roll(order, -(k + 1))

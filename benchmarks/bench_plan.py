@@ -21,7 +21,8 @@ import numpy as np
 
 from benchmarks._common import BenchResult
 from covis.errors import CovisError
-from covis.planning.mission import check_plan, plan_both
+from covis.planning.checker import check_plan
+from covis.planning.dmtspn import plan_both
 from covis.planning.scenario import random_scenario
 
 N_SCENARIOS = 100

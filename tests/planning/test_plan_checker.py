@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from covis.planning.mission import MavTrajectory, MissionPlan, UgvTrajectory, check_plan
+from covis.planning.checker import check_plan
+from covis.planning.results import MavTrajectory, MissionPlan, UgvTrajectory
 from covis.planning.scenario import parse_scenario
 from covis.planning.visibility import altitude_table, largest_run, segments_blocked
 

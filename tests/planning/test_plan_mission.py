@@ -10,7 +10,9 @@ import pytest
 
 from covis.errors import PlanningError
 from covis.planning.assignment import assign_trackers, sector_assignment
-from covis.planning.mission import check_plan, mav_state_at, plan_both, plan_mission, ugv_yaw_at
+from covis.planning.checker import check_plan
+from covis.planning.dmtspn import plan_both, plan_mission
+from covis.planning.results import mav_state_at, ugv_yaw_at
 from covis.planning.scenario import parse_scenario, random_scenario
 from covis.planning.timing import PathProfile, admissible_speed, advance_jointly
 

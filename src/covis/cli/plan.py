@@ -34,7 +34,8 @@ def plan_command(
 
     from covis.errors import InputError, PlanningError
     from covis.io.atomic import write_atomic
-    from covis.planning.mission import check_plan, plan_both
+    from covis.planning.checker import check_plan
+    from covis.planning.dmtspn import plan_both
     from covis.planning.scenario import parse_scenario, validate_scenario
 
     name = str(scenario)

@@ -19,7 +19,8 @@ import numpy as np
 from covis.localization import LocalizationEpoch, LocalizationResult
 
 if TYPE_CHECKING:
-    from covis.planning.mission import ConstraintReport, MissionPlan
+    from covis.planning.checker import ConstraintReport
+    from covis.planning.results import MissionPlan
 
 __all__ = [
     "DepthFrame",

@@ -1,14 +1,12 @@
 """The planning step of the mission behind a small protocol (Algorithm 2, steps 2-4).
 
-``DmtspnPlanner`` is covis's LoS-FoV constrained DMTSPN (``covis.planning.mission``)
+``DmtspnPlanner`` is covis's LoS-FoV constrained DMTSPN (``covis.planning.dmtspn``)
 solved together with its unconstrained baseline and both checked by ``check_plan``.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-import re
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -16,30 +14,13 @@ import numpy as np
 
 from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
-from covis.planning.mission import (
-    MissionPlan,
-    check_plan,
-    mav_state_at,
-    plan_both,
-    plan_mission,
-    ugv_yaw_at,
-)
+from covis.planning.checker import check_plan
+from covis.planning.dmtspn import plan_both, plan_mission
+from covis.planning.errors import UnreachableRegionError
+from covis.planning.results import MissionPlan, mav_state_at, ugv_yaw_at
 from covis.planning.scenario import PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
-
-_POINT = re.compile(r"to \((-?\d+(?:\.\d*)?), (-?\d+(?:\.\d*)?)\)")
-
-
-def _blamed_region(message: str, hoods: list[dict[str, float]]) -> int | None:
-    """The neighbourhood nearest to the first target point a planner error names."""
-    m = _POINT.search(message)
-    if m is None or not hoods:
-        return None
-    x, y = float(m.group(1)), float(m.group(2))
-    gap = [math.hypot(h["x"] - x, h["y"] - y) - h["radius"] for h in hoods]
-    return int(np.argmin(gap))
-
 
 def _rename(skip: str, index: list[int]) -> str:
     """'region i: ...' of the reduced list -> the mission's region index."""
@@ -79,7 +60,7 @@ class Planner(Protocol):
 
 
 class DmtspnPlanner:
-    """Our plan and the baseline from ``covis.planning.mission``."""
+    """Our plan and the baseline from ``covis.planning.dmtspn``."""
 
     def __init__(self, attempts: int = 2, max_drops: int = 4) -> None:
         self.attempts = attempts
@@ -87,8 +68,8 @@ class DmtspnPlanner:
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
-        """Plan; a neighbourhood the planner cannot reach (its error names the point) is
-        dropped, reported as skipped, and the rest re-planned (at most ``max_drops``)."""
+        """Plan; a neighbourhood the planner cannot reach (``UnreachableRegionError``
+        carries its index) is dropped, reported as skipped, and the rest re-planned (at most ``max_drops``)."""
         hoods = list(enumerate(scenario.get("neighborhoods", [])))
         dropped: list[str] = []
         n_mavs = len(scenario.get("mavs", []))
@@ -97,10 +78,10 @@ class DmtspnPlanner:
                 {**scenario, "neighborhoods": [h for _, h in hoods]})
             try:
                 outcome = self._plan_scenario(scn, rng, t_start_s)
-            except PlanningError as exc:
-                k = _blamed_region(str(exc), [h for _, h in hoods])
-                if k is None or len(dropped) >= self.max_drops or len(hoods) <= n_mavs:
+            except UnreachableRegionError as exc:
+                if len(dropped) >= self.max_drops or len(hoods) <= n_mavs:
                     raise
+                k = exc.region  # index in the reduced list
                 log.warning("dropping neighbourhood %d: %s", hoods[k][0], exc)
                 dropped.append(f"region {hoods[k][0]}: dropped, the planner could not "
                                f"reach it ({exc})")

@@ -1,1 +1,49 @@
-"""covis.planning."""
+"""covis.planning: LoS/FoV-constrained multi-MAV planning (Algorithm 2) and its parts.
+
+- ``plan_mission`` / ``plan_both`` (``dmtspn``): the constrained DMTSPN and its
+  unconstrained baseline; results in ``results`` (``MissionPlan``, ``PlanPair``), the
+  planner's own check in ``checker`` (``check_plan``, ``ConstraintReport``).
+- ``solve_dtspn`` (``dtspn``): Dubins TSP with disk neighbourhoods.
+- ``PlanningScenario`` / ``parse_scenario`` (``scenario``): the YAML schema.
+- Building blocks: ``dubins``, ``gtsp``, ``visibility``, ``paths``, ``timing``,
+  ``assignment``, ``prepare``, ``tours``.
+
+Names are imported lazily (``import covis.planning`` stays cheap).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "ConstraintReport",
+    "DtspnSettings",
+    "DtspnTour",
+    "MissionPlan",
+    "PlanPair",
+    "PlanningScenario",
+    "check_plan",
+    "parse_scenario",
+    "plan_both",
+    "plan_mission",
+    "solve_dtspn",
+]
+
+_WHERE = {
+    "ConstraintReport": "checker", "check_plan": "checker",
+    "DtspnSettings": "dtspn", "DtspnTour": "dtspn", "solve_dtspn": "dtspn",
+    "MissionPlan": "results", "PlanPair": "results",
+    "PlanningScenario": "scenario", "parse_scenario": "scenario",
+    "plan_both": "dmtspn", "plan_mission": "dmtspn",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"covis.planning.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'covis.planning' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -124,7 +124,7 @@ def _planning_package_figures(run: SimRun) -> list[tuple[str, bytes]]:
     import tempfile
     from pathlib import Path
 
-    from covis.planning.mission import PlanPair
+    from covis.planning.results import PlanPair
     from covis.report import planning_figures as pf
 
     plan = run.result.plan

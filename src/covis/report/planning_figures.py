@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from covis.io.atomic import write_atomic
-from covis.planning.mission import ConstraintReport, MissionPlan, PlanPair
+from covis.planning.checker import ConstraintReport
+from covis.planning.results import MissionPlan, PlanPair
 from covis.planning.scenario import PlanningScenario
 
 __all__ = ["plot_paths", "plot_profiles", "plot_separation", "write_planning_figures"]

@@ -1,0 +1,253 @@
+"""LoS/FoV-constrained multi-MAV planning (the DMTSPN of Algorithm 2) and its baseline.
+
+Formulation (default of the design): UGVs stay in place and only turn (yaw-rate
+limit); every MAV has one tracker UGV and must stay, at every instant, inside the
+tracker's horizontal FoV (bearing within yaw(t) +- fov_h/2), inside its vertical FoV
+(elevation from the lidar within +- fov_v/2), in line of sight of the lidar (segment
+clear of every box) and out of every box, with speed <= max and |acceleration| <= max.
+MAV paths are *open*: a MAV's mission ends at its last neighbourhood (it hovers there).
+The makespan is the time at which the last MAV arrives.
+
+Steps of ``plan_mission`` (one named call each):
+1. ``validate_scenario``: the formulation's assumptions (neighbourhoods beyond the UGVs'
+   hull, enough neighbourhoods, every MAV starting in some UGV's FoV...).
+2. ``assign_trackers``: one tracker per MAV (linear assignment, then nearest).
+3. Observable part of each neighbourhood: the largest sub-disk of cells that some
+   altitude sees from the tracker's lidar in LoS and vertical FoV and that is reachable
+   from the MAVs' starts; none -> the neighbourhood is skipped with the reason.
+4. ``sector_assignment``: contiguous bearing sectors per MAV, improved while the
+   estimated makespan improves.
+5. Tours per MAV: the DTSPN path (``solve_dtspn``, open from the MAV's start), the
+   bearing sweeps (all MAVs counter-clockwise / clockwise / converging to the middle)
+   and, as an alternative to the sectors, radial bands swept by all MAVs in the same
+   direction (they then move through the bearings together); legs are Dubins paths,
+   replaced by grid detours where they would cross a box or a LoS shadow; altitude is
+   chosen inside the admissible tube along the path.
+6. ``advance_jointly``: all MAVs of a tracker are timed together (MAVs wait for each
+   other so their bearings fit in fov_h - 2 margin); the tracker first turns to the
+   middle of its MAVs' bearings, then follows it. The candidate with the smallest
+   makespan is kept. Closed tours (back to each MAV's start) are tried only when no
+   open candidate can be timed: waiting MAVs then wait near the tracker's heading.
+7. ``check_plan`` (``covis.planning.checker``) evaluates every sample independently; a constrained plan with any
+   violation raises ``PlanningError`` (never a plan that silently violates).
+
+The baseline (``constrained=False``) is the same DMTSPN without LoS/FoV: same
+assignment and neighbourhoods, shortest tour per MAV, each MAV flying as fast as its
+limits allow; its tracker turns toward the MAVs' mean bearing at its maximum rate.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from covis.errors import PlanningError
+from covis.planning.checker import check_plan
+from covis.planning.errors import UnreachableRegionError
+from covis.planning.prepare import _est_time, _prepare, _Prepared, _start_config, _Tracker
+from covis.planning.results import MavTrajectory, MissionPlan, PlanPair, UgvTrajectory
+from covis.planning.scenario import PlanningScenario
+from covis.planning.timing import advance_jointly
+from covis.planning.tours import _ACCEL_MARGIN, _build_path, _Built, _tracker_candidates
+from covis.planning.visibility import wrap_angle
+
+__all__ = ["plan_both", "plan_mission"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: identity equality
+class _TrackerMotion:
+    tracker: _Tracker
+    built: list[_Built]
+    s: np.ndarray        # (T, K)
+    v: np.ndarray        # (T, K)
+    yaw: np.ndarray      # (T,) tracker yaw
+
+
+def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
+                   rng: np.random.Generator, constrained: bool, dt_s: float) -> _TrackerMotion:
+    lim = scenario.limits
+    ugv = scenario.ugvs[tr.index]
+    opt = scenario.planner
+    window = scenario.fov_h_rad - 2.0 * opt.fov_margin_rad
+    a_t = 0.8 * _ACCEL_MARGIN * lim.max_accel_m_s2
+    best: _TrackerMotion | None = None
+    errors: list[str] = []
+    blamed: int | None = None  # the first region a candidate could not reach
+    for name, cand in _tracker_candidates(scenario, prep, tr, rng, constrained):
+        if name.endswith("+return") and best is not None:
+            break  # closed tours only when no open candidate can be timed
+        try:
+            built = [
+                _build_path(scenario, _start_config(scenario, m, tr.index),
+                            scenario.mavs[m].altitude_m, order, conf,
+                            tr.grid if constrained else prep.free_grids[scenario.mavs[m].altitude_m],
+                            tr.tube if constrained else prep.free_tubes[scenario.mavs[m].altitude_m],
+                            (ugv.x, ugv.y, ugv.yaw),
+                            ugv.max_yaw_rate_rad_s if constrained else None, dt_s)
+                for m, (order, conf) in zip(tr.mavs, cand, strict=True)
+            ]
+            profiles = [b.profile for b in built]
+            est = sum(_est_time(p.length_m, lim.max_speed_m_s, lim.max_accel_m_s2)
+                      for p in profiles)
+            max_steps = int(20.0 * (est + 10.0) / dt_s) + 100
+            if constrained:
+                rel0 = np.array([p.bearing_rad[0] for p in profiles])
+                mid0 = 0.5 * float(rel0.max() + rel0.min())
+                rate = 0.95 * ugv.max_yaw_rate_rad_s
+                hold = math.ceil(abs(mid0) / (rate * dt_s) - 1e-9)
+                motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t, window_rad=window,
+                                         max_steps=max_steps, hold_steps=hold)
+            else:
+                motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t, window_rad=None,
+                                         max_steps=max_steps)
+            if not motion.finished:
+                raise PlanningError("step limit reached before every MAV arrived")
+        except PlanningError as exc:
+            errors.append(str(exc))
+            if blamed is None and isinstance(exc, UnreachableRegionError):
+                blamed = exc.region
+            log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
+            continue
+        log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, motion.s_m.shape[0] * dt_s)
+        if best is None or motion.s_m.shape[0] < best.s.shape[0]:
+            yaw = _tracker_yaw(motion.s_m, built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s,
+                               constrained, hold if constrained else 0)
+            best = _TrackerMotion(tr, built, motion.s_m, motion.v_m_s, yaw)
+    if best is None:
+        message = (f"tracker {ugv.id}: cannot time its MAVs' paths within the constraints ("
+                   + "; ".join(dict.fromkeys(errors)) + ")")
+        if blamed is not None:
+            raise UnreachableRegionError(message, region=blamed)
+        raise PlanningError(message)
+    return best
+
+
+def _positions(built: _Built, s: np.ndarray) -> np.ndarray:
+    p = built.profile
+    return np.column_stack([np.interp(s, p.s_m, p.xyz[:, k]) for k in range(3)])
+
+
+def _tracker_yaw(s_hist: np.ndarray, built: list[_Built], yaw0: float, max_rate: float,
+                 dt_s: float, constrained: bool, hold: int) -> np.ndarray:
+    t_n = s_hist.shape[0]
+    rel = np.column_stack([np.interp(s_hist[:, k], b.profile.s_m, b.profile.bearing_rad)
+                           for k, b in enumerate(built)])
+    if constrained:
+        mid = 0.5 * (rel.max(axis=1) + rel.min(axis=1))
+        yaw = mid.copy()
+        rate = 0.95 * max_rate
+        target = mid[0]
+        for i in range(min(hold + 1, t_n)):
+            yaw[i] = math.copysign(min(abs(target), i * rate * dt_s), target)
+        return np.asarray(yaw0 + yaw)
+    # baseline: turn toward the circular mean bearing at the maximum rate
+    mean = np.arctan2(np.sin(rel).mean(axis=1), np.cos(rel).mean(axis=1))
+    yaw = np.empty(t_n)
+    cur = 0.0
+    step = 0.999 * max_rate * dt_s
+    for i in range(t_n):
+        if i > 0:
+            cur += float(np.clip(wrap_angle(mean[i] - cur), -step, step))
+        yaw[i] = cur
+    return np.asarray(yaw0 + yaw)
+
+
+def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator,
+           constrained: bool, dt_s: float) -> MissionPlan:
+    motions = [_solve_tracker(scenario, prep, tr, rng, constrained, dt_s) for tr in prep.trackers]
+    t_n = max(m.s.shape[0] for m in motions)
+    t = np.arange(t_n) * dt_s
+    ugvs = []
+    mavs: dict[int, MavTrajectory] = {}
+    yaw_of: dict[int, np.ndarray] = {}
+    for mo in motions:
+        pad = t_n - mo.s.shape[0]
+        s = np.vstack([mo.s, np.repeat(mo.s[-1:], pad, axis=0)])
+        v = np.vstack([mo.v, np.zeros((pad, mo.v.shape[1]))])
+        yaw_of[mo.tracker.index] = np.r_[mo.yaw, np.full(pad, mo.yaw[-1])]
+        for k, (m, b) in enumerate(zip(mo.tracker.mavs, mo.built, strict=True)):
+            p = _positions(b, s[:, k])
+            head = np.interp(s[:, k], b.profile.s_m, b.heading)
+            samples = np.column_stack([t, p, wrap_angle(head), v[:, k]])
+            mavs[m] = MavTrajectory(scenario.mavs[m].id, scenario.ugvs[mo.tracker.index].id,
+                                    b.visits, samples)
+    for u, spec in enumerate(scenario.ugvs):
+        yaw = yaw_of.get(u, np.full(t_n, spec.yaw))
+        ugvs.append(UgvTrajectory(spec.id, np.column_stack(
+            [t, np.full(t_n, spec.x), np.full(t_n, spec.y), wrap_angle(yaw)])))
+    # MAVs without a tracker holding regions: hover at the start
+    for m, mspec in enumerate(scenario.mavs):
+        if m not in mavs:
+            u = int(prep.tracker_of[m])
+            samples = np.column_stack([t, np.full(t_n, mspec.x), np.full(t_n, mspec.y),
+                                       np.full(t_n, mspec.altitude_m),
+                                       np.full(t_n, _start_config(scenario, m, u)[2]),
+                                       np.zeros(t_n)])
+            mavs[m] = MavTrajectory(mspec.id, scenario.ugvs[u].id, (), samples)
+    return MissionPlan(round(float(t[-1]), 9), dt_s, constrained, tuple(ugvs),
+                       tuple(mavs[m] for m in range(len(scenario.mavs))), dict(prep.disks),
+                       prep.skipped)
+
+
+def _check_dt(dt_s: float) -> float:
+    if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.05):
+        raise PlanningError(f"dt_s must be in (0, 0.05] s, got {dt_s!r}")
+    return float(dt_s)
+
+
+def _assert_ok(plan: MissionPlan, scenario: PlanningScenario) -> None:
+    rep = check_plan(plan, scenario)
+    if not rep.ok:
+        raise PlanningError("the constrained plan fails its own check: " + "; ".join(rep.problems()))
+
+
+def plan_mission(scenario: PlanningScenario, *, rng: np.random.Generator,
+                 constrained: bool = True, dt_s: float = 0.05) -> MissionPlan:
+    """Plan the mission (``constrained``: with LoS/FoV, else the baseline).
+
+    A constrained plan is checked sample by sample; any violation raises ``PlanningError``.
+    """
+    dt = _check_dt(dt_s)
+    prep = _prepare(scenario)
+    plan = _solve(scenario, prep, rng, constrained, dt)
+    if constrained:
+        _assert_ok(plan, scenario)
+    return plan
+
+
+def plan_both(scenario: PlanningScenario, *, rng: np.random.Generator,
+              dt_s: float = 0.05) -> PlanPair:
+    """Ours (LoS/FoV-constrained, checked) and the unconstrained baseline on one time step."""
+    dt = _check_dt(dt_s)
+    prep = _prepare(scenario)
+    rng_ours, rng_base = rng.spawn(2)
+    ours = _solve(scenario, prep, rng_ours, True, dt)
+    _assert_ok(ours, scenario)
+    baseline = _solve(scenario, prep, rng_base, False, dt)
+    # both on one time grid: pad the shorter one with its final state
+    t_n = max(ours.t_s.size, baseline.t_s.size)
+    return PlanPair(_pad(ours, t_n), _pad(baseline, t_n), prep.skipped)
+
+
+def _pad(plan: MissionPlan, t_n: int) -> MissionPlan:
+    n = plan.t_s.size
+    if n == t_n:
+        return plan
+    t = np.arange(t_n) * plan.dt_s
+
+    def ext(a: np.ndarray, zero_cols: tuple[int, ...] = ()) -> np.ndarray:
+        tail = np.repeat(a[-1:], t_n - n, axis=0)
+        tail[:, list(zero_cols)] = 0.0
+        out = np.vstack([a, tail])
+        out[:, 0] = t
+        return out
+
+    return MissionPlan(plan.makespan_s, plan.dt_s, plan.constrained,
+                       tuple(UgvTrajectory(u.id, ext(u.samples)) for u in plan.ugvs),
+                       tuple(MavTrajectory(m.id, m.tracker, m.visits, ext(m.samples, (5,)))
+                             for m in plan.mavs), plan.visit_disks, plan.skipped)

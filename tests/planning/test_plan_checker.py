@@ -117,8 +117,9 @@ def test_speed_over_the_limit_and_yaw_rate_over_the_limit() -> None:
     rep = check_plan(_plan(t, xyz, speed=np.full(n, 1.02)), sc)
     assert rep.speed_violation_fraction == 1.0 and rep.max_speed_m_s == pytest.approx(1.02)
     t, xyz = _hover((3.0, 0.0, 0.8), n)
-    ok = check_plan(_plan(t, xyz, yaw_ugv=0.59 * t * 0.0 + 0.0), sc)
+    ok = check_plan(_plan(t, xyz, yaw_ugv=0.59 * t), sc)  # 0.59 rad/s, just under 0.6
     assert ok.yaw_rate_violation_fraction == 0.0
+    assert ok.max_yaw_rate_rad_s == pytest.approx(0.59, rel=1e-9)
     fast = check_plan(_plan(t, xyz, yaw_ugv=0.61 * t), sc)  # 0.61 rad/s > 0.6
     assert fast.yaw_rate_violation_fraction == 1.0
 

@@ -6,8 +6,8 @@ fov_v_rad: 0.438             # vertical FoV (Livox Horizon: 25.1 deg)
 ugvs:
   - {id: ugv1, x: 0.0, y: 0.0, yaw: 0.0, lidar_height_m: 0.4, max_yaw_rate_rad_s: 0.6}
 mavs:
-  - {id: mav1, x: 2.5, y: 0.4, altitude_m: 0.8}
-  - {id: mav2, x: 2.5, y: -0.4, altitude_m: 0.8}
+  - {id: mav1, x: 2.5, y: 0.65, altitude_m: 0.8}
+  - {id: mav2, x: 2.5, y: -0.65, altitude_m: 0.8}
 limits: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, turning_radius_m: 0.5,
          min_altitude_m: 0.5, max_altitude_m: 4.0}
 obstacles:                    # axis-aligned boxes

@@ -30,8 +30,8 @@ def _diverging(**planner: object):  # type: ignore[no-untyped-def]
     return parse_scenario({
         "fov_h_rad": math.pi / 2, "fov_v_rad": 0.438,
         "ugvs": [{"id": "ugv1", "x": 0.0, "y": 0.0, "yaw": 0.0}],
-        "mavs": [{"id": "mav1", "x": 2.5, "y": 0.4, "altitude_m": 0.8},
-                 {"id": "mav2", "x": 2.5, "y": -0.4, "altitude_m": 0.8}],
+        "mavs": [{"id": "mav1", "x": 2.5, "y": 0.65, "altitude_m": 0.8},
+                 {"id": "mav2", "x": 2.5, "y": -0.65, "altitude_m": 0.8}],
         "limits": LIMITS, "neighborhoods": regions,
         "planner": {"dtspn_time_limit_s": 5.0, **planner},
     })

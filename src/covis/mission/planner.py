@@ -7,6 +7,7 @@ solved together with its unconstrained baseline and both checked by ``check_plan
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -45,6 +46,23 @@ def _skipped(items: Any) -> tuple[str, ...]:
 
 
 
+def _with_separation(scenario: dict[str, Any], margin_m: float = 0.1) -> dict[str, Any]:
+    """The mission's MAVs start where they are: if two start closer than the planner's
+    MAV-MAV separation, keep the separation they have (less a margin) and say so."""
+    mavs = scenario.get("mavs", [])
+    pts = [(float(m["x"]), float(m["y"]), float(m["altitude_m"])) for m in mavs]
+    closest = min((math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1:]),
+                  default=math.inf)
+    planner = dict(scenario.get("planner", {}))
+    want = float(planner.get("min_separation_m", 1.0))
+    if closest >= want:
+        return scenario
+    planner["min_separation_m"] = max(0.0, closest - margin_m)
+    log.warning("MAVs start %.2f m apart: planning with %.2f m MAV-MAV separation instead "
+                "of %.2f m", closest, planner["min_separation_m"], want)
+    return {**scenario, "planner": planner}
+
+
 class Planner(Protocol):
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
@@ -73,6 +91,7 @@ class DmtspnPlanner:
         hoods = list(enumerate(scenario.get("neighborhoods", [])))
         dropped: list[str] = []
         n_mavs = len(scenario.get("mavs", []))
+        scenario = _with_separation(scenario)
         while True:
             scn = PlanningScenario.model_validate(
                 {**scenario, "neighborhoods": [h for _, h in hoods]})

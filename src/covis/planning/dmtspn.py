@@ -38,6 +38,7 @@ limits allow; its tracker turns toward the MAVs' mean bearing at its maximum rat
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from dataclasses import dataclass
@@ -47,12 +48,19 @@ import numpy as np
 from covis.errors import PlanningError
 from covis.planning.checker import check_plan
 from covis.planning.errors import UnreachableRegionError
-from covis.planning.prepare import _est_time, _prepare, _Prepared, _start_config, _Tracker
+from covis.planning.prepare import _bounds, _est_time, _prepare, _Prepared, _start_config, _Tracker
 from covis.planning.results import MavTrajectory, MissionPlan, PlanPair, UgvTrajectory
 from covis.planning.scenario import PlanningScenario
-from covis.planning.timing import advance_jointly
-from covis.planning.tours import _ACCEL_MARGIN, _build_path, _Built, _tracker_candidates
-from covis.planning.visibility import wrap_angle
+from covis.planning.timing import BlockedError, Occupancy, _completion_exists, advance_jointly
+from covis.planning.tours import (
+    _ACCEL_MARGIN,
+    _build_path,
+    _Built,
+    _Cand,
+    _sweep_candidates,
+    _tracker_candidates,
+)
+from covis.planning.visibility import bearing_rad, wrap_angle
 
 __all__ = ["plan_both", "plan_mission"]
 
@@ -68,8 +76,21 @@ class _TrackerMotion:
     yaw: np.ndarray      # (T,) tracker yaw
 
 
+def _candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
+                rng: np.random.Generator, constrained: bool) -> list[tuple[str, _Cand, int]]:
+    """All tour candidates of a tracker with the sweep sign each is timed with (0: the
+    "one at a time" look-ahead); the bearing sweeps come before the closed tours."""
+    plain = [(name, cand, 0) for name, cand in _tracker_candidates(scenario, prep, tr, rng,
+                                                                   constrained)]
+    if not constrained:
+        return plain
+    first_closed = next((i for i, c in enumerate(plain) if c[0].endswith("+return")), len(plain))
+    return plain[:first_closed] + _sweep_candidates(scenario, prep, tr) + plain[first_closed:]
+
+
 def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
-                   rng: np.random.Generator, constrained: bool, dt_s: float) -> _TrackerMotion:
+                   rng: np.random.Generator, constrained: bool, dt_s: float,
+                   occupancy: Occupancy | None = None) -> _TrackerMotion:
     lim = scenario.limits
     ugv = scenario.ugvs[tr.index]
     opt = scenario.planner
@@ -78,33 +99,64 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     best: _TrackerMotion | None = None
     errors: list[str] = []
     blamed: int | None = None  # the first region a candidate could not reach
-    for name, cand in _tracker_candidates(scenario, prep, tr, rng, constrained):
+    sep = opt.min_separation_m if constrained and opt.min_separation_m > 0 else None
+    for name, cand, sign in _candidates(scenario, prep, tr, rng, constrained):
         if name.endswith("+return") and best is not None:
             break  # closed tours only when no open candidate can be timed
+        if constrained and not _may_start(scenario, tr, cand, sign, window):
+            errors.append("no order in which the MAVs, one at a time, stay inside the FoV window"
+                          if not sign else
+                          "the MAVs' sweeps do not start within the FoV window of each other")
+            continue
+        hold = 0
         try:
-            built = [
-                _build_path(scenario, _start_config(scenario, m, tr.index),
-                            scenario.mavs[m].altitude_m, order, conf,
-                            tr.grid if constrained else prep.free_grids[scenario.mavs[m].altitude_m],
-                            tr.tube if constrained else prep.free_tubes[scenario.mavs[m].altitude_m],
-                            (ugv.x, ugv.y, ugv.yaw),
-                            ugv.max_yaw_rate_rad_s if constrained else None, dt_s)
-                for m, (order, conf) in zip(tr.mavs, cand, strict=True)
-            ]
-            profiles = [b.profile for b in built]
-            est = sum(_est_time(p.length_m, lim.max_speed_m_s, lim.max_accel_m_s2)
-                      for p in profiles)
-            max_steps = int(20.0 * (est + 10.0) / dt_s) + 100
-            if constrained:
+            cand = list(cand)
+            build = [True] * len(cand)
+            built: list[_Built] = []
+            for _park in range(len(cand) + 1):
+                built = [
+                    _build_path(scenario, _start_config(scenario, m, tr.index),
+                                scenario.mavs[m].altitude_m, order, conf,
+                                tr.grid if constrained else prep.free_grids[scenario.mavs[m].altitude_m],
+                                tr.tube if constrained else prep.free_tubes[scenario.mavs[m].altitude_m],
+                                (ugv.x, ugv.y, ugv.yaw),
+                                ugv.max_yaw_rate_rad_s if constrained else None, dt_s)
+                    if build[q] else built[q]
+                    for q, (m, (order, conf)) in enumerate(zip(tr.mavs, cand, strict=True))
+                ]
+                build = [False] * len(cand)
+                profiles = [b.profile for b in built]
+                longest = max(p.length_m for p in profiles)
+                if best is not None and longest / lim.max_speed_m_s >= best.s.shape[0] * dt_s:
+                    raise PlanningError("cannot beat the best candidate (path too long)")
+                est = sum(_est_time(p.length_m, lim.max_speed_m_s, lim.max_accel_m_s2)
+                          for p in profiles)
+                max_steps = int(20.0 * (est + 10.0) / dt_s) + 100
+                if best is not None:  # a candidate only counts if it is faster
+                    max_steps = min(max_steps, best.s.shape[0])
+                if not constrained:
+                    motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t, window_rad=None,
+                                             max_steps=max_steps)
+                    break
                 rel0 = np.array([p.bearing_rad[0] for p in profiles])
                 mid0 = 0.5 * float(rel0.max() + rel0.min())
                 rate = 0.95 * ugv.max_yaw_rate_rad_s
                 hold = math.ceil(abs(mid0) / (rate * dt_s) - 1e-9)
-                motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t, window_rad=window,
-                                         max_steps=max_steps, hold_steps=hold)
-            else:
-                motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t, window_rad=None,
-                                         max_steps=max_steps)
+                try:
+                    motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t,
+                                             window_rad=window, max_steps=max_steps,
+                                             hold_steps=hold, sweep_sign=sign, separation_m=sep,
+                                             occupancy=occupancy)
+                    break
+                except BlockedError as exc:
+                    if not exc.finished or not sign:
+                        raise
+                    # arrived MAVs in the way of the others: park them out of the way
+                    for q in exc.finished:
+                        order, conf = cand[q]
+                        cand[q] = (order, np.vstack([conf, _park_config(
+                            scenario, tr.index, conf, exc.positions, q)]))
+                        build[q] = True
             if not motion.finished:
                 raise PlanningError("step limit reached before every MAV arrived")
         except PlanningError as exc:
@@ -116,7 +168,7 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
         log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, motion.s_m.shape[0] * dt_s)
         if best is None or motion.s_m.shape[0] < best.s.shape[0]:
             yaw = _tracker_yaw(motion.s_m, built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s,
-                               constrained, hold if constrained else 0)
+                               constrained, hold)
             best = _TrackerMotion(tr, built, motion.s_m, motion.v_m_s, yaw)
     if best is None:
         message = (f"tracker {ugv.id}: cannot time its MAVs' paths within the constraints ("
@@ -125,6 +177,50 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
             raise UnreachableRegionError(message, region=blamed)
         raise PlanningError(message)
     return best
+
+
+def _may_start(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, sign: int,
+               window: float) -> bool:
+    """Necessary condition of the timing's start test on the visit points alone (cheap:
+    a path's bearings cover at least those of its visit points), to skip building paths
+    that cannot be timed."""
+    if len(tr.mavs) < 2:
+        return True
+    ugv = scenario.ugvs[tr.index]
+    seqs = []
+    for m, (_order, conf) in zip(tr.mavs, cand, strict=True):
+        st = _start_config(scenario, m, tr.index)
+        pts = np.vstack([st[None, :2], conf[:, :2]]) if conf.size else st[None, :2]
+        b = np.unwrap(wrap_angle(bearing_rad(np.array([ugv.x, ugv.y]), pts) - ugv.yaw))
+        seqs.append(b)
+    b0 = np.array([q[0] for q in seqs])
+    if sign:
+        ahead = np.array([float(np.min(sign * q)) for q in seqs])
+        gap = sign * b0[:, None] - ahead[None, :]
+        np.fill_diagonal(gap, -np.inf)
+        return bool(gap.max() <= window)
+    lo = np.array([float(q.min()) for q in seqs])
+    hi = np.array([float(q.max()) for q in seqs])
+    ends = np.array([float(q[-1]) for q in seqs])
+    perms = list(itertools.permutations(range(len(seqs))))
+    return _completion_exists(b0, b0, lo, hi, ends, window, perms)
+
+
+def _park_config(scenario: PlanningScenario, u: int, conf: np.ndarray, positions: np.ndarray,
+                 q: int, step_m: float = 1.5) -> np.ndarray:
+    """A parking configuration ``step_m`` radially away from MAV q's last visit (toward
+    the UGV if the other MAVs stand farther out, else outward), same bearing."""
+    ugv = scenario.ugvs[u]
+    end = conf[-1, :2]
+    d = end - np.array([ugv.x, ugv.y])
+    r = float(np.hypot(*d))
+    others = [float(np.hypot(*(p[:2] - np.array([ugv.x, ugv.y]))))
+              for i, p in enumerate(positions) if i != q]
+    sign = -1.0 if others and r <= float(np.median(others)) else 1.0
+    unit = d / max(r, 1e-9)
+    park = end + sign * step_m * unit
+    row = [park[0], park[1], math.atan2(sign * unit[1], sign * unit[0])]
+    return np.array(row + [-1.0] * (conf.shape[1] - 3))
 
 
 def _positions(built: _Built, s: np.ndarray) -> np.ndarray:
@@ -159,7 +255,20 @@ def _tracker_yaw(s_hist: np.ndarray, built: list[_Built], yaw0: float, max_rate:
 
 def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator,
            constrained: bool, dt_s: float) -> MissionPlan:
-    motions = [_solve_tracker(scenario, prep, tr, rng, constrained, dt_s) for tr in prep.trackers]
+    sep = scenario.planner.min_separation_m
+    motions: list[_TrackerMotion] = []
+    for tr in prep.trackers:
+        occupancy = None  # one tracker: its MAVs are kept apart by the joint timing
+        if constrained and sep > 0 and len(prep.trackers) > 1:
+            occupancy = Occupancy(_bounds(scenario), sep)
+            for mo in motions:  # the trackers timed so far: their trajectories
+                for k, b in enumerate(mo.built):
+                    occupancy.add(_positions(b, mo.s[:, k]))
+            for other in prep.trackers:  # the others: their starts, for ever
+                if other is not tr and all(mo.tracker is not other for mo in motions):
+                    for m in other.mavs:
+                        occupancy.add(np.array([[scenario.mavs[m].x, scenario.mavs[m].y, 0.0]]))
+        motions.append(_solve_tracker(scenario, prep, tr, rng, constrained, dt_s, occupancy))
     t_n = max(m.s.shape[0] for m in motions)
     t = np.arange(t_n) * dt_s
     ugvs = []

@@ -130,6 +130,8 @@ class PlannerOptions(BaseModel):
     """Resolution of the altitude search."""
     grid_m: float = Field(default=0.1, gt=0.0)
     """Cell size of the detour grid (paths around obstacles and LoS shadows)."""
+    min_separation_m: float = Field(default=1.0, ge=0.0)
+    """MAV-MAV separation (3D, centre to centre) kept at every instant (0: none)."""
 
 
 class PlanningScenario(BaseModel):
@@ -247,7 +249,8 @@ def validate_scenario(scenario: PlanningScenario, *, source: str | None = None) 
     - at least as many neighbourhoods as MAVs;
     - no neighbourhood meets the convex hull of the UGVs (they must lie beyond it);
     - every MAV starts inside the horizontal FoV of at least one UGV at its initial yaw,
-      within the altitude limits and outside every (clearance-inflated) obstacle.
+      within the altitude limits and outside every (clearance-inflated) obstacle;
+    - the MAVs start at least ``planner.min_separation_m`` apart.
     """
     ids = [u.id for u in scenario.ugvs] + [m.id for m in scenario.mavs]
     seen: set[str] = set()
@@ -272,6 +275,15 @@ def validate_scenario(scenario: PlanningScenario, *, source: str | None = None) 
                 f"disk at ({nb.x:g}, {nb.y:g}) radius {nb.radius:g} meets {what}; "
                 "neighbourhoods must lie beyond the UGVs", source=source,
                 field=f"neighborhoods[{i}]")
+    sep = scenario.planner.min_separation_m
+    for j, a in enumerate(scenario.mavs):
+        for b in scenario.mavs[j + 1:]:
+            d = math.dist((a.x, a.y, a.altitude_m), (b.x, b.y, b.altitude_m))
+            if d < sep:
+                raise InputError(
+                    f"MAVs {a.id!r} and {b.id!r} start {d:.3f} m apart, closer than the "
+                    f"separation to keep (planner.min_separation_m = {sep:g} m)",
+                    source=source, field=f"mavs[{j}]")
     lo, hi = scenario.boxes()
     c = scenario.planner.clearance_m
     lim = scenario.limits
@@ -328,13 +340,19 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
                 {"min": [cx - sx / 2, cy - sy / 2, 0.0], "max": [cx + sx / 2, cy + sy / 2, h]}))
         lo = np.array([b.min_xyz for b in boxes]).reshape(-1, 3)
         hi = np.array([b.max_xyz for b in boxes]).reshape(-1, 3)
-        mavs = []
+        mavs: list[MavSpec] = []
         for k, o in enumerate(owners):
             u = ugvs[o]
-            b = float(rng.uniform(-0.3, 0.3))
-            d = float(rng.uniform(2.0, 3.0))
-            mavs.append(MavSpec(id=f"mav{k + 1}", x=u.x + d * math.cos(b), y=u.y + d * math.sin(b),
-                                altitude_m=0.8))
+            for _m in range(100):  # at least 1.2 m apart (the separation can hold at t = 0)
+                b = float(rng.uniform(-0.45, 0.45))
+                d = float(rng.uniform(2.0, 3.0))
+                x, y = u.x + d * math.cos(b), u.y + d * math.sin(b)
+                if all(math.hypot(x - q.x, y - q.y) >= 1.2 for q in mavs):
+                    break
+            mavs.append(MavSpec(id=f"mav{k + 1}", x=x, y=y, altitude_m=0.8))
+        if any(math.hypot(a.x - q.x, a.y - q.y) < 1.2 for i, a in enumerate(mavs)
+               for q in mavs[i + 1:]):
+            continue
         start_ok = True
         for mv, o in zip(mavs, owners, strict=True):
             u = ugvs[o]

@@ -27,13 +27,15 @@ from __future__ import annotations
 
 import bisect
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from covis.errors import PlanningError
 
-__all__ = ["JointMotion", "PathProfile", "admissible_speed", "advance_jointly", "turn_caps"]
+__all__ = ["BlockedError", "JointMotion", "Occupancy", "PathProfile", "admissible_speed", "advance_jointly",
+           "turn_caps"]
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity equality
@@ -116,6 +118,87 @@ def admissible_speed(s_m: np.ndarray, caps: np.ndarray, *, decel_m_s2: float,
         if v[i] > lim:
             v[i] = lim
     return v
+
+
+_SEP_STRIDE = 10   # path samples (1 cm apart) between separation test points
+_SEP_SLACK_M = 0.06  # half the test-point spacing (with room): the margin it needs
+_STUCK_STEPS = 200   # steps at rest with nothing admissible before giving up (10 s at 0.05 s)
+
+
+class BlockedError(PlanningError):
+    """The joint timing came to a standstill; ``finished`` lists the MAVs that had
+    arrived and stand in the way of the others (a parking leg may free them);
+    ``positions`` (K, 3) is where every MAV stood."""
+
+    def __init__(self, message: str, *, finished: tuple[int, ...], positions: np.ndarray) -> None:
+        super().__init__(message)
+        self.finished = finished
+        self.positions = positions
+
+
+class Occupancy:
+    """Where other, already timed MAVs will still come: per cell of a grid, the last time
+    step at which one of them is within ``radius_m`` (plus the cell's half diagonal) of
+    the cell's centre (a large number where one hovers at the end of its plan).
+
+    A point whose cell's last step is before step ``i`` is farther than ``radius_m``
+    (horizontally, hence in 3D) from every one of them at every step from ``i`` on.
+    """
+
+    _FOREVER = 1 << 40
+
+    def __init__(self, bounds_xy: tuple[float, float, float, float], radius_m: float,
+                 cell_m: float = 0.15) -> None:
+        x0, y0, x1, y1 = bounds_xy
+        self.origin = np.array([x0, y0], dtype=np.float64)
+        self.cell = float(cell_m)
+        self.shape = (int(np.ceil((x1 - x0) / cell_m)) + 1, int(np.ceil((y1 - y0) / cell_m)) + 1)
+        self.last = np.full(self.shape, -1, dtype=np.int64)
+        self.radius = float(radius_m)
+
+    def add(self, xyz: np.ndarray) -> None:
+        """A trajectory sampled on the plan's time grid (row k = step k; it hovers at the
+        last row afterwards)."""
+        xy = np.asarray(xyz, dtype=np.float64)[:, :2]
+        step = float(np.max(np.hypot(*np.diff(xy, axis=0).T))) if xy.shape[0] > 1 else 0.0
+        reach = self.radius + 0.5 * step + self.cell * math.sqrt(0.5)
+        r = int(np.ceil(reach / self.cell))
+        di, dj = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+        ij = np.rint((xy - self.origin) / self.cell).astype(np.int64)
+        frac = (xy - self.origin) / self.cell - ij  # offset of each point from its cell centre
+        k = np.arange(xy.shape[0], dtype=np.int64)
+        k[-1] = self._FOREVER
+        for a, b in zip(di.ravel(), dj.ravel(), strict=True):
+            d = np.hypot(a - frac[:, 0], b - frac[:, 1]) * self.cell
+            near = d <= reach
+            ii, jj = ij[near, 0] + a, ij[near, 1] + b
+            ok = (ii >= 0) & (ii < self.shape[0]) & (jj >= 0) & (jj < self.shape[1])
+            np.maximum.at(self.last, (ii[ok], jj[ok]), k[near][ok])
+
+    @property
+    def release(self) -> int:
+        """The last step at which a cell is freed (cells held for ever excluded)."""
+        finite = self.last[self.last < self._FOREVER]
+        return int(finite.max()) if finite.size else -1
+
+    def last_at(self, xy: np.ndarray) -> np.ndarray:
+        """Last step index at the cells of the points (-1 outside the grid)."""
+        ij = np.rint((np.asarray(xy)[:, :2] - self.origin) / self.cell).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < self.shape[1])
+        out = np.full(ij.shape[0], -1, dtype=np.int64)
+        out[ok] = self.last[ij[ok, 0], ij[ok, 1]]
+        return out
+
+    def free_from(self, xy: np.ndarray, step: int) -> bool:
+        """Whether every point is clear of the others from time step ``step`` on."""
+        ij = np.rint((np.asarray(xy)[:, :2] - self.origin) / self.cell).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < self.shape[1])
+        return bool(np.all(self.last[ij[ok, 0], ij[ok, 1]] < step))
+
+
+def _min_distance(a: np.ndarray, b: np.ndarray) -> float:
+    d = a[:, None, :] - b[None, :, :]
+    return float(np.sqrt(np.min(np.einsum("ijk,ijk->ij", d, d))))
 
 
 _MAX_TRIES = 4     # combinations checked per step before the always-valid fallback
@@ -210,6 +293,17 @@ class _Track:
         self.suf_hi: list[float] = np.maximum.accumulate(b[::-1])[::-1].tolist()
         self.start = float(b[0])
         self.end = float(b[-1])
+        self.xyz = p.xyz
+        self.occ: np.ndarray | None = None  # per point: last step another tracker's MAV is near
+
+    def points(self, q0: float, q1: float) -> np.ndarray:
+        """Path points over [q0, q1] every ``_SEP_STRIDE`` samples, both ends included."""
+        i0 = self.index(q0)
+        i1 = self.index_up(q1)
+        return np.concatenate([self.xyz[i0:i1:_SEP_STRIDE], self.xyz[i1:i1 + 1]])
+
+    def index_up(self, q: float) -> int:
+        return min(bisect.bisect_left(self.s, q), len(self.s) - 1)
 
     def speed(self, q: float) -> float:
         return 0.0 if q >= self.length else self._interp(self.v, q)
@@ -238,16 +332,32 @@ class _Track:
 
 def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                     window_rad: float | None, max_steps: int,
-                    hold_steps: int = 0) -> JointMotion:
+                    hold_steps: int = 0, sweep_sign: int = 0,
+                    separation_m: float | None = None,
+                    occupancy: Occupancy | None = None) -> JointMotion:
     """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc).
 
     ``hold_steps`` leading steps keep every MAV at rest (the tracker turns first).
-    Raises ``PlanningError`` if the MAVs cannot finish one at a time from the start
-    (no admissible progress) or the step limit is reached.
+
+    ``sweep_sign`` (+1 counter-clockwise, -1 clockwise; 0: off) replaces the "finish one
+    at a time" look-ahead by the sweep invariant: every MAV's braking stretch stays
+    within the window of every *other* MAV's lowest bearing still ahead on its path
+    (in the sweep direction). Braking keeps it, so the MAVs never leave the window;
+    with paths ordered by bearing the laggard can always move.
+
+    ``separation_m``: the stretch each MAV may cover (from where it is, through this
+    step, to rest if it brakes next) stays that far from every other MAV's; with
+    ``occupancy`` also from the already timed MAVs of other trackers, now and later.
+
+    Raises ``PlanningError`` if the MAVs cannot start (no admissible progress), block
+    each other, or the step limit is reached.
     """
     k = len(paths)
     a = float(accel_m_s2)
     tracks = [_Track(p) for p in paths]
+    if occupancy is not None:
+        for tr in tracks:
+            tr.occ = occupancy.last_at(tr.xyz)
     lengths = [t.length for t in tracks]
     s = [0.0] * k
     v = [0.0] * k
@@ -257,18 +367,40 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
     rows = np.arange(k)
     ends = np.array([t.end for t in tracks])
     perms = list(itertools.permutations(range(k)))
-    if window_rad is not None:
+    sig = float(sweep_sign)
+    sep = None if separation_m is None else float(separation_m) + _SEP_SLACK_M
+    if window_rad is not None and not sweep_sign:
         b0 = np.array([t.start for t in tracks])
         if not _completion_exists(b0, b0, np.array([t.suf_lo[0] for t in tracks]),
                                   np.array([t.suf_hi[0] for t in tracks]), ends, window_rad, perms):
             raise PlanningError("no order in which the MAVs, one at a time, stay inside the FoV window")
+    if window_rad is not None and sweep_sign and k > 1:
+        b0 = sig * np.array([t.start for t in tracks])
+        ahead = np.array([sig * (t.suf_lo[0] if sig > 0 else t.suf_hi[0]) for t in tracks])
+        gap = b0[:, None] - ahead[None, :]
+        gap[rows, rows] = -np.inf
+        if float(gap.max()) > window_rad:
+            raise PlanningError("the MAVs' sweeps do not start within the FoV window of each other "
+                                f"({float(gap.max()):.3f} > {window_rad:.3f} rad)")
+    if sep is not None:
+        p0 = [t.xyz[0] for t in tracks]
+        for j in range(k):
+            for q in range(j + 1, k):
+                if float(np.linalg.norm(p0[j] - p0[q])) < sep:
+                    raise PlanningError(f"two MAVs start closer than {separation_m:g} m (+ margin)")
+        if occupancy is not None and not all(
+                occupancy.free_from(t.xyz[:1], hold_steps) for t in tracks):
+            raise PlanningError("a MAV starts where a MAV of another tracker will come")
     opt_s = np.empty((k, 3))
     opt_v = np.empty((k, 3))
     lo = np.empty((k, 3))
     hi = np.empty((k, 3))
     sl = np.empty((k, 3))
     sh = np.empty((k, 3))
+    reach = np.empty((k, 3))
+    stuck = 0
     for _ in range(max_steps):
+        step_index = len(hist_s) - 1
         done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
         if all(done):
             return JointMotion(np.array(hist_s), np.array(hist_v), True)
@@ -294,18 +426,34 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                 opt_s[j, o], opt_v[j, o] = _step(s[j], v[j], acc, dt_s, lengths[j])
             if v[j] == 0.0 and rem <= 0.5 * a * dt_s * dt_s:
                 opt_s[j, 0], opt_v[j, 0] = lengths[j], 0.0
-        if window_rad is None:
+        for j in range(k):
+            for o in range(3):
+                w = float(opt_v[j, o])
+                reach[j, o] = min(float(opt_s[j, o]) + w * w / (2.0 * a) + w * dt_s, lengths[j])
+        if window_rad is None and sep is None:
             choice = np.zeros(k, dtype=np.int64)
         else:
-            for j, t in enumerate(tracks):
-                for o in range(3):
-                    q, w = float(opt_s[j, o]), float(opt_v[j, o])
-                    lo[j, o], hi[j, o] = t.stretch(q, q + w * w / (2.0 * a) + w * dt_s)
-                    i0 = t.index(q)  # the rest of the path from the new position
-                    sl[j, o], sh[j, o] = t.suf_lo[i0], t.suf_hi[i0]
-            lo_c = lo[rows, combos]
-            hi_c = hi[rows, combos]
-            safe = _pairwise_fit(lo_c, hi_c, window_rad)
+            safe = np.ones(combos.shape[0], dtype=bool)
+            if window_rad is not None:
+                for j, t in enumerate(tracks):
+                    for o in range(3):
+                        s_new = float(opt_s[j, o])
+                        lo[j, o], hi[j, o] = t.stretch(s_new, float(reach[j, o]))
+                        i0 = t.index(s_new)  # the rest of the path from the new position
+                        sl[j, o], sh[j, o] = t.suf_lo[i0], t.suf_hi[i0]
+                lo_c = lo[rows, combos]
+                hi_c = hi[rows, combos]
+                if sweep_sign:
+                    top = hi_c if sig > 0 else -lo_c          # furthest bearing reachable
+                    ahead = sl[rows, combos] if sig > 0 else -sh[rows, combos]
+                    gap = top[:, :, None] - ahead[:, None, :]  # (C, K, K)
+                    gap[:, rows, rows] = -np.inf
+                    safe &= gap.max(axis=(1, 2)) <= window_rad if k > 1 else True
+                else:
+                    safe &= _pairwise_fit(lo_c, hi_c, window_rad)
+            if sep is not None:
+                safe &= _separation_ok(tracks, s, opt_s, reach, combos, sep, occupancy,
+                                       step_index)
             remaining = np.maximum(np.asarray(lengths) - np.asarray(s), 0.0) + 1e-3
             score = ((opt_s[rows, combos] - np.asarray(s)) * remaining).sum(axis=1)
             choice = None
@@ -313,20 +461,82 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                 if not safe[c] or n_try >= _MAX_TRIES:
                     break
                 cc = combos[c]
-                if _completion_exists(lo_c[c], hi_c[c], sl[rows, cc], sh[rows, cc], ends,
-                                      window_rad, perms):
+                if sweep_sign or window_rad is None or _completion_exists(
+                        lo_c[c], hi_c[c], sl[rows, cc], sh[rows, cc], ends, window_rad, perms):
                     choice = cc
                     break
             if choice is None:
                 # the order that validated the current state stays valid if its first
-                # unfinished MAV goes on and the others brake
-                lead = next((j for j in perms[0] if not done[j]), None)
+                # unfinished MAV goes on and the others brake (if that keeps them apart)
                 choice = np.full(k, 2, dtype=np.int64)
-                if lead is not None:
-                    choice[lead] = 0
-        s = opt_s[rows, choice].tolist()
-        v = opt_v[rows, choice].tolist()
+                lead = next((j for j in perms[0] if not done[j]), None)
+                if lead is not None and not sweep_sign and window_rad is not None:
+                    trial = choice.copy()
+                    trial[lead] = 0
+                    idx = int(np.flatnonzero(np.all(combos == trial, axis=1))[0])
+                    if sep is None or safe[idx] or _separation_ok(
+                            tracks, s, opt_s, reach, trial[None, :], sep, occupancy,
+                            step_index)[0]:
+                        choice = trial
+        new_s = opt_s[rows, choice].tolist()
+        new_v = opt_v[rows, choice].tolist()
+        if new_s == s and not any(new_v):
+            stuck += 1
+            # waiting for another tracker's MAV to pass is fine until it has passed for good
+            patience = 2 if occupancy is None else max(_STUCK_STEPS, occupancy.release - step_index + 20)
+            if stuck > patience:
+                blockers = tuple(j for j in range(k) if done[j] and any(
+                    not done[q] and float(np.linalg.norm(tracks[j].xyz[-1]
+                                                         - tracks[q].xyz[tracks[q].index(s[q])]))
+                    < sep + 2.0 for q in range(k))) if sep is not None else ()
+                raise BlockedError("the MAVs block each other (no admissible motion; "
+                                   f"{sum(done)} of {k} arrived)",
+                                   finished=blockers,
+                                   positions=np.array([tracks[q].xyz[tracks[q].index(s[q])]
+                                                       for q in range(k)]))
+        else:
+            stuck = 0
+        s, v = new_s, new_v
         hist_s.append(s)
         hist_v.append(v)
     done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
     return JointMotion(np.array(hist_s), np.array(hist_v), all(done))
+
+
+def _separation_ok(tracks: list[_Track], s: list[float], opt_s: np.ndarray, reach: np.ndarray,
+                   combos: np.ndarray, sep: float, occupancy: Occupancy | None,
+                   step_index: int) -> np.ndarray:
+    """Per combination: the stretches [s, reach] of every pair of MAVs stay ``sep`` apart
+    and clear of the other trackers' MAVs from this step on. The stretches of one MAV's
+    options are nested ("go" reaches farthest), so the widest pair decides first."""
+    k = len(tracks)
+    ok = np.ones(combos.shape[0], dtype=bool)
+    pts: dict[tuple[int, int], np.ndarray] = {}
+
+    def stretch(j: int, o: int) -> np.ndarray:
+        if (j, o) not in pts:
+            pts[(j, o)] = tracks[j].points(s[j], float(reach[j, o]))
+        return pts[(j, o)]
+
+    if occupancy is not None:
+        for j, tr in enumerate(tracks):
+            assert tr.occ is not None
+            i0 = tr.index(s[j])
+            free = np.array([int(tr.occ[i0:tr.index_up(float(reach[j, o])) + 1].max()) < step_index
+                             for o in range(3)])
+            if not free.all():
+                ok &= free[combos[:, j]]
+    for j in range(k):
+        for q in range(j + 1, k):
+            # quick test: far apart even at full reach
+            gap = float(np.linalg.norm(tracks[j].xyz[tracks[j].index(s[j])]
+                                       - tracks[q].xyz[tracks[q].index(s[q])]))
+            span = (float(reach[j].max()) - s[j]) + (float(reach[q].max()) - s[q])
+            if gap - span > sep + 0.05:
+                continue
+            if _min_distance(stretch(j, 0), stretch(q, 0)) >= sep:
+                continue  # the widest stretches fit: every option does
+            fit = np.array([[_min_distance(stretch(j, o), stretch(q, r)) >= sep
+                             for r in range(3)] for o in range(3)])
+            ok &= fit[combos[:, j], combos[:, q]]
+    return ok

@@ -55,13 +55,19 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
     lim = scenario.limits
     pieces = [start[None, :2]]
     q_prev = start
+    # a 4th column names the region of each configuration (-1: a waypoint on the way)
+    target = (configs[:, 3].astype(np.int64) if configs.shape[1] == 4 else
+              np.array([order[k] if k < len(order) else -1 for k in range(configs.shape[0])],
+                       dtype=np.int64))
+    configs = configs[:, :3]
     for k, q in enumerate(configs):
         try:
             pts, _ = leg_xy(q_prev, q, lim.turning_radius_m, _PATH_STEP_M, grid, tube,
                             _TUBE_STEP_M)
         except PlanningError as exc:
-            if k < len(order):  # a leg to a region (not the return to the start)
-                raise UnreachableRegionError(str(exc), region=order[k]) from None
+            nxt = [int(r) for r in target[k:] if r >= 0]
+            if nxt:  # a leg toward a region (not the return to the start)
+                raise UnreachableRegionError(str(exc), region=nxt[0]) from None
             raise
         pieces.append(pts[1:])
         q_prev = q
@@ -206,3 +212,118 @@ def _ring_candidates(scenario: PlanningScenario, prep: _Prepared,
                 starts[m][1] - conf[-1, 1], starts[m][0] - conf[-1, 0])]]))
             for m, (order, conf) in zip(tr.mavs, cand, strict=True)]))
     return out
+
+
+def _sweep_candidates(scenario: PlanningScenario, prep: _Prepared,
+                      tr: _Tracker) -> list[tuple[str, _Cand, int]]:
+    """Bearing-ordered tours for a tracker whose regions lie all around it.
+
+    All MAVs sweep the bearings in one direction (counter-clockwise: sign +1, or
+    clockwise: -1), starting from the leading MAV's bearing, so that they move through
+    the bearings together and the tracker turns with them. Two assignments: radial
+    bands (the tracker's regions split by range, the MAV starting nearest the UGV
+    taking the inner band) and dealt in bearing order (region i to MAV i mod K, the
+    leading MAV first). Each MAV visits its regions in bearing order, shortened by
+    reversals that stay within a small bearing span (the order stays a sweep).
+    """
+    regs = [r for sec in tr.sectors for r in sec]
+    k = len(tr.mavs)
+    if not regs:
+        return []
+    ugv = scenario.ugvs[tr.index]
+    starts = {m: _start_config(scenario, m, tr.index) for m in tr.mavs}
+    b_start = _rel_bearing(scenario, tr.index, np.array([starts[m][:2] for m in tr.mavs]))
+    xy = np.array([prep.disks[r][:2] for r in regs])
+    b_reg = _rel_bearing(scenario, tr.index, xy)
+    r_reg = np.hypot(xy[:, 0] - ugv.x, xy[:, 1] - ugv.y)
+    r_start = {m: math.hypot(starts[m][0] - ugv.x, starts[m][1] - ugv.y) for m in tr.mavs}
+    window = scenario.fov_h_rad - 2.0 * scenario.planner.fov_margin_rad
+    out: list[tuple[str, _Cand, int]] = []
+    for sign in (1, -1):
+        ref = float(np.max(sign * b_start))
+        ang = np.mod(sign * b_reg - ref, 2.0 * math.pi)
+        by_angle = np.argsort(ang, kind="stable")
+        assignments: dict[str, dict[int, list[int]]] = {}
+        bands = np.array_split(np.argsort(r_reg, kind="stable"), k)
+        assignments["bands"] = {m: [int(i) for i in b] for m, b in
+                                zip(sorted(tr.mavs, key=lambda m: r_start[m]), bands, strict=True)}
+        if k > 1:
+            lead_first = sorted(range(k), key=lambda i: -sign * float(b_start[i]))
+            assignments["dealt"] = {tr.mavs[i]: [int(j) for j in by_angle[n::k]]
+                                    for n, i in enumerate(lead_first)}
+        for name, asg in assignments.items():
+            cand: _Cand = []
+            for m in tr.mavs:
+                idx = sorted(asg[m], key=lambda i: float(ang[i]))
+                idx = _span_limited_two_opt(starts[m][:2], xy, ang, idx, 0.25 * window)
+                order = [regs[i] for i in idx]
+                conf = (fixed_order_configs(starts[m][:2], np.array([_aim(prep.disks[r]) for r in order]))
+                        if order else np.zeros((0, 3)))
+                cand.append((order, _with_waypoints(scenario, tr, starts[m], order, conf, sign)))
+            out.append((f"sweep-{name}-{'ccw' if sign > 0 else 'cw'}", cand, sign))
+    return out
+
+
+def _span_limited_two_opt(start_xy: np.ndarray, xy: np.ndarray, ang: np.ndarray,
+                          idx: list[int], max_span_rad: float) -> list[int]:
+    """2-opt on the open path start -> idx (Euclidean), reversing only stretches whose
+    bearings span at most ``max_span_rad`` (so that the order stays a sweep)."""
+    order = list(idx)
+    n = len(order)
+    if n < 3:
+        return order
+
+    def pt(i: int) -> np.ndarray:
+        return start_xy if i < 0 else xy[order[i]]
+
+    improved = True
+    while improved:
+        improved = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                seg = [float(ang[order[q]]) for q in range(i, j + 1)]
+                if max(seg) - min(seg) > max_span_rad:
+                    break
+                a, b = pt(i - 1), pt(i)
+                c = pt(j)
+                before = float(np.hypot(*(b - a))) + (float(np.hypot(*(xy[order[j + 1]] - c)))
+                                                       if j + 1 < n else 0.0)
+                after = float(np.hypot(*(c - a))) + (float(np.hypot(*(xy[order[j + 1]] - b)))
+                                                      if j + 1 < n else 0.0)
+                if after < before - 1e-9:
+                    order[i:j + 1] = order[i:j + 1][::-1]
+                    improved = True
+    return order
+
+
+def _with_waypoints(scenario: PlanningScenario, tr: _Tracker, start: np.ndarray,
+                    order: list[int], conf: np.ndarray, sign: int,
+                    max_step_rad: float = 0.6) -> np.ndarray:
+    """Visit configurations (a 4th column: the region, -1 for a waypoint) with waypoints
+    on the way wherever two consecutive visits are more than ``max_step_rad`` apart in
+    bearing: a straight leg would cut across (even go round the other side of the UGV,
+    against the sweep); the waypoints follow the sweep direction, the range varying
+    linearly, each moved in or out to the nearest free cell."""
+    ugv = scenario.ugvs[tr.index]
+    c = np.array([ugv.x, ugv.y])
+    rows: list[list[float]] = []
+    prev = start[:2]
+    for k, q in enumerate(conf):
+        b0 = math.atan2(prev[1] - c[1], prev[0] - c[0])
+        b1 = math.atan2(q[1] - c[1], q[0] - c[0])
+        gap = (sign * (b1 - b0)) % (2.0 * math.pi)  # in the sweep direction
+        if gap > max_step_rad and gap < 2.0 * math.pi - 0.3:
+            r0, r1 = float(np.hypot(*(prev - c))), float(np.hypot(*(q[:2] - c)))
+            n = math.ceil(gap / max_step_rad)
+            for i in range(1, n):
+                f = i / n
+                b = b0 + sign * f * gap
+                for dr in (0.0, 0.5, -0.5, 1.0, -1.0):
+                    r = r0 + f * (r1 - r0) + dr
+                    p = c + r * np.array([math.cos(b), math.sin(b)])
+                    if bool(tr.grid.free_at(p[None, :])[0]):
+                        rows.append([float(p[0]), float(p[1]), b + sign * math.pi / 2, -1.0])
+                        break
+        rows.append([float(q[0]), float(q[1]), float(q[2]), float(order[k])])
+        prev = q[:2]
+    return np.array(rows, dtype=np.float64).reshape(-1, 4)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from covis.errors import PlanningError
+from covis.planning.audit import audit_plan
 from covis.planning.assignment import assign_trackers, sector_assignment
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
@@ -46,7 +47,9 @@ def diverging_pair():  # type: ignore[no-untyped-def]
 def test_baseline_leaves_the_fov_where_ours_never_does(diverging_pair) -> None:  # type: ignore[no-untyped-def]
     sc, pair = diverging_pair
     ours, base = check_plan(pair.ours, sc), check_plan(pair.baseline, sc)
-    assert ours.ok, ours.problems()
+    # the planner returned it, so its own check passed: audit it independently instead
+    audit = audit_plan(pair.ours, sc)
+    assert audit.ok, audit.problems
     assert ours.max_angular_separation_rad <= sc.fov_h_rad
     assert base.max_angular_separation_rad > sc.fov_h_rad
     assert base.fov_h_violation_fraction > 0.0
@@ -109,7 +112,9 @@ def test_random_scenarios_have_zero_violations(seed: int, n_ugvs: int, n_mavs: i
     sc = random_scenario(rng, n_ugvs=n_ugvs, n_mavs=n_mavs, n_regions=n_regions, n_boxes=3)
     plan = plan_mission(sc, rng=rng)
     rep = check_plan(plan, sc)
-    assert rep.ok, rep.problems()
+    audit = audit_plan(plan, sc)  # independent of the planner's own check
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0
     assert rep.n_samples == n_mavs * plan.t_s.size
     assert rep.max_speed_m_s <= sc.limits.max_speed_m_s
     assert rep.max_accel_m_s2 <= sc.limits.max_accel_m_s2
@@ -131,7 +136,7 @@ def test_unobservable_neighbourhood_is_skipped_with_the_reason() -> None:
     assert [s.index for s in pair.skipped] == [0]
     assert "line of sight" in pair.skipped[0].reason
     assert pair.ours.mavs[0].visits == (1,) and pair.baseline.mavs[0].visits == (1,)
-    assert check_plan(pair.ours, sc).ok
+    assert audit_plan(pair.ours, sc).ok
 
 
 def test_assign_trackers_gives_every_ugv_a_mav_then_nearest() -> None:

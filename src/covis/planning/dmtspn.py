@@ -41,14 +41,25 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from covis.errors import PlanningError
+from covis.planning.assignment import sector_assignment
 from covis.planning.checker import check_plan
 from covis.planning.errors import UnreachableRegionError
-from covis.planning.prepare import _bounds, _est_time, _prepare, _Prepared, _start_config, _Tracker
+from covis.planning.paths import fixed_order_configs
+from covis.planning.prepare import (
+    _aim,
+    _bounds,
+    _est_time,
+    _order_length,
+    _prepare,
+    _Prepared,
+    _start_config,
+    _Tracker,
+)
 from covis.planning.results import MavTrajectory, MissionPlan, PlanPair, UgvTrajectory
 from covis.planning.scenario import PlanningScenario
 from covis.planning.timing import BlockedError, Occupancy, _completion_exists, advance_jointly
@@ -337,10 +348,46 @@ def plan_both(scenario: PlanningScenario, *, rng: np.random.Generator,
     rng_ours, rng_base = rng.spawn(2)
     ours = _solve(scenario, prep, rng_ours, True, dt)
     _assert_ok(ours, scenario)
-    baseline = _solve(scenario, prep, rng_base, False, dt)
+    rng_b1, rng_b2 = rng_base.spawn(2)
+    baseline = _solve(scenario, prep, rng_b1, False, dt)
+    # the baseline's own assignment: regions split over all MAVs regardless of trackers
+    own = _solve(scenario, _global_sectors(scenario, prep), rng_b2, False, dt)
+    if own.makespan_s < baseline.makespan_s:
+        baseline = own
     # both on one time grid: pad the shorter one with its final state
     t_n = max(ours.t_s.size, baseline.t_s.size)
     return PlanPair(_pad(ours, t_n), _pad(baseline, t_n), prep.skipped)
+
+
+def _global_sectors(scenario: PlanningScenario, prep: _Prepared) -> _Prepared:
+    """The unconstrained baseline's own assignment: every observable region to some MAV,
+    trackers ignored: bearing sectors around the UGVs' centroid over all MAVs, improved
+    on the estimated makespan (``sector_assignment``); each MAV keeps its tracker only
+    for the tracker's yaw."""
+    lim = scenario.limits
+    centre = np.mean([[u.x, u.y] for u in scenario.ugvs], axis=0)
+    regs = tuple(sorted(prep.disks))
+    mavs = tuple(range(len(scenario.mavs)))
+    starts = {m: _start_config(scenario, m, int(prep.tracker_of[m])) for m in mavs}
+    xy = np.array([prep.disks[r][:2] for r in regs])
+    b_reg = bearing_rad(centre, xy)
+
+    def est(k: int, idx: tuple[int, ...]) -> float:
+        best = math.inf
+        for sign in (1.0, -1.0):
+            order = sorted(idx, key=lambda i: sign * float(b_reg[i]))
+            conf = fixed_order_configs(starts[k][:2], np.array([_aim(prep.disks[regs[i]])
+                                                                for i in order]))
+            best = min(best, _order_length(starts[k], conf, lim.turning_radius_m))
+        return _est_time(best, lim.max_speed_m_s, lim.max_accel_m_s2)
+
+    sectors = sector_assignment(b_reg, bearing_rad(centre, np.array([s[:2] for s in starts.values()])),
+                                est, max_iterations=scenario.planner.max_iterations)
+    trackers = []
+    for tr in prep.trackers:
+        sec = tuple(tuple(regs[i] for i in sectors[m]) for m in tr.mavs)
+        trackers.append(replace(tr, sectors=sec, regions=tuple(r for s in sec for r in s)))
+    return replace(prep, trackers=tuple(trackers))
 
 
 def _pad(plan: MissionPlan, t_n: int) -> MissionPlan:

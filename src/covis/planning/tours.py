@@ -298,7 +298,7 @@ def _span_limited_two_opt(start_xy: np.ndarray, xy: np.ndarray, ang: np.ndarray,
 
 def _with_waypoints(scenario: PlanningScenario, tr: _Tracker, start: np.ndarray,
                     order: list[int], conf: np.ndarray, sign: int,
-                    max_step_rad: float = 0.6) -> np.ndarray:
+                    max_step_rad: float = 1.5) -> np.ndarray:
     """Visit configurations (a 4th column: the region, -1 for a waypoint) with waypoints
     on the way wherever two consecutive visits are more than ``max_step_rad`` apart in
     bearing: a straight leg would cut across (even go round the other side of the UGV,
@@ -322,7 +322,8 @@ def _with_waypoints(scenario: PlanningScenario, tr: _Tracker, start: np.ndarray,
                     r = r0 + f * (r1 - r0) + dr
                     p = c + r * np.array([math.cos(b), math.sin(b)])
                     if bool(tr.grid.free_at(p[None, :])[0]):
-                        rows.append([float(p[0]), float(p[1]), b + sign * math.pi / 2, -1.0])
+                        head = math.atan2(q[1] - prev[1], q[0] - prev[0])  # along the chord
+                        rows.append([float(p[0]), float(p[1]), head, -1.0])
                         break
         rows.append([float(q[0]), float(q[1]), float(q[2]), float(order[k])])
         prev = q[:2]

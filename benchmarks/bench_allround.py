@@ -1,0 +1,132 @@
+"""Planning with neighbourhoods all around the team (issue 11) against the unconstrained baseline.
+
+Protocol: 200 seeded scenarios (seed s = 0..199; ``COVIS_BENCH_QUICK=1``: the first 10;
+``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1) of the all-around family
+(``covis.planning.families.draw_allround``: 1-2 UGVs 7 m apart, 2-4 MAVs, 12-30
+neighbourhoods at any bearing 5-9 m from a UGV, 3 boxes per UGV). Both plans come from
+one ``plan_both`` call: ours (LoS/FoV, MAV-MAV separation >= 1 m) and the unconstrained
+baseline with its own best assignment (the better of its tracker-based sectors and
+sectors over all MAVs regardless of trackers). Ours is then checked by the independent,
+continuous-time audit (``covis.planning.audit.audit_plan``: triangle-box LoS sweep,
+segment-box collision, closed-form MAV-MAV distance, FoV with a Lipschitz bound between
+substeps, speed, acceleration, yaw rate, altitude, visits, every region visited or
+reported skipped), not the planner's own check. A failure is classified: a scenario the
+planner refuses with a reason, or (never expected) a plan the audit rejects.
+
+Reported per (UGVs, MAVs): plans passing the audit, makespan ratio ours / baseline (mean,
+median, max), planning CPU time of ours alone is measured separately on the two timing
+scenarios (2 UGVs / 4 MAVs / 30 regions and 3 UGVs / 12 MAVs / 40 regions, seed 0), one
+core (BLAS threads pinned by ``make bench``).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from benchmarks._common import BenchResult
+from covis.errors import CovisError
+from covis.planning.audit import audit_plan
+from covis.planning.dmtspn import plan_both, plan_mission
+from covis.planning.families import allround_scenario, draw_allround
+
+N_SCENARIOS = 200
+N_QUICK = 10
+
+
+def _seeds() -> range:
+    spec = os.environ.get("COVIS_BENCH_ALLROUND_SEEDS")
+    if spec:
+        a, b = (int(x) for x in spec.split(":"))
+        return range(a, b)
+    return range(N_QUICK if os.environ.get("COVIS_BENCH_QUICK") else N_SCENARIOS)
+
+
+def run_one(seed: int) -> dict[str, object]:
+    """One scenario: plan both, audit ours; a row of the table."""
+    rng = np.random.default_rng(seed)
+    (n_u, n_m, n_r), sc = draw_allround(rng)
+    row: dict[str, object] = {"seed": seed, "ugvs": n_u, "mavs": n_m, "regions": n_r}
+    t0 = time.process_time()
+    try:
+        pair = plan_both(sc, rng=rng)
+    except CovisError as exc:
+        row.update(ours_ok=False, outcome="refused", error=str(exc),
+                   cpu_s=time.process_time() - t0)
+        return row
+    cpu = time.process_time() - t0
+    audit = audit_plan(pair.ours, sc)
+    row.update(
+        outcome="ok" if audit.ok else "audit-failed", ours_ok=audit.ok,
+        problems="; ".join(audit.problems), skipped=len(pair.skipped),
+        skip_reasons="; ".join(sorted({s.reason for s in pair.skipped})),
+        ours_makespan_s=pair.ours.makespan_s, base_makespan_s=pair.baseline.makespan_s,
+        ratio=pair.ours.makespan_s / pair.baseline.makespan_s,
+        min_separation_m=audit.min_separation_m, max_fov_h_excess_rad=audit.max_fov_h_excess_rad,
+        max_yaw_rate_rad_s=audit.max_yaw_rate_rad_s, cpu_s=cpu)
+    return row
+
+
+def timing_case(n_ugvs: int, n_mavs: int, n_regions: int, seed: int = 0) -> dict[str, object]:
+    """CPU and wall time of our plan alone on one scenario of the family."""
+    rng = np.random.default_rng(seed)
+    sc = allround_scenario(rng, n_ugvs=n_ugvs, n_mavs=n_mavs, n_regions=n_regions)
+    c0, w0 = time.process_time(), time.perf_counter()
+    try:
+        plan = plan_mission(sc, rng=rng)
+        ok, err = audit_plan(plan, sc).ok, ""
+    except CovisError as exc:
+        ok, err = False, str(exc)
+    return {"case": f"{n_ugvs} UGVs / {n_mavs} MAVs / {n_regions} regions",
+            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0,
+            "ok": ok, "error": err, "target_s": 10.0}
+
+
+def summarize(rows: list[dict[str, object]]) -> dict[str, object]:
+    groups: dict[tuple[int, int], list[dict[str, object]]] = defaultdict(list)
+    for r in rows:
+        groups[(int(r["ugvs"]), int(r["mavs"]))].append(r)  # type: ignore[call-overload]
+    by_group = {}
+    for key in sorted(groups):
+        g = groups[key]
+        ratios = [float(r["ratio"]) for r in g if r.get("ours_ok")]  # type: ignore[arg-type]
+        by_group[f"{key[0]} UGV / {key[1]} MAV"] = {
+            "scenarios": len(g), "ok": sum(bool(r.get("ours_ok")) for r in g),
+            "ratio_mean": statistics.fmean(ratios) if ratios else float("nan"),
+            "ratio_median": statistics.median(ratios) if ratios else float("nan"),
+            "ratio_max": max(ratios) if ratios else float("nan"),
+        }
+    ok = [r for r in rows if r.get("ours_ok")]
+    ratios = [float(r["ratio"]) for r in ok]  # type: ignore[arg-type]
+    return {
+        "scenarios": len(rows),
+        "ours_audit_ok": f"{len(ok)}/{len(rows)}",
+        "ours_audit_ok_rate": len(ok) / max(len(rows), 1),
+        "target_ok_rate": 0.99,
+        "refused": [f"seed {r['seed']}: {r.get('error')}" for r in rows
+                    if r.get("outcome") == "refused"],
+        "audit_failed": [f"seed {r['seed']}: {r.get('problems')}" for r in rows
+                         if r.get("outcome") == "audit-failed"],
+        "ratio_median": statistics.median(ratios) if ratios else float("nan"),
+        "ratio_mean": statistics.fmean(ratios) if ratios else float("nan"),
+        "ratio_max": max(ratios) if ratios else float("nan"),
+        "target_ratio_median": 1.5,
+        "by_group": by_group,
+        "cpu_s_median": statistics.median(float(r["cpu_s"]) for r in rows) if rows else float("nan"),  # type: ignore[arg-type]
+    }
+
+
+def run() -> BenchResult:
+    rows = [run_one(seed) for seed in _seeds()]
+    summary = summarize(rows)
+    if not os.environ.get("COVIS_BENCH_QUICK"):
+        summary["timing"] = [timing_case(2, 4, 30), timing_case(3, 12, 40)]
+    return BenchResult(
+        name="allround",
+        columns=["seed", "ugvs", "mavs", "regions", "outcome", "skipped", "ours_makespan_s",
+                 "base_makespan_s", "ratio", "min_separation_m", "cpu_s"],
+        rows=rows, summary=summary, protocol=__doc__ or "")

@@ -9,6 +9,11 @@ negative gap means a shorter tour than the reference. Every tour is checked: eac
 region exactly once, every point in its disk, the length equal to the sum of the
 shortest Dubins legs. ``COVIS_BENCH_QUICK=1`` runs a stratified subset (instance
 number 1 of each n / delta / V stratum: 60 instances).
+
+The instances are split once into a tuning half and a held-out half
+(``benchmarks/dtspn_split.json``: 5 of the 10 instances of every stratum, seeded);
+search settings (``DtspnSettings``) are chosen on the tuning half only and the summary
+reports both halves and all 600. ``COVIS_BENCH_DTSPN_HALF=tune|held_out`` runs one half.
 """
 
 from __future__ import annotations
@@ -58,8 +63,13 @@ def run() -> BenchResult:
     refs = _references(folder)
     quick = os.environ.get("COVIS_BENCH_QUICK", "") not in ("", "0")
     files = sorted((folder / "instances").glob("dtspn-*.txt"))
+    split = json.loads((Path(__file__).with_name("dtspn_split.json")).read_text())
+    half_of = {n: "tune" for n in split["tune"]} | {n: "held_out" for n in split["held_out"]}
+    only = os.environ.get("COVIS_BENCH_DTSPN_HALF", "")
     records: list[dict[str, Any]] = []
     for path in files:
+        if only and half_of[path.stem] != only:
+            continue
         _, n_s, num_s, delta_s, v_s = path.stem.split("-")
         key = (int(n_s), int(num_s), int(delta_s), int(v_s))
         if quick and key[1] != 1:
@@ -71,7 +81,7 @@ def run() -> BenchResult:
                            rng=np.random.default_rng(SEED))
         elapsed = time.perf_counter() - t0
         _check(tour.length, tour.order, tour.configs, centers, radii, ref["rho"])
-        records.append({"instance": path.stem, "n": key[0], "delta": key[2] / 100, "V": key[3],
+        records.append({"instance": path.stem, "half": half_of[path.stem], "n": key[0], "delta": key[2] / 100, "V": key[3],
                         "length": tour.length, "ub": ref["ub"], "lb": ref["lb"],
                         "gap_pct": 100.0 * (tour.length / ref["ub"] - 1.0), "time_s": elapsed})
 
@@ -119,6 +129,11 @@ def run() -> BenchResult:
             "mean_time_s": float(all_times.mean()),
             "max_time_s": float(all_times.max()),
             "target_mean_gap_below_1pct": bool(all_gaps.mean() < 1.0),
+            "halves": {h: {"instances": len(g), "mean_gap_pct": float(np.mean(g)),
+                           "worst_gap_pct": float(np.max(g))}
+                       for h in ("tune", "held_out")
+                       if (g := [r["gap_pct"] for r in records if r["half"] == h])},
+            "target": "worst gap < 5 %, mean < 0.5 %, <= 1 s per instance (both halves)",
             "by_n": by_n,
             "by_delta": by_delta,
             "per_instance_file": str(per_instance_path),

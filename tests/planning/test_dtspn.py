@@ -82,7 +82,7 @@ def test_centre_tsp_lower_bound_matches_brute_force() -> None:
     assert _centre_tsp_lower_bound(pts) == pytest.approx(brute, rel=1e-12)
 
 
-@pytest.mark.parametrize("name", ["dtspn-06-01-025-0", "dtspn-10-04-050-1", "dtspn-20-07-100-0",
+@pytest.mark.parametrize("name", ["dtspn-06-01-025-0", "dtspn-10-01-050-1", "dtspn-20-01-100-0",
                                   "dtspn-30-02-025-1"])
 def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None:
     centers, radii, rho = _instance(shared_data, name)
@@ -96,7 +96,7 @@ def test_tour_is_valid_on_shared_instances(shared_data: Path, name: str) -> None
     assert tour.length <= 1.1 * _best_known(shared_data, name) + 1e-9
 
 
-@pytest.mark.parametrize("name", ["dtspn-06-03-025-1", "dtspn-06-05-100-0", "dtspn-08-02-050-0",
+@pytest.mark.parametrize("name", ["dtspn-06-03-025-1", "dtspn-06-02-100-0", "dtspn-08-02-050-0",
                                   "dtspn-08-09-100-1"])
 def test_gap_to_best_known_on_small_instances(shared_data: Path, name: str) -> None:
     centers, radii, rho = _instance(shared_data, name)
@@ -138,7 +138,7 @@ def test_same_seed_same_tour(shared_data: Path) -> None:
 
 
 def test_open_path_from_fixed_start(shared_data: Path) -> None:
-    centers, radii, rho = _instance(shared_data, "dtspn-08-04-050-1")
+    centers, radii, rho = _instance(shared_data, "dtspn-08-02-050-1")
     start = np.array([-1.0, -1.0, 0.3])
     tour = solve_dtspn(centers, radii, rho, time_limit_s=0.4, rng=np.random.default_rng(0),
                        start=start, closed=False)
@@ -202,3 +202,19 @@ def test_parse_reads_shared_format(shared_data: Path) -> None:
     raw = np.loadtxt(path)
     np.testing.assert_array_equal(centers, raw[:, :2])
     np.testing.assert_array_equal(radii, raw[:, 2])
+
+
+def test_tests_use_only_the_tuning_half() -> None:
+    """The shared instances were split once (benchmarks/dtspn_split.json): settings are
+    tuned and tested on one half; the other is only reported by the benchmark."""
+    import json
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    split = json.loads((root / "benchmarks" / "dtspn_split.json").read_text())
+    tune, held = set(split["tune"]), set(split["held_out"])
+    assert len(tune) == len(held) == 300 and not tune & held
+    used = set()
+    for f in (root / "tests" / "planning").glob("test_dtspn*.py"):
+        used |= set(re.findall(r"dtspn-\d\d-\d\d-\d\d\d-\d", f.read_text()))
+    assert used and used <= tune, sorted(used - tune)

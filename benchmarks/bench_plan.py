@@ -5,7 +5,9 @@ drawing 1-2 UGVs, 2-4 MAVs, 10-40 neighbourhoods and 2-5 boxes
 (``covis.planning.scenario.random_scenario``: neighbourhoods beyond the UGVs and
 observable, MAVs starting in LoS inside a UGV's FoV). Both plans come from one
 ``plan_both`` call (same assignment, same neighbourhoods, same limits) and are checked
-sample by sample by ``check_plan``. Reported: the share of scenarios in which ours
+sample by sample by ``check_plan`` and ours also by the independent continuous-time
+audit (``covis.planning.audit.audit_plan``, which includes MAV-MAV separation >= 1 m:
+the generator draws MAV starts at least 1.2 m apart). Reported: the share of scenarios in which ours
 satisfies every constraint at every sample, the baseline's violation fraction (share
 of MAV samples outside the FoV, out of LoS, in a box, or over a dynamic limit), the
 makespan ratio ours / baseline and the planning time (both plans together).
@@ -21,6 +23,7 @@ import numpy as np
 
 from benchmarks._common import BenchResult
 from covis.errors import CovisError
+from covis.planning.audit import audit_plan
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both
 from covis.planning.scenario import random_scenario
@@ -56,8 +59,9 @@ def run() -> BenchResult:
             continue
         elapsed = time.perf_counter() - t0
         ours, base = check_plan(pair.ours, sc), check_plan(pair.baseline, sc)
+        audit = audit_plan(pair.ours, sc)
         row.update(
-            skipped=len(pair.skipped), ours_ok=ours.ok,
+            skipped=len(pair.skipped), ours_ok=ours.ok and audit.ok, audit_problems=list(audit.problems),
             ours_violation=ours.any_violation_fraction,
             base_violation=max(base.fov_violation_fraction, base.los_violation_fraction,
                                base.collision_fraction, base.speed_violation_fraction,

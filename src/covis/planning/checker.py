@@ -40,6 +40,10 @@ class ConstraintReport:
     unvisited: tuple[int, ...]
     separation_rad: dict[str, np.ndarray] = field(default_factory=dict)
     """Per tracker with >= 2 MAVs: the largest pairwise bearing separation at each sample."""
+    min_mav_distance_m: float = float("inf")
+    """Smallest MAV-MAV distance (3D) at the samples."""
+    mav_distance_ok: bool = True
+    """Whether it is at least the scenario's ``planner.min_separation_m``."""
 
     @property
     def any_violation_fraction(self) -> float:
@@ -49,7 +53,8 @@ class ConstraintReport:
 
     @property
     def ok(self) -> bool:
-        return self.any_violation_fraction == 0.0 and self.grid_ok and not self.unvisited
+        return (self.any_violation_fraction == 0.0 and self.grid_ok and not self.unvisited
+                and self.mav_distance_ok)
 
     def problems(self) -> list[str]:
         out = []
@@ -63,10 +68,13 @@ class ConstraintReport:
             out.append("robots not on one time grid with dt <= 0.05 s")
         if self.unvisited:
             out.append(f"regions {list(self.unvisited)} not reached")
+        if not self.mav_distance_ok:
+            out.append(f"MAVs {self.min_mav_distance_m:.3f} m apart at a sample")
         return out
 
     def summary(self) -> dict[str, Any]:
-        return {k: (float(v) if isinstance(v, float | np.floating) else v)
+        return {k: ((float(v) if np.isfinite(v) else None) if isinstance(v, float | np.floating)
+                    else v)
                 for k, v in self.__dict__.items() if k != "separation_rad"} | {
             "ok": self.ok, "any_violation_fraction": self.any_violation_fraction,
             "unvisited": list(self.unvisited)}
@@ -148,6 +156,12 @@ def check_plan(plan: MissionPlan, scenario: PlanningScenario) -> ConstraintRepor
         diff = np.abs(wrap_angle(arr[:, None, :] - arr[None, :, :]))
         seps[tid] = diff.max(axis=(0, 1))
     max_sep = max((float(v.max()) for v in seps.values()), default=0.0)
+    min_dist = float("inf")
+    for i in range(len(plan.mavs)):
+        for j in range(i + 1, len(plan.mavs)):
+            if plan.mavs[i].samples.shape == plan.mavs[j].samples.shape:
+                d = np.linalg.norm(plan.mavs[i].samples[:, 1:4] - plan.mavs[j].samples[:, 1:4], axis=1)
+                min_dist = min(min_dist, float(d.min()))
     nt = max(n_total, 1)
     return ConstraintReport(
         n_samples=n_total,
@@ -166,6 +180,8 @@ def check_plan(plan: MissionPlan, scenario: PlanningScenario) -> ConstraintRepor
         grid_ok=grid_ok,
         unvisited=tuple(sorted(set(unvisited))),
         separation_rad=seps,
+        min_mav_distance_m=min_dist,
+        mav_distance_ok=min_dist >= scenario.planner.min_separation_m,
     )
 
 

@@ -21,8 +21,8 @@ SMALL = {
     "fov_h_rad": 1.5708, "fov_v_rad": 0.438,
     "ugvs": [{"id": "ugv1", "x": 0.0, "y": 0.0, "yaw": 0.0, "lidar_height_m": 0.4,
               "max_yaw_rate_rad_s": 0.6}],
-    "mavs": [{"id": "mav1", "x": 2.5, "y": 0.4, "altitude_m": 0.8},
-             {"id": "mav2", "x": 2.5, "y": -0.4, "altitude_m": 0.8}],
+    "mavs": [{"id": "mav1", "x": 2.5, "y": 0.65, "altitude_m": 0.8},
+             {"id": "mav2", "x": 2.5, "y": -0.65, "altitude_m": 0.8}],
     "limits": {"max_speed_m_s": 1.0, "max_accel_m_s2": 0.5, "turning_radius_m": 0.5,
                "min_altitude_m": 0.5, "max_altitude_m": 4.0},
     "obstacles": [{"min": [3.0, -1.0, 0.0], "max": [4.0, 1.0, 1.2]}],
@@ -95,6 +95,7 @@ BAD = {
                         "1 neighbourhood(s) for 2 MAVs"),
     "mav_outside_fov": (_edit(lambda d: d["mavs"][1].update(x=-2.0, y=0.0)), "mavs[1]"),
     "duplicate_id": (_edit(lambda d: d["mavs"][1].update(id="mav1")), "mavs[1].id"),
+    "mavs_too_close": (_edit(lambda d: d["mavs"][1].update(y=0.0)), "closer than the separation"),
     "start_out_of_los": (_edit(lambda d: d["mavs"][1].update(x=5.0, y=0.0, altitude_m=0.6)),
                          "mavs[1]"),
 }

@@ -266,20 +266,16 @@ def _tracker_yaw(s_hist: np.ndarray, built: list[_Built], yaw0: float, max_rate:
 
 def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator,
            constrained: bool, dt_s: float) -> MissionPlan:
-    sep = scenario.planner.min_separation_m
-    motions: list[_TrackerMotion] = []
-    for tr in prep.trackers:
-        occupancy = None  # one tracker: its MAVs are kept apart by the joint timing
-        if constrained and sep > 0 and len(prep.trackers) > 1:
-            occupancy = Occupancy(_bounds(scenario), sep)
-            for mo in motions:  # the trackers timed so far: their trajectories
-                for k, b in enumerate(mo.built):
-                    occupancy.add(_positions(b, mo.s[:, k]))
-            for other in prep.trackers:  # the others: their starts, for ever
-                if other is not tr and all(mo.tracker is not other for mo in motions):
-                    for m in other.mavs:
-                        occupancy.add(np.array([[scenario.mavs[m].x, scenario.mavs[m].y, 0.0]]))
-        motions.append(_solve_tracker(scenario, prep, tr, rng, constrained, dt_s, occupancy))
+    try:
+        motions = _time_trackers(scenario, prep, prep.trackers, rng, constrained, dt_s)
+    except PlanningError:
+        if len(prep.trackers) < 2 or not constrained:
+            raise
+        # trackers are timed one after the other, each keeping clear of those before:
+        # the other order may leave room where this one did not
+        log.debug("timing the trackers in the reverse order")
+        motions = _time_trackers(scenario, prep, prep.trackers[::-1], rng, constrained, dt_s)
+        motions.reverse()
     t_n = max(m.s.shape[0] for m in motions)
     t = np.arange(t_n) * dt_s
     ugvs = []
@@ -312,6 +308,28 @@ def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator
     return MissionPlan(round(float(t[-1]), 9), dt_s, constrained, tuple(ugvs),
                        tuple(mavs[m] for m in range(len(scenario.mavs))), dict(prep.disks),
                        prep.skipped)
+
+
+def _time_trackers(scenario: PlanningScenario, prep: _Prepared, order: tuple[_Tracker, ...],
+                   rng: np.random.Generator, constrained: bool,
+                   dt_s: float) -> list[_TrackerMotion]:
+    """Time the trackers in ``order``; with the separation, each keeps clear of the MAVs
+    of the trackers timed before it (their trajectories) and after it (their starts)."""
+    sep = scenario.planner.min_separation_m
+    motions: list[_TrackerMotion] = []
+    for tr in order:
+        occupancy = None  # one tracker: its MAVs are kept apart by the joint timing
+        if constrained and sep > 0 and len(order) > 1:
+            occupancy = Occupancy(_bounds(scenario), sep)
+            for mo in motions:  # the trackers timed so far: their trajectories
+                for k, b in enumerate(mo.built):
+                    occupancy.add(_positions(b, mo.s[:, k]))
+            for other in order:  # the others: their starts, for ever
+                if other is not tr and all(mo.tracker is not other for mo in motions):
+                    for m in other.mavs:
+                        occupancy.add(np.array([[scenario.mavs[m].x, scenario.mavs[m].y, 0.0]]))
+        motions.append(_solve_tracker(scenario, prep, tr, rng, constrained, dt_s, occupancy))
+    return motions
 
 
 def _check_dt(dt_s: float) -> float:

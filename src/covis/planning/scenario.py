@@ -344,8 +344,8 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
         for k, o in enumerate(owners):
             u = ugvs[o]
             for _m in range(100):  # at least 1.2 m apart (the separation can hold at t = 0)
-                b = float(rng.uniform(-0.45, 0.45))
-                d = float(rng.uniform(2.0, 3.0))
+                b = float(rng.uniform(-0.6, 0.6))
+                d = float(rng.uniform(2.0, 3.5))
                 x, y = u.x + d * math.cos(b), u.y + d * math.sin(b)
                 if all(math.hypot(x - q.x, y - q.y) >= 1.2 for q in mavs):
                     break

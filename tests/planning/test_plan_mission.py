@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from covis.errors import PlanningError
-from covis.planning.audit import audit_plan
 from covis.planning.assignment import assign_trackers, sector_assignment
+from covis.planning.audit import audit_plan
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.results import mav_state_at, ugv_yaw_at

@@ -41,7 +41,8 @@ __all__ = [
     "validate_scenario",
 ]
 
-_CONFIG = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False, strict=True)
+# unknown keys are errors (a typo must not be silently ignored)
+_CONFIG = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class UgvSpec(BaseModel):
@@ -90,7 +91,7 @@ class Limits(BaseModel):
 class BoxObstacle(BaseModel):
     """An axis-aligned box ``{min: [x, y, z], max: [x, y, z]}`` with min < max on every axis."""
 
-    model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False, strict=True,
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True,
                               populate_by_name=True)
     min_xyz: tuple[StrictFloat, StrictFloat, StrictFloat] = Field(alias="min", strict=False)
     max_xyz: tuple[StrictFloat, StrictFloat, StrictFloat] = Field(alias="max", strict=False)
@@ -146,6 +147,8 @@ class PlanningScenario(BaseModel):
     obstacles: tuple[BoxObstacle, ...] = Field(default=(), strict=False)
     neighborhoods: tuple[NeighborhoodSpec, ...] = Field(min_length=1, strict=False)
     planner: PlannerOptions = PlannerOptions()
+    notes: str | None = None
+    """Free-form text (the only key not checked)."""
 
     # convenience arrays -------------------------------------------------------------
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from covis.cli import demo, dtspn, localize, plan, rigidity  # noqa: F401  (registration)
 from covis.cli._app import app
+from covis.cli._errors import run
 
 __all__ = ["app", "main"]
 
 
 def main() -> None:
-    app()
+    run(app)

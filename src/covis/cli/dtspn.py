@@ -18,11 +18,12 @@ def dtspn_command(
     instance: Annotated[Path, typer.Argument(help="Disk regions, one 'x y radius' per line.")],
     rho: Annotated[float, typer.Option("--rho", help="Turning radius (m), > 0.")],
     time_limit: Annotated[float, typer.Option("--time-limit", help="Search time (s).")] = 1.0,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0).")] = 0,
 ) -> None:
     """Solve the Dubins TSP with disk neighbourhoods; print the tour as JSON."""
     import numpy as np
 
+    from covis.cli._errors import check_coordinates
     from covis.errors import InputError
     from covis.planning.dtspn import parse_disk_instance, solve_dtspn
 
@@ -36,6 +37,9 @@ def dtspn_command(
     except UnicodeDecodeError:
         raise InputError("not a text file", source=str(instance)) from None
     centers, radii = parse_disk_instance(text, source=str(instance))
+    for k in range(len(radii)):
+        check_coordinates([*centers[k], radii[k]], source=str(instance), field=f"region {k}")
+    check_coordinates([rho], source=None, field="--rho")
     tour = solve_dtspn(centers, radii, rho, time_limit_s=time_limit,
                        rng=np.random.default_rng(seed))
     print_json({

@@ -26,13 +26,17 @@ def localize_command(
     from rich.logging import RichHandler
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from covis.cli._errors import check_out_path, check_positive, read_text_file
     from covis.io.localize_config import load_run_config
     from covis.runs.localize import run_localize
 
+    check_positive(max_duration_s, field="--max-duration-s", unit=" of seconds")
+    read_text_file(config, field="--config")
     console = Console(stderr=True)
     logging.basicConfig(level=logging.WARNING, format="%(message)s",
                         handlers=[RichHandler(console=console, show_path=False)])
     cfg = load_run_config(config)
+    check_out_path(out)
     with Progress(TextColumn("localize"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, disable=quiet, transient=True) as prog:
         task = prog.add_task("replay", total=1.0)

@@ -17,7 +17,7 @@ from covis.cli._common import print_json, user_errors
 def plan_command(
     scenario: Annotated[Path, typer.Argument(help="Planning scenario (YAML).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")],
-    seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0).")] = 0,
     dt: Annotated[float, typer.Option("--dt", help="Sample period (s), at most 0.05.")] = 0.05,
     figures: Annotated[bool, typer.Option("--figures/--no-figures",
                                           help="Write paths/profiles/separation PNGs.")] = True,
@@ -32,6 +32,7 @@ def plan_command(
     import numpy as np
     import yaml
 
+    from covis.cli._errors import check_out_path
     from covis.errors import InputError, PlanningError
     from covis.io.atomic import write_atomic
     from covis.planning.mission import check_plan, plan_both
@@ -42,6 +43,7 @@ def plan_command(
         raise InputError(f"must be in (0, 0.05] s, got {dt!r}", field="--dt")
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=str(out), field="--out")
+    check_out_path(out)
     try:
         text = scenario.read_text(encoding="utf-8")
     except UnicodeDecodeError:

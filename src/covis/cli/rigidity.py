@@ -14,6 +14,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
+from covis.cli._errors import MAX_COORDINATE
 from covis.errors import InputError
 
 
@@ -95,6 +96,10 @@ def load_framework(path: Path) -> FrameworkFile:
                 raise InputError(f"coordinate {c!r} is not a number", source=src, field=fld)
             if not math.isfinite(c):
                 raise InputError(f"coordinate {c!r} is not finite", source=src, field=fld)
+            if abs(c) > MAX_COORDINATE:
+                raise InputError(f"coordinate {c!r} is beyond {MAX_COORDINATE:g} in magnitude "
+                                 "(squared distances would overflow or lose all precision)",
+                                 source=src, field=fld)
         positions[i] = xy
 
     raw_edges = doc.get("edges", [])

@@ -19,6 +19,7 @@ from pydantic import (
     model_validator,
 )
 
+from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.localization import LocalizerConfig
 
@@ -27,7 +28,7 @@ __all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig"
 
 
 class RangesConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
     offset_m: float = 0.0
     scale: float = Field(default=1.0, gt=0)
@@ -45,7 +46,7 @@ class RangesConfig(BaseModel):
 
 
 class NodeConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     truth: str | None = None        # evaluation only (PoseStamped / Odometry)
     vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
     rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
@@ -77,9 +78,9 @@ class EvaluationConfig(BaseModel):
 
 
 class LocalizeRunConfig(BaseModel):
-    """The YAML of ``covis localize`` (extra fields allowed and kept)."""
+    """The YAML of ``covis localize`` (unknown keys are errors; ``notes:`` is free-form)."""
 
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     ranges: RangesConfig = RangesConfig()
     nodes: dict[str, NodeConfig]
     origin: str
@@ -91,6 +92,7 @@ class LocalizeRunConfig(BaseModel):
     converted exactly; None: fixed ``epoch_s`` epochs on the bag clock."""
     localizer: LocalizerConfig = LocalizerConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
+    notes: str | None = None
 
     @field_validator("nodes", mode="before")
     @classmethod
@@ -121,7 +123,10 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
     try:
         cfg = LocalizeRunConfig.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        err = first_error(exc)
+        unknown = unknown_key_error(err, LocalizeRunConfig, source=str(path))
+        if unknown is not None:
+            raise unknown from None
         loc = ".".join(str(x) for x in err["loc"]) or "(root)"
         raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
                          field=loc) from None

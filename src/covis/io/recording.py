@@ -133,6 +133,8 @@ class RecordingSource:
         intrinsics: dict[str, tuple[float, float, float, float]] = {}
         last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
         last_stamp: dict[str, int] = {}
+        header_first: tuple[float, float] | None = None   # (header t, bag t), first dropped
+        n_header_unusable = accepted = 0
         mav_ids = [n for n in self.nodes
                    if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
         rejected, truth = self.rejected, self.truth
@@ -243,10 +245,24 @@ class RecordingSource:
             if (markers is None and cfg.ranges.stamp == "header"
                     and t_meas_ns * 1e-9 < epoch_end - cfg.epoch_s):
                 rejected["out_of_order"] += 1
+                header_first = header_first or (t_meas_ns * 1e-9, t_bag)
+                n_header_unusable += 1
                 continue
+            accepted += 1
             pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas))
         if pending and markers is None:
             yield epoch(epoch_end)
+        if header_first is not None and not accepted:
+            raise InputError(_unusable_header_message(header_first, n_header_unusable),
+                             source=self._source, field="ranges.stamp")
+
+
+def _unusable_header_message(first: tuple[float, float], n: int) -> str:
+    t_header, t_bag = first
+    return (f"header: the header stamps are unusable: all {n} ranges carry a "
+            f"stamp before the epoch they arrived in (first: header {t_header:.3f} s, bag "
+            f"{t_bag:.3f} s, {t_bag - t_header:.3f} s apart; another clock?); "
+            "use stamp: bag")
 
 
 def _pattern_regex(pattern: str) -> re.Pattern[str]:

@@ -11,7 +11,7 @@ The YAML schema (issue 4) is::
     neighborhoods: [{x, y, radius}]
     planner: {...}                                     # optional knobs, see PlannerOptions
 
-Extra fields are allowed everywhere (and kept). Numbers must be finite and of the
+Unknown keys are errors everywhere (a free-form top-level ``notes:`` may hold text). Numbers must be finite and of the
 right type (no strings for numbers). ``parse_scenario`` turns pydantic's errors into
 one-line ``InputError`` messages naming the item (``neighborhoods[3].radius: ...``);
 ``validate_scenario`` adds the geometric checks of the formulation (neighbourhoods
@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError, model_validator
 
+from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 
 __all__ = [
@@ -41,7 +42,7 @@ __all__ = [
     "validate_scenario",
 ]
 
-_CONFIG = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False, strict=True)
+_CONFIG = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class UgvSpec(BaseModel):
@@ -90,7 +91,7 @@ class Limits(BaseModel):
 class BoxObstacle(BaseModel):
     """An axis-aligned box ``{min: [x, y, z], max: [x, y, z]}`` with min < max on every axis."""
 
-    model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False, strict=True,
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True,
                               populate_by_name=True)
     min_xyz: tuple[StrictFloat, StrictFloat, StrictFloat] = Field(alias="min", strict=False)
     max_xyz: tuple[StrictFloat, StrictFloat, StrictFloat] = Field(alias="max", strict=False)
@@ -144,6 +145,7 @@ class PlanningScenario(BaseModel):
     obstacles: tuple[BoxObstacle, ...] = Field(default=(), strict=False)
     neighborhoods: tuple[NeighborhoodSpec, ...] = Field(min_length=1, strict=False)
     planner: PlannerOptions = PlannerOptions()
+    notes: str | None = Field(default=None, strict=False)
 
     # convenience arrays -------------------------------------------------------------
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -182,7 +184,10 @@ def parse_scenario(data: object, *, source: str | None = None) -> PlanningScenar
         return PlanningScenario.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
-        first = errors[0]
+        first = first_error(exc)
+        unknown = unknown_key_error(first, PlanningScenario, source=source)
+        if unknown is not None:
+            raise unknown from None
         msg = str(first.get("msg", "invalid value"))
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]

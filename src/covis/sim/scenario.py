@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.sim.camera import DepthCameraD435
 from covis.sim.lidar import LivoxHorizon
@@ -141,6 +142,7 @@ class SimScenario(BaseModel):
     vio: VioModel = VioModel()
     rangefinder: RangeFinder = RangeFinder()
     duration_s: float = Field(default=120.0, gt=0, description="mission time budget")
+    notes: str | None = Field(default=None, description="free-form text (ignored)")
 
     @model_validator(mode="after")
     def _unique_ids(self) -> SimScenario:
@@ -316,7 +318,10 @@ def load_scenario(path: Path) -> SimScenario:
                 start[key] = value
         return SimScenario.model_validate(start)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        err = first_error(exc)
+        unknown = unknown_key_error(err, SimScenario, source=str(path))
+        if unknown is not None:
+            raise unknown from None
         loc = ".".join(str(p) for p in err["loc"])
         raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
                          field=loc or None) from None

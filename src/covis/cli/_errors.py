@@ -1,0 +1,119 @@
+"""Bad input at the command line: checks done before any work, and typer's usage errors.
+
+Every command ends a user error with one line ``covis: error: <what>: <problem>`` on
+stderr and exit status 2, and writes nothing before its inputs are known to be usable.
+The checks here are the ones several commands share; ``run`` makes typer's own usage
+errors (an option value that is not a number, an unknown command) one line as well.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import typer
+
+from covis.errors import InputError
+
+__all__ = [
+    "MAX_COORDINATE",
+    "check_coordinates",
+    "check_out_path",
+    "check_positive",
+    "read_text_file",
+    "run",
+]
+
+EXIT_USER_ERROR = 2
+
+MAX_COORDINATE = 1e9
+"""Largest coordinate or radius magnitude the geometric commands accept. Squared
+distances of larger values lose every digit of a metre-scale geometry (and overflow
+past 1e154), so the solvers' results would be meaningless."""
+
+
+def _one_line(message: str) -> str:
+    return " ".join(str(message).split())
+
+
+def run(app: typer.Typer, args: Sequence[str] | None = None) -> NoReturn:
+    """Run the typer app; its usage errors become one ``covis: error:`` line, exit 2."""
+    try:
+        rv = app(args=None if args is None else list(args), prog_name="covis",
+                 standalone_mode=False)
+    except typer.TyperException as exc:  # click's ClickException / UsageError family
+        if type(exc).__name__ == "NoArgsIsHelpError":   # bare `covis`: show the help
+            print(exc.format_message(), file=sys.stderr)
+            sys.exit(EXIT_USER_ERROR)
+        print(f"covis: error: {_one_line(exc.format_message())}", file=sys.stderr)
+        sys.exit(EXIT_USER_ERROR)
+    except typer.Abort:
+        print("covis: error: aborted", file=sys.stderr)
+        sys.exit(1)
+    sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def check_out_path(path: Path, *, field: str = "--out") -> Path:
+    """An output folder that exists as a folder, or can be created: not a file, nor under one.
+
+    Creates nothing (a later input error must not leave an empty folder behind).
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError("exists and is not a folder", source=str(path), field=field)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise InputError("folder is not writable", source=str(path), field=field)
+        return path
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"is under {parent}, which is a file, not a folder",
+                                 source=str(path), field=field)
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise InputError(f"cannot be created: {parent} is not writable",
+                                 source=str(path), field=field)
+            break
+    return path
+
+
+def check_positive(value: float | None, *, field: str, unit: str = "") -> None:
+    """``None`` (not given) or a finite number > 0."""
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise InputError(f"must be a positive number{unit}, got {value!r}", field=field)
+
+
+def read_text_file(path: Path, *, field: str | None = None) -> str:
+    """The UTF-8 text of a config/instance file; a missing, binary or folder path is an error."""
+    src = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("file not found", source=src, field=field) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, not a file", source=src, field=field) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", source=src, field=field) from None
+    if b"\x00" in data:
+        raise InputError("not a text file (binary content)", source=src, field=field)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("not a text file (not UTF-8)", source=src, field=field) from None
+
+
+def check_coordinates(values: Any, *, source: str | None, field: str) -> None:
+    """Every value finite and at most ``MAX_COORDINATE`` in magnitude."""
+    import numpy as np
+
+    a = np.asarray(values, dtype=np.float64)
+    bad = ~np.isfinite(a) | (np.abs(a) > MAX_COORDINATE)
+    if bad.any():
+        v = float(a.reshape(-1)[int(np.flatnonzero(bad.reshape(-1))[0])])
+        raise InputError(f"value {v:g} is not finite or beyond {MAX_COORDINATE:g} in magnitude "
+                         "(squared distances would lose all precision)",
+                         source=source, field=field)

@@ -1,0 +1,217 @@
+"""Bad input a new user met, every command: one ``covis: error:`` line, exit 2, no output.
+
+One table holds every case; each row runs the console entry point (``covis.cli.main``'s
+``run``, so typer's own usage errors go through the same path as the commands' errors)
+and only error paths, so the whole table takes a few seconds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import yaml
+
+from covis.cli import app
+from covis.cli._errors import run
+
+PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
+T0_NS = 1_700_000_000_000_000_000
+
+
+def _localize_config(tmp: Path, **over: object) -> Path:
+    cfg: dict[str, object] = {"ranges": {"topic_pattern": PATTERN},
+                              "nodes": {"1": {}, "2": {}, "3": {}, "4": {}},
+                              "origin": "1", "axis": "2",
+                              "localizer": {"bias": {"mode": "none"}}}
+    cfg.update(over)
+    path = tmp / "cfg.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _bag(tmp: Path, header_stamp_ns: Callable[[int], int] = lambda t: t) -> Path:
+    """Four nodes on a square, 2 s of ranges at 10 Hz; header stamps from ``header_stamp_ns``."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Range, Header = ts.types["sensor_msgs/msg/Range"], ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    xy = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.0, 3.0), "4": (0.0, 3.0)}
+    path = tmp / "bag"
+    with Writer(path, version=8) as w:
+        conns = {}
+        for k in range(20):
+            for a in sorted(xy):
+                for b in sorted(xy):
+                    if a >= b:
+                        continue
+                    topic = PATTERN.format(a=a, b=b)
+                    if topic not in conns:
+                        conns[topic] = w.add_connection(topic, "sensor_msgs/msg/Range",
+                                                        typestore=ts)
+                    t = T0_NS + k * 100_000_000 + 1000 * len(conns)
+                    st = header_stamp_ns(t)
+                    d = ((xy[a][0] - xy[b][0]) ** 2 + (xy[a][1] - xy[b][1]) ** 2) ** 0.5
+                    msg = Range(header=Header(stamp=Time(sec=st // 10**9, nanosec=st % 10**9),
+                                              frame_id=""),
+                                radiation_type=2, field_of_view=0.0, min_range=0.0,
+                                max_range=100.0, range=d)
+                    w.write(conns[topic], t, ts.serialize_cdr(msg, "sensor_msgs/msg/Range"))
+    return path
+
+
+def _scenario(tmp: Path, **over: object) -> Path:
+    data = yaml.safe_load((Path(__file__).parents[1] / "examples" / "plan" / "two_mavs.yaml")
+                          .read_text())
+    data.update(over)
+    path = tmp / "scenario.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _binary(tmp: Path) -> Path:
+    path = tmp / "config.bin"
+    path.write_bytes(bytes(range(256)) * 4)
+    return path
+
+
+def _a_file(tmp: Path) -> Path:
+    path = tmp / "a_file"
+    path.write_text("I am a file, not a folder\n")
+    return path
+
+
+def _disks(tmp: Path, text: str) -> Path:
+    path = tmp / "disks.txt"
+    path.write_text(text)
+    return path
+
+
+def _framework(tmp: Path, scale: float) -> Path:
+    import json
+
+    path = tmp / "fw.json"
+    path.write_text(json.dumps({"dim": 2, "positions": {"a": [0, 0], "b": [scale, 0],
+                                                        "c": [0, scale]},
+                                "edges": [["a", "b"], ["b", "c"], ["a", "c"]],
+                                "sigma_m": 0.1}))
+    return path
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    args: Callable[[Path], list[str]]
+    needle: str
+    partial_ok: bool = False    # streamed outputs written before the problem stay valid
+
+
+OUT = "out"
+
+CASES = [
+    # covis localize
+    Case("localize --out is a file",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(_a_file(t))],
+         "exists and is not a folder"),
+    Case("localize --out under a file",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o",
+                    str(_a_file(t) / "sub")], "which is a file, not a folder"),
+    Case("localize --config binary",
+         lambda t: [str(_bag(t)), "-c", str(_binary(t)), "-o", str(t / OUT)],
+         "not a text file"),
+    Case("localize --config typo in a nested key",
+         lambda t: [str(_bag(t)), "-c",
+                    str(_localize_config(t, localizer={"smoothing": {"range_sigma": 0.05}})),
+                    "-o", str(t / OUT)],
+         "cfg.yaml: localizer.smoothing.range_sigma: unknown key (did you mean 'range_sigma_m'?)"),
+    Case("localize --config typo in bias",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t, localizer={"bias": {"mod": "none"}})),
+                    "-o", str(t / OUT)], "localizer.bias.mod: unknown key"),
+    *[Case(f"localize --max-duration-s {v}",
+           lambda t, v=v: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
+                           "--max-duration-s", v], "--max-duration-s: must be a positive number")
+      for v in ("-1", "0", "nan")],
+    Case("localize stamp: header with unusable header stamps",
+         lambda t: [str(_bag(t, header_stamp_ns=lambda ns: ns - 86_400 * 10**9)), "-c",
+                    str(_localize_config(t, ranges={"topic_pattern": PATTERN,
+                                                    "stamp": "header"})),
+                    "-o", str(t / OUT)],
+         "ranges.stamp: header: the header stamps are unusable", partial_ok=True),
+    # covis plan
+    Case("plan --out under a file",
+         lambda t: [str(_scenario(t)), "--out", str(_a_file(t) / "sub")],
+         "which is a file, not a folder"),
+    Case("plan --seed -1", lambda t: [str(_scenario(t)), "--out", str(t / OUT), "--seed", "-1"],
+         "--seed"),
+    Case("plan scenario typo",
+         lambda t: [str(_scenario(t, limits={"max_speed_m_s": 1.0, "max_accel_m_s2": 0.5,
+                                             "turning_radius_m": 0.5, "min_altitude_m": 0.5,
+                                             "max_altitude_m": 4.0, "max_sped": 2})),
+                    "--out", str(t / OUT)],
+         "limits.max_sped: unknown key"),
+    Case("plan scenario binary", lambda t: [str(_binary(t)), "--out", str(t / OUT)],
+         "not a text file"),
+    # covis dtspn
+    Case("dtspn --seed -1",
+         lambda t: [str(_disks(t, "0 0 1\n5 0 1\n0 5 1\n")), "--rho", "1", "--seed", "-1"],
+         "--seed"),
+    Case("dtspn 1e300 coordinate",
+         lambda t: [str(_disks(t, "0 0 1\n1e300 0 1\n0 5 1\n")), "--rho", "1"],
+         "region 1: value 1e+300 is not finite or beyond"),
+    Case("dtspn --rho abc (typer)",
+         lambda t: [str(_disks(t, "0 0 1\n5 0 1\n")), "--rho", "abc"],
+         "Invalid value for '--rho'"),
+    # covis rigidity
+    Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
+         "positions.b: coordinate 1e+160 is beyond"),
+]
+
+
+def _invoke(command: str, args: list[str]) -> int:
+    with pytest.raises(SystemExit) as exit_info:
+        run(app, [command, *args] if command else args)
+    code = exit_info.value.code
+    return int(code) if isinstance(code, int) else 1
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_bad_input_one_line_exit_2(case: Case, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    command = case.name.split()[0]
+    args = case.args(tmp_path)
+    capsys.readouterr()
+    code = _invoke(command, args)
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert code == 2, captured
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("covis: error: "), lines[0]
+    assert case.needle in lines[0], lines[0]
+    assert "Traceback" not in captured.err + captured.out
+    assert captured.out == ""
+    out = tmp_path / OUT
+    if case.partial_ok:
+        # the streamed files end on a complete row; the summary names what was written
+        assert "outputs up to" in lines[0]
+        rows = (out / "positions.csv").read_text().splitlines()
+        assert rows[0] == "t,node,x,y" and all(len(r.split(",")) == 4 for r in rows)
+    else:
+        assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
+
+
+@pytest.mark.parametrize("argv", [["nope"], ["localize", "--no-such-option"], ["dtspn"]])
+def test_typer_usage_errors_are_one_line(argv: list[str],
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert _invoke("", argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("covis: error: "), captured.err
+
+
+def test_help_still_exits_0(capsys: pytest.CaptureFixture[str]) -> None:
+    assert _invoke("", ["--help"]) == 0
+    assert "localize" in capsys.readouterr().out

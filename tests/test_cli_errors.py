@@ -79,6 +79,12 @@ def _binary(tmp: Path) -> Path:
     return path
 
 
+def _write_yaml(tmp: Path, data: object) -> Path:
+    path = tmp / "written.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def _a_file(tmp: Path) -> Path:
     path = tmp / "a_file"
     path.write_text("I am a file, not a folder\n")
@@ -165,6 +171,15 @@ CASES = [
     Case("dtspn --rho abc (typer)",
          lambda t: [str(_disks(t, "0 0 1\n5 0 1\n")), "--rho", "abc"],
          "Invalid value for '--rho'"),
+    # covis demo
+    Case("demo --config binary", lambda t: ["--config", str(_binary(t)), "--out", str(t / OUT)],
+         "not a text file"),
+    Case("demo --config typo",
+         lambda t: ["--config", str(_write_yaml(t, {"seed": 0, "scenario": {"ugvs": []},
+                                                    "mision": {}})), "--out", str(t / OUT)],
+         "mision: unknown key (did you mean 'mission'?)"),
+    Case("demo --seed -1", lambda t: ["--seed", "-1", "--out", str(t / OUT)],
+         "seed must be a non-negative integer"),
     # covis rigidity
     Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
          "positions.b: coordinate 1e+160 is beyond"),

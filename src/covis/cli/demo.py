@@ -13,21 +13,35 @@ from covis.cli._common import user_errors
 @app.command("demo")
 @user_errors
 def demo_command(
-    scenario: str = typer.Option("default", "--scenario", help="default or large"),
-    seed: str = typer.Option("0", "--seed", help="non-negative integer; same seed, same run"),
+    scenario: str | None = typer.Option(None, "--scenario", help="default (the default) or large"),
+    seed: str | None = typer.Option(None, "--seed",
+                                    help="non-negative integer (default 0); same seed, same run"),
     out: Path = typer.Option(Path("out/demo"), "--out", help="output folder"),
     quick: bool = typer.Option(False, "--quick", help="reduced size (fewer points, smaller images)"),
+    config: Path | None = typer.Option(
+        None, "--config", "-c",
+        help="a run's config.resolved.yaml: repeat that run (instead of --scenario/--seed/--quick)"),
 ) -> None:
     """Run the whole mission (localize, orient, scan, plan, fly, merge) and write a report."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+    from covis.cli._errors import read_text_file
+    from covis.errors import InputError
     from covis.mission import PHASE_ORDER, MissionOutput
     from covis.runs.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
+    from covis.sim.demo_config import demo_config, load_demo_config
     from covis.sim.scenario import scenario_by_name
 
-    seed_n = parse_seed(seed)
-    scenario_by_name(scenario, seed_n)  # fail on an unknown name before any work
+    if config is not None:
+        if scenario is not None or seed is not None or quick:
+            raise InputError("give either --config or --scenario/--seed/--quick, not both",
+                             field="--config")
+        cfg = load_demo_config(config, read_text_file(config, field="--config"))
+    else:
+        seed_n = parse_seed("0" if seed is None else seed)
+        scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
+        cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
     check_out_dir(out)
     console = Console(stderr=True)
     phases = [p.value for p in PHASE_ORDER]
@@ -49,9 +63,8 @@ def demo_command(
         def on_file(name: str) -> None:
             bar.update(task, description="writing", info=name)
 
-        outcome = run_demo(scenario, seed=seed_n, out_dir=out,
-                           driver=QUICK_DRIVER if quick else None, progress=on_epoch,
-                           on_file=on_file)
+        outcome = run_demo(cfg.scenario, seed=cfg.seed, out_dir=out, config=cfg,
+                           progress=on_epoch, on_file=on_file)
         bar.update(task, description="done", completed=len(phases), info="")
     out_console = Console()
     table_rows = outcome.metrics.target_rows()

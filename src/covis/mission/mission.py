@@ -28,6 +28,7 @@ from covis.localization import (
     LidarScan,
     LocalizationEpoch,
     LocalizationResult,
+    LocalizerConfig,
     LocalizerState,
 )
 from covis.mission.config import MissionConfig, TeamSpec
@@ -86,6 +87,7 @@ class Mission:
         rng: np.random.Generator,
         localizer: CollaborativeLocalizer | None = None,
         planner: Planner | None = None,
+        localizer_config: LocalizerConfig | None = None,
     ) -> None:
         self.team = team
         self.config = config or MissionConfig()
@@ -95,7 +97,7 @@ class Mission:
         self._rng = rng
         self.localizer = localizer or CollaborativeLocalizer(
             team.nodes, team.origin, team.axis, ugvs=team.ugv_ids, mavs=team.mav_ids,
-            vio_yaw_offsets_rad=dict(team.launch_yaw_rad) or None,
+            vio_yaw_offsets_rad=dict(team.launch_yaw_rad) or None, config=localizer_config,
         )
         self.planner: Planner = planner or DmtspnPlanner()
         self._fusion = VioPoseTracker(team.ugv_ids + team.mav_ids, self.config.fusion)

@@ -24,7 +24,7 @@ from covis.planning.mission import (
     plan_mission,
     ugv_yaw_at,
 )
-from covis.planning.scenario import PlanningScenario
+from covis.planning.scenario import PlannerOptions, PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
 
@@ -81,9 +81,11 @@ class Planner(Protocol):
 class DmtspnPlanner:
     """Our plan and the baseline from ``covis.planning.mission``."""
 
-    def __init__(self, attempts: int = 2, max_drops: int = 4) -> None:
+    def __init__(self, attempts: int = 2, max_drops: int = 4,
+                 options: PlannerOptions | None = None) -> None:
         self.attempts = attempts
         self.max_drops = max_drops
+        self.options = options   # the planner's knobs (None: PlannerOptions defaults)
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
@@ -93,8 +95,9 @@ class DmtspnPlanner:
         dropped: list[str] = []
         n_mavs = len(scenario.get("mavs", []))
         while True:
+            knobs = {} if self.options is None else {"planner": self.options.model_dump()}
             scn = PlanningScenario.model_validate(
-                {**scenario, "neighborhoods": [h for _, h in hoods]})
+                {**scenario, **knobs, "neighborhoods": [h for _, h in hoods]})
             try:
                 outcome = self._plan_scenario(scn, rng, t_start_s)
             except PlanningError as exc:

@@ -106,8 +106,13 @@ def write_outputs(
     out_dir: Path,
     *,
     on_file: Callable[[str], None] | None = None,
+    resolved: dict[str, Any] | None = None,
 ) -> dict[str, Path]:
-    """Write all outputs; metrics first (small, the most important), the report last."""
+    """Write all outputs; metrics first (small, the most important), the report last.
+
+    ``resolved`` is the run's whole config (``DemoConfig.resolved()``); without it the
+    file holds what the run itself records (scenario, team, mission).
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
@@ -120,7 +125,7 @@ def write_outputs(
     write_atomic(out_dir / "metrics.json",
                  json.dumps(_clean(metrics.as_dict()), indent=2, allow_nan=False) + "\n")
     done("metrics.json")
-    resolved = {
+    resolved = resolved or {
         "scenario": run.scenario.model_dump(mode="json", by_alias=True),
         "team": run.team.model_dump(mode="json"),
         "mission": run.mission_config.model_dump(mode="json"),

@@ -14,8 +14,10 @@ import numpy as np
 from covis.errors import InputError
 from covis.evaluation.demo import DemoMetrics, compute_metrics
 from covis.mission import MissionOutput
+from covis.mission.planner import DmtspnPlanner
 from covis.report.outputs import write_outputs
-from covis.sim.mission_driver import DriverConfig, SimRun, mission_config_for, run_mission
+from covis.sim.demo_config import DemoConfig, demo_config
+from covis.sim.mission_driver import DriverConfig, SimRun, run_mission
 from covis.sim.scenario import SimScenario, scenario_by_name
 
 __all__ = ["QUICK_DRIVER", "DemoOutcome", "check_out_dir", "parse_seed", "run_demo"]
@@ -71,18 +73,28 @@ def run_demo(
     mission_overrides: dict[str, object] | None = None,
     progress: Callable[[MissionOutput], None] | None = None,
     on_file: Callable[[str], None] | None = None,
+    config: DemoConfig | None = None,
 ) -> DemoOutcome:
-    """Run the whole mission on a simulated team and write every output into ``out_dir``."""
+    """Run the whole mission on a simulated team and write every output into ``out_dir``.
+
+    ``config`` (e.g. a run's ``config.resolved.yaml``) replaces ``scenario``, ``seed``,
+    ``driver`` and ``mission_overrides``: every setting comes from it.
+    """
     t0 = time.perf_counter()
     out_dir = check_out_dir(out_dir)
-    scn = scenario if isinstance(scenario, SimScenario) else scenario_by_name(scenario, seed)
-    rng = np.random.default_rng(seed)
-    mcfg = mission_config_for(scn, **(mission_overrides or {}))
-    run = run_mission(scn, rng=rng, mission_config=mcfg, driver=driver, progress=progress)
+    if config is None:
+        scn = scenario if isinstance(scenario, SimScenario) else scenario_by_name(scenario, seed)
+        config = demo_config(scn, seed=seed, driver=driver, mission_overrides=mission_overrides)
+    rng = np.random.default_rng(config.seed)
+    planner = DmtspnPlanner(attempts=config.planner.attempts, max_drops=config.planner.max_drops,
+                            options=config.planner.options)
+    run = run_mission(config.scenario, rng=rng, mission_config=config.mission,
+                      driver=config.driver, progress=progress, planner=planner,
+                      localizer_config=config.localizer)
     t_run = time.perf_counter()
     metrics = compute_metrics(run, runtime_s=t_run - t0)
     t_eval = time.perf_counter()
-    files = write_outputs(run, metrics, out_dir, on_file=on_file)
+    files = write_outputs(run, metrics, out_dir, on_file=on_file, resolved=config.resolved())
     t_write = time.perf_counter()
     timings = {"mission_s": t_run - t0, "evaluation_s": t_eval - t_run,
                "outputs_s": t_write - t_eval, "total_s": t_write - t0}

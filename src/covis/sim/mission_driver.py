@@ -23,7 +23,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.errors import SimulationError
-from covis.localization import HealthRecord, LidarScan, LocalizationEpoch, VioSample
+from covis.localization import (
+    HealthRecord,
+    LidarScan,
+    LocalizationEpoch,
+    LocalizerConfig,
+    VioSample,
+)
 from covis.mission import (
     CameraMount,
     DepthFrame,
@@ -357,13 +363,15 @@ def run_mission(
     driver: DriverConfig | None = None,
     progress: Callable[[MissionOutput], None] | None = None,
     planner: Planner | None = None,
+    localizer_config: LocalizerConfig | None = None,
 ) -> SimRun:
     """Simulate the scenario and run the whole mission on its sensor messages."""
     wall0 = time.perf_counter()
     team = team_for(scn)
     mcfg = mission_config or mission_config_for(scn)
     rng_uwb, rng_vio, rng_rf, rng_lidar, rng_cam, rng_mission = rng.spawn(6)
-    mission = Mission(team, config=mcfg, rng=rng_mission, planner=planner)
+    mission = Mission(team, config=mcfg, rng=rng_mission, planner=planner,
+                      localizer_config=localizer_config)
     source = SimSource(scn, team, rng_uwb=rng_uwb, rng_vio=rng_vio, rng_rf=rng_rf,
                        rng_lidar=rng_lidar, rng_cam=rng_cam, driver=driver)
     for _ in drive(mission, source, on_output=progress):

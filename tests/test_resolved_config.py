@@ -1,0 +1,161 @@
+"""``config.resolved.yaml`` holds every config in force, and repeats the run from it alone.
+
+``covis demo --config OUT/config.resolved.yaml`` and ``covis localize --config
+OUT/config.resolved.yaml`` must give the same results as the run that wrote the file.
+The demo runs at a small size (1500 lidar points, 40x24 depth images, at most four
+neighbourhoods) so that two runs stay cheap; the mission itself is the full one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from covis.cli import app
+from covis.errors import InputError
+from covis.sim.demo_config import DemoConfig, demo_config, load_demo_config
+from covis.sim.mission_driver import DriverConfig, team_for
+from covis.sim.scenario import default_scenario
+
+SMALL_DRIVER = DriverConfig(lidar_points=1500, depth_width=40, depth_height=24,
+                            depth_rate_hz=0.5, log_scan_points=300, log_scan_every=20)
+
+
+def _small_config() -> DemoConfig:
+    cfg = demo_config(default_scenario(7), seed=7, driver=SMALL_DRIVER,
+                      mission_overrides={"max_neighborhoods": 4})
+    planner = cfg.planner.model_copy(
+        update={"options": cfg.planner.options.model_copy(update={"max_iterations": 2})})
+    return cfg.model_copy(update={"planner": planner})
+
+
+def _write(path: Path, data: dict[str, object]) -> Path:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _comparable(metrics: dict[str, object]) -> dict[str, object]:
+    """metrics.json without the wall-clock entries (they differ from run to run)."""
+    out = {k: v for k, v in metrics.items() if k != "runtime_s"}
+    phases = dict(out["phases"])  # type: ignore[call-overload]
+    phases.pop("wall_s")
+    out["phases"] = phases
+    return out
+
+
+def test_demo_resolved_config_has_every_section(tmp_path: Path) -> None:
+    cfg = _small_config()
+    resolved = cfg.resolved()
+    assert list(resolved) == ["seed", "scenario", "team", "driver", "mission", "localizer",
+                              "planner", "notes"]
+    for model in ("uwb", "vio", "rangefinder", "lidar", "camera"):   # the noise models
+        assert resolved["scenario"][model], model
+    assert resolved["mission"]["max_neighborhoods"] == 4
+    assert resolved["planner"]["options"]["max_iterations"] == 2
+    assert resolved["driver"]["lidar_points"] == 1500
+    assert resolved["localizer"]["smoothing"]["range_sigma_m"] > 0
+    back = load_demo_config(_write(tmp_path / "c.yaml", resolved))
+    assert back == cfg.model_copy(update={"team": team_for(cfg.scenario)})
+
+
+def test_demo_repeats_from_its_output_folder(tmp_path: Path) -> None:
+    runner = CliRunner()
+    first = tmp_path / "first"
+    res = runner.invoke(app, ["demo", "--config", str(_write(tmp_path / "c.yaml",
+                                                             _small_config().resolved())),
+                              "--out", str(first)])
+    assert res.exit_code == 0, res.output
+    again = tmp_path / "again"
+    res = runner.invoke(app, ["demo", "--config", str(first / "config.resolved.yaml"),
+                              "--out", str(again)])
+    assert res.exit_code == 0, res.output
+    m1 = json.loads((first / "metrics.json").read_text())
+    m2 = json.loads((again / "metrics.json").read_text())
+    assert m1["planning"]["planned"] and m1["reconstruction"]["merged_points"] > 0
+    assert _comparable(m1) == _comparable(m2)
+    for name in ("config.resolved.yaml", "plan.json"):
+        assert (first / name).read_bytes() == (again / name).read_bytes(), name
+    for traj in sorted((first / "trajectories").iterdir()):
+        assert traj.read_bytes() == (again / "trajectories" / traj.name).read_bytes()
+
+
+def test_demo_config_is_checked(tmp_path: Path) -> None:
+    resolved = _small_config().resolved()
+    resolved["team"]["origin"] = resolved["team"]["axis"]   # type: ignore[index]
+    with pytest.raises(InputError, match="team"):
+        load_demo_config(_write(tmp_path / "team.yaml", resolved))
+    resolved = _small_config().resolved()
+    resolved["scenario"]["uwb"]["sigma"] = 0.2   # type: ignore[index]
+    with pytest.raises(InputError, match=r"scenario\.uwb\.sigma: unknown key"):
+        load_demo_config(_write(tmp_path / "typo.yaml", resolved))
+    res = CliRunner().invoke(app, ["demo", "--config", str(tmp_path / "typo.yaml"), "--seed", "3",
+                                   "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "either --config or" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ covis localize
+
+PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
+XY = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.5, 3.0), "4": (-0.5, 2.5)}
+
+
+def _bag(path: Path, seed: int = 0) -> Path:
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    rng = np.random.default_rng(seed)
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Range, Header = ts.types["sensor_msgs/msg/Range"], ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    with Writer(path, version=8) as w:
+        conns = {}
+        for k in range(60):
+            for a in sorted(XY):
+                for b in sorted(XY):
+                    if a >= b:
+                        continue
+                    topic = PATTERN.format(a=a, b=b)
+                    if topic not in conns:
+                        conns[topic] = w.add_connection(topic, "sensor_msgs/msg/Range",
+                                                        typestore=ts)
+                    t = 1_700_000_000_000_000_000 + k * 100_000_000 + 1000 * len(conns)
+                    d = math.dist(XY[a], XY[b]) + 0.2 + 0.05 * rng.normal()
+                    msg = Range(header=Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9),
+                                              frame_id=""),
+                                radiation_type=2, field_of_view=0.0, min_range=0.0,
+                                max_range=100.0, range=d)
+                    w.write(conns[topic], t, ts.serialize_cdr(msg, "sensor_msgs/msg/Range"))
+    return path
+
+
+def test_localize_repeats_from_its_output_folder(tmp_path: Path) -> None:
+    bag = _bag(tmp_path / "bag")
+    cfg = _write(tmp_path / "cfg.yaml", {
+        "ranges": {"topic_pattern": PATTERN, "max_range_m": 30.0},
+        "nodes": {n: {} for n in XY}, "origin": "1", "axis": "2",
+        "localizer": {"bias": {"mode": "common", "calibration_s": 2.0},
+                      "smoothing": {"range_sigma_m": 0.05}},
+        "notes": "synthetic square with a 0.2 m range bias"})
+    runner = CliRunner()
+    first, again = tmp_path / "first", tmp_path / "again"
+    res = runner.invoke(app, ["localize", str(bag), "-c", str(cfg), "-o", str(first), "-q"])
+    assert res.exit_code == 0, res.output
+    resolved = yaml.safe_load((first / "config.resolved.yaml").read_text())
+    # every setting in force, defaults filled in
+    assert resolved["localizer"]["realization"]["huber_m"] > 0
+    assert resolved["ranges"]["max_range_m"] == 30.0 and resolved["epoch_s"] == 0.1
+    res = runner.invoke(app, ["localize", str(bag), "-c", str(first / "config.resolved.yaml"),
+                              "-o", str(again), "-q"])
+    assert res.exit_code == 0, res.output
+    for name in ("positions.csv", "rigidity.csv", "metrics.json", "config.resolved.yaml"):
+        assert (first / name).read_bytes() == (again / name).read_bytes(), name
+    metrics = json.loads((first / "metrics.json").read_text())
+    assert metrics["localized_epochs"] > 0
+    assert metrics["range_bias_common_m"] == pytest.approx(0.2, abs=0.05)

@@ -24,6 +24,27 @@ def _box(lo, hi) -> Box:
     return Box(np.array(lo, dtype=float), np.array(hi, dtype=float))
 
 
+def _interior_depth(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """max over t in [0, 1] of how deep a + t (b - a) lies inside the box (< 0: outside).
+
+    Independent of the slab test: the depth min_k min(p_k - lo_k, hi_k - p_k) is a concave
+    piecewise-linear function of t, so its maximum is at an end or where two of its six
+    lines cross; every candidate is evaluated.
+    """
+    d = b - a
+    c = np.concatenate([a - lo, hi - a])          # lines c_m + s_m t
+    s = np.concatenate([d, -d])
+    ts = [0.0, 1.0]
+    for m in range(6):
+        for n in range(m + 1, 6):
+            if s[m] != s[n]:
+                t = (c[n] - c[m]) / (s[m] - s[n])
+                if 0.0 <= t <= 1.0:
+                    ts.append(t)
+    tt = np.array(ts)
+    return float(np.max(np.min(c[None, :] + tt[:, None] * s[None, :], axis=1)))
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -147,8 +168,21 @@ def test_segment_blocked_matches_sampling() -> None:
             inside |= np.all((p > bx.min_xyz) & (p < bx.max_xyz), axis=1)
         if inside.any():  # a sampled point strictly inside -> must be blocked
             assert got[i]
-        elif got[i]:  # blocked but no sample inside: only a sliver shorter than a step
-            assert np.linalg.norm(b[i] - a[i]) / 4000 > 0
+        # exact: blocked iff some point of the segment lies strictly inside a box (also the
+        # slivers shorter than a sampling step)
+        depth = max(_interior_depth(a[i], b[i], bx.min_xyz, bx.max_xyz) for bx in boxes)
+        assert abs(depth) > 1e-9   # no grazing case in this draw: the verdict is defined
+        assert got[i] == (depth > 0), (i, depth)
+
+
+def test_interior_depth_closed_forms() -> None:
+    lo, hi = np.zeros(3), np.ones(3)
+    through = _interior_depth(np.array([-1.0, 0.5, 0.5]), np.array([2.0, 0.5, 0.5]), lo, hi)
+    assert through == pytest.approx(0.5)                 # passes the centre: half a side deep
+    graze = _interior_depth(np.array([-1.0, 0.5, 1.0]), np.array([2.0, 0.5, 1.0]), lo, hi)
+    assert graze == pytest.approx(0.0, abs=1e-12)        # along the top face
+    beside = _interior_depth(np.array([-1.0, 3.0, 0.5]), np.array([2.0, 3.0, 0.5]), lo, hi)
+    assert beside == pytest.approx(-2.0)                 # 2 m beside the face y = 1
 
 
 def test_bad_ray_shapes_and_bad_boxes_raise() -> None:

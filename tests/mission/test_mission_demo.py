@@ -11,7 +11,9 @@ from __future__ import annotations
 import base64
 import json
 from html.parser import HTMLParser
+from itertools import combinations
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,6 +23,7 @@ from mcap_ros2.decoder import DecoderFactory
 from covis.io.pointcloud import read_ply
 from covis.io.tum import read_tum
 from covis.runs.demo import QUICK_DRIVER, DemoOutcome, run_demo
+from covis.sim.mission_driver import SimRun
 
 SEED = 7
 
@@ -31,17 +34,124 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[DemoOutcome, Path]:
     return run_demo("default", seed=SEED, out_dir=out, driver=QUICK_DRIVER), out
 
 
+def _crlb_rms_of_truth(run: SimRun) -> float:
+    """RMS over the localized epochs of the anchor-free CRLB of the true planar positions,
+    every pair ranged at the UWB model's sigma (Fisher information from unit rows)."""
+    ids = list(run.true_xyz)
+    pairs = list(combinations(range(len(ids)), 2))
+    sq = []
+    for i in _localized(run):
+        p = np.array([run.true_xyz[n][i, :2] for n in ids])
+        rows = np.zeros((len(pairs), 2 * len(ids)))
+        for k, (a, b) in enumerate(pairs):
+            u = (p[a] - p[b]) / np.linalg.norm(p[a] - p[b])
+            rows[k, 2 * a:2 * a + 2], rows[k, 2 * b:2 * b + 2] = u, -u
+        cov = np.linalg.pinv(rows.T @ rows / run.scenario.uwb.sigma_m**2)
+        sq.append(float(np.mean(cov.diagonal().reshape(-1, 2).sum(axis=1))))
+    return float(np.sqrt(np.mean(sq)))
+
+
+def _localized(run: SimRun) -> list[int]:
+    return [i for i, s in enumerate(run.states) if s.upper() not in ("WAIT_CONNECTED",
+                                                                     "WAIT_RIGID")]
+
+
+def _lambda4_true_and_health(run: SimRun) -> tuple[np.ndarray, np.ndarray]:
+    """lambda_4 of R^T R (rows p_i - p_j) of the true planar positions, and the health
+    record's, at the localized epochs where every pair is in the graph."""
+    ids = list(run.true_xyz)
+    pairs = list(combinations(range(len(ids)), 2))
+    lam_true, lam_health = [], []
+    for i in _localized(run):
+        if run.health[i].n_edges != len(pairs):
+            continue
+        p = np.array([run.true_xyz[n][i, :2] for n in ids])
+        rows = np.zeros((len(pairs), 2 * len(ids)))
+        for k, (a, b) in enumerate(pairs):
+            rows[k, 2 * a:2 * a + 2], rows[k, 2 * b:2 * b + 2] = p[a] - p[b], p[b] - p[a]
+        lam_true.append(float(np.linalg.eigvalsh(rows.T @ rows)[3]))
+        lam_health.append(run.health[i].rigidity_eigenvalue)
+    return np.array(lam_true), np.array(lam_health)
+
+
+def _interior_depth(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """How deep the segment a-b gets inside the box (< 0: it stays outside). The depth
+    min_k min(p_k - lo_k, hi_k - p_k) is concave piecewise linear along the segment:
+    its maximum is at an end or where two of its six lines cross."""
+    d = b - a
+    c, s = np.concatenate([a - lo, hi - a]), np.concatenate([d, -d])
+    ts = [0.0, 1.0] + [float((c[n] - c[m]) / (s[m] - s[n])) for m in range(6)
+                       for n in range(m + 1, 6) if s[m] != s[n]]
+    tt = np.clip(np.array(ts), 0.0, 1.0)
+    return float(np.max(np.min(c[None, :] + tt[:, None] * s[None, :], axis=1)))
+
+
+def _violations(run: SimRun, mav_xyz: np.ndarray, ugv_xy_yaw: np.ndarray, ugv: str,
+                out: dict[str, int]) -> None:
+    fov_h, fov_v = run.team.fov_h_rad, run.team.fov_v_rad
+    h = run.team.ugv(ugv).lidar_height_m
+    d = mav_xyz[:, :2] - ugv_xy_yaw[:, :2]
+    bearing = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - ugv_xy_yaw[:, 2])))
+    elevation = np.arctan2(mav_xyz[:, 2] - h, np.hypot(d[:, 0], d[:, 1]))
+    out["samples"] += len(mav_xyz)
+    out["fov_h"] += int(np.sum(np.abs(bearing) > fov_h / 2))
+    out["fov_v"] += int(np.sum(np.abs(elevation) > fov_v / 2))
+    for q, u in zip(mav_xyz, ugv_xy_yaw, strict=True):
+        lidar = np.array([u[0], u[1], h])
+        out["los"] += any(_interior_depth(lidar, q, b.min_xyz, b.max_xyz) > 0
+                          for b in run.world.boxes)
+
+
+def _fov_los_violations(run: SimRun, plan: dict[str, Any]) -> dict[str, int]:
+    """Samples of plan.json (MAV rows t x y z yaw ..., UGV rows t x y yaw) outside the
+    tracker's horizontal / vertical FoV, or with the lidar-MAV segment through a true box."""
+    out = {"samples": 0, "fov_h": 0, "fov_v": 0, "los": 0}
+    ugvs = {u["id"]: np.asarray(u["samples"], dtype=float) for u in plan["ugvs"]}
+    for mav in plan["mavs"]:
+        s, u = np.asarray(mav["samples"], dtype=float), ugvs[mav["tracker"]]
+        assert np.array_equal(s[:, 0], u[:, 0])
+        _violations(run, s[:, 1:4], u[:, 1:4], mav["tracker"], out)
+    return out
+
+
+def _realized_fov_violations(run: SimRun) -> dict[str, int]:
+    """The same on the true trajectories of the flight (every MAV against its tracker)."""
+    out = {"samples": 0, "fov_h": 0, "fov_v": 0, "los": 0}
+    fly = np.array([p == "fly" for p in run.phases])
+    plan = run.result.plan
+    assert plan is not None
+    for mav in plan.ours.mavs:
+        u = mav.tracker
+        ugv = np.column_stack([run.true_xyz[u][fly, :2], run.true_yaw[u][fly]])
+        _violations(run, run.true_xyz[mav.id][fly], ugv, u, out)
+    return out
+
+
 def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
-    outcome, _ = demo
+    outcome, out = demo
     m = outcome.metrics
     # Localization and orientation do not depend on the reduced sizes: full targets.
     assert m.get("localization.rmse_m") < 0.15
     assert m.get("localization.orientation_error_deg") < 2.0
-    assert m.get("localization.crlb_rmse_m") > 0.0
-    assert m.get("rigidity.min_eigenvalue") > 0.0
-    # Our plan never leaves the FoV; the baseline is evaluated on the same scenario.
-    assert m.get("planning.fov_violation_fraction") == 0.0
-    assert m.get("planning.los_violation_fraction") == 0.0
+    # The localizer's bound uses the estimated geometry and the sigma it measures from its
+    # (filtered) residuals; the bound of the true geometry at the UWB model's nominal sigma
+    # agrees with it to a factor of two (a variance-for-sigma or unit slip is far off).
+    crlb_truth = _crlb_rms_of_truth(outcome.run)
+    assert 0.5 * crlb_truth < m.get("localization.crlb_rmse_m") < 2.0 * crlb_truth
+    # The rigidity eigenvalue of the health record against lambda_4 of the true planar
+    # geometry (rigidity matrix built here, every pair ranged): within 10 % at each epoch.
+    lam_true, lam_health = _lambda4_true_and_health(outcome.run)
+    assert lam_true.size > 100
+    np.testing.assert_allclose(lam_health, lam_true, rtol=0.1)
+    assert m.get("rigidity.min_eigenvalue") == pytest.approx(lam_true.min(), rel=0.1)
+    # Our plan keeps every MAV inside its tracker's FoV and in its line of sight: checked on
+    # plan.json with a bearing/elevation test and a segment-box test of our own against the
+    # true boxes (not the planner's checker on the estimated map); the realized flight too.
+    fov = _fov_los_violations(outcome.run, json.loads((out / "plan.json").read_text())["ours"])
+    assert fov == {"samples": fov["samples"], "fov_h": 0, "fov_v": 0, "los": 0}
+    assert fov["samples"] > 100
+    flown = _realized_fov_violations(outcome.run)
+    assert flown["samples"] > 100 and flown["fov_h"] == 0 and flown["los"] == 0
     assert m.get("planning.max_angular_separation_rad") <= m.get("planning.fov_h_rad") + 1e-9
     base = m.get("planning.baseline_fov_violation_fraction")
     if base is None:  # the baseline could not be timed: the reason is reported instead

@@ -52,3 +52,24 @@ def test_notes_is_free_form_but_other_extra_keys_are_not(tmp_path: Path) -> None
     with pytest.raises(InputError, match=r"c\.yaml: nodes\.1\.truht: unknown key "
                                          r"\(did you mean 'truth'\?\)"):
         load_run_config(tmp_path / "c.yaml")
+
+
+def test_every_pydantic_model_forbids_unknown_keys() -> None:
+    import importlib
+    import inspect
+    import pkgutil
+
+    from pydantic import BaseModel
+
+    import covis
+
+    models: dict[str, type[BaseModel]] = {}
+    for info in pkgutil.walk_packages(covis.__path__, "covis."):
+        module = importlib.import_module(info.name)
+        for obj in vars(module).values():
+            if (inspect.isclass(obj) and issubclass(obj, BaseModel)
+                    and obj.__module__.startswith("covis.")):
+                models[f"{obj.__module__}.{obj.__qualname__}"] = obj
+    assert len(models) >= 30
+    lax = sorted(name for name, m in models.items() if m.model_config.get("extra") != "forbid")
+    assert lax == []

@@ -114,6 +114,8 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=str(path)) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse error"

@@ -82,10 +82,20 @@ def test_state_machine_full_cycle_with_degraded_and_recovery() -> None:
     r = loc.step(_epoch(rng, 0.0, pairs=[("u1", "u2"), ("s1", "s2")]))
     assert r.state is S.WAIT_CONNECTED and not r.health.connected and not r.positions_xy
     r = loc.step(_epoch(rng, 0.1, pairs=[("u2", "s1"), ("s2", "m1"), ("m1", "m2")]))
-    assert r.state is S.WAIT_RIGID and r.health.connected and r.health.algebraic_connectivity > 0
+    assert r.state is S.WAIT_RIGID and r.health.connected
+    # the five edges so far form the path u1-u2-s1-s2-m1-m2: lambda_2 = 2 - 2 cos(pi / 6)
+    assert r.health.algebraic_connectivity == pytest.approx(2 - 2 * math.cos(math.pi / 6))
     r = loc.step(_epoch(rng, 0.2))
     assert r.state is S.LOCALIZED and r.health.infinitesimally_rigid
-    assert r.health.rigidity_eigenvalue > 0 and r.health.crlb_rmse_m is not None
+    assert r.health.crlb_rmse_m is not None
+    # lambda_4 of the estimate vs that of the true planar geometry (R built here, rows
+    # p_i - p_j, every pair ranged): equal within the 3 cm range noise
+    p_true = np.array([_world(0.2)[n][:2] for n in NODES])
+    rows = [np.concatenate([(p_true[i] - p_true[j]) * (k == i) - (p_true[i] - p_true[j]) * (k == j)
+                            for k in range(len(NODES))])
+            for i in range(len(NODES)) for j in range(i + 1, len(NODES))]
+    lam4_true = np.linalg.eigvalsh(np.array(rows).T @ np.array(rows))[3]
+    assert r.health.rigidity_eigenvalue == pytest.approx(lam4_true, rel=0.02)
     assert np.all(r.positions_xy["u1"] == 0) and r.positions_xy["u2"][1] == 0
     assert r.orientation_rad is None and not r.poses
     t = 0.3

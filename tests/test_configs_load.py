@@ -73,3 +73,16 @@ def test_every_pydantic_model_forbids_unknown_keys() -> None:
     assert len(models) >= 30
     lax = sorted(name for name, m in models.items() if m.model_config.get("extra") != "forbid")
     assert lax == []
+
+
+def test_resolved_scenarios_load_back() -> None:
+    """What `covis plan` writes as scenario.resolved.yaml (and the demo as its scenario)
+    is accepted again by the strict schemas, unchanged."""
+    from covis.sim.scenario import SimScenario, default_scenario
+
+    sc = parse_scenario(yaml.safe_load((ROOT / "examples" / "plan" / "two_mavs.yaml").read_text()))
+    text = yaml.safe_dump(sc.model_dump(mode="json", by_alias=True), sort_keys=False)
+    assert parse_scenario(yaml.safe_load(text)) == sc
+    sim = default_scenario(3)
+    text = yaml.safe_dump(sim.model_dump(mode="json", by_alias=True), sort_keys=False)
+    assert SimScenario.model_validate(yaml.safe_load(text)) == sim

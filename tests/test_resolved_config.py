@@ -159,3 +159,28 @@ def test_localize_repeats_from_its_output_folder(tmp_path: Path) -> None:
     metrics = json.loads((first / "metrics.json").read_text())
     assert metrics["localized_epochs"] > 0
     assert metrics["range_bias_common_m"] == pytest.approx(0.2, abs=0.05)
+
+
+def test_planner_options_reach_the_planner() -> None:
+    """The demo config's planner options are the ones the mission's planner plans with."""
+    from covis.errors import PlanningError
+    from covis.mission.planner import DmtspnPlanner
+    from covis.planning.scenario import PlannerOptions
+
+    scenario = {
+        "fov_h_rad": 1.5708, "fov_v_rad": 0.438, "ugvs": [{"id": "ugv1", "x": 0.0, "y": 0.0}],
+        "mavs": [{"id": "mav1", "x": 2.5, "y": 0.4, "altitude_m": 0.8}],
+        "limits": {"max_speed_m_s": 1.0, "max_accel_m_s2": 0.5, "turning_radius_m": 0.5,
+                   "min_altitude_m": 0.5, "max_altitude_m": 4.0},
+        "neighborhoods": [{"x": 6.0, "y": 0.5, "radius": 0.6}]}
+    options = PlannerOptions(max_iterations=1)
+    scn, outcome = DmtspnPlanner(options=options).plan(
+        scenario, rng=np.random.default_rng(0), t_start_s=0.0)
+    assert scn.planner == options and outcome.ours.makespan_s > 0
+    # a 0.2 rad FoV margin leaves the MAV's start (0.157 rad above the lidar's axis; half
+    # the vertical FoV is 0.219 rad) outside the admissible cone: the planner must refuse it
+    elevation = math.atan2(0.8 - 0.4, math.hypot(2.5, 0.4))
+    assert 0.219 - 0.2 < elevation < 0.219 - 0.03
+    with pytest.raises(PlanningError, match=r"0\.2 rad margin"):
+        DmtspnPlanner(options=PlannerOptions(fov_margin_rad=0.2, max_iterations=1)).plan(
+            scenario, rng=np.random.default_rng(0), t_start_s=0.0)

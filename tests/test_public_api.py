@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PUBLIC = ("CollaborativeLocalizer", "LocalizerConfig", "RangeMeasurement", "LocalizationEpoch",
           "Mission", "MissionConfig", "solve_dtspn")
 SUBPACKAGES = ("graph", "localization", "planning", "reconstruction", "mission", "sim", "io",
-               "report", "runtime")
+               "report", "runtime", "evaluation", "runs")
 
 
 def test_top_level_names_are_the_library_objects() -> None:

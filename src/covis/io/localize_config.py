@@ -55,6 +55,10 @@ class NodeConfig(BaseModel):
     camera_info: str | None = None  # its intrinsics (sensor_msgs/msg/CameraInfo)
     role: Literal["ugv", "mav", "static", "anchor"] = "static"   # anchor = static
     height_m: float = 0.0
+    # surveyed anchors and antenna offsets, read by the range tracker (covis.localization.tracker)
+    position: tuple[float, float, float] | None = None
+    position_sigma_m: float = Field(default=0.05, gt=0)
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @model_validator(mode="after")
     def _sensors_fit_the_role(self) -> NodeConfig:

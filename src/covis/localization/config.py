@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from covis.localization.tracker import TrackerConfig
+
 __all__ = [
     "AltitudeConfig",
     "BiasConfig",
@@ -107,3 +109,5 @@ class LocalizerConfig(_Frozen):
     static_heights_m: dict[str, float] = Field(
         default_factory=dict, description="UWB antenna height of nodes without altitude sensing"
     )
+    tracker: TrackerConfig | None = Field(
+        default=None, description="range-tracker tuning (covis.localization.tracker)")

@@ -19,6 +19,7 @@ from pydantic import (
     model_validator,
 )
 
+from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.localization import LocalizerConfig
 
@@ -27,7 +28,7 @@ __all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig"
 
 
 class RangesConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     topic_pattern: str = "/uwb/tof/n_{a}/n_{b}/distance"
     offset_m: float = 0.0
     scale: float = Field(default=1.0, gt=0)
@@ -45,7 +46,7 @@ class RangesConfig(BaseModel):
 
 
 class NodeConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     truth: str | None = None        # evaluation only (PoseStamped / Odometry)
     vio: str | None = None          # the robot's own odometry (PoseStamped / Odometry)
     rangefinder: str | None = None  # downward range finder (sensor_msgs/msg/Range), MAVs
@@ -54,6 +55,10 @@ class NodeConfig(BaseModel):
     camera_info: str | None = None  # its intrinsics (sensor_msgs/msg/CameraInfo)
     role: Literal["ugv", "mav", "static", "anchor"] = "static"   # anchor = static
     height_m: float = 0.0
+    # surveyed anchors and antenna offsets, read by the range tracker (covis.localization.tracker)
+    position: tuple[float, float, float] | None = None
+    position_sigma_m: float = Field(default=0.05, gt=0)
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @model_validator(mode="after")
     def _sensors_fit_the_role(self) -> NodeConfig:
@@ -77,9 +82,9 @@ class EvaluationConfig(BaseModel):
 
 
 class LocalizeRunConfig(BaseModel):
-    """The YAML of ``covis localize`` (extra fields allowed and kept)."""
+    """The YAML of ``covis localize`` (unknown keys are errors; ``notes:`` is free-form)."""
 
-    model_config = ConfigDict(frozen=True, extra="allow")
+    model_config = ConfigDict(frozen=True, extra="forbid")
     ranges: RangesConfig = RangesConfig()
     nodes: dict[str, NodeConfig]
     origin: str
@@ -91,6 +96,7 @@ class LocalizeRunConfig(BaseModel):
     converted exactly; None: fixed ``epoch_s`` epochs on the bag clock."""
     localizer: LocalizerConfig = LocalizerConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
+    notes: str | None = None
 
     @field_validator("nodes", mode="before")
     @classmethod
@@ -112,6 +118,8 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=str(path)) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse error"
@@ -121,7 +129,10 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
     try:
         cfg = LocalizeRunConfig.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        err = first_error(exc)
+        unknown = unknown_key_error(err, LocalizeRunConfig, source=str(path))
+        if unknown is not None:
+            raise unknown from None
         loc = ".".join(str(x) for x in err["loc"]) or "(root)"
         raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
                          field=loc) from None

@@ -19,7 +19,7 @@ from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.errors import UnreachableRegionError
 from covis.planning.results import MissionPlan, mav_state_at, ugv_yaw_at
-from covis.planning.scenario import PlanningScenario
+from covis.planning.scenario import PlannerOptions, PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
 
@@ -80,9 +80,11 @@ class Planner(Protocol):
 class DmtspnPlanner:
     """Our plan and the baseline from ``covis.planning.dmtspn``."""
 
-    def __init__(self, attempts: int = 2, max_drops: int = 4) -> None:
+    def __init__(self, attempts: int = 2, max_drops: int = 4,
+                 options: PlannerOptions | None = None) -> None:
         self.attempts = attempts
         self.max_drops = max_drops
+        self.options = options   # the planner's knobs (None: PlannerOptions defaults)
 
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
@@ -93,8 +95,9 @@ class DmtspnPlanner:
         n_mavs = len(scenario.get("mavs", []))
         scenario = _with_separation(scenario)
         while True:
+            knobs = {} if self.options is None else {"planner": self.options.model_dump()}
             scn = PlanningScenario.model_validate(
-                {**scenario, "neighborhoods": [h for _, h in hoods]})
+                {**scenario, **knobs, "neighborhoods": [h for _, h in hoods]})
             try:
                 outcome = self._plan_scenario(scn, rng, t_start_s)
             except UnreachableRegionError as exc:

@@ -20,14 +20,20 @@ __all__ = [
     "ConstraintReport",
     "DtspnSettings",
     "DtspnTour",
+    "DubinsPath",
     "MissionPlan",
     "PlanPair",
+    "PlannerOptions",
     "PlanningScenario",
     "check_plan",
+    "dubins_lengths",
+    "dubins_path",
+    "parse_disk_instance",
     "parse_scenario",
     "plan_both",
     "plan_mission",
     "solve_dtspn",
+    "validate_scenario",
 ]
 
 _WHERE = {
@@ -35,6 +41,9 @@ _WHERE = {
     "DtspnSettings": "dtspn", "DtspnTour": "dtspn", "solve_dtspn": "dtspn",
     "MissionPlan": "results", "PlanPair": "results",
     "PlanningScenario": "scenario", "parse_scenario": "scenario",
+    "PlannerOptions": "scenario", "validate_scenario": "scenario",
+    "DubinsPath": "dubins", "dubins_lengths": "dubins", "dubins_path": "dubins",
+    "parse_disk_instance": "dtspn",
     "plan_both": "dmtspn", "plan_mission": "dmtspn",
 }
 

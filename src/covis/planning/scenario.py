@@ -11,7 +11,7 @@ The YAML schema (issue 4) is::
     neighborhoods: [{x, y, radius}]
     planner: {...}                                     # optional knobs, see PlannerOptions
 
-Extra fields are allowed everywhere (and kept). Numbers must be finite and of the
+Unknown keys are errors everywhere (a free-form top-level ``notes:`` may hold text). Numbers must be finite and of the
 right type (no strings for numbers). ``parse_scenario`` turns pydantic's errors into
 one-line ``InputError`` messages naming the item (``neighborhoods[3].radius: ...``);
 ``validate_scenario`` adds the geometric checks of the formulation (neighbourhoods
@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError, model_validator
 
+from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 
 __all__ = [
@@ -147,7 +148,7 @@ class PlanningScenario(BaseModel):
     obstacles: tuple[BoxObstacle, ...] = Field(default=(), strict=False)
     neighborhoods: tuple[NeighborhoodSpec, ...] = Field(min_length=1, strict=False)
     planner: PlannerOptions = PlannerOptions()
-    notes: str | None = None
+    notes: str | None = Field(default=None, strict=False)
     """Free-form text (the only key not checked)."""
 
     # convenience arrays -------------------------------------------------------------
@@ -187,7 +188,10 @@ def parse_scenario(data: object, *, source: str | None = None) -> PlanningScenar
         return PlanningScenario.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
-        first = errors[0]
+        first = first_error(exc)
+        unknown = unknown_key_error(first, PlanningScenario, source=source)
+        if unknown is not None:
+            raise unknown from None
         msg = str(first.get("msg", "invalid value"))
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]

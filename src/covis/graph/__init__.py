@@ -3,6 +3,7 @@
 from covis.graph.connectivity import algebraic_connectivity, is_connected, laplacian
 from covis.graph.crlb import crlb_anchor_free, crlb_gauge_fixed, fisher_information, gauge_frame
 from covis.graph.generators import random_disk_framework
+from covis.graph.health import HealthAnalyzer, HealthReport
 from covis.graph.measurements import RangeMeasurement, RangingGraph
 from covis.graph.pebble import (
     PebbleGameResult,
@@ -26,6 +27,8 @@ from covis.graph.rigidity import (
 
 __all__ = [
     "FrameworkReport",
+    "HealthAnalyzer",
+    "HealthReport",
     "PebbleGameResult",
     "RangeMeasurement",
     "RangingGraph",

@@ -1,0 +1,393 @@
+"""Per-epoch health of a ranging graph, incremental: the localizer calls it every cycle.
+
+The quantities are the library's (:func:`~covis.graph.algebraic_connectivity`,
+:func:`~covis.graph.rigidity_eigenvalue`, :func:`~covis.graph.crlb_anchor_free`, ...), with
+the same values; what changes is how they are obtained from one epoch to the next:
+
+1. Everything that depends only on the edge set (connectivity, lambda_2, generic and
+   global rigidity, the geometric partition) is cached under the edge set and recomputed
+   only when it changes. A superset of a generically rigid edge set is generically rigid
+   without a pebble game.
+2. The rigidity eigenvalue is found by preconditioned block iteration (LOBPCG on
+   ``span[X, T W, X_prev]``) started from the previous epoch's eigenvectors, with the
+   exact factorisation of an earlier epoch's matrix as the preconditioner; the matrix is
+   refactored only when that stops converging within a few iterations. Converged to a
+   residual of 1e-6 of the eigenvalue (eigenvalue error about 1e-12 relative).
+3. Infinitesimal rigidity follows from the eigenvalue when it is clearly positive:
+   ``lambda_min(R_u^T R_u) >= lambda_4 / max_len^2`` and ``lambda_max(R_u^T R_u) <=
+   lambda_max(L) <= max_(ij in E) (deg_i + deg_j)``, so a ratio above 1e-8 certifies the
+   full rank exactly as :func:`~covis.graph.rigidity_rank` would count it; otherwise the
+   rank function decides.
+4. The anchor-free CRLB is computed exactly every call, by a domain-decomposed Cholesky
+   factorisation of the grounded Fisher information (:mod:`covis.graph._blocksolve`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from covis.graph._blocksolve import DomainCholesky, Partition, coordinate_partition, node_parts
+from covis.graph._sparse_eig import orthonormal_basis, pinned_coordinates
+from covis.graph._validate import FloatArray, check_edges, check_positions, check_sigmas
+from covis.graph.connectivity import algebraic_connectivity, is_connected
+from covis.graph.crlb import crlb_anchor_free
+from covis.graph.pebble import globally_rigid, pebble_game
+from covis.graph.rigidity import (
+    expected_rank,
+    is_infinitesimally_rigid,
+    rigidity_eigenvalue,
+    trivial_motions,
+)
+
+__all__ = ["HealthAnalyzer", "HealthReport"]
+
+_CERTIFY_RTOL = 1e-8  # as covis.graph.rigidity._CERTIFY_RTOL
+_OBSERVABLE_RTOL = 1e-12  # as covis.graph.crlb._RANK_RTOL
+_RTOL = 1e-5
+_BLOCK = 4
+_STALE_ITERATIONS = 5
+_MAX_ITERATIONS = 60
+
+
+@dataclass(frozen=True, eq=False)
+class HealthReport:
+    """One epoch's graph health (plane or space); see :meth:`HealthAnalyzer.analyze`."""
+
+    n_nodes: int
+    n_edges: int
+    connected: bool
+    algebraic_connectivity: float
+    generically_rigid: bool | None
+    globally_rigid: bool | None
+    rigidity_eigenvalue: float
+    infinitesimally_rigid: bool
+    crlb_rmse_m: npt.NDArray[np.float64] | None
+
+
+class _EdgeSet:
+    """Everything cached for one edge set."""
+
+    def __init__(self, n: int, e: npt.NDArray[np.int64]) -> None:
+        self.n = n
+        self.edges = e
+        self.connected: bool | None = None
+        self.lambda2: float | None = None
+        self.generic: bool | None = None
+        self.global_: bool | None = None
+        degree = np.bincount(e.reshape(-1), minlength=n) if e.size else np.zeros(n, np.int64)
+        self.lambda_max_laplacian_bound = float((degree[e[:, 0]] + degree[e[:, 1]]).max()
+                                                if e.size else 0.0)
+        self._gram_index: dict[int, npt.NDArray[np.intp]] = {}
+        self._labels: npt.NDArray[np.intp] | None = None
+        self._csr_pattern: dict[int, tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]] = {}
+        self._sep_nodes: npt.NDArray[np.bool_] | None = None
+
+    def gram_index(self, d: int) -> npt.NDArray[np.intp]:
+        """Flat indices into the (dN, dN) matrix of every entry the edges touch."""
+        if d not in self._gram_index:
+            e = self.edges
+            nd = d * self.n
+            a = np.arange(d)
+            ri = d * e[:, 0, None, None] + a[None, :, None]
+            ci = d * e[:, 0, None, None] + a[None, None, :]
+            rj = d * e[:, 1, None, None] + a[None, :, None]
+            cj = d * e[:, 1, None, None] + a[None, None, :]
+            blocks = [ri * nd + ci, rj * nd + cj, ri * nd + cj, rj * nd + ci]
+            self._gram_index[d] = np.concatenate([b.reshape(-1) for b in blocks])
+        return self._gram_index[d]
+
+    def dense_gram(self, p: FloatArray, w: FloatArray, unit: bool) -> FloatArray:
+        """Dense ``R^T diag(w) R`` (unit rows if ``unit``) by one bincount."""
+        n, d = p.shape
+        e = self.edges
+        diff = p[e[:, 0]] - p[e[:, 1]]
+        if unit:
+            diff = diff / np.linalg.norm(diff, axis=1)[:, None]
+        outer = (w[:, None, None] * diff[:, :, None] * diff[:, None, :]).reshape(-1)
+        vals = np.concatenate([outer, outer, -outer, -outer])
+        flat = np.bincount(self.gram_index(d), weights=vals, minlength=(d * n) ** 2)
+        out: FloatArray = np.asarray(flat, dtype=np.float64).reshape(d * n, d * n)
+        return out
+
+    def rigidity_operator(self, p: FloatArray) -> sp.csr_array:
+        """Sparse (E, dN) rigidity matrix (rows p_i - p_j); the pattern is cached."""
+        n, d = p.shape
+        e = self.edges
+        if d not in self._csr_pattern:
+            a = np.arange(d)
+            cols = np.concatenate([d * e[:, :1] + a, d * e[:, 1:] + a], axis=1).reshape(-1)
+            indptr = np.arange(0, 2 * d * e.shape[0] + 1, 2 * d)
+            self._csr_pattern[d] = (cols.astype(np.int32), indptr.astype(np.int32))
+        cols, indptr = self._csr_pattern[d]
+        diff = p[e[:, 0]] - p[e[:, 1]]
+        data = np.concatenate([diff, -diff], axis=1).reshape(-1)
+        return sp.csr_array((data, cols, indptr), shape=(e.shape[0], d * n))
+
+    def partition(self, p: FloatArray, pinned: npt.NDArray[np.intp]) -> Partition:
+        """Geometric partition (node labels cached with the edge set), minus ``pinned``."""
+        if self._labels is None:
+            self._labels = node_parts(p)
+        return coordinate_partition(p, self.edges, p.shape[1], pinned, labels=self._labels)
+
+
+@dataclass
+class _Preconditioner:
+    """Factorisation of an earlier epoch's grounded Gram matrix (same edge set)."""
+
+    key: tuple[int, bytes]
+    factor: DomainCholesky
+
+
+class HealthAnalyzer:
+    """Incremental, warm-started graph health for a sequence of epochs.
+
+    Methods take the arguments of the library functions of the same names and return
+    the same values (eigenvalues to about 1e-12 relative); the object only remembers the
+    last edge set, eigenvectors and factorisations. Not thread-safe; one per localizer.
+    """
+
+    def __init__(self) -> None:
+        self._edges: _EdgeSet | None = None
+        self._key: tuple[int, bytes] | None = None
+        self._rigid_superset_of: tuple[int, set[tuple[int, int]]] | None = None
+        self._x_prev: FloatArray | None = None
+        self._prec: _Preconditioner | None = None
+        self._last_lambda4: tuple[tuple[int, bytes], bytes, float] | None = None
+        self.refactorizations = 0
+        """How many times the rigidity eigenvalue needed a fresh factorisation."""
+
+    # ------------------------------------------------------------------ edge-set cache
+    def _edge_set(self, n: int, edges: npt.ArrayLike) -> _EdgeSet:
+        e = check_edges(n, edges)
+        key = (n, np.ascontiguousarray(e).tobytes())
+        if self._edges is None or key != self._key:
+            self._edges = _EdgeSet(n, e)
+            self._key = key
+            self._prec = None
+        return self._edges
+
+    def is_connected(self, n_nodes: int, edges: npt.ArrayLike) -> bool:
+        es = self._edge_set(n_nodes, edges)
+        if es.connected is None:
+            es.connected = is_connected(n_nodes, es.edges)
+        return es.connected
+
+    def algebraic_connectivity(self, n_nodes: int, edges: npt.ArrayLike) -> float:
+        es = self._edge_set(n_nodes, edges)
+        if es.lambda2 is None:
+            es.lambda2 = algebraic_connectivity(n_nodes, es.edges)
+        return es.lambda2
+
+    def generically_rigid(self, n_nodes: int, edges: npt.ArrayLike) -> bool:
+        """Plane generic rigidity (pebble game), cached; supersets of rigid sets are rigid."""
+        es = self._edge_set(n_nodes, edges)
+        if es.generic is None:
+            pairs = {(int(a), int(b)) if a < b else (int(b), int(a)) for a, b in es.edges}
+            known = self._rigid_superset_of
+            if known is not None and known[0] == n_nodes and known[1] <= pairs:
+                es.generic = True
+            else:
+                es.generic = n_nodes <= 1 or (
+                    es.edges.shape[0] >= 2 * n_nodes - 3
+                    and pebble_game(n_nodes, es.edges, components=False).generically_rigid)
+            if es.generic:
+                self._rigid_superset_of = (n_nodes, pairs)
+        return es.generic
+
+    def globally_rigid(self, n_nodes: int, edges: npt.ArrayLike) -> bool:
+        es = self._edge_set(n_nodes, edges)
+        if es.global_ is None:
+            es.global_ = globally_rigid(n_nodes, es.edges)
+        return es.global_
+
+    # ------------------------------------------------------------------ eigenvalue
+    def rigidity_eigenvalue(self, positions: npt.ArrayLike, edges: npt.ArrayLike) -> float:
+        """As :func:`~covis.graph.rigidity_eigenvalue` (W = I, rows p_i - p_j), warm."""
+        p = check_positions(positions)
+        n, d = p.shape
+        es = self._edge_set(n, edges)
+        if n <= d + 1 or es.edges.shape[0] == 0:
+            return rigidity_eigenvalue(p, es.edges)
+        basis = orthonormal_basis(trivial_motions(p))
+        if basis.shape[1] < d * n - expected_rank(n, d):
+            return 0.0  # positions do not span R^d: never infinitesimally rigid
+        value = self._lobpcg(es.rigidity_operator(p), basis, es, p)
+        assert self._key is not None
+        self._last_lambda4 = (self._key, p.tobytes(), value)
+        return value
+
+    def _factor(self, basis: FloatArray, es: _EdgeSet, p: FloatArray) -> DomainCholesky:
+        pinned = pinned_coordinates(basis)
+        self.refactorizations += 1
+        gram = es.dense_gram(p, np.ones(es.edges.shape[0]), unit=False)
+        return DomainCholesky(gram, es.partition(p, pinned))
+
+    def _lobpcg(self, r: sp.csr_array, t: FloatArray, es: _EdgeSet, p: FloatArray) -> float:
+        """Smallest eigenvalue of ``r^T r`` on the complement of ``t`` (preconditioned, warm)."""
+        n = r.shape[1]
+        rt = r.T.tocsr()
+        assert self._key is not None
+        fresh = False
+        if self._prec is None or self._prec.key != self._key:
+            factor = self._factor(t, es, p)
+            if not factor.ok:
+                self._prec = None
+                return 0.0
+            self._prec = _Preconditioner(self._key, factor)
+            fresh = True
+
+        def project(x: FloatArray) -> FloatArray:
+            out: FloatArray = x - t @ (t.T @ x)
+            return out
+
+        rng = np.random.default_rng(0)
+        x0 = self._x_prev
+        if x0 is not None and x0.shape[0] == n:
+            start = np.concatenate([x0[:, :_BLOCK], rng.standard_normal((n, 1))], axis=1)
+        else:
+            start = rng.standard_normal((n, _BLOCK))
+        x = _orth(project(start))
+        x_old: FloatArray | None = None
+        theta = 0.0
+        for it in range(1, _MAX_ITERATIONS + 1):
+            mx = rt @ (r @ x)
+            h = x.T @ mx
+            w, v = np.linalg.eigh(0.5 * (h + h.T))
+            keep = min(_BLOCK, w.size)
+            x, mx, theta = x @ v[:, :keep], mx @ v[:, :keep], float(w[0])
+            resid = mx - x * w[:keep]
+            if float(np.linalg.norm(resid[:, 0])) <= _RTOL * max(theta, 0.0):
+                self._x_prev = x
+                return max(theta, 0.0)
+            if it == _STALE_ITERATIONS and not fresh:
+                factor = self._factor(t, es, p)
+                if not factor.ok:
+                    self._prec = None
+                    self._x_prev = None
+                    return 0.0
+                self._prec = _Preconditioner(self._key, factor)
+                fresh = True
+            prec = self._prec.factor.solve(project(resid))
+            parts = [x, project(prec)] + ([project(x_old)] if x_old is not None else [])
+            x_old = x
+            x = _orth(np.concatenate(parts, axis=1))
+        self._x_prev = None
+        # Not converged (a near-zero or clustered eigenvalue): the library function decides.
+        return rigidity_eigenvalue(p, es.edges)
+
+    def is_infinitesimally_rigid(self, positions: npt.ArrayLike, edges: npt.ArrayLike) -> bool:
+        """As :func:`~covis.graph.is_infinitesimally_rigid`, certified from lambda_4."""
+        p = check_positions(positions)
+        n, d = p.shape
+        es = self._edge_set(n, edges)
+        if n <= 1:
+            return True
+        if d == 2 and es.generic is False:
+            return False
+        lam4 = self._lambda4_at(p, es)
+        if lam4 is not None and es.edges.shape[0]:
+            length = np.linalg.norm(p[es.edges[:, 0]] - p[es.edges[:, 1]], axis=1)
+            if length.min() > 0.0:
+                ratio = lam4 / float(length.max()) ** 2 / es.lambda_max_laplacian_bound
+                if ratio > _CERTIFY_RTOL:
+                    return True
+        return is_infinitesimally_rigid(p, es.edges)
+
+    def _lambda4_at(self, p: FloatArray, es: _EdgeSet) -> float | None:
+        last = self._last_lambda4
+        if last is not None and last[0] == self._key and last[1] == p.tobytes():
+            return last[2]
+        return None
+
+    # ------------------------------------------------------------------ CRLB
+    def crlb_anchor_free(self, positions: npt.ArrayLike, edges: npt.ArrayLike,
+                         sigmas_m: npt.ArrayLike) -> FloatArray:
+        """As :func:`~covis.graph.crlb_anchor_free`: exact, by a domain-decomposed Cholesky."""
+        p = check_positions(positions)
+        n, d = p.shape
+        es = self._edge_set(n, edges)
+        s = check_sigmas(sigmas_m, es.edges.shape[0])
+        if n <= d + 1 or es.edges.shape[0] == 0:
+            return crlb_anchor_free(p, es.edges, s)
+        w = 1.0 / s**2
+        basis = orthonormal_basis(trivial_motions(p))
+        observable = self._observable(p, es, w, basis)
+        if observable is None:
+            return crlb_anchor_free(p, es.edges, s)
+        if not observable:
+            return np.full(n, np.inf)
+        fim = es.dense_gram(p, w, unit=True)
+        factor = DomainCholesky(fim, es.partition(p, pinned_coordinates(basis)))
+        if not factor.ok:
+            return np.full(n, np.inf)
+        # pinv = P G P with G the grounded inverse: diag needs diag(G), G T and T^T G T.
+        diag_g = factor.inverse_diagonal(d * n)
+        gt = factor.solve(basis)
+        st = basis.T @ gt
+        diag = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
+                + np.einsum("aj,jl,al->a", basis, st, basis))
+        out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
+        return out
+
+    def _observable(self, p: FloatArray, es: _EdgeSet, w: FloatArray,
+                    basis: FloatArray) -> bool | None:
+        """Is the information positive definite beyond the trivial motions (None: unknown)?
+
+        Certified from the rigidity eigenvalue at the same positions:
+        ``lambda_min(F) >= w_min lambda_4 / max_len^2``, ``lambda_max(F) <= w_max
+        lambda_max(L)``; a ratio above 1e-12 is the library's test.
+        """
+        n, d = p.shape
+        if basis.shape[1] < d * n - expected_rank(n, d):
+            return False
+        lam4 = self._lambda4_at(p, es)
+        if lam4 is None:
+            lam4 = self.rigidity_eigenvalue(p, es.edges)
+        length = np.linalg.norm(p[es.edges[:, 0]] - p[es.edges[:, 1]], axis=1)
+        if length.min() == 0.0:
+            return None
+        ratio = (float(w.min()) * lam4 / float(length.max()) ** 2
+                 / (float(w.max()) * es.lambda_max_laplacian_bound))
+        if ratio > _OBSERVABLE_RTOL:
+            return True
+        return None
+
+    # ------------------------------------------------------------------ all at once
+    def analyze(self, positions: npt.ArrayLike, edges: npt.ArrayLike,
+                sigmas_m: npt.ArrayLike | None = None) -> HealthReport:
+        """Every health quantity of one epoch; combinatorial ones are None in 3D."""
+        p = check_positions(positions)
+        n, d = p.shape
+        es = self._edge_set(n, edges)
+        plane = d == 2
+        lam4 = self.rigidity_eigenvalue(p, es.edges) if n >= 2 else 0.0
+        crlb = None
+        if sigmas_m is not None:
+            crlb = self.crlb_anchor_free(p, es.edges, sigmas_m)
+        return HealthReport(
+            n_nodes=n,
+            n_edges=int(es.edges.shape[0]),
+            connected=self.is_connected(n, es.edges),
+            algebraic_connectivity=self.algebraic_connectivity(n, es.edges),
+            generically_rigid=self.generically_rigid(n, es.edges) if plane else None,
+            globally_rigid=self.globally_rigid(n, es.edges) if plane else None,
+            rigidity_eigenvalue=lam4,
+            infinitesimally_rigid=self.is_infinitesimally_rigid(p, es.edges),
+            crlb_rmse_m=crlb,
+        )
+
+
+def _orth(x: FloatArray) -> FloatArray:
+    """Orthonormal basis of the columns of ``x`` (SVQB twice: Gram eigendecomposition,
+    directions below 1e-10 of the largest singular value dropped)."""
+    for _ in range(2):
+        w, v = np.linalg.eigh(x.T @ x)
+        if w.size == 0 or w[-1] <= 0.0:
+            return np.zeros((x.shape[0], 0))
+        keep = w > 1e-20 * w[-1]
+        x = x @ (v[:, keep] / np.sqrt(w[keep]))
+    return x

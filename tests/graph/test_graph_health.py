@@ -1,0 +1,86 @@
+"""HealthAnalyzer and the domain-decomposed Cholesky against dense linear algebra."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covis.graph import HealthAnalyzer, fisher_information, random_disk_framework, rigidity_gram
+from covis.graph._blocksolve import DomainCholesky, coordinate_partition
+from covis.graph._sparse_eig import orthonormal_basis, pinned_coordinates
+from covis.graph.rigidity import trivial_motions
+
+
+def _dense_lambda4(p: np.ndarray, e: np.ndarray) -> float:
+    return float(np.linalg.eigvalsh(rigidity_gram(p, e).toarray())[3])
+
+
+def _dense_crlb(p: np.ndarray, e: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    cov = np.linalg.pinv(fisher_information(p, e, sigma), rcond=1e-12)
+    return np.sqrt(np.diagonal(cov).reshape(-1, 2).sum(axis=1))
+
+
+@pytest.mark.parametrize("n", [40, 150])
+def test_domain_cholesky_is_exact(n: int) -> None:
+    p, e = random_disk_framework(np.random.default_rng(n), n, side_m=30.0, degree=7)
+    fim = fisher_information(p, e, 0.1)
+    t = orthonormal_basis(trivial_motions(p))
+    pinned = pinned_coordinates(t)
+    free = np.setdiff1d(np.arange(2 * n), pinned)
+    part = coordinate_partition(p, e, 2, pinned, leaf_nodes=24)
+    assert len(part.parts) > 1 or n < 24
+    dd = DomainCholesky(fim, part)
+    assert dd.ok
+    inv = np.linalg.inv(fim[np.ix_(free, free)])
+    diag = dd.inverse_diagonal(2 * n)
+    np.testing.assert_allclose(diag[free], np.diagonal(inv), rtol=1e-9)
+    assert np.all(diag[pinned] == 0.0)
+    rhs = np.random.default_rng(1).standard_normal((2 * n, 3))
+    x = dd.solve(rhs)
+    np.testing.assert_allclose(x[free], inv @ rhs[free], rtol=1e-8, atol=1e-10)
+
+
+def test_analyzer_tracks_moving_framework_like_dense_solvers() -> None:
+    rng = np.random.default_rng(3)
+    n = 160
+    p, e = random_disk_framework(rng, n, side_m=40.0, degree=8)
+    sigma = rng.uniform(0.05, 0.2, len(e))
+    health = HealthAnalyzer()
+    for _ in range(4):
+        p = p + rng.normal(0.0, 0.05, p.shape)
+        lam4 = health.rigidity_eigenvalue(p, e)
+        assert lam4 == pytest.approx(_dense_lambda4(p, e), rel=1e-9)
+        assert health.is_infinitesimally_rigid(p, e)
+        assert health.generically_rigid(n, e) and health.is_connected(n, e)
+        lap = np.zeros((n, n))
+        np.add.at(lap, (e[:, 0], e[:, 1]), -1.0)
+        np.add.at(lap, (e[:, 1], e[:, 0]), -1.0)
+        lap[np.diag_indices(n)] = -lap.sum(axis=1)
+        assert health.algebraic_connectivity(n, e) == pytest.approx(
+            np.linalg.eigvalsh(lap)[1], rel=1e-9)
+        np.testing.assert_allclose(health.crlb_anchor_free(p, e, sigma),
+                                   _dense_crlb(p, e, sigma), rtol=1e-8)
+    assert health.refactorizations < 4  # earlier factorisations were reused
+
+
+def test_analyzer_flags_a_framework_that_loses_rigidity() -> None:
+    rng = np.random.default_rng(4)
+    n = 30
+    p, e = random_disk_framework(rng, n, degree=5)
+    health = HealthAnalyzer()
+    assert health.generically_rigid(n, e)
+    # cut node 0 down to one edge: it can rotate about its neighbour
+    keep = ~np.isin(np.arange(len(e)), np.flatnonzero((e == 0).any(axis=1))[1:])
+    e_cut = e[keep]
+    assert not health.generically_rigid(n, e_cut)
+    assert health.rigidity_eigenvalue(p, e_cut) == pytest.approx(0.0, abs=1e-9)
+    assert not health.is_infinitesimally_rigid(p, e_cut)
+    assert np.all(np.isinf(health.crlb_anchor_free(p, e_cut, 0.1)))
+    # adding the edges back (a superset of a rigid set) is rigid again
+    assert health.generically_rigid(n, e)
+    report = health.analyze(p, e, 0.1)
+    assert report.infinitesimally_rigid and report.globally_rigid
+    assert report.rigidity_eigenvalue == pytest.approx(_dense_lambda4(p, e), rel=1e-9)
+    assert report.crlb_rmse_m is not None
+    np.testing.assert_allclose(report.crlb_rmse_m, _dense_crlb(p, e, np.full(len(e), 0.1)),
+                               rtol=1e-8)

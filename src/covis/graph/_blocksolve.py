@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg.lapack as lapack
+import scipy.sparse as sp
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
@@ -95,14 +96,22 @@ def coordinate_partition(
     return Partition(parts=tuple(parts), separator=separator)
 
 
+def _block(matrix: FloatArray | sp.csr_array, rows: IndexArray, cols: IndexArray) -> FloatArray:
+    if isinstance(matrix, np.ndarray):
+        out: FloatArray = np.array(matrix[np.ix_(rows, cols)], dtype=np.float64)
+        return out
+    sub: FloatArray = matrix[rows][:, cols].toarray()
+    return sub
+
+
 class DomainCholesky:
-    """Exact factorisation of ``matrix[free][:, free]`` (dense input) on a :class:`Partition`.
+    """Exact factorisation of ``matrix[free][:, free]`` (dense or CSR) on a :class:`Partition`.
 
     ``ok`` is False when a block or the Schur complement is not numerically positive
     definite (the grounded matrix is singular: a non-trivial zero mode).
     """
 
-    def __init__(self, matrix: FloatArray, partition: Partition) -> None:
+    def __init__(self, matrix: FloatArray | sp.csr_array, partition: Partition) -> None:
         self.partition = partition
         sep = partition.separator
         self.ok = True
@@ -110,13 +119,15 @@ class DomainCholesky:
         self._cols: list[IndexArray] = []
         self._bt: list[FloatArray] = []
         self._x: list[FloatArray] = []
-        schur = np.array(matrix[np.ix_(sep, sep)], dtype=np.float64)
+        if not isinstance(matrix, np.ndarray):
+            matrix = sp.csr_array(matrix)
+        schur = _block(matrix, sep, sep)
         for part in partition.parts:
-            u, info = lapack.dpotrf(matrix[np.ix_(part, part)], lower=False, clean=True)
+            u, info = lapack.dpotrf(_block(matrix, part, part), lower=False, clean=True)
             if info != 0:
                 self.ok = False
                 return
-            bt_full = matrix[np.ix_(part, sep)]
+            bt_full = _block(matrix, part, sep)
             cols = np.flatnonzero(np.any(bt_full != 0.0, axis=0)).astype(np.intp)
             bt = np.ascontiguousarray(bt_full[:, cols])
             x = lapack.dpotrs(u, bt, lower=False)[0] if cols.size else bt

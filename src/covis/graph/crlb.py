@@ -7,10 +7,12 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from covis.errors import GraphError
+from covis.graph._blocksolve import DomainCholesky, coordinate_partition
 from covis.graph._sparse_eig import (
     grounded_inverse_diagonal,
     largest_eigenvalue,
     orthonormal_basis,
+    pinned_coordinates,
     pinv_diagonal,
     smallest_nontrivial_eigenvalue,
 )
@@ -45,9 +47,39 @@ def _sparse_observable(fim: sp.csr_array, p: FloatArray) -> FloatArray | None:
     if basis.shape[1] < d * n - expected_rank(n, d):
         return None
     lam = smallest_nontrivial_eigenvalue(fim, basis)
+    # lambda_max(F) <= max(w) lambda_max(R_u^T R_u) <= max(w) * laplacian_bound: a ratio
+    # above the threshold against the bound passes without the largest eigenvalue.
+    bound = _weight_bound(fim)
+    if lam > _RANK_RTOL * bound:
+        return basis
     if lam <= _RANK_RTOL * largest_eigenvalue(fim):
         return None
     return basis
+
+
+def _weight_bound(fim: sp.csr_array) -> float:
+    """Upper bound on lambda_max(F): Gershgorin on the (sparse) Fisher information."""
+    return float(np.abs(fim).sum(axis=1).max())
+
+
+def _pinv_diagonal(fim: sp.csr_array, p: FloatArray, edges: npt.ArrayLike,
+                   basis: FloatArray) -> FloatArray | None:
+    """Diagonal of ``pinv(F)`` by a domain-decomposed Cholesky of the grounded ``F``.
+
+    With ``G`` the grounded inverse and ``P = I - T T^T`` the pseudo-inverse is ``P G P``,
+    whose diagonal needs ``diag(G)``, ``G T`` and ``T^T G T``. None if ``F`` is singular.
+    """
+    n, d = p.shape
+    e = check_edges(n, edges)
+    factor = DomainCholesky(fim, coordinate_partition(p, e, d, pinned_coordinates(basis)))
+    if not factor.ok:
+        return pinv_diagonal(fim, basis)
+    diag_g = factor.inverse_diagonal(d * n)
+    gt = factor.solve(basis)
+    st = basis.T @ gt
+    out: FloatArray = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
+                       + np.einsum("aj,jl,al->a", basis, st, basis))
+    return out
 
 
 def fisher_information(
@@ -94,7 +126,7 @@ def crlb_anchor_free(
         if n > d + 1:
             fim_s = _sparse_fim(p, edges, sigmas_m)
             basis = _sparse_observable(fim_s, p)
-            diag = None if basis is None else pinv_diagonal(fim_s, basis)
+            diag = None if basis is None else _pinv_diagonal(fim_s, p, edges, basis)
             if diag is None:
                 return np.full(n, np.inf)
             out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))

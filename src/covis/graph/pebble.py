@@ -13,13 +13,13 @@ Jordan 2005); graphs with N <= 3 are globally rigid iff complete.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from covis.graph._validate import check_edges
+from covis.graph.triconnectivity import is_three_connected
 
 __all__ = [
     "PebbleGameResult",
@@ -292,64 +292,6 @@ def redundantly_rigid(n_nodes: int, edges: npt.ArrayLike) -> bool:
     if e.shape[0] < 2 * n_nodes - 2:
         return False
     return pebble_game(n_nodes, e, components=False).redundantly_rigid
-
-
-def _separable(adjacency: list[list[int]], n: int, removed: int) -> bool:
-    """Is the graph minus node ``removed`` (-1: none) disconnected or has it a cut vertex?
-
-    Iterative Tarjan lowpoint DFS; never copies the graph.
-    """
-    disc = [-1] * n
-    low = [0] * n
-    root = 1 if removed == 0 else 0
-    disc[root] = 0
-    clock = 1
-    root_children = 0
-    stack: list[tuple[int, int, Iterator[int]]] = [(root, -1, iter(adjacency[root]))]
-    while stack:
-        v, parent, neighbours = stack[-1]
-        descended = False
-        for w in neighbours:
-            if w == removed or w == parent:
-                continue
-            if disc[w] == -1:
-                disc[w] = low[w] = clock
-                clock += 1
-                stack.append((w, v, iter(adjacency[w])))
-                descended = True
-                break
-            low[v] = min(low[v], disc[w])
-        if descended:
-            continue
-        stack.pop()
-        if stack:
-            u = stack[-1][0]
-            low[u] = min(low[u], low[v])
-            if u == root:
-                root_children += 1
-            elif low[v] >= disc[u]:
-                return True  # u separates v's subtree
-    return root_children > 1 or clock < n - (0 if removed < 0 else 1)
-
-
-def is_three_connected(n_nodes: int, edges: npt.ArrayLike) -> bool:
-    """Vertex 3-connectivity: N >= 4, and removing no node or pair of nodes disconnects it.
-
-    Checked as: the graph is biconnected and so is the graph minus each node.
-    """
-    e = check_edges(n_nodes, edges)
-    if n_nodes < 4:
-        return False
-    degree = np.bincount(e.reshape(-1), minlength=n_nodes)
-    if degree.min() < 3:
-        return False
-    adjacency: list[list[int]] = [[] for _ in range(n_nodes)]
-    for a, b in e.tolist():
-        adjacency[a].append(b)
-        adjacency[b].append(a)
-    if _separable(adjacency, n_nodes, -1):
-        return False
-    return not any(_separable(adjacency, n_nodes, v) for v in range(n_nodes))
 
 
 def globally_rigid(n_nodes: int, edges: npt.ArrayLike) -> bool:

@@ -13,9 +13,17 @@ from covis.graph._validate import check_edges, check_positions, check_sigmas
 from covis.graph.connectivity import algebraic_connectivity, is_connected
 from covis.graph.crlb import crlb_anchor_free
 from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
-from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, rigidity_rank
+from covis.graph.rigidity import (
+    certified_by_eigenvalue,
+    expected_rank,
+    rigidity_eigenvalue,
+    rigidity_rank,
+)
 
-__all__ = ["FrameworkReport", "analyze_framework"]
+__all__ = ["CRLB_MAX_NODES", "FrameworkReport", "analyze_framework"]
+
+CRLB_MAX_NODES = 1000
+"""Frameworks with more nodes skip the per-node CRLB in :func:`analyze_framework`."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,6 +33,9 @@ class FrameworkReport:
     Combinatorial fields (``generically_rigid`` ... ``rigid_components``) are for the plane
     and are None for 3D frameworks. ``crlb_rmse_m`` is the anchor-free per-node bound (m)
     when sigmas were given, else None; ``inf`` entries mean an unobservable motion.
+    ``crlb_skipped`` is True (and ``crlb_rmse_m`` None) when sigmas were given but the
+    framework has more than ``CRLB_MAX_NODES`` nodes: the per-node bound needs the diagonal
+    of a (dN, dN) pseudo-inverse, too costly for a quick report at that size.
     ``rigidity_eigenvalue`` uses W = I and rows p_i - p_j; None for fewer than 2 nodes.
     """
 
@@ -44,6 +55,7 @@ class FrameworkReport:
     three_connected: bool | None
     rigid_components: tuple[tuple[int, ...], ...] | None
     crlb_rmse_m: npt.NDArray[np.float64] | None
+    crlb_skipped: bool = False
 
     def rigid_component_ids(self) -> list[list[str]] | None:
         if self.rigid_components is None:
@@ -65,8 +77,13 @@ def analyze_framework(
     node_ids = tuple(nodes) if nodes is not None else tuple(str(i) for i in range(n))
     if len(node_ids) != n:
         raise GraphError(f"{len(node_ids)} node ids for {n} positions")
-    rank = rigidity_rank(p, e)
     exp = expected_rank(n, d)
+    lam4 = rigidity_eigenvalue(p, e) if n >= 2 else None
+    # A clearly positive rigidity eigenvalue certifies the full rank (no SVD).
+    if lam4 is not None and n > d + 1 and certified_by_eigenvalue(p, e, lam4):
+        rank = exp
+    else:
+        rank = rigidity_rank(p, e)
     generic: bool | None = None
     redundant: bool | None = None
     global_: bool | None = None
@@ -81,7 +98,8 @@ def analyze_framework(
         global_ = globally_rigid_from(n, int(e.shape[0]), redundant, three)
         comps = tuple(tuple(c) for c in game.components)
     crlb = None
-    if sigmas_m is not None:
+    skipped = sigmas_m is not None and n > CRLB_MAX_NODES
+    if sigmas_m is not None and not skipped:
         crlb = crlb_anchor_free(p, e, check_sigmas(sigmas_m, e.shape[0]))
     return FrameworkReport(
         nodes=node_ids,
@@ -93,11 +111,12 @@ def analyze_framework(
         rank=rank,
         expected_rank=exp,
         infinitesimally_rigid=(n <= 1 or rank == exp),
-        rigidity_eigenvalue=rigidity_eigenvalue(p, e) if n >= 2 else None,
+        rigidity_eigenvalue=lam4,
         generically_rigid=generic,
         redundantly_rigid=redundant,
         globally_rigid=global_,
         three_connected=three,
         rigid_components=comps,
         crlb_rmse_m=crlb,
+        crlb_skipped=skipped,
     )

@@ -8,7 +8,6 @@ import scipy.sparse as sp
 
 from covis.errors import GraphError
 from covis.graph._sparse_eig import (
-    largest_eigenvalue,
     orthonormal_basis,
     smallest_nontrivial_eigenvalue,
 )
@@ -104,8 +103,9 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
     change when p is scaled or moved); the rank counts singular values above
     ``s_max * max(E, d*N) * eps``. Zero-length edges give zero rows. Large frameworks first
     try a sparse certificate (plane: the pebble-game basis rows are well independent at p;
-    3D: full rank, first non-trivial eigenvalue of the unit-row Gram matrix > 1e-8 of its
-    largest) and fall back to the dense SVD when it does not apply.
+    rigid or 3D: full rank, first non-trivial eigenvalue of the unit-row Gram matrix > 1e-8
+    of a bound on its largest) and fall back to the dense SVD when it does not apply
+    (positions where the rank is numerically ambiguous, or non-rigid 3D frameworks).
     """
     p = check_positions(positions)
     n, d = p.shape
@@ -136,13 +136,43 @@ def rigidity_rank(positions: npt.ArrayLike, edges: npt.ArrayLike) -> int:
 _CERTIFY_RTOL = 1e-8
 
 
+def laplacian_bound(n: int, e: npt.NDArray[np.int64]) -> float:
+    """Upper bound on the largest eigenvalue of the unit-row Gram ``R_u^T R_u``.
+
+    ``R_u^T R_u = sum_k (e_i - e_j)(e_i - e_j)^T (x) u_k u_k^T <= L (x) I`` (``u_k u_k^T <=
+    I``), and ``lambda_max(L) <= max over edges ij of deg_i + deg_j``.
+    """
+    if e.shape[0] == 0:
+        return 0.0
+    degree = np.bincount(e.reshape(-1), minlength=n)
+    return float((degree[e[:, 0]] + degree[e[:, 1]]).max())
+
+
+def certified_by_eigenvalue(p: FloatArray, e: npt.NDArray[np.int64], lam4: float) -> bool:
+    """Does the rigidity eigenvalue (W = I, rows p_i - p_j) certify the full rank?
+
+    ``lambda_min(R_u^T R_u) >= lambda_4 / max_len^2`` (the unit rows are the rows divided
+    by lengths of at most max_len), so a ratio ``lambda_4 / max_len^2 / laplacian_bound``
+    above 1e-8 means ``sigma_min / sigma_max > 1e-4`` for the unit-row matrix, far above
+    the SVD tolerance ``max(E, dN) eps``: the dense SVD would count the expected rank.
+    """
+    if e.shape[0] == 0 or lam4 <= 0.0:
+        return False
+    length = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+    if length.min() == 0.0:
+        return False
+    bound = laplacian_bound(p.shape[0], e)
+    return lam4 / float(length.max()) ** 2 / bound > _CERTIFY_RTOL
+
+
 def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | None:
     """Fast sufficient test for rank = expected rank on large frameworks (any dim).
 
     With unit rows, ``sigma_min^2 / sigma_max^2`` of the non-trivial part is the ratio of
-    the first non-trivial to the largest eigenvalue of ``R_u^T R_u`` (sparse solvers). A
-    ratio above 1e-8 is far above the SVD tolerance (~(max(E, dN) eps)^2) and the
-    solvers' error, so the dense SVD would count the full rank. Otherwise: None.
+    the first non-trivial to the largest eigenvalue of ``R_u^T R_u``; the largest is
+    bounded by :func:`laplacian_bound`. A ratio above 1e-8 is far above the SVD tolerance
+    (~(max(E, dN) eps)^2) and the solver's error, so the dense SVD would count the full
+    rank. Otherwise: None.
     """
     n, d = p.shape
     basis = orthonormal_basis(trivial_motions(p))
@@ -150,7 +180,7 @@ def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | None:
         return None
     gram = rigidity_gram(p, e, unit=True)
     lam = smallest_nontrivial_eigenvalue(gram, basis)
-    if lam > _CERTIFY_RTOL * largest_eigenvalue(gram):
+    if lam > _CERTIFY_RTOL * laplacian_bound(n, e):
         return expected_rank(n, d)
     return None
 
@@ -161,16 +191,21 @@ def _certified_generic_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | No
     The rank at any p is at most the generic rank r (pebble game), and at least the rank
     of the r rows of a pebble-game basis; those rows are independent iff their (sparse,
     r x r) row Gram matrix is positive definite, certified when its smallest eigenvalue
-    exceeds 1e-8 of its largest (unit rows, as in :func:`_certified_full_rank`).
+    exceeds 1e-8 of the bound on its largest (:func:`laplacian_bound` of the basis edges;
+    the row Gram has the non-zero eigenvalues of the column Gram). A generically rigid
+    graph is certified on the column Gram instead (:func:`_certified_full_rank`).
     """
     n = p.shape[0]
     game = pebble_game(n, e, components=False)
     if game.rank == 0:
         return 0
-    rows = rigidity_matrix(p, e[game.independent], unit=True)
+    if game.generically_rigid:
+        return _certified_full_rank(p, e)
+    basis_edges = e[game.independent]
+    rows = rigidity_matrix(p, basis_edges, unit=True)
     row_gram = sp.csr_array(rows @ rows.T)
     lam = smallest_nontrivial_eigenvalue(row_gram, np.zeros((game.rank, 0)))
-    if lam > _CERTIFY_RTOL * largest_eigenvalue(row_gram):
+    if lam > _CERTIFY_RTOL * laplacian_bound(n, basis_edges):
         return game.rank
     return None
 

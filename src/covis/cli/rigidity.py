@@ -159,9 +159,9 @@ def rigidity_command(
 
     Input: {"dim": 2, "positions": {"id": \[x, y], ...}, "edges": \[\["a", "b"], ...], "sigma_m": 0.1} with dim 2 or 3; sigma is optional, per edge give "sigmas_m": \[...] instead.
 
-    Output keys: n_nodes, n_edges, connected, algebraic_connectivity, rank, expected_rank, infinitesimally_rigid, rigidity_eigenvalue (W = I, rows p_i - p_j), generically_rigid, redundantly_rigid, globally_rigid, three_connected, rigid_components (lists of ids), crlb_rmse_m ({id: anchor-free RMSE bound, m}), crlb_total_rmse_m.
+    Output keys: n_nodes, n_edges, connected, algebraic_connectivity, rank, expected_rank, infinitesimally_rigid, rigidity_eigenvalue (W = I, rows p_i - p_j), generically_rigid, redundantly_rigid, globally_rigid, three_connected, rigid_components (lists of ids), crlb_rmse_m ({id: anchor-free RMSE bound, m}), crlb_total_rmse_m, crlb_skipped.
 
-    The combinatorial fields (generically_rigid, redundantly_rigid, globally_rigid, three_connected, rigid_components) come from the (2,3) pebble game in the plane and are null for dim 3. crlb_rmse_m is null without sigma, and also when the framework is not infinitesimally rigid (the bound is unbounded).
+    The combinatorial fields (generically_rigid, redundantly_rigid, globally_rigid, three_connected, rigid_components) come from the (2,3) pebble game in the plane and are null for dim 3. crlb_rmse_m is null without sigma, and also when the framework is not infinitesimally rigid (the bound is unbounded); above 1000 nodes the per-node bound is skipped (crlb_skipped: true, crlb_rmse_m null).
 
     Bad input: one line on stderr naming file, field and value; exit status 2.
     """
@@ -193,5 +193,6 @@ def rigidity_command(
             "rigid_components": rep.rigid_component_ids(),
             "crlb_rmse_m": crlb,
             "crlb_total_rmse_m": total,
+            "crlb_skipped": rep.crlb_skipped,
         }
     )

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
-import scipy.linalg.lapack
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -36,6 +37,8 @@ def orthonormal_basis(vectors: FloatArray, rel_tol: float = 1e-10) -> FloatArray
 
 def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
     """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned."""
+    import scipy.linalg
+
     k = null_basis.shape[1]
     if k == 0:
         return np.zeros(0, dtype=np.intp)
@@ -45,6 +48,9 @@ def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
 
 def factor_block(matrix: sp.csr_array, free: npt.NDArray[np.intp]) -> spla.SuperLU | None:
     """Sparse LU of the principal block ``matrix[free][:, free]``; None if exactly singular."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
     block = sp.csc_matrix(matrix)[:, free][free, :]
     try:
         # Symmetric mode (minimum degree on A + A^T, diagonal pivots): the block is SPD
@@ -69,6 +75,9 @@ class BlockSolver:
     """
 
     def __init__(self, matrix: sp.csr_array | FloatArray, free: npt.NDArray[np.intp]) -> None:
+        import scipy.linalg.lapack
+        import scipy.sparse as sp
+
         self.free = free
         self.size = int(free.size)
         self._chol: FloatArray | None = None
@@ -86,6 +95,8 @@ class BlockSolver:
 
     def solve(self, rhs: FloatArray) -> FloatArray:
         """``block^{-1} rhs`` for (m,) or (m, k) ``rhs``."""
+        import scipy.linalg.lapack
+
         if self._chol is not None:
             out, info = scipy.linalg.lapack.dpotrs(self._chol, rhs, lower=False)
             assert info == 0
@@ -97,6 +108,8 @@ class BlockSolver:
 
     def inverse_diagonal(self) -> FloatArray:
         """Diagonal of the inverse of the block."""
+        import scipy.linalg.lapack
+
         if self._chol is not None:
             inv_u, info = scipy.linalg.lapack.dtrtri(self._chol, lower=False)
             assert info == 0
@@ -229,6 +242,8 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
 
 def largest_eigenvalue(matrix: sp.csr_array) -> float:
     """Largest eigenvalue of a symmetric sparse matrix (Lanczos; dense for tiny sizes)."""
+    import scipy.sparse.linalg as spla
+
     n = matrix.shape[0]
     if n <= 3:
         return float(np.linalg.eigvalsh(matrix.toarray())[-1]) if n else 0.0

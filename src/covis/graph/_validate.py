@@ -82,3 +82,33 @@ def check_sigmas(sigmas_m: npt.ArrayLike, n_edges: int) -> FloatArray:
         row = int(np.flatnonzero(bad)[0])
         raise GraphError(f"sigmas_m[{row}] = {s[row]} must be a finite number > 0")
     return s
+
+
+def dense_gram(p: FloatArray, e: IntArray, w: FloatArray | None = None,
+               unit: bool = False) -> FloatArray:
+    """Dense ``R^T diag(w) R`` (rows p_i - p_j, or unit rows) without scipy.
+
+    Zero-length edges with ``unit=True`` give zero rows.
+    """
+    n, d = p.shape
+    nd = d * n
+    if e.shape[0] == 0:
+        return np.zeros((nd, nd))
+    diff = p[e[:, 0]] - p[e[:, 1]]
+    if unit:
+        length = np.linalg.norm(diff, axis=1)
+        diff = np.where(length[:, None] > 0, diff / np.where(length > 0, length, 1.0)[:, None],
+                        0.0)
+    wk = np.ones(e.shape[0]) if w is None else w
+    outer = (wk[:, None, None] * diff[:, :, None] * diff[:, None, :]).reshape(-1)
+    a = np.arange(d)
+    ri = (d * e[:, 0, None, None] + a[None, :, None]) * nd
+    rj = (d * e[:, 1, None, None] + a[None, :, None]) * nd
+    ci = d * e[:, 0, None, None] + a[None, None, :]
+    cj = d * e[:, 1, None, None] + a[None, None, :]
+    index = np.concatenate([(ri + ci).reshape(-1), (rj + cj).reshape(-1),
+                            (ri + cj).reshape(-1), (rj + ci).reshape(-1)])
+    vals = np.concatenate([outer, outer, -outer, -outer])
+    flat = np.bincount(index, weights=vals, minlength=nd * nd)
+    out: FloatArray = np.asarray(flat, dtype=np.float64).reshape(nd, nd)
+    return out

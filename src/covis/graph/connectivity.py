@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 
 from covis.graph._sparse_eig import smallest_nontrivial_eigenvalue
 from covis.graph._validate import check_edges, check_weights
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["DENSE_MAX_NODES", "algebraic_connectivity", "is_connected", "laplacian"]
 
@@ -20,6 +23,8 @@ def laplacian(
     n_nodes: int, edges: npt.ArrayLike, weights: npt.ArrayLike | None = None
 ) -> sp.csr_array:
     """Weighted graph Laplacian ``L = D - A`` as an (N, N) CSR array (unit weights by default)."""
+    import scipy.sparse as sp
+
     e = check_edges(n_nodes, edges)
     w = check_weights(weights, e.shape[0])
     rows = np.concatenate([e[:, 0], e[:, 1], e[:, 0], e[:, 1]])
@@ -35,11 +40,22 @@ def is_connected(n_nodes: int, edges: npt.ArrayLike) -> bool:
         return True
     if e.shape[0] < n_nodes - 1:
         return False
-    adj = sp.csr_array(
-        (np.ones(e.shape[0]), (e[:, 0], e[:, 1])), shape=(n_nodes, n_nodes)
-    )
-    n_comp, _ = csgraph.connected_components(adj, directed=False)
-    return int(n_comp) == 1
+    # union-find with path halving: linear in practice, no scipy import for small graphs
+    root = list(range(n_nodes))
+    groups = n_nodes
+    for a, b in e.tolist():
+        while root[a] != a:
+            root[a] = root[root[a]]
+            a = root[a]
+        while root[b] != b:
+            root[b] = root[root[b]]
+            b = root[b]
+        if a != b:
+            root[a] = b
+            groups -= 1
+            if groups == 1:
+                return True
+    return groups == 1
 
 
 def algebraic_connectivity(
@@ -57,12 +73,16 @@ def algebraic_connectivity(
         raise ValueError(f"method must be auto, dense or sparse, got {method!r}")
     if n_nodes <= 1 or not is_connected(n_nodes, e):
         return 0.0
-    lap = laplacian(n_nodes, e)
     use_dense = method == "dense" or (method == "auto" and n_nodes <= DENSE_MAX_NODES)
     if use_dense or n_nodes <= 2:
-        vals = np.linalg.eigvalsh(lap.toarray())
+        dense = np.zeros((n_nodes, n_nodes))
+        np.add.at(dense, (e[:, 0], e[:, 1]), -1.0)
+        np.add.at(dense, (e[:, 1], e[:, 0]), -1.0)
+        dense[np.diag_indices(n_nodes)] = -dense.sum(axis=1)
+        vals = np.linalg.eigvalsh(dense)
         value = float(vals[1])
     else:
+        lap = laplacian(n_nodes, e)
         ones = np.full((n_nodes, 1), 1.0 / np.sqrt(n_nodes))
         value = smallest_nontrivial_eigenvalue(lap, ones)
     if value <= 0.0:

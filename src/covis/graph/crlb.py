@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
 
 from covis.errors import GraphError
-from covis.graph._blocksolve import DomainCholesky, coordinate_partition
 from covis.graph._sparse_eig import (
     grounded_inverse_diagonal,
     largest_eigenvalue,
@@ -16,8 +16,17 @@ from covis.graph._sparse_eig import (
     pinv_diagonal,
     smallest_nontrivial_eigenvalue,
 )
-from covis.graph._validate import FloatArray, check_edges, check_positions, check_sigmas
-from covis.graph.rigidity import expected_rank, rigidity_gram, trivial_motions
+from covis.graph._validate import (
+    FloatArray,
+    check_edges,
+    check_positions,
+    check_sigmas,
+    dense_gram,
+)
+from covis.graph.rigidity import _edge_vectors, expected_rank, rigidity_gram, trivial_motions
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["crlb_anchor_free", "crlb_gauge_fixed", "fisher_information", "gauge_frame"]
 
@@ -69,6 +78,8 @@ def _pinv_diagonal(fim: sp.csr_array, p: FloatArray, edges: npt.ArrayLike,
     With ``G`` the grounded inverse and ``P = I - T T^T`` the pseudo-inverse is ``P G P``,
     whose diagonal needs ``diag(G)``, ``G T`` and ``T^T G T``. None if ``F`` is singular.
     """
+    from covis.graph._blocksolve import DomainCholesky, coordinate_partition
+
     n, d = p.shape
     e = check_edges(n, edges)
     factor = DomainCholesky(fim, coordinate_partition(p, e, d, pinned_coordinates(basis)))
@@ -93,8 +104,8 @@ def fisher_information(
     p = check_positions(positions)
     e = check_edges(p.shape[0], edges)
     s = check_sigmas(sigmas_m, e.shape[0])
-    fim: FloatArray = rigidity_gram(p, e, weights=1.0 / s**2, unit=True).toarray()
-    return fim
+    _edge_vectors(p, e, True)  # raises on coincident positions
+    return dense_gram(p, e, 1.0 / s**2, unit=True)
 
 
 def _per_node_rmse(cov: FloatArray, n: int, d: int) -> FloatArray:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.distance import pdist, squareform
 
 from covis.errors import GraphError
 from covis.graph.pebble import globally_rigid
@@ -34,7 +33,7 @@ def random_disk_framework(
     iu = np.triu_indices(n_nodes, 1)
     for _ in range(max_tries):
         p = rng.uniform(0.0, side_m, (n_nodes, 2))
-        d = squareform(pdist(p))
+        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
         r = np.sort(d, axis=1)[:, min(degree, n_nodes - 1)].max()
         m = d[iu] <= r
         e = np.stack([iu[0][m], iu[1][m]], 1).astype(np.int64)

@@ -2,17 +2,27 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
 
 from covis.errors import GraphError
 from covis.graph._sparse_eig import (
     orthonormal_basis,
     smallest_nontrivial_eigenvalue,
 )
-from covis.graph._validate import FloatArray, check_edges, check_positions, check_weights
+from covis.graph._validate import (
+    FloatArray,
+    check_edges,
+    check_positions,
+    check_weights,
+    dense_gram,
+)
 from covis.graph.pebble import pebble_game
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "DENSE_MAX_NODES",
@@ -53,6 +63,8 @@ def rigidity_matrix(
     the Jacobian of the ranges ``|p_i - p_j|``; the default rows are half the Jacobian of
     the squared ranges.
     """
+    import scipy.sparse as sp
+
     p = check_positions(positions)
     n, d = p.shape
     e = check_edges(n, edges)
@@ -73,6 +85,8 @@ def rigidity_gram(
     unit: bool = False,
 ) -> sp.csr_array:
     """The symmetric (d*N, d*N) matrix ``R^T W R`` with ``W = diag(weights)`` (I by default)."""
+    import scipy.sparse as sp
+
     p = check_positions(positions)
     e = check_edges(p.shape[0], edges)
     w = check_weights(weights, e.shape[0])
@@ -201,6 +215,8 @@ def _certified_generic_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | No
         return 0
     if game.generically_rigid:
         return _certified_full_rank(p, e)
+    import scipy.sparse as sp
+
     basis_edges = e[game.independent]
     rows = rigidity_matrix(p, basis_edges, unit=True)
     row_gram = sp.csr_array(rows @ rows.T)
@@ -266,12 +282,15 @@ def rigidity_eigenvalue(
     if n < 2:
         raise GraphError(f"the rigidity eigenvalue needs at least 2 nodes, got {n}")
     e = check_edges(n, edges)
-    gram = rigidity_gram(p, e, weights=weights, unit=unit)
+    w = check_weights(weights, e.shape[0])
     n_trivial = d * n - expected_rank(n, d)
     use_dense = method == "dense" or (method == "auto" and n <= DENSE_MAX_NODES)
     if use_dense or n <= d + 1:
-        vals = np.linalg.eigvalsh(gram.toarray())
+        if unit:
+            _edge_vectors(p, e, unit)  # raises on coincident positions, as the sparse path
+        vals = np.linalg.eigvalsh(dense_gram(p, e, w, unit))
         return max(float(vals[n_trivial]), 0.0)
+    gram = rigidity_gram(p, e, weights=w, unit=unit)
     basis = orthonormal_basis(trivial_motions(p))
     if basis.shape[1] < n_trivial:
         # Positions do not span R^d (e.g. collinear in the plane): with N >= d + 1 such a

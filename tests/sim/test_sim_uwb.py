@@ -97,3 +97,37 @@ def test_segment_blocked_agrees_with_nlos_flags_in_a_cluttered_world() -> None:
     b = np.array([nodes[q] for _, q in r.pairs])
     np.testing.assert_array_equal(r.nlos, segment_blocked(world, a, b))
     assert r.nlos.any() and not r.nlos.all()
+
+
+def test_schedule_pairs_are_ranged_in_order_and_the_air_time_budget_collides() -> None:
+    nodes = {f"n{i}": np.array([float(i), 0.0, 0.0]) for i in range(6)}
+    cycle = [("n0", "n1"), ("n2", "n5"), ("n0", "n1"), ("n3", "n4"), ("n1", "n4")]
+    ideal = UwbModel(packet_loss=0.0, outlier_prob_los=0.0)
+    r = ideal.simulate(World(boxes=()), nodes, np.random.default_rng(0), pairs=cycle)
+    assert r.pairs == cycle and r.received.all() and not r.collided.any()
+    np.testing.assert_allclose(r.true_m, [1.0, 3.0, 1.0, 1.0, 3.0])
+    # 10 Hz with 30 ms per exchange: 3 exchanges fit in an epoch, the rest collide
+    tight = UwbModel(packet_loss=0.0, outlier_prob_los=0.0, exchange_air_time_s=0.03)
+    assert tight.exchanges_per_epoch == 3
+    r2 = tight.simulate(World(boxes=()), nodes, np.random.default_rng(0), pairs=cycle)
+    np.testing.assert_array_equal(r2.collided, [False, False, False, True, True])
+    np.testing.assert_array_equal(r2.received, ~r2.collided)
+    np.testing.assert_array_equal(r2.measured_m, r.measured_m)  # same draws, same order
+    ms = tight.measure(World(boxes=()), nodes, 0.5, np.random.default_rng(0), pairs=cycle)
+    assert [(m.a, m.b) for m in ms] == cycle[:3]
+
+
+def test_all_pairs_under_a_budget_lose_what_does_not_fit() -> None:
+    rng = np.random.default_rng(5)
+    nodes = _grid_nodes(20, rng)  # 190 pairs at 10 Hz need 190 exchanges per 0.1 s
+    model = UwbModel(packet_loss=0.0, exchange_air_time_s=0.001)  # 100 per epoch
+    r = model.simulate(World(boxes=()), nodes, rng)
+    assert int((~r.collided).sum()) == 100 and int(r.received.sum()) == 100
+
+
+def test_unknown_scheduled_node_is_an_error() -> None:
+    from covis.errors import SimulationError
+
+    with pytest.raises(SimulationError, match="unknown UWB node 'zz'"):
+        UwbModel().simulate(World(boxes=()), {"a": np.zeros(3)}, np.random.default_rng(0),
+                            pairs=[("a", "zz")])

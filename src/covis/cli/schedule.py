@@ -13,7 +13,9 @@ from covis.cli._common import print_json, user_errors
 from covis.errors import InputError
 
 RANDOM_DRAWS = 100
-"""Random schedules drawn to estimate how often a random cycle is rigid at all."""
+"""Random cycles drawn to estimate how often a random cycle is rigid at all (20 above
+``RANDOM_DRAWS_MAX_NODES`` nodes, where each draw's bound costs more)."""
+RANDOM_DRAWS_MAX_NODES = 100
 
 
 def _quality(q: Any) -> dict[str, Any]:
@@ -52,7 +54,7 @@ def schedule_command(
 
     Each cycle ranges at most budget/rate pairs (repeats allowed) and its graph is rigid; the cycles of one second are chosen together (A-optimal: the CRLB of the accumulated Fisher information) and repeat every second. --rate auto picks the highest rate (0.1 Hz steps) at which a cycle holds the 2N - 3 pairs of a rigid graph.
 
-    Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, cycles_per_second, cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
+    Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, cycles_per_second, cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle, 20 above 100 nodes). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
 
     Bad input: one line on stderr naming file, field and value; exit status 2.
     """
@@ -99,14 +101,15 @@ def schedule_command(
     rr = round_robin_cycles(n_e, m, n_cycles)
     rng = np.random.default_rng(seed)
     rand = random_cycles(rng, n_e, m, n_cycles)
+    n_draws = RANDOM_DRAWS if n <= RANDOM_DRAWS_MAX_NODES else 20
     draws = [cycle_quality(p, e, s, counts_of(random_cycles(rng, n_e, m, 1), n_e))
-             for _ in range(RANDOM_DRAWS)]
+             for _ in range(n_draws)]
     rigid = [q.crlb_team_rmse_m for q in draws if q.crlb_team_rmse_m is not None]
     random_summary = _summary(*schedule_quality(p, e, s, rand, rate_hz))
     random_summary.update({
-        "rigid_fraction": len(rigid) / RANDOM_DRAWS,
+        "rigid_fraction": len(rigid) / n_draws,
         "median_rigid_crlb_team_rmse_m": float(np.median(rigid)) if rigid else None,
-        "draws": RANDOM_DRAWS,
+        "draws": n_draws,
         "seed": seed,
     })
     print_json({

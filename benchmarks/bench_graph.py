@@ -1,165 +1,297 @@
-"""Ranging-graph health: connectivity + rigidity eigenvalue, fast path vs dense eigvalsh.
+"""Ranging-graph health, rigidity eigenvalue, 3-connectivity and `covis rigidity` at scale.
 
-Protocol: N = 20, 200, 1000, 5000 nodes uniform in a sqrt(N) x sqrt(N) m square (unit
-density), each joined to its 5 nearest neighbours (symmetric union: mean degree about 6,
-i.e. about 3N edges). For each N the first seed (0, 1, ...) whose graph is generically
-rigid (pebble game) is used, so the eigenvalue is a real positive number, not a zero mode
-that a solver might find cheaply.
+Instances: N nodes uniform in a square, each joined to its k nearest neighbours (symmetric
+union), the first seed whose graph is generically rigid (pebble game). Run with one BLAS
+thread (``OPENBLAS_NUM_THREADS=1``; the summary records the setting; the ``covis rigidity``
+subprocesses get it explicitly). CPU time (``time.process_time``) is the one-core cost on
+this shared machine; wall time and the 1-minute load average are recorded beside it. Every
+comparison runs both sides on the same inputs, interleaved (A, B, A, B, ...), and checks
+that the answers agree.
 
-Timed task ("health"): ``is_connected`` + ``algebraic_connectivity`` + ``rigidity_eigenvalue``
-(W = I, rows p_i - p_j), from positions and edges. Fast path: the library's ``auto``
-method (dense eigvalsh up to 130 nodes for the rigidity eigenvalue and 250 for lambda_2,
-the measured crossovers; above that the exact pseudo-inverse Lanczos solver on the
-grounded matrix, sparse LU). Baseline, same run, same inputs: the same
-combinatorial check and the same sparse assembly, then ``numpy.linalg.eigvalsh`` on the
-dense Laplacian and on the dense ``R^T R`` (2N x 2N). Median of ``repeats`` runs each. The
-dense baseline is skipped at N = 5000 (a 10000 x 10000 eigvalsh, minutes on this machine);
-its time there is an n^3 extrapolation from N = 1000, marked as such. The values must agree
-to rel 1e-6 (abs 1e-12). Also timed: the (2,3) pebble game alone and with rigid
-components (pure Python). Wall time and process CPU time are both reported: on a shared
-machine the CPU time is the one-core cost; the 1-minute load average is recorded. Sparse solvers (SuperLU, ARPACK) run on one core. Run with
-``OPENBLAS_NUM_THREADS=1`` for the one-core target (the summary records the setting); with
-more BLAS threads on a loaded machine the dense baseline can get slower, not faster.
+1. ``health``: the localizer's per-epoch record at N = 200, k = 10 (~10 neighbours):
+   connectivity, lambda_2, generic rigidity, global rigidity, rigidity eigenvalue,
+   infinitesimal rigidity, per-node CRLB. Baseline: the library functions, called the way
+   ``localization/pipeline.py`` calls them today. Fast: the same calls on one
+   ``HealthAnalyzer``. 25 epochs of a random walk (0.5 % of the mean edge per step, the
+   edge set fixed); the first epoch (cold) is reported apart, the median of the rest is the
+   warm time. Target: warm < 5 ms.
+2. ``eigen``: rigidity eigenvalue (W = I, rows p_i - p_j) at N = 200, 1000, 5000, k = 8:
+   ``rigidity_eigenvalue`` against scipy ``eigsh`` in shift-invert mode (k = 4 eigenvalues
+   nearest sigma = -1e-6 * mean diagonal, tol 1e-10; the fourth is lambda_4), median of
+   5 interleaved runs. Target: ratio <= 0.7.
+3. ``triconn``: 3-connectivity at N = 1000 and 5000, k = 8: covis (one DFS) against the
+   per-vertex check (graph minus v biconnected, for every v) in igraph's C code and, at
+   N = 1000, in networkx.
+4. ``cli``: ``covis rigidity`` as a subprocess (process start to JSON, child CPU time) on
+   N = 20, 1000, 5000 (k = 8, sigma 0.1). Targets: 20 nodes < 0.5 s; N = 1000 < 0.5 s and
+   N = 5000 < 3 s beyond the 20-node run. The JSON's agreement with the previous
+   implementation (values within 1e-9 relative) is checked on stored outputs, not here:
+   the old code takes minutes at these sizes.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from benchmarks._common import BenchResult, time_calls
-from covis.graph import (
-    algebraic_connectivity,
-    is_connected,
-    laplacian,
-    pebble_game,
-    rigidity_eigenvalue,
-    rigidity_gram,
-)
+from benchmarks._common import BenchResult
+from covis import graph as g
 
-SIZES = (20, 200, 1000, 5000)
-K_NEIGHBOURS = 5
-DENSE_MAX_N = 1000
-TARGET_N = 1000
-TARGET_MS = 50.0
+HEALTH_N, HEALTH_K, HEALTH_EPOCHS = 200, 10, 25
+EIGEN_SIZES = (200, 1000, 5000)
+TRICONN_SIZES = (1000, 5000)
+CLI_SIZES = (20, 1000, 5000)
 
 
-def knn_graph(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def knn_graph(n: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Positions (n, 2) and the symmetric k-NN edge list (E, 2), i < j."""
     p = rng.uniform(0.0, np.sqrt(n), size=(n, 2))
-    k = min(K_NEIGHBOURS, n - 1)
+    k = min(k, n - 1)
     _, idx = cKDTree(p).query(p, k=k + 1)
     pairs = np.stack([np.repeat(np.arange(n), k), idx[:, 1:].reshape(-1)], axis=1)
     return p, np.unique(np.sort(pairs, axis=1), axis=0).astype(np.int64)
 
 
-def rigid_instance(n: int) -> tuple[int, np.ndarray, np.ndarray]:
+def rigid_instance(n: int, k: int) -> tuple[int, np.ndarray, np.ndarray]:
     for seed in range(100):
-        p, e = knn_graph(n, np.random.default_rng(seed))
-        if pebble_game(n, e, components=False).generically_rigid:
+        p, e = knn_graph(n, k, np.random.default_rng(seed))
+        if g.pebble_game(n, e, components=False).generically_rigid:
             return seed, p, e
     raise RuntimeError(f"no rigid k-NN instance for N={n}")
 
 
-def _median_ms(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    """Median wall-clock time (ms) and the last result."""
-    t = time_calls(fn, repeats)
-    return 1e3 * t.median_s, t.result
+def _cpu_wall(fn: Any) -> tuple[float, float, Any]:
+    c0, w0 = time.process_time(), time.perf_counter()
+    out = fn()
+    return 1e3 * (time.process_time() - c0), 1e3 * (time.perf_counter() - w0), out
 
 
-def _median_cpu_ms(fn: Callable[[], Any], repeats: int) -> float:
-    """Median process CPU time (ms): the one-core cost, robust to other load."""
-    return 1e3 * time_calls(fn, repeats, clock=time.process_time).median_s
-
-
-def fast_health(p: np.ndarray, e: np.ndarray) -> tuple[bool, float, float]:
+# ---------------------------------------------------------------------------- health
+def _library_record(p: np.ndarray, e: np.ndarray, s: np.ndarray) -> tuple[Any, ...]:
     n = len(p)
-    return is_connected(n, e), algebraic_connectivity(n, e), rigidity_eigenvalue(p, e)
+    return (g.is_connected(n, e), g.algebraic_connectivity(n, e), g.generically_rigid(n, e),
+            g.globally_rigid(n, e), g.rigidity_eigenvalue(p, e),
+            g.is_infinitesimally_rigid(p, e), g.crlb_anchor_free(p, e, s))
 
 
-def dense_health(p: np.ndarray, e: np.ndarray) -> tuple[bool, float, float]:
+def _analyzer_record(h: Any, p: np.ndarray, e: np.ndarray, s: np.ndarray) -> tuple[Any, ...]:
     n = len(p)
-    connected = is_connected(n, e)
-    lam2 = float(np.linalg.eigvalsh(laplacian(n, e).toarray())[1]) if connected else 0.0
-    lam4 = float(np.linalg.eigvalsh(rigidity_gram(p, e).toarray())[3])
-    return connected, lam2, lam4
+    return (h.is_connected(n, e), h.algebraic_connectivity(n, e), h.generically_rigid(n, e),
+            h.globally_rigid(n, e), h.rigidity_eigenvalue(p, e),
+            h.is_infinitesimally_rigid(p, e), h.crlb_anchor_free(p, e, s))
 
 
-def _agree(a: float, b: float) -> bool:
-    return abs(a - b) <= max(1e-12, 1e-6 * abs(b))
+def health_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    seed, p, e = rigid_instance(HEALTH_N, HEALTH_K)
+    rng = np.random.default_rng(seed)
+    sigma = rng.uniform(0.05, 0.2, len(e))
+    step = 0.005 * float(np.mean(np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)))
+    health = g.HealthAnalyzer()
+    lib_cpu, lib_wall, fast_cpu, fast_wall = [], [], [], []
+    worst_rel = 0.0
+    flags_agree = True
+    cold: tuple[float, float] = (0.0, 0.0)
+    for epoch in range(HEALTH_EPOCHS):
+        p = p + rng.normal(0.0, step, p.shape)
+        c1, w1, a = _cpu_wall(lambda p=p: _library_record(p, e, sigma))
+        c2, w2, b = _cpu_wall(lambda p=p: _analyzer_record(health, p, e, sigma))
+        flags_agree &= a[0] == b[0] and a[2] == b[2] and a[3] == b[3] and a[5] == b[5]
+        worst_rel = max(worst_rel, abs(a[1] - b[1]) / a[1], abs(a[4] - b[4]) / a[4],
+                        float(np.max(np.abs(a[6] - b[6]) / a[6])))
+        if epoch == 0:
+            cold = (c2, w2)
+            continue
+        lib_cpu.append(c1)
+        lib_wall.append(w1)
+        fast_cpu.append(c2)
+        fast_wall.append(w2)
+    row = {
+        "case": f"health N={HEALTH_N}", "edges": len(e),
+        "covis_cpu_ms": float(np.median(fast_cpu)), "covis_wall_ms": float(np.median(fast_wall)),
+        "peer": "library calls", "peer_cpu_ms": float(np.median(lib_cpu)),
+        "peer_wall_ms": float(np.median(lib_wall)),
+        "ratio_cpu": float(np.median(fast_cpu) / np.median(lib_cpu)),
+        "agree": bool(flags_agree and worst_rel < 1e-8), "max_rel_diff": worst_rel,
+        "cold_cpu_ms": cold[0], "refactorizations": health.refactorizations,
+    }
+    summary = {"health_warm_cpu_ms": row["covis_cpu_ms"], "health_warm_wall_ms":
+               row["covis_wall_ms"], "health_target_met_cpu": bool(row["covis_cpu_ms"] < 5.0),
+               "health_cpu_spread_ms": [float(np.percentile(fast_cpu, 25)),
+                                        float(np.percentile(fast_cpu, 75))]}
+    return [row], summary
+
+
+# ---------------------------------------------------------------------------- eigen
+def _eigsh_lambda4(p: np.ndarray, e: np.ndarray) -> float:
+    import scipy.sparse.linalg as spla
+
+    gram = g.rigidity_gram(p, e).tocsc()
+    sigma = -1e-6 * float(gram.diagonal().mean())
+    vals = spla.eigsh(gram, k=4, sigma=sigma, which="LM", tol=1e-10,
+                      return_eigenvectors=False, v0=np.random.default_rng(0).standard_normal(
+                          gram.shape[0]))
+    return float(np.sort(vals)[3])
+
+
+def eigen_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    rows = []
+    for n in EIGEN_SIZES:
+        _, p, e = rigid_instance(n, 8)
+        ours, peer = [], []
+        a = b = 0.0
+        g.rigidity_eigenvalue(p, e)
+        _eigsh_lambda4(p, e)
+        for _ in range(5):
+            c1, _, a = _cpu_wall(lambda p=p, e=e: g.rigidity_eigenvalue(p, e))
+            c2, _, b = _cpu_wall(lambda p=p, e=e: _eigsh_lambda4(p, e))
+            ours.append(c1)
+            peer.append(c2)
+        rows.append({"case": f"lambda4 N={n}", "edges": len(e),
+                     "covis_cpu_ms": float(np.median(ours)), "peer": "eigsh shift-invert",
+                     "peer_cpu_ms": float(np.median(peer)),
+                     "ratio_cpu": float(np.median(ours) / np.median(peer)),
+                     "agree": bool(abs(a - b) <= 1e-9 * abs(b)), "max_rel_diff": abs(a - b) / b})
+    at_1000 = next(r for r in rows if r["case"] == "lambda4 N=1000")
+    return rows, {"eigen_ratio_n1000": at_1000["ratio_cpu"],
+                  "eigen_target_met": bool(at_1000["ratio_cpu"] <= 0.7)}
+
+
+# ---------------------------------------------------------------------------- triconn
+def _igraph_per_vertex(n: int, e: np.ndarray) -> bool | None:
+    try:
+        import igraph
+    except ImportError:
+        return None
+    graph = igraph.Graph(n=n, edges=e.tolist())
+    if min(graph.degree()) < 3 or not graph.is_biconnected():
+        return False
+    for v in range(n):
+        sub = graph.copy()
+        sub.delete_vertices(v)
+        if not sub.is_biconnected():
+            return False
+    return True
+
+
+def _networkx_per_vertex(n: int, e: np.ndarray) -> bool:
+    import networkx as nx
+
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    graph.add_edges_from(e.tolist())
+    if not nx.is_biconnected(graph):
+        return False
+    for v in range(n):
+        sub = graph.copy()
+        sub.remove_node(v)
+        if not nx.is_biconnected(sub):
+            return False
+    return True
+
+
+def triconn_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    rows = []
+    for n in TRICONN_SIZES:
+        _, _, e = rigid_instance(n, 8)
+        c1, _, a = _cpu_wall(lambda n=n, e=e: g.is_three_connected(n, e))
+        c2, _, b = _cpu_wall(lambda n=n, e=e: _igraph_per_vertex(n, e))
+        c3, _, a2 = _cpu_wall(lambda n=n, e=e: g.is_three_connected(n, e))
+        row: dict[str, Any] = {"case": f"3-connected N={n}", "edges": len(e),
+                               "covis_cpu_ms": float(np.median([c1, c3])),
+                               "peer": "igraph per-vertex", "three_connected": bool(a)}
+        if b is None:
+            row.update(peer_cpu_ms="igraph not installed", agree="n/a")
+        else:
+            row.update(peer_cpu_ms=c2, ratio_cpu=float(np.median([c1, c3]) / c2),
+                       agree=bool(a == b == a2))
+        rows.append(row)
+        if n <= 1000:
+            c4, _, d = _cpu_wall(lambda n=n, e=e: _networkx_per_vertex(n, e))
+            rows.append({"case": f"3-connected N={n}", "edges": len(e),
+                         "covis_cpu_ms": row["covis_cpu_ms"], "peer": "networkx per-vertex",
+                         "peer_cpu_ms": c4, "ratio_cpu": row["covis_cpu_ms"] / c4,
+                         "agree": bool(a == d), "three_connected": bool(a)})
+    return rows, {}
+
+
+# ---------------------------------------------------------------------------- cli
+def _framework_file(directory: Path, n: int) -> Path:
+    _, p, e = rigid_instance(n, 8)
+    doc = {"dim": 2, "positions": {f"n{i}": p[i].tolist() for i in range(n)},
+           "edges": [[f"n{a}", f"n{b}"] for a, b in e.tolist()], "sigma_m": 0.1}
+    path = directory / f"knn_{n}.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _run_cli(path: Path) -> tuple[float, float, dict[str, Any]]:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", "from covis.cli import main; main()",
+                          "rigidity", str(path)], capture_output=True, text=True, check=True,
+                         env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    wall = time.perf_counter() - w0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return cpu, wall, json.loads(out.stdout)
+
+
+def cli_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        files = {n: _framework_file(Path(tmp), n) for n in CLI_SIZES}
+        runs: dict[int, list[tuple[float, float]]] = {n: [] for n in CLI_SIZES}
+        docs: dict[int, dict[str, Any]] = {}
+        for _ in range(3):  # interleaved: 20, 1000, 5000, 20, ...
+            for n in CLI_SIZES:
+                cpu, wall, docs[n] = _run_cli(files[n])
+                runs[n].append((cpu, wall))
+    base_cpu = float(np.median([c for c, _ in runs[20]]))
+    base_wall = float(np.median([w for _, w in runs[20]]))
+    for n in CLI_SIZES:
+        cpu = float(np.median([c for c, _ in runs[n]]))
+        wall = float(np.median([w for _, w in runs[n]]))
+        rows.append({"case": f"covis rigidity N={n}", "covis_cpu_ms": 1e3 * cpu,
+                     "covis_wall_ms": 1e3 * wall, "beyond_20_cpu_ms": 1e3 * (cpu - base_cpu),
+                     "beyond_20_wall_ms": 1e3 * (wall - base_wall),
+                     "three_connected": docs[n]["three_connected"],
+                     "crlb_skipped": docs[n]["crlb_skipped"]})
+    by = {r["case"]: r for r in rows}
+    summary = {
+        "cli_20_cpu_ms": by["covis rigidity N=20"]["covis_cpu_ms"],
+        "cli_20_target_met_cpu": by["covis rigidity N=20"]["covis_cpu_ms"] < 500.0,
+        "cli_1000_beyond_20_cpu_ms": by["covis rigidity N=1000"]["beyond_20_cpu_ms"],
+        "cli_1000_target_met_cpu": by["covis rigidity N=1000"]["beyond_20_cpu_ms"] < 500.0,
+        "cli_5000_beyond_20_cpu_ms": by["covis rigidity N=5000"]["beyond_20_cpu_ms"],
+        "cli_5000_target_met_cpu": by["covis rigidity N=5000"]["beyond_20_cpu_ms"] < 3000.0,
+    }
+    return rows, summary
 
 
 def run() -> BenchResult:
     rows: list[dict[str, Any]] = []
-    dense_1000_ms: float | None = None
-    for n in SIZES:
-        seed, p, e = rigid_instance(n)
-        repeats = 15 if n <= 200 else (7 if n <= 1000 else 5)
-        fast_health(p, e)  # warm-up (imports, first-call overheads)
-        fast_ms, (conn, lam2, lam4) = _median_ms(lambda p=p, e=e: fast_health(p, e), repeats)
-        fast_cpu_ms = _median_cpu_ms(lambda p=p, e=e: fast_health(p, e), repeats)
-        conn_ms, _ = _median_ms(
-            lambda p=p, e=e: (is_connected(len(p), e), algebraic_connectivity(len(p), e)), repeats
-        )
-        rig_ms, _ = _median_ms(lambda p=p, e=e: rigidity_eigenvalue(p, e), repeats)
-        peb_ms, _ = _median_ms(lambda n=n, e=e: pebble_game(n, e, components=False),
-                               3 if n >= 1000 else repeats)
-        comp_ms, res = _median_ms(lambda n=n, e=e: pebble_game(n, e), 3 if n >= 1000 else repeats)
-        row: dict[str, Any] = {
-            "N": n,
-            "edges": len(e),
-            "mean_degree": round(2 * len(e) / n, 2),
-            "seed": seed,
-            "fast_ms": fast_ms,
-            "fast_cpu_ms": fast_cpu_ms,
-            "conn_ms": conn_ms,
-            "lambda4_ms": rig_ms,
-            "lambda2": lam2,
-            "lambda4": lam4,
-            "pebble_ms": peb_ms,
-            "pebble+comp_ms": comp_ms,
-            "n_components": len(res.components or []),
-        }
-        if n <= DENSE_MAX_N:
-            dense_ms, (dconn, dlam2, dlam4) = _median_ms(
-                lambda p=p, e=e: dense_health(p, e), 3 if n >= 1000 else repeats
-            )
-            row["dense_ms"] = dense_ms
-            row["dense_cpu_ms"] = _median_cpu_ms(lambda p=p, e=e: dense_health(p, e),
-                                                 3 if n >= 1000 else repeats)
-            row["ratio"] = dense_ms / fast_ms
-            row["cpu_ratio"] = row["dense_cpu_ms"] / fast_cpu_ms
-            row["agree"] = bool(conn == dconn and _agree(lam2, dlam2) and _agree(lam4, dlam4))
-            row["max_rel_diff"] = max(abs(lam2 - dlam2) / dlam2, abs(lam4 - dlam4) / dlam4)
-            if n == 1000:
-                dense_1000_ms = dense_ms
-        else:
-            est = dense_1000_ms * (n / 1000) ** 3 if dense_1000_ms else float("nan")
-            row["dense_ms"] = f"skip ~{est / 1e3:.0f}s est"
-            row["dense_ms_estimate"] = est
-            row["ratio"] = f"~{est / fast_ms:.0f} est"
-            row["agree"] = "n/a"
-        rows.append(row)
-    target_row = next(r for r in rows if r["N"] == TARGET_N)
-    summary = {
-        "target": f"N={TARGET_N} connectivity + rigidity eigenvalue < {TARGET_MS:.0f} ms",
-        "target_wall_ms": target_row["fast_ms"],
-        "target_cpu_ms": target_row["fast_cpu_ms"],
-        "target_met_wall": bool(target_row["fast_ms"] < TARGET_MS),
-        "target_met_cpu": bool(target_row["fast_cpu_ms"] < TARGET_MS),
-        "load_average_1min": round(os.getloadavg()[0], 2),
-        "all_agree": all(r["agree"] in (True, "n/a") for r in rows),
-        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
-    }
+    summary: dict[str, Any] = {"load_average_1min_start": round(os.getloadavg()[0], 2)}
+    for section in (health_rows, eigen_rows, triconn_rows, cli_rows):
+        r, s = section()
+        rows += r
+        summary.update(s)
+    summary["load_average_1min_end"] = round(os.getloadavg()[0], 2)
+    summary["all_agree"] = all(r.get("agree", True) in (True, "n/a") for r in rows)
+    summary["OPENBLAS_NUM_THREADS"] = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
     return BenchResult(
         name="graph",
-        columns=["N", "edges", "seed", "fast_ms", "fast_cpu_ms", "dense_ms", "ratio",
-                 "cpu_ratio", "agree", "lambda4", "pebble_ms", "pebble+comp_ms"],
+        columns=["case", "edges", "covis_cpu_ms", "covis_wall_ms", "peer", "peer_cpu_ms",
+                 "ratio_cpu", "agree", "beyond_20_cpu_ms"],
         rows=rows,
         summary=summary,
         protocol=__doc__ or "",

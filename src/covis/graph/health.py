@@ -12,7 +12,7 @@ the same values; what changes is how they are obtained from one epoch to the nex
    ``span[X, T W, X_prev]``) started from the previous epoch's eigenvectors, with the
    exact factorisation of an earlier epoch's matrix as the preconditioner; the matrix is
    refactored only when that stops converging within a few iterations. Converged to a
-   residual of 1e-6 of the eigenvalue (eigenvalue error about 1e-12 relative).
+   residual of 1e-5 of the eigenvalue (eigenvalue error about 1e-10 relative).
 3. Infinitesimal rigidity follows from the eigenvalue when it is clearly positive:
    ``lambda_min(R_u^T R_u) >= lambda_4 / max_len^2`` and ``lambda_max(R_u^T R_u) <=
    lambda_max(L) <= max_(ij in E) (deg_i + deg_j)``, so a ratio above 1e-8 certifies the
@@ -83,6 +83,8 @@ class _EdgeSet:
                                                 if e.size else 0.0)
         self._gram_index: dict[int, npt.NDArray[np.intp]] = {}
         self._labels: npt.NDArray[np.intp] | None = None
+        self._pinned: npt.NDArray[np.intp] | None = None
+        self._partitions: dict[bytes, Partition] = {}
         self._csr_pattern: dict[int, tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]] = {}
         self._sep_nodes: npt.NDArray[np.bool_] | None = None
 
@@ -127,11 +129,24 @@ class _EdgeSet:
         data = np.concatenate([diff, -diff], axis=1).reshape(-1)
         return sp.csr_array((data, cols, indptr), shape=(e.shape[0], d * n))
 
+    def pinned(self, basis: FloatArray) -> npt.NDArray[np.intp]:
+        """Coordinates to pin: the cached choice while ``basis`` stays well conditioned on it."""
+        if self._pinned is not None and self._pinned.size == basis.shape[1]:
+            sv = np.linalg.svd(basis[self._pinned], compute_uv=False)
+            if sv[-1] > 0.25 * sv[0]:
+                return self._pinned
+        self._pinned = pinned_coordinates(basis)
+        return self._pinned
+
     def partition(self, p: FloatArray, pinned: npt.NDArray[np.intp]) -> Partition:
         """Geometric partition (node labels cached with the edge set), minus ``pinned``."""
         if self._labels is None:
             self._labels = node_parts(p)
-        return coordinate_partition(p, self.edges, p.shape[1], pinned, labels=self._labels)
+        key = pinned.tobytes()
+        if key not in self._partitions:
+            self._partitions[key] = coordinate_partition(p, self.edges, p.shape[1], pinned,
+                                                         labels=self._labels)
+        return self._partitions[key]
 
 
 @dataclass
@@ -157,11 +172,16 @@ class HealthAnalyzer:
         self._x_prev: FloatArray | None = None
         self._prec: _Preconditioner | None = None
         self._last_lambda4: tuple[tuple[int, bytes], bytes, float] | None = None
+        self._basis_cache: tuple[bytes, FloatArray] | None = None
         self.refactorizations = 0
         """How many times the rigidity eigenvalue needed a fresh factorisation."""
 
     # ------------------------------------------------------------------ edge-set cache
     def _edge_set(self, n: int, edges: npt.ArrayLike) -> _EdgeSet:
+        raw = np.asarray(edges)
+        if (self._edges is not None and self._key is not None and self._key[0] == n
+                and raw.dtype == np.int64 and raw.tobytes() == self._key[1]):
+            return self._edges  # the same (already validated) edge set
         e = check_edges(n, edges)
         key = (n, np.ascontiguousarray(e).tobytes())
         if self._edges is None or key != self._key:
@@ -212,7 +232,7 @@ class HealthAnalyzer:
         es = self._edge_set(n, edges)
         if n <= d + 1 or es.edges.shape[0] == 0:
             return rigidity_eigenvalue(p, es.edges)
-        basis = orthonormal_basis(trivial_motions(p))
+        basis = self._basis(p)
         if basis.shape[1] < d * n - expected_rank(n, d):
             return 0.0  # positions do not span R^d: never infinitesimally rigid
         value = self._lobpcg(es.rigidity_operator(p), basis, es, p)
@@ -220,8 +240,15 @@ class HealthAnalyzer:
         self._last_lambda4 = (self._key, p.tobytes(), value)
         return value
 
+    def _basis(self, p: FloatArray) -> FloatArray:
+        """Orthonormal trivial motions at ``p`` (cached for the last positions)."""
+        key = p.tobytes()
+        if self._basis_cache is None or self._basis_cache[0] != key:
+            self._basis_cache = (key, orthonormal_basis(trivial_motions(p)))
+        return self._basis_cache[1]
+
     def _factor(self, basis: FloatArray, es: _EdgeSet, p: FloatArray) -> DomainCholesky:
-        pinned = pinned_coordinates(basis)
+        pinned = es.pinned(basis)
         self.refactorizations += 1
         gram = es.dense_gram(p, np.ones(es.edges.shape[0]), unit=False)
         return DomainCholesky(gram, es.partition(p, pinned))
@@ -314,14 +341,14 @@ class HealthAnalyzer:
         if n <= d + 1 or es.edges.shape[0] == 0:
             return crlb_anchor_free(p, es.edges, s)
         w = 1.0 / s**2
-        basis = orthonormal_basis(trivial_motions(p))
+        basis = self._basis(p)
         observable = self._observable(p, es, w, basis)
         if observable is None:
             return crlb_anchor_free(p, es.edges, s)
         if not observable:
             return np.full(n, np.inf)
         fim = es.dense_gram(p, w, unit=True)
-        factor = DomainCholesky(fim, es.partition(p, pinned_coordinates(basis)))
+        factor = DomainCholesky(fim, es.partition(p, es.pinned(basis)))
         if not factor.ok:
             return np.full(n, np.inf)
         # pinv = P G P with G the grounded inverse: diag needs diag(G), G T and T^T G T.

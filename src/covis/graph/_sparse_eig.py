@@ -12,8 +12,6 @@ non-trivial eigenvalue is zero) the factorisation fails or ``mu`` is huge, givin
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -61,183 +59,52 @@ def factor_block(matrix: sp.csr_array, free: npt.NDArray[np.intp]) -> spla.Super
         return None
 
 
-DENSE_FACTOR_MAX = 700
-"""Principal blocks up to this size are factored densely (LAPACK Cholesky), larger ones
-with SuperLU: below it the dense factorisation and its triangular solves are faster."""
-
-
-class BlockSolver:
-    """Solves with the principal block ``matrix[free][:, free]`` of a PSD matrix.
-
-    Dense Cholesky (``potrf``) for small blocks, sparse LU (symmetric mode) for large ones.
-    ``ok`` is False when the block is not numerically positive definite (dense) or is
-    exactly singular (sparse); ``solve`` must not be called then.
-    """
-
-    def __init__(self, matrix: sp.csr_array | FloatArray, free: npt.NDArray[np.intp]) -> None:
-        import scipy.linalg.lapack
-        import scipy.sparse as sp
-
-        self.free = free
-        self.size = int(free.size)
-        self._chol: FloatArray | None = None
-        self._lu: spla.SuperLU | None = None
-        if self.size <= DENSE_FACTOR_MAX:
-            dense = np.asarray(matrix) if isinstance(matrix, np.ndarray) else matrix.toarray()
-            block = np.array(dense[np.ix_(free, free)], dtype=np.float64, order="F")
-            chol, info = scipy.linalg.lapack.dpotrf(block, lower=False, clean=False,
-                                                    overwrite_a=True)
-            self.ok = info == 0
-            self._chol = chol if self.ok else None
-        else:
-            self._lu = factor_block(sp.csr_array(matrix), free)
-            self.ok = self._lu is not None
-
-    def solve(self, rhs: FloatArray) -> FloatArray:
-        """``block^{-1} rhs`` for (m,) or (m, k) ``rhs``."""
-        import scipy.linalg.lapack
-
-        if self._chol is not None:
-            out, info = scipy.linalg.lapack.dpotrs(self._chol, rhs, lower=False)
-            assert info == 0
-            result: FloatArray = out
-            return result
-        assert self._lu is not None
-        solved: FloatArray = self._lu.solve(np.asarray(rhs, dtype=np.float64))
-        return solved
-
-    def inverse_diagonal(self) -> FloatArray:
-        """Diagonal of the inverse of the block."""
-        import scipy.linalg.lapack
-
-        if self._chol is not None:
-            inv_u, info = scipy.linalg.lapack.dtrtri(self._chol, lower=False)
-            assert info == 0
-            # block = U^T U, so block^{-1} = U^{-1} U^{-T}: row norms of U^{-1}.
-            diag: FloatArray = np.einsum("ij,ij->i", inv_u, inv_u)
-            return diag
-        assert self._lu is not None
-        return _inverse_diagonal(self._lu, self.size)
-
-
-@dataclass(frozen=True, eq=False)
-class EigResult:
-    """Smallest non-trivial eigenvalue, its Ritz block (warm start) and the iterations."""
-
-    value: float
-    vectors: FloatArray
-    iterations: int
-
-
-_BLOCK = 4
-_RTOL = 1e-9
-_MAX_ITER = 200
-
-
-def _orth(x: FloatArray) -> FloatArray:
-    u, s, _ = np.linalg.svd(x, full_matrices=False)
-    keep = s > 1e-10 * s[0] if s.size and s[0] > 0 else np.zeros(0, dtype=bool)
-    return np.ascontiguousarray(u[:, keep])
-
-
-def pinv_subspace_iteration(
-    solve: Callable[[FloatArray], FloatArray],
-    null_basis: FloatArray,
-    *,
-    x0: FloatArray | None = None,
-    block: int = _BLOCK,
-    rtol: float = _RTOL,
-) -> EigResult:
-    """Smallest non-trivial eigenvalue from exact solves with the grounded matrix.
-
-    ``solve(x)`` returns ``G x`` for (n, k) ``x``: the inverse of the matrix with ``k``
-    pinned coordinates removed, zero on those rows. The pseudo-inverse ``A = P G P``
-    (``P = I - T T^T``, ``T = null_basis``) is the inverse of the matrix on the complement
-    of ``T``; block subspace iteration with Rayleigh-Ritz on ``span[X, A X]`` finds its
-    largest eigenvalue ``mu = 1 / lambda``. It stops when the residual
-    ``|A x - mu x| <= rtol * mu`` (eigenvalue error about ``rtol^2 mu / gap``). ``x0``
-    (n, b): start block, e.g. the previous call's ``vectors``; one seeded random column is
-    always added so that a new smallest mode is not missed (a seeded random block without
-    ``x0``).
-    """
-    n, k = null_basis.shape
-    t = null_basis
-    b = max(1, min(block, n - k))
-
-    def project(x: FloatArray) -> FloatArray:
-        if k == 0:
-            return x
-        out: FloatArray = x - t @ (t.T @ x)
-        return out
-
-    def apply(x: FloatArray) -> FloatArray:
-        return project(solve(project(x)))
-
-    rng = np.random.default_rng(0)
-    if x0 is not None and x0.ndim == 2 and x0.shape[0] == n and x0.shape[1] > 0:
-        start = np.concatenate([x0[:, :b], rng.standard_normal((n, 1))], axis=1)
-    else:
-        start = rng.standard_normal((n, b))
-    x = _orth(project(start))
-    if x.shape[1] == 0:
-        return EigResult(0.0, np.zeros((n, 0)), 0)
-    ax = apply(x)
-    mu = 0.0
-    it = 0
-    for it in range(1, _MAX_ITER + 1):
-        q = _orth(np.concatenate([x, ax], axis=1))
-        aq = apply(q)
-        h = q.T @ aq
-        w, v = np.linalg.eigh(0.5 * (h + h.T))
-        # Largest *magnitude*: a numerically singular block can have a tiny negative
-        # pivot, which shows up as a huge negative eigenvalue of the inverse.
-        order = np.argsort(np.abs(w))[::-1][: min(b, w.size)]
-        x, ax = q @ v[:, order], aq @ v[:, order]
-        mu = float(w[order[0]])
-        if not np.isfinite(mu) or mu <= 0.0:
-            return EigResult(0.0, x, it)
-        if float(np.linalg.norm(ax[:, 0] - mu * x[:, 0])) <= rtol * mu:
-            break
-    return EigResult(max(1.0 / mu, 0.0), x, it)
-
-
-def smallest_nontrivial_eigenpairs(
-    matrix: sp.csr_array | FloatArray,
-    null_basis: FloatArray,
-    *,
-    x0: FloatArray | None = None,
-    block: int = _BLOCK,
-    rtol: float = _RTOL,
-) -> EigResult:
-    """Smallest eigenvalue of PSD ``matrix`` on the complement of ``null_basis``, warm-startable.
-
-    ``null_basis`` (n, k) has orthonormal columns with ``matrix @ null_basis == 0``; ``k``
-    coordinates are pinned (pivoted QR) and the rest is factored (:class:`BlockSolver`),
-    then :func:`pinv_subspace_iteration`. Value 0 when the pinned block is singular.
-    """
-    n = matrix.shape[0]
-    k = null_basis.shape[1]
-    if n - k <= 0:
-        raise ValueError("no non-trivial eigenvalue: null space fills the space")
-    free = np.setdiff1d(np.arange(n), pinned_coordinates(null_basis), assume_unique=True)
-    solver = BlockSolver(matrix, free)
-    if not solver.ok:
-        return EigResult(0.0, np.zeros((n, 0)), 0)
-
-    def solve(x: FloatArray) -> FloatArray:
-        y = np.zeros_like(x)
-        y[free] = solver.solve(np.ascontiguousarray(x[free]))
-        return y
-
-    return pinv_subspace_iteration(solve, null_basis, x0=x0, block=block, rtol=rtol)
-
-
 def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray) -> float:
     """Smallest eigenvalue of PSD ``matrix`` restricted to the complement of ``null_basis``.
 
     ``null_basis`` (n, k) must have orthonormal columns with ``matrix @ null_basis == 0``.
+    Lanczos (ARPACK) on the exact pseudo-inverse: measured faster here than block subspace
+    iteration and than scipy's shift-invert mode on the same matrices.
     """
-    return smallest_nontrivial_eigenpairs(matrix, null_basis).value
+    import scipy.sparse.linalg as spla
+
+    n = matrix.shape[0]
+    k = null_basis.shape[1]
+    m = n - k
+    if m <= 0:
+        raise ValueError("no non-trivial eigenvalue: null space fills the space")
+    pinned = pinned_coordinates(null_basis)
+    free = np.setdiff1d(np.arange(n), pinned, assume_unique=True)
+    lu = factor_block(matrix, free)
+    if lu is None:  # exactly singular: a non-trivial zero mode
+        return 0.0
+
+    def project(x: FloatArray) -> FloatArray:
+        if k == 0:
+            return x
+        result: FloatArray = x - null_basis @ (null_basis.T @ x)
+        return result
+
+    def apply_pinv(x: FloatArray) -> FloatArray:
+        x = project(np.asarray(x, dtype=np.float64).reshape(-1))
+        y = np.zeros(n)
+        y[free] = lu.solve(x[free])
+        return project(y)
+
+    if m == 1:
+        v = project(np.ones(n)) if k else np.ones(n)
+        mu = float(v @ apply_pinv(v)) / float(v @ v) if float(v @ v) > 0 else 0.0
+    else:
+        op = spla.LinearOperator((n, n), matvec=apply_pinv, dtype=np.float64)
+        ncv = min(n - 1, 12)
+        # Largest *magnitude*: a numerically singular block can have a tiny negative pivot,
+        # which shows up as a huge negative eigenvalue of the inverse.
+        vals = spla.eigsh(op, k=1, which="LM", ncv=ncv, tol=1e-10, return_eigenvectors=False,
+                          v0=project(np.random.default_rng(0).standard_normal(n)))
+        mu = float(vals[0])
+    if not np.isfinite(mu) or mu <= 0:  # singular (zero mode): the eigenvalue is zero
+        return 0.0
+    return max(1.0 / mu, 0.0)
 
 
 def largest_eigenvalue(matrix: sp.csr_array) -> float:

@@ -15,6 +15,7 @@ from covis.graph.crlb import crlb_anchor_free
 from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
 from covis.graph.rigidity import (
     certified_by_eigenvalue,
+    certified_redundant,
     expected_rank,
     rigidity_eigenvalue,
     rigidity_rank,
@@ -90,13 +91,19 @@ def analyze_framework(
     three: bool | None = None
     comps: tuple[tuple[int, ...], ...] | None = None
     if d == 2:
-        game = pebble_game(n, e, components=True)
-        assert game.components is not None
-        generic = game.generically_rigid
-        redundant = game.redundantly_rigid
         three = is_three_connected(n, e)
+        if rank == exp and n > d + 1 and certified_redundant(p, e):
+            # Infinitesimally rigid at p (so generically rigid: one rigid component) and
+            # every edge carries a self-stress (redundantly rigid): no pebble game needed.
+            generic, redundant = True, True
+            comps = (tuple(range(n)),)
+        else:
+            game = pebble_game(n, e, components=True)
+            assert game.components is not None
+            generic = game.generically_rigid
+            redundant = game.redundantly_rigid
+            comps = tuple(tuple(c) for c in game.components)
         global_ = globally_rigid_from(n, int(e.shape[0]), redundant, three)
-        comps = tuple(tuple(c) for c in game.components)
     crlb = None
     skipped = sigmas_m is not None and n > CRLB_MAX_NODES
     if sigmas_m is not None and not skipped:

@@ -9,7 +9,9 @@ import numpy.typing as npt
 
 from covis.errors import GraphError
 from covis.graph._sparse_eig import (
+    factor_block,
     orthonormal_basis,
+    pinned_coordinates,
     smallest_nontrivial_eigenvalue,
 )
 from covis.graph._validate import (
@@ -177,6 +179,41 @@ def certified_by_eigenvalue(p: FloatArray, e: npt.NDArray[np.int64], lam4: float
         return False
     bound = laplacian_bound(p.shape[0], e)
     return lam4 / float(length.max()) ** 2 / bound > _CERTIFY_RTOL
+
+
+def certified_redundant(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
+    """True when every edge provably lies on a circuit (an infinitesimally rigid ``p``).
+
+    A self-stress ``w`` (``R^T w = 0``) with ``w_k != 0`` shows that row k is spanned by the
+    others, so removing edge k keeps the rank at p, hence generic rigidity: k lies on a
+    circuit of the rigidity matroid. One random self-stress, ``w = z - R_u G^+ R_u^T z``
+    (``G = R_u^T R_u`` grounded, sparse LU), is non-zero on every circuit edge with
+    probability one; the test accepts when every ``|w_k|`` exceeds 1e-6 of ``|z|/sqrt(E)``
+    (far above the solve's error) and the residual ``|R_u^T w|`` is below 1e-9 of
+    ``|R_u^T z|``. False means "not certified" (the pebble game decides), never "no".
+    """
+    n, d = p.shape
+    if e.shape[0] == 0:
+        return False
+    basis = orthonormal_basis(trivial_motions(p))
+    if basis.shape[1] < d * n - expected_rank(n, d):
+        return False
+    r = rigidity_matrix(p, e, unit=True)
+    gram = rigidity_gram(p, e, unit=True)
+    free = np.setdiff1d(np.arange(d * n), pinned_coordinates(basis), assume_unique=True)
+    lu = factor_block(gram, free)
+    if lu is None:
+        return False
+    z = np.random.default_rng(0).standard_normal(e.shape[0])
+    b = r.T @ z
+    x = np.zeros(d * n)
+    x[free] = lu.solve(b[free])
+    w = z - r @ x
+    if float(np.linalg.norm(r.T @ w)) > 1e-9 * float(np.linalg.norm(b)):
+        return False
+    # |w_k| ~ sqrt(1 - leverage_k) |N(0, 1)| on a circuit edge, rounding (~1e-12) on a
+    # coloop: the threshold is relative to z, never to w (w = 0 when there is no stress).
+    return bool(np.abs(w).min() > 1e-6 * float(np.linalg.norm(z)) / np.sqrt(e.shape[0]))
 
 
 def _certified_full_rank(p: FloatArray, e: npt.NDArray[np.int64]) -> int | None:

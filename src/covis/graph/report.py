@@ -14,6 +14,7 @@ from covis.graph.connectivity import algebraic_connectivity, is_connected
 from covis.graph.crlb import crlb_anchor_free
 from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
 from covis.graph.rigidity import (
+    DENSE_MAX_NODES,
     certified_by_eigenvalue,
     certified_redundant,
     expected_rank,
@@ -92,9 +93,9 @@ def analyze_framework(
     comps: tuple[tuple[int, ...], ...] | None = None
     if d == 2:
         three = is_three_connected(n, e)
-        if rank == exp and n > d + 1 and certified_redundant(p, e):
-            # Infinitesimally rigid at p (so generically rigid: one rigid component) and
-            # every edge carries a self-stress (redundantly rigid): no pebble game needed.
+        if rank == exp and n > DENSE_MAX_NODES and certified_redundant(p, e):
+            # Large, infinitesimally rigid at p (so generically rigid: one rigid component)
+            # and every edge carries a self-stress (redundantly rigid): no pebble game.
             generic, redundant = True, True
             comps = (tuple(range(n)),)
         else:

@@ -6,7 +6,15 @@ Library imports happen inside the commands so that ``covis --help`` stays fast.
 
 from __future__ import annotations
 
-from covis.cli import demo, driver, dtspn, localize, plan, rigidity  # noqa: F401  (registration)
+from covis.cli import (  # noqa: F401  (registration)
+    demo,
+    driver,
+    dtspn,
+    localize,
+    plan,
+    rigidity,
+    schedule,
+)
 from covis.cli._app import app
 from covis.cli._errors import run
 

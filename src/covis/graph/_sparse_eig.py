@@ -12,11 +12,14 @@ non-trivial eigenvalue is zero) the factorisation fails or ``mu`` is huge, givin
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,6 +35,8 @@ def orthonormal_basis(vectors: FloatArray, rel_tol: float = 1e-10) -> FloatArray
 
 def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
     """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned."""
+    import scipy.linalg
+
     k = null_basis.shape[1]
     if k == 0:
         return np.zeros(0, dtype=np.intp)
@@ -41,6 +46,9 @@ def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
 
 def factor_block(matrix: sp.csr_array, free: npt.NDArray[np.intp]) -> spla.SuperLU | None:
     """Sparse LU of the principal block ``matrix[free][:, free]``; None if exactly singular."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
     block = sp.csc_matrix(matrix)[:, free][free, :]
     try:
         # Symmetric mode (minimum degree on A + A^T, diagonal pivots): the block is SPD
@@ -55,7 +63,11 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     """Smallest eigenvalue of PSD ``matrix`` restricted to the complement of ``null_basis``.
 
     ``null_basis`` (n, k) must have orthonormal columns with ``matrix @ null_basis == 0``.
+    Lanczos (ARPACK) on the exact pseudo-inverse: measured faster here than block subspace
+    iteration and than scipy's shift-invert mode on the same matrices.
     """
+    import scipy.sparse.linalg as spla
+
     n = matrix.shape[0]
     k = null_basis.shape[1]
     m = n - k
@@ -97,6 +109,8 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
 
 def largest_eigenvalue(matrix: sp.csr_array) -> float:
     """Largest eigenvalue of a symmetric sparse matrix (Lanczos; dense for tiny sizes)."""
+    import scipy.sparse.linalg as spla
+
     n = matrix.shape[0]
     if n <= 3:
         return float(np.linalg.eigvalsh(matrix.toarray())[-1]) if n else 0.0

@@ -1,0 +1,282 @@
+"""The DDS bus: one Cyclone DDS participant per process, ROS 2 topic and type conventions.
+
+ROS 2 conventions kept here: a ROS topic ``/uwb/tof/n_1/n_2/distance`` is the DDS topic
+``rt/uwb/tof/n_1/n_2/distance`` (the ``rt`` prefix rmw_cyclonedds uses for topics),
+types carry their ROS 2 DDS names (:mod:`covis.runtime.msgs`), QoS comes from
+:mod:`covis.runtime.qos`, and the domain id is ``ROS_DOMAIN_ID`` (default 0).
+
+Networks (``BusConfig.network``):
+
+- ``default``: Cyclone's own configuration (``CYCLONEDDS_URI`` if set, else multicast
+  discovery on the default interface), what a ROS 2 system on the same LAN uses.
+- ``loopback``: this host only, no multicast: the ``lo`` interface and unicast discovery
+  to 127.0.0.1 over participant indices 0..``max_participants`` (tests and CI).
+- ``unicast``: a named ``interface`` and explicit ``peers`` (hosts without multicast,
+  e.g. network namespaces joined by veth pairs).
+
+``partition`` puts every reader and writer of the bus into one DDS partition: tests use a
+unique one so parallel workers on one domain never see each other's messages (ROS 2 uses
+no partition; leave it unset to talk to ROS nodes).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from covis.errors import CovisError
+from covis.runtime.qos import QosProfile, qos_for
+
+__all__ = [
+    "ROS_TOPIC_PREFIX",
+    "Bus",
+    "BusConfig",
+    "BusError",
+    "BusReader",
+    "BusWriter",
+    "Received",
+    "Waiter",
+    "dds_topic",
+    "domain_id_from_env",
+    "ros_topic",
+]
+
+ROS_TOPIC_PREFIX = "rt"
+MAX_DOMAIN_ID = 230
+"""Highest domain id whose RTPS ports (7400 + 250 d + ...) stay below 65536 with 100 participants."""
+
+
+class BusError(CovisError):
+    """The DDS bus cannot be used as asked (bad domain id, topic, type or network)."""
+
+
+def dds_topic(ros: str) -> str:
+    """ROS 2 topic name -> DDS topic name (``/a/b`` -> ``rt/a/b``)."""
+    if not ros.startswith("/") or ros.endswith("/") or "//" in ros or len(ros) < 2:
+        raise BusError(f"topic {ros!r}: a ROS 2 topic is absolute (/a/b), no empty tokens")
+    return ROS_TOPIC_PREFIX + ros
+
+
+def ros_topic(dds: str) -> str | None:
+    """DDS topic name -> ROS 2 topic name, None for a topic outside the ``rt/`` namespace."""
+    prefix = ROS_TOPIC_PREFIX + "/"
+    return dds[len(ROS_TOPIC_PREFIX):] if dds.startswith(prefix) else None
+
+
+def domain_id_from_env() -> int:
+    """``ROS_DOMAIN_ID`` (default 0); BusError for a value that is not 0..230."""
+    raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not raw:
+        return 0
+    try:
+        value = int(raw)
+    except ValueError:
+        raise BusError(f"ROS_DOMAIN_ID={raw!r}: not an integer") from None
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise BusError(f"ROS_DOMAIN_ID={value}: must be 0..{MAX_DOMAIN_ID}")
+    return value
+
+
+class BusConfig(BaseModel):
+    """Where the bus lives: DDS domain, network, optional partition."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    domain_id: int = Field(default_factory=domain_id_from_env, ge=0, le=MAX_DOMAIN_ID)
+    network: Literal["default", "loopback", "unicast"] = "default"
+    interface: str | None = None
+    peers: tuple[str, ...] = ()
+    partition: str | None = None
+    max_participants: int = Field(default=100, ge=1, le=119)
+
+    @model_validator(mode="after")
+    def _unicast_needs_peers(self) -> BusConfig:
+        if self.network == "unicast" and (not self.interface or not self.peers):
+            raise ValueError("network 'unicast' needs an interface and at least one peer")
+        return self
+
+    def cyclone_xml(self) -> str | None:
+        """The Cyclone DDS configuration of this network (None: Cyclone's default)."""
+        if self.network == "default":
+            return None
+        iface = "lo" if self.network == "loopback" else self.interface
+        peers = ("127.0.0.1",) if self.network == "loopback" else self.peers
+        peer_xml = "".join(f'<Peer address="{p}"/>' for p in peers)
+        return (
+            "<CycloneDDS><Domain id=\"any\"><General>"
+            f"<Interfaces><NetworkInterface name=\"{iface}\"/></Interfaces>"
+            "<AllowMulticast>false</AllowMulticast></General>"
+            "<Discovery><ParticipantIndex>auto</ParticipantIndex>"
+            f"<MaxAutoParticipantIndex>{self.max_participants}</MaxAutoParticipantIndex>"
+            f"<Peers>{peer_xml}</Peers></Discovery>"
+            "</Domain></CycloneDDS>"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Received:
+    """One message taken from the bus: ROS topic, message, receive and source times (ns)."""
+
+    topic: str
+    msg: Any
+    recv_ns: int
+    """This host's wall clock (``time.time_ns``) when the message was taken."""
+    source_ns: int
+    """The writer's DDS source timestamp (the writer host's clock at write time)."""
+
+
+class BusWriter:
+    """A DataWriter on one ROS topic."""
+
+    def __init__(self, topic: str, writer: Any) -> None:
+        self.topic = topic
+        self._writer = writer
+
+    def write(self, msg: Any) -> None:
+        self._writer.write(msg)
+
+    def matched(self) -> int:
+        """Number of readers currently matched."""
+        return len(self._writer.get_matched_subscriptions())
+
+
+class BusReader:
+    """A DataReader on one ROS topic; ``take()`` returns what arrived, with receive times."""
+
+    def __init__(self, topic: str, reader: Any) -> None:
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+
+        self.topic = topic
+        self._reader = reader
+        self.condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+
+    def take(self, max_n: int = 256) -> list[Received]:
+        samples = self._reader.take(N=max_n)
+        now = time.time_ns()
+        return [Received(self.topic, s, now, int(s.sample_info.source_timestamp)) for s in samples]
+
+    def matched(self) -> int:
+        """Number of writers currently matched."""
+        return len(self._reader.get_matched_publications())
+
+
+_DOMAINS: dict[int, tuple[Any, str | None, int]] = {}
+_DOMAINS_LOCK = threading.Lock()
+
+
+class Bus:
+    """One DDS participant; creates readers and writers by ROS topic name and message class."""
+
+    def __init__(self, config: BusConfig | None = None) -> None:
+        from cyclonedds.domain import Domain, DomainParticipant
+        from cyclonedds.pub import Publisher
+        from cyclonedds.qos import Policy, Qos
+        from cyclonedds.sub import Subscriber
+
+        self.config = config if config is not None else BusConfig()
+        did = self.config.domain_id
+        xml = self.config.cyclone_xml()
+        with _DOMAINS_LOCK:
+            held = _DOMAINS.get(did)
+            if held is None:
+                try:
+                    domain = Domain(did, xml) if xml is not None else None
+                except Exception as exc:   # cyclonedds raises DDSException for a bad config
+                    raise BusError(f"cannot create DDS domain {did}: {exc}") from None
+                _DOMAINS[did] = (domain, xml, 1)
+            elif held[1] != xml:
+                raise BusError(f"DDS domain {did} is already open with another network "
+                               "configuration in this process")
+            else:
+                _DOMAINS[did] = (held[0], held[1], held[2] + 1)
+        try:
+            self.participant: Any = DomainParticipant(did)
+        except Exception as exc:
+            self._release()
+            raise BusError(f"cannot join DDS domain {did}: {exc}") from None
+        part = Qos(Policy.Partition([self.config.partition])) if self.config.partition else None
+        self._publisher: Any = Publisher(self.participant, qos=part)
+        self._subscriber: Any = Subscriber(self.participant, qos=part)
+        self._topics: dict[str, tuple[Any, type]] = {}
+        self._closed = False
+
+    def _release(self) -> None:
+        did = self.config.domain_id
+        with _DOMAINS_LOCK:
+            held = _DOMAINS.get(did)
+            if held is not None:
+                if held[2] <= 1:
+                    del _DOMAINS[did]
+                else:
+                    _DOMAINS[did] = (held[0], held[1], held[2] - 1)
+
+    def _topic(self, topic: str, msgtype: type) -> Any:
+        from cyclonedds.topic import Topic
+
+        name = dds_topic(topic)
+        held = self._topics.get(name)
+        if held is not None:
+            if held[1] is not msgtype:
+                raise BusError(f"topic {topic!r} is already used with type {held[1].__name__}")
+            return held[0]
+        try:
+            t: Any = Topic(self.participant, name, msgtype)
+        except Exception as exc:
+            raise BusError(f"topic {topic!r}: {exc}") from None
+        self._topics[name] = (t, msgtype)
+        return t
+
+    def writer(self, topic: str, msgtype: type, profile: QosProfile = QosProfile.SENSOR) -> BusWriter:
+        from cyclonedds.pub import DataWriter
+
+        return BusWriter(topic, DataWriter(self._publisher, self._topic(topic, msgtype),
+                                           qos=qos_for(profile)))
+
+    def reader(self, topic: str, msgtype: type, profile: QosProfile = QosProfile.SENSOR) -> BusReader:
+        from cyclonedds.sub import DataReader
+
+        return BusReader(topic, DataReader(self._subscriber, self._topic(topic, msgtype),
+                                           qos=qos_for(profile)))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.participant = None
+        self._publisher = None
+        self._subscriber = None
+        self._topics.clear()
+        self._release()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Waiter:
+    """Blocks until one of a fixed set of readers has data (a DDS WaitSet)."""
+
+    def __init__(self, bus: Bus, readers: Sequence[BusReader]) -> None:
+        from cyclonedds.core import WaitSet
+
+        self.readers = tuple(readers)
+        self._ws = WaitSet(bus.participant)
+        for r in self.readers:
+            self._ws.attach(r.condition)
+
+    def wait(self, timeout_s: float) -> bool:
+        """True when data is there, False after ``timeout_s`` without any."""
+        from cyclonedds.util import duration
+
+        if not self.readers:
+            time.sleep(max(timeout_s, 0.0))
+            return False
+        return bool(self._ws.wait(duration(seconds=max(timeout_s, 0.0))) > 0)

@@ -1,0 +1,335 @@
+"""ROS 2 Humble message types as Cyclone DDS IDL structs (wire-compatible with ROS 2).
+
+Every struct carries the DDS type name ROS 2 gives the message
+(``sensor_msgs/msg/Range`` -> ``sensor_msgs::msg::dds_::Range_``) and ``@final``
+extensibility, so it serializes as plain little-endian CDR (XCDR1), exactly the bytes
+``rosbags`` (and rmw_cyclonedds) produce for the same message; a test holds that for
+every type here.  Field names, order and types follow the Humble ``.msg`` definitions.
+
+Humble vs Jazzy: Jazzy's ``sensor_msgs/Range`` appends ``float32 variance``; the
+recordings covis reads are Humble, so these are the Humble layouts (a Jazzy node sees a
+different type and will not match the Range topics).
+
+API for other packages (drivers, tools): the classes below, :data:`MESSAGE_TYPES`
+(ROS name -> class), :func:`ros_name` / :func:`dds_name`, and the helpers
+:func:`time_from_ns` / :func:`ns_from_time` / :func:`header`.  Byte arrays
+(``uint8[]``) are written from ``bytes``; cyclonedds hands them back as a list of ints,
+so read them with :func:`as_bytes`.
+"""
+
+# no `from __future__ import annotations`: cyclonedds resolves the annotations at runtime
+
+from dataclasses import dataclass, field
+
+import cyclonedds.idl.annotations as annotate
+import cyclonedds.idl.types as types
+from cyclonedds.idl import IdlStruct
+
+__all__ = [
+    "MESSAGE_TYPES",
+    "CameraInfo",
+    "Clock",
+    "DiagnosticArray",
+    "DiagnosticStatus",
+    "Header",
+    "Image",
+    "KeyValue",
+    "Odometry",
+    "Path",
+    "Point",
+    "PointCloud2",
+    "PointField",
+    "Pose",
+    "PoseStamped",
+    "PoseWithCovariance",
+    "Quaternion",
+    "Range",
+    "RegionOfInterest",
+    "TFMessage",
+    "Time",
+    "Transform",
+    "TransformStamped",
+    "Twist",
+    "TwistWithCovariance",
+    "Vector3",
+    "as_bytes",
+    "dds_name",
+    "header",
+    "ns_from_time",
+    "ros_name",
+    "time_from_ns",
+]
+
+
+def dds_name(ros: str) -> str:
+    """``pkg/msg/Type`` -> ``pkg::msg::dds_::Type_`` (the DDS type name ROS 2 uses)."""
+    pkg, kind, name = ros.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+def ros_name(dds: str) -> str:
+    """``pkg::msg::dds_::Type_`` -> ``pkg/msg/Type``; ValueError for a non-ROS type name."""
+    parts = dds.split("::")
+    if len(parts) != 4 or parts[2] != "dds_" or not parts[3].endswith("_"):
+        raise ValueError(f"not a ROS 2 DDS type name: {dds!r}")
+    return f"{parts[0]}/{parts[1]}/{parts[3][:-1]}"
+
+
+# --- builtin_interfaces, std_msgs, rosgraph_msgs --------------------------------------
+
+@dataclass
+@annotate.final
+class Time(IdlStruct, typename=dds_name("builtin_interfaces/msg/Time")):
+    sec: types.int32 = 0
+    nanosec: types.uint32 = 0
+
+
+@dataclass
+@annotate.final
+class Header(IdlStruct, typename=dds_name("std_msgs/msg/Header")):
+    stamp: Time = field(default_factory=Time)
+    frame_id: str = ""
+
+
+@dataclass
+@annotate.final
+class Clock(IdlStruct, typename=dds_name("rosgraph_msgs/msg/Clock")):
+    clock: Time = field(default_factory=Time)
+
+
+# --- geometry_msgs ---------------------------------------------------------------------
+
+@dataclass
+@annotate.final
+class Point(IdlStruct, typename=dds_name("geometry_msgs/msg/Point")):
+    x: types.float64 = 0.0
+    y: types.float64 = 0.0
+    z: types.float64 = 0.0
+
+
+@dataclass
+@annotate.final
+class Vector3(IdlStruct, typename=dds_name("geometry_msgs/msg/Vector3")):
+    x: types.float64 = 0.0
+    y: types.float64 = 0.0
+    z: types.float64 = 0.0
+
+
+@dataclass
+@annotate.final
+class Quaternion(IdlStruct, typename=dds_name("geometry_msgs/msg/Quaternion")):
+    x: types.float64 = 0.0
+    y: types.float64 = 0.0
+    z: types.float64 = 0.0
+    w: types.float64 = 1.0
+
+
+@dataclass
+@annotate.final
+class Pose(IdlStruct, typename=dds_name("geometry_msgs/msg/Pose")):
+    position: Point = field(default_factory=Point)
+    orientation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+@annotate.final
+class PoseStamped(IdlStruct, typename=dds_name("geometry_msgs/msg/PoseStamped")):
+    header: Header = field(default_factory=Header)
+    pose: Pose = field(default_factory=Pose)
+
+
+@dataclass
+@annotate.final
+class PoseWithCovariance(IdlStruct, typename=dds_name("geometry_msgs/msg/PoseWithCovariance")):
+    pose: Pose = field(default_factory=Pose)
+    covariance: types.array[types.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+@annotate.final
+class Twist(IdlStruct, typename=dds_name("geometry_msgs/msg/Twist")):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+@annotate.final
+class TwistWithCovariance(IdlStruct, typename=dds_name("geometry_msgs/msg/TwistWithCovariance")):
+    twist: Twist = field(default_factory=Twist)
+    covariance: types.array[types.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+@annotate.final
+class Transform(IdlStruct, typename=dds_name("geometry_msgs/msg/Transform")):
+    translation: Vector3 = field(default_factory=Vector3)
+    rotation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+@annotate.final
+class TransformStamped(IdlStruct, typename=dds_name("geometry_msgs/msg/TransformStamped")):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    transform: Transform = field(default_factory=Transform)
+
+
+# --- nav_msgs, tf2_msgs ------------------------------------------------------------------
+
+@dataclass
+@annotate.final
+class Odometry(IdlStruct, typename=dds_name("nav_msgs/msg/Odometry")):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+    twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
+
+
+@dataclass
+@annotate.final
+class Path(IdlStruct, typename=dds_name("nav_msgs/msg/Path")):
+    header: Header = field(default_factory=Header)
+    poses: types.sequence[PoseStamped] = field(default_factory=list)
+
+
+@dataclass
+@annotate.final
+class TFMessage(IdlStruct, typename=dds_name("tf2_msgs/msg/TFMessage")):
+    transforms: types.sequence[TransformStamped] = field(default_factory=list)
+
+
+# --- sensor_msgs -------------------------------------------------------------------------
+
+@dataclass
+@annotate.final
+class Range(IdlStruct, typename=dds_name("sensor_msgs/msg/Range")):
+    """Humble layout (no ``variance``). radiation_type: 0 ULTRASOUND, 1 INFRARED."""
+
+    header: Header = field(default_factory=Header)
+    radiation_type: types.uint8 = 0
+    field_of_view: types.float32 = 0.0
+    min_range: types.float32 = 0.0
+    max_range: types.float32 = 0.0
+    range: types.float32 = 0.0
+
+
+@dataclass
+@annotate.final
+class PointField(IdlStruct, typename=dds_name("sensor_msgs/msg/PointField")):
+    name: str = ""
+    offset: types.uint32 = 0
+    datatype: types.uint8 = 0
+    count: types.uint32 = 0
+
+
+@dataclass
+@annotate.final
+class PointCloud2(IdlStruct, typename=dds_name("sensor_msgs/msg/PointCloud2")):
+    header: Header = field(default_factory=Header)
+    height: types.uint32 = 0
+    width: types.uint32 = 0
+    fields: types.sequence[PointField] = field(default_factory=list)
+    is_bigendian: bool = False
+    point_step: types.uint32 = 0
+    row_step: types.uint32 = 0
+    data: types.sequence[types.uint8] = b""
+    is_dense: bool = False
+
+
+@dataclass
+@annotate.final
+class Image(IdlStruct, typename=dds_name("sensor_msgs/msg/Image")):
+    header: Header = field(default_factory=Header)
+    height: types.uint32 = 0
+    width: types.uint32 = 0
+    encoding: str = ""
+    is_bigendian: types.uint8 = 0
+    step: types.uint32 = 0
+    data: types.sequence[types.uint8] = b""
+
+
+@dataclass
+@annotate.final
+class RegionOfInterest(IdlStruct, typename=dds_name("sensor_msgs/msg/RegionOfInterest")):
+    x_offset: types.uint32 = 0
+    y_offset: types.uint32 = 0
+    height: types.uint32 = 0
+    width: types.uint32 = 0
+    do_rectify: bool = False
+
+
+@dataclass
+@annotate.final
+class CameraInfo(IdlStruct, typename=dds_name("sensor_msgs/msg/CameraInfo")):
+    header: Header = field(default_factory=Header)
+    height: types.uint32 = 0
+    width: types.uint32 = 0
+    distortion_model: str = ""
+    d: types.sequence[types.float64] = field(default_factory=list)
+    k: types.array[types.float64, 9] = field(default_factory=lambda: [0.0] * 9)
+    r: types.array[types.float64, 9] = field(default_factory=lambda: [0.0] * 9)
+    p: types.array[types.float64, 12] = field(default_factory=lambda: [0.0] * 12)
+    binning_x: types.uint32 = 0
+    binning_y: types.uint32 = 0
+    roi: RegionOfInterest = field(default_factory=RegionOfInterest)
+
+
+# --- diagnostic_msgs ---------------------------------------------------------------------
+
+@dataclass
+@annotate.final
+class KeyValue(IdlStruct, typename=dds_name("diagnostic_msgs/msg/KeyValue")):
+    key: str = ""
+    value: str = ""
+
+
+@dataclass
+@annotate.final
+class DiagnosticStatus(IdlStruct, typename=dds_name("diagnostic_msgs/msg/DiagnosticStatus")):
+    """level: 0 OK, 1 WARN, 2 ERROR, 3 STALE (``byte`` in the .msg: one octet)."""
+
+    level: types.uint8 = 0
+    name: str = ""
+    message: str = ""
+    hardware_id: str = ""
+    values: types.sequence[KeyValue] = field(default_factory=list)
+
+
+@dataclass
+@annotate.final
+class DiagnosticArray(IdlStruct, typename=dds_name("diagnostic_msgs/msg/DiagnosticArray")):
+    header: Header = field(default_factory=Header)
+    status: types.sequence[DiagnosticStatus] = field(default_factory=list)
+
+
+MESSAGE_TYPES: dict[str, type[IdlStruct]] = {
+    ros_name(cls.__idl_typename__): cls
+    for cls in (
+        Time, Header, Clock, Point, Vector3, Quaternion, Pose, PoseStamped,
+        PoseWithCovariance, Twist, TwistWithCovariance, Transform, TransformStamped,
+        Odometry, Path, TFMessage, Range, PointField, PointCloud2, Image,
+        RegionOfInterest, CameraInfo, KeyValue, DiagnosticStatus, DiagnosticArray,
+    )
+}
+"""ROS 2 type name (``sensor_msgs/msg/Range``) -> IDL class, for every type covis speaks."""
+
+
+def time_from_ns(t_ns: int) -> Time:
+    """Integer nanoseconds -> ``builtin_interfaces/Time`` (sec may be negative, nanosec not)."""
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_from_time(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def header(t_ns: int, frame_id: str = "") -> Header:
+    return Header(stamp=time_from_ns(t_ns), frame_id=frame_id)
+
+
+def as_bytes(data: object) -> bytes:
+    """A ``uint8[]`` field as ``bytes`` (cyclonedds may hand back bytes or a list of ints)."""
+    if isinstance(data, bytes | bytearray | memoryview):
+        return bytes(data)
+    return bytes(list(data))  # type: ignore[call-overload]

@@ -20,10 +20,25 @@ so read them with :func:`as_bytes`.
 # no `from __future__ import annotations`: cyclonedds resolves the annotations at runtime
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cyclonedds.idl.annotations as annotate
 import cyclonedds.idl.types as types
 from cyclonedds.idl import IdlStruct
+
+if TYPE_CHECKING:   # what the IDL containers hold, as mypy sees them
+    from builtins import list as Seq
+
+    F64x9 = list[float]
+    F64x12 = list[float]
+    F64x36 = list[float]
+    U8Seq = bytes | list[int]
+else:
+    Seq = types.sequence
+    F64x9 = types.array[types.float64, 9]
+    F64x12 = types.array[types.float64, 12]
+    F64x36 = types.array[types.float64, 36]
+    U8Seq = types.sequence[types.uint8]
 
 __all__ = [
     "MESSAGE_TYPES",
@@ -142,7 +157,7 @@ class PoseStamped(IdlStruct, typename=dds_name("geometry_msgs/msg/PoseStamped"))
 @annotate.final
 class PoseWithCovariance(IdlStruct, typename=dds_name("geometry_msgs/msg/PoseWithCovariance")):
     pose: Pose = field(default_factory=Pose)
-    covariance: types.array[types.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+    covariance: F64x36 = field(default_factory=lambda: [0.0] * 36)
 
 
 @dataclass
@@ -156,7 +171,7 @@ class Twist(IdlStruct, typename=dds_name("geometry_msgs/msg/Twist")):
 @annotate.final
 class TwistWithCovariance(IdlStruct, typename=dds_name("geometry_msgs/msg/TwistWithCovariance")):
     twist: Twist = field(default_factory=Twist)
-    covariance: types.array[types.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+    covariance: F64x36 = field(default_factory=lambda: [0.0] * 36)
 
 
 @dataclass
@@ -189,13 +204,13 @@ class Odometry(IdlStruct, typename=dds_name("nav_msgs/msg/Odometry")):
 @annotate.final
 class Path(IdlStruct, typename=dds_name("nav_msgs/msg/Path")):
     header: Header = field(default_factory=Header)
-    poses: types.sequence[PoseStamped] = field(default_factory=list)
+    poses: Seq[PoseStamped] = field(default_factory=list)
 
 
 @dataclass
 @annotate.final
 class TFMessage(IdlStruct, typename=dds_name("tf2_msgs/msg/TFMessage")):
-    transforms: types.sequence[TransformStamped] = field(default_factory=list)
+    transforms: Seq[TransformStamped] = field(default_factory=list)
 
 
 # --- sensor_msgs -------------------------------------------------------------------------
@@ -228,11 +243,11 @@ class PointCloud2(IdlStruct, typename=dds_name("sensor_msgs/msg/PointCloud2")):
     header: Header = field(default_factory=Header)
     height: types.uint32 = 0
     width: types.uint32 = 0
-    fields: types.sequence[PointField] = field(default_factory=list)
+    fields: Seq[PointField] = field(default_factory=list)
     is_bigendian: bool = False
     point_step: types.uint32 = 0
     row_step: types.uint32 = 0
-    data: types.sequence[types.uint8] = b""
+    data: U8Seq = b""
     is_dense: bool = False
 
 
@@ -245,7 +260,7 @@ class Image(IdlStruct, typename=dds_name("sensor_msgs/msg/Image")):
     encoding: str = ""
     is_bigendian: types.uint8 = 0
     step: types.uint32 = 0
-    data: types.sequence[types.uint8] = b""
+    data: U8Seq = b""
 
 
 @dataclass
@@ -265,10 +280,10 @@ class CameraInfo(IdlStruct, typename=dds_name("sensor_msgs/msg/CameraInfo")):
     height: types.uint32 = 0
     width: types.uint32 = 0
     distortion_model: str = ""
-    d: types.sequence[types.float64] = field(default_factory=list)
-    k: types.array[types.float64, 9] = field(default_factory=lambda: [0.0] * 9)
-    r: types.array[types.float64, 9] = field(default_factory=lambda: [0.0] * 9)
-    p: types.array[types.float64, 12] = field(default_factory=lambda: [0.0] * 12)
+    d: Seq[types.float64] = field(default_factory=list)
+    k: F64x9 = field(default_factory=lambda: [0.0] * 9)
+    r: F64x9 = field(default_factory=lambda: [0.0] * 9)
+    p: F64x12 = field(default_factory=lambda: [0.0] * 12)
     binning_x: types.uint32 = 0
     binning_y: types.uint32 = 0
     roi: RegionOfInterest = field(default_factory=RegionOfInterest)
@@ -292,14 +307,14 @@ class DiagnosticStatus(IdlStruct, typename=dds_name("diagnostic_msgs/msg/Diagnos
     name: str = ""
     message: str = ""
     hardware_id: str = ""
-    values: types.sequence[KeyValue] = field(default_factory=list)
+    values: Seq[KeyValue] = field(default_factory=list)
 
 
 @dataclass
 @annotate.final
 class DiagnosticArray(IdlStruct, typename=dds_name("diagnostic_msgs/msg/DiagnosticArray")):
     header: Header = field(default_factory=Header)
-    status: types.sequence[DiagnosticStatus] = field(default_factory=list)
+    status: Seq[DiagnosticStatus] = field(default_factory=list)
 
 
 MESSAGE_TYPES: dict[str, type[IdlStruct]] = {

@@ -1,0 +1,371 @@
+"""The bus as a message source for the mission: sensor messages in, ``MissionEpoch`` out.
+
+Two layers: :class:`EpochAssembler` is pure (messages with receive times in, epochs out;
+no DDS, so its rules are unit-tested), :class:`BusSource` subscribes to a team's topics on
+a :class:`covis.runtime.bus.Bus` and yields one epoch per ``epoch_s`` of local time.
+
+Time.  Each robot stamps its messages with its own clock; this host's clock is the
+reference.  For every robot, :class:`ClockOffsetEstimator` keeps the sliding-window
+minimum of ``receive_ns - stamp_ns`` over its messages: the true offset plus the smallest
+transport delay seen in the window (sub-millisecond on a LAN or loopback; on a link whose
+minimum delay is d, the estimate is biased by +d).  A message's time in the mission is
+its stamp plus its robot's offset.  A sample whose ``receive - stamp`` jumps more than
+``max_offset_jump_s`` from the current estimate is dropped as ``bad_stamp`` (a garbage
+stamp must not move the clock); the window lets a real clock change through after
+``offset_window_s``.
+
+Epochs.  Epoch k ends at ``T_k``; it is emitted once local time passes ``T_k + grace_s``
+(so messages in flight arrive) and holds the messages with mission time in
+``(T_{k-1}, T_k]``.  A range whose time is at or before an emitted epoch's end is
+``late``.  Per range topic, a stamp equal to the last one is a ``duplicate``, an older one
+``out_of_order``; the same two-way result on n_a/n_b and n_b/n_a (equal range, stamps
+within ``duplicate_window_s``) is a ``duplicate``.  Garbage (a message of another type,
+NaN/inf, negative, beyond ``max_range_m``, a node outside the team, a self pair) is counted
+under its reason and dropped; nothing here raises on bad input.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from covis.graph import RangeMeasurement
+from covis.localization import LidarScan, LocalizationEpoch, VioSample
+from covis.mission.messages import DepthFrame, MissionEpoch
+from covis.runtime import msgs
+from covis.runtime.convert import (
+    MessageError,
+    depth_from_image,
+    intrinsics_from_info,
+    points_from_cloud,
+    pose_from_odom,
+    range_value,
+)
+from covis.runtime.topics import parse_range_topic, range_topic, robot_topic
+
+__all__ = [
+    "BusSource",
+    "ClockOffsetEstimator",
+    "EpochAssembler",
+    "SourceConfig",
+    "SourceStats",
+    "TeamLayout",
+]
+
+Role = Literal["ugv", "mav", "anchor"]
+
+
+class SourceConfig(BaseModel):
+    """How the bus source assembles epochs (see the module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    epoch_s: float = Field(default=0.1, gt=0)
+    grace_s: float = Field(default=0.03, ge=0)
+    max_range_m: float = Field(default=100.0, gt=0)
+    duplicate_window_s: float = Field(default=0.005, ge=0)
+    offset_window_s: float = Field(default=10.0, gt=0)
+    max_offset_jump_s: float = Field(default=1.0, gt=0)
+    stamps: Literal["header", "receive"] = "header"
+    """``receive``: ignore header stamps, time every message by its arrival."""
+
+
+@dataclass(frozen=True)
+class TeamLayout:
+    """Who is on the bus: robot id -> role (the UWB node id is the robot id)."""
+
+    roles: Mapping[str, Role]
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(self.roles)
+
+    def with_role(self, role: Role) -> tuple[str, ...]:
+        return tuple(r for r, k in self.roles.items() if k == role)
+
+    def sensor_topics(self) -> dict[str, str]:
+        """Topic -> ROS type of every sensor stream the mission consumes from this team."""
+        out: dict[str, str] = {}
+        for a in self.ids:
+            for b in self.ids:
+                if a != b:
+                    out[range_topic(a, b)] = "sensor_msgs/msg/Range"
+        for r, role in self.roles.items():
+            if role in ("ugv", "mav"):
+                out[robot_topic(r, "odom")] = "nav_msgs/msg/Odometry"
+            if role == "ugv":
+                out[robot_topic(r, "lidar/points")] = "sensor_msgs/msg/PointCloud2"
+            if role == "mav":
+                out[robot_topic(r, "rangefinder")] = "sensor_msgs/msg/Range"
+                out[robot_topic(r, "depth/image")] = "sensor_msgs/msg/Image"
+                out[robot_topic(r, "depth/camera_info")] = "sensor_msgs/msg/CameraInfo"
+        return out
+
+
+class ClockOffsetEstimator:
+    """Per robot: sliding-window minimum of (receive - stamp), in integer nanoseconds."""
+
+    RESET_AFTER = 20
+    """Consecutive rejected samples after which the window restarts (the clock did jump,
+    or the first sample was the garbage one)."""
+
+    def __init__(self, window_s: float = 10.0, max_jump_s: float = 1.0) -> None:
+        self._window_ns = round(window_s * 1e9)
+        self._max_jump_ns = round(max_jump_s * 1e9)
+        self._win: dict[str, deque[tuple[int, int]]] = {}
+        self._rejected: Counter[str] = Counter()
+
+    def add(self, robot: str, stamp_ns: int, recv_ns: int) -> bool:
+        """Take one sample; False (sample ignored) if it jumps beyond ``max_jump_s``."""
+        delta = recv_ns - stamp_ns
+        win = self._win.setdefault(robot, deque())
+        if win and abs(delta - win[0][1]) > self._max_jump_ns:
+            self._rejected[robot] += 1
+            if self._rejected[robot] < self.RESET_AFTER:
+                return False
+            win.clear()
+        self._rejected[robot] = 0
+        while win and win[-1][1] >= delta:      # monotone deque: the minimum sits in front
+            win.pop()
+        win.append((recv_ns, delta))
+        while win[0][0] < recv_ns - self._window_ns and len(win) > 1:
+            win.popleft()
+        return True
+
+    def offset_ns(self, robot: str) -> int | None:
+        """Estimated (robot clock -> this clock) offset plus minimum delay; None if unseen."""
+        win = self._win.get(robot)
+        return win[0][1] if win else None
+
+    def offsets_s(self) -> dict[str, float]:
+        return {r: w[0][1] * 1e-9 for r, w in self._win.items() if w}
+
+
+@dataclass
+class SourceStats:
+    """Counters: messages accepted per kind, dropped per reason."""
+
+    accepted: Counter[str] = field(default_factory=Counter)
+    dropped: Counter[str] = field(default_factory=Counter)
+    epochs: int = 0
+
+
+class EpochAssembler:
+    """Messages (with receive times) in, ``MissionEpoch`` per epoch out; never raises on input."""
+
+    def __init__(self, team: TeamLayout, config: SourceConfig | None = None) -> None:
+        self.team = team
+        self.config = config if config is not None else SourceConfig()
+        self.clock = ClockOffsetEstimator(self.config.offset_window_s,
+                                          self.config.max_offset_jump_s)
+        self.stats = SourceStats()
+        self._nodes = set(team.ids)
+        self._mavs = team.with_role("mav")
+        self._last_end_ns: int | None = None
+        self._ranges: list[tuple[int, RangeMeasurement]] = []
+        self._last_stamp: dict[str, int] = {}
+        self._last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
+        self._vio: dict[str, tuple[int, VioSample]] = {}
+        self._rf: dict[str, tuple[int, float | None]] = {}
+        self._lidar: list[tuple[int, LidarScan]] = []
+        self._depth: list[tuple[int, DepthFrame]] = []
+        self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
+
+    # -- intake ------------------------------------------------------------------------
+    def _drop(self, reason: str) -> None:
+        self.stats.dropped[reason] += 1
+
+    def _time_ns(self, robot: str, msg: object, recv_ns: int) -> int | None:
+        """The message's time on this host's clock (None: dropped as bad_stamp)."""
+        if self.config.stamps == "receive":
+            return recv_ns
+        hdr = getattr(msg, "header", None)
+        if hdr is None:
+            return recv_ns
+        stamp = msgs.ns_from_time(hdr.stamp)
+        if stamp <= 0:
+            self._drop("bad_stamp")
+            return None
+        if not self.clock.add(robot, stamp, recv_ns):
+            self._drop("bad_stamp")
+            return None
+        off = self.clock.offset_ns(robot)
+        return stamp + (off if off is not None else 0)
+
+    def add(self, topic: str, msg: object, recv_ns: int) -> None:
+        """One message as it arrived (any topic, any object: bad ones are counted)."""
+        try:
+            self._add(topic, msg, recv_ns)
+        except MessageError as exc:
+            self._drop(exc.reason)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            self._drop("malformed")
+
+    def _add(self, topic: str, msg: object, recv_ns: int) -> None:
+        pair = parse_range_topic(topic)
+        if pair is not None:
+            self._add_range(topic, pair, msg, recv_ns)
+            return
+        parts = topic.split("/", 2)
+        robot, stream = (parts[1], parts[2]) if len(parts) == 3 else ("", "")
+        if robot not in self._nodes:
+            self._drop("unknown_topic")
+            return
+        t_ns = self._time_ns(robot, msg, recv_ns)
+        if t_ns is None:
+            return
+        if stream == "odom":
+            p, q = pose_from_odom(msg)
+            self._vio[robot] = (t_ns, VioSample(t_ns * 1e-9, p, q))
+        elif stream == "rangefinder":
+            try:
+                h: float | None = range_value(msg, max_range_m=self.config.max_range_m)
+            except MessageError as exc:
+                if exc.reason == "wrong_type":
+                    raise
+                h = None                         # no return this time: a dropout, not garbage
+            self._rf[robot] = (t_ns, h if h is not None and h > 0 else None)
+        elif stream == "lidar/points":
+            pts = points_from_cloud(msg)
+            self._lidar.append((t_ns, LidarScan(ugv=robot, t_s=t_ns * 1e-9, points_xyz=pts,
+                                                visible_mavs=())))
+        elif stream == "depth/camera_info":
+            self._intrinsics[robot] = intrinsics_from_info(msg)
+        elif stream == "depth/image":
+            if robot not in self._intrinsics:
+                raise MessageError("depth_without_camera_info")
+            fx, fy, cx, cy = self._intrinsics[robot]
+            self._depth.append((t_ns, DepthFrame(mav=robot, t_s=t_ns * 1e-9,
+                                                 depth_m=depth_from_image(msg),
+                                                 fx=fx, fy=fy, cx=cx, cy=cy)))
+        else:
+            self._drop("unknown_topic")
+            return
+        self.stats.accepted[stream] += 1
+
+    def _add_range(self, topic: str, pair: tuple[str, str], msg: object, recv_ns: int) -> None:
+        a, b = pair
+        if a not in self._nodes or b not in self._nodes:
+            raise MessageError("unknown_node", topic)
+        if a == b:
+            raise MessageError("self_pair", topic)
+        r = range_value(msg, max_range_m=self.config.max_range_m)
+        assert isinstance(msg, msgs.Range)
+        stamp = msgs.ns_from_time(msg.header.stamp)
+        last = self._last_stamp.get(topic)
+        if last is not None and stamp < last:
+            raise MessageError("out_of_order", topic)
+        if last is not None and stamp == last:
+            raise MessageError("duplicate", topic)
+        key = (min(a, b), max(a, b))
+        prev = self._last_pair.get(key)
+        if (prev is not None and prev[2] != topic and prev[1] == r
+                and abs(prev[0] - stamp) <= self.config.duplicate_window_s * 1e9):
+            self._last_stamp[topic] = stamp
+            raise MessageError("duplicate", topic)
+        t_ns = self._time_ns(a, msg, recv_ns)
+        if t_ns is None:
+            return
+        if self._last_end_ns is not None and t_ns <= self._last_end_ns:
+            self._last_stamp[topic] = stamp
+            raise MessageError("late", topic)
+        self._last_stamp[topic] = stamp
+        self._last_pair[key] = (stamp, r, topic)
+        self._ranges.append((t_ns, RangeMeasurement(a=a, b=b, range_m=r, t_s=t_ns * 1e-9)))
+        self.stats.accepted["range"] += 1
+
+    # -- output ------------------------------------------------------------------------
+    def flush(self, end_ns: int) -> MissionEpoch:
+        """The epoch ending at ``end_ns`` (this host's clock): everything timed up to it."""
+        ranges = sorted((x for x in self._ranges if x[0] <= end_ns), key=lambda x: x[0])
+        self._ranges = [x for x in self._ranges if x[0] > end_ns]
+        vio = {r: v for r, (t, v) in self._vio.items() if t <= end_ns}
+        for r in vio:
+            del self._vio[r]
+        rf_now = {r: h for r, (t, h) in self._rf.items() if t <= end_ns}
+        for r in rf_now:
+            del self._rf[r]
+        rf = {m: rf_now.get(m) for m in self._mavs}
+        lidar = tuple(s for t, s in self._lidar if t <= end_ns)
+        self._lidar = [x for x in self._lidar if x[0] > end_ns]
+        depth = tuple(d for t, d in self._depth if t <= end_ns)
+        self._depth = [x for x in self._depth if x[0] > end_ns]
+        self._last_end_ns = end_ns
+        self.stats.epochs += 1
+        loc = LocalizationEpoch(t_s=end_ns * 1e-9, ranges=tuple(m for _, m in ranges),
+                                vio=vio, rangefinder_m=rf, lidar=lidar)
+        return MissionEpoch(localization=loc, depth=depth)
+
+
+class BusSource:
+    """A team's sensor streams on the bus, as ``MissionEpoch``s on this host's clock.
+
+    ``now_ns`` is the local clock (wall time by default; a simulation clock under
+    ``/clock``).  Iterating yields epochs until ``stop()`` or ``max_epochs``.
+    """
+
+    def __init__(self, bus: object, team: TeamLayout, config: SourceConfig | None = None,
+                 now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None
+                 ) -> None:
+        from covis.runtime.bus import Bus, Waiter
+        from covis.runtime.msgs import MESSAGE_TYPES
+        from covis.runtime.qos import QosProfile
+
+        assert isinstance(bus, Bus)
+        self.assembler = EpochAssembler(team, config)
+        self.config = self.assembler.config
+        self._now_ns = now_ns
+        profile = QosProfile(sensor_qos) if sensor_qos is not None else QosProfile.SENSOR
+        self.readers = [bus.reader(t, MESSAGE_TYPES[ty], profile)
+                        for t, ty in team.sensor_topics().items()]
+        self._waiter = Waiter(bus, self.readers)
+        self._stopped = False
+        self._next_end_ns: int | None = None
+
+    @property
+    def stats(self) -> SourceStats:
+        return self.assembler.stats
+
+    def stop(self) -> None:
+        self._stopped = True
+
+    def poll(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for messages and take them all; the number taken."""
+        n = 0
+        if self._waiter.wait(timeout_s):
+            for r in self.readers:
+                for rec in r.take():
+                    self.assembler.add(rec.topic, rec.msg, rec.recv_ns)
+                    n += 1
+        return n
+
+    def next_epoch(self) -> MissionEpoch | None:
+        """Block until the next epoch is due and return it (None once stopped)."""
+        epoch_ns = round(self.config.epoch_s * 1e9)
+        grace_ns = round(self.config.grace_s * 1e9)
+        if self._next_end_ns is None:
+            self._next_end_ns = (self._now_ns() // epoch_ns + 1) * epoch_ns
+        while not self._stopped:
+            wait_ns = self._next_end_ns + grace_ns - self._now_ns()
+            if wait_ns <= 0:
+                break
+            self.poll(min(wait_ns * 1e-9, 0.05))
+        if self._stopped:
+            return None
+        self.poll(0.0)
+        epoch = self.assembler.flush(self._next_end_ns)
+        self._next_end_ns += epoch_ns
+        return epoch
+
+    def __iter__(self) -> Iterator[MissionEpoch]:
+        while True:
+            epoch = self.next_epoch()
+            if epoch is None:
+                return
+            yield epoch
+

@@ -1,0 +1,194 @@
+"""The bus source's rules: garbage counted and dropped, epochs hold exactly the good data,
+clock offsets estimated from header stamps vs receive times."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from covis.runtime import msgs
+from covis.runtime.bus import Bus
+from covis.runtime.convert import cloud_msg, odom_msg, range_msg
+from covis.runtime.source import (
+    BusSource,
+    ClockOffsetEstimator,
+    EpochAssembler,
+    SourceConfig,
+    TeamLayout,
+)
+from covis.runtime.topics import range_topic, robot_topic
+
+TEAM = TeamLayout({"u": "ugv", "m": "mav", "s": "anchor"})
+S = 1_000_000_000
+T0 = 1_700_000_000 * S   # absolute stamps: integer ns keep their precision
+
+
+def _stamped(msg, t_ns):
+    msg.header.stamp = msgs.time_from_ns(t_ns)
+    return msg
+
+
+def test_garbage_ranges_are_counted_and_dropped_and_good_ones_kept() -> None:
+    asm = EpochAssembler(TEAM, SourceConfig(max_range_m=50.0))
+    recv = T0 + 10_000_000
+    good = [("u", "m", 3.0, T0 + 1_000_000), ("m", "s", 4.5, T0 + 2_000_000),
+            ("u", "s", 5.0, T0 + 3_000_000)]
+    for a, b, r, t in good:
+        asm.add(range_topic(a, b), range_msg(a, b, r, t), t + 1_000_000)   # 1 ms transport
+    bad = [
+        (range_topic("u", "m"), range_msg("u", "m", math.nan, T0 + 4_000_000), "not_finite"),
+        (range_topic("u", "m"), range_msg("u", "m", math.inf, T0 + 5_000_000), "not_finite"),
+        (range_topic("u", "m"), range_msg("u", "m", -1.0, T0 + 6_000_000), "negative"),
+        (range_topic("u", "m"), range_msg("u", "m", 80.0, T0 + 7_000_000), "out_of_range"),
+        (range_topic("u", "m"), odom_msg("u", T0, np.zeros(3), np.array([1.0, 0, 0, 0])),
+         "wrong_type"),
+        (range_topic("u", "m"), "not a message", "wrong_type"),
+        (range_topic("u", "x"), range_msg("u", "x", 1.0, T0 + 1), "unknown_node"),
+        (range_topic("u", "u"), range_msg("u", "u", 1.0, T0 + 1), "self_pair"),
+        # the same stamp again on a topic; an older one; the reverse-topic copy of a result
+        (range_topic("u", "m"), range_msg("u", "m", 3.1, T0 + 1_000_000), "duplicate"),
+        (range_topic("m", "s"), range_msg("m", "s", 4.4, T0 + 1_500_000), "out_of_order"),
+        (range_topic("s", "u"), range_msg("s", "u", 5.0, T0 + 3_001_000), "duplicate"),
+        ("/uwb/elsewhere", range_msg("u", "m", 1.0, T0), "unknown_topic"),
+        (robot_topic("u", "odom"), range_msg("u", "m", 1.0, T0), "wrong_type"),
+    ]
+    for topic, msg, _ in bad:
+        asm.add(topic, msg, recv)
+    expected: dict[str, int] = {}
+    for _, _, reason in bad:
+        expected[reason] = expected.get(reason, 0) + 1
+    assert dict(asm.stats.dropped) == expected
+    epoch = asm.flush(T0 + 100_000_000)
+    got = [(m.a, m.b, m.range_m) for m in epoch.localization.ranges]
+    assert got == [(a, b, r) for a, b, r, _ in good]
+    # a range timed before the epoch just emitted is late
+    asm.add(range_topic("u", "m"), range_msg("u", "m", 3.2, T0 + 90_000_000), T0 + 91_000_000)
+    assert asm.stats.dropped["late"] == 1
+    assert asm.flush(T0 + 200_000_000).localization.ranges == ()
+
+
+def test_epoch_times_follow_the_sender_clock_offset() -> None:
+    asm = EpochAssembler(TEAM)
+    offset = 300_000_000          # robot u's clock is 0.3 s behind this host
+    for k in range(20):
+        t_local = T0 + k * 10_000_000
+        asm.add(range_topic("u", "m"), range_msg("u", "m", 2.0, t_local - offset),
+                t_local + 1_000_000)   # 1 ms transport
+    epoch = asm.flush(T0 + 200_000_000)
+    t = np.array([m.t_s for m in epoch.localization.ranges])
+    true = (T0 + np.arange(20) * 10_000_000) * 1e-9
+    assert len(t) == 20 and np.max(np.abs(t - true)) < 2e-3
+
+
+def test_vio_rangefinder_lidar_and_depth_reach_the_epoch() -> None:
+    asm = EpochAssembler(TEAM)
+    q = np.array([math.cos(0.2), 0.0, 0.0, math.sin(0.2)])
+    asm.add(robot_topic("u", "odom"), odom_msg("u", T0, np.array([1.0, 2.0, 0.0]), q), T0)
+    asm.add(robot_topic("m", "rangefinder"), _stamped(msgs.Range(range=1.25), T0), T0)
+    pts = np.array([[1.0, 0.0, 0.5], [2.0, -1.0, 0.25]])
+    asm.add(robot_topic("u", "lidar/points"), cloud_msg(pts, T0, "u/lidar"), T0)
+    from covis.runtime.convert import camera_info_msg, depth_image_msg
+
+    depth = np.array([[1.0, 2.0, 0.0], [0.5, 4.0, 3.0]])
+    asm.add(robot_topic("m", "depth/image"), depth_image_msg(depth, T0, "m/cam"), T0)
+    assert asm.stats.dropped["depth_without_camera_info"] == 1
+    asm.add(robot_topic("m", "depth/camera_info"),
+            camera_info_msg(100.0, 110.0, 1.0, 0.5, 3, 2, T0, "m/cam"), T0)
+    asm.add(robot_topic("m", "depth/image"), depth_image_msg(depth, T0 + 1, "m/cam"), T0)
+    ep = asm.flush(T0 + S // 10)
+    loc = ep.localization
+    np.testing.assert_allclose(loc.vio["u"].position_xyz, [1.0, 2.0, 0.0])
+    np.testing.assert_allclose(loc.vio["u"].orientation_wxyz, q)
+    assert loc.rangefinder_m == {"m": 1.25}
+    np.testing.assert_allclose(loc.lidar[0].points_xyz, pts, atol=1e-6)
+    (frame,) = ep.depth
+    np.testing.assert_allclose(frame.depth_m, depth, atol=1e-6)
+    assert (frame.fx, frame.fy, frame.cx, frame.cy) == (100.0, 110.0, 1.0, 0.5)
+    # next epoch: a MAV without a range finder reading has None (a dropout), not a stale value
+    assert asm.flush(T0 + 2 * S // 10).localization.rangefinder_m == {"m": None}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_clock_offsets_up_to_half_a_second_are_estimated_within_10_ms(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    est = ClockOffsetEstimator(window_s=10.0)
+    offsets = dict(zip("abcde", rng.uniform(-0.5, 0.5, size=5) * S, strict=True))
+    for k in range(300):                       # 30 s at 10 Hz per robot
+        t_local = T0 + k * 100_000_000
+        for r, off in offsets.items():
+            delay = 500_000 + rng.exponential(3_000_000)      # 0.5 ms + Exp(3 ms)
+            if rng.random() < 0.05:
+                delay += 80_000_000                              # congestion spikes
+            stamp = t_local - round(off)
+            est.add(r, stamp, round(t_local + delay))
+            if rng.random() < 0.01:                              # garbage stamps
+                est.add(r, stamp + 100 * S, round(t_local + delay))
+    for r, off in offsets.items():
+        got = est.offset_ns(r)
+        assert got is not None and abs(got - off) < 10_000_000, (r, got, off)
+
+
+def test_a_clock_that_really_jumps_is_followed() -> None:
+    est = ClockOffsetEstimator(window_s=2.0)
+    for k in range(100):
+        t = T0 + k * 100_000_000
+        off = 0 if k < 50 else 3 * S            # the robot's clock jumps by 3 s
+        est.add("a", t - off, t + 1_000_000)
+    assert abs(est.offset_ns("a") - (3 * S + 1_000_000)) < 1_000_000
+
+
+def test_fuzzed_messages_never_raise() -> None:
+    rng = np.random.default_rng(5)
+    asm = EpochAssembler(TEAM)
+    topics = [range_topic("u", "m"), robot_topic("m", "odom"), robot_topic("u", "lidar/points"),
+              robot_topic("m", "depth/image"), robot_topic("m", "rangefinder"), "/x"]
+    weird = [None, 3, b"\x00", msgs.Range(range=float("nan")), msgs.Odometry(),
+             msgs.PointCloud2(width=5, height=1, point_step=12, data=b"\x01\x02"),
+             msgs.Image(height=4, width=4, step=1, encoding="32FC1", data=b"12"),
+             msgs.Image(height=1, width=1, step=4, encoding="rgb8", data=b"1234"),
+             _stamped(msgs.Range(range=2.0), -5)]
+    for k in range(300):
+        asm.add(topics[k % len(topics)], weird[int(rng.integers(len(weird)))],
+                T0 + k * 1_000_000)
+    asm.flush(T0 + S)
+    assert sum(asm.stats.dropped.values()) > 0
+
+
+def test_bus_source_over_dds_with_an_offset_sender_clock(bus_config) -> None:
+    offset_ns = -400_000_000                     # sender's clock 0.4 s ahead of ours
+    team = TeamLayout({"a": "anchor", "b": "anchor"})
+    with Bus(bus_config) as bus:
+        src = BusSource(bus, team, SourceConfig(epoch_s=0.1))
+        w = bus.writer(range_topic("a", "b"), msgs.Range)
+        sent: list[int] = []
+        stop = threading.Event()
+
+        def publish() -> None:
+            while not stop.is_set():
+                t_local = time.time_ns()
+                w.write(range_msg("a", "b", 7.5, t_local - offset_ns))
+                sent.append(t_local)
+                time.sleep(0.01)
+
+        deadline = time.monotonic() + 5.0
+        while w.matched() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        th = threading.Thread(target=publish)
+        th.start()
+        try:
+            epochs = [src.next_epoch() for _ in range(8)]
+        finally:
+            stop.set()
+            th.join()
+    got = [m for e in epochs if e is not None for m in e.localization.ranges]
+    assert len(got) > 30 and all(m.range_m == 7.5 for m in got)
+    assert abs(src.assembler.clock.offset_ns("a") - offset_ns) < 10_000_000
+    # every range lands within 10 ms of the local time it was sent at
+    t_sent = np.array(sent) * 1e-9
+    for m in got:
+        assert np.min(np.abs(t_sent - m.t_s)) < 0.01
+    assert sum(src.stats.dropped.values()) == 0

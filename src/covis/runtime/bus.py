@@ -159,7 +159,9 @@ class BusReader:
     def take(self, max_n: int = 256) -> list[Received]:
         samples = self._reader.take(N=max_n)
         now = time.time_ns()
-        return [Received(self.topic, s, now, int(s.sample_info.source_timestamp)) for s in samples]
+        # invalid samples (instance state changes: a writer left) carry no data
+        return [Received(self.topic, s, now, int(s.sample_info.source_timestamp))
+                for s in samples if s.sample_info.valid_data]
 
     def matched(self) -> int:
         """Number of writers currently matched."""

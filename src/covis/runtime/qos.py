@@ -8,6 +8,7 @@ profile            reliability   durability       history         ROS 2 equivale
 ``RELIABLE_DEEP``  reliable      volatile         keep last 1000  ``rclcpp::QoS(1000)``
 ``LATCHED``        reliable      transient local  keep last 1     ``QoS(1).transient_local()``
 ``CLOCK``          best effort   volatile         keep last 1     ``rclcpp::ClockQoS``
+``RECORD``         best effort   volatile         keep last 1000  (readers of record / echo)
 =================  ============  ===============  ==============  ===============================
 
 A reliable reader matches a reliable writer only; a best-effort reader matches both, so
@@ -32,6 +33,7 @@ class QosProfile(StrEnum):
     RELIABLE_DEEP = "reliable_deep"
     LATCHED = "latched"
     CLOCK = "clock"
+    RECORD = "record"
 
 
 def qos_for(profile: QosProfile) -> Any:
@@ -50,6 +52,8 @@ def qos_for(profile: QosProfile) -> Any:
                              Policy.History.KeepLast(1)),
         QosProfile.CLOCK: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
                            Policy.History.KeepLast(1)),
+        QosProfile.RECORD: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
+                            Policy.History.KeepLast(1000)),
     }
     rel, dur, hist = table[QosProfile(profile)]
     return Qos(rel, dur, hist, Policy.DataRepresentation(use_cdrv0_representation=True))

@@ -1,0 +1,204 @@
+"""`covis echo TOPIC` and `covis record OUT.mcap`: print and record what is on the DDS bus."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from covis.cli._app import app
+from covis.cli._common import fail, print_json, user_errors
+
+EXIT_INTERRUPTED = 130
+
+DOMAIN_HELP = "DDS domain id (default: $ROS_DOMAIN_ID, else 0)"
+NETWORK_HELP = "default (Cyclone's own / $CYCLONEDDS_URI), loopback (this host, no multicast)"
+
+
+def bus_config(domain_id: int | None, network: str, partition: str | None) -> Any:
+    """A BusConfig from the shared CLI options (BusError on a bad value)."""
+    from pydantic import ValidationError
+
+    from covis.runtime.bus import BusConfig, BusError
+
+    kwargs: dict[str, Any] = {"network": network, "partition": partition}
+    if domain_id is not None:
+        kwargs["domain_id"] = domain_id
+    try:
+        return BusConfig(**kwargs)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"]) or "bus"
+        raise BusError(f"--{loc.replace('_', '-')}: {err['msg']}") from None
+
+
+def parse_team(spec: str) -> Any:
+    """``ugv0:ugv,mav0:mav,a0:anchor`` -> TeamLayout (BusError naming the bad item)."""
+    from covis.runtime.bus import BusError
+    from covis.runtime.source import TeamLayout
+    from covis.runtime.topics import validate_robot_id
+
+    roles: dict[str, Any] = {}
+    for item in (x.strip() for x in spec.split(",") if x.strip()):
+        rid, _, role = item.partition(":")
+        if role not in ("ugv", "mav", "anchor"):
+            raise BusError(f"--robots: {item!r}: expected ID:ugv|mav|anchor")
+        try:
+            roles[validate_robot_id(rid)] = role
+        except ValueError as exc:
+            raise BusError(f"--robots: {exc}") from None
+    if not roles:
+        raise BusError("--robots: no robot given")
+    return TeamLayout(roles)
+
+
+def team_topics(team: Any) -> dict[str, str]:
+    """Every topic of the team's layout: sensor streams, commands, plans, health, tf, clock."""
+    from covis.runtime.topics import CLOCK, HEALTH, TF, robot_topic
+
+    out = dict(team.sensor_topics())
+    for rid, role in team.roles.items():
+        if role in ("ugv", "mav"):
+            out[robot_topic(rid, "cmd")] = "geometry_msgs/msg/PoseStamped"
+        if role == "mav":
+            out[robot_topic(rid, "plan")] = "nav_msgs/msg/Path"
+    out[HEALTH] = "diagnostic_msgs/msg/DiagnosticArray"
+    out[TF] = "tf2_msgs/msg/TFMessage"
+    out[CLOCK] = "rosgraph_msgs/msg/Clock"
+    return out
+
+
+def _to_plain(obj: Any) -> Any:
+    import dataclasses
+
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, bytes | bytearray):
+        return f"<{len(obj)} bytes>"
+    if isinstance(obj, list):
+        if len(obj) > 32 and all(isinstance(x, int) for x in obj[:32]):
+            return f"<{len(obj)} bytes>"
+        return [_to_plain(x) for x in obj]
+    return obj
+
+
+class _Interrupt:
+    """SIGINT/SIGTERM set a flag: the loop ends, outputs are closed, exit 130."""
+
+    def __init__(self) -> None:
+        self.hit = False
+        signal.signal(signal.SIGINT, self._set)
+        signal.signal(signal.SIGTERM, self._set)
+
+    def _set(self, *_: object) -> None:
+        self.hit = True
+
+
+@app.command("echo")
+@user_errors
+def echo_command(
+    topic: str = typer.Argument(..., help="ROS 2 topic, e.g. /uwb/tof/n_1/n_2/distance"),
+    msgtype: str | None = typer.Option(
+        None, "--type", help="ROS 2 type (pkg/msg/Type); default: from the covis topic table"),
+    count: int | None = typer.Option(None, "--count", "-n", min=1, help="stop after N messages"),
+    timeout_s: float | None = typer.Option(
+        None, "--timeout-s", min=0.0, help="stop after this many seconds"),
+    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
+    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
+    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+) -> None:
+    """Print the messages on one topic as YAML documents (``---`` separated)."""
+    import yaml
+
+    from covis.runtime.bus import Bus, BusError
+    from covis.runtime.msgs import MESSAGE_TYPES
+    from covis.runtime.record import reader_profile
+    from covis.runtime.topics import spec_for
+
+    if msgtype is None:
+        spec = spec_for(topic)
+        if spec is None:
+            raise BusError(f"{topic}: not a covis topic; give its type with --type pkg/msg/Type")
+        msgtype = spec.msgtype
+    if msgtype not in MESSAGE_TYPES:
+        raise BusError(f"--type {msgtype}: unknown (one of {', '.join(sorted(MESSAGE_TYPES))})")
+    stop = _Interrupt()
+    n = 0
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    with Bus(bus_config(domain_id, network, partition)) as bus:
+        reader = bus.reader(topic, MESSAGE_TYPES[msgtype], reader_profile(topic))
+        from covis.runtime.bus import Waiter
+
+        waiter = Waiter(bus, [reader])
+        while not stop.hit and (count is None or n < count):
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            if not waiter.wait(0.1):
+                continue
+            for rec in reader.take():
+                sys.stdout.write(yaml.safe_dump(_to_plain(rec.msg), sort_keys=False) + "---\n")
+                n += 1
+                if count is not None and n >= count:
+                    break
+            sys.stdout.flush()
+    if stop.hit:
+        raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@app.command("record")
+@user_errors
+def record_command(
+    out: Path = typer.Argument(..., help="output .mcap (rosbag2-compatible)"),
+    robots: str = typer.Option(
+        ..., "--robots", help="the team: ID:ROLE,... with ROLE ugv|mav|anchor (its topics)"),
+    topic: list[str] = typer.Option(
+        [], "--topic", help="extra topic as /name:pkg/msg/Type (repeatable)"),
+    duration_s: float | None = typer.Option(
+        None, "--duration-s", min=0.0, help="stop after this many seconds (default: Ctrl-C)"),
+    time_source: str = typer.Option(
+        "receive", "--time", help="log time: receive (this host) or header (message stamps)"),
+    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
+    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
+    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+) -> None:
+    """Record the team's topics from the bus into an MCAP that `covis localize` reads."""
+    from covis.runtime.bus import Bus, BusError
+    from covis.runtime.msgs import MESSAGE_TYPES
+    from covis.runtime.record import BusRecorder
+
+    if out.suffix != ".mcap":
+        raise BusError(f"{out}: the output must be a .mcap file")
+    if out.exists() and out.is_dir():
+        raise BusError(f"{out}: is a directory")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise BusError(f"{out.parent}: not a directory")
+    if time_source not in ("receive", "header"):
+        raise BusError(f"--time {time_source}: expected receive or header")
+    topics = team_topics(parse_team(robots))
+    for item in topic:
+        name, _, ty = item.partition(":")
+        if ty not in MESSAGE_TYPES:
+            raise BusError(f"--topic {item}: expected /name:pkg/msg/Type with a known type")
+        topics[name] = ty
+    stop = _Interrupt()
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    with Bus(bus_config(domain_id, network, partition)) as bus:
+        rec = BusRecorder(bus, out, topics, time_source=time_source)  # type: ignore[arg-type]
+        try:
+            while not stop.hit and (deadline is None or time.monotonic() < deadline):
+                rec.poll(0.1)
+            summary = rec.close()
+        except BaseException:
+            rec.abort()
+            raise
+    print_json({"out": str(out), "messages": summary.messages,
+                "topics": {k: v for k, v in summary.counts.items() if v}})
+    if stop.hit:
+        raise typer.Exit(EXIT_INTERRUPTED)
+
+
+__all__ = ["bus_config", "echo_command", "fail", "parse_team", "record_command", "team_topics"]

@@ -6,7 +6,7 @@ Library imports happen inside the commands so that ``covis --help`` stays fast.
 
 from __future__ import annotations
 
-from covis.cli import bus, demo, dtspn, localize, plan, rigidity  # noqa: F401  (registration)
+from covis.cli import bus, demo, dtspn, localize, node, plan, rigidity, team  # noqa: F401  (registration)
 from covis.cli._app import app
 
 __all__ = ["app", "main"]

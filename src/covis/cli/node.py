@@ -1,0 +1,68 @@
+"""`covis node --role ugv|mav|anchor|team --id ID --sim SCENARIO`: one process of a team."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import typer
+
+from covis.cli._app import app
+from covis.cli._common import user_errors
+from covis.cli.bus import DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt, bus_config
+
+
+@app.command("node")
+@user_errors
+def node_command(
+    role: str = typer.Option(..., "--role", help="ugv, mav, anchor (one robot) or team"),
+    robot_id: str | None = typer.Option(None, "--id", help="robot id (robots); instance name (team)"),
+    sim: str = typer.Option("default", "--sim", help="simulated scenario (default or large)"),
+    seed: int = typer.Option(0, "--seed", min=0, help="scenario and noise seed"),
+    standby: bool = typer.Option(False, "--standby", help="team: hot standby (takes over)"),
+    clock_offset_s: float = typer.Option(
+        0.0, "--clock-offset-s", help="robots: shift this robot's stamps (a clock that is off)"),
+    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
+    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
+    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+) -> None:
+    """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
+    import numpy as np
+
+    from covis.errors import InputError
+    from covis.runtime.bus import Bus
+    from covis.runtime.nodes import NodeConfig, RobotNode, TeamNode
+    from covis.sim.scenario import scenario_by_name
+
+    if role not in ("ugv", "mav", "anchor", "team"):
+        raise InputError(f"--role {role}: expected ugv, mav, anchor or team")
+    if role != "team" and not robot_id:
+        raise InputError("--id: a robot node needs its robot id")
+    logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
+    scn = scenario_by_name(sim, seed)
+    stop = _Interrupt()
+    seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
+    with Bus(bus_config(domain_id, network, partition)) as bus:
+        if role == "team":
+            team = TeamNode(bus, scn, np.random.default_rng(np.random.SeedSequence(seed)),
+                            name=robot_id or ("standby" if standby else "team"), standby=standby)
+
+            shown: list[tuple[object, ...]] = []
+
+            def show(st) -> None:   # type: ignore[no-untyped-def]
+                key = (st.active, st.phase, st.state, st.lost)
+                if st.active and (not shown or shown[-1] != key):   # changes only
+                    shown.append(key)
+                    lost = f" lost={','.join(st.lost)}" if st.lost else ""
+                    print(f"{team.name}: t={st.t_ns * 1e-9:.1f} phase={st.phase} "
+                          f"state={st.state}{lost}", file=sys.stderr, flush=True)
+
+            team.spin(lambda: stop.hit, on_status=show)
+        else:
+            assert robot_id is not None
+            node = RobotNode(bus, scn, robot_id, np.random.default_rng(seq),
+                             NodeConfig(clock_offset_s=clock_offset_s))
+            if node.role != role:
+                raise InputError(f"--role {role}: robot {robot_id} is a {node.role} in {sim}")
+            node.spin(lambda: stop.hit)
+    raise typer.Exit(EXIT_INTERRUPTED)

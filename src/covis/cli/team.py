@@ -1,0 +1,103 @@
+"""`covis team up --scenario default [--record out.mcap]`: the simulated team as processes."""
+
+from __future__ import annotations
+
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import typer
+
+from covis.cli._app import app
+from covis.cli._common import print_json, user_errors
+from covis.cli.bus import DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt
+
+team_app = typer.Typer(help="Run a whole team as separate processes on this machine.",
+                       no_args_is_help=True)
+app.add_typer(team_app, name="team")
+
+_COVIS = (sys.executable, "-c", "from covis.cli import main; main()")
+
+
+def _stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 5.0) -> None:
+    """SIGTERM every child, wait, SIGKILL what is left: no process stays behind."""
+    for c in children:
+        if c.poll() is None:
+            c.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    for c in children:
+        try:
+            c.wait(timeout=max(deadline - time.monotonic(), 0.01))
+        except subprocess.TimeoutExpired:
+            c.kill()
+            c.wait()
+
+
+@team_app.command("up")
+@user_errors
+def team_up_command(
+    scenario: str = typer.Option("default", "--scenario", help="simulated scenario"),
+    seed: int = typer.Option(0, "--seed", min=0),
+    record: Path | None = typer.Option(None, "--record", help="record the bus to this .mcap"),
+    standby: bool = typer.Option(False, "--standby", help="also run a hot-standby team node"),
+    duration_s: float | None = typer.Option(
+        None, "--duration-s", min=0.0, help="stop after this many seconds (default: Ctrl-C)"),
+    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
+    network: str = typer.Option("loopback", "--network", help=NETWORK_HELP),
+    partition: str | None = typer.Option(
+        None, "--partition", help="DDS partition (default: a fresh one per run)"),
+) -> None:
+    """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
+    from covis.cli.bus import bus_config
+    from covis.runtime.bus import BusError
+    from covis.runtime.nodes import team_layout_of
+    from covis.sim.scenario import scenario_by_name
+
+    scn = scenario_by_name(scenario, seed)
+    if record is not None and record.suffix != ".mcap":
+        raise BusError(f"{record}: the recording must be a .mcap file")
+    part = partition or f"covis-team-{secrets.token_hex(4)}"
+    cfg = bus_config(domain_id, network, part)
+    bus_args = ["--domain-id", str(cfg.domain_id), "--network", network, "--partition", part]
+    layout = team_layout_of(scn)
+    stop = _Interrupt()
+    children: list[subprocess.Popen[bytes]] = []
+    names: list[str] = []
+    try:
+        if record is not None:
+            robots = ",".join(f"{r}:{k}" for r, k in layout.roles.items())
+            children.append(subprocess.Popen([*_COVIS, "record", str(record), "--robots", robots,
+                                              *bus_args], stdout=subprocess.DEVNULL,
+                                             start_new_session=True))
+            names.append("record")
+        children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--sim", scenario,
+                                          "--seed", str(seed), *bus_args],
+                                         start_new_session=True))
+        names.append("team")
+        if standby:
+            children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--standby",
+                                              "--id", "standby", "--sim", scenario,
+                                              "--seed", str(seed), *bus_args],
+                                             stderr=subprocess.DEVNULL, start_new_session=True))
+            names.append("standby")
+        for rid, role in layout.roles.items():
+            children.append(subprocess.Popen([*_COVIS, "node", "--role", role, "--id", rid,
+                                              "--sim", scenario, "--seed", str(seed), *bus_args],
+                                             start_new_session=True))
+            names.append(rid)
+        print(f"covis team up: {len(children)} processes "
+              f"({', '.join(f'{n}={c.pid}' for n, c in zip(names, children, strict=True))}), "
+              f"domain {cfg.domain_id}, partition {part}", file=sys.stderr, flush=True)
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        while not stop.hit and (deadline is None or time.monotonic() < deadline):
+            time.sleep(0.1)
+    finally:
+        _stop_all(children)
+    print_json({"processes": dict(zip(names, [c.pid for c in children], strict=True)),
+                "exit_codes": dict(zip(names, [c.returncode for c in children], strict=True)),
+                "record": str(record) if record else None})
+    if stop.hit:
+        raise typer.Exit(EXIT_INTERRUPTED)

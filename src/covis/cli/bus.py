@@ -16,16 +16,21 @@ from covis.cli._common import fail, print_json, user_errors
 EXIT_INTERRUPTED = 130
 
 DOMAIN_HELP = "DDS domain id (default: $ROS_DOMAIN_ID, else 0)"
-NETWORK_HELP = "default (Cyclone's own / $CYCLONEDDS_URI), loopback (this host, no multicast)"
+NETWORK_HELP = ("default (Cyclone's own / $CYCLONEDDS_URI), loopback (this host, no multicast), "
+                "unicast (--interface and --peer, no multicast)")
+INTERFACE_HELP = "network interface of --network unicast (e.g. eth0)"
+PEER_HELP = "peer address of --network unicast (repeatable; include every host of the team)"
 
 
-def bus_config(domain_id: int | None, network: str, partition: str | None) -> Any:
+def bus_config(domain_id: int | None, network: str, partition: str | None,
+               interface: str | None = None, peers: list[str] | None = None) -> Any:
     """A BusConfig from the shared CLI options (BusError on a bad value)."""
     from pydantic import ValidationError
 
     from covis.runtime.bus import BusConfig, BusError
 
-    kwargs: dict[str, Any] = {"network": network, "partition": partition}
+    kwargs: dict[str, Any] = {"network": network, "partition": partition,
+                              "interface": interface, "peers": tuple(peers or ())}
     if domain_id is not None:
         kwargs["domain_id"] = domain_id
     try:
@@ -110,6 +115,8 @@ def echo_command(
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
     network: str = typer.Option("default", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
+    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
 ) -> None:
     """Print the messages on one topic as YAML documents (``---`` separated)."""
     import yaml
@@ -129,7 +136,7 @@ def echo_command(
     stop = _Interrupt()
     n = 0
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    with Bus(bus_config(domain_id, network, partition)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
         reader = bus.reader(topic, MESSAGE_TYPES[msgtype], reader_profile(topic))
         from covis.runtime.bus import Waiter
 
@@ -164,6 +171,8 @@ def record_command(
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
     network: str = typer.Option("default", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
+    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
 ) -> None:
     """Record the team's topics from the bus into an MCAP that `covis localize` reads."""
     from covis.runtime.bus import Bus, BusError
@@ -186,7 +195,7 @@ def record_command(
         topics[name] = ty
     stop = _Interrupt()
     deadline = None if duration_s is None else time.monotonic() + duration_s
-    with Bus(bus_config(domain_id, network, partition)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
         rec = BusRecorder(bus, out, topics, time_source=time_source)  # type: ignore[arg-type]
         try:
             while not stop.hit and (deadline is None or time.monotonic() < deadline):

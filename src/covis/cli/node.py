@@ -9,7 +9,15 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import user_errors
-from covis.cli.bus import DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt, bus_config
+from covis.cli.bus import (
+    DOMAIN_HELP,
+    EXIT_INTERRUPTED,
+    INTERFACE_HELP,
+    NETWORK_HELP,
+    PEER_HELP,
+    _Interrupt,
+    bus_config,
+)
 
 
 @app.command("node")
@@ -25,6 +33,8 @@ def node_command(
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
     network: str = typer.Option("default", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
+    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
 ) -> None:
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
     import numpy as np
@@ -42,7 +52,7 @@ def node_command(
     scn = scenario_by_name(sim, seed)
     stop = _Interrupt()
     seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
-    with Bus(bus_config(domain_id, network, partition)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
         if role == "team":
             team = TeamNode(bus, scn, np.random.default_rng(np.random.SeedSequence(seed)),
                             name=robot_id or ("standby" if standby else "team"), standby=standby)

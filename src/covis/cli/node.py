@@ -41,7 +41,7 @@ def node_command(
 
     from covis.errors import InputError
     from covis.runtime.bus import Bus
-    from covis.runtime.nodes import NodeConfig, RobotNode, TeamNode
+    from covis.runtime.nodes import NodeConfig, RobotNode, TeamNode, team_layout_of
     from covis.sim.scenario import scenario_by_name
 
     if role not in ("ugv", "mav", "anchor", "team"):
@@ -50,6 +50,13 @@ def node_command(
         raise InputError("--id: a robot node needs its robot id")
     logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
     scn = scenario_by_name(sim, seed)
+    if robot_id is not None and role != "team":
+        roles = team_layout_of(scn).roles
+        if robot_id not in roles:
+            raise InputError(f"--id {robot_id}: not in scenario {sim} "
+                             f"(robots: {', '.join(roles)})")
+        if roles[robot_id] != role:
+            raise InputError(f"--role {role}: robot {robot_id} is a {roles[robot_id]} in {sim}")
     stop = _Interrupt()
     seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
     with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
@@ -72,7 +79,5 @@ def node_command(
             assert robot_id is not None
             node = RobotNode(bus, scn, robot_id, np.random.default_rng(seq),
                              NodeConfig(clock_offset_s=clock_offset_s))
-            if node.role != role:
-                raise InputError(f"--role {role}: robot {robot_id} is a {node.role} in {sim}")
             node.spin(lambda: stop.hit)
     raise typer.Exit(EXIT_INTERRUPTED)

@@ -35,6 +35,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from covis.errors import InputError
 from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPhase, UgvCommand
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
 from covis.runtime import msgs
@@ -159,7 +160,7 @@ class RobotNode:
         self._now_ns = now_ns
         layout = team_layout_of(scn)
         if robot not in layout.roles:
-            raise ValueError(f"robot {robot!r} is not in scenario {scn.name!r} "
+            raise InputError(f"robot {robot!r} is not in scenario {scn.name!r} "
                              f"(robots: {', '.join(layout.ids)})")
         self.role: Role = layout.roles[robot]
         self.world = scn.world()

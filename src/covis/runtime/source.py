@@ -306,8 +306,11 @@ class BusSource:
     """A team's sensor streams on the bus, as ``MissionEpoch``s on this host's clock.
 
     ``now_ns`` is the local clock (wall time by default; a simulation clock under
-    ``/clock``).  Iterating yields epochs until ``stop()`` or ``max_epochs``.
+    ``/clock``).  Iterating yields epochs until ``stop()``.
     """
+
+    BATCH_S = 0.01
+    """After taking messages, wait this long before the next pass over the readers."""
 
     def __init__(self, bus: object, team: TeamLayout, config: SourceConfig | None = None,
                  now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None
@@ -320,7 +323,9 @@ class BusSource:
         self.assembler = EpochAssembler(team, config)
         self.config = self.assembler.config
         self._now_ns = now_ns
-        profile = QosProfile(sensor_qos) if sensor_qos is not None else QosProfile.SENSOR
+        # best effort (matches any writer) with a deep reader history: a busy team process
+        # must not lose the messages of an epoch it has not taken yet
+        profile = QosProfile(sensor_qos) if sensor_qos is not None else QosProfile.RECORD
         self.readers = [bus.reader(t, MESSAGE_TYPES[ty], profile)
                         for t, ty in team.sensor_topics().items()]
         self._waiter = Waiter(bus, self.readers)
@@ -354,7 +359,9 @@ class BusSource:
             wait_ns = self._next_end_ns + grace_ns - self._now_ns()
             if wait_ns <= 0:
                 break
-            self.poll(min(wait_ns * 1e-9, 0.05))
+            if self.poll(min(wait_ns * 1e-9, 0.05)):
+                # batch: one pass over every reader per BATCH_S, not one per arriving message
+                time.sleep(min(self.BATCH_S, max(wait_ns * 1e-9, 0.0)))
         if self._stopped:
             return None
         self.poll(0.0)

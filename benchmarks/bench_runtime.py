@@ -1,0 +1,239 @@
+"""Load on the DDS bus: 5, 20 and 50 robots ranging at 10 Hz, one team consuming.
+
+Protocol: N static robots at seeded random positions in a 30 x 30 m square; robot i
+initiates UWB two-way ranging with robots i+1..i+4 (mod N: a rigid 4-ring graph, 4N
+ranges per epoch, the load of a TDMA schedule with 8 neighbours per tag) and publishes
+each result (sigma 0.1 m) on ``/uwb/tof/n_{a}/n_{b}/distance`` at 10 Hz, best effort
+(the sensor QoS).  The robots run in ``min(N, 5)`` publisher processes
+(``N / P`` robots each); the team runs in this process: :class:`covis.runtime.source.BusSource`
+epochs (0.1 s) into a ``CollaborativeLocalizer`` whose estimate is published on ``/tf``.
+Loopback-only network, a fresh domain/partition per run, ``DURATION_S`` of steady
+publishing after every writer matched.
+
+Reported per N: messages sent and received per second, loss (1 - received / sent; target
+< 0.1 %), transport latency (stamp -> taken by the team) and end-to-end latency (stamp ->
+the estimate that used the range is published), p50 / p99, the team's epoch rate (target:
+keeps 10 Hz) and step time, CPU (% of one core) and peak RSS per robot (publisher
+processes divided by their robots) and of the team.  No ROS 2 installation exists here to
+compare against; the baseline is the same team fed the same kind of messages in-process
+(serialize/deserialize, epoch assembly, localizer step, no DDS), measured in the same run:
+``bus_over_inproc`` is the team's CPU per epoch over the bus divided by that.  The
+"min_delay_ms" column is the median per-robot clock offset estimate (same host clock, so
+it is the minimum transport delay the offset estimator sees).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import secrets
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from benchmarks._common import BenchResult, machine_info
+
+SIZES = (5, 20, 50)
+DURATION_S = float(os.environ.get("COVIS_BENCH_RUNTIME_S", "10"))
+NEIGHBOURS = 4
+
+
+def _positions(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(0.0, 30.0, size=(n, 2))
+
+
+def _ids(n: int) -> list[str]:
+    return [f"r{k:02d}" for k in range(n)]
+
+
+def _pairs(n: int) -> list[tuple[int, int]]:
+    return [(i, (i + d) % n) for i in range(n) for d in range(1, min(NEIGHBOURS, n - 1) + 1)
+            if (i + d) % n != i]
+
+
+def publisher_main() -> None:
+    """Subprocess: publish the ranges and odometry of robots argv[4:] of an N-robot team."""
+    from covis.runtime import msgs
+    from covis.runtime.bus import Bus, BusConfig
+    from covis.runtime.convert import range_msg
+    from covis.runtime.topics import range_topic
+
+    domain, partition, n, duration = (int(sys.argv[1]), sys.argv[2], int(sys.argv[3]),
+                                      float(sys.argv[4]))
+    mine = [int(x) for x in sys.argv[5].split(",")]
+    ids, pos = _ids(n), _positions(n)
+    rng = np.random.default_rng(mine[0] + 1)
+    with Bus(BusConfig(domain_id=domain, network="loopback", partition=partition)) as bus:
+        rw = {(i, j): bus.writer(range_topic(ids[i], ids[j]), msgs.Range)
+              for i, j in _pairs(n) if i in mine}
+        deadline = time.monotonic() + 60.0
+        while (any(w.matched() == 0 for w in rw.values())
+               and time.monotonic() < deadline):
+            time.sleep(0.05)
+        print("ready", flush=True)
+        sys.stdin.readline()                     # start together
+        cpu0 = time.process_time()
+        sent = 0
+        t_end = time.monotonic() + duration
+        next_t = time.monotonic()
+        while time.monotonic() < t_end:
+            now_ns = time.time_ns()
+            for (i, j), w in rw.items():
+                d = float(np.hypot(*(pos[i] - pos[j]))) + float(rng.normal(0.0, 0.1))
+                w.write(range_msg(ids[i], ids[j], d, now_ns))
+                sent += 1
+            next_t += 0.1
+            time.sleep(max(next_t - time.monotonic(), 0.0))
+        cpu = time.process_time() - cpu0
+        time.sleep(0.5)                          # let the last samples drain
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"sent": sent, "cpu_s": cpu, "rss_mb": rss_kb / 1024,
+                      "robots": len(mine)}), flush=True)
+
+
+def _team_objects(n: int, bus):  # type: ignore[no-untyped-def]
+    from covis.localization import CollaborativeLocalizer
+    from covis.runtime import msgs
+    from covis.runtime.source import BusSource, SourceConfig, TeamLayout
+    from covis.runtime.topics import TF
+
+    ids = _ids(n)
+    src = BusSource(bus, TeamLayout(dict.fromkeys(ids, "anchor")), SourceConfig(epoch_s=0.1))
+    return src, CollaborativeLocalizer(ids, ids[0], ids[1]), bus.writer(TF, msgs.TFMessage)
+
+
+def _estimate_msg(res):  # type: ignore[no-untyped-def]
+    from covis.runtime import msgs
+
+    return msgs.TFMessage(transforms=[
+        msgs.TransformStamped(header=msgs.header(time.time_ns(), "common"), child_frame_id=r,
+                              transform=msgs.Transform(translation=msgs.Vector3(
+                                  x=float(p[0]), y=float(p[1]))))
+        for r, p in res.positions_xy.items()])
+
+
+def _run_team(src, loc, tf_w, duration: float) -> dict:  # type: ignore[no-untyped-def]
+    cpu0, t0 = time.process_time(), time.monotonic()
+    e2e: list[float] = []
+    steps: list[float] = []
+    epochs = 0
+    while time.monotonic() < t0 + duration + 0.6:
+        ep = src.next_epoch()
+        s0 = time.perf_counter()
+        res = loc.step(ep.localization)
+        tf_w.write(_estimate_msg(res))
+        t_pub = time.time_ns() * 1e-9
+        steps.append(time.perf_counter() - s0)
+        e2e.extend(t_pub - m.t_s for m in ep.localization.ranges)
+        epochs += 1
+    wall = time.monotonic() - t0
+    st = src.stats
+    return {"cpu_s": time.process_time() - cpu0, "wall_s": wall, "epochs": epochs,
+            "received": sum(st.accepted.values()) + sum(st.dropped.values()),
+            "e2e": e2e, "steps": steps, "dropped": dict(st.dropped),
+            "offsets_s": list(src.assembler.clock.offsets_s().values())}
+
+
+def _in_process_baseline(n: int, epochs: int) -> dict:
+    """The same team fed the same kind of messages directly (no DDS): CPU per epoch."""
+    from covis.localization import CollaborativeLocalizer
+    from covis.runtime.convert import range_msg
+    from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
+    from covis.runtime.topics import range_topic
+
+    ids, pos = _ids(n), _positions(n)
+    rng = np.random.default_rng(1)
+    asm = EpochAssembler(TeamLayout(dict.fromkeys(ids, "anchor")), SourceConfig(epoch_s=0.1))
+    loc = CollaborativeLocalizer(ids, ids[0], ids[1])
+    t0 = time.time_ns()
+    cpu0 = time.process_time()
+    for k in range(epochs):
+        t = t0 + k * 100_000_000
+        for i, j in _pairs(n):
+            d = float(np.hypot(*(pos[i] - pos[j]))) + float(rng.normal(0.0, 0.1))
+            m = range_msg(ids[i], ids[j], d, t)
+            asm.add(range_topic(ids[i], ids[j]), type(m).deserialize(m.serialize()), t + 10**6)
+        res = loc.step(asm.flush(t + 100_000_000).localization)
+        _estimate_msg(res).serialize()
+    return {"cpu_per_epoch_ms": 1e3 * (time.process_time() - cpu0) / epochs}
+
+
+def _one(n: int) -> dict:
+    from covis.runtime.bus import Bus, BusConfig
+
+    domain = 100 + secrets.randbelow(130)
+    partition = "covis-bench-" + secrets.token_hex(4)
+    n_proc = min(n, 5)
+    groups = [list(range(n))[k::n_proc] for k in range(n_proc)]
+    cmd = [sys.executable, "-c",
+           "from benchmarks.bench_runtime import publisher_main; publisher_main()"]
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with Bus(BusConfig(domain_id=domain, network="loopback", partition=partition)) as bus:
+        src, loc, tf_w = _team_objects(n, bus)        # readers exist before publishers start
+        procs = [subprocess.Popen([*cmd, str(domain), partition, str(n), str(DURATION_S),
+                                   ",".join(map(str, g))], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True, env=env, cwd=root)
+                 for g in groups]
+        try:
+            for p in procs:
+                assert p.stdout is not None and p.stdout.readline().strip() == "ready"
+            for p in procs:
+                assert p.stdin is not None
+                p.stdin.write("go\n")
+                p.stdin.flush()
+            stats = _run_team(src, loc, tf_w, DURATION_S)
+            outs = [json.loads(p.stdout.readline()) for p in procs if p.stdout is not None]
+            for p in procs:
+                p.wait(timeout=30)
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+    base = _in_process_baseline(n, epochs=30)
+    sent = sum(o["sent"] for o in outs)
+    e2e = np.array(stats["e2e"]) * 1e3
+    steps = np.array(stats["steps"]) * 1e3
+    team_cpu_per_epoch_ms = 1e3 * stats["cpu_s"] / max(stats["epochs"], 1)
+    return {
+        "robots": n,
+        "processes": n_proc,
+        "sent_per_s": sent / DURATION_S,
+        "received_per_s": stats["received"] / DURATION_S,
+        "loss_pct": 100.0 * (1.0 - stats["received"] / sent) if sent else float("nan"),
+        "e2e_p50_ms": float(np.percentile(e2e, 50)) if len(e2e) else float("nan"),
+        "e2e_p99_ms": float(np.percentile(e2e, 99)) if len(e2e) else float("nan"),
+        "min_delay_ms": 1e3 * float(np.median(stats["offsets_s"])),
+        "team_epoch_hz": stats["epochs"] / stats["wall_s"],
+        "team_step_p50_ms": float(np.percentile(steps, 50)),
+        "team_cpu_pct": 100.0 * stats["cpu_s"] / stats["wall_s"],
+        "team_cpu_ms_per_epoch": team_cpu_per_epoch_ms,
+        "inproc_cpu_ms_per_epoch": base["cpu_per_epoch_ms"],
+        "bus_over_inproc": team_cpu_per_epoch_ms / base["cpu_per_epoch_ms"],
+        "cpu_pct_per_robot": 100.0 * sum(o["cpu_s"] for o in outs) / DURATION_S / n,
+        "rss_mb_per_robot": sum(o["rss_mb"] for o in outs) / n,
+        "team_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "dropped": stats["dropped"],
+    }
+
+
+def run() -> BenchResult:
+    load_before = os.getloadavg()
+    rows = [_one(n) for n in SIZES]
+    cols = ["robots", "processes", "sent_per_s", "received_per_s", "loss_pct", "e2e_p50_ms",
+            "e2e_p99_ms", "min_delay_ms", "team_epoch_hz", "team_step_p50_ms", "team_cpu_pct",
+            "team_cpu_ms_per_epoch", "inproc_cpu_ms_per_epoch", "bus_over_inproc",
+            "cpu_pct_per_robot", "rss_mb_per_robot", "team_rss_mb"]
+    return BenchResult(
+        name="runtime",
+        columns=cols,
+        rows=rows,
+        summary={"targets": {"loss_pct": "< 0.1", "team_epoch_hz": "10"},
+                 "loss_ok": all(r["loss_pct"] < 0.1 for r in rows),
+                 "load_avg_before": load_before, "load_avg_after": os.getloadavg(),
+                 "duration_s": DURATION_S, **machine_info()},
+        protocol=__doc__ or "",
+    )

@@ -210,4 +210,40 @@ def record_command(
         raise typer.Exit(EXIT_INTERRUPTED)
 
 
-__all__ = ["bus_config", "echo_command", "fail", "parse_team", "record_command", "team_topics"]
+
+
+
+@app.command("view")
+@user_errors
+def view_command(
+    robots: str = typer.Option(..., "--robots", help="the team: ID:ROLE,... (ugv|mav|anchor)"),
+    host: str = typer.Option("127.0.0.1", "--host", help="address the WebSocket server binds"),
+    port: int = typer.Option(8765, "--port", min=0, max=65535, help="0: any free port"),
+    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
+    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
+    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
+    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
+    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
+) -> None:
+    """Serve the running team to Foxglove (robots, clouds, paths, health); needs the view extra."""
+    from covis.runtime.bus import Bus, BusError
+
+    team = parse_team(robots)
+    try:
+        from covis.runtime.view import LiveView
+    except ImportError:
+        raise BusError("the live view needs foxglove-sdk: pip install 'covis[view]'") from None
+    stop = _Interrupt()
+    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
+        view = LiveView(bus, team, host=host, port=port)
+        print(f"covis view: ws://{host}:{view.port} (open it in Foxglove)", file=sys.stderr,
+              flush=True)
+        try:
+            view.spin(lambda: stop.hit)
+        finally:
+            view.close()
+    raise typer.Exit(EXIT_INTERRUPTED)
+
+
+__all__ = ["bus_config", "echo_command", "fail", "parse_team", "record_command", "team_topics",
+           "view_command"]

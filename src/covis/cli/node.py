@@ -48,6 +48,10 @@ def node_command(
         raise InputError(f"--role {role}: expected ugv, mav, anchor or team")
     if role != "team" and not robot_id:
         raise InputError("--id: a robot node needs its robot id")
+    import faulthandler
+    import signal
+
+    faulthandler.register(signal.SIGUSR1)   # `kill -USR1 PID` prints every thread's stack
     logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
     scn = scenario_by_name(sim, seed)
     if robot_id is not None and role != "team":

@@ -81,7 +81,7 @@ def team_up_command(
             children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--standby",
                                               "--id", "standby", "--sim", scenario,
                                               "--seed", str(seed), *bus_args],
-                                             stderr=subprocess.DEVNULL, start_new_session=True))
+                                             start_new_session=True))
             names.append("standby")
         for rid, role in layout.roles.items():
             children.append(subprocess.Popen([*_COVIS, "node", "--role", role, "--id", rid,

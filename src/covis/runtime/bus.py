@@ -206,7 +206,12 @@ class Bus:
         self._publisher: Any = Publisher(self.participant, qos=part)
         self._subscriber: Any = Subscriber(self.participant, qos=part)
         self._topics: dict[str, tuple[Any, type]] = {}
+        self._close_hooks: list[Any] = []
         self._closed = False
+
+    def on_close(self, hook: Any) -> None:
+        """Call ``hook()`` first thing in ``close()`` (threads that use this bus stop there)."""
+        self._close_hooks.append(hook)
 
     def _release(self) -> None:
         did = self.config.domain_id
@@ -250,6 +255,9 @@ class Bus:
         if self._closed:
             return
         self._closed = True
+        for hook in reversed(self._close_hooks):
+            hook()
+        self._close_hooks.clear()
         self.participant = None
         self._publisher = None
         self._subscriber = None

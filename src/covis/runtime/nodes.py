@@ -18,7 +18,9 @@ Team node (``covis node --role team``).  The Mission fed by :class:`BusSource`; 
 epoch it publishes the commands (``/{id}/cmd``), the estimated poses (``/tf``) and the
 health record (``/team/health``), which also lists each robot as OK or LOST (no message
 from or about it for ``lost_after_s``) and marks the team DEGRADED when a robot is lost
-while the rest is not rigid or while a MAV is flying a plan.  A ``--standby`` team node
+while the rest is not rigid or while a MAV is flying a plan.  If the mission itself fails (a CovisError from
+``Mission.step``), the node keeps publishing health with state FAILED and the error,
+sends no more commands (the MAVs hold), and keeps watching the robots.  A ``--standby`` team node
 runs the same mission on the same messages all along (hot standby) but publishes nothing
 while another team node's health arrives; ``takeover_after_s`` without it, it takes over.
 """
@@ -35,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from covis.errors import InputError
+from covis.errors import CovisError, InputError
 from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPhase, UgvCommand
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
 from covis.runtime import msgs
@@ -313,6 +315,8 @@ class TeamNode:
                        for r, role in self.layout.roles.items() if role != "anchor"}
         self._last_other_health_ns = self._now_ns()
         self._last_seen: dict[str, int] = {}
+        self._last_out: MissionOutput | None = None
+        self.error: str | None = None
         self.status: TeamStatus | None = None
 
     def _liveness(self, epoch: Any, now: int) -> tuple[str, ...]:
@@ -341,27 +345,37 @@ class TeamNode:
                         (now - self._last_other_health_ns) * 1e-9)
             self.active = True
         lost = self._liveness(epoch, now)
-        out = self.mission.step(epoch)
+        if self.error is None:
+            try:
+                self._last_out = self.mission.step(epoch)
+            except CovisError as exc:   # the mission cannot go on: say so, keep publishing
+                self.error = str(exc)
+                log.error("%s: mission failed: %s", self.name, exc)
+        out = self._last_out
+        if out is None:
+            return None
         flying = out.phase in (MissionPhase.FLY,)
         degraded = bool(lost) and (flying or not out.localization.health.infinitesimally_rigid)
-        state = "DEGRADED" if degraded else out.localization.state.value
+        state = ("FAILED" if self.error is not None else
+                 "DEGRADED" if degraded else out.localization.state.value)
         self.status = TeamStatus(now, out.phase.value, state, lost, degraded, self.active)
         if self.active:
-            self._publish(out, now, lost, state)
+            self._publish(out, now, lost, state, commands=self.error is None)
         return self.status
 
-    def _publish(self, out: MissionOutput, now: int, lost: tuple[str, ...], state: str) -> None:
+    def _publish(self, out: MissionOutput, now: int, lost: tuple[str, ...], state: str,
+                 commands: bool = True) -> None:
         h = out.localization.health
         summary = {"instance": self.name, "phase": out.phase.value, "state": state,
                    "n_nodes": h.n_nodes, "n_edges": h.n_edges, "connected": h.connected,
                    "rigid": h.infinitesimally_rigid,
                    "rigidity_eigenvalue": f"{h.rigidity_eigenvalue:.6g}",
                    "crlb_rmse_m": "" if h.crlb_rmse_m is None else f"{h.crlb_rmse_m:.4g}",
-                   "lost": ",".join(lost),
+                   "lost": ",".join(lost), "error": self.error or "",
                    "dropped": ",".join(f"{k}={v}" for k, v in
                                        sorted(self.source.stats.dropped.items()))}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
-        level = 2 if state == "DEGRADED" else (1 if lost else 0)
+        level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
         self._health_w.write(health_msg(now, summary, robots, level=level, message=state))
         tfs = []
         for rid, pose in (out.localization.poses or {}).items():
@@ -373,6 +387,8 @@ class TeamNode:
                     rotation=msgs.Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]),
                                              w=float(q[0])))))
         self._tf_w.write(msgs.TFMessage(transforms=tfs))
+        if not commands:
+            return                                       # no commands: the MAVs hold
         for rid, mcmd in out.mav_commands.items():
             if rid in self._cmd_w:
                 self._cmd_w[rid].write(command_msg(mcmd, now))

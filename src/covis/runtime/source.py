@@ -26,6 +26,7 @@ under its reason and dropped; nothing here raises on bad input.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
@@ -305,12 +306,14 @@ class EpochAssembler:
 class BusSource:
     """A team's sensor streams on the bus, as ``MissionEpoch``s on this host's clock.
 
-    ``now_ns`` is the local clock (wall time by default; a simulation clock under
-    ``/clock``).  Iterating yields epochs until ``stop()``.
+    An intake thread takes the samples as they arrive and stamps their receive time (so
+    a mission step that takes long does not make messages look late or move the clock
+    offsets); ``next_epoch()`` assembles them.  ``now_ns`` is the local clock (wall time
+    by default).  Iterating yields epochs until ``stop()``.
     """
 
     BATCH_S = 0.01
-    """After taking messages, wait this long before the next pass over the readers."""
+    """After a pass over the readers, the intake waits this long before the next one."""
 
     def __init__(self, bus: object, team: TeamLayout, config: SourceConfig | None = None,
                  now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None
@@ -331,6 +334,11 @@ class BusSource:
         self._waiter = Waiter(bus, self.readers)
         self._stopped = False
         self._next_end_ns: int | None = None
+        self._queue: deque[tuple[str, object, int]] = deque()
+        self._thread = threading.Thread(target=self._intake, name="covis-bus-intake",
+                                        daemon=True)
+        self._thread.start()
+        bus.on_close(self.stop)
 
     @property
     def stats(self) -> SourceStats:
@@ -338,15 +346,25 @@ class BusSource:
 
     def stop(self) -> None:
         self._stopped = True
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=1.0)
 
-    def poll(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` for messages and take them all; the number taken."""
-        n = 0
-        if self._waiter.wait(timeout_s):
+    def _intake(self) -> None:
+        while not self._stopped:
+            if not self._waiter.wait(0.05):
+                continue
             for r in self.readers:
                 for rec in r.take():
-                    self.assembler.add(rec.topic, rec.msg, rec.recv_ns)
-                    n += 1
+                    self._queue.append((rec.topic, rec.msg, rec.recv_ns))
+            time.sleep(self.BATCH_S)
+
+    def poll(self) -> int:
+        """Hand everything the intake took so far to the assembler; how many."""
+        n = 0
+        while self._queue:
+            topic, msg, recv_ns = self._queue.popleft()
+            self.assembler.add(topic, msg, recv_ns)
+            n += 1
         return n
 
     def next_epoch(self) -> MissionEpoch | None:
@@ -359,12 +377,11 @@ class BusSource:
             wait_ns = self._next_end_ns + grace_ns - self._now_ns()
             if wait_ns <= 0:
                 break
-            if self.poll(min(wait_ns * 1e-9, 0.05)):
-                # batch: one pass over every reader per BATCH_S, not one per arriving message
-                time.sleep(min(self.BATCH_S, max(wait_ns * 1e-9, 0.0)))
+            self.poll()
+            time.sleep(min(wait_ns * 1e-9, 0.01))
         if self._stopped:
             return None
-        self.poll(0.0)
+        self.poll()
         epoch = self.assembler.flush(self._next_end_ns)
         self._next_end_ns += epoch_ns
         return epoch

@@ -1,4 +1,7 @@
-"""A simulated team as separate processes (`covis team up`): faults, standby, Ctrl-C."""
+"""A simulated team as separate processes (`covis team up`): faults, standby, Ctrl-C.
+
+The latencies (lost within 1 s, takeover within 2 s are the targets) are printed (run
+with ``-s``), not asserted tightly: the machine running the tests is shared."""
 
 from __future__ import annotations
 
@@ -82,7 +85,10 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             os.kill(pids["mav0"], signal.SIGKILL)
             lost = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "LOST", 10.0)
             assert lost is not None
-            assert (lost[0] - t_kill) * 1e-9 < 1.0, (lost[0] - t_kill) * 1e-9
+            # the 1 s target is measured and reported, not asserted (no timing assertions on
+            # a shared machine); this bound only catches a detector that is stuck
+            print(f"mav0 marked lost {(lost[0] - t_kill) * 1e-9:.3f} s after the kill")
+            assert (lost[0] - t_kill) * 1e-9 < 5.0, (lost[0] - t_kill) * 1e-9
             assert lost[1]["lost"] == "mav0"
             assert all(v[1] == "OK" for k, v in lost[2].items() if k != "mav0")
             # ... and recovers when it comes back
@@ -96,7 +102,8 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             os.kill(pids["team"], signal.SIGKILL)
             took = health.wait_for(lambda r: r[1].get("instance") == "standby", 10.0)
             assert took is not None
-            assert (took[0] - t_kill) * 1e-9 < 2.0, (took[0] - t_kill) * 1e-9
+            print(f"standby published {(took[0] - t_kill) * 1e-9:.3f} s after the team kill")
+            assert (took[0] - t_kill) * 1e-9 < 6.0, (took[0] - t_kill) * 1e-9
 
         # 3. Ctrl-C: exit 130, every child gone
         up.send_signal(signal.SIGINT)

@@ -8,11 +8,10 @@ limit); the closed-loop dynamics of the honest-demo issue do not exist yet.  The
 state is shared on the simulator-only topics ``/sim/truth/{id}`` (each robot's true pose;
 the team node never subscribes to them); each robot steps its own sensors from it: UWB
 ranges to every robot with a larger id (two-way ranging: one result per pair, published
-by the initiator), VIO odometry, the MAV range finder.  A MAV whose last command is older
-than ``command_timeout_s`` holds its position.  Lidar scans and depth images are not
-simulated in the robot nodes yet, so a team on the bus localizes, takes off and orients,
-and then waits in the UGV scan phase.  Wall-clock time; ``--clock-offset-s`` shifts the
-robot's stamps (a robot whose clock is off).
+by the initiator), VIO odometry, the MAV range finder, and, while the team asks for them
+(the ``request`` key of its health record), UGV lidar scans and MAV depth images.  A MAV
+whose last command is older than ``command_timeout_s`` holds its position.  Wall-clock
+time; ``--clock-offset-s`` shifts the robot's stamps (a robot whose clock is off).
 
 Team node (``covis node --role team``).  The Mission fed by :class:`BusSource`; every
 epoch it publishes the commands (``/{id}/cmd``), the estimated poses (``/tf``) and the
@@ -42,7 +41,15 @@ from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPh
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
 from covis.runtime import msgs
 from covis.runtime.bus import Bus
-from covis.runtime.convert import health_fields, health_msg, odom_msg, range_msg
+from covis.runtime.convert import (
+    camera_info_msg,
+    cloud_msg,
+    depth_image_msg,
+    health_fields,
+    health_msg,
+    odom_msg,
+    range_msg,
+)
 from covis.runtime.qos import QosProfile
 from covis.runtime.source import BusSource, SourceConfig, TeamLayout
 from covis.runtime.topics import HEALTH, TF, range_topic, robot_topic
@@ -70,6 +77,10 @@ class NodeConfig(BaseModel):
     climb_speed_m_s: float = Field(default=0.5, gt=0)
     clock_offset_s: float = 0.0
     lost_after_s: float = Field(default=0.5, gt=0)
+    lidar_points: int = Field(default=6000, gt=0, description="beams per simulated scan")
+    depth_width: int = Field(default=106, gt=1)
+    depth_height: int = Field(default=60, gt=1)
+    depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
 
 
@@ -199,6 +210,23 @@ class RobotNode:
         self._cmd_r = (bus.reader(robot_topic(robot, "cmd"), msgs.PoseStamped,
                                   QosProfile.RELIABLE) if self.role != "anchor" else None)
         self._cmd: tuple[int, MavCommand | UgvCommand] | None = None
+        # what the team asks for (lidar / depth), read from its health record
+        self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
+        self._request: set[str] = set()
+        self._rng_lidar, self._rng_cam = rng.spawn(2)
+        self._mav_radius = {m.id: float(m.body_radius_m) for m in scn.mavs}
+        self._lidar_w = (bus.writer(robot_topic(robot, "lidar/points"), msgs.PointCloud2)
+                         if self.role == "ugv" else None)
+        self._depth_w = self._info_w = None
+        self._next_depth_ns = 0
+        if self.role == "mav":
+            from covis.sim.mission_driver import team_for
+
+            self._depth_w = bus.writer(robot_topic(robot, "depth/image"), msgs.Image)
+            self._info_w = bus.writer(robot_topic(robot, "depth/camera_info"), msgs.CameraInfo)
+            self._camera = scn.camera.model_copy(update={"width": self.cfg.depth_width,
+                                                         "height": self.cfg.depth_height})
+            self._T_body_cam = team_for(scn).camera.T_body_cam()
         self.steps = 0
 
     def _stamp(self, t_ns: int) -> int:
@@ -213,6 +241,9 @@ class RobotNode:
                 cmd = command_from_msg(rec.msg)
                 if cmd is not None:
                     self._cmd = (rec.recv_ns, cmd)
+        for rec in self._health_r.take():
+            team, _ = health_fields(rec.msg)
+            self._request = {x for x in team.get("request", "").split(",") if x}
         self._move(now, dt)
         for r, reader in self._truth_r.items():
             for rec in reader.take():
@@ -238,7 +269,50 @@ class RobotNode:
                                         radiation_type=1, min_range=0.0,
                                         max_range=float(self.scn.rangefinder.max_range_m),
                                         range=math.nan if h is None else float(h)))
+        if "lidar" in self._request and self._lidar_w is not None:
+            self._publish_scan(now, stamp)
+        if ("depth" in self._request and self._depth_w is not None
+                and now >= self._next_depth_ns):
+            self._next_depth_ns = now + round(1e9 / self.cfg.depth_rate_hz)
+            self._publish_depth(now, stamp)
         self.steps += 1
+
+    def _spheres(self, now: int, exclude: str = "") -> list[Any]:
+        """The MAVs in the air, as spheres (what the lidar and cameras see of them)."""
+        from covis.sim.robots import mav_sphere
+
+        out = []
+        for m, radius in self._mav_radius.items():
+            if m == exclude:
+                continue
+            if m == self.id:
+                p = self.position_xyz
+            elif m in self._peer_xyz and now - self._peer_xyz[m][0] < 200_000_000:
+                p = self._peer_xyz[m][1]
+            else:
+                continue
+            if p[2] > radius:
+                out.append(mav_sphere(p, radius, m))
+        return out
+
+    def _publish_scan(self, now: int, stamp: int) -> None:
+        assert self.ugv is not None and self._lidar_w is not None
+        pts = self.scn.lidar.scan(self.world, self.ugv.T_world_lidar, now * 1e-9,
+                                  self.cfg.lidar_points, self._rng_lidar, self._spheres(now))
+        body = pts + np.array([0.0, 0.0, self.ugv.lidar_height_m])
+        self._lidar_w.write(cloud_msg(body, stamp, f"{self.id}/base_link"))
+
+    def _publish_depth(self, now: int, stamp: int) -> None:
+        from covis.sim.camera import pose_matrix
+
+        assert self._depth_w is not None and self._info_w is not None
+        cam = self._camera
+        T_wc = pose_matrix(self.position_xyz, self.yaw_rad) @ self._T_body_cam
+        depth = cam.capture(self.world, T_wc, self._rng_cam, self._spheres(now, exclude=self.id))
+        frame = f"{self.id}/camera"
+        self._info_w.write(camera_info_msg(cam.fx, cam.fy, cam.cx, cam.cy, cam.width,
+                                           cam.height, stamp, frame))
+        self._depth_w.write(depth_image_msg(depth, stamp, frame))
 
     def _move(self, now: int, dt: float) -> None:
         cmd = None
@@ -372,6 +446,8 @@ class TeamNode:
                    "rigidity_eigenvalue": f"{h.rigidity_eigenvalue:.6g}",
                    "crlb_rmse_m": "" if h.crlb_rmse_m is None else f"{h.crlb_rmse_m:.4g}",
                    "lost": ",".join(lost), "error": self.error or "",
+                   "request": ",".join(k for k, on in (("lidar", out.request.lidar),
+                                                        ("depth", out.request.depth)) if on),
                    "dropped": ",".join(f"{k}={v}" for k, v in
                                        sorted(self.source.stats.dropped.items()))}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}

@@ -10,8 +10,9 @@ epochs (0.1 s) into a ``CollaborativeLocalizer`` whose estimate is published on 
 Loopback-only network, a fresh domain/partition per run, ``DURATION_S`` of steady
 publishing after every writer matched.
 
-Reported per N: messages sent and received per second, loss (1 - received / sent; target
-< 0.1 %), transport latency (stamp -> taken by the team) and end-to-end latency (stamp ->
+Reported per N: messages sent and received per second, loss (1 - received / sent, where
+received = taken off the bus by the team's intake thread within the run; target < 0.1 %),
+backlog (taken but not yet assembled into an epoch when the run ends: the team is behind), transport latency (stamp -> taken by the team) and end-to-end latency (stamp ->
 the estimate that used the range is published), p50 / p99, the team's epoch rate (target:
 keeps 10 Hz) and step time, CPU (% of one core) and peak RSS per robot (publisher
 processes divided by their robots) and of the team.  No ROS 2 installation exists here to
@@ -132,7 +133,8 @@ def _run_team(src, loc, tf_w, duration: float) -> dict:  # type: ignore[no-untyp
     wall = time.monotonic() - t0
     st = src.stats
     return {"cpu_s": time.process_time() - cpu0, "wall_s": wall, "epochs": epochs,
-            "received": sum(st.accepted.values()) + sum(st.dropped.values()),
+            "received": src.taken,
+            "assembled": sum(st.accepted.values()) + sum(st.dropped.values()),
             "e2e": e2e, "steps": steps, "dropped": dict(st.dropped),
             "offsets_s": list(src.assembler.clock.offsets_s().values())}
 
@@ -204,6 +206,8 @@ def _one(n: int) -> dict:
         "sent_per_s": sent / DURATION_S,
         "received_per_s": stats["received"] / DURATION_S,
         "loss_pct": 100.0 * (1.0 - stats["received"] / sent) if sent else float("nan"),
+        "backlog_pct": 100.0 * (1.0 - stats["assembled"] / stats["received"])
+        if stats["received"] else float("nan"),
         "e2e_p50_ms": float(np.percentile(e2e, 50)) if len(e2e) else float("nan"),
         "e2e_p99_ms": float(np.percentile(e2e, 99)) if len(e2e) else float("nan"),
         "min_delay_ms": 1e3 * float(np.median(stats["offsets_s"])),
@@ -223,7 +227,8 @@ def _one(n: int) -> dict:
 def run() -> BenchResult:
     load_before = os.getloadavg()
     rows = [_one(n) for n in SIZES]
-    cols = ["robots", "processes", "sent_per_s", "received_per_s", "loss_pct", "e2e_p50_ms",
+    cols = ["robots", "processes", "sent_per_s", "received_per_s", "loss_pct", "backlog_pct",
+            "e2e_p50_ms",
             "e2e_p99_ms", "min_delay_ms", "team_epoch_hz", "team_step_p50_ms", "team_cpu_pct",
             "team_cpu_ms_per_epoch", "inproc_cpu_ms_per_epoch", "bus_over_inproc",
             "cpu_pct_per_robot", "rss_mb_per_robot", "team_rss_mb"]

@@ -26,6 +26,7 @@ under its reason and dropped; nothing here raises on bad input.
 
 from __future__ import annotations
 
+import heapq
 import threading
 import time
 from collections import Counter, deque
@@ -168,7 +169,8 @@ class EpochAssembler:
         self._nodes = set(team.ids)
         self._mavs = team.with_role("mav")
         self._last_end_ns: int | None = None
-        self._ranges: list[tuple[int, RangeMeasurement]] = []
+        self._ranges: list[tuple[int, int, RangeMeasurement]] = []   # heap by time
+        self._seq = 0
         self._last_stamp: dict[str, int] = {}
         self._last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
         self._vio: dict[str, tuple[int, VioSample]] = {}
@@ -277,14 +279,18 @@ class EpochAssembler:
             raise MessageError("late", topic)
         self._last_stamp[topic] = stamp
         self._last_pair[key] = (stamp, r, topic)
-        self._ranges.append((t_ns, RangeMeasurement(a=a, b=b, range_m=r, t_s=t_ns * 1e-9)))
+        self._seq += 1
+        heapq.heappush(self._ranges, (t_ns, self._seq,
+                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=t_ns * 1e-9)))
         self.stats.accepted["range"] += 1
 
     # -- output ------------------------------------------------------------------------
     def flush(self, end_ns: int) -> MissionEpoch:
         """The epoch ending at ``end_ns`` (this host's clock): everything timed up to it."""
-        ranges = sorted((x for x in self._ranges if x[0] <= end_ns), key=lambda x: x[0])
-        self._ranges = [x for x in self._ranges if x[0] > end_ns]
+        ranges = []
+        while self._ranges and self._ranges[0][0] <= end_ns:   # O(k log n): no rescans
+            t, _, m = heapq.heappop(self._ranges)
+            ranges.append((t, m))
         vio = {r: v for r, (t, v) in self._vio.items() if t <= end_ns}
         for r in vio:
             del self._vio[r]
@@ -335,6 +341,8 @@ class BusSource:
         self._stopped = False
         self._next_end_ns: int | None = None
         self._queue: deque[tuple[str, object, int]] = deque()
+        self.taken = 0
+        """Samples the intake took off the bus (delivered by DDS), assembled or not yet."""
         self._thread = threading.Thread(target=self._intake, name="covis-bus-intake",
                                         daemon=True)
         self._thread.start()
@@ -354,8 +362,9 @@ class BusSource:
             if not self._waiter.wait(0.05):
                 continue
             for r in self.readers:
-                for rec in r.take():
-                    self._queue.append((rec.topic, rec.msg, rec.recv_ns))
+                recs = r.take()
+                self.taken += len(recs)
+                self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
             time.sleep(self.BATCH_S)
 
     def poll(self) -> int:

@@ -51,7 +51,10 @@ def node_command(
     import faulthandler
     import signal
 
-    faulthandler.register(signal.SIGUSR1)   # `kill -USR1 PID` prints every thread's stack
+    try:   # `kill -USR1 PID` prints every thread's stack (a node that seems stuck)
+        faulthandler.register(signal.SIGUSR1)
+    except (AttributeError, OSError, ValueError):   # stderr without a file descriptor
+        pass
     logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
     scn = scenario_by_name(sim, seed)
     if robot_id is not None and role != "team":

@@ -134,6 +134,7 @@ def main() -> None:
     domain, seconds, out = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
     lo_port, hi_port = 7400 + 250 * domain, 7400 + 250 * (domain + 1)
     sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ALL))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
     sock.bind(("lo", 0))
     sock.settimeout(0.1)
     print("ready", flush=True)
@@ -141,11 +142,17 @@ def main() -> None:
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline and not stop:
+    draining = False
+    while time.monotonic() < deadline:
+        if stop and not draining:           # stopped: read what is still queued, then end
+            draining = True
+            sock.setblocking(False)
         try:
             frame, addr = sock.recvfrom(1 << 16)
         except TimeoutError:
             continue
+        except BlockingIOError:
+            break
         if addr[2] == PACKET_OUTGOING or len(frame) < 14 + 20 + 8:
             continue
         ip = frame[14:]

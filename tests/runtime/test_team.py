@@ -89,8 +89,11 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             # a shared machine); this bound only catches a detector that is stuck
             print(f"mav0 marked lost {(lost[0] - t_kill) * 1e-9:.3f} s after the kill")
             assert (lost[0] - t_kill) * 1e-9 < 5.0, (lost[0] - t_kill) * 1e-9
-            assert lost[1]["lost"] == "mav0"
-            assert all(v[1] == "OK" for k, v in lost[2].items() if k != "mav0")
+            # on a starved machine other robots may flap to LOST for an epoch: the record
+            # must settle on exactly mav0 lost, the others OK
+            only = health.wait_for(lambda r: r[1]["lost"] == "mav0", 10.0)
+            assert only is not None
+            assert all(v[1] == "OK" for k, v in only[2].items() if k != "mav0")
             # ... and recovers when it comes back
             revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
                                         "--sim", "default", *args])

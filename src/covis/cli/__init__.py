@@ -7,13 +7,16 @@ Library imports happen inside the commands so that ``covis --help`` stays fast.
 from __future__ import annotations
 
 from covis.cli import (  # noqa: F401  (registration)
+    bus,
     demo,
     driver,
     dtspn,
     localize,
+    node,
     plan,
     rigidity,
     schedule,
+    team,
 )
 from covis.cli._app import app
 from covis.cli._errors import run

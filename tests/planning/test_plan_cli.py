@@ -96,7 +96,7 @@ BAD = {
     "mav_outside_fov": (_edit(lambda d: d["mavs"][1].update(x=-2.0, y=0.0)), "mavs[1]"),
     "duplicate_id": (_edit(lambda d: d["mavs"][1].update(id="mav1")), "mavs[1].id"),
     "unknown_key": (_edit(lambda d: d["neighborhoods"][0].update(radius_m=0.5)),
-                    "neighborhoods[0].radius_m: Extra inputs are not permitted"),
+                    "neighborhoods[0].radius_m: unknown key (did you mean 'radius'?)"),
     "mavs_too_close": (_edit(lambda d: d["mavs"][1].update(y=0.0)), "closer than the separation"),
     "start_out_of_los": (_edit(lambda d: d["mavs"][1].update(x=5.0, y=0.0, altitude_m=0.6)),
                          "mavs[1]"),

@@ -129,7 +129,12 @@ def solve_dtspn(
             q = np.tile(np.r_[common, 0.0], (n_all, 1))
             return _finish(rho_f, None, closed, [], q, np.arange(n_all))
 
-    prob = _Problem(centers[todo], radii[todo] * (1.0 - _INSET), rho_f, st, closed,
+    # inset relative to the radius, and at least a few rounding units of the coordinates
+    # (tiny disks far from the origin: c + r cos(phi) must still land inside)
+    r_todo = radii[todo]
+    slack = np.maximum(r_todo * _INSET,
+                       8.0 * np.finfo(np.float64).eps * (np.abs(centers[todo]).max(axis=1) + r_todo))
+    prob = _Problem(centers[todo], np.maximum(r_todo - slack, 0.5 * r_todo), rho_f, st, closed,
                     settings if settings is not None else DtspnSettings())
     state = _search(prob, deadline, rng, max_rounds)
     q = prob.configs(state.order, state.phi, state.theta)

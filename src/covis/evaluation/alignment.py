@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from covis.errors import EvaluationError
+from covis.localization.rigid_alignment import weighted_kabsch_2d
 
 __all__ = ["Alignment2D", "ErrorStats", "align_2d", "error_stats", "kabsch_angle_rad"]
 
@@ -28,26 +28,15 @@ def align_2d(est_xy: np.ndarray, true_xy: np.ndarray, *, allow_reflection: bool 
     """Least-squares rigid alignment est -> true (Kabsch / Umeyama without scale).
 
     With ``allow_reflection`` the best of the proper and the mirrored alignment is kept
-    (a realization in the origin/axis gauge is defined only up to a mirror).
+    (a realization in the origin/axis gauge is defined only up to a mirror).  The fit is
+    :func:`covis.localization.rigid_alignment.weighted_kabsch_2d` with unit weights.
     """
     a = np.asarray(est_xy, dtype=float).reshape(-1, 2)
     b = np.asarray(true_xy, dtype=float).reshape(-1, 2)
     if len(a) != len(b) or len(a) < 2:
         raise EvaluationError("alignment needs >= 2 matching points")
-    ma, mb = a.mean(axis=0), b.mean(axis=0)
-    h = (a - ma).T @ (b - mb)
-    u, _, vt = np.linalg.svd(h)
-    best: Alignment2D | None = None
-    for det in ((1.0, -1.0) if allow_reflection else (1.0,)):
-        d = np.diag([1.0, det * np.sign(np.linalg.det(vt.T @ u.T)) or 1.0])
-        r = vt.T @ d @ u.T
-        t = mb - ma @ r.T
-        err = np.linalg.norm(a @ r.T + t - b, axis=1)
-        cand = Alignment2D(r, t, bool(np.linalg.det(r) < 0), err)
-        if best is None or float(np.sum(err**2)) < float(np.sum(best.errors_m**2)):
-            best = cand
-    assert best is not None
-    return best
+    fit = weighted_kabsch_2d(a, b, allow_reflection=allow_reflection)
+    return Alignment2D(fit.rotation, fit.translation, bool(fit.reflected), fit.errors_m)
 
 
 @dataclass(frozen=True)
@@ -67,17 +56,9 @@ def error_stats(errors_m: np.ndarray) -> ErrorStats:
 
 
 def kabsch_angle_rad(est_xy: np.ndarray, true_xy: np.ndarray) -> tuple[float, bool]:
-    """(|angle| of the best proper 2D rotation est -> true, whether a mirror fits better)."""
-    a = est_xy - est_xy.mean(axis=0)
-    b = true_xy - true_xy.mean(axis=0)
-    H = a.T @ b
-    angle = math.atan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])
-    # residual of the best rotation vs the best reflection
-    c, s = math.cos(angle), math.sin(angle)
-    R = np.array([[c, -s], [s, c]])
-    res_rot = float(np.sum((a @ R.T - b) ** 2))
-    U, _, Vt = np.linalg.svd(H)
-    R_any = Vt.T @ U.T
-    res_any = float(np.sum((a @ R_any.T - b) ** 2))
-    mirrored = bool(np.linalg.det(R_any) < 0 and res_any < 0.5 * res_rot)
-    return abs(angle), mirrored
+    """(|angle| of the best proper 2D rotation est -> true, whether a mirror fits better:
+    its squared residual below half the proper rotation's)."""
+    proper = weighted_kabsch_2d(est_xy, true_xy)
+    best = weighted_kabsch_2d(est_xy, true_xy, allow_reflection=True)
+    mirrored = bool(best.reflected and float(best.sse) < 0.5 * float(proper.sse))
+    return abs(float(proper.angle_rad)), mirrored

@@ -15,13 +15,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from covis.errors import EvaluationError
+from covis.localization.rigid_alignment import rotation_2d, weighted_kabsch_2d
 
 __all__ = ["LeverArmEvaluation", "RangeModelFit", "fit_lever_arm_alignment", "fit_range_model"]
-
-
-def _rot(theta: np.ndarray) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
 def _align_batch(a: np.ndarray, b: np.ndarray, w: np.ndarray, allow_reflection: np.ndarray
@@ -31,31 +27,8 @@ def _align_batch(a: np.ndarray, b: np.ndarray, w: np.ndarray, allow_reflection: 
     a, b: (T, N, 2); w: (T, N) 0/1; allow_reflection: (T,) bool.
     Returns the residual vectors (T, N, 2) (zero where w == 0) and the reflected flags (T,).
     """
-    sw = w.sum(axis=1)[:, None]
-    ma = (w[..., None] * a).sum(axis=1) / sw
-    mb = (w[..., None] * b).sum(axis=1) / sw
-    bc = b - mb[:, None]
-    best_res: np.ndarray | None = None
-    best_sse = np.full(len(a), np.inf)
-    reflected = np.zeros(len(a), dtype=bool)
-    for mirror in (False, True):
-        ac = (a - ma[:, None]) * (np.array([1.0, -1.0]) if mirror else 1.0)
-        s = np.sum(w * (ac[..., 0] * bc[..., 1] - ac[..., 1] * bc[..., 0]), axis=1)
-        c = np.sum(w * (ac[..., 0] * bc[..., 0] + ac[..., 1] * bc[..., 1]), axis=1)
-        r = _rot(np.arctan2(s, c))
-        res = (np.einsum("tij,tnj->tni", r, ac) - bc) * w[..., None]
-        sse = np.sum(res**2, axis=(1, 2))
-        take = sse < best_sse if mirror else np.ones(len(a), dtype=bool)
-        if mirror:
-            take &= allow_reflection
-        if best_res is None:
-            best_res = res
-        else:
-            best_res = np.where(take[:, None, None], res, best_res)
-        best_sse = np.where(take, sse, best_sse)
-        reflected = np.where(take, mirror, reflected)
-    assert best_res is not None
-    return best_res, reflected
+    fit = weighted_kabsch_2d(a, b, w, allow_reflection=allow_reflection)
+    return fit.residuals_m * w[..., None], fit.reflected
 
 
 @dataclass(frozen=True)
@@ -135,7 +108,7 @@ def fit_lever_arm_alignment(
     w = ok.astype(float)
 
     def errors(l_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = _rot(yaw) @ l_m
+        r = rotation_2d(yaw) @ l_m
         res, mirrored = _align_batch(est, pos + r, w, refl)
         return np.where(ok, np.linalg.norm(res, axis=-1), np.nan), mirrored
 
@@ -198,7 +171,7 @@ def fit_range_model(ranges_m: np.ndarray, pairs: np.ndarray, body_xy: np.ndarray
     names = tuple(str(n) for n in nodes)
     if len(r) != len(e) or len(y) != len(p) or len(names) != len(p):
         raise EvaluationError("range model fit: inconsistent array sizes")
-    rot = _rot(y)
+    rot = rotation_2d(y)
 
     def unpack(th: np.ndarray) -> tuple[np.ndarray, float, float]:
         l_m = th[:2] if lever_arm else np.zeros(2)

@@ -1,4 +1,10 @@
-"""covis.localization: collaborative UWB + VIO + altitude + lidar localization (Algorithm 1)."""
+"""covis.localization: collaborative UWB + VIO + altitude + lidar localization (Algorithm 1).
+
+``CollaborativeLocalizer`` (``pipeline``) orchestrates the stages: ``vio_altitude``,
+``range_ingest``, ``gauge_estimate`` (realization and graph health), ``bias`` and
+``frames`` (orientation, gauge -> common map, yaw offsets).  ``rigid_alignment`` is the
+one weighted 2D Kabsch fit (the evaluation uses it too).
+"""
 
 from covis.localization.altitude import AltitudeEstimate, AltitudeSource, fuse_altitude
 from covis.localization.config import LocalizerConfig
@@ -19,6 +25,7 @@ from covis.localization.realization import (
     realize,
     realize_scipy,
 )
+from covis.localization.rigid_alignment import RigidAlignment2D, weighted_kabsch_2d
 from covis.localization.smoothing import RangeSmoother, RejectReason, validate_range
 from covis.localization.types import (
     HealthRecord,
@@ -47,6 +54,7 @@ __all__ = [
     "RangeSmoother",
     "Realization",
     "RejectReason",
+    "RigidAlignment2D",
     "VioSample",
     "apply_gauge",
     "apply_orientation",
@@ -59,4 +67,5 @@ __all__ = [
     "realize_scipy",
     "search_orientation",
     "validate_range",
+    "weighted_kabsch_2d",
 ]

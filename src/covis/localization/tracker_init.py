@@ -19,6 +19,7 @@ import numpy as np
 from covis.errors import LocalizationError
 from covis.graph import is_connected
 from covis.localization.realization import realize
+from covis.localization.rigid_alignment import weighted_kabsch_2d
 
 __all__ = ["initial_positions", "multilaterate"]
 
@@ -93,10 +94,9 @@ def initial_positions(n_nodes: int, pairs: np.ndarray, ranges_m: np.ndarray,
     if len(idx) == 1:
         t = dst[0] - src[0]
         return {i: (dst[0] if i == idx[0] else xy[i] + t) for i in range(n_nodes)}
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    h = (src - mu_s).T @ (dst - mu_d)
-    u, _, vt = np.linalg.svd(h)
-    rot = (u @ vt).T   # reflection allowed: a realization comes with an arbitrary mirror
-    out = {i: rot @ (xy[i] - mu_s) + mu_d for i in range(n_nodes)}
+    # reflection allowed: a realization comes with an arbitrary mirror
+    fit = weighted_kabsch_2d(src, dst, allow_reflection=True)
+    moved = fit.apply(xy)
+    out = {i: moved[i] for i in range(n_nodes)}
     out.update(placed)
     return out

@@ -14,11 +14,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from _range_bag import PATTERN, write_range_bag
 from covis.cli import app
 from covis.cli._errors import run
-
-PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
-T0_NS = 1_700_000_000_000_000_000
 
 
 def _localize_config(tmp: Path, **over: object) -> Path:
@@ -34,34 +32,8 @@ def _localize_config(tmp: Path, **over: object) -> Path:
 
 def _bag(tmp: Path, header_stamp_ns: Callable[[int], int] = lambda t: t) -> Path:
     """Four nodes on a square, 2 s of ranges at 10 Hz; header stamps from ``header_stamp_ns``."""
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    Range, Header = ts.types["sensor_msgs/msg/Range"], ts.types["std_msgs/msg/Header"]
-    Time = ts.types["builtin_interfaces/msg/Time"]
     xy = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.0, 3.0), "4": (0.0, 3.0)}
-    path = tmp / "bag"
-    with Writer(path, version=8) as w:
-        conns = {}
-        for k in range(20):
-            for a in sorted(xy):
-                for b in sorted(xy):
-                    if a >= b:
-                        continue
-                    topic = PATTERN.format(a=a, b=b)
-                    if topic not in conns:
-                        conns[topic] = w.add_connection(topic, "sensor_msgs/msg/Range",
-                                                        typestore=ts)
-                    t = T0_NS + k * 100_000_000 + 1000 * len(conns)
-                    st = header_stamp_ns(t)
-                    d = ((xy[a][0] - xy[b][0]) ** 2 + (xy[a][1] - xy[b][1]) ** 2) ** 0.5
-                    msg = Range(header=Header(stamp=Time(sec=st // 10**9, nanosec=st % 10**9),
-                                              frame_id=""),
-                                radiation_type=2, field_of_view=0.0, min_range=0.0,
-                                max_range=100.0, range=d)
-                    w.write(conns[topic], t, ts.serialize_cdr(msg, "sensor_msgs/msg/Range"))
-    return path
+    return write_range_bag(tmp / "bag", xy, epochs=20, header_stamp_ns=header_stamp_ns)
 
 
 def _scenario(tmp: Path, **over: object) -> Path:

@@ -17,6 +17,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from _range_bag import PATTERN, write_range_bag
 from covis.cli import app
 from covis.errors import InputError
 from covis.sim.demo_config import DemoConfig, demo_config, load_demo_config
@@ -102,37 +103,12 @@ def test_demo_config_is_checked(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------ covis localize
 
-PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
 XY = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.5, 3.0), "4": (-0.5, 2.5)}
 
 
 def _bag(path: Path, seed: int = 0) -> Path:
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
     rng = np.random.default_rng(seed)
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    Range, Header = ts.types["sensor_msgs/msg/Range"], ts.types["std_msgs/msg/Header"]
-    Time = ts.types["builtin_interfaces/msg/Time"]
-    with Writer(path, version=8) as w:
-        conns = {}
-        for k in range(60):
-            for a in sorted(XY):
-                for b in sorted(XY):
-                    if a >= b:
-                        continue
-                    topic = PATTERN.format(a=a, b=b)
-                    if topic not in conns:
-                        conns[topic] = w.add_connection(topic, "sensor_msgs/msg/Range",
-                                                        typestore=ts)
-                    t = 1_700_000_000_000_000_000 + k * 100_000_000 + 1000 * len(conns)
-                    d = math.dist(XY[a], XY[b]) + 0.2 + 0.05 * rng.normal()
-                    msg = Range(header=Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9),
-                                              frame_id=""),
-                                radiation_type=2, field_of_view=0.0, min_range=0.0,
-                                max_range=100.0, range=d)
-                    w.write(conns[topic], t, ts.serialize_cdr(msg, "sensor_msgs/msg/Range"))
-    return path
+    return write_range_bag(path, XY, epochs=60, noise_m=lambda: 0.2 + 0.05 * rng.normal())
 
 
 def test_localize_repeats_from_its_output_folder(tmp_path: Path) -> None:

@@ -1,21 +1,45 @@
-"""px4_msgs IDL vs the .msg definitions: the bytes on the wire equal rosbags' CDR encoding.
+"""px4_msgs IDL vs the PX4 v1.16 .msg definitions: field order and types, wire bytes.
 
-The .msg texts below are the field lists of PX4 v1.16 (comments and constants stripped), a
-second transcription in PX4's own syntax; rosbags (a ROS 2 serializer independent of
-Cyclone DDS) encodes the same values, and the bytes must match exactly (field order, types,
-array sizes, alignment).
+The .msg texts below are the field lists (comments and constants stripped) of the PX4
+**v1.16** release, transcribed from the definitions cited in :data:`SOURCES` (each with the
+``MESSAGE_VERSION`` v1.16 gives the message).  Two checks per message: the IDL struct's fields
+are exactly these, in this order, with these types; and rosbags (a ROS 2 serializer independent
+of Cyclone DDS) encodes the same values to the same bytes (field order, types, array sizes,
+alignment).  Change a layout only together with its cited source.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 pytest.importorskip("cyclonedds")
 
+from cyclonedds.idl import types as idl
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from covis.drivers.px4 import msgs
+
+SOURCES: dict[str, tuple[int, str]] = {
+    # name: (MESSAGE_VERSION in v1.16, where the field list was checked)
+    "OffboardControlMode": (0, "docs.px4.io/v1.16/en/msg_docs/OffboardControlMode (msg/ source, "
+                               "not versioned)"),
+    "TrajectorySetpoint": (0, "docs.px4.io/v1.15 and v1.18 msg_docs/TrajectorySetpoint (the same "
+                              "fields; MESSAGE_VERSION 0 in msg/versioned/ since v1.16)"),
+    "VehicleCommand": (0, "docs.px4.io/v1.16/en/msg_docs/VehicleCommand (MESSAGE_VERSION = 0); "
+                          "fields: VehicleCommandV0 and PX4-Autopilot msg/translation_node/"
+                          "translations/translation_vehicle_command_v1.h"),
+    "VehicleOdometry": (0, "docs.px4.io/v1.16/en/msg_docs/VehicleOdometry (MESSAGE_VERSION = 0); "
+                           "PX4-Autopilot msg/px4_msgs_old/msg/VehicleOdometryV0.msg"),
+    "VehicleStatus": (1, "docs.px4.io/v1.16/en/msg_docs/VehicleStatus (MESSAGE_VERSION = 1); "
+                         "PX4-Autopilot msg/px4_msgs_old/msg/VehicleStatusV1.msg"),
+    "VehicleLocalPosition": (0, "docs.px4.io/v1.16/en/msg_docs/VehicleLocalPosition "
+                                "(MESSAGE_VERSION = 0); PX4-Autopilot msg/translation_node/"
+                                "translations/translation_vehicle_local_position_v1.h (the v0 "
+                                "field list, then v0's single hagl_max)"),
+}
 
 MSG = {
     "OffboardControlMode": """
@@ -175,6 +199,52 @@ def store():  # type: ignore[no-untyped-def]
         types.update(get_types_from_msg(text, f"px4_msgs/msg/{name}"))
     ts.register(types)
     return ts
+
+
+_IDL_TYPE_NAMES = {
+    "bool": bool, "int8": idl.int8, "uint8": idl.uint8, "uint16": idl.uint16,
+    "uint32": idl.uint32, "uint64": idl.uint64, "float32": idl.float32, "float64": idl.float64,
+}
+
+
+def _msg_fields(name: str) -> list[tuple[str, str]]:
+    return [(f, t) for t, f in (line.split() for line in MSG[name].strip().splitlines())]
+
+
+def _idl_type(typ: str) -> object:
+    """The cyclonedds annotation a ``.msg`` type becomes (``float32[3]`` -> array)."""
+    if "[" in typ:
+        base, n = typ.rstrip("]").split("[")
+        return idl.array[_IDL_TYPE_NAMES[base], int(n)]
+    return _IDL_TYPE_NAMES[typ]
+
+
+@pytest.mark.parametrize("name", list(MSG))
+def test_idl_fields_are_the_cited_definition_in_order(name: str) -> None:
+    cls = getattr(msgs, name)
+    got = [(f.name, f.type) for f in dataclasses.fields(cls)]
+    want = [(f, _idl_type(t)) for f, t in _msg_fields(name)]
+    assert [g[0] for g in got] == [w[0] for w in want]
+    for (field_name, got_t), (_, want_t) in zip(got, want, strict=True):
+        assert got_t == want_t, f"{name}.{field_name}: {got_t} != {want_t}"
+
+
+def test_cited_versions_are_the_topic_table() -> None:
+    """The versions cited per message are the ones the topic names are built from."""
+    snake = {"OffboardControlMode": "offboard_control_mode",
+             "TrajectorySetpoint": "trajectory_setpoint", "VehicleCommand": "vehicle_command",
+             "VehicleOdometry": "vehicle_odometry", "VehicleStatus": "vehicle_status",
+             "VehicleLocalPosition": "vehicle_local_position"}
+    assert set(SOURCES) == set(MSG) == set(snake)
+    assert {snake[n]: v for n, (v, _src) in SOURCES.items()} == msgs.MESSAGE_VERSIONS_1_16
+
+
+def test_local_position_is_the_v0_layout_not_v1() -> None:
+    """v1.17's version 1 replaced ``hagl_max`` by ``hagl_max_z`` / ``hagl_max_xy``; a v1.16
+    client must carry the single ``hagl_max`` last (52 fields)."""
+    names = [f.name for f in dataclasses.fields(msgs.VehicleLocalPosition)]
+    assert names[-2:] == ["hagl_min", "hagl_max"] and len(names) == 52
+    assert "hagl_max_z" not in names and "hagl_max_xy" not in names
 
 
 def _values(name: str, rng: np.random.Generator) -> dict[str, object]:

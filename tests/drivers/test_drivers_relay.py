@@ -35,8 +35,7 @@ def test_livox_points_drop_non_finite() -> None:
     np.testing.assert_array_equal(livox_points_xyz(msg), [[1.0, 2.0, 3.0]])
 
 
-LIVOX_MSG = {
-    "livox_ros_driver2/msg/CustomPoint": """
+LIVOX_POINT_MSG = """
 uint32 offset_time
 float32 x
 float32 y
@@ -44,20 +43,20 @@ float32 z
 uint8 reflectivity
 uint8 tag
 uint8 line
-""",
-    "livox_ros_driver2/msg/CustomMsg": """
+"""
+LIVOX_CUSTOM_MSG = """
 std_msgs/Header header
 uint64 timebase
 uint32 point_num
 uint8 lidar_id
 uint8[3] rsvd
-livox_ros_driver2/CustomPoint[] points
-""",
-}
+{pkg}/CustomPoint[] points
+"""
 
 
 @pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")
-def test_livox_idl_bytes_equal_rosbags_cdr() -> None:
+@pytest.mark.parametrize("pkg", ["livox_interfaces", "livox_ros_driver2"])
+def test_livox_idl_bytes_equal_rosbags_cdr(pkg: str) -> None:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     from covis.drivers.livox_msgs import TYPES
@@ -65,22 +64,22 @@ def test_livox_idl_bytes_equal_rosbags_cdr() -> None:
 
     store = get_typestore(Stores.ROS2_HUMBLE)
     types = {}
-    for name, text in LIVOX_MSG.items():
-        types.update(get_types_from_msg(text, name))
+    types.update(get_types_from_msg(LIVOX_POINT_MSG, f"{pkg}/msg/CustomPoint"))
+    types.update(get_types_from_msg(LIVOX_CUSTOM_MSG.format(pkg=pkg), f"{pkg}/msg/CustomMsg"))
     store.register(types)
-    Pt, Msg = store.types["livox_ros_driver2/msg/CustomPoint"], \
-        store.types["livox_ros_driver2/msg/CustomMsg"]
+    Pt, Msg = store.types[f"{pkg}/msg/CustomPoint"], store.types[f"{pkg}/msg/CustomMsg"]
     Hdr, Tm = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
     pts = [(7, 1.5, -2.25, 0.5, 200, 16, 3), (9, 0.0, 4.0, -1.0, 1, 0, 5)]
     ref = store.serialize_cdr(Msg(
         header=Hdr(stamp=Tm(sec=12, nanosec=34), frame_id="livox_frame"), timebase=99,
         point_num=2, lidar_id=1, rsvd=np.array([0, 0, 0], dtype=np.uint8),
-        points=[Pt(*p) for p in pts]), "livox_ros_driver2/msg/CustomMsg")
-    cls, pcls = TYPES["livox_ros_driver2/msg/CustomMsg"], TYPES["livox_ros_driver2/msg/CustomPoint"]
+        points=[Pt(*p) for p in pts]), f"{pkg}/msg/CustomMsg")
+    cls, pcls = TYPES[f"{pkg}/msg/CustomMsg"], TYPES[f"{pkg}/msg/CustomPoint"]
     ours = cls(header=msgs.Header(stamp=msgs.Time(sec=12, nanosec=34), frame_id="livox_frame"),
                timebase=99, point_num=2, lidar_id=1, rsvd=[0, 0, 0],
                points=[pcls(*p) for p in pts]).serialize()
     assert bytes(ours) == bytes(ref)
+    assert cls.__idl_typename__ == f"{pkg}::msg::dds_::CustomMsg_"  # type: ignore[attr-defined]
 
 
 @pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")

@@ -13,11 +13,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from covis.drivers.config import HardwareConfig, LidarConfig, Transform
 from covis.drivers.uwb.driver import RANGE_TOPIC
 from covis.errors import InputError
 
-__all__ = ["TopicBinding", "localize_config", "topic_bindings"]
+__all__ = ["R_LINK_OPTICAL", "TopicBinding", "camera_extrinsics", "localize_config",
+           "topic_bindings"]
+
+R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Optical frame (OpenCV / REP 103 ``_optical_frame``: x right, y down, z forward) -> the
+camera's body frame (``camera_link``: x forward, y left, z up)."""
 
 _ROLE = {"ugv": "ugv", "mav": "mav", "anchor": "anchor"}
 
@@ -65,6 +72,22 @@ def topic_bindings(hw: HardwareConfig) -> list[TopicBinding]:
         if r.rangefinder is not None:
             out.append(TopicBinding(name, "rangefinder", r.rangefinder.topic,
                                     "sensor_msgs/msg/Range", r.rangefinder.T_base_sensor))
+    return out
+
+
+def camera_extrinsics(hw: HardwareConfig) -> dict[str, np.ndarray]:
+    """Per MAV node with a depth camera: ``T_body_cam`` (4x4), depth points in the optical
+    frame -> the MAV's base frame, i.e. ``robots.<mav>.camera.T_base_sensor`` (which places
+    the camera body, x forward) times :data:`R_LINK_OPTICAL`.  Keyed by UWB node id, the id
+    the mission knows the MAV by; what :class:`covis.mission.depth_merge.DepthMerge` takes as
+    ``T_body_cam_by_mav``."""
+    out: dict[str, np.ndarray] = {}
+    for name, r in hw.robots.items():
+        if r.role != "mav" or r.camera is None:
+            continue
+        T_link_optical = np.eye(4)
+        T_link_optical[:3, :3] = R_LINK_OPTICAL
+        out[hw.node_of(name)] = r.camera.T_base_sensor.matrix() @ T_link_optical
     return out
 
 

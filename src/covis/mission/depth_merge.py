@@ -2,15 +2,21 @@
 against the UGV cloud and merged with it.
 
 ``DepthMerge.record`` back-projects each depth frame and places it with the MAV's
-VIO-aided pose; ``merge`` optionally refines windows of frames by registering them onto
-the UGV cloud (translation only, within what a localization error explains) and merges
-everything into one voxel-downsampled cloud.
+VIO-aided pose and that MAV's camera extrinsic; ``merge`` optionally refines windows of
+frames by registering them onto the UGV cloud (translation only, within what a localization
+error explains) and merges everything into one voxel-downsampled cloud.
+
+Camera extrinsics: ``T_body_cam_by_mav`` gives a MAV its own mount (4x4, camera points in
+the OpenCV optical frame -> MAV body), e.g. the hardware team config's
+``robots.<mav>.camera.T_base_sensor`` through :func:`covis.drivers.topics.camera_extrinsics`;
+a MAV not listed uses the team's shared :class:`~covis.mission.config.CameraMount`.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -28,7 +34,7 @@ from covis.reconstruction import (
     voxel_downsample,
 )
 
-__all__ = ["DepthMerge", "FrameRecord"]
+__all__ = ["DepthMerge", "FrameRecord", "check_extrinsic"]
 
 log = logging.getLogger(__name__)
 
@@ -50,13 +56,28 @@ class DepthMerge:
 
     team: TeamSpec
     config: MissionConfig
+    T_body_cam_by_mav: Mapping[str, np.ndarray] = field(default_factory=dict)
+    """Per-MAV camera extrinsic (4x4 rigid, optical-frame points -> body); others: shared."""
     frames: list[FrameRecord] = field(default_factory=list)
     merged: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     refined: int = 0
     T_body_cam: np.ndarray = field(init=False)
+    """The team's shared mount (``team.camera``), for MAVs without their own."""
 
     def __post_init__(self) -> None:
         self.T_body_cam = self.team.camera.T_body_cam()
+        unknown = sorted(set(self.T_body_cam_by_mav) - set(self.team.mav_ids))
+        if unknown:
+            raise ReconstructionError(f"camera extrinsics given for robots that are not "
+                                      f"MAVs of the team: {unknown}")
+        self.T_body_cam_by_mav = {
+            mav: check_extrinsic(T, f"camera extrinsic of {mav}")
+            for mav, T in self.T_body_cam_by_mav.items()
+        }
+
+    def T_body_cam_of(self, mav: str) -> np.ndarray:
+        """The camera extrinsic the frames of ``mav`` are placed with."""
+        return self.T_body_cam_by_mav.get(mav, self.T_body_cam)
 
     def record(self, loc: LocalizationResult, frames: tuple[DepthFrame, ...]) -> None:
         """Back-project this epoch's depth frames; place them with the estimated poses."""
@@ -69,7 +90,7 @@ class DepthMerge:
             if pts.shape[0] == 0:
                 continue
             pts = voxel_downsample(pts, cfg.depth_voxel_m)
-            T = T_from_pose(pose.position_xyz, pose.orientation_wxyz) @ self.T_body_cam
+            T = T_from_pose(pose.position_xyz, pose.orientation_wxyz) @ self.T_body_cam_of(f.mav)
             self.frames.append(FrameRecord(f.mav, f.t_s, pts, T))
 
     def merge(self, ugv_cloud: np.ndarray) -> None:
@@ -147,6 +168,19 @@ class DepthMerge:
         out = np.eye(4)
         out[:3, 3] = t
         return out
+
+
+def check_extrinsic(T: np.ndarray, what: str, *, tol: float = 1e-6) -> np.ndarray:
+    """``T`` as a float 4x4 rigid transform (rotation orthonormal with det +1, last row
+    0 0 0 1, finite); :class:`ReconstructionError` naming ``what`` otherwise."""
+    M = np.asarray(T, dtype=np.float64)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise ReconstructionError(f"{what}: not a finite 4x4 matrix")
+    R = M[:3, :3]
+    if (not np.allclose(R.T @ R, np.eye(3), atol=tol) or abs(np.linalg.det(R) - 1.0) > tol
+            or not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=tol)):
+        raise ReconstructionError(f"{what}: not a rigid transform (rotation and translation)")
+    return M.copy()
 
 
 def _window_centre(w: list[FrameRecord]) -> np.ndarray:

@@ -153,10 +153,15 @@ class _LineBuffer:
         return out
 
 
-class ShellLecParser:
-    """``dwm1001-shell``: the ``lec`` CSV stream (see module docstring)."""
+def _accept(stats: ParserStats, frame: UwbFrame) -> UwbFrame:
+    """Count a valid frame and its readings; returns the frame."""
+    stats.frames += 1
+    stats.readings += len(frame.readings)
+    return frame
 
-    name = "dwm1001-shell"
+
+class _TextLineParser:
+    """A protocol of text lines: bytes -> lines (:class:`_LineBuffer`) -> ``parse_line``."""
 
     def __init__(self) -> None:
         self.stats = ParserStats()
@@ -175,6 +180,16 @@ class ShellLecParser:
 
     def parse_line(self, line: str) -> UwbFrame | None:
         """One text line -> frame, or None (counted as rejected or as a non-data line)."""
+        raise NotImplementedError
+
+
+class ShellLecParser(_TextLineParser):
+    """``dwm1001-shell``: the ``lec`` CSV stream (see module docstring)."""
+
+    name = "dwm1001-shell"
+
+    def parse_line(self, line: str) -> UwbFrame | None:
+        """One text line -> frame, or None (counted as rejected or as a non-data line)."""
         start = line.find("DIST,")
         if start < 0:
             self.stats.other_lines += 1
@@ -183,9 +198,7 @@ class ShellLecParser:
         if frame is None:
             self.stats.rejected += 1
             return None
-        self.stats.frames += 1
-        self.stats.readings += len(frame.readings)
-        return frame
+        return _accept(self.stats, frame)
 
     @staticmethod
     def _parse_dist(tok: list[str]) -> UwbFrame | None:
@@ -268,9 +281,7 @@ class TlvLocParser:
                 self._skip()
                 continue
             del self._buf[: 20 + length]
-            self.stats.frames += 1
-            self.stats.readings += len(frame.readings)
-            frames.append(frame)
+            frames.append(_accept(self.stats, frame))
         return frames
 
     @staticmethod
@@ -296,7 +307,7 @@ class TlvLocParser:
         )
 
 
-class LinePatternParser:
+class LinePatternParser(_TextLineParser):
     """``line``: one regex match per pair (``peer``, ``distance``; optional ``node``,
     ``quality``); every line with at least one match is one frame."""
 
@@ -317,19 +328,7 @@ class LinePatternParser:
         if not (math.isfinite(distance_scale_to_m) and distance_scale_to_m > 0):
             raise UwbError("uwb.distance_scale_to_m: must be a positive number")
         self.scale = float(distance_scale_to_m)
-        self.stats = ParserStats()
-        self._lines = _LineBuffer()
-
-    def reset(self) -> None:
-        self._lines = _LineBuffer()
-
-    def feed(self, data: bytes) -> list[UwbFrame]:
-        frames = []
-        for line in self._lines.push(data, self.stats):
-            frame = self.parse_line(line)
-            if frame is not None:
-                frames.append(frame)
-        return frames
+        super().__init__()
 
     def parse_line(self, line: str) -> UwbFrame | None:
         readings = []
@@ -356,6 +355,4 @@ class LinePatternParser:
             else:
                 self.stats.other_lines += 1
             return None
-        self.stats.frames += 1
-        self.stats.readings += len(readings)
-        return UwbFrame(readings=tuple(readings))
+        return _accept(self.stats, UwbFrame(readings=tuple(readings)))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-ORDER = ["demo", "api", "rigidity", "localize", "dtspn", "plan", "benchmarks"]
+ORDER = ["demo", "api", "rigidity", "localize", "dtspn", "plan", "driver", "benchmarks"]
 
 root = Path(__file__).resolve().parents[1]
 parts = [(root / "docs" / "README.head.md").read_text().rstrip() + "\n"]

@@ -6,10 +6,12 @@ DDS tests on the machine) never see each other's topics.  Waits are bounded.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -49,6 +51,24 @@ def _cfg(ns: str, **kw: object) -> Px4Config:
     return Px4Config.model_validate(base)
 
 
+@contextlib.contextmanager
+def _flying(ns: str, domain: int, cfg: Px4Config | None = None, *, engage: bool = True,
+            allow_arm: bool = False, **fake_kw: object) -> Iterator[tuple[FakePx4, Px4Offboard]]:
+    """A fake PX4 and the driver streaming to it (engaged unless told not to); both are
+    stopped on the way out, the driver first."""
+    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, **fake_kw).start()  # type: ignore[arg-type]
+    drv = Px4Offboard(cfg or _cfg(ns), allow_arm=allow_arm, domain_id=domain,
+                      dds_config=LOOPBACK_CONFIG)
+    try:
+        drv.start()
+        if engage:
+            drv.engage(timeout_s=8.0)
+        yield fake, drv
+    finally:
+        drv.stop()
+        fake.stop()
+
+
 def _wait(cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
     t_end = time.monotonic() + timeout_s
     while not cond():
@@ -58,15 +78,8 @@ def _wait(cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
 
 def test_stream_rate_and_no_arming_without_the_flag(dds: tuple[int, str]) -> None:
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG).start()
-    drv = Px4Offboard(_cfg(ns), domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
+    with _flying(ns, domain) as (fake, _drv):
         time.sleep(0.5)
-    finally:
-        drv.stop()
-        fake.stop()
     t_ocm = np.array([t for t, _ in fake.ocm])
     assert len(t_ocm) >= 10
     gaps = np.diff(t_ocm)
@@ -86,14 +99,8 @@ def test_stream_rate_and_no_arming_without_the_flag(dds: tuple[int, str]) -> Non
 
 def test_arming_sequence_with_allow_arm(dds: tuple[int, str]) -> None:
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG).start()
-    drv = Px4Offboard(_cfg(ns), allow_arm=True, domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
-    finally:
-        drv.stop()
-        fake.stop()
+    with _flying(ns, domain, allow_arm=True) as (fake, drv):
+        pass
     events = [e for _, e in fake.events]
     assert events.index("offboard") < events.index("armed")
     arm = [c for _, c in fake.commands if c.command == msgs.VEHICLE_CMD_COMPONENT_ARM_DISARM]
@@ -104,20 +111,13 @@ def test_arming_sequence_with_allow_arm(dds: tuple[int, str]) -> None:
 def test_setpoints_reach_px4_clipped_and_in_ned(dds: tuple[int, str]) -> None:
     domain, ns = dds
     # PX4 local origin at team (1, 0, 0), north along team +x: NED = (x - 1, -y, -z).
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(0.0, 0.0, -1.0)).start()
     cfg = _cfg(ns, local_frame={"origin_m": [1.0, 0.0, 0.0], "north_yaw_rad": 0.0})
-    drv = Px4Offboard(cfg, domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
+    with _flying(ns, domain, cfg, start_ned=(0.0, 0.0, -1.0)) as (fake, drv):
         n0 = len(fake.setpoints)
         safe = drv.set_setpoint(TeamSetpoint(position_m=(9.0, 2.0, 7.0), yaw_rad=0.3,
                                              yawspeed_radps=2.0))
         _wait(lambda: len(fake.setpoints) > n0 + 3, 3.0)
         time.sleep(0.3)
-    finally:
-        drv.stop()
-        fake.stop()
     assert safe.position_m == (5.0, 2.0, 3.0)                 # geofence x max 5, z max 3
     last = fake.setpoints[-1][1]
     np.testing.assert_allclose(last.position, [4.0, -2.0, -3.0], atol=1e-6)
@@ -133,19 +133,12 @@ def test_setpoints_reach_px4_clipped_and_in_ned(dds: tuple[int, str]) -> None:
 def test_velocity_setpoint_switches_the_control_mode_and_is_clipped_in_ned(
         dds: tuple[int, str]) -> None:
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG).start()
     cfg = _cfg(ns, local_frame={"origin_m": [0.0, 0.0, 0.0], "north_yaw_rad": 0.0})
-    drv = Px4Offboard(cfg, domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
+    with _flying(ns, domain, cfg) as (fake, drv):
         n0 = len(fake.ocm)
         drv.set_setpoint(TeamSetpoint(velocity_mps=(3.0, 4.0, -2.0), yaw_rad=0.0))
         _wait(lambda: any(m.velocity for _, m in fake.ocm[n0:]), 3.0)
         time.sleep(0.3)
-    finally:
-        drv.stop()
-        fake.stop()
     ocm = fake.ocm[-1][1]
     assert ocm.velocity and not ocm.position
     last = fake.setpoints[-1][1]
@@ -178,30 +171,17 @@ def test_odometry_in_the_team_frame(dds: tuple[int, str]) -> None:
 
 def test_refuses_to_engage_outside_the_geofence(dds: tuple[int, str]) -> None:
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(0.0, 9.0, -1.0)).start()  # x = 9
-    drv = Px4Offboard(_cfg(ns), domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
+    with _flying(ns, domain, engage=False, start_ned=(0.0, 9.0, -1.0)) as (fake, drv):  # x = 9
         with pytest.raises(Px4Error, match="outside the geofence"):
             drv.engage(timeout_s=5.0)
-    finally:
-        drv.stop()
-        fake.stop()
     assert not fake.commands
 
 
 def test_on_the_pad_just_below_the_floor_engages_and_holds_on_the_floor(
         dds: tuple[int, str]) -> None:
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG, start_ned=(1.0, 2.0, 0.2)).start()  # z = -0.2
-    drv = Px4Offboard(_cfg(ns), domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
+    with _flying(ns, domain, start_ned=(1.0, 2.0, 0.2)) as (fake, _drv):  # z = -0.2
         _wait(lambda: len(fake.setpoints) > 0, 2.0)
-    finally:
-        drv.stop()
-        fake.stop()
     np.testing.assert_allclose(fake.setpoints[-1][1].position, [1.0, 2.0, 0.0], atol=1e-6)
 
 
@@ -213,15 +193,9 @@ def test_no_geofence_no_driver() -> None:
 def test_stream_loss_leaves_offboard_at_the_fake(dds: tuple[int, str]) -> None:
     """Stopping streams nothing more; PX4's own failsafe (here: the fake's) takes over."""
     domain, ns = dds
-    fake = FakePx4(ns, domain, LOOPBACK_CONFIG).start()
-    drv = Px4Offboard(_cfg(ns), domain_id=domain, dds_config=LOOPBACK_CONFIG)
-    try:
-        drv.start()
-        drv.engage(timeout_s=8.0)
+    with _flying(ns, domain) as (fake, drv):
         drv.stop()
         _wait(lambda: "offboard lost" in [e for _, e in fake.events], 3.0)
-    finally:
-        fake.stop()
     assert fake.nav_state == msgs.NAVIGATION_STATE_AUTO_LOITER
 
 

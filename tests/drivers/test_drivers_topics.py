@@ -60,6 +60,19 @@ def test_bad_config_names_file_and_field(tmp_path: Path, text: str, field: str) 
     assert str(exc.value).startswith(f"{p}: {field}")
 
 
+def test_unknown_key_names_the_closest_known_key(tmp_path: Path) -> None:
+    p = tmp_path / "hw.yaml"
+    p.write_text("robots: {mav1: {role: mav, camera: {image_topic: /i, info_topic: /c,\n"
+                 "  T_base_sensr: {xyz_m: [0, 0, 0]}}}}\n")
+    with pytest.raises(InputError) as exc:
+        load_hardware_config(p)
+    assert str(exc.value) == (f"{p}: robots.mav1.camera.T_base_sensr: unknown key "
+                              "(did you mean 'T_base_sensor'?)")
+    p.write_bytes(bytes(range(256)))
+    with pytest.raises(InputError, match="not a text file"):
+        load_hardware_config(p)
+
+
 def test_a_driver_recording_replays_through_covis_localize(tmp_path: Path) -> None:
     """Four static modules ranging each other, recorded the way `covis driver uwb` records,
     replayed with the localize config generated from the hardware config: the estimated

@@ -6,11 +6,13 @@ emulator encoded (to the protocol's resolution), under the node ids of the addre
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -45,6 +47,23 @@ def _driver(link: Path, protocol: str, **session: object) -> tuple[UwbDriver, _C
     return drv, sink
 
 
+@contextlib.contextmanager
+def _session(tmp_path: Path, mode: str, protocol: str, emulator: dict[str, object] | None = None,
+             **session: object) -> Iterator[tuple[Dwm1001Emulator, UwbDriver, _Collect]]:
+    """An emulated module in ``mode`` behind ``tmp_path/ttyUWB`` and a (not yet started)
+    driver on it; the port and the emulator are closed on the way out."""
+    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode=mode,
+                          **(emulator or {})).start()  # type: ignore[arg-type]
+    try:
+        drv, sink = _driver(emu.link, protocol, **session)
+        try:
+            yield emu, drv, sink
+        finally:
+            drv.link.close()
+    finally:
+        emu.stop()
+
+
 def _run_until(drv: UwbDriver, cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
     t_end = time.monotonic() + timeout_s
     while not cond():
@@ -66,17 +85,13 @@ def _check_values(samples: list[RangeSample], tol_m: float) -> None:
 
 
 def test_shell_mode_enters_shell_starts_lec_and_records_truth(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20,
-                          garbage_every=3, split_frames=True).start()
-    try:
-        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.2)
+    emulator: dict[str, object] = {"rate_hz": 20, "garbage_every": 3, "split_frames": True}
+    with _session(tmp_path, "shell", "dwm1001-shell", emulator,
+                  shell_probe_s=0.2) as (emu, drv, sink):
         t0 = time.time()
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 30, 5.0)
         t1 = time.time()
-    finally:
-        drv.link.close()
-        emu.stop()
     assert b"\r\r" in emu.received and b"lec\r" in emu.received
     assert emu.received.index(b"\r\r") < emu.received.index(b"lec\r")
     _check_values(sink.samples, tol_m=0.005)
@@ -86,53 +101,37 @@ def test_shell_mode_enters_shell_starts_lec_and_records_truth(tmp_path: Path) ->
 
 
 def test_shell_module_already_streaming_is_not_toggled_off(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20).start()
-    try:
+    with _session(tmp_path, "shell", "dwm1001-shell", {"rate_hz": 20},
+                  shell_probe_s=0.3) as (emu, drv, sink):
         emu.state, emu.streaming = "shell", True          # left streaming by a previous run
-        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.3)
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 15, 3.0)
-    finally:
-        drv.link.close()
-        emu.stop()
     assert b"lec" not in emu.received
 
 
 def test_tlv_mode_polls_loc_get_and_records_millimetre_distances(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv", garbage_every=2,
-                          split_frames=True).start()
-    try:
-        drv, sink = _driver(emu.link, "dwm1001-tlv", poll_period_s=0.02)
+    with _session(tmp_path, "tlv", "dwm1001-tlv", {"garbage_every": 2, "split_frames": True},
+                  poll_period_s=0.02) as (emu, drv, sink):
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 30, 5.0)
-    finally:
-        drv.link.close()
-        emu.stop()
     assert emu.received.startswith(b"\x0c\x00")
     _check_values(sink.samples, tol_m=0.0005)
     assert {s.quality for s in sink.samples} == {87}
 
 
 def test_line_pattern_for_a_peer_to_peer_firmware(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="line", rate_hz=20).start()
-    try:
-        drv, sink = _driver(
-            emu.link, "line",
-            line_pattern=r"RANGE (?P<node>\w+) -> (?P<peer>\w+) : (?P<distance>\d+) mm",
-            distance_scale_to_m=0.001)
+    pattern = r"RANGE (?P<node>\w+) -> (?P<peer>\w+) : (?P<distance>\d+) mm"
+    with _session(tmp_path, "line", "line", {"rate_hz": 20}, line_pattern=pattern,
+                  distance_scale_to_m=0.001) as (_emu, drv, sink):
         drv.addresses["1A2B"] = "7"
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 9, 3.0)
-    finally:
-        drv.link.close()
-        emu.stop()
     _check_values(sink.samples, tol_m=0.0005)
 
 
 def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="shell", rate_hz=20).start()
-    try:
-        drv, sink = _driver(emu.link, "dwm1001-shell", shell_probe_s=0.1)
+    with _session(tmp_path, "shell", "dwm1001-shell", {"rate_hz": 20},
+                  shell_probe_s=0.1) as (emu, drv, sink):
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 6, 3.0)
         emu.unplug()
@@ -146,9 +145,6 @@ def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) 
         emu.replug()                                      # new pty, same symlink, TLV mode
         t_replug = time.time()
         _run_until(drv, lambda: len(sink.samples) >= n_before + 6, 5.0)
-    finally:
-        drv.link.close()
-        emu.stop()
     d = drv.diagnostics()
     assert d.opens == 2 and len(d.gaps) == 1
     gap = d.gaps[0]
@@ -160,18 +156,14 @@ def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) 
 
 
 def test_no_valid_frame_gives_a_clear_message(tmp_path: Path) -> None:
-    emu = Dwm1001Emulator(tmp_path / "ttyUWB", ANCHORS, mode="tlv").start()
-    emu.mute = True
-    try:
-        drv, _ = _driver(emu.link, "dwm1001-shell", no_frame_timeout_s=1.0, shell_probe_s=0.1)
+    with _session(tmp_path, "tlv", "dwm1001-shell", no_frame_timeout_s=1.0,
+                  shell_probe_s=0.1) as (emu, drv, _sink):
+        emu.mute = True
         drv.start()
         t0 = time.monotonic()
         with pytest.raises(UwbNoDataError, match="check the baud rate") as exc:
             _run_until(drv, lambda: False, 4.0)
         elapsed = time.monotonic() - t0
-    finally:
-        drv.link.close()
-        emu.stop()
     assert 1.0 <= elapsed < 3.0
     assert "dwm1001-shell" in str(exc.value) and str(emu.link) in str(exc.value)
 

@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from covis._validation import dotted, first_error, unknown_key_error
 from covis.drivers.uwb.protocols import normalize_address
 from covis.errors import InputError
 
@@ -303,6 +304,8 @@ def load_hardware_config(path: Path | None) -> HardwareConfig:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=str(path)) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse error"
@@ -314,8 +317,11 @@ def load_hardware_config(path: Path | None) -> HardwareConfig:
     try:
         return HardwareConfig.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(x) for x in err["loc"]) or "(root)"
+        err = first_error(exc)
+        unknown = unknown_key_error(err, HardwareConfig, source=str(path))
+        if unknown is not None:
+            raise unknown from None
+        loc = dotted(err["loc"]) or "(root)"
         msg = str(err["msg"]).removeprefix("Value error, ")
         raise InputError(f"{msg} (value {err.get('input')!r})", source=str(path),
                          field=loc) from None

@@ -71,6 +71,16 @@ def test_unknown_key_names_the_closest_known_key(tmp_path: Path) -> None:
     p.write_bytes(bytes(range(256)))
     with pytest.raises(InputError, match="not a text file"):
         load_hardware_config(p)
+    p.write_text("uwb: {baud: 9600\nrobots: []\n")
+    with pytest.raises(InputError, match=r"hw.yaml: invalid YAML \(line \d+\)"):
+        load_hardware_config(p)
+    p.write_text("- a list\n")
+    with pytest.raises(InputError, match="expected a mapping at the top level"):
+        load_hardware_config(p)
+    p.write_text("")
+    assert load_hardware_config(p) == load_hardware_config(None)
+    with pytest.raises(InputError, match="config file not found"):
+        load_hardware_config(tmp_path / "missing.yaml")
 
 
 def test_a_driver_recording_replays_through_covis_localize(tmp_path: Path) -> None:

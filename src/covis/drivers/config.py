@@ -24,12 +24,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from covis._validation import dotted, first_error, unknown_key_error
 from covis.drivers.uwb.protocols import normalize_address
 from covis.errors import InputError
+from covis.io.config_file import load_config
 
 __all__ = [
     "DepthCameraConfig",
@@ -299,29 +298,4 @@ def load_hardware_config(path: Path | None) -> HardwareConfig:
     """Read and validate the YAML (None: all defaults); InputError naming file and field."""
     if path is None:
         return HardwareConfig()
-    path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError("config file not found", source=str(path)) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text file", source=str(path)) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "parse error"
-        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise InputError("expected a mapping at the top level", source=str(path))
-    try:
-        return HardwareConfig.model_validate(raw)
-    except ValidationError as exc:
-        err = first_error(exc)
-        unknown = unknown_key_error(err, HardwareConfig, source=str(path))
-        if unknown is not None:
-            raise unknown from None
-        loc = dotted(err["loc"]) or "(root)"
-        msg = str(err["msg"]).removeprefix("Value error, ")
-        raise InputError(f"{msg} (value {err.get('input')!r})", source=str(path),
-                         field=loc) from None
+    return load_config(HardwareConfig, Path(path), empty_ok=True)

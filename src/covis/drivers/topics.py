@@ -58,20 +58,21 @@ def topic_bindings(hw: HardwareConfig) -> list[TopicBinding]:
     """Every sensor stream of every robot, in config order."""
     out: list[TopicBinding] = []
     for name, r in hw.robots.items():
+        streams: list[tuple[str, str, str, Transform]] = []   # kind, topic, type, extrinsic
         if r.lidar is not None:
-            out.append(TopicBinding(name, "lidar", r.lidar.topic, r.lidar.type,
-                                    r.lidar.T_base_sensor))
+            streams.append(("lidar", r.lidar.topic, r.lidar.type, r.lidar.T_base_sensor))
         if r.camera is not None:
-            out.append(TopicBinding(name, "depth_image", r.camera.image_topic,
-                                    "sensor_msgs/msg/Image", r.camera.T_base_sensor))
-            out.append(TopicBinding(name, "camera_info", r.camera.info_topic,
-                                    "sensor_msgs/msg/CameraInfo", r.camera.T_base_sensor))
+            c = r.camera
+            streams += [("depth_image", c.image_topic, "sensor_msgs/msg/Image", c.T_base_sensor),
+                        ("camera_info", c.info_topic, "sensor_msgs/msg/CameraInfo",
+                         c.T_base_sensor)]
         if r.odometry is not None:
-            out.append(TopicBinding(name, "odometry", r.odometry.topic, r.odometry.type,
-                                    r.odometry.T_base_sensor))
+            streams.append(("odometry", r.odometry.topic, r.odometry.type,
+                            r.odometry.T_base_sensor))
         if r.rangefinder is not None:
-            out.append(TopicBinding(name, "rangefinder", r.rangefinder.topic,
-                                    "sensor_msgs/msg/Range", r.rangefinder.T_base_sensor))
+            streams.append(("rangefinder", r.rangefinder.topic, "sensor_msgs/msg/Range",
+                            r.rangefinder.T_base_sensor))
+        out += [TopicBinding(name, kind, topic, msgtype, T) for kind, topic, msgtype, T in streams]
     return out
 
 

@@ -1,0 +1,63 @@
+"""A YAML config file read into a validated pydantic model, errors as one ``InputError``.
+
+Every config loader reads the same way: the file must exist, be text, parse as YAML and hold
+a mapping (:func:`read_yaml_mapping`); validation errors report an unknown key first, with the
+closest known key, else the first error with its field and value (:func:`validation_input_error`).
+Loaders add their own cross-field checks after :func:`load_config`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from covis._validation import dotted, first_error, unknown_key_error
+from covis.errors import InputError
+
+__all__ = ["load_config", "read_yaml_mapping", "validation_input_error"]
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
+    """The top-level mapping of a YAML file (an empty file is ``{}`` when ``empty_ok``)."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError("config file not found", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=str(path)) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "parse error"
+        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
+    if raw is None and empty_ok:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise InputError("expected a mapping at the top level", source=str(path))
+    return raw
+
+
+def validation_input_error(exc: ValidationError, model: type[BaseModel], *,
+                           source: str | None) -> InputError:
+    """pydantic's error as covis reports it: ``FILE: FIELD: message (value ...)``."""
+    err = first_error(exc)
+    unknown = unknown_key_error(err, model, source=source)
+    if unknown is not None:
+        return unknown
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    return InputError(f"{msg} (value {err.get('input')!r})", source=source,
+                      field=dotted(err["loc"]) or "(root)")
+
+
+def load_config(model: type[M], path: Path, *, empty_ok: bool = False) -> M:
+    """Read ``path`` and validate it as ``model``; one ``InputError`` naming file and field."""
+    raw = read_yaml_mapping(path, empty_ok=empty_ok)
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        raise validation_input_error(exc, model, source=str(Path(path))) from None

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from covis.drivers.config import load_hardware_config
+from covis.drivers.config import HardwareConfig, load_hardware_config
 from covis.drivers.record import McapRecorder
 from covis.drivers.topics import localize_config, topic_bindings
 from covis.drivers.uwb.driver import RangeSample
@@ -131,6 +131,21 @@ def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
     assert cfg.nodes["ugv1"].lidar == "/ugv1/lidar/points"
     assert cfg.nodes["mav1"].depth == "/mav1/camera/depth/image_rect_raw"
     assert cfg.nodes["mav1"].camera_info == "/mav1/camera/depth/camera_info"
+
+
+def test_localize_config_carries_the_antenna_lever_arm() -> None:
+    from covis.io.localize_config import LocalizeRunConfig
+
+    hw = HardwareConfig.model_validate({"robots": {
+        "ugv1": {"role": "ugv", "uwb": {"T_base_antenna": {"xyz_m": [-0.14, 0.05, 0.62]}}},
+        "ugv2": {"role": "ugv", "uwb": {"T_base_antenna": {"xyz_m": [0.0, 0.0, 0.5]}}},
+        "mav1": {"role": "mav", "uwb": {"T_base_antenna": {"xyz_m": [0.03, 0.0, -0.06]}}},
+    }})
+    cfg = LocalizeRunConfig.model_validate(localize_config(hw, origin="ugv1", axis="ugv2"))
+    assert cfg.nodes["ugv1"].antenna_m == (-0.14, 0.05, 0.0)
+    assert cfg.nodes["ugv1"].height_m == pytest.approx(0.62)
+    assert cfg.nodes["ugv2"].antenna_m == (0.0, 0.0, 0.0)
+    assert cfg.nodes["mav1"].antenna_m == (0.03, 0.0, 0.0)
 
 
 def test_merge_of_per_module_recordings(tmp_path: Path) -> None:

@@ -106,7 +106,8 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
 
     ``origin`` / ``axis``: the robots whose UWB nodes fix the estimate's frame.  Ranges are
     stamped with the receive time in both header and bag time (``stamp: header``); a UGV's
-    or anchor's antenna height above the ground comes from ``T_base_antenna``.  Each node
+    or anchor's antenna height above the ground comes from ``T_base_antenna``, and so does a
+    horizontal antenna lever arm (``antenna_m``, body frame, used by the range tracker).  Each node
     gets its odometry (``vio``), and by role its range finder, lidar (body frame) and depth
     camera topics, so the same file serves the localization-only replay and the mission's.
     """
@@ -124,8 +125,11 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
         if r.camera is not None and r.role == "mav":
             entry["depth"] = r.camera.image_topic
             entry["camera_info"] = r.camera.info_topic
+        ax, ay, az = (float(v) for v in r.uwb.T_base_antenna.xyz_m)
         if r.role != "mav":
-            entry["height_m"] = float(r.uwb.T_base_antenna.xyz_m[2])
+            entry["height_m"] = az
+        if ax or ay:    # horizontal lever arm, for the range tracker (height_m carries z)
+            entry["antenna_m"] = [ax, ay, 0.0]
         nodes[hw.node_of(name)] = entry
     o, a = _node_of(hw, origin, "origin"), _node_of(hw, axis, "axis")
     if o == a:

@@ -29,6 +29,31 @@ def test_transform_points_by_hand() -> None:
     np.testing.assert_allclose(got, [[0.18, 1.0, 0.41], [0.18 - 2.0, 0.0, -0.59]], atol=1e-12)
 
 
+def test_base_pose_from_a_mounted_sensors_odometry_by_hand() -> None:
+    from covis.drivers.relay import base_pose_from_sensor_pose
+
+    c45 = math.cos(math.pi / 4)
+    # sensor 0.1 m ahead of and 0.05 m above the base; the sensor at (1, 2, 0), yaw 90 deg:
+    # the base is 0.1 m behind it along the sensor's heading (world -y) and 0.05 m lower
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.0, 0.05]
+    p, q = base_pose_from_sensor_pose(T, np.array([1.0, 2.0, 0.0]), np.array([c45, 0, 0, c45]))
+    np.testing.assert_allclose(p, [1.0, 1.9, -0.05], atol=1e-12)
+    np.testing.assert_allclose(q, [c45, 0.0, 0.0, c45], atol=1e-12)
+    # sensor mounted facing left (yaw +90 deg) 0.2 m to the left: sensor yaw 90 deg in the
+    # world means the base faces yaw 0, and the base is 0.2 m behind the sensor (world -y)
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [0.0, 0.2, 0.0]
+    p, q = base_pose_from_sensor_pose(T, np.array([1.0, 2.0, 0.0]), np.array([c45, 0, 0, c45]))
+    np.testing.assert_allclose(p, [1.0, 1.8, 0.0], atol=1e-12)
+    np.testing.assert_allclose(q, [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    p, q = base_pose_from_sensor_pose(np.eye(4), np.array([3.0, 4.0, 5.0]),
+                                      np.array([0.0, 1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(p, [3.0, 4.0, 5.0])
+    assert abs(abs(q[1]) - 1.0) < 1e-12                       # identity mount: unchanged
+
+
 def test_livox_points_drop_non_finite() -> None:
     msg = SimpleNamespace(points=[SimpleNamespace(x=1.0, y=2.0, z=3.0),
                                   SimpleNamespace(x=math.nan, y=0.0, z=0.0)])

@@ -9,8 +9,12 @@ hardware config and republishes:
 - lidar: ``PointCloud2`` or Livox ``CustomMsg`` (livox_ros2_driver's ``livox_interfaces`` or
   livox_ros_driver2's) -> ``PointCloud2`` of x, y, z in the robot's base frame (the config's
   ``T_base_sensor`` applied), frame ``{robot}/base_link``, same stamp;
-- depth image, camera info, range finder, odometry (``nav_msgs/Odometry``): unchanged;
-  odometry given as ``PoseStamped`` becomes ``Odometry``.
+- odometry (``nav_msgs/Odometry`` or ``PoseStamped``) -> ``Odometry`` of the robot's base:
+  the estimator reports its sensor's pose ``T_world_sensor``; the base is
+  ``T_world_sensor @ inv(T_base_sensor)`` in the same world frame (whatever its convention:
+  gravity-aligned or not), so an identity ``T_base_sensor`` passes the pose unchanged;
+- depth image, camera info, range finder: unchanged (the depth camera's extrinsic is applied
+  where the depth points are placed, :func:`covis.drivers.topics.camera_extrinsics`).
 
 Messages that cannot be used are counted per reason and dropped, never a crash.
 """
@@ -23,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from covis.drivers.config import HardwareConfig
+from covis.drivers.config import HardwareConfig, Transform
 from covis.drivers.errors import DriverError
 from covis.drivers.topics import topic_bindings
 
-__all__ = ["SensorRelay", "livox_points_xyz", "transform_points"]
+__all__ = ["SensorRelay", "base_pose_from_sensor_pose", "livox_points_xyz", "transform_points"]
 
 _TARGET = {"lidar": "lidar/points", "depth_image": "depth/image",
            "camera_info": "depth/camera_info", "odometry": "odom", "rangefinder": "rangefinder"}
@@ -39,6 +43,22 @@ def transform_points(T_base_sensor: np.ndarray, points_xyz: np.ndarray) -> np.nd
     T = np.asarray(T_base_sensor, dtype=np.float64)
     out: np.ndarray = pts @ T[:3, :3].T + T[:3, 3]
     return out
+
+
+def base_pose_from_sensor_pose(T_base_sensor: np.ndarray, position_xyz: np.ndarray,
+                               orientation_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The base's pose from its sensor's (same world frame): ``T_wb = T_ws @ inv(T_bs)``."""
+    from scipy.spatial.transform import Rotation
+
+    from covis.rotations import wxyz_to_matrix
+
+    T_ws = np.eye(4)
+    T_ws[:3, :3] = wxyz_to_matrix(np.asarray(orientation_wxyz, dtype=np.float64))
+    T_ws[:3, 3] = np.asarray(position_xyz, dtype=np.float64).reshape(3)
+    T_wb = T_ws @ np.linalg.inv(np.asarray(T_base_sensor, dtype=np.float64))
+    x, y, z, w = Rotation.from_matrix(T_wb[:3, :3]).as_quat()
+    q = np.array([w, x, y, z])
+    return T_wb[:3, 3].copy(), (q if w >= 0 else -q)
 
 
 def livox_points_xyz(msg: Any) -> np.ndarray:
@@ -88,7 +108,8 @@ class SensorRelay:
             dst_cls = (msgs.PointCloud2 if b.kind == "lidar" else
                        msgs.Odometry if b.kind == "odometry" else src_cls)
             target = f"/{self.robot}/{_TARGET[b.kind]}"
-            if target == b.topic and dst_cls is src_cls:
+            moved = b.kind in ("lidar", "odometry") and b.T_base_sensor != Transform()
+            if target == b.topic and dst_cls is src_cls and not moved:
                 self.direct.append(b.topic)          # already on the bus as the team reads it
                 continue
             if target == b.topic:
@@ -120,7 +141,9 @@ class SensorRelay:
                    else c.points_from_cloud(msg))
             stamp = m.ns_from_time(msg.header.stamp)
             return c.cloud_msg(transform_points(r.T, pts), stamp, f"{self.robot}/base_link")
-        if r.kind == "odometry" and r.src_type == "geometry_msgs/msg/PoseStamped":
-            p, q = c.pose_from_odom(msg)
+        if r.kind == "odometry":
+            if r.src_type != "geometry_msgs/msg/PoseStamped" and np.array_equal(r.T, np.eye(4)):
+                return msg
+            p, q = base_pose_from_sensor_pose(r.T, *c.pose_from_odom(msg))
             return c.odom_msg(self.robot, m.ns_from_time(msg.header.stamp), p, q)
         return msg

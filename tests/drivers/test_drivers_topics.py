@@ -133,16 +133,21 @@ def test_cli_topics_writes_a_localize_config(tmp_path: Path) -> None:
     assert cfg.nodes["mav1"].camera_info == "/mav1/camera/depth/camera_info"
 
 
-def test_localize_config_carries_the_antenna_lever_arm() -> None:
+def test_localize_config_carries_the_antenna_lever_arm_and_the_base_odometry() -> None:
     from covis.io.localize_config import LocalizeRunConfig
 
     hw = HardwareConfig.model_validate({"robots": {
-        "ugv1": {"role": "ugv", "uwb": {"T_base_antenna": {"xyz_m": [-0.14, 0.05, 0.62]}}},
+        "ugv1": {"role": "ugv", "uwb": {"T_base_antenna": {"xyz_m": [-0.14, 0.05, 0.62]}},
+                 "odometry": {"topic": "/ugv1/vio/odom"}},
         "ugv2": {"role": "ugv", "uwb": {"T_base_antenna": {"xyz_m": [0.0, 0.0, 0.5]}}},
-        "mav1": {"role": "mav", "uwb": {"T_base_antenna": {"xyz_m": [0.03, 0.0, -0.06]}}},
+        "mav1": {"role": "mav", "uwb": {"T_base_antenna": {"xyz_m": [0.03, 0.0, -0.06]}},
+                 "odometry": {"topic": "/mav1/vio/odom",
+                              "T_base_sensor": {"xyz_m": [0.05, 0.0, 0.02]}}},
     }})
     cfg = LocalizeRunConfig.model_validate(localize_config(hw, origin="ugv1", axis="ugv2"))
     assert cfg.nodes["ugv1"].antenna_m == (-0.14, 0.05, 0.0)
+    assert cfg.nodes["ugv1"].vio == "/ugv1/vio/odom"                 # identity mount: as is
+    assert cfg.nodes["mav1"].vio == "/mav1/odom"       # mounted VIO: the relay's base pose
     assert cfg.nodes["ugv1"].height_m == pytest.approx(0.62)
     assert cfg.nodes["ugv2"].antenna_m == (0.0, 0.0, 0.0)
     assert cfg.nodes["mav1"].antenna_m == (0.03, 0.0, 0.0)

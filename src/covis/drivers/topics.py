@@ -116,8 +116,9 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
         if r.uwb is None:
             continue
         entry: dict[str, object] = {"role": _ROLE[r.role]}
-        if r.odometry is not None:
-            entry["vio"] = r.odometry.topic
+        if r.odometry is not None:   # the base's pose: the relay's when the mount moves it
+            entry["vio"] = (r.odometry.topic if r.odometry.T_base_sensor == Transform()
+                            else f"/{name}/odom")
         if r.rangefinder is not None and r.role == "mav":
             entry["rangefinder"] = r.rangefinder.topic
         if r.lidar is not None and r.role == "ugv":

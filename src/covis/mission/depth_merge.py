@@ -15,7 +15,6 @@ a MAV not listed uses the team's shared :class:`~covis.mission.config.CameraMoun
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -24,12 +23,12 @@ import numpy as np
 from covis.errors import ReconstructionError
 from covis.localization import LocalizationResult
 from covis.mission.config import MissionConfig, TeamSpec
-from covis.mission.geometry import T_from_pose, constrained_translation
+from covis.mission.geometry import T_from_pose
 from covis.mission.messages import DepthFrame
 from covis.reconstruction import (
     backproject_depth,
     merge_clouds,
-    register,
+    refine,
     transform_points,
     voxel_downsample,
 )
@@ -129,7 +128,7 @@ class DepthMerge:
 
         None unless the registration converged on enough overlap, the correction stays
         within the bounds a localization error can explain, and its well-constrained
-        part improves the fit (see ``constrained_translation``).
+        part improves the fit (``covis.reconstruction.refine``, translation only).
         """
         cfg = self.config
         keep = None
@@ -143,31 +142,18 @@ class DepthMerge:
         if tgt.shape[0] < 50 or src.shape[0] < 50:
             return keep
         try:
-            reg = register(src, tgt, voxel_m=cfg.merge_voxel_m,
-                           max_correspondence_m=cfg.refine_max_correction_m)
+            res = refine(src, tgt, voxel_m=cfg.merge_voxel_m,
+                         max_correspondence_m=cfg.refine_max_correction_m,
+                         max_correction_m=cfg.refine_max_correction_m,
+                         max_correction_rad=cfg.refine_max_correction_rad,
+                         min_inlier_fraction=cfg.refine_min_inlier_fraction,
+                         translation_only=True)
         except ReconstructionError as exc:
             log.debug("refinement failed for %s at %.2f: %s", window[0].mav, window[0].t_s, exc)
             return keep
-        dT = np.asarray(reg.T_target_source, dtype=np.float64)
-        c = src.mean(axis=0)
-        t_local = dT[:3, :3] @ c + dT[:3, 3] - c  # how the window's centre moves
-        ok = (
-            reg.converged
-            and reg.n_inliers >= cfg.refine_min_inlier_fraction * src.shape[0]
-            and bool(np.all(np.isfinite(dT)))
-            and float(np.linalg.norm(t_local)) <= cfg.refine_max_correction_m
-            and _rot_angle(dT[:3, :3]) <= cfg.refine_max_correction_rad
-        )
-        if not ok:
-            return None
-        # Keep only what the surfaces constrain, and only if it improves the fit; the
-        # rotation (VIO heading, tenths of a degree) is not corrected.
-        t = constrained_translation(src, tgt, t_local, max_pair_m=cfg.refine_max_correction_m)
-        if t is None:
-            return None
-        out = np.eye(4)
-        out[:3, 3] = t
-        return out
+        # Only what the surfaces constrain, and only if it improves the fit; the rotation
+        # (VIO heading, tenths of a degree) is not corrected.
+        return res.T_target_source if res.accepted else None
 
 
 def check_extrinsic(T: np.ndarray, what: str, *, tol: float = 1e-6) -> np.ndarray:
@@ -225,8 +211,3 @@ def _apply_corrections(
             T = f.T_world_cam_est if dT is None else dT @ f.T_world_cam_est
             out.append(replace(f, T_world_cam_refined=T))
     return out
-
-
-def _rot_angle(R: np.ndarray) -> float:
-    c = (float(np.trace(R)) - 1.0) / 2.0
-    return math.acos(max(-1.0, min(1.0, c)))

@@ -1,4 +1,5 @@
-"""covis.reconstruction: elevation map, blind spots -> neighbourhoods, cloud merging.
+"""covis.reconstruction: elevation map, obstacles, blind spots -> neighbourhoods, cloud
+merging and refinement.
 
 Math only (numpy/scipy, optional small_gicp); file formats live in ``covis.io``.
 """
@@ -20,26 +21,38 @@ from covis.reconstruction.geometry import (
     voxel_downsample,
 )
 from covis.reconstruction.merge import (
+    Refinement,
     RegistrationResult,
     RegistrationTarget,
     alignment_error,
     alignment_rmse,
     blind_spot_coverage,
+    constrained_translation,
     merge_clouds,
     nearest_neighbor_distances,
+    refine,
     refine_alignment,
     register,
+)
+from covis.reconstruction.obstacles import (
+    ObstacleBox,
+    fill_small_obstacles,
+    obstacles_from_map,
+    reachable_region,
 )
 from covis.reconstruction.visibility import (
     SensorView,
     expected_visibility,
     fov_mask,
+    points_in_fov,
     shadow_mask,
 )
 
 __all__ = [
     "ElevationMap",
     "Neighborhood",
+    "ObstacleBox",
+    "Refinement",
     "RegistrationResult",
     "RegistrationTarget",
     "SensorView",
@@ -48,8 +61,10 @@ __all__ = [
     "backproject_depth",
     "blind_spot_coverage",
     "blind_spot_mask",
+    "constrained_translation",
     "elevation_map",
     "expected_visibility",
+    "fill_small_obstacles",
     "find_blind_spots",
     "fov_mask",
     "invert_transform",
@@ -57,6 +72,10 @@ __all__ = [
     "merge_clouds",
     "nearest_neighbor_distances",
     "neighborhoods_from_mask",
+    "obstacles_from_map",
+    "points_in_fov",
+    "reachable_region",
+    "refine",
     "refine_alignment",
     "register",
     "rotation_angle_rad",

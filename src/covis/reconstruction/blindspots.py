@@ -20,6 +20,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from covis.errors import ReconstructionError
 from covis.reconstruction.elevation import ElevationMap
+from covis.reconstruction.obstacles import fill_small_obstacles
 from covis.reconstruction.visibility import SensorView, expected_visibility
 
 __all__ = ["Neighborhood", "blind_spot_mask", "find_blind_spots", "neighborhoods_from_mask"]
@@ -52,19 +53,6 @@ def _as_sensors(sensors: Sequence[SensorView] | np.ndarray) -> list[SensorView]:
     return out
 
 
-def _fill_small_holes(emap: ElevationMap, max_area_m2: float) -> np.ndarray:
-    """Obstacle cells plus unobserved regions they enclose up to ``max_area_m2`` (box
-    interiors); large enclosed regions (a walled room) stay free."""
-    occupied = emap.occupied
-    holes = ndimage.binary_fill_holes(occupied) & ~occupied
-    labels, n = ndimage.label(holes)
-    if n == 0:
-        return occupied.copy()
-    sizes = np.bincount(labels.ravel(), minlength=n + 1) * emap.cell_m**2
-    small = (sizes <= max_area_m2) & (np.arange(n + 1) > 0)
-    return np.asarray(occupied | (small[labels] & ~emap.ground_observed), dtype=bool)
-
-
 def _observed_hull_mask(emap: ElevationMap) -> np.ndarray:
     """Cells inside the convex hull of the ground-observed cells (the surveyed area)."""
     X, Y = emap.cell_centers()
@@ -88,7 +76,7 @@ def blind_spot_mask(
     region_mask: np.ndarray | None = None,
     within_observed_hull: bool = True,
     fill_obstacles: bool = True,
-    max_fill_area_m2: float = 4.0,
+    max_fill_extent_m: float = 3.0,
 ) -> np.ndarray:
     """Boolean map of blind ground cells (see the module docstring).
 
@@ -97,13 +85,15 @@ def blind_spot_mask(
     ``region_mask``: optional area of interest (bool, map shape).
     ``within_observed_hull``: only cells inside the convex hull of the observed ground
     count (drops the space behind the room walls and behind the UGVs' sweep).
-    ``fill_obstacles``: unobserved regions enclosed by obstacle cells and no larger than
-    ``max_fill_area_m2`` (box interiors) count as obstacle.
+    ``fill_obstacles``: every obstacle that fits in a ``max_fill_extent_m`` square is
+    closed to its bounding box (:func:`~covis.reconstruction.obstacles.fill_small_obstacles`:
+    the unseen back and inside of a box count as obstacle, not as blind).
     """
     views = _as_sensors(sensors)
     if not views:
         raise ReconstructionError("at least one sensor is needed to find blind spots")
-    obstacle = _fill_small_holes(emap, max_fill_area_m2) if fill_obstacles else emap.occupied
+    obstacle = (fill_small_obstacles(emap, max_extent_m=max_fill_extent_m)[0]
+                if fill_obstacles else emap.occupied)
     blind = ~obstacle & ~emap.observed & ~expected_visibility(emap, views)
     if region_mask is not None:
         region = np.asarray(region_mask, dtype=bool)
@@ -209,7 +199,7 @@ def find_blind_spots(
     region_mask: np.ndarray | None = None,
     within_observed_hull: bool = True,
     fill_obstacles: bool = True,
-    max_fill_area_m2: float = 4.0,
+    max_fill_extent_m: float = 3.0,
 ) -> list[Neighborhood]:
     """Blind spots of the lidar(s) on ``emap`` as neighbourhoods (largest first).
 
@@ -220,6 +210,6 @@ def find_blind_spots(
     mask = blind_spot_mask(
         emap, sensors, exclude_radius_m=exclude_radius_m, region_mask=region_mask,
         within_observed_hull=within_observed_hull, fill_obstacles=fill_obstacles,
-        max_fill_area_m2=max_fill_area_m2,
+        max_fill_extent_m=max_fill_extent_m,
     )
     return neighborhoods_from_mask(emap, mask, min_area_m2=min_area_m2, max_radius_m=max_radius_m)

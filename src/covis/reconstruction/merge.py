@@ -21,18 +21,23 @@ from covis.reconstruction.blindspots import Neighborhood
 from covis.reconstruction.geometry import (
     as_points,
     as_transform,
+    invert_transform,
+    rotation_angle_rad,
     transform_points,
     voxel_downsample,
 )
 
 __all__ = [
+    "Refinement",
     "RegistrationResult",
     "RegistrationTarget",
     "alignment_error",
     "alignment_rmse",
     "blind_spot_coverage",
+    "constrained_translation",
     "merge_clouds",
     "nearest_neighbor_distances",
+    "refine",
     "refine_alignment",
     "register",
 ]
@@ -270,6 +275,79 @@ def register(
                                max_correspondence_m, max_iterations)
 
 
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """Outcome of :func:`refine`: the transform to use and whether the registration's
+    correction was accepted (else ``T_target_source`` is the initial transform)."""
+
+    T_target_source: np.ndarray
+    accepted: bool
+    reason: str                      # "" when accepted, else why the correction was refused
+    registration: RegistrationResult
+
+
+def refine(
+    source: np.ndarray,
+    target: np.ndarray | RegistrationTarget,
+    *,
+    init_T_target_source: np.ndarray | None = None,
+    method: Method = "auto",
+    voxel_m: float = 0.05,
+    max_correspondence_m: float = 0.2,
+    max_iterations: int = 50,
+    source_voxel_m: float | None = None,
+    accept_unconverged: bool = False,
+    max_correction_m: float = np.inf,
+    max_correction_rad: float = np.inf,
+    min_inlier_fraction: float = 0.0,
+    translation_only: bool = False,
+) -> Refinement:
+    """Refine ``T_target_source`` by :func:`register` and accept the correction only
+    when it can be trusted.
+
+    The correction ``dT`` (refined after initial) is refused, keeping the initial
+    transform, when the registration does not converge (unless
+    ``accept_unconverged``), when fewer than ``min_inlier_fraction`` of the source points
+    are inliers, or when it moves the source's centroid by more than
+    ``max_correction_m`` or rotates it by more than ``max_correction_rad`` (more than a
+    localization error explains). ``translation_only``: the rotation is dropped and the
+    centroid's translation is reduced to the part the target's surfaces constrain and
+    kept only if it lowers the point-to-plane cost significantly
+    (:func:`constrained_translation`, with ``max_correspondence_m`` as pair gate).
+    Errors of :func:`register` (too few points or correspondences) propagate.
+    """
+    T0 = np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
+    src = as_points(source, "source")
+    res = register(
+        src, target, init_T_target_source=T0, method=method, voxel_m=voxel_m,
+        max_correspondence_m=max_correspondence_m, max_iterations=max_iterations,
+        source_voxel_m=source_voxel_m,
+    )
+    dT = np.asarray(res.T_target_source, dtype=np.float64) @ invert_transform(T0)
+    if not (res.converged or accept_unconverged):
+        return Refinement(T0, False, f"no convergence in {res.iterations} iterations", res)
+    if not bool(np.all(np.isfinite(dT))):
+        return Refinement(T0, False, "non-finite correction", res)
+    if res.n_inliers < min_inlier_fraction * src.shape[0]:
+        return Refinement(T0, False, f"{res.n_inliers} inliers of {src.shape[0]} points", res)
+    placed = transform_points(T0, src)
+    c = placed.mean(axis=0)
+    t_local = dT[:3, :3] @ c + dT[:3, 3] - c          # how the source's centroid moves
+    if float(np.linalg.norm(t_local)) > max_correction_m:
+        return Refinement(T0, False, "translation beyond max_correction_m", res)
+    if rotation_angle_rad(dT[:3, :3]) > max_correction_rad:
+        return Refinement(T0, False, "rotation beyond max_correction_rad", res)
+    if not translation_only:
+        return Refinement(np.asarray(res.T_target_source, dtype=np.float64), True, "", res)
+    tgt = target.points if isinstance(target, RegistrationTarget) else as_points(target, "target")
+    t = constrained_translation(placed, tgt, t_local, max_pair_m=max_correspondence_m)
+    if t is None:
+        return Refinement(T0, False, "constrained translation not significant", res)
+    shift = np.eye(4)
+    shift[:3, 3] = t
+    return Refinement(shift @ T0, True, "", res)
+
+
 def refine_alignment(
     source: np.ndarray,
     target: np.ndarray | RegistrationTarget,
@@ -282,22 +360,68 @@ def refine_alignment(
     source_voxel_m: float | None = None,
     accept_unconverged: bool = False,
 ) -> np.ndarray:
-    """``T_target_source`` (4x4) refined by :func:`register` (same arguments).
+    """``T_target_source`` (4x4) of :func:`refine` with its default gates.
 
     A registration that did not converge within ``max_iterations`` is not trusted: the
     initial transform (identity by default) is returned unless ``accept_unconverged``.
     The 0.2 m gate keeps frames that barely overlap the target from sliding away.
     """
-    res = register(
+    out = refine(
         source, target, init_T_target_source=init_T_target_source, method=method,
         voxel_m=voxel_m, max_correspondence_m=max_correspondence_m, max_iterations=max_iterations,
-        source_voxel_m=source_voxel_m,
+        source_voxel_m=source_voxel_m, accept_unconverged=accept_unconverged,
     )
-    if res.converged or accept_unconverged:
-        return res.T_target_source
-    log.debug("registration did not converge in %d iterations; keeping the initial pose",
-              res.iterations)
-    return np.eye(4) if init_T_target_source is None else as_transform(init_T_target_source)
+    if not out.accepted:
+        log.debug("refinement kept the initial pose: %s", out.reason)
+    return out.T_target_source
+
+
+def constrained_translation(
+    source: np.ndarray,
+    target: np.ndarray,
+    t_xyz: np.ndarray,
+    *,
+    max_pair_m: float,
+    k: int = 10,
+    min_pairs: float = 50.0,
+    significance: float = 25.0,
+) -> np.ndarray | None:
+    """The part of a translation correction the target's surfaces actually constrain.
+
+    A registration onto a ground plane and one wall can slide freely along them; the
+    slide is noise, not a correction. With the target's surface normals at the closest
+    pairs, the directions of ``sum n n^T`` with less than ``min_pairs`` (effective pairs)
+    are removed from ``t_xyz`` (degeneracy-aware correction). The result is kept only if
+    it lowers the point-to-plane cost of those pairs significantly: by at least
+    ``significance`` times the residual variance per kept direction (a likelihood-ratio
+    test; else None: the estimate is already as good as the data can tell).
+    """
+    src = np.asarray(source, dtype=np.float64).reshape(-1, 3)
+    tgt = np.asarray(target, dtype=np.float64).reshape(-1, 3)
+    if src.shape[0] < 30 or tgt.shape[0] < k:
+        return None
+    tree = cKDTree(tgt)
+    d, j = tree.query(src, k=1, distance_upper_bound=max_pair_m)
+    ok = np.isfinite(d)
+    if int(ok.sum()) < 30:
+        return None
+    p, q = src[ok], tgt[j[ok]]
+    _, nb = tree.query(q, k=k)
+    C = tgt[nb] - tgt[nb].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("mki,mkj->mij", C, C))
+    n = vecs[:, :, 0]  # normal: direction of least spread
+    ew, ev = np.linalg.eigh(n.T @ n)
+    basis = ev[:, ew >= min_pairs]
+    if basis.shape[1] == 0:
+        return None
+    t = basis @ (basis.T @ np.asarray(t_xyz, dtype=np.float64).reshape(3))
+    r0 = np.einsum("mi,mi->m", n, p - q)
+    r1 = np.einsum("mi,mi->m", n, p + t - q)
+    sigma = 1.4826 * float(np.median(np.abs(r1 - np.median(r1)))) + 1e-4
+    gain = (float(np.sum(r0**2)) - float(np.sum(r1**2))) / sigma**2
+    if gain < significance * basis.shape[1]:
+        return None
+    return np.asarray(t, dtype=np.float64)
 
 
 def _disc_cells(nb: Neighborhood, cell_m: float) -> np.ndarray:

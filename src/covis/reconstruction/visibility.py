@@ -16,7 +16,7 @@ import numpy as np
 from covis.errors import ReconstructionError
 from covis.reconstruction.elevation import ElevationMap
 
-__all__ = ["SensorView", "expected_visibility", "fov_mask", "shadow_mask"]
+__all__ = ["SensorView", "expected_visibility", "fov_mask", "points_in_fov", "shadow_mask"]
 
 
 @dataclass(frozen=True)
@@ -55,21 +55,41 @@ class SensorView:
         return float(h / np.tan(half_v))
 
 
+def points_in_fov(points_sensor_xyz: np.ndarray, fov_h_rad: float, fov_v_rad: float
+                  ) -> np.ndarray:
+    """(n,) bool: points inside a rectangular azimuth / elevation field of view.
+
+    Sensor frame: x forward, y left, z up. A point is inside when its azimuth
+    ``atan2(y, x)`` is within ``fov_h_rad / 2`` of 0 and its elevation
+    ``atan2(z, hypot(x, y))`` within ``fov_v_rad / 2`` (``fov_h_rad >= 2 pi``: all
+    azimuths). The sensor's origin itself is outside.
+    """
+    p = np.atleast_2d(np.asarray(points_sensor_xyz, dtype=np.float64))
+    az = np.arctan2(p[:, 1], p[:, 0])
+    el = np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1]))
+    return np.asarray((np.abs(az) <= fov_h_rad / 2) & (np.abs(el) <= fov_v_rad / 2)
+                      & np.any(p != 0.0, axis=1))
+
+
 def fov_mask(emap: ElevationMap, sensor: SensorView) -> np.ndarray:
-    """Cells whose ground point lies inside the sensor's swept FoV and range (bool)."""
+    """Cells whose ground point lies inside the sensor's swept FoV and range (bool).
+
+    The yaw sweep ``[yaw_min_rad, yaw_max_rad]`` of a level sensor covers one field of
+    view ``fov_h_rad + yaw_max_rad - yaw_min_rad`` wide about the middle heading:
+    :func:`points_in_fov` of the ground points in that frame.
+    """
     X, Y = emap.cell_centers()
     dx = X - sensor.origin_xyz[0]
     dy = Y - sensor.origin_xyz[1]
-    dist_xy = np.hypot(dx, dy)
     h = sensor.origin_xyz[2] - emap.ground_z
-    in_range = np.hypot(dist_xy, h) <= sensor.max_range_m
-    in_range &= dist_xy >= sensor.near_blind_radius_m(emap.ground_z)
+    in_range = np.hypot(np.hypot(dx, dy), h) <= sensor.max_range_m
+    yaw_mid = 0.5 * (sensor.yaw_min_rad + sensor.yaw_max_rad)
+    c, s = np.cos(yaw_mid), np.sin(yaw_mid)
+    ground_sensor = np.column_stack(((c * dx + s * dy).ravel(), (c * dy - s * dx).ravel(),
+                                     np.full(dx.size, -h)))
     span = sensor.yaw_max_rad - sensor.yaw_min_rad + sensor.fov_h_rad
-    if span >= 2.0 * np.pi:
-        return np.asarray(in_range, dtype=bool)
-    start = sensor.yaw_min_rad - sensor.fov_h_rad / 2.0
-    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * np.pi)
-    return np.asarray(in_range & (rel <= span), dtype=bool)
+    in_fov = points_in_fov(ground_sensor, span, sensor.fov_v_rad).reshape(emap.shape)
+    return np.asarray(in_range & in_fov, dtype=bool)
 
 
 def shadow_mask(

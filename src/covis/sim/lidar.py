@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.errors import SimulationError
+from covis.reconstruction.visibility import points_in_fov as fov_mask  # the one FoV test
 from covis.sim.raycast import HIT_SPHERE, raycast_hits
 from covis.sim.world import Sphere, World
 
@@ -40,14 +41,6 @@ class LivoxScanResult:
     t_s: np.ndarray
     sphere_index: np.ndarray
     visible_spheres: tuple[str, ...]
-
-
-def fov_mask(points_sensor_xyz: np.ndarray, fov_h_rad: float, fov_v_rad: float) -> np.ndarray:
-    """(n,) bool: points inside the sensor's rectangular azimuth/elevation FoV."""
-    p = np.atleast_2d(points_sensor_xyz)
-    az = np.arctan2(p[:, 1], p[:, 0])
-    el = np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1]))
-    return np.asarray((np.abs(az) <= fov_h_rad / 2) & (np.abs(el) <= fov_v_rad / 2) & (p[:, 0] > 0))
 
 
 def beam_directions_sensor(

@@ -13,7 +13,9 @@ vectorized calls, one run for the slow baselines; all seeds fixed):
    default scenario (9 yaw steps from -90 to +90 deg, about 100k points). Baseline for
    the shadow test: a per-cell Python loop marching the same ray samples, on 500 cells,
    extrapolated to all cells tested. Quality: precision / recall of the blind cells
-   against the simulator's ray casting (segment_blocked), as in the tests.
+   against the simulator's ray casting (segment_blocked), as in the tests, and the blind
+   cells inside the true boxes with and without closing small obstacles to their
+   bounding boxes (``fill_obstacles``).
 3. Registration of a structured room-corner cloud (30k points each, independent
    samples, 3 mm noise) under known perturbations (3 deg about a random axis,
    10-20 cm translation; 5 seeds): small_gicp GICP against the scipy point-to-plane ICP
@@ -220,6 +222,11 @@ def _bench_blind_spots(rows: list[dict[str, Any]], summary: dict[str, Any]) -> N
     precision = float(np.mean(hidden[mask]))
     precision_1cell = float(np.mean(ndimage.binary_dilation(hidden, np.ones((3, 3)))[mask]))
     recall = float(np.mean(mask[truth]))
+    # blind cells inside the true boxes (a box's unseen back and inside are no blind spot;
+    # without closing the boxes to their footprints: the baseline of the same map)
+    in_box_blind = int(np.sum(mask & in_box))
+    in_box_blind_unfilled = int(np.sum(blind_spot_mask(emap, [view], fill_obstacles=False)
+                                       & in_box))
     n = len(cloud)
     rows.append({"case": f"elevation map {emap.shape[0]}x{emap.shape[1]} @10cm", "method":
                  "elevation_map", "n": n, "time_s": t_map, "ratio_vs_ours": 1.0, "error": "",
@@ -233,10 +240,14 @@ def _bench_blind_spots(rows: list[dict[str, Any]], summary: dict[str, Any]) -> N
                  "time_s": t_nb, "ratio_vs_ours": 1.0,
                  "error": f"precision {precision:.3f} ({precision_1cell:.3f} +-1 cell), "
                           f"recall {recall:.3f}",
-                 "note": f"{len(nbs)} neighbourhoods, {mask.sum() * 0.01:.1f} m2"})
+                 "note": f"{len(nbs)} neighbourhoods, {mask.sum() * 0.01:.1f} m2, "
+                         f"{in_box_blind} blind cells inside true boxes "
+                         f"({in_box_blind_unfilled} without obstacle filling)"})
     summary.update({"blind_points": n, "blind_spot_precision": precision,
                     "blind_spot_precision_within_1_cell": precision_1cell,
                     "blind_spot_recall": recall, "n_neighbourhoods": len(nbs),
+                    "blind_cells_inside_true_boxes": in_box_blind,
+                    "blind_cells_inside_true_boxes_without_filling": in_box_blind_unfilled,
                     "shadow_speedup_vs_python_loop": t_naive / t_shadow,
                     "elevation_plus_blind_spots_s": t_map + t_nb})
 

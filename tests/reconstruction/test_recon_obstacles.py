@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -20,12 +21,13 @@ from covis.reconstruction import (
 CELL = 0.1
 
 
-def _ground(bounds: tuple[float, float, float, float], keep) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _ground(bounds: tuple[float, float, float, float],
+            keep: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     xs = np.arange(bounds[0] + 0.025, bounds[2], 0.05)
     ys = np.arange(bounds[1] + 0.025, bounds[3], 0.05)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     g = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    return g[keep(g)]
+    return np.asarray(g[keep(g)])
 
 
 def test_open_box_outline_is_closed_to_its_footprint() -> None:

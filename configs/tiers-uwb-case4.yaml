@@ -22,18 +22,12 @@ origin: "1"
 axis: "2"
 epoch_s: 0.1
 localizer:
-  smoothing:
-    range_sigma_m: 0.05
-    process_sigma_m_per_sqrt_s: 0.005   # robots parked, no VIO in the bag: slow random walk
-    gate_sigma: 3.0
-    gate_min_m: 0.10
-    reinit_after: 10
-  bias:
-    mode: common
-    calibration_s: 5.0
-    snapshots: 1
-  realization:
-    huber_m: 0.10
+  # The range tracker (covis.localization.tracker): every range at its own stamp, per-node
+  # parked/driving motion model switched from the data, one common range offset (antenna
+  # delay) estimated as a state from the ranges being processed.  One config for the
+  # recordings of this team, parked or driving (docs/tiers-uwb-case4.md).
+  tracker:
+    bias: common
 evaluation:
   # evaluation only (docs/tiers-uwb-case4.md, "Antenna lever arm"): also report the error
   # against the UWB antenna position p + R(yaw) l, with one body-frame lever arm l fitted

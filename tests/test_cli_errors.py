@@ -185,7 +185,8 @@ def test_bad_input_one_line_exit_2(case: Case, tmp_path: Path,
         # the streamed files end on a complete row; the summary names what was written
         assert "outputs up to" in lines[0]
         rows = (out / "positions.csv").read_text().splitlines()
-        assert rows[0] == "t,node,x,y" and all(len(r.split(",")) == 4 for r in rows)
+        assert rows[0] == "t,node,x,y,sigma_x_m,sigma_y_m,frame"
+        assert all(len(r.split(",")) == 7 for r in rows)
     else:
         assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
 

@@ -112,8 +112,8 @@ def test_localize_cli_exact_square(tmp_path: Path, storage: str) -> None:
     m = json.loads((out / "metrics.json").read_text())
     assert m["rmse_m"] < 1e-6          # noise-free ranges: exact up to the gauge
     lines = (out / "positions.csv").read_text().splitlines()
-    assert lines[0] == "t,node,x,y"
-    first = {row.split(",")[1]: row.split(",")[2:] for row in lines[1:5]}
+    assert lines[0] == "t,node,x,y,sigma_x_m,sigma_y_m,frame"
+    first = {row.split(",")[1]: row.split(",")[2:4] for row in lines[1:5]}
     assert [float(v) for v in first["1"]] == [0.0, 0.0]
     assert float(first["2"][1]) == 0.0 and float(first["2"][0]) == pytest.approx(4.0, abs=1e-6)
     rig = (out / "rigidity.csv").read_text().splitlines()
@@ -326,8 +326,8 @@ def test_error_mid_bag_keeps_partial_outputs(tmp_path: Path, monkeypatch: pytest
     res = _run(tmp_path, bag, _config(tmp_path))
     assert res.exit_code == 2 and "page 7" in res.output and "outputs up to" in res.output
     rows = [r.split(",") for r in (tmp_path / "out" / "positions.csv").read_text().splitlines()]
-    assert rows[0] == ["t", "node", "x", "y"] and len(rows) > 4
-    assert all(len(r) == 4 for r in rows)
+    assert rows[0] == ["t", "node", "x", "y", "sigma_x_m", "sigma_y_m", "frame"]
+    assert len(rows) > 4 and all(len(r) == 7 for r in rows)
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["epochs"] > 0 and m["rmse_m"] < 1e-6
 

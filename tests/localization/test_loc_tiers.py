@@ -75,20 +75,26 @@ def test_localize_tiers_end_to_end(tiers: Path, tmp_path: Path) -> None:
                                    "--out", str(out), "--quiet"])
     assert res.exit_code == 0, res.output
     m = json.loads((out / "metrics.json").read_text())
-    assert m["epochs"] >= 340 and m["evaluated_epochs"] == m["epochs"]
+    # the config selects the range tracker (localizer.tracker): parked robots here
+    assert m["epochs"] >= 340 and m["evaluated_epochs"] >= m["epochs"] - 15
+    assert m["localized_fraction"] >= 0.9
     assert m["bias_calibrated"] and 0.1 < m["range_bias_common_m"] < 0.5
-    # measured on this recording: rmse ~0.17 m (target 0.10 not reached, see docs)
-    assert m["rmse_m"] < 0.25 and m["p90_m"] < 0.35
-    cal = m["after_bias_calibration"]
-    assert 250 < cal["epochs"] < m["epochs"] and cal["rmse_m"] < m["rmse_m"]
-    assert m["crlb_rmse_m"] > 0 and m["sigma_measured_m"] > 0
-    assert m["rejected_ranges"]["innovation_gate"] > 50   # the multipath edge n_2/n_4
+    # measured on this recording (docs/tiers-uwb-case4.md): aligned body-frame rmse ~0.14 m;
+    # against the antenna with a lever arm fitted, ~0.064 m, leave-one-robot-out ~0.083 m
+    assert m["rmse_m"] < 0.2 and m["p90_m"] < 0.3
+    ant = m["antenna_frame_truth"]
+    assert ant["rmse_m"] < 0.08 and ant["loro_rmse_m"] < 0.1
+    assert ant["body_rmse_after_s_m"] > ant["rmse_after_s_m"]   # the antenna is off the body
+    assert 0 < m["pair_error_cm"]["s50"] < m["pair_error_cm"]["s90"] < 40
     assert m["rejected_ranges"]["duplicate"] > 7000       # n_a/n_b and n_b/n_a copies
+    assert m["nlos_rejected"] == m["rejected_ranges"]["nlos_gated"] > 0
     rig = (out / "rigidity.csv").read_text().splitlines()
-    assert len(rig) == m["epochs"] + 1 and all(r.endswith("LOCALIZED") for r in rig[1:])
+    assert len(rig) == m["epochs"] + 1 and rig[-1].endswith(",LOCALIZED")
     pos = (out / "positions.csv").read_text().splitlines()
     assert len(pos) == 1 + 8 * m["localized_epochs"]
-    assert sorted(p.name for p in (out / "trajectories").iterdir()) == [f"{k}.tum"
-                                                                        for k in range(1, 9)]
+    names = sorted(p.name for p in (out / "trajectories").iterdir())
+    assert names == sorted([f"{k}.tum" for k in range(1, 9)]
+                           + [f"{k}_true.tum" for k in range(1, 8)])
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
-    assert resolved["origin"] == "1" and resolved["localizer"]["bias"]["mode"] == "common"
+    assert resolved["origin"] == "1" and resolved["localizer"]["tracker"]["bias"] == "common"
+    assert resolved["mission"]["mode"] == "localize"

@@ -54,3 +54,32 @@ def test_node_mapping_matches_config(layout: str) -> None:
         assert np.allclose(cfg["nodes"][node]["position"], xyz, atol=0.006)
     assert mp.margin > 1.0
     assert 0.3 < mp.offset_m < 0.5     # raw ranges read a few tens of cm long
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="shared TIERS case-2 data not available")
+@pytest.mark.parametrize("layout", ["outside", "inside"])
+def test_covis_localize_case2_anchored(layout: str, tmp_path: Path) -> None:
+    """The layout's config through `covis localize` (first 15 s): the platforms are the
+    anchors, so the tags come out in the motion-capture frame and are scored unaligned."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from covis.cli import app
+
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["localize", str(DATA / RECORDINGS[layout]), "--config",
+                                   str(ROOT / "configs" / f"tiers-uwb-case2-{layout}.yaml"),
+                                   "--out", str(out), "--quiet", "--max-duration-s", "15"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["localized_fraction"] >= 0.9
+    # whole recordings, measured: 0.19 m outside (docs/tiers-uwb-case2.md); the tags are
+    # 1 m below/above coplanar anchors inside, where the along-track CRLB is 0.16-0.25 m
+    assert m["rmse_unaligned_m"] < (0.3 if layout == "outside" else 0.4)
+    assert set(m["anchor_residual_sigma"]) == {"1", "2", "3", "4"}
+    assert m["pair_error_cm"]["pairs"] > 100       # the two tags' distance, every epoch
+    rows = (out / "positions.csv").read_text().splitlines()
+    assert rows[0] == "t,node,x,y,sigma_x_m,sigma_y_m,frame"
+    assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3", "4", "5", "6"}
+    assert (out / "trajectories" / "5_true.tum").is_file()

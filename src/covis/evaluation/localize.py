@@ -30,6 +30,15 @@ __all__ = ["localize_metrics"]
 log = logging.getLogger(__name__)
 
 
+#: ``localized_fraction`` counts the epochs from this many seconds after the first one
+AVAILABILITY_AFTER_S = 2.0
+#: ``antenna_frame_truth.loro_rmse_m`` uses the epochs from this many seconds on
+LORO_AFTER_S = 5.0
+#: an anchor whose survey is off the ranges' solution by more than this many sigma is named
+ANCHOR_DISAGREE_SIGMA = 5.0
+_LOCALIZED = (LocalizerState.LOCALIZED, LocalizerState.ORIENTED, LocalizerState.TRACKING)
+
+
 def _truth_at(samples: list[tuple[float, np.ndarray]], t: float, max_gap_s: float = 0.5
               ) -> np.ndarray | None:
     if not samples:
@@ -66,16 +75,32 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     eval_epochs = 0
     truth_nodes = [n for n in nodes if n in truth]
     lever_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]] = []
+    lever_t: list[float] = []
+    pair_err_cm: list[float] = []
+    unaligned: list[float] = []
+    ambiguous: set[str] = set()
+    t_start = results[0].t_s if results else 0.0
     for res in results:
+        if res.state is LocalizerState.AMBIGUOUS:
+            ambiguous.update(res.ambiguous_nodes)
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
             continue
         names = [n for n in res.positions_xy if n in truth]
         tp = {n: _truth_at(truth[n], res.t_s) for n in names}
         names = [n for n in names if tp[n] is not None]
-        if len(names) < 3:
+        if not names:
             continue
         est = np.stack([res.positions_xy[n] for n in names])
         tru = np.stack([np.asarray(tp[n])[:2] for n in names])
+        if res.anchored:     # positions in the anchors' (= truth's) frame: no alignment
+            unaligned.extend(np.linalg.norm(est - tru, axis=1).tolist())
+        if len(names) >= 2:  # pair-distance errors (no alignment needed)
+            iu, ju = np.triu_indices(len(names), 1)
+            d_est = np.linalg.norm(est[iu] - est[ju], axis=1)
+            d_tru = np.linalg.norm(tru[iu] - tru[ju], axis=1)
+            pair_err_cm.extend((100.0 * np.abs(d_est - d_tru)).tolist())
+        if len(names) < 3:
+            continue
         al = align_2d(est, tru, allow_reflection=res.orientation_rad is None)
         eval_epochs += 1
         if lever_arm:
@@ -89,6 +114,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
                 y_row[j] = math.atan2(tpn[4], tpn[3])
             lever_rows.append((e_row, t_row, y_row, res.orientation_rad is None,
                                res.bias_calibrated))
+            lever_t.append(res.t_s - t_start)
         for n, e in zip(names, al.errors_m, strict=True):
             errs.append(float(e))
             per_node[n].append(float(e))
@@ -129,7 +155,27 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     if lever_rows:
         metrics["antenna_frame_truth"] = _antenna_frame_block(lever_rows, truth_nodes,
                                                               crlb_sq, crlb_cal)
+        late = [r for r, t in zip(lever_rows, lever_t, strict=True) if t >= LORO_AFTER_S]
+        if late and "error" not in metrics["antenna_frame_truth"]:
+            metrics["antenna_frame_truth"].update(_loro_block(late, truth_nodes))
+    after = [r for r in results if r.t_s - t_start >= AVAILABILITY_AFTER_S]
+    metrics["localized_fraction"] = (
+        sum(r.state in _LOCALIZED for r in after) / len(after) if after else None)
+    if pair_err_cm:
+        s50, s75, s90 = np.percentile(np.array(pair_err_cm), [50, 75, 90])
+        metrics["pair_error_cm"] = {"s50": float(s50), "s75": float(s75), "s90": float(s90),
+                                    "pairs": len(pair_err_cm)}
+    if unaligned:
+        metrics["rmse_unaligned_m"] = error_stats(np.array(unaligned)).rmse_m
+    metrics["ambiguous_nodes"] = sorted(ambiguous)
     if last is not None:
+        metrics["nlos_rejected"] = last.nlos_rejected
+        metrics["anchor_residual_sigma"] = dict(last.anchor_residual_sigma)
+        bad = [a for a, v in last.anchor_residual_sigma.items() if v > ANCHOR_DISAGREE_SIGMA]
+        if bad:
+            log.warning("surveyed anchor(s) %s disagree with the ranges by more than %.0f "
+                        "sigma", ", ".join(bad), ANCHOR_DISAGREE_SIGMA)
+        metrics["anchors_disagreeing"] = bad
         metrics["sigma_measured_m"] = last.sigma_measured_m
         metrics["range_bias_common_m"] = last.range_bias_common_m
         metrics["range_bias_per_node_m"] = dict(last.range_bias_per_node_m)
@@ -183,6 +229,28 @@ def _antenna_frame_block(rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bo
             "rmse_over_crlb": r_cal / c_cal if c_cal else None,
         }
     return block
+
+
+def _loro_block(rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]],
+                truth_nodes: list[str]) -> dict[str, Any]:
+    """Leave-one-robot-out antenna-frame figures over the epochs after ``LORO_AFTER_S``:
+    l fitted on the other robots, the held-out robot's RMSE, RMS over robots; the
+    body-frame (l = 0) RMSE of the same epochs beside it."""
+    try:
+        ev = fit_lever_arm_alignment(
+            np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]),
+            np.stack([r[2] for r in rows]), truth_nodes,
+            allow_reflection=np.array([r[3] for r in rows]))
+    except EvaluationError as exc:
+        log.warning("antenna_frame_truth.loro_rmse_m: %s", exc)
+        return {"loro_error": str(exc)}
+    held = list(ev.heldout_rmse_m.values())
+    return {
+        "loro_after_s": LORO_AFTER_S,
+        "loro_rmse_m": float(np.sqrt(np.mean(np.square(held)))) if held else None,
+        "rmse_after_s_m": ev.rmse_m,
+        "body_rmse_after_s_m": ev.body_rmse_m,
+    }
 
 
 def _finite(obj: Any) -> Any:

@@ -22,6 +22,7 @@ from pydantic import (
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.localization import LocalizerConfig
+from covis.mission.config import MissionConfig
 
 __all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig",
            "load_run_config"]
@@ -95,8 +96,18 @@ class LocalizeRunConfig(BaseModel):
     ``covis.io.sensor_log``: epochs follow the markers and every time is the header stamp,
     converted exactly; None: fixed ``epoch_s`` epochs on the bag clock."""
     localizer: LocalizerConfig = LocalizerConfig()
+    mission: MissionConfig = MissionConfig(mode="localize")
+    """The mission settings of the run (written to config.resolved.yaml); ``covis localize``
+    runs Algorithm 1 only, so ``mode`` must be ``localize``."""
     evaluation: EvaluationConfig = EvaluationConfig()
     notes: str | None = None
+
+    @field_validator("mission")
+    @classmethod
+    def _localize_mode(cls, v: MissionConfig) -> MissionConfig:
+        if v.mode != "localize":
+            raise ValueError("covis localize runs the mission in mode 'localize' only")
+        return v
 
     @field_validator("nodes", mode="before")
     @classmethod

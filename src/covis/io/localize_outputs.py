@@ -18,14 +18,21 @@ from covis.io.atomic import write_atomic
 from covis.io.tum import format_tum
 from covis.localization import LocalizationResult
 
-__all__ = ["RIGIDITY_HEADER", "EpochWriters", "write_trajectories"]
+__all__ = ["POSITIONS_HEADER", "RIGIDITY_HEADER", "EpochWriters", "write_trajectories"]
 
+POSITIONS_HEADER = ["t", "node", "x", "y", "sigma_x_m", "sigma_y_m", "frame"]
 RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
                    "rigidity_eigenvalue", "infinitesimally_rigid", "state"]
 
 
 class EpochWriters:
-    """positions.csv (t, node, x, y) and rigidity.csv, one row block per epoch."""
+    """positions.csv and rigidity.csv, one row block per epoch.
+
+    positions.csv: ``t,node,x,y,sigma_x_m,sigma_y_m,frame``; the sigmas are the
+    localizer's per-node 1-sigma (empty where it gives none), ``frame`` is ``antenna``
+    (the UWB antenna's position) or ``body`` (the body origin, lever arm applied).
+    rigidity.csv: ``state`` is the localizer's (AMBIGUOUS: rigid but some nodes can flip).
+    """
 
     def __init__(self, out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)
@@ -33,7 +40,7 @@ class EpochWriters:
         self.rig_f = (out / "rigidity.csv").open("w", newline="")
         self.pos = csv.writer(self.pos_f)
         self.rig = csv.writer(self.rig_f)
-        self.pos.writerow(["t", "node", "x", "y"])
+        self.pos.writerow(POSITIONS_HEADER)
         self.rig.writerow(RIGIDITY_HEADER)
         self.pos_f.flush()
         self.rig_f.flush()
@@ -44,7 +51,10 @@ class EpochWriters:
                            f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
                            int(h.infinitesimally_rigid), h.state.value])
         for node, p in res.positions_xy.items():
-            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}"])
+            sig = res.sigma_xy_m.get(node)
+            s_xy = ["", ""] if sig is None else [f"{sig[0]:.6f}", f"{sig[1]:.6f}"]
+            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}", *s_xy,
+                               res.frame.get(node, "antenna")])
         self.pos_f.flush()
         self.rig_f.flush()
 

@@ -25,14 +25,41 @@ from covis.io.localize_config import LocalizeRunConfig
 from covis.io.localize_outputs import EpochWriters, write_trajectories
 from covis.io.recording import RecordingSource
 from covis.localization import CollaborativeLocalizer, LocalizationResult
-from covis.mission import Mission, MissionConfig, TeamMav, TeamSpec, TeamUgv, drive
+from covis.localization.tracker import TrackerNode
+from covis.localization.tracker_localizer import TrackerLocalizer
+from covis.localization.types import Localizer
+from covis.mission import Mission, TeamMav, TeamSpec, TeamUgv, drive
 
-__all__ = ["ReplayRun", "TruthSamples", "replay_bag", "team_from_config"]
+__all__ = ["ReplayRun", "TruthSamples", "build_localizer", "replay_bag", "team_from_config"]
 
 log = logging.getLogger(__name__)
 
 TruthSamples = Mapping[str, list[tuple[float, np.ndarray]]]
 """node -> [(t_s, [x, y, z, cos yaw, sin yaw])] in bag-time order (yaw NaN if unknown)."""
+
+
+def build_localizer(cfg: LocalizeRunConfig, nodes: list[str], team: TeamSpec) -> Localizer:
+    """The localizer a config selects: the range tracker when ``localizer.tracker`` is set
+    (anchors from ``nodes.<id>.position``, antenna offsets from ``antenna_m``), else the
+    collaborative localizer (Algorithm 1), in the config's node order."""
+    if cfg.localizer.tracker is not None:
+        tnodes = [TrackerNode(n, cfg.nodes[n].position, cfg.nodes[n].position_sigma_m,
+                              cfg.nodes[n].height_m, cfg.nodes[n].antenna_m) for n in nodes]
+        return TrackerLocalizer(
+            tnodes, cfg.localizer.tracker,
+            range_offset_m=cfg.localizer.range_offset_m + cfg.ranges.offset_m,
+            range_scale=cfg.localizer.range_scale * cfg.ranges.scale,
+            max_range_m=cfg.ranges.max_range_m)
+    loc_cfg = cfg.localizer.model_copy(update={
+        "range_offset_m": cfg.localizer.range_offset_m + cfg.ranges.offset_m,
+        "range_scale": cfg.localizer.range_scale * cfg.ranges.scale,
+        "smoothing": cfg.localizer.smoothing.model_copy(
+            update={"max_range_m": cfg.ranges.max_range_m}),
+        "static_heights_m": {**{n: c.height_m for n, c in cfg.nodes.items()},
+                             **cfg.localizer.static_heights_m},
+    })
+    return CollaborativeLocalizer(nodes, cfg.origin, cfg.axis, config=loc_cfg,
+                                  ugvs=team.ugv_ids, mavs=team.mav_ids)
 
 
 def team_from_config(cfg: LocalizeRunConfig, nodes: list[str]) -> TeamSpec:
@@ -88,21 +115,11 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
     source = RecordingSource(reader, cfg, source=str(bag), max_duration_s=max_duration_s,
                              progress=progress)
     nodes = source.nodes
-    loc_cfg = cfg.localizer.model_copy(update={
-        "range_offset_m": cfg.localizer.range_offset_m + cfg.ranges.offset_m,
-        "range_scale": cfg.localizer.range_scale * cfg.ranges.scale,
-        "smoothing": cfg.localizer.smoothing.model_copy(
-            update={"max_range_m": cfg.ranges.max_range_m}),
-        "static_heights_m": {**{n: c.height_m for n, c in cfg.nodes.items()},
-                             **cfg.localizer.static_heights_m},
-    })
     team = team_from_config(cfg, nodes)
-    # the localizer in the config's node order (the realization's index order)
-    localizer = CollaborativeLocalizer(nodes, cfg.origin, cfg.axis, config=loc_cfg,
-                                       ugvs=team.ugv_ids, mavs=team.mav_ids)
+    localizer = build_localizer(cfg, nodes, team)
     # Algorithm 1 only; the generator is the planner's, unused in this mode
-    mission = Mission(team, config=MissionConfig(mode="localize"),
-                      rng=np.random.default_rng(0), localizer=localizer)
+    mission = Mission(team, config=cfg.mission, rng=np.random.default_rng(0),
+                      localizer=localizer)
     write_atomic(out_dir / "config.resolved.yaml",
                  yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
     writers = EpochWriters(out_dir)

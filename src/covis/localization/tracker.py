@@ -683,6 +683,10 @@ class RangeTracker:
                                anchor_residual_sigma=residual,
                                **common)  # type: ignore[arg-type]
 
+    def window_pairs(self) -> list[tuple[int, int]]:
+        """Node-index pairs ranged within the health window of the last :meth:`estimate`."""
+        return sorted(k for k, q in self._pairs_seen.items() if q)
+
     def _warn_lever_without_heading(self) -> None:
         """Once per node: an antenna lever arm without a heading source is not applied."""
         for i, n in enumerate(self.nodes):

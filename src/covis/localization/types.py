@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Protocol
 
 import numpy as np
 
@@ -16,6 +17,7 @@ __all__ = [
     "LidarScan",
     "LocalizationEpoch",
     "LocalizationResult",
+    "Localizer",
     "LocalizerState",
     "Pose",
     "VioSample",
@@ -29,6 +31,8 @@ class LocalizerState(StrEnum):
     ORIENTED = "ORIENTED"
     TRACKING = "TRACKING"
     DEGRADED = "DEGRADED"
+    AMBIGUOUS = "AMBIGUOUS"          # rigid, not globally rigid: ``ambiguous_nodes`` can flip
+    INCONSISTENT = "INCONSISTENT"    # the ranges fail the chi-square test at ``inconsistent_nodes``
 
 
 @dataclass(frozen=True)
@@ -95,3 +99,21 @@ class LocalizationResult:
     range_bias_common_m: float = 0.0
     range_bias_per_node_m: Mapping[str, float] = field(default_factory=dict)
     bias_calibrated: bool = False
+    # per-node 1-sigma (sigma_x, sigma_y) in m, where the localizer provides one
+    sigma_xy_m: Mapping[str, np.ndarray] = field(default_factory=dict)
+    # per node: "antenna" (the UWB antenna's position) or "body" (the body origin: the
+    # antenna lever arm applied with a known heading); nodes not listed: "antenna"
+    frame: Mapping[str, str] = field(default_factory=dict)
+    anchored: bool = False                   # positions in the surveyed anchors' frame
+    ambiguous_nodes: tuple[str, ...] = ()    # AMBIGUOUS: the nodes that can flip
+    inconsistent_nodes: tuple[str, ...] = ()
+    nlos_rejected: int = 0                   # ranges gated as NLOS (cumulative)
+    anchor_residual_sigma: Mapping[str, float] = field(default_factory=dict)
+
+
+class Localizer(Protocol):
+    """What a mission needs of a localizer: one epoch of messages in, one estimate out
+    (:class:`~covis.localization.CollaborativeLocalizer`,
+    :class:`~covis.localization.tracker_localizer.TrackerLocalizer`)."""
+
+    def step(self, epoch: LocalizationEpoch) -> LocalizationResult: ...

@@ -31,6 +31,7 @@ from covis.localization import (
     LocalizerConfig,
     LocalizerState,
 )
+from covis.localization.types import Localizer
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.mission.depth_merge import DepthMerge, FrameRecord
 from covis.mission.fusion import VioPoseTracker
@@ -85,7 +86,7 @@ class Mission:
         *,
         config: MissionConfig | None = None,
         rng: np.random.Generator,
-        localizer: CollaborativeLocalizer | None = None,
+        localizer: Localizer | None = None,
         planner: Planner | None = None,
         localizer_config: LocalizerConfig | None = None,
     ) -> None:
@@ -95,7 +96,7 @@ class Mission:
             raise PlanningError("the full mission needs at least one UGV and one MAV "
                                 "(a team of other nodes runs in mode 'localize')")
         self._rng = rng
-        self.localizer = localizer or CollaborativeLocalizer(
+        self.localizer: Localizer = localizer or CollaborativeLocalizer(
             team.nodes, team.origin, team.axis, ugvs=team.ugv_ids, mavs=team.mav_ids,
             vio_yaw_offsets_rad=dict(team.launch_yaw_rad) or None, config=localizer_config,
         )

@@ -1,20 +1,25 @@
-"""``covis localize`` as a library call: replay, score against truth, write metrics.json."""
+"""``covis localize`` as a library call: replay, score against truth, write metrics.json
+and the truth trajectories (``trajectories/NODE_true.tum``, evaluation output)."""
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from covis.errors import InputError
 from covis.evaluation.localize import localize_metrics
 from covis.io.atomic import write_atomic
 from covis.io.localize_config import LocalizeRunConfig
-from covis.io.uwb_replay import ReplayRun, replay_bag
+from covis.io.tum import format_tum
+from covis.io.uwb_replay import ReplayRun, TruthSamples, replay_bag
 
-__all__ = ["ReplaySummary", "run_localize"]
+__all__ = ["ReplaySummary", "run_localize", "write_truth_trajectories"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +54,22 @@ class ReplaySummary:
         return list(self.run.missing_nodes)
 
 
+def write_truth_trajectories(out_dir: Path, truth: TruthSamples) -> None:
+    """``trajectories/NODE_true.tum`` beside the estimates (evaluation output, for evo):
+    the truth topic's position and yaw (identity orientation when it has none)."""
+    for node, samples in truth.items():
+        if not samples:
+            continue
+        t = np.array([s[0] for s in samples])
+        xyz = np.stack([np.asarray(s[1][:3], dtype=float) for s in samples])
+        yaw = np.array([math.atan2(s[1][4], s[1][3]) for s in samples])
+        q = np.zeros((len(t), 4))
+        ok = np.isfinite(yaw)
+        q[:, 0] = np.where(ok, np.cos(0.5 * yaw), 1.0)
+        q[:, 3] = np.where(ok, np.sin(0.5 * yaw), 0.0)
+        write_atomic(out_dir / "trajectories" / f"{node}_true.tum", format_tum(t, xyz, q))
+
+
 def run_localize(
     bag: Path, cfg: LocalizeRunConfig, out_dir: Path, *,
     progress: Callable[[float], None] | None = None, max_duration_s: float | None = None,
@@ -63,6 +84,7 @@ def run_localize(
     run = replay_bag(bag, cfg, out_dir, progress=progress, max_duration_s=max_duration_s)
     metrics = localize_metrics(run, lever_arm=cfg.evaluation.lever_arm == "fit")
     write_atomic(out_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_truth_trajectories(out_dir, run.truth)
     if run.error is not None:
         t_last = run.results[-1].t_s if run.results else run.t0_s
         raise InputError(f"{run.error} (outputs up to t={t_last:.3f} written to {out_dir})")

@@ -58,7 +58,6 @@ class HealthLog:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="the standby takeover was not observed within 10 s in one fresh-clone run on a quiet machine (passed under load); under investigation")
 def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
     args = ["--domain-id", str(bus_config.domain_id), "--network", "loopback",
             "--partition", str(bus_config.partition)]
@@ -76,7 +75,8 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             assert first is not None, "".join(lines)
             head = next(x for x in lines if x.startswith("covis team up:"))
             pids = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", head)}
-            assert set(pids) == {"team", "standby", "ugv0", "mav0", "mav1", "uwb0", "uwb1"}
+            assert set(pids) == {"clock", "team", "standby", "ugv0", "mav0", "mav1", "uwb0",
+                                 "uwb1"}
             # every robot OK while all run
             ok = health.wait_for(lambda r: all(v[1] == "OK" for v in r[2].values()), 20.0)
             assert ok is not None
@@ -97,7 +97,7 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             assert all(v[1] == "OK" for k, v in only[2].items() if k != "mav0")
             # ... and recovers when it comes back
             revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
-                                        "--sim", "default", *args])
+                                        "--sim", "default", "--clock", "sim", *args])
             back = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "OK", 30.0)
             assert back is not None
 

@@ -168,6 +168,8 @@ def record_command(
         None, "--duration-s", min=0.0, help="stop after this many seconds (default: Ctrl-C)"),
     time_source: str = typer.Option(
         "receive", "--time", help="log time: receive (this host) or header (message stamps)"),
+    reliable: bool = typer.Option(
+        False, "--reliable", help="subscribe to sensor streams reliably (a lock-stepped team)"),
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
     network: str = typer.Option("default", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
@@ -196,7 +198,8 @@ def record_command(
     stop = _Interrupt()
     deadline = None if duration_s is None else time.monotonic() + duration_s
     with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
-        rec = BusRecorder(bus, out, topics, time_source=time_source)  # type: ignore[arg-type]
+        rec = BusRecorder(bus, out, topics, time_source=time_source,  # type: ignore[arg-type]
+                          reliable=reliable)
         try:
             while not stop.hit and (deadline is None or time.monotonic() < deadline):
                 rec.poll(0.1)

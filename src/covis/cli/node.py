@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from typing import Literal
 
 import typer
 
@@ -23,11 +24,18 @@ from covis.cli.bus import (
 @app.command("node")
 @user_errors
 def node_command(
-    role: str = typer.Option(..., "--role", help="ugv, mav, anchor (one robot) or team"),
+    role: str = typer.Option(..., "--role",
+                             help="ugv, mav, anchor (one robot), team, or clock (simulation time)"),
     robot_id: str | None = typer.Option(None, "--id", help="robot id (robots); instance name (team)"),
     sim: str = typer.Option("default", "--sim", help="simulated scenario (default or large)"),
     seed: int = typer.Option(0, "--seed", min=0, help="scenario and noise seed"),
     standby: bool = typer.Option(False, "--standby", help="team: hot standby (takes over)"),
+    clock: str = typer.Option(
+        "wall", "--clock", help="wall (own clock) or sim (lock-step on /clock, simulated team)"),
+    clock_readers: int = typer.Option(
+        1, "--clock-readers", min=0, help="clock: /clock subscribers to wait for at start"),
+    clock_teams: int = typer.Option(
+        1, "--clock-teams", min=0, help="clock: team nodes to wait for at start"),
     clock_offset_s: float = typer.Option(
         0.0, "--clock-offset-s", help="robots: shift this robot's stamps (a clock that is off)"),
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
@@ -39,14 +47,17 @@ def node_command(
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
     import numpy as np
 
-    from covis.errors import InputError
+    from covis.errors import InputError, SimulationError
     from covis.runtime.bus import Bus
     from covis.runtime.nodes import NodeConfig, RobotNode, TeamNode, team_layout_of
     from covis.sim.scenario import scenario_by_name
 
-    if role not in ("ugv", "mav", "anchor", "team"):
-        raise InputError(f"--role {role}: expected ugv, mav, anchor or team")
-    if role != "team" and not robot_id:
+    if role not in ("ugv", "mav", "anchor", "team", "clock"):
+        raise InputError(f"--role {role}: expected ugv, mav, anchor, team or clock")
+    if clock not in ("wall", "sim"):
+        raise InputError(f"--clock {clock}: expected wall or sim")
+    mode: Literal["wall", "sim"] = "sim" if clock == "sim" else "wall"
+    if role not in ("team", "clock") and not robot_id:
         raise InputError("--id: a robot node needs its robot id")
     import faulthandler
     import signal
@@ -57,7 +68,7 @@ def node_command(
         pass
     logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
     scn = scenario_by_name(sim, seed)
-    if robot_id is not None and role != "team":
+    if robot_id is not None and role not in ("team", "clock"):
         roles = team_layout_of(scn).roles
         if robot_id not in roles:
             raise InputError(f"--id {robot_id}: not in scenario {sim} "
@@ -67,9 +78,21 @@ def node_command(
     stop = _Interrupt()
     seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
     with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
-        if role == "team":
-            team = TeamNode(bus, scn, np.random.default_rng(np.random.SeedSequence(seed)),
-                            name=robot_id or ("standby" if standby else "team"), standby=standby)
+        if role == "clock":
+            from covis.runtime.lockstep import ClockConfig, SimClock
+
+            res = SimClock(bus, ClockConfig(max_time_s=scn.duration_s, readers=clock_readers,
+                                            teams=clock_teams)).run(lambda: stop.hit)
+            print(f"clock: {res.reason} at t={res.t_end_s:.1f} s after {res.ticks} ticks "
+                  f"(phase {res.phase or '-'})", file=sys.stderr, flush=True)
+            if res.reason == "max_time":
+                raise SimulationError(f"the mission did not finish within {scn.duration_s:.0f} s "
+                                 f"of simulated time (phase {res.phase or '-'})")
+            if not stop.hit:
+                return
+        elif role == "team":
+            team = TeamNode(bus, scn, name=robot_id or ("standby" if standby else "team"),
+                            standby=standby, config=NodeConfig(clock=mode), seed=seed)
 
             shown: list[tuple[object, ...]] = []
 
@@ -85,6 +108,7 @@ def node_command(
         else:
             assert robot_id is not None
             node = RobotNode(bus, scn, robot_id, np.random.default_rng(seq),
-                             NodeConfig(clock_offset_s=clock_offset_s))
+                             NodeConfig(clock_offset_s=clock_offset_s, clock=mode),
+                             seed=seed)
             node.spin(lambda: stop.hit)
     raise typer.Exit(EXIT_INTERRUPTED)

@@ -44,7 +44,11 @@ def team_up_command(
     record: Path | None = typer.Option(None, "--record", help="record the bus to this .mcap"),
     standby: bool = typer.Option(False, "--standby", help="also run a hot-standby team node"),
     duration_s: float | None = typer.Option(
-        None, "--duration-s", min=0.0, help="stop after this many seconds (default: Ctrl-C)"),
+        None, "--duration-s", min=0.0,
+        help="stop after this many seconds (default: when the mission is done, or Ctrl-C)"),
+    clock: str = typer.Option(
+        "sim", "--clock", help="sim (lock-step on /clock, comparable with `covis demo --quick`) "
+        "or wall (every node on its own clock, as on real robots)"),
     domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
     network: str = typer.Option("loopback", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(
@@ -53,46 +57,62 @@ def team_up_command(
     """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
     from covis.cli.bus import bus_config
     from covis.runtime.bus import BusError
-    from covis.runtime.nodes import team_layout_of
+    from covis.runtime.nodes import team_layout_of, truth_topic
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name(scenario, seed)
     if record is not None and record.suffix != ".mcap":
         raise BusError(f"{record}: the recording must be a .mcap file")
+    if clock not in ("sim", "wall"):
+        raise BusError(f"--clock {clock}: expected sim or wall")
+    sim = clock == "sim"
     part = partition or f"covis-team-{secrets.token_hex(4)}"
     cfg = bus_config(domain_id, network, part)
     bus_args = ["--domain-id", str(cfg.domain_id), "--network", network, "--partition", part]
     layout = team_layout_of(scn)
     stop = _Interrupt()
+    finished: int | None = None
     children: list[subprocess.Popen[bytes]] = []
     names: list[str] = []
     try:
         if record is not None:
             robots = ",".join(f"{r}:{k}" for r, k in layout.roles.items())
+            truth = [x for r in layout.ids
+                     for x in ("--topic", f"{truth_topic(r)}:geometry_msgs/msg/PoseStamped")]
+            extra = ["--time", "header", "--reliable"] if sim else []
             children.append(subprocess.Popen([*_COVIS, "record", str(record), "--robots", robots,
-                                              *bus_args], stdout=subprocess.DEVNULL,
-                                             start_new_session=True))
+                                              *truth, *extra, *bus_args],
+                                             stdout=subprocess.DEVNULL, start_new_session=True))
             names.append("record")
-        children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--sim", scenario,
-                                          "--seed", str(seed), *bus_args],
+        node_args = ["--sim", scenario, "--seed", str(seed), "--clock", clock, *bus_args]
+        if sim:
+            readers = len(layout.ids) + (record is not None)
+            children.append(subprocess.Popen(
+                [*_COVIS, "node", "--role", "clock", "--clock-readers", str(readers),
+                 "--clock-teams", str(1 + standby), *node_args], start_new_session=True))
+            names.append("clock")
+        children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", *node_args],
                                          start_new_session=True))
         names.append("team")
         if standby:
             children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--standby",
-                                              "--id", "standby", "--sim", scenario,
-                                              "--seed", str(seed), *bus_args],
+                                              "--id", "standby", *node_args],
                                              start_new_session=True))
             names.append("standby")
         for rid, role in layout.roles.items():
             children.append(subprocess.Popen([*_COVIS, "node", "--role", role, "--id", rid,
-                                              "--sim", scenario, "--seed", str(seed), *bus_args],
-                                             start_new_session=True))
+                                              *node_args], start_new_session=True))
             names.append(rid)
         print(f"covis team up: {len(children)} processes "
               f"({', '.join(f'{n}={c.pid}' for n, c in zip(names, children, strict=True))}), "
               f"domain {cfg.domain_id}, partition {part}", file=sys.stderr, flush=True)
         deadline = None if duration_s is None else time.monotonic() + duration_s
+        clock_p = children[names.index("clock")] if sim else None
         while not stop.hit and (deadline is None or time.monotonic() < deadline):
+            if clock_p is not None and clock_p.poll() is not None:
+                finished = clock_p.returncode
+                time.sleep(1.0)              # the last messages reach the recorder
+                break
             time.sleep(0.1)
     finally:
         _stop_all(children)
@@ -101,3 +121,5 @@ def team_up_command(
                 "record": str(record) if record else None})
     if stop.hit:
         raise typer.Exit(EXIT_INTERRUPTED)
+    if finished:
+        raise typer.Exit(1)              # the clock said why (the mission did not finish)

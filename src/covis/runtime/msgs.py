@@ -13,8 +13,8 @@ different type and will not match the Range topics).
 API for other packages (drivers, tools): the classes below, :data:`MESSAGE_TYPES`
 (ROS name -> class), :func:`ros_name` / :func:`dds_name`, and the helpers
 :func:`time_from_ns` / :func:`ns_from_time` / :func:`header`.  Byte arrays
-(``uint8[]``) are written from ``bytes``; cyclonedds hands them back as a list of ints,
-so read them with :func:`as_bytes`.
+(``uint8[]``) are ``bytes`` both ways (see :func:`_bytes_fields`); :func:`as_bytes`
+also takes a list of ints.
 """
 
 # no `from __future__ import annotations`: cyclonedds resolves the annotations at runtime
@@ -348,3 +348,27 @@ def as_bytes(data: object) -> bytes:
     if isinstance(data, bytes | bytearray | memoryview):
         return bytes(data)
     return bytes(list(data))  # type: ignore[call-overload]
+
+
+def _bytes_fields(cls: type, *names: str) -> None:
+    """Serialize and read the ``uint8[]`` fields ``names`` of ``cls`` as one ``bytes``.
+
+    The IDL type stays ``sequence<uint8>`` (the type name and type object peers see), and
+    the CDR is the same (uint32 length, then the octets); only cyclonedds' Python codec is
+    swapped: its generic sequence machine packs and unpacks every octet as a Python int
+    (a 72 kB cloud: tens of thousands of objects per message), the bytes machine copies
+    the buffer once.
+    """
+    from cyclonedds.idl._machinery import BytesMachine, StructMachine
+
+    idl = cls.__idl__  # type: ignore[attr-defined]
+    idl.populate()
+    for machine in (idl.v1_machine, idl.v2_machine):
+        if not isinstance(machine, StructMachine):
+            raise TypeError(f"{cls.__name__}: unexpected codec {type(machine).__name__}")
+        for name in names:
+            machine.members_machines[name] = BytesMachine()
+
+
+_bytes_fields(PointCloud2, "data")
+_bytes_fields(Image, "data")

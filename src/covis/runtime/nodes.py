@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +41,7 @@ from covis.errors import CovisError, InputError
 from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPhase, UgvCommand
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
 from covis.runtime import msgs
-from covis.runtime.bus import Bus
+from covis.runtime.bus import Bus, Waiter
 from covis.runtime.convert import (
     camera_info_msg,
     cloud_msg,
@@ -48,11 +49,13 @@ from covis.runtime.convert import (
     health_fields,
     health_msg,
     odom_msg,
+    path_msg,
     range_msg,
 )
+from covis.runtime.lockstep import SharedSensors, SimState, step_msg, step_topic
 from covis.runtime.qos import QosProfile
 from covis.runtime.source import BusSource, SourceConfig, TeamLayout
-from covis.runtime.topics import HEALTH, TF, range_topic, robot_topic
+from covis.runtime.topics import CLOCK, HEALTH, TF, range_topic, robot_topic
 
 __all__ = [
     "NodeConfig",
@@ -61,6 +64,7 @@ __all__ = [
     "command_from_msg",
     "command_msg",
     "team_layout_of",
+    "team_mission",
     "truth_topic",
 ]
 
@@ -82,6 +86,14 @@ class NodeConfig(BaseModel):
     depth_height: int = Field(default=60, gt=1)
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
+    clock: Literal["wall", "sim"] = "wall"
+    """``sim``: lock-stepped on ``/clock`` (``covis.runtime.lockstep``), reliable sensors."""
+    wait_s: float = Field(default=0.5, gt=0)
+    """Lock-step: how long (wall) a robot waits for its peers' truths and its command."""
+    start_wait_s: float = Field(default=15.0, gt=0)
+    """Lock-step: the same for the first epoch (every peer is waited for)."""
+    heartbeat_hz: float = Field(default=10.0, gt=0)
+    """Team: how often (wall) the last health record is re-sent while the mission works."""
 
 
 def truth_topic(robot: str) -> str:
@@ -165,11 +177,13 @@ class RobotNode:
 
     def __init__(self, bus: Bus, scn: Any, robot: str, rng: np.random.Generator,
                  config: NodeConfig | None = None,
-                 now_ns: Callable[[], int] = time.time_ns) -> None:
+                 now_ns: Callable[[], int] = time.time_ns, seed: int = 0) -> None:
         from covis.sim.robots import Ugv
 
         self.bus, self.scn, self.id = bus, scn, robot
         self.cfg = config if config is not None else NodeConfig()
+        self.lockstep = self.cfg.clock == "sim"
+        sensor_qos = QosProfile.RELIABLE_DEEP if self.lockstep else QosProfile.SENSOR
         self._now_ns = now_ns
         layout = team_layout_of(scn)
         if robot not in layout.roles:
@@ -198,36 +212,70 @@ class RobotNode:
         t0 = self._now_ns() * 1e-9
         self.vio = scn.vio.start(t0, self.position_xyz, self.yaw_rad, self._rng_vio)
         self.peers = [r for r in layout.ids if r > robot]
-        self._truth_w = bus.writer(truth_topic(robot), msgs.PoseStamped, QosProfile.SENSOR)
-        self._truth_r = {r: bus.reader(truth_topic(r), msgs.PoseStamped, QosProfile.SENSOR)
+        self._truth_w = bus.writer(truth_topic(robot), msgs.PoseStamped, sensor_qos)
+        self._truth_r = {r: bus.reader(truth_topic(r), msgs.PoseStamped, sensor_qos)
                          for r in layout.ids if r != robot}
         self._peer_xyz: dict[str, tuple[int, np.ndarray]] = {}
-        self._range_w = {r: bus.writer(range_topic(robot, r), msgs.Range) for r in self.peers}
-        self._odom_w = (bus.writer(robot_topic(robot, "odom"), msgs.Odometry)
+        self._range_w = {r: bus.writer(range_topic(robot, r), msgs.Range, sensor_qos)
+                         for r in self.peers}
+        self._odom_w = (bus.writer(robot_topic(robot, "odom"), msgs.Odometry, sensor_qos)
                         if self.role != "anchor" else None)
-        self._rf_w = (bus.writer(robot_topic(robot, "rangefinder"), msgs.Range)
+        self._rf_w = (bus.writer(robot_topic(robot, "rangefinder"), msgs.Range, sensor_qos)
                       if self.role == "mav" else None)
         self._cmd_r = (bus.reader(robot_topic(robot, "cmd"), msgs.PoseStamped,
-                                  QosProfile.RELIABLE) if self.role != "anchor" else None)
+                                  QosProfile.RELIABLE_DEEP) if self.role != "anchor" else None)
         self._cmd: tuple[int, MavCommand | UgvCommand] | None = None
+        self._cmd_stamp_ns = -1
         # what the team asks for (lidar / depth), read from its health record
         self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
         self._request: set[str] = set()
+        self._health_stamp_ns = -1
+        self._team_failed = False
         self._rng_lidar, self._rng_cam = rng.spawn(2)
         self._mav_radius = {m.id: float(m.body_radius_m) for m in scn.mavs}
-        self._lidar_w = (bus.writer(robot_topic(robot, "lidar/points"), msgs.PointCloud2)
-                         if self.role == "ugv" else None)
+        self._lidar_w = (bus.writer(robot_topic(robot, "lidar/points"), msgs.PointCloud2,
+                                    sensor_qos) if self.role == "ugv" else None)
         self._depth_w = self._info_w = None
         self._next_depth_ns = 0
         if self.role == "mav":
             from covis.sim.mission_driver import team_for
 
-            self._depth_w = bus.writer(robot_topic(robot, "depth/image"), msgs.Image)
-            self._info_w = bus.writer(robot_topic(robot, "depth/camera_info"), msgs.CameraInfo)
+            self._depth_w = bus.writer(robot_topic(robot, "depth/image"), msgs.Image, sensor_qos)
+            self._info_w = bus.writer(robot_topic(robot, "depth/camera_info"), msgs.CameraInfo,
+                                      sensor_qos)
             self._camera = scn.camera.model_copy(update={"width": self.cfg.depth_width,
                                                          "height": self.cfg.depth_height})
             self._T_body_cam = team_for(scn).camera.T_body_cam()
         self.steps = 0
+        # lock-step on /clock: the simulator's shared noise streams, step markers
+        self.shared: SharedSensors | None = None
+        self._truth_at: dict[str, tuple[int, SimState]] = {}
+        self._truth_seen: dict[str, float] = {}
+        self._t_prev_ns: int | None = None
+        if self.lockstep:
+            from covis.sim.mission_driver import DriverConfig
+
+            kinds = {"uwb"} | ({"vio"} if self.role != "anchor" else set())
+            kinds |= {"ugv": {"lidar"}, "mav": {"rangefinder", "depth"}}.get(self.role, set())
+            driver = DriverConfig(dt_s=1.0 / self.cfg.rate_hz, lidar_points=self.cfg.lidar_points,
+                                  depth_width=self.cfg.depth_width,
+                                  depth_height=self.cfg.depth_height,
+                                  depth_rate_hz=self.cfg.depth_rate_hz,
+                                  climb_speed_m_s=self.cfg.climb_speed_m_s)
+            self.shared = SharedSensors(scn, driver, seed, kinds)
+            self._init_state = self.shared.initial_state()
+            self._clock_r = bus.reader(CLOCK, msgs.Clock, QosProfile.RELIABLE_DEEP)
+            self._step_w = bus.writer(step_topic(robot), msgs.DiagnosticArray,
+                                      QosProfile.RELIABLE_DEEP)
+            self._beacon_r = {r: bus.reader(step_topic(r), msgs.DiagnosticArray,
+                                            QosProfile.RELIABLE_DEEP)
+                              for r in layout.ids if r != robot}
+            self._first_truths = True
+            self._last_step_ns = 0
+            self._beacon_stop = threading.Event()
+            threading.Thread(target=self._beacon, name="covis-robot-beacon",
+                             daemon=True).start()
+            bus.on_close(self._beacon_stop.set)
 
     def _stamp(self, t_ns: int) -> int:
         return t_ns + round(self.cfg.clock_offset_s * 1e9)
@@ -236,14 +284,7 @@ class RobotNode:
         """One epoch: read commands and the world, move, publish the sensors."""
         now = self._now_ns()
         dt = 1.0 / self.cfg.rate_hz
-        if self._cmd_r is not None:
-            for rec in self._cmd_r.take():
-                cmd = command_from_msg(rec.msg)
-                if cmd is not None:
-                    self._cmd = (rec.recv_ns, cmd)
-        for rec in self._health_r.take():
-            team, _ = health_fields(rec.msg)
-            self._request = {x for x in team.get("request", "").split(",") if x}
+        self._take_commands()
         self._move(now, dt)
         for r, reader in self._truth_r.items():
             for rec in reader.take():
@@ -314,6 +355,25 @@ class RobotNode:
                                            cam.height, stamp, frame))
         self._depth_w.write(depth_image_msg(depth, stamp, frame))
 
+    def _take_commands(self) -> None:
+        """The newest command (by stamp) and the team's newest sensor request."""
+        if self._cmd_r is not None:
+            for rec in self._cmd_r.take():
+                cmd = command_from_msg(rec.msg)
+                stamp = msgs.ns_from_time(rec.msg.header.stamp)
+                if cmd is not None and stamp >= self._cmd_stamp_ns:
+                    self._cmd_stamp_ns = stamp
+                    # wall time: freshness by receive time; lock-step: by stamp
+                    self._cmd = (stamp if self.lockstep else rec.recv_ns, cmd)
+        for rec in self._health_r.take():
+            stamp = msgs.ns_from_time(rec.msg.header.stamp)
+            if stamp < self._health_stamp_ns:
+                continue
+            team, _ = health_fields(rec.msg)
+            self._health_stamp_ns = stamp
+            self._team_failed = bool(team.get("error"))
+            self._request = {x for x in team.get("request", "").split(",") if x}
+
     def _move(self, now: int, dt: float) -> None:
         cmd = None
         if self._cmd is not None and now - self._cmd[0] <= self.cfg.command_timeout_s * 1e9:
@@ -342,7 +402,139 @@ class RobotNode:
                 self.ugv = self.ugv.moved_to(self.ugv.x, self.ugv.y, yaw)
             self.yaw_rad = self.ugv.yaw_rad
 
+    # -- lock-step on /clock (covis.runtime.lockstep) -------------------------------------
+    def _await_team(self, t_prev_ns: int) -> None:
+        """Wait (at most ``wait_s`` wall) for the team's command and health of the previous
+        epoch (nothing to wait for: an anchor, or a team that failed and sends none)."""
+        deadline = time.monotonic() + self.cfg.wait_s
+        while True:
+            self._take_commands()
+            if self._cmd_r is None or (self._health_stamp_ns >= t_prev_ns and (
+                    self._team_failed or self._cmd_stamp_ns >= t_prev_ns)):
+                return
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.001)
+
+    def _state(self) -> SimState:
+        if self.role == "ugv":
+            assert self.ugv is not None
+            return SimState(np.array([self.ugv.x, self.ugv.y, 0.0]), float(self.ugv.yaw_rad))
+        return SimState(self.position_xyz.copy(), float(self.yaw_rad))
+
+    def _peers_alive(self) -> set[str]:
+        """Peers whose beacon or step marker arrived within ``wait_s`` (wall)."""
+        from covis.runtime.lockstep import step_fields
+
+        now = time.monotonic()
+        for r, reader in self._beacon_r.items():
+            for rec in reader.take():
+                if step_fields(rec.msg) is not None:
+                    self._truth_seen[r] = now
+        return {r for r, seen in self._truth_seen.items() if now - seen <= self.cfg.wait_s}
+
+    def _gather_truths(self, t_ns: int) -> set[str]:
+        """Peers' true states of epoch ``t_ns``: waits for every peer that is alive (every
+        peer, for at most ``start_wait_s``, at the first epoch); the peers heard from."""
+        assert self.shared is not None
+        first = self._first_truths
+        self._first_truths = False
+        deadline = time.monotonic() + self.cfg.start_wait_s
+        while True:
+            for r, reader in self._truth_r.items():
+                recs = reader.take()
+                for rec in recs:
+                    stamp = msgs.ns_from_time(rec.msg.header.stamp)
+                    p, q = rec.msg.pose.position, rec.msg.pose.orientation
+                    xyz = np.array([p.x, p.y, p.z])
+                    if r in self.shared.ugvs:
+                        xyz[2] = 0.0             # the truth carries the UWB antenna height
+                    yaw = wxyz_to_yaw(np.array([q.w, q.x, q.y, q.z]))
+                    if stamp >= self._truth_at.get(r, (-1, None))[0]:
+                        self._truth_at[r] = (stamp, SimState(xyz, float(yaw)))
+            have = {r for r, (st, _) in self._truth_at.items() if st >= t_ns}
+            alive = self._peers_alive()
+            if first and time.monotonic() < deadline:
+                alive = set(self._truth_r)
+            if not (alive - have):
+                return have
+            time.sleep(0.001)
+
+    def _beacon(self) -> None:
+        """Lock-step: 'alive' at 10 Hz wall, so a busy node is waited for, a dead one not."""
+        from covis.runtime.lockstep import ALIVE
+
+        while not self._beacon_stop.wait(0.1):
+            try:
+                self._step_w.write(step_msg(self.id, self._last_step_ns, ALIVE))
+            except Exception:   # the bus closed under us: the node is stopping
+                return
+
+    def step_sim(self, t_ns: int) -> None:
+        """One lock-stepped epoch at simulation time ``t_ns`` (see covis.runtime.lockstep)."""
+        assert self.shared is not None
+        t_s = round(t_ns * 1e-9, 9)
+        if self._t_prev_ns is not None:
+            self._await_team(self._t_prev_ns)
+            self._move(t_ns, (t_ns - self._t_prev_ns) * 1e-9)
+        else:
+            self._take_commands()
+        self._t_prev_ns = t_ns
+        me = self._state()
+        self._truth_w.write(_pose_msg(self.shared.uwb_position(self.id, me), me.yaw_rad, t_ns))
+        present = self._gather_truths(t_ns) | {self.id}
+        states = dict(self._init_state)
+        states.update({r: st for r, (_, st) in self._truth_at.items()})
+        states[self.id] = me
+        draw = self.shared.draw(t_s, states, lidar="lidar" in self._request,
+                                depth="depth" in self._request, present=present)
+        n = 0
+        for m in draw.ranges:
+            a, b = sorted((m.a, m.b))
+            if a == self.id and b in present and b in self._range_w:
+                self._range_w[b].write(range_msg(a, b, m.range_m, t_ns))
+                n += 1
+        if self._odom_w is not None and self.id in draw.vio:
+            p, q = draw.vio[self.id]
+            self._odom_w.write(odom_msg(self.id, t_ns, p, q))
+            n += 1
+        if self._rf_w is not None and self.id in draw.rangefinder_m:
+            h = draw.rangefinder_m[self.id]
+            self._rf_w.write(msgs.Range(header=msgs.header(t_ns, f"{self.id}/rangefinder"),
+                                        radiation_type=1, min_range=0.0,
+                                        max_range=float(self.scn.rangefinder.max_range_m),
+                                        range=math.nan if h is None else float(h)))
+            n += 1
+        if self._lidar_w is not None and self.id in draw.lidar_body:
+            self._lidar_w.write(cloud_msg(draw.lidar_body[self.id], t_ns, f"{self.id}/base_link"))
+            n += 1
+        if self._depth_w is not None and self._info_w is not None and self.id in draw.depth_m:
+            cam, frame = self.shared.camera, f"{self.id}/camera"
+            self._info_w.write(camera_info_msg(cam.fx, cam.fy, cam.cx, cam.cy, cam.width,
+                                               cam.height, t_ns, frame))
+            self._depth_w.write(depth_image_msg(draw.depth_m[self.id], t_ns, frame))
+            n += 2
+        self._step_w.write(step_msg(self.id, t_ns, n))
+        self._last_step_ns = t_ns
+        self.steps += 1
+
+    def spin_sim(self, should_stop: Callable[[], bool]) -> None:
+        """Step on every new ``/clock`` tick (a node that lags jumps to the newest)."""
+        waiter = Waiter(self.bus, [self._clock_r])
+        last = -1
+        while not should_stop():
+            ticks = [msgs.ns_from_time(rec.msg.clock) for rec in self._clock_r.take()]
+            t = max(ticks, default=-1)
+            if t <= last:
+                waiter.wait(0.05)
+                continue
+            last = t
+            self.step_sim(t)
+
     def spin(self, should_stop: Callable[[], bool]) -> None:
+        if self.lockstep:
+            self.spin_sim(should_stop)
+            return
         period_ns = round(1e9 / self.cfg.rate_hz)
         next_ns = (self._now_ns() // period_ns + 1) * period_ns
         while not should_stop():
@@ -364,36 +556,82 @@ class TeamStatus:
     active: bool
 
 
+def team_mission(scn: Any, seed: int) -> Any:
+    """The mission exactly as ``covis demo --quick`` builds it for ``scn`` and ``seed``
+    (mission, localizer and planner configs, the mission's random stream): same seed,
+    same mission, whether in process or on the bus."""
+    from covis.mission import Mission
+    from covis.mission.planner import DmtspnPlanner
+    from covis.runs.demo import QUICK_DRIVER
+    from covis.sim.demo_config import demo_config
+    from covis.sim.mission_driver import team_for
+
+    cfg = demo_config(scn, seed=seed, driver=QUICK_DRIVER)
+    rng_mission = np.random.default_rng(cfg.seed).spawn(6)[5]    # as run_mission spawns
+    planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
+                            options=cfg.planner.options)
+    return Mission(team_for(cfg.scenario), config=cfg.mission, rng=rng_mission,
+                   planner=planner, localizer_config=cfg.localizer)
+
+
 class TeamNode:
-    """The Mission on the bus (primary or hot standby), see the module docstring."""
+    """The Mission on the bus (primary or hot standby), see the module docstring.
 
-    def __init__(self, bus: Bus, scn: Any, rng: np.random.Generator, *, name: str = "team",
-                 standby: bool = False, config: NodeConfig | None = None,
+    ``spin`` is ``drive(mission, source)`` with the :class:`BusSource`; the source's
+    ``act`` publishes each output (when active).  A heartbeat thread re-sends the last
+    health record at ``heartbeat_hz`` while the mission works on an epoch (a long plan
+    is not a dead team) and, on a standby, takes over once no other instance's health
+    arrived for ``takeover_after_s`` (publishing its latest output at once).
+    """
+
+    def __init__(self, bus: Bus, scn: Any, *, name: str = "team", standby: bool = False, config: NodeConfig | None = None,
                  source_config: SourceConfig | None = None,
-                 now_ns: Callable[[], int] = time.time_ns) -> None:
-        from covis.mission import Mission
-        from covis.sim.mission_driver import mission_config_for, team_for
-
+                 now_ns: Callable[[], int] = time.time_ns, seed: int = 0) -> None:
         self.cfg = config if config is not None else NodeConfig()
         self.name = name
         self.active = not standby
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
-        self.mission = Mission(team_for(scn), config=mission_config_for(scn), rng=rng)
-        self.source = BusSource(bus, self.layout, source_config, now_ns=now_ns)
+        self.mission = team_mission(scn, seed)
+        if source_config is None:
+            source_config = SourceConfig(stamps="sim" if self.cfg.clock == "sim" else "header",
+                                         wait_s=self.cfg.wait_s,
+                                         start_wait_s=self.cfg.start_wait_s)
+        self.lockstep = source_config.stamps == "sim"
+        self.source = BusSource(bus, self.layout, source_config, now_ns=now_ns,
+                                on_output=self._on_output)
         self._health_w = bus.writer(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE)
-        self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE)
+        self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
         self._tf_w = bus.writer(TF, msgs.TFMessage)
         self._cmd_w = {r: bus.writer(robot_topic(r, "cmd"), msgs.PoseStamped,
                                      QosProfile.RELIABLE)
                        for r, role in self.layout.roles.items() if role != "anchor"}
+        self._plan_w = {r: bus.writer(robot_topic(r, "plan"), msgs.Path, QosProfile.LATCHED)
+                        for r in self.layout.with_role("mav")}
         self._last_other_health_ns = self._now_ns()
         self._last_seen: dict[str, int] = {}
         self._last_out: MissionOutput | None = None
+        self._last_plan: Any = None
+        self._last_stamp_ns = 0
+        self._last_health: msgs.DiagnosticArray | None = None
         self.error: str | None = None
         self.status: TeamStatus | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._beat = threading.Thread(target=self._heartbeat, name="covis-team-heartbeat",
+                                      daemon=True)
+        self._beat.start()
+        bus.on_close(self.close)
 
+    def close(self) -> None:
+        self._stop.set()
+        if self._beat.is_alive() and threading.current_thread() is not self._beat:
+            self._beat.join(timeout=1.0)
+
+    # -- liveness, standby -----------------------------------------------------------------
     def _liveness(self, epoch: Any, now: int) -> tuple[str, ...]:
+        if self.lockstep:                 # lock-step: no step marker in time = lost
+            return tuple(r for r in self.layout.ids if r in self.source.assembler.absent)
         loc = epoch.localization
         for m in loc.ranges:
             self._last_seen[m.a] = now
@@ -405,10 +643,8 @@ class TeamNode:
         return tuple(r for r in self.layout.ids
                      if now - self._last_seen.get(r, start) > grace)
 
-    def step(self) -> TeamStatus | None:
-        epoch = self.source.next_epoch()
-        if epoch is None:
-            return None
+    def _watch_others(self) -> None:
+        """Other instances' health; a standby takes over when it stops (heartbeat thread)."""
         now = self._now_ns()
         for rec in self._health_r.take():
             team, _ = health_fields(rec.msg)
@@ -417,25 +653,48 @@ class TeamNode:
         if not self.active and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9:
             log.warning("%s: no team health for %.1f s: taking over", self.name,
                         (now - self._last_other_health_ns) * 1e-9)
-            self.active = True
-        lost = self._liveness(epoch, now)
-        if self.error is None:
+            with self._lock:
+                self.active = True
+                if self._last_out is not None and self.status is not None:
+                    self._publish(self._last_out, self._last_stamp_ns, self.status.lost,
+                                  self.status.state, commands=self.error is None)
+
+    def _heartbeat(self) -> None:
+        period = 1.0 / self.cfg.heartbeat_hz
+        while not self._stop.wait(period):
             try:
-                self._last_out = self.mission.step(epoch)
-            except CovisError as exc:   # the mission cannot go on: say so, keep publishing
-                self.error = str(exc)
-                log.error("%s: mission failed: %s", self.name, exc)
-        out = self._last_out
-        if out is None:
-            return None
-        flying = out.phase in (MissionPhase.FLY,)
-        degraded = bool(lost) and (flying or not out.localization.health.infinitesimally_rigid)
-        state = ("FAILED" if self.error is not None else
-                 "DEGRADED" if degraded else out.localization.state.value)
-        self.status = TeamStatus(now, out.phase.value, state, lost, degraded, self.active)
-        if self.active:
-            self._publish(out, now, lost, state, commands=self.error is None)
-        return self.status
+                self._watch_others()
+                with self._lock:
+                    if self.active and self._last_health is not None:
+                        self._health_w.write(self._last_health)
+            except Exception:   # the bus closed under us: the node is stopping
+                if self._stop.is_set():
+                    return
+                raise
+
+    # -- one epoch's answer (BusSource.act) -------------------------------------------------
+    def _on_output(self, epoch: Any, out: MissionOutput) -> None:
+        self._status(epoch, out)
+
+    def _status(self, epoch: Any, out: MissionOutput | None) -> TeamStatus | None:
+        now = self._now_ns()
+        stamp = epoch.t_ns if self.lockstep and epoch.t_ns is not None else now
+        lost = self._liveness(epoch, now)
+        with self._lock:
+            if out is not None:
+                self._last_out = out
+            out = self._last_out
+            if out is None:
+                return None
+            flying = out.phase in (MissionPhase.FLY,)
+            degraded = bool(lost) and (flying or not out.localization.health.infinitesimally_rigid)
+            state = ("FAILED" if self.error is not None else
+                     "DEGRADED" if degraded else out.localization.state.value)
+            self.status = TeamStatus(stamp, out.phase.value, state, lost, degraded, self.active)
+            self._last_stamp_ns = stamp
+            if self.active:
+                self._publish(out, stamp, lost, state, commands=self.error is None)
+            return self.status
 
     def _publish(self, out: MissionOutput, now: int, lost: tuple[str, ...], state: str,
                  commands: bool = True) -> None:
@@ -452,7 +711,6 @@ class TeamNode:
                                        sorted(self.source.stats.dropped.items()))}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
-        self._health_w.write(health_msg(now, summary, robots, level=level, message=state))
         tfs = []
         for rid, pose in (out.localization.poses or {}).items():
             p, q = pose.position_xyz, pose.orientation_wxyz
@@ -463,18 +721,49 @@ class TeamNode:
                     rotation=msgs.Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]),
                                              w=float(q[0])))))
         self._tf_w.write(msgs.TFMessage(transforms=tfs))
-        if not commands:
-            return                                       # no commands: the MAVs hold
-        for rid, mcmd in out.mav_commands.items():
-            if rid in self._cmd_w:
-                self._cmd_w[rid].write(command_msg(mcmd, now))
-        for rid, ucmd in out.ugv_commands.items():
-            if rid in self._cmd_w:
-                self._cmd_w[rid].write(command_msg(ucmd, now))
+        if out.plan is not None and out.plan is not self._last_plan:
+            self._last_plan = out.plan
+            self._publish_plan(out.plan)
+        if commands:                                 # no commands: the MAVs hold
+            for rid, mcmd in out.mav_commands.items():
+                if rid in self._cmd_w:
+                    self._cmd_w[rid].write(command_msg(mcmd, now))
+            for rid, ucmd in out.ugv_commands.items():
+                if rid in self._cmd_w:
+                    self._cmd_w[rid].write(command_msg(ucmd, now))
+        # health last: under lock-step it releases the next tick
+        self._last_health = health_msg(now, summary, robots, level=level, message=state)
+        self._health_w.write(self._last_health)
+
+    def _publish_plan(self, plan: Any) -> None:
+        """Each MAV's planned path (latched), sampled every 0.5 s of plan time."""
+        ours = plan.ours
+        for m, w in self._plan_w.items():
+            ts = np.arange(0.0, float(ours.makespan_s) + 0.5, 0.5)
+            rows = [(plan.t_start_s + t, *self.mission.planner.mav_state(ours, m, float(t)))
+                    for t in ts]
+            w.write(path_msg(np.array(rows), round(plan.t_start_s * 1e9)))
 
     def spin(self, should_stop: Callable[[], bool],
              on_status: Callable[[TeamStatus], None] | None = None) -> None:
-        while not should_stop():
-            st = self.step()
-            if st is not None and on_status is not None:
-                on_status(st)
+        """``drive(mission, source)`` until ``should_stop()``; a failed mission keeps
+        publishing its health (state FAILED) and no commands."""
+        from covis.mission import drive
+
+        def watch() -> None:
+            while not should_stop() and not self._stop.is_set():
+                time.sleep(0.05)
+            self.source.stop()
+
+        threading.Thread(target=watch, name="covis-team-stop", daemon=True).start()
+        try:
+            for _ in drive(self.mission, self.source):
+                if on_status is not None and self.status is not None:
+                    on_status(self.status)
+        except CovisError as exc:   # the mission cannot go on: say so, keep publishing
+            self.error = str(exc)
+            log.error("%s: mission failed: %s", self.name, exc)
+            for epoch in self.source.epochs():
+                st = self._status(epoch, None)
+                if on_status is not None and st is not None:
+                    on_status(st)

@@ -30,11 +30,12 @@ from covis.runtime.topics import spec_for
 __all__ = ["BusRecorder", "RecordSummary", "reader_profile"]
 
 
-def reader_profile(topic: str) -> QosProfile:
-    """The QoS a recorder (or echo) subscribes with: matches the topic's writers, keeps up."""
+def reader_profile(topic: str, reliable: bool = False) -> QosProfile:
+    """The QoS a recorder (or echo) subscribes with: matches the topic's writers, keeps up.
+    ``reliable``: sensor streams reliable too (a lock-stepped team's writers are)."""
     spec = spec_for(topic)
     if spec is None or spec.qos in (QosProfile.SENSOR, QosProfile.CLOCK):
-        return QosProfile.RECORD
+        return QosProfile.RELIABLE_DEEP if reliable else QosProfile.RECORD
     if spec.qos == QosProfile.RELIABLE:
         return QosProfile.RELIABLE_DEEP
     return spec.qos
@@ -56,7 +57,8 @@ class BusRecorder:
     """Subscribes to ``topics`` (topic -> ROS type) and writes every sample to ``path``."""
 
     def __init__(self, bus: Bus, path: Path, topics: Mapping[str, str],
-                 time_source: Literal["receive", "header"] = "receive") -> None:
+                 time_source: Literal["receive", "header"] = "receive",
+                 reliable: bool = False) -> None:
         from mcap.writer import CompressionType, Writer
         from rosbags.typesys import Stores, get_typestore
 
@@ -66,7 +68,7 @@ class BusRecorder:
         self.path = Path(path)
         self.time_source = time_source
         self.readers: list[BusReader] = [
-            bus.reader(topic, msgs.MESSAGE_TYPES[ty], reader_profile(topic))
+            bus.reader(topic, msgs.MESSAGE_TYPES[ty], reader_profile(topic, reliable))
             for topic, ty in topics.items()]
         self._waiter = Waiter(bus, self.readers)
         fd, self._tmp = temp_beside(self.path)

@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from covis.graph import RangeMeasurement
 from covis.localization import LidarScan, LocalizationEpoch, VioSample
-from covis.mission.messages import DepthFrame, MissionEpoch
+from covis.mission.messages import DepthFrame, MissionEpoch, MissionOutput
 from covis.runtime import msgs
 from covis.runtime.convert import (
     MessageError,
@@ -73,8 +73,14 @@ class SourceConfig(BaseModel):
     duplicate_window_s: float = Field(default=0.005, ge=0)
     offset_window_s: float = Field(default=10.0, gt=0)
     max_offset_jump_s: float = Field(default=1.0, gt=0)
-    stamps: Literal["header", "receive"] = "header"
-    """``receive``: ignore header stamps, time every message by its arrival."""
+    stamps: Literal["header", "receive", "sim"] = "header"
+    """``receive``: ignore header stamps, time every message by its arrival.  ``sim``:
+    lock-step on simulation time (``covis.runtime.lockstep``): header stamps are the
+    shared simulation clock, an epoch is each robot's step marker of one tick."""
+    wait_s: float = Field(default=0.5, gt=0)
+    """``sim``: how long (wall) an epoch waits for a robot's step marker and messages."""
+    start_wait_s: float = Field(default=15.0, gt=0)
+    """``sim``: the same for the first epoch (every robot of the team is waited for)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +113,11 @@ class TeamLayout:
                 out[robot_topic(r, "depth/image")] = "sensor_msgs/msg/Image"
                 out[robot_topic(r, "depth/camera_info")] = "sensor_msgs/msg/CameraInfo"
         return out
+
+
+def _seconds(t_ns: int) -> float:
+    """Integer nanoseconds as seconds, rounded to the nanosecond (the simulator's times)."""
+    return round(t_ns * 1e-9, 9)
 
 
 class ClockOffsetEstimator:
@@ -178,6 +189,14 @@ class EpochAssembler:
         self._lidar: list[tuple[int, LidarScan]] = []
         self._depth: list[tuple[int, DepthFrame]] = []
         self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
+        self._order = {r: k for k, r in enumerate(team.ids)}
+        # lock-step (stamps "sim"): step markers and what arrived, per (robot, stamp)
+        self._markers: dict[int, dict[str, int]] = {}
+        self._first_marker_ns: dict[int, int] = {}
+        self._arrived: Counter[tuple[str, int]] = Counter()
+        self._last_marker_ns: dict[str, int] = {}
+        self.absent: set[str] = set()
+        """``sim``: robots left out of the last epoch (no marker in time)."""
 
     # -- intake ------------------------------------------------------------------------
     def _drop(self, reason: str) -> None:
@@ -191,6 +210,11 @@ class EpochAssembler:
         if hdr is None:
             return recv_ns
         stamp = msgs.ns_from_time(hdr.stamp)
+        if self.config.stamps == "sim":
+            if stamp < 0:
+                self._drop("bad_stamp")
+                return None
+            return stamp
         if stamp <= 0:
             self._drop("bad_stamp")
             return None
@@ -209,7 +233,57 @@ class EpochAssembler:
         except (AttributeError, TypeError, ValueError, OverflowError):
             self._drop("malformed")
 
+    def add_marker(self, robot: str, t_ns: int, n_messages: int, recv_ns: int) -> None:
+        """Lock-step: ``robot`` published ``n_messages`` for the epoch at ``t_ns``."""
+        if robot not in self._nodes:
+            self._drop("unknown_node")
+            return
+        self._last_marker_ns[robot] = recv_ns        # alive (waited for from now on)
+        if n_messages < 0:                            # a beacon: alive, nothing else
+            return
+        if self._last_end_ns is not None and t_ns <= self._last_end_ns:
+            self._drop("late")
+            return
+        self._markers.setdefault(t_ns, {})[robot] = n_messages
+        self._first_marker_ns.setdefault(t_ns, recv_ns)
+
+    def _count_arrival(self, topic: str, msg: object) -> None:
+        pair = parse_range_topic(topic)
+        robot = pair[0] if pair is not None else topic.split("/")[1] if topic.count("/") >= 2 else ""
+        try:
+            stamp = msgs.ns_from_time(msg.header.stamp)   # type: ignore[attr-defined]
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            return
+        self._arrived[(robot, stamp)] += 1
+
+    def alive(self, now_ns: int) -> set[str]:
+        """Lock-step: robots whose beacon or marker arrived within ``wait_s``."""
+        wait_ns = self.config.wait_s * 1e9
+        return {r for r, seen in self._last_marker_ns.items() if now_ns - seen <= wait_ns}
+
+    def ready(self, now_ns: int) -> int | None:
+        """Lock-step: the stamp of the next complete epoch, else None.  Complete: every
+        robot alive (beacon or marker within ``wait_s``; every robot of the team, for the
+        first epoch, for at most ``start_wait_s``) sent its marker and the messages it
+        announced."""
+        pending = sorted(t for t in self._markers
+                         if self._last_end_ns is None or t > self._last_end_ns)
+        if not pending:
+            return None
+        t = pending[0]
+        marks = self._markers[t]
+        complete = {r for r, n in marks.items() if self._arrived[(r, t)] >= n}
+        first = self._last_end_ns is None
+        starting = first and now_ns - self._first_marker_ns[t] <= self.config.start_wait_s * 1e9
+        expected = set(self._nodes) if starting else self.alive(now_ns)
+        if not expected <= complete:
+            return None
+        self.absent = set(self._nodes) - set(marks)
+        return t
+
     def _add(self, topic: str, msg: object, recv_ns: int) -> None:
+        if self.config.stamps == "sim":
+            self._count_arrival(topic, msg)
         pair = parse_range_topic(topic)
         if pair is not None:
             self._add_range(topic, pair, msg, recv_ns)
@@ -224,7 +298,7 @@ class EpochAssembler:
             return
         if stream == "odom":
             p, q = pose_from_odom(msg)
-            self._vio[robot] = (t_ns, VioSample(t_ns * 1e-9, p, q))
+            self._vio[robot] = (t_ns, VioSample(_seconds(t_ns), p, q))
         elif stream == "rangefinder":
             try:
                 h: float | None = range_value(msg, max_range_m=self.config.max_range_m)
@@ -235,7 +309,7 @@ class EpochAssembler:
             self._rf[robot] = (t_ns, h if h is not None and h > 0 else None)
         elif stream == "lidar/points":
             pts = points_from_cloud(msg)
-            self._lidar.append((t_ns, LidarScan(ugv=robot, t_s=t_ns * 1e-9, points_xyz=pts,
+            self._lidar.append((t_ns, LidarScan(ugv=robot, t_s=_seconds(t_ns), points_xyz=pts,
                                                 visible_mavs=())))
         elif stream == "depth/camera_info":
             self._intrinsics[robot] = intrinsics_from_info(msg)
@@ -243,7 +317,7 @@ class EpochAssembler:
             if robot not in self._intrinsics:
                 raise MessageError("depth_without_camera_info")
             fx, fy, cx, cy = self._intrinsics[robot]
-            self._depth.append((t_ns, DepthFrame(mav=robot, t_s=t_ns * 1e-9,
+            self._depth.append((t_ns, DepthFrame(mav=robot, t_s=_seconds(t_ns),
                                                  depth_m=depth_from_image(msg),
                                                  fx=fx, fy=fy, cx=cx, cy=cy)))
         else:
@@ -281,66 +355,103 @@ class EpochAssembler:
         self._last_pair[key] = (stamp, r, topic)
         self._seq += 1
         heapq.heappush(self._ranges, (t_ns, self._seq,
-                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=t_ns * 1e-9)))
+                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=_seconds(t_ns))))
         self.stats.accepted["range"] += 1
 
     # -- output ------------------------------------------------------------------------
     def flush(self, end_ns: int) -> MissionEpoch:
-        """The epoch ending at ``end_ns`` (this host's clock): everything timed up to it."""
+        """The epoch ending at ``end_ns`` (this host's clock): everything timed up to it.
+
+        Within the epoch, messages are in team order (ranges by pair in the team's robot
+        order, each pair's ends in that order; VIO, scans and depth frames by robot), not
+        in arrival order, so the same messages give the same epoch."""
         ranges = []
         while self._ranges and self._ranges[0][0] <= end_ns:   # O(k log n): no rescans
             t, _, m = heapq.heappop(self._ranges)
             ranges.append((t, m))
-        vio = {r: v for r, (t, v) in self._vio.items() if t <= end_ns}
+        order = self._order
+        canon = []
+        for t, m in ranges:
+            if order[m.a] > order[m.b]:
+                m = RangeMeasurement(a=m.b, b=m.a, range_m=m.range_m, sigma_m=m.sigma_m,
+                                     t_s=m.t_s)
+            canon.append((t, order[m.a], order[m.b], m))
+        canon.sort(key=lambda x: x[:3])
+        vio = {r: v for r, (t, v) in sorted(self._vio.items(), key=lambda x: order[x[0]])
+               if t <= end_ns}
         for r in vio:
             del self._vio[r]
         rf_now = {r: h for r, (t, h) in self._rf.items() if t <= end_ns}
         for r in rf_now:
             del self._rf[r]
         rf = {m: rf_now.get(m) for m in self._mavs}
-        lidar = tuple(s for t, s in self._lidar if t <= end_ns)
+        lidar = tuple(s for t, s in sorted((x for x in self._lidar if x[0] <= end_ns),
+                                           key=lambda x: (x[0], order[x[1].ugv])))
         self._lidar = [x for x in self._lidar if x[0] > end_ns]
-        depth = tuple(d for t, d in self._depth if t <= end_ns)
+        depth = tuple(d for t, d in sorted((x for x in self._depth if x[0] <= end_ns),
+                                           key=lambda x: (x[0], order[x[1].mav])))
         self._depth = [x for x in self._depth if x[0] > end_ns]
         self._last_end_ns = end_ns
+        for t in [t for t in self._markers if t <= end_ns]:
+            del self._markers[t]
+            self._first_marker_ns.pop(t, None)
+        for key in [k for k in self._arrived if k[1] <= end_ns]:
+            del self._arrived[key]
         self.stats.epochs += 1
-        loc = LocalizationEpoch(t_s=end_ns * 1e-9, ranges=tuple(m for _, m in ranges),
+        loc = LocalizationEpoch(t_s=_seconds(end_ns), ranges=tuple(x[3] for x in canon),
                                 vio=vio, rangefinder_m=rf, lidar=lidar)
-        return MissionEpoch(localization=loc, depth=depth)
+        return MissionEpoch(localization=loc, depth=depth, t_ns=end_ns)
 
 
 class BusSource:
-    """A team's sensor streams on the bus, as ``MissionEpoch``s on this host's clock.
+    """A team's sensor streams on the bus as a :class:`covis.mission.MessageSource`.
 
-    An intake thread takes the samples as they arrive and stamps their receive time (so
-    a mission step that takes long does not make messages look late or move the clock
-    offsets); ``next_epoch()`` assembles them.  ``now_ns`` is the local clock (wall time
-    by default).  Iterating yields epochs until ``stop()``.
+    ``epochs()`` yields ``MissionEpoch``s: on this host's clock, one per ``epoch_s``
+    (stamps ``header`` / ``receive``), or lock-stepped, one per simulation tick once every
+    live robot's step marker and messages arrived (stamps ``sim``).  ``act(output)`` hands
+    the mission's answer to ``on_output(epoch, output)`` (the team node publishes it).
+    An intake thread takes the samples as they arrive and stamps their receive time (so a
+    mission step that takes long does not make messages look late or move the clock
+    offsets).  ``now_ns`` is the local clock (wall time by default).  The stream ends at
+    ``stop()``.
     """
 
     BATCH_S = 0.01
     """After a pass over the readers, the intake waits this long before the next one."""
 
     def __init__(self, bus: object, team: TeamLayout, config: SourceConfig | None = None,
-                 now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None
+                 now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None,
+                 on_output: Callable[[MissionEpoch, MissionOutput], None] | None = None
                  ) -> None:
         from covis.runtime.bus import Bus, Waiter
+        from covis.runtime.lockstep import step_topic
         from covis.runtime.msgs import MESSAGE_TYPES
         from covis.runtime.qos import QosProfile
 
         assert isinstance(bus, Bus)
         self.assembler = EpochAssembler(team, config)
         self.config = self.assembler.config
+        self.lockstep = self.config.stamps == "sim"
         self._now_ns = now_ns
+        self._on_output = on_output
         # best effort (matches any writer) with a deep reader history: a busy team process
-        # must not lose the messages of an epoch it has not taken yet
-        profile = QosProfile(sensor_qos) if sensor_qos is not None else QosProfile.RECORD
+        # must not lose the messages of an epoch it has not taken yet; lock-step: reliable
+        default = QosProfile.RELIABLE_DEEP if self.lockstep else QosProfile.RECORD
+        profile = QosProfile(sensor_qos) if sensor_qos is not None else default
         self.readers = [bus.reader(t, MESSAGE_TYPES[ty], profile)
                         for t, ty in team.sensor_topics().items()]
+        self._marker_topics: set[str] = set()
+        if self.lockstep:
+            for r in team.ids:
+                self._marker_topics.add(step_topic(r))
+                self.readers.append(bus.reader(step_topic(r), msgs.DiagnosticArray,
+                                               QosProfile.RELIABLE_DEEP))
         self._waiter = Waiter(bus, self.readers)
         self._stopped = False
         self._next_end_ns: int | None = None
         self._queue: deque[tuple[str, object, int]] = deque()
+        self.current: MissionEpoch | None = None
+        """The epoch last yielded (``act`` answers it)."""
         self.taken = 0
         """Samples the intake took off the bus (delivered by DDS), assembled or not yet."""
         self._thread = threading.Thread(target=self._intake, name="covis-bus-intake",
@@ -365,19 +476,37 @@ class BusSource:
                 recs = r.take()
                 self.taken += len(recs)
                 self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
-            time.sleep(self.BATCH_S)
+            time.sleep(0.001 if self.lockstep else self.BATCH_S)
 
     def poll(self) -> int:
         """Hand everything the intake took so far to the assembler; how many."""
+        from covis.runtime.lockstep import step_fields
+
         n = 0
         while self._queue:
             topic, msg, recv_ns = self._queue.popleft()
-            self.assembler.add(topic, msg, recv_ns)
+            if topic in self._marker_topics:
+                mark = step_fields(msg)
+                if mark is None:
+                    self.assembler.stats.dropped["malformed"] += 1
+                else:
+                    self.assembler.add_marker(*mark, recv_ns=recv_ns)
+            else:
+                self.assembler.add(topic, msg, recv_ns)
             n += 1
         return n
 
     def next_epoch(self) -> MissionEpoch | None:
         """Block until the next epoch is due and return it (None once stopped)."""
+        if self.lockstep:
+            while not self._stopped:
+                self.poll()
+                t = self.assembler.ready(self._now_ns())
+                if t is not None:
+                    self.current = self.assembler.flush(t)
+                    return self.current
+                time.sleep(0.001)
+            return None
         epoch_ns = round(self.config.epoch_s * 1e9)
         grace_ns = round(self.config.grace_s * 1e9)
         if self._next_end_ns is None:
@@ -391,14 +520,21 @@ class BusSource:
         if self._stopped:
             return None
         self.poll()
-        epoch = self.assembler.flush(self._next_end_ns)
+        self.current = self.assembler.flush(self._next_end_ns)
         self._next_end_ns += epoch_ns
-        return epoch
+        return self.current
 
-    def __iter__(self) -> Iterator[MissionEpoch]:
+    # -- the MessageSource protocol ------------------------------------------------------
+    def epochs(self) -> Iterator[MissionEpoch]:
         while True:
             epoch = self.next_epoch()
             if epoch is None:
                 return
             yield epoch
 
+    def act(self, output: MissionOutput) -> None:
+        if self._on_output is not None and self.current is not None:
+            self._on_output(self.current, output)
+
+    def __iter__(self) -> Iterator[MissionEpoch]:
+        return self.epochs()

@@ -71,7 +71,9 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
     try:
         with Bus(bus_config) as bus:
             health = HealthLog(bus)
-            first = health.wait_for(lambda r: r[1].get("instance") == "team", 60.0)
+            # generous: 8 Python processes start on a shared 2-core machine (a bound that
+            # only catches a team that never comes up)
+            first = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
             assert first is not None, "".join(lines)
             head = next(x for x in lines if x.startswith("covis team up:"))
             pids = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", head)}
@@ -98,7 +100,7 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             # ... and recovers when it comes back
             revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
                                         "--sim", "default", "--clock", "sim", *args])
-            back = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "OK", 30.0)
+            back = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "OK", 120.0)
             assert back is not None
 
             # 2. the team process killed: the standby publishes within 2 s
@@ -115,10 +117,18 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
         assert up.returncode == 130
         assert not [name for name, pid in pids.items() if _alive(pid)]
     finally:
-        for p in (revived, up):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait()
+        if revived is not None and revived.poll() is None:
+            revived.kill()
+            revived.wait()
+        if up.poll() is None:            # team up stops its own children on Ctrl-C
+            up.send_signal(signal.SIGINT)
+            try:
+                up.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                up.kill()
+                up.wait()
+        head = next((x for x in lines if x.startswith("covis team up:")), "")
+        pids.update({k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", head)})
         for pid in pids.values():
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)

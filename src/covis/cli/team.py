@@ -22,7 +22,7 @@ app.add_typer(team_app, name="team")
 _COVIS = (sys.executable, "-c", "from covis.cli import main; main()")
 
 
-def _stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 5.0) -> None:
+def _stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) -> None:
     """SIGTERM every child, wait, SIGKILL what is left: no process stays behind."""
     for c in children:
         if c.poll() is None:

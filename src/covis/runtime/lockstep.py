@@ -264,6 +264,7 @@ class SimClock:
         from covis.runtime.topics import CLOCK, HEALTH
 
         self.cfg = config if config is not None else ClockConfig()
+        self._bus = bus
         self._clock_w = bus.writer(CLOCK, msgs.Clock, QosProfile.RELIABLE_DEEP)
         self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
         self.phase = ""
@@ -292,6 +293,9 @@ class SimClock:
         dt_ns = round(self.cfg.dt_s * 1e9)
         if not self._wait_for_team(should_stop):
             return ClockResult(0, 0.0, self.phase, "stopped")
+        from covis.runtime.bus import Waiter
+
+        waiter = Waiter(self._bus, [self._health_r])
         k = 0
         last_health = last_tick = time.monotonic()
         self._clock_w.write(msgs.Clock(clock=msgs.time_from_ns(0)))
@@ -319,5 +323,6 @@ class SimClock:
             elif now - last_tick > self.cfg.resend_s:
                 self._clock_w.write(msgs.Clock(clock=msgs.time_from_ns(k * dt_ns)))
                 last_tick = now
-            time.sleep(0.0005)
+            else:
+                waiter.wait(0.05)
         return ClockResult(k + 1, k * dt_ns * 1e-9, self.phase, "stopped")

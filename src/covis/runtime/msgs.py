@@ -367,7 +367,7 @@ def _bytes_fields(cls: type, *names: str) -> None:
         if not isinstance(machine, StructMachine):
             raise TypeError(f"{cls.__name__}: unexpected codec {type(machine).__name__}")
         for name in names:
-            machine.members_machines[name] = BytesMachine()
+            machine.members_machines[name] = BytesMachine()  # type: ignore[no-untyped-call]
 
 
 _bytes_fields(PointCloud2, "data")

@@ -31,7 +31,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -212,8 +212,11 @@ class RobotNode:
         t0 = self._now_ns() * 1e-9
         self.vio = scn.vio.start(t0, self.position_xyz, self.yaw_rad, self._rng_vio)
         self.peers = [r for r in layout.ids if r > robot]
-        self._truth_w = bus.writer(truth_topic(robot), msgs.PoseStamped, sensor_qos)
-        self._truth_r = {r: bus.reader(truth_topic(r), msgs.PoseStamped, sensor_qos)
+        # lock-step: latched (a robot that joins gets every peer's latest truth; depth 1 is
+        # enough: nobody writes the next epoch's truth before every live peer has this one)
+        truth_qos = QosProfile.LATCHED if self.lockstep else QosProfile.SENSOR
+        self._truth_w = bus.writer(truth_topic(robot), msgs.PoseStamped, truth_qos)
+        self._truth_r = {r: bus.reader(truth_topic(r), msgs.PoseStamped, truth_qos)
                          for r in layout.ids if r != robot}
         self._peer_xyz: dict[str, tuple[int, np.ndarray]] = {}
         self._range_w = {r: bus.writer(range_topic(robot, r), msgs.Range, sensor_qos)
@@ -271,6 +274,9 @@ class RobotNode:
                                             QosProfile.RELIABLE_DEEP)
                               for r in layout.ids if r != robot}
             self._first_truths = True
+            self._truth_waiter = Waiter(bus, [*self._truth_r.values(), *self._beacon_r.values()])
+            self._team_waiter = Waiter(bus, [r for r in (self._cmd_r, self._health_r)
+                                             if r is not None])
             self._last_step_ns = 0
             self._beacon_stop = threading.Event()
             threading.Thread(target=self._beacon, name="covis-robot-beacon",
@@ -412,9 +418,10 @@ class RobotNode:
             if self._cmd_r is None or (self._health_stamp_ns >= t_prev_ns and (
                     self._team_failed or self._cmd_stamp_ns >= t_prev_ns)):
                 return
-            if time.monotonic() > deadline:
+            left = deadline - time.monotonic()
+            if left <= 0:
                 return
-            time.sleep(0.001)
+            self._team_waiter.wait(min(left, 0.05))
 
     def _state(self) -> SimState:
         if self.role == "ugv":
@@ -454,11 +461,12 @@ class RobotNode:
                         self._truth_at[r] = (stamp, SimState(xyz, float(yaw)))
             have = {r for r, (st, _) in self._truth_at.items() if st >= t_ns}
             alive = self._peers_alive()
-            if first and time.monotonic() < deadline:
+            in_time = time.monotonic() < deadline
+            if first and in_time:
                 alive = set(self._truth_r)
-            if not (alive - have):
+            if not (alive - have) or not in_time:   # a peer alive but silent: not forever
                 return have
-            time.sleep(0.001)
+            self._truth_waiter.wait(0.05)
 
     def _beacon(self) -> None:
         """Lock-step: 'alive' at 10 Hz wall, so a busy node is waited for, a dead one not."""
@@ -602,14 +610,15 @@ class TeamNode:
                                 on_output=self._on_output)
         self._health_w = bus.writer(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE)
         self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
-        self._tf_w = bus.writer(TF, msgs.TFMessage)
+        # lock-step: every stream reliable (a recorder of the run misses nothing)
+        self._tf_w = bus.writer(TF, msgs.TFMessage,
+                                QosProfile.RELIABLE_DEEP if self.lockstep else QosProfile.SENSOR)
         self._cmd_w = {r: bus.writer(robot_topic(r, "cmd"), msgs.PoseStamped,
                                      QosProfile.RELIABLE)
                        for r, role in self.layout.roles.items() if role != "anchor"}
         self._plan_w = {r: bus.writer(robot_topic(r, "plan"), msgs.Path, QosProfile.LATCHED)
                         for r in self.layout.with_role("mav")}
-        self._last_other_health_ns = self._now_ns()
-        self._last_seen: dict[str, int] = {}
+        self._last_other_health_ns = self._start_ns = self._now_ns()
         self._last_out: MissionOutput | None = None
         self._last_plan: Any = None
         self._last_stamp_ns = 0
@@ -629,19 +638,21 @@ class TeamNode:
             self._beat.join(timeout=1.0)
 
     # -- liveness, standby -----------------------------------------------------------------
-    def _liveness(self, epoch: Any, now: int) -> tuple[str, ...]:
-        if self.lockstep:                 # lock-step: no step marker in time = lost
-            return tuple(r for r in self.layout.ids if r in self.source.assembler.absent)
-        loc = epoch.localization
-        for m in loc.ranges:
-            self._last_seen[m.a] = now
-            self._last_seen[m.b] = now
-        for r in loc.vio:
-            self._last_seen[r] = now
-        start = self._last_seen.setdefault("__start__", now)
+    def _lost(self, now: int) -> tuple[str, ...]:
+        """Robots nothing was heard from or about (own streams, a range it took part in,
+        its beacon) for ``lost_after_s``: judged on arrival, not per epoch, so a long
+        mission step does not delay it."""
+        heard = self.source.heard_ns
         grace = self.cfg.lost_after_s * 1e9
         return tuple(r for r in self.layout.ids
-                     if now - self._last_seen.get(r, start) > grace)
+                     if now - heard.get(r, self._start_ns) > grace)
+
+    def _state(self, out: MissionOutput, lost: tuple[str, ...]) -> tuple[str, bool]:
+        flying = out.phase in (MissionPhase.FLY,)
+        degraded = bool(lost) and (flying or not out.localization.health.infinitesimally_rigid)
+        state = ("FAILED" if self.error is not None else
+                 "DEGRADED" if degraded else out.localization.state.value)
+        return state, degraded
 
     def _watch_others(self) -> None:
         """Other instances' health; a standby takes over when it stops (heartbeat thread)."""
@@ -650,7 +661,8 @@ class TeamNode:
             team, _ = health_fields(rec.msg)
             if team.get("instance") != self.name:
                 self._last_other_health_ns = rec.recv_ns
-        if not self.active and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9:
+        if (not self.active and self._last_out is not None
+                and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9):
             log.warning("%s: no team health for %.1f s: taking over", self.name,
                         (now - self._last_other_health_ns) * 1e-9)
             with self._lock:
@@ -665,7 +677,16 @@ class TeamNode:
             try:
                 self._watch_others()
                 with self._lock:
-                    if self.active and self._last_health is not None:
+                    if not self.active or self._last_out is None or self.status is None:
+                        continue
+                    lost = self._lost(self._now_ns())
+                    if lost != self.status.lost:     # news between epochs: say it now
+                        state, degraded = self._state(self._last_out, lost)
+                        self.status = replace(self.status, lost=lost, state=state,
+                                              degraded=degraded)
+                        self._last_health = self._health(self._last_out, self._last_stamp_ns,
+                                                         lost, state)
+                    if self._last_health is not None:
                         self._health_w.write(self._last_health)
             except Exception:   # the bus closed under us: the node is stopping
                 if self._stop.is_set():
@@ -679,25 +700,24 @@ class TeamNode:
     def _status(self, epoch: Any, out: MissionOutput | None) -> TeamStatus | None:
         now = self._now_ns()
         stamp = epoch.t_ns if self.lockstep and epoch.t_ns is not None else now
-        lost = self._liveness(epoch, now)
+        lost = self._lost(now)
         with self._lock:
             if out is not None:
+                if self._last_out is None:       # the primary's first answer is due now
+                    self._last_other_health_ns = max(self._last_other_health_ns, now)
                 self._last_out = out
             out = self._last_out
             if out is None:
                 return None
-            flying = out.phase in (MissionPhase.FLY,)
-            degraded = bool(lost) and (flying or not out.localization.health.infinitesimally_rigid)
-            state = ("FAILED" if self.error is not None else
-                     "DEGRADED" if degraded else out.localization.state.value)
+            state, degraded = self._state(out, lost)
             self.status = TeamStatus(stamp, out.phase.value, state, lost, degraded, self.active)
             self._last_stamp_ns = stamp
             if self.active:
                 self._publish(out, stamp, lost, state, commands=self.error is None)
             return self.status
 
-    def _publish(self, out: MissionOutput, now: int, lost: tuple[str, ...], state: str,
-                 commands: bool = True) -> None:
+    def _health(self, out: MissionOutput, now: int, lost: tuple[str, ...],
+                state: str) -> msgs.DiagnosticArray:
         h = out.localization.health
         summary = {"instance": self.name, "phase": out.phase.value, "state": state,
                    "n_nodes": h.n_nodes, "n_edges": h.n_edges, "connected": h.connected,
@@ -711,6 +731,10 @@ class TeamNode:
                                        sorted(self.source.stats.dropped.items()))}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
+        return health_msg(now, summary, robots, level=level, message=state)
+
+    def _publish(self, out: MissionOutput, now: int, lost: tuple[str, ...], state: str,
+                 commands: bool = True) -> None:
         tfs = []
         for rid, pose in (out.localization.poses or {}).items():
             p, q = pose.position_xyz, pose.orientation_wxyz
@@ -732,7 +756,7 @@ class TeamNode:
                 if rid in self._cmd_w:
                     self._cmd_w[rid].write(command_msg(ucmd, now))
         # health last: under lock-step it releases the next tick
-        self._last_health = health_msg(now, summary, robots, level=level, message=state)
+        self._last_health = self._health(out, now, lost, state)
         self._health_w.write(self._last_health)
 
     def _publish_plan(self, plan: Any) -> None:

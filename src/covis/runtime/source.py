@@ -403,6 +403,17 @@ class EpochAssembler:
         return MissionEpoch(localization=loc, depth=depth, t_ns=end_ns)
 
 
+def _robots_of(topic: str) -> tuple[str, ...]:
+    """The robots a message on ``topic`` is from or about (a range: both ends)."""
+    pair = parse_range_topic(topic)
+    if pair is not None:
+        return pair
+    parts = topic.strip("/").split("/")
+    if topic.startswith("/sim/step/"):
+        return (parts[-1],)
+    return (parts[0],) if len(parts) >= 2 else ()
+
+
 class BusSource:
     """A team's sensor streams on the bus as a :class:`covis.mission.MessageSource`.
 
@@ -447,9 +458,13 @@ class BusSource:
                 self.readers.append(bus.reader(step_topic(r), msgs.DiagnosticArray,
                                                QosProfile.RELIABLE_DEEP))
         self._waiter = Waiter(bus, self.readers)
+        self._robots_of = {r.topic: _robots_of(r.topic) for r in self.readers}
+        self.heard_ns: dict[str, int] = {}
+        """Robot -> when (this host's clock) a message from or about it last arrived."""
         self._stopped = False
         self._next_end_ns: int | None = None
         self._queue: deque[tuple[str, object, int]] = deque()
+        self._arrived = threading.Event()
         self.current: MissionEpoch | None = None
         """The epoch last yielded (``act`` answers it)."""
         self.taken = 0
@@ -474,9 +489,16 @@ class BusSource:
                 continue
             for r in self.readers:
                 recs = r.take()
+                if not recs:
+                    continue
                 self.taken += len(recs)
                 self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
-            time.sleep(0.001 if self.lockstep else self.BATCH_S)
+                for robot in self._robots_of[r.topic]:
+                    self.heard_ns[robot] = recs[-1].recv_ns
+            if self.lockstep:
+                self._arrived.set()
+            else:
+                time.sleep(self.BATCH_S)
 
     def poll(self) -> int:
         """Hand everything the intake took so far to the assembler; how many."""
@@ -500,12 +522,13 @@ class BusSource:
         """Block until the next epoch is due and return it (None once stopped)."""
         if self.lockstep:
             while not self._stopped:
+                self._arrived.clear()
                 self.poll()
                 t = self.assembler.ready(self._now_ns())
                 if t is not None:
                     self.current = self.assembler.flush(t)
                     return self.current
-                time.sleep(0.001)
+                self._arrived.wait(0.05)          # new samples, or re-check who is alive
             return None
         epoch_ns = round(self.config.epoch_s * 1e9)
         grace_ns = round(self.config.grace_s * 1e9)

@@ -42,7 +42,8 @@ def _publish_static_ranges(cfg, seconds: float, start_matched: int = 1) -> int:
     n = 0
     with Bus(cfg) as bus:
         writers = {p: bus.writer(range_topic(*p), msgs.Range) for p in pairs}
-        deadline = time.monotonic() + 20.0
+        # the recorder is a fresh Python process: on a loaded machine it starts slowly
+        deadline = time.monotonic() + 120.0
         while (any(w.matched() < start_matched for w in writers.values())
                and time.monotonic() < deadline):
             time.sleep(0.02)

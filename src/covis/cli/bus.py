@@ -22,15 +22,21 @@ INTERFACE_HELP = "network interface of --network unicast (e.g. eth0)"
 PEER_HELP = "peer address of --network unicast (repeatable; include every host of the team)"
 
 
+DISTRO_HELP = ("ROS 2 message layouts: humble (default, the recordings here) or jazzy "
+               "(sensor_msgs/Range with variance)")
+
+
 def bus_config(domain_id: int | None, network: str, partition: str | None,
-               interface: str | None = None, peers: list[str] | None = None) -> Any:
+               interface: str | None = None, peers: list[str] | None = None,
+               distro: str = "humble") -> Any:
     """A BusConfig from the shared CLI options (BusError on a bad value)."""
     from pydantic import ValidationError
 
     from covis.runtime.bus import BusConfig, BusError
 
     kwargs: dict[str, Any] = {"network": network, "partition": partition,
-                              "interface": interface, "peers": tuple(peers or ())}
+                              "interface": interface, "peers": tuple(peers or ()),
+                              "distro": distro}
     if domain_id is not None:
         kwargs["domain_id"] = domain_id
     try:
@@ -117,6 +123,7 @@ def echo_command(
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
     interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
     peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
+    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
 ) -> None:
     """Print the messages on one topic as YAML documents (``---`` separated)."""
     import yaml
@@ -136,7 +143,7 @@ def echo_command(
     stop = _Interrupt()
     n = 0
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
         reader = bus.reader(topic, MESSAGE_TYPES[msgtype], reader_profile(topic))
         from covis.runtime.bus import Waiter
 
@@ -175,6 +182,7 @@ def record_command(
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
     interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
     peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
+    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
 ) -> None:
     """Record the team's topics from the bus into an MCAP that `covis localize` reads."""
     from covis.runtime.bus import Bus, BusError
@@ -197,7 +205,7 @@ def record_command(
         topics[name] = ty
     stop = _Interrupt()
     deadline = None if duration_s is None else time.monotonic() + duration_s
-    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
         rec = BusRecorder(bus, out, topics, time_source=time_source,  # type: ignore[arg-type]
                           reliable=reliable)
         try:
@@ -227,6 +235,7 @@ def view_command(
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
     interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
     peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
+    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
 ) -> None:
     """Serve the running team to Foxglove (robots, clouds, paths, health); needs the view extra."""
     from covis.runtime.bus import Bus, BusError
@@ -237,7 +246,7 @@ def view_command(
     except ImportError:
         raise BusError("the live view needs foxglove-sdk: pip install 'covis[view]'") from None
     stop = _Interrupt()
-    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
         view = LiveView(bus, team, host=host, port=port)
         print(f"covis view: ws://{host}:{view.port} (open it in Foxglove)", file=sys.stderr,
               flush=True)

@@ -11,6 +11,7 @@ import typer
 from covis.cli._app import app
 from covis.cli._common import user_errors
 from covis.cli.bus import (
+    DISTRO_HELP,
     DOMAIN_HELP,
     EXIT_INTERRUPTED,
     INTERFACE_HELP,
@@ -43,6 +44,7 @@ def node_command(
     partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
     interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
     peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
+    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
 ) -> None:
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
     import numpy as np
@@ -77,7 +79,7 @@ def node_command(
             raise InputError(f"--role {role}: robot {robot_id} is a {roles[robot_id]} in {sim}")
     stop = _Interrupt()
     seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
-    with Bus(bus_config(domain_id, network, partition, interface, peer)) as bus:
+    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
         if role == "clock":
             from covis.runtime.lockstep import ClockConfig, SimClock
 

@@ -13,7 +13,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
-from covis.cli.bus import DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt
+from covis.cli.bus import DISTRO_HELP, DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt
 
 team_app = typer.Typer(help="Run a whole team as separate processes on this machine.",
                        no_args_is_help=True)
@@ -53,6 +53,7 @@ def team_up_command(
     network: str = typer.Option("loopback", "--network", help=NETWORK_HELP),
     partition: str | None = typer.Option(
         None, "--partition", help="DDS partition (default: a fresh one per run)"),
+    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
 ) -> None:
     """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
     from covis.cli.bus import bus_config
@@ -67,8 +68,9 @@ def team_up_command(
         raise BusError(f"--clock {clock}: expected sim or wall")
     sim = clock == "sim"
     part = partition or f"covis-team-{secrets.token_hex(4)}"
-    cfg = bus_config(domain_id, network, part)
-    bus_args = ["--domain-id", str(cfg.domain_id), "--network", network, "--partition", part]
+    cfg = bus_config(domain_id, network, part, distro=distro)
+    bus_args = ["--domain-id", str(cfg.domain_id), "--network", network, "--partition", part,
+                "--distro", distro]
     layout = team_layout_of(scn)
     stop = _Interrupt()
     finished: int | None = None

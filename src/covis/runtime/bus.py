@@ -94,6 +94,10 @@ class BusConfig(BaseModel):
     peers: tuple[str, ...] = ()
     partition: str | None = None
     max_participants: int = Field(default=100, ge=1, le=119)
+    distro: Literal["humble", "jazzy"] = "humble"
+    """ROS 2 message layouts on the wire.  ``jazzy``: ``sensor_msgs/Range`` carries Jazzy's
+    ``variance`` (written 0: unknown); covis code keeps using the Humble classes, the bus
+    converts at its readers and writers."""
 
     @model_validator(mode="after")
     def _unicast_needs_peers(self) -> BusConfig:
@@ -134,12 +138,13 @@ class Received:
 class BusWriter:
     """A DataWriter on one ROS topic."""
 
-    def __init__(self, topic: str, writer: Any) -> None:
+    def __init__(self, topic: str, writer: Any, encode: Any = None) -> None:
         self.topic = topic
         self._writer = writer
+        self._encode = encode
 
     def write(self, msg: Any) -> None:
-        self._writer.write(msg)
+        self._writer.write(msg if self._encode is None else self._encode(msg))
 
     def matched(self) -> int:
         """Number of readers currently matched."""
@@ -149,18 +154,21 @@ class BusWriter:
 class BusReader:
     """A DataReader on one ROS topic; ``take()`` returns what arrived, with receive times."""
 
-    def __init__(self, topic: str, reader: Any) -> None:
+    def __init__(self, topic: str, reader: Any, decode: Any = None) -> None:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
 
         self.topic = topic
         self._reader = reader
+        self._decode = decode
         self.condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
 
     def take(self, max_n: int = 256) -> list[Received]:
         samples = self._reader.take(N=max_n)
         now = time.time_ns()
+        dec = self._decode
         # invalid samples (instance state changes: a writer left) carry no data
-        return [Received(self.topic, s, now, int(s.sample_info.source_timestamp))
+        return [Received(self.topic, s if dec is None else dec(s), now,
+                         int(s.sample_info.source_timestamp))
                 for s in samples if s.sample_info.valid_data]
 
     def matched(self) -> int:
@@ -239,17 +247,28 @@ class Bus:
         self._topics[name] = (t, msgtype)
         return t
 
+    def _wire(self, msgtype: type) -> tuple[type, Any, Any]:
+        """The class on the wire for ``msgtype`` under this bus's distro, and the
+        (encode, decode) conversions (None: the same class)."""
+        from covis.runtime import msgs
+
+        if self.config.distro == "jazzy" and msgtype is msgs.Range:
+            return msgs.RangeJazzy, msgs.range_to_jazzy, msgs.range_from_jazzy
+        return msgtype, None, None
+
     def writer(self, topic: str, msgtype: type, profile: QosProfile = QosProfile.SENSOR) -> BusWriter:
         from cyclonedds.pub import DataWriter
 
-        return BusWriter(topic, DataWriter(self._publisher, self._topic(topic, msgtype),
-                                           qos=qos_for(profile)))
+        wire, encode, _ = self._wire(msgtype)
+        return BusWriter(topic, DataWriter(self._publisher, self._topic(topic, wire),
+                                           qos=qos_for(profile)), encode)
 
     def reader(self, topic: str, msgtype: type, profile: QosProfile = QosProfile.SENSOR) -> BusReader:
         from cyclonedds.sub import DataReader
 
-        return BusReader(topic, DataReader(self._subscriber, self._topic(topic, msgtype),
-                                           qos=qos_for(profile)))
+        wire, _, decode = self._wire(msgtype)
+        return BusReader(topic, DataReader(self._subscriber, self._topic(topic, wire),
+                                           qos=qos_for(profile)), decode)
 
     def close(self) -> None:
         if self._closed:

@@ -59,6 +59,7 @@ __all__ = [
     "PoseWithCovariance",
     "Quaternion",
     "Range",
+    "RangeJazzy",
     "RegionOfInterest",
     "TFMessage",
     "Time",
@@ -71,6 +72,8 @@ __all__ = [
     "dds_name",
     "header",
     "ns_from_time",
+    "range_from_jazzy",
+    "range_to_jazzy",
     "ros_name",
     "time_from_ns",
 ]
@@ -226,6 +229,35 @@ class Range(IdlStruct, typename=dds_name("sensor_msgs/msg/Range")):
     min_range: types.float32 = 0.0
     max_range: types.float32 = 0.0
     range: types.float32 = 0.0
+
+
+@dataclass
+@annotate.final
+class RangeJazzy(IdlStruct, typename=dds_name("sensor_msgs/msg/Range")):
+    """Jazzy layout: Humble's plus ``variance`` (0: unknown).  Used on a bus whose
+    ``distro`` is ``jazzy`` (``covis.runtime.bus``); covis code sees :class:`Range`."""
+
+    header: Header = field(default_factory=Header)
+    radiation_type: types.uint8 = 0
+    field_of_view: types.float32 = 0.0
+    min_range: types.float32 = 0.0
+    max_range: types.float32 = 0.0
+    range: types.float32 = 0.0
+    variance: types.float32 = 0.0
+
+
+def range_to_jazzy(msg: Range) -> RangeJazzy:
+    """A Humble Range as Jazzy's (variance 0: unknown; the Humble message has none)."""
+    return RangeJazzy(header=msg.header, radiation_type=msg.radiation_type,
+                      field_of_view=msg.field_of_view, min_range=msg.min_range,
+                      max_range=msg.max_range, range=msg.range, variance=0.0)
+
+
+def range_from_jazzy(msg: RangeJazzy) -> Range:
+    """Jazzy's Range as the Humble one covis reads (the variance is dropped)."""
+    return Range(header=msg.header, radiation_type=msg.radiation_type,
+                 field_of_view=msg.field_of_view, min_range=msg.min_range,
+                 max_range=msg.max_range, range=msg.range)
 
 
 @dataclass

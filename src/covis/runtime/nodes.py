@@ -4,7 +4,7 @@ Robot node (``covis node --role ugv|mav|anchor --id ID --sim SCENARIO``).  Under
 the robot owns its true state and moves by its commands with the simulator's current
 robot model (the one ``covis.sim.mission_driver`` uses: a MAV in TRACK reaches its
 setpoint by the next epoch, climbs at ``climb_speed_m_s``; a UGV turns with its yaw-rate
-limit); the closed-loop dynamics of the honest-demo issue do not exist yet.  The world
+limit); the closed-loop dynamics of the honest-demo issue are not here yet.  The world
 state is shared on the simulator-only topics ``/sim/truth/{id}`` (each robot's true pose;
 the team node never subscribes to them); each robot steps its own sensors from it: UWB
 ranges to every robot with a larger id (two-way ranging: one result per pair, published
@@ -13,15 +13,23 @@ by the initiator), VIO odometry, the MAV range finder, and, while the team asks 
 whose last command is older than ``command_timeout_s`` holds its position.  Wall-clock
 time; ``--clock-offset-s`` shifts the robot's stamps (a robot whose clock is off).
 
-Team node (``covis node --role team``).  The Mission fed by :class:`BusSource`; every
-epoch it publishes the commands (``/{id}/cmd``), the estimated poses (``/tf``) and the
-health record (``/team/health``), which also lists each robot as OK or LOST (no message
-from or about it for ``lost_after_s``) and marks the team DEGRADED when a robot is lost
-while the rest is not rigid or while a MAV is flying a plan.  If the mission itself fails (a CovisError from
-``Mission.step``), the node keeps publishing health with state FAILED and the error,
-sends no more commands (the MAVs hold), and keeps watching the robots.  A ``--standby`` team node
-runs the same mission on the same messages all along (hot standby) but publishes nothing
-while another team node's health arrives; ``takeover_after_s`` without it, it takes over.
+Team node (``covis node --role team``).  ``drive(mission, BusSource)``: the source yields
+the epochs and its ``act`` publishes each output, the commands (``/{id}/cmd``), the plans
+(``/{mav}/plan``), the estimated poses (``/tf``) and the health record (``/team/health``),
+which also lists each robot as OK or LOST (nothing from or about it for ``lost_after_s``,
+judged on arrival) and marks the team DEGRADED when a robot is lost while the rest is not
+rigid or while a MAV is flying a plan.  A heartbeat thread re-sends the health record at
+``heartbeat_hz`` and updates its robot states between epochs.  If the mission itself
+fails (a CovisError from ``Mission.step``), the node keeps publishing health with state
+FAILED and the error, sends no more commands (the MAVs hold), and keeps watching the
+robots.  A ``--standby`` team node runs the same mission on the same messages all along
+(hot standby) but publishes nothing while another team node's health arrives;
+``takeover_after_s`` without it (judged by the heartbeat thread, so a long mission step
+does not delay it), it takes over and publishes its latest output at once.
+
+Lock-step (``NodeConfig.clock = "sim"``, ``covis team up``): see
+:mod:`covis.runtime.lockstep`; the robots then draw the simulator's shared noise streams
+and every stamp is simulation time.
 """
 
 from __future__ import annotations

@@ -99,14 +99,17 @@ def run() -> BenchResult:
     # A: the team over the bus
     with tempfile.TemporaryDirectory(prefix="covis-bench-team-") as tmp:
         mcap = Path(tmp) / "team.mcap"
+        log_path = Path(tmp) / "team-up.log"
         t0 = time.perf_counter()
-        proc = subprocess.run(
-            [sys.executable, "-c", "from covis.cli import main; main()", "team", "up",
-             "--scenario", SCENARIO, "--seed", str(SEED), "--record", str(mcap)],
-            capture_output=True, text=True, timeout=TIMEOUT_S, env=dict(os.environ))
+        with open(log_path, "w") as log:   # a file, not a pipe: nobody reads it meanwhile
+            proc = subprocess.run(
+                [sys.executable, "-c", "from covis.cli import main; main()", "team", "up",
+                 "--scenario", SCENARIO, "--seed", str(SEED), "--record", str(mcap)],
+                stdout=subprocess.DEVNULL, stderr=log, timeout=TIMEOUT_S, env=dict(os.environ))
         wall_bus = time.perf_counter() - t0
         if proc.returncode != 0 or not mcap.exists():
-            raise RuntimeError(f"covis team up failed ({proc.returncode}): {proc.stderr[-2000:]}")
+            raise RuntimeError(f"covis team up failed ({proc.returncode}): "
+                               f"{log_path.read_text()[-2000:]}")
         rec = _read_recording(mcap, mavs)
     # B: in process, as covis demo --quick
     cfg = demo_config(scn, seed=SEED, driver=QUICK_DRIVER)

@@ -96,8 +96,9 @@ class NodeConfig(BaseModel):
     takeover_after_s: float = Field(default=1.0, gt=0)
     clock: Literal["wall", "sim"] = "wall"
     """``sim``: lock-stepped on ``/clock`` (``covis.runtime.lockstep``), reliable sensors."""
-    wait_s: float = Field(default=0.5, gt=0)
-    """Lock-step: how long (wall) a robot waits for its peers' truths and its command."""
+    wait_s: float = Field(default=3.0, gt=0)
+    """Lock-step: a peer silent this long (wall) is not waited for; also how long a robot
+    waits for the team's command."""
     start_wait_s: float = Field(default=15.0, gt=0)
     """Lock-step: the same for the first epoch (every peer is waited for)."""
     heartbeat_hz: float = Field(default=10.0, gt=0)

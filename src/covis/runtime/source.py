@@ -77,8 +77,8 @@ class SourceConfig(BaseModel):
     """``receive``: ignore header stamps, time every message by its arrival.  ``sim``:
     lock-step on simulation time (``covis.runtime.lockstep``): header stamps are the
     shared simulation clock, an epoch is each robot's step marker of one tick."""
-    wait_s: float = Field(default=0.5, gt=0)
-    """``sim``: how long (wall) an epoch waits for a robot's step marker and messages."""
+    wait_s: float = Field(default=3.0, gt=0)
+    """``sim``: a robot silent (no beacon, no marker) this long (wall) is not waited for."""
     start_wait_s: float = Field(default=15.0, gt=0)
     """``sim``: the same for the first epoch (every robot of the team is waited for)."""
 
@@ -257,7 +257,8 @@ class EpochAssembler:
         self._arrived[(robot, stamp)] += 1
 
     def alive(self, now_ns: int) -> set[str]:
-        """Lock-step: robots whose beacon or marker arrived within ``wait_s``."""
+        """Lock-step: robots whose beacon or marker arrived within ``wait_s`` (generous: a
+        starved process's beacon may be late; a killed robot costs one such wait)."""
         wait_ns = self.config.wait_s * 1e9
         return {r for r, seen in self._last_marker_ns.items() if now_ns - seen <= wait_ns}
 

@@ -769,10 +769,12 @@ class TeamNode:
         self._health_w.write(self._last_health)
 
     def _publish_plan(self, plan: Any) -> None:
-        """Each MAV's planned path (latched), sampled every 0.5 s of plan time."""
+        """Each MAV's planned path (latched), sampled every 0.5 s of plan time and at its
+        end (the makespan)."""
         ours = plan.ours
+        span = float(ours.makespan_s)
         for m, w in self._plan_w.items():
-            ts = np.arange(0.0, float(ours.makespan_s) + 0.5, 0.5)
+            ts = np.append(np.arange(0.0, span, 0.5), span)
             rows = [(plan.t_start_s + t, *self.mission.planner.mav_state(ours, m, float(t)))
                     for t in ts]
             w.write(path_msg(np.array(rows), round(plan.t_start_s * 1e9)))

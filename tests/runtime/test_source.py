@@ -3,6 +3,7 @@ clock offsets estimated from header stamps vs receive times."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -10,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+from covis.mission.sources import MessageSource
 from covis.runtime import msgs
 from covis.runtime.bus import Bus
 from covis.runtime.convert import cloud_msg, odom_msg, range_msg
@@ -180,7 +182,9 @@ def test_bus_source_over_dds_with_an_offset_sender_clock(bus_config) -> None:
         th = threading.Thread(target=publish)
         th.start()
         try:
-            epochs = [src.next_epoch() for _ in range(8)]
+            # the mission's source protocol: epochs() and act()
+            assert isinstance(src, MessageSource)
+            epochs = list(itertools.islice(src.epochs(), 8))
         finally:
             stop.set()
             th.join()

@@ -8,6 +8,12 @@ import pytest
 from covis.graph import HealthAnalyzer, fisher_information, random_disk_framework, rigidity_gram
 from covis.graph._blocksolve import DomainCholesky, coordinate_partition
 from covis.graph._sparse_eig import orthonormal_basis, pinned_coordinates
+from covis.graph._tridiag import (
+    BlockTridiagonalCholesky,
+    assemble,
+    bfs_blocks,
+    block_pattern,
+)
 from covis.graph.rigidity import trivial_motions
 
 
@@ -38,6 +44,39 @@ def test_domain_cholesky_is_exact(n: int) -> None:
     rhs = np.random.default_rng(1).standard_normal((2 * n, 3))
     x = dd.solve(rhs)
     np.testing.assert_allclose(x[free], inv @ rhs[free], rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize(("n", "dim"), [(60, 2), (180, 2), (50, 3)])
+def test_block_tridiagonal_cholesky_is_exact(n: int, dim: int) -> None:
+    rng = np.random.default_rng(n + dim)
+    p = rng.uniform(0.0, 30.0 if dim == 2 else 12.0, (n, dim))
+    iu = np.triu_indices(n, 1)
+    near = np.linalg.norm(p[iu[0]] - p[iu[1]], axis=1) < (7.0 if dim == 2 else 6.0)
+    e = np.stack([iu[0][near], iu[1][near]], axis=1).astype(np.int64)
+    sigma = rng.uniform(0.05, 0.2, len(e))
+    blocks = bfs_blocks(n, e, min_block_nodes=8)
+    assert blocks is not None and sorted(np.concatenate(blocks).tolist()) == list(range(n))
+    assert len(blocks) > 2
+    fim = fisher_information(p, e, sigma)
+    pinned = pinned_coordinates(orthonormal_basis(trivial_motions(p)))
+    pattern = block_pattern(n, dim, e, blocks, pinned)
+    diff = p[e[:, 0]] - p[e[:, 1]]
+    u = diff / np.linalg.norm(diff, axis=1)[:, None]
+    outer = (1.0 / sigma**2)[:, None, None] * u[:, :, None] * u[:, None, :]
+    factor = BlockTridiagonalCholesky(pattern, assemble(pattern, outer))
+    assert factor.ok
+    free = np.setdiff1d(np.arange(dim * n), pinned)
+    inv = np.linalg.inv(fim[np.ix_(free, free)])
+    diag = factor.inverse_diagonal(dim * n)
+    np.testing.assert_allclose(diag[free], np.diagonal(inv), rtol=1e-9)
+    assert np.all(diag[pinned] == 0.0)
+    rhs = rng.standard_normal((dim * n, 3))
+    np.testing.assert_allclose(factor.solve(rhs)[free], inv @ rhs[free], rtol=1e-8, atol=1e-10)
+
+
+def test_bfs_blocks_of_a_disconnected_graph_is_none() -> None:
+    e = np.array([[0, 1], [1, 2], [3, 4]], dtype=np.int64)
+    assert bfs_blocks(5, e) is None
 
 
 def test_analyzer_tracks_moving_framework_like_dense_solvers() -> None:

@@ -8,18 +8,22 @@ the same values; what changes is how they are obtained from one epoch to the nex
    global rigidity, the geometric partition) is cached under the edge set and recomputed
    only when it changes. A superset of a generically rigid edge set is generically rigid
    without a pebble game.
-2. The rigidity eigenvalue is found by preconditioned block iteration (LOBPCG on
-   ``span[X, T W, X_prev]``) started from the previous epoch's eigenvectors, with the
-   exact factorisation of an earlier epoch's matrix as the preconditioner; the matrix is
-   refactored only when that stops converging within a few iterations. Converged to a
-   residual of 1e-5 of the eigenvalue (eigenvalue error about 1e-10 relative).
+2. The rigidity eigenvalue is found by preconditioned subspace iteration (Rayleigh-Ritz
+   on the previous epoch's lowest Ritz vectors, grown each iteration by the preconditioned
+   residuals of the lowest four), with the pseudo-inverse of an earlier epoch's matrix
+   (dense, from its exact block-tridiagonal factorisation) as the preconditioner; the
+   matrix is refactored only when that stops converging within a few iterations.
+   Converged to a residual of 1e-5 of the eigenvalue (eigenvalue error about 1e-10
+   relative).
 3. Infinitesimal rigidity follows from the eigenvalue when it is clearly positive:
    ``lambda_min(R_u^T R_u) >= lambda_4 / max_len^2`` and ``lambda_max(R_u^T R_u) <=
    lambda_max(L) <= max_(ij in E) (deg_i + deg_j)``, so a ratio above 1e-8 certifies the
    full rank exactly as :func:`~covis.graph.rigidity_rank` would count it; otherwise the
    rank function decides.
-4. The anchor-free CRLB is computed exactly every call, by a domain-decomposed Cholesky
-   factorisation of the grounded Fisher information (:mod:`covis.graph._blocksolve`).
+4. The anchor-free CRLB is computed exactly every call, by a block-tridiagonal Cholesky
+   factorisation of the grounded Fisher information over breadth-first levels of the
+   edge set and the Takahashi recurrence for its inverse diagonal
+   (:mod:`covis.graph._tridiag`).
 """
 
 from __future__ import annotations
@@ -28,10 +32,18 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 
-from covis.graph._blocksolve import DomainCholesky, Partition, coordinate_partition, node_parts
 from covis.graph._sparse_eig import orthonormal_basis, pinned_coordinates
+from covis.graph._tridiag import (
+    BlockPattern,
+    BlockTridiagonalCholesky,
+    IndexArray,
+    assemble,
+    bfs_blocks,
+    block_pattern,
+)
 from covis.graph._validate import FloatArray, check_edges, check_positions, check_sigmas
 from covis.graph.connectivity import algebraic_connectivity, is_connected
 from covis.graph.crlb import crlb_anchor_free
@@ -49,6 +61,7 @@ _CERTIFY_RTOL = 1e-8  # as covis.graph.rigidity._CERTIFY_RTOL
 _OBSERVABLE_RTOL = 1e-12  # as covis.graph.crlb._RANK_RTOL
 _RTOL = 1e-5
 _BLOCK = 4
+_KEEP = 10
 _STALE_ITERATIONS = 5
 _MAX_ITERATIONS = 60
 
@@ -81,38 +94,18 @@ class _EdgeSet:
         degree = np.bincount(e.reshape(-1), minlength=n) if e.size else np.zeros(n, np.int64)
         self.lambda_max_laplacian_bound = float((degree[e[:, 0]] + degree[e[:, 1]]).max()
                                                 if e.size else 0.0)
-        self._gram_index: dict[int, npt.NDArray[np.intp]] = {}
-        self._labels: npt.NDArray[np.intp] | None = None
         self._pinned: npt.NDArray[np.intp] | None = None
-        self._partitions: dict[bytes, Partition] = {}
+        self._blocks: tuple[IndexArray, ...] | bool | None = False  # False: not computed
+        self._patterns: dict[tuple[int, bytes], BlockPattern] = {}
         self._csr_pattern: dict[int, tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]] = {}
-        self._sep_nodes: npt.NDArray[np.bool_] | None = None
 
-    def gram_index(self, d: int) -> npt.NDArray[np.intp]:
-        """Flat indices into the (dN, dN) matrix of every entry the edges touch."""
-        if d not in self._gram_index:
-            e = self.edges
-            nd = d * self.n
-            a = np.arange(d)
-            ri = d * e[:, 0, None, None] + a[None, :, None]
-            ci = d * e[:, 0, None, None] + a[None, None, :]
-            rj = d * e[:, 1, None, None] + a[None, :, None]
-            cj = d * e[:, 1, None, None] + a[None, None, :]
-            blocks = [ri * nd + ci, rj * nd + cj, ri * nd + cj, rj * nd + ci]
-            self._gram_index[d] = np.concatenate([b.reshape(-1) for b in blocks])
-        return self._gram_index[d]
-
-    def dense_gram(self, p: FloatArray, w: FloatArray, unit: bool) -> FloatArray:
-        """Dense ``R^T diag(w) R`` (unit rows if ``unit``) by one bincount."""
-        n, d = p.shape
+    def outer(self, p: FloatArray, w: FloatArray, unit: bool) -> FloatArray:
+        """(E, d, d) edge terms ``w_k u_k u_k^T`` (``u`` unit if ``unit``, else p_i - p_j)."""
         e = self.edges
         diff = p[e[:, 0]] - p[e[:, 1]]
         if unit:
             diff = diff / np.linalg.norm(diff, axis=1)[:, None]
-        outer = (w[:, None, None] * diff[:, :, None] * diff[:, None, :]).reshape(-1)
-        vals = np.concatenate([outer, outer, -outer, -outer])
-        flat = np.bincount(self.gram_index(d), weights=vals, minlength=(d * n) ** 2)
-        out: FloatArray = np.asarray(flat, dtype=np.float64).reshape(d * n, d * n)
+        out: FloatArray = w[:, None, None] * diff[:, :, None] * diff[:, None, :]
         return out
 
     def rigidity_operator(self, p: FloatArray) -> sp.csr_array:
@@ -138,23 +131,42 @@ class _EdgeSet:
         self._pinned = pinned_coordinates(basis)
         return self._pinned
 
-    def partition(self, p: FloatArray, pinned: npt.NDArray[np.intp]) -> Partition:
-        """Geometric partition (node labels cached with the edge set), minus ``pinned``."""
-        if self._labels is None:
-            self._labels = node_parts(p)
-        key = pinned.tobytes()
-        if key not in self._partitions:
-            self._partitions[key] = coordinate_partition(p, self.edges, p.shape[1], pinned,
-                                                         labels=self._labels)
-        return self._partitions[key]
+    def pattern(self, d: int, pinned: IndexArray) -> BlockPattern | None:
+        """Block-tridiagonal pattern (BFS levels of the edge set) minus ``pinned``;
+        None when the graph is not connected."""
+        if self._blocks is False:
+            self._blocks = bfs_blocks(self.n, self.edges)
+        if self._blocks is None or self._blocks is True:
+            return None
+        key = (d, pinned.tobytes())
+        if key not in self._patterns:
+            self._patterns[key] = block_pattern(self.n, d, self.edges, self._blocks, pinned)
+        return self._patterns[key]
+
+    def factor(self, p: FloatArray, w: FloatArray, unit: bool,
+               basis: FloatArray) -> BlockTridiagonalCholesky | None:
+        """Exact factorisation of the grounded ``R^T diag(w) R``; None if disconnected."""
+        pattern = self.pattern(p.shape[1], self.pinned(basis))
+        if pattern is None:
+            return None
+        return BlockTridiagonalCholesky(pattern, assemble(pattern, self.outer(p, w, unit)))
 
 
 @dataclass
 class _Preconditioner:
-    """Factorisation of an earlier epoch's grounded Gram matrix (same edge set)."""
+    """Pseudo-inverse (dense, ``P G P``) of an earlier epoch's Gram matrix (same edge set)."""
 
     key: tuple[int, bytes]
-    factor: DomainCholesky
+    pinv: FloatArray
+
+
+def _dense_pinv(factor: BlockTridiagonalCholesky, t: FloatArray) -> FloatArray:
+    """``P G P`` with ``G`` the grounded inverse (zero at pinned coordinates), ``P = I - T T^T``."""
+    g = factor.solve(np.eye(t.shape[0]))
+    gt = g @ t
+    tgt = t.T @ gt
+    out: FloatArray = g - t @ gt.T - gt @ t.T + t @ tgt @ t.T
+    return 0.5 * (out + out.T)
 
 
 class HealthAnalyzer:
@@ -173,6 +185,9 @@ class HealthAnalyzer:
         self._prec: _Preconditioner | None = None
         self._last_lambda4: tuple[tuple[int, bytes], bytes, float] | None = None
         self._basis_cache: tuple[bytes, FloatArray] | None = None
+        self._random: FloatArray | None = None
+        self.last_iterations = 0
+        """Block iterations of the last rigidity eigenvalue."""
         self.refactorizations = 0
         """How many times the rigidity eigenvalue needed a fresh factorisation."""
 
@@ -247,61 +262,68 @@ class HealthAnalyzer:
             self._basis_cache = (key, orthonormal_basis(trivial_motions(p)))
         return self._basis_cache[1]
 
-    def _factor(self, basis: FloatArray, es: _EdgeSet, p: FloatArray) -> DomainCholesky:
-        pinned = es.pinned(basis)
+    def _preconditioner(self, t: FloatArray, es: _EdgeSet, p: FloatArray) -> bool | None:
+        """Factor the Gram matrix at ``p`` (True); False if singular, None if disconnected."""
+        assert self._key is not None
         self.refactorizations += 1
-        gram = es.dense_gram(p, np.ones(es.edges.shape[0]), unit=False)
-        return DomainCholesky(gram, es.partition(p, pinned))
+        factor = es.factor(p, np.ones(es.edges.shape[0]), False, t)
+        if factor is None or not factor.ok:
+            self._prec = None
+            return None if factor is None else False
+        self._prec = _Preconditioner(self._key, _dense_pinv(factor, t))
+        return True
+
+    def _random_columns(self, n: int, k: int) -> FloatArray:
+        """The same ``k`` seeded random start columns for every call of one size."""
+        if self._random is None or self._random.shape[0] != n:
+            self._random = np.random.default_rng(0).standard_normal((n, _KEEP))
+        return self._random[:, :k]
 
     def _lobpcg(self, r: sp.csr_array, t: FloatArray, es: _EdgeSet, p: FloatArray) -> float:
         """Smallest eigenvalue of ``r^T r`` on the complement of ``t`` (preconditioned, warm)."""
         n = r.shape[1]
-        rt = r.T.tocsr()
+        rt = r.T  # CSC view: no copy
         assert self._key is not None
         fresh = False
         if self._prec is None or self._prec.key != self._key:
-            factor = self._factor(t, es, p)
-            if not factor.ok:
-                self._prec = None
+            ok = self._preconditioner(t, es, p)
+            if ok is None:  # not connected: the library function decides
+                return rigidity_eigenvalue(p, es.edges)
+            if not ok:
                 return 0.0
-            self._prec = _Preconditioner(self._key, factor)
             fresh = True
+        assert self._prec is not None
 
-        def project(x: FloatArray) -> FloatArray:
-            out: FloatArray = x - t @ (t.T @ x)
-            return out
-
-        rng = np.random.default_rng(0)
+        # Subspace: the previous epoch's _KEEP lowest Ritz vectors (random when cold); each
+        # iteration adds the preconditioned residuals of the lowest _BLOCK Ritz pairs.
         x0 = self._x_prev
-        if x0 is not None and x0.shape[0] == n:
-            start = np.concatenate([x0[:, :_BLOCK], rng.standard_normal((n, 1))], axis=1)
-        else:
-            start = rng.standard_normal((n, _BLOCK))
-        x = _orth(project(start))
-        x_old: FloatArray | None = None
+        start = x0 if x0 is not None and x0.shape[0] == n else self._random_columns(n, _KEEP)
+        x = _orth(start - t @ (t.T @ start))
+        mx = rt @ (r @ x)
+        self.last_iterations = 0
         theta = 0.0
         for it in range(1, _MAX_ITERATIONS + 1):
-            mx = rt @ (r @ x)
-            h = x.T @ mx
-            w, v = np.linalg.eigh(0.5 * (h + h.T))
-            keep = min(_BLOCK, w.size)
+            self.last_iterations = it
+            w, v = _eigh(x.T @ mx)
+            keep = min(_KEEP, w.size)
             x, mx, theta = x @ v[:, :keep], mx @ v[:, :keep], float(w[0])
-            resid = mx - x * w[:keep]
+            nr = min(_BLOCK, keep)
+            resid = mx[:, :nr] - x[:, :nr] * w[:nr]
             if float(np.linalg.norm(resid[:, 0])) <= _RTOL * max(theta, 0.0):
                 self._x_prev = x
                 return max(theta, 0.0)
             if it == _STALE_ITERATIONS and not fresh:
-                factor = self._factor(t, es, p)
-                if not factor.ok:
-                    self._prec = None
+                if not self._preconditioner(t, es, p):
                     self._x_prev = None
                     return 0.0
-                self._prec = _Preconditioner(self._key, factor)
                 fresh = True
-            prec = self._prec.factor.solve(project(resid))
-            parts = [x, project(prec)] + ([project(x_old)] if x_old is not None else [])
-            x_old = x
-            x = _orth(np.concatenate(parts, axis=1))
+            new = self._prec.pinv @ resid
+            grown = _extend(x, new - t @ (t.T @ new))
+            added = grown[:, x.shape[1]:]
+            if added.shape[1] == 0:
+                break
+            x = grown
+            mx = np.concatenate([mx, rt @ (r @ added)], axis=1)
         self._x_prev = None
         # Not converged (a near-zero or clustered eigenvalue): the library function decides.
         return rigidity_eigenvalue(p, es.edges)
@@ -347,8 +369,9 @@ class HealthAnalyzer:
             return crlb_anchor_free(p, es.edges, s)
         if not observable:
             return np.full(n, np.inf)
-        fim = es.dense_gram(p, w, unit=True)
-        factor = DomainCholesky(fim, es.partition(p, es.pinned(basis)))
+        factor = es.factor(p, w, True, basis)
+        if factor is None:
+            return crlb_anchor_free(p, es.edges, s)
         if not factor.ok:
             return np.full(n, np.inf)
         # pinv = P G P with G the grounded inverse: diag needs diag(G), G T and T^T G T.
@@ -406,6 +429,33 @@ class HealthAnalyzer:
             infinitesimally_rigid=self.is_infinitesimally_rigid(p, es.edges),
             crlb_rmse_m=crlb,
         )
+
+
+def _eigh(h: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigenvalues (ascending) and eigenvectors of a small symmetric matrix (LAPACK syevd)."""
+    w, v, info = lapack.dsyevd(0.5 * (h + h.T))
+    if info != 0:
+        out: tuple[FloatArray, FloatArray] = np.linalg.eigh(0.5 * (h + h.T))
+        return out
+    return w, v
+
+
+def _extend(x: FloatArray, y: FloatArray) -> FloatArray:
+    """Orthonormal basis of ``[x, y]`` for orthonormal ``x``: ``y`` orthogonalised against
+    ``x`` twice (CGS2), columns below 1e-10 dropped, then one Cholesky QR; SVQB
+    (:func:`_orth`) when the remaining columns are nearly dependent."""
+    y = y - x @ (x.T @ y)
+    norms = np.sqrt(np.einsum("ij,ij->j", y, y))
+    keep = norms > 1e-10
+    if not keep.any():
+        return x
+    y = y[:, keep] / norms[keep]
+    y = y - x @ (x.T @ y)
+    c, info = lapack.dpotrf(y.T @ y, lower=False, clean=True)
+    if info != 0 or float(np.min(np.diagonal(c))) < 1e-4:
+        return np.concatenate([x, _orth(y)], axis=1)
+    inv_c, _ = lapack.dtrtri(c, lower=False)
+    return np.concatenate([x, y @ inv_c], axis=1)
 
 
 def _orth(x: FloatArray) -> FloatArray:

@@ -153,3 +153,37 @@ def test_console_script_subprocess(tmp_path: Path) -> None:
     good = subprocess.run([str(covis), "rigidity", str(EXAMPLES / "team_wheel.json")],
                           capture_output=True, text=True, check=False)
     assert good.returncode == 0 and json.loads(good.stdout)["globally_rigid"] is True
+
+
+def test_command_modules_name_every_registered_command() -> None:
+    import typer.main
+
+    from covis.cli import COMMAND_MODULES
+
+    group = typer.main.get_command(app)
+    assert set(group.commands) == set(COMMAND_MODULES)  # type: ignore[attr-defined]
+
+
+def test_main_loads_only_the_named_command(tmp_path: Path) -> None:
+    path = tmp_path / "k4.json"
+    path.write_text(json.dumps({**K4, "sigma_m": 0.1}))
+    probe = (
+        "import sys\n"
+        "from covis.cli import main\n"
+        f"sys.argv = ['covis', 'rigidity', {str(path)!r}]\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as exc:\n"
+        "    code = exc.code\n"
+        "loaded = sorted(m for m in sys.modules if m.startswith('covis.cli.'))\n"
+        "print('LOADED', code, ' '.join(loaded), 'scipy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True).stdout
+    doc = json.loads(out[:out.index("LOADED")])
+    assert doc["n_nodes"] == 4 and doc["generically_rigid"] is True
+    last = out[out.index("LOADED"):].split()
+    assert last[1] == "0"
+    assert set(last[2:-1]) == {"covis.cli._app", "covis.cli._common", "covis.cli._errors",
+                               "covis.cli.rigidity"}
+    assert last[-1] == "False"  # a 4-node framework needs no scipy

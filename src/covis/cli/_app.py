@@ -11,3 +11,10 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@app.callback()
+def _group() -> None:
+    # A callback keeps the application a command group even when only one command module
+    # is loaded (covis.cli.main imports just the one named on the command line).
+    pass

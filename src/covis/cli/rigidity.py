@@ -6,16 +6,18 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import numpy.typing as npt
 import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
 from covis.cli._errors import MAX_COORDINATE
 from covis.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,8 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 def load_framework(path: Path) -> FrameworkFile:
     """Read and validate a framework JSON file; InputError names file, field and value."""
+    import numpy as np
+
     src = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -170,7 +174,9 @@ def rigidity_command(
 
     Bad input: one line on stderr naming file, field and value; exit status 2.
     """
-    from covis.graph import analyze_framework
+    import numpy as np
+
+    from covis.graph.report import analyze_framework
 
     fw = load_framework(file)
     rep = analyze_framework(fw.positions, fw.edges, sigmas_m=fw.sigmas_m, nodes=fw.nodes)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg.lapack as lapack
 
 from covis.errors import GraphError
 from covis.graph._validate import (
@@ -114,7 +115,7 @@ class _Design:
                  idx: npt.NDArray[np.intp], vals: FloatArray, w: FloatArray) -> None:
         tt = t @ t.T
         shifted = fim + tt if eps == 0.0 else fim + eps * (np.eye(fim.shape[0]) - tt) + tt
-        self.z = np.linalg.inv(shifted) - tt
+        self.z = _spd_inverse(shifted) - tt
         self.z = 0.5 * (self.z + self.z.T)
         self.idx, self.vals, self.w = idx, vals, w
         self.q1 = self._forms(self.z)
@@ -150,12 +151,24 @@ class _Design:
         self.q2 += -2.0 * beta * ru * rv + beta**2 * uu * ru**2
 
 
+def _spd_inverse(a: FloatArray) -> FloatArray:
+    """Inverse of a symmetric positive definite matrix (Cholesky; LU if that fails)."""
+    c, info = lapack.dpotrf(a, lower=False, clean=False)
+    if info == 0:
+        inv, info = lapack.dpotri(c, lower=False)
+        if info == 0:
+            upper = np.triu(inv)
+            out: FloatArray = upper + np.triu(upper, 1).T
+            return out
+    full: FloatArray = np.linalg.inv(a)
+    return full
+
+
 def _rigid(fim: FloatArray, t: FloatArray) -> bool:
     """Is ``F`` positive definite beyond the trivial motions (Cholesky of ``F + T T^T``)?"""
     shifted = fim + t @ t.T
-    try:
-        chol = np.linalg.cholesky(shifted)
-    except np.linalg.LinAlgError:
+    chol, info = lapack.dpotrf(shifted, lower=False, clean=False)
+    if info != 0:
         return False
     diag = np.diagonal(chol) ** 2
     return bool(diag.min() > 1e-10 * float(np.diagonal(shifted).max()))
@@ -163,12 +176,15 @@ def _rigid(fim: FloatArray, t: FloatArray) -> bool:
 
 def _fim(n_coords: int, idx: npt.NDArray[np.intp], vals: FloatArray, weights: FloatArray,
          counts: npt.NDArray[np.float64]) -> FloatArray:
-    fim = np.zeros(n_coords * n_coords)
-    wk = weights * counts
-    outer = wk[:, None, None] * vals[:, :, None] * vals[:, None, :]
-    flat = (idx[:, :, None] * n_coords + idx[:, None, :]).reshape(-1)
-    fim += np.bincount(flat, weights=outer.reshape(-1), minlength=n_coords * n_coords)
-    return fim.reshape(n_coords, n_coords)
+    """Dense ``sum_k counts_k w_k r_k r_k^T`` over the candidates ranged at least once."""
+    used = np.flatnonzero(counts)
+    wk = weights[used] * counts[used]
+    v, ix = vals[used], idx[used]
+    outer = wk[:, None, None] * v[:, :, None] * v[:, None, :]
+    flat = (ix[:, :, None] * n_coords + ix[:, None, :]).reshape(-1)
+    fim = np.bincount(flat, weights=outer.reshape(-1), minlength=n_coords * n_coords)
+    out: FloatArray = fim.reshape(n_coords, n_coords)
+    return out
 
 
 def cycle_quality(positions: npt.ArrayLike, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike,
@@ -321,7 +337,7 @@ def _cold(n: int, e: IntArray, m: int, n_cycles: int, nc: int, t: FloatArray,
             total[k] += 1.0
             cycle.update(k, 1.0)
             second.update(k, 1.0)
-        cycles.append(tuple(int(k) for k in np.repeat(np.arange(n_e), counts.astype(np.int64))))
+        cycles.append(tuple(np.repeat(np.arange(n_e), counts.astype(np.int64)).tolist()))
     return tuple(cycles)
 
 
@@ -356,7 +372,7 @@ def _refresh(previous: RangingSchedule, nc: int, t: FloatArray, idx: npt.NDArray
             counts[out] -= 1.0
             counts[into] += 1.0
             swaps += 1
-    cycles = tuple(tuple(int(k) for k in np.repeat(np.arange(n_e), c.astype(np.int64)))
+    cycles = tuple(tuple(np.repeat(np.arange(n_e), c.astype(np.int64)).tolist())
                    for c in per)
     return cycles, swaps
 

@@ -160,7 +160,7 @@ def _spd_inverse(a: FloatArray) -> FloatArray:
             upper = np.triu(inv)
             out: FloatArray = upper + np.triu(upper, 1).T
             return out
-    full: FloatArray = np.linalg.inv(a)
+    full: FloatArray = np.asarray(np.linalg.inv(a), dtype=np.float64)
     return full
 
 
@@ -183,7 +183,7 @@ def _fim(n_coords: int, idx: npt.NDArray[np.intp], vals: FloatArray, weights: Fl
     outer = wk[:, None, None] * v[:, :, None] * v[:, None, :]
     flat = (ix[:, :, None] * n_coords + ix[:, None, :]).reshape(-1)
     fim = np.bincount(flat, weights=outer.reshape(-1), minlength=n_coords * n_coords)
-    out: FloatArray = fim.reshape(n_coords, n_coords)
+    out: FloatArray = np.asarray(fim, dtype=np.float64).reshape(n_coords, n_coords)
     return out
 
 

@@ -98,6 +98,29 @@ def test_refresh_keeps_cycles_rigid_and_is_deterministic() -> None:
         assert len(cyc) <= again.pairs_per_cycle and svd_rigid(moved, e[sorted(set(cyc))])
 
 
+def test_schedule_in_space_is_rigid_and_beats_random_rigid_cycles() -> None:
+    n = 12
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0.0, 25.0, (n, 3))
+    e = np.array([(i, j) for i in range(n) for j in range(i + 1, n)
+                  if np.linalg.norm(p[i] - p[j]) <= 30.0], dtype=np.int64)
+    s = np.full(len(e), 0.1)
+    m = 3 * n - 6
+    plan = plan_schedule(p, e, s, budget_ranges_per_s=10.0 * m, rate_hz=10.0)
+    assert len(plan.cycles) == 10
+    for cyc in plan.cycles:  # independent dense SVD rank, 3N - 6
+        sv = np.linalg.svd(rigidity_matrix(p, e[sorted(set(cyc))], unit=True).toarray(),
+                           compute_uv=False)
+        assert len(cyc) <= m and int(np.sum(sv > 1e-9 * sv[0])) == m
+    worst, _ = schedule_quality(p, e, s, plan.cycles, 10.0)
+    draws = [cycle_quality(p, e, s, counts_of(random_cycles(rng, len(e), m, 1), len(e)))
+             for _ in range(100)]
+    rigid = [q.crlb_team_rmse_m for q in draws if q.crlb_team_rmse_m is not None]
+    assert len(rigid) >= 10 and worst.crlb_team_rmse_m is not None
+    assert worst.crlb_team_rmse_m <= 0.85 * float(np.median(rigid))
+    assert auto_rate_hz(n, 300.0, dim=3) == pytest.approx(10.0)
+
+
 def test_auto_rate_and_impossible_budgets() -> None:
     assert auto_rate_hz(20, 370.0) == pytest.approx(10.0)
     assert auto_rate_hz(200, 1000.0) == pytest.approx(2.5)

@@ -50,9 +50,9 @@ def schedule_command(
 ) -> None:
     r"""Rigidity-aware UWB ranging schedule under an air-time budget; prints one JSON object.
 
-    FRAMEWORK.json as for covis rigidity, dim 2: positions = the current estimate, edges = the pairs within radio range (the candidates), sigma_m or sigmas_m required.
+    FRAMEWORK.json as for covis rigidity (dim 2 or 3): positions = the current estimate, edges = the pairs within radio range (the candidates), sigma_m or sigmas_m required.
 
-    Each cycle ranges at most budget/rate pairs (repeats allowed) and its graph is rigid; the cycles of one second are chosen together (A-optimal: the CRLB of the accumulated Fisher information) and repeat every second. --rate auto picks the highest rate (0.1 Hz steps) at which a cycle holds the 2N - 3 pairs of a rigid graph.
+    Each cycle ranges at most budget/rate pairs (repeats allowed) and its graph is rigid; the cycles of one second are chosen together (A-optimal: the CRLB of the accumulated Fisher information) and repeat every second. --rate auto picks the highest rate (0.1 Hz steps) at which a cycle holds the 2N - 3 pairs (3N - 6 in space) of a rigid graph.
 
     Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, cycles_per_second, cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle, 20 above 100 nodes). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
 
@@ -76,15 +76,12 @@ def schedule_command(
     if not (math.isfinite(budget) and budget > 0):
         raise InputError(f"must be a finite number > 0, got {budget!r}", field="--budget")
     fw = load_framework(file)
-    if fw.positions.shape[1] != 2:
-        raise InputError("covis schedule plans in the plane: dim must be 2", source=src,
-                         field="dim")
     if fw.sigmas_m is None:
         raise InputError("missing: the schedule weighs pairs by their range sigma", source=src,
                          field="sigma_m")
-    n = len(fw.nodes)
+    n, dim = fw.positions.shape
     if rate.strip().lower() == "auto":
-        rate_hz = auto_rate_hz(n, budget)
+        rate_hz = auto_rate_hz(n, budget, dim)
     else:
         try:
             rate_hz = float(rate)

@@ -9,7 +9,7 @@ exchanges of pair k):
 
 1. Rigid basis: greedy on ``trace((F + eps P)^+)`` (``P`` projects out the trivial
    motions), restricted to pairs independent in the rigidity matroid (incremental (2,3)
-   pebble game), until the rank is 2N - 3. A dependent pair stays dependent, so this
+   pebble game; in space, see below), until the rank is 2N - 3 (3N - 6). A dependent pair stays dependent, so this
    always ends with a generically rigid cycle when the candidate graph is rigid.
 2. Remaining exchanges: greedy on the exact ``trace(pinv(F))``, repeats allowed. Adding one
    exchange of row ``r`` with weight ``w`` lowers the trace by ``w r^T Z^2 r / (1 + w r^T Z r)``
@@ -20,7 +20,10 @@ exchanges of pair k):
    is smallest, add the best gain) while that lowers the trace; a cold solve when the
    old cycle is no longer rigid or lost pairs.
 
-The plane only (the pebble game); positions are the current estimate, never the truth.
+In the plane, independence in step 1 is the generic one (the pebble game); in space (no
+combinatorial test exists) it is the numerical independence of the unit rows at the given
+positions, so the basis has 3N - 6 rows and is infinitesimally rigid there. Positions are
+the current estimate, never the truth.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from covis.graph._validate import (
 )
 from covis.graph.crlb import crlb_anchor_free
 from covis.graph.pebble import _Game
-from covis.graph.rigidity import rigidity_eigenvalue, trivial_motions
+from covis.graph.rigidity import expected_rank, rigidity_eigenvalue, trivial_motions
 
 __all__ = [
     "RangingSchedule",
@@ -60,6 +63,8 @@ __all__ = [
 ]
 
 _EPS_REL = 1e-3
+_ROW_TOL = 1e-6
+"""A unit rigidity row is independent of the kept ones above this distance from their span."""
 _MAX_SWAPS = 2
 """Swaps per cycle and refresh: each refresh improves a little more (anytime)."""
 
@@ -206,9 +211,10 @@ def cycle_quality(positions: npt.ArrayLike, edges: npt.ArrayLike, sigmas_m: npt.
     return ScheduleQuality(float(lam4), crlb, rigid)
 
 
-def auto_rate_hz(n_nodes: int, budget_ranges_per_s: float) -> float:
-    """Highest rate (0.1 Hz steps) whose cycle still holds the 2N - 3 pairs of a rigid graph."""
-    need = max(2 * n_nodes - 3, 1)
+def auto_rate_hz(n_nodes: int, budget_ranges_per_s: float, dim: int = 2) -> float:
+    """Highest rate (0.1 Hz steps) whose cycle still holds the pairs of a minimally rigid
+    graph: 2N - 3 in the plane, 3N - 6 in space (``dim``)."""
+    need = max(expected_rank(n_nodes, dim), 1)
     rate = math.floor(10.0 * budget_ranges_per_s / need + 1e-9) / 10.0
     if rate <= 0.0:
         raise GraphError(f"a budget of {budget_ranges_per_s:g} ranges/s cannot hold one rigid "
@@ -238,8 +244,6 @@ def plan_schedule(
     """
     p = check_positions(positions)
     n, d = p.shape
-    if d != 2:
-        raise GraphError(f"the ranging schedule is planned in the plane, got dim {d}")
     e = check_edges(n, edges)
     s = check_sigmas(sigmas_m, e.shape[0])
     if not (math.isfinite(budget_ranges_per_s) and budget_ranges_per_s > 0):
@@ -247,9 +251,10 @@ def plan_schedule(
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise GraphError(f"rate must be a finite number > 0, got {rate_hz!r}")
     m = math.floor(budget_ranges_per_s / rate_hz + 1e-9)
-    need = 2 * n - 3
-    if n < 3:
-        raise GraphError(f"a rigid ranging graph needs at least 3 nodes, got {n}")
+    if n < d + 1:
+        raise GraphError(f"a rigid ranging graph in dim {d} needs at least {d + 1} nodes, "
+                         f"got {n}")
+    need = expected_rank(n, d)
     if m < need:
         raise GraphError(f"{m} exchanges per cycle (budget {budget_ranges_per_s:g}/s at "
                          f"{rate_hz:g} Hz) cannot make {n} nodes rigid (needs {need})")
@@ -264,7 +269,7 @@ def plan_schedule(
         if warm is not None:
             cycles, swaps = warm
             return RangingSchedule(float(rate_hz), float(budget_ranges_per_s), m, cycles, swaps)
-    cycles = _cold(n, e, m, n_cycles, d * n, t, idx, vals, w)
+    cycles = _cold(n, d, e, m, n_cycles, t, idx, vals, w)
     return RangingSchedule(float(rate_hz), float(budget_ranges_per_s), m, cycles, 0)
 
 
@@ -292,34 +297,74 @@ def _score(cycle: _Design, second: _Design) -> FloatArray:
     return out
 
 
-def _cold(n: int, e: IntArray, m: int, n_cycles: int, nc: int, t: FloatArray,
+class _PebbleIndependence:
+    """Independence in the plane's generic rigidity matroid: the (2,3) pebble game."""
+
+    def __init__(self, n: int) -> None:
+        self.game = _Game(n)
+
+    def try_add(self, k: int, u: int, v: int) -> bool:
+        if not self.game.gather(u, v, 2, 2):
+            return False
+        self.game.pebbles[u] -= 1
+        self.game.out[u].append(v)
+        return True
+
+
+class _RowIndependence:
+    """Independence of unit rigidity rows at the given positions (any dimension): a row is
+    kept when its part outside the span of the kept rows exceeds ``_ROW_TOL`` (rows have
+    unit length per end); the span is held as an orthonormal basis (modified Gram-Schmidt,
+    twice)."""
+
+    def __init__(self, n_coords: int, rank: int, idx: npt.NDArray[np.intp],
+                 vals: FloatArray) -> None:
+        self.basis = np.zeros((rank, n_coords))
+        self.size = 0
+        self.idx, self.vals = idx, vals
+
+    def try_add(self, k: int, u: int, v: int) -> bool:
+        row = np.zeros(self.basis.shape[1])
+        row[self.idx[k]] = self.vals[k]
+        q = self.basis[:self.size]
+        for _ in range(2):
+            row -= q.T @ (q @ row)
+        norm = float(np.linalg.norm(row))
+        if norm <= _ROW_TOL or self.size == self.basis.shape[0]:
+            return False
+        self.basis[self.size] = row / norm
+        self.size += 1
+        return True
+
+
+def _cold(n: int, d: int, e: IntArray, m: int, n_cycles: int, t: FloatArray,
           idx: npt.NDArray[np.intp], vals: FloatArray,
           w: FloatArray) -> tuple[tuple[int, ...], ...]:
-    """Greedy cycles: each one rigid (pebble game), chosen on its own and the one-second
-    design together (a well-conditioned cycle that adds what the second still lacks)."""
+    """Greedy cycles: each one rigid (pebble game in the plane, row independence at the
+    positions in space), chosen on its own and the one-second design together (a
+    well-conditioned cycle that adds what the second still lacks)."""
+    nc = d * n
     n_e = e.shape[0]
     eps = _EPS_REL * float(np.median(w))
     total = np.zeros(n_e)
     second = _Design(np.zeros((nc, nc)), t, eps, idx, vals, w)
-    need = 2 * n - 3
+    need = expected_rank(n, d)
     cycles: list[tuple[int, ...]] = []
     for c in range(n_cycles):
         counts = np.zeros(n_e)
         cycle = second if c == 0 else _Design(np.zeros((nc, nc)), t, eps, idx, vals, w)
-        game = _Game(n)
+        independent: _PebbleIndependence | _RowIndependence = (
+            _PebbleIndependence(n) if d == 2 else _RowIndependence(nc, need, idx, vals))
         usable = np.ones(n_e, dtype=bool)
         rank = 0
         while rank < need:
             score = np.where(usable, _score(cycle, second), -np.inf)
             for k in np.argsort(-score).tolist():
                 if not usable[k]:
-                    raise GraphError(f"the candidate pairs are not rigid: generic rank "
-                                     f"{rank} < {need}")
-                u, v = int(e[k, 0]), int(e[k, 1])
+                    raise GraphError(f"the candidate pairs are not rigid: rank {rank} < "
+                                     f"{need}")
                 usable[k] = False  # used now, or dependent for good
-                if game.gather(u, v, 2, 2):
-                    game.pebbles[u] -= 1
-                    game.out[u].append(v)
+                if independent.try_add(k, int(e[k, 0]), int(e[k, 1])):
                     counts[k] += 1.0
                     cycle.update(k, 1.0)
                     if cycle is not second:

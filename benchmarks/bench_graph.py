@@ -23,7 +23,8 @@ that the answers agree.
    per-vertex check (graph minus v biconnected, for every v) in igraph's C code and, at
    N = 1000, in networkx.
 4. ``cli``: ``covis rigidity`` as a subprocess (process start to JSON, child CPU time) on
-   N = 20, 1000, 5000 (k = 8, sigma 0.1). Targets: 20 nodes < 0.5 s; N = 1000 < 0.5 s and
+   N = 20, 1000, 5000 (k = 8, sigma 0.1), after one warm-up run, with bytecode caching
+   on in the child (an installed package's modules are compiled once). Targets: 20 nodes < 0.5 s; N = 1000 < 0.5 s and
    N = 5000 < 3 s beyond the 20-node run. The JSON's agreement with the previous
    implementation (values within 1e-9 relative) is checked on stored outputs, not here:
    the old code takes minutes at these sizes.
@@ -234,12 +235,21 @@ def _framework_file(directory: Path, n: int) -> Path:
     return path
 
 
+def _cli_env() -> dict[str, str]:
+    """The child's environment: one BLAS thread, and bytecode caching on (as for an
+    installed package, whose modules are compiled once; a PYTHONDONTWRITEBYTECODE
+    inherited from the shell would recompile covis on every start)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    return env
+
+
 def _run_cli(path: Path) -> tuple[float, float, dict[str, Any]]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", "from covis.cli import main; main()",
                           "rigidity", str(path)], capture_output=True, text=True, check=True,
-                         env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+                         env=_cli_env())
     wall = time.perf_counter() - w0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -250,6 +260,7 @@ def cli_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         files = {n: _framework_file(Path(tmp), n) for n in CLI_SIZES}
+        _run_cli(files[CLI_SIZES[0]])  # warm-up: bytecode written, files in the page cache
         runs: dict[int, list[tuple[float, float]]] = {n: [] for n in CLI_SIZES}
         docs: dict[int, dict[str, Any]] = {}
         for _ in range(3):  # interleaved: 20, 1000, 5000, 20, ...

@@ -4,7 +4,8 @@ Teams: N robots uniform over a square whose side is the radio range (40 m); the 
 pairs are those within 40 m (all of them here, so out-of-range pairs play no part). One
 channel, budgets as in the issue: N = 20 at 370 ranges/s and 10 Hz (37 = 2N - 3 pairs per
 cycle), N = 50 at 1000 ranges/s and 5 Hz (200 per cycle), N = 200 at 1000 ranges/s and
-``--rate auto``. Noise: sigma = 0.1 m for every pair ("const"), and sigma(d) = 0.05 m +
+``--rate auto``; in space (dim 3, a cube of side 40 m), N = 20 at 540 ranges/s and 10 Hz
+(54 = 3N - 6 pairs per cycle), seeds 0 and 1, judged on the same targets. Noise: sigma = 0.1 m for every pair ("const"), and sigma(d) = 0.05 m +
 0.01 d ("dist"). Seeds 0..2 for N <= 50, seed 0 at N = 200.
 
 Per team: the schedule (``plan_schedule``, cold) and its quality (``schedule_quality``:
@@ -38,12 +39,13 @@ from covis.graph.schedule import (
 )
 
 RADIO_M = 40.0
-CASES = ((20, 370.0, 10.0, (0, 1, 2)), (50, 1000.0, 5.0, (0, 1, 2)), (200, 1000.0, None, (0,)))
+CASES = ((20, 370.0, 10.0, (0, 1, 2), 2), (50, 1000.0, 5.0, (0, 1, 2), 2),
+         (200, 1000.0, None, (0,), 2), (20, 540.0, 10.0, (0, 1), 3))
 
 
-def team(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def team(n: int, seed: int, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    p = rng.uniform(0.0, RADIO_M, (n, 2))
+    p = rng.uniform(0.0, RADIO_M, (n, dim))
     iu = np.triu_indices(n, 1)
     d = np.linalg.norm(p[iu[0]] - p[iu[1]], axis=1)
     keep = d <= RADIO_M
@@ -74,10 +76,10 @@ def _refresh_ms(p: np.ndarray, e: np.ndarray, s: np.ndarray, budget: float, rate
 def run() -> BenchResult:
     rows: list[dict[str, Any]] = []
     load0 = os.getloadavg()[0]
-    for n, budget, rate_in, seeds in CASES:
+    for n, budget, rate_in, seeds, dim in CASES:
         for seed in seeds:
-            p, e = team(n, seed)
-            rate = auto_rate_hz(n, budget) if rate_in is None else rate_in
+            p, e = team(n, seed, dim)
+            rate = auto_rate_hz(n, budget, dim) if rate_in is None else rate_in
             for model in ("const", "dist"):
                 s = sigmas(p, e, model)
                 t0 = time.process_time()
@@ -94,7 +96,7 @@ def run() -> BenchResult:
                 rigid = [q.crlb_team_rmse_m for q in rand if q.crlb_team_rmse_m is not None]
                 med = float(np.median(rigid)) if rigid else None
                 row: dict[str, Any] = {
-                    "N": n, "seed": seed, "sigma": model, "rate_hz": rate, "per_cycle": m,
+                    "N": n, "dim": dim, "seed": seed, "sigma": model, "rate_hz": rate, "per_cycle": m,
                     "candidates": len(e), "every_cycle_rigid": worst.infinitesimally_rigid,
                     "cycle_crlb_m": worst.crlb_team_rmse_m,
                     "random_rigid_frac": len(rigid) / draws,
@@ -109,7 +111,7 @@ def run() -> BenchResult:
                                      else None),
                     "cold_cpu_ms": cold_ms,
                 }
-                if n == 50:
+                if n == 50 and dim == 2:
                     row["refresh_cpu_ms"], row["refresh_rigid"] = _refresh_ms(
                         p, e, s, budget, rate, plan, seed)
                 rows.append(row)
@@ -123,9 +125,10 @@ def run() -> BenchResult:
             and r["second_vs_rr"] is not None and r["second_vs_rr"] <= limit)
 
     refresh = [r["refresh_cpu_ms"] for r in rows if "refresh_cpu_ms" in r]
-    cold50 = [r["cold_cpu_ms"] for r in rows if r["N"] == 50]
+    cold50 = [r["cold_cpu_ms"] for r in rows if r["N"] == 50 and r["dim"] == 2]
     summary = {
-        "targets_met": {f"N={r['N']} seed={r['seed']} {r['sigma']}": ok(r) for r in rows},
+        "targets_met": {f"N={r['N']} dim={r['dim']} seed={r['seed']} {r['sigma']}": ok(r)
+                        for r in rows},
         "refresh_n50_cpu_ms_median": float(np.median(refresh)),
         "refresh_target_met": bool(np.median(refresh) < 10.0),
         "cold_n50_cpu_ms_max": float(np.max(cold50)),
@@ -138,7 +141,7 @@ def run() -> BenchResult:
     }
     return BenchResult(
         name="schedule",
-        columns=["N", "seed", "sigma", "rate_hz", "per_cycle", "every_cycle_rigid",
+        columns=["N", "dim", "seed", "sigma", "rate_hz", "per_cycle", "every_cycle_rigid",
                  "cycle_vs_random", "random_rigid_frac", "second_vs_rr", "cold_cpu_ms",
                  "refresh_cpu_ms"],
         rows=rows,

@@ -30,7 +30,7 @@ import scipy.sparse.csgraph as csgraph
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 
-MIN_BLOCK_NODES = 12
+MIN_BLOCK_NODES = 30
 """Consecutive BFS levels are merged until a block holds at least this many nodes."""
 
 
@@ -213,12 +213,10 @@ class BlockTridiagonalCholesky:
         z_next: FloatArray | None = None
         for b in range(len(self._w) - 1, -1, -1):
             w = self._w[b]
-            if z_next is None:
-                inner = np.eye(w.shape[0])
-            else:
-                c = self._c[b]
-                inner = np.eye(w.shape[0]) + c.T @ z_next @ c
-            z = w.T @ inner @ w
+            z = w.T @ w
+            if z_next is not None:  # Z_b = W^T W + (C_b W)^T Z_(b+1) (C_b W), W = L_b^-1
+                g = self._c[b] @ w
+                z += g.T @ (z_next @ g)
             out[self.pattern.coords[b]] = np.diagonal(z)
             z_next = z
         return out

@@ -60,7 +60,7 @@ __all__ = ["HealthAnalyzer", "HealthReport"]
 _CERTIFY_RTOL = 1e-8  # as covis.graph.rigidity._CERTIFY_RTOL
 _OBSERVABLE_RTOL = 1e-12  # as covis.graph.crlb._RANK_RTOL
 _RTOL = 1e-5
-_BLOCK = 4
+_BLOCK = 1
 _KEEP = 10
 _STALE_ITERATIONS = 5
 _MAX_ITERATIONS = 60
@@ -259,7 +259,7 @@ class HealthAnalyzer:
         """Orthonormal trivial motions at ``p`` (cached for the last positions)."""
         key = p.tobytes()
         if self._basis_cache is None or self._basis_cache[0] != key:
-            self._basis_cache = (key, orthonormal_basis(trivial_motions(p)))
+            self._basis_cache = (key, _trivial_basis(p))
         return self._basis_cache[1]
 
     def _preconditioner(self, t: FloatArray, es: _EdgeSet, p: FloatArray) -> bool | None:
@@ -429,6 +429,22 @@ class HealthAnalyzer:
             infinitesimally_rigid=self.is_infinitesimally_rigid(p, es.edges),
             crlb_rmse_m=crlb,
         )
+
+
+def _trivial_basis(p: FloatArray) -> FloatArray:
+    """Orthonormal trivial motions; in the plane in closed form (unit translations and the
+    normalised rotation about the centroid, orthogonal to them), else by SVD."""
+    n, d = p.shape
+    if d == 2 and n >= 2:
+        c = p - p.mean(axis=0)
+        rot = np.stack([-c[:, 1], c[:, 0]], axis=1).reshape(-1)
+        norm = float(np.linalg.norm(rot))
+        if norm > 1e-8 * float(np.sqrt(n)) * max(float(np.abs(p).max()), 1e-300):
+            out = np.zeros((2 * n, 3))
+            out[0::2, 0] = out[1::2, 1] = 1.0 / np.sqrt(n)
+            out[:, 2] = rot / norm
+            return out
+    return orthonormal_basis(trivial_motions(p))
 
 
 def _eigh(h: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -7,7 +7,7 @@ neighbourhoods at any bearing 5-9 m from a UGV, 3 boxes per UGV). Both plans com
 one ``plan_both`` call: ours (LoS/FoV, MAV-MAV separation >= 1 m) and the unconstrained
 baseline with its own best assignment (the better of its tracker-based sectors and
 sectors over all MAVs regardless of trackers). Ours is then checked by the independent,
-continuous-time audit (``covis.planning.audit.audit_plan``: triangle-box LoS sweep,
+continuous-time audit (``covis.evaluation.plan_audit.audit_plan``: triangle-box LoS sweep,
 segment-box collision, closed-form MAV-MAV distance, FoV with a Lipschitz bound between
 substeps, speed, acceleration, yaw rate, altitude, visits, every region visited or
 reported skipped), not the planner's own check. A failure is classified: a scenario the
@@ -30,7 +30,7 @@ import numpy as np
 
 from benchmarks._common import BenchResult
 from covis.errors import CovisError
-from covis.planning.audit import audit_plan
+from covis.evaluation.plan_audit import audit_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.families import allround_scenario, draw_allround
 

@@ -6,7 +6,7 @@ drawing 1-2 UGVs, 2-4 MAVs, 10-40 neighbourhoods and 2-5 boxes
 observable, MAVs starting in LoS inside a UGV's FoV). Both plans come from one
 ``plan_both`` call (same assignment, same neighbourhoods, same limits) and are checked
 sample by sample by ``check_plan`` and ours also by the independent continuous-time
-audit (``covis.planning.audit.audit_plan``, which includes MAV-MAV separation >= 1 m:
+audit (``covis.evaluation.plan_audit.audit_plan``, which includes MAV-MAV separation >= 1 m:
 the generator draws MAV starts at least 1.2 m apart). Reported: the share of scenarios in which ours
 satisfies every constraint at every sample, the baseline's violation fraction (share
 of MAV samples outside the FoV, out of LoS, in a box, or over a dynamic limit), the
@@ -23,7 +23,7 @@ import numpy as np
 
 from benchmarks._common import BenchResult
 from covis.errors import CovisError
-from covis.planning.audit import audit_plan
+from covis.evaluation.plan_audit import audit_plan
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both
 from covis.planning.scenario import random_scenario

@@ -130,7 +130,9 @@ def test_common_point_gives_zero_length() -> None:
 
 def test_same_seed_same_tour(shared_data: Path) -> None:
     centers, radii, rho = _instance(shared_data, "dtspn-10-03-050-0")
-    runs = [solve_dtspn(centers, radii, rho, time_limit_s=30.0, max_rounds=1,
+    # a round budget, the time limit only a safety net far beyond a round (even on a
+    # loaded machine compiling the Dubins kernels first): the tour depends on the seed only
+    runs = [solve_dtspn(centers, radii, rho, time_limit_s=600.0, max_rounds=1,
                         rng=np.random.default_rng(42)) for _ in range(2)]
     assert runs[0].order == runs[1].order
     np.testing.assert_array_equal(runs[0].configs, runs[1].configs)

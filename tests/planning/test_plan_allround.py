@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from covis.errors import InputError
-from covis.planning.audit import audit_plan
+from covis.evaluation.plan_audit import audit_plan
 from covis.planning.dmtspn import plan_mission
 from covis.planning.families import allround_scenario
 from covis.planning.scenario import validate_scenario

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from covis.errors import PlanningError
 from covis.planning.checker import check_plan
 from covis.planning.results import MavTrajectory, MissionPlan, UgvTrajectory
 from covis.planning.scenario import parse_scenario
@@ -147,3 +148,15 @@ def test_largest_run_against_brute_force() -> None:
                 if row[a:b + 1].all() and (best == (-1, -1) or b - a > best[1] - best[0]):
                     best = (a, b)
         assert (first[i], last[i]) == best
+
+
+def test_fov_margin_from_uncertainty_closed_form() -> None:
+    from covis.planning import fov_margin_rad
+
+    # 3 sigma of 0.1 m at 2 m: 3 atan(0.05); plus a 0.01 rad yaw sigma
+    assert fov_margin_rad(0.1, 2.0) == pytest.approx(3.0 * math.atan(0.05), rel=1e-12)
+    assert fov_margin_rad(0.1, 2.0, yaw_sigma_rad=0.01, k_sigma=2.0) == pytest.approx(
+        2.0 * (math.atan(0.05) + 0.01), rel=1e-12)
+    assert fov_margin_rad(0.0, 5.0) == 0.0
+    with pytest.raises(PlanningError, match="min_range_m"):
+        fov_margin_rad(0.1, 0.0)

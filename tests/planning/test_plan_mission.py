@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from covis.errors import PlanningError
+from covis.evaluation.plan_audit import audit_plan
 from covis.planning.assignment import assign_trackers, sector_assignment
-from covis.planning.audit import audit_plan
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.results import mav_state_at, ugv_yaw_at
@@ -200,3 +200,24 @@ def test_a_corner_is_crossed_within_the_acceleration_limit(corner_rad: float, ta
     p = np.column_stack([np.interp(mo.s_m[:, 0], s, xyz[:, k]) for k in range(3)])
     acc = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=1) / 0.05**2
     assert acc.max() <= math.hypot(a_t, a_lat) + 1e-9
+
+
+def test_adapter_passes_the_scenarios_fov_margin_over_its_options(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from covis.mission.planner import DmtspnPlanner
+    from covis.planning.scenario import PlannerOptions
+
+    sc = random_scenario(np.random.default_rng(3), n_ugvs=1, n_mavs=2, n_regions=4, n_boxes=1)
+    data = sc.model_dump(by_alias=True, exclude={"planner", "notes"})
+    data["planner"] = {"fov_margin_rad": 0.07}
+    seen = []
+
+    def fake(self, scn, rng, t_start_s):  # type: ignore[no-untyped-def]
+        seen.append(scn)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(DmtspnPlanner, "_plan_scenario", fake)
+    planner = DmtspnPlanner(options=PlannerOptions(fov_margin_rad=0.01, max_iterations=3))
+    with pytest.raises(RuntimeError):
+        planner.plan(data, rng=np.random.default_rng(0), t_start_s=0.0)
+    assert seen[0].planner.fov_margin_rad == 0.07   # the scenario's key wins
+    assert seen[0].planner.max_iterations == 3      # the options fill the rest

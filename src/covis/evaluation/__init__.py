@@ -10,6 +10,7 @@ graph); the runs (``covis.runs``), the report and the benchmarks use it.
 - ``node_mapping``: which UWB node rides on which mocap-tracked robot.
 - ``localize``: metrics.json of a ``covis localize`` replay.
 - ``demo``: metrics.json of a simulated mission (localization, planning, reconstruction).
+- ``plan_audit``: an independent, continuous-time audit of a timed plan (``audit_plan``).
 """
 
 from covis.evaluation.alignment import (

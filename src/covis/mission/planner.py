@@ -93,11 +93,14 @@ class DmtspnPlanner:
         hoods = list(enumerate(scenario.get("neighborhoods", [])))
         dropped: list[str] = []
         n_mavs = len(scenario.get("mavs", []))
-        scenario = _with_separation(scenario)
+        # the adapter's options, overridden by the scenario's own planner keys (e.g.
+        # planner.fov_margin_rad set from the predicted localization uncertainty)
+        knobs = {} if self.options is None else self.options.model_dump()
+        knobs.update(scenario.get("planner") or {})
+        scenario = _with_separation({**scenario, "planner": knobs})
         while True:
-            knobs = {} if self.options is None else {"planner": self.options.model_dump()}
             scn = PlanningScenario.model_validate(
-                {**scenario, **knobs, "neighborhoods": [h for _, h in hoods]})
+                {**scenario, "neighborhoods": [h for _, h in hoods]})
             try:
                 outcome = self._plan_scenario(scn, rng, t_start_s)
             except UnreachableRegionError as exc:

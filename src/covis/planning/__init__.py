@@ -5,6 +5,8 @@
   planner's own check in ``checker`` (``check_plan``, ``ConstraintReport``).
 - ``solve_dtspn`` (``dtspn``): Dubins TSP with disk neighbourhoods.
 - ``PlanningScenario`` / ``parse_scenario`` (``scenario``): the YAML schema.
+- ``fov_margin_rad`` (``margins``): ``planner.fov_margin_rad`` from a predicted
+  localization uncertainty.
 - Building blocks: ``dubins``, ``gtsp``, ``visibility``, ``paths``, ``timing``,
   ``assignment``, ``prepare``, ``tours``.
 
@@ -28,6 +30,7 @@ __all__ = [
     "check_plan",
     "dubins_lengths",
     "dubins_path",
+    "fov_margin_rad",
     "parse_disk_instance",
     "parse_scenario",
     "plan_both",
@@ -43,7 +46,7 @@ _WHERE = {
     "PlanningScenario": "scenario", "parse_scenario": "scenario",
     "PlannerOptions": "scenario", "validate_scenario": "scenario",
     "DubinsPath": "dubins", "dubins_lengths": "dubins", "dubins_path": "dubins",
-    "parse_disk_instance": "dtspn",
+    "parse_disk_instance": "dtspn", "fov_margin_rad": "margins",
     "plan_both": "dmtspn", "plan_mission": "dmtspn",
 }
 

@@ -23,11 +23,11 @@ from covis.errors import InputError
 from covis.planning.scenario import (
     BoxObstacle,
     Limits,
-    MavSpec,
+    MavStart,
     NeighborhoodSpec,
     PlannerOptions,
     PlanningScenario,
-    UgvSpec,
+    UgvStart,
     validate_scenario,
 )
 from covis.planning.visibility import segments_blocked
@@ -57,7 +57,7 @@ def allround_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_r
                                                               max_iterations=10)
     limits = Limits(max_speed_m_s=1.0, max_accel_m_s2=0.5, turning_radius_m=0.5,
                     min_altitude_m=0.5, max_altitude_m=4.0)
-    ugvs = [UgvSpec(id=f"ugv{u + 1}", x=UGV_SPACING_M * u, y=0.0, yaw=0.0,
+    ugvs = [UgvStart(id=f"ugv{u + 1}", x=UGV_SPACING_M * u, y=0.0, yaw=0.0,
                     lidar_height_m=LIDAR_HEIGHT_M, max_yaw_rate_rad_s=0.6)
             for u in range(n_ugvs)]
     owners = [k % n_ugvs for k in range(n_mavs)]
@@ -122,7 +122,7 @@ def allround_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_r
             regions.append(NeighborhoodSpec(x=float(c[0]), y=float(c[1]), radius=r))
         if len(regions) < n_regions:
             continue
-        mavs = tuple(MavSpec(id=f"mav{k + 1}", x=float(p[0]), y=float(p[1]),
+        mavs = tuple(MavStart(id=f"mav{k + 1}", x=float(p[0]), y=float(p[1]),
                              altitude_m=float(p[2])) for k, p in enumerate(starts))
         scenario = PlanningScenario(fov_h_rad=FOV_H_RAD, fov_v_rad=FOV_V_RAD, ugvs=tuple(ugvs),
                                     mavs=mavs, limits=limits, obstacles=tuple(boxes),

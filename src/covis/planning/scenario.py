@@ -33,11 +33,11 @@ from covis.errors import InputError
 __all__ = [
     "BoxObstacle",
     "Limits",
-    "MavSpec",
+    "MavStart",
     "NeighborhoodSpec",
     "PlannerOptions",
     "PlanningScenario",
-    "UgvSpec",
+    "UgvStart",
     "parse_scenario",
     "validate_scenario",
 ]
@@ -46,7 +46,7 @@ __all__ = [
 _CONFIG = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
 
-class UgvSpec(BaseModel):
+class UgvStart(BaseModel):
     """A ground robot: fixed position, initial yaw, lidar height and yaw-rate limit."""
 
     model_config = _CONFIG
@@ -58,7 +58,7 @@ class UgvSpec(BaseModel):
     max_yaw_rate_rad_s: float = Field(default=0.6, gt=0.0)
 
 
-class MavSpec(BaseModel):
+class MavStart(BaseModel):
     """A MAV's start: position, altitude and optional heading (default: away from the UGV)."""
 
     model_config = _CONFIG
@@ -142,8 +142,8 @@ class PlanningScenario(BaseModel):
     model_config = _CONFIG
     fov_h_rad: float = Field(gt=0.0, lt=math.pi)
     fov_v_rad: float = Field(gt=0.0, lt=math.pi)
-    ugvs: tuple[UgvSpec, ...] = Field(min_length=1, strict=False)
-    mavs: tuple[MavSpec, ...] = Field(min_length=1, strict=False)
+    ugvs: tuple[UgvStart, ...] = Field(min_length=1, strict=False)
+    mavs: tuple[MavStart, ...] = Field(min_length=1, strict=False)
     limits: Limits
     obstacles: tuple[BoxObstacle, ...] = Field(default=(), strict=False)
     neighborhoods: tuple[NeighborhoodSpec, ...] = Field(min_length=1, strict=False)
@@ -243,7 +243,7 @@ def _dist_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(p - (a + t * ab)))
 
 
-def mav_in_fov(ugv: UgvSpec, x: float, y: float, fov_h_rad: float) -> bool:
+def mav_in_fov(ugv: UgvStart, x: float, y: float, fov_h_rad: float) -> bool:
     """Whether (x, y) is within ``fov_h/2`` of the UGV's initial yaw."""
     bearing = math.atan2(y - ugv.y, x - ugv.x)
     return bool(abs(float(_wrap(bearing - ugv.yaw))) <= fov_h_rad / 2.0)
@@ -328,10 +328,10 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
     limits = Limits(max_speed_m_s=1.0, max_accel_m_s2=0.5, turning_radius_m=0.5,
                     min_altitude_m=0.5, max_altitude_m=4.0)
     opts = PlannerOptions(dtspn_time_limit_s=0.1, max_iterations=10)
-    ugvs = [UgvSpec(id="ugv1", x=0.0, y=0.0, yaw=0.0)]
+    ugvs = [UgvStart(id="ugv1", x=0.0, y=0.0, yaw=0.0)]
     if n_ugvs >= 2:
         side = float(rng.choice([-1.0, 1.0]))
-        ugvs.append(UgvSpec(id="ugv2", x=float(rng.uniform(-1.0, 1.0)),
+        ugvs.append(UgvStart(id="ugv2", x=float(rng.uniform(-1.0, 1.0)),
                             y=side * float(rng.uniform(7.0, 10.0)), yaw=0.0))
     owners = [k % len(ugvs) for k in range(n_mavs)]
     z_grid = np.arange(limits.min_altitude_m, limits.max_altitude_m + 1e-9, 0.05)
@@ -347,7 +347,7 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
                 {"min": [cx - sx / 2, cy - sy / 2, 0.0], "max": [cx + sx / 2, cy + sy / 2, h]}))
         lo = np.array([b.min_xyz for b in boxes]).reshape(-1, 3)
         hi = np.array([b.max_xyz for b in boxes]).reshape(-1, 3)
-        mavs: list[MavSpec] = []
+        mavs: list[MavStart] = []
         for k, o in enumerate(owners):
             u = ugvs[o]
             for _m in range(100):  # at least 1.2 m apart (the separation can hold at t = 0)
@@ -356,7 +356,7 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
                 x, y = u.x + d * math.cos(b), u.y + d * math.sin(b)
                 if all(math.hypot(x - q.x, y - q.y) >= 1.2 for q in mavs):
                     break
-            mavs.append(MavSpec(id=f"mav{k + 1}", x=x, y=y, altitude_m=0.8))
+            mavs.append(MavStart(id=f"mav{k + 1}", x=x, y=y, altitude_m=0.8))
         if any(math.hypot(a.x - q.x, a.y - q.y) < 1.2 for i, a in enumerate(mavs)
                for q in mavs[i + 1:]):
             continue

@@ -211,9 +211,14 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     budget = max(deadline - time.perf_counter(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
+    # With a round budget the time limit is only a safety net: LKH gets all of it (it
+    # stops at its trial limit, seeded) and every start may use the remaining time, so
+    # that the result does not depend on the machine's load.
+    budgeted = max_rounds is not None
+    lkh_budget = 4.0 * budget if budgeted else 0.2 * budget  # (each LKH call: a share)
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
     starts: list[_State] = []
-    for order in _initial_orders(prob, 0.2 * budget, rng):
+    for order in _initial_orders(prob, lkh_budget, rng):
         state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
         phi, theta = _uniform_candidates(state, 8, 8, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
@@ -224,8 +229,9 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
         now = time.perf_counter()
-        share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
-        found = _improve(prob, state, share, rng, max_rounds, budget)
+        share = (main_deadline if budgeted
+                 else now + max(main_deadline - now, 0.0) / (len(starts) - k))
+        found = _improve(prob, state, share, rng, max_rounds, budget if budgeted else 0.05 * budget)
         if found.length < best.length:
             best = found
     # final polish of the best solution
@@ -233,7 +239,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
 
 
 def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Generator,
-             max_rounds: int | None, budget: float) -> _State:
+             max_rounds: int | None, lkh_limit_s: float) -> _State:
     """Iterated local search from one start until the deadline (or ``max_rounds``)."""
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
@@ -244,7 +250,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     while time.perf_counter() < deadline:
         # 3. reorder the current configurations (LKH), then local search on the order
         if prob.settings.lkh_reorder:
-            state = _lkh_reorder(prob, state, rng, 0.05 * budget)
+            state = _lkh_reorder(prob, state, rng, lkh_limit_s)
         state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
                         deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from covis.planning.audit import audit_plan, segment_min_distance, triangles_hit_boxes
+from covis.evaluation.plan_audit import audit_plan, segment_min_distance, triangles_hit_boxes
 from covis.planning.checker import check_plan
 from covis.planning.results import MavTrajectory, MissionPlan, UgvTrajectory
 from covis.planning.scenario import parse_scenario

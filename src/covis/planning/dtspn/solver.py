@@ -211,14 +211,13 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     budget = max(deadline - time.perf_counter(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
-    # With a round budget the time limit is only a safety net: LKH gets all of it (it
-    # stops at its trial limit, seeded) and every start may use the remaining time, so
-    # that the result does not depend on the machine's load.
+    # With a round budget every start may use the whole remaining time (the limit is a
+    # safety net): with a limit generous enough that it never binds (LKH's shares of it
+    # included), the result depends on the inputs and the seed only, not on the load.
     budgeted = max_rounds is not None
-    lkh_budget = 4.0 * budget if budgeted else 0.2 * budget  # (each LKH call: a share)
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
     starts: list[_State] = []
-    for order in _initial_orders(prob, lkh_budget, rng):
+    for order in _initial_orders(prob, 0.2 * budget, rng):
         state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
         phi, theta = _uniform_candidates(state, 8, 8, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
@@ -231,7 +230,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         now = time.perf_counter()
         share = (main_deadline if budgeted
                  else now + max(main_deadline - now, 0.0) / (len(starts) - k))
-        found = _improve(prob, state, share, rng, max_rounds, budget if budgeted else 0.05 * budget)
+        found = _improve(prob, state, share, rng, max_rounds, 0.05 * budget)
         if found.length < best.length:
             best = found
     # final polish of the best solution

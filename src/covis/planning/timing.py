@@ -71,14 +71,15 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     about ``v theta / dt`` (a corner is crossed almost at rest). The stencil is also
     centred half-way between vertices, and the cap is the largest speed level below which
     every level passes.
+
+    The stencil reaches at most ``v_max dt`` either side: a point whose vertices within
+    that reach (and one more) are collinear sees a zero difference at every level and
+    keeps ``v_max``; the levels are evaluated only at the other points.
     """
     n = xyz.shape[0]
     if n < 3:
         return np.full(n, v_max_m_s)
-    float(np.max(np.diff(s_m)))
     levels = np.geomspace(1e-3, v_max_m_s, n_levels)
-    cap = np.full(n, levels[0])
-    alive = np.ones(n, dtype=bool)
 
     t0 = (xyz[1] - xyz[0]) / max(s_m[1] - s_m[0], 1e-12)
     t1 = (xyz[-1] - xyz[-2]) / max(s_m[-1] - s_m[-2], 1e-12)
@@ -92,16 +93,33 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
         out[after] = xyz[-1] + (q[after] - s_m[-1])[:, None] * t1
         return out
 
+    # bent vertices (second difference above rounding), dilated by the stencil's reach
+    bend = np.zeros(n, dtype=bool)
+    bend[1:-1] = np.linalg.norm(xyz[2:] - 2.0 * xyz[1:-1] + xyz[:-2], axis=1) > 1e-10
+    reach = float(levels[-1]) * dt_s
+    lo_i = np.searchsorted(s_m, s_m - reach - 1e-9, side="left") - 1
+    hi_i = np.searchsorted(s_m, s_m + reach + 1e-9, side="right") + 1
+    cum = np.r_[0, np.cumsum(bend)]
+    sel = np.flatnonzero(cum[np.clip(hi_i + 1, 0, n)] - cum[np.clip(lo_i, 0, n)] > 0)
+    cap = np.full(n, float(v_max_m_s))
+    if sel.size == 0:
+        return cap
+    s_sel = s_m[sel]
     mids = np.r_[s_m[0], 0.5 * (s_m[:-1] + s_m[1:]), s_m[-1]]
+    m_lo, m_hi = mids[sel], mids[sel + 1]      # the half-way points either side
+    p_sel, p_lo, p_hi = xyz[sel], at(m_lo), at(m_hi)
+    cap_sel = np.full(sel.size, levels[0])
+    alive = np.ones(sel.size, dtype=bool)
     for v in levels:  # increasing speeds
         h = v * dt_s
-        fd_c = np.linalg.norm(at(s_m + h) - 2.0 * xyz + at(s_m - h), axis=1)
-        pm = at(mids)
-        fd_m = np.linalg.norm(at(mids + h) - 2.0 * pm + at(mids - h), axis=1)
+        fd_c = np.linalg.norm(at(s_sel + h) - 2.0 * p_sel + at(s_sel - h), axis=1)
+        fd_l = np.linalg.norm(at(m_lo + h) - 2.0 * p_lo + at(m_lo - h), axis=1)
+        fd_h = np.linalg.norm(at(m_hi + h) - 2.0 * p_hi + at(m_hi - h), axis=1)
         # a sample between two vertices: the worse of the vertex and both half-way points
-        acc = np.maximum(fd_c, np.maximum(fd_m[:-1], fd_m[1:])) / (dt_s * dt_s)
+        acc = np.maximum(fd_c, np.maximum(fd_l, fd_h)) / (dt_s * dt_s)
         alive &= acc <= a_lat_m_s2
-        cap = np.where(alive, v, cap)
+        cap_sel = np.where(alive, v, cap_sel)
+    cap[sel] = cap_sel
     return cap
 
 
@@ -399,11 +417,18 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
     sh = np.empty((k, 3))
     reach = np.empty((k, 3))
     stuck = 0
-    for _ in range(max_steps):
+    # no MAV moves more than its top admissible speed times dt per step: a MAV that
+    # cannot reach its end within the steps left means the step limit will be reached
+    step_top = [max(float(np.max(p.speed_m_s)), 1e-9) * dt_s * (1.0 + 1e-9) + 1e-12
+                for p in paths]
+    for it in range(max_steps):
         step_index = len(hist_s) - 1
         done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
         if all(done):
             return JointMotion(np.array(hist_s), np.array(hist_v), True)
+        left = max_steps - it - 1  # steps that can still be taken before the last check
+        if any((lengths[j] - s[j]) > left * step_top[j] for j in range(k) if not done[j]):
+            raise PlanningError("step limit reached before every MAV arrived")
         for j, t in enumerate(tracks):
             if done[j]:
                 opt_s[j] = lengths[j]

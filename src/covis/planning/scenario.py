@@ -119,11 +119,15 @@ class PlannerOptions(BaseModel):
 
     model_config = _CONFIG
     fov_margin_rad: float = Field(default=0.03, ge=0.0)
-    """Margin kept inside each half of the horizontal FoV (and of the vertical FoV)."""
+    """Margin kept inside each half of the horizontal FoV (and of the vertical FoV); a
+    mission sets it from its predicted localization uncertainty
+    (``covis.planning.margins.fov_margin_rad``)."""
     dtspn_time_limit_s: float = Field(default=5.0, gt=0.0)
-    """Safety-net time limit of every single-MAV DTSPN solve. Each solve is bounded by a
-    round budget (one local-search round), which normally ends it well before this limit,
-    so that the plan depends only on the scenario and the seed, not on machine load."""
+    """Time limit of every single-MAV DTSPN solve, which is also bounded by a round
+    budget (one local-search round). Only when the round ends first (a limit of a few
+    seconds for tens of regions) does the DTSPN tour depend on the scenario and the seed
+    alone; a short limit (the benchmark families use 0.2 s) binds, and the DTSPN
+    candidate then varies with the machine's load."""
     max_iterations: int = Field(default=20, ge=0)
     """Iteration limit of the assignment improvement loop."""
     clearance_m: float = Field(default=0.25, ge=0.0)

@@ -211,10 +211,6 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     budget = max(deadline - time.perf_counter(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
-    # With a round budget every start may use the whole remaining time (the limit is a
-    # safety net): with a limit generous enough that it never binds (LKH's shares of it
-    # included), the result depends on the inputs and the seed only, not on the load.
-    budgeted = max_rounds is not None
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
     starts: list[_State] = []
     for order in _initial_orders(prob, 0.2 * budget, rng):
@@ -228,9 +224,8 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
         now = time.perf_counter()
-        share = (main_deadline if budgeted
-                 else now + max(main_deadline - now, 0.0) / (len(starts) - k))
-        found = _improve(prob, state, share, rng, max_rounds, 0.05 * budget)
+        share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
+        found = _improve(prob, state, share, rng, max_rounds, budget)
         if found.length < best.length:
             best = found
     # final polish of the best solution
@@ -238,7 +233,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
 
 
 def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Generator,
-             max_rounds: int | None, lkh_limit_s: float) -> _State:
+             max_rounds: int | None, budget: float) -> _State:
     """Iterated local search from one start until the deadline (or ``max_rounds``)."""
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
@@ -249,7 +244,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     while time.perf_counter() < deadline:
         # 3. reorder the current configurations (LKH), then local search on the order
         if prob.settings.lkh_reorder:
-            state = _lkh_reorder(prob, state, rng, lkh_limit_s)
+            state = _lkh_reorder(prob, state, rng, 0.05 * budget)
         state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
                         deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first)

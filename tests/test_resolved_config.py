@@ -21,7 +21,7 @@ from _range_bag import PATTERN, write_range_bag
 from covis.cli import app
 from covis.errors import InputError
 from covis.sim.demo_config import DemoConfig, demo_config, load_demo_config
-from covis.sim.mission_driver import DriverConfig, team_for
+from covis.sim.mission_driver import DriverConfig
 from covis.sim.scenario import default_scenario
 
 SMALL_DRIVER = DriverConfig(lidar_points=1500, depth_width=40, depth_height=24,
@@ -30,7 +30,7 @@ SMALL_DRIVER = DriverConfig(lidar_points=1500, depth_width=40, depth_height=24,
 
 def _small_config() -> DemoConfig:
     cfg = demo_config(default_scenario(7), seed=7, driver=SMALL_DRIVER,
-                      mission_overrides={"max_neighborhoods": 4})
+                      mission_overrides={"max_neighborhoods": 8})
     planner = cfg.planner.model_copy(
         update={"options": cfg.planner.options.model_copy(update={"max_iterations": 2})})
     return cfg.model_copy(update={"planner": planner})
@@ -57,12 +57,12 @@ def test_demo_resolved_config_has_every_section(tmp_path: Path) -> None:
                               "planner", "notes"]
     for model in ("uwb", "vio", "rangefinder", "lidar", "camera"):   # the noise models
         assert resolved["scenario"][model], model
-    assert resolved["mission"]["max_neighborhoods"] == 4
+    assert resolved["mission"]["max_neighborhoods"] == 8
     assert resolved["planner"]["options"]["max_iterations"] == 2
     assert resolved["driver"]["lidar_points"] == 1500
     assert resolved["localizer"]["smoothing"]["range_sigma_m"] > 0
     back = load_demo_config(_write(tmp_path / "c.yaml", resolved))
-    assert back == cfg.model_copy(update={"team": team_for(cfg.scenario)})
+    assert back == cfg.model_copy(update={"team": cfg.derived_team()})
 
 
 def test_demo_repeats_from_its_output_folder(tmp_path: Path) -> None:

@@ -152,6 +152,20 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
     assert fov["samples"] > 100
     flown = _realized_fov_violations(outcome.run)
     assert flown["samples"] > 100 and flown["fov_h"] == 0 and flown["los"] == 0
+    # metrics.json's realized figures are the same count on the true trajectories.
+    assert m.get("planning.realized_samples") == flown["samples"]
+    assert m.get("planning.realized_hfov_violation_fraction") == flown["fov_h"] / flown["samples"]
+    assert m.get("planning.realized_vfov_violation_fraction") == flown["fov_v"] / flown["samples"]
+    assert m.get("planning.realized_fov_violation_fraction") == 0.0
+    assert m.get("planning.realized_los_violation_fraction") == 0.0
+    assert m.get("planning.realized_collisions") == 0
+    assert m.get("planning.min_mav_separation_m") >= 1.0
+    assert m.get("planning.skipped_regions") == len(m.get("planning.skipped"))
+    # No truth into the mission: a pose only once the frame offset is known, available
+    # on most MAV epochs after take-off, the survey error recorded.
+    assert m.get("localization.available_fraction") >= 0.75
+    assert 0.0 < m.get("localization.time_to_first_pose_s") < 20.0
+    assert m.get("localization.launch_heading_error_deg") > 0.0
     assert m.get("planning.max_angular_separation_rad") <= m.get("planning.fov_h_rad") + 1e-9
     base = m.get("planning.baseline_fov_violation_fraction")
     if base is None:  # the baseline could not be timed: the reason is reported instead

@@ -38,6 +38,8 @@ class TeamUgv(_Frozen):
     id: str
     lidar_height_m: float = Field(default=0.4, gt=0.0)
     max_yaw_rate_rad_s: float = Field(default=0.6, gt=0.0)
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """UWB antenna in the body frame (the mount, as the operator measured it)."""
 
 
 class TeamMav(_Frozen):
@@ -46,6 +48,8 @@ class TeamMav(_Frozen):
     id: str
     start_in_view_of: str | None = None
     """UGV whose lidar sees this MAV after take-off (the launch layout), used for orientation."""
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """UWB antenna in the body frame (the mount, as the operator measured it)."""
 
 
 class CameraMount(_Frozen):
@@ -83,10 +87,12 @@ class TeamSpec(_Frozen):
     fov_h_rad: float = Field(default=math.radians(81.7), gt=0.0, lt=2 * math.pi)
     fov_v_rad: float = Field(default=math.radians(25.1), gt=0.0, lt=math.pi)
     lidar_max_range_m: float = Field(default=40.0, gt=0.0)
-    launch_yaw_rad: dict[str, float] = Field(default_factory=dict)
-    """Heading of each robot's odometry (VIO) frame in the common frame at launch, where
-    the launch layout fixes it (robots placed facing a known direction). Robots not
-    listed get it estimated by the localizer from their motion."""
+    launch_heading_prior_rad: dict[str, float] = Field(default_factory=dict)
+    """Surveyed heading of each robot's odometry (VIO) frame in the common frame at
+    launch: a prior with error ``launch_heading_sigma_rad``, never taken as exact. The
+    team estimates every frame offset from UWB + VIO motion (calibration manoeuvre);
+    robots not listed start from no prior."""
+    launch_heading_sigma_rad: float = Field(default=math.radians(5.0), gt=0.0)
 
     @model_validator(mode="after")
     def _check(self) -> TeamSpec:
@@ -96,9 +102,9 @@ class TeamSpec(_Frozen):
         for name in ("origin", "axis"):
             if getattr(self, name) not in ids:
                 raise ValueError(f"{name} {getattr(self, name)!r} is not a node of the team")
-        unknown = sorted(set(self.launch_yaw_rad) - set(ids))
+        unknown = sorted(set(self.launch_heading_prior_rad) - set(ids))
         if unknown:
-            raise ValueError(f"launch_yaw_rad names unknown robots {unknown}")
+            raise ValueError(f"launch_heading_prior_rad names unknown robots {unknown}")
         if self.origin == self.axis:
             raise ValueError("origin and axis must be different nodes")
         ugv_ids = {u.id for u in self.ugvs}
@@ -148,6 +154,29 @@ class MissionConfig(_Frozen):
     starts there (inside the tracker's vertical FoV with the planner's margins)."""
     takeoff_tolerance_m: float = Field(default=0.15, gt=0.0)
     orient_timeout_s: float = Field(default=20.0, gt=0.0)
+    calibrate_leg_odom_xy_m: tuple[float, float] = (0.0, 1.5)
+    """Calibration manoeuvre: after orientation each MAV flies this leg in its own
+    odometry frame (default 1.5 m to its left) and back; its VIO displacement against
+    its UWB displacement gives its frame's yaw offset."""
+    calibrate_ugv_leg_m: float = -1.0
+    """Every UGV but the origin drives this far along its heading (negative: reverse)
+    and back, for the same purpose (a UGV that only turns in place never reveals it)."""
+    calibrate_speed_m_s: float = Field(default=0.4, gt=0.0)
+    calibrate_settle_s: float = Field(default=1.0, ge=0.0)
+    calibrate_timeout_s: float = Field(default=60.0, gt=0.0)
+    frame_known_sigma_rad: float = Field(default=math.radians(6.0), gt=0.0)
+    """A robot's frame offset counts as known (its pose is published, with the offset's
+    sigma in ``MissionOutput.frames``) at or below this 1-sigma yaw uncertainty: a
+    surveyed launch heading of the default 5 degrees is enough; without a survey the
+    robot must move first (the calibration manoeuvre)."""
+    fov_margin_sigmas: float = Field(default=2.0, ge=0.0)
+    """The planner's FoV margin: this many predicted sigmas of the MAV bearing seen from
+    its tracker (position sigma over ``fov_margin_range_m`` plus the tracker's yaw
+    sigma), never below the planner's own default."""
+    fov_margin_range_m: float = Field(default=3.0, gt=0.0)
+    fov_margin_max_rad: float = Field(default=0.08, gt=0.0)
+    """Cap of that margin: the planner applies one margin to both FoV halves, and the
+    25 degree vertical FoV leaves no room at the plan's start altitude beyond about this."""
     scan_yaw_rate_rad_s: float = Field(default=0.5, gt=0.0)
     scan_sweep_rad: float = Field(default=2 * math.pi, gt=0.0, le=2 * math.pi + 1e-9)
     scan_return_tolerance_rad: float = Field(default=math.radians(3.0), gt=0.0)

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from covis.localization import LocalizationEpoch, LocalizationResult
+from covis.mission.frames import FrameOffset
 
 if TYPE_CHECKING:
     from covis.planning.checker import ConstraintReport
@@ -41,6 +42,7 @@ class MissionPhase(StrEnum):
     LOCALIZE = "localize"
     TAKE_OFF = "take_off"
     ORIENT = "orient"
+    CALIBRATE = "calibrate"
     UGV_SCAN = "ugv_scan"
     BLIND_SPOTS = "blind_spots"
     PLAN = "plan"
@@ -83,22 +85,31 @@ class MavMode(StrEnum):
     ALTITUDE = "altitude"  # climb or descend vertically to ``altitude_m`` (hold x, y)
     HOLD = "hold"  # hover in place
     TRACK = "track"  # go to ``position_xyz`` / ``yaw_rad`` (common frame)
+    ODOM = "odom"  # go to ``position_xyz`` in the MAV's own odometry frame (xy; z = height)
 
 
 @dataclass(frozen=True, eq=False)
 class MavCommand:
+    """``position_xyz``/``yaw_rad`` in the common frame (TRACK) or the MAV's odometry
+    frame (ODOM); ``velocity_xyz`` the setpoint's velocity (feed-forward, same frame)."""
+
     mode: MavMode
     altitude_m: float | None = None
     position_xyz: np.ndarray | None = None
     yaw_rad: float | None = None
+    velocity_xyz: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class UgvCommand:
-    """Yaw setpoint (common frame) or a yaw rate; both None = hold the current heading."""
+    """Yaw setpoint (common frame) or a yaw rate; both None = hold the current heading.
+
+    ``odom_x_m``: drive straight to this coordinate along the x axis of the UGV's own
+    odometry frame (its start heading) without turning (the calibration leg)."""
 
     yaw_rad: float | None = None
     yaw_rate_rad_s: float | None = None
+    odom_x_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -139,3 +150,6 @@ class MissionOutput:
     request: SensorRequest
     plan: PlanOutcome | None = None
     events: tuple[str, ...] = field(default=())
+    frames: Mapping[str, FrameOffset] = field(default_factory=dict)
+    """Each robot's estimated odometry-frame yaw offset with its uncertainty; no pose is
+    published for a robot whose offset is not yet known."""

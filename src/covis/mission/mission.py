@@ -5,8 +5,10 @@ localization result and one command per robot. It never sees where the messages 
 from (simulator, bag replay, live DDS) and never sees ground truth.
 
 Phases: wait connected -> wait rigid -> localize -> take off -> orientation from the
-lidar -> UGV scan -> blind spots -> LoS-FoV DMTSPN -> MAVs fly it with online
-localization -> merged cloud.  This module is the phase machine; the steps live beside
+lidar -> calibration manoeuvre (each robot's odometry-frame yaw from its UWB + VIO
+motion, ``mission.frames``) -> UGV scan -> blind spots -> LoS-FoV DMTSPN -> MAVs fly it
+with online localization -> merged cloud.  No pose is published for a robot whose
+frame offset is not yet known.  This module is the phase machine; the steps live beside
 it: the UGV sweep and its blind spots (``mission.sweep``), the planner adapter
 (``mission.planner``), the depth frames and the merged cloud (``mission.depth_merge``).
 With ``MissionConfig.mode = "localize"`` the phase stops at LOCALIZE (Algorithm 1 only).
@@ -15,6 +17,7 @@ With ``MissionConfig.mode = "localize"`` the phase stops at LOCALIZE (Algorithm 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -30,10 +33,13 @@ from covis.localization import (
     LocalizationResult,
     LocalizerConfig,
     LocalizerState,
+    Pose,
+    VioSample,
 )
 from covis.localization.types import Localizer
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.mission.depth_merge import DepthMerge, FrameRecord
+from covis.mission.frames import FrameOffsets
 from covis.mission.fusion import VioPoseTracker
 from covis.mission.geometry import ObstacleBox
 from covis.mission.messages import (
@@ -49,6 +55,7 @@ from covis.mission.messages import (
 from covis.mission.planner import DmtspnPlanner, Planner
 from covis.mission.sweep import BlindSpots, UgvSweep, ugv_pose_T
 from covis.reconstruction import ElevationMap, Neighborhood
+from covis.rotations import quat_mul_wxyz, yaw_to_wxyz
 
 __all__ = ["FrameRecord", "Mission", "MissionResult"]
 
@@ -98,7 +105,14 @@ class Mission:
         self._rng = rng
         self.localizer: Localizer = localizer or CollaborativeLocalizer(
             team.nodes, team.origin, team.axis, ugvs=team.ugv_ids, mavs=team.mav_ids,
-            vio_yaw_offsets_rad=dict(team.launch_yaw_rad) or None, config=localizer_config,
+            config=localizer_config,
+        )
+        # The odometry frames' yaw offsets: estimated from motion (the survey only a prior).
+        self.frames = FrameOffsets(
+            team.ugv_ids + team.mav_ids, team.origin,
+            priors_rad=team.launch_heading_prior_rad,
+            prior_sigma_rad=team.launch_heading_sigma_rad,
+            known_sigma_rad=self.config.frame_known_sigma_rad,
         )
         self.planner: Planner = planner or DmtspnPlanner()
         self._fusion = VioPoseTracker(team.ugv_ids + team.mav_ids, self.config.fusion)
@@ -127,6 +141,9 @@ class Mission:
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
         raw = self.localizer.step(self._localization_input(epoch.localization))
+        #    The frames' yaw offsets; poses only for robots whose offset is known.
+        if self.config.mode == "full":
+            raw = self._gate_poses(raw, epoch.localization.vio)
         #    VIO-aided tracking of the poses (the localizer's positions + VIO motion).
         loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio))
         self._last = loc
@@ -158,6 +175,7 @@ class Mission:
             request=self._request(),
             plan=new_plan,
             events=tuple(events),
+            frames=self.frames.offsets(),
         )
 
     def result(self) -> MissionResult:
@@ -179,6 +197,23 @@ class Mission:
             merged_cloud=self._depth.merged,
             refined_frames=self._depth.refined,
         )
+
+    def _gate_poses(self, raw: LocalizationResult,
+                    vio: Mapping[str, VioSample]) -> LocalizationResult:
+        """Update the frame offsets (once oriented: positions in the common frame) and
+        publish a pose only for the robots whose offset is known, oriented by it."""
+        if raw.state in _ORIENTED:
+            self.frames.update(raw.t_s, raw.positions_xy, vio, raw.crlb_m)
+        poses: dict[str, Pose] = {}
+        for r, pose in (raw.poses or {}).items():
+            fo = self.frames.offset(r) if r in self.frames.robots else None
+            sample = vio.get(r)
+            if fo is None or not fo.known or fo.yaw_rad is None or sample is None:
+                continue
+            q = quat_mul_wxyz(yaw_to_wxyz(fo.yaw_rad),
+                              np.asarray(sample.orientation_wxyz, dtype=np.float64))
+            poses[r] = Pose(np.asarray(pose.position_xyz, dtype=np.float64), q)
+        return replace(raw, poses=poses)
 
     # -- phase machine -------------------------------------------------------------------
     def _dt(self, t: float) -> float:
@@ -219,12 +254,22 @@ class Mission:
             self._enter(P.ORIENT, t)
         if self.phase is P.ORIENT:
             if loc.state in _ORIENTED:
-                self._enter(P.UGV_SCAN, t)
+                self._enter(P.CALIBRATE, t)
             elif t - self._phase_t0 > cfg.orient_timeout_s:
                 raise PlanningError(
                     f"orientation from the lidar did not succeed within {cfg.orient_timeout_s} s "
                     "(are the MAVs in front of their UGV's lidar?)"
                 )
+        if self.phase is P.CALIBRATE:
+            legs_done = t - self._phase_t0 >= 2 * self._leg_time_s()
+            robots = self.team.ugv_ids + self.team.mav_ids
+            if legs_done and all(r in loc.poses for r in robots):
+                self._enter(P.UGV_SCAN, t)
+            elif t - self._phase_t0 > cfg.calibrate_timeout_s:
+                missing = sorted(r for r in robots if r not in loc.poses)
+                raise PlanningError(
+                    f"the frame offsets of {missing} are not known after the calibration "
+                    f"manoeuvre ({cfg.calibrate_timeout_s:.0f} s)")
         if self.phase is P.UGV_SCAN:
             # The epoch's scans were taken at the pose commanded by the previous output.
             self._sweep.accumulate(loc, epoch.localization.lidar)
@@ -232,6 +277,18 @@ class Mission:
                 self._enter(P.BLIND_SPOTS, t)
                 self._blind = self._sweep.blind_spots()
                 self._enter(P.PLAN, t)
+
+    def _leg_time_s(self) -> float:
+        """Duration of one half (out or back) of the calibration manoeuvre."""
+        cfg = self.config
+        leg = max(math.hypot(*cfg.calibrate_leg_odom_xy_m),
+                  abs(cfg.calibrate_ugv_leg_m) if len(self.team.ugvs) > 1 else 0.0)
+        return leg / cfg.calibrate_speed_m_s + cfg.calibrate_settle_s
+
+    def _calibration_out(self, t: float) -> bool:
+        """Out on the leg (True) or back to the start (False); repeated until known."""
+        half = self._leg_time_s()
+        return ((t - self._phase_t0) % (2 * half)) < half
 
     def _at_altitude(self, epoch: MissionEpoch, which: str | None) -> bool:
         """Every MAV's range finder within tolerance of its take-off ("take_off") or
@@ -298,6 +355,7 @@ class Mission:
         if blind is None:
             raise PlanningError("planning needs the blind spots of the UGV sweep")
         ugvs = []
+        margin = self._fov_margin_rad(loc)
         for u in self.team.ugvs:
             T, yaw = ugv_pose_T(loc, u.id)
             ugvs.append(
@@ -327,6 +385,7 @@ class Mission:
                 },
                 "obstacles": [b.to_contract() for b in blind.obstacles],
                 "neighborhoods": [nb.to_contract() for nb in blind.neighborhoods],
+                "planner": {"fov_margin_rad": margin},
             }
         )
         self._scenario_dict = scenario_dict
@@ -334,6 +393,21 @@ class Mission:
         self._plan = outcome
         self._plan_clock_s = 0.0
         return outcome
+
+    def _fov_margin_rad(self, loc: LocalizationResult) -> float:
+        """FoV margin from the predicted localization uncertainty: ``fov_margin_sigmas``
+        times (the MAVs' predicted position sigma seen at ``fov_margin_range_m``, plus
+        the largest tracker-yaw sigma of the frame offsets), at most
+        ``fov_margin_max_rad``."""
+        cfg = self.config
+        crlb = [float(loc.crlb_m[m]) for m in self.team.mav_ids
+                if loc.crlb_m and m in loc.crlb_m and math.isfinite(loc.crlb_m[m])]
+        s_xy = max([cfg.fusion.meas_sigma_floor_m, *crlb])
+        s_yaw = max(self.frames.offset(u).sigma_rad for u in self.team.ugv_ids)
+        margin = cfg.fov_margin_sigmas * (math.atan2(s_xy, cfg.fov_margin_range_m) + s_yaw)
+        log.info("planner FoV margin %.3f rad (position sigma %.3f m, yaw sigma %.4f rad; "
+                 "cap %.3f rad)", margin, s_xy, s_yaw, cfg.fov_margin_max_rad)
+        return float(min(margin, cfg.fov_margin_max_rad))
 
     # -- flight and reconstruction -------------------------------------------------------
     # -- commands ------------------------------------------------------------------------
@@ -347,21 +421,39 @@ class Mission:
                 m: MavCommand(MavMode.TAKE_OFF, altitude_m=cfg.takeoff_altitude_for(k))
                 for k, m in enumerate(self.team.mav_ids)
             }
+        if self.phase is P.CALIBRATE:
+            # The leg in each MAV's own odometry frame (its take-off point is the origin).
+            leg = np.array(cfg.calibrate_leg_odom_xy_m) if self._calibration_out(loc.t_s) \
+                else np.zeros(2)
+            return {m: MavCommand(MavMode.ODOM, altitude_m=cfg.takeoff_altitude_for(k),
+                                  position_xyz=np.array([leg[0], leg[1],
+                                                         cfg.takeoff_altitude_for(k)]))
+                    for k, m in enumerate(self.team.mav_ids)}
         if self.phase is P.UGV_SCAN:
             return {m: MavCommand(MavMode.ALTITUDE, altitude_m=cfg.plan_start_altitude_m)
                     for m in self.team.mav_ids}
         if self.phase is P.FLY and self._plan is not None:
             out = {}
+            h = 0.5 * cfg.plan_dt_s
             for m in self.team.mav_ids:
                 x, y, z, yaw = self.planner.mav_state(self._plan.ours, m, self._plan_clock_s)
+                a = self.planner.mav_state(self._plan.ours, m, max(self._plan_clock_s - h, 0))
+                b = self.planner.mav_state(self._plan.ours, m, self._plan_clock_s + h)
+                span = self._plan_clock_s + h - max(self._plan_clock_s - h, 0.0)
+                vel = (np.array(b[:3]) - np.array(a[:3])) / span
                 out[m] = MavCommand(
-                    MavMode.TRACK, position_xyz=np.array([x, y, z]), yaw_rad=float(yaw)
+                    MavMode.TRACK, position_xyz=np.array([x, y, z]), yaw_rad=float(yaw),
+                    velocity_xyz=vel,
                 )
             return out
         return {m: MavCommand(MavMode.HOLD) for m in self.team.mav_ids}
 
     def _ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:
         P = MissionPhase
+        if self.phase is P.CALIBRATE:
+            x = self.config.calibrate_ugv_leg_m if self._calibration_out(loc.t_s) else 0.0
+            return {u: UgvCommand(odom_x_m=x) if u != self.team.origin else UgvCommand()
+                    for u in self.team.ugv_ids}
         if self.phase is P.UGV_SCAN:
             rate = self.config.scan_yaw_rate_rad_s
             out = {}

@@ -63,6 +63,17 @@ def _with_separation(scenario: dict[str, Any], margin_m: float = 0.1) -> dict[st
     return {**scenario, "planner": planner}
 
 
+def _merge_knobs(options: dict[str, Any], mission: dict[str, Any]) -> dict[str, Any]:
+    """The planner's knobs with the mission's per-run values (the MAV separation they
+    start with, the FoV margin from the predicted localization uncertainty): the FoV
+    margin is the larger of the two, the other mission values replace the option."""
+    out = {**options, **mission}
+    if "fov_margin_rad" in mission and "fov_margin_rad" in options:
+        out["fov_margin_rad"] = max(float(options["fov_margin_rad"]),
+                                    float(mission["fov_margin_rad"]))
+    return out
+
+
 class Planner(Protocol):
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
@@ -95,7 +106,8 @@ class DmtspnPlanner:
         n_mavs = len(scenario.get("mavs", []))
         scenario = _with_separation(scenario)
         while True:
-            knobs = {} if self.options is None else {"planner": self.options.model_dump()}
+            knobs = {} if self.options is None else {"planner": _merge_knobs(
+                self.options.model_dump(), scenario.get("planner", {}))}
             scn = PlanningScenario.model_validate(
                 {**scenario, **knobs, "neighborhoods": [h for _, h in hoods]})
             try:

@@ -5,7 +5,8 @@ out/demo/config.resolved.yaml`` repeats the run from it alone: the seed, the sim
 scenario (world, robots and every sensor noise model: UWB, VIO, range finder, lidar,
 depth camera), how much the simulator simulates (``driver``), the mission tunables,
 the localizer config and the planner settings. ``team`` is what the operator knows of
-the team; it is derived from the scenario's launch layout and written for reference
+the team; it is derived from the scenario's launch layout (and the launch-heading survey
+drawn from the seed) and written for reference
 (a file whose team disagrees with its scenario is refused). Unknown keys are errors.
 """
 
@@ -22,7 +23,12 @@ from covis.errors import InputError
 from covis.localization.config import LocalizerConfig
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.planning.scenario import PlannerOptions
-from covis.sim.mission_driver import DriverConfig, mission_config_for, team_for
+from covis.sim.mission_driver import (
+    DriverConfig,
+    launch_survey_rng,
+    mission_config_for,
+    team_for,
+)
 from covis.sim.scenario import SimScenario
 
 __all__ = ["DemoConfig", "DemoPlannerConfig", "demo_config", "load_demo_config"]
@@ -53,9 +59,13 @@ class DemoConfig(BaseModel):
     planner: DemoPlannerConfig = DemoPlannerConfig()
     notes: str | None = None
 
+    def derived_team(self) -> TeamSpec:
+        """The team ``run_mission`` derives: launch layout and the drawn survey."""
+        return team_for(self.scenario, survey_rng=launch_survey_rng(self.seed))
+
     def resolved(self) -> dict[str, Any]:
         """The YAML-ready dict of every setting in force (the team filled in)."""
-        full = self.model_copy(update={"team": team_for(self.scenario)})
+        full = self.model_copy(update={"team": self.derived_team()})
         return full.model_dump(mode="json", by_alias=True)
 
 
@@ -100,7 +110,7 @@ def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
         shown = repr(err.get("input"))
         value = f" (got {shown})" if err.get("type") != "missing" and len(shown) <= 60 else ""
         raise InputError(f"{err['msg']}{value}", source=src, field=loc) from None
-    if cfg.team is not None and cfg.team != team_for(cfg.scenario):
+    if cfg.team is not None and cfg.team != cfg.derived_team():
         raise InputError("differs from the team the scenario's launch layout gives; edit the "
                          "scenario (robots, lidar) instead, or delete the team section",
                          source=src, field="team")

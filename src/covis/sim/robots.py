@@ -49,11 +49,22 @@ class Ugv:
     lidar_height_m: float = 0.4
     uwb_height_m: float = 0.0
     max_yaw_rate_rad_s: float = 0.8
+    antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    max_speed_mps: float = 0.5
 
     @property
     def position_xyz(self) -> np.ndarray:
-        """The UWB antenna position (what the ranges measure)."""
-        return np.array([self.x, self.y, self.uwb_height_m])
+        """The UWB antenna position (what the ranges measure): the body-frame antenna
+        offset rotated by the heading, ``uwb_height_m`` above the base."""
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        ax, ay, az = self.antenna_m
+        return np.array([self.x + c * ax - s * ay, self.y + s * ax + c * ay,
+                         self.uwb_height_m + az])
+
+    @property
+    def base_xyz(self) -> np.ndarray:
+        """The base origin on the ground (what the UGV's pose refers to)."""
+        return np.array([self.x, self.y, 0.0])
 
     @property
     def T_world_base(self) -> np.ndarray:

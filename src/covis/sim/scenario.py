@@ -79,10 +79,15 @@ class SimUgv(BaseModel):
     uwb_height_m: float = Field(default=0.0, ge=0)
     max_yaw_rate_rad_s: float = Field(default=0.8, gt=0)
     max_speed_mps: float = Field(default=0.5, gt=0)
+    antenna_m: tuple[float, float, float] = Field(
+        default=(0.0, 0.0, 0.0),
+        description="UWB antenna in the body frame (x forward, y left, z up), added to "
+                    "uwb_height_m")
 
     def ugv(self) -> Ugv:
         return Ugv(self.id, self.x, self.y, self.yaw_rad, self.lidar_height_m,
-                   self.uwb_height_m, self.max_yaw_rate_rad_s)
+                   self.uwb_height_m, self.max_yaw_rate_rad_s, self.antenna_m,
+                   self.max_speed_mps)
 
 
 class SimMav(BaseModel):
@@ -100,6 +105,12 @@ class SimMav(BaseModel):
     camera_pitch_down_deg: float = 36.0
     max_speed_mps: float = Field(default=1.0, gt=0)
     max_accel_mps2: float = Field(default=1.0, gt=0)
+    max_yaw_rate_rad_s: float = Field(default=1.5, gt=0)
+    antenna_m: tuple[float, float, float] = Field(
+        default=(0.0, 0.0, 0.0), description="UWB antenna in the body frame (m)")
+    start_in_view_of: str | None = Field(
+        default=None, description="the launch layout as the operator gives it: the UGV "
+                                  "whose lidar sees this MAV after take-off")
 
     @property
     def start_xyz(self) -> np.ndarray:
@@ -142,6 +153,10 @@ class SimScenario(BaseModel):
     vio: VioModel = VioModel()
     rangefinder: RangeFinder = RangeFinder()
     duration_s: float = Field(default=120.0, gt=0, description="mission time budget")
+    launch_heading_sigma_deg: float | None = Field(
+        default=5.0, ge=0,
+        description="error (1 sigma) of the surveyed launch headings the team is given as "
+                    "a prior; the simulator draws the error (None: no survey)")
     notes: str | None = Field(default=None, description="free-form text (ignored)")
 
     @model_validator(mode="after")
@@ -150,6 +165,11 @@ class SimScenario(BaseModel):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
             raise ValueError(f"duplicate node ids: {dup}")
+        ugv_ids = {u.id for u in self.ugvs}
+        for m in self.mavs:
+            if m.start_in_view_of is not None and m.start_in_view_of not in ugv_ids:
+                raise ValueError(f"MAV {m.id}: start_in_view_of {m.start_in_view_of!r} is "
+                                 "not a UGV")
         return self
 
     @property
@@ -173,7 +193,9 @@ class SimScenario(BaseModel):
         for u in self.ugvs:
             out[u.id] = u.ugv().position_xyz
         for m in self.mavs:
-            out[m.id] = m.start_xyz
+            c, s = np.cos(m.yaw_rad), np.sin(m.yaw_rad)
+            ax, ay, az = m.antenna_m
+            out[m.id] = m.start_xyz + np.array([c * ax - s * ay, s * ax + c * ay, az])
         for s in self.static_nodes:
             out[s.id] = s.position_xyz
         return out
@@ -205,8 +227,8 @@ def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
         wall_height_m=world.wall_height_m,
         ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
         mavs=(
-            SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0),
-            SimMav(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0),
+            SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0, start_in_view_of="ugv0"),
         ),
         static_nodes=(
             StaticNodeSpec(id="uwb0", x=1.0, y=3.5),
@@ -259,7 +281,8 @@ def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
         for k, lateral in enumerate((-1.8, -0.6, 0.6, 1.8)):
             fwd = 3.5 + 0.3 * (k % 2)
             mavs.append(SimMav(id=f"mav{len(mavs)}", x=u.x + c * fwd - s * lateral,
-                                y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad))
+                                y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad,
+                                start_in_view_of=u.id))
     static = (
         StaticNodeSpec(id="uwb0", x=-1.5, y=3.5),
         StaticNodeSpec(id="uwb1", x=-1.5, y=-3.5),

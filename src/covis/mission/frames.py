@@ -1,0 +1,169 @@
+"""Yaw offsets of the robots' odometry frames in the common frame, from UWB + VIO motion.
+
+Every robot's VIO reports its pose in its own odometry frame (its start pose, gravity
+aligned). The common frame is the origin UGV's odometry frame, so that robot's offset
+is zero by definition; every other robot's yaw offset psi is unknown until the robot
+moves. With g_k the localizer's planar position of the robot (common frame) and v_k its
+planar VIO position at the same epoch, sampled every ``sample_period_s``:
+
+    g_k ~ R(psi) v_k + t
+    psi_m = atan2(sum v'_k x g'_k, sum v'_k . g'_k)     (centroids removed: v', g')
+    sigma_m^2 = sigma_p^2 / sum |v'_k|^2                (noise across the motion)
+
+sigma_p is the larger of the localizer's predicted accuracy of the node (its CRLB,
+floored at ``position_sigma_floor_m``) and the fit's RMS residual per axis, times
+``correlation_inflation`` (the localizer's positions are smoothed over a few epochs, so
+neighbouring samples are not independent). A surveyed launch heading (psi_0, sigma_0),
+if given, is fused as a prior:
+
+    w = sigma_0^2 / (sigma_0^2 + sigma_m^2),  psi = psi_0 + w wrap(psi_m - psi_0),
+    sigma^2 = sigma_0^2 sigma_m^2 / (sigma_0^2 + sigma_m^2)
+
+A robot's offset is *known* once sigma is below ``known_sigma_rad`` (latched); before
+that the mission publishes no pose for it. Only the last ``window_samples`` samples are
+kept (the VIO yaw drifts slowly, so the offset is not quite constant).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from covis.localization import VioSample
+from covis.rotations import wrap_angle
+
+__all__ = ["FrameConfig", "FrameOffset", "FrameOffsets"]
+
+
+class FrameConfig(BaseModel):
+    """Sampling and noise model of the frame-offset fit."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sample_period_s: float = Field(default=0.5, gt=0.0)
+    window_samples: int = Field(default=240, ge=3)
+    position_sigma_floor_m: float = Field(default=0.05, gt=0.0)
+    correlation_inflation: float = Field(default=2.0, ge=1.0)
+    min_samples: int = Field(default=4, ge=3)
+
+
+@dataclass(frozen=True)
+class FrameOffset:
+    """A robot's odometry-frame yaw in the common frame (rad) and its 1-sigma (rad).
+
+    ``yaw_rad`` is None and ``sigma_rad`` infinite while nothing is known; ``source`` is
+    ``origin`` (zero by definition), ``prior`` (survey only), ``motion`` or
+    ``prior+motion``; ``t_known_s`` the time it became known (None: not yet).
+    """
+
+    yaw_rad: float | None
+    sigma_rad: float
+    known: bool
+    source: str
+    n_samples: int = 0
+    t_known_s: float | None = None
+
+
+@dataclass
+class _Track:
+    v: list[np.ndarray] = field(default_factory=list)
+    g: list[np.ndarray] = field(default_factory=list)
+    s: list[float] = field(default_factory=list)
+    t_last: float = -math.inf
+    t_known: float | None = None
+
+
+class FrameOffsets:
+    """Online estimate of every robot's frame offset (see the module docstring)."""
+
+    def __init__(self, robots: Sequence[str], origin: str, *,
+                 priors_rad: Mapping[str, float] | None = None,
+                 prior_sigma_rad: float = math.radians(5.0),
+                 known_sigma_rad: float = math.radians(3.0),
+                 config: FrameConfig | None = None) -> None:
+        self.robots = tuple(robots)
+        self.origin = origin
+        self.priors = dict(priors_rad or {})
+        self.prior_sigma = float(prior_sigma_rad)
+        self.known_sigma = float(known_sigma_rad)
+        self.config = config or FrameConfig()
+        self._tracks = {r: _Track() for r in self.robots if r != origin}
+        self._cache: dict[str, FrameOffset] = {}
+
+    def update(self, t_s: float, positions_xy: Mapping[str, np.ndarray],
+               vio: Mapping[str, VioSample], crlb_m: Mapping[str, float] | None) -> None:
+        """Add a sample per robot (``positions_xy`` in the common frame: call only once
+        the realization is oriented)."""
+        cfg = self.config
+        for r, tr in self._tracks.items():
+            g, s = positions_xy.get(r), vio.get(r)
+            if g is None or s is None or t_s - tr.t_last < cfg.sample_period_s - 1e-9:
+                continue
+            c = (crlb_m or {}).get(r)
+            sig = max(cfg.position_sigma_floor_m,
+                      float(c) if c is not None and math.isfinite(c) else 0.0)
+            tr.v.append(np.asarray(s.position_xyz, dtype=np.float64)[:2].copy())
+            tr.g.append(np.asarray(g, dtype=np.float64)[:2].copy())
+            tr.s.append(sig)
+            del tr.v[:-cfg.window_samples], tr.g[:-cfg.window_samples]
+            del tr.s[:-cfg.window_samples]
+            tr.t_last = t_s
+            self._cache.pop(r, None)
+            est = self.offset(r)
+            if est.known and tr.t_known is None:
+                tr.t_known = t_s
+                self._cache.pop(r, None)
+
+    def offset(self, robot: str) -> FrameOffset:
+        """The current estimate for ``robot``."""
+        if robot == self.origin:
+            return FrameOffset(0.0, 0.0, True, "origin", 0, 0.0)
+        hit = self._cache.get(robot)
+        if hit is not None:
+            return hit
+        tr = self._tracks[robot]
+        prior = self.priors.get(robot)
+        psi, var, src = (None, math.inf, "none") if prior is None else (
+            float(prior), self.prior_sigma**2, "prior")
+        fit = _fit(tr.v, tr.g, tr.s, self.config)
+        if fit is not None:
+            psi_m, var_m = fit
+            if psi is None:
+                psi, var, src = psi_m, var_m, "motion"
+            else:
+                w = var / (var + var_m)
+                psi = float(wrap_angle(psi + w * float(wrap_angle(psi_m - psi))))
+                var, src = var * var_m / (var + var_m), "prior+motion"
+        sigma = math.sqrt(var)
+        known = tr.t_known is not None or sigma <= self.known_sigma
+        out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known)
+        self._cache[robot] = out
+        return out
+
+    def offsets(self) -> dict[str, FrameOffset]:
+        return {r: self.offset(r) for r in self.robots}
+
+
+def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
+         cfg: FrameConfig) -> tuple[float, float] | None:
+    """(psi_m, sigma_m^2) of the planar Procrustes fit, None with too few samples."""
+    if len(v) < cfg.min_samples:
+        return None
+    V, G = np.array(v), np.array(g)
+    Vc, Gc = V - V.mean(axis=0), G - G.mean(axis=0)
+    spread = float(np.sum(Vc**2))
+    if spread < 1e-9:
+        return None
+    cross = float(np.sum(Vc[:, 0] * Gc[:, 1] - Vc[:, 1] * Gc[:, 0]))
+    dot = float(np.sum(Vc * Gc))
+    psi = math.atan2(cross, dot)
+    c, sn = math.cos(psi), math.sin(psi)
+    res = Gc - Vc @ np.array([[c, sn], [-sn, c]])
+    dof = max(2 * len(v) - 3, 1)
+    rms_axis = math.sqrt(float(np.sum(res**2)) / dof)
+    sigma_p = max(float(np.sqrt(np.mean(np.square(s)))), rms_axis) * cfg.correlation_inflation
+    return psi, sigma_p**2 / spread

@@ -1,0 +1,91 @@
+"""Frame offsets from UWB + VIO motion: closed-form recovery, prior fusion, honest sigma."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from covis.localization import VioSample
+from covis.mission.frames import FrameConfig, FrameOffsets
+from covis.rotations import wrap_angle, yaw_to_wxyz
+
+
+def _feed(est: FrameOffsets, robot: str, psi: float, path_odom: np.ndarray,
+          noise_m: float, rng: np.random.Generator, crlb_m: float = 0.05) -> None:
+    """The robot moves along ``path_odom`` (its odometry frame); the localizer reports
+    R(psi) v + t plus noise in the common frame."""
+    c, s = math.cos(psi), math.sin(psi)
+    R = np.array([[c, -s], [s, c]])
+    t0 = np.array([2.0, -1.0])
+    for k, v in enumerate(path_odom):
+        g = R @ v + t0 + rng.normal(0.0, noise_m, 2)
+        sample = VioSample(t_s=0.5 * k, position_xyz=np.array([v[0], v[1], 1.0]),
+                           orientation_wxyz=yaw_to_wxyz(0.0))
+        est.update(0.5 * k, {robot: g}, {robot: sample}, {robot: crlb_m})
+
+
+def _leg(n: int = 16, length_m: float = 1.5) -> np.ndarray:
+    out = np.linspace(0.0, length_m, n // 2)
+    back = out[::-1]
+    return np.column_stack([np.zeros(n), np.r_[out, back]])
+
+
+def test_noise_free_motion_recovers_the_offset_exactly() -> None:
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0")
+    _feed(est, "mav0", 0.7, _leg(), 0.0, np.random.default_rng(0))
+    fo = est.offset("mav0")
+    assert fo.yaw_rad == pytest.approx(0.7, abs=1e-9)
+    assert fo.source == "motion"
+    origin = est.offset("ugv0")
+    assert origin.yaw_rad == 0.0 and origin.sigma_rad == 0.0 and origin.known
+
+
+def test_nothing_known_without_motion_or_prior() -> None:
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0")
+    fo = est.offset("mav0")
+    assert fo.yaw_rad is None and not fo.known and math.isinf(fo.sigma_rad)
+    # Hovering in place gives no direction either.
+    _feed(est, "mav0", 0.3, np.zeros((10, 2)), 0.0, np.random.default_rng(0))
+    assert not est.offset("mav0").known
+
+
+def test_prior_alone_and_prior_fused_with_motion() -> None:
+    sigma0 = math.radians(5.0)
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0", priors_rad={"mav0": 0.1},
+                       prior_sigma_rad=sigma0, known_sigma_rad=math.radians(6.0))
+    fo = est.offset("mav0")
+    assert fo.yaw_rad == pytest.approx(0.1) and fo.sigma_rad == pytest.approx(sigma0)
+    assert fo.known and fo.source == "prior"
+    _feed(est, "mav0", 0.0, _leg(), 0.02, np.random.default_rng(1))
+    fo = est.offset("mav0")
+    assert fo.source == "prior+motion"
+    # Closed form: inverse-variance weighting of the prior and the motion fit.
+    motion = FrameOffsets(["ugv0", "mav0"], "ugv0")
+    _feed(motion, "mav0", 0.0, _leg(), 0.02, np.random.default_rng(1))
+    fm = motion.offset("mav0")
+    assert fm.yaw_rad is not None
+    w = sigma0**2 / (sigma0**2 + fm.sigma_rad**2)
+    assert fo.yaw_rad == pytest.approx(0.1 + w * (fm.yaw_rad - 0.1), abs=1e-12)
+    assert fo.sigma_rad == pytest.approx(
+        math.sqrt(sigma0**2 * fm.sigma_rad**2 / (sigma0**2 + fm.sigma_rad**2)), abs=1e-12)
+    assert fo.sigma_rad < min(sigma0, fm.sigma_rad)
+
+
+def test_reported_sigma_covers_the_true_error() -> None:
+    """Over seeded noisy legs (independent noise, 5 cm), the error stays within 3 sigma
+    of the reported sigma nearly always and the sigma is not wildly pessimistic."""
+    z = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        psi = float(rng.uniform(-math.pi, math.pi))
+        est = FrameOffsets(["ugv0", "mav0"], "ugv0",
+                           config=FrameConfig(correlation_inflation=1.0))
+        _feed(est, "mav0", psi, _leg(20, 2.0), 0.05, rng)
+        fo = est.offset("mav0")
+        assert fo.yaw_rad is not None
+        z.append(float(wrap_angle(fo.yaw_rad - psi)) / fo.sigma_rad)
+    z_arr = np.abs(np.array(z))
+    assert np.mean(z_arr < 3.0) >= 0.95
+    assert 0.5 < float(np.sqrt(np.mean(np.square(z)))) < 1.6

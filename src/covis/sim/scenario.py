@@ -39,6 +39,7 @@ __all__ = [
     "SimScenario",
     "SimUgv",
     "StaticNodeSpec",
+    "allround_scenario",
     "default_scenario",
     "large_scenario",
     "load_scenario",
@@ -307,11 +308,52 @@ def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
     return SimScenario(**fields)
 
 
-_BUILDERS = {"default": default_scenario, "large": large_scenario}
+def allround_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
+    """The paper's planning claim: blind spots all around one UGV, three MAVs.
+
+    Four low box stacks (0.7-1.0 m, jittered by the seed) stand 4.5-5.5 m from the UGV
+    ahead, to its left, to its right and behind-left, so the neighbourhoods behind them
+    spread over far more bearing than the lidar's 81.7 degrees; three MAVs start in front
+    of the UGV. An unconstrained plan sends the MAVs in different directions (out of the
+    FoV); ours turns the UGV and keeps the MAVs together in its FoV.
+    """
+    rng = np.random.default_rng(seed)
+    boxes = []
+    for cx, cy, sx, sy in ((5.5, 0.0, 1.2, 1.6), (0.5, 5.0, 1.6, 1.0),
+                           (0.5, -5.0, 1.6, 1.0), (-4.0, 3.0, 1.2, 1.2)):
+        c = np.array([cx, cy]) + rng.uniform(-0.15, 0.15, size=2)
+        h = float(rng.uniform(0.7, 1.0))
+        half = np.array([sx, sy]) / 2
+        boxes.append(BoxSpec(min=(*(c - half), 0.0), max=(*(c + half), h)))
+    fields: dict[str, Any] = dict(
+        name="allround",
+        seed=seed,
+        boxes=tuple(boxes),
+        room_half_size_m=(9.0, 8.0),
+        room_center_xy=(0.5, 0.0),
+        wall_height_m=3.0,
+        ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
+        mavs=(
+            SimMav(id="mav0", x=3.5, y=1.4, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav1", x=3.5, y=-1.4, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav2", x=4.3, y=0.0, yaw_rad=0.0, start_in_view_of="ugv0"),
+        ),
+        static_nodes=(
+            StaticNodeSpec(id="uwb0", x=-1.5, y=3.0),
+            StaticNodeSpec(id="uwb1", x=-1.5, y=-3.0),
+        ),
+        duration_s=240.0,
+    )
+    fields.update(overrides)
+    return SimScenario(**fields)
+
+
+_BUILDERS = {"default": default_scenario, "large": large_scenario,
+             "allround": allround_scenario}
 
 
 def scenario_by_name(name: str, seed: int = 0) -> SimScenario:
-    """``default`` or ``large``; InputError naming the choices otherwise."""
+    """``default``, ``large`` or ``allround``; InputError naming the choices otherwise."""
     try:
         return _BUILDERS[name](seed)
     except KeyError:

@@ -65,10 +65,11 @@ class FrameTracker:
               deltas: Mapping[str, VioDelta]) -> None:
         """The gauge frame follows the origin and axis nodes as they move; the common frame
         does not.  Re-fit common = Rot(phi) M gauge + t each epoch on the nodes whose motion
-        in the common frame is known: static nodes (zero) and robots whose VIO displacement
-        is in the common frame (2D Kabsch, mirror M kept)."""
+        in the common frame is known: static nodes (zero) and the origin UGV when at least
+        two of them span a metre, otherwise also the robots whose VIO displacement is in
+        the common frame by an estimated yaw offset (2D Kabsch, mirror M kept)."""
         m = np.diag([1.0, -1.0 if self.mirrored else 1.0])
-        h, c = [], []
+        h, c, exact = [], [], []
         for k, p in positions_xy.items():
             prev = self._prev_common.get(k)
             if prev is None:
@@ -80,10 +81,20 @@ class FrameTracker:
                 d = deltas[name].xy_m
             else:
                 continue
+            # Exactly known motion: static nodes and the origin UGV (its odometry frame is
+            # the common one). Other robots' displacements are rotated by an *estimated*
+            # yaw offset, whose error would otherwise rotate the common frame a little
+            # with every metre they fly (the frame drifts along with the offset error).
+            exact.append(name == self.origin or (name not in self.ugvs
+                                                 and name not in self.mavs))
             h.append(m @ p)
             c.append(prev + d)
         if not h:
             return
+        keep = np.array(exact)
+        if keep.sum() >= 2 and float(np.ptp(np.array(h)[keep], axis=0).max()) > 1.0:
+            h = [x for x, e in zip(h, exact, strict=True) if e]
+            c = [x for x, e in zip(c, exact, strict=True) if e]
         ha, ca = np.array(h), np.array(c)
         rot = self._rot @ m          # current Rot(phi)
         if len(ha) >= 2 and float(np.ptp(ha, axis=0).max()) > 1e-6:
@@ -151,6 +162,14 @@ class FrameTracker:
                 cross = sum(p[0][0] * p[1][1] - p[0][1] * p[1][0] for p in pairs)
                 dot = sum(float(p[0] @ p[1]) for p in pairs)
                 self.yaw_offsets_rad[robot] = math.atan2(cross, dot)
+
+    def set_yaw_offsets(self, offsets_rad: Mapping[str, float]) -> None:
+        """Yaw offsets estimated outside (the mission's frame offsets, fused from the
+        survey prior and the motion): they replace this tracker's own motion estimate for
+        these robots; the origin UGV's stays zero."""
+        for robot, yaw in offsets_rad.items():
+            if robot != self.origin and robot in self._idx:
+                self.yaw_offsets_rad[robot] = float(yaw)
 
     def poses(self, positions_common: Mapping[str, np.ndarray],
               last_vio: Mapping[str, VioSample], heights_m: Mapping[str, float]

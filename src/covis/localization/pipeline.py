@@ -78,6 +78,12 @@ class CollaborativeLocalizer:
     def state(self) -> LocalizerState:
         return self._state
 
+    def set_yaw_offsets(self, offsets_rad: Mapping[str, float]) -> None:
+        """Odometry-frame yaw offsets known outside the localizer (e.g. the mission's
+        estimate from the calibration manoeuvre): used for the robots' VIO displacements
+        in the common frame from the next epoch on."""
+        self._frames.set_yaw_offsets(offsets_rad)
+
     def step(self, epoch: LocalizationEpoch) -> LocalizationResult:
         """Ingest one epoch of messages and return the estimate and health record."""
         t = float(epoch.t_s)

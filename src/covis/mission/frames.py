@@ -8,12 +8,13 @@ planar VIO position at the same epoch, sampled every ``sample_period_s``:
 
     g_k ~ R(psi) v_k + t
     psi_m = atan2(sum v'_k x g'_k, sum v'_k . g'_k)     (centroids removed: v', g')
-    sigma_m^2 = sigma_p^2 / sum |v'_k|^2                (noise across the motion)
+    sigma_m^2 = sigma_p^2 / sum |v'_k|^2 + sigma_f^2    (noise across the motion)
 
 sigma_p is the larger of the localizer's predicted accuracy of the node (its CRLB,
 floored at ``position_sigma_floor_m``) and the fit's RMS residual per axis, times
 ``correlation_inflation`` (the localizer's positions are smoothed over a few epochs, so
-neighbouring samples are not independent). A surveyed launch heading (psi_0, sigma_0),
+neighbouring samples are not independent), and sigma_f the common frame's own
+orientation uncertainty (the fit is against it). A surveyed launch heading (psi_0, sigma_0),
 if given, is fused as a prior:
 
     w = sigma_0^2 / (sigma_0^2 + sigma_m^2),  psi = psi_0 + w wrap(psi_m - psi_0),
@@ -48,6 +49,9 @@ class FrameConfig(BaseModel):
     window_samples: int = Field(default=240, ge=3)
     position_sigma_floor_m: float = Field(default=0.05, gt=0.0)
     correlation_inflation: float = Field(default=2.0, ge=1.0)
+    frame_sigma_rad: float = Field(default=0.0087, ge=0.0)
+    """The common frame's own orientation uncertainty (about 0.5 degrees from the lidar
+    orientation), added in quadrature to the motion fit: the fit is against it."""
     min_samples: int = Field(default=4, ge=3)
 
 
@@ -166,4 +170,4 @@ def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
     dof = max(2 * len(v) - 3, 1)
     rms_axis = math.sqrt(float(np.sum(res**2)) / dof)
     sigma_p = max(float(np.sqrt(np.mean(np.square(s)))), rms_axis) * cfg.correlation_inflation
-    return psi, sigma_p**2 / spread
+    return psi, sigma_p**2 / spread + cfg.frame_sigma_rad**2

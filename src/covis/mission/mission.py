@@ -205,9 +205,10 @@ class Mission:
         if raw.state in _ORIENTED:
             self.frames.update(raw.t_s, raw.positions_xy, vio, raw.crlb_m)
             # The localizer rotates the VIO displacements by the same offsets.
-            self.localizer.set_yaw_offsets(
-                {r: fo.yaw_rad for r, fo in self.frames.offsets().items()
-                 if fo.known and fo.yaw_rad is not None})
+            if isinstance(self.localizer, CollaborativeLocalizer):
+                self.localizer.set_yaw_offsets(
+                    {r: fo.yaw_rad for r, fo in self.frames.offsets().items()
+                     if fo.known and fo.yaw_rad is not None})
         poses: dict[str, Pose] = {}
         for r, pose in (raw.poses or {}).items():
             fo = self.frames.offset(r) if r in self.frames.robots else None

@@ -39,6 +39,7 @@ __all__ = [
     "SimScenario",
     "SimUgv",
     "StaticNodeSpec",
+    "allround_scenario",
     "default_scenario",
     "large_scenario",
     "load_scenario",
@@ -79,10 +80,15 @@ class SimUgv(BaseModel):
     uwb_height_m: float = Field(default=0.0, ge=0)
     max_yaw_rate_rad_s: float = Field(default=0.8, gt=0)
     max_speed_mps: float = Field(default=0.5, gt=0)
+    antenna_m: tuple[float, float, float] = Field(
+        default=(0.0, 0.0, 0.0),
+        description="UWB antenna in the body frame (x forward, y left, z up), added to "
+                    "uwb_height_m")
 
     def ugv(self) -> Ugv:
         return Ugv(self.id, self.x, self.y, self.yaw_rad, self.lidar_height_m,
-                   self.uwb_height_m, self.max_yaw_rate_rad_s)
+                   self.uwb_height_m, self.max_yaw_rate_rad_s, self.antenna_m,
+                   self.max_speed_mps)
 
 
 class SimMav(BaseModel):
@@ -100,6 +106,12 @@ class SimMav(BaseModel):
     camera_pitch_down_deg: float = 36.0
     max_speed_mps: float = Field(default=1.0, gt=0)
     max_accel_mps2: float = Field(default=1.0, gt=0)
+    max_yaw_rate_rad_s: float = Field(default=1.5, gt=0)
+    antenna_m: tuple[float, float, float] = Field(
+        default=(0.0, 0.0, 0.0), description="UWB antenna in the body frame (m)")
+    start_in_view_of: str | None = Field(
+        default=None, description="the launch layout as the operator gives it: the UGV "
+                                  "whose lidar sees this MAV after take-off")
 
     @property
     def start_xyz(self) -> np.ndarray:
@@ -142,6 +154,10 @@ class SimScenario(BaseModel):
     vio: VioModel = VioModel()
     rangefinder: RangeFinder = RangeFinder()
     duration_s: float = Field(default=120.0, gt=0, description="mission time budget")
+    launch_heading_sigma_deg: float | None = Field(
+        default=5.0, ge=0,
+        description="error (1 sigma) of the surveyed launch headings the team is given as "
+                    "a prior; the simulator draws the error (None: no survey)")
     notes: str | None = Field(default=None, description="free-form text (ignored)")
 
     @model_validator(mode="after")
@@ -150,6 +166,11 @@ class SimScenario(BaseModel):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
             raise ValueError(f"duplicate node ids: {dup}")
+        ugv_ids = {u.id for u in self.ugvs}
+        for m in self.mavs:
+            if m.start_in_view_of is not None and m.start_in_view_of not in ugv_ids:
+                raise ValueError(f"MAV {m.id}: start_in_view_of {m.start_in_view_of!r} is "
+                                 "not a UGV")
         return self
 
     @property
@@ -173,7 +194,9 @@ class SimScenario(BaseModel):
         for u in self.ugvs:
             out[u.id] = u.ugv().position_xyz
         for m in self.mavs:
-            out[m.id] = m.start_xyz
+            c, s = np.cos(m.yaw_rad), np.sin(m.yaw_rad)
+            ax, ay, az = m.antenna_m
+            out[m.id] = m.start_xyz + np.array([c * ax - s * ay, s * ax + c * ay, az])
         for s in self.static_nodes:
             out[s.id] = s.position_xyz
         return out
@@ -205,8 +228,8 @@ def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
         wall_height_m=world.wall_height_m,
         ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
         mavs=(
-            SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0),
-            SimMav(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0),
+            SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav1", x=3.5, y=-1.2, yaw_rad=0.0, start_in_view_of="ugv0"),
         ),
         static_nodes=(
             StaticNodeSpec(id="uwb0", x=1.0, y=3.5),
@@ -259,7 +282,8 @@ def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
         for k, lateral in enumerate((-1.8, -0.6, 0.6, 1.8)):
             fwd = 3.5 + 0.3 * (k % 2)
             mavs.append(SimMav(id=f"mav{len(mavs)}", x=u.x + c * fwd - s * lateral,
-                                y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad))
+                                y=u.y + s * fwd + c * lateral, yaw_rad=u.yaw_rad,
+                                start_in_view_of=u.id))
     static = (
         StaticNodeSpec(id="uwb0", x=-1.5, y=3.5),
         StaticNodeSpec(id="uwb1", x=-1.5, y=-3.5),
@@ -284,11 +308,52 @@ def large_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
     return SimScenario(**fields)
 
 
-_BUILDERS = {"default": default_scenario, "large": large_scenario}
+def allround_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
+    """The paper's planning claim: blind spots all around one UGV, three MAVs.
+
+    Four low box stacks (0.7-1.0 m, jittered by the seed) stand 4.5-5.5 m from the UGV
+    ahead, to its left, to its right and behind-left, so the neighbourhoods behind them
+    spread over far more bearing than the lidar's 81.7 degrees; three MAVs start in front
+    of the UGV. An unconstrained plan sends the MAVs in different directions (out of the
+    FoV); ours turns the UGV and keeps the MAVs together in its FoV.
+    """
+    rng = np.random.default_rng(seed)
+    boxes = []
+    for cx, cy, sx, sy in ((5.5, 0.0, 1.2, 1.6), (0.5, 5.0, 1.6, 1.0),
+                           (0.5, -5.0, 1.6, 1.0), (-4.0, 3.0, 1.2, 1.2)):
+        c = np.array([cx, cy]) + rng.uniform(-0.15, 0.15, size=2)
+        h = float(rng.uniform(0.7, 1.0))
+        half = np.array([sx, sy]) / 2
+        boxes.append(BoxSpec(min=(*(c - half), 0.0), max=(*(c + half), h)))
+    fields: dict[str, Any] = dict(
+        name="allround",
+        seed=seed,
+        boxes=tuple(boxes),
+        room_half_size_m=(9.0, 8.0),
+        room_center_xy=(0.5, 0.0),
+        wall_height_m=3.0,
+        ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
+        mavs=(
+            SimMav(id="mav0", x=3.5, y=1.4, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav1", x=3.5, y=-1.4, yaw_rad=0.0, start_in_view_of="ugv0"),
+            SimMav(id="mav2", x=4.3, y=0.0, yaw_rad=0.0, start_in_view_of="ugv0"),
+        ),
+        static_nodes=(
+            StaticNodeSpec(id="uwb0", x=-1.5, y=3.0),
+            StaticNodeSpec(id="uwb1", x=-1.5, y=-3.0),
+        ),
+        duration_s=240.0,
+    )
+    fields.update(overrides)
+    return SimScenario(**fields)
+
+
+_BUILDERS = {"default": default_scenario, "large": large_scenario,
+             "allround": allround_scenario}
 
 
 def scenario_by_name(name: str, seed: int = 0) -> SimScenario:
-    """``default`` or ``large``; InputError naming the choices otherwise."""
+    """``default``, ``large`` or ``allround``; InputError naming the choices otherwise."""
     try:
         return _BUILDERS[name](seed)
     except KeyError:

@@ -35,6 +35,7 @@ def plan_command(
     from covis.cli._errors import check_out_path
     from covis.errors import InputError, PlanningError
     from covis.io.atomic import write_atomic
+    from covis.io.plan_json import plan_document, write_plan_json
     from covis.planning.checker import check_plan
     from covis.planning.dmtspn import plan_both
     from covis.planning.scenario import parse_scenario, validate_scenario
@@ -68,7 +69,7 @@ def plan_command(
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "scenario.resolved.yaml",
                  yaml.safe_dump(sc.model_dump(mode="json", by_alias=True), sort_keys=False))
-    write_atomic(out / "plan.json", json.dumps(pair.to_contract(sc.fov_h_rad), allow_nan=False))
+    write_plan_json(out / "plan.json", plan_document(pair.ours, pair.baseline, sc))
     summary = {
         "scenario": name,
         "seed": seed,

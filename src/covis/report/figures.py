@@ -1,12 +1,13 @@
 """Figures of the demo report (matplotlib, Agg backend), each returned as PNG bytes.
 
-The figures render result objects (the run record, the plan, the metrics); they
-recompute nothing of the pipeline.
+The figures render result objects (the run record, the plan, the metrics, the per-node
+CRLB comparison); they recompute nothing of the pipeline.  Legends sit outside the data,
+every robot keeps one colour (``covis.report.style``, 12 distinct), every PNG is at least
+1000 px wide.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -14,11 +15,15 @@ from typing import Any
 import numpy as np
 
 from covis.evaluation.demo import DemoMetrics
+from covis.evaluation.node_crlb import NodeCrlbComparison
+from covis.report.style import legend_outside, png_bytes, pyplot, robot_color
+from covis.rotations import wrap_angle
 from covis.sim.mission_driver import SimRun
 
 __all__ = [
     "fig_estimate_vs_truth",
     "fig_merged_top",
+    "fig_node_crlb",
     "fig_paths",
     "fig_profiles",
     "fig_rigidity",
@@ -34,20 +39,17 @@ _STATE_COLORS = {
 
 
 def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _png(fig: Any) -> bytes:
-    plt = _plt()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
+
+
+def _colors(run: SimRun) -> dict[str, str]:
+    """One colour per robot: MAVs first (12 distinct), then UGVs and static nodes."""
+    ids = list(run.team.mav_ids) + list(run.team.ugv_ids) + list(run.team.static_nodes)
+    return {rid: robot_color(k) for k, rid in enumerate(ids)}
 
 
 def _draw_boxes(ax: Any, boxes: Sequence[tuple[Any, Any]], **kw: Any) -> None:
@@ -83,14 +85,15 @@ def fig_scene(run: SimRun) -> bytes:
             ax.scatter(nb.cells_xy[:, 0], nb.cells_xy[:, 1], s=2, c="tab:orange", marker="s")
         ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange", lw=1.5))
         ax.annotate(str(k), (nb.x, nb.y), ha="center", va="center", fontsize=8)
+    colors = _colors(run)
     for rid, xy in _start_xy(run).items():
         marker = "s" if rid in run.team.ugv_ids else ("^" if rid in run.team.mav_ids else "D")
-        ax.plot(xy[0], xy[1], marker, ms=8, label=rid)
+        ax.plot(xy[0], xy[1], marker, ms=8, color=colors.get(rid), mec="k", label=rid)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title("Scene: true boxes (black), mapped obstacles (red), blind spots (orange)")
-    ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    legend_outside(ax, markerscale=1.5)
     return _png(fig)
 
 
@@ -110,15 +113,14 @@ def fig_paths(run: SimRun) -> bytes:
             ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange"))
         if p is not None:
             for mid, s in _plan_xy(p).items():
-                ax.plot(s[:, 1], s[:, 2], lw=1.5, label=mid)
+                ax.plot(s[:, 1], s[:, 2], lw=1.5, color=_colors(run).get(mid), label=mid)
             for u in p.ugvs:
                 s = np.asarray(u.samples, dtype=float)
                 ax.plot(s[0, 1], s[0, 2], "ks", ms=8)
         ax.set_title(f"{title}, makespan {p.makespan_s:.1f} s" if p is not None else title)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+    legend_outside(axes[1])
     axes[0].set_ylabel("y (m)")
     return _png(fig)
 
@@ -145,15 +147,15 @@ def fig_profiles(run: SimRun) -> bytes:
             continue
         for mid, s in _plan_xy(p).items():
             t, v, a = _speed_accel(s)
-            axes[0, col].plot(t, v, label=mid)
-            axes[1, col].plot(t, a, label=mid)
-        axes[0, col].axhline(cfg.max_speed_m_s, color="r", ls="--", lw=1)
-        axes[1, col].axhline(cfg.max_accel_m_s2, color="r", ls="--", lw=1)
-        axes[0, col].set_title(name)
+            axes[0, col].plot(t, v, color=_colors(run).get(mid), label=mid)
+            axes[1, col].plot(t, a, color=_colors(run).get(mid), label=mid)
+        axes[0, col].axhline(cfg.max_speed_m_s, color="r", ls="--", lw=1, label="limit")
+        axes[1, col].axhline(cfg.max_accel_m_s2, color="r", ls="--", lw=1, label="limit")
+        axes[0, col].set_title(f"{name}: speed and |acceleration|")
         axes[1, col].set_xlabel("plan time (s)")
     axes[0, 0].set_ylabel("speed (m/s)")
     axes[1, 0].set_ylabel("|acceleration| (m/s²)")
-    axes[0, 0].legend(fontsize=7)
+    legend_outside(axes[0, 1] if plan is not None and plan.baseline is not None else axes[0, 0])
     return _png(fig)
 
 
@@ -175,7 +177,7 @@ def mav_bearings_separation(plan: Any) -> np.ndarray:
         n = min(len(b) for b in bearings)
         B = np.stack([b[:n] for b in bearings])
         ref = B[0]
-        rel = np.angle(np.exp(1j * (B - ref)))  # relative to the first MAV, wrapped
+        rel = wrap_angle(B - ref)  # relative to the first MAV, wrapped to [-pi, pi)
         out.append(rel.max(axis=0) - rel.min(axis=0))
     return np.concatenate(out) if out else np.zeros(0)
 
@@ -184,7 +186,7 @@ def fig_separation(run: SimRun) -> bytes:
     """Box plot of the MAVs' angular separation seen from their tracker, with the FoV."""
     plt = _plt()
     plan = run.result.plan
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
     data, labels = [], []
     if plan is not None:
         for name, p in (("ours", plan.ours), ("baseline", plan.baseline)):
@@ -197,39 +199,57 @@ def fig_separation(run: SimRun) -> bytes:
                label=f"FoV {math.degrees(run.team.fov_h_rad):.1f}°")
     ax.set_ylabel("angular separation (deg)")
     ax.set_title("Angular separation of the MAVs seen from the tracker")
-    ax.legend()
+    legend_outside(ax)
     return _png(fig)
 
 
 def fig_estimate_vs_truth(run: SimRun, metrics: DemoMetrics) -> bytes:
     """Estimated MAV trajectories against the truth (top view) and the error over time."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    colors = _colors(run)
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5))
     ax = axes[0]
     _draw_boxes(ax, _world_boxes(run), facecolor="0.9", edgecolor="0.5")
     for m in run.team.mav_ids:
         tr = run.true_xyz[m]
         es = run.est_xyz[m]
-        (line,) = ax.plot(tr[:, 0], tr[:, 1], lw=2, alpha=0.6, label=f"{m} truth")
-        ax.plot(es[:, 0], es[:, 1], ".", ms=2, color=line.get_color(), label=f"{m} estimate")
+        ax.plot(tr[:, 0], tr[:, 1], lw=2, alpha=0.6, color=colors[m], label=f"{m} truth")
+        ax.plot(es[:, 0], es[:, 1], ".", ms=2, color=colors[m], label=f"{m} estimate")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(fontsize=7)
     ax.set_title("MAV trajectory: estimate (dots) vs truth (line)")
     ax = axes[1]
     for m, e in metrics.mav_error_m.items():
-        ax.plot(metrics.mav_error_t_s, e, label=m)
-    crlb = [(t, h.crlb_rmse_m) for t, h in zip(run.t_s, run.health, strict=True)
-            if h.crlb_rmse_m is not None and math.isfinite(h.crlb_rmse_m)]
-    if crlb:
-        c = np.array(crlb)
-        ax.plot(c[:, 0], c[:, 1], "k--", lw=1, label="CRLB (predicted, all nodes)")
+        ax.plot(metrics.mav_error_t_s, e, color=colors.get(m), label=m)
     ax.axhline(0.15, color="r", ls=":", lw=1, label="target 0.15 m")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("3D position error (m)")
-    ax.legend(fontsize=7)
-    ax.set_title("Localization error over time")
+    ax.set_title("MAV position error over time (the poses the team acts on)")
+    legend_outside(ax)
+    return _png(fig)
+
+
+def fig_node_crlb(run: SimRun, cmp: NodeCrlbComparison) -> bytes:
+    """Per MAV: horizontal error of the localizer's position (solid) and its own per-node
+    CRLB (dashed, same colour), on the same epochs."""
+    plt = _plt()
+    colors = _colors(run)
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    for m in run.team.mav_ids:
+        if m not in cmp.error_xy_m:
+            continue
+        ratio = cmp.ratio(m)
+        tag = f" (RMSE/CRLB {ratio:.2f})" if ratio is not None else ""
+        ax.plot(cmp.t_s, cmp.error_xy_m[m], color=colors[m], lw=1.2, label=f"{m} error{tag}")
+        ax.plot(cmp.t_s, cmp.crlb_m[m], color=colors[m], lw=1.2, ls="--", label=f"{m} CRLB")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("horizontal error / bound (m)")
+    head = cmp.mav_ratio
+    ax.set_title("Per-node horizontal error of the localizer (solid) and its per-node CRLB "
+                 "(dashed)" + (f"; all MAVs RMSE/CRLB {head:.2f}" if head is not None else ""))
+    ax.set_ylim(bottom=0.0)
+    legend_outside(ax)
     return _png(fig)
 
 
@@ -245,24 +265,35 @@ def _spans(t: np.ndarray, labels: Sequence[str]) -> list[tuple[float, float, str
 
 
 def fig_rigidity(run: SimRun) -> bytes:
-    """Rigidity eigenvalue over time, background coloured by the localizer state."""
+    """Rigidity eigenvalue over time, background coloured by the localizer state, the
+    mission phases in a strip above (labels horizontal, staggered when phases are short)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(12, 4))
+    fig, (ax_p, ax) = plt.subplots(2, 1, figsize=(13, 4.8), sharex=True,
+                                   gridspec_kw={"height_ratios": [1, 5], "hspace": 0.05})
     lam = np.array([h.rigidity_eigenvalue for h in run.health], dtype=float)
     seen = set()
     for t0, t1, s in _spans(run.t_s, [str(x).upper() for x in run.states]):
         ax.axvspan(t0, t1, color=_STATE_COLORS.get(s, "#eeeeee"), alpha=0.7,
-                   label=None if s in seen else s)
+                   label=None if s in seen else f"state {s}")
         seen.add(s)
     ax.plot(run.t_s, lam, "k", lw=1.2, label="rigidity eigenvalue λ₄")
-    for t0, _t1, phase in _spans(run.t_s, list(run.phases)):
+    spans = _spans(run.t_s, list(run.phases))
+    total = float(run.t_s[-1] - run.t_s[0]) if run.t_s.size > 1 else 1.0
+    for k, (t0, t1, phase) in enumerate(spans):
+        ax_p.axvspan(t0, t1, color="0.85" if k % 2 else "0.7", lw=0)
         ax.axvline(t0, color="0.4", lw=0.5)
-        ax.text(t0, ax.get_ylim()[1] if np.isfinite(lam).any() else 1.0, phase, rotation=90,
-                va="top", ha="right", fontsize=7)
+        short = (t1 - t0) < 0.08 * total
+        y = (0.75 if k % 2 else 0.25) if short else 0.5
+        ax_p.text(0.5 * (t0 + t1), y, phase.replace("_", " "), ha="center", va="center",
+                  fontsize=8)
+    ax_p.set_yticks([])
+    ax_p.set_ylim(0, 1)
+    ax_p.set_ylabel("phase", rotation=0, ha="right", va="center")
+    ax_p.set_title("Rigidity eigenvalue with the localizer state (background) and the mission "
+                   "phases (top)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("λ₄ of RᵀR")
-    ax.legend(fontsize=7, loc="lower right", ncol=3)
-    ax.set_title("Rigidity eigenvalue with the localizer state (background) and mission phases")
+    legend_outside(ax)
     return _png(fig)
 
 

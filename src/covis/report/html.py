@@ -1,7 +1,9 @@
 """One self-contained ``report.html``: base64 PNG figures, an inline plotly 3D view.
 
 The page opens offline (plotly.js is embedded); the 3D view shows the merged cloud
-downsampled to at most ``max_points_3d`` points.
+downsampled to at most ``max_points_3d`` points with the robots (start markers and
+estimated trajectories), the planned MAV paths, the neighbourhoods and the mapped
+obstacles, all in the common frame.
 """
 
 from __future__ import annotations
@@ -17,10 +19,13 @@ from typing import Any
 import numpy as np
 
 from covis.evaluation.demo import DemoMetrics
+from covis.evaluation.node_crlb import NodeCrlbComparison, node_crlb_comparison
 from covis.report import figures
+from covis.report.epoch_log import EpochLog
+from covis.report.style import robot_color
 from covis.sim.mission_driver import SimRun
 
-__all__ = ["cloud_3d_div", "render_report"]
+__all__ = ["cloud_3d_div", "node_crlb_of", "render_report", "scene_3d_div"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +68,122 @@ def cloud_3d_div(points_xyz: np.ndarray, *, max_points: int = 30000, div_id: str
                 "title": f"Merged cloud ({pts.shape[0]} points shown)"},
     )
     return str(fig.to_html(full_html=False, include_plotlyjs=True, div_id=div_id))
+
+
+def _ring(x: float, y: float, r: float, z: float, n: int = 48
+          ) -> tuple[list[float | None], ...]:
+    a = np.linspace(0.0, 2.0 * math.pi, n)
+    return (list(x + r * np.cos(a)), list(y + r * np.sin(a)), [z] * n)
+
+
+def _box_edges(lo: Any, hi: Any) -> tuple[list[float | None], ...]:
+    """The 12 edges of a box as one polyline with None breaks."""
+    x0, y0, z0 = (float(v) for v in lo)
+    x1, y1, z1 = (float(v) for v in hi)
+    c = [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]
+    xs: list[float | None] = []
+    ys: list[float | None] = []
+    zs: list[float | None] = []
+    for z in (z0, z1):
+        xs += [p[0] for p in c] + [None]
+        ys += [p[1] for p in c] + [None]
+        zs += [z] * 5 + [None]
+    for px, py in c[:4]:
+        xs += [px, px, None]
+        ys += [py, py, None]
+        zs += [z0, z1, None]
+    return xs, ys, zs
+
+
+def scene_3d_div(run: SimRun, *, max_points: int = 30000, div_id: str = "cloud3d",
+                 rng: np.random.Generator | None = None) -> str:
+    """The 3D view of the run (common frame): merged cloud, robots and their estimated
+    trajectories, planned MAV paths, neighbourhoods (rings at the ground) and the mapped
+    obstacles (wireframes), as an HTML div with plotly.js inline."""
+    import plotly.graph_objects as go
+
+    res = run.result
+    pts = np.asarray(res.merged_cloud, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] > max_points:
+        gen = rng if rng is not None else np.random.default_rng(0)
+        pts = pts[np.sort(gen.choice(pts.shape[0], max_points, replace=False))]
+    pts = np.round(pts, 3)
+    data: list[Any] = [go.Scatter3d(
+        x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], mode="markers", name="merged cloud",
+        marker={"size": 1.5, "color": pts[:, 2], "colorscale": "Viridis",
+                "colorbar": {"title": "z (m)", "x": -0.05}},
+    )]
+    ids = list(run.team.mav_ids) + list(run.team.ugv_ids) + list(run.team.static_nodes)
+    color = {rid: robot_color(k) for k, rid in enumerate(ids)}
+    for rid in ids:
+        est = run.est_xyz[rid]
+        ok = np.all(np.isfinite(est), axis=1)
+        if not ok.any():
+            continue
+        e = np.round(est[ok], 3)
+        kind = ("UGV" if rid in run.team.ugv_ids else "MAV" if rid in run.team.mav_ids
+                else "UWB node")
+        symbol = "square" if kind == "UGV" else ("diamond" if kind == "MAV" else "cross")
+        data.append(go.Scatter3d(x=[e[0, 0]], y=[e[0, 1]], z=[e[0, 2]], mode="markers+text",
+                                 text=[rid], name=f"{rid} ({kind})", legendgroup=rid,
+                                 marker={"size": 6, "symbol": symbol, "color": color[rid]}))
+        if rid not in run.team.static_nodes:
+            data.append(go.Scatter3d(x=e[:, 0], y=e[:, 1], z=e[:, 2], mode="lines",
+                                     name=f"{rid} estimated path", legendgroup=rid,
+                                     line={"width": 3, "color": color[rid]}))
+    plan = res.plan
+    if plan is not None:
+        for m in plan.ours.mavs:
+            s = np.asarray(m.samples, dtype=float)[:: 4]
+            data.append(go.Scatter3d(x=s[:, 1], y=s[:, 2], z=s[:, 3], mode="lines",
+                                     name=f"{m.id} plan (ours)", legendgroup=m.id,
+                                     line={"width": 2, "color": color.get(m.id, "black"),
+                                           "dash": "dash"}))
+    for k, nb in enumerate(res.neighborhoods):
+        x, y, z = _ring(nb.x, nb.y, nb.radius, 0.02)
+        data.append(go.Scatter3d(x=x, y=y, z=z, mode="lines", name=f"neighbourhood {k}",
+                                 legendgroup="neighbourhoods", showlegend=k == 0,
+                                 line={"width": 4, "color": "orange"}))
+    for k, b in enumerate(res.obstacles):
+        x, y, z = _box_edges(b.min_xyz, b.max_xyz)
+        data.append(go.Scatter3d(x=x, y=y, z=z, mode="lines", name="mapped obstacles",
+                                 legendgroup="obstacles", showlegend=k == 0,
+                                 line={"width": 2, "color": "firebrick"}))
+    fig = go.Figure(
+        data=data,
+        layout={"scene": {"aspectmode": "data", "xaxis_title": "x (m)", "yaxis_title": "y (m)",
+                          "zaxis_title": "z (m)"},
+                "legend": {"x": 1.02, "y": 1.0},
+                "margin": {"l": 0, "r": 0, "t": 30, "b": 0}, "height": 700,
+                "title": f"Common frame: merged cloud ({pts.shape[0]} points shown), robots, "
+                         "paths, neighbourhoods"},
+    )
+    return str(fig.to_html(full_html=False, include_plotlyjs=True, div_id=div_id))
+
+
+def node_crlb_of(run: SimRun, log: EpochLog) -> NodeCrlbComparison:
+    """The per-node error / CRLB comparison of a run from its epoch log."""
+    origin = run.team.origin
+    return node_crlb_comparison(run.t_s, [item.output.localization_raw for item in log],
+                                run.true_xyz, origin=origin,
+                                origin_start_yaw_rad=float(run.true_yaw[origin][0]),
+                                mavs=run.team.mav_ids)
+
+
+def _node_crlb_table(cmp: NodeCrlbComparison, nodes: list[str]) -> str:
+    rows = []
+    for n in nodes:
+        if not cmp.samples.get(n):
+            continue
+        r = cmp.ratio(n)
+        rows.append(f"<tr><td>{html.escape(n)}</td><td>{cmp.samples[n]}</td>"
+                    f"<td>{_fmt(cmp.rmse_xy_m.get(n))}</td><td>{_fmt(cmp.crlb_rms_m.get(n))}</td>"
+                    f"<td>{_fmt(r)}</td></tr>")
+    rows.append(f"<tr><th>all MAVs</th><th>{cmp.mav_samples}</th>"
+                f"<th>{_fmt(cmp.mav_rmse_xy_m)}</th><th>{_fmt(cmp.mav_crlb_rms_m)}</th>"
+                f"<th>{_fmt(cmp.mav_ratio)}</th></tr>")
+    return ("<table><tr><th>node</th><th>epochs</th><th>RMSE xy (m)</th>"
+            "<th>RMS CRLB (m)</th><th>RMSE / CRLB</th></tr>" + "".join(rows) + "</table>")
 
 
 def _fmt(v: Any) -> str:
@@ -134,8 +255,10 @@ def _planning_package_figures(run: SimRun) -> list[tuple[str, bytes]]:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         pf.plot_paths(pair, scenario, d / "paths.png")
-        pf.plot_profiles(plan.ours, scenario, d / "profiles_ours.png")
-        pf.plot_profiles(plan.baseline, scenario, d / "profiles_baseline.png")
+        pf.plot_profiles(plan.ours, scenario, d / "profiles_ours.png",
+                         name="LoS-FoV constrained plan (ours)")
+        pf.plot_profiles(plan.baseline, scenario, d / "profiles_baseline.png",
+                         name="unconstrained baseline plan")
         pf.plot_separation(plan.ours_report, plan.baseline_report, run.team.fov_h_rad,
                            d / "separation.png")
         return [
@@ -152,8 +275,10 @@ def _section(title: str, body: str, note: str = "") -> str:
     return f"<section><h2>{html.escape(title)}</h2>{n}{body}</section>"
 
 
-def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 30000) -> str:
-    """The whole report as one HTML string."""
+def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 30000,
+                  epoch_log: EpochLog | None = None) -> str:
+    """The whole report as one HTML string (with the ``epoch_log``: the per-node CRLB
+    section)."""
     def safe(make: Callable[[], bytes], alt: str) -> str:
         try:
             return _img(make(), alt)
@@ -192,11 +317,27 @@ def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 300
     parts += [
         _section("Estimated MAV trajectory vs truth",
                  safe(lambda: figures.fig_estimate_vs_truth(run, metrics), "trajectory")),
+    ]
+    if epoch_log is not None and len(epoch_log) == run.t_s.size:
+        cmp = node_crlb_of(run, epoch_log)
+        parts.append(_section(
+            "Per-node error and CRLB",
+            safe(lambda: figures.fig_node_crlb(run, cmp), "node crlb")
+            + _node_crlb_table(cmp, list(run.team.nodes)),
+            "Horizontal error of the localizer's own position of each node (before the "
+            "VIO-aided tracking) against the truth mapped into the common frame through the "
+            "origin UGV's true start pose, next to the localizer's per-node Cramér-Rao bound, "
+            "on the same epochs (oriented, bound available). The last row pools the MAVs: "
+            "RMSE and RMS CRLB over the same (epoch, MAV) samples."))
+    parts += [
         _section("Rigidity eigenvalue over time", safe(lambda: figures.fig_rigidity(run),
                                                        "rigidity")),
         _section("Merged cloud: top view", safe(lambda: figures.fig_merged_top(run), "merged")),
         _section("Merged cloud: interactive 3D",
-                 cloud_3d_div(run.result.merged_cloud, max_points=max_points_3d)),
+                 scene_3d_div(run, max_points=max_points_3d),
+                 "Common frame: the merged cloud, each robot's start and estimated path, the "
+                 "planned MAV paths (dashed), the neighbourhoods (orange rings) and the mapped "
+                 "obstacles (red wireframes). Legend entries toggle the layers."),
         _section("All metrics", _metrics_table(metrics)),
         "</body></html>",
     ]

@@ -6,7 +6,6 @@ matplotlib (Agg) is imported inside each function; the figures render result obj
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 from typing import Any
@@ -17,24 +16,17 @@ from covis.io.atomic import write_atomic
 from covis.planning.checker import ConstraintReport
 from covis.planning.results import MissionPlan, PlanPair
 from covis.planning.scenario import PlanningScenario
+from covis.report.style import legend_outside, png_bytes, pyplot, robot_color
 
 __all__ = ["plot_paths", "plot_profiles", "plot_separation", "write_planning_figures"]
 
 
 def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _save(fig: Any, path: Path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    _plt().close(fig)
-    write_atomic(path, buf.getvalue())
+    write_atomic(path, png_bytes(fig))
 
 
 def _draw_world(ax: Any, scenario: PlanningScenario, skipped: set[int]) -> None:
@@ -68,14 +60,14 @@ def plot_paths(pair: PlanPair, scenario: PlanningScenario, path: Path) -> None:
         _draw_world(ax, scenario, skipped)
         for k, m in enumerate(plan.mavs):
             s = m.samples
-            ax.plot(s[:, 1], s[:, 2], color=f"C{(k + 2) % 10}", lw=1.4, zorder=4,
+            ax.plot(s[:, 1], s[:, 2], color=robot_color(k), lw=1.4, zorder=4,
                     label=f"{m.id} ({m.tracker})")
-            ax.plot(s[0, 1], s[0, 2], "o", color=f"C{(k + 2) % 10}", ms=4, zorder=6)
+            ax.plot(s[0, 1], s[0, 2], "o", color=robot_color(k), ms=4, zorder=6)
         ax.set_title(f"{title}: makespan {plan.makespan_s:.1f} s")
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+    legend_outside(axes[1])
     axes[0].set_ylabel("y (m)")
     _save(fig, path)
 
@@ -92,23 +84,27 @@ def _fd(plan: MissionPlan) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray
     return out
 
 
-def plot_profiles(plan: MissionPlan, scenario: PlanningScenario, path: Path) -> None:
-    """Speed and |acceleration| of each MAV (finite differences of the samples), limits drawn."""
+def plot_profiles(plan: MissionPlan, scenario: PlanningScenario, path: Path,
+                  *, name: str | None = None) -> None:
+    """Speed and |acceleration| of each MAV (finite differences of the samples), limits drawn;
+    the title names the plan (``name``; default from ``plan.constrained``)."""
     plt = _plt()
-    fig, (ax_v, ax_a) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    if name is None:
+        name = "LoS-FoV constrained plan (ours)" if plan.constrained else "baseline plan"
+    fig, (ax_v, ax_a) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
     for k, (mid, t, v, a) in enumerate(_fd(plan)):
-        ax_v.plot(t[1:], v, color=f"C{(k + 2) % 10}", lw=1.0, label=mid)
-        ax_a.plot(t[1:-1], a, color=f"C{(k + 2) % 10}", lw=0.8, label=mid)
+        ax_v.plot(t[1:], v, color=robot_color(k), lw=1.0, label=mid)
+        ax_a.plot(t[1:-1], a, color=robot_color(k), lw=0.8, label=mid)
     lim = scenario.limits
     ax_v.axhline(lim.max_speed_m_s, color="k", ls="--", lw=1, label="limit")
     ax_a.axhline(lim.max_accel_m_s2, color="k", ls="--", lw=1, label="limit")
     ax_v.set_ylabel("speed (m/s)")
     ax_a.set_ylabel("|acceleration| (m/s²)")
     ax_a.set_xlabel("t (s)")
-    ax_v.set_title("MAV speed and acceleration (LoS-FoV constrained plan)")
+    ax_v.set_title(f"MAV speed and acceleration: {name}")
     for ax in (ax_v, ax_a):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+    legend_outside(ax_v)
     _save(fig, path)
 
 
@@ -116,7 +112,7 @@ def plot_separation(ours: ConstraintReport, baseline: ConstraintReport, fov_h_ra
                     path: Path) -> None:
     """Box plot of the MAVs' largest pairwise bearing separation seen from their tracker."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(4, 5))
+    fig, ax = plt.subplots(figsize=(7, 5))
     data = []
     for rep in (ours, baseline):
         vals = [v for v in rep.separation_rad.values()]
@@ -126,7 +122,8 @@ def plot_separation(ours: ConstraintReport, baseline: ConstraintReport, fov_h_ra
     ax.set_ylabel("angular separation (rad)")
     ax.set_ylim(-0.1, max(math.pi, float(max(d.max() for d in data))) + 0.1)
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("Largest bearing separation of a tracker's MAVs")
+    legend_outside(ax)
     _save(fig, path)
 
 

@@ -15,6 +15,7 @@ from covis.errors import InputError
 from covis.evaluation.demo import DemoMetrics, compute_metrics
 from covis.mission import MissionOutput
 from covis.mission.planner import DmtspnPlanner
+from covis.report.epoch_log import EpochLog
 from covis.report.outputs import write_outputs
 from covis.sim.demo_config import DemoConfig, demo_config
 from covis.sim.mission_driver import DriverConfig, SimRun, run_mission
@@ -88,13 +89,15 @@ def run_demo(
     rng = np.random.default_rng(config.seed)
     planner = DmtspnPlanner(attempts=config.planner.attempts, max_drops=config.planner.max_drops,
                             options=config.planner.options)
+    log = EpochLog()   # the sensor messages and outputs, for the MCAP and positions.csv
     run = run_mission(config.scenario, rng=rng, mission_config=config.mission,
                       driver=config.driver, progress=progress, planner=planner,
-                      localizer_config=config.localizer)
+                      localizer_config=config.localizer, on_epoch=log)
     t_run = time.perf_counter()
     metrics = compute_metrics(run, runtime_s=t_run - t0)
     t_eval = time.perf_counter()
-    files = write_outputs(run, metrics, out_dir, on_file=on_file, resolved=config.resolved())
+    files = write_outputs(run, metrics, out_dir, on_file=on_file, resolved=config.resolved(),
+                          log=log, localizer=config.localizer)
     t_write = time.perf_counter()
     timings = {"mission_s": t_run - t0, "evaluation_s": t_eval - t_run,
                "outputs_s": t_write - t_eval, "total_s": t_write - t0}

@@ -355,6 +355,25 @@ class SimSource:
                 self.lidar_log.append((out.t_s, scan.ugv, transform_points(T, sub)))
 
 
+class _Tapped:
+    """A source whose every (epoch, output) is also handed to ``on_epoch``."""
+
+    def __init__(self, inner: SimSource,
+                 on_epoch: Callable[[MissionEpoch, MissionOutput], None]) -> None:
+        self.inner, self.on_epoch = inner, on_epoch
+        self._epoch: MissionEpoch | None = None
+
+    def epochs(self) -> Iterator[MissionEpoch]:
+        for epoch in self.inner.epochs():
+            self._epoch = epoch
+            yield epoch
+
+    def act(self, output: MissionOutput) -> None:
+        self.inner.act(output)
+        if self._epoch is not None:
+            self.on_epoch(self._epoch, output)
+
+
 def run_mission(
     scn: SimScenario,
     *,
@@ -364,8 +383,11 @@ def run_mission(
     progress: Callable[[MissionOutput], None] | None = None,
     planner: Planner | None = None,
     localizer_config: LocalizerConfig | None = None,
+    on_epoch: Callable[[MissionEpoch, MissionOutput], None] | None = None,
 ) -> SimRun:
-    """Simulate the scenario and run the whole mission on its sensor messages."""
+    """Simulate the scenario and run the whole mission on its sensor messages.
+
+    ``on_epoch`` sees every epoch's messages with the mission's output (a recorder)."""
     wall0 = time.perf_counter()
     team = team_for(scn)
     mcfg = mission_config or mission_config_for(scn)
@@ -374,7 +396,8 @@ def run_mission(
                       localizer_config=localizer_config)
     source = SimSource(scn, team, rng_uwb=rng_uwb, rng_vio=rng_vio, rng_rf=rng_rf,
                        rng_lidar=rng_lidar, rng_cam=rng_cam, driver=driver)
-    for _ in drive(mission, source, on_output=progress):
+    for _ in drive(mission, source if on_epoch is None else _Tapped(source, on_epoch),
+                   on_output=progress):
         pass
     res = mission.result()
     src = source

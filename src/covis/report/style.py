@@ -1,0 +1,61 @@
+"""Shared look of the report figures: robot colours, legends outside the data, PNG size.
+
+- ``robot_color(k)``: 12 distinct colours (tab10, then two darker hues), so a team of up
+  to 12 MAVs gets one colour each; further robots reuse them.
+- ``legend_outside(ax)``: the legend to the right of the axes, never over the data.
+- ``png_bytes(fig)``: the figure as PNG at a resolution that makes it at least
+  :data:`MIN_WIDTH_PX` wide.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from typing import Any
+
+__all__ = ["MIN_WIDTH_PX", "ROBOT_COLORS", "legend_outside", "png_bytes", "pyplot",
+           "robot_color"]
+
+MIN_WIDTH_PX = 1000
+
+ROBOT_COLORS = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+    "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#000080", "#b8860b",
+)
+
+
+def robot_color(k: int) -> str:
+    return ROBOT_COLORS[k % len(ROBOT_COLORS)]
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot with the Agg backend (imported on first use)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def legend_outside(ax: Any, **kw: Any) -> Any:
+    """The axes' legend placed to the right of the axes (outside the data)."""
+    if not ax.get_legend_handles_labels()[0]:
+        return None
+    opts = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0,
+            "fontsize": 8, "frameon": False}
+    opts.update(kw)
+    return ax.legend(**opts)
+
+
+def png_bytes(fig: Any, *, min_width_px: int = MIN_WIDTH_PX) -> bytes:
+    """The figure as PNG (tight bounding box), at least ``min_width_px`` wide."""
+    plt = pyplot()
+    fig.canvas.draw()
+    bbox = fig.get_tightbbox(fig.canvas.get_renderer())
+    width_in = max(float(bbox.width), 1e-3) + 0.2   # the tight box plus its padding
+    dpi = max(100, math.ceil(min_width_px / width_in) + 1)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.1)
+    plt.close(fig)
+    return buf.getvalue()

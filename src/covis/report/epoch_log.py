@@ -43,8 +43,9 @@ class LoggedEpoch:
 
 
 class EpochLog:
-    """``on_epoch`` recorder: keeps every epoch (lidar every ``lidar_every``-th scan per
-    UGV, depth at most one frame per MAV every ``depth_period_s``)."""
+    """``on_epoch`` recorder: keeps every epoch (every lidar scan until the localizer is
+    oriented, then every ``lidar_every``-th scan per UGV; depth at most one frame per MAV
+    every ``depth_period_s``)."""
 
     def __init__(self, *, lidar_every: int = 10, depth_period_s: float = 2.0) -> None:
         if lidar_every < 1 or depth_period_s <= 0:
@@ -53,15 +54,19 @@ class EpochLog:
         self._epochs: list[LoggedEpoch] = []
         self._n_scans: dict[str, int] = {}
         self._next_depth_t: dict[str, float] = {}
+        self._oriented = False
 
     def __call__(self, epoch: MissionEpoch, output: MissionOutput) -> None:
         loc = epoch.localization
         scans = []
+        oriented = output.localization_raw.orientation_rad is not None
         for scan in loc.lidar:
             n = self._n_scans.get(scan.ugv, 0)
             self._n_scans[scan.ugv] = n + 1
-            if n % self.lidar_every == 0:
+            # the scans the orientation may have used are all kept (a replay orients the same)
+            if not self._oriented or n % self.lidar_every == 0:
                 scans.append(scan)
+        self._oriented = self._oriented or oriented
         frames = []
         for f in epoch.depth:
             if f.t_s + 1e-9 >= self._next_depth_t.get(f.mav, -float("inf")):

@@ -1,6 +1,6 @@
 """Shared look of the report figures: robot colours, legends outside the data, PNG size.
 
-- ``robot_color(k)``: 12 distinct colours (tab10, then two darker hues), so a team of up
+- ``robot_color(k)``: 12 distinct colours (tab10, then navy and magenta), so a team of up
   to 12 MAVs gets one colour each; further robots reuse them.
 - ``legend_outside(ax)``: the legend to the right of the axes, never over the data.
 - ``png_bytes(fig)``: the figure as PNG at a resolution that makes it at least
@@ -20,7 +20,7 @@ MIN_WIDTH_PX = 1000
 
 ROBOT_COLORS = (
     "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
-    "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#000080", "#b8860b",
+    "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#000080", "#ff00ff",
 )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 from html.parser import HTMLParser
 from itertools import combinations
 from pathlib import Path
@@ -275,3 +276,35 @@ def test_mcap_reads_back(demo: tuple[DemoOutcome, Path]) -> None:
     assert [f.name for f in merged.fields] == ["x", "y", "z"]
     pts = np.frombuffer(bytes(merged.data), dtype="<f4").reshape(-1, 3)
     np.testing.assert_allclose(pts, run.result.merged_cloud, atol=1e-4)
+
+
+def _positions_csv(path: Path) -> dict[tuple[float, str], tuple[float, float]]:
+    import csv
+
+    with path.open() as fh:
+        return {(round(float(r["t"]), 3), r["node"]): (float(r["x"]), float(r["y"]))
+                for r in csv.DictReader(fh)}
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "covis localize (Mission mode 'localize') strips the lidar scans, so the replay never "
+    "orients: from the demo's first oriented epoch on, its positions stay in the gauge "
+    "frame while the demo's are in the common frame"))
+def test_covis_localize_on_the_demo_mcap_reproduces_positions_csv(
+        demo: tuple[DemoOutcome, Path], tmp_path: Path) -> None:
+    """`covis localize out/mission.mcap --config out/replay.yaml --out DIR` reproduces the
+    demo's positions.csv (its localizer's output before the VIO fusion) within 1 cm per row."""
+    from typer.testing import CliRunner
+
+    from covis.cli import app
+
+    _, out = demo
+    res = CliRunner().invoke(app, ["localize", str(out / "mission.mcap"), "--config",
+                                   str(out / "replay.yaml"), "--out", str(tmp_path), "-q"])
+    assert res.exit_code == 0, res.output
+    ours, replay = _positions_csv(out / "positions.csv"), _positions_csv(tmp_path /
+                                                                         "positions.csv")
+    assert ours.keys() == replay.keys()
+    worst = max(math.hypot(ours[k][0] - replay[k][0], ours[k][1] - replay[k][1])
+                for k in ours)
+    assert worst < 0.01

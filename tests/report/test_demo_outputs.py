@@ -153,6 +153,9 @@ def test_report_figures_are_wide_and_the_node_crlb_section_is_there(
     for src in p.src:
         assert _png_width(base64.b64decode(src.split(",", 1)[1])) >= 1000
     assert "Per-node error and CRLB" in text and "RMSE / CRLB" in text
+    vs = json.loads((out / "metrics.json").read_text())["localization_vs_crlb"]
+    per = [v for v in vs["per_node"].values() if v["samples"]]
+    assert vs["mav_samples"] > 0 and per and all(v["crlb_rms_m"] > 0 for v in per)
     # the 3D view has the robots and their estimated paths
     assert "estimated path" in text and "(MAV)" in text and "(UGV)" in text
 

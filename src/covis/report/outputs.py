@@ -235,8 +235,11 @@ def write_outputs(
         if on_file is not None:
             on_file(name)
 
+    values = metrics.as_dict()
+    if log is not None and len(log) == run.t_s.size:
+        values = {**values, "localization_vs_crlb": _node_crlb_values(run, log)}
     write_atomic(out_dir / "metrics.json",
-                 json.dumps(_clean(metrics.as_dict()), indent=2, allow_nan=False) + "\n")
+                 json.dumps(_clean(values), indent=2, allow_nan=False) + "\n")
     done("metrics.json")
     resolved = resolved or {
         "scenario": run.scenario.model_dump(mode="json", by_alias=True),
@@ -287,3 +290,18 @@ def _antennas(run: SimRun) -> dict[str, tuple[float, float, float]]:
         if a is not None and any(float(x) != 0.0 for x in a):
             out[str(robot.id)] = (float(a[0]), float(a[1]), float(a[2]))
     return out
+
+
+def _node_crlb_values(run: SimRun, log: EpochLog) -> dict[str, Any]:
+    """metrics.json ``localization_vs_crlb``: the localizer's horizontal error and its
+    per-node CRLB over the same (epoch, node) samples (``covis.evaluation.node_crlb``)."""
+    from covis.report.html import node_crlb_of
+
+    cmp = node_crlb_of(run, log)
+    return {
+        "mav_rmse_xy_m": cmp.mav_rmse_xy_m, "mav_crlb_rms_m": cmp.mav_crlb_rms_m,
+        "mav_rmse_over_crlb": cmp.mav_ratio, "mav_samples": cmp.mav_samples,
+        "per_node": {n: {"rmse_xy_m": cmp.rmse_xy_m.get(n), "crlb_rms_m": cmp.crlb_rms_m.get(n),
+                         "rmse_over_crlb": cmp.ratio(n), "samples": cmp.samples.get(n, 0)}
+                     for n in run.team.nodes},
+    }

@@ -287,9 +287,12 @@ def _positions_csv(path: Path) -> dict[tuple[float, str], tuple[float, float]]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "covis localize (Mission mode 'localize') strips the lidar scans, so the replay never "
-    "orients: from the demo's first oriented epoch on, its positions stay in the gauge "
-    "frame while the demo's are in the common frame"))
+    "the replay's localizer does not get what the demo's gets: (1) Mission mode 'localize' "
+    "strips the lidar scans, so the replay never orients (gauge frame from the first "
+    "oriented epoch on); (2) the demo's localizer is built with vio_yaw_offsets_rad, which "
+    "no localize config key carries; (3) in flight the mission adds the mapped terrain "
+    "height to the range finder. With (1) and (2) patched in, rows match to 1e-6 m up to "
+    "the flight, then differ by up to 6 cm"))
 def test_covis_localize_on_the_demo_mcap_reproduces_positions_csv(
         demo: tuple[DemoOutcome, Path], tmp_path: Path) -> None:
     """`covis localize out/mission.mcap --config out/replay.yaml --out DIR` reproduces the

@@ -22,10 +22,10 @@ from covis.rotations import yaw_to_wxyz
 
 def _write(path: Path, depth: np.ndarray) -> None:
     with McapRunWriter(path, start_ns=SIM_START_NS) as w:
-        w.write_range("/uwb/tof/n_a/n_b/distance", 0.25, 3.5, radiation_type=2)
-        w.write_odometry("/a/odom", 0.3, np.array([1.0, 2.0, 0.5]), yaw_to_wxyz(0.7),
+        w.write_range_m("/uwb/tof/n_a/n_b/distance", 0.25, 3.5, radiation_type=2)
+        w.write_odometry_pose("/a/odom", 0.3, np.array([1.0, 2.0, 0.5]), yaw_to_wxyz(0.7),
                          frame_id="a/odom", child_frame_id="a/base_link")
-        w.write_range("/a/rangefinder", 0.3, float("nan"), radiation_type=1)
+        w.write_range_m("/a/rangefinder", 0.3, float("nan"), radiation_type=1)
         w.write_depth("/a/depth/image", "/a/depth/camera_info", 0.4, depth, fx=50.0, fy=51.0,
                       cx=3.5, cy=2.0, frame_id="a/camera")
         w.write_tf(0.5, [TransformRecord("common", "a/base_link", np.array([1.0, 2.0, 3.0]),

@@ -113,6 +113,11 @@ def _time_of_ns(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
+def _header(t_s: float, frame_id: str) -> dict[str, Any]:
+    """A header stamped ``t_s`` seconds (absolute: no start offset)."""
+    return {"stamp": _time_of_ns(stamp_ns(t_s)), "frame_id": frame_id}
+
+
 def _pose(position_xyz: np.ndarray, orientation_wxyz: np.ndarray) -> dict[str, Any]:
     p = np.asarray(position_xyz, dtype=np.float64).reshape(3)
     q = np.asarray(orientation_wxyz, dtype=np.float64).reshape(4)
@@ -248,7 +253,7 @@ class McapRunWriter:
             {"header": self._header(t_s, frame_id), "poses": poses},
         )
 
-    def write_range(
+    def write_range_m(
         self, topic: str, t_s: float, range_m: float, *, radiation_type: int,
         min_range_m: float = 0.0, max_range_m: float = 1e3, field_of_view_rad: float = 0.0,
         frame_id: str = "", stream: bool = True,
@@ -263,7 +268,7 @@ class McapRunWriter:
             stream=stream,
         )
 
-    def write_odometry(
+    def write_odometry_pose(
         self, topic: str, t_s: float, position_xyz: np.ndarray, orientation_wxyz: np.ndarray,
         *, frame_id: str, child_frame_id: str, stream: bool = True,
     ) -> None:

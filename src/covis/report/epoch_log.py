@@ -90,15 +90,15 @@ def write_sensor_streams(w: McapRunWriter, log: EpochLog, team: TeamSpec) -> Non
         ep = item.epoch
         loc = ep.localization
         for r in loc.ranges:
-            w.write_range(RANGE_PATTERN.format(a=r.a, b=r.b), float(r.t_s), float(r.range_m),
+            w.write_range_m(RANGE_PATTERN.format(a=r.a, b=r.b), float(r.t_s), float(r.range_m),
                           radiation_type=_RADIATION_UWB, frame_id=f"{r.a}/uwb")
         for rid, v in loc.vio.items():
-            w.write_odometry(robot_topics(rid)["vio"], float(v.t_s), v.position_xyz,
+            w.write_odometry_pose(robot_topics(rid)["vio"], float(v.t_s), v.position_xyz,
                              v.orientation_wxyz, frame_id=f"{rid}/odom",
                              child_frame_id=f"{rid}/base_link")
         for m, h in loc.rangefinder_m.items():
             if m in mavs:
-                w.write_range(robot_topics(m)["rangefinder"], ep.t_s,
+                w.write_range_m(robot_topics(m)["rangefinder"], ep.t_s,
                               float("nan") if h is None else float(h),
                               radiation_type=_RADIATION_INFRARED, frame_id=f"{m}/rangefinder")
         for scan in loc.lidar:

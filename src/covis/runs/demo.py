@@ -17,15 +17,12 @@ from covis.mission import MissionOutput
 from covis.mission.planner import DmtspnPlanner
 from covis.report.epoch_log import EpochLog
 from covis.report.outputs import write_outputs
-from covis.sim.demo_config import DemoConfig, demo_config
+from covis.sim.demo_config import QUICK_DRIVER, DemoConfig, demo_config
 from covis.sim.mission_driver import DriverConfig, SimRun, run_mission
 from covis.sim.scenario import SimScenario, scenario_by_name
 
 __all__ = ["QUICK_DRIVER", "DemoOutcome", "check_out_dir", "parse_seed", "run_demo"]
 
-# Reduced size (tests, quick looks): fewer lidar points, smaller depth images, fewer frames.
-QUICK_DRIVER = DriverConfig(lidar_points=6000, depth_width=106, depth_height=60,
-                            depth_rate_hz=1.0)
 
 
 @dataclass(frozen=True, eq=False)

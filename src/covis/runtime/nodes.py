@@ -579,8 +579,7 @@ def team_mission(scn: Any, seed: int) -> Any:
     same mission, whether in process or on the bus."""
     from covis.mission import Mission
     from covis.mission.planner import DmtspnPlanner
-    from covis.runs.demo import QUICK_DRIVER
-    from covis.sim.demo_config import demo_config
+    from covis.sim.demo_config import QUICK_DRIVER, demo_config
     from covis.sim.mission_driver import team_for
 
     cfg = demo_config(scn, seed=seed, driver=QUICK_DRIVER)

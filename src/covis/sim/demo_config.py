@@ -31,7 +31,11 @@ from covis.sim.mission_driver import (
 )
 from covis.sim.scenario import SimScenario
 
-__all__ = ["DemoConfig", "DemoPlannerConfig", "demo_config", "load_demo_config"]
+__all__ = ["QUICK_DRIVER", "DemoConfig", "DemoPlannerConfig", "demo_config", "load_demo_config"]
+
+# Reduced size (tests, quick looks): fewer lidar points, smaller depth images, fewer frames.
+QUICK_DRIVER = DriverConfig(lidar_points=6000, depth_width=106, depth_height=60,
+                            depth_rate_hz=1.0)
 
 
 class DemoPlannerConfig(BaseModel):

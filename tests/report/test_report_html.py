@@ -82,14 +82,22 @@ def test_angular_separation_closed_form() -> None:
 def test_target_rows_judge_each_metric() -> None:
     values = {
         "localization": {"rmse_m": 0.1, "orientation_error_deg": 2.5},
-        "planning": {"fov_violation_fraction": 0.0},
+        "planning": {"realized_fov_violation_fraction": 0.0,
+                     "baseline_realized_fov_violation_fraction": 0.05,  # target > 10%
+                     "min_mav_separation_m": 1.2},
         "reconstruction": {"alignment_rmse_m": None, "blind_spot_coverage": 0.81},
     }
     rows = {r["metric"]: r["met"] for r in DemoMetrics(values, np.zeros(0), {}).target_rows()}
-    assert rows == {
+    judged = {
         "localization.rmse_m": True,
         "localization.orientation_error_deg": False,
-        "planning.fov_violation_fraction": True,
+        "planning.realized_fov_violation_fraction": True,
+        "planning.baseline_realized_fov_violation_fraction": False,
+        "planning.min_mav_separation_m": True,
         "reconstruction.alignment_rmse_m": None,
         "reconstruction.blind_spot_coverage": True,
     }
+    assert {k: rows[k] for k in judged} == judged
+    # a target whose metric the run did not produce is not judged (neither met nor missed)
+    assert all(rows[k] is None for k in set(rows) - set(judged))
+    assert len(rows) > len(judged)

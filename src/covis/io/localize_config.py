@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -21,6 +20,7 @@ from pydantic import (
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
+from covis.io.config_file import read_yaml_mapping
 from covis.localization import LocalizerConfig
 from covis.mission.config import MissionConfig
 
@@ -125,18 +125,7 @@ class LocalizeRunConfig(BaseModel):
 def load_run_config(path: Path) -> LocalizeRunConfig:
     """Read and validate the YAML; InputError naming the file and field on failure."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError("config file not found", source=str(path)) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text file", source=str(path)) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "parse error"
-        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
-    if not isinstance(raw, dict):
-        raise InputError("expected a mapping at the top level", source=str(path))
+    raw = read_yaml_mapping(path)
     try:
         cfg = LocalizeRunConfig.model_validate(raw)
     except ValidationError as exc:

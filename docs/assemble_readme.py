@@ -31,8 +31,11 @@ def main(argv: list[str]) -> int:
     readme = ROOT / "README.md"
     if argv == ["--check"]:
         if readme.read_text() != text:
-            print("README.md differs from docs/README.head.md + docs/readme/*.md: "
-                  "edit the parts and run python3 docs/assemble_readme.py", file=sys.stderr)
+            print(
+                "README.md differs from docs/README.head.md + docs/readme/*.md: "
+                "edit the parts and run python3 docs/assemble_readme.py",
+                file=sys.stderr,
+            )
             return 1
         return 0
     if argv:

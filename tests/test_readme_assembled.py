@@ -9,7 +9,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _assembler():
-    spec = importlib.util.spec_from_file_location("assemble_readme", ROOT / "docs" / "assemble_readme.py")
+    spec = importlib.util.spec_from_file_location(
+        "assemble_readme", ROOT / "docs" / "assemble_readme.py"
+    )
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -21,7 +23,9 @@ def test_readme_is_the_assembled_parts() -> None:
     readme = (ROOT / "README.md").read_text()
     if readme != assembled:
         a, b = readme.splitlines(), assembled.splitlines()
-        first = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
+        first = next(
+            (i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b))
+        )
         raise AssertionError(
             f"README.md line {first + 1} differs from the parts "
             f"(README: {a[first] if first < len(a) else '<end>'!r}; "

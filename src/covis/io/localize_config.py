@@ -6,6 +6,7 @@ the evaluation; the estimator never sees them.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -22,10 +23,12 @@ from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.io.config_file import read_yaml_mapping
 from covis.localization import LocalizerConfig
+from covis.localization.tracker_localizer import anchors_span_plane
 from covis.mission.config import MissionConfig
 
 __all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig",
-           "load_run_config"]
+           "VioYawOffset", "load_run_config",
+           "vio_yaw_offsets_rad"]
 
 
 class RangesConfig(BaseModel):
@@ -46,6 +49,22 @@ class RangesConfig(BaseModel):
         return v
 
 
+class VioYawOffset(BaseModel):
+    """A surveyed yaw of a node's VIO/odometry frame in the localization frame.
+
+    ``yaw_world = yaw_rad + yaw_vio`` (and positions rotate by the same angle); the frame
+    is the common frame of :class:`~covis.localization.CollaborativeLocalizer` (its
+    ``vio_yaw_offsets_rad``) or the anchors' frame of the range tracker (its heading
+    source: antenna lever arm applied, body-origin output).  ``sigma_rad`` is the
+    survey's 1-sigma (the tracker adds the lever arm's resulting antenna uncertainty to
+    the range noise).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    yaw_rad: float = Field(allow_inf_nan=False)
+    sigma_rad: float = Field(default=0.0, ge=0, le=math.pi, allow_inf_nan=False)
+
+
 class NodeConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
     truth: str | None = None        # evaluation only (PoseStamped / Odometry)
@@ -60,9 +79,13 @@ class NodeConfig(BaseModel):
     position: tuple[float, float, float] | None = None
     position_sigma_m: float = Field(default=0.05, gt=0)
     antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # surveyed yaw of this node's VIO/odometry frame (needs the vio topic it applies to)
+    vio_yaw_offset: VioYawOffset | None = None
 
     @model_validator(mode="after")
     def _sensors_fit_the_role(self) -> NodeConfig:
+        if self.vio_yaw_offset is not None and self.vio is None:
+            raise ValueError("vio_yaw_offset needs the node's vio topic")
         if self.lidar is not None and self.role != "ugv":
             raise ValueError("a lidar topic needs role ugv")
         if self.depth is not None and self.role != "mav":
@@ -142,4 +165,23 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
                              field=name)
     if cfg.origin == cfg.axis:
         raise InputError("origin and axis must differ", source=str(path), field="axis")
+    if cfg.localizer.tracker is not None:
+        with_offset = [n for n, c in cfg.nodes.items() if c.vio_yaw_offset is not None]
+        if with_offset and not _anchored(cfg):
+            raise InputError(
+                "the range tracker takes a vio_yaw_offset in the anchors' frame: it needs "
+                "three or more non-collinear surveyed anchors (nodes.<id>.position)",
+                source=str(path), field=f"nodes.{with_offset[0]}.vio_yaw_offset")
     return cfg
+
+
+def _anchored(cfg: LocalizeRunConfig) -> bool:
+    """Three or more surveyed anchors spanning the plane (the tracker's anchored test)."""
+    return anchors_span_plane([c.position[:2] for c in cfg.nodes.values()
+                               if c.position is not None])
+
+
+def vio_yaw_offsets_rad(cfg: LocalizeRunConfig) -> dict[str, float]:
+    """Node -> surveyed VIO-frame yaw (``nodes.<id>.vio_yaw_offset.yaw_rad``)."""
+    return {n: c.vio_yaw_offset.yaw_rad for n, c in cfg.nodes.items()
+            if c.vio_yaw_offset is not None}

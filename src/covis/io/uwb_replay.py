@@ -21,7 +21,7 @@ import yaml
 from covis.errors import CovisError
 from covis.io.atomic import write_atomic
 from covis.io.bag import BagReader
-from covis.io.localize_config import LocalizeRunConfig
+from covis.io.localize_config import LocalizeRunConfig, vio_yaw_offsets_rad
 from covis.io.localize_outputs import EpochWriters, write_trajectories
 from covis.io.recording import RecordingSource
 from covis.localization import CollaborativeLocalizer, LocalizationResult
@@ -41,12 +41,19 @@ TruthSamples = Mapping[str, list[tuple[float, np.ndarray]]]
 def build_localizer(cfg: LocalizeRunConfig, nodes: list[str], team: TeamSpec) -> Localizer:
     """The localizer a config selects: the range tracker when ``localizer.tracker`` is set
     (anchors from ``nodes.<id>.position``, antenna offsets from ``antenna_m``), else the
-    collaborative localizer (Algorithm 1), in the config's node order."""
+    collaborative localizer (Algorithm 1), in the config's node order.  Surveyed VIO-frame
+    yaws (``nodes.<id>.vio_yaw_offset``) reach either: the tracker's heading source, the
+    collaborative localizer's ``vio_yaw_offsets_rad``."""
+    yaw_offsets = {n: v for n, v in vio_yaw_offsets_rad(cfg).items() if n in nodes}
+    yaw_sigmas = {n: s.sigma_rad for n in yaw_offsets
+                  if (s := cfg.nodes[n].vio_yaw_offset) is not None}
     if cfg.localizer.tracker is not None:
         tnodes = [TrackerNode(n, cfg.nodes[n].position, cfg.nodes[n].position_sigma_m,
                               cfg.nodes[n].height_m, cfg.nodes[n].antenna_m) for n in nodes]
         return TrackerLocalizer(
             tnodes, cfg.localizer.tracker,
+            heading_yaw_offsets_rad=yaw_offsets,
+            heading_sigmas_rad=yaw_sigmas,
             range_offset_m=cfg.localizer.range_offset_m + cfg.ranges.offset_m,
             range_scale=cfg.localizer.range_scale * cfg.ranges.scale,
             max_range_m=cfg.ranges.max_range_m)
@@ -59,7 +66,8 @@ def build_localizer(cfg: LocalizeRunConfig, nodes: list[str], team: TeamSpec) ->
                              **cfg.localizer.static_heights_m},
     })
     return CollaborativeLocalizer(nodes, cfg.origin, cfg.axis, config=loc_cfg,
-                                  ugvs=team.ugv_ids, mavs=team.mav_ids)
+                                  ugvs=team.ugv_ids, mavs=team.mav_ids,
+                                  vio_yaw_offsets_rad=yaw_offsets)
 
 
 def team_from_config(cfg: LocalizeRunConfig, nodes: list[str]) -> TeamSpec:

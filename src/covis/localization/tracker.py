@@ -231,6 +231,7 @@ class RangeTracker:
         self.moving = ~self.anchor & (self.cfg.motion != "static")
         self.yaw_rad = np.full(len(nodes), np.nan)
         self._lever_w = np.zeros((len(nodes), 2))   # R(yaw) l per node (0 without heading)
+        self._lever_var = np.zeros(len(nodes))       # |l|^2 sigma_yaw^2 per node (m^2)
         self.sigma_m = self.cfg.range_sigma_m
         self._sigma_nu2: deque[np.ndarray] = deque(maxlen=40)
         self._sigma_hph: deque[np.ndarray] = deque(maxlen=40)
@@ -259,11 +260,14 @@ class RangeTracker:
         self.P[self.bias_idx, self.bias_idx] = self.cfg.bias_prior_sigma_m**2
 
     # ---- inputs -------------------------------------------------------------------
-    def set_heading(self, node: str, yaw_rad: float) -> None:
-        """The node's heading (from its odometry/VIO/IMU); the state becomes its body origin."""
+    def set_heading(self, node: str, yaw_rad: float, sigma_rad: float = 0.0) -> None:
+        """The node's heading (from its odometry/VIO/IMU) with its 1-sigma; the state
+        becomes its body origin.  The heading's uncertainty moves the antenna by about
+        ``|l| sigma_rad``, added to the variance of the node's ranges."""
         i = self.index[node]
         self.yaw_rad[i] = yaw_rad
         self._lever_w[i] = self._lever_world(i)
+        self._lever_var[i] = float(np.sum(self.lever_xy[i] ** 2)) * sigma_rad**2
 
     def frame_of(self, i: int) -> Literal["antenna", "body"]:
         return "body" if math.isfinite(self.yaw_rad[i]) else "antenna"
@@ -491,7 +495,7 @@ class RangeTracker:
         nu = z - (d + self._bias_of(ia, ib))
         PHt = self.P @ H.T
         hph = np.einsum("ij,ji->i", H, PHt)
-        R = np.full(m, self.sigma_m**2)
+        R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         s_diag = hph + R
         e = nu / np.sqrt(s_diag)
         gated = np.abs(e) > self.cfg.gate_sigma

@@ -39,7 +39,7 @@ from covis.localization.types import (
 )
 from covis.rotations import wxyz_to_yaw
 
-__all__ = ["TrackerLocalizer"]
+__all__ = ["TrackerLocalizer", "anchors_span_plane"]
 
 _STATE = {
     TrackerState.WAIT_CONNECTED: LocalizerState.WAIT_CONNECTED,
@@ -48,6 +48,13 @@ _STATE = {
     TrackerState.INCONSISTENT: LocalizerState.INCONSISTENT,
     TrackerState.LOCALIZED: LocalizerState.LOCALIZED,
 }
+
+
+def anchors_span_plane(anchors_xy: Sequence[Sequence[float]]) -> bool:
+    """Three or more anchors whose second principal spread is at least 5 cm (a frame)."""
+    a = np.asarray(anchors_xy, dtype=float).reshape(-1, 2)
+    return len(a) >= 3 and bool(
+        np.linalg.svd(a - a.mean(axis=0), compute_uv=False)[1] >= 0.05)
 
 
 def _t_ns(t_s: float) -> int:
@@ -59,8 +66,9 @@ class TrackerLocalizer:
     """Range tracker adapter with the :class:`CollaborativeLocalizer` ``step`` contract.
 
     ``heading_yaw_offsets_rad``: for nodes whose odometry/VIO orientation is known in the
-    anchor frame up to a constant yaw, that yaw; their heading is then fed to the tracker
-    (antenna lever arm applied, body-origin output).  Other nodes' outputs are their
+    anchor frame up to a constant yaw, that yaw (``heading_sigmas_rad`` its 1-sigma);
+    their heading is then fed to the tracker (antenna lever arm applied, body-origin
+    output).  Other nodes' outputs are their
     antenna positions.  Raw ranges are corrected to ``(r - range_offset_m) / range_scale``
     (an external calibration; the tracker's own bias states come on top); ranges beyond
     ``max_range_m`` are rejected.
@@ -68,20 +76,20 @@ class TrackerLocalizer:
 
     def __init__(self, nodes: Sequence[TrackerNode], config: TrackerConfig | None = None, *,
                  heading_yaw_offsets_rad: Mapping[str, float] | None = None,
+                 heading_sigmas_rad: Mapping[str, float] | None = None,
                  range_offset_m: float = 0.0, range_scale: float = 1.0,
                  max_range_m: float = math.inf) -> None:
         self.tracker = RangeTracker(nodes, config)
         self._offset_m, self._scale, self._max_range_m = range_offset_m, range_scale, max_range_m
         self.nodes = tuple(n.name for n in nodes)
         self._heading_off = dict(heading_yaw_offsets_rad or {})
+        self._heading_sigma = dict(heading_sigmas_rad or {})
         self._health = HealthAnalyzer()
         self._state = LocalizerState.WAIT_CONNECTED
         self._rejected: Counter[str] = Counter()
         self._last_t_ns: int | None = None
-        anchors = [n.position_xyz[:2] for n in nodes if n.position_xyz is not None]
-        a = np.asarray(anchors, dtype=float).reshape(-1, 2)
-        self.anchored = len(a) >= 3 and bool(
-            np.linalg.svd(a - a.mean(axis=0), compute_uv=False)[1] >= 0.05)
+        self.anchored = anchors_span_plane(
+            [n.position_xyz[:2] for n in nodes if n.position_xyz is not None])
 
     @property
     def state(self) -> LocalizerState:
@@ -95,7 +103,8 @@ class TrackerLocalizer:
         for name, s in epoch.vio.items():
             off = self._heading_off.get(name)
             if off is not None and name in self.tracker.index:
-                self.tracker.set_heading(name, off + wxyz_to_yaw(np.asarray(s.orientation_wxyz)))
+                self.tracker.set_heading(name, off + wxyz_to_yaw(np.asarray(s.orientation_wxyz)),
+                                         self._heading_sigma.get(name, 0.0))
         samples: list[RangeSample] = []
         for m in epoch.ranges:
             r = float(m.range_m)

@@ -7,7 +7,6 @@ Usage: ``python _wire_publisher.py DOMAIN PARTITION SEED``.  The messages are th
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 from _runtime_wire import random_ros, to_covis
@@ -16,7 +15,7 @@ BUS_TYPES = (
     "sensor_msgs/msg/Range", "nav_msgs/msg/Odometry", "sensor_msgs/msg/PointCloud2",
     "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "geometry_msgs/msg/PoseStamped",
     "nav_msgs/msg/Path", "tf2_msgs/msg/TFMessage", "diagnostic_msgs/msg/DiagnosticArray",
-    "rosgraph_msgs/msg/Clock",
+    "rosgraph_msgs/msg/Clock", "geometry_msgs/msg/TwistStamped",
 )
 
 
@@ -42,9 +41,10 @@ def main() -> None:
         msgs = {t: to_covis(m) for t, m in wire_messages(seed).items()}
         writers = {t: bus.writer(wire_topic(t), type(m), QosProfile.RELIABLE)
                    for t, m in msgs.items()}
-        deadline = time.monotonic() + 10.0
-        while any(w.matched() == 0 for w in writers.values()) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        # readiness: write only once the test's reader of every topic matched
+        if not all(w.wait_matched(1, 600.0) for w in writers.values()):
+            print("no reader matched", flush=True)
+            sys.exit(3)
         for t, w in writers.items():
             w.write(msgs[t])
         print("written", flush=True)

@@ -68,12 +68,18 @@ def test_a_robot_in_one_namespace_is_heard_in_another(two_namespaces) -> None:
     robot = subprocess.Popen(["ip", "netns", "exec", ns_a, *COVIS, "node", "--role", "mav",
                               "--id", "mav0", "--sim", "default", "--interface", va, *common])
     try:
+        # echo ends after the third message (its readiness is the messages themselves); the
+        # deadlines only catch a hang: two fresh processes start on a shared machine
         echo = subprocess.run(["ip", "netns", "exec", ns_b, *COVIS, "echo", "/mav0/odom",
-                               "--count", "3", "--timeout-s", "60", "--interface", vb, *common],
-                              capture_output=True, text=True, timeout=90)
+                               "--count", "3", "--timeout-s", "240", "--interface", vb,
+                               *common], capture_output=True, text=True, timeout=300)
     finally:
         robot.terminate()
-        robot.wait(timeout=20)
+        try:
+            robot.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            robot.kill()                 # no process left behind
+            robot.wait()
     assert echo.returncode == 0, echo.stderr
     docs = [d for d in yaml.safe_load_all(echo.stdout) if d]
     assert len(docs) == 3

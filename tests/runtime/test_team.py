@@ -1,7 +1,11 @@
-"""A simulated team as separate processes (`covis team up`): faults, standby, Ctrl-C.
+"""A simulated team as separate processes (`covis team up`): the same run as in process,
+faults, standby, Ctrl-C.
 
-The latencies (lost within 1 s, takeover within 2 s are the targets) are printed (run
-with ``-s``), not asserted tightly: the machine running the tests is shared."""
+Independent truth for the run: the in-process simulator (``run_mission``, what ``covis
+demo --quick`` runs) on the same scenario and seed, up to the UGV scan (take-off,
+orientation, the calibration legs of every robot: the closed loop on the estimated
+poses).  The latencies (lost within 1 s, takeover within 2 s are the targets) are printed
+(run with ``-s``), not asserted tightly: the machine running the tests is shared."""
 
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from covis.runtime import msgs
@@ -42,6 +47,7 @@ class HealthLog:
     def pump(self) -> None:
         for rec in self.reader.take():
             team, robots = health_fields(rec.msg)
+            team["t_ns"] = str(msgs.ns_from_time(rec.msg.header.stamp))
             self.rows.append((rec.recv_ns, team, robots))
 
     def wait_for(self, pred, timeout_s: float):
@@ -57,11 +63,63 @@ class HealthLog:
         return None
 
 
+def _in_process_until(phase: str):
+    """The in-process run of ``covis demo --quick`` (default scenario, seed 0), stopped
+    when the mission enters ``phase``."""
+    from covis.mission import MissionPhase
+    from covis.mission.planner import DmtspnPlanner
+    from covis.sim.demo_config import QUICK_DRIVER, demo_config
+    from covis.sim.mission_driver import run_mission
+    from covis.sim.scenario import scenario_by_name
+
+    cfg = demo_config(scenario_by_name("default", 0), seed=0, driver=QUICK_DRIVER.model_copy(
+        update={"stop_at_phase": MissionPhase(phase)}))
+    planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
+                            options=cfg.planner.options)
+    return run_mission(cfg.scenario, rng=np.random.default_rng(cfg.seed),
+                       mission_config=cfg.mission, driver=cfg.driver, planner=planner,
+                       localizer_config=cfg.localizer)
+
+
+def _check_same_run(recording, last_ns: int, phase: str) -> None:
+    """Every epoch up to ``last_ns`` of the bus run equals the in-process run within the
+    noise: same phases; estimates and true poses within 2 cm (float32 ranges, range
+    finder and points on the wire are the only difference)."""
+    from covis.runtime.recording import read_team_recording
+
+    sim = _in_process_until(phase)
+    rec = read_team_recording(recording, ["mav0", "mav1"])
+    t_ns = np.round(sim.t_s * 1e9).astype(np.int64)
+    both = [i for i, t in enumerate(t_ns) if t <= last_ns and int(t) in rec.phases]
+    assert len(both) >= 0.9 * min(len(t_ns), last_ns // 100_000_000), (len(both), len(t_ns))
+    assert [rec.phases[int(t_ns[i])] for i in both] == [sim.phases[i] for i in both]
+    assert sim.phases[-1] == phase and "calibrate" in {sim.phases[i] for i in both}
+    worst_est = worst_true = 0.0
+    for rid in ("ugv0", "mav0", "mav1"):
+        est = rec.series(rec.est_xyz, rid, t_ns[both])
+        d_est = np.linalg.norm(est - sim.est_xyz[rid][both], axis=1)
+        # an estimate exists in both runs at the same epochs
+        assert np.array_equal(np.isnan(d_est), np.isnan(sim.est_xyz[rid][both, 0]))
+        worst_est = max(worst_est, float(np.nanmax(d_est, initial=0.0)))
+        true = rec.series(rec.true_xyz, rid, t_ns[both])
+        worst_true = max(worst_true,
+                         float(np.max(np.linalg.norm(true - sim.true_xyz[rid][both], axis=1))))
+    # the robots really moved in these epochs (take-off, calibration legs)
+    moved = max(float(np.ptp(sim.true_xyz[r][both], axis=0).max()) for r in ("mav0", "ugv0"))
+    print(f"bus vs in process over {len(both)} epochs: estimates within {worst_est * 1e3:.3f} "
+          f"mm, true poses within {worst_true * 1e3:.3f} mm (robots moved {moved:.2f} m)")
+    assert moved > 0.5
+    assert worst_est <= 0.02 and worst_true <= 0.02, (worst_est, worst_true)
+
+
 @pytest.mark.slow
-def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
+def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_path) -> None:
     args = ["--domain-id", str(bus_config.domain_id), "--network", "loopback",
             "--partition", str(bus_config.partition)]
-    up = subprocess.Popen([*COVIS, "team", "up", "--scenario", "default", "--standby", *args],
+    recording = tmp_path / "team.mcap"
+    compare_until = "ugv_scan"
+    up = subprocess.Popen([*COVIS, "team", "up", "--scenario", "default", "--standby",
+                           "--record", str(recording), *args],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(iter(up.stderr.readline, "")),
@@ -77,11 +135,15 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
             assert first is not None, "".join(lines)
             head = next(x for x in lines if x.startswith("covis team up:"))
             pids = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", head)}
-            assert set(pids) == {"clock", "team", "standby", "ugv0", "mav0", "mav1", "uwb0",
-                                 "uwb1"}
+            assert set(pids) == {"record", "clock", "team", "standby", "ugv0", "mav0", "mav1",
+                                 "uwb0", "uwb1"}
             # every robot OK while all run
             ok = health.wait_for(lambda r: all(v[1] == "OK" for v in r[2].values()), 20.0)
             assert ok is not None
+            # 0. the run as in process up to the UGV scan (lock-step: however slow)
+            scan = health.wait_for(lambda r: r[1].get("phase") == compare_until, 600.0)
+            assert scan is not None, "".join(lines[-20:])
+            last_ns = max(int(r[1]["t_ns"]) for r in health.rows if "t_ns" in r[1])
 
             # 1. a MAV process killed: marked lost within 1 s, the team keeps publishing
             t_kill = time.time_ns()
@@ -113,9 +175,10 @@ def test_team_up_faults_standby_takeover_and_ctrl_c(bus_config) -> None:
 
         # 3. Ctrl-C: exit 130, every child gone
         up.send_signal(signal.SIGINT)
-        up.wait(timeout=20)
+        up.wait(timeout=60)
         assert up.returncode == 130
         assert not [name for name, pid in pids.items() if _alive(pid)]
+        _check_same_run(recording, last_ns, compare_until)
     finally:
         if revived is not None and revived.poll() is None:
             revived.kill()

@@ -24,6 +24,7 @@ from covis.runtime.bus import Bus, BusError, dds_topic, domain_id_from_env, ros_
 from covis.runtime.qos import QosProfile
 
 HERE = Path(__file__).resolve().parent
+START_S = 180.0   # child processes on a shared 2-core machine (only catches a hang)
 
 
 @pytest.mark.parametrize("msgtype", sorted(msgs.MESSAGE_TYPES))
@@ -100,7 +101,9 @@ def test_bytes_on_the_wire_decode_with_rosbags_in_a_separate_process(bus_config,
     env = {**os.environ, "PYTHONPATH": str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     out = tmp_path / "wire.json"
     sniffer = subprocess.Popen(
-        [sys.executable, str(HERE / "_rtps_sniffer.py"), str(bus_config.domain_id), "20", str(out)],
+        # it captures until told to stop (SIGTERM), however long the others take to start
+        [sys.executable, str(HERE / "_rtps_sniffer.py"), str(bus_config.domain_id), "900",
+         str(out)],
         stdout=subprocess.PIPE, text=True, env=env)
     publisher = None
     try:
@@ -114,8 +117,11 @@ def test_bytes_on_the_wire_decode_with_rosbags_in_a_separate_process(bus_config,
                  str(bus_config.partition), "7"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
             got: dict[str, object] = {}
-            deadline = time.monotonic() + 10.0
-            while len(got) < len(readers) and time.monotonic() < deadline:
+            # the publisher writes once every reader here matched (its handshake); the
+            # deadline only catches a hang on a loaded machine
+            deadline = time.monotonic() + START_S
+            while (len(got) < len(readers) and time.monotonic() < deadline
+                   and publisher.poll() is None):
                 for t, r in readers.items():
                     for rec in r.take():
                         got[t] = rec.msg
@@ -124,10 +130,10 @@ def test_bytes_on_the_wire_decode_with_rosbags_in_a_separate_process(bus_config,
             for t, m in got.items():   # what our reader got is the message sent
                 assert m.serialize() == ros_cdr(expected[t])
             publisher.stdin.close()
-            publisher.wait(timeout=10)
-        time.sleep(0.2)
+            publisher.wait(timeout=START_S)
+        # every packet our readers got was queued on the sniffer's socket when it was sent
         sniffer.terminate()
-        sniffer.wait(timeout=15)
+        sniffer.wait(timeout=START_S)
         rows = json.loads(out.read_text())
     finally:
         for p in (publisher, sniffer):

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +50,53 @@ def bus_config(domain_id: int | None, network: str, partition: str | None,
         raise BusError(f"--{loc.replace('_', '-')}: {err['msg']}") from None
 
 
+def bus_options(network: str = "default",
+                partition_help: str = "DDS partition (tests)") -> Callable[[Any], Any]:
+    """Give a command the shared bus options (``--domain-id``, ``--network``,
+    ``--partition``, ``--interface``, ``--peer``, ``--distro``); the command receives them as
+    one ``bus`` keyword, a validated ``BusConfig`` (a bad value: one ``covis: error:`` line)."""
+    K = inspect.Parameter.KEYWORD_ONLY
+    added = [
+        ("domain_id", int | None, typer.Option(None, "--domain-id", help=DOMAIN_HELP)),
+        ("network", str, typer.Option(network, "--network", help=NETWORK_HELP)),
+        ("partition", str | None, typer.Option(None, "--partition", help=partition_help)),
+        ("interface", str | None, typer.Option(None, "--interface", help=INTERFACE_HELP)),
+        ("peer", list[str], typer.Option([], "--peer", help=PEER_HELP)),
+        ("distro", str, typer.Option("humble", "--distro", help=DISTRO_HELP)),
+    ]
+
+    def decorate(command: Any) -> Any:
+        sig = inspect.signature(command)
+        own = [p for name, p in sig.parameters.items() if name != "bus"]
+
+        @functools.wraps(command)
+        def wrapper(*args: Any, domain_id: int | None, network: str, partition: str | None,
+                    interface: str | None, peer: list[str], distro: str, **kwargs: Any) -> Any:
+            cfg = bus_config(domain_id, network, partition, interface, peer, distro)
+            return command(*args, bus=cfg, **kwargs)
+
+        wrapper.__signature__ = sig.replace(  # type: ignore[attr-defined]
+            parameters=[*own, *(inspect.Parameter(n, K, default=d, annotation=a)
+                                for n, a, d in added)])
+        hints = {k: v for k, v in command.__annotations__.items() if k != "bus"}
+        wrapper.__annotations__ = {**hints, **{n: a for n, a, _ in added}}
+        return wrapper
+
+    return decorate
+
+
+def bus_cli_args(cfg: Any) -> list[str]:
+    """The bus options that give a child process the bus of ``cfg``."""
+    out = ["--domain-id", str(cfg.domain_id), "--network", cfg.network, "--distro", cfg.distro]
+    if cfg.partition is not None:
+        out += ["--partition", cfg.partition]
+    if cfg.interface is not None:
+        out += ["--interface", cfg.interface]
+    for p in cfg.peers:
+        out += ["--peer", p]
+    return out
+
+
 def parse_team(spec: str) -> Any:
     """``ugv0:ugv,mav0:mav,a0:anchor`` -> TeamLayout (BusError naming the bad item)."""
     from covis.runtime.bus import BusError
@@ -76,6 +126,7 @@ def team_topics(team: Any) -> dict[str, str]:
         if role in ("ugv", "mav"):
             out[robot_topic(rid, "cmd")] = "geometry_msgs/msg/PoseStamped"
         if role == "mav":
+            out[robot_topic(rid, "cmd/velocity")] = "geometry_msgs/msg/TwistStamped"
             out[robot_topic(rid, "plan")] = "nav_msgs/msg/Path"
     out[HEALTH] = "diagnostic_msgs/msg/DiagnosticArray"
     out[TF] = "tf2_msgs/msg/TFMessage"
@@ -111,6 +162,7 @@ class _Interrupt:
 
 @app.command("echo")
 @user_errors
+@bus_options()
 def echo_command(
     topic: str = typer.Argument(..., help="ROS 2 topic, e.g. /uwb/tof/n_1/n_2/distance"),
     msgtype: str | None = typer.Option(
@@ -118,12 +170,7 @@ def echo_command(
     count: int | None = typer.Option(None, "--count", "-n", min=1, help="stop after N messages"),
     timeout_s: float | None = typer.Option(
         None, "--timeout-s", min=0.0, help="stop after this many seconds"),
-    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
-    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
-    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
-    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
-    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
-    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
+    *, bus: Any,
 ) -> None:
     """Print the messages on one topic as YAML documents (``---`` separated)."""
     import yaml
@@ -143,11 +190,11 @@ def echo_command(
     stop = _Interrupt()
     n = 0
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
-        reader = bus.reader(topic, MESSAGE_TYPES[msgtype], reader_profile(topic))
+    with Bus(bus) as dds:
+        reader = dds.reader(topic, MESSAGE_TYPES[msgtype], reader_profile(topic))
         from covis.runtime.bus import Waiter
 
-        waiter = Waiter(bus, [reader])
+        waiter = Waiter(dds, [reader])
         while not stop.hit and (count is None or n < count):
             if deadline is not None and time.monotonic() >= deadline:
                 break
@@ -165,6 +212,7 @@ def echo_command(
 
 @app.command("record")
 @user_errors
+@bus_options()
 def record_command(
     out: Path = typer.Argument(..., help="output .mcap (rosbag2-compatible)"),
     robots: str = typer.Option(
@@ -177,12 +225,7 @@ def record_command(
         "receive", "--time", help="log time: receive (this host) or header (message stamps)"),
     reliable: bool = typer.Option(
         False, "--reliable", help="subscribe to sensor streams reliably (a lock-stepped team)"),
-    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
-    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
-    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
-    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
-    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
-    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
+    *, bus: Any,
 ) -> None:
     """Record the team's topics from the bus into an MCAP that `covis localize` reads."""
     from covis.runtime.bus import Bus, BusError
@@ -205,12 +248,15 @@ def record_command(
         topics[name] = ty
     stop = _Interrupt()
     deadline = None if duration_s is None else time.monotonic() + duration_s
-    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
-        rec = BusRecorder(bus, out, topics, time_source=time_source,  # type: ignore[arg-type]
+    with Bus(bus) as dds:
+        rec = BusRecorder(dds, out, topics, time_source=time_source,  # type: ignore[arg-type]
                           reliable=reliable)
         try:
             while not stop.hit and (deadline is None or time.monotonic() < deadline):
                 rec.poll(0.1)
+            drain_end = time.monotonic() + 2.0   # what arrived before the stop is recorded
+            while rec.poll(0.0) and time.monotonic() < drain_end:
+                pass
             summary = rec.close()
         except BaseException:
             rec.abort()
@@ -226,16 +272,12 @@ def record_command(
 
 @app.command("view")
 @user_errors
+@bus_options()
 def view_command(
     robots: str = typer.Option(..., "--robots", help="the team: ID:ROLE,... (ugv|mav|anchor)"),
     host: str = typer.Option("127.0.0.1", "--host", help="address the WebSocket server binds"),
     port: int = typer.Option(8765, "--port", min=0, max=65535, help="0: any free port"),
-    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
-    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
-    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
-    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
-    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
-    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
+    *, bus: Any,
 ) -> None:
     """Serve the running team to Foxglove (robots, clouds, paths, health); needs the view extra."""
     from covis.runtime.bus import Bus, BusError
@@ -246,8 +288,8 @@ def view_command(
     except ImportError:
         raise BusError("the live view needs foxglove-sdk: pip install 'covis[view]'") from None
     stop = _Interrupt()
-    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
-        view = LiveView(bus, team, host=host, port=port)
+    with Bus(bus) as dds:
+        view = LiveView(dds, team, host=host, port=port)
         print(f"covis view: ws://{host}:{view.port} (open it in Foxglove)", file=sys.stderr,
               flush=True)
         try:
@@ -257,5 +299,5 @@ def view_command(
     raise typer.Exit(EXIT_INTERRUPTED)
 
 
-__all__ = ["bus_config", "echo_command", "fail", "parse_team", "record_command", "team_topics",
-           "view_command"]
+__all__ = ["bus_cli_args", "bus_config", "bus_options", "echo_command", "fail", "parse_team",
+           "record_command", "team_topics", "view_command"]

@@ -4,26 +4,18 @@ from __future__ import annotations
 
 import logging
 import sys
-from typing import Literal
+from typing import Any, Literal
 
 import typer
 
 from covis.cli._app import app
 from covis.cli._common import user_errors
-from covis.cli.bus import (
-    DISTRO_HELP,
-    DOMAIN_HELP,
-    EXIT_INTERRUPTED,
-    INTERFACE_HELP,
-    NETWORK_HELP,
-    PEER_HELP,
-    _Interrupt,
-    bus_config,
-)
+from covis.cli.bus import EXIT_INTERRUPTED, _Interrupt, bus_options
 
 
 @app.command("node")
 @user_errors
+@bus_options()
 def node_command(
     role: str = typer.Option(..., "--role",
                              help="ugv, mav, anchor (one robot), team, or clock (simulation time)"),
@@ -39,12 +31,7 @@ def node_command(
         1, "--clock-teams", min=0, help="clock: team nodes to wait for at start"),
     clock_offset_s: float = typer.Option(
         0.0, "--clock-offset-s", help="robots: shift this robot's stamps (a clock that is off)"),
-    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
-    network: str = typer.Option("default", "--network", help=NETWORK_HELP),
-    partition: str | None = typer.Option(None, "--partition", help="DDS partition (tests)"),
-    interface: str | None = typer.Option(None, "--interface", help=INTERFACE_HELP),
-    peer: list[str] = typer.Option([], "--peer", help=PEER_HELP),
-    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
+    *, bus: Any,
 ) -> None:
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
     import numpy as np
@@ -79,7 +66,8 @@ def node_command(
             raise InputError(f"--role {role}: robot {robot_id} is a {roles[robot_id]} in {sim}")
     stop = _Interrupt()
     seq = np.random.SeedSequence([seed, sum(map(ord, robot_id or role))])
-    with Bus(bus_config(domain_id, network, partition, interface, peer, distro)) as bus:
+    bus_cfg = bus
+    with Bus(bus_cfg) as bus:
         if role == "clock":
             from covis.runtime.lockstep import ClockConfig, SimClock
 

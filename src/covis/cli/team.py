@@ -8,12 +8,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
-from covis.cli.bus import DISTRO_HELP, DOMAIN_HELP, EXIT_INTERRUPTED, NETWORK_HELP, _Interrupt
+from covis.cli.bus import EXIT_INTERRUPTED, _Interrupt, bus_cli_args, bus_options
 
 team_app = typer.Typer(help="Run a whole team as separate processes on this machine.",
                        no_args_is_help=True)
@@ -38,6 +39,7 @@ def _stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) 
 
 @team_app.command("up")
 @user_errors
+@bus_options(network="loopback", partition_help="DDS partition (default: a fresh one per run)")
 def team_up_command(
     scenario: str = typer.Option("default", "--scenario", help="simulated scenario"),
     seed: int = typer.Option(0, "--seed", min=0),
@@ -49,14 +51,9 @@ def team_up_command(
     clock: str = typer.Option(
         "sim", "--clock", help="sim (lock-step on /clock, comparable with `covis demo --quick`) "
         "or wall (every node on its own clock, as on real robots)"),
-    domain_id: int | None = typer.Option(None, "--domain-id", help=DOMAIN_HELP),
-    network: str = typer.Option("loopback", "--network", help=NETWORK_HELP),
-    partition: str | None = typer.Option(
-        None, "--partition", help="DDS partition (default: a fresh one per run)"),
-    distro: str = typer.Option("humble", "--distro", help=DISTRO_HELP),
+    *, bus: Any,
 ) -> None:
     """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
-    from covis.cli.bus import bus_config
     from covis.runtime.bus import BusError
     from covis.runtime.nodes import team_layout_of, truth_topic
     from covis.sim.scenario import scenario_by_name
@@ -67,10 +64,9 @@ def team_up_command(
     if clock not in ("sim", "wall"):
         raise BusError(f"--clock {clock}: expected sim or wall")
     sim = clock == "sim"
-    part = partition or f"covis-team-{secrets.token_hex(4)}"
-    cfg = bus_config(domain_id, network, part, distro=distro)
-    bus_args = ["--domain-id", str(cfg.domain_id), "--network", network, "--partition", part,
-                "--distro", distro]
+    cfg = bus if bus.partition else bus.model_copy(
+        update={"partition": f"covis-team-{secrets.token_hex(4)}"})
+    bus_args = bus_cli_args(cfg)
     layout = team_layout_of(scn)
     stop = _Interrupt()
     finished: int | None = None
@@ -107,7 +103,7 @@ def team_up_command(
             names.append(rid)
         print(f"covis team up: {len(children)} processes "
               f"({', '.join(f'{n}={c.pid}' for n, c in zip(names, children, strict=True))}), "
-              f"domain {cfg.domain_id}, partition {part}", file=sys.stderr, flush=True)
+              f"domain {cfg.domain_id}, partition {cfg.partition}", file=sys.stderr, flush=True)
         deadline = None if duration_s is None else time.monotonic() + duration_s
         clock_p = children[names.index("clock")] if sim else None
         while not stop.hit and (deadline is None or time.monotonic() < deadline):

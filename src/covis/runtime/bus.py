@@ -150,6 +150,16 @@ class BusWriter:
         """Number of readers currently matched."""
         return len(self._writer.get_matched_subscriptions())
 
+    def wait_matched(self, n: int = 1, timeout_s: float = 60.0) -> bool:
+        """Block until at least ``n`` readers matched (a readiness handshake); False when
+        ``timeout_s`` passed first."""
+        return _wait_until(lambda: self.matched() >= n, timeout_s)
+
+    def wait_acked(self, timeout_s: float = 60.0) -> bool:
+        """Block until every matched *reliable* reader acknowledged all that was written
+        (the samples are in its history); False when ``timeout_s`` passed first."""
+        return bool(self._writer.wait_for_acks(round(timeout_s * 1e9)))
+
 
 class BusReader:
     """A DataReader on one ROS topic; ``take()`` returns what arrived, with receive times."""
@@ -174,6 +184,19 @@ class BusReader:
     def matched(self) -> int:
         """Number of writers currently matched."""
         return len(self._reader.get_matched_publications())
+
+    def wait_matched(self, n: int = 1, timeout_s: float = 60.0) -> bool:
+        """Block until at least ``n`` writers matched; False when ``timeout_s`` passed."""
+        return _wait_until(lambda: self.matched() >= n, timeout_s)
+
+
+def _wait_until(done: Any, timeout_s: float, poll_s: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+    return True
 
 
 _DOMAINS: dict[int, tuple[Any, str | None, int]] = {}

@@ -56,6 +56,7 @@ __all__ = [
     "SharedSensors",
     "SimClock",
     "SimState",
+    "place_robots",
     "step_fields",
     "step_msg",
     "step_topic",
@@ -119,6 +120,20 @@ class SensorDraw:
     """MAV -> depth image (only on a depth epoch)"""
 
 
+def place_robots(robots: Any, states: Mapping[str, SimState]) -> Any:
+    """Put the robots of a ``covis.sim.mission_driver.SimRobots`` at ``states`` (base
+    position and yaw of each UGV, body position and yaw of each MAV; others untouched)."""
+    for u, ugv in robots.ugvs.items():
+        if u in states:
+            p = states[u].position_xyz
+            robots.ugvs[u] = ugv.moved_to(float(p[0]), float(p[1]), float(states[u].yaw_rad))
+    for m in robots.mav_xyz:
+        if m in states:
+            robots.mav_xyz[m] = np.asarray(states[m].position_xyz, dtype=np.float64).copy()
+            robots.mav_yaw[m] = float(states[m].yaw_rad)
+    return robots
+
+
 class SharedSensors:
     """The in-process simulator's sensor draws, replayed in a robot process.
 
@@ -132,7 +147,7 @@ class SharedSensors:
     KINDS = ("uwb", "vio", "rangefinder", "lidar", "depth")
 
     def __init__(self, scn: Any, driver: Any, seed: int, kinds: set[str]) -> None:
-        from covis.sim.mission_driver import team_for
+        from covis.sim.mission_driver import SimRobots, team_for
 
         self.scn, self.drv = scn, driver
         self.kinds = set(kinds)
@@ -152,6 +167,7 @@ class SharedSensors:
                 if v is not None})
         self.camera = camera
         self.T_body_cam = team_for(scn).camera.T_body_cam()
+        self._placed = SimRobots(scn)     # the team placed at the given states (antennas)
         self._vio: dict[str, Any] = {}
         if "vio" in self.kinds:
             for u in scn.ugvs:
@@ -170,12 +186,11 @@ class SharedSensors:
         out.update({s: SimState(p.copy(), 0.0) for s, p in self.static_xyz.items()})
         return out
 
-    def uwb_position(self, robot: str, state: SimState) -> np.ndarray:
-        """The UWB antenna position of a robot in ``state`` (what the ranges measure)."""
-        if robot in self.ugvs:
-            u = self.ugvs[robot]
-            return np.array([state.position_xyz[0], state.position_xyz[1], u.uwb_height_m])
-        return np.asarray(state.position_xyz, dtype=np.float64)
+    def uwb_positions(self, states: Mapping[str, SimState]) -> dict[str, np.ndarray]:
+        """Every UWB antenna position (what the ranges measure) with the robots at
+        ``states`` (base / body poses), by the in-process simulator's own geometry."""
+        out: dict[str, np.ndarray] = place_robots(self._placed, states).uwb_positions()
+        return out
 
     def draw(self, t_s: float, states: Mapping[str, SimState], *, lidar: bool,
              depth: bool, present: set[str] | None = None) -> SensorDraw:
@@ -187,10 +202,7 @@ class SharedSensors:
         scn, world, rng = self.scn, self.world, self._rng
         ranges: tuple[RangeMeasurement, ...] = ()
         if "uwb" in self.kinds:
-            positions = {u: self.uwb_position(u, states[u]) for u in self.ugvs}
-            positions.update({m: np.asarray(states[m].position_xyz, dtype=np.float64).copy()
-                              for m in self.mav_ids})
-            positions.update(self.static_xyz)
+            positions = self.uwb_positions(states)
             ranges = tuple(scn.uwb.measure(world, positions, t_s, rng["uwb"]))
         vio: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for rid, track in self._vio.items():

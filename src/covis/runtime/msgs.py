@@ -66,6 +66,7 @@ __all__ = [
     "Transform",
     "TransformStamped",
     "Twist",
+    "TwistStamped",
     "TwistWithCovariance",
     "Vector3",
     "as_bytes",
@@ -168,6 +169,13 @@ class PoseWithCovariance(IdlStruct, typename=dds_name("geometry_msgs/msg/PoseWit
 class Twist(IdlStruct, typename=dds_name("geometry_msgs/msg/Twist")):
     linear: Vector3 = field(default_factory=Vector3)
     angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+@annotate.final
+class TwistStamped(IdlStruct, typename=dds_name("geometry_msgs/msg/TwistStamped")):
+    header: Header = field(default_factory=Header)
+    twist: Twist = field(default_factory=Twist)
 
 
 @dataclass
@@ -353,7 +361,8 @@ MESSAGE_TYPES: dict[str, type[IdlStruct]] = {
     ros_name(cls.__idl_typename__): cls
     for cls in (
         Time, Header, Clock, Point, Vector3, Quaternion, Pose, PoseStamped,
-        PoseWithCovariance, Twist, TwistWithCovariance, Transform, TransformStamped,
+        PoseWithCovariance, Twist, TwistStamped, TwistWithCovariance, Transform,
+        TransformStamped,
         Odometry, Path, TFMessage, Range, PointField, PointCloud2, Image,
         RegionOfInterest, CameraInfo, KeyValue, DiagnosticStatus, DiagnosticArray,
     )

@@ -46,6 +46,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.errors import CovisError, InputError
+from covis.localization.types import Pose, VioSample
 from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPhase, UgvCommand
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
 from covis.runtime import msgs
@@ -60,7 +61,7 @@ from covis.runtime.convert import (
     path_msg,
     range_msg,
 )
-from covis.runtime.lockstep import SharedSensors, SimState, step_msg, step_topic
+from covis.runtime.lockstep import SharedSensors, SimState, place_robots, step_msg, step_topic
 from covis.runtime.qos import QosProfile
 from covis.runtime.source import BusSource, SourceConfig, TeamLayout
 from covis.runtime.topics import CLOCK, HEALTH, TF, range_topic, robot_topic
@@ -110,6 +111,33 @@ def truth_topic(robot: str) -> str:
     return f"/sim/truth/{robot}"
 
 
+def _driver_config(cfg: NodeConfig) -> Any:
+    """The simulator's settings for a robot node: ``covis demo --quick``'s, with the
+    node's rates and sizes."""
+    from covis.sim.demo_config import QUICK_DRIVER
+
+    return QUICK_DRIVER.model_copy(update={
+        "dt_s": 1.0 / cfg.rate_hz, "lidar_points": cfg.lidar_points,
+        "depth_width": cfg.depth_width, "depth_height": cfg.depth_height,
+        "depth_rate_hz": cfg.depth_rate_hz, "climb_speed_m_s": cfg.climb_speed_m_s})
+
+
+def _keep_newest(by_stamp: dict[int, Any], n: int) -> None:
+    for stamp in sorted(by_stamp)[:-n]:
+        del by_stamp[stamp]
+
+
+def _state_from_truth(msg: msgs.PoseStamped) -> SimState:
+    p, q = msg.pose.position, msg.pose.orientation
+    return SimState(np.array([p.x, p.y, p.z]), float(wxyz_to_yaw(np.array([q.w, q.x, q.y, q.z]))))
+
+
+def _pose_from_transform(tf: msgs.TransformStamped) -> Pose:
+    t, q = tf.transform.translation, tf.transform.rotation
+    return Pose(position_xyz=np.array([t.x, t.y, t.z]),
+                orientation_wxyz=np.array([q.w, q.x, q.y, q.z]))
+
+
 # --- commands on /{id}/cmd (geometry_msgs/PoseStamped) ----------------------------------
 # frame_id "common/<mode>": the mode; position = setpoint (MAV track: x, y, z; altitude
 # modes: z); orientation = yaw setpoint; NaN marks a field the command does not set.
@@ -126,6 +154,8 @@ def command_msg(cmd: MavCommand | UgvCommand, stamp_ns: int) -> msgs.PoseStamped
         if cmd.altitude_m is not None:
             pos[2] = float(cmd.altitude_m)
         yaw = cmd.yaw_rad
+    elif cmd.odom_x_m is not None:
+        mode, pos[0] = "ugv_odom_x", float(cmd.odom_x_m)
     elif cmd.yaw_rad is not None:
         mode, yaw = "ugv_yaw", cmd.yaw_rad
     elif cmd.yaw_rate_rad_s is not None:
@@ -154,6 +184,8 @@ def command_from_msg(msg: msgs.PoseStamped) -> MavCommand | UgvCommand | None:
         return UgvCommand(yaw_rad=yaw)
     if mode == "ugv_rate":
         return UgvCommand(yaw_rate_rad_s=float(p[0])) if math.isfinite(p[0]) else None
+    if mode == "ugv_odom_x":
+        return UgvCommand(odom_x_m=float(p[0])) if math.isfinite(p[0]) else None
     if mode == "ugv_hold":
         return UgvCommand()
     try:
@@ -163,6 +195,20 @@ def command_from_msg(msg: msgs.PoseStamped) -> MavCommand | UgvCommand | None:
     return MavCommand(mode=mav_mode,
                       altitude_m=float(p[2]) if math.isfinite(p[2]) else None,
                       position_xyz=p if np.all(np.isfinite(p)) else None, yaw_rad=yaw)
+
+
+def velocity_msg(cmd: MavCommand, stamp_ns: int) -> msgs.TwistStamped:
+    """A MAV command's setpoint velocity on ``/{id}/cmd/velocity`` (``twist.linear``, same
+    frame and stamp as the command; NaN: none)."""
+    v = ([float(x) for x in np.asarray(cmd.velocity_xyz).reshape(3)]
+         if cmd.velocity_xyz is not None else [math.nan] * 3)
+    return msgs.TwistStamped(header=msgs.header(stamp_ns, f"common/{cmd.mode.value}"),
+                             twist=msgs.Twist(linear=msgs.Vector3(x=v[0], y=v[1], z=v[2])))
+
+
+def velocity_from_msg(msg: msgs.TwistStamped) -> np.ndarray | None:
+    v = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z])
+    return v if np.all(np.isfinite(v)) else None
 
 
 def team_layout_of(scn: Any) -> TeamLayout:
@@ -187,7 +233,7 @@ class RobotNode:
     def __init__(self, bus: Bus, scn: Any, robot: str, rng: np.random.Generator,
                  config: NodeConfig | None = None,
                  now_ns: Callable[[], int] = time.time_ns, seed: int = 0) -> None:
-        from covis.sim.robots import Ugv
+        from covis.sim.mission_driver import SimRobots
 
         self.bus, self.scn, self.id = bus, scn, robot
         self.cfg = config if config is not None else NodeConfig()
@@ -201,23 +247,12 @@ class RobotNode:
         self.role: Role = layout.roles[robot]
         self.world = scn.world()
         self._rng_uwb, self._rng_vio, self._rng_rf = rng.spawn(3)
-        self.ugv: Ugv | None = None
-        self.mav_radius = 0.2
-        if self.role == "ugv":
-            self.ugv = next(u for u in scn.ugvs if u.id == robot).ugv()
-            self.position_xyz = np.array([self.ugv.x, self.ugv.y, 0.0])
-            self.yaw_rad = self.ugv.yaw_rad
-            self.uwb_offset_z = self.ugv.uwb_height_m
-        elif self.role == "mav":
-            spec = next(m for m in scn.mavs if m.id == robot)
-            self.position_xyz = spec.start_xyz.astype(float)
-            self.yaw_rad = float(spec.yaw_rad)
-            self.uwb_offset_z = 0.0
-        else:
-            spec = next(s for s in scn.static_nodes if s.id == robot)
-            self.position_xyz = np.asarray(spec.position_xyz, dtype=float)
-            self.yaw_rad = 0.0
-            self.uwb_offset_z = 0.0
+        # The simulator's own robot model: this robot's true state, dynamics and controller
+        # (only its entry moves); a second copy places the peers for the UWB geometry.
+        self._dyn = SimRobots(scn)
+        self._peers_placed = SimRobots(scn)
+        self._drv = _driver_config(self.cfg)
+        self._vio_now: VioSample | None = None
         t0 = self._now_ns() * 1e-9
         self.vio = scn.vio.start(t0, self.position_xyz, self.yaw_rad, self._rng_vio)
         self.peers = [r for r in layout.ids if r > robot]
@@ -228,6 +263,7 @@ class RobotNode:
         self._truth_r = {r: bus.reader(truth_topic(r), msgs.PoseStamped, truth_qos)
                          for r in layout.ids if r != robot}
         self._peer_xyz: dict[str, tuple[int, np.ndarray]] = {}
+        self._peer_state: dict[str, SimState] = {}
         self._range_w = {r: bus.writer(range_topic(robot, r), msgs.Range, sensor_qos)
                          for r in self.peers}
         self._odom_w = (bus.writer(robot_topic(robot, "odom"), msgs.Odometry, sensor_qos)
@@ -238,6 +274,16 @@ class RobotNode:
                                   QosProfile.RELIABLE_DEEP) if self.role != "anchor" else None)
         self._cmd: tuple[int, MavCommand | UgvCommand] | None = None
         self._cmd_stamp_ns = -1
+        # the setpoint's velocity (MAVs) and the team's estimate of this robot (/tf), by
+        # stamp: the controller pairs them with the command of the same stamp
+        self._vel_r = (bus.reader(robot_topic(robot, "cmd/velocity"), msgs.TwistStamped,
+                                  QosProfile.RELIABLE_DEEP) if self.role == "mav" else None)
+        self._vel: dict[int, np.ndarray | None] = {}
+        self._vel_stamp_ns = -1
+        self._tf_r = (bus.reader(TF, msgs.TFMessage, QosProfile.RELIABLE_DEEP if self.lockstep
+                                 else QosProfile.SENSOR) if self.role != "anchor" else None)
+        self._est: dict[int, Pose | None] = {}
+        self._tf_stamp_ns = -1
         # what the team asks for (lidar / depth), read from its health record
         self._health_r = bus.reader(HEALTH, msgs.DiagnosticArray, QosProfile.RELIABLE_DEEP)
         self._request: set[str] = set()
@@ -265,16 +311,9 @@ class RobotNode:
         self._truth_seen: dict[str, float] = {}
         self._t_prev_ns: int | None = None
         if self.lockstep:
-            from covis.sim.mission_driver import DriverConfig
-
             kinds = {"uwb"} | ({"vio"} if self.role != "anchor" else set())
             kinds |= {"ugv": {"lidar"}, "mav": {"rangefinder", "depth"}}.get(self.role, set())
-            driver = DriverConfig(dt_s=1.0 / self.cfg.rate_hz, lidar_points=self.cfg.lidar_points,
-                                  depth_width=self.cfg.depth_width,
-                                  depth_height=self.cfg.depth_height,
-                                  depth_rate_hz=self.cfg.depth_rate_hz,
-                                  climb_speed_m_s=self.cfg.climb_speed_m_s)
-            self.shared = SharedSensors(scn, driver, seed, kinds)
+            self.shared = SharedSensors(scn, self._drv, seed, kinds)
             self._init_state = self.shared.initial_state()
             self._clock_r = bus.reader(CLOCK, msgs.Clock, QosProfile.RELIABLE_DEEP)
             self._step_w = bus.writer(step_topic(robot), msgs.DiagnosticArray,
@@ -292,6 +331,22 @@ class RobotNode:
                              daemon=True).start()
             bus.on_close(self._beacon_stop.set)
 
+    @property
+    def position_xyz(self) -> np.ndarray:
+        """True base (UGV) / body (MAV) position; an anchor's fixed position."""
+        if self.role == "anchor":
+            return np.asarray(self._dyn.static_xyz[self.id], dtype=np.float64)
+        return np.asarray(self._dyn.pose(self.id)[0])
+
+    @property
+    def yaw_rad(self) -> float:
+        return 0.0 if self.role == "anchor" else float(self._dyn.pose(self.id)[1])
+
+    @property
+    def ugv(self) -> Any:
+        """The UGV's true state (``covis.sim.robots.Ugv``); None for other roles."""
+        return self._dyn.ugvs.get(self.id)
+
     def _stamp(self, t_ns: int) -> int:
         return t_ns + round(self.cfg.clock_offset_s * 1e9)
 
@@ -303,15 +358,18 @@ class RobotNode:
         self._move(now, dt)
         for r, reader in self._truth_r.items():
             for rec in reader.take():
-                p = rec.msg.pose.position
-                self._peer_xyz[r] = (rec.recv_ns, np.array([p.x, p.y, p.z]))
-        uwb_self = self.position_xyz + np.array([0.0, 0.0, self.uwb_offset_z])
-        self._truth_w.write(_pose_msg(uwb_self, self.yaw_rad, now))
+                st = _state_from_truth(rec.msg)
+                self._peer_xyz[r] = (rec.recv_ns, st.position_xyz)
+                self._peer_state[r] = st
+        me = self._state()
+        self._truth_w.write(_pose_msg(me.position_xyz, me.yaw_rad, now))
         stamp = self._stamp(now)
-        fresh = {r: p for r, (t, p) in self._peer_xyz.items()
+        antennas = place_robots(self._peers_placed,
+                                {**self._peer_state, self.id: me}).uwb_positions()
+        fresh = {r: antennas[r] for r, (t, _) in self._peer_xyz.items()
                  if r in self._range_w and now - t < 200_000_000}   # a dead peer: no ranging
         if fresh:
-            positions = {self.id: uwb_self, **fresh}
+            positions = {self.id: antennas[self.id], **fresh}
             for m in self.scn.uwb.measure(self.world, positions, now * 1e-9, self._rng_uwb):
                 other = m.b if m.a == self.id else m.a
                 if self.id in (m.a, m.b) and other in self._range_w:
@@ -319,8 +377,12 @@ class RobotNode:
         if self._odom_w is not None:
             r = self.vio.update(now * 1e-9, self.position_xyz, self.yaw_rad, self._rng_vio)
             self._odom_w.write(odom_msg(self.id, stamp, r.position_xyz, r.orientation_wxyz))
+            self._vio_now = VioSample(t_s=now * 1e-9, position_xyz=r.position_xyz,
+                                      orientation_wxyz=r.orientation_wxyz)
         if self._rf_w is not None:
             h = self.scn.rangefinder.measure(self.world, self.position_xyz, self._rng_rf)
+            if self._vio_now is not None:
+                self._dyn.reference_heights({self.id: self._vio_now}, {self.id: h})
             self._rf_w.write(msgs.Range(header=msgs.header(stamp, f"{self.id}/rangefinder"),
                                         radiation_type=1, min_range=0.0,
                                         max_range=float(self.scn.rangefinder.max_range_m),
@@ -371,7 +433,8 @@ class RobotNode:
         self._depth_w.write(depth_image_msg(depth, stamp, frame))
 
     def _take_commands(self) -> None:
-        """The newest command (by stamp) and the team's newest sensor request."""
+        """The newest command (by stamp), setpoint velocities and estimates of this robot
+        (by stamp), and the team's newest sensor request."""
         if self._cmd_r is not None:
             for rec in self._cmd_r.take():
                 cmd = command_from_msg(rec.msg)
@@ -380,6 +443,24 @@ class RobotNode:
                     self._cmd_stamp_ns = stamp
                     # wall time: freshness by receive time; lock-step: by stamp
                     self._cmd = (stamp if self.lockstep else rec.recv_ns, cmd)
+        if self._vel_r is not None:
+            for rec in self._vel_r.take():
+                stamp = msgs.ns_from_time(rec.msg.header.stamp)
+                self._vel[stamp] = velocity_from_msg(rec.msg)
+                self._vel_stamp_ns = max(self._vel_stamp_ns, stamp)
+            _keep_newest(self._vel, 50)
+        if self._tf_r is not None:
+            child = f"{self.id}/base_link"
+            for rec in self._tf_r.take():
+                stamps = [msgs.ns_from_time(tf.header.stamp) for tf in rec.msg.transforms]
+                mine = next((tf for tf in rec.msg.transforms if tf.child_frame_id == child),
+                            None)
+                if mine is None and not stamps:
+                    continue            # an empty /tf: its stamp is unknown
+                stamp = msgs.ns_from_time(mine.header.stamp) if mine is not None else stamps[0]
+                self._est[stamp] = None if mine is None else _pose_from_transform(mine)
+                self._tf_stamp_ns = max(self._tf_stamp_ns, stamp)
+            _keep_newest(self._est, 50)
         for rec in self._health_r.take():
             stamp = msgs.ns_from_time(rec.msg.header.stamp)
             if stamp < self._health_stamp_ns:
@@ -388,34 +469,31 @@ class RobotNode:
             self._health_stamp_ns = stamp
             self._team_failed = bool(team.get("error"))
             self._request = {x for x in team.get("request", "").split(",") if x}
+            if self.lockstep:           # every /tf of an answered epoch is here (sent before)
+                self._tf_stamp_ns = max(self._tf_stamp_ns, stamp)
 
     def _move(self, now: int, dt: float) -> None:
-        cmd = None
+        """Move by the newest fresh command with the simulator's dynamics and controller
+        (``SimRobots.command``): the setpoint's velocity and the team's estimate of this
+        robot of the command's stamp, the robot's own VIO.  A MAV without a fresh command
+        holds on its VIO; a UGV stands."""
+        if self.role == "anchor" or self._vio_now is None:
+            return
+        cmd: MavCommand | UgvCommand | None = None
+        stamp = -1
         if self._cmd is not None and now - self._cmd[0] <= self.cfg.command_timeout_s * 1e9:
-            cmd = self._cmd[1]
-        if self.role == "mav":
-            if not isinstance(cmd, MavCommand):
-                return                                   # no fresh command: hold position
-            p = self.position_xyz
-            if cmd.mode in (MavMode.TAKE_OFF, MavMode.ALTITUDE) and cmd.altitude_m is not None:
-                lim = self.cfg.climb_speed_m_s * dt
-                p[2] += float(np.clip(cmd.altitude_m - p[2], -lim, lim))
-            elif cmd.mode is MavMode.TRACK and cmd.position_xyz is not None:
-                self.position_xyz = np.asarray(cmd.position_xyz, dtype=np.float64).copy()
-                if cmd.yaw_rad is not None:
-                    self.yaw_rad = float(cmd.yaw_rad)
-        elif self.role == "ugv" and self.ugv is not None and isinstance(cmd, UgvCommand):
-            from covis.sim.robots import step_yaw
-
-            if cmd.yaw_rad is not None:
-                self.ugv = self.ugv.turned_toward(cmd.yaw_rad, dt)
-            elif cmd.yaw_rate_rad_s is not None:
-                rate = float(np.clip(cmd.yaw_rate_rad_s, -self.ugv.max_yaw_rate_rad_s,
-                                     self.ugv.max_yaw_rate_rad_s))
-                yaw = step_yaw(self.ugv.yaw_rad, self.ugv.yaw_rad + rate * dt, dt,
-                               self.ugv.max_yaw_rate_rad_s)
-                self.ugv = self.ugv.moved_to(self.ugv.x, self.ugv.y, yaw)
-            self.yaw_rad = self.ugv.yaw_rad
+            cmd, stamp = self._cmd[1], self._cmd_stamp_ns
+        if cmd is None:
+            if self.role != "mav":
+                return
+            cmd = MavCommand(MavMode.HOLD)
+        if isinstance(cmd, MavCommand) and cmd.mode is MavMode.TRACK:
+            cmd = replace(cmd, velocity_xyz=self._vel.get(stamp))
+        if self.lockstep or stamp in self._est:
+            est = self._est.get(stamp)          # lock-step: that epoch's (None: no estimate)
+        else:
+            est = self._est[max(self._est)] if self._est else None
+        self._dyn.command(self.id, cmd, dt, self._drv, self._vio_now, est)
 
     # -- lock-step on /clock (covis.runtime.lockstep) -------------------------------------
     def _await_team(self, t_prev_ns: int) -> None:
@@ -425,7 +503,9 @@ class RobotNode:
         while True:
             self._take_commands()
             if self._cmd_r is None or (self._health_stamp_ns >= t_prev_ns and (
-                    self._team_failed or self._cmd_stamp_ns >= t_prev_ns)):
+                    self._team_failed or (
+                        self._cmd_stamp_ns >= t_prev_ns and self._tf_stamp_ns >= t_prev_ns
+                        and (self._vel_r is None or self._vel_stamp_ns >= t_prev_ns)))):
                 return
             left = deadline - time.monotonic()
             if left <= 0:
@@ -433,10 +513,8 @@ class RobotNode:
             self._team_waiter.wait(min(left, 0.05))
 
     def _state(self) -> SimState:
-        if self.role == "ugv":
-            assert self.ugv is not None
-            return SimState(np.array([self.ugv.x, self.ugv.y, 0.0]), float(self.ugv.yaw_rad))
-        return SimState(self.position_xyz.copy(), float(self.yaw_rad))
+        """This robot's true base / body pose (what ``/sim/truth/{id}`` carries)."""
+        return SimState(self.position_xyz.copy(), self.yaw_rad)
 
     def _peers_alive(self) -> set[str]:
         """Peers whose beacon or step marker arrived within ``wait_s`` (wall)."""
@@ -461,13 +539,8 @@ class RobotNode:
                 recs = reader.take()
                 for rec in recs:
                     stamp = msgs.ns_from_time(rec.msg.header.stamp)
-                    p, q = rec.msg.pose.position, rec.msg.pose.orientation
-                    xyz = np.array([p.x, p.y, p.z])
-                    if r in self.shared.ugvs:
-                        xyz[2] = 0.0             # the truth carries the UWB antenna height
-                    yaw = wxyz_to_yaw(np.array([q.w, q.x, q.y, q.z]))
                     if stamp >= self._truth_at.get(r, (-1, None))[0]:
-                        self._truth_at[r] = (stamp, SimState(xyz, float(yaw)))
+                        self._truth_at[r] = (stamp, _state_from_truth(rec.msg))
             have = {r for r, (st, _) in self._truth_at.items() if st >= t_ns}
             alive = self._peers_alive()
             in_time = time.monotonic() < deadline
@@ -493,18 +566,26 @@ class RobotNode:
         t_s = round(t_ns * 1e-9, 9)
         if self._t_prev_ns is not None:
             self._await_team(self._t_prev_ns)
-            self._move(t_ns, (t_ns - self._t_prev_ns) * 1e-9)
+            gap_ns = t_ns - self._t_prev_ns     # one tick: exactly the simulator's dt
+            self._move(t_ns, self._drv.dt_s if gap_ns == round(self._drv.dt_s * 1e9)
+                       else gap_ns * 1e-9)
         else:
             self._take_commands()
         self._t_prev_ns = t_ns
         me = self._state()
-        self._truth_w.write(_pose_msg(self.shared.uwb_position(self.id, me), me.yaw_rad, t_ns))
+        self._truth_w.write(_pose_msg(me.position_xyz, me.yaw_rad, t_ns))
         present = self._gather_truths(t_ns) | {self.id}
         states = dict(self._init_state)
         states.update({r: st for r, (_, st) in self._truth_at.items()})
         states[self.id] = me
         draw = self.shared.draw(t_s, states, lidar="lidar" in self._request,
                                 depth="depth" in self._request, present=present)
+        if self.id in draw.vio:               # what the controller knows next epoch
+            p, q = draw.vio[self.id]
+            self._vio_now = VioSample(t_s=t_s, position_xyz=p, orientation_wxyz=q)
+            if self.id in draw.rangefinder_m:
+                self._dyn.reference_heights({self.id: self._vio_now},
+                                            {self.id: draw.rangefinder_m[self.id]})
         n = 0
         for m in draw.ranges:
             a, b = sorted((m.a, m.b))
@@ -580,13 +661,12 @@ def team_mission(scn: Any, seed: int) -> Any:
     from covis.mission import Mission
     from covis.mission.planner import DmtspnPlanner
     from covis.sim.demo_config import QUICK_DRIVER, demo_config
-    from covis.sim.mission_driver import team_for
-
     cfg = demo_config(scn, seed=seed, driver=QUICK_DRIVER)
-    rng_mission = np.random.default_rng(cfg.seed).spawn(6)[5]    # as run_mission spawns
+    rng_mission = np.random.default_rng(cfg.seed).spawn(7)[5]    # as run_mission spawns
     planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
                             options=cfg.planner.options)
-    return Mission(team_for(cfg.scenario), config=cfg.mission, rng=rng_mission,
+    # the team as the operator describes it, with the launch-heading survey of this seed
+    return Mission(cfg.derived_team(), config=cfg.mission, rng=rng_mission,
                    planner=planner, localizer_config=cfg.localizer)
 
 
@@ -624,6 +704,8 @@ class TeamNode:
         self._cmd_w = {r: bus.writer(robot_topic(r, "cmd"), msgs.PoseStamped,
                                      QosProfile.RELIABLE)
                        for r, role in self.layout.roles.items() if role != "anchor"}
+        self._vel_w = {r: bus.writer(robot_topic(r, "cmd/velocity"), msgs.TwistStamped,
+                                     QosProfile.RELIABLE) for r in self.layout.with_role("mav")}
         self._plan_w = {r: bus.writer(robot_topic(r, "plan"), msgs.Path, QosProfile.LATCHED)
                         for r in self.layout.with_role("mav")}
         self._last_other_health_ns = self._start_ns = self._now_ns()
@@ -759,6 +841,7 @@ class TeamNode:
         if commands:                                 # no commands: the MAVs hold
             for rid, mcmd in out.mav_commands.items():
                 if rid in self._cmd_w:
+                    self._vel_w[rid].write(velocity_msg(mcmd, now))
                     self._cmd_w[rid].write(command_msg(mcmd, now))
             for rid, ucmd in out.ugv_commands.items():
                 if rid in self._cmd_w:

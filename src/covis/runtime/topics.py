@@ -54,7 +54,7 @@ def parse_range_topic(topic: str) -> tuple[str, str] | None:
 
 
 ROBOT_STREAMS = ("odom", "rangefinder", "lidar/points", "depth/image", "depth/camera_info",
-                 "cmd", "plan")
+                 "cmd", "cmd/velocity", "plan")
 
 
 def robot_topic(robot: str, stream: str) -> str:
@@ -90,6 +90,9 @@ TOPIC_TABLE: tuple[TopicSpec, ...] = (
               "each MAV (pinhole intrinsics of the depth image)", ("mav",)),
     TopicSpec("/{robot}/cmd", "geometry_msgs/msg/PoseStamped", QosProfile.RELIABLE,
               "team (setpoint of that robot, common frame)", ("ugv", "mav")),
+    TopicSpec("/{robot}/cmd/velocity", "geometry_msgs/msg/TwistStamped", QosProfile.RELIABLE,
+              "team (the MAV setpoint's velocity, feed-forward; same stamp as its cmd)",
+              ("mav",)),
     TopicSpec("/{robot}/plan", "nav_msgs/msg/Path", QosProfile.LATCHED,
               "team (that MAV's planned path)", ("mav",)),
     TopicSpec(HEALTH, "diagnostic_msgs/msg/DiagnosticArray", QosProfile.RELIABLE,

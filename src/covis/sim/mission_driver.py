@@ -74,8 +74,8 @@ from covis.sim.scenario import SimScenario
 from covis.sim.vio import VioTrack
 from covis.sim.world import World
 
-__all__ = ["DriverConfig", "SimRun", "SimSource", "launch_survey_rng", "mission_config_for",
-           "run_mission", "survey_launch_headings", "team_for"]
+__all__ = ["DriverConfig", "SimRobots", "SimRun", "SimSource", "launch_survey_rng",
+           "mission_config_for", "run_mission", "survey_launch_headings", "team_for"]
 
 log = logging.getLogger(__name__)
 
@@ -237,6 +237,15 @@ class _Robots:
         for u, ucmd in out.ugv_commands.items():
             self._drive(u, ucmd, dt, vio[u], poses.get(u))
 
+    def command(self, robot: str, cmd: MavCommand | UgvCommand, dt: float, drv: DriverConfig,
+                vio: VioSample, est: Pose | None) -> None:
+        """Move one robot by its command for ``dt`` (what :meth:`apply` does per robot; a
+        robot process of the distributed runtime moves itself with it)."""
+        if isinstance(cmd, MavCommand) and robot in self.mav_xyz:
+            self._fly(robot, cmd, dt, drv, vio, est)
+        elif isinstance(cmd, UgvCommand) and robot in self.ugvs:
+            self._drive(robot, cmd, dt, vio, est)
+
     def _fly(self, m: str, cmd: MavCommand, dt: float, drv: DriverConfig, vio: VioSample,
              est: Pose | None) -> None:
         spec, p, v, yaw = self.mav_spec[m], self.mav_xyz[m], self.mav_vel[m], self.mav_yaw[m]
@@ -314,6 +323,11 @@ class _Robots:
             target = ugv.yaw_rad + rate * dt
             new_yaw = step_yaw(ugv.yaw_rad, target, dt, ugv.max_yaw_rate_rad_s)
             self.ugvs[u] = ugv.moved_to(ugv.x, ugv.y, new_yaw)
+
+
+SimRobots = _Robots
+"""The simulated robots' true state, dynamics and controllers (public for the runtime's
+robot processes, which must move exactly as the in-process simulator does)."""
 
 
 class SimSource:

@@ -112,6 +112,34 @@ def _check_same_run(recording, last_ns: int, phase: str) -> None:
     assert worst_est <= 0.02 and worst_true <= 0.02, (worst_est, worst_true)
 
 
+def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
+    """The demo's outputs rebuilt from the recording alone: the replayed mission is the
+    recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
+    the truth it is scored on is the recorded /sim/truth, and the report is written."""
+    import json
+
+    from covis.evaluation.demo import compute_metrics
+    from covis.report.outputs import write_outputs
+    from covis.runtime.recording import read_team_recording
+    from covis.runtime.replay import replay_team_recording
+    from covis.sim.scenario import scenario_by_name
+
+    rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=last_ns)
+    rec = read_team_recording(recording, ["mav0", "mav1"])
+    t_ns = [t for t in rec.epochs_ns if t <= last_ns]
+    assert rep.epochs == len(t_ns) and rep.max_tf_diff_m == 0.0
+    assert list(rep.run.phases) == [rec.phases[t] for t in t_ns]
+    for rid in ("ugv0", "mav0", "mav1"):
+        np.testing.assert_array_equal(rep.run.true_xyz[rid], rec.series(rec.true_xyz, rid, t_ns))
+        np.testing.assert_array_equal(rep.run.est_xyz[rid], rec.series(rec.est_xyz, rid, t_ns))
+    metrics = compute_metrics(rep.run)
+    files = write_outputs(rep.run, metrics, out_dir, resolved=rep.config.resolved(), log=rep.log,
+                          localizer=rep.config.localizer)
+    assert {"metrics.json", "report.html", "mission.mcap", "positions.csv"} <= set(files)
+    written = json.loads((out_dir / "metrics.json").read_text())
+    assert written["localization"]["epochs"] > 0
+
+
 @pytest.mark.slow
 def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_path) -> None:
     args = ["--domain-id", str(bus_config.domain_id), "--network", "loopback",
@@ -179,6 +207,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         assert up.returncode == 130
         assert not [name for name, pid in pids.items() if _alive(pid)]
         _check_same_run(recording, last_ns, compare_until)
+        _check_report_from_recording(recording, last_ns, tmp_path / "report")
     finally:
         if revived is not None and revived.poll() is None:
             revived.kill()

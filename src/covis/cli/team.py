@@ -121,3 +121,38 @@ def team_up_command(
         raise typer.Exit(EXIT_INTERRUPTED)
     if finished:
         raise typer.Exit(1)              # the clock said why (the mission did not finish)
+
+
+@team_app.command("report")
+@user_errors
+def team_report_command(
+    recording: Path = typer.Argument(..., help="the .mcap of `covis team up --record`"),
+    scenario: str = typer.Option("default", "--scenario", help="the scenario the team ran"),
+    seed: int = typer.Option(0, "--seed", min=0, help="the seed the team ran with"),
+    out: Path = typer.Option(Path("out/team-report"), "--out", help="output folder"),
+) -> None:
+    """Rebuild the demo's outputs (metrics.json, report.html, MCAP, trajectories) from a
+    recording of the bus: the recorded messages replayed through the team's mission."""
+    from covis.evaluation.demo import compute_metrics
+    from covis.report.outputs import write_outputs
+    from covis.runs.demo import check_out_dir
+    from covis.runtime.replay import replay_team_recording
+    from covis.sim.scenario import scenario_by_name
+
+    scn = scenario_by_name(scenario, seed)
+    if recording.suffix != ".mcap":
+        from covis.errors import InputError
+
+        raise InputError("expected the .mcap of `covis team up --record`", source=str(recording))
+    check_out_dir(out)
+    t0 = time.perf_counter()
+    rep = replay_team_recording(recording, scn, seed)
+    metrics = compute_metrics(rep.run, runtime_s=time.perf_counter() - t0)
+    files = write_outputs(rep.run, metrics, out, resolved=rep.config.resolved(), log=rep.log,
+                          localizer=rep.config.localizer)
+    print_json({"recording": str(recording), "epochs": rep.epochs,
+                "replay_vs_recorded_tf_max_m": rep.max_tf_diff_m,
+                "phase": rep.run.phases[-1] if rep.run.phases else None,
+                "targets": [{k: r[k] for k in ("metric", "value", "target", "met")}
+                            for r in metrics.target_rows()],
+                "files": sorted(files)})

@@ -323,6 +323,13 @@ class Waiter:
         self._ws = WaitSet(bus.participant)
         for r in self.readers:
             self._ws.attach(r.condition)
+        # the waitset reports a triggered condition by its attach argument (the address of
+        # the int cyclonedds attached it with): address -> reader
+        import ctypes
+
+        self._by_attach = {ctypes.addressof(arg): self.readers[k]
+                           for k, (_, arg) in enumerate(self._ws.attached)}
+        self._xs: Any = None
 
     def wait(self, timeout_s: float) -> bool:
         """True when data is there, False after ``timeout_s`` without any."""
@@ -332,3 +339,23 @@ class Waiter:
             time.sleep(max(timeout_s, 0.0))
             return False
         return bool(self._ws.wait(duration(seconds=max(timeout_s, 0.0))) > 0)
+
+    def wait_ready(self, timeout_s: float) -> list[BusReader]:
+        """The readers that have data (empty after ``timeout_s`` without any): a team with
+        thousands of range topics takes from the few that have samples, not from all."""
+        from cyclonedds.internal import dds_c_t
+        from cyclonedds.util import duration
+
+        if not self.readers:
+            time.sleep(max(timeout_s, 0.0))
+            return []
+        n = len(self.readers)
+        if self._xs is None:
+            self._xs = (dds_c_t.attach * n)()
+        got = self._ws._waitset_wait(self._ws._ref, self._xs, n,
+                                     duration(seconds=max(timeout_s, 0.0)))
+        if got < 0:
+            from cyclonedds.core import DDSException
+
+            raise DDSException(got, "waiting on the readers")
+        return [self._by_attach[self._xs[i]] for i in range(min(got, n))]

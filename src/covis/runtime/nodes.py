@@ -122,6 +122,16 @@ def _driver_config(cfg: NodeConfig) -> Any:
         "depth_rate_hz": cfg.depth_rate_hz, "climb_speed_m_s": cfg.climb_speed_m_s})
 
 
+def _steers_by_estimate(cmd: tuple[int, MavCommand | UgvCommand] | None) -> bool:
+    """Whether the controller needs the team's estimate of the robot for this command."""
+    if cmd is None:
+        return False
+    c = cmd[1]
+    if isinstance(c, MavCommand):
+        return c.mode is MavMode.TRACK
+    return c.yaw_rad is not None and c.odom_x_m is None
+
+
 def _keep_newest(by_stamp: dict[int, Any], n: int) -> None:
     for stamp in sorted(by_stamp)[:-n]:
         del by_stamp[stamp]
@@ -469,8 +479,6 @@ class RobotNode:
             self._health_stamp_ns = stamp
             self._team_failed = bool(team.get("error"))
             self._request = {x for x in team.get("request", "").split(",") if x}
-            if self.lockstep:           # every /tf of an answered epoch is here (sent before)
-                self._tf_stamp_ns = max(self._tf_stamp_ns, stamp)
 
     def _move(self, now: int, dt: float) -> None:
         """Move by the newest fresh command with the simulator's dynamics and controller
@@ -504,8 +512,12 @@ class RobotNode:
             self._take_commands()
             if self._cmd_r is None or (self._health_stamp_ns >= t_prev_ns and (
                     self._team_failed or (
-                        self._cmd_stamp_ns >= t_prev_ns and self._tf_stamp_ns >= t_prev_ns
-                        and (self._vel_r is None or self._vel_stamp_ns >= t_prev_ns)))):
+                        self._cmd_stamp_ns >= t_prev_ns
+                        and (self._vel_r is None or self._vel_stamp_ns >= t_prev_ns)
+                        # the estimate, where the command steers by it (an empty /tf of an
+                        # epoch without estimates carries no stamp to wait for)
+                        and (not _steers_by_estimate(self._cmd)
+                             or self._tf_stamp_ns >= t_prev_ns)))):
                 return
             left = deadline - time.monotonic()
             if left <= 0:

@@ -486,9 +486,10 @@ class BusSource:
 
     def _intake(self) -> None:
         while not self._stopped:
-            if not self._waiter.wait(0.05):
+            ready = self._waiter.wait_ready(0.05)
+            if not ready:
                 continue
-            for r in self.readers:
+            for r in ready:
                 recs = r.take()
                 if not recs:
                     continue

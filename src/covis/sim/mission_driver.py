@@ -75,7 +75,8 @@ from covis.sim.vio import VioTrack
 from covis.sim.world import World
 
 __all__ = ["DriverConfig", "SimRobots", "SimRun", "SimSource", "launch_survey_rng",
-           "mission_config_for", "run_mission", "survey_launch_headings", "team_for"]
+           "mission_config_for", "run_mission", "sim_run_of", "survey_launch_headings",
+           "team_for"]
 
 log = logging.getLogger(__name__)
 
@@ -548,12 +549,19 @@ def run_mission(
     for _ in drive(mission, source if on_epoch is None else _Tapped(source, on_epoch),
                    on_output=progress):
         pass
+    return sim_run_of(source, mission, mcfg, wall_s=time.perf_counter() - wall0)
+
+
+def sim_run_of(src: SimSource, mission: Mission, mcfg: MissionConfig, *,
+               wall_s: float) -> SimRun:
+    """The :class:`SimRun` of a source the mission was driven by to its end (also used
+    by the runtime to rebuild a run from a recording of the bus)."""
     res = mission.result()
-    src = source
+    scn = src.scn
     return SimRun(
         scenario=scn,
         world=src.world,
-        team=team,
+        team=src.team,
         mission_config=mcfg,
         t_s=np.asarray(src.t_log),
         phases=tuple(src.phases),
@@ -571,6 +579,6 @@ def run_mission(
         T_world_cam_true=src.cams_true,
         lidar_log=tuple(src.lidar_log),
         result=res,
-        wall_s=time.perf_counter() - wall0,
+        wall_s=wall_s,
         phase_wall_s=dict(res.phase_wall_s),
     )

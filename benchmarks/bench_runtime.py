@@ -17,8 +17,11 @@ the estimate that used the range is published), p50 / p99, the team's epoch rate
 keeps 10 Hz) and step time, CPU (% of one core) and peak RSS per robot (publisher
 processes divided by their robots) and of the team.  No ROS 2 installation exists here to
 compare against; the baseline is the same team fed the same kind of messages in-process
-(serialize/deserialize, epoch assembly, localizer step, no DDS), measured in the same run:
-``bus_over_inproc`` is the team's CPU per epoch over the bus divided by that.  The
+(serialize/deserialize, epoch assembly, localizer step, no DDS) for as many epochs as the
+team got through on the bus, measured in the same run: ``bus_over_inproc`` is the team's
+CPU per epoch over the bus (every thread of its process: intake, DDS, localizer) divided
+by that.  ``team_cpu_pct`` is how much of one core the team process got: on a shared
+machine it bounds the epoch rate (10 Hz needs 10 x the in-process CPU per epoch).  The
 "min_delay_ms" column is the median per-robot clock offset estimate (same host clock, so
 it is the minimum transport delay the offset estimator sees).
 """
@@ -195,7 +198,10 @@ def _one(n: int) -> dict:
             for p in procs:
                 if p.poll() is None:
                     p.kill()
-    base = _in_process_baseline(n, epochs=30)
+    # like for like: the same number of epochs as the team got through on the bus (the
+    # localizer's first realization from scratch is the costly one; averaged over the same
+    # count in both)
+    base = _in_process_baseline(n, epochs=max(stats["epochs"], 5))
     sent = sum(o["sent"] for o in outs)
     e2e = np.array(stats["e2e"]) * 1e3
     steps = np.array(stats["steps"]) * 1e3

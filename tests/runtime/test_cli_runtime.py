@@ -30,18 +30,24 @@ CASES = [
       "--domain-id", "229"], "is a mav"),
     (["node", "--role", "team", "--sim", "nowhere"], "unknown scenario"),
     (["team", "up", "--record", "x.txt"], ".mcap"),
+    (["team", "report", "missing.mcap"], "file not found"),
+    (["team", "report", "run.txt"], ".mcap"),
+    (["team", "report", "garbage.mcap"], "not an MCAP"),
 ]
 
 
 @pytest.mark.parametrize(("args", "needle"), CASES, ids=[" ".join(c[0][:2]) for c in CASES])
 def test_bad_input_is_one_line_exit_2(args: list[str], needle: str, tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
+    inputs = {"run.txt": b"x", "garbage.mcap": b"not an mcap file at all"}
+    for name, data in inputs.items():
+        (tmp_path / name).write_bytes(data)
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2, result.output
     lines = [x for x in result.output.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("covis: error: "), result.output
     assert needle in lines[0]
-    assert not list(tmp_path.iterdir())        # no partial output
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(inputs)   # no partial output
 
 
 def test_ros_domain_id_garbage_is_a_user_error(monkeypatch) -> None:
@@ -55,7 +61,9 @@ def test_ros_domain_id_garbage_is_a_user_error(monkeypatch) -> None:
     MavCommand(MavMode.TAKE_OFF, altitude_m=1.2),
     MavCommand(MavMode.HOLD),
     MavCommand(MavMode.GROUND),
+    MavCommand(MavMode.ODOM, altitude_m=1.1, position_xyz=np.array([0.8, 0.0, 1.1])),
     UgvCommand(yaw_rad=-1.0),
+    UgvCommand(odom_x_m=1.5),
     UgvCommand(yaw_rate_rad_s=0.25),
     UgvCommand(),
 ])
@@ -74,6 +82,19 @@ def test_commands_roundtrip_through_pose_stamped(cmd) -> None:
         else:
             assert back.yaw_rad is None
     else:
-        for f in ("yaw_rad", "yaw_rate_rad_s"):
+        for f in ("yaw_rad", "yaw_rate_rad_s", "odom_x_m"):
             a, b = getattr(cmd, f), getattr(back, f)
             assert (a is None and b is None) or math.isclose(a, b, abs_tol=1e-12)
+
+
+def test_setpoint_velocity_round_trips_and_none_is_nan() -> None:
+    from covis.runtime.nodes import velocity_from_msg, velocity_msg
+
+    cmd = MavCommand(MavMode.TRACK, position_xyz=np.zeros(3), yaw_rad=0.0,
+                     velocity_xyz=np.array([0.25, -0.5, 0.125]))
+    msg = velocity_msg(cmd, 7)
+    back = type(msg).deserialize(msg.serialize())
+    assert back.header.frame_id == "common/track" and back.header.stamp.nanosec == 7
+    np.testing.assert_array_equal(velocity_from_msg(back), [0.25, -0.5, 0.125])
+    none = velocity_msg(MavCommand(MavMode.HOLD), 8)
+    assert math.isnan(none.twist.linear.x) and velocity_from_msg(none) is None

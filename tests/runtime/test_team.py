@@ -153,7 +153,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
     threading.Thread(target=lambda: lines.extend(iter(up.stderr.readline, "")),
                      daemon=True).start()
     pids: dict[str, int] = {}
-    revived = None
+    revived = restarted = None
     try:
         with Bus(bus_config) as bus:
             health = HealthLog(bus)
@@ -201,7 +201,31 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             print(f"standby published {(took[0] - t_kill) * 1e-9:.3f} s after the team kill")
             assert (took[0] - t_kill) * 1e-9 < 6.0, (took[0] - t_kill) * 1e-9
 
-        # 3. Ctrl-C: exit 130, every child gone
+            # 3. hand-back: the team process restarted stands by (the standby stays active)
+            #    and takes over when the standby goes
+            t_back = time.time_ns()
+            restarted = subprocess.Popen([*COVIS, "node", "--role", "team", "--sim", "default",
+                                          "--clock", "sim", *args],
+                                         stderr=subprocess.PIPE, text=True)
+            back_lines: list[str] = []
+            threading.Thread(target=lambda: back_lines.extend(
+                iter(restarted.stderr.readline, "")), daemon=True).start()
+            deadline = time.monotonic() + 180.0
+            while (not any("standing by" in x for x in back_lines)
+                   and time.monotonic() < deadline and restarted.poll() is None):
+                time.sleep(0.05)
+            assert any("standing by" in x for x in back_lines), "".join(back_lines[-20:])
+            health.pump()
+            assert not [r for r in health.rows
+                        if r[0] > t_back and r[1].get("instance") == "team"]
+            t_kill = time.time_ns()
+            os.kill(pids["standby"], signal.SIGKILL)
+            again = health.wait_for(lambda r: r[1].get("instance") == "team", 30.0)
+            assert again is not None, "".join(back_lines[-20:])
+            print(f"restarted team took over {(again[0] - t_kill) * 1e-9:.3f} s after the "
+                  "standby kill")
+
+        # 4. Ctrl-C: exit 130, every child gone
         up.send_signal(signal.SIGINT)
         up.wait(timeout=60)
         assert up.returncode == 130
@@ -209,9 +233,10 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         _check_same_run(recording, last_ns, compare_until)
         _check_report_from_recording(recording, last_ns, tmp_path / "report")
     finally:
-        if revived is not None and revived.poll() is None:
-            revived.kill()
-            revived.wait()
+        for extra in (revived, restarted):
+            if extra is not None and extra.poll() is None:
+                extra.kill()
+                extra.wait()
         if up.poll() is None:            # team up stops its own children on Ctrl-C
             up.send_signal(signal.SIGINT)
             try:

@@ -133,6 +133,7 @@ def team_report_command(
 ) -> None:
     """Rebuild the demo's outputs (metrics.json, report.html, MCAP, trajectories) from a
     recording of the bus: the recorded messages replayed through the team's mission."""
+    from covis.errors import InputError
     from covis.evaluation.demo import compute_metrics
     from covis.report.outputs import write_outputs
     from covis.runs.demo import check_out_dir
@@ -141,9 +142,12 @@ def team_report_command(
 
     scn = scenario_by_name(scenario, seed)
     if recording.suffix != ".mcap":
-        from covis.errors import InputError
-
         raise InputError("expected the .mcap of `covis team up --record`", source=str(recording))
+    if not recording.is_file():
+        raise InputError("file not found", source=str(recording))
+    with open(recording, "rb") as fh:
+        if fh.read(8) != b"\x89MCAP0\r\n":
+            raise InputError("not an MCAP file", source=str(recording))
     check_out_dir(out)
     t0 = time.perf_counter()
     rep = replay_team_recording(recording, scn, seed)

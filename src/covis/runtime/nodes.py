@@ -25,7 +25,10 @@ FAILED and the error, sends no more commands (the MAVs hold), and keeps watching
 robots.  A ``--standby`` team node runs the same mission on the same messages all along
 (hot standby) but publishes nothing while another team node's health arrives;
 ``takeover_after_s`` without it (judged by the heartbeat thread, so a long mission step
-does not delay it), it takes over and publishes its latest output at once.
+does not delay it), it takes over and publishes its latest output at once.  A primary
+listens for ``join_listen_s`` after its first output before it publishes: when another
+instance is active (its standby took over while it was down) it stands by instead (the
+hand-back; its mission starts at the epoch it joined, so it holds the history from then).
 
 Lock-step (``NodeConfig.clock = "sim"``, ``covis team up``): see
 :mod:`covis.runtime.lockstep`; the robots then draw the simulator's shared noise streams
@@ -95,6 +98,9 @@ class NodeConfig(BaseModel):
     depth_height: int = Field(default=60, gt=1)
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
+    join_listen_s: float = Field(default=0.3, gt=0)
+    """Team: how long a primary listens, after its first output, for another active
+    instance before it publishes (one is there: it stands by; the hand-back)."""
     clock: Literal["wall", "sim"] = "wall"
     """``sim``: lock-stepped on ``/clock`` (``covis.runtime.lockstep``), reliable sensors."""
     wait_s: float = Field(default=3.0, gt=0)
@@ -697,7 +703,12 @@ class TeamNode:
                  now_ns: Callable[[], int] = time.time_ns, seed: int = 0) -> None:
         self.cfg = config if config is not None else NodeConfig()
         self.name = name
-        self.active = not standby
+        # a primary first listens for an active instance (a restarted primary whose standby
+        # took over stands by: the hand-back); a standby waits for the primary to fall silent
+        self.active = False
+        self._joining = not standby
+        self._join_at_ns: int | None = None
+        self._other_seen = False
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
         self.mission = team_mission(scn, seed)
@@ -763,6 +774,19 @@ class TeamNode:
             team, _ = health_fields(rec.msg)
             if team.get("instance") != self.name:
                 self._last_other_health_ns = rec.recv_ns
+                self._other_seen = True
+        if self._joining:
+            if self._other_seen:           # another instance is active: stand by
+                self._joining = False
+                log.warning("%s: team instance already active: standing by", self.name)
+            elif self._join_at_ns is not None and now >= self._join_at_ns:
+                self._joining = False
+                with self._lock:
+                    self.active = True
+                    if self._last_out is not None and self.status is not None:
+                        self._publish(self._last_out, self._last_stamp_ns, self.status.lost,
+                                      self.status.state, commands=self.error is None)
+            return
         if (not self.active and self._last_out is not None
                 and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9):
             log.warning("%s: no team health for %.1f s: taking over", self.name,
@@ -807,6 +831,8 @@ class TeamNode:
             if out is not None:
                 if self._last_out is None:       # the primary's first answer is due now
                     self._last_other_health_ns = max(self._last_other_health_ns, now)
+                    if self._joining:
+                        self._join_at_ns = now + round(self.cfg.join_listen_s * 1e9)
                 self._last_out = out
             out = self._last_out
             if out is None:

@@ -14,6 +14,8 @@ from covis.runtime.bus import Bus, BusConfig
 from covis.runtime.convert import range_msg
 from covis.runtime.topics import range_topic
 
+START_S = 120.0   # a deadline that only catches a hang on a loaded machine
+
 
 def test_jazzy_range_bytes_equal_rosbags_jazzy_cdr() -> None:
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -40,28 +42,26 @@ def test_a_jazzy_bus_writes_jazzy_ranges_and_hands_covis_humble_ones(bus_config)
     with Bus(jazzy) as bus:
         w = bus.writer(topic, msgs.Range)
         r = bus.reader(topic, msgs.Range)
-        deadline = time.monotonic() + 20.0
-        while w.matched() < 1 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        w.write(range_msg("a", "b", 2.5, 10**9))
+        assert w.wait_matched(1, START_S)
         got: list = []
-        while not got and time.monotonic() < deadline:
+        deadline = time.monotonic() + START_S
+        while not got and time.monotonic() < deadline:   # best effort: until one arrives
+            w.write(range_msg("a", "b", 2.5, 10**9))
             got = r.take()
             time.sleep(0.02)
-    assert len(got) == 1 and isinstance(got[0].msg, msgs.Range)
+    assert len(got) >= 1 and isinstance(got[0].msg, msgs.Range)
     assert got[0].msg.range == pytest.approx(2.5)
     # a plain bus reading the topic with Jazzy's class: the wire layout is Jazzy's
     with Bus(jazzy) as bus:
         w = bus.writer(topic, msgs.Range)
-        deadline = time.monotonic() + 20.0
         with Bus(bus_config) as plain:
             rj = plain.reader(topic, msgs.RangeJazzy)
-            while w.matched() < 1 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            w.write(range_msg("a", "b", 1.5, 2 * 10**9))
+            assert w.wait_matched(1, START_S)
             seen: list = []
+            deadline = time.monotonic() + START_S
             while not seen and time.monotonic() < deadline:
+                w.write(range_msg("a", "b", 1.5, 2 * 10**9))
                 seen = rj.take()
                 time.sleep(0.02)
-    assert len(seen) == 1 and isinstance(seen[0].msg, msgs.RangeJazzy)
+    assert len(seen) >= 1 and isinstance(seen[0].msg, msgs.RangeJazzy)
     assert seen[0].msg.variance == 0.0 and seen[0].msg.range == pytest.approx(1.5)

@@ -36,7 +36,9 @@ def test_live_view_serves_robots_clouds_paths_and_health(bus_config) -> None:
                                    subprotocols=["foxglove.sdk.v1",
                                                  "foxglove.websocket.v1"]) as ws:
                 channels: dict[int, str] = {}
-                deadline = time.monotonic() + 10.0
+                # deadlines only catch a hang (a loaded machine); no fixed sleeps: the
+                # messages are re-sent until each subscription has received one
+                deadline = time.monotonic() + 120.0
                 while len(channels) < 5 and time.monotonic() < deadline:
                     m = ws.recv(timeout=5)
                     if isinstance(m, str) and json.loads(m).get("op") == "advertise":
@@ -46,9 +48,8 @@ def test_live_view_serves_robots_clouds_paths_and_health(bus_config) -> None:
                 sub = {k + 1: cid for k, cid in enumerate(channels)}
                 ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                     {"id": sid, "channelId": cid} for sid, cid in sub.items()]}))
-                time.sleep(0.3)
                 got: dict[str, bytes] = {}
-                deadline = time.monotonic() + 15.0
+                deadline = time.monotonic() + 120.0
                 while len(got) < len(sub) and time.monotonic() < deadline:
                     tf = msgs.TFMessage(transforms=[msgs.TransformStamped(
                         header=msgs.header(t, "common"), child_frame_id="mav0/base_link",

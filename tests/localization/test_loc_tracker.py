@@ -83,6 +83,29 @@ def test_anchored_tag_moving_exact_in_anchor_frame() -> None:
     assert est[-1].state is TrackerState.LOCALIZED
 
 
+def test_slow_driving_tag_is_not_parked_and_a_parked_one_is() -> None:
+    """Four anchors, a tag parked 4 s, driving 0.2 m/s for 12 s, parked 6 s (sigma 0.1 m
+    ranges at 40 Hz per pair): while driving the tag stays in the driving model (a
+    jitter allowance of twice the range sigma, 0.2-0.3 m per 1.5 s, parked it at 0.2 m/s
+    and let its estimate lag by 0.3 m); parked again, it parks."""
+    anchors = {"A": (0.0, 0.0, 0.0), "B": (8.0, 0.0, 0.0), "C": (0.0, 8.0, 0.0),
+               "D": (8.0, 8.0, 0.0)}
+    t = np.arange(0.0, 22.0, 1.0 / 160.0)
+    s_m = 0.2 * np.clip(t - 4.0, 0.0, 12.0)
+    pos = {k: np.tile(np.array(v[:2]), (len(t), 1)) for k, v in anchors.items()}
+    pos["T"] = np.stack([2.0 + s_m, 3.0 + 0.0 * t], axis=1)
+    noise = np.random.default_rng(5).normal(0.0, 0.1, len(t))
+    ranges = _ranges(pos, [(a, "T") for a in anchors], t, noise=noise)
+    nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [TrackerNode("T")]
+    est = track(nodes, ranges, NS // 10, config=TrackerConfig(bias="none"))
+    driving = [e for e in est if 7 * NS <= e.t_ns <= 16 * NS]
+    assert np.mean([e.moving["T"] for e in driving]) >= 0.9
+    err = [abs(e.positions_xy["T"][0] - (2.0 + 0.2 * min(max(e.t_ns / NS - 4.0, 0.0), 12.0)))
+           for e in driving]
+    assert float(np.sqrt(np.mean(np.square(err)))) < 0.08
+    assert not est[-1].moving["T"]
+
+
 def test_known_lever_arm_with_heading_outputs_body_origin() -> None:
     """A turning robot with a 0.14 m lever arm and a known heading: the state is the body
     origin (frame 'body'), within 1 cm of the truth on exact ranges."""

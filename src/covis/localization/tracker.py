@@ -561,6 +561,7 @@ class RangeTracker:
         check = now - self._last_check_ns >= DISPLACEMENT_CHECK_S * NS
         if check:
             self._last_check_ns = now
+        sig: list[np.ndarray] | None = None
         for i in range(n):
             if self.anchor[i] or not self.placed[i]:
                 continue
@@ -582,10 +583,15 @@ class RangeTracker:
                 hist.popleft()
             if hist[0][0] > horizon_park or now - hist[0][0] < self.cfg.stop_after_s * NS:
                 continue
-            # (the state covariance includes the gauge drift of an anchor-free team, so
-            # the jitter allowance is the range sigma, not the node's covariance)
+            # the jitter allowance is 3 sigma of the displacement of two position estimates
+            # (the node's gauge-free 1-sigma, the gauge drift of an anchor-free team
+            # removed), capped at twice the range sigma: a driving node's estimate follows
+            # it, so a looser allowance parks nodes that drive at walking pace
+            if sig is None:
+                sig = self._sigmas()
+            jitter = min(3.0 * math.sqrt(2.0) * float(np.max(sig[i])), 2.0 * self.sigma_m)
             moved = float(np.linalg.norm(hist[-1][1] - hist[0][1]))
-            if moved < self.cfg.stop_speed_m_s * self.cfg.stop_after_s + 2.0 * self.sigma_m:
+            if moved < self.cfg.stop_speed_m_s * self.cfg.stop_after_s + jitter:
                 v = self.vel_idx[i]
                 self.moving[i] = False
                 self.x[v] = 0.0

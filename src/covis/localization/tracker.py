@@ -733,9 +733,13 @@ class RangeTracker:
             T[0::2, 2] = -c[:, 1]
             T[1::2, 2] = c[:, 0]
             Q, _ = np.linalg.qr(T)
-            Pi = np.eye(2 * n) - Q @ Q.T
-            Pp = Pi @ Pp @ Pi
-        d = np.sqrt(np.maximum(np.diag(Pp), 0.0)).reshape(n, 2)
+            # diag((I - QQ^T) P (I - QQ^T)) = diag(P) - 2 diag(Q Q^T P) + diag(Q (Q^T P Q) Q^T)
+            QtP = Q.T @ Pp
+            var = (np.diag(Pp) - 2.0 * np.einsum("ij,ji->i", Q, QtP)
+                   + np.einsum("ij,jk,ik->i", Q, QtP @ Q, Q))
+        else:
+            var = np.diag(Pp)
+        d = np.sqrt(np.maximum(var, 0.0)).reshape(n, 2)
         return [d[i].copy() for i in range(n)]
 
     def _inconsistent(self, horizon_ns: int) -> list[int]:

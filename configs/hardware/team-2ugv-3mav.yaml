@@ -49,7 +49,7 @@ robots:
       depth_scale_m: 0.001
       T_base_sensor: {xyz_m: [0.09, 0.0, -0.02], rpy_rad: [0.0, 0.2618, 0.0]}   # 15 deg down
     odometry: {topic: /mav1/vio/odom, type: nav_msgs/msg/Odometry}
-    rangefinder: {topic: /mav1/rangefinder, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05]}}
+    rangefinder: {topic: /mav1/rangefinder/range, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05], rpy_rad: [0.0, 1.5708, 0.0]}}
     px4:
       namespace: /px4_1/fmu
       system_id: 2
@@ -64,7 +64,7 @@ robots:
       info_topic: /mav2/camera/depth/camera_info
       T_base_sensor: {xyz_m: [0.09, 0.0, -0.02], rpy_rad: [0.0, 0.2618, 0.0]}
     odometry: {topic: /mav2/vio/odom, type: nav_msgs/msg/Odometry}
-    rangefinder: {topic: /mav2/rangefinder, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05]}}
+    rangefinder: {topic: /mav2/rangefinder/range, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05], rpy_rad: [0.0, 1.5708, 0.0]}}
     px4:
       namespace: /px4_2/fmu
       system_id: 3
@@ -78,7 +78,7 @@ robots:
       info_topic: /mav3/camera/depth/camera_info
       T_base_sensor: {xyz_m: [0.09, 0.0, -0.02], rpy_rad: [0.0, 0.2618, 0.0]}
     odometry: {topic: /mav3/vio/odom, type: nav_msgs/msg/Odometry}
-    rangefinder: {topic: /mav3/rangefinder, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05]}}
+    rangefinder: {topic: /mav3/rangefinder/range, T_base_sensor: {xyz_m: [0.0, 0.0, -0.05], rpy_rad: [0.0, 1.5708, 0.0]}}
     px4:
       namespace: /px4_3/fmu
       system_id: 4

@@ -26,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from covis.drivers.rangefinder import MAX_BEAM_TILT_RAD, beam_tilt_rad
 from covis.drivers.uwb.protocols import normalize_address
 from covis.errors import InputError
 from covis.io.config_file import load_config
@@ -171,8 +172,23 @@ class OdometryConfig(_Frozen):
 
 
 class RangefinderConfig(_Frozen):
+    """A downward range finder (``sensor_msgs/Range``, measured along its frame's x axis):
+    the default mount looks straight down from the base origin (pitch +pi/2); any other
+    mount (offset, tilt) is applied by the relay, which publishes the base's height."""
+
     topic: str
-    T_base_sensor: Transform = Transform()
+    T_base_sensor: Transform = Transform(rpy_rad=(0.0, math.pi / 2, 0.0))
+
+    @model_validator(mode="after")
+    def _beam_down(self) -> RangefinderConfig:
+        tilt = beam_tilt_rad(self.T_base_sensor.matrix())
+        if tilt > MAX_BEAM_TILT_RAD:
+            raise ValueError(
+                f"T_base_sensor: the beam (the sensor frame's x axis, as sensor_msgs/Range "
+                f"measures) points {math.degrees(tilt):.0f} deg away from straight down "
+                f"(at most {math.degrees(MAX_BEAM_TILT_RAD):.0f}); a downward range finder "
+                "has rpy_rad [0, 1.5708, 0]")
+        return self
 
 
 class Px4Limits(_Frozen):

@@ -13,8 +13,14 @@ hardware config and republishes:
   the estimator reports its sensor's pose ``T_world_sensor``; the base is
   ``T_world_sensor @ inv(T_base_sensor)`` in the same world frame (whatever its convention:
   gravity-aligned or not), so an identity ``T_base_sensor`` passes the pose unchanged;
-- depth image, camera info, range finder: unchanged (the depth camera's extrinsic is applied
-  where the depth points are placed, :func:`covis.drivers.topics.camera_extrinsics`).
+- range finder (``sensor_msgs/Range``) -> the base's height above the surface below
+  (:func:`covis.drivers.rangefinder.base_height_m`: the mount's offset and tilt, and the
+  base's roll and pitch from the robot's latest relayed odometry; level until one
+  arrived), frame ``{robot}/base_link``, same stamp; an invalid reading (not finite,
+  outside its ``min_range``/``max_range``) stays invalid (NaN).  A straight-down sensor at
+  the base origin passes unchanged;
+- depth image, camera info: unchanged (the depth camera's extrinsic is applied where the
+  depth points are placed, :func:`covis.drivers.topics.camera_extrinsics`).
 
 Messages that cannot be used are counted per reason and dropped, never a crash.
 """
@@ -29,9 +35,11 @@ import numpy as np
 
 from covis.drivers.config import HardwareConfig, Transform
 from covis.drivers.errors import DriverError
-from covis.drivers.topics import topic_bindings
+from covis.drivers.rangefinder import base_height_m, is_straight_down
+from covis.drivers.topics import TopicBinding, topic_bindings
 
-__all__ = ["SensorRelay", "base_pose_from_sensor_pose", "livox_points_xyz", "transform_points"]
+__all__ = ["SensorRelay", "base_pose_from_sensor_pose", "livox_points_xyz", "mounted",
+           "relayed_range_m", "transform_points"]
 
 _TARGET = {"lidar": "lidar/points", "depth_image": "depth/image",
            "camera_info": "depth/camera_info", "odometry": "odom", "rangefinder": "rangefinder"}
@@ -61,6 +69,26 @@ def base_pose_from_sensor_pose(T_base_sensor: np.ndarray, position_xyz: np.ndarr
     return T_wb[:3, 3].copy(), (q if w >= 0 else -q)
 
 
+def mounted(binding: TopicBinding) -> bool:
+    """The stream needs its mount applied before the team reads it (lidar and odometry:
+    a non-identity ``T_base_sensor``; range finder: anything but straight down from the
+    base origin)."""
+    if binding.kind == "rangefinder":
+        return not is_straight_down(binding.T_base_sensor.matrix())
+    return binding.kind in ("lidar", "odometry") and binding.T_base_sensor != Transform()
+
+
+def relayed_range_m(msg: Any, T_base_sensor: np.ndarray,
+                    orientation_wxyz: np.ndarray | None) -> float:
+    """The base height a range-finder ``Range`` reading gives (NaN for an invalid reading:
+    not finite, or outside the message's ``[min_range, max_range]``)."""
+    r = float(msg.range)
+    lo, hi = float(msg.min_range), float(msg.max_range)
+    if not np.isfinite(r) or (np.isfinite(lo) and r < lo) or (np.isfinite(hi) and 0 < hi < r):
+        return float("nan")
+    return base_height_m(r, T_base_sensor, orientation_wxyz)
+
+
 def livox_points_xyz(msg: Any) -> np.ndarray:
     """(N, 3) x, y, z of a Livox ``CustomMsg`` (its ``points[i].x/y/z``, metres); finite only."""
     pts = np.array([[p.x, p.y, p.z] for p in msg.points], dtype=np.float64).reshape(-1, 3)
@@ -86,6 +114,8 @@ class SensorRelay:
     hw: HardwareConfig
     robot: str
     dropped: Counter[str] = field(default_factory=Counter)
+    attitude_wxyz: np.ndarray | None = None
+    """The base's latest orientation from the relayed odometry (tilts the range finder)."""
 
     def __post_init__(self) -> None:
         try:
@@ -108,7 +138,7 @@ class SensorRelay:
             dst_cls = (msgs.PointCloud2 if b.kind == "lidar" else
                        msgs.Odometry if b.kind == "odometry" else src_cls)
             target = f"/{self.robot}/{_TARGET[b.kind]}"
-            moved = b.kind in ("lidar", "odometry") and b.T_base_sensor != Transform()
+            moved = mounted(b)
             if target == b.topic and dst_cls is src_cls and not moved:
                 self.direct.append(b.topic)          # already on the bus as the team reads it
                 continue
@@ -142,8 +172,18 @@ class SensorRelay:
             stamp = m.ns_from_time(msg.header.stamp)
             return c.cloud_msg(transform_points(r.T, pts), stamp, f"{self.robot}/base_link")
         if r.kind == "odometry":
+            p, q = base_pose_from_sensor_pose(r.T, *c.pose_from_odom(msg))
+            self.attitude_wxyz = q
             if r.src_type != "geometry_msgs/msg/PoseStamped" and np.array_equal(r.T, np.eye(4)):
                 return msg
-            p, q = base_pose_from_sensor_pose(r.T, *c.pose_from_odom(msg))
             return c.odom_msg(self.robot, m.ns_from_time(msg.header.stamp), p, q)
+        if r.kind == "rangefinder":
+            if not isinstance(msg, m.Range):
+                raise c.MessageError("wrong_type", type(msg).__name__)
+            h = relayed_range_m(msg, r.T, self.attitude_wxyz)
+            reach = float(np.linalg.norm(r.T[:3, 3]))
+            return m.Range(header=m.header(m.ns_from_time(msg.header.stamp),
+                                           f"{self.robot}/base_link"),
+                           radiation_type=msg.radiation_type, field_of_view=msg.field_of_view,
+                           min_range=0.0, max_range=float(msg.max_range) + reach, range=h)
         return msg

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from covis.drivers.config import HardwareConfig, LidarConfig, Transform
+from covis.drivers.rangefinder import is_straight_down
 from covis.drivers.uwb.driver import RANGE_TOPIC
 from covis.errors import InputError
 
@@ -108,8 +109,10 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
     stamped with the receive time in both header and bag time (``stamp: header``); a UGV's
     or anchor's antenna height above the ground comes from ``T_base_antenna``, and so does a
     horizontal antenna lever arm (``antenna_m``, body frame, used by the range tracker).  Each node
-    gets its odometry (``vio``), and by role its range finder, lidar (body frame) and depth
-    camera topics, so the same file serves the localization-only replay and the mission's.
+    gets its odometry (``vio``), and by role its range finder (the driver's topic for a
+    straight-down mount at the base origin, else the relay's base-height
+    ``/{robot}/rangefinder``), lidar (body frame) and depth camera topics, so the same file
+    serves the localization-only replay and the mission's.
     """
     nodes: dict[str, dict[str, object]] = {}
     for name, r in hw.robots.items():
@@ -119,8 +122,10 @@ def localize_config(hw: HardwareConfig, *, origin: str, axis: str) -> dict[str, 
         if r.odometry is not None:   # the base's pose: the relay's when the mount moves it
             entry["vio"] = (r.odometry.topic if r.odometry.T_base_sensor == Transform()
                             else f"/{name}/odom")
-        if r.rangefinder is not None and r.role == "mav":
-            entry["rangefinder"] = r.rangefinder.topic
+        if r.rangefinder is not None and r.role == "mav":   # the base's height
+            entry["rangefinder"] = (
+                r.rangefinder.topic if is_straight_down(r.rangefinder.T_base_sensor.matrix())
+                else f"/{name}/rangefinder")
         if r.lidar is not None and r.role == "ugv":
             entry["lidar"] = _lidar_topic(name, r.lidar)
         if r.camera is not None and r.role == "mav":

@@ -50,6 +50,10 @@ class TeamMav(_Frozen):
     """UGV whose lidar sees this MAV after take-off (the launch layout), used for orientation."""
     antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """UWB antenna in the body frame (the mount, as the operator measured it)."""
+    T_body_cam: tuple[tuple[float, float, float, float], ...] | None = None
+    """This MAV's own depth-camera extrinsic (4x4 rows, optical-frame points -> body),
+    e.g. from the hardware config (``covis.drivers.team.team_spec``); None: the team's
+    shared ``camera`` mount."""
 
 
 class CameraMount(_Frozen):

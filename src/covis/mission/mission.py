@@ -128,7 +128,8 @@ class Mission:
         self._scenario_dict: dict[str, Any] | None = None
         self._plan: PlanOutcome | None = None
         self._plan_clock_s = 0.0
-        self._depth = DepthMerge(team, self.config)
+        self._depth = DepthMerge(team, self.config, T_body_cam_by_mav={
+            m.id: np.asarray(m.T_body_cam) for m in team.mavs if m.T_body_cam is not None})
         self._t_prev: float | None = None
 
     # -- the epoch -----------------------------------------------------------------------

@@ -28,7 +28,6 @@ from covis.drivers.rangefinder import base_height_m
 from covis.drivers.record import McapRecorder, merge_mcaps
 from covis.drivers.relay import (
     base_pose_from_sensor_pose,
-    livox_points_xyz,
     relayed_range_m,
     transform_points,
 )
@@ -57,6 +56,52 @@ uint8 lidar_id
 uint8[3] rsvd
 livox_interfaces/CustomPoint[] points
 """
+
+
+_POINT = np.dtype({"names": ["offset_time", "x", "y", "z", "reflectivity", "tag", "line"],
+                   "formats": ["<u4", "<f4", "<f4", "<f4", "u1", "u1", "u1"],
+                   "offsets": [0, 4, 8, 12, 16, 17, 18], "itemsize": 20})
+"""One ``CustomPoint`` in CDR: 19 bytes, the next point 4-byte aligned (stride 20)."""
+
+
+def _pad(buf: bytearray, align: int) -> None:
+    body = len(buf) - 4                      # CDR alignment counts from after the 4-byte
+    buf += b"\0" * (-body % align)           # encapsulation header
+
+
+def custom_msg_cdr(t_ns: int, frame_id: str, timebase: int, points_xyz: np.ndarray) -> bytes:
+    """A ``livox_interfaces/msg/CustomMsg`` serialized (CDR, little endian) with numpy: a
+    scan of thousands of points through rosbags' per-field serializer costs seconds."""
+    import struct
+
+    pts = np.zeros(len(points_xyz), dtype=_POINT)
+    pts["x"], pts["y"], pts["z"] = (np.asarray(points_xyz, dtype=np.float64)[:, k]
+                                    for k in range(3))
+    pts["reflectivity"], pts["line"] = 100, np.arange(len(pts)) % 6
+    frame = frame_id.encode() + b"\0"
+    buf = bytearray(b"\x00\x01\x00\x00")
+    buf += struct.pack("<iII", t_ns // 1_000_000_000, t_ns % 1_000_000_000, len(frame)) + frame
+    _pad(buf, 8)
+    buf += struct.pack("<QIB3x", timebase, len(pts), 0)
+    _pad(buf, 4)
+    buf += struct.pack("<I", len(pts))
+    if len(pts):
+        buf += pts.tobytes()[:-1]            # no padding after the last point
+    return bytes(buf)
+
+
+def custom_msg_points(data: bytes) -> np.ndarray:
+    """(N, 3) x, y, z of a CDR ``CustomMsg`` (the inverse of :func:`custom_msg_cdr`)."""
+    import struct
+
+    n_frame = struct.unpack_from("<I", data, 12)[0]
+    off = 16 + n_frame
+    off += -(off - 4) % 8 + 8 + 8            # timebase; point_num, lidar_id, rsvd
+    off += -(off - 4) % 4
+    n = struct.unpack_from("<I", data, off)[0]
+    raw = data[off + 4:] + b"\0"
+    pts = np.frombuffer(raw, dtype=_POINT, count=n)
+    return np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(np.float64)
 
 
 def sim_team_hardware(scn: Any, *, camera_pitch_rad: float) -> HardwareConfig:
@@ -117,9 +162,12 @@ class _Writer:
         self.conns: dict[str, Any] = {}
 
     def put(self, topic: str, typ: str, msg: Any, t_ns: int) -> None:
+        self.put_cdr(topic, typ, self.ts.serialize_cdr(msg, typ), t_ns)
+
+    def put_cdr(self, topic: str, typ: str, data: bytes, t_ns: int) -> None:
         if topic not in self.conns:
             self.conns[topic] = self.w.add_connection(topic, typ, typestore=self.ts)
-        self.w.write(self.conns[topic], t_ns, self.ts.serialize_cdr(msg, typ))
+        self.w.write(self.conns[topic], t_ns, data)
 
     def decode(self, msg: Any, typ: str) -> Any:
         """What a subscriber of the topic receives (the CDR round trip: float32 fields)."""
@@ -267,16 +315,11 @@ def _epoch(wr: _Writer, uwb: McapRecorder, hw: HardwareConfig, ep: MissionEpoch,
         assert lc is not None
         T_bl = lc.T_base_sensor.matrix()
         pts_l = transform_points(np.linalg.inv(T_bl), np.asarray(scan.points_xyz, float))
-        P, M = wr.T["livox_interfaces/msg/CustomPoint"], wr.T["livox_interfaces/msg/CustomMsg"]
-        raw = M(header=wr.header(t_meas, lc.frame_id or ""), timebase=t_meas,
-                point_num=len(pts_l), lidar_id=0, rsvd=np.zeros(3, dtype=np.uint8),
-                points=[P(offset_time=0, x=float(a), y=float(b), z=float(c), reflectivity=100,
-                          tag=0, line=i % 6) for i, (a, b, c) in enumerate(pts_l)])
-        wr.put(lc.topic, "livox_interfaces/msg/CustomMsg", raw, rx())
-        got = wr.decode(raw, "livox_interfaces/msg/CustomMsg")
-        wr.put(f"/{scan.ugv}/lidar/points", "sensor_msgs/msg/PointCloud2",
+        raw = custom_msg_cdr(t_meas, lc.frame_id or "", t_meas, pts_l)
+        wr.put_cdr(lc.topic, "livox_interfaces/msg/CustomMsg", raw, rx())
+        wr.put(f"/{scan.ugv}/lidar/points", "sensor_msgs/msg/PointCloud2",   # the relay's
                wr.cloud(t_meas, f"{scan.ugv}/base_link",
-                        transform_points(T_bl, livox_points_xyz(got))), rx())
+                        transform_points(T_bl, custom_msg_points(raw))), rx())
     for f in ep.depth:
         cam = hw.robots[f.mav].camera
         assert cam is not None

@@ -161,3 +161,56 @@ def test_relay_livox_cloud_to_base_frame_and_pose_to_odometry() -> None:
     finally:
         for b in (drivers, team, relay_bus):
             b.close()
+
+
+@pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")
+def test_relay_range_finder_to_the_bases_height_with_its_attitude() -> None:
+    from covis.drivers.bus import open_bus
+    from covis.drivers.relay import SensorRelay
+    from covis.runtime import msgs, qos
+
+    hw = HardwareConfig.model_validate({"robots": {"mav1": {
+        "role": "mav",
+        "odometry": {"topic": "/mav1/vio/odom"},
+        # 0.1 m to the left of the base, looking straight down (beam = the frame's x axis)
+        "rangefinder": {"topic": "/mav1/distance", "T_base_sensor": {
+            "xyz_m": [0.0, 0.1, 0.0], "rpy_rad": [0.0, math.pi / 2, 0.0]}},
+    }}})
+    domain = 100 + (os.getpid() + next(_n)) % 100
+    part = f"relay{os.getpid()}_{next(_n)}"
+    drivers, team, relay_bus = (open_bus("loopback", domain_id=domain, partition=part)
+                                for _ in range(3))
+    try:
+        relay = SensorRelay(relay_bus, hw, "mav1")
+        sensor = qos.QosProfile.SENSOR
+        w_odom = drivers.writer("/mav1/vio/odom", msgs.Odometry, sensor)
+        w_range = drivers.writer("/mav1/distance", msgs.Range, sensor)
+        r_height = team.reader("/mav1/rangefinder", msgs.Range, sensor)
+        roll = math.radians(10.0)          # left side up
+        odom = msgs.Odometry(header=msgs.header(7_000_000_000, "odom"), pose=msgs.PoseWithCovariance(
+            pose=msgs.Pose(position=msgs.Point(x=0.0, y=0.0, z=1.0), orientation=msgs.Quaternion(
+                x=math.sin(roll / 2), y=0.0, z=0.0, w=math.cos(roll / 2)))))
+        rng = msgs.Range(header=msgs.header(7_100_000_000, "mav1_range"), radiation_type=1,
+                         field_of_view=0.05, min_range=0.05, max_range=8.0, range=1.0)
+        t_end = time.monotonic() + 10.0
+        while relay.attitude_wxyz is None and time.monotonic() < t_end:
+            w_odom.write(odom)
+            time.sleep(0.05)
+            relay.step()
+        assert relay.attitude_wxyz is not None
+        heights = []
+        while not heights and time.monotonic() < t_end:
+            w_range.write(rng)
+            time.sleep(0.05)
+            relay.step()
+            heights += r_height.take()
+        assert heights
+        h = heights[0].msg
+        # the return at (0, 0.1, -1) in the base frame is cos 10 - 0.1 sin 10 below the base
+        assert h.range == pytest.approx(math.cos(roll) - 0.1 * math.sin(roll), abs=1e-6)
+        assert h.header.frame_id == "mav1/base_link"
+        assert msgs.ns_from_time(h.header.stamp) == 7_100_000_000
+        assert not relay.dropped
+    finally:
+        for b in (drivers, team, relay_bus):
+            b.close()

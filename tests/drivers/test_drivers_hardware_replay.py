@@ -30,25 +30,37 @@ PITCH_RAD = math.radians(20.0)
 
 
 def _planner() -> Any:
+    from covis.mission.messages import PlanOutcome
     from covis.mission.planner import DmtspnPlanner
-    from covis.planning.scenario import PlannerOptions
+    from covis.planning.checker import check_plan
+    from covis.planning.dmtspn import plan_mission
+    from covis.planning.scenario import PlannerOptions, PlanningScenario
+
+    class OursOnly(DmtspnPlanner):
+        """The mission's planner without the unconstrained baseline (a comparison this
+        test does not score): half the planning time."""
+
+        def _plan_scenario(self, scn: PlanningScenario, rng: np.random.Generator,
+                           t_start_s: float) -> PlanOutcome:
+            ours = plan_mission(scn, rng=rng, constrained=True)
+            return PlanOutcome(ours=ours, baseline=None, ours_report=check_plan(ours, scn),
+                               baseline_report=None, t_start_s=t_start_s,
+                               baseline_error="not planned")
 
     # the round budget binds (not the time limit): the same plan under any load
-    return DmtspnPlanner(attempts=1, max_drops=1,
-                         options=PlannerOptions(dtspn_time_limit_s=5.0, max_iterations=2))
+    return OursOnly(attempts=1, max_drops=1,
+                    options=PlannerOptions(dtspn_time_limit_s=5.0, max_iterations=2))
 
 
 @pytest.fixture(scope="module")
 def replayed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     from hw_recording import sim_team_hardware, write_hardware_recording
 
+    from covis.drivers.mission_replay import replay_mission
     from covis.drivers.team import team_spec
     from covis.drivers.topics import localize_config
-    from covis.io.bag import BagReader
     from covis.io.localize_config import load_run_config
-    from covis.io.recording import RecordingSource
-    from covis.io.uwb_replay import build_localizer, replay_bag
-    from covis.mission import Mission, drive
+    from covis.io.uwb_replay import replay_bag
     from covis.sim.demo_config import QUICK_DRIVER
     from covis.sim.mission_driver import mission_config_for, run_mission
     from covis.sim.scenario import scenario_by_name
@@ -63,7 +75,7 @@ def replayed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     epochs: list[MissionEpoch] = []
     live: list[MissionOutput] = []
     run = run_mission(scn, rng=np.random.default_rng(0), mission_config=mcfg,
-                      driver=QUICK_DRIVER.model_copy(update={"lidar_points": 3000}),
+                      driver=QUICK_DRIVER.model_copy(update={"lidar_points": 2000}),
                       planner=_planner(), on_epoch=lambda e, o: (epochs.append(e), live.append(o)))
     assert live[-1].phase is MissionPhase.DONE
 
@@ -74,23 +86,22 @@ def replayed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     cfg = load_run_config(work / "team-localize.yaml")
     localized = replay_bag(bag, cfg, work / "localize")             # covis localize
 
-    team = team_spec(hw, origin="ugv0", axis="uwb0",
-                     start_in_view_of={m.id: m.start_in_view_of for m in scn.mavs},
-                     fov_h_rad=scn.lidar.fov_h_rad, fov_v_rad=scn.lidar.fov_v_rad,
-                     lidar_max_range_m=min(scn.lidar.max_range_m, 40.0),
-                     launch_heading_prior_rad=run.team.launch_heading_prior_rad,
-                     launch_heading_sigma_rad=run.team.launch_heading_sigma_rad)
+    # the operator's knowledge of the run (field of view, surveyed launch headings)
+    fields = {"fov_h_rad": scn.lidar.fov_h_rad, "fov_v_rad": scn.lidar.fov_v_rad,
+              "lidar_max_range_m": min(scn.lidar.max_range_m, 40.0),
+              "launch_heading_prior_rad": run.team.launch_heading_prior_rad,
+              "launch_heading_sigma_rad": run.team.launch_heading_sigma_rad}
+    launch = {m.id: m.start_in_view_of for m in scn.mavs if m.start_in_view_of}
+    team = team_spec(hw, origin="ugv0", axis="uwb0", start_in_view_of=launch, **fields)
     assert team.camera.pitch_down_rad == pytest.approx(math.radians(36.0))  # not the MAVs'
-    with BagReader(bag) as reader:
-        source = RecordingSource(reader, cfg, source=str(bag))
-        mission = Mission(team, config=mcfg.model_copy(update={"hover_after_plan_s": 0.5}),
-                          rng=np.random.default_rng(1), planner=_planner(),
-                          localizer=build_localizer(cfg, source.nodes, team))
-        outs = list(drive(mission, source))
-        rejected = dict(source.rejected)
+    outs: list[MissionOutput] = []
+    replay = replay_mission(bag, hw, cfg, origin="ugv0", axis="uwb0", start_in_view_of=launch,
+                            mission=mcfg.model_copy(update={"hover_after_plan_s": 0.5}),
+                            seed=1, planner=_planner(), team=fields, on_output=outs.append)
     return {"run": run, "live": live, "epochs": epochs, "localized": localized,
-            "outs": outs, "result": mission.result(), "team": team, "hw": hw,
-            "rejected": rejected, "bag": bag}
+            "outs": outs, "result": replay.result, "team": team, "hw": hw,
+            "rejected": dict(replay.rejected), "bag": bag, "replay": replay, "work": work,
+            "localize_config": work / "team-localize.yaml"}
 
 
 def _align_rmse(est: dict[str, np.ndarray], true: dict[str, np.ndarray]) -> float:
@@ -286,3 +297,29 @@ def test_recorded_heights_through_the_relay_match_the_simulated_ones(
     np.testing.assert_allclose(relayed[ok], want[ok], atol=1e-5)
     flying = ok & (want > 0.5)
     assert np.all(raw[flying] - want[flying] > 0.05)                # the mount matters
+
+
+def test_cli_mission_replays_a_slice_and_writes_its_outputs(replayed: dict[str, Any]) -> None:
+    import json
+    import subprocess
+    import sys
+
+    hwcfg = replayed["work"] / "team.yaml"
+    hwcfg.write_text(yaml.safe_dump(replayed["hw"].model_dump(mode="json"), sort_keys=False))
+    out = replayed["work"] / "cli"
+    cmd = [sys.executable, "-c", "from covis.cli import main; main()", "driver", "mission",
+           str(replayed["bag"]), "--config", str(hwcfg), "--localize-config",
+           str(replayed["localize_config"]), "--origin", "ugv0", "--axis", "uwb0",
+           "--launch", "mav0=ugv0", "--launch", "mav1=ugv0", "--max-duration-s", "3",
+           "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["phase"] == "take_off"         # the MAVs take off 1 s after LOCALIZE
+    assert summary["phase_starts_s"]["localize"] < 0.5
+    assert 28 <= summary["epochs"] <= 31 and summary["merged_points"] == 0
+    assert json.loads(p.stdout)["phase"] == "take_off"
+    bad = subprocess.run([*cmd[:-2], "--launch", "mav0", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == ["covis: error: --launch 'mav0': expected MAV=UGV"]

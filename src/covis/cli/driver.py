@@ -312,3 +312,55 @@ def relay_command(
                       "dropped": dict(relay.dropped)}), flush=True)
     if interrupted:
         raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@driver_app.command("mission")
+@user_errors
+def mission_command(
+    recording: Path = typer.Argument(..., help="MCAP / rosbag2 recording of the team"),
+    config: Path = typer.Option(..., "--config", "-c", help="hardware team YAML"),
+    localize_config: Path = typer.Option(..., "--localize-config",
+                                         help="the recording's topics (covis driver topics)"),
+    origin: str = typer.Option(..., "--origin", help="robot fixing the frame origin"),
+    axis: str = typer.Option(..., "--axis", help="robot fixing the frame's x axis"),
+    launch: list[str] = typer.Option([], "--launch",
+                                     help="MAV=UGV: the UGV whose lidar sees the MAV after "
+                                     "take-off (repeat per MAV)"),
+    mission_config: Path | None = typer.Option(None, "--mission-config",
+                                               help="mission tunables YAML (MissionConfig)"),
+    seed: int = typer.Option(0, "--seed", help="the planner's random seed"),
+    max_duration_s: float | None = typer.Option(None, "--max-duration-s",
+                                                help="replay only the first seconds"),
+    out: Path = typer.Option(..., "--out", "-o", help="output directory"),
+) -> None:
+    """Replay a recording of the team through the whole mission (sweep, plan, depth merge)."""
+    from covis.cli._common import print_json
+    from covis.drivers.config import load_hardware_config
+    from covis.drivers.mission_replay import replay_mission
+    from covis.io.atomic import write_atomic
+    from covis.io.config_file import load_config
+    from covis.io.localize_config import load_run_config
+    from covis.io.pointcloud import write_ply
+    from covis.mission import MissionConfig
+
+    in_view: dict[str, str] = {}
+    for item in launch:
+        mav, sep, ugv = item.partition("=")
+        if not sep or not mav or not ugv:
+            raise fail(f"--launch {item!r}: expected MAV=UGV")
+        in_view[mav] = ugv
+    hw = load_hardware_config(config)
+    cfg = load_run_config(localize_config)
+    mcfg = MissionConfig() if mission_config is None else load_config(MissionConfig,
+                                                                       mission_config)
+    run = replay_mission(recording, hw, cfg, origin=origin, axis=axis,
+                         start_in_view_of=in_view, mission=mcfg, seed=seed,
+                         max_duration_s=max_duration_s)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = run.summary()
+    if len(run.result.ugv_cloud_world):
+        write_ply(out / "ugv_cloud.ply", run.result.ugv_cloud_world)
+    if len(run.result.merged_cloud):
+        write_ply(out / "merged.ply", run.result.merged_cloud)
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    print_json({"out": str(out), **summary})

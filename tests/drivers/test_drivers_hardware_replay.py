@@ -301,25 +301,26 @@ def test_recorded_heights_through_the_relay_match_the_simulated_ones(
 
 def test_cli_mission_replays_a_slice_and_writes_its_outputs(replayed: dict[str, Any]) -> None:
     import json
-    import subprocess
-    import sys
+
+    from typer.testing import CliRunner
+
+    from covis.cli import app
 
     hwcfg = replayed["work"] / "team.yaml"
     hwcfg.write_text(yaml.safe_dump(replayed["hw"].model_dump(mode="json"), sort_keys=False))
     out = replayed["work"] / "cli"
-    cmd = [sys.executable, "-c", "from covis.cli import main; main()", "driver", "mission",
-           str(replayed["bag"]), "--config", str(hwcfg), "--localize-config",
-           str(replayed["localize_config"]), "--origin", "ugv0", "--axis", "uwb0",
-           "--launch", "mav0=ugv0", "--launch", "mav1=ugv0", "--max-duration-s", "3",
-           "--out", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
+    args = ["driver", "mission", str(replayed["bag"]), "--config", str(hwcfg),
+            "--localize-config", str(replayed["localize_config"]), "--origin", "ugv0",
+            "--axis", "uwb0", "--launch", "mav0=ugv0", "--launch", "mav1=ugv0",
+            "--max-duration-s", "3", "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["phase"] == "take_off"         # the MAVs take off 1 s after LOCALIZE
     assert summary["phase_starts_s"]["localize"] < 0.5
     assert 28 <= summary["epochs"] <= 31 and summary["merged_points"] == 0
-    assert json.loads(p.stdout)["phase"] == "take_off"
-    bad = subprocess.run([*cmd[:-2], "--launch", "mav0", "--out", str(out)],
-                         capture_output=True, text=True, timeout=300)
-    assert bad.returncode == 2
-    assert bad.stderr.strip().splitlines() == ["covis: error: --launch 'mav0': expected MAV=UGV"]
+    assert json.loads(result.stdout)["phase"] == "take_off"
+    bad = CliRunner().invoke(app, [*args[:-2], "--launch", "mav0", "--out", str(out)])
+    assert bad.exit_code == 2
+    assert [x for x in bad.output.splitlines() if x.strip()] == [
+        "covis: error: --launch 'mav0': expected MAV=UGV"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -67,11 +68,12 @@ def test_a_beam_that_does_not_look_down_is_refused() -> None:
             "topic": "/r", "T_base_sensor": {"xyz_m": [0.0, 0.0, -0.05]}}}}})
 
 
-def test_the_example_config_has_its_range_finders_relayed(tmp_path: object) -> None:
+def test_the_example_config_has_its_range_finders_relayed() -> None:
     from covis.drivers.config import load_hardware_config
     from covis.drivers.topics import localize_config
 
-    hw = load_hardware_config(__import__("pathlib").Path("configs/hardware/team-2ugv-3mav.yaml"))
+    hw = load_hardware_config(Path(__file__).resolve().parents[2] / "configs" / "hardware"
+                              / "team-2ugv-3mav.yaml")
     cfg = localize_config(hw, origin="ugv1", axis="ugv2")
     nodes = cfg["nodes"]
     assert isinstance(nodes, dict)

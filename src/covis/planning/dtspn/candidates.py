@@ -3,14 +3,15 @@ windows around the current choice, chord-informed points, shrinking-window passe
 
 from __future__ import annotations
 
-import time
+import itertools
+import math
 
 import numpy as np
 
-from covis.planning.dtspn.dp import _dp, _dp_chain, _runs
+from covis.planning.dtspn.dp import _dp, _dp_chain, _dp_skip, _runs
 from covis.planning.dtspn.instance import tour_legs
 from covis.planning.dtspn.problem import _TWO_PI, _length, _Problem, _State
-from covis.planning.dubins import dubins_lengths
+from covis.planning.dubins import DubinsPath, dubins_lengths, dubins_path
 
 
 def _local_reopt(prob: _Problem, state: _State, affected: np.ndarray, window: float,
@@ -214,9 +215,10 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
     """Iterated DP over shrinking windows around the current configurations."""
     grid = np.linspace(-1.0, 1.0, grid_size)
     w = window
-    best = _coordinate_sweep(prob, state) if sweep and time.perf_counter() < deadline else state.copy()
+    best = _coordinate_sweep(prob, state) if sweep and prob.clock() < deadline else state.copy()
     first = True
-    while w >= min_window and time.perf_counter() < deadline:
+    passes = 0
+    while w >= min_window and prob.clock() < deadline:
         phi, theta = _window_candidates(best, w, w, grid)
         if first and global_first and rng is not None:
             # one pass over a full uniform grid per region: escapes loops and poor basins
@@ -232,11 +234,92 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             jp, jt = _uniform_candidates(best, jumps, jumps, rng)
             phi = np.concatenate([phi, jp[:, 1:]], axis=1)
             theta = np.concatenate([theta, jt[:, 1:]], axis=1)
-        length, choice = _dp(prob, best.order, phi, theta)
+        skip = prob.settings.max_skip > 0 and phi.shape[1] <= prob.settings.skip_max_candidates
+        cand = _skip_pass(prob, best, phi, theta, passes) if skip else None
+        if cand is None:
+            length, choice = _dp(prob, best.order, phi, theta)
+            cand = best.copy()
+            _apply_choice(cand, phi, theta, choice)
+            cand.length = length
         first = False
-        if length < best.length - 1e-12:
-            _apply_choice(best, phi, theta, choice)
-            best.length = length
+        passes += 1
+        if cand.length < best.length - 1e-12:
+            best = cand
         else:
             w *= 0.5
     return best
+
+
+def _skip_pass(prob: _Problem, state: _State, phi: np.ndarray, theta: np.ndarray,
+               count: int) -> _State | None:
+    """One :func:`_dp_skip` pass; a closed tour is rotated by a different amount each
+    pass (``count``) so that no region stays the DP's fixed first or last layer."""
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    rot = (count * 7 + 3) % n if prob.closed and prob.start is None else 0
+    roll = np.roll(np.arange(n), -rot)
+    rolled = _State(state.order[roll], state.phi[roll], state.theta[roll], state.length)
+    length, choice = _dp_skip(prob, rolled.order, phi[roll], theta[roll], prob.settings.max_skip)
+    return _apply_skip_choice(prob, rolled, phi[roll], theta[roll], choice, length)
+
+
+def _crossing(path: DubinsPath, center: np.ndarray, radius: float) -> tuple[float, np.ndarray] | None:
+    """Where the path's straight middle segment meets the circle (arc length and
+    configuration; the entry if the segment starts outside, else the exit), or None."""
+    if path.word[1] != "S" or path.segment_lengths[1] <= 0.0:
+        return None
+    s0 = float(path.segment_lengths[0])
+    seg = float(path.segment_lengths[1])
+    x0, y0, th = path.config_at(np.array([s0]))[0]
+    c, s = math.cos(th), math.sin(th)
+    # |p0 + u (c, s) - center|^2 = radius^2
+    fx, fy = x0 - center[0], y0 - center[1]
+    half_b = fx * c + fy * s
+    disc = half_b * half_b - (fx * fx + fy * fy - radius * radius)
+    if disc < 0.0:
+        return None
+    root = math.sqrt(disc)
+    outside = fx * fx + fy * fy > radius * radius
+    u = -half_b - root if outside else -half_b + root
+    if not 0.0 <= u <= seg:
+        return None
+    return s0 + u, np.array([x0 + u * c, y0 + u * s, th])
+
+
+def _apply_skip_choice(prob: _Problem, state: _State, phi: np.ndarray, theta: np.ndarray,
+                       choice: np.ndarray, dp_length: float) -> _State | None:
+    """The state of a :func:`_dp_skip` choice: skipped regions are visited where the leg
+    that passes through them meets their circle, in the order along that leg.
+
+    Returns None if a crossing cannot be placed or the tour so made is longer than the
+    DP's ``dp_length`` (then the plain DP is the fallback).
+    """
+    n = state.order.shape[0]
+    idx = np.arange(n)
+    new = state.copy()
+    kept = choice >= 0
+    new.phi[kept] = np.mod(phi[idx[kept], choice[kept]], _TWO_PI)
+    new.theta[kept] = np.mod(theta[idx[kept], choice[kept]], _TWO_PI)
+    if not kept.all():
+        q = prob.configs(new.order, new.phi, new.theta)
+        way = np.flatnonzero(kept)
+        perm = idx.copy()
+        for i, j in itertools.pairwise(way):
+            if j == i + 1:
+                continue
+            path = dubins_path(q[i], q[j], prob.rho)
+            placed = []
+            for k in range(i + 1, j):
+                r = int(new.order[k])
+                hit = _crossing(path, prob.centers[r], float(prob.radii[r]))
+                if hit is None:
+                    return None
+                s_m, cfg = hit
+                placed.append((s_m, k))
+                new.phi[k] = math.atan2(cfg[1] - prob.centers[r, 1], cfg[0] - prob.centers[r, 0]) % _TWO_PI
+                new.theta[k] = float(cfg[2]) % _TWO_PI
+            perm[i + 1:j] = [k for _, k in sorted(placed)]
+        new.order, new.phi, new.theta = new.order[perm], new.phi[perm], new.theta[perm]
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length <= dp_length + 1e-9 * max(1.0, dp_length) else None

@@ -4,7 +4,6 @@ perturbation, each re-optimizing the configurations next to what it changed."""
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,7 +53,7 @@ def _try_two_opt(prob: _Problem, state: _State, deadline: float,
         gain[mask] += old[(j_idx[mask] + off) % old.shape[0]]
     delta = new_in - gain
     for k in np.argsort(delta)[:top_k]:
-        if time.perf_counter() >= deadline:
+        if prob.clock() >= deadline:
             return None
         i, j = int(i_idx[k]), int(j_idx[k])
         new = state.copy()
@@ -194,7 +193,7 @@ def _try_or_opt(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarra
     cyclic = prob.closed and prob.start is None
     slack_m = 0.25 * prob.rho  # a neighbour re-optimization may still close this gap
     for pos in rng.permutation(n):
-        if time.perf_counter() >= deadline:
+        if prob.clock() >= deadline:
             return None
         pos = int(pos)
         region = int(state.order[pos])

@@ -4,6 +4,8 @@ with heading ``theta``; a solution is an order plus one (phi, theta) per positio
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +24,8 @@ class _Problem:
     start: np.ndarray | None
     closed: bool
     settings: DtspnSettings = field(default_factory=DtspnSettings)
+    clock: Callable[[], float] = time.perf_counter
+    """The clock that the deadlines are measured on (seconds)."""
 
     def configs(self, regions: np.ndarray, phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Boundary configurations; ``regions`` broadcasts against ``phi`` / ``theta``."""

@@ -39,3 +39,7 @@ class DtspnSettings:
     """Window grid (per dimension) when re-optimizing around a move."""
     eval_windows: tuple[float, ...] = (math.pi / 8, math.pi / 24)
     """Window half-widths (rad) of those re-optimizations, widest first."""
+    max_skip: int = 2
+    """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
+    skip_max_candidates: int = 40
+    """... in the passes with at most this many candidates per region."""

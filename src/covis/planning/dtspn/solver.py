@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -96,6 +96,7 @@ def solve_dtspn(
     closed: bool = True,
     max_rounds: int | None = None,
     settings: DtspnSettings | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> DtspnTour:
     """Short Dubins tour (``closed``) or path (``closed=False``) touching every disk.
 
@@ -104,9 +105,11 @@ def solve_dtspn(
     ``max_rounds`` (perturbation rounds, default unlimited) makes the run independent
     of the machine's speed: with it and a generous time limit the result depends
     only on the inputs and ``rng``. ``settings``: the search knobs (default
-    ``DtspnSettings()``).
+    ``DtspnSettings()``). ``clock``: what ``time_limit_s`` is measured on (default
+    wall-clock ``time.perf_counter``; ``time.process_time`` gives a CPU-time budget,
+    which a loaded machine does not shrink).
     """
-    t0 = time.perf_counter()
+    t0 = clock()
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
@@ -135,7 +138,7 @@ def solve_dtspn(
     slack = np.maximum(r_todo * _INSET,
                        8.0 * np.finfo(np.float64).eps * (np.abs(centers[todo]).max(axis=1) + r_todo))
     prob = _Problem(centers[todo], np.maximum(r_todo - slack, 0.5 * r_todo), rho_f, st, closed,
-                    settings if settings is not None else DtspnSettings())
+                    settings if settings is not None else DtspnSettings(), clock)
     state = _search(prob, deadline, rng, max_rounds)
     q = prob.configs(state.order, state.phi, state.theta)
     return _finish(rho_f, st, closed, at_start, q, todo[state.order])
@@ -208,7 +211,7 @@ def _lkh_reorder(prob: _Problem, state: _State, rng: np.random.Generator,
 def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             max_rounds: int | None) -> _State:
     n = prob.centers.shape[0]
-    budget = max(deadline - time.perf_counter(), 1e-3)
+    budget = max(deadline - prob.clock(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
@@ -223,7 +226,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
-        now = time.perf_counter()
+        now = prob.clock()
         share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
         found = _improve(prob, state, share, rng, max_rounds, budget)
         if found.length < best.length:
@@ -241,7 +244,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     gt = np.tile(np.arange(8) * (_TWO_PI / 8), 8)
     cand = (gp, gt)
     rounds = 0
-    while time.perf_counter() < deadline:
+    while prob.clock() < deadline:
         # 3. reorder the current configurations (LKH), then local search on the order
         if prob.settings.lkh_reorder:
             state = _lkh_reorder(prob, state, rng, 0.05 * budget)
@@ -267,7 +270,7 @@ def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndar
     the tour near it.
     """
     active = {int(r) for r in state.order}
-    while time.perf_counter() < deadline:
+    while prob.clock() < deadline:
         new = _try_cover(prob, state)
         if new is None:
             new = _try_or_opt(prob, state, cand, rng, deadline, active=active)

@@ -1,0 +1,170 @@
+"""Compiled (numba) kernel: shortest Dubins paths that pass through given disks.
+
+For each configuration pair ``(a, b)`` the shortest Dubins path (all six words, the
+closed forms of ``covis.planning.dubins`` after Shkel & Lumelsky, ties to the first
+word of ``covis.planning.dubins.WORDS``) and whether its straight middle segment
+crosses the boundary circle of every disk listed for that pair: the segment comes
+within the radius of the centre (nearest point by projection) and one of its ends
+lies outside the disk. Only the straight segment counts: a visit put on the circle
+there splits the path into two shortest paths of the same total length, robustly
+(a point on one of the arcs would share that arc's turning circle with the end of
+the path, where the closed forms are ill-conditioned: a rounding error of the point
+can turn the zero-length straight piece into a full loop). Imported lazily, compiled
+on first use and cached.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_TWO_PI = 2.0 * math.pi
+_SNAP = 1e-10
+# turn of each segment of each word (+1 left, -1 right, 0 straight), order of WORDS
+_TURNS = np.array([[1, 0, 1], [-1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 1, -1], [1, -1, 1]],
+                  dtype=np.float64)
+
+
+@njit(cache=True)
+def _mod2pi(x: float) -> float:
+    y = x - _TWO_PI * math.floor((x + _SNAP) / _TWO_PI)
+    return max(y, 0.0)
+
+
+@njit(cache=True)
+def _shortest_word(d: float, alpha: float, beta: float) -> tuple[int, float, float, float]:
+    """Index and normalized segment lengths (t, p, q) of the shortest word."""
+    sa, sb = math.sin(alpha), math.sin(beta)
+    ca, cb = math.cos(alpha), math.cos(beta)
+    cab = ca * cb + sa * sb
+    d2 = d * d
+    best, bw, bt, bp, bq = math.inf, -1, 0.0, 0.0, 0.0
+    # LSL
+    p_sq = 2.0 + d2 - 2.0 * cab + 2.0 * d * (sa - sb)
+    if p_sq >= -1e-12:
+        tmp = math.atan2(cb - ca, d + sa - sb)
+        t, p, q = _mod2pi(tmp - alpha), math.sqrt(max(p_sq, 0.0)), _mod2pi(beta - tmp)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 0, t, p, q
+    # RSR
+    p_sq = 2.0 + d2 - 2.0 * cab + 2.0 * d * (sb - sa)
+    if p_sq >= -1e-12:
+        tmp = math.atan2(ca - cb, d - sa + sb)
+        t, p, q = _mod2pi(alpha - tmp), math.sqrt(max(p_sq, 0.0)), _mod2pi(tmp - beta)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 1, t, p, q
+    # LSR
+    p_sq = -2.0 + d2 + 2.0 * cab + 2.0 * d * (sa + sb)
+    if p_sq >= -1e-12:
+        p = math.sqrt(max(p_sq, 0.0))
+        tmp = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
+        t, q = _mod2pi(tmp - alpha), _mod2pi(tmp - beta)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 2, t, p, q
+    # RSL
+    p_sq = -2.0 + d2 + 2.0 * cab - 2.0 * d * (sa + sb)
+    if p_sq >= -1e-12:
+        p = math.sqrt(max(p_sq, 0.0))
+        tmp = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
+        t, q = _mod2pi(alpha - tmp), _mod2pi(beta - tmp)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 3, t, p, q
+    # RLR
+    c = (6.0 - d2 + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
+    if abs(c) <= 1.0 + 1e-12:
+        phi = math.atan2(ca - cb, d - sa + sb)
+        p = _TWO_PI - math.acos(min(max(c, -1.0), 1.0))
+        t = _mod2pi(alpha - phi + 0.5 * p)
+        q = _mod2pi(alpha - beta - t + p)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 4, t, p, q
+    # LRL
+    c = (6.0 - d2 + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0
+    if abs(c) <= 1.0 + 1e-12:
+        phi = math.atan2(ca - cb, d + sa - sb)
+        p = _TWO_PI - math.acos(min(max(c, -1.0), 1.0))
+        t = _mod2pi(-alpha - phi + 0.5 * p)
+        q = _mod2pi(beta - alpha - t + p)
+        if t + p + q < best:
+            best, bw, bt, bp, bq = t + p + q, 5, t, p, q
+    return bw, bt, bp, bq
+
+
+@njit(cache=True)
+def _segment_distance(x: float, y: float, th: float, turn: float, u: float, rho: float,
+                      px: float, py: float) -> tuple[float, float, float, float]:
+    """Distance from (px, py) to one segment of length ``u`` from (x, y, th); and the
+    configuration at the segment's end."""
+    if turn == 0.0:
+        c, s = math.cos(th), math.sin(th)
+        t = min(max((px - x) * c + (py - y) * s, 0.0), u)
+        dist = math.hypot(px - (x + t * c), py - (y + t * s))
+        return dist, x + u * c, y + u * s, th
+    ox = x - turn * rho * math.sin(th)
+    oy = y + turn * rho * math.cos(th)
+    psi0 = math.atan2(y - oy, x - ox)
+    sweep = u / rho
+    psi1 = psi0 + turn * sweep
+    ex, ey = ox + rho * math.cos(psi1), oy + rho * math.sin(psi1)
+    rel = _mod2pi(turn * (math.atan2(py - oy, px - ox) - psi0))
+    if rel <= sweep:
+        dist = abs(math.hypot(px - ox, py - oy) - rho)
+    else:
+        dist = min(math.hypot(px - x, py - y), math.hypot(px - ex, py - ey))
+    return dist, ex, ey, th + turn * sweep
+
+
+@njit(cache=True)
+def cover_ok(a: np.ndarray, b: np.ndarray, rho: float, lengths: np.ndarray, disks: np.ndarray,
+             centers: np.ndarray, radii: np.ndarray, ok: np.ndarray) -> None:
+    """Whether the shortest Dubins path of each pair crosses all of its disks.
+
+    ``a``, ``b``: ``(N, 3)``; ``lengths (N,)`` their shortest Dubins lengths (metres,
+    from ``dubins_lengths``: a cheap first test, every point of the path is within
+    ``length`` of the sum of its distances to both ends); ``disks``: ``(N, S)``
+    indices into ``centers`` / ``radii`` (``-1``: none). Fills ``ok (N,)``.
+    """
+    n = a.shape[0]
+    for i in range(n):
+        ax, ay, ath = a[i, 0], a[i, 1], a[i, 2]
+        bx, by = b[i, 0], b[i, 1]
+        length = lengths[i]
+        good = True
+        for k in range(disks.shape[1]):
+            j = disks[i, k]
+            if j < 0:
+                continue
+            cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
+            da = math.hypot(cx - ax, cy - ay)
+            db = math.hypot(cx - bx, cy - by)
+            if da + db > length + 2.0 * r or (da <= r and db <= r):
+                good = False
+                break
+        if good:
+            dx, dy = bx - ax, by - ay
+            th = math.atan2(dy, dx)
+            w, t, p, _ = _shortest_word(math.hypot(dx, dy) / rho, _mod2pi(ath - th),
+                                        _mod2pi(b[i, 2] - th))
+            if w >= 4 or p <= 0.0:
+                good = False  # no straight middle segment
+            else:
+                # the straight middle segment, from (x0, y0) along (c, s) for p * rho
+                _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[w, 0], t * rho, rho,
+                                                  ax, ay)
+                c, sn = math.cos(h0), math.sin(h0)
+                seg = p * rho
+                for k in range(disks.shape[1]):
+                    j = disks[i, k]
+                    if j < 0:
+                        continue
+                    cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
+                    u = min(max((cx - x0) * c + (cy - y0) * sn, 0.0), seg)
+                    near = math.hypot(cx - (x0 + u * c), cy - (y0 + u * sn))
+                    d0 = math.hypot(cx - x0, cy - y0)
+                    d1 = math.hypot(cx - (x0 + seg * c), cy - (y0 + seg * sn))
+                    if near > r or (d0 <= r and d1 <= r):
+                        good = False
+                        break
+        ok[i] = good

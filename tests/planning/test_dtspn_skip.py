@@ -1,0 +1,128 @@
+"""DTSPN pass-through legs: the coverage kernel against dense sampling, the skip DP against
+brute force, and the tours it makes (lengths re-summed from the Dubins legs)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import numpy as np
+import pytest
+
+from covis.planning.dtspn import DtspnSettings
+from covis.planning.dtspn._cover_jit import cover_ok
+from covis.planning.dtspn.candidates import _apply_skip_choice
+from covis.planning.dtspn.dp import _dp, _dp_skip
+from covis.planning.dtspn.instance import tour_legs
+from covis.planning.dtspn.problem import _Problem, _State
+from covis.planning.dubins import dubins_lengths, dubins_segments
+
+_TURN_OF = {"L": 1.0, "R": -1.0}
+
+
+def _straight_crosses(a: np.ndarray, b: np.ndarray, rho: float, center: np.ndarray,
+                      radius: float) -> bool:
+    """Independent truth: sample the straight middle segment of the shortest path every
+    0.2 mm (from dubins_segments) and look for a sample inside and an end outside (and
+    not both ends of the whole path inside: the kernel then declines)."""
+    if max(math.hypot(*(a[:2] - center)), math.hypot(*(b[:2] - center))) <= radius:
+        return False
+    segs, word = dubins_segments(a, b, rho)
+    t, p, _ = segs[0]
+    if int(word[0]) >= 4 or p <= 0.0:
+        return False
+    w = ("LSL", "RSR", "LSR", "RSL")[int(word[0])]
+    turn = _TURN_OF[w[0]]
+    # end of the first arc: rotate about the turning centre
+    th0 = a[2]
+    cx, cy = a[0] - turn * rho * math.sin(th0), a[1] + turn * rho * math.cos(th0)
+    th1 = th0 + turn * t / rho
+    x0, y0 = cx + turn * rho * math.sin(th1), cy - turn * rho * math.cos(th1)
+    u = np.linspace(0.0, p, max(2, int(p / 2e-4)))
+    d = np.hypot(x0 + u * math.cos(th1) - center[0], y0 + u * math.sin(th1) - center[1])
+    return bool(d.min() <= radius and (d[0] > radius or d[-1] > radius))
+
+
+def test_cover_kernel_matches_sampling() -> None:
+    rng = np.random.default_rng(3)
+    n = 300
+    a = np.c_[rng.uniform(0, 4, (n, 2)), rng.uniform(0, 2 * math.pi, n)]
+    b = np.c_[rng.uniform(0, 4, (n, 2)), rng.uniform(0, 2 * math.pi, n)]
+    centers = rng.uniform(0, 4, (20, 2))
+    radii = rng.uniform(0.2, 0.8, 20)
+    disks = np.c_[rng.integers(0, 20, n), np.where(rng.random(n) < 0.5, -1, rng.integers(0, 20, n))]
+    ok = np.zeros(n, dtype=bool)
+    cover_ok(a, b, 1.0, dubins_lengths(a, b, 1.0)[0], disks, centers, radii, ok)
+    truth = np.array([all(_straight_crosses(a[i], b[i], 1.0, centers[k], radii[k])
+                          for k in disks[i] if k >= 0) for i in range(n)])
+    # sampling at 0.2 mm can only miss grazing contacts: allow those, nothing else
+    assert np.sum(ok != truth) <= 2
+    assert 10 <= truth.sum() <= n - 10  # both outcomes are exercised
+
+
+def _skip_problem() -> _Problem:
+    # overlapping disks along a line: a straight leg passes through the middle ones
+    centers = np.array([[0.0, 0.0], [3.0, 0.4], [6.0, -0.3], [9.0, 0.2], [12.0, 0.0]])
+    radii = np.array([0.5, 0.8, 0.8, 0.6, 0.5])
+    return _Problem(centers, radii, 1.0, None, False, DtspnSettings(), time.perf_counter)
+
+
+def test_skip_dp_matches_brute_force() -> None:
+    prob = _skip_problem()
+    n = prob.centers.shape[0]
+    order = np.arange(n)
+    rng = np.random.default_rng(0)
+    m = 3
+    phi = rng.uniform(0, 2 * math.pi, (n, m))
+    theta = np.where(rng.random((n, m)) < 0.5, 0.0, rng.uniform(-0.3, 0.3, (n, m)))
+    q = prob.configs(order[:, None], phi, theta)
+    crosses: dict[tuple[int, int, int, int, int], bool] = {}
+
+    def leg_ok(i: int, ci: int, j: int, cj: int, k: int) -> bool:
+        key = (i, ci, j, cj, k)
+        if key not in crosses:
+            crosses[key] = _straight_crosses(q[i, ci], q[j, cj], 1.0, prob.centers[k],
+                                             float(prob.radii[k]))
+        return crosses[key]
+
+    best = math.inf
+    for pick in itertools.product(range(m), repeat=n):
+        for skipped in itertools.chain.from_iterable(itertools.combinations(range(1, n - 1), s)
+                                                     for s in range(n - 1)):
+            way = [k for k in range(n) if k not in skipped]
+            if any(j - i - 1 > 2 for i, j in itertools.pairwise(way)):
+                continue  # at most max_skip = 2 regions per leg
+            total = 0.0
+            for i, j in itertools.pairwise(way):
+                qa, qb = q[i, pick[i]], q[j, pick[j]]
+                if not all(leg_ok(i, pick[i], j, pick[j], k) for k in range(i + 1, j)):
+                    total = math.inf
+                    break
+                total += float(dubins_lengths(qa, qb, 1.0)[0][0])
+            best = min(best, total)
+    length, choice = _dp_skip(prob, order, phi, theta, 2)
+    assert length == pytest.approx(best, rel=1e-9)
+    assert choice[0] >= 0 and choice[-1] >= 0
+    plain, _ = _dp(prob, order, phi, theta)
+    assert length < plain - 1e-6, "the instance is one where passing through pays"
+
+
+def test_skip_choice_makes_a_tour_of_the_dp_length() -> None:
+    prob = _skip_problem()
+    n = prob.centers.shape[0]
+    order = np.arange(n)
+    # headings along the line: the legs are straight and pass through the middle disks
+    phi = np.tile(np.linspace(-0.6, 0.6, 7), (n, 1)) + np.r_[0.0, 0.0, math.pi, 0.0, math.pi][:, None]
+    theta = np.zeros((n, 7))
+    length, choice = _dp_skip(prob, order, phi, theta, 2)
+    assert np.sum(choice < 0) >= 1, "some region is passed through"
+    state = _State(order.copy(), np.zeros(n), np.zeros(n), math.inf)
+    new = _apply_skip_choice(prob, state, phi, theta, choice, length)
+    assert new is not None
+    assert sorted(new.order.tolist()) == list(range(n))
+    q = prob.configs(new.order, new.phi, new.theta)
+    dist = np.hypot(*(q[:, :2] - prob.centers[new.order]).T)
+    np.testing.assert_allclose(dist, prob.radii[new.order], rtol=1e-12)
+    legs = tour_legs(q, prob.rho, closed=False)
+    assert float(legs.sum()) == pytest.approx(length, rel=1e-9)

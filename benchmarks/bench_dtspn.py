@@ -3,7 +3,11 @@
 Protocol: every instance of ``dtspn-behdani/instances`` (n = 6..30 regions, delta in
 {0.25, 0.5, 1.0}, uniform (V=1) or variable (V=0) radii), rho = delta as in
 ``summary.csv``; ``solve_dtspn`` with a 1 s time limit and seed 0, one process, one
-core, instances run one after the other. The gap is ``length / UB - 1`` with UB the
+core, instances run one after the other. The limit is CPU time of the process
+(``time.process_time``, what a quiet core would give in 1 s of wall-clock; on a loaded
+machine wall-clock seconds are worth less) unless ``COVIS_BENCH_DTSPN_CLOCK=wall``;
+both the CPU and the wall-clock time of every instance are reported, with the load
+average. The gap is ``length / UB - 1`` with UB the
 best known length of the branch-and-bound reference (one hour per instance); a
 negative gap means a shorter tour than the reference. Every tour is checked: each
 region exactly once, every point in its disk, the length equal to the sum of the
@@ -66,6 +70,12 @@ def run() -> BenchResult:
     split = json.loads((Path(__file__).with_name("dtspn_split.json")).read_text())
     half_of = {n: "tune" for n in split["tune"]} | {n: "held_out" for n in split["held_out"]}
     only = os.environ.get("COVIS_BENCH_DTSPN_HALF", "")
+    clock_name = os.environ.get("COVIS_BENCH_DTSPN_CLOCK", "cpu")
+    clock = time.perf_counter if clock_name == "wall" else time.process_time
+    load_before = os.getloadavg()
+    # compile the Dubins kernels before the first timed instance
+    solve_dtspn(np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]]), np.full(3, 0.5), 1.0,
+                time_limit_s=0.5, rng=np.random.default_rng(SEED))
     records: list[dict[str, Any]] = []
     for path in files:
         if only and half_of[path.stem] != only:
@@ -76,14 +86,16 @@ def run() -> BenchResult:
             continue
         ref = refs[key]
         centers, radii = parse_disk_instance(path.read_text(), source=str(path))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         tour = solve_dtspn(centers, radii, ref["rho"], time_limit_s=TIME_LIMIT_S,
-                           rng=np.random.default_rng(SEED))
+                           rng=np.random.default_rng(SEED), clock=clock)
         elapsed = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         _check(tour.length, tour.order, tour.configs, centers, radii, ref["rho"])
         records.append({"instance": path.stem, "half": half_of[path.stem], "n": key[0], "delta": key[2] / 100, "V": key[3],
                         "length": tour.length, "ub": ref["ub"], "lb": ref["lb"],
-                        "gap_pct": 100.0 * (tour.length / ref["ub"] - 1.0), "time_s": elapsed})
+                        "gap_pct": 100.0 * (tour.length / ref["ub"] - 1.0), "time_s": elapsed,
+                        "cpu_s": cpu})
 
     groups: dict[tuple[int, float, int], list[dict[str, Any]]] = defaultdict(list)
     for r in records:
@@ -111,7 +123,9 @@ def run() -> BenchResult:
     write_atomic(per_instance_path, json.dumps(records, indent=1))
     all_gaps = np.array([r["gap_pct"] for r in records])
     all_times = np.array([r["time_s"] for r in records])
+    all_cpu = np.array([r["cpu_s"] for r in records])
     worst = max(records, key=lambda r: r["gap_pct"])
+    worst5 = sorted(records, key=lambda r: -r["gap_pct"])[:5]
     return BenchResult(
         name=name,
         columns=["n", "delta", "V", "count", "mean_gap_pct", "worst_gap_pct", "best_gap_pct",
@@ -124,15 +138,23 @@ def run() -> BenchResult:
             "median_gap_pct": float(np.median(all_gaps)),
             "worst_gap_pct": float(all_gaps.max()),
             "worst_instance": worst["instance"],
+            "worst_5": [(r["instance"], round(r["gap_pct"], 3)) for r in worst5],
+            "clock": "wall" if clock_name == "wall" else "cpu (process_time)",
+            "load_average_before_after": [list(load_before), list(os.getloadavg())],
+            "mean_cpu_s": float(all_cpu.mean()),
+            "max_cpu_s": float(all_cpu.max()),
             "instances_below_ub": int(np.sum(all_gaps < 0)),
             "fraction_gap_below_1pct": float(np.mean(all_gaps < 1.0)),
             "mean_time_s": float(all_times.mean()),
             "max_time_s": float(all_times.max()),
-            "target_mean_gap_below_1pct": bool(all_gaps.mean() < 1.0),
-            "halves": {h: {"instances": len(g), "mean_gap_pct": float(np.mean(g)),
-                           "worst_gap_pct": float(np.max(g))}
+            "target_mean_gap_below_0_5pct": bool(all_gaps.mean() < 0.5),
+            "target_worst_gap_below_5pct": bool(all_gaps.max() < 5.0),
+            "halves": {h: {"instances": len(rs), "mean_gap_pct": float(np.mean([r["gap_pct"] for r in rs])),
+                           "worst_gap_pct": float(np.max([r["gap_pct"] for r in rs])),
+                           "worst_5": [(r["instance"], round(r["gap_pct"], 3))
+                                       for r in sorted(rs, key=lambda r: -r["gap_pct"])[:5]]}
                        for h in ("tune", "held_out")
-                       if (g := [r["gap_pct"] for r in records if r["half"] == h])},
+                       if (rs := [r for r in records if r["half"] == h])},
             "target": "worst gap < 5 %, mean < 0.5 %, <= 1 s per instance (both halves)",
             "by_n": by_n,
             "by_delta": by_delta,

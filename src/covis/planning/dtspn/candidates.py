@@ -211,14 +211,16 @@ def _informed_candidates(prob: _Problem, state: _State) -> tuple[np.ndarray, np.
 def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             grid_size: int, deadline: float, jumps: int = 0,
             rng: np.random.Generator | None = None, sweep: bool = True,
-            global_first: int = 0) -> _State:
-    """Iterated DP over shrinking windows around the current configurations."""
+            global_first: int = 0, max_passes: int | None = None) -> _State:
+    """Iterated DP over shrinking windows around the current configurations (at most
+    ``max_passes`` DP passes)."""
     grid = np.linspace(-1.0, 1.0, grid_size)
     w = window
     best = _coordinate_sweep(prob, state) if sweep and prob.clock() < deadline else state.copy()
     first = True
     passes = 0
-    while w >= min_window and prob.clock() < deadline:
+    while (w >= min_window and prob.clock() < deadline
+           and (max_passes is None or passes < max_passes)):
         phi, theta = _window_candidates(best, w, w, grid)
         if first and global_first and rng is not None:
             # one pass over a full uniform grid per region: escapes loops and poor basins
@@ -323,3 +325,34 @@ def _apply_skip_choice(prob: _Problem, state: _State, phi: np.ndarray, theta: np
         new.order, new.phi, new.theta = new.order[perm], new.phi[perm], new.theta[perm]
     new.length = _length(prob, new.order, new.phi, new.theta)
     return new if new.length <= dp_length + 1e-9 * max(1.0, dp_length) else None
+
+
+def _repair_loops(prob: _Problem, state: _State, count: int, global_n: int = 8) -> _State:
+    """Re-choose the configurations around the ``count`` legs that exceed their chord the
+    most, over a full uniform grid per region (a heading about pi off makes a loop of
+    about 2 pi rho that shrinking windows cannot undo); keep what is shorter."""
+    n = state.order.shape[0]
+    if n < 3 or count <= 0:
+        return state
+    q = prob.configs(state.order, state.phi, state.theta)
+    legs = tour_legs(q, prob.rho, closed=prob.closed, start=prob.start)
+    seq = q if prob.start is None else np.vstack([prob.start[None, :], q])
+    nxt = np.roll(seq, -1, axis=0)[:legs.shape[0]]
+    excess = legs - np.hypot(*(nxt[:, :2] - seq[:legs.shape[0], :2]).T)
+    off = 1 if prob.start is not None else 0
+    cyclic = prob.closed and prob.start is None
+    best = state
+    for leg in np.argsort(-excess)[:count]:
+        if excess[leg] < 0.5 * math.pi * prob.rho:
+            break
+        k = int(leg) - off  # the leg runs from position k to k + 1
+        affected = np.zeros(n, dtype=bool)
+        for d in (-1, 0, 1, 2):
+            kk = (k + d) % n if cyclic else k + d
+            if 0 <= kk < n:
+                affected[kk] = True
+        cand = _local_reopt(prob, best, affected, math.pi / 16, 3, global_n)
+        cand.length = _length(prob, cand.order, cand.phi, cand.theta)
+        if cand.length < best.length - 1e-9:
+            best = cand
+    return best

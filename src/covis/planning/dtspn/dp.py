@@ -189,7 +189,21 @@ def _dp_skip(prob: _Problem, order: np.ndarray, cand_phi: np.ndarray, cand_theta
     for row, (k, s) in enumerate(blocks):
         disks[row, :s] = order[k + 1:k + s + 1]
     disks = np.repeat(disks, m * m, axis=0)
-    skip_rows = disks[:, 0] >= 0
+    # a skip arc matters only where it is shorter than the best path through the layers
+    # it skips (min-plus products of the plain arcs): test coverage only there
+    plain = lengths[:(n - 1) * m * m].reshape(n - 1, m, m)
+    useful = np.zeros(lengths.shape[0], dtype=bool)
+    pos = (n - 1) * m * m
+    via = plain[:-1]
+    for s in range(1, max_skip + 1):
+        count = n - s - 1
+        if count <= 0:
+            break
+        via = np.min(via[:count, :, :, None] + plain[s:s + count, None, :, :], axis=2)
+        useful[pos:pos + count * m * m] = (lengths[pos:pos + count * m * m].reshape(count, m, m)
+                                           < via - 1e-12).reshape(-1)
+        pos += count * m * m
+    skip_rows = (disks[:, 0] >= 0) & useful
     ok = np.ones(lengths.shape[0], dtype=bool)
     if skip_rows.any():
         sub_ok = np.zeros(int(skip_rows.sum()), dtype=bool)

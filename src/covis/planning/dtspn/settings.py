@@ -43,3 +43,10 @@ class DtspnSettings:
     """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
     skip_max_candidates: int = 40
     """... in the passes with at most this many candidates per region."""
+    start_passes: int | None = 8
+    """At most this many DP passes refine each start (None: until the window is spent)."""
+    round_passes: int | None = 8
+    """At most this many DP passes refine the tour in each round of the local search."""
+    loop_repairs: int = 3
+    """Legs with the largest excess over their chord re-optimized over a full grid, after
+    each start, each round and before the polish."""

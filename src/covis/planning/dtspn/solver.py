@@ -10,7 +10,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from covis.errors import PlanningError
-from covis.planning.dtspn.candidates import _apply_choice, _refine, _uniform_candidates
+from covis.planning.dtspn.candidates import (
+    _apply_choice,
+    _refine,
+    _repair_loops,
+    _uniform_candidates,
+)
 from covis.planning.dtspn.dp import _dp
 from covis.planning.dtspn.instance import DtspnTour, tour_legs
 from covis.planning.dtspn.moves import _perturb, _try_cover, _try_or_opt, _try_two_opt
@@ -222,7 +227,11 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         state.length, choice = _dp(prob, state.order, phi, theta)
         _apply_choice(state, phi, theta, choice)
         starts.append(_refine(prob, state, window=math.pi / 8, min_window=prob.settings.start_min_window,
-                              grid_size=3, deadline=main_deadline, jumps=2, rng=rng))
+                              grid_size=3, deadline=main_deadline, jumps=2, rng=rng,
+                              max_passes=prob.settings.start_passes))
+        starts[-1] = _repair_loops(prob, starts[-1], prob.settings.loop_repairs)
+        log.debug("DTSPN start %d: length %.6f at %.3f s", len(starts), starts[-1].length,
+                  prob.clock() - (deadline - budget))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
@@ -232,6 +241,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         if found.length < best.length:
             best = found
     # final polish of the best solution
+    best = _repair_loops(prob, best, prob.settings.loop_repairs)
     return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5, deadline=deadline)
 
 
@@ -250,7 +260,9 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
             state = _lkh_reorder(prob, state, rng, 0.05 * budget)
         state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
-                        deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first)
+                        deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first,
+                        max_passes=prob.settings.round_passes)
+        state = _repair_loops(prob, state, prob.settings.loop_repairs)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1
@@ -258,7 +270,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-    log.debug("DTSPN start: %d rounds, length %.6f", rounds, best.length)
+    log.debug("DTSPN improve: %d rounds, length %.6f", rounds, best.length)
     return best
 
 

@@ -126,3 +126,28 @@ def test_skip_choice_makes_a_tour_of_the_dp_length() -> None:
     np.testing.assert_allclose(dist, prob.radii[new.order], rtol=1e-12)
     legs = tour_legs(q, prob.rho, closed=False)
     assert float(legs.sum()) == pytest.approx(length, rel=1e-9)
+
+
+def test_loop_repair_undoes_a_flipped_heading() -> None:
+    """A heading turned by pi makes a loop of about 2 pi rho; the repair's full grid holds
+    the original configuration, so the tour comes back to at most its original length."""
+    from covis.planning.dtspn.candidates import _repair_loops
+
+    ang = np.arange(6) * (2 * math.pi / 6)
+    centers = 6.0 * np.c_[np.cos(ang), np.sin(ang)]
+    prob = _Problem(centers, np.full(6, 0.5), 1.0, None, True, DtspnSettings(), time.perf_counter)
+    # a tour around the hexagon, visiting each disk at its outer point, heading tangent
+    order = np.arange(6)
+    phi = ang.copy()
+    theta = ang + math.pi / 2
+    base = _State(order, phi, theta, 0.0)
+    base.length = float(tour_legs(prob.configs(order, phi, theta), 1.0, closed=True).sum())
+    flipped = base.copy()
+    flipped.theta[2] += math.pi
+    flipped.length = float(tour_legs(prob.configs(order, flipped.phi, flipped.theta), 1.0,
+                                     closed=True).sum())
+    assert flipped.length > base.length + math.pi  # the flip costs a loop
+    repaired = _repair_loops(prob, flipped, 3)
+    q = prob.configs(repaired.order, repaired.phi, repaired.theta)
+    assert repaired.length == pytest.approx(float(tour_legs(q, 1.0, closed=True).sum()), rel=1e-12)
+    assert repaired.length <= base.length + 1e-9

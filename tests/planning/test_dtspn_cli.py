@@ -18,9 +18,10 @@ def _run(args: list[str]) -> tuple[int, str, str]:
     return result.exit_code, result.stdout, result.stderr
 
 
-def test_cli_prints_contract_json(shared_data: Path) -> None:
+@pytest.mark.parametrize("clock", [[], ["--cpu-time"]])
+def test_cli_prints_contract_json(shared_data: Path, clock: list[str]) -> None:
     path = shared_data / "dtspn-behdani" / "instances" / "dtspn-08-01-050-1.txt"
-    code, out, _ = _run([str(path), "--rho", "0.5", "--time-limit", "0.3", "--seed", "3"])
+    code, out, _ = _run([str(path), "--rho", "0.5", "--time-limit", "0.3", "--seed", "3", *clock])
     assert code == 0
     doc = json.loads(out)
     assert set(doc) == {"rho", "length", "tour"}

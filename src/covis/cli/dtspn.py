@@ -19,8 +19,13 @@ def dtspn_command(
     rho: Annotated[float, typer.Option("--rho", help="Turning radius (m), > 0.")],
     time_limit: Annotated[float, typer.Option("--time-limit", help="Search time (s).")] = 1.0,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0).")] = 0,
+    cpu_time: Annotated[bool, typer.Option(
+        "--cpu-time", help="Measure --time-limit in CPU time of this process (a loaded "
+        "machine then gives the search the same work as a quiet one), not wall-clock.")] = False,
 ) -> None:
     """Solve the Dubins TSP with disk neighbourhoods; print the tour as JSON."""
+    import time
+
     import numpy as np
 
     from covis.cli._errors import check_coordinates
@@ -41,7 +46,8 @@ def dtspn_command(
         check_coordinates([*centers[k], radii[k]], source=str(instance), field=f"region {k}")
     check_coordinates([rho], source=None, field="--rho")
     tour = solve_dtspn(centers, radii, rho, time_limit_s=time_limit,
-                       rng=np.random.default_rng(seed))
+                       rng=np.random.default_rng(seed),
+                       clock=time.process_time if cpu_time else time.perf_counter)
     print_json({
         "rho": rho,
         "length": tour.length,

@@ -50,3 +50,5 @@ class DtspnSettings:
     loop_repairs: int = 3
     """Legs with the largest excess over their chord re-optimized over a full grid, after
     each start, each round and before the polish."""
+    oropt_grid: int = 8
+    """Boundary angles x headings (per dimension) tried for a region that or-opt moves."""

@@ -250,8 +250,9 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     """Iterated local search from one start until the deadline (or ``max_rounds``)."""
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
-    gp = np.repeat(np.arange(8) * (_TWO_PI / 8), 8)
-    gt = np.tile(np.arange(8) * (_TWO_PI / 8), 8)
+    g = prob.settings.oropt_grid
+    gp = np.repeat(np.arange(g) * (_TWO_PI / g), g)
+    gt = np.tile(np.arange(g) * (_TWO_PI / g), g)
     cand = (gp, gt)
     rounds = 0
     while prob.clock() < deadline:

@@ -147,7 +147,7 @@ def test_loop_repair_undoes_a_flipped_heading() -> None:
     flipped.length = float(tour_legs(prob.configs(order, flipped.phi, flipped.theta), 1.0,
                                      closed=True).sum())
     assert flipped.length > base.length + math.pi  # the flip costs a loop
-    repaired = _repair_loops(prob, flipped, 3)
+    repaired = _repair_loops(prob, flipped, 3, math.inf)
     q = prob.configs(repaired.order, repaired.phi, repaired.theta)
     assert repaired.length == pytest.approx(float(tour_legs(q, 1.0, closed=True).sum()), rel=1e-12)
     assert repaired.length <= base.length + 1e-9

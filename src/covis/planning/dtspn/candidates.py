@@ -327,7 +327,8 @@ def _apply_skip_choice(prob: _Problem, state: _State, phi: np.ndarray, theta: np
     return new if new.length <= dp_length + 1e-9 * max(1.0, dp_length) else None
 
 
-def _repair_loops(prob: _Problem, state: _State, count: int, global_n: int = 8) -> _State:
+def _repair_loops(prob: _Problem, state: _State, count: int, deadline: float,
+                  global_n: int = 8) -> _State:
     """Re-choose the configurations around the ``count`` legs that exceed their chord the
     most, over a full uniform grid per region (a heading about pi off makes a loop of
     about 2 pi rho that shrinking windows cannot undo); keep what is shorter."""
@@ -343,7 +344,7 @@ def _repair_loops(prob: _Problem, state: _State, count: int, global_n: int = 8) 
     cyclic = prob.closed and prob.start is None
     best = state
     for leg in np.argsort(-excess)[:count]:
-        if excess[leg] < 0.5 * math.pi * prob.rho:
+        if excess[leg] < 0.5 * math.pi * prob.rho or prob.clock() >= deadline:
             break
         k = int(leg) - off  # the leg runs from position k to k + 1
         affected = np.zeros(n, dtype=bool)

@@ -118,7 +118,7 @@ def solve_dtspn(
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
-    deadline = t0 + 0.93 * float(time_limit_s)  # margin for the last pass and the output
+    deadline = t0 + 0.9 * float(time_limit_s)  # margin for the last pass and the output
     n_all = centers.shape[0]
 
     # regions that contain the fixed start are visited right there
@@ -229,7 +229,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         starts.append(_refine(prob, state, window=math.pi / 8, min_window=prob.settings.start_min_window,
                               grid_size=3, deadline=main_deadline, jumps=2, rng=rng,
                               max_passes=prob.settings.start_passes))
-        starts[-1] = _repair_loops(prob, starts[-1], prob.settings.loop_repairs)
+        starts[-1] = _repair_loops(prob, starts[-1], prob.settings.loop_repairs, main_deadline)
         log.debug("DTSPN start %d: length %.6f at %.3f s", len(starts), starts[-1].length,
                   prob.clock() - (deadline - budget))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
@@ -241,7 +241,7 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         if found.length < best.length:
             best = found
     # final polish of the best solution
-    best = _repair_loops(prob, best, prob.settings.loop_repairs)
+    best = _repair_loops(prob, best, prob.settings.loop_repairs, deadline)
     return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5, deadline=deadline)
 
 
@@ -263,7 +263,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
                         deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first,
                         max_passes=prob.settings.round_passes)
-        state = _repair_loops(prob, state, prob.settings.loop_repairs)
+        state = _repair_loops(prob, state, prob.settings.loop_repairs, deadline)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1

@@ -39,3 +39,16 @@ class DtspnSettings:
     """Window grid (per dimension) when re-optimizing around a move."""
     eval_windows: tuple[float, ...] = (math.pi / 8, math.pi / 24)
     """Window half-widths (rad) of those re-optimizations, widest first."""
+    max_skip: int = 2
+    """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
+    skip_max_candidates: int = 40
+    """... in the passes with at most this many candidates per region."""
+    start_passes: int | None = 8
+    """At most this many DP passes refine each start (None: until the window is spent)."""
+    round_passes: int | None = 8
+    """At most this many DP passes refine the tour in each round of the local search."""
+    loop_repairs: int = 3
+    """Legs with the largest excess over their chord re-optimized over a full grid, after
+    each start, each round and before the polish."""
+    oropt_grid: int = 8
+    """Boundary angles x headings (per dimension) tried for a region that or-opt moves."""

@@ -5,12 +5,17 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from covis.errors import PlanningError
-from covis.planning.dtspn.candidates import _apply_choice, _refine, _uniform_candidates
+from covis.planning.dtspn.candidates import (
+    _apply_choice,
+    _refine,
+    _repair_loops,
+    _uniform_candidates,
+)
 from covis.planning.dtspn.dp import _dp
 from covis.planning.dtspn.instance import DtspnTour, tour_legs
 from covis.planning.dtspn.moves import _perturb, _try_cover, _try_or_opt, _try_two_opt
@@ -96,6 +101,7 @@ def solve_dtspn(
     closed: bool = True,
     max_rounds: int | None = None,
     settings: DtspnSettings | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> DtspnTour:
     """Short Dubins tour (``closed``) or path (``closed=False``) touching every disk.
 
@@ -104,13 +110,15 @@ def solve_dtspn(
     ``max_rounds`` (perturbation rounds, default unlimited) makes the run independent
     of the machine's speed: with it and a generous time limit the result depends
     only on the inputs and ``rng``. ``settings``: the search knobs (default
-    ``DtspnSettings()``).
+    ``DtspnSettings()``). ``clock``: what ``time_limit_s`` is measured on (default
+    wall-clock ``time.perf_counter``; ``time.process_time`` gives a CPU-time budget,
+    which a loaded machine does not shrink).
     """
-    t0 = time.perf_counter()
+    t0 = clock()
     centers, radii, rho_f, st = _validate(centers_xy, radii_m, rho, start)
     if not math.isfinite(time_limit_s) or time_limit_s <= 0:
         raise PlanningError(f"time limit must be positive, got {time_limit_s!r}")
-    deadline = t0 + 0.93 * float(time_limit_s)  # margin for the last pass and the output
+    deadline = t0 + 0.9 * float(time_limit_s)  # margin for the last pass and the output
     n_all = centers.shape[0]
 
     # regions that contain the fixed start are visited right there
@@ -135,7 +143,7 @@ def solve_dtspn(
     slack = np.maximum(r_todo * _INSET,
                        8.0 * np.finfo(np.float64).eps * (np.abs(centers[todo]).max(axis=1) + r_todo))
     prob = _Problem(centers[todo], np.maximum(r_todo - slack, 0.5 * r_todo), rho_f, st, closed,
-                    settings if settings is not None else DtspnSettings())
+                    settings if settings is not None else DtspnSettings(), clock)
     state = _search(prob, deadline, rng, max_rounds)
     q = prob.configs(state.order, state.phi, state.theta)
     return _finish(rho_f, st, closed, at_start, q, todo[state.order])
@@ -208,7 +216,7 @@ def _lkh_reorder(prob: _Problem, state: _State, rng: np.random.Generator,
 def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
             max_rounds: int | None) -> _State:
     n = prob.centers.shape[0]
-    budget = max(deadline - time.perf_counter(), 1e-3)
+    budget = max(deadline - prob.clock(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
@@ -219,16 +227,21 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         state.length, choice = _dp(prob, state.order, phi, theta)
         _apply_choice(state, phi, theta, choice)
         starts.append(_refine(prob, state, window=math.pi / 8, min_window=prob.settings.start_min_window,
-                              grid_size=3, deadline=main_deadline, jumps=2, rng=rng))
+                              grid_size=3, deadline=main_deadline, jumps=2, rng=rng,
+                              max_passes=prob.settings.start_passes))
+        starts[-1] = _repair_loops(prob, starts[-1], prob.settings.loop_repairs, main_deadline)
+        log.debug("DTSPN start %d: length %.6f at %.3f s", len(starts), starts[-1].length,
+                  prob.clock() - (deadline - budget))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
     for k, state in enumerate(starts):
-        now = time.perf_counter()
+        now = prob.clock()
         share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
         found = _improve(prob, state, share, rng, max_rounds, budget)
         if found.length < best.length:
             best = found
     # final polish of the best solution
+    best = _repair_loops(prob, best, prob.settings.loop_repairs, deadline)
     return _refine(prob, best, window=0.02, min_window=1e-6, grid_size=5, deadline=deadline)
 
 
@@ -237,17 +250,20 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
     """Iterated local search from one start until the deadline (or ``max_rounds``)."""
     best = state.copy()
     # or-opt candidates: uniform set relative to the current configuration
-    gp = np.repeat(np.arange(8) * (_TWO_PI / 8), 8)
-    gt = np.tile(np.arange(8) * (_TWO_PI / 8), 8)
+    g = prob.settings.oropt_grid
+    gp = np.repeat(np.arange(g) * (_TWO_PI / g), g)
+    gt = np.tile(np.arange(g) * (_TWO_PI / g), g)
     cand = (gp, gt)
     rounds = 0
-    while time.perf_counter() < deadline:
+    while prob.clock() < deadline:
         # 3. reorder the current configurations (LKH), then local search on the order
         if prob.settings.lkh_reorder:
             state = _lkh_reorder(prob, state, rng, 0.05 * budget)
         state = _local_search(prob, state, cand, rng, deadline)
         state = _refine(prob, state, window=math.pi / 32, min_window=0.01, grid_size=3,
-                        deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first)
+                        deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first,
+                        max_passes=prob.settings.round_passes)
+        state = _repair_loops(prob, state, prob.settings.loop_repairs, deadline)
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1
@@ -255,7 +271,7 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-    log.debug("DTSPN start: %d rounds, length %.6f", rounds, best.length)
+    log.debug("DTSPN improve: %d rounds, length %.6f", rounds, best.length)
     return best
 
 
@@ -267,7 +283,7 @@ def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndar
     the tour near it.
     """
     active = {int(r) for r in state.order}
-    while time.perf_counter() < deadline:
+    while prob.clock() < deadline:
         new = _try_cover(prob, state)
         if new is None:
             new = _try_or_opt(prob, state, cand, rng, deadline, active=active)

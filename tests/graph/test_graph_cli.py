@@ -176,7 +176,8 @@ def test_main_loads_only_the_named_command(tmp_path: Path) -> None:
         "except SystemExit as exc:\n"
         "    code = exc.code\n"
         "loaded = sorted(m for m in sys.modules if m.startswith('covis.cli.'))\n"
-        "print('LOADED', code, ' '.join(loaded), 'scipy' in sys.modules)\n"
+        "heavy = 'typer' in sys.modules or 'pydantic' in sys.modules\n"
+        "print('LOADED', code, ' '.join(loaded), heavy, 'scipy' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          check=True).stdout
@@ -184,6 +185,28 @@ def test_main_loads_only_the_named_command(tmp_path: Path) -> None:
     assert doc["n_nodes"] == 4 and doc["generically_rigid"] is True
     last = out[out.index("LOADED"):].split()
     assert last[1] == "0"
-    assert set(last[2:-1]) == {"covis.cli._app", "covis.cli._common", "covis.cli._errors",
-                               "covis.cli.rigidity"}
+    assert set(last[2:-2]) == {"covis.cli._rigidity_core"}  # the plain form skips typer
+    assert last[-2] == "False"  # neither typer nor pydantic
     assert last[-1] == "False"  # a 4-node framework needs no scipy
+
+
+def test_fast_path_matches_the_typer_command(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from covis.cli._errors import MAX_COORDINATE
+    from covis.cli._rigidity_core import MAX_COORDINATE as CORE_MAX
+    from covis.cli._rigidity_core import run_file
+
+    assert CORE_MAX == MAX_COORDINATE
+    docs: list[object | str] = [{**K4, "sigma_m": 0.1}, K4] + [b[1] for b in BAD]
+    for k, doc in enumerate(docs):
+        path = tmp_path / f"case{k}.json"
+        path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+        typer_res = CliRunner().invoke(app, ["rigidity", str(path)])
+        code = run_file(str(path))
+        out, err = capsys.readouterr()
+        assert (code, out, err) == (typer_res.exit_code, typer_res.stdout, typer_res.stderr)
+    for target in (tmp_path / "nope.json", tmp_path):
+        typer_res = CliRunner().invoke(app, ["rigidity", str(target)])
+        code = run_file(str(target))
+        out, err = capsys.readouterr()
+        assert code == 2 and (out, err) == (typer_res.stdout, typer_res.stderr)

@@ -6,7 +6,9 @@ Library imports happen inside the commands so that ``covis --help`` stays fast.
 Start-up: :func:`main` imports only the module of the command named on the command line
 (``covis rigidity FILE`` loads typer and :mod:`covis.cli.rigidity`, not the DDS or
 simulator commands); ``covis --help``, an unknown name and ``covis.cli.app`` load every
-command module, so the full application is always the same.
+command module, so the full application is always the same. The plain ``covis rigidity
+FILE`` (one argument, not an option) skips typer altogether
+(:func:`covis.cli._rigidity_core.run_file`: the same output, errors and exit status).
 """
 
 from __future__ import annotations
@@ -56,8 +58,12 @@ def __getattr__(name: str) -> Any:
 
 
 def main() -> None:
+    args = sys.argv[1:]
+    if len(args) == 2 and args[0] == "rigidity" and not args[1].startswith("-"):
+        from covis.cli._rigidity_core import run_file
+
+        sys.exit(run_file(args[1]))
     from covis.cli._errors import run
 
-    args = sys.argv[1:]
     module = COMMAND_MODULES.get(args[0]) if args else None
     run(_load([module]) if module is not None else _full_app())

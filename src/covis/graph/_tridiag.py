@@ -15,6 +15,13 @@ forward and one backward sweep. The diagonal blocks of the inverse ``Z = L^-T L^
 from the Takahashi recurrence ``Z_ii = L_i^-T (I + C_i^T Z_(i+1,i+1) C_i) L_i^-1`` from the
 last block back. Everything is dense LAPACK on blocks of a few dozen coordinates: exact (the
 same numbers as a dense Cholesky up to rounding) and linear in the number of blocks.
+
+The coupling ``B_i`` is nonzero only in the rows ``R_(i+1)`` of block i+1 (nodes with an
+edge into block i) and the columns ``Q_i`` of block i (nodes with an edge into block i+1).
+Each block lists ``Q_i`` last, so ``C_i = B_i[R, Q] L_i[Q, Q]^-T`` is nonzero on ``(R, Q)``
+only (``L_i^-T`` is upper triangular), the Schur update touches ``S_(i+1)[R, R]`` only, and
+the recurrence needs ``Z_(i+1,i+1)[R, R]`` only: the work is one Cholesky and one triangular
+inverse per block plus products of the interface size.
 """
 
 from __future__ import annotations
@@ -94,6 +101,10 @@ class BlockPattern:
     size: int
     target: IndexArray
     keep: npt.NDArray[np.bool_]
+    rows_next: tuple[IndexArray, ...] = ()
+    """Per block i < last: local rows ``R_(i+1)`` of block i+1 coupled to block i."""
+    tail: tuple[int, ...] = ()
+    """Per block i < last: ``|Q_i|``, the last coordinates of block i (coupled to block i+1)."""
 
 
 def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
@@ -104,14 +115,31 @@ def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
     free[pinned] = False
     block_of = np.full(nc, -1, dtype=np.intp)
     local = np.full(nc, -1, dtype=np.intp)
+    node_block = np.full(n, -1, dtype=np.intp)
+    for b, nodes in enumerate(node_blocks):
+        node_block[nodes] = b
+    # interface nodes: an edge from block b into block b + 1 (either orientation)
+    bi, bj = node_block[edges[:, 0]], node_block[edges[:, 1]]
+    lo = np.where(bi < bj, edges[:, 0], edges[:, 1])
+    hi = np.where(bi < bj, edges[:, 1], edges[:, 0])
+    cross = bi != bj
+    to_next = np.zeros(n, dtype=bool)
+    to_next[lo[cross]] = True
+    from_prev = np.zeros(n, dtype=bool)
+    from_prev[hi[cross]] = True
     coords = []
     a = np.arange(d)
+    tail = []
     for b, nodes in enumerate(node_blocks):
-        c = (d * nodes[:, None] + a).reshape(-1)
+        ordered = np.concatenate([nodes[~to_next[nodes]], nodes[to_next[nodes]]])
+        c = (d * ordered[:, None] + a).reshape(-1)
         c = c[free[c]]
         block_of[c] = b
         local[c] = np.arange(c.size)
         coords.append(c.astype(np.intp))
+        if b + 1 < len(node_blocks):
+            tail.append(int(np.count_nonzero(to_next[c // d])))
+    rows_next = tuple(np.flatnonzero(from_prev[c // d]).astype(np.intp) for c in coords[1:])
     sizes = [c.size for c in coords]
     diag_offset, off_offset = [], []
     pos = 0
@@ -142,7 +170,7 @@ def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
     target[below] = oofs[bc[below]] + lr[below] * sc[below] + lc[below]
     keep = on_diag | below
     return BlockPattern(nc, tuple(coords), tuple(diag_offset), tuple(off_offset), pos,
-                        target[keep], keep)
+                        target[keep], keep, rows_next, tuple(tail))
 
 
 def assemble(pattern: BlockPattern, outer: FloatArray) -> FloatArray:
@@ -165,58 +193,91 @@ class BlockTridiagonalCholesky:
     def __init__(self, pattern: BlockPattern, buffer: FloatArray) -> None:
         self.pattern = pattern
         self.ok = True
-        self._w: list[FloatArray] = []  # L_b^-1
-        self._c: list[FloatArray] = []
+        self._low: list[FloatArray] = []  # L_b
+        self._inv: list[FloatArray] | None = None  # L_b^-1, when first needed
+        self._c: list[FloatArray] = []  # C_b on (R_(b+1), Q_b)
         sizes = [c.size for c in pattern.coords]
         c_prev: FloatArray | None = None
         for b, s in enumerate(sizes):
             o = pattern.diag_offset[b]
             s_mat = buffer[o:o + s * s].reshape(s, s)
             if c_prev is not None:
-                s_mat = s_mat - c_prev @ c_prev.T
+                r = pattern.rows_next[b - 1]
+                s_mat = s_mat.copy()
+                s_mat[np.ix_(r, r)] -= c_prev @ c_prev.T
             low, info = lapack.dpotrf(s_mat, lower=True, clean=True)
             if info != 0:
                 self.ok = False
                 return
-            w, info = lapack.dtrtri(low, lower=True)
-            if info != 0:
-                self.ok = False
-                return
-            self._w.append(w)
+            self._low.append(low)
             if b + 1 < len(sizes):
                 oo = pattern.off_offset[b]
+                q0 = s - pattern.tail[b]
                 bmat = buffer[oo:oo + sizes[b + 1] * s].reshape(sizes[b + 1], s)
-                c_prev = bmat @ w.T  # C_b = B_b L_b^-T
+                b_rq = bmat[pattern.rows_next[b], q0:]
+                # C = B_RQ L_QQ^-T, i.e. C^T = L_QQ^-1 B_RQ^T
+                ct, info = lapack.dtrtrs(low[q0:, q0:], np.ascontiguousarray(b_rq.T), lower=1)
+                if info != 0:
+                    self.ok = False
+                    return
+                c_prev = np.ascontiguousarray(ct.T)
                 self._c.append(c_prev)
+
+    def _inverses(self) -> list[FloatArray]:
+        """``L_b^-1`` of every block (triangular inverses, computed once): solves and the
+        inverse diagonal are then matrix products."""
+        if self._inv is None:
+            self._inv = [lapack.dtrtri(low, lower=1)[0] for low in self._low]
+        return self._inv
 
     def solve(self, rhs_full: FloatArray) -> FloatArray:
         """``x`` with ``A x[free] = rhs[free]``, zero at pinned coordinates; (n,) or (n, k)."""
         one = rhs_full.ndim == 1
         rhs = rhs_full[:, None] if one else rhs_full
-        out = np.zeros((self.pattern.n_coords, rhs.shape[1]))
+        pat = self.pattern
+        inv = self._inverses()
+        out = np.zeros((pat.n_coords, rhs.shape[1]))
         ys: list[FloatArray] = []
         y: FloatArray | None = None
-        for b, coords in enumerate(self.pattern.coords):
+        for b, coords in enumerate(pat.coords):
             r = rhs[coords]
-            y = self._w[b] @ (r if y is None else r - self._c[b - 1] @ y)
+            if y is not None:
+                q0 = y.shape[0] - pat.tail[b - 1]
+                r[pat.rows_next[b - 1]] -= self._c[b - 1] @ y[q0:]
+            y = inv[b] @ r
             ys.append(y)
         x: FloatArray | None = None
         for b in range(len(ys) - 1, -1, -1):
             y = ys[b]
-            x = self._w[b].T @ (y if x is None else y - self._c[b].T @ x)
-            out[self.pattern.coords[b]] = x
+            if x is not None:
+                q0 = y.shape[0] - pat.tail[b]
+                y[q0:] -= self._c[b].T @ x[pat.rows_next[b]]
+            x = inv[b].T @ y
+            out[pat.coords[b]] = x
         return out[:, 0] if one else out
 
     def inverse_diagonal(self, n: int) -> FloatArray:
         """(n,) diagonal of the inverse of the grounded matrix; 0 at pinned coordinates."""
+        pat = self.pattern
         out = np.zeros(n)
-        z_next: FloatArray | None = None
-        for b in range(len(self._w) - 1, -1, -1):
-            w = self._w[b]
-            z = w.T @ w
-            if z_next is not None:  # Z_b = W^T W + (C_b W)^T Z_(b+1) (C_b W), W = L_b^-1
-                g = self._c[b] @ w
-                z += g.T @ (z_next @ g)
-            out[self.pattern.coords[b]] = np.diagonal(z)
-            z_next = z
+        z_next: FloatArray | None = None  # Z_(b+1,b+1)[R_(b+1), R_(b+1)]
+        inv = self._inverses()
+        for b in range(len(inv) - 1, -1, -1):
+            w = inv[b]  # W = L_b^-1
+            diag = np.einsum("ij,ij->j", w, w)  # diag(W^T W)
+            g: FloatArray | None = None
+            zg: FloatArray | None = None
+            if z_next is not None:  # Z_b = W^T W + G^T Z_(b+1)[R, R] G, G = C_b W (rows R)
+                q0 = w.shape[0] - pat.tail[b]
+                g = self._c[b] @ w[q0:]
+                zg = z_next @ g
+                diag += np.einsum("ij,ij->j", g, zg)
+            out[pat.coords[b]] = diag
+            if b > 0:
+                r = pat.rows_next[b - 1]
+                wr = w[:, r]
+                z = wr.T @ wr
+                if g is not None and zg is not None:
+                    z += g[:, r].T @ zg[:, r]
+                z_next = z
         return out

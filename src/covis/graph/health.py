@@ -97,7 +97,7 @@ class _EdgeSet:
         self._pinned: npt.NDArray[np.intp] | None = None
         self._blocks: tuple[IndexArray, ...] | bool | None = False  # False: not computed
         self._patterns: dict[tuple[int, bytes], BlockPattern] = {}
-        self._csr_pattern: dict[int, tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]] = {}
+        self._csr: dict[int, sp.csr_array] = {}
 
     def outer(self, p: FloatArray, w: FloatArray, unit: bool) -> FloatArray:
         """(E, d, d) edge terms ``w_k u_k u_k^T`` (``u`` unit if ``unit``, else p_i - p_j)."""
@@ -109,18 +109,24 @@ class _EdgeSet:
         return out
 
     def rigidity_operator(self, p: FloatArray) -> sp.csr_array:
-        """Sparse (E, dN) rigidity matrix (rows p_i - p_j); the pattern is cached."""
+        """Sparse (E, dN) rigidity matrix (rows p_i - p_j); the matrix object is cached per
+        dimension and its values overwritten (a fresh scipy matrix costs more than the
+        products it serves)."""
         n, d = p.shape
         e = self.edges
-        if d not in self._csr_pattern:
+        diff = p[e[:, 0]] - p[e[:, 1]]
+        data = np.concatenate([diff, -diff], axis=1).reshape(-1)
+        r = self._csr.get(d)
+        if r is None:
             a = np.arange(d)
             cols = np.concatenate([d * e[:, :1] + a, d * e[:, 1:] + a], axis=1).reshape(-1)
             indptr = np.arange(0, 2 * d * e.shape[0] + 1, 2 * d)
-            self._csr_pattern[d] = (cols.astype(np.int32), indptr.astype(np.int32))
-        cols, indptr = self._csr_pattern[d]
-        diff = p[e[:, 0]] - p[e[:, 1]]
-        data = np.concatenate([diff, -diff], axis=1).reshape(-1)
-        return sp.csr_array((data, cols, indptr), shape=(e.shape[0], d * n))
+            r = sp.csr_array((data, cols.astype(np.int32), indptr.astype(np.int32)),
+                             shape=(e.shape[0], d * n))
+            self._csr[d] = r
+        else:
+            r.data[:] = data
+        return r
 
     def pinned(self, basis: FloatArray) -> npt.NDArray[np.intp]:
         """Coordinates to pin: the cached choice while ``basis`` stays well conditioned on it."""

@@ -9,7 +9,9 @@ per SIMD lane, one thread):
   ``sin``/``cos`` of the two absolute headings by the angle-difference identities;
 - each word's first arc is one ``atan2`` of the tangent direction already rotated by
   ``-alpha`` (complex products instead of sums of ``atan2``); its last arc follows from
-  the first because first + last = ``beta - alpha`` modulo 2 pi (CSC words);
+  the first because first + last = ``beta - alpha`` modulo 2 pi (CSC words); RLR and
+  LRL reuse the tangent angles of RSR and LSL (the same vectors, mirrored for LRL), so
+  six words take six ``atan2``, not eight;
 - ``sin``, ``cos``, ``atan2`` and ``acos`` are inline polynomials (below) instead of
   calls into libm, which the vectorizer cannot widen; word selection and feasibility
   are selects, not branches.
@@ -112,9 +114,9 @@ def _atan2(y: float, x: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _csc_total(p: float, vy: float, vx: float, arcs: float, sign: float) -> float:
-    """p + t + mod(arcs + sign t) with t = mod(atan2(vy, vx)) the first arc."""
-    t: float = _mod2pi(_atan2(vy, vx))
+def _csc_total(p: float, angle: float, arcs: float, sign: float) -> float:
+    """p + t + mod(arcs + sign t) with t = mod(angle) the first arc."""
+    t: float = _mod2pi(angle)
     total: float = p + t + _mod2pi(arcs + sign * t)
     return total
 
@@ -149,16 +151,16 @@ def _shortest(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float
     p_sq = 2.0 + d2 - 2.0 * cab + 2.0 * diff
     x = d + sa - sb
     y = cb - ca
-    total = _csc_total(math.sqrt(max(p_sq, 0.0)), y * ca - x * sa, x * ca + y * sa,
-                       dab, -1.0)
+    angle_lsl = _atan2(y * ca - x * sa, x * ca + y * sa)
+    total = _csc_total(math.sqrt(max(p_sq, 0.0)), angle_lsl, dab, -1.0)
     best = total if p_sq >= -1e-12 else math.inf
     word = 0
     # RSR: (d - sa + sb, ca - cb), first arc alpha - tmp
     p_sq = 2.0 + d2 - 2.0 * cab - 2.0 * diff
     x = d - sa + sb
     y = ca - cb
-    total = _csc_total(math.sqrt(max(p_sq, 0.0)), -(y * ca - x * sa), x * ca + y * sa,
-                       dba, -1.0)
+    angle_rsr = _atan2(-(y * ca - x * sa), x * ca + y * sa)
+    total = _csc_total(math.sqrt(max(p_sq, 0.0)), angle_rsr, dba, -1.0)
     better = p_sq >= -1e-12 and total < best
     best = total if better else best
     word = 1 if better else word
@@ -169,7 +171,7 @@ def _shortest(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float
     y1 = -ca - cb
     x = x1 * p - 2.0 * y1
     y = 2.0 * x1 + y1 * p
-    total = _csc_total(p, y * ca - x * sa, x * ca + y * sa, -dab, 1.0)
+    total = _csc_total(p, _atan2(y * ca - x * sa, x * ca + y * sa), -dab, 1.0)
     better = p_sq >= -1e-12 and total < best
     best = total if better else best
     word = 2 if better else word
@@ -180,29 +182,27 @@ def _shortest(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float
     y1 = ca + cb
     x = x1 * p + 2.0 * y1
     y = y1 * p - 2.0 * x1
-    total = _csc_total(p, -(y * ca - x * sa), x * ca + y * sa, dab, 1.0)
+    total = _csc_total(p, _atan2(-(y * ca - x * sa), x * ca + y * sa), dab, 1.0)
     better = p_sq >= -1e-12 and total < best
     best = total if better else best
     word = 3 if better else word
     # RLR: middle arc p = 2 pi - acos(c) in [pi, 2 pi];
-    # phi = atan2(ca - cb, d - sa + sb); t = alpha - phi + p/2
+    # phi = atan2(ca - cb, d - sa + sb); t = alpha - phi + p/2, and alpha - phi is the
+    # angle of RSR's tangent (the same vector rotated by -alpha)
     c = (6.0 - d2 + 2.0 * cab + 2.0 * diff) * 0.125
     cc = min(max(c, -1.0), 1.0)
     p = _TWO_PI - _atan2(math.sqrt((1.0 - cc) * (1.0 + cc)), cc)
-    x = d - sa + sb
-    y = ca - cb
-    t = _mod2pi(_atan2(-(y * ca - x * sa), x * ca + y * sa) + 0.5 * p)
+    t = _mod2pi(angle_rsr + 0.5 * p)
     total = p + t + _mod2pi((th0 - th1) - t + p)
     better = abs(c) <= 1.0 + 1e-12 and total < best
     best = total if better else best
     word = 4 if better else word
-    # LRL: phi = atan2(ca - cb, d + sa - sb); t = -alpha - phi + p/2
+    # LRL: phi = atan2(ca - cb, d + sa - sb); t = -alpha - phi + p/2, and -(alpha + phi)
+    # is the angle of LSL's tangent (the mirror vector, rotated by -alpha), mod 2 pi
     c = (6.0 - d2 + 2.0 * cab - 2.0 * diff) * 0.125
     cc = min(max(c, -1.0), 1.0)
     p = _TWO_PI - _atan2(math.sqrt((1.0 - cc) * (1.0 + cc)), cc)
-    x = d + sa - sb
-    y = ca - cb
-    t = _mod2pi(0.5 * p - _atan2(y * ca + x * sa, x * ca - y * sa))
+    t = _mod2pi(0.5 * p + angle_lsl)
     total = p + t + _mod2pi((th1 - th0) - t + p)
     better = abs(c) <= 1.0 + 1e-12 and total < best
     best = total if better else best

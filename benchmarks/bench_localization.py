@@ -40,6 +40,17 @@ Protocol.
    uncropped cloud; target 100 ms; peer: the same 1 mrad sweep on the cropped cloud
    (``exhaustive_orientation(..., crop=True)``), interleaved.  Also reported: one full ``CollaborativeLocalizer.step``
    on the TIERS bag (filter, graph health, CRLB, solve).
+4. Scheduled ranging (issue 12; ``benchmarks/_scheduled_localizer.py``): N = 20 robots in
+   a 40 m square (the side is the radio range) moving at 0.2 m/s with a heading random
+   walk, 10 Hz cycles for 10 s, seed 0; ranges from ``covis.sim.uwb.UwbModel`` on one
+   channel (1 ms per exchange, 100 per cycle; sigma 0.1 m, 5 % loss, default outliers)
+   for the pairs each scheme requests, fed as epochs to ``CollaborativeLocalizer``
+   (default config, ranges only). Schemes: the rigidity-aware schedule
+   (``plan_schedule``, planned once a second from the localizer's estimate) and
+   round-robin over the estimated in-range pairs, at 370 and 1000 ranges/s; and every
+   pair every cycle (190 requests per cycle: the channel loses those beyond its air
+   time). Score: per-cycle RMSE after the best rigid alignment to the truth, from 3 s on.
+   ``COVIS_BENCH_NO_SCHEDULE=1`` skips this part.
 """
 
 from __future__ import annotations
@@ -356,6 +367,10 @@ def run() -> BenchResult:
         summary["tiers"] = f"skipped: no data at {Path(SHARED_DATA)}"
     bench_crlb(rows, summary)
     bench_speed(rows, summary)
+    if not os.environ.get("COVIS_BENCH_NO_SCHEDULE"):
+        from benchmarks._scheduled_localizer import bench_scheduled
+
+        bench_scheduled(rows, summary)
     summary["load_avg"] = load_avg()
     return BenchResult(
         name="localization",

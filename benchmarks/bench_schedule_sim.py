@@ -55,9 +55,9 @@ CANDIDATE_FRACTION = 0.95
 
 
 def _move(p: np.ndarray, heading: np.ndarray, rng: np.random.Generator,
-          dt: float) -> tuple[np.ndarray, np.ndarray]:
+          dt: float, speed_m_s: float = SPEED_M_S) -> tuple[np.ndarray, np.ndarray]:
     heading = heading + rng.normal(0.0, TURN_RAD_SQRT_S * np.sqrt(dt), heading.shape)
-    q = p + SPEED_M_S * dt * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    q = p + speed_m_s * dt * np.stack([np.cos(heading), np.sin(heading)], axis=1)
     for axis in range(2):  # reflect at the walls
         low, high = q[:, axis] < 0.0, q[:, axis] > SIDE_M
         q[low, axis] = -q[low, axis]

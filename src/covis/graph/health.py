@@ -471,6 +471,10 @@ def _extend(x: FloatArray, y: FloatArray) -> FloatArray:
     keep = norms > 1e-10
     if not keep.any():
         return x
+    if y.shape[1] == 1:  # one column: the second pass and a normalisation are the QR
+        y = y / norms[0]
+        y = y - x @ (x.T @ y)
+        return np.concatenate([x, y / float(np.linalg.norm(y))], axis=1)
     y = y[:, keep] / norms[keep]
     y = y - x @ (x.T @ y)
     c, info = lapack.dpotrf(y.T @ y, lower=False, clean=True)

@@ -321,3 +321,15 @@ def test_compiled_kernel_broadcasts_one_configuration() -> None:
         assert to_s[k] == pytest.approx(_reference(q[k], s, 1.2)[0], abs=1e-9)
     with pytest.raises(PlanningError):
         dubins_lengths(q[:3], q[:4], 1.0)
+
+
+def test_compiled_kernel_broadcasts_over_several_blocks() -> None:
+    from covis.planning.dubins import dubins_lengths_numpy
+
+    rng = np.random.default_rng(11)
+    q = np.c_[rng.uniform(-6, 6, (2500, 2)), rng.uniform(0, TWO_PI, 2500)]  # > 2 blocks
+    s = np.array([0.3, -0.2, 1.0])
+    for a, b in ((s, q), (q, s)):
+        got, _ = dubins_lengths(a, b, 1.0)
+        ref, _ = dubins_lengths_numpy(a, b, 1.0)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)

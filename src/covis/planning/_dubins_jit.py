@@ -122,9 +122,10 @@ def _csc_total(p: float, angle: float, arcs: float, sign: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _shortest(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
-              inv_rho: float) -> tuple[float, int]:
-    """Normalized length and word index of the shortest path between two configurations."""
+def _csc(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
+         inv_rho: float) -> tuple[float, int, float, float, float, float]:
+    """Shortest CSC word (normalized length, index) and what the CCC words need: the
+    tangent angles of LSL and RSR and the cosines of the RLR and LRL middle arcs."""
     dx = x1 - x0
     dy = y1 - y0
     dist = math.sqrt(dx * dx + dy * dy)
@@ -186,28 +187,79 @@ def _shortest(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float
     better = p_sq >= -1e-12 and total < best
     best = total if better else best
     word = 3 if better else word
+    c_rlr = (6.0 - d2 + 2.0 * cab + 2.0 * diff) * 0.125
+    c_lrl = (6.0 - d2 + 2.0 * cab - 2.0 * diff) * 0.125
+    return best, word, angle_lsl, angle_rsr, c_rlr, c_lrl
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _feasible_ccc(c_rlr: float, c_lrl: float) -> bool:
+    return abs(c_rlr) <= 1.0 + 1e-12 or abs(c_lrl) <= 1.0 + 1e-12
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _ccc(best: float, word: int, angle_lsl: float, angle_rsr: float, c_rlr: float,
+         c_lrl: float, dth: float) -> tuple[float, int]:
+    """The CCC words after the CSC ones (replaced only when strictly shorter);
+    ``dth = theta0 - theta1``."""
     # RLR: middle arc p = 2 pi - acos(c) in [pi, 2 pi];
     # phi = atan2(ca - cb, d - sa + sb); t = alpha - phi + p/2, and alpha - phi is the
     # angle of RSR's tangent (the same vector rotated by -alpha)
-    c = (6.0 - d2 + 2.0 * cab + 2.0 * diff) * 0.125
+    c = c_rlr
     cc = min(max(c, -1.0), 1.0)
     p = _TWO_PI - _atan2(math.sqrt((1.0 - cc) * (1.0 + cc)), cc)
     t = _mod2pi(angle_rsr + 0.5 * p)
-    total = p + t + _mod2pi((th0 - th1) - t + p)
+    total = p + t + _mod2pi(dth - t + p)
     better = abs(c) <= 1.0 + 1e-12 and total < best
     best = total if better else best
     word = 4 if better else word
     # LRL: phi = atan2(ca - cb, d + sa - sb); t = -alpha - phi + p/2, and -(alpha + phi)
     # is the angle of LSL's tangent (the mirror vector, rotated by -alpha), mod 2 pi
-    c = (6.0 - d2 + 2.0 * cab - 2.0 * diff) * 0.125
+    c = c_lrl
     cc = min(max(c, -1.0), 1.0)
     p = _TWO_PI - _atan2(math.sqrt((1.0 - cc) * (1.0 + cc)), cc)
     t = _mod2pi(0.5 * p + angle_lsl)
-    total = p + t + _mod2pi((th1 - th0) - t + p)
+    total = p + t + _mod2pi(-dth - t + p)
     better = abs(c) <= 1.0 + 1e-12 and total < best
     best = total if better else best
     word = 5 if better else word
     return best, word
+
+
+_CHUNK = 1024
+"""Pairs per block of the two-pass kernel (its scratch arrays stay in the L1/L2 cache)."""
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _csc_block(q0: np.ndarray, q1: np.ndarray, lo: int, hi: int, inv_rho: float,
+               best: np.ndarray, word: np.ndarray, a_lsl: np.ndarray, a_rsr: np.ndarray,
+               c_rlr: np.ndarray, c_lrl: np.ndarray, dth: np.ndarray
+               ) -> None:  # pragma: no cover - compiled
+    """Pass 1 over pairs ``lo:hi``: the CSC words, and the CCC inputs, into the scratch.
+    One loop per broadcasting case: a loop with a run-time stride does not vectorize."""
+    if q0.shape[0] > 1 and q1.shape[0] > 1:
+        for k in range(lo, hi):
+            j = k - lo
+            th0, th1 = q0[k, 2], q1[k, 2]
+            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
+                q0[k, 0], q0[k, 1], th0, q1[k, 0], q1[k, 1], th1, inv_rho)
+            dth[j] = th0 - th1
+    elif q1.shape[0] > 1:
+        a0, a1, a2 = q0[0, 0], q0[0, 1], q0[0, 2]
+        for k in range(lo, hi):
+            j = k - lo
+            th1 = q1[k, 2]
+            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
+                a0, a1, a2, q1[k, 0], q1[k, 1], th1, inv_rho)
+            dth[j] = a2 - th1
+    else:
+        b0, b1, b2 = q1[0, 0], q1[0, 1], q1[0, 2]
+        for k in range(lo, hi):
+            j = k - lo
+            th0 = q0[k, 2]
+            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
+                q0[k, 0], q0[k, 1], th0, b0, b1, b2, inv_rho)
+            dth[j] = th0 - b2
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -216,25 +268,53 @@ def lengths_kernel(q0: np.ndarray, q1: np.ndarray, rho: float, lengths: np.ndarr
     """Fill ``lengths (n,)`` (metres) and ``words (n,)`` for configuration rows (n, 3).
 
     ``q0`` and ``q1`` are C-contiguous ``(n, 3)`` or ``(1, 3)`` (one configuration for all).
-    One loop per broadcasting case: a loop with a run-time stride does not vectorize.
+    Two passes per block of pairs, both vectorized: the four CSC words of every pair,
+    then the two CCC words only for the pairs where one is feasible (a middle-arc cosine
+    within [-1, 1], i.e. the turning circles are close enough; under half of random
+    pairs spread over ten turning radii), gathered into contiguous scratch arrays.
     """
     inv_rho = 1.0 / rho
     n = lengths.shape[0]
-    if q0.shape[0] > 1 and q1.shape[0] > 1:
-        for k in range(n):
-            best, word = _shortest(q0[k, 0], q0[k, 1], q0[k, 2], q1[k, 0], q1[k, 1], q1[k, 2],
-                                   inv_rho)
-            lengths[k] = best * rho
-            words[k] = word
-    elif q1.shape[0] > 1:
-        a0, a1, a2 = q0[0, 0], q0[0, 1], q0[0, 2]
-        for k in range(n):
-            best, word = _shortest(a0, a1, a2, q1[k, 0], q1[k, 1], q1[k, 2], inv_rho)
-            lengths[k] = best * rho
-            words[k] = word
-    else:
-        b0, b1, b2 = q1[0, 0], q1[0, 1], q1[0, 2]
-        for k in range(n):
-            best, word = _shortest(q0[k, 0], q0[k, 1], q0[k, 2], b0, b1, b2, inv_rho)
-            lengths[k] = best * rho
-            words[k] = word
+    size = min(n, _CHUNK)
+    best = np.empty(size)
+    word = np.empty(size, dtype=np.int64)
+    a_lsl = np.empty(size)
+    a_rsr = np.empty(size)
+    c_rlr = np.empty(size)
+    c_lrl = np.empty(size)
+    dth = np.empty(size)
+    idx = np.empty(size, dtype=np.int64)
+    g_best = np.empty(size)
+    g_word = np.empty(size, dtype=np.int64)
+    g_lsl = np.empty(size)
+    g_rsr = np.empty(size)
+    g_rlr = np.empty(size)
+    g_lrl = np.empty(size)
+    g_dth = np.empty(size)
+    for lo in range(0, n, _CHUNK):
+        hi = min(n, lo + _CHUNK)
+        _csc_block(q0, q1, lo, hi, inv_rho, best, word, a_lsl, a_rsr, c_rlr, c_lrl, dth)
+        m = 0
+        for j in range(hi - lo):  # the pairs with a feasible CCC word
+            if _feasible_ccc(c_rlr[j], c_lrl[j]):
+                idx[m] = j
+                m += 1
+        for i in range(m):  # gather
+            j = idx[i]
+            g_best[i] = best[j]
+            g_word[i] = word[j]
+            g_lsl[i] = a_lsl[j]
+            g_rsr[i] = a_rsr[j]
+            g_rlr[i] = c_rlr[j]
+            g_lrl[i] = c_lrl[j]
+            g_dth[i] = dth[j]
+        for i in range(m):  # pass 2, contiguous: vectorizes
+            g_best[i], g_word[i] = _ccc(g_best[i], g_word[i], g_lsl[i], g_rsr[i], g_rlr[i],
+                                        g_lrl[i], g_dth[i])
+        for i in range(m):  # scatter back
+            j = idx[i]
+            best[j] = g_best[i]
+            word[j] = g_word[i]
+        for j in range(hi - lo):
+            lengths[lo + j] = best[j] * rho
+            words[lo + j] = word[j]

@@ -226,9 +226,9 @@ def dubins_lengths(q0: np.ndarray, q1: np.ndarray, rho: float) -> tuple[np.ndarr
 
     ``q0`` and ``q1`` are ``(n, 3)`` or ``(3,)`` configurations (broadcast against each
     other); returns ``(lengths (n,), word_index (n,))``. Compiled kernel (numba, one
-    thread): all six words of every pair, branch-free and SIMD-vectorized, with inline
-    polynomial sin/cos/atan2 (within 4e-16 of libm for headings up to 1e5 rad); same
-    formulas as :func:`dubins_lengths_numpy`.
+    thread): the four CSC words of every pair and the two CCC words where one is feasible,
+    SIMD-vectorized, with inline polynomial sin/cos/atan2 (within 4e-16 of libm for
+    headings up to 1e5 rad); same formulas as :func:`dubins_lengths_numpy`.
     """
     rho = _check_rho(rho)
     a = np.ascontiguousarray(_as_configs(q0, "q0"))

@@ -120,8 +120,8 @@ def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
 
     from covis.evaluation.demo import compute_metrics
     from covis.report.outputs import write_outputs
+    from covis.runs.team_report import replay_team_recording
     from covis.runtime.recording import read_team_recording
-    from covis.runtime.replay import replay_team_recording
     from covis.sim.scenario import scenario_by_name
 
     rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=last_ns)

@@ -137,7 +137,7 @@ def team_report_command(
     from covis.evaluation.demo import compute_metrics
     from covis.report.outputs import write_outputs
     from covis.runs.demo import check_out_dir
-    from covis.runtime.replay import replay_team_recording
+    from covis.runs.team_report import replay_team_recording
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name(scenario, seed)

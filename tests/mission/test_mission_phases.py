@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from covis.graph import RangeMeasurement
-from covis.localization import LocalizationEpoch, VioSample
+from covis.localization import (
+    CollaborativeLocalizer,
+    LocalizationEpoch,
+    LocalizationResult,
+    LocalizerState,
+    VioSample,
+)
 from covis.mission import (
     MavMode,
     Mission,
@@ -78,3 +85,54 @@ def test_phases_follow_the_messages_and_commands_follow_the_phases() -> None:
     res = mission.result()
     assert list(res.phase_starts_s) == ["wait_connected", "wait_rigid", "localize", "take_off",
                                         "orient"]
+
+
+class _ScriptedState:
+    """The real localizer, its state overridden on given time windows (the localizer's
+    own graph check decides AMBIGUOUS / INCONSISTENT; here the mission's reaction is
+    tested)."""
+
+    def __init__(self, windows: list[tuple[float, float, LocalizerState]]) -> None:
+        self.inner = CollaborativeLocalizer(TEAM.nodes, TEAM.origin, TEAM.axis,
+                                            ugvs=TEAM.ugv_ids, mavs=TEAM.mav_ids)
+        self.windows = windows
+
+    def step(self, epoch: LocalizationEpoch) -> LocalizationResult:
+        res = self.inner.step(epoch)
+        for t0, t1, state in self.windows:
+            if t0 <= epoch.t_s < t1:
+                nodes = ("mav1",)
+                return replace(res, state=state,
+                               ambiguous_nodes=nodes if state is LocalizerState.AMBIGUOUS else (),
+                               inconsistent_nodes=nodes if state is LocalizerState.INCONSISTENT
+                               else ())
+        return res
+
+
+def test_take_off_waits_on_ambiguous_and_inconsistent_as_on_wait_rigid() -> None:
+    rng = np.random.default_rng(0)
+    cfg = MissionConfig(localize_settle_s=0.5)
+    A, INC = LocalizerState.AMBIGUOUS, LocalizerState.INCONSISTENT
+    # AMBIGUOUS, then INCONSISTENT, then realized; AMBIGUOUS again during the settle time.
+    loc = _ScriptedState([(0.0, 1.0, A), (1.0, 2.0, INC), (2.3, 2.45, A)])
+    mission = Mission(TEAM, config=cfg, rng=np.random.default_rng(1), localizer=loc)
+    phases: list[tuple[float, MissionPhase]] = []
+    for k in range(40):
+        t = round(0.1 * k, 3)
+        out = mission.step(_epoch(t, rng))
+        phases.append((t, out.phase))
+        if t < 3.0:   # 2.4 s (last AMBIGUOUS epoch) + 0.5 s settle: still on the ground
+            assert all(c.mode is MavMode.GROUND for c in out.mav_commands.values()), t
+            assert out.phase in (MissionPhase.WAIT_RIGID, MissionPhase.LOCALIZE), (t, out.phase)
+        if t < 2.0 or 2.3 <= t < 2.45:
+            assert out.phase is MissionPhase.WAIT_RIGID, (t, out.phase)
+    take_off = [t for t, p in phases if p is MissionPhase.TAKE_OFF]
+    assert take_off, phases
+    # Take-off after exactly the settle time from the last realized (re-)entry at 2.5 s.
+    assert math.isclose(take_off[0], 3.0), take_off[0]
+    # Without the scripted states the same messages take off after the settle time alone.
+    plain = Mission(TEAM, config=cfg, rng=np.random.default_rng(1))
+    rng = np.random.default_rng(0)
+    t_plain = next(round(0.1 * k, 3) for k in range(40)
+                   if plain.step(_epoch(round(0.1 * k, 3), rng)).phase is MissionPhase.TAKE_OFF)
+    assert t_plain < 1.0

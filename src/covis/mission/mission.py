@@ -62,6 +62,10 @@ __all__ = ["FrameRecord", "Mission", "MissionResult"]
 log = logging.getLogger(__name__)
 
 _ORIENTED = (LocalizerState.ORIENTED, LocalizerState.TRACKING)
+# No unique realization yet: the team stays on the ground (issue 9's contract: the
+# mission treats AMBIGUOUS and INCONSISTENT like WAIT_RIGID).
+_NOT_REALIZED = (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID,
+                 LocalizerState.AMBIGUOUS, LocalizerState.INCONSISTENT)
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,9 +250,11 @@ class Mission:
         everyone = loc.health.n_nodes >= len(self.team.nodes)
         if self.phase is P.WAIT_CONNECTED and loc.health.connected and everyone:
             self._enter(P.WAIT_RIGID, t)
+        if self.phase is P.LOCALIZE and loc.state in _NOT_REALIZED:
+            self._enter(P.WAIT_RIGID, t)   # still on the ground: wait (the settle restarts)
         if (
             self.phase is P.WAIT_RIGID
-            and loc.state not in (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID)
+            and loc.state not in _NOT_REALIZED
             and set(self.team.nodes) <= set(loc.positions_xy)
         ):
             self._enter(P.LOCALIZE, t)

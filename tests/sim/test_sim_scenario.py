@@ -56,6 +56,17 @@ def test_default_scenario_layout() -> None:
                for m in sc.mavs]
     res = sc.lidar.scan_full(world, ugv.T_world_lidar, 0.0, None, np.random.default_rng(0), spheres)
     assert set(res.visible_spheres) == {"mav0", "mav1"}
+    # The planning claim's layout: every box reaches the lidar height (its shadow reaches the
+    # wall), and the shadows lie over far more bearing than the lidar's horizontal FoV.
+    assert all(b.max_xyz[2] >= ugv.lidar_height_m for b in world.boxes)
+    bearings = np.array([np.arctan2(b.center_xyz[1] - ugv.y, b.center_xyz[0] - ugv.x)
+                         for b in world.boxes])
+    assert float(np.ptp(bearings)) > 2.0 * sc.lidar.fov_h_rad
+    for b in world.boxes:   # the ground just behind each box (away from the UGV) is hidden
+        d = b.center_xyz[:2] - np.array([ugv.x, ugv.y])
+        far = b.center_xyz[:2] + d / np.linalg.norm(d) * (0.5 * float(np.max(b.max_xyz[:2] - b.min_xyz[:2])) + 0.3)
+        assert segment_blocked(world, ugv.T_world_lidar[:3, 3][None],
+                               np.array([[far[0], far[1], 0.0]]))[0]
 
 
 def test_large_scenario_scales() -> None:

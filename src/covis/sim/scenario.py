@@ -31,7 +31,7 @@ from covis.sim.rangefinder import RangeFinder
 from covis.sim.robots import Ugv
 from covis.sim.uwb import UwbModel
 from covis.sim.vio import VioModel
-from covis.sim.world import Box, World, stacked_boxes_room
+from covis.sim.world import Box, World
 
 __all__ = [
     "BoxSpec",
@@ -206,26 +206,42 @@ class SimScenario(BaseModel):
         return [{"min": list(b.min_xyz), "max": list(b.max_xyz)} for b in self.boxes]
 
 
-def _box_specs(world: World) -> tuple[BoxSpec, ...]:
-    return tuple(BoxSpec(min=tuple(b.min_xyz), max=tuple(b.max_xyz)) for b in world.boxes)
-
-
 def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
-    """The design's experiment: 1 UGV, 2 MAVs in its FoV, 2 ground UWB nodes, stacked boxes.
+    """The design's experiment, laid out to show the planning claim: 1 UGV, 2 MAVs in its
+    FoV, 2 ground UWB nodes, a low box stack ahead and low boxes to both sides.
 
-    The UGV is at the origin facing +x with its lidar 0.4 m up; the box stack (jittered by
-    the seed) stands 5.5 m ahead so it casts lidar shadows; the room is 16 x 12 m.
+    The UGV is at the origin facing +x with its lidar 0.4 m up. The stack (0.4 m base,
+    0.2 m top, jittered by the seed) stands 5.5 m ahead; two low boxes (0.5-0.6 m) stand
+    4.6 m to the left and right. Every stack reaches above the lidar, so it casts a
+    shadow to the wall of the 15 x 15 m room, and the shadows spread over about 180
+    degrees of bearing (the lidar's FoV is 81.7): an unconstrained plan sends the MAVs to
+    different sides, out of the FoV; ours turns the UGV and keeps both in it. The boxes
+    are low enough that every shadow can be observed from within line of sight and the
+    vertical FoV (no neighbourhood skipped).
     """
     rng = np.random.default_rng(seed)
-    world = stacked_boxes_room(rng, center_xy=(5.5, 0.0), room_half_size_m=(8.0, 6.0),
-                               room_center_xy=(4.5, 0.0))
+
+    def jit(n: int, m: float = 0.15) -> np.ndarray:
+        return rng.uniform(-m, m, size=n)
+
+    base_c = np.array([5.5, 0.0]) + jit(2)
+    base_half = (np.array([1.2, 1.2]) + jit(2)) / 2
+    top_c = base_c + jit(2) / 2
+    top_half = (np.array([0.8, 0.8]) + jit(2) / 2) / 2
+    boxes = [BoxSpec(min=(*(base_c - base_half), 0.0), max=(*(base_c + base_half), 0.4)),
+             BoxSpec(min=(*(top_c - top_half), 0.4), max=(*(top_c + top_half), 0.6))]
+    for cx, cy, sx, sy in ((-0.5, 4.6, 1.4, 0.9), (0.0, -4.6, 1.4, 0.9)):
+        c = np.array([cx, cy]) + jit(2)
+        half = np.array([sx, sy]) / 2
+        boxes.append(BoxSpec(min=(*(c - half), 0.0),
+                             max=(*(c + half), float(rng.uniform(0.5, 0.6)))))
     fields: dict[str, Any] = dict(
         name="default",
         seed=seed,
-        boxes=_box_specs(world),
-        room_half_size_m=world.room_half_size_m,
-        room_center_xy=world.room_center_xy,
-        wall_height_m=world.wall_height_m,
+        boxes=tuple(boxes),
+        room_half_size_m=(7.5, 7.5),
+        room_center_xy=(1.0, 0.0),
+        wall_height_m=3.0,
         ugvs=(SimUgv(id="ugv0", x=0.0, y=0.0, yaw_rad=0.0),),
         mavs=(
             SimMav(id="mav0", x=3.5, y=1.2, yaw_rad=0.0, start_in_view_of="ugv0"),
@@ -235,7 +251,7 @@ def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:
             StaticNodeSpec(id="uwb0", x=1.0, y=3.5),
             StaticNodeSpec(id="uwb1", x=1.5, y=-3.5),
         ),
-        duration_s=120.0,
+        duration_s=150.0,
     )
     fields.update(overrides)
     return SimScenario(**fields)

@@ -39,7 +39,10 @@ def test_noise_free_motion_recovers_the_offset_exactly() -> None:
     assert fo.yaw_rad == pytest.approx(0.7, abs=1e-9)
     assert fo.source == "motion"
     origin = est.offset("ugv0")
-    assert origin.yaw_rad == 0.0 and origin.sigma_rad == 0.0 and origin.known
+    # Zero by definition; its heading drifts with its VIO at the specified rate.
+    rate = est.config.vio_yaw_drift_rad_s
+    assert origin.yaw_rad == 0.0 and origin.known
+    assert origin.sigma_rad == pytest.approx(rate * 0.5 * (len(_leg()) - 1), rel=1e-12)
 
 
 def test_nothing_known_without_motion_or_prior() -> None:
@@ -53,8 +56,10 @@ def test_nothing_known_without_motion_or_prior() -> None:
 
 def test_prior_alone_and_prior_fused_with_motion() -> None:
     sigma0 = math.radians(5.0)
+    no_drift = FrameConfig(vio_yaw_drift_rad_s=0.0)
     est = FrameOffsets(["ugv0", "mav0"], "ugv0", priors_rad={"mav0": 0.1},
-                       prior_sigma_rad=sigma0, known_sigma_rad=math.radians(6.0))
+                       prior_sigma_rad=sigma0, known_sigma_rad=math.radians(6.0),
+                       config=no_drift)
     fo = est.offset("mav0")
     assert fo.yaw_rad == pytest.approx(0.1) and fo.sigma_rad == pytest.approx(sigma0)
     assert fo.known and fo.source == "prior"
@@ -62,7 +67,7 @@ def test_prior_alone_and_prior_fused_with_motion() -> None:
     fo = est.offset("mav0")
     assert fo.source == "prior+motion"
     # Closed form: inverse-variance weighting of the prior and the motion fit.
-    motion = FrameOffsets(["ugv0", "mav0"], "ugv0")
+    motion = FrameOffsets(["ugv0", "mav0"], "ugv0", config=no_drift)
     _feed(motion, "mav0", 0.0, _leg(), 0.02, np.random.default_rng(1))
     fm = motion.offset("mav0")
     assert fm.yaw_rad is not None
@@ -81,7 +86,8 @@ def test_reported_sigma_covers_the_true_error() -> None:
         rng = np.random.default_rng(seed)
         psi = float(rng.uniform(-math.pi, math.pi))
         est = FrameOffsets(["ugv0", "mav0"], "ugv0",
-                           config=FrameConfig(correlation_inflation=1.0))
+                           config=FrameConfig(correlation_inflation=1.0, frame_sigma_rad=0.0,
+                                              vio_yaw_drift_rad_s=0.0))
         _feed(est, "mav0", psi, _leg(20, 2.0), 0.05, rng)
         fo = est.offset("mav0")
         assert fo.yaw_rad is not None
@@ -89,3 +95,59 @@ def test_reported_sigma_covers_the_true_error() -> None:
     z_arr = np.abs(np.array(z))
     assert np.mean(z_arr < 3.0) >= 0.95
     assert 0.5 < float(np.sqrt(np.mean(np.square(z)))) < 1.6
+
+
+def test_sigma_adds_the_common_frame_and_the_vio_drift_in_quadrature() -> None:
+    """sigma^2 = fit^2 + frame^2 + (rate t)^2: the same noisy leg with and without the
+    frame and drift terms (the fit part is identical)."""
+    rate, frame = math.radians(0.5) / 60.0, math.radians(0.8)
+    bare = FrameOffsets(["ugv0", "mav0"], "ugv0",
+                        config=FrameConfig(frame_sigma_rad=0.0, vio_yaw_drift_rad_s=0.0))
+    full = FrameOffsets(["ugv0", "mav0"], "ugv0",
+                        config=FrameConfig(frame_sigma_rad=0.0, vio_yaw_drift_rad_s=rate))
+    full.set_frame_sigma(frame)
+    for est in (bare, full):
+        _feed(est, "mav0", 0.4, _leg(20, 2.0), 0.03, np.random.default_rng(5))
+    t_end = 0.5 * 19
+    fb, ff = bare.offset("mav0"), full.offset("mav0")
+    assert ff.yaw_rad == fb.yaw_rad
+    assert ff.sigma_rad == pytest.approx(
+        math.sqrt(fb.sigma_rad**2 + frame**2 + (rate * t_end)**2), rel=1e-12)
+
+
+def test_reported_sigma_is_calibrated_with_frame_error_and_sim_vio_drift() -> None:
+    """The honest case over seeds: the simulator's VIO (sim.vio, constant-rate yaw drift of
+    a random sign plus a random walk) and a common frame rotated by an error drawn with
+    the sigma the mission is told; the heading error (offset + VIO yaw against the true
+    yaw, at the end of a 60 s run) over its reported sigma is about unit normal."""
+    from covis.sim.vio import VioModel
+
+    frame_sigma = math.radians(0.8)
+    z = []
+    for seed in range(40):
+        rng = np.random.default_rng(100 + seed)
+        psi = float(rng.uniform(-math.pi, math.pi))    # the robot's true launch heading
+        eps = float(rng.normal(0.0, frame_sigma))       # the common frame's error
+        track = VioModel().start(0.0, np.zeros(3), psi, rng)
+        est = FrameOffsets(["ugv0", "mav0"], "ugv0")
+        est.set_frame_sigma(frame_sigma)
+        ce, se = math.cos(eps), math.sin(eps)
+        R_eps = np.array([[ce, -se], [se, ce]])
+        reading = None
+        for k in range(121):
+            t = 0.5 * k
+            # out 2 m and back along the robot's launch heading, then hover
+            along = 2.0 * min(t / 5.0, max(2.0 - t / 5.0, 0.0))
+            p = np.array([math.cos(psi), math.sin(psi), 0.0]) * along + np.array([3.0, 1.0, 1.0])
+            reading = track.update(t, p, psi, rng)
+            g = R_eps @ p[:2] + rng.normal(0.0, 0.03, 2)
+            est.update(t, {"mav0": g}, {"mav0": VioSample(t, reading.position_xyz,
+                                                          reading.orientation_wxyz)},
+                       {"mav0": 0.03})
+        fo = est.offset("mav0")
+        assert fo.yaw_rad is not None and reading is not None
+        heading_est = fo.yaw_rad + reading.yaw_rad
+        z.append(float(wrap_angle(heading_est - psi)) / fo.sigma_rad)
+    z_arr = np.abs(np.array(z))
+    assert np.mean(z_arr < 3.0) >= 0.95
+    assert 0.5 < float(np.sqrt(np.mean(np.square(z)))) < 1.5

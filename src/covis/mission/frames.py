@@ -14,11 +14,18 @@ sigma_p is the larger of the localizer's predicted accuracy of the node (its CRL
 floored at ``position_sigma_floor_m``) and the fit's RMS residual per axis, times
 ``correlation_inflation`` (the localizer's positions are smoothed over a few epochs, so
 neighbouring samples are not independent), and sigma_f the common frame's own
-orientation uncertainty (the fit is against it). A surveyed launch heading (psi_0, sigma_0),
-if given, is fused as a prior:
+orientation uncertainty (the fit is against it): from the lidar orientation's geometry
+once the mission knows it (:meth:`FrameOffsets.set_frame_sigma`), ``frame_sigma_rad``
+before. A surveyed launch heading (psi_0, sigma_0), if given, is fused as a prior:
 
     w = sigma_0^2 / (sigma_0^2 + sigma_m^2),  psi = psi_0 + w wrap(psi_m - psi_0),
-    sigma^2 = sigma_0^2 sigma_m^2 / (sigma_0^2 + sigma_m^2)
+    sigma^2 = sigma_0^2 sigma_m^2 / (sigma_0^2 + sigma_m^2) + (r t)^2
+
+The last term is the VIO's yaw drift since its start (rate ``r``, the odometry's
+specification): the heading a pose gets is the VIO's yaw plus the offset, and that yaw
+has drifted by up to r t at time t (when the odometry integrates its positions with its
+own heading, the fit follows part of it; r t bounds both). The origin UGV's heading
+drifts the same way (sigma = r t; its offset is zero by definition).
 
 A robot's offset is *known* once sigma is below ``known_sigma_rad`` (latched); before
 that the mission publishes no pose for it. Only the last ``window_samples`` samples are
@@ -53,6 +60,8 @@ class FrameConfig(BaseModel):
     """The common frame's own orientation uncertainty (about 0.5 degrees from the lidar
     orientation), added in quadrature to the motion fit: the fit is against it."""
     min_samples: int = Field(default=4, ge=3)
+    vio_yaw_drift_rad_s: float = Field(default=math.radians(0.5) / 60.0, ge=0.0)
+    """The odometry's yaw drift rate (specification; 0.5 degrees per minute)."""
 
 
 @dataclass(frozen=True)
@@ -97,12 +106,22 @@ class FrameOffsets:
         self.config = config or FrameConfig()
         self._tracks = {r: _Track() for r in self.robots if r != origin}
         self._cache: dict[str, FrameOffset] = {}
+        self._frame_sigma = self.config.frame_sigma_rad
+        self._t_now = 0.0
+
+    def set_frame_sigma(self, sigma_rad: float) -> None:
+        """The common frame's orientation uncertainty (rad), once the orientation is known."""
+        self._frame_sigma = float(sigma_rad)
+        self._cache.clear()
 
     def update(self, t_s: float, positions_xy: Mapping[str, np.ndarray],
                vio: Mapping[str, VioSample], crlb_m: Mapping[str, float] | None) -> None:
         """Add a sample per robot (``positions_xy`` in the common frame: call only once
         the realization is oriented)."""
         cfg = self.config
+        if t_s > self._t_now:
+            self._t_now = float(t_s)
+            self._cache.clear()
         for r, tr in self._tracks.items():
             g, s = positions_xy.get(r), vio.get(r)
             if g is None or s is None or t_s - tr.t_last < cfg.sample_period_s - 1e-9:
@@ -124,8 +143,9 @@ class FrameOffsets:
 
     def offset(self, robot: str) -> FrameOffset:
         """The current estimate for ``robot``."""
+        rate = self.config.vio_yaw_drift_rad_s
         if robot == self.origin:
-            return FrameOffset(0.0, 0.0, True, "origin", 0, 0.0)
+            return FrameOffset(0.0, rate * self._t_now, True, "origin", 0, 0.0)
         hit = self._cache.get(robot)
         if hit is not None:
             return hit
@@ -136,13 +156,14 @@ class FrameOffsets:
         fit = _fit(tr.v, tr.g, tr.s, self.config)
         if fit is not None:
             psi_m, var_m = fit
+            var_m += self._frame_sigma**2
             if psi is None:
                 psi, var, src = psi_m, var_m, "motion"
             else:
                 w = var / (var + var_m)
                 psi = float(wrap_angle(psi + w * float(wrap_angle(psi_m - psi))))
                 var, src = var * var_m / (var + var_m), "prior+motion"
-        sigma = math.sqrt(var)
+        sigma = math.sqrt(var + (rate * self._t_now)**2)
         known = tr.t_known is not None or sigma <= self.known_sigma
         out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known)
         self._cache[robot] = out
@@ -170,4 +191,4 @@ def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
     dof = max(2 * len(v) - 3, 1)
     rms_axis = math.sqrt(float(np.sum(res**2)) / dof)
     sigma_p = max(float(np.sqrt(np.mean(np.square(s)))), rms_axis) * cfg.correlation_inflation
-    return psi, sigma_p**2 / spread + cfg.frame_sigma_rad**2
+    return psi, sigma_p**2 / spread

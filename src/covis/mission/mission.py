@@ -68,6 +68,33 @@ _NOT_REALIZED = (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID,
                  LocalizerState.AMBIGUOUS, LocalizerState.INCONSISTENT)
 
 
+def orientation_sigma_rad(team: TeamSpec, positions_xy: Mapping[str, np.ndarray],
+                          crlb_m: Mapping[str, float]) -> float | None:
+    """1-sigma (rad) of the lidar orientation of the realization from its geometry.
+
+    The orientation matches the MAVs seen by a UGV's lidar with their positions relative
+    to that UGV; MAV m at distance r_m with planar errors sigma_m (its CRLB) and the
+    UGV's sigma_u give a bearing error sqrt(sigma_m^2 + sigma_u^2) / r_m, and the fit
+    over the MAVs in view: sigma^-2 = sum_m r_m^2 / (sigma_m^2 + sigma_u^2). The largest
+    over the UGVs with MAVs in view (None: no UGV with a bound)."""
+    out: list[float] = []
+    for u in team.ugvs:
+        pu, su = positions_xy.get(u.id), crlb_m.get(u.id)
+        if pu is None or su is None or not math.isfinite(su):
+            continue
+        info = 0.0
+        for m in team.mavs:
+            pm, sm = positions_xy.get(m.id), crlb_m.get(m.id)
+            if m.start_in_view_of not in (None, u.id) or pm is None or sm is None \
+                    or not math.isfinite(sm):
+                continue
+            r2 = float(np.sum((np.asarray(pm) - np.asarray(pu)) ** 2))
+            info += r2 / max(sm**2 + su**2, 1e-12)
+        if info > 0.0:
+            out.append(1.0 / math.sqrt(info))
+    return max(out) if out else None
+
+
 @dataclass(frozen=True, eq=False)
 class MissionResult:
     """Everything the mission produced (estimates only; no ground truth in here)."""
@@ -135,6 +162,7 @@ class Mission:
         self._depth = DepthMerge(team, self.config, T_body_cam_by_mav={
             m.id: np.asarray(m.T_body_cam) for m in team.mavs if m.T_body_cam is not None})
         self._t_prev: float | None = None
+        self._frame_sigma_set = False
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -208,6 +236,12 @@ class Mission:
         """Update the frame offsets (once oriented: positions in the common frame) and
         publish a pose only for the robots whose offset is known, oriented by it."""
         if raw.state in _ORIENTED:
+            if not self._frame_sigma_set:
+                sigma = orientation_sigma_rad(self.team, raw.positions_xy, raw.crlb_m)
+                if sigma is not None:
+                    self.frames.set_frame_sigma(sigma)
+                    log.info("common frame orientation sigma %.2f deg", math.degrees(sigma))
+                self._frame_sigma_set = True
             self.frames.update(raw.t_s, raw.positions_xy, vio, raw.crlb_m)
             # The localizer rotates the VIO displacements by the same offsets.
             if isinstance(self.localizer, CollaborativeLocalizer):

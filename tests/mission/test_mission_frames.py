@@ -151,3 +151,24 @@ def test_reported_sigma_is_calibrated_with_frame_error_and_sim_vio_drift() -> No
     z_arr = np.abs(np.array(z))
     assert np.mean(z_arr < 3.0) >= 0.95
     assert 0.5 < float(np.sqrt(np.mean(np.square(z)))) < 1.5
+
+
+def test_orientation_sigma_closed_form() -> None:
+    """Two MAVs at 3 m and 4 m from the UGV: sigma^-2 = sum r^2 / (s_m^2 + s_u^2), with the
+    per-node sigma floored; a MAV in view of another UGV does not count."""
+    from covis.mission import TeamMav, TeamSpec, TeamUgv
+    from covis.mission.mission import orientation_sigma_rad
+
+    team = TeamSpec(ugvs=(TeamUgv(id="ugv0"), TeamUgv(id="ugv1")),
+                    mavs=(TeamMav(id="mav0", start_in_view_of="ugv0"),
+                          TeamMav(id="mav1", start_in_view_of="ugv0"),
+                          TeamMav(id="mav2", start_in_view_of="ugv1")),
+                    static_nodes=(), origin="ugv0", axis="ugv1")
+    pos = {"ugv0": np.zeros(2), "ugv1": np.array([0.0, 50.0]), "mav0": np.array([3.0, 0.0]),
+           "mav1": np.array([0.0, -4.0]), "mav2": np.array([0.0, 51.0])}
+    crlb = {"ugv0": 0.06, "ugv1": 0.01, "mav0": 0.08, "mav1": 0.02, "mav2": 0.01}
+    s0 = 1.0 / math.sqrt(9.0 / (0.08**2 + 0.06**2) + 16.0 / (0.05**2 + 0.06**2))
+    s1 = 1.0 / math.sqrt(1.0 / (0.05**2 + 0.05**2))      # mav2 at 1 m, both floored
+    got = orientation_sigma_rad(team, pos, crlb, floor_m=0.05)
+    assert got == pytest.approx(max(s0, s1), rel=1e-12)
+    assert orientation_sigma_rad(team, {"ugv0": np.zeros(2)}, crlb) is None

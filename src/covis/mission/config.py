@@ -220,4 +220,10 @@ class MissionConfig(_Frozen):
     refine_max_gap_s: float = Field(default=10.0, gt=0.0)
     """A window that cannot be registered borrows corrections from windows this close."""
     refine_min_inlier_fraction: float = Field(default=0.3, gt=0.0, le=1.0)
+    refine_yaw: bool = True
+    """Refine the yaw of each window too (about its centroid, roll and pitch kept: gravity
+    fixes them): the heading error of a MAV (its frame offset and the common frame's
+    orientation, about a degree) is 5-15 cm at 3-8 m depth."""
+    refine_yaw_window_s: float = Field(default=30.0, gt=0.0)
+    """Each window's yaw is the median of the window registrations within this time."""
     fusion: FusionConfig = Field(default_factory=FusionConfig)

@@ -3,8 +3,8 @@ against the UGV cloud and merged with it.
 
 ``DepthMerge.record`` back-projects each depth frame and places it with the MAV's
 VIO-aided pose and that MAV's camera extrinsic; ``merge`` optionally refines windows of
-frames by registering them onto the UGV cloud (translation only, within what a localization
-error explains) and merges everything into one voxel-downsampled cloud.
+frames by registering them onto the UGV cloud (yaw and translation, within what a
+localization error explains) and merges everything into one voxel-downsampled cloud.
 
 Camera extrinsics: ``T_body_cam_by_mav`` gives a MAV its own mount (4x4, camera points in
 the OpenCV optical frame -> MAV body), e.g. the hardware team config's
@@ -15,6 +15,7 @@ a MAV not listed uses the team's shared :class:`~covis.mission.config.CameraMoun
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -26,6 +27,7 @@ from covis.mission.config import MissionConfig, TeamSpec
 from covis.mission.geometry import T_from_pose
 from covis.mission.messages import DepthFrame
 from covis.reconstruction import (
+    Refinement,
     backproject_depth,
     merge_clouds,
     refine,
@@ -99,6 +101,10 @@ class DepthMerge:
         window the VIO-aided poses are consistent to a few centimetres, and the union of
         the frames holds enough structure (walls, box faces, ground) to be registered
         onto the UGV cloud; the window's correction is applied to each of its frames.
+        The heading error of a MAV (its frame offset and the common frame's orientation)
+        changes only with the VIO's slow yaw drift, while one window's registration
+        finds it to a few tenths of a degree: each window gets the median yaw of the
+        registrations within ``refine_yaw_window_s``, then its translation.
         """
         cfg = self.config
         frames = list(self.frames)
@@ -109,7 +115,17 @@ class DepthMerge:
                 mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_s)
                 windows = [mine[k : k + cfg.refine_window_frames]
                            for k in range(0, len(mine), cfg.refine_window_frames)]
-                corrections = [self._refine(w, target) for w in windows]
+                pairs = [self._window_clouds(w, target) for w in windows]
+                t_mid = np.array([0.5 * (w[0].t_s + w[-1].t_s) for w in windows])
+                yaws = np.array([self._window_yaw(*p) if p is not None and cfg.refine_yaw
+                                 else np.nan for p in pairs])
+                corrections = []
+                for i, p in enumerate(pairs):
+                    near = yaws[(np.abs(t_mid - t_mid[i]) <= cfg.refine_yaw_window_s)
+                                & np.isfinite(yaws)]
+                    yaw = float(np.median(near)) if near.size else 0.0
+                    cam = np.mean([f.T_world_cam_est[:3, 3] for f in windows[i]], axis=0)
+                    corrections.append(None if p is None else self._refine(*p, yaw, cam))
                 out += _apply_corrections(windows, corrections, cfg.refine_max_gap_s)
             frames = sorted(out, key=lambda f: (f.t_s, f.mav))
             self.refined = sum(
@@ -123,15 +139,11 @@ class DepthMerge:
             clouds.append((f.points_cam, T))
         self.merged = merge_clouds(clouds, cfg.merge_voxel_m)
 
-    def _refine(self, window: list[FrameRecord], target: np.ndarray) -> np.ndarray | None:
-        """Translation correction (4x4) registering a window of frames onto the UGV cloud.
-
-        None unless the registration converged on enough overlap, the correction stays
-        within the bounds a localization error can explain, and its well-constrained
-        part improves the fit (``covis.reconstruction.refine``, translation only).
-        """
+    def _window_clouds(self, window: list[FrameRecord], target: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The window's points as placed (source) and the UGV cloud around them (target);
+        None with too few points to register."""
         cfg = self.config
-        keep = None
         src = voxel_downsample(
             np.concatenate([transform_points(f.T_world_cam_est, f.points_cam) for f in window]),
             cfg.merge_voxel_m,
@@ -140,20 +152,58 @@ class DepthMerge:
         hi = src.max(axis=0) + cfg.refine_margin_m
         tgt = target[np.all((target >= lo) & (target <= hi), axis=1)]
         if tgt.shape[0] < 50 or src.shape[0] < 50:
-            return keep
+            return None
+        return src, tgt
+
+    def _gated(self, src: np.ndarray, tgt: np.ndarray, init: np.ndarray,
+               translation_only: bool) -> Refinement:
+        cfg = self.config
+        return refine(src, tgt, init_T_target_source=init, voxel_m=cfg.merge_voxel_m,
+                      max_correspondence_m=cfg.refine_max_correction_m,
+                      max_correction_m=cfg.refine_max_correction_m,
+                      max_correction_rad=cfg.refine_max_correction_rad,
+                      min_inlier_fraction=cfg.refine_min_inlier_fraction,
+                      translation_only=translation_only)
+
+    def _window_yaw(self, src: np.ndarray, tgt: np.ndarray) -> float:
+        """Yaw (rad) of a full registration of the window (NaN when refused)."""
         try:
-            res = refine(src, tgt, voxel_m=cfg.merge_voxel_m,
-                         max_correspondence_m=cfg.refine_max_correction_m,
-                         max_correction_m=cfg.refine_max_correction_m,
-                         max_correction_rad=cfg.refine_max_correction_rad,
-                         min_inlier_fraction=cfg.refine_min_inlier_fraction,
-                         translation_only=True)
+            res = self._gated(src, tgt, np.eye(4), translation_only=False)
+        except ReconstructionError:
+            return math.nan
+        R = res.T_target_source[:3, :3]
+        return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])) if res.accepted \
+            else math.nan
+
+    def _refine(self, src: np.ndarray, tgt: np.ndarray, yaw_rad: float,
+                camera_xyz: np.ndarray) -> np.ndarray | None:
+        """Correction (4x4) registering a window onto the UGV cloud: ``yaw_rad`` about the
+        window's mean camera position (a heading error turns the view about the MAV),
+        then the translation.
+
+        The translation is kept only if the registration converged on enough overlap, the
+        correction stays within the bounds a localization error can explain, and its
+        well-constrained part improves the fit (``covis.reconstruction.refine``,
+        translation only). None when neither a yaw nor a translation is applied.
+        """
+        T_yaw = _yaw_about(yaw_rad, camera_xyz)
+        try:
+            res = self._gated(src, tgt, T_yaw, translation_only=True)
         except ReconstructionError as exc:
-            log.debug("refinement failed for %s at %.2f: %s", window[0].mav, window[0].t_s, exc)
-            return keep
-        # Only what the surfaces constrain, and only if it improves the fit; the rotation
-        # (VIO heading, tenths of a degree) is not corrected.
-        return res.T_target_source if res.accepted else None
+            log.debug("refinement failed: %s", exc)
+            res = None
+        if res is not None and res.accepted:
+            return res.T_target_source
+        return T_yaw if yaw_rad != 0.0 else None
+
+
+def _yaw_about(yaw_rad: float, centre_xyz: np.ndarray) -> np.ndarray:
+    """A rotation by ``yaw_rad`` about the vertical through ``centre_xyz`` (4x4)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    out = np.eye(4)
+    out[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    out[:3, 3] = centre_xyz - out[:3, :3] @ centre_xyz
+    return out
 
 
 def check_extrinsic(T: np.ndarray, what: str, *, tol: float = 1e-6) -> np.ndarray:

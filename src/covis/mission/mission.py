@@ -69,12 +69,12 @@ _NOT_REALIZED = (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID,
 
 
 def orientation_sigma_rad(team: TeamSpec, positions_xy: Mapping[str, np.ndarray],
-                          crlb_m: Mapping[str, float]) -> float | None:
+                          crlb_m: Mapping[str, float], floor_m: float = 0.05) -> float | None:
     """1-sigma (rad) of the lidar orientation of the realization from its geometry.
 
     The orientation matches the MAVs seen by a UGV's lidar with their positions relative
-    to that UGV; MAV m at distance r_m with planar errors sigma_m (its CRLB) and the
-    UGV's sigma_u give a bearing error sqrt(sigma_m^2 + sigma_u^2) / r_m, and the fit
+    to that UGV; MAV m at distance r_m with planar errors sigma_m (its CRLB, at least
+    ``floor_m``: the realization's errors exceed the bound) and the UGV's sigma_u give a bearing error sqrt(sigma_m^2 + sigma_u^2) / r_m, and the fit
     over the MAVs in view: sigma^-2 = sum_m r_m^2 / (sigma_m^2 + sigma_u^2). The largest
     over the UGVs with MAVs in view (None: no UGV with a bound)."""
     out: list[float] = []
@@ -82,6 +82,7 @@ def orientation_sigma_rad(team: TeamSpec, positions_xy: Mapping[str, np.ndarray]
         pu, su = positions_xy.get(u.id), crlb_m.get(u.id)
         if pu is None or su is None or not math.isfinite(su):
             continue
+        su = max(su, floor_m)
         info = 0.0
         for m in team.mavs:
             pm, sm = positions_xy.get(m.id), crlb_m.get(m.id)
@@ -89,7 +90,7 @@ def orientation_sigma_rad(team: TeamSpec, positions_xy: Mapping[str, np.ndarray]
                     or not math.isfinite(sm):
                 continue
             r2 = float(np.sum((np.asarray(pm) - np.asarray(pu)) ** 2))
-            info += r2 / max(sm**2 + su**2, 1e-12)
+            info += r2 / (max(sm, floor_m)**2 + su**2)
         if info > 0.0:
             out.append(1.0 / math.sqrt(info))
     return max(out) if out else None
@@ -237,7 +238,8 @@ class Mission:
         publish a pose only for the robots whose offset is known, oriented by it."""
         if raw.state in _ORIENTED:
             if not self._frame_sigma_set:
-                sigma = orientation_sigma_rad(self.team, raw.positions_xy, raw.crlb_m)
+                sigma = orientation_sigma_rad(self.team, raw.positions_xy, raw.crlb_m,
+                                              self.frames.config.position_sigma_floor_m)
                 if sigma is not None:
                     self.frames.set_frame_sigma(sigma)
                     log.info("common frame orientation sigma %.2f deg", math.degrees(sigma))

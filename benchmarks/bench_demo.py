@@ -15,7 +15,9 @@ the number of seeds meeting each target and the worst value. Baselines measured 
 same run: the unconstrained DMTSPN baseline (its realized FoV violations replayed with
 our flight's deviations, and its makespan), the localizer's own positions against the
 VIO-aided ones (RMSE ratio), and the cloud alignment before against after refinement.
-The large scenario's alignment target is < 8 cm (issue 10).
+The large scenario's alignment target is < 8 cm (issue 10). The reported frame-offset
+sigma is checked against the true errors: ``frame_z.<robot>`` per seed (error / sigma at
+the end) and, per scenario, the RMS of z and the fraction within 2 sigma.
 """
 
 from __future__ import annotations
@@ -46,6 +48,14 @@ def _raw_rmse(outcome: Any) -> float | None:
         errs.append(np.linalg.norm(run.est_raw_xyz[m][ok] - true_c[ok], axis=1))
     e = np.concatenate(errs) if errs else np.zeros(0)
     return float(np.sqrt(np.mean(e**2))) if e.size else None
+
+
+def frame_sigma_z(metrics: dict[str, Any]) -> dict[str, float]:
+    """Per robot: the frame offset's true error at the end over its reported sigma (the
+    calibration of the reported sigma; the origin UGV's sigma is its VIO drift)."""
+    frames = (metrics.get("localization") or {}).get("frames") or {}
+    return {r: f["error_deg"] / f["sigma_deg"] for r, f in frames.items()
+            if f.get("error_deg") is not None and f.get("sigma_deg")}
 
 
 def _ratio(a: Any, b: Any) -> float | None:
@@ -84,6 +94,7 @@ def run() -> BenchResult:
     driver = None if os.environ.get("COVIS_BENCH_DEMO_FULL", "0") == "1" else QUICK_DRIVER
     summary["driver"] = "full" if driver is None else "quick"
     summary["load_before"] = os.getloadavg()[0]
+    z_all: dict[str, list[float]] = {}
     for name in wanted:
         met_count: dict[str, int] = {}
         values: dict[str, list[Any]] = {}
@@ -118,6 +129,10 @@ def run() -> BenchResult:
                 "time.total_s": time.perf_counter() - t0,
                 "simulated_s": m.get("scenario.simulated_s"),
             })
+            z = frame_sigma_z(m.values)
+            extra.update({f"frame_z.{r}": v for r, v in z.items()})
+            z_all.setdefault(name, []).extend(z.values())
+            extra["planning.skipped_reasons"] = "; ".join(m.get("planning.skipped") or []) or None
             for k, v in extra.items():
                 rows.append({"scenario": name, "seed": seed, "item": k, "value": v})
             summary[f"{name}.{seed}"] = {r["item"]: r["value"] for r in rows
@@ -126,6 +141,10 @@ def run() -> BenchResult:
             vals = [v for v in values.get(path, []) if isinstance(v, int | float)]
             summary[f"{name}.{path}.seeds_met"] = f"{met_count.get(path, 0)}/{len(seeds)}"
             summary[f"{name}.{path}.values"] = vals
+        zs = np.array(z_all.get(name, []), dtype=float)
+        if zs.size:
+            summary[f"{name}.frame_sigma.rms_z"] = float(np.sqrt(np.mean(zs**2)))
+            summary[f"{name}.frame_sigma.within_2sigma"] = float(np.mean(np.abs(zs) < 2.0))
     summary["load_after"] = os.getloadavg()[0]
     return BenchResult(
         name="demo",

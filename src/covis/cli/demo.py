@@ -13,7 +13,7 @@ from covis.cli._common import user_errors
 @app.command("demo")
 @user_errors
 def demo_command(
-    scenario: str | None = typer.Option(None, "--scenario", help="default (the default) or large"),
+    scenario: str | None = typer.Option(None, "--scenario", help="default (the default), large or allround"),
     seed: str | None = typer.Option(None, "--seed",
                                     help="non-negative integer (default 0); same seed, same run"),
     out: Path = typer.Option(Path("out/demo"), "--out", help="output folder"),

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from covis.mission import MissionPhase
+from covis.mission.planner import DmtspnPlanner
+from covis.planning.scenario import PlannerOptions
 from covis.runs.demo import QUICK_DRIVER
 from covis.sim.mission_driver import SimRun, run_mission
 from covis.sim.scenario import default_scenario
@@ -18,7 +20,11 @@ DRIVER = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.FLY})
 
 def _run(seed: int, stop: MissionPhase = MissionPhase.FLY) -> SimRun:
     driver = DRIVER.model_copy(update={"stop_at_phase": stop})
-    return run_mission(default_scenario(seed), rng=np.random.default_rng(seed), driver=driver)
+    # A DTSPN time limit far above its round budget: on a loaded machine the default 5 s
+    # can bind first, and the tour then depends on the load (PlannerOptions docs).
+    planner = DmtspnPlanner(options=PlannerOptions(dtspn_time_limit_s=300.0))
+    return run_mission(default_scenario(seed), rng=np.random.default_rng(seed), driver=driver,
+                       planner=planner)
 
 
 def _same(a: SimRun, b: SimRun) -> None:

@@ -111,9 +111,12 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     errors: list[str] = []
     blamed: int | None = None  # the first region a candidate could not reach
     sep = opt.min_separation_m if constrained and opt.min_separation_m > 0 else None
-    for name, cand, sign in _candidates(scenario, prep, tr, rng, constrained):
+    for lb_s, name, cand, sign in _ranked(scenario, tr, _candidates(scenario, prep, tr, rng,
+                                                                     constrained)):
         if name.endswith("+return") and best is not None:
             break  # closed tours only when no open candidate can be timed
+        if best is not None and lb_s >= best.s.shape[0] * dt_s:
+            continue  # cannot beat the best candidate (lower bound)
         if constrained and not _may_start(scenario, tr, cand, sign, window):
             errors.append("no order in which the MAVs, one at a time, stay inside the FoV window"
                           if not sign else
@@ -168,6 +171,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                         cand[q] = (order, np.vstack([conf, _park_config(
                             scenario, tr.index, conf, exc.positions, q)]))
                         build[q] = True
+            else:
+                raise PlanningError("the MAVs block each other, parked or not")
             if not motion.finished:
                 raise PlanningError("step limit reached before every MAV arrived")
         except PlanningError as exc:
@@ -188,6 +193,27 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
             raise UnreachableRegionError(message, region=blamed)
         raise PlanningError(message)
     return best
+
+
+def _ranked(scenario: PlanningScenario, tr: _Tracker,
+            cands: list[tuple[str, _Cand, int]]) -> list[tuple[float, str, _Cand, int]]:
+    """The candidates with a lower bound of their makespan (the longest polyline through
+    a MAV's start and visit points, flown from rest to rest at the limits), open ones
+    by increasing bound, then the closed tours in their order."""
+    lim = scenario.limits
+    out = []
+    for name, cand, sign in cands:
+        lb = 0.0
+        for m, (_order, conf) in zip(tr.mavs, cand, strict=True):
+            if conf.size:
+                st = _start_config(scenario, m, tr.index)
+                pts = np.vstack([st[None, :2], conf[:, :2]])
+                length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+                lb = max(lb, _est_time(length, lim.max_speed_m_s, lim.max_accel_m_s2))
+        out.append((lb, name, cand, sign))
+    closed = [c for c in out if c[1].endswith("+return")]
+    opened = sorted((c for c in out if not c[1].endswith("+return")), key=lambda c: c[0])
+    return opened + closed
 
 
 def _may_start(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, sign: int,

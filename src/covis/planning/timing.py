@@ -69,8 +69,9 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     constant speed ``v``, ``|P(s + v dt) - 2 P(s) + P(s - v dt)| / dt^2``, stays below
     ``a_lat``. On a circle of radius R this is ``v^2 / R``; at a kink of angle theta
     about ``v theta / dt`` (a corner is crossed almost at rest). The stencil is also
-    centred half-way between vertices, and the cap is the largest speed level below which
-    every level passes.
+    centred half-way between vertices, and the cap is the largest speed level that passes
+    (found by bisection: the difference grows with the speed for steps ``v dt`` far
+    below the turning radius; the plan's own check catches any exception).
 
     The stencil reaches at most ``v_max dt`` either side: a point whose vertices within
     that reach (and one more) are collinear sees a zero difference at every level and
@@ -108,17 +109,26 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     mids = np.r_[s_m[0], 0.5 * (s_m[:-1] + s_m[1:]), s_m[-1]]
     m_lo, m_hi = mids[sel], mids[sel + 1]      # the half-way points either side
     p_sel, p_lo, p_hi = xyz[sel], at(m_lo), at(m_hi)
-    cap_sel = np.full(sel.size, levels[0])
-    alive = np.ones(sel.size, dtype=bool)
-    for v in levels:  # increasing speeds
-        h = v * dt_s
-        fd_c = np.linalg.norm(at(s_sel + h) - 2.0 * p_sel + at(s_sel - h), axis=1)
-        fd_l = np.linalg.norm(at(m_lo + h) - 2.0 * p_lo + at(m_lo - h), axis=1)
-        fd_h = np.linalg.norm(at(m_hi + h) - 2.0 * p_hi + at(m_hi - h), axis=1)
+    # bisection on the level index (the difference grows with v for steps far below
+    # the turning radius); level 0 is the floor, as if it passed
+    lo = np.zeros(sel.size, dtype=np.int64)
+    hi = np.full(sel.size, n_levels, dtype=np.int64)
+    while True:
+        act = np.flatnonzero(hi - lo > 1)
+        if act.size == 0:
+            break
+        mid = (lo[act] + hi[act]) // 2
+        h = levels[mid] * dt_s
+        sa, la, ha = s_sel[act], m_lo[act], m_hi[act]
+        fd_c = np.linalg.norm(at(sa + h) - 2.0 * p_sel[act] + at(sa - h), axis=1)
+        fd_l = np.linalg.norm(at(la + h) - 2.0 * p_lo[act] + at(la - h), axis=1)
+        fd_h = np.linalg.norm(at(ha + h) - 2.0 * p_hi[act] + at(ha - h), axis=1)
         # a sample between two vertices: the worse of the vertex and both half-way points
         acc = np.maximum(fd_c, np.maximum(fd_l, fd_h)) / (dt_s * dt_s)
-        alive &= acc <= a_lat_m_s2
-        cap_sel = np.where(alive, v, cap_sel)
+        ok = acc <= a_lat_m_s2
+        lo[act] = np.where(ok, mid, lo[act])
+        hi[act] = np.where(ok, hi[act], mid)
+    cap_sel = levels[lo]
     cap[sel] = cap_sel
     return cap
 

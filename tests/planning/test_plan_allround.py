@@ -85,3 +85,25 @@ def test_adapter_drops_the_region_named_by_the_typed_error(monkeypatch) -> None:
     with pytest.raises(RuntimeError, match="stop"):
         adapter.DmtspnPlanner().plan(data, rng=np.random.default_rng(0), t_start_s=0.0)
     assert seen[-1] == 3 and set(seen[:-1]) == {4}
+
+
+def test_the_allround_demo_scene_is_planned_all_around_and_passes_the_audit() -> None:
+    # examples/plan/allround.yaml: the simulator's 'allround' scene (one UGV, three MAVs,
+    # blind spots behind boxes ahead, left, right and behind-left) as a planning scenario
+    from pathlib import Path
+
+    import yaml
+
+    from covis.planning.scenario import parse_scenario
+
+    path = Path(__file__).parents[2] / "examples" / "plan" / "allround.yaml"
+    sc = parse_scenario(yaml.safe_load(path.read_text(encoding="utf-8")))
+    b = np.arctan2(sc.regions()[:, 1], sc.regions()[:, 0])
+    assert np.ptp(b) > 2 * sc.fov_h_rad  # far more bearing than the FoV
+    plan = plan_mission(sc, rng=np.random.default_rng(0))
+    audit = audit_plan(plan, sc)
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0
+    assert sorted(v for m in plan.mavs for v in m.visits) == list(range(len(sc.neighborhoods)))
+    yaw = np.unwrap(plan.ugvs[0].samples[:, 3])
+    assert np.ptp(yaw) > sc.fov_h_rad  # the UGV turned with its MAVs

@@ -54,8 +54,19 @@ uint64 timebase
 uint32 point_num
 uint8 lidar_id
 uint8[3] rsvd
-livox_interfaces/CustomPoint[] points
+{pkg}/CustomPoint[] points
 """
+
+
+def livox_rosbags_types(pkg: str = "livox_interfaces") -> dict[str, Any]:
+    """rosbags' own types for ``pkg``'s CustomPoint/CustomMsg, from the drivers' .msg text
+    (independent of covis.drivers.livox_msgs)."""
+    from rosbags.typesys import get_types_from_msg
+
+    types: dict[str, Any] = {}
+    types.update(get_types_from_msg(LIVOX_POINT_MSG, f"{pkg}/msg/CustomPoint"))
+    types.update(get_types_from_msg(LIVOX_CUSTOM_MSG.format(pkg=pkg), f"{pkg}/msg/CustomMsg"))
+    return types
 
 
 _POINT = np.dtype({"names": ["offset_time", "x", "y", "z", "reflectivity", "tag", "line"],
@@ -144,13 +155,10 @@ def sim_team_hardware(scn: Any, *, camera_pitch_rad: float) -> HardwareConfig:
 
 
 def _typestore() -> Any:
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
-    types = {}
-    types.update(get_types_from_msg(LIVOX_POINT_MSG, "livox_interfaces/msg/CustomPoint"))
-    types.update(get_types_from_msg(LIVOX_CUSTOM_MSG, "livox_interfaces/msg/CustomMsg"))
-    ts.register(types)
+    ts.register(livox_rosbags_types())
     return ts
 
 

@@ -60,38 +60,19 @@ def test_livox_points_drop_non_finite() -> None:
     np.testing.assert_array_equal(livox_points_xyz(msg), [[1.0, 2.0, 3.0]])
 
 
-LIVOX_POINT_MSG = """
-uint32 offset_time
-float32 x
-float32 y
-float32 z
-uint8 reflectivity
-uint8 tag
-uint8 line
-"""
-LIVOX_CUSTOM_MSG = """
-std_msgs/Header header
-uint64 timebase
-uint32 point_num
-uint8 lidar_id
-uint8[3] rsvd
-{pkg}/CustomPoint[] points
-"""
 
 
 @pytest.mark.skipif(not HAS_BUS, reason="covis.runtime is not in this build")
 @pytest.mark.parametrize("pkg", ["livox_interfaces", "livox_ros_driver2"])
 def test_livox_idl_bytes_equal_rosbags_cdr(pkg: str) -> None:
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from hw_recording import livox_rosbags_types
+    from rosbags.typesys import Stores, get_typestore
 
     from covis.drivers.livox_msgs import TYPES
     from covis.runtime import msgs
 
     store = get_typestore(Stores.ROS2_HUMBLE)
-    types = {}
-    types.update(get_types_from_msg(LIVOX_POINT_MSG, f"{pkg}/msg/CustomPoint"))
-    types.update(get_types_from_msg(LIVOX_CUSTOM_MSG.format(pkg=pkg), f"{pkg}/msg/CustomMsg"))
-    store.register(types)
+    store.register(livox_rosbags_types(pkg))
     Pt, Msg = store.types[f"{pkg}/msg/CustomPoint"], store.types[f"{pkg}/msg/CustomMsg"]
     Hdr, Tm = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
     pts = [(7, 1.5, -2.25, 0.5, 200, 16, 3), (9, 0.0, 4.0, -1.0, 1, 0, 5)]

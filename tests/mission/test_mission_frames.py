@@ -13,7 +13,8 @@ from covis.rotations import wrap_angle, yaw_to_wxyz
 
 
 def _feed(est: FrameOffsets, robot: str, psi: float, path_odom: np.ndarray,
-          noise_m: float, rng: np.random.Generator, crlb_m: float = 0.05) -> None:
+          noise_m: float, rng: np.random.Generator, crlb_m: float = 0.05,
+          t0_s: float = 0.0) -> None:
     """The robot moves along ``path_odom`` (its odometry frame); the localizer reports
     R(psi) v + t plus noise in the common frame."""
     c, s = math.cos(psi), math.sin(psi)
@@ -21,9 +22,9 @@ def _feed(est: FrameOffsets, robot: str, psi: float, path_odom: np.ndarray,
     t0 = np.array([2.0, -1.0])
     for k, v in enumerate(path_odom):
         g = R @ v + t0 + rng.normal(0.0, noise_m, 2)
-        sample = VioSample(t_s=0.5 * k, position_xyz=np.array([v[0], v[1], 1.0]),
+        sample = VioSample(t_s=t0_s + 0.5 * k, position_xyz=np.array([v[0], v[1], 1.0]),
                            orientation_wxyz=yaw_to_wxyz(0.0))
-        est.update(0.5 * k, {robot: g}, {robot: sample}, {robot: crlb_m})
+        est.update(t0_s + 0.5 * k, {robot: g}, {robot: sample}, {robot: crlb_m})
 
 
 def _leg(n: int = 16, length_m: float = 1.5) -> np.ndarray:
@@ -113,6 +114,27 @@ def test_sigma_adds_the_common_frame_and_the_vio_drift_in_quadrature() -> None:
     assert ff.yaw_rad == fb.yaw_rad
     assert ff.sigma_rad == pytest.approx(
         math.sqrt(fb.sigma_rad**2 + frame**2 + (rate * t_end)**2), rel=1e-12)
+
+
+def test_vio_drift_counts_from_the_start_not_from_the_stamps_origin() -> None:
+    """With a recording's absolute stamps (1.7e9 s) the drift term is r (t - t_start),
+    as with stamps from 0; before the fix it was r t, and no offset was ever known."""
+    rate = math.radians(0.5) / 60.0
+    runs = []
+    for t0, start in ((0.0, 0.0), (1.7e9, 1.7e9 - 4.0)):
+        est = FrameOffsets(["ugv0", "mav0"], "ugv0",
+                           config=FrameConfig(frame_sigma_rad=0.0, vio_yaw_drift_rad_s=rate))
+        est.start(start)
+        est.start(start + 100.0)          # the first call wins
+        _feed(est, "mav0", 0.4, _leg(20, 2.0), 0.03, np.random.default_rng(5), t0_s=t0)
+        runs.append(est)
+    absolute = runs[1].offset("mav0")
+    drift = rate * (0.5 * 19 + 4.0)        # from the start, 4 s before the first sample
+    assert runs[1].offset("ugv0").sigma_rad == pytest.approx(drift, rel=1e-9)
+    assert absolute.known
+    assert absolute.yaw_rad == pytest.approx(runs[0].offset("mav0").yaw_rad, abs=1e-9)
+    fit_var = runs[0].offset("mav0").sigma_rad**2 - (rate * 0.5 * 19)**2
+    assert absolute.sigma_rad == pytest.approx(math.sqrt(fit_var + drift**2), rel=1e-6)
 
 
 def test_reported_sigma_is_calibrated_with_frame_error_and_sim_vio_drift() -> None:

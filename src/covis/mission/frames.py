@@ -24,8 +24,10 @@ before. A surveyed launch heading (psi_0, sigma_0), if given, is fused as a prio
 The last term is the VIO's yaw drift since its start (rate ``r``, the odometry's
 specification): the heading a pose gets is the VIO's yaw plus the offset, and that yaw
 has drifted by up to r t at time t (when the odometry integrates its positions with its
-own heading, the fit follows part of it; r t bounds both). The origin UGV's heading
-drifts the same way (sigma = r t; its offset is zero by definition).
+own heading, the fit follows part of it; r t bounds both). t counts from
+:meth:`FrameOffsets.start` (the mission's first epoch; else the first update), so absolute
+stamps (a recording's 1.7e9 s) do not count as drift time. The origin UGV's heading drifts the same way (sigma = r t; its
+offset is zero by definition).
 
 A robot's offset is *known* once sigma is below ``known_sigma_rad`` (latched); before
 that the mission publishes no pose for it. Only the last ``window_samples`` samples are
@@ -108,6 +110,14 @@ class FrameOffsets:
         self._cache: dict[str, FrameOffset] = {}
         self._frame_sigma = self.config.frame_sigma_rad
         self._t_now = 0.0
+        self._t_start: float | None = None    # the first update's time: drift counts from it
+
+    def start(self, t_s: float) -> None:
+        """The time the odometry started (the VIO yaw drift counts from it); the first
+        call wins."""
+        if self._t_start is None:
+            self._t_start = float(t_s)
+            self._cache.clear()
 
     def set_frame_sigma(self, sigma_rad: float) -> None:
         """The common frame's orientation uncertainty (rad), once the orientation is known."""
@@ -119,6 +129,7 @@ class FrameOffsets:
         """Add a sample per robot (``positions_xy`` in the common frame: call only once
         the realization is oriented)."""
         cfg = self.config
+        self.start(t_s)
         if t_s > self._t_now:
             self._t_now = float(t_s)
             self._cache.clear()
@@ -145,7 +156,7 @@ class FrameOffsets:
         """The current estimate for ``robot``."""
         rate = self.config.vio_yaw_drift_rad_s
         if robot == self.origin:
-            return FrameOffset(0.0, rate * self._t_now, True, "origin", 0, 0.0)
+            return FrameOffset(0.0, rate * self._drift_time_s(), True, "origin", 0, 0.0)
         hit = self._cache.get(robot)
         if hit is not None:
             return hit
@@ -163,11 +174,15 @@ class FrameOffsets:
                 w = var / (var + var_m)
                 psi = float(wrap_angle(psi + w * float(wrap_angle(psi_m - psi))))
                 var, src = var * var_m / (var + var_m), "prior+motion"
-        sigma = math.sqrt(var + (rate * self._t_now)**2)
+        sigma = math.sqrt(var + (rate * self._drift_time_s())**2)
         known = tr.t_known is not None or sigma <= self.known_sigma
         out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known)
         self._cache[robot] = out
         return out
+
+    def _drift_time_s(self) -> float:
+        """Time since the first update (0 before it)."""
+        return 0.0 if self._t_start is None else max(self._t_now - self._t_start, 0.0)
 
     def offsets(self) -> dict[str, FrameOffset]:
         return {r: self.offset(r) for r in self.robots}

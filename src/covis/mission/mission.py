@@ -171,6 +171,7 @@ class Mission:
         t = epoch.t_s
         if not self._phase_starts:
             self._enter(MissionPhase.WAIT_CONNECTED, t)
+            self.frames.start(t)       # the VIO yaw drift counts from the first epoch
         events: list[str] = []
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).

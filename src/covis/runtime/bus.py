@@ -147,8 +147,12 @@ class BusWriter:
         self._writer.write(msg if self._encode is None else self._encode(msg))
 
     def matched(self) -> int:
-        """Number of readers currently matched."""
-        return len(self._writer.get_matched_subscriptions())
+        """Number of readers currently matched.
+
+        From the matched status's ``current_count``: cyclonedds' ``get_matched_subscriptions``
+        sizes its buffer by a first call and indexes it by a second, and raises
+        ``IndexError`` when a reader matches in between."""
+        return int(self._writer.get_publication_matched_status().current_count)
 
     def wait_matched(self, n: int = 1, timeout_s: float = 60.0) -> bool:
         """Block until at least ``n`` readers matched (a readiness handshake); False when
@@ -182,8 +186,9 @@ class BusReader:
                 for s in samples if s.sample_info.valid_data]
 
     def matched(self) -> int:
-        """Number of writers currently matched."""
-        return len(self._reader.get_matched_publications())
+        """Number of writers currently matched (the matched status's ``current_count``; see
+        :meth:`BusWriter.matched`)."""
+        return int(self._reader.get_subscription_matched_status().current_count)
 
     def wait_matched(self, n: int = 1, timeout_s: float = 60.0) -> bool:
         """Block until at least ``n`` writers matched; False when ``timeout_s`` passed."""

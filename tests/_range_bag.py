@@ -2,8 +2,8 @@
 
 Every pair ``a < b`` of ``xy`` gets one ``sensor_msgs/Range`` per epoch on
 ``/uwb/tof/n_{a}/n_{b}/distance`` (the TIERS layout), 10 Hz from ``T0_NS``; the distance is
-the true one plus what ``noise_m`` adds, the header stamp what ``header_stamp_ns`` makes of
-the bag time (identity by default).
+the true one plus what ``noise_m`` adds, the header stamp what ``header_stamp_ns(t, a, b)``
+makes of the bag time of pair ``a``-``b`` (the bag time by default).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ def write_range_bag(
     *,
     epochs: int,
     noise_m: Callable[[], float] = lambda: 0.0,
-    header_stamp_ns: Callable[[int], int] = lambda t: t,
+    header_stamp_ns: Callable[[int, str, str], int] = lambda t, a, b: t,
 ) -> Path:
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
@@ -42,7 +42,7 @@ def write_range_bag(
                         conns[topic] = w.add_connection(topic, "sensor_msgs/msg/Range",
                                                         typestore=ts)
                     t = T0_NS + k * 100_000_000 + 1000 * len(conns)
-                    st = header_stamp_ns(t)
+                    st = header_stamp_ns(t, a, b)
                     d = math.dist(xy[a], xy[b]) + noise_m()
                     msg = Range(header=Header(stamp=Time(sec=st // 10**9, nanosec=st % 10**9),
                                               frame_id=""),

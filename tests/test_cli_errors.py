@@ -30,7 +30,7 @@ def _localize_config(tmp: Path, **over: object) -> Path:
     return path
 
 
-def _bag(tmp: Path, header_stamp_ns: Callable[[int], int] = lambda t: t) -> Path:
+def _bag(tmp: Path, header_stamp_ns: Callable[[int, str, str], int] = lambda t, a, b: t) -> Path:
     """Four nodes on a square, 2 s of ranges at 10 Hz; header stamps from ``header_stamp_ns``."""
     xy = {"1": (0.0, 0.0), "2": (4.0, 0.0), "3": (4.0, 3.0), "4": (0.0, 3.0)}
     return write_range_bag(tmp / "bag", xy, epochs=20, header_stamp_ns=header_stamp_ns)
@@ -114,7 +114,7 @@ CASES = [
                            "--max-duration-s", v], "--max-duration-s: must be a positive number")
       for v in ("-1", "0", "nan")],
     Case("localize stamp: header with unusable header stamps",
-         lambda t: [str(_bag(t, header_stamp_ns=lambda ns: ns - 86_400 * 10**9)), "-c",
+         lambda t: [str(_bag(t, header_stamp_ns=lambda ns, a, b: ns - 86_400 * 10**9)), "-c",
                     str(_localize_config(t, ranges={"topic_pattern": PATTERN,
                                                     "stamp": "header"})),
                     "-o", str(t / OUT)],

@@ -23,6 +23,8 @@ class RangeMeasurement:
     range_m: float
     sigma_m: float | None = None
     t_s: float = 0.0
+    t_ns: int | None = None
+    """The stamp as integer nanoseconds when the source has one (``covis.stamps``)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,6 +17,7 @@ import numpy as np
 from covis.io.atomic import write_atomic
 from covis.io.tum import format_tum
 from covis.localization import LocalizationResult
+from covis.stamps import stamp_text
 
 __all__ = ["POSITIONS_HEADER", "RIGIDITY_HEADER", "EpochWriters", "write_trajectories"]
 
@@ -47,13 +48,14 @@ class EpochWriters:
 
     def write(self, res: LocalizationResult) -> None:
         h = res.health
-        self.rig.writerow([f"{res.t_s:.6f}", h.n_nodes, h.n_edges, int(h.connected),
+        t = f"{res.t_s:.6f}" if res.t_ns is None else stamp_text(res.t_ns)   # exact stamps
+        self.rig.writerow([t, h.n_nodes, h.n_edges, int(h.connected),
                            f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
                            int(h.infinitesimally_rigid), h.state.value])
         for node, p in res.positions_xy.items():
             sig = res.sigma_xy_m.get(node)
             s_xy = ["", ""] if sig is None else [f"{sig[0]:.6f}", f"{sig[1]:.6f}"]
-            self.pos.writerow([f"{res.t_s:.6f}", node, f"{p[0]:.6f}", f"{p[1]:.6f}", *s_xy,
+            self.pos.writerow([t, node, f"{p[0]:.6f}", f"{p[1]:.6f}", *s_xy,
                                res.frame.get(node, "antenna")])
         self.pos_f.flush()
         self.rig_f.flush()

@@ -19,7 +19,6 @@ import math
 import re
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
-from dataclasses import replace
 
 import numpy as np
 
@@ -122,9 +121,9 @@ class RecordingSource:
     def epochs(self) -> Iterator[MissionEpoch]:
         cfg = self._cfg
         t0_ns = self.start_ns
-        t0_s = t0_ns * 1e-9
         span_s = max((self.end_ns - self.start_ns) * 1e-9, 1e-9)
-        epoch_end = t0_s + cfg.epoch_s
+        epoch_ns = round(cfg.epoch_s * 1e9)       # the epochs' clock: integer ns
+        epoch_end = t0_ns + epoch_ns
         pending: list[RangeMeasurement] = []
         vio_new: dict[str, VioSample] = {}
         rf_new: dict[str, float | None] = {}
@@ -139,11 +138,11 @@ class RecordingSource:
                    if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
         rejected, truth = self.rejected, self.truth
 
-        def epoch(end_s: float) -> MissionEpoch:
+        def epoch(end_ns: int) -> MissionEpoch:
             rf = {m: rf_new.get(m) for m in mav_ids}   # None: no reading this epoch (dropout)
-            loc = LocalizationEpoch(t_s=end_s, ranges=tuple(pending), vio=dict(vio_new),
-                                    rangefinder_m=rf, lidar=tuple(scans))
-            out = MissionEpoch(localization=loc, depth=tuple(frames), t_ns=round(end_s * 1e9))
+            loc = LocalizationEpoch(t_s=end_ns / 1e9, ranges=tuple(pending), vio=dict(vio_new),
+                                    rangefinder_m=rf, lidar=tuple(scans), t_ns=end_ns)
+            out = MissionEpoch(localization=loc, depth=tuple(frames), t_ns=end_ns)
             pending.clear()
             vio_new.clear()
             rf_new.clear()
@@ -156,8 +155,9 @@ class RecordingSource:
         if markers is not None:
             topics.add(markers)
         for bm in self._reader.messages(topics):
-            t_bag = bm.t_ns * 1e-9
-            if self._max_duration_s is not None and t_bag - t0_s > self._max_duration_s:
+            t_bag_ns, t_bag = bm.t_ns, bm.t_ns * 1e-9
+            if (self._max_duration_s is not None
+                    and (t_bag_ns - t0_ns) * 1e-9 > self._max_duration_s):
                 break
             if markers is not None:
                 # marker mode: the header stamps are the times (int ns / 1e9 is exact)
@@ -168,19 +168,18 @@ class RecordingSource:
                 else:
                     stamp_ns = stamp_ns_of(bm.msg) if bm.msg is not None else None
                 if stamp_ns is not None:
-                    t_bag = stamp_ns / 1e9
+                    t_bag_ns, t_bag = stamp_ns, stamp_ns / 1e9
                 if bm.topic == markers:
                     if stamp_ns is not None:
-                        out = epoch(t_bag)
-                        yield replace(out, t_ns=stamp_ns)
+                        yield epoch(stamp_ns)
                         if self._progress is not None:
                             self._progress(min((bm.t_ns - t0_ns) * 1e-9 / span_s, 1.0))
                     continue
-            while markers is None and t_bag >= epoch_end:
+            while markers is None and t_bag_ns >= epoch_end:
                 yield epoch(epoch_end)
-                epoch_end += cfg.epoch_s
+                epoch_end += epoch_ns
                 if self._progress is not None:
-                    self._progress(min((epoch_end - t0_s) / span_s, 1.0))
+                    self._progress(min((epoch_end - t0_ns) * 1e-9 / span_s, 1.0))
             if bm.msg is None:
                 rejected["undecodable"] += 1
                 continue
@@ -198,7 +197,8 @@ class RecordingSource:
                     try:
                         where = f"{self._source}: {bm.topic}"
                         if kind == "lidar":
-                            scans.append(LidarScan(ugv=node, t_s=t_bag, visible_mavs=(),
+                            scans.append(LidarScan(ugv=node, t_s=t_bag, t_ns=t_bag_ns,
+                                                   visible_mavs=(),
                                                    points_xyz=pointcloud2_xyz(bm.msg,
                                                                               source=where)))
                         elif kind == "camera_info":
@@ -207,7 +207,8 @@ class RecordingSource:
                             rejected["depth_before_camera_info"] += 1
                         else:
                             fx, fy, cx, cy = intrinsics[node]
-                            frames.append(DepthFrame(mav=node, t_s=t_bag, fx=fx, fy=fy,
+                            frames.append(DepthFrame(mav=node, t_s=t_bag, t_ns=t_bag_ns,
+                                                     fx=fx, fy=fy,
                                                      cx=cx, cy=cy, depth_m=depth_image_m(
                                                          bm.msg, source=where)))
                     except InputError as exc:
@@ -219,13 +220,15 @@ class RecordingSource:
                                         and np.all(np.isfinite(pose[1]))):
                     rejected["vio_invalid"] += 1
                     continue
-                vio_new[node] = VioSample(t_bag, pose[0], pose[1])
+                vio_new[node] = VioSample(t_bag, pose[0], pose[1], t_ns=t_bag_ns)
                 continue
             a, b = self._range_topics[bm.topic]
             stamp = stamp_ns_of(bm.msg)
             r = float(getattr(bm.msg, "range", math.nan))
             t_meas_ns = bm.t_ns if cfg.ranges.stamp == "bag" or stamp is None else stamp
             t_meas = t_bag if markers is not None else t_meas_ns * 1e-9
+            if markers is not None:
+                t_meas_ns = t_bag_ns
             if stamp is not None:
                 if stamp < last_stamp.get(bm.topic, -1):
                     rejected["out_of_order"] += 1
@@ -243,13 +246,14 @@ class RecordingSource:
                     continue
                 last_pair[pair] = (stamp, r, bm.topic)
             if (markers is None and cfg.ranges.stamp == "header"
-                    and t_meas_ns * 1e-9 < epoch_end - cfg.epoch_s):
+                    and t_meas_ns < epoch_end - epoch_ns):
                 rejected["out_of_order"] += 1
                 header_first = header_first or (t_meas_ns * 1e-9, t_bag)
                 n_header_unusable += 1
                 continue
             accepted += 1
-            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas))
+            pending.append(RangeMeasurement(a=a, b=b, range_m=r, t_s=t_meas,
+                                            t_ns=t_meas_ns))
         if pending and markers is None:
             yield epoch(epoch_end)
         if header_first is not None and not accepted:

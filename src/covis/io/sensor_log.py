@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from covis.mission import MissionEpoch, TeamSpec
+from covis.stamps import stamp_ns
 
 __all__ = ["EPOCH_TOPIC", "RANGE_PATTERN", "sensor_log_config", "write_sensor_log"]
 
@@ -28,8 +29,9 @@ EPOCH_TOPIC = "/covis/epoch"
 RANGE_PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
 
 
-def _ns(t_s: float) -> int:
-    return round(t_s * 1e9)
+def _ns(msg: Any) -> int:
+    """A message's stamp in integer ns (its ``t_ns``, else its ``t_s`` rounded)."""
+    return stamp_ns(msg.t_ns, msg.t_s)
 
 
 def sensor_log_config(team: TeamSpec) -> dict[str, Any]:
@@ -88,10 +90,10 @@ def write_sensor_log(path: Path, epochs: Iterable[MissionEpoch], team: TeamSpec)
 
         for ep in epochs:
             loc = ep.localization
-            t_ep = ep.t_ns if ep.t_ns is not None else _ns(loc.t_s)
+            t_ep = ep.stamp_ns
             for r in loc.ranges:
                 put(RANGE_PATTERN.format(a=r.a, b=r.b), "sensor_msgs/msg/Range",
-                    rng_msg(_ns(r.t_s), float(r.range_m), 2), t_ep)
+                    rng_msg(_ns(r), float(r.range_m), 2), t_ep)
             for rid, v in loc.vio.items():
                 p, q = np.asarray(v.position_xyz, float), np.asarray(v.orientation_wxyz, float)
                 pose = T["geometry_msgs/msg/Pose"](
@@ -99,7 +101,7 @@ def write_sensor_log(path: Path, epochs: Iterable[MissionEpoch], team: TeamSpec)
                     orientation=T["geometry_msgs/msg/Quaternion"](x=q[1], y=q[2], z=q[3],
                                                                   w=q[0]))
                 odom = T["nav_msgs/msg/Odometry"](
-                    header=hdr(_ns(v.t_s), f"{rid}/odom"), child_frame_id=rid,
+                    header=hdr(_ns(v), f"{rid}/odom"), child_frame_id=rid,
                     pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose,
                                                                    covariance=np.zeros(36)),
                     twist=T["geometry_msgs/msg/TwistWithCovariance"](
@@ -118,7 +120,7 @@ def write_sensor_log(path: Path, epochs: Iterable[MissionEpoch], team: TeamSpec)
                                                           count=1)
                           for k, n in enumerate("xyz")]
                 cloud = T["sensor_msgs/msg/PointCloud2"](
-                    header=hdr(_ns(scan.t_s), scan.ugv), height=1, width=len(pts),
+                    header=hdr(_ns(scan), scan.ugv), height=1, width=len(pts),
                     fields=fields, is_bigendian=False, point_step=24, row_step=24 * len(pts),
                     data=np.frombuffer(pts.tobytes(), dtype=np.uint8), is_dense=True)
                 put(f"/{scan.ugv}/points", "sensor_msgs/msg/PointCloud2", cloud, t_ep)
@@ -126,7 +128,7 @@ def write_sensor_log(path: Path, epochs: Iterable[MissionEpoch], team: TeamSpec)
                 img = np.ascontiguousarray(np.asarray(f.depth_m, dtype="<f4"))
                 h, wd = img.shape
                 info = T["sensor_msgs/msg/CameraInfo"](
-                    header=hdr(_ns(f.t_s), f"{f.mav}/camera"), height=h, width=wd,
+                    header=hdr(_ns(f), f"{f.mav}/camera"), height=h, width=wd,
                     distortion_model="plumb_bob", d=np.zeros(5),
                     k=np.array([f.fx, 0.0, f.cx, 0.0, f.fy, f.cy, 0.0, 0.0, 1.0]),
                     r=np.eye(3).reshape(-1), p=np.zeros(12), binning_x=0, binning_y=0,
@@ -135,7 +137,7 @@ def write_sensor_log(path: Path, epochs: Iterable[MissionEpoch], team: TeamSpec)
                                                               do_rectify=False))
                 put(f"/{f.mav}/depth/camera_info", "sensor_msgs/msg/CameraInfo", info, t_ep)
                 image = T["sensor_msgs/msg/Image"](
-                    header=hdr(_ns(f.t_s), f"{f.mav}/camera"), height=h, width=wd,
+                    header=hdr(_ns(f), f"{f.mav}/camera"), height=h, width=wd,
                     encoding="32FC1", is_bigendian=0, step=4 * wd,
                     data=np.frombuffer(img.tobytes(), dtype=np.uint8))
                 put(f"/{f.mav}/depth/image", "sensor_msgs/msg/Image", image, t_ep)

@@ -31,8 +31,10 @@ from covis.localization.types import (
     LocalizationEpoch,
     LocalizationResult,
     LocalizerState,
+    elapsed_epoch,
 )
 from covis.localization.vio_altitude import VioAltitude
+from covis.stamps import Elapsed, stamp_ns
 
 __all__ = ["CollaborativeLocalizer"]
 
@@ -72,6 +74,8 @@ class CollaborativeLocalizer:
                                     vio_yaw_offsets_rad=vio_yaw_offsets_rad)
         self._state = _S.WAIT_CONNECTED
         self._last_t: float | None = None
+        self._clock = Elapsed()     # the stages compute in seconds since the first epoch
+        self._last_stamp: tuple[float, int] = (0.0, 0)
 
     # ----------------------------------------------------------------- public API
     @property
@@ -86,9 +90,12 @@ class CollaborativeLocalizer:
 
     def step(self, epoch: LocalizationEpoch) -> LocalizationResult:
         """Ingest one epoch of messages and return the estimate and health record."""
-        t = float(epoch.t_s)
+        stamp = (float(epoch.t_s), stamp_ns(epoch.t_ns, epoch.t_s))   # the source's clock
+        epoch = elapsed_epoch(epoch, self._clock)
+        t = epoch.t_s
         if self._last_t is not None and t < self._last_t:
             t = self._last_t  # an epoch from the past: process at the latest time
+            stamp = self._last_stamp
         est, frames, ranges = self._estimate, self._frames, self._ranges
         # VIO displacements since the last epoch (in the common frame where known)
         deltas = self._vio.displacements(epoch.vio, frames.yaw_offsets_rad, frames.oriented)
@@ -109,9 +116,9 @@ class CollaborativeLocalizer:
         frames.update_yaw_offsets(self._vio.last_vio, est.positions_xy)
         self._maybe_calibrate()
         self._state = state
-        self._last_t = t
-        health = HealthRecord(**{**health.__dict__, "state": state})
-        return self._result(t, state, health)
+        self._last_t, self._last_stamp = t, stamp
+        health = HealthRecord(**{**health.__dict__, "state": state, "t_s": stamp[0]})
+        return self._result(stamp, state, health)
 
     # ----------------------------------------------------------------- biases
     def _maybe_calibrate(self) -> None:
@@ -132,13 +139,13 @@ class CollaborativeLocalizer:
                  [round(float(b), 3) for b in up.per_node_m])
 
     # ----------------------------------------------------------------- output
-    def _result(self, t: float, state: LocalizerState, health: HealthRecord
+    def _result(self, stamp: tuple[float, int], state: LocalizerState, health: HealthRecord
                 ) -> LocalizationResult:
         est, frames = self._estimate, self._frames
         positions = ({self.nodes[k]: frames.common(p).copy()
                       for k, p in est.positions_xy.items()} if est.localized else {})
         return LocalizationResult(
-            t_s=t, state=state, health=health, positions_xy=positions,
+            t_s=stamp[0], t_ns=stamp[1], state=state, health=health, positions_xy=positions,
             poses=frames.poses(positions, self._vio.last_vio, self._vio.heights_m),
             orientation_rad=frames.theta_rad if frames.oriented else None,
             mirrored=frames.mirrored if frames.oriented else None,

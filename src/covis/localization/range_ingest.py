@@ -109,7 +109,8 @@ class RangeIngest:
             if pr.ill_conditioned[0] and cfg.projection.drop_ill_conditioned:
                 self.rejected[RejectReason.ILL_CONDITIONED.value] += 1
                 continue
-            t_m = float(getattr(m, "t_s", 0.0)) or t
+            t_m = float(getattr(m, "t_s", 0.0))   # unstamped (no t_ns, t_s 0): the epoch's
+            t_m = t if getattr(m, "t_ns", None) is None and not t_m else t_m
             reason = self.smoother.update((i, j), t_m, float(pr.d_xy_m[0]),
                                           float(min(pr.sigma_xy_m[0], 10 * sig)))
             if reason is not None:

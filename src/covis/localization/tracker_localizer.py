@@ -18,12 +18,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from covis.graph.health import HealthAnalyzer
 from covis.localization.tracker import (
-    NS,
     RangeSample,
     RangeTracker,
     TrackerConfig,
@@ -38,6 +38,7 @@ from covis.localization.types import (
     LocalizerState,
 )
 from covis.rotations import wxyz_to_yaw
+from covis.stamps import stamp_ns
 
 __all__ = ["TrackerLocalizer", "anchors_span_plane"]
 
@@ -55,11 +56,6 @@ def anchors_span_plane(anchors_xy: Sequence[Sequence[float]]) -> bool:
     a = np.asarray(anchors_xy, dtype=float).reshape(-1, 2)
     return len(a) >= 3 and bool(
         np.linalg.svd(a - a.mean(axis=0), compute_uv=False)[1] >= 0.05)
-
-
-def _t_ns(t_s: float) -> int:
-    """Seconds (float, as carried by the epoch messages) to integer nanoseconds."""
-    return round(t_s * NS)
 
 
 class TrackerLocalizer:
@@ -88,6 +84,7 @@ class TrackerLocalizer:
         self._state = LocalizerState.WAIT_CONNECTED
         self._rejected: Counter[str] = Counter()
         self._last_t_ns: int | None = None
+        self._last_t_s = 0.0
         self.anchored = anchors_span_plane(
             [n.position_xyz[:2] for n in nodes if n.position_xyz is not None])
 
@@ -97,9 +94,11 @@ class TrackerLocalizer:
 
     def step(self, epoch: LocalizationEpoch) -> LocalizationResult:
         """Feed the epoch's ranges at their own stamps; the estimate at the epoch's time."""
-        t_ns = _t_ns(epoch.t_s)
+        t_ns = stamp_ns(epoch.t_ns, epoch.t_s)
+        t_s = float(epoch.t_s)
         if self._last_t_ns is not None and t_ns < self._last_t_ns:
             t_ns = self._last_t_ns   # an epoch from the past: report at the latest time
+            t_s = self._last_t_s
         for name, s in epoch.vio.items():
             off = self._heading_off.get(name)
             if off is not None and name in self.tracker.index:
@@ -124,14 +123,14 @@ class TrackerLocalizer:
             if r <= 0.0:
                 self._rejected["non_positive"] += 1
                 continue
-            t_m = float(getattr(m, "t_s", 0.0) or epoch.t_s)
-            samples.append(RangeSample(min(_t_ns(t_m), t_ns), m.a, m.b, r))
+            t_m = t_ns if m.t_ns is None and not m.t_s else stamp_ns(m.t_ns, m.t_s)
+            samples.append(RangeSample(min(t_m, t_ns), m.a, m.b, r))
         samples.sort(key=lambda s: s.t_ns)
         self.tracker.add_ranges(samples)
         est = self.tracker.estimate(t_ns)
         self._state = _STATE[est.state]
-        self._last_t_ns = t_ns
-        return self._result(epoch.t_s, est)
+        self._last_t_ns, self._last_t_s = t_ns, t_s
+        return replace(self._result(t_s, est), t_ns=t_ns)
 
     # ---------------------------------------------------------------------- output
     def _health_record(self, t_s: float, est: TrackerEstimate, state: LocalizerState

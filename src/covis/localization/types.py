@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
 from covis.graph import RangeMeasurement
 from covis.localization.altitude import AltitudeEstimate
+from covis.stamps import Elapsed, stamp_ns
 
 __all__ = [
     "HealthRecord",
@@ -21,6 +22,7 @@ __all__ = [
     "LocalizerState",
     "Pose",
     "VioSample",
+    "elapsed_epoch",
 ]
 
 
@@ -42,6 +44,7 @@ class VioSample:
     t_s: float
     position_xyz: np.ndarray
     orientation_wxyz: np.ndarray
+    t_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,7 @@ class LidarScan:
     t_s: float
     points_xyz: np.ndarray
     visible_mavs: tuple[str, ...]
+    t_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,9 @@ class LocalizationEpoch:
     vio: Mapping[str, VioSample] = field(default_factory=dict)
     rangefinder_m: Mapping[str, float | None] = field(default_factory=dict)
     lidar: tuple[LidarScan, ...] = ()
+    t_ns: int | None = None
+    """The epoch's stamp as integer nanoseconds (None: only ``t_s``); every message's
+    ``t_ns`` likewise.  See :mod:`covis.stamps`."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,10 @@ class LocalizationResult:
     inconsistent_nodes: tuple[str, ...] = ()
     nlos_rejected: int = 0                   # ranges gated as NLOS (cumulative)
     anchor_residual_sigma: Mapping[str, float] = field(default_factory=dict)
+    t_ns: int | None = None                  # the epoch's stamp, integer ns (None: unknown)
+
+
+_Stamped = TypeVar("_Stamped", RangeMeasurement, VioSample, LidarScan)
 
 
 class Localizer(Protocol):
@@ -117,3 +128,22 @@ class Localizer(Protocol):
     :class:`~covis.localization.tracker_localizer.TrackerLocalizer`)."""
 
     def step(self, epoch: LocalizationEpoch) -> LocalizationResult: ...
+
+
+def elapsed_epoch(epoch: LocalizationEpoch, clock: Elapsed) -> LocalizationEpoch:
+    """``epoch`` with every ``t_s`` in seconds since ``clock``'s origin (the first epoch's
+    stamp), computed from the integer stamps; ``t_ns`` stays the source's stamp.  What a
+    localizer computes with, so its results do not depend on the stamps' origin.  A range
+    without a stamp (``t_ns`` None and ``t_s`` 0) stays unstamped."""
+    t_ns = stamp_ns(epoch.t_ns, epoch.t_s)
+    t_s = clock.s(t_ns)
+
+    def moved(msg: _Stamped) -> _Stamped:
+        ns = stamp_ns(msg.t_ns, msg.t_s)
+        return replace(msg, t_s=clock.s(ns), t_ns=ns)
+
+    ranges = tuple(moved(m) if isinstance(m, RangeMeasurement) and (m.t_ns is not None or m.t_s)
+                   else m for m in epoch.ranges)
+    return replace(epoch, t_s=t_s, t_ns=t_ns, ranges=ranges,
+                   vio={r: moved(v) for r, v in epoch.vio.items()},
+                   lidar=tuple(moved(sc) for sc in epoch.lidar))

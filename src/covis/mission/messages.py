@@ -18,6 +18,7 @@ import numpy as np
 
 from covis.localization import LocalizationEpoch, LocalizationResult
 from covis.mission.frames import FrameOffset
+from covis.stamps import stamp_ns
 
 if TYPE_CHECKING:
     from covis.planning.checker import ConstraintReport
@@ -65,6 +66,7 @@ class DepthFrame:
     fy: float
     cx: float
     cy: float
+    t_ns: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,11 +74,18 @@ class MissionEpoch:
     localization: LocalizationEpoch
     depth: tuple[DepthFrame, ...] = ()
     t_ns: int | None = None
-    """The epoch's stamp on the source's clock, integer nanoseconds (None: only ``t_s``)."""
+    """The epoch's stamp on the source's clock, integer nanoseconds (None: the
+    localization epoch's ``t_ns``, else only ``t_s``)."""
 
     @property
     def t_s(self) -> float:
         return float(self.localization.t_s)
+
+    @property
+    def stamp_ns(self) -> int:
+        """The stamp in integer nanoseconds, what the mission computes durations from."""
+        t_ns = self.t_ns if self.t_ns is not None else self.localization.t_ns
+        return stamp_ns(t_ns, self.t_s)
 
 
 class MavMode(StrEnum):
@@ -153,3 +162,5 @@ class MissionOutput:
     frames: Mapping[str, FrameOffset] = field(default_factory=dict)
     """Each robot's estimated odometry-frame yaw offset with its uncertainty; no pose is
     published for a robot whose offset is not yet known."""
+    t_ns: int | None = None
+    """The epoch's stamp, integer nanoseconds (``t_s`` as a float)."""

@@ -56,6 +56,7 @@ from covis.mission.planner import DmtspnPlanner, Planner
 from covis.mission.sweep import BlindSpots, UgvSweep, ugv_pose_T
 from covis.reconstruction import ElevationMap, Neighborhood
 from covis.rotations import quat_mul_wxyz, yaw_to_wxyz
+from covis.stamps import Elapsed
 
 __all__ = ["FrameRecord", "Mission", "MissionResult"]
 
@@ -149,7 +150,10 @@ class Mission:
         self.planner: Planner = planner or DmtspnPlanner()
         self._fusion = VioPoseTracker(team.ugv_ids + team.mav_ids, self.config.fusion)
         self.phase = MissionPhase.WAIT_CONNECTED
-        self._phase_t0 = 0.0
+        # Time: the source's stamps as integer ns; durations from integer differences.
+        self._clock = Elapsed()                 # seconds since the first epoch
+        self._now: tuple[float, int] = (0.0, 0)  # this epoch's stamp (source s, ns)
+        self._phase_t0_ns = 0
         self._phase_starts: dict[str, float] = {}
         self._phase_wall: dict[str, float] = {}
         self._wall_t0 = time.perf_counter()
@@ -162,15 +166,17 @@ class Mission:
         self._plan_clock_s = 0.0
         self._depth = DepthMerge(team, self.config, T_body_cam_by_mav={
             m.id: np.asarray(m.T_body_cam) for m in team.mavs if m.T_body_cam is not None})
-        self._t_prev: float | None = None
+        self._t_prev_ns: int | None = None
         self._frame_sigma_set = False
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
         """One epoch in, one output out."""
-        t = epoch.t_s
+        t_ns = epoch.stamp_ns
+        t = self._clock.s(t_ns)        # seconds since the first epoch (integer origin)
+        self._now = (epoch.t_s, t_ns)
         if not self._phase_starts:
-            self._enter(MissionPhase.WAIT_CONNECTED, t)
+            self._enter(MissionPhase.WAIT_CONNECTED)
             self.frames.start(t)       # the VIO yaw drift counts from the first epoch
         events: list[str] = []
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
@@ -178,30 +184,31 @@ class Mission:
         raw = self.localizer.step(self._localization_input(epoch.localization))
         #    The frames' yaw offsets; poses only for robots whose offset is known.
         if self.config.mode == "full":
-            raw = self._gate_poses(raw, epoch.localization.vio)
+            raw = self._gate_poses(raw, epoch.localization.vio, t)
         #    VIO-aided tracking of the poses (the localizer's positions + VIO motion).
         loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio))
         self._last = loc
         new_plan: PlanOutcome | None = None
         # 2. Phase logic.
         before = self.phase
-        self._advance(loc, epoch, t)
+        self._advance(loc, epoch)
         if self.phase is MissionPhase.PLAN:
-            new_plan = self._plan_mission(loc, t)
-            self._enter(MissionPhase.FLY, t)
+            new_plan = self._plan_mission(loc)
+            self._enter(MissionPhase.FLY)
         elif self.phase is MissionPhase.FLY:
             self._depth.record(loc, epoch.depth)
-            self._plan_clock_s += 0.0 if loc.state is LocalizerState.DEGRADED else self._dt(t)
+            self._plan_clock_s += 0.0 if loc.state is LocalizerState.DEGRADED else self._dt()
             assert self._plan is not None
             if self._plan_clock_s >= self._plan.ours.makespan_s + self.config.hover_after_plan_s:
-                self._enter(MissionPhase.MERGE, t)
+                self._enter(MissionPhase.MERGE)
                 self._depth.merge(self._ugv_cloud())
-                self._enter(MissionPhase.DONE, t)
+                self._enter(MissionPhase.DONE)
         if self.phase is not before:
             events.append(f"{before.value} -> {self.phase.value}")
-        self._t_prev = t
+        self._t_prev_ns = t_ns
         return MissionOutput(
-            t_s=t,
+            t_s=epoch.t_s,
+            t_ns=t_ns,
             phase=self.phase,
             localization=loc,
             localization_raw=raw,
@@ -233,8 +240,8 @@ class Mission:
             refined_frames=self._depth.refined,
         )
 
-    def _gate_poses(self, raw: LocalizationResult,
-                    vio: Mapping[str, VioSample]) -> LocalizationResult:
+    def _gate_poses(self, raw: LocalizationResult, vio: Mapping[str, VioSample],
+                    t: float) -> LocalizationResult:
         """Update the frame offsets (once oriented: positions in the common frame) and
         publish a pose only for the robots whose offset is known, oriented by it."""
         if raw.state in _ORIENTED:
@@ -245,7 +252,7 @@ class Mission:
                     self.frames.set_frame_sigma(sigma)
                     log.info("common frame orientation sigma %.2f deg", math.degrees(sigma))
                 self._frame_sigma_set = True
-            self.frames.update(raw.t_s, raw.positions_xy, vio, raw.crlb_m)
+            self.frames.update(t, raw.positions_xy, vio, raw.crlb_m)
             # The localizer rotates the VIO displacements by the same offsets.
             if isinstance(self.localizer, CollaborativeLocalizer):
                 self.localizer.set_yaw_offsets(
@@ -263,11 +270,16 @@ class Mission:
         return replace(raw, poses=poses)
 
     # -- phase machine -------------------------------------------------------------------
-    def _dt(self, t: float) -> float:
+    def _dt(self) -> float:
         """Time since the previous epoch (0 for the first)."""
-        return 0.0 if self._t_prev is None else max(t - self._t_prev, 0.0)
+        return 0.0 if self._t_prev_ns is None else max(self._now[1] - self._t_prev_ns, 0) / 1e9
 
-    def _enter(self, phase: MissionPhase, t: float) -> None:
+    def _in_phase_s(self) -> float:
+        """Time since the current phase began (from the integer stamps)."""
+        return (self._now[1] - self._phase_t0_ns) / 1e9
+
+    def _enter(self, phase: MissionPhase) -> None:
+        t = self._now[0]
         now = time.perf_counter()
         if self._phase_starts:
             self._phase_wall[self.phase.value] = (
@@ -277,44 +289,44 @@ class Mission:
         if self._phase_starts:
             log.info("t=%.1f s: phase %s -> %s", t, self.phase.value, phase.value)
         self.phase = phase
-        self._phase_t0 = t
+        self._phase_t0_ns = self._now[1]
         self._phase_starts.setdefault(phase.value, t)
 
-    def _advance(self, loc: LocalizationResult, epoch: MissionEpoch, t: float) -> None:
+    def _advance(self, loc: LocalizationResult, epoch: MissionEpoch) -> None:
         cfg = self.config
         P = MissionPhase
         # The whole team must be in the graph (the localizer realizes what it has heard).
         everyone = loc.health.n_nodes >= len(self.team.nodes)
         if self.phase is P.WAIT_CONNECTED and loc.health.connected and everyone:
-            self._enter(P.WAIT_RIGID, t)
+            self._enter(P.WAIT_RIGID)
         if self.phase is P.LOCALIZE and loc.state in _NOT_REALIZED:
-            self._enter(P.WAIT_RIGID, t)   # still on the ground: wait (the settle restarts)
+            self._enter(P.WAIT_RIGID)   # still on the ground: wait (the settle restarts)
         if (
             self.phase is P.WAIT_RIGID
             and loc.state not in _NOT_REALIZED
             and set(self.team.nodes) <= set(loc.positions_xy)
         ):
-            self._enter(P.LOCALIZE, t)
+            self._enter(P.LOCALIZE)
         if cfg.mode == "localize":   # Algorithm 1 only: no take-off, lidar or planning
             return
-        if self.phase is P.LOCALIZE and t - self._phase_t0 >= cfg.localize_settle_s:
-            self._enter(P.TAKE_OFF, t)
+        if self.phase is P.LOCALIZE and self._in_phase_s() >= cfg.localize_settle_s:
+            self._enter(P.TAKE_OFF)
         if self.phase is P.TAKE_OFF and self._at_altitude(epoch, "take_off"):
-            self._enter(P.ORIENT, t)
+            self._enter(P.ORIENT)
         if self.phase is P.ORIENT:
             if loc.state in _ORIENTED:
-                self._enter(P.CALIBRATE, t)
-            elif t - self._phase_t0 > cfg.orient_timeout_s:
+                self._enter(P.CALIBRATE)
+            elif self._in_phase_s() > cfg.orient_timeout_s:
                 raise PlanningError(
                     f"orientation from the lidar did not succeed within {cfg.orient_timeout_s} s "
                     "(are the MAVs in front of their UGV's lidar?)"
                 )
         if self.phase is P.CALIBRATE:
-            legs_done = t - self._phase_t0 >= 2 * self._leg_time_s()
+            legs_done = self._in_phase_s() >= 2 * self._leg_time_s()
             robots = self.team.ugv_ids + self.team.mav_ids
             if legs_done and all(r in loc.poses for r in robots):
-                self._enter(P.UGV_SCAN, t)
-            elif t - self._phase_t0 > cfg.calibrate_timeout_s:
+                self._enter(P.UGV_SCAN)
+            elif self._in_phase_s() > cfg.calibrate_timeout_s:
                 missing = sorted(r for r in robots if r not in loc.poses)
                 raise PlanningError(
                     f"the frame offsets of {missing} are not known after the calibration "
@@ -323,9 +335,9 @@ class Mission:
             # The epoch's scans were taken at the pose commanded by the previous output.
             self._sweep.accumulate(loc, epoch.localization.lidar)
             if self._sweep.done() and self._at_altitude(epoch, None):
-                self._enter(P.BLIND_SPOTS, t)
+                self._enter(P.BLIND_SPOTS)
                 self._blind = self._sweep.blind_spots()
-                self._enter(P.PLAN, t)
+                self._enter(P.PLAN)
 
     def _leg_time_s(self) -> float:
         """Duration of one half (out or back) of the calibration manoeuvre."""
@@ -334,10 +346,10 @@ class Mission:
                   abs(cfg.calibrate_ugv_leg_m) if len(self.team.ugvs) > 1 else 0.0)
         return leg / cfg.calibrate_speed_m_s + cfg.calibrate_settle_s
 
-    def _calibration_out(self, t: float) -> bool:
+    def _calibration_out(self) -> bool:
         """Out on the leg (True) or back to the start (False); repeated until known."""
         half = self._leg_time_s()
-        return ((t - self._phase_t0) % (2 * half)) < half
+        return (self._in_phase_s() % (2 * half)) < half
 
     def _at_altitude(self, epoch: MissionEpoch, which: str | None) -> bool:
         """Every MAV's range finder within tolerance of its take-off ("take_off") or
@@ -398,7 +410,7 @@ class Mission:
 
     # -- UGV scan and blind spots ----------------------------------------------------------
     # -- planning ------------------------------------------------------------------------
-    def _plan_mission(self, loc: LocalizationResult, t: float) -> PlanOutcome:
+    def _plan_mission(self, loc: LocalizationResult) -> PlanOutcome:
         cfg = self.config
         blind = self._blind
         if blind is None:
@@ -438,7 +450,8 @@ class Mission:
             }
         )
         self._scenario_dict = scenario_dict
-        self._scenario, outcome = self.planner.plan(scenario_dict, rng=self._rng, t_start_s=t)
+        self._scenario, outcome = self.planner.plan(scenario_dict, rng=self._rng,
+                                                    t_start_s=self._now[0])
         self._plan = outcome
         self._plan_clock_s = 0.0
         return outcome
@@ -472,7 +485,7 @@ class Mission:
             }
         if self.phase is P.CALIBRATE:
             # The leg in each MAV's own odometry frame (its take-off point is the origin).
-            leg = np.array(cfg.calibrate_leg_odom_xy_m) if self._calibration_out(loc.t_s) \
+            leg = np.array(cfg.calibrate_leg_odom_xy_m) if self._calibration_out() \
                 else np.zeros(2)
             return {m: MavCommand(MavMode.ODOM, altitude_m=cfg.takeoff_altitude_for(k),
                                   position_xyz=np.array([leg[0], leg[1],
@@ -500,7 +513,7 @@ class Mission:
     def _ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:
         P = MissionPhase
         if self.phase is P.CALIBRATE:
-            x = self.config.calibrate_ugv_leg_m if self._calibration_out(loc.t_s) else 0.0
+            x = self.config.calibrate_ugv_leg_m if self._calibration_out() else 0.0
             return {u: UgvCommand(odom_x_m=x) if u != self.team.origin else UgvCommand()
                     for u in self.team.ugv_ids}
         if self.phase is P.UGV_SCAN:

@@ -299,7 +299,7 @@ class EpochAssembler:
             return
         if stream == "odom":
             p, q = pose_from_odom(msg)
-            self._vio[robot] = (t_ns, VioSample(_seconds(t_ns), p, q))
+            self._vio[robot] = (t_ns, VioSample(_seconds(t_ns), p, q, t_ns=t_ns))
         elif stream == "rangefinder":
             try:
                 h: float | None = range_value(msg, max_range_m=self.config.max_range_m)
@@ -311,7 +311,7 @@ class EpochAssembler:
         elif stream == "lidar/points":
             pts = points_from_cloud(msg)
             self._lidar.append((t_ns, LidarScan(ugv=robot, t_s=_seconds(t_ns), points_xyz=pts,
-                                                visible_mavs=())))
+                                                visible_mavs=(), t_ns=t_ns)))
         elif stream == "depth/camera_info":
             self._intrinsics[robot] = intrinsics_from_info(msg)
         elif stream == "depth/image":
@@ -320,7 +320,7 @@ class EpochAssembler:
             fx, fy, cx, cy = self._intrinsics[robot]
             self._depth.append((t_ns, DepthFrame(mav=robot, t_s=_seconds(t_ns),
                                                  depth_m=depth_from_image(msg),
-                                                 fx=fx, fy=fy, cx=cx, cy=cy)))
+                                                 fx=fx, fy=fy, cx=cx, cy=cy, t_ns=t_ns)))
         else:
             self._drop("unknown_topic")
             return
@@ -356,7 +356,8 @@ class EpochAssembler:
         self._last_pair[key] = (stamp, r, topic)
         self._seq += 1
         heapq.heappush(self._ranges, (t_ns, self._seq,
-                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=_seconds(t_ns))))
+                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=_seconds(t_ns),
+                                                       t_ns=t_ns)))
         self.stats.accepted["range"] += 1
 
     # -- output ------------------------------------------------------------------------
@@ -375,7 +376,7 @@ class EpochAssembler:
         for t, m in ranges:
             if order[m.a] > order[m.b]:
                 m = RangeMeasurement(a=m.b, b=m.a, range_m=m.range_m, sigma_m=m.sigma_m,
-                                     t_s=m.t_s)
+                                     t_s=m.t_s, t_ns=m.t_ns)
             canon.append((t, order[m.a], order[m.b], m))
         canon.sort(key=lambda x: x[:3])
         vio = {r: v for r, (t, v) in sorted(self._vio.items(), key=lambda x: order[x[0]])
@@ -400,7 +401,7 @@ class EpochAssembler:
             del self._arrived[key]
         self.stats.epochs += 1
         loc = LocalizationEpoch(t_s=_seconds(end_ns), ranges=tuple(x[3] for x in canon),
-                                vio=vio, rangefinder_m=rf, lidar=lidar)
+                                vio=vio, rangefinder_m=rf, lidar=lidar, t_ns=end_ns)
         return MissionEpoch(localization=loc, depth=depth, t_ns=end_ns)
 
 

@@ -394,6 +394,7 @@ class SimSource:
         k = 0
         while True:
             t = round(k * drv.dt_s, 9)
+            t_ns = k * round(drv.dt_s * 1e9)       # the stamps: integer ns
             if t > max_time:
                 raise SimulationError(
                     f"mission did not finish within {max_time:.0f} s of simulated time "
@@ -401,14 +402,14 @@ class SimSource:
                 )
             # 1. Sensors at the current true state.
             # A receiver reports the range, not its noise: no sigma in the messages.
-            ranges = [replace(r, sigma_m=None)
+            ranges = [replace(r, sigma_m=None, t_ns=t_ns)
                       for r in scn.uwb.measure(world, robots.uwb_positions(), t, self._rng_uwb)]
             vio_samples = {}
             for rid in self._robot_ids:
                 p, yaw = robots.pose(rid)
                 r = self._vio[rid].update(t, p, yaw, self._rng_vio)
                 vio_samples[rid] = VioSample(t_s=t, position_xyz=r.position_xyz,
-                                             orientation_wxyz=r.orientation_wxyz)
+                                             orientation_wxyz=r.orientation_wxyz, t_ns=t_ns)
             mav_ids = list(robots.mav_xyz)
             heights = scn.rangefinder.measure_many(
                 world, np.array([robots.mav_xyz[m] for m in mav_ids]).reshape(-1, 3),
@@ -427,7 +428,7 @@ class SimSource:
                                          self._rng_lidar, spheres)
                     pts_body = pts + np.array([0.0, 0.0, ugv.lidar_height_m])
                     scans.append(LidarScan(ugv=uid, t_s=t, points_xyz=pts_body,
-                                           visible_mavs=()))
+                                           visible_mavs=(), t_ns=t_ns))
             frames: list[DepthFrame] = []
             if request_depth and t + 1e-9 >= next_depth_t:
                 next_depth_t = t + depth_period
@@ -441,14 +442,16 @@ class SimSource:
                     others = [sp for sp in spheres if sp.label != m]
                     depth = camera.capture(world, T_wc, self._rng_cam, others)
                     frames.append(DepthFrame(mav=m, t_s=t, depth_m=depth, fx=camera.fx,
-                                             fy=camera.fy, cx=camera.cx, cy=camera.cy))
+                                             fy=camera.fy, cx=camera.cx, cy=camera.cy,
+                                             t_ns=t_ns))
                     self.cams_true[(m, t)] = T_wc
             self._scans = scans
             # 2. The mission (the consumer steps it and calls act()).
             yield MissionEpoch(
                 localization=LocalizationEpoch(t_s=t, ranges=tuple(ranges), vio=vio_samples,
-                                               rangefinder_m=rangefinder, lidar=tuple(scans)),
-                depth=tuple(frames), t_ns=k * round(drv.dt_s * 1e9),
+                                               rangefinder_m=rangefinder, lidar=tuple(scans),
+                                               t_ns=t_ns),
+                depth=tuple(frames), t_ns=t_ns,
             )
             out = self._last
             if out is None:

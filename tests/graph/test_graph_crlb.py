@@ -156,3 +156,30 @@ def test_sparse_crlb_matches_dense() -> None:
     s2 = np.append(sig, 0.1)
     assert np.isinf(crlb_anchor_free(p2, e2, s2, method="sparse")).all()
     assert np.isinf(crlb_gauge_fixed(p2, e2, s2, 0, 1, method="sparse")).all()
+
+
+def test_sparse_crlb_with_known_rigidity_eigenvalue_matches_dense() -> None:
+    from covis.graph import rigidity_eigenvalue
+    from covis.graph.crlb import crlb_anchor_free_sparse
+
+    rng = np.random.default_rng(9)
+    p, edges = _knn(180, 6, rng)
+    sig = rng.uniform(0.05, 0.2, len(edges))
+    dense = crlb_anchor_free(p, edges, sig, method="dense")
+    assert np.isfinite(dense).all()
+    lam4 = rigidity_eigenvalue(p, edges)
+    np.testing.assert_allclose(crlb_anchor_free_sparse(p, edges, sig, gram_lambda4=lam4), dense,
+                               rtol=1e-9)
+    # A zero eigenvalue certifies nothing: the eigen-solve of F decides (a dangling node: inf).
+    p2 = np.vstack([p, p[0] + 1.0])
+    e2 = np.vstack([edges, [[0, 180]]])
+    s2 = np.append(sig, 0.1)
+    assert np.isinf(crlb_anchor_free_sparse(p2, e2, s2, gram_lambda4=0.0)).all()
+    # Two rigid halves joined by one edge (one non-trivial motion): inf like the dense bound.
+    q, f = _knn(60, 6, rng)
+    both = np.vstack([q, q + np.array([100.0, 0.0])])
+    joined = np.vstack([f, f + 60, [[0, 60]]])
+    s3 = np.full(len(joined), 0.1)
+    assert np.isinf(crlb_anchor_free(both, joined, s3, method="dense")).all()
+    assert np.isinf(crlb_anchor_free_sparse(both, joined, s3,
+                                            gram_lambda4=rigidity_eigenvalue(both, joined))).all()

@@ -281,3 +281,38 @@ class BlockTridiagonalCholesky:
                     z += g[:, r].T @ zg[:, r]
                 z_next = z
         return out
+
+
+def edge_outer(p: FloatArray, edges: npt.NDArray[np.int64], w: FloatArray,
+               unit: bool) -> FloatArray:
+    """(E, d, d) edge terms ``w_k u_k u_k^T`` (``u`` the unit direction if ``unit``, else
+    ``p_i - p_j``): with :func:`assemble` the blocks of ``R^T diag(w) R``."""
+    diff = p[edges[:, 0]] - p[edges[:, 1]]
+    if unit:
+        diff = diff / np.linalg.norm(diff, axis=1)[:, None]
+    out: FloatArray = w[:, None, None] * diff[:, :, None] * diff[:, None, :]
+    return out
+
+
+def grounded_factor(p: FloatArray, edges: npt.NDArray[np.int64], w: FloatArray, unit: bool,
+                    pinned: IndexArray) -> BlockTridiagonalCholesky | None:
+    """Exact block-tridiagonal Cholesky of ``R^T diag(w) R`` with ``pinned`` coordinates
+    removed (BFS levels of the edge set); None when the graph is not connected."""
+    n, d = p.shape
+    blocks = bfs_blocks(n, edges)
+    if blocks is None:
+        return None
+    pattern = block_pattern(n, d, edges, blocks, pinned)
+    return BlockTridiagonalCholesky(pattern, assemble(pattern, edge_outer(p, edges, w, unit)))
+
+
+def pinv_diagonal_from(factor: BlockTridiagonalCholesky, basis: FloatArray) -> FloatArray:
+    """Diagonal of the pseudo-inverse ``P G P`` (``G`` the grounded inverse of ``factor``,
+    ``P = I - T T^T``, ``T = basis`` orthonormal, spanning the matrix's null space):
+    ``diag(G) - 2 diag(T (G T)^T) + diag(T (T^T G T) T^T)``."""
+    diag_g = factor.inverse_diagonal(basis.shape[0])
+    gt = factor.solve(basis)
+    st = basis.T @ gt
+    out: FloatArray = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
+                       + np.einsum("aj,jl,al->a", basis, st, basis))
+    return out

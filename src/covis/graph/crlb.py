@@ -23,7 +23,13 @@ from covis.graph._validate import (
     check_sigmas,
     dense_gram,
 )
-from covis.graph.rigidity import _edge_vectors, expected_rank, rigidity_gram, trivial_motions
+from covis.graph.rigidity import (
+    _edge_vectors,
+    expected_rank,
+    laplacian_bound,
+    rigidity_gram,
+    trivial_motions,
+)
 
 if TYPE_CHECKING:
     import scipy.sparse as sp
@@ -71,18 +77,28 @@ def _weight_bound(fim: sp.csr_array) -> float:
     return float(np.abs(fim).sum(axis=1).max())
 
 
-def _pinv_diagonal(fim: sp.csr_array, p: FloatArray, edges: npt.ArrayLike,
-                   basis: FloatArray) -> FloatArray | None:
-    """Diagonal of ``pinv(F)`` by a domain-decomposed Cholesky of the grounded ``F``.
+def _pinv_diagonal(fim: sp.csr_array | None, p: FloatArray, edges: npt.ArrayLike,
+                   basis: FloatArray, sigmas_m: FloatArray) -> FloatArray | None:
+    """Diagonal of ``pinv(F)`` by an exact block-tridiagonal Cholesky of the grounded ``F``
+    (:mod:`covis.graph._tridiag`; breadth-first levels of the edge set), a
+    domain-decomposed one when a pivot block fails.
 
     With ``G`` the grounded inverse and ``P = I - T T^T`` the pseudo-inverse is ``P G P``,
     whose diagonal needs ``diag(G)``, ``G T`` and ``T^T G T``. None if ``F`` is singular.
+    ``fim``: the sparse ``F`` when already built (else built for the fallback only).
     """
     from covis.graph._blocksolve import DomainCholesky, coordinate_partition
+    from covis.graph._tridiag import grounded_factor, pinv_diagonal_from
 
     n, d = p.shape
     e = check_edges(n, edges)
-    factor = DomainCholesky(fim, coordinate_partition(p, e, d, pinned_coordinates(basis)))
+    pinned = pinned_coordinates(basis)
+    tri = grounded_factor(p, e, 1.0 / sigmas_m**2, True, pinned)
+    if tri is not None and tri.ok:
+        return pinv_diagonal_from(tri, basis)
+    if fim is None:
+        fim = rigidity_gram(p, e, weights=1.0 / sigmas_m**2, unit=True)
+    factor = DomainCholesky(fim, coordinate_partition(p, e, d, pinned))
     if not factor.ok:
         return pinv_diagonal(fim, basis)
     diag_g = factor.inverse_diagonal(d * n)
@@ -90,6 +106,49 @@ def _pinv_diagonal(fim: sp.csr_array, p: FloatArray, edges: npt.ArrayLike,
     st = basis.T @ gt
     out: FloatArray = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
                        + np.einsum("aj,jl,al->a", basis, st, basis))
+    return out
+
+
+def _certified_observable(p: FloatArray, e: npt.NDArray[np.int64], w: FloatArray,
+                          gram_lambda4: float) -> bool:
+    """Does the rigidity eigenvalue (W = I, rows p_i - p_j) certify that the information
+    is positive definite beyond the trivial motions?
+
+    ``lambda_min(F) >= w_min lambda_4 / max_len^2`` on the complement of the trivial
+    motions and ``lambda_max(F) <= w_max laplacian_bound``: a ratio above the rank
+    tolerance means the eigenvalue test of :func:`_sparse_observable` passes too.
+    """
+    if e.shape[0] == 0 or not gram_lambda4 > 0.0:
+        return False
+    length = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+    if length.min() == 0.0:
+        return False
+    ratio = (float(w.min()) * gram_lambda4 / float(length.max()) ** 2
+             / (float(w.max()) * laplacian_bound(p.shape[0], e)))
+    return ratio > _RANK_RTOL
+
+
+def crlb_anchor_free_sparse(p: FloatArray, edges: npt.ArrayLike, sigmas_m: npt.ArrayLike,
+                            gram_lambda4: float | None = None) -> FloatArray:
+    """The sparse path of :func:`crlb_anchor_free` (``n > d + 1``). ``gram_lambda4``: the
+    rigidity eigenvalue at ``p`` when already known (W = I, rows p_i - p_j); a clearly
+    positive one certifies observability without an eigen-solve of ``F``."""
+    n, d = p.shape
+    e = check_edges(n, edges)
+    s = check_sigmas(sigmas_m, e.shape[0])
+    fim_s: sp.csr_array | None = None
+    basis: FloatArray | None
+    if gram_lambda4 is not None and _certified_observable(p, e, 1.0 / s**2, gram_lambda4):
+        basis = orthonormal_basis(trivial_motions(p))
+        if basis.shape[1] < d * n - expected_rank(n, d):
+            basis = None
+    else:
+        fim_s = rigidity_gram(p, e, weights=1.0 / s**2, unit=True)
+        basis = _sparse_observable(fim_s, p)
+    diag = None if basis is None else _pinv_diagonal(fim_s, p, e, basis, s)
+    if diag is None:
+        return np.full(n, np.inf)
+    out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
     return out
 
 
@@ -135,13 +194,7 @@ def crlb_anchor_free(
     n_trivial = d * n - expected_rank(n, d)
     if method == "sparse" or (method == "auto" and n > DENSE_MAX_NODES):
         if n > d + 1:
-            fim_s = _sparse_fim(p, edges, sigmas_m)
-            basis = _sparse_observable(fim_s, p)
-            diag = None if basis is None else _pinv_diagonal(fim_s, p, edges, basis)
-            if diag is None:
-                return np.full(n, np.inf)
-            out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
-            return out
+            return crlb_anchor_free_sparse(p, edges, sigmas_m)
     fim = fisher_information(p, edges, sigmas_m)
     vals, vecs = np.linalg.eigh(fim)
     if vals.size == 0:

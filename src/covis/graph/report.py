@@ -11,7 +11,8 @@ import numpy.typing as npt
 from covis.errors import GraphError
 from covis.graph._validate import check_edges, check_positions, check_sigmas
 from covis.graph.connectivity import algebraic_connectivity, is_connected
-from covis.graph.crlb import crlb_anchor_free
+from covis.graph.crlb import DENSE_MAX_NODES as CRLB_DENSE_MAX_NODES
+from covis.graph.crlb import crlb_anchor_free, crlb_anchor_free_sparse
 from covis.graph.pebble import globally_rigid_from, is_three_connected, pebble_game
 from covis.graph.rigidity import (
     DENSE_MAX_NODES,
@@ -108,7 +109,11 @@ def analyze_framework(
     crlb = None
     skipped = sigmas_m is not None and n > CRLB_MAX_NODES
     if sigmas_m is not None and not skipped:
-        crlb = crlb_anchor_free(p, e, check_sigmas(sigmas_m, e.shape[0]))
+        s = check_sigmas(sigmas_m, e.shape[0])
+        if n > CRLB_DENSE_MAX_NODES and n > d + 1:
+            crlb = crlb_anchor_free_sparse(p, e, s, gram_lambda4=lam4)
+        else:
+            crlb = crlb_anchor_free(p, e, s)
     return FrameworkReport(
         nodes=node_ids,
         dim=d,

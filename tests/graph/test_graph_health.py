@@ -46,8 +46,9 @@ def test_domain_cholesky_is_exact(n: int) -> None:
     np.testing.assert_allclose(x[free], inv @ rhs[free], rtol=1e-8, atol=1e-10)
 
 
-@pytest.mark.parametrize(("n", "dim"), [(60, 2), (180, 2), (50, 3)])
-def test_block_tridiagonal_cholesky_is_exact(n: int, dim: int) -> None:
+@pytest.mark.parametrize(("n", "dim", "slabs"), [(60, 2, False), (180, 2, False), (50, 3, False),
+                                               (90, 2, True)])
+def test_block_tridiagonal_cholesky_is_exact(n: int, dim: int, slabs: bool) -> None:
     rng = np.random.default_rng(n + dim)
     p = rng.uniform(0.0, 30.0 if dim == 2 else 12.0, (n, dim))
     iu = np.triu_indices(n, 1)
@@ -55,11 +56,17 @@ def test_block_tridiagonal_cholesky_is_exact(n: int, dim: int) -> None:
     e = np.stack([iu[0][near], iu[1][near]], axis=1).astype(np.int64)
     sigma = rng.uniform(0.05, 0.2, len(e))
     blocks = bfs_blocks(n, e, min_block_nodes=8)
+    if slabs:  # x slabs wider than an edge (a level structure), narrower than two: some
+        # nodes are coupled to both neighbouring slabs, others to neither
+        slab = np.minimum((p[:, 0] // 7.5).astype(np.intp), 3)
+        blocks = tuple(np.flatnonzero(slab == k).astype(np.intp) for k in range(4))
     assert blocks is not None and sorted(np.concatenate(blocks).tolist()) == list(range(n))
     assert len(blocks) > 2
     fim = fisher_information(p, e, sigma)
     pinned = pinned_coordinates(orthonormal_basis(trivial_motions(p)))
     pattern = block_pattern(n, dim, e, blocks, pinned)
+    if slabs:  # the coupled rows of some block are not its first: the indexed path
+        assert min(pattern.rows_prefix) == -1
     diff = p[e[:, 0]] - p[e[:, 1]]
     u = diff / np.linalg.norm(diff, axis=1)[:, None]
     outer = (1.0 / sigma**2)[:, None, None] * u[:, :, None] * u[:, None, :]

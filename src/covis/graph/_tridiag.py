@@ -105,6 +105,9 @@ class BlockPattern:
     """Per block i < last: local rows ``R_(i+1)`` of block i+1 coupled to block i."""
     tail: tuple[int, ...] = ()
     """Per block i < last: ``|Q_i|``, the last coordinates of block i (coupled to block i+1)."""
+    rows_prefix: tuple[int, ...] = ()
+    """Per block i < last: ``|R_(i+1)|`` when those rows are the first of block i+1 (a
+    slice), else -1 (an index array)."""
 
 
 def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
@@ -131,7 +134,11 @@ def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
     a = np.arange(d)
     tail = []
     for b, nodes in enumerate(node_blocks):
-        ordered = np.concatenate([nodes[~to_next[nodes]], nodes[to_next[nodes]]])
+        # R-only nodes first, Q (coupled to the next block) last: R is then a prefix of
+        # the block whenever no node is coupled to both neighbours
+        first = from_prev[nodes] & ~to_next[nodes]
+        middle = ~from_prev[nodes] & ~to_next[nodes]
+        ordered = np.concatenate([nodes[first], nodes[middle], nodes[to_next[nodes]]])
         c = (d * ordered[:, None] + a).reshape(-1)
         c = c[free[c]]
         block_of[c] = b
@@ -140,6 +147,8 @@ def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
         if b + 1 < len(node_blocks):
             tail.append(int(np.count_nonzero(to_next[c // d])))
     rows_next = tuple(np.flatnonzero(from_prev[c // d]).astype(np.intp) for c in coords[1:])
+    prefix = tuple(int(r.size) if r.size == 0 or int(r[-1]) == r.size - 1 else -1
+                   for r in rows_next)
     sizes = [c.size for c in coords]
     diag_offset, off_offset = [], []
     pos = 0
@@ -170,7 +179,7 @@ def block_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
     target[below] = oofs[bc[below]] + lr[below] * sc[below] + lc[below]
     keep = on_diag | below
     return BlockPattern(nc, tuple(coords), tuple(diag_offset), tuple(off_offset), pos,
-                        target[keep], keep, rows_next, tuple(tail))
+                        target[keep], keep, rows_next, tuple(tail), prefix)
 
 
 def assemble(pattern: BlockPattern, outer: FloatArray) -> FloatArray:
@@ -187,47 +196,53 @@ class BlockTridiagonalCholesky:
     """Exact factorisation of a grounded block-tridiagonal matrix (see the module docstring).
 
     Same interface as :class:`covis.graph._blocksolve.DomainCholesky`: ``ok`` is False when
-    a pivot block is not numerically positive definite (a non-trivial zero mode).
+    a pivot block is not numerically positive definite (a non-trivial zero mode). The
+    diagonal blocks of ``buffer`` are overwritten. Every block keeps ``L_b`` and its
+    triangular inverse ``W_b = L_b^-1`` (solves and the inverse diagonal are then matrix
+    products), and ``C_b = B_b[R, Q] W_b[Q, Q]^T`` (``W[Q, Q] = L[Q, Q]^-1``: Q is last).
     """
 
     def __init__(self, pattern: BlockPattern, buffer: FloatArray) -> None:
         self.pattern = pattern
         self.ok = True
         self._low: list[FloatArray] = []  # L_b
-        self._inv: list[FloatArray] | None = None  # L_b^-1, when first needed
+        self._inv: list[FloatArray] = []  # W_b = L_b^-1
         self._c: list[FloatArray] = []  # C_b on (R_(b+1), Q_b)
         sizes = [c.size for c in pattern.coords]
         c_prev: FloatArray | None = None
+        last = len(sizes) - 1
         for b, s in enumerate(sizes):
             o = pattern.diag_offset[b]
             s_mat = buffer[o:o + s * s].reshape(s, s)
             if c_prev is not None:
-                r = pattern.rows_next[b - 1]
-                s_mat = s_mat.copy()
-                s_mat[np.ix_(r, r)] -= c_prev @ c_prev.T
-            low, info = lapack.dpotrf(s_mat, lower=True, clean=True)
+                head = pattern.rows_prefix[b - 1]
+                if head >= 0:
+                    s_mat[:head, :head] -= c_prev @ c_prev.T
+                else:
+                    r = pattern.rows_next[b - 1]
+                    s_mat[np.ix_(r, r)] -= c_prev @ c_prev.T
+            # symmetric: the transposed (Fortran-ordered) view is the same matrix
+            low, info = lapack.dpotrf(s_mat.T, lower=True, clean=True, overwrite_a=True)
+            if info != 0:
+                self.ok = False
+                return
+            inv, info = lapack.dtrtri(low, lower=1)
             if info != 0:
                 self.ok = False
                 return
             self._low.append(low)
-            if b + 1 < len(sizes):
+            self._inv.append(inv)
+            if b < last:
                 oo = pattern.off_offset[b]
                 q0 = s - pattern.tail[b]
                 bmat = buffer[oo:oo + sizes[b + 1] * s].reshape(sizes[b + 1], s)
-                b_rq = bmat[pattern.rows_next[b], q0:]
-                # C = B_RQ L_QQ^-T, i.e. C^T = L_QQ^-1 B_RQ^T
-                ct, info = lapack.dtrtrs(low[q0:, q0:], np.ascontiguousarray(b_rq.T), lower=1)
-                if info != 0:
-                    self.ok = False
-                    return
-                c_prev = np.ascontiguousarray(ct.T)
+                head = pattern.rows_prefix[b]
+                b_rq = bmat[:head, q0:] if head >= 0 else bmat[pattern.rows_next[b], q0:]
+                c_prev = b_rq @ inv[q0:, q0:].T
                 self._c.append(c_prev)
 
     def _inverses(self) -> list[FloatArray]:
-        """``L_b^-1`` of every block (triangular inverses, computed once): solves and the
-        inverse diagonal are then matrix products."""
-        if self._inv is None:
-            self._inv = [lapack.dtrtri(low, lower=1)[0] for low in self._low]
+        """``L_b^-1`` of every block."""
         return self._inv
 
     def solve(self, rhs_full: FloatArray) -> FloatArray:
@@ -235,7 +250,7 @@ class BlockTridiagonalCholesky:
         one = rhs_full.ndim == 1
         rhs = rhs_full[:, None] if one else rhs_full
         pat = self.pattern
-        inv = self._inverses()
+        inv = self._inv
         out = np.zeros((pat.n_coords, rhs.shape[1]))
         ys: list[FloatArray] = []
         y: FloatArray | None = None
@@ -243,7 +258,11 @@ class BlockTridiagonalCholesky:
             r = rhs[coords]
             if y is not None:
                 q0 = y.shape[0] - pat.tail[b - 1]
-                r[pat.rows_next[b - 1]] -= self._c[b - 1] @ y[q0:]
+                head = pat.rows_prefix[b - 1]
+                if head >= 0:
+                    r[:head] -= self._c[b - 1] @ y[q0:]
+                else:
+                    r[pat.rows_next[b - 1]] -= self._c[b - 1] @ y[q0:]
             y = inv[b] @ r
             ys.append(y)
         x: FloatArray | None = None
@@ -251,7 +270,9 @@ class BlockTridiagonalCholesky:
             y = ys[b]
             if x is not None:
                 q0 = y.shape[0] - pat.tail[b]
-                y[q0:] -= self._c[b].T @ x[pat.rows_next[b]]
+                head = pat.rows_prefix[b]
+                x_r = x[:head] if head >= 0 else x[pat.rows_next[b]]
+                y[q0:] -= self._c[b].T @ x_r
             x = inv[b].T @ y
             out[pat.coords[b]] = x
         return out[:, 0] if one else out
@@ -261,7 +282,7 @@ class BlockTridiagonalCholesky:
         pat = self.pattern
         out = np.zeros(n)
         z_next: FloatArray | None = None  # Z_(b+1,b+1)[R_(b+1), R_(b+1)]
-        inv = self._inverses()
+        inv = self._inv
         for b in range(len(inv) - 1, -1, -1):
             w = inv[b]  # W = L_b^-1
             diag = np.einsum("ij,ij->j", w, w)  # diag(W^T W)
@@ -274,11 +295,18 @@ class BlockTridiagonalCholesky:
                 diag += np.einsum("ij,ij->j", g, zg)
             out[pat.coords[b]] = diag
             if b > 0:
-                r = pat.rows_next[b - 1]
-                wr = w[:, r]
-                z = wr.T @ wr
-                if g is not None and zg is not None:
-                    z += g[:, r].T @ zg[:, r]
+                head = pat.rows_prefix[b - 1]
+                if head >= 0:
+                    wr = w[:, :head]
+                    z = wr.T @ wr
+                    if g is not None and zg is not None:
+                        z += g[:, :head].T @ zg[:, :head]
+                else:
+                    r = pat.rows_next[b - 1]
+                    wr = w[:, r]
+                    z = wr.T @ wr
+                    if g is not None and zg is not None:
+                        z += g[:, r].T @ zg[:, r]
                 z_next = z
         return out
 

@@ -60,6 +60,8 @@ __all__ = ["HealthAnalyzer", "HealthReport"]
 _CERTIFY_RTOL = 1e-8  # as covis.graph.rigidity._CERTIFY_RTOL
 _OBSERVABLE_RTOL = 1e-12  # as covis.graph.crlb._RANK_RTOL
 _RTOL = 1e-5
+_GAP_RTOL = 1e-3  # the error estimate is used once the residual is below this (relative)
+_EIG_RTOL = 5e-10  # stop when the estimated relative eigenvalue error is below this
 _BLOCK = 1
 _KEEP = 10
 _STALE_ITERATIONS = 5
@@ -315,7 +317,11 @@ class HealthAnalyzer:
             x, mx, theta = x @ v[:, :keep], mx @ v[:, :keep], float(w[0])
             nr = min(_BLOCK, keep)
             resid = mx[:, :nr] - x[:, :nr] * w[:nr]
-            if float(np.linalg.norm(resid[:, 0])) <= _RTOL * max(theta, 0.0):
+            rn = float(np.linalg.norm(resid[:, 0]))
+            new = self._prec.pinv @ resid
+            if rn <= _RTOL * max(theta, 0.0) or (
+                    keep > 1 and rn <= _GAP_RTOL * theta
+                    and _eigenvalue_error(theta, float(w[1]), resid[:, 0], new[:, 0]) <= _EIG_RTOL):
                 self._x_prev = x
                 return max(theta, 0.0)
             if it == _STALE_ITERATIONS and not fresh:
@@ -323,7 +329,7 @@ class HealthAnalyzer:
                     self._x_prev = None
                     return 0.0
                 fresh = True
-            new = self._prec.pinv @ resid
+                new = self._prec.pinv @ resid
             grown = _extend(x, new - t @ (t.T @ new))
             added = grown[:, x.shape[1]:]
             if added.shape[1] == 0:
@@ -451,6 +457,20 @@ def _trivial_basis(p: FloatArray) -> FloatArray:
             out[:, 2] = rot / norm
             return out
     return orthonormal_basis(trivial_motions(p))
+
+
+def _eigenvalue_error(theta: float, theta_next: float, r: FloatArray, mr: FloatArray) -> float:
+    """Estimated relative error of the Ritz value ``theta`` from its residual ``r``.
+
+    ``theta - lambda ~= r^T (G - theta)^+ r`` (first order, the complement of the Ritz
+    vector), and ``(G - theta)^+ <= lambda_5 / (lambda_5 - theta) G^+`` there; ``M r``
+    (the preconditioner, an earlier epoch's exact ``G^+``) stands for ``G^+ r``, the next
+    Ritz value for ``lambda_5``, with a factor 2 for both.
+    """
+    gap = theta_next - theta
+    if not gap > 0.0 or not theta > 0.0:
+        return np.inf
+    return 2.0 * theta_next / gap * abs(float(r @ mr)) / theta
 
 
 def _eigh(h: FloatArray) -> tuple[FloatArray, FloatArray]:

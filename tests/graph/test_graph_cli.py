@@ -210,3 +210,34 @@ def test_fast_path_matches_the_typer_command(tmp_path: Path,
         code = run_file(str(target))
         out, err = capsys.readouterr()
         assert code == 2 and (out, err) == (typer_res.stdout, typer_res.stderr)
+
+
+def test_large_framework_imports_scipy_without_unused_numpy_submodules(tmp_path: Path) -> None:
+    # 160 nodes (sparse paths): the JSON matches the library's CRLB, scipy is imported
+    # without numpy.f2py / numpy.testing, and numpy's public names are restored after.
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 12.0, (160, 2))
+    iu = np.triu_indices(160, 1)
+    near = np.linalg.norm(p[iu[0]] - p[iu[1]], axis=1) < 2.5
+    e = np.stack([iu[0][near], iu[1][near]], axis=1)
+    path = tmp_path / "big.json"
+    path.write_text(json.dumps({"dim": 2, "positions": {f"n{i}": p[i].tolist() for i in range(160)},
+                                "edges": [[f"n{a}", f"n{b}"] for a, b in e.tolist()],
+                                "sigma_m": 0.1}))
+    probe = (
+        "import sys, json\n"
+        "import numpy\n"
+        "before = list(numpy.__all__), sorted(dir(numpy))\n"
+        "from covis.cli._rigidity_core import load_framework, rigidity_document\n"
+        f"doc = rigidity_document(load_framework(__import__('pathlib').Path({str(path)!r})))\n"
+        "print(json.dumps({'crlb': doc['crlb_rmse_m'], 'scipy': 'scipy.sparse' in sys.modules,\n"
+        "    'f2py': 'numpy.f2py' in sys.modules, 'testing': 'numpy.testing' in sys.modules,\n"
+        "    'restored': before == (list(numpy.__all__), sorted(dir(numpy)))}))\n"
+    )
+    out = json.loads(subprocess.run([sys.executable, "-c", probe], capture_output=True,
+                                    text=True, check=True).stdout)
+    assert out["scipy"] and out["restored"]
+    assert not out["f2py"] and not out["testing"]
+    ref = crlb_anchor_free(p, e, np.full(len(e), 0.1), method="dense")
+    assert np.isfinite(ref).all()
+    np.testing.assert_allclose([out["crlb"][f"n{i}"] for i in range(160)], ref, rtol=1e-9)

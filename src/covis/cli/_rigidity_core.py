@@ -170,10 +170,51 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+_NUMPY_UNUSED_BY_SCIPY = ("f2py", "testing", "ma", "polynomial", "char", "rec", "ctypeslib",
+                          "strings")
+"""NumPy submodules that scipy's vendored array-API namespace imports only because it copies
+every public NumPy name (``from numpy import *`` and ``dir(numpy)``); none is an array-API
+name and none is used by the analysis (together about a third of scipy's import time)."""
+
+
+def _import_scipy_lean() -> None:
+    """Import scipy (sparse, its linalg and csgraph) without the NumPy submodules above.
+
+    NumPy's ``__all__`` and ``__dir__`` leave those names out while scipy first imports,
+    and are restored right after; the submodules stay importable as usual (``numpy.ma``
+    still imports on first use). Nothing happens when scipy is already imported.
+    """
+    import sys
+
+    if "scipy.sparse" in sys.modules:
+        return
+    import numpy
+
+    names_all = numpy.__all__
+    dir_fn = getattr(numpy, "__dir__", None)
+    skip = {n for n in _NUMPY_UNUSED_BY_SCIPY if f"numpy.{n}" not in sys.modules}
+    try:
+        numpy.__all__ = [n for n in names_all if n not in skip]
+        if dir_fn is not None:
+            numpy.__dir__ = lambda: [n for n in dir_fn() if n not in skip]  # type: ignore[method-assign]
+        import scipy.sparse
+        import scipy.sparse.csgraph
+        import scipy.sparse.linalg  # noqa: F401
+    finally:
+        numpy.__all__ = names_all
+        if dir_fn is not None:
+            numpy.__dir__ = dir_fn  # type: ignore[method-assign]
+
+
 def rigidity_document(fw: FrameworkFile) -> dict[str, Any]:
     """The JSON object `covis rigidity` prints for one framework."""
     import numpy as np
 
+    from covis.graph.crlb import DENSE_MAX_NODES as CRLB_DENSE
+    from covis.graph.rigidity import DENSE_MAX_NODES as RIGIDITY_DENSE
+
+    if fw.positions.shape[0] > min(CRLB_DENSE, RIGIDITY_DENSE):
+        _import_scipy_lean()  # the sparse paths need scipy
     from covis.graph.report import analyze_framework
 
     rep = analyze_framework(fw.positions, fw.edges, sigmas_m=fw.sigmas_m, nodes=fw.nodes)

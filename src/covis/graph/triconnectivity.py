@@ -204,7 +204,7 @@ def _range_min(table: list[IntArray], lo: IntArray, hi: IntArray) -> IntArray:
     length = hi - lo
     k = np.floor(np.log2(np.maximum(length, 1))).astype(np.int64)
     out = np.empty(lo.size, dtype=np.int64)
-    for level in np.unique(k).tolist():
+    for level in np.flatnonzero(np.bincount(k)).tolist():  # (np.unique imports numpy.ma)
         sel = k == level
         t = table[level]
         out[sel] = np.minimum(t[lo[sel]], t[hi[sel] - (1 << level)])

@@ -13,8 +13,10 @@ the same values; what changes is how they are obtained from one epoch to the nex
    residuals of the lowest four), with the pseudo-inverse of an earlier epoch's matrix
    (dense, from its exact block-tridiagonal factorisation) as the preconditioner; the
    matrix is refactored only when that stops converging within a few iterations.
-   Converged to a residual of 1e-5 of the eigenvalue (eigenvalue error about 1e-10
-   relative).
+   Converged to a residual of 1e-5 of the eigenvalue, or earlier when the estimated
+   eigenvalue error (the residual against the preconditioner, scaled by the gap to the
+   next Ritz value, with a factor 2) is below 5e-10 relative; measured errors 1e-11 to
+   1e-10 against the dense eigenvalue.
 3. Infinitesimal rigidity follows from the eigenvalue when it is clearly positive:
    ``lambda_min(R_u^T R_u) >= lambda_4 / max_len^2`` and ``lambda_max(R_u^T R_u) <=
    lambda_max(L) <= max_(ij in E) (deg_i + deg_j)``, so a ratio above 1e-8 certifies the

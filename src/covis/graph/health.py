@@ -102,13 +102,22 @@ class _EdgeSet:
         self._blocks: tuple[IndexArray, ...] | bool | None = False  # False: not computed
         self._patterns: dict[tuple[int, bytes], BlockPattern] = {}
         self._csr: dict[int, sp.csr_array] = {}
+        self._geometry: tuple[bytes, FloatArray, FloatArray] | None = None
+
+    def geometry(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Edge vectors ``p_i - p_j`` (E, d) and lengths (E,) at ``p`` (the last kept)."""
+        key = p.tobytes()
+        if self._geometry is None or self._geometry[0] != key:
+            e = self.edges
+            diff = p[e[:, 0]] - p[e[:, 1]]
+            self._geometry = (key, diff, np.sqrt(np.einsum("ij,ij->i", diff, diff)))
+        return self._geometry[1], self._geometry[2]
 
     def outer(self, p: FloatArray, w: FloatArray, unit: bool) -> FloatArray:
         """(E, d, d) edge terms ``w_k u_k u_k^T`` (``u`` unit if ``unit``, else p_i - p_j)."""
-        e = self.edges
-        diff = p[e[:, 0]] - p[e[:, 1]]
+        diff, length = self.geometry(p)
         if unit:
-            diff = diff / np.linalg.norm(diff, axis=1)[:, None]
+            diff = diff / length[:, None]
         out: FloatArray = w[:, None, None] * diff[:, :, None] * diff[:, None, :]
         return out
 
@@ -118,7 +127,7 @@ class _EdgeSet:
         products it serves)."""
         n, d = p.shape
         e = self.edges
-        diff = p[e[:, 0]] - p[e[:, 1]]
+        diff, _ = self.geometry(p)
         data = np.concatenate([diff, -diff], axis=1).reshape(-1)
         r = self._csr.get(d)
         if r is None:
@@ -353,7 +362,7 @@ class HealthAnalyzer:
             return False
         lam4 = self._lambda4_at(p, es)
         if lam4 is not None and es.edges.shape[0]:
-            length = np.linalg.norm(p[es.edges[:, 0]] - p[es.edges[:, 1]], axis=1)
+            _, length = es.geometry(p)
             if length.min() > 0.0:
                 ratio = lam4 / float(length.max()) ** 2 / es.lambda_max_laplacian_bound
                 if ratio > _CERTIFY_RTOL:
@@ -411,7 +420,7 @@ class HealthAnalyzer:
         lam4 = self._lambda4_at(p, es)
         if lam4 is None:
             lam4 = self.rigidity_eigenvalue(p, es.edges)
-        length = np.linalg.norm(p[es.edges[:, 0]] - p[es.edges[:, 1]], axis=1)
+        _, length = es.geometry(p)
         if length.min() == 0.0:
             return None
         ratio = (float(w.min()) * lam4 / float(length.max()) ** 2

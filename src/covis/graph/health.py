@@ -30,6 +30,7 @@ the same values; what changes is how they are obtained from one epoch to the nex
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +65,6 @@ _OBSERVABLE_RTOL = 1e-12  # as covis.graph.crlb._RANK_RTOL
 _RTOL = 1e-5
 _GAP_RTOL = 1e-3  # the error estimate is used once the residual is below this (relative)
 _EIG_RTOL = 5e-10  # stop when the estimated relative eigenvalue error is below this
-_BLOCK = 1
 _KEEP = 10
 _STALE_ITERATIONS = 5
 _MAX_ITERATIONS = 60
@@ -314,26 +314,31 @@ class HealthAnalyzer:
         assert self._prec is not None
 
         # Subspace: the previous epoch's _KEEP lowest Ritz vectors (random when cold); each
-        # iteration adds the preconditioned residuals of the lowest _BLOCK Ritz pairs.
+        # iteration adds the preconditioned residual of the lowest Ritz pair. The basis X and
+        # G X live in one preallocated (2, n, columns) buffer: one product rotates both.
         x0 = self._x_prev
         start = x0 if x0 is not None and x0.shape[0] == n else self._random_columns(n, _KEEP)
         x = _orth(start - t @ (t.T @ start))
-        mx = rt @ (r @ x)
+        m = x.shape[1]
+        xm = np.empty((2, n, m + _MAX_ITERATIONS))
+        xm[0, :, :m] = x
+        xm[1, :, :m] = rt @ (r @ x)
         self.last_iterations = 0
         theta = 0.0
         for it in range(1, _MAX_ITERATIONS + 1):
             self.last_iterations = it
-            w, v = _eigh(x.T @ mx)
+            w, v = _eigh(xm[0, :, :m].T @ xm[1, :, :m])
             keep = min(_KEEP, w.size)
-            x, mx, theta = x @ v[:, :keep], mx @ v[:, :keep], float(w[0])
-            nr = min(_BLOCK, keep)
-            resid = mx[:, :nr] - x[:, :nr] * w[:nr]
-            rn = float(np.linalg.norm(resid[:, 0]))
+            xm[:, :, :keep] = xm[:, :, :m] @ v[:, :keep]
+            m = keep
+            theta = float(w[0])
+            resid = xm[1, :, 0] - theta * xm[0, :, 0]
+            rn = math.sqrt(float(resid @ resid))
             new = self._prec.pinv @ resid
             if rn <= _RTOL * max(theta, 0.0) or (
                     keep > 1 and rn <= _GAP_RTOL * theta
-                    and _eigenvalue_error(theta, float(w[1]), resid[:, 0], new[:, 0]) <= _EIG_RTOL):
-                self._x_prev = x
+                    and _eigenvalue_error(theta, float(w[1]), resid, new) <= _EIG_RTOL):
+                self._x_prev = xm[0, :, :m].copy()
                 return max(theta, 0.0)
             if it == _STALE_ITERATIONS and not fresh:
                 if not self._preconditioner(t, es, p):
@@ -341,12 +346,18 @@ class HealthAnalyzer:
                     return 0.0
                 fresh = True
                 new = self._prec.pinv @ resid
-            grown = _extend(x, new - t @ (t.T @ new))
-            added = grown[:, x.shape[1]:]
-            if added.shape[1] == 0:
+            # orthogonal to the trivial motions and (twice, CGS2) to the basis, normalised
+            basis = xm[0, :, :m]
+            new = new - t @ (t.T @ new)
+            new = new - basis @ (basis.T @ new)
+            norm = math.sqrt(float(new @ new))
+            if not norm > 1e-10:
                 break
-            x = grown
-            mx = np.concatenate([mx, rt @ (r @ added)], axis=1)
+            new = new / norm
+            new = new - basis @ (basis.T @ new)
+            xm[0, :, m] = new / math.sqrt(float(new @ new))
+            xm[1, :, m] = rt @ (r @ xm[0, :, m])
+            m += 1
         self._x_prev = None
         # Not converged (a near-zero or clustered eigenvalue): the library function decides.
         return rigidity_eigenvalue(p, es.edges)
@@ -491,28 +502,6 @@ def _eigh(h: FloatArray) -> tuple[FloatArray, FloatArray]:
         out: tuple[FloatArray, FloatArray] = np.linalg.eigh(0.5 * (h + h.T))
         return out
     return w, v
-
-
-def _extend(x: FloatArray, y: FloatArray) -> FloatArray:
-    """Orthonormal basis of ``[x, y]`` for orthonormal ``x``: ``y`` orthogonalised against
-    ``x`` twice (CGS2), columns below 1e-10 dropped, then one Cholesky QR; SVQB
-    (:func:`_orth`) when the remaining columns are nearly dependent."""
-    y = y - x @ (x.T @ y)
-    norms = np.sqrt(np.einsum("ij,ij->j", y, y))
-    keep = norms > 1e-10
-    if not keep.any():
-        return x
-    if y.shape[1] == 1:  # one column: the second pass and a normalisation are the QR
-        y = y / norms[0]
-        y = y - x @ (x.T @ y)
-        return np.concatenate([x, y / float(np.linalg.norm(y))], axis=1)
-    y = y[:, keep] / norms[keep]
-    y = y - x @ (x.T @ y)
-    c, info = lapack.dpotrf(y.T @ y, lower=False, clean=True)
-    if info != 0 or float(np.min(np.diagonal(c))) < 1e-4:
-        return np.concatenate([x, _orth(y)], axis=1)
-    inv_c, _ = lapack.dtrtri(c, lower=False)
-    return np.concatenate([x, y @ inv_c], axis=1)
 
 
 def _orth(x: FloatArray) -> FloatArray:

@@ -10,7 +10,7 @@ the same values; what changes is how they are obtained from one epoch to the nex
    without a pebble game.
 2. The rigidity eigenvalue is found by preconditioned subspace iteration (Rayleigh-Ritz
    on the previous epoch's lowest Ritz vectors, grown each iteration by the preconditioned
-   residuals of the lowest four), with the pseudo-inverse of an earlier epoch's matrix
+   residual of the lowest), with the pseudo-inverse of an earlier epoch's matrix
    (dense, from its exact block-tridiagonal factorisation) as the preconditioner; the
    matrix is refactored only when that stops converging within a few iterations.
    Converged to a residual of 1e-5 of the eigenvalue, or earlier when the estimated

@@ -9,6 +9,11 @@ after ``timebase``), x, y, z (float32, m), reflectivity, tag, line (uint8); ``Cu
 header, timebase (uint64, ns), point_num (uint32), lidar_id (uint8), rsvd (uint8[3]),
 points (CustomPoint[]).  One definition serves both packages (:func:`_custom_types`); the
 ``Header`` and the DDS type names are :mod:`covis.runtime.msgs`'.
+
+A received ``CustomMsg`` (XCDR1, what ROS 2 sends) is read by
+:func:`covis.drivers.livox_cdr.parse_custom_msg`: its ``points`` is then a numpy
+structured array over the message's bytes, not a list of ``CustomPoint`` objects (a
+Horizon's 240k points/s would not deserialize in time one object per point).
 """
 # No ``from __future__ import annotations``: cyclonedds resolves the field types at runtime.
 from dataclasses import dataclass, field
@@ -17,7 +22,8 @@ from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.annotations import final
 from cyclonedds.idl.types import array, float32, sequence, uint8, uint32, uint64
 
-from covis.runtime.msgs import Header, dds_name
+from covis.drivers.livox_cdr import parse_custom_msg
+from covis.runtime.msgs import Header, Time, dds_name
 
 __all__ = ["PACKAGES", "TYPES"]
 
@@ -47,6 +53,18 @@ def _custom_types(pkg: str) -> dict[str, type]:
         lidar_id: uint8 = 0
         rsvd: array[uint8, 3] = field(default_factory=lambda: [0, 0, 0])
         points: sequence[CustomPoint] = field(default_factory=list)
+
+        @classmethod
+        def deserialize(cls, data, has_header=True, use_version_2=None):
+            if not has_header or use_version_2 or len(data) < 2 or data[0] != 0 \
+                    or data[1] not in (0, 1):
+                return super().deserialize(data, has_header=has_header,
+                                           use_version_2=use_version_2)
+            scan = parse_custom_msg(data)      # the points as one structured array
+            return cls(header=Header(stamp=Time(sec=scan.stamp_sec, nanosec=scan.stamp_nanosec),
+                                     frame_id=scan.frame_id),
+                       timebase=scan.timebase, point_num=scan.point_num, lidar_id=scan.lidar_id,
+                       points=scan.points)
 
     return {f"{pkg}/msg/CustomMsg": CustomMsg, f"{pkg}/msg/CustomPoint": CustomPoint}
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from covis.drivers.config import HardwareConfig, Transform
 from covis.drivers.errors import DriverError
+from covis.drivers.livox_cdr import parse_custom_msg, points_xyz
 from covis.drivers.rangefinder import base_height_m, is_straight_down
 from covis.drivers.topics import TopicBinding, topic_bindings
 
@@ -90,8 +91,15 @@ def relayed_range_m(msg: Any, T_base_sensor: np.ndarray,
 
 
 def livox_points_xyz(msg: Any) -> np.ndarray:
-    """(N, 3) x, y, z of a Livox ``CustomMsg`` (its ``points[i].x/y/z``, metres); finite only."""
-    pts = np.array([[p.x, p.y, p.z] for p in msg.points], dtype=np.float64).reshape(-1, 3)
+    """(N, 3) x, y, z of a Livox ``CustomMsg`` (metres), finite only: ``msg`` its CDR bytes,
+    or a message whose ``points`` is a structured array (as received, see
+    :mod:`covis.drivers.livox_cdr`) or a list of points (built by hand, other readers)."""
+    if isinstance(msg, bytes | bytearray | memoryview):
+        return points_xyz(parse_custom_msg(msg).points)
+    points = msg.points
+    if isinstance(points, np.ndarray) and points.dtype.names:
+        return points_xyz(points)
+    pts = np.array([[p.x, p.y, p.z] for p in points], dtype=np.float64).reshape(-1, 3)
     return pts[np.all(np.isfinite(pts), axis=1)]
 
 

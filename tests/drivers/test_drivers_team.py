@@ -80,3 +80,54 @@ def test_the_mission_takes_each_mavs_camera_extrinsic() -> None:
         *team.mavs[1:])})
     with pytest.raises(CovisError, match="camera extrinsic of mav1"):
         Mission(bad, rng=np.random.default_rng(0))
+
+
+def test_surveyed_launch_headings_reach_the_mission_as_priors() -> None:
+    """The operator's survey (yaw, sigma per robot) in the config, or over it with
+    ``--heading``, is each robot's frame-offset prior in the mission."""
+    from typer.testing import CliRunner
+
+    from covis.cli import app
+    from covis.cli.driver import _with_headings
+    from covis.mission import Mission
+
+    hw = HardwareConfig.model_validate({"robots": {
+        "a": {"role": "ugv", "uwb": {"node": "7"}},
+        "b": {"role": "mav", "uwb": {"node": "8"}, "launch_heading": {"yaw_deg": 30.0,
+                                                                    "sigma_deg": 2.0}},
+        "c": {"role": "mav", "uwb": {"node": "9"}, "launch_heading": {"yaw_deg": -90.0}},
+        "pole": {"role": "anchor", "uwb": {"node": "5"}},
+    }})
+    team = team_spec(hw, origin="a", axis="pole", start_in_view_of={"b": "a", "c": "a"})
+    assert team.launch_heading_prior_rad == pytest.approx({"8": math.radians(30.0),
+                                                           "9": math.radians(-90.0)})
+    assert team.launch_heading_sigma_by_robot_rad == pytest.approx(
+        {"8": math.radians(2.0), "9": math.radians(5.0)})
+    frames = Mission(team, rng=np.random.default_rng(0)).frames
+    for node, yaw, sigma in (("8", 30.0, 2.0), ("9", -90.0, 5.0)):
+        fo = frames.offset(node)
+        assert fo.source == "prior" and fo.yaw_rad == pytest.approx(math.radians(yaw))
+        assert fo.sigma_rad == pytest.approx(math.radians(sigma))
+    # a caller's own priors win over the config's survey
+    own = team_spec(hw, origin="a", axis="pole", launch_heading_prior_rad={"7": 0.1})
+    assert own.launch_heading_prior_rad == {"7": 0.1} and not own.launch_heading_sigma_by_robot_rad
+
+    over = _with_headings(hw, ["c=45:1.5", "a=10"])
+    team = team_spec(over, origin="a", axis="pole")
+    assert team.launch_heading_prior_rad == pytest.approx(
+        {"7": math.radians(10.0), "8": math.radians(30.0), "9": math.radians(45.0)})
+    assert team.launch_heading_sigma_by_robot_rad["9"] == pytest.approx(math.radians(1.5))
+    assert team.launch_heading_sigma_by_robot_rad["7"] == pytest.approx(math.radians(5.0))
+
+    for bad, msg in (("c", "expected ROBOT=YAW_DEG[:SIGMA_DEG]"),
+                     ("c=abc", "expected ROBOT=YAW_DEG[:SIGMA_DEG]"),
+                     ("c=10:0", "expected ROBOT=YAW_DEG[:SIGMA_DEG]"),
+                     ("c=nan", "expected ROBOT=YAW_DEG[:SIGMA_DEG]"),
+                     ("zz=10", "no robot 'zz'")):
+        res = CliRunner().invoke(app, ["driver", "mission", "rec.mcap", "--config", str(EXAMPLE),
+                                       "--localize-config", "x.yaml", "--origin", "ugv1",
+                                       "--axis", "ugv2", "--heading", bad, "--out", "o"])
+        assert res.exit_code == 2, res.output
+        lines = [x for x in res.output.splitlines() if x.strip()]
+        assert len(lines) == 1 and lines[0].startswith(f"covis: error: --heading {bad!r}: ")
+        assert msg in lines[0]

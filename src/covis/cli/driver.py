@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from covis.cli._app import app
 from covis.cli._common import fail, user_errors
+
+if TYPE_CHECKING:
+    from covis.drivers.config import HardwareConfig
 
 driver_app = typer.Typer(
     help="Drivers for real sensors and vehicles (see docs/hardware.md).",
@@ -326,6 +330,10 @@ def mission_command(
     launch: list[str] = typer.Option([], "--launch",
                                      help="MAV=UGV: the UGV whose lidar sees the MAV after "
                                      "take-off (repeat per MAV)"),
+    heading: list[str] = typer.Option([], "--heading",
+                                      help="ROBOT=YAW_DEG[:SIGMA_DEG]: the surveyed launch "
+                                      "heading of the robot's odometry frame (default sigma "
+                                      "5 deg; over the config's launch_heading; repeat)"),
     mission_config: Path | None = typer.Option(None, "--mission-config",
                                                help="mission tunables YAML (MissionConfig)"),
     seed: int = typer.Option(0, "--seed", help="the planner's random seed"),
@@ -349,7 +357,7 @@ def mission_command(
         if not sep or not mav or not ugv:
             raise fail(f"--launch {item!r}: expected MAV=UGV")
         in_view[mav] = ugv
-    hw = load_hardware_config(config)
+    hw = _with_headings(load_hardware_config(config), heading)
     cfg = load_run_config(localize_config)
     mcfg = MissionConfig() if mission_config is None else load_config(MissionConfig,
                                                                        mission_config)
@@ -364,3 +372,27 @@ def mission_command(
         write_ply(out / "merged.ply", run.result.merged_cloud)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     print_json({"out": str(out), **summary})
+
+
+def _with_headings(hw: HardwareConfig, items: list[str]) -> HardwareConfig:
+    """``hw`` with the ``--heading ROBOT=YAW_DEG[:SIGMA_DEG]`` surveys as its robots'
+    ``launch_heading``."""
+    from pydantic import ValidationError
+
+    from covis.drivers.config import LaunchHeading
+
+    robots = dict(hw.robots)
+    for item in items:
+        robot, sep, value = item.partition("=")
+        yaw, _, sigma = value.partition(":")
+        try:
+            h = LaunchHeading(yaw_deg=float(yaw), **({"sigma_deg": float(sigma)} if sigma else {}))
+        except (ValueError, ValidationError):
+            h = None
+        if not sep or h is None or not math.isfinite(h.yaw_deg):
+            raise fail(f"--heading {item!r}: expected ROBOT=YAW_DEG[:SIGMA_DEG] "
+                       "(|yaw| <= 360, 0 < sigma <= 180)")
+        if robot not in robots:
+            raise fail(f"--heading {item!r}: no robot {robot!r} in the hardware config")
+        robots[robot] = robots[robot].model_copy(update={"launch_heading": h})
+    return hw.model_copy(update={"robots": robots}) if items else hw

@@ -244,6 +244,15 @@ class Px4Config(_Frozen):
         return v
 
 
+class LaunchHeading(_Frozen):
+    """The operator's survey of a robot's odometry (VIO) frame at launch: the yaw of its
+    x axis in the team frame and the survey's 1-sigma.  A prior the mission refines from
+    the UWB + VIO motion of the calibration manoeuvre, never taken as exact."""
+
+    yaw_deg: float = Field(ge=-360.0, le=360.0)
+    sigma_deg: float = Field(default=5.0, gt=0.0, le=180.0)
+
+
 class RobotConfig(_Frozen):
     role: Literal["ugv", "mav", "anchor"]
     uwb: UwbAntenna | None = None
@@ -252,6 +261,7 @@ class RobotConfig(_Frozen):
     odometry: OdometryConfig | None = None
     rangefinder: RangefinderConfig | None = None
     px4: Px4Config | None = None
+    launch_heading: LaunchHeading | None = None
 
     @model_validator(mode="after")
     def _px4_on_mav(self) -> RobotConfig:

@@ -80,8 +80,11 @@ def team_spec(hw: HardwareConfig, *, origin: str, axis: str,
     robot id -> the UGV robot id whose lidar sees it after take-off; further keyword
     arguments are :class:`~covis.mission.TeamSpec` fields (``fov_h_rad``,
     ``launch_heading_prior_rad`` ...).  Ids in the result are UWB node ids (what the
-    mission and the recordings know each robot by).  ``InputError`` naming the field for
-    an unknown robot or a lidar mount the mission cannot model.
+    mission and the recordings know each robot by).  The robots' ``launch_heading`` (the
+    operator's survey) give ``launch_heading_prior_rad`` and
+    ``launch_heading_sigma_by_robot_rad`` unless ``launch_heading_prior_rad`` is given.
+    ``InputError`` naming the field for an unknown robot or a lidar mount the mission
+    cannot model.
     """
     def node(robot: str, field: str) -> str:
         r = hw.robots.get(robot)
@@ -89,6 +92,13 @@ def team_spec(hw: HardwareConfig, *, origin: str, axis: str,
             raise InputError(f"no robot {robot!r} with a UWB node in robots", field=field)
         return hw.node_of(robot)
 
+    surveyed = {hw.node_of(n): r.launch_heading for n, r in hw.robots.items()
+                if r.launch_heading is not None and r.uwb is not None}
+    if surveyed and "launch_heading_prior_rad" not in team:   # the config's survey
+        team["launch_heading_prior_rad"] = {n: math.radians(h.yaw_deg)
+                                            for n, h in surveyed.items()}
+        team["launch_heading_sigma_by_robot_rad"] = {n: math.radians(h.sigma_deg)
+                                                     for n, h in surveyed.items()}
     in_view = dict(start_in_view_of or {})
     for mav, ugv in in_view.items():
         node(mav, "start_in_view_of")

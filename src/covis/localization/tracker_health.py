@@ -26,7 +26,6 @@ import numpy as np
 import numpy.typing as npt
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import connected_components
-from scipy.stats import beta, chi2
 
 from covis.graph import generically_rigid, globally_rigid, rigid_components
 
@@ -44,6 +43,8 @@ def median_nis_limit(n_samples: int, alpha: float = 1e-3) -> float:
     ``alpha`` quantile, mapped through the chi-square(1) quantile function, bounds the
     median NIS of a consistent node.
     """
+    from scipy.stats import beta, chi2  # lazy: scipy.stats takes seconds to import
+
     n = max(int(n_samples), 1)
     k = (n + 1) // 2
     return float(chi2.ppf(beta.ppf(1.0 - alpha, k, n + 1 - k), 1))

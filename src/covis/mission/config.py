@@ -97,6 +97,8 @@ class TeamSpec(_Frozen):
     team estimates every frame offset from UWB + VIO motion (calibration manoeuvre);
     robots not listed start from no prior."""
     launch_heading_sigma_rad: float = Field(default=math.radians(5.0), gt=0.0)
+    launch_heading_sigma_by_robot_rad: dict[str, float] = Field(default_factory=dict)
+    """Per robot, the survey's own 1-sigma (robots not listed: ``launch_heading_sigma_rad``)."""
 
     @model_validator(mode="after")
     def _check(self) -> TeamSpec:
@@ -106,9 +108,12 @@ class TeamSpec(_Frozen):
         for name in ("origin", "axis"):
             if getattr(self, name) not in ids:
                 raise ValueError(f"{name} {getattr(self, name)!r} is not a node of the team")
-        unknown = sorted(set(self.launch_heading_prior_rad) - set(ids))
-        if unknown:
-            raise ValueError(f"launch_heading_prior_rad names unknown robots {unknown}")
+        for name in ("launch_heading_prior_rad", "launch_heading_sigma_by_robot_rad"):
+            unknown = sorted(set(getattr(self, name)) - set(ids))
+            if unknown:
+                raise ValueError(f"{name} names unknown robots {unknown}")
+        if not all(s > 0 for s in self.launch_heading_sigma_by_robot_rad.values()):
+            raise ValueError("launch_heading_sigma_by_robot_rad: every sigma must be > 0")
         if self.origin == self.axis:
             raise ValueError("origin and axis must be different nodes")
         ugv_ids = {u.id for u in self.ugvs}

@@ -98,12 +98,14 @@ class FrameOffsets:
     def __init__(self, robots: Sequence[str], origin: str, *,
                  priors_rad: Mapping[str, float] | None = None,
                  prior_sigma_rad: float = math.radians(5.0),
+                 prior_sigmas_rad: Mapping[str, float] | None = None,
                  known_sigma_rad: float = math.radians(3.0),
                  config: FrameConfig | None = None) -> None:
         self.robots = tuple(robots)
         self.origin = origin
         self.priors = dict(priors_rad or {})
         self.prior_sigma = float(prior_sigma_rad)
+        self.prior_sigmas = dict(prior_sigmas_rad or {})   # per robot, over prior_sigma
         self.known_sigma = float(known_sigma_rad)
         self.config = config or FrameConfig()
         self._tracks = {r: _Track() for r in self.robots if r != origin}
@@ -163,7 +165,7 @@ class FrameOffsets:
         tr = self._tracks[robot]
         prior = self.priors.get(robot)
         psi, var, src = (None, math.inf, "none") if prior is None else (
-            float(prior), self.prior_sigma**2, "prior")
+            float(prior), self.prior_sigmas.get(robot, self.prior_sigma)**2, "prior")
         fit = _fit(tr.v, tr.g, tr.s, self.config)
         if fit is not None:
             psi_m, var_m = fit

@@ -145,6 +145,7 @@ class Mission:
             team.ugv_ids + team.mav_ids, team.origin,
             priors_rad=team.launch_heading_prior_rad,
             prior_sigma_rad=team.launch_heading_sigma_rad,
+            prior_sigmas_rad=team.launch_heading_sigma_by_robot_rad,
             known_sigma_rad=self.config.frame_known_sigma_rad,
         )
         self.planner: Planner = planner or DmtspnPlanner()

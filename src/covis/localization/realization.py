@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import solveh_banded
-from scipy.optimize import least_squares
 from scipy.sparse.csgraph import reverse_cuthill_mckee, shortest_path
 
 from covis.errors import LocalizationError
@@ -281,6 +280,8 @@ def realize_scipy(
         js = prob.jac_sparse(u, inv_s)
         return js.toarray() if dense else js
 
+    from scipy.optimize import least_squares  # lazy: seconds to import
+
     sol = least_squares(fun, x0, jac=jac, loss="huber", f_scale=c, method="trf",
                         tr_solver="exact" if dense else "lsmr",
                         x_scale="jac", ftol=tolerance, xtol=tolerance, gtol=tolerance,
@@ -448,6 +449,8 @@ def calibrate_biases(
             vals_l.append(np.full(n_b, 1.0 / prior_sigma_m))
         return sp.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
                               np.concatenate(cols_l))), shape=(m + n_b, len(x0)))
+
+    from scipy.optimize import least_squares  # lazy: seconds to import
 
     sol = least_squares(fun, x0, jac=jac, loss="huber", f_scale=c, method="trf",
                         x_scale="jac", ftol=1e-10, xtol=1e-10, gtol=1e-10)

@@ -16,7 +16,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 __all__ = ["assign_trackers", "sector_assignment"]
 
@@ -28,6 +27,8 @@ def assign_trackers(ugv_xy: np.ndarray, mav_xy: np.ndarray, admissible: np.ndarr
     big = 1e9
     cost = np.where(admissible, dist, big)
     tracker = np.full(n_m, -1, dtype=np.int64)
+    from scipy.optimize import linear_sum_assignment  # lazy: seconds to import
+
     rows, cols = linear_sum_assignment(cost)
     for u, m in zip(rows, cols, strict=True):
         if cost[u, m] < big:

@@ -155,14 +155,18 @@ def _colors_from(fields: dict[str, np.ndarray]) -> np.ndarray | None:
     return np.asarray(np.clip(rgb, 0, 255), dtype=np.uint8)
 
 
-def read_ply(path: Path | str) -> PointCloudData:
-    """Read the ``vertex`` element of a PLY file (ascii or binary, either endianness)."""
-    path = Path(path)
+def _read_bytes(path: Path | str) -> tuple[bytes, str]:
+    """The file's bytes and its name (for the messages); ``InputError`` if unreadable."""
     source = str(path)
     try:
-        data = path.read_bytes()
+        return Path(path).read_bytes(), source
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror}", source=source) from None
+
+
+def read_ply(path: Path | str) -> PointCloudData:
+    """Read the ``vertex`` element of a PLY file (ascii or binary, either endianness)."""
+    data, source = _read_bytes(path)
     lines, body = _split_header(data, b"end_header", source, "PLY")
     fmt, elements = _parse_ply_header(lines, source)
     names = [e.name for e in elements]
@@ -257,12 +261,7 @@ def _pcd_int(value: str, source: str, key: str) -> int:
 
 def read_pcd(path: Path | str) -> PointCloudData:
     """Read a PCD file (``DATA ascii``, ``binary`` or PCL's LZF ``binary_compressed``)."""
-    path = Path(path)
-    source = str(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read file: {exc.strerror}", source=source) from None
+    data, source = _read_bytes(path)
     lines, body = _split_header(data, b"", source, "PCD")
     header: dict[str, list[str]] = {}
     for line in lines:

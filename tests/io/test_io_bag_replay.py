@@ -195,7 +195,10 @@ def test_replay_feeds_vio_and_rangefinder(tmp_path: Path) -> None:
     res = _run(tmp_path, bag, _config(tmp_path, nodes=base | {"5": {"truth": "/mav/truth"}}))
     assert res.exit_code == 0, res.output
     flat = json.loads((tmp_path / "out" / "metrics.json").read_text())
-    assert with_alt["rmse_m"] < 0.05 < flat["rmse_m"]    # the 1.5 m height gap is projected out
+    # the 1.5 m height gap is projected out (the rest: the moving MAV's lag within an epoch;
+    # its messages sit 0-52 ns after the epoch boundaries, in the epoch they start, now that
+    # the boundaries are integer ns and not floats of 1e9 s, 120 ns apart)
+    assert with_alt["rmse_m"] < 0.06 and flat["rmse_m"] > 0.3
     mav_bad = mav | {"vio": "/nope"}
     res = _run(tmp_path, bag, _config(tmp_path, nodes=base | {"5": mav_bad}))
     assert res.exit_code == 2 and "nodes.5.vio" in res.output

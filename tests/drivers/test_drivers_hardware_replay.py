@@ -205,6 +205,20 @@ def test_mission_replay_phases_and_poses_against_truth(replayed: dict[str, Any])
                     MissionPhase.FLY, MissionPhase.DONE}
     assert outs[-1].phase is MissionPhase.DONE
     assert any(o.plan is not None for o in outs)
+    # the recording's absolute stamps (1.7e9 s) change nothing: each phase the robots
+    # acted out live starts at the same epoch in the replay (integer-ns durations)
+    def starts(seq: list[MissionOutput]) -> dict[MissionPhase, int]:
+        first: dict[MissionPhase, int] = {}
+        for k, o in enumerate(seq):
+            first.setdefault(o.phase, k)
+        return first
+
+    live_starts, replay_starts = starts(live), starts(outs)
+    acted = (MissionPhase.WAIT_RIGID, MissionPhase.LOCALIZE, MissionPhase.TAKE_OFF,
+             MissionPhase.ORIENT, MissionPhase.CALIBRATE, MissionPhase.UGV_SCAN)
+    print("phase starts (epoch) live / replay:",
+          {p.value: (live_starts.get(p), replay_starts.get(p)) for p in acted})
+    assert [replay_starts.get(p) for p in acted] == [live_starts.get(p) for p in acted]
     T = run.T_world_common
     err: dict[str, list[float]] = {}
     err_live: dict[str, list[float]] = {}

@@ -203,7 +203,8 @@ def write_positions(out_dir: Path, log: EpochLog, *, start_ns: int = SIM_START_N
     try:
         for item in log:
             raw = item.output.localization_raw
-            writers.write(replace(raw, t_s=(start_ns + stamp_ns(raw.t_s)) / 1e9))
+            t_ns = start_ns + stamp_ns(raw.t_s)          # the MCAP's stamp of the epoch
+            writers.write(replace(raw, t_s=t_ns / 1e9, t_ns=t_ns))
     finally:
         writers.close()
 

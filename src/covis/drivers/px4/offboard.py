@@ -66,7 +66,7 @@ def _msgs() -> Any:
 
 
 def _now_us() -> int:
-    return int(time.time() * 1e6)
+    return time.time_ns() // 1000   # from integer ns (float seconds step 0.24 us at 1.7e9 s)
 
 
 class Px4Offboard:

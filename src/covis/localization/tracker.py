@@ -37,6 +37,7 @@ predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections import deque
@@ -47,6 +48,7 @@ from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+from scipy import linalg, sparse
 
 from covis.errors import LocalizationError
 from covis.graph import is_connected
@@ -67,8 +69,17 @@ NS = 1_000_000_000
 
 log = logging.getLogger(__name__)
 
+#: most ranges in one joint update (larger slices are updated in chunks: the
+#: triangular solve costs m^2 n per chunk)
+UPDATE_CHUNK = 200
+
 #: period of the parked nodes' displacement test (s)
 DISPLACEMENT_CHECK_S = 0.4
+
+
+@functools.lru_cache(maxsize=4096)
+def _median_nis_limit(n_samples: int, alpha: float) -> float:
+    return median_nis_limit(n_samples, alpha)
 
 
 class TrackerState(StrEnum):
@@ -461,8 +472,43 @@ class RangeTracker:
         v = self.x[np.maximum(self.vel_idx[i], 0)] * vel
         return np.asarray(p + v * tau_s[:, None] + self._lever_w[i])
 
+    def _active_idx(self) -> np.ndarray:
+        """State indices an update can move: positions, driving nodes' velocities, biases.
+
+        A parked node's velocity is held at zero (variance 1e-6, no cross terms) and left
+        out, which for a parked team halves the dimension of every update."""
+        vel = self.vel_idx[self.moving & (self.vel_idx[:, 0] >= 0)].ravel()
+        return np.sort(np.concatenate([self.pos_idx.ravel(), vel, self.bias_idx]))
+
     def _update(self, batch: list[tuple[int, int, int, float]]) -> None:
-        """Steps 3-5: predicted ranges at their own stamps, gating, Huber, joint update."""
+        """Steps 3-5 over the slice, in chunks of at most ``UPDATE_CHUNK`` ranges (each
+        chunk linearized at the state left by the previous one), on the active states."""
+        act = self._active_idx()
+        full = len(act) == self.dim
+        local = np.full(self.dim, -1, dtype=np.int64)
+        local[act] = np.arange(len(act))
+        Pa = self.P if full else self.P[np.ix_(act, act)]
+        changed = False
+        for k in range(0, len(batch), UPDATE_CHUNK):
+            dx = self._update_chunk(batch[k:k + UPDATE_CHUNK], local, Pa)
+            if dx is not None:
+                changed = True
+                if full:
+                    self.x += dx
+                else:
+                    self.x[act] += dx
+        if changed and not full:
+            self.P[np.ix_(act, act)] = Pa
+
+    def _update_chunk(self, batch: list[tuple[int, int, int, float]], local: np.ndarray,
+                      Pa: np.ndarray) -> np.ndarray | None:
+        """Steps 3-5: predicted ranges at their own stamps, gating, Huber, joint update.
+
+        ``Pa`` is the covariance of the active states (``local`` maps a state index to
+        its row), downdated in place; the state step is returned.  Each range touches at
+        most nine states (two nodes' positions and velocities, a bias), so H is sparse:
+        H P costs O(n m) and the covariance downdate P - (H P)^T S^-1 (H P) is one
+        O(n^2 m) BLAS product."""
         assert self.t_ns is not None
         t = np.array([b[0] for b in batch], dtype=np.int64)
         ia = np.array([b[1] for b in batch], dtype=np.int64)
@@ -476,25 +522,39 @@ class RangeTracker:
         d = np.maximum(d, 1e-6)
         u = dxy / d[:, None]
         m = len(batch)
-        H = np.zeros((m, self.dim))
+        rows_l: list[np.ndarray] = []
+        cols_l: list[np.ndarray] = []
+        vals_l: list[np.ndarray] = []
         rows = np.arange(m)
-        for side, idx, sgn in ((0, ia, 1.0), (1, ib, -1.0)):
-            del side
-            H[rows[:, None], self.pos_idx[idx]] += sgn * u
-            has_v = self.vel_idx[idx, 0] >= 0
-            if np.any(has_v):
-                r2 = rows[has_v]
-                H[r2[:, None], self.vel_idx[idx[has_v]]] += sgn * u[has_v] * tau[has_v, None]
+        for idx, sgn in ((ia, 1.0), (ib, -1.0)):
+            for c in range(2):
+                rows_l.append(rows)
+                cols_l.append(local[self.pos_idx[idx, c]])
+                vals_l.append(sgn * u[:, c])
+                vc = self.vel_idx[idx, c]
+                has_v = (vc >= 0) & self.moving[idx]
+                rows_l.append(rows[has_v])
+                cols_l.append(local[vc[has_v]])
+                vals_l.append(sgn * u[has_v, c] * tau[has_v])
         if self.cfg.bias == "common":
-            H[:, self.bias_idx[0]] = 1.0
+            rows_l.append(rows)
+            cols_l.append(np.full(m, local[self.bias_idx[0]]))
+            vals_l.append(np.ones(m))
         elif self.cfg.bias == "per_node":
-            H[rows, self.bias_idx[ia]] += 1.0
-            H[rows, self.bias_idx[ib]] += 1.0
+            for idx in (ia, ib):
+                rows_l.append(rows)
+                cols_l.append(local[self.bias_idx[idx]])
+                vals_l.append(np.ones(m))
         elif self.cfg.bias == "per_pair":
-            H[rows, self._pair_bias_idx(ia, ib)] = 1.0
+            rows_l.append(rows)
+            cols_l.append(local[self._pair_bias_idx(ia, ib)])
+            vals_l.append(np.ones(m))
+        H = sparse.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
+                                                        np.concatenate(cols_l))),
+                              shape=(m, Pa.shape[0]))
         nu = z - (d + self._bias_of(ia, ib))
-        PHt = self.P @ H.T
-        hph = np.einsum("ij,ji->i", H, PHt)
+        HP = np.asarray(H @ Pa)                          # (m, n_active)
+        hph = np.asarray(H.multiply(HP).sum(axis=1)).ravel()
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         s_diag = hph + R
         e = nu / np.sqrt(s_diag)
@@ -502,18 +562,22 @@ class RangeTracker:
         self._bookkeep(t, ia, ib, e, gated, nu, hph, z)
         ok = ~gated
         if not np.any(ok):
-            return
+            return None
         big = ok & (np.abs(e) > self.cfg.huber_sigma)
         R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
-        Hk, PHk, nuk = H[ok], PHt[:, ok], nu[ok]
-        S = Hk @ PHk + np.diag(R[ok])
+        Hk, HPk, nuk = H[ok], HP[ok], nu[ok]
+        S = np.asarray(Hk @ HPk.T)
+        S = 0.5 * (S + S.T) + np.diag(R[ok])
         try:
-            K = np.linalg.solve(S, PHk.T).T
-        except np.linalg.LinAlgError:
-            return
-        self.x += K @ nuk
-        self.P -= K @ PHk.T
-        self.P = 0.5 * (self.P + self.P.T)
+            L = linalg.cholesky(S, lower=True)
+        except linalg.LinAlgError:
+            return None
+        # S^-1 explicitly (m^3, m < n), then two general products (faster in BLAS than
+        # the triangular solves of L^-1 H P): G = S^-1 H P, P -= (H P)^T G
+        Sinv = linalg.cho_solve((L, True), np.eye(len(nuk)), check_finite=False)
+        G = Sinv @ HPk
+        Pa -= HPk.T @ G
+        return np.asarray(G.T @ nuk)
 
     def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
                   gated: np.ndarray, nu: np.ndarray, hph: np.ndarray, z: np.ndarray) -> None:
@@ -747,15 +811,16 @@ class RangeTracker:
         _, ia, ib, nis, _, _ = self._log.since(horizon_ns)
         node = np.concatenate([ia, ib])
         val = np.concatenate([nis, nis])
-        order = np.argsort(node, kind="stable")
+        order = np.lexsort((val, node))
         node, val = node[order], val[order]
         bounds = np.searchsorted(node, np.arange(len(self.nodes) + 1))
+        cnt = np.diff(bounds)
         bad: list[int] = []
-        for i in range(len(self.nodes)):
-            v = val[bounds[i]:bounds[i + 1]]
-            limit = self.cfg.nis_factor * median_nis_limit(len(v), self.cfg.chi2_alpha)
-            if len(v) >= 5 and float(np.median(v)) > limit:
-                bad.append(i)
+        for i in np.flatnonzero(cnt >= 5):
+            lo, hi = bounds[i] + (cnt[i] - 1) // 2, bounds[i] + cnt[i] // 2
+            limit = self.cfg.nis_factor * _median_nis_limit(int(cnt[i]), self.cfg.chi2_alpha)
+            if 0.5 * float(val[lo] + val[hi]) > limit:
+                bad.append(int(i))
         return bad
 
 

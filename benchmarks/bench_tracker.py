@@ -27,8 +27,9 @@ Protocol.
    (NLOS); no LOCALIZED epoch with RMSE > 5x CRLB; localized fraction after 2 s >= 0.9.
    Baseline: the per-epoch MDS + Huber solver (offset 0) on the same epochs.
 5. Speed (CPU time, one BLAS thread): 60 s of a 20-node all-pairs team at 7 Hz (target
-   < 10 s); 200 nodes with their 10 nearest neighbours at 10 Hz, 3 s of ranges (target:
-   processing time <= recording time).  Baseline: the per-epoch solver on the same
+   < 10 s); 200 nodes with their 10 nearest neighbours at 10 Hz, 3 s and 10 s of ranges
+   (the first seconds have every node in the driving model; target: processing time <=
+   recording time).  Baseline: the per-epoch solver on the same
    ranges.  Load average reported with the numbers.
 """
 
@@ -479,17 +480,22 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     rows.append({"task": f"speed 20 nodes 60 s all pairs ({len(ranges)} ranges)",
                  "value": t_tr, "unit": "s CPU", "baseline": t_b, "ratio": t_tr / t_b,
                  "target": "< 10", "pass": t_tr < 10})
-    duration = 3.0
-    big = _knn_ranges(rng, 200, 10, 10.0, duration)
-    nodes200 = [TrackerNode(str(i)) for i in range(200)]
-    tic = time.process_time()
-    track(nodes200, big, EPOCH_NS, config=TrackerConfig(init_s=0.5))
-    t200 = time.process_time() - tic
-    rows.append({"task": f"speed 200 nodes kNN10 10 Hz, {duration:.0f} s ({len(big)} ranges)",
-                 "value": t200 / duration, "unit": "x real time", "target": "<= 1",
-                 "pass": t200 / duration <= 1})
+    # 3 s: mostly the start, every node in the driving model (800 states) until it is
+    # seen parked; 10 s: the parked team's steady state (400 active states) as well
+    speed200: dict[str, float] = {}
+    for duration in (3.0, 10.0):
+        big = _knn_ranges(rng, 200, 10, 10.0, duration)
+        nodes200 = [TrackerNode(str(i)) for i in range(200)]
+        tic = time.process_time()
+        track(nodes200, big, EPOCH_NS, config=TrackerConfig(init_s=0.5))
+        t200 = time.process_time() - tic
+        speed200[f"{duration:.0f}s"] = t200
+        rows.append({"task": f"speed 200 nodes kNN10 10 Hz, {duration:.0f} s "
+                             f"({len(big)} ranges)",
+                     "value": t200 / duration, "unit": "x real time", "target": "<= 1",
+                     "pass": t200 / duration <= 1})
     summary.update(speed_20_cpu_s=t_tr, speed_20_baseline_cpu_s=t_b,
-                   speed_200_cpu_s=t200, speed_200_duration_s=duration)
+                   speed_200_cpu_s=speed200)
 
 
 def run() -> BenchResult:

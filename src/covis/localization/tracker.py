@@ -109,6 +109,14 @@ class TrackerConfig(BaseModel):
     bias_prior_m: float = 0.0
     bias_prior_sigma_m: float = Field(default=0.5, gt=0)
     bias_walk_m_per_sqrt_s: float = Field(default=0.0005, ge=0)
+    pair_error_sigma_m: float = Field(default=0.0, ge=0, description=(
+        "sigma of the per-pair range error (0: none): the part of a pair's range error "
+        "that is not white (antenna pattern, multipath of the pair's geometry); its "
+        "ranges within one correlation window count as one (inflated variance)"))
+    pair_error_length_m: float = Field(default=1.0, gt=0, description=(
+        "correlation length of the per-pair error over the summed path of its two nodes"))
+    pair_error_tau_s: float = Field(default=10.0, gt=0, description=(
+        "longest correlation window (parked pairs)"))
     gate_sigma: float = Field(default=4.0, gt=0)
     huber_sigma: float = Field(default=2.0, gt=0)
     reacquire_after: int = Field(default=12, ge=1)
@@ -406,7 +414,8 @@ class RangeTracker:
             J[rows, [where[int(v)] for v in self.bias_idx[ib]]] += 1.0
         elif self.cfg.bias == "per_pair":
             J[rows, [where[int(v)] for v in self._pair_bias_idx(ia, ib)]] = 1.0
-        w = counts / (1.57 * self.sigma_m**2)
+        # a pair median is worth at most one window of the per-pair error
+        w = counts / (1.57 * self.sigma_m**2 + counts * self.cfg.pair_error_sigma_m**2)
         info = (J * w[:, None]).T @ J
         prior = np.full(len(cols), 1.0 / self.cfg.init_position_sigma_m**2)
         prior[2 * n:] = 1.0 / self.cfg.bias_prior_sigma_m**2
@@ -439,6 +448,26 @@ class RangeTracker:
         if len(self.bias_idx):
             self.P[self.bias_idx, self.bias_idx] += self.cfg.bias_walk_m_per_sqrt_s**2 * dt
         self.t_ns = t_ns
+
+    def _pair_error_var(self, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+        """Extra variance of each range for the per-pair error it shares with the other
+        ranges of its pair within one correlation window (decimation by inflation).
+
+        The window is W = min(pair_error_tau_s, pair_error_length_m / (|v_a| + |v_b|))
+        (speeds from the state; parked nodes 0), holding n = max(1, rate W) ranges of the
+        pair (its rate over the health window).  n ranges sharing an error of variance
+        sp^2 carry n / (sw^2 + n sp^2) of information: each is weighted as one range of
+        variance sw^2 + n sp^2, so a window carries at most 1 / sp^2."""
+        n = len(self.nodes)
+        speed = np.zeros(n)
+        mov = self.moving & ~self.anchor & self.placed
+        speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
+        v = np.maximum(speed[ia] + speed[ib], 1e-9)
+        window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
+        rate = np.array([len(self._pairs_seen.get((min(i, j), max(i, j)), ()))
+                         for i, j in zip(ia.tolist(), ib.tolist(), strict=True)]
+                        ) / self.cfg.window_s
+        return np.asarray(self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s))
 
     def _lever_world(self, i: int) -> np.ndarray:
         yaw = self.yaw_rad[i]
@@ -499,6 +528,22 @@ class RangeTracker:
                     self.x[act] += dx
         if changed and not full:
             self.P[np.ix_(act, act)] = Pa
+        self._reacquire()
+
+    def _reacquire(self) -> None:
+        """Re-acquire nodes whose ranges were all gated ``reacquire_after`` times in a row
+        (after the slice's update: it changes the active states)."""
+        for i in np.flatnonzero(self._gated_run >= self.cfg.reacquire_after):
+            if self.anchor[i]:
+                continue
+            p = self.pos_idx[i]
+            self.P[p, p] += 1.0
+            if self.vel_idx[i, 0] >= 0 and self.cfg.motion != "static":
+                self.moving[i] = True
+                v = self.vel_idx[i]
+                self.P[v, v] += 0.3**2
+            self._gated_run[i] = 0
+            self.reacquired += 1
 
     def _update_chunk(self, batch: list[tuple[int, int, int, float]], local: np.ndarray,
                       Pa: np.ndarray) -> np.ndarray | None:
@@ -556,7 +601,8 @@ class RangeTracker:
         HP = np.asarray(H @ Pa)                          # (m, n_active)
         hph = np.asarray(H.multiply(HP).sum(axis=1)).ravel()
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
-        s_diag = hph + R
+        # the gate also allows the pair error (its share not yet in the state)
+        s_diag = hph + R + self.cfg.pair_error_sigma_m**2
         e = nu / np.sqrt(s_diag)
         gated = np.abs(e) > self.cfg.gate_sigma
         self._bookkeep(t, ia, ib, e, gated, nu, hph, z)
@@ -565,6 +611,8 @@ class RangeTracker:
             return None
         big = ok & (np.abs(e) > self.cfg.huber_sigma)
         R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
+        if self.cfg.pair_error_sigma_m > 0:
+            R[ok] += self._pair_error_var(ia[ok], ib[ok])
         Hk, HPk, nuk = H[ok], HP[ok], nu[ok]
         S = np.asarray(Hk @ HPk.T)
         S = 0.5 * (S + S.T) + np.diag(R[ok])
@@ -581,7 +629,7 @@ class RangeTracker:
 
     def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
                   gated: np.ndarray, nu: np.ndarray, hph: np.ndarray, z: np.ndarray) -> None:
-        """Counters, innovation log, noise re-estimation, re-acquisition."""
+        """Counters, innovation log, noise re-estimation, gated runs."""
         self.nlos_rejected += int(np.sum(gated & (e > 0)))
         self.short_rejected += int(np.sum(gated & (e < 0)))
         self._log.append(t, ia, ib, e**2, gated, z)
@@ -598,17 +646,6 @@ class RangeTracker:
             var = (float(np.median(np.concatenate(self._sigma_nu2))) / 0.4549
                    - float(np.median(np.concatenate(self._sigma_hph))))
             self.sigma_m = max(math.sqrt(max(var, 0.0)), self.cfg.range_sigma_min_m)
-        for i in np.flatnonzero(self._gated_run >= self.cfg.reacquire_after):
-            if self.anchor[i]:
-                continue
-            p = self.pos_idx[i]
-            self.P[p, p] += 1.0
-            if self.vel_idx[i, 0] >= 0 and self.cfg.motion != "static":
-                self.moving[i] = True
-                v = self.vel_idx[i]
-                self.P[v, v] += 0.3**2
-            self._gated_run[i] = 0
-            self.reacquired += 1
 
     def _switch_modes(self) -> None:
         """Step 6: parked <-> driving per node (only with ``motion: adaptive``)."""

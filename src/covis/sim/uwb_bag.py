@@ -31,8 +31,8 @@ import numpy as np
 
 from covis.errors import SimulationError
 
-__all__ = ["CASE4_PARKED_XY_YAW", "SyntheticTeam", "driving_team", "static_layout",
-           "write_tiers_bag"]
+__all__ = ["CASE4_PARKED_XY_YAW", "SyntheticTeam", "driving_team", "path_gauss_markov",
+           "static_layout", "write_tiers_bag"]
 
 NS = 1_000_000_000
 
@@ -68,12 +68,35 @@ class SyntheticTeam:
         return np.stack([p[:, 0] + c * lx - s * ly, p[:, 1] + s * lx + c * ly], axis=1)
 
 
+def path_gauss_markov(rng: np.random.Generator, ds_m: np.ndarray, sigma_m: float,
+                      length_m: float) -> np.ndarray:
+    """A stationary Gauss-Markov error over a path: e_0 ~ N(0, sigma^2), then
+    e_k = phi_k e_(k-1) + sqrt(1 - phi_k^2) sigma w_k with phi_k = exp(-ds_k / length).
+
+    ``ds_m[k]`` is the path driven between samples k-1 and k (``ds_m[0]`` unused): with
+    no motion the error stays constant, over a long drive it decorrelates."""
+    n = len(ds_m)
+    out = np.zeros(n)
+    if n == 0 or sigma_m == 0.0:
+        return out
+    w = rng.normal(0.0, sigma_m, n)
+    phi = np.exp(-np.asarray(ds_m, dtype=float) / length_m)
+    out[0] = w[0]
+    for k in range(1, n):
+        out[k] = phi[k] * out[k - 1] + math.sqrt(max(1.0 - phi[k] ** 2, 0.0)) * w[k]
+    return out
+
+
 def _pair_ranges(rng: np.random.Generator, t_s: np.ndarray, xy: dict[str, np.ndarray],
                  rate_hz: float, sigma_m: float, offsets: dict[tuple[str, str], float],
                  nlos_rate: float, nlos_min_m: float, nlos_max_m: float,
-                 heights_m: dict[str, float] | None = None
+                 heights_m: dict[str, float] | None = None, *,
+                 pair_error_sigma_m: float = 0.0, pair_error_length_m: float = 1.0
                  ) -> tuple[list[tuple[int, str, str, float]], np.ndarray]:
-    """Every pair at ``rate_hz`` with a random phase; truth interpolated at each stamp."""
+    """Every pair at ``rate_hz`` with a random phase; truth interpolated at each stamp.
+
+    With ``pair_error_sigma_m`` > 0 each pair's range also carries a
+    :func:`path_gauss_markov` error over the summed path of its two nodes."""
     names = list(xy)
     rows: list[tuple[int, str, str, float, bool]] = []
     dur = float(t_s[-1])
@@ -87,6 +110,12 @@ def _pair_ranges(rng: np.random.Generator, t_s: np.ndarray, xy: dict[str, np.nda
             dz = 0.0 if heights_m is None else heights_m[a] - heights_m[b]
             d = np.sqrt(np.sum((pa - pb) ** 2, axis=1) + dz**2)
             noise = rng.normal(0.0, sigma_m, len(ts))
+            if pair_error_sigma_m > 0.0:
+                ds = np.zeros(len(ts))
+                ds[1:] = (np.linalg.norm(np.diff(pa, axis=0), axis=1)
+                          + np.linalg.norm(np.diff(pb, axis=0), axis=1))
+                noise = noise + path_gauss_markov(rng, ds, pair_error_sigma_m,
+                                                  pair_error_length_m)
             bad = rng.random(len(ts)) < nlos_rate
             extra = rng.uniform(nlos_min_m, nlos_max_m, len(ts))
             z = np.maximum(d + offsets.get((a, b), 0.0) + noise + np.where(bad, extra, 0.0),
@@ -120,8 +149,14 @@ def driving_team(rng: np.random.Generator, *, duration_s: float = 60.0, park_s: 
                  antenna_m: tuple[float, float, float] = (-0.14, 0.0, 0.0),
                  sigma_m: float = 0.03, common_offset_m: float = 0.27,
                  pair_offset_sigma_m: float = 0.086, nlos_rate: float = 0.01,
-                 rate_hz: float = 7.0, truth_rate_hz: float = 30.0) -> SyntheticTeam:
-    """The case-4 team with five robots driving circles (radius 1-1.6 m) after ``park_s``."""
+                 rate_hz: float = 7.0, truth_rate_hz: float = 30.0,
+                 pair_error_sigma_m: float = 0.0, pair_error_length_m: float = 1.0
+                 ) -> SyntheticTeam:
+    """The case-4 team with five robots driving circles (radius 1-1.6 m) after ``park_s``.
+
+    ``pair_error_sigma_m`` > 0 adds the correlated mode: a per-pair error that varies
+    over the path the pair's nodes drive (:func:`path_gauss_markov`, correlation length
+    ``pair_error_length_m``), on top of the constant per-pair offsets."""
     t_s = np.arange(0.0, duration_s + 1e-9, 1.0 / truth_rate_hz)
     truth: dict[str, np.ndarray] = {}
     for k, (x0, y0, yaw0) in CASE4_PARKED_XY_YAW.items():
@@ -148,7 +183,9 @@ def driving_team(rng: np.random.Generator, *, duration_s: float = 60.0, park_s: 
     offsets = {(a, b): common_offset_m + float(rng.normal(0.0, pair_offset_sigma_m))
                for i, a in enumerate(names) for b in names[i + 1:]}
     ranges, nlos = _pair_ranges(rng, t_s, {k: ant[k] for k in names}, rate_hz, sigma_m,
-                                offsets, nlos_rate, 0.5, 2.0)
+                                offsets, nlos_rate, 0.5, 2.0,
+                                pair_error_sigma_m=pair_error_sigma_m,
+                                pair_error_length_m=pair_error_length_m)
     return SyntheticTeam(ranges, nlos, team.truth_t_ns, truth, antenna_m, sigma_m)
 
 

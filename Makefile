@@ -28,7 +28,14 @@ unit: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/pytest -q -n 2
 
 # Benchmarks state their targets "on one core".
-bench: $(STAMP)
+# The benchmarks' peers (the `bench` extra: GTSAM, igraph, Open3D) on top of `dev`; not for CI.
+BENCH_STAMP := $(VENV)/.bench-installed
+
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev,bench]'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m benchmarks
 
 # Regenerate the pinned constraints from the current environment.

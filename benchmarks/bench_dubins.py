@@ -12,7 +12,8 @@ rounds of the per-round time ratio) are reported.
   pair at a time) compiled with ``numba.njit``, same 2,000,000 pairs.
 - ``dubins`` C library (Andrew Walker's), ``dubins.shortest_path(q0, q1, rho)
   .path_length()`` once per pair from Python, first 200,000 pairs (skipped if the
-  package is not installed: its 2018 sdist needs Cython < 3 and a ``core.pxd`` to build).
+  package is not installed: its 2018 sdist does not build on Python 3.11, so the
+  ``bench`` extra leaves it out).
 - numpy: covis's vectorized kernel (``dubins_lengths_numpy``), 2,000,000 pairs.
 - plain-Python loop: the textbook loop uncompiled, first 20,000 pairs (extra row).
 
@@ -36,6 +37,9 @@ N_PAIRS = 2_000_000
 N_C_LIB = 200_000
 N_PY = 20_000
 TWO_PI = 2.0 * math.pi
+C_LIB_MISSING = ("row skipped: `dubins` not installed (its 1.0.1 sdist does not build on "
+                 "Python >= 3.11: the shipped C includes longintrepr.h, the .pyx lacks its "
+                 "core.pxd)")
 
 
 def _mod(a: float) -> float:
@@ -179,7 +183,7 @@ def run() -> BenchResult:
         "c_library_M_pairs_per_s": rate.get("c_lib", float("nan")) / 1e6,
         "speedup_vs_numba_loop": speedup,
         "speedup_vs_c_library": (paired_ratio(series["c_lib"], series["covis"]) * N_PAIRS
-                                 / N_C_LIB) if "c_lib" in series else "not installed",
+                                 / N_C_LIB) if "c_lib" in series else C_LIB_MISSING,
         "goal_2x_numba_met": bool(speedup >= 2.0),
         "answers_agree_1e-6": bool(max(diffs.values()) < 1e-6),
         "load_avg": load_avg(),

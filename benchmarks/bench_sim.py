@@ -10,7 +10,8 @@ rounds after a warm-up call (median, min-max, paired ratio):
   compiled with ``numba.njit``;
 - Open3D's ``RaycastingScene`` (Embree; boxes and spheres as triangle meshes, ground as
   a large quad; one thread), if ``open3d`` is installed; its hits are triangle hits, so
-  agreement is checked on the hit distance to 1e-4 m (sphere facets differ from spheres);
+  agreement is checked on the hit/miss pattern and, for box and ground hits, on the
+  distance to 1e-4 m (float32 rays; sphere facets differ from spheres);
 - covis ``raycast_hits_numpy`` (the vectorized slab test; extra row);
 - a per-ray pure-Python loop on the first 2,000 beams, scaled per ray (extra row).
 
@@ -43,7 +44,7 @@ from covis.sim import (
     large_scenario,
     mav_sphere,
 )
-from covis.sim.raycast import raycast_hits, raycast_hits_numpy
+from covis.sim.raycast import HIT_SPHERE, raycast_hits, raycast_hits_numpy
 
 REPEATS = 3
 ROUNDS = 15
@@ -120,12 +121,12 @@ def _numba_peer() -> Callable[..., np.ndarray]:
     return cast
 
 
-def _open3d_peer(world: World, spheres: list[Any]) -> Callable[..., np.ndarray] | None:
-    """Open3D's Embree ray casting on meshes of the same world (one thread)."""
+def _open3d_peer(world: World, spheres: list[Any]) -> Callable[..., np.ndarray] | str:
+    """Open3D's Embree ray casting on meshes of the same world (one thread), or why not."""
     try:
         import open3d as o3d
-    except ImportError:
-        return None
+    except ImportError as exc:   # not installed, or a system library missing (libGL, libusb)
+        return f"row skipped: open3d not importable ({exc}); pip install '.[bench]'"
     scene = o3d.t.geometry.RaycastingScene(nthreads=1)
     for b in world.solid_boxes:
         ext = b.max_xyz - b.min_xyz
@@ -142,9 +143,13 @@ def _open3d_peer(world: World, spheres: list[Any]) -> Callable[..., np.ndarray] 
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(quad))
 
     def cast(o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
-        rays = o3d.core.Tensor(np.hstack([o, d]).astype(np.float32))
-        t = scene.cast_rays(rays, nthreads=1)["t_hit"].numpy().astype(np.float64)
-        return np.where(t <= max_range, t, np.inf)
+        # Embree takes float32 rays (origin, direction): fill one buffer, hand it over
+        # without a copy (Tensor.from_numpy), keep only the hit distance
+        rays = np.empty((d.shape[0], 6), np.float32)
+        rays[:, :3] = o
+        rays[:, 3:] = d
+        t = scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)["t_hit"].numpy()
+        return np.where(t <= max_range, t.astype(np.float64), np.inf)
 
     return cast
 
@@ -159,7 +164,8 @@ def run() -> BenchResult:
     rows: list[dict[str, object]] = []
     summary: dict[str, object] = {}
     peer = _numba_peer()
-    o3d_cast = _open3d_peer(world, spheres)
+    o3d_peer = _open3d_peer(world, spheres)
+    o3d_cast = None if isinstance(o3d_peer, str) else o3d_peer
     lo, hi = (np.ascontiguousarray(a) for a in world.box_bounds)
     centers = np.array([s.center_xyz for s in spheres])
     radii = np.array([s.radius_m for s in spheres])
@@ -201,7 +207,14 @@ def run() -> BenchResult:
                 t3 = srs.result
                 same_hit = np.isfinite(t3) == fin
                 err = np.abs(t3[fin & same_hit] - ours.distance_m[fin & same_hit])
-                check = (f"{same_hit.mean():.4%} same hit/miss, median |dt| "
+                # planar hits (boxes, ground) are exact on both sides up to float32 rays;
+                # sphere hits differ by the facets of Open3D's sphere mesh
+                flat = (same_hit & fin & (ours.kind != HIT_SPHERE))
+                flat_err = np.abs(t3[flat] - ours.distance_m[flat])
+                flat_ok = bool(flat_err.max(initial=0.0) <= 1e-4)
+                summary[f"raycast_{n // 1000}k_open3d_planar_hits_agree_1e-4"] = flat_ok
+                check = (f"{same_hit.mean():.4%} same hit/miss, planar hits max |dt| "
+                         f"{flat_err.max(initial=0.0):.1e} m, median |dt| "
                          f"{np.median(err):.1e} m")
             else:
                 check = "reference"
@@ -231,7 +244,7 @@ def run() -> BenchResult:
         summary[f"raycast_{key}_agrees_with_numba_peer"] = peer_ok
         summary[f"scan_{key}_s"] = t_scan.median_s
     summary["goal_raycast_le_numba_met"] = bool(summary["raycast_100k_speedup_vs_numba"] >= 1.0)  # type: ignore[operator]
-    summary["open3d"] = "installed" if o3d_cast is not None else "not installed"
+    summary["open3d"] = o3d_peer if isinstance(o3d_peer, str) else "installed"
 
     hover = MavState(0.0, np.array([3.5, 1.2, 1.0]), 0.0, np.zeros(3))
     for w, h in ((424, 240), (848, 480)):

@@ -29,6 +29,9 @@ class DtspnSettings:
     """Boundary points per disk for the Euclidean-TSPN start."""
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
+    etspn_rounds: int = 3
+    """At most this many rounds improve that order: best visit points for the order,
+    then the TSP of those points (0: the sampled generalized TSP's order as it is)."""
     centre_order: bool = True
     """Start from the Euclidean TSP of the centres."""
     informed: bool = True
@@ -39,7 +42,7 @@ class DtspnSettings:
     """Window grid (per dimension) when re-optimizing around a move."""
     eval_windows: tuple[float, ...] = (math.pi / 8, math.pi / 24)
     """Window half-widths (rad) of those re-optimizations, widest first."""
-    max_skip: int = 2
+    max_skip: int = 4
     """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
     skip_max_candidates: int = 40
     """... in the passes with at most this many candidates per region."""

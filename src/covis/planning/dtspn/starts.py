@@ -31,8 +31,12 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
         regions = np.repeat(np.arange(n), k)
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_budget_s)
-        orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
+        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.25 * time_budget_s)
+        order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
+        if prob.settings.etspn_rounds:
+            order = _etspn_alternate(prob, order, prob.settings.etspn_rounds, rng,
+                                     0.25 * time_budget_s / prob.settings.etspn_rounds)
+        orders.append(order)
     if prob.settings.centre_order or not orders:
         # Euclidean TSP of the centres
         d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
@@ -52,6 +56,75 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                           time_limit_s=0.25 * time_budget_s)
         orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
     return orders
+
+
+def _etspn_points(centers: np.ndarray, radii: np.ndarray, order: np.ndarray, *,
+                  closed: bool = True, sweeps: int = 12,
+                  samples: int = 24) -> tuple[np.ndarray, float]:
+    """Visit points of the Euclidean TSP with neighbourhoods for a fixed order.
+
+    Block coordinate descent: every other point moves at once to the best place in
+    its disk given its two neighbours (on the chord between them where the chord
+    meets the disk, else the best of ``samples`` boundary points); ``sweeps`` passes.
+    Returns the points ``(n, 2)`` in ``order`` and the length of the tour (or path)
+    through them: an upper bound of that order's Euclidean optimum, a cheap score of
+    the order (a Dubins tour through large disks runs close to it).
+    """
+    cc = centers[order]
+    rr = radii[order]
+    n = order.shape[0]
+    p = cc.copy()
+    if n < 2:
+        return p, 0.0
+    ang = np.arange(samples) * (_TWO_PI / samples)
+    ring = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    idx = np.arange(n)
+    cyclic = closed and n > 2
+    groups = [idx[0::2], idx[1::2]]
+    if cyclic and n % 2 == 1:
+        groups = [idx[0:n - 1:2], idx[1::2], np.array([n - 1])]
+    for _ in range(sweeps):
+        for grp in groups:
+            prv = p[(grp - 1) % n]
+            nxt = p[(grp + 1) % n]
+            if not cyclic:
+                prv = np.where((grp == 0)[:, None], nxt, prv)
+                nxt = np.where((grp == n - 1)[:, None], prv, nxt)
+            ab = nxt - prv
+            t = np.clip(np.einsum("ij,ij->i", cc[grp] - prv, ab)
+                        / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
+            foot = prv + t[:, None] * ab
+            on_chord = np.hypot(*(foot - cc[grp]).T) <= rr[grp]
+            ring_pts = cc[grp][:, None, :] + rr[grp][:, None, None] * ring[None]
+            cost = (np.hypot(*(ring_pts - prv[:, None, :]).transpose(2, 0, 1))
+                    + np.hypot(*(ring_pts - nxt[:, None, :]).transpose(2, 0, 1)))
+            best = ring_pts[np.arange(grp.size), np.argmin(cost, axis=1)]
+            p[grp] = np.where(on_chord[:, None], foot, best)
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    length = float(seg.sum())
+    if closed:
+        length += float(np.hypot(*(p[0] - p[-1])))
+    return p, length
+
+
+def _etspn_alternate(prob: _Problem, order: np.ndarray, rounds: int,
+                     rng: np.random.Generator, time_limit_s: float) -> np.ndarray:
+    """Improve a Euclidean-TSPN order: best points for the order, then the TSP of those
+    points (LKH), while the Euclidean length drops (at most ``rounds`` TSPs)."""
+    n = order.shape[0]
+    if n <= 3:
+        return order
+    pts, best = _etspn_points(prob.centers, prob.radii, order)
+    for _ in range(rounds):
+        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        seed = int(rng.integers(1, 2**31 - 1))
+        tour = np.asarray(solve_atsp(d, seed=seed, time_limit_s=time_limit_s), dtype=np.int64)
+        cand = order[tour]
+        cand_pts, length = _etspn_points(prob.centers, prob.radii, cand)
+        if length >= best - 1e-9:
+            break
+        order, pts, best = cand, cand_pts, length
+    return order
 
 
 def _orient_open(prob: _Problem, order: np.ndarray) -> np.ndarray:

@@ -220,3 +220,29 @@ def test_tests_use_only_the_tuning_half() -> None:
     for f in (root / "tests" / "planning").glob("test_dtspn*.py"):
         used |= set(re.findall(r"dtspn-\d\d-\d\d-\d\d\d-\d", f.read_text()))
     assert used and used <= tune, sorted(used - tune)
+
+
+def test_etspn_points_for_a_fixed_order_closed_form_and_brute_force() -> None:
+    """The Euclidean-TSPN score of an order: the closed form for collinear disks (the tour
+    runs between the two outer disks' inner points, through the middle one) and brute
+    force over a finer boundary grid for three separated disks."""
+    from covis.planning.dtspn.starts import _etspn_points
+
+    centers = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]])
+    radii = np.ones(3)
+    pts, length = _etspn_points(centers, radii, np.arange(3))
+    assert length == pytest.approx(2 * (10.0 - 2.0), rel=1e-9)
+    assert np.all(np.hypot(*(pts - centers).T) <= radii + 1e-12)
+
+    centers = np.array([[0.0, 0.0], [6.0, 1.0], [2.0, 5.0]])
+    radii = np.array([0.8, 1.2, 0.5])
+    pts, length = _etspn_points(centers, radii, np.arange(3))
+    assert np.all(np.hypot(*(pts - centers).T) <= radii + 1e-12)
+    assert length == pytest.approx(float(np.hypot(*(np.roll(pts, -1, axis=0) - pts).T).sum()))
+    ang = np.arange(96) * (2 * math.pi / 96)
+    ring = [c + r * np.c_[np.cos(ang), np.sin(ang)] for c, r in zip(centers, radii, strict=True)]
+    a, b, c = (p.reshape(shape) for p, shape in zip(ring, ((-1, 1, 1, 2), (1, -1, 1, 2),
+                                                           (1, 1, -1, 2)), strict=True))
+    brute = (np.hypot(*np.moveaxis(a - b, -1, 0)) + np.hypot(*np.moveaxis(b - c, -1, 0))
+             + np.hypot(*np.moveaxis(c - a, -1, 0))).min()
+    assert brute - 1e-9 <= length <= brute * 1.005

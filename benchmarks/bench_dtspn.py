@@ -73,9 +73,11 @@ def run() -> BenchResult:
     clock_name = os.environ.get("COVIS_BENCH_DTSPN_CLOCK", "cpu")
     clock = time.perf_counter if clock_name == "wall" else time.process_time
     load_before = os.getloadavg()
-    # compile the Dubins kernels before the first timed instance
-    solve_dtspn(np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]]), np.full(3, 0.5), 1.0,
-                time_limit_s=0.5, rng=np.random.default_rng(SEED))
+    # compile the Dubins kernels and the pass-through test (overlapping disks along a
+    # line) before the first timed instance: a compile inside it would eat its budget
+    warm = np.array([[0.0, 0.0], [3.0, 0.4], [6.0, -0.3], [9.0, 0.2], [12.0, 0.0], [6.0, 4.0]])
+    solve_dtspn(warm, np.array([0.5, 0.8, 0.8, 0.6, 0.5, 0.5]), 1.0, time_limit_s=2.0,
+                rng=np.random.default_rng(SEED), clock=time.process_time)
     records: list[dict[str, Any]] = []
     for path in files:
         if only and half_of[path.stem] != only:

@@ -29,9 +29,11 @@ class DtspnSettings:
     """Boundary points per disk for the Euclidean-TSPN start."""
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
-    etspn_rounds: int = 3
+    etspn_rounds: int = 0
     """At most this many rounds improve that order: best visit points for the order,
-    then the TSP of those points (0: the sampled generalized TSP's order as it is)."""
+    then the TSP of those points (0: the sampled generalized TSP's order as it is).
+    Off by default: with 3 rounds and ``max_skip = 4`` the tuning half was not better
+    at 1 s (results there are bimodal and the difference was within the noise)."""
     centre_order: bool = True
     """Start from the Euclidean TSP of the centres."""
     informed: bool = True
@@ -42,7 +44,7 @@ class DtspnSettings:
     """Window grid (per dimension) when re-optimizing around a move."""
     eval_windows: tuple[float, ...] = (math.pi / 8, math.pi / 24)
     """Window half-widths (rad) of those re-optimizations, widest first."""
-    max_skip: int = 4
+    max_skip: int = 2
     """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
     skip_max_candidates: int = 40
     """... in the passes with at most this many candidates per region."""

@@ -31,7 +31,8 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
         regions = np.repeat(np.arange(n), k)
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.25 * time_budget_s)
+        share = 0.25 if prob.settings.etspn_rounds else 0.5
+        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=share * time_budget_s)
         order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
         if prob.settings.etspn_rounds:
             order = _etspn_alternate(prob, order, prob.settings.etspn_rounds, rng,

@@ -246,3 +246,15 @@ def test_etspn_points_for_a_fixed_order_closed_form_and_brute_force() -> None:
     brute = (np.hypot(*np.moveaxis(a - b, -1, 0)) + np.hypot(*np.moveaxis(b - c, -1, 0))
              + np.hypot(*np.moveaxis(c - a, -1, 0))).min()
     assert brute - 1e-9 <= length <= brute * 1.005
+
+
+def test_alternated_etspn_start_gives_a_valid_tour(shared_data: Path) -> None:
+    """The optional start (``etspn_rounds``): a valid tour within 10 % of the best known."""
+    from covis.planning.dtspn import DtspnSettings
+
+    name = "dtspn-10-01-100-0"
+    centers, radii, rho = _instance(shared_data, name)
+    tour = solve_dtspn(centers, radii, rho, time_limit_s=60.0, max_rounds=1,
+                       rng=np.random.default_rng(0), settings=DtspnSettings(etspn_rounds=3))
+    _assert_valid(tour, centers, radii, rho)
+    assert tour.length <= 1.1 * _best_known(shared_data, name) + 1e-9

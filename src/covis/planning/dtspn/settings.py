@@ -29,6 +29,11 @@ class DtspnSettings:
     """Boundary points per disk for the Euclidean-TSPN start."""
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
+    etspn_rounds: int = 0
+    """At most this many rounds improve that order: best visit points for the order,
+    then the TSP of those points (0: the sampled generalized TSP's order as it is).
+    Off by default: with 3 rounds and ``max_skip = 4`` the tuning half was not better
+    at 1 s (results there are bimodal and the difference was within the noise)."""
     centre_order: bool = True
     """Start from the Euclidean TSP of the centres."""
     informed: bool = True

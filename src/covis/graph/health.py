@@ -26,17 +26,20 @@ the same values; what changes is how they are obtained from one epoch to the nex
    factorisation of the grounded Fisher information over breadth-first levels of the
    edge set and the Takahashi recurrence for its inverse diagonal
    (:mod:`covis.graph._tridiag`).
+
+The warm eigenvalue iteration and the CRLB (assembly, factorisation, inverse diagonal,
+projection) each run as one compiled call (:mod:`covis.graph._health_jit`, numba, imported
+on first use): at N = 200 their arithmetic is small and the cost was the ~100 NumPy and
+LAPACK calls per epoch.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg.lapack as lapack
-import scipy.sparse as sp
 
 from covis.graph._sparse_eig import orthonormal_basis, pinned_coordinates
 from covis.graph._tridiag import (
@@ -101,8 +104,9 @@ class _EdgeSet:
         self._pinned: npt.NDArray[np.intp] | None = None
         self._blocks: tuple[IndexArray, ...] | bool | None = False  # False: not computed
         self._patterns: dict[tuple[int, bytes], BlockPattern] = {}
-        self._csr: dict[int, sp.csr_array] = {}
         self._geometry: tuple[bytes, FloatArray, FloatArray] | None = None
+        self.ends = (np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1]))
+        self._flat: dict[tuple[int, bytes], _FlatPattern] = {}
 
     def geometry(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Edge vectors ``p_i - p_j`` (E, d) and lengths (E,) at ``p`` (the last kept)."""
@@ -120,26 +124,6 @@ class _EdgeSet:
             diff = diff / length[:, None]
         out: FloatArray = w[:, None, None] * diff[:, :, None] * diff[:, None, :]
         return out
-
-    def rigidity_operator(self, p: FloatArray) -> sp.csr_array:
-        """Sparse (E, dN) rigidity matrix (rows p_i - p_j); the matrix object is cached per
-        dimension and its values overwritten (a fresh scipy matrix costs more than the
-        products it serves)."""
-        n, d = p.shape
-        e = self.edges
-        diff, _ = self.geometry(p)
-        data = np.concatenate([diff, -diff], axis=1).reshape(-1)
-        r = self._csr.get(d)
-        if r is None:
-            a = np.arange(d)
-            cols = np.concatenate([d * e[:, :1] + a, d * e[:, 1:] + a], axis=1).reshape(-1)
-            indptr = np.arange(0, 2 * d * e.shape[0] + 1, 2 * d)
-            r = sp.csr_array((data, cols.astype(np.int32), indptr.astype(np.int32)),
-                             shape=(e.shape[0], d * n))
-            self._csr[d] = r
-        else:
-            r.data[:] = data
-        return r
 
     def pinned(self, basis: FloatArray) -> npt.NDArray[np.intp]:
         """Coordinates to pin: the cached choice while ``basis`` stays well conditioned on it."""
@@ -162,6 +146,16 @@ class _EdgeSet:
             self._patterns[key] = block_pattern(self.n, d, self.edges, self._blocks, pinned)
         return self._patterns[key]
 
+    def flat_pattern(self, d: int, pinned: IndexArray) -> _FlatPattern | None:
+        """:meth:`pattern` as the arrays of the compiled CRLB kernel (cached)."""
+        key = (d, pinned.tobytes())
+        if key not in self._flat:
+            pattern = self.pattern(d, pinned)
+            if pattern is None:
+                return None
+            self._flat[key] = _FlatPattern.of(pattern)
+        return self._flat[key]
+
     def factor(self, p: FloatArray, w: FloatArray, unit: bool,
                basis: FloatArray) -> BlockTridiagonalCholesky | None:
         """Exact factorisation of the grounded ``R^T diag(w) R``; None if disconnected."""
@@ -169,6 +163,45 @@ class _EdgeSet:
         if pattern is None:
             return None
         return BlockTridiagonalCholesky(pattern, assemble(pattern, self.outer(p, w, unit)))
+
+
+@dataclass(frozen=True, eq=False)
+class _FlatPattern:
+    """A :class:`BlockPattern` flattened for :func:`covis.graph._health_jit.crlb_pinv_diagonal`."""
+
+    target: npt.NDArray[np.int64]
+    size: int
+    sizes: npt.NDArray[np.int64]
+    diag_offset: npt.NDArray[np.int64]
+    off_offset: npt.NDArray[np.int64]
+    tail: npt.NDArray[np.int64]
+    coords: npt.NDArray[np.int64]
+    coords_ptr: npt.NDArray[np.int64]
+    rows: npt.NDArray[np.int64]
+    rows_ptr: npt.NDArray[np.int64]
+
+    @staticmethod
+    def of(pattern: BlockPattern) -> _FlatPattern:
+        target = np.full(pattern.keep.size, -1, dtype=np.int64)
+        target[pattern.keep] = pattern.target
+        sizes = np.array([c.size for c in pattern.coords], dtype=np.int64)
+        rows = [r.astype(np.int64) for r in pattern.rows_next]
+        return _FlatPattern(
+            target=target, size=int(pattern.size), sizes=sizes,
+            diag_offset=np.asarray(pattern.diag_offset, dtype=np.int64),
+            off_offset=np.asarray([*pattern.off_offset, 0], dtype=np.int64),
+            tail=np.asarray([*pattern.tail, 0], dtype=np.int64),
+            coords=np.concatenate(pattern.coords).astype(np.int64),
+            coords_ptr=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+            rows=np.concatenate([np.zeros(0, np.int64), *rows]),
+            rows_ptr=np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64))
+
+
+def _jit() -> Any:
+    """The compiled kernels (imported on first use: numba is slow to import)."""
+    from covis.graph import _health_jit
+
+    return _health_jit
 
 
 @dataclass
@@ -269,7 +302,7 @@ class HealthAnalyzer:
         basis = self._basis(p)
         if basis.shape[1] < d * n - expected_rank(n, d):
             return 0.0  # positions do not span R^d: never infinitesimally rigid
-        value = self._lobpcg(es.rigidity_operator(p), basis, es, p)
+        value = self._lobpcg(basis, es, p)
         assert self._key is not None
         self._last_lambda4 = (self._key, p.tobytes(), value)
         return value
@@ -292,16 +325,17 @@ class HealthAnalyzer:
         self._prec = _Preconditioner(self._key, _dense_pinv(factor, t))
         return True
 
-    def _random_columns(self, n: int, k: int) -> FloatArray:
-        """The same ``k`` seeded random start columns for every call of one size."""
-        if self._random is None or self._random.shape[0] != n:
-            self._random = np.random.default_rng(0).standard_normal((n, _KEEP))
-        return self._random[:, :k]
+    def _random_rows(self, n: int, k: int) -> FloatArray:
+        """The same ``k`` seeded random start vectors (rows) for every call of one size."""
+        if self._random is None or self._random.shape[1] != n:
+            self._random = np.ascontiguousarray(
+                np.random.default_rng(0).standard_normal((n, _KEEP)).T)
+        return self._random[:k]
 
-    def _lobpcg(self, r: sp.csr_array, t: FloatArray, es: _EdgeSet, p: FloatArray) -> float:
-        """Smallest eigenvalue of ``r^T r`` on the complement of ``t`` (preconditioned, warm)."""
-        n = r.shape[1]
-        rt = r.T  # CSC view: no copy
+    def _lobpcg(self, t: FloatArray, es: _EdgeSet, p: FloatArray) -> float:
+        """Smallest eigenvalue of ``R^T R`` on the complement of ``t`` (preconditioned, warm;
+        the iteration is one compiled call, :func:`covis.graph._health_jit.warm_eigen`)."""
+        n = t.shape[0]
         assert self._key is not None
         fresh = False
         if self._prec is None or self._prec.key != self._key:
@@ -312,52 +346,30 @@ class HealthAnalyzer:
                 return 0.0
             fresh = True
         assert self._prec is not None
-
-        # Subspace: the previous epoch's _KEEP lowest Ritz vectors (random when cold); each
-        # iteration adds the preconditioned residual of the lowest Ritz pair. The basis X and
-        # G X live in one preallocated (2, n, columns) buffer: one product rotates both.
+        jit = _jit()
+        # Subspace: the previous epoch's _KEEP lowest Ritz vectors (seeded random when cold),
+        # as rows; each iteration adds the preconditioned residual of the lowest Ritz pair.
         x0 = self._x_prev
-        start = x0 if x0 is not None and x0.shape[0] == n else self._random_columns(n, _KEEP)
-        x = _orth(start - t @ (t.T @ start))
-        m = x.shape[1]
-        xm = np.empty((2, n, m + _MAX_ITERATIONS))
-        xm[0, :, :m] = x
-        xm[1, :, :m] = rt @ (r @ x)
-        self.last_iterations = 0
-        theta = 0.0
-        for it in range(1, _MAX_ITERATIONS + 1):
-            self.last_iterations = it
-            w, v = _eigh(xm[0, :, :m].T @ xm[1, :, :m])
-            keep = min(_KEEP, w.size)
-            xm[:, :, :keep] = xm[:, :, :m] @ v[:, :keep]
-            m = keep
-            theta = float(w[0])
-            resid = xm[1, :, 0] - theta * xm[0, :, 0]
-            rn = math.sqrt(float(resid @ resid))
-            new = self._prec.pinv @ resid
-            if rn <= _RTOL * max(theta, 0.0) or (
-                    keep > 1 and rn <= _GAP_RTOL * theta
-                    and _eigenvalue_error(theta, float(w[1]), resid, new) <= _EIG_RTOL):
-                self._x_prev = xm[0, :, :m].copy()
-                return max(theta, 0.0)
-            if it == _STALE_ITERATIONS and not fresh:
-                if not self._preconditioner(t, es, p):
-                    self._x_prev = None
-                    return 0.0
-                fresh = True
-                new = self._prec.pinv @ resid
-            # orthogonal to the trivial motions and (twice, CGS2) to the basis, normalised
-            basis = xm[0, :, :m]
-            new = new - t @ (t.T @ new)
-            new = new - basis @ (basis.T @ new)
-            norm = math.sqrt(float(new @ new))
-            if not norm > 1e-10:
-                break
-            new = new / norm
-            new = new - basis @ (basis.T @ new)
-            xm[0, :, m] = new / math.sqrt(float(new @ new))
-            xm[1, :, m] = rt @ (r @ xm[0, :, m])
-            m += 1
+        start = x0 if x0 is not None and x0.shape[1] == n else self._random_rows(n, _KEEP)
+        diff, _ = es.geometry(p)
+        diff = np.ascontiguousarray(diff)
+        t_rows = np.ascontiguousarray(t.T)
+        ei, ej = es.ends
+        theta, status, iterations, basis = jit.warm_eigen(
+            ei, ej, diff, t_rows, self._prec.pinv, start, _MAX_ITERATIONS,
+            -1 if fresh else _STALE_ITERATIONS, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL)
+        self.last_iterations = int(iterations)
+        if status == jit.STALE:  # slow: refactor at these positions and go on from the basis
+            if not self._preconditioner(t, es, p):
+                self._x_prev = None
+                return 0.0
+            theta, status, iterations, basis = jit.warm_eigen(
+                ei, ej, diff, t_rows, self._prec.pinv, basis, _MAX_ITERATIONS - iterations,
+                -1, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL)
+            self.last_iterations += int(iterations)
+        if status == jit.CONVERGED:
+            self._x_prev = basis
+            return max(float(theta), 0.0)
         self._x_prev = None
         # Not converged (a near-zero or clustered eigenvalue): the library function decides.
         return rigidity_eigenvalue(p, es.edges)
@@ -403,17 +415,17 @@ class HealthAnalyzer:
             return crlb_anchor_free(p, es.edges, s)
         if not observable:
             return np.full(n, np.inf)
-        factor = es.factor(p, w, True, basis)
-        if factor is None:
+        flat = es.flat_pattern(d, es.pinned(basis))
+        if flat is None:
             return crlb_anchor_free(p, es.edges, s)
-        if not factor.ok:
+        diff, length = es.geometry(p)
+        # pinv = P G P with G the grounded inverse: diag(G), G T and T^T G T, in one call
+        ok, diag = _jit().crlb_pinv_diagonal(
+            *es.ends, np.ascontiguousarray(diff), length, w, flat.target, flat.size,
+            flat.sizes, flat.diag_offset, flat.off_offset, flat.tail, flat.coords,
+            flat.coords_ptr, flat.rows, flat.rows_ptr, np.ascontiguousarray(basis))
+        if not ok:
             return np.full(n, np.inf)
-        # pinv = P G P with G the grounded inverse: diag needs diag(G), G T and T^T G T.
-        diag_g = factor.inverse_diagonal(d * n)
-        gt = factor.solve(basis)
-        st = basis.T @ gt
-        diag = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
-                + np.einsum("aj,jl,al->a", basis, st, basis))
         out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
         return out
 
@@ -479,38 +491,3 @@ def _trivial_basis(p: FloatArray) -> FloatArray:
             out[:, 2] = rot / norm
             return out
     return orthonormal_basis(trivial_motions(p))
-
-
-def _eigenvalue_error(theta: float, theta_next: float, r: FloatArray, mr: FloatArray) -> float:
-    """Estimated relative error of the Ritz value ``theta`` from its residual ``r``.
-
-    ``theta - lambda ~= r^T (G - theta)^+ r`` (first order, the complement of the Ritz
-    vector), and ``(G - theta)^+ <= lambda_5 / (lambda_5 - theta) G^+`` there; ``M r``
-    (the preconditioner, an earlier epoch's exact ``G^+``) stands for ``G^+ r``, the next
-    Ritz value for ``lambda_5``, with a factor 2 for both.
-    """
-    gap = theta_next - theta
-    if not gap > 0.0 or not theta > 0.0:
-        return np.inf
-    return 2.0 * theta_next / gap * abs(float(r @ mr)) / theta
-
-
-def _eigh(h: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Eigenvalues (ascending) and eigenvectors of a small symmetric matrix (LAPACK syevd)."""
-    w, v, info = lapack.dsyevd(0.5 * (h + h.T))
-    if info != 0:
-        out: tuple[FloatArray, FloatArray] = np.linalg.eigh(0.5 * (h + h.T))
-        return out
-    return w, v
-
-
-def _orth(x: FloatArray) -> FloatArray:
-    """Orthonormal basis of the columns of ``x`` (SVQB twice: Gram eigendecomposition,
-    directions below 1e-10 of the largest singular value dropped)."""
-    for _ in range(2):
-        w, v = np.linalg.eigh(x.T @ x)
-        if w.size == 0 or w[-1] <= 0.0:
-            return np.zeros((x.shape[0], 0))
-        keep = w > 1e-20 * w[-1]
-        x = x @ (v[:, keep] / np.sqrt(w[keep]))
-    return x

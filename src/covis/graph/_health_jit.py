@@ -99,27 +99,34 @@ def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndar
         return 0.0, BREAKDOWN, 0, x0
     total = m + max_iterations
     x = np.empty((total, n))
-    gx = np.empty((total, n))
+    gx = np.empty((m, n))
     x[:m] = x0
     for c in range(m):
         gram_apply(ei, ej, diff, x[c], gx[c])
     theta = 0.0
     resid = np.empty(n)
+    g_new = np.empty(n)
+    # Rayleigh quotient matrix of the basis: after each Rayleigh-Ritz step it is the
+    # diagonal of the kept Ritz values; a new vector adds one row and column (G is
+    # symmetric: x_c^T G x_new), so G X is never stored or rotated
+    hfull = np.zeros((total, total))
+    h0 = x[:m] @ gx.T
+    hfull[:m, :m] = 0.5 * (h0 + h0.T)
     for it in range(1, max_iterations + 1):
-        h = x[:m] @ gx[:m].T
-        h = 0.5 * (h + h.T)
-        w, v = np.linalg.eigh(h)
+        w, v = np.linalg.eigh(np.ascontiguousarray(hfull[:m, :m]))
         keep = min(keep_max, m)
         vt = np.ascontiguousarray(v[:, :keep].T)
         xn = vt @ x[:m]
-        gn = vt @ gx[:m]
         x[:keep] = xn
-        gx[:keep] = gn
         m = keep
+        hfull[:m, :m] = 0.0
+        for c in range(m):
+            hfull[c, c] = w[c]
         theta = w[0]
+        gram_apply(ei, ej, diff, x[0], g_new)
         rr = 0.0
         for a in range(n):
-            resid[a] = gx[0, a] - theta * x[0, a]
+            resid[a] = g_new[a] - theta * x[0, a]
             rr += resid[a] * resid[a]
         rn = math.sqrt(rr)
         new = pinv @ resid
@@ -142,7 +149,11 @@ def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndar
         _project_out(new, x, m)
         new /= math.sqrt(np.dot(new, new))
         x[m] = new
-        gram_apply(ei, ej, diff, x[m], gx[m])
+        gram_apply(ei, ej, diff, x[m], g_new)
+        row = x[:m + 1] @ g_new
+        for c in range(m + 1):
+            hfull[m, c] = row[c]
+            hfull[c, m] = row[c]
         m += 1
     return theta, EXHAUSTED, max_iterations, x[:m].copy()
 
@@ -265,31 +276,34 @@ def crlb_pinv_diagonal(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, length:
         for i in range(s):
             for j in range(i + 1):
                 diag[j] += w[i, j] * w[i, j]
-        g = np.zeros((0, s))
-        zg = np.zeros((0, s))
+        # G = C_b W[Q]: G^T Z G = W[Q]^T M W[Q] with M = C_b^T Z C_b (|Q| x |Q|)
+        wq = np.zeros((0, s))
+        mwq = np.zeros((0, s))
         if b + 1 < nb:
             q0 = s - tail[b]
-            g = c_list[b] @ np.ascontiguousarray(w[q0:])
-            zg = z_next @ g
-            for i in range(g.shape[0]):
+            cb = c_list[b]
+            mm = np.ascontiguousarray(cb.T) @ (z_next @ cb)
+            wq = np.ascontiguousarray(w[q0:])
+            mwq = mm @ wq
+            for i in range(wq.shape[0]):
                 for j in range(s):
-                    diag[j] += g[i, j] * zg[i, j]
+                    diag[j] += wq[i, j] * mwq[i, j]
         c0 = coords_ptr[b]
         for i in range(s):
             out[coords[c0 + i]] = diag[i]
-        if b > 0:  # Z_b[R, R] for the next step: W[:, R]^T W[:, R] + G[:, R]^T (Z G)[:, R]
+        if b > 0:  # Z_b[R, R] for the next step: W[:, R]^T W[:, R] + W[Q, R]^T (M W[Q])[:, R]
             r0 = rows_ptr[b - 1]
             nr = rows_ptr[b] - r0
             wr = np.empty((nr, s))
             for u in range(nr):
                 wr[u] = w[:, rows[r0 + u]]
             z_next = wr @ np.ascontiguousarray(wr.T)
-            if g.shape[0] > 0:
-                gr = np.empty((nr, g.shape[0]))
-                zgr = np.empty((g.shape[0], nr))
+            if wq.shape[0] > 0:
+                gr = np.empty((nr, wq.shape[0]))
+                zgr = np.empty((wq.shape[0], nr))
                 for u in range(nr):
-                    gr[u] = g[:, rows[r0 + u]]
-                    zgr[:, u] = zg[:, rows[r0 + u]]
+                    gr[u] = wq[:, rows[r0 + u]]
+                    zgr[:, u] = mwq[:, rows[r0 + u]]
                 z_next += gr @ zgr
     # G T (grounded solve of the trivial motions): forward then backward sweep
     kt = t.shape[1]

@@ -14,7 +14,8 @@ that the answers agree.
    ``localization/pipeline.py`` calls them today. Fast: the same calls on one
    ``HealthAnalyzer``. 25 epochs of a random walk (0.5 % of the mean edge per step, the
    edge set fixed); the first epoch (cold) is reported apart, the median of the rest is the
-   warm time. Target: warm < 5 ms.
+   warm time (the mean beside it includes the occasional refactorisation of the eigenvalue's
+   preconditioner). The compiled kernels are loaded before the first epoch. Target: warm < 5 ms.
 2. ``eigen``: rigidity eigenvalue (W = I, rows p_i - p_j) at N = 200, 1000, 5000, k = 8:
    ``rigidity_eigenvalue`` against scipy ``eigsh`` in shift-invert mode (k = 4 eigenvalues
    nearest sigma = -1e-6 * mean diagonal, tol 1e-10; the fourth is lambda_4), median of
@@ -97,6 +98,8 @@ def health_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
     rng = np.random.default_rng(seed)
     sigma = rng.uniform(0.05, 0.2, len(e))
     step = 0.005 * float(np.mean(np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)))
+    # load the compiled (numba) kernels outside the timed epochs: a process pays that once
+    g.HealthAnalyzer().crlb_anchor_free(p, e, sigma)
     health = g.HealthAnalyzer()
     lib_cpu, lib_wall, fast_cpu, fast_wall = [], [], [], []
     worst_rel = 0.0
@@ -123,6 +126,7 @@ def health_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
         "peer_wall_ms": float(np.median(lib_wall)),
         "ratio_cpu": float(np.median(fast_cpu) / np.median(lib_cpu)),
         "agree": bool(flags_agree and worst_rel < 1e-8), "max_rel_diff": worst_rel,
+        "covis_mean_cpu_ms": float(np.mean(fast_cpu)),
         "cold_cpu_ms": cold[0], "refactorizations": health.refactorizations,
     }
     summary = {"health_warm_cpu_ms": row["covis_cpu_ms"], "health_warm_wall_ms":

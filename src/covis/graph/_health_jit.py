@@ -78,11 +78,12 @@ def _orth_rows(x: np.ndarray) -> np.ndarray:
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndarray,
                pinv: np.ndarray, start: np.ndarray, max_iterations: int, stale_at: int,
-               keep_max: int, rtol: float, gap_rtol: float,
-               eig_rtol: float) -> tuple[float, int, int, np.ndarray]:
+               keep_max: int, rtol: float, gap_rtol: float, eig_rtol: float,
+               work: np.ndarray) -> tuple[float, int, int, np.ndarray]:
     """Smallest eigenvalue of ``R^T R`` on the complement of the rows of ``t_rows``.
 
     ``start``: (m0, n) start vectors (rows); ``pinv``: the dense preconditioner. Returns
+    ``work``: a reusable (at least m0 + max_iterations, n) buffer for the basis. Returns
     ``(theta, status, iterations, basis_rows)``: status :data:`CONVERGED`, :data:`STALE`
     (iteration ``stale_at`` reached: refactor and call again with ``basis_rows``),
     :data:`BREAKDOWN` or :data:`EXHAUSTED` (the caller decides otherwise).
@@ -98,7 +99,7 @@ def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndar
     if m == 0:
         return 0.0, BREAKDOWN, 0, x0
     total = m + max_iterations
-    x = np.empty((total, n))
+    x = work[:total]
     gx = np.empty((m, n))
     x[:m] = x0
     for c in range(m):
@@ -205,7 +206,8 @@ def crlb_pinv_diagonal(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, length:
                        weight: np.ndarray, target: np.ndarray, size: int, sizes: np.ndarray,
                        diag_offset: np.ndarray, off_offset: np.ndarray, tail: np.ndarray,
                        coords: np.ndarray, coords_ptr: np.ndarray, rows: np.ndarray,
-                       rows_ptr: np.ndarray, t: np.ndarray) -> tuple[bool, np.ndarray]:
+                       rows_ptr: np.ndarray, t: np.ndarray,
+                       buf: np.ndarray) -> tuple[bool, np.ndarray]:
     """Diagonal of the pseudo-inverse of the Fisher information ``sum_k w_k (e_i - e_j)
     (e_i - e_j)^T (x) u_k u_k^T`` (``u_k = diff_k / length_k``) whose null space is spanned
     by the orthonormal columns of ``t`` (n_coords, k).
@@ -213,13 +215,13 @@ def crlb_pinv_diagonal(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, length:
     ``target``: (4 E d^2,) position in the block buffer of every contribution
     ``[+o_ii, +o_jj, -o_ij, -o_ji]`` (-1: not stored); the other arrays are the
     :class:`~covis.graph._tridiag.BlockPattern` flattened (``coords`` and ``rows`` with
-    start pointers). Returns ``(ok, diagonal)``; ok is False when a pivot block is not
+    start pointers); ``buf``: a reusable (size,) buffer for the blocks. Returns ``(ok, diagonal)``; ok is False when a pivot block is not
     positive definite.
     """
     n_edges, d = diff.shape
     dd = d * d
     stride = n_edges * dd
-    buf = np.zeros(size)
+    buf[:size] = 0.0
     for k in range(n_edges):
         wk = weight[k] / (length[k] * length[k])
         for a in range(d):

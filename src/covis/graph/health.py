@@ -179,6 +179,8 @@ class _FlatPattern:
     coords_ptr: npt.NDArray[np.int64]
     rows: npt.NDArray[np.int64]
     rows_ptr: npt.NDArray[np.int64]
+    buffer: FloatArray
+    """Work space of the blocks (reused: no fresh pages every epoch)."""
 
     @staticmethod
     def of(pattern: BlockPattern) -> _FlatPattern:
@@ -194,7 +196,8 @@ class _FlatPattern:
             coords=np.concatenate(pattern.coords).astype(np.int64),
             coords_ptr=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
             rows=np.concatenate([np.zeros(0, np.int64), *rows]),
-            rows_ptr=np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64))
+            rows_ptr=np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64),
+            buffer=np.zeros(int(pattern.size)))
 
 
 def _jit() -> Any:
@@ -238,6 +241,7 @@ class HealthAnalyzer:
         self._last_lambda4: tuple[tuple[int, bytes], bytes, float] | None = None
         self._basis_cache: tuple[bytes, FloatArray] | None = None
         self._random: FloatArray | None = None
+        self._work_buffer: FloatArray | None = None
         self.last_iterations = 0
         """Block iterations of the last rigidity eigenvalue."""
         self.refactorizations = 0
@@ -325,6 +329,14 @@ class HealthAnalyzer:
         self._prec = _Preconditioner(self._key, _dense_pinv(factor, t))
         return True
 
+    def _work(self, n: int, m0: int) -> FloatArray:
+        """Reusable basis buffer of the eigenvalue kernel, (m0 + _MAX_ITERATIONS, n)."""
+        rows = m0 + _MAX_ITERATIONS
+        if self._work_buffer is None or self._work_buffer.shape[1] != n or (
+                self._work_buffer.shape[0] < rows):
+            self._work_buffer = np.empty((max(rows, _KEEP + _MAX_ITERATIONS), n))
+        return self._work_buffer
+
     def _random_rows(self, n: int, k: int) -> FloatArray:
         """The same ``k`` seeded random start vectors (rows) for every call of one size."""
         if self._random is None or self._random.shape[1] != n:
@@ -357,7 +369,8 @@ class HealthAnalyzer:
         ei, ej = es.ends
         theta, status, iterations, basis = jit.warm_eigen(
             ei, ej, diff, t_rows, self._prec.pinv, start, _MAX_ITERATIONS,
-            -1 if fresh else _STALE_ITERATIONS, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL)
+            -1 if fresh else _STALE_ITERATIONS, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL,
+            self._work(n, start.shape[0]))
         self.last_iterations = int(iterations)
         if status == jit.STALE:  # slow: refactor at these positions and go on from the basis
             if not self._preconditioner(t, es, p):
@@ -365,7 +378,7 @@ class HealthAnalyzer:
                 return 0.0
             theta, status, iterations, basis = jit.warm_eigen(
                 ei, ej, diff, t_rows, self._prec.pinv, basis, _MAX_ITERATIONS - iterations,
-                -1, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL)
+                -1, _KEEP, _RTOL, _GAP_RTOL, _EIG_RTOL, self._work(n, basis.shape[0]))
             self.last_iterations += int(iterations)
         if status == jit.CONVERGED:
             self._x_prev = basis
@@ -423,7 +436,7 @@ class HealthAnalyzer:
         ok, diag = _jit().crlb_pinv_diagonal(
             *es.ends, np.ascontiguousarray(diff), length, w, flat.target, flat.size,
             flat.sizes, flat.diag_offset, flat.off_offset, flat.tail, flat.coords,
-            flat.coords_ptr, flat.rows, flat.rows_ptr, np.ascontiguousarray(basis))
+            flat.coords_ptr, flat.rows, flat.rows_ptr, np.ascontiguousarray(basis), flat.buffer)
         if not ok:
             return np.full(n, np.inf)
         out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))

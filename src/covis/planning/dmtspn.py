@@ -62,14 +62,23 @@ from covis.planning.prepare import (
 )
 from covis.planning.results import MavTrajectory, MissionPlan, PlanPair, UgvTrajectory
 from covis.planning.scenario import PlanningScenario
-from covis.planning.timing import BlockedError, Occupancy, _completion_exists, advance_jointly
+from covis.planning.timing import (
+    BlockedError,
+    JointMotion,
+    Occupancy,
+    PathProfile,
+    _completion_exists,
+    advance_jointly,
+)
 from covis.planning.tours import (
     _ACCEL_MARGIN,
     _build_path,
     _Built,
     _Cand,
+    _follow_candidates,
     _sweep_candidates,
     _tracker_candidates,
+    _truncate_followers,
 )
 from covis.planning.visibility import bearing_rad, wrap_angle
 
@@ -96,7 +105,14 @@ def _candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     if not constrained:
         return plain
     first_closed = next((i for i, c in enumerate(plain) if c[0].endswith("+return")), len(plain))
-    return plain[:first_closed] + _sweep_candidates(scenario, prep, tr) + plain[first_closed:]
+    return (plain[:first_closed] + _sweep_candidates(scenario, prep, tr) + plain[first_closed:]
+            + _follow_candidates(scenario, prep, tr))
+
+
+def _fallback(name: str) -> bool:
+    """Closed tours and the follow-the-leader sweep: tried only when no other candidate
+    can be timed."""
+    return name.endswith("+return") or name.startswith("follow-")
 
 
 def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
@@ -113,8 +129,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     sep = opt.min_separation_m if constrained and opt.min_separation_m > 0 else None
     for lb_s, name, cand, sign in _ranked(scenario, tr, _candidates(scenario, prep, tr, rng,
                                                                      constrained)):
-        if name.endswith("+return") and best is not None:
-            break  # closed tours only when no open candidate can be timed
+        if _fallback(name) and best is not None:
+            break  # the fallbacks only when no other candidate can be timed
         if best is not None and lb_s >= best.s.shape[0] * dt_s:
             continue  # cannot beat the best candidate (lower bound)
         if constrained and not _may_start(scenario, tr, cand, sign, window):
@@ -139,6 +155,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                     for q, (m, (order, conf)) in enumerate(zip(tr.mavs, cand, strict=True))
                 ]
                 build = [False] * len(cand)
+                if name.startswith("follow-"):
+                    built = _truncate_followers(built, sign, opt.min_separation_m)
                 profiles = [b.profile for b in built]
                 longest = max(p.length_m for p in profiles)
                 if best is not None and longest / lim.max_speed_m_s >= best.s.shape[0] * dt_s:
@@ -157,13 +175,12 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                 rate = 0.95 * ugv.max_yaw_rate_rad_s
                 hold = math.ceil(abs(mid0) / (rate * dt_s) - 1e-9)
                 try:
-                    motion = advance_jointly(profiles, dt_s=dt_s, accel_m_s2=a_t,
-                                             window_rad=window, max_steps=max_steps,
-                                             hold_steps=hold, sweep_sign=sign, separation_m=sep,
-                                             occupancy=occupancy)
+                    motion = _time_sweep(profiles, built, name, sign, dt_s=dt_s, accel_m_s2=a_t,
+                                         window_rad=window, max_steps=max_steps,
+                                         hold_steps=hold, separation_m=sep, occupancy=occupancy)
                     break
                 except BlockedError as exc:
-                    if not exc.finished or not sign:
+                    if not exc.finished or not sign or name.startswith("follow-"):
                         raise
                     # arrived MAVs in the way of the others: park them out of the way
                     for q in exc.finished:
@@ -195,6 +212,39 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     return best
 
 
+def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sign: int, *,
+                dt_s: float, accel_m_s2: float, window_rad: float, max_steps: int,
+                hold_steps: int, separation_m: float | None,
+                occupancy: Occupancy | None) -> JointMotion:
+    """The joint timing of a candidate; a sweep whose MAVs block each other is timed again
+    with a priority order (the MAV leading the sweep first, ``_follow_ranks``): MAVs ranked
+    later keep clear of the path just ahead of those ranked before them, so a waiting MAV
+    does not stop in the way of another. A follow-the-leader candidate always has it."""
+    kw = {"dt_s": dt_s, "accel_m_s2": accel_m_s2, "window_rad": window_rad,
+          "max_steps": max_steps, "hold_steps": hold_steps, "sweep_sign": sign,
+          "separation_m": separation_m, "occupancy": occupancy}
+    ranks = _follow_ranks(built, sign)
+    if name.startswith("follow-") or not sign or separation_m is None:
+        return advance_jointly(profiles, **kw,  # type: ignore[arg-type]
+                               priority=ranks if name.startswith("follow-") and separation_m else None)
+    try:
+        return advance_jointly(profiles, **kw)  # type: ignore[arg-type]
+    except BlockedError:
+        log.debug("candidate %s blocked: timed again with priorities %s", name, ranks)
+        return advance_jointly(profiles, **kw, priority=ranks)  # type: ignore[arg-type]
+
+
+def _follow_ranks(built: list[_Built], sign: int) -> list[int]:
+    """Rank per MAV of a follow-the-leader candidate: the leader (the path with visits)
+    first, then by start bearing behind it in the sweep direction."""
+    order = sorted(range(len(built)), key=lambda q: (not built[q].visits,
+                                                     -sign * float(built[q].profile.bearing_rad[0])))
+    ranks = [0] * len(built)
+    for n, q in enumerate(order):
+        ranks[q] = n
+    return ranks
+
+
 def _ranked(scenario: PlanningScenario, tr: _Tracker,
             cands: list[tuple[str, _Cand, int]]) -> list[tuple[float, str, _Cand, int]]:
     """The candidates with a lower bound of their makespan (the longest polyline through
@@ -211,8 +261,8 @@ def _ranked(scenario: PlanningScenario, tr: _Tracker,
                 length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
                 lb = max(lb, _est_time(length, lim.max_speed_m_s, lim.max_accel_m_s2))
         out.append((lb, name, cand, sign))
-    closed = [c for c in out if c[1].endswith("+return")]
-    opened = sorted((c for c in out if not c[1].endswith("+return")), key=lambda c: c[0])
+    closed = [c for c in out if _fallback(c[1])]
+    opened = sorted((c for c in out if not _fallback(c[1])), key=lambda c: c[0])
     return opened + closed
 
 

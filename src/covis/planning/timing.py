@@ -362,7 +362,8 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                     window_rad: float | None, max_steps: int,
                     hold_steps: int = 0, sweep_sign: int = 0,
                     separation_m: float | None = None,
-                    occupancy: Occupancy | None = None) -> JointMotion:
+                    occupancy: Occupancy | None = None,
+                    priority: list[int] | None = None) -> JointMotion:
     """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc).
 
     ``hold_steps`` leading steps keep every MAV at rest (the tracker turns first).
@@ -376,6 +377,11 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
     ``separation_m``: the stretch each MAV may cover (from where it is, through this
     step, to rest if it brakes next) stays that far from every other MAV's; with
     ``occupancy`` also from the already timed MAVs of other trackers, now and later.
+
+    ``priority`` (a rank per MAV, 0 first; with ``separation_m``): a MAV never lets its
+    stretch come within the separation of the next ``_YIELD_AHEAD_M`` of path of a MAV
+    ranked before it (unless it starts there), so that a waiting MAV never stops
+    in the way of one ranked before it.
 
     Raises ``PlanningError`` if the MAVs cannot start (no admissible progress), block
     each other, or the step limit is reached.
@@ -489,6 +495,8 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
             if sep is not None:
                 safe &= _separation_ok(tracks, s, opt_s, reach, combos, sep, occupancy,
                                        step_index)
+                if priority is not None:
+                    safe &= _yield_ok(tracks, s, reach, combos, sep, priority, done)
             remaining = np.maximum(np.asarray(lengths) - np.asarray(s), 0.0) + 1e-3
             score = ((opt_s[rows, combos] - np.asarray(s)) * remaining).sum(axis=1)
             choice = None
@@ -536,6 +544,32 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
         hist_v.append(v)
     done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
     return JointMotion(np.array(hist_s), np.array(hist_v), all(done))
+
+
+_YIELD_AHEAD_M = 15.0 # path ahead of a MAV that the MAVs ranked after it keep clear of
+
+
+def _yield_ok(tracks: list[_Track], s: list[float], reach: np.ndarray, combos: np.ndarray,
+              sep: float, priority: list[int], done: list[bool]) -> np.ndarray:
+    """Per combination: every MAV's stretch keeps ``sep`` from the next ``_YIELD_AHEAD_M``
+    of path of every unfinished MAV ranked before it (a MAV that close at its start is free
+    to move: it can only get out of the way)."""
+    k = len(tracks)
+    ok = np.ones(combos.shape[0], dtype=bool)
+    for q in range(k):
+        if done[q]:
+            continue
+        ahead = tracks[q].points(s[q], min(s[q] + _YIELD_AHEAD_M, tracks[q].length))
+        for j in range(k):
+            if priority[j] <= priority[q]:
+                continue
+            if s[j] == 0.0 and _min_distance(tracks[j].xyz[:1], ahead) < sep:
+                continue  # there from the start: free to get out of the way
+            fit = np.array([_min_distance(tracks[j].points(s[j], float(reach[j, o])), ahead) >= sep
+                            for o in range(3)])
+            if not fit.all():
+                ok &= fit[combos[:, j]]
+    return ok
 
 
 def _separation_ok(tracks: list[_Track], s: list[float], opt_s: np.ndarray, reach: np.ndarray,

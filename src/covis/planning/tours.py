@@ -328,3 +328,78 @@ def _with_waypoints(scenario: PlanningScenario, tr: _Tracker, start: np.ndarray,
         rows.append([float(q[0]), float(q[1]), float(q[2]), float(order[k])])
         prev = q[:2]
     return np.array(rows, dtype=np.float64).reshape(-1, 4)
+
+
+def _follow_candidates(scenario: PlanningScenario, prep: _Prepared,
+                       tr: _Tracker) -> list[tuple[str, _Cand, int]]:
+    """The fallback of a tracker whose MAVs block each other in every other candidate:
+    one MAV (the leader, the one furthest ahead in the sweep direction) sweeps all the
+    tracker's regions in bearing order; the others (followers, by their bearing behind
+    it) fly to the leader's first configuration and then along the leader's path, each ending
+    ``_follow_spacing`` metres per rank before its end (``_truncate_followers``). MAVs
+    on one path in one direction, timed with separation, only ever wait for the one in
+    front, which never waits for them for long (it stays within the window of the
+    followers' bearings a few metres behind): no standstill. The makespan is that of a
+    single MAV doing all the work."""
+    regs = [r for sec in tr.sectors for r in sec]
+    if len(tr.mavs) < 2 or not regs:
+        return []
+    starts = {m: _start_config(scenario, m, tr.index) for m in tr.mavs}
+    b_start = _rel_bearing(scenario, tr.index, np.array([starts[m][:2] for m in tr.mavs]))
+    xy = np.array([prep.disks[r][:2] for r in regs])
+    b_reg = _rel_bearing(scenario, tr.index, xy)
+    window = scenario.fov_h_rad - 2.0 * scenario.planner.fov_margin_rad
+    out: list[tuple[str, _Cand, int]] = []
+    for sign in (1, -1):
+        rank = sorted(range(len(tr.mavs)), key=lambda i: -sign * float(b_start[i]))
+        lead = tr.mavs[rank[0]]
+        ang = np.mod(sign * b_reg - sign * float(b_start[rank[0]]), 2.0 * math.pi)
+        idx = sorted(range(len(regs)), key=lambda i: float(ang[i]))
+        idx = _span_limited_two_opt(starts[lead][:2], xy, ang, idx, 0.25 * window)
+        order = [regs[i] for i in idx]
+        conf = fixed_order_configs(starts[lead][:2], np.array([_aim(prep.disks[r]) for r in order]))
+        lead_conf = _with_waypoints(scenario, tr, starts[lead], order, conf, sign)
+        by_mav: dict[int, tuple[list[int], np.ndarray]] = {lead: (order, lead_conf)}
+        for i in rank[1:]:
+            follow = lead_conf.copy()
+            follow[:, 3] = -1.0  # the leader visits; a follower only keeps up
+            by_mav[tr.mavs[i]] = ([], follow)
+        cand: _Cand = [by_mav[m] for m in tr.mavs]
+        out.append((f"follow-{'ccw' if sign > 0 else 'cw'}", cand, sign))
+    return out
+
+
+_FOLLOW_SPACING_M = 1.6  # arc length between the ends of consecutive MAVs on one path
+
+
+def _truncate_followers(built: list[_Built], sign: int, sep_m: float) -> list[_Built]:
+    """Cut the followers' paths (the leader: the path with visits; the followers ranked by
+    their start bearing behind it in the sweep direction) so that each ends at least
+    ``rank * _FOLLOW_SPACING_M`` of path before the leader's end and farther than the
+    separation (with room) from every end before it."""
+    lead = next(q for q, b in enumerate(built) if b.visits)
+    ranks = sorted((q for q in range(len(built)) if q != lead),
+                   key=lambda q: -sign * float(built[q].profile.bearing_rad[0]))
+    ends = [built[lead].profile.xyz[-1]]
+    out = list(built)
+    for n, q in enumerate(ranks, start=1):
+        p = built[q].profile
+        cut = p.s_m[-1] - n * _FOLLOW_SPACING_M
+        while cut > 0.0:
+            i = int(np.searchsorted(p.s_m, cut))
+            if all(float(np.linalg.norm(p.xyz[i] - e)) >= sep_m + 0.4 for e in ends):
+                break
+            cut -= 0.25
+        i = max(int(np.searchsorted(p.s_m, max(cut, 0.0))), 1)
+        out[q] = _cut_built(built[q], i + 1)
+        ends.append(out[q].profile.xyz[-1])
+    return out
+
+
+def _cut_built(b: _Built, n: int) -> _Built:
+    """The first ``n`` points of a built path, braking to rest at its new end."""
+    p = b.profile
+    free = p.free_speed_m_s[:n]
+    speed = admissible_speed(p.s_m[:n], free, decel_m_s2=p.decel_m_s2)
+    return _Built(PathProfile(p.s_m[:n], p.xyz[:n], speed, p.bearing_rad[:n], free, p.decel_m_s2),
+                  b.heading[:n], b.visits)

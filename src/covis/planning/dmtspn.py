@@ -216,15 +216,15 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
                 dt_s: float, accel_m_s2: float, window_rad: float, max_steps: int,
                 hold_steps: int, separation_m: float | None,
                 occupancy: Occupancy | None) -> JointMotion:
-    """The joint timing of a candidate; a sweep whose MAVs block each other is timed again
-    with a priority order (the MAV leading the sweep first, ``_follow_ranks``): MAVs ranked
+    """The joint timing of a candidate; a candidate whose MAVs block each other is timed
+    again with a priority order (``_follow_ranks``: the MAV leading the sweep first): MAVs ranked
     later keep clear of the path just ahead of those ranked before them, so a waiting MAV
     does not stop in the way of another. A follow-the-leader candidate always has it."""
     kw = {"dt_s": dt_s, "accel_m_s2": accel_m_s2, "window_rad": window_rad,
           "max_steps": max_steps, "hold_steps": hold_steps, "sweep_sign": sign,
           "separation_m": separation_m, "occupancy": occupancy}
     ranks = _follow_ranks(built, sign)
-    if name.startswith("follow-") or not sign or separation_m is None:
+    if name.startswith("follow-") or separation_m is None:
         return advance_jointly(profiles, **kw,  # type: ignore[arg-type]
                                priority=ranks if name.startswith("follow-") and separation_m else None)
     try:
@@ -235,10 +235,15 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
 
 
 def _follow_ranks(built: list[_Built], sign: int) -> list[int]:
-    """Rank per MAV of a follow-the-leader candidate: the leader (the path with visits)
-    first, then by start bearing behind it in the sweep direction."""
-    order = sorted(range(len(built)), key=lambda q: (not built[q].visits,
-                                                     -sign * float(built[q].profile.bearing_rad[0])))
+    """Rank per MAV: the MAVs with visits first (a follow-the-leader candidate: the
+    leader), then by start bearing ahead in the sweep direction (no sweep: the longest
+    path first)."""
+    def key(q: int) -> tuple[bool, float]:
+        p = built[q].profile
+        return (not built[q].visits,
+                -sign * float(p.bearing_rad[0]) if sign else -p.length_m)
+
+    order = sorted(range(len(built)), key=key)
     ranks = [0] * len(built)
     for n, q in enumerate(order):
         ranks[q] = n

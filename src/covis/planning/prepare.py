@@ -27,7 +27,7 @@ from covis.planning.scenario import (
     mav_in_fov,
     validate_scenario,
 )
-from covis.planning.visibility import bearing_rad, wrap_angle
+from covis.planning.visibility import bearing_rad, segments_blocked, wrap_angle
 
 log = logging.getLogger("covis.planning.dmtspn")
 
@@ -81,6 +81,36 @@ def _tube(scenario: PlanningScenario, ugv_index: int | None) -> Tube:
     return Tube(np.array([u.x, u.y, u.lidar_height_m]),
                 scenario.fov_v_rad / 2.0 - opt.fov_margin_rad, lo, hi, _z_grid(scenario),
                 opt.clearance_m, min(0.1, max(opt.clearance_m, 0.02)))
+
+
+def _start_admissible(scenario: PlanningScenario, tube: Tube, x: float, y: float,
+                      z: float) -> bool:
+    """Whether a MAV start is admissible for a tracker's tube: inside the tube's altitude
+    run at (x, y), or within one altitude step of it (the tube is sampled on a grid) and
+    admissible by the exact tests the tube samples: elevation from the lidar within the
+    vertical FoV minus margin, the sight line clear of the boxes grown by the LoS margin,
+    the point outside the boxes grown by the clearance. ``_build_path`` lets the path's
+    first stretch leave such a start toward the tube."""
+    zlo, zhi = tube.bounds(np.array([[x, y]]))
+    if not np.isfinite(zlo[0]):
+        return False
+    if zlo[0] <= z <= zhi[0]:
+        return True
+    step = scenario.planner.altitude_step_m
+    if not (zlo[0] - step <= z <= zhi[0] + step):
+        return False
+    assert tube.lidar_xyz is not None and tube.half_fov_v_rad is not None
+    lid = tube.lidar_xyz
+    p = np.array([x, y, z])
+    if abs(math.atan2(z - lid[2], math.hypot(x - lid[0], y - lid[1]))) > tube.half_fov_v_rad:
+        return False
+    lo, hi = tube.box_min, tube.box_max
+    if lo.shape[0] == 0:
+        return True
+    if np.any(np.all((p >= lo - tube.clearance_m) & (p <= hi + tube.clearance_m), axis=1)):
+        return False
+    return not bool(segments_blocked(lid[None, :], p[None, :], lo - tube.los_margin_m,
+                                     hi + tube.los_margin_m)[0])
 
 
 def _rel_bearing(scenario: PlanningScenario, u: int, xy: np.ndarray) -> np.ndarray:
@@ -146,8 +176,7 @@ def _prepare(scenario: PlanningScenario) -> _Prepared:
         tubes[u] = _tube(scenario, u)
         for m_i in mavs:
             mav = scenario.mavs[int(m_i)]
-            zlo, zhi = tubes[u].bounds(np.array([[mav.x, mav.y]]))
-            if not (zlo[0] <= mav.altitude_m <= zhi[0]):
+            if not _start_admissible(scenario, tubes[u], mav.x, mav.y, mav.altitude_m):
                 raise PlanningError(
                     f"mavs[{int(m_i)}] ({mav.id}): start altitude {mav.altitude_m:g} m is not in "
                     f"line of sight / vertical FoV of its tracker {scenario.ugvs[u].id} "

@@ -83,6 +83,11 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
         xy = np.column_stack([np.interp(hq, h, xy[:, 0]), np.interp(hq, h, xy[:, 1])])
         h = hq
     lo, hi = tube_along(tube, xy, h, _TUBE_STEP_M)
+    # a start within one altitude step of the tube (admitted by the exact start test)
+    # leaves toward it at the gentlest slope over the first stretch
+    fade = (h <= 0.5) & np.isfinite(lo)
+    lo[fade] = np.minimum(lo[fade], z0 + 0.25 * h[fade])
+    hi[fade] = np.maximum(hi[fade], z0 - 0.25 * h[fade])
     if not np.all(np.isfinite(lo)):
         k = int(np.argmax(~np.isfinite(lo)))
         raise PlanningError(f"path leaves the admissible space at ({xy[k, 0]:.2f}, {xy[k, 1]:.2f})")

@@ -229,9 +229,12 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
                                priority=ranks if name.startswith("follow-") and separation_m else None)
     try:
         return advance_jointly(profiles, **kw)  # type: ignore[arg-type]
-    except BlockedError:
+    except BlockedError as first:
         log.debug("candidate %s blocked: timed again with priorities %s", name, ranks)
-        return advance_jointly(profiles, **kw, priority=ranks)  # type: ignore[arg-type]
+        try:
+            return advance_jointly(profiles, **kw, priority=ranks)  # type: ignore[arg-type]
+        except BlockedError:
+            raise first from None  # its arrived MAVs are the ones to park
 
 
 def _follow_ranks(built: list[_Built], sign: int) -> list[int]:

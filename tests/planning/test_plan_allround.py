@@ -107,3 +107,68 @@ def test_the_allround_demo_scene_is_planned_all_around_and_passes_the_audit() ->
     assert sorted(v for m in plan.mavs for v in m.visits) == list(range(len(sc.neighborhoods)))
     yaw = np.unwrap(plan.ugvs[0].samples[:, 3])
     assert np.ptp(yaw) > sc.fov_h_rad  # the UGV turned with its MAVs
+
+
+def _straight_profile(a: np.ndarray, b: np.ndarray, step_m: float = 0.01):  # type: ignore[no-untyped-def]
+    from covis.planning.timing import PathProfile, admissible_speed
+
+    n = int(np.ceil(np.linalg.norm(b - a) / step_m)) + 1
+    xyz = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
+    caps = np.full(n, 0.98)
+    decel = 0.2
+    return PathProfile(s, xyz, admissible_speed(s, caps, decel_m_s2=decel),
+                       np.arctan2(xyz[:, 1], xyz[:, 0]),
+                       admissible_speed(s, caps, decel_m_s2=decel, stop_at_end=False), decel)
+
+
+def test_priority_timing_lets_the_first_ranked_mav_through_a_crossing_and_keeps_them_apart() -> None:
+    from covis.planning.timing import advance_jointly
+
+    # two straight paths crossing at right angles at (5, 0), both MAVs 3 m before it
+    p0 = _straight_profile(np.array([2.0, 0.0, 1.0]), np.array([9.0, 0.0, 1.0]))
+    p1 = _straight_profile(np.array([5.0, -3.0, 1.0]), np.array([5.0, 4.0, 1.0]))
+    dt = 0.05
+    motion = advance_jointly([p0, p1], dt_s=dt, accel_m_s2=0.38, window_rad=None,
+                             max_steps=4000, separation_m=1.0, priority=[1, 0])
+    assert motion.finished
+    pos = [np.column_stack([np.interp(motion.s_m[:, k], p.s_m, p.xyz[:, j]) for j in range(3)])
+           for k, p in enumerate((p0, p1))]
+    dist = np.linalg.norm(pos[0] - pos[1], axis=1)
+    assert dist.min() >= 1.0  # separation at every sample (the motion is straight between them)
+    # the first-ranked MAV (1) crosses first: it is past the crossing before MAV 0 gets there
+    t_cross = [int(np.argmax(pos[0][:, 0] >= 5.0)), int(np.argmax(pos[1][:, 1] >= 0.0))]
+    assert t_cross[1] < t_cross[0]
+    # ... unhindered: it arrives no later than flying alone (trapezoid, 7 m at 0.98 m/s)
+    arrive_1 = int(np.argmax(motion.s_m[:, 1] >= p1.length_m)) * dt
+    assert arrive_1 <= 7.0 / 0.98 + 0.98 / 0.2 + 1.0
+
+
+def test_a_start_a_hair_above_the_sampled_tube_is_admitted_by_the_exact_bound() -> None:
+    from covis.planning.prepare import _start_admissible, _tube
+
+    rng = np.random.default_rng(3)
+    sc = allround_scenario(rng, n_ugvs=1, n_mavs=2, n_regions=12)
+    sc = sc.model_copy(update={"obstacles": ()})
+    tube = _tube(sc, 0)
+    x, y = 2.6, 0.0
+    half = sc.fov_v_rad / 2.0 - sc.planner.fov_margin_rad
+    z_top = 0.4 + x * math.tan(half)  # closed form: the highest altitude in view at 2.6 m
+    _lo, hi = tube.bounds(np.array([[x, y]]))
+    assert hi[0] < z_top  # the 5 cm grid stops below the exact bound
+    assert _start_admissible(sc, tube, x, y, 0.5 * (hi[0] + z_top))
+    assert not _start_admissible(sc, tube, x, y, z_top + 0.01)
+
+
+def test_a_tracker_whose_mavs_blocked_each_other_is_planned_and_passes_the_audit() -> None:
+    # family seed 10 (2 UGVs, 4 MAVs, 17 regions): every sweep of ugv2's two MAVs came
+    # to a standstill before the priority re-timing and the follow-the-leader fallback
+    from covis.planning.families import draw_allround
+
+    rng = np.random.default_rng(10)
+    counts, sc = draw_allround(rng)
+    assert counts == (2, 4, 17)
+    plan = plan_mission(sc, rng=rng)
+    audit = audit_plan(plan, sc)
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0

@@ -560,9 +560,14 @@ def _yield_ok(tracks: list[_Track], s: list[float], reach: np.ndarray, combos: n
         if done[q]:
             continue
         ahead = tracks[q].points(s[q], min(s[q] + _YIELD_AHEAD_M, tracks[q].length))
+        centre = ahead.mean(axis=0)
+        radius = float(np.sqrt(np.max(np.einsum("ij,ij->i", ahead - centre, ahead - centre))))
         for j in range(k):
             if priority[j] <= priority[q]:
                 continue
+            here = tracks[j].xyz[tracks[j].index(s[j])]
+            if float(np.linalg.norm(here - centre)) - radius - (float(reach[j].max()) - s[j]) > sep:
+                continue  # the whole stretch is out of reach of that path (ball test)
             if s[j] == 0.0 and _min_distance(tracks[j].xyz[:1], ahead) < sep:
                 continue  # there from the start: free to get out of the way
             fit = np.array([_min_distance(tracks[j].points(s[j], float(reach[j, o])), ahead) >= sep

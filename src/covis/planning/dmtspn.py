@@ -233,8 +233,10 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
         log.debug("candidate %s blocked: timed again with priorities %s", name, ranks)
         try:
             return advance_jointly(profiles, **kw, priority=ranks)  # type: ignore[arg-type]
-        except BlockedError:
-            raise first from None  # its arrived MAVs are the ones to park
+        except BlockedError as second:
+            # the parking retry moves the arrived MAVs in the way: those of the priority
+            # timing if any arrived, else those of the first
+            raise (second if second.finished else first) from None
 
 
 def _follow_ranks(built: list[_Built], sign: int) -> list[int]:

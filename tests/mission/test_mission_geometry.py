@@ -109,3 +109,19 @@ def test_constrained_translation_rejects_an_insignificant_correction() -> None:
     assert constrained_translation(source, target, np.array([0.0, 0.3, 0.0]), max_pair_m=0.3) is None
     assert constrained_translation(source, target, np.array([0.002, 0.0, 0.0]),
                                    max_pair_m=0.3) is None
+
+
+def test_blocked_pairs_by_closed_form_geometry() -> None:
+    from covis.mission.geometry import ObstacleBox, blocked_pairs
+
+    box = ObstacleBox((2.0, -0.5, 0.0), (3.0, 0.5, 0.6))
+    pos = {"g": np.array([0.0, 0.0, 0.0]),        # a ground node
+           "low": np.array([5.0, 0.0, 0.7]),      # behind the box, just above its top
+           "high": np.array([5.0, 0.0, 3.0]),     # well above it
+           "side": np.array([5.0, 2.0, 0.7])}     # beside it
+    pairs = [("g", "low"), ("g", "high"), ("g", "side"), ("low", "high"), ("g", "unknown")]
+    # g -> low: z = 0.7 x / 5 is 0.28..0.42 over the box's x span, below its 0.6 top.
+    # g -> high: z = 3 x / 5 is 1.2 at x = 2, above it. g -> side: y = 0.4 x is
+    # 0.8 > 0.5 at x = 2 (the path leaves the box's y span before reaching it).
+    assert blocked_pairs(pairs, pos, (box,)).tolist() == [True, False, False, False, False]
+    assert not blocked_pairs(pairs, pos, ()).any()

@@ -136,3 +136,33 @@ def test_take_off_waits_on_ambiguous_and_inconsistent_as_on_wait_rigid() -> None
     t_plain = next(round(0.1 * k, 3) for k in range(40)
                    if plain.step(_epoch(round(0.1 * k, 3), rng)).phase is MissionPhase.TAKE_OFF)
     assert t_plain < 1.0
+
+
+def test_ranges_through_a_mapped_obstacle_are_weighted_down() -> None:
+    """Once the sweep has mapped an obstacle, a range whose path between the estimated
+    node positions crosses it reaches the localizer with ``nlos_range_sigma_m``; the
+    others are passed unchanged (the localizer's own sigma)."""
+    from types import SimpleNamespace
+
+    from covis.localization import Pose
+    from covis.mission.geometry import ObstacleBox
+
+    rng = np.random.default_rng(0)
+    mission = Mission(TEAM, config=MissionConfig(nlos_range_sigma_m=0.7),
+                      rng=np.random.default_rng(1))
+    res = mission.step(_epoch(0.0, rng)).localization
+    # The team oriented, mav0 flying at 0.8 m; a 0.6 m box between uwb0 and mav0 only.
+    xy = {k: np.array(v[:2]) for k, v in POS.items()}
+    poses = {r: Pose(np.array([*xy[r], 0.8 if r.startswith("mav") else 0.0]),
+                     np.array([1.0, 0, 0, 0])) for r in ("ugv0", "mav0", "mav1")}
+    mission._last = replace(res, state=LocalizerState.ORIENTED, positions_xy=xy, poses=poses)
+    mission._blind = SimpleNamespace(elevation=None,  # type: ignore[assignment]
+                                     obstacles=(ObstacleBox((2.0, 2.2, 0.0),
+                                                            (2.5, 2.6, 0.6)),))
+    given = mission._localization_input(_epoch(0.1, rng).localization)
+    sig = {frozenset((m.a, m.b)): m.sigma_m for m in given.ranges}
+    # uwb0 (1, 3.5, 0) -> mav0 (3.5, 1.2, 0.8): at x = 2.25 the path is at y = 2.35,
+    # z = 0.4, inside the box; every other pair passes beside it.
+    assert sig.pop(frozenset(("uwb0", "mav0"))) == 0.7
+    assert set(sig.values()) == {0.05}
+    assert mission.nlos_flagged == 1

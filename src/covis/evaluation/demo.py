@@ -145,7 +145,8 @@ def _localization(
     true_xyz, true_yaw = truth.xyz, truth.yaw
     have = np.all([np.all(np.isfinite(run.est_xyz[m]), axis=1) for m in mavs], axis=0)
     idx = np.flatnonzero(have)
-    loc: dict[str, Any] = {"epochs": int(idx.size)}
+    loc: dict[str, Any] = {"epochs": int(idx.size),
+                           "nlos_weighted_ranges": int(run.result.nlos_weighted_ranges)}
     rig: dict[str, Any] = {}
     err_series: dict[str, np.ndarray] = {}
     if idx.size:

@@ -28,6 +28,7 @@ from covis.mission.geometry import T_from_pose
 from covis.mission.messages import DepthFrame
 from covis.reconstruction import (
     Refinement,
+    RegistrationTarget,
     backproject_depth,
     merge_clouds,
     refine,
@@ -108,8 +109,11 @@ class DepthMerge:
         """
         cfg = self.config
         frames = list(self.frames)
-        if cfg.refine and frames and ugv_cloud.shape[0] > 0:
-            target = voxel_downsample(ugv_cloud, cfg.merge_voxel_m)
+        if cfg.refine and frames and ugv_cloud.shape[0] >= 50:
+            # The UGV cloud prepared once (voxels, k-d tree, GICP covariances) for every
+            # window's registrations (correspondences are gated at
+            # refine_max_correction_m, well inside the crop margin).
+            target = RegistrationTarget(ugv_cloud, cfg.merge_voxel_m)
             out: list[FrameRecord] = []
             for mav in self.team.mav_ids:
                 mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_s)
@@ -139,23 +143,26 @@ class DepthMerge:
             clouds.append((f.points_cam, T))
         self.merged = merge_clouds(clouds, cfg.merge_voxel_m)
 
-    def _window_clouds(self, window: list[FrameRecord], target: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The window's points as placed (source) and the UGV cloud around them (target);
-        None with too few points to register."""
+    def _window_clouds(self, window: list[FrameRecord], target: RegistrationTarget
+                       ) -> tuple[np.ndarray, RegistrationTarget] | None:
+        """The window's points as placed (source) and the prepared UGV cloud (target);
+        None with too few points to register (of either, the target's within
+        ``refine_margin_m`` of the source's bounding box)."""
         cfg = self.config
         src = voxel_downsample(
             np.concatenate([transform_points(f.T_world_cam_est, f.points_cam) for f in window]),
             cfg.merge_voxel_m,
         )
+        if src.shape[0] < 50:
+            return None
         lo = src.min(axis=0) - cfg.refine_margin_m
         hi = src.max(axis=0) + cfg.refine_margin_m
-        tgt = target[np.all((target >= lo) & (target <= hi), axis=1)]
-        if tgt.shape[0] < 50 or src.shape[0] < 50:
+        pts = target.points
+        if int(np.count_nonzero(np.all((pts >= lo) & (pts <= hi), axis=1))) < 50:
             return None
-        return src, tgt
+        return src, target
 
-    def _gated(self, src: np.ndarray, tgt: np.ndarray, init: np.ndarray,
+    def _gated(self, src: np.ndarray, tgt: RegistrationTarget, init: np.ndarray,
                translation_only: bool) -> Refinement:
         cfg = self.config
         return refine(src, tgt, init_T_target_source=init, voxel_m=cfg.merge_voxel_m,
@@ -165,7 +172,7 @@ class DepthMerge:
                       min_inlier_fraction=cfg.refine_min_inlier_fraction,
                       translation_only=translation_only)
 
-    def _window_yaw(self, src: np.ndarray, tgt: np.ndarray) -> float:
+    def _window_yaw(self, src: np.ndarray, tgt: RegistrationTarget) -> float:
         """Yaw (rad) of a full registration of the window (NaN when refused)."""
         try:
             res = self._gated(src, tgt, np.eye(4), translation_only=False)
@@ -175,7 +182,7 @@ class DepthMerge:
         return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])) if res.accepted \
             else math.nan
 
-    def _refine(self, src: np.ndarray, tgt: np.ndarray, yaw_rad: float,
+    def _refine(self, src: np.ndarray, tgt: RegistrationTarget, yaw_rad: float,
                 camera_xyz: np.ndarray) -> np.ndarray | None:
         """Correction (4x4) registering a window onto the UGV cloud: ``yaw_rad`` about the
         window's mean camera position (a heading error turns the view about the MAV),

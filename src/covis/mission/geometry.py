@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from covis.planning.visibility import segments_blocked
 from covis.reconstruction.merge import constrained_translation
 from covis.reconstruction.obstacles import (
     ObstacleBox,
@@ -27,6 +28,7 @@ __all__ = [
     "ObstacleBox",
     "T_from_pose",
     "T_from_xy_yaw",
+    "blocked_pairs",
     "constrained_translation",
     "fill_small_obstacles",
     "obstacles_from_map",
@@ -50,3 +52,19 @@ def T_from_xy_yaw(x: float, y: float, z: float, yaw_rad: float) -> np.ndarray:
     T[:2, :2] = [[c, -s], [s, c]]
     T[:3, 3] = (x, y, z)
     return T
+
+
+def blocked_pairs(pairs: list[tuple[str, str]], positions_xyz: dict[str, np.ndarray],
+                  obstacles: tuple[ObstacleBox, ...]) -> np.ndarray:
+    """(n,) bool: the straight path between the two nodes of each pair passes through a
+    mapped obstacle box (a pair with a node of unknown position: False)."""
+    known = [i for i, (a, b) in enumerate(pairs) if a in positions_xyz and b in positions_xyz]
+    out = np.zeros(len(pairs), dtype=bool)
+    if not known or not obstacles:
+        return out
+    A = np.array([positions_xyz[pairs[i][0]] for i in known], dtype=np.float64)
+    B = np.array([positions_xyz[pairs[i][1]] for i in known], dtype=np.float64)
+    lo = np.array([o.min_xyz for o in obstacles], dtype=np.float64)
+    hi = np.array([o.max_xyz for o in obstacles], dtype=np.float64)
+    out[known] = segments_blocked(A, B, lo, hi)
+    return out

@@ -41,7 +41,7 @@ from covis.mission.config import MissionConfig, TeamSpec
 from covis.mission.depth_merge import DepthMerge, FrameRecord
 from covis.mission.frames import FrameOffsets
 from covis.mission.fusion import VioPoseTracker
-from covis.mission.geometry import ObstacleBox
+from covis.mission.geometry import ObstacleBox, blocked_pairs, quat_wxyz_to_R
 from covis.mission.messages import (
     MavCommand,
     MavMode,
@@ -115,6 +115,8 @@ class MissionResult:
     frames: tuple[FrameRecord, ...]
     merged_cloud: np.ndarray
     refined_frames: int
+    nlos_weighted_ranges: int = 0
+    """Ranges given ``nlos_range_sigma_m`` (their path crossed a mapped obstacle)."""
 
 
 class Mission:
@@ -169,6 +171,7 @@ class Mission:
             m.id: np.asarray(m.T_body_cam) for m in team.mavs if m.T_body_cam is not None})
         self._t_prev_ns: int | None = None
         self._frame_sigma_set = False
+        self.nlos_flagged = 0   # ranges weighted down as through a mapped obstacle
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -239,6 +242,7 @@ class Mission:
             frames=tuple(self._depth.frames),
             merged_cloud=self._depth.merged,
             refined_frames=self._depth.refined,
+            nlos_weighted_ranges=self.nlos_flagged,
         )
 
     def _gate_poses(self, raw: LocalizationResult, vio: Mapping[str, VioSample],
@@ -382,10 +386,47 @@ class Mission:
                 fixed[mav] = float(h) + float(emap.height_m[ix[0], iy[0]]) - emap.ground_z
         return replace(loc_epoch, rangefinder_m=fixed)
 
+    def _nlos_ranges(self, loc_epoch: LocalizationEpoch) -> LocalizationEpoch:
+        """Once the obstacles are mapped, the ranges whose path between the nodes'
+        current estimates passes through a mapped obstacle get
+        ``nlos_range_sigma_m`` (the localizer weights them down)."""
+        sigma = self.config.nlos_range_sigma_m
+        blind, last = self._blind, self._last
+        if sigma is None or blind is None or not blind.obstacles or last is None \
+                or last.state not in _ORIENTED or not loc_epoch.ranges:
+            return loc_epoch
+        pos = self._node_positions_xyz(last)
+        pairs = [(str(m.a), str(m.b)) for m in loc_epoch.ranges]
+        hit = blocked_pairs(pairs, pos, blind.obstacles)
+        if not hit.any():
+            return loc_epoch
+        self.nlos_flagged += int(hit.sum())
+        ranges = tuple(replace(m, sigma_m=max(sigma, m.sigma_m or 0.0)) if h else m
+                       for m, h in zip(loc_epoch.ranges, hit, strict=True))
+        return replace(loc_epoch, ranges=ranges)
+
+    def _node_positions_xyz(self, loc: LocalizationResult) -> dict[str, np.ndarray]:
+        """Every node's estimated UWB antenna position (common frame): a robot's pose
+        (its body antenna offset rotated by its orientation), else the realization's
+        planar position at the antenna's mount height (static nodes on the ground)."""
+        mounts = {u.id: u.antenna_m for u in self.team.ugvs}
+        mounts.update({m.id: m.antenna_m for m in self.team.mavs})
+        out: dict[str, np.ndarray] = {}
+        for r, xy in loc.positions_xy.items():
+            ant = np.asarray(mounts.get(r, (0.0, 0.0, 0.0)), dtype=np.float64)
+            pose = loc.poses.get(r)
+            if pose is not None:
+                R = quat_wxyz_to_R(np.asarray(pose.orientation_wxyz, dtype=np.float64))
+                out[r] = np.asarray(pose.position_xyz, dtype=np.float64) + R @ ant
+            else:
+                out[r] = np.array([float(xy[0]), float(xy[1]), float(ant[2])])
+        return out
+
     def _localization_input(self, loc_epoch: LocalizationEpoch) -> LocalizationEpoch:
         """Strip lidar before take-off; tell the localizer which MAVs each UGV has in view;
-        range finder heights relative to the mapped terrain."""
-        loc_epoch = self._terrain_rangefinder(loc_epoch)
+        range finder heights relative to the mapped terrain; ranges through mapped
+        obstacles weighted down."""
+        loc_epoch = self._nlos_ranges(self._terrain_rangefinder(loc_epoch))
         if self.config.mode == "localize" or (
                 self.phase not in (MissionPhase.ORIENT,) and not self._oriented()):
             return replace(loc_epoch, lidar=())

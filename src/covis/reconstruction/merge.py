@@ -339,8 +339,12 @@ def refine(
         return Refinement(T0, False, "rotation beyond max_correction_rad", res)
     if not translation_only:
         return Refinement(np.asarray(res.T_target_source, dtype=np.float64), True, "", res)
-    tgt = target.points if isinstance(target, RegistrationTarget) else as_points(target, "target")
-    t = constrained_translation(placed, tgt, t_local, max_pair_m=max_correspondence_m)
+    if isinstance(target, RegistrationTarget):
+        t = constrained_translation(placed, target.points, t_local,
+                                    max_pair_m=max_correspondence_m, tree=target.tree)
+    else:
+        t = constrained_translation(placed, as_points(target, "target"), t_local,
+                                    max_pair_m=max_correspondence_m)
     if t is None:
         return Refinement(T0, False, "constrained translation not significant", res)
     shift = np.eye(4)
@@ -385,6 +389,7 @@ def constrained_translation(
     k: int = 10,
     min_pairs: float = 50.0,
     significance: float = 25.0,
+    tree: cKDTree | None = None,
 ) -> np.ndarray | None:
     """The part of a translation correction the target's surfaces actually constrain.
 
@@ -394,13 +399,15 @@ def constrained_translation(
     are removed from ``t_xyz`` (degeneracy-aware correction). The result is kept only if
     it lowers the point-to-plane cost of those pairs significantly: by at least
     ``significance`` times the residual variance per kept direction (a likelihood-ratio
-    test; else None: the estimate is already as good as the data can tell).
+    test; else None: the estimate is already as good as the data can tell). ``tree``: a
+    k-d tree of ``target`` built once for many calls.
     """
     src = np.asarray(source, dtype=np.float64).reshape(-1, 3)
     tgt = np.asarray(target, dtype=np.float64).reshape(-1, 3)
     if src.shape[0] < 30 or tgt.shape[0] < k:
         return None
-    tree = cKDTree(tgt)
+    if tree is None:
+        tree = cKDTree(tgt)
     d, j = tree.query(src, k=1, distance_upper_bound=max_pair_m)
     ok = np.isfinite(d)
     if int(ok.sum()) < 30:

@@ -318,7 +318,9 @@ def _positions_csv(path: Path) -> dict[tuple[float, str], tuple[float, float]]:
     "prior + motion) and hands it to its localizer each epoch, while the localize config's "
     "nodes.<id>.vio_yaw_offset gives the localizer one fixed offset; (3) in flight the "
     "mission adds the mapped terrain height to the range finder, and the MCAP carries the "
-    "raw range finder only"))
+    "raw range finder only; (4) once the obstacles are mapped the mission gives ranges "
+    "through a mapped obstacle the NLOS sigma (mission.nlos_range_sigma_m), the MCAP "
+    "carries the ranges as received"))
 def test_covis_localize_on_the_demo_mcap_reproduces_positions_csv(
         demo: tuple[DemoOutcome, Path], tmp_path: Path) -> None:
     """`covis localize out/mission.mcap --config out/replay.yaml --out DIR` reproduces the

@@ -24,6 +24,9 @@ means):
   removed, proper rotations only) that maps the realization (the localizer's positions of
   all nodes, common frame) onto the true ones, at the first oriented epoch;
   ``..._max_deg`` over the run.
+- ``localization.nlos_weighted_ranges``: ranges the mission gave its NLOS sigma (their
+  path between the estimated node positions crossed a mapped obstacle; a mission count,
+  not a comparison with the truth).
 - ``rigidity.min_eigenvalue``: minimum rigidity eigenvalue from LOCALIZED to the end.
 - ``planning.*``: plan level: ``check_plan`` on our plan and on the baseline (same
   scenario, the mission's estimated world). Realized (``planning.realized_*``): the

@@ -230,6 +230,10 @@ class MissionConfig(_Frozen):
     refine_max_gap_s: float = Field(default=10.0, gt=0.0)
     """A window that cannot be registered borrows corrections from windows this close."""
     refine_min_inlier_fraction: float = Field(default=0.3, gt=0.0, le=1.0)
+    refine_source_voxel_m: float | None = Field(default=0.1, gt=0.0)
+    """Each window's points are registered at this voxel size (the UGV cloud stays at
+    ``merge_voxel_m``); 2x the merge voxel makes each registration about twice as fast
+    at the same alignment. None: ``merge_voxel_m``."""
     refine_yaw: bool = True
     """Refine the yaw of each window too (about its centroid, roll and pitch kept: gravity
     fixes them): the heading error of a MAV (its frame offset and the common frame's

@@ -170,7 +170,8 @@ class DepthMerge:
                       max_correction_m=cfg.refine_max_correction_m,
                       max_correction_rad=cfg.refine_max_correction_rad,
                       min_inlier_fraction=cfg.refine_min_inlier_fraction,
-                      translation_only=translation_only)
+                      translation_only=translation_only,
+                      source_voxel_m=cfg.refine_source_voxel_m)
 
     def _window_yaw(self, src: np.ndarray, tgt: RegistrationTarget) -> float:
         """Yaw (rad) of a full registration of the window (NaN when refused)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -59,6 +59,7 @@ class RegistrationResult:
     inlier_rmse_m: float        # NN RMSE of inliers, both clouds voxel-downsampled at voxel_m
     translation_condition: float  # min/max eigenvalue of the translation block of the
                                   # Gauss-Newton Hessian; ~0 = a direction unconstrained
+    n_source_points: int = 0      # source points registered (after its downsampling)
 
 
 def merge_clouds(
@@ -232,7 +233,8 @@ def _small_gicp(
                        max_correspondence_m)
     H = np.asarray(res.H, dtype=np.float64)     # small_gicp order: rotation, translation
     return RegistrationResult(T, "small_gicp", bool(res.converged), int(res.iterations),
-                              int(res.num_inliers), rmse, _condition(H[3:, 3:]))
+                              int(res.num_inliers), rmse, _condition(H[3:, 3:]),
+                              int(source_pc.size()))
 
 
 def register(
@@ -271,8 +273,9 @@ def register(
             if method == "small_gicp":
                 raise ReconstructionError("small_gicp is not installed (pip install small-gicp)") from None
             log.info("small_gicp not importable; using the point-to-plane ICP fallback")
-    return _icp_point_to_plane(voxel_downsample(src, src_voxel), tgt, T0,
-                               max_correspondence_m, max_iterations)
+    src_ds = voxel_downsample(src, src_voxel)
+    res = _icp_point_to_plane(src_ds, tgt, T0, max_correspondence_m, max_iterations)
+    return replace(res, n_source_points=int(src_ds.shape[0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,8 +331,9 @@ def refine(
         return Refinement(T0, False, f"no convergence in {res.iterations} iterations", res)
     if not bool(np.all(np.isfinite(dT))):
         return Refinement(T0, False, "non-finite correction", res)
-    if res.n_inliers < min_inlier_fraction * src.shape[0]:
-        return Refinement(T0, False, f"{res.n_inliers} inliers of {src.shape[0]} points", res)
+    n_src = res.n_source_points or src.shape[0]   # the points the registration used
+    if res.n_inliers < min_inlier_fraction * n_src:
+        return Refinement(T0, False, f"{res.n_inliers} inliers of {n_src} points", res)
     placed = transform_points(T0, src)
     c = placed.mean(axis=0)
     t_local = dT[:3, :3] @ c + dT[:3, 3] - c          # how the source's centroid moves

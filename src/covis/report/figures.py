@@ -67,6 +67,21 @@ def _start_xy(run: SimRun) -> dict[str, np.ndarray]:
     return {r: xyz[0, :2] for r, xyz in run.true_xyz.items()}
 
 
+def _height_image(ax: Any, cloud: np.ndarray, cell_m: float = 0.05, **kw: Any) -> Any:
+    """Top view of a cloud as an image: per ``cell_m`` cell the highest point's z (cells
+    without points transparent). One image instead of tens of thousands of markers:
+    the same picture, drawn several times faster."""
+    lo = cloud[:, :2].min(axis=0)
+    ij = np.floor((cloud[:, :2] - lo) / cell_m).astype(np.int64)
+    n = ij.max(axis=0) + 1
+    z = np.full((int(n[0]), int(n[1])), -np.inf)
+    np.maximum.at(z, (ij[:, 0], ij[:, 1]), cloud[:, 2])
+    z[~np.isfinite(z)] = np.nan
+    extent = (lo[0], lo[0] + n[0] * cell_m, lo[1], lo[1] + n[1] * cell_m)
+    return ax.imshow(z.T, origin="lower", extent=extent, cmap="viridis",
+                     interpolation="nearest", **kw)
+
+
 def fig_scene(run: SimRun) -> bytes:
     """Top view: true obstacles, the UGV cloud, the blind cells and the neighbourhoods."""
     plt = _plt()
@@ -74,9 +89,9 @@ def fig_scene(run: SimRun) -> bytes:
     fig, ax = plt.subplots(figsize=(8, 6))
     cloud = res.ugv_cloud_world
     if cloud.shape[0]:
-        sub = cloud[:: max(1, cloud.shape[0] // 40000)]
-        ax.scatter(sub[:, 0], sub[:, 1], s=0.3, c=sub[:, 2], cmap="viridis", alpha=0.6,
-                   label="UGV lidar cloud (estimated frame)")
+        _height_image(ax, cloud, alpha=0.6)
+        ax.scatter([], [], s=12, marker="s", color=plt.get_cmap("viridis")(0.5),
+                   label="UGV lidar cloud (estimated frame, by height)")
     _draw_boxes(ax, _world_boxes(run), facecolor="none", edgecolor="k", lw=1.5)
     _draw_boxes(ax, [(b.min_xyz, b.max_xyz) for b in res.obstacles], facecolor="tab:red",
                 alpha=0.15, edgecolor="tab:red", lw=0.5)
@@ -303,9 +318,7 @@ def fig_merged_top(run: SimRun) -> bytes:
     fig, ax = plt.subplots(figsize=(8, 6))
     cloud = run.result.merged_cloud
     if cloud.shape[0]:
-        sub = cloud[:: max(1, cloud.shape[0] // 60000)]
-        sc = ax.scatter(sub[:, 0], sub[:, 1], s=0.3, c=sub[:, 2], cmap="viridis")
-        fig.colorbar(sc, ax=ax, label="z (m)")
+        fig.colorbar(_height_image(ax, cloud), ax=ax, label="highest z per 5 cm cell (m)")
     for nb in run.result.neighborhoods:
         ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange"))
     _draw_boxes(ax, _world_boxes(run), facecolor="none", edgecolor="k", lw=1)

@@ -144,3 +144,24 @@ def test_blind_spot_coverage_counts_cells() -> None:
     assert blind_spot_coverage([nb], pts, min_points=2) == pytest.approx(0.25)
     assert blind_spot_coverage([], pts) == 1.0
     assert blind_spot_coverage([nb], np.zeros((0, 3))) == 0.0
+
+
+def test_refine_inlier_fraction_counts_the_registered_source_points() -> None:
+    """With a source registered at twice the target voxel, the inlier gate compares the
+    inliers with the source points the registration used (a quarter as many), so a
+    correct registration (known perturbation recovered) is not refused as overlap-poor."""
+    from covis.reconstruction import refine
+
+    rng = np.random.default_rng(6)
+    target = RegistrationTarget(_room_corner(rng, 30000), voxel_m=0.05)
+    T_true = make_transform(Rotation.from_euler("z", 1.0, degrees=True).as_matrix(),
+                            [0.06, -0.04, 0.02])
+    source = voxel_downsample(
+        transform_points(invert_transform(T_true), _room_corner(rng, 30000)), 0.05)
+    out = refine(source, target, source_voxel_m=0.1, max_correspondence_m=0.3,
+                 min_inlier_fraction=0.6)
+    n_used = out.registration.n_source_points
+    assert 0 < n_used < 0.6 * source.shape[0]      # fewer than the gate on the full source
+    assert out.accepted, out.reason
+    rot, trans = transform_error(out.T_target_source, T_true)
+    assert trans < 0.01 and np.rad2deg(rot) < 0.2

@@ -202,6 +202,11 @@ class MissionConfig(_Frozen):
     fill_obstacle_max_m: float = Field(default=3.0, gt=0.0)
     """Unobserved cells enclosed by an obstacle smaller than this are its interior."""
     max_neighborhoods: int | None = Field(default=None, gt=0)
+    nlos_range_sigma_m: float | None = Field(default=0.5, gt=0.0)
+    """Once the obstacles are mapped, a range whose straight path between the two nodes'
+    estimated positions passes through a mapped obstacle box is given this 1-sigma
+    (a blocked UWB path measures long by tens of centimetres to a metre); the localizer
+    then weights it down instead of pulling the realization by its bias. None: off."""
     max_speed_m_s: float = Field(default=1.0, gt=0.0)
     max_accel_m_s2: float = Field(default=0.5, gt=0.0)
     turning_radius_m: float = Field(default=0.5, gt=0.0)
@@ -225,6 +230,10 @@ class MissionConfig(_Frozen):
     refine_max_gap_s: float = Field(default=10.0, gt=0.0)
     """A window that cannot be registered borrows corrections from windows this close."""
     refine_min_inlier_fraction: float = Field(default=0.3, gt=0.0, le=1.0)
+    refine_source_voxel_m: float | None = Field(default=0.1, gt=0.0)
+    """Each window's points are registered at this voxel size (the UGV cloud stays at
+    ``merge_voxel_m``); 2x the merge voxel makes each registration about twice as fast
+    at the same alignment. None: ``merge_voxel_m``."""
     refine_yaw: bool = True
     """Refine the yaw of each window too (about its centroid, roll and pitch kept: gravity
     fixes them): the heading error of a MAV (its frame offset and the common frame's

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -59,6 +59,7 @@ class RegistrationResult:
     inlier_rmse_m: float        # NN RMSE of inliers, both clouds voxel-downsampled at voxel_m
     translation_condition: float  # min/max eigenvalue of the translation block of the
                                   # Gauss-Newton Hessian; ~0 = a direction unconstrained
+    n_source_points: int = 0      # source points registered (after its downsampling)
 
 
 def merge_clouds(
@@ -232,7 +233,8 @@ def _small_gicp(
                        max_correspondence_m)
     H = np.asarray(res.H, dtype=np.float64)     # small_gicp order: rotation, translation
     return RegistrationResult(T, "small_gicp", bool(res.converged), int(res.iterations),
-                              int(res.num_inliers), rmse, _condition(H[3:, 3:]))
+                              int(res.num_inliers), rmse, _condition(H[3:, 3:]),
+                              int(source_pc.size()))
 
 
 def register(
@@ -271,8 +273,9 @@ def register(
             if method == "small_gicp":
                 raise ReconstructionError("small_gicp is not installed (pip install small-gicp)") from None
             log.info("small_gicp not importable; using the point-to-plane ICP fallback")
-    return _icp_point_to_plane(voxel_downsample(src, src_voxel), tgt, T0,
-                               max_correspondence_m, max_iterations)
+    src_ds = voxel_downsample(src, src_voxel)
+    res = _icp_point_to_plane(src_ds, tgt, T0, max_correspondence_m, max_iterations)
+    return replace(res, n_source_points=int(src_ds.shape[0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,8 +331,9 @@ def refine(
         return Refinement(T0, False, f"no convergence in {res.iterations} iterations", res)
     if not bool(np.all(np.isfinite(dT))):
         return Refinement(T0, False, "non-finite correction", res)
-    if res.n_inliers < min_inlier_fraction * src.shape[0]:
-        return Refinement(T0, False, f"{res.n_inliers} inliers of {src.shape[0]} points", res)
+    n_src = res.n_source_points or src.shape[0]   # the points the registration used
+    if res.n_inliers < min_inlier_fraction * n_src:
+        return Refinement(T0, False, f"{res.n_inliers} inliers of {n_src} points", res)
     placed = transform_points(T0, src)
     c = placed.mean(axis=0)
     t_local = dT[:3, :3] @ c + dT[:3, 3] - c          # how the source's centroid moves
@@ -339,8 +343,12 @@ def refine(
         return Refinement(T0, False, "rotation beyond max_correction_rad", res)
     if not translation_only:
         return Refinement(np.asarray(res.T_target_source, dtype=np.float64), True, "", res)
-    tgt = target.points if isinstance(target, RegistrationTarget) else as_points(target, "target")
-    t = constrained_translation(placed, tgt, t_local, max_pair_m=max_correspondence_m)
+    if isinstance(target, RegistrationTarget):
+        t = constrained_translation(placed, target.points, t_local,
+                                    max_pair_m=max_correspondence_m, tree=target.tree)
+    else:
+        t = constrained_translation(placed, as_points(target, "target"), t_local,
+                                    max_pair_m=max_correspondence_m)
     if t is None:
         return Refinement(T0, False, "constrained translation not significant", res)
     shift = np.eye(4)
@@ -385,6 +393,7 @@ def constrained_translation(
     k: int = 10,
     min_pairs: float = 50.0,
     significance: float = 25.0,
+    tree: cKDTree | None = None,
 ) -> np.ndarray | None:
     """The part of a translation correction the target's surfaces actually constrain.
 
@@ -394,13 +403,15 @@ def constrained_translation(
     are removed from ``t_xyz`` (degeneracy-aware correction). The result is kept only if
     it lowers the point-to-plane cost of those pairs significantly: by at least
     ``significance`` times the residual variance per kept direction (a likelihood-ratio
-    test; else None: the estimate is already as good as the data can tell).
+    test; else None: the estimate is already as good as the data can tell). ``tree``: a
+    k-d tree of ``target`` built once for many calls.
     """
     src = np.asarray(source, dtype=np.float64).reshape(-1, 3)
     tgt = np.asarray(target, dtype=np.float64).reshape(-1, 3)
     if src.shape[0] < 30 or tgt.shape[0] < k:
         return None
-    tree = cKDTree(tgt)
+    if tree is None:
+        tree = cKDTree(tgt)
     d, j = tree.query(src, k=1, distance_upper_bound=max_pair_m)
     ok = np.isfinite(d)
     if int(ok.sum()) < 30:

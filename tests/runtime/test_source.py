@@ -199,3 +199,65 @@ def test_bus_source_over_dds_with_an_offset_sender_clock(bus_config) -> None:
     dropped = dict(src.stats.dropped)
     late = dropped.pop("late", 0)
     assert dropped == {} and late < 0.2 * len(sent), (dropped, late, len(sent))
+
+
+@pytest.mark.parametrize("skip", [True, False])
+def test_a_consumer_behind_skips_to_the_newest_epoch_and_loses_no_range(bus_config,
+                                                                        skip: bool) -> None:
+    """A consumer that takes 0.35 s per 0.1 s epoch: with skipping, each epoch it gets is
+    the newest due one (>= 2 epoch ends skipped each time, counted) and holds every range
+    since the last; without, the epochs come one by one and fall behind the clock."""
+    team = TeamLayout({"a": "anchor", "b": "anchor"})
+    epoch_ns = 100_000_000
+    with Bus(bus_config) as bus:
+        src = BusSource(bus, team, SourceConfig(epoch_s=0.1, skip_when_behind=skip))
+        w = bus.writer(range_topic("a", "b"), msgs.Range)
+        sent: list[float] = []
+        stop = threading.Event()
+
+        def publish() -> None:
+            k = 0
+            while not stop.is_set():
+                r = 1.0 + 0.001 * k
+                t_ns = time.time_ns()
+                w.write(range_msg("a", "b", r, t_ns))
+                sent.append((t_ns, float(np.float32(r))))
+                k += 1
+                time.sleep(0.01)
+
+        assert w.wait_matched(1, 120.0)              # readiness (deadline: only a hang)
+        th = threading.Thread(target=publish)
+        th.start()
+        epochs = []
+        lag_ns = []
+        skipped0 = 0
+        try:
+            for k in range(6):
+                ep = src.next_epoch()
+                assert ep is not None and ep.t_ns is not None
+                if k == 0:
+                    skipped0 = src.stats.skipped
+                epochs.append(ep)
+                lag_ns.append(time.time_ns() - ep.t_ns)
+                time.sleep(0.35)                     # the slow mission step
+        finally:
+            stop.set()
+            th.join()
+    ends = [e.t_ns for e in epochs]
+    assert all(t % epoch_ns == 0 for t in ends) and ends == sorted(set(ends))
+    gaps = [(b - a) // epoch_ns for a, b in itertools.pairwise(ends)]
+    if skip:
+        assert all(g >= 3 for g in gaps), gaps       # 0.35 s late: >= 2 ends skipped
+        assert src.stats.skipped - skipped0 == sum(g - 1 for g in gaps)
+    else:
+        assert gaps == [1] * len(gaps) and src.stats.skipped == 0
+        assert lag_ns[-1] > lag_ns[0] + 1e9          # falls ~0.25 s further behind per step
+    # every range of the span the epochs cover is in exactly one of them (fused, not
+    # lost); a range can miss only as "late" (arrived after its epoch was emitted)
+    got = [m.range_m for e in epochs[1:] for m in e.localization.ranges]
+    assert len(got) == len(set(got)) > 30
+    span = {r for t, r in sent if ends[0] + 20_000_000 < t <= ends[-1] - 20_000_000}
+    dropped = dict(src.stats.dropped)
+    late = dropped.pop("late", 0)
+    assert dropped == {} and len(span - set(got)) <= late < 0.2 * len(sent), (
+        dropped, late, len(span - set(got)), len(sent))

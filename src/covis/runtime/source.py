@@ -81,6 +81,15 @@ class SourceConfig(BaseModel):
     """``sim``: a robot silent (no beacon, no marker) this long (wall) is not waited for."""
     start_wait_s: float = Field(default=15.0, gt=0)
     """``sim``: the same for the first epoch (every robot of the team is waited for)."""
+    skip_when_behind: bool = True
+    """``header`` / ``receive``: a consumer late by more than one epoch gets the newest
+    due epoch next, holding every message of the epochs it skipped (their ranges are fused
+    as one batch); ``SourceStats.skipped`` counts the skipped epoch ends.  Off: every
+    epoch is emitted, however late (a slow consumer falls further behind)."""
+    max_queue: int = Field(default=100_000, gt=0)
+    """Samples taken off the bus and not yet assembled, at most (beyond: the oldest are
+    dropped as ``queue_full``).  The intake assembles as it takes, so this holds only
+    what arrived while the consumer held the assembler."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +175,9 @@ class SourceStats:
     accepted: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     epochs: int = 0
+    skipped: int = 0
+    """Epoch ends skipped by a consumer that was behind (their messages went into the
+    next epoch emitted: ``SourceConfig.skip_when_behind``)."""
 
 
 class EpochAssembler:
@@ -423,10 +435,14 @@ class BusSource:
     (stamps ``header`` / ``receive``), or lock-stepped, one per simulation tick once every
     live robot's step marker and messages arrived (stamps ``sim``).  ``act(output)`` hands
     the mission's answer to ``on_output(epoch, output)`` (the team node publishes it).
-    An intake thread takes the samples as they arrive and stamps their receive time (so a
-    mission step that takes long does not make messages look late or move the clock
-    offsets).  ``now_ns`` is the local clock (wall time by default).  The stream ends at
-    ``stop()``.
+    An intake thread takes the samples as they arrive, stamps their receive time and
+    assembles them (so a mission step that takes long does not make messages look late,
+    move the clock offsets, or pile up unassembled: the queue between the two is bounded
+    by ``max_queue``).  On the wall clock a consumer that is behind skips to the newest
+    due epoch (``skip_when_behind``): the epoch it gets holds every message since the
+    last one it took, so the ranges of the skipped epochs are fused as one batch and the
+    consumer never falls more than one step behind the bus.  ``now_ns`` is the local
+    clock (wall time by default).  The stream ends at ``stop()``.
     """
 
     BATCH_S = 0.01
@@ -466,6 +482,7 @@ class BusSource:
         self._stopped = False
         self._next_end_ns: int | None = None
         self._queue: deque[tuple[str, object, int]] = deque()
+        self._lock = threading.Lock()        # the assembler: intake thread vs consumer
         self._arrived = threading.Event()
         self.current: MissionEpoch | None = None
         """The epoch last yielded (``act`` answers it)."""
@@ -495,16 +512,38 @@ class BusSource:
                 if not recs:
                     continue
                 self.taken += len(recs)
+                over = len(self._queue) + len(recs) - self.config.max_queue
+                if over > 0:                          # bounded: the oldest go first
+                    self._drop_oldest(over)
                 self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
                 for robot in self._robots_of[r.topic]:
                     self.heard_ns[robot] = recs[-1].recv_ns
+            if self._lock.acquire(blocking=False):   # assemble now unless the consumer
+                try:                                  # holds the assembler (then it does)
+                    self._poll()
+                finally:
+                    self._lock.release()
             if self.lockstep:
                 self._arrived.set()
             else:
                 time.sleep(self.BATCH_S)
 
+    def _drop_oldest(self, n: int) -> None:
+        dropped = 0
+        try:
+            for _ in range(n):
+                self._queue.popleft()
+                dropped += 1
+        except IndexError:                            # the consumer emptied it meanwhile
+            pass
+        self.assembler.stats.dropped["queue_full"] += dropped
+
     def poll(self) -> int:
         """Hand everything the intake took so far to the assembler; how many."""
+        with self._lock:
+            return self._poll()
+
+    def _poll(self) -> int:
         from covis.runtime.lockstep import step_fields
 
         n = 0
@@ -526,11 +565,12 @@ class BusSource:
         if self.lockstep:
             while not self._stopped:
                 self._arrived.clear()
-                self.poll()
-                t = self.assembler.ready(self._now_ns())
-                if t is not None:
-                    self.current = self.assembler.flush(t)
-                    return self.current
+                with self._lock:
+                    self._poll()
+                    t = self.assembler.ready(self._now_ns())
+                    if t is not None:
+                        self.current = self.assembler.flush(t)
+                        return self.current
                 self._arrived.wait(0.05)          # new samples, or re-check who is alive
             return None
         epoch_ns = round(self.config.epoch_s * 1e9)
@@ -541,13 +581,19 @@ class BusSource:
             wait_ns = self._next_end_ns + grace_ns - self._now_ns()
             if wait_ns <= 0:
                 break
-            self.poll()
             time.sleep(min(wait_ns * 1e-9, 0.01))
         if self._stopped:
             return None
-        self.poll()
-        self.current = self.assembler.flush(self._next_end_ns)
-        self._next_end_ns += epoch_ns
+        with self._lock:
+            self._poll()
+            end_ns = self._next_end_ns
+            if self.config.skip_when_behind:     # the newest end whose grace has passed
+                newest = (self._now_ns() - grace_ns) // epoch_ns * epoch_ns
+                if newest > end_ns:
+                    self.assembler.stats.skipped += (newest - end_ns) // epoch_ns
+                    end_ns = newest
+            self.current = self.assembler.flush(end_ns)
+        self._next_end_ns = end_ns + epoch_ns
         return self.current
 
     # -- the MessageSource protocol ------------------------------------------------------

@@ -98,15 +98,57 @@ def publisher_main() -> None:
                       "robots": len(mine)}), flush=True)
 
 
-def _team_objects(n: int, bus):  # type: ignore[no-untyped-def]
+ANCHORS = 3
+"""Robots r00..r02 are surveyed anchors for the range tracker (the anchored deployment
+of the TIERS recordings); the gauge-free localizer ignores the survey."""
+
+
+def _localizers() -> tuple[str, ...]:
+    return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC", "tracker,collab").split(","))
+
+
+def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
+    """``tracker``: the range tracker (EKF over the ranges at their own stamps, cost per
+    range, no realization from scratch) with three surveyed anchors; ``collab``: the
+    gauge-free ``CollaborativeLocalizer`` (its per-epoch realization)."""
     from covis.localization import CollaborativeLocalizer
+    from covis.localization.tracker import TrackerConfig, TrackerNode
+    from covis.localization.tracker_localizer import TrackerLocalizer
+
+    ids, pos = _ids(n), _positions(n)
+    if kind == "tracker":
+        nodes = [TrackerNode(r, (float(pos[k, 0]), float(pos[k, 1]), 0.0))
+                 if k < ANCHORS else TrackerNode(r) for k, r in enumerate(ids)]
+        return TrackerLocalizer(nodes, TrackerConfig(range_sigma_m=0.1))
+    if kind == "collab":
+        return CollaborativeLocalizer(ids, ids[0], ids[1])
+    raise ValueError(f"COVIS_BENCH_RUNTIME_LOC: unknown localizer {kind!r}")
+
+
+def _rmse_m(kind: str, positions_xy, n: int) -> float:  # type: ignore[no-untyped-def]
+    """Estimate error against the true positions: directly in the anchors' frame
+    (tracker), after the best rigid alignment, reflection allowed (gauge-free)."""
+    ids, pos = _ids(n), _positions(n)
+    have = [k for k, r in enumerate(ids) if r in positions_xy]
+    if len(have) < n:
+        return float("nan")
+    est = np.array([positions_xy[ids[k]][:2] for k in have])
+    true = pos[have]
+    if kind != "tracker":
+        ec, tc = est - est.mean(0), true - true.mean(0)
+        u, _, vt = np.linalg.svd(ec.T @ tc)
+        est = ec @ (u @ vt) + true.mean(0)
+    return float(np.sqrt(np.mean(np.sum((est - true) ** 2, axis=1))))
+
+
+def _team_objects(kind: str, n: int, bus):  # type: ignore[no-untyped-def]
     from covis.runtime import msgs
     from covis.runtime.source import BusSource, SourceConfig, TeamLayout
     from covis.runtime.topics import TF
 
     ids = _ids(n)
     src = BusSource(bus, TeamLayout(dict.fromkeys(ids, "anchor")), SourceConfig(epoch_s=0.1))
-    return src, CollaborativeLocalizer(ids, ids[0], ids[1]), bus.writer(TF, msgs.TFMessage)
+    return src, _make_localizer(kind, n), bus.writer(TF, msgs.TFMessage)
 
 
 def _estimate_msg(res):  # type: ignore[no-untyped-def]
@@ -119,32 +161,72 @@ def _estimate_msg(res):  # type: ignore[no-untyped-def]
         for r, p in res.positions_xy.items()])
 
 
-def _run_team(src, loc, tf_w, duration: float) -> dict:  # type: ignore[no-untyped-def]
-    cpu0, t0 = time.process_time(), time.monotonic()
+def _thread_cpu_s(th) -> float:  # type: ignore[no-untyped-def]
+    """CPU seconds of another thread of this process (Linux: its pthread CPU clock)."""
+    try:
+        return time.clock_gettime(time.pthread_getcpuclockid(th.ident))
+    except (OSError, AttributeError, TypeError):
+        return float("nan")
+
+
+def _run_team(kind: str, n: int, src, loc, tf_w, duration: float) -> dict:  # type: ignore[no-untyped-def]
+    """The bus loop assembles the epochs; the localizer steps on a worker thread on the
+    newest (fused) epochs and publishes each estimate as it is done."""
+    from covis.runtime.worker import NewestStepper, fuse_localization_epochs
+
     e2e: list[float] = []
     steps: list[float] = []
-    epochs = 0
-    while time.monotonic() < t0 + duration + 0.6:
-        ep = src.next_epoch()
+    ranges_per_step: list[int] = []
+
+    def step(ep):  # type: ignore[no-untyped-def]
         s0 = time.perf_counter()
-        res = loc.step(ep.localization)
+        res = loc.step(ep)
+        steps.append(time.perf_counter() - s0)
+        return res
+
+    def publish(ep, res) -> None:  # type: ignore[no-untyped-def]
         tf_w.write(_estimate_msg(res))
         t_pub = time.time_ns() * 1e-9
-        steps.append(time.perf_counter() - s0)
-        e2e.extend(t_pub - m.t_s for m in ep.localization.ranges)
-        epochs += 1
+        e2e.extend(t_pub - m.t_s for m in ep.ranges)
+        ranges_per_step.append(len(ep.ranges))
+
+    stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer")
+    cpu0, t0 = time.process_time(), time.monotonic()
+    main0, intake0 = time.thread_time(), _thread_cpu_s(src._thread)
+    loc0 = _thread_cpu_s(stepper._thread)
+    skipped0 = src.stats.skipped
+    ends: list[int] = []
+    while time.monotonic() < t0 + duration + 0.6:
+        ep = src.next_epoch()
+        stepper.submit(ep.localization)
+        ends.append(ep.t_ns)
+    main_cpu = time.thread_time() - main0
+    stepper.idle(30.0)                       # the last submitted epoch is stepped too
     wall = time.monotonic() - t0
+    loc_cpu = _thread_cpu_s(stepper._thread) - loc0
+    stepper.close()
+    if stepper.error is not None:
+        raise stepper.error
+    res = stepper.latest[1] if stepper.latest is not None else None
     st = src.stats
-    return {"cpu_s": time.process_time() - cpu0, "wall_s": wall, "epochs": epochs,
+    gaps_ms = np.diff(ends) * 1e-6 if len(ends) > 1 else np.array([np.nan])
+    return {"cpu_s": time.process_time() - cpu0, "wall_s": wall, "epochs": len(ends),
+            "skipped": st.skipped - skipped0, "steps": stepper.steps, "fused": stepper.fused,
+            "main_cpu_s": main_cpu, "localizer_cpu_s": loc_cpu,
+            "intake_cpu_s": _thread_cpu_s(src._thread) - intake0,
             "received": src.taken,
             "assembled": sum(st.accepted.values()) + sum(st.dropped.values()),
-            "e2e": e2e, "steps": steps, "dropped": dict(st.dropped),
+            "e2e": e2e, "step_s": steps, "ranges_per_step": ranges_per_step,
+            "dropped": dict(st.dropped),
+            "max_gap_ms": float(np.max(gaps_ms)),
+            "state": res.state.value if res is not None else "",
+            "rmse_m": _rmse_m(kind, res.positions_xy, n) if res is not None else float("nan"),
             "offsets_s": list(src.assembler.clock.offsets_s().values())}
 
 
-def _in_process_baseline(n: int, epochs: int) -> dict:
-    """The same team fed the same kind of messages directly (no DDS): CPU per epoch."""
-    from covis.localization import CollaborativeLocalizer
+def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
+    """The same team fed the same kind of messages directly (no DDS), one 0.1 s epoch
+    after the other for ``duration`` seconds of data: CPU per second of data."""
     from covis.runtime.convert import range_msg
     from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
     from covis.runtime.topics import range_topic
@@ -152,9 +234,11 @@ def _in_process_baseline(n: int, epochs: int) -> dict:
     ids, pos = _ids(n), _positions(n)
     rng = np.random.default_rng(1)
     asm = EpochAssembler(TeamLayout(dict.fromkeys(ids, "anchor")), SourceConfig(epoch_s=0.1))
-    loc = CollaborativeLocalizer(ids, ids[0], ids[1])
+    loc = _make_localizer(kind, n)
     t0 = time.time_ns()
     cpu0 = time.process_time()
+    epochs = max(round(duration / 0.1), 5)
+    res = None
     for k in range(epochs):
         t = t0 + k * 100_000_000
         for i, j in _pairs(n):
@@ -163,10 +247,12 @@ def _in_process_baseline(n: int, epochs: int) -> dict:
             asm.add(range_topic(ids[i], ids[j]), type(m).deserialize(m.serialize()), t + 10**6)
         res = loc.step(asm.flush(t + 100_000_000).localization)
         _estimate_msg(res).serialize()
-    return {"cpu_per_epoch_ms": 1e3 * (time.process_time() - cpu0) / epochs}
+    cpu = time.process_time() - cpu0
+    return {"cpu_per_data_s": cpu / (epochs * 0.1), "cpu_per_epoch_ms": 1e3 * cpu / epochs,
+            "rmse_m": _rmse_m(kind, res.positions_xy, n) if res is not None else float("nan")}
 
 
-def _one(n: int) -> dict:
+def _one(kind: str, n: int) -> dict:
     from covis.runtime.bus import Bus, BusConfig
 
     domain = 100 + secrets.randbelow(130)
@@ -177,8 +263,9 @@ def _one(n: int) -> dict:
            "from benchmarks.bench_runtime import publisher_main; publisher_main()"]
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    load = os.getloadavg()[0]
     with Bus(BusConfig(domain_id=domain, network="loopback", partition=partition)) as bus:
-        src, loc, tf_w = _team_objects(n, bus)        # readers exist before publishers start
+        src, loc, tf_w = _team_objects(kind, n, bus)  # readers exist before publishers start
         procs = [subprocess.Popen([*cmd, str(domain), partition, str(n), str(DURATION_S),
                                    ",".join(map(str, g))], stdin=subprocess.PIPE,
                                   stdout=subprocess.PIPE, text=True, env=env, cwd=root)
@@ -190,7 +277,7 @@ def _one(n: int) -> dict:
                 assert p.stdin is not None
                 p.stdin.write("go\n")
                 p.stdin.flush()
-            stats = _run_team(src, loc, tf_w, DURATION_S)
+            stats = _run_team(kind, n, src, loc, tf_w, DURATION_S)
             outs = [json.loads(p.stdout.readline()) for p in procs if p.stdout is not None]
             for p in procs:
                 p.wait(timeout=30)
@@ -198,17 +285,18 @@ def _one(n: int) -> dict:
             for p in procs:
                 if p.poll() is None:
                     p.kill()
-    # like for like: the same number of epochs as the team got through on the bus (the
-    # localizer's first realization from scratch is the costly one; averaged over the same
-    # count in both)
-    base = _in_process_baseline(n, epochs=max(stats["epochs"], 5))
+    # like for like: the same seconds of data, every 0.1 s epoch, no bus
+    base = _in_process_baseline(kind, n, DURATION_S)
     sent = sum(o["sent"] for o in outs)
     e2e = np.array(stats["e2e"]) * 1e3
-    steps = np.array(stats["steps"]) * 1e3
-    team_cpu_per_epoch_ms = 1e3 * stats["cpu_s"] / max(stats["epochs"], 1)
+    steps = np.array(stats["step_s"]) * 1e3
+    wall = stats["wall_s"]
+    slots = stats["epochs"] + stats["skipped"]
     return {
+        "localizer": kind,
         "robots": n,
         "processes": n_proc,
+        "load_1min": load,
         "sent_per_s": sent / DURATION_S,
         "received_per_s": stats["received"] / DURATION_S,
         "loss_pct": 100.0 * (1.0 - stats["received"] / sent) if sent else float("nan"),
@@ -217,12 +305,26 @@ def _one(n: int) -> dict:
         "e2e_p50_ms": float(np.percentile(e2e, 50)) if len(e2e) else float("nan"),
         "e2e_p99_ms": float(np.percentile(e2e, 99)) if len(e2e) else float("nan"),
         "min_delay_ms": 1e3 * float(np.median(stats["offsets_s"])),
-        "team_epoch_hz": stats["epochs"] / stats["wall_s"],
+        "epoch_clock_hz": slots / wall,
+        "estimates_hz": stats["steps"] / wall,
+        "skipped_pct": 100.0 * stats["skipped"] / slots if slots else float("nan"),
+        "fused_pct": 100.0 * stats["fused"] / max(stats["epochs"], 1),
+        "epochs_per_step": float(np.mean(stats["ranges_per_step"])) / len(_pairs(n))
+        if stats["ranges_per_step"] else float("nan"),
+        "max_gap_ms": stats["max_gap_ms"],
         "team_step_p50_ms": float(np.percentile(steps, 50)),
-        "team_cpu_pct": 100.0 * stats["cpu_s"] / stats["wall_s"],
-        "team_cpu_ms_per_epoch": team_cpu_per_epoch_ms,
+        "team_step_p99_ms": float(np.percentile(steps, 99)),
+        "team_cpu_pct": 100.0 * stats["cpu_s"] / wall,
+        "localizer_cpu_pct": 100.0 * stats["localizer_cpu_s"] / wall,
+        "loop_cpu_pct": 100.0 * stats["main_cpu_s"] / wall,
+        "intake_us_per_msg": 1e6 * stats["intake_cpu_s"] / max(stats["received"], 1),
+        "team_cpu_per_data_s": stats["cpu_s"] / DURATION_S,
+        "inproc_cpu_per_data_s": base["cpu_per_data_s"],
         "inproc_cpu_ms_per_epoch": base["cpu_per_epoch_ms"],
-        "bus_over_inproc": team_cpu_per_epoch_ms / base["cpu_per_epoch_ms"],
+        "bus_over_inproc": (stats["cpu_s"] / DURATION_S) / base["cpu_per_data_s"],
+        "state": stats["state"],
+        "rmse_m": stats["rmse_m"],
+        "inproc_rmse_m": base["rmse_m"],
         "cpu_pct_per_robot": 100.0 * sum(o["cpu_s"] for o in outs) / DURATION_S / n,
         "rss_mb_per_robot": sum(o["rss_mb"] for o in outs) / n,
         "team_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -230,19 +332,27 @@ def _one(n: int) -> dict:
     }
 
 
+def _sizes() -> tuple[int, ...]:
+    return tuple(int(x) for x in os.environ.get("COVIS_BENCH_RUNTIME_N", "5,20,50").split(","))
+
+
 def run() -> BenchResult:
     load_before = os.getloadavg()
-    rows = [_one(n) for n in SIZES]
-    cols = ["robots", "processes", "sent_per_s", "received_per_s", "loss_pct", "backlog_pct",
-            "e2e_p50_ms",
-            "e2e_p99_ms", "min_delay_ms", "team_epoch_hz", "team_step_p50_ms", "team_cpu_pct",
-            "team_cpu_ms_per_epoch", "inproc_cpu_ms_per_epoch", "bus_over_inproc",
+    rows = [_one(kind, n) for n in _sizes() for kind in _localizers()]   # interleaved
+    cols = ["localizer", "robots", "processes", "load_1min", "sent_per_s", "received_per_s",
+            "loss_pct", "backlog_pct", "e2e_p50_ms", "e2e_p99_ms", "min_delay_ms",
+            "epoch_clock_hz", "estimates_hz", "skipped_pct", "fused_pct", "epochs_per_step",
+            "max_gap_ms", "team_step_p50_ms", "team_step_p99_ms", "team_cpu_pct",
+            "localizer_cpu_pct", "loop_cpu_pct",
+            "intake_us_per_msg", "team_cpu_per_data_s", "inproc_cpu_per_data_s",
+            "inproc_cpu_ms_per_epoch", "bus_over_inproc", "state", "rmse_m", "inproc_rmse_m",
             "cpu_pct_per_robot", "rss_mb_per_robot", "team_rss_mb"]
     return BenchResult(
         name="runtime",
         columns=cols,
         rows=rows,
-        summary={"targets": {"loss_pct": "< 0.1", "team_epoch_hz": "10"},
+        summary={"targets": {"loss_pct": "< 0.1", "epoch_clock_hz": "10",
+                             "e2e_p99_ms": "< one epoch + one step"},
                  "loss_ok": all(r["loss_pct"] < 0.1 for r in rows),
                  "load_avg_before": load_before, "load_avg_after": os.getloadavg(),
                  "duration_s": DURATION_S, **machine_info()},

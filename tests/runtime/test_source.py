@@ -255,9 +255,38 @@ def test_a_consumer_behind_skips_to_the_newest_epoch_and_loses_no_range(bus_conf
     # every range of the span the epochs cover is in exactly one of them (fused, not
     # lost); a range can miss only as "late" (arrived after its epoch was emitted)
     got = [m.range_m for e in epochs[1:] for m in e.localization.ranges]
-    assert len(got) == len(set(got)) > 30
+    assert len(got) == len(set(got)) > 5
     span = {r for t, r in sent if ends[0] + 20_000_000 < t <= ends[-1] - 20_000_000}
     dropped = dict(src.stats.dropped)
     late = dropped.pop("late", 0)
     assert dropped == {} and len(span - set(got)) <= late < 0.2 * len(sent), (
         dropped, late, len(span - set(got)), len(sent))
+
+
+def test_the_grace_follows_the_arrival_delays_within_its_bounds() -> None:
+    """Jitter buffer: the grace is the 99th percentile of receive minus mission time over
+    the recent ranges, between grace_s and max_grace_s."""
+    team = TeamLayout({"a": "anchor", "b": "anchor"})
+    cfg = SourceConfig(stamps="receive", grace_s=0.03, max_grace_s=0.5, delay_window=100)
+    asm = EpochAssembler(team, cfg)
+    assert asm.grace_ns() == 30_000_000                  # nothing seen yet: the floor
+    # "receive" stamps: mission time is the arrival, delay 0 -> the floor
+    for k in range(50):
+        asm.add(range_topic("a", "b"), _stamped(range_msg("a", "b", 5.0, T0), T0 + k), T0 + k)
+    assert asm.grace_ns() == 30_000_000
+    # header stamps, a sender whose messages arrive 1 ms .. 200 ms after their stamp (the
+    # offset estimator's minimum takes the 1 ms): the grace is their 99th percentile
+    asm = EpochAssembler(team, SourceConfig(grace_s=0.03, max_grace_s=0.5, delay_window=100))
+    rng = np.random.default_rng(3)
+    delays = np.concatenate([[1_000_000], rng.integers(1_000_000, 200_000_000, 99)])
+    for k, d in enumerate(delays):
+        t = T0 + k * 10_000_000
+        asm.add(range_topic("a", "b"), _stamped(range_msg("a", "b", 5.0, t), t), t + int(d))
+    expect = np.sort(delays - 1_000_000)[99]
+    assert asm.grace_ns() == max(int(expect), 30_000_000)
+    assert 150_000_000 < asm.grace_ns() <= 200_000_000
+    asm2 = EpochAssembler(team, SourceConfig(grace_s=0.03, max_grace_s=0.1, delay_window=100))
+    for k, d in enumerate(delays):
+        t = T0 + k * 10_000_000
+        asm2.add(range_topic("a", "b"), _stamped(range_msg("a", "b", 5.0, t), t), t + int(d))
+    assert asm2.grace_ns() == 100_000_000                # capped

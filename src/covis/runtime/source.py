@@ -14,8 +14,9 @@ its stamp plus its robot's offset.  A sample whose ``receive - stamp`` jumps mor
 stamp must not move the clock); the window lets a real clock change through after
 ``offset_window_s``.
 
-Epochs.  Epoch k ends at ``T_k``; it is emitted once local time passes ``T_k + grace_s``
-(so messages in flight arrive) and holds the messages with mission time in
+Epochs.  Epoch k ends at ``T_k``; it is emitted once local time passes ``T_k`` plus the
+grace (so messages in flight arrive: ``grace_s``, or up to ``max_grace_s`` when the ranges'
+recent arrival delays are longer) and holds the messages with mission time in
 ``(T_{k-1}, T_k]``.  A range whose time is at or before an emitted epoch's end is
 ``late``.  Per range topic, a stamp equal to the last one is a ``duplicate``, an older one
 ``out_of_order``; the same two-way result on n_a/n_b and n_b/n_a (equal range, stamps
@@ -69,6 +70,13 @@ class SourceConfig(BaseModel):
 
     epoch_s: float = Field(default=0.1, gt=0)
     grace_s: float = Field(default=0.03, ge=0)
+    """``header`` / ``receive``: an epoch is emitted this long after its end, at least."""
+    max_grace_s: float = Field(default=0.5, ge=0)
+    """...at most this long: the grace follows the ranges' arrival delay (the 99th
+    percentile of receive minus mission time over the last ``delay_window`` ranges: a
+    jitter buffer), so a loaded host or link delays the epochs instead of making its
+    ranges late."""
+    delay_window: int = Field(default=500, gt=0)
     max_range_m: float = Field(default=100.0, gt=0)
     duplicate_window_s: float = Field(default=0.005, ge=0)
     offset_window_s: float = Field(default=10.0, gt=0)
@@ -86,6 +94,10 @@ class SourceConfig(BaseModel):
     due epoch next, holding every message of the epochs it skipped (their ranges are fused
     as one batch); ``SourceStats.skipped`` counts the skipped epoch ends.  Off: every
     epoch is emitted, however late (a slow consumer falls further behind)."""
+    drain_s: float = Field(default=0.1, ge=0)
+    """``header`` / ``receive``: before emitting an epoch, wait (at most this long) for
+    one whole intake pass that began after the epoch was due, so every sample the bus
+    delivered by then is in it (a starved intake thread would otherwise make them late)."""
     max_queue: int = Field(default=100_000, gt=0)
     """Samples taken off the bus and not yet assembled, at most (beyond: the oldest are
     dropped as ``queue_full``).  The intake assembles as it takes, so this holds only
@@ -202,6 +214,7 @@ class EpochAssembler:
         self._depth: list[tuple[int, DepthFrame]] = []
         self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
         self._order = {r: k for k, r in enumerate(team.ids)}
+        self._delays_ns: deque[int] = deque(maxlen=self.config.delay_window)
         # lock-step (stamps "sim"): step markers and what arrived, per (robot, stamp)
         self._markers: dict[int, dict[str, int]] = {}
         self._first_marker_ns: dict[int, int] = {}
@@ -366,11 +379,20 @@ class EpochAssembler:
             raise MessageError("late", topic)
         self._last_stamp[topic] = stamp
         self._last_pair[key] = (stamp, r, topic)
+        self._delays_ns.append(recv_ns - t_ns)
         self._seq += 1
         heapq.heappush(self._ranges, (t_ns, self._seq,
                                       RangeMeasurement(a=a, b=b, range_m=r, t_s=_seconds(t_ns),
                                                        t_ns=t_ns)))
         self.stats.accepted["range"] += 1
+
+    def grace_ns(self) -> int:
+        """How long after its end an epoch is emitted (see ``SourceConfig.max_grace_s``)."""
+        lo, hi = round(self.config.grace_s * 1e9), round(self.config.max_grace_s * 1e9)
+        if len(self._delays_ns) < 20:
+            return lo
+        d = sorted(self._delays_ns)
+        return min(max(d[(99 * len(d)) // 100], lo), max(hi, lo))
 
     # -- output ------------------------------------------------------------------------
     def flush(self, end_ns: int) -> MissionEpoch:
@@ -483,6 +505,8 @@ class BusSource:
         self._next_end_ns: int | None = None
         self._queue: deque[tuple[str, object, int]] = deque()
         self._lock = threading.Lock()        # the assembler: intake thread vs consumer
+        self._passes = 0                     # intake passes completed (the drain barrier)
+        self._pass_done = threading.Condition()
         self._arrived = threading.Event()
         self.current: MissionEpoch | None = None
         """The epoch last yielded (``act`` answers it)."""
@@ -504,29 +528,44 @@ class BusSource:
 
     def _intake(self) -> None:
         while not self._stopped:
-            ready = self._waiter.wait_ready(0.05)
-            if not ready:
-                continue
-            for r in ready:
-                recs = r.take()
-                if not recs:
-                    continue
-                self.taken += len(recs)
-                over = len(self._queue) + len(recs) - self.config.max_queue
-                if over > 0:                          # bounded: the oldest go first
-                    self._drop_oldest(over)
-                self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
-                for robot in self._robots_of[r.topic]:
-                    self.heard_ns[robot] = recs[-1].recv_ns
-            if self._lock.acquire(blocking=False):   # assemble now unless the consumer
-                try:                                  # holds the assembler (then it does)
-                    self._poll()
-                finally:
-                    self._lock.release()
-            if self.lockstep:
-                self._arrived.set()
-            else:
+            took = self._intake_pass()
+            with self._pass_done:
+                self._passes += 1
+                self._pass_done.notify_all()
+            if took and not self.lockstep:
                 time.sleep(self.BATCH_S)
+
+    def _drain(self) -> None:
+        """Wait (at most ``drain_s``) until an intake pass that began after now is done."""
+        with self._pass_done:
+            target = self._passes + 2
+            self._pass_done.wait_for(lambda: self._passes >= target or self._stopped,
+                                     timeout=self.config.drain_s)
+
+    def _intake_pass(self) -> bool:
+        """Take from the readers that have data and assemble; False if none had any."""
+        ready = self._waiter.wait_ready(0.05)
+        if not ready:
+            return False
+        for r in ready:
+            recs = r.take()
+            if not recs:
+                continue
+            self.taken += len(recs)
+            over = len(self._queue) + len(recs) - self.config.max_queue
+            if over > 0:                          # bounded: the oldest go first
+                self._drop_oldest(over)
+            self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
+            for robot in self._robots_of[r.topic]:
+                self.heard_ns[robot] = recs[-1].recv_ns
+        if self._lock.acquire(blocking=False):   # assemble now unless the consumer holds
+            try:                                  # the assembler (then it does)
+                self._poll()
+            finally:
+                self._lock.release()
+        if self.lockstep:
+            self._arrived.set()
+        return True
 
     def _drop_oldest(self, n: int) -> None:
         dropped = 0
@@ -574,16 +613,18 @@ class BusSource:
                 self._arrived.wait(0.05)          # new samples, or re-check who is alive
             return None
         epoch_ns = round(self.config.epoch_s * 1e9)
-        grace_ns = round(self.config.grace_s * 1e9)
         if self._next_end_ns is None:
             self._next_end_ns = (self._now_ns() // epoch_ns + 1) * epoch_ns
         while not self._stopped:
+            with self._lock:
+                grace_ns = self.assembler.grace_ns()
             wait_ns = self._next_end_ns + grace_ns - self._now_ns()
             if wait_ns <= 0:
                 break
             time.sleep(min(wait_ns * 1e-9, 0.01))
         if self._stopped:
             return None
+        self._drain()
         with self._lock:
             self._poll()
             end_ns = self._next_end_ns

@@ -1,0 +1,114 @@
+"""A costly step (a localizer) off the bus loop: it always works on the newest data.
+
+:class:`NewestStepper` runs ``step(work)`` on a worker thread.  ``submit(work)`` never
+blocks: work submitted while a step runs waits in one pending slot, and further work is
+fused into it (``fuse(pending, new)``), so the loop that assembles epochs keeps its rate
+whatever a step costs, the queue between the two holds at most one item, and the step is
+never more than one step behind the newest epoch.  A step that costs more than an epoch
+then works on batches of several epochs (every range in them is fused, none dropped);
+``fused`` counts the epochs that went into another one's step.  ``on_result(work,
+result)`` runs on the worker thread after each step (the team publishes the estimate
+there).  Threads share the interpreter lock: this decouples the epoch clock from the
+step's duration, it does not give the step more CPU.
+
+:func:`fuse_localization_epochs` is the fusion for :class:`LocalizationEpoch`: ranges,
+lidar scans concatenated in time order; the newest VIO sample and range-finder reading
+per robot; the later epoch's time.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+from covis.localization import LocalizationEpoch
+
+__all__ = ["NewestStepper", "fuse_localization_epochs"]
+
+log = logging.getLogger(__name__)
+
+W = TypeVar("W")
+R = TypeVar("R")
+
+
+def fuse_localization_epochs(a: LocalizationEpoch, b: LocalizationEpoch) -> LocalizationEpoch:
+    """``a`` then ``b`` as one epoch at ``b``'s time (see the module docstring)."""
+    rf = dict(a.rangefinder_m)
+    rf.update({k: v for k, v in b.rangefinder_m.items() if v is not None or k not in rf})
+    return LocalizationEpoch(t_s=max(a.t_s, b.t_s), ranges=(*a.ranges, *b.ranges),
+                             vio={**a.vio, **b.vio}, rangefinder_m=rf,
+                             lidar=(*a.lidar, *b.lidar))
+
+
+class NewestStepper(Generic[W, R]):
+    """``step`` on a worker thread, always on the newest (fused) work; see the module."""
+
+    def __init__(self, step: Callable[[W], R], fuse: Callable[[W, W], W],
+                 on_result: Callable[[W, R], None] | None = None,
+                 name: str = "covis-step") -> None:
+        self._step, self._fuse, self._on_result = step, fuse, on_result
+        self._pending: W | None = None
+        self._cv = threading.Condition()
+        self._closed = False
+        self._busy = False
+        self.submitted = 0
+        self.steps = 0
+        self.fused = 0
+        """Submitted items that were fused into a later one (not stepped on their own)."""
+        self.error: BaseException | None = None
+        self.latest: tuple[W, R] | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, work: W) -> None:
+        """Hand over new work (never blocks; fused into the pending item if there is one)."""
+        with self._cv:
+            self.submitted += 1
+            if self._pending is None:
+                self._pending = work
+            else:
+                self._pending = self._fuse(self._pending, work)
+                self.fused += 1
+            self._cv.notify()
+
+    def idle(self, timeout_s: float) -> bool:
+        """Wait until nothing is pending or running; False after ``timeout_s``."""
+        with self._cv:
+            return self._cv.wait_for(lambda: (self._pending is None and not self._busy)
+                                     or self._closed, timeout=timeout_s)
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._pending is not None or self._closed)
+                if self._closed:
+                    return
+                work, self._pending = self._pending, None
+                self._busy = True
+            assert work is not None
+            try:
+                result = self._step(work)
+                self.latest = (work, result)
+                self.steps += 1
+                if self._on_result is not None:
+                    self._on_result(work, result)
+            except Exception as exc:       # keep the error for the caller; stop stepping
+                log.error("step failed: %s", exc)
+                self.error = exc
+                with self._cv:
+                    self._busy = False
+                    self._closed = True
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()

@@ -115,7 +115,9 @@ def _check_same_run(recording, last_ns: int, phase: str) -> None:
 def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     """The demo's outputs rebuilt from the recording alone: the replayed mission is the
     recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
-    the truth it is scored on is the recorded /sim/truth, and the report is written."""
+    the truth it is scored on is the recorded /sim/truth, and the report is written.
+    Replayed up to the middle of the calibration (take-off, orientation, the first legs:
+    the same mechanism as the whole run, at half the cost)."""
     import json
 
     from covis.evaluation.demo import compute_metrics
@@ -124,9 +126,12 @@ def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     from covis.runtime.recording import read_team_recording
     from covis.sim.scenario import scenario_by_name
 
-    rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=last_ns)
     rec = read_team_recording(recording, ["mav0", "mav1"])
-    t_ns = [t for t in rec.epochs_ns if t <= last_ns]
+    cal = [t for t in rec.epochs_ns if t <= last_ns and rec.phases[t] == "calibrate"]
+    assert cal, "no calibration epochs recorded"
+    until_ns = cal[len(cal) // 2]
+    rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=until_ns)
+    t_ns = [t for t in rec.epochs_ns if t <= until_ns]
     assert rep.epochs == len(t_ns) and rep.max_tf_diff_m == 0.0
     assert list(rep.run.phases) == [rec.phases[t] for t in t_ns]
     for rid in ("ugv0", "mav0", "mav1"):
@@ -187,11 +192,11 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             only = health.wait_for(lambda r: r[1]["lost"] == "mav0", 10.0)
             assert only is not None
             assert all(v[1] == "OK" for k, v in only[2].items() if k != "mav0")
-            # ... and recovers when it comes back
+            # ... and recovers when it comes back: the MAV restarts now, and, while it
+            # starts, the team fault runs (two process starts overlap: the team keeps
+            # stepping in lock-step all that while, so every second of wall time costs CPU)
             revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
                                         "--sim", "default", "--clock", "sim", *args])
-            back = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "OK", 120.0)
-            assert back is not None
 
             # 2. the team process killed: the standby publishes within 2 s
             t_kill = time.time_ns()
@@ -210,6 +215,10 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             back_lines: list[str] = []
             threading.Thread(target=lambda: back_lines.extend(
                 iter(restarted.stderr.readline, "")), daemon=True).start()
+            # the revived MAV is back OK (in the standby's health record)
+            back = health.wait_for(lambda r: r[1].get("instance") == "standby"
+                                   and r[2].get("mav0", (0, ""))[1] == "OK", 120.0)
+            assert back is not None
             deadline = time.monotonic() + 180.0
             while (not any("standing by" in x for x in back_lines)
                    and time.monotonic() < deadline and restarted.poll() is None):

@@ -856,7 +856,8 @@ class TeamNode:
                    "request": ",".join(k for k, on in (("lidar", out.request.lidar),
                                                         ("depth", out.request.depth)) if on),
                    "dropped": ",".join(f"{k}={v}" for k, v in
-                                       sorted(self.source.stats.dropped.items()))}
+                                       sorted(self.source.dropped().items())),
+                   "skipped_epochs": str(self.source.stats.skipped)}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
         return health_msg(now, summary, robots, level=level, message=state)

@@ -575,7 +575,13 @@ class BusSource:
                 dropped += 1
         except IndexError:                            # the consumer emptied it meanwhile
             pass
-        self.assembler.stats.dropped["queue_full"] += dropped
+        with self._lock:
+            self.assembler.stats.dropped["queue_full"] += dropped
+
+    def dropped(self) -> dict[str, int]:
+        """A copy of the drop counters (safe from any thread: the intake updates them)."""
+        with self._lock:
+            return dict(self.assembler.stats.dropped)
 
     def poll(self) -> int:
         """Hand everything the intake took so far to the assembler; how many."""

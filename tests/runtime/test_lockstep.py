@@ -123,3 +123,26 @@ def test_step_marker_round_trip_and_garbage() -> None:
     assert step_fields(step_msg("mav0", 1_500_000_000, 7)) == ("mav0", 1_500_000_000, 7)
     assert step_fields(step_msg("mav0", 0, ALIVE)) == ("mav0", 0, ALIVE)
     assert step_fields(object()) is None
+
+
+def test_a_robot_that_joined_after_a_tick_is_not_waited_for_at_that_tick() -> None:
+    """A team node that joined before a robot: the robot's first marker is for a later
+    tick, so the earlier tick (where it has none) completes without it, and the later one
+    waits for it as usual."""
+    layout = TeamLayout({"u": "ugv", "m": "mav"})
+    asm = EpochAssembler(layout, SourceConfig(stamps="sim", wait_s=3.0, start_wait_s=15.0))
+    t0, t1, wall = 500_000_000, 600_000_000, 10**9
+    asm.add_marker("u", t0, 0, wall)
+    assert asm.ready(wall + 10**9) is None            # first epoch: waits for "m"
+    asm.add_marker("m", t1, 0, wall + 2 * 10**9)       # "m" (re)started at t1
+    asm.add_marker("u", t1, 0, wall + 2 * 10**9)
+    assert asm.ready(wall + 2 * 10**9) == t0           # t0: "m" skipped it
+    asm.flush(t0)
+    assert asm.absent == {"m"}
+    assert asm.ready(wall + 2 * 10**9) == t1
+    asm.flush(t1)
+    assert asm.absent == set()
+    # without a later marker the robot is still waited for (nothing changes there)
+    t2 = 700_000_000
+    asm.add_marker("u", t2, 0, wall + 3 * 10**9)
+    assert asm.ready(wall + 3 * 10**9) is None

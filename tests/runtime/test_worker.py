@@ -61,11 +61,11 @@ def _vio(t: float, x: float) -> VioSample:
 def test_fused_localization_epochs_hold_every_range_and_the_newest_samples() -> None:
     r = [RangeMeasurement(a="a", b="b", range_m=1.0 + k, t_s=0.05 + 0.1 * k) for k in range(3)]
     e1 = LocalizationEpoch(t_s=0.1, ranges=(r[0],), vio={"m": _vio(0.1, 1.0), "u": _vio(0.1, 5.0)},
-                           rangefinder_m={"m": 2.0, "n": 3.0})
+                           rangefinder_m={"m": 2.0, "n": 3.0}, t_ns=100_000_000)
     e2 = LocalizationEpoch(t_s=0.2, ranges=(r[1], r[2]), vio={"m": _vio(0.2, 2.0)},
-                           rangefinder_m={"m": None, "n": 4.0})
+                           rangefinder_m={"m": None, "n": 4.0}, t_ns=200_000_000)
     f = fuse_localization_epochs(e1, e2)
-    assert f.t_s == 0.2 and f.ranges == tuple(r)
+    assert f.t_s == 0.2 and f.t_ns == 200_000_000 and f.ranges == tuple(r)
     assert float(f.vio["m"].position_xyz[0]) == 2.0 and float(f.vio["u"].position_xyz[0]) == 5.0
     # a dropout (None) does not hide the earlier reading of the fused span
     assert f.rangefinder_m == {"m": 2.0, "n": 4.0}

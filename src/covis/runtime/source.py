@@ -220,6 +220,7 @@ class EpochAssembler:
         self._first_marker_ns: dict[int, int] = {}
         self._arrived: Counter[tuple[str, int]] = Counter()
         self._last_marker_ns: dict[str, int] = {}
+        self._newest_mark_ns: dict[str, int] = {}      # robot -> newest tick it marked
         self.absent: set[str] = set()
         """``sim``: robots left out of the last epoch (no marker in time)."""
 
@@ -271,6 +272,7 @@ class EpochAssembler:
             return
         self._markers.setdefault(t_ns, {})[robot] = n_messages
         self._first_marker_ns.setdefault(t_ns, recv_ns)
+        self._newest_mark_ns[robot] = max(t_ns, self._newest_mark_ns.get(robot, t_ns))
 
     def _count_arrival(self, topic: str, msg: object) -> None:
         pair = parse_range_topic(topic)
@@ -291,7 +293,7 @@ class EpochAssembler:
         """Lock-step: the stamp of the next complete epoch, else None.  Complete: every
         robot alive (beacon or marker within ``wait_s``; every robot of the team, for the
         first epoch, for at most ``start_wait_s``) sent its marker and the messages it
-        announced."""
+        announced; a robot that already marked a later tick is not waited for."""
         pending = sorted(t for t in self._markers
                          if self._last_end_ns is None or t > self._last_end_ns)
         if not pending:
@@ -302,6 +304,11 @@ class EpochAssembler:
         first = self._last_end_ns is None
         starting = first and now_ns - self._first_marker_ns[t] <= self.config.start_wait_s * 1e9
         expected = set(self._nodes) if starting else self.alive(now_ns)
+        # a robot with no marker for t but one for a later tick skipped t (it joined, or
+        # came back, after t was stepped; this node joined before): its markers come in
+        # order on one reliable writer, so the one for t is not coming
+        expected -= {r for r, newest in self._newest_mark_ns.items()
+                     if newest > t and r not in marks}
         if not expected <= complete:
             return None
         self.absent = set(self._nodes) - set(marks)

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from typing import Generic, TypeVar
 
 from covis.localization import LocalizationEpoch
+from covis.stamps import stamp_ns
 
 __all__ = ["NewestStepper", "fuse_localization_epochs"]
 
@@ -37,9 +38,10 @@ def fuse_localization_epochs(a: LocalizationEpoch, b: LocalizationEpoch) -> Loca
     """``a`` then ``b`` as one epoch at ``b``'s time (see the module docstring)."""
     rf = dict(a.rangefinder_m)
     rf.update({k: v for k, v in b.rangefinder_m.items() if v is not None or k not in rf})
-    return LocalizationEpoch(t_s=max(a.t_s, b.t_s), ranges=(*a.ranges, *b.ranges),
+    late = b if stamp_ns(b.t_ns, b.t_s) >= stamp_ns(a.t_ns, a.t_s) else a
+    return LocalizationEpoch(t_s=late.t_s, ranges=(*a.ranges, *b.ranges),
                              vio={**a.vio, **b.vio}, rangefinder_m=rf,
-                             lidar=(*a.lidar, *b.lidar))
+                             lidar=(*a.lidar, *b.lidar), t_ns=late.t_ns)
 
 
 class NewestStepper(Generic[W, R]):

@@ -115,9 +115,7 @@ def _check_same_run(recording, last_ns: int, phase: str) -> None:
 def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     """The demo's outputs rebuilt from the recording alone: the replayed mission is the
     recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
-    the truth it is scored on is the recorded /sim/truth, and the report is written.
-    Replayed up to the middle of the calibration (take-off, orientation, the first legs:
-    the same mechanism as the whole run, at half the cost)."""
+    the truth it is scored on is the recorded /sim/truth, and the report is written."""
     import json
 
     from covis.evaluation.demo import compute_metrics
@@ -126,12 +124,9 @@ def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     from covis.runtime.recording import read_team_recording
     from covis.sim.scenario import scenario_by_name
 
+    rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=last_ns)
     rec = read_team_recording(recording, ["mav0", "mav1"])
-    cal = [t for t in rec.epochs_ns if t <= last_ns and rec.phases[t] == "calibrate"]
-    assert cal, "no calibration epochs recorded"
-    until_ns = cal[len(cal) // 2]
-    rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=until_ns)
-    t_ns = [t for t in rec.epochs_ns if t <= until_ns]
+    t_ns = [t for t in rec.epochs_ns if t <= last_ns]
     assert rep.epochs == len(t_ns) and rep.max_tf_diff_m == 0.0
     assert list(rep.run.phases) == [rec.phases[t] for t in t_ns]
     for rid in ("ugv0", "mav0", "mav1"):

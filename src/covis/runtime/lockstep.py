@@ -19,8 +19,10 @@ Every robot process also sends a beacon on its marker topic at 10 Hz of wall tim
 epoch waits, however long it takes, for every robot whose beacon or marker arrived
 within ``wait_s`` (a busy or starved robot is waited for; a killed one is not, after
 ``wait_s``), and each robot waits the same way for its peers' truths: the run is the same
-whatever the load.  While no team health arrives at all for ``free_run_after_s``, the
-clock ticks on by itself (the robots hold: no fresh command).  It re-sends the current
+whatever the load.  While no team health arrives at all for ``free_run_after_s`` (once
+the team answered its first tick: before that the clock waits, so no robot slow to its
+first step skips tick 0), the clock ticks on by itself (the robots hold: no fresh
+command).  It re-sends the current
 tick while stalled, so a robot that (re)joins picks it up.
 
 Noise streams.  :class:`SharedSensors` draws the simulated sensor noise from the same
@@ -310,6 +312,8 @@ class SimClock:
         waiter = Waiter(self._bus, [self._health_r])
         k = 0
         last_health = last_tick = time.monotonic()
+        started = False          # no free run before the team's first answer: a robot slow
+        # to its first step would see a later tick and skip tick 0 (it steps the newest)
         self._clock_w.write(msgs.Clock(clock=msgs.time_from_ns(0)))
         while not should_stop():
             answered = False
@@ -317,12 +321,12 @@ class SimClock:
                 last_health = time.monotonic()
                 team, _ = health_fields(rec.msg)
                 if msgs.ns_from_time(rec.msg.header.stamp) >= k * dt_ns:
-                    answered = True
+                    answered = started = True
                     self.phase = team.get("phase", self.phase)
             now = time.monotonic()
             if self.phase == "done":
                 return ClockResult(k + 1, k * dt_ns * 1e-9, self.phase, "done")
-            if answered or now - last_health > self.cfg.free_run_after_s:
+            if answered or (started and now - last_health > self.cfg.free_run_after_s):
                 if self.cfg.max_time_s is not None and (k + 1) * self.cfg.dt_s > self.cfg.max_time_s:
                     return ClockResult(k + 1, k * dt_ns * 1e-9, self.phase, "max_time")
                 k += 1

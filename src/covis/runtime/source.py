@@ -565,8 +565,10 @@ class BusSource:
             self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
             for robot in self._robots_of[r.topic]:
                 self.heard_ns[robot] = recs[-1].recv_ns
-        if self._lock.acquire(blocking=False):   # assemble now unless the consumer holds
-            try:                                  # the assembler (then it does)
+        # wall clock: assemble now unless the consumer holds the assembler (then it does);
+        # lock-step: the consumer assembles (an epoch waits for its markers anyway)
+        if not self.lockstep and self._lock.acquire(blocking=False):
+            try:
                 self._poll()
             finally:
                 self._lock.release()

@@ -106,8 +106,10 @@ class NodeConfig(BaseModel):
     wait_s: float = Field(default=3.0, gt=0)
     """Lock-step: a peer silent this long (wall) is not waited for; also how long a robot
     waits for the team's command."""
-    start_wait_s: float = Field(default=15.0, gt=0)
-    """Lock-step: the same for the first epoch (every peer is waited for)."""
+    start_wait_s: float = Field(default=120.0, gt=0)
+    """Lock-step: the same for the first epoch (every peer is waited for: a robot that
+    takes long to its first step on a loaded machine must not be left out of tick 0, or
+    the run differs from the in-process one)."""
     heartbeat_hz: float = Field(default=10.0, gt=0)
     """Team: how often (wall) the last health record is re-sent while the mission works."""
 

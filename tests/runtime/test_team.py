@@ -127,9 +127,7 @@ def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     rep = replay_team_recording(recording, scenario_by_name("default", 0), 0, until_ns=last_ns)
     rec = read_team_recording(recording, ["mav0", "mav1"])
     t_ns = [t for t in rec.epochs_ns if t <= last_ns]
-    # exact (0.0) before the integer-nanosecond stamps; since, 0.065 mm (cause not found;
-    # the live run still matches the in-process one within 0.08 mm): bound at 1 mm
-    assert rep.epochs == len(t_ns) and rep.max_tf_diff_m < 1e-3, rep.max_tf_diff_m
+    assert rep.epochs == len(t_ns) and rep.max_tf_diff_m == 0.0, rep.max_tf_diff_m
     assert list(rep.run.phases) == [rec.phases[t] for t in t_ns]
     for rid in ("ugv0", "mav0", "mav1"):
         np.testing.assert_array_equal(rep.run.true_xyz[rid], rec.series(rec.true_xyz, rid, t_ns))

@@ -734,6 +734,7 @@ class TeamNode:
         self._plan_w = {r: bus.writer(robot_topic(r, "plan"), msgs.Path, QosProfile.LATCHED)
                         for r in self.layout.with_role("mav")}
         self._last_other_health_ns = self._start_ns = self._now_ns()
+        self._other_stamp_ns = -1      # the newest stamp of another instance's health
         self._last_out: MissionOutput | None = None
         self._last_plan: Any = None
         self._last_stamp_ns = 0
@@ -777,6 +778,8 @@ class TeamNode:
             if team.get("instance") != self.name:
                 self._last_other_health_ns = rec.recv_ns
                 self._other_seen = True
+                self._other_stamp_ns = max(self._other_stamp_ns,
+                                           msgs.ns_from_time(rec.msg.header.stamp))
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
@@ -785,9 +788,7 @@ class TeamNode:
                 self._joining = False
                 with self._lock:
                     self.active = True
-                    if self._last_out is not None and self.status is not None:
-                        self._publish(self._last_out, self._last_stamp_ns, self.status.lost,
-                                      self.status.state, commands=self.error is None)
+                    self._publish_on_takeover()
             return
         if (not self.active and self._last_out is not None
                 and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9):
@@ -795,9 +796,26 @@ class TeamNode:
                         (now - self._last_other_health_ns) * 1e-9)
             with self._lock:
                 self.active = True
-                if self._last_out is not None and self.status is not None:
-                    self._publish(self._last_out, self._last_stamp_ns, self.status.lost,
-                                  self.status.state, commands=self.error is None)
+                self._publish_on_takeover()
+
+    def _publish_on_takeover(self) -> None:
+        """The latest output at once (under ``self._lock``)."""
+        if self._last_out is not None and self.status is not None:
+            self._answer(self._last_out, self._last_stamp_ns, self.status.lost,
+                         self.status.state)
+
+    def _answer(self, out: MissionOutput, stamp: int, lost: tuple[str, ...],
+                state: str) -> None:
+        """Publish an output (active, under ``self._lock``).  Lock-step: for an epoch
+        another instance already answered (a standby that took over, or was behind), only
+        the health record (it says who is active now): the epoch keeps that one answer on
+        ``/tf`` and to the robots (a standby's own run may differ; a second estimate at the
+        same stamp would make the recorded ``/tf`` disagree with the recorded run)."""
+        if self.lockstep and stamp <= self._other_stamp_ns:
+            self._last_health = self._health(out, stamp, lost, state)
+            self._health_w.write(self._last_health)
+            return
+        self._publish(out, stamp, lost, state, commands=self.error is None)
 
     def _heartbeat(self) -> None:
         period = 1.0 / self.cfg.heartbeat_hz
@@ -843,7 +861,7 @@ class TeamNode:
             self.status = TeamStatus(stamp, out.phase.value, state, lost, degraded, self.active)
             self._last_stamp_ns = stamp
             if self.active:
-                self._publish(out, stamp, lost, state, commands=self.error is None)
+                self._answer(out, stamp, lost, state)
             return self.status
 
     def _health(self, out: MissionOutput, now: int, lost: tuple[str, ...],

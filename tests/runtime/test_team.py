@@ -112,6 +112,22 @@ def _check_same_run(recording, last_ns: int, phase: str) -> None:
     assert worst_est <= 0.02 and worst_true <= 0.02, (worst_est, worst_true)
 
 
+def _check_one_answer_per_epoch(recording) -> None:
+    """Over the whole run (faults, takeovers, hand-back included) every epoch has one
+    estimate per robot on ``/tf``: an instance taking over does not answer an epoch
+    another instance already answered."""
+    from collections import Counter
+
+    from covis.io.bag import iter_messages
+
+    n: Counter[tuple[str, int]] = Counter()
+    for m in iter_messages(recording):
+        if m.topic == "/tf" and m.msg is not None:
+            for tf in m.msg.transforms:
+                n[(tf.child_frame_id, msgs.ns_from_time(tf.header.stamp))] += 1
+    assert n and max(n.values()) == 1, [k for k, v in n.items() if v > 1][:5]
+
+
 def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     """The demo's outputs rebuilt from the recording alone: the replayed mission is the
     recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
@@ -235,6 +251,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         assert up.returncode == 130
         assert not [name for name, pid in pids.items() if _alive(pid)]
         _check_same_run(recording, last_ns, compare_until)
+        _check_one_answer_per_epoch(recording)
         _check_report_from_recording(recording, last_ns, tmp_path / "report")
     finally:
         for extra in (revived, restarted):

@@ -99,6 +99,10 @@ class NodeConfig(BaseModel):
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
     join_listen_s: float = Field(default=0.3, gt=0)
+    standby_first_wait_s: float = Field(default=30.0, gt=0)
+    """Team standby: before it has heard any other instance, it takes over only after this
+    long (not ``takeover_after_s``): at start-up a primary slower than its standby to its
+    first output (a loaded host) is not a dead primary."""
     """Team: how long a primary listens, after its first output, for another active
     instance before it publishes (one is there: it stands by; the hand-back)."""
     clock: Literal["wall", "sim"] = "wall"
@@ -790,8 +794,10 @@ class TeamNode:
                     self.active = True
                     self._publish_on_takeover()
             return
+        wait_s = (self.cfg.takeover_after_s if self._other_seen
+                  else self.cfg.standby_first_wait_s)
         if (not self.active and self._last_out is not None
-                and now - self._last_other_health_ns > self.cfg.takeover_after_s * 1e9):
+                and now - self._last_other_health_ns > wait_s * 1e9):
             log.warning("%s: no team health for %.1f s: taking over", self.name,
                         (now - self._last_other_health_ns) * 1e-9)
             with self._lock:

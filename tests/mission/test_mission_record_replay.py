@@ -8,31 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from _mission_scan import default_scan_run
 
 from covis.io.bag import BagReader
 from covis.io.localize_config import load_run_config
 from covis.io.recording import RecordingSource
 from covis.io.sensor_log import sensor_log_config, write_sensor_log
-from covis.mission import Mission, MissionEpoch, MissionOutput, MissionPhase, drive
-from covis.runs.demo import QUICK_DRIVER
-from covis.sim.mission_driver import SimSource, mission_config_for, team_for
-from covis.sim.scenario import scenario_by_name
-
-
-class _Recorded:
-    """Wraps a source and keeps every epoch it yields."""
-
-    def __init__(self, inner: SimSource) -> None:
-        self.inner = inner
-        self.epochs_seen: list[MissionEpoch] = []
-
-    def epochs(self):  # type: ignore[no-untyped-def]
-        for e in self.inner.epochs():
-            self.epochs_seen.append(e)
-            yield e
-
-    def act(self, output: MissionOutput) -> None:
-        self.inner.act(output)
+from covis.mission import MissionEpoch, MissionOutput, MissionPhase, drive
 
 
 def _as_float32(e: MissionEpoch) -> MissionEpoch:
@@ -47,18 +29,7 @@ def _positions(out: MissionOutput) -> dict[str, np.ndarray]:
 
 
 def test_demo_streams_recorded_to_mcap_replay_to_the_same_estimates(tmp_path: Path) -> None:
-    scn = scenario_by_name("default", 0)
-    team, mcfg = team_for(scn), mission_config_for(scn)
-    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.UGV_SCAN})
-
-    def fresh_mission() -> Mission:
-        *_, rng_mission = np.random.default_rng(0).spawn(6)
-        return Mission(team, config=mcfg, rng=rng_mission)
-
-    streams = np.random.default_rng(0).spawn(6)[:5]
-    live = _Recorded(SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1],
-                               rng_rf=streams[2], rng_lidar=streams[3], rng_cam=streams[4],
-                               driver=driver))
+    team, fresh_mission, live = default_scan_run()
     outs_live = list(drive(fresh_mission(), live))
     assert outs_live[-1].phase is MissionPhase.UGV_SCAN     # through orientation (lidar)
     assert sum(len(e.localization.lidar) for e in live.epochs_seen) > 0

@@ -15,12 +15,13 @@ from decimal import ROUND_HALF_UP, Decimal
 
 import numpy as np
 import pytest
+from _mission_scan import default_scan_run
 
 from covis.graph import RangeMeasurement
 from covis.localization import CollaborativeLocalizer, LocalizationEpoch, LocalizerConfig
 from covis.localization.tracker import TrackerNode
 from covis.localization.tracker_localizer import TrackerLocalizer
-from covis.mission import Mission, MissionEpoch, MissionOutput, MissionPhase, drive
+from covis.mission import MissionEpoch, MissionOutput, MissionPhase, drive
 from covis.stamps import Elapsed, stamp_ns, stamp_text
 
 SHIFTS_NS = (1_700_000_000 * 10**9, 1_700_000_000 * 10**9 + 123_456_789)
@@ -122,47 +123,19 @@ def test_localizers_do_not_depend_on_the_stamps_origin(off_ns: int) -> None:
     assert _worst(res_a, res_b) < 1e-9
 
 
-class _Recorded:
-    def __init__(self, inner):  # type: ignore[no-untyped-def]
-        self.inner, self.seen = inner, []
-
-    def epochs(self):  # type: ignore[no-untyped-def]
-        for e in self.inner.epochs():
-            self.seen.append(e)
-            yield e
-
-    def act(self, output: MissionOutput) -> None:
-        self.inner.act(output)
-
-
 def _changes(outs: list[MissionOutput]) -> list[tuple[int, tuple[str, ...]]]:
     return [(k, o.events) for k, o in enumerate(outs) if o.events]
 
 
 def test_mission_phases_and_estimates_do_not_depend_on_the_stamps_origin() -> None:
-    from covis.runs.demo import QUICK_DRIVER
-    from covis.sim.mission_driver import SimSource, mission_config_for, team_for
-    from covis.sim.scenario import scenario_by_name
-
-    scn = scenario_by_name("default", 0)
-    team, mcfg = team_for(scn), mission_config_for(scn)
-    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.UGV_SCAN})
-
-    def fresh() -> Mission:
-        *_, rng = np.random.default_rng(0).spawn(6)
-        return Mission(team, config=mcfg, rng=rng)
-
-    streams = np.random.default_rng(0).spawn(6)[:5]
-    live = _Recorded(SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1],
-                               rng_rf=streams[2], rng_lidar=streams[3], rng_cam=streams[4],
-                               driver=driver))
+    _, fresh, live = default_scan_run()
     outs = list(drive(fresh(), live))
     phases = {o.phase for o in outs}
     assert {MissionPhase.LOCALIZE, MissionPhase.TAKE_OFF, MissionPhase.ORIENT,
             MissionPhase.CALIBRATE, MissionPhase.UGV_SCAN} <= phases
     for off_ns in SHIFTS_NS:
         m = fresh()
-        shifted = [m.step(_shift(e, off_ns)) for e in live.seen]
+        shifted = [m.step(_shift(e, off_ns)) for e in live.epochs_seen]
         assert _changes(shifted) == _changes(outs)           # the same epochs
         assert [o.t_ns for o in shifted] == [o.t_ns + off_ns for o in outs]  # type: ignore[operator]
         worst = 0.0

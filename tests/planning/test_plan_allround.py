@@ -87,6 +87,30 @@ def test_adapter_drops_the_region_named_by_the_typed_error(monkeypatch) -> None:
     assert seen[-1] == 3 and set(seen[:-1]) == {4}
 
 
+def test_adapter_reraises_with_the_region_index_of_the_missions_list(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import covis.mission.planner as adapter
+    from covis.planning.errors import UnreachableRegionError
+
+    rng = np.random.default_rng(1)
+    sc = allround_scenario(rng, n_ugvs=1, n_mavs=1, n_regions=5)
+    data = sc.model_dump(mode="json", by_alias=True)
+    xs = [h["x"] for h in data["neighborhoods"]]
+
+    def fake_plan(scn, *, rng, constrained=True):  # type: ignore[no-untyped-def]
+        # the first call names region 1 (of 5); the re-plan (regions 0, 2, 3, 4) names
+        # its region 2, i.e. the mission's region 3
+        if len(scn.neighborhoods) == 5:
+            raise UnreachableRegionError("no admissible path", region=1)
+        assert [h.x for h in scn.neighborhoods] == [xs[i] for i in (0, 2, 3, 4)]
+        raise UnreachableRegionError("no admissible path", region=2)
+
+    monkeypatch.setattr(adapter, "plan_both", fake_plan)
+    monkeypatch.setattr(adapter, "plan_mission", fake_plan)
+    with pytest.raises(UnreachableRegionError) as err:
+        adapter.DmtspnPlanner(max_drops=1).plan(data, rng=np.random.default_rng(0), t_start_s=0.0)
+    assert err.value.region == 3
+
+
 def test_the_allround_demo_scene_is_planned_all_around_and_passes_the_audit() -> None:
     # examples/plan/allround.yaml: the simulator's 'allround' scene (one UGV, three MAVs,
     # blind spots behind boxes ahead, left, right and behind-left) as a planning scenario

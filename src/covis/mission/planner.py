@@ -100,7 +100,9 @@ class DmtspnPlanner:
     def plan(self, scenario: dict[str, Any], *, rng: np.random.Generator,
              t_start_s: float) -> tuple[Any, PlanOutcome]:
         """Plan; a neighbourhood the planner cannot reach (``UnreachableRegionError``
-        carries its index) is dropped, reported as skipped, and the rest re-planned (at most ``max_drops``)."""
+        carries its index) is dropped, reported as skipped, and the rest re-planned (at most
+        ``max_drops``). When no more can be dropped the error is raised again with the
+        region's index in the mission's ``neighborhoods`` list (not the reduced one)."""
         hoods = list(enumerate(scenario.get("neighborhoods", [])))
         dropped: list[str] = []
         n_mavs = len(scenario.get("mavs", []))
@@ -115,9 +117,11 @@ class DmtspnPlanner:
             try:
                 outcome = self._plan_scenario(scn, rng, t_start_s)
             except UnreachableRegionError as exc:
-                if len(dropped) >= self.max_drops or len(hoods) <= n_mavs:
-                    raise
                 k = exc.region  # index in the reduced list
+                if len(dropped) >= self.max_drops or len(hoods) <= n_mavs:
+                    # the caller knows the regions by their index in its own list
+                    original = hoods[k][0] if 0 <= k < len(hoods) else k
+                    raise UnreachableRegionError(str(exc), region=original) from exc
                 log.warning("dropping neighbourhood %d: %s", hoods[k][0], exc)
                 dropped.append(f"region {hoods[k][0]}: dropped, the planner could not "
                                f"reach it ({exc})")

@@ -278,7 +278,7 @@ def _epoch(wr: _Writer, uwb: McapRecorder, hw: HardwareConfig, ep: MissionEpoch,
     for r in loc.ranges:          # the UWB driver's recorder: header = log = receive time
         t = rx()
         uwb.write_range(RangeSample(node=r.a, peer=r.b, distance_m=float(r.range_m),
-                                    t_receive_s=t * 1e-9))
+                                    t_receive_ns=t))
     for rid, v in loc.vio.items():
         rc = hw.robots[rid]
         assert rc.odometry is not None

@@ -98,12 +98,13 @@ def test_a_driver_recording_replays_through_covis_localize(tmp_path: Path) -> No
     cfg = load_run_config(cfg_path)
     bag = tmp_path / "ranges.mcap"
     rec = McapRecorder(bag)
-    t0 = 1_700_000_000.0
+    t0_ns = 1_700_000_000 * 10**9
     for k in range(60):                                     # 6 s at 10 Hz, every ordered pair
         for a, b in itertools.permutations(truth, 2):
             d = math.dist(truth[a], truth[b])
             rec.write_range(RangeSample(node=a, peer=b, distance_m=d,
-                                        t_receive_s=t0 + 0.1 * k + 0.001 * int(a)))
+                                        t_receive_ns=t0_ns + k * 100_000_000
+                                        + int(a) * 1_000_000))
     rec.close()
     run = replay_bag(bag, cfg, tmp_path / "out")
     assert run.complete and not run.missing_nodes
@@ -159,11 +160,11 @@ def test_merge_of_per_module_recordings(tmp_path: Path) -> None:
     from covis.io.bag import iter_messages
 
     files = []
-    for node, offset in (("1", 0.0), ("2", 0.05)):
+    for node, offset in (("1", 0), ("2", 50)):
         rec = McapRecorder(tmp_path / f"n{node}.mcap")
         for k in range(20):
             rec.write_range(RangeSample(node=node, peer="9", distance_m=1.0 + k,
-                                        t_receive_s=100.0 + 0.1 * k + offset))
+                                        t_receive_ns=(100_000 + 100 * k + offset) * 10**6))
         files.append(rec.close())
     counts = merge_mcaps(files, tmp_path / "all.mcap")
     assert counts == {"/uwb/tof/n_1/n_9/distance": 20, "/uwb/tof/n_2/n_9/distance": 20}

@@ -88,15 +88,15 @@ def test_shell_mode_enters_shell_starts_lec_and_records_truth(tmp_path: Path) ->
     emulator: dict[str, object] = {"rate_hz": 20, "garbage_every": 3, "split_frames": True}
     with _session(tmp_path, "shell", "dwm1001-shell", emulator,
                   shell_probe_s=0.2) as (emu, drv, sink):
-        t0 = time.time()
+        t0 = time.time_ns()
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 30, 5.0)
-        t1 = time.time()
+        t1 = time.time_ns()
     assert b"\r\r" in emu.received and b"lec\r" in emu.received
     assert emu.received.index(b"\r\r") < emu.received.index(b"lec\r")
     _check_values(sink.samples, tol_m=0.005)
     assert {s.peer for s in sink.samples} == {"3", "4", "111C"}
-    assert all(t0 <= s.t_receive_s <= t1 for s in sink.samples)
+    assert all(t0 <= s.t_receive_ns <= t1 for s in sink.samples)
     assert drv.diagnostics().garbage_bytes + drv.diagnostics().rejected > 0
 
 
@@ -135,7 +135,7 @@ def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) 
         drv.start()
         _run_until(drv, lambda: len(sink.samples) >= 6, 3.0)
         emu.unplug()
-        t_unplug = time.time()
+        t_unplug = time.time_ns()
         _run_until(drv, lambda: not drv.link.connected, 2.0)
         t_end = time.monotonic() + 0.6                    # stay unplugged ~0.6 s
         while time.monotonic() < t_end:
@@ -143,13 +143,14 @@ def test_unplug_replug_reopens_with_backoff_and_reports_the_gap(tmp_path: Path) 
         assert not drv.link.connected
         n_before = len(sink.samples)
         emu.replug()                                      # new pty, same symlink, TLV mode
-        t_replug = time.time()
+        t_replug = time.time_ns()
         _run_until(drv, lambda: len(sink.samples) >= n_before + 6, 5.0)
     d = drv.diagnostics()
     assert d.opens == 2 and len(d.gaps) == 1
     gap = d.gaps[0]
-    assert t_unplug - 0.5 <= gap.lost_s <= t_replug
-    assert gap.back_s >= t_replug and gap.duration_s >= 0.5
+    assert t_unplug - 500_000_000 <= gap.lost_ns <= t_replug
+    assert gap.back_ns >= t_replug and gap.duration_s >= 0.5
+    assert gap.duration_s == (gap.back_ns - gap.lost_ns) / 1e9      # integer difference
     assert gap.attempts >= 2                               # backed off, retried
     assert "gaps" in d.as_dict() and d.as_dict()["gaps"][0]["duration_s"] >= 0.5
     _check_values(sink.samples[n_before:], tol_m=0.005)    # re-entered the shell, lec again

@@ -123,13 +123,21 @@ def test_localizers_do_not_depend_on_the_stamps_origin(off_ns: int) -> None:
     assert _worst(res_a, res_b) < 1e-9
 
 
+def phases_of(outs: list[MissionOutput]) -> set[MissionPhase]:
+    return {o.phase for o in outs}
+
+
 def _changes(outs: list[MissionOutput]) -> list[tuple[int, tuple[str, ...]]]:
     return [(k, o.events) for k, o in enumerate(outs) if o.events]
 
 
 def test_mission_phases_and_estimates_do_not_depend_on_the_stamps_origin() -> None:
     _, fresh, live = default_scan_run()
-    outs = list(drive(fresh(), live))
+    m0 = fresh()
+    outs = list(drive(m0, live))
+    starts_ns, starts_s = m0.result().phase_starts_ns, m0.result().phase_starts_s
+    assert set(starts_ns) == set(starts_s) >= {p.value for p in phases_of(outs)}
+    assert all(abs(starts_ns[k] / 1e9 - starts_s[k]) < 1e-9 for k in starts_s)
     phases = {o.phase for o in outs}
     assert {MissionPhase.LOCALIZE, MissionPhase.TAKE_OFF, MissionPhase.ORIENT,
             MissionPhase.CALIBRATE, MissionPhase.UGV_SCAN} <= phases
@@ -137,6 +145,7 @@ def test_mission_phases_and_estimates_do_not_depend_on_the_stamps_origin() -> No
         m = fresh()
         shifted = [m.step(_shift(e, off_ns)) for e in live.epochs_seen]
         assert _changes(shifted) == _changes(outs)           # the same epochs
+        assert m.result().phase_starts_ns == {k: v + off_ns for k, v in starts_ns.items()}
         assert [o.t_ns for o in shifted] == [o.t_ns + off_ns for o in outs]  # type: ignore[operator]
         worst = 0.0
         for a, b in zip(outs, shifted, strict=True):

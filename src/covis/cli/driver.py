@@ -186,7 +186,7 @@ def px4_command(
         if bus_odom is not None:
             bus_odom(o)
         if recorder is not None:
-            recorder.write_odometry(odom_topic, o.t_receive_s, frame_id="map",
+            recorder.write_odometry(odom_topic, o.t_receive_ns, frame_id="map",
                                     child_frame_id=f"{robot or 'mav'}/base_link",
                                     position_xyz=o.position_m, orientation_wxyz=o.orientation_wxyz,
                                     velocity_xyz=o.velocity_mps)

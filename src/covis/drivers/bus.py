@@ -62,7 +62,7 @@ class BusRangePublisher:
             w = self._bus.writer(topic, self._msgs.Range, self._qos.QosProfile.SENSOR)
             self._writers[topic] = w
         w.write(self._convert.range_msg(sample.node, sample.peer, sample.distance_m,
-                                        round(sample.t_receive_s * 1e9),
+                                        sample.t_receive_ns,
                                         max_range_m=self.max_range_m))
 
 
@@ -74,7 +74,7 @@ class BusOdometryPublisher:
                                   self._qos.QosProfile.SENSOR)
 
     def __call__(self, odo: Px4Odometry) -> None:
-        self._writer.write(self._convert.odom_msg(self.robot, round(odo.t_receive_s * 1e9),
+        self._writer.write(self._convert.odom_msg(self.robot, odo.t_receive_ns,
                                                   odo.position_m, odo.orientation_wxyz))
 
 

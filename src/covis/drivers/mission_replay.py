@@ -22,6 +22,7 @@ from covis.drivers.team import team_spec
 from covis.io.localize_config import LocalizeRunConfig
 from covis.mission import MissionConfig, MissionOutput, MissionPhase, MissionResult
 from covis.mission.planner import Planner
+from covis.stamps import NS_PER_S
 
 __all__ = ["MissionReplay", "replay_mission"]
 
@@ -31,7 +32,7 @@ class MissionReplay:
     """What the mission made of a recording (estimates only)."""
 
     phase: MissionPhase                  # the phase at the recording's end
-    t0_s: float                          # the recording's start (bag clock)
+    t0_ns: int                           # the recording's start (bag clock, integer ns)
     epochs: int
     result: MissionResult
     rejected: Mapping[str, int]          # messages dropped before the mission, by reason
@@ -41,7 +42,8 @@ class MissionReplay:
         return {
             "phase": self.phase.value,
             "epochs": self.epochs,
-            "phase_starts_s": {k: round(v - self.t0_s, 6) for k, v in res.phase_starts_s.items()},
+            "phase_starts_s": {k: round((v - self.t0_ns) / NS_PER_S, 6)
+                               for k, v in res.phase_starts_ns.items()},
             "orientation_rad": res.orientation_rad,
             "mirrored": res.mirrored,
             "ugv_cloud_points": len(res.ugv_cloud_world),
@@ -81,5 +83,5 @@ def replay_mission(bag: Path, hw: HardwareConfig, cfg: LocalizeRunConfig, *, ori
         for out in drive(m, source, on_output):
             phase, n = out.phase, n + 1
         rejected = dict(source.rejected)
-        t0 = source.t0_s
-    return MissionReplay(phase=phase, t0_s=t0, epochs=n, result=m.result(), rejected=rejected)
+        t0_ns = source.start_ns
+    return MissionReplay(phase=phase, t0_ns=t0_ns, epochs=n, result=m.result(), rejected=rejected)

@@ -21,7 +21,7 @@ import numpy as np
 
 from covis.drivers.uwb.driver import RangeSample
 from covis.io.atomic import temp_beside
-from covis.io.mcap_writer import McapRunWriter, _header, _pose
+from covis.io.mcap_writer import McapRunWriter, _header_ns, _pose
 
 __all__ = ["RANGE_RADIATION_TYPE_UWB", "McapRecorder", "merge_mcaps"]
 
@@ -48,8 +48,8 @@ class McapRecorder(McapRunWriter):
                 name, store.generate_msgdef(name, ros_version=2)[0])
 
     def write_range(self, sample: RangeSample) -> None:
-        self._write(sample.topic, "sensor_msgs/msg/Range", sample.t_receive_s, {
-            "header": _header(sample.t_receive_s, f"n_{sample.node}"),
+        self._write_ns(sample.topic, "sensor_msgs/msg/Range", sample.t_receive_ns, {
+            "header": _header_ns(sample.t_receive_ns, f"n_{sample.node}"),
             "radiation_type": RANGE_RADIATION_TYPE_UWB,
             "field_of_view": 0.0,
             "min_range": 0.0,
@@ -58,15 +58,15 @@ class McapRecorder(McapRunWriter):
         })
 
     def write_odometry(
-        self, topic: str, t_s: float, *, frame_id: str, child_frame_id: str,
+        self, topic: str, t_ns: int, *, frame_id: str, child_frame_id: str,
         position_xyz: np.ndarray, orientation_wxyz: np.ndarray,
         velocity_xyz: np.ndarray | None = None,
     ) -> None:
         v = (np.zeros(3) if velocity_xyz is None
              else np.nan_to_num(np.asarray(velocity_xyz, dtype=np.float64).reshape(3)))
         cov = [0.0] * 36
-        self._write(topic, "nav_msgs/msg/Odometry", t_s, {
-            "header": _header(t_s, frame_id),
+        self._write_ns(topic, "nav_msgs/msg/Odometry", t_ns, {
+            "header": _header_ns(t_ns, frame_id),
             "child_frame_id": child_frame_id,
             "pose": {"pose": _pose(position_xyz, orientation_wxyz), "covariance": cov},
             "twist": {"twist": {

@@ -24,6 +24,7 @@ from covis.evaluation.alignment import align_2d, error_stats
 from covis.evaluation.lever_arm import fit_lever_arm_alignment
 from covis.io.uwb_replay import ReplayRun
 from covis.localization import LocalizerState
+from covis.stamps import Elapsed, stamp_ns
 
 __all__ = ["localize_metrics"]
 
@@ -79,8 +80,11 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     pair_err_cm: list[float] = []
     unaligned: list[float] = []
     ambiguous: set[str] = set()
-    t_start = results[0].t_s if results else 0.0
-    for res in results:
+    # Seconds since the first epoch, from the integer stamps (absolute stamps, 1.7e9 s,
+    # lose precision as float differences).
+    elapsed = Elapsed()
+    since_s = [elapsed.s(stamp_ns(r.t_ns, r.t_s)) for r in results]
+    for res, t_rel_s in zip(results, since_s, strict=True):
         if res.state is LocalizerState.AMBIGUOUS:
             ambiguous.update(res.ambiguous_nodes)
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
@@ -114,7 +118,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
                 y_row[j] = math.atan2(tpn[4], tpn[3])
             lever_rows.append((e_row, t_row, y_row, res.orientation_rad is None,
                                res.bias_calibrated))
-            lever_t.append(res.t_s - t_start)
+            lever_t.append(t_rel_s)
         for n, e in zip(names, al.errors_m, strict=True):
             errs.append(float(e))
             per_node[n].append(float(e))
@@ -158,7 +162,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
         late = [r for r, t in zip(lever_rows, lever_t, strict=True) if t >= LORO_AFTER_S]
         if late and "error" not in metrics["antenna_frame_truth"]:
             metrics["antenna_frame_truth"].update(_loro_block(late, truth_nodes))
-    after = [r for r in results if r.t_s - t_start >= AVAILABILITY_AFTER_S]
+    after = [r for r, t in zip(results, since_s, strict=True) if t >= AVAILABILITY_AFTER_S]
     metrics["localized_fraction"] = (
         sum(r.state in _LOCALIZED for r in after) / len(after) if after else None)
     if pair_err_cm:

@@ -115,7 +115,12 @@ def _time_of_ns(ns: int) -> dict[str, int]:
 
 def _header(t_s: float, frame_id: str) -> dict[str, Any]:
     """A header stamped ``t_s`` seconds (absolute: no start offset)."""
-    return {"stamp": _time_of_ns(stamp_ns(t_s)), "frame_id": frame_id}
+    return _header_ns(stamp_ns(t_s), frame_id)
+
+
+def _header_ns(t_ns: int, frame_id: str) -> dict[str, Any]:
+    """A header stamped ``t_ns`` integer nanoseconds (absolute: no start offset)."""
+    return {"stamp": _time_of_ns(int(t_ns)), "frame_id": frame_id}
 
 
 def _pose(position_xyz: np.ndarray, orientation_wxyz: np.ndarray) -> dict[str, Any]:
@@ -170,9 +175,15 @@ class McapRunWriter:
     # -- messages ------------------------------------------------------------------------
     def _write(self, topic: str, schema: str, t_s: float, message: Mapping[str, Any],
                *, stream: bool = False) -> None:
+        self._write_ns(topic, schema, self.ns(t_s), message, stream=stream)
+
+    def _write_ns(self, topic: str, schema: str, ns: int, message: Mapping[str, Any],
+                  *, stream: bool = False) -> None:
+        """``_write`` at the absolute stamp ``ns`` (integer nanoseconds, no start offset)."""
         if self._closed:
             raise RuntimeError("McapRunWriter is closed")
-        ns = self.ns(t_s)
+        if ns < 0:
+            raise ValueError(f"timestamp must be >= 0, got {ns} ns")
         if stream:   # strictly increasing: the order of the stream survives any reader
             ns = self._stream_ns = max(self._stream_ns + 1, ns)
         seq = self.counts.get(topic, 0)

@@ -35,6 +35,7 @@ from covis.reconstruction import (
     transform_points,
     voxel_downsample,
 )
+from covis.stamps import ns_from_s, stamp_ns
 
 __all__ = ["DepthMerge", "FrameRecord", "check_extrinsic"]
 
@@ -43,12 +44,16 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, eq=False)
 class FrameRecord:
-    """One MAV depth frame as the mission used it (camera-frame points + estimated pose)."""
+    """One MAV depth frame as the mission used it (camera-frame points + estimated pose).
+
+    ``t_s`` is the frame's stamp as the source gave it, ``t_ns`` the same in integer
+    nanoseconds: the refinement's time windows are differences of ``t_ns``."""
 
     mav: str
     t_s: float
     points_cam: np.ndarray
     T_world_cam_est: np.ndarray
+    t_ns: int
     T_world_cam_refined: np.ndarray | None = None
 
 
@@ -93,7 +98,7 @@ class DepthMerge:
                 continue
             pts = voxel_downsample(pts, cfg.depth_voxel_m)
             T = T_from_pose(pose.position_xyz, pose.orientation_wxyz) @ self.T_body_cam_of(f.mav)
-            self.frames.append(FrameRecord(f.mav, f.t_s, pts, T))
+            self.frames.append(FrameRecord(f.mav, f.t_s, pts, T, stamp_ns(f.t_ns, f.t_s)))
 
     def merge(self, ugv_cloud: np.ndarray) -> None:
         """Merge the MAV depth clouds with the UGV cloud; optional refinement.
@@ -116,22 +121,23 @@ class DepthMerge:
             target = RegistrationTarget(ugv_cloud, cfg.merge_voxel_m)
             out: list[FrameRecord] = []
             for mav in self.team.mav_ids:
-                mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_s)
+                mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_ns)
                 windows = [mine[k : k + cfg.refine_window_frames]
                            for k in range(0, len(mine), cfg.refine_window_frames)]
                 pairs = [self._window_clouds(w, target) for w in windows]
-                t_mid = np.array([0.5 * (w[0].t_s + w[-1].t_s) for w in windows])
+                mid2 = np.array(_window_mid2_ns(windows), dtype=np.int64)
+                yaw_window2 = 2 * ns_from_s(cfg.refine_yaw_window_s)
                 yaws = np.array([self._window_yaw(*p) if p is not None and cfg.refine_yaw
                                  else np.nan for p in pairs])
                 corrections = []
                 for i, p in enumerate(pairs):
-                    near = yaws[(np.abs(t_mid - t_mid[i]) <= cfg.refine_yaw_window_s)
+                    near = yaws[(np.abs(mid2 - mid2[i]) <= yaw_window2)
                                 & np.isfinite(yaws)]
                     yaw = float(np.median(near)) if near.size else 0.0
                     cam = np.mean([f.T_world_cam_est[:3, 3] for f in windows[i]], axis=0)
                     corrections.append(None if p is None else self._refine(*p, yaw, cam))
                 out += _apply_corrections(windows, corrections, cfg.refine_max_gap_s)
-            frames = sorted(out, key=lambda f: (f.t_s, f.mav))
+            frames = sorted(out, key=lambda f: (f.t_ns, f.mav))
             self.refined = sum(
                 f.T_world_cam_refined is not None
                 and not np.array_equal(f.T_world_cam_refined, f.T_world_cam_est) for f in frames
@@ -231,6 +237,12 @@ def _window_centre(w: list[FrameRecord]) -> np.ndarray:
     return np.asarray(np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0), dtype=np.float64)
 
 
+def _window_mid2_ns(windows: list[list[FrameRecord]]) -> list[int]:
+    """Twice each window's mid stamp (its first and last frames' ``t_ns`` summed): the
+    windows' time tests are exact integer comparisons, whatever the stamps' origin."""
+    return [w[0].t_ns + w[-1].t_ns for w in windows]
+
+
 def _apply_corrections(
     windows: list[list[FrameRecord]], corrections: list[np.ndarray | None], max_gap_s: float
 ) -> list[FrameRecord]:
@@ -238,7 +250,8 @@ def _apply_corrections(
     register) borrow the corrections of the nearest registered windows before and after
     (within ``max_gap_s``): expressed about each window's centre, the translations are
     interpolated in time and the rotation is the nearer window's."""
-    t_mid = [0.5 * (w[0].t_s + w[-1].t_s) for w in windows]
+    mid2 = _window_mid2_ns(windows)
+    gap2 = 2 * ns_from_s(max_gap_s)
     centres = [_window_centre(w) for w in windows]
     local: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for i, c in enumerate(corrections):
@@ -251,10 +264,10 @@ def _apply_corrections(
         if Rt is None and local:
             before = [j for j in local if j < i]
             after = [j for j in local if j > i]
-            cands = [j for j in (before[-1:] + after[:1]) if abs(t_mid[j] - t_mid[i]) <= max_gap_s]
+            cands = [j for j in (before[-1:] + after[:1]) if abs(mid2[j] - mid2[i]) <= gap2]
             if len(cands) == 2:
                 a, b = cands
-                wgt = (t_mid[i] - t_mid[a]) / max(t_mid[b] - t_mid[a], 1e-9)
+                wgt = (mid2[i] - mid2[a]) / max(mid2[b] - mid2[a], 1)
                 Rt = (local[a][0] if wgt < 0.5 else local[b][0],
                       (1 - wgt) * local[a][1] + wgt * local[b][1])
             elif len(cands) == 1:

@@ -20,7 +20,7 @@ import logging
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,6 @@ import numpy as np
 from covis.errors import PlanningError
 from covis.localization import (
     CollaborativeLocalizer,
-    LidarScan,
     LocalizationEpoch,
     LocalizationResult,
     LocalizerConfig,
@@ -117,6 +116,8 @@ class MissionResult:
     refined_frames: int
     nlos_weighted_ranges: int = 0
     """Ranges given ``nlos_range_sigma_m`` (their path crossed a mapped obstacle)."""
+    phase_starts_ns: Mapping[str, int] = field(default_factory=dict)
+    """``phase_starts_s`` as the integer stamps (durations between them are exact)."""
 
 
 class Mission:
@@ -158,6 +159,7 @@ class Mission:
         self._now: tuple[float, int] = (0.0, 0)  # this epoch's stamp (source s, ns)
         self._phase_t0_ns = 0
         self._phase_starts: dict[str, float] = {}
+        self._phase_starts_ns: dict[str, int] = {}
         self._phase_wall: dict[str, float] = {}
         self._wall_t0 = time.perf_counter()
         self._last: LocalizationResult | None = None
@@ -243,6 +245,7 @@ class Mission:
             merged_cloud=self._depth.merged,
             refined_frames=self._depth.refined,
             nlos_weighted_ranges=self.nlos_flagged,
+            phase_starts_ns=dict(self._phase_starts_ns),
         )
 
     def _gate_poses(self, raw: LocalizationResult, vio: Mapping[str, VioSample],
@@ -296,6 +299,7 @@ class Mission:
         self.phase = phase
         self._phase_t0_ns = self._now[1]
         self._phase_starts.setdefault(phase.value, t)
+        self._phase_starts_ns.setdefault(phase.value, self._now[1])
 
     def _advance(self, loc: LocalizationResult, epoch: MissionEpoch) -> None:
         cfg = self.config
@@ -438,9 +442,7 @@ class Mission:
                     for m in self.team.mavs
                     if m.start_in_view_of in (None, scan.ugv)
                 )
-                scan = LidarScan(
-                    ugv=scan.ugv, t_s=scan.t_s, points_xyz=scan.points_xyz, visible_mavs=in_view
-                )
+                scan = replace(scan, visible_mavs=in_view)   # its stamps (t_ns) kept
             scans.append(scan)
         return replace(loc_epoch, lidar=tuple(scans))
 

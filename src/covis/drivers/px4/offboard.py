@@ -42,7 +42,7 @@ _NAN3 = [math.nan] * 3
 class Px4Odometry:
     """The MAV's state from PX4, in the team ENU frame (FLU body)."""
 
-    t_receive_s: float
+    t_receive_ns: int   # wall clock (UNIX integer ns) when the message was taken
     position_m: np.ndarray
     orientation_wxyz: np.ndarray
     velocity_mps: np.ndarray
@@ -210,7 +210,7 @@ class Px4Offboard:
                 self.on_odometry(odo)
 
     def _convert_odometry(self, m: Any) -> Px4Odometry | None:
-        t = time.time()
+        t = time.time_ns()
         if self.cfg.odometry == "vehicle_odometry":
             msgs = _msgs()
             if m.pose_frame != msgs.POSE_FRAME_NED or not np.all(np.isfinite(m.position)):

@@ -8,7 +8,7 @@ Per (re)open of the port the protocol session brings the module into a streaming
 - ``line``: send the configured ``init_commands`` once.
 
 Every reading becomes a :class:`RangeSample` stamped with the receive time (wall clock when
-the bytes were read) and named by node ids: the module's own ``--id`` and the peer's address
+the bytes were read, UNIX integer nanoseconds) and named by node ids: the module's own ``--id`` and the peer's address
 mapped through ``addresses`` (unmapped peers keep the address as printed).  A port that is open
 but yields no valid frame for ``no_frame_timeout_s`` raises :class:`UwbNoDataError` (baud rate
 or mode wrong); an unplugged port is reopened with backoff and the outage is kept in
@@ -65,7 +65,7 @@ class RangeSample:
     node: str          # the reporting node's id
     peer: str          # the peer's node id (or its address as printed when unmapped)
     distance_m: float
-    t_receive_s: float  # wall clock (UNIX seconds) when the bytes were read
+    t_receive_ns: int  # wall clock (UNIX integer ns) when the bytes were read
     quality: int | None = None
 
     @property
@@ -119,7 +119,8 @@ class UwbDiagnostics:
             "self_pairs_dropped": self.self_pairs_dropped, "opens": self.opens,
             "connected": self.connected, "per_peer": dict(self.per_peer),
             "gaps": [
-                {"lost_s": g.lost_s, "back_s": g.back_s, "duration_s": round(g.duration_s, 3),
+                {"lost_ns": g.lost_ns, "back_ns": g.back_ns,
+                 "duration_s": round(g.duration_s, 3),
                  "attempts": g.attempts, "reason": g.reason}
                 for g in self.gaps
             ],
@@ -151,7 +152,7 @@ class UwbDriver:
         addresses: Mapping[str, str] | None = None,
         sinks: Iterable[RangeSink] = (),
         monotonic: Callable[[], float] = time.monotonic,
-        wall_clock: Callable[[], float] = time.time,
+        wall_clock: Callable[[], int] = time.time_ns,
     ) -> None:
         self.link = link
         self.cfg = cfg
@@ -247,7 +248,7 @@ class UwbDriver:
         return out
 
     def _sample(self, node_addr: str | None, peer_addr: str, distance_m: float,
-                quality: int | None, t_rx: float) -> RangeSample | None:
+                quality: int | None, t_rx: int) -> RangeSample | None:
         node = self.addresses.get(node_addr, node_addr) if node_addr else self.node
         node = re.sub(r"[^A-Za-z0-9_]", "_", node)
         peer = re.sub(r"[^A-Za-z0-9_]", "_", self.addresses.get(peer_addr, peer_addr))
@@ -256,7 +257,7 @@ class UwbDriver:
             return None
         self.samples += 1
         self.per_peer[peer] += 1
-        return RangeSample(node=node, peer=peer, distance_m=distance_m, t_receive_s=t_rx,
+        return RangeSample(node=node, peer=peer, distance_m=distance_m, t_receive_ns=t_rx,
                            quality=quality)
 
     def run(self, *, should_stop: Callable[[], bool] = lambda: False,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from covis.drivers.errors import DriverError, UwbError
+from covis.stamps import NS_PER_S
 
 __all__ = ["LinkGap", "ReopeningSerial", "SerialLike", "open_pyserial"]
 
@@ -36,16 +37,17 @@ class SerialLike(Protocol):
 
 @dataclass(frozen=True)
 class LinkGap:
-    """One outage of the port: lost at ``lost_s``, back at ``back_s`` (wall clock, s)."""
+    """One outage of the port: lost at ``lost_ns``, back at ``back_ns`` (wall clock, UNIX
+    integer nanoseconds; the duration is their integer difference)."""
 
-    lost_s: float
-    back_s: float
+    lost_ns: int
+    back_ns: int
     attempts: int
     reason: str
 
     @property
     def duration_s(self) -> float:
-        return self.back_s - self.lost_s
+        return (self.back_ns - self.lost_ns) / NS_PER_S
 
 
 def open_pyserial(path: str, baud: int, read_timeout_s: float) -> SerialLike:
@@ -89,7 +91,7 @@ class ReopeningSerial:
         backoff_initial_s: float = 0.1,
         backoff_max_s: float = 2.0,
         opener: Callable[[str, int, float], SerialLike] = open_pyserial,
-        wall_clock: Callable[[], float] = time.time,
+        wall_clock: Callable[[], int] = time.time_ns,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.path = path
@@ -102,7 +104,7 @@ class ReopeningSerial:
         self._sleep = sleep
         self._errors = _serial_errors()
         self._port: SerialLike | None = None
-        self._lost_s: float | None = None
+        self._lost_ns: int | None = None
         self._lost_reason = ""
         self._attempts = 0
         self._delay_s = backoff_initial_s
@@ -115,9 +117,9 @@ class ReopeningSerial:
         return self._port is not None
 
     @property
-    def outage_since_s(self) -> float | None:
-        """Wall time the current outage began, or None while connected."""
-        return self._lost_s
+    def outage_since_ns(self) -> int | None:
+        """Wall time (UNIX ns) the current outage began, or None while connected."""
+        return self._lost_ns
 
     def open(self) -> None:
         """First open; a failure here is a :class:`UwbError` naming the port."""
@@ -161,7 +163,7 @@ class ReopeningSerial:
 
     def _lose(self, exc: BaseException) -> None:
         self.close()
-        self._lost_s = self._wall()
+        self._lost_ns = self._wall()
         self._lost_reason = _reason(exc)
         self._attempts = 0
         self._delay_s = self.backoff_initial_s
@@ -176,11 +178,11 @@ class ReopeningSerial:
             self._delay_s = min(self._delay_s * 2.0, self.backoff_max_s)
             return False
         self.opens += 1
-        lost = self._lost_s if self._lost_s is not None else self._wall()
-        gap = LinkGap(lost_s=lost, back_s=self._wall(), attempts=self._attempts,
+        lost = self._lost_ns if self._lost_ns is not None else self._wall()
+        gap = LinkGap(lost_ns=lost, back_ns=self._wall(), attempts=self._attempts,
                       reason=self._lost_reason)
         self.gaps.append(gap)
-        self._lost_s = None
+        self._lost_ns = None
         log.warning("%s: back after %.2f s (%d attempts)", self.path, gap.duration_s,
                     gap.attempts)
         return True

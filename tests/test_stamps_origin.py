@@ -1,0 +1,103 @@
+"""Time windows computed from integer stamps: the results do not depend on the stamps' origin.
+
+At an absolute clock (1.7e9 s, a recording's or the UWB driver's wall clock) a float in
+seconds resolves about 2.4e-7 s, so a window test such as ``|t_b - t_a| <= 10.3 s`` on two
+float stamps exactly 10.3 s apart may fail, and a stamp written through float seconds is
+off by tens of nanoseconds.  The cases below are checked against their closed forms with
+zero-based and with absolute stamps: the depth merge's correction windows (built at such
+a boundary; the test checks that float seconds miss it), the localize metrics'
+availability window, and the UWB driver's receive stamps as recorded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from covis.drivers.record import McapRecorder
+from covis.drivers.uwb.driver import RangeSample
+from covis.evaluation.localize import localize_metrics
+from covis.io.bag import iter_messages
+from covis.io.uwb_replay import ReplayRun
+from covis.localization import HealthRecord, LocalizationResult, LocalizerState
+from covis.mission.depth_merge import FrameRecord, _apply_corrections
+
+NS = 1_000_000_000
+ORIGINS_NS = (0, 1_700_000_000 * NS + 123_456_789)
+
+
+def _frame(t_ns: int, x_m: float) -> FrameRecord:
+    T = np.eye(4)
+    T[0, 3] = x_m
+    return FrameRecord("mav1", t_ns * 1e-9, np.zeros((1, 3)), T, t_ns)
+
+
+def _shift_of(f: FrameRecord) -> np.ndarray:
+    assert f.T_world_cam_refined is not None
+    return np.asarray(f.T_world_cam_refined[:3, 3] - f.T_world_cam_est[:3, 3])
+
+
+@pytest.mark.parametrize("t0_ns", ORIGINS_NS)
+def test_depth_merge_correction_windows_use_integer_stamps(t0_ns: int) -> None:
+    """Windows A (corrected), B (not), C (corrected), D (not), E (corrected), with mids at
+    0, 2.575, 10.3, 20.6 and 41.2 s; max gap 10.3 s.  B lies between A and C: its
+    translation is interpolated, 0.75 tA + 0.25 tC.  D's neighbours C and E are 10.3 s and
+    20.6 s away: only C is within the gap (exactly at it), so D takes C's translation."""
+    mids_s = (0.0, 2.575, 10.3, 20.6, 41.2)
+    stamps = [(t0_ns + round(m * NS) - NS // 10, t0_ns + round(m * NS) + NS // 10)
+              for m in mids_s]
+    windows = [[_frame(a, 0.0), _frame(b, 0.0)] for a, b in stamps]
+    t_a, t_c, t_e = np.array([0.4, 0, 0]), np.array([0, -0.8, 0]), np.array([0, 0, 0.2])
+
+    def corr(t: np.ndarray) -> np.ndarray:
+        c = np.eye(4)
+        c[:3, 3] = t
+        return c
+
+    out = _apply_corrections(windows, [corr(t_a), None, corr(t_c), None, corr(t_e)], 10.3)
+    shifts = [_shift_of(f) for f in out]
+    want = [t_a, 0.75 * t_a + 0.25 * t_c, t_c, t_c, t_e]
+    for k, w in enumerate(want):
+        np.testing.assert_allclose(shifts[2 * k], w, atol=1e-12)
+        np.testing.assert_allclose(shifts[2 * k + 1], w, atol=1e-12)
+    if t0_ns:   # float seconds miss the 10.3 s of D's gap to C, the boundary above
+        mid_s = [0.5 * (a * 1e-9 + b * 1e-9) for a, b in stamps]
+        assert abs(mid_s[3] - mid_s[2]) > 10.3
+
+
+def _result(t0_ns: int, k: int, state: LocalizerState) -> LocalizationResult:
+    t_ns = t0_ns + k * NS // 10
+    pos = {"a": np.zeros(2), "b": np.array([4.0, 0.0]), "c": np.array([0.0, 3.0])}
+    h = HealthRecord(t_ns * 1e-9, 3, 3, True, 1.0, 1.0, True, state, None)
+    return LocalizationResult(t_s=t_ns * 1e-9, t_ns=t_ns, state=state, health=h,
+                              positions_xy=pos, poses={}, orientation_rad=0.0, mirrored=False)
+
+
+@pytest.mark.parametrize("t0_ns", ORIGINS_NS)
+def test_localize_availability_window_uses_integer_stamps(t0_ns: int) -> None:
+    """Epochs every 0.1 s, WAIT_RIGID for the first 2 s and at 2.0 s exactly (k = 20),
+    LOCALIZED after: the availability after 2 s counts k = 20..39, 19 of 20 localized
+    (at 1.7e9 s float seconds happen to get this 2 s exactly: it is a multiple of their
+    resolution)."""
+    states = [LocalizerState.WAIT_RIGID if k <= 20 else LocalizerState.LOCALIZED
+              for k in range(40)]
+    results = tuple(_result(t0_ns, k, s) for k, s in enumerate(states))
+    run = ReplayRun(out_dir=Path("."), results=results, truth={}, states={},
+                    rejected_ranges={}, missing_nodes=[], nodes=["a", "b", "c"],
+                    t0_s=t0_ns * 1e-9)
+    assert localize_metrics(run)["localized_fraction"] == pytest.approx(19 / 20)
+
+
+def test_uwb_receive_stamps_are_recorded_to_the_nanosecond(tmp_path: Path) -> None:
+    stamps = [1_700_000_000 * NS + 123_456_789 + k * 1_000_003 for k in range(50)]
+    assert any(round((t * 1e-9) * 1e9) != t for t in stamps)       # float seconds lose them
+    rec = McapRecorder(tmp_path / "u.mcap")
+    for k, t in enumerate(stamps):
+        rec.write_range(RangeSample(node="1", peer="2", distance_m=1.0 + k, t_receive_ns=t))
+    rec.close()
+    msgs = list(iter_messages(tmp_path / "u.mcap"))
+    assert [m.t_ns for m in msgs] == stamps
+    header = [m.msg.header.stamp for m in msgs]  # type: ignore[union-attr]
+    assert [s.sec * NS + s.nanosec for s in header] == stamps

@@ -212,25 +212,68 @@ def test_fast_path_matches_the_typer_command(tmp_path: Path,
         assert code == 2 and (out, err) == (typer_res.stdout, typer_res.stderr)
 
 
-def test_large_framework_imports_scipy_without_unused_numpy_submodules(tmp_path: Path) -> None:
-    # 160 nodes (sparse paths): the JSON matches the library's CRLB, scipy is imported
-    # without numpy.f2py / numpy.testing, and numpy's public names are restored after.
+def test_large_framework_needs_no_scipy_and_matches_dense(tmp_path: Path) -> None:
+    # 160 nodes (beyond every dense size: the block-tridiagonal paths): no scipy import, and
+    # the JSON's CRLB, rigidity eigenvalue and lambda_2 equal dense eigendecompositions
+    from covis.graph import rigidity_eigenvalue
+    from covis.graph.connectivity import algebraic_connectivity
+
     rng = np.random.default_rng(3)
-    p = rng.uniform(0.0, 12.0, (160, 2))
-    iu = np.triu_indices(160, 1)
+    n = 160
+    p = rng.uniform(0.0, 12.0, (n, 2))
+    iu = np.triu_indices(n, 1)
     near = np.linalg.norm(p[iu[0]] - p[iu[1]], axis=1) < 2.5
     e = np.stack([iu[0][near], iu[1][near]], axis=1)
     path = tmp_path / "big.json"
-    path.write_text(json.dumps({"dim": 2, "positions": {f"n{i}": p[i].tolist() for i in range(160)},
+    path.write_text(json.dumps({"dim": 2, "positions": {f"n{i}": p[i].tolist() for i in range(n)},
                                 "edges": [[f"n{a}", f"n{b}"] for a, b in e.tolist()],
                                 "sigma_m": 0.1}))
     probe = (
         "import sys, json\n"
-        "import numpy\n"
-        "before = list(numpy.__all__), sorted(dir(numpy))\n"
         "from covis.cli._rigidity_core import load_framework, rigidity_document\n"
         f"doc = rigidity_document(load_framework(__import__('pathlib').Path({str(path)!r})))\n"
-        "print(json.dumps({'crlb': doc['crlb_rmse_m'], 'scipy': 'scipy.sparse' in sys.modules,\n"
+        "print(json.dumps({'doc': doc, 'scipy': 'scipy' in sys.modules}))\n"
+    )
+    out = json.loads(subprocess.run([sys.executable, "-c", probe], capture_output=True,
+                                    text=True, check=True).stdout)
+    assert not out["scipy"]
+    doc = out["doc"]
+    ref = crlb_anchor_free(p, e, np.full(len(e), 0.1), method="dense")
+    assert np.isfinite(ref).all()
+    np.testing.assert_allclose([doc["crlb_rmse_m"][f"n{i}"] for i in range(n)], ref, rtol=1e-9)
+    gram = np.zeros((2 * n, 2 * n))
+    lap = np.zeros((n, n))
+    for a, b in e.tolist():
+        u = p[a] - p[b]
+        blk = np.outer(u, u)
+        for i, j, sign in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+            gram[2 * i:2 * i + 2, 2 * j:2 * j + 2] += sign * blk
+            lap[i, j] += sign
+    lam4 = np.linalg.eigvalsh(gram)[3]
+    lam2 = np.linalg.eigvalsh(lap)[1]
+    assert doc["rigidity_eigenvalue"] == pytest.approx(lam4, rel=1e-9)
+    assert doc["algebraic_connectivity"] == pytest.approx(lam2, rel=1e-9)
+    # the library's sparse paths directly (also in 3D), against the same truths
+    assert rigidity_eigenvalue(p, e, method="sparse") == pytest.approx(lam4, rel=1e-9)
+    assert algebraic_connectivity(n, e, method="sparse") == pytest.approx(lam2, rel=1e-9)
+    q = rng.uniform(0.0, 6.0, (n, 3))
+    near3 = np.linalg.norm(q[iu[0]] - q[iu[1]], axis=1) < 2.6
+    e3 = np.stack([iu[0][near3], iu[1][near3]], axis=1)
+    dense3 = rigidity_eigenvalue(q, e3, method="dense")
+    assert dense3 > 0.0
+    assert rigidity_eigenvalue(q, e3, method="sparse") == pytest.approx(dense3, rel=1e-9)
+
+
+def test_lean_scipy_import_skips_unused_numpy_submodules() -> None:
+    # beyond the NumPy-only sizes the CLI imports scipy without numpy.f2py / numpy.testing,
+    # and numpy's public names are restored after
+    probe = (
+        "import sys, json\n"
+        "import numpy\n"
+        "before = list(numpy.__all__), sorted(dir(numpy))\n"
+        "from covis.cli._rigidity_core import _import_scipy_lean\n"
+        "_import_scipy_lean()\n"
+        "print(json.dumps({'scipy': 'scipy.sparse.linalg' in sys.modules,\n"
         "    'f2py': 'numpy.f2py' in sys.modules, 'testing': 'numpy.testing' in sys.modules,\n"
         "    'restored': before == (list(numpy.__all__), sorted(dir(numpy)))}))\n"
     )
@@ -238,6 +281,3 @@ def test_large_framework_imports_scipy_without_unused_numpy_submodules(tmp_path:
                                     text=True, check=True).stdout)
     assert out["scipy"] and out["restored"]
     assert not out["f2py"] and not out["testing"]
-    ref = crlb_anchor_free(p, e, np.full(len(e), 0.1), method="dense")
-    assert np.isfinite(ref).all()
-    np.testing.assert_allclose([out["crlb"][f"n{i}"] for i in range(160)], ref, rtol=1e-9)

@@ -210,11 +210,10 @@ def rigidity_document(fw: FrameworkFile) -> dict[str, Any]:
     """The JSON object `covis rigidity` prints for one framework."""
     import numpy as np
 
-    from covis.graph.crlb import DENSE_MAX_NODES as CRLB_DENSE
-    from covis.graph.rigidity import DENSE_MAX_NODES as RIGIDITY_DENSE
+    from covis.graph._tridiag import EIGEN_MAX_NODES
 
-    if fw.positions.shape[0] > min(CRLB_DENSE, RIGIDITY_DENSE):
-        _import_scipy_lean()  # the sparse paths need scipy
+    if fw.positions.shape[0] > EIGEN_MAX_NODES:
+        _import_scipy_lean()  # beyond the NumPy-only sizes the eigenvalues need scipy
     from covis.graph.report import analyze_framework
 
     rep = analyze_framework(fw.positions, fw.edges, sigmas_m=fw.sigmas_m, nodes=fw.nodes)

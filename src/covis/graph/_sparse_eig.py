@@ -12,6 +12,7 @@ non-trivial eigenvalue is zero) the factorisation fails or ``mu`` is huge, givin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,14 +35,24 @@ def orthonormal_basis(vectors: FloatArray, rel_tol: float = 1e-10) -> FloatArray
 
 
 def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
-    """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned."""
-    import scipy.linalg
+    """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned.
 
+    The first ``k`` pivots of a column-pivoted QR of ``null_basis.T`` (Businger-Golub: at
+    each step the coordinate whose row has the largest part orthogonal to the rows already
+    chosen; as LAPACK ``dgeqp3``), here by Gram-Schmidt on the k columns (k <= 6).
+    """
     k = null_basis.shape[1]
     if k == 0:
         return np.zeros(0, dtype=np.intp)
-    _, _, piv = scipy.linalg.qr(null_basis.T, mode="economic", pivoting=True)
-    return np.sort(piv[:k]).astype(np.intp)
+    rest = np.array(null_basis, dtype=np.float64)  # (n, k): rows are the candidates
+    piv = np.zeros(k, dtype=np.intp)
+    for step in range(k):
+        j = int(np.argmax(np.einsum("ij,ij->i", rest, rest)))
+        piv[step] = j
+        q = rest[j] / np.linalg.norm(rest[j])
+        rest -= np.outer(rest @ q, q)
+        rest[j] = 0.0
+    return np.sort(piv)
 
 
 def factor_block(matrix: sp.csr_array, free: npt.NDArray[np.intp]) -> spla.SuperLU | None:
@@ -105,6 +116,47 @@ def smallest_nontrivial_eigenvalue(matrix: sp.csr_array, null_basis: FloatArray)
     if not np.isfinite(mu) or mu <= 0:  # singular (zero mode): the eigenvalue is zero
         return 0.0
     return max(1.0 / mu, 0.0)
+
+
+def lanczos_largest(apply: Callable[[FloatArray], FloatArray], v0: FloatArray, *,
+                    tol: float = 1e-10, max_iterations: int = 300) -> float | None:
+    """Largest eigenvalue of a symmetric positive semi-definite operator by Lanczos with
+    full reorthogonalisation (NumPy only), started from ``v0``.
+
+    Stops when the Ritz residual ``|A x - theta x| = beta_j |s_j|`` is at most ``tol *
+    theta`` (ARPACK's criterion for ``eigsh(..., tol=tol)``), or on an invariant subspace.
+    None when not converged within ``max_iterations`` (the caller decides otherwise).
+    """
+    n = v0.shape[0]
+    norm0 = float(np.linalg.norm(v0))
+    if norm0 == 0.0:
+        return None
+    m_max = min(max_iterations, n)
+    basis = np.zeros((m_max + 1, n))
+    basis[0] = v0 / norm0
+    alpha = np.zeros(m_max)
+    beta = np.zeros(m_max)
+    for j in range(m_max):
+        w = apply(basis[j])
+        alpha[j] = float(basis[j] @ w)
+        w -= alpha[j] * basis[j]
+        if j:
+            w -= beta[j - 1] * basis[j - 1]
+        for _ in range(2):  # full reorthogonalisation, twice (CGS2)
+            w -= (basis[:j + 1] @ w) @ basis[:j + 1]
+        beta[j] = float(np.linalg.norm(w))
+        last = j + 1 == m_max
+        if (j >= 2 and (j % 3 == 2 or last)) or beta[j] == 0.0:
+            tri = np.diag(alpha[:j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
+            vals, vecs = np.linalg.eigh(tri)
+            theta = float(vals[-1])
+            if beta[j] * abs(float(vecs[-1, -1])) <= tol * abs(theta) or (
+                    beta[j] <= 1e-14 * abs(theta)):
+                return theta
+        if beta[j] == 0.0:
+            return None
+        basis[j + 1] = w / beta[j]
+    return None
 
 
 def largest_eigenvalue(matrix: sp.csr_array) -> float:

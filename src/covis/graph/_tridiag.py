@@ -13,8 +13,9 @@ block (pinned coordinates removed) any matrix ``sum_(ij in E) w_ij (e_i - e_j)(e
 with ``L_i L_i^T = S_i = D_i - C_(i-1) C_(i-1)^T`` and ``C_i = B_i L_i^-T``. Solves are one
 forward and one backward sweep. The diagonal blocks of the inverse ``Z = L^-T L^-1`` follow
 from the Takahashi recurrence ``Z_ii = L_i^-T (I + C_i^T Z_(i+1,i+1) C_i) L_i^-1`` from the
-last block back. Everything is dense LAPACK on blocks of a few dozen coordinates: exact (the
-same numbers as a dense Cholesky up to rounding) and linear in the number of blocks.
+last block back. Everything is dense LAPACK (through NumPy) on blocks of a few dozen
+coordinates: exact (the same numbers as a dense Cholesky up to rounding) and linear in the
+number of blocks. The module needs NumPy only (no scipy import on this path).
 
 The coupling ``B_i`` is nonzero only in the rows ``R_(i+1)`` of block i+1 (nodes with an
 edge into block i) and the columns ``Q_i`` of block i (nodes with an edge into block i+1).
@@ -27,12 +28,10 @@ inverse per block plus products of the interface size.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg.lapack as lapack
-import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
@@ -40,15 +39,31 @@ IndexArray = npt.NDArray[np.intp]
 MIN_BLOCK_NODES = 30
 """Consecutive BFS levels are merged until a block holds at least this many nodes."""
 
+EIGEN_MAX_NODES = 3000
+"""Largest graph whose eigenvalues (:func:`smallest_nontrivial_eigenvalue`) and stress
+certificate take this path. The work grows as N w^2 (w: the width of a BFS level, about
+sqrt(N) nodes for ranging graphs in the plane), a sparse LU's fill more slowly: measured on
+k-NN frameworks, `covis rigidity` breaks even with the sparse LU and ARPACK (scipy import
+included) at about 3000 nodes; beyond, they are cheaper."""
+
+
+def adjacency(n: int, edges: npt.NDArray[np.int64]) -> tuple[IndexArray, IndexArray]:
+    """CSR adjacency ``(indptr, indices)`` of the undirected graph (neighbours of node v:
+    ``indices[indptr[v]:indptr[v + 1]]``)."""
+    src = np.concatenate([edges[:, 0], edges[:, 1]])
+    dst = np.concatenate([edges[:, 1], edges[:, 0]])
+    order = np.argsort(src, kind="stable")
+    indptr = np.zeros(n + 1, dtype=np.intp)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    return indptr, dst[order].astype(np.intp)
+
 
 def bfs_blocks(n: int, edges: npt.NDArray[np.int64],
                min_block_nodes: int = MIN_BLOCK_NODES) -> tuple[IndexArray, ...] | None:
     """Node blocks (merged BFS levels) of a connected graph; None if it is not connected."""
     if n == 0:
         return None
-    adj = sp.csr_array((np.ones(2 * edges.shape[0]),
-                        (np.concatenate([edges[:, 0], edges[:, 1]]),
-                         np.concatenate([edges[:, 1], edges[:, 0]]))), shape=(n, n))
+    adj = adjacency(n, edges)
     level = _levels(adj, 0)
     if not np.all(np.isfinite(level)):
         return None
@@ -78,10 +93,71 @@ def bfs_blocks(n: int, edges: npt.NDArray[np.int64],
     return tuple(blocks)
 
 
-def _levels(adj: sp.csr_array, root: int) -> FloatArray:
-    """Hop distance of every node from ``root`` (inf when unreachable)."""
-    out: FloatArray = csgraph.shortest_path(adj, directed=False, unweighted=True, indices=root)
+def _levels(adj: tuple[IndexArray, IndexArray], root: int) -> FloatArray:
+    """Hop distance of every node from ``root`` (inf when unreachable): one vectorised
+    frontier expansion per level."""
+    indptr, indices = adj
+    n = indptr.size - 1
+    level = np.full(n, np.inf)
+    level[root] = 0.0
+    frontier = np.array([root], dtype=np.intp)
+    seen = np.zeros(n, dtype=bool)
+    seen[root] = True
+    hop = 0.0
+    while frontier.size:
+        hop += 1.0
+        starts = indptr[frontier]
+        counts = indptr[frontier + 1] - starts
+        total = int(counts.sum())
+        if total == 0:
+            break
+        # the neighbour lists of the frontier, concatenated
+        offsets = np.repeat(starts - np.cumsum(counts) + counts, counts)
+        nbrs = indices[offsets + np.arange(total)]
+        nbrs = nbrs[~seen[nbrs]]
+        mark = np.zeros(n, dtype=bool)
+        mark[nbrs] = True
+        frontier = np.flatnonzero(mark)
+        seen[frontier] = True
+        level[frontier] = hop
+    return level
+
+
+_INVERSE_LEAF = 48
+"""Triangular blocks up to this size are inverted by one LAPACK call."""
+
+
+def lower_inverse(low: FloatArray) -> FloatArray:
+    """Inverse of a non-singular lower triangular matrix (lower triangular).
+
+    NumPy has no triangular inverse (LAPACK ``dtrtri``); halving ``[[A, 0], [C, B]]^-1 =
+    [[A^-1, 0], [-B^-1 C A^-1, B^-1]]`` down to blocks of :data:`_INVERSE_LEAF` (general
+    inverses, their upper parts zeroed) costs about n^3 / 3 flops of matrix products,
+    against about 8 n^3 / 3 for one general solve with n right-hand sides.
+    """
+    n = low.shape[0]
+    if n <= _INVERSE_LEAF:
+        return np.tril(np.linalg.inv(low))
+    h = n // 2
+    out = np.zeros((n, n))
+    a_inv = lower_inverse(low[:h, :h])
+    b_inv = lower_inverse(low[h:, h:])
+    out[:h, :h] = a_inv
+    out[h:, h:] = b_inv
+    out[h:, :h] = -(b_inv @ (low[h:, :h] @ a_inv))
     return out
+
+
+def _factor_block(a: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+    """Lower Cholesky factor of the symmetric ``a`` and its (lower triangular) inverse;
+    None when ``a`` is not numerically positive definite."""
+    try:
+        low = np.asarray(np.linalg.cholesky(a), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(low)):
+        return None
+    return low, lower_inverse(low)
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +273,7 @@ class BlockTridiagonalCholesky:
 
     Same interface as :class:`covis.graph._blocksolve.DomainCholesky`: ``ok`` is False when
     a pivot block is not numerically positive definite (a non-trivial zero mode). The
-    diagonal blocks of ``buffer`` are overwritten. Every block keeps ``L_b`` and its
+    diagonal blocks of ``buffer`` receive the Schur updates. Every block keeps ``L_b`` and its
     triangular inverse ``W_b = L_b^-1`` (solves and the inverse diagonal are then matrix
     products), and ``C_b = B_b[R, Q] W_b[Q, Q]^T`` (``W[Q, Q] = L[Q, Q]^-1``: Q is last).
     """
@@ -221,15 +297,11 @@ class BlockTridiagonalCholesky:
                 else:
                     r = pattern.rows_next[b - 1]
                     s_mat[np.ix_(r, r)] -= c_prev @ c_prev.T
-            # symmetric: the transposed (Fortran-ordered) view is the same matrix
-            low, info = lapack.dpotrf(s_mat.T, lower=True, clean=True, overwrite_a=True)
-            if info != 0:
+            factored = _factor_block(s_mat)
+            if factored is None:
                 self.ok = False
                 return
-            inv, info = lapack.dtrtri(low, lower=1)
-            if info != 0:
-                self.ok = False
-                return
+            low, inv = factored
             self._low.append(low)
             self._inv.append(inv)
             if b < last:
@@ -322,15 +394,47 @@ def edge_outer(p: FloatArray, edges: npt.NDArray[np.int64], w: FloatArray,
     return out
 
 
+_PATTERNS: dict[tuple[int, int, bytes, bytes], BlockPattern | None] = {}
+_PATTERNS_KEPT = 4
+
+
+def grounded_pattern(n: int, d: int, edges: npt.NDArray[np.int64],
+                     pinned: IndexArray) -> BlockPattern | None:
+    """:func:`block_pattern` on the :func:`bfs_blocks` of ``edges`` (None when the graph is
+    not connected), remembered for the last few edge sets: the rigidity eigenvalue, the
+    redundancy certificate and the CRLB of one framework share one pattern, and the
+    Laplacian (d = 1) its levels."""
+    edge_key = np.ascontiguousarray(edges, dtype=np.int64).tobytes()
+    key = (n, d, edge_key, np.asarray(pinned, dtype=np.intp).tobytes())
+    if key in _PATTERNS:
+        return _PATTERNS[key]
+    if (n, edge_key) in _BLOCKS:
+        blocks = _BLOCKS[(n, edge_key)]
+    else:
+        blocks = bfs_blocks(n, edges)
+        _remember(_BLOCKS, (n, edge_key), blocks)
+    pattern = None if blocks is None else block_pattern(n, d, edges, blocks, pinned)
+    _remember(_PATTERNS, key, pattern)
+    return pattern
+
+
+_BLOCKS: dict[tuple[int, bytes], tuple[IndexArray, ...] | None] = {}
+
+
+def _remember(cache: dict[Any, Any], key: Any, value: Any) -> None:
+    while len(cache) >= _PATTERNS_KEPT:
+        del cache[next(iter(cache))]
+    cache[key] = value
+
+
 def grounded_factor(p: FloatArray, edges: npt.NDArray[np.int64], w: FloatArray, unit: bool,
                     pinned: IndexArray) -> BlockTridiagonalCholesky | None:
     """Exact block-tridiagonal Cholesky of ``R^T diag(w) R`` with ``pinned`` coordinates
     removed (BFS levels of the edge set); None when the graph is not connected."""
     n, d = p.shape
-    blocks = bfs_blocks(n, edges)
-    if blocks is None:
+    pattern = grounded_pattern(n, d, edges, pinned)
+    if pattern is None:
         return None
-    pattern = block_pattern(n, d, edges, blocks, pinned)
     return BlockTridiagonalCholesky(pattern, assemble(pattern, edge_outer(p, edges, w, unit)))
 
 
@@ -344,3 +448,42 @@ def pinv_diagonal_from(factor: BlockTridiagonalCholesky, basis: FloatArray) -> F
     out: FloatArray = (diag_g - 2.0 * np.sum(basis * gt, axis=1)
                        + np.einsum("aj,jl,al->a", basis, st, basis))
     return out
+
+
+def smallest_nontrivial_eigenvalue(n: int, d: int, edges: npt.NDArray[np.int64],
+                                   outer: FloatArray, basis: FloatArray) -> float | None:
+    """Smallest eigenvalue of ``A = sum_k (e_i - e_j)(e_i - e_j)^T (x) outer[k]`` on the
+    complement of the orthonormal ``basis`` (n d, k) of its known null space, NumPy only.
+
+    Lanczos (:func:`covis.graph._sparse_eig.lanczos_largest`, ARPACK's tolerance 1e-10 and
+    start vector) on the exact pseudo-inverse ``P G P``, ``G`` applied by the
+    block-tridiagonal Cholesky of ``A`` grounded at the pinned coordinates, as
+    :func:`covis.graph._sparse_eig.smallest_nontrivial_eigenvalue` does with a sparse LU.
+    None when the graph has more than :data:`EIGEN_MAX_NODES` nodes or is not connected,
+    a pivot block is not positive definite (the eigenvalue is zero or nearly so) or the
+    iteration does not converge: the caller then uses the sparse-LU path.
+    """
+    from covis.graph._sparse_eig import lanczos_largest, pinned_coordinates
+
+    nc = d * n
+    if nc - basis.shape[1] < 2 or n > EIGEN_MAX_NODES:
+        return None
+    pattern = grounded_pattern(n, d, edges, pinned_coordinates(basis))
+    if pattern is None:
+        return None
+    factor = BlockTridiagonalCholesky(pattern, assemble(pattern, outer))
+    if not factor.ok:
+        return None
+
+    def project(x: FloatArray) -> FloatArray:
+        out: FloatArray = x - basis @ (basis.T @ x)
+        return out
+
+    def apply_pinv(x: FloatArray) -> FloatArray:
+        return project(factor.solve(project(x)))
+
+    v0 = project(np.random.default_rng(0).standard_normal(nc))
+    mu = lanczos_largest(apply_pinv, v0, tol=1e-10)
+    if mu is None or not np.isfinite(mu) or mu <= 0.0:
+        return None
+    return max(1.0 / mu, 0.0)

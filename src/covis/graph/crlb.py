@@ -87,7 +87,6 @@ def _pinv_diagonal(fim: sp.csr_array | None, p: FloatArray, edges: npt.ArrayLike
     whose diagonal needs ``diag(G)``, ``G T`` and ``T^T G T``. None if ``F`` is singular.
     ``fim``: the sparse ``F`` when already built (else built for the fallback only).
     """
-    from covis.graph._blocksolve import DomainCholesky, coordinate_partition
     from covis.graph._tridiag import grounded_factor, pinv_diagonal_from
 
     n, d = p.shape
@@ -96,6 +95,8 @@ def _pinv_diagonal(fim: sp.csr_array | None, p: FloatArray, edges: npt.ArrayLike
     tri = grounded_factor(p, e, 1.0 / sigmas_m**2, True, pinned)
     if tri is not None and tri.ok:
         return pinv_diagonal_from(tri, basis)
+    from covis.graph._blocksolve import DomainCholesky, coordinate_partition
+
     if fim is None:
         fim = rigidity_gram(p, e, weights=1.0 / sigmas_m**2, unit=True)
     factor = DomainCholesky(fim, coordinate_partition(p, e, d, pinned))

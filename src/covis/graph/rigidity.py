@@ -187,6 +187,50 @@ def certified_redundant(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
     A self-stress ``w`` (``R^T w = 0``) with ``w_k != 0`` shows that row k is spanned by the
     others, so removing edge k keeps the rank at p, hence generic rigidity: k lies on a
     circuit of the rigidity matroid. One random self-stress, ``w = z - R_u G^+ R_u^T z``
+    (``G = R_u^T R_u`` grounded; its block-tridiagonal Cholesky, NumPy only, up to
+    :data:`covis.graph._tridiag.EIGEN_MAX_NODES` nodes, else or when that fails a sparse
+    LU), is non-zero on every circuit edge with probability one; the test accepts when every ``|w_k|`` exceeds 1e-6 of ``|z|/sqrt(E)`` (far above the
+    solve's error) and the residual ``|R_u^T w|`` is below 1e-9 of ``|R_u^T z|``. False
+    means "not certified" (the pebble game decides), never "no".
+    """
+    from covis.graph._tridiag import EIGEN_MAX_NODES, grounded_factor
+
+    n, d = p.shape
+    if e.shape[0] == 0:
+        return False
+    if n > EIGEN_MAX_NODES:
+        return _certified_redundant_lu(p, e)
+    basis = orthonormal_basis(trivial_motions(p))
+    if basis.shape[1] < d * n - expected_rank(n, d):
+        return False
+    diff = _edge_vectors(p, e, True)
+    factor = grounded_factor(p, e, np.ones(e.shape[0]), True, pinned_coordinates(basis))
+    if factor is None or not factor.ok:
+        return _certified_redundant_lu(p, e)
+    z = np.asarray(np.random.default_rng(0).standard_normal(e.shape[0]), dtype=np.float64)
+
+    def r_t(y: FloatArray) -> FloatArray:  # R_u^T y
+        out = np.zeros((n, d))
+        for c in range(d):
+            yc = y * diff[:, c]
+            out[:, c] = (np.bincount(e[:, 0], weights=yc, minlength=n)
+                         - np.bincount(e[:, 1], weights=yc, minlength=n))
+        return out.reshape(-1)
+
+    b = r_t(z)
+    x = factor.solve(b).reshape(n, d)
+    w: FloatArray = z - np.einsum("kc,kc->k", diff, x[e[:, 0]] - x[e[:, 1]])
+    if float(np.linalg.norm(r_t(w))) > 1e-9 * float(np.linalg.norm(b)):
+        return False
+    return bool(np.abs(w).min() > 1e-6 * float(np.linalg.norm(z)) / np.sqrt(e.shape[0]))
+
+
+def _certified_redundant_lu(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
+    """:func:`certified_redundant` with the grounded Gram factored by a sparse LU.
+
+    A self-stress ``w`` (``R^T w = 0``) with ``w_k != 0`` shows that row k is spanned by the
+    others, so removing edge k keeps the rank at p, hence generic rigidity: k lies on a
+    circuit of the rigidity matroid. One random self-stress, ``w = z - R_u G^+ R_u^T z``
     (``G = R_u^T R_u`` grounded, sparse LU), is non-zero on every circuit edge with
     probability one; the test accepts when every ``|w_k|`` exceeds 1e-6 of ``|z|/sqrt(E)``
     (far above the solve's error) and the residual ``|R_u^T w|`` is below 1e-9 of
@@ -310,7 +354,9 @@ def rigidity_eigenvalue(
     simplex) the trivial motions number d*N - N(N-1)/2 and the eigenvalue after them is
     returned. ``weights`` is the diagonal of W (e.g. 1/sigma^2), ``unit`` selects unit rows.
     ``method`` "dense" uses ``numpy.linalg.eigvalsh``; "sparse" deflates the trivial motions
-    and runs Lanczos on the exact pseudo-inverse (sparse LU); "auto" picks by size.
+    and runs Lanczos on the exact pseudo-inverse (the block-tridiagonal Cholesky of
+    :mod:`covis.graph._tridiag`, NumPy only; a sparse LU and ARPACK when the graph is not
+    connected or the matrix is numerically singular); "auto" picks by size.
     """
     if method not in ("auto", "dense", "sparse"):
         raise ValueError(f"method must be auto, dense or sparse, got {method!r}")
@@ -327,10 +373,19 @@ def rigidity_eigenvalue(
             _edge_vectors(p, e, unit)  # raises on coincident positions, as the sparse path
         vals = np.linalg.eigvalsh(dense_gram(p, e, w, unit))
         return max(float(vals[n_trivial]), 0.0)
-    gram = rigidity_gram(p, e, weights=w, unit=unit)
+    if unit:
+        _edge_vectors(p, e, unit)  # raises on coincident positions
     basis = orthonormal_basis(trivial_motions(p))
     if basis.shape[1] < n_trivial:
         # Positions do not span R^d (e.g. collinear in the plane): with N >= d + 1 such a
         # framework is never infinitesimally rigid, so the eigenvalue is exactly zero.
         return 0.0
-    return smallest_nontrivial_eigenvalue(gram, basis)
+    from covis.graph._tridiag import EIGEN_MAX_NODES, edge_outer
+    from covis.graph._tridiag import smallest_nontrivial_eigenvalue as tridiag_eigenvalue
+
+    if n <= EIGEN_MAX_NODES:
+        value = tridiag_eigenvalue(n, d, e, edge_outer(p, e, w, unit), basis)
+        if value is not None:
+            return value
+    # disconnected, (nearly) singular or not converged: the sparse LU and ARPACK decide
+    return smallest_nontrivial_eigenvalue(rigidity_gram(p, e, weights=w, unit=unit), basis)

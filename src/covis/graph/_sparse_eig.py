@@ -34,6 +34,23 @@ def orthonormal_basis(vectors: FloatArray, rel_tol: float = 1e-10) -> FloatArray
     return np.ascontiguousarray(u[:, keep])
 
 
+def start_vector(n: int, seed: int = 0) -> FloatArray:
+    """(n,) deterministic standard normal deviates (splitmix64 hashes of 0..2n-1 through
+    Box-Muller), without importing ``numpy.random`` (with its ``secrets`` and ``hashlib``
+    about 50-130 ms of a short process's start-up on this machine)."""
+    with np.errstate(over="ignore"):
+        z = (np.arange(2 * n, dtype=np.uint64) + np.uint64(2 * n * seed + 1)) * np.uint64(
+            0x9E3779B97F4A7C15)
+        z ^= z >> np.uint64(30)
+        z *= np.uint64(0xBF58476D1CE4E5B9)
+        z ^= z >> np.uint64(27)
+        z *= np.uint64(0x94D049BB133111EB)
+        z ^= z >> np.uint64(31)
+    u = ((z >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53  # uniform in (0, 1)
+    out: FloatArray = np.sqrt(-2.0 * np.log(u[:n])) * np.cos(2.0 * np.pi * u[n:])
+    return out
+
+
 def pinned_coordinates(null_basis: FloatArray) -> npt.NDArray[np.intp]:
     """``k`` coordinates on which the (n, k) orthonormal ``null_basis`` is best conditioned.
 
@@ -145,14 +162,12 @@ def lanczos_largest(apply: Callable[[FloatArray], FloatArray], v0: FloatArray, *
         for _ in range(2):  # full reorthogonalisation, twice (CGS2)
             w -= (basis[:j + 1] @ w) @ basis[:j + 1]
         beta[j] = float(np.linalg.norm(w))
-        last = j + 1 == m_max
-        if (j >= 2 and (j % 3 == 2 or last)) or beta[j] == 0.0:
-            tri = np.diag(alpha[:j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
-            vals, vecs = np.linalg.eigh(tri)
-            theta = float(vals[-1])
-            if beta[j] * abs(float(vecs[-1, -1])) <= tol * abs(theta) or (
-                    beta[j] <= 1e-14 * abs(theta)):
-                return theta
+        tri = np.diag(alpha[:j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
+        vals, vecs = np.linalg.eigh(tri)
+        theta = float(vals[-1])
+        if beta[j] * abs(float(vecs[-1, -1])) <= tol * abs(theta) or (
+                beta[j] <= 1e-14 * abs(theta)):
+            return theta
         if beta[j] == 0.0:
             return None
         basis[j + 1] = w / beta[j]

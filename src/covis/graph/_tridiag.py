@@ -455,15 +455,14 @@ def smallest_nontrivial_eigenvalue(n: int, d: int, edges: npt.NDArray[np.int64],
     """Smallest eigenvalue of ``A = sum_k (e_i - e_j)(e_i - e_j)^T (x) outer[k]`` on the
     complement of the orthonormal ``basis`` (n d, k) of its known null space, NumPy only.
 
-    Lanczos (:func:`covis.graph._sparse_eig.lanczos_largest`, ARPACK's tolerance 1e-10 and
-    start vector) on the exact pseudo-inverse ``P G P``, ``G`` applied by the
+    Lanczos (:func:`covis.graph._sparse_eig.lanczos_largest`, ARPACK's tolerance 1e-10) on the exact pseudo-inverse ``P G P``, ``G`` applied by the
     block-tridiagonal Cholesky of ``A`` grounded at the pinned coordinates, as
     :func:`covis.graph._sparse_eig.smallest_nontrivial_eigenvalue` does with a sparse LU.
     None when the graph has more than :data:`EIGEN_MAX_NODES` nodes or is not connected,
     a pivot block is not positive definite (the eigenvalue is zero or nearly so) or the
     iteration does not converge: the caller then uses the sparse-LU path.
     """
-    from covis.graph._sparse_eig import lanczos_largest, pinned_coordinates
+    from covis.graph._sparse_eig import lanczos_largest, pinned_coordinates, start_vector
 
     nc = d * n
     if nc - basis.shape[1] < 2 or n > EIGEN_MAX_NODES:
@@ -482,7 +481,7 @@ def smallest_nontrivial_eigenvalue(n: int, d: int, edges: npt.NDArray[np.int64],
     def apply_pinv(x: FloatArray) -> FloatArray:
         return project(factor.solve(project(x)))
 
-    v0 = project(np.random.default_rng(0).standard_normal(nc))
+    v0 = project(start_vector(nc))
     mu = lanczos_largest(apply_pinv, v0, tol=1e-10)
     if mu is None or not np.isfinite(mu) or mu <= 0.0:
         return None

@@ -13,6 +13,7 @@ from covis.graph._sparse_eig import (
     orthonormal_basis,
     pinned_coordinates,
     smallest_nontrivial_eigenvalue,
+    start_vector,
 )
 from covis.graph._validate import (
     FloatArray,
@@ -207,7 +208,7 @@ def certified_redundant(p: FloatArray, e: npt.NDArray[np.int64]) -> bool:
     factor = grounded_factor(p, e, np.ones(e.shape[0]), True, pinned_coordinates(basis))
     if factor is None or not factor.ok:
         return _certified_redundant_lu(p, e)
-    z = np.asarray(np.random.default_rng(0).standard_normal(e.shape[0]), dtype=np.float64)
+    z = start_vector(e.shape[0])
 
     def r_t(y: FloatArray) -> FloatArray:  # R_u^T y
         out = np.zeros((n, d))

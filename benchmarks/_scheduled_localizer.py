@@ -13,12 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.bench_schedule_sim import _aligned_rmse, _candidates, _move
+from benchmarks.bench_schedule_sim import (
+    PairPicker,
+    _aligned_rmse,
+    _candidates,
+    _move,
+    moving_team,
+)
 from covis.graph import RangeMeasurement
-from covis.graph.schedule import plan_schedule
 from covis.localization import CollaborativeLocalizer, LocalizationEpoch
-from covis.sim.uwb import UwbModel
-from covis.sim.world import World
 
 N_ROBOTS = 20
 SIDE_M = 40.0
@@ -39,48 +42,26 @@ def run_scheme(scheme: str, seed: int, budget: float) -> tuple[list[float], int,
     ``all_pairs`` (every pair every cycle, as without a schedule: the channel loses the
     requests beyond its air time; ``budget`` unused). The first cycle ranges every pair
     in all schemes (no estimate to plan from yet)."""
-    rng_motion = np.random.default_rng(seed)
-    rng_uwb = np.random.default_rng(1000 + seed)
-    uwb = UwbModel(sigma_m=SIGMA_M, rate_hz=RATE_HZ, exchange_air_time_s=1e-3)
-    world = World(boxes=())
-    ids = [f"r{i}" for i in range(N_ROBOTS)]
-    truth = rng_motion.uniform(0.0, SIDE_M, (N_ROBOTS, 2))
-    heading = rng_motion.uniform(-np.pi, np.pi, N_ROBOTS)
+    team = moving_team(seed, N_ROBOTS, SIGMA_M, RATE_HZ)
+    ids, truth, heading, uwb = team.ids, team.truth, team.heading, team.uwb
     loc = CollaborativeLocalizer(ids, ids[0], ids[1])
     dt = 1.0 / RATE_HZ
-    per_cycle = int(np.floor(budget / RATE_HZ + 1e-9))
+    picker = PairPicker(scheme, budget, RATE_HZ, SIGMA_M)
     all_pairs = np.stack(np.triu_indices(N_ROBOTS, 1), axis=1).astype(np.int64)
     est: np.ndarray | None = None
-    plan: Any = None
-    plan_cand: np.ndarray | None = None
-    pointer = 0
     errors: list[float] = []
     requested = received = 0
     for c in range(round(DURATION_S * RATE_HZ)):
         t = c * dt
         if c:
-            truth, heading = _move(truth, heading, rng_motion, dt, SPEED_M_S)
+            truth, heading = _move(truth, heading, team.rng_motion, dt, SPEED_M_S)
         if est is None or scheme == "all_pairs":
-            cand = all_pairs  # no estimate yet: every pair, the channel drops the excess
-            pairs = [tuple(map(int, ab)) for ab in cand]
+            # no estimate yet: every pair, the channel drops the excess
+            pairs = [(int(a), int(b)) for a, b in all_pairs]
         else:
-            cand = _candidates(est, uwb.max_range_m)
-            if scheme == "schedule":
-                if plan is None or c % int(RATE_HZ) == 0:
-                    same = (plan_cand is not None and plan_cand.shape == cand.shape
-                            and bool(np.all(plan_cand == cand)))
-                    plan = plan_schedule(est, cand, SIGMA_M, budget, RATE_HZ,
-                                         previous=plan if same else None)
-                    plan_cand = cand
-                assert plan_cand is not None
-                ks = plan.cycles[c % len(plan.cycles)]
-                pairs = [(int(plan_cand[k, 0]), int(plan_cand[k, 1])) for k in ks]
-            else:
-                ks = [(pointer + j) % len(cand) for j in range(per_cycle)]
-                pointer = (pointer + per_cycle) % len(cand)
-                pairs = [(int(cand[k, 0]), int(cand[k, 1])) for k in ks]
+            pairs = picker.pairs(c, est, _candidates(est, uwb.max_range_m))
         xyz = {ids[i]: np.array([truth[i, 0], truth[i, 1], 0.0]) for i in range(N_ROBOTS)}
-        got = uwb.simulate(world, xyz, rng_uwb, [(ids[a], ids[b]) for a, b in pairs])
+        got = uwb.simulate(team.world, xyz, team.rng_uwb, [(ids[a], ids[b]) for a, b in pairs])
         ranges = tuple(RangeMeasurement(ids[a], ids[b], float(z), SIGMA_M, t)
                        for (a, b), z, ok in zip(pairs, got.measured_m, got.received, strict=True)
                        if ok)

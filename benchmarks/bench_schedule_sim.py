@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import io
 import os
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -84,6 +85,77 @@ def _candidates(est: np.ndarray, max_range_m: float) -> np.ndarray:
     return np.stack([iu[0][keep], iu[1][keep]], axis=1).astype(np.int64)
 
 
+@dataclass
+class MovingTeam:
+    """The robots' start (uniform in the square, random headings), their channel and the
+    generators of motion and radio, seeded as every scheme of one seed shares them."""
+
+    rng_motion: np.random.Generator
+    rng_uwb: np.random.Generator
+    uwb: UwbModel
+    world: World
+    ids: list[str]
+    truth: np.ndarray
+    heading: np.ndarray
+
+
+def moving_team(seed: int, n_robots: int = N_ROBOTS, sigma_m: float = SIGMA_M,
+                rate_hz: float = RATE_HZ) -> MovingTeam:
+    rng_motion = np.random.default_rng(seed)
+    return MovingTeam(
+        rng_motion=rng_motion, rng_uwb=np.random.default_rng(1000 + seed),
+        uwb=UwbModel(sigma_m=sigma_m, rate_hz=rate_hz, exchange_air_time_s=1e-3),
+        world=World(boxes=()), ids=[f"r{i}" for i in range(n_robots)],
+        truth=rng_motion.uniform(0.0, SIDE_M, (n_robots, 2)),
+        heading=rng_motion.uniform(-np.pi, np.pi, n_robots))
+
+
+class PairPicker:
+    """The pairs a scheme ranges in one cycle, chosen from the estimate only.
+
+    ``schedule``: ``plan_schedule`` at the budget, planned at cycle indices that are
+    multiples of the rate (once a second) or when there is no plan yet, warm from the
+    previous plan when the candidate list is unchanged; ``round_robin``: the candidates in
+    turn, a pointer carried across cycles; ``random``: uniformly drawn candidates
+    (``rng``). ``budget / rate`` pairs per cycle.
+    """
+
+    def __init__(self, scheme: str, budget: float, rate_hz: float, sigma_m: float,
+                 rng: np.random.Generator | None = None) -> None:
+        self.scheme = scheme
+        self.budget = budget
+        self.rate_hz = rate_hz
+        self.sigma_m = sigma_m
+        self.rng = rng
+        self.per_cycle = int(np.floor(budget / rate_hz + 1e-9))
+        self.plan: Any = None
+        self.plan_candidates: np.ndarray | None = None
+        self.pointer = 0
+
+    def pairs(self, index: int, est: np.ndarray, cand: np.ndarray) -> list[tuple[int, int]]:
+        if self.scheme == "schedule":
+            if self.plan is None or index % int(self.rate_hz) == 0:
+                same = (self.plan_candidates is not None
+                        and self.plan_candidates.shape == cand.shape
+                        and bool(np.all(self.plan_candidates == cand)))
+                self.plan = plan_schedule(est, cand, self.sigma_m, self.budget, self.rate_hz,
+                                          previous=self.plan if same else None)
+                self.plan_candidates = cand
+            assert self.plan_candidates is not None
+            chosen = self.plan_candidates
+            ks = self.plan.cycles[index % len(self.plan.cycles)]
+        elif self.scheme == "round_robin":
+            chosen = cand
+            ks = [(self.pointer + j) % len(cand) for j in range(self.per_cycle)]
+            self.pointer = (self.pointer + self.per_cycle) % len(cand)
+        else:
+            assert self.rng is not None
+            chosen = cand
+            ks = self.rng.choice(len(cand), size=min(self.per_cycle, len(cand)),
+                                 replace=False).tolist()
+        return [(int(chosen[k, 0]), int(chosen[k, 1])) for k in ks]
+
+
 class _Ranges:
     """Latest range per pair with its time (the estimator's one-second window)."""
 
@@ -103,20 +175,15 @@ class _Ranges:
 
 
 def _run(scheme: str, budget: float, seed: int) -> list[float]:
-    rng_motion = np.random.default_rng(seed)
-    rng_uwb = np.random.default_rng(1000 + seed)
-    rng_pick = np.random.default_rng(2000 + seed)
-    uwb = UwbModel(sigma_m=SIGMA_M, rate_hz=RATE_HZ, exchange_air_time_s=1e-3)
-    world = World(boxes=())
-    ids = [f"r{i}" for i in range(N_ROBOTS)]
-    truth = rng_motion.uniform(0.0, SIDE_M, (N_ROBOTS, 2))
-    heading = rng_motion.uniform(-np.pi, np.pi, N_ROBOTS)
+    team = moving_team(seed)
+    ids, truth, heading = team.ids, team.truth, team.heading
+    picker = PairPicker(scheme, budget, RATE_HZ, SIGMA_M, np.random.default_rng(2000 + seed))
     dt = 1.0 / RATE_HZ
-    per_cycle = int(np.floor(budget / RATE_HZ + 1e-9))
 
     def measure(pairs: list[tuple[int, int]], t_s: float, store: _Ranges) -> None:
         xyz = {ids[i]: np.array([truth[i, 0], truth[i, 1], 1.0]) for i in range(N_ROBOTS)}
-        got = uwb.simulate(world, xyz, rng_uwb, [(ids[a], ids[b]) for a, b in pairs])
+        got = team.uwb.simulate(team.world, xyz, team.rng_uwb,
+                                [(ids[a], ids[b]) for a, b in pairs])
         for (a, b), z, ok in zip(pairs, got.measured_m, got.received, strict=True):
             if ok:
                 store.add(a, b, float(z), t_s)
@@ -129,33 +196,12 @@ def _run(scheme: str, budget: float, seed: int) -> list[float]:
     e0, r0, s0 = store.window(0.0)
     est = realize(N_ROBOTS, e0, r0, s0, 0, 1, init_xy=cold_start(N_ROBOTS, e0, r0)).positions_xy
 
-    plan = None
-    plan_candidates: np.ndarray | None = None
-    pointer = 0
     errors: list[float] = []
     n_cycles = round(DURATION_S * RATE_HZ)
     for c in range(1, n_cycles + 1):
         t = c * dt
-        truth, heading = _move(truth, heading, rng_motion, dt)
-        cand = _candidates(est, uwb.max_range_m)
-        if scheme == "schedule":
-            if (c - 1) % int(RATE_HZ) == 0 or plan is None:
-                same = (plan_candidates is not None and plan_candidates.shape == cand.shape
-                        and bool(np.all(plan_candidates == cand)))
-                plan = plan_schedule(est, cand, SIGMA_M, budget, RATE_HZ,
-                                     previous=plan if same else None)
-                plan_candidates = cand
-            assert plan_candidates is not None
-            ks = plan.cycles[(c - 1) % len(plan.cycles)]
-            pairs = [(int(plan_candidates[k, 0]), int(plan_candidates[k, 1])) for k in ks]
-        elif scheme == "round_robin":
-            ks = [(pointer + j) % len(cand) for j in range(per_cycle)]
-            pointer = (pointer + per_cycle) % len(cand)
-            pairs = [(int(cand[k, 0]), int(cand[k, 1])) for k in ks]
-        else:
-            ks = rng_pick.choice(len(cand), size=min(per_cycle, len(cand)),
-                                 replace=False).tolist()
-            pairs = [(int(cand[k, 0]), int(cand[k, 1])) for k in ks]
+        truth, heading = _move(truth, heading, team.rng_motion, dt)
+        pairs = picker.pairs(c - 1, est, _candidates(est, team.uwb.max_range_m))
         measure(pairs, t, store)
         edges, ranges, sigma = store.window(t)
         est = realize(N_ROBOTS, edges, ranges, sigma, 0, 1, init_xy=est).positions_xy

@@ -140,20 +140,26 @@ def _knn(n: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarr
     return p, edges
 
 
-def test_sparse_crlb_matches_dense() -> None:
-    rng = np.random.default_rng(8)
-    p, edges = _knn(220, 6, rng)
+def _knn_case(n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """A rigid 6-NN framework, per-edge sigmas, its dense anchor-free bound (finite), and
+    the same with one dangling node (one edge to node 0) appended."""
+    p, edges = _knn(n, 6, rng)
     sig = rng.uniform(0.05, 0.2, len(edges))
     dense = crlb_anchor_free(p, edges, sig, method="dense")
     assert np.isfinite(dense).all()
+    p2 = np.vstack([p, p[0] + 1.0])
+    e2 = np.vstack([edges, [[0, n]]])
+    return p, edges, sig, dense, p2, e2, np.append(sig, 0.1)
+
+
+def test_sparse_crlb_matches_dense() -> None:
+    rng = np.random.default_rng(8)
+    p, edges, sig, dense, p2, e2, s2 = _knn_case(220, rng)
     np.testing.assert_allclose(crlb_anchor_free(p, edges, sig, method="sparse"), dense, rtol=1e-7)
     gd = crlb_gauge_fixed(p, edges, sig, 3, 17, method="dense")
     np.testing.assert_allclose(crlb_gauge_fixed(p, edges, sig, 3, 17, method="sparse"), gd,
                                rtol=1e-7, atol=1e-12)
     # A dangling node makes both bounds unbounded on the sparse path too.
-    p2 = np.vstack([p, p[0] + 1.0])
-    e2 = np.vstack([edges, [[0, 220]]])
-    s2 = np.append(sig, 0.1)
     assert np.isinf(crlb_anchor_free(p2, e2, s2, method="sparse")).all()
     assert np.isinf(crlb_gauge_fixed(p2, e2, s2, 0, 1, method="sparse")).all()
 
@@ -163,17 +169,11 @@ def test_sparse_crlb_with_known_rigidity_eigenvalue_matches_dense() -> None:
     from covis.graph.crlb import crlb_anchor_free_sparse
 
     rng = np.random.default_rng(9)
-    p, edges = _knn(180, 6, rng)
-    sig = rng.uniform(0.05, 0.2, len(edges))
-    dense = crlb_anchor_free(p, edges, sig, method="dense")
-    assert np.isfinite(dense).all()
+    p, edges, sig, dense, p2, e2, s2 = _knn_case(180, rng)
     lam4 = rigidity_eigenvalue(p, edges)
     np.testing.assert_allclose(crlb_anchor_free_sparse(p, edges, sig, gram_lambda4=lam4), dense,
                                rtol=1e-9)
     # A zero eigenvalue certifies nothing: the eigen-solve of F decides (a dangling node: inf).
-    p2 = np.vstack([p, p[0] + 1.0])
-    e2 = np.vstack([edges, [[0, 180]]])
-    s2 = np.append(sig, 0.1)
     assert np.isinf(crlb_anchor_free_sparse(p2, e2, s2, gram_lambda4=0.0)).all()
     # Two rigid halves joined by one edge (one non-trivial motion): inf like the dense bound.
     q, f = _knn(60, 6, rng)

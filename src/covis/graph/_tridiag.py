@@ -284,6 +284,7 @@ class BlockTridiagonalCholesky:
         self._low: list[FloatArray] = []  # L_b
         self._inv: list[FloatArray] = []  # W_b = L_b^-1
         self._c: list[FloatArray] = []  # C_b on (R_(b+1), Q_b)
+        self._perm: tuple[IndexArray, list[int]] | None = None
         sizes = [c.size for c in pattern.coords]
         c_prev: FloatArray | None = None
         last = len(sizes) - 1
@@ -318,16 +319,17 @@ class BlockTridiagonalCholesky:
         return self._inv
 
     def solve(self, rhs_full: FloatArray) -> FloatArray:
-        """``x`` with ``A x[free] = rhs[free]``, zero at pinned coordinates; (n,) or (n, k)."""
-        one = rhs_full.ndim == 1
-        rhs = rhs_full[:, None] if one else rhs_full
+        """``x`` with ``A x[free] = rhs[free]``, zero at pinned coordinates; (n,) or (n, k).
+
+        The right-hand side is gathered once into block order, so every block is a slice."""
         pat = self.pattern
         inv = self._inv
-        out = np.zeros((pat.n_coords, rhs.shape[1]))
+        perm, start = self._order()
+        work = rhs_full[perm]  # a copy, in block order
         ys: list[FloatArray] = []
         y: FloatArray | None = None
-        for b, coords in enumerate(pat.coords):
-            r = rhs[coords]
+        for b in range(len(inv)):
+            r = work[start[b]:start[b + 1]]
             if y is not None:
                 q0 = y.shape[0] - pat.tail[b - 1]
                 head = pat.rows_prefix[b - 1]
@@ -346,8 +348,18 @@ class BlockTridiagonalCholesky:
                 x_r = x[:head] if head >= 0 else x[pat.rows_next[b]]
                 y[q0:] -= self._c[b].T @ x_r
             x = inv[b].T @ y
-            out[pat.coords[b]] = x
-        return out[:, 0] if one else out
+            work[start[b]:start[b + 1]] = x
+        out = np.zeros((pat.n_coords, *rhs_full.shape[1:]))
+        out[perm] = work
+        return out
+
+    def _order(self) -> tuple[IndexArray, list[int]]:
+        """Every block's coordinates, concatenated in block order, and each block's start."""
+        if self._perm is None:
+            coords = self.pattern.coords
+            self._perm = (np.concatenate(coords).astype(np.intp),
+                          [0, *np.cumsum([c.size for c in coords]).tolist()])
+        return self._perm
 
     def inverse_diagonal(self, n: int) -> FloatArray:
         """(n,) diagonal of the inverse of the grounded matrix; 0 at pinned coordinates."""

@@ -80,6 +80,21 @@ def _framework(tmp: Path, scale: float) -> Path:
     return path
 
 
+def _a_folder(tmp: Path) -> Path:
+    path = tmp / "a_folder"
+    path.mkdir(exist_ok=True)
+    return path
+
+
+def _empty(tmp: Path) -> Path:
+    path = tmp / "empty.yaml"
+    path.write_text("")
+    return path
+
+
+HW_CONFIG = Path(__file__).parents[1] / "configs" / "hardware" / "team-2ugv-3mav.yaml"
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -155,6 +170,62 @@ CASES = [
     # covis rigidity
     Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
          "positions.b: coordinate 1e+160 is beyond"),
+    # --config a folder, an empty file, a YAML list
+    *[Case(f"{cmd} --config {kind}",
+           lambda t, cmd=cmd, make=make: (
+               [str(_bag(t)), "-c", str(make(t)), "-o", str(t / OUT)] if cmd == "localize"
+               else ["--config", str(make(t)), "--out", str(t / OUT)]), needle)
+      for cmd in ("localize", "demo")
+      for kind, make, needle in (
+          ("a folder", _a_folder, "--config: is a folder, not a file"),
+          ("an empty file", _empty, "expected a mapping at the top level"),
+          ("a YAML list", lambda t: _write_yaml(t, ["a", "b"]),
+           "expected a mapping at the top level"))],
+    Case("demo --out under a file", lambda t: ["--out", str(_a_file(t) / "sub"), "--quick"],
+         "--out: is under"),
+    # covis driver
+    *[Case(f"driver {sub} --duration-s {v}",
+           lambda t, sub=sub, v=v, args=args, rec=rec: [sub, *args, "--duration-s", v, *rec(t)],
+           "--duration-s: must be a positive number of seconds")
+      for sub, args, rec in (
+          ("uwb", ["--port", "/dev/covis-no-such-port", "--protocol", "dwm1001-tlv", "--id", "1"],
+           lambda t: ["--record", str(t / OUT / "u.mcap")]),
+          ("px4", [], lambda t: ["--record", str(t / OUT / "p.mcap")]),
+          ("relay", ["-c", str(HW_CONFIG), "--robot", "ugv1"], lambda t: []))
+      for v in ("-1", "0", "nan")],
+    Case("driver uwb --record under a file",
+         lambda t: ["uwb", "--port", "/dev/covis-no-such-port", "--protocol", "dwm1001-tlv",
+                    "--id", "1", "--record", str(_a_file(t) / "u.mcap")],
+         "--record: is under"),
+    Case("driver px4 --record a folder",
+         lambda t: ["px4", "--record", str(_a_folder(t))], "--record: is a folder"),
+    Case("driver topics --config a folder",
+         lambda t: ["topics", "-c", str(_a_folder(t))], "is a folder, not a config file"),
+    Case("driver topics --localize-config under a file",
+         lambda t: ["topics", "-c", str(HW_CONFIG), "--localize-config",
+                    str(_a_file(t) / "l.yaml"), "--origin", "ugv1", "--axis", "ugv2"],
+         "--localize-config: is under"),
+    Case("driver merge a folder", lambda t: ["merge", str(_a_folder(t)), "-o", str(t / "m.mcap")],
+         "is a folder, not an MCAP file"),
+    Case("driver merge --out under a file",
+         lambda t: ["merge", str(_bag(t)), "-o", str(_a_file(t) / "m.mcap")], "--out: is under"),
+    Case("driver mission --out a file",
+         lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
+                    str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",
+                    str(_a_file(t))], "--out: exists and is not a folder"),
+    Case("driver mission --seed -1",
+         lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
+                    str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",
+                    str(t / OUT), "--seed", "-1"], "Invalid value for '--seed'"),
+    Case("driver mission --max-duration-s nan",
+         lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
+                    str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",
+                    str(t / OUT), "--max-duration-s", "nan"],
+         "--max-duration-s: must be a positive number"),
+    Case("driver mission --origin not a node",
+         lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
+                    str(_localize_config(t)), "--origin", "ugv1", "--axis", "2", "-o",
+                    str(t / OUT)], "--origin: 'ugv1' is not a node of"),
 ]
 
 

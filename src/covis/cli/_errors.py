@@ -22,6 +22,7 @@ from covis.errors import InputError
 __all__ = [
     "MAX_COORDINATE",
     "check_coordinates",
+    "check_out_file",
     "check_out_path",
     "check_positive",
     "read_text_file",
@@ -68,6 +69,28 @@ def check_out_path(path: Path, *, field: str = "--out") -> Path:
             raise InputError("exists and is not a folder", source=str(path), field=field)
         if not os.access(path, os.W_OK | os.X_OK):
             raise InputError("folder is not writable", source=str(path), field=field)
+        return path
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"is under {parent}, which is a file, not a folder",
+                                 source=str(path), field=field)
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise InputError(f"cannot be created: {parent} is not writable",
+                                 source=str(path), field=field)
+            break
+    return path
+
+
+def check_out_file(path: Path, *, field: str) -> Path:
+    """An output file that can be written: not a folder, its folder not a file nor
+    unwritable.  Creates nothing."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError("is a folder; expected a file name", source=str(path), field=field)
+    if path.exists():
+        if not os.access(path, os.W_OK) or not os.access(path.absolute().parent, os.W_OK):
+            raise InputError("file is not writable", source=str(path), field=field)
         return path
     for parent in path.absolute().parents:
         if parent.exists():

@@ -26,7 +26,7 @@ def demo_command(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from covis.cli._errors import read_text_file
+    from covis.cli._errors import check_out_path, read_text_file
     from covis.errors import InputError
     from covis.mission import PHASE_ORDER, MissionOutput
     from covis.runs.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
@@ -42,7 +42,7 @@ def demo_command(
         seed_n = parse_seed("0" if seed is None else seed)
         scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
         cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
-    check_out_dir(out)
+    check_out_dir(check_out_path(out))
     console = Console(stderr=True)
     phases = [p.value for p in PHASE_ORDER]
     with Progress(

@@ -15,6 +15,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import fail, user_errors
+from covis.cli._errors import check_out_file, check_out_path, check_positive
 
 if TYPE_CHECKING:
     from covis.drivers.config import HardwareConfig
@@ -71,6 +72,9 @@ def uwb_command(
     _logging(quiet)
     if protocol not in PROTOCOLS:
         raise fail(f"--protocol: {protocol!r}: expected one of {', '.join(PROTOCOLS)}")
+    check_positive(duration_s, field="--duration-s", unit=" of seconds")
+    if record is not None:
+        check_out_file(record, field="--record")
     hw = load_hardware_config(config)
     u = hw.uwb
     session = UwbSessionConfig(
@@ -159,6 +163,9 @@ def px4_command(
     from covis.drivers.record import McapRecorder
 
     _logging(quiet)
+    check_positive(duration_s, field="--duration-s", unit=" of seconds")
+    if record is not None:
+        check_out_file(record, field="--record")
     hw = load_hardware_config(config)
     cfg = hw.px4_for(robot)
     if namespace is not None:
@@ -246,6 +253,8 @@ def topics_command(
     from covis.drivers.topics import localize_config, topic_bindings
     from covis.io.atomic import write_atomic
 
+    if localize_out is not None:
+        check_out_file(localize_out, field="--localize-config")
     hw = load_hardware_config(config)
     result: dict[str, object] = {
         "topics": [b.as_dict() for b in topic_bindings(hw)],
@@ -270,6 +279,7 @@ def merge_command(
     from covis.cli._common import print_json
     from covis.drivers.record import merge_mcaps
 
+    check_out_file(out, field="--out")
     counts = merge_mcaps(list(inputs), out)
     print_json({"out": str(out), "messages": sum(counts.values()), "topics": counts})
 
@@ -293,6 +303,7 @@ def relay_command(
     from covis.drivers.relay import SensorRelay
 
     _logging(quiet)
+    check_positive(duration_s, field="--duration-s", unit=" of seconds")
     hw = load_hardware_config(config)
     bus = open_bus(bus_network)
     relay = SensorRelay(bus, hw, robot)
@@ -336,7 +347,7 @@ def mission_command(
                                       "5 deg; over the config's launch_heading; repeat)"),
     mission_config: Path | None = typer.Option(None, "--mission-config",
                                                help="mission tunables YAML (MissionConfig)"),
-    seed: int = typer.Option(0, "--seed", help="the planner's random seed"),
+    seed: int = typer.Option(0, "--seed", min=0, help="the planner's random seed (>= 0)"),
     max_duration_s: float | None = typer.Option(None, "--max-duration-s",
                                                 help="replay only the first seconds"),
     out: Path = typer.Option(..., "--out", "-o", help="output directory"),
@@ -351,6 +362,8 @@ def mission_command(
     from covis.io.pointcloud import write_ply
     from covis.mission import MissionConfig
 
+    check_out_path(out)
+    check_positive(max_duration_s, field="--max-duration-s", unit=" of seconds")
     in_view: dict[str, str] = {}
     for item in launch:
         mav, sep, ugv = item.partition("=")
@@ -359,6 +372,10 @@ def mission_command(
         in_view[mav] = ugv
     hw = _with_headings(load_hardware_config(config), heading)
     cfg = load_run_config(localize_config)
+    for name, robot in (("--origin", origin), ("--axis", axis)):
+        if robot not in cfg.nodes:
+            raise fail(f"{name}: {robot!r} is not a node of {localize_config} "
+                       f"({', '.join(cfg.nodes)})")
     mcfg = MissionConfig() if mission_config is None else load_config(MissionConfig,
                                                                        mission_config)
     run = replay_mission(recording, hw, cfg, origin=origin, axis=axis,

@@ -102,7 +102,12 @@ def merge_mcaps(inputs: list[Path], output: Path) -> dict[str, int]:
     try:
         streams: list[Any] = []
         for p in inputs:
-            fh = Path(p).open("rb")
+            if Path(p).is_dir():
+                raise InputError("is a folder, not an MCAP file", source=str(p))
+            try:
+                fh = Path(p).open("rb")
+            except OSError as exc:
+                raise InputError(f"cannot read: {exc.strerror or exc}", source=str(p)) from None
             handles.append(fh)
             try:
                 reader = make_reader(fh)

@@ -29,6 +29,8 @@ def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, not a config file", source=str(path)) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=str(path)) from None
     except yaml.YAMLError as exc:
@@ -37,9 +39,24 @@ def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
         raise InputError(f"invalid YAML ({where})", source=str(path)) from None
     if raw is None and empty_ok:
         raw = {}
+    if raw is None:
+        raise InputError("the file is empty: expected a mapping at the top level",
+                         source=str(path))
     if not isinstance(raw, dict):
-        raise InputError("expected a mapping at the top level", source=str(path))
+        raise InputError(f"expected a mapping at the top level, got a {_yaml_kind(raw)}",
+                         source=str(path))
     return raw
+
+
+def _yaml_kind(value: object) -> str:
+    """What a YAML document holds instead of a mapping, as a user wrote it."""
+    if isinstance(value, list):
+        return "list"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, bool):
+        return "boolean"
+    return "number" if isinstance(value, int | float) else type(value).__name__
 
 
 def validation_input_error(exc: ValidationError, model: type[BaseModel], *,

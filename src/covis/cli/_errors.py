@@ -70,6 +70,12 @@ def check_out_path(path: Path, *, field: str = "--out") -> Path:
         if not os.access(path, os.W_OK | os.X_OK):
             raise InputError("folder is not writable", source=str(path), field=field)
         return path
+    return _creatable(path, field)
+
+
+def _creatable(path: Path, field: str) -> Path:
+    """``path`` (not there yet) can be created: its nearest existing parent is a writable
+    folder."""
     for parent in path.absolute().parents:
         if parent.exists():
             if not parent.is_dir():
@@ -92,16 +98,7 @@ def check_out_file(path: Path, *, field: str) -> Path:
         if not os.access(path, os.W_OK) or not os.access(path.absolute().parent, os.W_OK):
             raise InputError("file is not writable", source=str(path), field=field)
         return path
-    for parent in path.absolute().parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise InputError(f"is under {parent}, which is a file, not a folder",
-                                 source=str(path), field=field)
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise InputError(f"cannot be created: {parent} is not writable",
-                                 source=str(path), field=field)
-            break
-    return path
+    return _creatable(path, field)
 
 
 def check_positive(value: float | None, *, field: str, unit: str = "") -> None:

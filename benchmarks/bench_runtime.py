@@ -263,6 +263,11 @@ def _one(kind: str, n: int) -> dict:
            "from benchmarks.bench_runtime import publisher_main; publisher_main()"]
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    # like for like: the same seconds of data, every 0.1 s epoch, no bus; run first, in
+    # this process, so the localizer's lazy imports and compiled-kernel loads (about 6 s on
+    # its first LOCALIZED step) are paid before the bus run, as a team node pays them once
+    # at start-up (the warm-up), not in the middle of its first epochs
+    base = _in_process_baseline(kind, n, DURATION_S)
     load = os.getloadavg()[0]
     with Bus(BusConfig(domain_id=domain, network="loopback", partition=partition)) as bus:
         src, loc, tf_w = _team_objects(kind, n, bus)  # readers exist before publishers start
@@ -285,8 +290,6 @@ def _one(kind: str, n: int) -> dict:
             for p in procs:
                 if p.poll() is None:
                     p.kill()
-    # like for like: the same seconds of data, every 0.1 s epoch, no bus
-    base = _in_process_baseline(kind, n, DURATION_S)
     sent = sum(o["sent"] for o in outs)
     e2e = np.array(stats["e2e"]) * 1e3
     steps = np.array(stats["step_s"]) * 1e3

@@ -166,17 +166,31 @@ class BusWriter:
 
 
 class BusReader:
-    """A DataReader on one ROS topic; ``take()`` returns what arrived, with receive times."""
+    """A DataReader on one ROS topic; ``take()`` returns what arrived, with receive times.
 
-    def __init__(self, topic: str, reader: Any, decode: Any = None) -> None:
+    ``wire``: the class on the wire.  When :mod:`covis.runtime.cdr` has a hand decoder for
+    it (ranges, odometry), ``take`` takes the raw CDR and decodes it there (cyclonedds'
+    generic Python codec costs ten times as much); anything that decoder does not read
+    goes through cyclonedds' own as before."""
+
+    def __init__(self, topic: str, reader: Any, decode: Any = None, wire: type | None = None,
+                 read_as: type | None = None) -> None:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+
+        from covis.runtime.cdr import FAST_DECODERS
 
         self.topic = topic
         self._reader = reader
         self._decode = decode
-        self.condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        self._wire = wire
+        self._read_as = wire if read_as is None else read_as
+        self._fast = wire is not None and (wire, self._read_as) in FAST_DECODERS
+        self._mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        self.condition = ReadCondition(reader, self._mask)
 
     def take(self, max_n: int = 256) -> list[Received]:
+        if self._fast:
+            return self._take_raw(max_n)
         samples = self._reader.take(N=max_n)
         now = time.time_ns()
         dec = self._decode
@@ -184,6 +198,23 @@ class BusReader:
         return [Received(self.topic, s if dec is None else dec(s), now,
                          int(s.sample_info.source_timestamp))
                 for s in samples if s.sample_info.valid_data]
+
+    def _take_raw(self, max_n: int) -> list[Received]:
+        """``take`` through the hand decoder: cyclonedds' own take, minus its decode."""
+        from cyclonedds._clayer import ddspy_take
+        from cyclonedds.core import DDSException
+
+        from covis.runtime.cdr import decode
+
+        ret = ddspy_take(self._reader._ref, self._mask, max_n)
+        if isinstance(ret, int):
+            raise DDSException(ret, f"Occurred while taking data in {self._reader!r}")
+        now = time.time_ns()
+        wire, read_as = self._wire, self._read_as
+        assert wire is not None
+        return [Received(self.topic, decode(wire, data, read_as), now,
+                         int(info.source_timestamp))
+                for data, info in ret if info.valid_data]
 
     def matched(self) -> int:
         """Number of writers currently matched (the matched status's ``current_count``; see
@@ -296,7 +327,7 @@ class Bus:
 
         wire, _, decode = self._wire(msgtype)
         return BusReader(topic, DataReader(self._subscriber, self._topic(topic, wire),
-                                           qos=qos_for(profile)), decode)
+                                           qos=qos_for(profile)), decode, wire, msgtype)
 
     def close(self) -> None:
         if self._closed:

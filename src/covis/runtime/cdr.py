@@ -1,0 +1,150 @@
+"""Hand decoders of the hot messages' CDR (little-endian XCDR1, ``@final``): ranges, odometry.
+
+cyclonedds' Python codec interprets each message's type description field by field
+(about 150 us for one ``sensor_msgs/Range``, 0.4 ms for an ``Odometry`` with its two
+36-double covariances): at 50 robots ranging at 10 Hz that alone is a quarter of a core.
+The layouts of these two messages are fixed, so ``struct`` reads them in one pass
+(about 12 us per Range, message object included).
+
+``decode(wire, data)`` returns the same message object cyclonedds' ``wire.deserialize``
+returns for the same bytes (a test holds that on random messages), or None when the
+bytes are not what the fast path reads (another encapsulation such as big-endian CDR,
+a truncated or inconsistent payload, a frame id that is not UTF-8): the caller then
+falls back to cyclonedds' decoder, which handles or rejects them as before.
+
+CDR (XCDR1) layout: a 4-byte encapsulation header (``00 01``: little-endian CDR, then two
+option bytes), then the payload; every primitive is aligned to its size (8 at most)
+relative to the payload's start; a string is a uint32 length (with its NUL) and the
+bytes.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from covis.runtime import msgs
+
+__all__ = ["FAST_DECODERS", "decode", "decode_odometry", "decode_range", "decode_range_jazzy"]
+
+_HEAD = struct.Struct("<iII")        # stamp.sec, stamp.nanosec, len(frame_id)
+_U32 = struct.Struct("<I")
+_RANGE = struct.Struct("<4f")        # field_of_view, min_range, max_range, range
+_RANGE_J = struct.Struct("<5f")      # ... and Jazzy's variance
+_ODOM = struct.Struct("<85d")        # pose 7 + cov 36, twist 6 + cov 36
+_LE = b"\x00\x01"                    # CDR_LE encapsulation
+
+
+def _align(off: int, n: int) -> int:
+    """``off`` (into the buffer, payload at 4) aligned to ``n`` within the payload."""
+    return 4 + ((off - 4 + n - 1) & ~(n - 1))
+
+
+def _string(data: bytes, off: int) -> tuple[str, int] | None:
+    """The CDR string at ``off`` (aligned for its length) and the offset after it."""
+    off = _align(off, 4)
+    (ln,) = _U32.unpack_from(data, off)
+    off += 4
+    end = off + ln
+    if ln < 1 or end > len(data) or data[end - 1] != 0:
+        return None
+    return data[off:end - 1].decode("utf-8"), end
+
+
+def _header(data: bytes) -> tuple[msgs.Header, int] | None:
+    if data[:2] != _LE or len(data) < 16:
+        return None
+    sec, nsec, _ = _HEAD.unpack_from(data, 4)
+    s = _string(data, 12)
+    if s is None:
+        return None
+    frame, off = s
+    return msgs.Header(stamp=msgs.Time(sec=sec, nanosec=nsec), frame_id=frame), off
+
+
+def _range(data: bytes, jazzy: bool) -> msgs.Range | None:
+    h = _header(data)
+    if h is None:
+        return None
+    header, off = h
+    if off >= len(data):
+        return None
+    radiation = data[off]
+    off = _align(off + 1, 4)
+    layout = _RANGE_J if jazzy else _RANGE
+    if off + layout.size > len(data):
+        return None
+    fov, lo, hi, r = layout.unpack_from(data, off)[:4]
+    return msgs.Range(header=header, radiation_type=radiation, field_of_view=fov,
+                      min_range=lo, max_range=hi, range=r)
+
+
+def decode_range(data: bytes) -> msgs.Range | None:
+    """A Humble ``sensor_msgs/Range`` from its CDR bytes (None: not the fast path's)."""
+    try:
+        return _range(data, jazzy=False)
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+
+
+def decode_range_jazzy(data: bytes) -> msgs.Range | None:
+    """A Jazzy ``sensor_msgs/Range`` as the Humble one covis reads (variance dropped, as
+    :func:`covis.runtime.msgs.range_from_jazzy`)."""
+    try:
+        return _range(data, jazzy=True)
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+
+
+def decode_odometry(data: bytes) -> msgs.Odometry | None:
+    """A ``nav_msgs/Odometry`` from its CDR bytes (None: not the fast path's)."""
+    try:
+        h = _header(data)
+        if h is None:
+            return None
+        header, off = h
+        s = _string(data, off)
+        if s is None:
+            return None
+        child, off = s
+        off = _align(off, 8)
+        if off + _ODOM.size > len(data):
+            return None
+        v = _ODOM.unpack_from(data, off)
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+    pose = msgs.Pose(position=msgs.Point(x=v[0], y=v[1], z=v[2]),
+                     orientation=msgs.Quaternion(x=v[3], y=v[4], z=v[5], w=v[6]))
+    twist = msgs.Twist(linear=msgs.Vector3(x=v[43], y=v[44], z=v[45]),
+                       angular=msgs.Vector3(x=v[46], y=v[47], z=v[48]))
+    return msgs.Odometry(header=header, child_frame_id=child,
+                         pose=msgs.PoseWithCovariance(pose=pose, covariance=list(v[7:43])),
+                         twist=msgs.TwistWithCovariance(twist=twist,
+                                                        covariance=list(v[49:85])))
+
+
+FAST_DECODERS: dict[tuple[type, type], Callable[[bytes], Any]] = {
+    (msgs.Range, msgs.Range): decode_range,
+    (msgs.RangeJazzy, msgs.Range): decode_range_jazzy,
+    (msgs.Odometry, msgs.Odometry): decode_odometry,
+}
+"""(class on the wire, class covis reads) -> the fast decoder."""
+
+
+def decode(wire: type, data: bytes, read_as: type | None = None) -> Any:
+    """``data`` (CDR of ``wire``) as a ``read_as`` message (default: ``wire``; a Jazzy
+    Range can be read as Humble's): the fast decoder when it reads the bytes, else
+    cyclonedds' own (``wire.deserialize``, then the Jazzy -> Humble conversion)."""
+    read_as = wire if read_as is None else read_as
+    fast = FAST_DECODERS.get((wire, read_as))
+    if fast is not None:
+        msg = fast(data)
+        if msg is not None:
+            return msg
+    msg = wire.deserialize(data)  # type: ignore[attr-defined]
+    if read_as is not wire:
+        if (wire, read_as) != (msgs.RangeJazzy, msgs.Range):
+            raise TypeError(f"cannot read {wire.__name__} as {read_as.__name__}")
+        return msgs.range_from_jazzy(msg)
+    return msg

@@ -104,7 +104,18 @@ of the TIERS recordings); the gauge-free localizer ignores the survey."""
 
 
 def _localizers() -> tuple[str, ...]:
-    return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC", "tracker,collab").split(","))
+    """``KIND`` steps the localizer on a worker thread of the team process, ``KIND/process``
+    in a child process of its own (``covis.runtime.worker.ChildStep``: its own interpreter
+    lock)."""
+    return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC", "tracker,tracker/process"
+                                ).split(","))
+
+
+def _warm_step(kind: str, n: int):  # type: ignore[no-untyped-def]
+    """Child-process factory: warm up (lazy imports, compiled kernels) on 2 s of synthetic
+    data, then a fresh localizer's step."""
+    _in_process_baseline(kind, n, 2.0)
+    return _make_localizer(kind, n).step
 
 
 def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
@@ -169,9 +180,11 @@ def _thread_cpu_s(th) -> float:  # type: ignore[no-untyped-def]
         return float("nan")
 
 
-def _run_team(kind: str, n: int, src, loc, tf_w, duration: float) -> dict:  # type: ignore[no-untyped-def]
-    """The bus loop assembles the epochs; the localizer steps on a worker thread on the
-    newest (fused) epochs and publishes each estimate as it is done."""
+def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: ignore[no-untyped-def]
+              child=None) -> dict:
+    """The bus loop assembles the epochs; the localizer steps on a worker thread (in the
+    ``child`` process when given) on the newest (fused) epochs and publishes each
+    estimate as it is done."""
     from covis.runtime.worker import NewestStepper, fuse_localization_epochs
 
     e2e: list[float] = []
@@ -180,7 +193,7 @@ def _run_team(kind: str, n: int, src, loc, tf_w, duration: float) -> dict:  # ty
 
     def step(ep):  # type: ignore[no-untyped-def]
         s0 = time.perf_counter()
-        res = loc.step(ep)
+        res = loc_step(ep)
         steps.append(time.perf_counter() - s0)
         return res
 
@@ -193,7 +206,7 @@ def _run_team(kind: str, n: int, src, loc, tf_w, duration: float) -> dict:  # ty
     stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer")
     cpu0, t0 = time.process_time(), time.monotonic()
     main0, intake0 = time.thread_time(), _thread_cpu_s(src._thread)
-    loc0 = _thread_cpu_s(stepper._thread)
+    loc0 = _thread_cpu_s(stepper._thread) if child is None else child.cpu_s
     skipped0 = src.stats.skipped
     ends: list[int] = []
     while time.monotonic() < t0 + duration + 0.6:
@@ -203,14 +216,16 @@ def _run_team(kind: str, n: int, src, loc, tf_w, duration: float) -> dict:  # ty
     main_cpu = time.thread_time() - main0
     stepper.idle(30.0)                       # the last submitted epoch is stepped too
     wall = time.monotonic() - t0
-    loc_cpu = _thread_cpu_s(stepper._thread) - loc0
+    loc_cpu = (_thread_cpu_s(stepper._thread) if child is None else child.cpu_s) - loc0
     stepper.close()
     if stepper.error is not None:
         raise stepper.error
     res = stepper.latest[1] if stepper.latest is not None else None
     st = src.stats
     gaps_ms = np.diff(ends) * 1e-6 if len(ends) > 1 else np.array([np.nan])
-    return {"cpu_s": time.process_time() - cpu0, "wall_s": wall, "epochs": len(ends),
+    # the team's CPU: this process, and the localizer's child when it has one
+    cpu = time.process_time() - cpu0 + (loc_cpu if child is not None else 0.0)
+    return {"cpu_s": cpu, "wall_s": wall, "epochs": len(ends),
             "skipped": st.skipped - skipped0, "steps": stepper.steps, "fused": stepper.fused,
             "main_cpu_s": main_cpu, "localizer_cpu_s": loc_cpu,
             "intake_cpu_s": _thread_cpu_s(src._thread) - intake0,
@@ -253,8 +268,12 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
 
 
 def _one(kind: str, n: int) -> dict:
-    from covis.runtime.bus import Bus, BusConfig
+    from functools import partial
 
+    from covis.runtime.bus import Bus, BusConfig
+    from covis.runtime.worker import ChildStep
+
+    kind, _, where = kind.partition("/")
     domain = 100 + secrets.randbelow(130)
     partition = "covis-bench-" + secrets.token_hex(4)
     n_proc = min(n, 5)
@@ -267,10 +286,13 @@ def _one(kind: str, n: int) -> dict:
     # this process, so the localizer's lazy imports and compiled-kernel loads (about 6 s on
     # its first LOCALIZED step) are paid before the bus run, as a team node pays them once
     # at start-up (the warm-up), not in the middle of its first epochs
+    _in_process_baseline(kind, n, 2.0)                 # the warm-up
     base = _in_process_baseline(kind, n, DURATION_S)
     load = os.getloadavg()[0]
     with Bus(BusConfig(domain_id=domain, network="loopback", partition=partition)) as bus:
         src, loc, tf_w = _team_objects(kind, n, bus)  # readers exist before publishers start
+        child = (ChildStep(partial(_warm_step, kind, n), name="covis-bench-localizer")
+                 if where == "process" else None)
         procs = [subprocess.Popen([*cmd, str(domain), partition, str(n), str(DURATION_S),
                                    ",".join(map(str, g))], stdin=subprocess.PIPE,
                                   stdout=subprocess.PIPE, text=True, env=env, cwd=root)
@@ -282,7 +304,8 @@ def _one(kind: str, n: int) -> dict:
                 assert p.stdin is not None
                 p.stdin.write("go\n")
                 p.stdin.flush()
-            stats = _run_team(kind, n, src, loc, tf_w, DURATION_S)
+            stats = _run_team(kind, n, src, loc.step if child is None else child, tf_w,
+                              DURATION_S, child)
             outs = [json.loads(p.stdout.readline()) for p in procs if p.stdout is not None]
             for p in procs:
                 p.wait(timeout=30)
@@ -290,13 +313,15 @@ def _one(kind: str, n: int) -> dict:
             for p in procs:
                 if p.poll() is None:
                     p.kill()
+            if child is not None:
+                child.close()
     sent = sum(o["sent"] for o in outs)
     e2e = np.array(stats["e2e"]) * 1e3
     steps = np.array(stats["step_s"]) * 1e3
     wall = stats["wall_s"]
     slots = stats["epochs"] + stats["skipped"]
     return {
-        "localizer": kind,
+        "localizer": kind + ("/process" if where else ""),
         "robots": n,
         "processes": n_proc,
         "load_1min": load,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 
 from covis.graph import RangeMeasurement
 from covis.localization import LocalizationEpoch, VioSample
@@ -69,3 +70,86 @@ def test_fused_localization_epochs_hold_every_range_and_the_newest_samples() -> 
     assert float(f.vio["m"].position_xyz[0]) == 2.0 and float(f.vio["u"].position_xyz[0]) == 5.0
     # a dropout (None) does not hide the earlier reading of the fused span
     assert f.rangefinder_m == {"m": 2.0, "n": 4.0}
+
+
+# -- the step in a child process ---------------------------------------------------------
+
+_POS = np.array([[0.0, 0.0], [8.0, 0.0], [0.0, 7.0], [5.0, 4.0], [2.0, 9.0]])
+
+
+def _tracker_step():  # type: ignore[no-untyped-def]
+    """Factory (runs in the child): a range tracker over five nodes, three surveyed."""
+    from covis.localization.tracker import TrackerConfig, TrackerNode
+    from covis.localization.tracker_localizer import TrackerLocalizer
+
+    nodes = [TrackerNode(f"n{k}", (float(p[0]), float(p[1]), 0.0)) if k < 3
+             else TrackerNode(f"n{k}") for k, p in enumerate(_POS)]
+    return TrackerLocalizer(nodes, TrackerConfig(range_sigma_m=0.1)).step
+
+
+def _epochs(n: int) -> list[LocalizationEpoch]:
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(n):
+        t_ns = (k + 1) * 100_000_000
+        ranges = tuple(
+            RangeMeasurement(f"n{i}", f"n{j}",
+                             float(np.hypot(*(_POS[i] - _POS[j])) + rng.normal(0.0, 0.05)),
+                             t_s=t_ns * 1e-9 - 0.05, t_ns=t_ns - 50_000_000)
+            for i in range(5) for j in range(i + 1, 5))
+        out.append(LocalizationEpoch(t_s=t_ns * 1e-9, ranges=ranges, t_ns=t_ns))
+    return out
+
+
+def _failing_step():  # type: ignore[no-untyped-def]
+    def step(work: int) -> int:
+        if work < 0:
+            raise ValueError(f"bad work {work}")
+        return 2 * work
+    return step
+
+
+def test_a_step_in_a_child_process_gives_the_in_process_results() -> None:
+    from covis.runtime.worker import ChildStep
+
+    epochs = _epochs(25)                    # past the tracker's 1 s of initial ranges
+    here = _tracker_step()
+    expect = [here(ep) for ep in epochs]
+    child = ChildStep(_tracker_step, name="covis-test-tracker")
+    try:
+        got: list = []
+        st = NewestStepper(child, fuse_localization_epochs, lambda w, r: got.append(r))
+        for ep in epochs:                    # one at a time: no fusion, the same inputs
+            st.submit(ep)
+            assert st.idle(120.0)
+        st.close()
+    finally:
+        child.close()
+    assert st.error is None and st.steps == len(epochs)
+    assert [r.state for r in got] == [r.state for r in expect]
+    assert expect[-1].state.value == "LOCALIZED"
+    for g, e in zip(got, expect, strict=True):
+        assert g.positions_xy.keys() == e.positions_xy.keys()
+        for r in e.positions_xy:
+            assert np.array_equal(g.positions_xy[r], e.positions_xy[r])
+    assert child.cpu_s > 0.0
+
+
+def test_a_failing_or_dead_child_step_raises_step_error() -> None:
+    import os
+    import signal
+
+    from covis.runtime.worker import ChildStep, StepError
+
+    child = ChildStep(_failing_step, name="covis-test-failing")
+    try:
+        assert child(21) == 42
+        with pytest.raises(StepError, match="ValueError: bad work -1"):
+            child(-1)
+        assert child(1) == 2                 # an error does not end the child
+        assert child.pid is not None
+        os.kill(child.pid, signal.SIGKILL)
+        with pytest.raises(StepError, match="died"):
+            child(3)
+    finally:
+        child.close()

@@ -214,6 +214,7 @@ class EpochAssembler:
         self._depth: list[tuple[int, DepthFrame]] = []
         self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
         self._order = {r: k for k, r in enumerate(team.ids)}
+        self._pairs: dict[str, tuple[str, str] | None] = {}
         self._delays_ns: deque[int] = deque(maxlen=self.config.delay_window)
         # lock-step (stamps "sim"): step markers and what arrived, per (robot, stamp)
         self._markers: dict[int, dict[str, int]] = {}
@@ -225,6 +226,16 @@ class EpochAssembler:
         """``sim``: robots left out of the last epoch (no marker in time)."""
 
     # -- intake ------------------------------------------------------------------------
+    def _pair(self, topic: str) -> tuple[str, str] | None:
+        """``parse_range_topic``, remembered per topic (it runs for every message)."""
+        try:
+            return self._pairs[topic]
+        except KeyError:
+            if len(self._pairs) > 100_000:        # garbage topics must not grow it forever
+                self._pairs.clear()
+            pair = self._pairs[topic] = parse_range_topic(topic)
+            return pair
+
     def _drop(self, reason: str) -> None:
         self.stats.dropped[reason] += 1
 
@@ -275,7 +286,7 @@ class EpochAssembler:
         self._newest_mark_ns[robot] = max(t_ns, self._newest_mark_ns.get(robot, t_ns))
 
     def _count_arrival(self, topic: str, msg: object) -> None:
-        pair = parse_range_topic(topic)
+        pair = self._pair(topic)
         robot = pair[0] if pair is not None else topic.split("/")[1] if topic.count("/") >= 2 else ""
         try:
             stamp = msgs.ns_from_time(msg.header.stamp)   # type: ignore[attr-defined]
@@ -317,7 +328,7 @@ class EpochAssembler:
     def _add(self, topic: str, msg: object, recv_ns: int) -> None:
         if self.config.stamps == "sim":
             self._count_arrival(topic, msg)
-        pair = parse_range_topic(topic)
+        pair = self._pair(topic)
         if pair is not None:
             self._add_range(topic, pair, msg, recv_ns)
             return

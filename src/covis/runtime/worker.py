@@ -11,6 +11,14 @@ result)`` runs on the worker thread after each step (the team publishes the esti
 there).  Threads share the interpreter lock: this decouples the epoch clock from the
 step's duration, it does not give the step more CPU.
 
+:class:`ChildStep` is a step that runs in a child process (``spawn``: its own
+interpreter, so its own interpreter lock): ``NewestStepper(ChildStep(factory), ...)``
+steps there, and the parent's threads (the bus intake, the epoch loop) no longer wait for
+the lock while the localizer computes.  The child builds its step with ``factory()`` (a
+picklable callable: it may warm the step up first); each call pickles the work to it and
+the result back (about 1 ms for a few hundred ranges).  An exception in the step comes
+back as :class:`StepError`; a child that dies takes the step down with the same error.
+
 :func:`fuse_localization_epochs` is the fusion for :class:`LocalizationEpoch`: ranges,
 lidar scans concatenated in time order; the newest VIO sample and range-finder reading
 per robot; the later epoch's time.
@@ -19,14 +27,17 @@ per robot; the later epoch's time.
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import threading
+import time
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
+from covis.errors import CovisError
 from covis.localization import LocalizationEpoch
 from covis.stamps import stamp_ns
 
-__all__ = ["NewestStepper", "fuse_localization_epochs"]
+__all__ = ["ChildStep", "NewestStepper", "StepError", "fuse_localization_epochs"]
 
 log = logging.getLogger(__name__)
 
@@ -114,3 +125,87 @@ class NewestStepper(Generic[W, R]):
             with self._cv:
                 self._busy = False
                 self._cv.notify_all()
+
+
+class StepError(CovisError):
+    """A step in a child process failed (its message), or the child died."""
+
+
+def _child_main(conn: Any, factory: Callable[[], Callable[[Any], Any]]) -> None:
+    """The child: build the step, then answer each work item until None or EOF."""
+    try:
+        step = factory()
+        conn.send(("ready", None, time.process_time()))
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}", time.process_time()))
+        return
+    while True:
+        try:
+            work = conn.recv()
+        except (EOFError, OSError):           # the parent is gone
+            return
+        if work is None:
+            return
+        try:
+            conn.send(("ok", step(work), time.process_time()))
+        except Exception as exc:
+            conn.send(("error", f"{type(exc).__name__}: {exc}", time.process_time()))
+
+
+class ChildStep(Generic[W, R]):
+    """``factory()``'s step, run in a child process; call it like the step (see module)."""
+
+    def __init__(self, factory: Callable[[], Callable[[W], R]], name: str = "covis-step",
+                 start_timeout_s: float = 600.0) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_child_main, args=(child, factory), name=name,
+                                 daemon=True)
+        self._proc.start()
+        child.close()
+        self.cpu_s = 0.0
+        """CPU seconds the child used so far (its start-up included)."""
+        self._lock = threading.Lock()
+        if not self._conn.poll(start_timeout_s):
+            self.close()
+            raise StepError(f"{name}: the child process did not start within "
+                            f"{start_timeout_s:g} s")
+        self._answer()
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def _answer(self) -> Any:
+        try:
+            kind, value, cpu = self._conn.recv()
+        except (EOFError, OSError):
+            raise StepError(f"{self._proc.name}: the child process died "
+                            f"(exit code {self._proc.exitcode})") from None
+        self.cpu_s = cpu
+        if kind == "error":
+            raise StepError(value)
+        return value
+
+    def __call__(self, work: W) -> R:
+        with self._lock:
+            try:
+                self._conn.send(work)
+            except (BrokenPipeError, OSError):
+                raise StepError(f"{self._proc.name}: the child process died "
+                                f"(exit code {self._proc.exitcode})") from None
+            result: R = self._answer()
+            return result
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the child (asks it, then terminates it after ``timeout_s``)."""
+        if self._proc.is_alive():
+            try:
+                self._conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            self._proc.join(timeout_s)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout_s)
+        self._conn.close()

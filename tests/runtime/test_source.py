@@ -114,6 +114,27 @@ def test_vio_rangefinder_lidar_and_depth_reach_the_epoch() -> None:
     assert asm.flush(T0 + 2 * S // 10).localization.rangefinder_m == {"m": None}
 
 
+def test_each_epoch_gets_its_own_vio_when_several_ticks_arrive_before_a_flush() -> None:
+    """A consumer behind by several ticks (a hot standby) adds their messages before it
+    flushes the first: each epoch still holds the VIO and range-finder reading of its own
+    tick (it used to keep only the newest per robot: the earlier epochs had none, and the
+    standby's run differed from the primary's)."""
+    for stamps in ("header", "sim"):
+        asm = EpochAssembler(TEAM, SourceConfig(stamps=stamps))
+        t0 = T0 if stamps == "header" else 0
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        for k in range(3):                       # three ticks' messages, no flush between
+            t = t0 + k * S // 10
+            asm.add(robot_topic("u", "odom"), odom_msg("u", t, np.array([k, 0.0, 0.0]), q), t)
+            asm.add(robot_topic("m", "rangefinder"),
+                    _stamped(msgs.Range(range=1.0 + k, max_range=10.0), t), t)
+        for k in range(3):
+            loc = asm.flush(t0 + k * S // 10).localization
+            assert loc.vio["u"].position_xyz[0] == k, (stamps, k)
+            assert loc.rangefinder_m == {"m": 1.0 + k}
+        assert asm.flush(t0 + 3 * S // 10).localization.vio == {}
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_clock_offsets_up_to_half_a_second_are_estimated_within_10_ms(seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -141,6 +162,31 @@ def test_a_clock_that_really_jumps_is_followed() -> None:
         off = 0 if k < 50 else 3 * S            # the robot's clock jumps by 3 s
         est.add("a", t - off, t + 1_000_000)
     assert abs(est.offset_ns("a") - (3 * S + 1_000_000)) < 1_000_000
+
+
+def test_a_starved_intake_keeps_what_arrived_in_time_and_its_offset() -> None:
+    """Samples taken 2.5 s late (the intake was starved) that arrived in time are kept,
+    and the offset stays the true one; without the earliest-arrival bound they look like a
+    jump of up to 2.5 s (the 15 sent more than 1 s before the take are dropped as
+    bad_stamp).  Garbage stamps are still rejected."""
+    plain, bounded = ClockOffsetEstimator(), ClockOffsetEstimator()
+    off = 200_000_000                           # the robot's clock is 0.2 s behind
+    for k in range(50):                         # 5 s of samples taken on arrival (1 ms)
+        t = T0 + k * 100_000_000
+        plain.add("a", t - off, t + 1_000_000)
+        bounded.add("a", t - off, t + 1_000_000, t)
+    pass_start = T0 + 50 * 100_000_000          # the last pass before the stall began here
+    taken = pass_start + 2_500_000_000          # ... and the next one took 2.5 s later
+    kept_plain = kept_bounded = 0
+    for k in range(25):                         # 25 samples sent during the stall
+        stamp = pass_start + k * 100_000_000 - off
+        kept_plain += plain.add("a", stamp, taken)
+        kept_bounded += bounded.add("a", stamp, taken, pass_start)
+    assert kept_bounded == 25 and abs(bounded.offset_ns("a") - (off + 1_000_000)) < 1_000
+    assert kept_plain == 10                     # those sent over 1 s before the take: lost
+    # a stamp 100 s off is garbage whatever the bound
+    assert not bounded.add("a", taken - off + 100 * S, taken + 1_000_000, pass_start)
+    assert not bounded.add("a", taken - off - 100 * S, taken + 1_000_000, pass_start)
 
 
 def test_fuzzed_messages_never_raise() -> None:

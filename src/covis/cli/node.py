@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 from typing import Any, Literal
 
 import typer
@@ -31,6 +32,9 @@ def node_command(
         1, "--clock-teams", min=0, help="clock: team nodes to wait for at start"),
     clock_offset_s: float = typer.Option(
         0.0, "--clock-offset-s", help="robots: shift this robot's stamps (a clock that is off)"),
+    trace: Path | None = typer.Option(
+        None, "--trace", help="team: write one JSON line per epoch (inputs' digest, "
+        "estimates; active or standing by) to this file"),
     *, bus: Any,
 ) -> None:
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
@@ -81,8 +85,10 @@ def node_command(
             if not stop.hit:
                 return
         elif role == "team":
+            trace_fh = open(trace, "a", encoding="utf-8") if trace is not None else None
             team = TeamNode(bus, scn, name=robot_id or ("standby" if standby else "team"),
-                            standby=standby, config=NodeConfig(clock=mode), seed=seed)
+                            standby=standby, config=NodeConfig(clock=mode), seed=seed,
+                            trace=trace_fh)
 
             shown: list[tuple[object, ...]] = []
 

@@ -51,6 +51,9 @@ def team_up_command(
     clock: str = typer.Option(
         "sim", "--clock", help="sim (lock-step on /clock, comparable with `covis demo --quick`) "
         "or wall (every node on its own clock, as on real robots)"),
+    trace_dir: Path | None = typer.Option(
+        None, "--trace-dir", help="each team instance writes DIR/<instance>.jsonl: one line "
+        "per epoch (inputs' digest, estimates), standing by or not"),
     *, bus: Any,
 ) -> None:
     """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
@@ -89,12 +92,18 @@ def team_up_command(
                 [*_COVIS, "node", "--role", "clock", "--clock-readers", str(readers),
                  "--clock-teams", str(1 + standby), *node_args], start_new_session=True))
             names.append("clock")
-        children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", *node_args],
-                                         start_new_session=True))
+        def traced(name: str) -> list[str]:
+            return [] if trace_dir is None else ["--trace", str(trace_dir / f"{name}.jsonl")]
+
+        if trace_dir is not None:
+            trace_dir.mkdir(parents=True, exist_ok=True)
+        children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", *traced("team"),
+                                          *node_args], start_new_session=True))
         names.append("team")
         if standby:
             children.append(subprocess.Popen([*_COVIS, "node", "--role", "team", "--standby",
-                                              "--id", "standby", *node_args],
+                                              "--id", "standby", *traced("standby"),
+                                              *node_args],
                                              start_new_session=True))
             names.append("standby")
         for rid, role in layout.roles.items():

@@ -99,12 +99,12 @@ class NodeConfig(BaseModel):
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
     join_listen_s: float = Field(default=0.3, gt=0)
+    """Team: how long a primary listens, after its first output, for another active
+    instance before it publishes (one is there: it stands by; the hand-back)."""
     standby_first_wait_s: float = Field(default=30.0, gt=0)
     """Team standby: before it has heard any other instance, it takes over only after this
     long (not ``takeover_after_s``): at start-up a primary slower than its standby to its
     first output (a loaded host) is not a dead primary."""
-    """Team: how long a primary listens, after its first output, for another active
-    instance before it publishes (one is there: it stands by; the hand-back)."""
     clock: Literal["wall", "sim"] = "wall"
     """``sim``: lock-stepped on ``/clock`` (``covis.runtime.lockstep``), reliable sensors."""
     wait_s: float = Field(default=3.0, gt=0)
@@ -678,6 +678,43 @@ class TeamStatus:
     active: bool
 
 
+def epoch_digest(epoch: Any) -> str:
+    """A digest of everything a ``MissionEpoch`` holds (exact: floats by their bits), so
+    two team instances can tell whether they stepped the same inputs."""
+    import hashlib
+
+    h = hashlib.sha1()
+    loc = epoch.localization
+    h.update(repr((epoch.t_ns, loc.t_ns, [(m.a, m.b, m.range_m, m.sigma_m, m.t_ns)
+                                          for m in loc.ranges])).encode())
+    for r, v in loc.vio.items():
+        h.update(repr((r, v.t_ns)).encode())
+        h.update(np.asarray(v.position_xyz, dtype=float).tobytes())
+        h.update(np.asarray(v.orientation_wxyz, dtype=float).tobytes())
+    h.update(repr(sorted(loc.rangefinder_m.items())).encode())
+    for sc in loc.lidar:
+        h.update(repr((sc.ugv, sc.t_ns)).encode())
+        h.update(np.asarray(sc.points_xyz).tobytes())
+    for d in epoch.depth:
+        h.update(repr((d.mav, d.t_ns, d.fx, d.fy, d.cx, d.cy)).encode())
+        h.update(np.asarray(d.depth_m).tobytes())
+    return h.hexdigest()[:16]
+
+
+def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
+    """One epoch of a team instance as JSON: stamp, whether it was active, the phase, the
+    inputs' digest and counts, and the estimated positions (every digit)."""
+    import json
+
+    loc = epoch.localization
+    est = {r: [float(x) for x in p.position_xyz]
+           for r, p in (out.localization.poses or {}).items()}
+    return json.dumps({"t_ns": epoch.t_ns, "active": active, "phase": out.phase.value,
+                       "inputs": epoch_digest(epoch), "ranges": len(loc.ranges),
+                       "vio": sorted(loc.vio), "lidar": len(loc.lidar),
+                       "depth": len(epoch.depth), "est": est})
+
+
 def team_mission(scn: Any, seed: int) -> Any:
     """The mission exactly as ``covis demo --quick`` builds it for ``scn`` and ``seed``
     (mission, localizer and planner configs, the mission's random stream): same seed,
@@ -706,9 +743,13 @@ class TeamNode:
 
     def __init__(self, bus: Bus, scn: Any, *, name: str = "team", standby: bool = False, config: NodeConfig | None = None,
                  source_config: SourceConfig | None = None,
-                 now_ns: Callable[[], int] = time.time_ns, seed: int = 0) -> None:
+                 now_ns: Callable[[], int] = time.time_ns, seed: int = 0,
+                 trace: Any = None) -> None:
         self.cfg = config if config is not None else NodeConfig()
         self.name = name
+        self._trace = trace
+        """A text stream: one JSON line per epoch the mission answered, active or not
+        (:func:`trace_line`), so a standby's own run can be compared with the primary's."""
         # a primary first listens for an active instance (a restarted primary whose standby
         # took over stands by: the hand-back); a standby waits for the primary to fall silent
         self.active = False
@@ -848,6 +889,9 @@ class TeamNode:
     # -- one epoch's answer (BusSource.act) -------------------------------------------------
     def _on_output(self, epoch: Any, out: MissionOutput) -> None:
         self._status(epoch, out)
+        if self._trace is not None:
+            self._trace.write(trace_line(epoch, out, self.active) + "\n")
+            self._trace.flush()
 
     def _status(self, epoch: Any, out: MissionOutput | None) -> TeamStatus | None:
         now = self._now_ns()

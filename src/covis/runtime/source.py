@@ -33,7 +33,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -61,6 +61,7 @@ __all__ = [
 ]
 
 Role = Literal["ugv", "mav", "anchor"]
+T = TypeVar("T")
 
 
 class SourceConfig(BaseModel):
@@ -154,11 +155,18 @@ class ClockOffsetEstimator:
         self._win: dict[str, deque[tuple[int, int]]] = {}
         self._rejected: Counter[str] = Counter()
 
-    def add(self, robot: str, stamp_ns: int, recv_ns: int) -> bool:
-        """Take one sample; False (sample ignored) if it jumps beyond ``max_jump_s``."""
+    def add(self, robot: str, stamp_ns: int, recv_ns: int, earliest_ns: int | None = None
+            ) -> bool:
+        """Take one sample; False (sample ignored) if it jumps beyond ``max_jump_s``.
+
+        ``earliest_ns``: the earliest the sample can have arrived, when ``recv_ns`` is when
+        it was taken (a starved intake takes late what arrived in time); it is kept when
+        any arrival in ``[earliest_ns, recv_ns]`` is within ``max_jump_s`` of the offset."""
         delta = recv_ns - stamp_ns
+        lo = delta if earliest_ns is None else min(delta, earliest_ns - stamp_ns)
         win = self._win.setdefault(robot, deque())
-        if win and abs(delta - win[0][1]) > self._max_jump_ns:
+        if win and (lo > win[0][1] + self._max_jump_ns
+                    or delta < win[0][1] - self._max_jump_ns):
             self._rejected[robot] += 1
             if self._rejected[robot] < self.RESET_AFTER:
                 return False
@@ -208,13 +216,21 @@ class EpochAssembler:
         self._seq = 0
         self._last_stamp: dict[str, int] = {}
         self._last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
-        self._vio: dict[str, tuple[int, VioSample]] = {}
-        self._rf: dict[str, tuple[int, float | None]] = {}
+        # per robot, every VIO sample / range-finder reading not yet in an epoch, by time:
+        # an epoch takes the newest up to its end (later ones wait for theirs, so a
+        # consumer that assembles several ticks' messages at once still gives each tick
+        # its own reading)
+        self._vio: dict[str, list[tuple[int, VioSample]]] = {}
+        self._rf: dict[str, list[tuple[int, float | None]]] = {}
         self._lidar: list[tuple[int, LidarScan]] = []
         self._depth: list[tuple[int, DepthFrame]] = []
         self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
         self._order = {r: k for k, r in enumerate(team.ids)}
         self._pairs: dict[str, tuple[str, str] | None] = {}
+        self.earliest_ns: int | None = None
+        """The earliest the messages now being added can have arrived (``BusSource``: the
+        start of the intake pass before the one that took them), for the clock offsets'
+        jump test (:meth:`ClockOffsetEstimator.add`); None: at their receive time."""
         self._delays_ns: deque[int] = deque(maxlen=self.config.delay_window)
         # lock-step (stamps "sim"): step markers and what arrived, per (robot, stamp)
         self._markers: dict[int, dict[str, int]] = {}
@@ -255,7 +271,7 @@ class EpochAssembler:
         if stamp <= 0:
             self._drop("bad_stamp")
             return None
-        if not self.clock.add(robot, stamp, recv_ns):
+        if not self.clock.add(robot, stamp, recv_ns, self.earliest_ns):
             self._drop("bad_stamp")
             return None
         off = self.clock.offset_ns(robot)
@@ -342,7 +358,7 @@ class EpochAssembler:
             return
         if stream == "odom":
             p, q = pose_from_odom(msg)
-            self._vio[robot] = (t_ns, VioSample(_seconds(t_ns), p, q, t_ns=t_ns))
+            _hold(self._vio, robot, (t_ns, VioSample(_seconds(t_ns), p, q, t_ns=t_ns)))
         elif stream == "rangefinder":
             try:
                 h: float | None = range_value(msg, max_range_m=self.config.max_range_m)
@@ -350,7 +366,7 @@ class EpochAssembler:
                 if exc.reason == "wrong_type":
                     raise
                 h = None                         # no return this time: a dropout, not garbage
-            self._rf[robot] = (t_ns, h if h is not None and h > 0 else None)
+            _hold(self._rf, robot, (t_ns, h if h is not None and h > 0 else None))
         elif stream == "lidar/points":
             pts = points_from_cloud(msg)
             self._lidar.append((t_ns, LidarScan(ugv=robot, t_s=_seconds(t_ns), points_xyz=pts,
@@ -431,13 +447,9 @@ class EpochAssembler:
                                      t_s=m.t_s, t_ns=m.t_ns)
             canon.append((t, order[m.a], order[m.b], m))
         canon.sort(key=lambda x: x[:3])
-        vio = {r: v for r, (t, v) in sorted(self._vio.items(), key=lambda x: order[x[0]])
-               if t <= end_ns}
-        for r in vio:
-            del self._vio[r]
-        rf_now = {r: h for r, (t, h) in self._rf.items() if t <= end_ns}
-        for r in rf_now:
-            del self._rf[r]
+        vio = {r: v for r, v in sorted(_take_newest(self._vio, end_ns).items(),
+                                       key=lambda x: order[x[0]])}
+        rf_now = _take_newest(self._rf, end_ns)
         rf = {m: rf_now.get(m) for m in self._mavs}
         lidar = tuple(s for t, s in sorted((x for x in self._lidar if x[0] <= end_ns),
                                            key=lambda x: (x[0], order[x[1].ugv])))
@@ -455,6 +467,35 @@ class EpochAssembler:
         loc = LocalizationEpoch(t_s=_seconds(end_ns), ranges=tuple(x[3] for x in canon),
                                 vio=vio, rangefinder_m=rf, lidar=lidar, t_ns=end_ns)
         return MissionEpoch(localization=loc, depth=depth, t_ns=end_ns)
+
+
+HELD_PER_ROBOT = 1000
+"""VIO samples / range-finder readings held per robot for epochs not yet emitted, at
+most (beyond: the oldest go; a garbage stamp far in the future must not grow it)."""
+
+
+def _hold(held: dict[str, list[tuple[int, T]]], robot: str, item: tuple[int, T]) -> None:
+    q = held.setdefault(robot, [])
+    q.append(item)
+    if len(q) > HELD_PER_ROBOT:
+        del q[0]
+
+
+def _take_newest(held: dict[str, list[tuple[int, T]]], end_ns: int) -> dict[str, T]:
+    """Per robot, the newest value timed up to ``end_ns`` (the last to arrive among equal
+    times); it and the older ones leave ``held``, later ones stay."""
+    out: dict[str, T] = {}
+    for r in list(held):
+        due = [(t, k) for k, (t, _) in enumerate(held[r]) if t <= end_ns]
+        if not due:
+            continue
+        out[r] = held[r][max(due)[1]][1]
+        rest = [x for x in held[r] if x[0] > end_ns]
+        if rest:
+            held[r] = rest
+        else:
+            del held[r]
+    return out
 
 
 def _robots_of(topic: str) -> tuple[str, ...]:
@@ -521,7 +562,8 @@ class BusSource:
         """Robot -> when (this host's clock) a message from or about it last arrived."""
         self._stopped = False
         self._next_end_ns: int | None = None
-        self._queue: deque[tuple[str, object, int]] = deque()
+        self._queue: deque[tuple[str, object, int, int | None]] = deque()
+        self._pass_ns: int | None = None     # when the previous intake pass began
         self._lock = threading.Lock()        # the assembler: intake thread vs consumer
         self._passes = 0                     # intake passes completed (the drain barrier)
         self._pass_done = threading.Condition()
@@ -563,6 +605,8 @@ class BusSource:
     def _intake_pass(self) -> bool:
         """Take from the readers that have data and assemble; False if none had any."""
         ready = self._waiter.wait_ready(0.05)
+        # what this pass takes arrived after the previous pass began (it took the rest)
+        lo, self._pass_ns = self._pass_ns, time.time_ns()
         if not ready:
             return False
         for r in ready:
@@ -573,7 +617,7 @@ class BusSource:
             over = len(self._queue) + len(recs) - self.config.max_queue
             if over > 0:                          # bounded: the oldest go first
                 self._drop_oldest(over)
-            self._queue.extend((rec.topic, rec.msg, rec.recv_ns) for rec in recs)
+            self._queue.extend((rec.topic, rec.msg, rec.recv_ns, lo) for rec in recs)
             for robot in self._robots_of[r.topic]:
                 self.heard_ns[robot] = recs[-1].recv_ns
         # wall clock: assemble now unless the consumer holds the assembler (then it does);
@@ -613,7 +657,8 @@ class BusSource:
 
         n = 0
         while self._queue:
-            topic, msg, recv_ns = self._queue.popleft()
+            topic, msg, recv_ns, lo = self._queue.popleft()
+            self.assembler.earliest_ns = lo
             if topic in self._marker_topics:
                 mark = step_fields(msg)
                 if mark is None:

@@ -128,6 +128,34 @@ def _check_one_answer_per_epoch(recording) -> None:
     assert n and max(n.values()) == 1, [k for k, v in n.items() if v > 1][:5]
 
 
+def _check_standby_agrees(trace_dir) -> None:
+    """The hot standby's own run is the primary's (the issue: it "holds the same state"):
+    over every epoch both instances stepped (up to the team kill, the MAV's kill and
+    restart included) the same inputs (digest of every message of the epoch), the same
+    phase and the same estimates (target: within 2 cm; measured: equal).  Both write
+    their trace (``--trace-dir``) whether active or standing by."""
+    import json
+
+    def load(name: str) -> dict[int, dict]:
+        with open(trace_dir / f"{name}.jsonl", encoding="utf-8") as fh:
+            return {j["t_ns"]: j for j in map(json.loads, fh)}
+
+    team, standby = load("team"), load("standby")
+    common = sorted(set(team) & set(standby))
+    # the standby may lag the primary at the kill: at least what it stepped by then
+    assert len(common) >= 0.5 * len(team), (len(common), len(team))
+    assert [standby[t]["inputs"] for t in common] == [team[t]["inputs"] for t in common]
+    assert [standby[t]["phase"] for t in common] == [team[t]["phase"] for t in common]
+    worst = 0.0
+    for t in common:
+        assert team[t]["est"].keys() == standby[t]["est"].keys(), t
+        for r, p in team[t]["est"].items():
+            worst = max(worst, float(np.linalg.norm(np.subtract(p, standby[t]["est"][r]))))
+    print(f"standby vs primary over {len(common)} epochs (of the primary's {len(team)}): "
+          f"same inputs and phases, estimates within {worst * 1e3:.3f} mm")
+    assert worst <= 0.02, worst
+
+
 def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     """The demo's outputs rebuilt from the recording alone: the replayed mission is the
     recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
@@ -163,7 +191,8 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
     recording = tmp_path / "team.mcap"
     compare_until = "ugv_scan"
     up = subprocess.Popen([*COVIS, "team", "up", "--scenario", "default", "--standby",
-                           "--record", str(recording), *args],
+                           "--record", str(recording), "--trace-dir", str(tmp_path / "trace"),
+                           *args],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(iter(up.stderr.readline, "")),
@@ -240,7 +269,10 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
                         if r[0] > t_back and r[1].get("instance") == "team"]
             t_kill = time.time_ns()
             os.kill(pids["standby"], signal.SIGKILL)
-            again = health.wait_for(lambda r: r[1].get("instance") == "team", 30.0)
+            # a cold process: its first epoch waits for the clock's next tick (3 s without
+            # health) and its mission's first steps (lazy imports): 7-13 s measured, more
+            # on a starved machine; the bound only catches a node that never takes over
+            again = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
             assert again is not None, "".join(back_lines[-20:])
             print(f"restarted team took over {(again[0] - t_kill) * 1e-9:.3f} s after the "
                   "standby kill")
@@ -252,6 +284,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         assert not [name for name, pid in pids.items() if _alive(pid)]
         _check_same_run(recording, last_ns, compare_until)
         _check_one_answer_per_epoch(recording)
+        _check_standby_agrees(tmp_path / "trace")
         _check_report_from_recording(recording, last_ns, tmp_path / "report")
     finally:
         for extra in (revived, restarted):

@@ -702,14 +702,15 @@ def epoch_digest(epoch: Any) -> str:
 
 
 def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
-    """One epoch of a team instance as JSON: stamp, whether it was active, the phase, the
-    inputs' digest and counts, and the estimated positions (every digit)."""
+    """One epoch of a team instance as JSON: stamp, wall time, whether it was active, the
+    phase, the inputs' digest and counts, and the estimated positions (every digit)."""
     import json
 
     loc = epoch.localization
     est = {r: [float(x) for x in p.position_xyz]
            for r, p in (out.localization.poses or {}).items()}
-    return json.dumps({"t_ns": epoch.t_ns, "active": active, "phase": out.phase.value,
+    return json.dumps({"t_ns": epoch.t_ns, "wall_ns": time.time_ns(), "active": active,
+                       "phase": out.phase.value,
                        "inputs": epoch_digest(epoch), "ranges": len(loc.ranges),
                        "vio": sorted(loc.vio), "lidar": len(loc.lidar),
                        "depth": len(epoch.depth), "est": est})

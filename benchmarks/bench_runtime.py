@@ -6,7 +6,15 @@ ranges per epoch, the load of a TDMA schedule with 8 neighbours per tag) and pub
 each result (sigma 0.1 m) on ``/uwb/tof/n_{a}/n_{b}/distance`` at 10 Hz, best effort
 (the sensor QoS).  The robots run in ``min(N, 5)`` publisher processes
 (``N / P`` robots each); the team runs in this process: :class:`covis.runtime.source.BusSource`
-epochs (0.1 s) into a ``CollaborativeLocalizer`` whose estimate is published on ``/tf``.
+epochs (0.1 s, skipping to the newest when behind) handed to a localizer on a
+:class:`covis.runtime.worker.NewestStepper` (which fuses what piles up while it steps),
+on a worker thread or in a child process (``/process``: ``ChildStep``, its own
+interpreter lock); each estimate is published on ``/tf``.  Localizers (``_make_localizer``):
+the range tracker with three surveyed anchors, default motion model (``tracker``) or the
+parked-team one (``static``); the gauge-free ``collab`` on request
+(``COVIS_BENCH_RUNTIME_LOC``).  Before each row, in this process (and in the child), the
+localizer is warmed up on 2 s of synthetic data (its first localized step imports and
+loads compiled kernels: about 6 s).
 Loopback-only network, a fresh domain/partition per run, ``DURATION_S`` of steady
 publishing after every writer matched.
 
@@ -107,8 +115,8 @@ def _localizers() -> tuple[str, ...]:
     """``KIND`` steps the localizer on a worker thread of the team process, ``KIND/process``
     in a child process of its own (``covis.runtime.worker.ChildStep``: its own interpreter
     lock)."""
-    return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC", "tracker,tracker/process"
-                                ).split(","))
+    return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC",
+                                "tracker,tracker/process,static/process").split(","))
 
 
 def _warm_step(kind: str, n: int):  # type: ignore[no-untyped-def]
@@ -120,17 +128,22 @@ def _warm_step(kind: str, n: int):  # type: ignore[no-untyped-def]
 
 def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
     """``tracker``: the range tracker (EKF over the ranges at their own stamps, cost per
-    range, no realization from scratch) with three surveyed anchors; ``collab``: the
-    gauge-free ``CollaborativeLocalizer`` (its per-epoch realization)."""
+    range, no realization from scratch) with three surveyed anchors, its default (adaptive)
+    motion model; ``static``: the same with the parked-team motion model (this benchmark's
+    robots do not move; a team that drives needs ``tracker``); ``collab``: the gauge-free
+    ``CollaborativeLocalizer`` (its per-epoch realization)."""
     from covis.localization import CollaborativeLocalizer
     from covis.localization.tracker import TrackerConfig, TrackerNode
     from covis.localization.tracker_localizer import TrackerLocalizer
 
     ids, pos = _ids(n), _positions(n)
-    if kind == "tracker":
+    if kind in ("tracker", "static"):
         nodes = [TrackerNode(r, (float(pos[k, 0]), float(pos[k, 1]), 0.0))
                  if k < ANCHORS else TrackerNode(r) for k, r in enumerate(ids)]
-        return TrackerLocalizer(nodes, TrackerConfig(range_sigma_m=0.1))
+        # static: a parked team's configuration (no velocity states, no motion detection)
+        cfg = TrackerConfig(range_sigma_m=0.1, motion="static" if kind == "static" else
+                            "adaptive")
+        return TrackerLocalizer(nodes, cfg)
     if kind == "collab":
         return CollaborativeLocalizer(ids, ids[0], ids[1])
     raise ValueError(f"COVIS_BENCH_RUNTIME_LOC: unknown localizer {kind!r}")
@@ -145,7 +158,7 @@ def _rmse_m(kind: str, positions_xy, n: int) -> float:  # type: ignore[no-untype
         return float("nan")
     est = np.array([positions_xy[ids[k]][:2] for k in have])
     true = pos[have]
-    if kind != "tracker":
+    if kind not in ("tracker", "static"):
         ec, tc = est - est.mean(0), true - true.mean(0)
         u, _, vt = np.linalg.svd(ec.T @ tc)
         est = ec @ (u @ vt) + true.mean(0)

@@ -121,7 +121,7 @@ def _check_one_answer_per_epoch(recording) -> None:
     from covis.io.bag import iter_messages
 
     n: Counter[tuple[str, int]] = Counter()
-    for m in iter_messages(recording):
+    for m in iter_messages(recording, ["/tf"]):      # only /tf is read and decoded
         if m.topic == "/tf" and m.msg is not None:
             for tf in m.msg.transforms:
                 n[(tf.child_frame_id, msgs.ns_from_time(tf.header.stamp))] += 1

@@ -81,13 +81,12 @@ def _in_process_until(phase: str):
                        localizer_config=cfg.localizer)
 
 
-def _check_same_run(recording, last_ns: int, phase: str) -> None:
-    """Every epoch up to ``last_ns`` of the bus run equals the in-process run within the
-    noise: same phases; estimates and true poses within 2 cm (float32 ranges, range
-    finder and points on the wire are the only difference)."""
+def _check_same_run(recording, last_ns: int, phase: str, sim) -> None:
+    """Every epoch up to ``last_ns`` of the bus run equals the in-process run ``sim``
+    (up to ``phase``) within the noise: same phases; estimates and true poses within 2 cm
+    (float32 ranges, range finder and points on the wire are the only difference)."""
     from covis.runtime.recording import read_team_recording
 
-    sim = _in_process_until(phase)
     rec = read_team_recording(recording, ["mav0", "mav1"])
     t_ns = np.round(sim.t_s * 1e9).astype(np.int64)
     both = [i for i, t in enumerate(t_ns) if t <= last_ns and int(t) in rec.phases]
@@ -190,6 +189,10 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             "--partition", str(bus_config.partition)]
     recording = tmp_path / "team.mcap"
     compare_until = "ugv_scan"
+    # the in-process run first: it also compiles the graph's numba kernels into their
+    # cache (in a fresh checkout every team process compiled them at once otherwise: the
+    # team's first health came after more than 180 s at load 15)
+    sim = _in_process_until(compare_until)
     up = subprocess.Popen([*COVIS, "team", "up", "--scenario", "default", "--standby",
                            "--record", str(recording), "--trace-dir", str(tmp_path / "trace"),
                            *args],
@@ -282,7 +285,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         up.wait(timeout=60)
         assert up.returncode == 130
         assert not [name for name, pid in pids.items() if _alive(pid)]
-        _check_same_run(recording, last_ns, compare_until)
+        _check_same_run(recording, last_ns, compare_until, sim)
         _check_one_answer_per_epoch(recording)
         _check_standby_agrees(tmp_path / "trace")
         _check_report_from_recording(recording, last_ns, tmp_path / "report")

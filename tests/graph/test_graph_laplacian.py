@@ -55,7 +55,7 @@ def test_disconnected_is_exactly_zero() -> None:
     assert algebraic_connectivity(2, np.array([[0, 1]])) == pytest.approx(2.0)
 
 
-def test_laplacian_matches_networkx_and_sparse_matches_dense() -> None:
+def test_laplacian_matches_networkx_and_sparse_matches_dense(eigen_path: str) -> None:
     rng = np.random.default_rng(2)
     g = nx.connected_watts_strogatz_graph(400, 6, 0.2, seed=3)
     edges = np.array(list(g.edges()), dtype=np.int64)

@@ -18,6 +18,20 @@ from covis.graph import (
 )
 
 
+def test_eigen_path_follows_the_loaded_modules(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The NumPy path serves processes without scipy.sparse up to EIGEN_MAX_NODES nodes."""
+    import sys
+    import types
+
+    from covis.graph._tridiag import EIGEN_MAX_NODES, numpy_path
+
+    monkeypatch.delitem(sys.modules, "scipy.sparse", raising=False)
+    assert numpy_path(1000) and numpy_path(EIGEN_MAX_NODES)
+    assert not numpy_path(EIGEN_MAX_NODES + 1)
+    monkeypatch.setitem(sys.modules, "scipy.sparse", types.ModuleType("scipy.sparse"))
+    assert not numpy_path(1000)
+
+
 def henneberg_laman(n: int, rng: np.random.Generator) -> np.ndarray:
     """A random Laman graph on n >= 3 nodes by random type-I and type-II extensions."""
     edges = {(0, 1), (0, 2), (1, 2)}
@@ -183,7 +197,7 @@ def _dense_reference(p: np.ndarray, edges: np.ndarray, w: np.ndarray, unit: bool
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("unit", [False, True])
-def test_eigenvalue_dense_and_sparse_match_numpy(dim: int, unit: bool) -> None:
+def test_eigenvalue_dense_and_sparse_match_numpy(dim: int, unit: bool, eigen_path: str) -> None:
     rng = np.random.default_rng(7 + dim)
     n = 180
     p = rng.uniform(0, 10, size=(n, dim))
@@ -198,7 +212,7 @@ def test_eigenvalue_dense_and_sparse_match_numpy(dim: int, unit: bool) -> None:
     assert ref > 0
     for method in ("dense", "sparse"):
         got = rigidity_eigenvalue(p, edges, weights=w, unit=unit, method=method)
-        assert got == pytest.approx(ref, rel=1e-6, abs=1e-12), method
+        assert got == pytest.approx(ref, rel=1e-9, abs=1e-12), method
     # A flexible framework (one node on a single edge) reads zero on both paths.
     flex = np.vstack([edges, [[0, n]]])
     pf = np.vstack([p, p[0] + 1.0])
@@ -232,7 +246,8 @@ def test_invalid_positions_and_edges() -> None:
 
 
 @pytest.mark.parametrize("k", [4, 5])
-def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: int) -> None:
+def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(
+        k: int, eigen_path: str) -> None:
     """Random k-NN graphs: rigid ones and ones with one or a few flexes (regression: a
     numerically singular block with a negative tiny pivot must still read zero)."""
     n = 200
@@ -247,7 +262,7 @@ def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: in
         deficit = 2 * n - 3 - pebble_game(n, edges, components=False).rank
         sparse = rigidity_eigenvalue(p, edges, method="sparse")
         dense = rigidity_eigenvalue(p, edges, method="dense")
-        assert sparse == pytest.approx(dense, rel=1e-6, abs=1e-12)
+        assert sparse == pytest.approx(dense, rel=1e-9, abs=1e-12)
         assert (sparse > 1e-10) == (deficit == 0)
         seen_rigid |= deficit == 0
         seen_single_flex |= deficit == 1
@@ -255,7 +270,7 @@ def test_sparse_eigenvalue_agrees_with_dense_and_pebble_game_on_knn_graphs(k: in
         assert seen_rigid and seen_single_flex
 
 
-def test_sparse_solver_is_deterministic() -> None:
+def test_sparse_solver_is_deterministic(eigen_path: str) -> None:
     rng = np.random.default_rng(21)
     n = 200
     edges = henneberg_laman(n, rng)

@@ -27,6 +27,7 @@ inverse per block plus products of the interface size.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +46,22 @@ certificate take this path. The work grows as N w^2 (w: the width of a BFS level
 sqrt(N) nodes for ranging graphs in the plane), a sparse LU's fill more slowly: measured on
 k-NN frameworks, `covis rigidity` breaks even with the sparse LU and ARPACK (scipy import
 included) at about 3000 nodes; beyond, they are cheaper."""
+
+
+def numpy_path(n: int) -> bool:
+    """Whether the smallest non-trivial eigenvalues (lambda_4 of the rigidity Gram, lambda_2
+    of the Laplacian) of an ``n``-node graph take this NumPy-only path rather than a sparse
+    LU and ARPACK.
+
+    Up to :data:`EIGEN_MAX_NODES` nodes, and only while ``scipy.sparse`` is not imported: a
+    fresh process (``covis rigidity``) saves scipy's import (about 0.4 s), while a process
+    that already holds scipy's sparse module (a library user, a benchmark; the sparse solvers
+    then import in about 30 ms) gets the faster compiled sparse LU (at N = 1000 about 0.7x
+    the time of this path for lambda_4, 0.6x for lambda_2). Both answers agree to the
+    Lanczos tolerance (1e-10 relative). The self-stress certificate and the CRLB stay on
+    this path (there the sparse LU is no faster).
+    """
+    return n <= EIGEN_MAX_NODES and "scipy.sparse" not in sys.modules
 
 
 def adjacency(n: int, edges: npt.NDArray[np.int64]) -> tuple[IndexArray, IndexArray]:

@@ -66,7 +66,8 @@ def algebraic_connectivity(
     Connectivity is decided combinatorially, so a connected graph always reads > 0 and a
     disconnected one exactly 0. The value comes from dense ``eigvalsh`` for small graphs and
     from the exact pseudo-inverse Lanczos solver (grounded Laplacian; block-tridiagonal
-    Cholesky over BFS levels, NumPy only, up to 3000 nodes, else or if that fails a sparse
+    Cholesky over BFS levels, NumPy only, up to 3000 nodes while scipy.sparse is not
+    imported, else or if that fails a sparse
     LU) for large ones;
     ``method`` is "auto", "dense" or "sparse".
     """
@@ -84,12 +85,12 @@ def algebraic_connectivity(
         vals = np.linalg.eigvalsh(dense)
         value = float(vals[1])
     else:
-        from covis.graph._tridiag import EIGEN_MAX_NODES
+        from covis.graph._tridiag import numpy_path
         from covis.graph._tridiag import smallest_nontrivial_eigenvalue as tridiag_eigenvalue
 
         ones = np.full((n_nodes, 1), 1.0 / np.sqrt(n_nodes))
         found = (tridiag_eigenvalue(n_nodes, 1, e, np.ones((e.shape[0], 1, 1)), ones)
-                 if n_nodes <= EIGEN_MAX_NODES else None)
+                 if numpy_path(n_nodes) else None)
         value = (found if found is not None
                  else smallest_nontrivial_eigenvalue(laplacian(n_nodes, e), ones))
     if value <= 0.0:

@@ -355,9 +355,10 @@ def rigidity_eigenvalue(
     simplex) the trivial motions number d*N - N(N-1)/2 and the eigenvalue after them is
     returned. ``weights`` is the diagonal of W (e.g. 1/sigma^2), ``unit`` selects unit rows.
     ``method`` "dense" uses ``numpy.linalg.eigvalsh``; "sparse" deflates the trivial motions
-    and runs Lanczos on the exact pseudo-inverse (the block-tridiagonal Cholesky of
-    :mod:`covis.graph._tridiag`, NumPy only; a sparse LU and ARPACK when the graph is not
-    connected or the matrix is numerically singular); "auto" picks by size.
+    and runs Lanczos on the exact pseudo-inverse: the block-tridiagonal Cholesky of
+    :mod:`covis.graph._tridiag`, NumPy only, while scipy is not imported (see
+    :func:`covis.graph._tridiag.numpy_path`), else (and when the graph is not connected or the
+    matrix is numerically singular) a sparse LU and ARPACK; "auto" picks by size.
     """
     if method not in ("auto", "dense", "sparse"):
         raise ValueError(f"method must be auto, dense or sparse, got {method!r}")
@@ -381,10 +382,10 @@ def rigidity_eigenvalue(
         # Positions do not span R^d (e.g. collinear in the plane): with N >= d + 1 such a
         # framework is never infinitesimally rigid, so the eigenvalue is exactly zero.
         return 0.0
-    from covis.graph._tridiag import EIGEN_MAX_NODES, edge_outer
+    from covis.graph._tridiag import edge_outer, numpy_path
     from covis.graph._tridiag import smallest_nontrivial_eigenvalue as tridiag_eigenvalue
 
-    if n <= EIGEN_MAX_NODES:
+    if numpy_path(n):
         value = tridiag_eigenvalue(n, d, e, edge_outer(p, e, w, unit), basis)
         if value is not None:
             return value

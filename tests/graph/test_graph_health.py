@@ -13,6 +13,7 @@ from covis.graph._tridiag import (
     assemble,
     bfs_blocks,
     block_pattern,
+    lower_inverse,
 )
 from covis.graph.rigidity import trivial_motions
 
@@ -24,6 +25,19 @@ def _dense_lambda4(p: np.ndarray, e: np.ndarray) -> float:
 def _dense_crlb(p: np.ndarray, e: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     cov = np.linalg.pinv(fisher_information(p, e, sigma), rcond=1e-12)
     return np.sqrt(np.diagonal(cov).reshape(-1, 2).sum(axis=1))
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 33, 100, 257])
+def test_lower_inverse_is_the_inverse(n: int) -> None:
+    # every padding and doubling case: sizes at, below and above the leaf, odd and 2^k + 1
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((n, n))
+    low = np.linalg.cholesky(a @ a.T + n * np.eye(n))
+    inv = lower_inverse(low)
+    assert inv.shape == (n, n)
+    assert np.all(np.triu(inv, 1) == 0.0)
+    np.testing.assert_allclose(inv @ low, np.eye(n), atol=1e-12)
+    np.testing.assert_allclose(inv, np.linalg.inv(low), rtol=1e-10, atol=1e-14)
 
 
 @pytest.mark.parametrize("n", [40, 150])

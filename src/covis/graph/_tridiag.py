@@ -140,29 +140,48 @@ def _levels(adj: tuple[IndexArray, IndexArray], root: int) -> FloatArray:
     return level
 
 
-_INVERSE_LEAF = 48
-"""Triangular blocks up to this size are inverted by one LAPACK call."""
+_INVERSE_LEAF = 8
+"""The doubling of :func:`lower_inverse` starts from diagonal blocks of at most this size."""
 
 
 def lower_inverse(low: FloatArray) -> FloatArray:
     """Inverse of a non-singular lower triangular matrix (lower triangular).
 
-    NumPy has no triangular inverse (LAPACK ``dtrtri``); halving ``[[A, 0], [C, B]]^-1 =
-    [[A^-1, 0], [-B^-1 C A^-1, B^-1]]`` down to blocks of :data:`_INVERSE_LEAF` (general
-    inverses, their upper parts zeroed) costs about n^3 / 3 flops of matrix products,
-    against about 8 n^3 / 3 for one general solve with n right-hand sides.
+    NumPy has no triangular inverse (LAPACK ``dtrtri``). ``[[A, 0], [C, B]]^-1 = [[A^-1, 0],
+    [-B^-1 C A^-1, B^-1]]``, batched: the matrix is padded with the identity to ``2^k``
+    diagonal leaves of at most :data:`_INVERSE_LEAF` rows, all leaves are inverted in one
+    call, and each of the ``k`` doubling steps joins all pairs of neighbouring blocks in a
+    few stacked matrix products (about n^3 / 3 flops in a dozen NumPy calls per step; the
+    recursive form with one call per block cost about 1.5x the time on blocks of 100 rows).
     """
     n = low.shape[0]
     if n <= _INVERSE_LEAF:
-        return np.tril(np.linalg.inv(low))
-    h = n // 2
-    out = np.zeros((n, n))
-    a_inv = lower_inverse(low[:h, :h])
-    b_inv = lower_inverse(low[h:, h:])
-    out[:h, :h] = a_inv
-    out[h:, h:] = b_inv
-    out[h:, :h] = -(b_inv @ (low[h:, :h] @ a_inv))
-    return out
+        out = np.asarray(np.linalg.inv(low), dtype=np.float64)
+        out[np.triu_indices(n, 1)] = 0.0
+        return out
+    n_blocks = 1 << int(np.ceil(np.log2(n / _INVERSE_LEAF)))
+    leaf = -(-n // n_blocks)
+    m = leaf * n_blocks
+    padded = np.eye(m)
+    padded[:n, :n] = low
+    diag = np.arange(n_blocks)
+    cur = np.asarray(np.linalg.inv(padded.reshape(n_blocks, leaf, n_blocks, leaf)[
+        diag, :, diag, :]), dtype=np.float64)
+    cur *= np.tri(leaf)  # exact zeros above the diagonal
+    h = leaf
+    while cur.shape[0] > 1:
+        k = cur.shape[0] // 2
+        j = np.arange(k)
+        lower_left = padded.reshape(2 * k, h, 2 * k, h)[2 * j + 1, :, 2 * j, :]
+        a_inv, b_inv = cur[0::2], cur[1::2]
+        joined = np.zeros((k, 2 * h, 2 * h))
+        joined[:, :h, :h] = a_inv
+        joined[:, h:, h:] = b_inv
+        joined[:, h:, :h] = -(b_inv @ (lower_left @ a_inv))
+        cur = joined
+        h *= 2
+    result: FloatArray = np.ascontiguousarray(cur[0, :n, :n])
+    return result
 
 
 def _factor_block(a: FloatArray) -> tuple[FloatArray, FloatArray] | None:

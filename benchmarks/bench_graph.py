@@ -19,7 +19,9 @@ that the answers agree.
 2. ``eigen``: rigidity eigenvalue (W = I, rows p_i - p_j) at N = 200, 1000, 5000, k = 8:
    ``rigidity_eigenvalue`` against scipy ``eigsh`` in shift-invert mode (k = 4 eigenvalues
    nearest sigma = -1e-6 * mean diagonal, tol 1e-10; the fourth is lambda_4), median of
-   5 interleaved runs. Target: ratio <= 0.7.
+   5 interleaved runs. Target: ratio <= 0.7. scipy is loaded here, so the library takes
+   the sparse LU and ARPACK; beside it (``numpy_path_*``, up to 3000 nodes) the NumPy
+   block-tridiagonal path that a process without scipy (`covis rigidity`) runs.
 3. ``triconn``: 3-connectivity at N = 1000 and 5000, k = 8: covis (one DFS) against the
    per-vertex check (graph minus v biconnected, for every v) in igraph's C code and, at
    N = 1000, in networkx.
@@ -148,27 +150,50 @@ def _eigsh_lambda4(p: np.ndarray, e: np.ndarray) -> float:
     return float(np.sort(vals)[3])
 
 
+def _numpy_path_lambda4(p: np.ndarray, e: np.ndarray) -> float | None:
+    """lambda_4 by the NumPy block-tridiagonal path (what a process without scipy, e.g.
+    `covis rigidity` up to 3000 nodes, runs); None beyond its sizes."""
+    from covis.graph import _tridiag
+    from covis.graph._sparse_eig import orthonormal_basis
+
+    n, d = p.shape
+    if n > _tridiag.EIGEN_MAX_NODES:
+        return None
+    basis = orthonormal_basis(g.trivial_motions(p))
+    outer = _tridiag.edge_outer(p, e, np.ones(e.shape[0]), False)
+    return _tridiag.smallest_nontrivial_eigenvalue(n, d, e, outer, basis)
+
+
 def eigen_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
     rows = []
     for n in EIGEN_SIZES:
         _, p, e = rigid_instance(n, 8)
-        ours, peer = [], []
+        ours, peer, numpy_path = [], [], []
         a = b = 0.0
+        c: float | None = None
         g.rigidity_eigenvalue(p, e)
         _eigsh_lambda4(p, e)
         for _ in range(5):
             c1, _, a = _cpu_wall(lambda p=p, e=e: g.rigidity_eigenvalue(p, e))
             c2, _, b = _cpu_wall(lambda p=p, e=e: _eigsh_lambda4(p, e))
+            c3, _, c = _cpu_wall(lambda p=p, e=e: _numpy_path_lambda4(p, e))
             ours.append(c1)
             peer.append(c2)
-        rows.append({"case": f"lambda4 N={n}", "edges": len(e),
-                     "covis_cpu_ms": float(np.median(ours)), "peer": "eigsh shift-invert",
-                     "peer_cpu_ms": float(np.median(peer)),
-                     "ratio_cpu": float(np.median(ours) / np.median(peer)),
-                     "agree": bool(abs(a - b) <= 1e-9 * abs(b)), "max_rel_diff": abs(a - b) / b})
+            numpy_path.append(c3)
+        row = {"case": f"lambda4 N={n}", "edges": len(e),
+               "covis_cpu_ms": float(np.median(ours)), "peer": "eigsh shift-invert",
+               "peer_cpu_ms": float(np.median(peer)),
+               "ratio_cpu": float(np.median(ours) / np.median(peer)),
+               "agree": bool(abs(a - b) <= 1e-9 * abs(b)), "max_rel_diff": abs(a - b) / b}
+        if c is not None:
+            row |= {"numpy_path_cpu_ms": float(np.median(numpy_path)),
+                    "numpy_path_ratio_cpu": float(np.median(numpy_path) / np.median(peer)),
+                    "numpy_path_agree": bool(abs(c - b) <= 1e-9 * abs(b))}
+        rows.append(row)
     at_1000 = next(r for r in rows if r["case"] == "lambda4 N=1000")
     return rows, {"eigen_ratio_n1000": at_1000["ratio_cpu"],
-                  "eigen_target_met": bool(at_1000["ratio_cpu"] <= 0.7)}
+                  "eigen_target_met": bool(at_1000["ratio_cpu"] <= 0.7),
+                  "eigen_numpy_path_ratio_n1000": at_1000["numpy_path_ratio_cpu"]}
 
 
 # ---------------------------------------------------------------------------- triconn
@@ -301,12 +326,13 @@ def run() -> BenchResult:
         rows += r
         summary.update(s)
     summary["load_average_1min_end"] = round(os.getloadavg()[0], 2)
-    summary["all_agree"] = all(r.get("agree", True) in (True, "n/a") for r in rows)
+    summary["all_agree"] = all(r.get("agree", True) in (True, "n/a")
+                               and r.get("numpy_path_agree", True) for r in rows)
     summary["OPENBLAS_NUM_THREADS"] = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
     return BenchResult(
         name="graph",
         columns=["case", "edges", "covis_cpu_ms", "covis_wall_ms", "peer", "peer_cpu_ms",
-                 "ratio_cpu", "agree", "beyond_20_cpu_ms"],
+                 "ratio_cpu", "agree", "numpy_path_cpu_ms", "beyond_20_cpu_ms"],
         rows=rows,
         summary=summary,
         protocol=__doc__ or "",

@@ -29,9 +29,12 @@ K4 = {
 }
 
 
-def run(tmp_path: Path, doc: object | str, name: str = "in.json") -> tuple[int, str, str]:
+def run(tmp_path: Path, doc: object | str | bytes, name: str = "in.json") -> tuple[int, str, str]:
     path = tmp_path / name
-    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    if isinstance(doc, bytes):
+        path.write_bytes(doc)
+    else:
+        path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
     res = CliRunner().invoke(app, ["rigidity", str(path)])
     return res.exit_code, res.stdout, res.stderr
 
@@ -119,6 +122,8 @@ BAD = [
     ("duplicate node id", '{"dim": 2, "positions": {"a": [0, 0], "a": [1, 1]}, "edges": []}', "in.json", "'a' appears twice"),
     ("coincident with sigma", {**K4, "positions": {**K4["positions"], "b": [0.0, 0.0]}, "sigma_m": 0.1}, "edges[0]", "share one position"),
     ("empty positions", {"dim": 2, "positions": {}, "edges": []}, "positions", "non-empty"),
+    ("unknown key", {**K4, "sigmaa": 1}, "sigmaa", "unknown key"),
+    ("binary file", b"\xff\xfe\x00binary", "in.json", "not a text"),
 ]
 
 
@@ -197,10 +202,13 @@ def test_fast_path_matches_the_typer_command(tmp_path: Path,
     from covis.cli._rigidity_core import run_file
 
     assert CORE_MAX == MAX_COORDINATE
-    docs: list[object | str] = [{**K4, "sigma_m": 0.1}, K4] + [b[1] for b in BAD]
+    docs: list[object | str | bytes] = [{**K4, "sigma_m": 0.1}, K4] + [b[1] for b in BAD]
     for k, doc in enumerate(docs):
         path = tmp_path / f"case{k}.json"
-        path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+        if isinstance(doc, bytes):
+            path.write_bytes(doc)
+        else:
+            path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
         typer_res = CliRunner().invoke(app, ["rigidity", str(path)])
         code = run_file(str(path))
         out, err = capsys.readouterr()

@@ -64,6 +64,10 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+FRAMEWORK_KEYS = ("dim", "positions", "edges", "sigma_m", "sigmas_m")
+"""The top-level keys of a framework file; any other key is an error."""
+
+
 def load_framework(path: Path) -> FrameworkFile:
     """Read and validate a framework JSON file; InputError names file, field and value."""
     import numpy as np
@@ -75,7 +79,10 @@ def load_framework(path: Path) -> FrameworkFile:
         raise InputError("file not found", source=src) from None
     except IsADirectoryError:
         raise InputError("is a directory, not a JSON file", source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not a text (UTF-8 JSON) file: byte {exc.object[exc.start]:#04x} at "
+                         f"offset {exc.start}", source=src) from None
+    except OSError as exc:
         raise InputError(f"cannot read: {exc}", source=src) from None
     try:
         doc = json.loads(text, object_pairs_hook=_unique_keys)
@@ -86,6 +93,10 @@ def load_framework(path: Path) -> FrameworkFile:
                          source=src) from None
     if not isinstance(doc, dict):
         raise InputError(f"top level must be a JSON object, got {type(doc).__name__}", source=src)
+    unknown = [k for k in doc if k not in FRAMEWORK_KEYS]
+    if unknown:
+        raise InputError(f"unknown key (expected one of {', '.join(FRAMEWORK_KEYS)})",
+                         source=src, field=unknown[0])
 
     dim = doc.get("dim")
     if dim is None:

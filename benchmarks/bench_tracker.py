@@ -29,8 +29,9 @@ Protocol.
 5. Speed (CPU time, one BLAS thread): 60 s of a 20-node all-pairs team at 7 Hz (target
    < 10 s); 200 nodes with their 10 nearest neighbours at 10 Hz, 3 s and 10 s of ranges
    (the first seconds have every node in the driving model; target: processing time <=
-   recording time).  Baseline: the per-epoch solver on the same
-   ranges.  Load average reported with the numbers.
+   recording time).  Baseline: the per-epoch solver on the same ranges (20 nodes); for
+   200 nodes the tracker's default local (Schmidt) update against the dense filter on the
+   same ranges (time and aligned RMSE after 1 s).  Load average reported with the numbers.
 """
 
 from __future__ import annotations
@@ -448,7 +449,8 @@ def bench_static(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
 
 # ---- 5. speed -----------------------------------------------------------------------
 def _knn_ranges(rng: np.random.Generator, n: int, k: int, rate_hz: float, duration_s: float
-                ) -> list[RangeSample]:
+                ) -> tuple[np.ndarray, list[RangeSample]]:
+    """A static layout of n nodes (truth, (n, 2)) and ranges to each one's k nearest."""
     p = rng.uniform(0, math.sqrt(n) * 3, (n, 2))
     _, nb = cKDTree(p).query(p, k + 1)
     pairs = np.unique(np.sort(np.stack([np.repeat(np.arange(n), k), nb[:, 1:].ravel()], 1),
@@ -459,7 +461,7 @@ def _knn_ranges(rng: np.random.Generator, n: int, k: int, rate_hz: float, durati
         d = np.linalg.norm(p[a] - p[b]) + rng.normal(0, 0.1, len(ts))
         rows += [(int(t * NS), str(a), str(b), float(v)) for t, v in zip(ts, d, strict=True)]
     rows.sort()
-    return [RangeSample(*r) for r in rows]
+    return p, [RangeSample(*r) for r in rows]
 
 
 def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
@@ -481,19 +483,42 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                  "value": t_tr, "unit": "s CPU", "baseline": t_b, "ratio": t_tr / t_b,
                  "target": "< 10", "pass": t_tr < 10})
     # 3 s: mostly the start, every node in the driving model (800 states) until it is
-    # seen parked; 10 s: the parked team's steady state (400 active states) as well
-    speed200: dict[str, float] = {}
+    # seen parked; 10 s: the parked team's steady state (400 active states) as well.
+    # 200 nodes take the local (Schmidt) update by default; the dense filter (every
+    # state updated by every range) runs on the same ranges, interleaved, for its
+    # accuracy and time
+    speed200: dict[str, Any] = {}
     for duration in (3.0, 10.0):
-        big = _knn_ranges(rng, 200, 10, 10.0, duration)
-        nodes200 = [TrackerNode(str(i)) for i in range(200)]
-        tic = time.process_time()
-        track(nodes200, big, EPOCH_NS, config=TrackerConfig(init_s=0.5))
-        t200 = time.process_time() - tic
-        speed200[f"{duration:.0f}s"] = t200
+        p200, big = _knn_ranges(rng, 200, 10, 10.0, duration)
+        names200 = [str(i) for i in range(200)]
+        nodes200 = [TrackerNode(k) for k in names200]
+        res: dict[str, dict[str, float]] = {}
+        for label, above in (("local", TrackerConfig().local_update_above_nodes),
+                             ("dense", 10**6)):
+            tic = time.process_time()
+            est200 = track(nodes200, big, EPOCH_NS,
+                           config=TrackerConfig(init_s=0.5, local_update_above_nodes=above))
+            cpu = time.process_time() - tic
+            errs = [_rms(align_2d(np.stack([e.positions_xy[k] for k in names200]),
+                                  p200).errors_m)
+                    for e in est200 if e.positions_xy and e.t_ns >= NS]
+            res[label] = {"cpu_s": cpu, "x_real_time": cpu / duration,
+                          "rmse_after_1s_m": _rms(errs), "rmse_last_m": errs[-1],
+                          "localized_fraction": _localized_fraction(est200, 0, 2.0)}
+        speed200[f"{duration:.0f}s"] = res
+        loc, den = res["local"], res["dense"]
         rows.append({"task": f"speed 200 nodes kNN10 10 Hz, {duration:.0f} s "
-                             f"({len(big)} ranges)",
-                     "value": t200 / duration, "unit": "x real time", "target": "<= 1",
-                     "pass": t200 / duration <= 1})
+                             f"({len(big)} ranges), local update",
+                     "value": loc["x_real_time"], "unit": "x real time",
+                     "baseline": den["x_real_time"],
+                     "ratio": loc["x_real_time"] / den["x_real_time"], "target": "<= 1",
+                     "pass": loc["x_real_time"] <= 1})
+        rows.append({"task": f"200 nodes {duration:.0f} s: RMSE after 1 s, local vs dense",
+                     "value": loc["rmse_after_1s_m"], "unit": "m RMSE",
+                     "baseline": den["rmse_after_1s_m"],
+                     "ratio": loc["rmse_after_1s_m"] / den["rmse_after_1s_m"],
+                     "target": "ratio <= 1.1", "pass":
+                     loc["rmse_after_1s_m"] <= 1.1 * den["rmse_after_1s_m"]})
     summary.update(speed_20_cpu_s=t_tr, speed_20_baseline_cpu_s=t_b,
                    speed_200_cpu_s=speed200)
 

@@ -237,3 +237,37 @@ def test_seeded_runs_repeat_and_bad_input() -> None:
         RangeTracker([TrackerNode("x"), TrackerNode("x")])
     assert multilaterate(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
                          np.array([1.0, 1.0, 1.0])) is None    # collinear references
+
+
+def test_local_schmidt_update_matches_the_dense_filter() -> None:
+    """The local (Schmidt) update, forced on a 12-node static team (all pairs, sigma
+    0.1 m, 10 s): the RMSE over the epochs after 1 s below half the single-epoch CRLB (as
+    the dense filter; measured 0.028 / 0.027 m, CRLB 0.059 m), the final layout within
+    20 % of the dense filter's error, and its sigmas not over-confident (mean error over
+    sigma 0.71; the Schmidt update keeps the cross-covariances exact)."""
+    from covis.graph import crlb_anchor_free
+
+    n = 12
+    team = static_layout(np.random.default_rng(3), n, duration_s=10.0)
+    names = [str(i) for i in range(n)]
+    ranges = [RangeSample(*r) for r in team.ranges]
+    p = np.stack([team.truth_xy_yaw[k][0, :2] for k in names])
+    e = np.array(np.triu_indices(n, 1)).T
+    crlb = float(np.sqrt(np.mean(crlb_anchor_free(p, e, np.full(len(e), 0.1)) ** 2)))
+    out = {}
+    for label, above in (("local", 2), ("dense", 1000)):
+        tr = RangeTracker([TrackerNode(k) for k in names],
+                          TrackerConfig(local_update_above_nodes=above))
+        assert tr.local_update == (label == "local")
+        est = track([TrackerNode(k) for k in names], ranges, NS // 10, t_start_ns=0,
+                    config=TrackerConfig(local_update_above_nodes=above))
+        rms = [float(np.sqrt(np.mean(align_2d(np.stack([es.positions_xy[k] for k in names]),
+                                              p).errors_m ** 2)))
+               for es in est if es.t_ns >= NS and es.positions_xy]
+        last = est[-1]
+        err = align_2d(np.stack([last.positions_xy[k] for k in names]), p).errors_m
+        sig = np.array([np.hypot(*last.sigma_xy_m[k]) for k in names])
+        out[label] = (float(np.sqrt(np.mean(np.square(rms)))), float(np.sqrt(np.mean(err**2))), float(np.mean(err / sig)))
+    assert out["local"][0] < 0.5 * crlb and out["dense"][0] < 0.5 * crlb
+    assert out["local"][1] < 1.2 * out["dense"][1] + 0.002
+    assert out["local"][2] < 2.0

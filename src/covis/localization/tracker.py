@@ -44,6 +44,7 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from operator import attrgetter
 from typing import Literal
 
 import numpy as np
@@ -73,8 +74,14 @@ log = logging.getLogger(__name__)
 #: triangular solve costs m^2 n per chunk)
 UPDATE_CHUNK = 200
 
+#: most ranges in one local (Schmidt) update: smaller chunks touch fewer states
+LOCAL_CHUNK = 128
+
 #: period of the parked nodes' displacement test (s)
 DISPLACEMENT_CHECK_S = 0.4
+
+#: period of the re-ordering of the nodes along the range graph (local updates, s)
+ORDER_PERIOD_S = 5.0
 
 
 @functools.lru_cache(maxsize=4096)
@@ -129,6 +136,12 @@ class TrackerConfig(BaseModel):
         "limit: real ranges carry per-pair offsets of about the noise sigma, so a node "
         "must be off by about twice the team's typical residual to fail"))
     init_position_sigma_m: float = Field(default=0.3, gt=0)
+    local_update_above_nodes: int = Field(default=64, ge=2, description=(
+        "with more nodes than this, each chunk of ranges updates only the states its "
+        "ranges touch (a Schmidt-Kalman update: the cross-covariances with every other "
+        "state stay exact, the other states are left as they are): O(n l m) per chunk "
+        "of m ranges touching l states instead of O(n^2 m); ranges are grouped by a "
+        "bandwidth-reducing order of the range graph so a chunk touches few nodes"))
 
 
 @dataclass(frozen=True)
@@ -208,6 +221,13 @@ class _RangeLog:
         return tuple(c[keep] for c in cols)
 
 
+class _IndexOrMinus1(dict[str, int]):
+    """Node name -> index, -1 for an unknown name (a lookup without a Python call)."""
+
+    def __missing__(self, key: str) -> int:
+        return -1
+
+
 class RangeTracker:
     """EKF over asynchronous ranges; see the module docstring for the steps."""
 
@@ -221,6 +241,7 @@ class RangeTracker:
         self.cfg = config or TrackerConfig()
         self.nodes = list(nodes)
         self.index = {n: k for k, n in enumerate(names)}
+        self._index_or_minus1 = _IndexOrMinus1(self.index)
         self.anchor = np.array([n.is_anchor for n in nodes])
         self.z_m = np.array([n.position_xyz[2] if n.position_xyz is not None else n.height_m
                              for n in nodes])
@@ -261,10 +282,16 @@ class RangeTracker:
         self._graph_cache: dict[bytes, tuple[str, list[int]]] = {}
         self._warned: set[int] = set()
         self._last_check_ns = -(2**62)
-        self._pairs_seen: dict[tuple[int, int], deque[int]] = {}
+        # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
+        self._pair_log: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._pair_horizon_ns = -(2**62)
+        self._pairs_ever: set[int] = set()
         self._collected: dict[tuple[int, int], list[float]] = {}
         self._collected_counts: dict[tuple[int, int], list[float]] = {}
         self._t_first: int | None = None
+        self.local_update = len(nodes) > self.cfg.local_update_above_nodes
+        self._rank = np.arange(len(nodes))
+        self._rank_t_ns = -(2**62)
         self.nlos_rejected = 0
         self.short_rejected = 0
         self.reacquired = 0
@@ -293,38 +320,72 @@ class RangeTracker:
 
     def add_ranges(self, ranges: Sequence[RangeSample]) -> None:
         """Process ranges (in stamp order) in slices of ``slice_s``."""
+        if not ranges:
+            return
+        m = len(ranges)
+        idx = self._index_or_minus1.__getitem__
+        t = np.fromiter(map(attrgetter("t_ns"), ranges), np.int64, m)
+        ia = np.fromiter(map(idx, map(attrgetter("a"), ranges)), np.int64, m)
+        ib = np.fromiter(map(idx, map(attrgetter("b"), ranges)), np.int64, m)
+        z = np.fromiter(map(attrgetter("range_m"), ranges), float, m)
+        with np.errstate(invalid="ignore"):
+            ok = (ia >= 0) & (ib >= 0) & (ia != ib) & (z > 0.0) & np.isfinite(z)
+        t, z = t[ok], z[ok]
+        lo, hi = np.minimum(ia[ok], ib[ok]), np.maximum(ia[ok], ib[ok])
+        if len(t) == 0:
+            return
+        if self._t_first is None:
+            self._t_first = int(t[0])
+        codes = lo * len(self.nodes) + hi
+        self._pair_log.append((t, codes))
+        self._pairs_ever.update(np.unique(codes).tolist())
+        # a slice holds the ranges within slice_s of its first one
         slice_ns = int(self.cfg.slice_s * NS)
-        batch: list[tuple[int, int, int, float]] = []
-        for r in ranges:
-            ia, ib = self.index.get(r.a), self.index.get(r.b)
-            if ia is None or ib is None or ia == ib or not (r.range_m > 0.0):
-                continue
-            if not math.isfinite(r.range_m):
-                continue
-            if self._t_first is None:
-                self._t_first = r.t_ns
-            key = (min(ia, ib), max(ia, ib))
-            self._pairs_seen.setdefault(key, deque()).append(r.t_ns)
-            if batch and r.t_ns - batch[0][0] > slice_ns:
-                self._process(batch)
-                batch = []
-            batch.append((r.t_ns, key[0], key[1], r.range_m))
-        if batch:
-            self._process(batch)
+        in_order = bool(np.all(t[1:] >= t[:-1]))
+        tl = t.tolist()
+        start = 0
+        while start < len(tl):
+            t0 = tl[start]
+            if in_order:
+                end = int(np.searchsorted(t, t0 + slice_ns, side="right"))
+            else:
+                end = start + 1
+                while end < len(tl) and tl[end] - t0 <= slice_ns:
+                    end += 1
+            self._process(t[start:end], lo[start:end], hi[start:end], z[start:end])
+            start = end
+
+    def _window_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Codes (i n + j, sorted) of the pairs ranged since the last health horizon, and
+        their counts."""
+        h = self._pair_horizon_ns
+        while self._pair_log and self._pair_log[0][0][-1] < h:
+            self._pair_log.popleft()
+        if not self._pair_log:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        t = np.concatenate([c[0] for c in self._pair_log])
+        codes = np.concatenate([c[1] for c in self._pair_log])
+        u, cnt = np.unique(codes[t >= h], return_counts=True)
+        return u, cnt
+
+    def _window_pair_array(self) -> np.ndarray:
+        n = len(self.nodes)
+        u, _ = self._window_pairs()
+        return np.stack([u // n, u % n], axis=1).astype(np.int64).reshape(-1, 2)
 
     # ---- steps --------------------------------------------------------------------
-    def _process(self, batch: list[tuple[int, int, int, float]]) -> None:
+    def _process(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, z: np.ndarray) -> None:
         if not self.placed.all():
-            for _, i, j, r in batch:
+            for i, j, r in zip(ia.tolist(), ib.tolist(), z.tolist(), strict=True):
                 self._collected.setdefault((i, j), []).append(r)
-            self._try_place(batch[-1][0])
-        t_ref = max(b[0] for b in batch)
+            self._try_place(int(t[-1]))
+        t_ref = int(t.max())
         if self.t_ns is None:
             return
         self._predict(max(t_ref, self.t_ns))
-        use = [b for b in batch if self.placed[b[1]] and self.placed[b[2]]]
-        if use:
-            self._update(use)
+        use = self.placed[ia] & self.placed[ib]
+        if use.any():
+            self._update(t[use], ia[use], ib[use], z[use])
 
     def _try_place(self, t_ns: int) -> None:
         """Step 1: place the nodes once enough ranges are collected."""
@@ -434,8 +495,11 @@ class RangeTracker:
         if len(mov):
             pi, vi = self.pos_idx[mov].ravel(), self.vel_idx[mov].ravel()
             self.x[pi] += dt * self.x[vi]
+            # F P F^T as two row operations around one transpose copy (a column gather
+            # and scatter of a C-ordered matrix costs several times a row operation)
             self.P[pi, :] += dt * self.P[vi, :]
-            self.P[:, pi] += dt * self.P[:, vi]
+            self.P = np.ascontiguousarray(self.P.T)
+            self.P[pi, :] += dt * self.P[vi, :]
             q = self.cfg.accel_sigma_m_per_s2_sqrt_hz**2
             self.P[pi, pi] += q * dt**3 / 3.0
             self.P[pi, vi] += q * dt**2 / 2.0
@@ -464,9 +528,11 @@ class RangeTracker:
         speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
         v = np.maximum(speed[ia] + speed[ib], 1e-9)
         window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
-        rate = np.array([len(self._pairs_seen.get((min(i, j), max(i, j)), ()))
-                         for i, j in zip(ia.tolist(), ib.tolist(), strict=True)]
-                        ) / self.cfg.window_s
+        u, cnt = self._window_pairs()
+        code = np.minimum(ia, ib) * n + np.maximum(ia, ib)
+        k = np.minimum(np.searchsorted(u, code), max(len(u) - 1, 0))
+        found = (u[k] == code) if len(u) else np.zeros(len(code), dtype=bool)
+        rate = np.where(found, cnt[k] if len(u) else 0, 0) / self.cfg.window_s
         return np.asarray(self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s))
 
     def _lever_world(self, i: int) -> np.ndarray:
@@ -509,7 +575,7 @@ class RangeTracker:
         vel = self.vel_idx[self.moving & (self.vel_idx[:, 0] >= 0)].ravel()
         return np.sort(np.concatenate([self.pos_idx.ravel(), vel, self.bias_idx]))
 
-    def _update(self, batch: list[tuple[int, int, int, float]]) -> None:
+    def _update(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, z: np.ndarray) -> None:
         """Steps 3-5 over the slice, in chunks of at most ``UPDATE_CHUNK`` ranges (each
         chunk linearized at the state left by the previous one), on the active states."""
         act = self._active_idx()
@@ -517,9 +583,15 @@ class RangeTracker:
         local = np.full(self.dim, -1, dtype=np.int64)
         local[act] = np.arange(len(act))
         Pa = self.P if full else self.P[np.ix_(act, act)]
+        chunk = UPDATE_CHUNK
+        if self.local_update:
+            order = self._graph_order(ia, ib)
+            t, ia, ib, z = t[order], ia[order], ib[order], z[order]
+            chunk = LOCAL_CHUNK
         changed = False
-        for k in range(0, len(batch), UPDATE_CHUNK):
-            dx = self._update_chunk(batch[k:k + UPDATE_CHUNK], local, Pa)
+        for k in range(0, len(t), chunk):
+            sl = slice(k, k + chunk)
+            dx = self._update_chunk(t[sl], ia[sl], ib[sl], z[sl], local, Pa)
             if dx is not None:
                 changed = True
                 if full:
@@ -529,6 +601,26 @@ class RangeTracker:
         if changed and not full:
             self.P[np.ix_(act, act)] = Pa
         self._reacquire()
+
+    def _graph_order(self, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+        """Order of the slice's ranges along a reverse Cuthill-McKee order of the window's
+        range graph (re-computed every ``ORDER_PERIOD_S``), so that consecutive ranges,
+        and so one chunk, share nodes."""
+        assert self.t_ns is not None
+        n = len(self.nodes)
+        if self.t_ns - self._rank_t_ns >= ORDER_PERIOD_S * NS:
+            from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+            e = self._window_pair_array()
+            adj = sparse.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                            np.r_[e[:, 1], e[:, 0]])),
+                                    shape=(n, n))
+            order = reverse_cuthill_mckee(adj, symmetric_mode=True)
+            self._rank = np.empty(n, dtype=np.int64)
+            self._rank[order] = np.arange(n)
+            self._rank_t_ns = self.t_ns
+        ra, rb = self._rank[ia], self._rank[ib]
+        return np.lexsort((np.maximum(ra, rb), np.minimum(ra, rb)))
 
     def _reacquire(self) -> None:
         """Re-acquire nodes whose ranges were all gated ``reacquire_after`` times in a row
@@ -545,8 +637,8 @@ class RangeTracker:
             self._gated_run[i] = 0
             self.reacquired += 1
 
-    def _update_chunk(self, batch: list[tuple[int, int, int, float]], local: np.ndarray,
-                      Pa: np.ndarray) -> np.ndarray | None:
+    def _update_chunk(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, z: np.ndarray,
+                      local: np.ndarray, Pa: np.ndarray) -> np.ndarray | None:
         """Steps 3-5: predicted ranges at their own stamps, gating, Huber, joint update.
 
         ``Pa`` is the covariance of the active states (``local`` maps a state index to
@@ -555,10 +647,6 @@ class RangeTracker:
         H P costs O(n m) and the covariance downdate P - (H P)^T S^-1 (H P) is one
         O(n^2 m) BLAS product."""
         assert self.t_ns is not None
-        t = np.array([b[0] for b in batch], dtype=np.int64)
-        ia = np.array([b[1] for b in batch], dtype=np.int64)
-        ib = np.array([b[2] for b in batch], dtype=np.int64)
-        z = np.array([b[3] for b in batch])
         tau = (t - self.t_ns) / NS
         pa, pb = self._antenna_xy(ia, tau), self._antenna_xy(ib, tau)
         dxy = pa - pb
@@ -566,40 +654,39 @@ class RangeTracker:
         d = np.sqrt(np.sum(dxy**2, axis=1) + dz**2)
         d = np.maximum(d, 1e-6)
         u = dxy / d[:, None]
-        m = len(batch)
-        rows_l: list[np.ndarray] = []
+        m = len(t)
+        # H as m rows of K entries (positions, velocities, bias; absent velocities point
+        # at the node's own x column with a zero)
         cols_l: list[np.ndarray] = []
         vals_l: list[np.ndarray] = []
-        rows = np.arange(m)
         for idx, sgn in ((ia, 1.0), (ib, -1.0)):
             for c in range(2):
-                rows_l.append(rows)
-                cols_l.append(local[self.pos_idx[idx, c]])
+                pc = local[self.pos_idx[idx, c]]
+                cols_l.append(pc)
                 vals_l.append(sgn * u[:, c])
                 vc = self.vel_idx[idx, c]
                 has_v = (vc >= 0) & self.moving[idx]
-                rows_l.append(rows[has_v])
-                cols_l.append(local[vc[has_v]])
-                vals_l.append(sgn * u[has_v, c] * tau[has_v])
+                cols_l.append(np.where(has_v, local[np.maximum(vc, 0)], pc))
+                vals_l.append(np.where(has_v, sgn * u[:, c] * tau, 0.0))
         if self.cfg.bias == "common":
-            rows_l.append(rows)
             cols_l.append(np.full(m, local[self.bias_idx[0]]))
             vals_l.append(np.ones(m))
         elif self.cfg.bias == "per_node":
             for idx in (ia, ib):
-                rows_l.append(rows)
                 cols_l.append(local[self.bias_idx[idx]])
                 vals_l.append(np.ones(m))
         elif self.cfg.bias == "per_pair":
-            rows_l.append(rows)
             cols_l.append(local[self._pair_bias_idx(ia, ib)])
             vals_l.append(np.ones(m))
-        H = sparse.csr_matrix((np.concatenate(vals_l), (np.concatenate(rows_l),
-                                                        np.concatenate(cols_l))),
-                              shape=(m, Pa.shape[0]))
+        hc, hv = np.stack(cols_l, axis=1), np.stack(vals_l, axis=1)     # (m, K)
+        kk = hc.shape[1]
+
         nu = z - (d + self._bias_of(ia, ib))
-        HP = np.asarray(H @ Pa)                          # (m, n_active)
-        hph = np.asarray(H.multiply(HP).sum(axis=1)).ravel()
+        # H P (m, n_active): K row gathers of P (H has K entries per row)
+        HP = hv[:, :1] * Pa[hc[:, 0]]
+        for k in range(1, kk):
+            HP += hv[:, k:k + 1] * Pa[hc[:, k]]
+        hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
         s_diag = hph + R + self.cfg.pair_error_sigma_m**2
@@ -613,19 +700,31 @@ class RangeTracker:
         R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
         if self.cfg.pair_error_sigma_m > 0:
             R[ok] += self._pair_error_var(ia[ok], ib[ok])
-        Hk, HPk, nuk = H[ok], HP[ok], nu[ok]
-        S = np.asarray(Hk @ HPk.T)
+        HPk, nuk = HP[ok], nu[ok]
+        hck, hvk = hc[ok], hv[ok]
+        S = np.zeros((len(nuk), len(nuk)))
+        for k in range(kk):     # S = H (H P)^T, K column gathers of H P
+            S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
         S = 0.5 * (S + S.T) + np.diag(R[ok])
         try:
             L = linalg.cholesky(S, lower=True)
         except linalg.LinAlgError:
             return None
-        # S^-1 explicitly (m^3, m < n), then two general products (faster in BLAS than
-        # the triangular solves of L^-1 H P): G = S^-1 H P, P -= (H P)^T G
+        # S^-1 explicitly (m^3, m < n), then general products (faster in BLAS than the
+        # triangular solves of L^-1 H P): G = S^-1 H P, P -= (H P)^T G
         Sinv = linalg.cho_solve((L, True), np.eye(len(nuk)), check_finite=False)
         G = Sinv @ HPk
-        Pa -= HPk.T @ G
-        return np.asarray(G.T @ nuk)
+        if not self.local_update:
+            Pa -= HPk.T @ G
+            return np.asarray(G.T @ nuk)
+        # Schmidt update: only the touched states l move; rows (and by symmetry columns)
+        # l of P get the exact downdate, P_oo is kept: P_l. -= (H P_.l)^T S^-1 H P
+        cols = np.unique(hck)
+        Pa[cols, :] -= HPk[:, cols].T @ G
+        Pa[:, cols] = Pa[cols, :].T
+        dx = np.zeros(Pa.shape[0])
+        dx[cols] = G[:, cols].T @ nuk
+        return dx
 
     def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
                   gated: np.ndarray, nu: np.ndarray, hph: np.ndarray, z: np.ndarray) -> None:
@@ -663,12 +762,13 @@ class RangeTracker:
         if check:
             self._last_check_ns = now
         sig: list[np.ndarray] | None = None
+        displaced = (self._displaced(~self.moving & ~self.anchor & self.placed, t_all, ia, ib,
+                                     z) if check else np.zeros(n, dtype=bool))
         for i in range(n):
             if self.anchor[i] or not self.placed[i]:
                 continue
             if not self.moving[i]:
-                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or (
-                        check and self._displaced(i, t_all, ia, ib, z)):
+                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or displaced[i]:
                     self.moving[i] = True
                     v = self.vel_idx[i]
                     self.P[v, v] += 0.3**2
@@ -701,42 +801,63 @@ class RangeTracker:
                 self.P[v, v] = 1e-6
                 hist.clear()
 
-    def _displaced(self, i: int, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
-                   z: np.ndarray) -> bool:
-        """Has parked node ``i`` moved?  Its position re-solved from its recent ranges alone.
+    def _displaced(self, cand: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
+                   z: np.ndarray) -> np.ndarray:
+        """Which parked nodes (``cand``, a mask) have moved?  Each one's position re-solved
+        from its recent ranges alone (all nodes at once).
 
         The others are held at their estimates (at each range's stamp); a Huber
         Gauss-Newton fit of node i gives the displacement delta and its information
         J^T J / sigma^2 with the configured (not the adapted) range sigma; moved when the
         chi-square(2) test at 1e-3 fails and delta exceeds ``2 range_sigma_m``.
         """
-        k = np.flatnonzero((ia == i) | (ib == i))
-        if len(k) < 4:
-            return False
-        other = np.where(ia[k] == i, ib[k], ia[k])
+        n = len(self.nodes)
+        node = np.concatenate([ia, ib])
+        other = np.concatenate([ib, ia])
+        keep = cand[node]
+        node, other = node[keep], other[keep]
+        cnt = np.bincount(node, minlength=n)
+        use = cnt >= 4
+        keep = use[node]
+        node, other = node[keep], other[keep]
+        out = np.zeros(n, dtype=bool)
+        if len(node) == 0:
+            return out
         assert self.t_ns is not None
-        tau = (t[k] - self.t_ns) / NS
+        tt = np.concatenate([t, t])[cand[np.concatenate([ia, ib])]][keep]
+        zz = np.concatenate([z, z])[cand[np.concatenate([ia, ib])]][keep]
+        tau = (tt - self.t_ns) / NS
         q = self._antenna_xy(other, tau)
-        dz = self._antenna_z(np.full(len(k), i)) - self._antenna_z(other)
-        r = z[k] - self._bias_of(np.full(len(k), i), other)
-        p0 = self._antenna_xy(np.array([i]), np.zeros(1))[0]
+        dz = self._antenna_z(node) - self._antenna_z(other)
+        r = zz - self._bias_of(node, other)
+        p0 = self._antenna_xy(np.arange(n), np.zeros(n))
         p = p0.copy()
         sigma = self.cfg.range_sigma_m
-        info = np.zeros((2, 2))
+        ok = use.copy()
+        a11: np.ndarray = np.zeros(n)
+        a12: np.ndarray = np.zeros(n)
+        a22: np.ndarray = np.zeros(n)
         for _ in range(2):   # from the current estimate: two Gauss-Newton steps suffice
-            dxy = p - q
+            dxy = p[node] - q
             d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
             J = dxy / d[:, None]
             res = r - d
-            w = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12))
-            info = (J * w[:, None]).T @ J / sigma**2
-            try:
-                step = np.linalg.solve(info + 1e-9 * np.eye(2), (J * w[:, None]).T @ res / sigma**2)
-            except np.linalg.LinAlgError:
-                return False
-            p = p + step
-        delta = p - p0
-        return bool(delta @ info @ delta > 13.8 and np.linalg.norm(delta) > 2.0 * sigma)
+            w = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12)) / sigma**2
+            a11 = np.bincount(node, w * J[:, 0] ** 2, minlength=n)
+            a12 = np.bincount(node, w * J[:, 0] * J[:, 1], minlength=n)
+            a22 = np.bincount(node, w * J[:, 1] ** 2, minlength=n)
+            g1 = np.bincount(node, w * J[:, 0] * res, minlength=n)
+            g2 = np.bincount(node, w * J[:, 1] * res, minlength=n)
+            b11, b22 = a11 + 1e-9, a22 + 1e-9
+            det = b11 * b22 - a12**2
+            ok &= np.abs(det) > 1e-300
+            det = np.where(ok, det, 1.0)
+            p = p + np.where(ok[:, None], np.stack([(b22 * g1 - a12 * g2) / det,
+                                                    (b11 * g2 - a12 * g1) / det], axis=1), 0.0)
+        dl = p - p0
+        chi2 = a11 * dl[:, 0] ** 2 + 2.0 * a12 * dl[:, 0] * dl[:, 1] + a22 * dl[:, 1] ** 2
+        out = ok & (chi2 > 13.8) & (np.hypot(dl[:, 0], dl[:, 1]) > 2.0 * sigma)
+        return np.asarray(out)
 
     # ---- output -------------------------------------------------------------------
     def estimate(self, t_ns: int) -> TrackerEstimate:
@@ -747,11 +868,8 @@ class RangeTracker:
             self._warn_lever_without_heading()
         names = [n.name for n in self.nodes]
         horizon = t_ns - int(self.cfg.window_s * NS)
-        for q in self._pairs_seen.values():
-            while q and q[0] < horizon:
-                q.popleft()
-        pairs = np.array([k for k, q in self._pairs_seen.items() if q], dtype=np.int64
-                         ).reshape(-1, 2)
+        self._pair_horizon_ns = horizon
+        pairs = self._window_pair_array()
         n = len(names)
         common = dict(frame={names[i]: self.frame_of(i) for i in range(n)},
                       moving={names[i]: bool(self.moving[i]) for i in range(n)},
@@ -796,7 +914,7 @@ class RangeTracker:
 
     def window_pairs(self) -> list[tuple[int, int]]:
         """Node-index pairs ranged within the health window of the last :meth:`estimate`."""
-        return sorted(k for k, q in self._pairs_seen.items() if q)
+        return [(int(i), int(j)) for i, j in self._window_pair_array()]
 
     def _warn_lever_without_heading(self) -> None:
         """Once per node: an antenna lever arm without a heading source is not applied."""
@@ -814,7 +932,8 @@ class RangeTracker:
             return {n.name: float(self.x[k]) for n, k in zip(self.nodes, self.bias_idx,
                                                               strict=True)}
         if self.cfg.bias == "per_pair":
-            seen = [k for k, q in self._pairs_seen.items()]
+            n = len(self.nodes)
+            seen = [(c // n, c % n) for c in self._pairs_ever]
             return {f"{self.nodes[i].name}-{self.nodes[j].name}":
                     float(self.x[self._pair_bias_idx(np.array([i]), np.array([j]))[0]])
                     for i, j in sorted(seen)}
@@ -846,17 +965,19 @@ class RangeTracker:
     def _inconsistent(self, horizon_ns: int) -> list[int]:
         """Step 7's chi-square test: nodes whose median window NIS is too large."""
         _, ia, ib, nis, _, _ = self._log.since(horizon_ns)
+        n = len(self.nodes)
         node = np.concatenate([ia, ib])
-        val = np.concatenate([nis, nis])
-        order = np.lexsort((val, node))
-        node, val = node[order], val[order]
-        bounds = np.searchsorted(node, np.arange(len(self.nodes) + 1))
-        cnt = np.diff(bounds)
+        # one sort of node * C + NIS (NIS clipped below C: the median of a node only
+        # compares with limits far below it) groups the values by node, sorted
+        c = 1e6
+        key = np.sort(node * (2.0 * c) + np.minimum(np.concatenate([nis, nis]), c))
+        cnt = np.bincount(node, minlength=n)
+        bounds = np.concatenate([[0], np.cumsum(cnt)])
         bad: list[int] = []
         for i in np.flatnonzero(cnt >= 5):
             lo, hi = bounds[i] + (cnt[i] - 1) // 2, bounds[i] + cnt[i] // 2
             limit = self.cfg.nis_factor * _median_nis_limit(int(cnt[i]), self.cfg.chi2_alpha)
-            if 0.5 * float(val[lo] + val[hi]) > limit:
+            if 0.5 * float(key[lo] + key[hi]) - i * 2.0 * c > limit:
                 bad.append(int(i))
         return bad
 

@@ -20,7 +20,10 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    covariance inflated) so a wrong lock cannot last.
 5. **Update** the state with the accepted ranges of the slice jointly; the range bias
    (antenna delay: one common offset, or one per node) is a state, calibrated from the
-   ranges being processed.
+   ranges being processed.  In teams of more than ``local_update_above_nodes`` nodes the
+   update is local: a chunk of ranges (grouped along the range graph) moves only the
+   states it touches, a Schmidt-Kalman update whose cross-covariances with all other
+   states stay exact, so a chunk costs O(n l m) instead of O(n^2 m).
 6. **Switch motion mode** per node: a parked node whose gated fraction over
    ``motion_window_s`` exceeds ``move_fraction``, or whose position re-solved from its
    recent ranges alone has moved, starts moving (velocity covariance opened); a moving

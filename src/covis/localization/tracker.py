@@ -688,7 +688,8 @@ class RangeTracker:
         # H P (m, n_active): K row gathers of P (H has K entries per row)
         HP = hv[:, :1] * Pa[hc[:, 0]]
         for k in range(1, kk):
-            HP += hv[:, k:k + 1] * Pa[hc[:, k]]
+            if hv[:, k].any():      # (velocity entries are all zero in a parked chunk)
+                HP += hv[:, k:k + 1] * Pa[hc[:, k]]
         hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
@@ -707,7 +708,8 @@ class RangeTracker:
         hck, hvk = hc[ok], hv[ok]
         S = np.zeros((len(nuk), len(nuk)))
         for k in range(kk):     # S = H (H P)^T, K column gathers of H P
-            S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
+            if hvk[:, k].any():
+                S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
         S = 0.5 * (S + S.T) + np.diag(R[ok])
         try:
             L = linalg.cholesky(S, lower=True)
@@ -715,7 +717,10 @@ class RangeTracker:
             return None
         # S^-1 explicitly (m^3, m < n), then general products (faster in BLAS than the
         # triangular solves of L^-1 H P): G = S^-1 H P, P -= (H P)^T G
-        Sinv = linalg.cho_solve((L, True), np.eye(len(nuk)), check_finite=False)
+        Sinv, info = linalg.lapack.dpotri(L, lower=1)   # S^-1 from its Cholesky factor
+        if info != 0:
+            return None
+        Sinv = np.tril(Sinv) + np.tril(Sinv, -1).T
         G = Sinv @ HPk
         if not self.local_update:
             Pa -= HPk.T @ G
@@ -742,7 +747,8 @@ class RangeTracker:
         self._sigma_nu2.append(nu**2)
         self._sigma_hph.append(hph)
         self._since_sigma += len(t)
-        if self.cfg.adapt_sigma and self._since_sigma >= 50:
+        # (every 50 ranges; every 500 in a large team, whose chunks are larger)
+        if self.cfg.adapt_sigma and self._since_sigma >= (500 if self.local_update else 50):
             self._since_sigma = 0
             # median(nu^2) of a Gaussian is 0.455 var; remove the state's share
             var = (float(np.median(np.concatenate(self._sigma_nu2))) / 0.4549

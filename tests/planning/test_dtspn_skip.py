@@ -151,3 +151,35 @@ def test_loop_repair_undoes_a_flipped_heading() -> None:
     q = prob.configs(repaired.order, repaired.phi, repaired.theta)
     assert repaired.length == pytest.approx(float(tour_legs(q, 1.0, closed=True).sum()), rel=1e-12)
     assert repaired.length <= base.length + 1e-9
+
+
+@pytest.mark.parametrize(("closed", "start"), [(True, None), (False, None),
+                                               (True, (0.0, -2.0, 0.5)), (False, (9.0, 3.0, 2.0))])
+def test_compiled_dp_matches_the_numpy_reference(closed: bool,
+                                                  start: tuple[float, float, float] | None) -> None:
+    """The compiled DPs (plain and pass-through) against the numpy implementations they
+    replaced, on fixed orders of overlapping disks with random candidates: the same
+    optimal length (the choices may differ between equally long ones)."""
+    from _dtspn_reference import dp_reference, dp_skip_reference
+
+    rng = np.random.default_rng(7)
+    for trial in range(4):
+        n = 9 + trial
+        centers = np.c_[np.arange(n) * 1.3, rng.uniform(-0.6, 0.6, n)]
+        radii = rng.uniform(0.5, 1.0, n)
+        st = None if start is None else np.array(start)
+        prob = _Problem(centers, radii, 1.0, st, closed, DtspnSettings(), time.perf_counter)
+        order = rng.permutation(n) if trial == 3 else np.arange(n)
+        m = 30 if trial == 0 else 7  # 30 > 24: the closed DP's rows are a subset
+        phi = rng.uniform(0.0, 2.0 * math.pi, (n, m))
+        theta = rng.uniform(0.0, 2.0 * math.pi, (n, m))
+        ref, _ = dp_reference(prob, order, phi, theta)
+        got, choice = _dp(prob, order, phi, theta)
+        assert got == pytest.approx(ref, rel=1e-12)
+        q = prob.configs(order, phi[np.arange(n), choice], theta[np.arange(n), choice])
+        assert float(tour_legs(q, 1.0, closed=closed, start=st).sum()) == pytest.approx(got, rel=1e-12)
+        if m > 10:
+            continue
+        ref_s, _ = dp_skip_reference(prob, order, phi, theta, 2)
+        got_s, _ = _dp_skip(prob, order, phi, theta, 2)
+        assert got_s == pytest.approx(ref_s, rel=1e-12)

@@ -117,6 +117,93 @@ def _segment_distance(x: float, y: float, th: float, turn: float, u: float, rho:
 
 
 @njit(cache=True)
+def _straight(ax: float, ay: float, ath: float, bx: float, by: float, bth: float,
+              rho: float) -> tuple[bool, float, float, float, float, float]:
+    """The straight middle segment of the shortest path from a to b: (exists, arc length
+    before it, start x, start y, heading, length); no segment for a CCC word."""
+    w, t, p, _ = _word_of(ax, ay, ath, bx, by, bth, rho)
+    if w >= 4 or p <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[w, 0], t * rho, rho, ax, ay)
+    return True, t * rho, x0, y0, h0, p * rho
+
+
+@njit(cache=True)
+def _word_of(ax: float, ay: float, ath: float, bx: float, by: float, bth: float,
+             rho: float) -> tuple[int, float, float, float]:
+    """Shortest word from a to b and its segment lengths (t, p, q) in units of rho."""
+    dx, dy = bx - ax, by - ay
+    th = math.atan2(dy, dx)
+    return _shortest_word(math.hypot(dx, dy) / rho, _mod2pi(ath - th), _mod2pi(bth - th))
+
+
+@njit(cache=True)
+def covers_word(ax: float, ay: float, ath: float, bx: float, by: float, word: int, t: float,
+                p: float, rho: float, length: float, disks: np.ndarray, centers: np.ndarray,
+                radii: np.ndarray) -> bool:
+    """:func:`covers` for a path whose shortest word and first two segment lengths
+    (units of rho) are known."""
+    for k in range(disks.shape[0]):
+        j = disks[k]
+        if j < 0:
+            continue
+        cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
+        da = math.hypot(cx - ax, cy - ay)
+        db = math.hypot(cx - bx, cy - by)
+        if da + db > length + 2.0 * r or (da <= r and db <= r):
+            return False
+    if word >= 4 or p <= 0.0:
+        return False  # no straight middle segment
+    _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[word, 0], t * rho, rho, ax, ay)
+    seg = p * rho
+    c, sn = math.cos(h0), math.sin(h0)
+    for k in range(disks.shape[0]):
+        j = disks[k]
+        if j < 0:
+            continue
+        cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
+        u = min(max((cx - x0) * c + (cy - y0) * sn, 0.0), seg)
+        near = math.hypot(cx - (x0 + u * c), cy - (y0 + u * sn))
+        d0 = math.hypot(cx - x0, cy - y0)
+        d1 = math.hypot(cx - (x0 + seg * c), cy - (y0 + seg * sn))
+        if near > r or (d0 <= r and d1 <= r):
+            return False
+    return True
+
+
+@njit(cache=True)
+def covers(ax: float, ay: float, ath: float, bx: float, by: float, bth: float, rho: float,
+           length: float, disks: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> bool:
+    """Whether the shortest Dubins path from a to b (``length`` metres) crosses the
+    boundary of every disk ``disks`` (indices into ``centers`` / ``radii``, ``-1``: none)
+    on its straight middle segment."""
+    w, t, p, _ = _word_of(ax, ay, ath, bx, by, bth, rho)
+    return covers_word(ax, ay, ath, bx, by, w, t, p, rho, length, disks, centers, radii)
+
+
+@njit(cache=True)
+def crossing(ax: float, ay: float, ath: float, bx: float, by: float, bth: float, rho: float,
+             cx: float, cy: float, r: float) -> tuple[bool, float, float, float, float]:
+    """Where the straight middle segment of the shortest path from a to b meets the
+    circle (centre (cx, cy), radius r): (found, arc length from a, x, y, heading); the
+    entry if the segment starts outside the circle, else the exit."""
+    has, s0, x0, y0, th, seg = _straight(ax, ay, ath, bx, by, bth, rho)
+    if not has:
+        return False, 0.0, 0.0, 0.0, 0.0
+    c, s = math.cos(th), math.sin(th)
+    fx, fy = x0 - cx, y0 - cy
+    half_b = fx * c + fy * s
+    disc = half_b * half_b - (fx * fx + fy * fy - r * r)
+    if disc < 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    root = math.sqrt(disc)
+    u = -half_b - root if fx * fx + fy * fy > r * r else -half_b + root
+    if not 0.0 <= u <= seg:
+        return False, 0.0, 0.0, 0.0, 0.0
+    return True, s0 + u, x0 + u * c, y0 + u * s, th
+
+
+@njit(cache=True)
 def cover_ok(a: np.ndarray, b: np.ndarray, rho: float, lengths: np.ndarray, disks: np.ndarray,
              centers: np.ndarray, radii: np.ndarray, ok: np.ndarray) -> None:
     """Whether the shortest Dubins path of each pair crosses all of its disks.
@@ -126,45 +213,6 @@ def cover_ok(a: np.ndarray, b: np.ndarray, rho: float, lengths: np.ndarray, disk
     ``length`` of the sum of its distances to both ends); ``disks``: ``(N, S)``
     indices into ``centers`` / ``radii`` (``-1``: none). Fills ``ok (N,)``.
     """
-    n = a.shape[0]
-    for i in range(n):
-        ax, ay, ath = a[i, 0], a[i, 1], a[i, 2]
-        bx, by = b[i, 0], b[i, 1]
-        length = lengths[i]
-        good = True
-        for k in range(disks.shape[1]):
-            j = disks[i, k]
-            if j < 0:
-                continue
-            cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
-            da = math.hypot(cx - ax, cy - ay)
-            db = math.hypot(cx - bx, cy - by)
-            if da + db > length + 2.0 * r or (da <= r and db <= r):
-                good = False
-                break
-        if good:
-            dx, dy = bx - ax, by - ay
-            th = math.atan2(dy, dx)
-            w, t, p, _ = _shortest_word(math.hypot(dx, dy) / rho, _mod2pi(ath - th),
-                                        _mod2pi(b[i, 2] - th))
-            if w >= 4 or p <= 0.0:
-                good = False  # no straight middle segment
-            else:
-                # the straight middle segment, from (x0, y0) along (c, s) for p * rho
-                _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[w, 0], t * rho, rho,
-                                                  ax, ay)
-                c, sn = math.cos(h0), math.sin(h0)
-                seg = p * rho
-                for k in range(disks.shape[1]):
-                    j = disks[i, k]
-                    if j < 0:
-                        continue
-                    cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
-                    u = min(max((cx - x0) * c + (cy - y0) * sn, 0.0), seg)
-                    near = math.hypot(cx - (x0 + u * c), cy - (y0 + u * sn))
-                    d0 = math.hypot(cx - x0, cy - y0)
-                    d1 = math.hypot(cx - (x0 + seg * c), cy - (y0 + seg * sn))
-                    if near > r or (d0 <= r and d1 <= r):
-                        good = False
-                        break
-        ok[i] = good
+    for i in range(a.shape[0]):
+        ok[i] = covers(a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], rho, lengths[i],
+                       disks[i], centers, radii)

@@ -3,15 +3,15 @@ windows around the current choice, chord-informed points, shrinking-window passe
 
 from __future__ import annotations
 
-import itertools
 import math
+from typing import Any
 
 import numpy as np
 
 from covis.planning.dtspn.dp import _dp, _dp_chain, _dp_skip, _runs
 from covis.planning.dtspn.instance import tour_legs
 from covis.planning.dtspn.problem import _TWO_PI, _length, _Problem, _State
-from covis.planning.dubins import DubinsPath, dubins_lengths, dubins_path
+from covis.planning.dubins import dubins_lengths
 
 
 def _local_reopt(prob: _Problem, state: _State, affected: np.ndarray, window: float,
@@ -266,33 +266,18 @@ def _skip_pass(prob: _Problem, state: _State, phi: np.ndarray, theta: np.ndarray
     return _apply_skip_choice(prob, rolled, phi[roll], theta[roll], choice, length)
 
 
-def _crossing(path: DubinsPath, center: np.ndarray, radius: float) -> tuple[float, np.ndarray] | None:
-    """Where the path's straight middle segment meets the circle (arc length and
-    configuration; the entry if the segment starts outside, else the exit), or None."""
-    if path.word[1] != "S" or path.segment_lengths[1] <= 0.0:
-        return None
-    s0 = float(path.segment_lengths[0])
-    seg = float(path.segment_lengths[1])
-    x0, y0, th = path.config_at(np.array([s0]))[0]
-    c, s = math.cos(th), math.sin(th)
-    # |p0 + u (c, s) - center|^2 = radius^2
-    fx, fy = x0 - center[0], y0 - center[1]
-    half_b = fx * c + fy * s
-    disc = half_b * half_b - (fx * fx + fy * fy - radius * radius)
-    if disc < 0.0:
-        return None
-    root = math.sqrt(disc)
-    outside = fx * fx + fy * fy > radius * radius
-    u = -half_b - root if outside else -half_b + root
-    if not 0.0 <= u <= seg:
-        return None
-    return s0 + u, np.array([x0 + u * c, y0 + u * s, th])
+def _place_kernel() -> Any:
+    """The compiled placement of skipped visits (imported on first use)."""
+    from covis.planning.dtspn._dp_jit import place_skipped
+
+    return place_skipped
 
 
 def _apply_skip_choice(prob: _Problem, state: _State, phi: np.ndarray, theta: np.ndarray,
                        choice: np.ndarray, dp_length: float) -> _State | None:
-    """The state of a :func:`_dp_skip` choice: skipped regions are visited where the leg
-    that passes through them meets their circle, in the order along that leg.
+    """The state of a :func:`_dp_skip` choice: skipped regions are visited where the
+    straight middle segment of the leg that passes through them meets their circle, in
+    the order along that leg.
 
     Returns None if a crossing cannot be placed or the tour so made is longer than the
     DP's ``dp_length`` (then the plain DP is the fallback).
@@ -305,24 +290,16 @@ def _apply_skip_choice(prob: _Problem, state: _State, phi: np.ndarray, theta: np
     new.theta[kept] = np.mod(theta[idx[kept], choice[kept]], _TWO_PI)
     if not kept.all():
         q = prob.configs(new.order, new.phi, new.theta)
-        way = np.flatnonzero(kept)
-        perm = idx.copy()
-        for i, j in itertools.pairwise(way):
-            if j == i + 1:
-                continue
-            path = dubins_path(q[i], q[j], prob.rho)
-            placed = []
-            for k in range(i + 1, j):
-                r = int(new.order[k])
-                hit = _crossing(path, prob.centers[r], float(prob.radii[r]))
-                if hit is None:
-                    return None
-                s_m, cfg = hit
-                placed.append((s_m, k))
-                new.phi[k] = math.atan2(cfg[1] - prob.centers[r, 1], cfg[0] - prob.centers[r, 0]) % _TWO_PI
-                new.theta[k] = float(cfg[2]) % _TWO_PI
-            perm[i + 1:j] = [k for _, k in sorted(placed)]
-        new.order, new.phi, new.theta = new.order[perm], new.phi[perm], new.theta[perm]
+        out = np.empty_like(q)
+        order = new.order.copy()
+        if not _place_kernel()(q, order, kept, prob.centers, prob.radii, prob.rho, out):
+            return None
+        c = prob.centers[order]
+        new.order = order
+        new.phi = np.mod(np.arctan2(out[:, 1] - c[:, 1], out[:, 0] - c[:, 0]), _TWO_PI)
+        new.theta = np.mod(out[:, 2], _TWO_PI)
+        # kept visits keep their exact angles (atan2 of the recomputed point may round)
+        new.phi[kept] = np.mod(phi[idx[kept], choice[kept]], _TWO_PI)
     new.length = _length(prob, new.order, new.phi, new.theta)
     return new if new.length <= dp_length + 1e-9 * max(1.0, dp_length) else None
 

@@ -29,11 +29,17 @@ class DtspnSettings:
     """Boundary points per disk for the Euclidean-TSPN start."""
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
-    etspn_rounds: int = 0
-    """At most this many rounds improve that order: best visit points for the order,
-    then the TSP of those points (0: the sampled generalized TSP's order as it is).
-    Off by default: with 3 rounds and ``max_skip = 4`` the tuning half was not better
-    at 1 s (results there are bimodal and the difference was within the noise)."""
+    etspn_starts: int = 4
+    """Euclidean-TSPN starts (LKH seeds); distinct orders each become a start."""
+    etspn_rounds: int = 3
+    """At most this many rounds improve each of those orders: best visit points for the
+    order, then the TSP of those points (0: the sampled generalized TSP's order as it is)."""
+    start_share: float = 0.5
+    """No further start is refined once this share of the search time is spent (the
+    first always is)."""
+    improve_starts: int = 2
+    """The local search runs from this many of the refined starts, the shortest ones
+    (the others only compete as they are)."""
     centre_order: bool = True
     """Start from the Euclidean TSP of the centres."""
     informed: bool = True

@@ -221,7 +221,10 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     main_deadline = deadline - polish
     # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
     starts: list[_State] = []
+    starts_until = prob.clock() + prob.settings.start_share * (main_deadline - prob.clock())
     for order in _initial_orders(prob, 0.2 * budget, rng):
+        if starts and prob.clock() >= starts_until:
+            break  # the rest of the time goes to the local search
         state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
         phi, theta = _uniform_candidates(state, 8, 8, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
@@ -234,9 +237,10 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
                   prob.clock() - (deadline - budget))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
-    for k, state in enumerate(starts):
+    chosen = sorted(starts, key=lambda st: st.length)[:max(1, prob.settings.improve_starts)]
+    for k, state in enumerate(chosen):
         now = prob.clock()
-        share = now + max(main_deadline - now, 0.0) / (len(starts) - k)
+        share = now + max(main_deadline - now, 0.0) / (len(chosen) - k)
         found = _improve(prob, state, share, rng, max_rounds, budget)
         if found.length < best.length:
             best = found

@@ -22,22 +22,30 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
     if n <= 3:
         return [np.arange(n)]
     orders: list[np.ndarray] = []
-    # Euclidean TSP with neighbourhoods over boundary points
+    # Euclidean TSP with neighbourhoods over boundary points: several LKH runs (seeds),
+    # each order improved by alternation; distinct orders are kept (a Dubins tour of
+    # an order is judged only after the DP: the Euclidean length ranks them poorly)
     k = prob.settings.etspn_samples if prob.settings.etspn_order else 0
-    seed = int(rng.integers(1, 2**31 - 1))
     if k:
         ang = np.arange(k) * (_TWO_PI / k)
         pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
                * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
         regions = np.repeat(np.arange(n), k)
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-        share = 0.25 if prob.settings.etspn_rounds else 0.5
-        tour = solve_gtsp(d, regions, seed=seed, time_limit_s=share * time_budget_s)
-        order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
-        if prob.settings.etspn_rounds:
-            order = _etspn_alternate(prob, order, prob.settings.etspn_rounds, rng,
-                                     0.25 * time_budget_s / prob.settings.etspn_rounds)
-        orders.append(order)
+        count = max(1, prob.settings.etspn_starts)
+        share = (0.25 if prob.settings.etspn_rounds else 0.5) * time_budget_s / count
+        seen: set[tuple[int, ...]] = set()
+        for _ in range(count):
+            seed = int(rng.integers(1, 2**31 - 1))
+            tour = solve_gtsp(d, regions, seed=seed, time_limit_s=share)
+            order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
+            if prob.settings.etspn_rounds:
+                order = _etspn_alternate(prob, order, prob.settings.etspn_rounds, rng,
+                                         share / prob.settings.etspn_rounds)
+            key = _canonical(order)
+            if key not in seen:
+                seen.add(key)
+                orders.append(order)
     if prob.settings.centre_order or not orders:
         # Euclidean TSP of the centres
         d = np.hypot(*(prob.centers[:, None, :] - prob.centers[None, :, :]).transpose(2, 0, 1))
@@ -57,6 +65,14 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                           time_limit_s=0.25 * time_budget_s)
         orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
     return orders
+
+
+def _canonical(order: np.ndarray) -> tuple[int, ...]:
+    """The cyclic order as a tuple, the same for its rotations and its reversal."""
+    k = int(np.argmin(order))
+    fwd = np.roll(order, -k)
+    bwd = np.roll(order[::-1], -(order.shape[0] - 1 - k))
+    return tuple(int(v) for v in min(fwd.tolist(), bwd.tolist()))
 
 
 def _etspn_points(centers: np.ndarray, radii: np.ndarray, order: np.ndarray, *,

@@ -258,3 +258,12 @@ def test_alternated_etspn_start_gives_a_valid_tour(shared_data: Path) -> None:
                        rng=np.random.default_rng(0), settings=DtspnSettings(etspn_rounds=3))
     _assert_valid(tour, centers, radii, rho)
     assert tour.length <= 1.1 * _best_known(shared_data, name) + 1e-9
+
+
+def test_start_orders_are_distinct_up_to_rotation_and_reversal() -> None:
+    from covis.planning.dtspn.starts import _canonical
+
+    order = np.array([3, 0, 4, 1, 2])
+    same = [np.roll(order, k) for k in range(5)] + [np.roll(order[::-1], k) for k in range(5)]
+    assert {_canonical(o) for o in same} == {(0, 3, 2, 1, 4)}
+    assert _canonical(np.array([0, 1, 3, 2, 4])) != _canonical(order)

@@ -34,7 +34,7 @@ class DtspnSettings:
     etspn_rounds: int = 3
     """At most this many rounds improve each of those orders: best visit points for the
     order, then the TSP of those points (0: the sampled generalized TSP's order as it is)."""
-    start_share: float = 0.5
+    start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""
     improve_starts: int = 2

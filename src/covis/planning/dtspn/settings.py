@@ -30,10 +30,14 @@ class DtspnSettings:
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
     etspn_starts: int = 4
-    """Euclidean-TSPN starts (LKH seeds); distinct orders each become a start."""
+    """Euclidean-TSPN starts (LKH seeds); distinct orders each become a start (closed
+    tours without a fixed start; else one)."""
     etspn_rounds: int = 3
     """At most this many rounds improve each of those orders: best visit points for the
-    order, then the TSP of those points (0: the sampled generalized TSP's order as it is)."""
+    order, then the TSP of those points (0: the sampled generalized TSP's order as it is).
+    Closed tours without a fixed start only: on open paths from a fixed start (the
+    planner's calls: 0.2 s, one round; 30 random 8-disk paths) several seeds and the
+    alternation made the paths about 2 % longer in total."""
     start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""

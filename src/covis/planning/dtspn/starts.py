@@ -32,16 +32,20 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
         regions = np.repeat(np.arange(n), k)
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-        count = max(1, prob.settings.etspn_starts)
-        share = (0.25 if prob.settings.etspn_rounds else 0.5) * time_budget_s / count
+        # several seeds and the alternation (which shortens the closed Euclidean tour)
+        # only for closed tours without a fixed start: open paths from a fixed start
+        # (the planner's calls) were longer with them
+        free = prob.closed and prob.start is None
+        count = max(1, prob.settings.etspn_starts) if free else 1
+        rounds = prob.settings.etspn_rounds if free else 0
+        share = (0.25 if rounds else 0.5) * time_budget_s / count
         seen: set[tuple[int, ...]] = set()
         for _ in range(count):
             seed = int(rng.integers(1, 2**31 - 1))
             tour = solve_gtsp(d, regions, seed=seed, time_limit_s=share)
             order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
-            if prob.settings.etspn_rounds:
-                order = _etspn_alternate(prob, order, prob.settings.etspn_rounds, rng,
-                                         share / prob.settings.etspn_rounds)
+            if rounds:
+                order = _etspn_alternate(prob, order, rounds, rng, share / rounds)
             key = _canonical(order)
             if key not in seen:
                 seen.add(key)

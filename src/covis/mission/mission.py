@@ -52,6 +52,7 @@ from covis.mission.messages import (
     UgvCommand,
 )
 from covis.mission.planner import DmtspnPlanner, Planner
+from covis.mission.replan import plan_reachable
 from covis.mission.sweep import BlindSpots, UgvSweep, ugv_pose_T
 from covis.reconstruction import ElevationMap, Neighborhood
 from covis.rotations import quat_mul_wxyz, yaw_to_wxyz
@@ -494,8 +495,9 @@ class Mission:
             }
         )
         self._scenario_dict = scenario_dict
-        self._scenario, outcome = self.planner.plan(scenario_dict, rng=self._rng,
-                                                    t_start_s=self._now[0])
+        # An unreachable neighbourhood is skipped (with the reason), the rest flown.
+        self._scenario, outcome = plan_reachable(self.planner, scenario_dict, rng=self._rng,
+                                                 t_start_s=self._now[0])
         self._plan = outcome
         self._plan_clock_s = 0.0
         return outcome

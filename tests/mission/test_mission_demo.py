@@ -311,20 +311,13 @@ def _positions_csv(path: Path) -> dict[tuple[float, str], tuple[float, float]]:
                 for r in csv.DictReader(fh)}
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the replay's localizer does not get what the demo's gets: (1) Mission mode 'localize' "
-    "strips the lidar scans, so the replay never orients (gauge frame from the first "
-    "oriented epoch on); (2) the demo's mission refines every frame offset online (survey "
-    "prior + motion) and hands it to its localizer each epoch, while the localize config's "
-    "nodes.<id>.vio_yaw_offset gives the localizer one fixed offset; (3) in flight the "
-    "mission adds the mapped terrain height to the range finder, and the MCAP carries the "
-    "raw range finder only; (4) once the obstacles are mapped the mission gives ranges "
-    "through a mapped obstacle the NLOS sigma (mission.nlos_range_sigma_m), the MCAP "
-    "carries the ranges as received"))
 def test_covis_localize_on_the_demo_mcap_reproduces_positions_csv(
         demo: tuple[DemoOutcome, Path], tmp_path: Path) -> None:
     """`covis localize out/mission.mcap --config out/replay.yaml --out DIR` reproduces the
-    demo's positions.csv (its localizer's output before the VIO fusion) within 1 cm per row."""
+    demo's positions.csv (its localizer's output before the VIO fusion) within 1 cm per row:
+    the MCAP carries what the mission gave its localizer beyond the raw streams (the
+    frame yaw offsets, the heights over mapped terrain, the NLOS range sigmas, the MAVs in
+    view of each scan) and the replay orients from the recorded scans."""
     from typer.testing import CliRunner
 
     from covis.cli import app

@@ -118,6 +118,11 @@ class LocalizeRunConfig(BaseModel):
     """Epoch markers (``std_msgs/Header``, stamp = the epoch's time) as written by
     ``covis.io.sensor_log``: epochs follow the markers and every time is the header stamp,
     converted exactly; None: fixed ``epoch_s`` epochs on the bag clock."""
+    localizer_inputs: str | None = None
+    """What a recorded mission gave its localizer beyond the sensor streams
+    (``diagnostic_msgs/DiagnosticArray``, as ``covis demo`` writes it on
+    ``/covis/localizer/input``: frame yaw offsets, NLOS range sigmas, MAVs in view of each
+    scan); the replay gives its localizer the same. None: the streams alone."""
     localizer: LocalizerConfig = LocalizerConfig()
     mission: MissionConfig = MissionConfig(mode="localize")
     """The mission settings of the run (written to config.resolved.yaml); ``covis localize``

@@ -19,6 +19,7 @@ import math
 import re
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 
 import numpy as np
 
@@ -93,6 +94,9 @@ class RecordingSource:
         if cfg.epoch_topic is not None and cfg.epoch_topic not in info.topics:
             raise InputError(f"epoch topic {cfg.epoch_topic!r} is not in the bag",
                              source=source, field="epoch_topic")
+        if cfg.localizer_inputs is not None and cfg.localizer_inputs not in info.topics:
+            raise InputError(f"localizer inputs topic {cfg.localizer_inputs!r} is not in the "
+                             "bag", source=source, field="localizer_inputs")
         # topic -> (node, "vio" | "rangefinder" | "lidar" | "depth" | "camera_info")
         self._sensor_topics: dict[str, tuple[str, str]] = {}
         for n, c in cfg.nodes.items():
@@ -138,11 +142,16 @@ class RecordingSource:
                    if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
         rejected, truth = self.rejected, self.truth
 
+        given = _GivenInputs()   # a recorded mission's localizer inputs (localizer_inputs)
+
         def epoch(end_ns: int) -> MissionEpoch:
             rf = {m: rf_new.get(m) for m in mav_ids}   # None: no reading this epoch (dropout)
-            loc = LocalizationEpoch(t_s=end_ns / 1e9, ranges=tuple(pending), vio=dict(vio_new),
-                                    rangefinder_m=rf, lidar=tuple(scans), t_ns=end_ns)
-            out = MissionEpoch(localization=loc, depth=tuple(frames), t_ns=end_ns)
+            loc = LocalizationEpoch(t_s=end_ns / 1e9, ranges=given.ranges(pending),
+                                    vio=dict(vio_new), rangefinder_m=rf,
+                                    lidar=given.scans(scans), t_ns=end_ns)
+            out = MissionEpoch(localization=loc, depth=tuple(frames), t_ns=end_ns,
+                               localizer_yaw_offsets_rad=dict(given.yaw_offsets_rad))
+            given.clear()
             pending.clear()
             vio_new.clear()
             rf_new.clear()
@@ -154,6 +163,8 @@ class RecordingSource:
         markers = cfg.epoch_topic
         if markers is not None:
             topics.add(markers)
+        if cfg.localizer_inputs is not None:
+            topics.add(cfg.localizer_inputs)
         for bm in self._reader.messages(topics):
             t_bag_ns, t_bag = bm.t_ns, bm.t_ns * 1e-9
             if (self._max_duration_s is not None
@@ -182,6 +193,9 @@ class RecordingSource:
                     self._progress(min((epoch_end - t0_ns) * 1e-9 / span_s, 1.0))
             if bm.msg is None:
                 rejected["undecodable"] += 1
+                continue
+            if bm.topic == cfg.localizer_inputs:
+                given.read(bm.msg)
                 continue
             if bm.topic in self._truth_by_topic:
                 p = _position(bm.msg)
@@ -259,6 +273,52 @@ class RecordingSource:
         if header_first is not None and not accepted:
             raise InputError(_unusable_header_message(header_first, n_header_unusable),
                              source=self._source, field="ranges.stamp")
+
+
+class _GivenInputs:
+    """One epoch's ``localizer_inputs`` message (``covis.report.epoch_log`` writes it):
+    statuses ``covis/frame/{id}`` (``yaw_rad``), ``covis/range/{a}/{b}`` (``sigma_m``, in
+    the epoch's range order) and ``covis/lidar/{ugv}`` (``visible_mavs``)."""
+
+    def __init__(self) -> None:
+        self.yaw_offsets_rad: dict[str, float] = {}
+        self._sigmas: dict[tuple[str, str], list[float]] = defaultdict(list)
+        self._visible: dict[str, tuple[str, ...]] = {}
+
+    def read(self, msg: object) -> None:
+        for st in getattr(msg, "status", None) or ():
+            values = {str(kv.key): str(kv.value) for kv in getattr(st, "values", ())}
+            kind, _, rest = str(st.name).removeprefix("covis/").partition("/")
+            try:
+                if kind == "frame" and "yaw_rad" in values:
+                    self.yaw_offsets_rad[rest] = float(values["yaw_rad"])
+                elif kind == "range" and "sigma_m" in values and rest.count("/") == 1:
+                    a, b = rest.split("/")
+                    self._sigmas[(a, b)].append(float(values["sigma_m"]))
+                elif kind == "lidar" and "visible_mavs" in values:
+                    self._visible[rest] = tuple(v for v in values["visible_mavs"].split(",")
+                                                if v)
+            except ValueError:
+                log.warning("localizer input %s: not a number (%s)", st.name, values)
+
+    def ranges(self, pending: list[RangeMeasurement]) -> tuple[RangeMeasurement, ...]:
+        """The epoch's ranges with the sigmas the mission gave (pair by pair, in order)."""
+        if not self._sigmas:
+            return tuple(pending)
+        out = []
+        for r in pending:
+            queue = self._sigmas.get((r.a, r.b))
+            out.append(replace(r, sigma_m=queue.pop(0)) if queue else r)
+        return tuple(out)
+
+    def scans(self, scans: list[LidarScan]) -> tuple[LidarScan, ...]:
+        return tuple(replace(s, visible_mavs=self._visible[s.ugv]) if s.ugv in self._visible
+                     else s for s in scans)
+
+    def clear(self) -> None:
+        self.yaw_offsets_rad.clear()
+        self._sigmas.clear()
+        self._visible.clear()
 
 
 def _unusable_header_message(first: tuple[float, float], n: int) -> str:

@@ -150,6 +150,10 @@ class MissionConfig(_Frozen):
     """
 
     mode: Literal["full", "localize"] = "full"
+    localize_lidar: bool = False
+    """Mode ``localize``: hand the source's lidar scans to the localizer (it orients from
+    the first scans once localized). For recordings whose scans start with the MAVs
+    airborne, as a demo's ``mission.mcap`` (the mission requested them then); off: no lidar."""
 
     localize_settle_s: float = Field(default=1.0, ge=0.0)
     """Time the realization keeps refining after LOCALIZED before the MAVs take off."""

@@ -76,6 +76,10 @@ class MissionEpoch:
     t_ns: int | None = None
     """The epoch's stamp on the source's clock, integer nanoseconds (None: the
     localization epoch's ``t_ns``, else only ``t_s``)."""
+    localizer_yaw_offsets_rad: Mapping[str, float] = field(default_factory=dict)
+    """Odometry-frame yaw offsets a recorded mission gave its localizer after this epoch
+    (a recording's ``/covis/localizer/input``); mode ``localize`` hands them on the same
+    way. Empty: none (a live source; mode ``full`` estimates its own)."""
 
     @property
     def t_s(self) -> float:
@@ -164,3 +168,8 @@ class MissionOutput:
     published for a robot whose offset is not yet known."""
     t_ns: int | None = None
     """The epoch's stamp, integer nanoseconds (``t_s`` as a float)."""
+    localizer_input: LocalizationEpoch | None = None
+    """The epoch exactly as the localizer got it (heights over mapped terrain corrected,
+    NLOS-weighted range sigmas, the lidar scans it was shown with their MAVs in view)."""
+    localizer_yaw_offsets_rad: Mapping[str, float] = field(default_factory=dict)
+    """The odometry-frame yaw offsets given to the localizer after this epoch's step."""

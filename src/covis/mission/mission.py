@@ -175,6 +175,7 @@ class Mission:
         self._t_prev_ns: int | None = None
         self._frame_sigma_set = False
         self.nlos_flagged = 0   # ranges weighted down as through a mapped obstacle
+        self._yaw_given: dict[str, float] = {}   # handed to the localizer this epoch
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -188,10 +189,17 @@ class Mission:
         events: list[str] = []
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
-        raw = self.localizer.step(self._localization_input(epoch.localization))
+        given = self._localization_input(epoch.localization)
+        raw = self.localizer.step(given)
         #    The frames' yaw offsets; poses only for robots whose offset is known.
+        self._yaw_given = {}
         if self.config.mode == "full":
             raw = self._gate_poses(raw, epoch.localization.vio, t)
+        elif epoch.localizer_yaw_offsets_rad:
+            # a recorded mission's offsets, handed on as it did (after the step)
+            self._yaw_given = dict(epoch.localizer_yaw_offsets_rad)
+            if isinstance(self.localizer, CollaborativeLocalizer):
+                self.localizer.set_yaw_offsets(self._yaw_given)
         #    VIO-aided tracking of the poses (the localizer's positions + VIO motion).
         loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio))
         self._last = loc
@@ -225,6 +233,8 @@ class Mission:
             plan=new_plan,
             events=tuple(events),
             frames=self.frames.offsets(),
+            localizer_input=given,
+            localizer_yaw_offsets_rad=self._yaw_given,
         )
 
     def result(self) -> MissionResult:
@@ -264,9 +274,9 @@ class Mission:
             self.frames.update(t, raw.positions_xy, vio, raw.crlb_m)
             # The localizer rotates the VIO displacements by the same offsets.
             if isinstance(self.localizer, CollaborativeLocalizer):
-                self.localizer.set_yaw_offsets(
-                    {r: fo.yaw_rad for r, fo in self.frames.offsets().items()
-                     if fo.known and fo.yaw_rad is not None})
+                self._yaw_given = {r: fo.yaw_rad for r, fo in self.frames.offsets().items()
+                                   if fo.known and fo.yaw_rad is not None}
+                self.localizer.set_yaw_offsets(self._yaw_given)
         poses: dict[str, Pose] = {}
         for r, pose in (raw.poses or {}).items():
             fo = self.frames.offset(r) if r in self.frames.robots else None
@@ -432,8 +442,10 @@ class Mission:
         range finder heights relative to the mapped terrain; ranges through mapped
         obstacles weighted down."""
         loc_epoch = self._nlos_ranges(self._terrain_rangefinder(loc_epoch))
-        if self.config.mode == "localize" or (
-                self.phase not in (MissionPhase.ORIENT,) and not self._oriented()):
+        if self.config.mode == "localize":
+            if not self.config.localize_lidar:
+                return replace(loc_epoch, lidar=())
+        elif self.phase not in (MissionPhase.ORIENT,) and not self._oriented():
             return replace(loc_epoch, lidar=())
         scans = []
         for scan in loc_epoch.lidar:

@@ -6,8 +6,15 @@ mission consumed (UWB ranges, VIO, range finder; lidar scans and depth frames at
 reduced rate, so the demo stays fast and the file small) and the mission's output.
 ``write_sensor_streams`` writes them to the MCAP as a robot team publishes them (the
 runtime's topic layout, ``covis.runtime.topics``), each epoch closed by a marker, so that
-``covis localize`` replays the file epoch for epoch (``replay_config``).  The ground truth
-is not in here.
+``covis localize`` replays the file epoch for epoch (``replay_config``).  Beside the raw
+streams it writes what the mission gave its localizer, as a real mission logs it: the
+range-finder height it used (over mapped terrain: above the ground plane) on
+``/{mav}/localizer/rangefinder`` and, on :data:`LOCALIZER_INPUT_TOPIC`
+(``diagnostic_msgs/DiagnosticArray``, values as exact decimal strings), each robot's
+odometry-frame yaw offset handed to the localizer after the epoch (``covis/frame/{id}``:
+``yaw_rad``), the sigma of every range it weighted down (``covis/range/{a}/{b}``:
+``sigma_m``, in the epoch's order) and the MAVs in view of each lidar scan it was shown
+(``covis/lidar/{ugv}``: ``visible_mavs``).  The ground truth is not in here.
 """
 
 from __future__ import annotations
@@ -16,14 +23,15 @@ from collections.abc import Collection, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
-from covis.io.mcap_writer import McapRunWriter
+from covis.io.mcap_writer import DiagnosticStatusRecord, McapRunWriter
 from covis.localization import LocalizerConfig
 from covis.mission import MissionEpoch, MissionOutput, TeamSpec
 
-__all__ = ["EPOCH_TOPIC", "RANGE_PATTERN", "EpochLog", "replay_config", "robot_topics",
-           "write_sensor_streams"]
+__all__ = ["EPOCH_TOPIC", "LOCALIZER_INPUT_TOPIC", "RANGE_PATTERN", "EpochLog",
+           "localizer_height_topic", "replay_config", "robot_topics", "write_sensor_streams"]
 
 EPOCH_TOPIC = "/covis/epoch"
+LOCALIZER_INPUT_TOPIC = "/covis/localizer/input"
 RANGE_PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
 _RADIATION_UWB = 2        # sensor_msgs/Range has no UWB type: "other"
 _RADIATION_INFRARED = 1   # the MAVs' downward range finder
@@ -34,6 +42,11 @@ def robot_topics(robot: str) -> dict[str, str]:
     return {"vio": f"/{robot}/odom", "rangefinder": f"/{robot}/rangefinder",
             "lidar": f"/{robot}/lidar/points", "depth": f"/{robot}/depth/image",
             "camera_info": f"/{robot}/depth/camera_info"}
+
+
+def localizer_height_topic(mav: str) -> str:
+    """The range-finder height the mission gave its localizer (``sensor_msgs/Range``)."""
+    return f"/{mav}/localizer/rangefinder"
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +121,31 @@ def write_sensor_streams(w: McapRunWriter, log: EpochLog, team: TeamSpec) -> Non
             t = robot_topics(f.mav)
             w.write_depth(t["depth"], t["camera_info"], float(f.t_s), f.depth_m, fx=f.fx,
                           fy=f.fy, cx=f.cx, cy=f.cy, frame_id=f"{f.mav}/camera")
+        _write_localizer_input(w, item, mavs)
         w.write_marker(EPOCH_TOPIC, ep.t_s)
+
+
+def _write_localizer_input(w: McapRunWriter, item: LoggedEpoch, mavs: set[str]) -> None:
+    """What the localizer got beyond the raw streams (module doc), before the marker."""
+    given, ep = item.output.localizer_input, item.epoch
+    if given is None:
+        return
+    for m, h in given.rangefinder_m.items():
+        if m in mavs:
+            w.write_range_m(localizer_height_topic(m), ep.t_s,
+                            float("nan") if h is None else float(h),
+                            radiation_type=_RADIATION_INFRARED, frame_id=f"{m}/rangefinder")
+    statuses = [DiagnosticStatusRecord(name=f"covis/frame/{r}", values={"yaw_rad": repr(float(y))})
+                for r, y in item.output.localizer_yaw_offsets_rad.items()]
+    statuses += [DiagnosticStatusRecord(name=f"covis/range/{r.a}/{r.b}",
+                                        values={"sigma_m": repr(float(r.sigma_m))})
+                 for r in given.ranges if r.sigma_m is not None]
+    shown = {scan.ugv: scan.visible_mavs for scan in given.lidar}
+    statuses += [DiagnosticStatusRecord(name=f"covis/lidar/{scan.ugv}",
+                                        values={"visible_mavs": ",".join(shown[scan.ugv])})
+                 for scan in ep.localization.lidar if scan.ugv in shown]
+    if statuses:
+        w.write_diagnostics(LOCALIZER_INPUT_TOPIC, ep.t_s, statuses)
 
 
 def replay_config(team: TeamSpec, localizer: LocalizerConfig, topics: Collection[str], *,
@@ -126,6 +163,9 @@ def replay_config(team: TeamSpec, localizer: LocalizerConfig, topics: Collection
         role = "ugv" if rid in team.ugv_ids else "mav" if rid in team.mav_ids else "static"
         node: dict[str, Any] = {"role": role}
         node.update({k: t[k] for k in kinds if t[k] in topics})
+        if localizer_height_topic(rid) in topics:
+            # the heights the mission's localizer got (over mapped terrain corrected)
+            node["rangefinder"] = localizer_height_topic(rid)
         if ("depth" in node) != ("camera_info" in node):
             node.pop("depth", None)
             node.pop("camera_info", None)
@@ -134,12 +174,16 @@ def replay_config(team: TeamSpec, localizer: LocalizerConfig, topics: Collection
         if antenna_m and rid in antenna_m:
             node["antenna_m"] = [float(x) for x in antenna_m[rid]]
         nodes[rid] = node
+    inputs = LOCALIZER_INPUT_TOPIC in topics
     return {
         "notes": "covis localize config of this demo's mission.mcap (written by covis demo)",
         "ranges": {"topic_pattern": RANGE_PATTERN, "stamp": "header",
                    "max_range_m": localizer.smoothing.max_range_m, "duplicate_window_s": 0.0},
         "nodes": nodes, "origin": team.origin, "axis": team.axis,
         "epoch_topic": EPOCH_TOPIC,
+        **({"localizer_inputs": LOCALIZER_INPUT_TOPIC} if inputs else {}),
         "localizer": localizer.model_dump(mode="json"),
+        # the scans in the file start with the MAVs airborne: orient from them as the demo did
+        "mission": {"mode": "localize", "localize_lidar": True},
     }
 

@@ -206,11 +206,14 @@ class MissionConfig(_Frozen):
     fill_obstacle_max_m: float = Field(default=3.0, gt=0.0)
     """Unobserved cells enclosed by an obstacle smaller than this are its interior."""
     max_neighborhoods: int | None = Field(default=None, gt=0)
-    nlos_range_sigma_m: float | None = Field(default=0.5, gt=0.0)
+    nlos_range_sigma_m: float | None = Field(default=2.0, gt=0.0)
     """Once the obstacles are mapped, a range whose straight path between the two nodes'
     estimated positions passes through a mapped obstacle box is given this 1-sigma
     (a blocked UWB path measures long by tens of centimetres to a metre); the localizer
-    then weights it down instead of pulling the realization by its bias. None: off."""
+    then weights it down instead of pulling the realization by its bias. The excess is
+    one-sided, not zero-mean noise: the sigma covers the largest expected excess (at
+    0.5 m a blocked range still pulled the direction it alone constrains by its mean
+    excess). None: off."""
     max_speed_m_s: float = Field(default=1.0, gt=0.0)
     max_accel_m_s2: float = Field(default=0.5, gt=0.0)
     turning_radius_m: float = Field(default=0.5, gt=0.0)

@@ -201,7 +201,7 @@ class Mission:
             if isinstance(self.localizer, CollaborativeLocalizer):
                 self.localizer.set_yaw_offsets(self._yaw_given)
         #    VIO-aided tracking of the poses (the localizer's positions + VIO motion).
-        loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio))
+        loc = replace(raw, poses=self._fusion.step(raw, epoch.localization.vio, given.ranges))
         self._last = loc
         new_plan: PlanOutcome | None = None
         # 2. Phase logic.

@@ -119,11 +119,28 @@ def test_replay_yaml_runs_covis_localize_and_reproduces_positions(
     err = {k: float(np.hypot(demo[k][0] - replay[k][0], demo[k][1] - replay[k][1]))
            for k in demo}
     before = [e for k, e in err.items() if k[0] < oriented]
-    assert before and max(before) < 0.01
+    after = [e for k, e in err.items() if k[0] >= oriented]
+    # through the orientation from the recorded scans and the calibration manoeuvre
+    # (the frame yaw offsets the mission handed its localizer, from the MCAP)
+    assert before and after and max(err.values()) < 0.01
+    assert replay_yaml_inputs(out) == "/covis/localizer/input"
     # the replay runs the demo's own localizer settings
     replay_cfg = yaml.safe_load((out / "replay.yaml").read_text())
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     assert replay_cfg["localizer"] == resolved["localizer"]
+
+
+def replay_yaml_inputs(out: Path) -> str | None:
+    """The localizer-inputs topic replay.yaml names, checked to be in the MCAP with the
+    frame offsets of every robot but the origin."""
+    topic = yaml.safe_load((out / "replay.yaml").read_text()).get("localizer_inputs")
+    frames: set[str] = set()
+    with (out / "mission.mcap").open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _s, _c, _m, ros in reader.iter_decoded_messages(topics=[topic]):
+            frames |= {st.name for st in ros.status if st.name.startswith("covis/frame/")}
+    assert frames >= {"covis/frame/mav0", "covis/frame/mav1"}
+    return str(topic)
 
 
 def _png_width(png: bytes) -> int:

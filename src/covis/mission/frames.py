@@ -196,16 +196,21 @@ def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
     if len(v) < cfg.min_samples:
         return None
     V, G = np.array(v), np.array(g)
-    Vc, Gc = V - V.mean(axis=0), G - G.mean(axis=0)
-    spread = float(np.sum(Vc**2))
-    if spread < 1e-9:
+    # each sample weighted by its position's predicted accuracy (1 / sigma_k^2)
+    w = 1.0 / np.square(np.asarray(s, dtype=np.float64))
+    w_sum = float(w.sum())
+    Vc = V - (w[:, None] * V).sum(axis=0) / w_sum
+    Gc = G - (w[:, None] * G).sum(axis=0) / w_sum
+    spread_w = float(np.sum(w[:, None] * Vc**2))   # information of the fit
+    if float(np.sum(Vc**2)) < 1e-9:
         return None
-    cross = float(np.sum(Vc[:, 0] * Gc[:, 1] - Vc[:, 1] * Gc[:, 0]))
-    dot = float(np.sum(Vc * Gc))
+    cross = float(np.sum(w * (Vc[:, 0] * Gc[:, 1] - Vc[:, 1] * Gc[:, 0])))
+    dot = float(np.sum(w[:, None] * Vc * Gc))
     psi = math.atan2(cross, dot)
     c, sn = math.cos(psi), math.sin(psi)
     res = Gc - Vc @ np.array([[c, sn], [-sn, c]])
     dof = max(2 * len(v) - 3, 1)
-    rms_axis = math.sqrt(float(np.sum(res**2)) / dof)
-    sigma_p = max(float(np.sqrt(np.mean(np.square(s)))), rms_axis) * cfg.correlation_inflation
-    return psi, sigma_p**2 / spread
+    # the residuals in units of their predicted sigma: > 1 means the sigmas are too small
+    chi_axis = math.sqrt(float(np.sum(w[:, None] * res**2)) / dof)
+    scale = max(1.0, chi_axis) * cfg.correlation_inflation
+    return psi, scale**2 / spread_w

@@ -7,11 +7,13 @@ moves. With g_k the localizer's planar position of the robot (common frame) and 
 planar VIO position at the same epoch, sampled every ``sample_period_s``:
 
     g_k ~ R(psi) v_k + t
-    psi_m = atan2(sum v'_k x g'_k, sum v'_k . g'_k)     (centroids removed: v', g')
-    sigma_m^2 = sigma_p^2 / sum |v'_k|^2 + sigma_f^2    (noise across the motion)
+    psi_m = atan2(sum w_k v'_k x g'_k, sum w_k v'_k . g'_k)   (weighted centroids removed)
+    sigma_m^2 = c^2 / sum w_k |v'_k|^2 + sigma_f^2          (noise across the motion)
 
-sigma_p is the larger of the localizer's predicted accuracy of the node (its CRLB,
-floored at ``position_sigma_floor_m``) and the fit's RMS residual per axis, times
+Each sample is weighted by the localizer's predicted accuracy of the node then (its
+CRLB floored at ``position_sigma_floor_m``: w_k = 1 / sigma_k^2), so a stretch where its
+realization is weak (a MAV beyond every other node) counts less; c is the larger of 1
+and the fit's weighted RMS residual per axis in units of sigma_k, times
 ``correlation_inflation`` (the localizer's positions are smoothed over a few epochs, so
 neighbouring samples are not independent), and sigma_f the common frame's own
 orientation uncertainty (the fit is against it): from the lidar orientation's geometry

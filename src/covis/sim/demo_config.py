@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
+from covis.io.config_file import _yaml_kind
 from covis.localization.config import LocalizerConfig
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.planning.scenario import PlannerOptions
@@ -101,8 +102,11 @@ def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise InputError(f"not valid YAML{where}", source=src) from None
-    if not isinstance(data, dict):
-        raise InputError("expected a mapping at the top level", source=src)
+    if data is None:
+        raise InputError("the file is empty: expected a mapping at the top level", source=src)
+    if not isinstance(data, dict):   # the wording of covis.io.config_file
+        raise InputError(f"expected a mapping at the top level, got a {_yaml_kind(data)}",
+                         source=src)
     try:
         cfg = DemoConfig.model_validate(data)
     except ValidationError as exc:

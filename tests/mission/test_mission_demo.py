@@ -185,8 +185,8 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
     assert m.get("planning.makespan_s") > 0.0
     # Alignment is pointwise (estimated vs true pose of the same points), and the
     # refinement must not make it worse. Closed loop with estimated frame offsets this
-    # seed reaches 5.9 cm at the reduced sizes (seeds 0-8 of benchmarks/bench_demo.py:
-    # 4.6-10.9 cm, the 5 cm target met on two); 8 cm here guards against regressions.
+    # seed reaches 5.9 cm at the reduced sizes (seeds 0-9 of benchmarks/bench_demo.py:
+    # 4.6-11.7 cm, the 5 cm target met on two); 8 cm here guards against regressions.
     assert m.get("reconstruction.alignment_rmse_m") < 0.08
     assert (m.get("reconstruction.alignment_rmse_m")
             <= m.get("reconstruction.alignment_rmse_before_refinement_m"))

@@ -35,7 +35,7 @@ import numpy as np
 from covis.errors import PlanningError
 
 __all__ = ["BlockedError", "JointMotion", "Occupancy", "PathProfile", "admissible_speed", "advance_jointly",
-           "turn_caps"]
+           "advance_jointly_python", "turn_caps"]
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity equality
@@ -358,45 +358,18 @@ class _Track:
         return min(self.bmin[b0:b1]), max(self.bmax[b0:b1])
 
 
-def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
-                    window_rad: float | None, max_steps: int,
-                    hold_steps: int = 0, sweep_sign: int = 0,
-                    separation_m: float | None = None,
-                    occupancy: Occupancy | None = None,
-                    priority: list[int] | None = None) -> JointMotion:
-    """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc).
-
-    ``hold_steps`` leading steps keep every MAV at rest (the tracker turns first).
-
-    ``sweep_sign`` (+1 counter-clockwise, -1 clockwise; 0: off) replaces the "finish one
-    at a time" look-ahead by the sweep invariant: every MAV's braking stretch stays
-    within the window of every *other* MAV's lowest bearing still ahead on its path
-    (in the sweep direction). Braking keeps it, so the MAVs never leave the window;
-    with paths ordered by bearing the laggard can always move.
-
-    ``separation_m``: the stretch each MAV may cover (from where it is, through this
-    step, to rest if it brakes next) stays that far from every other MAV's; with
-    ``occupancy`` also from the already timed MAVs of other trackers, now and later.
-
-    ``priority`` (a rank per MAV, 0 first; with ``separation_m``): a MAV never lets its
-    stretch come within the separation of the next ``_YIELD_AHEAD_M`` of path of a MAV
-    ranked before it (unless it starts there), so that a waiting MAV never stops
-    in the way of one ranked before it.
-
-    Raises ``PlanningError`` if the MAVs cannot start (no admissible progress), block
-    each other, or the step limit is reached.
-    """
+def _prologue(paths: list[PathProfile], window_rad: float | None, hold_steps: int,
+              sweep_sign: int, separation_m: float | None, occupancy: Occupancy | None
+              ) -> tuple[list[_Track], list[float], np.ndarray, np.ndarray,
+                         list[tuple[int, ...]], float, float | None]:
+    """The per-MAV views and the start tests shared by both step loops (raises
+    ``PlanningError`` when the MAVs cannot start)."""
     k = len(paths)
-    a = float(accel_m_s2)
     tracks = [_Track(p) for p in paths]
     if occupancy is not None:
         for tr in tracks:
             tr.occ = occupancy.last_at(tr.xyz)
     lengths = [t.length for t in tracks]
-    s = [0.0] * k
-    v = [0.0] * k
-    hist_s = [list(s) for _ in range(hold_steps + 1)]
-    hist_v = [list(v) for _ in range(hold_steps + 1)]
     combos = np.array(list(itertools.product(range(3), repeat=k)), dtype=np.int64)
     rows = np.arange(k)
     ends = np.array([t.end for t in tracks])
@@ -425,6 +398,107 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
         if occupancy is not None and not all(
                 occupancy.free_from(t.xyz[:1], hold_steps) for t in tracks):
             raise PlanningError("a MAV starts where a MAV of another tracker will come")
+    return tracks, lengths, combos, ends, perms, sig, sep
+
+
+def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
+                    window_rad: float | None, max_steps: int,
+                    hold_steps: int = 0, sweep_sign: int = 0,
+                    separation_m: float | None = None,
+                    occupancy: Occupancy | None = None,
+                    priority: list[int] | None = None) -> JointMotion:
+    """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc and
+    :func:`advance_jointly_python`, the reference of the same rules). The step loop is
+    the compiled kernel of ``covis.planning._timing_jit`` (numba, one thread)."""
+    from covis.planning import _timing_jit as jit
+
+    k = len(paths)
+    tracks, lengths, combos, ends, perms, sig, sep = _prologue(
+        paths, window_rad, hold_steps, sweep_sign, separation_m, occupancy)
+    n_pts = np.array([p.s_m.shape[0] for p in paths], dtype=np.int64)
+    off = np.r_[0, np.cumsum(n_pts)].astype(np.int64)
+    n_blk = np.array([len(t.bmin) for t in tracks], dtype=np.int64)
+    boff = np.r_[0, np.cumsum(n_blk)].astype(np.int64)
+
+    def cat(vals: list[np.ndarray], dtype: type = np.float64) -> np.ndarray:
+        return np.ascontiguousarray(np.concatenate(vals), dtype=dtype)
+
+    occ = (cat([t.occ for t in tracks if t.occ is not None], np.int64) if occupancy is not None
+           else np.zeros(int(off[-1]), dtype=np.int64))
+    a = float(accel_m_s2)
+    step_top = np.array([max(float(np.max(p.speed_m_s)), 1e-9) * dt_s * (1.0 + 1e-9) + 1e-12
+                         for p in paths])
+    n_rows = hold_steps + 1 + max_steps
+    hist_s = np.empty((n_rows, k))
+    hist_v = np.empty((n_rows, k))
+    status, used = jit.advance_kernel(
+        cat([p.s_m for p in paths]), cat([p.speed_m_s for p in paths]),
+        cat([p.free_speed_m_s for p in paths]), cat([np.asarray(t.suf_lo) for t in tracks]),
+        cat([np.asarray(t.suf_hi) for t in tracks]),
+        np.ascontiguousarray(np.vstack([p.xyz for p in paths]), dtype=np.float64), occ,
+        off, cat([np.asarray(t.bmin) for t in tracks]), cat([np.asarray(t.bmax) for t in tracks]),
+        boff, np.array([p.decel_m_s2 for p in paths], dtype=np.float64),
+        np.array(lengths, dtype=np.float64), step_top, np.asarray(ends, dtype=np.float64),
+        np.asarray(priority if priority is not None else [0] * k, dtype=np.int64),
+        priority is not None and sep is not None, combos,
+        np.array(perms, dtype=np.int64).reshape(len(perms), k), float(dt_s), a,
+        float(window_rad) if window_rad is not None else 0.0, window_rad is not None, sig,
+        float(sep) if sep is not None else 0.0, sep is not None, occupancy is not None,
+        occupancy.release if occupancy is not None else -1, int(hold_steps), int(max_steps),
+        hist_s, hist_v)
+    s_hist, v_hist = hist_s[:used], hist_v[:used]
+    s, v = s_hist[-1], v_hist[-1]
+    done = [bool(s[j] >= lengths[j] and v[j] == 0.0) for j in range(k)]
+    if status == jit.STEP_LIMIT:
+        raise PlanningError("step limit reached before every MAV arrived")
+    if status == jit.BLOCKED:
+        pos = np.array([tracks[q].xyz[tracks[q].index(float(s[q]))] for q in range(k)])
+        blockers = tuple(j for j in range(k) if done[j] and any(
+            not done[q] and float(np.linalg.norm(tracks[j].xyz[-1] - pos[q])) < sep + 2.0
+            for q in range(k))) if sep is not None else ()
+        raise BlockedError("the MAVs block each other (no admissible motion; "
+                           f"{sum(done)} of {k} arrived)", finished=blockers, positions=pos)
+    return JointMotion(s_hist.copy(), v_hist.copy(), status == jit.FINISHED or all(done))
+
+
+def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
+                           window_rad: float | None, max_steps: int,
+                           hold_steps: int = 0, sweep_sign: int = 0,
+                           separation_m: float | None = None,
+                           occupancy: Occupancy | None = None,
+                           priority: list[int] | None = None) -> JointMotion:
+    """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc):
+    the pure-Python step loop, the reference of the compiled :func:`advance_jointly`.
+
+    ``hold_steps`` leading steps keep every MAV at rest (the tracker turns first).
+
+    ``sweep_sign`` (+1 counter-clockwise, -1 clockwise; 0: off) replaces the "finish one
+    at a time" look-ahead by the sweep invariant: every MAV's braking stretch stays
+    within the window of every *other* MAV's lowest bearing still ahead on its path
+    (in the sweep direction). Braking keeps it, so the MAVs never leave the window;
+    with paths ordered by bearing the laggard can always move.
+
+    ``separation_m``: the stretch each MAV may cover (from where it is, through this
+    step, to rest if it brakes next) stays that far from every other MAV's; with
+    ``occupancy`` also from the already timed MAVs of other trackers, now and later.
+
+    ``priority`` (a rank per MAV, 0 first; with ``separation_m``): a MAV never lets its
+    stretch come within the separation of the next ``_YIELD_AHEAD_M`` of path of a MAV
+    ranked before it (unless it starts there), so that a waiting MAV never stops
+    in the way of one ranked before it.
+
+    Raises ``PlanningError`` if the MAVs cannot start (no admissible progress), block
+    each other, or the step limit is reached.
+    """
+    k = len(paths)
+    a = float(accel_m_s2)
+    tracks, lengths, combos, ends, perms, sig, sep = _prologue(
+        paths, window_rad, hold_steps, sweep_sign, separation_m, occupancy)
+    rows = np.arange(k)
+    s = [0.0] * k
+    v = [0.0] * k
+    hist_s = [list(s) for _ in range(hold_steps + 1)]
+    hist_v = [list(v) for _ in range(hold_steps + 1)]
     opt_s = np.empty((k, 3))
     opt_v = np.empty((k, 3))
     lo = np.empty((k, 3))

@@ -1,7 +1,8 @@
 """Planning with neighbourhoods all around the team (issue 11) against the unconstrained baseline.
 
 Protocol: 200 seeded scenarios (seed s = 0..199; ``COVIS_BENCH_QUICK=1``: the first 10;
-``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1) of the all-around family
+``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1, without the timing cases, so that a
+long run can be made in parts) of the all-around family
 (``covis.planning.families.draw_allround``: 1-2 UGVs 7 m apart, 2-4 MAVs, 12-30
 neighbourhoods at any bearing 5-9 m from a UGV, 3 boxes per UGV). Both plans come from
 one ``plan_both`` call: ours (LoS/FoV, MAV-MAV separation >= 1 m) and the unconstrained
@@ -71,8 +72,25 @@ def run_one(seed: int) -> dict[str, object]:
     return row
 
 
+def warm_up() -> None:
+    """Load the compiled kernels (numba import, cache load or compilation) outside the
+    timed regions: a tiny joint timing and a Dubins length."""
+    from covis.planning.dubins import dubins_lengths
+    from covis.planning.timing import PathProfile, advance_jointly
+
+    dubins_lengths(np.zeros(3), np.ones(3), 0.5)
+    s = np.linspace(0.0, 1.0, 101)
+    xyz = np.column_stack([2.0 + s, np.zeros_like(s), np.ones_like(s)])
+    speed = np.minimum(0.5, np.sqrt(2.0 * 0.2 * (1.0 - s)))
+    prof = PathProfile(s, xyz, speed, np.zeros_like(s), np.full_like(s, 0.5), 0.2)
+    advance_jointly([prof], dt_s=0.05, accel_m_s2=0.38, window_rad=1.0, max_steps=2000,
+                    separation_m=1.0)
+
+
 def timing_case(n_ugvs: int, n_mavs: int, n_regions: int, seed: int = 0) -> dict[str, object]:
-    """CPU and wall time of our plan alone on one scenario of the family."""
+    """CPU and wall time of our plan alone on one scenario of the family (after
+    ``warm_up``)."""
+    warm_up()
     rng = np.random.default_rng(seed)
     sc = allround_scenario(rng, n_ugvs=n_ugvs, n_mavs=n_mavs, n_regions=n_regions)
     c0, w0 = time.process_time(), time.perf_counter()
@@ -121,9 +139,10 @@ def summarize(rows: list[dict[str, object]]) -> dict[str, object]:
 
 
 def run() -> BenchResult:
+    warm_up()
     rows = [run_one(seed) for seed in _seeds()]
     summary = summarize(rows)
-    if not os.environ.get("COVIS_BENCH_QUICK"):
+    if not os.environ.get("COVIS_BENCH_QUICK") and not os.environ.get("COVIS_BENCH_ALLROUND_SEEDS"):
         summary["timing"] = [timing_case(2, 4, 30), timing_case(3, 12, 40)]
     return BenchResult(
         name="allround",

@@ -196,3 +196,26 @@ def test_a_tracker_whose_mavs_blocked_each_other_is_planned_and_passes_the_audit
     audit = audit_plan(plan, sc)
     assert audit.ok, audit.problems
     assert audit.min_separation_m >= 1.0
+
+
+def test_regions_beyond_the_fov_on_both_sides_are_planned_with_a_gather_phase() -> None:
+    # the +-1 rad benchmark's seed 1: three MAVs within 0.94 rad of each other, regions
+    # from -1.0 to 0.93 rad (more than the 1.51 rad window): no MAV can start its sweep
+    # within the window of the others; the formation first turns to the start of the
+    # sweep (a gather phase), then sweeps the regions
+    from covis.planning.scenario import random_scenario
+
+    rng = np.random.default_rng(1)
+    n_u = int(rng.integers(1, 3))
+    n_m = int(rng.integers(max(2, n_u), 5))
+    n_r = int(rng.integers(10, 41))
+    n_b = int(rng.integers(2, 6))
+    sc = random_scenario(rng, n_ugvs=n_u, n_mavs=n_m, n_regions=n_r, n_boxes=n_b)
+    b = np.arctan2(sc.regions()[:, 1], sc.regions()[:, 0])
+    assert np.ptp(b) > sc.fov_h_rad  # the case: regions span more than the FoV
+    plan = plan_mission(sc, rng=rng)
+    audit = audit_plan(plan, sc)
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0
+    visited = sorted(v for m in plan.mavs for v in m.visits)
+    assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})

@@ -72,10 +72,12 @@ from covis.planning.timing import (
 )
 from covis.planning.tours import (
     _ACCEL_MARGIN,
+    GATHER,
     _build_path,
     _Built,
     _Cand,
     _follow_candidates,
+    _gather_candidates,
     _sweep_candidates,
     _tracker_candidates,
     _truncate_followers,
@@ -105,7 +107,8 @@ def _candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     if not constrained:
         return plain
     first_closed = next((i for i, c in enumerate(plain) if c[0].endswith("+return")), len(plain))
-    return (plain[:first_closed] + _sweep_candidates(scenario, prep, tr) + plain[first_closed:]
+    return (plain[:first_closed] + _sweep_candidates(scenario, prep, tr)
+            + _gather_candidates(scenario, prep, tr) + plain[first_closed:]
             + _follow_candidates(scenario, prep, tr))
 
 
@@ -133,6 +136,22 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
             break  # the fallbacks only when no other candidate can be timed
         if best is not None and lb_s >= best.s.shape[0] * dt_s:
             continue  # cannot beat the best candidate (lower bound)
+        if name.startswith("gather-"):
+            try:
+                g_motion, g_built, g_hold = _time_gather(
+                    scenario, tr, cand, name, sign, dt_s=dt_s, accel_m_s2=a_t, window_rad=window,
+                    separation_m=sep, occupancy=occupancy,
+                    best_steps=None if best is None else best.s.shape[0])
+            except PlanningError as exc:
+                errors.append(str(exc))
+                log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
+                continue
+            log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, g_motion.s_m.shape[0] * dt_s)
+            if best is None or g_motion.s_m.shape[0] < best.s.shape[0]:
+                yaw = _tracker_yaw(g_motion.s_m, g_built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s,
+                                   constrained, g_hold)
+                best = _TrackerMotion(tr, g_built, g_motion.s_m, g_motion.v_m_s, yaw)
+            continue
         if constrained and not _may_start(scenario, tr, cand, sign, window):
             errors.append("no order in which the MAVs, one at a time, stay inside the FoV window"
                           if not sign else
@@ -210,6 +229,106 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
             raise UnreachableRegionError(message, region=blamed)
         raise PlanningError(message)
     return best
+
+
+def _time_gather(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, name: str, sign: int, *,
+                 dt_s: float, accel_m_s2: float, window_rad: float, separation_m: float | None,
+                 occupancy: Occupancy | None, best_steps: int | None
+                 ) -> tuple[JointMotion, list[_Built], int]:
+    """A gather candidate (``covis.planning.tours._gather_candidates``): the legs to the
+    gather points timed as a sweep toward them (the direction their bearings move), then,
+    from rest there, the sweep; one motion over the joined paths."""
+    lim = scenario.limits
+    ugv = scenario.ugvs[tr.index]
+    origin = (ugv.x, ugv.y, ugv.yaw)
+    first: list[_Built] = []
+    second: list[_Built] = []
+    for m, (order, conf) in zip(tr.mavs, cand, strict=True):
+        i = int(np.flatnonzero(conf[:, 3] == GATHER)[0])
+        b1 = _build_path(scenario, _start_config(scenario, m, tr.index),
+                         scenario.mavs[m].altitude_m, [], conf[:i + 1, :3], tr.grid, tr.tube,
+                         origin, ugv.max_yaw_rate_rad_s, dt_s)
+        b2 = _build_path(scenario, conf[i, :3], float(b1.profile.xyz[-1, 2]), order, conf[i + 1:],
+                         tr.grid, tr.tube, origin, ugv.max_yaw_rate_rad_s, dt_s)
+        first.append(b1)
+        second.append(b2)
+    longest = max(a.profile.length_m + b.profile.length_m for a, b in zip(first, second, strict=True))
+    if best_steps is not None and longest / lim.max_speed_m_s >= best_steps * dt_s:
+        raise PlanningError("cannot beat the best candidate (path too long)")
+    # the direction the gather legs move the bearings in
+    move = float(np.mean([b.profile.bearing_rad[-1] - b.profile.bearing_rad[0] for b in first]))
+    sign1 = 1 if move >= 0.0 else -1
+    rel0 = np.array([b.profile.bearing_rad[0] for b in first])
+    mid0 = 0.5 * float(rel0.max() + rel0.min())
+    hold = math.ceil(abs(mid0) / (0.95 * ugv.max_yaw_rate_rad_s * dt_s) - 1e-9)
+
+    def steps(built: list[_Built]) -> int:
+        est = sum(_est_time(b.profile.length_m, lim.max_speed_m_s, lim.max_accel_m_s2) for b in built)
+        n = int(20.0 * (est + 10.0) / dt_s) + 100
+        return n if best_steps is None else min(n, best_steps)
+
+    m1 = _time_sweep([b.profile for b in first], first, name, sign1, dt_s=dt_s,
+                     accel_m_s2=accel_m_s2, window_rad=window_rad, max_steps=steps(first),
+                     hold_steps=hold, separation_m=separation_m, occupancy=occupancy)
+    if not m1.finished:
+        raise PlanningError("step limit reached before every MAV gathered")
+    t1 = m1.s_m.shape[0]
+    joined = [_join(a, b) for a, b in zip(first, second, strict=True)]
+    # the sweep from the gather points, its bearings continuing those of the gather legs
+    tails = [_shifted(a, b) for a, b in zip(first, second, strict=True)]
+    kw = {"dt_s": dt_s, "accel_m_s2": accel_m_s2, "window_rad": window_rad,
+          "max_steps": steps(second) if best_steps is None else max(best_steps - t1, 1),
+          "hold_steps": t1 - 1, "separation_m": separation_m, "occupancy": occupancy}
+    try:
+        m2 = _time_sweep([t.profile for t in tails], tails, name, sign, **kw)
+    except BlockedError:
+        if separation_m is None:
+            raise
+        # the MAVs leave the gather points outward to their bands: the one going farthest
+        # out first, or the innermost first
+        r0 = np.array([float(np.hypot(t.profile.xyz[0, 0] - ugv.x, t.profile.xyz[0, 1] - ugv.y))
+                       for t in tails])
+        found: JointMotion | None = None
+        for by_r in (np.argsort(-r0, kind="stable"), np.argsort(r0, kind="stable")):
+            ranks = [0] * len(tails)
+            for n, q in enumerate(by_r):
+                ranks[int(q)] = n
+            try:
+                found = advance_jointly([t.profile for t in tails], sweep_sign=sign,
+                                        priority=ranks, **kw)
+                break
+            except BlockedError:
+                continue
+        if found is None:
+            raise PlanningError("the MAVs block each other after the gather phase") from None
+        m2 = found
+    if not m2.finished:
+        raise PlanningError("step limit reached before every MAV arrived")
+    l1 = np.array([b.profile.length_m for b in first])
+    s = np.vstack([m1.s_m, m2.s_m[t1:] + l1[None, :]])
+    v = np.vstack([m1.v_m_s, m2.v_m_s[t1:]])
+    return JointMotion(s, v, True), joined, hold
+
+
+def _join(a: _Built, b: _Built) -> _Built:
+    """Path ``a`` then path ``b`` (which starts where ``a`` ends), bearings and headings
+    continued without a 2 pi jump; the speed is 0 at the junction."""
+    pa, pb = a.profile, b.profile
+    shift = 2.0 * math.pi * round((float(pa.bearing_rad[-1]) - float(pb.bearing_rad[0])) / (2.0 * math.pi))
+    head_shift = 2.0 * math.pi * round((float(a.heading[-1]) - float(b.heading[0])) / (2.0 * math.pi))
+    prof = PathProfile(np.r_[pa.s_m, pa.s_m[-1] + pb.s_m[1:]], np.vstack([pa.xyz, pb.xyz[1:]]),
+                       np.r_[pa.speed_m_s, pb.speed_m_s[1:]],
+                       np.r_[pa.bearing_rad, pb.bearing_rad[1:] + shift],
+                       np.r_[pa.free_speed_m_s, pb.free_speed_m_s[1:]], pb.decel_m_s2)
+    return _Built(prof, np.r_[a.heading, b.heading[1:] + head_shift], b.visits)
+
+
+def _shifted(a: _Built, b: _Built) -> _Built:
+    """Path ``b`` with its bearings continuing those of ``a`` (no 2 pi jump)."""
+    pa, pb = a.profile, b.profile
+    shift = 2.0 * math.pi * round((float(pa.bearing_rad[-1]) - float(pb.bearing_rad[0])) / (2.0 * math.pi))
+    return _Built(PathProfile(pb.s_m, pb.xyz, pb.speed_m_s, pb.bearing_rad + shift,
+                              pb.free_speed_m_s, pb.decel_m_s2), b.heading, b.visits)
 
 
 def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sign: int, *,

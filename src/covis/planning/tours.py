@@ -408,3 +408,96 @@ def _cut_built(b: _Built, n: int) -> _Built:
     speed = admissible_speed(p.s_m[:n], free, decel_m_s2=p.decel_m_s2)
     return _Built(PathProfile(p.s_m[:n], p.xyz[:n], speed, p.bearing_rad[:n], free, p.decel_m_s2),
                   b.heading[:n], b.visits)
+
+
+GATHER = -2.0  # 4th column of the configuration that ends a gather phase
+
+
+def _gather_candidates(scenario: PlanningScenario, prep: _Prepared,
+                       tr: _Tracker) -> list[tuple[str, _Cand, int]]:
+    """Sweeps that start with a gather phase: the MAVs' formation first turns about the
+    UGV (every MAV along an arc at its start range, all by the same angle, so that the
+    formation keeps its shape and its spacing) until its leading MAV is at the start
+    of the sweep (just before the first region past the largest gap between the
+    tracker's regions, in the sweep direction: every region lies ahead of every MAV);
+    the tracker turns with it. Then the
+    MAVs sweep the regions together from there. The configuration that ends the gather
+    phase is marked by ``GATHER`` in the 4th column; the timing runs the two phases one
+    after the other (``covis.planning.dmtspn``). For regions that span more than the
+    FoV on both sides of the MAVs' starts, where no MAV can start its sweep within the
+    window of the others."""
+    regs = [r for sec in tr.sectors for r in sec]
+    k = len(tr.mavs)
+    if k < 2 or len(regs) < 2:
+        return []
+    ugv = scenario.ugvs[tr.index]
+    c = np.array([ugv.x, ugv.y])
+    starts = {m: _start_config(scenario, m, tr.index) for m in tr.mavs}
+    xy = np.array([prep.disks[r][:2] for r in regs])
+    b_reg = _rel_bearing(scenario, tr.index, xy)
+    r_reg = np.hypot(xy[:, 0] - ugv.x, xy[:, 1] - ugv.y)
+    b_start = {m: float(_rel_bearing(scenario, tr.index, starts[m][None, :2])[0]) for m in tr.mavs}
+    r_start = {m: math.hypot(starts[m][0] - ugv.x, starts[m][1] - ugv.y) for m in tr.mavs}
+    window = scenario.fov_h_rad - 2.0 * scenario.planner.fov_margin_rad
+    srt = np.sort(b_reg)
+    gaps = np.r_[np.diff(srt), srt[0] + 2.0 * math.pi - srt[-1]]
+    i_gap = int(np.argmax(gaps))
+    out: list[tuple[str, _Cand, int]] = []
+    inner_first = sorted(tr.mavs, key=lambda m: r_start[m])
+    for sign in (1, -1):
+        # the sweep starts at the region just past the gap, a little before it
+        first = float(srt[(i_gap + 1) % srt.size]) if sign > 0 else float(srt[i_gap])
+        g = first - sign * min(0.1, 0.25 * float(gaps[i_gap]))
+        lead = max(sign * b_start[m] for m in tr.mavs)  # the formation's leading bearing
+        turn = float(wrap_angle(sign * g - lead))       # in the sweep direction
+        paths = {m: _arc_configs(tr, c, r_start[m], ugv.yaw + b_start[m], sign * turn)
+                 for m in tr.mavs}
+        if any(p is None for p in paths.values()):
+            continue
+        ang = np.mod(sign * (b_reg - g), 2.0 * math.pi)
+        bands = np.array_split(np.argsort(r_reg, kind="stable"), k)
+        assignments = {"bands": {m: [int(i) for i in b] for m, b in zip(inner_first, bands, strict=True)}}
+        by_angle = np.argsort(ang, kind="stable")
+        lead_first = sorted(tr.mavs, key=lambda m: -sign * b_start[m])
+        assignments["dealt"] = {m: [int(j) for j in by_angle[n::k]] for n, m in enumerate(lead_first)}
+        for name, asg in assignments.items():
+            cand: _Cand = []
+            for m in tr.mavs:
+                arc = paths[m]
+                assert arc is not None
+                gp = arc[-1]
+                idx = sorted(asg[m], key=lambda i: float(ang[i]))
+                idx = _span_limited_two_opt(gp[:2], xy, ang, idx, 0.25 * window)
+                order = [regs[i] for i in idx]
+                conf = (fixed_order_configs(gp[:2], np.array([_aim(prep.disks[r]) for r in order]))
+                        if order else np.zeros((0, 3)))
+                rows = _with_waypoints(scenario, tr, gp, order, conf, sign)
+                marks = np.full((arc.shape[0], 1), -1.0)
+                marks[-1] = GATHER
+                cand.append((order, np.vstack([np.hstack([arc, marks]), rows])))
+            out.append((f"gather-{name}-{'ccw' if sign > 0 else 'cw'}", cand, sign))
+    return out
+
+
+_GATHER_STEP_RAD = 0.3  # bearing between the waypoints of a gather arc
+
+
+def _arc_configs(tr: _Tracker, c: np.ndarray, radius_m: float, bearing: float,
+                 turn_rad: float) -> np.ndarray | None:
+    """Waypoints (x, y, heading along the arc) every ``_GATHER_STEP_RAD`` on the arc of
+    ``radius_m`` about ``c`` from ``bearing`` turning by ``turn_rad`` (world frame), the
+    last one at the end; a waypoint not in a free cell of the tracker's grid moves in or
+    out by up to 1 m (None if none is free)."""
+    n = max(math.ceil(abs(turn_rad) / _GATHER_STEP_RAD), 1)
+    rot = 1.0 if turn_rad >= 0.0 else -1.0
+    rows = []
+    for i in range(1, n + 1):
+        b = bearing + turn_rad * i / n
+        for dr in (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0):
+            p = c + (radius_m + dr) * np.array([math.cos(b), math.sin(b)])
+            if bool(tr.grid.free_at(p[None, :])[0]):
+                rows.append([float(p[0]), float(p[1]), b + rot * 0.5 * math.pi])
+                break
+        else:
+            return None
+    return np.array(rows, dtype=np.float64)

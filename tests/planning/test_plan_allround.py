@@ -219,3 +219,39 @@ def test_regions_beyond_the_fov_on_both_sides_are_planned_with_a_gather_phase() 
     assert audit.min_separation_m >= 1.0
     visited = sorted(v for m in plan.mavs for v in m.visits)
     assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})
+
+
+def test_regions_are_balanced_over_trackers_with_unequal_mav_counts(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # two UGVs, three MAVs (two on ugv1, one on ugv2): the nearest tracker gives ugv2's
+    # single MAV 9 of the 12 regions; balanced per MAV, some move to ugv1's two MAVs
+    import covis.planning.prepare as prepare
+
+    seen: list[tuple[dict[int, int], dict[int, int], dict[int, tuple[float, float, float]]]] = []
+    original = prepare._balance
+
+    def spy(scenario, grids, tracker_of, disks, assign, min_r):  # type: ignore[no-untyped-def]
+        before = dict(assign)
+        original(scenario, grids, tracker_of, disks, assign, min_r)
+        seen.append((before, dict(assign), dict(disks)))
+
+    monkeypatch.setattr(prepare, "_balance", spy)
+    rng = np.random.default_rng(4)
+    sc = allround_scenario(rng, n_ugvs=2, n_mavs=3, n_regions=12)
+    prep = prepare._prepare(sc)
+    assert [len(tr.mavs) for tr in prep.trackers] == [2, 1]
+    before, after, disks = seen[0]
+    count = [[sum(1 for t in a.values() if t == u) for u in (0, 1)] for a in (before, after)]
+    assert count[0] == [3, 9]
+    load = [max(c[0] / 2, c[1] / 1) for c in count]
+    assert count[1][1] < 9 and load[1] < load[0]
+    assert sorted(after) == sorted(before)  # every region still has exactly one tracker
+    for i, u in after.items():
+        x, y, r = disks[i]
+        nb = sc.neighborhoods[i]
+        # the disk a moved region is visited in lies inside the neighbourhood ...
+        assert math.hypot(x - nb.x, y - nb.y) + r <= nb.radius + 1e-9
+        # ... and the moved region is at most 3 m farther from its new UGV
+        if u != before[i]:
+            d_new = math.hypot(nb.x - sc.ugvs[u].x, nb.y - sc.ugvs[u].y)
+            d_old = math.hypot(nb.x - sc.ugvs[before[i]].x, nb.y - sc.ugvs[before[i]].y)
+            assert d_new <= d_old + 3.0 + 1e-9

@@ -215,18 +215,100 @@ def _prepare(scenario: PlanningScenario) -> _Prepared:
         raise PlanningError("no neighbourhood can be observed: every one was skipped ("
                             + "; ".join(f"[{s.index}] {s.reason}" for s in skipped[:3]) + ")")
 
-    trackers = []
-    for u in sorted(grids):
-        t_mavs = tuple(int(m) for m in np.flatnonzero(tracker_of == u))
-        regs = tuple(i for i in sorted(disks) if region_tracker[i] == u)
-        sectors_r = (_sectors(scenario, u, t_mavs, regs, disks) if regs
-                     else tuple(() for _ in t_mavs))
-        trackers.append(_Tracker(u, t_mavs, tubes[u], grids[u], regs, sectors_r))
+    def build(assign: dict[int, int]) -> tuple[list[_Tracker], float]:
+        out, worst = [], 0.0
+        for u in sorted(grids):
+            t_mavs = tuple(int(m) for m in np.flatnonzero(tracker_of == u))
+            regs = tuple(i for i in sorted(disks) if assign[i] == u)
+            sectors_r = (_sectors(scenario, u, t_mavs, regs, disks) if regs
+                         else tuple(() for _ in t_mavs))
+            worst = max(worst, _sectors_time(scenario, u, t_mavs, sectors_r, disks))
+            out.append(_Tracker(u, t_mavs, tubes[u], grids[u], regs, sectors_r))
+        return out, worst
+
+    trackers, est = build(region_tracker)
+    if len(grids) > 1:
+        # regions balanced over the trackers, kept if the estimated makespan is lower
+        alt_disks, alt_assign = dict(disks), dict(region_tracker)
+        _balance(scenario, grids, tracker_of, alt_disks, alt_assign, min_r)
+        if alt_assign != region_tracker:
+            kept = dict(disks)
+            disks.update(alt_disks)
+            alt_trackers, alt_est = build(alt_assign)
+            if alt_est < est:
+                trackers = alt_trackers
+                log.debug("regions balanced over the trackers: estimated %.1f s instead of %.1f s",
+                          alt_est, est)
+            else:
+                disks.clear()
+                disks.update(kept)
     free_tube = _tube(scenario, None)
     free_grid = build_free_grid(free_tube, bounds, cell, mav_xy)
     free_tubes = {mv.altitude_m: free_tube for mv in scenario.mavs}
     free_grids = {mv.altitude_m: free_grid for mv in scenario.mavs}
     return _Prepared(tuple(trackers), tracker_of, disks, tuple(skipped), free_tubes, free_grids)
+
+
+_BALANCE_DETOUR_M = 3.0  # how much farther from its new UGV a moved region may be
+
+
+def _balance(scenario: PlanningScenario, grids: dict[int, FreeGrid], tracker_of: np.ndarray,
+             disks: dict[int, tuple[float, float, float]], region_tracker: dict[int, int],
+             min_r: float) -> None:
+    """Regions per MAV balanced over the trackers (in place): while the tracker with the
+    most regions per MAV can give one to the one with the fewest (observable from it,
+    at most ``_BALANCE_DETOUR_M`` farther from its UGV than from the giver's) and that
+    lowers the larger of the two loads, the region whose distance grows least moves.
+    The nearest tracker alone leaves a tracker with one MAV as much to do as one with
+    three."""
+    n_m = {u: int(np.sum(tracker_of == u)) for u in grids}
+    ugv = {u: np.array([scenario.ugvs[u].x, scenario.ugvs[u].y]) for u in grids}
+    nb = scenario.neighborhoods
+    refused: set[tuple[int, int]] = set()
+    for _ in range(len(disks)):
+        count = {u: sum(1 for t in region_tracker.values() if t == u) for u in grids}
+        load = {u: count[u] / n_m[u] for u in grids}
+        heavy = max(grids, key=lambda u: load[u])
+        light = min(grids, key=lambda u: load[u])
+        if max(load[heavy] - 1.0 / n_m[heavy], load[light] + 1.0 / n_m[light]) >= load[heavy]:
+            return
+        cands = []
+        for i, t in region_tracker.items():
+            if t != heavy or (i, light) in refused:
+                continue
+            p = np.array([nb[i].x, nb[i].y])
+            extra = float(np.hypot(*(p - ugv[light])) - np.hypot(*(p - ugv[heavy])))
+            if extra <= _BALANCE_DETOUR_M:
+                cands.append((extra, i))
+        for _extra, i in sorted(cands):
+            sub = observable_subdisk(grids[light], nb[i].x, nb[i].y, nb[i].radius, min_r)
+            if sub is None:
+                refused.add((i, light))
+                continue
+            disks[i] = sub
+            region_tracker[i] = light
+            break
+        else:
+            return
+
+
+def _sectors_time(scenario: PlanningScenario, u: int, mavs: tuple[int, ...],
+                  sectors: tuple[tuple[int, ...], ...],
+                  disks: dict[int, tuple[float, float, float]]) -> float:
+    """The longest estimated time of a MAV sweeping its sector (either direction)."""
+    lim = scenario.limits
+    worst = 0.0
+    for m, sec in zip(mavs, sectors, strict=True):
+        if not sec:
+            continue
+        start = _start_config(scenario, m, u)
+        best = math.inf
+        for ccw in (True, False):
+            order = _sweep_order(scenario, u, sec, disks, ccw)
+            conf = fixed_order_configs(start[:2], np.array([_aim(disks[r]) for r in order]))
+            best = min(best, _order_length(start, conf, lim.turning_radius_m))
+        worst = max(worst, _est_time(best, lim.max_speed_m_s, lim.max_accel_m_s2))
+    return worst
 
 
 def _sectors(scenario: PlanningScenario, u: int, mavs: tuple[int, ...], regs: tuple[int, ...],

@@ -352,3 +352,59 @@ def crlb_pinv_diagonal(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, length:
                 quad += t[a, j] * st[j, m] * t[a, m]
         out[a] += quad - 2.0 * cross
     return True, out
+
+
+@njit(cache=True, nogil=True)
+def plane_epoch(p: np.ndarray, ei: np.ndarray, ej: np.ndarray, pinned: np.ndarray,
+                diff: np.ndarray, length: np.ndarray, basis: np.ndarray,
+                basis_rows: np.ndarray) -> float:
+    """Everything of one plane epoch that depends on the positions ``p`` (n, 2) alone.
+
+    Fills ``diff`` (E, 2) with ``p_i - p_j``, ``length`` (E,) with their norms, and the
+    orthonormal trivial motions in closed form (unit translations, the normalised rotation
+    about the centroid) as ``basis`` (2n, 3) and ``basis_rows`` (its transpose, contiguous).
+    Returns the ratio of the smallest to the largest singular value of ``basis[pinned]``
+    when ``pinned`` holds 3 coordinates (0.0 otherwise), or -1.0 when the rotation is too
+    small for the closed form (the caller takes the SVD).
+    """
+    n = p.shape[0]
+    for k in range(ei.shape[0]):
+        dx = p[ei[k], 0] - p[ej[k], 0]
+        dy = p[ei[k], 1] - p[ej[k], 1]
+        diff[k, 0] = dx
+        diff[k, 1] = dy
+        length[k] = math.sqrt(dx * dx + dy * dy)
+    cx = 0.0
+    cy = 0.0
+    amax = 0.0
+    for i in range(n):
+        cx += p[i, 0]
+        cy += p[i, 1]
+        amax = max(amax, abs(p[i, 0]), abs(p[i, 1]))
+    cx /= n
+    cy /= n
+    norm2 = 0.0
+    for i in range(n):
+        norm2 += (p[i, 0] - cx) ** 2 + (p[i, 1] - cy) ** 2
+    norm = math.sqrt(norm2)
+    if not norm > 1e-8 * math.sqrt(n) * max(amax, 1e-300):
+        return -1.0
+    inv = 1.0 / math.sqrt(n)
+    for i in range(n):
+        basis[2 * i, 0] = inv
+        basis[2 * i, 1] = 0.0
+        basis[2 * i, 2] = -(p[i, 1] - cy) / norm
+        basis[2 * i + 1, 0] = 0.0
+        basis[2 * i + 1, 1] = inv
+        basis[2 * i + 1, 2] = (p[i, 0] - cx) / norm
+    for a in range(2 * n):
+        for c in range(3):
+            basis_rows[c, a] = basis[a, c]
+    if pinned.shape[0] != 3:
+        return 0.0
+    sub = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            sub[r, c] = basis[pinned[r], c]
+    sv = np.linalg.svd(sub)[1]
+    return sv[2] / sv[0] if sv[0] > 0.0 else 0.0

@@ -106,6 +106,7 @@ class _EdgeSet:
         self.lambda_max_laplacian_bound = float((degree[e[:, 0]] + degree[e[:, 1]]).max()
                                                 if e.size else 0.0)
         self._pinned: npt.NDArray[np.intp] | None = None
+        self._pinned_ok: tuple[FloatArray, bool] | None = None
         self._blocks: tuple[IndexArray, ...] | bool | None = False  # False: not computed
         self._patterns: dict[tuple[int, bytes], BlockPattern] = {}
         self._geometry: tuple[bytes, FloatArray, FloatArray] | None = None
@@ -132,11 +133,23 @@ class _EdgeSet:
     def pinned(self, basis: FloatArray) -> npt.NDArray[np.intp]:
         """Coordinates to pin: the cached choice while ``basis`` stays well conditioned on it."""
         if self._pinned is not None and self._pinned.size == basis.shape[1]:
-            sv = np.linalg.svd(basis[self._pinned], compute_uv=False)
-            if sv[-1] > 0.25 * sv[0]:
-                return self._pinned
+            if self._pinned_ok is not None and self._pinned_ok[0] is basis:
+                if self._pinned_ok[1]:  # conditioning measured with the basis (plane_epoch)
+                    return self._pinned
+            else:
+                sv = np.linalg.svd(basis[self._pinned], compute_uv=False)
+                if sv[-1] > 0.25 * sv[0]:
+                    return self._pinned
         self._pinned = pinned_coordinates(basis)
+        self._pinned_ok = None
         return self._pinned
+
+    def set_epoch(self, key: bytes, diff: FloatArray, length: FloatArray, basis: FloatArray,
+                  sv_ratio: float) -> None:
+        """Store the geometry and the pinned coordinates' conditioning computed together
+        (:func:`covis.graph._health_jit.plane_epoch`) for the positions of ``key``."""
+        self._geometry = (key, diff, length)
+        self._pinned_ok = (basis, sv_ratio > 0.25)
 
     def pattern(self, d: int, pinned: IndexArray) -> BlockPattern | None:
         """Block-tridiagonal pattern (BFS levels of the edge set) minus ``pinned``;
@@ -228,6 +241,18 @@ def _dense_pinv(factor: BlockTridiagonalCholesky, t: FloatArray) -> FloatArray:
     return 0.5 * (out + out.T)
 
 
+@dataclass(frozen=True, eq=False)
+class _Sigmas:
+    """The last checked range sigmas and their Fisher weights."""
+
+    raw: bytes
+    shape: tuple[int, ...]
+    sigmas_m: FloatArray
+    weight: FloatArray
+    weight_min: float
+    weight_max: float
+
+
 class HealthAnalyzer:
     """Incremental, warm-started graph health for a sequence of epochs.
 
@@ -243,7 +268,9 @@ class HealthAnalyzer:
         self._x_prev: FloatArray | None = None
         self._prec: _Preconditioner | None = None
         self._last_lambda4: tuple[tuple[int, bytes], bytes, float] | None = None
-        self._basis_cache: tuple[bytes, FloatArray] | None = None
+        self._basis_cache: tuple[bytes, FloatArray, FloatArray] | None = None
+        self._last_positions: tuple[bytes, FloatArray] | None = None
+        self._last_sigmas: _Sigmas | None = None
         self._random: FloatArray | None = None
         self._work_buffer: FloatArray | None = None
         self.last_iterations = 0
@@ -302,12 +329,12 @@ class HealthAnalyzer:
     # ------------------------------------------------------------------ eigenvalue
     def rigidity_eigenvalue(self, positions: npt.ArrayLike, edges: npt.ArrayLike) -> float:
         """As :func:`~covis.graph.rigidity_eigenvalue` (W = I, rows p_i - p_j), warm."""
-        p = check_positions(positions)
+        p = self._positions(positions)
         n, d = p.shape
         es = self._edge_set(n, edges)
         if n <= d + 1 or es.edges.shape[0] == 0:
             return rigidity_eigenvalue(p, es.edges)
-        basis = self._basis(p)
+        basis = self._basis(p, es)
         if basis.shape[1] < d * n - expected_rank(n, d):
             return 0.0  # positions do not span R^d: never infinitesimally rigid
         value = self._lobpcg(basis, es, p)
@@ -315,12 +342,53 @@ class HealthAnalyzer:
         self._last_lambda4 = (self._key, p.tobytes(), value)
         return value
 
-    def _basis(self, p: FloatArray) -> FloatArray:
-        """Orthonormal trivial motions at ``p`` (cached for the last positions)."""
+    def _positions(self, positions: npt.ArrayLike) -> FloatArray:
+        """``check_positions``, skipped when the values are those of the last call."""
+        p = np.asarray(positions, dtype=np.float64)
+        last = self._last_positions
+        if last is not None and p.shape == last[1].shape and p.tobytes() == last[0]:
+            return last[1]
+        p = check_positions(p).copy()
+        self._last_positions = (p.tobytes(), p)
+        return p
+
+    def _sigmas(self, sigmas_m: npt.ArrayLike, n_edges: int) -> _Sigmas:
+        """``check_sigmas`` and the Fisher weights ``1 / sigma^2`` (cached for the last values)."""
+        raw = np.asarray(sigmas_m, dtype=np.float64)
+        last = self._last_sigmas
+        if last is not None and last.sigmas_m.shape[0] == n_edges and raw.shape == last.shape \
+                and raw.tobytes() == last.raw:
+            return last
+        s = check_sigmas(raw, n_edges).copy()
+        w = 1.0 / s**2
+        self._last_sigmas = _Sigmas(raw.tobytes(), raw.shape, s, w, float(w.min()),
+                                    float(w.max()))
+        return self._last_sigmas
+
+    def _basis(self, p: FloatArray, es: _EdgeSet) -> FloatArray:
+        """Orthonormal trivial motions at ``p`` (cached for the last positions); in the plane
+        computed in one compiled call with the edge geometry and the pinned coordinates'
+        conditioning (:func:`covis.graph._health_jit.plane_epoch`)."""
+        return self._basis_and_rows(p, es)[0]
+
+    def _basis_and_rows(self, p: FloatArray, es: _EdgeSet) -> tuple[FloatArray, FloatArray]:
         key = p.tobytes()
         if self._basis_cache is None or self._basis_cache[0] != key:
-            self._basis_cache = (key, _trivial_basis(p))
-        return self._basis_cache[1]
+            n, d = p.shape
+            n_edges = es.edges.shape[0]
+            if d == 2 and n >= 2 and n_edges:
+                diff, length = np.empty((n_edges, 2)), np.empty(n_edges)
+                basis, rows = np.empty((2 * n, 3)), np.empty((3, 2 * n))
+                pinned = es._pinned if es._pinned is not None else np.zeros(0, np.intp)
+                ratio = float(_jit().plane_epoch(p, *es.ends, pinned, diff, length, basis,
+                                                 rows))
+                if ratio >= 0.0:
+                    es.set_epoch(key, diff, length, basis, ratio)
+                    self._basis_cache = (key, basis, rows)
+                    return basis, rows
+            basis = _trivial_basis(p)
+            self._basis_cache = (key, basis, np.ascontiguousarray(basis.T))
+        return self._basis_cache[1], self._basis_cache[2]
 
     def _preconditioner(self, t: FloatArray, es: _EdgeSet, p: FloatArray) -> bool | None:
         """Factor the Gram matrix at ``p`` (True); False if singular, None if disconnected."""
@@ -369,7 +437,7 @@ class HealthAnalyzer:
         start = x0 if x0 is not None and x0.shape[1] == n else self._random_rows(n, _KEEP)
         diff, _ = es.geometry(p)
         diff = np.ascontiguousarray(diff)
-        t_rows = np.ascontiguousarray(t.T)
+        t_rows = self._basis_and_rows(p, es)[1]
         ei, ej = es.ends
         theta, status, iterations, basis = jit.warm_eigen(
             ei, ej, diff, t_rows, self._prec.pinv, start, _MAX_ITERATIONS,
@@ -393,7 +461,7 @@ class HealthAnalyzer:
 
     def is_infinitesimally_rigid(self, positions: npt.ArrayLike, edges: npt.ArrayLike) -> bool:
         """As :func:`~covis.graph.is_infinitesimally_rigid`, certified from lambda_4."""
-        p = check_positions(positions)
+        p = self._positions(positions)
         n, d = p.shape
         es = self._edge_set(n, edges)
         if n <= 1:
@@ -419,15 +487,15 @@ class HealthAnalyzer:
     def crlb_anchor_free(self, positions: npt.ArrayLike, edges: npt.ArrayLike,
                          sigmas_m: npt.ArrayLike) -> FloatArray:
         """As :func:`~covis.graph.crlb_anchor_free`: exact, by a domain-decomposed Cholesky."""
-        p = check_positions(positions)
+        p = self._positions(positions)
         n, d = p.shape
         es = self._edge_set(n, edges)
-        s = check_sigmas(sigmas_m, es.edges.shape[0])
+        sig = self._sigmas(sigmas_m, es.edges.shape[0])
+        s, w = sig.sigmas_m, sig.weight
         if n <= d + 1 or es.edges.shape[0] == 0:
             return crlb_anchor_free(p, es.edges, s)
-        w = 1.0 / s**2
-        basis = self._basis(p)
-        observable = self._observable(p, es, w, basis)
+        basis = self._basis(p, es)
+        observable = self._observable(p, es, sig.weight_min, sig.weight_max, basis)
         if observable is None:
             return crlb_anchor_free(p, es.edges, s)
         if not observable:
@@ -446,7 +514,7 @@ class HealthAnalyzer:
         out: FloatArray = np.sqrt(np.maximum(diag.reshape(n, d).sum(axis=1), 0.0))
         return out
 
-    def _observable(self, p: FloatArray, es: _EdgeSet, w: FloatArray,
+    def _observable(self, p: FloatArray, es: _EdgeSet, w_min: float, w_max: float,
                     basis: FloatArray) -> bool | None:
         """Is the information positive definite beyond the trivial motions (None: unknown)?
 
@@ -463,8 +531,8 @@ class HealthAnalyzer:
         _, length = es.geometry(p)
         if length.min() == 0.0:
             return None
-        ratio = (float(w.min()) * lam4 / float(length.max()) ** 2
-                 / (float(w.max()) * es.lambda_max_laplacian_bound))
+        ratio = (w_min * lam4 / float(length.max()) ** 2
+                 / (w_max * es.lambda_max_laplacian_bound))
         if ratio > _OBSERVABLE_RTOL:
             return True
         return None
@@ -473,7 +541,7 @@ class HealthAnalyzer:
     def analyze(self, positions: npt.ArrayLike, edges: npt.ArrayLike,
                 sigmas_m: npt.ArrayLike | None = None) -> HealthReport:
         """Every health quantity of one epoch; combinatorial ones are None in 3D."""
-        p = check_positions(positions)
+        p = self._positions(positions)
         n, d = p.shape
         es = self._edge_set(n, edges)
         plane = d == 2

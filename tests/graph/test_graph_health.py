@@ -144,3 +144,31 @@ def test_analyzer_flags_a_framework_that_loses_rigidity() -> None:
     assert report.crlb_rmse_m is not None
     np.testing.assert_allclose(report.crlb_rmse_m, _dense_crlb(p, e, np.full(len(e), 0.1)),
                                rtol=1e-8)
+
+
+def test_plane_epoch_matches_numpy_geometry_basis_and_svd() -> None:
+    """The compiled per-epoch set-up against NumPy: edge vectors and lengths, an orthonormal
+    basis of the trivial motions (same span as ``trivial_motions``), and the singular-value
+    ratio of the pinned rows against ``numpy.linalg.svd``."""
+    pytest.importorskip("numba")
+    from covis.graph._health_jit import plane_epoch
+
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        n = 30
+        p = rng.normal(size=(n, 2)) * 10.0 ** rng.uniform(-2, 2) + rng.normal(size=2)
+        e = np.array([(i, j) for i in range(n) for j in range(i + 1, n) if (i + j) % 5 == 0],
+                     dtype=np.int64)
+        pinned = np.sort(rng.choice(2 * n, 3, replace=False)).astype(np.intp)
+        diff, length = np.empty((len(e), 2)), np.empty(len(e))
+        basis, rows = np.empty((2 * n, 3)), np.empty((3, 2 * n))
+        ratio = plane_epoch(p, e[:, 0].copy(), e[:, 1].copy(), pinned, diff, length, basis, rows)
+        np.testing.assert_allclose(diff, p[e[:, 0]] - p[e[:, 1]], rtol=0, atol=1e-12 * abs(p).max())
+        np.testing.assert_allclose(length, np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1),
+                                   rtol=1e-14)
+        np.testing.assert_allclose(basis.T @ basis, np.eye(3), atol=1e-12)
+        np.testing.assert_array_equal(rows, basis.T)
+        t = orthonormal_basis(trivial_motions(p))
+        np.testing.assert_allclose(basis @ (basis.T @ t), t, atol=1e-10)  # same span
+        sv = np.linalg.svd(basis[pinned], compute_uv=False)
+        assert abs(ratio - sv[-1] / sv[0]) < 1e-6, trial

@@ -402,9 +402,27 @@ def plane_epoch(p: np.ndarray, ei: np.ndarray, ej: np.ndarray, pinned: np.ndarra
             basis_rows[c, a] = basis[a, c]
     if pinned.shape[0] != 3:
         return 0.0
-    sub = np.empty((3, 3))
+    # singular values of basis[pinned]: square roots of the eigenvalues of its 3x3 Gram
+    # matrix, in closed form (trigonometric; no LAPACK call to load)
+    g = np.zeros((3, 3))
     for r in range(3):
-        for c in range(3):
-            sub[r, c] = basis[pinned[r], c]
-    sv = np.linalg.svd(sub)[1]
-    return sv[2] / sv[0] if sv[0] > 0.0 else 0.0
+        for a in range(3):
+            for b in range(3):
+                g[a, b] += basis[pinned[r], a] * basis[pinned[r], b]
+    q = (g[0, 0] + g[1, 1] + g[2, 2]) / 3.0
+    off = g[0, 1] ** 2 + g[0, 2] ** 2 + g[1, 2] ** 2
+    spread = math.sqrt(((g[0, 0] - q) ** 2 + (g[1, 1] - q) ** 2 + (g[2, 2] - q) ** 2
+                        + 2.0 * off) / 6.0)
+    if not spread > 1e-15 * q:
+        return 1.0 if q > 0.0 else 0.0
+    for a in range(3):
+        g[a, a] -= q
+    det = (g[0, 0] * (g[1, 1] * g[2, 2] - g[1, 2] * g[2, 1])
+           - g[0, 1] * (g[1, 0] * g[2, 2] - g[1, 2] * g[2, 0])
+           + g[0, 2] * (g[1, 0] * g[2, 1] - g[1, 1] * g[2, 0])) / spread**3
+    phi = math.acos(min(max(0.5 * det, -1.0), 1.0)) / 3.0
+    lam_max = q + 2.0 * spread * math.cos(phi)
+    lam_min = q + 2.0 * spread * math.cos(phi + 2.0 * math.pi / 3.0)
+    if not lam_max > 0.0:
+        return 0.0
+    return math.sqrt(max(lam_min, 0.0) / lam_max)

@@ -31,6 +31,9 @@ The warm eigenvalue iteration and the CRLB (assembly, factorisation, inverse dia
 projection) each run as one compiled call (:mod:`covis.graph._health_jit`, numba, imported
 on first use): at N = 200 their arithmetic is small and the cost was the ~100 NumPy and
 LAPACK calls per epoch.
+In the plane, what depends on the positions alone (edge vectors, lengths, the trivial
+motions and the pinned coordinates' conditioning) is a third compiled call per epoch
+(:func:`covis.graph._health_jit.plane_epoch`).
 """
 
 from __future__ import annotations

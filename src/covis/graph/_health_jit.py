@@ -130,9 +130,9 @@ def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndar
             resid[a] = g_new[a] - theta * x[0, a]
             rr += resid[a] * resid[a]
         rn = math.sqrt(rr)
-        new = pinv @ resid
         if rn <= rtol * max(theta, 0.0):
             return theta, CONVERGED, it, x[:m].copy()
+        new = pinv @ resid
         if keep > 1 and rn <= gap_rtol * theta:
             gap = w[1] - theta
             if gap > 0.0 and theta > 0.0:

@@ -130,9 +130,9 @@ def warm_eigen(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, t_rows: np.ndar
             resid[a] = g_new[a] - theta * x[0, a]
             rr += resid[a] * resid[a]
         rn = math.sqrt(rr)
-        new = pinv @ resid
         if rn <= rtol * max(theta, 0.0):
             return theta, CONVERGED, it, x[:m].copy()
+        new = pinv @ resid
         if keep > 1 and rn <= gap_rtol * theta:
             gap = w[1] - theta
             if gap > 0.0 and theta > 0.0:
@@ -352,3 +352,77 @@ def crlb_pinv_diagonal(ei: np.ndarray, ej: np.ndarray, diff: np.ndarray, length:
                 quad += t[a, j] * st[j, m] * t[a, m]
         out[a] += quad - 2.0 * cross
     return True, out
+
+
+@njit(cache=True, nogil=True)
+def plane_epoch(p: np.ndarray, ei: np.ndarray, ej: np.ndarray, pinned: np.ndarray,
+                diff: np.ndarray, length: np.ndarray, basis: np.ndarray,
+                basis_rows: np.ndarray) -> float:
+    """Everything of one plane epoch that depends on the positions ``p`` (n, 2) alone.
+
+    Fills ``diff`` (E, 2) with ``p_i - p_j``, ``length`` (E,) with their norms, and the
+    orthonormal trivial motions in closed form (unit translations, the normalised rotation
+    about the centroid) as ``basis`` (2n, 3) and ``basis_rows`` (its transpose, contiguous).
+    Returns the ratio of the smallest to the largest singular value of ``basis[pinned]``
+    when ``pinned`` holds 3 coordinates (0.0 otherwise), or -1.0 when the rotation is too
+    small for the closed form (the caller takes the SVD).
+    """
+    n = p.shape[0]
+    for k in range(ei.shape[0]):
+        dx = p[ei[k], 0] - p[ej[k], 0]
+        dy = p[ei[k], 1] - p[ej[k], 1]
+        diff[k, 0] = dx
+        diff[k, 1] = dy
+        length[k] = math.sqrt(dx * dx + dy * dy)
+    cx = 0.0
+    cy = 0.0
+    amax = 0.0
+    for i in range(n):
+        cx += p[i, 0]
+        cy += p[i, 1]
+        amax = max(amax, abs(p[i, 0]), abs(p[i, 1]))
+    cx /= n
+    cy /= n
+    norm2 = 0.0
+    for i in range(n):
+        norm2 += (p[i, 0] - cx) ** 2 + (p[i, 1] - cy) ** 2
+    norm = math.sqrt(norm2)
+    if not norm > 1e-8 * math.sqrt(n) * max(amax, 1e-300):
+        return -1.0
+    inv = 1.0 / math.sqrt(n)
+    for i in range(n):
+        basis[2 * i, 0] = inv
+        basis[2 * i, 1] = 0.0
+        basis[2 * i, 2] = -(p[i, 1] - cy) / norm
+        basis[2 * i + 1, 0] = 0.0
+        basis[2 * i + 1, 1] = inv
+        basis[2 * i + 1, 2] = (p[i, 0] - cx) / norm
+    for a in range(2 * n):
+        for c in range(3):
+            basis_rows[c, a] = basis[a, c]
+    if pinned.shape[0] != 3:
+        return 0.0
+    # singular values of basis[pinned]: square roots of the eigenvalues of its 3x3 Gram
+    # matrix, in closed form (trigonometric; no LAPACK call to load)
+    g = np.zeros((3, 3))
+    for r in range(3):
+        for a in range(3):
+            for b in range(3):
+                g[a, b] += basis[pinned[r], a] * basis[pinned[r], b]
+    q = (g[0, 0] + g[1, 1] + g[2, 2]) / 3.0
+    off = g[0, 1] ** 2 + g[0, 2] ** 2 + g[1, 2] ** 2
+    spread = math.sqrt(((g[0, 0] - q) ** 2 + (g[1, 1] - q) ** 2 + (g[2, 2] - q) ** 2
+                        + 2.0 * off) / 6.0)
+    if not spread > 1e-15 * q:
+        return 1.0 if q > 0.0 else 0.0
+    for a in range(3):
+        g[a, a] -= q
+    det = (g[0, 0] * (g[1, 1] * g[2, 2] - g[1, 2] * g[2, 1])
+           - g[0, 1] * (g[1, 0] * g[2, 2] - g[1, 2] * g[2, 0])
+           + g[0, 2] * (g[1, 0] * g[2, 1] - g[1, 1] * g[2, 0])) / spread**3
+    phi = math.acos(min(max(0.5 * det, -1.0), 1.0)) / 3.0
+    lam_max = q + 2.0 * spread * math.cos(phi)
+    lam_min = q + 2.0 * spread * math.cos(phi + 2.0 * math.pi / 3.0)
+    if not lam_max > 0.0:
+        return 0.0
+    return math.sqrt(max(lam_min, 0.0) / lam_max)

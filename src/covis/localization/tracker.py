@@ -685,11 +685,22 @@ class RangeTracker:
         kk = hc.shape[1]
 
         nu = z - (d + self._bias_of(ia, ib))
-        # H P (m, n_active): K row gathers of P (H has K entries per row)
-        HP = hv[:, :1] * Pa[hc[:, 0]]
-        for k in range(1, kk):
-            if hv[:, k].any():      # (velocity entries are all zero in a parked chunk)
-                HP += hv[:, k:k + 1] * Pa[hc[:, k]]
+        if self.local_update:
+            # H P (m, n_active) = H_w P_w.: H restricted to the w states the chunk touches
+            # (dense, m x w) times one gather of those w rows of P: one BLAS product
+            # instead of K row gathers of m rows (w is well below K m in a local update,
+            # whose chunks share nodes; not in the dense filter's chunks)
+            touched, inv = np.unique(hc, return_inverse=True)
+            w = len(touched)
+            Hw = np.bincount((np.arange(m)[:, None] * w + inv.reshape(m, kk)).ravel(),
+                             weights=hv.ravel(), minlength=m * w).reshape(m, w)
+            HP = Hw @ Pa[touched]
+        else:
+            # H P (m, n_active): K row gathers of P (H has K entries per row)
+            HP = hv[:, :1] * Pa[hc[:, 0]]
+            for k in range(1, kk):
+                if hv[:, k].any():  # (velocity entries are all zero in a parked chunk)
+                    HP += hv[:, k:k + 1] * Pa[hc[:, k]]
         hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
@@ -706,10 +717,13 @@ class RangeTracker:
             R[ok] += self._pair_error_var(ia[ok], ib[ok])
         HPk, nuk = HP[ok], nu[ok]
         hck, hvk = hc[ok], hv[ok]
-        S = np.zeros((len(nuk), len(nuk)))
-        for k in range(kk):     # S = H (H P)^T, K column gathers of H P
-            if hvk[:, k].any():
-                S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
+        if self.local_update:
+            S = Hw[ok] @ HPk[:, touched].T      # H P H^T
+        else:
+            S = np.zeros((len(nuk), len(nuk)))
+            for k in range(kk):     # S = H (H P)^T, K column gathers of H P
+                if hvk[:, k].any():
+                    S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
         S = 0.5 * (S + S.T) + np.diag(R[ok])
         try:
             L = linalg.cholesky(S, lower=True)

@@ -123,11 +123,12 @@ class PlannerOptions(BaseModel):
     mission sets it from its predicted localization uncertainty
     (``covis.planning.margins.fov_margin_rad``)."""
     dtspn_time_limit_s: float = Field(default=5.0, gt=0.0)
-    """Time limit of every single-MAV DTSPN solve, which is also bounded by a round
-    budget (one local-search round). Only when the round ends first (a limit of a few
-    seconds for tens of regions) does the DTSPN tour depend on the scenario and the seed
-    alone; a short limit (the benchmark families use 0.2 s) binds, and the DTSPN
-    candidate then varies with the machine's load."""
+    """Limit of every single-MAV DTSPN solve in CPU seconds of the planning process
+    (``time.process_time``: other processes' load does not shorten it), which is also
+    bounded by a round budget (one local-search round). Only when the round ends first
+    (a limit of a few seconds for tens of regions) does the DTSPN tour depend on the
+    scenario and the seed alone; a short limit (the benchmark families use 0.2 s) binds,
+    and the DTSPN candidate then varies with the CPU's speed."""
     max_iterations: int = Field(default=20, ge=0)
     """Iteration limit of the assignment improvement loop."""
     clearance_m: float = Field(default=0.25, ge=0.0)

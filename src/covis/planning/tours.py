@@ -5,6 +5,7 @@ one MAV along a visit order (legs, detours, altitude, admissible speed).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,7 +161,8 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
         for closed in (False, True):
             tour = solve_dtspn(centers, radii, lim.turning_radius_m,
                                time_limit_s=opt.dtspn_time_limit_s, rng=rng, start=start,
-                               closed=closed, max_rounds=1)
+                               closed=closed, max_rounds=1,
+                               clock=time.process_time)
             conf = np.asarray(tour.configs)
             if closed:
                 conf = np.vstack([conf, start])

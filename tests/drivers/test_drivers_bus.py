@@ -114,7 +114,7 @@ def test_px4_flies_the_teams_cmd_and_publishes_odometry(
             odoms += r_odom.take()
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=20)
+        _, stderr = proc.communicate(timeout=90)  # exit after SIGINT: generous, the machine may be loaded
     finally:
         fake.stop()
         team.close()

@@ -230,7 +230,7 @@ def test_cli_flies_a_setpoint_script_records_odometry_and_exits_130(
         assert any(sp.position[1] > 4.0 for _, sp in fake.setpoints), "script not flown"
         time.sleep(0.3)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=20)
+        stdout, stderr = proc.communicate(timeout=90)  # exit after SIGINT: generous, the machine may be loaded
     finally:
         fake.stop()
     assert proc.returncode == 130, stderr

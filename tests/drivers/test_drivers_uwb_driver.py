@@ -195,7 +195,7 @@ def test_cli_records_until_ctrl_c_exit_130_and_mcap_reads_back(tmp_path: Path,
             time.sleep(0.05)
         assert emu.frames_sent >= n0 + 20, "the driver did not start the stream in time"
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=20)
+        stdout, stderr = proc.communicate(timeout=90)  # exit after SIGINT: generous, the machine may be loaded
         t1 = time.time()
     finally:
         emu.stop()

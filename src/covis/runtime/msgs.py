@@ -49,6 +49,8 @@ __all__ = [
     "Header",
     "Image",
     "KeyValue",
+    "MultiArrayDimension",
+    "MultiArrayLayout",
     "Odometry",
     "Path",
     "Point",
@@ -68,6 +70,7 @@ __all__ = [
     "Twist",
     "TwistStamped",
     "TwistWithCovariance",
+    "UInt8MultiArray",
     "Vector3",
     "as_bytes",
     "dds_name",
@@ -357,6 +360,30 @@ class DiagnosticArray(IdlStruct, typename=dds_name("diagnostic_msgs/msg/Diagnost
     status: Seq[DiagnosticStatus] = field(default_factory=list)
 
 
+# --- std_msgs (the team's state hand-over, covis.runtime.handover) ----------------------
+
+@dataclass
+@annotate.final
+class MultiArrayDimension(IdlStruct, typename=dds_name("std_msgs/msg/MultiArrayDimension")):
+    label: str = ""
+    size: types.uint32 = 0
+    stride: types.uint32 = 0
+
+
+@dataclass
+@annotate.final
+class MultiArrayLayout(IdlStruct, typename=dds_name("std_msgs/msg/MultiArrayLayout")):
+    dim: Seq[MultiArrayDimension] = field(default_factory=list)
+    data_offset: types.uint32 = 0
+
+
+@dataclass
+@annotate.final
+class UInt8MultiArray(IdlStruct, typename=dds_name("std_msgs/msg/UInt8MultiArray")):
+    layout: MultiArrayLayout = field(default_factory=MultiArrayLayout)
+    data: U8Seq = field(default_factory=list)
+
+
 MESSAGE_TYPES: dict[str, type[IdlStruct]] = {
     ros_name(cls.__idl_typename__): cls
     for cls in (
@@ -365,6 +392,7 @@ MESSAGE_TYPES: dict[str, type[IdlStruct]] = {
         TransformStamped,
         Odometry, Path, TFMessage, Range, PointField, PointCloud2, Image,
         RegionOfInterest, CameraInfo, KeyValue, DiagnosticStatus, DiagnosticArray,
+        MultiArrayDimension, MultiArrayLayout, UInt8MultiArray,
     )
 }
 """ROS 2 type name (``sensor_msgs/msg/Range``) -> IDL class, for every type covis speaks."""
@@ -413,3 +441,4 @@ def _bytes_fields(cls: type, *names: str) -> None:
 
 _bytes_fields(PointCloud2, "data")
 _bytes_fields(Image, "data")
+_bytes_fields(UInt8MultiArray, "data")

@@ -7,6 +7,7 @@ profile            reliability   durability       history         ROS 2 equivale
 ``RELIABLE``       reliable      volatile         keep last 10    ``rclcpp::QoS(10)`` (default)
 ``RELIABLE_DEEP``  reliable      volatile         keep last 1000  ``rclcpp::QoS(1000)``
 ``LATCHED``        reliable      transient local  keep last 1     ``QoS(1).transient_local()``
+``LATCHED_DEEP``   reliable      transient local  keep last 256   ``QoS(256).transient_local()``
 ``CLOCK``          best effort   volatile         keep last 1     ``rclcpp::ClockQoS``
 ``RECORD``         best effort   volatile         keep last 1000  (readers of record / echo)
 =================  ============  ===============  ==============  ===============================
@@ -32,6 +33,7 @@ class QosProfile(StrEnum):
     RELIABLE = "reliable"
     RELIABLE_DEEP = "reliable_deep"
     LATCHED = "latched"
+    LATCHED_DEEP = "latched_deep"
     CLOCK = "clock"
     RECORD = "record"
 
@@ -50,10 +52,20 @@ def qos_for(profile: QosProfile) -> Any:
                                    Policy.History.KeepLast(1000)),
         QosProfile.LATCHED: (reliable, Policy.Durability.TransientLocal,
                              Policy.History.KeepLast(1)),
+        QosProfile.LATCHED_DEEP: (reliable, Policy.Durability.TransientLocal,
+                                  Policy.History.KeepLast(256)),
         QosProfile.CLOCK: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
                            Policy.History.KeepLast(1)),
         QosProfile.RECORD: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
                             Policy.History.KeepLast(1000)),
     }
     rel, dur, hist = table[QosProfile(profile)]
-    return Qos(rel, dur, hist, Policy.DataRepresentation(use_cdrv0_representation=True))
+    extra: list[Any] = []
+    if profile == QosProfile.LATCHED_DEEP:
+        # Cyclone keeps transient-local samples for late readers by the durability
+        # service's history (default: keep last 1), not by the writer's history
+        extra.append(Policy.DurabilityService(cleanup_delay=0, history=hist,
+                                              max_samples=-1, max_instances=-1,
+                                              max_samples_per_instance=-1))
+    return Qos(rel, dur, hist, *extra,
+               Policy.DataRepresentation(use_cdrv0_representation=True))

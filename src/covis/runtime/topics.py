@@ -18,6 +18,8 @@ __all__ = [
     "HEALTH",
     "RANGE_PATTERN",
     "ROBOT_STREAMS",
+    "SNAPSHOT",
+    "SNAPSHOT_REQUEST",
     "TF",
     "TOPIC_TABLE",
     "TopicSpec",
@@ -31,6 +33,8 @@ __all__ = [
 RANGE_PATTERN = "/uwb/tof/n_{a}/n_{b}/distance"
 CLOCK = "/clock"
 HEALTH = "/team/health"
+SNAPSHOT = "/team/snapshot"
+SNAPSHOT_REQUEST = "/team/snapshot_request"
 TF = "/tf"
 _ID = re.compile(r"[A-Za-z0-9_]+")
 _RANGE_RX = re.compile(r"/uwb/tof/n_(?P<a>[A-Za-z0-9_]+?)/n_(?P<b>[A-Za-z0-9_]+)/distance")
@@ -99,6 +103,10 @@ TOPIC_TABLE: tuple[TopicSpec, ...] = (
               "team (localization health, phase, robots lost)"),
     TopicSpec(TF, "tf2_msgs/msg/TFMessage", QosProfile.SENSOR,
               "team (estimated poses, common frame)"),
+    TopicSpec(SNAPSHOT, "std_msgs/msg/UInt8MultiArray", QosProfile.LATCHED_DEEP,
+              "active team instance (its mission's state in chunks, on request)"),
+    TopicSpec(SNAPSHOT_REQUEST, "std_msgs/msg/UInt8MultiArray", QosProfile.RELIABLE,
+              "a (re)joining team instance (asks the active one for its state)"),
     TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", QosProfile.CLOCK,
               "simulator (simulation time; absent on real robots)"),
 )

@@ -41,7 +41,6 @@ import logging
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -65,29 +64,10 @@ from covis.runtime.convert import (
     path_msg,
     range_msg,
 )
-from covis.runtime.handover import (
-    HandoverError,
-    Snapshot,
-    SnapshotAssembler,
-    config_digest,
-    decode_snapshot,
-    encode_snapshot,
-    request_msg,
-    request_of,
-    snapshot_chunks,
-)
 from covis.runtime.lockstep import SharedSensors, SimState, place_robots, step_msg, step_topic
 from covis.runtime.qos import QosProfile
 from covis.runtime.source import BusSource, SourceConfig, TeamLayout
-from covis.runtime.topics import (
-    CLOCK,
-    HEALTH,
-    SNAPSHOT,
-    SNAPSHOT_REQUEST,
-    TF,
-    range_topic,
-    robot_topic,
-)
+from covis.runtime.topics import CLOCK, HEALTH, TF, range_topic, robot_topic
 
 __all__ = [
     "NodeConfig",
@@ -118,11 +98,6 @@ class NodeConfig(BaseModel):
     depth_height: int = Field(default=60, gt=1)
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
-    handover_retry_s: float = Field(default=10.0, gt=0)
-    """Team, joining: ask again for the active instance's state after this long."""
-    handover_replay_epochs: int = Field(default=600, ge=1)
-    """Team, joining: epochs kept since it asked, replayed on the snapshot's mission (the
-    snapshot is of an epoch it may have stepped past while the chunks were on the way)."""
     join_listen_s: float = Field(default=0.3, gt=0)
     """Team: how long a primary listens, after its first output, for another active
     instance before it publishes (one is there: it stands by; the hand-back)."""
@@ -741,48 +716,20 @@ def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
                        "depth": len(epoch.depth), "est": est})
 
 
-def team_config(scn: Any, seed: int) -> Any:
-    """The resolved config a team node's mission is built from (``covis demo --quick``'s)."""
-    from covis.sim.demo_config import QUICK_DRIVER, demo_config
-    return demo_config(scn, seed=seed, driver=QUICK_DRIVER)
-
-
 def team_mission(scn: Any, seed: int) -> Any:
     """The mission exactly as ``covis demo --quick`` builds it for ``scn`` and ``seed``
     (mission, localizer and planner configs, the mission's random stream): same seed,
     same mission, whether in process or on the bus."""
     from covis.mission import Mission
     from covis.mission.planner import DmtspnPlanner
-    cfg = team_config(scn, seed)
+    from covis.sim.demo_config import QUICK_DRIVER, demo_config
+    cfg = demo_config(scn, seed=seed, driver=QUICK_DRIVER)
     rng_mission = np.random.default_rng(cfg.seed).spawn(7)[5]    # as run_mission spawns
     planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
                             options=cfg.planner.options)
     # the team as the operator describes it, with the launch-heading survey of this seed
     return Mission(cfg.derived_team(), config=cfg.mission, rng=rng_mission,
                    planner=planner, localizer_config=cfg.localizer)
-
-
-def warm_up_team(scn: Any, seed: int, epochs: int = 20) -> float:
-    """Step a throw-away copy of the team's mission on ``epochs`` epochs of the in-process
-    simulator (small sensors), so the localizer's lazy imports and compiled kernels are
-    loaded before the node joins the bus (a cold team node paid them on its first
-    localized step: 2.5-13 s of a takeover).  Nothing of it is kept; returns the wall
-    seconds it took."""
-    from covis.sim.mission_driver import DriverConfig, SimSource, team_for
-
-    t0 = time.perf_counter()
-    r = np.random.default_rng(seed).spawn(6)
-    driver = DriverConfig(lidar_points=500, depth_width=16, depth_height=12)
-    src = SimSource(scn, team_for(scn), rng_uwb=r[0], rng_vio=r[1], rng_rf=r[2],
-                    rng_lidar=r[3], rng_cam=r[4], driver=driver)
-    mission = team_mission(scn, seed)
-    gen = src.epochs()
-    for _ in range(epochs):
-        epoch = next(gen, None)
-        if epoch is None:
-            break
-        src.act(mission.step(epoch))
-    return time.perf_counter() - t0
 
 
 class TeamNode:
@@ -813,24 +760,6 @@ class TeamNode:
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
         self.mission = team_mission(scn, seed)
-        # the state hand-over (covis.runtime.handover): a joining instance that finds
-        # another active asks for its mission and installs it; the active one answers
-        self._digest = config_digest(team_config(scn, seed))
-        self._snap_w = bus.writer(SNAPSHOT, msgs.UInt8MultiArray, QosProfile.LATCHED_DEEP)
-        self._snap_r = bus.reader(SNAPSHOT, msgs.UInt8MultiArray, QosProfile.LATCHED_DEEP)
-        self._req_w = bus.writer(SNAPSHOT_REQUEST, msgs.UInt8MultiArray, QosProfile.RELIABLE)
-        self._req_r = bus.reader(SNAPSHOT_REQUEST, msgs.UInt8MultiArray, QosProfile.RELIABLE)
-        self._assembler = SnapshotAssembler()
-        self._want_snapshot = False
-        self._requested_ns = 0
-        self._snapshot: Snapshot | None = None   # received, not yet installed (drive thread)
-        self._snapshot_due = False                # active: a request to answer
-        self._sending = threading.Event()         # active: a snapshot's chunks going out
-        self._recent: deque[Any] = deque(maxlen=self.cfg.handover_replay_epochs)
-        """Joining: the epochs stepped since it asked (replayed on the snapshot's mission)."""
-        self._stepped_ns: int | None = None       # the last epoch this instance stepped
-        self.installed_ns: int | None = None
-        """The epoch of the snapshot this instance installed (None: none)."""
         if source_config is None:
             source_config = SourceConfig(stamps="sim" if self.cfg.clock == "sim" else "header",
                                          wait_s=self.cfg.wait_s,
@@ -900,7 +829,6 @@ class TeamNode:
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
-                self._want_snapshot = True
                 log.warning("%s: team instance already active: standing by", self.name)
             elif self._join_at_ns is not None and now >= self._join_at_ns:
                 self._joining = False
@@ -917,95 +845,6 @@ class TeamNode:
             with self._lock:
                 self.active = True
                 self._publish_on_takeover()
-
-    def _exchange_snapshots(self) -> None:
-        """Heartbeat thread: answer requests (active), ask (joining)."""
-        now = self._now_ns()
-        for rec in self._req_r.take():
-            who = request_of(rec.msg)
-            if (who is not None and who != self.name and self.active
-                    and not self._sending.is_set()):
-                self._snapshot_due = True        # sent after the next step (drive thread)
-        if not self._want_snapshot:
-            return
-        # until answered (a request may go unmatched); a big snapshot takes a while
-        if now - self._requested_ns > self.cfg.handover_retry_s * 1e9:
-            self._req_w.write(request_msg(self.name))
-            self._requested_ns = now
-
-    def _receive_snapshots(self) -> None:
-        """Drive thread, before a step: the newest whole snapshot received (joining)."""
-        for rec in self._snap_r.take():
-            try:
-                blob = self._assembler.add(rec.msg)
-                if blob is None:
-                    continue
-                snap = decode_snapshot(blob, self._digest)
-            except HandoverError as exc:
-                log.warning("%s: refusing the team's snapshot: %s", self.name, exc)
-                continue
-            if self._snapshot is None or snap.t_ns > self._snapshot.t_ns:
-                self._snapshot = snap
-
-    def step(self, epoch: Any) -> MissionOutput:
-        """The mission's step (``drive`` steps the node); a received snapshot is installed
-        before the first epoch after its own (until then this instance's own mission
-        steps the epochs the snapshot already holds)."""
-        t_ns = int(epoch.t_ns) if epoch.t_ns is not None else 0
-        if self._want_snapshot:
-            self._receive_snapshots()
-        snap = self._snapshot
-        if snap is not None and t_ns > snap.t_ns:
-            self._snapshot = None
-            recent = [e for e in self._recent if int(e.t_ns or 0) > snap.t_ns]
-            whole = (self._stepped_ns is None or self._stepped_ns <= snap.t_ns
-                     or (self._recent and int(self._recent[0].t_ns or 0) <= snap.t_ns))
-            if whole:      # every epoch after the snapshot's is here: replay them on it
-                for e in recent:
-                    snap.mission.step(e)
-                self.mission = snap.mission
-                self._want_snapshot = False
-                self._recent.clear()
-                self.installed_ns = snap.t_ns
-                log.warning("%s: installed the team's mission state of epoch %.3f s "
-                            "at epoch %.3f s (phase %s; %d later epochs replayed)",
-                            self.name, snap.t_ns * 1e-9, t_ns * 1e-9,
-                            snap.mission.phase.value, len(recent))
-            else:          # older than what it holds (a stale latched one): ask again
-                self._requested_ns = 0
-        if self._want_snapshot:
-            self._recent.append(epoch)
-        out: MissionOutput = self.mission.step(epoch)
-        self._stepped_ns = t_ns
-        return out
-
-    def _send_snapshot(self, epoch: Any) -> None:
-        """Drive thread, right after the step of ``epoch``: the mission as it is now
-        (pickled here, 0.1-0.5 s for 10-40 MB in the survey and flight; written on a
-        thread of its own, so the mission goes on while the chunks go out)."""
-        t_ns = int(epoch.t_ns) if epoch.t_ns is not None else 0
-        try:
-            blob = encode_snapshot(self.mission, t_ns, self._digest)
-        except Exception as exc:         # the team goes on; the joining instance without
-            log.error("%s: cannot snapshot the mission: %s: %s", self.name,
-                      type(exc).__name__, exc)
-            return
-
-        def write() -> None:
-            self._sending.set()
-            try:
-                for chunk in snapshot_chunks(blob, f"{self.name}-{t_ns}"):
-                    self._snap_w.write(chunk)
-            except Exception as exc:     # a full or closed writer: the team goes on
-                log.error("%s: could not send the mission state: %s: %s", self.name,
-                          type(exc).__name__, exc)
-                return
-            finally:
-                self._sending.clear()
-            log.warning("%s: sent the mission state of epoch %.3f s (%d bytes)", self.name,
-                        t_ns * 1e-9, len(blob))
-
-        threading.Thread(target=write, name="covis-team-snapshot", daemon=True).start()
 
     def _publish_on_takeover(self) -> None:
         """The latest output at once (under ``self._lock``)."""
@@ -1031,7 +870,6 @@ class TeamNode:
         while not self._stop.wait(period):
             try:
                 self._watch_others()
-                self._exchange_snapshots()
                 with self._lock:
                     if not self.active or self._last_out is None or self.status is None:
                         continue
@@ -1052,9 +890,6 @@ class TeamNode:
     # -- one epoch's answer (BusSource.act) -------------------------------------------------
     def _on_output(self, epoch: Any, out: MissionOutput) -> None:
         self._status(epoch, out)
-        if self._snapshot_due and self.active:
-            self._snapshot_due = False
-            self._send_snapshot(epoch)
         if self._trace is not None:
             self._trace.write(trace_line(epoch, out, self.active) + "\n")
             self._trace.flush()
@@ -1149,7 +984,7 @@ class TeamNode:
 
         threading.Thread(target=watch, name="covis-team-stop", daemon=True).start()
         try:
-            for _ in drive(self, self.source):
+            for _ in drive(self.mission, self.source):
                 if on_status is not None and self.status is not None:
                     on_status(self.status)
         except CovisError as exc:   # the mission cannot go on: say so, keep publishing

@@ -44,8 +44,6 @@ def qos_for(profile: QosProfile) -> Any:
     from cyclonedds.util import duration
 
     reliable = Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100))
-    # bulk (a mission snapshot of tens of MB in chunks): a write may wait for acks longer
-    patient = Policy.Reliability.Reliable(max_blocking_time=duration(seconds=10))
     table: dict[QosProfile, tuple[Any, Any, Any]] = {
         QosProfile.SENSOR: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
                             Policy.History.KeepLast(5)),
@@ -54,7 +52,7 @@ def qos_for(profile: QosProfile) -> Any:
                                    Policy.History.KeepLast(1000)),
         QosProfile.LATCHED: (reliable, Policy.Durability.TransientLocal,
                              Policy.History.KeepLast(1)),
-        QosProfile.LATCHED_DEEP: (patient, Policy.Durability.TransientLocal,
+        QosProfile.LATCHED_DEEP: (reliable, Policy.Durability.TransientLocal,
                                   Policy.History.KeepLast(256)),
         QosProfile.CLOCK: (Policy.Reliability.BestEffort, Policy.Durability.Volatile,
                            Policy.History.KeepLast(1)),

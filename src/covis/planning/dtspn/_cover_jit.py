@@ -143,6 +143,21 @@ def covers_word(ax: float, ay: float, ath: float, bx: float, by: float, word: in
                 radii: np.ndarray) -> bool:
     """:func:`covers` for a path whose shortest word and first two segment lengths
     (units of rho) are known."""
+    if not ends_allow(ax, ay, bx, by, length, disks, centers, radii):
+        return False
+    if word >= 4 or p <= 0.0:
+        return False  # no straight middle segment
+    _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[word, 0], t * rho, rho, ax, ay)
+    seg = p * rho
+    return segment_crosses(x0, y0, math.cos(h0), math.sin(h0), seg, disks, centers, radii)
+
+
+@njit(cache=True)
+def ends_allow(ax: float, ay: float, bx: float, by: float, length: float, disks: np.ndarray,
+               centers: np.ndarray, radii: np.ndarray) -> bool:
+    """Necessary condition for a path of ``length`` from a to b to cross the boundary
+    circle of every disk in ``disks`` (negative entries ignored): the disk lies within
+    the ellipse the path can reach, and not both ends are inside it."""
     for k in range(disks.shape[0]):
         j = disks[k]
         if j < 0:
@@ -152,20 +167,24 @@ def covers_word(ax: float, ay: float, ath: float, bx: float, by: float, word: in
         db = math.hypot(cx - bx, cy - by)
         if da + db > length + 2.0 * r or (da <= r and db <= r):
             return False
-    if word >= 4 or p <= 0.0:
-        return False  # no straight middle segment
-    _, x0, y0, h0 = _segment_distance(ax, ay, ath, _TURNS[word, 0], t * rho, rho, ax, ay)
-    seg = p * rho
-    c, sn = math.cos(h0), math.sin(h0)
+    return True
+
+
+@njit(cache=True)
+def segment_crosses(x0: float, y0: float, ux: float, uy: float, seg: float, disks: np.ndarray,
+                    centers: np.ndarray, radii: np.ndarray) -> bool:
+    """Whether the segment from (x0, y0) along the unit vector (ux, uy), ``seg`` long,
+    comes within the radius of every disk's centre with one of its ends outside the
+    disk (negative entries of ``disks`` ignored)."""
     for k in range(disks.shape[0]):
         j = disks[k]
         if j < 0:
             continue
         cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
-        u = min(max((cx - x0) * c + (cy - y0) * sn, 0.0), seg)
-        near = math.hypot(cx - (x0 + u * c), cy - (y0 + u * sn))
+        u = min(max((cx - x0) * ux + (cy - y0) * uy, 0.0), seg)
+        near = math.hypot(cx - (x0 + u * ux), cy - (y0 + u * uy))
         d0 = math.hypot(cx - x0, cy - y0)
-        d1 = math.hypot(cx - (x0 + seg * c), cy - (y0 + seg * sn))
+        d1 = math.hypot(cx - (x0 + seg * ux), cy - (y0 + seg * uy))
         if near > r or (d0 <= r and d1 <= r):
             return False
     return True

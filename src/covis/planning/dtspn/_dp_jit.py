@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from covis.planning._dubins_jit import _ccc, _csc, _feasible_ccc, _sincos
+from covis.planning.dtspn._cover_jit import ends_allow, segment_crosses
 
 
 @njit(cache=True)
@@ -83,26 +84,12 @@ def skip_covers(ax: float, ay: float, ath: float, bx: float, by: float, bth: flo
     """Whether the straight middle segment of the shortest path from a to b (``word``,
     ``length`` metres) crosses the boundary circle of every disk in ``disks``: it comes
     within the radius of the centre and one of its ends lies outside the disk."""
-    for k in range(disks.shape[0]):
-        j = disks[k]
-        cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
-        da = math.hypot(cx - ax, cy - ay)
-        db = math.hypot(cx - bx, cy - by)
-        if da + db > length + 2.0 * r or (da <= r and db <= r):
-            return False
+    if not ends_allow(ax, ay, bx, by, length, disks, centers, radii):
+        return False
     has, x0, y0, ux, uy, seg = straight_segment(ax, ay, ath, bx, by, bth, word, rho)
     if not has:
         return False
-    for k in range(disks.shape[0]):
-        j = disks[k]
-        cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
-        u = min(max((cx - x0) * ux + (cy - y0) * uy, 0.0), seg)
-        near = math.hypot(cx - (x0 + u * ux), cy - (y0 + u * uy))
-        d0 = math.hypot(cx - x0, cy - y0)
-        d1 = math.hypot(cx - (x0 + seg * ux), cy - (y0 + seg * uy))
-        if near > r or (d0 <= r and d1 <= r):
-            return False
-    return True
+    return segment_crosses(x0, y0, ux, uy, seg, disks, centers, radii)
 
 
 @njit(cache=True)

@@ -219,6 +219,12 @@ def test_mission_replay_phases_and_poses_against_truth(replayed: dict[str, Any])
     print("phase starts (epoch) live / replay:",
           {p.value: (live_starts.get(p), replay_starts.get(p)) for p in acted})
     assert [replay_starts.get(p) for p in acted] == [live_starts.get(p) for p in acted]
+    # each plan starts at the stamp of the epoch that made it, to the nanosecond (live
+    # zero-based, replayed at the recording's absolute clock)
+    for seq in (live, outs):
+        made = [o for k, o in enumerate(seq) if o.plan is not None
+                and (k == 0 or seq[k - 1].plan is not o.plan)]
+        assert made and all(o.plan is not None and o.plan.t_start_ns == o.t_ns for o in made)
     T = run.T_world_common
     err: dict[str, list[float]] = {}
     err_live: dict[str, list[float]] = {}

@@ -25,8 +25,8 @@ def _result(t: float, state: LocalizerState, shift_b: float, **kw: object) -> Lo
 
 
 def _run(results: list[LocalizationResult]) -> ReplayRun:
-    truth = {k: [(t, np.r_[v, 0.0, 1.0, 0.0]) for t in np.arange(0.0, 10.01, 0.1)]
-             for k, v in TRUTH.items()}
+    truth = {k: [(j * 100_000_000, np.r_[v, 0.0, 1.0, 0.0]) for j in range(101)]
+             for k, v in TRUTH.items()}   # 0..10 s every 0.1 s, integer ns
     return ReplayRun(out_dir=Path("."), results=tuple(results), truth=truth, states={},
                      rejected_ranges={}, missing_nodes=[], nodes=["a", "b", "c"], t0_s=0.0)
 

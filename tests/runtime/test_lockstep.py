@@ -49,7 +49,8 @@ def test_shared_sensors_replay_the_in_process_simulator_exactly() -> None:
         epoch = next(gen)
         t = epoch.t_s
         states = _states(src)
-        draws = {kind: rep.draw(t, states, lidar=request.lidar, depth=request.depth)
+        draws = {kind: rep.draw(t, states, t_ns=epoch.stamp_ns, lidar=request.lidar,
+                                depth=request.depth)
                  for kind, rep in replicas.items()}
         loc = epoch.localization
         got = draws["uwb"].ranges

@@ -308,7 +308,7 @@ def _realized(run: SimRun, truth: TruthInCommon) -> dict[str, Any]:
                 "realized_collisions": collisions,
                 "realized_samples": r["n"]})
     # Our deviation from our plan at each flight epoch (plan clock: time since FLY began).
-    tau = run.t_s[idx] - run.t_s[idx[0]]
+    tau = (run.t_ns[idx] - run.t_ns[idx[0]]) / 1e9   # integer-ns differences
     dev = {m: truth.xyz[m][idx] - np.array([mav_state_at(ours, m, t)[:3] for t in tau])
            for m in tracker}
     dyaw = {u: np.asarray(wrap_angle(truth.yaw[u][idx] - np.array([ugv_yaw_at(ours, u, t)

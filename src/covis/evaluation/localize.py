@@ -40,19 +40,23 @@ ANCHOR_DISAGREE_SIGMA = 5.0
 _LOCALIZED = (LocalizerState.LOCALIZED, LocalizerState.ORIENTED, LocalizerState.TRACKING)
 
 
-def _truth_at(samples: list[tuple[float, np.ndarray]], t: float, max_gap_s: float = 0.5
+def _truth_at(samples: list[tuple[int, np.ndarray]], t_ns: int, max_gap_s: float = 0.5
               ) -> np.ndarray | None:
+    """The truth sample at ``t_ns``, linearly interpolated between its neighbours (None
+    beyond ``max_gap_s`` of the nearest one, or across a gap over ``2 max_gap_s``).  The
+    stamps are integer ns and the weights come from their integer differences."""
     if not samples:
         return None
-    ts = np.array([s[0] for s in samples])
-    k = int(np.searchsorted(ts, t))
+    ts = np.array([s[0] for s in samples], dtype=np.int64)
+    gap_ns = round(max_gap_s * 1e9)
+    k = int(np.searchsorted(ts, t_ns))
     if k == 0 or k == len(ts):
         j = 0 if k == 0 else len(ts) - 1
-        return samples[j][1] if abs(ts[j] - t) <= max_gap_s else None
-    t1, t2 = ts[k - 1], ts[k]
-    if t2 - t1 > 2 * max_gap_s:
+        return samples[j][1] if abs(int(ts[j]) - t_ns) <= gap_ns else None
+    t1, t2 = int(ts[k - 1]), int(ts[k])
+    if t2 - t1 > 2 * gap_ns:
         return None
-    w = (t - t1) / (t2 - t1) if t2 > t1 else 0.0
+    w = (t_ns - t1) / (t2 - t1) if t2 > t1 else 0.0
     return np.asarray((1 - w) * samples[k - 1][1] + w * samples[k][1])
 
 
@@ -90,7 +94,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
             continue
         names = [n for n in res.positions_xy if n in truth]
-        tp = {n: _truth_at(truth[n], res.t_s) for n in names}
+        tp = {n: _truth_at(truth[n], stamp_ns(res.t_ns, res.t_s)) for n in names}
         names = [n for n in names if tp[n] is not None]
         if not names:
             continue

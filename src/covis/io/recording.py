@@ -50,7 +50,7 @@ class RecordingSource:
     the field); ``nodes`` are the configured nodes that appear in a range topic,
     ``missing_nodes`` the others.  While ``epochs()`` runs, ``rejected`` counts the
     messages dropped before the mission (undecodable, out of order, duplicates) and
-    ``truth`` collects node -> [(t_s, [x, y, z, cos yaw, sin yaw])].
+    ``truth`` collects node -> [(t_ns, [x, y, z, cos yaw, sin yaw])] (bag stamps, integer ns).
     """
 
     def __init__(self, reader: BagReader, cfg: LocalizeRunConfig, *, source: str,
@@ -113,7 +113,7 @@ class RecordingSource:
         self.nodes = [n for n in cfg.nodes if n not in missing]
         self.start_ns, self.end_ns = int(info.start_ns), int(info.end_ns)
         self.rejected: Counter[str] = Counter()
-        self.truth: dict[str, list[tuple[float, np.ndarray]]] = defaultdict(list)
+        self.truth: dict[str, list[tuple[int, np.ndarray]]] = defaultdict(list)
 
     @property
     def t0_s(self) -> float:
@@ -200,7 +200,7 @@ class RecordingSource:
             if bm.topic in self._truth_by_topic:
                 p = _position(bm.msg)
                 if p is not None and np.all(np.isfinite(p[:3])):
-                    truth[self._truth_by_topic[bm.topic]].append((t_bag, p))
+                    truth[self._truth_by_topic[bm.topic]].append((t_bag_ns, p))
                 continue
             if bm.topic in self._sensor_topics:
                 node, kind = self._sensor_topics[bm.topic]

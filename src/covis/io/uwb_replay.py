@@ -34,7 +34,7 @@ __all__ = ["ReplayRun", "TruthSamples", "build_localizer", "replay_bag", "team_f
 
 log = logging.getLogger(__name__)
 
-TruthSamples = Mapping[str, list[tuple[float, np.ndarray]]]
+TruthSamples = Mapping[str, list[tuple[int, np.ndarray]]]   # node -> [(t_ns, sample)]
 """node -> [(t_s, [x, y, z, cos yaw, sin yaw])] in bag-time order (yaw NaN if unknown)."""
 
 

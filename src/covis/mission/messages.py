@@ -143,6 +143,10 @@ class PlanOutcome:
     baseline_report: ConstraintReport | None
     skipped: tuple[str, ...] = ()
     t_start_s: float = 0.0
+    """When the plan starts on the source's clock, seconds (for display and files)."""
+    t_start_ns: int | None = None
+    """The same start, integer nanoseconds (the stamp of the epoch that planned; plan
+    time ``t`` is at ``t_start_ns + round(t * 1e9)``).  None: a plan made outside a mission."""
     baseline_error: str | None = None
     """Why there is no baseline (None when there is one)."""
     region_index: tuple[int, ...] = ()

@@ -510,6 +510,7 @@ class Mission:
         # An unreachable neighbourhood is skipped (with the reason), the rest flown.
         self._scenario, outcome = plan_reachable(self.planner, scenario_dict, rng=self._rng,
                                                  t_start_s=self._now[0])
+        outcome = replace(outcome, t_start_ns=self._now[1])   # the exact stamp beside it
         self._plan = outcome
         self._plan_clock_s = 0.0
         return outcome

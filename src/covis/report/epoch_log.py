@@ -26,6 +26,7 @@ from typing import Any
 from covis.io.mcap_writer import DiagnosticStatusRecord, McapRunWriter
 from covis.localization import LocalizerConfig
 from covis.mission import MissionEpoch, MissionOutput, TeamSpec
+from covis.stamps import ns_from_s, stamp_ns
 
 __all__ = ["EPOCH_TOPIC", "LOCALIZER_INPUT_TOPIC", "RANGE_PATTERN", "EpochLog",
            "localizer_height_topic", "replay_config", "robot_topics", "write_sensor_streams"]
@@ -66,7 +67,7 @@ class EpochLog:
         self.lidar_every, self.depth_period_s = lidar_every, depth_period_s
         self._epochs: list[LoggedEpoch] = []
         self._n_scans: dict[str, int] = {}
-        self._next_depth_t: dict[str, float] = {}
+        self._next_depth_ns: dict[str, int] = {}   # the rate's clock: integer ns
         self._oriented = False
 
     def __call__(self, epoch: MissionEpoch, output: MissionOutput) -> None:
@@ -82,8 +83,9 @@ class EpochLog:
         self._oriented = self._oriented or oriented
         frames = []
         for f in epoch.depth:
-            if f.t_s + 1e-9 >= self._next_depth_t.get(f.mav, -float("inf")):
-                self._next_depth_t[f.mav] = f.t_s + self.depth_period_s
+            t_ns = stamp_ns(f.t_ns, f.t_s)
+            if f.mav not in self._next_depth_ns or t_ns >= self._next_depth_ns[f.mav]:
+                self._next_depth_ns[f.mav] = t_ns + ns_from_s(self.depth_period_s)
                 frames.append(f)
         kept = replace(epoch, localization=replace(loc, lidar=tuple(scans)), depth=tuple(frames))
         self._epochs.append(LoggedEpoch(kept, output))

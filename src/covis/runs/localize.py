@@ -60,7 +60,7 @@ def write_truth_trajectories(out_dir: Path, truth: TruthSamples) -> None:
     for node, samples in truth.items():
         if not samples:
             continue
-        t = np.array([s[0] for s in samples])
+        t = np.array([s[0] for s in samples], dtype=np.int64) / 1e9
         xyz = np.stack([np.asarray(s[1][:3], dtype=float) for s in samples])
         yaw = np.array([math.atan2(s[1][4], s[1][3]) for s in samples])
         q = np.zeros((len(t), 4))

@@ -175,15 +175,17 @@ def intrinsics_from_info(msg: object) -> tuple[float, float, float, float]:
     return fx, fy, cx, cy
 
 
-def path_msg(samples: np.ndarray, stamp_ns: int, frame_id: str = "common") -> msgs.Path:
-    """A plan's samples (T, >=5) [t, x, y, z, yaw] as a Path; each pose stamped with its t."""
+def path_msg(samples: np.ndarray, stamp_ns: int, frame_id: str = "common", *,
+             t0_ns: int = 0) -> msgs.Path:
+    """A plan's samples (T, >=5) [t, x, y, z, yaw] as a Path; each pose stamped
+    ``t0_ns + round(t * 1e9)`` (``t`` in seconds since ``t0_ns``, integer ns)."""
     from covis.rotations import yaw_to_wxyz
 
     poses = []
     for row in np.asarray(samples, dtype=np.float64):
         q = yaw_to_wxyz(float(row[4]))
         poses.append(msgs.PoseStamped(
-            header=msgs.header(round(float(row[0]) * 1e9), frame_id),
+            header=msgs.header(t0_ns + round(float(row[0]) * 1e9), frame_id),
             pose=msgs.Pose(position=msgs.Point(x=float(row[1]), y=float(row[2]), z=float(row[3])),
                            orientation=msgs.Quaternion(x=float(q[1]), y=float(q[2]),
                                                        z=float(q[3]), w=float(q[0])))))

@@ -178,7 +178,7 @@ class SharedSensors:
             for m in scn.mavs:
                 self._vio[m.id] = scn.vio.start(0.0, m.start_xyz.astype(float),
                                                 float(m.yaw_rad), rng_vio)
-        self._next_depth_t = 0.0
+        self._next_depth_ns = 0
 
     def initial_state(self) -> dict[str, SimState]:
         out = {u.id: SimState(np.array([u.x, u.y, 0.0]), float(u.yaw_rad))
@@ -194,10 +194,10 @@ class SharedSensors:
         out: dict[str, np.ndarray] = place_robots(self._placed, states).uwb_positions()
         return out
 
-    def draw(self, t_s: float, states: Mapping[str, SimState], *, lidar: bool,
+    def draw(self, t_s: float, states: Mapping[str, SimState], *, t_ns: int, lidar: bool,
              depth: bool, present: set[str] | None = None) -> SensorDraw:
-        """Every sensor of the kinds this process publishes at ``t_s``, in the simulator's
-        order.  ``states`` must hold every robot (a robot that is gone: its last state);
+        """Every sensor of the kinds this process publishes at ``t_s`` (stamp ``t_ns``, the
+        depth rate's clock: integer ns), in the simulator's order.  ``states`` must hold every robot (a robot that is gone: its last state);
         ``present`` (default: all) are the ones the lidar and cameras can see."""
         from covis.sim.robots import mav_sphere
 
@@ -230,8 +230,8 @@ class SharedSensors:
                                      rng["lidar"], spheres)
                 scans[uid] = pts + np.array([0.0, 0.0, ugv.lidar_height_m])
         frames: dict[str, np.ndarray] = {}
-        if "depth" in self.kinds and depth and t_s + 1e-9 >= self._next_depth_t:
-            self._next_depth_t = t_s + 1.0 / self.drv.depth_rate_hz
+        if "depth" in self.kinds and depth and t_ns >= self._next_depth_ns:
+            self._next_depth_ns = t_ns + round(1e9 / self.drv.depth_rate_hz)
             for m in self.mav_ids:
                 p, yaw = states[m].position_xyz, states[m].yaw_rad
                 T_wb = np.eye(4)

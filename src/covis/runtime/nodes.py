@@ -275,8 +275,10 @@ class RobotNode:
         self._peers_placed = SimRobots(scn)
         self._drv = _driver_config(self.cfg)
         self._vio_now: VioSample | None = None
-        t0 = self._now_ns() * 1e-9
-        self.vio = scn.vio.start(t0, self.position_xyz, self.yaw_rad, self._rng_vio)
+        # the sensor models' clock: seconds since this integer origin (the bus clock may be
+        # absolute, 1.7e9 s, where float seconds lose ~1e-7 s per step)
+        self._t0_ns = self._now_ns()
+        self.vio = scn.vio.start(0.0, self.position_xyz, self.yaw_rad, self._rng_vio)
         self.peers = [r for r in layout.ids if r > robot]
         # lock-step: latched (a robot that joins gets every peer's latest truth; depth 1 is
         # enough: nobody writes the next epoch's truth before every live peer has this one)
@@ -369,6 +371,10 @@ class RobotNode:
         """The UGV's true state (``covis.sim.robots.Ugv``); None for other roles."""
         return self._dyn.ugvs.get(self.id)
 
+    def _sim_s(self, t_ns: int) -> float:
+        """Seconds since the node started, from integer ns (the sensor models' clock)."""
+        return (t_ns - self._t0_ns) / 1e9
+
     def _stamp(self, t_ns: int) -> int:
         return t_ns + round(self.cfg.clock_offset_s * 1e9)
 
@@ -392,12 +398,13 @@ class RobotNode:
                  if r in self._range_w and now - t < 200_000_000}   # a dead peer: no ranging
         if fresh:
             positions = {self.id: antennas[self.id], **fresh}
-            for m in self.scn.uwb.measure(self.world, positions, now * 1e-9, self._rng_uwb):
+            for m in self.scn.uwb.measure(self.world, positions, self._sim_s(now),
+                                          self._rng_uwb):
                 other = m.b if m.a == self.id else m.a
                 if self.id in (m.a, m.b) and other in self._range_w:
                     self._range_w[other].write(range_msg(self.id, other, m.range_m, stamp))
         if self._odom_w is not None:
-            r = self.vio.update(now * 1e-9, self.position_xyz, self.yaw_rad, self._rng_vio)
+            r = self.vio.update(self._sim_s(now), self.position_xyz, self.yaw_rad, self._rng_vio)
             self._odom_w.write(odom_msg(self.id, stamp, r.position_xyz, r.orientation_wxyz))
             self._vio_now = VioSample(t_s=now * 1e-9, position_xyz=r.position_xyz,
                                       orientation_wxyz=r.orientation_wxyz)
@@ -437,7 +444,7 @@ class RobotNode:
 
     def _publish_scan(self, now: int, stamp: int) -> None:
         assert self.ugv is not None and self._lidar_w is not None
-        pts = self.scn.lidar.scan(self.world, self.ugv.T_world_lidar, now * 1e-9,
+        pts = self.scn.lidar.scan(self.world, self.ugv.T_world_lidar, self._sim_s(now),
                                   self.cfg.lidar_points, self._rng_lidar, self._spheres(now))
         body = pts + np.array([0.0, 0.0, self.ugv.lidar_height_m])
         self._lidar_w.write(cloud_msg(body, stamp, f"{self.id}/base_link"))
@@ -602,7 +609,7 @@ class RobotNode:
         states = dict(self._init_state)
         states.update({r: st for r, (_, st) in self._truth_at.items()})
         states[self.id] = me
-        draw = self.shared.draw(t_s, states, lidar="lidar" in self._request,
+        draw = self.shared.draw(t_s, states, t_ns=t_ns, lidar="lidar" in self._request,
                                 depth="depth" in self._request, present=present)
         if self.id in draw.vio:               # what the controller knows next epoch
             p, q = draw.vio[self.id]
@@ -967,9 +974,10 @@ class TeamNode:
         span = float(ours.makespan_s)
         for m, w in self._plan_w.items():
             ts = np.append(np.arange(0.0, span, 0.5), span)
-            rows = [(plan.t_start_s + t, *self.mission.planner.mav_state(ours, m, float(t)))
-                    for t in ts]
-            w.write(path_msg(np.array(rows), round(plan.t_start_s * 1e9)))
+            rows = [(t, *self.mission.planner.mav_state(ours, m, float(t))) for t in ts]
+            t0_ns = (plan.t_start_ns if plan.t_start_ns is not None
+                     else round(plan.t_start_s * 1e9))
+            w.write(path_msg(np.array(rows), t0_ns, t0_ns=t0_ns))
 
     def spin(self, should_stop: Callable[[], bool],
              on_status: Callable[[TeamStatus], None] | None = None) -> None:

@@ -73,6 +73,7 @@ from covis.sim.robots import Ugv, mav_sphere, step_yaw, wrap_angle
 from covis.sim.scenario import SimScenario
 from covis.sim.vio import VioTrack
 from covis.sim.world import World
+from covis.stamps import stamp_ns
 
 __all__ = ["DriverConfig", "SimRobots", "SimRun", "SimSource", "launch_survey_rng",
            "mission_config_for", "run_mission", "sim_run_of", "survey_launch_headings",
@@ -110,6 +111,7 @@ class SimRun:
     team: TeamSpec
     mission_config: MissionConfig
     t_s: np.ndarray
+    t_ns: np.ndarray  # the same epochs' stamps, integer ns (int64): durations from these
     phases: tuple[str, ...]
     states: tuple[str, ...]
     health: tuple[HealthRecord, ...]
@@ -365,6 +367,7 @@ class SimSource:
         self._robot_ids = list(robots.ugvs) + list(robots.mav_xyz)
         self.all_ids = self._robot_ids + list(robots.static_xyz)
         self.t_log: list[float] = []
+        self.t_ns_log: list[int] = []
         self.phases: list[str] = []
         self.states: list[str] = []
         self.health: list[HealthRecord] = []
@@ -387,8 +390,8 @@ class SimSource:
     def epochs(self) -> Iterator[MissionEpoch]:
         drv, scn, world, robots = self.drv, self.scn, self.world, self.robots
         camera, T_body_cam = self.camera, self._T_body_cam
-        depth_period = 1.0 / drv.depth_rate_hz
-        next_depth_t = 0.0
+        depth_period_ns = round(1e9 / drv.depth_rate_hz)
+        next_depth_ns = 0
         max_time = drv.max_time_s or scn.duration_s
         request_lidar = request_depth = False
         k = 0
@@ -430,8 +433,8 @@ class SimSource:
                     scans.append(LidarScan(ugv=uid, t_s=t, points_xyz=pts_body,
                                            visible_mavs=(), t_ns=t_ns))
             frames: list[DepthFrame] = []
-            if request_depth and t + 1e-9 >= next_depth_t:
-                next_depth_t = t + depth_period
+            if request_depth and t_ns >= next_depth_ns:
+                next_depth_ns = t_ns + depth_period_ns
                 for m in mav_ids:
                     p, yaw = robots.pose(m)
                     T_wb = np.eye(4)
@@ -471,6 +474,7 @@ class SimSource:
         self._last = out
         self.last_phase = out.phase
         self.t_log.append(out.t_s)
+        self.t_ns_log.append(stamp_ns(out.t_ns, out.t_s))
         self.phases.append(out.phase.value)
         self.states.append(str(out.localization.state))
         self.health.append(out.localization.health)
@@ -567,6 +571,7 @@ def sim_run_of(src: SimSource, mission: Mission, mcfg: MissionConfig, *,
         team=src.team,
         mission_config=mcfg,
         t_s=np.asarray(src.t_log),
+        t_ns=np.asarray(src.t_ns_log, dtype=np.int64),
         phases=tuple(src.phases),
         states=tuple(src.states),
         health=tuple(src.health),

@@ -40,7 +40,7 @@ predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_
 
 from __future__ import annotations
 
-import functools
+import itertools
 import logging
 import math
 from collections import deque
@@ -56,7 +56,7 @@ from scipy import linalg, sparse
 
 from covis.errors import LocalizationError
 from covis.graph import is_connected
-from covis.localization.tracker_health import median_nis_limit, window_graph_state
+from covis.localization.tracker_health import WindowGraphCache, median_nis_limits
 from covis.localization.tracker_init import initial_positions
 
 __all__ = [
@@ -80,6 +80,13 @@ UPDATE_CHUNK = 200
 #: most ranges in one local (Schmidt) update: smaller chunks touch fewer states
 LOCAL_CHUNK = 128
 
+#: local updates: runs of touched states closer than this many states are merged (the
+#: states between are updated too, exactly: fewer, larger BLAS products)
+RUN_GAP = 4
+
+#: the arrays of state indices (re-mapped when a local update re-lays the state out)
+STATE_INDEX_ATTRS = ("pos_idx", "vel_idx", "bias_idx")
+
 #: period of the parked nodes' displacement test (s)
 DISPLACEMENT_CHECK_S = 0.4
 
@@ -87,9 +94,13 @@ DISPLACEMENT_CHECK_S = 0.4
 ORDER_PERIOD_S = 5.0
 
 
-@functools.lru_cache(maxsize=4096)
-def _median_nis_limit(n_samples: int, alpha: float) -> float:
-    return median_nis_limit(n_samples, alpha)
+def _group_medians(groups: Sequence[Sequence[float]]) -> np.ndarray:
+    """The median of each (non-empty) group, as :func:`numpy.median` (one sort for all)."""
+    cnt = np.fromiter(map(len, groups), np.int64, len(groups))
+    vals = np.fromiter(itertools.chain.from_iterable(groups), float, int(cnt.sum()))
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    vals = vals[np.lexsort((vals, np.repeat(np.arange(len(groups)), cnt)))]
+    return np.asarray(0.5 * (vals[start + (cnt - 1) // 2] + vals[start + cnt // 2]))
 
 
 class TrackerState(StrEnum):
@@ -282,7 +293,9 @@ class RangeTracker:
         self._log = _RangeLog()
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
         self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
-        self._graph_cache: dict[bytes, tuple[str, list[int]]] = {}
+        self._graph_cache = WindowGraphCache(len(nodes), [i for i, n in enumerate(nodes)
+                                                          if n.is_anchor])
+        self._nis_limit_memo: dict[int, float] = {}
         self._warned: set[int] = set()
         self._last_check_ns = -(2**62)
         # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
@@ -295,6 +308,8 @@ class RangeTracker:
         self.local_update = len(nodes) > self.cfg.local_update_above_nodes
         self._rank = np.arange(len(nodes))
         self._rank_t_ns = -(2**62)
+        self._layout_key: bytes | None = None
+        self._n_layout_active = self.dim
         self.nlos_rejected = 0
         self.short_rejected = 0
         self.reacquired = 0
@@ -400,7 +415,7 @@ class RangeTracker:
         if len(pairs) == 0:
             return
         bias = self._bias_of(pairs[:, 0], pairs[:, 1])
-        med = np.array([np.median(self._collected[(int(i), int(j))]) for i, j in pairs]) - bias
+        med = _group_medians([self._collected[(int(i), int(j))] for i, j in pairs]) - bias
         dz = self._antenna_z(pairs[:, 0]) - self._antenna_z(pairs[:, 1])
         horiz = np.sqrt(np.maximum(med**2 - dz**2, 1e-6))
         anchors = {i: self.x[self.pos_idx[i]] for i in range(n) if self.placed[i]}
@@ -410,8 +425,7 @@ class RangeTracker:
                 aug = pairs
                 if not is_connected(n, aug):
                     return
-                state, _ = window_graph_state(n, aug, [int(i) for i in np.flatnonzero(self.anchor)],
-                                              True, list_flips=False)
+                state, _ = self._graph_cache.state(aug, True, list_flips=False)
                 if state not in ("UNIQUE", "UNIQUE_RELATIVE"):
                     return
             try:
@@ -580,30 +594,73 @@ class RangeTracker:
 
     def _update(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, z: np.ndarray) -> None:
         """Steps 3-5 over the slice, in chunks of at most ``UPDATE_CHUNK`` ranges (each
-        chunk linearized at the state left by the previous one), on the active states."""
-        act = self._active_idx()
-        full = len(act) == self.dim
-        local = np.full(self.dim, -1, dtype=np.int64)
-        local[act] = np.arange(len(act))
-        Pa = self.P if full else self.P[np.ix_(act, act)]
+        chunk linearized at the state left by the previous one), on the active states.
+
+        A local update first lays the state out along the graph order (:meth:`_lay_out`),
+        so the active states are the leading block of ``P`` (a view, updated in place)."""
         chunk = UPDATE_CHUNK
         if self.local_update:
             order = self._graph_order(ia, ib)
             t, ia, ib, z = t[order], ia[order], ib[order], z[order]
             chunk = LOCAL_CHUNK
+            self._lay_out()
+            act = np.arange(self._n_layout_active)
+        else:
+            act = self._active_idx()
+        full = len(act) == self.dim
+        in_place = full or self.local_update
+        local = np.full(self.dim, -1, dtype=np.int64)
+        local[act] = np.arange(len(act))
+        na = len(act)
+        Pa = (self.P if full else self.P[:na, :na] if self.local_update
+              else self.P[np.ix_(act, act)])
         changed = False
         for k in range(0, len(t), chunk):
             sl = slice(k, k + chunk)
             dx = self._update_chunk(t[sl], ia[sl], ib[sl], z[sl], local, Pa)
             if dx is not None:
                 changed = True
-                if full:
-                    self.x += dx
+                if in_place:
+                    self.x[:na] += dx
                 else:
                     self.x[act] += dx
-        if changed and not full:
+        if changed and not in_place:
             self.P[np.ix_(act, act)] = Pa
         self._reacquire()
+
+    def _lay_out(self) -> None:
+        """Local updates: order the states along the graph order of :meth:`_graph_order`.
+
+        The active states (:meth:`_active_idx`) come first, those of each node together
+        (position, velocity when driving, per-node bias) in the nodes' rank order, then the
+        states of no node (common or per-pair biases); the parked velocities last.  A chunk
+        of ranges sorted along that order touches a few contiguous runs of states, which
+        BLAS reads and updates in place (no row gathers or scatters of ``P``).  Re-done
+        (one permutation of ``x`` and ``P``) only when the order or the set of driving
+        nodes changes; the index arrays of :data:`STATE_INDEX_ATTRS` follow the states."""
+        key = self._rank.tobytes() + self.moving.tobytes()
+        if key == self._layout_key:
+            return
+        n = len(self.nodes)
+        owner = np.full(self.dim, n, dtype=np.int64)
+        owner[self.pos_idx] = np.arange(n)[:, None]
+        has_v = self.vel_idx[:, 0] >= 0
+        owner[self.vel_idx[has_v]] = np.flatnonzero(has_v)[:, None]
+        if self.cfg.bias == "per_node":
+            owner[self.bias_idx] = np.arange(n)
+        active = np.zeros(self.dim, dtype=bool)
+        active[self._active_idx()] = True
+        # ties keep the current order (a node's states, the per-pair biases' layout)
+        perm = np.lexsort((np.arange(self.dim), np.append(self._rank, n)[owner], ~active))
+        new_index = np.empty(self.dim, dtype=np.int64)
+        new_index[perm] = np.arange(self.dim)
+        self.x = self.x[perm]
+        self.P = self.P[np.ix_(perm, perm)]
+        for name in STATE_INDEX_ATTRS:
+            idx = getattr(self, name)
+            setattr(self, name, np.where(idx >= 0, new_index[np.maximum(idx, 0)], idx))
+        self._n_layout_active = int(active.sum())
+        self._layout_key = key
 
     def _graph_order(self, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Order of the slice's ranges along a reverse Cuthill-McKee order of the window's
@@ -685,23 +742,28 @@ class RangeTracker:
         kk = hc.shape[1]
 
         nu = z - (d + self._bias_of(ia, ib))
+        runs: list[tuple[int, int]] = []
         if self.local_update:
-            # H P (m, n_active) = H_w P_w.: H restricted to the w states the chunk touches
-            # (dense, m x w) times one gather of those w rows of P: one BLAS product
-            # instead of K row gathers of m rows (w is well below K m in a local update,
-            # whose chunks share nodes; not in the dense filter's chunks)
-            touched, inv = np.unique(hc, return_inverse=True)
-            w = len(touched)
-            Hw = np.bincount((np.arange(m)[:, None] * w + inv.reshape(m, kk)).ravel(),
-                             weights=hv.ravel(), minlength=m * w).reshape(m, w)
-            HP = Hw @ Pa[touched]
+            from covis.localization._schmidt_jit import sparse_gram, sparse_rows_product
+
+            # the runs of contiguous states the chunk touches (state order of _lay_out;
+            # gaps up to RUN_GAP merged), U their states; H P and H P H^T sparse (K m n)
+            touched = np.unique(hc)
+            cut = np.flatnonzero(np.diff(touched) > RUN_GAP + 1)
+            starts = touched[np.r_[0, cut + 1]].tolist()
+            stops = (touched[np.r_[cut, len(touched) - 1]] + 1).tolist()
+            runs = list(zip(starts, stops, strict=True))
+            U = np.concatenate([np.arange(a, b) for a, b in runs])
+            HP = sparse_rows_product(hc, hv, Pa)
+            HPH = sparse_gram(HP, hc, hv)
+            hph = np.diag(HPH).copy()
         else:
             # H P (m, n_active): K row gathers of P (H has K entries per row)
             HP = hv[:, :1] * Pa[hc[:, 0]]
             for k in range(1, kk):
                 if hv[:, k].any():  # (velocity entries are all zero in a parked chunk)
                     HP += hv[:, k:k + 1] * Pa[hc[:, k]]
-        hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
+            hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
         s_diag = hph + R + self.cfg.pair_error_sigma_m**2
@@ -718,7 +780,7 @@ class RangeTracker:
         HPk, nuk = HP[ok], nu[ok]
         hck, hvk = hc[ok], hv[ok]
         if self.local_update:
-            S = Hw[ok] @ HPk[:, touched].T      # H P H^T
+            S = HPH[np.ix_(ok, ok)]
         else:
             S = np.zeros((len(nuk), len(nuk)))
             for k in range(kk):     # S = H (H P)^T, K column gathers of H P
@@ -730,22 +792,29 @@ class RangeTracker:
         except linalg.LinAlgError:
             return None
         # S^-1 explicitly (m^3, m < n), then general products (faster in BLAS than the
-        # triangular solves of L^-1 H P): G = S^-1 H P, P -= (H P)^T G
+        # triangular solves of L^-1 H P)
         Sinv, info = linalg.lapack.dpotri(L, lower=1)   # S^-1 from its Cholesky factor
         if info != 0:
             return None
         Sinv = np.tril(Sinv) + np.tril(Sinv, -1).T
-        G = Sinv @ HPk
         if not self.local_update:
+            G = Sinv @ HPk      # P -= (H P)^T S^-1 H P
             Pa -= HPk.T @ G
             return np.asarray(G.T @ nuk)
-        # Schmidt update: only the touched states l move; rows (and by symmetry columns)
-        # l of P get the exact downdate, P_oo is kept: P_l. -= (H P_.l)^T S^-1 H P
-        cols = np.unique(hck)
-        Pa[cols, :] -= HPk[:, cols].T @ G
-        Pa[:, cols] = Pa[cols, :].T
+        # Schmidt update: only the states U of the runs move, with their rows K_U =
+        # (H P_.U)^T S^-1 of the gain; rows (and by symmetry columns) U of P get the
+        # exact downdate P_U. -= K_U H P, P_oo is kept
+        from covis.localization._schmidt_jit import rows_to_columns
+
+        K = HPk[:, U].T @ Sinv
         dx = np.zeros(Pa.shape[0])
-        dx[cols] = G[:, cols].T @ nuk
+        off = 0
+        for a, b in runs:
+            Pa[a:b] -= K[off:off + b - a] @ HPk
+            dx[a:b] = K[off:off + b - a] @ nuk
+            off += b - a
+        for a, b in runs:
+            rows_to_columns(Pa, a, b)
         return dx
 
     def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
@@ -911,12 +980,7 @@ class RangeTracker:
                          ]).reshape(-1, 2)
         collinear = len(anchors) < 3 or bool(
             np.linalg.svd(a_xy - a_xy.mean(axis=0), compute_uv=False)[1] < 0.05)
-        key = np.sort(pairs[:, 0] * n + pairs[:, 1]).tobytes()
-        if key not in self._graph_cache:
-            if len(self._graph_cache) > 256:
-                self._graph_cache.clear()
-            self._graph_cache[key] = window_graph_state(n, pairs, anchors, collinear)
-        graph_state, flip = self._graph_cache[key]
+        graph_state, flip = self._graph_cache.state(pairs, collinear)
         bad = self._inconsistent(horizon)
         residual = {names[i]: float(np.linalg.norm(
             (self.x[self.pos_idx[i]] - np.asarray(self.nodes[i].position_xyz[:2]))  # type: ignore[index]
@@ -996,14 +1060,19 @@ class RangeTracker:
         key = np.sort(node * (2.0 * c) + np.minimum(np.concatenate([nis, nis]), c))
         cnt = np.bincount(node, minlength=n)
         bounds = np.concatenate([[0], np.cumsum(cnt)])
-        bad: list[int] = []
-        for i in np.flatnonzero(cnt >= 5):
-            lo, hi = bounds[i] + (cnt[i] - 1) // 2, bounds[i] + cnt[i] // 2
-            limit = self.cfg.nis_factor * _median_nis_limit(int(cnt[i]), self.cfg.chi2_alpha)
-            if 0.5 * float(key[lo] + key[hi]) - i * 2.0 * c > limit:
-                bad.append(int(i))
-        return bad
+        sel = np.flatnonzero(cnt >= 5)
+        med = 0.5 * (key[bounds[sel] + (cnt[sel] - 1) // 2] + key[bounds[sel] + cnt[sel] // 2])
+        limit = self.cfg.nis_factor * self._nis_limits(cnt[sel])
+        return [int(i) for i in sel[med - sel * 2.0 * c > limit]]
 
+    def _nis_limits(self, counts: np.ndarray) -> np.ndarray:
+        """:func:`median_nis_limit` of each count (the new ones in one vectorized call)."""
+        memo = self._nis_limit_memo
+        new = [k for k in np.unique(counts).tolist() if k not in memo]
+        if new:
+            memo.update(zip(new, median_nis_limits(new, self.cfg.chi2_alpha).tolist(),
+                            strict=True))
+        return np.array([memo[k] for k in counts.tolist()])
 
 def track(nodes: Sequence[TrackerNode], ranges: Iterable[RangeSample], epoch_ns: int, *,
           config: TrackerConfig | None = None,

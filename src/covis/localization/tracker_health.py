@@ -29,7 +29,8 @@ from scipy.sparse.csgraph import connected_components
 
 from covis.graph import generically_rigid, globally_rigid, rigid_components
 
-__all__ = ["flippable_nodes", "median_nis_limit", "window_graph_state"]
+__all__ = ["WindowGraphCache", "flippable_nodes", "median_nis_limit", "median_nis_limits",
+           "window_graph_state"]
 
 #: beyond this many nodes the 2-separator search is skipped (O(N^2) component searches)
 MAX_SEPARATOR_NODES = 60
@@ -48,6 +49,15 @@ def median_nis_limit(n_samples: int, alpha: float = 1e-3) -> float:
     n = max(int(n_samples), 1)
     k = (n + 1) // 2
     return float(chi2.ppf(beta.ppf(1.0 - alpha, k, n + 1 - k), 1))
+
+
+def median_nis_limits(n_samples: npt.ArrayLike, alpha: float = 1e-3) -> npt.NDArray[np.float64]:
+    """:func:`median_nis_limit` of each count in ``n_samples``, in one vectorized call."""
+    from scipy.stats import beta, chi2
+
+    n = np.maximum(np.asarray(n_samples, dtype=np.int64), 1)
+    k = (n + 1) // 2
+    return np.asarray(chi2.ppf(beta.ppf(1.0 - alpha, k, n + 1 - k), 1), dtype=np.float64)
 
 
 def _components_without(n: int, edges: npt.NDArray[np.int64], removed: Sequence[int]
@@ -96,26 +106,93 @@ def flippable_nodes(n_nodes: int, edges: npt.ArrayLike, fixed: Sequence[int] = (
     return sorted(out)
 
 
-def window_graph_state(n_nodes: int, edges: npt.ArrayLike, anchors: Sequence[int],
-                       anchors_collinear: bool, *, list_flips: bool = True
-                       ) -> tuple[str, list[int]]:
-    """('UNIQUE' | 'AMBIGUOUS' | 'NOT_RIGID', flippable nodes) of the window's graph.
-
-    Anchor pairs are joined; with one or two anchors (or collinear ones) the gauge is not
-    pinned, so the state is judged on the anchor-free graph (positions up to a motion).
-    ``list_flips=False`` skips the search for the flippable nodes (state only).
-    """
+def _with_anchor_pairs(edges: npt.ArrayLike, anchors: Sequence[int]
+                       ) -> tuple[npt.NDArray[np.int64], list[int]]:
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     a = sorted(set(int(v) for v in anchors))
     if len(a) >= 2:
         extra = np.array(list(itertools.combinations(a, 2)), dtype=np.int64)
         e = np.unique(np.sort(np.vstack([e, extra]), axis=1), axis=0)
+    return e, a
+
+
+def _rigidity(n_nodes: int, e: npt.NDArray[np.int64]) -> str:
+    """'NOT_RIGID', 'GLOBAL' (globally rigid) or 'AMBIGUOUS' (rigid, not globally)."""
     if len(e) == 0 or not generically_rigid(n_nodes, e):
-        return "NOT_RIGID", []
-    if globally_rigid(n_nodes, e):
-        if 0 < len(a) < 3 or (len(a) >= 3 and anchors_collinear):
-            # gauge from the anchors is incomplete: a reflection (and with one anchor a
-            # rotation) is left; the relative layout is still unique
-            return "UNIQUE_RELATIVE", []
-        return "UNIQUE", []
-    return "AMBIGUOUS", (flippable_nodes(n_nodes, e, fixed=a) if list_flips else [])
+        return "NOT_RIGID"
+    return "GLOBAL" if globally_rigid(n_nodes, e) else "AMBIGUOUS"
+
+
+def _state_of(rigidity: str, n_anchors: int, anchors_collinear: bool) -> str:
+    if rigidity != "GLOBAL":
+        return rigidity
+    if 0 < n_anchors < 3 or (n_anchors >= 3 and anchors_collinear):
+        # gauge from the anchors is incomplete: a reflection (and with one anchor a
+        # rotation) is left; the relative layout is still unique
+        return "UNIQUE_RELATIVE"
+    return "UNIQUE"
+
+
+def window_graph_state(n_nodes: int, edges: npt.ArrayLike, anchors: Sequence[int],
+                       anchors_collinear: bool, *, list_flips: bool = True
+                       ) -> tuple[str, list[int]]:
+    """('UNIQUE' | 'UNIQUE_RELATIVE' | 'AMBIGUOUS' | 'NOT_RIGID', flippable nodes) of the
+    window's graph.
+
+    Anchor pairs are joined; with one or two anchors (or collinear ones) the gauge is not
+    pinned, so the state is judged on the anchor-free graph (positions up to a motion).
+    ``list_flips=False`` skips the search for the flippable nodes (state only).
+    """
+    e, a = _with_anchor_pairs(edges, anchors)
+    state = _state_of(_rigidity(n_nodes, e), len(a), anchors_collinear)
+    flips = flippable_nodes(n_nodes, e, fixed=a) if state == "AMBIGUOUS" and list_flips else []
+    return state, flips
+
+
+class WindowGraphCache:
+    """:func:`window_graph_state` for one team (fixed nodes and anchors), memoized.
+
+    The answer of an edge set seen before is looked up (by its sorted pair codes).  Global
+    rigidity is monotone (a graph that contains a globally rigid graph on the same nodes
+    is globally rigid: 3-connectivity and redundant rigidity survive added edges), so an
+    edge set that contains the last one found globally rigid is answered without the
+    pebble game: in a steady team every window holds the same pairs or more.
+    """
+
+    def __init__(self, n_nodes: int, anchors: Sequence[int], max_entries: int = 256) -> None:
+        self.n_nodes = n_nodes
+        self.anchors = sorted(set(int(v) for v in anchors))
+        self.max_entries = max_entries
+        self._memo: dict[bytes, tuple[str, list[int] | None]] = {}
+        self._global_codes: npt.NDArray[np.int64] | None = None
+
+    def state(self, edges: npt.ArrayLike, anchors_collinear: bool, *, list_flips: bool = True
+              ) -> tuple[str, list[int]]:
+        """As :func:`window_graph_state` on ``edges`` (node pairs, any order)."""
+        n = self.n_nodes
+        e = np.sort(np.asarray(edges, dtype=np.int64).reshape(-1, 2), axis=1)
+        codes = np.unique(e[:, 0] * n + e[:, 1])
+        key = codes.tobytes()
+        hit = self._memo.get(key)
+        if hit is None:
+            g = self._global_codes
+            if g is not None and len(codes) >= len(g) and bool(
+                    np.all(codes[np.minimum(np.searchsorted(codes, g), len(codes) - 1)] == g)):
+                hit = ("GLOBAL", [])
+            else:
+                ea, _ = _with_anchor_pairs(e, self.anchors)
+                hit = (_rigidity(n, ea), None)
+                if hit[0] == "GLOBAL":
+                    self._global_codes = codes
+            if len(self._memo) >= self.max_entries:
+                self._memo.clear()
+            self._memo[key] = hit
+        rigidity, flips = hit
+        state = _state_of(rigidity, len(self.anchors), anchors_collinear)
+        if state != "AMBIGUOUS" or not list_flips:
+            return state, []
+        if flips is None:
+            ea, _ = _with_anchor_pairs(e, self.anchors)
+            flips = flippable_nodes(n, ea, fixed=self.anchors)
+            self._memo[key] = (rigidity, flips)
+        return state, list(flips)

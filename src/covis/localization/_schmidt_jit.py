@@ -73,3 +73,14 @@ def rows_to_columns(P: np.ndarray, a: int, b: int) -> None:
             for c in range(a, b):
                 for r in range(r0, r1):
                     P[r, c] = P[c, r]
+
+
+def warm_up() -> None:
+    """Load (or compile) every kernel for the array layouts the tracker passes (the whole
+    covariance and a leading block of it), so that the first update does not pay it."""
+    P = np.eye(4)
+    hc = np.zeros((1, 1), dtype=np.int64)
+    hv = np.ones((1, 1))
+    for Pa in (P, P[:3, :3]):
+        sparse_gram(sparse_rows_product(hc, hv, Pa), hc, hv)
+        rows_to_columns(Pa, 0, 1)

@@ -31,7 +31,9 @@ Protocol.
    (the first seconds have every node in the driving model; target: processing time <=
    recording time).  Baseline: the per-epoch solver on the same ranges (20 nodes); for
    200 nodes the tracker's default local (Schmidt) update against the dense filter on the
-   same ranges (time and aligned RMSE after 1 s).  Load average reported with the numbers.
+   same ranges (time and aligned RMSE after 1 s); the one-off load of the local update's
+   compiled kernels is done before the timed runs and reported apart.  Load average
+   reported with the numbers.
 """
 
 from __future__ import annotations
@@ -488,6 +490,13 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     # state updated by every range) runs on the same ranges, interleaved, for its
     # accuracy and time
     speed200: dict[str, Any] = {}
+    # the local update's compiled kernels load (or compile) once per process: outside
+    # the timed runs, reported apart
+    tic = time.process_time()
+    from covis.localization._schmidt_jit import warm_up
+
+    warm_up()
+    speed200["kernel_warm_up_cpu_s"] = time.process_time() - tic
     for duration in (3.0, 10.0):
         p200, big = _knn_ranges(rng, 200, 10, 10.0, duration)
         names200 = [str(i) for i in range(200)]

@@ -641,6 +641,11 @@ class RangeTracker:
         key = self._rank.tobytes() + self.moving.tobytes()
         if key == self._layout_key:
             return
+        unmapped = {k for k, v in vars(self).items() if k.endswith("_idx")
+                    and isinstance(v, np.ndarray)} - set(STATE_INDEX_ATTRS)
+        if unmapped:    # a state index array the re-layout would leave pointing elsewhere
+            raise LocalizationError(f"state index arrays {sorted(unmapped)} missing from "
+                                    "STATE_INDEX_ATTRS")
         n = len(self.nodes)
         owner = np.full(self.dim, n, dtype=np.int64)
         owner[self.pos_idx] = np.arange(n)[:, None]

@@ -8,7 +8,12 @@ Protocol.
    every epoch after the first 2 s.  Baseline: per-epoch multilateration (latest range
    of each pair within 0.2 s, Gauss-Newton) with the same survey, the known carrier
    height and a fixed 0.4 m offset.  Targets: RMSE < 0.10 m outside, < 0.12 m inside, and
-   <= 0.7x the baseline; localized fraction >= 0.9.
+   <= 0.7x the baseline; localized fraction >= 0.9.  Diagnostics in the summary
+   (evaluation only): per tag-anchor pair the residual against the truth split into a
+   constant, a function of the along-track position and a fast part
+   (``pair_residuals``), and baseline variants (window, solver, free height, the other
+   node 3/4 mapping, offsets, and the per-pair offsets read off the truth as a ceiling:
+   ``baseline_variants_rmse_m``).
 2. TIERS case 4 test 1 (parked robots) with configs/tiers-uwb-case4.yaml unchanged:
    antenna-frame evaluation (one lever arm fitted jointly with per-epoch alignments,
    leave-one-robot-out figures; evaluation only), epochs after the first 5 s.  Baseline:
@@ -38,6 +43,7 @@ Protocol.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -153,26 +159,52 @@ def _latest_per_epoch(ranges: Sequence[RangeSample], window_ns: int
 
 
 def baseline_multilateration(ranges: Sequence[RangeSample], nodes: Sequence[TrackerNode],
-                             offset_m: float = 0.4) -> list[tuple[int, dict[str, np.ndarray]]]:
-    """Per epoch: each free node multilaterated from its anchors (survey, fixed offset)."""
+                             offset_m: float = 0.4, *, window_ns: int = NS // 5,
+                             solver: str = "gauss_newton",
+                             pair_offsets_m: dict[tuple[str, str], float] | None = None
+                             ) -> list[tuple[int, dict[str, np.ndarray]]]:
+    """Per epoch: each free node multilaterated from its anchors (survey, fixed offset).
+
+    ``solver``: ``gauss_newton`` (planar, known height: the baseline), ``linear`` (the
+    linearized least squares alone) or ``free_height`` (3D Gauss-Newton, height free,
+    horizontal part kept).  ``pair_offsets_m`` (node, anchor) -> offset replaces the fixed
+    offset (a diagnostic: the per-pair offsets read off the truth are a ceiling, not a
+    method)."""
     anchors = {n.name: n for n in nodes if n.position_xyz is not None}
     free = [n for n in nodes if n.position_xyz is None]
     out = []
-    for t, latest in _latest_per_epoch(ranges, NS // 5):
+    for t, latest in _latest_per_epoch(ranges, window_ns):
         est = {}
         for f in free:
-            ref, rr = [], []
+            ref, rr, r3 = [], [], []
             for a, an in anchors.items():
                 r = latest.get((min(a, f.name), max(a, f.name)))
                 if r is None:
                     continue
                 assert an.position_xyz is not None
                 dz = f.height_m - an.position_xyz[2]
-                rc = r - offset_m
-                ref.append(an.position_xyz[:2])
+                rc = r - (pair_offsets_m[(f.name, a)] if pair_offsets_m else offset_m)
+                ref.append(an.position_xyz)
+                r3.append(rc)
                 rr.append(math.sqrt(max(rc * rc - dz * dz, 1e-6)))
-            if len(ref) >= 3:
-                p = multilaterate(np.array(ref), np.array(rr))
+            if len(ref) < 3:
+                continue
+            ref_a = np.array(ref)
+            if solver == "linear":
+                a_m = 2.0 * (ref_a[1:, :2] - ref_a[0, :2])
+                b_v = (rr[0] ** 2 - np.array(rr[1:]) ** 2 + np.sum(ref_a[1:, :2] ** 2, axis=1)
+                       - np.sum(ref_a[0, :2] ** 2))
+                est[f.name] = np.linalg.lstsq(a_m, b_v, rcond=None)[0]
+            elif solver == "free_height":
+                from scipy.optimize import least_squares
+
+                r3_a = np.array(r3)
+                x = least_squares(lambda x, ref_a=ref_a, r3_a=r3_a:
+                                  np.linalg.norm(ref_a - x, axis=1) - r3_a,
+                                  np.r_[ref_a[:, :2].mean(axis=0), f.height_m + 0.5]).x
+                est[f.name] = x[:2]
+            else:
+                p = multilaterate(ref_a[:, :2], np.array(rr))
                 if p is not None:
                     est[f.name] = p
         out.append((t, est))
@@ -251,6 +283,56 @@ def _est_rows(est: Sequence[TrackerEstimate]) -> list[tuple[int, dict[str, np.nd
 
 
 # ---- 1. case 2 -----------------------------------------------------------------------
+def pair_residuals(ranges: Sequence[RangeSample], nodes: Sequence[TrackerNode],
+                   truth: dict[str, np.ndarray], truth_topics: dict[str, str],
+                   bin_m: float = 0.5) -> dict[str, dict[str, float]]:
+    """Per tag-anchor pair, range - |tag (mocap, 3D) - anchor (survey)| (evaluation only).
+
+    Split into: the pair's median (a constant offset), the spread of the medians of
+    ``bin_m`` bins of the tag's along-track coordinate (a function of where the tag is),
+    how well that function repeats between the two directions of travel (RMS of the
+    outbound minus the return median of a bin: small when the error is a function of
+    position, not of time), and the RMS around the bin medians (the fast part)."""
+    anchors = {n.name: n for n in nodes if n.position_xyz is not None}
+    out: dict[str, dict[str, float]] = {}
+    for tag, topic in truth_topics.items():
+        tr = truth[topic]
+        tr = tr[np.r_[True, np.diff(tr[:, 0]) > 0]]    # (repeated mocap stamps)
+        xy = tr[:, 1:3] - tr[:, 1:3].mean(axis=0)
+        axis = np.linalg.svd(xy, full_matrices=False)[2][0]
+        along = xy @ axis
+        vel = np.gradient(along, tr[:, 0] / NS)
+        for a, an in anchors.items():
+            rs = [r for r in ranges if {r.a, r.b} == {tag, a}
+                  and tr[0, 0] <= r.t_ns <= tr[-1, 0]]
+            if len(rs) < 20:
+                continue
+            assert an.position_xyz is not None
+            t = np.array([r.t_ns for r in rs], dtype=float)
+            p = np.stack([np.interp(t, tr[:, 0], tr[:, k]) for k in (1, 2, 3)], axis=1)
+            res = np.array([r.range_m for r in rs]) - np.linalg.norm(
+                p - np.asarray(an.position_xyz), axis=1)
+            s_along = np.interp(t, tr[:, 0], along)
+            direction = np.interp(t, tr[:, 0], vel)
+            moving = np.abs(direction) > 0.05
+            b = np.floor(s_along / bin_m).astype(np.int64)
+            med = float(np.median(res))
+            bin_med, fast, repeat = [], [], []
+            for k in np.unique(b[moving]):
+                m = moving & (b == k)
+                bm = float(np.median(res[m]))
+                bin_med.append(bm)
+                fast.extend((res[m] - bm).tolist())
+                fw, bw = m & (direction > 0), m & (direction < 0)
+                if fw.sum() >= 10 and bw.sum() >= 10:
+                    repeat.append(float(np.median(res[fw]) - np.median(res[bw])))
+            out[f"{tag}-{a}"] = {
+                "median_m": med, "rms_around_median_m": _rms(res - med),
+                "position_part_std_m": float(np.std(bin_med)) if bin_med else math.nan,
+                "pass_repeat_rms_m": _rms(repeat), "fast_rms_m": _rms(fast)}
+    return out
+
+
 def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     for folder, layout, target in (("outside-line_2", "outside", 0.10),
                                    ("inside-over_parallel_2", "inside", 0.12)):
@@ -279,6 +361,26 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
             return out
 
         r_tr, r_base = _rms(errors(_est_rows(est))), _rms(errors(base))
+        # why the quoted baseline figure is (not) reproduced, and the per-pair error
+        # budget: baseline variants and the truth-read per-pair offsets (a ceiling)
+        resid = pair_residuals(ranges, nodes, truth, truth_topics)
+        swapped = [dataclasses.replace(n, position_xyz=next(
+            m.position_xyz for m in nodes if m.name == {"3": "4", "4": "3"}[n.name]))
+            if n.name in ("3", "4") else n for n in nodes]
+        oracle = {(k.split("-")[0], k.split("-")[1]): v["median_m"] for k, v in resid.items()}
+        variants = {
+            "window_0.1s": baseline_multilateration(ranges, nodes, 0.4, window_ns=NS // 10),
+            "linearized_ls": baseline_multilateration(ranges, nodes, 0.4, solver="linear"),
+            "free_height_3d": baseline_multilateration(ranges, nodes, 0.4,
+                                                       solver="free_height"),
+            "nodes_3_4_swapped": baseline_multilateration(ranges, swapped, 0.4),
+            "offset_0.3": baseline_multilateration(ranges, nodes, 0.3),
+            "offset_0.5": baseline_multilateration(ranges, nodes, 0.5),
+            "ceiling_truth_pair_offsets": baseline_multilateration(
+                ranges, nodes, pair_offsets_m=oracle),
+        }
+        variant_rmse = {k: _rms(errors(v)) for k, v in variants.items()}
+        variant_rmse["from_t0"] = _rms(errors(base, t0 - 10 * NS))
         loc = [(e.t_ns, e.positions_xy) for e in est if e.state is TrackerState.LOCALIZED]
         frac = _localized_fraction(est, t0, 2.0)
         ratio = r_tr / r_base
@@ -297,6 +399,7 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
             "anchor_residual_sigma": last.anchor_residual_sigma, "cpu_s": cpu,
             "ranges": len(ranges),
             "baseline_quoted_m": 0.21 if layout == "outside" else 0.18,
+            "baseline_variants_rmse_m": variant_rmse, "pair_residuals": resid,
         }
 
 

@@ -844,6 +844,7 @@ class TeamNode:
         self._snapshot: Snapshot | None = None   # received, not yet installed (drive thread)
         self._snapshot_due = False                # active: a request to answer
         self._snapshot_taken_ns = 0               # active: when it last began a snapshot
+        self._snapshot_done_ns = -(1 << 62)       # active: when its last one was out
         self._other_snapshotting = False          # the other's last health: sending one
         self._sending = threading.Event()         # active: a snapshot's chunks going out
         self._recent: deque[Any] = deque(maxlen=self.cfg.handover_replay_epochs)
@@ -947,9 +948,13 @@ class TeamNode:
         now = self._now_ns()
         for rec in self._req_r.take():
             who = request_of(rec.msg)
-            # a request that arrived before the last snapshot was taken is answered by it
+            # a request that arrived before the last snapshot was taken, or just after it
+            # went out (sent while it was on the way), is answered by that one: a joining
+            # instance that still has none asks again `handover_retry_s` after the last chunk
             if (who is not None and who != self.name and self.active
-                    and not self._sending.is_set() and rec.recv_ns > self._snapshot_taken_ns):
+                    and not self._sending.is_set() and rec.recv_ns > self._snapshot_taken_ns
+                    and rec.recv_ns > self._snapshot_done_ns
+                    + self.cfg.handover_retry_s * 0.5e9):
                 self._snapshot_due = True        # sent after the next step (drive thread)
         if not self._want_snapshot:
             return
@@ -1065,6 +1070,7 @@ class TeamNode:
                           type(exc).__name__, exc)
                 return
             finally:
+                self._snapshot_done_ns = self._now_ns()
                 self._sending.clear()
             log.warning("%s: sent the mission state of epoch %.3f s (%d bytes; pickled in "
                         "%.2f s, written in %.2f s%s)", self.name, t_ns * 1e-9, len(blob),

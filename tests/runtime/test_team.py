@@ -310,9 +310,8 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
                         if r[0] > t_back and r[1].get("instance") == "team"]
             t_kill = time.time_ns()
             os.kill(pids["standby"], signal.SIGKILL)
-            # a cold process: its first epoch waits for the clock's next tick (3 s without
-            # health) and its mission's first steps (lazy imports): 7-13 s measured, more
-            # on a starved machine; the bound only catches a node that never takes over
+            # warmed up and a hot standby by now: 1.01-1.03 s measured at load 16-22 (a cold
+            # one took 7-13 s); the bound only catches a node that never takes over
             again = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
             assert again is not None, "".join(back_lines[-20:])
             print(f"restarted team took over {(again[0] - t_kill) * 1e-9:.3f} s after the "

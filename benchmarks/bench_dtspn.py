@@ -17,7 +17,12 @@ number 1 of each n / delta / V stratum: 60 instances).
 The instances are split once into a tuning half and a held-out half
 (``benchmarks/dtspn_split.json``: 5 of the 10 instances of every stratum, seeded);
 search settings (``DtspnSettings``) are chosen on the tuning half only and the summary
-reports both halves and all 600. ``COVIS_BENCH_DTSPN_HALF=tune|held_out`` runs one half.
+reports both halves and all 600. ``COVIS_BENCH_DTSPN_HALF=tune|held_out`` runs one half;
+``COVIS_BENCH_DTSPN_NUMBERS=1,2`` only those instance numbers (of 1..10 per stratum).
+
+Every instance's record is appended to ``out/bench/NAME_progress.jsonl`` as soon as it
+is solved; with ``COVIS_BENCH_DTSPN_RESUME=1`` the instances recorded there are not run
+again and the summary covers them all (a long run survives an interruption).
 """
 
 from __future__ import annotations
@@ -78,13 +83,24 @@ def run() -> BenchResult:
     warm = np.array([[0.0, 0.0], [3.0, 0.4], [6.0, -0.3], [9.0, 0.2], [12.0, 0.0], [6.0, 4.0]])
     solve_dtspn(warm, np.array([0.5, 0.8, 0.8, 0.6, 0.5, 0.5]), 1.0, time_limit_s=2.0,
                 rng=np.random.default_rng(SEED), clock=time.process_time)
+    numbers = {int(v) for v in os.environ.get("COVIS_BENCH_DTSPN_NUMBERS", "").split(",") if v}
+    if quick:
+        numbers = {1}
+    name = "dtspn_quick" if quick else "dtspn"
+    progress = OUT_DIR / f"{name}_progress.jsonl"
     records: list[dict[str, Any]] = []
+    if os.environ.get("COVIS_BENCH_DTSPN_RESUME", "") not in ("", "0") and progress.exists():
+        records = [json.loads(line) for line in progress.read_text().splitlines() if line.strip()]
+    elif progress.exists():
+        progress.unlink()
+    done = {r["instance"] for r in records}
+    progress.parent.mkdir(parents=True, exist_ok=True)
     for path in files:
-        if only and half_of[path.stem] != only:
+        if (only and half_of[path.stem] != only) or path.stem in done:
             continue
         _, n_s, num_s, delta_s, v_s = path.stem.split("-")
         key = (int(n_s), int(num_s), int(delta_s), int(v_s))
-        if quick and key[1] != 1:
+        if numbers and key[1] not in numbers:
             continue
         ref = refs[key]
         centers, radii = parse_disk_instance(path.read_text(), source=str(path))
@@ -97,7 +113,9 @@ def run() -> BenchResult:
         records.append({"instance": path.stem, "half": half_of[path.stem], "n": key[0], "delta": key[2] / 100, "V": key[3],
                         "length": tour.length, "ub": ref["ub"], "lb": ref["lb"],
                         "gap_pct": 100.0 * (tour.length / ref["ub"] - 1.0), "time_s": elapsed,
-                        "cpu_s": cpu})
+                        "cpu_s": cpu, "load_1min": os.getloadavg()[0]})
+        with progress.open("a") as fh:  # appended line by line: survives an interruption
+            fh.write(json.dumps(records[-1]) + "\n")
 
     groups: dict[tuple[int, float, int], list[dict[str, Any]]] = defaultdict(list)
     for r in records:
@@ -120,12 +138,12 @@ def run() -> BenchResult:
         gaps = np.array([r["gap_pct"] for r in records if r["delta"] == d])
         by_delta.append({"delta": d, "mean_gap_pct": round(float(gaps.mean()), 3),
                          "worst_gap_pct": round(float(gaps.max()), 3)})
-    name = "dtspn_quick" if quick else "dtspn"
     per_instance_path = OUT_DIR / f"{name}_instances.json"
     write_atomic(per_instance_path, json.dumps(records, indent=1))
     all_gaps = np.array([r["gap_pct"] for r in records])
     all_times = np.array([r["time_s"] for r in records])
     all_cpu = np.array([r["cpu_s"] for r in records])
+    loads = [r["load_1min"] for r in records if "load_1min" in r]
     worst = max(records, key=lambda r: r["gap_pct"])
     worst5 = sorted(records, key=lambda r: -r["gap_pct"])[:5]
     return BenchResult(
@@ -143,6 +161,8 @@ def run() -> BenchResult:
             "worst_5": [(r["instance"], round(r["gap_pct"], 3)) for r in worst5],
             "clock": "wall" if clock_name == "wall" else "cpu (process_time)",
             "load_average_before_after": [list(load_before), list(os.getloadavg())],
+            "load_1min_median_min_max": [float(np.median(loads)), float(np.min(loads)),
+                                         float(np.max(loads))] if loads else None,
             "mean_cpu_s": float(all_cpu.mean()),
             "max_cpu_s": float(all_cpu.max()),
             "instances_below_ub": int(np.sum(all_gaps < 0)),

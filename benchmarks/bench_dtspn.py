@@ -71,7 +71,10 @@ def run() -> BenchResult:
     folder = SHARED_DATA / "dtspn-behdani"
     refs = _references(folder)
     quick = os.environ.get("COVIS_BENCH_QUICK", "") not in ("", "0")
-    files = sorted((folder / "instances").glob("dtspn-*.txt"))
+    # instance number first (all strata of number 1, then 2, ...): a partial run covers
+    # every stratum alike
+    files = sorted((folder / "instances").glob("dtspn-*.txt"),
+                   key=lambda p: (p.stem.split("-")[2], p.stem))
     split = json.loads((Path(__file__).with_name("dtspn_split.json")).read_text())
     half_of = {n: "tune" for n in split["tune"]} | {n: "held_out" for n in split["held_out"]}
     only = os.environ.get("COVIS_BENCH_DTSPN_HALF", "")
@@ -82,6 +85,10 @@ def run() -> BenchResult:
     # line) before the first timed instance: a compile inside it would eat its budget
     warm = np.array([[0.0, 0.0], [3.0, 0.4], [6.0, -0.3], [9.0, 0.2], [12.0, 0.0], [6.0, 4.0]])
     solve_dtspn(warm, np.array([0.5, 0.8, 0.8, 0.6, 0.5, 0.5]), 1.0, time_limit_s=2.0,
+                rng=np.random.default_rng(SEED), clock=time.process_time)
+    # and a larger random one (every kernel of the local search, at the sizes it meets)
+    warm_rng = np.random.default_rng(5)
+    solve_dtspn(warm_rng.uniform(0.0, 20.0, size=(14, 2)), np.ones(14), 1.0, time_limit_s=1.0,
                 rng=np.random.default_rng(SEED), clock=time.process_time)
     numbers = {int(v) for v in os.environ.get("COVIS_BENCH_DTSPN_NUMBERS", "").split(",") if v}
     if quick:

@@ -267,3 +267,29 @@ def test_start_orders_are_distinct_up_to_rotation_and_reversal() -> None:
     same = [np.roll(order, k) for k in range(5)] + [np.roll(order[::-1], k) for k in range(5)]
     assert {_canonical(o) for o in same} == {(0, 3, 2, 1, 4)}
     assert _canonical(np.array([0, 1, 3, 2, 4])) != _canonical(order)
+
+
+def test_merged_disks_lie_inside_every_member() -> None:
+    """The merged start's disks (``_merge_disks``): every point of a merged disk (a dense
+    boundary and the centre, checked by distance to each member's centre) is inside all
+    of its members; the members partition the regions; disjoint disks stay as they are;
+    a disk inside another replaces the pair."""
+    from covis.planning.dtspn.starts import _merge_disks
+
+    rng = np.random.default_rng(3)
+    centers = rng.uniform(0.0, 8.0, size=(25, 2))
+    radii = rng.uniform(0.5, 1.5, size=25)
+    mc, mr, members = _merge_disks(centers, radii)
+    assert sorted(g for grp in members for g in grp) == list(range(25))
+    assert len(members) < 25 and max(len(g) for g in members) >= 4  # dense: 3 levels merge
+    ang = np.linspace(0.0, 2 * math.pi, 361)
+    for c, r, grp in zip(mc, mr, members, strict=True):
+        assert r > 0.0
+        pts = np.vstack([c, c + r * np.c_[np.cos(ang), np.sin(ang)]])
+        for g in grp:
+            assert np.all(np.hypot(*(pts - centers[g]).T) <= radii[g] * (1 + 1e-12) + 1e-12)
+    far = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    fc, fr, fm = _merge_disks(far, np.ones(3))
+    assert fm == [[0], [1], [2]] and np.array_equal(fc, far) and np.array_equal(fr, np.ones(3))
+    nc, nr, nm = _merge_disks(np.array([[0.0, 0.0], [0.3, 0.0]]), np.array([2.0, 0.5]))
+    assert nm == [[0, 1]] and np.allclose(nc, [[0.3, 0.0]]) and np.allclose(nr, [0.5])

@@ -67,3 +67,12 @@ class DtspnSettings:
     each start, each round and before the polish."""
     oropt_grid: int = 8
     """Boundary angles x headings (per dimension) tried for a region that or-opt moves."""
+    cover_first: bool = True
+    """Test for a covered visit (a disk another leg already crosses) before every move of
+    the local search; else only once or-opt and 2-opt find nothing (the test costs about
+    a quarter of an or-opt move at n = 30; on 8 instances with n = 25-30 and delta = 1
+    the two were within the run-to-run spread)."""
+    merged_order: bool = True
+    """Closed tours without a fixed start: first start from the Euclidean TSPN of the
+    overlapping disks merged into disks inside their intersections (a point there
+    touches all of them); the plain Euclidean TSPN does not see that."""

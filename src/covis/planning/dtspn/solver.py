@@ -275,24 +275,30 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
             break
         # 4. perturb the best solution
         state = _perturb(prob, best, rng)
-    log.debug("DTSPN improve: %d rounds, length %.6f", rounds, best.length)
+    log.debug("DTSPN improve: %d rounds, length %.6f at %.3f", rounds, best.length, prob.clock())
     return best
 
 
 def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndarray],
                   rng: np.random.Generator, deadline: float) -> _State:
-    """Covered-region, or-opt and 2-opt moves (first improvement) until none improves.
+    """Or-opt, 2-opt and covered-region moves (first improvement) until none improves
+    (the covered-region test first at every step with ``settings.cover_first``).
 
     Or-opt keeps "don't look" marks: a region is tried again only after a move changed
     the tour near it.
     """
     active = {int(r) for r in state.order}
+    first = prob.settings.cover_first
     while prob.clock() < deadline:
-        new = _try_cover(prob, state)
+        new = _try_cover(prob, state) if first else None
         if new is None:
             new = _try_or_opt(prob, state, cand, rng, deadline, active=active)
         if new is None:
             new = _try_two_opt(prob, state, deadline)
+            if new is not None:
+                active = {int(r) for r in new.order}
+        if new is None and not first:
+            new = _try_cover(prob, state)
             if new is not None:
                 active = {int(r) for r in new.order}
         if new is None:

@@ -22,6 +22,14 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
     if n <= 3:
         return [np.arange(n)]
     orders: list[np.ndarray] = []
+    seen: set[tuple[int, ...]] = set()
+    if prob.settings.merged_order and prob.closed and prob.start is None:
+        # overlapping disks merged into disks inside their intersections: the Euclidean
+        # TSP of those knows that one point can touch several disks
+        merged = _merged_order(prob, rng, 0.1 * time_budget_s)
+        if merged is not None:
+            seen.add(_canonical(merged))
+            orders.append(merged)
     # Euclidean TSP with neighbourhoods over boundary points: several LKH runs (seeds),
     # each order improved by alternation; distinct orders are kept (a Dubins tour of
     # an order is judged only after the DP: the Euclidean length ranks them poorly)
@@ -39,7 +47,6 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
         count = max(1, prob.settings.etspn_starts) if free else 1
         rounds = prob.settings.etspn_rounds if free else 0
         share = (0.25 if rounds else 0.5) * time_budget_s / count
-        seen: set[tuple[int, ...]] = set()
         for _ in range(count):
             seed = int(rng.integers(1, 2**31 - 1))
             tour = solve_gtsp(d, regions, seed=seed, time_limit_s=share)
@@ -69,6 +76,82 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                           time_limit_s=0.25 * time_budget_s)
         orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
     return orders
+
+
+def _merge_disks(centers: np.ndarray, radii: np.ndarray,
+                 levels: int = 3) -> tuple[np.ndarray, np.ndarray, list[list[int]]]:
+    """Greedy merging of overlapping disks into disks inside their intersections.
+
+    Two disks at distance ``d`` with ``d < r_a + r_b`` contain the disk of radius
+    ``(r_a + r_b - d) / 2`` centred in their lens, on the line between the centres
+    (when ``d >= |r_a - r_b|``; else the smaller disk lies inside the larger one and
+    replaces the pair). Pairs are matched greedily, largest inscribed radius first, and
+    the merged disks merged again up to ``levels`` times. Returns the centres, radii and
+    member regions of the merged set: a point in merged disk ``k`` touches every disk
+    of ``members[k]``.
+    """
+    c = centers.copy()
+    r = radii.copy()
+    members: list[list[int]] = [[i] for i in range(c.shape[0])]
+    for _ in range(levels):
+        m = c.shape[0]
+        if m < 2:
+            break
+        i, j = np.triu_indices(m, k=1)
+        d = np.hypot(*(c[j] - c[i]).T)
+        inner = 0.5 * (r[i] + r[j] - d)
+        ok = inner > 0.0
+        if not ok.any():
+            break
+        used = np.zeros(m, dtype=bool)
+        new_c: list[np.ndarray] = []
+        new_r: list[float] = []
+        new_m: list[list[int]] = []
+        for k in np.flatnonzero(ok)[np.argsort(-inner[ok], kind="stable")]:
+            a, b = int(i[k]), int(j[k])
+            if used[a] or used[b]:
+                continue
+            used[a] = used[b] = True
+            if d[k] <= abs(r[a] - r[b]):  # one disk inside the other: the smaller one
+                small = a if r[a] <= r[b] else b
+                new_c.append(c[small])
+                new_r.append(float(r[small]))
+            else:  # the lens' inscribed disk, on the segment between the centres
+                u = (c[b] - c[a]) / d[k]
+                new_c.append(c[a] + (r[a] - inner[k]) * u)
+                new_r.append(float(inner[k]))
+            new_m.append(members[a] + members[b])
+        for rest in np.flatnonzero(~used).tolist():
+            new_c.append(c[rest])
+            new_r.append(float(r[rest]))
+            new_m.append(members[rest])
+        c, r, members = np.array(new_c), np.array(new_r), new_m
+    return c, r, members
+
+
+def _merged_order(prob: _Problem, rng: np.random.Generator,
+                  time_limit_s: float) -> np.ndarray | None:
+    """Order of the Euclidean TSPN of the merged disks (:func:`_merge_disks`), each
+    merged disk expanded into its members; None if no two disks overlap."""
+    c, r, members = _merge_disks(prob.centers, prob.radii)
+    m = c.shape[0]
+    if m == prob.centers.shape[0]:
+        return None
+    if m <= 3:
+        return np.array([g for grp in members for g in grp], dtype=np.int64)
+    k = max(1, prob.settings.etspn_samples)
+    ang = np.arange(k) * (_TWO_PI / k)
+    pts = (c[:, None, :] + r[:, None, None]
+           * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]).reshape(-1, 2)
+    regions = np.repeat(np.arange(m), k)
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    seed = int(rng.integers(1, 2**31 - 1))
+    tour = solve_gtsp(d, regions, seed=seed, time_limit_s=0.5 * time_limit_s)
+    order = np.asarray(regions[np.asarray(tour)], dtype=np.int64)
+    rounds = prob.settings.etspn_rounds
+    if rounds:
+        order = _etspn_alternate_disks(c, r, order, rounds, rng, 0.5 * time_limit_s / rounds)
+    return np.array([g for grp in order for g in members[int(grp)]], dtype=np.int64)
 
 
 def _canonical(order: np.ndarray) -> tuple[int, ...]:
@@ -132,16 +215,23 @@ def _etspn_alternate(prob: _Problem, order: np.ndarray, rounds: int,
                      rng: np.random.Generator, time_limit_s: float) -> np.ndarray:
     """Improve a Euclidean-TSPN order: best points for the order, then the TSP of those
     points (LKH), while the Euclidean length drops (at most ``rounds`` TSPs)."""
+    return _etspn_alternate_disks(prob.centers, prob.radii, order, rounds, rng, time_limit_s)
+
+
+def _etspn_alternate_disks(centers: np.ndarray, radii: np.ndarray, order: np.ndarray,
+                           rounds: int, rng: np.random.Generator,
+                           time_limit_s: float) -> np.ndarray:
+    """:func:`_etspn_alternate` for any set of disks."""
     n = order.shape[0]
     if n <= 3:
         return order
-    pts, best = _etspn_points(prob.centers, prob.radii, order)
+    pts, best = _etspn_points(centers, radii, order)
     for _ in range(rounds):
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
         seed = int(rng.integers(1, 2**31 - 1))
         tour = np.asarray(solve_atsp(d, seed=seed, time_limit_s=time_limit_s), dtype=np.int64)
         cand = order[tour]
-        cand_pts, length = _etspn_points(prob.centers, prob.radii, cand)
+        cand_pts, length = _etspn_points(centers, radii, cand)
         if length >= best - 1e-9:
             break
         order, pts, best = cand, cand_pts, length

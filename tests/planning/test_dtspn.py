@@ -293,3 +293,18 @@ def test_merged_disks_lie_inside_every_member() -> None:
     assert fm == [[0], [1], [2]] and np.array_equal(fc, far) and np.array_equal(fr, np.ones(3))
     nc, nr, nm = _merge_disks(np.array([[0.0, 0.0], [0.3, 0.0]]), np.array([2.0, 0.5]))
     assert nm == [[0, 1]] and np.allclose(nc, [[0.3, 0.0]]) and np.allclose(nr, [0.5])
+
+
+def test_merged_start_gives_a_valid_tour() -> None:
+    """The optional merged-disk start (``merged_order``) on overlapping disks: every
+    region exactly once, each visit in its disk, the length the sum of its legs."""
+    from covis.planning.dtspn import DtspnSettings
+    from covis.planning.dtspn.starts import _merge_disks
+
+    rng = np.random.default_rng(11)
+    centers = rng.uniform(0.0, 6.0, size=(9, 2))
+    radii = rng.uniform(0.6, 1.2, size=9)
+    assert len(_merge_disks(centers, radii)[2]) < 9  # some disks do overlap
+    tour = solve_dtspn(centers, radii, 0.5, time_limit_s=30.0, max_rounds=1,
+                       rng=np.random.default_rng(0), settings=DtspnSettings(merged_order=True))
+    _assert_valid(tour, centers, radii, 0.5)

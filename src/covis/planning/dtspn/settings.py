@@ -77,6 +77,6 @@ class DtspnSettings:
     overlapping disks merged into disks inside their intersections (a point there
     touches all of them); the plain Euclidean TSPN does not see that. Off: on 8 tuning
     instances (n = 25-30, delta = 1) x 2 seeds the mean gap at 1 s was 4.3 % against
-    5.6 % without, but on the first 94 benchmark instances (both halves, same run as
-    the default) 0.43 % against 0.30 % and worst 13.7 % against 7.3 %; the run-to-run
+    5.6 % without, but on 225 benchmark instances (both halves, same run as the
+    default) 0.39 % against 0.33 % and worst 13.7 % against 10.8 %; the run-to-run
     spread on the large overlapping instances (several %) hides either effect."""

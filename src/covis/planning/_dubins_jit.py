@@ -7,11 +7,17 @@ per SIMD lane, one thread):
 - no ``atan2`` for the direction of the goal and no ``sin``/``cos`` of the relative
   headings: with ``(cos th, sin th) = (dx, dy) / D``, ``sin(alpha)`` etc. follow from
   ``sin``/``cos`` of the two absolute headings by the angle-difference identities;
-- each word's first arc is one ``atan2`` of the tangent direction already rotated by
-  ``-alpha`` (complex products instead of sums of ``atan2``); its last arc follows from
-  the first because first + last = ``beta - alpha`` modulo 2 pi (CSC words); RLR and
-  LRL reuse the tangent angles of RSR and LSL (the same vectors, mirrored for LRL), so
-  six words take six ``atan2``, not eight;
+- LSL and RSR take no ``atan2``: their two arcs sum to ``beta - alpha`` (resp.
+  ``alpha - beta``) modulo 2 pi, plus one full turn exactly when the first arc exceeds
+  that sum, which a comparison of the (rotated) tangent vector with the direction of
+  ``beta - alpha`` decides (:func:`_fold`); LSR and RSL take one ``atan2`` each, of the
+  tangent direction already rotated by ``-alpha`` (complex products instead of sums of
+  ``atan2``), their last arc following from the first; RLR and LRL reuse the tangent
+  vectors of RSR and LSL (an ``atan2`` each, plus one for each middle arc), so the four
+  CSC words take two ``atan2`` and the CCC words four more where they are feasible;
+- the configurations are copied per block into unit-stride columns and every output
+  goes to its own 1-d array: with ``(n, 3)`` rows or 2-d outputs LLVM keeps the main
+  loop scalar (about 4x slower);
 - ``sin``, ``cos``, ``atan2`` and ``acos`` are inline polynomials (below) instead of
   calls into libm, which the vectorizer cannot widen; word selection and feasibility
   are selects, not branches.
@@ -24,7 +30,8 @@ within 2e-16 for headings of magnitude up to 1e5 rad (Cody-Waite reduction by pi
 three parts, Taylor polynomials through degree 15 / 16 on [-pi/4, pi/4]); ``atan2``
 within 4e-16 rad (reduction to |a| <= tan(pi/8), Chebyshev interpolant of degree 9 in
 a^2 of (atan(a)/a - 1)/a^2). The lengths agree with the numpy kernel to 1e-12 m at
-rho = 1 m. Imported lazily (numba takes a few hundred milliseconds to import);
+rho = 1 m (to 1e-10 rad times rho where an LSL or RSR first arc is within the 1e-10 rad
+snap of its sum of arcs: :func:`_fold` decides that case by the same tolerance). Imported lazily (numba takes a few hundred milliseconds to import);
 compiled on first import and cached next to this file.
 """
 
@@ -122,10 +129,38 @@ def _csc_total(p: float, angle: float, arcs: float, sign: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _csc(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
-         inv_rho: float) -> tuple[float, int, float, float, float, float]:
+def _fold(p: float, ux: float, uy: float, arcs: float, c_arcs: float, s_arcs: float
+          ) -> float:
+    """``p + t + mod(arcs - t)`` with ``t = mod(angle of u)``, without the angle.
+
+    The two arcs sum to ``arcs`` (in [0, 2 pi)) when ``t <= arcs`` and to ``arcs + 2 pi``
+    otherwise, so only the comparison of ``t`` with ``arcs`` is needed: by half-planes
+    (``t`` below or above pi), then, within a half, by the sign of ``sin(t - arcs)``
+    (the cross product of ``(cos arcs, sin arcs)`` with ``u``) where the two are within
+    a quarter turn and by ``cos t`` against ``cos arcs`` where they are not. ``|u| = p``
+    scales the tolerance: ``t`` counts as above ``arcs`` only by more than the 1e-10 rad
+    snap of :func:`_mod2pi`, and a ``t`` within the snap below 2 pi counts as 0, as
+    ``_mod2pi`` makes it."""
+    tol = _ANGLE_SNAP * p
+    u_low = uy > 0.0 or (ux >= 0.0 and uy >= -_ANGLE_SNAP * ux)    # t in [0, pi)
+    v_low = arcs < _PI
+    dot = c_arcs * ux + s_arcs * uy                                # p cos(t - arcs)
+    cross = c_arcs * uy - s_arcs * ux                              # p sin(t - arcs)
+    cos_above = ux < p * c_arcs if u_low else ux > p * c_arcs     # same half, far apart
+    same = cross > tol if dot > 0.0 else cos_above
+    # t just above pi, arcs just below it: above only by more than the snap
+    split = not (ux < 0.0 and dot > 0.0 and abs(cross) <= tol)
+    above = same if u_low == v_low else (split and v_low)
+    total: float = p + arcs + (_TWO_PI if above else 0.0)
+    return total
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _csc_vectors(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
+                 inv_rho: float) -> tuple[float, int, float, float, float, float, float, float]:
     """Shortest CSC word (normalized length, index) and what the CCC words need: the
-    tangent angles of LSL and RSR and the cosines of the RLR and LRL middle arcs."""
+    tangent vectors of LSL and RSR (rotated into their first arc's frame) and the
+    cosines of the RLR and LRL middle arcs."""
     dx = x1 - x0
     dy = y1 - y0
     dist = math.sqrt(dx * dx + dy * dy)
@@ -143,25 +178,28 @@ def _csc(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
     cb = ct1 * cth + st1 * sth
     dab = _mod2pi(th1 - th0)     # beta - alpha
     dba = _mod2pi(th0 - th1)     # alpha - beta
-    cab = ca * cb + sa * sb
+    cab = ca * cb + sa * sb      # cos(beta - alpha)
+    sba = sb * ca - cb * sa      # sin(beta - alpha)
     d2 = d * d
     diff = d * (sa - sb)
     ssum = d * (sa + sb)
 
-    # LSL: tangent direction (d + sa - sb, cb - ca), rotated by -alpha
+    # LSL: tangent direction (d + sa - sb, cb - ca), rotated by -alpha; |u| = p
     p_sq = 2.0 + d2 - 2.0 * cab + 2.0 * diff
     x = d + sa - sb
     y = cb - ca
-    angle_lsl = _atan2(y * ca - x * sa, x * ca + y * sa)
-    total = _csc_total(math.sqrt(max(p_sq, 0.0)), angle_lsl, dab, -1.0)
+    lsl_x = x * ca + y * sa
+    lsl_y = y * ca - x * sa
+    total = _fold(math.sqrt(max(p_sq, 0.0)), lsl_x, lsl_y, dab, cab, sba)
     best = total if p_sq >= -1e-12 else math.inf
     word = 0
-    # RSR: (d - sa + sb, ca - cb), first arc alpha - tmp
+    # RSR: (d - sa + sb, ca - cb), first arc alpha - tmp (the vector mirrored)
     p_sq = 2.0 + d2 - 2.0 * cab - 2.0 * diff
     x = d - sa + sb
     y = ca - cb
-    angle_rsr = _atan2(-(y * ca - x * sa), x * ca + y * sa)
-    total = _csc_total(math.sqrt(max(p_sq, 0.0)), angle_rsr, dba, -1.0)
+    rsr_x = x * ca + y * sa
+    rsr_y = -(y * ca - x * sa)
+    total = _fold(math.sqrt(max(p_sq, 0.0)), rsr_x, rsr_y, dba, cab, -sba)
     better = p_sq >= -1e-12 and total < best
     best = total if better else best
     word = 1 if better else word
@@ -189,7 +227,17 @@ def _csc(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
     word = 3 if better else word
     c_rlr = (6.0 - d2 + 2.0 * cab + 2.0 * diff) * 0.125
     c_lrl = (6.0 - d2 + 2.0 * cab - 2.0 * diff) * 0.125
-    return best, word, angle_lsl, angle_rsr, c_rlr, c_lrl
+    return best, word, lsl_x, lsl_y, rsr_x, rsr_y, c_rlr, c_lrl
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _csc(x0: float, y0: float, th0: float, x1: float, y1: float, th1: float,
+         inv_rho: float) -> tuple[float, int, float, float, float, float]:
+    """:func:`_csc_vectors` with the tangent angles of LSL and RSR (what :func:`_ccc`
+    takes) instead of their vectors: for scalar callers."""
+    best, word, lsl_x, lsl_y, rsr_x, rsr_y, c_rlr, c_lrl = _csc_vectors(
+        x0, y0, th0, x1, y1, th1, inv_rho)
+    return best, word, _atan2(lsl_y, lsl_x), _atan2(rsr_y, rsr_x), c_rlr, c_lrl
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
@@ -231,35 +279,34 @@ _CHUNK = 1024
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _csc_block(q0: np.ndarray, q1: np.ndarray, lo: int, hi: int, inv_rho: float,
-               best: np.ndarray, word: np.ndarray, a_lsl: np.ndarray, a_rsr: np.ndarray,
-               c_rlr: np.ndarray, c_lrl: np.ndarray, dth: np.ndarray
-               ) -> None:  # pragma: no cover - compiled
-    """Pass 1 over pairs ``lo:hi``: the CSC words, and the CCC inputs, into the scratch.
-    One loop per broadcasting case: a loop with a run-time stride does not vectorize."""
-    if q0.shape[0] > 1 and q1.shape[0] > 1:
-        for k in range(lo, hi):
-            j = k - lo
-            th0, th1 = q0[k, 2], q1[k, 2]
-            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
-                q0[k, 0], q0[k, 1], th0, q1[k, 0], q1[k, 1], th1, inv_rho)
-            dth[j] = th0 - th1
-    elif q1.shape[0] > 1:
-        a0, a1, a2 = q0[0, 0], q0[0, 1], q0[0, 2]
-        for k in range(lo, hi):
-            j = k - lo
-            th1 = q1[k, 2]
-            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
-                a0, a1, a2, q1[k, 0], q1[k, 1], th1, inv_rho)
-            dth[j] = a2 - th1
+def _columns(q: np.ndarray, lo: int, n: int, x: np.ndarray, y: np.ndarray, th: np.ndarray
+             ) -> None:  # pragma: no cover - compiled
+    """Rows ``lo:lo + n`` of ``q (m, 3)`` (or its one row, repeated) into three columns."""
+    if q.shape[0] == 1:
+        x[:n] = q[0, 0]
+        y[:n] = q[0, 1]
+        th[:n] = q[0, 2]
     else:
-        b0, b1, b2 = q1[0, 0], q1[0, 1], q1[0, 2]
-        for k in range(lo, hi):
-            j = k - lo
-            th0 = q0[k, 2]
-            best[j], word[j], a_lsl[j], a_rsr[j], c_rlr[j], c_lrl[j] = _csc(
-                q0[k, 0], q0[k, 1], th0, b0, b1, b2, inv_rho)
-            dth[j] = th0 - b2
+        for j in range(n):
+            x[j] = q[lo + j, 0]
+            y[j] = q[lo + j, 1]
+            th[j] = q[lo + j, 2]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _csc_block(n: int, x0: np.ndarray, y0: np.ndarray, th0: np.ndarray, x1: np.ndarray,
+               y1: np.ndarray, th1: np.ndarray, inv_rho: float, best: np.ndarray,
+               word: np.ndarray, u: np.ndarray, c_rlr: np.ndarray, c_lrl: np.ndarray,
+               dth: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Pass 1 over ``n`` pairs: the CSC words, and the CCC inputs, into the scratch.
+
+    Unit-stride columns in, one array per output: LLVM vectorizes this loop (an
+    ``(n, 3)`` row-major input or a 2-d output keeps it scalar, about 4x slower)."""
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
+    for j in range(n):
+        (best[j], word[j], u0[j], u1[j], u2[j], u3[j], c_rlr[j], c_lrl[j]) = _csc_vectors(
+            x0[j], y0[j], th0[j], x1[j], y1[j], th1[j], inv_rho)
+        dth[j] = th0[j] - th1[j]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -268,53 +315,60 @@ def lengths_kernel(q0: np.ndarray, q1: np.ndarray, rho: float, lengths: np.ndarr
     """Fill ``lengths (n,)`` (metres) and ``words (n,)`` for configuration rows (n, 3).
 
     ``q0`` and ``q1`` are C-contiguous ``(n, 3)`` or ``(1, 3)`` (one configuration for all).
-    Two passes per block of pairs, both vectorized: the four CSC words of every pair,
-    then the two CCC words only for the pairs where one is feasible (a middle-arc cosine
-    within [-1, 1], i.e. the turning circles are close enough; under half of random
-    pairs spread over ten turning radii), gathered into contiguous scratch arrays.
+    Per block of pairs: the configurations into unit-stride columns, then two passes, both
+    vectorized: the four CSC words of every pair, then the two CCC words only for the
+    pairs where one is feasible (a middle-arc cosine within [-1, 1], i.e. the turning
+    circles are close enough; about half of random pairs spread over ten turning radii),
+    gathered into contiguous scratch arrays.
     """
     inv_rho = 1.0 / rho
     n = lengths.shape[0]
     size = min(n, _CHUNK)
+    cols = np.empty((6, size))
+    x0, y0, th0, x1, y1, th1 = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     best = np.empty(size)
     word = np.empty(size, dtype=np.int64)
-    a_lsl = np.empty(size)
-    a_rsr = np.empty(size)
+    u = np.empty((4, size))
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
     c_rlr = np.empty(size)
     c_lrl = np.empty(size)
     dth = np.empty(size)
     idx = np.empty(size, dtype=np.int64)
     g_best = np.empty(size)
     g_word = np.empty(size, dtype=np.int64)
-    g_lsl = np.empty(size)
-    g_rsr = np.empty(size)
+    g_u = np.empty((4, size))
+    g0, g1, g2, g3 = g_u[0], g_u[1], g_u[2], g_u[3]
     g_rlr = np.empty(size)
     g_lrl = np.empty(size)
     g_dth = np.empty(size)
     for lo in range(0, n, _CHUNK):
-        hi = min(n, lo + _CHUNK)
-        _csc_block(q0, q1, lo, hi, inv_rho, best, word, a_lsl, a_rsr, c_rlr, c_lrl, dth)
-        m = 0
-        for j in range(hi - lo):  # the pairs with a feasible CCC word
+        m = min(n, lo + _CHUNK) - lo
+        _columns(q0, lo, m, x0, y0, th0)
+        _columns(q1, lo, m, x1, y1, th1)
+        _csc_block(m, x0, y0, th0, x1, y1, th1, inv_rho, best, word, u, c_rlr, c_lrl, dth)
+        k = 0
+        for j in range(m):  # the pairs with a feasible CCC word
             if _feasible_ccc(c_rlr[j], c_lrl[j]):
-                idx[m] = j
-                m += 1
-        for i in range(m):  # gather
+                idx[k] = j
+                k += 1
+        for i in range(k):  # gather
             j = idx[i]
             g_best[i] = best[j]
             g_word[i] = word[j]
-            g_lsl[i] = a_lsl[j]
-            g_rsr[i] = a_rsr[j]
+            g0[i] = u0[j]
+            g1[i] = u1[j]
+            g2[i] = u2[j]
+            g3[i] = u3[j]
             g_rlr[i] = c_rlr[j]
             g_lrl[i] = c_lrl[j]
             g_dth[i] = dth[j]
-        for i in range(m):  # pass 2, contiguous: vectorizes
-            g_best[i], g_word[i] = _ccc(g_best[i], g_word[i], g_lsl[i], g_rsr[i], g_rlr[i],
-                                        g_lrl[i], g_dth[i])
-        for i in range(m):  # scatter back
+        for i in range(k):  # pass 2, contiguous: vectorizes
+            g_best[i], g_word[i] = _ccc(g_best[i], g_word[i], _atan2(g1[i], g0[i]),
+                                        _atan2(g3[i], g2[i]), g_rlr[i], g_lrl[i], g_dth[i])
+        for i in range(k):  # scatter back
             j = idx[i]
             best[j] = g_best[i]
             word[j] = g_word[i]
-        for j in range(hi - lo):
+        for j in range(m):
             lengths[lo + j] = best[j] * rho
             words[lo + j] = word[j]

@@ -37,8 +37,12 @@ Protocol.
    if covis is faster than the loosest GTSAM tolerance at least as accurate as covis.
    ``COVIS_BENCH_SPEED_ONLY=1`` runs only this part.  Orientation: 100k-point cloud (ground, wall, two 0.15 m MAV
    spheres), coarse-to-fine search vs an exhaustive 1 mrad sweep of both mirrors on the
-   uncropped cloud; target 100 ms; peer: the same 1 mrad sweep on the cropped cloud
-   (``exhaustive_orientation(..., crop=True)``), interleaved.  Also reported: one full ``CollaborativeLocalizer.step``
+   uncropped cloud; target 100 ms; peer: the 1 mrad sweep of both mirrors with the same
+   crop and score and the search's rule for the flat top of the score (the middle of
+   the run of best angles), which gives the same answer to the 1 mrad grid step
+   (checked); the sweep that returns the first best angle (up to half the flat top
+   away) is an extra row; all interleaved.  ``COVIS_BENCH_ORIENTATION_ONLY=1`` runs only
+   the orientation part.  Also reported: one full ``CollaborativeLocalizer.step``
    on the TIERS bag (filter, graph health, CRLB, solve).
 4. Scheduled ranging (issue 12; ``benchmarks/_scheduled_localizer.py``): N = 20 robots in
    a 40 m square (the side is the radio range) moving at 0.2 m/s with a heading random
@@ -313,7 +317,39 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                 summary["gtsam_equal_accuracy_tol"] = equal[0] if equal else "none tried"
                 summary["goal_warm_N200_le_gtsam_met"] = bool(equal is not None
                                                               and equal[1] >= 1.0)
-    # orientation on 100k points
+    bench_orientation(rows, summary)
+
+
+def _sweep_plateau(cloud: np.ndarray, gauge: np.ndarray, z: np.ndarray,
+                   resolution_rad: float = 1e-3) -> tuple[float, bool]:
+    """The peer of the orientation search, computing the same answer: the same exact
+    crop and score (``_Scorer``), every theta on a ``resolution_rad`` grid for both
+    mirrors, then the same rule as the search for the flat top of the score (the middle
+    of the contiguous run of best-scoring grid angles around the first best one, taken
+    around the circle)."""
+    from covis.localization.orientation import _Scorer
+
+    scorer = _Scorer(cloud, gauge, z, 0.0, 0.25, crop=True)
+    grid = np.arange(0.0, 2 * np.pi, resolution_rad)
+    s = {m: scorer(grid, m) for m in (False, True)}
+    mirrored = bool(s[True].max() > s[False].max())
+    sc = s[mirrored]
+    top = sc >= sc.max() - 1e-12
+    k = int(np.argmax(sc))
+    n = len(grid)
+    lo = hi = 0
+    while lo > -n and top[(k + lo - 1) % n]:
+        lo -= 1
+    while hi < n and top[(k + hi + 1) % n]:
+        hi += 1
+    return float(np.mod(grid[k] + 0.5 * (lo + hi) * resolution_rad, 2 * np.pi)), mirrored
+
+
+def bench_orientation(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    """Orientation search on 100k points against the 1 mrad sweep with the same crop,
+    score and plateau rule (interleaved); ``COVIS_BENCH_ORIENTATION_ONLY=1`` runs only
+    this part."""
+    rng = np.random.default_rng(2)
     n = 50_000
     mav = np.array([[6.0, 2.0, 1.5], [9.0, -3.0, 2.2]])
     parts = [np.c_[rng.uniform(0, 20, n), rng.uniform(-10, 10, n), rng.normal(0, 0.01, n)],
@@ -328,23 +364,43 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     gauge = (mav[:, :2] @ np.array([[cth, -sth], [sth, cth]]).T) * [1, -1]
     ser = time_interleaved(
         {"covis": lambda: search_orientation(cloud, gauge, mav[:, 2]),
+         "sweep": lambda: _sweep_plateau(cloud, gauge, mav[:, 2]),
          "cropped": lambda: exhaustive_orientation(cloud, gauge, mav[:, 2], crop=True)}, 11)
     fast = 1e3 * ser["covis"].median_s
     slow = _median_ms(lambda: exhaustive_orientation(cloud, gauge, mav[:, 2]), 2)
     res = ser["covis"].result
-    peer = ser["cropped"].result
+    peer_theta, peer_mirrored = ser["sweep"].result
+    argmax = ser["cropped"].result
+
+    def gap(a: float, b: float) -> float:
+        return abs(float(np.angle(np.exp(1j * (a - b)))))
+
+    diff = gap(res.theta_rad, peer_theta)
+    # both sides locate each edge of the flat top on a 1 mrad grid (offset from each
+    # other), so their middles agree to the grid step
+    agree = peer_mirrored == res.mirrored and diff <= 1e-3 + 1e-9
+    summary["orientation_sweep_plateau_ms"] = 1e3 * ser["sweep"].median_s
+    summary["orientation_speedup_vs_sweep_plateau"] = paired_ratio(ser["sweep"], ser["covis"])
+    summary["orientation_vs_sweep_plateau_theta_diff_rad"] = diff
+    summary["orientation_agrees_with_sweep_1mrad"] = bool(agree)
     summary["orientation_sweep_cropped_ms"] = 1e3 * ser["cropped"].median_s
     summary["orientation_speedup_vs_cropped_sweep"] = paired_ratio(ser["cropped"], ser["covis"])
-    summary["orientation_vs_cropped_sweep_theta_diff_rad"] = abs(float(np.angle(
-        np.exp(1j * (res.theta_rad - peer.theta_rad)))))
-    err = abs(float(np.angle(np.exp(1j * (res.theta_rad - theta)))))
+    summary["orientation_vs_cropped_sweep_theta_diff_rad"] = gap(res.theta_rad,
+                                                                 argmax.theta_rad)
+    err = gap(res.theta_rad, theta)
     rows.append({"task": f"orientation {len(cloud)} pts", "value": fast, "unit": "ms",
                  "baseline": slow, "ratio": slow / fast, "target": "< 100 ms",
                  "pass": fast < 100 and res.mirrored and err < 0.01})
-    rows.append({"task": "  1 mrad sweep on the cropped cloud (peer)",
-                 "value": 1e3 * ser["cropped"].median_s, "unit": "ms", "baseline": "",
+    rows.append({"task": "  1 mrad sweep, same crop, score and plateau rule (peer)",
+                 "value": 1e3 * ser["sweep"].median_s, "unit": "ms", "baseline": diff,
+                 "ratio": summary["orientation_speedup_vs_sweep_plateau"],
+                 "target": "same answer within 1 mrad | covis speedup", "pass": agree})
+    rows.append({"task": "  1 mrad sweep, first best angle (extra)",
+                 "value": 1e3 * ser["cropped"].median_s, "unit": "ms",
+                 "baseline": summary["orientation_vs_cropped_sweep_theta_diff_rad"],
                  "ratio": summary["orientation_speedup_vs_cropped_sweep"],
-                 "target": "covis speedup", "pass": peer.mirrored == res.mirrored})
+                 "target": "theta diff (rad) | covis speedup",
+                 "pass": argmax.mirrored == res.mirrored})
     summary.update(orientation_ms=fast, orientation_exhaustive_ms=slow,
                    orientation_theta_error_rad=err)
 
@@ -355,6 +411,12 @@ def run() -> BenchResult:
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
         "load_avg_1min": os.getloadavg()[0],
     }
+    if os.environ.get("COVIS_BENCH_ORIENTATION_ONLY"):
+        bench_orientation(rows, summary)
+        summary["load_avg"] = load_avg()
+        return BenchResult(name="localization_orientation",
+                           columns=["task", "value", "unit", "baseline", "ratio", "target",
+                                    "pass"], rows=rows, summary=summary, protocol=__doc__ or "")
     if os.environ.get("COVIS_BENCH_SPEED_ONLY"):
         bench_speed(rows, summary)
         summary["load_avg"] = load_avg()

@@ -24,13 +24,18 @@ that the answers agree.
    block-tridiagonal path that a process without scipy (`covis rigidity`) runs.
 3. ``triconn``: 3-connectivity at N = 1000 and 5000, k = 8: covis (one DFS) against the
    per-vertex check (graph minus v biconnected, for every v) in igraph's C code and, at
-   N = 1000, in networkx.
+   N = 1000, in networkx; at N = 200 also against the vertex-connectivity value
+   (igraph's ``Graph.vertex_connectivity()`` and networkx's ``node_connectivity``, both
+   max-flow based; 3-connected iff the value is >= 3; at N = 1000 igraph's takes over
+   10 minutes here).
 4. ``cli``: ``covis rigidity`` as a subprocess (process start to JSON, child CPU time) on
    N = 20, 1000, 5000 (k = 8, sigma 0.1), after one warm-up run, with bytecode caching
    on in the child (an installed package's modules are compiled once). Targets: 20 nodes < 0.5 s; N = 1000 < 0.5 s and
    N = 5000 < 3 s beyond the 20-node run. The JSON's agreement with the previous
    implementation (values within 1e-9 relative) is checked on stored outputs, not here:
    the old code takes minutes at these sizes.
+
+``COVIS_BENCH_GRAPH_SECTIONS`` (comma-separated, e.g. ``triconn``) runs only those sections.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ from covis import graph as g
 HEALTH_N, HEALTH_K, HEALTH_EPOCHS = 200, 10, 25
 EIGEN_SIZES = (200, 1000, 5000)
 TRICONN_SIZES = (1000, 5000)
+CONNECTIVITY_SIZES = (200,)
 CLI_SIZES = (20, 1000, 5000)
 
 
@@ -229,8 +235,49 @@ def _networkx_per_vertex(n: int, e: np.ndarray) -> bool:
     return True
 
 
-def triconn_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _igraph_connectivity(n: int, e: np.ndarray) -> int | None:
+    """igraph's vertex connectivity (``Graph.vertex_connectivity()``, max-flow based)."""
+    try:
+        import igraph
+    except ImportError:
+        return None
+    return int(igraph.Graph(n=n, edges=e.tolist()).vertex_connectivity())
+
+
+def _networkx_connectivity(n: int, e: np.ndarray) -> int:
+    import networkx as nx
+
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    graph.add_edges_from(e.tolist())
+    return int(nx.node_connectivity(graph))
+
+
+def connectivity_rows() -> list[dict[str, Any]]:
+    """The vertex-connectivity value against covis's yes/no (3-connected iff >= 3), at
+    the size where the max-flow peers finish (N = 1000 takes igraph over 10 min here)."""
     rows = []
+    for n in CONNECTIVITY_SIZES:
+        _, _, e = rigid_instance(n, 8)
+        for name, peer in (("igraph vertex_connectivity()", _igraph_connectivity),
+                           ("networkx node_connectivity()", _networkx_connectivity)):
+            c1, _, a = _cpu_wall(lambda n=n, e=e: g.is_three_connected(n, e))
+            c2, _, k = _cpu_wall(lambda n=n, e=e, peer=peer: peer(n, e))
+            c3, _, a2 = _cpu_wall(lambda n=n, e=e: g.is_three_connected(n, e))
+            row: dict[str, Any] = {"case": f"3-connected N={n}", "edges": len(e),
+                                   "covis_cpu_ms": float(np.median([c1, c3])), "peer": name,
+                                   "three_connected": bool(a)}
+            if k is None:
+                row.update(peer_cpu_ms="igraph not installed", agree="n/a")
+            else:
+                row.update(peer_cpu_ms=c2, ratio_cpu=float(np.median([c1, c3]) / c2),
+                           vertex_connectivity=k, agree=bool(a == a2 == (k >= 3)))
+            rows.append(row)
+    return rows
+
+
+def triconn_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    rows = connectivity_rows()
     for n in TRICONN_SIZES:
         _, _, e = rigid_instance(n, 8)
         c1, _, a = _cpu_wall(lambda n=n, e=e: g.is_three_connected(n, e))
@@ -321,8 +368,12 @@ def cli_rows() -> tuple[list[dict[str, Any]], dict[str, Any]]:
 def run() -> BenchResult:
     rows: list[dict[str, Any]] = []
     summary: dict[str, Any] = {"load_average_1min_start": round(os.getloadavg()[0], 2)}
-    for section in (health_rows, eigen_rows, triconn_rows, cli_rows):
-        r, s = section()
+    sections = {"health": health_rows, "eigen": eigen_rows, "triconn": triconn_rows,
+                "cli": cli_rows}
+    chosen = os.environ.get("COVIS_BENCH_GRAPH_SECTIONS", ",".join(sections)).split(",")
+    summary["sections"] = chosen
+    for name in chosen:
+        r, s = sections[name.strip()]()
         rows += r
         summary.update(s)
     summary["load_average_1min_end"] = round(os.getloadavg()[0], 2)
@@ -332,7 +383,8 @@ def run() -> BenchResult:
     return BenchResult(
         name="graph",
         columns=["case", "edges", "covis_cpu_ms", "covis_wall_ms", "peer", "peer_cpu_ms",
-                 "ratio_cpu", "agree", "numpy_path_cpu_ms", "beyond_20_cpu_ms"],
+                 "ratio_cpu", "agree", "vertex_connectivity", "numpy_path_cpu_ms",
+                 "beyond_20_cpu_ms"],
         rows=rows,
         summary=summary,
         protocol=__doc__ or "",

@@ -10,6 +10,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain click help: typer's rich help formatter (typer.rich_utils, rich.markdown,
+    # markdown_it) is about 60 % of the start-up time of `covis --help`
+    rich_markup_mode=None,
 )
 
 

@@ -6,8 +6,9 @@ interleaved (A, B, C, ... repeated ``ROUNDS`` times, one warm-up call each, so n
 compiles before timing); medians, spread (min-max) and the paired ratio (median over
 rounds of the per-round time ratio) are reported.
 
-- ``dubins_lengths``: covis, compiled kernel (numba, one thread, branch-free so that LLVM
-  vectorizes it: inline polynomial sin/cos/atan2, all six words, selects), 2,000,000 pairs.
+- ``dubins_lengths``: covis, compiled kernel (numba, one thread, branch-free on unit-stride
+  columns so that LLVM vectorizes it: inline polynomial sin/cos/atan2, all six words,
+  selects), 2,000,000 pairs.
 - numba loop (the peer): the textbook closed forms (all six words, ``math`` calls, one
   pair at a time) compiled with ``numba.njit``, same 2,000,000 pairs.
 - ``dubins`` C library (Andrew Walker's), ``dubins.shortest_path(q0, q1, rho)

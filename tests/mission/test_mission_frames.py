@@ -194,3 +194,37 @@ def test_orientation_sigma_closed_form() -> None:
     got = orientation_sigma_rad(team, pos, crlb, floor_m=0.05)
     assert got == pytest.approx(max(s0, s1), rel=1e-12)
     assert orientation_sigma_rad(team, {"ugv0": np.zeros(2)}, crlb) is None
+
+
+def test_vio_translation_drift_is_not_read_as_a_rotation() -> None:
+    """A 40 m flight under the simulator's VIO (1% translation drift along a slowly
+    wandering direction, no yaw drift), exact common-frame positions: the fit with the
+    drift term recovers the true offset to a few hundredths of a degree; the rigid fit
+    (``vio_drift_fraction`` 0) reads the drift as a rotation of tenths of a degree."""
+    from covis.sim.vio import VioModel
+
+    err_drift, err_rigid = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(200 + seed)
+        psi = float(rng.uniform(-math.pi, math.pi))
+        track = VioModel(yaw_drift_deg_per_min=0.0, yaw_noise_rad_per_sqrt_s=0.0).start(
+            0.0, np.zeros(3), psi, rng)
+        ests = [FrameOffsets(["ugv0", "mav0"], "ugv0",
+                             config=FrameConfig(vio_drift_fraction=f, vio_yaw_drift_rad_s=0.0))
+                for f in (0.02, 0.0)]
+        for k in range(161):      # 80 s: 8 legs of 5 m along a lawnmower pattern
+            t = 0.5 * k
+            leg, frac = divmod(t / 10.0, 1.0)
+            x = 5.0 * (frac if int(leg) % 2 == 0 else 1.0 - frac)
+            p = np.array([x, 1.0 * leg + frac * 0.0, 1.5])
+            reading = track.update(t, p, psi, rng)
+            sample = VioSample(t, reading.position_xyz, reading.orientation_wxyz)
+            for est in ests:
+                est.update(t, {"mav0": p[:2]}, {"mav0": sample}, {"mav0": 0.05})
+        got = [est.offset("mav0").yaw_rad for est in ests]
+        assert got[0] is not None and got[1] is not None
+        err_drift.append(abs(float(wrap_angle(got[0] - psi))))
+        err_rigid.append(abs(float(wrap_angle(got[1] - psi))))
+    assert max(err_drift) < math.radians(0.05)
+    assert np.mean(err_rigid) > math.radians(0.1)
+    assert np.mean(err_drift) < 0.25 * np.mean(err_rigid)

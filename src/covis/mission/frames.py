@@ -6,9 +6,20 @@ is zero by definition; every other robot's yaw offset psi is unknown until the r
 moves. With g_k the localizer's planar position of the robot (common frame) and v_k its
 planar VIO position at the same epoch, sampled every ``sample_period_s``:
 
-    g_k ~ R(psi) v_k + t
-    psi_m = atan2(sum w_k v'_k x g'_k, sum w_k v'_k . g'_k)   (weighted centroids removed)
-    sigma_m^2 = c^2 / sum w_k |v'_k|^2 + sigma_f^2          (noise across the motion)
+    g_k ~ R(psi) v_k + t + beta l_k
+
+with l_k the robot's VIO path length since it started and beta the VIO's translation
+drift per metre travelled (a 2-vector: the drift runs along a direction that wanders
+only slowly, ``sim.vio``'s model and a real odometry's): without that term the drift
+(1% of the distance, 0.3 m over a 30 m flight) reads as a rotation of up to about half a
+degree. The fit is linear in (a, b, beta) with R(psi) = [[a, -b], [b, a]] after the
+weighted centroids are removed; beta gets a zero-mean prior of 1-sigma
+``vio_drift_fraction`` (0: no drift term, the plain Procrustes fit), and
+
+    psi_m = atan2(b, a),  sigma_m^2 = c^2 (a^2 C_bb + b^2 C_aa - 2 a b C_ab) / (a^2 + b^2)^2
+            + sigma_f^2
+
+with C the inverse of the fit's normal matrix (the noise across the motion).
 
 Each sample is weighted by the localizer's predicted accuracy of the node then (its
 CRLB floored at ``position_sigma_floor_m``: w_k = 1 / sigma_k^2), so a stretch where its
@@ -64,6 +75,9 @@ class FrameConfig(BaseModel):
     """The common frame's own orientation uncertainty (about 0.5 degrees from the lidar
     orientation), added in quadrature to the motion fit: the fit is against it."""
     min_samples: int = Field(default=4, ge=3)
+    vio_drift_fraction: float = Field(default=0.02, ge=0.0)
+    """1-sigma prior of the VIO's translation drift per metre travelled, per axis (the
+    fit's drift term; generous against the 1% specification). 0: no drift term."""
     vio_yaw_drift_rad_s: float = Field(default=math.radians(0.5) / 60.0, ge=0.0)
     """The odometry's yaw drift rate (specification; 0.5 degrees per minute)."""
 
@@ -90,6 +104,9 @@ class _Track:
     v: list[np.ndarray] = field(default_factory=list)
     g: list[np.ndarray] = field(default_factory=list)
     s: list[float] = field(default_factory=list)
+    path: list[float] = field(default_factory=list)   # VIO path length at each sample
+    path_m: float = 0.0
+    v_prev: np.ndarray | None = None
     t_last: float = -math.inf
     t_known: float | None = None
 
@@ -139,6 +156,11 @@ class FrameOffsets:
             self._cache.clear()
         for r, tr in self._tracks.items():
             g, s = positions_xy.get(r), vio.get(r)
+            if s is not None:   # the VIO path length, from every epoch's VIO position
+                v_now = np.asarray(s.position_xyz, dtype=np.float64)[:2]
+                if tr.v_prev is not None:
+                    tr.path_m += float(np.linalg.norm(v_now - tr.v_prev))
+                tr.v_prev = v_now.copy()
             if g is None or s is None or t_s - tr.t_last < cfg.sample_period_s - 1e-9:
                 continue
             c = (crlb_m or {}).get(r)
@@ -147,8 +169,9 @@ class FrameOffsets:
             tr.v.append(np.asarray(s.position_xyz, dtype=np.float64)[:2].copy())
             tr.g.append(np.asarray(g, dtype=np.float64)[:2].copy())
             tr.s.append(sig)
+            tr.path.append(tr.path_m)
             del tr.v[:-cfg.window_samples], tr.g[:-cfg.window_samples]
-            del tr.s[:-cfg.window_samples]
+            del tr.s[:-cfg.window_samples], tr.path[:-cfg.window_samples]
             tr.t_last = t_s
             self._cache.pop(r, None)
             est = self.offset(r)
@@ -168,7 +191,7 @@ class FrameOffsets:
         prior = self.priors.get(robot)
         psi, var, src = (None, math.inf, "none") if prior is None else (
             float(prior), self.prior_sigmas.get(robot, self.prior_sigma)**2, "prior")
-        fit = _fit(tr.v, tr.g, tr.s, self.config)
+        fit = _fit(tr.v, tr.g, tr.s, tr.path, self.config)
         if fit is not None:
             psi_m, var_m = fit
             var_m += self._frame_sigma**2
@@ -192,9 +215,10 @@ class FrameOffsets:
         return {r: self.offset(r) for r in self.robots}
 
 
-def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
+def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float], path: list[float],
          cfg: FrameConfig) -> tuple[float, float] | None:
-    """(psi_m, sigma_m^2) of the planar Procrustes fit, None with too few samples."""
+    """(psi_m, sigma_m^2) of the planar fit with the VIO drift term (see the module
+    docstring), None with too few samples or no motion."""
     if len(v) < cfg.min_samples:
         return None
     V, G = np.array(v), np.array(g)
@@ -203,16 +227,38 @@ def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float],
     w_sum = float(w.sum())
     Vc = V - (w[:, None] * V).sum(axis=0) / w_sum
     Gc = G - (w[:, None] * G).sum(axis=0) / w_sum
-    spread_w = float(np.sum(w[:, None] * Vc**2))   # information of the fit
     if float(np.sum(Vc**2)) < 1e-9:
         return None
-    cross = float(np.sum(w * (Vc[:, 0] * Gc[:, 1] - Vc[:, 1] * Gc[:, 0])))
-    dot = float(np.sum(w[:, None] * Vc * Gc))
-    psi = math.atan2(cross, dot)
-    c, sn = math.cos(psi), math.sin(psi)
-    res = Gc - Vc @ np.array([[c, sn], [-sn, c]])
-    dof = max(2 * len(v) - 3, 1)
+    drift = cfg.vio_drift_fraction > 0.0
+    n = len(v)
+    # rows (x then y of each sample): g'_x = a v'_x - b v'_y + beta_x l'
+    #                                  g'_y = b v'_x + a v'_y + beta_y l'
+    A = np.zeros((2 * n, 4 if drift else 2))
+    A[0::2, 0], A[0::2, 1] = Vc[:, 0], -Vc[:, 1]
+    A[1::2, 0], A[1::2, 1] = Vc[:, 1], Vc[:, 0]
+    if drift:
+        L = np.asarray(path, dtype=np.float64)
+        Lc = L - float(np.sum(w * L)) / w_sum
+        A[0::2, 2], A[1::2, 3] = Lc, Lc
+    y = Gc.reshape(-1)
+    W = np.repeat(w, 2)
+    H = A.T @ (W[:, None] * A)
+    if drift:   # the drift's zero-mean prior
+        H[2:, 2:] += np.eye(2) / cfg.vio_drift_fraction**2
+    try:
+        C = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return None
+    x = C @ (A.T @ (W * y))
+    a, b = float(x[0]), float(x[1])
+    r2 = a * a + b * b
+    if r2 < 1e-18:
+        return None
+    psi = math.atan2(b, a)
+    res = y - A @ x
+    dof = max(2 * n - 3 - (2 if drift else 0), 1)
     # the residuals in units of their predicted sigma: > 1 means the sigmas are too small
-    chi_axis = math.sqrt(float(np.sum(w[:, None] * res**2)) / dof)
+    chi_axis = math.sqrt(float(np.sum(W * res**2)) / dof)
     scale = max(1.0, chi_axis) * cfg.correlation_inflation
-    return psi, scale**2 / spread_w
+    var_psi = (a * a * C[1, 1] + b * b * C[0, 0] - 2.0 * a * b * C[0, 1]) / r2**2
+    return psi, scale**2 * float(var_psi)

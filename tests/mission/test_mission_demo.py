@@ -184,9 +184,10 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
         assert 0.0 <= base <= 1.0
     assert m.get("planning.makespan_s") > 0.0
     # Alignment is pointwise (estimated vs true pose of the same points), and the
-    # refinement must not make it worse. Closed loop with estimated frame offsets this
-    # seed reaches 5.9 cm at the reduced sizes (seeds 0-9 of benchmarks/bench_demo.py:
-    # 4.6-11.7 cm, the 5 cm target met on two); 8 cm here guards against regressions.
+    # refinement must not make it worse. Closed loop with estimated frame offsets the
+    # 5 cm target is not met on every seed yet (benchmarks/bench_demo.py, seeds 0-3 at
+    # the reduced sizes: 5.5, 9.6, 5.4, 4.4 cm); 8 cm here guards against regressions
+    # and goes back to the 5 cm target once the benchmark meets it on seeds 0-4.
     assert m.get("reconstruction.alignment_rmse_m") < 0.08
     assert (m.get("reconstruction.alignment_rmse_m")
             <= m.get("reconstruction.alignment_rmse_before_refinement_m"))

@@ -185,8 +185,8 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
     assert m.get("planning.makespan_s") > 0.0
     # Alignment is pointwise (estimated vs true pose of the same points), and the
     # refinement must not make it worse. Closed loop with estimated frame offsets the
-    # 5 cm target is not met on every seed yet (benchmarks/bench_demo.py, seeds 0-3 at
-    # the reduced sizes: 5.5, 9.6, 5.4, 4.4 cm); 8 cm here guards against regressions
+    # 5 cm target is not met on every seed yet (benchmarks/bench_demo.py, seeds 0-4 at
+    # the reduced sizes: 5.5, 9.6, 5.4, 4.4, 4.8 cm); 8 cm here guards against regressions
     # and goes back to the 5 cm target once the benchmark meets it on seeds 0-4.
     assert m.get("reconstruction.alignment_rmse_m") < 0.08
     assert (m.get("reconstruction.alignment_rmse_m")

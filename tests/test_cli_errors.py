@@ -148,7 +148,14 @@ CASES = [
          "limits.max_sped: unknown key"),
     Case("plan scenario binary", lambda t: [str(_binary(t)), "--out", str(t / OUT)],
          "not a text file"),
+    Case("plan scenario a folder", lambda t: [str(_a_folder(t)), "--out", str(t / OUT)],
+         "a_folder: is a folder, not a planning scenario (YAML) file"),
+    Case("plan scenario missing", lambda t: [str(t / "nope.yaml"), "--out", str(t / OUT)],
+         "nope.yaml: file not found"),
     # covis dtspn
+    Case("dtspn instance a folder", lambda t: [str(_a_folder(t)), "--rho", "1"],
+         "a_folder: is a folder, not a DTSPN instance (text) file"),
+    Case("dtspn instance binary", lambda t: [str(_binary(t)), "--rho", "1"], "not a text file"),
     Case("dtspn --seed -1",
          lambda t: [str(_disks(t, "0 0 1\n5 0 1\n0 5 1\n")), "--rho", "1", "--seed", "-1"],
          "--seed"),
@@ -170,6 +177,8 @@ CASES = [
     # covis rigidity
     Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
          "positions.b: coordinate 1e+160 is beyond"),
+    Case("rigidity framework a folder", lambda t: [str(_a_folder(t))],
+         "a_folder: is a folder, not a framework (JSON) file"),
     # --config a folder, an empty file, a YAML list
     *[Case(f"{cmd} --config {kind}",
            lambda t, cmd=cmd, make=make: (

@@ -107,15 +107,16 @@ def check_positive(value: float | None, *, field: str, unit: str = "") -> None:
         raise InputError(f"must be a positive number{unit}, got {value!r}", field=field)
 
 
-def read_text_file(path: Path, *, field: str | None = None) -> str:
-    """The UTF-8 text of a config/instance file; a missing, binary or folder path is an error."""
+def read_text_file(path: Path, *, field: str | None = None, what: str = "file") -> str:
+    """The UTF-8 text of a config/instance file; a missing, binary or folder path is an error
+    (``what`` names the file expected, e.g. ``planning scenario (YAML) file``)."""
     src = str(path)
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
         raise InputError("file not found", source=src, field=field) from None
     except IsADirectoryError:
-        raise InputError("is a folder, not a file", source=src, field=field) from None
+        raise InputError(f"is a folder, not a {what}", source=src, field=field) from None
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror or exc}", source=src, field=field) from None
     if b"\x00" in data:

@@ -78,7 +78,7 @@ def load_framework(path: Path) -> FrameworkFile:
     except FileNotFoundError:
         raise InputError("file not found", source=src) from None
     except IsADirectoryError:
-        raise InputError("is a directory, not a JSON file", source=src) from None
+        raise InputError("is a folder, not a framework (JSON) file", source=src) from None
     except UnicodeDecodeError as exc:
         raise InputError(f"not a text (UTF-8 JSON) file: byte {exc.object[exc.start]:#04x} at "
                          f"offset {exc.start}", source=src) from None

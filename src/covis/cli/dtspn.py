@@ -28,7 +28,7 @@ def dtspn_command(
 
     import numpy as np
 
-    from covis.cli._errors import check_coordinates
+    from covis.cli._errors import check_coordinates, read_text_file
     from covis.errors import InputError
     from covis.planning.dtspn import parse_disk_instance, solve_dtspn
 
@@ -37,10 +37,7 @@ def dtspn_command(
     if not math.isfinite(time_limit) or time_limit <= 0.0:
         raise InputError(f"must be a positive number of seconds, got {time_limit!r}",
                          field="--time-limit")
-    try:
-        text = instance.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError("not a text file", source=str(instance)) from None
+    text = read_text_file(instance, what="DTSPN instance (text) file")
     centers, radii = parse_disk_instance(text, source=str(instance))
     for k in range(len(radii)):
         check_coordinates([*centers[k], radii[k]], source=str(instance), field=f"region {k}")

@@ -32,7 +32,7 @@ def plan_command(
     import numpy as np
     import yaml
 
-    from covis.cli._errors import check_out_path
+    from covis.cli._errors import check_out_path, read_text_file
     from covis.errors import InputError, PlanningError
     from covis.io.atomic import write_atomic
     from covis.io.plan_json import plan_document, write_plan_json
@@ -46,10 +46,7 @@ def plan_command(
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=str(out), field="--out")
     check_out_path(out)
-    try:
-        text = scenario.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError("not a text file", source=name) from None
+    text = read_text_file(scenario, what="planning scenario (YAML) file")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -12,17 +12,22 @@ import yaml
 from covis.evaluation import derive_node_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
-DATA = ROOT.parent / "shared" / "data" / "tiers-uwb-case2"
 RECORDINGS = {"outside": "outside-line_2", "inside": "inside-over_parallel_2"}
 
 
-def _load(folder: str) -> tuple[dict[tuple[str, str], tuple[np.ndarray, np.ndarray]],
+@pytest.fixture
+def case2(shared_data: Path) -> Path:
+    """The TIERS case-2 recordings (skipped without the shared data; failed under CI)."""
+    return shared_data / "tiers-uwb-case2"
+
+
+def _load(data: Path, folder: str) -> tuple[dict[tuple[str, str], tuple[np.ndarray, np.ndarray]],
                                  dict[str, tuple[np.ndarray, np.ndarray]]]:
     from covis.io.bag import iter_messages
 
     ranges: dict[tuple[str, str], list[tuple[float, float]]] = {}
     truth: dict[str, list[tuple[float, float, float, float]]] = {}
-    for m in iter_messages(DATA / folder):
+    for m in iter_messages(data / folder):
         msg = m.msg
         g = re.match(r"/uwb/tof/n_(\w+)/n_(\w+)/distance$", m.topic)
         if g and msg is not None:
@@ -36,11 +41,10 @@ def _load(folder: str) -> tuple[dict[tuple[str, str], tuple[np.ndarray, np.ndarr
     return rr, tr
 
 
-@pytest.mark.skipif(not DATA.is_dir(), reason="shared TIERS case-2 data not available")
 @pytest.mark.parametrize("layout", ["outside", "inside"])
-def test_node_mapping_matches_config(layout: str) -> None:
+def test_node_mapping_matches_config(layout: str, case2: Path) -> None:
     """The exhaustive ranges-vs-mocap assignment (common offset) equals the config's."""
-    ranges, truth = _load(RECORDINGS[layout])
+    ranges, truth = _load(case2, RECORDINGS[layout])
     mp = derive_node_mapping(ranges, truth)
     cfg = yaml.safe_load((ROOT / "configs" / f"tiers-uwb-case2-{layout}.yaml").read_text())
     # the modules: the config's truth topics
@@ -56,9 +60,8 @@ def test_node_mapping_matches_config(layout: str) -> None:
     assert 0.3 < mp.offset_m < 0.5     # raw ranges read a few tens of cm long
 
 
-@pytest.mark.skipif(not DATA.is_dir(), reason="shared TIERS case-2 data not available")
 @pytest.mark.parametrize("layout", ["outside", "inside"])
-def test_covis_localize_case2_anchored(layout: str, tmp_path: Path) -> None:
+def test_covis_localize_case2_anchored(layout: str, tmp_path: Path, case2: Path) -> None:
     """The layout's config through `covis localize` (first 15 s): the platforms are the
     anchors, so the tags come out in the motion-capture frame and are scored unaligned."""
     import json
@@ -68,7 +71,7 @@ def test_covis_localize_case2_anchored(layout: str, tmp_path: Path) -> None:
     from covis.cli import app
 
     out = tmp_path / "out"
-    res = CliRunner().invoke(app, ["localize", str(DATA / RECORDINGS[layout]), "--config",
+    res = CliRunner().invoke(app, ["localize", str(case2 / RECORDINGS[layout]), "--config",
                                    str(ROOT / "configs" / f"tiers-uwb-case2-{layout}.yaml"),
                                    "--out", str(out), "--quiet", "--max-duration-s", "15"])
     assert res.exit_code == 0, res.output

@@ -33,6 +33,7 @@ import numpy as np
 
 from covis.planning.results import MissionPlan
 from covis.planning.scenario import PlanningScenario
+from covis.rotations import wrap_angle
 
 __all__ = ["PlanAudit", "audit_plan", "segment_min_distance", "triangles_hit_boxes"]
 
@@ -144,10 +145,6 @@ def _point_segment_distance(o: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.n
     return np.asarray(np.linalg.norm(p + t[:, None] * d - o[None, :], axis=1))
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.asarray(np.mod(np.asarray(a) + math.pi, 2.0 * math.pi) - math.pi)
-
-
 def audit_plan(plan: MissionPlan, scenario: PlanningScenario, *, substeps: int = 8,
                min_separation_m: float = 1.0) -> PlanAudit:
     """Check ``plan`` against ``scenario`` at every instant (see the module doc)."""
@@ -192,7 +189,7 @@ def audit_plan(plan: MissionPlan, scenario: PlanningScenario, *, substeps: int =
         yw = yaw[:-1, None] + frac * np.diff(yaw)[:, None]
         rel = pts - lidar
         rho = np.hypot(rel[..., 0], rel[..., 1])
-        bearing_off = np.abs(_wrap(np.arctan2(rel[..., 1], rel[..., 0]) - yw))
+        bearing_off = np.abs(wrap_angle(np.asarray(np.arctan2(rel[..., 1], rel[..., 0]) - yw)))
         elev = np.abs(np.arctan2(rel[..., 2], rho))
         rho_min = _point_segment_distance(lidar[:2], p0[:, :2], p1[:, :2])
         d_min = _point_segment_distance(lidar, p0, p1)

@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError,
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
+from covis.rotations import wrap_angle
 
 __all__ = [
     "BoxObstacle",
@@ -210,10 +211,6 @@ def parse_scenario(data: object, *, source: str | None = None) -> PlanningScenar
         raise InputError(msg, source=source, field=_loc(tuple(first["loc"]))) from None
 
 
-def _wrap(a: np.ndarray | float) -> Any:
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def _point_in_hull(p: np.ndarray, pts: np.ndarray, radius: float) -> bool:
     """Whether the disk (p, radius) meets the convex hull of ``pts`` (k, 2).
 
@@ -251,7 +248,7 @@ def _dist_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
 def mav_in_fov(ugv: UgvStart, x: float, y: float, fov_h_rad: float) -> bool:
     """Whether (x, y) is within ``fov_h/2`` of the UGV's initial yaw."""
     bearing = math.atan2(y - ugv.y, x - ugv.x)
-    return bool(abs(float(_wrap(bearing - ugv.yaw))) <= fov_h_rad / 2.0)
+    return bool(abs(float(wrap_angle(float(bearing - ugv.yaw)))) <= fov_h_rad / 2.0)
 
 
 def validate_scenario(scenario: PlanningScenario, *, source: str | None = None) -> None:

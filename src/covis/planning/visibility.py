@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from covis.rotations import wrap_angle as _wrap_angle
+
 __all__ = [
     "altitude_table",
     "bearing_rad",
@@ -24,8 +26,8 @@ __all__ = [
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to ``[-pi, pi)``."""
-    return np.asarray((np.asarray(a, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi)
+    """Angles wrapped to ``[-pi, pi)`` as an array (``covis.rotations.wrap_angle``)."""
+    return _wrap_angle(np.asarray(a, dtype=np.float64))
 
 
 def bearing_rad(origin_xy: np.ndarray, points_xy: np.ndarray) -> np.ndarray:

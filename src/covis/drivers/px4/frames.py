@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covis.rotations import quat_mul_wxyz, yaw_to_wxyz
+from covis.rotations import quat_mul_wxyz, wrap_angle, yaw_to_wxyz
 
 __all__ = [
     "LocalFrame",
@@ -35,8 +35,8 @@ _Q_X_PI = np.array([0.0, 1.0, 0.0, 0.0])   # rotation by pi about x: FRD <-> FLU
 
 
 def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    """Angle wrapped to [-pi, pi) (``covis.rotations.wrap_angle``)."""
+    return wrap_angle(float(angle_rad))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ import numpy as np
 
 from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
+from covis.mission.replan import _reindex
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.errors import UnreachableRegionError
@@ -22,16 +23,6 @@ from covis.planning.results import MissionPlan, mav_state_at, ugv_yaw_at
 from covis.planning.scenario import PlannerOptions, PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
-
-def _rename(skip: str, index: list[int]) -> str:
-    """'region i: ...' of the reduced list -> the mission's region index."""
-    head, sep, rest = skip.partition(":")
-    parts = head.split()
-    if sep and len(parts) == 2 and parts[0] == "region" and parts[1].isdigit():
-        k = int(parts[1])
-        if 0 <= k < len(index):
-            return f"region {index[k]}:{rest}"
-    return skip
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +120,7 @@ class DmtspnPlanner:
                 continue
             # Report skipped regions by their index in the mission's list.
             index = [i for i, _ in hoods]
-            renamed = tuple(_rename(s, index) for s in outcome.skipped)
+            renamed = tuple(_reindex(s, index) for s in outcome.skipped)
             return scn, replace(outcome, skipped=tuple(dropped) + renamed,
                                 region_index=tuple(index))
 

@@ -61,7 +61,7 @@ from covis.planning.prepare import (
     _Tracker,
 )
 from covis.planning.results import MavTrajectory, MissionPlan, PlanPair, UgvTrajectory
-from covis.planning.scenario import PlanningScenario
+from covis.planning.scenario import PlanningScenario, UgvStart
 from covis.planning.timing import (
     BlockedError,
     JointMotion,
@@ -118,6 +118,18 @@ def _fallback(name: str) -> bool:
     return name.endswith("+return") or name.startswith("follow-")
 
 
+def _faster(best: _TrackerMotion | None, tr: _Tracker, name: str, built: list[_Built],
+            s_m: np.ndarray, v_m_s: np.ndarray, ugv: UgvStart, dt_s: float, constrained: bool,
+            hold: int) -> _TrackerMotion:
+    """The candidate just timed (its tracker yaw computed) if it is faster than ``best``,
+    else ``best`` (a tie keeps ``best``)."""
+    log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, s_m.shape[0] * dt_s)
+    if best is not None and s_m.shape[0] >= best.s.shape[0]:
+        return best
+    yaw = _tracker_yaw(s_m, built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s, constrained, hold)
+    return _TrackerMotion(tr, built, s_m, v_m_s, yaw)
+
+
 def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                    rng: np.random.Generator, constrained: bool, dt_s: float,
                    occupancy: Occupancy | None = None) -> _TrackerMotion:
@@ -146,11 +158,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                 errors.append(str(exc))
                 log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
                 continue
-            log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, g_motion.s_m.shape[0] * dt_s)
-            if best is None or g_motion.s_m.shape[0] < best.s.shape[0]:
-                yaw = _tracker_yaw(g_motion.s_m, g_built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s,
-                                   constrained, g_hold)
-                best = _TrackerMotion(tr, g_built, g_motion.s_m, g_motion.v_m_s, yaw)
+            best = _faster(best, tr, name, g_built, g_motion.s_m, g_motion.v_m_s, ugv, dt_s,
+                           constrained, g_hold)
             continue
         if constrained and not _may_start(scenario, tr, cand, sign, window):
             errors.append("no order in which the MAVs, one at a time, stay inside the FoV window"
@@ -217,11 +226,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                 blamed = exc.region
             log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
             continue
-        log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, motion.s_m.shape[0] * dt_s)
-        if best is None or motion.s_m.shape[0] < best.s.shape[0]:
-            yaw = _tracker_yaw(motion.s_m, built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s,
-                               constrained, hold)
-            best = _TrackerMotion(tr, built, motion.s_m, motion.v_m_s, yaw)
+        best = _faster(best, tr, name, built, motion.s_m, motion.v_m_s, ugv, dt_s, constrained,
+                       hold)
     if best is None:
         message = (f"tracker {ugv.id}: cannot time its MAVs' paths within the constraints ("
                    + "; ".join(dict.fromkeys(errors)) + ")")

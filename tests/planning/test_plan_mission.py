@@ -221,3 +221,22 @@ def test_adapter_passes_the_scenarios_fov_margin_over_its_options(monkeypatch) -
         planner.plan(data, rng=np.random.default_rng(0), t_start_s=0.0)
     assert seen[0].planner.fov_margin_rad == 0.07   # the scenario's key wins
     assert seen[0].planner.max_iterations == 3      # the options fill the rest
+
+
+def test_altitude_profile_climbs_into_a_tube_whose_floor_jumps_up() -> None:
+    """A wide tube [0.5, 1.85] m whose floor jumps to 1.65 m (a box below, as on the
+    ±1 rad benchmark's seed 9): shrunk by a quarter of its width for the smoothing, the
+    wide part caps the profile at 1.51 m and no slope-2 climb reaches the narrow part
+    (the previous single try raised); the profile must stay in the tube, start at z0 and
+    climb no steeper than the slope (checked on the samples against the tube itself)."""
+    from covis.planning.paths import altitude_profile
+
+    h = np.round(np.arange(0.0, 10.0 + 1e-9, 0.01), 9)
+    lo = np.where(h < 5.65, 0.5, 1.65)
+    hi = np.full_like(h, 1.85)
+    z = altitude_profile(h, lo, hi, 0.8, slope=2.0)
+    assert z[0] == pytest.approx(0.8)
+    assert np.all(z >= lo - 1e-9) and np.all(z <= hi + 1e-9)
+    assert float(np.max(np.abs(np.diff(z)) / 0.01)) <= 2.0 + 1e-6
+    with pytest.raises(PlanningError):  # a floor above the ceiling has no profile
+        altitude_profile(h, np.where(h < 5.0, 0.5, 2.0), hi, 0.8, slope=2.0)

@@ -237,13 +237,15 @@ def resample_polyline(pts: np.ndarray, step_m: float) -> np.ndarray:
 
 
 def leg_xy(q0: np.ndarray, q1: np.ndarray, rho: float, step_m: float, grid: FreeGrid,
-           tube: Tube, tube_step_m: float) -> tuple[np.ndarray, bool]:
+           tube: Tube, tube_step_m: float, *, detour: bool = False) -> tuple[np.ndarray, bool]:
     """One leg's xy points: the Dubins path if every point has an admissible altitude
-    (checked like the final path, every ``tube_step_m``), else a grid detour."""
-    path = dubins_path(q0, q1, rho)
-    pts = path.sample(step_m)[:, :2] if path.length > 0 else q0[None, :2].copy()
-    if _admissible(pts, tube, tube_step_m):
-        return pts, False
+    (checked like the final path, every ``tube_step_m``), else (or with ``detour``) a
+    grid detour."""
+    if not detour:
+        path = dubins_path(q0, q1, rho)
+        pts = path.sample(step_m)[:, :2] if path.length > 0 else q0[None, :2].copy()
+        if _admissible(pts, tube, tube_step_m):
+            return pts, False
     poly = grid.detour(q0[:2], q1[:2])
     if poly is not None:
         pts = resample_polyline(poly, step_m)
@@ -279,13 +281,30 @@ def tube_along(tube: Tube, xy: np.ndarray, h_m: np.ndarray, step_m: float) -> tu
 
 def altitude_profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float, *,
                      slope: float = 0.3, window_m: float = 0.6) -> np.ndarray:
-    """Smooth altitude in [lo, hi] along the path (uniform spacing ``h_m``), starting at z0."""
+    """Smooth altitude in [lo, hi] along the path (uniform spacing ``h_m``), starting at z0.
+
+    The tube is first shrunk by what the smoothing may move the profile (at most a
+    quarter of its width). Where the tube narrows abruptly (its floor jumping up over a
+    box or out of a LoS shadow), the quarter shrink of the wide part can leave no
+    slope-limited way into the narrow part; the tube is then shrunk less (a tenth,
+    then not at all) and the profile is kept unsmoothed if smoothing leaves the tube."""
     n = h_m.shape[0]
     if n == 1:
         return np.array([z0])
+    for shrink in (0.25, 0.1, 0.0):
+        z = _profile(h_m, lo, hi, z0, slope, window_m, shrink)
+        if z is not None:
+            return z
+    raise PlanningError("no altitude profile stays inside the admissible altitudes along the path")
+
+
+def _profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float, slope: float,
+             window_m: float, shrink: float) -> np.ndarray | None:
+    """One try of ``altitude_profile`` with the tube shrunk by ``shrink`` of its width
+    (None if the profile leaves the tube)."""
+    n = h_m.shape[0]
     ds = float(h_m[1] - h_m[0])
-    # shrink the tube by what the smoothing may move the profile (at most a quarter)
-    delta = np.minimum(slope * window_m / 2.0, 0.25 * (hi - lo))
+    delta = np.minimum(slope * window_m / 2.0, shrink * (hi - lo))
     inner_lo, inner_hi = lo + delta, hi - delta
     g = slope * ds
     lo_env = inner_lo.copy()
@@ -310,4 +329,4 @@ def altitude_profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float,
         return np.asarray(zs, dtype=np.float64)
     if np.all((z >= lo - 1e-9) & (z <= hi + 1e-9)):
         return z
-    raise PlanningError("no altitude profile stays inside the admissible altitudes along the path")
+    return None

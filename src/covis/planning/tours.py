@@ -54,44 +54,31 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
                 bearing_origin: tuple[float, float, float], yaw_rate_rad_s: float | None,
                 dt_s: float) -> _Built:
     lim = scenario.limits
-    pieces = [start[None, :2]]
-    q_prev = start
     # a 4th column names the region of each configuration (-1: a waypoint on the way)
     target = (configs[:, 3].astype(np.int64) if configs.shape[1] == 4 else
               np.array([order[k] if k < len(order) else -1 for k in range(configs.shape[0])],
                        dtype=np.int64))
     configs = configs[:, :3]
-    for k, q in enumerate(configs):
-        try:
-            pts, _ = leg_xy(q_prev, q, lim.turning_radius_m, _PATH_STEP_M, grid, tube,
-                            _TUBE_STEP_M)
-        except PlanningError as exc:
-            nxt = [int(r) for r in target[k:] if r >= 0]
-            if nxt:  # a leg toward a region (not the return to the start)
-                raise UnreachableRegionError(str(exc), region=nxt[0]) from None
-            raise
-        pieces.append(pts[1:])
-        q_prev = q
-    xy = np.vstack(pieces)
-    seg = np.hypot(*np.diff(xy, axis=0).T)
-    keep = np.r_[True, seg > 1e-9]
-    xy = xy[keep]
-    # uniform spacing for the altitude smoothing
-    h = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
-    if h[-1] > 0:
-        n = max(int(np.ceil(h[-1] / _PATH_STEP_M)), 1)
-        hq = np.linspace(0.0, h[-1], n + 1)
-        xy = np.column_stack([np.interp(hq, h, xy[:, 0]), np.interp(hq, h, xy[:, 1])])
-        h = hq
-    lo, hi = tube_along(tube, xy, h, _TUBE_STEP_M)
-    # a start within one altitude step of the tube (admitted by the exact start test)
-    # leaves toward it at the gentlest slope over the first stretch
-    fade = (h <= 0.5) & np.isfinite(lo)
-    lo[fade] = np.minimum(lo[fade], z0 + 0.25 * h[fade])
-    hi[fade] = np.maximum(hi[fade], z0 - 0.25 * h[fade])
-    if not np.all(np.isfinite(lo)):
+    # a Dubins leg is checked at the tube's stations along the leg alone; the joined
+    # path's stations differ and may fall on an inadmissible sliver the leg grazes:
+    # that leg is then replaced by its grid detour (eroded by a cell) and the path rebuilt
+    detour = np.zeros(configs.shape[0], dtype=bool)
+    while True:
+        xy, h, leg_end = _legs(lim.turning_radius_m, start, configs, target, grid, tube, detour)
+        lo, hi = tube_along(tube, xy, h, _TUBE_STEP_M)
+        # a start within one altitude step of the tube (admitted by the exact start test)
+        # leaves toward it at the gentlest slope over the first stretch
+        fade = (h <= 0.5) & np.isfinite(lo)
+        lo[fade] = np.minimum(lo[fade], z0 + 0.25 * h[fade])
+        hi[fade] = np.maximum(hi[fade], z0 - 0.25 * h[fade])
+        if np.all(np.isfinite(lo)):
+            break
         k = int(np.argmax(~np.isfinite(lo)))
-        raise PlanningError(f"path leaves the admissible space at ({xy[k, 0]:.2f}, {xy[k, 1]:.2f})")
+        leg = min(int(np.searchsorted(leg_end, h[k])), configs.shape[0] - 1)
+        if leg < 0 or detour[leg]:
+            raise PlanningError(
+                f"path leaves the admissible space at ({xy[k, 0]:.2f}, {xy[k, 1]:.2f})")
+        detour[leg] = True
     z = _altitudes(h, lo, hi, z0)
     xyz = np.column_stack([xy, z])
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
@@ -111,6 +98,46 @@ def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
     head = np.arctan2(d[:, 1], d[:, 0]) if d.size else np.array([start[2]])
     head = np.unwrap(np.r_[head, head[-1]]) if d.size else np.array([start[2]])
     return _Built(PathProfile(s, xyz, speed, rel, free, decel), head, tuple(order))
+
+
+def _legs(rho: float, start: np.ndarray, configs: np.ndarray, target: np.ndarray,
+          grid: FreeGrid, tube: Tube, detour: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The xy polyline through the configurations (legs from ``leg_xy``, a grid detour
+    where ``detour`` says so), resampled uniformly; its arc length and the arc length at
+    the end of each leg."""
+    pieces = [start[None, :2]]
+    ends = []
+    q_prev = start
+    for k, q in enumerate(configs):
+        try:
+            pts, _ = leg_xy(q_prev, q, rho, _PATH_STEP_M, grid, tube, _TUBE_STEP_M,
+                            detour=bool(detour[k]))
+        except PlanningError as exc:
+            if detour[k]:  # the Dubins leg passed its own check: not the region's fault
+                raise PlanningError(f"path leaves the admissible space on the leg to "
+                                    f"({q[0]:.2f}, {q[1]:.2f}), detour or not") from None
+            nxt = [int(r) for r in target[k:] if r >= 0]
+            if nxt:  # a leg toward a region (not the return to the start)
+                raise UnreachableRegionError(str(exc), region=nxt[0]) from None
+            raise
+        pieces.append(pts[1:])
+        ends.append(sum(p.shape[0] for p in pieces) - 1)
+        q_prev = q
+    xy = np.vstack(pieces)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    h_raw = np.r_[0.0, np.cumsum(seg)]
+    leg_end = h_raw[np.asarray(ends, dtype=np.int64)] if ends else np.zeros(0)
+    keep = np.r_[True, seg > 1e-9]
+    xy = xy[keep]
+    # uniform spacing for the altitude smoothing
+    h = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    if h[-1] > 0:
+        n = max(int(np.ceil(h[-1] / _PATH_STEP_M)), 1)
+        hq = np.linspace(0.0, h[-1], n + 1)
+        xy = np.column_stack([np.interp(hq, h, xy[:, 0]), np.interp(hq, h, xy[:, 1])])
+        h = hq
+    return xy, h, leg_end
 
 
 _Cand = list[tuple[list[int], np.ndarray]]

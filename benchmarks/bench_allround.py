@@ -74,12 +74,16 @@ def run_one(seed: int) -> dict[str, object]:
 
 def warm_up() -> None:
     """Load the compiled kernels (numba import, cache load or compilation) outside the
-    timed regions: a tiny joint timing and a Dubins length."""
+    timed regions: a tiny joint timing, a Dubins length, an altitude profile and a
+    braking pass."""
     from covis.planning.dubins import dubins_lengths
-    from covis.planning.timing import PathProfile, advance_jointly
+    from covis.planning.paths import altitude_profile
+    from covis.planning.timing import PathProfile, admissible_speed, advance_jointly
 
     dubins_lengths(np.zeros(3), np.ones(3), 0.5)
     s = np.linspace(0.0, 1.0, 101)
+    altitude_profile(s, np.full_like(s, 0.5), np.full_like(s, 1.5), 1.0)
+    admissible_speed(s, np.ones_like(s), decel_m_s2=0.2)
     xyz = np.column_stack([2.0 + s, np.zeros_like(s), np.ones_like(s)])
     speed = np.minimum(0.5, np.sqrt(2.0 * 0.2 * (1.0 - s)))
     prof = PathProfile(s, xyz, speed, np.zeros_like(s), np.full_like(s, 0.5), 0.2)

@@ -302,25 +302,13 @@ def _profile(h_m: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0: float, slope: 
              window_m: float, shrink: float) -> np.ndarray | None:
     """One try of ``altitude_profile`` with the tube shrunk by ``shrink`` of its width
     (None if the profile leaves the tube)."""
-    n = h_m.shape[0]
+    from covis.planning._paths_jit import slope_limited  # lazy: numba is slow to import
+
     ds = float(h_m[1] - h_m[0])
     delta = np.minimum(slope * window_m / 2.0, shrink * (hi - lo))
     inner_lo, inner_hi = lo + delta, hi - delta
-    g = slope * ds
-    lo_env = inner_lo.copy()
-    hi_env = inner_hi.copy()
-    for i in range(1, n):
-        lo_env[i] = max(lo_env[i], lo_env[i - 1] - g)
-        hi_env[i] = min(hi_env[i], hi_env[i - 1] + g)
-    for i in range(n - 2, -1, -1):
-        lo_env[i] = max(lo_env[i], lo_env[i + 1] - g)
-        hi_env[i] = min(hi_env[i], hi_env[i + 1] + g)
-    z = np.empty(n)
-    z[0] = z0
-    cur = z0
-    for i in range(1, n):
-        cur = min(max(cur, lo_env[i], cur - g), hi_env[i], cur + g)
-        z[i] = cur
+    z = slope_limited(np.ascontiguousarray(inner_lo, dtype=np.float64),
+                      np.ascontiguousarray(inner_hi, dtype=np.float64), float(z0), slope * ds)
     w = max(round(window_m / 2.0 / ds), 1)
     zs = ndimage.uniform_filter1d(ndimage.uniform_filter1d(z, w, mode="nearest"), w, mode="nearest")
     # start exactly at z0: fade the offset out linearly over one window

@@ -140,11 +140,9 @@ def admissible_speed(s_m: np.ndarray, caps: np.ndarray, *, decel_m_s2: float,
     v = np.asarray(caps, dtype=np.float64).copy()
     if stop_at_end:
         v[-1] = 0.0
-    ds = np.diff(s_m)
-    for i in range(v.shape[0] - 2, -1, -1):
-        lim = np.sqrt(v[i + 1] ** 2 + 2.0 * decel_m_s2 * ds[i])
-        if v[i] > lim:
-            v[i] = lim
+    from covis.planning._paths_jit import braking_pass  # lazy: numba is slow to import
+
+    braking_pass(np.ascontiguousarray(np.diff(s_m), dtype=np.float64), v, float(decel_m_s2))
     return v
 
 

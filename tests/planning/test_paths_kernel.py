@@ -1,0 +1,71 @@
+"""The compiled loops of ``covis.planning._paths_jit`` against the plain-Python loops
+they replaced: the slope-limited pass (additions and comparisons only) bit for bit, the
+braking pass to rounding (the compiler may fuse its multiply-add)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from covis.planning._paths_jit import braking_pass, slope_limited
+from covis.planning.timing import admissible_speed
+
+
+def _slope_limited_python(inner_lo: np.ndarray, inner_hi: np.ndarray, z0: float,
+                          g: float) -> np.ndarray:
+    n = inner_lo.shape[0]
+    lo_env, hi_env = inner_lo.copy(), inner_hi.copy()
+    for i in range(1, n):
+        lo_env[i] = max(lo_env[i], lo_env[i - 1] - g)
+        hi_env[i] = min(hi_env[i], hi_env[i - 1] + g)
+    for i in range(n - 2, -1, -1):
+        lo_env[i] = max(lo_env[i], lo_env[i + 1] - g)
+        hi_env[i] = min(hi_env[i], hi_env[i + 1] + g)
+    z = np.empty(n)
+    z[0] = cur = z0
+    for i in range(1, n):
+        cur = min(max(cur, lo_env[i], cur - g), hi_env[i], cur + g)
+        z[i] = cur
+    return z
+
+
+def _braking_python(s: np.ndarray, caps: np.ndarray, b: float) -> np.ndarray:
+    v = caps.copy()
+    v[-1] = 0.0
+    ds = np.diff(s)
+    for i in range(v.shape[0] - 2, -1, -1):
+        lim = np.sqrt(v[i + 1] ** 2 + 2.0 * b * ds[i])
+        if v[i] > lim:
+            v[i] = lim
+    return v
+
+
+def test_slope_limited_equals_the_python_loop() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(2, 400))
+        lo = np.cumsum(rng.normal(0.0, 0.05, n)) + 1.0
+        hi = lo + rng.uniform(0.0, 0.8, n)
+        jump = rng.integers(0, n)
+        lo[jump:] += rng.uniform(0.0, 0.5)  # a floor that jumps up
+        z0, g = float(rng.uniform(0.5, 1.5)), float(rng.uniform(0.001, 0.1))
+        assert np.array_equal(slope_limited(lo, hi, z0, g), _slope_limited_python(lo, hi, z0, g))
+
+
+def test_braking_pass_equals_the_python_loop_and_the_closed_form() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        n = int(rng.integers(2, 500))
+        s = np.r_[0.0, np.cumsum(rng.uniform(0.001, 0.02, n - 1))]
+        caps = rng.uniform(0.0, 1.0, n)
+        b = float(rng.uniform(0.1, 1.0))
+        assert np.allclose(admissible_speed(s, caps, decel_m_s2=b), _braking_python(s, caps, b),
+                           rtol=1e-14, atol=1e-15)
+    # uncapped: braking to rest at the end of a straight run, sqrt(2 b (L - s))
+    s = np.linspace(0.0, 2.0, 201)
+    v = np.full(201, 10.0)
+    braking_pass(np.diff(s), np.r_[v[:-1], 0.0].copy(), 0.5)
+    out = admissible_speed(s, v, decel_m_s2=0.5)
+    assert np.allclose(out, np.sqrt(2.0 * 0.5 * (2.0 - s)), atol=1e-12)
+    assert math.isclose(float(out[0]), math.sqrt(2.0), rel_tol=1e-12)

@@ -74,8 +74,10 @@ def run_one(seed: int) -> dict[str, object]:
 
 def warm_up() -> None:
     """Load the compiled kernels (numba import, cache load or compilation) outside the
-    timed regions: a tiny joint timing, a Dubins length, an altitude profile and a
-    braking pass."""
+    timed regions: a tiny joint timing, a Dubins length, an altitude profile, a
+    braking pass and small DTSPN tours (open from a start and closed: a fresh checkout
+    has no kernel cache, and compiling them inside the timed region cost 4x)."""
+    from covis.planning.dtspn import solve_dtspn
     from covis.planning.dubins import dubins_lengths
     from covis.planning.paths import altitude_profile
     from covis.planning.timing import PathProfile, admissible_speed, advance_jointly
@@ -84,6 +86,11 @@ def warm_up() -> None:
     s = np.linspace(0.0, 1.0, 101)
     altitude_profile(s, np.full_like(s, 0.5), np.full_like(s, 1.5), 1.0)
     admissible_speed(s, np.ones_like(s), decel_m_s2=0.2)
+    centres = np.array([[5.0, 0.0], [6.0, 2.0], [4.0, 3.0], [7.0, -1.0]])
+    for closed in (False, True):
+        solve_dtspn(centres, np.full(4, 0.5), 0.5, time_limit_s=0.05, max_rounds=1,
+                    rng=np.random.default_rng(0), start=np.array([2.5, 0.0, 0.0]),
+                    closed=closed)
     xyz = np.column_stack([2.0 + s, np.zeros_like(s), np.ones_like(s)])
     speed = np.minimum(0.5, np.sqrt(2.0 * 0.2 * (1.0 - s)))
     prof = PathProfile(s, xyz, speed, np.zeros_like(s), np.full_like(s, 0.5), 0.2)

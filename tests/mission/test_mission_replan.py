@@ -12,6 +12,7 @@ from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
 from covis.mission.replan import plan_reachable
 from covis.planning.errors import UnreachableRegionError
+from covis.planning.results import SkippedRegion
 
 
 class _Scripted:
@@ -30,7 +31,7 @@ class _Scripted:
         for k, x in enumerate(xs):
             if x in self.unreachable:
                 raise UnreachableRegionError(f"no admissible path to x={x:g}", region=k)
-        skipped = tuple(f"region {k}: not observable" for k, x in enumerate(xs)
+        skipped = tuple(SkippedRegion(k, "not observable") for k, x in enumerate(xs)
                         if x in self.unobservable)
         return scenario, PlanOutcome(ours=None, baseline=None,  # type: ignore[arg-type]
                                      ours_report=None,  # type: ignore[arg-type]
@@ -52,11 +53,13 @@ def test_unreachable_regions_are_skipped_and_the_rest_planned() -> None:
     assert planner.calls == [[0, 10, 20, 30, 40, 50], [0, 20, 30, 40, 50], [0, 20, 30, 50]]
     assert [h["x"] for h in scn["neighborhoods"]] == [0.0, 20.0, 30.0, 50.0]
     assert out.region_index == (0, 2, 3, 5)
-    assert out.skipped[0].startswith("region 1: skipped, the planner could not reach it")
-    assert "x=10" in out.skipped[0]
-    assert out.skipped[1].startswith("region 4: skipped") and "x=40" in out.skipped[1]
+    # typed records, by their index in the mission's list (no text is parsed back)
+    assert [s.index for s in out.skipped] == [1, 4, 5]
+    assert out.skipped[0].reason.startswith("skipped, the planner could not reach it")
+    assert "x=10" in out.skipped[0].reason
+    assert str(out.skipped[1]).startswith("region 4: skipped") and "x=40" in str(out.skipped[1])
     # the planner's own skip of the planned list's region 3 is region 5 of the mission's
-    assert out.skipped[2] == "region 5: not observable"
+    assert out.skipped[2] == SkippedRegion(5, "not observable")
     assert out.t_start_s == 3.0
 
 

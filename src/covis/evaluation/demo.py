@@ -357,7 +357,7 @@ def _planning(run: SimRun, truth: TruthInCommon) -> dict[str, Any]:
     out: dict[str, Any] = {
         "planned": True,
         "n_neighborhoods": len(run.result.neighborhoods),
-        "skipped": list(plan.skipped),
+        "skipped": [str(s) for s in plan.skipped],
         "skipped_regions": len(plan.skipped),
         "fov_margin_rad": (run.result.scenario_dict or {}).get("planner", {}).get(
             "fov_margin_rad"),

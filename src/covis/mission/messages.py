@@ -22,7 +22,7 @@ from covis.stamps import stamp_ns
 
 if TYPE_CHECKING:
     from covis.planning.checker import ConstraintReport
-    from covis.planning.results import MissionPlan
+    from covis.planning.results import MissionPlan, SkippedRegion
 
 __all__ = [
     "DepthFrame",
@@ -141,7 +141,8 @@ class PlanOutcome:
     baseline: MissionPlan | None
     ours_report: ConstraintReport
     baseline_report: ConstraintReport | None
-    skipped: tuple[str, ...] = ()
+    skipped: tuple[SkippedRegion, ...] = ()
+    """Neighbourhoods not planned, by their index in the mission's ``neighborhoods`` list."""
     t_start_s: float = 0.0
     """When the plan starts on the source's clock, seconds (for display and files)."""
     t_start_ns: int | None = None

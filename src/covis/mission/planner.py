@@ -19,7 +19,7 @@ from covis.mission.replan import _reindex
 from covis.planning.checker import check_plan
 from covis.planning.dmtspn import plan_both, plan_mission
 from covis.planning.errors import UnreachableRegionError
-from covis.planning.results import MissionPlan, mav_state_at, ugv_yaw_at
+from covis.planning.results import MissionPlan, SkippedRegion, mav_state_at, ugv_yaw_at
 from covis.planning.scenario import PlannerOptions, PlanningScenario
 
 __all__ = ["DmtspnPlanner", "Planner"]
@@ -27,13 +27,6 @@ __all__ = ["DmtspnPlanner", "Planner"]
 log = logging.getLogger(__name__)
 
 
-def _skipped(items: Any) -> tuple[str, ...]:
-    """'region i: reason' for each neighbourhood the planner had to skip."""
-    out = []
-    for s in items or ():
-        idx, reason = getattr(s, "index", None), getattr(s, "reason", None)
-        out.append(f"region {idx}: {reason}" if idx is not None else str(s))
-    return tuple(out)
 
 
 
@@ -95,7 +88,7 @@ class DmtspnPlanner:
         ``max_drops``). When no more can be dropped the error is raised again with the
         region's index in the mission's ``neighborhoods`` list (not the reduced one)."""
         hoods = list(enumerate(scenario.get("neighborhoods", [])))
-        dropped: list[str] = []
+        dropped: list[SkippedRegion] = []
         n_mavs = len(scenario.get("mavs", []))
         # the adapter's options, overridden by the scenario's own planner keys (e.g.
         # planner.fov_margin_rad set from the predicted localization uncertainty)
@@ -114,8 +107,8 @@ class DmtspnPlanner:
                     original = hoods[k][0] if 0 <= k < len(hoods) else k
                     raise UnreachableRegionError(str(exc), region=original) from exc
                 log.warning("dropping neighbourhood %d: %s", hoods[k][0], exc)
-                dropped.append(f"region {hoods[k][0]}: dropped, the planner could not "
-                               f"reach it ({exc})")
+                dropped.append(SkippedRegion(
+                    hoods[k][0], f"dropped, the planner could not reach it ({exc})"))
                 del hoods[k]
                 continue
             # Report skipped regions by their index in the mission's list.
@@ -136,7 +129,7 @@ class DmtspnPlanner:
             ours = self._ours_with_retries(scn, rng_ours)
             return PlanOutcome(
                 ours=ours, baseline=None, ours_report=check_plan(ours, scn),
-                baseline_report=None, skipped=_skipped(ours.skipped), t_start_s=t_start_s,
+                baseline_report=None, skipped=ours.skipped, t_start_s=t_start_s,
                 baseline_error=str(exc),
             )
         return PlanOutcome(
@@ -144,7 +137,7 @@ class DmtspnPlanner:
             baseline=pair.baseline,
             ours_report=check_plan(pair.ours, scn),
             baseline_report=check_plan(pair.baseline, scn),
-            skipped=_skipped(pair.skipped),
+            skipped=pair.skipped,
             t_start_s=t_start_s,
         )
 

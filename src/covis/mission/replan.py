@@ -20,21 +20,20 @@ import numpy as np
 from covis.errors import PlanningError
 from covis.mission.messages import PlanOutcome
 from covis.planning.errors import UnreachableRegionError
+from covis.planning.results import SkippedRegion
 
 __all__ = ["plan_reachable"]
 
 log = logging.getLogger(__name__)
 
 
-def _reindex(note: str, index: list[int]) -> str:
-    """'region k: ...' of the planned (reduced) list -> 'region index[k]: ...'."""
-    head, sep, rest = note.partition(":")
-    parts = head.split()
-    if sep and len(parts) == 2 and parts[0] == "region" and parts[1].isdigit():
-        k = int(parts[1])
-        if 0 <= k < len(index):
-            return f"region {index[k]}:{rest}"
-    return note
+def _reindex(skip: SkippedRegion, index: list[int]) -> SkippedRegion:
+    """A region skipped by its index in the planned (reduced) list -> by ``index[k]``, its
+    index in the mission's list."""
+    if not 0 <= skip.index < len(index):
+        raise ValueError(f"skipped region {skip.index} is not in the planned list "
+                         f"of {len(index)}")
+    return replace(skip, index=index[skip.index])
 
 
 def plan_reachable(planner: Any, scenario: dict[str, Any], *, rng: np.random.Generator,
@@ -47,7 +46,7 @@ def plan_reachable(planner: Any, scenario: dict[str, Any], *, rng: np.random.Gen
     least one."""
     hoods = list(enumerate(scenario.get("neighborhoods", [])))
     n_mavs = len(scenario.get("mavs", []))
-    skipped: list[str] = []
+    skipped: list[SkippedRegion] = []
     while True:
         try:
             scn, outcome = planner.plan({**scenario, "neighborhoods": [h for _, h in hoods]},
@@ -57,13 +56,14 @@ def plan_reachable(planner: Any, scenario: dict[str, Any], *, rng: np.random.Gen
             if not 0 <= k < len(hoods):
                 raise
             region = hoods[k][0]
-            skipped.append(f"region {region}: skipped, the planner could not reach it ({exc})")
+            skipped.append(SkippedRegion(
+                region, f"skipped, the planner could not reach it ({exc})"))
             log.warning("skipping neighbourhood %d: %s", region, exc)
             del hoods[k]
             if len(hoods) < max(n_mavs, 1):
                 raise PlanningError(
                     f"{len(hoods)} reachable neighbourhood(s) left for {n_mavs} MAV(s): "
-                    + "; ".join(skipped)) from exc
+                    + "; ".join(map(str, skipped))) from exc
             continue
         index = [i for i, _ in hoods]
         planned = outcome.region_index or tuple(range(len(index)))

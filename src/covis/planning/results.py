@@ -32,8 +32,13 @@ class MavTrajectory:
 
 @dataclass(frozen=True)
 class SkippedRegion:
+    """A neighbourhood the planner did not plan, by its index in the list it was given."""
+
     index: int
     reason: str
+
+    def __str__(self) -> str:
+        return f"region {self.index}: {self.reason}"
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity equality

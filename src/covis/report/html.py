@@ -308,7 +308,7 @@ def render_report(run: SimRun, metrics: DemoMetrics, *, max_points_3d: int = 300
         parts.append(_section(title, _img(png, title)))
     plan = run.result.plan
     if plan is not None and (plan.skipped or plan.baseline_error):
-        items = "".join(f"<li>{html.escape(s)}</li>" for s in plan.skipped)
+        items = "".join(f"<li>{html.escape(str(s))}</li>" for s in plan.skipped)
         if plan.baseline_error:
             items += f"<li>no baseline: {html.escape(plan.baseline_error)}</li>"
         parts.append(_section("Planning notes", f"<ul>{items}</ul>",

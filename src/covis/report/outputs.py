@@ -67,7 +67,7 @@ def plan_json(run: SimRun) -> dict[str, Any] | None:
         return None
     return plan_document(plan.ours, plan.baseline, run.result.scenario,
                          baseline_error=plan.baseline_error, t_start_s=plan.t_start_s,
-                         source_index=plan.region_index or None, notes=plan.skipped)
+                         source_index=plan.region_index or None, notes=[str(s) for s in plan.skipped])
 
 
 _STATE_LEVEL = {"WAIT_CONNECTED": 1, "WAIT_RIGID": 1, "LOCALIZED": 0, "ORIENTED": 0,

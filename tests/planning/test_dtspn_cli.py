@@ -37,7 +37,7 @@ def test_cli_prints_contract_json(shared_data: Path, clock: list[str]) -> None:
 
 
 @pytest.mark.parametrize(("content", "args", "fragment"), [
-    (None, ["--rho", "1"], "No such file"),
+    (None, ["--rho", "1"], "file not found"),
     ("1 2 3\n1 2\n", ["--rho", "1"], "line 2"),
     ("1 2 3\n4 x 1\n", ["--rho", "1"], "line 2"),
     ("1 2 -1\n", ["--rho", "1"], "radius must be positive"),

@@ -84,11 +84,13 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     pair_err_cm: list[float] = []
     unaligned: list[float] = []
     ambiguous: set[str] = set()
+    off_prior: set[str] = set()
     # Seconds since the first epoch, from the integer stamps (absolute stamps, 1.7e9 s,
     # lose precision as float differences).
     elapsed = Elapsed()
     since_s = [elapsed.s(stamp_ns(r.t_ns, r.t_s)) for r in results]
     for res, t_rel_s in zip(results, since_s, strict=True):
+        off_prior.update(res.offsets_off_prior)
         if res.state is LocalizerState.AMBIGUOUS:
             ambiguous.update(res.ambiguous_nodes)
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
@@ -176,6 +178,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     if unaligned:
         metrics["rmse_unaligned_m"] = error_stats(np.array(unaligned)).rmse_m
     metrics["ambiguous_nodes"] = sorted(ambiguous)
+    metrics["offsets_off_prior"] = sorted(off_prior)
     if last is not None:
         metrics["nlos_rejected"] = last.nlos_rejected
         metrics["anchor_residual_sigma"] = dict(last.anchor_residual_sigma)

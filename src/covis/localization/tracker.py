@@ -31,8 +31,11 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    ``stop_after_s`` parks.
 7. **Report health** (:mod:`covis.localization.tracker_health`): LOCALIZED only when the
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
-   pass the median-NIS chi-square test (limit scaled by ``nis_factor``); otherwise WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS
-   (with the nodes that can flip) or INCONSISTENT (with the nodes that fail).
+   pass the median-NIS chi-square test (limit scaled by ``nis_factor``) and every range
+   offset state stays within its prior (an offset absorbs the innovations it causes, so
+   the NIS test cannot see a runaway offset); otherwise WAIT_CONNECTED, WAIT_RIGID,
+   AMBIGUOUS (with the nodes that can flip) or INCONSISTENT (with the nodes that fail,
+   and ``offsets_off_prior``).
 
 The range noise sigma is re-estimated from the innovations (median of nu^2 minus the
 predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_min_m``.
@@ -202,6 +205,7 @@ class TrackerEstimate:
     short_rejected: int = 0
     reacquired: int = 0
     window_pairs: int = 0
+    offsets_off_prior: tuple[str, ...] = ()
 
 
 @dataclass
@@ -296,6 +300,7 @@ class RangeTracker:
         self._graph_cache = WindowGraphCache(len(nodes), [i for i, n in enumerate(nodes)
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
+        self._offset_limit: float | None = None
         self._warned: set[int] = set()
         self._last_check_ns = -(2**62)
         # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
@@ -986,7 +991,9 @@ class RangeTracker:
         collinear = len(anchors) < 3 or bool(
             np.linalg.svd(a_xy - a_xy.mean(axis=0), compute_uv=False)[1] < 0.05)
         graph_state, flip = self._graph_cache.state(pairs, collinear)
-        bad = self._inconsistent(horizon)
+        off_prior = self._offsets_off_prior(t_ns)
+        bad = sorted(set(self._inconsistent(horizon)).union(
+            *(self._offset_nodes(k) for k in off_prior)))
         residual = {names[i]: float(np.linalg.norm(
             (self.x[self.pos_idx[i]] - np.asarray(self.nodes[i].position_xyz[:2]))  # type: ignore[index]
             / self.nodes[i].position_sigma_m) / math.sqrt(2.0)) for i in anchors}
@@ -1001,6 +1008,8 @@ class RangeTracker:
         return TrackerEstimate(t_ns, state, pos, sigma,
                                ambiguous_nodes=tuple(names[i] for i in flip),
                                inconsistent_nodes=tuple(names[i] for i in bad),
+                               offsets_off_prior=tuple(self._offset_name(k)
+                                                       for k in off_prior),
                                anchor_residual_sigma=residual,
                                **common)  # type: ignore[arg-type]
 
@@ -1069,6 +1078,48 @@ class RangeTracker:
         med = 0.5 * (key[bounds[sel] + (cnt[sel] - 1) // 2] + key[bounds[sel] + cnt[sel] // 2])
         limit = self.cfg.nis_factor * self._nis_limits(cnt[sel])
         return [int(i) for i in sel[med - sel * 2.0 * c > limit]]
+
+    def _offset_nodes(self, k: int) -> list[int]:
+        """The nodes whose ranges the k-th offset state enters."""
+        n = len(self.nodes)
+        if self.cfg.bias == "common":
+            return list(range(n))
+        if self.cfg.bias == "per_node":
+            return [k]
+        i, j = np.triu_indices(n, 1)
+        return [int(i[k]), int(j[k])]
+
+    def _offset_name(self, k: int) -> str:
+        if self.cfg.bias == "common":
+            return "common"
+        nodes = self._offset_nodes(k)
+        return "-".join(self.nodes[i].name for i in nodes)
+
+    def _offsets_off_prior(self, t_ns: int) -> list[int]:
+        """Step 7's offset test: offset states that left their prior.
+
+        The innovations alone cannot see a wrong offset: an offset state absorbs the
+        residuals of its ranges (per-node offsets of a parked team trade against radial
+        shifts of the node), so the NIS test passes while the node is far off.  The prior
+        is a statement about the hardware (``bias_prior_m`` +- ``bias_prior_sigma_m``,
+        widened by the random walk since the start): an estimate of offset k beyond the
+        chi-square(1) quantile at ``chi2_alpha / n_offsets`` (Bonferroni over the offset
+        states) of that prior contradicts it, and the nodes of that offset fail.  States
+        never touched by a range stay at their prior and pass.
+        """
+        nb = len(self.bias_idx)
+        if nb == 0:
+            return []
+        from scipy.stats import chi2
+
+        limit = self._offset_limit
+        if limit is None:
+            limit = self._offset_limit = float(chi2.ppf(1.0 - self.cfg.chi2_alpha / nb, 1))
+        b0 = self.cfg.bias_prior_m / (2.0 if self.cfg.bias == "per_node" else 1.0)
+        elapsed = 0.0 if self._t_first is None else max(t_ns - self._t_first, 0) / NS
+        var = self.cfg.bias_prior_sigma_m**2 + self.cfg.bias_walk_m_per_sqrt_s**2 * elapsed
+        r2 = (self.x[self.bias_idx] - b0) ** 2 / var
+        return [int(k) for k in np.flatnonzero(r2 > limit)]
 
     def _nis_limits(self, counts: np.ndarray) -> np.ndarray:
         """:func:`median_nis_limit` of each count (the new ones in one vectorized call)."""

@@ -188,6 +188,7 @@ class TrackerLocalizer:
             sigma_xy_m=sig, frame=dict(est.frame), anchored=self.anchored,
             ambiguous_nodes=tuple(est.ambiguous_nodes),
             inconsistent_nodes=tuple(est.inconsistent_nodes),
+            offsets_off_prior=tuple(est.offsets_off_prior),
             nlos_rejected=int(est.nlos_rejected),
             anchor_residual_sigma=dict(est.anchor_residual_sigma),
         )

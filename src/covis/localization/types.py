@@ -114,6 +114,8 @@ class LocalizationResult:
     anchored: bool = False                   # positions in the surveyed anchors' frame
     ambiguous_nodes: tuple[str, ...] = ()    # AMBIGUOUS: the nodes that can flip
     inconsistent_nodes: tuple[str, ...] = ()
+    # offset states (node, pair or 'common') whose estimate contradicts their prior
+    offsets_off_prior: tuple[str, ...] = ()
     nlos_rejected: int = 0                   # ranges gated as NLOS (cumulative)
     anchor_residual_sigma: Mapping[str, float] = field(default_factory=dict)
     t_ns: int | None = None                  # the epoch's stamp, integer ns (None: unknown)

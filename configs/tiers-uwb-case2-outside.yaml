@@ -31,3 +31,17 @@ localizer:
     # the along-track position on the small inside layout (docs/tiers-uwb-case2.md)
     bias: none
     bias_prior_m: 0.4
+    # range errors are not white here: per tag-anchor pair a constant plus a function of
+    # where the tag is, repeated on the outbound and the return pass (docs/tiers-uwb-case2.md,
+    # "Diagnosis"); taken as white noise at 38 Hz per pair they made the filter stiff
+    # (overconfident: 72-302 ranges gated as NLOS, 0-4 with the model below; the anchors
+    # pulled 2-19 survey sigmas).  The per-pair correlated error model, with its a-priori
+    # parameters (the spread of the pair offsets measured on TIERS case 4, 1 m, 10 s; not
+    # fitted here):
+    pair_error_sigma_m: 0.086
+    pair_error_length_m: 1.0
+    pair_error_tau_s: 10.0
+    # the carrier is pushed along its track and stops only at the ends: the driving model
+    # throughout (the adaptive switch parked it while it drove at 0.19 m/s and restarted
+    # it about 2 s after each turn; a parked node is only noisier in the driving model)
+    motion: moving

@@ -126,6 +126,13 @@ def _warm_step(kind: str, n: int):  # type: ignore[no-untyped-def]
     return _make_localizer(kind, n).step
 
 
+def _tracker_overrides() -> dict[str, int]:
+    """``COVIS_BENCH_RUNTIME_LOCAL_ABOVE=K``: the tracker's ``local_update_above_nodes``
+    (default: the tracker's own, 64: the 50-robot team runs the dense filter)."""
+    raw = os.environ.get("COVIS_BENCH_RUNTIME_LOCAL_ABOVE", "").strip()
+    return {"local_update_above_nodes": int(raw)} if raw else {}
+
+
 def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
     """``tracker``: the range tracker (EKF over the ranges at their own stamps, cost per
     range, no realization from scratch) with three surveyed anchors, its default (adaptive)
@@ -142,7 +149,7 @@ def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
                  if k < ANCHORS else TrackerNode(r) for k, r in enumerate(ids)]
         # static: a parked team's configuration (no velocity states, no motion detection)
         cfg = TrackerConfig(range_sigma_m=0.1, motion="static" if kind == "static" else
-                            "adaptive")
+                            "adaptive", **_tracker_overrides())
         return TrackerLocalizer(nodes, cfg)
     if kind == "collab":
         return CollaborativeLocalizer(ids, ids[0], ids[1])

@@ -124,7 +124,7 @@ def test_chunks_reassemble_in_any_order_and_interleaved() -> None:
 
 def test_a_late_reader_gets_every_chunk_of_the_latched_snapshot(bus_config) -> None:
     blob = np.random.default_rng(1).bytes(700_000)          # three chunks of 256 kB
-    chunks = snapshot_chunks(blob, "s1")
+    chunks = snapshot_chunks(blob, "s1", chunk_bytes=256 * 1024)
     assert len(chunks) == 3
     with Bus(bus_config) as bus:
         w = bus.writer(SNAPSHOT, msgs.UInt8MultiArray, QosProfile.LATCHED_DEEP)

@@ -155,6 +155,32 @@ def _check_standby_agrees(trace_dir) -> None:
     assert worst <= 0.02, worst
 
 
+def _check_handed_over(trace_dir, installed_s: float) -> None:
+    """The restarted primary, after installing the standby's mission state, runs the
+    standby's mission: over every epoch from the one it installed it at that both stepped
+    (until the standby's kill) the same phase and estimates (target: within 2 cm)."""
+    import json
+
+    def load(name: str) -> dict[int, dict]:
+        with open(trace_dir / f"{name}.jsonl", encoding="utf-8") as fh:
+            return {j["t_ns"]: j for j in map(json.loads, fh)}
+
+    standby, restarted = load("standby"), load("restarted")
+    after = round(installed_s * 1e9) - 1_000_000          # the log prints milliseconds
+    common = sorted(t for t in set(standby) & set(restarted) if t > after)
+    assert len(common) >= 3, (len(common), installed_s)
+    assert [restarted[t]["phase"] for t in common] == [standby[t]["phase"] for t in common]
+    worst = 0.0
+    for t in common:
+        assert restarted[t]["est"].keys() == standby[t]["est"].keys(), t
+        for r, p in standby[t]["est"].items():
+            worst = max(worst, float(np.linalg.norm(np.subtract(p, restarted[t]["est"][r]))))
+    print(f"restarted primary after the hand-over (installed at {installed_s:.3f} s) vs the "
+          f"standby over {len(common)} epochs: same phases, estimates within "
+          f"{worst * 1e3:.3f} mm")
+    assert worst <= 0.02, worst
+
+
 def _check_report_from_recording(recording, last_ns: int, out_dir) -> None:
     """The demo's outputs rebuilt from the recording alone: the replayed mission is the
     recorded one (its estimates are the ones the team published on /tf, epoch for epoch),
@@ -253,7 +279,8 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             #    and takes over when the standby goes
             t_back = time.time_ns()
             restarted = subprocess.Popen([*COVIS, "node", "--role", "team", "--sim", "default",
-                                          "--clock", "sim", *args],
+                                          "--clock", "sim", "--trace",
+                                          str(tmp_path / "trace" / "restarted.jsonl"), *args],
                                          stderr=subprocess.PIPE, text=True)
             back_lines: list[str] = []
             threading.Thread(target=lambda: back_lines.extend(
@@ -267,14 +294,24 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
                    and time.monotonic() < deadline and restarted.poll() is None):
                 time.sleep(0.05)
             assert any("standing by" in x for x in back_lines), "".join(back_lines[-20:])
+            # the hand-over: it asks for the standby's mission state and installs it; the
+            # standby answers after its current step (the UGV survey's blind spots or the
+            # planner: minutes under load), so the bound only catches a hand-over that hangs
+            deadline = time.monotonic() + 600.0
+            while (not any("installed the team's mission state" in x for x in back_lines)
+                   and time.monotonic() < deadline and restarted.poll() is None):
+                time.sleep(0.05)
+            installed = [x for x in back_lines if "installed the team's mission state" in x]
+            assert installed, "".join(back_lines[-20:])
+            # the epoch it stepped first with the installed mission
+            installed_s = float(installed[0].split(" at epoch ")[1].split(" s")[0])
             health.pump()
             assert not [r for r in health.rows
                         if r[0] > t_back and r[1].get("instance") == "team"]
             t_kill = time.time_ns()
             os.kill(pids["standby"], signal.SIGKILL)
-            # a cold process: its first epoch waits for the clock's next tick (3 s without
-            # health) and its mission's first steps (lazy imports): 7-13 s measured, more
-            # on a starved machine; the bound only catches a node that never takes over
+            # warmed up and a hot standby by now: 1.01-1.03 s measured at load 16-22 (a cold
+            # one took 7-13 s); the bound only catches a node that never takes over
             again = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
             assert again is not None, "".join(back_lines[-20:])
             print(f"restarted team took over {(again[0] - t_kill) * 1e-9:.3f} s after the "
@@ -288,6 +325,7 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
         _check_same_run(recording, last_ns, compare_until, sim)
         _check_one_answer_per_epoch(recording)
         _check_standby_agrees(tmp_path / "trace")
+        _check_handed_over(tmp_path / "trace", installed_s)
         _check_report_from_recording(recording, last_ns, tmp_path / "report")
     finally:
         for extra in (revived, restarted):

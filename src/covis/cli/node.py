@@ -35,6 +35,9 @@ def node_command(
     trace: Path | None = typer.Option(
         None, "--trace", help="team: write one JSON line per epoch (inputs' digest, "
         "estimates; active or standing by) to this file"),
+    warm_up: bool = typer.Option(
+        True, "--warm-up/--no-warm-up", help="team: step a throw-away mission on a few "
+        "simulated epochs before joining (loads the localizer's imports and kernels)"),
     *, bus: Any,
 ) -> None:
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
@@ -85,6 +88,12 @@ def node_command(
             if not stop.hit:
                 return
         elif role == "team":
+            if warm_up:
+                from covis.runtime.nodes import warm_up_team
+
+                warm_s = warm_up_team(scn, seed)
+                print(f"{robot_id or ('standby' if standby else 'team')}: warmed up in "
+                      f"{warm_s:.1f} s", file=sys.stderr, flush=True)
             trace_fh = open(trace, "a", encoding="utf-8") if trace is not None else None
             team = TeamNode(bus, scn, name=robot_id or ("standby" if standby else "team"),
                             standby=standby, config=NodeConfig(clock=mode), seed=seed,

@@ -17,8 +17,8 @@ clouds.  Instead it asks for the active instance's state and continues from it:
   before the body is read); it is not a format for untrusted peers or for storage.
 - :func:`snapshot_chunks` / :class:`SnapshotAssembler`: the snapshot as
   ``std_msgs/UInt8MultiArray`` chunks on ``/team/snapshot`` (reliable, transient local,
-  keep last 256: a reader that joins late still gets every chunk of the newest
-  snapshot).  Chunk layout: ``layout.dim[0]`` = (label ``covis-snapshot <id>``, size =
+  keep last 256 chunks of 1 MiB: a reader that joins late still gets every
+  chunk of the newest snapshot).  Chunk layout: ``layout.dim[0]`` = (label ``covis-snapshot <id>``, size =
   the snapshot's bytes, stride = the number of chunks), ``layout.data_offset`` = this
   chunk's offset in the snapshot, ``data`` = its bytes.  Requests on
   ``/team/snapshot_request``: ``dim[0].label`` = ``covis-snapshot-request <instance>``.
@@ -40,7 +40,7 @@ __all__ = ["CHUNK_BYTES", "SNAPSHOT_VERSION", "HandoverError", "Snapshot",
 
 SNAPSHOT_VERSION = 1
 """The snapshot format (header and body); bump it when either changes."""
-CHUNK_BYTES = 256 * 1024
+CHUNK_BYTES = 1024 * 1024
 _MAGIC = b"covis-snapshot\n"
 _LABEL = "covis-snapshot"
 _REQUEST = "covis-snapshot-request"

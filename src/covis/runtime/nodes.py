@@ -41,6 +41,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -64,10 +65,29 @@ from covis.runtime.convert import (
     path_msg,
     range_msg,
 )
+from covis.runtime.handover import (
+    HandoverError,
+    Snapshot,
+    SnapshotAssembler,
+    config_digest,
+    decode_snapshot,
+    encode_snapshot,
+    request_msg,
+    request_of,
+    snapshot_chunks,
+)
 from covis.runtime.lockstep import SharedSensors, SimState, place_robots, step_msg, step_topic
 from covis.runtime.qos import QosProfile
 from covis.runtime.source import BusSource, SourceConfig, TeamLayout
-from covis.runtime.topics import CLOCK, HEALTH, TF, range_topic, robot_topic
+from covis.runtime.topics import (
+    CLOCK,
+    HEALTH,
+    SNAPSHOT,
+    SNAPSHOT_REQUEST,
+    TF,
+    range_topic,
+    robot_topic,
+)
 
 __all__ = [
     "NodeConfig",
@@ -98,6 +118,18 @@ class NodeConfig(BaseModel):
     depth_height: int = Field(default=60, gt=1)
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
+    handover_retry_s: float = Field(default=10.0, gt=0)
+    """Team, joining: ask again for the active instance's state after this long."""
+    handover_silence_s: float = Field(default=5.0, gt=0)
+    """Team, standing by: the silence after which it takes over from an instance whose
+    last health record said it is sending a snapshot (``handover``; pickling the
+    mission holds the interpreter lock: 0.6-1.1 s measured for 37-39 MB under load)."""
+    handover_ack_s: float = Field(default=5.0, gt=0)
+    """Team, answering: how long the writer thread waits for the readers' acknowledgement
+    of one snapshot chunk before it writes the next one anyway."""
+    handover_replay_epochs: int = Field(default=600, ge=1)
+    """Team, joining: epochs kept since it asked, replayed on the snapshot's mission (the
+    snapshot is of an epoch it may have stepped past while the chunks were on the way)."""
     join_listen_s: float = Field(default=0.3, gt=0)
     """Team: how long a primary listens, after its first output, for another active
     instance before it publishes (one is there: it stands by; the hand-back)."""
@@ -723,20 +755,48 @@ def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
                        "depth": len(epoch.depth), "est": est})
 
 
+def team_config(scn: Any, seed: int) -> Any:
+    """The resolved config a team node's mission is built from (``covis demo --quick``'s)."""
+    from covis.sim.demo_config import QUICK_DRIVER, demo_config
+    return demo_config(scn, seed=seed, driver=QUICK_DRIVER)
+
+
 def team_mission(scn: Any, seed: int) -> Any:
     """The mission exactly as ``covis demo --quick`` builds it for ``scn`` and ``seed``
     (mission, localizer and planner configs, the mission's random stream): same seed,
     same mission, whether in process or on the bus."""
     from covis.mission import Mission
     from covis.mission.planner import DmtspnPlanner
-    from covis.sim.demo_config import QUICK_DRIVER, demo_config
-    cfg = demo_config(scn, seed=seed, driver=QUICK_DRIVER)
+    cfg = team_config(scn, seed)
     rng_mission = np.random.default_rng(cfg.seed).spawn(7)[5]    # as run_mission spawns
     planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
                             options=cfg.planner.options)
     # the team as the operator describes it, with the launch-heading survey of this seed
     return Mission(cfg.derived_team(), config=cfg.mission, rng=rng_mission,
                    planner=planner, localizer_config=cfg.localizer)
+
+
+def warm_up_team(scn: Any, seed: int, epochs: int = 20) -> float:
+    """Step a throw-away copy of the team's mission on ``epochs`` epochs of the in-process
+    simulator (small sensors), so the localizer's lazy imports and compiled kernels are
+    loaded before the node joins the bus (a cold team node paid them on its first
+    localized step: 2.5-13 s of a takeover).  Nothing of it is kept; returns the wall
+    seconds it took."""
+    from covis.sim.mission_driver import DriverConfig, SimSource, team_for
+
+    t0 = time.perf_counter()
+    r = np.random.default_rng(seed).spawn(6)
+    driver = DriverConfig(lidar_points=500, depth_width=16, depth_height=12)
+    src = SimSource(scn, team_for(scn), rng_uwb=r[0], rng_vio=r[1], rng_rf=r[2],
+                    rng_lidar=r[3], rng_cam=r[4], driver=driver)
+    mission = team_mission(scn, seed)
+    gen = src.epochs()
+    for _ in range(epochs):
+        epoch = next(gen, None)
+        if epoch is None:
+            break
+        src.act(mission.step(epoch))
+    return time.perf_counter() - t0
 
 
 class TeamNode:
@@ -767,6 +827,31 @@ class TeamNode:
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
         self.mission = team_mission(scn, seed)
+        # the state hand-over (covis.runtime.handover): a joining instance that finds
+        # another active asks for its mission and installs it; the active one answers
+        self._digest = config_digest(team_config(scn, seed))
+        self._snap_w = bus.writer(SNAPSHOT, msgs.UInt8MultiArray, QosProfile.LATCHED_DEEP)
+        self._bus = bus
+        self._snap_r: Any = None    # created when it first asks (an active instance would
+        # otherwise hold every chunk it sends in a reader of its own: tens of MB each)
+        self._req_w = bus.writer(SNAPSHOT_REQUEST, msgs.UInt8MultiArray, QosProfile.RELIABLE)
+        self._req_r = bus.reader(SNAPSHOT_REQUEST, msgs.UInt8MultiArray, QosProfile.RELIABLE)
+        self._assembler = SnapshotAssembler()
+        self._want_snapshot = False
+        self._requested_ns = 0
+        self._blob: bytes | None = None           # joining: the newest whole snapshot received
+        self._last_chunk_ns = 0                   # joining: when a chunk last arrived
+        self._snapshot: Snapshot | None = None   # received, not yet installed (drive thread)
+        self._snapshot_due = False                # active: a request to answer
+        self._snapshot_taken_ns = 0               # active: when it last began a snapshot
+        self._snapshot_done_ns = -(1 << 62)       # active: when its last one was out
+        self._other_snapshotting = False          # the other's last health: sending one
+        self._sending = threading.Event()         # active: a snapshot's chunks going out
+        self._recent: deque[Any] = deque(maxlen=self.cfg.handover_replay_epochs)
+        """Joining: the epochs stepped since it asked (replayed on the snapshot's mission)."""
+        self._stepped_ns: int | None = None       # the last epoch this instance stepped
+        self.installed_ns: int | None = None
+        """The epoch of the snapshot this instance installed (None: none)."""
         if source_config is None:
             source_config = SourceConfig(stamps="sim" if self.cfg.clock == "sim" else "header",
                                          wait_s=self.cfg.wait_s,
@@ -833,9 +918,11 @@ class TeamNode:
                 self._other_seen = True
                 self._other_stamp_ns = max(self._other_stamp_ns,
                                            msgs.ns_from_time(rec.msg.header.stamp))
+                self._other_snapshotting = team.get("handover") == "snapshot"
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
+                self._want_snapshot = True
                 log.warning("%s: team instance already active: standing by", self.name)
             elif self._join_at_ns is not None and now >= self._join_at_ns:
                 self._joining = False
@@ -845,6 +932,8 @@ class TeamNode:
             return
         wait_s = (self.cfg.takeover_after_s if self._other_seen
                   else self.cfg.standby_first_wait_s)
+        if self._other_snapshotting:      # it pickles its mission: a silence of a second
+            wait_s = max(wait_s, self.cfg.handover_silence_s)
         if (not self.active and self._last_out is not None
                 and now - self._last_other_health_ns > wait_s * 1e9):
             log.warning("%s: no team health for %.1f s: taking over", self.name,
@@ -852,6 +941,144 @@ class TeamNode:
             with self._lock:
                 self.active = True
                 self._publish_on_takeover()
+
+    def _exchange_snapshots(self) -> None:
+        """Heartbeat thread: answer requests (active); ask, and take the answer's chunks
+        (joining)."""
+        now = self._now_ns()
+        for rec in self._req_r.take():
+            who = request_of(rec.msg)
+            # a request that arrived before the last snapshot was taken, or just after it
+            # went out (sent while it was on the way), is answered by that one: a joining
+            # instance that still has none asks again `handover_retry_s` after the last chunk
+            if (who is not None and who != self.name and self.active
+                    and not self._sending.is_set() and rec.recv_ns > self._snapshot_taken_ns
+                    and rec.recv_ns > self._snapshot_done_ns
+                    + self.cfg.handover_retry_s * 0.5e9):
+                self._snapshot_due = True        # sent after the next step (drive thread)
+        if not self._want_snapshot:
+            return
+        if self._snap_r is not None:
+            for rec in self._snap_r.take():
+                self._last_chunk_ns = rec.recv_ns
+                try:
+                    blob = self._assembler.add(rec.msg)
+                except HandoverError as exc:
+                    log.warning("%s: refusing the team's snapshot: %s", self.name, exc)
+                    continue
+                if blob is not None:
+                    self._blob = blob            # decoded by the drive thread
+        # until answered (a request may go unmatched); not while an answer is arriving or
+        # waits to be installed (a standby behind the active instance gets to it later)
+        if (self._blob is None and self._snapshot is None and now - max(
+                self._requested_ns, self._last_chunk_ns) > self.cfg.handover_retry_s * 1e9):
+            if self._snap_r is None:    # before the request: the answer's chunks are kept
+                self._snap_r = self._bus.reader(SNAPSHOT, msgs.UInt8MultiArray,
+                                                QosProfile.LATCHED_DEEP)
+            self._req_w.write(request_msg(self.name))
+            self._requested_ns = now
+
+    def _receive_snapshots(self) -> None:
+        """Drive thread, before a step: decode the newest whole snapshot received."""
+        blob, self._blob = self._blob, None
+        if blob is None:
+            return
+        try:
+            snap = decode_snapshot(blob, self._digest)
+        except HandoverError as exc:
+            log.warning("%s: refusing the team's snapshot: %s", self.name, exc)
+            return
+        if self._snapshot is None or snap.t_ns > self._snapshot.t_ns:
+            self._snapshot = snap
+
+    def step(self, epoch: Any) -> MissionOutput:
+        """The mission's step (``drive`` steps the node); a received snapshot is installed
+        before the first epoch after its own (until then this instance's own mission
+        steps the epochs the snapshot already holds)."""
+        t_ns = int(epoch.t_ns) if epoch.t_ns is not None else 0
+        if self._want_snapshot:
+            self._receive_snapshots()
+        snap = self._snapshot
+        if snap is not None and t_ns > snap.t_ns:
+            self._snapshot = None
+            recent = [e for e in self._recent if int(e.t_ns or 0) > snap.t_ns]
+            # every epoch after the snapshot's is here: it stepped none after it, or the
+            # epochs it kept (every one since it asked) begin at most one epoch after it
+            # (a joining instance whose first epoch is the one after the snapshot's: it
+            # joined while the active one was in a long step)
+            next_ns = snap.t_ns + round(self.source.config.epoch_s * 1e9) + 1_000_000
+            whole = (self._stepped_ns is None or self._stepped_ns <= snap.t_ns
+                     or (self._recent and int(self._recent[0].t_ns or 0) <= next_ns))
+            if whole:      # every epoch after the snapshot's is here: replay them on it
+                for e in recent:
+                    snap.mission.step(e)
+                self.mission = snap.mission
+                self._want_snapshot = False
+                self._recent.clear()
+                self.installed_ns = snap.t_ns
+                log.warning("%s: installed the team's mission state of epoch %.3f s "
+                            "at epoch %.3f s (phase %s; %d later epochs replayed)",
+                            self.name, snap.t_ns * 1e-9, t_ns * 1e-9,
+                            snap.mission.phase.value, len(recent))
+            else:          # older than what it holds (a stale latched one): ask again
+                log.warning("%s: the team's mission state of epoch %.3f s is older than "
+                            "the epochs it kept (from %.3f s): asking again", self.name,
+                            snap.t_ns * 1e-9, int(self._recent[0].t_ns or 0) * 1e-9
+                            if self._recent else float("nan"))
+                self._requested_ns = 0
+        if self._want_snapshot:
+            self._recent.append(epoch)
+        out: MissionOutput = self.mission.step(epoch)
+        self._stepped_ns = t_ns
+        return out
+
+    def _send_snapshot(self, epoch: Any) -> None:
+        """Drive thread, right after the step of ``epoch``: the mission as it is now
+        (pickled here, so the state is that of one epoch; written on a thread of its own,
+        so the mission goes on while the chunks go out).
+
+        The writer thread waits for every matched reader's acknowledgement after each
+        chunk (``wait_acked``, a call that releases the interpreter lock) before it
+        writes the next one: cyclonedds' ``write`` holds the interpreter lock for as long
+        as DDS takes, so a write that had to wait for a slow reader would stop every
+        other thread of the process (epochs, health, heartbeat) meanwhile."""
+        t_ns = int(epoch.t_ns) if epoch.t_ns is not None else 0
+        t0 = time.perf_counter()
+        self._snapshot_taken_ns = self._now_ns()
+        try:
+            blob = encode_snapshot(self.mission, t_ns, self._digest)
+        except Exception as exc:         # the team goes on; the joining instance without
+            log.error("%s: cannot snapshot the mission: %s: %s", self.name,
+                      type(exc).__name__, exc)
+            self._sending.clear()
+            return
+        pickled_s = time.perf_counter() - t0
+        acked_s = self.cfg.handover_ack_s
+
+        def write() -> None:
+            t1 = time.perf_counter()
+            unacked = 0
+            try:
+                for chunk in snapshot_chunks(blob, f"{self.name}-{t_ns}"):
+                    self._snap_w.write(chunk)
+                    if not self._snap_w.wait_acked(acked_s):
+                        unacked += 1     # a reader that does not keep up: go on anyway
+                    if self._stop.is_set():
+                        return
+            except Exception as exc:     # a full or closed writer: the team goes on
+                log.error("%s: could not send the mission state: %s: %s", self.name,
+                          type(exc).__name__, exc)
+                return
+            finally:
+                self._snapshot_done_ns = self._now_ns()
+                self._sending.clear()
+            log.warning("%s: sent the mission state of epoch %.3f s (%d bytes; pickled in "
+                        "%.2f s, written in %.2f s%s)", self.name, t_ns * 1e-9, len(blob),
+                        pickled_s, time.perf_counter() - t1,
+                        f"; {unacked} chunks not acknowledged within {acked_s:g} s"
+                        if unacked else "")
+
+        threading.Thread(target=write, name="covis-team-snapshot", daemon=True).start()
 
     def _publish_on_takeover(self) -> None:
         """The latest output at once (under ``self._lock``)."""
@@ -877,6 +1104,7 @@ class TeamNode:
         while not self._stop.wait(period):
             try:
                 self._watch_others()
+                self._exchange_snapshots()
                 with self._lock:
                     if not self.active or self._last_out is None or self.status is None:
                         continue
@@ -896,7 +1124,16 @@ class TeamNode:
 
     # -- one epoch's answer (BusSource.act) -------------------------------------------------
     def _on_output(self, epoch: Any, out: MissionOutput) -> None:
+        snapshot = self._snapshot_due and self.active and not self._sending.is_set()
+        if snapshot:
+            self._snapshot_due = False
+            self._sending.set()     # until its writer thread is done; the health record
+            # says so (`handover`): the pickling holds the interpreter lock for up to a
+            # second or so, no heartbeat goes out meanwhile, and a standby that heard it
+            # waits `handover_silence_s` before it takes over
         self._status(epoch, out)
+        if snapshot:
+            self._send_snapshot(epoch)
         if self._trace is not None:
             self._trace.write(trace_line(epoch, out, self.active) + "\n")
             self._trace.flush()
@@ -935,7 +1172,8 @@ class TeamNode:
                                                         ("depth", out.request.depth)) if on),
                    "dropped": ",".join(f"{k}={v}" for k, v in
                                        sorted(self.source.dropped().items())),
-                   "skipped_epochs": str(self.source.stats.skipped)}
+                   "skipped_epochs": str(self.source.stats.skipped),
+                   "handover": "snapshot" if self._sending.is_set() else ""}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
         return health_msg(now, summary, robots, level=level, message=state)
@@ -992,7 +1230,7 @@ class TeamNode:
 
         threading.Thread(target=watch, name="covis-team-stop", daemon=True).start()
         try:
-            for _ in drive(self.mission, self.source):
+            for _ in drive(self, self.source):
                 if on_status is not None and self.status is not None:
                     on_status(self.status)
         except CovisError as exc:   # the mission cannot go on: say so, keep publishing

@@ -228,72 +228,65 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
                      daemon=True).start()
     pids: dict[str, int] = {}
     revived = restarted = None
+    back_lines: list[str] = []      # the restarted team process's stderr
+
+    def stuck() -> str:
+        """Every thread's stack of each node still alive (``covis node`` prints them on
+        SIGUSR1 to its stderr), then the team's and the restarted node's last lines: a
+        wait that timed out shows where each process is."""
+        extra = [p.pid for p in (restarted, revived) if p is not None]
+        for pid in [pid for name, pid in pids.items() if name != "record"] + extra:
+            if _alive(pid):
+                os.kill(pid, signal.SIGUSR1)
+        time.sleep(3.0)
+        return ("covis team up:\n" + "".join(lines[-400:]) + "\nrestarted team node:\n"
+                + "".join(back_lines[-200:]))
+
     try:
         with Bus(bus_config) as bus:
             health = HealthLog(bus)
             # generous: 8 Python processes start on a shared 2-core machine (a bound that
             # only catches a team that never comes up)
             first = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
-            assert first is not None, "".join(lines)
+            assert first is not None, stuck()
             head = next(x for x in lines if x.startswith("covis team up:"))
             pids = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", head)}
             assert set(pids) == {"record", "clock", "team", "standby", "ugv0", "mav0", "mav1",
                                  "uwb0", "uwb1"}
             # every robot OK while all run
             ok = health.wait_for(lambda r: all(v[1] == "OK" for v in r[2].values()), 20.0)
-            assert ok is not None
+            assert ok is not None, stuck()
             # 0. the run as in process up to the UGV scan (lock-step: however slow)
             scan = health.wait_for(lambda r: r[1].get("phase") == compare_until, 600.0)
-            assert scan is not None, "".join(lines[-20:])
+            assert scan is not None, stuck()
             last_ns = max(int(r[1]["t_ns"]) for r in health.rows if "t_ns" in r[1])
 
-            # 1. a MAV process killed: marked lost within 1 s, the team keeps publishing
-            t_kill = time.time_ns()
-            os.kill(pids["mav0"], signal.SIGKILL)
-            lost = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "LOST", 10.0)
-            assert lost is not None
-            # the 1 s target is measured and reported, not asserted (no timing assertions on
-            # a shared machine); this bound only catches a detector that is stuck
-            print(f"mav0 marked lost {(lost[0] - t_kill) * 1e-9:.3f} s after the kill")
-            assert (lost[0] - t_kill) * 1e-9 < 5.0, (lost[0] - t_kill) * 1e-9
-            # on a starved machine other robots may flap to LOST for an epoch: the record
-            # must settle on exactly mav0 lost, the others OK
-            only = health.wait_for(lambda r: r[1]["lost"] == "mav0", 10.0)
-            assert only is not None
-            assert all(v[1] == "OK" for k, v in only[2].items() if k != "mav0")
-            # ... and recovers when it comes back: the MAV restarts now, and, while it
-            # starts, the team fault runs (two process starts overlap: the team keeps
-            # stepping in lock-step all that while, so every second of wall time costs CPU)
-            revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
-                                        "--sim", "default", "--clock", "sim", *args])
-
-            # 2. the team process killed: the standby publishes within 2 s
+            # 1. the team process killed: the standby publishes within 2 s
             t_kill = time.time_ns()
             os.kill(pids["team"], signal.SIGKILL)
             took = health.wait_for(lambda r: r[1].get("instance") == "standby", 10.0)
-            assert took is not None
+            assert took is not None, stuck()
             print(f"standby published {(took[0] - t_kill) * 1e-9:.3f} s after the team kill")
             assert (took[0] - t_kill) * 1e-9 < 6.0, (took[0] - t_kill) * 1e-9
 
-            # 3. hand-back: the team process restarted stands by (the standby stays active)
-            #    and takes over when the standby goes
+            # 2. hand-back: the team process restarted stands by (the standby stays active)
+            #    and installs the standby's mission state.  Before any MAV fault: the
+            #    standby's plan must not depend on where a revived MAV is when the UGV scan
+            #    ends (a revived MAV starts over at its start pose with a fresh VIO frame;
+            #    a plan from its estimate then can fail, and a failed mission is not
+            #    handed over)
             t_back = time.time_ns()
             restarted = subprocess.Popen([*COVIS, "node", "--role", "team", "--sim", "default",
                                           "--clock", "sim", "--trace",
                                           str(tmp_path / "trace" / "restarted.jsonl"), *args],
                                          stderr=subprocess.PIPE, text=True)
-            back_lines: list[str] = []
             threading.Thread(target=lambda: back_lines.extend(
                 iter(restarted.stderr.readline, "")), daemon=True).start()
-            # the revived MAV is back OK (in the standby's health record)
-            back = health.wait_for(lambda r: r[1].get("instance") == "standby"
-                                   and r[2].get("mav0", (0, ""))[1] == "OK", 120.0)
-            assert back is not None
             deadline = time.monotonic() + 180.0
             while (not any("standing by" in x for x in back_lines)
                    and time.monotonic() < deadline and restarted.poll() is None):
                 time.sleep(0.05)
-            assert any("standing by" in x for x in back_lines), "".join(back_lines[-20:])
+            assert any("standing by" in x for x in back_lines), stuck()
             # the hand-over: it asks for the standby's mission state and installs it; the
             # standby answers after its current step (the UGV survey's blind spots or the
             # planner: minutes under load), so the bound only catches a hand-over that hangs
@@ -302,20 +295,45 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
                    and time.monotonic() < deadline and restarted.poll() is None):
                 time.sleep(0.05)
             installed = [x for x in back_lines if "installed the team's mission state" in x]
-            assert installed, "".join(back_lines[-20:])
+            assert installed, stuck()
+            print("restarted primary:", "".join(x for x in back_lines if "covis node" in x))
             # the epoch it stepped first with the installed mission
             installed_s = float(installed[0].split(" at epoch ")[1].split(" s")[0])
+
+            # 3. a MAV process killed: marked lost within 1 s, the team keeps publishing
+            t_kill = time.time_ns()
+            os.kill(pids["mav0"], signal.SIGKILL)
+            lost = health.wait_for(lambda r: r[2].get("mav0", (0, ""))[1] == "LOST", 10.0)
+            assert lost is not None, stuck()
+            # the 1 s target is measured and reported, not asserted (no timing assertions on
+            # a shared machine); this bound only catches a detector that is stuck
+            print(f"mav0 marked lost {(lost[0] - t_kill) * 1e-9:.3f} s after the kill")
+            assert (lost[0] - t_kill) * 1e-9 < 5.0, (lost[0] - t_kill) * 1e-9
+            # on a starved machine other robots may flap to LOST for an epoch: the record
+            # must settle on exactly mav0 lost, the others OK
+            only = health.wait_for(lambda r: r[1]["lost"] == "mav0", 10.0)
+            assert only is not None, stuck()
+            assert all(v[1] == "OK" for k, v in only[2].items() if k != "mav0")
             health.pump()
             assert not [r for r in health.rows
                         if r[0] > t_back and r[1].get("instance") == "team"]
+            # ... and recovers when it comes back: the MAV restarts now and, while it
+            # starts, the standby is killed (two faults overlap: the team keeps stepping in
+            # lock-step all that while, so every second of wall time costs CPU)
+            revived = subprocess.Popen([*COVIS, "node", "--role", "mav", "--id", "mav0",
+                                        "--sim", "default", "--clock", "sim", *args])
             t_kill = time.time_ns()
             os.kill(pids["standby"], signal.SIGKILL)
             # warmed up and a hot standby by now: 1.01-1.03 s measured at load 16-22 (a cold
             # one took 7-13 s); the bound only catches a node that never takes over
             again = health.wait_for(lambda r: r[1].get("instance") == "team", 180.0)
-            assert again is not None, "".join(back_lines[-20:])
+            assert again is not None, stuck()
             print(f"restarted team took over {(again[0] - t_kill) * 1e-9:.3f} s after the "
                   "standby kill")
+            # the revived MAV is back OK (in the restarted team's health record)
+            back = health.wait_for(lambda r: r[1].get("instance") == "team"
+                                   and r[2].get("mav0", (0, ""))[1] == "OK", 120.0)
+            assert back is not None, stuck()
 
         # 4. Ctrl-C: exit 130, every child gone
         up.send_signal(signal.SIGINT)

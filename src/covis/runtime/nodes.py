@@ -850,6 +850,11 @@ class TeamNode:
         self._recent: deque[Any] = deque(maxlen=self.cfg.handover_replay_epochs)
         """Joining: the epochs stepped since it asked (replayed on the snapshot's mission)."""
         self._stepped_ns: int | None = None       # the last epoch this instance stepped
+        self._own_error: CovisError | None = None
+        """Joining: its own mission failed while it waited for the team's state (it started
+        mid-run, so e.g. its orientation may time out): raised once it is active unless a
+        snapshot replaced that mission by then."""
+        self._covered = False                     # the current epoch: nothing stepped
         self.installed_ns: int | None = None
         """The epoch of the snapshot this instance installed (None: none)."""
         if source_config is None:
@@ -919,6 +924,12 @@ class TeamNode:
                 self._other_stamp_ns = max(self._other_stamp_ns,
                                            msgs.ns_from_time(rec.msg.header.stamp))
                 self._other_snapshotting = team.get("handover") == "snapshot"
+                if team.get("state") == "FAILED" and self._want_snapshot:
+                    # a failed mission is not handed over (it steps no more epochs, so it
+                    # would never answer): this instance goes on with its own
+                    self._want_snapshot = False
+                    log.warning("%s: the active instance's mission failed (%s): no state "
+                                "to take over", self.name, team.get("error", ""))
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
@@ -930,16 +941,20 @@ class TeamNode:
                     self.active = True
                     self._publish_on_takeover()
             return
+
         wait_s = (self.cfg.takeover_after_s if self._other_seen
                   else self.cfg.standby_first_wait_s)
         if self._other_snapshotting:      # it pickles its mission: a silence of a second
             wait_s = max(wait_s, self.cfg.handover_silence_s)
         if (not self.active and self._last_out is not None
                 and now - self._last_other_health_ns > wait_s * 1e9):
-            log.warning("%s: no team health for %.1f s: taking over", self.name,
-                        (now - self._last_other_health_ns) * 1e-9)
+            log.warning("%s: no team health for %.1f s: taking over%s", self.name,
+                        (now - self._last_other_health_ns) * 1e-9,
+                        " (without the team's state: none arrived)"
+                        if self._want_snapshot else "")
             with self._lock:
                 self.active = True
+                self._want_snapshot = False     # nobody left to answer: its own mission
                 self._publish_on_takeover()
 
     def _exchange_snapshots(self) -> None:
@@ -975,8 +990,14 @@ class TeamNode:
             if self._snap_r is None:    # before the request: the answer's chunks are kept
                 self._snap_r = self._bus.reader(SNAPSHOT, msgs.UInt8MultiArray,
                                                 QosProfile.LATCHED_DEEP)
+            # the request topic is volatile: written before another instance's reader
+            # matched, it is lost (its own reader is always one of the matched ones), so
+            # it is written once one matched, tried again at the next beat until then
+            if self._req_w.matched() < 2:
+                return
             self._req_w.write(request_msg(self.name))
             self._requested_ns = now
+            log.warning("%s: asked for the team's mission state", self.name)
 
     def _receive_snapshots(self) -> None:
         """Drive thread, before a step: decode the newest whole snapshot received."""
@@ -992,45 +1013,85 @@ class TeamNode:
             self._snapshot = snap
 
     def step(self, epoch: Any) -> MissionOutput:
-        """The mission's step (``drive`` steps the node); a received snapshot is installed
-        before the first epoch after its own (until then this instance's own mission
-        steps the epochs the snapshot already holds)."""
+        """The mission's step (``drive`` steps the node).  Joining: a received snapshot is
+        installed at once; the epochs it already holds are not stepped again (``_covered``:
+        the last output answers them, nothing is traced), the ones stepped since it are
+        replayed on it.  Until then this instance's own mission steps every epoch; if it
+        fails meanwhile (it began mid-run), the node keeps waiting for the snapshot."""
         t_ns = int(epoch.t_ns) if epoch.t_ns is not None else 0
+        self._covered = False
+        if self._own_error is not None and not self._want_snapshot:
+            raise self._own_error      # active (or nobody answers) with a failed mission
         if self._want_snapshot:
             self._receive_snapshots()
+            if self._snapshot is not None:
+                self._install(t_ns)
+        if (self.installed_ns is not None and t_ns <= self.installed_ns
+                and self._last_out is not None):
+            self._covered = True         # the installed mission stepped it already
+            return self._last_out
+        if not self._want_snapshot:
+            self._recent.clear()
+            out: MissionOutput = self.mission.step(epoch)
+            self._stepped_ns = t_ns
+            return out
+        self._recent.append(epoch)
+        if self._own_error is None:
+            try:
+                out = self.mission.step(epoch)
+                self._stepped_ns = t_ns
+                return out
+            except CovisError as exc:
+                if self._last_out is None:
+                    raise
+                self._own_error = exc
+                log.warning("%s: its own mission failed while waiting for the team's "
+                            "state (%s): waits on", self.name, exc)
+        assert self._last_out is not None
+        self._covered = True
+        return self._last_out
+
+    def _install(self, t_ns: int) -> None:
+        """Drive thread, before stepping the epoch ``t_ns``: install the received snapshot
+        (replaying the epochs stepped since its own), or ask again if those are not all
+        kept."""
         snap = self._snapshot
-        if snap is not None and t_ns > snap.t_ns:
-            self._snapshot = None
+        assert snap is not None
+        if t_ns <= snap.t_ns:
+            if self._last_out is None:   # nothing to answer the covered epochs with yet
+                return
+            recent: list[Any] = []
+        else:
             recent = [e for e in self._recent if int(e.t_ns or 0) > snap.t_ns]
             # every epoch after the snapshot's is here: it stepped none after it, or the
             # epochs it kept (every one since it asked) begin at most one epoch after it
             # (a joining instance whose first epoch is the one after the snapshot's: it
             # joined while the active one was in a long step)
             next_ns = snap.t_ns + round(self.source.config.epoch_s * 1e9) + 1_000_000
-            whole = (self._stepped_ns is None or self._stepped_ns <= snap.t_ns
+            last_ns = max(self._stepped_ns or 0, int(self._recent[-1].t_ns or 0)
+                          if self._recent else 0)
+            whole = (last_ns <= snap.t_ns
                      or (self._recent and int(self._recent[0].t_ns or 0) <= next_ns))
-            if whole:      # every epoch after the snapshot's is here: replay them on it
-                for e in recent:
-                    snap.mission.step(e)
-                self.mission = snap.mission
-                self._want_snapshot = False
-                self._recent.clear()
-                self.installed_ns = snap.t_ns
-                log.warning("%s: installed the team's mission state of epoch %.3f s "
-                            "at epoch %.3f s (phase %s; %d later epochs replayed)",
-                            self.name, snap.t_ns * 1e-9, t_ns * 1e-9,
-                            snap.mission.phase.value, len(recent))
-            else:          # older than what it holds (a stale latched one): ask again
+            if not whole:  # older than what it holds (a stale latched one): ask again
                 log.warning("%s: the team's mission state of epoch %.3f s is older than "
                             "the epochs it kept (from %.3f s): asking again", self.name,
                             snap.t_ns * 1e-9, int(self._recent[0].t_ns or 0) * 1e-9
                             if self._recent else float("nan"))
+                self._snapshot = None
                 self._requested_ns = 0
-        if self._want_snapshot:
-            self._recent.append(epoch)
-        out: MissionOutput = self.mission.step(epoch)
-        self._stepped_ns = t_ns
-        return out
+                return
+        self._snapshot = None
+        for e in recent:
+            snap.mission.step(e)
+        self.mission = snap.mission
+        self._want_snapshot = False
+        self._own_error = None
+        self._recent.clear()
+        self.installed_ns = snap.t_ns
+        log.warning("%s: installed the team's mission state of epoch %.3f s "
+                    "at epoch %.3f s (phase %s; %d later epochs replayed)",
+                    self.name, snap.t_ns * 1e-9, t_ns * 1e-9,
+                    snap.mission.phase.value, len(recent))
 
     def _send_snapshot(self, epoch: Any) -> None:
         """Drive thread, right after the step of ``epoch``: the mission as it is now
@@ -1124,6 +1185,9 @@ class TeamNode:
 
     # -- one epoch's answer (BusSource.act) -------------------------------------------------
     def _on_output(self, epoch: Any, out: MissionOutput) -> None:
+        if self._covered:     # nothing stepped (see `step`): the status only, no trace
+            self._status(epoch, None)
+            return
         snapshot = self._snapshot_due and self.active and not self._sending.is_set()
         if snapshot:
             self._snapshot_due = False

@@ -846,6 +846,7 @@ class TeamNode:
         self._snapshot_taken_ns = 0               # active: when it last began a snapshot
         self._snapshot_done_ns = -(1 << 62)       # active: when its last one was out
         self._other_snapshotting = False          # the other's last health: sending one
+        self._other_failed = False                # the other's last health: FAILED
         self._sending = threading.Event()         # active: a snapshot's chunks going out
         self._recent: deque[Any] = deque(maxlen=self.cfg.handover_replay_epochs)
         """Joining: the epochs stepped since it asked (replayed on the snapshot's mission)."""
@@ -924,7 +925,8 @@ class TeamNode:
                 self._other_stamp_ns = max(self._other_stamp_ns,
                                            msgs.ns_from_time(rec.msg.header.stamp))
                 self._other_snapshotting = team.get("handover") == "snapshot"
-                if team.get("state") == "FAILED" and self._want_snapshot:
+                self._other_failed = team.get("state") == "FAILED"
+                if self._other_failed and self._want_snapshot:
                     # a failed mission is not handed over (it steps no more epochs, so it
                     # would never answer): this instance goes on with its own
                     self._want_snapshot = False
@@ -933,8 +935,10 @@ class TeamNode:
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
-                self._want_snapshot = True
-                log.warning("%s: team instance already active: standing by", self.name)
+                self._want_snapshot = not self._other_failed
+                log.warning("%s: team instance already active: standing by%s", self.name,
+                            " (its mission failed: no state to take over)"
+                            if self._other_failed else "")
             elif self._join_at_ns is not None and now >= self._join_at_ns:
                 self._joining = False
                 with self._lock:

@@ -25,8 +25,10 @@ def _straight_run(model: VioModel, rng: np.random.Generator, length_m: float, st
 
 
 def test_vio_drift_is_about_one_percent_of_distance() -> None:
+    """The translation drift alone (no yaw drift: its share of the position error is the
+    heading test's below)."""
     rng = np.random.default_rng(0)
-    model = VioModel()
+    model = VioModel(yaw_drift_deg_per_min=0.0, yaw_noise_rad_per_sqrt_s=0.0)
     ratios, steps = [], []
     for _ in range(30):
         err, step_errs = _straight_run(model, rng, 60.0, 0.1)
@@ -84,3 +86,28 @@ def test_range_finder_heights_noise_and_dropouts() -> None:
     single = rf.measure(world, np.array([5.0, 5.0, 1.0]), rng)
     assert single is None or abs(single - 1.0) < 0.15
     assert rf.measure(world, np.array([5.0, 5.0, 20.0]), rng) is None
+
+
+def test_vio_integrates_positions_along_its_drifting_heading() -> None:
+    """A real VIO integrates its velocity with its own (drifting) attitude: a robot driving
+    straight ahead along its body x axis reads its odometry displacement along its VIO
+    yaw, step by step, and the start-to-end chord is rotated by the mean yaw error."""
+    model = VioModel(drift_fraction=0.0, noise_m_per_sqrt_m=0.0, yaw_drift_deg_per_min=3.0,
+                     yaw_noise_rad_per_sqrt_s=0.0)
+    rng = np.random.default_rng(4)
+    yaw = 0.7
+    track = model.start(0.0, np.zeros(3), yaw, rng)
+    prev = np.zeros(3)
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    for k in range(1, 601):          # 60 s at 0.5 m/s, 10 Hz
+        r = track.update(0.1 * k, heading * 0.05 * k, yaw, rng)
+        step = r.position_xyz - prev
+        prev = r.position_xyz
+        # the step's direction is the VIO's yaw (its own heading), within a step of drift
+        assert np.arctan2(step[1], step[0]) == pytest.approx(r.yaw_rad, abs=np.radians(3.0) / 600)
+    drift = np.radians(3.0)           # 3 deg/min over 60 s
+    assert abs(r.yaw_rad) == pytest.approx(drift, rel=1e-9)
+    # a straight line in the odometry frame? no: an arc turning by the drift; chord at drift / 2
+    chord = np.arctan2(r.position_xyz[1], r.position_xyz[0])
+    assert abs(chord) == pytest.approx(drift / 2, rel=1e-3)
+    assert np.linalg.norm(r.position_xyz[:2]) == pytest.approx(30.0, rel=1e-3)

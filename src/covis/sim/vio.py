@@ -10,6 +10,11 @@ a T265 would report it. Errors accumulate with motion and time:
   ``drift_fraction * D`` (1% by default).
 - yaw: a constant drift rate of +-``yaw_drift_deg_per_min`` (sign drawn per track) plus a
   small random walk. Roll and pitch are exact (gravity is observable).
+- the position integrates the motion along the drifting heading, as a real VIO
+  integrates its velocity with its own attitude: each step's displacement (in the start
+  frame) is rotated by the yaw error at that step, so after the yaw has drifted by e the
+  odometry reads the next metres rotated by e (the heading drift shows in the positions,
+  which is how a fit of UWB against VIO motion can see it).
 
 The per-update white noise is far below sigma_UWB / 10 = 1 cm for steps of < 1 m
 (2 mm/sqrt(m) by default).
@@ -78,6 +83,7 @@ class VioTrack:
         self.model = model
         p0 = np.asarray(position_xyz, dtype=np.float64).reshape(3)
         self._p_odom = p0.copy()
+        self._pos_reading = np.zeros(3)   # the integrated position (odometry frame), no noise
         self._yaw_odom = float(yaw_rad)
         c, s = np.cos(yaw_rad), np.sin(yaw_rad)
         self._R_world_odom = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -116,11 +122,18 @@ class VioTrack:
         turn = rng.normal(0.0, m.drift_dir_walk_rad_per_sqrt_m * np.sqrt(d), size=3)
         self._drift_dir = _unit(self._drift_dir + turn)
         # yaw: constant-rate drift + random walk
+        yaw_err_prev = self.yaw_error_rad
         self.yaw_error_rad += self._yaw_sign * np.deg2rad(m.yaw_drift_deg_per_min) / 60.0 * dt
         self.yaw_error_rad += float(rng.normal(0.0, m.yaw_noise_rad_per_sqrt_s * np.sqrt(dt)))
+        # the step integrated along the heading the odometry believes (mid-step yaw error)
+        e = 0.5 * (yaw_err_prev + self.yaw_error_rad)
+        ce, se = np.cos(e), np.sin(e)
+        step = self._R_world_odom.T @ (p - self._p_prev)
+        self._pos_reading = self._pos_reading + np.array(
+            [ce * step[0] - se * step[1], se * step[0] + ce * step[1], step[2]])
         self.distance_m += d
         self._t_prev, self._p_prev = float(t_s), p
-        pos_odom = self._R_world_odom.T @ (p - self._p_odom) + self.translation_error_xyz
+        pos_odom = self._pos_reading + self.translation_error_xyz
         yaw_odom = float(np.angle(np.exp(1j * (yaw_rad - self._yaw_odom + self.yaw_error_rad))))
         return VioReading(
             t_s=float(t_s),

@@ -129,6 +129,12 @@ def run() -> BenchResult:
                 "time.total_s": time.perf_counter() - t0,
                 "simulated_s": m.get("scenario.simulated_s"),
             })
+            for mav, d in (m.get("reconstruction.alignment_by_mav") or {}).items():
+                for k in ("rmse_m", "position_part_m", "rotation_part_m",
+                          "camera_position_rmse_m", "yaw_error_mean_deg"):
+                    extra[f"alignment.{mav}.{k}"] = d.get(k)
+            for r, f in ((m.values.get("localization") or {}).get("frames") or {}).items():
+                extra[f"frame_error_deg.{r}"] = f.get("error_deg")
             z = frame_sigma_z(m.values)
             extra.update({f"frame_z.{r}": v for r, v in z.items()})
             z_all.setdefault(name, []).extend(z.values())

@@ -210,7 +210,8 @@ def test_vio_translation_drift_is_not_read_as_a_rotation() -> None:
         track = VioModel(yaw_drift_deg_per_min=0.0, yaw_noise_rad_per_sqrt_s=0.0).start(
             0.0, np.zeros(3), psi, rng)
         ests = [FrameOffsets(["ugv0", "mav0"], "ugv0",
-                             config=FrameConfig(vio_drift_fraction=f, vio_yaw_drift_rad_s=0.0))
+                             config=FrameConfig(vio_drift_fraction=f, vio_yaw_drift_rad_s=0.0,
+                                                vio_yaw_rate_sigma_rad_s=0.0))
                 for f in (0.02, 0.0)]
         for k in range(161):      # 80 s: 8 legs of 5 m along a lawnmower pattern
             t = 0.5 * k
@@ -228,3 +229,46 @@ def test_vio_translation_drift_is_not_read_as_a_rotation() -> None:
     assert max(err_drift) < math.radians(0.05)
     assert np.mean(err_rigid) > math.radians(0.1)
     assert np.mean(err_drift) < 0.25 * np.mean(err_rigid)
+
+
+def test_vio_heading_drift_is_tracked_by_the_yaw_rate_term() -> None:
+    """A 120 s lawnmower flight under the simulator's VIO with its yaw drift (0.5 degrees
+    per minute, the positions integrated along the drifting heading; no translation
+    drift), exact common-frame positions. The truth is the offset that maps the VIO's yaw
+    onto the true yaw at the end (launch heading minus the VIO's yaw error then): the fit
+    with the yaw-rate term finds it to a few hundredths of a degree; without the term
+    (a constant offset over the window) it is off by a good part of the drift."""
+    from covis.sim.vio import VioModel
+
+    err_spin, err_const = [], []
+    for seed in range(5):
+        rng = np.random.default_rng(300 + seed)
+        psi = float(rng.uniform(-math.pi, math.pi))
+        track = VioModel(drift_fraction=0.0, noise_m_per_sqrt_m=0.0).start(
+            0.0, np.zeros(3), psi, rng)
+        ests = [FrameOffsets(["ugv0", "mav0"], "ugv0",
+                             config=FrameConfig(vio_drift_fraction=0.0,
+                                                vio_yaw_rate_sigma_rad_s=s))
+                for s in (math.radians(1.0) / 60.0, 0.0)]
+        c, s = math.cos(psi), math.sin(psi)
+        reading = None
+        for k in range(241):      # 12 legs of 5 m, 1 m apart, in the robot's start frame
+            t = 0.5 * k
+            leg, frac = divmod(t / 10.0, 1.0)
+            x = 5.0 * (frac if int(leg) % 2 == 0 else 1.0 - frac)
+            q = np.array([x, 1.0 * leg])
+            p = np.array([c * q[0] - s * q[1], s * q[0] + c * q[1], 1.5])
+            reading = track.update(t, p, psi, rng)
+            sample = VioSample(t, reading.position_xyz, reading.orientation_wxyz)
+            for est in ests:
+                est.update(t, {"mav0": p[:2]}, {"mav0": sample}, {"mav0": 0.05})
+        assert reading is not None
+        truth = float(wrap_angle(psi - reading.yaw_rad))   # true yaw (psi) - VIO yaw
+        got = [est.offset("mav0").yaw_rad for est in ests]
+        assert got[0] is not None and got[1] is not None
+        err_spin.append(abs(float(wrap_angle(got[0] - truth))))
+        err_const.append(abs(float(wrap_angle(got[1] - truth))))
+    # the yaw random walk (2e-4 rad/sqrt(s), about 0.1 degrees over the flight) is not a rate
+    assert max(err_spin) < math.radians(0.15)
+    assert np.mean(err_const) > math.radians(0.3)
+    assert np.mean(err_spin) < 0.25 * np.mean(err_const)

@@ -41,7 +41,11 @@ means):
 - ``reconstruction.alignment_rmse_m``: pointwise RMSE of every MAV depth point as placed in
   the merged cloud (estimated camera pose, after the optional refinement) against the same
   point placed with the true pose; ``alignment_rmse_before_refinement_m`` the same with the
-  estimated poses alone (equal when refinement is off).
+  estimated poses alone (equal when refinement is off). ``alignment_by_mav`` splits it per
+  MAV: ``position_part_m`` places the points with the refined camera position and the
+  true rotation, ``rotation_part_m`` with the true position and the refined rotation,
+  beside the camera's position RMSE and its yaw error (mean and RMS over the frames), so
+  a heading error and a position error at capture time can be told apart.
 - ``reconstruction.blind_spot_coverage``: fraction of the blind-spot cells with at least
   one MAV depth point, the points placed with the true poses (what was really observed);
   ``blind_spot_coverage_estimated`` with the estimated poses.
@@ -397,6 +401,7 @@ def _reconstruction(run: SimRun, truth: TruthInCommon) -> dict[str, Any]:
         "refined_frames": int(res.refined_frames),
     }
     est, true, ref = [], [], []
+    parts: dict[str, dict[str, list[np.ndarray]]] = {}
     for f in res.frames:
         T_world_cam = run.T_world_cam_true.get((f.mav, f.t_s))
         if T_world_cam is None:
@@ -406,6 +411,25 @@ def _reconstruction(run: SimRun, truth: TruthInCommon) -> dict[str, Any]:
         true.append(transform_points(T_true, f.points_cam))
         T_ref = f.T_world_cam_refined if f.T_world_cam_refined is not None else f.T_world_cam_est
         ref.append(transform_points(T_ref, f.points_cam))
+        # the error split: the refined position with the true rotation, and vice versa
+        T_pos, T_rot = T_true.copy(), T_true.copy()
+        T_pos[:3, 3], T_rot[:3, :3] = T_ref[:3, 3], T_ref[:3, :3]
+        d = parts.setdefault(f.mav, {"all": [], "pos": [], "rot": [], "yaw": [], "dp": []})
+        d["all"].append(np.sum((ref[-1] - true[-1]) ** 2, axis=1))
+        d["pos"].append(np.sum((transform_points(T_pos, f.points_cam) - true[-1]) ** 2, axis=1))
+        d["rot"].append(np.sum((transform_points(T_rot, f.points_cam) - true[-1]) ** 2, axis=1))
+        dR = T_ref[:3, :3] @ T_true[:3, :3].T
+        d["yaw"].append(np.array([math.atan2(dR[1, 0], dR[0, 0])]))
+        d["dp"].append(np.array([float(np.sum((T_ref[:3, 3] - T_true[:3, 3]) ** 2))]))
+    if parts:
+        def rms(x: list[np.ndarray]) -> float:
+            return float(np.sqrt(np.mean(np.concatenate(x))))
+        out["alignment_by_mav"] = {m: {
+            "rmse_m": rms(d["all"]), "position_part_m": rms(d["pos"]),
+            "rotation_part_m": rms(d["rot"]), "camera_position_rmse_m": rms(d["dp"]),
+            "yaw_error_mean_deg": math.degrees(float(np.mean(np.concatenate(d["yaw"])))),
+            "yaw_error_rms_deg": math.degrees(float(np.sqrt(np.mean(np.concatenate(
+                d["yaw"]) ** 2)))), "frames": len(d["yaw"])} for m, d in sorted(parts.items())}
     if est:
         P_est, P_true, P_ref = np.concatenate(est), np.concatenate(true), np.concatenate(ref)
         out["alignment_rmse_before_refinement_m"] = float(

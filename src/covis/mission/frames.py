@@ -6,15 +6,22 @@ is zero by definition; every other robot's yaw offset psi is unknown until the r
 moves. With g_k the localizer's planar position of the robot (common frame) and v_k its
 planar VIO position at the same epoch, sampled every ``sample_period_s``:
 
-    g_k ~ R(psi) v_k + t + beta l_k
+    g_k ~ R(psi) (v_k - omega J w_k) + t + beta l_k,   w_k = sum_{j<=k} (t_j - t_ref) dv_j
 
 with l_k the robot's VIO path length since it started and beta the VIO's translation
 drift per metre travelled (a 2-vector: the drift runs along a direction that wanders
 only slowly, ``sim.vio``'s model and a real odometry's): without that term the drift
 (1% of the distance, 0.3 m over a 30 m flight) reads as a rotation of up to about half a
-degree. The fit is linear in (a, b, beta) with R(psi) = [[a, -b], [b, a]] after the
-weighted centroids are removed; beta gets a zero-mean prior of 1-sigma
-``vio_drift_fraction`` (0: no drift term, the plain Procrustes fit), and
+degree. omega is the VIO's yaw drift rate: the odometry integrates each step dv_j
+along its own heading, which has drifted by omega (t_j - t_ref) against the heading at
+the newest sample t_ref (J the 90-degree rotation; first order in the drift), so psi is
+the offset *now* and follows the drift. The fit is linear in (a, b, beta, c, d) with
+R(psi) = [[a, -b], [b, a]] and (c, d) = -omega (a, b) after the weighted centroids are
+removed; beta gets a zero-mean prior of 1-sigma ``vio_drift_fraction`` (0: no drift
+term, the plain Procrustes fit), (c, d) one of ``vio_yaw_rate_sigma_rad_s`` (0: no
+yaw-rate term). It is iteratively reweighted (Huber, ``robust_huber_sigmas`` on each
+sample's planar residual): a stretch whose position blocked (NLOS) ranges pull off
+counts less. Then
 
     psi_m = atan2(b, a),  sigma_m^2 = c^2 (a^2 C_bb + b^2 C_aa - 2 a b C_ab) / (a^2 + b^2)^2
             + sigma_f^2
@@ -80,6 +87,19 @@ class FrameConfig(BaseModel):
     fit's drift term; generous against the 1% specification). 0: no drift term."""
     vio_yaw_drift_rad_s: float = Field(default=math.radians(0.5) / 60.0, ge=0.0)
     """The odometry's yaw drift rate (specification; 0.5 degrees per minute)."""
+    vio_yaw_rate_sigma_rad_s: float = Field(default=0.0, ge=0.0)
+    """1-sigma prior of the fit's yaw-rate term (the odometry integrates its positions
+    along its drifting heading; e.g. radians(1) / 60, generous against the 0.5 degrees
+    per minute specification). 0 (default): no yaw-rate term, a constant offset over the
+    window. Off by default: in the closed-loop demo (seeds 0 and 1) the term's extra
+    freedom follows the localizer's correlated position errors more than the drift and
+    the final heading error grew (1.3 / 1.2 to 1.5 / 1.8 degrees on seed 1); on exact
+    positions it tracks the drift (tests/mission/test_mission_frames.py)."""
+    robust_iterations: int = Field(default=3, ge=0)
+    """Reweighting passes of the fit (0: plain weighted least squares)."""
+    robust_huber_sigmas: float = Field(default=3.0, gt=0.0)
+    """Huber threshold on a sample's planar residual, in its sigma times the fit's robust
+    scale: beyond it the sample's weight falls as 1 / residual."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +125,10 @@ class _Track:
     g: list[np.ndarray] = field(default_factory=list)
     s: list[float] = field(default_factory=list)
     path: list[float] = field(default_factory=list)   # VIO path length at each sample
+    moment: list[np.ndarray] = field(default_factory=list)   # sum of t_j dv_j at each sample
+    t: list[float] = field(default_factory=list)       # each sample's time
     path_m: float = 0.0
+    moment_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
     v_prev: np.ndarray | None = None
     t_last: float = -math.inf
     t_known: float | None = None
@@ -160,6 +183,7 @@ class FrameOffsets:
                 v_now = np.asarray(s.position_xyz, dtype=np.float64)[:2]
                 if tr.v_prev is not None:
                     tr.path_m += float(np.linalg.norm(v_now - tr.v_prev))
+                    tr.moment_xy = tr.moment_xy + self._drift_time_s() * (v_now - tr.v_prev)
                 tr.v_prev = v_now.copy()
             if g is None or s is None or t_s - tr.t_last < cfg.sample_period_s - 1e-9:
                 continue
@@ -170,8 +194,10 @@ class FrameOffsets:
             tr.g.append(np.asarray(g, dtype=np.float64)[:2].copy())
             tr.s.append(sig)
             tr.path.append(tr.path_m)
-            del tr.v[:-cfg.window_samples], tr.g[:-cfg.window_samples]
-            del tr.s[:-cfg.window_samples], tr.path[:-cfg.window_samples]
+            tr.moment.append(tr.moment_xy.copy())
+            tr.t.append(self._drift_time_s())
+            for lst in (tr.v, tr.g, tr.s, tr.path, tr.moment, tr.t):
+                del lst[:-cfg.window_samples]
             tr.t_last = t_s
             self._cache.pop(r, None)
             est = self.offset(r)
@@ -191,7 +217,7 @@ class FrameOffsets:
         prior = self.priors.get(robot)
         psi, var, src = (None, math.inf, "none") if prior is None else (
             float(prior), self.prior_sigmas.get(robot, self.prior_sigma)**2, "prior")
-        fit = _fit(tr.v, tr.g, tr.s, tr.path, self.config)
+        fit = _fit(tr, self.config)
         if fit is not None:
             psi_m, var_m = fit
             var_m += self._frame_sigma**2
@@ -215,48 +241,75 @@ class FrameOffsets:
         return {r: self.offset(r) for r in self.robots}
 
 
-def _fit(v: list[np.ndarray], g: list[np.ndarray], s: list[float], path: list[float],
-         cfg: FrameConfig) -> tuple[float, float] | None:
-    """(psi_m, sigma_m^2) of the planar fit with the VIO drift term (see the module
-    docstring), None with too few samples or no motion."""
-    if len(v) < cfg.min_samples:
+_RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))   # median of a unit 2D residual's norm
+
+
+def _fit(tr: _Track, cfg: FrameConfig) -> tuple[float, float] | None:
+    """(psi_m, sigma_m^2) of the planar fit with the VIO drift and yaw-rate terms (see
+    the module docstring), None with too few samples or no motion."""
+    if len(tr.v) < cfg.min_samples:
         return None
-    V, G = np.array(v), np.array(g)
+    V, G = np.array(tr.v), np.array(tr.g)
     # each sample weighted by its position's predicted accuracy (1 / sigma_k^2)
-    w = 1.0 / np.square(np.asarray(s, dtype=np.float64))
+    w = 1.0 / np.square(np.asarray(tr.s, dtype=np.float64))
     w_sum = float(w.sum())
-    Vc = V - (w[:, None] * V).sum(axis=0) / w_sum
-    Gc = G - (w[:, None] * G).sum(axis=0) / w_sum
+
+    def centred(X: np.ndarray) -> np.ndarray:
+        return np.asarray(X - (w[:, None] * X).sum(axis=0) / w_sum)
+
+    Vc, Gc = centred(V), centred(G)
     if float(np.sum(Vc**2)) < 1e-9:
         return None
     drift = cfg.vio_drift_fraction > 0.0
-    n = len(v)
-    # rows (x then y of each sample): g'_x = a v'_x - b v'_y + beta_x l'
-    #                                  g'_y = b v'_x + a v'_y + beta_y l'
-    A = np.zeros((2 * n, 4 if drift else 2))
+    spin = cfg.vio_yaw_rate_sigma_rad_s > 0.0
+    n = len(tr.v)
+    cols = 2 + (2 if drift else 0) + (2 if spin else 0)
+    # rows (x then y of each sample): g'_x = a v'_x - b v'_y + beta_x l' + c z'_x - d z'_y
+    #                                  g'_y = b v'_x + a v'_y + beta_y l' + d z'_x + c z'_y
+    A = np.zeros((2 * n, cols))
     A[0::2, 0], A[0::2, 1] = Vc[:, 0], -Vc[:, 1]
     A[1::2, 0], A[1::2, 1] = Vc[:, 1], Vc[:, 0]
+    prior = np.zeros(cols)
+    k = 2
     if drift:
-        L = np.asarray(path, dtype=np.float64)
+        L = np.asarray(tr.path, dtype=np.float64)
         Lc = L - float(np.sum(w * L)) / w_sum
-        A[0::2, 2], A[1::2, 3] = Lc, Lc
+        A[0::2, k], A[1::2, k + 1] = Lc, Lc
+        prior[k:k + 2] = 1.0 / cfg.vio_drift_fraction**2
+        k += 2
+    if spin:
+        # the yaw-rate term: z_k = J sum_j (t_j - t_ref) dv_j, t_ref the newest sample
+        # (so psi is the offset now); the yaw-rate omega enters as (c, d) = -omega (a, b)
+        Wm = np.array(tr.moment) - tr.t[-1] * V
+        Z = centred(np.column_stack([-Wm[:, 1], Wm[:, 0]]))
+        A[0::2, k], A[0::2, k + 1] = Z[:, 0], -Z[:, 1]
+        A[1::2, k], A[1::2, k + 1] = Z[:, 1], Z[:, 0]
+        prior[k:k + 2] = 1.0 / cfg.vio_yaw_rate_sigma_rad_s**2
     y = Gc.reshape(-1)
-    W = np.repeat(w, 2)
-    H = A.T @ (W[:, None] * A)
-    if drift:   # the drift's zero-mean prior
-        H[2:, 2:] += np.eye(2) / cfg.vio_drift_fraction**2
-    try:
-        C = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        return None
-    x = C @ (A.T @ (W * y))
+    # Iteratively reweighted (Huber on each sample's planar residual in units of its
+    # sigma, over the fit's robust scale): a stretch whose position is pulled off by
+    # blocked (NLOS) ranges counts less instead of bending the offset.
+    w_robust = np.ones(n)
+    for it in range(1 + cfg.robust_iterations):
+        W = np.repeat(w * w_robust, 2)
+        H = A.T @ (W[:, None] * A) + np.diag(prior)   # the drift terms' zero-mean priors
+        try:
+            C = np.linalg.inv(H)
+        except np.linalg.LinAlgError:
+            return None
+        x = C @ (A.T @ (W * y))
+        if it == cfg.robust_iterations:
+            break
+        r = np.hypot(*(y - A @ x).reshape(-1, 2).T) * np.sqrt(w)   # in sigmas
+        scale = max(1.0, float(np.median(r)) / _RAYLEIGH_MEDIAN)
+        w_robust = np.minimum(1.0, cfg.robust_huber_sigmas * scale / np.maximum(r, 1e-12))
     a, b = float(x[0]), float(x[1])
     r2 = a * a + b * b
     if r2 < 1e-18:
         return None
     psi = math.atan2(b, a)
     res = y - A @ x
-    dof = max(2 * n - 3 - (2 if drift else 0), 1)
+    dof = max(2 * n - 3 - (cols - 2), 1)
     # the residuals in units of their predicted sigma: > 1 means the sigmas are too small
     chi_axis = math.sqrt(float(np.sum(W * res**2)) / dof)
     scale = max(1.0, chi_axis) * cfg.correlation_inflation

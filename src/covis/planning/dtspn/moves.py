@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -421,3 +423,184 @@ def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
     for window in (math.pi / 8, math.pi / 24):
         new = _local_reopt(prob, new, affected, window, 5)
     return new
+
+
+def _tables_kernels() -> Any:
+    """The compiled table evaluation of moves (imported on first use)."""
+    from covis.planning.dtspn import _moves_jit
+
+    return _moves_jit
+
+
+@dataclass(frozen=True)
+class _Layers:
+    """The tour as layers of candidates for the table evaluation of moves: a fixed start
+    is a layer of one (first, and last for a closed tour); the positions' layers hold
+    the current configuration (candidate 0) and a window grid around it."""
+
+    q: np.ndarray  # (N, M, 3)
+    cnt: np.ndarray  # (N,)
+    phi: np.ndarray  # (n, M) candidates of the positions (layer = position + off)
+    theta: np.ndarray  # (n, M)
+    off: int
+    cyclic: bool
+    arcs: np.ndarray  # (N, M, M) consecutive arcs
+
+
+def _offsets(grid: int, half_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Product grid of offsets (phi, theta) with (0, 0) first."""
+    g = np.linspace(-1.0, 1.0, grid) * half_width if grid > 1 else np.zeros(1)
+    op, ot = (a.reshape(-1) for a in np.meshgrid(g, g, indexing="ij"))
+    zero = np.flatnonzero((op == 0.0) & (ot == 0.0))
+    rest = np.setdiff1d(np.arange(op.shape[0]), zero)
+    first = np.r_[0.0], np.r_[0.0]
+    return np.r_[first[0], op[rest]], np.r_[first[1], ot[rest]]
+
+
+def _layers(prob: _Problem, state: _State) -> _Layers:
+    n = state.order.shape[0]
+    op, ot = _offsets(prob.settings.move_grid, prob.settings.move_window)
+    m = op.shape[0]
+    phi = state.phi[:, None] + op[None, :]
+    theta = state.theta[:, None] + ot[None, :]
+    qpos = prob.configs(state.order[:, None], phi, theta)
+    parts = [qpos]
+    counts = [np.full(n, m, dtype=np.int64)]
+    off = 0
+    if prob.start is not None:
+        st = np.broadcast_to(prob.start, (1, m, 3))
+        parts.insert(0, st)
+        counts.insert(0, np.ones(1, dtype=np.int64))
+        off = 1
+        if prob.closed:
+            parts.append(st)
+            counts.append(np.ones(1, dtype=np.int64))
+    q = np.ascontiguousarray(np.concatenate(parts, axis=0))
+    cnt = np.concatenate(counts)
+    cyclic = prob.closed and prob.start is None
+    arcs = _tables_kernels().consecutive_arcs(q, cnt, cyclic, prob.rho)
+    return _Layers(q, cnt, phi, theta, off, cyclic, arcs)
+
+
+def _rebuild(prob: _Problem, lay: _Layers, extra_q: np.ndarray, extra_cnt: np.ndarray,
+             extra_angles: list[tuple[int, np.ndarray, np.ndarray]],
+             seq: np.ndarray) -> _State:
+    """The state of the best choice over the layer sequence ``seq`` (ids into the layers
+    followed by ``extra_q``); ``extra_angles[t]``: (region, phi, theta candidates) of
+    extra layer ``t``."""
+    big_n, m = lay.q.shape[:2]
+    width = max(m, extra_q.shape[1])
+    q = np.zeros((big_n + extra_q.shape[0], width, 3))
+    q[:big_n, :m] = lay.q
+    q[big_n:, :extra_q.shape[1]] = extra_q
+    cnt = np.r_[lay.cnt, extra_cnt]
+    choice = np.empty(seq.shape[0], dtype=np.int64)
+    _tables_kernels().tour_value(q, cnt, seq, lay.cyclic, prob.rho, choice)
+    order: list[int] = []
+    phis: list[float] = []
+    thetas: list[float] = []
+    n = lay.phi.shape[0]
+    for layer, c in zip(seq.tolist(), choice.tolist(), strict=True):
+        if layer >= big_n:
+            region, ph, th = extra_angles[layer - big_n]
+            order.append(region)
+            phis.append(float(ph[c]))
+            thetas.append(float(th[c]))
+        elif lay.off <= layer < lay.off + n:
+            pos = layer - lay.off
+            order.append(-1 - pos)  # resolved by the caller's order below
+            phis.append(float(lay.phi[pos, c]))
+            thetas.append(float(lay.theta[pos, c]))
+    return _State(np.array(order, dtype=np.int64), np.mod(np.array(phis), _TWO_PI),
+                  np.mod(np.array(thetas), _TWO_PI), math.inf)
+
+
+def _resolve(state: _State, new: _State) -> _State:
+    """Region ids of the positions that :func:`_rebuild` marked ``-1 - position``."""
+    marked = new.order < 0
+    new.order[marked] = state.order[-1 - new.order[marked]]
+    return new
+
+
+def _try_or_opt_tables(prob: _Problem, state: _State, rng: np.random.Generator,
+                       deadline: float, active: set[int] | None = None) -> _State | None:
+    """Move one region elsewhere (first improvement over regions in random order), each
+    move evaluated exactly over every position's window candidates and a full grid of
+    the moved region's (prefix and suffix tables, ``_moves_jit.oropt_scan``)."""
+    n = state.order.shape[0]
+    if n < 3:
+        return None
+    kern = _tables_kernels()
+    lay = _layers(prob, state)
+    g = prob.settings.oropt_grid
+    gp = np.r_[0.0, np.repeat(np.arange(g) * (_TWO_PI / g), g)[1:]]
+    gt = np.r_[0.0, np.tile(np.arange(g) * (_TWO_PI / g), g)[1:]]
+    allow_front = prob.start is None and not prob.closed
+    allow_end = not prob.closed
+    big_n = lay.q.shape[0]
+    for pos in rng.permutation(n):
+        if prob.clock() >= deadline:
+            return None
+        pos = int(pos)
+        region = int(state.order[pos])
+        if active is not None:
+            if region not in active:
+                continue
+            active.discard(region)
+        ph = state.phi[pos] + gp
+        th = state.theta[pos] + gt
+        cand = prob.configs(np.full(gp.shape[0], region), ph, th)
+        p = pos + lay.off
+        best, k = kern.oropt_scan(lay.q, lay.cnt, lay.arcs, p, cand,
+                                  float(prob.centers[region, 0]), float(prob.centers[region, 1]),
+                                  lay.cyclic, allow_front, allow_end,
+                                  prob.settings.oropt_slots, state.length - 1e-9, prob.rho)
+        if not best < state.length - 1e-9:
+            continue
+        if lay.cyclic:
+            reduced = (p + 1 + np.arange(big_n - 1)) % big_n
+        else:
+            reduced = np.delete(np.arange(big_n), p)
+        seq = np.insert(reduced, k + 1, big_n)
+        new = _rebuild(prob, lay, cand[None], np.array([gp.shape[0]]), [(region, ph, th)], seq)
+        new = _resolve(state, new)
+        new.length = _length(prob, new.order, new.phi, new.theta)
+        if new.length < state.length - 1e-9:
+            if active is not None:
+                at = int(np.flatnonzero(new.order == region)[0])
+                for d in (-2, -1, 0, 1, 2):
+                    active.add(int(new.order[(at + d) % n]))
+                for d in (-1, 1):  # the old neighbours of the region
+                    active.add(int(state.order[(pos + d) % n]))
+            return new
+    return None
+
+
+def _try_two_opt_tables(prob: _Problem, state: _State, deadline: float) -> _State | None:
+    """Best segment reversal (headings flipped), evaluated exactly over every position's
+    window candidates (``_moves_jit.two_opt_scan``)."""
+    n = state.order.shape[0]
+    if n < 3 or prob.clock() >= deadline:
+        return None
+    lay = _layers(prob, state)
+    big_n = lay.q.shape[0]
+    qf = lay.q.copy()
+    qf[..., 2] = np.mod(qf[..., 2] + math.pi, _TWO_PI)
+    if lay.cyclic:
+        lo, hi = 1, big_n - 1
+    else:
+        lo, hi = lay.off, lay.off + n - 1
+    best, i, j = _tables_kernels().two_opt_scan(lay.q, qf, lay.cnt, lay.arcs, lo, hi,
+                                                lay.cyclic, state.length - 1e-9, prob.rho)
+    if not best < state.length - 1e-9:
+        return None
+    seq = np.r_[np.arange(i), big_n + np.arange(j, i - 1, -1), np.arange(j + 1, big_n)]
+    angles = [(int(state.order[k - lay.off]), lay.phi[k - lay.off],
+               lay.theta[k - lay.off] + math.pi) for k in range(big_n)
+              if lay.off <= k < lay.off + n]
+    # extra layer t is the flipped layer t (start layers never enter the span)
+    pad = [(-1, np.zeros(1), np.zeros(1))] * lay.off
+    new = _rebuild(prob, lay, qf, lay.cnt, pad + angles, seq)
+    new = _resolve(state, new)
+    new.length = _length(prob, new.order, new.phi, new.theta)
+    return new if new.length < state.length - 1e-9 else None

@@ -80,3 +80,13 @@ class DtspnSettings:
     5.6 % without, but on 225 benchmark instances (both halves, same run as the
     default) 0.39 % against 0.33 % and worst 13.7 % against 10.8 %; the run-to-run
     spread on the large overlapping instances (several %) hides either effect."""
+    table_moves: bool = True
+    """Or-opt and 2-opt evaluated by prefix and suffix DP tables (``_moves_jit``): every
+    position over its window candidates, exact, about ... per or-opt region at n = 30;
+    else the batched chain screening around the move (``_try_or_opt``, ``_try_two_opt``)."""
+    move_grid: int = 3
+    """Window grid (per dimension) of every position in the table evaluation of moves ..."""
+    move_window: float = math.pi / 16
+    """... and its half-width (rad)."""
+    oropt_slots: int = 8
+    """Slots evaluated per moved region (smallest Euclidean detour first; 0: all)."""

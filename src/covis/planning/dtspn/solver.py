@@ -18,7 +18,14 @@ from covis.planning.dtspn.candidates import (
 )
 from covis.planning.dtspn.dp import _dp
 from covis.planning.dtspn.instance import DtspnTour, tour_legs
-from covis.planning.dtspn.moves import _perturb, _try_cover, _try_or_opt, _try_two_opt
+from covis.planning.dtspn.moves import (
+    _perturb,
+    _try_cover,
+    _try_or_opt,
+    _try_or_opt_tables,
+    _try_two_opt,
+    _try_two_opt_tables,
+)
 from covis.planning.dtspn.problem import _TWO_PI, _length, _Problem, _State
 from covis.planning.dtspn.settings import DtspnSettings
 from covis.planning.dtspn.starts import _initial_orders, _orient_open
@@ -289,12 +296,17 @@ def _local_search(prob: _Problem, state: _State, cand: tuple[np.ndarray, np.ndar
     """
     active = {int(r) for r in state.order}
     first = prob.settings.cover_first
+    tables = prob.settings.table_moves
     while prob.clock() < deadline:
         new = _try_cover(prob, state) if first else None
         if new is None:
-            new = _try_or_opt(prob, state, cand, rng, deadline, active=active)
+            if tables:
+                new = _try_or_opt_tables(prob, state, rng, deadline, active=active)
+            else:
+                new = _try_or_opt(prob, state, cand, rng, deadline, active=active)
         if new is None:
-            new = _try_two_opt(prob, state, deadline)
+            new = (_try_two_opt_tables(prob, state, deadline) if tables
+                   else _try_two_opt(prob, state, deadline))
             if new is not None:
                 active = {int(r) for r in new.order}
         if new is None and not first:

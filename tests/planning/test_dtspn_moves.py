@@ -1,0 +1,139 @@
+"""DTSPN move evaluation by prefix and suffix tables against brute force: every choice of
+candidates enumerated, every insertion and reversal evaluated by enumeration, lengths
+summed from the vectorized Dubins kernel (not the compiled scalar one the tables use)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from covis.planning.dtspn import DtspnSettings
+from covis.planning.dtspn.instance import tour_legs
+from covis.planning.dtspn.moves import _layers, _try_or_opt_tables, _try_two_opt_tables
+from covis.planning.dtspn.problem import _length, _Problem, _State
+from covis.planning.dubins import dubins_lengths
+
+# (fixed start, closed): a closed tour without a start is cyclic (one DP row per
+# candidate of the first layer); the others have one row
+CASES = [(False, True), (True, True), (True, False), (False, False)]
+START = np.array([0.5, -0.5, 0.3])
+
+
+def _instance(seed: int, n: int, start: bool, closed: bool) -> tuple[_Problem, _State]:
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform(0.0, 6.0, (n, 2))
+    radii = rng.uniform(0.3, 0.9, n)
+    settings = DtspnSettings(move_grid=2, move_window=0.4, oropt_grid=2, oropt_slots=0)
+    prob = _Problem(centers, radii, 1.0, START if start else None, closed, settings)
+    state = _State(rng.permutation(n), rng.uniform(0, 2 * math.pi, n),
+                   rng.uniform(0, 2 * math.pi, n), 0.0)
+    state.length = _length(prob, state.order, state.phi, state.theta)
+    return prob, state
+
+
+def _brute(prob: _Problem, order: np.ndarray, phis: list[np.ndarray],
+           thetas: list[np.ndarray]) -> float:
+    """Shortest tour over every combination of the candidates per position (all the
+    combinations' legs in one vectorized Dubins call)."""
+    combos = np.array(list(itertools.product(*(range(p.shape[0]) for p in phis))))
+    ph = np.stack([p[combos[:, k]] for k, p in enumerate(phis)], axis=1)
+    th = np.stack([t[combos[:, k]] for k, t in enumerate(thetas)], axis=1)
+    q = prob.configs(order[None, :], ph, th)  # (C, n, 3)
+    if prob.start is not None:
+        q = np.concatenate([np.broadcast_to(prob.start, (q.shape[0], 1, 3)), q], axis=1)
+    a, b = q[:, :-1], q[:, 1:]
+    if prob.closed:
+        a = np.concatenate([a, q[:, -1:]], axis=1)
+        b = np.concatenate([b, q[:, :1]], axis=1)
+    legs = dubins_lengths(a.reshape(-1, 3), b.reshape(-1, 3), prob.rho)[0]
+    return float(legs.reshape(q.shape[0], -1).sum(axis=1).min())
+
+
+def _moved_grid(state: _State, pos: int) -> tuple[np.ndarray, np.ndarray]:
+    """The moved region's candidates of ``_try_or_opt_tables`` with ``oropt_grid=2``."""
+    g = 2
+    gp = np.r_[0.0, np.repeat(np.arange(g) * (2 * math.pi / g), g)[1:]]
+    gt = np.r_[0.0, np.tile(np.arange(g) * (2 * math.pi / g), g)[1:]]
+    return state.phi[pos] + gp, state.theta[pos] + gt
+
+
+@pytest.mark.parametrize(("start", "closed"), CASES)
+def test_or_opt_scan_matches_brute_force(start: bool, closed: bool) -> None:
+    from covis.planning.dtspn import _moves_jit
+
+    n = 5
+    prob, state = _instance(11, n, start, closed)
+    lay = _layers(prob, state)
+    m = lay.phi.shape[1]
+    assert m == 5  # the current configuration plus a 2 x 2 window
+    for pos in range(n):
+        region = int(state.order[pos])
+        ph, th = _moved_grid(state, pos)
+        cand = prob.configs(np.full(ph.shape[0], region), ph, th)
+        best, k = _moves_jit.oropt_scan(lay.q, lay.cnt, lay.arcs, pos + lay.off, cand, 0.0, 0.0,
+                                        lay.cyclic, not start and not closed, not closed, 0,
+                                        math.inf, prob.rho)
+        # truth: every insertion of the region into the order without it
+        rest = [k2 for k2 in range(n) if k2 != pos]
+        truth = math.inf
+        for at in range(n):
+            if closed and not start and at == 0:
+                continue  # the same cyclic tour as at = n - 1
+            seq = [*rest[:at], pos, *rest[at:]]
+            order = state.order[seq]
+            phis = [ph if s == pos else lay.phi[s] for s in seq]
+            thetas = [th if s == pos else lay.theta[s] for s in seq]
+            truth = min(truth, _brute(prob, order, phis, thetas))
+        assert best == pytest.approx(truth, rel=1e-9, abs=1e-9)
+        # with a bound at the truth nothing shorter exists; just above, the same answer
+        none, k_none = _moves_jit.oropt_scan(lay.q, lay.cnt, lay.arcs, pos + lay.off, cand,
+                                             0.0, 0.0, lay.cyclic, not start and not closed,
+                                             not closed, 0, truth - 1e-9, prob.rho)
+        assert none == math.inf and k_none == -2
+        again, k_again = _moves_jit.oropt_scan(lay.q, lay.cnt, lay.arcs, pos + lay.off, cand,
+                                               0.0, 0.0, lay.cyclic, not start and not closed,
+                                               not closed, 0, truth + 1e-6, prob.rho)
+        assert again == pytest.approx(truth, rel=1e-9, abs=1e-9) and k_again == k
+
+
+@pytest.mark.parametrize(("start", "closed"), CASES)
+def test_two_opt_scan_matches_brute_force(start: bool, closed: bool) -> None:
+    from covis.planning.dtspn import _moves_jit
+
+    n = 5
+    prob, state = _instance(5, n, start, closed)
+    lay = _layers(prob, state)
+    qf = lay.q.copy()
+    qf[..., 2] = np.mod(qf[..., 2] + math.pi, 2 * math.pi)
+    lo, hi = (1, n - 1) if lay.cyclic else (lay.off, lay.off + n - 1)
+    best, _, _ = _moves_jit.two_opt_scan(lay.q, qf, lay.cnt, lay.arcs, lo, hi, lay.cyclic,
+                                         math.inf, prob.rho)
+    truth = math.inf
+    # every reversal, including those holding position 0 of a cyclic tour
+    for i in range(n):
+        for j in range(i, n):
+            seq = list(range(i)) + list(range(j, i - 1, -1)) + list(range(j + 1, n))
+            flip = [i <= s <= j for s in seq]
+            phis = [lay.phi[s] for s in seq]
+            thetas = [lay.theta[s] + (math.pi if f else 0.0) for s, f in zip(seq, flip, strict=True)]
+            truth = min(truth, _brute(prob, state.order[seq], phis, thetas))
+    assert best == pytest.approx(truth, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize(("start", "closed"), CASES)
+def test_table_moves_return_shorter_valid_states(start: bool, closed: bool) -> None:
+    n = 7
+    prob, state = _instance(2, n, start, closed)
+    for move in ("or", "two"):
+        new = (_try_or_opt_tables(prob, state, np.random.default_rng(0), math.inf) if move == "or"
+               else _try_two_opt_tables(prob, state, math.inf))
+        assert new is not None  # a random tour has improving moves
+        assert sorted(new.order.tolist()) == list(range(n))
+        q = prob.configs(new.order, new.phi, new.theta)
+        length = float(tour_legs(q, prob.rho, closed=closed, start=prob.start).sum())
+        assert length == pytest.approx(new.length, rel=1e-12)
+        assert length < state.length - 1e-9
+

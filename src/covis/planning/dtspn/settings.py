@@ -41,9 +41,11 @@ class DtspnSettings:
     start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""
-    improve_starts: int = 2
+    improve_starts: int = 1
     """The local search runs from this many of the refined starts, the shortest ones
-    (the others only compete as they are)."""
+    (the others only compete as they are). 1: on 24 tuning instances (n >= 18, delta =
+    1, 1 s CPU, seed 0, load 7-15) mean gap 0.80 % and 1.12 % (two runs; worst 7.7 %,
+    5.7 %) against 1.00 % (worst 9.2 %) with 2, about the run-to-run spread."""
     centre_order: bool = True
     """Start from the Euclidean TSP of the centres."""
     informed: bool = True
@@ -82,8 +84,10 @@ class DtspnSettings:
     spread on the large overlapping instances (several %) hides either effect."""
     table_moves: bool = True
     """Or-opt and 2-opt evaluated by prefix and suffix DP tables (``_moves_jit``): every
-    position over its window candidates, exact, about ... per or-opt region at n = 30;
-    else the batched chain screening around the move (``_try_or_opt``, ``_try_two_opt``)."""
+    position over its window candidates, exact over them; about 0.6-1.0 ms of CPU per
+    or-opt region tried at n = 30 against 4.8-7.2 ms (load 8), and every reversal at
+    once in about the time of the screening's three; else the batched chain screening
+    around the move (``_try_or_opt``, ``_try_two_opt``)."""
     move_grid: int = 3
     """Window grid (per dimension) of every position in the table evaluation of moves ..."""
     move_window: float = math.pi / 16

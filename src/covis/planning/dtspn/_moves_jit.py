@@ -164,6 +164,38 @@ def tour_value(q: np.ndarray, cnt: np.ndarray, idx: np.ndarray, cyclic: bool, rh
 
 
 @njit(cache=True)
+def _slot_value(fwd: np.ndarray, bwd: np.ndarray, k: int, rows: int, has_in: bool, u: int,
+                v: int, mode: int, cnt: np.ndarray, arc_in: np.ndarray, arc_out: np.ndarray,
+                c: int) -> float:
+    """The best tour length with candidate ``c`` of the moved region placed after table
+    position ``k``, given its legs in (``arc_in[a, c]``) and out (``arc_out[c, d]``): chord
+    bounds or exact arcs. ``mode`` 0: back into position ``k + 1``; 1: back to row ``b``'s
+    candidate of the first entry; 2: the open end."""
+    inf = math.inf
+    out = inf
+    for b in range(rows):
+        gi = 0.0
+        if has_in:
+            gi = inf
+            for a in range(cnt[u]):
+                y = fwd[k, b, a] + arc_in[a, c]
+                if y < gi:
+                    gi = y
+        ho = 0.0
+        if mode == 0:
+            ho = inf
+            for d in range(cnt[v]):
+                y = arc_out[c, d] + bwd[k + 1, b, d]
+                if y < ho:
+                    ho = y
+        elif mode == 1:
+            ho = arc_out[c, b]
+        if gi + ho < out:
+            out = gi + ho
+    return out
+
+
+@njit(cache=True)
 def oropt_scan(q: np.ndarray, cnt: np.ndarray, arcs: np.ndarray, p: int, cand: np.ndarray,
                centre_x: float, centre_y: float, cyclic: bool, allow_front: bool,
                allow_end: bool, max_slots: int, bound: float, rho: float) -> tuple[float, int]:
@@ -249,26 +281,7 @@ def oropt_scan(q: np.ndarray, cnt: np.ndarray, arcs: np.ndarray, p: int, cand: n
         if mode < 2:
             _chords_between(cand, mc, q[v], cnt[v], chord_out)
         for c in range(mc):
-            lb = inf
-            for b in range(rows):
-                gi = 0.0
-                if has_in:
-                    gi = inf
-                    for a in range(cnt[u]):
-                        y = fwd[k, b, a] + chord_in[a, c]
-                        if y < gi:
-                            gi = y
-                ho = 0.0
-                if mode == 0:
-                    ho = inf
-                    for d in range(cnt[v]):
-                        y = chord_out[c, d] + bwd[k + 1, b, d]
-                        if y < ho:
-                            ho = y
-                elif mode == 1:
-                    ho = chord_out[c, b]
-                if gi + ho < lb:
-                    lb = gi + ho
+            lb = _slot_value(fwd, bwd, k, rows, has_in, u, v, mode, cnt, chord_in, chord_out, c)
             if lb >= best:
                 continue
             # exact: the arcs into and out of candidate c
@@ -281,26 +294,8 @@ def oropt_scan(q: np.ndarray, cnt: np.ndarray, arcs: np.ndarray, p: int, cand: n
                 for d in range(cnt[v]):
                     chord_out[c, d] = dubins_one(cx, cy, cth, q[v, d, 0], q[v, d, 1],
                                                  q[v, d, 2], rho)[0]
-            total = inf
-            for b in range(rows):
-                gi = 0.0
-                if has_in:
-                    gi = inf
-                    for a in range(cnt[u]):
-                        y = fwd[k, b, a] + chord_in[a, c]
-                        if y < gi:
-                            gi = y
-                ho = 0.0
-                if mode == 0:
-                    ho = inf
-                    for d in range(cnt[v]):
-                        y = chord_out[c, d] + bwd[k + 1, b, d]
-                        if y < ho:
-                            ho = y
-                elif mode == 1:
-                    ho = chord_out[c, b]
-                if gi + ho < total:
-                    total = gi + ho
+            total = _slot_value(fwd, bwd, k, rows, has_in, u, v, mode, cnt, chord_in,
+                                chord_out, c)
             if total < best:
                 best = total
                 best_k = k

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -196,6 +197,26 @@ def test_orientation_sigma_closed_form() -> None:
     assert orientation_sigma_rad(team, {"ugv0": np.zeros(2)}, crlb) is None
 
 
+def _fly_lawnmower(track: Any, ests: list[FrameOffsets], psi: float, pattern_rad: float,
+                   legs: int, rng: np.random.Generator) -> Any:
+    """Fly ``legs`` legs of 5 m, 1 m apart, at 0.5 m/s (a sample every 0.5 s), the pattern
+    turned by ``pattern_rad``, true heading ``psi``: feed every estimator in ``ests`` the
+    exact common-frame positions and ``track``'s VIO readings; return the last reading."""
+    c, s = math.cos(pattern_rad), math.sin(pattern_rad)
+    reading = None
+    for k in range(20 * legs + 1):
+        t = 0.5 * k
+        leg, frac = divmod(t / 10.0, 1.0)
+        x = 5.0 * (frac if int(leg) % 2 == 0 else 1.0 - frac)
+        p = np.array([c * x - s * leg, s * x + c * leg, 1.5])
+        reading = track.update(t, p, psi, rng)
+        sample = VioSample(t, reading.position_xyz, reading.orientation_wxyz)
+        for est in ests:
+            est.update(t, {"mav0": p[:2]}, {"mav0": sample}, {"mav0": 0.05})
+    assert reading is not None
+    return reading
+
+
 def test_vio_translation_drift_is_not_read_as_a_rotation() -> None:
     """A 40 m flight under the simulator's VIO (1% translation drift along a slowly
     wandering direction, no yaw drift), exact common-frame positions: the fit with the
@@ -213,15 +234,7 @@ def test_vio_translation_drift_is_not_read_as_a_rotation() -> None:
                              config=FrameConfig(vio_drift_fraction=f, vio_yaw_drift_rad_s=0.0,
                                                 vio_yaw_rate_sigma_rad_s=0.0))
                 for f in (0.02, 0.0)]
-        for k in range(161):      # 80 s: 8 legs of 5 m along a lawnmower pattern
-            t = 0.5 * k
-            leg, frac = divmod(t / 10.0, 1.0)
-            x = 5.0 * (frac if int(leg) % 2 == 0 else 1.0 - frac)
-            p = np.array([x, 1.0 * leg + frac * 0.0, 1.5])
-            reading = track.update(t, p, psi, rng)
-            sample = VioSample(t, reading.position_xyz, reading.orientation_wxyz)
-            for est in ests:
-                est.update(t, {"mav0": p[:2]}, {"mav0": sample}, {"mav0": 0.05})
+        _fly_lawnmower(track, ests, psi, 0.0, 8, rng)  # 80 s: 8 legs of 5 m
         got = [est.offset("mav0").yaw_rad for est in ests]
         assert got[0] is not None and got[1] is not None
         err_drift.append(abs(float(wrap_angle(got[0] - psi))))
@@ -250,19 +263,8 @@ def test_vio_heading_drift_is_tracked_by_the_yaw_rate_term() -> None:
                              config=FrameConfig(vio_drift_fraction=0.0,
                                                 vio_yaw_rate_sigma_rad_s=s))
                 for s in (math.radians(1.0) / 60.0, 0.0)]
-        c, s = math.cos(psi), math.sin(psi)
-        reading = None
-        for k in range(241):      # 12 legs of 5 m, 1 m apart, in the robot's start frame
-            t = 0.5 * k
-            leg, frac = divmod(t / 10.0, 1.0)
-            x = 5.0 * (frac if int(leg) % 2 == 0 else 1.0 - frac)
-            q = np.array([x, 1.0 * leg])
-            p = np.array([c * q[0] - s * q[1], s * q[0] + c * q[1], 1.5])
-            reading = track.update(t, p, psi, rng)
-            sample = VioSample(t, reading.position_xyz, reading.orientation_wxyz)
-            for est in ests:
-                est.update(t, {"mav0": p[:2]}, {"mav0": sample}, {"mav0": 0.05})
-        assert reading is not None
+        # 12 legs of 5 m, 1 m apart, in the robot's start frame
+        reading = _fly_lawnmower(track, ests, psi, psi, 12, rng)
         truth = float(wrap_angle(psi - reading.yaw_rad))   # true yaw (psi) - VIO yaw
         got = [est.offset("mav0").yaw_rad for est in ests]
         assert got[0] is not None and got[1] is not None

@@ -92,6 +92,34 @@ def test_odometry_decodes_as_rosbags_wrote_it() -> None:
         assert ours == msgs.Odometry.deserialize(data)
 
 
+def test_tf_encodes_as_rosbags_serializes_it() -> None:
+    t = HUMBLE.types
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        theirs = t["tf2_msgs/msg/TFMessage"](transforms=[
+            t["geometry_msgs/msg/TransformStamped"](
+                header=_header(HUMBLE, rng), child_frame_id=_frame(rng),
+                transform=t["geometry_msgs/msg/Transform"](
+                    translation=t["geometry_msgs/msg/Vector3"](*rng.normal(size=3)),
+                    rotation=t["geometry_msgs/msg/Quaternion"](*rng.normal(size=4))))
+            for _ in range(int(rng.integers(0, 6)))])
+        ours = msgs.TFMessage(transforms=[msgs.TransformStamped(
+            header=msgs.Header(stamp=msgs.Time(sec=x.header.stamp.sec,
+                                               nanosec=x.header.stamp.nanosec),
+                               frame_id=x.header.frame_id),
+            child_frame_id=x.child_frame_id,
+            transform=msgs.Transform(
+                translation=msgs.Vector3(x=x.transform.translation.x,
+                                         y=x.transform.translation.y,
+                                         z=x.transform.translation.z),
+                rotation=msgs.Quaternion(x=x.transform.rotation.x, y=x.transform.rotation.y,
+                                         z=x.transform.rotation.z, w=x.transform.rotation.w)))
+            for x in theirs.transforms])
+        data = cdr.encode_tf(ours)
+        assert data == bytes(HUMBLE.serialize_cdr(theirs, "tf2_msgs/msg/TFMessage"))
+        assert data == ours.serialize()           # cyclonedds' own codec agrees
+
+
 def test_what_the_fast_path_does_not_read_goes_to_cyclonedds() -> None:
     from cyclonedds.idl._support import Endianness
 

@@ -136,15 +136,37 @@ class Received:
 
 
 class BusWriter:
-    """A DataWriter on one ROS topic."""
+    """A DataWriter on one ROS topic.
 
-    def __init__(self, topic: str, writer: Any, encode: Any = None) -> None:
+    ``wire``: the class on the wire.  When :mod:`covis.runtime.cdr` has a hand encoder for
+    it (``TFMessage``), ``write`` puts that encoder's bytes (the same CDR) on the wire
+    instead of running cyclonedds' generic codec."""
+
+    def __init__(self, topic: str, writer: Any, encode: Any = None,
+                 wire: type | None = None) -> None:
+        from covis.runtime.cdr import FAST_ENCODERS
+
         self.topic = topic
         self._writer = writer
         self._encode = encode
+        self._wire = wire
+        self._fast = FAST_ENCODERS.get(wire) if wire is not None and encode is None else None
 
     def write(self, msg: Any) -> None:
+        if self._fast is not None and isinstance(msg, self._wire):  # type: ignore[arg-type]
+            self._write_raw(self._fast(msg))
+            return
         self._writer.write(msg if self._encode is None else self._encode(msg))
+
+    def _write_raw(self, ser: bytes) -> None:
+        """CDR bytes as one sample (what cyclonedds' ``DataWriter.write`` does after its
+        own serialization: padded to 4 bytes)."""
+        from cyclonedds._clayer import ddspy_write
+        from cyclonedds.core import DDSException
+
+        ret = ddspy_write(self._writer._ref, ser + b"\0" * (-len(ser) % 4))
+        if ret < 0:
+            raise DDSException(ret, f"Occurred while writing sample in {self._writer!r}")
 
     def matched(self) -> int:
         """Number of readers currently matched.
@@ -320,7 +342,7 @@ class Bus:
 
         wire, encode, _ = self._wire(msgtype)
         return BusWriter(topic, DataWriter(self._publisher, self._topic(topic, wire),
-                                           qos=qos_for(profile)), encode)
+                                           qos=qos_for(profile)), encode, wire)
 
     def reader(self, topic: str, msgtype: type, profile: QosProfile = QosProfile.SENSOR) -> BusReader:
         from cyclonedds.sub import DataReader

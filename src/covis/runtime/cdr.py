@@ -1,4 +1,5 @@
-"""Hand decoders of the hot messages' CDR (little-endian XCDR1, ``@final``): ranges, odometry.
+"""Hand codecs of the hot messages' CDR (little-endian XCDR1, ``@final``): ranges and
+odometry decoded, the team's estimates (``tf2_msgs/TFMessage``) encoded.
 
 cyclonedds' Python codec interprets each message's type description field by field
 (about 150 us for one ``sensor_msgs/Range``, 0.4 ms for an ``Odometry`` with its two
@@ -11,6 +12,10 @@ returns for the same bytes (a test holds that on random messages), or None when 
 bytes are not what the fast path reads (another encapsulation such as big-endian CDR,
 a truncated or inconsistent payload, a frame id that is not UTF-8): the caller then
 falls back to cyclonedds' decoder, which handles or rejects them as before.
+
+``encode_tf(msg)`` is the writer's side for ``TFMessage`` (one per epoch from the team,
+a transform per robot): the same bytes as cyclonedds' ``msg.serialize()`` (a test holds
+that, and rosbags reads them), 0.3 ms instead of about 5 ms for 50 transforms.
 
 CDR (XCDR1) layout: a 4-byte encapsulation header (``00 01``: little-endian CDR, then two
 option bytes), then the payload; every primitive is aligned to its size (8 at most)
@@ -26,7 +31,8 @@ from typing import Any
 
 from covis.runtime import msgs
 
-__all__ = ["FAST_DECODERS", "decode", "decode_odometry", "decode_range", "decode_range_jazzy"]
+__all__ = ["FAST_DECODERS", "FAST_ENCODERS", "decode", "decode_odometry", "decode_range",
+           "decode_range_jazzy", "encode_tf"]
 
 _HEAD = struct.Struct("<iII")        # stamp.sec, stamp.nanosec, len(frame_id)
 _U32 = struct.Struct("<I")
@@ -34,6 +40,8 @@ _RANGE = struct.Struct("<4f")        # field_of_view, min_range, max_range, rang
 _RANGE_J = struct.Struct("<5f")      # ... and Jazzy's variance
 _ODOM = struct.Struct("<85d")        # pose 7 + cov 36, twist 6 + cov 36
 _LE = b"\x00\x01"                    # CDR_LE encapsulation
+_TF_POSE = struct.Struct("<7d")      # translation x y z, rotation x y z w
+_STAMP = struct.Struct("<iI")
 
 
 def _align(off: int, n: int) -> int:
@@ -122,6 +130,34 @@ def decode_odometry(data: bytes) -> msgs.Odometry | None:
                          pose=msgs.PoseWithCovariance(pose=pose, covariance=list(v[7:43])),
                          twist=msgs.TwistWithCovariance(twist=twist,
                                                         covariance=list(v[49:85])))
+
+
+def _put_string(out: bytearray, text: str) -> None:
+    raw = text.encode("utf-8")
+    out.extend(b"\x00" * (-(len(out) - 4) % 4))
+    out.extend(_U32.pack(len(raw) + 1))
+    out.extend(raw)
+    out.append(0)
+
+
+def encode_tf(msg: msgs.TFMessage) -> bytes:
+    """``msg`` as little-endian XCDR1 (encapsulation header included), byte for byte what
+    cyclonedds' ``msg.serialize()`` gives."""
+    out = bytearray(_LE + b"\x00\x00")
+    out.extend(_U32.pack(len(msg.transforms)))
+    for ts in msg.transforms:
+        out.extend(b"\x00" * (-(len(out) - 4) % 4))
+        out.extend(_STAMP.pack(ts.header.stamp.sec, ts.header.stamp.nanosec))
+        _put_string(out, ts.header.frame_id)
+        _put_string(out, ts.child_frame_id)
+        out.extend(b"\x00" * (-(len(out) - 4) % 8))
+        t, q = ts.transform.translation, ts.transform.rotation
+        out.extend(_TF_POSE.pack(t.x, t.y, t.z, q.x, q.y, q.z, q.w))
+    return bytes(out)
+
+
+FAST_ENCODERS: dict[type, Callable[[Any], bytes]] = {msgs.TFMessage: encode_tf}
+"""Class on the wire -> the hand encoder (``BusWriter.write`` uses it)."""
 
 
 FAST_DECODERS: dict[tuple[type, type], Callable[[bytes], Any]] = {

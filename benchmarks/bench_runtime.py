@@ -10,8 +10,10 @@ epochs (0.1 s, skipping to the newest when behind) handed to a localizer on a
 :class:`covis.runtime.worker.NewestStepper` (which fuses what piles up while it steps),
 on a worker thread or in a child process (``/process``: ``ChildStep``, its own
 interpreter lock); each estimate is published on ``/tf``.  Localizers (``_make_localizer``):
-the range tracker with three surveyed anchors, default motion model (``tracker``) or the
-parked-team one (``static``); the gauge-free ``collab`` on request
+the range tracker with three surveyed anchors, default motion model (``tracker``), the
+same with the big team's configuration (``scaled``: :data:`SCALED_LOCAL_ABOVE` and
+:func:`scaled_fuse_epochs`, see ``docs/runtime.md``) or the parked-team one (``static``);
+the gauge-free ``collab`` on request
 (``COVIS_BENCH_RUNTIME_LOC``).  Before each row, in this process (and in the child), the
 localizer is warmed up on 2 s of synthetic data (its first localized step imports and
 loads compiled kernels: about 6 s).
@@ -111,12 +113,23 @@ ANCHORS = 3
 of the TIERS recordings); the gauge-free localizer ignores the survey."""
 
 
+SCALED_LOCAL_ABOVE = 16
+"""``scaled``: the tracker's ``local_update_above_nodes`` (its default, 64, runs the dense
+filter for a team of 50)."""
+
+
+def scaled_fuse_epochs(n: int) -> int:
+    """``scaled``: epochs per localizer step (``NewestStepper(fuse_epochs=...)``): 2 above
+    20 robots (5 estimates per second, each of two epochs' ranges), else 1."""
+    return 2 if n > 20 else 1
+
+
 def _localizers() -> tuple[str, ...]:
     """``KIND`` steps the localizer on a worker thread of the team process, ``KIND/process``
     in a child process of its own (``covis.runtime.worker.ChildStep``: its own interpreter
     lock)."""
     return tuple(os.environ.get("COVIS_BENCH_RUNTIME_LOC",
-                                "tracker,tracker/process,static/process").split(","))
+                                "tracker,scaled").split(","))
 
 
 def _warm_step(kind: str, n: int):  # type: ignore[no-untyped-def]
@@ -144,12 +157,15 @@ def _make_localizer(kind: str, n: int):  # type: ignore[no-untyped-def]
     from covis.localization.tracker_localizer import TrackerLocalizer
 
     ids, pos = _ids(n), _positions(n)
-    if kind in ("tracker", "static"):
+    if kind in ("tracker", "static", "scaled"):
         nodes = [TrackerNode(r, (float(pos[k, 0]), float(pos[k, 1]), 0.0))
                  if k < ANCHORS else TrackerNode(r) for k, r in enumerate(ids)]
         # static: a parked team's configuration (no velocity states, no motion detection)
+        over: dict[str, int] = ({"local_update_above_nodes": SCALED_LOCAL_ABOVE}
+                                if kind == "scaled" else {})
+        over.update(_tracker_overrides())
         cfg = TrackerConfig(range_sigma_m=0.1, motion="static" if kind == "static" else
-                            "adaptive", **_tracker_overrides())
+                            "adaptive", **over)
         return TrackerLocalizer(nodes, cfg)
     if kind == "collab":
         return CollaborativeLocalizer(ids, ids[0], ids[1])
@@ -165,7 +181,7 @@ def _rmse_m(kind: str, positions_xy, n: int) -> float:  # type: ignore[no-untype
         return float("nan")
     est = np.array([positions_xy[ids[k]][:2] for k in have])
     true = pos[have]
-    if kind not in ("tracker", "static"):
+    if kind not in ("tracker", "static", "scaled"):
         ec, tc = est - est.mean(0), true - true.mean(0)
         u, _, vt = np.linalg.svd(ec.T @ tc)
         est = ec @ (u @ vt) + true.mean(0)
@@ -223,7 +239,8 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
         e2e.extend(t_pub - m.t_s for m in ep.ranges)
         ranges_per_step.append(len(ep.ranges))
 
-    stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer")
+    stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer",
+                            fuse_epochs=scaled_fuse_epochs(n) if kind == "scaled" else 1)
     cpu0, t0 = time.process_time(), time.monotonic()
     main0, intake0 = time.thread_time(), _thread_cpu_s(src._thread)
     loc0 = _thread_cpu_s(stepper._thread) if child is None else child.cpu_s
@@ -261,10 +278,12 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
 
 def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     """The same team fed the same kind of messages directly (no DDS), one 0.1 s epoch
-    after the other for ``duration`` seconds of data: CPU per second of data."""
+    after the other for ``duration`` seconds of data (``scaled``: one step per
+    :func:`scaled_fuse_epochs` epochs, fused): CPU per second of data."""
     from covis.runtime.convert import range_msg
     from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
     from covis.runtime.topics import range_topic
+    from covis.runtime.worker import fuse_localization_epochs
 
     ids, pos = _ids(n), _positions(n)
     rng = np.random.default_rng(1)
@@ -273,15 +292,20 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     t0 = time.time_ns()
     cpu0 = time.process_time()
     epochs = max(round(duration / 0.1), 5)
-    res = None
+    per_step = scaled_fuse_epochs(n) if kind == "scaled" else 1
+    res = pending = None
     for k in range(epochs):
         t = t0 + k * 100_000_000
         for i, j in _pairs(n):
             d = float(np.hypot(*(pos[i] - pos[j]))) + float(rng.normal(0.0, 0.1))
             m = range_msg(ids[i], ids[j], d, t)
             asm.add(range_topic(ids[i], ids[j]), type(m).deserialize(m.serialize()), t + 10**6)
-        res = loc.step(asm.flush(t + 100_000_000).localization)
-        _estimate_msg(res).serialize()
+        ep = asm.flush(t + 100_000_000).localization
+        pending = ep if pending is None else fuse_localization_epochs(pending, ep)
+        if (k + 1) % per_step == 0 or k == epochs - 1:
+            res = loc.step(pending)
+            pending = None
+            _estimate_msg(res).serialize()
     cpu = time.process_time() - cpu0
     return {"cpu_per_data_s": cpu / (epochs * 0.1), "cpu_per_epoch_ms": 1e3 * cpu / epochs,
             "rmse_m": _rmse_m(kind, res.positions_xy, n) if res is not None else float("nan")}

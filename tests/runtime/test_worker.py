@@ -44,6 +44,45 @@ def test_work_piling_up_during_a_step_is_fused_and_every_item_is_stepped_once() 
     assert st.latest == (list(range(1, 10)), 45) and st.error is None
 
 
+def _until(cond, timeout_s: float = 30.0) -> bool:  # type: ignore[no-untyped-def]
+    ev = threading.Event()
+    for _ in range(int(timeout_s / 0.005)):
+        if cond():
+            return True
+        ev.wait(0.005)
+    return False
+
+
+def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_rest() -> None:
+    gate = threading.Event()
+    seen: list[list[int]] = []
+
+    def step(work: list[int]) -> int:
+        seen.append(work)
+        gate.wait(10.0)
+        return len(work)
+
+    st = NewestStepper(step, lambda a, b: a + b, fuse_epochs=3)
+    try:
+        for k in range(3):
+            st.submit([k])
+        assert _until(lambda: len(seen) == 1)     # the worker holds [0, 1, 2] at the gate
+        st.submit([3])
+        gate.set()
+        assert _until(lambda: st.steps == 1)
+        st.submit([4])                            # one item pending keeps the worker waiting
+        st.submit([5])                            # the third: stepped
+        assert _until(lambda: st.steps == 2)
+        st.submit([6])
+        assert st.idle(30.0)                      # idle steps the pending item whatever its size
+    finally:
+        st.close()
+    assert seen == [[0, 1, 2], [3, 4, 5], [6]]
+    assert st.steps == 3 and st.fused == 4 and st.submitted == 7
+    with pytest.raises(ValueError, match="fuse_epochs"):
+        NewestStepper(step, lambda a, b: a + b, fuse_epochs=0)
+
+
 def test_a_failing_step_is_kept_and_stops_the_worker() -> None:
     def step(work: int) -> int:
         raise ValueError("bad epoch")

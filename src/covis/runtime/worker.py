@@ -6,7 +6,12 @@ fused into it (``fuse(pending, new)``), so the loop that assembles epochs keeps 
 whatever a step costs, the queue between the two holds at most one item, and the step is
 never more than one step behind the newest epoch.  A step that costs more than an epoch
 then works on batches of several epochs (every range in them is fused, none dropped);
-``fused`` counts the epochs that went into another one's step.  ``on_result(work,
+``fused`` counts the epochs that went into another one's step.  ``fuse_epochs=k``
+makes every step take at least ``k`` submitted items (fused) even when the step keeps
+up: a localizer whose cost has a fixed part per step (health, the estimate's message)
+then pays it once per ``k`` epochs (a big team's configuration: estimates at
+``1/k`` of the epoch rate, each ``k`` epochs of ranges; ``idle`` steps what is pending
+whatever its size).  ``on_result(work,
 result)`` runs on the worker thread after each step (the team publishes the estimate
 there).  Threads share the interpreter lock: this decouples the epoch clock from the
 step's duration, it does not give the step more CPU.
@@ -60,9 +65,14 @@ class NewestStepper(Generic[W, R]):
 
     def __init__(self, step: Callable[[W], R], fuse: Callable[[W, W], W],
                  on_result: Callable[[W, R], None] | None = None,
-                 name: str = "covis-step") -> None:
+                 name: str = "covis-step", fuse_epochs: int = 1) -> None:
+        if fuse_epochs < 1:
+            raise ValueError(f"fuse_epochs must be at least 1, got {fuse_epochs}")
         self._step, self._fuse, self._on_result = step, fuse, on_result
+        self.fuse_epochs = fuse_epochs
         self._pending: W | None = None
+        self._pending_n = 0                  # submitted items in the pending one
+        self._flush = False                  # idle(): step the pending item whatever its size
         self._cv = threading.Condition()
         self._closed = False
         self._busy = False
@@ -79,6 +89,7 @@ class NewestStepper(Generic[W, R]):
         """Hand over new work (never blocks; fused into the pending item if there is one)."""
         with self._cv:
             self.submitted += 1
+            self._pending_n += 1
             if self._pending is None:
                 self._pending = work
             else:
@@ -89,8 +100,13 @@ class NewestStepper(Generic[W, R]):
     def idle(self, timeout_s: float) -> bool:
         """Wait until nothing is pending or running; False after ``timeout_s``."""
         with self._cv:
-            return self._cv.wait_for(lambda: (self._pending is None and not self._busy)
-                                     or self._closed, timeout=timeout_s)
+            self._flush = True
+            self._cv.notify_all()
+            try:
+                return self._cv.wait_for(lambda: (self._pending is None and not self._busy)
+                                         or self._closed, timeout=timeout_s)
+            finally:
+                self._flush = False
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._cv:
@@ -102,10 +118,12 @@ class NewestStepper(Generic[W, R]):
     def _run(self) -> None:
         while True:
             with self._cv:
-                self._cv.wait_for(lambda: self._pending is not None or self._closed)
+                self._cv.wait_for(lambda: self._closed or (self._pending is not None and (
+                    self._pending_n >= self.fuse_epochs or self._flush)))
                 if self._closed:
                     return
                 work, self._pending = self._pending, None
+                self._pending_n = 0
                 self._busy = True
             assert work is not None
             try:

@@ -740,6 +740,14 @@ def epoch_digest(epoch: Any) -> str:
     return h.hexdigest()[:16]
 
 
+def _term_of(team: dict[str, str]) -> int:
+    """The ``term`` of a health record (0: none or garbage: an instance of an older covis)."""
+    try:
+        return max(int(team.get("term", "0") or 0), 0)
+    except ValueError:
+        return 0
+
+
 def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
     """One epoch of a team instance as JSON: stamp, wall time, whether it was active, the
     phase, the inputs' digest and counts, and the estimated positions (every digit)."""
@@ -824,6 +832,11 @@ class TeamNode:
         self._joining = not standby
         self._join_at_ns: int | None = None
         self._other_seen = False
+        self._heard_logged = False
+        self.term = 0
+        """The term this instance took over with (0: never active); in its health record."""
+        self._max_term_seen = 0                   # the newest term of another's health
+        self._watch_lock = threading.Lock()
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
         self.mission = team_mission(scn, seed)
@@ -915,23 +928,43 @@ class TeamNode:
         return state, degraded
 
     def _watch_others(self) -> None:
-        """Other instances' health; a standby takes over when it stops (heartbeat thread)."""
+        """Other instances' health; a standby takes over when it stops, an active instance
+        whose term is older than another's steps down (heartbeat and drive threads)."""
+        with self._watch_lock:
+            self._watch_others_locked()
+
+    def _watch_others_locked(self) -> None:
         now = self._now_ns()
         for rec in self._health_r.take():
             team, _ = health_fields(rec.msg)
-            if team.get("instance") != self.name:
+            other = team.get("instance")
+            if other == self.name:
+                continue
+            term = _term_of(team)
+            # the silence that makes a takeover is the newest term's: a record of an
+            # older term (an instance that stalled and has not yet seen the newer one)
+            # does not keep a standby waiting, and that instance steps down on its own
+            if term >= max(self._max_term_seen, self.term):
                 self._last_other_health_ns = rec.recv_ns
-                self._other_seen = True
-                self._other_stamp_ns = max(self._other_stamp_ns,
-                                           msgs.ns_from_time(rec.msg.header.stamp))
-                self._other_snapshotting = team.get("handover") == "snapshot"
-                self._other_failed = team.get("state") == "FAILED"
-                if self._other_failed and self._want_snapshot:
-                    # a failed mission is not handed over (it steps no more epochs, so it
-                    # would never answer): this instance goes on with its own
-                    self._want_snapshot = False
-                    log.warning("%s: the active instance's mission failed (%s): no state "
-                                "to take over", self.name, team.get("error", ""))
+            self._max_term_seen = max(self._max_term_seen, term)
+            self._other_seen = True
+            self._other_stamp_ns = max(self._other_stamp_ns,
+                                       msgs.ns_from_time(rec.msg.header.stamp))
+            self._other_snapshotting = team.get("handover") == "snapshot"
+            self._other_failed = team.get("state") == "FAILED"
+            if self._other_failed and self._want_snapshot:
+                # a failed mission is not handed over (it steps no more epochs, so it
+                # would never answer): this instance goes on with its own
+                self._want_snapshot = False
+                log.warning("%s: the active instance's mission failed (%s): no state "
+                            "to take over", self.name, team.get("error", ""))
+            if self.active and (term, str(other)) > (self.term, self.name):
+                with self._lock:      # another took over while this one was silent
+                    self.active = False
+                    self._want_snapshot = not self._other_failed
+                    self._last_other_health_ns = rec.recv_ns
+                log.warning("%s: instance %s is active with term %d (this one's: %d): "
+                            "stepping down", self.name, other, term, self.term)
         if self._joining:
             if self._other_seen:           # another instance is active: stand by
                 self._joining = False
@@ -942,9 +975,12 @@ class TeamNode:
             elif self._join_at_ns is not None and now >= self._join_at_ns:
                 self._joining = False
                 with self._lock:
-                    self.active = True
-                    self._publish_on_takeover()
+                    self._become_active()
             return
+        if not self._heard_logged and self._other_seen and not self.active:
+            self._heard_logged = True
+            log.warning("%s: standing by (an active instance is publishing, term %d)",
+                        self.name, self._max_term_seen)
 
         wait_s = (self.cfg.takeover_after_s if self._other_seen
                   else self.cfg.standby_first_wait_s)
@@ -952,14 +988,21 @@ class TeamNode:
             wait_s = max(wait_s, self.cfg.handover_silence_s)
         if (not self.active and self._last_out is not None
                 and now - self._last_other_health_ns > wait_s * 1e9):
-            log.warning("%s: no team health for %.1f s: taking over%s", self.name,
-                        (now - self._last_other_health_ns) * 1e-9,
+            log.warning("%s: no team health for %.1f s: taking over with term %d%s",
+                        self.name, (now - self._last_other_health_ns) * 1e-9,
+                        max(self._max_term_seen, self.term) + 1,
                         " (without the team's state: none arrived)"
                         if self._want_snapshot else "")
             with self._lock:
-                self.active = True
                 self._want_snapshot = False     # nobody left to answer: its own mission
-                self._publish_on_takeover()
+                self._become_active()
+
+    def _become_active(self) -> None:
+        """Take over (under ``self._lock``): a term newer than any seen, then the latest
+        output at once."""
+        self.term = max(self._max_term_seen, self.term) + 1
+        self.active = True
+        self._publish_on_takeover()
 
     def _exchange_snapshots(self) -> None:
         """Heartbeat thread: answer requests (active); ask, and take the answer's chunks
@@ -1207,6 +1250,7 @@ class TeamNode:
             self._trace.flush()
 
     def _status(self, epoch: Any, out: MissionOutput | None) -> TeamStatus | None:
+        self._watch_others()    # a newer term that arrived since the last beat: stand down
         now = self._now_ns()
         stamp = epoch.t_ns if self.lockstep and epoch.t_ns is not None else now
         lost = self._lost(now)
@@ -1241,6 +1285,7 @@ class TeamNode:
                    "dropped": ",".join(f"{k}={v}" for k, v in
                                        sorted(self.source.dropped().items())),
                    "skipped_epochs": str(self.source.stats.skipped),
+                   "term": str(self.term),
                    "handover": "snapshot" if self._sending.is_set() else ""}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)

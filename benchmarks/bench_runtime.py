@@ -280,6 +280,7 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     """The same team fed the same kind of messages directly (no DDS), one 0.1 s epoch
     after the other for ``duration`` seconds of data (``scaled``: one step per
     :func:`scaled_fuse_epochs` epochs, fused): CPU per second of data."""
+    from covis.runtime.cdr import encode_tf
     from covis.runtime.convert import range_msg
     from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
     from covis.runtime.topics import range_topic
@@ -305,7 +306,7 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
         if (k + 1) % per_step == 0 or k == epochs - 1:
             res = loc.step(pending)
             pending = None
-            _estimate_msg(res).serialize()
+            encode_tf(_estimate_msg(res))          # what the bus writer puts on the wire
     cpu = time.process_time() - cpu0
     return {"cpu_per_data_s": cpu / (epochs * 0.1), "cpu_per_epoch_ms": 1e3 * cpu / epochs,
             "rmse_m": _rmse_m(kind, res.positions_xy, n) if res is not None else float("nan")}

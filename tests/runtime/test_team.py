@@ -155,6 +155,21 @@ def _check_standby_agrees(trace_dir) -> None:
     assert worst <= 0.02, worst
 
 
+def _traced_after(path, installed_s: float, n: int, timeout_s: float) -> bool:
+    """Wait until the trace at ``path`` holds ``n`` epochs after ``installed_s``."""
+    import json
+
+    after = round(installed_s * 1e9) - 1_000_000
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with open(path, encoding="utf-8") as fh:
+            lines = [ln for ln in fh if ln.endswith("\n")]
+        if sum(json.loads(ln)["t_ns"] > after for ln in lines) >= n:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def _check_handed_over(trace_dir, installed_s: float) -> None:
     """The restarted primary, after installing the standby's mission state, runs the
     standby's mission: over every epoch from the one it installed it at that both stepped
@@ -299,6 +314,12 @@ def test_team_up_same_run_faults_standby_takeover_and_ctrl_c(bus_config, tmp_pat
             print("restarted primary:", "".join(x for x in back_lines if "covis node" in x))
             # the epoch it stepped first with the installed mission
             installed_s = float(installed[0].split(" at epoch ")[1].split(" s")[0])
+            # the check of the hand-over compares at least 3 epochs the restarted primary
+            # stepped with the installed mission: let them happen before the faults below
+            # (with mav0 dead the clock waits for it, so few epochs pass until the standby
+            # is killed: once only 1 did)
+            assert _traced_after(tmp_path / "trace" / "restarted.jsonl", installed_s, 3,
+                                 120.0), stuck()
 
             # 3. a MAV process killed: marked lost within 1 s, the team keeps publishing
             t_kill = time.time_ns()

@@ -1,6 +1,6 @@
 """The takeover rule's terms: a team instance that stalls (SIGSTOP) while its standby takes
 over steps down when it resumes, within one health period, and the newer term stays
-active.
+active; a standby that stalls does not take over when it resumes.
 
 Two ``covis node --role team`` processes on a loopback bus (no robots: their missions step
 empty epochs, which is all the rule needs); this test reads ``/team/health`` and the two
@@ -84,6 +84,18 @@ def test_a_stalled_active_instance_steps_down_for_the_newer_term_on_resume(
             assert first[2] == 1                      # the primary's first term
             assert b_log.wait_for("b: standing by", 120.0), b_log.lines[-20:]
             assert not any(r[1] == "b" for r in rows)   # one active before the stall
+            # a stalled standby does not take over when it resumes: its own stall is not
+            # the active instance's silence (a publishes all along)
+            window_ns = round(NodeConfig().takeover_after_s * 1e9)
+            os.kill(b.pid, signal.SIGSTOP)
+            t_b = time.time_ns()
+            assert _until(reader, rows, lambda r: r[1] == "a" and r[0] > t_b + 2 * window_ns,
+                          60.0) is not None
+            os.kill(b.pid, signal.SIGCONT)
+            t_b = time.time_ns()
+            assert _until(reader, rows, lambda r: r[1] == "a" and r[0] > t_b + 2 * window_ns,
+                          60.0) is not None
+            assert not any(r[1] == "b" for r in rows), b_log.lines[-20:]
             os.kill(a.pid, signal.SIGSTOP)
             t_stop = time.time_ns()
             took = _until(reader, rows, lambda r: r[1] == "b" and r[0] > t_stop, 60.0)

@@ -837,6 +837,7 @@ class TeamNode:
         """The term this instance took over with (0: never active); in its health record."""
         self._max_term_seen = 0                   # the newest term of another's health
         self._watch_lock = threading.Lock()
+        self._watched_ns = 0                      # when the others' health was last read
         self._now_ns = now_ns
         self.layout = team_layout_of(scn)
         self.mission = team_mission(scn, seed)
@@ -935,6 +936,13 @@ class TeamNode:
 
     def _watch_others_locked(self) -> None:
         now = self._now_ns()
+        # a stall of this instance itself (not scheduled, stopped) is not the others'
+        # silence: the time it could not listen does not count towards a takeover (the
+        # records that queued meanwhile may not have been delivered yet when it resumes)
+        gap = now - self._watched_ns
+        if self._watched_ns and gap > self.cfg.takeover_after_s * 1e9:
+            self._last_other_health_ns += gap
+        self._watched_ns = now
         for rec in self._health_r.take():
             team, _ = health_fields(rec.msg)
             other = team.get("instance")

@@ -26,11 +26,11 @@ backlog (taken but not yet assembled into an epoch when the run ends: the team i
 the estimate that used the range is published), p50 / p99, the team's epoch rate (target:
 keeps 10 Hz) and step time, CPU (% of one core) and peak RSS per robot (publisher
 processes divided by their robots) and of the team.  No ROS 2 installation exists here to
-compare against; the baseline is the same team fed the same kind of messages in-process
-(serialize/deserialize, epoch assembly, localizer step, no DDS) for as many epochs as the
-team got through on the bus, measured in the same run: ``bus_over_inproc`` is the team's
-CPU per epoch over the bus (every thread of its process: intake, DDS, localizer) divided
-by that.  ``team_cpu_pct`` is how much of one core the team process got: on a shared
+compare against; the baseline is the same team's own work on the same kind of messages
+in-process (decode, epoch assembly, localizer step, estimate encoding; no DDS) for
+``DURATION_S`` of data, measured in the same run (``_in_process_baseline``: CPU per
+second of data, by part): ``bus_over_inproc`` is the team's CPU per second of data over
+the bus (every thread of its process: intake, DDS, localizer) divided by that.  ``team_cpu_pct`` is how much of one core the team process got: on a shared
 machine it bounds the epoch rate (10 Hz needs 10 x the in-process CPU per epoch).  The
 "min_delay_ms" column is the median per-robot clock offset estimate (same host clock, so
 it is the minimum transport delay the offset estimator sees).
@@ -277,10 +277,16 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
 
 
 def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
-    """The same team fed the same kind of messages directly (no DDS), one 0.1 s epoch
-    after the other for ``duration`` seconds of data (``scaled``: one step per
-    :func:`scaled_fuse_epochs` epochs, fused): CPU per second of data."""
-    from covis.runtime.cdr import encode_tf
+    """The team's own work on the same kind of messages, no DDS: for ``duration`` seconds
+    of data (0.1 s epochs; ``scaled``: one step per :func:`scaled_fuse_epochs` epochs,
+    fused) the ranges' CDR bytes are made first (the robots' work, not timed), then timed
+    by CPU: decoding them (the bus reader's hand decoder) and assembling the epochs
+    (``intake``), the localizer's steps, and encoding each estimate as the bus writer
+    does (``tf``, the hand encoder; ``tf_generic``: cyclonedds' codec on the same
+    messages, what the writer ran before, not part of the sum).  ``cpu_per_data_s``:
+    the sum per second of data, what 10 Hz needs of one core."""
+    from covis.runtime import msgs
+    from covis.runtime.cdr import decode, encode_tf
     from covis.runtime.convert import range_msg
     from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
     from covis.runtime.topics import range_topic
@@ -291,24 +297,40 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     asm = EpochAssembler(TeamLayout(dict.fromkeys(ids, "anchor")), SourceConfig(epoch_s=0.1))
     loc = _make_localizer(kind, n)
     t0 = time.time_ns()
-    cpu0 = time.process_time()
     epochs = max(round(duration / 0.1), 5)
+    topics = {(i, j): range_topic(ids[i], ids[j]) for i, j in _pairs(n)}
+    wire = [[(topics[i, j], range_msg(ids[i], ids[j], float(np.hypot(*(pos[i] - pos[j])))
+                                      + float(rng.normal(0.0, 0.1)),
+                                      t0 + k * 100_000_000).serialize())
+             for i, j in _pairs(n)] for k in range(epochs)]
     per_step = scaled_fuse_epochs(n) if kind == "scaled" else 1
     res = pending = None
+    intake = step = tf = tf_generic = 0.0
+    clock = time.thread_time
     for k in range(epochs):
         t = t0 + k * 100_000_000
-        for i, j in _pairs(n):
-            d = float(np.hypot(*(pos[i] - pos[j]))) + float(rng.normal(0.0, 0.1))
-            m = range_msg(ids[i], ids[j], d, t)
-            asm.add(range_topic(ids[i], ids[j]), type(m).deserialize(m.serialize()), t + 10**6)
+        c0 = clock()
+        for topic, data in wire[k]:
+            asm.add(topic, decode(msgs.Range, data), t + 10**6)
         ep = asm.flush(t + 100_000_000).localization
         pending = ep if pending is None else fuse_localization_epochs(pending, ep)
+        c1 = clock()
+        intake += c1 - c0
         if (k + 1) % per_step == 0 or k == epochs - 1:
             res = loc.step(pending)
             pending = None
-            encode_tf(_estimate_msg(res))          # what the bus writer puts on the wire
-    cpu = time.process_time() - cpu0
-    return {"cpu_per_data_s": cpu / (epochs * 0.1), "cpu_per_epoch_ms": 1e3 * cpu / epochs,
+            c2 = clock()
+            est = _estimate_msg(res)
+            encode_tf(est)
+            c3 = clock()
+            est.serialize()
+            step, tf, tf_generic = (step + c2 - c1, tf + c3 - c2,
+                                    tf_generic + clock() - c3)
+    data_s = epochs * 0.1
+    cpu = intake + step + tf
+    return {"cpu_per_data_s": cpu / data_s, "cpu_per_epoch_ms": 1e3 * cpu / epochs,
+            "intake_per_data_s": intake / data_s, "step_per_data_s": step / data_s,
+            "tf_per_data_s": tf / data_s, "tf_generic_per_data_s": tf_generic / data_s,
             "rmse_m": _rmse_m(kind, res.positions_xy, n) if res is not None else float("nan")}
 
 
@@ -394,6 +416,10 @@ def _one(kind: str, n: int) -> dict:
         "team_cpu_per_data_s": stats["cpu_s"] / DURATION_S,
         "inproc_cpu_per_data_s": base["cpu_per_data_s"],
         "inproc_cpu_ms_per_epoch": base["cpu_per_epoch_ms"],
+        "inproc_intake_per_data_s": base["intake_per_data_s"],
+        "inproc_step_per_data_s": base["step_per_data_s"],
+        "inproc_tf_per_data_s": base["tf_per_data_s"],
+        "inproc_tf_generic_per_data_s": base["tf_generic_per_data_s"],
         "bus_over_inproc": (stats["cpu_s"] / DURATION_S) / base["cpu_per_data_s"],
         "state": stats["state"],
         "rmse_m": stats["rmse_m"],
@@ -418,7 +444,8 @@ def run() -> BenchResult:
             "max_gap_ms", "team_step_p50_ms", "team_step_p99_ms", "team_cpu_pct",
             "localizer_cpu_pct", "loop_cpu_pct",
             "intake_us_per_msg", "team_cpu_per_data_s", "inproc_cpu_per_data_s",
-            "inproc_cpu_ms_per_epoch", "bus_over_inproc", "state", "rmse_m", "inproc_rmse_m",
+            "inproc_cpu_ms_per_epoch", "inproc_intake_per_data_s", "inproc_step_per_data_s",
+            "inproc_tf_per_data_s", "inproc_tf_generic_per_data_s", "bus_over_inproc", "state", "rmse_m", "inproc_rmse_m",
             "cpu_pct_per_robot", "rss_mb_per_robot", "team_rss_mb"]
     return BenchResult(
         name="runtime",

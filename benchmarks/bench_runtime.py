@@ -11,8 +11,8 @@ epochs (0.1 s, skipping to the newest when behind) handed to a localizer on a
 on a worker thread or in a child process (``/process``: ``ChildStep``, its own
 interpreter lock); each estimate is published on ``/tf``.  Localizers (``_make_localizer``):
 the range tracker with three surveyed anchors, default motion model (``tracker``), the
-same with the big team's configuration (``scaled``: :data:`SCALED_LOCAL_ABOVE` and
-:func:`scaled_fuse_epochs`, see ``docs/runtime.md``) or the parked-team one (``static``);
+same with the big team's configuration (``scaled``: :data:`SCALED_LOCAL_ABOVE`,
+:func:`scaled_fuse_epochs` and :func:`scaled_max_epochs`, see ``docs/runtime.md``) or the parked-team one (``static``);
 the gauge-free ``collab`` on request
 (``COVIS_BENCH_RUNTIME_LOC``).  Before each row, in this process (and in the child), the
 localizer is warmed up on 2 s of synthetic data (its first localized step imports and
@@ -122,6 +122,13 @@ def scaled_fuse_epochs(n: int) -> int:
     """``scaled``: epochs per localizer step (``NewestStepper(fuse_epochs=...)``): 2 above
     20 robots (5 estimates per second, each of two epochs' ranges), else 1."""
     return 2 if n > 20 else 1
+
+
+def scaled_max_epochs(n: int) -> int | None:
+    """``scaled``: at most this many epochs per step (``NewestStepper(max_epochs=...)``;
+    the oldest beyond are dropped: after a stall of the process the next estimate costs
+    and covers at most 0.4 s of data): 4 above 20 robots, else None (every epoch fused)."""
+    return 4 if n > 20 else None
 
 
 def _localizers() -> tuple[str, ...]:
@@ -239,8 +246,10 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
         e2e.extend(t_pub - m.t_s for m in ep.ranges)
         ranges_per_step.append(len(ep.ranges))
 
+    scaled = kind == "scaled"
     stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer",
-                            fuse_epochs=scaled_fuse_epochs(n) if kind == "scaled" else 1)
+                            fuse_epochs=scaled_fuse_epochs(n) if scaled else 1,
+                            max_epochs=scaled_max_epochs(n) if scaled else None)
     cpu0, t0 = time.process_time(), time.monotonic()
     main0, intake0 = time.thread_time(), _thread_cpu_s(src._thread)
     loc0 = _thread_cpu_s(stepper._thread) if child is None else child.cpu_s
@@ -264,6 +273,7 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
     cpu = time.process_time() - cpu0 + (loc_cpu if child is not None else 0.0)
     return {"cpu_s": cpu, "wall_s": wall, "epochs": len(ends),
             "skipped": st.skipped - skipped0, "steps": stepper.steps, "fused": stepper.fused,
+            "stepper_dropped": stepper.dropped,
             "main_cpu_s": main_cpu, "localizer_cpu_s": loc_cpu,
             "intake_cpu_s": _thread_cpu_s(src._thread) - intake0,
             "received": src.taken,
@@ -404,6 +414,7 @@ def _one(kind: str, n: int) -> dict:
         "estimates_hz": stats["steps"] / wall,
         "skipped_pct": 100.0 * stats["skipped"] / slots if slots else float("nan"),
         "fused_pct": 100.0 * stats["fused"] / max(stats["epochs"], 1),
+        "stale_dropped_pct": 100.0 * stats["stepper_dropped"] / max(stats["epochs"], 1),
         "epochs_per_step": float(np.mean(stats["ranges_per_step"])) / len(_pairs(n))
         if stats["ranges_per_step"] else float("nan"),
         "max_gap_ms": stats["max_gap_ms"],
@@ -440,7 +451,8 @@ def run() -> BenchResult:
     rows = [_one(kind, n) for n in _sizes() for kind in _localizers()]   # interleaved
     cols = ["localizer", "robots", "processes", "load_1min", "sent_per_s", "received_per_s",
             "loss_pct", "backlog_pct", "e2e_p50_ms", "e2e_p99_ms", "min_delay_ms",
-            "epoch_clock_hz", "estimates_hz", "skipped_pct", "fused_pct", "epochs_per_step",
+            "epoch_clock_hz", "estimates_hz", "skipped_pct", "fused_pct", "stale_dropped_pct",
+            "epochs_per_step",
             "max_gap_ms", "team_step_p50_ms", "team_step_p99_ms", "team_cpu_pct",
             "localizer_cpu_pct", "loop_cpu_pct",
             "intake_us_per_msg", "team_cpu_per_data_s", "inproc_cpu_per_data_s",

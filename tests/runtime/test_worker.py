@@ -30,7 +30,7 @@ def test_work_piling_up_during_a_step_is_fused_and_every_item_is_stepped_once() 
         assert st.idle(0.0) is False
         for _ in range(200):
             with st._cv:
-                if st._pending is None and st._busy:
+                if not st._pending and st._busy:
                     break
             threading.Event().wait(0.005)
         for k in range(1, 10):
@@ -81,6 +81,31 @@ def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_
     assert st.steps == 3 and st.fused == 4 and st.submitted == 7
     with pytest.raises(ValueError, match="fuse_epochs"):
         NewestStepper(step, lambda a, b: a + b, fuse_epochs=0)
+
+
+def test_max_epochs_drops_the_oldest_pending_items_so_a_step_after_a_stall_is_bounded() -> None:
+    gate = threading.Event()
+    seen: list[list[int]] = []
+
+    def step(work: list[int]) -> int:
+        seen.append(work)
+        gate.wait(10.0)
+        return len(work)
+
+    st = NewestStepper(step, lambda a, b: a + b, max_epochs=3)
+    try:
+        st.submit([0])
+        assert _until(lambda: len(seen) == 1)     # stepping [0], held at the gate
+        for k in range(1, 10):
+            st.submit([k])                        # a stall's worth piles up: 9 items
+        gate.set()
+        assert st.idle(30.0)
+    finally:
+        st.close()
+    assert seen == [[0], [7, 8, 9]]               # the newest 3; 1..6 dropped unstepped
+    assert st.dropped == 6 and st.fused == 2 and st.steps == 2 and st.submitted == 10
+    with pytest.raises(ValueError, match="max_epochs"):
+        NewestStepper(step, lambda a, b: a + b, fuse_epochs=3, max_epochs=2)
 
 
 def test_a_failing_step_is_kept_and_stops_the_worker() -> None:

@@ -1,17 +1,21 @@
 """A costly step (a localizer) off the bus loop: it always works on the newest data.
 
 :class:`NewestStepper` runs ``step(work)`` on a worker thread.  ``submit(work)`` never
-blocks: work submitted while a step runs waits in one pending slot, and further work is
-fused into it (``fuse(pending, new)``), so the loop that assembles epochs keeps its rate
-whatever a step costs, the queue between the two holds at most one item, and the step is
-never more than one step behind the newest epoch.  A step that costs more than an epoch
+blocks: work submitted while a step runs waits, and the next step takes everything
+pending fused into one item (``fuse(older, newer)``, on the worker thread), so the loop
+that assembles epochs keeps its rate whatever a step costs and the step is never more
+than one step behind the newest epoch.  A step that costs more than an epoch
 then works on batches of several epochs (every range in them is fused, none dropped);
 ``fused`` counts the epochs that went into another one's step.  ``fuse_epochs=k``
 makes every step take at least ``k`` submitted items (fused) even when the step keeps
 up: a localizer whose cost has a fixed part per step (health, the estimate's message)
 then pays it once per ``k`` epochs (a big team's configuration: estimates at
 ``1/k`` of the epoch rate, each ``k`` epochs of ranges; ``idle`` steps what is pending
-whatever its size).  ``on_result(work,
+whatever its size).  ``max_epochs=m`` bounds what a step takes after a stall: of more
+than ``m`` pending items the oldest are dropped unstepped (``dropped`` counts them; the
+ranges and scans of those epochs are lost to the step), so the first step after a stall
+of the process costs at most ``m`` epochs and the next estimate is of fresh data (None,
+the default: every item is fused, none dropped).  ``on_result(work,
 result)`` runs on the worker thread after each step (the team publishes the estimate
 there).  Threads share the interpreter lock: this decouples the epoch clock from the
 step's duration, it does not give the step more CPU.
@@ -31,10 +35,12 @@ per robot; the later epoch's time.
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -65,14 +71,18 @@ class NewestStepper(Generic[W, R]):
 
     def __init__(self, step: Callable[[W], R], fuse: Callable[[W, W], W],
                  on_result: Callable[[W, R], None] | None = None,
-                 name: str = "covis-step", fuse_epochs: int = 1) -> None:
+                 name: str = "covis-step", fuse_epochs: int = 1,
+                 max_epochs: int | None = None) -> None:
         if fuse_epochs < 1:
             raise ValueError(f"fuse_epochs must be at least 1, got {fuse_epochs}")
+        if max_epochs is not None and max_epochs < fuse_epochs:
+            raise ValueError(f"max_epochs ({max_epochs}) must be at least fuse_epochs "
+                             f"({fuse_epochs})")
         self._step, self._fuse, self._on_result = step, fuse, on_result
         self.fuse_epochs = fuse_epochs
-        self._pending: W | None = None
-        self._pending_n = 0                  # submitted items in the pending one
-        self._flush = False                  # idle(): step the pending item whatever its size
+        self.max_epochs = max_epochs
+        self._pending: deque[W] = deque()     # submitted, not yet stepped (oldest first)
+        self._flush = False                  # idle(): step the pending items whatever their number
         self._cv = threading.Condition()
         self._closed = False
         self._busy = False
@@ -80,21 +90,21 @@ class NewestStepper(Generic[W, R]):
         self.steps = 0
         self.fused = 0
         """Submitted items that were fused into a later one (not stepped on their own)."""
+        self.dropped = 0
+        """Submitted items dropped unstepped (more than ``max_epochs`` pending: the oldest)."""
         self.error: BaseException | None = None
         self.latest: tuple[W, R] | None = None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def submit(self, work: W) -> None:
-        """Hand over new work (never blocks; fused into the pending item if there is one)."""
+        """Hand over new work (never blocks; fused with what is pending when stepped)."""
         with self._cv:
             self.submitted += 1
-            self._pending_n += 1
-            if self._pending is None:
-                self._pending = work
-            else:
-                self._pending = self._fuse(self._pending, work)
-                self.fused += 1
+            self._pending.append(work)
+            if self.max_epochs is not None and len(self._pending) > self.max_epochs:
+                self._pending.popleft()
+                self.dropped += 1
             self._cv.notify()
 
     def idle(self, timeout_s: float) -> bool:
@@ -103,7 +113,7 @@ class NewestStepper(Generic[W, R]):
             self._flush = True
             self._cv.notify_all()
             try:
-                return self._cv.wait_for(lambda: (self._pending is None and not self._busy)
+                return self._cv.wait_for(lambda: (not self._pending and not self._busy)
                                          or self._closed, timeout=timeout_s)
             finally:
                 self._flush = False
@@ -118,15 +128,16 @@ class NewestStepper(Generic[W, R]):
     def _run(self) -> None:
         while True:
             with self._cv:
-                self._cv.wait_for(lambda: self._closed or (self._pending is not None and (
-                    self._pending_n >= self.fuse_epochs or self._flush)))
+                self._cv.wait_for(lambda: self._closed or (bool(self._pending) and (
+                    len(self._pending) >= self.fuse_epochs or self._flush)))
                 if self._closed:
                     return
-                work, self._pending = self._pending, None
-                self._pending_n = 0
+                items = list(self._pending)
+                self._pending.clear()
+                self.fused += len(items) - 1
                 self._busy = True
-            assert work is not None
             try:
+                work = functools.reduce(self._fuse, items)
                 result = self._step(work)
                 self.latest = (work, result)
                 self.steps += 1

@@ -137,3 +137,70 @@ def test_table_moves_return_shorter_valid_states(start: bool, closed: bool) -> N
         assert length == pytest.approx(new.length, rel=1e-12)
         assert length < state.length - 1e-9
 
+
+
+def _crossed_somewhere(prob: _Problem, state: _State) -> bool:
+    """Whether some region's disk is entered and left by a leg that does not end at its
+    own visit, or by the shortcut that replaces its two legs, with a positive gain
+    (dense sampling of every such leg, 2000 points)."""
+    from covis.planning.dubins import dubins_sample_many
+
+    n = state.order.shape[0]
+    q = prob.configs(state.order, state.phi, state.theta)
+    seq = q if prob.start is None else np.vstack([prob.start[None, :], q])
+    a, b = seq[:-1], seq[1:]
+    if prob.closed:
+        a, b = np.vstack([a, seq[-1:]]), np.vstack([b, seq[:1]])
+    legs = dubins_lengths(a, b, prob.rho)[0]
+    off = 1 if prob.start is not None else 0
+    cyclic = prob.closed and prob.start is None
+    for p in range(n):
+        inc = (p - 1) % n if cyclic else p - 1 + off
+        out = p + off
+        if inc < 0 or out >= legs.shape[0]:
+            continue
+        short = dubins_lengths(a[inc], b[out], prob.rho)[0][0]
+        if legs[inc] + legs[out] - short <= 1e-9:
+            continue
+        others = [k for k in range(legs.shape[0]) if k not in (inc, out)]
+        qa = np.vstack([a[others], a[inc][None]])
+        qb = np.vstack([b[others], b[out][None]])
+        smp, _ = dubins_sample_many(qa, qb, prob.rho, 2000)
+        r = int(state.order[p])
+        inside = np.hypot(smp[..., 0] - prob.centers[r, 0],
+                          smp[..., 1] - prob.centers[r, 1]) <= prob.radii[r]
+        if np.any(inside.any(axis=1) & ~inside.all(axis=1)):
+            return True
+    return False
+
+
+@pytest.mark.parametrize(("start", "closed"), CASES)
+def test_cover_move_matches_dense_sampling(start: bool, closed: bool) -> None:
+    """Large overlapping disks: where dense sampling finds a disk that another leg
+    crosses, the move drops that visit; its tour visits every region once, inside its
+    disk, and is shorter (lengths from the vectorized kernel)."""
+    from covis.planning.dtspn.moves import _try_cover
+
+    found = 0
+    for seed in range(12):
+        rng = np.random.default_rng(100 + seed)
+        n = 7
+        centers = rng.uniform(0.0, 5.0, (n, 2))
+        radii = rng.uniform(0.6, 1.4, n)
+        prob = _Problem(centers, radii, 1.0, START if start else None, closed, DtspnSettings())
+        state = _State(rng.permutation(n), rng.uniform(0, 2 * math.pi, n),
+                       rng.uniform(0, 2 * math.pi, n), 0.0)
+        state.length = _length(prob, state.order, state.phi, state.theta)
+        new = _try_cover(prob, state)
+        if _crossed_somewhere(prob, state):
+            assert new is not None
+        if new is None:
+            continue
+        found += 1
+        assert sorted(new.order.tolist()) == list(range(n))
+        q = prob.configs(new.order, new.phi, new.theta)
+        assert np.all(np.hypot(*(q[:, :2] - centers[new.order]).T) <= radii[new.order] + 1e-9)
+        length = float(tour_legs(q, 1.0, closed=closed, start=prob.start).sum())
+        assert length == pytest.approx(new.length, abs=1e-9)
+        assert length < state.length - 1e-9
+    assert found >= 3

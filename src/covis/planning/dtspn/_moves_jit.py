@@ -118,9 +118,24 @@ def _tables(cnt: np.ndarray, idx: np.ndarray, length: int, cyclic: bool, buf: np
 
 
 @njit(cache=True)
-def tour_value(q: np.ndarray, cnt: np.ndarray, idx: np.ndarray, cyclic: bool, rho: float,
-               choice: np.ndarray) -> float:
+def _arcs_of(q: np.ndarray, cnt: np.ndarray, arcs: np.ndarray, n_base: int, u: int, v: int,
+             rho: float, out: np.ndarray) -> None:
+    """Arcs from layer ``u`` to layer ``v`` into ``out``: copied from ``arcs`` when both
+    are among the first ``n_base`` layers and ``v`` follows ``u`` there (``arcs[n_base -
+    1]``: the wrap-around, infinite when there is none), else computed."""
+    if u < n_base and v < n_base and v == (u + 1) % n_base and arcs[u, 0, 0] < math.inf:
+        for i in range(cnt[u]):
+            for j in range(cnt[v]):
+                out[i, j] = arcs[u, i, j]
+    else:
+        _arcs_between(q[u], cnt[u], q[v], cnt[v], rho, out)
+
+
+@njit(cache=True)
+def tour_value(q: np.ndarray, cnt: np.ndarray, arcs: np.ndarray, n_base: int, idx: np.ndarray,
+               cyclic: bool, rho: float, choice: np.ndarray) -> float:
     """Best choice of one candidate per layer of the sequence ``idx`` (exact DP; arcs
+    between consecutive layers of the first ``n_base`` reused from ``arcs``, the others
     computed here). Fills ``choice`` (candidate per entry of ``idx``), returns the
     length."""
     length = idx.shape[0]
@@ -136,7 +151,7 @@ def tour_value(q: np.ndarray, cnt: np.ndarray, idx: np.ndarray, cyclic: bool, rh
     for k in range(1, length):
         u = idx[k - 1]
         v = idx[k]
-        _arcs_between(q[u], cnt[u], q[v], cnt[v], rho, arc)
+        _arcs_of(q, cnt, arcs, n_base, u, v, rho, arc)
         for b in range(rows):
             for j in range(cnt[v]):
                 for i in range(cnt[u]):
@@ -146,7 +161,7 @@ def tour_value(q: np.ndarray, cnt: np.ndarray, idx: np.ndarray, cyclic: bool, rh
                         pred[k, b, j] = i
     last = idx[length - 1]
     if cyclic:
-        _arcs_between(q[last], cnt[last], q[idx[0]], cnt[idx[0]], rho, arc)
+        _arcs_of(q, cnt, arcs, n_base, last, idx[0], rho, arc)
     best = inf
     row = 0
     j = 0

@@ -219,6 +219,7 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
     best = _coordinate_sweep(prob, state) if sweep and prob.clock() < deadline else state.copy()
     first = True
     passes = 0
+    skips = 0
     while (w >= min_window and prob.clock() < deadline
            and (max_passes is None or passes < max_passes)):
         phi, theta = _window_candidates(best, w, w, grid)
@@ -236,7 +237,9 @@ def _refine(prob: _Problem, state: _State, *, window: float, min_window: float,
             jp, jt = _uniform_candidates(best, jumps, jumps, rng)
             phi = np.concatenate([phi, jp[:, 1:]], axis=1)
             theta = np.concatenate([theta, jt[:, 1:]], axis=1)
-        skip = prob.settings.max_skip > 0 and phi.shape[1] <= prob.settings.skip_max_candidates
+        skip = (prob.settings.max_skip > 0 and phi.shape[1] <= prob.settings.skip_max_candidates
+                and (prob.settings.skip_passes is None or skips < prob.settings.skip_passes))
+        skips += skip
         cand = _skip_pass(prob, best, phi, theta, passes) if skip else None
         if cand is None:
             length, choice = _dp(prob, best.order, phi, theta)

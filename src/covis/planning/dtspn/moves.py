@@ -338,40 +338,65 @@ def _try_cover(prob: _Problem, state: _State) -> _State | None:
     if pos.size == 0:
         return None
     skip_a, skip_b = leg_a[inc], leg_b[out]
+    all_a, all_b = np.vstack([leg_a, skip_a]), np.vstack([leg_b, skip_b])
     step = 0.5 * float(prob.radii.min())
     k = int(min(400, max(16, math.ceil(float(max(legs.max(), 1e-9)) / step) + 1)))
-    samples, s_m = dubins_sample_many(np.vstack([leg_a, skip_a]), np.vstack([leg_b, skip_b]),
-                                      prob.rho, k)
-    skip_len = s_m[n_legs:, -1]
+    # the lengths of the shortcuts (the legs are sampled below, where a region needs them)
+    skip_len = dubins_lengths(skip_a, skip_b, prob.rho)[0]
+    all_len = np.r_[legs, skip_len]
     gain = legs[inc] + legs[out] - skip_len
-    best: tuple[float, int, int] | None = None  # (gain, index into pos, leg index)
+    # a point p of a path of length L from a to b has |p - a| + |p - b| <= L: a leg
+    # can enter disk r only if |c - a| + |c - b| - 2 r <= L (exact filter); the legs
+    # that pass it for some region are sampled, in one call
+    c_t = prob.centers[state.order[pos]]
+    r_t = prob.radii[state.order[pos]]
+    tol = 1e-9 * (1.0 + float(all_len.max()))
+    da = np.hypot(leg_a[None, :, 0] - c_t[:, None, 0], leg_a[None, :, 1] - c_t[:, None, 1])
+    db = np.hypot(leg_b[None, :, 0] - c_t[:, None, 0], leg_b[None, :, 1] - c_t[:, None, 1])
+    reach = da + db - 2.0 * r_t[:, None] <= legs[None, :] + tol  # (regions, legs)
+    rows = np.arange(pos.size)
+    reach[rows, inc] = False
+    reach[rows, out] = False
+    reach[gain <= 1e-9] = False
+    own = (np.hypot(*(skip_a[:, :2] - c_t).T) + np.hypot(*(skip_b[:, :2] - c_t).T)
+           - 2.0 * r_t <= skip_len + tol) & (gain > 1e-9)
+    ids = np.r_[np.flatnonzero(reach.any(axis=0)), n_legs + np.flatnonzero(own)]
+    if ids.size == 0:
+        return None
+    smp_all, sm_all = dubins_sample_many(all_a[ids], all_b[ids], prob.rho, k)
+    where = np.full(all_a.shape[0], -1, dtype=np.int64)
+    where[ids] = np.arange(ids.size)
+    best: tuple[int, int] | None = None  # (index into pos, leg index)
     for t in np.argsort(-gain):
         if gain[t] <= 1e-9:
             break
         r = int(state.order[pos[t]])
-        d = np.hypot(samples[..., 0] - prob.centers[r, 0], samples[..., 1] - prob.centers[r, 1])
-        inside = d <= prob.radii[r]
-        inside[inc[t]] = False
-        inside[out[t]] = False
-        inside[n_legs:] = False
-        inside[n_legs + t] = d[n_legs + t] <= prob.radii[r]
-        hit = np.flatnonzero(inside.any(axis=1) & ~inside.all(axis=1))
+        c_r, r_r = prob.centers[r], prob.radii[r]
+        legs_t = np.flatnonzero(reach[t])
+        if own[t]:
+            legs_t = np.r_[legs_t, n_legs + t]
+        if legs_t.size == 0:
+            continue
+        smp = smp_all[where[legs_t]]
+        inside = np.hypot(smp[..., 0] - c_r[0], smp[..., 1] - c_r[1]) <= r_r
+        hit = legs_t[inside.any(axis=1) & ~inside.all(axis=1)]
         if hit.size:
-            leg = n_legs + t if (n_legs + t) in hit else int(hit[0])
-            best = (float(gain[t]), int(t), leg)
+            leg = n_legs + int(t) if (n_legs + int(t)) in hit else int(hit[0])
+            best = (int(t), leg)
             break
     if best is None:
         return None
-    _, t, leg = best
+    t, leg = best
     p = int(pos[t])
     r = int(state.order[p])
-    a_cfg = np.vstack([leg_a, skip_a])[leg]
-    b_cfg = np.vstack([leg_b, skip_b])[leg]
-    inside = np.hypot(samples[leg, :, 0] - prob.centers[r, 0],
-                      samples[leg, :, 1] - prob.centers[r, 1]) <= prob.radii[r]
+    a_cfg = all_a[leg]
+    b_cfg = all_b[leg]
+    smp, s_leg = smp_all[where[leg]], sm_all[where[leg]]
+    inside = np.hypot(smp[:, 0] - prob.centers[r, 0],
+                      smp[:, 1] - prob.centers[r, 1]) <= prob.radii[r]
     change = np.flatnonzero(inside[1:] != inside[:-1])
     j = int(change[0])
-    lo, hi = float(s_m[leg, j]), float(s_m[leg, j + 1])
+    lo, hi = float(s_leg[j]), float(s_leg[j + 1])
     path = dubins_path(a_cfg, b_cfg, prob.rho)
     lo_in = bool(inside[j])
     for _ in range(4):  # bracket the boundary crossing: 4 rounds of 65 points
@@ -495,7 +520,7 @@ def _rebuild(prob: _Problem, lay: _Layers, extra_q: np.ndarray, extra_cnt: np.nd
     q[big_n:, :extra_q.shape[1]] = extra_q
     cnt = np.r_[lay.cnt, extra_cnt]
     choice = np.empty(seq.shape[0], dtype=np.int64)
-    _tables_kernels().tour_value(q, cnt, seq, lay.cyclic, prob.rho, choice)
+    _tables_kernels().tour_value(q, cnt, lay.arcs, big_n, seq, lay.cyclic, prob.rho, choice)
     order: list[int] = []
     phis: list[float] = []
     thetas: list[float] = []

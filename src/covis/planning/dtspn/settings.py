@@ -41,6 +41,9 @@ class DtspnSettings:
     start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""
+    refine_starts: int = 0
+    """Only this many starts, those with the shortest tour after the coarse DP, are
+    refined and compete for the local search (0: every start)."""
     improve_starts: int = 1
     """The local search runs from this many of the refined starts, the shortest ones
     (the others only compete as they are). 1: on 24 tuning instances (n >= 18, delta =
@@ -60,9 +63,15 @@ class DtspnSettings:
     """Regions a leg may pass through in a refinement DP (0: every region is a waypoint)."""
     skip_max_candidates: int = 40
     """... in the passes with at most this many candidates per region."""
-    start_passes: int | None = 8
-    """At most this many DP passes refine each start (None: until the window is spent)."""
-    round_passes: int | None = 8
+    skip_passes: int | None = None
+    """... in at most this many passes of each refinement (the others plain DP passes,
+    about a tenth of the cost at n = 30; None: every pass that qualifies)."""
+    start_passes: int | None = 3
+    """At most this many DP passes refine each start (None: until the window is spent).
+    3 (and ``round_passes`` 4) against 8 and 8: on the 20 tuning instances with n >= 25
+    and delta = 1 (1 s CPU, seeds 0 and 1, interleaved, load 5-8) mean gap 3.2 % and
+    2.9 % against 3.5 % and 3.8 %; at n = 30 a pass-through pass costs about 16 ms."""
+    round_passes: int | None = 4
     """At most this many DP passes refine the tour in each round of the local search."""
     loop_repairs: int = 3
     """Legs with the largest excess over their chord re-optimized over a full grid, after

@@ -226,22 +226,30 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
     budget = max(deadline - prob.clock(), 1e-3)
     polish = 0.08 * budget
     main_deadline = deadline - polish
-    # 1. candidate orders; 2. for each, coarse uniform sampling then windowed refinement
-    starts: list[_State] = []
+    # 1. candidate orders; 2. for each, coarse uniform sampling (one DP), then windowed
+    # refinement of the ``refine_starts`` shortest coarse tours
+    coarse: list[_State] = []
     starts_until = prob.clock() + prob.settings.start_share * (main_deadline - prob.clock())
     for order in _initial_orders(prob, 0.2 * budget, rng):
-        if starts and prob.clock() >= starts_until:
+        if coarse and prob.clock() >= starts_until:
             break  # the rest of the time goes to the local search
         state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
         phi, theta = _uniform_candidates(state, 8, 8, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
         _apply_choice(state, phi, theta, choice)
+        coarse.append(state)
+    coarse.sort(key=lambda st: st.length)
+    keep = prob.settings.refine_starts
+    starts: list[_State] = []
+    for state in coarse[:keep] if keep > 0 else coarse:
+        if starts and prob.clock() >= starts_until:
+            break
         starts.append(_refine(prob, state, window=math.pi / 8, min_window=prob.settings.start_min_window,
                               grid_size=3, deadline=main_deadline, jumps=2, rng=rng,
                               max_passes=prob.settings.start_passes))
         starts[-1] = _repair_loops(prob, starts[-1], prob.settings.loop_repairs, main_deadline)
-        log.debug("DTSPN start %d: length %.6f at %.3f s", len(starts), starts[-1].length,
-                  prob.clock() - (deadline - budget))
+        log.debug("DTSPN start %d: length %.6f (coarse %.6f) at %.3f s", len(starts),
+                  starts[-1].length, state.length, prob.clock() - (deadline - budget))
     # 3-4. improve each start in an equal share of the remaining time; keep the best
     best = min(starts, key=lambda st: st.length)
     chosen = sorted(starts, key=lambda st: st.length)[:max(1, prob.settings.improve_starts)]
@@ -275,6 +283,8 @@ def _improve(prob: _Problem, state: _State, deadline: float, rng: np.random.Gene
                         deadline=deadline, jumps=2, rng=rng, global_first=prob.settings.global_first,
                         max_passes=prob.settings.round_passes)
         state = _repair_loops(prob, state, prob.settings.loop_repairs, deadline)
+        log.debug("DTSPN round %d: length %.6f (best %.6f) at %.3f", rounds, state.length,
+                  best.length, prob.clock())
         if state.length < best.length - 1e-9:
             best = state.copy()
         rounds += 1

@@ -53,7 +53,6 @@ def test_obstacles_cover_exactly_the_occupied_cells() -> None:
         j1 = round((b.max_xyz[1] - emap.origin_xy[1]) / emap.cell_m)
         covered[i0:i1, j0:j1] += 1
     assert np.array_equal(covered > 0, emap.occupied)  # no free cell covered, none missed
-    assert covered.max() == 1  # disjoint
     assert len(boxes) <= 6
     # The free corner (1, 1) is not inside any box; the small box keeps its height.
     assert not any(b.min_xyz[0] <= 1.0 <= b.max_xyz[0] and b.min_xyz[1] <= 1.0 <= b.max_xyz[1]

@@ -202,7 +202,8 @@ class MissionConfig(_Frozen):
     blind_max_radius_m: float = Field(default=1.5, gt=0.0)
     wall_gap_cells: int = Field(default=2, ge=0)
     """Occupied cells are dilated by this much before the reachable region is flood-filled
-    from the UGVs (closes sparse gaps in walls seen at long range)."""
+    from the UGVs (closes sparse gaps in walls seen at long range); the obstacle boxes
+    may hold gaps of up to twice this between occupied cells."""
     fill_obstacle_max_m: float = Field(default=3.0, gt=0.0)
     """Unobserved cells enclosed by an obstacle smaller than this are its interior."""
     max_neighborhoods: int | None = Field(default=None, gt=0)

@@ -154,7 +154,10 @@ class UgvSweep:
                                         max_radius_m=cfg.blind_max_radius_m)
         if cfg.max_neighborhoods is not None:
             hoods = hoods[: cfg.max_neighborhoods]
-        obstacles = tuple(obstacles_from_map(emap, occupied=footprint, height_m=heights))
+        # the boxes may also hold the gaps of sparse walls and the cells the team cannot
+        # reach (behind the walls): far fewer boxes, every occupied cell still covered
+        obstacles = tuple(obstacles_from_map(emap, occupied=footprint, height_m=heights,
+                                             gap_cells=cfg.wall_gap_cells, may_cover=~region))
         log.info(
             "blind spots: %d neighbourhoods, %d obstacle boxes from %d points",
             len(hoods), len(obstacles), cloud.shape[0],

@@ -17,6 +17,7 @@ from scipy import ndimage
 
 from covis.errors import ReconstructionError
 from covis.reconstruction.elevation import ElevationMap
+from covis.reconstruction.rect_cover import rectangle_cover
 
 __all__ = ["ObstacleBox", "fill_small_obstacles", "obstacles_from_map", "reachable_region"]
 
@@ -92,44 +93,64 @@ def obstacles_from_map(
     min_cells: int = 2,
     occupied: np.ndarray | None = None,
     height_m: np.ndarray | None = None,
+    gap_cells: int = 0,
+    may_cover: np.ndarray | None = None,
+    height_tol_m: float | None = None,
 ) -> list[ObstacleBox]:
     """Cover the occupied cells of an elevation map with few axis-aligned boxes.
 
-    Greedy rectangle cover: each row's runs of occupied cells are extended over the
-    following rows while the same run stays fully occupied. Every occupied cell ends in
-    exactly one box (isolated specks of fewer than ``min_cells`` cells are dropped as
-    noise); a box reaches from the ground to the highest point of its cells.
+    Every occupied cell lies in at least one box (boxes may overlap), except isolated
+    specks: 8-connected groups of fewer than ``min_cells`` cells, dropped as noise. A box
+    reaches from the ground to the highest point of the occupied cells it holds. Besides
+    the occupied cells a box may hold the gaps of up to ``2 * gap_cells`` cells between
+    occupied cells (a morphological closing: the gaps of a sparsely sampled wall, or of a
+    wall seen twice by UGVs whose poses differ by a few centimetres) and the cells of
+    ``may_cover`` (e.g. outside the room the team can reach), never other cells.
+    With ``height_tol_m`` the cover is height-aware: cells are grouped by height in
+    steps of ``height_tol_m`` above the ground, and a box holds the cells of one group
+    (it may cross taller ones, which their own boxes cover), so no cell is raised by
+    more than ``height_tol_m``; None: one group (a low obstacle next to a wall may be
+    raised to the wall's height). The cover is a greedy set cover by maximal rectangles
+    (:func:`covis.reconstruction.rect_cover.rectangle_cover`).
     ``occupied`` / ``height_m`` override the map's own (e.g. closed footprints).
     """
+    if gap_cells < 0:
+        raise ReconstructionError(f"gap_cells must be >= 0, got {gap_cells}")
+    if height_tol_m is not None and not height_tol_m > 0:
+        raise ReconstructionError(f"height_tol_m must be positive, got {height_tol_m}")
     occ = np.asarray(emap.occupied if occupied is None else occupied, dtype=bool).copy()
     height = np.nan_to_num(
         np.asarray(emap.height_m if height_m is None else height_m, dtype=np.float64),
         nan=emap.ground_z,
     )
-    nx, _ny = occ.shape
-    used = np.zeros_like(occ)
+    if min_cells > 1:   # isolated specks are noise
+        labels, n = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)
+        occ &= sizes[labels] >= min_cells
+    allowed = occ.copy()
+    if gap_cells > 0:
+        pad = gap_cells + 1
+        closed = ndimage.binary_closing(np.pad(occ, pad), structure=np.ones((3, 3), dtype=bool),
+                                        iterations=gap_cells)
+        allowed |= closed[pad:-pad, pad:-pad]
+    if may_cover is not None:
+        allowed |= np.asarray(may_cover, dtype=bool)
+    if height_tol_m is None:
+        group = np.zeros(occ.shape, dtype=np.int64)
+    else:
+        group = np.floor((height - emap.ground_z) / height_tol_m).astype(np.int64)
     boxes: list[ObstacleBox] = []
     x0, y0 = (float(v) for v in emap.origin_xy)
     c = emap.cell_m
-    for ix in range(nx):
-        row = occ[ix] & ~used[ix]
-        if not row.any():
-            continue
-        # Runs [a, b) of free-to-take occupied cells in this row.
-        padded = np.concatenate(([False], row, [False]))
-        edges = np.flatnonzero(padded[1:] != padded[:-1])
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            jx = ix + 1
-            while jx < nx and np.all(occ[jx, a:b] & ~used[jx, a:b]):
-                jx += 1
-            used[ix:jx, a:b] = True
-            if (jx - ix) * (b - a) < min_cells:
-                continue
-            top = float(np.max(height[ix:jx, a:b]))
+    for g in np.unique(group[occ])[::-1]:          # the tallest group first
+        target = occ & (group == g)
+        ok = allowed & ~(occ & (group < g))        # never raise a lower cell
+        for i0, i1, j0, j1 in rectangle_cover(target, ok):
+            top = float(np.max(height[i0:i1, j0:j1][target[i0:i1, j0:j1]]))
             boxes.append(
                 ObstacleBox(
-                    min_xyz=(x0 + ix * c, y0 + a * c, float(emap.ground_z)),
-                    max_xyz=(x0 + jx * c, y0 + b * c, top),
+                    min_xyz=(x0 + int(i0) * c, y0 + int(j0) * c, float(emap.ground_z)),
+                    max_xyz=(x0 + int(i1) * c, y0 + int(j1) * c, top),
                 )
             )
     return boxes

@@ -23,7 +23,13 @@ from scipy.spatial import cKDTree
 
 from covis.errors import LocalizationError
 
-__all__ = ["OrientationResult", "apply_orientation", "exhaustive_orientation", "search_orientation"]
+__all__ = [
+    "OrientationResult",
+    "apply_orientation",
+    "exhaustive_orientation",
+    "mav_detections",
+    "search_orientation",
+]
 
 
 @dataclass(frozen=True)
@@ -167,3 +173,40 @@ def exhaustive_orientation(
     return OrientationResult(float(grid[k]), mirrored, float(s[mirrored][k]),
                              float(s[not mirrored].max()), len(rel), scorer.evaluations,
                              scorer.n_points)
+
+
+def mav_detections(
+    cloud_xyz: np.ndarray, predicted_xyz: np.ndarray, *, r_mav_m: float = 0.25,
+    min_points: int = 5, min_isolation: float = 0.8, iterations: int = 5,
+) -> np.ndarray:
+    """Centre of the lidar blob of each MAV near its predicted position (body frame).
+
+    From each prediction (J, 3), the mean of the points within ``r_mav_m`` is taken and
+    the ball moved onto it (mean shift, ``iterations`` times: the ball does not cut the
+    blob off on the side the prediction is wrong). The blob is a detection when at
+    least ``min_points`` points are within ``r_mav_m`` of its centre and they are
+    isolated: n(R) / (n(2 R) + 1) >= ``min_isolation`` (about 1 for a small object in
+    free space, low next to a wall or another MAV). The lidar sees the MAV's front; its
+    visible surface is symmetric about the ray to the MAV's centre, so the blob centre's
+    *bearing* is the MAV's (its range is short by about half the radius). (J, 3), NaN
+    rows where no detection.
+    """
+    cloud = np.asarray(cloud_xyz, dtype=float).reshape(-1, 3)
+    cloud = cloud[np.all(np.isfinite(cloud), axis=1)]
+    pred = np.asarray(predicted_xyz, dtype=float).reshape(-1, 3)
+    out = np.full(pred.shape, np.nan)
+    if len(cloud) == 0:
+        return out
+    tree = cKDTree(cloud)
+    for j, q in enumerate(pred):
+        c = q
+        for _ in range(max(iterations, 1)):
+            idx = tree.query_ball_point(c, r_mav_m)
+            if len(idx) < min_points:
+                break
+            c = cloud[idx].mean(axis=0)
+        n_r = int(tree.query_ball_point(c, r_mav_m, return_length=True))
+        n_2r = int(tree.query_ball_point(c, 2 * r_mav_m, return_length=True))
+        if n_r >= min_points and n_r / (n_2r + 1.0) >= min_isolation:
+            out[j] = c
+    return out

@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from covis.errors import LocalizationError
 from covis.localization.bias import RangeBiases
 from covis.localization.config import LocalizerConfig
-from covis.localization.frames import FrameTracker
+from covis.localization.frames import FrameRefinement, FrameTracker
 from covis.localization.gauge_estimate import GaugeEstimate
 from covis.localization.range_ingest import RangeIngest
 from covis.localization.types import (
@@ -82,6 +82,11 @@ class CollaborativeLocalizer:
     def state(self) -> LocalizerState:
         return self._state
 
+    @property
+    def frame_refinement(self) -> FrameRefinement:
+        """The lidar refinement of the common frame's yaw (corrections applied so far)."""
+        return self._frames.refinement
+
     def set_yaw_offsets(self, offsets_rad: Mapping[str, float]) -> None:
         """Odometry-frame yaw offsets known outside the localizer (e.g. the mission's
         estimate from the calibration manoeuvre): used for the robots' VIO displacements
@@ -108,10 +113,14 @@ class CollaborativeLocalizer:
             self._bias.localized(t, accepted.keys, accepted.ranges_m, est.positions_xy)
         if state in (_S.LOCALIZED, _S.TRACKING) and not frames.oriented and epoch.lidar:
             if frames.orient(epoch.lidar, est.positions_xy, self._vio.heights_m,   # 5. orient
-                             self._vio.last_vio, self.config.orientation):
+                             self._vio.last_vio, self.config.orientation,
+                             sigma_m=est.crlb_nodes_m):
                 state = _S.ORIENTED
         elif frames.oriented and state is _S.TRACKING:
             frames.track(est.positions_xy, deltas)                  # keep gauge -> common
+        if frames.oriented and epoch.lidar and state in (_S.ORIENTED, _S.TRACKING):
+            frames.refine(epoch.lidar, est.positions_xy, self._vio.heights_m,   # 5b. refine
+                          self._vio.last_vio, est.crlb_nodes_m, self.config.orientation)
         frames.remember(est.positions_xy)
         frames.update_yaw_offsets(self._vio.last_vio, est.positions_xy)
         self._maybe_calibrate()

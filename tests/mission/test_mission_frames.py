@@ -274,3 +274,24 @@ def test_vio_heading_drift_is_tracked_by_the_yaw_rate_term() -> None:
     assert max(err_spin) < math.radians(0.15)
     assert np.mean(err_const) > math.radians(0.3)
     assert np.mean(err_spin) < 0.25 * np.mean(err_const)
+
+
+def test_a_rotated_common_frame_turns_every_offset_at_once() -> None:
+    # The localizer re-orients the common frame by delta about a pivot: the samples
+    # taken so far move with it, so the offset is psi + delta at once (noise-free: exact),
+    # and the following samples (in the rotated frame) agree with them.
+    delta, pivot = math.radians(0.8), np.array([0.3, -0.2])
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0", config=FrameConfig(vio_drift_fraction=0.0))
+    _feed(est, "mav0", 0.7, _leg(), 0.0, np.random.default_rng(0))
+    est.rotate_frame(delta, pivot)
+    assert est.offset("mav0").yaw_rad == pytest.approx(0.7 + delta, abs=1e-9)
+    c, s = math.cos(delta), math.sin(delta)
+    R = np.array([[c, -s], [s, c]])
+    t0 = R @ (np.array([2.0, -1.0]) - pivot) + pivot
+    for k, v in enumerate(_leg()[::-1], start=len(_leg())):
+        g = R @ (np.array([[math.cos(0.7), -math.sin(0.7)], [math.sin(0.7), math.cos(0.7)]])
+                 @ v) + t0
+        sample = VioSample(t_s=0.5 * k, position_xyz=np.array([v[0], v[1], 1.0]),
+                           orientation_wxyz=yaw_to_wxyz(0.0))
+        est.update(0.5 * k, {"mav0": g}, {"mav0": sample}, {"mav0": 0.05})
+    assert est.offset("mav0").yaw_rad == pytest.approx(0.7 + delta, abs=1e-9)

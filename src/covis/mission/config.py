@@ -190,6 +190,10 @@ class MissionConfig(_Frozen):
     fov_margin_max_rad: float = Field(default=0.08, gt=0.0)
     """Cap of that margin: the planner applies one margin to both FoV halves, and the
     25 degree vertical FoV leaves no room at the plan's start altitude beyond about this."""
+    fly_lidar_period_s: float | None = Field(default=1.0, gt=0.0)
+    """During the flight the UGVs scan once per period: the origin UGV's scans of the
+    MAVs (kept in its FoV by the plan) refine the common frame's yaw
+    (:meth:`covis.localization.frames.FrameTracker.refine`). None: no lidar in flight."""
     scan_yaw_rate_rad_s: float = Field(default=0.5, gt=0.0)
     scan_sweep_rad: float = Field(default=2 * math.pi, gt=0.0, le=2 * math.pi + 1e-9)
     scan_return_tolerance_rad: float = Field(default=math.radians(3.0), gt=0.0)

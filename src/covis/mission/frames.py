@@ -168,6 +168,18 @@ class FrameOffsets:
         self._frame_sigma = float(sigma_rad)
         self._cache.clear()
 
+    def rotate_frame(self, delta_rad: float, pivot_xy: np.ndarray) -> None:
+        """The common frame was re-oriented: positions in it move by the rotation of
+        ``delta_rad`` about ``pivot_xy`` (the localizer's lidar refinement). The samples
+        already taken move with it, so every offset turns by ``delta_rad`` at once
+        instead of over the window."""
+        c, s = math.cos(delta_rad), math.sin(delta_rad)
+        R = np.array([[c, -s], [s, c]])
+        p = np.asarray(pivot_xy, dtype=np.float64)[:2]
+        for tr in self._tracks.values():
+            tr.g = [R @ (g - p) + p for g in tr.g]
+        self._cache.clear()
+
     def update(self, t_s: float, positions_xy: Mapping[str, np.ndarray],
                vio: Mapping[str, VioSample], crlb_m: Mapping[str, float] | None) -> None:
         """Add a sample per robot (``positions_xy`` in the common frame: call only once

@@ -176,6 +176,8 @@ class Mission:
         self._frame_sigma_set = False
         self.nlos_flagged = 0   # ranges weighted down as through a mapped obstacle
         self._yaw_given: dict[str, float] = {}   # handed to the localizer this epoch
+        self._refine_seen_ns: int | None = None  # the localizer's latest frame refinement
+        self._fly_lidar_ns: int | None = None    # the latest lidar request in flight
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -264,6 +266,7 @@ class Mission:
         """Update the frame offsets (once oriented: positions in the common frame) and
         publish a pose only for the robots whose offset is known, oriented by it."""
         if raw.state in _ORIENTED:
+            self._follow_frame_refinement()
             if not self._frame_sigma_set:
                 sigma = orientation_sigma_rad(self.team, raw.positions_xy, raw.crlb_m,
                                               self.frames.config.position_sigma_floor_m)
@@ -287,6 +290,20 @@ class Mission:
                               np.asarray(sample.orientation_wxyz, dtype=np.float64))
             poses[r] = Pose(np.asarray(pose.position_xyz, dtype=np.float64), q)
         return replace(raw, poses=poses)
+
+    def _follow_frame_refinement(self) -> None:
+        """The localizer re-oriented the common frame from a lidar scan: turn the frame
+        offsets' samples with it. (The frame's sigma stays the first scan's geometric
+        one: the refinement's own sigma assumes the scans' errors independent up to its
+        inflation, and the planner's FoV margin rests on it.)"""
+        if not isinstance(self.localizer, CollaborativeLocalizer):
+            return
+        ref = self.localizer.frame_refinement
+        if ref.t_ns is None or ref.t_ns == self._refine_seen_ns:
+            return
+        self._refine_seen_ns = ref.t_ns
+        if ref.last_delta_rad != 0.0:
+            self.frames.rotate_frame(ref.last_delta_rad, np.asarray(ref.pivot_xy))
 
     # -- phase machine -------------------------------------------------------------------
     def _dt(self) -> float:
@@ -596,5 +613,17 @@ class Mission:
         if self.phase in (P.ORIENT, P.UGV_SCAN):
             return SensorRequest(lidar=True, depth=False)
         if self.phase is P.FLY:
-            return SensorRequest(lidar=False, depth=True)
+            return SensorRequest(lidar=self._fly_lidar_due(), depth=True)
         return SensorRequest()
+
+    def _fly_lidar_due(self) -> bool:
+        """A lidar scan in flight once every ``fly_lidar_period_s`` (for the frame's
+        refinement), from the integer stamps."""
+        period = self.config.fly_lidar_period_s
+        if period is None:
+            return False
+        t_ns = self._now[1]
+        if self._fly_lidar_ns is None or t_ns - self._fly_lidar_ns >= round(period * 1e9) - 1_000_000:
+            self._fly_lidar_ns = t_ns
+            return True
+        return False

@@ -74,7 +74,8 @@ def _targets(name: str) -> list[tuple[str, str, float]]:
     return out
 
 
-_EXTRA = ("localization.crlb_rmse_m", "localization.time_to_first_pose_s",
+_EXTRA = ("localization.orientation_error_final_deg",
+          "localization.orientation_error_fly_rms_deg", "localization.crlb_rmse_m", "localization.time_to_first_pose_s",
           "localization.launch_heading_error_deg", "localization.frame_yaw_error_max_deg",
           "planning.realized_hfov_violation_fraction",
           "planning.realized_vfov_violation_fraction",

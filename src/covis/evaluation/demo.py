@@ -23,7 +23,9 @@ means):
 - ``localization.orientation_error_deg``: angle of the best rotation (2D Kabsch, centroids
   removed, proper rotations only) that maps the realization (the localizer's positions of
   all nodes, common frame) onto the true ones, at the first oriented epoch;
-  ``..._max_deg`` over the run.
+  ``..._max_deg`` over the run, ``..._final_deg`` at the last epoch and
+  ``..._fly_rms_deg`` the RMS over the flight's epochs (after the lidar refinement of the
+  frame's yaw, :meth:`covis.localization.frames.FrameTracker.refine`).
 - ``localization.nlos_weighted_ranges``: ranges the mission gave its NLOS sigma (their
   path between the estimated node positions crossed a mapped obstacle; a mission count,
   not a comparison with the truth).
@@ -183,7 +185,7 @@ def _localization(
         loc["mav_yaw_rmse_deg"] = math.degrees(float(np.sqrt(np.mean(np.square(yaw_err)))))
         err_series = {m: e3[k] for k, m in enumerate(mavs)}
     # Orientation of the realization: best rotation est -> truth over all nodes.
-    angles, mirrors = [], []
+    angles, mirrors, fly_angles = [], [], []
     for i in range(len(run.t_s)):
         ok = [n for n in nodes if np.all(np.isfinite(run.est_positions_xy[n][i]))]
         if len(ok) < 3:
@@ -192,9 +194,14 @@ def _localization(
                                   np.array([true_xyz[n][i, :2] for n in ok]))
         angles.append(a)
         mirrors.append(mir)
+        if run.phases[i] == "fly":
+            fly_angles.append(a)
     if angles:
         loc["orientation_error_deg"] = math.degrees(angles[0])
         loc["orientation_error_max_deg"] = math.degrees(max(angles))
+        loc["orientation_error_final_deg"] = math.degrees(angles[-1])
+        loc["orientation_error_fly_rms_deg"] = (
+            math.degrees(float(np.sqrt(np.mean(np.square(fly_angles))))) if fly_angles else None)
         loc["mirror_error"] = bool(mirrors[0])
     loc.update(_availability(run))
     loc.update(_frames(run, truth))

@@ -24,7 +24,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from covis.io.mcap_writer import DiagnosticStatusRecord, McapRunWriter
-from covis.localization import LocalizerConfig
+from covis.localization import LocalizerConfig, LocalizerState
+from covis.localization.frames import LidarRefineConfig
 from covis.mission import MissionEpoch, MissionOutput, TeamSpec
 from covis.stamps import ns_from_s, stamp_ns
 
@@ -58,13 +59,19 @@ class LoggedEpoch:
 
 class EpochLog:
     """``on_epoch`` recorder: keeps every epoch (every lidar scan until the localizer is
-    oriented, then every ``lidar_every``-th scan per UGV; depth at most one frame per MAV
-    every ``depth_period_s``)."""
+    oriented, then every ``lidar_every``-th scan per UGV and every scan the localizer's
+    frame refinement may use: per UGV, the first scan at least ``refine_period_s`` after
+    the previous one so kept, in an oriented or tracking epoch, the rule of
+    :meth:`covis.localization.frames.FrameTracker.refine`, so that a replay refines from
+    the same scans; depth at most one frame per MAV every ``depth_period_s``)."""
 
-    def __init__(self, *, lidar_every: int = 10, depth_period_s: float = 2.0) -> None:
-        if lidar_every < 1 or depth_period_s <= 0:
-            raise ValueError("lidar_every >= 1 and depth_period_s > 0")
+    def __init__(self, *, lidar_every: int = 10, depth_period_s: float = 2.0,
+                 refine_period_s: float = LidarRefineConfig().period_s) -> None:
+        if lidar_every < 1 or depth_period_s <= 0 or refine_period_s <= 0:
+            raise ValueError("lidar_every >= 1, depth_period_s > 0 and refine_period_s > 0")
         self.lidar_every, self.depth_period_s = lidar_every, depth_period_s
+        self._refine_period_ns = round(refine_period_s * 1e9)
+        self._refine_last_ns: dict[str, int] = {}
         self._epochs: list[LoggedEpoch] = []
         self._n_scans: dict[str, int] = {}
         self._next_depth_ns: dict[str, int] = {}   # the rate's clock: integer ns
@@ -74,11 +81,20 @@ class EpochLog:
         loc = epoch.localization
         scans = []
         oriented = output.localization_raw.orientation_rad is not None
+        refining = oriented and output.localization_raw.state in (LocalizerState.ORIENTED,
+                                                                   LocalizerState.TRACKING)
         for scan in loc.lidar:
             n = self._n_scans.get(scan.ugv, 0)
             self._n_scans[scan.ugv] = n + 1
             # the scans the orientation may have used are all kept (a replay orients the same)
-            if not self._oriented or n % self.lidar_every == 0:
+            keep = not self._oriented or n % self.lidar_every == 0
+            if refining:   # and those the frame refinement may use
+                t_ns = stamp_ns(scan.t_ns, scan.t_s)
+                last = self._refine_last_ns.get(scan.ugv)
+                if last is None or t_ns - last >= self._refine_period_ns - 1_000_000:
+                    self._refine_last_ns[scan.ugv] = t_ns
+                    keep = True
+            if keep:
                 scans.append(scan)
         self._oriented = self._oriented or oriented
         frames = []

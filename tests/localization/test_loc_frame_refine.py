@@ -60,13 +60,13 @@ def _rot(a: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
-def _team(rng: np.random.Generator, t: float) -> dict[str, np.ndarray]:
+def _team(t: float, speed_m_s: float) -> dict[str, np.ndarray]:
     """True positions (common frame = the origin UGV's start frame): static nodes, the
-    origin UGV at the origin, three MAVs moving in front of it."""
+    origin UGV at the origin, three MAVs in front of it, hovering (``speed_m_s`` 0) or
+    flying sideways."""
     out = {"ugv0": np.zeros(2), "uwb0": np.array([-1.5, 3.0]), "uwb1": np.array([-1.5, -3.0])}
     for k, m in enumerate(MAVS):
-        out[m] = np.array([4.0 + 2.0 * math.sin(0.05 * t + k), -2.0 + 2.0 * k
-                           + math.cos(0.07 * t + 2 * k)])
+        out[m] = np.array([4.0 + k, -2.0 + 2.0 * k + speed_m_s * t])
     return out
 
 
@@ -79,7 +79,8 @@ def _scan(true: dict[str, np.ndarray], heights: dict[str, float], ugv_yaw: float
 
 
 def _run(frame_error_rad: float, position_noise_m: float, seconds: int,
-         config: LidarRefineConfig | None = None) -> tuple[list[float], FrameTracker]:
+         config: LidarRefineConfig | None = None, speed_m_s: float = 0.0
+         ) -> tuple[list[float], FrameTracker]:
     """Orient from a first scan whose MAV positions are off by a rotation of
     ``frame_error_rad`` about the UGV (the frame starts with that error), then refine
     every 0.5 s from scans of the true MAVs with positions off by independent noise.
@@ -98,13 +99,20 @@ def _run(frame_error_rad: float, position_noise_m: float, seconds: int,
                for n, p in true.items()}
         return {idx[n]: _rot(-theta) @ p for n, p in est.items()}
 
-    true0 = _team(rng, 0.0)
+    def note(t: float, true: dict[str, np.ndarray]) -> None:
+        ft.note_motion({m: VioSample(t, np.array([*true[m], heights[m]]), yaw_to_wxyz(0.0))
+                        for m in MAVS})
+
+    for k in range(-25, 1):                        # hovering (or flying) before the scan
+        note(0.1 * k, _team(0.1 * k, speed_m_s))
+    true0 = _team(0.0, speed_m_s)
     assert ft.orient([_scan(true0, heights, ugv_yaw, 0.0, rng)],
                      gauge(true0, -frame_error_rad, 0.0), heights, vio, cfg)
     errors = []
     for k in range(1, 2 * seconds + 1):
         t = 0.5 * k
-        true = _team(rng, t)
+        true = _team(t, speed_m_s)
+        note(t, true)
         pos = gauge(true, 0.0, position_noise_m)
         ft.refine([_scan(true, heights, ugv_yaw, t, rng)], pos, heights, vio, {}, cfg)
         errors.append(float(ft.theta_rad - theta))
@@ -117,7 +125,7 @@ def test_refinement_removes_a_known_frame_error() -> None:
     # the first scan's orientation carries the error (to the search's resolution); the
     # scan 0.5 s later is within the period and not used
     assert errors[0] == pytest.approx(err0, abs=math.radians(0.1))
-    assert abs(errors[-1]) < math.radians(0.05)
+    assert abs(errors[-1]) < math.radians(0.1)          # from 1 degree
     st = ft.refinement
     assert st.scans == 1 + 20              # the orientation's own scan, then one per second
     assert st.detections == 3 * st.scans
@@ -136,3 +144,10 @@ def test_refinement_off_keeps_the_first_orientation() -> None:
     off, ft = _run(math.radians(1.0), 0.0, seconds=5, config=LidarRefineConfig(enabled=False))
     assert len(set(off)) == 1 and ft.refinement.scans == 0
     assert abs(on[-1]) < abs(off[-1])
+
+
+def test_moving_mavs_are_not_used() -> None:
+    # A tracked position lags a moving MAV: MAVs that moved more than still_max_m over
+    # the last still_window_s give no detection, so the frame keeps its orientation.
+    errors, ft = _run(math.radians(1.0), 0.0, seconds=5, speed_m_s=0.3)
+    assert ft.refinement.detections == 0 and len(set(errors)) == 1

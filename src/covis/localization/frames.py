@@ -71,6 +71,11 @@ class LidarRefineConfig(BaseModel):
     min_isolation: float = Field(default=0.8, gt=0.0, le=1.0)
     min_points: int = Field(default=5, ge=1)
     min_range_m: float = Field(default=1.0, ge=0.0)
+    still_window_s: float = Field(default=2.0, ge=0.0)
+    still_max_m: float = Field(default=0.1, ge=0.0)
+    """Only MAVs that moved at most this much (VIO) over the last ``still_window_s`` are
+    used: the tracked position of a moving MAV lags it (the ranges are smoothed), which
+    the scan, taken at its current position, would read as a rotation."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +123,7 @@ class FrameTracker:
         self.refine_config = refine or LidarRefineConfig()
         self.refinement = FrameRefinement()
         self._refine_var = self.refine_config.initial_sigma_rad**2
+        self._vio_hist: dict[str, list[tuple[float, np.ndarray]]] = {}
 
     def common(self, p_gauge: np.ndarray) -> np.ndarray:
         """A gauge-frame position in the common frame (unchanged before orientation)."""
@@ -251,7 +257,7 @@ class FrameTracker:
         names, rel, z = [], [], []
         for m in self.mavs:
             k = self._idx.get(m)
-            if k is None or k not in positions_xy or m not in heights_m:
+            if k is None or k not in positions_xy or m not in heights_m or not self._still(m):
                 continue
             d = self.common(positions_xy[k]) - p_u
             if float(np.hypot(*d)) < rc.min_range_m:
@@ -288,6 +294,30 @@ class FrameTracker:
                                     pivot_xy=(float(p_u[0]), float(p_u[1])))
         self.refinement = replace(state, sigma_rad=(math.sqrt(self._refine_var)
                                                     if state.scans else None))
+
+    def note_motion(self, last_vio: Mapping[str, VioSample]) -> None:
+        """Keep the MAVs' recent VIO positions (every epoch: the refinement's stillness
+        test)."""
+        window = self.refine_config.still_window_s
+        for m in self.mavs:
+            s = last_vio.get(m)
+            if s is None:
+                continue
+            hist = self._vio_hist.setdefault(m, [])
+            if hist and hist[-1][0] >= s.t_s:
+                continue
+            hist.append((float(s.t_s), np.asarray(s.position_xyz, dtype=float)[:2].copy()))
+            while len(hist) > 1 and hist[0][0] < s.t_s - window - 1e-9:
+                hist.pop(0)
+
+    def _still(self, mav: str) -> bool:
+        """The MAV moved at most ``still_max_m`` over the last ``still_window_s``."""
+        rc = self.refine_config
+        hist = self._vio_hist.get(mav)
+        if not hist or hist[-1][0] - hist[0][0] < rc.still_window_s - 0.05 - 1e-9:
+            return rc.still_window_s == 0.0
+        now = hist[-1][1]
+        return all(float(np.hypot(*(now - p))) <= rc.still_max_m for _, p in hist)
 
     def _rotate_about(self, delta_rad: float, pivot_xy: np.ndarray) -> None:
         """Rotate the common map by ``delta_rad`` about ``pivot_xy`` (common frame)."""

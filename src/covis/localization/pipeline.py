@@ -118,6 +118,7 @@ class CollaborativeLocalizer:
                 state = _S.ORIENTED
         elif frames.oriented and state is _S.TRACKING:
             frames.track(est.positions_xy, deltas)                  # keep gauge -> common
+        frames.note_motion(self._vio.last_vio)
         if frames.oriented and epoch.lidar and state in (_S.ORIENTED, _S.TRACKING):
             frames.refine(epoch.lidar, est.positions_xy, self._vio.heights_m,   # 5b. refine
                           self._vio.last_vio, est.crlb_nodes_m, self.config.orientation)

@@ -186,9 +186,9 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
     # Alignment is pointwise (estimated vs true pose of the same points), and the
     # refinement must not make it worse. Closed loop with estimated frame offsets the
     # 5 cm target is not met on every seed yet (benchmarks/bench_demo.py at the reduced
-    # sizes, seeds 0-4: 6.3, 9.5, 5.7, 4.5, 4.2 cm; 5-9: 4.6, 5.7, 4.9, 6.1, 12.5 cm);
-    # 8 cm here guards against regressions and goes back to the 5 cm target once the
-    # benchmark meets it on seeds 0-9.
+    # sizes, with the lidar refinement of the frame's yaw, seeds 0-4: 6.0, 9.5, 6.7, 5.4,
+    # 3.7 cm; 5-9: 4.1, 4.8, 3.7, 4.0, 8.0 cm); 8 cm here guards against regressions and
+    # goes back to the 5 cm target once the benchmark meets it on seeds 0-9.
     assert m.get("reconstruction.alignment_rmse_m") < 0.08
     assert (m.get("reconstruction.alignment_rmse_m")
             <= m.get("reconstruction.alignment_rmse_before_refinement_m"))

@@ -255,3 +255,24 @@ def test_regions_are_balanced_over_trackers_with_unequal_mav_counts(monkeypatch)
             d_new = math.hypot(nb.x - sc.ugvs[u].x, nb.y - sc.ugvs[u].y)
             d_old = math.hypot(nb.x - sc.ugvs[before[i]].x, nb.y - sc.ugvs[before[i]].y)
             assert d_new <= d_old + 3.0 + 1e-9
+
+
+def test_a_mav_starting_beside_a_first_ranked_path_leaves_it_instead_of_blocking_it() -> None:
+    # MAV 1 starts 0.5 m beside MAV 0's straight path (within the 1 m separation) and flies
+    # away from it; ranked after MAV 0 it used to stop there after its first step (every
+    # option "in the way"), so that neither could move: it may now move as long as it comes
+    # no closer to that path
+    from covis.planning.timing import advance_jointly
+
+    p0 = _straight_profile(np.array([2.0, 0.0, 1.0]), np.array([9.0, 0.0, 1.0]))
+    p1 = _straight_profile(np.array([3.5, 0.5, 1.0]), np.array([3.5, 5.0, 1.0]))
+    motion = advance_jointly([p0, p1], dt_s=0.05, accel_m_s2=0.38, window_rad=None,
+                             max_steps=4000, separation_m=1.0, priority=[0, 1])
+    assert motion.finished
+    # positions on the two straight lines (closed form), densely between the samples
+    t = np.linspace(0.0, motion.s_m.shape[0] - 1, 20 * motion.s_m.shape[0])
+    s = np.column_stack([np.interp(t, np.arange(motion.s_m.shape[0]), motion.s_m[:, k]) for k in range(2)])
+    a = np.column_stack([2.0 + s[:, 0], np.zeros_like(t)])
+    b = np.column_stack([np.full_like(t, 3.5), 0.5 + s[:, 1]])
+    assert np.linalg.norm(a - b, axis=1).min() >= 1.0
+    assert s[-1, 0] == pytest.approx(7.0) and s[-1, 1] == pytest.approx(4.5)

@@ -60,6 +60,10 @@ CASES = {
     "priority": dict(paths=[[(2.0, 0.0, 1.0), (9.0, 0.0, 1.0)],
                             [(5.0, -3.0, 1.0), (5.0, 4.0, 1.0)]],
                      window_rad=None, max_steps=4000, separation_m=1.0, priority=[1, 0]),
+    # the second-ranked MAV starts beside the first one's path and leaves it
+    "priority-leave": dict(paths=[[(2.0, 0.0, 1.0), (9.0, 0.0, 1.0)],
+                                  [(3.5, 0.5, 1.0), (3.5, 5.0, 1.0)]],
+                           window_rad=None, max_steps=4000, separation_m=1.0, priority=[0, 1]),
 }
 
 

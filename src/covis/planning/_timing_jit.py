@@ -28,6 +28,7 @@ SEP_STRIDE = 10
 TERMINAL_M = 0.3
 MAX_TRIES = 4
 STUCK_STEPS = 200
+YIELD_TOL_M = 0.015  # a sample or so of path: the 'comes no closer' test's slack
 YIELD_AHEAD_M = 15.0
 
 # status codes of advance_kernel
@@ -423,12 +424,16 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
                             rj = _pmax(_pmax(reach[j, 0], reach[j, 1]), reach[j, 2])
                             if dist - radius - (rj - s[j]) > sep:
                                 continue
-                            if s[j] == 0.0 and _min_dist(xyz, oj, 0, 0, oq, ai0, ai1) < sep:
-                                continue
+                            # already within the separation of that path: free to move as
+                            # long as it does not come closer (it can only get out of the way)
+                            d_here = _min_dist(xyz, oj, ij, ij, oq, ai0, ai1)
                             all_fit = True
                             for o in range(3):
                                 uj = _index_up(s_arr, oj, nj, reach[j, o])
-                                fit1[o] = _min_dist(xyz, oj, ij, uj, oq, ai0, ai1) >= sep
+                                if d_here < sep:
+                                    fit1[o] = _min_dist(xyz, oj, uj, uj, oq, ai0, ai1) >= d_here - YIELD_TOL_M
+                                else:
+                                    fit1[o] = _min_dist(xyz, oj, ij, uj, oq, ai0, ai1) >= sep
                                 all_fit = all_fit and fit1[o]
                             if not all_fit:
                                 for c in range(n_c):

@@ -167,6 +167,7 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                           "the MAVs' sweeps do not start within the FoV window of each other")
             continue
         hold = 0
+        staged = False
         try:
             cand = list(cand)
             build = [True] * len(cand)
@@ -178,7 +179,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                                 tr.grid if constrained else prep.free_grids[scenario.mavs[m].altitude_m],
                                 tr.tube if constrained else prep.free_tubes[scenario.mavs[m].altitude_m],
                                 (ugv.x, ugv.y, ugv.yaw),
-                                ugv.max_yaw_rate_rad_s if constrained else None, dt_s)
+                                ugv.max_yaw_rate_rad_s if constrained else None, dt_s,
+                                free_heading=scenario.mavs[m].yaw is None)
                     if build[q] else built[q]
                     for q, (m, (order, conf)) in enumerate(zip(tr.mavs, cand, strict=True))
                 ]
@@ -208,8 +210,21 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                                          hold_steps=hold, separation_m=sep, occupancy=occupancy)
                     break
                 except BlockedError as exc:
-                    if not exc.finished or not sign or name.startswith("follow-"):
+                    if not sign or name.startswith("follow-"):
                         raise
+                    if not exc.finished:
+                        # nobody arrived: the MAVs starting in the others' way step aside
+                        # first (once), to a waiting point off the others' paths
+                        if staged or sep is None:
+                            raise
+                        staged = True
+                        moved = _stage_aside(scenario, tr, cand, built, sep)
+                        if not moved:
+                            raise
+                        for q, row in moved.items():
+                            cand[q] = (cand[q][0], np.vstack([row[None, :], _as_targets(*cand[q])]))
+                            build[q] = True
+                        continue
                     # arrived MAVs in the way of the others: park them out of the way
                     for q in exc.finished:
                         order, conf = cand[q]
@@ -253,7 +268,7 @@ def _time_gather(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, name: st
         i = int(np.flatnonzero(conf[:, 3] == GATHER)[0])
         b1 = _build_path(scenario, _start_config(scenario, m, tr.index),
                          scenario.mavs[m].altitude_m, [], conf[:i + 1, :3], tr.grid, tr.tube,
-                         origin, ugv.max_yaw_rate_rad_s, dt_s)
+                         origin, ugv.max_yaw_rate_rad_s, dt_s, free_heading=scenario.mavs[m].yaw is None)
         b2 = _build_path(scenario, conf[i, :3], float(b1.profile.xyz[-1, 2]), order, conf[i + 1:],
                          tr.grid, tr.tube, origin, ugv.max_yaw_rate_rad_s, dt_s)
         first.append(b1)
@@ -359,9 +374,46 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
         try:
             return advance_jointly(profiles, **kw, priority=ranks)  # type: ignore[arg-type]
         except BlockedError as second:
+            cleared = _clearing_ranks(built, ranks, separation_m)
+            if cleared != ranks:
+                log.debug("candidate %s blocked: timed again with priorities %s", name, cleared)
+                try:
+                    return advance_jointly(profiles, **kw, priority=cleared)  # type: ignore[arg-type]
+                except BlockedError:
+                    pass
             # the parking retry moves the arrived MAVs in the way: those of the priority
             # timing if any arrived, else those of the first
             raise (second if second.finished else first) from None
+
+
+_CLEAR_AHEAD_M = 6.0  # path of a MAV checked against the others' starts (``_clearing_ranks``)
+
+
+def _clearing_ranks(built: list[_Built], ranks: list[int], sep_m: float) -> list[int]:
+    """Ranks in which a MAV starting in the way of another (within the separation, plus
+    a margin, of the first ``_CLEAR_AHEAD_M`` of its path) goes before it, so that it
+    leaves before the other comes; ties and cycles keep the order of ``ranks``."""
+    k = len(built)
+    before: list[set[int]] = [set() for _ in range(k)]  # before[q]: MAVs that go before q
+    for q in range(k):
+        p = built[q].profile
+        ahead = p.xyz[: int(np.searchsorted(p.s_m, _CLEAR_AHEAD_M)) + 1]
+        for j in range(k):
+            if j != q:
+                d = float(np.min(np.linalg.norm(ahead - built[j].profile.xyz[0], axis=1)))
+                if d < sep_m + 0.25:
+                    before[q].add(j)
+    order: list[int] = []
+    left = sorted(range(k), key=lambda q: ranks[q])
+    while left:
+        # the first (by rank) MAV whose predecessors are all placed; a cycle: the first left
+        q = next((q for q in left if before[q] <= set(order)), left[0])
+        order.append(q)
+        left.remove(q)
+    out = [0] * k
+    for n, q in enumerate(order):
+        out[q] = n
+    return out
 
 
 def _follow_ranks(built: list[_Built], sign: int) -> list[int]:
@@ -426,6 +478,61 @@ def _may_start(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, sign: int,
     ends = np.array([float(q[-1]) for q in seqs])
     perms = list(itertools.permutations(range(len(seqs))))
     return _completion_exists(b0, b0, lo, hi, ends, window, perms)
+
+
+_STAGE_AHEAD_M = 8.0  # path of the other MAVs a waiting point keeps clear of
+
+
+def _as_targets(order: list[int], conf: np.ndarray) -> np.ndarray:
+    """Configurations with the 4th column naming each one's region (-1: a waypoint)."""
+    if conf.shape[1] == 4:
+        return conf
+    target = [float(order[k]) if k < len(order) else -1.0 for k in range(conf.shape[0])]
+    return np.column_stack([conf[:, :3], target])
+
+
+def _stage_aside(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, built: list[_Built],
+                 sep_m: float) -> dict[int, np.ndarray]:
+    """Waiting points for the MAVs that start in another MAV's way (within the separation,
+    plus a margin, of the first ``_STAGE_AHEAD_M`` of its path): per such MAV, the nearest
+    free point 0.8-2.4 m from its start (12 directions) that keeps ``sep_m`` + 0.3 m from
+    the first stretch of every other MAV's path, from the other starts and from the
+    waiting points already chosen; a configuration row ``(x, y, heading, -1)`` headed
+    toward the MAV's first configuration. MAVs without a clear point are left as they are."""
+    k = len(built)
+    clear = sep_m + 0.3
+    heads = []
+    for b in built:
+        p = b.profile
+        heads.append(p.xyz[: int(np.searchsorted(p.s_m, _STAGE_AHEAD_M)) + 1:5, :2])
+    starts = np.array([b.profile.xyz[0, :2] for b in built])
+    chosen: dict[int, np.ndarray] = {}
+    for j in range(k):
+        in_way = any(float(np.min(np.linalg.norm(heads[q] - starts[j], axis=1))) < clear
+                     for q in range(k) if q != j)
+        if not in_way or not cand[j][1].size:
+            continue
+        best: np.ndarray | None = None
+        for r in (0.8, 1.2, 1.6, 2.0, 2.4):
+            ang = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)
+            pts = starts[j] + r * np.column_stack([np.cos(ang), np.sin(ang)])
+            ok = np.asarray(tr.grid.free_at(pts), dtype=bool)
+            for q in range(k):
+                if q == j:
+                    continue
+                d = np.linalg.norm(pts[:, None, :] - heads[q][None, :, :], axis=2).min(axis=1)
+                ok &= d >= clear
+                ok &= np.linalg.norm(pts - starts[q], axis=1) >= clear
+            for row in chosen.values():
+                ok &= np.linalg.norm(pts - row[:2], axis=1) >= clear
+            if ok.any():
+                best = pts[int(np.flatnonzero(ok)[0])]
+                break
+        if best is None:
+            continue
+        nxt = cand[j][1][0, :2]
+        chosen[j] = np.array([best[0], best[1], math.atan2(nxt[1] - best[1], nxt[0] - best[0]), -1.0])
+    return chosen
 
 
 def _park_config(scenario: PlanningScenario, u: int, conf: np.ndarray, positions: np.ndarray,

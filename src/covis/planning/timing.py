@@ -618,6 +618,7 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
     return JointMotion(np.array(hist_s), np.array(hist_v), all(done))
 
 
+_YIELD_TOL_M = 0.015  # a sample or so of path: the 'comes no closer' test's slack
 _YIELD_AHEAD_M = 15.0 # path ahead of a MAV that the MAVs ranked after it keep clear of
 
 
@@ -640,10 +641,15 @@ def _yield_ok(tracks: list[_Track], s: list[float], reach: np.ndarray, combos: n
             here = tracks[j].xyz[tracks[j].index(s[j])]
             if float(np.linalg.norm(here - centre)) - radius - (float(reach[j].max()) - s[j]) > sep:
                 continue  # the whole stretch is out of reach of that path (ball test)
-            if s[j] == 0.0 and _min_distance(tracks[j].xyz[:1], ahead) < sep:
-                continue  # there from the start: free to get out of the way
-            fit = np.array([_min_distance(tracks[j].points(s[j], float(reach[j, o])), ahead) >= sep
-                            for o in range(3)])
+            d_here = _min_distance(here[None, :], ahead)
+            if d_here < sep:
+                # already that close (from the start, or the other's path ahead came to
+                # it): free to move as long as it comes no closer (out of the way)
+                fit = np.array([_min_distance(tracks[j].xyz[tracks[j].index_up(float(reach[j, o]))][None, :],
+                                              ahead) >= d_here - _YIELD_TOL_M for o in range(3)])
+            else:
+                fit = np.array([_min_distance(tracks[j].points(s[j], float(reach[j, o])), ahead) >= sep
+                                for o in range(3)])
             if not fit.all():
                 ok &= fit[combos[:, j]]
     return ok

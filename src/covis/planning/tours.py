@@ -52,8 +52,15 @@ class _Built:
 def _build_path(scenario: PlanningScenario, start: np.ndarray, z0: float,
                 order: list[int], configs: np.ndarray, grid: FreeGrid, tube: Tube,
                 bearing_origin: tuple[float, float, float], yaw_rate_rad_s: float | None,
-                dt_s: float) -> _Built:
+                dt_s: float, free_heading: bool = False) -> _Built:
+    """The dense timed-ready path from ``start`` through ``configs``. ``free_heading``:
+    the MAV is at rest at the start with no heading given (a multirotor yaws in place),
+    so the first leg leaves toward the first configuration instead of along the start's
+    heading (no turning loop at the start)."""
     lim = scenario.limits
+    if free_heading and configs.shape[0]:
+        start = np.array([start[0], start[1], math.atan2(float(configs[0, 1] - start[1]),
+                                                          float(configs[0, 0] - start[0]))])
     # a 4th column names the region of each configuration (-1: a waypoint on the way)
     target = (configs[:, 3].astype(np.int64) if configs.shape[1] == 4 else
               np.array([order[k] if k < len(order) else -1 for k in range(configs.shape[0])],
@@ -394,10 +401,18 @@ def _follow_candidates(scenario: PlanningScenario, prep: _Prepared,
         conf = fixed_order_configs(starts[lead][:2], np.array([_aim(prep.disks[r]) for r in order]))
         lead_conf = _with_waypoints(scenario, tr, starts[lead], order, conf, sign)
         by_mav: dict[int, tuple[list[int], np.ndarray]] = {lead: (order, lead_conf)}
-        for i in rank[1:]:
+        for n, i in enumerate(rank[1:], start=1):
             follow = lead_conf.copy()
             follow[:, 3] = -1.0  # the leader visits; a follower only keeps up
-            by_mav[tr.mavs[i]] = ([], follow)
+            # a chain: through the starts of the MAVs ahead of it (nearest first) to the
+            # leader's, so that it queues behind them instead of cutting across
+            chain = [starts[tr.mavs[rank[q]]][:2] for q in range(n - 1, -1, -1)]
+            rows = []
+            for c, p in enumerate(chain):
+                nxt = chain[c + 1] if c + 1 < len(chain) else follow[0, :2]
+                rows.append([float(p[0]), float(p[1]),
+                             math.atan2(float(nxt[1] - p[1]), float(nxt[0] - p[0])), -1.0])
+            by_mav[tr.mavs[i]] = ([], np.vstack([np.array(rows), follow]))
         cand: _Cand = [by_mav[m] for m in tr.mavs]
         out.append((f"follow-{'ccw' if sign > 0 else 'cw'}", cand, sign))
     return out

@@ -76,6 +76,7 @@ from covis.planning.tours import (
     _build_path,
     _Built,
     _Cand,
+    _closed_dtspn,
     _follow_candidates,
     _gather_candidates,
     _sweep_candidates,
@@ -98,18 +99,29 @@ class _TrackerMotion:
     yaw: np.ndarray      # (T,) tracker yaw
 
 
+CLOSED_DTSPN = "dtspn+return"
+
+
 def _candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
-                rng: np.random.Generator, constrained: bool) -> list[tuple[str, _Cand, int]]:
+                rng: np.random.Generator, constrained: bool
+                ) -> list[tuple[str, _Cand | None, int]]:
     """All tour candidates of a tracker with the sweep sign each is timed with (0: the
-    "one at a time" look-ahead); the bearing sweeps come before the closed tours."""
-    plain = [(name, cand, 0) for name, cand in _tracker_candidates(scenario, prep, tr, rng,
-                                                                   constrained)]
+    "one at a time" look-ahead); the bearing sweeps come before the closed tours. The
+    closed DTSPN tours (``None``: a fallback that costs a DTSPN solve per MAV) are
+    solved by ``_solve_tracker`` only when reached."""
+    plain: list[tuple[str, _Cand | None, int]] = [
+        (name, cand, 0) for name, cand in _tracker_candidates(scenario, prep, tr, rng, constrained)]
     if not constrained:
         return plain
     first_closed = next((i for i, c in enumerate(plain) if c[0].endswith("+return")), len(plain))
-    return (plain[:first_closed] + _sweep_candidates(scenario, prep, tr)
-            + _gather_candidates(scenario, prep, tr) + plain[first_closed:]
-            + _follow_candidates(scenario, prep, tr))
+    return (plain[:first_closed] + list(_sweep_candidates(scenario, prep, tr))
+            + list(_gather_candidates(scenario, prep, tr)) + [(CLOSED_DTSPN, None, 0)]
+            + plain[first_closed:] + list(_follow_candidates(scenario, prep, tr)))
+
+
+def _free_heading(scenario: PlanningScenario, m: int) -> bool:
+    """MAV m leaves toward its first configuration (``PlannerOptions.free_heading``)."""
+    return scenario.planner.free_heading and scenario.mavs[m].yaw is None
 
 
 def _fallback(name: str) -> bool:
@@ -148,6 +160,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
             break  # the fallbacks only when no other candidate can be timed
         if best is not None and lb_s >= best.s.shape[0] * dt_s:
             continue  # cannot beat the best candidate (lower bound)
+        if cand is None:
+            cand = _closed_dtspn(scenario, prep, tr, rng)
         if name.startswith("gather-"):
             try:
                 g_motion, g_built, g_hold = _time_gather(
@@ -180,7 +194,7 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                                 tr.tube if constrained else prep.free_tubes[scenario.mavs[m].altitude_m],
                                 (ugv.x, ugv.y, ugv.yaw),
                                 ugv.max_yaw_rate_rad_s if constrained else None, dt_s,
-                                free_heading=scenario.mavs[m].yaw is None)
+                                free_heading=_free_heading(scenario, m))
                     if build[q] else built[q]
                     for q, (m, (order, conf)) in enumerate(zip(tr.mavs, cand, strict=True))
                 ]
@@ -268,7 +282,7 @@ def _time_gather(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, name: st
         i = int(np.flatnonzero(conf[:, 3] == GATHER)[0])
         b1 = _build_path(scenario, _start_config(scenario, m, tr.index),
                          scenario.mavs[m].altitude_m, [], conf[:i + 1, :3], tr.grid, tr.tube,
-                         origin, ugv.max_yaw_rate_rad_s, dt_s, free_heading=scenario.mavs[m].yaw is None)
+                         origin, ugv.max_yaw_rate_rad_s, dt_s, free_heading=_free_heading(scenario, m))
         b2 = _build_path(scenario, conf[i, :3], float(b1.profile.xyz[-1, 2]), order, conf[i + 1:],
                          tr.grid, tr.tube, origin, ugv.max_yaw_rate_rad_s, dt_s)
         first.append(b1)
@@ -433,15 +447,16 @@ def _follow_ranks(built: list[_Built], sign: int) -> list[int]:
 
 
 def _ranked(scenario: PlanningScenario, tr: _Tracker,
-            cands: list[tuple[str, _Cand, int]]) -> list[tuple[float, str, _Cand, int]]:
+            cands: list[tuple[str, _Cand | None, int]]
+            ) -> list[tuple[float, str, _Cand | None, int]]:
     """The candidates with a lower bound of their makespan (the longest polyline through
-    a MAV's start and visit points, flown from rest to rest at the limits), open ones
-    by increasing bound, then the closed tours in their order."""
+    a MAV's start and visit points, flown from rest to rest at the limits; 0 for one not
+    solved yet), open ones by increasing bound, then the closed tours in their order."""
     lim = scenario.limits
     out = []
     for name, cand, sign in cands:
         lb = 0.0
-        for m, (_order, conf) in zip(tr.mavs, cand, strict=True):
+        for m, (_order, conf) in zip(tr.mavs, cand or [], strict=cand is not None):
             if conf.size:
                 st = _start_config(scenario, m, tr.index)
                 pts = np.vstack([st[None, :2], conf[:, :2]])
@@ -669,7 +684,7 @@ def plan_mission(scenario: PlanningScenario, *, rng: np.random.Generator,
     A constrained plan is checked sample by sample; any violation raises ``PlanningError``.
     """
     dt = _check_dt(dt_s)
-    prep = _prepare(scenario)
+    prep = _prepare(scenario, free_space=not constrained)
     plan = _solve(scenario, prep, rng, constrained, dt)
     if constrained:
         _assert_ok(plan, scenario)

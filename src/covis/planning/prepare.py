@@ -154,7 +154,9 @@ def _order_length(start: np.ndarray, configs: np.ndarray, rho: float) -> float:
     return float(lengths.sum())
 
 
-def _prepare(scenario: PlanningScenario) -> _Prepared:
+def _prepare(scenario: PlanningScenario, *, free_space: bool = True) -> _Prepared:
+    """Trackers, observable disks and sectors; ``free_space``: also the baseline's
+    clearance-only tube and grid (``free_tubes``, ``free_grids``; empty otherwise)."""
     validate_scenario(scenario)
     n_u = len(scenario.ugvs)
     ugv_xy = np.array([[u.x, u.y] for u in scenario.ugvs])
@@ -242,10 +244,13 @@ def _prepare(scenario: PlanningScenario) -> _Prepared:
             else:
                 disks.clear()
                 disks.update(kept)
-    free_tube = _tube(scenario, None)
-    free_grid = build_free_grid(free_tube, bounds, cell, mav_xy)
-    free_tubes = {mv.altitude_m: free_tube for mv in scenario.mavs}
-    free_grids = {mv.altitude_m: free_grid for mv in scenario.mavs}
+    free_tubes: dict[float, Tube] = {}
+    free_grids: dict[float, FreeGrid] = {}
+    if free_space:  # the baseline's clearance-only space
+        free_tube = _tube(scenario, None)
+        free_grid = build_free_grid(free_tube, bounds, cell, mav_xy)
+        free_tubes = {mv.altitude_m: free_tube for mv in scenario.mavs}
+        free_grids = {mv.altitude_m: free_grid for mv in scenario.mavs}
     return _Prepared(tuple(trackers), tracker_of, disks, tuple(skipped), free_tubes, free_grids)
 
 

@@ -126,10 +126,11 @@ class PlannerOptions(BaseModel):
     dtspn_time_limit_s: float = Field(default=5.0, gt=0.0)
     """Limit of every single-MAV DTSPN solve in CPU seconds of the planning process
     (``time.process_time``: other processes' load does not shorten it), which is also
-    bounded by a round budget (one local-search round). Only when the round ends first
-    (a limit of a few seconds for tens of regions) does the DTSPN tour depend on the
-    scenario and the seed alone; a short limit (the benchmark families use 0.2 s) binds,
-    and the DTSPN candidate then varies with the CPU's speed."""
+    bounded by a round budget (one local-search round, LKH's trials). Only when those
+    budgets end first (a limit of a few seconds for tens of regions) does the DTSPN tour
+    depend on the scenario and the seed alone; the all-around family uses 10 s (a safety
+    cap that does not bind), the +-1 rad family 0.1 s (it binds: its DTSPN candidate then
+    varies with the CPU's speed)."""
     max_iterations: int = Field(default=20, ge=0)
     """Iteration limit of the assignment improvement loop."""
     clearance_m: float = Field(default=0.25, ge=0.0)
@@ -140,6 +141,13 @@ class PlannerOptions(BaseModel):
     """Cell size of the detour grid (paths around obstacles and LoS shadows)."""
     min_separation_m: float = Field(default=1.0, ge=0.0)
     """MAV-MAV separation (3D, centre to centre) kept at every instant (0: none)."""
+    free_heading: bool = False
+    """A MAV without a given start ``yaw`` leaves straight toward its first configuration
+    (a multirotor at rest yaws in place: no turning loop at the start), in ours and the
+    baseline alike; off: it leaves along the bearing from its tracker (outward). Off by
+    default: the mission's plans keep the formation the localization health targets were
+    measured on (with it on, the demo's MAVs pass an anchor in a formation whose lambda_4
+    estimate misses the true one by more than 10 %); the benchmark families turn it on."""
 
 
 class PlanningScenario(BaseModel):
@@ -329,7 +337,7 @@ def random_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_reg
     fov_h, fov_v = math.pi / 2, 0.438
     limits = Limits(max_speed_m_s=1.0, max_accel_m_s2=0.5, turning_radius_m=0.5,
                     min_altitude_m=0.5, max_altitude_m=4.0)
-    opts = PlannerOptions(dtspn_time_limit_s=0.1, max_iterations=10)
+    opts = PlannerOptions(dtspn_time_limit_s=0.1, max_iterations=10, free_heading=True)
     ugvs = [UgvStart(id="ugv1", x=0.0, y=0.0, yaw=0.0)]
     if n_ugvs >= 2:
         side = float(rng.choice([-1.0, 1.0]))

@@ -175,9 +175,9 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
     ends. Configurations of a return include the start as the last row.
     """
     lim = scenario.limits
-    opt = scenario.planner
     keys = ("dtspn", "ccw", "cw", "converge")
-    out: dict[str, _Cand] = {k: [] for k in (*keys, *(f"{k}+return" for k in keys))}
+    # the closed DTSPN tours (a fallback) are solved only when reached: _closed_dtspn
+    out: dict[str, _Cand] = {k: [] for k in (*keys, *(f"{k}+return" for k in keys[1:]))}
     all_regs = [r for sec in tr.sectors for r in sec]
     centre = 0.0
     if all_regs:
@@ -190,17 +190,7 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
                 out[key].append(([], np.zeros((0, 3))))
             continue
         centers = np.array([prep.disks[r][:2] for r in regs])
-        # aim inside the disk so that a sample (<= v dt apart) falls in it
-        radii = np.array([_aim_radius(prep.disks[r][2]) for r in regs])
-        for closed in (False, True):
-            tour = solve_dtspn(centers, radii, lim.turning_radius_m,
-                               time_limit_s=opt.dtspn_time_limit_s, rng=rng, start=start,
-                               closed=closed, max_rounds=1,
-                               clock=time.process_time)
-            conf = np.asarray(tour.configs)
-            if closed:
-                conf = np.vstack([conf, start])
-            out["dtspn+return" if closed else "dtspn"].append(([regs[i] for i in tour.order], conf))
+        out["dtspn"].append(_dtspn_path(scenario, prep, regs, start, rng, closed=False))
         b_sec = _rel_bearing(scenario, tr.index, centers)
         lower = 0.5 * float(b_sec.max() + b_sec.min()) <= centre
         for key, ccw in (("ccw", True), ("cw", False), ("converge", lower)):
@@ -221,6 +211,32 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
                    for c in cands]
         best.append(cands[int(np.argmin(lengths))])
     return [("shortest", best)]
+
+
+def _dtspn_path(scenario: PlanningScenario, prep: _Prepared, regs: tuple[int, ...],
+                start: np.ndarray, rng: np.random.Generator, *,
+                closed: bool) -> tuple[list[int], np.ndarray]:
+    """The DTSPN path (``closed``: tour back to the start) of one MAV through ``regs``:
+    one perturbation round; ``dtspn_time_limit_s`` (CPU) is only a safety cap."""
+    lim = scenario.limits
+    centers = np.array([prep.disks[r][:2] for r in regs])
+    # aim inside the disk so that a sample (<= v dt apart) falls in it
+    radii = np.array([_aim_radius(prep.disks[r][2]) for r in regs])
+    tour = solve_dtspn(centers, radii, lim.turning_radius_m,
+                       time_limit_s=scenario.planner.dtspn_time_limit_s, rng=rng, start=start,
+                       closed=closed, max_rounds=1, clock=time.process_time)
+    conf = np.asarray(tour.configs)
+    if closed:
+        conf = np.vstack([conf, start])
+    return [regs[i] for i in tour.order], conf
+
+
+def _closed_dtspn(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
+                  rng: np.random.Generator) -> _Cand:
+    """The ``dtspn+return`` candidate: closed DTSPN tours back to each MAV's start."""
+    return [(_dtspn_path(scenario, prep, regs, _start_config(scenario, m, tr.index), rng,
+                         closed=True) if regs else ([], np.zeros((0, 3))))
+            for m, regs in zip(tr.mavs, tr.sectors, strict=True)]
 
 
 def _ring_candidates(scenario: PlanningScenario, prep: _Prepared,

@@ -276,3 +276,31 @@ def test_a_mav_starting_beside_a_first_ranked_path_leaves_it_instead_of_blocking
     b = np.column_stack([np.full_like(t, 3.5), 0.5 + s[:, 1]])
     assert np.linalg.norm(a - b, axis=1).min() >= 1.0
     assert s[-1, 0] == pytest.approx(7.0) and s[-1, 1] == pytest.approx(4.5)
+
+
+def test_free_heading_leaves_toward_the_first_region_and_is_off_by_default() -> None:
+    """``PlannerOptions.free_heading``: off (the default) the MAV leaves its start along
+    the bearing from its tracker (the heading the planner assumes); on, it leaves straight
+    toward its first region (the ray of its first displacement passes through that disk).
+    Both plans pass the audit."""
+    rng = np.random.default_rng(3)
+    sc = allround_scenario(rng, n_ugvs=1, n_mavs=1, n_regions=4)
+    assert sc.planner.free_heading  # the family turns it on
+    mav, ugv = sc.mavs[0], sc.ugvs[0]
+    radial = math.atan2(mav.y - ugv.y, mav.x - ugv.x)
+    for free in (False, True):
+        scn = sc.model_copy(update={"planner": sc.planner.model_copy(update={"free_heading": free})})
+        plan = plan_mission(scn, rng=np.random.default_rng(0))
+        assert audit_plan(plan, scn).ok
+        xy = plan.mavs[0].samples[:, 1:3]
+        moved = np.flatnonzero(np.hypot(*(xy - xy[0]).T) > 0.03)[0]
+        d = xy[moved] - xy[0]
+        heading = math.atan2(d[1], d[0])
+        if not free:
+            assert abs(math.remainder(heading - radial, 2.0 * math.pi)) < 0.1
+            continue
+        nb = scn.neighborhoods[plan.mavs[0].visits[0]]
+        c = np.array([nb.x - xy[0, 0], nb.y - xy[0, 1]])
+        u = d / np.linalg.norm(d)
+        assert float(c @ u) > 0.0 and abs(float(c[0] * u[1] - c[1] * u[0])) < nb.radius
+        assert abs(math.remainder(heading - radial, 2.0 * math.pi)) > 0.1  # a different start

@@ -53,10 +53,11 @@ def allround_scenario(rng: np.random.Generator, *, n_ugvs: int, n_mavs: int, n_r
     """One scenario of the all-around family (module doc) with the given counts."""
     if n_ugvs < 1 or n_mavs < 1 or n_regions < n_mavs:
         raise InputError(f"bad counts: {n_ugvs} UGVs, {n_mavs} MAVs, {n_regions} regions")
-    # the DTSPN's round and LKH trial budgets bind, its 10 s CPU cap never does: the plans
-    # (ours and the baseline) are functions of the seed
+    # ours: a DTSPN cap of 0.2 s CPU (it binds: ours can vary with the CPU's speed; with
+    # a cap that never binds the DTSPN costs 4 s more of the 2/4/30 case's planning time);
+    # the baseline's DTSPN runs on its round and trial budgets (``tours._BASELINE_DTSPN_CAP_S``)
     opts = planner if planner is not None else PlannerOptions(
-        dtspn_time_limit_s=10.0, max_iterations=10, free_heading=True)
+        dtspn_time_limit_s=0.2, max_iterations=10, free_heading=True)
     limits = Limits(max_speed_m_s=1.0, max_accel_m_s2=0.5, turning_radius_m=0.5,
                     min_altitude_m=0.5, max_altitude_m=4.0)
     ugvs = [UgvStart(id=f"ugv{u + 1}", x=UGV_SPACING_M * u, y=0.0, yaw=0.0,

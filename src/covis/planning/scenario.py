@@ -128,9 +128,9 @@ class PlannerOptions(BaseModel):
     (``time.process_time``: other processes' load does not shorten it), which is also
     bounded by a round budget (one local-search round, LKH's trials). Only when those
     budgets end first (a limit of a few seconds for tens of regions) does the DTSPN tour
-    depend on the scenario and the seed alone; the all-around family uses 10 s (a safety
-    cap that does not bind), the +-1 rad family 0.1 s (it binds: its DTSPN candidate then
-    varies with the CPU's speed)."""
+    depend on the scenario and the seed alone; the benchmark families use 0.2 s (all
+    around) and 0.1 s (+-1 rad), which bind: their DTSPN candidates then vary with the
+    CPU's speed. The baseline's DTSPN solves are capped at the larger of this and 10 s."""
     max_iterations: int = Field(default=20, ge=0)
     """Iteration limit of the assignment improvement loop."""
     clearance_m: float = Field(default=0.25, ge=0.0)

@@ -190,7 +190,8 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
                 out[key].append(([], np.zeros((0, 3))))
             continue
         centers = np.array([prep.disks[r][:2] for r in regs])
-        out["dtspn"].append(_dtspn_path(scenario, prep, regs, start, rng, closed=False))
+        out["dtspn"].append(_dtspn_path(scenario, prep, regs, start, rng, closed=False,
+                                        constrained=constrained))
         b_sec = _rel_bearing(scenario, tr.index, centers)
         lower = 0.5 * float(b_sec.max() + b_sec.min()) <= centre
         for key, ccw in (("ccw", True), ("cw", False), ("converge", lower)):
@@ -213,17 +214,26 @@ def _tracker_candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracke
     return [("shortest", best)]
 
 
+_BASELINE_DTSPN_CAP_S = 10.0
+"""CPU cap of the baseline's DTSPN solves: a safety cap that its round and LKH trial
+budgets end before (the baseline is a comparison, outside our planning time), so the
+baseline is a function of the scenario and the seed."""
+
+
 def _dtspn_path(scenario: PlanningScenario, prep: _Prepared, regs: tuple[int, ...],
-                start: np.ndarray, rng: np.random.Generator, *,
-                closed: bool) -> tuple[list[int], np.ndarray]:
+                start: np.ndarray, rng: np.random.Generator, *, closed: bool,
+                constrained: bool = True) -> tuple[list[int], np.ndarray]:
     """The DTSPN path (``closed``: tour back to the start) of one MAV through ``regs``:
-    one perturbation round; ``dtspn_time_limit_s`` (CPU) is only a safety cap."""
+    one perturbation round within ``dtspn_time_limit_s`` CPU seconds (ours) or
+    ``_BASELINE_DTSPN_CAP_S`` (the baseline, ``constrained=False``)."""
     lim = scenario.limits
+    cap = scenario.planner.dtspn_time_limit_s if constrained else max(
+        scenario.planner.dtspn_time_limit_s, _BASELINE_DTSPN_CAP_S)
     centers = np.array([prep.disks[r][:2] for r in regs])
     # aim inside the disk so that a sample (<= v dt apart) falls in it
     radii = np.array([_aim_radius(prep.disks[r][2]) for r in regs])
     tour = solve_dtspn(centers, radii, lim.turning_radius_m,
-                       time_limit_s=scenario.planner.dtspn_time_limit_s, rng=rng, start=start,
+                       time_limit_s=cap, rng=rng, start=start,
                        closed=closed, max_rounds=1, clock=time.process_time)
     conf = np.asarray(tour.configs)
     if closed:

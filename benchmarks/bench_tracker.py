@@ -390,6 +390,15 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                      "pass": r_tr < target and ratio <= 0.7})
         rows.append({"task": f"case2 {layout} localized fraction", "value": frac,
                      "unit": "", "target": ">= 0.9", "pass": frac >= 0.9})
+        # the same config with the parked/driving switch (the library default) instead of
+        # ``motion: moving``: does the switch still cost accuracy on slow-driving tags?
+        est_ad = track(nodes, ranges, EPOCH_NS, config=cfg.model_copy(
+            update={"motion": "adaptive"}))
+        r_ad = _rms(errors(_est_rows(est_ad)))
+        parked = sum(not e.moving.get(n, True) for e in est_ad for n in truth_topics)
+        rows.append({"task": f"case2 {layout} tracker, motion: adaptive", "value": r_ad,
+                     "unit": "m RMSE", "baseline": r_tr, "ratio": r_ad / r_tr,
+                     "target": "~ motion: moving", "pass": r_ad <= 1.05 * r_tr})
         last = est[-1]
         summary[f"case2_{layout}"] = {
             "rmse_m": r_tr, "baseline_multilateration_rmse_m": r_base,
@@ -400,6 +409,7 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
             "ranges": len(ranges),
             "baseline_quoted_m": 0.21 if layout == "outside" else 0.18,
             "baseline_variants_rmse_m": variant_rmse, "pair_residuals": resid,
+            "adaptive_rmse_m": r_ad, "adaptive_tag_epochs_parked": parked,
         }
 
 

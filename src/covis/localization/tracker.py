@@ -24,11 +24,13 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    update is local: a chunk of ranges (grouped along the range graph) moves only the
    states it touches, a Schmidt-Kalman update whose cross-covariances with all other
    states stay exact, so a chunk costs O(n l m) instead of O(n^2 m).
-6. **Switch motion mode** per node: a parked node whose gated fraction over
-   ``motion_window_s`` exceeds ``move_fraction``, or whose position re-solved from its
-   recent ranges alone has moved, starts moving (velocity covariance opened); a moving
-   node that moved less than ``stop_speed_m_s * stop_after_s`` (+ 3 sigma) over the last
-   ``stop_after_s`` parks.
+6. **Switch motion mode** per node from a velocity fitted to its own recent ranges (the
+   others held at their estimates; a constant per-pair offset of a parked node does not
+   look like a velocity): a parked node starts moving when v = 0 fails a chi-square(2)
+   test over ``start_window_s`` and |v| > 2 ``stop_speed_m_s``, or when its gated fraction
+   over ``motion_window_s`` exceeds ``move_fraction`` (velocity covariance opened); a
+   node driving for at least ``stop_after_s`` parks when the velocity fitted over that
+   window is below ``stop_speed_m_s`` + 2 sigma_v (sigma_v at most 2 ``stop_speed_m_s``).
 7. **Report health** (:mod:`covis.localization.tracker_health`): LOCALIZED only when the
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
    pass the median-NIS chi-square test (limit scaled by ``nis_factor``) and every range
@@ -91,10 +93,18 @@ RUN_GAP = 4
 STATE_INDEX_ATTRS = ("pos_idx", "vel_idx", "bias_idx")
 
 #: period of the parked nodes' displacement test (s)
-DISPLACEMENT_CHECK_S = 0.4
+VELOCITY_CHECK_S = 0.2
+START_CHI2 = 13.8    # chi-square(2) at 1e-3: the parked hypothesis (v = 0) rejected
 
 #: period of the re-ordering of the nodes along the range graph (local updates, s)
 ORDER_PERIOD_S = 5.0
+
+
+def _chi2_2d(v: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """v^T cov^-1 v per row of (n, 2) vectors and (n, 2, 2) covariances."""
+    a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+    det = np.maximum(a * d - b * b, 1e-300)
+    return np.asarray((d * v[:, 0] ** 2 - 2.0 * b * v[:, 0] * v[:, 1] + a * v[:, 1] ** 2) / det)
 
 
 def _group_medians(groups: Sequence[Sequence[float]]) -> np.ndarray:
@@ -126,9 +136,16 @@ class TrackerConfig(BaseModel):
     accel_sigma_m_per_s2_sqrt_hz: float = Field(default=0.5, gt=0)
     static_sigma_m_per_sqrt_s: float = Field(default=0.002, ge=0)
     move_fraction: float = Field(default=0.3, gt=0, le=1)
-    motion_window_s: float = Field(default=0.5, gt=0)
+    motion_window_s: float = Field(default=0.5, gt=0, description=(
+        "window of the gated-fraction test (parked -> driving)"))
+    start_window_s: float = Field(default=1.0, gt=0, description=(
+        "window of the velocity fit that wakes a parked node (parked -> driving when "
+        "v = 0 fails its chi-square(2) test at 1e-3 and |v| > 2 stop_speed_m_s)"))
     stop_speed_m_s: float = Field(default=0.04, ge=0)
-    stop_after_s: float = Field(default=1.5, ge=0)
+    stop_after_s: float = Field(default=2.0, gt=0, description=(
+        "window of the velocity fit that parks a driving node (and the shortest drive; "
+        "at most window_s of ranges are kept): parked when |v| < stop_speed_m_s + "
+        "2 sigma_v with sigma_v <= 2 stop_speed_m_s"))
     bias: Literal["common", "per_node", "per_pair", "none"] = "common"
     bias_prior_m: float = 0.0
     bias_prior_sigma_m: float = Field(default=0.5, gt=0)
@@ -296,7 +313,7 @@ class RangeTracker:
         self._since_sigma = 0
         self._log = _RangeLog()
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
-        self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
+        self._moving_since_ns = np.full(len(nodes), -(2**62), dtype=np.int64)
         self._graph_cache = WindowGraphCache(len(nodes), [i for i, n in enumerate(nodes)
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
@@ -702,6 +719,7 @@ class RangeTracker:
             self.P[p, p] += 1.0
             if self.vel_idx[i, 0] >= 0 and self.cfg.motion != "static":
                 self.moving[i] = True
+                self._moving_since_ns[i] = self.t_ns if self.t_ns is not None else 0
                 v = self.vel_idx[i]
                 self.P[v, v] += 0.3**2
             self._gated_run[i] = 0
@@ -849,117 +867,113 @@ class RangeTracker:
             self.sigma_m = max(math.sqrt(max(var, 0.0)), self.cfg.range_sigma_min_m)
 
     def _switch_modes(self) -> None:
-        """Step 6: parked <-> driving per node (only with ``motion: adaptive``)."""
+        """Step 6: parked <-> driving per node (only with ``motion: adaptive``).
+
+        Both directions test a velocity fitted to the node's own recent ranges (the others
+        held at their estimates): a per-pair range offset that is constant while parked
+        cannot look like a velocity, so the test can be tight without parking a slow
+        drive or waking a parked node with biased pairs."""
         if self.cfg.motion != "adaptive" or self.t_ns is None:
             return
         now = self.t_ns
         n = len(self.nodes)
         t_all, ia, ib, _, gated, z = self._log.since(now - int(self.cfg.window_s * NS))
         recent = t_all >= now - int(self.cfg.motion_window_s * NS)
-        t_all, ia, ib, gated, z = t_all[recent], ia[recent], ib[recent], gated[recent], z[recent]
-        cnt = np.bincount(ia, minlength=n) + np.bincount(ib, minlength=n)
-        bad = np.bincount(ia[gated], minlength=n) + np.bincount(ib[gated], minlength=n)
-        # the re-solve test runs every DISPLACEMENT_CHECK_S (it costs a small fit per node)
-        check = now - self._last_check_ns >= DISPLACEMENT_CHECK_S * NS
-        if check:
+        cnt = np.bincount(ia[recent], minlength=n) + np.bincount(ib[recent], minlength=n)
+        bad_r = recent & gated
+        bad = np.bincount(ia[bad_r], minlength=n) + np.bincount(ib[bad_r], minlength=n)
+        free = ~self.anchor & self.placed
+        start = free & ~self.moving & (cnt >= 5) & (bad > self.cfg.move_fraction * cnt)
+        stop = np.zeros(n, dtype=bool)
+        # the velocity fits run every VELOCITY_CHECK_S (a small fit per node)
+        if now - self._last_check_ns >= VELOCITY_CHECK_S * NS:
             self._last_check_ns = now
-        sig: list[np.ndarray] | None = None
-        displaced = (self._displaced(~self.moving & ~self.anchor & self.placed, t_all, ia, ib,
-                                     z) if check else np.zeros(n, dtype=bool))
-        for i in range(n):
-            if self.anchor[i] or not self.placed[i]:
-                continue
-            if not self.moving[i]:
-                if (cnt[i] >= 5 and bad[i] > self.cfg.move_fraction * cnt[i]) or displaced[i]:
-                    self.moving[i] = True
-                    v = self.vel_idx[i]
-                    self.P[v, v] += 0.3**2
-                    self._history[i].clear()
-                continue
-            # parked when the position moved less than stop_speed * T + 3 sigma over the
-            # last T = stop_after_s (a displacement test: the velocity state of the
-            # driving model is too noisy to say "stopped")
-            hist = self._history[i]
-            hist.append((now, self.x[self.pos_idx[i]].copy()))
-            horizon_park = now - int(self.cfg.stop_after_s * NS)
-            while len(hist) > 1 and hist[1][0] <= horizon_park:
-                hist.popleft()
-            if hist[0][0] > horizon_park or now - hist[0][0] < self.cfg.stop_after_s * NS:
-                continue
-            # the jitter allowance is 3 sigma of the displacement of two position estimates
-            # (the node's gauge-free 1-sigma, the gauge drift of an anchor-free team
-            # removed), capped at twice the range sigma: a driving node's estimate follows
-            # it, so a looser allowance parks nodes that drive at walking pace
-            if sig is None:
-                sig = self._sigmas()
-            jitter = min(3.0 * math.sqrt(2.0) * float(np.max(sig[i])), 2.0 * self.sigma_m)
-            moved = float(np.linalg.norm(hist[-1][1] - hist[0][1]))
-            if moved < self.cfg.stop_speed_m_s * self.cfg.stop_after_s + jitter:
-                v = self.vel_idx[i]
-                self.moving[i] = False
-                self.x[v] = 0.0
-                self.P[v, :] = 0.0
-                self.P[:, v] = 0.0
-                self.P[v, v] = 1e-6
-                hist.clear()
+            v_floor = self.cfg.stop_speed_m_s
+            parked = free & ~self.moving & ~start
+            if parked.any():
+                w = t_all >= now - int(self.cfg.start_window_s * NS)
+                v, cov, ok = self._velocity_fit(parked, t_all[w], ia[w], ib[w], z[w])
+                chi2 = _chi2_2d(v, cov)
+                start |= ok & (chi2 > START_CHI2) & (np.hypot(v[:, 0], v[:, 1]) > 2.0 * v_floor)
+            settled = free & self.moving & (now - self._moving_since_ns
+                                            >= int(self.cfg.stop_after_s * NS))
+            if settled.any():
+                w = t_all >= now - int(self.cfg.stop_after_s * NS)
+                v, cov, ok = self._velocity_fit(settled, t_all[w], ia[w], ib[w], z[w])
+                sig_v = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 1], 0.0))
+                # parked when the fitted speed is below stop_speed + 2 sigma, and the fit
+                # is precise enough (sigma <= 2 stop_speed) that a drive at 0.2 m/s cannot
+                # pass
+                stop = ok & (sig_v <= 2.0 * v_floor) & (np.hypot(v[:, 0], v[:, 1])
+                                                   < v_floor + 2.0 * sig_v)
+        for i in np.flatnonzero(start):
+            self.moving[i] = True
+            self._moving_since_ns[i] = now
+            vi = self.vel_idx[i]
+            self.P[vi, vi] += 0.3**2
+        for i in np.flatnonzero(stop):
+            vi = self.vel_idx[i]
+            self.moving[i] = False
+            self.x[vi] = 0.0
+            self.P[vi, :] = 0.0
+            self.P[:, vi] = 0.0
+            self.P[vi, vi] = 1e-6
 
-    def _displaced(self, cand: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
-                   z: np.ndarray) -> np.ndarray:
-        """Which parked nodes (``cand``, a mask) have moved?  Each one's position re-solved
-        from its recent ranges alone (all nodes at once).
+    def _velocity_fit(self, cand: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
+                      z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each candidate node's (``cand``, a mask) position and velocity re-solved from
+        the given ranges alone (all nodes at once): the others held at their estimates at
+        each range's stamp, node i at p + v tau; three Huber Gauss-Newton steps from its
+        estimate with the configured (not the adapted) range sigma.
 
-        The others are held at their estimates (at each range's stamp); a Huber
-        Gauss-Newton fit of node i gives the displacement delta and its information
-        J^T J / sigma^2 with the configured (not the adapted) range sigma; moved when the
-        chi-square(2) test at 1e-3 fails and delta exceeds ``2 range_sigma_m``.
-        """
+        Returns the velocities (n, 2), their covariances (n, 2, 2) and which fits are
+        valid (at least 6 ranges, a regular normal matrix)."""
         n = len(self.nodes)
-        node = np.concatenate([ia, ib])
-        other = np.concatenate([ib, ia])
-        keep = cand[node]
-        node, other = node[keep], other[keep]
-        cnt = np.bincount(node, minlength=n)
-        use = cnt >= 4
-        keep = use[node]
-        node, other = node[keep], other[keep]
-        out = np.zeros(n, dtype=bool)
-        if len(node) == 0:
-            return out
         assert self.t_ns is not None
-        tt = np.concatenate([t, t])[cand[np.concatenate([ia, ib])]][keep]
-        zz = np.concatenate([z, z])[cand[np.concatenate([ia, ib])]][keep]
-        tau = (tt - self.t_ns) / NS
+        both = np.concatenate([ia, ib])
+        keep = cand[both]
+        node = both[keep]
+        other = np.concatenate([ib, ia])[keep]
+        tau = (np.concatenate([t, t])[keep] - self.t_ns) / NS
+        zz = np.concatenate([z, z])[keep]
+        cnt = np.bincount(node, minlength=n)
+        ok = cand & (cnt >= 6)
+        v_out = np.zeros((n, 2))
+        cov_out = np.tile(np.eye(2) * 1e6, (n, 1, 1))
+        if not ok.any():
+            return v_out, cov_out, np.zeros(n, dtype=bool)
         q = self._antenna_xy(other, tau)
         dz = self._antenna_z(node) - self._antenna_z(other)
         r = zz - self._bias_of(node, other)
-        p0 = self._antenna_xy(np.arange(n), np.zeros(n))
-        p = p0.copy()
+        # unknowns per node: p (antenna at now) and v
+        theta = np.zeros((n, 4))
+        theta[:, :2] = self._antenna_xy(np.arange(n), np.zeros(n))
+        vel_ok = (self.vel_idx[:, 0] >= 0) & self.moving
+        theta[vel_ok, 2:] = self.x[self.vel_idx[vel_ok]]
         sigma = self.cfg.range_sigma_m
-        ok = use.copy()
-        a11: np.ndarray = np.zeros(n)
-        a12: np.ndarray = np.zeros(n)
-        a22: np.ndarray = np.zeros(n)
-        for _ in range(2):   # from the current estimate: two Gauss-Newton steps suffice
-            dxy = p[node] - q
+        A = np.zeros((n, 4, 4))
+        for _ in range(3):
+            pk = theta[node, :2] + theta[node, 2:] * tau[:, None]
+            dxy = pk - q
             d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
-            J = dxy / d[:, None]
+            u = dxy / d[:, None]
+            J = np.concatenate([u, u * tau[:, None]], axis=1)       # (m, 4)
             res = r - d
-            w = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12)) / sigma**2
-            a11 = np.bincount(node, w * J[:, 0] ** 2, minlength=n)
-            a12 = np.bincount(node, w * J[:, 0] * J[:, 1], minlength=n)
-            a22 = np.bincount(node, w * J[:, 1] ** 2, minlength=n)
-            g1 = np.bincount(node, w * J[:, 0] * res, minlength=n)
-            g2 = np.bincount(node, w * J[:, 1] * res, minlength=n)
-            b11, b22 = a11 + 1e-9, a22 + 1e-9
-            det = b11 * b22 - a12**2
-            ok &= np.abs(det) > 1e-300
-            det = np.where(ok, det, 1.0)
-            p = p + np.where(ok[:, None], np.stack([(b22 * g1 - a12 * g2) / det,
-                                                    (b11 * g2 - a12 * g1) / det], axis=1), 0.0)
-        dl = p - p0
-        chi2 = a11 * dl[:, 0] ** 2 + 2.0 * a12 * dl[:, 0] * dl[:, 1] + a22 * dl[:, 1] ** 2
-        out = ok & (chi2 > 13.8) & (np.hypot(dl[:, 0], dl[:, 1]) > 2.0 * sigma)
-        return np.asarray(out)
+            wgt = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12)) / sigma**2
+            A = np.zeros((n, 4, 4))
+            np.add.at(A, node, (wgt[:, None, None] * J[:, :, None] * J[:, None, :]))
+            g = np.zeros((n, 4))
+            np.add.at(g, node, wgt[:, None] * J * res[:, None])
+            A_reg = A + np.eye(4) * 1e-9
+            good = ok & (np.linalg.cond(A_reg) < 1e12)
+            ok = good
+            if not ok.any():
+                return v_out, cov_out, ok
+            theta[ok] += np.linalg.solve(A_reg[ok], g[ok][:, :, None])[:, :, 0]
+        cov = np.linalg.inv(A[ok] + np.eye(4) * 1e-9)[:, 2:, 2:]
+        v_out[ok] = theta[ok, 2:]
+        cov_out[ok] = cov
+        return v_out, cov_out, ok
 
     # ---- output -------------------------------------------------------------------
     def estimate(self, t_ns: int) -> TrackerEstimate:

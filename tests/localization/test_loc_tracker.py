@@ -106,6 +106,48 @@ def test_slow_driving_tag_is_not_parked_and_a_parked_one_is() -> None:
     assert not est[-1].moving["T"]
 
 
+def test_slow_drive_with_stops_switches_within_a_second() -> None:
+    """Four anchors, a tag parked 3 s, driving 0.15 m/s for 4 s (turning), parked 3 s,
+    driving 0.25 m/s for 3 s, parked 3 s (sigma 0.1 m ranges at 40 Hz per anchor): each
+    restart switches to the driving model within 1.0 s (the displacement allowance took
+    1.5-1.9 s, 0.3 m behind), the tag is never parked mid-drive, it parks within 2 s of
+    each stop, and the errors against the generator's truth are those of the driving
+    model while it drives (0.04 m) and of the parked model while parked."""
+    anchors = {"A": (0.0, 0.0, 0.0), "B": (8.0, 0.0, 0.0), "C": (0.0, 8.0, 0.0),
+               "D": (8.0, 8.0, 0.0)}
+    dt = 1.0 / 160.0
+    t = np.arange(0.0, 16.0, dt)
+    drives = [(3.0, 7.0, 0.15), (10.0, 13.0, 0.25)]
+    speed = np.zeros_like(t)
+    for a, b, v in drives:
+        speed[(t >= a) & (t < b)] = v
+    yaw = 0.25 * np.cumsum(speed) * dt
+    step = np.stack([np.cos(yaw), np.sin(yaw)], axis=1) * (speed * dt)[:, None]
+    tag = np.array([2.0, 2.5]) + np.vstack([[0.0, 0.0], np.cumsum(step[:-1], axis=0)])
+    pos = {k: np.tile(np.array(v[:2]), (len(t), 1)) for k, v in anchors.items()}
+    pos["T"] = tag
+    noise = np.random.default_rng(11).normal(0.0, 0.1, len(t))
+    ranges = _ranges(pos, [(a, "T") for a in anchors], t, noise=noise)
+    nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [TrackerNode("T")]
+    est = [e for e in track(nodes, ranges, NS // 10, config=TrackerConfig(bias="none"))
+           if e.positions_xy]
+    te = np.array([e.t_ns / NS for e in est])
+    moving = np.array([e.moving["T"] for e in est])
+    truth = np.stack([np.interp(te, t, tag[:, 0]), np.interp(te, t, tag[:, 1])], axis=1)
+    err = np.hypot(*(np.stack([e.positions_xy["T"] for e in est]) - truth).T)
+    driving = np.zeros(len(te), dtype=bool)
+    for a, b, _ in drives:
+        w = (te >= a) & (te < b)
+        first = te[w & moving]
+        assert len(first) and first[0] - a <= 1.0
+        assert moving[w & (te >= first[0])].all()       # not parked mid-drive
+        assert not moving[(te >= b + 2.0) & (te < b + 3.0)].any()
+        driving |= w & (te >= a + 1.0)
+    assert float(np.sqrt(np.mean(err[driving] ** 2))) < 0.06
+    parked = ~moving & (te > 2.0)
+    assert float(np.sqrt(np.mean(err[parked] ** 2))) < 0.04
+
+
 def test_known_lever_arm_with_heading_outputs_body_origin() -> None:
     """A turning robot with a 0.14 m lever arm and a known heading: the state is the body
     origin (frame 'body'), within 1 cm of the truth on exact ranges."""

@@ -891,14 +891,16 @@ class RangeTracker:
             v_floor = self.cfg.stop_speed_m_s
             parked = free & ~self.moving & ~start
             if parked.any():
-                w = t_all >= now - int(self.cfg.start_window_s * NS)
+                # (gated ranges left out: a parked node's NLOS ranges would lever the
+                # fit; a node whose ranges are mostly gated starts by the test above)
+                w = (t_all >= now - int(self.cfg.start_window_s * NS)) & ~gated
                 v, cov, ok = self._velocity_fit(parked, t_all[w], ia[w], ib[w], z[w])
                 chi2 = _chi2_2d(v, cov)
                 start |= ok & (chi2 > START_CHI2) & (np.hypot(v[:, 0], v[:, 1]) > 2.0 * v_floor)
             settled = free & self.moving & (now - self._moving_since_ns
                                             >= int(self.cfg.stop_after_s * NS))
             if settled.any():
-                w = t_all >= now - int(self.cfg.stop_after_s * NS)
+                w = (t_all >= now - int(self.cfg.stop_after_s * NS)) & ~gated
                 v, cov, ok = self._velocity_fit(settled, t_all[w], ia[w], ib[w], z[w])
                 sig_v = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 1], 0.0))
                 # parked when the fitted speed is below stop_speed + 2 sigma, and the fit

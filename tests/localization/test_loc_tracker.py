@@ -107,7 +107,7 @@ def test_slow_driving_tag_is_not_parked_and_a_parked_one_is() -> None:
 
 
 def test_slow_drive_with_stops_switches_within_a_second() -> None:
-    """Four anchors, a tag parked 3 s, driving 0.15 m/s for 4 s (turning), parked 3 s,
+    """Four anchors, a tag parked 4 s, driving 0.15 m/s for 4 s (turning), parked 3 s,
     driving 0.25 m/s for 3 s, parked 3 s (sigma 0.1 m ranges at 40 Hz per anchor): each
     restart switches to the driving model within 1.0 s (the displacement allowance took
     1.5-1.9 s, 0.3 m behind), the tag is never parked mid-drive, it parks within 2 s of
@@ -116,8 +116,8 @@ def test_slow_drive_with_stops_switches_within_a_second() -> None:
     anchors = {"A": (0.0, 0.0, 0.0), "B": (8.0, 0.0, 0.0), "C": (0.0, 8.0, 0.0),
                "D": (8.0, 8.0, 0.0)}
     dt = 1.0 / 160.0
-    t = np.arange(0.0, 16.0, dt)
-    drives = [(3.0, 7.0, 0.15), (10.0, 13.0, 0.25)]
+    t = np.arange(0.0, 17.0, dt)
+    drives = [(4.0, 8.0, 0.15), (11.0, 14.0, 0.25)]
     speed = np.zeros_like(t)
     for a, b, v in drives:
         speed[(t >= a) & (t < b)] = v

@@ -313,7 +313,7 @@ class RangeTracker:
         self._since_sigma = 0
         self._log = _RangeLog()
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
-        self._moving_since_ns = np.full(len(nodes), -(2**62), dtype=np.int64)
+        self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
         self._graph_cache = WindowGraphCache(len(nodes), [i for i, n in enumerate(nodes)
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
@@ -719,7 +719,7 @@ class RangeTracker:
             self.P[p, p] += 1.0
             if self.vel_idx[i, 0] >= 0 and self.cfg.motion != "static":
                 self.moving[i] = True
-                self._moving_since_ns[i] = self.t_ns if self.t_ns is not None else 0
+                self._history[i].clear()
                 v = self.vel_idx[i]
                 self.P[v, v] += 0.3**2
             self._gated_run[i] = 0
@@ -897,20 +897,36 @@ class RangeTracker:
                 v, cov, ok = self._velocity_fit(parked, t_all[w], ia[w], ib[w], z[w])
                 chi2 = _chi2_2d(v, cov)
                 start |= ok & (chi2 > START_CHI2) & (np.hypot(v[:, 0], v[:, 1]) > 2.0 * v_floor)
-            settled = free & self.moving & (now - self._moving_since_ns
-                                            >= int(self.cfg.stop_after_s * NS))
-            if settled.any():
-                w = (t_all >= now - int(self.cfg.stop_after_s * NS)) & ~gated
-                v, cov, ok = self._velocity_fit(settled, t_all[w], ia[w], ib[w], z[w])
-                sig_v = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 1], 0.0))
-                # parked when the fitted speed is below stop_speed + 2 sigma, and the fit
-                # is precise enough (sigma <= 2 stop_speed) that a drive at 0.2 m/s cannot
-                # pass
-                stop = ok & (sig_v <= 2.0 * v_floor) & (np.hypot(v[:, 0], v[:, 1])
-                                                   < v_floor + 2.0 * sig_v)
+        # parking needs two tests to agree: the node's estimate moved less than
+        # stop_speed * T + 3 sigma over the last T = stop_after_s (capped at twice the
+        # range sigma), and the velocity fitted to its ranges over T is below stop_speed +
+        # 2 sigma_v (sigma_v <= 2 stop_speed): either alone parks slow drives (the first
+        # at 0.2 m/s on a single tag, the second on teams driving circles without anchors)
+        disp = np.zeros(n, dtype=bool)
+        sig: list[np.ndarray] | None = None
+        horizon_park = now - int(self.cfg.stop_after_s * NS)
+        for i in np.flatnonzero(free & self.moving):
+            hist = self._history[i]
+            hist.append((now, self.x[self.pos_idx[i]].copy()))
+            while len(hist) > 1 and hist[1][0] <= horizon_park:
+                hist.popleft()
+            if hist[0][0] > horizon_park:
+                continue
+            if sig is None:
+                sig = self._sigmas()
+            jitter = min(3.0 * math.sqrt(2.0) * float(np.max(sig[i])), 2.0 * self.sigma_m)
+            moved = float(np.linalg.norm(hist[-1][1] - hist[0][1]))
+            disp[i] = moved < self.cfg.stop_speed_m_s * self.cfg.stop_after_s + jitter
+        if disp.any():
+            v_floor = self.cfg.stop_speed_m_s
+            w = (t_all >= horizon_park) & ~gated
+            v, cov, ok = self._velocity_fit(disp, t_all[w], ia[w], ib[w], z[w])
+            sig_v = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 1], 0.0))
+            stop = disp & ok & (sig_v <= 2.0 * v_floor) & (np.hypot(v[:, 0], v[:, 1])
+                                                            < v_floor + 2.0 * sig_v)
         for i in np.flatnonzero(start):
             self.moving[i] = True
-            self._moving_since_ns[i] = now
+            self._history[i].clear()
             vi = self.vel_idx[i]
             self.P[vi, vi] += 0.3**2
         for i in np.flatnonzero(stop):
@@ -920,6 +936,7 @@ class RangeTracker:
             self.P[vi, :] = 0.0
             self.P[:, vi] = 0.0
             self.P[vi, vi] = 1e-6
+            self._history[i].clear()
 
     def _velocity_fit(self, cand: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
                       z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -29,8 +29,10 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    look like a velocity): a parked node starts moving when v = 0 fails a chi-square(2)
    test over ``start_window_s`` and |v| > 2 ``stop_speed_m_s``, or when its gated fraction
    over ``motion_window_s`` exceeds ``move_fraction`` (velocity covariance opened); a
-   node driving for at least ``stop_after_s`` parks when the velocity fitted over that
-   window is below ``stop_speed_m_s`` + 2 sigma_v (sigma_v at most 2 ``stop_speed_m_s``).
+   driving node parks when two tests agree over the last ``stop_after_s``: its estimate
+   moved less than ``stop_speed_m_s * stop_after_s`` + 3 sigma (capped at twice the range
+   sigma), and the fitted velocity is below ``stop_speed_m_s`` + 2 sigma_v (sigma_v at
+   most 2 ``stop_speed_m_s``).
 7. **Report health** (:mod:`covis.localization.tracker_health`): LOCALIZED only when the
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
    pass the median-NIS chi-square test (limit scaled by ``nis_factor``) and every range
@@ -142,10 +144,11 @@ class TrackerConfig(BaseModel):
         "window of the velocity fit that wakes a parked node (parked -> driving when "
         "v = 0 fails its chi-square(2) test at 1e-3 and |v| > 2 stop_speed_m_s)"))
     stop_speed_m_s: float = Field(default=0.04, ge=0)
-    stop_after_s: float = Field(default=2.0, gt=0, description=(
-        "window of the velocity fit that parks a driving node (and the shortest drive; "
-        "at most window_s of ranges are kept): parked when |v| < stop_speed_m_s + "
-        "2 sigma_v with sigma_v <= 2 stop_speed_m_s"))
+    stop_after_s: float = Field(default=1.5, gt=0, description=(
+        "window of the two parking tests (and the shortest drive; at most window_s of "
+        "ranges are kept): the estimate moved less than stop_speed_m_s * stop_after_s + "
+        "3 sigma, and the fitted |v| < stop_speed_m_s + 2 sigma_v (sigma_v <= 2 "
+        "stop_speed_m_s)"))
     bias: Literal["common", "per_node", "per_pair", "none"] = "common"
     bias_prior_m: float = 0.0
     bias_prior_sigma_m: float = Field(default=0.5, gt=0)
@@ -872,7 +875,8 @@ class RangeTracker:
         Both directions test a velocity fitted to the node's own recent ranges (the others
         held at their estimates): a per-pair range offset that is constant while parked
         cannot look like a velocity, so the test can be tight without parking a slow
-        drive or waking a parked node with biased pairs."""
+        drive or waking a parked node with biased pairs.  Parking also needs the
+        displacement test of the node's estimate (below)."""
         if self.cfg.motion != "adaptive" or self.t_ns is None:
             return
         now = self.t_ns

@@ -106,20 +106,20 @@ def test_slow_driving_tag_is_not_parked_and_a_parked_one_is() -> None:
     assert not est[-1].moving["T"]
 
 
-def test_slow_drive_with_stops_switches_within_a_second() -> None:
-    """Four anchors, a tag parked 4 s, driving 0.15 m/s for 4 s (turning), parked 3 s,
-    driving 0.25 m/s for 3 s, parked 3 s (sigma 0.1 m ranges at 40 Hz per anchor): each
-    restart switches to the driving model within 1.0 s (the displacement allowance took
-    1.5-1.9 s, 0.3 m behind), the tag is never parked mid-drive, it parks within 2 s of
-    each stop, and the errors against the generator's truth are those of the driving
-    model while it drives (0.04 m) and of the parked model while parked."""
+_DRIVES = [(4.0, 8.0, 0.15), (11.0, 14.0, 0.25)]
+
+
+def _slow_drive_with_stops() -> tuple[list[TrackerNode], list[RangeSample], np.ndarray,
+                                      np.ndarray]:
+    """Four anchors and a tag parked 4 s, driving 0.15 m/s for 4 s (turning), parked 3 s,
+    driving 0.25 m/s for 3 s, parked 3 s (sigma 0.1 m ranges at 40 Hz per anchor): the
+    nodes, the ranges, the generator's stamps and tag positions."""
     anchors = {"A": (0.0, 0.0, 0.0), "B": (8.0, 0.0, 0.0), "C": (0.0, 8.0, 0.0),
                "D": (8.0, 8.0, 0.0)}
     dt = 1.0 / 160.0
     t = np.arange(0.0, 17.0, dt)
-    drives = [(4.0, 8.0, 0.15), (11.0, 14.0, 0.25)]
     speed = np.zeros_like(t)
-    for a, b, v in drives:
+    for a, b, v in _DRIVES:
         speed[(t >= a) & (t < b)] = v
     yaw = 0.25 * np.cumsum(speed) * dt
     step = np.stack([np.cos(yaw), np.sin(yaw)], axis=1) * (speed * dt)[:, None]
@@ -129,6 +129,16 @@ def test_slow_drive_with_stops_switches_within_a_second() -> None:
     noise = np.random.default_rng(11).normal(0.0, 0.1, len(t))
     ranges = _ranges(pos, [(a, "T") for a in anchors], t, noise=noise)
     nodes = [TrackerNode(k, v, 0.001) for k, v in anchors.items()] + [TrackerNode("T")]
+    return nodes, ranges, t, tag
+
+
+def test_slow_drive_with_stops_switches_within_a_second() -> None:
+    """The slow drive with stops (:func:`_slow_drive_with_stops`): each restart switches
+    to the driving model within 1.0 s (the displacement allowance took 1.5-1.9 s, 0.3 m
+    behind), the tag is never parked mid-drive, it parks within 2 s of each stop, and the
+    errors against the generator's truth are those of the driving model while it drives
+    (0.04 m) and of the parked model while parked."""
+    nodes, ranges, t, tag = _slow_drive_with_stops()
     est = [e for e in track(nodes, ranges, NS // 10, config=TrackerConfig(bias="none"))
            if e.positions_xy]
     te = np.array([e.t_ns / NS for e in est])
@@ -136,7 +146,7 @@ def test_slow_drive_with_stops_switches_within_a_second() -> None:
     truth = np.stack([np.interp(te, t, tag[:, 0]), np.interp(te, t, tag[:, 1])], axis=1)
     err = np.hypot(*(np.stack([e.positions_xy["T"] for e in est]) - truth).T)
     driving = np.zeros(len(te), dtype=bool)
-    for a, b, _ in drives:
+    for a, b, _ in _DRIVES:
         w = (te >= a) & (te < b)
         first = te[w & moving]
         assert len(first) and first[0] - a <= 1.0
@@ -146,6 +156,90 @@ def test_slow_drive_with_stops_switches_within_a_second() -> None:
     assert float(np.sqrt(np.mean(err[driving] ** 2))) < 0.06
     parked = ~moving & (te > 2.0)
     assert float(np.sqrt(np.mean(err[parked] ** 2))) < 0.04
+
+
+def _velocity_fit_reference(tr: RangeTracker, cand: np.ndarray, t: np.ndarray,
+                            ia: np.ndarray, ib: np.ndarray, z: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The motion switch's velocity fit written plainly (full 4x4 normal matrices summed
+    range by range, numpy's condition number, solve and inverse): three Huber
+    Gauss-Newton steps of p + v tau per candidate node, the other ends at their
+    estimates."""
+    n = len(tr.nodes)
+    assert tr.t_ns is not None
+    keep = cand[np.concatenate([ia, ib])]
+    node = np.concatenate([ia, ib])[keep]
+    other = np.concatenate([ib, ia])[keep]
+    tau = (np.concatenate([t, t])[keep] - tr.t_ns) / NS
+    r = np.concatenate([z, z])[keep] - tr._bias_of(node, other)
+    ok = cand & (np.bincount(node, minlength=n) >= 6)
+    q = tr._antenna_xy(other, tau)
+    dz = tr._antenna_z(node) - tr._antenna_z(other)
+    theta = np.zeros((n, 4))
+    theta[:, :2] = tr._antenna_xy(np.arange(n), np.zeros(n))
+    moving = (tr.vel_idx[:, 0] >= 0) & tr.moving
+    theta[moving, 2:] = tr.x[tr.vel_idx[moving]]
+    sigma = tr.cfg.range_sigma_m
+    A = np.zeros((n, 4, 4))
+    for _ in range(3):
+        dxy = theta[node, :2] + theta[node, 2:] * tau[:, None] - q
+        d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
+        J = np.concatenate([dxy / d[:, None], dxy / d[:, None] * tau[:, None]], axis=1)
+        res = r - d
+        w = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12)) / sigma**2
+        A = np.zeros((n, 4, 4))
+        np.add.at(A, node, w[:, None, None] * J[:, :, None] * J[:, None, :])
+        g = np.zeros((n, 4))
+        np.add.at(g, node, w[:, None] * J * res[:, None])
+        A_reg = A + np.eye(4) * 1e-9
+        ok &= np.linalg.cond(A_reg) < 1e12
+        if ok.any():
+            theta[ok] += np.linalg.solve(A_reg[ok], g[ok][:, :, None])[:, :, 0]
+    v = np.where(ok[:, None], theta[:, 2:], 0.0)
+    cov = np.tile(np.eye(2) * 1e6, (n, 1, 1))
+    if ok.any():
+        cov[ok] = np.linalg.inv(A[ok] + np.eye(4) * 1e-9)[:, 2:, 2:]
+    return v, cov, ok
+
+
+def test_velocity_fits_and_switch_decisions_equal_the_plain_fit(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled velocity fit of the motion switch against the plain numpy fit
+    (:func:`_velocity_fit_reference`) at every call on the slow drive with stops (one
+    tag, four anchors) and a 6-node anchor-free team (common offset, 6 s of the synthetic
+    case-4 driving team: several nodes fitted at once, parked and driving): the same
+    valid fits, velocities and covariances to 1e-9, and then the same parked/driving
+    decisions at every epoch when the tracker runs on the plain fit."""
+    from covis.sim.uwb_bag import driving_team
+
+    fast = RangeTracker._velocity_fit
+    calls = []
+
+    def both(self: RangeTracker, *args: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v, cov, ok = fast(self, *args)
+        v_ref, cov_ref, ok_ref = _velocity_fit_reference(self, *args)
+        calls.append(int(ok.sum()))
+        assert np.array_equal(ok, ok_ref)
+        np.testing.assert_allclose(v[ok], v_ref[ok], atol=1e-9)
+        np.testing.assert_allclose(cov[ok], cov_ref[ok], rtol=1e-9, atol=1e-15)
+        return v, cov, ok
+
+    team = driving_team(np.random.default_rng(3), duration_s=12.0, park_s=4.0)
+    names = sorted(team.truth_xy_yaw)[:6]
+    team_ranges = [RangeSample(*r) for r in team.ranges if r[1] in names and r[2] in names]
+    nodes, ranges, _, _ = _slow_drive_with_stops()
+    cases = [(nodes, ranges, TrackerConfig(bias="none")),
+             ([TrackerNode(k) for k in names], team_ranges, TrackerConfig())]
+    for case_nodes, case_ranges, cfg in cases:
+        monkeypatch.setattr(RangeTracker, "_velocity_fit", both)
+        calls.clear()
+        est = track(case_nodes, case_ranges, NS // 10, config=cfg)
+        assert len(calls) >= 20 and sum(calls) >= 40
+        monkeypatch.setattr(RangeTracker, "_velocity_fit", _velocity_fit_reference)
+        est_ref = track(case_nodes, case_ranges, NS // 10, config=cfg)
+        assert [e.moving for e in est] == [e.moving for e in est_ref]
+        assert len({tuple(e.moving.values()) for e in est}) >= 2
 
 
 def test_known_lever_arm_with_heading_outputs_body_origin() -> None:

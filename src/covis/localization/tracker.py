@@ -94,7 +94,11 @@ RUN_GAP = 4
 #: the arrays of state indices (re-mapped when a local update re-lays the state out)
 STATE_INDEX_ATTRS = ("pos_idx", "vel_idx", "bias_idx")
 
-#: period of the parked nodes' displacement test (s)
+#: the prediction updates the columns of the driving nodes' states in place while their
+#: number times this is below the state dimension (else through one transpose copy)
+COLUMN_OP_FACTOR = 4
+
+#: period of the parked nodes' velocity tests (s)
 VELOCITY_CHECK_S = 0.2
 START_CHI2 = 13.8    # chi-square(2) at 1e-3: the parked hypothesis (v = 0) rejected
 
@@ -537,11 +541,17 @@ class RangeTracker:
         if len(mov):
             pi, vi = self.pos_idx[mov].ravel(), self.vel_idx[mov].ravel()
             self.x[pi] += dt * self.x[vi]
-            # F P F^T as two row operations around one transpose copy (a column gather
-            # and scatter of a C-ordered matrix costs several times a row operation)
+            # F P F^T: a row operation, then the same on the columns, either as a column
+            # gather and scatter (a few driving nodes in a large state) or as a row
+            # operation around one transpose copy (a column gather and scatter of a
+            # C-ordered matrix costs several times a row operation; the copy, the whole
+            # matrix)
             self.P[pi, :] += dt * self.P[vi, :]
-            self.P = np.ascontiguousarray(self.P.T)
-            self.P[pi, :] += dt * self.P[vi, :]
+            if len(pi) * COLUMN_OP_FACTOR < self.dim:
+                self.P[:, pi] += dt * self.P[:, vi]
+            else:
+                self.P = np.ascontiguousarray(self.P.T)
+                self.P[pi, :] += dt * self.P[vi, :]
             q = self.cfg.accel_sigma_m_per_s2_sqrt_hz**2
             self.P[pi, pi] += q * dt**3 / 3.0
             self.P[pi, vi] += q * dt**2 / 2.0
@@ -947,55 +957,51 @@ class RangeTracker:
         """Each candidate node's (``cand``, a mask) position and velocity re-solved from
         the given ranges alone (all nodes at once): the others held at their estimates at
         each range's stamp, node i at p + v tau; three Huber Gauss-Newton steps from its
-        estimate with the configured (not the adapted) range sigma.
+        estimate with the configured (not the adapted) range sigma (the compiled kernel
+        :func:`covis.localization._velocity_jit.velocity_fit`).
 
         Returns the velocities (n, 2), their covariances (n, 2, 2) and which fits are
         valid (at least 6 ranges, a regular normal matrix)."""
+        from covis.localization._velocity_jit import velocity_fit
+
         n = len(self.nodes)
         assert self.t_ns is not None
+        v_out = np.zeros((n, 2))
+        cov_out = np.zeros((n, 2, 2))
+        cov_out[:, 0, 0] = cov_out[:, 1, 1] = 1e6
+        ok = np.zeros(n, dtype=bool)
         both = np.concatenate([ia, ib])
-        keep = cand[both]
+        cnt = np.bincount(both[cand[both]], minlength=n)
+        fit = cand & (cnt >= 6)
+        if not fit.any():
+            return v_out, cov_out, ok
+        keep = fit[both]
         node = both[keep]
         other = np.concatenate([ib, ia])[keep]
         tau = (np.concatenate([t, t])[keep] - self.t_ns) / NS
-        zz = np.concatenate([z, z])[keep]
-        cnt = np.bincount(node, minlength=n)
-        ok = cand & (cnt >= 6)
-        v_out = np.zeros((n, 2))
-        cov_out = np.tile(np.eye(2) * 1e6, (n, 1, 1))
-        if not ok.any():
-            return v_out, cov_out, np.zeros(n, dtype=bool)
-        q = self._antenna_xy(other, tau)
+        r = np.concatenate([z, z])[keep] - self._bias_of(node, other)
+        # the other ends at each range's stamp: antenna now + velocity tau
+        every = np.arange(n)
+        ant = self._antenna_xy(every, np.zeros(n))
+        has_v = (self.vel_idx[:, 0] >= 0)[:, None]
+        vel = np.where(has_v, self.x[np.maximum(self.vel_idx, 0)], 0.0)
+        qx = ant[other, 0] + vel[other, 0] * tau
+        qy = ant[other, 1] + vel[other, 1] * tau
         dz = self._antenna_z(node) - self._antenna_z(other)
-        r = zz - self._bias_of(node, other)
-        # unknowns per node: p (antenna at now) and v
-        theta = np.zeros((n, 4))
-        theta[:, :2] = self._antenna_xy(np.arange(n), np.zeros(n))
-        vel_ok = (self.vel_idx[:, 0] >= 0) & self.moving
-        theta[vel_ok, 2:] = self.x[self.vel_idx[vel_ok]]
-        sigma = self.cfg.range_sigma_m
-        A = np.zeros((n, 4, 4))
-        for _ in range(3):
-            pk = theta[node, :2] + theta[node, 2:] * tau[:, None]
-            dxy = pk - q
-            d = np.maximum(np.sqrt(np.sum(dxy**2, axis=1) + dz**2), 1e-6)
-            u = dxy / d[:, None]
-            J = np.concatenate([u, u * tau[:, None]], axis=1)       # (m, 4)
-            res = r - d
-            wgt = np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(res), 1e-12)) / sigma**2
-            A = np.zeros((n, 4, 4))
-            np.add.at(A, node, (wgt[:, None, None] * J[:, :, None] * J[:, None, :]))
-            g = np.zeros((n, 4))
-            np.add.at(g, node, wgt[:, None] * J * res[:, None])
-            A_reg = A + np.eye(4) * 1e-9
-            good = ok & (np.linalg.cond(A_reg) < 1e12)
-            ok = good
-            if not ok.any():
-                return v_out, cov_out, ok
-            theta[ok] += np.linalg.solve(A_reg[ok], g[ok][:, :, None])[:, :, 0]
-        cov = np.linalg.inv(A[ok] + np.eye(4) * 1e-9)[:, 2:, 2:]
-        v_out[ok] = theta[ok, 2:]
-        cov_out[ok] = cov
+        ids = np.flatnonzero(fit)             # the fitted nodes
+        local = np.zeros(n, dtype=np.int64)
+        local[ids] = np.arange(len(ids))
+        # unknowns per node: p (antenna at now) and v (0 while parked)
+        theta = np.zeros((len(ids), 4))
+        theta[:, :2] = ant[ids]
+        vel_ok = self.moving[ids]
+        theta[vel_ok, 2:] = vel[ids[vel_ok]]
+        cov, live = velocity_fit(local[node], tau, qx, qy, dz * dz, r, theta,
+                                 float(self.cfg.range_sigma_m), 3)
+        ids = ids[live]
+        ok[ids] = True
+        v_out[ids] = theta[live, 2:]
+        cov_out[ids] = cov[live]
         return v_out, cov_out, ok
 
     # ---- output -------------------------------------------------------------------

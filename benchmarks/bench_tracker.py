@@ -37,7 +37,8 @@ Protocol.
    recording time).  Baseline: the per-epoch solver on the same ranges (20 nodes); for
    200 nodes the tracker's default local (Schmidt) update against the dense filter on the
    same ranges (time and aligned RMSE after 1 s); the one-off load of the local update's
-   compiled kernels is done before the timed runs and reported apart.  Load average
+   and the motion switch's compiled kernels is done before the 200-node runs and reported
+   apart (the 20-node runs pay the motion switch's in their first run).  Load average
    reported with the numbers.
 """
 
@@ -607,8 +608,10 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     # the timed runs, reported apart
     tic = time.process_time()
     from covis.localization._schmidt_jit import warm_up
+    from covis.localization._velocity_jit import warm_up as warm_up_velocity
 
     warm_up()
+    warm_up_velocity()
     speed200["kernel_warm_up_cpu_s"] = time.process_time() - tic
     for duration in (3.0, 10.0):
         p200, big = _knn_ranges(rng, 200, 10, 10.0, duration)

@@ -163,8 +163,8 @@ def _velocity_fit_reference(tr: RangeTracker, cand: np.ndarray, t: np.ndarray,
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The motion switch's velocity fit written plainly (full 4x4 normal matrices summed
     range by range, numpy's condition number, solve and inverse): three Huber
-    Gauss-Newton steps of p + v tau per candidate node, the other ends at their
-    estimates."""
+    Gauss-Newton steps of p + v tau per candidate node, the other ends where the tracker
+    puts them (``_other_ends``)."""
     n = len(tr.nodes)
     assert tr.t_ns is not None
     keep = cand[np.concatenate([ia, ib])]
@@ -173,7 +173,7 @@ def _velocity_fit_reference(tr: RangeTracker, cand: np.ndarray, t: np.ndarray,
     tau = (np.concatenate([t, t])[keep] - tr.t_ns) / NS
     r = np.concatenate([z, z])[keep] - tr._bias_of(node, other)
     ok = cand & (np.bincount(node, minlength=n) >= 6)
-    q = tr._antenna_xy(other, tau)
+    q = np.stack(tr._other_ends(other, np.concatenate([t, t])[keep]), axis=1)
     dz = tr._antenna_z(node) - tr._antenna_z(other)
     theta = np.zeros((n, 4))
     theta[:, :2] = tr._antenna_xy(np.arange(n), np.zeros(n))

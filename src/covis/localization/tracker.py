@@ -321,6 +321,8 @@ class RangeTracker:
         self._log = _RangeLog()
         self._gated_run = np.zeros(len(nodes), dtype=np.int64)
         self._history: list[deque[tuple[int, np.ndarray]]] = [deque() for _ in nodes]
+        # (stamp, every node's antenna position estimate (n, 2)) at each mode switch
+        self._track_log: deque[tuple[int, np.ndarray]] = deque()
         self._graph_cache = WindowGraphCache(len(nodes), [i for i, n in enumerate(nodes)
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
@@ -891,6 +893,9 @@ class RangeTracker:
             return
         now = self.t_ns
         n = len(self.nodes)
+        self._track_log.append((now, self._antenna_xy(np.arange(n), np.zeros(n))))
+        while self._track_log and self._track_log[0][0] < now - int(self.cfg.window_s * NS):
+            self._track_log.popleft()
         t_all, ia, ib, _, gated, z = self._log.since(now - int(self.cfg.window_s * NS))
         recent = t_all >= now - int(self.cfg.motion_window_s * NS)
         cnt = np.bincount(ia[recent], minlength=n) + np.bincount(ib[recent], minlength=n)
@@ -952,13 +957,44 @@ class RangeTracker:
             self.P[vi, vi] = 1e-6
             self._history[i].clear()
 
+    def _other_ends(self, other: np.ndarray, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Antenna positions (x, y) of nodes ``other`` at stamps ``t_ns`` (<= now) for the
+        velocity fits: a parked node or an anchor at its estimate; a driving node at its
+        estimates along its recent track (linear between the estimates recorded at each
+        mode switch, the last one now), its straight extrapolation back from now only
+        before that track starts.  A turning neighbour's extrapolated past errs by
+        a tau^2 / 2 (5 cm after 1 s on a 1.3 m circle at 0.35 m/s), which the fit read as
+        a velocity of the tested node: parked nodes of a driving team woke and drivers
+        parked mid-drive."""
+        assert self.t_ns is not None
+        n = len(self.nodes)
+        tau = (t_ns - self.t_ns) / NS
+        ant = self._antenna_xy(np.arange(n), np.zeros(n))
+        has_v = (self.vel_idx[:, 0] >= 0)[:, None]
+        vel = np.where(has_v, self.x[np.maximum(self.vel_idx, 0)], 0.0)
+        qx = ant[other, 0] + vel[other, 0] * tau
+        qy = ant[other, 1] + vel[other, 1] * tau
+        drv = np.flatnonzero((self.moving & (self.vel_idx[:, 0] >= 0))[other])
+        if len(drv) and len(self._track_log) >= 2:
+            tl = np.array([e[0] for e in self._track_log], dtype=np.int64)
+            xl = np.stack([e[1] for e in self._track_log])           # (L, n, 2)
+            ts, od = t_ns[drv], other[drv]
+            on = (ts >= tl[0]) & (ts <= tl[-1])
+            drv, ts, od = drv[on], ts[on], od[on]
+            j = np.clip(np.searchsorted(tl, ts, side="right"), 1, len(tl) - 1)
+            frac = np.clip((ts - tl[j - 1]) / np.maximum(tl[j] - tl[j - 1], 1), 0.0, 1.0)
+            pos = xl[j - 1, od] + frac[:, None] * (xl[j, od] - xl[j - 1, od])
+            qx[drv] = pos[:, 0]
+            qy[drv] = pos[:, 1]
+        return qx, qy
+
     def _velocity_fit(self, cand: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
                       z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each candidate node's (``cand``, a mask) position and velocity re-solved from
         the given ranges alone (all nodes at once): the others held at their estimates at
-        each range's stamp, node i at p + v tau; three Huber Gauss-Newton steps from its
-        estimate with the configured (not the adapted) range sigma (the compiled kernel
-        :func:`covis.localization._velocity_jit.velocity_fit`).
+        each range's stamp (:meth:`_other_ends`), node i at p + v tau; three Huber
+        Gauss-Newton steps from its estimate with the configured (not the adapted) range
+        sigma (the compiled kernel :func:`covis.localization._velocity_jit.velocity_fit`).
 
         Returns the velocities (n, 2), their covariances (n, 2, 2) and which fits are
         valid (at least 6 ranges, a regular normal matrix)."""
@@ -980,13 +1016,10 @@ class RangeTracker:
         other = np.concatenate([ib, ia])[keep]
         tau = (np.concatenate([t, t])[keep] - self.t_ns) / NS
         r = np.concatenate([z, z])[keep] - self._bias_of(node, other)
-        # the other ends at each range's stamp: antenna now + velocity tau
-        every = np.arange(n)
-        ant = self._antenna_xy(every, np.zeros(n))
+        ant = self._antenna_xy(np.arange(n), np.zeros(n))
         has_v = (self.vel_idx[:, 0] >= 0)[:, None]
         vel = np.where(has_v, self.x[np.maximum(self.vel_idx, 0)], 0.0)
-        qx = ant[other, 0] + vel[other, 0] * tau
-        qy = ant[other, 1] + vel[other, 1] * tau
+        qx, qy = self._other_ends(other, np.concatenate([t, t])[keep])
         dz = self._antenna_z(node) - self._antenna_z(other)
         ids = np.flatnonzero(fit)             # the fitted nodes
         local = np.zeros(n, dtype=np.int64)

@@ -941,8 +941,11 @@ class RangeTracker:
             w = (t_all >= horizon_park) & ~gated
             v, cov, ok = self._velocity_fit(disp, t_all[w], ia[w], ib[w], z[w])
             sig_v = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 1], 0.0))
-            stop = disp & ok & (sig_v <= 2.0 * v_floor) & (np.hypot(v[:, 0], v[:, 1])
-                                                            < v_floor + 2.0 * sig_v)
+            # a fit too uncertain to tell (sigma_v > 2 stop_speed: a node at the edge of
+            # a small team, all its neighbours to one side) does not veto the parking:
+            # such a node stayed in the driving model for good
+            informative = ok & (sig_v <= 2.0 * v_floor)
+            stop = disp & (~informative | (np.hypot(v[:, 0], v[:, 1]) < v_floor + 2.0 * sig_v))
         for i in np.flatnonzero(start):
             self.moving[i] = True
             self._history[i].clear()

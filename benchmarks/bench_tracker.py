@@ -37,7 +37,8 @@ Protocol.
    recording time).  Baseline: the per-epoch solver on the same ranges (20 nodes); for
    200 nodes the tracker's default local (Schmidt) update against the dense filter on the
    same ranges (time and aligned RMSE after 1 s); the one-off load of the local update's
-   compiled kernels is done before the timed runs and reported apart.  Load average
+   and the motion switch's compiled kernels is done before the 200-node runs and reported
+   apart (the 20-node runs pay the motion switch's in their first run).  Load average
    reported with the numbers.
 """
 
@@ -390,6 +391,15 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                      "pass": r_tr < target and ratio <= 0.7})
         rows.append({"task": f"case2 {layout} localized fraction", "value": frac,
                      "unit": "", "target": ">= 0.9", "pass": frac >= 0.9})
+        # the same config with the parked/driving switch (the library default) instead of
+        # ``motion: moving``: does the switch still cost accuracy on slow-driving tags?
+        est_ad = track(nodes, ranges, EPOCH_NS, config=cfg.model_copy(
+            update={"motion": "adaptive"}))
+        r_ad = _rms(errors(_est_rows(est_ad)))
+        parked = sum(not e.moving.get(n, True) for e in est_ad for n in truth_topics)
+        rows.append({"task": f"case2 {layout} tracker, motion: adaptive", "value": r_ad,
+                     "unit": "m RMSE", "baseline": r_tr, "ratio": r_ad / r_tr,
+                     "target": "~ motion: moving", "pass": r_ad <= 1.05 * r_tr})
         last = est[-1]
         summary[f"case2_{layout}"] = {
             "rmse_m": r_tr, "baseline_multilateration_rmse_m": r_base,
@@ -400,6 +410,7 @@ def bench_case2(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
             "ranges": len(ranges),
             "baseline_quoted_m": 0.21 if layout == "outside" else 0.18,
             "baseline_variants_rmse_m": variant_rmse, "pair_residuals": resid,
+            "adaptive_rmse_m": r_ad, "adaptive_tag_epochs_parked": parked,
         }
 
 
@@ -597,8 +608,10 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     # the timed runs, reported apart
     tic = time.process_time()
     from covis.localization._schmidt_jit import warm_up
+    from covis.localization._velocity_jit import warm_up as warm_up_velocity
 
     warm_up()
+    warm_up_velocity()
     speed200["kernel_warm_up_cpu_s"] = time.process_time() - tic
     for duration in (3.0, 10.0):
         p200, big = _knn_ranges(rng, 200, 10, 10.0, duration)

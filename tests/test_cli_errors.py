@@ -45,6 +45,21 @@ def _scenario(tmp: Path, **over: object) -> Path:
     return path
 
 
+def _demo_config(tmp: Path, mav0: dict[str, float] | None = None,
+                 ugv0: dict[str, float] | None = None) -> Path:
+    """A default ``covis demo`` config.resolved.yaml with mav0/ugv0 moved."""
+    from covis.sim.demo_config import demo_config
+    from covis.sim.scenario import default_scenario
+
+    data = demo_config(default_scenario(0), seed=0).resolved()
+    data["scenario"]["mavs"][0].update(mav0 or {})
+    data["scenario"]["ugvs"][0].update(ugv0 or {})
+    data.pop("team")
+    path = tmp / "config.resolved.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def _binary(tmp: Path) -> Path:
     path = tmp / "config.bin"
     path.write_bytes(bytes(range(256)) * 4)
@@ -172,6 +187,19 @@ CASES = [
          lambda t: ["--config", str(_write_yaml(t, {"seed": 0, "scenario": {"ugvs": []},
                                                     "mision": {}})), "--out", str(t / OUT)],
          "mision: unknown key (did you mean 'mission'?)"),
+    # a start layout the mission cannot recover from: refused before the run
+    Case("demo --config MAV inside a box",
+         lambda t: ["--config", str(_demo_config(t, mav0={"x": 5.5, "y": 0.0})),
+                    "--out", str(t / OUT)],
+         "config.resolved.yaml: scenario.mavs[0]: MAV 'mav0' starts inside (or within 0.25 m "
+         "of) obstacles[0]"),
+    Case("demo --config MAVs inside each other",
+         lambda t: ["--config", str(_demo_config(t, mav0={"x": 3.5, "y": -1.0})),
+                    "--out", str(t / OUT)],
+         "scenario.mavs[1]: 'mav0' and 'mav1' start 0.20 m apart, inside each other"),
+    Case("demo --config UGV outside the room",
+         lambda t: ["--config", str(_demo_config(t, ugv0={"x": -9.0})), "--out", str(t / OUT)],
+         "scenario.ugvs[0]: 'ugv0' at (-9, 0) starts outside the room"),
     Case("demo --seed -1", lambda t: ["--seed", "-1", "--out", str(t / OUT)],
          "seed must be a non-negative integer"),
     # covis rigidity

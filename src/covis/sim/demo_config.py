@@ -30,7 +30,7 @@ from covis.sim.mission_driver import (
     mission_config_for,
     team_for,
 )
-from covis.sim.scenario import SimScenario
+from covis.sim.scenario import SimScenario, validate_layout
 
 __all__ = ["QUICK_DRIVER", "DemoConfig", "DemoPlannerConfig", "demo_config", "load_demo_config"]
 
@@ -122,4 +122,6 @@ def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
         raise InputError("differs from the team the scenario's launch layout gives; edit the "
                          "scenario (robots, lidar) instead, or delete the team section",
                          source=src, field="team")
+    validate_layout(cfg.scenario, clearance_m=cfg.planner.options.clearance_m, source=src,
+                    prefix="scenario.")
     return cfg

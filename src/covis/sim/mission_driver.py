@@ -82,6 +82,25 @@ __all__ = ["DriverConfig", "SimRobots", "SimRun", "SimSource", "launch_survey_rn
 log = logging.getLogger(__name__)
 
 
+_WAITS_FOR: dict[MissionPhase, str] = {
+    MissionPhase.WAIT_CONNECTED: "it waits for a connected UWB ranging graph holding every node",
+    MissionPhase.WAIT_RIGID: "it waits for a realization of the ranging graph placing every node",
+    MissionPhase.LOCALIZE: "it waits for the realization to hold for localize_settle_s",
+    MissionPhase.TAKE_OFF: "it waits for every MAV to reach its take-off height (a MAV "
+                           "blocked by an obstacle never does)",
+    MissionPhase.ORIENT: "it waits for the lidar to orient the frames",
+    MissionPhase.CALIBRATE: "it waits for the calibration legs and every robot's pose",
+    MissionPhase.UGV_SCAN: "it waits for the UGV scan sweep and the MAVs at altitude",
+    MissionPhase.BLIND_SPOTS: "it waits for the blind spots",
+    MissionPhase.PLAN: "it waits for the plan",
+    MissionPhase.FLY: "it waits for the plan's makespan to elapse (the clock stops while "
+                      "the localization is degraded)",
+    MissionPhase.MERGE: "it waits for the clouds to merge",
+    MissionPhase.DONE: "done",
+}
+"""What each phase waits for (the reason a run that ran out of time names)."""
+
+
 class DriverConfig(BaseModel):
     """How much the simulator simulates (sensor rates and sizes)."""
 
@@ -400,8 +419,8 @@ class SimSource:
             t_ns = k * round(drv.dt_s * 1e9)       # the stamps: integer ns
             if t > max_time:
                 raise SimulationError(
-                    f"mission did not finish within {max_time:.0f} s of simulated time "
-                    f"(stuck in phase {self.last_phase.value})"
+                    f"mission did not finish within {max_time:g} s of simulated time "
+                    f"(stuck in phase {self.last_phase.value}: {_WAITS_FOR[self.last_phase]})"
                 )
             # 1. Sensors at the current true state.
             # A receiver reports the range, not its noise: no sigma in the messages.

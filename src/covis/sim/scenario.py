@@ -34,6 +34,7 @@ from covis.sim.vio import VioModel
 from covis.sim.world import Box, World
 
 __all__ = [
+    "UGV_RADIUS_M",
     "BoxSpec",
     "SimMav",
     "SimScenario",
@@ -44,6 +45,7 @@ __all__ = [
     "large_scenario",
     "load_scenario",
     "scenario_by_name",
+    "validate_layout",
 ]
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
@@ -204,6 +206,56 @@ class SimScenario(BaseModel):
     def planning_obstacles(self) -> list[dict[str, list[float]]]:
         """Obstacle boxes in the planning scenario's ``{min, max}`` form (walls excluded)."""
         return [{"min": list(b.min_xyz), "max": list(b.max_xyz)} for b in self.boxes]
+
+
+UGV_RADIUS_M = 0.3
+"""The UGV footprint radius (m) the start-layout check keeps free of other robots and boxes."""
+
+
+def validate_layout(scenario: SimScenario, *, clearance_m: float = 0.25,
+                    source: str | None = None, prefix: str = "") -> None:
+    """Start-layout checks a run cannot recover from; ``InputError`` naming the robot.
+
+    - no MAV starts inside (or within ``clearance_m`` of) an obstacle box, no UGV's
+      footprint (``UGV_RADIUS_M``) meets one;
+    - no two robots overlap (MAV ``body_radius_m``, UGV ``UGV_RADIUS_M``);
+    - every robot and static node starts inside the room (when the world has one).
+
+    ``prefix`` is put before the field (``scenario.`` for a demo config).
+    """
+    robots: list[tuple[str, str, np.ndarray, float]] = []   # field, id, xyz, radius
+    for i, u in enumerate(scenario.ugvs):
+        robots.append((f"ugvs[{i}]", u.id, np.array([u.x, u.y, scenario.ground_z]), UGV_RADIUS_M))
+    for j, m in enumerate(scenario.mavs):
+        robots.append((f"mavs[{j}]", m.id, m.start_xyz, m.body_radius_m))
+    kind = {"ugvs": "UGV", "mavs": "MAV"}
+    for field, rid, p, radius in robots:
+        what = kind[field.split("[")[0]]
+        margin = clearance_m if what == "MAV" else radius
+        for k, b in enumerate(scenario.boxes):
+            lo, hi = np.array(b.min_xyz), np.array(b.max_xyz)
+            if np.all((p[:2] >= lo[:2] - margin) & (p[:2] <= hi[:2] + margin)) and \
+                    lo[2] - margin <= p[2] <= hi[2] + margin:
+                raise InputError(f"{what} {rid!r} starts inside (or within {margin:g} m of) "
+                                 f"obstacles[{k}]", source=source, field=prefix + field)
+    for a, (_, ida, pa, ra) in enumerate(robots):
+        for fb, idb, pb, rb in robots[a + 1:]:
+            d = float(np.linalg.norm(pa[:2] - pb[:2]))
+            if d < ra + rb:
+                raise InputError(f"{ida!r} and {idb!r} start {d:.2f} m apart, inside each "
+                                 f"other (radii {ra:g} + {rb:g} m)", source=source,
+                                 field=prefix + fb)
+    if scenario.room_half_size_m is not None:
+        c = np.array(scenario.room_center_xy)
+        half = np.array(scenario.room_half_size_m)
+        nodes = robots + [(f"static_nodes[{i}]", s.id, s.position_xyz, 0.0)
+                          for i, s in enumerate(scenario.static_nodes)]
+        for field, rid, p, radius in nodes:
+            if np.any(np.abs(p[:2] - c) > half - radius):
+                raise InputError(
+                    f"{rid!r} at ({p[0]:g}, {p[1]:g}) starts outside the room "
+                    f"(centre ({c[0]:g}, {c[1]:g}), half size ({half[0]:g}, {half[1]:g}) m)",
+                    source=source, field=prefix + field)
 
 
 def default_scenario(seed: int = 0, **overrides: Any) -> SimScenario:

@@ -285,6 +285,7 @@ def test_bad_input_one_line_exit_2(case: Case, tmp_path: Path,
     assert code == 2, captured
     assert len(lines) == 1, captured.err
     assert lines[0].startswith("covis: error: "), lines[0]
+    assert captured.err.startswith("covis: error: "), repr(captured.err)  # no blank line first
     assert case.needle in lines[0], lines[0]
     assert "Traceback" not in captured.err + captured.out
     assert captured.out == ""

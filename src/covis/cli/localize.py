@@ -38,7 +38,9 @@ def localize_command(
     cfg = load_run_config(config)
     check_out_path(out)
     with Progress(TextColumn("localize"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console, disable=quiet, transient=True) as prog:
+                  TimeElapsedColumn(), console=console, transient=True,
+                  # not on a file/pipe: the bar's last render would stay there as a blank line
+                  disable=quiet or not console.is_terminal) as prog:
         task = prog.add_task("replay", total=1.0)
         summary = run_localize(bag, cfg, out, max_duration_s=max_duration_s,
                              progress=lambda f: prog.update(task, completed=f))

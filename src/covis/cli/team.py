@@ -23,18 +23,55 @@ app.add_typer(team_app, name="team")
 _COVIS = (sys.executable, "-c", "from covis.cli import main; main()")
 
 
-def _stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) -> None:
-    """SIGTERM every child, wait, SIGKILL what is left: no process stays behind."""
-    for c in children:
-        if c.poll() is None:
-            c.send_signal(signal.SIGTERM)
+def _stop_all(children: list[subprocess.Popen[bytes]],
+              timeout_s: float = 10.0) -> tuple[set[int], set[int]]:
+    """SIGTERM every child, wait, SIGKILL what is left: no process stays behind.
+
+    Returns the indices of the children sent SIGTERM (still running at the stop) and of
+    those killed.
+    """
+    stopped = {k for k, c in enumerate(children) if c.poll() is None}
+    for k in stopped:
+        children[k].send_signal(signal.SIGTERM)
+    killed: set[int] = set()
     deadline = time.monotonic() + timeout_s
-    for c in children:
+    for k, c in enumerate(children):
         try:
             c.wait(timeout=max(deadline - time.monotonic(), 0.01))
         except subprocess.TimeoutExpired:
             c.kill()
             c.wait()
+            killed.add(k)
+    return stopped, killed
+
+
+def child_endings(names: list[str], returncodes: list[int], stopped: set[int],
+                  killed: set[int], why: str | None) -> tuple[dict[str, int], dict[str, str]]:
+    """Each child's exit code and how it ended, as the summary reports them.
+
+    A child the parent stopped (SIGTERM) exits as on Ctrl-C (130, or -15 if it had no
+    handler yet); ``why`` is the parent's reason for the stop (``"mission end"``,
+    ``"--duration-s"``) or None for a real interrupt. A normal stop reads 0, "stopped after
+    <why>"; an interrupt keeps 130.
+    """
+    codes: dict[str, int] = {}
+    ended: dict[str, str] = {}
+    for k, (name, rc) in enumerate(zip(names, returncodes, strict=True)):
+        if k in killed:
+            codes[name], ended[name] = rc, f"killed (still running {_STOP_TIMEOUT_S:g} s after SIGTERM)"
+        elif k not in stopped:
+            codes[name], ended[name] = rc, "exited" if rc == 0 else f"exited with {rc}"
+        elif rc in (EXIT_INTERRUPTED, -signal.SIGTERM):
+            if why is None:
+                codes[name], ended[name] = EXIT_INTERRUPTED, "interrupted"
+            else:
+                codes[name], ended[name] = 0, f"stopped after {why}"
+        else:
+            codes[name], ended[name] = rc, f"exited with {rc} when stopped"
+    return codes, ended
+
+
+_STOP_TIMEOUT_S = 10.0
 
 
 @team_app.command("up")
@@ -122,9 +159,11 @@ def team_up_command(
                 break
             time.sleep(0.1)
     finally:
-        _stop_all(children)
+        stopped, killed = _stop_all(children, _STOP_TIMEOUT_S)
+    why = None if stop.hit else "mission end" if finished is not None else "--duration-s"
+    codes, ended = child_endings(names, [c.returncode for c in children], stopped, killed, why)
     print_json({"processes": dict(zip(names, [c.pid for c in children], strict=True)),
-                "exit_codes": dict(zip(names, [c.returncode for c in children], strict=True)),
+                "exit_codes": codes, "ended": ended,
                 "record": str(record) if record else None})
     if stop.hit:
         raise typer.Exit(EXIT_INTERRUPTED)

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from covis.cli._app import app
 from covis.cli._common import user_errors
+
+if TYPE_CHECKING:
+    from covis.evaluation.demo import DemoMetrics
 
 
 @app.command("demo")
@@ -43,7 +49,8 @@ def demo_command(
         scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
         cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
     check_out_dir(check_out_path(out))
-    console = Console(stderr=True)
+    # on a file or a pipe: no 80-column wrapping of the log and summary lines
+    console = Console(stderr=True, soft_wrap=True)
     phases = [p.value for p in PHASE_ORDER]
     with Progress(
         SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(),
@@ -57,27 +64,63 @@ def demo_command(
                     f"λ4={h.rigidity_eigenvalue:.3g}  edges={h.n_edges}")
             bar.update(task, description=o.phase.value, completed=phases.index(o.phase.value),
                        info=info)
-            for e in o.events:
-                bar.console.log(f"phase {e} at t={o.t_s:.1f} s")
 
         def on_file(name: str) -> None:
             bar.update(task, description="writing", info=name)
 
-        outcome = run_demo(cfg.scenario, seed=cfg.seed, out_dir=out, config=cfg,
-                           progress=on_epoch, on_file=on_file)
+        # every phase transition as the mission enters it (before a phase's work, e.g. the
+        # plan), printed without rich's source location
+        handler = _PhaseLog(lambda line: bar.console.print(line, highlight=False))
+        mission_log = logging.getLogger("covis.mission.mission")
+        level = mission_log.level
+        mission_log.addHandler(handler)
+        mission_log.setLevel(logging.INFO)
+        try:
+            outcome = run_demo(cfg.scenario, seed=cfg.seed, out_dir=out, config=cfg,
+                               progress=on_epoch, on_file=on_file)
+        finally:
+            mission_log.removeHandler(handler)
+            mission_log.setLevel(level)
         bar.update(task, description="done", completed=len(phases), info="")
-    out_console = Console()
-    table_rows = outcome.metrics.target_rows()
-    for r in table_rows:
+    out_console = Console(soft_wrap=True)
+    for line in summary_lines(outcome.metrics, out, outcome.files):
+        out_console.print(line, highlight=False)
+
+
+class _PhaseLog(logging.Handler):
+    """The mission's ``phase A -> B`` log records, one line each."""
+
+    def __init__(self, emit_line: Callable[[str], None]) -> None:
+        super().__init__(logging.INFO)
+        self._emit_line = emit_line
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if ": phase " in msg:
+            self._emit_line(msg)
+
+
+def _shown(v: object, fmt: str = ".3g") -> str:
+    if isinstance(v, float):
+        return format(v, fmt) if abs(v) < 1000 else f"{v:.0f}"
+    return "n/a" if v is None else str(v)
+
+
+def summary_lines(metrics: DemoMetrics, out: Path, files: Iterable[str]) -> list[str]:
+    """The closing summary: the targets, the baseline (plan-level and realized) and the
+    runtime (metrics.json's ``runtime_s``)."""
+    lines = []
+    for r in metrics.target_rows():
         verdict = {True: "[green]met[/]", False: "[red]NOT met[/]", None: "n/a"}[r["met"]]
-        v = r["value"]
-        shown = f"{v:.4g}" if isinstance(v, float) else str(v)
-        out_console.print(f"  {r['metric']:<40} {shown:>10}  target {r['target']:<8} {verdict}")
-    m = outcome.metrics
-    out_console.print(
-        f"  baseline FoV violation fraction {m.get('planning.baseline_fov_violation_fraction')}"
-        f", makespan ours {m.get('planning.makespan_s')} s"
-        f" / baseline {m.get('planning.baseline_makespan_s')} s"
-    )
-    out_console.print(f"  runtime {outcome.timings_s['total_s']:.1f} s; wrote {out}/ "
-                      f"({', '.join(sorted(outcome.files))})")
+        lines.append(f"  {r['metric']:<40} {_shown(r['value']):>10}  target {r['target']:<8} "
+                     f"{verdict}")
+    m = metrics
+    lines.append(
+        "  baseline FoV violation fraction: plan "
+        f"{_shown(m.get('planning.baseline_fov_violation_fraction'))}, realized "
+        f"{_shown(m.get('planning.baseline_realized_fov_violation_fraction'))}; makespan ours "
+        f"{_shown(m.get('planning.makespan_s'), '.1f')} s / baseline "
+        f"{_shown(m.get('planning.baseline_makespan_s'), '.1f')} s")
+    lines.append(f"  runtime {float(m.values['runtime_s']):.1f} s; wrote {out}/ "
+                 f"({', '.join(sorted(files))})")
+    return lines

@@ -7,6 +7,7 @@ and only error paths, so the whole table takes a few seconds.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -296,6 +297,9 @@ def test_bad_input_one_line_exit_2(case: Case, tmp_path: Path,
         rows = (out / "positions.csv").read_text().splitlines()
         assert rows[0] == "t,node,x,y,sigma_x_m,sigma_y_m,frame"
         assert all(len(r.split(",")) == 7 for r in rows)
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["complete"] is False
+        assert metrics["error"] in lines[0]
     else:
         assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
 
@@ -312,3 +316,12 @@ def test_typer_usage_errors_are_one_line(argv: list[str],
 def test_help_still_exits_0(capsys: pytest.CaptureFixture[str]) -> None:
     assert _invoke("", ["--help"]) == 0
     assert "localize" in capsys.readouterr().out
+
+
+def test_a_complete_localize_run_says_so(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / OUT
+    assert _invoke("localize", [str(_bag(tmp_path)), "-c", str(_localize_config(tmp_path)),
+                                "-o", str(out), "-q"]) == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is True and metrics["error"] is None

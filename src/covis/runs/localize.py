@@ -83,6 +83,8 @@ def run_localize(
     out_dir = Path(out_dir)
     run = replay_bag(bag, cfg, out_dir, progress=progress, max_duration_s=max_duration_s)
     metrics = localize_metrics(run, lever_arm=cfg.evaluation.lever_arm == "fit")
+    # a replay cut short says so: its scores cover the epochs before the error only
+    metrics = {"complete": run.error is None, "error": run.error, **metrics}
     write_atomic(out_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     write_truth_trajectories(out_dir, run.truth)
     if run.error is not None:

@@ -155,7 +155,7 @@ CASES = [
          lambda t: [str(_scenario(t)), "--out", str(_a_file(t) / "sub")],
          "which is a file, not a folder"),
     Case("plan --seed -1", lambda t: [str(_scenario(t)), "--out", str(t / OUT), "--seed", "-1"],
-         "--seed"),
+         "--seed: must be a non-negative integer, got -1"),
     Case("plan scenario typo",
          lambda t: [str(_scenario(t, limits={"max_speed_m_s": 1.0, "max_accel_m_s2": 0.5,
                                              "turning_radius_m": 0.5, "min_altitude_m": 0.5,
@@ -325,3 +325,21 @@ def test_a_complete_localize_run_says_so(tmp_path: Path,
                                 "-o", str(out), "-q"]) == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"] is True and metrics["error"] is None
+
+
+def test_version_is_the_package_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    assert _invoke("", ["--version"]) == 0
+    assert capsys.readouterr().out == f"covis {version('covis')}\n"
+
+
+def test_help_lists_whole_descriptions_without_rst(capsys: pytest.CaptureFixture[str]) -> None:
+    assert _invoke("", ["--help"]) == 0
+    text = capsys.readouterr().out
+    commands = text.split("Commands:")[1]
+    assert "``" not in commands and "..." not in commands, text
+    assert "Run the whole mission (localize, orient, scan, plan, fly, merge) and write a " \
+           "report." in " ".join(text.split())
+    assert _invoke("demo", ["--help"]) == 0
+    assert "--seed N " in capsys.readouterr().out

@@ -43,7 +43,9 @@ def _load(modules: list[str]) -> typer.Typer:
     for module in modules:
         importlib.import_module(f"covis.cli.{module}")
     from covis.cli._app import app as typer_app
+    from covis.cli._app import full_short_help
 
+    full_short_help(typer_app)
     return typer_app
 
 

@@ -172,7 +172,7 @@ def echo_command(
         None, "--timeout-s", min=0.0, help="stop after this many seconds"),
     *, bus: Any,
 ) -> None:
-    """Print the messages on one topic as YAML documents (``---`` separated)."""
+    """Print the messages on one topic as YAML documents (separated by "---" lines)."""
     import yaml
 
     from covis.runtime.bus import Bus, BusError

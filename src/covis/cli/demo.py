@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 @user_errors
 def demo_command(
     scenario: str | None = typer.Option(None, "--scenario", help="default (the default), large or allround"),
-    seed: str | None = typer.Option(None, "--seed",
+    seed: str | None = typer.Option(None, "--seed", metavar="N",
                                     help="non-negative integer (default 0); same seed, same run"),
     out: Path = typer.Option(Path("out/demo"), "--out", help="output folder"),
     quick: bool = typer.Option(False, "--quick", help="reduced size (fewer points, smaller images)"),

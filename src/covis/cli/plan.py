@@ -17,7 +17,7 @@ from covis.cli._common import print_json, user_errors
 def plan_command(
     scenario: Annotated[Path, typer.Argument(help="Planning scenario (YAML).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")],
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0).")] = 0,
+    seed: Annotated[int, typer.Option("--seed", metavar="N", help="Random seed (>= 0).")] = 0,
     dt: Annotated[float, typer.Option("--dt", help="Sample period (s), at most 0.05.")] = 0.05,
     figures: Annotated[bool, typer.Option("--figures/--no-figures",
                                           help="Write paths/profiles/separation PNGs.")] = True,
@@ -41,6 +41,8 @@ def plan_command(
     from covis.planning.scenario import parse_scenario, validate_scenario
 
     name = str(scenario)
+    if seed < 0:
+        raise InputError(f"must be a non-negative integer, got {seed}", field="--seed")
     if not math.isfinite(dt) or not 0.0 < dt <= 0.05:
         raise InputError(f"must be in (0, 0.05] s, got {dt!r}", field="--dt")
     if out.exists() and not out.is_dir():

@@ -47,3 +47,26 @@ def default_scan_run(seed: int = 0) -> tuple[TeamSpec, Callable[[], Mission], Re
                               rng_rf=streams[2], rng_lidar=streams[3], rng_cam=streams[4],
                               driver=driver))
     return team, fresh_mission, live
+
+
+def run_out_of_time(max_time_s: float) -> BaseException:
+    """Runs the default scene (seed 0, quick sensors) with a simulated-time limit shorter
+    than its mission needs and returns the error the simulator raises at the limit."""
+    from covis.errors import SimulationError
+    from covis.runs.demo import QUICK_DRIVER
+    from covis.sim.mission_driver import mission_config_for, team_for
+    from covis.sim.scenario import scenario_by_name
+
+    scn = scenario_by_name("default", 0)
+    streams = np.random.default_rng(0).spawn(5)
+    src = SimSource(scn, team_for(scn), rng_uwb=streams[0], rng_vio=streams[1],
+                    rng_rf=streams[2], rng_lidar=streams[3], rng_cam=streams[4],
+                    driver=QUICK_DRIVER.model_copy(update={"max_time_s": max_time_s}))
+    mission = Mission(team_for(scn), config=mission_config_for(scn),
+                      rng=np.random.default_rng(1))
+    try:
+        for epoch in src.epochs():
+            src.act(mission.step(epoch))
+    except SimulationError as exc:
+        return exc
+    raise AssertionError(f"the mission finished within {max_time_s} s of simulated time")

@@ -8,25 +8,13 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pytest
+from _mission_scan import run_out_of_time
 
 from covis.cli.demo import _PhaseLog, summary_lines
-from covis.errors import SimulationError
 from covis.evaluation.demo import DemoMetrics
-from covis.mission import Mission
-from covis.runs.demo import QUICK_DRIVER
-from covis.sim.mission_driver import SimSource, mission_config_for, team_for
-from covis.sim.scenario import scenario_by_name
 
 
 def test_every_transition_is_logged_once_as_it_happens() -> None:
-    scn = scenario_by_name("default", 0)
-    streams = np.random.default_rng(0).spawn(5)
-    src = SimSource(scn, team_for(scn), rng_uwb=streams[0], rng_vio=streams[1],
-                    rng_rf=streams[2], rng_lidar=streams[3], rng_cam=streams[4],
-                    driver=QUICK_DRIVER.model_copy(update={"max_time_s": 0.3}))
-    mission = Mission(team_for(scn), config=mission_config_for(scn),
-                      rng=np.random.default_rng(1))
     lines: list[str] = []
     handler = _PhaseLog(lines.append)
     log = logging.getLogger("covis.mission.mission")
@@ -34,9 +22,7 @@ def test_every_transition_is_logged_once_as_it_happens() -> None:
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        with pytest.raises(SimulationError):     # 0.3 s: the run ends in localize
-            for epoch in src.epochs():
-                src.act(mission.step(epoch))
+        run_out_of_time(0.3)                     # 0.3 s: the run ends in localize
     finally:
         log.removeHandler(handler)
         log.setLevel(level)

@@ -4,6 +4,7 @@ dropped), the step never runs on stale work while newer is pending."""
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -53,7 +54,8 @@ def _until(cond, timeout_s: float = 30.0) -> bool:  # type: ignore[no-untyped-de
     return False
 
 
-def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_rest() -> None:
+def _gated_step() -> tuple[threading.Event, list[list[int]], Callable[[list[int]], int]]:
+    """A step that records the work it is handed and then waits at a gate (up to 10 s)."""
     gate = threading.Event()
     seen: list[list[int]] = []
 
@@ -62,6 +64,11 @@ def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_
         gate.wait(10.0)
         return len(work)
 
+    return gate, seen, step
+
+
+def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_rest() -> None:
+    gate, seen, step = _gated_step()
     st = NewestStepper(step, lambda a, b: a + b, fuse_epochs=3)
     try:
         for k in range(3):
@@ -84,14 +91,7 @@ def test_fuse_epochs_makes_every_step_take_that_many_items_and_idle_flushes_the_
 
 
 def test_max_epochs_drops_the_oldest_pending_items_so_a_step_after_a_stall_is_bounded() -> None:
-    gate = threading.Event()
-    seen: list[list[int]] = []
-
-    def step(work: list[int]) -> int:
-        seen.append(work)
-        gate.wait(10.0)
-        return len(work)
-
+    gate, seen, step = _gated_step()
     st = NewestStepper(step, lambda a, b: a + b, max_epochs=3)
     try:
         st.submit([0])

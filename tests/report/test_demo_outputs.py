@@ -185,6 +185,9 @@ def test_twelve_distinct_robot_colours_and_legend_outside() -> None:
     rgb = np.array([mcolors.to_rgb(robot_color(k)) for k in range(12)])
     d = np.linalg.norm(rgb[:, None] - rgb[None], axis=2) + np.eye(12) * 9
     assert d.min() > 0.25            # every pair clearly apart
+    from covis.report.style import BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR
+    for feature in (BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR):   # scene features apart too
+        assert np.linalg.norm(rgb - np.array(mcolors.to_rgb(feature)), axis=1).min() > 0.25
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(3, 2))
     for k in range(12):

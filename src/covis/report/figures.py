@@ -16,7 +16,14 @@ import numpy as np
 
 from covis.evaluation.demo import DemoMetrics
 from covis.evaluation.node_crlb import NodeCrlbComparison
-from covis.report.style import legend_outside, png_bytes, pyplot, robot_color
+from covis.report.style import (
+    BLIND_SPOT_COLOR,
+    MAPPED_OBSTACLE_COLOR,
+    legend_outside,
+    png_bytes,
+    pyplot,
+    robot_color,
+)
 from covis.rotations import wrap_angle
 from covis.sim.mission_driver import SimRun
 
@@ -87,28 +94,44 @@ def fig_scene(run: SimRun) -> bytes:
     plt = _plt()
     res = run.result
     fig, ax = plt.subplots(figsize=(8, 6))
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     cloud = res.ugv_cloud_world
+    handles: list[Any] = []
     if cloud.shape[0]:
-        _height_image(ax, cloud, alpha=0.6)
-        ax.scatter([], [], s=12, marker="s", color=plt.get_cmap("viridis")(0.5),
-                   label="UGV lidar cloud (estimated frame, by height)")
-    _draw_boxes(ax, _world_boxes(run), facecolor="none", edgecolor="k", lw=1.5)
-    _draw_boxes(ax, [(b.min_xyz, b.max_xyz) for b in res.obstacles], facecolor="tab:red",
-                alpha=0.15, edgecolor="tab:red", lw=0.5)
+        image = _height_image(ax, cloud, alpha=0.6)
+        fig.colorbar(image, ax=ax, location="bottom", shrink=0.6, pad=0.1,
+                     label="lidar cloud height z (m)")
+        handles.append(Patch(facecolor=plt.get_cmap("viridis")(0.5), alpha=0.6,
+                             label="UGV lidar cloud (estimated frame)"))
+    _draw_boxes(ax, _world_boxes(run), facecolor="none", edgecolor="k", lw=1.5, zorder=3)
+    _draw_boxes(ax, [(b.min_xyz, b.max_xyz) for b in res.obstacles], facecolor="none",
+                edgecolor=MAPPED_OBSTACLE_COLOR, hatch="///", lw=0.8, zorder=3)
+    handles += [Patch(facecolor="none", edgecolor="k", lw=1.5, label="true boxes"),
+                Patch(facecolor="none", edgecolor=MAPPED_OBSTACLE_COLOR, hatch="///",
+                      label="mapped obstacles")]
     for k, nb in enumerate(res.neighborhoods):
         if nb.cells_xy.shape[0]:
-            ax.scatter(nb.cells_xy[:, 0], nb.cells_xy[:, 1], s=2, c="tab:orange", marker="s")
-        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange", lw=1.5))
-        ax.annotate(str(k), (nb.x, nb.y), ha="center", va="center", fontsize=8)
+            ax.scatter(nb.cells_xy[:, 0], nb.cells_xy[:, 1], s=2, c=BLIND_SPOT_COLOR,
+                       marker="s", zorder=4)
+        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="k", ls="--",
+                                lw=1.2, zorder=4))
+        ax.annotate(str(k), (nb.x, nb.y), ha="center", va="center", fontsize=9, zorder=5)
+    if res.neighborhoods:
+        handles += [Line2D([], [], ls="none", marker="s", color=BLIND_SPOT_COLOR,
+                           label="blind-spot cells"),
+                    Line2D([], [], ls="--", color="k", label="neighbourhoods (numbered)")]
     colors = _colors(run)
     for rid, xy in _start_xy(run).items():
         marker = "s" if rid in run.team.ugv_ids else ("^" if rid in run.team.mav_ids else "D")
-        ax.plot(xy[0], xy[1], marker, ms=8, color=colors.get(rid), mec="k", label=rid)
+        handles += ax.plot(xy[0], xy[1], marker, ms=8, color=colors.get(rid), mec="k",
+                           label=rid, zorder=6)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title("Scene: true boxes (black), mapped obstacles (red), blind spots (orange)")
-    legend_outside(ax, markerscale=1.5)
+    ax.set_title("Scene: true boxes, mapped obstacles, blind spots, robots at start")
+    legend_outside(ax, handles=handles)
     return _png(fig)
 
 

@@ -2,6 +2,7 @@
 
 - ``robot_color(k)``: 12 distinct colours (tab10, then navy and magenta), so a team of up
   to 12 MAVs gets one colour each; further robots reuse them.
+- ``BLIND_SPOT_COLOR``, ``MAPPED_OBSTACLE_COLOR``: scene features, apart from every robot colour.
 - ``legend_outside(ax)``: the legend to the right of the axes, never over the data.
 - ``png_bytes(fig)``: the figure as PNG at a resolution that makes it at least
   :data:`MIN_WIDTH_PX` wide.
@@ -13,8 +14,8 @@ import io
 import math
 from typing import Any
 
-__all__ = ["MIN_WIDTH_PX", "ROBOT_COLORS", "legend_outside", "png_bytes", "pyplot",
-           "robot_color"]
+__all__ = ["BLIND_SPOT_COLOR", "MAPPED_OBSTACLE_COLOR", "MIN_WIDTH_PX", "ROBOT_COLORS",
+           "legend_outside", "png_bytes", "pyplot", "robot_color"]
 
 MIN_WIDTH_PX = 1000
 
@@ -22,6 +23,10 @@ ROBOT_COLORS = (
     "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
     "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#000080", "#ff00ff",
 )
+
+# Scene features: kept apart from every robot colour (a test checks the distance).
+BLIND_SPOT_COLOR = "#ffd700"        # gold
+MAPPED_OBSTACLE_COLOR = "#000000"   # black, hatched (true boxes: black outline only)
 
 
 def robot_color(k: int) -> str:

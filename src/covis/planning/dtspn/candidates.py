@@ -148,7 +148,7 @@ def _coordinate_sweep(prob: _Problem, state: _State, n_phi: int = 16,
         cost = np.zeros((grp.size, m))
         # incoming leg
         has_pred = (grp > 0) | cyclic | (prob.start is not None)
-        pred = np.empty((grp.size, 3))
+        pred = np.zeros((grp.size, 3))       # rows without a predecessor stay unused
         pred[grp > 0] = q[grp[grp > 0] - 1]
         first = grp == 0
         if cyclic:
@@ -156,7 +156,7 @@ def _coordinate_sweep(prob: _Problem, state: _State, n_phi: int = 16,
         elif prob.start is not None:
             pred[first] = prob.start
         has_succ = (grp < n - 1) | prob.closed
-        succ = np.empty((grp.size, 3))
+        succ = np.zeros((grp.size, 3))
         succ[grp < n - 1] = q[grp[grp < n - 1] + 1]
         last = grp == n - 1
         if prob.closed:
@@ -165,8 +165,9 @@ def _coordinate_sweep(prob: _Problem, state: _State, n_phi: int = 16,
         b = np.vstack([cand.reshape(-1, 3), np.repeat(succ, m, axis=0)])
         legs = dubins_lengths(a, b, prob.rho)[0]
         half = grp.size * m
-        cost += legs[:half].reshape(grp.size, m) * has_pred[:, None]
-        cost += legs[half:].reshape(grp.size, m) * has_succ[:, None]
+        # a missing leg adds 0 (not 0 * its length: an unreachable leg's inf would give NaN)
+        cost += np.where(has_pred[:, None], legs[:half].reshape(grp.size, m), 0.0)
+        cost += np.where(has_succ[:, None], legs[half:].reshape(grp.size, m), 0.0)
         best = np.argmin(cost, axis=1)
         new.phi[grp] = np.mod(cand_phi[np.arange(grp.size), best], _TWO_PI)
         new.theta[grp] = np.mod(cand_theta[np.arange(grp.size), best], _TWO_PI)

@@ -229,15 +229,16 @@ def validate_layout(scenario: SimScenario, *, clearance_m: float = 0.25,
     for j, m in enumerate(scenario.mavs):
         robots.append((f"mavs[{j}]", m.id, m.start_xyz, m.body_radius_m))
     kind = {"ugvs": "UGV", "mavs": "MAV"}
+    box_lo = np.array([b.min_xyz for b in scenario.boxes], dtype=float).reshape(-1, 3)
+    box_hi = np.array([b.max_xyz for b in scenario.boxes], dtype=float).reshape(-1, 3)
     for field, rid, p, radius in robots:
         what = kind[field.split("[")[0]]
         margin = clearance_m if what == "MAV" else radius
-        for k, b in enumerate(scenario.boxes):
-            lo, hi = np.array(b.min_xyz), np.array(b.max_xyz)
-            if np.all((p[:2] >= lo[:2] - margin) & (p[:2] <= hi[:2] + margin)) and \
-                    lo[2] - margin <= p[2] <= hi[2] + margin:
-                raise InputError(f"{what} {rid!r} starts inside (or within {margin:g} m of) "
-                                 f"obstacles[{k}]", source=source, field=prefix + field)
+        inside = np.all((p >= box_lo - margin) & (p <= box_hi + margin), axis=1)
+        if np.any(inside):
+            raise InputError(f"{what} {rid!r} starts inside (or within {margin:g} m of) "
+                             f"obstacles[{int(np.argmax(inside))}]", source=source,
+                             field=prefix + field)
     for a, (_, ida, pa, ra) in enumerate(robots):
         for fb, idb, pb, rb in robots[a + 1:]:
             d = float(np.linalg.norm(pa[:2] - pb[:2]))

@@ -5,6 +5,7 @@ with ``covis localize`` (the full-length replay test is in tests/mission/test_mi
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 
@@ -185,8 +186,8 @@ def test_twelve_distinct_robot_colours_and_legend_outside() -> None:
     rgb = np.array([mcolors.to_rgb(robot_color(k)) for k in range(12)])
     d = np.linalg.norm(rgb[:, None] - rgb[None], axis=2) + np.eye(12) * 9
     assert d.min() > 0.25            # every pair clearly apart
-    from covis.report.style import BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR
-    for feature in (BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR):   # scene features apart too
+    from covis.report.style import BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR, UGV_COLOR
+    for feature in (BLIND_SPOT_COLOR, MAPPED_OBSTACLE_COLOR, UGV_COLOR):   # scene features apart
         assert np.linalg.norm(rgb - np.array(mcolors.to_rgb(feature)), axis=1).min() > 0.25
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(3, 2))
@@ -198,3 +199,30 @@ def test_twelve_distinct_robot_colours_and_legend_outside() -> None:
     a, b = ax.get_window_extent(r), leg.get_window_extent(r)
     assert b.x0 >= a.x1             # the legend is right of the axes, not over the data
     assert _png_width(png_bytes(fig)) >= 1000
+
+
+def test_phase_labels_never_overlap_when_three_rows_suffice() -> None:
+    """label_rows against the interval-graph bound: whenever at most three labels (widened by
+    the gap) cover any point, labels of one row keep the gap; else it still returns a row."""
+    from covis.report.figures import label_rows
+
+    rng = np.random.default_rng(3)
+    gap = 4.0
+    checked = 0
+    for _ in range(300):
+        n = int(rng.integers(1, 12))
+        x0 = np.sort(rng.uniform(0, 400, n))
+        w = rng.uniform(10, 90, n)
+        ext = [(float(a), float(a + b)) for a, b in zip(x0, w, strict=True)]
+        rows = label_rows(ext, n_rows=3, gap_px=gap)
+        assert len(rows) == n and all(0 <= r < 3 for r in rows)
+        # depth: most labels, each widened by the gap on its right, over one point
+        pts = np.concatenate([x0, x0 + w + gap - 1e-9])
+        depth = max(int(np.sum((x0 <= p) & (p < x0 + w + gap))) for p in pts)
+        if depth > 3:
+            continue
+        checked += 1
+        for r in range(3):
+            mine = sorted(e for e, rr in zip(ext, rows, strict=True) if rr == r)
+            assert all(b[0] - a[1] >= gap - 1e-9 for a, b in itertools.pairwise(mine))
+    assert checked > 100

@@ -19,6 +19,7 @@ from covis.evaluation.node_crlb import NodeCrlbComparison
 from covis.report.style import (
     BLIND_SPOT_COLOR,
     MAPPED_OBSTACLE_COLOR,
+    NEIGHBOURHOOD_STYLE,
     legend_outside,
     png_bytes,
     pyplot,
@@ -36,6 +37,7 @@ __all__ = [
     "fig_rigidity",
     "fig_scene",
     "fig_separation",
+    "label_rows",
     "mav_bearings_separation",
 ]
 
@@ -115,8 +117,7 @@ def fig_scene(run: SimRun) -> bytes:
         if nb.cells_xy.shape[0]:
             ax.scatter(nb.cells_xy[:, 0], nb.cells_xy[:, 1], s=2, c=BLIND_SPOT_COLOR,
                        marker="s", zorder=4)
-        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="k", ls="--",
-                                lw=1.2, zorder=4))
+        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, zorder=4, **NEIGHBOURHOOD_STYLE))
         ax.annotate(str(k), (nb.x, nb.y), ha="center", va="center", fontsize=9, zorder=5)
     if res.neighborhoods:
         handles += [Line2D([], [], ls="none", marker="s", color=BLIND_SPOT_COLOR,
@@ -148,7 +149,7 @@ def fig_paths(run: SimRun) -> bytes:
                          (axes[1], "baseline (no LoS-FoV)", plan.baseline if plan else None)):
         _draw_boxes(ax, _world_boxes(run), facecolor="0.85", edgecolor="k")
         for nb in run.result.neighborhoods:
-            ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange"))
+            ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, **NEIGHBOURHOOD_STYLE))
         if p is not None:
             for mid, s in _plan_xy(p).items():
                 ax.plot(s[:, 1], s[:, 2], lw=1.5, color=_colors(run).get(mid), label=mid)
@@ -302,9 +303,27 @@ def _spans(t: np.ndarray, labels: Sequence[str]) -> list[tuple[float, float, str
     return out
 
 
+def label_rows(extents: list[tuple[float, float]], *, n_rows: int, gap_px: float) -> list[int]:
+    """Row of each label (``(x0, x1)`` extents in pixels) so that labels of one row keep
+    ``gap_px`` apart. Labels are placed from left to right by their start, each on the
+    first row whose last label ends ``gap_px`` before it (interval colouring in start
+    order: no overlap whenever at most ``n_rows`` labels, widened by the gap, cover any
+    point); when no row is free, on the row whose last label ends first."""
+    ends = [-np.inf] * n_rows
+    rows = [0] * len(extents)
+    for i in sorted(range(len(extents)), key=lambda i: extents[i][0]):
+        x0, x1 = extents[i]
+        free = [r for r in range(n_rows) if ends[r] + gap_px <= x0]
+        r = free[0] if free else int(np.argmin(ends))
+        ends[r] = max(ends[r], x1)
+        rows[i] = r
+    return rows
+
+
 def fig_rigidity(run: SimRun) -> bytes:
     """Rigidity eigenvalue over time, background coloured by the localizer state, the
-    mission phases in a strip above (labels horizontal, staggered when phases are short)."""
+    mission phases in a strip above (labels horizontal, inside the strip, on as many rows
+    (up to five) as keep them apart: :func:`label_rows`)."""
     plt = _plt()
     fig, (ax_p, ax) = plt.subplots(2, 1, figsize=(13, 4.8), sharex=True,
                                    gridspec_kw={"height_ratios": [1, 5], "hspace": 0.05})
@@ -316,22 +335,38 @@ def fig_rigidity(run: SimRun) -> bytes:
         seen.add(s)
     ax.plot(run.t_s, lam, "k", lw=1.2, label="rigidity eigenvalue λ₄")
     spans = _spans(run.t_s, list(run.phases))
-    total = float(run.t_s[-1] - run.t_s[0]) if run.t_s.size > 1 else 1.0
+    texts = []
     for k, (t0, t1, phase) in enumerate(spans):
         ax_p.axvspan(t0, t1, color="0.85" if k % 2 else "0.7", lw=0)
         ax.axvline(t0, color="0.4", lw=0.5)
-        short = (t1 - t0) < 0.08 * total
-        y = (0.75 if k % 2 else 0.25) if short else 0.5
-        ax_p.text(0.5 * (t0 + t1), y, phase.replace("_", " "), ha="center", va="center",
-                  fontsize=8)
+        texts.append(ax_p.text(0.5 * (t0 + t1), 0.5, phase.replace("_", " "), ha="center",
+                               va="center", fontsize=8))
     ax_p.set_yticks([])
     ax_p.set_ylim(0, 1)
+    if run.t_s.size > 1:
+        ax_p.set_xlim(float(run.t_s[0]), float(run.t_s[-1]))
     ax_p.set_ylabel("phase", rotation=0, ha="right", va="center")
     ax_p.set_title("Rigidity eigenvalue with the localizer state (background) and the mission "
                    "phases (top)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("λ₄ of RᵀR")
     legend_outside(ax)
+    fig.canvas.draw()                 # label extents in pixels, with the final layout
+    renderer = fig.canvas.get_renderer()
+    box = ax_p.get_window_extent(renderer)
+    for text, (t0, t1, _) in zip(texts, spans, strict=True):   # keep labels inside the strip
+        b = text.get_window_extent(renderer)
+        if b.x0 < box.x0:
+            text.set_x(t0)
+            text.set_horizontalalignment("left")
+        elif b.x1 > box.x1:
+            text.set_x(t1)
+            text.set_horizontalalignment("right")
+    extents = [(b.x0, b.x1) for b in (t.get_window_extent(renderer) for t in texts)]
+    rows = label_rows(extents, n_rows=5, gap_px=4.0)
+    n_used = max(rows, default=0) + 1
+    for text, row in zip(texts, rows, strict=True):
+        text.set_y(1.0 - (row + 0.5) / n_used)
     return _png(fig)
 
 
@@ -343,10 +378,10 @@ def fig_merged_top(run: SimRun) -> bytes:
     if cloud.shape[0]:
         fig.colorbar(_height_image(ax, cloud), ax=ax, label="highest z per 5 cm cell (m)")
     for nb in run.result.neighborhoods:
-        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, fill=False, color="tab:orange"))
+        ax.add_patch(plt.Circle((nb.x, nb.y), nb.radius, **NEIGHBOURHOOD_STYLE))
     _draw_boxes(ax, _world_boxes(run), facecolor="none", edgecolor="k", lw=1)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title("Merged cloud (UGV lidar + MAV depth), top view; blind spots in orange")
+    ax.set_title("Merged cloud (UGV lidar + MAV depth), top view; neighbourhoods dashed")
     return _png(fig)

@@ -16,7 +16,15 @@ from covis.io.atomic import write_atomic
 from covis.planning.checker import ConstraintReport
 from covis.planning.results import MissionPlan, PlanPair
 from covis.planning.scenario import PlanningScenario
-from covis.report.style import legend_outside, png_bytes, pyplot, robot_color
+from covis.report.style import (
+    FOV_WEDGE_COLOR,
+    NEIGHBOURHOOD_STYLE,
+    UGV_COLOR,
+    legend_outside,
+    png_bytes,
+    pyplot,
+    robot_color,
+)
 
 __all__ = ["plot_paths", "plot_profiles", "plot_separation", "write_planning_figures"]
 
@@ -38,15 +46,15 @@ def _draw_world(ax: Any, scenario: PlanningScenario, skipped: set[int]) -> None:
                                alpha=min(0.25 + 0.25 * z1, 0.9), zorder=1))
     for i, nb in enumerate(scenario.neighborhoods):
         if i in skipped:
-            ax.add_patch(Circle((nb.x, nb.y), nb.radius, fill=False, ls="--", color="0.5", zorder=2))
+            ax.add_patch(Circle((nb.x, nb.y), nb.radius, fill=False, ls=":", color="0.5", zorder=2))
         else:
-            ax.add_patch(Circle((nb.x, nb.y), nb.radius, color="tab:blue", alpha=0.3, zorder=2))
+            ax.add_patch(Circle((nb.x, nb.y), nb.radius, zorder=2, **NEIGHBOURHOOD_STYLE))
         ax.annotate(str(i), (nb.x, nb.y), ha="center", va="center", fontsize=6, zorder=5)
     for u in scenario.ugvs:
         half = math.degrees(scenario.fov_h_rad / 2)
         ax.add_patch(Wedge((u.x, u.y), 1.5, math.degrees(u.yaw) - half, math.degrees(u.yaw) + half,
-                           color="tab:orange", alpha=0.2, zorder=1))
-        ax.plot(u.x, u.y, "s", color="tab:orange", ms=8, zorder=6)
+                           color=FOV_WEDGE_COLOR, alpha=0.2, zorder=1))
+        ax.plot(u.x, u.y, "s", color=UGV_COLOR, ms=8, zorder=6)
         ax.annotate(u.id, (u.x, u.y), textcoords="offset points", xytext=(4, -10), fontsize=7)
 
 

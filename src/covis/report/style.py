@@ -2,7 +2,9 @@
 
 - ``robot_color(k)``: 12 distinct colours (tab10, then navy and magenta), so a team of up
   to 12 MAVs gets one colour each; further robots reuse them.
-- ``BLIND_SPOT_COLOR``, ``MAPPED_OBSTACLE_COLOR``: scene features, apart from every robot colour.
+- ``BLIND_SPOT_COLOR``, ``MAPPED_OBSTACLE_COLOR``: scene features, apart from every robot colour;
+  ``NEIGHBOURHOOD_STYLE`` (black dashed outline) for neighbourhoods in every figure, and
+  ``UGV_COLOR`` / ``FOV_WEDGE_COLOR`` for the UGVs of the planning figures.
 - ``legend_outside(ax)``: the legend to the right of the axes, never over the data.
 - ``png_bytes(fig)``: the figure as PNG at a resolution that makes it at least
   :data:`MIN_WIDTH_PX` wide.
@@ -14,8 +16,9 @@ import io
 import math
 from typing import Any
 
-__all__ = ["BLIND_SPOT_COLOR", "MAPPED_OBSTACLE_COLOR", "MIN_WIDTH_PX", "ROBOT_COLORS",
-           "legend_outside", "png_bytes", "pyplot", "robot_color"]
+__all__ = ["BLIND_SPOT_COLOR", "FOV_WEDGE_COLOR", "MAPPED_OBSTACLE_COLOR", "MIN_WIDTH_PX",
+           "NEIGHBOURHOOD_STYLE", "ROBOT_COLORS", "UGV_COLOR", "legend_outside", "png_bytes",
+           "pyplot", "robot_color"]
 
 MIN_WIDTH_PX = 1000
 
@@ -27,6 +30,11 @@ ROBOT_COLORS = (
 # Scene features: kept apart from every robot colour (a test checks the distance).
 BLIND_SPOT_COLOR = "#ffd700"        # gold
 MAPPED_OBSTACLE_COLOR = "#000000"   # black, hatched (true boxes: black outline only)
+# Neighbourhoods: black dashed outlines in every figure; UGVs in the planning figures:
+# black squares with a grey FoV wedge (no robot colour is reused for them).
+NEIGHBOURHOOD_STYLE: dict[str, Any] = {"fill": False, "color": "k", "ls": "--", "lw": 1.2}
+UGV_COLOR = "#000000"
+FOV_WEDGE_COLOR = "0.55"
 
 
 def robot_color(k: int) -> str:
@@ -56,10 +64,15 @@ def legend_outside(ax: Any, **kw: Any) -> Any:
 def png_bytes(fig: Any, *, min_width_px: int = MIN_WIDTH_PX) -> bytes:
     """The figure as PNG (tight bounding box), at least ``min_width_px`` wide."""
     plt = pyplot()
-    fig.canvas.draw()
-    bbox = fig.get_tightbbox(fig.canvas.get_renderer())
-    width_in = max(float(bbox.width), 1e-3) + 0.2   # the tight box plus its padding
-    dpi = max(100, math.ceil(min_width_px / width_in) + 1)
+    dpi = 100
+    for _ in range(4):   # text extents do not scale exactly with the dpi: measure at it
+        fig.set_dpi(dpi)
+        fig.canvas.draw()
+        bbox = fig.get_tightbbox(fig.canvas.get_renderer())
+        width_px = (max(float(bbox.width), 1e-3) + 0.2) * dpi   # the tight box plus padding
+        if width_px >= min_width_px + 2:
+            break
+        dpi = math.ceil(dpi * (min_width_px + 2) / width_px) + 1
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.1)
     plt.close(fig)

@@ -150,6 +150,38 @@ CASES = [
                                                     "stamp": "header"})),
                     "-o", str(t / OUT)],
          "ranges.stamp: header: the header stamps are unusable", partial_ok=True),
+    # declared range-offset surveys: every id and pair key names a configured node
+    *[Case(f"localize survey {name}",
+           lambda t, rng=rng: [str(_bag(t)), "-c", str(_localize_config(
+               t, ranges={"topic_pattern": PATTERN, **rng})), "-o", str(t / OUT)], needle)
+      for name, rng, needle in (
+          ("unknown node", {"node_offsets_m": {"9": 0.1}},
+           "cfg.yaml: ranges.node_offsets_m: node '9' is not in nodes (value 0.1)"),
+          ("pair of an unknown node", {"pair_offsets_m": {"1-9": 0.2}},
+           "cfg.yaml: ranges.pair_offsets_m: pair '1-9': names a node that is not in nodes "
+           "(value 0.2)"),
+          ("pair key without '-'", {"pair_offsets_m": {"1_2": 0.2}},
+           "ranges.pair_offsets_m: pair '1_2': a pair key is 'a-b'"),
+          ("pair of a node with itself", {"pair_offsets_m": {"3-3": 0.2}},
+           "ranges.pair_offsets_m: pair '3-3': a pair of a node with itself"),
+          ("pair given twice", {"pair_offsets_m": {"1-2": 0.2, "2-1": 0.3}},
+           "ranges.pair_offsets_m: pair '2-1' is the same pair as '1-2'"),
+          ("non-finite offset", {"pair_offsets_m": {"1-2": float("nan")}},
+           "ranges.pair_offsets_m.1-2: Input should be a finite number"),
+          ("negative sigma", {"node_offsets_sigma_m": -0.01},
+           "ranges.node_offsets_sigma_m: Input should be greater than or equal to 0"),
+      )],
+    Case("localize --survey-per bad",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
+                    "--survey-offsets", str(t / "s.yaml"), "--survey-per", "edge"],
+         "--survey-per: expected 'pair' or 'node', got 'edge'"),
+    Case("localize --survey-offsets is a folder",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
+                    "--survey-offsets", str(_a_folder(t))], "--survey-offsets: is a folder"),
+    Case("localize --survey-offsets without truth",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
+                    "--survey-offsets", str(t / "s.yaml")],
+         "no range could be compared with the truth"),
     # covis plan
     Case("plan --out under a file",
          lambda t: [str(_scenario(t)), "--out", str(_a_file(t) / "sub")],

@@ -53,6 +53,13 @@ def test_pair_errors_unaligned_rmse_and_availability() -> None:
     assert got["pairs"] == 105
     # unaligned: b's 0.1 m error in 30 of the 35 epochs, three nodes each
     assert m["rmse_unaligned_m"] == pytest.approx(np.sqrt(30 * 0.01 / (35 * 3)))
+    # ... and its breakdown: per node (b alone is off), median 0, p90 0.1 m (30 of 105 off)
+    un = m["unaligned"]
+    assert un["epochs"] == 35 and un["rmse_m"] == m["rmse_unaligned_m"]
+    assert un["per_node_rmse_m"] == pytest.approx({"a": 0.0, "b": np.sqrt(30 * 0.01 / 35),
+                                                   "c": 0.0})
+    assert un["median_m"] == pytest.approx(0.0) and un["p90_m"] == pytest.approx(0.1)
+    assert m["anchored"] is True
     assert m["nlos_rejected"] == 39
     assert m["anchor_residual_sigma"] == {"a": 0.5, "b": 6.0}
     assert m["anchors_disagreeing"] == ["b"]

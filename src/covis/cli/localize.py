@@ -20,13 +20,21 @@ def localize_command(
     max_duration_s: float | None = typer.Option(
         None, "--max-duration-s", help="replay only the first seconds of the bag"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+    survey_offsets: Path | None = typer.Option(
+        None, "--survey-offsets", help=(
+            "CALIBRATION step: also write a range-offset survey read off this recording's "
+            "truth (each pair's median residual, or per node with --survey-per node) as a "
+            "config fragment to declare in the configs of other recordings")),
+    survey_per: str = typer.Option("pair", "--survey-per", help="survey offsets per 'pair' "
+                                   "or per 'node' (antenna delays)"),
 ) -> None:
     """Collaborative localization from a bag: positions, rigidity health, metrics vs truth."""
     from rich.console import Console
     from rich.logging import RichHandler
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from covis.cli._errors import check_out_path, check_positive, read_text_file
+    from covis.cli._errors import check_out_file, check_out_path, check_positive, read_text_file
+    from covis.errors import InputError
     from covis.io.localize_config import load_run_config
     from covis.runs.localize import run_localize
 
@@ -37,6 +45,19 @@ def localize_command(
                         handlers=[RichHandler(console=console, show_path=False)])
     cfg = load_run_config(config)
     check_out_path(out)
+    if survey_per not in ("pair", "node"):
+        raise InputError(f"expected 'pair' or 'node', got {survey_per!r}", field="--survey-per")
+    survey_text = ""
+    if survey_offsets is not None:   # (read first: a survey that cannot be made writes nothing)
+        from covis.evaluation.localize import format_survey_yaml, survey_range_offsets
+        from covis.io.atomic import write_atomic
+        from covis.io.uwb_replay import read_ranges
+
+        check_out_file(survey_offsets, field="--survey-offsets")
+        rows, truth = read_ranges(bag, cfg, max_duration_s=max_duration_s)
+        survey_text = format_survey_yaml(
+            survey_range_offsets(rows, truth, cfg, per="node" if survey_per == "node" else "pair"),
+            source=str(bag))
     with Progress(TextColumn("localize"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True,
                   # not on a file/pipe: the bar's last render would stay there as a blank line
@@ -45,6 +66,8 @@ def localize_command(
         summary = run_localize(bag, cfg, out, max_duration_s=max_duration_s,
                              progress=lambda f: prog.update(task, completed=f))
     m = summary.metrics
+    if survey_offsets is not None:
+        write_atomic(survey_offsets, survey_text)
     keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",
             "rmse_over_crlb", "after_bias_calibration", "sigma_measured_m",
             "range_bias_common_m", "antenna_frame_truth", "rejected_ranges",

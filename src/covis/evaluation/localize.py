@@ -15,18 +15,20 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter, defaultdict
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from covis.errors import EvaluationError
 from covis.evaluation.alignment import align_2d, error_stats
 from covis.evaluation.lever_arm import fit_lever_arm_alignment
-from covis.io.uwb_replay import ReplayRun
+from covis.io.localize_config import LocalizeRunConfig
+from covis.io.uwb_replay import ReplayRun, TruthSamples
 from covis.localization import LocalizerState
+from covis.localization.range_survey import pair_key
 from covis.stamps import Elapsed, stamp_ns
 
-__all__ = ["localize_metrics"]
+__all__ = ["format_survey_yaml", "localize_metrics", "survey_range_offsets"]
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +85,8 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     lever_t: list[float] = []
     pair_err_cm: list[float] = []
     unaligned: list[float] = []
+    unaligned_node: dict[str, list[float]] = defaultdict(list)
+    unaligned_epochs = 0
     ambiguous: set[str] = set()
     off_prior: set[str] = set()
     # Seconds since the first epoch, from the integer stamps (absolute stamps, 1.7e9 s,
@@ -103,7 +107,11 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
         est = np.stack([res.positions_xy[n] for n in names])
         tru = np.stack([np.asarray(tp[n])[:2] for n in names])
         if res.anchored:     # positions in the anchors' (= truth's) frame: no alignment
-            unaligned.extend(np.linalg.norm(est - tru, axis=1).tolist())
+            e_un = np.linalg.norm(est - tru, axis=1)
+            unaligned.extend(e_un.tolist())
+            unaligned_epochs += 1
+            for n, e in zip(names, e_un, strict=True):
+                unaligned_node[n].append(float(e))
         if len(names) >= 2:  # pair-distance errors (no alignment needed)
             iu, ju = np.triu_indices(len(names), 1)
             d_est = np.linalg.norm(est[iu] - est[ju], axis=1)
@@ -176,10 +184,17 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
         metrics["pair_error_cm"] = {"s50": float(s50), "s75": float(s75), "s90": float(s90),
                                     "pairs": len(pair_err_cm)}
     if unaligned:
-        metrics["rmse_unaligned_m"] = error_stats(np.array(unaligned)).rmse_m
+        st_un = error_stats(np.array(unaligned))
+        metrics["rmse_unaligned_m"] = st_un.rmse_m
+        metrics["unaligned"] = {   # anchored: the anchors' frame is the truth's
+            "epochs": unaligned_epochs, "rmse_m": st_un.rmse_m, "median_m": st_un.median_m,
+            "p90_m": st_un.p90_m,
+            "per_node_rmse_m": {n: float(np.sqrt(np.mean(np.square(v))))
+                                for n, v in sorted(unaligned_node.items())}}
     metrics["ambiguous_nodes"] = sorted(ambiguous)
     metrics["offsets_off_prior"] = sorted(off_prior)
     if last is not None:
+        metrics["anchored"] = bool(last.anchored)
         metrics["nlos_rejected"] = last.nlos_rejected
         metrics["anchor_residual_sigma"] = dict(last.anchor_residual_sigma)
         bad = [a for a, v in last.anchor_residual_sigma.items() if v > ANCHOR_DISAGREE_SIGMA]
@@ -272,3 +287,140 @@ def _finite(obj: Any) -> Any:
     if isinstance(obj, list):
         return [_finite(v) for v in obj]
     return obj
+
+
+# ---------------------------------------------------------------------- offset survey
+#: a range is compared with the truth only within this many seconds of a truth sample
+SURVEY_MAX_GAP_S = 0.5
+
+
+def _antenna_track(samples: list[tuple[int, np.ndarray]], antenna_m: tuple[float, float, float]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps (T,), antenna positions (T, 3)) of a truth topic: p + R(yaw) l (l applied
+    only where the truth has a yaw)."""
+    ts = np.array([s[0] for s in samples], dtype=np.int64)
+    v = np.stack([np.asarray(s[1], dtype=float) for s in samples])
+    c, s = v[:, 3], v[:, 4]
+    ok = np.isfinite(c) & np.isfinite(s)
+    c, s = np.where(ok, c, 1.0), np.where(ok, s, 0.0)
+    lx, ly, lz = antenna_m
+    xyz = v[:, :3] + np.stack([c * lx - s * ly, s * lx + c * ly, np.full(len(v), lz)], axis=1)
+    return ts, xyz
+
+
+def _track_at(ts: np.ndarray, xyz: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    """Positions (m, 3) at ``t_ns``, linear between truth samples; NaN beyond
+    ``SURVEY_MAX_GAP_S`` of the nearest sample."""
+    t = (t_ns - ts[0]).astype(float)
+    tt = (ts - ts[0]).astype(float)
+    out = np.stack([np.interp(t, tt, xyz[:, k]) for k in range(3)], axis=1)
+    k = np.clip(np.searchsorted(ts, t_ns), 1, max(len(ts) - 1, 1))
+    near = np.minimum(np.abs(t_ns - ts[k - 1]), np.abs(ts[np.minimum(k, len(ts) - 1)] - t_ns))
+    out[near > SURVEY_MAX_GAP_S * 1e9] = np.nan
+    return out
+
+
+def survey_range_offsets(ranges: list[tuple[int, str, str, float]], truth: TruthSamples,
+                         cfg: LocalizeRunConfig, *, per: Literal["pair", "node"] = "pair"
+                         ) -> dict[str, Any]:
+    """A range-offset survey from a calibration recording with truth (truth used here only).
+
+    Each range ``(t_ns, a, b, raw)`` is corrected as the localizer corrects it without a
+    survey, ``(raw - ranges.offset_m) / ranges.scale``, and compared with the distance of
+    the two antennas at its stamp: a node's truth topic (its position plus R(yaw)
+    ``antenna_m``; the yaw from the truth), or the surveyed ``position`` of an anchor.
+    ``per="pair"``: each pair's offset is the median of its residuals; ``per="node"``: one
+    offset per node, the least-squares fit of o_a + o_b to the pair medians (minimum norm
+    where the pair graph leaves a direction free, e.g. bipartite).  The sigma is the
+    split-half spread: half the RMS over the offsets of (first half - second half of the
+    recording), the error of the whole recording's value if the offsets were stable.
+
+    Returns ``{"ranges": {...config keys...}, "pairs": {key: {median_m, mad_sigma_m,
+    count, first_half_m, second_half_m}}, "unsurveyed": [nodes without truth or
+    position]}``; the ``ranges`` block declares the survey in a config of other recordings
+    of the same module set / layout.
+    """
+    tracks: dict[str, tuple[np.ndarray, np.ndarray] | np.ndarray] = {}
+    for n, c in cfg.nodes.items():
+        if truth.get(n):
+            tracks[n] = _antenna_track(list(truth[n]), c.antenna_m)
+        elif c.position is not None:
+            tracks[n] = np.asarray(c.position, dtype=float)
+    by_pair: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
+    for t_ns, a, b, r in ranges:
+        if a != b and a in tracks and b in tracks and math.isfinite(r):
+            by_pair[pair_key(a, b)].append((t_ns, r))
+    stats: dict[str, dict[str, Any]] = {}
+    halves: dict[tuple[str, str], tuple[float, float, float]] = {}
+    off, scale = cfg.ranges.offset_m, cfg.ranges.scale
+    for (a, b), rows in sorted(by_pair.items()):
+        t = np.array([x[0] for x in rows], dtype=np.int64)
+        z = (np.array([x[1] for x in rows]) - off) / scale
+        pa, pb = (_at(tracks[n], t) for n in (a, b))
+        res = z - np.linalg.norm(pa - pb, axis=1)
+        keep = np.isfinite(res)
+        t, res = t[keep], res[keep]
+        if len(res) < 2:
+            continue
+        order = np.argsort(t, kind="stable")
+        first, second = np.array_split(res[order], 2)
+        med = float(np.median(res))
+        halves[(a, b)] = (med, float(np.median(first)), float(np.median(second)))
+        stats[f"{a}-{b}"] = {
+            "median_m": med, "count": len(res),
+            "mad_sigma_m": float(1.4826 * np.median(np.abs(res - med))),
+            "first_half_m": halves[(a, b)][1], "second_half_m": halves[(a, b)][2]}
+    if not halves:
+        raise EvaluationError("no range could be compared with the truth: the survey needs "
+                              "truth topics or surveyed positions at both ends of a pair")
+    pairs = sorted(halves)
+    h = np.array([halves[p] for p in pairs])        # (pairs, 3): whole, first, second
+    block: dict[str, Any]
+    if per == "pair":
+        spread = h[:, 1] - h[:, 2]
+        block = {"pair_offsets_m": {f"{a}-{b}": round(float(v), 4)
+                                    for (a, b), v in zip(pairs, h[:, 0], strict=True)},
+                 "pair_offsets_sigma_m": round(float(np.sqrt(np.mean(spread**2))) / 2, 4)}
+    else:
+        nodes = sorted({n for p in pairs for n in p})
+        col = {n: k for k, n in enumerate(nodes)}
+        A = np.zeros((len(pairs), len(nodes)))
+        for r, (a, b) in enumerate(pairs):
+            A[r, col[a]] = A[r, col[b]] = 1.0
+        sol = np.linalg.lstsq(A, h, rcond=None)[0]   # (nodes, 3)
+        spread = sol[:, 1] - sol[:, 2]
+        block = {"node_offsets_m": {n: round(float(v), 4)
+                                    for n, v in zip(nodes, sol[:, 0], strict=True)},
+                 "node_offsets_sigma_m": round(float(np.sqrt(np.mean(spread**2))) / 2, 4)}
+        left = h[:, 0] - A @ sol[:, 0]
+        for (a, b), v in zip(pairs, left, strict=True):
+            stats[f"{a}-{b}"]["after_node_offsets_m"] = float(v)
+    return {"ranges": block, "pairs": stats,
+            "unsurveyed": sorted(n for n in cfg.nodes if n not in tracks)}
+
+
+def _at(track: tuple[np.ndarray, np.ndarray] | np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    if isinstance(track, tuple):
+        return _track_at(track[0], track[1], t_ns)
+    return np.broadcast_to(track, (len(t_ns), 3))
+
+
+def format_survey_yaml(survey: dict[str, Any], *, source: str) -> str:
+    """The survey as a config fragment (``ranges:`` keys), its statistics as comments."""
+    import yaml
+
+    lines = [f"# Range-offset survey of {source} (covis localize --survey-offsets).",
+             "# A CALIBRATION step: each offset is read off the recording's truth (its truth",
+             "# topics / surveyed anchor positions); declare it in the configs of OTHER",
+             "# recordings of the same module set / layout (merge into their ranges: block).",
+             "# Per pair: median, robust sigma, ranges, first / second half (m):"]
+    for key, s in survey["pairs"].items():
+        extra = (f", after node offsets {s['after_node_offsets_m']:+.3f}"
+                 if "after_node_offsets_m" in s else "")
+        lines.append(f"#   {key}: {s['median_m']:.3f}, {s['mad_sigma_m']:.3f}, {s['count']}, "
+                     f"{s['first_half_m']:.3f} / {s['second_half_m']:.3f}{extra}")
+    if survey["unsurveyed"]:
+        lines.append("# not surveyed (no truth topic, no position): "
+                     + ", ".join(survey["unsurveyed"]))
+    return "\n".join(lines) + "\n" + yaml.safe_dump({"ranges": survey["ranges"]},
+                                                   sort_keys=False)

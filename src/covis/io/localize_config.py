@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -23,12 +23,16 @@ from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
 from covis.io.config_file import read_yaml_mapping
 from covis.localization import LocalizerConfig
+from covis.localization.range_survey import RangeSurvey, parse_pair_key
 from covis.localization.tracker_localizer import anchors_span_plane
 from covis.mission.config import MissionConfig
 
 __all__ = ["EvaluationConfig", "LocalizeRunConfig", "NodeConfig", "RangesConfig",
-           "VioYawOffset", "load_run_config",
+           "VioYawOffset", "load_run_config", "range_survey",
            "vio_yaw_offsets_rad"]
+
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Sigma = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class RangesConfig(BaseModel):
@@ -40,6 +44,19 @@ class RangesConfig(BaseModel):
     unmatched_topics: Literal["skip", "error"] = "skip"
     max_range_m: float = Field(default=100.0, gt=0)
     duplicate_window_s: float = Field(default=0.005, ge=0)
+    # a survey of the range offsets from a calibration recording (covis localize
+    # --survey-offsets writes one): subtracted from the ranges before the localizer,
+    # on top of offset_m; a pair's offset is node_offsets_m[a] + node_offsets_m[b] +
+    # pair_offsets_m["a-b"]; the sigmas are each declared value's 1-sigma
+    node_offsets_m: dict[str, _Finite] = Field(default_factory=dict)
+    node_offsets_sigma_m: _Sigma = 0.0
+    pair_offsets_m: dict[str, _Finite] = Field(default_factory=dict)
+    pair_offsets_sigma_m: _Sigma = 0.0
+
+    @field_validator("node_offsets_m", "pair_offsets_m", mode="before")
+    @classmethod
+    def _str_keys(cls, v: Any) -> Any:
+        return {str(k): x for k, x in v.items()} if isinstance(v, dict) else v
 
     @field_validator("topic_pattern")
     @classmethod
@@ -170,6 +187,7 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
                              field=name)
     if cfg.origin == cfg.axis:
         raise InputError("origin and axis must differ", source=str(path), field="axis")
+    _check_survey(cfg, str(path))
     if cfg.localizer.tracker is not None:
         with_offset = [n for n, c in cfg.nodes.items() if c.vio_yaw_offset is not None]
         if with_offset and not _anchored(cfg):
@@ -178,6 +196,34 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
                 "three or more non-collinear surveyed anchors (nodes.<id>.position)",
                 source=str(path), field=f"nodes.{with_offset[0]}.vio_yaw_offset")
     return cfg
+
+
+def _check_survey(cfg: LocalizeRunConfig, source: str) -> None:
+    """The survey's node ids and pair keys name configured nodes, each pair once."""
+    for node, value in cfg.ranges.node_offsets_m.items():
+        if node not in cfg.nodes:
+            raise InputError(f"node {node!r} is not in nodes (value {value!r})", source=source,
+                             field="ranges.node_offsets_m")
+    seen: dict[tuple[str, str], str] = {}
+    for key, value in cfg.ranges.pair_offsets_m.items():
+        try:
+            pair = parse_pair_key(key, cfg.nodes)
+        except ValueError as exc:
+            raise InputError(f"pair {key!r}: {exc} (value {value!r})", source=source,
+                             field="ranges.pair_offsets_m") from None
+        if pair in seen:
+            raise InputError(f"pair {key!r} is the same pair as {seen[pair]!r}",
+                             source=source, field="ranges.pair_offsets_m")
+        seen[pair] = key
+
+
+def range_survey(cfg: LocalizeRunConfig) -> RangeSurvey:
+    """The declared range-offset survey of a (validated) config."""
+    r = cfg.ranges
+    return RangeSurvey(
+        node_offsets_m=dict(r.node_offsets_m),
+        pair_offsets_m={parse_pair_key(k, cfg.nodes): v for k, v in r.pair_offsets_m.items()},
+        node_sigma_m=r.node_offsets_sigma_m, pair_sigma_m=r.pair_offsets_sigma_m)
 
 
 def _anchored(cfg: LocalizeRunConfig) -> bool:

@@ -19,18 +19,22 @@ import numpy as np
 import yaml
 
 from covis.errors import CovisError
+from covis.graph import RangeMeasurement
 from covis.io.atomic import write_atomic
 from covis.io.bag import BagReader
-from covis.io.localize_config import LocalizeRunConfig, vio_yaw_offsets_rad
+from covis.io.localize_config import LocalizeRunConfig, range_survey, vio_yaw_offsets_rad
 from covis.io.localize_outputs import EpochWriters, write_trajectories
 from covis.io.recording import RecordingSource
 from covis.localization import CollaborativeLocalizer, LocalizationResult
+from covis.localization.range_survey import RangeSurvey
 from covis.localization.tracker import TrackerNode
 from covis.localization.tracker_localizer import TrackerLocalizer
 from covis.localization.types import Localizer
 from covis.mission import Mission, TeamMav, TeamSpec, TeamUgv, drive
+from covis.stamps import stamp_ns
 
-__all__ = ["ReplayRun", "TruthSamples", "build_localizer", "replay_bag", "team_from_config"]
+__all__ = ["ReplayRun", "TruthSamples", "build_localizer", "read_ranges", "replay_bag",
+           "team_from_config"]
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +49,11 @@ def build_localizer(cfg: LocalizeRunConfig, nodes: list[str], team: TeamSpec) ->
     yaws (``nodes.<id>.vio_yaw_offset``) reach either: the tracker's heading source, the
     collaborative localizer's ``vio_yaw_offsets_rad``."""
     yaw_offsets = {n: v for n, v in vio_yaw_offsets_rad(cfg).items() if n in nodes}
+    full = range_survey(cfg)   # the declared offsets of the nodes that appear
+    survey = RangeSurvey({n: v for n, v in full.node_offsets_m.items() if n in nodes},
+                         {p: v for p, v in full.pair_offsets_m.items()
+                          if p[0] in nodes and p[1] in nodes},
+                         full.node_sigma_m, full.pair_sigma_m)
     yaw_sigmas = {n: s.sigma_rad for n in yaw_offsets
                   if (s := cfg.nodes[n].vio_yaw_offset) is not None}
     if cfg.localizer.tracker is not None:
@@ -56,10 +65,18 @@ def build_localizer(cfg: LocalizeRunConfig, nodes: list[str], team: TeamSpec) ->
             heading_sigmas_rad=yaw_sigmas,
             range_offset_m=cfg.localizer.range_offset_m + cfg.ranges.offset_m,
             range_scale=cfg.localizer.range_scale * cfg.ranges.scale,
-            max_range_m=cfg.ranges.max_range_m)
+            max_range_m=cfg.ranges.max_range_m, survey=survey)
+    bias = cfg.localizer.bias
+    per_node = dict(bias.per_node_m)
+    for n, v in survey.node_offsets_m.items():
+        per_node[n] = per_node.get(n, 0.0) + v
+    per_pair = dict(bias.per_pair_m)   # (the biases add up per pair, whatever the key order)
+    for (a, b), v in survey.pair_offsets_m.items():
+        per_pair[f"{a}-{b}"] = per_pair.get(f"{a}-{b}", 0.0) + v
     loc_cfg = cfg.localizer.model_copy(update={
         "range_offset_m": cfg.localizer.range_offset_m + cfg.ranges.offset_m,
         "range_scale": cfg.localizer.range_scale * cfg.ranges.scale,
+        "bias": bias.model_copy(update={"per_node_m": per_node, "per_pair_m": per_pair}),
         "smoothing": cfg.localizer.smoothing.model_copy(
             update={"max_range_m": cfg.ranges.max_range_m}),
         "static_heights_m": {**{n: c.height_m for n, c in cfg.nodes.items()},
@@ -149,3 +166,16 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
                      states=dict(states), rejected_ranges=dict(source.rejected),
                      missing_nodes=source.missing_nodes, nodes=nodes, t0_s=source.t0_s,
                      error=error)
+
+
+def read_ranges(bag: Path, cfg: LocalizeRunConfig, *, max_duration_s: float | None = None
+                ) -> tuple[list[tuple[int, str, str, float]], TruthSamples]:
+    """Every range the replay would hand the localizer, ``(t_ns, a, b, raw range_m)``, and
+    the truth read beside them (no localizer runs): the input of a calibration survey."""
+    bag = Path(bag)
+    with BagReader(bag) as reader:
+        source = RecordingSource(reader, cfg, source=str(bag), max_duration_s=max_duration_s)
+        rows = [(stamp_ns(m.t_ns, m.t_s), m.a, m.b, float(m.range_m))
+                for ep in source.epochs() for m in ep.localization.ranges
+                if isinstance(m, RangeMeasurement)]
+        return rows, dict(source.truth)

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covis.errors import LocalizationError
 from covis.localization.config import BiasConfig
+from covis.localization.range_survey import parse_pair_key
 from covis.localization.realization import calibrate_biases
 
 __all__ = ["BiasUpdate", "RangeBiases"]
@@ -40,7 +42,15 @@ class RangeBiases:
         self.config = config
         self.node_m = np.array([config.per_node_m.get(n, 0.0) for n in nodes], dtype=float)
         self.common_m = 0.0
+        idx = {n: k for k, n in enumerate(nodes)}
         self.edge_m: dict[Edge, float] = {}
+        for key, v in config.per_pair_m.items():
+            try:
+                a, b = parse_pair_key(key, nodes)
+            except ValueError as exc:
+                raise LocalizationError(f"bias.per_pair_m: pair {key!r}: {exc}") from None
+            i, j = sorted((idx[a], idx[b]))
+            self.edge_m[(i, j)] = self.edge_m.get((i, j), 0.0) + float(v)
         self.calibrated = config.mode == "none"
         self.t0: float | None = None
         self.snapshots: list[tuple[dict[Edge, float], dict[int, np.ndarray]]] = []

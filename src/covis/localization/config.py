@@ -58,7 +58,8 @@ class BiasConfig(_Frozen):
     estimated jointly with the positions), ``per_node`` (a common offset plus per-node
     deviations with a Gaussian prior of ``prior_sigma_m``), ``per_edge`` (a common offset
     plus per-edge deviations, same prior; needs a moving team).  ``per_node_m`` holds values
-    from a separate calibration recording (subtracted as b_i + b_j).
+    from a separate calibration recording (subtracted as b_i + b_j), ``per_pair_m``
+    likewise per pair (``"a-b"`` keys, subtracted from that pair's ranges).
     """
 
     mode: Literal["none", "common", "per_node", "per_edge"] = "common"
@@ -66,6 +67,7 @@ class BiasConfig(_Frozen):
     snapshots: int = Field(default=5, ge=1, description="epochs of the window used jointly")
     prior_sigma_m: float = Field(default=0.05, gt=0)
     per_node_m: dict[str, float] = Field(default_factory=dict)
+    per_pair_m: dict[str, float] = Field(default_factory=dict)
 
 
 class RealizationConfig(_Frozen):

@@ -353,8 +353,22 @@ class RangeTracker:
         b0 = self.cfg.bias_prior_m / (2.0 if self.cfg.bias == "per_node" else 1.0)
         self.x[self.bias_idx] = b0
         self.P[self.bias_idx, self.bias_idx] = self.cfg.bias_prior_sigma_m**2
+        # per pair (i, j): the variance a declared offset survey leaves (None: no survey)
+        self._survey_var: np.ndarray | None = None
 
     # ---- inputs -------------------------------------------------------------------
+    def set_pair_offset_variance(self, var: Mapping[tuple[str, str], float]) -> None:
+        """The variance a declared offset survey (:mod:`covis.localization.range_survey`)
+        leaves on each pair's offset: an error every range of the pair shares for the whole
+        recording, weighted like the per-pair error (:meth:`_pair_error_var`) over
+        ``pair_error_tau_s`` windows whatever the nodes do.  Pairs not named: 0."""
+        n = len(self.nodes)
+        m = np.zeros((n, n))
+        for (a, b), v in var.items():
+            i, j = self.index[a], self.index[b]
+            m[i, j] = m[j, i] = float(v)
+        self._survey_var = m if np.any(m > 0) else None
+
     def set_heading(self, node: str, yaw_rad: float, sigma_rad: float = 0.0) -> None:
         """The node's heading (from its odometry/VIO/IMU) with its 1-sigma; the state
         becomes its body origin.  The heading's uncertainty moves the antenna by about
@@ -575,19 +589,26 @@ class RangeTracker:
         (speeds from the state; parked nodes 0), holding n = max(1, rate W) ranges of the
         pair (its rate over the health window).  n ranges sharing an error of variance
         sp^2 carry n / (sw^2 + n sp^2) of information: each is weighted as one range of
-        variance sw^2 + n sp^2, so a window carries at most 1 / sp^2."""
+        variance sw^2 + n sp^2, so a window carries at most 1 / sp^2.  A declared survey's
+        variance (:meth:`set_pair_offset_variance`) adds in the same way with W =
+        ``pair_error_tau_s`` (a survey error does not decorrelate as the nodes drive)."""
         n = len(self.nodes)
-        speed = np.zeros(n)
-        mov = self.moving & ~self.anchor & self.placed
-        speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
-        v = np.maximum(speed[ia] + speed[ib], 1e-9)
-        window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
         u, cnt = self._window_pairs()
         code = np.minimum(ia, ib) * n + np.maximum(ia, ib)
         k = np.minimum(np.searchsorted(u, code), max(len(u) - 1, 0))
         found = (u[k] == code) if len(u) else np.zeros(len(code), dtype=bool)
         rate = np.where(found, cnt[k] if len(u) else 0, 0) / self.cfg.window_s
-        return np.asarray(self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s))
+        out = np.zeros(len(ia))
+        if self.cfg.pair_error_sigma_m > 0:
+            speed = np.zeros(n)
+            mov = self.moving & ~self.anchor & self.placed
+            speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
+            v = np.maximum(speed[ia] + speed[ib], 1e-9)
+            window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
+            out += self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s)
+        if self._survey_var is not None:
+            out += self._survey_var[ia, ib] * np.maximum(1.0, rate * self.cfg.pair_error_tau_s)
+        return out
 
     def _lever_world(self, i: int) -> np.ndarray:
         yaw = self.yaw_rad[i]
@@ -810,6 +831,8 @@ class RangeTracker:
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
         s_diag = hph + R + self.cfg.pair_error_sigma_m**2
+        if self._survey_var is not None:
+            s_diag = s_diag + self._survey_var[ia, ib]
         e = nu / np.sqrt(s_diag)
         gated = np.abs(e) > self.cfg.gate_sigma
         self._bookkeep(t, ia, ib, e, gated, nu, hph, z)
@@ -818,7 +841,7 @@ class RangeTracker:
             return None
         big = ok & (np.abs(e) > self.cfg.huber_sigma)
         R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
-        if self.cfg.pair_error_sigma_m > 0:
+        if self.cfg.pair_error_sigma_m > 0 or self._survey_var is not None:
             R[ok] += self._pair_error_var(ia[ok], ib[ok])
         HPk, nuk = HP[ok], nu[ok]
         hck, hvk = hc[ok], hv[ok]

@@ -23,6 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from covis.graph.health import HealthAnalyzer
+from covis.localization.range_survey import RangeSurvey
 from covis.localization.tracker import (
     RangeSample,
     RangeTracker,
@@ -67,15 +68,24 @@ class TrackerLocalizer:
     output).  Other nodes' outputs are their
     antenna positions.  Raw ranges are corrected to ``(r - range_offset_m) / range_scale``
     (an external calibration; the tracker's own bias states come on top); ranges beyond
-    ``max_range_m`` are rejected.
+    ``max_range_m`` are rejected.  A declared offset ``survey`` is subtracted from each
+    range too, ``(r - range_offset_m) / range_scale - survey.offset_m(a, b)``, and the
+    variance it leaves per pair goes to the tracker
+    (:meth:`~covis.localization.tracker.RangeTracker.set_pair_offset_variance`).
     """
 
     def __init__(self, nodes: Sequence[TrackerNode], config: TrackerConfig | None = None, *,
                  heading_yaw_offsets_rad: Mapping[str, float] | None = None,
                  heading_sigmas_rad: Mapping[str, float] | None = None,
                  range_offset_m: float = 0.0, range_scale: float = 1.0,
-                 max_range_m: float = math.inf) -> None:
+                 max_range_m: float = math.inf, survey: RangeSurvey | None = None) -> None:
         self.tracker = RangeTracker(nodes, config)
+        self._survey = survey if survey else None
+        if self._survey is not None:
+            names = [n.name for n in nodes]
+            self.tracker.set_pair_offset_variance(
+                {(a, b): self._survey.pair_variance(a, b)
+                 for k, a in enumerate(names) for b in names[k + 1:]})
         self._offset_m, self._scale, self._max_range_m = range_offset_m, range_scale, max_range_m
         self.nodes = tuple(n.name for n in nodes)
         self._heading_off = dict(heading_yaw_offsets_rad or {})
@@ -120,6 +130,8 @@ class TrackerLocalizer:
                 self._rejected["beyond_max"] += 1
                 continue
             r = (r - self._offset_m) / self._scale
+            if self._survey is not None:
+                r -= self._survey.offset_m(m.a, m.b)
             if r <= 0.0:
                 self._rejected["non_positive"] += 1
                 continue

@@ -413,6 +413,9 @@ def format_survey_yaml(survey: dict[str, Any], *, source: str) -> str:
              "# A CALIBRATION step: each offset is read off the recording's truth (its truth",
              "# topics / surveyed anchor positions); declare it in the configs of OTHER",
              "# recordings of the same module set / layout (merge into their ranges: block).",
+             "# The offsets are the whole offset beyond ranges.offset_m: with them declared,",
+             "# the tracker's fixed offset (bias: none, bias_prior_m) or the prior of its",
+             "# offset state is 0.",
              "# Per pair: median, robust sigma, ranges, first / second half (m):"]
     for key, s in survey["pairs"].items():
         extra = (f", after node offsets {s['after_node_offsets_m']:+.3f}"

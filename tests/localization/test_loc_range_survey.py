@@ -18,13 +18,17 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from typer.testing import CliRunner
 
+from covis.cli import app
 from covis.evaluation import align_2d
 from covis.evaluation.localize import survey_range_offsets
 from covis.io.localize_config import load_run_config
 from covis.io.uwb_replay import read_ranges
 from covis.runs.localize import run_localize
 from covis.sim.uwb_bag import SyntheticTeam, driving_team, write_tiers_bag
+
+pytestmark = pytest.mark.slow   # four 20 s bags through covis localize
 
 NS = 1_000_000_000
 T0_NS = 1_700_000_000 * NS
@@ -142,6 +146,18 @@ def test_a_survey_from_a_calibration_recording_serves_another(reference: dict[st
         np.array([[1.0 * (n in (a, b)) for n in NAMES] for a, b in pair]),
         np.array([want[f"{a}-{b}"] for a, b in pair]), rcond=None)[0]
     assert np.max(np.abs(got - lsq)) < 0.01, (got, lsq)
+    # the same survey through covis localize --survey-offsets: a config fragment that a
+    # config of another recording takes as it is
+    out = tmp / "survey.yaml"
+    res = CliRunner().invoke(app, ["localize", str(cal_bag), "--config", str(tmp / "cal.yaml"),
+                                   "--out", str(tmp / "cal.out"), "--quiet",
+                                   "--survey-offsets", str(out)])
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    assert text.startswith("# Range-offset survey") and "CALIBRATION" in text
+    assert yaml.safe_load(text) == {"ranges": survey["ranges"]}
+    assert load_run_config(_config(tmp, "merged", yaml.safe_load(text)["ranges"])
+                           ).ranges.pair_offsets_m == offsets
     # the survey (offsets and their sigma) declared on another recording of the modules
     surveyed = _run(tmp, "surveyed", r["team"], survey["ranges"])
     assert surveyed < 1.15 * r["clean"] + 0.003, (r["clean"], r["biased"], surveyed)

@@ -86,3 +86,19 @@ def test_covis_localize_case2_anchored(layout: str, tmp_path: Path, case2: Path)
     assert rows[0] == "t,node,x,y,sigma_x_m,sigma_y_m,frame"
     assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3", "4", "5", "6"}
     assert (out / "trajectories" / "5_true.tum").is_file()
+    # the anchored breakdown, recomputed from the written files: positions.csv against the
+    # truth TUMs interpolated at each row (epochs in a WAIT state are not scored)
+    assert m["anchored"] is True and m["nlos_rejected"] >= 0
+    import numpy as np
+
+    wait = {r.split(",")[0] for r in (out / "rigidity.csv").read_text().splitlines()[1:]
+            if r.split(",")[-1].startswith("WAIT")}
+    for n in ("5", "6"):
+        tum = np.loadtxt(out / "trajectories" / f"{n}_true.tum")
+        fields = [r.split(",") for r in rows[1:]]
+        est = np.array([[float(f[0]), float(f[2]), float(f[3])] for f in fields
+                        if f[1] == n and f[0] not in wait])     # t, x, y
+        tx = np.interp(est[:, 0], tum[:, 0], tum[:, 1])
+        ty = np.interp(est[:, 0], tum[:, 0], tum[:, 2])
+        rmse = float(np.sqrt(np.mean((est[:, 1] - tx) ** 2 + (est[:, 2] - ty) ** 2)))
+        assert m["unaligned"]["per_node_rmse_m"][n] == pytest.approx(rmse, rel=0.02, abs=0.002)

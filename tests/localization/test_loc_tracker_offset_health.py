@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from covis.evaluation import align_2d
 from covis.graph import crlb_anchor_free
@@ -31,14 +32,14 @@ NS = 1_000_000_000
 PER_NODE = TrackerConfig(bias="per_node", bias_prior_m=0.27, bias_prior_sigma_m=0.05)
 
 
-def _run(seed: int, duration_s: float) -> tuple[list[tuple[float, TrackerState, tuple[str, ...]]],
-                                                float]:
+def _run(seed: int, duration_s: float, config: TrackerConfig = PER_NODE
+         ) -> tuple[list[tuple[float, TrackerState, tuple[str, ...]]], float]:
     """(error after alignment, state, offsets off their prior) per epoch after 2 s; CRLB."""
     team = driving_team(np.random.default_rng(seed), duration_s=duration_s, park_s=1e3,
                         nlos_rate=0.0)
     names = sorted(team.truth_xy_yaw)
     est = track([TrackerNode(k) for k in names], [RangeSample(*r) for r in team.ranges],
-                NS // 10, config=PER_NODE, t_start_ns=0)
+                NS // 10, config=config, t_start_ns=0)
     p = np.stack([team.antenna_xy(k)[0] for k in names])
     e = np.array(np.triu_indices(len(names), 1)).T
     sigma = math.hypot(0.030, 0.086)    # driving_team's white sigma and pair-offset spread
@@ -70,3 +71,38 @@ def test_offsets_within_their_prior_stay_localized() -> None:
     assert max(r[0] for r in rows) < 3 * crlb
     assert sum(s is TrackerState.LOCALIZED for _, s, _ in rows) >= 0.9 * len(rows)
     assert not any(off for _, _, off in rows)
+
+
+def test_offset_trade_ratio_closed_form() -> None:
+    """A free node at the origin with three exactly surveyed anchors at unit distance, in
+    directions -a, 0, +a, and one offset on all its ranges (prior sigma ``sb``): with
+    A = sum u u^T / s^2, b = sum u / s^2, c = 3 / s^2 + 1 / sb^2, the x variance is
+    1 / (A_xx - b_x^2 / c) with the offset free, 1 / A_xx with it known; y is untouched."""
+    from covis.localization.tracker_health import offset_trade_ratio
+
+    s, sb = 0.1, 0.3
+    for a in (0.3, 1.0, 2.0 * math.pi / 3):
+        xy = np.array([[0.0, 0.0], [math.cos(-a), math.sin(-a)], [1.0, 0.0],
+                       [math.cos(a), math.sin(a)]])
+        edges = np.array([[0, 1], [0, 2], [0, 3]])
+        got = offset_trade_ratio(xy, edges, s, [np.array([0])] * 3, 1, sb,
+                                 [None, 1e-6, 1e-6, 1e-6])
+        axx, ayy = (1 + 2 * math.cos(a) ** 2) / s**2, 2 * math.sin(a) ** 2 / s**2
+        bx, c = (1 + 2 * math.cos(a)) / s**2, 3 / s**2 + 1 / sb**2
+        want = (1 / (axx - bx**2 / c) + 1 / ayy) / (1 / axx + 1 / ayy)
+        assert got[0] == pytest.approx(want, rel=1e-6)
+    # the centre of an equilateral triangle (a = 120 deg): the offset does not trade at all
+    assert want == pytest.approx(1.0)
+
+
+def test_offset_trading_inside_its_prior_is_not_localized() -> None:
+    """The runaway of seed 1 with a prior wide enough (0.5 m) to hold it: node 6's offset
+    ends about 1.1 m from its prior (2.2 prior sigmas, below the prior test's limit), the
+    team 0.39 m off (6.5x the CRLB).  The prior test and the NIS test pass; the offset
+    trade test says the per-node offsets, not the ranges, fix nodes 1, 5, 6 and 7."""
+    rows, crlb = _run(1, 20.0, PER_NODE.model_copy(update={"bias_prior_sigma_m": 0.5}))
+    errs = np.array([r[0] for r in rows])
+    assert np.sum(errs > 5 * crlb) >= 100                 # the trap is real
+    assert not any(off for _, _, off in rows)             # inside its prior
+    assert not any(e > 5 * crlb and s is TrackerState.LOCALIZED for e, s, _ in rows)
+    assert all(s is TrackerState.AMBIGUOUS for e, s, _ in rows if e > 5 * crlb)

@@ -89,12 +89,14 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
     unaligned_epochs = 0
     ambiguous: set[str] = set()
     off_prior: set[str] = set()
+    traded: set[str] = set()
     # Seconds since the first epoch, from the integer stamps (absolute stamps, 1.7e9 s,
     # lose precision as float differences).
     elapsed = Elapsed()
     since_s = [elapsed.s(stamp_ns(r.t_ns, r.t_s)) for r in results]
     for res, t_rel_s in zip(results, since_s, strict=True):
         off_prior.update(res.offsets_off_prior)
+        traded.update(res.offset_traded_nodes)
         if res.state is LocalizerState.AMBIGUOUS:
             ambiguous.update(res.ambiguous_nodes)
         if res.state is LocalizerState.WAIT_CONNECTED or res.state is LocalizerState.WAIT_RIGID:
@@ -193,6 +195,7 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
                                 for n, v in sorted(unaligned_node.items())}}
     metrics["ambiguous_nodes"] = sorted(ambiguous)
     metrics["offsets_off_prior"] = sorted(off_prior)
+    metrics["offset_traded_nodes"] = sorted(traded)
     if last is not None:
         metrics["anchored"] = bool(last.anchored)
         metrics["nlos_rejected"] = last.nlos_rejected

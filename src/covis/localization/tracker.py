@@ -63,7 +63,11 @@ from scipy import linalg, sparse
 
 from covis.errors import LocalizationError
 from covis.graph import is_connected
-from covis.localization.tracker_health import WindowGraphCache, median_nis_limits
+from covis.localization.tracker_health import (
+    WindowGraphCache,
+    median_nis_limits,
+    offset_trade_ratio,
+)
 from covis.localization.tracker_init import initial_positions
 
 __all__ = [
@@ -176,6 +180,11 @@ class TrackerConfig(BaseModel):
         "a node is inconsistent when its median NIS exceeds this many times the chi-square "
         "limit: real ranges carry per-pair offsets of about the noise sigma, so a node "
         "must be off by about twice the team's typical residual to fail"))
+    offset_trade_factor: float = Field(default=5.0, gt=1, description=(
+        "with range-offset states, a node whose single-epoch position sigma with the "
+        "offsets free (inside their prior) exceeds this many times the sigma with the "
+        "offsets known is fixed by the offset prior, not by the ranges: AMBIGUOUS "
+        "(tracker_health.offset_trade_ratio; the factor of the 5x-CRLB rule)"))
     init_position_sigma_m: float = Field(default=0.3, gt=0)
     local_update_above_nodes: int = Field(default=64, ge=2, description=(
         "with more nodes than this, each chunk of ranges updates only the states its "
@@ -230,6 +239,7 @@ class TrackerEstimate:
     reacquired: int = 0
     window_pairs: int = 0
     offsets_off_prior: tuple[str, ...] = ()
+    offset_traded_nodes: tuple[str, ...] = ()
 
 
 @dataclass
@@ -327,6 +337,8 @@ class RangeTracker:
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
         self._offset_limit: float | None = None
+        # (stamp, range sigma, nodes) of the last offset-trade check
+        self._trade_memo: tuple[int, float, list[int]] | None = None
         self._warned: set[int] = set()
         self._last_check_ns = -(2**62)
         # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
@@ -1099,17 +1111,22 @@ class RangeTracker:
         residual = {names[i]: float(np.linalg.norm(
             (self.x[self.pos_idx[i]] - np.asarray(self.nodes[i].position_xyz[:2]))  # type: ignore[index]
             / self.nodes[i].position_sigma_m) / math.sqrt(2.0)) for i in anchors}
+        traded: list[int] = []
         if graph_state == "NOT_RIGID":
             state = TrackerState.WAIT_RIGID
         elif graph_state == "AMBIGUOUS":
             state = TrackerState.AMBIGUOUS
         elif bad:
             state = TrackerState.INCONSISTENT
+        elif traded := self._offset_traded(pairs, t_ns):
+            state = TrackerState.AMBIGUOUS
+            flip = traded
         else:
             state = TrackerState.LOCALIZED
         return TrackerEstimate(t_ns, state, pos, sigma,
                                ambiguous_nodes=tuple(names[i] for i in flip),
                                inconsistent_nodes=tuple(names[i] for i in bad),
+                               offset_traded_nodes=tuple(names[i] for i in traded),
                                offsets_off_prior=tuple(self._offset_name(k)
                                                        for k in off_prior),
                                anchor_residual_sigma=residual,
@@ -1222,6 +1239,48 @@ class RangeTracker:
         var = self.cfg.bias_prior_sigma_m**2 + self.cfg.bias_walk_m_per_sqrt_s**2 * elapsed
         r2 = (self.x[self.bias_idx] - b0) ** 2 / var
         return [int(k) for k in np.flatnonzero(r2 > limit)]
+
+    def _offset_traded(self, pairs: np.ndarray, t_ns: int) -> list[int]:
+        """Step 7's offset-trade test: nodes whose position the offset prior fixes.
+
+        :func:`~covis.localization.tracker_health.offset_trade_ratio` on the window's pairs
+        at the current estimate and range sigma, the offsets' prior widened by the random
+        walk as in :meth:`_offsets_off_prior`; re-run every ``window_s``, or when the
+        range sigma moved by more than 10 %.  Teams of more than
+        ``local_update_above_nodes`` skip it (its cost is O(n^3)).  A single-epoch figure:
+        a team that drives can determine offsets over time that one epoch does not, which
+        this test does not credit (it errs towards AMBIGUOUS)."""
+        nb = len(self.bias_idx)
+        if nb == 0 or not len(pairs) or self.local_update:
+            return []
+        memo = self._trade_memo
+        if (memo is not None and t_ns - memo[0] < self.cfg.window_s * NS
+                and abs(self.sigma_m - memo[1]) <= 0.1 * memo[1]):
+            return memo[2]
+        used = np.unique(pairs)
+        sub = np.full(len(self.nodes), -1, dtype=np.int64)
+        sub[used] = np.arange(len(used))
+        edges = sub[pairs]
+        if self.cfg.bias == "common":
+            cols = [np.zeros(1, dtype=np.int64)] * len(pairs)
+        elif self.cfg.bias == "per_node":
+            cols = list(pairs)
+        else:
+            k = self._pair_bias_idx(pairs[:, 0], pairs[:, 1]) - int(self.bias_idx[0])
+            cols = [np.array([v]) for v in k]
+        elapsed = 0.0 if self._t_first is None else max(t_ns - self._t_first, 0) / NS
+        prior = math.sqrt(self.cfg.bias_prior_sigma_m**2
+                          + self.cfg.bias_walk_m_per_sqrt_s**2 * elapsed)
+        xy = self._antenna_xy(used, np.zeros(len(used)))
+        anchors = [self.nodes[i].position_sigma_m if self.anchor[i] else None for i in used]
+        try:
+            ratio = offset_trade_ratio(xy, edges, float(self.sigma_m), cols, nb, prior,
+                                       anchors)
+        except np.linalg.LinAlgError:
+            ratio = np.zeros(len(used))
+        out = [int(v) for v in used[ratio > self.cfg.offset_trade_factor**2]]
+        self._trade_memo = (t_ns, float(self.sigma_m), out)
+        return out
 
     def _nis_limits(self, counts: np.ndarray) -> np.ndarray:
         """:func:`median_nis_limit` of each count (the new ones in one vectorized call)."""

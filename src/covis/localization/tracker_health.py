@@ -14,6 +14,11 @@ Two questions per output epoch, answered on the ranges of the last ``window_s``:
    window ranges (accepted or gated) must stay below the chi-square(1) quantile
    ``chi2_quantile`` scaled for a median: a node that sits in the wrong place keeps large
    innovations on most of its pairs (the median ignores a few NLOS ranges).
+3. **Determined by the ranges, not by an offset prior?**  With range-offset states, a
+   node whose single-epoch position sigma grows more than ``offset_trade_factor`` times
+   when the offsets are free (:func:`offset_trade_ratio`) is fixed by the offsets' prior:
+   an offset can trade against its position inside that prior, unseen by the
+   innovations.  Such nodes are not uniquely determined (AMBIGUOUS).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 from covis.graph import generically_rigid, globally_rigid, rigid_components
 
 __all__ = ["WindowGraphCache", "flippable_nodes", "median_nis_limit", "median_nis_limits",
-           "window_graph_state"]
+           "offset_trade_ratio", "window_graph_state"]
 
 #: beyond this many nodes the 2-separator search is skipped (O(N^2) component searches)
 MAX_SEPARATOR_NODES = 60
@@ -196,3 +201,63 @@ class WindowGraphCache:
             flips = flippable_nodes(n, ea, fixed=self.anchors)
             self._memo[key] = (rigidity, flips)
         return state, list(flips)
+
+
+def offset_trade_ratio(xy: npt.NDArray[np.float64], edges: npt.NDArray[np.int64],
+                       sigma_m: float, offset_cols: Sequence[npt.NDArray[np.int64]],
+                       n_offsets: int, offset_prior_sigma_m: float,
+                       anchor_sigma_m: Sequence[float | None]) -> npt.NDArray[np.float64]:
+    """Per node: its single-epoch position variance with the offset states free (within
+    their prior) over the same with the offsets known (sigma ratio squared).
+
+    One range of 1-sigma ``sigma_m`` per edge, linearized at ``xy``; edge k's range carries
+    the offset states ``offset_cols[k]`` (unit coefficients: the common one, the two
+    nodes', or the pair's), each with the prior ``offset_prior_sigma_m``; an anchor's
+    position has the prior ``anchor_sigma_m[i]`` (None: a free node).  Without anchors the
+    rigid-motion gauge is projected out of both covariances.  A large ratio says the
+    node's position is fixed by the offsets' prior, not by the ranges: an offset can
+    trade against it (a per-node offset against a radial shift of a parked node) while
+    staying inside its prior, and the innovations cannot show it (the offset absorbs
+    them).  The position covariance with the offsets free is the Schur complement
+    ``(A - B C^-1 B^T)^-1`` of the information matrix ``[[A, B], [B^T, C]]``.
+    """
+    n = len(xy)
+    i, j = edges[:, 0], edges[:, 1]
+    d = xy[i] - xy[j]
+    u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+    m = len(edges)
+    Hp = np.zeros((m, 2 * n))
+    rows = np.arange(m)
+    for k in range(2):
+        Hp[rows, 2 * i + k] = u[:, k]
+        Hp[rows, 2 * j + k] = -u[:, k]
+    Hb = np.zeros((m, n_offsets))
+    for r, cols in enumerate(offset_cols):
+        Hb[r, cols] = 1.0
+    w = 1.0 / sigma_m**2
+    A = w * Hp.T @ Hp
+    B = w * Hp.T @ Hb
+    C = w * Hb.T @ Hb + np.eye(n_offsets) / offset_prior_sigma_m**2
+    fixed = [k for k, s in enumerate(anchor_sigma_m) if s is not None]
+    G = None
+    if fixed:
+        for k in fixed:
+            s = anchor_sigma_m[k]
+            A[2 * k:2 * k + 2, 2 * k:2 * k + 2] += np.eye(2) / float(s) ** 2  # type: ignore[arg-type]
+    else:   # gauge: a stiff prior on the rigid motions, projected out below
+        c = xy - xy.mean(axis=0)
+        T = np.zeros((2 * n, 3))
+        T[0::2, 0] = 1.0
+        T[1::2, 1] = 1.0
+        T[0::2, 2] = -c[:, 1]
+        T[1::2, 2] = c[:, 0]
+        Q, _ = np.linalg.qr(T)
+        A += (Q @ Q.T) * (w * m)
+        G = np.eye(2 * n) - Q @ Q.T
+    known = np.linalg.inv(A)
+    free = np.linalg.inv(A - B @ np.linalg.solve(C, B.T))
+    if G is not None:
+        known, free = G @ known @ G, G @ free @ G
+    vk = np.diag(known).reshape(n, 2).sum(axis=1)
+    vf = np.diag(free).reshape(n, 2).sum(axis=1)
+    return np.asarray(vf / np.maximum(vk, 1e-30))

@@ -201,6 +201,7 @@ class TrackerLocalizer:
             ambiguous_nodes=tuple(est.ambiguous_nodes),
             inconsistent_nodes=tuple(est.inconsistent_nodes),
             offsets_off_prior=tuple(est.offsets_off_prior),
+            offset_traded_nodes=tuple(est.offset_traded_nodes),
             nlos_rejected=int(est.nlos_rejected),
             anchor_residual_sigma=dict(est.anchor_residual_sigma),
         )

@@ -116,6 +116,8 @@ class LocalizationResult:
     inconsistent_nodes: tuple[str, ...] = ()
     # offset states (node, pair or 'common') whose estimate contradicts their prior
     offsets_off_prior: tuple[str, ...] = ()
+    # nodes fixed by an offset prior, not by the ranges (AMBIGUOUS; tracker_health)
+    offset_traded_nodes: tuple[str, ...] = ()
     nlos_rejected: int = 0                   # ranges gated as NLOS (cumulative)
     anchor_residual_sigma: Mapping[str, float] = field(default_factory=dict)
     t_ns: int | None = None                  # the epoch's stamp, integer ns (None: unknown)

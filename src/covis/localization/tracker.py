@@ -37,9 +37,11 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
    pass the median-NIS chi-square test (limit scaled by ``nis_factor``) and every range
    offset state stays within its prior (an offset absorbs the innovations it causes, so
-   the NIS test cannot see a runaway offset); otherwise WAIT_CONNECTED, WAIT_RIGID,
-   AMBIGUOUS (with the nodes that can flip) or INCONSISTENT (with the nodes that fail,
-   and ``offsets_off_prior``).
+   the NIS test cannot see a runaway offset) and no node's position is fixed by the
+   offsets' prior rather than by the ranges (``offset_trade_factor``); otherwise
+   WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS (with the nodes that can flip, or those an
+   offset can trade against) or INCONSISTENT (with the nodes that fail, and
+   ``offsets_off_prior``).
 
 The range noise sigma is re-estimated from the innovations (median of nu^2 minus the
 predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_min_m``.

@@ -37,9 +37,11 @@ The algorithm, one step per call (:meth:`RangeTracker.add_ranges`, :meth:`estima
    window's graph (anchor pairs joined) is globally rigid and every node's innovations
    pass the median-NIS chi-square test (limit scaled by ``nis_factor``) and every range
    offset state stays within its prior (an offset absorbs the innovations it causes, so
-   the NIS test cannot see a runaway offset); otherwise WAIT_CONNECTED, WAIT_RIGID,
-   AMBIGUOUS (with the nodes that can flip) or INCONSISTENT (with the nodes that fail,
-   and ``offsets_off_prior``).
+   the NIS test cannot see a runaway offset) and no node's position is fixed by the
+   offsets' prior rather than by the ranges (``offset_trade_factor``); otherwise
+   WAIT_CONNECTED, WAIT_RIGID, AMBIGUOUS (with the nodes that can flip, or those an
+   offset can trade against) or INCONSISTENT (with the nodes that fail, and
+   ``offsets_off_prior``).
 
 The range noise sigma is re-estimated from the innovations (median of nu^2 minus the
 predicted part, which is robust to a few NLOS ranges), floored at ``range_sigma_min_m``.
@@ -63,7 +65,11 @@ from scipy import linalg, sparse
 
 from covis.errors import LocalizationError
 from covis.graph import is_connected
-from covis.localization.tracker_health import WindowGraphCache, median_nis_limits
+from covis.localization.tracker_health import (
+    WindowGraphCache,
+    median_nis_limits,
+    offset_trade_ratio,
+)
 from covis.localization.tracker_init import initial_positions
 
 __all__ = [
@@ -176,6 +182,11 @@ class TrackerConfig(BaseModel):
         "a node is inconsistent when its median NIS exceeds this many times the chi-square "
         "limit: real ranges carry per-pair offsets of about the noise sigma, so a node "
         "must be off by about twice the team's typical residual to fail"))
+    offset_trade_factor: float = Field(default=5.0, gt=1, description=(
+        "with range-offset states, a node whose single-epoch position sigma with the "
+        "offsets free (inside their prior) exceeds this many times the sigma with the "
+        "offsets known is fixed by the offset prior, not by the ranges: AMBIGUOUS "
+        "(tracker_health.offset_trade_ratio; the factor of the 5x-CRLB rule)"))
     init_position_sigma_m: float = Field(default=0.3, gt=0)
     local_update_above_nodes: int = Field(default=64, ge=2, description=(
         "with more nodes than this, each chunk of ranges updates only the states its "
@@ -230,6 +241,7 @@ class TrackerEstimate:
     reacquired: int = 0
     window_pairs: int = 0
     offsets_off_prior: tuple[str, ...] = ()
+    offset_traded_nodes: tuple[str, ...] = ()
 
 
 @dataclass
@@ -327,6 +339,8 @@ class RangeTracker:
                                                           if n.is_anchor])
         self._nis_limit_memo: dict[int, float] = {}
         self._offset_limit: float | None = None
+        # (stamp, range sigma, nodes) of the last offset-trade check
+        self._trade_memo: tuple[int, float, list[int]] | None = None
         self._warned: set[int] = set()
         self._last_check_ns = -(2**62)
         # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
@@ -353,8 +367,22 @@ class RangeTracker:
         b0 = self.cfg.bias_prior_m / (2.0 if self.cfg.bias == "per_node" else 1.0)
         self.x[self.bias_idx] = b0
         self.P[self.bias_idx, self.bias_idx] = self.cfg.bias_prior_sigma_m**2
+        # per pair (i, j): the variance a declared offset survey leaves (None: no survey)
+        self._survey_var: np.ndarray | None = None
 
     # ---- inputs -------------------------------------------------------------------
+    def set_pair_offset_variance(self, var: Mapping[tuple[str, str], float]) -> None:
+        """The variance a declared offset survey (:mod:`covis.localization.range_survey`)
+        leaves on each pair's offset: an error every range of the pair shares for the whole
+        recording, weighted like the per-pair error (:meth:`_pair_error_var`) over
+        ``pair_error_tau_s`` windows whatever the nodes do.  Pairs not named: 0."""
+        n = len(self.nodes)
+        m = np.zeros((n, n))
+        for (a, b), v in var.items():
+            i, j = self.index[a], self.index[b]
+            m[i, j] = m[j, i] = float(v)
+        self._survey_var = m if np.any(m > 0) else None
+
     def set_heading(self, node: str, yaw_rad: float, sigma_rad: float = 0.0) -> None:
         """The node's heading (from its odometry/VIO/IMU) with its 1-sigma; the state
         becomes its body origin.  The heading's uncertainty moves the antenna by about
@@ -575,19 +603,26 @@ class RangeTracker:
         (speeds from the state; parked nodes 0), holding n = max(1, rate W) ranges of the
         pair (its rate over the health window).  n ranges sharing an error of variance
         sp^2 carry n / (sw^2 + n sp^2) of information: each is weighted as one range of
-        variance sw^2 + n sp^2, so a window carries at most 1 / sp^2."""
+        variance sw^2 + n sp^2, so a window carries at most 1 / sp^2.  A declared survey's
+        variance (:meth:`set_pair_offset_variance`) adds in the same way with W =
+        ``pair_error_tau_s`` (a survey error does not decorrelate as the nodes drive)."""
         n = len(self.nodes)
-        speed = np.zeros(n)
-        mov = self.moving & ~self.anchor & self.placed
-        speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
-        v = np.maximum(speed[ia] + speed[ib], 1e-9)
-        window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
         u, cnt = self._window_pairs()
         code = np.minimum(ia, ib) * n + np.maximum(ia, ib)
         k = np.minimum(np.searchsorted(u, code), max(len(u) - 1, 0))
         found = (u[k] == code) if len(u) else np.zeros(len(code), dtype=bool)
         rate = np.where(found, cnt[k] if len(u) else 0, 0) / self.cfg.window_s
-        return np.asarray(self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s))
+        out = np.zeros(len(ia))
+        if self.cfg.pair_error_sigma_m > 0:
+            speed = np.zeros(n)
+            mov = self.moving & ~self.anchor & self.placed
+            speed[mov] = np.linalg.norm(self.x[self.vel_idx[mov]], axis=1)
+            v = np.maximum(speed[ia] + speed[ib], 1e-9)
+            window_s = np.minimum(self.cfg.pair_error_tau_s, self.cfg.pair_error_length_m / v)
+            out += self.cfg.pair_error_sigma_m**2 * np.maximum(1.0, rate * window_s)
+        if self._survey_var is not None:
+            out += self._survey_var[ia, ib] * np.maximum(1.0, rate * self.cfg.pair_error_tau_s)
+        return out
 
     def _lever_world(self, i: int) -> np.ndarray:
         yaw = self.yaw_rad[i]
@@ -810,6 +845,8 @@ class RangeTracker:
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
         s_diag = hph + R + self.cfg.pair_error_sigma_m**2
+        if self._survey_var is not None:
+            s_diag = s_diag + self._survey_var[ia, ib]
         e = nu / np.sqrt(s_diag)
         gated = np.abs(e) > self.cfg.gate_sigma
         self._bookkeep(t, ia, ib, e, gated, nu, hph, z)
@@ -818,7 +855,7 @@ class RangeTracker:
             return None
         big = ok & (np.abs(e) > self.cfg.huber_sigma)
         R[big] *= np.abs(e[big]) / self.cfg.huber_sigma
-        if self.cfg.pair_error_sigma_m > 0:
+        if self.cfg.pair_error_sigma_m > 0 or self._survey_var is not None:
             R[ok] += self._pair_error_var(ia[ok], ib[ok])
         HPk, nuk = HP[ok], nu[ok]
         hck, hvk = hc[ok], hv[ok]
@@ -1076,17 +1113,22 @@ class RangeTracker:
         residual = {names[i]: float(np.linalg.norm(
             (self.x[self.pos_idx[i]] - np.asarray(self.nodes[i].position_xyz[:2]))  # type: ignore[index]
             / self.nodes[i].position_sigma_m) / math.sqrt(2.0)) for i in anchors}
+        traded: list[int] = []
         if graph_state == "NOT_RIGID":
             state = TrackerState.WAIT_RIGID
         elif graph_state == "AMBIGUOUS":
             state = TrackerState.AMBIGUOUS
         elif bad:
             state = TrackerState.INCONSISTENT
+        elif traded := self._offset_traded(pairs, t_ns):
+            state = TrackerState.AMBIGUOUS
+            flip = traded
         else:
             state = TrackerState.LOCALIZED
         return TrackerEstimate(t_ns, state, pos, sigma,
                                ambiguous_nodes=tuple(names[i] for i in flip),
                                inconsistent_nodes=tuple(names[i] for i in bad),
+                               offset_traded_nodes=tuple(names[i] for i in traded),
                                offsets_off_prior=tuple(self._offset_name(k)
                                                        for k in off_prior),
                                anchor_residual_sigma=residual,
@@ -1199,6 +1241,48 @@ class RangeTracker:
         var = self.cfg.bias_prior_sigma_m**2 + self.cfg.bias_walk_m_per_sqrt_s**2 * elapsed
         r2 = (self.x[self.bias_idx] - b0) ** 2 / var
         return [int(k) for k in np.flatnonzero(r2 > limit)]
+
+    def _offset_traded(self, pairs: np.ndarray, t_ns: int) -> list[int]:
+        """Step 7's offset-trade test: nodes whose position the offset prior fixes.
+
+        :func:`~covis.localization.tracker_health.offset_trade_ratio` on the window's pairs
+        at the current estimate and range sigma, the offsets' prior widened by the random
+        walk as in :meth:`_offsets_off_prior`; re-run every ``window_s``, or when the
+        range sigma moved by more than 10 %.  Teams of more than
+        ``local_update_above_nodes`` skip it (its cost is O(n^3)).  A single-epoch figure:
+        a team that drives can determine offsets over time that one epoch does not, which
+        this test does not credit (it errs towards AMBIGUOUS)."""
+        nb = len(self.bias_idx)
+        if nb == 0 or not len(pairs) or self.local_update:
+            return []
+        memo = self._trade_memo
+        if (memo is not None and t_ns - memo[0] < self.cfg.window_s * NS
+                and abs(self.sigma_m - memo[1]) <= 0.1 * memo[1]):
+            return memo[2]
+        used = np.unique(pairs)
+        sub = np.full(len(self.nodes), -1, dtype=np.int64)
+        sub[used] = np.arange(len(used))
+        edges = sub[pairs]
+        if self.cfg.bias == "common":
+            cols = [np.zeros(1, dtype=np.int64)] * len(pairs)
+        elif self.cfg.bias == "per_node":
+            cols = list(pairs)
+        else:
+            k = self._pair_bias_idx(pairs[:, 0], pairs[:, 1]) - int(self.bias_idx[0])
+            cols = [np.array([v]) for v in k]
+        elapsed = 0.0 if self._t_first is None else max(t_ns - self._t_first, 0) / NS
+        prior = math.sqrt(self.cfg.bias_prior_sigma_m**2
+                          + self.cfg.bias_walk_m_per_sqrt_s**2 * elapsed)
+        xy = self._antenna_xy(used, np.zeros(len(used)))
+        anchors = [self.nodes[i].position_sigma_m if self.anchor[i] else None for i in used]
+        try:
+            ratio = offset_trade_ratio(xy, edges, float(self.sigma_m), cols, nb, prior,
+                                       anchors)
+        except np.linalg.LinAlgError:
+            ratio = np.zeros(len(used))
+        out = [int(v) for v in used[ratio > self.cfg.offset_trade_factor**2]]
+        self._trade_memo = (t_ns, float(self.sigma_m), out)
+        return out
 
     def _nis_limits(self, counts: np.ndarray) -> np.ndarray:
         """:func:`median_nis_limit` of each count (the new ones in one vectorized call)."""

@@ -199,7 +199,7 @@ class BusReader:
                  read_as: type | None = None) -> None:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
 
-        from covis.runtime.cdr import FAST_DECODERS
+        from covis.runtime.cdr import FAST_DECODERS, FIELD_DECODERS
 
         self.topic = topic
         self._reader = reader
@@ -207,6 +207,8 @@ class BusReader:
         self._wire = wire
         self._read_as = wire if read_as is None else read_as
         self._fast = wire is not None and (wire, self._read_as) in FAST_DECODERS
+        self._fields = (FIELD_DECODERS.get((wire, self._read_as))
+                        if wire is not None and self._read_as is not None else None)
         self._mask = SampleState.Any | ViewState.Any | InstanceState.Any
         self.condition = ReadCondition(reader, self._mask)
 
@@ -223,20 +225,50 @@ class BusReader:
 
     def _take_raw(self, max_n: int) -> list[Received]:
         """``take`` through the hand decoder: cyclonedds' own take, minus its decode."""
-        from cyclonedds._clayer import ddspy_take
-        from cyclonedds.core import DDSException
-
         from covis.runtime.cdr import decode
 
-        ret = ddspy_take(self._reader._ref, self._mask, max_n)
-        if isinstance(ret, int):
-            raise DDSException(ret, f"Occurred while taking data in {self._reader!r}")
-        now = time.time_ns()
+        ret, now = self._take_bytes(max_n)
         wire, read_as = self._wire, self._read_as
         assert wire is not None
         return [Received(self.topic, decode(wire, data, read_as), now,
                          int(info.source_timestamp))
                 for data, info in ret if info.valid_data]
+
+    def _take_bytes(self, max_n: int) -> tuple[list[tuple[bytes, Any]], int]:
+        """cyclonedds' take without its decode: (CDR bytes, sample info) pairs, and the
+        receive time."""
+        from cyclonedds._clayer import ddspy_take
+        from cyclonedds.core import DDSException
+
+        ret = ddspy_take(self._reader._ref, self._mask, max_n)
+        if isinstance(ret, int):
+            raise DDSException(ret, f"Occurred while taking data in {self._reader!r}")
+        return ret, time.time_ns()
+
+    @property
+    def reads_fields(self) -> bool:
+        """Whether :meth:`take_fields` decodes only the fields (a range topic)."""
+        return self._fields is not None
+
+    def take_fields(self, max_n: int = 256) -> tuple[list[Any], int]:
+        """(messages, receive time): what arrived, without the ``Received`` records; on a
+        reader of ranges (:attr:`reads_fields`) each one a :class:`covis.runtime.cdr.RangeFields`
+        read straight from the CDR bytes (a message object through the full decoders
+        when the field decoder does not read the bytes), else as ``take`` decodes it."""
+        if self._fields is None:
+            recs = self.take(max_n)
+            return [r.msg for r in recs], recs[-1].recv_ns if recs else time.time_ns()
+        from covis.runtime.cdr import decode
+
+        ret, now = self._take_bytes(max_n)
+        fields, wire, read_as = self._fields, self._wire, self._read_as
+        assert wire is not None
+        out = []
+        for data, info in ret:
+            if info.valid_data:
+                f = fields(data)
+                out.append(f if f is not None else decode(wire, data, read_as))
+        return out, now
 
     def matched(self) -> int:
         """Number of writers currently matched (the matched status's ``current_count``; see

@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from covis.runtime import msgs
 
-__all__ = ["FAST_DECODERS", "FAST_ENCODERS", "decode", "decode_odometry", "decode_range",
-           "decode_range_jazzy", "encode_tf"]
+__all__ = ["FAST_DECODERS", "FAST_ENCODERS", "FIELD_DECODERS", "RangeFields", "decode",
+           "decode_odometry", "decode_range", "decode_range_fields",
+           "decode_range_fields_jazzy", "decode_range_jazzy", "encode_tf"]
 
 _HEAD = struct.Struct("<iII")        # stamp.sec, stamp.nanosec, len(frame_id)
 _U32 = struct.Struct("<I")
@@ -71,11 +72,17 @@ def _header(data: bytes) -> tuple[msgs.Header, int] | None:
     return msgs.Header(stamp=msgs.Time(sec=sec, nanosec=nsec), frame_id=frame), off
 
 
-def _range(data: bytes, jazzy: bool) -> msgs.Range | None:
-    h = _header(data)
-    if h is None:
+def _range_parts(data: bytes, jazzy: bool
+                 ) -> tuple[int, int, str, int, tuple[float, ...]] | None:
+    """(sec, nanosec, frame_id, radiation_type, (fov, min, max, range[, variance])) of a
+    Range's CDR bytes; None: not the fast path's."""
+    if data[:2] != _LE or len(data) < 16:
         return None
-    header, off = h
+    sec, nsec, _ = _HEAD.unpack_from(data, 4)
+    s = _string(data, 12)
+    if s is None:
+        return None
+    frame, off = s
     if off >= len(data):
         return None
     radiation = data[off]
@@ -83,9 +90,48 @@ def _range(data: bytes, jazzy: bool) -> msgs.Range | None:
     layout = _RANGE_J if jazzy else _RANGE
     if off + layout.size > len(data):
         return None
-    fov, lo, hi, r = layout.unpack_from(data, off)[:4]
-    return msgs.Range(header=header, radiation_type=radiation, field_of_view=fov,
-                      min_range=lo, max_range=hi, range=r)
+    return sec, nsec, frame, radiation, layout.unpack_from(data, off)
+
+
+def _range(data: bytes, jazzy: bool) -> msgs.Range | None:
+    parts = _range_parts(data, jazzy)
+    if parts is None:
+        return None
+    sec, nsec, frame, radiation, (fov, lo, hi, r) = *parts[:4], parts[4][:4]
+    return msgs.Range(header=msgs.Header(stamp=msgs.Time(sec=sec, nanosec=nsec),
+                                         frame_id=frame),
+                      radiation_type=radiation, field_of_view=fov, min_range=lo,
+                      max_range=hi, range=r)
+
+
+class RangeFields(NamedTuple):
+    """What the bus source reads of a ``sensor_msgs/Range``: its header stamp (integer
+    ns) and its range (m), straight from the CDR bytes (no message object: the team
+    takes 2000 of them a second at 50 robots)."""
+
+    stamp_ns: int
+    range_m: float
+
+
+def _range_fields(data: bytes, jazzy: bool) -> RangeFields | None:
+    try:
+        parts = _range_parts(data, jazzy)
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+    if parts is None:
+        return None
+    return RangeFields(parts[0] * 1_000_000_000 + parts[1], parts[4][3])
+
+
+def decode_range_fields(data: bytes) -> RangeFields | None:
+    """A Humble ``sensor_msgs/Range``'s stamp and range from its CDR bytes (None: the
+    bytes :func:`decode_range` does not read either)."""
+    return _range_fields(data, jazzy=False)
+
+
+def decode_range_fields_jazzy(data: bytes) -> RangeFields | None:
+    """The same of a Jazzy ``sensor_msgs/Range`` (its variance is not read)."""
+    return _range_fields(data, jazzy=True)
 
 
 def decode_range(data: bytes) -> msgs.Range | None:
@@ -166,6 +212,14 @@ FAST_DECODERS: dict[tuple[type, type], Callable[[bytes], Any]] = {
     (msgs.Odometry, msgs.Odometry): decode_odometry,
 }
 """(class on the wire, class covis reads) -> the fast decoder."""
+
+
+FIELD_DECODERS: dict[tuple[type, type], Callable[[bytes], Any]] = {
+    (msgs.Range, msgs.Range): decode_range_fields,
+    (msgs.RangeJazzy, msgs.Range): decode_range_fields_jazzy,
+}
+"""(class on the wire, class covis reads) -> the decoder of the fields the bus source
+reads (:class:`RangeFields`), for ``BusReader.take_fields``."""
 
 
 def decode(wire: type, data: bytes, read_as: type | None = None) -> Any:

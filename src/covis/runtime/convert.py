@@ -14,10 +14,12 @@ import numpy as np
 
 from covis.errors import CovisError
 from covis.runtime import msgs
+from covis.runtime.cdr import RangeFields
 
 __all__ = [
     "MessageError",
     "camera_info_msg",
+    "check_range",
     "cloud_msg",
     "depth_from_image",
     "depth_image_msg",
@@ -52,10 +54,17 @@ def range_msg(a: str, b: str, range_m: float, stamp_ns: int, *, max_range_m: flo
 
 
 def range_value(msg: object, *, max_range_m: float) -> float:
-    """The range in metres of a Range message; MessageError for anything unusable."""
+    """The range in metres of a Range message (or its
+    :class:`~covis.runtime.cdr.RangeFields`); MessageError for anything unusable."""
+    if isinstance(msg, RangeFields):
+        return check_range(msg.range_m, max_range_m)
     if not isinstance(msg, msgs.Range):
         raise MessageError("wrong_type", type(msg).__name__)
-    r = float(msg.range)
+    return check_range(float(msg.range), max_range_m)
+
+
+def check_range(r: float, max_range_m: float) -> float:
+    """``r`` (m) if a usable range; MessageError (not_finite, negative, out_of_range)."""
     if not math.isfinite(r):
         raise MessageError("not_finite", repr(r))
     if r < 0.0:

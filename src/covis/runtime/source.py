@@ -41,8 +41,10 @@ from covis.graph import RangeMeasurement
 from covis.localization import LidarScan, LocalizationEpoch, VioSample
 from covis.mission.messages import DepthFrame, MissionEpoch, MissionOutput
 from covis.runtime import msgs
+from covis.runtime.cdr import RangeFields
 from covis.runtime.convert import (
     MessageError,
+    check_range,
     depth_from_image,
     intrinsics_from_info,
     points_from_cloud,
@@ -212,7 +214,8 @@ class EpochAssembler:
         self._nodes = set(team.ids)
         self._mavs = team.with_role("mav")
         self._last_end_ns: int | None = None
-        self._ranges: list[tuple[int, int, RangeMeasurement]] = []   # heap by time
+        # heap by time: (t_ns, seq, team order of end a, of end b, the range in team order)
+        self._ranges: list[tuple[int, int, int, int, RangeMeasurement]] = []
         self._seq = 0
         self._last_stamp: dict[str, int] = {}
         self._last_pair: dict[tuple[str, str], tuple[int, float, str]] = {}
@@ -226,6 +229,7 @@ class EpochAssembler:
         self._depth: list[tuple[int, DepthFrame]] = []
         self._intrinsics: dict[str, tuple[float, float, float, float]] = {}
         self._order = {r: k for k, r in enumerate(team.ids)}
+        self._dup_window_ns = self.config.duplicate_window_s * 1e9
         self._pairs: dict[str, tuple[str, str] | None] = {}
         self.earliest_ns: int | None = None
         """The earliest the messages now being added can have arrived (``BusSource``: the
@@ -259,10 +263,17 @@ class EpochAssembler:
         """The message's time on this host's clock (None: dropped as bad_stamp)."""
         if self.config.stamps == "receive":
             return recv_ns
+        if isinstance(msg, RangeFields):
+            return self._stamp_time_ns(robot, msg.stamp_ns, recv_ns)
         hdr = getattr(msg, "header", None)
         if hdr is None:
             return recv_ns
-        stamp = msgs.ns_from_time(hdr.stamp)
+        return self._stamp_time_ns(robot, msgs.ns_from_time(hdr.stamp), recv_ns)
+
+    def _stamp_time_ns(self, robot: str, stamp: int, recv_ns: int) -> int | None:
+        """A header stamp's time on this host's clock (None: dropped as bad_stamp)."""
+        if self.config.stamps == "receive":
+            return recv_ns
         if self.config.stamps == "sim":
             if stamp < 0:
                 self._drop("bad_stamp")
@@ -305,7 +316,8 @@ class EpochAssembler:
         pair = self._pair(topic)
         robot = pair[0] if pair is not None else topic.split("/")[1] if topic.count("/") >= 2 else ""
         try:
-            stamp = msgs.ns_from_time(msg.header.stamp)   # type: ignore[attr-defined]
+            stamp = (msg.stamp_ns if isinstance(msg, RangeFields)
+                     else msgs.ns_from_time(msg.header.stamp))   # type: ignore[attr-defined]
         except (AttributeError, TypeError, ValueError, OverflowError):
             return
         self._arrived[(robot, stamp)] += 1
@@ -386,14 +398,19 @@ class EpochAssembler:
         self.stats.accepted[stream] += 1
 
     def _add_range(self, topic: str, pair: tuple[str, str], msg: object, recv_ns: int) -> None:
+        """A range message (a ``msgs.Range``, or its :class:`RangeFields` from the bus's
+        field decoder: the same checks)."""
         a, b = pair
         if a not in self._nodes or b not in self._nodes:
             raise MessageError("unknown_node", topic)
         if a == b:
             raise MessageError("self_pair", topic)
-        r = range_value(msg, max_range_m=self.config.max_range_m)
-        assert isinstance(msg, msgs.Range)
-        stamp = msgs.ns_from_time(msg.header.stamp)
+        if isinstance(msg, RangeFields):
+            r, stamp = check_range(msg.range_m, self.config.max_range_m), msg.stamp_ns
+        else:
+            r = range_value(msg, max_range_m=self.config.max_range_m)
+            assert isinstance(msg, msgs.Range)
+            stamp = msgs.ns_from_time(msg.header.stamp)
         last = self._last_stamp.get(topic)
         if last is not None and stamp < last:
             raise MessageError("out_of_order", topic)
@@ -402,10 +419,10 @@ class EpochAssembler:
         key = (min(a, b), max(a, b))
         prev = self._last_pair.get(key)
         if (prev is not None and prev[2] != topic and prev[1] == r
-                and abs(prev[0] - stamp) <= self.config.duplicate_window_s * 1e9):
+                and abs(prev[0] - stamp) <= self._dup_window_ns):
             self._last_stamp[topic] = stamp
             raise MessageError("duplicate", topic)
-        t_ns = self._time_ns(a, msg, recv_ns)
+        t_ns = self._stamp_time_ns(a, stamp, recv_ns)
         if t_ns is None:
             return
         if self._last_end_ns is not None and t_ns <= self._last_end_ns:
@@ -415,9 +432,11 @@ class EpochAssembler:
         self._last_pair[key] = (stamp, r, topic)
         self._delays_ns.append(recv_ns - t_ns)
         self._seq += 1
-        heapq.heappush(self._ranges, (t_ns, self._seq,
-                                      RangeMeasurement(a=a, b=b, range_m=r, t_s=_seconds(t_ns),
-                                                       t_ns=t_ns)))
+        oa, ob = self._order[a], self._order[b]
+        if oa > ob:                               # canonical: the ends in team order
+            a, b, oa, ob = b, a, ob, oa
+        heapq.heappush(self._ranges, (t_ns, self._seq, oa, ob,
+                                      RangeMeasurement(a, b, r, None, _seconds(t_ns), t_ns)))
         self.stats.accepted["range"] += 1
 
     def grace_ns(self) -> int:
@@ -435,17 +454,11 @@ class EpochAssembler:
         Within the epoch, messages are in team order (ranges by pair in the team's robot
         order, each pair's ends in that order; VIO, scans and depth frames by robot), not
         in arrival order, so the same messages give the same epoch."""
-        ranges = []
-        while self._ranges and self._ranges[0][0] <= end_ns:   # O(k log n): no rescans
-            t, _, m = heapq.heappop(self._ranges)
-            ranges.append((t, m))
-        order = self._order
         canon = []
-        for t, m in ranges:
-            if order[m.a] > order[m.b]:
-                m = RangeMeasurement(a=m.b, b=m.a, range_m=m.range_m, sigma_m=m.sigma_m,
-                                     t_s=m.t_s, t_ns=m.t_ns)
-            canon.append((t, order[m.a], order[m.b], m))
+        while self._ranges and self._ranges[0][0] <= end_ns:   # O(k log n): no rescans
+            t, _, oa, ob, m = heapq.heappop(self._ranges)
+            canon.append((t, oa, ob, m))
+        order = self._order
         canon.sort(key=lambda x: x[:3])
         vio = {r: v for r, v in sorted(_take_newest(self._vio, end_ns).items(),
                                        key=lambda x: order[x[0]])}
@@ -610,16 +623,17 @@ class BusSource:
         if not ready:
             return False
         for r in ready:
-            recs = r.take()
-            if not recs:
+            got, recv_ns = r.take_fields()
+            if not got:
                 continue
-            self.taken += len(recs)
-            over = len(self._queue) + len(recs) - self.config.max_queue
+            self.taken += len(got)
+            over = len(self._queue) + len(got) - self.config.max_queue
             if over > 0:                          # bounded: the oldest go first
                 self._drop_oldest(over)
-            self._queue.extend((rec.topic, rec.msg, rec.recv_ns, lo) for rec in recs)
-            for robot in self._robots_of[r.topic]:
-                self.heard_ns[robot] = recs[-1].recv_ns
+            topic = r.topic
+            self._queue.extend((topic, m, recv_ns, lo) for m in got)
+            for robot in self._robots_of[topic]:
+                self.heard_ns[robot] = recv_ns
         # wall clock: assemble now unless the consumer holds the assembler (then it does);
         # lock-step: the consumer assembles (an epoch waits for its markers anyway)
         if not self.lockstep and self._lock.acquire(blocking=False):

@@ -61,6 +61,11 @@ def test_ranges_decode_as_rosbags_wrote_them(distro: str) -> None:
         cyclone = wire.deserialize(data)
         expect = cyclone if distro == "humble" else msgs.range_from_jazzy(cyclone)
         assert cdr.decode(wire, data, msgs.Range) == expect
+        # what the bus source reads of it: the stamp (integer ns) and the range
+        fields = (cdr.decode_range_fields if distro == "humble"
+                  else cdr.decode_range_fields_jazzy)(data)
+        assert fields == (theirs.header.stamp.sec * 1_000_000_000
+                          + theirs.header.stamp.nanosec, theirs.range)
 
 
 def test_odometry_decodes_as_rosbags_wrote_it() -> None:
@@ -129,11 +134,14 @@ def test_what_the_fast_path_does_not_read_goes_to_cyclonedds() -> None:
     assert cdr.decode_range(big) is None
     assert cdr.decode(msgs.Range, big) == m       # cyclonedds reads it
     little = m.serialize()
+    assert cdr.decode_range_fields(big) is None
     for cut in (3, 10, 20, len(little) - 1):      # truncated: no message, no exception
         assert cdr.decode_range(little[:cut]) is None
+        assert cdr.decode_range_fields(little[:cut]) is None
     bad_nul = bytearray(little)
     bad_nul[16 + 3] = ord("x")                    # the frame id's NUL overwritten
     assert cdr.decode_range(bytes(bad_nul)) is None
+    assert cdr.decode_range_fields(bytes(bad_nul)) is None
     nan = msgs.Range(header=msgs.header(5, "n_a"), range=math.nan)
     got = cdr.decode_range(nan.serialize())
     assert got is not None and math.isnan(got.range)

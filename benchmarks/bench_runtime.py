@@ -119,16 +119,25 @@ filter for a team of 50)."""
 
 
 def scaled_fuse_epochs(n: int) -> int:
-    """``scaled``: epochs per localizer step (``NewestStepper(fuse_epochs=...)``): 2 above
-    20 robots (5 estimates per second, each of two epochs' ranges), else 1."""
-    return 2 if n > 20 else 1
+    """``scaled``: epochs per localizer step (``NewestStepper(fuse_epochs=...)``): 1, an
+    estimate per epoch (the team's rate is 10 Hz; fusing two epochs per step halved it)."""
+    return 1
 
 
 def scaled_max_epochs(n: int) -> int | None:
-    """``scaled``: at most this many epochs per step (``NewestStepper(max_epochs=...)``;
-    the oldest beyond are dropped: after a stall of the process the next estimate costs
-    and covers at most 0.4 s of data): 4 above 20 robots, else None (every epoch fused)."""
-    return 4 if n > 20 else None
+    """``scaled``: at most this many epochs per step (``NewestStepper(max_epochs=...)``):
+    None, every epoch fused (the step's work is bounded by :func:`scaled_prepare`)."""
+    return None
+
+
+def scaled_prepare(n: int):  # type: ignore[no-untyped-def]
+    """``scaled``: what the localizer steps on, from the (fused) epoch: above 20 robots
+    the newest range per pair only (``covis.runtime.worker.newest_per_pair``: after a
+    stall the source and the stepper hand over every range since, and a step's cost
+    grows with them: the next one then is further behind), else the epoch as it is."""
+    from covis.runtime.worker import newest_per_pair
+
+    return newest_per_pair if n > 20 else (lambda ep: ep)
 
 
 def _localizers() -> tuple[str, ...]:
@@ -247,7 +256,9 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
         ranges_per_step.append(len(ep.ranges))
 
     scaled = kind == "scaled"
-    stepper = NewestStepper(step, fuse_localization_epochs, publish, name="covis-localizer",
+    prepare = scaled_prepare(n) if scaled else (lambda ep: ep)
+    stepper = NewestStepper(step, lambda a, b: prepare(fuse_localization_epochs(a, b)),
+                            publish, name="covis-localizer",
                             fuse_epochs=scaled_fuse_epochs(n) if scaled else 1,
                             max_epochs=scaled_max_epochs(n) if scaled else None)
     cpu0, t0 = time.process_time(), time.monotonic()
@@ -257,7 +268,7 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
     ends: list[int] = []
     while time.monotonic() < t0 + duration + 0.6:
         ep = src.next_epoch()
-        stepper.submit(ep.localization)
+        stepper.submit(prepare(ep.localization))
         ends.append(ep.t_ns)
     main_cpu = time.thread_time() - main0
     stepper.idle(30.0)                       # the last submitted epoch is stepped too
@@ -295,8 +306,7 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     does (``tf``, the hand encoder; ``tf_generic``: cyclonedds' codec on the same
     messages, what the writer ran before, not part of the sum).  ``cpu_per_data_s``:
     the sum per second of data, what 10 Hz needs of one core."""
-    from covis.runtime import msgs
-    from covis.runtime.cdr import decode, encode_tf
+    from covis.runtime.cdr import decode_range_fields, encode_tf
     from covis.runtime.convert import range_msg
     from covis.runtime.source import EpochAssembler, SourceConfig, TeamLayout
     from covis.runtime.topics import range_topic
@@ -314,6 +324,7 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
                                       t0 + k * 100_000_000).serialize())
              for i, j in _pairs(n)] for k in range(epochs)]
     per_step = scaled_fuse_epochs(n) if kind == "scaled" else 1
+    prepare = scaled_prepare(n) if kind == "scaled" else (lambda ep: ep)
     res = pending = None
     intake = step = tf = tf_generic = 0.0
     clock = time.thread_time
@@ -321,9 +332,9 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
         t = t0 + k * 100_000_000
         c0 = clock()
         for topic, data in wire[k]:
-            asm.add(topic, decode(msgs.Range, data), t + 10**6)
-        ep = asm.flush(t + 100_000_000).localization
-        pending = ep if pending is None else fuse_localization_epochs(pending, ep)
+            asm.add(topic, decode_range_fields(data), t + 10**6)
+        ep = prepare(asm.flush(t + 100_000_000).localization)
+        pending = ep if pending is None else prepare(fuse_localization_epochs(pending, ep))
         c1 = clock()
         intake += c1 - c0
         if (k + 1) % per_step == 0 or k == epochs - 1:
@@ -425,6 +436,11 @@ def _one(kind: str, n: int) -> dict:
         "loop_cpu_pct": 100.0 * stats["main_cpu_s"] / wall,
         "intake_us_per_msg": 1e6 * stats["intake_cpu_s"] / max(stats["received"], 1),
         "team_cpu_per_data_s": stats["cpu_s"] / DURATION_S,
+        # per 0.1 s epoch of data: what the team spent (every thread; the load slows it
+        # down, it does not take it away), the intake's and the localizer's (per step)
+        "team_cpu_ms_per_epoch": 1e3 * stats["cpu_s"] / (DURATION_S / 0.1),
+        "intake_cpu_ms_per_epoch": 1e3 * stats["intake_cpu_s"] / (DURATION_S / 0.1),
+        "localizer_cpu_ms_per_step": 1e3 * stats["localizer_cpu_s"] / max(stats["steps"], 1),
         "inproc_cpu_per_data_s": base["cpu_per_data_s"],
         "inproc_cpu_ms_per_epoch": base["cpu_per_epoch_ms"],
         "inproc_intake_per_data_s": base["intake_per_data_s"],
@@ -455,7 +471,8 @@ def run() -> BenchResult:
             "epochs_per_step",
             "max_gap_ms", "team_step_p50_ms", "team_step_p99_ms", "team_cpu_pct",
             "localizer_cpu_pct", "loop_cpu_pct",
-            "intake_us_per_msg", "team_cpu_per_data_s", "inproc_cpu_per_data_s",
+            "intake_us_per_msg", "team_cpu_per_data_s", "team_cpu_ms_per_epoch",
+            "intake_cpu_ms_per_epoch", "localizer_cpu_ms_per_step", "inproc_cpu_per_data_s",
             "inproc_cpu_ms_per_epoch", "inproc_intake_per_data_s", "inproc_step_per_data_s",
             "inproc_tf_per_data_s", "inproc_tf_generic_per_data_s", "bus_over_inproc", "state", "rmse_m", "inproc_rmse_m",
             "cpu_pct_per_robot", "rss_mb_per_robot", "team_rss_mb"]

@@ -11,7 +11,7 @@ import pytest
 
 from covis.graph import RangeMeasurement
 from covis.localization import LocalizationEpoch, VioSample
-from covis.runtime.worker import NewestStepper, fuse_localization_epochs
+from covis.runtime.worker import NewestStepper, fuse_localization_epochs, newest_per_pair
 
 
 def test_work_piling_up_during_a_step_is_fused_and_every_item_is_stepped_once() -> None:
@@ -171,6 +171,36 @@ def _failing_step():  # type: ignore[no-untyped-def]
             raise ValueError(f"bad work {work}")
         return 2 * work
     return step
+
+
+def test_newest_per_pair_keeps_the_last_range_of_each_pair_in_order() -> None:
+    """Against a brute force: per unordered pair, the range with the largest stamp (the
+    last of equal stamps); the kept ones in the epoch's order; the rest of the epoch as
+    it was."""
+    rng = np.random.default_rng(5)
+    nodes = ["a", "b", "c", "d", "e"]
+    for _ in range(50):
+        ranges = []
+        for _ in range(int(rng.integers(1, 40))):
+            a, b = rng.choice(nodes, 2, replace=False)
+            t_ns = int(rng.integers(0, 5)) * 100_000_000
+            ranges.append(RangeMeasurement(str(a), str(b), float(rng.uniform(1, 9)),
+                                           t_s=t_ns * 1e-9, t_ns=t_ns))
+        vio = {"a": VioSample(0.5, np.zeros(3), np.array([1.0, 0, 0, 0]))}
+        ep = LocalizationEpoch(t_s=0.5, ranges=tuple(ranges), vio=vio, t_ns=500_000_000)
+        out = newest_per_pair(ep)
+        want = []
+        for k, m in enumerate(ranges):
+            same = [j for j, x in enumerate(ranges) if {x.a, x.b} == {m.a, m.b}]
+            best = max(same, key=lambda j: (ranges[j].t_ns, j))
+            if best == k:
+                want.append(m)
+        assert list(out.ranges) == want
+        assert out.vio is ep.vio and out.t_ns == ep.t_ns
+        assert len({frozenset((m.a, m.b)) for m in out.ranges}) == len(out.ranges)
+    once = LocalizationEpoch(t_s=0.1, ranges=(RangeMeasurement("a", "b", 1.0),
+                                              RangeMeasurement("c", "b", 2.0)), t_ns=10**8)
+    assert newest_per_pair(once) is once
 
 
 def test_a_step_in_a_child_process_gives_the_in_process_results() -> None:

@@ -42,13 +42,15 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Generic, TypeVar
 
 from covis.errors import CovisError
 from covis.localization import LocalizationEpoch
 from covis.stamps import stamp_ns
 
-__all__ = ["ChildStep", "NewestStepper", "StepError", "fuse_localization_epochs"]
+__all__ = ["ChildStep", "NewestStepper", "StepError", "fuse_localization_epochs",
+           "newest_per_pair"]
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +66,25 @@ def fuse_localization_epochs(a: LocalizationEpoch, b: LocalizationEpoch) -> Loca
     return LocalizationEpoch(t_s=late.t_s, ranges=(*a.ranges, *b.ranges),
                              vio={**a.vio, **b.vio}, rangefinder_m=rf,
                              lidar=(*a.lidar, *b.lidar), t_ns=late.t_ns)
+
+
+def newest_per_pair(epoch: LocalizationEpoch) -> LocalizationEpoch:
+    """``epoch`` with only the newest range of each node pair (the last of equal stamps),
+    in the epoch's order: a step's work bounded by the number of pairs, however many
+    epochs were fused into it (after a stall, the source's skip to the newest epoch and
+    the stepper's fusing hand over every range since).  An epoch of one range per pair
+    is returned as it is."""
+    newest: dict[tuple[str, str], int] = {}
+    for k, m in enumerate(epoch.ranges):
+        key = (m.a, m.b) if m.a <= m.b else (m.b, m.a)
+        j = newest.get(key)
+        if j is None or stamp_ns(m.t_ns, m.t_s) >= stamp_ns(epoch.ranges[j].t_ns,
+                                                             epoch.ranges[j].t_s):
+            newest[key] = k
+    if len(newest) == len(epoch.ranges):
+        return epoch
+    keep = sorted(newest.values())
+    return replace(epoch, ranges=tuple(epoch.ranges[k] for k in keep))
 
 
 class NewestStepper(Generic[W, R]):

@@ -295,3 +295,72 @@ def test_a_rotated_common_frame_turns_every_offset_at_once() -> None:
                            orientation_wxyz=yaw_to_wxyz(0.0))
         est.update(0.5 * k, {"mav0": g}, {"mav0": sample}, {"mav0": 0.05})
     assert est.offset("mav0").yaw_rad == pytest.approx(0.7 + delta, abs=1e-9)
+
+
+def _fly_watched(est: FrameOffsets, robot: str, psi: float, t_xy: np.ndarray,
+                 path_odom: np.ndarray, t0_s: float) -> float:
+    """As the mission steps (``watch`` every epoch, then ``update``): the robot moves
+    along ``path_odom`` in an odometry frame at yaw ``psi`` and origin ``t_xy`` of the
+    common frame; exact positions. Returns the time after the last sample."""
+    c, s = math.cos(psi), math.sin(psi)
+    R = np.array([[c, -s], [s, c]])
+    t = t0_s
+    for v in path_odom:
+        sample = VioSample(t_s=t, position_xyz=np.array([v[0], v[1], 1.0]),
+                           orientation_wxyz=yaw_to_wxyz(0.0))
+        est.watch(t, {robot: sample})
+        est.update(t, {robot: R @ v + t_xy}, {robot: sample}, {robot: 0.05})
+        t += 0.5
+    return t
+
+
+def test_a_restarted_odometry_is_estimated_anew() -> None:
+    """A robot's odometry that resumes after more than ``restart_gap_s`` restarted at a
+    new origin (a process killed and started again): the old offset is dropped, nothing
+    is known until its motion gives the new one, which is then recovered exactly."""
+    no_drift = FrameConfig(vio_yaw_drift_rad_s=0.0)
+    psi1, psi2 = 0.7, -1.2            # the first and the restarted odometry frame's yaw
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0", priors_rad={"mav0": psi1},
+                       config=no_drift)
+    t = _fly_watched(est, "mav0", psi1, np.array([2.0, -1.0]), _leg(), 0.0)
+    before = est.offset("mav0")
+    assert before.known and before.yaw_rad == pytest.approx(psi1, abs=1e-6)
+    assert before.restarts == 0
+    # a gap shorter than restart_gap_s is an outage of the stream, not a restart
+    t = _fly_watched(est, "mav0", psi1, np.array([2.0, -1.0]), _leg()[:2],
+                     t + no_drift.restart_gap_s - 0.5)
+    assert est.offset("mav0").known and est.offset("mav0").restarts == 0
+    # killed; 3 s later its odometry starts again at a new origin and heading
+    t_back = t + 3.0
+    sample = VioSample(t_s=t_back, position_xyz=np.zeros(3), orientation_wxyz=yaw_to_wxyz(0.0))
+    assert est.watch(t_back, {"mav0": sample}) == ("mav0",)
+    gone = est.offset("mav0")
+    assert not gone.known and gone.yaw_rad is None and gone.restarts == 1
+    assert gone.source == "none"      # the launch-heading prior was the first start's
+    # the restarted robot's motion: the new offset, exactly, and known again
+    _fly_watched(est, "mav0", psi2, np.array([-4.0, 3.0]), _leg(), t_back + 0.5)
+    after = est.offset("mav0")
+    assert after.known and after.yaw_rad == pytest.approx(psi2, abs=1e-6)
+    assert after.restarts == 1 and after.t_known_s is not None and after.t_known_s > t_back
+    # without the rule (a gap it never takes for a restart) the old frame's samples stay
+    # and the fit mixes the two frames: the estimate is off by far more than the
+    # known-sigma, still reported known
+    blind = FrameOffsets(["ugv0", "mav0"], "ugv0", priors_rad={"mav0": psi1},
+                         config=no_drift.model_copy(update={"restart_gap_s": 1e9}))
+    t = _fly_watched(blind, "mav0", psi1, np.array([2.0, -1.0]), _leg(), 0.0)
+    _fly_watched(blind, "mav0", psi2, np.array([-4.0, 3.0]), _leg(), t + 3.0)
+    stale = blind.offset("mav0")
+    assert stale.known and stale.yaw_rad is not None
+    assert abs(float(wrap_angle(stale.yaw_rad - psi2))) > math.radians(10.0)
+
+
+def test_restart_is_judged_on_every_epoch_not_only_oriented_ones() -> None:
+    """``watch`` sees the VIO every epoch; a pause in ``update`` (the localizer not
+    oriented for a while) with the VIO flowing is no restart."""
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0", config=FrameConfig(vio_yaw_drift_rad_s=0.0))
+    t = _fly_watched(est, "mav0", 0.3, np.zeros(2), _leg(), 0.0)
+    for k in range(20):               # 10 s of VIO without any update
+        est.watch(t + 0.5 * k, {"mav0": VioSample(t_s=t + 0.5 * k, position_xyz=np.zeros(3),
+                                                  orientation_wxyz=yaw_to_wxyz(0.0))})
+    fo = est.offset("mav0")
+    assert fo.known and fo.restarts == 0 and fo.yaw_rad == pytest.approx(0.3, abs=1e-6)

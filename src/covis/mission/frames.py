@@ -100,6 +100,12 @@ class FrameConfig(BaseModel):
     robust_huber_sigmas: float = Field(default=3.0, gt=0.0)
     """Huber threshold on a sample's planar residual, in its sigma times the fit's robust
     scale: beyond it the sample's weight falls as 1 / residual."""
+    restart_gap_s: float = Field(default=2.0, gt=0.0)
+    """A robot whose VIO samples resume after a gap longer than this (s) may have
+    restarted its odometry at a new origin (its process killed and started again): its
+    samples are dropped and its offset is estimated again from motion, without the
+    launch-heading prior (that was its first start's); unknown, so no pose, until then
+    (:meth:`FrameOffsets.watch`)."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,9 @@ class FrameOffset:
     source: str
     n_samples: int = 0
     t_known_s: float | None = None
+    restarts: int = 0
+    """How often the robot's odometry restarted (:meth:`FrameOffsets.watch`): each time
+    the offset is estimated anew."""
 
 
 @dataclass
@@ -132,6 +141,7 @@ class _Track:
     v_prev: np.ndarray | None = None
     t_last: float = -math.inf
     t_known: float | None = None
+    restarts: int = 0
 
 
 class FrameOffsets:
@@ -155,6 +165,7 @@ class FrameOffsets:
         self._frame_sigma = self.config.frame_sigma_rad
         self._t_now = 0.0
         self._t_start: float | None = None    # the first update's time: drift counts from it
+        self._t_vio: dict[str, float] = {}    # robot -> the last time it had a VIO sample
 
     def start(self, t_s: float) -> None:
         """The time the odometry started (the VIO yaw drift counts from it); the first
@@ -179,6 +190,31 @@ class FrameOffsets:
         for tr in self._tracks.values():
             tr.g = [R @ (g - p) + p for g in tr.g]
         self._cache.clear()
+
+    def watch(self, t_s: float, vio: Mapping[str, VioSample]) -> tuple[str, ...]:
+        """Every epoch (oriented or not): the robots whose VIO samples resume after more
+        than ``restart_gap_s`` without any are taken to have restarted their odometry at
+        a new origin (:meth:`restart`); returns them."""
+        gap = self.config.restart_gap_s
+        restarted = []
+        for r in self._tracks:
+            if r not in vio:
+                continue
+            seen = self._t_vio.get(r)
+            if seen is not None and t_s - seen > gap:
+                self.restart(r)
+                restarted.append(r)
+            self._t_vio[r] = float(t_s)
+        return tuple(restarted)
+
+    def restart(self, robot: str) -> None:
+        """``robot``'s odometry restarted at a new origin: forget its samples (they are
+        in the old frame) and its launch-heading prior; its offset is unknown until its
+        motion gives it again."""
+        old = self._tracks[robot]
+        self._tracks[robot] = _Track(restarts=old.restarts + 1)
+        self.priors.pop(robot, None)
+        self._cache.pop(robot, None)
 
     def update(self, t_s: float, positions_xy: Mapping[str, np.ndarray],
                vio: Mapping[str, VioSample], crlb_m: Mapping[str, float] | None) -> None:
@@ -241,7 +277,8 @@ class FrameOffsets:
                 var, src = var * var_m / (var + var_m), "prior+motion"
         sigma = math.sqrt(var + (rate * self._drift_time_s())**2)
         known = tr.t_known is not None or sigma <= self.known_sigma
-        out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known)
+        out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known,
+                          tr.restarts)
         self._cache[robot] = out
         return out
 

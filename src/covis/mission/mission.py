@@ -63,6 +63,8 @@ __all__ = ["FrameRecord", "Mission", "MissionResult"]
 log = logging.getLogger(__name__)
 
 _ORIENTED = (LocalizerState.ORIENTED, LocalizerState.TRACKING)
+_AFTER_CALIBRATION = (MissionPhase.UGV_SCAN, MissionPhase.BLIND_SPOTS, MissionPhase.PLAN,
+                      MissionPhase.FLY)
 # No unique realization yet: the team stays on the ground (issue 9's contract: the
 # mission treats AMBIGUOUS and INCONSISTENT like WAIT_RIGID).
 _NOT_REALIZED = (LocalizerState.WAIT_CONNECTED, LocalizerState.WAIT_RIGID,
@@ -178,6 +180,10 @@ class Mission:
         self._yaw_given: dict[str, float] = {}   # handed to the localizer this epoch
         self._refine_seen_ns: int | None = None  # the localizer's latest frame refinement
         self._fly_lidar_ns: int | None = None    # the latest lidar request in flight
+        # robot -> (when its odometry restarted (FrameOffsets.watch), when its leg ends
+        # once the offset is known again): a MAV after the calibration flies the leg
+        # again meanwhile, and back to where it restarted
+        self._restarted_s: dict[str, tuple[float, float | None]] = {}
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -265,6 +271,8 @@ class Mission:
                     t: float) -> LocalizationResult:
         """Update the frame offsets (once oriented: positions in the common frame) and
         publish a pose only for the robots whose offset is known, oriented by it."""
+        for r in self.frames.watch(t, vio):   # an odometry that restarted: its offset anew
+            self._restarted_s[r] = (t, None)
         if raw.state in _ORIENTED:
             self._follow_frame_refinement()
             if not self._frame_sigma_set:
@@ -371,7 +379,8 @@ class Mission:
         if self.phase is P.UGV_SCAN:
             # The epoch's scans were taken at the pose commanded by the previous output.
             self._sweep.accumulate(loc, epoch.localization.lidar)
-            if self._sweep.done() and self._at_altitude(epoch, None):
+            # (not while a MAV's odometry restarted: no plan for a MAV without a pose)
+            if self._sweep.done() and self._at_altitude(epoch, None) and not self._restarted_s:
                 self._enter(P.BLIND_SPOTS)
                 self._blind = self._sweep.blind_spots()
                 self._enter(P.PLAN)
@@ -383,10 +392,21 @@ class Mission:
                   abs(cfg.calibrate_ugv_leg_m) if len(self.team.ugvs) > 1 else 0.0)
         return leg / cfg.calibrate_speed_m_s + cfg.calibrate_settle_s
 
-    def _calibration_out(self) -> bool:
-        """Out on the leg (True) or back to the start (False); repeated until known."""
+    def _calibration_out(self, elapsed_s: float | None = None) -> bool:
+        """Out on the leg (True) or back to the start (False) ``elapsed_s`` into the
+        manoeuvre (default: the phase's time); repeated until known."""
         half = self._leg_time_s()
-        return (self._in_phase_s() % (2 * half)) < half
+        t = self._in_phase_s() if elapsed_s is None else elapsed_s
+        return (t % (2 * half)) < half
+
+    def _calibration_leg(self, k: int, out: bool) -> MavCommand:
+        """The calibration leg's setpoint of the k-th MAV, in its own odometry frame (the
+        frame's origin is where its odometry started)."""
+        cfg = self.config
+        leg = np.array(cfg.calibrate_leg_odom_xy_m) if out else np.zeros(2)
+        alt = cfg.takeoff_altitude_for(k)
+        return MavCommand(MavMode.ODOM, altitude_m=alt,
+                          position_xyz=np.array([leg[0], leg[1], alt]))
 
     def _at_altitude(self, epoch: MissionEpoch, which: str | None) -> bool:
         """Every MAV's range finder within tolerance of its take-off ("take_off") or
@@ -550,6 +570,29 @@ class Mission:
     # -- flight and reconstruction -------------------------------------------------------
     # -- commands ------------------------------------------------------------------------
     def _mav_commands(self, loc: LocalizationResult) -> dict[str, MavCommand]:
+        """The phase's commands; after the calibration a MAV whose odometry restarted
+        (no pose: its offset unknown) flies the calibration leg in its new odometry frame
+        until its offset is known again, then back to where it restarted (it cannot
+        track a plan without a pose)."""
+        out = self._phase_mav_commands(loc)
+        if self.phase not in _AFTER_CALIBRATION:
+            return out
+        now = self._clock.s(self._now[1])
+        cycle = 2 * self._leg_time_s()
+        for k, m in enumerate(self.team.mav_ids):
+            if m not in self._restarted_s:
+                continue
+            t0, t_end = self._restarted_s[m]
+            if t_end is None and self.frames.offset(m).known:   # the cycle's back half too
+                t_end = t0 + math.ceil((now - t0) / cycle) * cycle
+                self._restarted_s[m] = (t0, t_end)
+            if t_end is not None and now >= t_end:
+                del self._restarted_s[m]
+            else:
+                out[m] = self._calibration_leg(k, self._calibration_out(now - t0))
+        return out
+
+    def _phase_mav_commands(self, loc: LocalizationResult) -> dict[str, MavCommand]:
         P = MissionPhase
         cfg = self.config
         if self.phase in (P.WAIT_CONNECTED, P.WAIT_RIGID, P.LOCALIZE):
@@ -561,11 +604,8 @@ class Mission:
             }
         if self.phase is P.CALIBRATE:
             # The leg in each MAV's own odometry frame (its take-off point is the origin).
-            leg = np.array(cfg.calibrate_leg_odom_xy_m) if self._calibration_out() \
-                else np.zeros(2)
-            return {m: MavCommand(MavMode.ODOM, altitude_m=cfg.takeoff_altitude_for(k),
-                                  position_xyz=np.array([leg[0], leg[1],
-                                                         cfg.takeoff_altitude_for(k)]))
+            leg_out = self._calibration_out()
+            return {m: self._calibration_leg(k, leg_out)
                     for k, m in enumerate(self.team.mav_ids)}
         if self.phase is P.UGV_SCAN:
             return {m: MavCommand(MavMode.ALTITUDE, altitude_m=cfg.plan_start_altitude_m)

@@ -42,7 +42,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -748,6 +748,16 @@ def _term_of(team: dict[str, str]) -> int:
         return 0
 
 
+def frame_fields(frames: Mapping[str, Any]) -> dict[str, str]:
+    """The health record's frame keys from a mission output's frame offsets:
+    ``frame_unknown``, the robots whose odometry frame offset is not known (the team
+    publishes no pose for them: before their first motion, or after their odometry
+    restarted), and ``odom_restarts``, ``robot=n`` for those whose odometry restarted."""
+    return {"frame_unknown": ",".join(r for r, fo in frames.items() if not fo.known),
+            "odom_restarts": ",".join(f"{r}={fo.restarts}" for r, fo in frames.items()
+                                      if fo.restarts)}
+
+
 def trace_line(epoch: Any, out: MissionOutput, active: bool) -> str:
     """One epoch of a team instance as JSON: stamp, wall time, whether it was active, the
     phase, the inputs' digest and counts, and the estimated positions (every digit)."""
@@ -1294,7 +1304,8 @@ class TeamNode:
                                        sorted(self.source.dropped().items())),
                    "skipped_epochs": str(self.source.stats.skipped),
                    "term": str(self.term),
-                   "handover": "snapshot" if self._sending.is_set() else ""}
+                   "handover": "snapshot" if self._sending.is_set() else "",
+                   **frame_fields(out.frames)}
         robots = {r: ((2, "LOST") if r in lost else (0, "OK")) for r in self.layout.ids}
         level = 2 if state in ("DEGRADED", "FAILED") else (1 if lost else 0)
         return health_msg(now, summary, robots, level=level, message=state)

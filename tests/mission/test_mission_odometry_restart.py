@@ -1,0 +1,152 @@
+"""A MAV whose odometry restarts at a new origin after the calibration (its process
+killed and started again): the mission drops its frame offset, publishes no pose for it
+until the offset is estimated again from its motion (it flies the calibration leg in its
+new odometry frame meanwhile), then recovers the new offset. Truth (the simulator's start
+and restart headings) is used for evaluation only."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+
+from covis.mission import Mission, MissionEpoch, MissionOutput, MissionPhase
+from covis.mission.messages import MavMode
+from covis.rotations import wrap_angle
+from covis.runtime.nodes import frame_fields
+from covis.sim.mission_driver import SimSource
+
+DEAD_S = 3.0          # the MAV's process is down this long (no VIO, no ranges)
+TURN_RAD = 1.0        # and is turned by this much meanwhile: its new frame's offset moves
+
+
+class _Planned(Exception):
+    """The mission asked for its plan: the scan (and the recovery) is over."""
+
+
+class _StopAtPlan:
+    def plan(self, *args: object, **kwargs: object) -> None:
+        raise _Planned
+
+
+class RestartsOdometry:
+    """The simulator with ``mav`` killed ``after_s`` into UGV_SCAN for ``DEAD_S`` (its
+    VIO and ranges gone from the epochs), turned by ``TURN_RAD``, then started again: a
+    fresh VIO track at its pose then (what a restarted robot process starts), and its
+    controller's odometry references reset with it."""
+
+    def __init__(self, inner: SimSource, mav: str, after_s: float) -> None:
+        self.inner, self.mav, self.after_s = inner, mav, after_s
+        self.phase = MissionPhase.WAIT_CONNECTED
+        self.t_scan: float | None = None
+        self.t_back: float | None = None
+        self.restart_yaw: float | None = None
+        self.restart_xyz: np.ndarray | None = None
+
+    def epochs(self) -> Iterator[MissionEpoch]:
+        src, m = self.inner, self.mav
+        for e in src.epochs():
+            t = e.localization.t_s
+            if self.phase is MissionPhase.UGV_SCAN and self.t_scan is None:
+                self.t_scan = t
+            t_kill = None if self.t_scan is None else self.t_scan + self.after_s
+            dead = t_kill is not None and self.t_back is None and t >= t_kill
+            if dead and t_kill is not None and t >= t_kill + DEAD_S:   # starts again now
+                robots = src.robots
+                robots.mav_yaw[m] += TURN_RAD
+                p, yaw = robots.pose(m)
+                src._vio[m] = src.scn.vio.start(t, p, yaw, np.random.default_rng(7))
+                robots._z_ref.pop(m, None)
+                robots._hold_odom[m] = np.zeros(2)
+                self.t_back, self.restart_yaw, self.restart_xyz = t, yaw, p
+                dead = False
+            if dead:
+                loc = e.localization
+                e = replace(e, localization=replace(
+                    loc, vio={r: v for r, v in loc.vio.items() if r != m},
+                    ranges=tuple(x for x in loc.ranges if m not in (x.a, x.b))))
+            yield e
+
+    def act(self, output: MissionOutput) -> None:
+        self.phase = output.phase
+        self.inner.act(output)
+
+
+def test_a_mav_whose_odometry_restarts_gets_a_new_offset_and_no_pose_meanwhile() -> None:
+    from covis.runs.demo import QUICK_DRIVER
+    from covis.sim.mission_driver import mission_config_for, team_for
+    from covis.sim.scenario import scenario_by_name
+
+    scn = scenario_by_name("default", 0)
+    team, mcfg = team_for(scn), mission_config_for(scn)
+    mav, origin = team.mav_ids[0], team.origin
+    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.BLIND_SPOTS})
+    streams = np.random.default_rng(0).spawn(6)
+    sim = SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1], rng_rf=streams[2],
+                    rng_lidar=streams[3], rng_cam=streams[4], driver=driver)
+    src = RestartsOdometry(sim, mav, after_s=2.0)
+    mission = Mission(team, config=mcfg, rng=streams[5], planner=_StopAtPlan())  # type: ignore[arg-type]
+    start_yaw = {m.id: float(m.yaw_rad) for m in scn.mavs}
+    ugv_yaw = {u.id: float(u.yaw_rad) for u in scn.ugvs}[origin]
+    outs: list[tuple[float, MissionOutput]] = []
+    known_at: float | None = None
+    home_at: float | None = None
+    home_xyz: np.ndarray | None = None
+    try:
+        for e in src.epochs():
+            out = mission.step(e)
+            src.act(out)
+            t = e.localization.t_s
+            outs.append((t, out))
+            if src.t_back is not None and known_at is None and out.frames[mav].known:
+                known_at = t
+            if (known_at is not None and home_at is None
+                    and out.mav_commands[mav].mode is not MavMode.ODOM):
+                home_at, home_xyz = t, sim.robots.mav_xyz[mav].copy()
+            if home_at is not None and t >= home_at + 1.0:
+                break
+    except _Planned:
+        pass                           # the plan after the scan is not this test's
+    assert src.t_back is not None and src.restart_yaw is not None, "the scan ended first"
+    assert src.t_scan is not None
+    t_scan = src.t_scan
+    before = [o for t, o in outs if t_scan <= t < t_scan + 2.0]
+    after = [(t, o) for t, o in outs if t >= src.t_back]
+    # before the kill: a pose, the offset known and right (truth: the start headings)
+    fo1 = before[-1].frames[mav]
+    assert fo1.known and fo1.yaw_rad is not None and mav in before[-1].localization.poses
+    truth1 = start_yaw[mav] - ugv_yaw
+    assert abs(float(wrap_angle(fo1.yaw_rad - truth1))) < math.radians(3.0)
+    # from its restart until the new offset is known: no pose, the health says so, and
+    # it flies the calibration leg in its new odometry frame
+    assert known_at is not None, "the offset was not estimated again"
+    assert home_at is not None and home_xyz is not None, "it did not fly back"
+    waiting = [o for t, o in after if t < known_at]
+    assert waiting, "known again at once: the old offset was kept"
+    for o in waiting:
+        assert mav not in o.localization.poses
+        assert o.frames[mav].restarts == 1
+        assert mav in frame_fields(o.frames)["frame_unknown"].split(",")
+        assert frame_fields(o.frames)["odom_restarts"] == f"{mav}=1"
+        assert o.mav_commands[mav].mode is MavMode.ODOM
+    # recovered: the new offset (truth: its heading at the restart) within twice its
+    # reported sigma (and 8 degrees); the old one is TURN_RAD off.  A pose from then on;
+    # the MAV flew the leg back to where it restarted and has the phase's command again
+    last = after[-1][1]
+    assert all(mav in o.localization.poses for t, o in after if t >= known_at)
+    fo2 = last.frames[mav]
+    truth2 = src.restart_yaw - ugv_yaw
+    assert fo2.known and fo2.yaw_rad is not None
+    err2 = abs(float(wrap_angle(fo2.yaw_rad - truth2)))
+    assert err2 < min(2.0 * fo2.sigma_rad, math.radians(8.0))
+    assert abs(float(wrap_angle(fo1.yaw_rad - truth2))) > math.radians(45.0)
+    assert last.mav_commands[mav].mode is MavMode.ALTITUDE
+    assert src.restart_xyz is not None
+    assert float(np.linalg.norm((home_xyz - src.restart_xyz)[:2])) < 0.5
+    print(f"{mav}: dead {DEAD_S} s from {src.t_back - DEAD_S:.1f} s, offset known again "
+          f"{known_at - src.t_back:.1f} s after its restart; offset error before "
+          f"{math.degrees(float(wrap_angle(fo1.yaw_rad - truth1))):.2f} deg, after "
+          f"{math.degrees(float(wrap_angle(fo2.yaw_rad - truth2))):.2f} deg "
+          f"(sigma {math.degrees(fo2.sigma_rad):.2f} deg)")

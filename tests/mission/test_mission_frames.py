@@ -364,3 +364,24 @@ def test_restart_is_judged_on_every_epoch_not_only_oriented_ones() -> None:
                                                   orientation_wxyz=yaw_to_wxyz(0.0))})
     fo = est.offset("mav0")
     assert fo.known and fo.restarts == 0 and fo.yaw_rad == pytest.approx(0.3, abs=1e-6)
+
+
+def test_a_restart_within_the_gap_shows_as_a_jump_of_the_odometry() -> None:
+    """A restart faster than ``restart_gap_s`` (the process back within a second): the
+    VIO reading jumps back to its new origin, further than the robot moves in that time,
+    or its heading turns faster than it can; motion within those bounds is no restart."""
+    cfg = FrameConfig()
+    est = FrameOffsets(["ugv0", "mav0"], "ugv0", config=cfg)
+
+    def at(t: float, x: float, y: float, yaw: float = 0.0) -> tuple[str, ...]:
+        return est.watch(t, {"mav0": VioSample(t_s=t, position_xyz=np.array([x, y, 1.0]),
+                                               orientation_wxyz=yaw_to_wxyz(yaw))})
+
+    assert at(0.0, 0.0, 0.0) == ()
+    # as fast as the bound allows, less a centimetre: no restart
+    assert at(0.5, 0.0, cfg.restart_jump_m + 0.5 * cfg.restart_speed_m_s - 0.01) == ()
+    assert at(1.0, 0.0, 8.0) == ("mav0",)          # 4.5 m in 0.5 s: restarted
+    turn = cfg.restart_yaw_jump_rad + 0.1 * cfg.restart_yaw_rate_rad_s
+    assert at(1.1, 0.0, 8.0, turn - 0.01) == ()
+    assert at(1.2, 0.0, 8.0, 2 * turn) == ("mav0",)
+    assert est.offset("mav0").restarts == 2

@@ -64,7 +64,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.localization import VioSample
-from covis.rotations import wrap_angle
+from covis.rotations import wrap_angle, wxyz_to_yaw
 
 __all__ = ["FrameConfig", "FrameOffset", "FrameOffsets"]
 
@@ -106,6 +106,15 @@ class FrameConfig(BaseModel):
     samples are dropped and its offset is estimated again from motion, without the
     launch-heading prior (that was its first start's); unknown, so no pose, until then
     (:meth:`FrameOffsets.watch`)."""
+    restart_jump_m: float = Field(default=1.0, gt=0.0)
+    restart_speed_m_s: float = Field(default=5.0, gt=0.0)
+    """A VIO position that moves more than ``restart_jump_m`` plus this speed times the
+    time since the robot's previous sample (planar) restarted too (an odometry started
+    again at a new origin within ``restart_gap_s``: its reading jumps back to its origin)."""
+    restart_yaw_jump_rad: float = Field(default=0.35, gt=0.0)
+    restart_yaw_rate_rad_s: float = Field(default=2.0, gt=0.0)
+    """Likewise a VIO heading that turns more than ``restart_yaw_jump_rad`` plus this rate
+    times the time since the previous sample (a robot restarted where it stood, turned)."""
 
 
 @dataclass(frozen=True)
@@ -165,7 +174,7 @@ class FrameOffsets:
         self._frame_sigma = self.config.frame_sigma_rad
         self._t_now = 0.0
         self._t_start: float | None = None    # the first update's time: drift counts from it
-        self._t_vio: dict[str, float] = {}    # robot -> the last time it had a VIO sample
+        self._t_vio: dict[str, tuple[float, VioSample]] = {}   # robot -> its last VIO sample
 
     def start(self, t_s: float) -> None:
         """The time the odometry started (the VIO yaw drift counts from it); the first
@@ -193,19 +202,32 @@ class FrameOffsets:
 
     def watch(self, t_s: float, vio: Mapping[str, VioSample]) -> tuple[str, ...]:
         """Every epoch (oriented or not): the robots whose VIO samples resume after more
-        than ``restart_gap_s`` without any are taken to have restarted their odometry at
-        a new origin (:meth:`restart`); returns them."""
-        gap = self.config.restart_gap_s
+        than ``restart_gap_s`` without any, or jump further or turn faster than a robot
+        moves (``restart_*``), are taken to have restarted their odometry at a new
+        origin (:meth:`restart`); returns them."""
         restarted = []
         for r in self._tracks:
-            if r not in vio:
+            s = vio.get(r)
+            if s is None:
                 continue
             seen = self._t_vio.get(r)
-            if seen is not None and t_s - seen > gap:
+            if seen is not None and self._restarted(t_s - seen[0], seen[1], s):
                 self.restart(r)
                 restarted.append(r)
-            self._t_vio[r] = float(t_s)
+            self._t_vio[r] = (float(t_s), s)
         return tuple(restarted)
+
+    def _restarted(self, dt: float, prev: VioSample, now: VioSample) -> bool:
+        cfg = self.config
+        if dt > cfg.restart_gap_s:
+            return True
+        step = np.asarray(now.position_xyz, dtype=np.float64)[:2] - np.asarray(
+            prev.position_xyz, dtype=np.float64)[:2]
+        if float(np.hypot(*step)) > cfg.restart_jump_m + cfg.restart_speed_m_s * dt:
+            return True
+        turn = wrap_angle(wxyz_to_yaw(np.asarray(now.orientation_wxyz, dtype=np.float64))
+                          - wxyz_to_yaw(np.asarray(prev.orientation_wxyz, dtype=np.float64)))
+        return abs(float(turn)) > cfg.restart_yaw_jump_rad + cfg.restart_yaw_rate_rad_s * dt
 
     def restart(self, robot: str) -> None:
         """``robot``'s odometry restarted at a new origin: forget its samples (they are

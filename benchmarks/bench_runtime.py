@@ -12,7 +12,8 @@ on a worker thread or in a child process (``/process``: ``ChildStep``, its own
 interpreter lock); each estimate is published on ``/tf``.  Localizers (``_make_localizer``):
 the range tracker with three surveyed anchors, default motion model (``tracker``), the
 same with the big team's configuration (``scaled``: :data:`SCALED_LOCAL_ABOVE`,
-:func:`scaled_fuse_epochs` and :func:`scaled_max_epochs`, see ``docs/runtime.md``) or the parked-team one (``static``);
+:func:`scaled_fuse_epochs`, :func:`scaled_max_epochs` and :func:`scaled_prepare`, see
+``docs/runtime.md``) or the parked-team one (``static``);
 the gauge-free ``collab`` on request
 (``COVIS_BENCH_RUNTIME_LOC``).  Before each row, in this process (and in the child), the
 localizer is warmed up on 2 s of synthetic data (its first localized step imports and
@@ -301,7 +302,7 @@ def _in_process_baseline(kind: str, n: int, duration: float) -> dict:
     """The team's own work on the same kind of messages, no DDS: for ``duration`` seconds
     of data (0.1 s epochs; ``scaled``: one step per :func:`scaled_fuse_epochs` epochs,
     fused) the ranges' CDR bytes are made first (the robots' work, not timed), then timed
-    by CPU: decoding them (the bus reader's hand decoder) and assembling the epochs
+    by CPU: decoding them (the bus reader's range-field decoder) and assembling the epochs
     (``intake``), the localizer's steps, and encoding each estimate as the bus writer
     does (``tf``, the hand encoder; ``tf_generic``: cyclonedds' codec on the same
     messages, what the writer ran before, not part of the sum).  ``cpu_per_data_s``:

@@ -64,7 +64,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.localization import VioSample
-from covis.rotations import wrap_angle
+from covis.rotations import wrap_angle, wxyz_to_yaw
 
 __all__ = ["FrameConfig", "FrameOffset", "FrameOffsets"]
 
@@ -100,6 +100,21 @@ class FrameConfig(BaseModel):
     robust_huber_sigmas: float = Field(default=3.0, gt=0.0)
     """Huber threshold on a sample's planar residual, in its sigma times the fit's robust
     scale: beyond it the sample's weight falls as 1 / residual."""
+    restart_gap_s: float = Field(default=2.0, gt=0.0)
+    """A robot whose VIO samples resume after a gap longer than this (s) may have
+    restarted its odometry at a new origin (its process killed and started again): its
+    samples are dropped and its offset is estimated again from motion, without the
+    launch-heading prior (that was its first start's); unknown, so no pose, until then
+    (:meth:`FrameOffsets.watch`)."""
+    restart_jump_m: float = Field(default=1.0, gt=0.0)
+    restart_speed_m_s: float = Field(default=5.0, gt=0.0)
+    """A VIO position that moves more than ``restart_jump_m`` plus this speed times the
+    time since the robot's previous sample (planar) restarted too (an odometry started
+    again at a new origin within ``restart_gap_s``: its reading jumps back to its origin)."""
+    restart_yaw_jump_rad: float = Field(default=0.35, gt=0.0)
+    restart_yaw_rate_rad_s: float = Field(default=2.0, gt=0.0)
+    """Likewise a VIO heading that turns more than ``restart_yaw_jump_rad`` plus this rate
+    times the time since the previous sample (a robot restarted where it stood, turned)."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +132,9 @@ class FrameOffset:
     source: str
     n_samples: int = 0
     t_known_s: float | None = None
+    restarts: int = 0
+    """How often the robot's odometry restarted (:meth:`FrameOffsets.watch`): each time
+    the offset is estimated anew."""
 
 
 @dataclass
@@ -132,6 +150,7 @@ class _Track:
     v_prev: np.ndarray | None = None
     t_last: float = -math.inf
     t_known: float | None = None
+    restarts: int = 0
 
 
 class FrameOffsets:
@@ -155,6 +174,7 @@ class FrameOffsets:
         self._frame_sigma = self.config.frame_sigma_rad
         self._t_now = 0.0
         self._t_start: float | None = None    # the first update's time: drift counts from it
+        self._t_vio: dict[str, tuple[float, VioSample]] = {}   # robot -> its last VIO sample
 
     def start(self, t_s: float) -> None:
         """The time the odometry started (the VIO yaw drift counts from it); the first
@@ -179,6 +199,44 @@ class FrameOffsets:
         for tr in self._tracks.values():
             tr.g = [R @ (g - p) + p for g in tr.g]
         self._cache.clear()
+
+    def watch(self, t_s: float, vio: Mapping[str, VioSample]) -> tuple[str, ...]:
+        """Every epoch (oriented or not): the robots whose VIO samples resume after more
+        than ``restart_gap_s`` without any, or jump further or turn faster than a robot
+        moves (``restart_*``), are taken to have restarted their odometry at a new
+        origin (:meth:`restart`); returns them."""
+        restarted = []
+        for r in self._tracks:
+            s = vio.get(r)
+            if s is None:
+                continue
+            seen = self._t_vio.get(r)
+            if seen is not None and self._restarted(t_s - seen[0], seen[1], s):
+                self.restart(r)
+                restarted.append(r)
+            self._t_vio[r] = (float(t_s), s)
+        return tuple(restarted)
+
+    def _restarted(self, dt: float, prev: VioSample, now: VioSample) -> bool:
+        cfg = self.config
+        if dt > cfg.restart_gap_s:
+            return True
+        step = np.asarray(now.position_xyz, dtype=np.float64)[:2] - np.asarray(
+            prev.position_xyz, dtype=np.float64)[:2]
+        if float(np.hypot(*step)) > cfg.restart_jump_m + cfg.restart_speed_m_s * dt:
+            return True
+        turn = wrap_angle(wxyz_to_yaw(np.asarray(now.orientation_wxyz, dtype=np.float64))
+                          - wxyz_to_yaw(np.asarray(prev.orientation_wxyz, dtype=np.float64)))
+        return abs(float(turn)) > cfg.restart_yaw_jump_rad + cfg.restart_yaw_rate_rad_s * dt
+
+    def restart(self, robot: str) -> None:
+        """``robot``'s odometry restarted at a new origin: forget its samples (they are
+        in the old frame) and its launch-heading prior; its offset is unknown until its
+        motion gives it again."""
+        old = self._tracks[robot]
+        self._tracks[robot] = _Track(restarts=old.restarts + 1)
+        self.priors.pop(robot, None)
+        self._cache.pop(robot, None)
 
     def update(self, t_s: float, positions_xy: Mapping[str, np.ndarray],
                vio: Mapping[str, VioSample], crlb_m: Mapping[str, float] | None) -> None:
@@ -241,7 +299,8 @@ class FrameOffsets:
                 var, src = var * var_m / (var + var_m), "prior+motion"
         sigma = math.sqrt(var + (rate * self._drift_time_s())**2)
         known = tr.t_known is not None or sigma <= self.known_sigma
-        out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known)
+        out = FrameOffset(psi, sigma, known and psi is not None, src, len(tr.v), tr.t_known,
+                          tr.restarts)
         self._cache[robot] = out
         return out
 

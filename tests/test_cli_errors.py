@@ -235,6 +235,10 @@ CASES = [
          "scenario.ugvs[0]: 'ugv0' at (-9, 0) starts outside the room"),
     Case("demo --seed -1", lambda t: ["--seed", "-1", "--out", str(t / OUT)],
          "seed must be a non-negative integer"),
+    # covis schedule
+    Case("schedule --seed -3",
+         lambda t: [str(_framework(t, 3.0)), "--budget", "100", "--rate", "5", "--seed", "-3"],
+         "--seed"),
     # covis rigidity
     Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
          "positions.b: coordinate 1e+160 is beyond"),

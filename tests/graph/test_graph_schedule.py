@@ -141,11 +141,16 @@ def test_cli_schedule_json(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["rate_hz"] == 10.0 and out["pairs_per_cycle"] == 17
+    assert out["ranges_per_s"] == 170.0               # 10 cycles of 17 pairs: the budget
     assert len(out["cycles"]) == 10 and out["every_cycle_rigid"] is True
     assert all(len(c) <= 17 for c in out["cycles"]) and out["cycle"] == out["cycles"][0]
     for key in ("round_robin", "random"):
         assert set(out[key]["crlb_team_rmse_m"]) == {"one_cycle", "one_second"}
     assert out["crlb_team_rmse_m"]["one_second"] < out["crlb_team_rmse_m"]["one_cycle"]
+    odd = json.loads(CliRunner().invoke(app, ["schedule", str(path), "--budget", "100",
+                                              "--rate", "auto"]).stdout)
+    assert odd["rate_hz"] * odd["pairs_per_cycle"] <= 100 + 1e-9    # air time within budget
+    assert odd["ranges_per_s"] == pytest.approx(odd["rate_hz"] * odd["pairs_per_cycle"])
     bad = CliRunner().invoke(app, ["schedule", str(path), "--budget", "-1", "--rate", "5"])
     assert bad.exit_code == 2 and bad.stderr.startswith("covis: error: --budget")
     del doc["sigma_m"]

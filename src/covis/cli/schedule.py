@@ -46,7 +46,8 @@ def schedule_command(
                                  show_default=False),
     rate: str = typer.Option(..., "--rate", help="localization cycles per second, or auto",
                              show_default=False),
-    seed: int = typer.Option(0, "--seed", help="seed of the random comparison schedules"),
+    seed: int = typer.Option(0, "--seed", min=0,
+                            help="seed of the random comparison schedules (>= 0)"),
 ) -> None:
     r"""Rigidity-aware UWB ranging schedule under an air-time budget; prints one JSON object.
 
@@ -54,7 +55,7 @@ def schedule_command(
 
     Each cycle ranges at most budget/rate pairs (repeats allowed) and its graph is rigid; the cycles of one second are chosen together (A-optimal: the CRLB of the accumulated Fisher information) and repeat every second. --rate auto picks the highest rate (0.1 Hz steps) at which a cycle holds the 2N - 3 pairs (3N - 6 in space) of a rigid graph.
 
-    Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, cycles_per_second, cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle, 20 above 100 nodes). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
+    Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, ranges_per_s (rate_hz x pairs_per_cycle: the air time used, <= budget), cycles_per_second (the distinct cycles used in turn: the rate rounded up, so at a non-integer rate the last listed cycle runs only partly within each second), cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle, 20 above 100 nodes). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
 
     Bad input: one line on stderr naming file, field and value; exit status 2.
     """
@@ -115,6 +116,7 @@ def schedule_command(
         "rate_hz": rate_hz,
         "budget_ranges_per_s": budget,
         "pairs_per_cycle": m,
+        "ranges_per_s": rate_hz * m,
         "cycles_per_second": n_cycles,
         "cycle": [_pair(fw.nodes, e, k) for k in plan.cycles[0]],
         "cycles": [[_pair(fw.nodes, e, k) for k in c] for c in plan.cycles],

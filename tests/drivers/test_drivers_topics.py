@@ -78,7 +78,8 @@ def test_unknown_key_names_the_closest_known_key(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="expected a mapping at the top level"):
         load_hardware_config(p)
     p.write_text("")
-    assert load_hardware_config(p) == load_hardware_config(None)
+    with pytest.raises(InputError, match=r"hw\.yaml: the file is empty"):
+        load_hardware_config(p)
     with pytest.raises(InputError, match="config file not found"):
         load_hardware_config(tmp_path / "missing.yaml")
 

@@ -321,7 +321,9 @@ class HardwareConfig(_Frozen):
 
 
 def load_hardware_config(path: Path | None) -> HardwareConfig:
-    """Read and validate the YAML (None: all defaults); InputError naming file and field."""
+    """Read and validate the YAML (None: all defaults); InputError naming file and field.
+    An empty file is an error, as for every other config (leave ``--config`` out for the
+    defaults)."""
     if path is None:
         return HardwareConfig()
-    return load_config(HardwareConfig, Path(path), empty_ok=True)
+    return load_config(HardwareConfig, Path(path))

@@ -22,8 +22,8 @@ __all__ = ["load_config", "read_yaml_mapping", "validation_input_error"]
 M = TypeVar("M", bound=BaseModel)
 
 
-def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
-    """The top-level mapping of a YAML file (an empty file is ``{}`` when ``empty_ok``)."""
+def read_yaml_mapping(path: Path) -> dict[str, Any]:
+    """The top-level mapping of a YAML file (an empty file is an error)."""
     path = Path(path)
     try:
         raw = yaml.safe_load(path.read_text())
@@ -37,8 +37,6 @@ def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse error"
         raise InputError(f"invalid YAML ({where})", source=str(path)) from None
-    if raw is None and empty_ok:
-        raw = {}
     if raw is None:
         raise InputError("the file is empty: expected a mapping at the top level",
                          source=str(path))
@@ -71,9 +69,9 @@ def validation_input_error(exc: ValidationError, model: type[BaseModel], *,
                       field=dotted(err["loc"]) or "(root)")
 
 
-def load_config(model: type[M], path: Path, *, empty_ok: bool = False) -> M:
+def load_config(model: type[M], path: Path) -> M:
     """Read ``path`` and validate it as ``model``; one ``InputError`` naming file and field."""
-    raw = read_yaml_mapping(path, empty_ok=empty_ok)
+    raw = read_yaml_mapping(path)
     try:
         return model.model_validate(raw)
     except ValidationError as exc:

@@ -1,6 +1,7 @@
 """Same seed, same mission: the simulator and the whole pipeline take explicit generators.
 
-The run stops when the MAVs start flying the plan, so it covers localization,
+The run stops when the MAVs start flying the plan (once at ``stop_at_phase`` PLAN, once at
+FLY: the same epoch), so it covers localization,
 orientation, the UGV sweep, blind spots and the planner's input.
 """
 
@@ -50,7 +51,9 @@ def _same(a: SimRun, b: SimRun) -> None:
 
 
 def test_same_seed_same_mission_other_seed_differs() -> None:
-    a, b = _run(5), _run(5)
+    # PLAN begins and ends within the epoch that enters FLY: stopping at it ends the run
+    # at that same epoch (it is not skipped because the epoch's last phase is FLY)
+    a, b = _run(5, MissionPhase.PLAN), _run(5)
     assert a.phases[-1] == MissionPhase.FLY.value
     _same(a, b)
     c = _run(6, MissionPhase.UGV_SCAN)  # another seed: other noise from the first epoch

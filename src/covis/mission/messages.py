@@ -168,6 +168,10 @@ class MissionOutput:
     request: SensorRequest
     plan: PlanOutcome | None = None
     events: tuple[str, ...] = field(default=())
+    """Every phase change of this epoch, in order (``"a -> b"``): several phases can begin
+    and end within one epoch (blind spots, plan)."""
+    phases_entered: tuple[MissionPhase, ...] = field(default=())
+    """The phases entered in this epoch, in order (the right-hand sides of ``events``)."""
     frames: Mapping[str, FrameOffset] = field(default_factory=dict)
     """Each robot's estimated odometry-frame yaw offset with its uncertainty; no pose is
     published for a robot whose offset is not yet known."""

@@ -162,6 +162,7 @@ class Mission:
         self._now: tuple[float, int] = (0.0, 0)  # this epoch's stamp (source s, ns)
         self._phase_t0_ns = 0
         self._phase_starts: dict[str, float] = {}
+        self._entered: list[tuple[MissionPhase, MissionPhase]] = []
         self._phase_starts_ns: dict[str, int] = {}
         self._phase_wall: dict[str, float] = {}
         self._wall_t0 = time.perf_counter()
@@ -194,7 +195,7 @@ class Mission:
         if not self._phase_starts:
             self._enter(MissionPhase.WAIT_CONNECTED)
             self.frames.start(t)       # the VIO yaw drift counts from the first epoch
-        events: list[str] = []
+        self._entered = []             # every phase change of this epoch, in order
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
         given = self._localization_input(epoch.localization)
@@ -213,7 +214,6 @@ class Mission:
         self._last = loc
         new_plan: PlanOutcome | None = None
         # 2. Phase logic.
-        before = self.phase
         self._advance(loc, epoch)
         if self.phase is MissionPhase.PLAN:
             new_plan = self._plan_mission(loc)
@@ -226,8 +226,6 @@ class Mission:
                 self._enter(MissionPhase.MERGE)
                 self._depth.merge(self._ugv_cloud())
                 self._enter(MissionPhase.DONE)
-        if self.phase is not before:
-            events.append(f"{before.value} -> {self.phase.value}")
         self._t_prev_ns = t_ns
         return MissionOutput(
             t_s=epoch.t_s,
@@ -239,7 +237,8 @@ class Mission:
             ugv_commands=self._ugv_commands(loc),
             request=self._request(),
             plan=new_plan,
-            events=tuple(events),
+            events=tuple(f"{a.value} -> {b.value}" for a, b in self._entered),
+            phases_entered=tuple(b for _, b in self._entered),
             frames=self.frames.offsets(),
             localizer_input=given,
             localizer_yaw_offsets_rad=self._yaw_given,
@@ -332,6 +331,7 @@ class Mission:
         self._wall_t0 = now
         if self._phase_starts:
             log.info("t=%.1f s: phase %s -> %s", t, self.phase.value, phase.value)
+            self._entered.append((self.phase, phase))
         self.phase = phase
         self._phase_t0_ns = self._now[1]
         self._phase_starts.setdefault(phase.value, t)

@@ -118,7 +118,8 @@ class DriverConfig(BaseModel):
     log_scan_every: int = Field(default=5, ge=1, description="keep every n-th lidar scan for the MCAP")
     log_scan_points: int = Field(default=4000, gt=0)
     stop_at_phase: MissionPhase | None = Field(
-        default=None, description="end the run when the mission enters this phase")
+        default=None, description="end the run at the epoch in which the mission enters this "
+        "phase (also a phase that begins and ends within that epoch, as blind_spots and plan do)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -478,7 +479,8 @@ class SimSource:
             out = self._last
             if out is None:
                 raise SimulationError("the mission's output was not given back (act())")
-            if out.phase is MissionPhase.DONE or out.phase is drv.stop_at_phase:
+            if out.phase is MissionPhase.DONE or out.phase is drv.stop_at_phase \
+                    or drv.stop_at_phase in out.phases_entered:
                 return
             # 4. Act on the commands until the next epoch.
             robots.apply(out, drv.dt_s, drv, self._vio_now)

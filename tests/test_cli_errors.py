@@ -47,14 +47,16 @@ def _scenario(tmp: Path, **over: object) -> Path:
 
 
 def _demo_config(tmp: Path, mav0: dict[str, float] | None = None,
-                 ugv0: dict[str, float] | None = None) -> Path:
-    """A default ``covis demo`` config.resolved.yaml with mav0/ugv0 moved."""
+                 ugv0: dict[str, float] | None = None,
+                 mission: dict[str, object] | None = None) -> Path:
+    """A default ``covis demo`` config.resolved.yaml with mav0/ugv0 moved, mission edited."""
     from covis.sim.demo_config import demo_config
     from covis.sim.scenario import default_scenario
 
     data = demo_config(default_scenario(0), seed=0).resolved()
     data["scenario"]["mavs"][0].update(mav0 or {})
     data["scenario"]["ugvs"][0].update(ugv0 or {})
+    data["mission"].update(mission or {})
     data.pop("team")
     path = tmp / "config.resolved.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -233,6 +235,11 @@ CASES = [
     Case("demo --config UGV outside the room",
          lambda t: ["--config", str(_demo_config(t, ugv0={"x": -9.0})), "--out", str(t / OUT)],
          "scenario.ugvs[0]: 'ugv0' at (-9, 0) starts outside the room"),
+    Case("demo --config mission.mode localize",
+         lambda t: ["--config", str(_demo_config(t, mission={"mode": "localize"})),
+                    "--out", str(t / OUT)],
+         "config.resolved.yaml: mission.mode: the demo runs the whole mission, 'full' only "
+         "(got 'localize'; covis localize runs Algorithm 1 alone)"),
     Case("demo --seed -1", lambda t: ["--seed", "-1", "--out", str(t / OUT)],
          "seed must be a non-negative integer"),
     # covis schedule
@@ -357,10 +364,15 @@ def test_help_still_exits_0(capsys: pytest.CaptureFixture[str]) -> None:
 def test_a_complete_localize_run_says_so(tmp_path: Path,
                                          capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / OUT
+    (out / "trajectories").mkdir(parents=True)
+    (out / "trajectories" / "9.tum").write_text("0 0 0 0 0 0 0 1\n")   # an earlier run's
     assert _invoke("localize", [str(_bag(tmp_path)), "-c", str(_localize_config(tmp_path)),
                                 "-o", str(out), "-q"]) == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"] is True and metrics["error"] is None
+    # every output is this run's: the stale trajectory of a node it has not is gone
+    assert sorted(p.name for p in (out / "trajectories").glob("*.tum")) == [
+        "1.tum", "2.tum", "3.tum", "4.tum"]
 
 
 def test_version_is_the_package_version(capsys: pytest.CaptureFixture[str]) -> None:

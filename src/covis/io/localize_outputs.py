@@ -19,7 +19,8 @@ from covis.io.tum import format_tum
 from covis.localization import LocalizationResult
 from covis.stamps import stamp_text
 
-__all__ = ["POSITIONS_HEADER", "RIGIDITY_HEADER", "EpochWriters", "write_trajectories"]
+__all__ = ["POSITIONS_HEADER", "RIGIDITY_HEADER", "EpochWriters", "clear_trajectories",
+           "write_trajectories"]
 
 POSITIONS_HEADER = ["t", "node", "x", "y", "sigma_x_m", "sigma_y_m", "frame"]
 RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
@@ -63,6 +64,13 @@ class EpochWriters:
     def close(self) -> None:
         self.pos_f.close()
         self.rig_f.close()
+
+
+def clear_trajectories(out_dir: Path) -> None:
+    """Remove the TUM files of an earlier run in ``out_dir/trajectories`` (a run rewrites
+    every output: a node it does not estimate must not keep another run's trajectory)."""
+    for path in (Path(out_dir) / "trajectories").glob("*.tum"):
+        path.unlink()
 
 
 def write_trajectories(out_dir: Path, results: Sequence[LocalizationResult]) -> None:

@@ -23,7 +23,7 @@ from covis.graph import RangeMeasurement
 from covis.io.atomic import write_atomic
 from covis.io.bag import BagReader
 from covis.io.localize_config import LocalizeRunConfig, range_survey, vio_yaw_offsets_rad
-from covis.io.localize_outputs import EpochWriters, write_trajectories
+from covis.io.localize_outputs import EpochWriters, clear_trajectories, write_trajectories
 from covis.io.recording import RecordingSource
 from covis.localization import CollaborativeLocalizer, LocalizationResult
 from covis.localization.range_survey import RangeSurvey
@@ -147,6 +147,7 @@ def _replay(reader: BagReader, bag: Path, cfg: LocalizeRunConfig, out_dir: Path,
                       localizer=localizer)
     write_atomic(out_dir / "config.resolved.yaml",
                  yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+    clear_trajectories(out_dir)
     writers = EpochWriters(out_dir)
     results: list[LocalizationResult] = []
     states: Counter[str] = Counter()

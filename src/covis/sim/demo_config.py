@@ -122,6 +122,10 @@ def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
         raise InputError("differs from the team the scenario's launch layout gives; edit the "
                          "scenario (robots, lidar) instead, or delete the team section",
                          source=src, field="team")
+    if cfg.mission.mode != "full":
+        raise InputError(f"the demo runs the whole mission, 'full' only (got "
+                         f"{cfg.mission.mode!r}; covis localize runs Algorithm 1 alone)",
+                         source=src, field="mission.mode")
     validate_layout(cfg.scenario, clearance_m=cfg.planner.options.clearance_m, source=src,
                     prefix="scenario.")
     return cfg

@@ -68,8 +68,9 @@ def localize_command(
     m = summary.metrics
     if survey_offsets is not None:
         write_atomic(survey_offsets, survey_text)
-    keys = ("epochs", "localized_epochs", "rmse_m", "median_m", "p90_m", "crlb_rmse_m",
-            "rmse_over_crlb", "after_bias_calibration", "sigma_measured_m",
+    keys = ("epochs", "localized_epochs", "localized_fraction", "rmse_m", "median_m",
+            "p90_m", "rmse_unaligned_m", "crlb_rmse_m", "rmse_over_crlb",
+            "after_bias_calibration", "pair_error_cm", "sigma_measured_m",
             "range_bias_common_m", "antenna_frame_truth", "rejected_ranges",
             "missing_nodes")
     print_json({"out": str(out), **{k: m[k] for k in keys if k in m}})

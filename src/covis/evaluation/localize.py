@@ -148,7 +148,10 @@ def localize_metrics(run: ReplayRun, *, lever_arm: bool = False) -> dict[str, An
                 crlb_cal.append(crlb_sq[-1])
     metrics: dict[str, Any] = {
         "epochs": len(results),
-        "evaluated_epochs": eval_epochs,
+        # epochs scored against the truth: aligned (>= 3 nodes with truth) or, anchored,
+        # unaligned; aligned_epochs counts the first kind alone
+        "evaluated_epochs": max(eval_epochs, unaligned_epochs),
+        "aligned_epochs": eval_epochs,
         "localized_epochs": sum(1 for r in results if r.positions_xy),
         "states": dict(run.states),
         "rejected_ranges": dict(sorted(rej.items())),

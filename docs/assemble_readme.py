@@ -12,7 +12,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-ORDER = ["demo", "api", "rigidity", "localize", "dtspn", "plan", "driver", "benchmarks"]
+ORDER = ["demo", "api", "rigidity", "localize", "dtspn", "plan", "runtime", "driver",
+         "benchmarks"]
 
 ROOT = Path(__file__).resolve().parents[1]
 

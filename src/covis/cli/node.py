@@ -21,7 +21,7 @@ def node_command(
     role: str = typer.Option(..., "--role",
                              help="ugv, mav, anchor (one robot), team, or clock (simulation time)"),
     robot_id: str | None = typer.Option(None, "--id", help="robot id (robots); instance name (team)"),
-    sim: str = typer.Option("default", "--sim", help="simulated scenario (default or large)"),
+    sim: str = typer.Option("default", "--sim", help="simulated scenario (default, large or allround)"),
     seed: int = typer.Option(0, "--seed", min=0, help="scenario and noise seed"),
     standby: bool = typer.Option(False, "--standby", help="team: hot standby (takes over)"),
     clock: str = typer.Option(

@@ -20,7 +20,7 @@ def rigidity_command(
 ) -> None:
     r"""Connectivity, rigidity and Cramer-Rao bound of a framework; prints one JSON object.
 
-    Input: {"dim": 2, "positions": {"id": \[x, y], ...}, "edges": \[\["a", "b"], ...], "sigma_m": 0.1} with dim 2 or 3; sigma is optional, per edge give "sigmas_m": \[...] instead.
+    Input: {"dim": 2, "positions": {"id": [x, y], ...}, "edges": [["a", "b"], ...], "sigma_m": 0.1} with dim 2 or 3; sigma is optional, per edge give "sigmas_m": [...] instead.
 
     Output keys: n_nodes, n_edges, connected, algebraic_connectivity, rank, expected_rank, infinitesimally_rigid, rigidity_eigenvalue (W = I, rows p_i - p_j), generically_rigid, redundantly_rigid, globally_rigid, three_connected, rigid_components (lists of ids), crlb_rmse_m ({id: anchor-free RMSE bound, m}), crlb_total_rmse_m, crlb_skipped.
 

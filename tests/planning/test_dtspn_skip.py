@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from covis.planning.dtspn import DtspnSettings
-from covis.planning.dtspn._cover_jit import cover_ok
+from covis.planning.dtspn._cover_jit import cover_ok, first_crossings
 from covis.planning.dtspn.candidates import _apply_skip_choice
 from covis.planning.dtspn.dp import _dp, _dp_skip
 from covis.planning.dtspn.instance import tour_legs
 from covis.planning.dtspn.problem import _Problem, _State
-from covis.planning.dubins import dubins_lengths, dubins_segments
+from covis.planning.dubins import dubins_lengths, dubins_path, dubins_sample_many, dubins_segments
 
 _TURN_OF = {"L": 1.0, "R": -1.0}
 
@@ -59,6 +59,41 @@ def test_cover_kernel_matches_sampling() -> None:
     # sampling at 0.2 mm can only miss grazing contacts: allow those, nothing else
     assert np.sum(ok != truth) <= 2
     assert 10 <= truth.sum() <= n - 10  # both outcomes are exercised
+
+
+def test_first_crossing_kernel_matches_dense_sampling() -> None:
+    """The exact first crossing of a Dubins path (any segment) with a circle against
+    samples every ~0.5 mm along the path (the vectorized sampler): the same pairs
+    cross (up to grazing contacts), at the same arc length within a sample step, and
+    the point lies on the circle and on the path (``DubinsPath.config_at``)."""
+    rng = np.random.default_rng(11)
+    n, rho = 400, 1.0
+    a = np.c_[rng.uniform(0, 4, (n, 2)), rng.uniform(0, 2 * math.pi, n)]
+    b = np.c_[rng.uniform(0, 4, (n, 2)), rng.uniform(0, 2 * math.pi, n)]
+    centers = rng.uniform(0, 4, (n, 2))
+    radii = rng.uniform(0.2, 1.2, n)
+    legs = np.arange(n)
+    out = np.empty((n, 4))
+    first_crossings(a, b, rho, legs, legs, centers, radii, out)
+    k = 40000
+    smp, s = dubins_sample_many(a, b, rho, k)
+    inside = np.hypot(smp[..., 0] - centers[:, None, 0], smp[..., 1] - centers[:, None, 1]) <= radii[:, None]
+    change = inside[:, 1:] != inside[:, :-1]
+    truth = change.any(axis=1)
+    found = np.isfinite(out[:, 0])
+    assert np.sum(found != truth) <= 2  # grazing contacts only
+    assert 50 <= truth.sum() <= n - 50
+    both = np.flatnonzero(found & truth)
+    step = s[:, 1] - s[:, 0]
+    first = np.argmax(change, axis=1)
+    s_true = s[both, first[both]]
+    assert np.all(np.abs(out[both, 0] - s_true) <= 2.0 * step[both] + 1e-9)
+    assert np.allclose(np.hypot(out[both, 1] - centers[both, 0], out[both, 2] - centers[both, 1]),
+                       radii[both], atol=1e-9)
+    for i in both[:60]:
+        cfg = dubins_path(a[i], b[i], rho).config_at(np.array([out[i, 0]]))[0]
+        assert np.allclose(cfg[:2], out[i, 1:3], atol=1e-9)
+        assert math.cos(cfg[2] - out[i, 3]) == pytest.approx(1.0, abs=1e-12)
 
 
 def _skip_problem() -> _Problem:

@@ -235,3 +235,89 @@ def cover_ok(a: np.ndarray, b: np.ndarray, rho: float, lengths: np.ndarray, disk
     for i in range(a.shape[0]):
         ok[i] = covers(a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], rho, lengths[i],
                        disks[i], centers, radii)
+
+
+@njit(cache=True)
+def _piece_crossing(x: float, y: float, th: float, turn: float, u: float, rho: float,
+                    cx: float, cy: float, r: float) -> float:
+    """Arc length along one segment (from (x, y, th), ``turn``, ``u`` metres long) of its
+    first transversal crossing of the circle (centre (cx, cy), radius r); inf if none
+    (a tangent contact is not a crossing)."""
+    if u <= 0.0:
+        return math.inf
+    if turn == 0.0:
+        c, s = math.cos(th), math.sin(th)
+        fx, fy = x - cx, y - cy
+        half_b = fx * c + fy * s
+        disc = half_b * half_b - (fx * fx + fy * fy - r * r)
+        if disc <= 0.0:
+            return math.inf
+        root = math.sqrt(disc)
+        for t in (-half_b - root, -half_b + root):
+            if 0.0 <= t <= u:
+                return t
+        return math.inf
+    ox = x - turn * rho * math.sin(th)
+    oy = y + turn * rho * math.cos(th)
+    dx, dy = cx - ox, cy - oy
+    d = math.hypot(dx, dy)
+    if d >= rho + r or d <= abs(rho - r):
+        return math.inf
+    # the two intersections of the turning circle with the disk's circle, at angles
+    # base +- ang seen from the turning centre
+    cos_ang = (rho * rho - r * r + d * d) / (2.0 * d * rho)
+    ang = math.acos(min(1.0, max(-1.0, cos_ang)))
+    base = math.atan2(dy, dx)
+    psi0 = math.atan2(y - oy, x - ox)
+    best = math.inf
+    for psi in (base - ang, base + ang):
+        s_arc = _mod2pi(turn * (psi - psi0)) * rho
+        if s_arc <= u and s_arc < best:
+            best = s_arc
+    return best
+
+
+@njit(cache=True)
+def _advance(x: float, y: float, th: float, turn: float, u: float,
+             rho: float) -> tuple[float, float, float]:
+    """The configuration ``u`` metres along a segment from (x, y, th)."""
+    if turn == 0.0:
+        return x + u * math.cos(th), y + u * math.sin(th), th
+    ox = x - turn * rho * math.sin(th)
+    oy = y + turn * rho * math.cos(th)
+    psi = math.atan2(y - oy, x - ox) + turn * u / rho
+    return ox + rho * math.cos(psi), oy + rho * math.sin(psi), th + turn * u / rho
+
+
+@njit(cache=True)
+def first_crossings(a: np.ndarray, b: np.ndarray, rho: float, pair_leg: np.ndarray,
+                    pair_disk: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                    out: np.ndarray) -> None:
+    """Where the shortest Dubins path of leg ``pair_leg[k]`` (from ``a`` to ``b`` rows)
+    first crosses the boundary circle of disk ``pair_disk[k]``, exactly (every segment,
+    arcs and straight, in closed form): ``out[k] = (arc length from a, x, y, heading)``,
+    arc length inf if the path does not cross it (``out (P, 4)``)."""
+    last = -1
+    w = 0
+    seg = np.zeros(3)
+    for k in range(pair_leg.shape[0]):
+        leg = pair_leg[k]
+        if leg != last:
+            w, t, p, q = _word_of(a[leg, 0], a[leg, 1], a[leg, 2], b[leg, 0], b[leg, 1],
+                                  b[leg, 2], rho)
+            seg[0], seg[1], seg[2] = t * rho, p * rho, q * rho
+            last = leg
+        j = pair_disk[k]
+        cx, cy, r = centers[j, 0], centers[j, 1], radii[j]
+        x, y, th = a[leg, 0], a[leg, 1], a[leg, 2]
+        s0 = 0.0
+        out[k, 0] = math.inf
+        for piece in range(3):
+            turn = _TURNS[w, piece]
+            sc = _piece_crossing(x, y, th, turn, seg[piece], rho, cx, cy, r)
+            if sc < math.inf:
+                px, py, pth = _advance(x, y, th, turn, sc, rho)
+                out[k, 0], out[k, 1], out[k, 2], out[k, 3] = s0 + sc, px, py, pth
+                break
+            x, y, th = _advance(x, y, th, turn, seg[piece], rho)
+            s0 += seg[piece]

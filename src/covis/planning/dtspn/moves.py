@@ -13,7 +13,7 @@ import numpy as np
 from covis.planning.dtspn.candidates import _local_reopt
 from covis.planning.dtspn.instance import tour_legs
 from covis.planning.dtspn.problem import _TWO_PI, _length, _Problem, _State
-from covis.planning.dubins import dubins_lengths, dubins_path, dubins_sample_many
+from covis.planning.dubins import dubins_lengths
 
 
 def _sequence(prob: _Problem, state: _State) -> np.ndarray:
@@ -313,13 +313,25 @@ def _leg_ends(prob: _Problem, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _try_cover(prob: _Problem, state: _State) -> _State | None:
+def _cover_kernel() -> Any:
+    """The compiled exact crossing of Dubins paths with circles (imported on first use)."""
+    from covis.planning.dtspn._cover_jit import first_crossings
+
+    return first_crossings
+
+
+def _try_cover(prob: _Problem, state: _State, max_tries: int = 4,
+               min_gain: float = 1e-6) -> _State | None:
     """Drop a visit whose disk the rest of the tour already crosses.
 
-    Without region ``r`` the tour is shorter; if one of its legs enters disk ``r``,
-    ``r`` is visited where that leg crosses the disk boundary. A sub-path of a shortest
-    Dubins path is a shortest path, so the split leg keeps its length: the new tour is
-    as long as the tour without ``r``.
+    Without region ``r`` the tour is shorter; if one of its legs crosses the boundary
+    of disk ``r``, ``r`` is visited where that leg first crosses it. A sub-path of a
+    shortest Dubins path is a shortest path, so the split leg keeps its length: the new
+    tour is as long as the tour without ``r`` (up to rounding at the split point, which
+    can turn a leg into a loop: the exact length is checked, and the next candidate
+    tried, at most ``max_tries`` in all). The regions are tried by decreasing gain, the
+    shortcut of the region's own two legs first, then the other legs in tour order;
+    the crossings are exact (closed forms per segment, ``_cover_jit.first_crossings``).
     """
     n = state.order.shape[0]
     if n < 3:
@@ -338,18 +350,17 @@ def _try_cover(prob: _Problem, state: _State) -> _State | None:
     if pos.size == 0:
         return None
     skip_a, skip_b = leg_a[inc], leg_b[out]
-    all_a, all_b = np.vstack([leg_a, skip_a]), np.vstack([leg_b, skip_b])
-    step = 0.5 * float(prob.radii.min())
-    k = int(min(400, max(16, math.ceil(float(max(legs.max(), 1e-9)) / step) + 1)))
-    # the lengths of the shortcuts (the legs are sampled below, where a region needs them)
+    all_a = np.ascontiguousarray(np.vstack([leg_a, skip_a]))
+    all_b = np.ascontiguousarray(np.vstack([leg_b, skip_b]))
     skip_len = dubins_lengths(skip_a, skip_b, prob.rho)[0]
     all_len = np.r_[legs, skip_len]
     gain = legs[inc] + legs[out] - skip_len
+    least = max(1e-9, min_gain * float(legs.sum()))
     # a point p of a path of length L from a to b has |p - a| + |p - b| <= L: a leg
-    # can enter disk r only if |c - a| + |c - b| - 2 r <= L (exact filter); the legs
-    # that pass it for some region are sampled, in one call
-    c_t = prob.centers[state.order[pos]]
-    r_t = prob.radii[state.order[pos]]
+    # can enter disk r only if |c - a| + |c - b| - 2 r <= L (exact filter)
+    regions = state.order[pos]
+    c_t = prob.centers[regions]
+    r_t = prob.radii[regions]
     tol = 1e-9 * (1.0 + float(all_len.max()))
     da = np.hypot(leg_a[None, :, 0] - c_t[:, None, 0], leg_a[None, :, 1] - c_t[:, None, 1])
     db = np.hypot(leg_b[None, :, 0] - c_t[:, None, 0], leg_b[None, :, 1] - c_t[:, None, 1])
@@ -357,73 +368,57 @@ def _try_cover(prob: _Problem, state: _State) -> _State | None:
     rows = np.arange(pos.size)
     reach[rows, inc] = False
     reach[rows, out] = False
-    reach[gain <= 1e-9] = False
     own = (np.hypot(*(skip_a[:, :2] - c_t).T) + np.hypot(*(skip_b[:, :2] - c_t).T)
-           - 2.0 * r_t <= skip_len + tol) & (gain > 1e-9)
-    ids = np.r_[np.flatnonzero(reach.any(axis=0)), n_legs + np.flatnonzero(own)]
-    if ids.size == 0:
+           - 2.0 * r_t <= skip_len + tol)
+    reach = np.c_[reach, np.diag(own)]  # column n_legs + t: region t's own shortcut
+    reach[gain <= least] = False
+    t_idx, leg_idx = np.nonzero(reach)
+    if t_idx.size == 0:
         return None
-    smp_all, sm_all = dubins_sample_many(all_a[ids], all_b[ids], prob.rho, k)
-    where = np.full(all_a.shape[0], -1, dtype=np.int64)
-    where[ids] = np.arange(ids.size)
-    best: tuple[int, int] | None = None  # (index into pos, leg index)
-    for t in np.argsort(-gain):
-        if gain[t] <= 1e-9:
+    # grouped by leg for the kernel (one word per leg); the own shortcut's column is
+    # n_legs + t, the leg index n_legs + t of all_a / all_b
+    by_leg = np.argsort(leg_idx, kind="stable")
+    t_idx, leg_idx = t_idx[by_leg], leg_idx[by_leg]
+    hits = np.empty((t_idx.size, 4))
+    _cover_kernel()(all_a, all_b, prob.rho, leg_idx, regions[t_idx], prob.centers,
+                    prob.radii, hits)
+    found = np.isfinite(hits[:, 0])
+    tries = 0
+    for t in np.argsort(-gain, kind="stable"):
+        if gain[t] <= least or tries >= max_tries:
             break
-        r = int(state.order[pos[t]])
-        c_r, r_r = prob.centers[r], prob.radii[r]
-        legs_t = np.flatnonzero(reach[t])
-        if own[t]:
-            legs_t = np.r_[legs_t, n_legs + t]
-        if legs_t.size == 0:
+        sel = np.flatnonzero(found & (t_idx == t))
+        if sel.size == 0:
             continue
-        smp = smp_all[where[legs_t]]
-        inside = np.hypot(smp[..., 0] - c_r[0], smp[..., 1] - c_r[1]) <= r_r
-        hit = legs_t[inside.any(axis=1) & ~inside.all(axis=1)]
-        if hit.size:
-            leg = n_legs + int(t) if (n_legs + int(t)) in hit else int(hit[0])
-            best = (int(t), leg)
-            break
-    if best is None:
-        return None
-    t, leg = best
-    p = int(pos[t])
+        # the own shortcut first (same place in the order), else the first leg
+        sel = sel[np.argsort(np.where(leg_idx[sel] >= n_legs, -1, leg_idx[sel]), kind="stable")]
+        k = int(sel[0])
+        tries += 1
+        new = _covered_state(prob, state, int(pos[t]), int(leg_idx[k]), n_legs, hits[k])
+        if new.length < state.length - 1e-9:
+            return new
+    return None
+
+
+def _covered_state(prob: _Problem, state: _State, p: int, leg: int, n_legs: int,
+                   hit: np.ndarray) -> _State:
+    """The tour with the visit at position ``p`` moved to crossing ``hit`` (arc length,
+    x, y, heading) of leg ``leg`` (``>= n_legs``: its own shortcut)."""
     r = int(state.order[p])
-    a_cfg = all_a[leg]
-    b_cfg = all_b[leg]
-    smp, s_leg = smp_all[where[leg]], sm_all[where[leg]]
-    inside = np.hypot(smp[:, 0] - prob.centers[r, 0],
-                      smp[:, 1] - prob.centers[r, 1]) <= prob.radii[r]
-    change = np.flatnonzero(inside[1:] != inside[:-1])
-    j = int(change[0])
-    lo, hi = float(s_leg[j]), float(s_leg[j + 1])
-    path = dubins_path(a_cfg, b_cfg, prob.rho)
-    lo_in = bool(inside[j])
-    for _ in range(4):  # bracket the boundary crossing: 4 rounds of 65 points
-        grid = np.linspace(lo, hi, 65)
-        cfg = path.config_at(grid)
-        now_in = np.hypot(cfg[:, 0] - prob.centers[r, 0],
-                          cfg[:, 1] - prob.centers[r, 1]) <= prob.radii[r]
-        flip = np.flatnonzero(now_in != lo_in)
-        if flip.size == 0:
-            break
-        lo, hi = float(grid[flip[0] - 1]), float(grid[flip[0]])
-    # the inside end of the final bracket (within ~1e-9 of the boundary)
-    cross = path.config_at(np.array([hi if not lo_in else lo]))[0]
-    phi_r = math.atan2(cross[1] - prob.centers[r, 1], cross[0] - prob.centers[r, 0])
-    theta_r = float(np.mod(cross[2], _TWO_PI))
-    new = state.copy()
+    phi_r = math.atan2(hit[2] - prob.centers[r, 1], hit[1] - prob.centers[r, 0]) % _TWO_PI
+    theta_r = float(np.mod(hit[3], _TWO_PI))
     if leg >= n_legs:  # the shortcut itself crosses the disk: same place in the order
-        new.phi[p], new.theta[p] = phi_r % _TWO_PI, theta_r
+        new = state.copy()
+        new.phi[p], new.theta[p] = phi_r, theta_r
     else:
         at = leg if prob.start is not None else leg + 1
         order = np.insert(state.order, at, r)
-        phi = np.insert(state.phi, at, phi_r % _TWO_PI)
+        phi = np.insert(state.phi, at, phi_r)
         theta = np.insert(state.theta, at, theta_r)
         drop = p if p < at else p + 1
         new = _State(np.delete(order, drop), np.delete(phi, drop), np.delete(theta, drop), 0.0)
     new.length = _length(prob, new.order, new.phi, new.theta)
-    return new if new.length < state.length - 1e-9 else None
+    return new
 
 
 def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:

@@ -38,6 +38,9 @@ class DtspnSettings:
     Closed tours without a fixed start only: on open paths from a fixed start (the
     planner's calls: 0.2 s, one round; 30 random 8-disk paths) several seeds and the
     alternation made the paths about 2 % longer in total."""
+    coarse_grid: int = 8
+    """Boundary angles x headings (per dimension, random offset) of each start order's
+    first DP, before its refinement."""
     start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""

@@ -174,36 +174,17 @@ def _etspn_points(centers: np.ndarray, radii: np.ndarray, order: np.ndarray, *,
     through them: an upper bound of that order's Euclidean optimum, a cheap score of
     the order (a Dubins tour through large disks runs close to it).
     """
-    cc = centers[order]
-    rr = radii[order]
+    from covis.planning.dtspn._etspn_jit import etspn_points  # lazy: numba is slow to import
+
+    cc = np.ascontiguousarray(centers[order], dtype=np.float64)
+    rr = np.ascontiguousarray(radii[order], dtype=np.float64)
     n = order.shape[0]
     p = cc.copy()
     if n < 2:
         return p, 0.0
     ang = np.arange(samples) * (_TWO_PI / samples)
-    ring = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-    idx = np.arange(n)
-    cyclic = closed and n > 2
-    groups = [idx[0::2], idx[1::2]]
-    if cyclic and n % 2 == 1:
-        groups = [idx[0:n - 1:2], idx[1::2], np.array([n - 1])]
-    for _ in range(sweeps):
-        for grp in groups:
-            prv = p[(grp - 1) % n]
-            nxt = p[(grp + 1) % n]
-            if not cyclic:
-                prv = np.where((grp == 0)[:, None], nxt, prv)
-                nxt = np.where((grp == n - 1)[:, None], prv, nxt)
-            ab = nxt - prv
-            t = np.clip(np.einsum("ij,ij->i", cc[grp] - prv, ab)
-                        / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
-            foot = prv + t[:, None] * ab
-            on_chord = np.hypot(*(foot - cc[grp]).T) <= rr[grp]
-            ring_pts = cc[grp][:, None, :] + rr[grp][:, None, None] * ring[None]
-            cost = (np.hypot(*(ring_pts - prv[:, None, :]).transpose(2, 0, 1))
-                    + np.hypot(*(ring_pts - nxt[:, None, :]).transpose(2, 0, 1)))
-            best = ring_pts[np.arange(grp.size), np.argmin(cost, axis=1)]
-            p[grp] = np.where(on_chord[:, None], foot, best)
+    ring = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=-1))
+    etspn_points(cc, rr, closed and n > 2, sweeps, ring, p)
     seg = np.hypot(*np.diff(p, axis=0).T)
     length = float(seg.sum())
     if closed:

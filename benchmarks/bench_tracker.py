@@ -38,8 +38,11 @@ Protocol.
    200 nodes the tracker's default local (Schmidt) update against the dense filter on the
    same ranges (time and aligned RMSE after 1 s); the one-off load of the local update's
    and the motion switch's compiled kernels is done before the 200-node runs and reported
-   apart (the 20-node runs pay the motion switch's in their first run).  Load average
-   reported with the numbers.
+   apart (the 20-node runs pay the motion switch's in their first run).  50 nodes with
+   their 8 nearest neighbours at 10 Hz, 5 s, through the localizer's ``step`` (what a team
+   process runs: range conversion, tracker, health record) in 0.1 s epochs: CPU per
+   epoch after the first 1 s (target <= 100 ms, real time); baseline the local update
+   on the same epochs.  Load average reported with the numbers.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ from scipy.spatial import cKDTree
 from benchmarks._common import ROOT, SHARED_DATA, BenchResult
 from covis.evaluation import align_2d, fit_lever_arm_alignment
 from covis.graph import crlb_anchor_free
+from covis.graph.measurements import RangeMeasurement
 from covis.localization.realization import calibrate_biases, classical_mds, realize
 from covis.localization.tracker import (
     RangeSample,
@@ -71,6 +75,8 @@ from covis.localization.tracker import (
     track,
 )
 from covis.localization.tracker_init import multilaterate
+from covis.localization.tracker_localizer import TrackerLocalizer
+from covis.localization.types import LocalizationEpoch
 from covis.sim.uwb_bag import SyntheticTeam, driving_team, static_layout, write_tiers_bag
 
 NS = 1_000_000_000
@@ -644,8 +650,43 @@ def bench_speed(rows: list[dict[str, Any]], summary: dict[str, Any]) -> None:
                      "ratio": loc["rmse_after_1s_m"] / den["rmse_after_1s_m"],
                      "target": "ratio <= 1.1", "pass":
                      loc["rmse_after_1s_m"] <= 1.1 * den["rmse_after_1s_m"]})
+    speed50 = _speed_50(rng)
+    rows.append({"task": "speed 50 nodes kNN8 10 Hz, localizer step per 0.1 s epoch",
+                 "value": speed50["dense_ms"], "unit": "ms CPU",
+                 "baseline": speed50["local_ms"],
+                 "ratio": speed50["dense_ms"] / speed50["local_ms"], "target": "<= 100",
+                 "pass": speed50["dense_ms"] <= 100})
     summary.update(speed_20_cpu_s=t_tr, speed_20_baseline_cpu_s=t_b,
-                   speed_200_cpu_s=speed200)
+                   speed_200_cpu_s=speed200, speed_50_ms_per_epoch=speed50)
+
+
+def _speed_50(rng: np.random.Generator) -> dict[str, float]:
+    """CPU per 0.1 s localizer epoch of a 50-node kNN8 team (after the first 1 s), the
+    default (dense) update and the local one on the same epochs, interleaved."""
+    _, rs = _knn_ranges(rng, 50, 8, 10.0, 5.0)
+    epochs, k = [], 0
+    for e in range(1, 51):
+        t_end = e * NS // 10
+        batch = []
+        while k < len(rs) and rs[k].t_ns < t_end:
+            r = rs[k]
+            batch.append(RangeMeasurement(r.a, r.b, r.range_m, t_ns=r.t_ns))
+            k += 1
+        epochs.append(LocalizationEpoch(t_s=t_end / NS, ranges=tuple(batch), t_ns=t_end))
+    nodes = [TrackerNode(str(i)) for i in range(50)]
+    times: dict[str, list[float]] = {"dense": [], "local": []}
+    for _ in range(2):
+        for label, above in (("dense", TrackerConfig().local_update_above_nodes),
+                             ("local", 2)):
+            loc = TrackerLocalizer(nodes, TrackerConfig(local_update_above_nodes=above))
+            for ep in epochs[:10]:
+                loc.step(ep)
+            tic = time.process_time()
+            for ep in epochs[10:]:
+                loc.step(ep)
+            times[label].append(1e3 * (time.process_time() - tic) / (len(epochs) - 10))
+    return {"dense_ms": float(np.median(times["dense"])),
+            "local_ms": float(np.median(times["local"])), "ranges": len(rs)}
 
 
 def run() -> BenchResult:

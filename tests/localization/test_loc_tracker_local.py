@@ -176,3 +176,108 @@ def test_group_medians_and_vectorized_nis_limits() -> None:
     counts = np.array([1, 5, 6, 40, 41, 300])
     assert np.allclose(median_nis_limits(counts, 1e-3),
                        [median_nis_limit(int(c), 1e-3) for c in counts], rtol=1e-12)
+
+
+@pytest.mark.parametrize("motion", ["static", "moving"])
+def test_dense_chunk_is_the_kalman_update(motion: str) -> None:
+    """The dense update (H P and H P H^T by the compiled sparse kernels) of one chunk of
+    all-pairs ranges of a 7-node team is the Kalman update P - K H P, x + K nu written
+    out on the full matrix (parked velocities: not active, no H entries)."""
+    rng = np.random.default_rng(11)
+    n = 7
+    tr = _placed_tracker(n, rng, motion)
+    tr.local_update = False
+    x0, P0 = tr.x.copy(), tr.P.copy()
+    pairs = np.array(list(itertools.combinations(range(n), 2)))
+    t = tr.t_ns - rng.integers(0, NS // 20, len(pairs))  # type: ignore[operator]
+    _, nu0, _ = _closed_form(tr, t, pairs[:, 0], pairs[:, 1], np.zeros(len(pairs)), x0, P0)
+    z = -nu0 + rng.normal(0.0, 0.05, len(pairs))
+    H, nu, R = _closed_form(tr, t, pairs[:, 0], pairs[:, 1], z, x0, P0)
+    tr._update(t, pairs[:, 0], pairs[:, 1], z)
+    K = P0 @ H.T @ np.linalg.inv(H @ P0 @ H.T + np.diag(R))
+    assert np.allclose(tr.P, P0 - K @ H @ P0, rtol=0, atol=1e-12)
+    assert np.allclose(tr.x, x0 + K @ nu, rtol=0, atol=1e-12)
+
+
+def test_window_pairs_and_range_log_caches_match_the_ranges() -> None:
+    """The cached window pairs and innovation log, read at moving horizons while ranges
+    keep coming, are the pairs / stamps of the ranges themselves (counted directly)."""
+    from covis.localization.tracker import RangeSample
+
+    rng = np.random.default_rng(12)
+    n = 9
+    tr = RangeTracker([TrackerNode(str(i)) for i in range(n)], TrackerConfig(init_s=0.2))
+    sent: list[RangeSample] = []
+    p = rng.uniform(0.0, 8.0, (n, 2))
+    for step in range(1, 41):
+        t1 = step * NS // 10
+        batch = []
+        for _ in range(12):
+            a, b = rng.choice(n, 2, replace=False)
+            batch.append(RangeSample(int(t1 - rng.integers(1, NS // 10)), str(a), str(b),
+                                     float(np.linalg.norm(p[a] - p[b]) + rng.normal(0, 0.05))))
+        batch.sort(key=lambda r: r.t_ns)
+        tr.add_ranges(batch)
+        sent += batch
+        est = tr.estimate(t1)
+        horizon = t1 - int(tr.cfg.window_s * NS)
+        expected = sorted({(min(int(r.a), int(r.b)), max(int(r.a), int(r.b)))
+                           for r in sent if r.t_ns >= horizon})
+        assert tr.window_pairs() == expected
+        assert tr.window_pairs() == expected       # (the memo's second read)
+        assert est.window_pairs == len(expected)
+        _, cnt = tr._window_pairs()
+        counts = {k: 0 for k in expected}
+        for r in sent:
+            if r.t_ns >= horizon:
+                counts[(min(int(r.a), int(r.b)), max(int(r.a), int(r.b)))] += 1
+        assert cnt.tolist() == [counts[k] for k in expected]
+        if tr.t_ns is not None and step > 5:
+            t_log = tr._log.since(horizon)[0]
+            direct = np.concatenate(tr._log.t_ns)
+            assert np.array_equal(t_log, direct[direct >= horizon])
+            assert np.array_equal(tr._log.since(horizon)[0], t_log)
+
+
+def test_health_record_edges_match_the_pair_sets() -> None:
+    """The localizer's health record (edges built with arrays) against the same library
+    quantities on the edges built the slow way (sets of window and anchor pairs, sorted,
+    relabelled through a dict), every epoch of a synthetic 3-anchor, 10-node recording."""
+    from covis.graph.health import HealthAnalyzer
+    from covis.graph.measurements import RangeMeasurement
+    from covis.localization.tracker_localizer import TrackerLocalizer
+    from covis.localization.types import LocalizationEpoch
+
+    rng = np.random.default_rng(13)
+    n = 10
+    p = rng.uniform(0.0, 10.0, (n, 2))
+    nodes = [TrackerNode(str(i), position_xyz=(p[i, 0], p[i, 1], 0.0)) if i < 3
+             else TrackerNode(str(i)) for i in range(n)]
+    loc = TrackerLocalizer(nodes, TrackerConfig(init_s=0.3))
+    ref = HealthAnalyzer()
+    with_crlb = 0
+    for step in range(1, 31):
+        t1 = step * NS // 10
+        ranges = []
+        for a, b in itertools.combinations(range(n), 2):
+            if rng.uniform() < 0.4:
+                ranges.append(RangeMeasurement(str(a), str(b), float(
+                    np.linalg.norm(p[a] - p[b]) + rng.normal(0, 0.05)),
+                    t_ns=int(t1 - rng.integers(1, NS // 10))))
+        res = loc.step(LocalizationEpoch(t_s=t1 / NS, ranges=tuple(ranges), t_ns=t1))
+        keys = set(loc.tracker.window_pairs()) | {(0, 1), (0, 2), (1, 2)}
+        used = sorted({i for k in keys for i in k})
+        sub = {v: r for r, v in enumerate(used)}
+        edges = np.array([[sub[i], sub[j]] for i, j in sorted(keys)]).reshape(-1, 2)
+        h = res.health
+        assert (h.n_nodes, h.n_edges) == (len(used), len(edges))
+        assert h.connected == ref.is_connected(len(used), edges)
+        assert h.algebraic_connectivity == ref.algebraic_connectivity(len(used), edges)
+        if res.positions_xy:
+            pos = np.stack([res.positions_xy[str(i)] for i in used])
+            assert h.rigidity_eigenvalue == ref.rigidity_eigenvalue(pos, edges)
+            if h.crlb_rmse_m is not None:
+                per = ref.crlb_anchor_free(pos, edges, np.full(len(edges), res.sigma_measured_m))
+                assert h.crlb_rmse_m == float(np.sqrt(np.mean(per**2)))
+                with_crlb += 1
+    assert with_crlb >= 20

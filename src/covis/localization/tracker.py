@@ -254,23 +254,30 @@ class _RangeLog:
     nis: list[np.ndarray] = field(default_factory=list)
     gated: list[np.ndarray] = field(default_factory=list)
     z: list[np.ndarray] = field(default_factory=list)
+    # the concatenated columns of the chunks held (None: changed since)
+    _cat: list[np.ndarray] | None = None
 
     def append(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, nis: np.ndarray,
                gated: np.ndarray, z: np.ndarray) -> None:
         for name, v in (("t_ns", t), ("ia", ia), ("ib", ib), ("nis", nis), ("gated", gated),
                         ("z", z)):
             getattr(self, name).append(v)
+        self._cat = None
 
     def since(self, t0_ns: int) -> tuple[np.ndarray, ...]:
-        """Concatenated (t, ia, ib, nis, gated) from ``t0_ns`` on (older chunks dropped)."""
+        """Concatenated (t, ia, ib, nis, gated, z) from ``t0_ns`` on (older chunks
+        dropped); the concatenation is kept until the chunks change."""
         while self.t_ns and self.t_ns[0][-1] < t0_ns:
             for name in ("t_ns", "ia", "ib", "nis", "gated", "z"):
                 getattr(self, name).pop(0)
+            self._cat = None
         if not self.t_ns:
             z = np.zeros(0)
             return z.astype(np.int64), z.astype(np.int64), z.astype(np.int64), z, z > 0, z
-        cols = [np.concatenate(getattr(self, k))
-                for k in ("t_ns", "ia", "ib", "nis", "gated", "z")]
+        if self._cat is None:
+            self._cat = [np.concatenate(getattr(self, k))
+                         for k in ("t_ns", "ia", "ib", "nis", "gated", "z")]
+        cols = self._cat
         keep = cols[0] >= t0_ns
         return tuple(c[keep] for c in cols)
 
@@ -345,6 +352,9 @@ class RangeTracker:
         self._last_check_ns = -(2**62)
         # (stamps, pair codes i n + j) of each add_ranges call, pruned at the health horizon
         self._pair_log: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._pair_log_appends = 0
+        # ((horizon, appends), (codes, counts)) of the last _window_pairs
+        self._window_memo: tuple[tuple[int, int], tuple[np.ndarray, np.ndarray]] | None = None
         self._pair_horizon_ns = -(2**62)
         self._pairs_ever: set[int] = set()
         self._collected: dict[tuple[int, int], list[float]] = {}
@@ -405,6 +415,14 @@ class RangeTracker:
         ia = np.fromiter(map(idx, map(attrgetter("a"), ranges)), np.int64, m)
         ib = np.fromiter(map(idx, map(attrgetter("b"), ranges)), np.int64, m)
         z = np.fromiter(map(attrgetter("range_m"), ranges), float, m)
+        self.add_range_arrays(t, ia, ib, z)
+
+    def add_range_arrays(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, z: np.ndarray
+                         ) -> None:
+        """:meth:`add_ranges` of ranges given as arrays: stamps (integer ns, in order),
+        the two node indices (-1: unknown, ignored) and the ranges (m)."""
+        if len(t) == 0:
+            return
         with np.errstate(invalid="ignore"):
             ok = (ia >= 0) & (ib >= 0) & (ia != ib) & (z > 0.0) & np.isfinite(z)
         t, z = t[ok], z[ok]
@@ -415,6 +433,7 @@ class RangeTracker:
             self._t_first = int(t[0])
         codes = lo * len(self.nodes) + hi
         self._pair_log.append((t, codes))
+        self._pair_log_appends += 1
         self._pairs_ever.update(np.unique(codes).tolist())
         # a slice holds the ranges within slice_s of its first one
         slice_ns = int(self.cfg.slice_s * NS)
@@ -434,15 +453,20 @@ class RangeTracker:
 
     def _window_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """Codes (i n + j, sorted) of the pairs ranged since the last health horizon, and
-        their counts."""
+        their counts (kept until the horizon moves or ranges are added; read-only)."""
         h = self._pair_horizon_ns
+        key = (h, self._pair_log_appends)
+        if self._window_memo is not None and self._window_memo[0] == key:
+            return self._window_memo[1]
         while self._pair_log and self._pair_log[0][0][-1] < h:
             self._pair_log.popleft()
         if not self._pair_log:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        t = np.concatenate([c[0] for c in self._pair_log])
-        codes = np.concatenate([c[1] for c in self._pair_log])
-        u, cnt = np.unique(codes[t >= h], return_counts=True)
+            u = cnt = np.zeros(0, dtype=np.int64)
+        else:
+            t = np.concatenate([c[0] for c in self._pair_log])
+            codes = np.concatenate([c[1] for c in self._pair_log])
+            u, cnt = np.unique(codes[t >= h], return_counts=True)
+        self._window_memo = (key, (u, cnt))
         return u, cnt
 
     def _window_pair_array(self) -> np.ndarray:
@@ -817,13 +841,15 @@ class RangeTracker:
             cols_l.append(local[self._pair_bias_idx(ia, ib)])
             vals_l.append(np.ones(m))
         hc, hv = np.stack(cols_l, axis=1), np.stack(vals_l, axis=1)     # (m, K)
-        kk = hc.shape[1]
 
         nu = z - (d + self._bias_of(ia, ib))
         runs: list[tuple[int, int]] = []
-        if self.local_update:
-            from covis.localization._schmidt_jit import sparse_gram, sparse_rows_product
+        from covis.localization._schmidt_jit import sparse_gram, sparse_rows_product
 
+        # H P (m, n_active) and H P H^T row by row, K multiply-adds per entry (the same
+        # sums in the same order as K fancy row gathers of P)
+        HP = sparse_rows_product(hc, hv, Pa)
+        if self.local_update:
             # the runs of contiguous states the chunk touches (state order of _lay_out;
             # gaps up to RUN_GAP merged), U their states; H P and H P H^T sparse (K m n)
             touched = np.unique(hc)
@@ -832,15 +858,9 @@ class RangeTracker:
             stops = (touched[np.r_[cut, len(touched) - 1]] + 1).tolist()
             runs = list(zip(starts, stops, strict=True))
             U = np.concatenate([np.arange(a, b) for a, b in runs])
-            HP = sparse_rows_product(hc, hv, Pa)
             HPH = sparse_gram(HP, hc, hv)
             hph = np.diag(HPH).copy()
         else:
-            # H P (m, n_active): K row gathers of P (H has K entries per row)
-            HP = hv[:, :1] * Pa[hc[:, 0]]
-            for k in range(1, kk):
-                if hv[:, k].any():  # (velocity entries are all zero in a parked chunk)
-                    HP += hv[:, k:k + 1] * Pa[hc[:, k]]
             hph = np.sum(hv * HP[np.arange(m)[:, None], hc], axis=1)
         R = self.sigma_m**2 + self._lever_var[ia] + self._lever_var[ib]
         # the gate also allows the pair error (its share not yet in the state)
@@ -859,14 +879,9 @@ class RangeTracker:
             R[ok] += self._pair_error_var(ia[ok], ib[ok])
         HPk, nuk = HP[ok], nu[ok]
         hck, hvk = hc[ok], hv[ok]
-        if self.local_update:
-            S = HPH[np.ix_(ok, ok)]
-        else:
-            S = np.zeros((len(nuk), len(nuk)))
-            for k in range(kk):     # S = H (H P)^T, K column gathers of H P
-                if hvk[:, k].any():
-                    S += hvk[:, k:k + 1] * HPk[:, hck[:, k]].T
-        S = 0.5 * (S + S.T) + np.diag(R[ok])
+        # S = H P H^T (symmetrized by the kernel) + R
+        S = (HPH[np.ix_(ok, ok)] if self.local_update else sparse_gram(HPk, hck, hvk)
+             ) + np.diag(R[ok])
         try:
             L = linalg.cholesky(S, lower=True)
         except linalg.LinAlgError:
@@ -1136,7 +1151,11 @@ class RangeTracker:
 
     def window_pairs(self) -> list[tuple[int, int]]:
         """Node-index pairs ranged within the health window of the last :meth:`estimate`."""
-        return [(int(i), int(j)) for i, j in self._window_pair_array()]
+        return [(i, j) for i, j in self._window_pair_array().tolist()]
+
+    def window_pair_array(self) -> np.ndarray:
+        """:meth:`window_pairs` as an (m, 2) array of node indices (i < j, sorted)."""
+        return self._window_pair_array()
 
     def _warn_lever_without_heading(self) -> None:
         """Once per node: an antenna lever arm without a heading source is not applied."""

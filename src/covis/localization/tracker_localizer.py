@@ -25,7 +25,6 @@ import numpy as np
 from covis.graph.health import HealthAnalyzer
 from covis.localization.range_survey import RangeSurvey
 from covis.localization.tracker import (
-    RangeSample,
     RangeTracker,
     TrackerConfig,
     TrackerEstimate,
@@ -114,10 +113,14 @@ class TrackerLocalizer:
             if off is not None and name in self.tracker.index:
                 self.tracker.set_heading(name, off + wxyz_to_yaw(np.asarray(s.orientation_wxyz)),
                                          self._heading_sigma.get(name, 0.0))
-        samples: list[RangeSample] = []
+        index = self.tracker.index
+        t_l: list[int] = []
+        a_l: list[int] = []
+        b_l: list[int] = []
+        r_l: list[float] = []
         for m in epoch.ranges:
             r = float(m.range_m)
-            if m.a not in self.tracker.index or m.b not in self.tracker.index:
+            if m.a not in index or m.b not in index:
                 self._rejected["unknown_node"] += 1
                 continue
             if m.a == m.b:
@@ -136,9 +139,16 @@ class TrackerLocalizer:
                 self._rejected["non_positive"] += 1
                 continue
             t_m = t_ns if m.t_ns is None and not m.t_s else stamp_ns(m.t_ns, m.t_s)
-            samples.append(RangeSample(min(t_m, t_ns), m.a, m.b, r))
-        samples.sort(key=lambda s: s.t_ns)
-        self.tracker.add_ranges(samples)
+            t_l.append(min(t_m, t_ns))
+            a_l.append(index[m.a])
+            b_l.append(index[m.b])
+            r_l.append(r)
+        # in stamp order (a stable sort, as of RangeSamples by stamp)
+        order = np.argsort(np.array(t_l, dtype=np.int64), kind="stable")
+        self.tracker.add_range_arrays(np.array(t_l, dtype=np.int64)[order],
+                                      np.array(a_l, dtype=np.int64)[order],
+                                      np.array(b_l, dtype=np.int64)[order],
+                                      np.array(r_l, dtype=float)[order])
         est = self.tracker.estimate(t_ns)
         self._state = _STATE[est.state]
         self._last_t_ns, self._last_t_s = t_ns, t_s
@@ -150,14 +160,18 @@ class TrackerLocalizer:
         """Graph health of the window's pairs (anchor pairs joined: their distances are
         surveyed) at the estimate, and the per-node single-epoch anchor-free CRLB of that
         graph at the tracker's range sigma (the library's quantities, one analyzer)."""
-        keys = set(self.tracker.window_pairs())
-        anchors = [i for i, a in enumerate(self.tracker.anchor) if a]
-        keys.update((i, j) for k, i in enumerate(anchors) for j in anchors[k + 1:])
-        used = sorted({i for k in keys for i in k})
+        # the pairs (i < j) as codes i N + j: sorted and unique like the pairs themselves
+        size = len(self.nodes)
+        anchors = np.flatnonzero(self.tracker.anchor)
+        ai, aj = np.triu_indices(len(anchors), 1)
+        pairs = self.tracker.window_pair_array()
+        codes = np.unique(np.concatenate([pairs[:, 0] * size + pairs[:, 1],
+                                          anchors[ai] * size + anchors[aj]]))
+        ends = np.stack([codes // size, codes % size], axis=1)
+        used_arr, inv = np.unique(ends, return_inverse=True)
+        used = used_arr.tolist()
         n = len(used)
-        sub = {v: r for r, v in enumerate(used)}
-        edges = np.array([[sub[i], sub[j]] for i, j in sorted(keys)],
-                         dtype=np.int64).reshape(-1, 2)
+        edges = inv.reshape(-1, 2).astype(np.int64)
         h = self._health
         connected = n >= 2 and h.is_connected(n, edges)
         lam2 = h.algebraic_connectivity(n, edges) if n >= 2 else 0.0

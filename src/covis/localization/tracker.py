@@ -354,6 +354,7 @@ class RangeTracker:
         self._pair_log: deque[tuple[np.ndarray, np.ndarray]] = deque()
         self._pair_log_appends = 0
         # ((horizon, appends), (codes, counts)) of the last _window_pairs
+        self._upper_memo: np.ndarray | None = None
         self._window_memo: tuple[tuple[int, int], tuple[np.ndarray, np.ndarray]] | None = None
         self._pair_horizon_ns = -(2**62)
         self._pairs_ever: set[int] = set()
@@ -886,16 +887,26 @@ class RangeTracker:
             L = linalg.cholesky(S, lower=True)
         except linalg.LinAlgError:
             return None
+        if not self.local_update:
+            # P -= W^T W with W = L^-1 H P (m^2 n), a symmetric rank-m downdate (n^2 m / 2:
+            # half the general product's work) of one triangle, then mirrored
+            W = linalg.solve_triangular(L, HPk, lower=True, check_finite=False)
+            # (Pa C-ordered: its transpose is the Fortran matrix BLAS updates in place; its
+            # upper triangle is Pa's lower one)
+            out = linalg.blas.dsyrk(-1.0, W.T, beta=1.0, c=Pa.T, trans=0, lower=0,
+                                    overwrite_c=1)
+            if not np.shares_memory(out, Pa):
+                Pa[...] = out.T
+            upper = self._upper_mask(Pa.shape[0])
+            np.copyto(Pa, Pa.T, where=upper)
+            return np.asarray(W.T @ linalg.solve_triangular(L, nuk, lower=True,
+                                                            check_finite=False))
         # S^-1 explicitly (m^3, m < n), then general products (faster in BLAS than the
         # triangular solves of L^-1 H P)
         Sinv, info = linalg.lapack.dpotri(L, lower=1)   # S^-1 from its Cholesky factor
         if info != 0:
             return None
         Sinv = np.tril(Sinv) + np.tril(Sinv, -1).T
-        if not self.local_update:
-            G = Sinv @ HPk      # P -= (H P)^T S^-1 H P
-            Pa -= HPk.T @ G
-            return np.asarray(G.T @ nuk)
         # Schmidt update: only the states U of the runs move, with their rows K_U =
         # (H P_.U)^T S^-1 of the gain; rows (and by symmetry columns) U of P get the
         # exact downdate P_U. -= K_U H P, P_oo is kept
@@ -911,6 +922,13 @@ class RangeTracker:
         for a, b in runs:
             rows_to_columns(Pa, a, b)
         return dx
+
+    def _upper_mask(self, n: int) -> np.ndarray:
+        """The strict upper triangle of an n x n matrix (kept for the last n)."""
+        mask = self._upper_memo
+        if mask is None or mask.shape[0] != n:
+            mask = self._upper_memo = np.triu(np.ones((n, n), dtype=bool), 1)
+        return mask
 
     def _bookkeep(self, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, e: np.ndarray,
                   gated: np.ndarray, nu: np.ndarray, hph: np.ndarray, z: np.ndarray) -> None:

@@ -2,7 +2,11 @@
 
 Protocol: 200 seeded scenarios (seed s = 0..199; ``COVIS_BENCH_QUICK=1``: the first 10;
 ``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1, without the timing cases, so that a
-long run can be made in parts) of the all-around family
+long run can be made in parts, e.g. two processes on 0:100 and 100:200 with their own
+``COVIS_BENCH_OUT``; ``COVIS_BENCH_ALLROUND_ROWS=FILE`` appends each row to FILE as one
+JSON line when its seed is done, so an interrupted part keeps what it finished, and
+``python -m benchmarks.bench_allround FILE...`` prints the summary of the rows of
+several parts together) of the all-around family
 (``covis.planning.families.draw_allround``: 1-2 UGVs 7 m apart, 2-4 MAVs, 12-30
 neighbourhoods at any bearing 5-9 m from a UGV, 3 boxes per UGV). Both plans come from
 one ``plan_both`` call: ours (LoS/FoV, MAV-MAV separation >= 1 m) and the unconstrained
@@ -22,8 +26,10 @@ core (BLAS threads pinned by ``make bench``).
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
+import sys
 import time
 from collections import defaultdict
 
@@ -149,9 +155,23 @@ def summarize(rows: list[dict[str, object]]) -> dict[str, object]:
     }
 
 
+def _run_rows() -> list[dict[str, object]]:
+    """The rows of the selected seeds, each appended to ``COVIS_BENCH_ALLROUND_ROWS``
+    (one JSON line, flushed) as soon as it is done."""
+    rows_file = os.environ.get("COVIS_BENCH_ALLROUND_ROWS")
+    rows = []
+    for seed in _seeds():
+        row = run_one(seed)
+        rows.append(row)
+        if rows_file:
+            with open(rows_file, "a", encoding="utf-8") as fh:
+                fh.write(json.dumps(row, default=float) + "\n")
+    return rows
+
+
 def run() -> BenchResult:
     warm_up()
-    rows = [run_one(seed) for seed in _seeds()]
+    rows = _run_rows()
     summary = summarize(rows)
     if not os.environ.get("COVIS_BENCH_QUICK") and not os.environ.get("COVIS_BENCH_ALLROUND_SEEDS"):
         summary["timing"] = [timing_case(2, 4, 30), timing_case(3, 12, 40)]
@@ -160,3 +180,23 @@ def run() -> BenchResult:
         columns=["seed", "ugvs", "mavs", "regions", "outcome", "skipped", "ours_makespan_s",
                  "base_makespan_s", "ratio", "min_separation_m", "cpu_s"],
         rows=rows, summary=summary, protocol=__doc__ or "")
+
+
+def main(paths: list[str]) -> int:
+    """Summarize the rows of one or more ``COVIS_BENCH_ALLROUND_ROWS`` files (a seed
+    found twice keeps its last row)."""
+    by_seed: dict[int, dict[str, object]] = {}
+    for path in paths:
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                if line.strip():
+                    row = json.loads(line)
+                    by_seed[int(row["seed"])] = row
+    rows = [by_seed[s] for s in sorted(by_seed)]
+    print(json.dumps({"seeds": [min(by_seed, default=-1), max(by_seed, default=-1)],
+                      **summarize(rows)}, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -64,6 +64,10 @@ CASES = {
     "priority-leave": dict(paths=[[(2.0, 0.0, 1.0), (9.0, 0.0, 1.0)],
                                   [(3.5, 0.5, 1.0), (3.5, 5.0, 1.0)]],
                            window_rad=None, max_steps=4000, separation_m=1.0, priority=[0, 1]),
+    # the inner MAV is faster in bearing and would overtake the outer one: kept behind it
+    "ordered": dict(paths=[_arc(6.0, 0.3, 1.5), _arc(2.5, -0.2, 1.3)],
+                    window_rad=1.4, max_steps=3000, sweep_sign=1, separation_m=1.0,
+                    bearing_order=[0, 1], order_gap_rad=0.3),
 }
 
 
@@ -109,3 +113,27 @@ def test_compiled_timing_refuses_like_the_reference() -> None:
     ref = _run(advance_jointly_python, paths, window_rad=1.0, max_steps=30)
     got = _run(advance_jointly, paths, window_rad=1.0, max_steps=30)
     assert isinstance(ref, tuple) and ref == got and "step limit" in ref[1]
+
+
+def test_bearing_order_keeps_the_mavs_apart_in_bearing_until_the_leader_arrives() -> None:
+    case = dict(CASES["ordered"])
+    paths = [_profile(p) for p in case.pop("paths")]
+    gap = case["order_gap_rad"]
+    got = _run(advance_jointly, paths, **case)
+    assert not isinstance(got, tuple), got
+    bear = np.column_stack([np.interp(got.s_m[:, j], p.s_m, p.bearing_rad)
+                            for j, p in enumerate(paths)])
+    lead_done = np.flatnonzero(got.s_m[:, 0] >= paths[0].length_m)[0]
+    # from the start (0.5 rad apart) until the leader arrives, the inner MAV stays at
+    # least the gap (less one 0.05 s step of its bearing rate) behind the leader
+    behind = bear[:lead_done, 0] - bear[:lead_done, 1]
+    assert behind.min() >= gap - 0.02
+    # and it was held back: without the order it passes the leader's bearing
+    free = _run(advance_jointly, paths, **{k: v for k, v in case.items()
+                                           if k not in ("bearing_order", "order_gap_rad")})
+    assert not isinstance(free, tuple), free
+    bear_free = np.column_stack([np.interp(free.s_m[:, j], p.s_m, p.bearing_rad)
+                                 for j, p in enumerate(paths)])
+    assert (bear_free[:, 1] > bear_free[:, 0]).any()  # overtakes
+    # both reach their ends
+    assert got.finished and np.allclose(got.s_m[-1], [p.length_m for p in paths])

@@ -185,13 +185,15 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
                    off: np.ndarray, bmin: np.ndarray, bmax: np.ndarray, boff: np.ndarray,
                    decel: np.ndarray, lengths: np.ndarray, step_top: np.ndarray,
                    ends: np.ndarray, priority: np.ndarray, has_priority: bool,
-                   combos: np.ndarray, perms: np.ndarray, dt: float, a: float,
+                   order_rank: np.ndarray, order_gap: float, combos: np.ndarray, perms: np.ndarray, dt: float, a: float,
                    window: float, has_window: bool, sig: float, sep: float, has_sep: bool,
                    has_occ: bool, release: int, hold_steps: int, max_steps: int,
                    hist_s: np.ndarray, hist_v: np.ndarray) -> tuple[int, int]:
     """The step loop; returns (status, rows of ``hist_s``/``hist_v`` written). Rows
     ``0..hold_steps`` are at rest; a ``BLOCKED`` or ``STEP_LIMIT`` return leaves the
-    state the test was made in as the last row."""
+    state the test was made in as the last row. ``order_gap > 0`` (with a sweep): the
+    bearing order of ``order_rank`` (``timing.advance_jointly_python``'s
+    ``bearing_order``)."""
     k = lengths.shape[0]
     n_c = combos.shape[0]
     s = np.zeros(k)
@@ -226,6 +228,11 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
     new_v = np.empty(k)
     here = np.empty(3)
     centre = np.empty(3)
+    pred = np.full(k, -1, dtype=np.int64)
+    top_prev = np.empty(k)
+    for j in range(k):  # the stretch at rest at the start: the first bearing block
+        top_prev[j] = bmax[boff[j]] if sig > 0 else -bmin[boff[j]]
+    ordered = order_gap > 0.0 and sig != 0.0 and has_window and k > 1
     stuck = 0
     half_a_dt2 = 0.5 * a * dt * dt
     constrained = has_window or has_sep
@@ -327,6 +334,30 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
                                 if g > gmax:
                                     gmax = g
                         win_ok[c] = gmax <= window
+                    if ordered:
+                        # the nearest unfinished MAV ranked before each unfinished one
+                        for j in range(k):
+                            pred[j] = -1
+                            if done[j]:
+                                continue
+                            for q in range(k):
+                                if (q != j and not done[q] and order_rank[q] < order_rank[j]
+                                        and (pred[j] < 0 or order_rank[q] > order_rank[pred[j]])):
+                                    pred[j] = q
+                        for c in range(n_c):
+                            if not win_ok[c]:
+                                continue
+                            for j in range(k):
+                                q = pred[j]
+                                if q < 0:
+                                    continue
+                                cj = combos[c, j]
+                                cq = combos[c, q]
+                                top = hi[j, cj] if sig > 0 else -lo[j, cj]
+                                other = sl[q, cq] if sig > 0 else -sh[q, cq]
+                                if top > _pmax(other - order_gap, top_prev[j]):
+                                    win_ok[c] = False
+                                    break
             if has_sep:
                 if has_occ:
                     for j in range(k):
@@ -489,6 +520,9 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
                         idx = idx * 3 + (0 if j == lead else 2)
                     if not has_sep or sep_ok[idx]:
                         choice[lead] = 0
+        if ordered:
+            for j in range(k):
+                top_prev[j] = hi[j, choice[j]] if sig > 0 else -lo[j, choice[j]]
         same = True
         for j in range(k):
             new_s[j] = opt_s[j, choice[j]]

@@ -41,7 +41,9 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -73,6 +75,7 @@ from covis.planning.timing import (
 from covis.planning.tours import (
     _ACCEL_MARGIN,
     GATHER,
+    _as_targets,
     _build_path,
     _Built,
     _Cand,
@@ -80,6 +83,7 @@ from covis.planning.tours import (
     _follow_candidates,
     _gather_candidates,
     _sweep_candidates,
+    _tail_candidates,
     _tracker_candidates,
     _truncate_followers,
 )
@@ -116,7 +120,8 @@ def _candidates(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     first_closed = next((i for i, c in enumerate(plain) if c[0].endswith("+return")), len(plain))
     return (plain[:first_closed] + list(_sweep_candidates(scenario, prep, tr))
             + list(_gather_candidates(scenario, prep, tr)) + [(CLOSED_DTSPN, None, 0)]
-            + plain[first_closed:] + list(_follow_candidates(scenario, prep, tr)))
+            + plain[first_closed:] + list(_tail_candidates(scenario, prep, tr))
+            + list(_follow_candidates(scenario, prep, tr)))
 
 
 def _free_heading(scenario: PlanningScenario, m: int) -> bool:
@@ -125,9 +130,9 @@ def _free_heading(scenario: PlanningScenario, m: int) -> bool:
 
 
 def _fallback(name: str) -> bool:
-    """Closed tours and the follow-the-leader sweep: tried only when no other candidate
-    can be timed."""
-    return name.endswith("+return") or name.startswith("follow-")
+    """Closed tours, sweeps with tails and the follow-the-leader sweep: tried only when
+    no other candidate can be timed."""
+    return name.endswith(("+return", "+tail")) or name.startswith("follow-")
 
 
 def _faster(best: _TrackerMotion | None, tr: _Tracker, name: str, built: list[_Built],
@@ -335,6 +340,10 @@ def _time_gather(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, name: st
             except BlockedError:
                 continue
         if found is None:
+            found = _time_ordered([t.profile for t in tails], name, [
+                _follow_ranks(tails, sign), _clearing_ranks(tails, _follow_ranks(tails, sign),
+                                                           separation_m)], {**kw, "sweep_sign": sign})
+        if found is None:
             raise PlanningError("the MAVs block each other after the gather phase") from None
         m2 = found
     if not m2.finished:
@@ -395,9 +404,37 @@ def _time_sweep(profiles: list[PathProfile], built: list[_Built], name: str, sig
                     return advance_jointly(profiles, **kw, priority=cleared)  # type: ignore[arg-type]
                 except BlockedError:
                     pass
+            ordered = _time_ordered(profiles, name, [ranks, cleared], kw)
+            if ordered is not None:
+                return ordered
             # the parking retry moves the arrived MAVs in the way: those of the priority
             # timing if any arrived, else those of the first
             raise (second if second.finished else first) from None
+
+
+def _order_gap(window_rad: float, k: int) -> float:
+    """Bearing between consecutive MAVs of an ordered sweep: 0.3 rad (1.06 m, the
+    separation with its slack, at 3.6 m from the tracker), less with more MAVs so that
+    the gaps take at most half the window."""
+    return min(0.3, 0.5 * window_rad / max(k - 1, 1))
+
+
+def _time_ordered(profiles: list[PathProfile], name: str, orders: list[list[int]],
+                  kw: Mapping[str, Any]) -> JointMotion | None:
+    """The sweep timed with the MAVs kept in a bearing order (``advance_jointly``'s
+    ``bearing_order``: they cannot overtake each other, so their paths, ``_order_gap``
+    apart in bearing, do not cross beyond a few metres from the tracker), each order
+    of ``orders`` in turn; None if the MAVs still block each other in every one."""
+    if len(profiles) < 2 or not kw.get("sweep_sign"):
+        return None
+    gap = _order_gap(float(kw["window_rad"]), len(profiles))
+    for order in dict.fromkeys(tuple(o) for o in orders):
+        log.debug("candidate %s blocked: timed in the bearing order %s", name, order)
+        try:
+            return advance_jointly(profiles, **kw, bearing_order=list(order), order_gap_rad=gap)
+        except BlockedError:
+            continue
+    return None
 
 
 _CLEAR_AHEAD_M = 6.0  # path of a MAV checked against the others' starts (``_clearing_ranks``)
@@ -496,14 +533,6 @@ def _may_start(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, sign: int,
 
 
 _STAGE_AHEAD_M = 8.0  # path of the other MAVs a waiting point keeps clear of
-
-
-def _as_targets(order: list[int], conf: np.ndarray) -> np.ndarray:
-    """Configurations with the 4th column naming each one's region (-1: a waypoint)."""
-    if conf.shape[1] == 4:
-        return conf
-    target = [float(order[k]) if k < len(order) else -1.0 for k in range(conf.shape[0])]
-    return np.column_stack([conf[:, :3], target])
 
 
 def _stage_aside(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, built: list[_Built],

@@ -404,7 +404,9 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
                     hold_steps: int = 0, sweep_sign: int = 0,
                     separation_m: float | None = None,
                     occupancy: Occupancy | None = None,
-                    priority: list[int] | None = None) -> JointMotion:
+                    priority: list[int] | None = None,
+                    bearing_order: list[int] | None = None,
+                    order_gap_rad: float = 0.0) -> JointMotion:
     """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc and
     :func:`advance_jointly_python`, the reference of the same rules). The step loop is
     the compiled kernel of ``covis.planning._timing_jit`` (numba, one thread)."""
@@ -438,7 +440,9 @@ def advance_jointly(paths: list[PathProfile], *, dt_s: float, accel_m_s2: float,
         boff, np.array([p.decel_m_s2 for p in paths], dtype=np.float64),
         np.array(lengths, dtype=np.float64), step_top, np.asarray(ends, dtype=np.float64),
         np.asarray(priority if priority is not None else [0] * k, dtype=np.int64),
-        priority is not None and sep is not None, combos,
+        priority is not None and sep is not None,
+        np.asarray(bearing_order if bearing_order is not None else [0] * k, dtype=np.int64),
+        float(order_gap_rad) if bearing_order is not None else 0.0, combos,
         np.array(perms, dtype=np.int64).reshape(len(perms), k), float(dt_s), a,
         float(window_rad) if window_rad is not None else 0.0, window_rad is not None, sig,
         float(sep) if sep is not None else 0.0, sep is not None, occupancy is not None,
@@ -464,7 +468,9 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
                            hold_steps: int = 0, sweep_sign: int = 0,
                            separation_m: float | None = None,
                            occupancy: Occupancy | None = None,
-                           priority: list[int] | None = None) -> JointMotion:
+                           priority: list[int] | None = None,
+                           bearing_order: list[int] | None = None,
+                           order_gap_rad: float = 0.0) -> JointMotion:
     """Integrate the MAVs of one tracker on a grid of step ``dt_s`` (see module doc):
     the pure-Python step loop, the reference of the compiled :func:`advance_jointly`.
 
@@ -484,6 +490,16 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
     stretch come within the separation of the next ``_YIELD_AHEAD_M`` of path of a MAV
     ranked before it (unless it starts there), so that a waiting MAV never stops
     in the way of one ranked before it.
+
+    ``bearing_order`` (a rank per MAV, 0 leading; with ``sweep_sign`` and
+    ``order_gap_rad`` > 0): the MAVs keep that order in bearing, ``order_gap_rad`` apart:
+    the furthest bearing (in the sweep direction) of each unfinished MAV's braking
+    stretch stays ``order_gap_rad`` behind the lowest bearing still ahead on the path of
+    the nearest unfinished MAV ranked before it, or no further than its previous
+    stretch's (a MAV starting out of order waits until the one ahead has moved on; a
+    finished MAV leaves the order). MAVs in one order, that far apart in bearing, never
+    cross each other's way beyond a few metres from the tracker, and braking keeps the
+    order, so "everyone brakes" stays admissible.
 
     Raises ``PlanningError`` if the MAVs cannot start (no admissible progress), block
     each other, or the step limit is reached.
@@ -505,6 +521,10 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
     sh = np.empty((k, 3))
     reach = np.empty((k, 3))
     stuck = 0
+    ordered = bool(order_gap_rad > 0.0 and bearing_order is not None and sweep_sign
+                   and window_rad is not None and k > 1)
+    # the stretch at rest at the start: the first bearing block
+    top_prev = [t.bmax[0] if sig > 0 else -t.bmin[0] for t in tracks]
     # no MAV moves more than its top admissible speed times dt per step: a MAV that
     # cannot reach its end within the steps left means the step limit will be reached
     step_top = [max(float(np.max(p.speed_m_s)), 1e-9) * dt_s * (1.0 + 1e-9) + 1e-12
@@ -562,6 +582,14 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
                     gap = top[:, :, None] - ahead[:, None, :]  # (C, K, K)
                     gap[:, rows, rows] = -np.inf
                     safe &= gap.max(axis=(1, 2)) <= window_rad if k > 1 else True
+                    if ordered:
+                        assert bearing_order is not None
+                        tops = hi if sig > 0 else -lo
+                        aheads = sl if sig > 0 else -sh
+                        for j, q in enumerate(_predecessors(bearing_order, done)):
+                            if q >= 0:
+                                safe &= tops[j, combos[:, j]] <= np.maximum(
+                                    aheads[q, combos[:, q]] - order_gap_rad, top_prev[j])
                 else:
                     safe &= _pairwise_fit(lo_c, hi_c, window_rad)
             if sep is not None:
@@ -593,6 +621,10 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
                             tracks, s, opt_s, reach, trial[None, :], sep, occupancy,
                             step_index)[0]:
                         choice = trial
+        if ordered:
+            assert choice is not None
+            top_prev = [float(hi[j, int(choice[j])]) if sig > 0 else -float(lo[j, int(choice[j])])
+                        for j in range(k)]
         new_s = opt_s[rows, choice].tolist()
         new_v = opt_v[rows, choice].tolist()
         if new_s == s and not any(new_v):
@@ -616,6 +648,17 @@ def advance_jointly_python(paths: list[PathProfile], *, dt_s: float, accel_m_s2:
         hist_v.append(v)
     done = [s[j] >= lengths[j] and v[j] == 0.0 for j in range(k)]
     return JointMotion(np.array(hist_s), np.array(hist_v), all(done))
+
+
+def _predecessors(order: list[int], done: list[bool]) -> list[int]:
+    """Per MAV: the nearest unfinished MAV ranked before it in ``order`` (-1: none, or
+    the MAV itself is finished)."""
+    k = len(order)
+    out = []
+    for j in range(k):
+        ahead = [q for q in range(k) if q != j and not done[q] and order[q] < order[j]]
+        out.append(-1 if done[j] or not ahead else max(ahead, key=lambda q: order[q]))
+    return out
 
 
 _YIELD_TOL_M = 0.015  # a sample or so of path: the 'comes no closer' test's slack

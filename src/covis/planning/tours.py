@@ -571,3 +571,52 @@ def _arc_configs(tr: _Tracker, c: np.ndarray, radius_m: float, bearing: float,
         else:
             return None
     return np.array(rows, dtype=np.float64)
+
+
+
+_TAIL_STEP_RAD = 0.3  # bearing between the ends of the MAVs of a ``+tail`` candidate
+
+
+def _tail_candidates(scenario: PlanningScenario, prep: _Prepared,
+                     tr: _Tracker) -> list[tuple[str, _Cand, int]]:
+    """The sweep and gather candidates with tails (``NAME+tail``, a fallback): every MAV
+    that ends its visits behind the others (in the sweep direction) goes on along an
+    arc at its last range, so that the MAVs end ``_TAIL_STEP_RAD`` apart in bearing
+    behind the one that ends furthest. Without them a MAV that is done hovers where it
+    ends, and the FoV window then stops the others within ``fov_h`` of it: the last
+    MAVs cannot finish their sweep."""
+    ugv = scenario.ugvs[tr.index]
+    c = np.array([ugv.x, ugv.y])
+    out: list[tuple[str, _Cand, int]] = []
+    for name, cand, sign in _sweep_candidates(scenario, prep, tr) + _gather_candidates(scenario, prep, tr):
+        ends = []
+        for m, (_order, conf) in zip(tr.mavs, cand, strict=True):
+            pts = np.vstack([_start_config(scenario, m, tr.index)[None, :2], conf[:, :2]])
+            b = np.unwrap(wrap_angle(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]) - ugv.yaw))
+            ends.append(sign * float(b[-1]))
+        far = max(ends)
+        tailed: _Cand = list(cand)
+        for n, q in enumerate(sorted(range(len(cand)), key=lambda q: -ends[q])):
+            order, conf = cand[q]
+            turn = far - _TAIL_STEP_RAD * n - ends[q]
+            if n == 0 or turn <= 0.05 or not conf.size:
+                continue
+            end = conf[-1, :2]
+            arc = _arc_configs(tr, c, float(np.hypot(*(end - c))),
+                               math.atan2(end[1] - c[1], end[0] - c[0]), sign * turn)
+            if arc is None:
+                break
+            tailed[q] = (order, np.vstack([_as_targets(order, conf),
+                                           np.hstack([arc, np.full((arc.shape[0], 1), -1.0)])]))
+        else:
+            if any(t is not o for t, o in zip(tailed, cand, strict=True)):
+                out.append((f"{name}+tail", tailed, sign))
+    return out
+
+
+def _as_targets(order: list[int], conf: np.ndarray) -> np.ndarray:
+    """Configurations with a 4th column naming each one's region (-1: a waypoint)."""
+    if conf.shape[1] == 4:
+        return conf
+    target = [float(order[k]) if k < len(order) else -1.0 for k in range(conf.shape[0])]
+    return np.column_stack([conf[:, :3], target])

@@ -4,7 +4,7 @@ At an absolute clock (1.7e9 s, a recording's or the UWB driver's wall clock) a f
 seconds resolves about 2.4e-7 s, so a window test such as ``|t_b - t_a| <= 10.3 s`` on two
 float stamps exactly 10.3 s apart may fail, and a stamp written through float seconds is
 off by tens of nanoseconds.  The cases below are checked against their closed forms with
-zero-based and with absolute stamps: the depth merge's correction windows (built at such
+zero-based and with absolute stamps: the depth merge's yaw windows (built at such
 a boundary; the test checks that float seconds miss it), the localize metrics'
 availability window and truth interpolation, the demo log's depth rate, a published
 plan path's pose stamps, and the UWB driver's receive stamps as recorded.
@@ -24,48 +24,28 @@ from covis.io.bag import iter_messages
 from covis.io.uwb_replay import ReplayRun
 from covis.localization import HealthRecord, LocalizationEpoch, LocalizationResult, LocalizerState
 from covis.mission import DepthFrame, MissionEpoch, MissionOutput, MissionPhase, SensorRequest
-from covis.mission.depth_merge import FrameRecord, _apply_corrections
+from covis.mission.depth_merge import _yaw_medians
 from covis.report.epoch_log import EpochLog
 
 NS = 1_000_000_000
 ORIGINS_NS = (0, 1_700_000_000 * NS + 123_456_789)
 
 
-def _frame(t_ns: int, x_m: float) -> FrameRecord:
-    T = np.eye(4)
-    T[0, 3] = x_m
-    return FrameRecord("mav1", t_ns * 1e-9, np.zeros((1, 3)), T, t_ns)
-
-
-def _shift_of(f: FrameRecord) -> np.ndarray:
-    assert f.T_world_cam_refined is not None
-    return np.asarray(f.T_world_cam_refined[:3, 3] - f.T_world_cam_est[:3, 3])
-
-
 @pytest.mark.parametrize("t0_ns", ORIGINS_NS)
-def test_depth_merge_correction_windows_use_integer_stamps(t0_ns: int) -> None:
-    """Windows A (corrected), B (not), C (corrected), D (not), E (corrected), with mids at
-    0, 2.575, 10.3, 20.6 and 41.2 s; max gap 10.3 s.  B lies between A and C: its
-    translation is interpolated, 0.75 tA + 0.25 tC.  D's neighbours C and E are 10.3 s and
-    20.6 s away: only C is within the gap (exactly at it), so D takes C's translation."""
+def test_depth_merge_yaw_windows_use_integer_stamps(t0_ns: int) -> None:
+    """Five windows with mids at 0, 2.575, 10.3, 20.6 and 41.2 s and yaws 1..5 (the third
+    refused: NaN); window 10.3 s.  Window 0 sees 0, 2.575 and 10.3 s (exactly at the
+    boundary): median of 1 and 2; window 2.575 s the same; window 10.3 s sees 0 to
+    20.6 s: median of 1, 2 and 4; window 20.6 s sees 10.3 s (exactly) and itself: 4;
+    window 41.2 s only itself: 5."""
     mids_s = (0.0, 2.575, 10.3, 20.6, 41.2)
     stamps = [(t0_ns + round(m * NS) - NS // 10, t0_ns + round(m * NS) + NS // 10)
-              for m in mids_s]
-    windows = [[_frame(a, 0.0), _frame(b, 0.0)] for a, b in stamps]
-    t_a, t_c, t_e = np.array([0.4, 0, 0]), np.array([0, -0.8, 0]), np.array([0, 0, 0.2])
-
-    def corr(t: np.ndarray) -> np.ndarray:
-        c = np.eye(4)
-        c[:3, 3] = t
-        return c
-
-    out = _apply_corrections(windows, [corr(t_a), None, corr(t_c), None, corr(t_e)], 10.3)
-    shifts = [_shift_of(f) for f in out]
-    want = [t_a, 0.75 * t_a + 0.25 * t_c, t_c, t_c, t_e]
-    for k, w in enumerate(want):
-        np.testing.assert_allclose(shifts[2 * k], w, atol=1e-12)
-        np.testing.assert_allclose(shifts[2 * k + 1], w, atol=1e-12)
-    if t0_ns:   # float seconds miss the 10.3 s of D's gap to C, the boundary above
+              for m in mids_s]      # each window's first and last frame
+    mid2 = np.array([a + b for a, b in stamps], dtype=np.int64)
+    yaws = np.array([1.0, 2.0, np.nan, 4.0, 5.0])
+    np.testing.assert_allclose(_yaw_medians(yaws, mid2, 10.3), [1.5, 1.5, 2.0, 4.0, 5.0],
+                               atol=0.0)
+    if t0_ns:   # float seconds miss the 10.3 s between the third and fourth windows
         mid_s = [0.5 * (a * 1e-9 + b * 1e-9) for a, b in stamps]
         assert abs(mid_s[3] - mid_s[2]) > 10.3
 

@@ -13,6 +13,7 @@ from covis.reconstruction import (
     alignment_error,
     alignment_rmse,
     blind_spot_coverage,
+    chain_translations,
     invert_transform,
     make_transform,
     merge_clouds,
@@ -165,3 +166,93 @@ def test_refine_inlier_fraction_counts_the_registered_source_points() -> None:
     assert out.accepted, out.reason
     rot, trans = transform_error(out.T_target_source, T_true)
     assert trans < 0.01 and np.rad2deg(rot) < 0.2
+
+
+def _corner_windows(rng: np.random.Generator, shifts: np.ndarray, slide_only: int | None
+                    ) -> list[np.ndarray]:
+    """Independent samples of the room corner, each displaced by minus its shift (the
+    correction that places it back is the shift); window ``slide_only`` sees only the
+    floor and the x wall away from the y wall (free to slide along y)."""
+    out = []
+    for i, s in enumerate(shifts):
+        pts = _room_corner(rng, 5000)
+        if i == slide_only:
+            pts = pts[((pts[:, 2] < 0.01) | (pts[:, 0] < 0.01)) & (pts[:, 1] > 0.4)]
+        out.append(pts - s)
+    return out
+
+
+def test_chain_translations_recovers_known_shifts() -> None:
+    """Every window constrained in 3D: each recovers its own (smoothly varying) shift."""
+    rng = np.random.default_rng(11)
+    target = RegistrationTarget(_room_corner(rng, 40000), 0.05)
+    t_s = np.arange(6) * 4.0
+    shifts = np.column_stack((0.08 - 0.01 * np.arange(6), np.full(6, -0.06),
+                              0.03 + 0.005 * np.arange(6)))
+    c = chain_translations(_corner_windows(rng, shifts, None), t_s, target,
+                           prior_sigma_m=0.2, drift_sigma_m=0.05)
+    np.testing.assert_allclose(c, shifts, atol=0.006)
+
+
+def test_chain_translations_holds_a_sliding_window_by_its_neighbours() -> None:
+    """The middle window sees a floor and one wall: along the wall (y) it has no data,
+    so its y correction is the closed form of the prior and the two random-walk links to
+    its neighbours (which see the corner and find the shift): c = s w / (1/p^2 + w),
+    w = 2 / (d^2 dt).  Along x and z it finds the shift itself.  A ``None`` window (no
+    points) gets the same closed form in all three directions."""
+    rng = np.random.default_rng(12)
+    target = RegistrationTarget(_room_corner(rng, 40000), 0.05)
+    t_s = np.arange(5) * 4.0
+    shift = np.array([0.05, -0.07, 0.03])
+    shifts = np.tile(shift, (5, 1))
+    prior, drift = 0.05, 0.03
+    w = 2.0 / (drift**2 * 4.0)
+    held = shift * w / (1.0 / prior**2 + w)
+    c = chain_translations(_corner_windows(rng, shifts, 2), t_s, target,
+                           prior_sigma_m=prior, drift_sigma_m=drift)
+    np.testing.assert_allclose(c[[0, 1, 3, 4]], shifts[[0, 1, 3, 4]], atol=0.006)
+    np.testing.assert_allclose(c[2, [0, 2]], shift[[0, 2]], atol=0.006)
+    assert abs(c[2, 1] - held[1]) < 0.006
+    assert abs(held[1] - shift[1]) > 0.025       # the prior visibly pulls it towards 0
+    holed: list[np.ndarray | None] = list(_corner_windows(rng, shifts, None))
+    holed[2] = None
+    c = chain_translations(holed, t_s, target, prior_sigma_m=prior, drift_sigma_m=drift)
+    np.testing.assert_allclose(c[2], held, atol=0.006)
+
+
+def test_chain_translations_common_offset_reaches_the_sliding_windows() -> None:
+    """Windows 1-3 see a floor and one wall (no y data), windows 0 and 4 the corner; the
+    random walk is made negligible.  Without a common offset the sliding windows' y stays
+    at the prior's 0; with one (``bias_sigma_m``) they take the offset b the corner
+    windows fix, the closed form b = s (2/p^2) / (2/p^2 + 1/B^2)."""
+    rng = np.random.default_rng(14)
+    target = RegistrationTarget(_room_corner(rng, 40000), 0.05)
+    t_s = np.arange(5) * 4.0
+    shift = np.array([0.04, -0.08, 0.02])
+    shifts = np.tile(shift, (5, 1))
+    sources = [_corner_windows(rng, shifts[i : i + 1], 0 if 1 <= i <= 3 else None)[0]
+               for i in range(5)]
+    prior, bias = 0.03, 0.2
+    b = shift[1] * (2 / prior**2) / (2 / prior**2 + 1 / bias**2)
+    plain = chain_translations(sources, t_s, target, prior_sigma_m=prior, drift_sigma_m=10.0)
+    offset = chain_translations(sources, t_s, target, prior_sigma_m=prior, drift_sigma_m=10.0,
+                                bias_sigma_m=bias)
+    for c in (plain, offset):
+        np.testing.assert_allclose(c[[0, 4]], shifts[[0, 4]], atol=0.006)
+        np.testing.assert_allclose(c[1:4][:, [0, 2]], shifts[1:4][:, [0, 2]], atol=0.006)
+    np.testing.assert_allclose(plain[1:4, 1], 0.0, atol=0.01)
+    np.testing.assert_allclose(offset[1:4, 1], b, atol=0.01)
+    assert abs(b - shift[1]) < 0.005
+
+
+def test_chain_translations_input_checks() -> None:
+    rng = np.random.default_rng(13)
+    target = RegistrationTarget(_room_corner(rng, 5000), 0.05)
+    src = [_room_corner(rng, 1000)] * 2
+    with pytest.raises(ReconstructionError, match="times"):
+        chain_translations(src, np.zeros(3), target, prior_sigma_m=0.1, drift_sigma_m=0.1)
+    with pytest.raises(ReconstructionError, match="time order"):
+        chain_translations(src, np.array([1.0, 0.0]), target, prior_sigma_m=0.1,
+                           drift_sigma_m=0.1)
+    assert chain_translations([], np.zeros(0), target, prior_sigma_m=0.1,
+                              drift_sigma_m=0.1).shape == (0, 3)

@@ -239,8 +239,6 @@ class MissionConfig(_Frozen):
     refine_margin_m: float = Field(default=1.0, gt=0.0)
     """The UGV cloud is cropped to each frame's bounding box plus this margin."""
     refine_window_frames: int = Field(default=4, ge=1)
-    refine_max_gap_s: float = Field(default=10.0, gt=0.0)
-    """A window that cannot be registered borrows corrections from windows this close."""
     refine_min_inlier_fraction: float = Field(default=0.3, gt=0.0, le=1.0)
     refine_source_voxel_m: float | None = Field(default=0.1, gt=0.0)
     """Each window's points are registered at this voxel size (the UGV cloud stays at
@@ -252,4 +250,17 @@ class MissionConfig(_Frozen):
     orientation, about a degree) is 5-15 cm at 3-8 m depth."""
     refine_yaw_window_s: float = Field(default=30.0, gt=0.0)
     """Each window's yaw is the median of the window registrations within this time."""
+    refine_prior_sigma_m: float = Field(default=0.03, gt=0.0)
+    """The windows' translations (found together, ``chain_translations``): prior sigma
+    of each about the MAV's common offset (the localization error's fast part, about
+    3 cm per axis in flight)."""
+    refine_bias_sigma_m: float | None = Field(default=0.1, gt=0.0)
+    """... prior sigma of that common offset (a localization error that is mostly a
+    slow bias; None: no common offset, each prior about zero)."""
+    refine_drift_sigma_m: float = Field(default=0.01, gt=0.0)
+    """... and of their random walk between consecutive windows, per sqrt(second)."""
+    refine_pairs_per_sample: float = Field(default=10.0, gt=0.0)
+    """... point-to-plane pairs counted as one independent sample."""
+    refine_gates_m: tuple[float, ...] = Field(default=(0.3, 0.2, 0.1), min_length=1)
+    """... the pair gates of the successive solves (the pairs found again each time)."""
     fusion: FusionConfig = Field(default_factory=FusionConfig)

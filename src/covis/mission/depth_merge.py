@@ -27,9 +27,9 @@ from covis.mission.config import MissionConfig, TeamSpec
 from covis.mission.geometry import T_from_pose
 from covis.mission.messages import DepthFrame
 from covis.reconstruction import (
-    Refinement,
     RegistrationTarget,
     backproject_depth,
+    chain_translations,
     merge_clouds,
     refine,
     transform_points,
@@ -103,40 +103,31 @@ class DepthMerge:
     def merge(self, ugv_cloud: np.ndarray) -> None:
         """Merge the MAV depth clouds with the UGV cloud; optional refinement.
 
-        Refinement works on short windows of consecutive frames of one MAV: within a
+        Refinement works per MAV on short windows of consecutive frames: within a
         window the VIO-aided poses are consistent to a few centimetres, and the union of
         the frames holds enough structure (walls, box faces, ground) to be registered
-        onto the UGV cloud; the window's correction is applied to each of its frames.
-        The heading error of a MAV (its frame offset and the common frame's orientation)
-        changes only with the VIO's slow yaw drift, while one window's registration
-        finds it to a few tenths of a degree: each window gets the median yaw of the
-        registrations within ``refine_yaw_window_s``, then its translation.
+        onto the UGV cloud. The heading error of a MAV (its frame offset and the common
+        frame's orientation) changes only with the VIO's slow yaw drift, while one
+        window's registration finds it to a few tenths of a degree: each window gets
+        the median yaw of the registrations within ``refine_yaw_window_s``. The
+        translations of all windows of the MAV are then found together
+        (:func:`covis.reconstruction.chain_translations`): each window's point-to-plane
+        fit to the UGV cloud, a prior of the localization error's size and a random walk
+        between consecutive windows, so a window whose surfaces leave a direction free
+        (a ground plane and one wall) or that sees too little is held by its neighbours.
         """
         cfg = self.config
         frames = list(self.frames)
         if cfg.refine and frames and ugv_cloud.shape[0] >= 50:
-            # The UGV cloud prepared once (voxels, k-d tree, GICP covariances) for every
-            # window's registrations (correspondences are gated at
-            # refine_max_correction_m, well inside the crop margin).
+            # The UGV cloud prepared once (voxels, k-d tree, normals, GICP covariances)
+            # for every window's registrations.
             target = RegistrationTarget(ugv_cloud, cfg.merge_voxel_m)
             out: list[FrameRecord] = []
             for mav in self.team.mav_ids:
                 mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_ns)
                 windows = [mine[k : k + cfg.refine_window_frames]
                            for k in range(0, len(mine), cfg.refine_window_frames)]
-                pairs = [self._window_clouds(w, target) for w in windows]
-                mid2 = np.array(_window_mid2_ns(windows), dtype=np.int64)
-                yaw_window2 = 2 * ns_from_s(cfg.refine_yaw_window_s)
-                yaws = np.array([self._window_yaw(*p) if p is not None and cfg.refine_yaw
-                                 else np.nan for p in pairs])
-                corrections = []
-                for i, p in enumerate(pairs):
-                    near = yaws[(np.abs(mid2 - mid2[i]) <= yaw_window2)
-                                & np.isfinite(yaws)]
-                    yaw = float(np.median(near)) if near.size else 0.0
-                    cam = np.mean([f.T_world_cam_est[:3, 3] for f in windows[i]], axis=0)
-                    corrections.append(None if p is None else self._refine(*p, yaw, cam))
-                out += _apply_corrections(windows, corrections, cfg.refine_max_gap_s)
+                out += self._refine_windows(windows, target)
             frames = sorted(out, key=lambda f: (f.t_ns, f.mav))
             self.refined = sum(
                 f.T_world_cam_refined is not None
@@ -148,6 +139,41 @@ class DepthMerge:
             T = f.T_world_cam_refined if f.T_world_cam_refined is not None else f.T_world_cam_est
             clouds.append((f.points_cam, T))
         self.merged = merge_clouds(clouds, cfg.merge_voxel_m)
+
+    def _refine_windows(self, windows: list[list[FrameRecord]], target: RegistrationTarget
+                        ) -> list[FrameRecord]:
+        """One MAV's frames (in windows, time order) with their refined poses."""
+        cfg = self.config
+        # 1. The heading: the median yaw of the window registrations nearby, applied
+        #    about each window's mean camera position.
+        mid2 = np.array(_window_mid2_ns(windows), dtype=np.int64)
+        yaws = np.full(len(windows), np.nan)
+        if cfg.refine_yaw:
+            for i, w in enumerate(windows):
+                pair = self._window_clouds(w, target)
+                if pair is not None:
+                    yaws[i] = self._window_yaw(*pair)
+        T_yaw = [_yaw_about(y, _window_centre(w)) for y, w in
+                 zip(_yaw_medians(yaws, mid2, cfg.refine_yaw_window_s), windows, strict=True)]
+        # 2. The translations of all windows together.
+        sources: list[np.ndarray | None] = []
+        for w, Ty in zip(windows, T_yaw, strict=True):
+            pts = voxel_downsample(np.concatenate(
+                [transform_points(Ty @ f.T_world_cam_est, f.points_cam) for f in w]),
+                cfg.refine_source_voxel_m or cfg.merge_voxel_m)
+            sources.append(pts if pts.shape[0] >= 50 else None)
+        t_s = (mid2 - mid2[0]) * 0.5e-9 if len(windows) else np.zeros(0)
+        shifts = chain_translations(
+            sources, t_s, target, prior_sigma_m=cfg.refine_prior_sigma_m,
+            drift_sigma_m=cfg.refine_drift_sigma_m, bias_sigma_m=cfg.refine_bias_sigma_m,
+            gates_m=cfg.refine_gates_m,
+            pairs_per_sample=cfg.refine_pairs_per_sample)
+        out: list[FrameRecord] = []
+        for w, Ty, c in zip(windows, T_yaw, shifts, strict=True):
+            dT = Ty.copy()
+            dT[:3, 3] += c
+            out += [replace(f, T_world_cam_refined=dT @ f.T_world_cam_est) for f in w]
+        return out
 
     def _window_clouds(self, window: list[FrameRecord], target: RegistrationTarget
                        ) -> tuple[np.ndarray, RegistrationTarget] | None:
@@ -168,47 +194,24 @@ class DepthMerge:
             return None
         return src, target
 
-    def _gated(self, src: np.ndarray, tgt: RegistrationTarget, init: np.ndarray,
-               translation_only: bool) -> Refinement:
-        cfg = self.config
-        return refine(src, tgt, init_T_target_source=init, voxel_m=cfg.merge_voxel_m,
-                      max_correspondence_m=cfg.refine_max_correction_m,
-                      max_correction_m=cfg.refine_max_correction_m,
-                      max_correction_rad=cfg.refine_max_correction_rad,
-                      min_inlier_fraction=cfg.refine_min_inlier_fraction,
-                      translation_only=translation_only,
-                      source_voxel_m=cfg.refine_source_voxel_m)
-
     def _window_yaw(self, src: np.ndarray, tgt: RegistrationTarget) -> float:
-        """Yaw (rad) of a full registration of the window (NaN when refused)."""
+        """Yaw (rad) of a full registration of the window (NaN when refused: no
+        convergence, too few inliers, a correction beyond what a localization error
+        explains)."""
+        cfg = self.config
         try:
-            res = self._gated(src, tgt, np.eye(4), translation_only=False)
-        except ReconstructionError:
+            res = refine(src, tgt, voxel_m=cfg.merge_voxel_m,
+                         max_correspondence_m=cfg.refine_max_correction_m,
+                         max_correction_m=cfg.refine_max_correction_m,
+                         max_correction_rad=cfg.refine_max_correction_rad,
+                         min_inlier_fraction=cfg.refine_min_inlier_fraction,
+                         source_voxel_m=cfg.refine_source_voxel_m)
+        except ReconstructionError as exc:
+            log.debug("window registration failed: %s", exc)
             return math.nan
         R = res.T_target_source[:3, :3]
         return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])) if res.accepted \
             else math.nan
-
-    def _refine(self, src: np.ndarray, tgt: RegistrationTarget, yaw_rad: float,
-                camera_xyz: np.ndarray) -> np.ndarray | None:
-        """Correction (4x4) registering a window onto the UGV cloud: ``yaw_rad`` about the
-        window's mean camera position (a heading error turns the view about the MAV),
-        then the translation.
-
-        The translation is kept only if the registration converged on enough overlap, the
-        correction stays within the bounds a localization error can explain, and its
-        well-constrained part improves the fit (``covis.reconstruction.refine``,
-        translation only). None when neither a yaw nor a translation is applied.
-        """
-        T_yaw = _yaw_about(yaw_rad, camera_xyz)
-        try:
-            res = self._gated(src, tgt, T_yaw, translation_only=True)
-        except ReconstructionError as exc:
-            log.debug("refinement failed: %s", exc)
-            res = None
-        if res is not None and res.accepted:
-            return res.T_target_source
-        return T_yaw if yaw_rad != 0.0 else None
 
 
 def _yaw_about(yaw_rad: float, centre_xyz: np.ndarray) -> np.ndarray:
@@ -237,48 +240,19 @@ def _window_centre(w: list[FrameRecord]) -> np.ndarray:
     return np.asarray(np.mean([f.T_world_cam_est[:3, 3] for f in w], axis=0), dtype=np.float64)
 
 
+def _yaw_medians(yaws_rad: np.ndarray, mid2_ns: np.ndarray, window_s: float) -> list[float]:
+    """Each window's yaw: the median of the finite ``yaws_rad`` of the windows whose mid
+    stamps lie within ``window_s`` of its own (0 when there is none). ``mid2_ns``: twice
+    the mid stamps (:func:`_window_mid2_ns`), compared exactly as integers."""
+    window2 = 2 * ns_from_s(window_s)
+    out = []
+    for m in mid2_ns:
+        near = yaws_rad[(np.abs(mid2_ns - m) <= window2) & np.isfinite(yaws_rad)]
+        out.append(float(np.median(near)) if near.size else 0.0)
+    return out
+
+
 def _window_mid2_ns(windows: list[list[FrameRecord]]) -> list[int]:
     """Twice each window's mid stamp (its first and last frames' ``t_ns`` summed): the
     windows' time tests are exact integer comparisons, whatever the stamps' origin."""
     return [w[0].t_ns + w[-1].t_ns for w in windows]
-
-
-def _apply_corrections(
-    windows: list[list[FrameRecord]], corrections: list[np.ndarray | None], max_gap_s: float
-) -> list[FrameRecord]:
-    """Apply each window's correction; windows without one (too little structure to
-    register) borrow the corrections of the nearest registered windows before and after
-    (within ``max_gap_s``): expressed about each window's centre, the translations are
-    interpolated in time and the rotation is the nearer window's."""
-    mid2 = _window_mid2_ns(windows)
-    gap2 = 2 * ns_from_s(max_gap_s)
-    centres = [_window_centre(w) for w in windows]
-    local: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    for i, c in enumerate(corrections):
-        if c is not None:
-            R = c[:3, :3]
-            local[i] = (R, R @ centres[i] + c[:3, 3] - centres[i])
-    out: list[FrameRecord] = []
-    for i, w in enumerate(windows):
-        Rt: tuple[np.ndarray, np.ndarray] | None = local.get(i)
-        if Rt is None and local:
-            before = [j for j in local if j < i]
-            after = [j for j in local if j > i]
-            cands = [j for j in (before[-1:] + after[:1]) if abs(mid2[j] - mid2[i]) <= gap2]
-            if len(cands) == 2:
-                a, b = cands
-                wgt = (mid2[i] - mid2[a]) / max(mid2[b] - mid2[a], 1)
-                Rt = (local[a][0] if wgt < 0.5 else local[b][0],
-                      (1 - wgt) * local[a][1] + wgt * local[b][1])
-            elif len(cands) == 1:
-                Rt = local[cands[0]]
-        dT = None
-        if Rt is not None:
-            R, t_loc = Rt
-            dT = np.eye(4)
-            dT[:3, :3] = R
-            dT[:3, 3] = centres[i] + t_loc - R @ centres[i]
-        for f in w:
-            T = f.T_world_cam_est if dT is None else dT @ f.T_world_cam_est
-            out.append(replace(f, T_world_cam_refined=T))
-    return out

@@ -34,6 +34,7 @@ __all__ = [
     "alignment_error",
     "alignment_rmse",
     "blind_spot_coverage",
+    "chain_translations",
     "constrained_translation",
     "merge_clouds",
     "nearest_neighbor_distances",
@@ -472,3 +473,121 @@ def blind_spot_coverage(
     d, j = cKDTree(cells).query(pts[:, :2], k=1, p=np.inf, distance_upper_bound=size / 2.0)
     hits = np.bincount(j[np.isfinite(d)], minlength=cells.shape[0])
     return float(np.mean(hits >= min_points))
+
+
+def chain_translations(
+    sources: Sequence[np.ndarray | None],
+    t_s: np.ndarray,
+    target: RegistrationTarget,
+    *,
+    prior_sigma_m: float,
+    drift_sigma_m: float,
+    bias_sigma_m: float | None = None,
+    gates_m: Sequence[float] = (0.3, 0.2, 0.1),
+    pairs_per_sample: float = 10.0,
+    residual_floor_m: float = 0.01,
+    huber_sigmas: float = 1.5,
+    min_pairs: int = 30,
+    min_direction_pairs: float = 50.0,
+) -> np.ndarray:
+    """Translation corrections (n, 3) of a time series of point clouds of one sensor
+    (windows of frames placed with its estimated poses), registered onto ``target``
+    jointly.
+
+    The corrections ``c_i`` minimise, together:
+
+    - the point-to-plane cost of every window's points against the target's surfaces
+      (``sum (n.(p + c_i - q))^2 / s_i^2``: nearest target point within the gate, its
+      PCA normal, Huber weights at ``huber_sigmas`` robust residual sigmas ``s_i``,
+      at least ``residual_floor_m``), divided by ``pairs_per_sample`` (neighbouring
+      points' errors are not independent), in the directions with at least
+      ``min_direction_pairs`` effective pairs (``sum w n n^T``; along a surface the
+      noise of its normals gives a few, which only hold the window where it is);
+    - a prior of sigma ``prior_sigma_m`` on each ``c_i`` about zero, or, with
+      ``bias_sigma_m``, about a common offset ``b`` of all windows (itself of prior
+      sigma ``bias_sigma_m`` about zero): a pose error that is mostly a slowly varying
+      bias is then found in a direction one window leaves free from the windows that
+      constrain it;
+    - a random walk between consecutive windows, ``c_{i+1} - c_i`` of sigma
+      ``drift_sigma_m * sqrt(dt / 1 s)`` (how fast the pose error changes).
+
+    A window constrains only the directions its surfaces do (a ground plane and one wall
+    leave the slide along them to the prior and the neighbours), and a window with too
+    little structure (``None``, or fewer than ``min_pairs`` pairs) is held by its
+    neighbours. The cost is quadratic once the pairs are chosen: it is solved exactly,
+    the pairs are found again at the new placement, once per gate of ``gates_m``
+    (shrinking gates drop the far pairs of the first guess). ``t_s``: each source's
+    time (s), increasing.
+    """
+    n = len(sources)
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    if t.shape[0] != n:
+        raise ReconstructionError(f"{n} sources but {t.shape[0]} times")
+    if n and not bool(np.all(np.diff(t) >= 0.0)):
+        raise ReconstructionError("chain_translations needs the sources in time order")
+    if not (prior_sigma_m > 0 and drift_sigma_m > 0 and pairs_per_sample > 0):
+        raise ReconstructionError("chain_translations needs positive sigmas and pair weight")
+    if bias_sigma_m is not None and not bias_sigma_m > 0:
+        raise ReconstructionError("chain_translations needs a positive bias_sigma_m")
+    if n == 0:
+        return np.zeros((0, 3))
+    # The fixed part: priors and random walk (3n unknowns, then b's 3; stored dense).
+    m = n + (bias_sigma_m is not None)
+    c = np.zeros((m, 3))
+    H0 = np.zeros((3 * m, 3 * m))
+    H0[: 3 * n, : 3 * n] = np.eye(3 * n) / prior_sigma_m**2
+    if bias_sigma_m is not None:      # the prior on c_i - b, and b's own
+        wp = 1.0 / prior_sigma_m**2
+        for i in range(n):
+            a, b = slice(3 * i, 3 * i + 3), slice(3 * n, 3 * n + 3)
+            H0[a, b] -= wp * np.eye(3)
+            H0[b, a] -= wp * np.eye(3)
+            H0[b, b] += wp * np.eye(3)
+        H0[3 * n :, 3 * n :] += np.eye(3) / bias_sigma_m**2
+    for i in range(n - 1):
+        w = 1.0 / (drift_sigma_m**2 * max(float(t[i + 1] - t[i]), 1e-3))
+        a, b = slice(3 * i, 3 * i + 3), slice(3 * i + 3, 3 * i + 6)
+        H0[a, a] += w * np.eye(3)
+        H0[b, b] += w * np.eye(3)
+        H0[a, b] -= w * np.eye(3)
+        H0[b, a] -= w * np.eye(3)
+    pts = [None if s is None else as_points(s, "source") for s in sources]
+    for gate in gates_m:
+        H, g = H0.copy(), np.zeros(3 * m)
+        for i, P in enumerate(pts):
+            if P is None:
+                continue
+            A, rhs = _point_to_plane_normal_equations(P + c[i], target, gate, huber_sigmas,
+                                                      residual_floor_m, min_pairs,
+                                                      min_direction_pairs)
+            sl = slice(3 * i, 3 * i + 3)
+            H[sl, sl] += A / pairs_per_sample
+            g[sl] += (A @ c[i] - rhs) / pairs_per_sample
+        c = np.asarray(np.linalg.solve(H, g), dtype=np.float64).reshape(m, 3)
+    return c[:n]
+
+
+def _point_to_plane_normal_equations(
+    points: np.ndarray, target: RegistrationTarget, gate_m: float, huber_sigmas: float,
+    residual_floor_m: float, min_pairs: int, min_direction_pairs: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` of the translation-only point-to-plane cost at ``points``: the cost of
+    a shift ``d`` is ``d^T A d + 2 b^T d + const``, restricted to the directions with at
+    least ``min_direction_pairs`` effective pairs (zeros with fewer than ``min_pairs``
+    pairs within ``gate_m``)."""
+    d, j = target.tree.query(points, k=1, distance_upper_bound=gate_m)
+    ok = np.isfinite(d)
+    if int(np.count_nonzero(ok)) < min_pairs:
+        return np.zeros((3, 3)), np.zeros(3)
+    n = target.normals[j[ok]]
+    r = np.einsum("ij,ij->i", n, points[ok] - target.points[j[ok]])
+    s = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), residual_floor_m)
+    a = np.abs(r) / s
+    w = np.where(a <= huber_sigmas, 1.0, huber_sigmas / np.maximum(a, 1e-12))
+    # Directions with fewer than min_direction_pairs effective pairs are dropped: what
+    # the noise of the normals gives there says only "stay", not where the surface is.
+    ew, ev = np.linalg.eigh((n * w[:, None]).T @ n)
+    P = ev[:, ew >= min_direction_pairs]
+    P = P @ P.T
+    w = w / s**2
+    return P @ ((n * w[:, None]).T @ n) @ P, P @ (n * (w * r)[:, None]).sum(axis=0)

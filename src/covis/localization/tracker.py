@@ -69,6 +69,7 @@ from covis.localization.tracker_health import (
     WindowGraphCache,
     median_nis_limits,
     offset_trade_ratio,
+    planar_gauge_basis,
 )
 from covis.localization.tracker_init import initial_positions
 
@@ -1204,14 +1205,7 @@ class RangeTracker:
         pi = self.pos_idx.ravel()
         Pp = self.P[np.ix_(pi, pi)]
         if not self.anchor.any():
-            xy = self.x[self.pos_idx]
-            c = xy - xy.mean(axis=0)
-            T = np.zeros((2 * n, 3))
-            T[0::2, 0] = 1.0
-            T[1::2, 1] = 1.0
-            T[0::2, 2] = -c[:, 1]
-            T[1::2, 2] = c[:, 0]
-            Q, _ = np.linalg.qr(T)
+            Q = planar_gauge_basis(self.x[self.pos_idx])
             # diag((I - QQ^T) P (I - QQ^T)) = diag(P) - 2 diag(Q Q^T P) + diag(Q (Q^T P Q) Q^T)
             QtP = Q.T @ Pp
             var = (np.diag(Pp) - 2.0 * np.einsum("ij,ji->i", Q, QtP)

@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 from covis.graph import generically_rigid, globally_rigid, rigid_components
 
 __all__ = ["WindowGraphCache", "flippable_nodes", "median_nis_limit", "median_nis_limits",
-           "offset_trade_ratio", "window_graph_state"]
+           "offset_trade_ratio", "planar_gauge_basis", "window_graph_state"]
 
 #: beyond this many nodes the 2-separator search is skipped (O(N^2) component searches)
 MAX_SEPARATOR_NODES = 60
@@ -203,6 +203,21 @@ class WindowGraphCache:
         return state, list(flips)
 
 
+def planar_gauge_basis(xy: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Orthonormal basis (2N x 3) of the rigid motions of the planar points ``xy`` (N x 2),
+    in the interleaved (x0, y0, x1, y1, ...) order: the translations and the rotation
+    about the centroid (the gauge of an anchor-free solution)."""
+    n = xy.shape[0]
+    c = xy - xy.mean(axis=0)
+    T = np.zeros((2 * n, 3))
+    T[0::2, 0] = 1.0
+    T[1::2, 1] = 1.0
+    T[0::2, 2] = -c[:, 1]
+    T[1::2, 2] = c[:, 0]
+    Q, _ = np.linalg.qr(T)
+    return Q
+
+
 def offset_trade_ratio(xy: npt.NDArray[np.float64], edges: npt.NDArray[np.int64],
                        sigma_m: float, offset_cols: Sequence[npt.NDArray[np.int64]],
                        n_offsets: int, offset_prior_sigma_m: float,
@@ -245,13 +260,7 @@ def offset_trade_ratio(xy: npt.NDArray[np.float64], edges: npt.NDArray[np.int64]
             s = anchor_sigma_m[k]
             A[2 * k:2 * k + 2, 2 * k:2 * k + 2] += np.eye(2) / float(s) ** 2  # type: ignore[arg-type]
     else:   # gauge: a stiff prior on the rigid motions, projected out below
-        c = xy - xy.mean(axis=0)
-        T = np.zeros((2 * n, 3))
-        T[0::2, 0] = 1.0
-        T[1::2, 1] = 1.0
-        T[0::2, 2] = -c[:, 1]
-        T[1::2, 2] = c[:, 0]
-        Q, _ = np.linalg.qr(T)
+        Q = planar_gauge_basis(xy)
         A += (Q @ Q.T) * (w * m)
         G = np.eye(2 * n) - Q @ Q.T
     known = np.linalg.inv(A)

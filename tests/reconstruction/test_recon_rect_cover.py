@@ -36,7 +36,12 @@ def _brute_maximal(allowed: np.ndarray) -> set[tuple[int, int, int, int]]:
 
 def _minimum_cover(target: np.ndarray, allowed: np.ndarray) -> int:
     """Exact minimum number of rectangles inside ``allowed`` covering ``target``."""
-    rects = [r for r in _all_rectangles(allowed) if target[r[0]:r[1], r[2]:r[3]].any()]
+    return _milp_cover(target, _all_rectangles(allowed))
+
+
+def _milp_cover(target: np.ndarray, rects: list[tuple[int, int, int, int]]) -> int:
+    """Exact minimum number of the candidate ``rects`` (i0, i1, j0, j1) covering ``target``."""
+    rects = [r for r in rects if target[r[0]:r[1], r[2]:r[3]].any()]
     cells = np.argwhere(target)
     A = np.array([[float(i0 <= i < i1 and j0 <= j < j1) for i0, i1, j0, j1 in rects]
                   for i, j in cells])
@@ -154,14 +159,8 @@ def test_obstacle_boxes_cover_every_occupied_cell_of_a_doubly_seen_wall() -> Non
     closed = ndimage.binary_closing(np.pad(target, 3), structure=np.ones((3, 3)),
                                     iterations=2)[3:-3, 3:-3]
     allowed = outside | closed | target
-    cands = [r for r in maximal_rectangles(allowed) if target[r[0]:r[1], r[2]:r[3]].any()]
-    cells = np.argwhere(target)
-    A = np.array([[float(i0 <= i < i1 and j0 <= j < j1) for i0, i1, j0, j1 in cands]
-                  for i, j in cells])
-    res = milp(np.ones(len(cands)), constraints=LinearConstraint(A, lb=1.0),
-               integrality=np.ones(len(cands)), bounds=Bounds(0, 1))
-    assert res.success
-    assert round(res.fun) <= len(boxes) <= 1.5 * round(res.fun)
+    best = _milp_cover(target, list(maximal_rectangles(allowed)))
+    assert best <= len(boxes) <= 1.5 * best
     assert len(boxes) < len(old_style) / 2
     with pytest.raises(ReconstructionError):
         obstacles_from_map(emap, gap_cells=-1)

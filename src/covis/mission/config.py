@@ -230,10 +230,6 @@ class MissionConfig(_Frozen):
     depth_voxel_m: float = Field(default=0.03, gt=0.0)
     merge_voxel_m: float = Field(default=0.05, gt=0.0)
     refine: bool = True
-
-    def takeoff_altitude_for(self, index: int) -> float:
-        """Take-off altitude of the MAV at ``index`` in the team order."""
-        return self.takeoff_altitude_m + self.takeoff_stagger_m * (index % 2)
     refine_max_correction_m: float = Field(default=0.3, gt=0.0)
     refine_max_correction_rad: float = Field(default=math.radians(5.0), gt=0.0)
     refine_margin_m: float = Field(default=1.0, gt=0.0)
@@ -264,3 +260,7 @@ class MissionConfig(_Frozen):
     refine_gates_m: tuple[float, ...] = Field(default=(0.3, 0.2, 0.1), min_length=1)
     """... the pair gates of the successive solves (the pairs found again each time)."""
     fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+    def takeoff_altitude_for(self, index: int) -> float:
+        """Take-off altitude of the MAV at ``index`` in the team order."""
+        return self.takeoff_altitude_m + self.takeoff_stagger_m * (index % 2)

@@ -34,6 +34,7 @@ def demo_command(
 
     from covis.cli._errors import check_out_path, read_text_file
     from covis.errors import InputError
+    from covis.io.localize_outputs import rigidity_eigenvalue_computed
     from covis.mission import PHASE_ORDER, MissionOutput
     from covis.runs.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
     from covis.sim.demo_config import demo_config, load_demo_config
@@ -60,8 +61,9 @@ def demo_command(
 
         def on_epoch(o: MissionOutput) -> None:
             h = o.localization.health
-            info = (f"t={o.t_s:6.1f} s  {o.localization.state}  "
-                    f"λ4={h.rigidity_eigenvalue:.3g}  edges={h.n_edges}")
+            lam = (f"{h.rigidity_eigenvalue:.3g}"
+                   if rigidity_eigenvalue_computed(h, o.localization.positions_xy) else "-")
+            info = f"t={o.t_s:6.1f} s  {o.localization.state}  λ4={lam}  edges={h.n_edges}"
             bar.update(task, description=o.phase.value, completed=phases.index(o.phase.value),
                        info=info)
 

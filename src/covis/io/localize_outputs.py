@@ -8,23 +8,47 @@ atomically at the end.
 from __future__ import annotations
 
 import csv
+import math
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from covis.io.atomic import write_atomic
 from covis.io.tum import format_tum
-from covis.localization import LocalizationResult
+from covis.localization import HealthRecord, LocalizationResult
 from covis.stamps import stamp_text
 
 __all__ = ["POSITIONS_HEADER", "RIGIDITY_HEADER", "EpochWriters", "clear_trajectories",
-           "write_trajectories"]
+           "rigidity_eigenvalue_computed", "rigidity_eigenvalue_text", "write_trajectories"]
 
 POSITIONS_HEADER = ["t", "node", "x", "y", "sigma_x_m", "sigma_y_m", "frame"]
 RIGIDITY_HEADER = ["t", "n_nodes", "n_edges", "connected", "algebraic_connectivity",
                    "rigidity_eigenvalue", "infinitesimally_rigid", "state"]
+
+
+def rigidity_eigenvalue_computed(health: HealthRecord, positions_xy: Mapping[str, object]
+                                 ) -> bool:
+    """Whether the epoch's ``rigidity_eigenvalue`` is a computed one.
+
+    The eigenvalue needs a layout: the localizers report 0.0 when they have none yet (no
+    realized positions, fewer than 3 nodes or no pair) and NaN never; a computed 0 is a
+    flexible framework.  A positive value is always computed; a zero one only with a
+    layout (positions) of 3 or more nodes and at least one pair.
+    """
+    lam = health.rigidity_eigenvalue
+    if not math.isfinite(lam):
+        return False
+    return lam != 0.0 or (health.n_nodes >= 3 and health.n_edges > 0 and bool(positions_xy))
+
+
+def rigidity_eigenvalue_text(health: HealthRecord, positions_xy: Mapping[str, object]) -> str:
+    """The ``rigidity_eigenvalue`` field of rigidity.csv: empty when not computed
+    (:func:`rigidity_eigenvalue_computed`), else the value (``%.6g``; 0 = flexible)."""
+    if not rigidity_eigenvalue_computed(health, positions_xy):
+        return ""
+    return f"{health.rigidity_eigenvalue:.6g}"
 
 
 class EpochWriters:
@@ -33,7 +57,9 @@ class EpochWriters:
     positions.csv: ``t,node,x,y,sigma_x_m,sigma_y_m,frame``; the sigmas are the
     localizer's per-node 1-sigma (empty where it gives none), ``frame`` is ``antenna``
     (the UWB antenna's position) or ``body`` (the body origin, lever arm applied).
-    rigidity.csv: ``state`` is the localizer's (AMBIGUOUS: rigid but some nodes can flip).
+    rigidity.csv: ``state`` is the localizer's (AMBIGUOUS: rigid but some nodes can flip);
+    ``rigidity_eigenvalue`` is empty in epochs where the localizer computed none (no layout
+    yet), 0 where it computed a flexible framework (:func:`rigidity_eigenvalue_text`).
     """
 
     def __init__(self, out: Path) -> None:
@@ -51,7 +77,8 @@ class EpochWriters:
         h = res.health
         t = f"{res.t_s:.6f}" if res.t_ns is None else stamp_text(res.t_ns)   # exact stamps
         self.rig.writerow([t, h.n_nodes, h.n_edges, int(h.connected),
-                           f"{h.algebraic_connectivity:.6g}", f"{h.rigidity_eigenvalue:.6g}",
+                           f"{h.algebraic_connectivity:.6g}",
+                           rigidity_eigenvalue_text(h, res.positions_xy),
                            int(h.infinitesimally_rigid), h.state.value])
         for node, p in res.positions_xy.items():
             sig = res.sigma_xy_m.get(node)

@@ -22,7 +22,11 @@ import yaml
 
 from covis.evaluation.demo import DemoMetrics
 from covis.io.atomic import write_atomic
-from covis.io.localize_outputs import EpochWriters
+from covis.io.localize_outputs import (
+    EpochWriters,
+    rigidity_eigenvalue_computed,
+    rigidity_eigenvalue_text,
+)
 from covis.io.mcap_writer import (
     SIM_START_NS,
     DiagnosticStatusRecord,
@@ -79,6 +83,7 @@ def _health_statuses(run: SimRun, i: int, out: MissionOutput | None
     """The health of epoch ``i`` as the runtime publishes it: one ``covis/team`` status,
     one ``covis/robot/{id}`` status per node (per-node CRLB, pose published or not)."""
     h = run.health[i]
+    positions = out.localization.positions_xy if out is not None else {}
     state = str(run.states[i]).upper()
     team = DiagnosticStatusRecord(
         name="covis/team", level=_STATE_LEVEL.get(state, 1), message=state,
@@ -87,7 +92,7 @@ def _health_statuses(run: SimRun, i: int, out: MissionOutput | None
                 "n_edges": h.n_edges, "connected": h.connected,
                 "rigid": h.infinitesimally_rigid,
                 "algebraic_connectivity": f"{h.algebraic_connectivity:.6g}",
-                "rigidity_eigenvalue": f"{h.rigidity_eigenvalue:.6g}",
+                "rigidity_eigenvalue": rigidity_eigenvalue_text(h, positions),   # "": none
                 "crlb_rmse_m": "" if h.crlb_rmse_m is None else f"{h.crlb_rmse_m:.4g}"})
     statuses = [team]
     if out is None:
@@ -154,10 +159,12 @@ def write_mcap(run: SimRun, path: Path, *, log: EpochLog | None = None,
         for i, ti in enumerate(t):
             h = run.health[i]
             out = outs[i] if outs else None
+            lam = (h.rigidity_eigenvalue if rigidity_eigenvalue_computed(
+                h, out.localization.positions_xy if out is not None else {}) else math.nan)
             w.write_health(
                 "/covis/health", float(ti), n_nodes=h.n_nodes, n_edges=h.n_edges,
                 connected=h.connected, algebraic_connectivity=h.algebraic_connectivity,
-                rigidity_eigenvalue=h.rigidity_eigenvalue,
+                rigidity_eigenvalue=lam,   # NaN: not computed
                 infinitesimally_rigid=h.infinitesimally_rigid, state=str(h.state),
                 crlb_rmse_m=h.crlb_rmse_m, phase=run.phases[i],
             )

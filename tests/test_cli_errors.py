@@ -98,6 +98,12 @@ def _framework(tmp: Path, scale: float) -> Path:
     return path
 
 
+def _write_json(tmp: Path, doc: object) -> Path:
+    path = tmp / "fw.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
 def _a_folder(tmp: Path) -> Path:
     path = tmp / "a_folder"
     path.mkdir(exist_ok=True)
@@ -173,6 +179,25 @@ CASES = [
           ("negative sigma", {"node_offsets_sigma_m": -0.01},
            "ranges.node_offsets_sigma_m: Input should be greater than or equal to 0"),
       )],
+    # config fields checked against the bag: the config file and field named, the bag as
+    # what it was checked against
+    *[Case(f"localize {name} not in the bag",
+           lambda t, over=over: [str(_bag(t)), "-c", str(_localize_config(t, **over)),
+                                 "-o", str(t / OUT)], needle)
+      for name, over, needle in (
+          ("truth topic", {"nodes": {"1": {"truth": "/nope"}, "2": {}, "3": {}, "4": {}}},
+           "cfg.yaml: nodes.1.truth: '/nope': not a topic of the bag "),
+          ("vio topic", {"nodes": {"1": {}, "2": {"vio": "/r2/odom"}, "3": {}, "4": {}}},
+           "cfg.yaml: nodes.2.vio: '/r2/odom': not a topic of the bag "),
+          ("epoch topic", {"epoch_topic": "/covis/epoch"},
+           "cfg.yaml: epoch_topic: '/covis/epoch': not a topic of the bag "),
+          ("origin node", {"nodes": {"1": {}, "2": {}, "3": {}, "4": {}, "9": {}},
+                           "origin": "9"},
+           "cfg.yaml: origin: '9': the node never appears in a range topic of the bag "),
+          ("range topic pattern", {"ranges": {"topic_pattern": "/dwm/{a}/{b}/range"}},
+           "cfg.yaml: ranges.topic_pattern: '/dwm/{a}/{b}/range': matches no "
+           "sensor_msgs/msg/Range topic of the bag "),
+      )],
     Case("localize --survey-per bad",
          lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
                     "--survey-offsets", str(t / "s.yaml"), "--survey-per", "edge"],
@@ -246,6 +271,29 @@ CASES = [
     Case("schedule --seed -3",
          lambda t: [str(_framework(t, 3.0)), "--budget", "100", "--rate", "5", "--seed", "-3"],
          "--seed"),
+    # the framework cannot be scheduled as asked: the file is named
+    *[Case(f"schedule {name}",
+           lambda t, args=args: [str(_framework(t, 3.0)), *args], needle)
+      for name, args, needle in (
+          ("budget too small", ["--budget", "1", "--rate", "5"],
+           "fw.json: 0 exchanges per cycle (budget 1/s at 5 Hz) cannot make 3 nodes rigid"),
+          ("auto rate, budget too small", ["--budget", "0.1", "--rate", "auto"],
+           "fw.json: a budget of 0.1 ranges/s cannot hold one rigid"),
+          ("cycle too large", ["--budget", "1e300", "--rate", "1e-300"],
+           "--budget: 1e+300 exchanges per second at 1e-300 Hz is inf per cycle, more than "
+           "the 10000 a cycle may hold"),
+      )],
+    Case("schedule framework of 2 nodes",
+         lambda t: [str(_write_json(t, {"dim": 2, "positions": {"a": [0, 0], "b": [3, 0]},
+                                        "edges": [["a", "b"]], "sigma_m": 0.1})),
+                    "--budget", "100", "--rate", "5"],
+         "fw.json: a rigid ranging graph in dim 2 needs at least 3 nodes, got 2"),
+    Case("schedule candidate pairs not rigid",
+         lambda t: [str(_write_json(t, {"dim": 2, "positions": {"a": [0, 0], "b": [3, 0],
+                                                                "c": [0, 3]},
+                                        "edges": [["a", "b"], ["a", "c"]], "sigma_m": 0.1})),
+                    "--budget", "100", "--rate", "5"],
+         "fw.json: the candidate pairs are not rigid"),
     # covis rigidity
     Case("rigidity 1e160 coordinates", lambda t: [str(_framework(t, 1e160))],
          "positions.b: coordinate 1e+160 is beyond"),

@@ -229,7 +229,9 @@ def test_unmatched_topic_skip_or_error(tmp_path: Path) -> None:
     cfg = _config(tmp_path, ranges={"topic_pattern": PATTERN, "unmatched_topics": "error"})
     res = _run(tmp_path, bag, cfg)
     assert res.exit_code == 2
-    assert "does not match the pattern" in res.output and "Traceback" not in res.output
+    assert (f"{cfg}: ranges.topic_pattern: '{PATTERN}': range topic '/uwb/other/1_2' of the "
+            f"bag {bag} does not match it") in " ".join(res.output.split())
+    assert "Traceback" not in res.output
 
 
 def test_missing_node_and_missing_truth(tmp_path: Path) -> None:

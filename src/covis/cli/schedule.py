@@ -10,12 +10,15 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
-from covis.errors import InputError
+from covis.errors import GraphError, InputError
 
 RANDOM_DRAWS = 100
 """Random cycles drawn to estimate how often a random cycle is rigid at all (20 above
 ``RANDOM_DRAWS_MAX_NODES`` nodes, where each draw's bound costs more)."""
 RANDOM_DRAWS_MAX_NODES = 100
+MAX_PAIRS_PER_CYCLE = 10_000
+"""Largest cycle (budget / rate exchanges) planned: at about a millisecond per UWB
+two-way exchange such a cycle already lasts 10 s (and its JSON lists every exchange)."""
 
 
 def _quality(q: Any) -> dict[str, Any]:
@@ -57,6 +60,8 @@ def schedule_command(
 
     Output keys: rate_hz, budget_ranges_per_s, pairs_per_cycle, ranges_per_s (rate_hz x pairs_per_cycle: the air time used, <= budget), cycles_per_second (the distinct cycles used in turn: the rate rounded up, so at a non-integer rate the last listed cycle runs only partly within each second), cycle (the first cycle, [[a, b], ...]), cycles (every cycle of one second), rigidity_eigenvalue and crlb_team_rmse_m ({one_cycle: worst cycle, one_second}), every_cycle_rigid, and the same for round_robin (every candidate pair in turn) and random (uniform random pairs, seeded; plus rigid_fraction and median_rigid_crlb_team_rmse_m over 100 draws of one cycle, 20 above 100 nodes). rigidity_eigenvalue weighs each pair by its number of exchanges (rows p_i - p_j); crlb_team_rmse_m is the RMS over nodes of the anchor-free bound (null when unbounded).
 
+    A cycle holds at most 10000 exchanges (budget/rate).
+
     Bad input: one line on stderr naming file, field and value; exit status 2.
     """
     import numpy as np
@@ -82,7 +87,10 @@ def schedule_command(
                          field="sigma_m")
     n, dim = fw.positions.shape
     if rate.strip().lower() == "auto":
-        rate_hz = auto_rate_hz(n, budget, dim)
+        try:
+            rate_hz = auto_rate_hz(n, budget, dim)
+        except GraphError as exc:
+            raise InputError(str(exc), source=src) from None
     else:
         try:
             rate_hz = float(rate)
@@ -92,8 +100,16 @@ def schedule_command(
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"must be a finite number > 0 or auto, got {rate!r}",
                              field="--rate")
+    per_cycle = budget / rate_hz
+    if not per_cycle <= MAX_PAIRS_PER_CYCLE:
+        raise InputError(f"{budget:g} exchanges per second at {rate_hz:g} Hz is {per_cycle:.3g} "
+                         f"per cycle, more than the {MAX_PAIRS_PER_CYCLE} a cycle may hold",
+                         field="--budget")
     p, e, s = fw.positions, fw.edges, fw.sigmas_m
-    plan = plan_schedule(p, e, s, budget, rate_hz)
+    try:
+        plan = plan_schedule(p, e, s, budget, rate_hz)
+    except GraphError as exc:   # the framework cannot be scheduled: name its file
+        raise InputError(str(exc), source=src) from None
     worst, second = schedule_quality(p, e, s, plan.cycles, rate_hz)
     m, n_cycles, n_e = plan.pairs_per_cycle, cycles_per_second(rate_hz), e.shape[0]
     rr = round_robin_cycles(n_e, m, n_cycles)

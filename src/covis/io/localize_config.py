@@ -14,6 +14,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -146,6 +147,13 @@ class LocalizeRunConfig(BaseModel):
     runs Algorithm 1 only, so ``mode`` must be ``localize``."""
     evaluation: EvaluationConfig = EvaluationConfig()
     notes: str | None = None
+    _path: str | None = PrivateAttr(default=None)
+
+    @property
+    def source_path(self) -> str | None:
+        """The YAML file this config was read from (:func:`load_run_config`); None when
+        it was built in code.  Errors found against a recording name this file."""
+        return self._path
 
     @field_validator("mission")
     @classmethod
@@ -195,6 +203,7 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
                 "the range tracker takes a vio_yaw_offset in the anchors' frame: it needs "
                 "three or more non-collinear surveyed anchors (nodes.<id>.position)",
                 source=str(path), field=f"nodes.{with_offset[0]}.vio_yaw_offset")
+    cfg._path = str(path)
     return cfg
 
 

@@ -61,6 +61,13 @@ class RecordingSource:
         info = reader.info
         if info.message_count == 0:
             raise InputError("the bag holds no messages", source=source)
+        self._source = source
+
+        def lacks(field: str, value: str, problem: str) -> InputError:
+            """A config field the bag does not have: the config file and field named
+            (the bag when the config was built in code), the bag as what was checked."""
+            return self._config_error(field, f"{value!r}: {problem}")
+
         rx = _pattern_regex(cfg.ranges.topic_pattern)
         self._range_topics: dict[str, tuple[str, str]] = {}
         unmatched: list[str] = []
@@ -70,33 +77,30 @@ class RecordingSource:
                 self._range_topics[topic] = (m["a"], m["b"])
             elif typ == "sensor_msgs/msg/Range" or m:
                 unmatched.append(topic)
+        pattern = cfg.ranges.topic_pattern
         if unmatched and cfg.ranges.unmatched_topics == "error":
-            raise InputError(f"range topic {unmatched[0]!r} does not match the pattern "
-                             f"{cfg.ranges.topic_pattern!r} (or is not sensor_msgs/msg/Range)",
-                             source=source, field="ranges.topic_pattern")
+            raise lacks("ranges.topic_pattern", pattern,
+                        f"range topic {unmatched[0]!r} of the bag {source} does not match it "
+                        "(or is not sensor_msgs/msg/Range)")
         if not self._range_topics:
-            raise InputError(
-                f"no sensor_msgs/msg/Range topic matches {cfg.ranges.topic_pattern!r}",
-                source=source, field="ranges.topic_pattern")
+            raise lacks("ranges.topic_pattern", pattern,
+                        f"matches no sensor_msgs/msg/Range topic of the bag {source}")
         seen_nodes = {n for ab in self._range_topics.values() for n in ab}
         missing = [n for n in cfg.nodes if n not in seen_nodes]
         for name in ("origin", "axis"):
             if getattr(cfg, name) in missing:
-                raise InputError(f"node {getattr(cfg, name)!r} never appears in a range topic",
-                                 source=source, field=name)
+                raise lacks(name, getattr(cfg, name),
+                            f"the node never appears in a range topic of the bag {source}")
         truth_topics = {n: c.truth for n, c in cfg.nodes.items() if c.truth and n not in missing}
         for n, topic in truth_topics.items():
             if topic not in info.topics:
-                raise InputError(f"truth topic {topic!r} is not in the bag", source=source,
-                                 field=f"nodes.{n}.truth")
+                raise lacks(f"nodes.{n}.truth", topic, f"not a topic of the bag {source}")
         self._truth_by_topic = {topic: n for n, topic in truth_topics.items()}
-        self._source = source
         if cfg.epoch_topic is not None and cfg.epoch_topic not in info.topics:
-            raise InputError(f"epoch topic {cfg.epoch_topic!r} is not in the bag",
-                             source=source, field="epoch_topic")
+            raise lacks("epoch_topic", cfg.epoch_topic, f"not a topic of the bag {source}")
         if cfg.localizer_inputs is not None and cfg.localizer_inputs not in info.topics:
-            raise InputError(f"localizer inputs topic {cfg.localizer_inputs!r} is not in the "
-                             "bag", source=source, field="localizer_inputs")
+            raise lacks("localizer_inputs", cfg.localizer_inputs,
+                        f"not a topic of the bag {source}")
         # topic -> (node, "vio" | "rangefinder" | "lidar" | "depth" | "camera_info")
         self._sensor_topics: dict[str, tuple[str, str]] = {}
         for n, c in cfg.nodes.items():
@@ -104,8 +108,8 @@ class RecordingSource:
                 topic = getattr(c, kind)
                 if topic and n not in missing:
                     if topic not in info.topics:
-                        raise InputError(f"{kind} topic {topic!r} is not in the bag",
-                                         source=source, field=f"nodes.{n}.{kind}")
+                        raise lacks(f"nodes.{n}.{kind}", topic,
+                                    f"not a topic of the bag {source}")
                     self._sensor_topics[topic] = (n, kind)
         for n in missing:
             log.warning("node %s is in the config but never appears in a range topic", n)
@@ -114,6 +118,10 @@ class RecordingSource:
         self.start_ns, self.end_ns = int(info.start_ns), int(info.end_ns)
         self.rejected: Counter[str] = Counter()
         self.truth: dict[str, list[tuple[int, np.ndarray]]] = defaultdict(list)
+
+    def _config_error(self, field: str, message: str) -> InputError:
+        """``CONFIG.yaml: field: message`` (``BAG: field: ...`` for a config built in code)."""
+        return InputError(message, source=self._cfg.source_path or self._source, field=field)
 
     @property
     def t0_s(self) -> float:
@@ -271,8 +279,8 @@ class RecordingSource:
         if pending and markers is None:
             yield epoch(epoch_end)
         if header_first is not None and not accepted:
-            raise InputError(_unusable_header_message(header_first, n_header_unusable),
-                             source=self._source, field="ranges.stamp")
+            raise self._config_error("ranges.stamp", _unusable_header_message(
+                header_first, n_header_unusable, self._source))
 
 
 class _GivenInputs:
@@ -321,9 +329,9 @@ class _GivenInputs:
         self._visible.clear()
 
 
-def _unusable_header_message(first: tuple[float, float], n: int) -> str:
+def _unusable_header_message(first: tuple[float, float], n: int, bag: str) -> str:
     t_header, t_bag = first
-    return (f"header: the header stamps are unusable: all {n} ranges carry a "
+    return (f"header: the header stamps are unusable: all {n} ranges of the bag {bag} carry a "
             f"stamp before the epoch they arrived in (first: header {t_header:.3f} s, bag "
             f"{t_bag:.3f} s, {t_bag - t_header:.3f} s apart; another clock?); "
             "use stamp: bag")

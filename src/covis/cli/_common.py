@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 import sys
 from collections.abc import Callable
 from typing import Any, ParamSpec, TypeVar
@@ -38,6 +39,18 @@ def user_errors(func: Callable[P, R]) -> Callable[P, R]:
             raise fail(f"{exc.filename}: {exc.strerror}") from None
 
     return wrapper
+
+
+def log_handler(console: Any) -> logging.Handler:
+    """Where a command's log records go: rich's handler on a terminal, else one plain
+    ``LEVEL: message`` line each (no columns, no wrapping: a log file or CI reads it)."""
+    if console.is_terminal:
+        from rich.logging import RichHandler
+
+        return RichHandler(console=console, show_path=False)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
+    return handler
 
 
 def print_json(obj: Any) -> None:

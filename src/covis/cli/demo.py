@@ -50,12 +50,14 @@ def demo_command(
         scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
         cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
     check_out_dir(check_out_path(out))
-    # on a file or a pipe: no 80-column wrapping of the log and summary lines
+    # on a file or a pipe: no 80-column wrapping of the log and summary lines, and no bar
+    # (its last frame would stay in the log): the phase lines alone tell the progress
     console = Console(stderr=True, soft_wrap=True)
     phases = [p.value for p in PHASE_ORDER]
     with Progress(
         SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(),
         TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, transient=False,
+        disable=not console.is_terminal,
     ) as bar:
         task = bar.add_task("wait_connected", total=len(phases), info="")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from covis.cli._app import app
-from covis.cli._common import print_json, user_errors
+from covis.cli._common import log_handler, print_json, user_errors
 
 
 @app.command("localize")
@@ -30,7 +30,6 @@ def localize_command(
 ) -> None:
     """Collaborative localization from a bag: positions, rigidity health, metrics vs truth."""
     from rich.console import Console
-    from rich.logging import RichHandler
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from covis.cli._errors import check_out_file, check_out_path, check_positive, read_text_file
@@ -42,7 +41,7 @@ def localize_command(
     read_text_file(config, field="--config")
     console = Console(stderr=True)
     logging.basicConfig(level=logging.WARNING, format="%(message)s",
-                        handlers=[RichHandler(console=console, show_path=False)])
+                        handlers=[log_handler(console)])
     cfg = load_run_config(config)
     check_out_path(out)
     if survey_per not in ("pair", "node"):

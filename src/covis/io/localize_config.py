@@ -42,6 +42,10 @@ class RangesConfig(BaseModel):
     offset_m: float = 0.0
     scale: float = Field(default=1.0, gt=0)
     stamp: Literal["bag", "header"] = "bag"
+    # stamp: header without epoch markers: a range arrives (bag time) after it was
+    # measured (header stamp); one stamped up to this long before the epoch it arrives in
+    # is kept (late, at its own stamp), an older one is dropped (counted out_of_order)
+    max_latency_s: float = Field(default=0.5, ge=0, allow_inf_nan=False)
     unmatched_topics: Literal["skip", "error"] = "skip"
     max_range_m: float = Field(default=100.0, gt=0)
     duplicate_window_s: float = Field(default=0.005, ge=0)

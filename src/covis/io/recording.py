@@ -146,6 +146,7 @@ class RecordingSource:
         last_stamp: dict[str, int] = {}
         header_first: tuple[float, float] | None = None   # (header t, bag t), first dropped
         n_header_unusable = accepted = 0
+        latency_ns = round(cfg.ranges.max_latency_s * 1e9)   # a late range's allowance
         mav_ids = [n for n in self.nodes
                    if cfg.nodes[n].role == "mav" and cfg.nodes[n].rangefinder]
         rejected, truth = self.rejected, self.truth
@@ -268,7 +269,7 @@ class RecordingSource:
                     continue
                 last_pair[pair] = (stamp, r, bm.topic)
             if (markers is None and cfg.ranges.stamp == "header"
-                    and t_meas_ns < epoch_end - epoch_ns):
+                    and t_meas_ns < epoch_end - epoch_ns - latency_ns):
                 rejected["out_of_order"] += 1
                 header_first = header_first or (t_meas_ns * 1e-9, t_bag)
                 n_header_unusable += 1
@@ -332,7 +333,8 @@ class _GivenInputs:
 def _unusable_header_message(first: tuple[float, float], n: int, bag: str) -> str:
     t_header, t_bag = first
     return (f"header: the header stamps are unusable: all {n} ranges of the bag {bag} carry a "
-            f"stamp before the epoch they arrived in (first: header {t_header:.3f} s, bag "
+            "stamp more than ranges.max_latency_s before the epoch they arrived in "
+            f"(first: header {t_header:.3f} s, bag "
             f"{t_bag:.3f} s, {t_bag - t_header:.3f} s apart; another clock?); "
             "use stamp: bag")
 

@@ -2,17 +2,24 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# the runtime: covis and what the demo runs on (its cloud registration: the `registration` extra)
+RUN_STAMP := $(VENV)/.installed-runtime
+# everything `make test` needs on top (the `dev` extra: test and lint tools, DDS, drivers)
 STAMP := $(VENV)/.installed
 
 .PHONY: demo test bench lint types unit clean lock
 
-$(STAMP): pyproject.toml constraints.txt
+$(RUN_STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[registration]'
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(RUN_STAMP)
 	$(BIN)/covis demo
 
 test: $(STAMP) lint types unit

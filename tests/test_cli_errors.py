@@ -98,6 +98,12 @@ def _framework(tmp: Path, scale: float) -> Path:
     return path
 
 
+def _text(tmp: Path, name: str, text: str) -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
 def _write_json(tmp: Path, doc: object) -> Path:
     path = tmp / "fw.json"
     path.write_text(json.dumps(doc))
@@ -198,6 +204,16 @@ CASES = [
            "cfg.yaml: ranges.topic_pattern: '/dwm/{a}/{b}/range': matches no "
            "sensor_msgs/msg/Range topic of the bag "),
       )],
+    Case("localize --config key given twice",
+         lambda t: [str(_bag(t)), "-c", str(_text(t, "cfg.yaml", (
+             "nodes: {'1': {}, '2': {}, '3': {}, '4': {}}\norigin: '1'\norigin: '3'\n"
+             "axis: '2'\n"))), "-o", str(t / OUT)],
+         "cfg.yaml: key 'origin' appears twice in one mapping (lines 2 and 3)"),
+    Case("localize --config antenna_m too short",
+         lambda t: [str(_bag(t)), "-c", str(_localize_config(
+             t, nodes={"1": {"antenna_m": [0.1, 0.2]}, "2": {}, "3": {}, "4": {}})),
+                    "-o", str(t / OUT)],
+         "cfg.yaml: nodes.1.antenna_m: too few values: item 3 is missing (value [0.1, 0.2])"),
     Case("localize --survey-per bad",
          lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
                     "--survey-offsets", str(t / "s.yaml"), "--survey-per", "edge"],

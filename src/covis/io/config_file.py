@@ -17,26 +17,63 @@ from pydantic import BaseModel, ValidationError
 from covis._validation import dotted, first_error, unknown_key_error
 from covis.errors import InputError
 
-__all__ = ["load_config", "read_yaml_mapping", "validation_input_error"]
+__all__ = ["load_config", "read_yaml_mapping", "safe_load_unique", "validation_input_error"]
 
 M = TypeVar("M", bound=BaseModel)
 
 
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key: object, first_line: int, line: int) -> None:
+        super().__init__(f"key {key!r} appears twice in one mapping (lines {first_line} and "
+                         f"{line})")
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (PyYAML keeps the
+    last one silently: ``origin: 1`` then ``origin: 2`` would read as 2)."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            first = seen.setdefault(key, key_node.start_mark.line + 1)
+        except TypeError:       # an unhashable key: construct_mapping reports it
+            continue
+        if first != key_node.start_mark.line + 1:
+            raise _DuplicateKey(key, first, key_node.start_mark.line + 1)
+    return loader.construct_mapping(node, deep=True)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                 _unique_mapping)
+
+
+def safe_load_unique(text: str, *, source: str | None) -> Any:
+    """``yaml.safe_load`` of a config's text; a key given twice in one mapping and invalid
+    YAML are ``InputError`` naming ``source`` (and the lines)."""
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)   # a SafeLoader subclass
+    except _DuplicateKey as exc:
+        raise InputError(str(exc), source=source) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "parse error"
+        raise InputError(f"invalid YAML ({where})", source=source) from None
+
+
 def read_yaml_mapping(path: Path) -> dict[str, Any]:
-    """The top-level mapping of a YAML file (an empty file is an error)."""
+    """The top-level mapping of a YAML file (an empty file, a key given twice are errors)."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = safe_load_unique(path.read_text(), source=str(path))
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
     except IsADirectoryError:
         raise InputError("is a folder, not a config file", source=str(path)) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=str(path)) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "parse error"
-        raise InputError(f"invalid YAML ({where})", source=str(path)) from None
     if raw is None:
         raise InputError("the file is empty: expected a mapping at the top level",
                          source=str(path))
@@ -65,8 +102,14 @@ def validation_input_error(exc: ValidationError, model: type[BaseModel], *,
     if unknown is not None:
         return unknown
     msg = str(err["msg"]).removeprefix("Value error, ")
+    loc = tuple(err["loc"])
+    if err.get("type") == "missing" and loc and isinstance(loc[-1], int):
+        # a fixed-length list (e.g. [x, y, z]) given too short: name the list, not the item
+        return InputError(f"too few values: item {loc[-1] + 1} is missing "
+                          f"(value {err.get('input')!r})", source=source,
+                          field=dotted(loc[:-1]) or "(root)")
     return InputError(f"{msg} (value {err.get('input')!r})", source=source,
-                      field=dotted(err["loc"]) or "(root)")
+                      field=dotted(loc) or "(root)")
 
 
 def load_config(model: type[M], path: Path) -> M:

@@ -20,9 +20,8 @@ from pydantic import (
     model_validator,
 )
 
-from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
-from covis.io.config_file import read_yaml_mapping
+from covis.io.config_file import read_yaml_mapping, validation_input_error
 from covis.localization import LocalizerConfig
 from covis.localization.range_survey import RangeSurvey, parse_pair_key
 from covis.localization.tracker_localizer import anchors_span_plane
@@ -186,13 +185,7 @@ def load_run_config(path: Path) -> LocalizeRunConfig:
     try:
         cfg = LocalizeRunConfig.model_validate(raw)
     except ValidationError as exc:
-        err = first_error(exc)
-        unknown = unknown_key_error(err, LocalizeRunConfig, source=str(path))
-        if unknown is not None:
-            raise unknown from None
-        loc = ".".join(str(x) for x in err["loc"]) or "(root)"
-        raise InputError(f"{err['msg']} (value {err.get('input')!r})", source=str(path),
-                         field=loc) from None
+        raise validation_input_error(exc, LocalizeRunConfig, source=str(path)) from None
     for name in ("origin", "axis"):
         if getattr(cfg, name) not in cfg.nodes:
             raise InputError(f"node {getattr(cfg, name)!r} is not in nodes", source=str(path),

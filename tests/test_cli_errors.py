@@ -281,6 +281,8 @@ CASES = [
                     "--out", str(t / OUT)],
          "config.resolved.yaml: mission.mode: the demo runs the whole mission, 'full' only "
          "(got 'localize'; covis localize runs Algorithm 1 alone)"),
+    Case("demo --scenario unknown", lambda t: ["--scenario", "nope", "--out", str(t / OUT)],
+         "covis: error: --scenario: unknown scenario 'nope'; choose one of"),
     Case("demo --seed -1", lambda t: ["--seed", "-1", "--out", str(t / OUT)],
          "seed must be a non-negative integer"),
     # covis schedule

@@ -47,7 +47,10 @@ def demo_command(
         cfg = load_demo_config(config, read_text_file(config, field="--config"))
     else:
         seed_n = parse_seed("0" if seed is None else seed)
-        scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
+        try:
+            scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
+        except InputError as exc:   # name the option the user gave
+            raise InputError(str(exc).removeprefix(f"{exc.field}: "), field="--scenario") from None
         cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
     check_out_dir(check_out_path(out))
     # on a file or a pipe: no 80-column wrapping of the log and summary lines, and no bar

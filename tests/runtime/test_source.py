@@ -336,3 +336,49 @@ def test_the_grace_follows_the_arrival_delays_within_its_bounds() -> None:
         t = T0 + k * 10_000_000
         asm2.add(range_topic("a", "b"), _stamped(range_msg("a", "b", 5.0, t), t), t + int(d))
     assert asm2.grace_ns() == 100_000_000                # capped
+
+
+def test_a_wake_ends_the_waiters_wait_at_once_and_only_that_one(bus_config) -> None:
+    """``Waiter.wake`` returns a wait on a quiet bus without a reader (no data: empty),
+    and is reset by it: the next wait blocks for its timeout again."""
+    from covis.runtime.bus import Waiter
+
+    with Bus(bus_config) as bus:
+        waiter = Waiter(bus, [bus.reader(range_topic("a", "b"), msgs.Range)])
+        threading.Timer(0.2, waiter.wake).start()
+        t0 = time.monotonic()
+        assert waiter.wait_ready(60.0) == []
+        woken_after = time.monotonic() - t0
+        t0 = time.monotonic()
+        assert waiter.wait(0.3) is False
+        blocked = time.monotonic() - t0
+    assert 0.19 < woken_after < 30.0, woken_after     # the wake, not the 60 s timeout
+    assert blocked >= 0.29, blocked                   # the guard was reset
+
+
+def test_an_epoch_on_a_quiet_bus_is_not_held_by_the_intakes_idle_wait(bus_config,
+                                                                     monkeypatch) -> None:
+    """The drain barrier before an epoch (every sample delivered by then is assembled)
+    wakes the intake instead of waiting for its passes: with an idle wait of 20 s per
+    pass, an epoch due on a quiet bus comes after its grace, not after the 20-40 s two
+    idle passes took before (the cause of an end-to-end latency of two epochs instead of
+    one in the load benchmark: 50-100 ms of drain with the 50 ms idle wait)."""
+    monkeypatch.setattr(BusSource, "IDLE_WAIT_S", 20.0)
+    team = TeamLayout({"a": "anchor", "b": "anchor"})
+    with Bus(bus_config) as bus:
+        src = BusSource(bus, team, SourceConfig(epoch_s=0.1, drain_s=60.0))
+        w = bus.writer(range_topic("a", "b"), msgs.Range)
+        assert w.wait_matched(1, 120.0)              # readiness (deadline: only a hang)
+        t_ns = time.time_ns()
+        w.write(range_msg("a", "b", 4.25, t_ns))    # one range, then silence
+        got = []
+        t0 = time.monotonic()
+        while not got and time.monotonic() < t0 + 20.0:
+            ep = src.next_epoch()
+            assert ep is not None
+            got = [m.range_m for m in ep.localization.ranges]
+        waited = time.monotonic() - t0
+        asked, done = src._drain_asked, src._drain_done
+    assert got == [4.25]
+    assert done >= asked > 0                         # each barrier met, not timed out
+    assert waited < 15.0, waited                     # old barrier: >= 20 s per epoch

@@ -404,42 +404,43 @@ class Bus:
 
 
 class Waiter:
-    """Blocks until one of a fixed set of readers has data (a DDS WaitSet)."""
+    """Blocks until one of a fixed set of readers has data (a DDS WaitSet), or until another
+    thread calls :meth:`wake` (a guard condition on the same WaitSet)."""
 
     def __init__(self, bus: Bus, readers: Sequence[BusReader]) -> None:
-        from cyclonedds.core import WaitSet
+        from cyclonedds.core import GuardCondition, WaitSet
 
         self.readers = tuple(readers)
         self._ws = WaitSet(bus.participant)
         for r in self.readers:
             self._ws.attach(r.condition)
+        self._guard = GuardCondition(bus.participant)
+        self._ws.attach(self._guard)
         # the waitset reports a triggered condition by its attach argument (the address of
-        # the int cyclonedds attached it with): address -> reader
+        # the int cyclonedds attached it with): address -> reader (None: the guard)
         import ctypes
 
-        self._by_attach = {ctypes.addressof(arg): self.readers[k]
-                           for k, (_, arg) in enumerate(self._ws.attached)}
+        self._by_attach: dict[int, BusReader | None] = {
+            ctypes.addressof(arg): self.readers[k] if k < len(self.readers) else None
+            for k, (_, arg) in enumerate(self._ws.attached)}
         self._xs: Any = None
 
-    def wait(self, timeout_s: float) -> bool:
-        """True when data is there, False after ``timeout_s`` without any."""
-        from cyclonedds.util import duration
+    def wake(self) -> None:
+        """Make the current (or the next) wait return at once, whatever the readers hold."""
+        self._guard.set(True)
 
-        if not self.readers:
-            time.sleep(max(timeout_s, 0.0))
-            return False
-        return bool(self._ws.wait(duration(seconds=max(timeout_s, 0.0))) > 0)
+    def wait(self, timeout_s: float) -> bool:
+        """True when data is there, False after ``timeout_s`` without any (or on a wake)."""
+        return bool(self.wait_ready(timeout_s))
 
     def wait_ready(self, timeout_s: float) -> list[BusReader]:
-        """The readers that have data (empty after ``timeout_s`` without any): a team with
-        thousands of range topics takes from the few that have samples, not from all."""
+        """The readers that have data (empty after ``timeout_s`` without any, or on a
+        :meth:`wake`): a team with thousands of range topics takes from the few that have
+        samples, not from all."""
         from cyclonedds.internal import dds_c_t
         from cyclonedds.util import duration
 
-        if not self.readers:
-            time.sleep(max(timeout_s, 0.0))
-            return []
-        n = len(self.readers)
+        n = len(self.readers) + 1
         if self._xs is None:
             self._xs = (dds_c_t.attach * n)()
         got = self._ws._waitset_wait(self._ws._ref, self._xs, n,
@@ -448,4 +449,7 @@ class Waiter:
             from cyclonedds.core import DDSException
 
             raise DDSException(got, "waiting on the readers")
-        return [self._by_attach[self._xs[i]] for i in range(min(got, n))]
+        ready = [self._by_attach[self._xs[i]] for i in range(min(got, n))]
+        if None in ready:                          # woken: reset the guard for next time
+            self._guard.take()
+        return [r for r in ready if r is not None]

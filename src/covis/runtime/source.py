@@ -541,6 +541,9 @@ class BusSource:
 
     BATCH_S = 0.01
     """After a pass over the readers, the intake waits this long before the next one."""
+    IDLE_WAIT_S = 0.05
+    """A pass waits at most this long for data (it re-checks ``stop()`` after it; a drain
+    wakes it at once)."""
 
     def __init__(self, bus: object, team: TeamLayout, config: SourceConfig | None = None,
                  now_ns: Callable[[], int] = time.time_ns, sensor_qos: str | None = None,
@@ -578,7 +581,10 @@ class BusSource:
         self._queue: deque[tuple[str, object, int, int | None]] = deque()
         self._pass_ns: int | None = None     # when the previous intake pass began
         self._lock = threading.Lock()        # the assembler: intake thread vs consumer
-        self._passes = 0                     # intake passes completed (the drain barrier)
+        # the drain barrier: drain requests made, and the newest one an intake pass that
+        # looked at the readers after it was made has assembled
+        self._drain_asked = 0
+        self._drain_done = 0
         self._pass_done = threading.Condition()
         self._arrived = threading.Event()
         self.current: MissionEpoch | None = None
@@ -601,23 +607,32 @@ class BusSource:
 
     def _intake(self) -> None:
         while not self._stopped:
-            took = self._intake_pass()
+            asked = self._drain_asked        # requests made before this pass looks
+            took = self._intake_pass(0.0 if asked > self._drain_done else self.IDLE_WAIT_S)
             with self._pass_done:
-                self._passes += 1
+                self._drain_done = max(self._drain_done, asked)
                 self._pass_done.notify_all()
-            if took and not self.lockstep:
+            if took and not self.lockstep and self._drain_asked <= self._drain_done:
                 time.sleep(self.BATCH_S)
 
     def _drain(self) -> None:
-        """Wait (at most ``drain_s``) until an intake pass that began after now is done."""
+        """Wait (at most ``drain_s``) until an intake pass that looked at the readers after
+        now has assembled what it took: every sample the bus delivered by now is in.
+
+        The intake is woken (:meth:`covis.runtime.bus.Waiter.wake`) rather than waited
+        for: it used to wait out its idle timeout (``IDLE_WAIT_S``, up to twice), which on
+        a quiet bus delayed every epoch by 50-100 ms beyond its grace."""
         with self._pass_done:
-            target = self._passes + 2
-            self._pass_done.wait_for(lambda: self._passes >= target or self._stopped,
+            self._drain_asked += 1
+            target = self._drain_asked
+            self._waiter.wake()
+            self._pass_done.wait_for(lambda: self._drain_done >= target or self._stopped,
                                      timeout=self.config.drain_s)
 
-    def _intake_pass(self) -> bool:
-        """Take from the readers that have data and assemble; False if none had any."""
-        ready = self._waiter.wait_ready(0.05)
+    def _intake_pass(self, timeout_s: float) -> bool:
+        """Take from the readers that have data (waiting at most ``timeout_s`` for some)
+        and assemble; False if none had any."""
+        ready = self._waiter.wait_ready(timeout_s)
         # what this pass takes arrived after the previous pass began (it took the rest)
         lo, self._pass_ns = self._pass_ns, time.time_ns()
         if not ready:

@@ -1,7 +1,9 @@
 """`covis team up` against the in-process demo: same scenario, same seed, same mission?
 
 Protocol: the default scenario, seed ``SEED``, the demo's quick sensor sizes (6000-beam
-scans, 106 x 60 depth at 1 Hz).  A: ``covis team up --record`` (one process per robot, the
+scans, 106 x 60 depth at 1 Hz), or with ``COVIS_BENCH_TEAM_SENSORS=full`` a full-size
+demo's (the scenario's lidar and camera, depth at 2 Hz: ``covis team up --sensors full``
+against ``covis demo`` without ``--quick``).  A: ``covis team up --record`` (one process per robot, the
 team node, the simulation clock and the recorder, lock-stepped on ``/clock`` over a
 loopback-only DDS network).  B: ``run_mission`` in process with the same configs (what
 ``covis demo --quick`` runs).  Run one after the other in the same benchmark run.
@@ -18,7 +20,10 @@ RMSE on both (same definition: 3D MAV positions, epochs from the first estimate 
 MAV on), and the plans (makespan, max distance between the
 two plans' MAV positions at the same plan times: same seed, same plan).  The bus carries
 float32 ranges, range-finder readings and points (the ROS 2 message layouts), so the two
-runs differ by that rounding, nothing else.
+runs differ by that rounding, nothing else.  The demo's target rows
+(``covis.evaluation.demo.compute_metrics``) of both: of B directly, of A from the
+recording replayed through the team's mission (``covis team report``'s
+``replay_team_recording``; its estimates are checked against the recorded ``/tf``).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from benchmarks._common import OUT_DIR, BenchResult, load_avg, machine_info
 SEED = 0
 SCENARIO = "default"
 TIMEOUT_S = 3600.0
+SENSORS = os.environ.get("COVIS_BENCH_TEAM_SENSORS", "quick")
 
 
 def _mav_rmse(est: dict[str, np.ndarray], true: dict[str, np.ndarray], mavs: list[str]) -> float:
@@ -45,14 +51,29 @@ def _mav_rmse(est: dict[str, np.ndarray], true: dict[str, np.ndarray], mavs: lis
     return float(np.sqrt(np.mean(e3**2)))
 
 
+def _target_rows(bus, inproc) -> list[dict]:  # type: ignore[no-untyped-def]
+    """The demo's target rows of both runs side by side (metric, target; value and met)."""
+    rows_b = {r["metric"]: r for r in inproc.target_rows()}
+    out = []
+    for r in bus.target_rows():
+        b = rows_b.get(r["metric"], {})
+        out.append({"metric": r["metric"], "target": r["target"], "bus": r["value"],
+                    "bus_met": r["met"], "inproc": b.get("value"), "inproc_met": b.get("met")})
+    return out
+
+
 def run() -> BenchResult:
+    from covis.evaluation.demo import compute_metrics
     from covis.mission.planner import DmtspnPlanner
+    from covis.runs.team_report import replay_team_recording
+    from covis.runtime.nodes import sensor_driver
     from covis.runtime.recording import read_team_recording
-    from covis.sim.demo_config import QUICK_DRIVER, demo_config
+    from covis.sim.demo_config import demo_config
     from covis.sim.mission_driver import run_mission
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name(SCENARIO, SEED)
+    driver = sensor_driver(SENSORS)
     mavs = [m.id for m in scn.mavs]
     load_before = load_avg()
     OUT_DIR.mkdir(parents=True, exist_ok=True)
@@ -65,15 +86,16 @@ def run() -> BenchResult:
         with open(log_path, "w") as log:   # a file, not a pipe: nobody reads it meanwhile
             proc = subprocess.run(
                 [sys.executable, "-c", "from covis.cli import main; main()", "team", "up",
-                 "--scenario", SCENARIO, "--seed", str(SEED), "--record", str(mcap)],
+                 "--scenario", SCENARIO, "--seed", str(SEED), "--sensors", SENSORS,
+                 "--record", str(mcap)],
                 stdout=subprocess.DEVNULL, stderr=log, timeout=TIMEOUT_S, env=dict(os.environ))
         wall_bus = time.perf_counter() - t0
         if proc.returncode != 0 or not mcap.exists():
             raise RuntimeError(f"covis team up failed ({proc.returncode}): "
                                f"{log_path.read_text()[-2000:]}")
     rec = read_team_recording(mcap, mavs)
-    # B: in process, as covis demo --quick
-    cfg = demo_config(scn, seed=SEED, driver=QUICK_DRIVER)
+    # B: in process, as covis demo (--quick unless full sizes)
+    cfg = demo_config(scn, seed=SEED, driver=driver)
     planner = DmtspnPlanner(attempts=cfg.planner.attempts, max_drops=cfg.planner.max_drops,
                             options=cfg.planner.options)
     t0 = time.perf_counter()
@@ -81,6 +103,11 @@ def run() -> BenchResult:
                       mission_config=cfg.mission, driver=cfg.driver, planner=planner,
                       localizer_config=cfg.localizer)
     wall_inproc = time.perf_counter() - t0
+    # the demo's target rows: B's run, and A's recording replayed through the mission
+    t0 = time.perf_counter()
+    rep = replay_team_recording(mcap, scn, SEED, driver=driver)
+    wall_replay = time.perf_counter() - t0
+    targets = _target_rows(compute_metrics(rep.run), compute_metrics(sim))
 
     # epochs of the in-process run, matched by simulation time
     t_ns = np.round(sim.t_s * 1e9).astype(np.int64)
@@ -155,6 +182,10 @@ def run() -> BenchResult:
         "mav_rmse_diff_m": abs(rmse_bus - rmse_inproc),
         "plan_max_position_diff_m": plan_diff,
         "wall_bus_over_inproc": wall_bus / wall_inproc,
+        "sensors": SENSORS,
+        "demo_targets": targets,
+        "replay_epochs": rep.epochs, "replay_vs_recorded_tf_max_m": rep.max_tf_diff_m,
+        "replay_wall_s": wall_replay,
         "load_before": load_before, "load_after": load_avg(), "machine": machine_info(),
     }
     return BenchResult("team", list(rows[0]), rows, summary, protocol=__doc__ or "")

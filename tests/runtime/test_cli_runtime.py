@@ -29,7 +29,10 @@ CASES = [
     (["node", "--role", "ugv", "--id", "mav0", "--network", "loopback",
       "--domain-id", "229"], "is a mav"),
     (["node", "--role", "team", "--sim", "nowhere"], "unknown scenario"),
+    (["node", "--role", "ugv", "--id", "ugv0", "--sensors", "huge"], "--sensors"),
     (["team", "up", "--record", "x.txt"], ".mcap"),
+    (["team", "up", "--sensors", "huge"], "--sensors"),
+    (["team", "report", "garbage.mcap", "--sensors", "huge"], "--sensors"),
     (["team", "report", "missing.mcap"], "file not found"),
     (["team", "report", "run.txt"], ".mcap"),
     (["team", "report", "garbage.mcap"], "not an MCAP"),
@@ -98,3 +101,20 @@ def test_setpoint_velocity_round_trips_and_none_is_nan() -> None:
     np.testing.assert_array_equal(velocity_from_msg(back), [0.25, -0.5, 0.125])
     none = velocity_msg(MavCommand(MavMode.HOLD), 8)
     assert math.isnan(none.twist.linear.x) and velocity_from_msg(none) is None
+
+
+@pytest.mark.parametrize("sizes", ["quick", "full"])
+def test_a_robot_nodes_sensor_sizes_are_the_demos(sizes: str) -> None:
+    """``--sensors quick`` simulates ``covis demo --quick``'s sensors, ``full`` a full-size
+    ``covis demo``'s (the scenario's lidar and camera): the robot node's simulator
+    settings equal the demo's driver's in every sensor field."""
+    from covis.runtime.nodes import NodeConfig, _driver_config, sensor_sizes
+    from covis.sim.demo_config import QUICK_DRIVER
+    from covis.sim.mission_driver import DriverConfig
+
+    demo = QUICK_DRIVER if sizes == "quick" else DriverConfig()
+    node = _driver_config(NodeConfig(**sensor_sizes(sizes)))
+    fields = ("lidar_points", "depth_width", "depth_height", "depth_rate_hz")
+    assert {k: getattr(node, k) for k in fields} == {k: getattr(demo, k) for k in fields}
+    if sizes == "full":
+        assert node.lidar_points is None and node.depth_width is None   # the scenario's

@@ -35,6 +35,9 @@ def node_command(
     trace: Path | None = typer.Option(
         None, "--trace", help="team: write one JSON line per epoch (inputs' digest, "
         "estimates; active or standing by) to this file"),
+    sensors: str = typer.Option(
+        "quick", "--sensors", help="robots: simulated sensor sizes, quick (`covis demo "
+        "--quick`'s) or full (a full-size `covis demo`'s: the scenario's lidar and camera)"),
     warm_up: bool = typer.Option(
         True, "--warm-up/--no-warm-up", help="team: step a throw-away mission on a few "
         "simulated epochs before joining (loads the localizer's imports and kernels)"),
@@ -45,7 +48,14 @@ def node_command(
 
     from covis.errors import InputError, SimulationError
     from covis.runtime.bus import Bus
-    from covis.runtime.nodes import NodeConfig, RobotNode, TeamNode, team_layout_of
+    from covis.runtime.nodes import (
+        SENSOR_SIZES,
+        NodeConfig,
+        RobotNode,
+        TeamNode,
+        sensor_sizes,
+        team_layout_of,
+    )
     from covis.sim.scenario import scenario_by_name
 
     if role not in ("ugv", "mav", "anchor", "team", "clock"):
@@ -53,6 +63,8 @@ def node_command(
     if clock not in ("wall", "sim"):
         raise InputError(f"--clock {clock}: expected wall or sim")
     mode: Literal["wall", "sim"] = "sim" if clock == "sim" else "wall"
+    if sensors not in SENSOR_SIZES:
+        raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if role not in ("team", "clock") and not robot_id:
         raise InputError("--id: a robot node needs its robot id")
     import faulthandler
@@ -113,7 +125,8 @@ def node_command(
         else:
             assert robot_id is not None
             node = RobotNode(bus, scn, robot_id, np.random.default_rng(seq),
-                             NodeConfig(clock_offset_s=clock_offset_s, clock=mode),
+                             NodeConfig(clock_offset_s=clock_offset_s, clock=mode,
+                                        **sensor_sizes(sensors)),
                              seed=seed)
             node.spin(lambda: stop.hit)
     raise typer.Exit(EXIT_INTERRUPTED)

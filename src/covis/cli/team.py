@@ -88,17 +88,23 @@ def team_up_command(
     clock: str = typer.Option(
         "sim", "--clock", help="sim (lock-step on /clock, comparable with `covis demo --quick`) "
         "or wall (every node on its own clock, as on real robots)"),
+    sensors: str = typer.Option(
+        "quick", "--sensors", help="simulated sensor sizes: quick (`covis demo --quick`'s) "
+        "or full (a full-size `covis demo`'s)"),
     trace_dir: Path | None = typer.Option(
         None, "--trace-dir", help="each team instance writes DIR/<instance>.jsonl: one line "
         "per epoch (inputs' digest, estimates), standing by or not"),
     *, bus: Any,
 ) -> None:
     """Launch one process per robot, the team node (and standby, recorder); Ctrl-C stops all."""
+    from covis.errors import InputError
     from covis.runtime.bus import BusError
-    from covis.runtime.nodes import team_layout_of, truth_topic
+    from covis.runtime.nodes import SENSOR_SIZES, team_layout_of, truth_topic
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name(scenario, seed)
+    if sensors not in SENSOR_SIZES:
+        raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if record is not None and record.suffix != ".mcap":
         raise BusError(f"{record}: the recording must be a .mcap file")
     if clock not in ("sim", "wall"):
@@ -122,7 +128,8 @@ def team_up_command(
                                               *truth, *extra, *bus_args],
                                              stdout=subprocess.DEVNULL, start_new_session=True))
             names.append("record")
-        node_args = ["--sim", scenario, "--seed", str(seed), "--clock", clock, *bus_args]
+        node_args = ["--sim", scenario, "--seed", str(seed), "--clock", clock,
+                     "--sensors", sensors, *bus_args]
         if sim:
             readers = len(layout.ids) + (record is not None)
             children.append(subprocess.Popen(
@@ -178,6 +185,8 @@ def team_report_command(
     scenario: str = typer.Option("default", "--scenario", help="the scenario the team ran"),
     seed: int = typer.Option(0, "--seed", min=0, help="the seed the team ran with"),
     out: Path = typer.Option(Path("out/team-report"), "--out", help="output folder"),
+    sensors: str = typer.Option("quick", "--sensors",
+                                help="the sensor sizes the team ran with (quick or full)"),
 ) -> None:
     """Rebuild the demo's outputs (metrics.json, report.html, MCAP, trajectories) from a
     recording of the bus: the recorded messages replayed through the team's mission."""
@@ -186,9 +195,12 @@ def team_report_command(
     from covis.report.outputs import write_outputs
     from covis.runs.demo import check_out_dir
     from covis.runs.team_report import replay_team_recording
+    from covis.runtime.nodes import SENSOR_SIZES, sensor_driver
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name(scenario, seed)
+    if sensors not in SENSOR_SIZES:
+        raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if recording.suffix != ".mcap":
         raise InputError("expected the .mcap of `covis team up --record`", source=str(recording))
     if not recording.is_file():
@@ -198,7 +210,7 @@ def team_report_command(
             raise InputError("not an MCAP file", source=str(recording))
     check_out_dir(out)
     t0 = time.perf_counter()
-    rep = replay_team_recording(recording, scn, seed)
+    rep = replay_team_recording(recording, scn, seed, driver=sensor_driver(sensors))
     metrics = compute_metrics(rep.run, runtime_s=time.perf_counter() - t0)
     files = write_outputs(rep.run, metrics, out, resolved=rep.config.resolved(), log=rep.log,
                           localizer=rep.config.localizer)

@@ -95,9 +95,10 @@ def _read(path: Path, sensor_topics: dict[str, str]) -> tuple[
 
 
 def replay_team_recording(path: Path, scenario: Any, seed: int, *,
-                          until_ns: int | None = None) -> ReplayedRun:
+                          until_ns: int | None = None, driver: Any = None) -> ReplayedRun:
     """Rebuild the recorded run of ``scenario`` / ``seed`` (see the module docstring),
-    up to the epoch stamped ``until_ns`` (default: all)."""
+    up to the epoch stamped ``until_ns`` (default: all); ``driver``: the simulator's
+    settings the team ran with (default: ``covis demo --quick``'s sensor sizes)."""
     from covis.report.epoch_log import EpochLog
     from covis.runtime.nodes import team_layout_of, team_mission
     from covis.sim.demo_config import QUICK_DRIVER, demo_config
@@ -108,7 +109,7 @@ def replay_team_recording(path: Path, scenario: Any, seed: int, *,
     sensors, truth, epochs, tf = _read(path, layout.sensor_topics())
     if until_ns is not None:
         epochs = [t for t in epochs if t <= until_ns]
-    cfg = demo_config(scenario, seed=seed, driver=QUICK_DRIVER)
+    cfg = demo_config(scenario, seed=seed, driver=QUICK_DRIVER if driver is None else driver)
     mission = team_mission(scenario, seed)
     dummy = np.random.default_rng(0)        # the recorded run's noise is in its messages
     source = _recorded_source_class()(

@@ -90,11 +90,14 @@ from covis.runtime.topics import (
 )
 
 __all__ = [
+    "SENSOR_SIZES",
     "NodeConfig",
     "RobotNode",
     "TeamNode",
     "command_from_msg",
     "command_msg",
+    "sensor_driver",
+    "sensor_sizes",
     "team_layout_of",
     "team_mission",
     "truth_topic",
@@ -113,9 +116,10 @@ class NodeConfig(BaseModel):
     climb_speed_m_s: float = Field(default=0.5, gt=0)
     clock_offset_s: float = 0.0
     lost_after_s: float = Field(default=0.5, gt=0)
-    lidar_points: int = Field(default=6000, gt=0, description="beams per simulated scan")
-    depth_width: int = Field(default=106, gt=1)
-    depth_height: int = Field(default=60, gt=1)
+    lidar_points: int | None = Field(default=6000, gt=0, description="beams per simulated "
+                                     "scan (None: the scenario's lidar)")
+    depth_width: int | None = Field(default=106, gt=1, description="None: the scenario's camera")
+    depth_height: int | None = Field(default=60, gt=1, description="None: the scenario's camera")
     depth_rate_hz: float = Field(default=1.0, gt=0)
     takeover_after_s: float = Field(default=1.0, gt=0)
     handover_retry_s: float = Field(default=10.0, gt=0)
@@ -153,6 +157,30 @@ class NodeConfig(BaseModel):
 def truth_topic(robot: str) -> str:
     """The simulator-only topic of a robot's true pose (never read by the team)."""
     return f"/sim/truth/{robot}"
+
+
+SENSOR_SIZES = ("quick", "full")
+"""``covis node`` / ``covis team up --sensors``: ``quick``, ``covis demo --quick``'s sizes
+(6000-beam scans, 106 x 60 depth at 1 Hz: the NodeConfig defaults); ``full``, a full-size
+``covis demo``'s (the scenario's lidar and camera, depth at the simulator's default rate)."""
+
+
+def sensor_driver(name: str) -> Any:
+    """The in-process simulator's ``DriverConfig`` of the sensor sizes ``name``
+    (``SENSOR_SIZES``)."""
+    from covis.sim.demo_config import QUICK_DRIVER
+    from covis.sim.mission_driver import DriverConfig
+
+    if name not in SENSOR_SIZES:
+        raise ValueError(f"sensor sizes {name!r}: expected one of {', '.join(SENSOR_SIZES)}")
+    return QUICK_DRIVER if name == "quick" else DriverConfig()
+
+
+def sensor_sizes(name: str) -> dict[str, Any]:
+    """The :class:`NodeConfig` fields of the sensor sizes ``name``."""
+    drv = sensor_driver(name)
+    return {k: getattr(drv, k) for k in ("lidar_points", "depth_width", "depth_height",
+                                         "depth_rate_hz")}
 
 
 def _driver_config(cfg: NodeConfig) -> Any:
@@ -357,8 +385,9 @@ class RobotNode:
             self._depth_w = bus.writer(robot_topic(robot, "depth/image"), msgs.Image, sensor_qos)
             self._info_w = bus.writer(robot_topic(robot, "depth/camera_info"), msgs.CameraInfo,
                                       sensor_qos)
-            self._camera = scn.camera.model_copy(update={"width": self.cfg.depth_width,
-                                                         "height": self.cfg.depth_height})
+            self._camera = scn.camera.model_copy(update={
+                k: v for k, v in (("width", self.cfg.depth_width),
+                                  ("height", self.cfg.depth_height)) if v is not None})
             self._T_body_cam = team_for(scn).camera.T_body_cam()
         self.steps = 0
         # lock-step on /clock: the simulator's shared noise streams, step markers

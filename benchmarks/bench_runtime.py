@@ -4,7 +4,7 @@ Protocol: N static robots at seeded random positions in a 30 x 30 m square; robo
 initiates UWB two-way ranging with robots i+1..i+4 (mod N: a rigid 4-ring graph, 4N
 ranges per epoch, the load of a TDMA schedule with 8 neighbours per tag) and publishes
 each result (sigma 0.1 m) on ``/uwb/tof/n_{a}/n_{b}/distance`` at 10 Hz, best effort
-(the sensor QoS).  The robots run in ``min(N, 5)`` publisher processes
+(the sensor QoS), ``PHASE_S`` (50 ms) into each 0.1 s of the wall clock.  The robots run in ``min(N, 5)`` publisher processes
 (``N / P`` robots each); the team runs in this process: :class:`covis.runtime.source.BusSource`
 epochs (0.1 s, skipping to the newest when behind) handed to a localizer on a
 :class:`covis.runtime.worker.NewestStepper` (which fuses what piles up while it steps),
@@ -24,7 +24,9 @@ publishing after every writer matched.
 Reported per N: messages sent and received per second, loss (1 - received / sent, where
 received = taken off the bus by the team's intake thread within the run; target < 0.1 %),
 backlog (taken but not yet assembled into an epoch when the run ends: the team is behind), transport latency (stamp -> taken by the team) and end-to-end latency (stamp ->
-the estimate that used the range is published), p50 / p99, the team's epoch rate (target:
+the estimate that used the range is published), p50 / p99, also in epochs, and the time
+from the end of a step's newest epoch to its estimate (``after_end``: grace, drain barrier,
+queue, step, publish), the team's epoch rate (target:
 keeps 10 Hz) and step time, CPU (% of one core) and peak RSS per robot (publisher
 processes divided by their robots) and of the team.  No ROS 2 installation exists here to
 compare against; the baseline is the same team's own work on the same kind of messages
@@ -54,6 +56,10 @@ from benchmarks._common import BenchResult, machine_info
 SIZES = (5, 20, 50)
 DURATION_S = float(os.environ.get("COVIS_BENCH_RUNTIME_S", "10"))
 NEIGHBOURS = 4
+PHASE_S = float(os.environ.get("COVIS_BENCH_RUNTIME_PHASE_S", "0.05"))
+"""The robots range at this offset into each 0.1 s of the wall clock (the team's epochs end
+on that grid): a range waits this long less than an epoch for its epoch's end, the same in
+every row (it used to depend on when the run started)."""
 
 
 def _positions(n: int, seed: int = 0) -> np.ndarray:
@@ -92,16 +98,17 @@ def publisher_main() -> None:
         sys.stdin.readline()                     # start together
         cpu0 = time.process_time()
         sent = 0
-        t_end = time.monotonic() + duration
-        next_t = time.monotonic()
-        while time.monotonic() < t_end:
+        # every 0.1 s at PHASE_S into the wall clock's 0.1 s grid (the team's epoch ends)
+        next_ns = (time.time_ns() // 100_000_000 + 1) * 100_000_000 + round(PHASE_S * 1e9)
+        t_end = next_ns + round(duration * 1e9)
+        while next_ns < t_end:
+            time.sleep(max(next_ns - time.time_ns(), 0) * 1e-9)
             now_ns = time.time_ns()
             for (i, j), w in rw.items():
                 d = float(np.hypot(*(pos[i] - pos[j]))) + float(rng.normal(0.0, 0.1))
                 w.write(range_msg(ids[i], ids[j], d, now_ns))
                 sent += 1
-            next_t += 0.1
-            time.sleep(max(next_t - time.monotonic(), 0.0))
+            next_ns += 100_000_000
         cpu = time.process_time() - cpu0
         time.sleep(0.5)                          # let the last samples drain
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -241,6 +248,7 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
     from covis.runtime.worker import NewestStepper, fuse_localization_epochs
 
     e2e: list[float] = []
+    after_end: list[float] = []     # estimate published minus the end of its (newest) epoch
     steps: list[float] = []
     ranges_per_step: list[int] = []
 
@@ -254,6 +262,7 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
         tf_w.write(_estimate_msg(res))
         t_pub = time.time_ns() * 1e-9
         e2e.extend(t_pub - m.t_s for m in ep.ranges)
+        after_end.append(t_pub - ep.t_s)
         ranges_per_step.append(len(ep.ranges))
 
     scaled = kind == "scaled"
@@ -290,7 +299,7 @@ def _run_team(kind: str, n: int, src, loc_step, tf_w, duration: float,  # type: 
             "intake_cpu_s": _thread_cpu_s(src._thread) - intake0,
             "received": src.taken,
             "assembled": sum(st.accepted.values()) + sum(st.dropped.values()),
-            "e2e": e2e, "step_s": steps, "ranges_per_step": ranges_per_step,
+            "e2e": e2e, "after_end": after_end, "step_s": steps, "ranges_per_step": ranges_per_step,
             "dropped": dict(st.dropped),
             "max_gap_ms": float(np.max(gaps_ms)),
             "state": res.state.value if res is not None else "",
@@ -421,6 +430,12 @@ def _one(kind: str, n: int) -> dict:
         if stats["received"] else float("nan"),
         "e2e_p50_ms": float(np.percentile(e2e, 50)) if len(e2e) else float("nan"),
         "e2e_p99_ms": float(np.percentile(e2e, 99)) if len(e2e) else float("nan"),
+        # in epochs (0.1 s): a range waits for its epoch's end (0-1 epoch, by when in the
+        # epoch it was sent), then the grace, the drain, the step and the publish
+        "e2e_p50_epochs": float(np.percentile(e2e, 50)) / 100.0 if len(e2e) else float("nan"),
+        "e2e_p99_epochs": float(np.percentile(e2e, 99)) / 100.0 if len(e2e) else float("nan"),
+        "after_end_p50_ms": _pct_ms(stats["after_end"], 50),
+        "after_end_p99_ms": _pct_ms(stats["after_end"], 99),
         "min_delay_ms": 1e3 * float(np.median(stats["offsets_s"])),
         "epoch_clock_hz": slots / wall,
         "estimates_hz": stats["steps"] / wall,
@@ -459,6 +474,10 @@ def _one(kind: str, n: int) -> dict:
     }
 
 
+def _pct_ms(seconds: list[float], q: float) -> float:
+    return 1e3 * float(np.percentile(seconds, q)) if seconds else float("nan")
+
+
 def _sizes() -> tuple[int, ...]:
     return tuple(int(x) for x in os.environ.get("COVIS_BENCH_RUNTIME_N", "5,20,50").split(","))
 
@@ -467,7 +486,8 @@ def run() -> BenchResult:
     load_before = os.getloadavg()
     rows = [_one(kind, n) for n in _sizes() for kind in _localizers()]   # interleaved
     cols = ["localizer", "robots", "processes", "load_1min", "sent_per_s", "received_per_s",
-            "loss_pct", "backlog_pct", "e2e_p50_ms", "e2e_p99_ms", "min_delay_ms",
+            "loss_pct", "backlog_pct", "e2e_p50_ms", "e2e_p99_ms", "e2e_p50_epochs",
+            "e2e_p99_epochs", "after_end_p50_ms", "after_end_p99_ms", "min_delay_ms",
             "epoch_clock_hz", "estimates_hz", "skipped_pct", "fused_pct", "stale_dropped_pct",
             "epochs_per_step",
             "max_gap_ms", "team_step_p50_ms", "team_step_p99_ms", "team_cpu_pct",

@@ -1,8 +1,9 @@
-"""A MAV whose odometry restarts at a new origin after the calibration (its process
-killed and started again): the mission drops its frame offset, publishes no pose for it
-until the offset is estimated again from its motion (it flies the calibration leg in its
-new odometry frame meanwhile), then recovers the new offset. Truth (the simulator's start
-and restart headings) is used for evaluation only."""
+"""A MAV, or a UGV other than the origin, whose odometry restarts at a new origin after
+the calibration (its process killed and started again): the mission drops its frame
+offset, publishes no pose for it until the offset is estimated again from its motion (it
+flies, or drives, the calibration leg in its new odometry frame meanwhile), then recovers
+the new offset. Truth (the simulator's start and restart headings) is used for evaluation
+only."""
 
 from __future__ import annotations
 
@@ -32,10 +33,10 @@ class _StopAtPlan:
 
 
 class RestartsOdometry:
-    """The simulator with ``mav`` killed ``after_s`` into UGV_SCAN for ``DEAD_S`` (its
-    VIO and ranges gone from the epochs), turned by ``TURN_RAD``, then started again: a
-    fresh VIO track at its pose then (what a restarted robot process starts), and its
-    controller's odometry references reset with it."""
+    """The simulator with robot ``mav`` (a MAV or a UGV) killed ``after_s`` into UGV_SCAN
+    for ``DEAD_S`` (its VIO and ranges gone from the epochs), turned by ``TURN_RAD``, then
+    started again: a fresh VIO track at its pose then (what a restarted robot process
+    starts), and its controller's odometry references reset with it."""
 
     def __init__(self, inner: SimSource, mav: str, after_s: float) -> None:
         self.inner, self.mav, self.after_s = inner, mav, after_s
@@ -52,16 +53,24 @@ class RestartsOdometry:
             if self.phase is MissionPhase.UGV_SCAN and self.t_scan is None:
                 self.t_scan = t
             t_kill = None if self.t_scan is None else self.t_scan + self.after_s
-            dead = t_kill is not None and self.t_back is None and t >= t_kill
-            if dead and t_kill is not None and t >= t_kill + DEAD_S:   # starts again now
+            dead = t_kill is not None and t >= t_kill and (self.t_back is None
+                                                           or t < self.t_back)
+            if (dead and self.t_back is None and t_kill is not None
+                    and t >= t_kill + DEAD_S):                          # starts again now
                 robots = src.robots
-                robots.mav_yaw[m] += TURN_RAD
+                if m in robots.ugvs:
+                    u = robots.ugvs[m]
+                    robots.ugvs[m] = u.moved_to(u.x, u.y, u.yaw_rad + TURN_RAD)
+                else:
+                    robots.mav_yaw[m] += TURN_RAD
+                    robots._z_ref.pop(m, None)
+                    robots._hold_odom[m] = np.zeros(2)
                 p, yaw = robots.pose(m)
                 src._vio[m] = src.scn.vio.start(t, p, yaw, np.random.default_rng(7))
-                robots._z_ref.pop(m, None)
-                robots._hold_odom[m] = np.zeros(2)
-                self.t_back, self.restart_yaw, self.restart_xyz = t, yaw, p
-                dead = False
+                # this epoch's VIO sample is still the old track's (drawn before the
+                # restart): the restarted process publishes from the next epoch on
+                self.t_back = round(t + src.drv.dt_s, 9)
+                self.restart_yaw, self.restart_xyz = yaw, p
             if dead:
                 loc = e.localization
                 e = replace(e, localization=replace(
@@ -100,7 +109,8 @@ def test_a_mav_whose_odometry_restarts_gets_a_new_offset_and_no_pose_meanwhile()
             src.act(out)
             t = e.localization.t_s
             outs.append((t, out))
-            if src.t_back is not None and known_at is None and out.frames[mav].known:
+            if (src.t_back is not None and t >= src.t_back and known_at is None
+                    and out.frames[mav].known):
                 known_at = t
             if (known_at is not None and home_at is None
                     and out.mav_commands[mav].mode is not MavMode.ODOM):
@@ -150,3 +160,74 @@ def test_a_mav_whose_odometry_restarts_gets_a_new_offset_and_no_pose_meanwhile()
           f"{math.degrees(float(wrap_angle(fo1.yaw_rad - truth1))):.2f} deg, after "
           f"{math.degrees(float(wrap_angle(fo2.yaw_rad - truth2))):.2f} deg "
           f"(sigma {math.degrees(fo2.sigma_rad):.2f} deg)")
+
+
+def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() -> None:
+    """The default room with a second UGV (``ugv1``, not the origin) killed 2 s into the
+    scan and started again turned by ``TURN_RAD``: no pose for it while its new offset is
+    unknown, and meanwhile the calibration leg along its new odometry x axis, out and
+    back (it used to get the scan's turn in place: no translation, so no motion for its
+    offset). Truth (the UGV's true path) checks that it drove it: out by the leg's length
+    along its heading at the restart, back where it restarted after each cycle; the
+    frame fit takes the new odometry's samples. (How soon the offset is known again is
+    the localizer's: it keeps the old yaw offset of the robot, see docs/runtime.md.)"""
+    from covis.runs.demo import QUICK_DRIVER
+    from covis.sim.mission_driver import mission_config_for, team_for
+    from covis.sim.scenario import SimUgv, scenario_by_name
+
+    base = scenario_by_name("default", 0)
+    scn = base.model_copy(update={"ugvs": (*base.ugvs, SimUgv(id="ugv1", x=-3.0, y=1.0,
+                                                              yaw_rad=2.0))})
+    team, mcfg = team_for(scn), mission_config_for(scn)
+    ugv = "ugv1"
+    leg = mcfg.calibrate_ugv_leg_m
+    assert team.origin != ugv and leg != 0.0
+    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.BLIND_SPOTS})
+    streams = np.random.default_rng(0).spawn(6)
+    sim = SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1], rng_rf=streams[2],
+                    rng_lidar=streams[3], rng_cam=streams[4], driver=driver)
+    src = RestartsOdometry(sim, ugv, after_s=2.0)
+    mission = Mission(team, config=mcfg, rng=streams[5], planner=_StopAtPlan())  # type: ignore[arg-type]
+    half = abs(leg) / mcfg.calibrate_speed_m_s + mcfg.calibrate_settle_s   # out, or back
+    half = max(half, math.hypot(*mcfg.calibrate_leg_odom_xy_m) / mcfg.calibrate_speed_m_s
+               + mcfg.calibrate_settle_s)                                  # the MAVs' leg
+    outs: list[tuple[float, MissionOutput, np.ndarray]] = []
+    try:
+        for e in src.epochs():
+            out = mission.step(e)
+            src.act(out)
+            u = sim.robots.ugvs[ugv]
+            outs.append((e.localization.t_s, out, np.array([u.x, u.y])))
+            if src.t_back is not None and e.localization.t_s >= src.t_back + 4 * half:
+                break
+    except _Planned:
+        pass
+    assert src.t_back is not None and src.restart_yaw is not None, "the scan ended first"
+    assert src.restart_xyz is not None
+    t_back, p0 = src.t_back, src.restart_xyz[:2]
+    before = [o for t, o, _ in outs if t < t_back - DEAD_S - 0.15]   # alive
+    assert before[-1].phase is MissionPhase.UGV_SCAN and ugv in before[-1].localization.poses
+    assert before[-1].ugv_commands[ugv].odom_x_m is None        # it was scanning
+    after = [(t, o, xy) for t, o, xy in outs if t >= t_back]
+    unknown = [(t, o, xy) for t, o, xy in after if not o.frames[ugv].known]
+    assert unknown, "known again at once: the old offset was kept"
+    for _, o, _ in unknown:
+        assert ugv not in o.localization.poses
+        assert o.frames[ugv].restarts == 1
+        assert o.ugv_commands[ugv].odom_x_m in (leg, 0.0)
+    cmds = [o.ugv_commands[ugv].odom_x_m for _, o, _ in unknown]
+    assert leg in cmds and 0.0 in cmds                           # out and back
+    # truth: out along its heading at the restart by the leg's length, and back
+    heading = np.array([math.cos(src.restart_yaw), math.sin(src.restart_yaw)])
+    along = [float((xy - p0) @ heading) for _, _, xy in after]
+    across = [abs(float(heading[0] * (xy - p0)[1] - heading[1] * (xy - p0)[0]))
+              for _, _, xy in after]
+    assert min(along) < 0.9 * leg if leg < 0 else max(along) > 0.9 * leg
+    assert max(across) < 0.1
+    back = [xy for t, _, xy in after if abs((t - t_back) - 2 * half) < 0.15]
+    assert back and float(np.linalg.norm(back[0] - p0)) < 0.15
+    assert after[-1][1].frames[ugv].n_samples >= int(3 * half / 0.5)  # the new frame's
+    fo = after[-1][1].frames[ugv]
+    print(f"{ugv}: leg {leg:+.1f} m driven ({min(along):+.2f} m along its heading); "
+          f"offset {'known' if fo.known else 'unknown'} {after[-1][0] - t_back:.1f} s after "
+          f"the restart (sigma {math.degrees(fo.sigma_rad):.1f} deg, {fo.n_samples} samples)")

@@ -575,22 +575,30 @@ class Mission:
         until its offset is known again, then back to where it restarted (it cannot
         track a plan without a pose)."""
         out = self._phase_mav_commands(loc)
-        if self.phase not in _AFTER_CALIBRATION:
-            return out
+        for k, m in enumerate(self.team.mav_ids):
+            leg_out = self._recalibration_out(m)
+            if leg_out is not None:
+                out[m] = self._calibration_leg(k, leg_out)
+        return out
+
+    def _recalibration_out(self, robot: str) -> bool | None:
+        """After the calibration, a robot whose odometry restarted repeats the calibration
+        manoeuvre until its offset is known again and the manoeuvre's cycle is complete
+        (back where it restarted): out on the leg (True) or back (False); None when it
+        does not (any more). The origin UGV has no leg (its frame is the common one)."""
+        if (self.phase not in _AFTER_CALIBRATION or robot not in self._restarted_s
+                or robot == self.team.origin):
+            return None
         now = self._clock.s(self._now[1])
         cycle = 2 * self._leg_time_s()
-        for k, m in enumerate(self.team.mav_ids):
-            if m not in self._restarted_s:
-                continue
-            t0, t_end = self._restarted_s[m]
-            if t_end is None and self.frames.offset(m).known:   # the cycle's back half too
-                t_end = t0 + math.ceil((now - t0) / cycle) * cycle
-                self._restarted_s[m] = (t0, t_end)
-            if t_end is not None and now >= t_end:
-                del self._restarted_s[m]
-            else:
-                out[m] = self._calibration_leg(k, self._calibration_out(now - t0))
-        return out
+        t0, t_end = self._restarted_s[robot]
+        if t_end is None and self.frames.offset(robot).known:   # the cycle's back half too
+            t_end = t0 + math.ceil((now - t0) / cycle) * cycle
+            self._restarted_s[robot] = (t0, t_end)
+        if t_end is not None and now >= t_end:
+            del self._restarted_s[robot]
+            return None
+        return self._calibration_out(now - t0)
 
     def _phase_mav_commands(self, loc: LocalizationResult) -> dict[str, MavCommand]:
         P = MissionPhase
@@ -627,11 +635,26 @@ class Mission:
         return {m: MavCommand(MavMode.HOLD) for m in self.team.mav_ids}
 
     def _ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:
+        """The phase's commands; after the calibration a UGV (not the origin) whose
+        odometry restarted drives the calibration leg again in its new odometry frame,
+        as a MAV flies it (:meth:`_mav_commands`)."""
+        out = self._phase_ugv_commands(loc)
+        for u in self.team.ugv_ids:
+            leg_out = self._recalibration_out(u)
+            if leg_out is not None:
+                out[u] = self._calibration_ugv_leg(leg_out)
+        return out
+
+    def _calibration_ugv_leg(self, out: bool) -> UgvCommand:
+        """The calibration leg of a UGV (not the origin), along its own odometry x axis."""
+        return UgvCommand(odom_x_m=self.config.calibrate_ugv_leg_m if out else 0.0)
+
+    def _phase_ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:
         P = MissionPhase
         if self.phase is P.CALIBRATE:
-            x = self.config.calibrate_ugv_leg_m if self._calibration_out() else 0.0
-            return {u: UgvCommand(odom_x_m=x) if u != self.team.origin else UgvCommand()
-                    for u in self.team.ugv_ids}
+            leg_out = self._calibration_out()
+            return {u: self._calibration_ugv_leg(leg_out) if u != self.team.origin
+                    else UgvCommand() for u in self.team.ugv_ids}
         if self.phase is P.UGV_SCAN:
             rate = self.config.scan_yaw_rate_rad_s
             out = {}

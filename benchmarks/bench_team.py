@@ -117,13 +117,13 @@ def run() -> BenchResult:
     both = np.concatenate([d[np.isfinite(d)] for d in diffs]) if diffs else np.zeros(0)
     only_one = sum(int(np.sum(np.isfinite(bus_est[r][:, 0]) != np.isfinite(sim.est_xyz[r][:, 0])))
                    for r in robots)
-    per_epoch = np.nanmax(np.vstack(diffs), axis=0) if diffs else np.zeros(0)
-    true_diff = np.nanmax(np.vstack([
+    per_epoch = np.fmax.reduce(np.vstack(diffs), axis=0) if diffs else np.zeros(0)
+    true_diff = np.fmax.reduce(np.vstack([
         np.linalg.norm(rec.series(rec.true_xyz, r, t_ns) - sim.true_xyz[r], axis=1)
         for r in robots if r in rec.true_xyz]), axis=0)
     # the localization error of each run against its own truth, compared epoch by epoch:
     # what "localization within 2 cm" means once the two runs fly (slightly) different paths
-    err_diff = np.nanmax(np.vstack([
+    err_diff = np.fmax.reduce(np.vstack([
         np.linalg.norm((bus_est[r] - rec.series(rec.true_xyz, r, t_ns))
                        - (sim.est_xyz[r] - sim.true_xyz[r]), axis=1)
         for r in robots if r in rec.true_xyz]), axis=0)

@@ -20,6 +20,7 @@ from covis.runtime.nodes import frame_fields
 from covis.sim.mission_driver import SimSource
 
 DEAD_S = 3.0          # the MAV's process is down this long (no VIO, no ranges)
+RECOVER_S = 40.0      # a restarted robot's offset must be known again within this
 TURN_RAD = 1.0        # and is turned by this much meanwhile: its new frame's offset moves
 
 
@@ -168,9 +169,10 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
     unknown, and meanwhile the calibration leg along its new odometry x axis, out and
     back (it used to get the scan's turn in place: no translation, so no motion for its
     offset). Truth (the UGV's true path) checks that it drove it: out by the leg's length
-    along its heading at the restart, back where it restarted after each cycle; the
-    frame fit takes the new odometry's samples. (How soon the offset is known again is
-    the localizer's: it keeps the old yaw offset of the robot, see docs/runtime.md.)"""
+    along its heading at the restart, back where it restarted after each cycle; and that
+    the offset is known again (the localizer's copy of the old one withdrawn too: with
+    it kept, it was still unknown 118 s after the restart), within twice its sigma of
+    the new odometry frame's true yaw, with a pose from then on."""
     from covis.runs.demo import QUICK_DRIVER
     from covis.sim.mission_driver import mission_config_for, team_for
     from covis.sim.scenario import SimUgv, scenario_by_name
@@ -198,7 +200,8 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
             src.act(out)
             u = sim.robots.ugvs[ugv]
             outs.append((e.localization.t_s, out, np.array([u.x, u.y])))
-            if src.t_back is not None and e.localization.t_s >= src.t_back + 4 * half:
+            if src.t_back is not None and e.localization.t_s >= src.t_back + 4 * half and (
+                    out.frames[ugv].known or e.localization.t_s >= src.t_back + RECOVER_S):
                 break
     except _Planned:
         pass
@@ -228,6 +231,13 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
     assert back and float(np.linalg.norm(back[0] - p0)) < 0.15
     assert after[-1][1].frames[ugv].n_samples >= int(3 * half / 0.5)  # the new frame's
     fo = after[-1][1].frames[ugv]
+    assert fo.known and fo.yaw_rad is not None, "the new offset was never known"
+    known_at = next(t for t, o, _ in after if o.frames[ugv].known)
+    assert all(ugv in o.localization.poses for t, o, _ in after if t >= known_at)
+    ugv_yaw = {u.id: float(u.yaw_rad) for u in scn.ugvs}[team.origin]
+    err = abs(float(wrap_angle(fo.yaw_rad - (src.restart_yaw - ugv_yaw))))
+    assert err < min(2.0 * fo.sigma_rad, math.radians(8.0))
     print(f"{ugv}: leg {leg:+.1f} m driven ({min(along):+.2f} m along its heading); "
-          f"offset {'known' if fo.known else 'unknown'} {after[-1][0] - t_back:.1f} s after "
-          f"the restart (sigma {math.degrees(fo.sigma_rad):.1f} deg, {fo.n_samples} samples)")
+          f"offset known again {known_at - t_back:.1f} s after the restart, error "
+          f"{math.degrees(err):.2f} deg (sigma {math.degrees(fo.sigma_rad):.1f} deg, "
+          f"{fo.n_samples} samples)")

@@ -361,6 +361,17 @@ class FrameTracker:
             if robot != self.origin and robot in self._idx:
                 self.yaw_offsets_rad[robot] = float(yaw)
 
+    def forget_yaw_offset(self, robot: str) -> None:
+        """The robot's odometry restarted at a new origin: its yaw offset (given or its own
+        motion estimate) no longer holds; it is estimated anew (or given again) from here.
+        The origin UGV's stays zero."""
+        if robot == self.origin:
+            return
+        self.yaw_offsets_rad.pop(robot, None)
+        self._motion.pop(robot, None)
+        self._motion_ref.pop(robot, None)
+        self._vio_hist.pop(robot, None)
+
     def poses(self, positions_common: Mapping[str, np.ndarray],
               last_vio: Mapping[str, VioSample], heights_m: Mapping[str, float]
               ) -> dict[str, Pose]:

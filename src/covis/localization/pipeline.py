@@ -18,7 +18,7 @@ The localizer is a thin orchestrator of its stages, each in its own module:
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 from covis.errors import LocalizationError
 from covis.localization.bias import RangeBiases
@@ -92,6 +92,15 @@ class CollaborativeLocalizer:
         estimate from the calibration manoeuvre): used for the robots' VIO displacements
         in the common frame from the next epoch on."""
         self._frames.set_yaw_offsets(offsets_rad)
+
+    def odometry_restarted(self, robots: Iterable[str]) -> None:
+        """These robots' odometry (VIO) restarted at a new origin (the mission's restart
+        rule, ``covis.mission.frames.FrameOffsets.watch``): their yaw offsets are
+        withdrawn (until estimated or set again) and no VIO displacement is taken across
+        the restart."""
+        for r in robots:
+            self._frames.forget_yaw_offset(r)
+            self._vio.forget(r)
 
     def step(self, epoch: LocalizationEpoch) -> LocalizationResult:
         """Ingest one epoch of messages and return the estimate and health record."""

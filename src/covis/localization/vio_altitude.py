@@ -71,6 +71,12 @@ class VioAltitude:
                 out[robot] = VioDelta(d, False)
         return out
 
+    def forget(self, robot: str) -> None:
+        """The robot's odometry restarted at a new origin: no displacement across the
+        restart, and its VIO height is referenced to the range finder anew."""
+        self.last_vio.pop(robot, None)
+        self._alt_offset.pop(robot, None)
+
     def fuse(self, epoch: LocalizationEpoch, positions_xy: Mapping[int, np.ndarray],
              correct: RangeCorrection) -> None:
         """Heights of every node this epoch (MAVs: range finder, VIO and UWB fused)."""

@@ -199,6 +199,8 @@ class Mission:
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
         given = self._localization_input(epoch.localization)
+        if self.config.mode == "full":
+            self._watch_odometry(t, epoch.localization.vio)
         raw = self.localizer.step(given)
         #    The frames' yaw offsets; poses only for robots whose offset is known.
         self._yaw_given = {}
@@ -266,12 +268,21 @@ class Mission:
             phase_starts_ns=dict(self._phase_starts_ns),
         )
 
+    def _watch_odometry(self, t: float, vio: Mapping[str, VioSample]) -> None:
+        """Before the localizer steps: a robot whose odometry restarted at a new origin
+        has its frame offset estimated anew, by the mission and by the localizer (which
+        must not rotate the new odometry by the old offset, nor take a displacement
+        across the restart)."""
+        restarted = self.frames.watch(t, vio)
+        for r in restarted:
+            self._restarted_s[r] = (t, None)
+        if restarted and isinstance(self.localizer, CollaborativeLocalizer):
+            self.localizer.odometry_restarted(restarted)
+
     def _gate_poses(self, raw: LocalizationResult, vio: Mapping[str, VioSample],
                     t: float) -> LocalizationResult:
         """Update the frame offsets (once oriented: positions in the common frame) and
         publish a pose only for the robots whose offset is known, oriented by it."""
-        for r in self.frames.watch(t, vio):   # an odometry that restarted: its offset anew
-            self._restarted_s[r] = (t, None)
         if raw.state in _ORIENTED:
             self._follow_frame_refinement()
             if not self._frame_sigma_set:

@@ -204,3 +204,36 @@ def test_cover_move_matches_dense_sampling(start: bool, closed: bool) -> None:
         assert length == pytest.approx(new.length, abs=1e-9)
         assert length < state.length - 1e-9
     assert found >= 3
+
+
+def test_block_kick_moves_one_block_and_finds_the_misplaced_one() -> None:
+    """Centres on a line visited 0..9 except that the block (6, 7) sits between 2 and 3:
+    every kick is the tour with one block of consecutive visits moved (either way round,
+    headings of a reversed block flipped by pi), and some kick puts 6, 7 back between 5
+    and 8 (the sorted line, a detour of zero, which no other slot has)."""
+    from covis.planning.dtspn.moves import _block_kick
+
+    n = 10
+    centers = np.c_[np.arange(n, dtype=float) * 2.0, np.zeros(n)]
+    prob = _Problem(centers, np.full(n, 0.5), 1.0, None, True, DtspnSettings())
+    order = np.array([0, 1, 2, 6, 7, 3, 4, 5, 8, 9])
+    theta = np.arange(n) * 0.1
+    state = _State(order, np.zeros(n), theta, 0.0)
+    back = 0
+    for seed in range(60):
+        new, _ = _block_kick(prob, state, np.random.default_rng(seed))
+        assert sorted(new.order.tolist()) == list(range(n))
+        heading = dict(zip(order.tolist(), theta.tolist(), strict=True))
+        flipped = [r for r, t in zip(new.order.tolist(), new.theta.tolist(), strict=True)
+                   if not math.isclose(t, heading[r])]
+        for r in flipped:  # reversed block: flipped by pi
+            assert math.isclose((new.theta[new.order.tolist().index(r)] - heading[r]) % (2 * math.pi),
+                                math.pi)
+        # one block moved: the cyclic successor pairs differ from the old ones in <= 3 places
+        old_pairs = {frozenset(p) for p in zip(order, np.roll(order, -1), strict=True)}
+        new_pairs = {frozenset(p) for p in zip(new.order, np.roll(new.order, -1), strict=True)}
+        assert len(new_pairs - old_pairs) <= 3
+        k = int(np.flatnonzero(new.order == 0)[0])
+        rolled = np.roll(new.order, -k)
+        back += rolled.tolist() in (list(range(n)), [0, *range(n - 1, 0, -1)])
+    assert back > 0

@@ -422,12 +422,17 @@ def _covered_state(prob: _Problem, state: _State, p: int, leg: int, n_legs: int,
 
 
 def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
-    """Random segment reversal or double bridge, then re-optimize around the junctions."""
+    """Random segment reversal, double bridge or block move (``settings.block_kick``,
+    closed tours without a fixed start), then re-optimize around the junctions."""
     n = state.order.shape[0]
     new = state.copy()
     if n < 4:
         return new
-    if rng.random() < 0.5:
+    kinds = 3 if prob.settings.block_kick and prob.closed and prob.start is None else 2
+    kind = int(rng.integers(kinds))
+    if kind == 2:
+        new, touched = _block_kick(prob, state, rng)
+    elif kind == 0:
         i, j = sorted(rng.choice(n, size=2, replace=False).tolist())
         new.order[i:j + 1] = state.order[i:j + 1][::-1]
         new.phi[i:j + 1] = state.phi[i:j + 1][::-1]
@@ -443,6 +448,43 @@ def _perturb(prob: _Problem, state: _State, rng: np.random.Generator) -> _State:
     for window in (math.pi / 8, math.pi / 24):
         new = _local_reopt(prob, new, affected, window, 5)
     return new
+
+
+def _block_kick(prob: _Problem, state: _State,
+                rng: np.random.Generator) -> tuple[_State, list[int]]:
+    """Closed tours without a fixed start: move a random block of 2 to n / 4 consecutive
+    visits (either way round, headings flipped when reversed) to one of the three slots
+    where the centres' detour is smallest (at random).
+
+    A stretch of tour that visits a cluster from the wrong side cannot be moved by
+    single-region or-opt (its other visits still hold the legs in place); moving the
+    block as a whole can.
+    """
+    n = state.order.shape[0]
+    size = int(rng.integers(2, max(3, n // 4 + 1)))
+    i = int(rng.integers(n))
+    idx = (i + np.arange(size)) % n
+    rest = (i + size + np.arange(n - size)) % n
+    c = prob.centers[state.order]
+    a, b = c[rest], c[np.roll(rest, -1)]  # slot k: between rest[k] and rest[k + 1]
+    head, tail = c[idx[0]], c[idx[-1]]
+    base = np.hypot(*(b - a).T)
+    fwd = np.hypot(*(head - a).T) + np.hypot(*(b - tail).T) - base
+    bwd = np.hypot(*(tail - a).T) + np.hypot(*(b - head).T) - base
+    cost = np.r_[fwd, bwd]
+    cost[[a.shape[0] - 1, 2 * a.shape[0] - 1]] = np.inf  # the block's own slot
+    finite = np.flatnonzero(np.isfinite(cost))
+    if finite.size == 0:
+        return state.copy(), []
+    k = int(rng.choice(finite[np.argsort(cost[finite])[:3]]))
+    rev, slot = divmod(k, a.shape[0])
+    blk = idx[::-1] if rev else idx
+    seq = np.r_[rest[:slot + 1], blk, rest[slot + 1:]]
+    new = _State(state.order[seq].copy(), state.phi[seq].copy(), state.theta[seq].copy(), math.inf)
+    if rev:
+        new.theta[slot + 1:slot + 1 + size] = np.mod(new.theta[slot + 1:slot + 1 + size] + math.pi,
+                                                     _TWO_PI)
+    return new, [slot, slot + 1, slot + size, (slot + size + 1) % n, n - 1, 0]
 
 
 def _tables_kernels() -> Any:

@@ -106,3 +106,7 @@ class DtspnSettings:
     """... and its half-width (rad)."""
     oropt_slots: int = 8
     """Slots evaluated per moved region (smallest Euclidean detour first; 0: all)."""
+    block_kick: bool = True
+    """Closed tours without a fixed start: a third perturbation of the iterated local
+    search, a block of 2 to n / 4 consecutive visits moved to the slot of the smallest
+    detour of the centres (either way round)."""

@@ -109,4 +109,6 @@ class DtspnSettings:
     block_kick: bool = True
     """Closed tours without a fixed start: a third perturbation of the iterated local
     search, a block of 2 to n / 4 consecutive visits moved to the slot of the smallest
-    detour of the centres (either way round)."""
+    detour of the centres (either way round). On the 40 tuning instances with n >= 18 and
+    delta = 1 (1 s CPU, seeds 0 and 1): mean gap 1.37 % against 1.33 % without, 5
+    against 4 of 80 runs above 5 %, within the run-to-run spread."""

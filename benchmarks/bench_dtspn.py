@@ -86,10 +86,13 @@ def run() -> BenchResult:
     warm = np.array([[0.0, 0.0], [3.0, 0.4], [6.0, -0.3], [9.0, 0.2], [12.0, 0.0], [6.0, 4.0]])
     solve_dtspn(warm, np.array([0.5, 0.8, 0.8, 0.6, 0.5, 0.5]), 1.0, time_limit_s=2.0,
                 rng=np.random.default_rng(SEED), clock=time.process_time)
-    # and a larger random one (every kernel of the local search, at the sizes it meets)
+    # and a larger random one (every kernel of the local search, at the sizes it meets):
+    # one full round whatever the compiling costs (a time limit alone ends the warm-up
+    # inside the starts when the numba cache is empty, and the first timed instances
+    # then compile the local search's kernels: 4-18 s of CPU each)
     warm_rng = np.random.default_rng(5)
-    solve_dtspn(warm_rng.uniform(0.0, 20.0, size=(14, 2)), np.ones(14), 1.0, time_limit_s=1.0,
-                rng=np.random.default_rng(SEED), clock=time.process_time)
+    solve_dtspn(warm_rng.uniform(0.0, 20.0, size=(14, 2)), np.ones(14), 1.0, time_limit_s=600.0,
+                max_rounds=1, rng=np.random.default_rng(SEED), clock=time.process_time)
     numbers = {int(v) for v in os.environ.get("COVIS_BENCH_DTSPN_NUMBERS", "").split(",") if v}
     if quick:
         numbers = {1}

@@ -189,9 +189,10 @@ def test_chain_translations_recovers_known_shifts() -> None:
     t_s = np.arange(6) * 4.0
     shifts = np.column_stack((0.08 - 0.01 * np.arange(6), np.full(6, -0.06),
                               0.03 + 0.005 * np.arange(6)))
-    c = chain_translations(_corner_windows(rng, shifts, None), t_s, target,
-                           prior_sigma_m=0.2, drift_sigma_m=0.05)
-    np.testing.assert_allclose(c, shifts, atol=0.006)
+    fit = chain_translations(_corner_windows(rng, shifts, None), t_s, target,
+                             prior_sigma_m=0.2, drift_sigma_m=0.05)
+    np.testing.assert_allclose(fit.shifts, shifts, atol=0.006)
+    assert fit.yaw_rad == 0.0
 
 
 def test_chain_translations_holds_a_sliding_window_by_its_neighbours() -> None:
@@ -209,14 +210,14 @@ def test_chain_translations_holds_a_sliding_window_by_its_neighbours() -> None:
     w = 2.0 / (drift**2 * 4.0)
     held = shift * w / (1.0 / prior**2 + w)
     c = chain_translations(_corner_windows(rng, shifts, 2), t_s, target,
-                           prior_sigma_m=prior, drift_sigma_m=drift)
+                           prior_sigma_m=prior, drift_sigma_m=drift).shifts
     np.testing.assert_allclose(c[[0, 1, 3, 4]], shifts[[0, 1, 3, 4]], atol=0.006)
     np.testing.assert_allclose(c[2, [0, 2]], shift[[0, 2]], atol=0.006)
     assert abs(c[2, 1] - held[1]) < 0.006
     assert abs(held[1] - shift[1]) > 0.025       # the prior visibly pulls it towards 0
     holed: list[np.ndarray | None] = list(_corner_windows(rng, shifts, None))
     holed[2] = None
-    c = chain_translations(holed, t_s, target, prior_sigma_m=prior, drift_sigma_m=drift)
+    c = chain_translations(holed, t_s, target, prior_sigma_m=prior, drift_sigma_m=drift).shifts
     np.testing.assert_allclose(c[2], held, atol=0.006)
 
 
@@ -234,9 +235,10 @@ def test_chain_translations_common_offset_reaches_the_sliding_windows() -> None:
                for i in range(5)]
     prior, bias = 0.03, 0.2
     b = shift[1] * (2 / prior**2) / (2 / prior**2 + 1 / bias**2)
-    plain = chain_translations(sources, t_s, target, prior_sigma_m=prior, drift_sigma_m=10.0)
+    plain = chain_translations(sources, t_s, target, prior_sigma_m=prior,
+                               drift_sigma_m=10.0).shifts
     offset = chain_translations(sources, t_s, target, prior_sigma_m=prior, drift_sigma_m=10.0,
-                                bias_sigma_m=bias)
+                                bias_sigma_m=bias).shifts
     for c in (plain, offset):
         np.testing.assert_allclose(c[[0, 4]], shifts[[0, 4]], atol=0.006)
         np.testing.assert_allclose(c[1:4][:, [0, 2]], shifts[1:4][:, [0, 2]], atol=0.006)
@@ -254,5 +256,48 @@ def test_chain_translations_input_checks() -> None:
     with pytest.raises(ReconstructionError, match="time order"):
         chain_translations(src, np.array([1.0, 0.0]), target, prior_sigma_m=0.1,
                            drift_sigma_m=0.1)
+    with pytest.raises(ReconstructionError, match="group labels"):
+        chain_translations(src, np.zeros(2), target, prior_sigma_m=0.1, drift_sigma_m=0.1,
+                           groups=[0])
+    with pytest.raises(ReconstructionError, match="centre"):
+        chain_translations(src, np.zeros(2), target, prior_sigma_m=0.1, drift_sigma_m=0.1,
+                           yaw_sigma_rad=0.01)
+    # time order is per group: two groups may interleave
+    chain_translations(src, np.array([1.0, 0.0]), target, prior_sigma_m=0.1,
+                       drift_sigma_m=0.1, groups=[0, 1])
     assert chain_translations([], np.zeros(0), target, prior_sigma_m=0.1,
-                              drift_sigma_m=0.1).shape == (0, 3)
+                              drift_sigma_m=0.1).shifts.shape == (0, 3)
+
+
+
+def test_chain_translations_common_yaw_reaches_a_sliding_window() -> None:
+    """Four room corners 6 m from the origin at bearings 0, 90, 180 and 270 degrees, each
+    window displaced by the translation a yaw psi of its frame about the origin gives
+    at its centre (psi e_z x centre, small angle), in three groups (sensors). The
+    windows at 90-270 degrees see their whole corner; the one at 0 degrees (its own
+    group) sees only the floor and the wall facing +x, so the yaw's shift there (along
+    y) is not in its own data. With the common yaw the corners fix psi and the sliding
+    window gets its 6 cm along y; without, its y stays at the prior's 0."""
+    rng = np.random.default_rng(15)
+    psi, R = 0.01, 6.0
+    bearings = np.radians([90.0, 180.0, 270.0, 0.0])
+    centres = np.column_stack((R * np.cos(bearings), R * np.sin(bearings), np.zeros(4)))
+    place = centres - np.array([2.0, 2.0, 0.0])       # the corner sample's centre at (2, 2)
+    target = RegistrationTarget(np.vstack([_room_corner(rng, 40000) + o for o in place]), 0.05)
+    J = np.column_stack((-centres[:, 1], centres[:, 0], np.zeros(4)))
+    sources = []
+    for k, o in enumerate(place):
+        pts = _room_corner(rng, 5000)
+        if k == 3:
+            pts = pts[((pts[:, 2] < 0.01) | (pts[:, 0] < 0.01)) & (pts[:, 1] > 0.4)]
+        sources.append(pts + o - psi * J[k])
+    t_s, groups = np.array([0.0, 4.0, 0.0, 0.0]), [0, 0, 1, 2]
+    kw = dict(prior_sigma_m=0.03, drift_sigma_m=0.01, bias_sigma_m=0.1, groups=groups)
+    fit = chain_translations(sources, t_s, target, yaw_sigma_rad=0.02, centres_xyz=centres,
+                             **kw)  # type: ignore[arg-type]
+    assert abs(fit.yaw_rad - psi) < 0.001
+    np.testing.assert_allclose(fit.shifts, psi * J, atol=0.006)
+    plain = chain_translations(sources, t_s, target, **kw)  # type: ignore[arg-type]
+    np.testing.assert_allclose(plain.shifts[:3], psi * J[:3], atol=0.006)
+    assert abs(plain.shifts[3, 1]) < 0.01 and abs(psi * J[3, 1] - plain.shifts[3, 1]) > 0.05
+    assert plain.yaw_rad == 0.0

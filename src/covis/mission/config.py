@@ -261,6 +261,14 @@ class MissionConfig(_Frozen):
     """... and of their random walk between consecutive windows, per sqrt(second)."""
     refine_pairs_per_sample: float = Field(default=10.0, gt=0.0)
     """... point-to-plane pairs counted as one independent sample."""
-    refine_gates_m: tuple[float, ...] = Field(default=(0.3, 0.2, 0.1), min_length=1)
-    """... the pair gates of the successive solves (the pairs found again each time)."""
+    refine_gates_m: tuple[float, ...] = Field(default=(0.3,) * 4 + (0.2,) * 4, min_length=1)
+    """... the pair gates of the successive solves (the pairs found again each time; the
+    Huber weights hold a window's correction to a fraction of the error per solve, so it
+    takes several: default scene, seeds 0-4, alignment 4.9 / 8.0 / 5.6 / 4.1 / 3.4 cm
+    against 4.9 / 8.9 / 6.2 / 4.5 / 3.6 cm with 0.3 / 0.2 / 0.1, without the common
+    yaw)."""
+    refine_common_yaw_sigma_rad: float | None = Field(default=math.radians(1.0), gt=0.0)
+    """... and the prior sigma of the common frame's yaw error about its origin, found
+    with them (the lidar orientation's error, under a degree: 5-10 cm at the MAVs' 4-8 m
+    from the origin UGV); None: not refined."""
     fusion: FusionConfig = Field(default_factory=FusionConfig)

@@ -68,6 +68,8 @@ class DepthMerge:
     frames: list[FrameRecord] = field(default_factory=list)
     merged: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     refined: int = 0
+    common_yaw_rad: float = 0.0
+    """The common frame's yaw error the refinement found (rad; 0 without it)."""
     T_body_cam: np.ndarray = field(init=False)
     """The team's shared mount (``team.camera``), for MAVs without their own."""
 
@@ -110,11 +112,15 @@ class DepthMerge:
         frame's orientation) changes only with the VIO's slow yaw drift, while one
         window's registration finds it to a few tenths of a degree: each window gets
         the median yaw of the registrations within ``refine_yaw_window_s``. The
-        translations of all windows of the MAV are then found together
+        translations of all windows of all MAVs are then found together
         (:func:`covis.reconstruction.chain_translations`): each window's point-to-plane
-        fit to the UGV cloud, a prior of the localization error's size and a random walk
-        between consecutive windows, so a window whose surfaces leave a direction free
-        (a ground plane and one wall) or that sees too little is held by its neighbours.
+        fit to the UGV cloud, a prior of the localization error's size about a per-MAV
+        offset and a random walk between a MAV's consecutive windows, so a window whose
+        surfaces leave a direction free (a ground plane and one wall) or that sees too
+        little is held by its neighbours; and the common frame's own yaw error about
+        the origin (``refine_common_yaw_sigma_rad``), which moves every window across
+        its bearing from the origin UGV by its distance times the error: the windows
+        that constrain that direction fix it for all.
         """
         cfg = self.config
         frames = list(self.frames)
@@ -122,13 +128,15 @@ class DepthMerge:
             # The UGV cloud prepared once (voxels, k-d tree, normals, GICP covariances)
             # for every window's registrations.
             target = RegistrationTarget(ugv_cloud, cfg.merge_voxel_m)
-            out: list[FrameRecord] = []
-            for mav in self.team.mav_ids:
+            windows: list[list[FrameRecord]] = []
+            groups: list[int] = []
+            for g, mav in enumerate(self.team.mav_ids):
                 mine = sorted((f for f in frames if f.mav == mav), key=lambda f: f.t_ns)
-                windows = [mine[k : k + cfg.refine_window_frames]
-                           for k in range(0, len(mine), cfg.refine_window_frames)]
-                out += self._refine_windows(windows, target)
-            frames = sorted(out, key=lambda f: (f.t_ns, f.mav))
+                windows += [mine[k : k + cfg.refine_window_frames]
+                            for k in range(0, len(mine), cfg.refine_window_frames)]
+                groups += [g] * (len(windows) - len(groups))
+            frames = sorted(self._refine_windows(windows, groups, target),
+                            key=lambda f: (f.t_ns, f.mav))
             self.refined = sum(
                 f.T_world_cam_refined is not None
                 and not np.array_equal(f.T_world_cam_refined, f.T_world_cam_est) for f in frames
@@ -140,12 +148,13 @@ class DepthMerge:
             clouds.append((f.points_cam, T))
         self.merged = merge_clouds(clouds, cfg.merge_voxel_m)
 
-    def _refine_windows(self, windows: list[list[FrameRecord]], target: RegistrationTarget
-                        ) -> list[FrameRecord]:
-        """One MAV's frames (in windows, time order) with their refined poses."""
+    def _refine_windows(self, windows: list[list[FrameRecord]], groups: list[int],
+                        target: RegistrationTarget) -> list[FrameRecord]:
+        """The frames of every window (each MAV's in time order, ``groups`` its index)
+        with their refined poses."""
         cfg = self.config
-        # 1. The heading: the median yaw of the window registrations nearby, applied
-        #    about each window's mean camera position.
+        # 1. The heading: per MAV, the median yaw of the window registrations nearby,
+        #    applied about each window's mean camera position.
         mid2 = np.array(_window_mid2_ns(windows), dtype=np.int64)
         yaws = np.full(len(windows), np.nan)
         if cfg.refine_yaw:
@@ -153,23 +162,30 @@ class DepthMerge:
                 pair = self._window_clouds(w, target)
                 if pair is not None:
                     yaws[i] = self._window_yaw(*pair)
-        T_yaw = [_yaw_about(y, _window_centre(w)) for y, w in
-                 zip(_yaw_medians(yaws, mid2, cfg.refine_yaw_window_s), windows, strict=True)]
-        # 2. The translations of all windows together.
+        grp = np.asarray(groups, dtype=np.int64)
+        yaw_of = np.zeros(len(windows))
+        for g in np.unique(grp):
+            ix = np.flatnonzero(grp == g)
+            yaw_of[ix] = _yaw_medians(yaws[ix], mid2[ix], cfg.refine_yaw_window_s)
+        centres = np.array([_window_centre(w) for w in windows]).reshape(-1, 3)
+        T_yaw = [_yaw_about(y, c) for y, c in zip(yaw_of, centres, strict=True)]
+        # 2. The translations of all windows together, with the common frame's yaw.
         sources: list[np.ndarray | None] = []
         for w, Ty in zip(windows, T_yaw, strict=True):
             pts = voxel_downsample(np.concatenate(
                 [transform_points(Ty @ f.T_world_cam_est, f.points_cam) for f in w]),
                 cfg.refine_source_voxel_m or cfg.merge_voxel_m)
             sources.append(pts if pts.shape[0] >= 50 else None)
-        t_s = (mid2 - mid2[0]) * 0.5e-9 if len(windows) else np.zeros(0)
-        shifts = chain_translations(
+        t0 = {g: int(mid2[np.flatnonzero(grp == g)[0]]) for g in set(groups)}
+        t_s = np.array([(m2 - t0[g]) * 0.5e-9 for m2, g in zip(mid2, groups, strict=True)])
+        fit = chain_translations(
             sources, t_s, target, prior_sigma_m=cfg.refine_prior_sigma_m,
             drift_sigma_m=cfg.refine_drift_sigma_m, bias_sigma_m=cfg.refine_bias_sigma_m,
-            gates_m=cfg.refine_gates_m,
-            pairs_per_sample=cfg.refine_pairs_per_sample)
+            groups=groups, yaw_sigma_rad=cfg.refine_common_yaw_sigma_rad, centres_xyz=centres,
+            gates_m=cfg.refine_gates_m, pairs_per_sample=cfg.refine_pairs_per_sample)
+        self.common_yaw_rad = fit.yaw_rad
         out: list[FrameRecord] = []
-        for w, Ty, c in zip(windows, T_yaw, shifts, strict=True):
+        for w, Ty, c in zip(windows, T_yaw, fit.shifts, strict=True):
             dT = Ty.copy()
             dT[:3, 3] += c
             out += [replace(f, T_world_cam_refined=dT @ f.T_world_cam_est) for f in w]

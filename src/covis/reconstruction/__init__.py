@@ -21,6 +21,7 @@ from covis.reconstruction.geometry import (
     voxel_downsample,
 )
 from covis.reconstruction.merge import (
+    ChainFit,
     Refinement,
     RegistrationResult,
     RegistrationTarget,
@@ -50,6 +51,7 @@ from covis.reconstruction.visibility import (
 )
 
 __all__ = [
+    "ChainFit",
     "ElevationMap",
     "Neighborhood",
     "ObstacleBox",

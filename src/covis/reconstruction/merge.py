@@ -7,10 +7,11 @@ which maps source points into the target frame.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -28,6 +29,7 @@ from covis.reconstruction.geometry import (
 )
 
 __all__ = [
+    "ChainFit",
     "Refinement",
     "RegistrationResult",
     "RegistrationTarget",
@@ -475,6 +477,16 @@ def blind_spot_coverage(
     return float(np.mean(hits >= min_points))
 
 
+class ChainFit(NamedTuple):
+    """What :func:`chain_translations` found: each source's translation and the common yaw."""
+
+    shifts: np.ndarray
+    """(n, 3): each source's translation correction, the common yaw's part included."""
+    yaw_rad: float
+    """The common yaw about the vertical through the target frame's origin (0 without
+    ``yaw_sigma_rad``)."""
+
+
 def chain_translations(
     sources: Sequence[np.ndarray | None],
     t_s: np.ndarray,
@@ -483,33 +495,46 @@ def chain_translations(
     prior_sigma_m: float,
     drift_sigma_m: float,
     bias_sigma_m: float | None = None,
+    groups: Sequence[int] | None = None,
+    yaw_sigma_rad: float | None = None,
+    centres_xyz: np.ndarray | None = None,
     gates_m: Sequence[float] = (0.3, 0.2, 0.1),
     pairs_per_sample: float = 10.0,
     residual_floor_m: float = 0.01,
     huber_sigmas: float = 1.5,
     min_pairs: int = 30,
     min_direction_pairs: float = 50.0,
-) -> np.ndarray:
-    """Translation corrections (n, 3) of a time series of point clouds of one sensor
-    (windows of frames placed with its estimated poses), registered onto ``target``
-    jointly.
+) -> ChainFit:
+    """Translation corrections of time series of point clouds (windows of frames placed
+    with a sensor's estimated poses; one series per sensor, ``groups``), registered onto
+    ``target`` jointly.
 
-    The corrections ``c_i`` minimise, together:
+    Each source's correction is ``s_i = c_i + psi (e_z x centre_i)``: its own ``c_i`` and,
+    with ``yaw_sigma_rad``, the translation at its centre (``centres_xyz``, e.g. the
+    window's mean camera position) of a yaw ``psi`` common to every source about the
+    vertical through the target frame's origin: the frame the sources were placed in
+    turned against the target's (a common frame whose orientation is off by ``psi``
+    moves a window at distance r by ``psi r`` across its bearing; each source's own
+    rotation about its centre is left to the caller). The unknowns minimise, together:
 
-    - the point-to-plane cost of every window's points against the target's surfaces
-      (``sum (n.(p + c_i - q))^2 / s_i^2``: nearest target point within the gate, its
-      PCA normal, Huber weights at ``huber_sigmas`` robust residual sigmas ``s_i``,
+    - the point-to-plane cost of every source's points against the target's surfaces
+      (``sum (n.(p + s_i - q))^2 / s^2``: nearest target point within the gate, its
+      PCA normal, Huber weights at ``huber_sigmas`` robust residual sigmas ``s``,
       at least ``residual_floor_m``), divided by ``pairs_per_sample`` (neighbouring
       points' errors are not independent), in the directions with at least
       ``min_direction_pairs`` effective pairs (``sum w n n^T``; along a surface the
       noise of its normals gives a few, which only hold the window where it is);
     - a prior of sigma ``prior_sigma_m`` on each ``c_i`` about zero, or, with
-      ``bias_sigma_m``, about a common offset ``b`` of all windows (itself of prior
-      sigma ``bias_sigma_m`` about zero): a pose error that is mostly a slowly varying
-      bias is then found in a direction one window leaves free from the windows that
-      constrain it;
-    - a random walk between consecutive windows, ``c_{i+1} - c_i`` of sigma
-      ``drift_sigma_m * sqrt(dt / 1 s)`` (how fast the pose error changes).
+      ``bias_sigma_m``, about a common offset ``b_g`` of the sources of its group
+      (itself of prior sigma ``bias_sigma_m`` about zero): a pose error that is mostly
+      a slowly varying bias is then found in a direction one window leaves free from
+      the windows that constrain it;
+    - a random walk between consecutive sources of a group, ``c_{i+1} - c_i`` of sigma
+      ``drift_sigma_m * sqrt(dt / 1 s)`` (how fast the pose error changes);
+    - a prior of sigma ``yaw_sigma_rad`` on ``psi`` about zero. The data fix ``psi``
+      only through windows that constrain the direction across their bearing; where
+      none does, the prior holds it at zero (and ``b_g`` takes what a common offset
+      explains as well).
 
     A window constrains only the directions its surfaces do (a ground plane and one wall
     leave the slide along them to the prior and the neighbours), and a window with too
@@ -517,54 +542,93 @@ def chain_translations(
     neighbours. The cost is quadratic once the pairs are chosen: it is solved exactly,
     the pairs are found again at the new placement, once per gate of ``gates_m``
     (shrinking gates drop the far pairs of the first guess). ``t_s``: each source's
-    time (s), increasing.
+    time (s), increasing within each group (``groups``: one integer label per source;
+    None: one group).
     """
     n = len(sources)
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     if t.shape[0] != n:
         raise ReconstructionError(f"{n} sources but {t.shape[0]} times")
-    if n and not bool(np.all(np.diff(t) >= 0.0)):
-        raise ReconstructionError("chain_translations needs the sources in time order")
+    grp = np.zeros(n, dtype=np.int64) if groups is None else np.asarray(groups).reshape(-1)
+    if grp.shape[0] != n:
+        raise ReconstructionError(f"{n} sources but {grp.shape[0]} group labels")
+    labels, gi = np.unique(grp, return_inverse=True)
+    order = [np.flatnonzero(gi == k) for k in range(labels.shape[0])]
+    if any(not bool(np.all(np.diff(t[ix]) >= 0.0)) for ix in order):
+        raise ReconstructionError("chain_translations needs each group's sources in time order")
     if not (prior_sigma_m > 0 and drift_sigma_m > 0 and pairs_per_sample > 0):
         raise ReconstructionError("chain_translations needs positive sigmas and pair weight")
     if bias_sigma_m is not None and not bias_sigma_m > 0:
         raise ReconstructionError("chain_translations needs a positive bias_sigma_m")
+    if yaw_sigma_rad is not None and not yaw_sigma_rad > 0:
+        raise ReconstructionError("chain_translations needs a positive yaw_sigma_rad")
+    J = np.zeros((n, 3))        # d s_i / d psi
+    if yaw_sigma_rad is not None:
+        if centres_xyz is None or np.shape(centres_xyz) != (n, 3):
+            raise ReconstructionError("chain_translations needs one centre per source "
+                                      "with yaw_sigma_rad")
+        C = np.asarray(centres_xyz, dtype=np.float64)
+        J[:, 0], J[:, 1] = -C[:, 1], C[:, 0]
     if n == 0:
-        return np.zeros((0, 3))
-    # The fixed part: priors and random walk (3n unknowns, then b's 3; stored dense).
-    m = n + (bias_sigma_m is not None)
-    c = np.zeros((m, 3))
-    H0 = np.zeros((3 * m, 3 * m))
-    H0[: 3 * n, : 3 * n] = np.eye(3 * n) / prior_sigma_m**2
-    if bias_sigma_m is not None:      # the prior on c_i - b, and b's own
-        wp = 1.0 / prior_sigma_m**2
-        for i in range(n):
-            a, b = slice(3 * i, 3 * i + 3), slice(3 * n, 3 * n + 3)
-            H0[a, b] -= wp * np.eye(3)
-            H0[b, a] -= wp * np.eye(3)
-            H0[b, b] += wp * np.eye(3)
-        H0[3 * n :, 3 * n :] += np.eye(3) / bias_sigma_m**2
-    for i in range(n - 1):
-        w = 1.0 / (drift_sigma_m**2 * max(float(t[i + 1] - t[i]), 1e-3))
-        a, b = slice(3 * i, 3 * i + 3), slice(3 * i + 3, 3 * i + 6)
-        H0[a, a] += w * np.eye(3)
-        H0[b, b] += w * np.eye(3)
-        H0[a, b] -= w * np.eye(3)
-        H0[b, a] -= w * np.eye(3)
+        return ChainFit(np.zeros((0, 3)), 0.0)
+    # The unknowns: c_i (3n), then the groups' b (3 each), then psi; the fixed part of
+    # the cost (priors, random walks) stored dense.
+    n_b = labels.shape[0] if bias_sigma_m is not None else 0
+    i_psi = 3 * (n + n_b)
+    m = i_psi + (yaw_sigma_rad is not None)
+    x = np.zeros(m)
+    H0 = np.zeros((m, m))
+    eye = np.eye(3)
+    wp = 1.0 / prior_sigma_m**2
+    for i in range(n):
+        a = slice(3 * i, 3 * i + 3)
+        H0[a, a] += wp * eye
+        if bias_sigma_m is not None:     # the prior on c_i - b_g
+            b = slice(3 * (n + gi[i]), 3 * (n + gi[i]) + 3)
+            H0[a, b] -= wp * eye
+            H0[b, a] -= wp * eye
+            H0[b, b] += wp * eye
+    wb = 0.0 if bias_sigma_m is None else 1.0 / bias_sigma_m**2
+    for k in range(n_b):
+        b = slice(3 * (n + k), 3 * (n + k) + 3)
+        H0[b, b] += wb * eye
+    for ix in order:
+        for i, j in itertools.pairwise(ix.tolist()):
+            w = 1.0 / (drift_sigma_m**2 * max(float(t[j] - t[i]), 1e-3))
+            a, b = slice(3 * i, 3 * i + 3), slice(3 * j, 3 * j + 3)
+            H0[a, a] += w * eye
+            H0[b, b] += w * eye
+            H0[a, b] -= w * eye
+            H0[b, a] -= w * eye
+    if yaw_sigma_rad is not None:
+        H0[i_psi, i_psi] += 1.0 / yaw_sigma_rad**2
     pts = [None if s is None else as_points(s, "source") for s in sources]
+
+    def shifts() -> np.ndarray:
+        s = x[: 3 * n].reshape(n, 3).copy()
+        return s + J * x[i_psi] if yaw_sigma_rad is not None else s
+
     for gate in gates_m:
-        H, g = H0.copy(), np.zeros(3 * m)
+        H, g = H0.copy(), np.zeros(m)
+        s_now = shifts()
         for i, P in enumerate(pts):
             if P is None:
                 continue
-            A, rhs = _point_to_plane_normal_equations(P + c[i], target, gate, huber_sigmas,
+            A, rhs = _point_to_plane_normal_equations(P + s_now[i], target, gate, huber_sigmas,
                                                       residual_floor_m, min_pairs,
                                                       min_direction_pairs)
-            sl = slice(3 * i, 3 * i + 3)
-            H[sl, sl] += A / pairs_per_sample
-            g[sl] += (A @ c[i] - rhs) / pairs_per_sample
-        c = np.asarray(np.linalg.solve(H, g), dtype=np.float64).reshape(m, 3)
-    return c[:n]
+            A, r = A / pairs_per_sample, (A @ s_now[i] - rhs) / pairs_per_sample
+            a = slice(3 * i, 3 * i + 3)
+            H[a, a] += A
+            g[a] += r
+            if yaw_sigma_rad is not None:   # s_i = c_i + psi J_i
+                AJ = A @ J[i]
+                H[a, i_psi] += AJ
+                H[i_psi, a] += AJ
+                H[i_psi, i_psi] += J[i] @ AJ
+                g[i_psi] += J[i] @ r
+        x = np.asarray(np.linalg.solve(H, g), dtype=np.float64)
+    return ChainFit(shifts(), float(x[i_psi]) if yaw_sigma_rad is not None else 0.0)
 
 
 def _point_to_plane_normal_equations(

@@ -1,7 +1,8 @@
 """Planning with neighbourhoods all around the team (issue 11) against the unconstrained baseline.
 
 Protocol: 200 seeded scenarios (seed s = 0..199; ``COVIS_BENCH_QUICK=1``: the first 10;
-``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1, without the timing cases, so that a
+``COVIS_BENCH_ALLROUND_SEEDS=a:b``: seeds a..b-1, or ``=s1,s2,...``: those seeds,
+without the timing cases, so that a
 long run can be made in parts, e.g. two processes on 0:100 and 100:200 with their own
 ``COVIS_BENCH_OUT``; ``COVIS_BENCH_ALLROUND_ROWS=FILE`` appends each row to FILE as one
 JSON line when its seed is done, so an interrupted part keeps what it finished, and
@@ -45,12 +46,14 @@ N_SCENARIOS = 200
 N_QUICK = 10
 
 
-def _seeds() -> range:
+def _seeds() -> list[int]:
     spec = os.environ.get("COVIS_BENCH_ALLROUND_SEEDS")
-    if spec:
+    if spec and ":" in spec:
         a, b = (int(x) for x in spec.split(":"))
-        return range(a, b)
-    return range(N_QUICK if os.environ.get("COVIS_BENCH_QUICK") else N_SCENARIOS)
+        return list(range(a, b))
+    if spec:
+        return [int(x) for x in spec.split(",")]
+    return list(range(N_QUICK if os.environ.get("COVIS_BENCH_QUICK") else N_SCENARIOS))
 
 
 def run_one(seed: int) -> dict[str, object]:
@@ -80,15 +83,19 @@ def run_one(seed: int) -> dict[str, object]:
 
 def warm_up() -> None:
     """Load the compiled kernels (numba import, cache load or compilation) outside the
-    timed regions: a tiny joint timing, a Dubins length, an altitude profile, a
+    timed regions: a tiny joint timing, a Dubins length, an altitude table and profile, a
     braking pass and small DTSPN tours (open from a start and closed: a fresh checkout
     has no kernel cache, and compiling them inside the timed region cost 4x)."""
     from covis.planning.dtspn import solve_dtspn
     from covis.planning.dubins import dubins_lengths
     from covis.planning.paths import altitude_profile
     from covis.planning.timing import PathProfile, admissible_speed, advance_jointly
+    from covis.planning.visibility import altitude_table
 
     dubins_lengths(np.zeros(3), np.ones(3), 0.5)
+    altitude_table(np.array([0.0, 0.0, 0.4]), np.ones((2, 2)), np.linspace(0.5, 4.0, 8),
+                   np.zeros((1, 3)) + 3.0, np.zeros((1, 3)) + 3.5, half_fov_v_rad=0.2,
+                   clearance_m=0.25, los_margin_m=0.1)
     s = np.linspace(0.0, 1.0, 101)
     altitude_profile(s, np.full_like(s, 0.5), np.full_like(s, 1.5), 1.0)
     admissible_speed(s, np.ones_like(s), decel_m_s2=0.2)

@@ -1,6 +1,7 @@
 """The compiled loops of ``covis.planning._paths_jit`` against the plain-Python loops
 they replaced: the slope-limited pass (additions and comparisons only) bit for bit, the
-braking pass to rounding (the compiler may fuse its multiply-add)."""
+braking pass to rounding (the compiler may fuse its multiply-add), the altitude table
+against its vectorized reference (the same booleans)."""
 
 from __future__ import annotations
 
@@ -69,3 +70,27 @@ def test_braking_pass_equals_the_python_loop_and_the_closed_form() -> None:
     out = admissible_speed(s, v, decel_m_s2=0.5)
     assert np.allclose(out, np.sqrt(2.0 * 0.5 * (2.0 - s)), atol=1e-12)
     assert math.isclose(float(out[0]), math.sqrt(2.0), rel_tol=1e-12)
+
+
+def test_altitude_table_kernel_matches_the_vectorized_reference() -> None:
+    from covis.planning.visibility import altitude_table, altitude_table_numpy
+
+    rng = np.random.default_rng(7)
+    z = np.arange(0.5, 4.0 + 1e-9, 0.05)
+    for n_boxes in (0, 1, 6):
+        r, a = rng.uniform(2.0, 7.0, n_boxes), rng.uniform(-math.pi, math.pi, n_boxes)
+        c = np.column_stack([r * np.cos(a), r * np.sin(a)])  # clear of the lidar
+        w = rng.uniform(0.3, 1.5, (n_boxes, 2))
+        lo = np.column_stack([c - w / 2, np.zeros(n_boxes)])
+        hi = np.column_stack([c + w / 2, rng.uniform(0.3, 2.0, n_boxes)])
+        xy = rng.uniform(-9.0, 9.0, (3000, 2))
+        xy[:50, 0] = 0.0  # sight lines parallel to an axis (the slabs' zero-direction case)
+        xy[50:100, 1] = 0.0
+        lidar = np.array([0.0, 0.0, 0.4])
+        for fov, los in ((0.19, True), (None, True), (0.19, False)):
+            kw = {"half_fov_v_rad": fov, "clearance_m": 0.25, "los_margin_m": 0.1, "los": los}
+            fast = altitude_table(lidar, xy, z, lo, hi, **kw)
+            ref = altitude_table_numpy(lidar, xy, z, lo, hi, **kw)
+            assert np.array_equal(fast, ref)
+            if n_boxes:
+                assert fast.any() and not fast.all()  # both outcomes occur

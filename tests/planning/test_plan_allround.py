@@ -304,3 +304,62 @@ def test_free_heading_leaves_toward_the_first_region_and_is_off_by_default() -> 
         u = d / np.linalg.norm(d)
         assert float(c @ u) > 0.0 and abs(float(c[0] * u[1] - c[1] * u[0])) < nb.radius
         assert abs(math.remainder(heading - radial, 2.0 * math.pi)) > 0.1  # a different start
+
+
+def test_other_trackers_starts_are_kept_out_of_a_trackers_tube_but_not_its_own() -> None:
+    from covis.planning.prepare import _tube
+
+    rng = np.random.default_rng(5)
+    sc = allround_scenario(rng, n_ugvs=2, n_mavs=2, n_regions=12)
+    sc = sc.model_copy(update={"obstacles": ()})
+    tracker_of = np.array([0, 1])
+    plain, kept = _tube(sc, 0), _tube(sc, 0, tracker_of)
+    own, other = sc.mavs[0], sc.mavs[1]
+    gap = math.hypot(own.x - other.x, own.y - other.y)
+    radius = min(sc.planner.min_separation_m + 0.3, gap - 0.15)
+    ang = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+    ring = np.column_stack([np.cos(ang), np.sin(ang)])
+    inside = np.array([other.x, other.y]) + 0.98 * radius * ring
+    outside = np.array([other.x, other.y]) + 1.02 * radius * ring
+    assert np.all(np.isfinite(plain.bounds(inside)[0]))
+    assert np.all(np.isnan(kept.bounds(inside)[0]))  # no altitude within the keep-out
+    lo_p, hi_p = plain.bounds(outside)
+    lo_k, hi_k = kept.bounds(outside)
+    assert np.array_equal(lo_p, lo_k, equal_nan=True) and np.array_equal(hi_p, hi_k, equal_nan=True)
+    assert np.isfinite(kept.bounds(np.array([[own.x, own.y]]))[0][0])  # its own start stays
+
+
+def _line_motion(u: int, a: tuple[float, float], b: tuple[float, float]):  # type: ignore[no-untyped-def]
+    """A one-MAV tracker motion flying the straight line a -> b at 1 m/s (for the order rule)."""
+    from covis.planning.dmtspn import _TrackerMotion
+    from covis.planning.prepare import _Tracker
+    from covis.planning.timing import PathProfile
+    from covis.planning.tours import _Built
+
+    n = 101
+    xyz = np.column_stack([np.linspace(a[0], b[0], n), np.linspace(a[1], b[1], n), np.ones(n)])
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
+    prof = PathProfile(s, xyz, np.ones(n), np.zeros(n), np.ones(n), 0.2)
+    t = np.arange(0.0, s[-1] + 0.05, 0.05)
+    hist = np.minimum(t, s[-1])[:, None]
+    tracker = _Tracker(u, (u,), None, None, (), ((),))  # type: ignore[arg-type]
+    return _TrackerMotion(tracker, [_Built(prof, np.zeros(n), ())], hist, np.ones_like(hist),
+                          np.zeros(t.size))
+
+
+def test_a_tracker_whose_path_passes_anothers_start_is_ordered_after_it() -> None:
+    from covis.planning.dmtspn import _clear_of, _tracker_orders
+
+    sc = allround_scenario(np.random.default_rng(5), n_ugvs=2, n_mavs=2, n_regions=12)
+    # tracker 0 flies past tracker 1's start (0.9 m off) and ends 1.0 m from tracker 1's
+    # path; tracker 1 flies away from its start, nowhere near tracker 0's start or end
+    a = _line_motion(0, (3.0, 0.0), (10.0, 0.0))
+    b = _line_motion(1, (9.0, 0.9), (9.0, 8.0))
+    assert _tracker_orders(sc, [a, b], 1.0)[0] == (1, 0)
+    # the other way round: tracker 1 is the one passing tracker 0's start
+    assert _tracker_orders(sc, [b, a], 1.0)[0] == (0, 1)
+    # at t = 0 the two MAVs are 6.06 m apart; tracker 0 reaches (9, 0) at 6 s while
+    # tracker 1 is 6 m up its line: they never come within 1 m, so no re-timing is needed
+    assert _clear_of([a, b], [], 1.0)
+    late = _line_motion(1, (9.0, 8.0), (9.6, 0.6))  # ends 0.72 m from where tracker 0 hovers
+    assert not _clear_of([a, late], [], 1.0)

@@ -101,6 +101,7 @@ class _TrackerMotion:
     s: np.ndarray        # (T, K)
     v: np.ndarray        # (T, K)
     yaw: np.ndarray      # (T,) tracker yaw
+    choice: tuple[str, _Cand, int] | None = None  # the candidate timed (name, tours, sign)
 
 
 CLOSED_DTSPN = "dtspn+return"
@@ -135,21 +136,24 @@ def _fallback(name: str) -> bool:
     return name.endswith(("+return", "+tail")) or name.startswith("follow-")
 
 
-def _faster(best: _TrackerMotion | None, tr: _Tracker, name: str, built: list[_Built],
-            s_m: np.ndarray, v_m_s: np.ndarray, ugv: UgvStart, dt_s: float, constrained: bool,
-            hold: int) -> _TrackerMotion:
+def _faster(best: _TrackerMotion | None, tr: _Tracker, choice: tuple[str, _Cand, int],
+            built: list[_Built], s_m: np.ndarray, v_m_s: np.ndarray, ugv: UgvStart, dt_s: float,
+            constrained: bool, hold: int) -> _TrackerMotion:
     """The candidate just timed (its tracker yaw computed) if it is faster than ``best``,
     else ``best`` (a tie keeps ``best``)."""
-    log.debug("tracker %s candidate %s: %.2f s", ugv.id, name, s_m.shape[0] * dt_s)
+    log.debug("tracker %s candidate %s: %.2f s", ugv.id, choice[0], s_m.shape[0] * dt_s)
     if best is not None and s_m.shape[0] >= best.s.shape[0]:
         return best
     yaw = _tracker_yaw(s_m, built, ugv.yaw, ugv.max_yaw_rate_rad_s, dt_s, constrained, hold)
-    return _TrackerMotion(tr, built, s_m, v_m_s, yaw)
+    return _TrackerMotion(tr, built, s_m, v_m_s, yaw, (choice[0], list(choice[1]), choice[2]))
 
 
 def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                    rng: np.random.Generator, constrained: bool, dt_s: float,
-                   occupancy: Occupancy | None = None) -> _TrackerMotion:
+                   occupancy: Occupancy | None = None,
+                   only: tuple[str, _Cand, int] | None = None) -> _TrackerMotion:
+    """The fastest candidate of the tracker that can be timed (``only``: that one
+    candidate), kept clear of ``occupancy``."""
     lim = scenario.limits
     ugv = scenario.ugvs[tr.index]
     opt = scenario.planner
@@ -159,8 +163,9 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
     errors: list[str] = []
     blamed: int | None = None  # the first region a candidate could not reach
     sep = opt.min_separation_m if constrained and opt.min_separation_m > 0 else None
-    for lb_s, name, cand, sign in _ranked(scenario, tr, _candidates(scenario, prep, tr, rng,
-                                                                     constrained)):
+    cands: list[tuple[str, _Cand | None, int]] = (
+        [only] if only is not None else _candidates(scenario, prep, tr, rng, constrained))
+    for lb_s, name, cand, sign in _ranked(scenario, tr, cands):
         if _fallback(name) and best is not None:
             break  # the fallbacks only when no other candidate can be timed
         if best is not None and lb_s >= best.s.shape[0] * dt_s:
@@ -177,8 +182,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                 errors.append(str(exc))
                 log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
                 continue
-            best = _faster(best, tr, name, g_built, g_motion.s_m, g_motion.v_m_s, ugv, dt_s,
-                           constrained, g_hold)
+            best = _faster(best, tr, (name, cand, sign), g_built, g_motion.s_m, g_motion.v_m_s,
+                           ugv, dt_s, constrained, g_hold)
             continue
         if constrained and not _may_start(scenario, tr, cand, sign, window):
             errors.append("no order in which the MAVs, one at a time, stay inside the FoV window"
@@ -260,8 +265,8 @@ def _solve_tracker(scenario: PlanningScenario, prep: _Prepared, tr: _Tracker,
                 blamed = exc.region
             log.debug("tracker %s candidate %s failed: %s", ugv.id, name, exc)
             continue
-        best = _faster(best, tr, name, built, motion.s_m, motion.v_m_s, ugv, dt_s, constrained,
-                       hold)
+        best = _faster(best, tr, (name, cand, sign), built, motion.s_m, motion.v_m_s, ugv, dt_s,
+                       constrained, hold)
     if best is None:
         message = (f"tracker {ugv.id}: cannot time its MAVs' paths within the constraints ("
                    + "; ".join(dict.fromkeys(errors)) + ")")
@@ -628,16 +633,7 @@ def _tracker_yaw(s_hist: np.ndarray, built: list[_Built], yaw0: float, max_rate:
 
 def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator,
            constrained: bool, dt_s: float) -> MissionPlan:
-    try:
-        motions = _time_trackers(scenario, prep, prep.trackers, rng, constrained, dt_s)
-    except PlanningError:
-        if len(prep.trackers) < 2 or not constrained:
-            raise
-        # trackers are timed one after the other, each keeping clear of those before:
-        # the other order may leave room where this one did not
-        log.debug("timing the trackers in the reverse order")
-        motions = _time_trackers(scenario, prep, prep.trackers[::-1], rng, constrained, dt_s)
-        motions.reverse()
+    motions = _coordinated(scenario, prep, rng, constrained, dt_s)
     t_n = max(m.s.shape[0] for m in motions)
     t = np.arange(t_n) * dt_s
     ugvs = []
@@ -670,6 +666,207 @@ def _solve(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator
     return MissionPlan(round(float(t[-1]), 9), dt_s, constrained, tuple(ugvs),
                        tuple(mavs[m] for m in range(len(scenario.mavs))), dict(prep.disks),
                        prep.skipped)
+
+
+def _coordinated(scenario: PlanningScenario, prep: _Prepared, rng: np.random.Generator,
+                 constrained: bool, dt_s: float) -> list[_TrackerMotion]:
+    """The motions of all trackers, MAVs of different trackers kept apart.
+
+    Every tracker is first planned alone (its fastest candidate, no other tracker; the
+    other trackers' MAV starts are kept out of its tube). If the MAVs of different
+    trackers then keep the separation at every instant, that is the plan. Otherwise the
+    trackers are taken in a priority order (``_tracker_orders``): a MAV that would end
+    where a later tracker's path passes gets a parking leg off every other MAV's path
+    (``_cross_parks``, its tracker re-timed alone), and each tracker starts after the
+    shortest delay that keeps its MAVs clear of the trackers before it at every instant
+    (``_delayed``; at worst it starts when they are done). Only if that fails are the
+    trackers searched one after the other against an occupancy grid of the ones before
+    (``_time_trackers``), in the default order, then reversed."""
+    sep = scenario.planner.min_separation_m
+    alone = [_solve_tracker(scenario, prep, tr, rng, constrained, dt_s) for tr in prep.trackers]
+    if not constrained or sep <= 0.0 or len(alone) < 2 or _clear_of(alone, [], sep):
+        return alone
+    for order in _tracker_orders(scenario, alone, sep)[:2]:
+        try:
+            return _in_order(scenario, prep, alone, order, rng, dt_s)
+        except PlanningError as exc:
+            log.debug("trackers in the order %s: %s", order, exc)
+    try:
+        return _time_trackers(scenario, prep, prep.trackers, rng, constrained, dt_s)
+    except PlanningError:
+        # trackers are timed one after the other, each keeping clear of those before:
+        # the other order may leave room where this one did not
+        log.debug("timing the trackers in the reverse order")
+        motions = _time_trackers(scenario, prep, prep.trackers[::-1], rng, constrained, dt_s)
+        motions.reverse()
+        return motions
+
+
+_CROSS_SLACK_M = 0.08  # sampled distance margin: two MAVs close in by <= 0.1 m per 0.05 s step
+_NEAR_M = 0.25         # margin of the order and parking tests: the occupancy's reach (its
+                       # cells) beyond the separation, less than the start keep-outs'
+_PARK_CLEAR_M = 0.4    # margin beyond the separation between a park and the other paths
+
+
+def _trajectories(mo: _TrackerMotion) -> list[np.ndarray]:
+    return [_positions(b, mo.s[:, k]) for k, b in enumerate(mo.built)]
+
+
+def _clear_of(motions: list[_TrackerMotion], fixed: list[_TrackerMotion], sep: float) -> bool:
+    """Whether every MAV of ``motions`` keeps ``sep`` (with the sampling slack) from every
+    MAV of another tracker in ``motions`` + ``fixed`` at every sample (a MAV that is done
+    hovers at its end)."""
+    groups = [(mo.tracker.index, _trajectories(mo)) for mo in motions + fixed]
+    t_n = max(p.shape[0] for _u, ps in groups for p in ps)
+
+    def pad(p: np.ndarray) -> np.ndarray:
+        return np.vstack([p, np.repeat(p[-1:], t_n - p.shape[0], axis=0)])
+
+    padded = [(u, [pad(p) for p in ps]) for u, ps in groups]
+    for a in range(len(motions)):
+        for b in range(len(padded)):
+            if b == a or (b < len(motions) and b < a) or padded[a][0] == padded[b][0]:
+                continue
+            for pa in padded[a][1]:
+                for pb in padded[b][1]:
+                    if float(np.min(np.linalg.norm(pa - pb, axis=1))) < sep + _CROSS_SLACK_M:
+                        return False
+    return True
+
+
+def _near(path: np.ndarray, pts: np.ndarray, dist: float) -> bool:
+    """Whether some point of ``pts`` (N, 3) is within ``dist`` (horizontally) of the path."""
+    d = np.linalg.norm(path[::5, None, :2] - pts[None, :, :2], axis=2)
+    return bool(d.size and float(d.min()) < dist)
+
+
+def _tracker_orders(scenario: PlanningScenario, alone: list[_TrackerMotion],
+                    sep: float) -> list[tuple[int, ...]]:
+    """Orders of the trackers (indices into ``alone``), the best first: a tracker whose
+    paths pass near another's MAV starts should come after it (the starts of the trackers
+    not yet timed are held for ever), one whose paths pass near another's MAV ends after
+    it too (an end hovers for ever; it costs a parking leg). Ties keep the default order."""
+    near = sep + _NEAR_M
+    paths = [_trajectories(mo) for mo in alone]
+    starts = [np.array([p[0] for p in ps]) for ps in paths]
+    ends = [np.array([p[-1] for p in ps]) for ps in paths]
+    n = len(alone)
+    at_start = [[a != b and any(_near(p, starts[b], near) for p in paths[a]) for b in range(n)]
+                for a in range(n)]
+    at_end = [[a != b and any(_near(p, ends[b], near) for p in paths[a]) for b in range(n)]
+              for a in range(n)]
+
+    def cost(order: tuple[int, ...]) -> int:
+        c = 0
+        for i, a in enumerate(order):
+            for b in order[i + 1:]:  # a before b
+                c += 10 * at_start[a][b] + at_end[b][a]
+        return c
+
+    return sorted(itertools.permutations(range(n)), key=cost)
+
+
+def _in_order(scenario: PlanningScenario, prep: _Prepared, alone: list[_TrackerMotion],
+              order: tuple[int, ...], rng: np.random.Generator,
+              dt_s: float) -> list[_TrackerMotion]:
+    """The trackers in ``order``: each as planned alone (with parking legs for the MAVs
+    that end in a later tracker's way, re-timed alone), started as early as it keeps
+    clear of the ones before it (``_delayed``)."""
+    sep = scenario.planner.min_separation_m
+    final: dict[int, _TrackerMotion] = {}
+    paths = {i: _trajectories(alone[i]) for i in order}
+    for n, i in enumerate(order):
+        mo = alone[i]
+        parks = _cross_parks(scenario, i, mo, paths, list(order[n + 1:]), sep)
+        if parks:
+            assert mo.choice is not None
+            name, cand, sign = mo.choice
+            cand = list(cand)
+            for q, row in parks.items():
+                cand[q] = (cand[q][0], np.vstack([cand[q][1], row[: cand[q][1].shape[1]]]))
+            try:
+                mo = _solve_tracker(scenario, prep, mo.tracker, rng, True, dt_s,
+                                    only=(name, cand, sign))
+                paths[i] = _trajectories(mo)  # the parks, for the later trackers' parks
+                log.debug("tracker %s: %d MAVs parked", scenario.ugvs[mo.tracker.index].id,
+                          len(parks))
+            except PlanningError as exc:  # keep it as it was: a delay may still do
+                log.debug("tracker %s: no parking (%s)", scenario.ugvs[mo.tracker.index].id, exc)
+        final[i] = _delayed(scenario, mo, [final[j] for j in order[:n]], sep, dt_s)
+    return [final[i] for i in range(len(alone))]
+
+
+_DELAY_STEP_S = 0.5  # resolution of the start delays tried
+
+
+def _delayed(scenario: PlanningScenario, mo: _TrackerMotion, fixed: list[_TrackerMotion],
+             sep: float, dt_s: float) -> _TrackerMotion:
+    """``mo`` started after the shortest delay (a multiple of ``_DELAY_STEP_S``; its MAVs
+    wait at their starts, its UGV at its initial yaw) with which its MAVs keep ``sep`` (with
+    the sampling slack) from every MAV of ``fixed`` at every sample; at most until the
+    last of them is done, when only their final positions are left."""
+    if not fixed:
+        return mo
+    own = _trajectories(mo)
+    others = [p for f in fixed for p in _trajectories(f)]
+    horizon = max(p.shape[0] for p in others)
+    step = max(round(_DELAY_STEP_S / dt_s), 1)
+    for delay in range(0, horizon + step, step):
+        t_n = max(horizon, delay + max(p.shape[0] for p in own))
+
+        def at(p: np.ndarray, d: int, t_n: int = t_n) -> np.ndarray:
+            return np.vstack([np.repeat(p[:1], d, axis=0), p, np.repeat(p[-1:], t_n - d - p.shape[0], axis=0)])
+
+        shifted = [at(p, delay) for p in own]
+        if all(float(np.min(np.linalg.norm(a - at(b, 0), axis=1))) >= sep + _CROSS_SLACK_M
+               for a in shifted for b in others):
+            if delay:
+                log.debug("tracker %s starts %.1f s late", scenario.ugvs[mo.tracker.index].id,
+                          delay * dt_s)
+                k = mo.s.shape[1]
+                mo = replace(mo, s=np.vstack([np.zeros((delay, k)), mo.s]),
+                             v=np.vstack([np.zeros((delay, k)), mo.v]),
+                             yaw=np.r_[np.full(delay, mo.yaw[0]), mo.yaw])
+            return mo
+    raise PlanningError(f"tracker {scenario.ugvs[mo.tracker.index].id}: no start delay keeps its "
+                        "MAVs clear of the trackers before it")
+
+
+_PARK_RADII_M = (1.2, 1.6, 2.0, 2.5, 3.0)
+
+
+def _cross_parks(scenario: PlanningScenario, i: int, mo: _TrackerMotion,
+                 paths: dict[int, list[np.ndarray]], later: list[int],
+                 sep: float) -> dict[int, np.ndarray]:
+    """Parking configurations ``(x, y, heading, -1)`` per MAV (index in its tracker) of
+    tracker ``i`` (motion ``mo``, trajectories ``paths[i]``) that ends within ``sep`` +
+    margin of the path of a MAV of a ``later`` tracker (re-timed, it may pass there at
+    any time): the nearest free point of the tracker's grid, radially out or in first,
+    then all round, 1.2-3 m from the end, clear of every other MAV's path (start
+    included) and of the parks already chosen."""
+    near = sep + _NEAR_M
+    clear = sep + _PARK_CLEAR_M
+    parks: dict[int, np.ndarray] = {}
+    ugv = scenario.ugvs[mo.tracker.index]
+    c = np.array([ugv.x, ugv.y])
+    for k, p in enumerate(paths[i]):
+        end = p[-1]
+        if not any(_near(q, end[None, :], near) for j in later for q in paths[j]):
+            continue
+        others = [q for j, ps in paths.items() for n, q in enumerate(ps) if (j, n) != (i, k)]
+        base = math.atan2(end[1] - c[1], end[0] - c[0])
+        dirs = [base, base + math.pi] + [base + a for a in np.linspace(0.0, 2.0 * math.pi, 13)[1:-1]]
+        for r, a in itertools.product(_PARK_RADII_M, dirs):
+            pt = end[:2] + r * np.array([math.cos(a), math.sin(a)])
+            if not bool(mo.tracker.grid.free_at(pt[None, :])[0]):
+                continue
+            pt3 = np.array([[pt[0], pt[1], end[2]]])
+            if any(_near(q, pt3, clear) for q in others) or any(
+                    float(np.hypot(*(pt - row[:2]))) < clear for row in parks.values()):
+                continue
+            parks[k] = np.array([pt[0], pt[1], a, -1.0])
+            break
+    return parks
 
 
 def _time_trackers(scenario: PlanningScenario, prep: _Prepared, order: tuple[_Tracker, ...],

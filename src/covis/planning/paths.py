@@ -14,11 +14,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_array
+from scipy.sparse import coo_array, csr_array
 from scipy.sparse.csgraph import dijkstra
 
 from covis.errors import PlanningError
@@ -49,13 +50,22 @@ class Tube:
     clearance_m: float
     los_margin_m: float
     min_cells: int = 3
+    keepout_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """(m, 2) centres of vertical keep-out cylinders (no altitude admissible within
+    ``keepout_r_m`` of them: the starts of other trackers' MAVs); they block no sight line."""
+    keepout_r_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def table(self, xy: np.ndarray) -> np.ndarray:
-        return altitude_table(
+        out = altitude_table(
             np.zeros(3) if self.lidar_xyz is None else self.lidar_xyz, xy, self.z_grid,
             self.box_min, self.box_max, half_fov_v_rad=self.half_fov_v_rad,
             clearance_m=self.clearance_m, los_margin_m=self.los_margin_m,
             los=self.lidar_xyz is not None)
+        if self.keepout_xy.shape[0]:
+            p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+            for c, r in zip(self.keepout_xy, self.keepout_r_m, strict=True):
+                out[np.hypot(p[:, 0] - c[0], p[:, 1] - c[1]) < r] = False
+        return out
 
     def bounds(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lowest and highest altitude of the longest admissible run (NaN where none)."""
@@ -89,24 +99,19 @@ class FreeGrid:
     def centre(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return self.origin_xy + self.cell_m * np.stack([i, j], axis=-1).astype(np.float64)
 
-    def nearest_free(self, xy: np.ndarray, max_dist_m: float) -> tuple[int, int] | None:
+    @cached_property
+    def _cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The free cells' indices and centres (computed once per grid)."""
         fi, fj = np.nonzero(self.free)
-        if fi.size == 0:
-            return None
-        c = self.centre(fi, fj)
-        d = np.hypot(c[:, 0] - xy[0], c[:, 1] - xy[1])
-        k = int(np.argmin(d))
-        return (int(fi[k]), int(fj[k])) if d[k] <= max_dist_m else None
+        return fi, fj, self.centre(fi, fj)
 
-    def detour(self, a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray | None:
-        """Shortest 8-connected path of free cells from a to b, string-pulled: (m, 2)."""
-        sa = self.nearest_free(a_xy, 3.0 * self.cell_m)
-        sb = self.nearest_free(b_xy, 3.0 * self.cell_m)
-        if sa is None or sb is None:
-            return None
+    @cached_property
+    def _graph(self) -> tuple[np.ndarray, csr_array]:
+        """Index of each free cell (-1 elsewhere) and the 8-connected graph of the free
+        cells without corner cutting (built once per grid, used by every detour)."""
+        fi, fj, _ = self._cells
         nx, ny = self.free.shape
         idx = -np.ones((nx, ny), dtype=np.int64)
-        fi, fj = np.nonzero(self.free)
         idx[fi, fj] = np.arange(fi.size)
         rows, cols, w = [], [], []
         for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
@@ -120,6 +125,24 @@ class FreeGrid:
             w.append(np.full(int(ok.sum()), float(np.hypot(di, dj))))
         graph = coo_array((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(fi.size, fi.size)).tocsr()
+        return idx, graph
+
+    def nearest_free(self, xy: np.ndarray, max_dist_m: float) -> tuple[int, int] | None:
+        fi, fj, c = self._cells
+        if fi.size == 0:
+            return None
+        d = np.hypot(c[:, 0] - xy[0], c[:, 1] - xy[1])
+        k = int(np.argmin(d))
+        return (int(fi[k]), int(fj[k])) if d[k] <= max_dist_m else None
+
+    def detour(self, a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray | None:
+        """Shortest 8-connected path of free cells from a to b, string-pulled: (m, 2)."""
+        sa = self.nearest_free(a_xy, 3.0 * self.cell_m)
+        sb = self.nearest_free(b_xy, 3.0 * self.cell_m)
+        if sa is None or sb is None:
+            return None
+        fi, fj, _ = self._cells
+        idx, graph = self._graph
         src, dst = idx[sa], idx[sb]
         dist, pred = dijkstra(graph, directed=False, indices=int(src), return_predecessors=True)
         if not np.isfinite(dist[dst]):

@@ -72,15 +72,36 @@ def _bounds(scenario: PlanningScenario) -> tuple[float, float, float, float]:
     return float(x0), float(y0), float(x1), float(y1)
 
 
-def _tube(scenario: PlanningScenario, ugv_index: int | None) -> Tube:
+_KEEPOUT_MARGIN_M = 0.3  # keep-out radius beyond the separation round other trackers' starts
+
+
+def _tube(scenario: PlanningScenario, ugv_index: int | None,
+          tracker_of: np.ndarray | None = None) -> Tube:
+    """The admissible altitudes of the MAVs of UGV ``ugv_index`` (None: the baseline's
+    clearance-only space). With ``tracker_of`` and the separation on, the starts of the
+    other trackers' MAVs are kept out (``min_separation_m`` + 0.3 m, less where one of
+    this tracker's starts is nearer): a MAV that has not left yet holds its start for
+    the trackers timed before it (``covis.planning.dmtspn._coordinated``), so their paths
+    go round it."""
     lo, hi = scenario.boxes()
     opt = scenario.planner
     if ugv_index is None:  # baseline: boxes only (it keeps its start altitude where it can)
         return Tube(None, None, lo, hi, _z_grid(scenario), opt.clearance_m, 0.0, min_cells=1)
     u = scenario.ugvs[ugv_index]
+    keep_xy, keep_r = np.zeros((0, 2)), np.zeros(0)
+    if tracker_of is not None and opt.min_separation_m > 0.0:
+        xy = np.array([[m.x, m.y] for m in scenario.mavs]).reshape(-1, 2)
+        own = xy[tracker_of == ugv_index]
+        keep_xy = xy[tracker_of != ugv_index]
+        if keep_xy.shape[0] and own.shape[0]:
+            gap = np.linalg.norm(keep_xy[:, None, :] - own[None, :, :], axis=2).min(axis=1)
+            keep_r = np.minimum(opt.min_separation_m + _KEEPOUT_MARGIN_M, gap - 0.15)
+        else:
+            keep_r = np.full(keep_xy.shape[0], opt.min_separation_m + _KEEPOUT_MARGIN_M)
     return Tube(np.array([u.x, u.y, u.lidar_height_m]),
                 scenario.fov_v_rad / 2.0 - opt.fov_margin_rad, lo, hi, _z_grid(scenario),
-                opt.clearance_m, min(0.1, max(opt.clearance_m, 0.02)))
+                opt.clearance_m, min(0.1, max(opt.clearance_m, 0.02)), keepout_xy=keep_xy,
+                keepout_r_m=keep_r)
 
 
 def _start_admissible(scenario: PlanningScenario, tube: Tube, x: float, y: float,
@@ -175,7 +196,7 @@ def _prepare(scenario: PlanningScenario, *, free_space: bool = True) -> _Prepare
         mavs = np.flatnonzero(tracker_of == u)
         if mavs.size == 0:
             continue
-        tubes[u] = _tube(scenario, u)
+        tubes[u] = _tube(scenario, u, tracker_of)
         for m_i in mavs:
             mav = scenario.mavs[int(m_i)]
             if not _start_admissible(scenario, tubes[u], mav.x, mav.y, mav.altitude_m):

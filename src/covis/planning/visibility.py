@@ -17,6 +17,7 @@ from covis.rotations import wrap_angle as _wrap_angle
 
 __all__ = [
     "altitude_table",
+    "altitude_table_numpy",
     "bearing_rad",
     "largest_run",
     "points_in_boxes",
@@ -87,15 +88,40 @@ def points_in_boxes(p: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
 
 def altitude_table(lidar_xyz: np.ndarray, xy: np.ndarray, z_grid: np.ndarray,
                    box_min: np.ndarray, box_max: np.ndarray, *, half_fov_v_rad: float | None,
-                   clearance_m: float, los_margin_m: float, los: bool = True,
-                   chunk: int = 2048) -> np.ndarray:
+                   clearance_m: float, los_margin_m: float, los: bool = True) -> np.ndarray:
     """Admissible altitudes: ``(n, nz)`` bool for points ``xy`` (n, 2) and ``z_grid`` (nz,).
 
     An altitude is admissible when the point is outside every box inflated by
     ``clearance_m``; and, with ``los``, when its elevation from the lidar is within
     ``half_fov_v_rad`` (None: no vertical-FoV test) and the segment from the lidar is
-    clear of every box inflated by ``los_margin_m``.
+    clear of every box inflated by ``los_margin_m``. The compiled loop of
+    ``covis.planning._paths_jit``; :func:`altitude_table_numpy` is its vectorized
+    reference (the tests check both give the same table).
     """
+    from covis.planning._paths_jit import altitude_table_kernel  # lazy: numba is slow to import
+
+    xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+    z = np.ascontiguousarray(np.asarray(z_grid, dtype=np.float64).reshape(-1))
+    lo = np.asarray(box_min, dtype=np.float64).reshape(-1, 3)
+    hi = np.asarray(box_max, dtype=np.float64).reshape(-1, 3)
+    o = np.ascontiguousarray(np.asarray(lidar_xyz, dtype=np.float64).reshape(3))
+    out = np.empty((xy.shape[0], z.shape[0]), dtype=bool)
+
+    def grown(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    altitude_table_kernel(o, xy, z, grown(lo - clearance_m), grown(hi + clearance_m),
+                          grown(lo - los_margin_m), grown(hi + los_margin_m),
+                          0.0 if half_fov_v_rad is None else float(half_fov_v_rad),
+                          half_fov_v_rad is not None, bool(los), out)
+    return out
+
+
+def altitude_table_numpy(lidar_xyz: np.ndarray, xy: np.ndarray, z_grid: np.ndarray,
+                         box_min: np.ndarray, box_max: np.ndarray, *,
+                         half_fov_v_rad: float | None, clearance_m: float, los_margin_m: float,
+                         los: bool = True, chunk: int = 2048) -> np.ndarray:
+    """:func:`altitude_table`, vectorized over chunks of points (the reference)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     z = np.asarray(z_grid, dtype=np.float64).reshape(-1)
     lo = np.asarray(box_min, dtype=np.float64).reshape(-1, 3)

@@ -363,3 +363,25 @@ def test_a_tracker_whose_path_passes_anothers_start_is_ordered_after_it() -> Non
     assert _clear_of([a, b], [], 1.0)
     late = _line_motion(1, (9.0, 8.0), (9.6, 0.6))  # ends 0.72 m from where tracker 0 hovers
     assert not _clear_of([a, late], [], 1.0)
+
+
+def test_trackers_whose_mavs_cross_each_others_paths_are_coordinated_and_pass_the_audit() -> None:
+    # 2 UGVs / 4 MAVs / 16 regions (family seed 0): planned alone, MAVs of the two
+    # trackers come within the separation of each other; coordinated (parks, start
+    # delays), the plan keeps them apart at every instant by the independent audit
+    from covis.planning import dmtspn
+    from covis.planning.prepare import _prepare
+
+    rng = np.random.default_rng(0)
+    sc = allround_scenario(rng, n_ugvs=2, n_mavs=4, n_regions=16)
+    state = rng.bit_generator.state
+    prep = _prepare(sc, free_space=False)
+    alone = [dmtspn._solve_tracker(sc, prep, tr, rng, True, 0.05) for tr in prep.trackers]
+    assert not dmtspn._clear_of(alone, [], sc.planner.min_separation_m)  # the case
+    rng.bit_generator.state = state
+    plan = plan_mission(sc, rng=rng)
+    audit = audit_plan(plan, sc)
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0
+    visited = sorted(v for m in plan.mavs for v in m.visits)
+    assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})

@@ -84,20 +84,28 @@ class RestartsOdometry:
         self.inner.act(output)
 
 
-def test_a_mav_whose_odometry_restarts_gets_a_new_offset_and_no_pose_meanwhile() -> None:
+def _restart_run(scn, team, mcfg, robot: str):  # type: ignore[no-untyped-def]
+    """The quick-size simulator of ``scn`` (seed 0) up to the blind spots, with ``robot``
+    killed 2 s into the scan and restarted, and the mission that runs it."""
     from covis.runs.demo import QUICK_DRIVER
+
+    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.BLIND_SPOTS})
+    streams = np.random.default_rng(0).spawn(6)
+    sim = SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1], rng_rf=streams[2],
+                    rng_lidar=streams[3], rng_cam=streams[4], driver=driver)
+    src = RestartsOdometry(sim, robot, after_s=2.0)
+    mission = Mission(team, config=mcfg, rng=streams[5], planner=_StopAtPlan())  # type: ignore[arg-type]
+    return sim, src, mission
+
+
+def test_a_mav_whose_odometry_restarts_gets_a_new_offset_and_no_pose_meanwhile() -> None:
     from covis.sim.mission_driver import mission_config_for, team_for
     from covis.sim.scenario import scenario_by_name
 
     scn = scenario_by_name("default", 0)
     team, mcfg = team_for(scn), mission_config_for(scn)
     mav, origin = team.mav_ids[0], team.origin
-    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.BLIND_SPOTS})
-    streams = np.random.default_rng(0).spawn(6)
-    sim = SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1], rng_rf=streams[2],
-                    rng_lidar=streams[3], rng_cam=streams[4], driver=driver)
-    src = RestartsOdometry(sim, mav, after_s=2.0)
-    mission = Mission(team, config=mcfg, rng=streams[5], planner=_StopAtPlan())  # type: ignore[arg-type]
+    sim, src, mission = _restart_run(scn, team, mcfg, mav)
     start_yaw = {m.id: float(m.yaw_rad) for m in scn.mavs}
     ugv_yaw = {u.id: float(u.yaw_rad) for u in scn.ugvs}[origin]
     outs: list[tuple[float, MissionOutput]] = []
@@ -173,7 +181,6 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
     the offset is known again (the localizer's copy of the old one withdrawn too: with
     it kept, it was still unknown 118 s after the restart), within twice its sigma of
     the new odometry frame's true yaw, with a pose from then on."""
-    from covis.runs.demo import QUICK_DRIVER
     from covis.sim.mission_driver import mission_config_for, team_for
     from covis.sim.scenario import SimUgv, scenario_by_name
 
@@ -184,12 +191,7 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
     ugv = "ugv1"
     leg = mcfg.calibrate_ugv_leg_m
     assert team.origin != ugv and leg != 0.0
-    driver = QUICK_DRIVER.model_copy(update={"stop_at_phase": MissionPhase.BLIND_SPOTS})
-    streams = np.random.default_rng(0).spawn(6)
-    sim = SimSource(scn, team, rng_uwb=streams[0], rng_vio=streams[1], rng_rf=streams[2],
-                    rng_lidar=streams[3], rng_cam=streams[4], driver=driver)
-    src = RestartsOdometry(sim, ugv, after_s=2.0)
-    mission = Mission(team, config=mcfg, rng=streams[5], planner=_StopAtPlan())  # type: ignore[arg-type]
+    sim, src, mission = _restart_run(scn, team, mcfg, ugv)
     half = abs(leg) / mcfg.calibrate_speed_m_s + mcfg.calibrate_settle_s   # out, or back
     half = max(half, math.hypot(*mcfg.calibrate_leg_odom_xy_m) / mcfg.calibrate_speed_m_s
                + mcfg.calibrate_settle_s)                                  # the MAVs' leg

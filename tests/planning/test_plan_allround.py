@@ -198,6 +198,17 @@ def test_a_tracker_whose_mavs_blocked_each_other_is_planned_and_passes_the_audit
     assert audit.min_separation_m >= 1.0
 
 
+def _assert_planned_and_audited(sc, rng) -> None:  # type: ignore[no-untyped-def]
+    """A plan of ``sc`` passes the independent audit, MAVs >= 1 m apart, and visits every
+    region it does not skip."""
+    plan = plan_mission(sc, rng=rng)
+    audit = audit_plan(plan, sc)
+    assert audit.ok, audit.problems
+    assert audit.min_separation_m >= 1.0
+    visited = sorted(v for m in plan.mavs for v in m.visits)
+    assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})
+
+
 def test_regions_beyond_the_fov_on_both_sides_are_planned_with_a_gather_phase() -> None:
     # the +-1 rad benchmark's seed 1: three MAVs within 0.94 rad of each other, regions
     # from -1.0 to 0.93 rad (more than the 1.51 rad window): no MAV can start its sweep
@@ -213,12 +224,7 @@ def test_regions_beyond_the_fov_on_both_sides_are_planned_with_a_gather_phase() 
     sc = random_scenario(rng, n_ugvs=n_u, n_mavs=n_m, n_regions=n_r, n_boxes=n_b)
     b = np.arctan2(sc.regions()[:, 1], sc.regions()[:, 0])
     assert np.ptp(b) > sc.fov_h_rad  # the case: regions span more than the FoV
-    plan = plan_mission(sc, rng=rng)
-    audit = audit_plan(plan, sc)
-    assert audit.ok, audit.problems
-    assert audit.min_separation_m >= 1.0
-    visited = sorted(v for m in plan.mavs for v in m.visits)
-    assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})
+    _assert_planned_and_audited(sc, rng)
 
 
 def test_regions_are_balanced_over_trackers_with_unequal_mav_counts(monkeypatch) -> None:  # type: ignore[no-untyped-def]
@@ -379,9 +385,4 @@ def test_trackers_whose_mavs_cross_each_others_paths_are_coordinated_and_pass_th
     alone = [dmtspn._solve_tracker(sc, prep, tr, rng, True, 0.05) for tr in prep.trackers]
     assert not dmtspn._clear_of(alone, [], sc.planner.min_separation_m)  # the case
     rng.bit_generator.state = state
-    plan = plan_mission(sc, rng=rng)
-    audit = audit_plan(plan, sc)
-    assert audit.ok, audit.problems
-    assert audit.min_separation_m >= 1.0
-    visited = sorted(v for m in plan.mavs for v in m.visits)
-    assert visited == sorted(set(range(len(sc.neighborhoods))) - {s.index for s in plan.skipped})
+    _assert_planned_and_audited(sc, rng)

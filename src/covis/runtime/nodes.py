@@ -50,6 +50,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from covis.errors import CovisError, InputError
+from covis.io.localize_outputs import rigidity_eigenvalue_text
 from covis.localization.types import Pose, VioSample
 from covis.mission.messages import MavCommand, MavMode, MissionOutput, MissionPhase, UgvCommand
 from covis.rotations import wxyz_to_yaw, yaw_to_wxyz
@@ -1324,7 +1325,9 @@ class TeamNode:
         summary = {"instance": self.name, "phase": out.phase.value, "state": state,
                    "n_nodes": h.n_nodes, "n_edges": h.n_edges, "connected": h.connected,
                    "rigid": h.infinitesimally_rigid,
-                   "rigidity_eigenvalue": f"{h.rigidity_eigenvalue:.6g}",
+                   # "" while none is computed (no layout yet), as rigidity.csv
+                   "rigidity_eigenvalue": rigidity_eigenvalue_text(
+                       h, out.localization.positions_xy),
                    "crlb_rmse_m": "" if h.crlb_rmse_m is None else f"{h.crlb_rmse_m:.4g}",
                    "lost": ",".join(lost), "error": self.error or "",
                    "request": ",".join(k for k, on in (("lidar", out.request.lidar),

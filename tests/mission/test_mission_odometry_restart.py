@@ -1,9 +1,9 @@
-"""A MAV, or a UGV other than the origin, whose odometry restarts at a new origin after
-the calibration (its process killed and started again): the mission drops its frame
-offset, publishes no pose for it until the offset is estimated again from its motion (it
-flies, or drives, the calibration leg in its new odometry frame meanwhile), then recovers
-the new offset. Truth (the simulator's start and restart headings) is used for evaluation
-only."""
+"""A MAV, a UGV other than the origin, or the origin UGV, whose odometry restarts at a new
+origin after the calibration (its process killed and started again): the mission drops
+its frame offset, publishes no pose for it until the offset is estimated again from its
+motion (it flies, or drives, the calibration leg in its new odometry frame meanwhile),
+then recovers the new offset. Truth (the simulator's start and restart headings) is used
+for evaluation only."""
 
 from __future__ import annotations
 
@@ -29,7 +29,10 @@ class _Planned(Exception):
 
 
 class _StopAtPlan:
-    def plan(self, *args: object, **kwargs: object) -> None:
+    scenario: dict | None = None   # type: ignore[type-arg]
+
+    def plan(self, scenario: dict, *args: object, **kwargs: object) -> None:  # type: ignore[type-arg]
+        self.scenario = scenario     # what the mission asked the planner for
         raise _Planned
 
 
@@ -243,3 +246,97 @@ def test_a_restarted_ugv_drives_the_calibration_leg_in_its_new_odometry_frame() 
           f"offset known again {known_at - t_back:.1f} s after the restart, error "
           f"{math.degrees(err):.2f} deg (sigma {math.degrees(fo.sigma_rad):.1f} deg, "
           f"{fo.n_samples} samples)")
+
+
+def test_the_origin_ugv_whose_odometry_restarts_gets_an_offset_to_the_common_frame() -> None:
+    """The origin UGV killed 2 s into the scan and started again turned by ``TURN_RAD``.
+    The common frame is its *first* odometry frame and stays so: its new odometry frame
+    has an offset to it (its heading at the restart, against its start heading), unknown
+    until its motion (the calibration leg along its new x axis) against its UWB positions
+    gives it. It used to keep the offset zero: its heading was then 157 degrees off, and
+    the scan and the plan went on with it. Truth: the offset within twice its sigma (and 8
+    degrees) of the true new frame's, the heading of its pose and of the UGV given to the
+    planner within 3 degrees of its true heading in the common frame (the world mapped
+    through its true start pose), its position there within 0.3 m; no pose meanwhile, the
+    leg driven along its heading at the restart; and the scan ends (the mission asks for
+    its plan)."""
+    from covis.rotations import wxyz_to_yaw
+    from covis.sim.mission_driver import mission_config_for, team_for
+    from covis.sim.scenario import scenario_by_name
+
+    scn = scenario_by_name("default", 0)
+    team, mcfg = team_for(scn), mission_config_for(scn)
+    origin = team.origin
+    leg = mcfg.calibrate_ugv_leg_m
+    sim, src, mission = _restart_run(scn, team, mcfg, origin)
+    start = next(u for u in scn.ugvs if u.id == origin)
+    yaw0, p0_world = float(start.yaw_rad), np.array([start.x, start.y])
+
+    def common_truth() -> tuple[np.ndarray, float]:
+        """The origin's true planar position and heading in the common frame."""
+        u = sim.robots.ugvs[origin]
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        d = np.array([u.x, u.y]) - p0_world
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]]), float(u.yaw_rad) - yaw0
+
+    outs: list[tuple[float, MissionOutput, np.ndarray, float, np.ndarray]] = []
+    planned = False
+    try:
+        for e in src.epochs():
+            out = mission.step(e)
+            src.act(out)
+            u = sim.robots.ugvs[origin]
+            outs.append((e.localization.t_s, out, *common_truth(), np.array([u.x, u.y])))
+            if src.t_back is not None and e.localization.t_s >= src.t_back + 3 * RECOVER_S:
+                break
+    except _Planned:
+        planned = True
+    assert src.t_back is not None and src.restart_yaw is not None, "the scan ended first"
+    assert src.restart_xyz is not None
+    t_back = src.t_back
+    before = [o for t, o, *_ in outs if t < t_back - DEAD_S - 0.15]
+    assert before[-1].phase is MissionPhase.UGV_SCAN and origin in before[-1].localization.poses
+    after = [(t, o, xy, yaw, w) for t, o, xy, yaw, w in outs if t >= t_back]
+    unknown = [o for _, o, *_ in after if not o.frames[origin].known]
+    assert unknown, "known at once: the restart was not taken"
+    for o in unknown:
+        assert origin not in o.localization.poses
+        assert o.frames[origin].restarts == 1
+        assert origin in frame_fields(o.frames)["frame_unknown"].split(",")
+        assert o.ugv_commands[origin].odom_x_m in (leg, 0.0)
+    assert leg in [o.ugv_commands[origin].odom_x_m for o in unknown]
+    # truth: the leg along its heading at the restart
+    heading = np.array([math.cos(src.restart_yaw), math.sin(src.restart_yaw)])
+    along = [float((w - src.restart_xyz[:2]) @ heading) for *_, w in after]
+    assert min(along) < 0.9 * leg if leg < 0 else max(along) > 0.9 * leg
+    known_at = next(t for t, o, *_ in after if o.frames[origin].known)
+    assert known_at - t_back < RECOVER_S
+    # the new offset against the truth: its heading at the restart in the common frame
+    fo = after[-1][1].frames[origin]
+    assert fo.known and fo.yaw_rad is not None and fo.source == "motion"
+    err = abs(float(wrap_angle(fo.yaw_rad - (src.restart_yaw - yaw0))))
+    assert err < min(2.0 * fo.sigma_rad, math.radians(8.0))
+    # its poses from the next epoch on (the localizer gets its odometry from then on):
+    # heading and position against the truth in the common frame
+    known = [(o, xy, yaw) for t, o, xy, yaw, _ in after if t > known_at + 1e-6]
+    assert all(origin in o.localization.poses for o, _, _ in known)
+    yaw_err = max(abs(float(wrap_angle(wxyz_to_yaw(o.localization.poses[origin]
+                                                   .orientation_wxyz) - yaw)))
+                  for o, _, yaw in known)
+    pos_err = max(float(np.linalg.norm(o.localization.poses[origin].position_xyz[:2] - xy))
+                  for o, xy, _ in known)
+    assert yaw_err < math.radians(3.0)
+    assert pos_err < 0.3
+    # the scan ended: the mission asked for its plan, the origin UGV in it where it is
+    assert planned, "the scan never ended"
+    planner = mission.planner
+    assert isinstance(planner, _StopAtPlan) and planner.scenario is not None
+    ugv = next(u for u in planner.scenario["ugvs"] if u["id"] == origin)
+    xy, yaw = common_truth()
+    assert abs(float(wrap_angle(ugv["yaw"] - yaw))) < math.radians(3.0)
+    assert float(np.hypot(ugv["x"] - xy[0], ugv["y"] - xy[1])) < 0.3
+    print(f"{origin}: offset known again {known_at - t_back:.1f} s after its restart, "
+          f"error {math.degrees(err):.2f} deg (sigma {math.degrees(fo.sigma_rad):.2f} deg); "
+          f"pose heading error at most {math.degrees(yaw_err):.2f} deg, position "
+          f"{pos_err:.3f} m; planner's heading error "
+          f"{math.degrees(float(wrap_angle(ugv['yaw'] - yaw))):.2f} deg")

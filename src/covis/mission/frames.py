@@ -49,6 +49,15 @@ own heading, the fit follows part of it; r t bounds both). t counts from
 stamps (a recording's 1.7e9 s) do not count as drift time. The origin UGV's heading drifts the same way (sigma = r t; its
 offset is zero by definition).
 
+The common frame is the origin UGV's *first* odometry frame: it stays where it is when
+that robot's odometry restarts (its process started again, :meth:`FrameOffsets.watch`).
+From then on the origin's new odometry frame has an offset to the common frame like
+any other robot's, unknown until its motion against its UWB positions (which the rest
+of the team, whose offsets are known, keeps in the common frame) gives it, by the same
+fit, without a prior (the survey was its first start's). Before the common frame is
+fixed (the first :meth:`FrameOffsets.update`, once oriented) an origin restart only
+moves the frame's definition to its new odometry frame.
+
 A robot's offset is *known* once sigma is below ``known_sigma_rad`` (latched); before
 that the mission publishes no pose for it. Only the last ``window_samples`` samples are
 kept (the VIO yaw drifts slowly, so the offset is not quite constant).
@@ -170,6 +179,8 @@ class FrameOffsets:
         self.known_sigma = float(known_sigma_rad)
         self.config = config or FrameConfig()
         self._tracks = {r: _Track() for r in self.robots if r != origin}
+        self._fixed = False             # the common frame is fixed (the first update)
+        self._origin_restarts = 0       # the origin's, before the frame was fixed
         self._cache: dict[str, FrameOffset] = {}
         self._frame_sigma = self.config.frame_sigma_rad
         self._t_now = 0.0
@@ -204,9 +215,9 @@ class FrameOffsets:
         """Every epoch (oriented or not): the robots whose VIO samples resume after more
         than ``restart_gap_s`` without any, or jump further or turn faster than a robot
         moves (``restart_*``), are taken to have restarted their odometry at a new
-        origin (:meth:`restart`); returns them."""
+        origin (:meth:`restart`; the origin UGV too); returns them."""
         restarted = []
-        for r in self._tracks:
+        for r in self.robots:
             s = vio.get(r)
             if s is None:
                 continue
@@ -232,9 +243,16 @@ class FrameOffsets:
     def restart(self, robot: str) -> None:
         """``robot``'s odometry restarted at a new origin: forget its samples (they are
         in the old frame) and its launch-heading prior; its offset is unknown until its
-        motion gives it again."""
-        old = self._tracks[robot]
-        self._tracks[robot] = _Track(restarts=old.restarts + 1)
+        motion gives it again. The origin UGV's new odometry frame is no longer the
+        common frame (that stays its first one): its offset is estimated from here on as
+        any robot's."""
+        old = self._tracks.get(robot)
+        if old is None and not self._fixed:     # the origin, before the frame is fixed
+            self._origin_restarts += 1
+            self._cache.pop(robot, None)
+            return
+        self._tracks[robot] = _Track(
+            restarts=(old.restarts if old is not None else self._origin_restarts) + 1)
         self.priors.pop(robot, None)
         self._cache.pop(robot, None)
 
@@ -244,6 +262,7 @@ class FrameOffsets:
         the realization is oriented)."""
         cfg = self.config
         self.start(t_s)
+        self._fixed = True
         if t_s > self._t_now:
             self._t_now = float(t_s)
             self._cache.clear()
@@ -278,8 +297,9 @@ class FrameOffsets:
     def offset(self, robot: str) -> FrameOffset:
         """The current estimate for ``robot``."""
         rate = self.config.vio_yaw_drift_rad_s
-        if robot == self.origin:
-            return FrameOffset(0.0, rate * self._drift_time_s(), True, "origin", 0, 0.0)
+        if robot == self.origin and robot not in self._tracks:   # the frame's definition
+            return FrameOffset(0.0, rate * self._drift_time_s(), True, "origin", 0, 0.0,
+                               self._origin_restarts)
         hit = self._cache.get(robot)
         if hit is not None:
             return hit

@@ -185,6 +185,9 @@ class Mission:
         # once the offset is known again): a MAV after the calibration flies the leg
         # again meanwhile, and back to where it restarted
         self._restarted_s: dict[str, tuple[float, float | None]] = {}
+        # the origin UGV after its odometry restarted: (its latest raw VIO position, that
+        # position in the common frame) once its new frame's offset is known
+        self._origin_odom: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- the epoch -----------------------------------------------------------------------
     def step(self, epoch: MissionEpoch) -> MissionOutput:
@@ -198,9 +201,9 @@ class Mission:
         self._entered = []             # every phase change of this epoch, in order
         # 1. Algorithm 1: the localizer sees the ranges every epoch; the lidar only once
         #    the MAVs are airborne (orientation needs them as isolated blobs).
-        given = self._localization_input(epoch.localization)
         if self.config.mode == "full":
             self._watch_odometry(t, epoch.localization.vio)
+        given = self._localization_input(epoch.localization)
         raw = self.localizer.step(given)
         #    The frames' yaw offsets; poses only for robots whose offset is known.
         self._yaw_given = {}
@@ -272,10 +275,13 @@ class Mission:
         """Before the localizer steps: a robot whose odometry restarted at a new origin
         has its frame offset estimated anew, by the mission and by the localizer (which
         must not rotate the new odometry by the old offset, nor take a displacement
-        across the restart)."""
+        across the restart). The origin UGV's too once the common frame is fixed (its
+        first odometry frame): its new frame's offset is estimated as any robot's, and
+        meanwhile the localizer does not get its odometry (:meth:`_origin_odometry`)."""
         restarted = self.frames.watch(t, vio)
         for r in restarted:
-            self._restarted_s[r] = (t, None)
+            if not self.frames.offset(r).known:   # (not the origin before orientation)
+                self._restarted_s[r] = (t, None)
         if restarted and isinstance(self.localizer, CollaborativeLocalizer):
             self.localizer.odometry_restarted(restarted)
 
@@ -390,7 +396,7 @@ class Mission:
         if self.phase is P.UGV_SCAN:
             # The epoch's scans were taken at the pose commanded by the previous output.
             self._sweep.accumulate(loc, epoch.localization.lidar)
-            # (not while a MAV's odometry restarted: no plan for a MAV without a pose)
+            # (not while a robot's odometry restarted: no plan for a robot without a pose)
             if self._sweep.done() and self._at_altitude(epoch, None) and not self._restarted_s:
                 self._enter(P.BLIND_SPOTS)
                 self._blind = self._sweep.blind_spots()
@@ -399,8 +405,9 @@ class Mission:
     def _leg_time_s(self) -> float:
         """Duration of one half (out or back) of the calibration manoeuvre."""
         cfg = self.config
-        leg = max(math.hypot(*cfg.calibrate_leg_odom_xy_m),
-                  abs(cfg.calibrate_ugv_leg_m) if len(self.team.ugvs) > 1 else 0.0)
+        # (the UGVs' leg too: a UGV drives it again after its odometry restarted, the
+        # origin as well)
+        leg = max(math.hypot(*cfg.calibrate_leg_odom_xy_m), abs(cfg.calibrate_ugv_leg_m))
         return leg / cfg.calibrate_speed_m_s + cfg.calibrate_settle_s
 
     def _calibration_out(self, elapsed_s: float | None = None) -> bool:
@@ -490,6 +497,8 @@ class Mission:
         range finder heights relative to the mapped terrain; ranges through mapped
         obstacles weighted down."""
         loc_epoch = self._nlos_ranges(self._terrain_rangefinder(loc_epoch))
+        if self.config.mode == "full":
+            loc_epoch = self._origin_odometry(loc_epoch)
         if self.config.mode == "localize":
             if not self.config.localize_lidar:
                 return replace(loc_epoch, lidar=())
@@ -506,6 +515,39 @@ class Mission:
                 scan = replace(scan, visible_mavs=in_view)   # its stamps (t_ns) kept
             scans.append(scan)
         return replace(loc_epoch, lidar=tuple(scans))
+
+    def _origin_odometry(self, loc_epoch: LocalizationEpoch) -> LocalizationEpoch:
+        """The origin UGV's odometry as the localizer gets it: the localizer takes that
+        robot's odometry frame for the common frame, which is its *first* one. After its
+        odometry restarted (:meth:`_watch_odometry`) its samples are withheld until the
+        new frame's offset psi is known, then given in the common frame: each
+        displacement turned by psi, starting from its estimated position when psi
+        became known, and its orientation turned by psi."""
+        o = self.team.origin
+        fo = self.frames.offset(o)
+        s = loc_epoch.vio.get(o)
+        if fo.source == "origin" or s is None:   # its odometry frame is the common one
+            return loc_epoch
+        vio = dict(loc_epoch.vio)
+        if not fo.known or fo.yaw_rad is None:
+            self._origin_odom = None
+            del vio[o]
+            return replace(loc_epoch, vio=vio)
+        v = np.asarray(s.position_xyz, dtype=np.float64)
+        c, sn = math.cos(fo.yaw_rad), math.sin(fo.yaw_rad)
+        R = np.array([[c, -sn], [sn, c]])
+        if self._origin_odom is not None:
+            v_prev, p_prev = self._origin_odom
+            p = p_prev + R @ (v[:2] - v_prev[:2])
+        else:
+            last = None if self._last is None else self._last.positions_xy.get(o)
+            p = R @ v[:2] if last is None else np.asarray(last, dtype=np.float64)[:2]
+        self._origin_odom = (v, p)
+        vio[o] = replace(s, position_xyz=np.array([p[0], p[1], v[2]]),
+                         orientation_wxyz=quat_mul_wxyz(
+                             yaw_to_wxyz(fo.yaw_rad),
+                             np.asarray(s.orientation_wxyz, dtype=np.float64)))
+        return replace(loc_epoch, vio=vio)
 
     def _ugv_cloud(self) -> np.ndarray:
         return np.zeros((0, 3)) if self._blind is None else self._blind.ugv_cloud_world
@@ -596,9 +638,9 @@ class Mission:
         """After the calibration, a robot whose odometry restarted repeats the calibration
         manoeuvre until its offset is known again and the manoeuvre's cycle is complete
         (back where it restarted): out on the leg (True) or back (False); None when it
-        does not (any more). The origin UGV has no leg (its frame is the common one)."""
-        if (self.phase not in _AFTER_CALIBRATION or robot not in self._restarted_s
-                or robot == self.team.origin):
+        does not (any more). The origin UGV too: its new odometry frame is not the common
+        frame (:meth:`_origin_odometry`)."""
+        if self.phase not in _AFTER_CALIBRATION or robot not in self._restarted_s:
             return None
         now = self._clock.s(self._now[1])
         cycle = 2 * self._leg_time_s()
@@ -646,7 +688,7 @@ class Mission:
         return {m: MavCommand(MavMode.HOLD) for m in self.team.mav_ids}
 
     def _ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:
-        """The phase's commands; after the calibration a UGV (not the origin) whose
+        """The phase's commands; after the calibration a UGV (the origin too) whose
         odometry restarted drives the calibration leg again in its new odometry frame,
         as a MAV flies it (:meth:`_mav_commands`)."""
         out = self._phase_ugv_commands(loc)
@@ -657,7 +699,8 @@ class Mission:
         return out
 
     def _calibration_ugv_leg(self, out: bool) -> UgvCommand:
-        """The calibration leg of a UGV (not the origin), along its own odometry x axis."""
+        """The calibration leg of a UGV along its own odometry x axis (in the calibration
+        phase not the origin's: its frame is the common one until it restarts)."""
         return UgvCommand(odom_x_m=self.config.calibrate_ugv_leg_m if out else 0.0)
 
     def _phase_ugv_commands(self, loc: LocalizationResult) -> dict[str, UgvCommand]:

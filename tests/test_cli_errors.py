@@ -104,6 +104,13 @@ def _text(tmp: Path, name: str, text: str) -> Path:
     return path
 
 
+def _mcap_magic(tmp: Path) -> Path:
+    """A file that starts as an MCAP does (the checks before the output's)."""
+    path = tmp / "r.mcap"
+    path.write_bytes(b"\x89MCAP0\r\n")
+    return path
+
+
 def _write_json(tmp: Path, doc: object) -> Path:
     path = tmp / "fw.json"
     path.write_text(json.dumps(doc))
@@ -208,7 +215,7 @@ CASES = [
          lambda t: [str(_bag(t)), "-c", str(_text(t, "cfg.yaml", (
              "nodes: {'1': {}, '2': {}, '3': {}, '4': {}}\norigin: '1'\norigin: '3'\n"
              "axis: '2'\n"))), "-o", str(t / OUT)],
-         "cfg.yaml: key 'origin' appears twice in one mapping (lines 2 and 3)"),
+         "cfg.yaml: duplicate key 'origin' (line 3; first given on line 2)"),
     Case("localize --config antenna_m too short",
          lambda t: [str(_bag(t)), "-c", str(_localize_config(
              t, nodes={"1": {"antenna_m": [0.1, 0.2]}, "2": {}, "3": {}, "4": {}})),
@@ -220,7 +227,7 @@ CASES = [
          "--survey-per: expected 'pair' or 'node', got 'edge'"),
     Case("localize --survey-offsets is a folder",
          lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
-                    "--survey-offsets", str(_a_folder(t))], "--survey-offsets: is a folder"),
+                    "--survey-offsets", str(_a_folder(t))], "a_folder: is a folder"),
     Case("localize --survey-offsets without truth",
          lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", str(t / OUT),
                     "--survey-offsets", str(t / "s.yaml")],
@@ -329,7 +336,38 @@ CASES = [
           ("a YAML list", lambda t: _write_yaml(t, ["a", "b"]),
            "expected a mapping at the top level"))],
     Case("demo --out under a file", lambda t: ["--out", str(_a_file(t) / "sub"), "--quick"],
-         "--out: is under"),
+         "sub: is under"),
+    # a key given twice in a YAML file: the later one must not silently win
+    Case("plan scenario key given twice",
+         lambda t: [str(_text(t, "scenario.yaml", (
+             Path(__file__).parents[1] / "examples" / "plan" / "two_mavs.yaml").read_text()
+             + "fov_h_rad: 1.0\n")), "--out", str(t / OUT)],
+         "scenario.yaml: duplicate key 'fov_h_rad' (line "),
+    Case("demo --config key given twice (nested)",
+         lambda t: ["--config", str(_text(t, "config.resolved.yaml",
+                                          "seed: 0\nmission:\n  mode: full\n  mode: localize\n")),
+                    "--out", str(t / OUT)],
+         "config.resolved.yaml: duplicate key 'mode' (line 4; first given on line 3)"),
+    # an output that cannot be created (root may write by the permission bits, not in /proc)
+    *[Case(f"{name} {opt} /proc/x", args, f"covis: error: {opt} /proc/x")
+      for name, opt, args in (
+          ("localize", "--out",
+           lambda t: [str(_bag(t)), "-c", str(_localize_config(t)), "-o", "/proc/x"]),
+          ("demo", "--out", lambda t: ["--out", "/proc/x", "--quick"]),
+          ("plan", "--out", lambda t: [str(_scenario(t)), "--out", "/proc/x"]),
+          ("team report", "--out",
+           lambda t: ["report", str(_mcap_magic(t)), "--out", "/proc/x"]),
+          ("team up", "--record", lambda t: ["up", "--record", "/proc/x/r.mcap"]),
+          ("driver mission", "--out",
+           lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
+                      str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",
+                      "/proc/x"]),
+          ("driver merge", "--out", lambda t: ["merge", str(_bag(t)), "-o", "/proc/x/m.mcap"]),
+          ("driver px4", "--record", lambda t: ["px4", "--record", "/proc/x/p.mcap"]),
+      )],
+    Case("record /proc/x",
+         lambda t: ["/proc/x/r.mcap", "--robots", "ugv0:ugv"],
+         "covis: error: /proc/x/r.mcap: cannot be created"),
     # covis driver
     *[Case(f"driver {sub} --duration-s {v}",
            lambda t, sub=sub, v=v, args=args, rec=rec: [sub, *args, "--duration-s", v, *rec(t)],
@@ -343,23 +381,23 @@ CASES = [
     Case("driver uwb --record under a file",
          lambda t: ["uwb", "--port", "/dev/covis-no-such-port", "--protocol", "dwm1001-tlv",
                     "--id", "1", "--record", str(_a_file(t) / "u.mcap")],
-         "--record: is under"),
+         "u.mcap: is under"),
     Case("driver px4 --record a folder",
-         lambda t: ["px4", "--record", str(_a_folder(t))], "--record: is a folder"),
+         lambda t: ["px4", "--record", str(_a_folder(t))], "a_folder: is a folder"),
     Case("driver topics --config a folder",
          lambda t: ["topics", "-c", str(_a_folder(t))], "is a folder, not a config file"),
     Case("driver topics --localize-config under a file",
          lambda t: ["topics", "-c", str(HW_CONFIG), "--localize-config",
                     str(_a_file(t) / "l.yaml"), "--origin", "ugv1", "--axis", "ugv2"],
-         "--localize-config: is under"),
+         "l.yaml: is under"),
     Case("driver merge a folder", lambda t: ["merge", str(_a_folder(t)), "-o", str(t / "m.mcap")],
          "is a folder, not an MCAP file"),
     Case("driver merge --out under a file",
-         lambda t: ["merge", str(_bag(t)), "-o", str(_a_file(t) / "m.mcap")], "--out: is under"),
+         lambda t: ["merge", str(_bag(t)), "-o", str(_a_file(t) / "m.mcap")], "m.mcap: is under"),
     Case("driver mission --out a file",
          lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
                     str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",
-                    str(_a_file(t))], "--out: exists and is not a folder"),
+                    str(_a_file(t))], "a_file: exists and is not a folder"),
     Case("driver mission --seed -1",
          lambda t: ["mission", str(_bag(t)), "-c", str(HW_CONFIG), "--localize-config",
                     str(_localize_config(t)), "--origin", "1", "--axis", "2", "-o",

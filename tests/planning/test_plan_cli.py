@@ -73,7 +73,7 @@ def _edit(fn) -> dict:  # type: ignore[no-untyped-def]
 
 
 BAD = {
-    "bad_yaml": ("fov_h_rad: [1.5\nugvs: {", "not valid YAML"),
+    "bad_yaml": ("fov_h_rad: [1.5\nugvs: {", "invalid YAML"),
     "not_mapping": ("- 1\n- 2\n", "expected a mapping"),
     "missing_limits": (_edit(lambda d: d.pop("limits")), "limits: Field required"),
     "wrong_type": (_edit(lambda d: d["neighborhoods"][1].update(radius="big")),

@@ -8,6 +8,7 @@ errors (an option value that is not a number, an unknown command) one line as we
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -58,47 +59,85 @@ def run(app: typer.Typer, args: Sequence[str] | None = None) -> NoReturn:
     sys.exit(rv if isinstance(rv, int) else 0)
 
 
+def _where(path: Path, field: str | None) -> str:
+    """How an output is named in an error: the option and its value (``--out DIR``)."""
+    return f"{field} {path}" if field else str(path)
+
+
 def check_out_path(path: Path, *, field: str = "--out") -> Path:
     """An output folder that exists as a folder, or can be created: not a file, nor under one.
 
-    Creates nothing (a later input error must not leave an empty folder behind).
+    Leaves nothing behind (a later input error must not leave an empty folder): what the
+    write probe creates (:func:`_probe_writable`) is removed again.
     """
     path = Path(path)
+    where = _where(path, field)
     if path.exists():
         if not path.is_dir():
-            raise InputError("exists and is not a folder", source=str(path), field=field)
+            raise InputError("exists and is not a folder", source=where)
         if not os.access(path, os.W_OK | os.X_OK):
-            raise InputError("folder is not writable", source=str(path), field=field)
-        return path
-    return _creatable(path, field)
+            raise InputError("folder is not writable", source=where)
+    else:
+        _creatable(path, where)
+    _probe_writable(path, where)
+    return path
 
 
-def _creatable(path: Path, field: str) -> Path:
+def _creatable(path: Path, where: str) -> Path:
     """``path`` (not there yet) can be created: its nearest existing parent is a writable
     folder."""
     for parent in path.absolute().parents:
         if parent.exists():
             if not parent.is_dir():
                 raise InputError(f"is under {parent}, which is a file, not a folder",
-                                 source=str(path), field=field)
+                                 source=where)
             if not os.access(parent, os.W_OK | os.X_OK):
-                raise InputError(f"cannot be created: {parent} is not writable",
-                                 source=str(path), field=field)
+                raise InputError(f"cannot be created: {parent} is not writable", source=where)
             break
     return path
 
 
-def check_out_file(path: Path, *, field: str) -> Path:
+def _probe_writable(folder: Path, where: str) -> None:
+    """Create ``folder`` (and its missing parents) and a file in it, then remove all that
+    was created: the permission bits do not tell (root may write anywhere by them, yet not
+    under /proc nor on a read-only file system)."""
+    missing: list[Path] = []
+    p = folder.absolute()
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    created: list[Path] = []
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            created.append(d)
+        probe = folder / f".covis-write-test-{os.getpid()}"
+        probe.open("xb").close()
+        probe.unlink()
+    except OSError as exc:
+        what = ("cannot be created" if len(created) < len(missing)
+                else f"cannot write in {folder}")
+        raise InputError(f"{what} ({exc.strerror or exc})", source=where) from None
+    finally:
+        for d in reversed(created):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+
+def check_out_file(path: Path, *, field: str | None) -> Path:
     """An output file that can be written: not a folder, its folder not a file nor
-    unwritable.  Creates nothing."""
+    unwritable (probed: :func:`_probe_writable`).  Leaves nothing behind."""
     path = Path(path)
+    where = _where(path, field)
     if path.is_dir():
-        raise InputError("is a folder; expected a file name", source=str(path), field=field)
+        raise InputError("is a folder; expected a file name", source=where)
     if path.exists():
         if not os.access(path, os.W_OK) or not os.access(path.absolute().parent, os.W_OK):
-            raise InputError("file is not writable", source=str(path), field=field)
+            raise InputError("file is not writable", source=where)
         return path
-    return _creatable(path, field)
+    _creatable(path, where)
+    _probe_writable(path.absolute().parent, where)
+    return path
 
 
 def check_positive(value: float | None, *, field: str, unit: str = "") -> None:

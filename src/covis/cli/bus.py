@@ -15,6 +15,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import fail, print_json, user_errors
+from covis.cli._errors import check_out_file
 
 EXIT_INTERRUPTED = 130
 
@@ -234,10 +235,7 @@ def record_command(
 
     if out.suffix != ".mcap":
         raise BusError(f"{out}: the output must be a .mcap file")
-    if out.exists() and out.is_dir():
-        raise BusError(f"{out}: is a directory")
-    if out.parent.exists() and not out.parent.is_dir():
-        raise BusError(f"{out.parent}: not a directory")
+    check_out_file(out, field=None)
     if time_source not in ("receive", "header"):
         raise BusError(f"--time {time_source}: expected receive or header")
     topics = team_topics(parse_team(robots))

@@ -35,6 +35,7 @@ def plan_command(
     from covis.cli._errors import check_out_path, read_text_file
     from covis.errors import InputError, PlanningError
     from covis.io.atomic import write_atomic
+    from covis.io.config_file import yaml_mapping
     from covis.io.plan_json import plan_document, write_plan_json
     from covis.planning.checker import check_plan
     from covis.planning.dmtspn import plan_both
@@ -45,17 +46,9 @@ def plan_command(
         raise InputError(f"must be a non-negative integer, got {seed}", field="--seed")
     if not math.isfinite(dt) or not 0.0 < dt <= 0.05:
         raise InputError(f"must be in (0, 0.05] s, got {dt!r}", field="--dt")
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a folder", source=str(out), field="--out")
     check_out_path(out)
     text = read_text_file(scenario, what="planning scenario (YAML) file")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "syntax error"
-        raise InputError(f"not valid YAML{where}: {problem}", source=name) from None
+    data = yaml_mapping(text, source=name)   # a key given twice, an empty file: errors
     sc = parse_scenario(data, source=name)
     validate_scenario(sc, source=name)
     try:

@@ -14,6 +14,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
+from covis.cli._errors import check_out_file, check_out_path
 from covis.cli.bus import EXIT_INTERRUPTED, _Interrupt, bus_cli_args, bus_options
 
 team_app = typer.Typer(help="Run a whole team as separate processes on this machine.",
@@ -105,8 +106,10 @@ def team_up_command(
     scn = scenario_by_name(scenario, seed)
     if sensors not in SENSOR_SIZES:
         raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
-    if record is not None and record.suffix != ".mcap":
-        raise BusError(f"{record}: the recording must be a .mcap file")
+    if record is not None:
+        if record.suffix != ".mcap":
+            raise InputError("expected a .mcap file name", source=f"--record {record}")
+        check_out_file(record, field="--record")
     if clock not in ("sim", "wall"):
         raise BusError(f"--clock {clock}: expected sim or wall")
     sim = clock == "sim"
@@ -208,7 +211,7 @@ def team_report_command(
     with open(recording, "rb") as fh:
         if fh.read(8) != b"\x89MCAP0\r\n":
             raise InputError("not an MCAP file", source=str(recording))
-    check_out_dir(out)
+    check_out_dir(check_out_path(out))
     t0 = time.perf_counter()
     rep = replay_team_recording(recording, scn, seed, driver=sensor_driver(sensors))
     metrics = compute_metrics(rep.run, runtime_s=time.perf_counter() - t0)

@@ -1,9 +1,11 @@
 """A YAML config file read into a validated pydantic model, errors as one ``InputError``.
 
 Every config loader reads the same way: the file must exist, be text, parse as YAML and hold
-a mapping (:func:`read_yaml_mapping`); validation errors report an unknown key first, with the
-closest known key, else the first error with its field and value (:func:`validation_input_error`).
-Loaders add their own cross-field checks after :func:`load_config`.
+a mapping (:func:`read_yaml_mapping`; text read elsewhere: :func:`yaml_mapping`), a key given
+twice in one mapping being an error (:func:`safe_load_unique`: every YAML covis reads goes
+through it); validation errors report an unknown key first, with the closest known key, else
+the first error with its field and value (:func:`validation_input_error`). Loaders add their
+own cross-field checks after :func:`load_config`.
 """
 
 from __future__ import annotations
@@ -17,15 +19,16 @@ from pydantic import BaseModel, ValidationError
 from covis._validation import dotted, first_error, unknown_key_error
 from covis.errors import InputError
 
-__all__ = ["load_config", "read_yaml_mapping", "safe_load_unique", "validation_input_error"]
+__all__ = ["load_config", "read_yaml_mapping", "safe_load_unique", "validation_input_error",
+           "yaml_kind", "yaml_mapping"]
 
 M = TypeVar("M", bound=BaseModel)
 
 
 class _DuplicateKey(yaml.YAMLError):
     def __init__(self, key: object, first_line: int, line: int) -> None:
-        super().__init__(f"key {key!r} appears twice in one mapping (lines {first_line} and "
-                         f"{line})")
+        super().__init__(f"duplicate key {key!r} (line {line}; first given on line "
+                         f"{first_line})")
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -60,30 +63,42 @@ def safe_load_unique(text: str, *, source: str | None) -> Any:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse error"
-        raise InputError(f"invalid YAML ({where})", source=source) from None
+        problem = getattr(exc, "problem", None)
+        column = f" (column {mark.column + 1})" if mark is not None else ""
+        detail = f": {' '.join(str(problem).split())}{column}" if problem else ""
+        raise InputError(f"invalid YAML ({where}){detail}", source=source) from None
 
 
 def read_yaml_mapping(path: Path) -> dict[str, Any]:
     """The top-level mapping of a YAML file (an empty file, a key given twice are errors)."""
     path = Path(path)
     try:
-        raw = safe_load_unique(path.read_text(), source=str(path))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError("config file not found", source=str(path)) from None
     except IsADirectoryError:
         raise InputError("is a folder, not a config file", source=str(path)) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=str(path)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", source=str(path)) from None
+    return yaml_mapping(text, source=str(path))
+
+
+def yaml_mapping(text: str, *, source: str | None) -> dict[str, Any]:
+    """The top-level mapping of a YAML document (:func:`safe_load_unique`); an empty
+    document or one that holds something else is an ``InputError`` naming ``source``."""
+    raw = safe_load_unique(text, source=source)
     if raw is None:
         raise InputError("the file is empty: expected a mapping at the top level",
-                         source=str(path))
+                         source=source)
     if not isinstance(raw, dict):
-        raise InputError(f"expected a mapping at the top level, got a {_yaml_kind(raw)}",
-                         source=str(path))
+        raise InputError(f"expected a mapping at the top level, got a {yaml_kind(raw)}",
+                         source=source)
     return raw
 
 
-def _yaml_kind(value: object) -> str:
+def yaml_kind(value: object) -> str:
     """What a YAML document holds instead of a mapping, as a user wrote it."""
     if isinstance(value, list):
         return "list"

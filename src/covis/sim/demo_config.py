@@ -15,12 +15,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
-from covis.io.config_file import _yaml_kind
+from covis.io.config_file import yaml_mapping
 from covis.localization.config import LocalizerConfig
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.planning.scenario import PlannerOptions
@@ -96,17 +95,7 @@ def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
             raise InputError("file not found", source=src) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise InputError(f"cannot read: {exc}", source=src) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"not valid YAML{where}", source=src) from None
-    if data is None:
-        raise InputError("the file is empty: expected a mapping at the top level", source=src)
-    if not isinstance(data, dict):   # the wording of covis.io.config_file
-        raise InputError(f"expected a mapping at the top level, got a {_yaml_kind(data)}",
-                         source=src)
+    data = yaml_mapping(text, source=src)   # a key given twice is an error too
     try:
         cfg = DemoConfig.model_validate(data)
     except ValidationError as exc:

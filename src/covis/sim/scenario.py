@@ -20,11 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
+from covis.io.config_file import read_yaml_mapping
 from covis.sim.camera import DepthCameraD435
 from covis.sim.lidar import LivoxHorizon
 from covis.sim.rangefinder import RangeFinder
@@ -433,18 +433,19 @@ def scenario_by_name(name: str, seed: int = 0) -> SimScenario:
 def load_scenario(path: Path) -> SimScenario:
     """A scenario from YAML: either a full SimScenario, or ``base: default|large`` plus
     overrides of top-level fields (e.g. ``uwb: {sigma_m: 0.2}``)."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise InputError(f"cannot read scenario: {exc}", source=str(path)) from None
-    if not isinstance(data, dict):
-        raise InputError("scenario must be a mapping", source=str(path))
+    data = read_yaml_mapping(Path(path))   # a key given twice is an error too
     try:
         base = data.pop("base", None)
         if base is None:
             return SimScenario.model_validate(data)
-        seed = int(data.pop("seed", 0))
-        start = scenario_by_name(str(base), seed).model_dump(by_alias=True)
+        seed = data.pop("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise InputError(f"must be a non-negative integer (value {seed!r})",
+                             source=str(path), field="seed")
+        if not isinstance(base, str) or base not in _BUILDERS:
+            raise InputError(f"unknown scenario {base!r}; choose one of {sorted(_BUILDERS)}",
+                             source=str(path), field="base")
+        start = scenario_by_name(base, seed).model_dump(by_alias=True)
         for key, value in data.items():
             if isinstance(value, dict) and isinstance(start.get(key), dict):
                 start[key] = {**start[key], **value}

@@ -35,8 +35,10 @@ def user_errors(func: Callable[P, R]) -> Callable[P, R]:
             return func(*args, **kwargs)
         except CovisError as exc:
             raise fail(str(exc)) from None
-        except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-            raise fail(f"{exc.filename}: {exc.strerror}") from None
+        except OSError as exc:   # a file-system error on a named file (else a bug: raised)
+            if exc.filename is None:
+                raise
+            raise fail(f"{exc.filename}: {exc.strerror or exc}") from None
 
     return wrapper
 

@@ -28,6 +28,7 @@ __all__ = [
     "check_positive",
     "read_text_file",
     "run",
+    "scenario_option",
 ]
 
 EXIT_USER_ERROR = 2
@@ -140,6 +141,17 @@ def check_out_file(path: Path, *, field: str | None) -> Path:
     return path
 
 
+def scenario_option(name: str, seed: int, *, field: str) -> Any:
+    """The simulated scenario named by option ``field`` (``--scenario``, ``--sim``); an
+    unknown name is an error naming the option and the choices."""
+    from covis.sim.scenario import scenario_by_name
+
+    try:
+        return scenario_by_name(name, seed)
+    except InputError as exc:
+        raise InputError(str(exc).removeprefix(f"{exc.field}: "), field=field) from None
+
+
 def check_positive(value: float | None, *, field: str, unit: str = "") -> None:
     """``None`` (not given) or a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0.0):
@@ -149,21 +161,21 @@ def check_positive(value: float | None, *, field: str, unit: str = "") -> None:
 def read_text_file(path: Path, *, field: str | None = None, what: str = "file") -> str:
     """The UTF-8 text of a config/instance file; a missing, binary or folder path is an error
     (``what`` names the file expected, e.g. ``planning scenario (YAML) file``)."""
-    src = str(path)
+    src = _where(path, field)   # "--config FILE" when an option gave it
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
-        raise InputError("file not found", source=src, field=field) from None
+        raise InputError("file not found", source=src) from None
     except IsADirectoryError:
-        raise InputError(f"is a folder, not a {what}", source=src, field=field) from None
+        raise InputError(f"is a folder, not a {what}", source=src) from None
     except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", source=src, field=field) from None
+        raise InputError(f"cannot read: {exc.strerror or exc}", source=src) from None
     if b"\x00" in data:
-        raise InputError("not a text file (binary content)", source=src, field=field)
+        raise InputError("not a text file (binary content)", source=src)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
-        raise InputError("not a text file (not UTF-8)", source=src, field=field) from None
+        raise InputError("not a text file (not UTF-8)", source=src) from None
 
 
 def check_coordinates(values: Any, *, source: str | None, field: str) -> None:

@@ -84,6 +84,8 @@ def load_framework(path: Path) -> FrameworkFile:
                          f"offset {exc.start}", source=src) from None
     except OSError as exc:
         raise InputError(f"cannot read: {exc}", source=src) from None
+    if not text.strip():
+        raise InputError("the file is empty: expected a JSON object", source=src)
     try:
         doc = json.loads(text, object_pairs_hook=_unique_keys)
     except _DuplicateKey as exc:

@@ -32,13 +32,12 @@ def demo_command(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from covis.cli._errors import check_out_path, read_text_file
+    from covis.cli._errors import check_out_path, read_text_file, scenario_option
     from covis.errors import InputError
     from covis.io.localize_outputs import rigidity_eigenvalue_computed
     from covis.mission import PHASE_ORDER, MissionOutput
     from covis.runs.demo import QUICK_DRIVER, check_out_dir, parse_seed, run_demo
     from covis.sim.demo_config import demo_config, load_demo_config
-    from covis.sim.scenario import scenario_by_name
 
     if config is not None:
         if scenario is not None or seed is not None or quick:
@@ -47,10 +46,7 @@ def demo_command(
         cfg = load_demo_config(config, read_text_file(config, field="--config"))
     else:
         seed_n = parse_seed("0" if seed is None else seed)
-        try:
-            scn = scenario_by_name(scenario or "default", seed_n)  # an unknown name fails here
-        except InputError as exc:   # name the option the user gave
-            raise InputError(str(exc).removeprefix(f"{exc.field}: "), field="--scenario") from None
+        scn = scenario_option(scenario or "default", seed_n, field="--scenario")
         cfg = demo_config(scn, seed=seed_n, driver=QUICK_DRIVER if quick else None)
     check_out_dir(check_out_path(out))
     # on a file or a pipe: no 80-column wrapping of the log and summary lines, and no bar

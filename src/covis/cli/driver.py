@@ -263,6 +263,10 @@ def topics_command(
     if localize_out is not None:
         if origin is None or axis is None:
             raise fail("--localize-config needs --origin ROBOT and --axis ROBOT")
+        for name, robot in (("--origin", origin), ("--axis", axis)):
+            if robot not in hw.robots:
+                raise fail(f"{name}: no robot {robot!r} in {config} "
+                           f"({', '.join(hw.robots) or 'none'})")
         cfg = localize_config(hw, origin=origin, axis=axis)
         write_atomic(localize_out, yaml.safe_dump(cfg, sort_keys=False))
         result["localize_config"] = str(localize_out)

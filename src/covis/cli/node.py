@@ -46,6 +46,7 @@ def node_command(
     """Run one robot (simulated sensors, moves by its commands) or the team's mission."""
     import numpy as np
 
+    from covis.cli._errors import check_out_file, scenario_option
     from covis.errors import InputError, SimulationError
     from covis.runtime.bus import Bus
     from covis.runtime.nodes import (
@@ -56,7 +57,6 @@ def node_command(
         sensor_sizes,
         team_layout_of,
     )
-    from covis.sim.scenario import scenario_by_name
 
     if role not in ("ugv", "mav", "anchor", "team", "clock"):
         raise InputError(f"--role {role}: expected ugv, mav, anchor, team or clock")
@@ -67,6 +67,8 @@ def node_command(
         raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if role not in ("team", "clock") and not robot_id:
         raise InputError("--id: a robot node needs its robot id")
+    if trace is not None:
+        check_out_file(trace, field="--trace")
     import faulthandler
     import signal
 
@@ -75,7 +77,7 @@ def node_command(
     except (AttributeError, OSError, ValueError):   # stderr without a file descriptor
         pass
     logging.basicConfig(level=logging.WARNING, format=f"covis node {robot_id or role}: %(message)s")
-    scn = scenario_by_name(sim, seed)
+    scn = scenario_option(sim, seed, field="--sim")
     if robot_id is not None and role not in ("team", "clock"):
         roles = team_layout_of(scn).roles
         if robot_id not in roles:

@@ -14,7 +14,7 @@ import typer
 
 from covis.cli._app import app
 from covis.cli._common import print_json, user_errors
-from covis.cli._errors import check_out_file, check_out_path
+from covis.cli._errors import check_out_file, check_out_path, scenario_option
 from covis.cli.bus import EXIT_INTERRUPTED, _Interrupt, bus_cli_args, bus_options
 
 team_app = typer.Typer(help="Run a whole team as separate processes on this machine.",
@@ -80,7 +80,7 @@ _STOP_TIMEOUT_S = 10.0
 @bus_options(network="loopback", partition_help="DDS partition (default: a fresh one per run)")
 def team_up_command(
     scenario: str = typer.Option("default", "--scenario", help="simulated scenario"),
-    seed: int = typer.Option(0, "--seed", min=0),
+    seed: int = typer.Option(0, "--seed", min=0, help="scenario and noise seed"),
     record: Path | None = typer.Option(None, "--record", help="record the bus to this .mcap"),
     standby: bool = typer.Option(False, "--standby", help="also run a hot-standby team node"),
     duration_s: float | None = typer.Option(
@@ -101,15 +101,16 @@ def team_up_command(
     from covis.errors import InputError
     from covis.runtime.bus import BusError
     from covis.runtime.nodes import SENSOR_SIZES, team_layout_of, truth_topic
-    from covis.sim.scenario import scenario_by_name
 
-    scn = scenario_by_name(scenario, seed)
+    scn = scenario_option(scenario, seed, field="--scenario")
     if sensors not in SENSOR_SIZES:
         raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if record is not None:
         if record.suffix != ".mcap":
             raise InputError("expected a .mcap file name", source=f"--record {record}")
         check_out_file(record, field="--record")
+    if trace_dir is not None:
+        check_out_path(trace_dir, field="--trace-dir")
     if clock not in ("sim", "wall"):
         raise BusError(f"--clock {clock}: expected sim or wall")
     sim = clock == "sim"
@@ -199,9 +200,8 @@ def team_report_command(
     from covis.runs.demo import check_out_dir
     from covis.runs.team_report import replay_team_recording
     from covis.runtime.nodes import SENSOR_SIZES, sensor_driver
-    from covis.sim.scenario import scenario_by_name
 
-    scn = scenario_by_name(scenario, seed)
+    scn = scenario_option(scenario, seed, field="--scenario")
     if sensors not in SENSOR_SIZES:
         raise InputError(f"--sensors {sensors}: expected {' or '.join(SENSOR_SIZES)}")
     if recording.suffix != ".mcap":

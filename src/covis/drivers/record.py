@@ -113,7 +113,8 @@ def merge_mcaps(inputs: list[Path], output: Path) -> dict[str, int]:
                 reader = make_reader(fh)
                 reader.get_summary()
             except Exception as exc:  # mcap raises several types for a bad file
-                raise InputError(f"not a readable MCAP: {exc}", source=str(p)) from None
+                raise InputError(f"not a readable MCAP: {str(exc).strip() or type(exc).__name__}",
+                                 source=str(p)) from None
             streams.append(_keyed(reader.iter_messages(), len(streams)))
         fd, tmp = temp_beside(Path(output))
         counts: dict[str, int] = {}

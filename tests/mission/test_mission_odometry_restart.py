@@ -13,9 +13,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from covis.localization import VioSample
 from covis.mission import Mission, MissionEpoch, MissionOutput, MissionPhase
+from covis.mission.frames import FrameOffsets
 from covis.mission.messages import MavMode
-from covis.rotations import wrap_angle
+from covis.rotations import wrap_angle, yaw_to_wxyz
 from covis.runtime.nodes import frame_fields
 from covis.sim.mission_driver import SimSource
 
@@ -340,3 +342,35 @@ def test_the_origin_ugv_whose_odometry_restarts_gets_an_offset_to_the_common_fra
           f"pose heading error at most {math.degrees(yaw_err):.2f} deg, position "
           f"{pos_err:.3f} m; planner's heading error "
           f"{math.degrees(float(wrap_angle(ugv['yaw'] - yaw))):.2f} deg")
+
+
+def _vio(t: float, xy: np.ndarray, yaw: float = 0.0) -> VioSample:
+    return VioSample(t, np.array([xy[0], xy[1], 0.0]), yaw_to_wxyz(yaw))
+
+
+def test_the_origin_frame_offsets_closed_form() -> None:
+    """``FrameOffsets`` alone, on exact positions: an origin restart before the common frame
+    is fixed (no update yet) leaves the origin the frame's definition (offset 0, known,
+    one restart counted); one after it makes the origin's new odometry frame a robot
+    frame like any other, unknown until its motion, then the rotation psi of
+    g = R(psi) v + t that generated the positions (to 1e-6 rad)."""
+    fo = FrameOffsets(["ugv0", "mav0"], "ugv0")
+    fo.start(0.0)
+    fo.watch(0.0, {"ugv0": _vio(0.0, np.zeros(2))})
+    assert fo.watch(5.0, {"ugv0": _vio(5.0, np.zeros(2))}) == ("ugv0",)   # a 5 s gap
+    o = fo.offset("ugv0")
+    assert (o.known, o.yaw_rad, o.source, o.restarts) == (True, 0.0, "origin", 1)
+    # the frame is fixed (oriented: the first update), then the origin restarts again
+    fo.update(5.0, {"ugv0": np.zeros(2)}, {"ugv0": _vio(5.0, np.zeros(2))}, None)
+    assert fo.watch(9.0, {"ugv0": _vio(9.0, np.zeros(2))}) == ("ugv0",)
+    o = fo.offset("ugv0")
+    assert not o.known and o.yaw_rad is None and o.restarts == 2
+    psi, t0 = 2.1, np.array([0.7, -0.4])
+    R = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
+    for k in range(40):                       # out 2 m and back, drifting 2 m aside
+        t = 9.0 + 0.5 * k
+        v = np.array([-min(k, 40 - k) / 10.0, 0.05 * k])
+        fo.update(t, {"ugv0": R @ v + t0}, {"ugv0": _vio(t, v)}, {"ugv0": 0.05})
+    o = fo.offset("ugv0")
+    assert o.known and o.source == "motion" and o.restarts == 2
+    assert o.yaw_rad is not None and abs(float(wrap_angle(o.yaw_rad - psi))) < 1e-6

@@ -83,21 +83,29 @@ def run_one(seed: int) -> dict[str, object]:
 
 def warm_up() -> None:
     """Load the compiled kernels (numba import, cache load or compilation) outside the
-    timed regions: a tiny joint timing, a Dubins length, an altitude table and profile, a
-    braking pass and small DTSPN tours (open from a start and closed: a fresh checkout
+    timed regions: a tiny joint timing, a Dubins length, an altitude table, tube bounds
+    and profile, turn caps, visit configurations, a grid detour, a braking pass and small
+    DTSPN tours (open from a start and closed: a fresh checkout
     has no kernel cache, and compiling them inside the timed region cost 4x)."""
     from covis.planning.dtspn import solve_dtspn
     from covis.planning.dubins import dubins_lengths
-    from covis.planning.paths import altitude_profile
-    from covis.planning.timing import PathProfile, admissible_speed, advance_jointly
+    from covis.planning.paths import FreeGrid, Tube, altitude_profile, fixed_order_configs
+    from covis.planning.timing import PathProfile, admissible_speed, advance_jointly, turn_caps
     from covis.planning.visibility import altitude_table
 
     dubins_lengths(np.zeros(3), np.ones(3), 0.5)
     altitude_table(np.array([0.0, 0.0, 0.4]), np.ones((2, 2)), np.linspace(0.5, 4.0, 8),
                    np.zeros((1, 3)) + 3.0, np.zeros((1, 3)) + 3.5, half_fov_v_rad=0.2,
                    clearance_m=0.25, los_margin_m=0.1)
+    Tube(np.array([0.0, 0.0, 0.4]), 0.2, np.zeros((1, 3)) + 3.0, np.zeros((1, 3)) + 3.5,
+         np.linspace(0.5, 4.0, 8), 0.25, 0.1).bounds(np.ones((2, 2)))
     s = np.linspace(0.0, 1.0, 101)
+    turn_caps(np.column_stack([s, s * s, np.ones_like(s)]), s, dt_s=0.05, a_lat_m_s2=0.3,
+              v_max_m_s=1.0)
     altitude_profile(s, np.full_like(s, 0.5), np.full_like(s, 1.5), 1.0)
+    fixed_order_configs(np.zeros(2), np.array([[1.0, 0.0, 0.3], [2.0, 1.0, 0.3]]))
+    free = np.ones((5, 5), dtype=bool)
+    FreeGrid(np.zeros(2), 0.1, free, np.zeros(free.shape)).detour(np.zeros(2), np.full(2, 0.4))
     admissible_speed(s, np.ones_like(s), decel_m_s2=0.2)
     centres = np.array([[5.0, 0.0], [6.0, 2.0], [4.0, 3.0], [7.0, -1.0]])
     for closed in (False, True):

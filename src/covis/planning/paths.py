@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from covis.errors import PlanningError
 from covis.planning.dubins import dubins_path
-from covis.planning.visibility import altitude_table, largest_run
+from covis.planning.visibility import altitude_table, grown_boxes, largest_run
 
 __all__ = [
     "FreeGrid",
@@ -32,6 +32,7 @@ __all__ = [
     "altitude_profile",
     "build_free_grid",
     "fixed_order_configs",
+    "fixed_order_configs_python",
     "leg_xy",
     "resample_polyline",
     "tube_along",
@@ -68,7 +69,29 @@ class Tube:
         return out
 
     def bounds(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lowest and highest altitude of the longest admissible run (NaN where none)."""
+        """Lowest and highest altitude of the longest admissible run (NaN where none, or
+        where it is shorter than ``min_cells``): the compiled
+        ``covis.planning._paths_jit.altitude_bounds_kernel``; :meth:`bounds_numpy` (the
+        table, then its runs) is its reference (the tests check both give the same)."""
+        from covis.planning._paths_jit import altitude_bounds_kernel  # lazy: numba import
+
+        p = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+        o, clo, chi, llo, lhi = grown_boxes(
+            np.zeros(3) if self.lidar_xyz is None else self.lidar_xyz, self.box_min, self.box_max,
+            clearance_m=self.clearance_m, los_margin_m=self.los_margin_m)
+        lo = np.empty(p.shape[0])
+        hi = np.empty(p.shape[0])
+        altitude_bounds_kernel(
+            o, p, np.ascontiguousarray(self.z_grid, dtype=np.float64), clo, chi, llo, lhi,
+            0.0 if self.half_fov_v_rad is None else float(self.half_fov_v_rad),
+            self.half_fov_v_rad is not None, self.lidar_xyz is not None,
+            np.ascontiguousarray(self.keepout_xy, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(self.keepout_r_m, dtype=np.float64).reshape(-1),
+            int(self.min_cells), lo, hi)
+        return lo, hi
+
+    def bounds_numpy(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`bounds` from the table (:meth:`table`) and its runs (the reference)."""
         first, last = largest_run(self.table(xy))
         ok = (first >= 0) & (last - first + 1 >= self.min_cells)
         lo = np.where(ok, self.z_grid[np.maximum(first, 0)], np.nan)
@@ -104,6 +127,13 @@ class FreeGrid:
         """The free cells' indices and centres (computed once per grid)."""
         fi, fj = np.nonzero(self.free)
         return fi, fj, self.centre(fi, fj)
+
+    @cached_property
+    def legs(self) -> dict[tuple[object, ...], tuple[np.ndarray, bool] | str]:
+        """The legs built on this grid by :func:`leg_xy` (its arguments as the key; the
+        points, or the message of the error it raised): every candidate tour of a tracker
+        is built on its grid, and the same leg recurs in many of them."""
+        return {}
 
     @cached_property
     def _graph(self) -> tuple[np.ndarray, csr_array]:
@@ -161,6 +191,16 @@ class FreeGrid:
         return bool(np.all(self.free_at(p + t * (q - p))))
 
     def _pull(self, pts: np.ndarray) -> np.ndarray:
+        """The chain ``pts`` string-pulled: the compiled ``covis.planning._paths_jit.
+        pull_kernel``; :meth:`pull_python` is its reference (the tests check both agree)."""
+        from covis.planning._paths_jit import pull_kernel  # lazy: numba is slow to import
+
+        return pull_kernel(np.ascontiguousarray(self.free),
+                           np.ascontiguousarray(self.origin_xy, dtype=np.float64),
+                           float(self.cell_m), np.ascontiguousarray(pts, dtype=np.float64))
+
+    def pull_python(self, pts: np.ndarray) -> np.ndarray:
+        """:meth:`_pull` as the Python loop over :meth:`_segment_free` (the reference)."""
         out = [pts[0]]
         i = 0
         n = pts.shape[0]
@@ -219,7 +259,19 @@ def observable_subdisk(grid: FreeGrid, cx: float, cy: float, radius: float,
 
 
 def fixed_order_configs(start_xy: np.ndarray, disks: np.ndarray, *, iterations: int = 8) -> np.ndarray:
-    """Visit configurations (n, 3) for disks (n, 3: x, y, r) visited in the given order."""
+    """Visit configurations (n, 3) for disks (n, 3: x, y, r) visited in the given order:
+    the compiled ``covis.planning._paths_jit.fixed_order_kernel``;
+    :func:`fixed_order_configs_python` is its reference (the tests check both agree)."""
+    from covis.planning._paths_jit import fixed_order_kernel  # lazy: numba is slow to import
+
+    return fixed_order_kernel(np.ascontiguousarray(start_xy, dtype=np.float64).reshape(2),
+                              np.ascontiguousarray(disks, dtype=np.float64).reshape(-1, 3),
+                              int(iterations))
+
+
+def fixed_order_configs_python(start_xy: np.ndarray, disks: np.ndarray, *,
+                               iterations: int = 8) -> np.ndarray:
+    """:func:`fixed_order_configs` as a Python loop (the reference)."""
     n = disks.shape[0]
     p = disks[:, :2].copy()
     r = 0.9 * disks[:, 2]
@@ -263,7 +315,27 @@ def leg_xy(q0: np.ndarray, q1: np.ndarray, rho: float, step_m: float, grid: Free
            tube: Tube, tube_step_m: float, *, detour: bool = False) -> tuple[np.ndarray, bool]:
     """One leg's xy points: the Dubins path if every point has an admissible altitude
     (checked like the final path, every ``tube_step_m``), else (or with ``detour``) a
-    grid detour."""
+    grid detour; whether it is the detour. Built once per grid for the same arguments
+    (``FreeGrid.legs``; the points are read-only)."""
+    a = np.asarray(q0, dtype=np.float64)
+    b = np.asarray(q1, dtype=np.float64)
+    key = (tube, a.tobytes(), b.tobytes(), float(rho), float(step_m), float(tube_step_m), detour)
+    leg = grid.legs.get(key)
+    if leg is None:
+        try:
+            pts, via_grid = _leg_xy(a, b, rho, step_m, grid, tube, tube_step_m, detour=detour)
+            pts.setflags(write=False)
+            leg = (pts, via_grid)
+        except PlanningError as exc:
+            leg = str(exc)
+        grid.legs[key] = leg
+    if isinstance(leg, str):
+        raise PlanningError(leg)
+    return leg
+
+
+def _leg_xy(q0: np.ndarray, q1: np.ndarray, rho: float, step_m: float, grid: FreeGrid,
+            tube: Tube, tube_step_m: float, *, detour: bool) -> tuple[np.ndarray, bool]:
     if not detour:
         path = dubins_path(q0, q1, rho)
         pts = path.sample(step_m)[:, :2] if path.length > 0 else q0[None, :2].copy()

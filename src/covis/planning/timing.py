@@ -35,7 +35,7 @@ import numpy as np
 from covis.errors import PlanningError
 
 __all__ = ["BlockedError", "JointMotion", "Occupancy", "PathProfile", "admissible_speed", "advance_jointly",
-           "advance_jointly_python", "turn_caps"]
+           "advance_jointly_python", "turn_caps", "turn_caps_numpy"]
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity equality
@@ -65,6 +65,44 @@ class JointMotion:
 
 def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: float,
               v_max_m_s: float, n_levels: int = 80) -> np.ndarray:
+    """:func:`turn_caps_numpy` with its bisection compiled
+    (``covis.planning._paths_jit.turn_caps_kernel``, one point at a time; the tests check
+    both give the same caps)."""
+    n = xyz.shape[0]
+    if n < 3:
+        return np.full(n, v_max_m_s)
+    from covis.planning._paths_jit import turn_caps_kernel  # lazy: numba is slow to import
+
+    levels, t0, t1, sel = _turn_setup(xyz, s_m, dt_s, v_max_m_s, n_levels)
+    cap = np.full(n, float(v_max_m_s))
+    if sel.size:
+        turn_caps_kernel(np.ascontiguousarray(xyz, dtype=np.float64),
+                         np.ascontiguousarray(s_m, dtype=np.float64), t0, t1, sel, levels,
+                         float(dt_s), float(a_lat_m_s2), cap)
+    return cap
+
+
+def _turn_setup(xyz: np.ndarray, s_m: np.ndarray, dt_s: float, v_max_m_s: float,
+                n_levels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The speed levels, the directions of the straight extensions beyond both ends and
+    the points whose stencil reaches a bent vertex (``turn_caps_numpy``)."""
+    n = xyz.shape[0]
+    levels = np.geomspace(1e-3, v_max_m_s, n_levels)
+    t0 = (xyz[1] - xyz[0]) / max(s_m[1] - s_m[0], 1e-12)
+    t1 = (xyz[-1] - xyz[-2]) / max(s_m[-1] - s_m[-2], 1e-12)
+    # bent vertices (second difference above rounding), dilated by the stencil's reach
+    bend = np.zeros(n, dtype=bool)
+    bend[1:-1] = np.linalg.norm(xyz[2:] - 2.0 * xyz[1:-1] + xyz[:-2], axis=1) > 1e-10
+    reach = float(levels[-1]) * dt_s
+    lo_i = np.searchsorted(s_m, s_m - reach - 1e-9, side="left") - 1
+    hi_i = np.searchsorted(s_m, s_m + reach + 1e-9, side="right") + 1
+    cum = np.r_[0, np.cumsum(bend)]
+    sel = np.flatnonzero(cum[np.clip(hi_i + 1, 0, n)] - cum[np.clip(lo_i, 0, n)] > 0)
+    return levels, t0, t1, sel
+
+
+def turn_caps_numpy(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: float,
+                    v_max_m_s: float, n_levels: int = 80) -> np.ndarray:
     """Speed cap per point: the finite-difference acceleration of the path flown at a
     constant speed ``v``, ``|P(s + v dt) - 2 P(s) + P(s - v dt)| / dt^2``, stays below
     ``a_lat``. On a circle of radius R this is ``v^2 / R``; at a kink of angle theta
@@ -80,10 +118,7 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
     n = xyz.shape[0]
     if n < 3:
         return np.full(n, v_max_m_s)
-    levels = np.geomspace(1e-3, v_max_m_s, n_levels)
-
-    t0 = (xyz[1] - xyz[0]) / max(s_m[1] - s_m[0], 1e-12)
-    t1 = (xyz[-1] - xyz[-2]) / max(s_m[-1] - s_m[-2], 1e-12)
+    levels, t0, t1, sel = _turn_setup(xyz, s_m, dt_s, v_max_m_s, n_levels)
 
     def at(q: np.ndarray) -> np.ndarray:
         # straight extensions beyond both ends (the MAV is at rest there anyway)
@@ -94,14 +129,6 @@ def turn_caps(xyz: np.ndarray, s_m: np.ndarray, *, dt_s: float, a_lat_m_s2: floa
         out[after] = xyz[-1] + (q[after] - s_m[-1])[:, None] * t1
         return out
 
-    # bent vertices (second difference above rounding), dilated by the stencil's reach
-    bend = np.zeros(n, dtype=bool)
-    bend[1:-1] = np.linalg.norm(xyz[2:] - 2.0 * xyz[1:-1] + xyz[:-2], axis=1) > 1e-10
-    reach = float(levels[-1]) * dt_s
-    lo_i = np.searchsorted(s_m, s_m - reach - 1e-9, side="left") - 1
-    hi_i = np.searchsorted(s_m, s_m + reach + 1e-9, side="right") + 1
-    cum = np.r_[0, np.cumsum(bend)]
-    sel = np.flatnonzero(cum[np.clip(hi_i + 1, 0, n)] - cum[np.clip(lo_i, 0, n)] > 0)
     cap = np.full(n, float(v_max_m_s))
     if sel.size == 0:
         return cap

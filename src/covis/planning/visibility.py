@@ -19,6 +19,7 @@ __all__ = [
     "altitude_table",
     "altitude_table_numpy",
     "bearing_rad",
+    "grown_boxes",
     "largest_run",
     "points_in_boxes",
     "segments_blocked",
@@ -102,19 +103,27 @@ def altitude_table(lidar_xyz: np.ndarray, xy: np.ndarray, z_grid: np.ndarray,
 
     xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
     z = np.ascontiguousarray(np.asarray(z_grid, dtype=np.float64).reshape(-1))
-    lo = np.asarray(box_min, dtype=np.float64).reshape(-1, 3)
-    hi = np.asarray(box_max, dtype=np.float64).reshape(-1, 3)
-    o = np.ascontiguousarray(np.asarray(lidar_xyz, dtype=np.float64).reshape(3))
+    o, clo, chi, llo, lhi = grown_boxes(lidar_xyz, box_min, box_max, clearance_m=clearance_m,
+                                        los_margin_m=los_margin_m)
     out = np.empty((xy.shape[0], z.shape[0]), dtype=bool)
-
-    def grown(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(a, dtype=np.float64)
-
-    altitude_table_kernel(o, xy, z, grown(lo - clearance_m), grown(hi + clearance_m),
-                          grown(lo - los_margin_m), grown(hi + los_margin_m),
+    altitude_table_kernel(o, xy, z, clo, chi, llo, lhi,
                           0.0 if half_fov_v_rad is None else float(half_fov_v_rad),
                           half_fov_v_rad is not None, bool(los), out)
     return out
+
+
+def grown_boxes(lidar_xyz: np.ndarray, box_min: np.ndarray, box_max: np.ndarray, *,
+                clearance_m: float, los_margin_m: float) -> tuple[np.ndarray, ...]:
+    """The compiled altitude kernels' arguments: the lidar (3,) and the boxes (m, 3)
+    grown by the clearance (min, max) and by the LoS margin (min, max), contiguous."""
+    lo = np.asarray(box_min, dtype=np.float64).reshape(-1, 3)
+    hi = np.asarray(box_max, dtype=np.float64).reshape(-1, 3)
+
+    def c(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    return (c(np.asarray(lidar_xyz, dtype=np.float64).reshape(3)), c(lo - clearance_m),
+            c(hi + clearance_m), c(lo - los_margin_m), c(hi + los_margin_m))
 
 
 def altitude_table_numpy(lidar_xyz: np.ndarray, xy: np.ndarray, z_grid: np.ndarray,

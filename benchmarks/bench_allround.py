@@ -84,9 +84,10 @@ def run_one(seed: int) -> dict[str, object]:
 def warm_up() -> None:
     """Load the compiled kernels (numba import, cache load or compilation) outside the
     timed regions: a tiny joint timing, a Dubins length, an altitude table, tube bounds
-    and profile, turn caps, visit configurations, a grid detour, a braking pass and small
-    DTSPN tours (open from a start and closed: a fresh checkout
+    and profile, turn caps, visit configurations, a grid detour, a start-delay search, a
+    braking pass and small DTSPN tours (open from a start and closed: a fresh checkout
     has no kernel cache, and compiling them inside the timed region cost 4x)."""
+    from covis.planning._timing_jit import first_clear_delay
     from covis.planning.dtspn import solve_dtspn
     from covis.planning.dubins import dubins_lengths
     from covis.planning.paths import FreeGrid, Tube, altitude_profile, fixed_order_configs
@@ -104,6 +105,7 @@ def warm_up() -> None:
               v_max_m_s=1.0)
     altitude_profile(s, np.full_like(s, 0.5), np.full_like(s, 1.5), 1.0)
     fixed_order_configs(np.zeros(2), np.array([[1.0, 0.0, 0.3], [2.0, 1.0, 0.3]]))
+    first_clear_delay(np.zeros((2, 3)), np.array([0, 2]), np.ones((2, 3)), np.array([0, 2]), 1, 0.5)
     free = np.ones((5, 5), dtype=bool)
     FreeGrid(np.zeros(2), 0.1, free, np.zeros(free.shape)).detour(np.zeros(2), np.full(2, 0.4))
     admissible_speed(s, np.ones_like(s), decel_m_s2=0.2)

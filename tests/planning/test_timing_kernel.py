@@ -1,7 +1,8 @@
 """The compiled joint timing (``advance_jointly``) against its pure-Python reference
 (``advance_jointly_python``): the same histories, bit for bit, and the same errors, on
 small cases that exercise the window (pairwise with the look-ahead, and the sweep), the
-MAV-MAV separation, the priority yield and another tracker's occupancy."""
+MAV-MAV separation, the priority yield and another tracker's occupancy; and the
+compiled start-delay search of the trackers' coordination against a brute force."""
 
 from __future__ import annotations
 
@@ -137,3 +138,46 @@ def test_bearing_order_keeps_the_mavs_apart_in_bearing_until_the_leader_arrives(
     assert (bear_free[:, 1] > bear_free[:, 0]).any()  # overtakes
     # both reach their ends
     assert got.finished and np.allclose(got.s_m[-1], [p.length_m for p in paths])
+
+
+def _first_clear_delay_brute(own: list[np.ndarray], others: list[np.ndarray], step: int,
+                             min_dist: float) -> int:
+    """Every delay in turn, every trajectory padded to a common length (held at its
+    start for the delay, at its end after it), all distances at once."""
+    horizon = max(p.shape[0] for p in others)
+    for delay in range(0, horizon + step, step):
+        t_n = max(horizon, delay + max(p.shape[0] for p in own))
+
+        def pad(p: np.ndarray, d: int, t_n: int = t_n) -> np.ndarray:
+            return np.vstack([np.repeat(p[:1], d, axis=0), p,
+                              np.repeat(p[-1:], t_n - d - p.shape[0], axis=0)])
+
+        if all(np.linalg.norm(pad(a, delay) - pad(b, 0), axis=1).min() >= min_dist
+               for a in own for b in others):
+            return delay
+    return -1
+
+
+def test_first_clear_delay_matches_the_brute_force() -> None:
+    from covis.planning._timing_jit import first_clear_delay
+
+    rng = np.random.default_rng(12)
+    found = {True: 0, False: 0}
+    for _ in range(60):
+        def walk(n: int, start: np.ndarray) -> np.ndarray:
+            return start + np.cumsum(rng.normal(0.0, 0.05, (n, 3)), axis=0)
+
+        own = [walk(int(rng.integers(5, 200)), rng.uniform(-3.0, 3.0, 3))
+               for _ in range(int(rng.integers(1, 4)))]
+        others = [walk(int(rng.integers(5, 200)), rng.uniform(-3.0, 3.0, 3))
+                  for _ in range(int(rng.integers(1, 4)))]
+
+        def joined(ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+            return np.vstack(ps), np.r_[0, np.cumsum([p.shape[0] for p in ps])].astype(np.int64)
+
+        min_dist = float(rng.uniform(0.5, 2.0))
+        step = int(rng.integers(1, 12))
+        got = first_clear_delay(*joined(own), *joined(others), step, min_dist)
+        assert got == _first_clear_delay_brute(own, others, step, min_dist)
+        found[got >= 0] += 1
+    assert found[True] and found[False]  # both outcomes occur

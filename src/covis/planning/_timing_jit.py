@@ -1,4 +1,5 @@
-"""Compiled (numba) kernel of :func:`covis.planning.timing.advance_jointly`'s step loop.
+"""Compiled (numba) kernel of :func:`covis.planning.timing.advance_jointly`'s step loop
+(and ``first_clear_delay``, the start-delay search of the trackers' coordination).
 
 The same per-step rules as the pure-Python loop (``advance_jointly_python``, kept as the
 reference and checked against this kernel in the tests): each MAV's three options (go,
@@ -546,3 +547,48 @@ def advance_kernel(s_arr: np.ndarray, v_arr: np.ndarray, vf_arr: np.ndarray,
             hist_s[row, j] = s[j]
             hist_v[row, j] = v[j]
     return EXHAUSTED, row + 1
+
+
+@njit(cache=True)
+def first_clear_delay(own: np.ndarray, own_off: np.ndarray, others: np.ndarray,
+                      oth_off: np.ndarray, step: int, min_dist_m: float) -> int:
+    """``covis.planning.dmtspn._delayed``'s search: the first delay (a multiple of
+    ``step`` samples, at most the others' horizon) with which every trajectory of
+    ``own`` (concatenated, ``own_off``), held at its start for the delay and at its end
+    after it, stays at least ``min_dist_m`` from every trajectory of ``others`` (held at
+    its end) at every sample; -1 if none. The same distances as the reference
+    (``sqrt`` of the squares summed in order), each pair left at its first violation."""
+    n_own = own_off.shape[0] - 1
+    n_oth = oth_off.shape[0] - 1
+    horizon = 0
+    for b in range(n_oth):
+        horizon = max(horizon, oth_off[b + 1] - oth_off[b])
+    own_len = 0
+    for a in range(n_own):
+        own_len = max(own_len, own_off[a + 1] - own_off[a])
+    for delay in range(0, horizon + step, step):
+        t_n = max(horizon, delay + own_len)
+        ok = True
+        for a in range(n_own):
+            a0 = own_off[a]
+            la = own_off[a + 1] - a0
+            for b in range(n_oth):
+                b0 = oth_off[b]
+                lb = oth_off[b + 1] - b0
+                for t in range(t_n):
+                    ia = t - delay
+                    ia = 0 if ia < 0 else (la - 1 if ia > la - 1 else ia)
+                    ib = t if t < lb else lb - 1
+                    e0 = own[a0 + ia, 0] - others[b0 + ib, 0]
+                    e1 = own[a0 + ia, 1] - others[b0 + ib, 1]
+                    e2 = own[a0 + ia, 2] - others[b0 + ib, 2]
+                    if not math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) >= min_dist_m:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            return delay
+    return -1

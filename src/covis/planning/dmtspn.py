@@ -807,27 +807,25 @@ def _delayed(scenario: PlanningScenario, mo: _TrackerMotion, fixed: list[_Tracke
     last of them is done, when only their final positions are left."""
     if not fixed:
         return mo
-    own = _trajectories(mo)
-    others = [p for f in fixed for p in _trajectories(f)]
-    horizon = max(p.shape[0] for p in others)
+    from covis.planning._timing_jit import first_clear_delay  # lazy: numba is slow to import
+
+    def joined(ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        off = np.r_[0, np.cumsum([p.shape[0] for p in ps])].astype(np.int64)
+        return np.ascontiguousarray(np.vstack(ps), dtype=np.float64), off
+
+    own, own_off = joined(_trajectories(mo))
+    others, oth_off = joined([p for f in fixed for p in _trajectories(f)])
     step = max(round(_DELAY_STEP_S / dt_s), 1)
-    for delay in range(0, horizon + step, step):
-        t_n = max(horizon, delay + max(p.shape[0] for p in own))
-
-        def at(p: np.ndarray, d: int, t_n: int = t_n) -> np.ndarray:
-            return np.vstack([np.repeat(p[:1], d, axis=0), p, np.repeat(p[-1:], t_n - d - p.shape[0], axis=0)])
-
-        shifted = [at(p, delay) for p in own]
-        if all(float(np.min(np.linalg.norm(a - at(b, 0), axis=1))) >= sep + _CROSS_SLACK_M
-               for a in shifted for b in others):
-            if delay:
-                log.debug("tracker %s starts %.1f s late", scenario.ugvs[mo.tracker.index].id,
-                          delay * dt_s)
-                k = mo.s.shape[1]
-                mo = replace(mo, s=np.vstack([np.zeros((delay, k)), mo.s]),
-                             v=np.vstack([np.zeros((delay, k)), mo.v]),
-                             yaw=np.r_[np.full(delay, mo.yaw[0]), mo.yaw])
-            return mo
+    delay = first_clear_delay(own, own_off, others, oth_off, step, sep + _CROSS_SLACK_M)
+    if delay >= 0:
+        if delay:
+            log.debug("tracker %s starts %.1f s late", scenario.ugvs[mo.tracker.index].id,
+                      delay * dt_s)
+            k = mo.s.shape[1]
+            mo = replace(mo, s=np.vstack([np.zeros((delay, k)), mo.s]),
+                         v=np.vstack([np.zeros((delay, k)), mo.v]),
+                         yaw=np.r_[np.full(delay, mo.yaw[0]), mo.yaw])
+        return mo
     raise PlanningError(f"tracker {scenario.ugvs[mo.tracker.index].id}: no start delay keeps its "
                         "MAVs clear of the trackers before it")
 

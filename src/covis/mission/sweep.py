@@ -11,11 +11,12 @@ sweep some time after the start is rotated by the drift since then, and the UGV'
 estimated position (the VIO-aided tracker's) is a few cm off. ``UgvSweep.reference``
 keeps the origin UGV's first scans (the orientation's, before the sweep, the UGV still
 at its start pose), placed with its odometry pose (its odometry frame is the common
-frame, by definition, up to the drift since the start); at the end each scan of the sweep is registered onto them in x, y and yaw
-(:func:`covis.reconstruction.scan_registration.register_planar`: degeneracy-aware) and
-a pose graph over the sweep (the odometry increments, the registrations, a prior of the
-odometry's drift bound) spreads the correction over the scans that do not see the
-reference's view (:func:`~covis.reconstruction.scan_registration.correct_sweep`). A UGV
+frame, by definition, up to the drift since the start). At the end each scan of the
+sweep is placed along the UGV's odometry and registered onto them in x, y and yaw
+(:func:`covis.reconstruction.scan_registration.register_planar`: degeneracy-aware),
+and a pose graph over the sweep (the odometry increments, the registrations, a prior
+of the odometry's drift bound) spreads the correction over the scans that do not see
+the reference's view (:func:`~covis.reconstruction.scan_registration.correct_sweep`). A UGV
 without a reference (not the origin, or no scan before the sweep) is registered onto
 its own first sweep scan: the sweep is made consistent with itself (the loop closes
 where it turns back to its start heading).
@@ -67,6 +68,8 @@ log = logging.getLogger(__name__)
 
 _PRIOR_XY_M = 0.05            # the sweep's first pose: the tracker's xy (a few cm)
 _PRIOR_YAW_FLOOR_RAD = 1e-4   # its yaw: the odometry's drift since the reference, floored
+_ODOM_AGREE_M = 0.5           # the origin's odometry pose is its common-frame pose when the
+_ODOM_AGREE_RAD = math.radians(5.0)  # estimate agrees with it this well
 
 
 def _vio_pose(sample: VioSample) -> tuple[float, float, float]:
@@ -78,12 +81,15 @@ def _chain(mine: list[SweepScan], origin: bool) -> np.ndarray:
     """The scans' poses ``(n, 3)`` for the pose graph: the odometry's increments (VIO;
     exact over a sweep but for its yaw drift) from the first scan's pose, which is the
     estimated one, or for the origin UGV its odometry pose itself (its odometry frame is
-    the common frame); the estimated poses where an epoch has no odometry."""
+    the common frame; unless the two disagree by more than a tracking error, as after an
+    odometry restart); the estimated poses where an epoch has no odometry."""
     est = np.array([sc.pose for sc in mine], dtype=np.float64).reshape(-1, 3)
     if not mine or any(sc.odom is None for sc in mine):
         return est
     odo = np.array([sc.odom for sc in mine], dtype=np.float64)
-    if origin:
+    gap = est[0] - odo[0]
+    if origin and math.hypot(gap[0], gap[1]) <= _ODOM_AGREE_M \
+            and abs(wrap_angle(gap[2])) <= _ODOM_AGREE_RAD:
         return odo
     T0 = planar_transform(est[0]) @ np.linalg.inv(planar_transform(odo[0]))
     xy = odo[:, :2] @ T0[:2, :2].T + T0[:2, 3]

@@ -244,8 +244,11 @@ class MissionConfig(_Frozen):
     """Refine the yaw of each window too (about its centroid, roll and pitch kept: gravity
     fixes them): the heading error of a MAV (its frame offset and the common frame's
     orientation, about a degree) is 5-15 cm at 3-8 m depth."""
-    refine_yaw_window_s: float = Field(default=30.0, gt=0.0)
-    """Each window's yaw is the median of the window registrations within this time."""
+    refine_yaw_window_s: float = Field(default=10.0, gt=0.0)
+    """Each window's yaw is the median of the window registrations within this time (a
+    MAV's heading error also changes within seconds, with its frame offset's updates and
+    the VIO-aided attitude: default scene, seeds 0-4, re-merged, alignment mean 4.7 cm
+    against 5.1 cm at 30 s)."""
     refine_prior_sigma_m: float = Field(default=0.03, gt=0.0)
     """The windows' translations (found together, ``chain_translations``): prior sigma
     of each about the MAV's common offset (the localization error's fast part, about

@@ -184,10 +184,10 @@ def test_demo_meets_the_targets(demo: tuple[DemoOutcome, Path]) -> None:
         assert 0.0 <= base <= 1.0
     assert m.get("planning.makespan_s") > 0.0
     # Alignment is pointwise (estimated vs true pose of the same points), and the
-    # refinement must not make it worse. The 5 cm target holds on this seed (3.5 cm, the
+    # refinement must not make it worse. The 5 cm target holds on this seed (3.2 cm, the
     # recorded frames re-merged; 3.4-3.7 cm with the merges before it) but not on every
     # seed yet (benchmarks/bench_demo.py at the reduced sizes, the same frames re-merged:
-    # seeds 0-4 4.9, 7.3, 5.1, 3.6, 4.4 cm; 5-9 3.2, 4.0, 3.5, 3.8, 8.5 cm).
+    # seeds 0-4 4.8, 6.8, 4.5, 3.4, 3.9 cm; 5-9 3.2, 3.8, 3.2, 3.5, 8.1 cm).
     assert m.get("reconstruction.alignment_rmse_m") < 0.05
     assert (m.get("reconstruction.alignment_rmse_m")
             <= m.get("reconstruction.alignment_rmse_before_refinement_m"))

@@ -308,3 +308,34 @@ def test_merged_start_gives_a_valid_tour() -> None:
     tour = solve_dtspn(centers, radii, 0.5, time_limit_s=30.0, max_rounds=1,
                        rng=np.random.default_rng(0), settings=DtspnSettings(merged_order=True))
     _assert_valid(tour, centers, radii, 0.5)
+
+
+def test_etspn_ils_closed_form_and_brute_force_over_orders() -> None:
+    """The iterated local search of the Euclidean TSPN (``_etspn_ils``): five collinear
+    disks given shuffled give the closed-form tour (twice the distance between the outer
+    disks' inner points); on seven random disks its shortest order is within 0.5 % of
+    the best of all 360 orders' Euclidean-TSPN scores, and every pool entry is a
+    permutation."""
+    import itertools
+
+    from covis.planning.dtspn import DtspnSettings
+    from covis.planning.dtspn.problem import _Problem
+    from covis.planning.dtspn.starts import _etspn_ils, _etspn_points
+
+    centers = np.array([[10.0, 0.0], [0.0, 0.0], [20.0, 0.0], [5.0, 0.0], [15.0, 0.0]])
+    radii = np.ones(5)
+    prob = _Problem(centers, radii, 1.0, None, True, DtspnSettings())
+    pool = _etspn_ils(prob, 10, np.random.default_rng(0))
+    _, length = _etspn_points(centers, radii, pool[0])
+    assert length == pytest.approx(2 * (20.0 - 2.0), rel=1e-9)
+
+    rng = np.random.default_rng(3)
+    centers = rng.uniform(0.0, 12.0, size=(7, 2))
+    radii = rng.uniform(0.3, 1.5, size=7)
+    prob = _Problem(centers, radii, 1.0, None, True, DtspnSettings())
+    pool = _etspn_ils(prob, 30, np.random.default_rng(1))
+    assert all(sorted(o.tolist()) == list(range(7)) for o in pool)
+    brute = min(_etspn_points(centers, radii, np.r_[0, np.array(p)])[1]
+                for p in itertools.permutations(range(1, 7)) if p[0] < p[-1])
+    ils = _etspn_points(centers, radii, pool[0])[1]
+    assert brute - 1e-9 <= ils <= brute * 1.005

@@ -29,9 +29,18 @@ class DtspnSettings:
     """Boundary points per disk for the Euclidean-TSPN start."""
     etspn_order: bool = True
     """Start from the Euclidean TSP with neighbourhoods."""
-    etspn_starts: int = 4
-    """Euclidean-TSPN starts (LKH seeds); distinct orders each become a start (closed
-    tours without a fixed start; else one)."""
+    etspn_starts: int = 8
+    """Euclidean-TSPN starts (orders of the iterated local search, or LKH seeds when
+    ``etspn_kicks`` is 0); distinct orders each become a start (closed tours without a
+    fixed start; else one)."""
+    etspn_kicks: int = 200
+    """Closed tours without a fixed start: the Euclidean-TSPN orders from an iterated
+    local search of the Euclidean TSPN (compiled, no time limit: the same orders on any
+    machine; this many double-bridge kicks in all; its ``etspn_starts`` shortest
+    distinct local optima) in place of the LKH runs over boundary points (0)."""
+    etspn_restarts: int = 4
+    """... split over this many independent runs (the first from the identity order,
+    the others from random orders), whose best orders are taken in turn."""
     etspn_rounds: int = 3
     """At most this many rounds improve each of those orders: best visit points for the
     order, then the TSP of those points (0: the sampled generalized TSP's order as it is).
@@ -40,7 +49,9 @@ class DtspnSettings:
     alternation made the paths about 2 % longer in total."""
     coarse_grid: int = 8
     """Boundary angles x headings (per dimension, random offset) of each start order's
-    first DP, before its refinement."""
+    first DP, before its refinement ..."""
+    coarse_grid_free: int = 6
+    """... on closed tours without a fixed start (more starts, each cheaper)."""
     start_share: float = 1.0
     """No further start is refined once this share of the search time is spent (the
     first always is)."""

@@ -234,7 +234,8 @@ def _search(prob: _Problem, deadline: float, rng: np.random.Generator,
         if coarse and prob.clock() >= starts_until:
             break  # the rest of the time goes to the local search
         state = _State(_orient_open(prob, order), np.zeros(n), np.zeros(n), math.inf)
-        g = prob.settings.coarse_grid
+        g = (prob.settings.coarse_grid_free if prob.closed and prob.start is None
+             else prob.settings.coarse_grid)
         phi, theta = _uniform_candidates(state, g, g, rng)
         state.length, choice = _dp(prob, state.order, phi, theta)
         _apply_choice(state, phi, theta, choice)

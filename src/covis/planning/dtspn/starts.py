@@ -34,6 +34,20 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
     # each order improved by alternation; distinct orders are kept (a Dubins tour of
     # an order is judged only after the DP: the Euclidean length ranks them poorly)
     k = prob.settings.etspn_samples if prob.settings.etspn_order else 0
+    free = prob.closed and prob.start is None
+    if k and free and prob.settings.etspn_kicks > 0:
+        # iterated local search of the Euclidean TSPN itself (compiled, no time limit:
+        # the same orders on any machine); its shortest distinct local optima
+        restarts = max(1, prob.settings.etspn_restarts)
+        pools = [_etspn_ils(prob, max(1, prob.settings.etspn_kicks // restarts), rng,
+                            first=k == 0) for k in range(restarts)]
+        want = max(1, prob.settings.etspn_starts)
+        for rank in range(max(len(p) for p in pools)):  # the best of each run in turn
+            for pool in pools:
+                if rank < len(pool) and len(orders) < want and _canonical(pool[rank]) not in seen:
+                    seen.add(_canonical(pool[rank]))
+                    orders.append(pool[rank])
+        k = 0
     if k:
         ang = np.arange(k) * (_TWO_PI / k)
         pts = (prob.centers[:, None, :] + prob.radii[:, None, None]
@@ -43,7 +57,6 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
         # several seeds and the alternation (which shortens the closed Euclidean tour)
         # only for closed tours without a fixed start: open paths from a fixed start
         # (the planner's calls) were longer with them
-        free = prob.closed and prob.start is None
         count = max(1, prob.settings.etspn_starts) if free else 1
         rounds = prob.settings.etspn_rounds if free else 0
         share = (0.25 if rounds else 0.5) * time_budget_s / count
@@ -76,6 +89,42 @@ def _initial_orders(prob: _Problem, time_budget_s: float,
                           time_limit_s=0.25 * time_budget_s)
         orders.append(np.asarray(regions[np.asarray(tour)], dtype=np.int64))
     return orders
+
+
+def _etspn_ils(prob: _Problem, kicks: int, rng: np.random.Generator,
+               first: bool = True) -> list[np.ndarray]:
+    """Distinct local optima of the closed Euclidean TSPN, shortest first.
+
+    From the identity order (``first``; else a random one), a local search (:func:`._etspn_jit.etspn_local_search`:
+    visit points for the order, 2-opt, moves of one region with its point re-placed),
+    then ``kicks`` times a double bridge of the best tour so far followed by the same
+    local search, accepted when shorter. Every local optimum reached is kept once
+    (:func:`_canonical`).
+    """
+    from covis.planning.dtspn._etspn_jit import etspn_local_search  # lazy: numba
+
+    n = prob.centers.shape[0]
+    centers = np.ascontiguousarray(prob.centers, dtype=np.float64)
+    radii = np.ascontiguousarray(prob.radii, dtype=np.float64)
+    ang = np.arange(24) * (_TWO_PI / 24)
+    ring = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=-1))
+    order = np.arange(n, dtype=np.int64) if first else rng.permutation(n).astype(np.int64)
+    pts = centers[order].copy()
+    best_len = etspn_local_search(centers, radii, order, pts, ring, 4, 50)
+    best = (order.copy(), pts.copy())
+    pool: dict[tuple[int, ...], tuple[float, np.ndarray]] = {_canonical(order): (best_len, order.copy())}
+    for _ in range(kicks):
+        a, b, c = np.sort(rng.choice(np.arange(1, n), size=3, replace=False))
+        perm = np.r_[np.arange(a), np.arange(b, c), np.arange(a, b), np.arange(c, n)]
+        order = best[0][perm].copy()
+        pts = best[1][perm].copy()
+        length = etspn_local_search(centers, radii, order, pts, ring, 4, 50)
+        key = _canonical(order)
+        if key not in pool or length < pool[key][0]:
+            pool[key] = (length, order.copy())
+        if length < best_len - 1e-9:
+            best_len, best = length, (order.copy(), pts.copy())
+    return [o for _, o in sorted(pool.values(), key=lambda t: t[0])]
 
 
 def _merge_disks(centers: np.ndarray, radii: np.ndarray,

@@ -1,4 +1,4 @@
-"""Step 1: starting orders, each from a TSP solved by LKH."""
+"""Step 1: starting orders (Euclidean TSPN local search, TSPs solved by LKH)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ from covis.planning.gtsp import solve_atsp, solve_gtsp
 
 def _initial_orders(prob: _Problem, time_budget_s: float,
                     rng: np.random.Generator) -> list[np.ndarray]:
-    """Candidate visiting orders, each from a TSP solved by LKH.
+    """Candidate visiting orders.
 
-    * the Euclidean TSP with neighbourhoods (boundary points, generalized TSP): right
-      when the turning radius is small against the distances;
+    * the Euclidean TSP with neighbourhoods: on closed tours without a fixed start the
+      shortest distinct local optima of an iterated local search (:func:`_etspn_ils`,
+      ``etspn_kicks`` > 0), else LKH on boundary points (generalized TSP); right when
+      the turning radius is small against the distances;
     * the Euclidean TSP of the centres;
     * for small instances, the generalized TSP over sampled Dubins configurations.
     """

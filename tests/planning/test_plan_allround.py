@@ -10,7 +10,7 @@ import pytest
 
 from covis.errors import InputError
 from covis.evaluation.plan_audit import audit_plan
-from covis.planning.dmtspn import plan_mission
+from covis.planning.dmtspn import _park_config, plan_mission
 from covis.planning.families import allround_scenario
 from covis.planning.scenario import validate_scenario
 
@@ -386,3 +386,16 @@ def test_trackers_whose_mavs_cross_each_others_paths_are_coordinated_and_pass_th
     assert not dmtspn._clear_of(alone, [], sc.planner.min_separation_m)  # the case
     rng.bit_generator.state = state
     _assert_planned_and_audited(sc, rng)
+
+
+def test_a_mav_with_no_visit_is_parked_from_where_it_stands() -> None:
+    # closed form: MAV 0 stands 3 m east of ugv1, the others 5 m out: it parks 1.5 m
+    # toward the UGV, facing it (an arrived MAV with no region used to be an IndexError)
+    sc = allround_scenario(np.random.default_rng(4), n_ugvs=2, n_mavs=3, n_regions=30)
+    u = sc.ugvs[1]
+    positions = np.array([[u.x + 3.0, u.y, 1.0], [u.x, u.y + 5.0, 1.0], [u.x - 5.0, u.y, 1.0]])
+    row = _park_config(sc, 1, np.zeros((0, 5)), positions, 0)
+    assert row.shape == (5,)
+    assert np.allclose(row[:2], [u.x + 1.5, u.y])
+    assert math.isclose(abs(row[2]), math.pi)
+    assert np.all(row[3:] == -1.0)

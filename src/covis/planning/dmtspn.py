@@ -586,10 +586,11 @@ def _stage_aside(scenario: PlanningScenario, tr: _Tracker, cand: _Cand, built: l
 
 def _park_config(scenario: PlanningScenario, u: int, conf: np.ndarray, positions: np.ndarray,
                  q: int, step_m: float = 1.5) -> np.ndarray:
-    """A parking configuration ``step_m`` radially away from MAV q's last visit (toward
-    the UGV if the other MAVs stand farther out, else outward), same bearing."""
+    """A parking configuration ``step_m`` radially away from MAV q's last visit, or from
+    where it stands if it has none (toward the UGV if the other MAVs stand farther out,
+    else outward), same bearing."""
     ugv = scenario.ugvs[u]
-    end = conf[-1, :2]
+    end = conf[-1, :2] if conf.shape[0] else np.asarray(positions[q][:2], dtype=np.float64)
     d = end - np.array([ugv.x, ugv.y])
     r = float(np.hypot(*d))
     others = [float(np.hypot(*(p[:2] - np.array([ugv.x, ugv.y]))))

@@ -199,14 +199,6 @@ class MissionConfig(_Frozen):
     scan_return_tolerance_rad: float = Field(default=math.radians(3.0), gt=0.0)
     mav_exclusion_radius_m: float = Field(default=0.6, ge=0.0)
     """UGV lidar points this close to an estimated MAV position are the MAV, not the scene."""
-    sweep_reference_scans: int = Field(default=3, ge=0)
-    """Up to this many of the origin UGV's first lidar scans (those of the orientation,
-    before the sweep, the UGV still at its start pose) are the reference its sweep is
-    registered onto: placed with its odometry pose, which is the common frame's up to
-    the odometry's drift since the start (``covis.mission.sweep``). 0: the sweep's own
-    first scan is the reference."""
-    sweep_registration: bool = True
-    """Register the sweep's scans (off: each scan at the UGV's estimated pose)."""
     map_cell_m: float = Field(default=0.1, gt=0.0)
     map_margin_m: float = Field(default=0.5, ge=0.0)
     obstacle_height_m: float = Field(default=0.3, gt=0.0)

@@ -168,8 +168,6 @@ class Mission:
         self._wall_t0 = time.perf_counter()
         self._last: LocalizationResult | None = None
         self._sweep = UgvSweep(team, self.config)
-        self._reference_wanted = self.config.mode == "full" and self.config.sweep_registration \
-            and self.config.sweep_reference_scans > 0
         self._blind: BlindSpots | None = None
         self._scenario: Any = None
         self._scenario_dict: dict[str, Any] | None = None
@@ -395,13 +393,9 @@ class Mission:
                 raise PlanningError(
                     f"the frame offsets of {missing} are not known after the calibration "
                     f"manoeuvre ({cfg.calibrate_timeout_s:.0f} s)")
-        if self._reference_wanted:
-            # the origin UGV's first scans (orientation): the reference of its sweep
-            self._reference_wanted = self.phase not in _AFTER_CALIBRATION and \
-                self._sweep.reference(epoch.localization.vio, epoch.localization.lidar)
         if self.phase is P.UGV_SCAN:
             # The epoch's scans were taken at the pose commanded by the previous output.
-            self._sweep.accumulate(loc, epoch.localization.lidar, epoch.localization.vio)
+            self._sweep.accumulate(loc, epoch.localization.lidar)
             # (not while a robot's odometry restarted: no plan for a robot without a pose)
             if self._sweep.done() and self._at_altitude(epoch, None) and not self._restarted_s:
                 self._enter(P.BLIND_SPOTS)

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from covis._validation import first_error, unknown_key_error
 from covis.errors import InputError
-from covis.io.config_file import yaml_mapping
+from covis.io.config_file import read_yaml_mapping, yaml_mapping
 from covis.localization.config import LocalizerConfig
 from covis.mission.config import MissionConfig, TeamSpec
 from covis.planning.scenario import PlannerOptions
@@ -88,14 +88,8 @@ def demo_config(
 def load_demo_config(path: Path, text: str | None = None) -> DemoConfig:
     """Read ``config.resolved.yaml`` (or one written by hand); one-line ``InputError``s."""
     src = str(path)
-    if text is None:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError("file not found", source=src) from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read: {exc}", source=src) from None
-    data = yaml_mapping(text, source=src)   # a key given twice is an error too
+    # a key given twice is an error too
+    data = read_yaml_mapping(Path(path)) if text is None else yaml_mapping(text, source=src)
     try:
         cfg = DemoConfig.model_validate(data)
     except ValidationError as exc:
